@@ -1,0 +1,62 @@
+"""The OptiOdom reader: real layout (skipped without /work/shared) and malformed files."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from manipcal.errors import CalibrationError
+from manipcal.mobile.optiodom import read_session
+
+SHARED = Path(__file__).resolve().parents[1] / ".." / "shared"
+OPTIODOM = SHARED / "data" / "optiodom"
+
+META_DIFF = "type,diff,,\nngear,43.7,,\nencRes,64,,\nLi,0.2,,\nDi,0.084,0.084\nThi,,\nN,1,\nL,0.75,\n"
+
+
+def _write_session(tmp_path, meta=META_DIFF, rows="0,0,0,0,0,0\n0.05,0.001,0,0.002,3,4\n"):
+    d = tmp_path / "123"
+    d.mkdir()
+    (d / "123_metadata.csv").write_text(meta)
+    (d / "123_run-01.csv").write_text(rows)
+    return d
+
+
+def test_minimal_session(tmp_path):
+    s = read_session(_write_session(tmp_path))
+    assert s.kind == "diff" and s.id == "123"
+    assert s.wheelbase_m == 0.2 and s.side_m == 0.75
+    np.testing.assert_array_equal(s.wheel_diameters_m, [0.084, 0.084])
+    (run,) = s.runs
+    assert run.name == "run-01"
+    np.testing.assert_array_equal(run.ticks[1], [3, 4])  # right, left in file order
+    assert s.ticks_per_rad == pytest.approx(43.7 * 64 / (2 * np.pi))
+
+
+@pytest.mark.parametrize("rows, match", [
+    ("0,0,0,0,0,0\n0.05,0.001,0,0.002,3\n", r"row 2: expected 6 columns"),
+    ("0,0,0,0,0,0\n0.05,0.001,abc,0.002,3,4\n", r"row 2, column 3: expected a number"),
+    ("0,0,0,0,0,0\n0.05,nan,0,0.002,3,4\n", r"row 2, column 2: expected a finite"),
+    ("0,0,0,0,0,0\n0,0.001,0,0.002,3,4\n", r"row 2, column 1: time"),
+])
+def test_bad_run_rows(tmp_path, rows, match):
+    with pytest.raises(CalibrationError, match=match):
+        read_session(_write_session(tmp_path, rows=rows))
+
+
+def test_bad_metadata(tmp_path):
+    with pytest.raises(CalibrationError, match=r"key 'Di': expected 2 diameters"):
+        read_session(_write_session(tmp_path, meta=META_DIFF.replace("Di,0.084,0.084", "Di,0.084")))
+
+
+def test_run_count_mismatch(tmp_path):
+    with pytest.raises(CalibrationError, match=r"N=2 runs, found 1"):
+        read_session(_write_session(tmp_path, meta=META_DIFF.replace("N,1", "N,2")))
+
+
+def test_real_sessions():
+    if not OPTIODOM.is_dir():
+        pytest.skip("shared OptiOdom data absent")
+    s = read_session(OPTIODOM / "diff" / "square" / "230620202317")
+    assert s.kind == "diff" and len(s.runs) == 10 and s.runs[0].ticks.shape[1] == 2
+    o = read_session(OPTIODOM / "omni3" / "square" / "221220201934")
+    assert o.kind == "omni3" and o.n_wheels == 3 and len(o.runs) == 11
