@@ -1,0 +1,514 @@
+"""A wheeled base as a Pinocchio model, its error parameters and its odometry.
+
+The base is a planar root joint (``pin.JointModelPlanar``: x, y, theta) carrying one revolute
+joint per wheel, placed at the wheel centre ``(x_i, y_i, r_i)`` and turned by the wheel's
+rolling yaw ``psi_i`` (the wheel frame's x axis is the rolling direction, its y axis the axle,
+so a positive wheel rotation rolls forward along x).
+
+**Rolling constraints** (seed 002 eq. 1-3 and 15; seed 001 eq. 8; seed 003 eq. 3-4). For a base
+twist ``xi = (v_x, v_y, omega)`` in the base frame, the velocity of wheel i's contact point is
+``v + omega z x p_i``. No slip along the rolling direction ``u_i = (cos psi_i, sin psi_i)``::
+
+    [cos psi_i, sin psi_i, x_i sin psi_i - y_i cos psi_i] . xi = r_i phi_dot_i        (roll)
+
+and, for a fixed (conventional) wheel only, none sideways (``n_i = (-sin psi_i, cos psi_i)``)::
+
+    [-sin psi_i, cos psi_i, x_i cos psi_i + y_i sin psi_i] . xi = 0                  (lateral)
+
+An omni wheel's rollers leave the sideways velocity free, so it contributes the first row only.
+Stacking the rows gives ``A xi = W phi_dot`` with ``W = [diag(r); 0]``; odometry is the least-
+squares solution ``xi = A^+ W phi_dot = M phi_dot``. For a differential drive (right wheel at
+``y = -b/2``, left at ``+b/2``) this is exactly seed 002 eq. (1)-(3); for the three-wheel omni it
+inverts seed 001 eq. (8) / seed 003 eq. (3)-(4). One code path for every drive type.
+
+**Error parameters** (deviations from the nominal spec, all zero at nominal):
+
+=====================  ==================  =====  ==========================================
+name                   effect              unit   acts on
+=====================  ==================  =====  ==========================================
+``wheel_diameter{i}``  ``wheel_diameter``  m      D_i = D_i0 + d
+``wheelbase``          ``wheelbase``       m      p_i = p_i0 (1 + d / L0): wheel separation
+                                                  (diff) or centre distance (omni) grows by d
+``wheel{i}_x``,        ``wheel_position``  m      p_i += (dx, dy)
+``wheel{i}_y``
+``wheel{i}_yaw``       ``wheel_mount_angle`` rad  psi_i += d
+``scale``              ``scale``           1      all radii times (1 + s)
+=====================  ==================  =====  ==========================================
+
+The whole space is redundant on purpose (``scale`` is the sum of the diameters, ``wheelbase`` a
+combination of the positions); callers pick subsets, and :func:`manipcal.identify.identifiability`
+says what a data set determines.
+
+**Integration** per sample with the midpoint heading: ``theta_k = theta_{k-1} + dtheta_k``,
+``(x, y)_k = (x, y)_{k-1} + R(theta_{k-1} + dtheta_k / 2) (dx_k, dy_k)``. Analytic derivatives of
+the whole trajectory w.r.t. the parameters are propagated through that recursion.
+"""
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import CalibrationError
+from ..params import Param, ParamSpace
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = [
+    "Wheel", "BaseSpec", "load_spec", "spec_from_session", "param_space", "build_model",
+    "constraint_matrices", "constraint_matrices_from_model", "odometry_matrix", "integrate",
+    "odometry", "wheel_angles_from_ticks",
+]
+
+_DRIVES = {"diff": "diff", "differential": "diff", "omni3": "omni3", "omni4": "omni4",
+           "omni": "omni"}
+
+
+@dataclass(frozen=True)
+class Wheel:
+    """One wheel of a base, nominal geometry.
+
+    Attributes
+    ----------
+    name : str
+    x, y : float [m]
+        Wheel centre (contact point) in the base frame, x forward, y left.
+    yaw : float [rad]
+        Rolling direction in the base frame (0: rolls along +x).
+    diameter : float [m]
+    kind : str
+        ``"fixed"`` (conventional wheel, no sideways slip) or ``"omni"`` (free rollers).
+    """
+
+    name: str
+    x: float
+    y: float
+    yaw: float
+    diameter: float
+    kind: str = "fixed"
+
+
+@dataclass(frozen=True)
+class BaseSpec:
+    """Nominal description of a wheeled base; wheels in encoder-column order.
+
+    Attributes
+    ----------
+    name : str
+    drive : str
+        ``"diff"``, ``"omni3"``, ``"omni4"`` or ``"omni"`` (informational; the kinematics follow
+        from the wheels alone).
+    wheels : tuple of Wheel
+    ticks_per_rad : float or None
+        Encoder ticks per wheel radian (gear ratio x counts per motor turn / 2 pi).
+    """
+
+    name: str
+    drive: str
+    wheels: tuple
+    ticks_per_rad: float | None = None
+
+    @property
+    def n_wheels(self) -> int:
+        return len(self.wheels)
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Nominal wheel positions, shape (n, 2) [m]."""
+        return np.array([[w.x, w.y] for w in self.wheels], dtype=float)
+
+    @property
+    def diameters(self) -> np.ndarray:
+        """Nominal diameters, shape (n,) [m]."""
+        return np.array([w.diameter for w in self.wheels], dtype=float)
+
+    @property
+    def yaws(self) -> np.ndarray:
+        return np.array([w.yaw for w in self.wheels], dtype=float)
+
+    @property
+    def wheelbase(self) -> float:
+        """Nominal L0 [m]: wheel separation for two wheels, mean centre distance otherwise."""
+        p = self.positions
+        if self.n_wheels == 2:
+            return float(np.linalg.norm(p[0] - p[1]))
+        return float(np.mean(np.linalg.norm(p - p.mean(axis=0), axis=1)))
+
+
+def _spec_check(spec: BaseSpec, where: str) -> BaseSpec:
+    if spec.n_wheels < 2:
+        raise CalibrationError(f"{where}: a base needs at least 2 wheels, got {spec.n_wheels}")
+    for i, w in enumerate(spec.wheels, start=1):
+        if w.kind not in ("fixed", "omni"):
+            raise CalibrationError(f"{where}: wheel {i} kind must be 'fixed' or 'omni', got {w.kind!r}")
+        if not w.diameter > 0:
+            raise CalibrationError(f"{where}: wheel {i} diameter must be positive, got {w.diameter}")
+    A, _ = constraint_matrices(spec, np.zeros(len(param_space(spec))))
+    if np.linalg.matrix_rank(A) < 3:
+        raise CalibrationError(f"{where}: the wheels do not determine the base twist "
+                               f"(rolling constraints of rank {np.linalg.matrix_rank(A)} < 3)")
+    return spec
+
+
+def load_spec(path: str | Path) -> BaseSpec:
+    """Read a base spec from TOML.
+
+    Format (the one of ``mobile/robots/*.toml``)::
+
+        name = "optiodom_diff"
+        drive = "diff"                       # or differential / omni3 / omni4
+        gear_ratio = 43.7                    # optional, with encoder_counts_per_motor_turn
+        encoder_counts_per_motor_turn = 64
+        [[wheels]]                           # in encoder-column order
+        name = "right"
+        x_m = 0.0
+        y_m = -0.1
+        yaw_rad = 0.0                        # or yaw_deg
+        diameter_m = 0.084
+        kind = "fixed"                       # or omni
+
+    Returns
+    -------
+    BaseSpec
+    """
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise CalibrationError(f"{path}: cannot read TOML spec: {exc}") from None
+    drive = _DRIVES.get(str(doc.get("drive", "")).lower())
+    if drive is None:
+        raise CalibrationError(f"{path}: key 'drive': expected one of {sorted(_DRIVES)}, "
+                               f"got {doc.get('drive')!r}")
+    wheels = []
+    for i, w in enumerate(doc.get("wheels", []), start=1):
+        try:
+            yaw = float(w["yaw_rad"]) if "yaw_rad" in w else np.deg2rad(float(w.get("yaw_deg", 0.0)))
+            wheels.append(Wheel(name=str(w.get("name", f"wheel{i}")), x=float(w["x_m"]),
+                                y=float(w["y_m"]), yaw=float(yaw), diameter=float(w["diameter_m"]),
+                                kind=str(w.get("kind", "fixed"))))
+        except KeyError as exc:
+            raise CalibrationError(f"{path}: wheel {i}: missing key {exc}") from None
+        except (TypeError, ValueError) as exc:
+            raise CalibrationError(f"{path}: wheel {i}: {exc}") from None
+    tpr = None
+    if "ticks_per_rad" in doc:
+        tpr = float(doc["ticks_per_rad"])
+    elif "gear_ratio" in doc and "encoder_counts_per_motor_turn" in doc:
+        tpr = float(doc["gear_ratio"]) * float(doc["encoder_counts_per_motor_turn"]) / (2 * np.pi)
+    spec = BaseSpec(name=str(doc.get("name", path.stem)), drive=drive, wheels=tuple(wheels),
+                    ticks_per_rad=tpr)
+    return _spec_check(spec, str(path))
+
+
+#: OptiOdom omni3 layout: wheel i at polar angle a_i, rolling clockwise-tangential
+#: (yaw a_i - 90 deg), so that all wheels turning positive spin the base clockwise. This is the
+#: geometry whose least-squares inverse is the OptiOdom omni3 Jacobian.
+_OMNI3_ANGLES = np.deg2rad([-60.0, 60.0, 180.0])
+
+
+def spec_from_session(session, name: str | None = None) -> BaseSpec:
+    """Nominal spec from an OptiOdom session's metadata (``Di``, ``Li``, ``ngear``, ``encRes``).
+
+    Differential: column 1 is the right wheel at ``y = -Li/2``, column 2 the left at ``+Li/2``.
+    Omni3: wheels at polar angles -60, 60, 180 deg and radius ``Li``, rolling clockwise
+    (see :data:`_OMNI3_ANGLES`).
+
+    Parameters
+    ----------
+    session : manipcal.mobile.optiodom.Session
+
+    Returns
+    -------
+    BaseSpec
+    """
+    D = session.wheel_diameters_m
+    L = session.wheelbase_m
+    if session.kind == "diff":
+        wheels = (Wheel("right", 0.0, -L / 2, 0.0, float(D[0]), "fixed"),
+                  Wheel("left", 0.0, L / 2, 0.0, float(D[1]), "fixed"))
+    elif session.kind == "omni3":
+        wheels = tuple(Wheel(f"wheel{i + 1}", float(L * np.cos(a)), float(L * np.sin(a)),
+                             float(a - np.pi / 2), float(D[i]), "omni")
+                       for i, a in enumerate(_OMNI3_ANGLES))
+    else:
+        raise CalibrationError(f"{session.path}: no built-in geometry for type {session.kind!r}; "
+                               f"give a TOML spec")
+    return _spec_check(BaseSpec(name or f"optiodom_{session.kind}", session.kind, wheels,
+                                session.ticks_per_rad), str(session.path))
+
+
+def param_space(spec: BaseSpec) -> ParamSpace:
+    """The full error-parameter space of a base (see the module table), shape (4n + 2,)."""
+    n = spec.n_wheels
+    ps = [Param(f"wheel_diameter{i}", "wheel_diameter", "m", i) for i in range(1, n + 1)]
+    ps.append(Param("wheelbase", "wheelbase", "m", None))
+    for i in range(1, n + 1):
+        ps += [Param(f"wheel{i}_x", "wheel_position", "m", i),
+               Param(f"wheel{i}_y", "wheel_position", "m", i)]
+    ps += [Param(f"wheel{i}_yaw", "wheel_mount_angle", "rad", i) for i in range(1, n + 1)]
+    ps.append(Param("scale", "scale", "1", None))
+    return ParamSpace(tuple(ps))
+
+
+def _geometry(spec: BaseSpec, x: np.ndarray):
+    """Actual (p, psi, r) and their derivatives w.r.t. the full parameter vector ``x``.
+
+    Returns p (n, 2), psi (n,), r (n,), dp (P, n, 2), dpsi (P, n), dr (P, n).
+    """
+    n = spec.n_wheels
+    P = 4 * n + 2
+    x = np.asarray(x, dtype=float)
+    if x.shape != (P,):
+        raise CalibrationError(f"expected a parameter vector of shape ({P},), got {x.shape}")
+    dD, dL = x[:n], x[n]
+    dxy = x[n + 1:3 * n + 1].reshape(n, 2)
+    dyaw, s = x[3 * n + 1:4 * n + 1], x[4 * n + 1]
+    p0, D0, L0 = spec.positions, spec.diameters, spec.wheelbase
+    p = p0 * (1.0 + dL / L0) + dxy
+    psi = spec.yaws + dyaw
+    r = 0.5 * (D0 + dD) * (1.0 + s)
+    dp = np.zeros((P, n, 2))
+    dpsi = np.zeros((P, n))
+    dr = np.zeros((P, n))
+    idx = np.arange(n)
+    dr[idx, idx] = 0.5 * (1.0 + s)
+    dp[n] = p0 / L0
+    dp[n + 1 + 2 * idx, idx, 0] = 1.0
+    dp[n + 2 + 2 * idx, idx, 1] = 1.0
+    dpsi[3 * n + 1 + idx, idx] = 1.0
+    dr[4 * n + 1] = 0.5 * (D0 + dD)
+    return p, psi, r, dp, dpsi, dr
+
+
+def _rows(spec: BaseSpec):
+    """Row layout: one rolling row per wheel, then one lateral row per fixed wheel."""
+    fixed = np.array([w.kind == "fixed" for w in spec.wheels])
+    return np.flatnonzero(fixed)
+
+
+def constraint_matrices(spec: BaseSpec, x: np.ndarray, *, with_jac: bool = False):
+    """Stacked rolling constraints ``A xi = W phi_dot`` (module docstring).
+
+    Parameters
+    ----------
+    spec : BaseSpec
+    x : ndarray, shape (P,)
+        Full error-parameter vector (:func:`param_space`).
+    with_jac : bool
+        Also return dA (P, m, 3) and dW (P, m, n).
+
+    Returns
+    -------
+    A : ndarray, shape (m, 3)
+        Rows act on the base twist (v_x [m/s], v_y [m/s], omega [rad/s]) in the base frame;
+        m = n wheels + number of fixed wheels.
+    W : ndarray, shape (m, n) [m]
+        ``[diag(r); 0]``.
+    """
+    p, psi, r, dp, dpsi, dr = _geometry(spec, x)
+    n = spec.n_wheels
+    fixed = _rows(spec)
+    c, s = np.cos(psi), np.sin(psi)
+    roll = np.stack([c, s, p[:, 0] * s - p[:, 1] * c], axis=1)
+    lat = np.stack([-s, c, p[:, 0] * c + p[:, 1] * s], axis=1)
+    A = np.vstack([roll, lat[fixed]])
+    W = np.vstack([np.diag(r), np.zeros((len(fixed), n))])
+    if not with_jac:
+        return A, W
+    # d roll / d psi = lat row, d lat / d psi = -roll row; position enters the omega column.
+    droll = (dpsi[:, :, None] * lat[None]
+             + np.stack([np.zeros_like(dpsi), np.zeros_like(dpsi),
+                         dp[..., 0] * s - dp[..., 1] * c], axis=2))
+    dlat = (-dpsi[:, :, None] * roll[None]
+            + np.stack([np.zeros_like(dpsi), np.zeros_like(dpsi),
+                        dp[..., 0] * c + dp[..., 1] * s], axis=2))
+    dA = np.concatenate([droll, dlat[:, fixed]], axis=1)
+    dW = np.zeros((len(dr), len(A), n))
+    dW[:, np.arange(n), np.arange(n)] = dr
+    return A, W, dA, dW
+
+
+def odometry_matrix(spec: BaseSpec, x: np.ndarray, *, with_jac: bool = False):
+    """``M = A^+ W``: wheel rotations [rad] -> base displacement (dx, dy [m], dtheta [rad]).
+
+    Parameters
+    ----------
+    spec : BaseSpec
+    x : ndarray, shape (P,)
+    with_jac : bool
+        Also return dM, shape (P, 3, n), from
+        ``d(A^+) = -A^+ dA A^+ + (A^T A)^-1 dA^T (I - A A^+)`` (A has full column rank).
+
+    Returns
+    -------
+    M : ndarray, shape (3, n)
+    """
+    if not with_jac:
+        A, W = constraint_matrices(spec, x)
+        return np.linalg.lstsq(A, W, rcond=None)[0]
+    A, W, dA, dW = constraint_matrices(spec, x, with_jac=True)
+    AtA_inv = np.linalg.inv(A.T @ A)
+    Ap = AtA_inv @ A.T
+    proj = np.eye(len(A)) - A @ Ap
+    dAp = (-np.einsum("ij,pjk,kl->pil", Ap, dA, Ap)
+           + np.einsum("ij,pkj,kl->pil", AtA_inv, dA, proj))
+    M = Ap @ W
+    dM = np.einsum("pij,jk->pik", dAp, W) + np.einsum("ij,pjk->pik", Ap, dW)
+    return M, dM
+
+
+def wheel_angles_from_ticks(ticks: np.ndarray, ticks_per_rad: float) -> np.ndarray:
+    """Ticks per cycle -> wheel rotation per cycle [rad], same shape."""
+    return np.asarray(ticks, dtype=float) / float(ticks_per_rad)
+
+
+def integrate(delta: np.ndarray, start_pose: np.ndarray, ddelta: np.ndarray | None = None):
+    """Dead-reckon body-frame displacements with the midpoint heading.
+
+    Parameters
+    ----------
+    delta : ndarray, shape (T, 3) [m, m, rad]
+        Body displacement of each sample; row 0 is ignored (the start).
+    start_pose : ndarray, shape (3,)
+        Pose at sample 0 (x, y [m], theta [rad]).
+    ddelta : ndarray, shape (P, T, 3), optional
+        Derivatives of ``delta`` w.r.t. P parameters.
+
+    Returns
+    -------
+    pose : ndarray, shape (T, 3)
+    dpose : ndarray, shape (T, 3, P), only when ``ddelta`` is given
+    """
+    delta = np.asarray(delta, dtype=float)
+    T = len(delta)
+    d = delta.copy()
+    d[0] = 0.0
+    theta = start_pose[2] + np.cumsum(d[:, 2])
+    theta_prev = np.concatenate([[start_pose[2]], theta[:-1]])
+    theta_mid = theta_prev + 0.5 * d[:, 2]
+    c, s = np.cos(theta_mid), np.sin(theta_mid)
+    step_x = c * d[:, 0] - s * d[:, 1]
+    step_y = s * d[:, 0] + c * d[:, 1]
+    pose = np.empty((T, 3))
+    pose[:, 0] = start_pose[0] + np.cumsum(step_x)
+    pose[:, 1] = start_pose[1] + np.cumsum(step_y)
+    pose[:, 2] = theta
+    if ddelta is None:
+        return pose
+    dd = np.array(ddelta, dtype=float)
+    dd[:, 0] = 0.0
+    dtheta = np.cumsum(dd[:, :, 2], axis=1)                      # (P, T)
+    dtheta_prev = np.concatenate([np.zeros((len(dd), 1)), dtheta[:, :-1]], axis=1)
+    dtheta_mid = dtheta_prev + 0.5 * dd[:, :, 2]
+    dstep_x = c * dd[:, :, 0] - s * dd[:, :, 1] - step_y * dtheta_mid
+    dstep_y = s * dd[:, :, 0] + c * dd[:, :, 1] + step_x * dtheta_mid
+    dpose = np.stack([np.cumsum(dstep_x, axis=1), np.cumsum(dstep_y, axis=1), dtheta], axis=1)
+    return pose, np.transpose(dpose, (2, 1, 0))
+
+
+def odometry(spec: BaseSpec, x: np.ndarray, dphi: np.ndarray, start_pose: np.ndarray,
+             *, with_jac: bool = False):
+    """Odometry trajectory of one run.
+
+    Parameters
+    ----------
+    spec : BaseSpec
+    x : ndarray, shape (P,)
+        Full error-parameter vector.
+    dphi : ndarray, shape (T, n) [rad]
+        Wheel rotation during each sample (row 0: before the start, ignored).
+    start_pose : ndarray, shape (3,) [m, m, rad]
+    with_jac : bool
+        Also return the derivatives, shape (T, 3, P).
+
+    Returns
+    -------
+    pose : ndarray, shape (T, 3) [m, m, rad]
+    """
+    if with_jac:
+        M, dM = odometry_matrix(spec, x, with_jac=True)
+        delta = dphi @ M.T
+        ddelta = np.einsum("tn,pin->pti", dphi, dM)
+        return integrate(delta, start_pose, ddelta)
+    return integrate(dphi @ odometry_matrix(spec, x).T, start_pose)
+
+
+def apply(spec: BaseSpec, x: np.ndarray) -> BaseSpec:
+    """A new spec with the error parameters folded into the nominal geometry.
+
+    The caller's spec is not modified. ``scale`` is folded into the diameters.
+    """
+    p, psi, r, *_ = _geometry(spec, x)
+    wheels = tuple(replace(w, x=float(p[i, 0]), y=float(p[i, 1]), yaw=float(psi[i]),
+                           diameter=float(2 * r[i])) for i, w in enumerate(spec.wheels))
+    return replace(spec, wheels=wheels)
+
+
+def build_model(spec: BaseSpec, x: np.ndarray | None = None):
+    """The base as a ``pin.Model``: planar root joint plus one revolute (about local y) per wheel.
+
+    Wheel i's joint sits at ``(x_i, y_i, r_i)`` turned by its rolling yaw; a frame
+    ``wheel{i}_contact`` sits at the contact point ``(0, 0, -r_i)`` of the wheel body.
+
+    Parameters
+    ----------
+    spec : BaseSpec
+    x : ndarray, shape (P,), optional
+        Error parameters to build the actual (not nominal) geometry.
+
+    Returns
+    -------
+    pin.Model
+    """
+    import pinocchio as pin
+
+    x = np.zeros(len(param_space(spec))) if x is None else np.asarray(x, dtype=float)
+    p, psi, r, *_ = _geometry(spec, x)
+    model = pin.Model()
+    model.name = spec.name
+    root = model.addJoint(0, pin.JointModelPlanar(), pin.SE3.Identity(), "root_joint")
+    model.appendBodyToJoint(root, pin.Inertia.FromBox(10.0, 0.4, 0.4, 0.2), pin.SE3.Identity())
+    for i in range(spec.n_wheels):
+        c, s = np.cos(psi[i]), np.sin(psi[i])
+        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        placement = pin.SE3(R, np.array([p[i, 0], p[i, 1], r[i]]))
+        jid = model.addJoint(root, pin.JointModelRY(), placement, f"wheel{i + 1}")
+        model.appendBodyToJoint(jid, pin.Inertia.FromCylinder(0.3, r[i], 0.03), pin.SE3.Identity())
+        model.addFrame(pin.Frame(f"wheel{i + 1}_contact", jid, 0,
+                                 pin.SE3(np.eye(3), np.array([0.0, 0.0, -r[i]])),
+                                 pin.FrameType.OP_FRAME))
+    return model
+
+
+def constraint_matrices_from_model(model, spec: BaseSpec):
+    """``A`` and ``W`` read off Pinocchio's contact-frame Jacobians at the neutral pose.
+
+    The contact point, fixed to the wheel body, must not slip: its LOCAL x velocity (rolling
+    direction) is ``J_x,base xi + J_x,wheel phi_dot = 0`` and, for a fixed wheel, its y velocity
+    ``J_y,base xi = 0``. Hence ``A = J_base`` rows and ``W = -J_x,wheel``. Used to check the
+    closed form of :func:`constraint_matrices`.
+    """
+    import pinocchio as pin
+
+    data = model.createData()
+    q = pin.neutral(model)
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    n = spec.n_wheels
+    roll, wcol, lat = [], [], []
+    for i in range(n):
+        fid = model.getFrameId(f"wheel{i + 1}_contact")
+        J = pin.getFrameJacobian(model, data, fid, pin.LOCAL)
+        roll.append(J[0, :3])
+        wcol.append(-J[0, 3 + i])
+        if spec.wheels[i].kind == "fixed":
+            lat.append(J[1, :3])
+    A = np.vstack([np.array(roll)] + ([np.array(lat)] if lat else []))
+    W = np.vstack([np.diag(wcol), np.zeros((len(lat), n))])
+    return A, W
