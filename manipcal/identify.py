@@ -6,7 +6,7 @@ columns are named by a :class:`~manipcal.params.ParamSpace`.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 import scipy.linalg
@@ -35,7 +35,8 @@ class Identifiability:
         ``J[:, eliminated] ~= J[:, kept] @ fold`` (unscaled columns): a change ``d`` of the
         eliminated parameters acts as ``fold @ d`` on the kept ones (R11^-1 R12 of the pivoted QR).
     ratios : ndarray, shape (n,)
-        |R_kk| / |R_11| in pivot order, the conditioning evidence.
+        Per column, the norm of its unit-scaled column left unexplained by the columns pivoted
+        before it (|R_kk|): the conditioning evidence, ~1e-15 for an exact redundancy.
     space : ParamSpace
         The analysed parameters.
     """
@@ -67,11 +68,21 @@ class Identifiability:
         return out
 
 
-def identifiability(J: np.ndarray, space: ParamSpace, tol: float = RANK_TOL) -> Identifiability:
+def identifiability(
+    J: np.ndarray,
+    space: ParamSpace,
+    tol: float = RANK_TOL,
+    groups: Sequence[Sequence[int]] | None = None,
+) -> Identifiability:
     """Identifiable parameters of a stacked Jacobian by QR with column pivoting.
 
     Columns are scaled to unit norm first so that the pivoting compares directions, not units
-    (metres against radians). The rank is the number of pivots with |R_kk| >= tol |R_11|.
+    (metres against radians). ``groups`` gives a priority: the columns of the first group are
+    kept whenever the data determine them, the next group is pivoted on what the earlier kept
+    columns leave unexplained, and so on (registration before geometry, a named joint offset
+    before the error-frame component it duplicates). A column is redundant when its part
+    orthogonal to the kept columns has |R_kk| < tol (unit-norm columns, so |R_11| = 1 for the
+    first pivot: the relative criterion of the pivoted QR).
 
     Parameters
     ----------
@@ -80,7 +91,9 @@ def identifiability(J: np.ndarray, space: ParamSpace, tol: float = RANK_TOL) -> 
     space : ParamSpace
         Names of the n columns.
     tol : float
-        Relative rank tolerance, see :data:`RANK_TOL`.
+        Rank tolerance, see :data:`RANK_TOL`.
+    groups : sequence of index sequences, optional
+        Priority groups covering the columns; one group of all columns by default.
 
     Returns
     -------
@@ -89,26 +102,33 @@ def identifiability(J: np.ndarray, space: ParamSpace, tol: float = RANK_TOL) -> 
     J = np.asarray(J, dtype=float)
     if J.ndim != 2 or J.shape[1] != len(space):
         raise CalibrationError(f"expected a Jacobian of shape (m, {len(space)}), got {J.shape}")
+    n = J.shape[1]
     norms = np.linalg.norm(J, axis=0)
-    zero = norms <= np.finfo(float).tiny
-    scale = np.where(zero, 1.0, norms)
-    Js = J / scale
-    _, R, piv = scipy.linalg.qr(Js, mode="economic", pivoting=True)
-    diag = np.abs(np.diag(R))
-    ratios = np.zeros(J.shape[1])
-    ratios[: len(diag)] = diag / diag[0] if len(diag) and diag[0] > 0 else 0.0
-    rank = int(np.sum(ratios >= tol)) if diag.size and diag[0] > 0 else 0
-    kept = piv[:rank]
-    eliminated = piv[rank:]
-    if rank and len(eliminated):
-        fold_s = scipy.linalg.solve_triangular(R[:rank, :rank], R[:rank, rank : len(piv)])
-        if fold_s.shape[1] < len(eliminated):  # more columns than rows: pad
-            fold_s = np.hstack([fold_s, np.zeros((rank, len(eliminated) - fold_s.shape[1]))])
-        fold = fold_s * scale[eliminated][None, :] / scale[kept][:, None]
+    scale = np.where(norms <= np.finfo(float).tiny, 1.0, norms)
+    Js = np.where(norms <= np.finfo(float).tiny, 0.0, J / scale)
+    if groups is None:
+        groups = [range(n)]
+    ratios = np.zeros(n)
+    kept: list[int] = []
+    Q = np.zeros((J.shape[0], 0))
+    for g in groups:
+        g = np.asarray(list(g), dtype=int)
+        if g.size == 0:
+            continue
+        Jg = Js[:, g] - Q @ (Q.T @ Js[:, g])
+        Qg, R, piv = scipy.linalg.qr(Jg, mode="economic", pivoting=True)
+        diag = np.abs(np.diag(R))
+        ratios[g[piv[: len(diag)]]] = diag
+        rank = int(np.sum(diag >= tol))
+        kept.extend(g[piv[:rank]].tolist())
+        Q = np.hstack([Q, Qg[:, :rank]])
+    kept_a = np.array(kept, dtype=int)
+    eliminated = np.array([i for i in range(n) if i not in set(kept)], dtype=int)
+    if kept_a.size and eliminated.size:
+        fold = np.linalg.lstsq(J[:, kept_a], J[:, eliminated], rcond=None)[0]
     else:
-        fold = np.zeros((rank, len(eliminated)))
-    return Identifiability(kept=np.asarray(kept), eliminated=np.asarray(eliminated), fold=fold,
-                           ratios=ratios, space=space)
+        fold = np.zeros((kept_a.size, eliminated.size))
+    return Identifiability(kept=kept_a, eliminated=eliminated, fold=fold, ratios=ratios, space=space)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,50 @@
+"""``backlash``: lost motion of one joint that depends on the direction it approached from.
+
+dq_j = b_j * d_j with d_j in {-1, 0, +1} the approach direction (``dir{j}`` columns, or the
+sign of the move from the previous pose in file order). Parameter ``backlash{j}`` [rad] is half
+the dead band.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..params import Param, ParamSpace
+from .base import Effect, PoseSet
+
+
+@dataclass(frozen=True)
+class Backlash(Effect):
+    joint: int
+    name = "backlash"
+    kind = "joint"
+
+    def space(self) -> ParamSpace:
+        return ParamSpace((Param(f"backlash{self.joint}", self.name, "rad", self.joint),))
+
+    def applicable(self, poses: PoseSet) -> str | None:
+        if poses.direction is None:
+            return "no approach directions (dir columns or pose order)"
+        d = poses.direction[:, self.joint - 1]
+        if np.sum(d > 0) < 3 or np.sum(d < 0) < 3:
+            return f"joint {self.joint} is approached from one side only"
+        return None
+
+    def joint_map(self, robot, poses: PoseSet) -> np.ndarray:
+        A = np.zeros((poses.n, robot.n_joints, 1))
+        if poses.direction is not None:
+            A[:, self.joint - 1, 0] = poses.direction[:, self.joint - 1]
+        return A
+
+    def to_json(self):
+        return {"effect": self.name, "joint": self.joint}
+
+    @classmethod
+    def from_json(cls, d):
+        return cls(int(d["joint"]))
+
+    def describe(self, values, robot, poses):
+        v = float(values[0])
+        return {"value": v, "unit": "rad",
+                "text": f"joint {self.joint} backlash: half dead band {v:+.3e} rad ({np.degrees(v) * 3600:+.1f} arcsec)"}

@@ -1,0 +1,122 @@
+"""The effect contract and the pose set effects are evaluated on."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from ..errors import CalibrationError
+from ..params import ParamSpace
+
+
+@dataclass(frozen=True)
+class PoseSet:
+    """The inputs of a prediction, validated once at the boundary.
+
+    Attributes
+    ----------
+    q : ndarray, shape (N, n) [rad]
+        Measured (commanded) joint angles.
+    station : ndarray of int, shape (N,)
+        Index of each pose's tracker station in the model's station list.
+    temp_c : ndarray, shape (N,) [deg C] or None
+    direction : ndarray, shape (N, n) in {-1, 0, 1} or None
+        Approach direction of each joint (for backlash).
+    """
+
+    q: np.ndarray
+    station: np.ndarray
+    temp_c: np.ndarray | None = None
+    direction: np.ndarray | None = None
+
+    @property
+    def n(self) -> int:
+        return len(self.q)
+
+    def subset(self, idx) -> "PoseSet":
+        """The poses selected by an index array or boolean mask."""
+        return PoseSet(
+            q=self.q[idx],
+            station=self.station[idx],
+            temp_c=None if self.temp_c is None else self.temp_c[idx],
+            direction=None if self.direction is None else self.direction[idx],
+        )
+
+
+def direction_from_order(q: np.ndarray) -> np.ndarray:
+    """Approach direction of each joint from the pose order: sign(q_k - q_{k-1}).
+
+    The first pose takes the direction of the move to the second. Shape (N, n), values -1/0/1.
+    """
+    dq = np.diff(q, axis=0)
+    d = np.sign(np.vstack([dq[:1], dq])) if len(q) > 1 else np.zeros_like(q)
+    return d
+
+
+_REGISTRY: dict[str, type] = {}
+
+
+class Effect:
+    """Base class: a named block of parameters with a physical meaning.
+
+    Subclasses set ``name`` (the effect name used in reports), ``kind`` (``joint`` or
+    ``frame``), and implement :meth:`space` and :meth:`joint_map` or :meth:`frame_map`.
+    ``joint`` is the 1-based joint of a per-joint effect, ``None`` otherwise.
+    """
+
+    name: ClassVar[str] = ""
+    kind: ClassVar[str] = ""
+    joint: int | None = None
+
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        if cls.name:
+            _REGISTRY[cls.name] = cls
+
+    @property
+    def label(self) -> str:
+        """``compliance@2``: the effect name and its joint, as candidates are listed."""
+        return self.name if self.joint is None else f"{self.name}@{self.joint}"
+
+    def space(self) -> ParamSpace:
+        raise NotImplementedError
+
+    def prepare(self, robot, poses: PoseSet) -> "Effect":
+        """Configure data-dependent parts (bases, reference temperature) on training data."""
+        return self
+
+    def applicable(self, poses: PoseSet) -> str | None:
+        """``None`` if the effect can be fitted on these poses, else the reason it cannot."""
+        return None
+
+    def joint_map(self, robot, poses: PoseSet) -> np.ndarray:
+        """(N, n_joints, n_params): joint-angle change per unit parameter."""
+        raise NotImplementedError
+
+    def frame_map(self, robot, poses: PoseSet) -> np.ndarray:
+        """(N, n_joints, 6, n_params): error twist of each frame per unit parameter."""
+        raise NotImplementedError
+
+    def to_json(self) -> dict:
+        raise NotImplementedError
+
+    @classmethod
+    def from_json(cls, d: dict) -> "Effect":
+        raise NotImplementedError
+
+    def describe(self, values: np.ndarray, robot, poses: PoseSet) -> dict:
+        """Physical summary of fitted values: ``{"value", "unit", "text"}`` for reports."""
+        sp = self.space()
+        i = int(np.argmax(np.abs(values))) if len(values) else 0
+        return {"value": float(values[i]) if len(values) else 0.0, "unit": sp.params[i].unit if len(sp) else "",
+                "text": ", ".join(f"{p.name} = {v:.4g} {p.unit}" for p, v in zip(sp, values))}
+
+
+def effect_from_json(d: dict) -> Effect:
+    """Rebuild an effect from :meth:`Effect.to_json` output."""
+    try:
+        cls = _REGISTRY[d["effect"]]
+    except KeyError as exc:
+        raise CalibrationError(f"unknown effect {d.get('effect')!r} in calibration file") from exc
+    return cls.from_json(d)

@@ -1,0 +1,50 @@
+"""``transmission``: cyclic gear transmission error of one joint.
+
+dq_j = sum_{k=1..K} a_k sin(k q_j) + b_k cos(k q_j), parameters ``transmission{j}_s{k}`` and
+``transmission{j}_c{k}`` [rad]. Harmonics of the joint angle, K = 3 by default.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..params import Param, ParamSpace
+from .base import Effect, PoseSet
+
+
+@dataclass(frozen=True)
+class Transmission(Effect):
+    joint: int
+    harmonics: int = 3
+    name = "transmission"
+    kind = "joint"
+
+    def space(self) -> ParamSpace:
+        ps = []
+        for k in range(1, self.harmonics + 1):
+            ps.append(Param(f"transmission{self.joint}_s{k}", self.name, "rad", self.joint))
+            ps.append(Param(f"transmission{self.joint}_c{k}", self.name, "rad", self.joint))
+        return ParamSpace(tuple(ps))
+
+    def joint_map(self, robot, poses: PoseSet) -> np.ndarray:
+        qj = poses.q[:, self.joint - 1]
+        A = np.zeros((poses.n, robot.n_joints, 2 * self.harmonics))
+        for k in range(1, self.harmonics + 1):
+            A[:, self.joint - 1, 2 * k - 2] = np.sin(k * qj)
+            A[:, self.joint - 1, 2 * k - 1] = np.cos(k * qj)
+        return A
+
+    def to_json(self):
+        return {"effect": self.name, "joint": self.joint, "harmonics": self.harmonics}
+
+    @classmethod
+    def from_json(cls, d):
+        return cls(int(d["joint"]), int(d.get("harmonics", 3)))
+
+    def describe(self, values, robot, poses):
+        amps = np.hypot(values[0::2], values[1::2])
+        k = int(np.argmax(amps))
+        return {"value": float(amps[k]), "unit": "rad",
+                "text": f"joint {self.joint} cyclic error, amplitudes per harmonic "
+                        + ", ".join(f"k={i + 1}: {a:.3e} rad" for i, a in enumerate(amps))}

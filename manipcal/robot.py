@@ -1,0 +1,185 @@
+"""Robot descriptions: a URDF (by path or by example-robot-data name) reduced to one serial chain.
+
+A :class:`Robot` is immutable: the Pinocchio model reduced to the actuated joints between the
+root and the chosen tip frame (every other joint is locked at zero), the tip frame's id and the
+joint names and limits in chain order. Algorithms create their own ``pin.Data`` workspaces.
+"""
+from __future__ import annotations
+
+import importlib.metadata
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import CalibrationError
+
+#: Project URDFs shipped in ``urdf/`` beside the package.
+PROJECT_URDF_DIR = Path(__file__).resolve().parents[1] / "urdf"
+
+#: example-robot-data names -> (path inside its ``robots`` folder, default tip frame).
+_ERD_ROBOTS = {
+    "ur3": ("ur_description/urdf/ur3_robot.urdf", "tool0"),
+    "ur5": ("ur_description/urdf/ur5_robot.urdf", "tool0"),
+    "ur10": ("ur_description/urdf/ur10_robot.urdf", "tool0"),
+    "panda": ("panda_description/urdf/panda.urdf", "panda_link8"),
+    "kinova": ("kinova_description/robots/kinova.urdf", "j2s6s200_end_effector"),
+    "xarm7": ("xarm_description/urdf/xarm7.urdf", "link7"),
+    "z1": ("z1_description/urdf/z1.urdf", "link06"),
+}
+#: Names of the URDFs of this project -> (file in ``urdf/``, default tip frame).
+_PROJECT_ROBOTS = {"iiwa7": ("iiwa7.urdf", "flange")}
+
+
+def example_robot_data_dir() -> Path:
+    """Folder holding example-robot-data's robot descriptions (``.../robots``)."""
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError as exc:  # pragma: no cover - install problem
+        raise CalibrationError("example-robot-data is not installed: pip install example-robot-data") from exc
+    path = Path(dist.locate_file("cmeel.prefix/share/example-robot-data/robots"))
+    if not path.is_dir():  # pragma: no cover - layout change upstream
+        raise CalibrationError(f"example-robot-data is installed but {path} is missing")
+    return path
+
+
+def resolve_urdf(urdf: str | Path) -> tuple[Path, str | None]:
+    """A URDF path and its default tip frame from a path or a known robot name.
+
+    Parameters
+    ----------
+    urdf : str or Path
+        A path to a ``.urdf`` file, a project robot name (``iiwa7``) or an example-robot-data
+        name (``ur10``, ``ur5``, ``panda``, ...).
+
+    Returns
+    -------
+    path : Path
+    default_tip : str or None
+    """
+    key = str(urdf)
+    if key in _PROJECT_ROBOTS:
+        name, tip = _PROJECT_ROBOTS[key]
+        return PROJECT_URDF_DIR / name, tip
+    if key in _ERD_ROBOTS:
+        rel, tip = _ERD_ROBOTS[key]
+        return example_robot_data_dir() / rel, tip
+    path = Path(urdf)
+    if not path.is_file():
+        known = sorted(_PROJECT_ROBOTS) + sorted(_ERD_ROBOTS)
+        raise CalibrationError(f"{urdf}: no such URDF file, and not a known robot name ({', '.join(known)})")
+    return path, None
+
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    """One serial chain of a URDF, as a Pinocchio model.
+
+    Attributes
+    ----------
+    model : pin.Model
+        Reduced model: its joints 1..n are exactly the chain's 1-DoF joints, in order.
+    tip : str
+        Name of the tip frame (the flange or ``tool0``).
+    tip_id : int
+        Frame id of ``tip`` in ``model``.
+    joint_names : tuple of str, length n
+    lower, upper : ndarray, shape (n,) [rad or m]
+        Joint limits from the URDF.
+    urdf_path : Path
+        The URDF the model was built from.
+    source_name : str
+        What the user asked for (path or robot name), kept for ``calibration.json``.
+    """
+
+    model: pin.Model
+    tip: str
+    tip_id: int
+    joint_names: tuple[str, ...]
+    lower: np.ndarray
+    upper: np.ndarray
+    urdf_path: Path
+    source_name: str
+
+    @property
+    def n_joints(self) -> int:
+        return self.model.nq
+
+    def joint_types(self) -> list[str]:
+        """``"revolute"`` or ``"prismatic"`` per chain joint."""
+        out = []
+        for j in self.model.joints[1:]:
+            out.append("prismatic" if j.shortname().startswith("JointModelP") else "revolute")
+        return out
+
+    def tip_positions(self, q: np.ndarray, tool_in_tip: np.ndarray | None = None) -> np.ndarray:
+        """Nominal positions of a point of the tip frame in the root frame.
+
+        Parameters
+        ----------
+        q : ndarray, shape (N, n) [rad]
+        tool_in_tip : ndarray, shape (3,) [m], optional
+            The point in the tip frame (the reflector); the tip frame's origin by default.
+
+        Returns
+        -------
+        ndarray, shape (N, 3) [m]
+        """
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        tool = np.zeros(3) if tool_in_tip is None else np.asarray(tool_in_tip, dtype=float)
+        data = self.model.createData()
+        out = np.empty((len(q), 3))
+        for k, qk in enumerate(q):
+            pin.framesForwardKinematics(self.model, data, qk)
+            oMf = data.oMf[self.tip_id]
+            out[k] = oMf.translation + oMf.rotation @ tool
+        return out
+
+
+def load_robot(urdf: str | Path, tip: str | None = None) -> Robot:
+    """Load a URDF into Pinocchio, reduced to the chain from the root to ``tip``.
+
+    Parameters
+    ----------
+    urdf : str or Path
+        URDF path or robot name, see :func:`resolve_urdf`.
+    tip : str, optional
+        Tip frame name; the robot's default (``flange``, ``tool0``...) when omitted.
+
+    Returns
+    -------
+    Robot
+
+    Raises
+    ------
+    CalibrationError
+        Unreadable URDF, unknown tip frame, or a chain joint that is not 1-DoF revolute or
+        prismatic.
+    """
+    path, default_tip = resolve_urdf(urdf)
+    tip = tip or default_tip
+    try:
+        full = pin.buildModelFromUrdf(str(path))
+    except Exception as exc:  # Pinocchio raises plain RuntimeError/ValueError
+        raise CalibrationError(f"{path}: cannot read the URDF ({exc})") from exc
+    if tip is None:
+        raise CalibrationError(f"{path}: name the tip frame (--tip); frames: "
+                               + ", ".join(f.name for f in full.frames))
+    if not full.existFrame(tip):
+        raise CalibrationError(f"{path}: no frame named {tip!r}; frames: "
+                               + ", ".join(f.name for f in full.frames))
+    parent = full.frames[full.getFrameId(tip)].parentJoint
+    chain = [j for j in full.supports[parent] if j != 0]
+    for j in chain:
+        if full.joints[j].nq != 1 or full.joints[j].nv != 1:
+            raise CalibrationError(
+                f"{path}: joint {full.names[j]!r} on the chain to {tip!r} is a "
+                f"{full.joints[j].shortname()}; only 1-DoF revolute or prismatic joints are supported"
+            )
+    locked = [j for j in range(1, full.njoints) if j not in chain]
+    model = pin.buildReducedModel(full, locked, pin.neutral(full)) if locked else full
+    names = tuple(model.names[1:])
+    return Robot(model=model, tip=tip, tip_id=model.getFrameId(tip), joint_names=names,
+                 lower=np.array(model.lowerPositionLimit), upper=np.array(model.upperPositionLimit),
+                 urdf_path=path, source_name=str(urdf))
