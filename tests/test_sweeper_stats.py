@@ -288,3 +288,20 @@ def test_script_text_square_prints_decisions():
     assert code == 0
     assert "P_x = -53.5071 mm" in out and "F*_y = 1.3044" in out
     assert out.count("is accepted at the 95% level") == 2
+
+
+def test_circle_plan_against_the_base_odometry():
+    """Eq. (9) and (15) against manipcal.mobile.base (rolling constraints, another code):
+    right/left wheel rates (alpha, 1) give radius R, and N left / alpha N right pulses turn the
+    base by exactly one revolution."""
+    from manipcal.mobile import base
+
+    spec = base.load_spec(REPO / "mobile" / "robots" / "sweeper.toml")  # wheels: right, left
+    M = base.odometry_matrix(spec, np.zeros(len(base.param_space(spec))))
+    for alpha in np.arange(2.0, 8.0):
+        n_left = circle_pulses(alpha)
+        dx, dy, dtheta = M @ (np.array([alpha * n_left, n_left]) / spec.ticks_per_rad)
+        # both are exact linear algebra on the same numbers: round-off only
+        assert dy == pytest.approx(0.0, abs=1e-12)
+        assert dx / dtheta == pytest.approx(path_radius(alpha), rel=1e-12)
+        assert dtheta == pytest.approx(2 * np.pi, rel=1e-12)
