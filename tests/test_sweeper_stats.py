@@ -10,7 +10,7 @@ import pytest
 
 from manipcal.errors import CalibrationError
 from manipcal.mobile.sweeper_stats import (
-    SWEEPER_GEOMETRY, Trials, analyse_trials, circle_pulses, distance_per_pulse,
+    SWEEPER_GEOMETRY, analyse_trials, circle_pulses, distance_per_pulse,
     fit_linear_model, group_statistics, gripper_positions_from_seed, lack_of_fit_test,
     left_wheel_path_length, left_wheel_radius, path_radius, read_trials, square_pulses,
     t_test_zero_mean)

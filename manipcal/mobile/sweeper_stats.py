@@ -638,7 +638,7 @@ def lack_of_fit_test(alpha, values, model: LinearModel | None = None, level: flo
     CalibrationError
         Fewer than 3 alpha values, or no replicate (no pure-error degrees of freedom).
     """
-    levels, counts, means, _ = group_statistics(alpha, values)
+    levels, counts, means, pop_stds = group_statistics(alpha, values, ddof=0)
     b, n_total = levels.size, int(counts.sum())
     if b < 3:
         raise CalibrationError(f"lack-of-fit test needs at least 3 alpha values, got {b}")
@@ -647,8 +647,7 @@ def lack_of_fit_test(alpha, values, model: LinearModel | None = None, level: flo
                                f"(N = {n_total}, b = {b})")
     if model is None:
         model = fit_linear_model(levels, means, counts)
-    _, _, _, pop_std = group_statistics(alpha, values, ddof=0)
-    pure_error = float(np.sum(counts * pop_std ** 2))
+    pure_error = float(np.sum(counts * pop_stds ** 2))  # sum_ij (v_ij - m_i)^2
     lack = float(np.sum(counts * (means - model(levels)) ** 2))
     dof_lack, dof_error = b - 2, n_total - b
     statistic = (lack / dof_lack) / (pure_error / dof_error) if pure_error > 0 else math.inf
