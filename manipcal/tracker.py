@@ -1,0 +1,528 @@
+"""The canonical laser-tracker CSV: one measured pose per row.
+
+Columns (header required, ``,`` or ``;`` separated; with ``;`` a decimal comma is accepted):
+
+``q1..qN``
+    Joint angles [rad]; ``q1_deg..qN_deg`` [deg] are accepted instead (per joint), converted.
+``x, y, z``
+    Measured reflector (or probe) position in the tracker frame [mm].
+``station`` (optional)
+    Tracker station name (text, default ``"0"``): poses of one station share one registration.
+``temp_c`` (optional)
+    Temperature [deg C].
+``rx, ry, rz`` (optional, all three)
+    Measured probe orientation in the tracker frame [deg], intrinsic XYZ Euler angles:
+    ``R = Rx(rx) Ry(ry) Rz(rz)``.
+``dir1..dirN`` (optional, all of them)
+    Direction from which each joint approached its angle: +1, -1 or 0 (unknown / at rest).
+
+Other columns are ignored. Inside manipcal positions are metres and angles radians; millimetres
+and degrees live only in the file. Every problem in the file raises
+:class:`~manipcal.errors.CalibrationError` naming the file, the 1-based data row (the header is
+not counted) and the column.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+import re
+import tempfile
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CalibrationError
+
+__all__ = [
+    "TrackerData",
+    "read_tracker_csv",
+    "write_tracker_csv",
+    "check_enough_poses",
+    "rotation_from_euler_xyz_deg",
+    "euler_xyz_deg_from_rotation",
+]
+
+#: Largest |q| [rad] accepted in a radian column: one full turn plus rounding.
+_MAX_RAD = 2.0 * math.pi + 1e-6
+#: Positions whose |value| and spread are all below this [mm] are taken for metres.
+_METRES_SUSPECT_MM = 5.0
+
+_Q_RE = re.compile(r"^q(\d+)(_deg)?$")
+_DIR_RE = re.compile(r"^dir(\d+)$")
+_POS = ("x", "y", "z")
+_ROT = ("rx", "ry", "rz")
+
+
+@dataclass(frozen=True)
+class TrackerData:
+    """Measured poses read from a tracker CSV.
+
+    Attributes
+    ----------
+    q : ndarray, shape (N, n) [rad]
+        Joint angles.
+    p : ndarray, shape (N, 3) [m]
+        Measured point in the tracker frame.
+    station : ndarray, shape (N,), str
+        Tracker station of each pose.
+    temp_c : ndarray, shape (N,) [deg C] or None
+        Temperature, when the file has it.
+    rot : ndarray, shape (N, 3, 3) or None
+        Measured rotation of the probe frame in the tracker frame, when the file has it.
+    direction : ndarray, shape (N, n), values in {-1, 0, 1}, or None
+        Approach direction of each joint, when the file has it.
+    source : str
+        The path as given, for messages.
+    rows : ndarray, shape (N,), int
+        1-based data-row number of each pose in ``source`` (header not counted).
+    """
+
+    q: np.ndarray
+    p: np.ndarray
+    station: np.ndarray
+    temp_c: np.ndarray | None
+    rot: np.ndarray | None
+    direction: np.ndarray | None
+    source: str
+    rows: np.ndarray
+
+    @property
+    def n(self) -> int:
+        """Number of poses N."""
+        return int(self.q.shape[0])
+
+    def subset(self, idx) -> "TrackerData":
+        """The poses selected by an index array or a boolean mask of shape (N,), in that order."""
+        idx = np.asarray(idx)
+        if idx.ndim == 0:
+            idx = idx[None]
+        if idx.dtype == bool and idx.shape != (self.n,):
+            raise CalibrationError(
+                f"{self.source}: boolean mask of shape {idx.shape}, expected ({self.n},)")
+        values = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            values[f.name] = v[idx] if isinstance(v, np.ndarray) else v
+        return TrackerData(**values)
+
+
+# --- rotations --------------------------------------------------------------------------------
+
+def rotation_from_euler_xyz_deg(rx, ry, rz) -> np.ndarray:
+    """Rotation matrices from intrinsic XYZ Euler angles, ``R = Rx(rx) Ry(ry) Rz(rz)``.
+
+    Parameters
+    ----------
+    rx, ry, rz : float or array_like, shape (N,) [deg]
+        Angles, broadcast together.
+
+    Returns
+    -------
+    R : ndarray, shape (N, 3, 3)
+    """
+    a, b, c = np.broadcast_arrays(*(np.deg2rad(np.atleast_1d(np.asarray(v, float)))
+                                    for v in (rx, ry, rz)))
+    a, b, c = a.ravel(), b.ravel(), c.ravel()
+    ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
+    R = np.empty((a.size, 3, 3))
+    R[:, 0, 0] = cb * cc
+    R[:, 0, 1] = -cb * sc
+    R[:, 0, 2] = sb
+    R[:, 1, 0] = ca * sc + sa * sb * cc
+    R[:, 1, 1] = ca * cc - sa * sb * sc
+    R[:, 1, 2] = -sa * cb
+    R[:, 2, 0] = sa * sc - ca * sb * cc
+    R[:, 2, 1] = sa * cc + ca * sb * sc
+    R[:, 2, 2] = ca * cb
+    return R
+
+
+def euler_xyz_deg_from_rotation(R) -> np.ndarray:
+    """Intrinsic XYZ Euler angles of rotation matrices, inverse of
+    :func:`rotation_from_euler_xyz_deg`.
+
+    Parameters
+    ----------
+    R : array_like, shape (N, 3, 3) or (3, 3)
+
+    Returns
+    -------
+    angles : ndarray, shape (N, 3) [deg]
+        ``rx, ry, rz`` with ``ry`` in [-90, 90]. At ``ry = +-90`` (gimbal lock) ``rz`` is set
+        to 0 and ``rx`` carries the whole rotation about the common axis.
+    """
+    R = np.asarray(R, dtype=float)
+    if R.ndim == 2:
+        R = R[None]
+    if R.ndim != 3 or R.shape[1:] != (3, 3):
+        raise CalibrationError(f"expected rotations of shape (N, 3, 3), got {R.shape}")
+    cb = np.hypot(R[:, 0, 0], R[:, 0, 1])
+    b = np.arctan2(R[:, 0, 2], cb)
+    a = np.arctan2(-R[:, 1, 2], R[:, 2, 2])
+    c = np.arctan2(-R[:, 0, 1], R[:, 0, 0])
+    # cos(ry) below ~1e-10: rx and rz turn about the same axis; only their sum (ry = +90 deg)
+    # or difference (ry = -90 deg) is defined.
+    lock = cb < 1e-10
+    if lock.any():
+        sb = np.sign(R[lock, 0, 2])
+        a[lock] = np.arctan2(sb * R[lock, 1, 0], R[lock, 1, 1])
+        c[lock] = 0.0
+    return np.rad2deg(np.stack([a, b, c], axis=1))
+
+
+# --- reading ----------------------------------------------------------------------------------
+
+def _sniff_delimiter(header_line: str) -> str:
+    counts = {d: header_line.count(d) for d in (",", ";", "\t")}
+    best = max(counts, key=counts.get)
+    return best if counts[best] > 0 else ","
+
+
+def _expected_columns(n_joints: int) -> str:
+    return (f"q1..q{n_joints} [rad] (or q1_deg..q{n_joints}_deg), x, y, z [mm]; optional station, "
+            f"temp_c, rx, ry, rz [deg], dir1..dir{n_joints}")
+
+
+class _Table:
+    """Header and text cells of one CSV, with error messages that point into the file."""
+
+    def __init__(self, source: str, header: list[str], cells: list[list[str]], rows: list[int],
+                 decimal_comma: bool):
+        self.source = source
+        self.header = header
+        self.col = {name: i for i, name in enumerate(header)}
+        self.cells = cells
+        self.rows = rows
+        self.decimal_comma = decimal_comma
+
+    def error(self, row: int | None, column: str | None, what: str) -> CalibrationError:
+        where = "header row" if row is None else f"row {row}"
+        if column is not None:
+            where += f", column '{column}'"
+        return CalibrationError(f"{self.source}: {where}: {what}")
+
+    def text(self, name: str, what: str) -> np.ndarray:
+        j = self.col[name]
+        out = []
+        for r, cells in zip(self.rows, self.cells):
+            cell = cells[j].strip()
+            if not cell:
+                raise self.error(r, name, f"empty cell, expected {what}")
+            out.append(cell)
+        return np.array(out, dtype=str)
+
+    def numbers(self, name: str, what: str) -> np.ndarray:
+        j = self.col[name]
+        out = np.empty(len(self.cells))
+        for k, (r, cells) in enumerate(zip(self.rows, self.cells)):
+            cell = cells[j].strip()
+            if not cell:
+                raise self.error(r, name, f"empty cell, expected {what}")
+            if self.decimal_comma:
+                cell = cell.replace(",", ".")
+            shown = cells[j].strip()
+            try:
+                v = float(cell)
+            except ValueError:
+                raise self.error(r, name, f"{shown!r} is not a number, expected {what}") from None
+            if not math.isfinite(v):
+                raise self.error(r, name, f"{shown!r} is not a finite number, expected {what}")
+            out[k] = v
+        return out
+
+
+def _read_table(path, n_joints: int) -> _Table:
+    source = str(path)
+    try:
+        raw = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise CalibrationError(f"{source}: no such file") from None
+    except OSError as exc:
+        raise CalibrationError(f"{source}: cannot read the file ({exc.strerror})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise CalibrationError(f"{source}: not UTF-8 text (byte {exc.start})") from None
+    lines = text.splitlines()
+    first = next((k for k, line in enumerate(lines) if line.strip()), None)
+    if first is None:
+        raise CalibrationError(f"{source}: the file is empty; expected a header row with "
+                               f"{_expected_columns(n_joints)}")
+    delimiter = _sniff_delimiter(lines[first])
+    records = list(csv.reader(io.StringIO("\n".join(lines[first:])), delimiter=delimiter))
+    header = [h.strip() for h in records[0]]
+    table = _Table(source, header, [], [], decimal_comma=(delimiter != ","))
+    seen: dict[str, int] = {}
+    for k, name in enumerate(header, start=1):
+        if not name:
+            continue  # e.g. a trailing separator: an unnamed column is ignored like any extra
+        if name in seen:
+            raise table.error(None, name, f"column {name!r} appears twice (columns {seen[name]} "
+                                          f"and {k}); keep one")
+        seen[name] = k
+    for r, record in enumerate(records[1:], start=1):
+        if not any(c.strip() for c in record):
+            continue  # blank line: keep counting so row numbers match a spreadsheet
+        if len(record) != len(header):
+            raise table.error(r, None, f"{len(record)} cells, the header has {len(header)} "
+                                       f"(separator {delimiter!r})")
+        table.cells.append(record)
+        table.rows.append(r)
+    if not table.cells:
+        raise table.error(None, None, "no data rows after the header")
+    return table
+
+
+def _joint_columns(table: _Table, n_joints: int) -> list[tuple[str, bool]]:
+    """(column name, is_degrees) for joints 1..n_joints."""
+    found: dict[int, list[str]] = {}
+    for name in table.header:
+        m = _Q_RE.match(name)
+        if m:
+            found.setdefault(int(m.group(1)), []).append(name)
+    for j, names in found.items():
+        if len(names) > 1:
+            raise table.error(None, names[0],
+                              f"joint {j} is given twice ({' and '.join(names)}); keep one")
+    have = sorted(found)
+    beyond = [j for j in have if j > n_joints or j < 1]
+    if beyond:
+        raise table.error(None, found[max(beyond)][0],
+                          f"the robot has {n_joints} joints, the file has q1..q{max(have)}")
+    missing = [j for j in range(1, n_joints + 1) if j not in found]
+    if missing:
+        raise table.error(None, f"q{missing[0]}",
+                          f"missing column(s) {', '.join(f'q{j}' for j in missing)}; the file "
+                          f"has {table.header}; expected {_expected_columns(n_joints)}")
+    return [(found[j][0], found[j][0].endswith("_deg")) for j in range(1, n_joints + 1)]
+
+
+def _check_limits(table: _Table, names: list[str], q: np.ndarray, q_in_file: np.ndarray,
+                  degrees: list[bool], lower, upper, limit_tol: float) -> None:
+    n = q.shape[1]
+    lo = np.full(n, -np.inf) if lower is None else np.asarray(lower, float).reshape(-1)
+    hi = np.full(n, np.inf) if upper is None else np.asarray(upper, float).reshape(-1)
+    for what, lim in (("lower", lo), ("upper", hi)):
+        if lim.shape != (n,):
+            raise CalibrationError(f"{table.source}: {what} joint limits have shape {lim.shape}, "
+                                   f"expected ({n},)")
+    for j in range(n):
+        bad = (q[:, j] < lo[j] - limit_tol) | (q[:, j] > hi[j] + limit_tol)
+        if not bad.any():
+            continue
+        k = int(np.argmax(bad))
+        unit = "deg" if degrees[j] else "rad"
+        msg = (f"{float(q_in_file[k, j])!r} {unit} ({np.rad2deg(q[k, j]):.4g} deg) is beyond "
+               f"the limit of joint {j + 1}, [{np.rad2deg(lo[j]):.6g}, "
+               f"{np.rad2deg(hi[j]):.6g}] deg")
+        as_rad = np.deg2rad(q[:, j])
+        if (not degrees[j] and np.abs(q[:, j]).max() > math.pi
+                and np.all((as_rad >= lo[j] - limit_tol) & (as_rad <= hi[j] + limit_tol))):
+            msg += f"; the column looks like degrees; name the column q{j + 1}_deg"
+        raise table.error(table.rows[k], names[j], msg)
+
+
+def _check_millimetres(table: _Table, p_mm: np.ndarray) -> None:
+    """All three columns tiny and nearly constant: the file holds metres."""
+    spread = p_mm.max(axis=0) - p_mm.min(axis=0)
+    if np.abs(p_mm).max() < _METRES_SUSPECT_MM and spread.max() < _METRES_SUSPECT_MM:
+        k, c = np.unravel_index(np.argmax(np.abs(p_mm)), p_mm.shape)
+        raise table.error(
+            table.rows[int(k)], _POS[int(c)],
+            f"every x, y, z is below {_METRES_SUSPECT_MM:g} in size (largest "
+            f"{float(p_mm[k, c])!r}, this cell) and they spread over less than "
+            f"{_METRES_SUSPECT_MM:g}: looks like metres; the format wants millimetres")
+
+
+def read_tracker_csv(path, n_joints: int, lower=None, upper=None, *,
+                     limit_tol: float = 1e-6) -> TrackerData:
+    """Read a canonical tracker CSV (see the module docstring for the columns).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file; it is only read.
+    n_joints : int
+        Number of joints n of the robot; the file must have exactly ``q1..qn``.
+    lower, upper : array_like, shape (n,) [rad], optional
+        Joint limits; an angle beyond them (by more than ``limit_tol``) is an error.
+    limit_tol : float [rad]
+        Tolerance on the limits (rounding of the printed angles).
+
+    Returns
+    -------
+    TrackerData
+
+    Raises
+    ------
+    CalibrationError
+        Missing, duplicate or surplus columns, an empty file, empty / NaN / text cells, angles
+        beyond the limits, degrees in a radian column, metres in the millimetre columns,
+        approach directions other than -1, 0, 1. The message names file, row and column.
+    """
+    if int(n_joints) != n_joints or n_joints < 1:
+        raise CalibrationError(f"{path}: n_joints must be a positive integer, got {n_joints!r}")
+    n_joints = int(n_joints)
+    table = _read_table(path, n_joints)
+
+    q_cols = _joint_columns(table, n_joints)
+    missing = [c for c in _POS if c not in table.col]
+    if missing:
+        raise table.error(None, missing[0],
+                          f"missing column(s) {', '.join(missing)}; the file has {table.header}; "
+                          f"expected {_expected_columns(n_joints)}")
+    has_rot = [c in table.col for c in _ROT]
+    if any(has_rot) and not all(has_rot):
+        absent = [c for c, h in zip(_ROT, has_rot) if not h]
+        raise table.error(None, absent[0], f"the orientation needs rx, ry and rz; missing "
+                                           f"{', '.join(absent)}")
+    dir_idx = sorted(int(m.group(1)) for m in map(_DIR_RE.match, table.header) if m)
+    if dir_idx and dir_idx != list(range(1, n_joints + 1)):
+        surplus = [j for j in dir_idx if j > n_joints or j < 1]
+        if surplus:
+            raise table.error(None, f"dir{surplus[0]}",
+                              f"the robot has {n_joints} joints, the file has "
+                              f"dir1..dir{max(dir_idx)}")
+        absent = [j for j in range(1, n_joints + 1) if j not in dir_idx]
+        raise table.error(None, f"dir{absent[0]}",
+                          f"approach directions need dir1..dir{n_joints}; missing "
+                          f"{', '.join(f'dir{j}' for j in absent)}")
+
+    # Cells, in reading order of the columns.
+    names = [name for name, _ in q_cols]
+    degrees = [deg for _, deg in q_cols]
+    q_in_file = np.column_stack([
+        table.numbers(name, "an angle in deg" if deg else "an angle in rad")
+        for name, deg in q_cols])
+    for j, (name, deg) in enumerate(q_cols):
+        if deg:
+            continue
+        big = np.abs(q_in_file[:, j]) > _MAX_RAD
+        if big.any():
+            k = int(np.argmax(big))
+            raise table.error(table.rows[k], name,
+                              f"{float(q_in_file[k, j])!r} is more than a full turn in "
+                              f"radians; looks like degrees; name the column q{j + 1}_deg")
+    q = np.where(degrees, np.deg2rad(q_in_file), q_in_file)
+    _check_limits(table, names, q, q_in_file, degrees, lower, upper, limit_tol)
+
+    p_mm = np.column_stack([table.numbers(c, "a position in mm") for c in _POS])
+    _check_millimetres(table, p_mm)
+
+    station = (table.text("station", "a station name") if "station" in table.col
+               else np.full(len(table.rows), "0"))
+    temp_c = table.numbers("temp_c", "a temperature in deg C") if "temp_c" in table.col else None
+    rot = None
+    if all(has_rot):
+        euler = [table.numbers(c, "an angle in deg") for c in _ROT]
+        rot = rotation_from_euler_xyz_deg(*euler)
+    direction = None
+    if dir_idx:
+        direction = np.empty((len(table.rows), n_joints))
+        for j in range(n_joints):
+            name = f"dir{j + 1}"
+            values = table.numbers(name, "+1, -1 or 0")
+            bad = ~np.isin(values, (-1.0, 0.0, 1.0))
+            if bad.any():
+                k = int(np.argmax(bad))
+                raise table.error(table.rows[k], name, f"{float(values[k])!r} is not an approach "
+                                                       f"direction, expected +1, -1 or 0")
+            direction[:, j] = values
+
+    return TrackerData(q=q, p=p_mm * 1e-3, station=station, temp_c=temp_c, rot=rot,
+                       direction=direction, source=str(path), rows=np.asarray(table.rows, int))
+
+
+# --- writing ----------------------------------------------------------------------------------
+
+def _num(v) -> str:
+    return repr(float(v))
+
+
+def write_tracker_csv(path, data: TrackerData, *,
+                      extra: dict[str, np.ndarray] | None = None) -> None:
+    """Write ``data`` as a canonical tracker CSV, atomically.
+
+    Angles in rad (``q1..qn``), positions in mm, orientation as ``rx, ry, rz`` [deg]; every float
+    at full precision (``repr``) so that :func:`read_tracker_csv` gives the values back to the
+    last bit of the unit conversion. The file is written to a temporary file in the same folder
+    and moved into place, so a reader never sees half a file.
+
+    Parameters
+    ----------
+    path : str or Path
+        Destination; must not be the file ``data`` was read from.
+    data : TrackerData
+    extra : dict of str to ndarray, shape (N,), optional
+        Additional columns (numbers written with ``repr``, anything else with ``str``), after the
+        canonical ones.
+    """
+    path = Path(path)
+    if data.source and Path(data.source).exists() and path.exists() \
+            and path.resolve() == Path(data.source).resolve():
+        raise CalibrationError(f"{path}: this is the file the data was read from; manipcal never "
+                               f"modifies an input file, write elsewhere")
+    n, nj = data.q.shape
+    header = [f"q{j + 1}" for j in range(nj)] + list(_POS) + ["station"]
+    columns = [data.q[:, j] for j in range(nj)] + [data.p[:, c] * 1e3 for c in range(3)]
+    columns.append(np.asarray(data.station, dtype=str))
+    if data.temp_c is not None:
+        header.append("temp_c")
+        columns.append(data.temp_c)
+    if data.rot is not None:
+        header += list(_ROT)
+        euler = euler_xyz_deg_from_rotation(data.rot)
+        columns += [euler[:, c] for c in range(3)]
+    if data.direction is not None:
+        header += [f"dir{j + 1}" for j in range(nj)]
+        columns += [data.direction[:, j] for j in range(nj)]
+    for name, values in (extra or {}).items():
+        values = np.asarray(values)
+        if name in header or _Q_RE.match(name) or _DIR_RE.match(name):
+            raise CalibrationError(f"{path}: extra column {name!r} clashes with a canonical column")
+        if values.shape != (n,):
+            raise CalibrationError(f"{path}: extra column {name!r} has shape {values.shape}, "
+                                   f"expected ({n},)")
+        header.append(name)
+        columns.append(values)
+    text_cols = [np.asarray(c).dtype.kind not in "biuf" for c in columns]
+
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    try:
+        with os.fdopen(fd, "w", newline="", encoding="utf-8") as fh:
+            writer = csv.writer(fh, lineterminator="\n")
+            writer.writerow(header)
+            for k in range(n):
+                writer.writerow([str(c[k]) if is_text else _num(c[k])
+                                 for c, is_text in zip(columns, text_cols)])
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+# --- sanity checks ----------------------------------------------------------------------------
+
+def check_enough_poses(data: TrackerData, n_params: int, what: str = "parameters") -> None:
+    """Raise when the poses give fewer position equations (3 per pose) than unknowns.
+
+    Parameters
+    ----------
+    data : TrackerData
+    n_params : int
+        Number of parameters to identify.
+    what : str
+        What the parameters are, for the message.
+    """
+    n_eq = 3 * data.n
+    if n_eq < n_params:
+        need = -(-n_params // 3)
+        raise CalibrationError(
+            f"{data.source}: {data.n} poses give {n_eq} position equations, fewer than the "
+            f"{n_params} {what} to identify; need at least {need} poses")

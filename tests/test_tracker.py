@@ -1,0 +1,315 @@
+"""The canonical tracker CSV: reading, writing, and one test per malformed input."""
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from manipcal.errors import CalibrationError
+from manipcal.tracker import (
+    TrackerData,
+    check_enough_poses,
+    euler_xyz_deg_from_rotation,
+    read_tracker_csv,
+    rotation_from_euler_xyz_deg,
+    write_tracker_csv,
+)
+
+N_JOINTS = 3
+LIMIT = np.deg2rad([170.0, 120.0, 170.0])
+HEADER = "q1,q2,q3,x,y,z"
+GOOD_ROWS = ["0.1,0.2,0.3,812.5,-13.25,440.0",
+             "-0.4,1.0,-2.5,640.0,220.0,300.5",
+             "1.5,-1.9,2.9,300.0,-510.0,700.0"]
+
+
+def write(tmp_path, lines, name="poses.csv"):
+    path = tmp_path / name
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def read(path, **kw):
+    return read_tracker_csv(path, N_JOINTS, -LIMIT, LIMIT, **kw)
+
+
+# --- good files ---------------------------------------------------------------------------
+
+def test_reads_minimal_file(tmp_path):
+    data = read(write(tmp_path, [HEADER] + GOOD_ROWS))
+    assert data.n == 3
+    np.testing.assert_array_equal(data.q[1], [-0.4, 1.0, -2.5])
+    # mm -> m: one multiplication by 1e-3, exact to a rounding of the last bit
+    np.testing.assert_allclose(data.p[0], [0.8125, -0.01325, 0.44], rtol=1e-15)
+    assert list(data.station) == ["0", "0", "0"]
+    assert data.temp_c is None and data.rot is None and data.direction is None
+    np.testing.assert_array_equal(data.rows, [1, 2, 3])
+    assert data.source == str(tmp_path / "poses.csv")
+
+
+def test_degree_columns_are_converted(tmp_path):
+    path = write(tmp_path, ["q1_deg,q2,q3_deg,x,y,z", "90,0.5,-45,800,0,400"])
+    data = read(path)
+    np.testing.assert_allclose(data.q[0], [math.pi / 2, 0.5, -math.pi / 4], rtol=1e-15)
+
+
+def test_semicolon_with_decimal_comma(tmp_path):
+    path = write(tmp_path, ["q1;q2;q3;x;y;z;station", "0,1;0,2;0,3;812,5;-13,25;440;B"])
+    data = read(path)
+    np.testing.assert_array_equal(data.q[0], [0.1, 0.2, 0.3])
+    np.testing.assert_allclose(data.p[0] * 1e3, [812.5, -13.25, 440.0], rtol=1e-15)
+    assert data.station[0] == "B"
+
+
+def test_extra_columns_ignored_and_blank_lines_keep_row_numbers(tmp_path):
+    path = write(tmp_path, [HEADER + ",comment", GOOD_ROWS[0] + ",first", "",
+                            GOOD_ROWS[1] + ",third line"])
+    data = read(path)
+    assert data.n == 2
+    # the blank line is data row 2, as a spreadsheet shows it
+    np.testing.assert_array_equal(data.rows, [1, 3])
+
+
+def test_optional_columns(tmp_path):
+    path = write(tmp_path, [HEADER + ",station,temp_c,rx,ry,rz,dir1,dir2,dir3",
+                            GOOD_ROWS[0] + ",S1,21.5,90,0,0,1,-1,0",
+                            GOOD_ROWS[1] + ",S2,22.0,0,30,0,+1,1,-1"])
+    data = read(path)
+    assert list(data.station) == ["S1", "S2"]
+    np.testing.assert_array_equal(data.temp_c, [21.5, 22.0])
+    np.testing.assert_allclose(data.rot[0], [[1, 0, 0], [0, 0, -1], [0, 1, 0]], atol=1e-15)
+    np.testing.assert_array_equal(data.direction, [[1, -1, 0], [1, 1, -1]])
+
+
+def test_round_trip(tmp_path):
+    rng = np.random.default_rng(11)
+    n = 25
+    euler = rng.uniform([-180, -90, -180], [180, 90, 180], size=(n, 3))
+    original = TrackerData(
+        q=rng.uniform(-LIMIT, LIMIT, size=(n, N_JOINTS)),
+        p=rng.uniform(-2.0, 2.0, size=(n, 3)),
+        station=np.array(["A", "B, left"] * 12 + ["A"]),  # a comma inside a name gets quoted
+        temp_c=rng.uniform(18, 26, size=n),
+        rot=rotation_from_euler_xyz_deg(*euler.T),
+        direction=rng.integers(-1, 2, size=(n, N_JOINTS)).astype(float),
+        source="memory",
+        rows=np.arange(1, n + 1),
+    )
+    path = tmp_path / "out.csv"
+    write_tracker_csv(path, original, extra={"residual_mm": rng.normal(size=n),
+                                             "note": np.array(["x"] * n)})
+    back = read(path)
+    np.testing.assert_array_equal(back.q, original.q)  # written with repr: bit-exact
+    # m -> mm -> m: two roundings of the unit conversion on values below 2 m
+    np.testing.assert_allclose(back.p, original.p, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(back.station, original.station)
+    np.testing.assert_array_equal(back.temp_c, original.temp_c)
+    # through Euler angles and back: a few ulps of trigonometry per element
+    np.testing.assert_allclose(back.rot, original.rot, atol=1e-13)
+    np.testing.assert_array_equal(back.direction, original.direction)
+    np.testing.assert_array_equal(back.rows, original.rows)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.csv"]  # no temporary left
+
+
+def test_never_modifies_input(tmp_path):
+    path = write(tmp_path, [HEADER] + GOOD_ROWS)
+    before = path.read_bytes()
+    data = read(path)
+    with pytest.raises(CalibrationError, match="poses.csv: this is the file the data was read"):
+        write_tracker_csv(path, data)
+    assert path.read_bytes() == before
+
+
+def test_subset(tmp_path):
+    lines = [HEADER + ",station"] + [r + f",S{k}" for k, r in enumerate(GOOD_ROWS)]
+    data = read(write(tmp_path, lines))
+    sub = data.subset(np.array([False, True, True]))
+    assert sub.n == 2
+    np.testing.assert_array_equal(sub.rows, [2, 3])
+    assert list(sub.station) == ["S1", "S2"]
+    np.testing.assert_array_equal(data.subset([2, 0]).q, data.q[[2, 0]])
+    assert data.subset(1).n == 1
+
+
+def test_check_enough_poses(tmp_path):
+    rows = [f"0.1,0.2,0.3,{800 + k},{k * 3},400" for k in range(20)]
+    data = read(write(tmp_path, [HEADER] + rows))
+    with pytest.raises(CalibrationError, match=r"poses.csv: 20 poses give 60 position equations, "
+                                               r"fewer than the 74 parameters .*at least 25 poses"):
+        check_enough_poses(data, 74)
+    check_enough_poses(data, 60)  # exactly determined is allowed
+
+
+# --- rotations ----------------------------------------------------------------------------
+
+def test_euler_matches_scipy_intrinsic_xyz():
+    rng = np.random.default_rng(3)
+    euler = rng.uniform([-180, -90, -180], [180, 90, 180], size=(200, 3))
+    expected = Rotation.from_euler("XYZ", euler, degrees=True).as_matrix()  # capitals: intrinsic
+    # same formula evaluated in another order: a few ulps
+    np.testing.assert_allclose(rotation_from_euler_xyz_deg(*euler.T), expected, atol=1e-14)
+
+
+def test_euler_round_trip_including_gimbal_lock():
+    rng = np.random.default_rng(5)
+    euler = rng.uniform([-180, -90, -180], [180, 90, 180], size=(200, 3))
+    euler[:3, 1], euler[3:6, 1] = 90.0, -90.0
+    R = rotation_from_euler_xyz_deg(*euler.T)
+    back = euler_xyz_deg_from_rotation(R)
+    # the angles are not unique at the lock; the rotation is: compare matrices, ulp level
+    np.testing.assert_allclose(rotation_from_euler_xyz_deg(*back.T), R, atol=1e-12)
+    # away from the lock the angles themselves come back (1e-9 deg: arctan2 near +-180 deg)
+    np.testing.assert_allclose(back[6:], euler[6:], atol=1e-9)
+    assert np.all(back[:6, 2] == 0.0)
+
+
+# --- malformed input: one test each ---------------------------------------------------------
+
+def test_empty_file(tmp_path):
+    path = write(tmp_path, [""], name="empty.csv")
+    with pytest.raises(CalibrationError, match=r"empty.csv: the file is empty; expected a header "
+                                               r"row with q1..q3"):
+        read(path)
+
+
+def test_header_without_rows(tmp_path):
+    with pytest.raises(CalibrationError, match=r"poses.csv: header row: no data rows"):
+        read(write(tmp_path, [HEADER]))
+
+
+def test_missing_position_column(tmp_path):
+    path = write(tmp_path, ["q1,q2,q3,x,z", "0,0,0,800,400"])
+    with pytest.raises(CalibrationError,
+                       match=r"poses.csv: header row, column 'y': missing column\(s\) y; the file "
+                             r"has \['q1', 'q2', 'q3', 'x', 'z'\]; expected q1..q3 .*x, y, z"):
+        read(path)
+
+
+def test_missing_joint_column(tmp_path):
+    path = write(tmp_path, ["q1,q3,x,y,z", "0,0,800,0,400"])
+    with pytest.raises(CalibrationError, match=r"poses.csv: header row, column 'q2': missing "
+                                               r"column\(s\) q2; the file has"):
+        read(path)
+
+
+def test_too_many_joint_columns(tmp_path):
+    path = write(tmp_path, ["q1,q2,q3,q4,x,y,z", "0,0,0,0,800,0,400"])
+    with pytest.raises(CalibrationError, match=r"poses.csv: header row, column 'q4': the robot "
+                                               r"has 3 joints, the file has q1..q4"):
+        read(path)
+
+
+def test_duplicate_column(tmp_path):
+    path = write(tmp_path, ["q1,q2,q3,x,y,z,x", "0,0,0,800,0,400,801"])
+    with pytest.raises(CalibrationError, match=r"poses.csv: header row, column 'x': column 'x' "
+                                               r"appears twice \(columns 4 and 7\)"):
+        read(path)
+
+
+def test_joint_given_in_rad_and_deg(tmp_path):
+    path = write(tmp_path, ["q1,q2,q3,q2_deg,x,y,z", "0,0,0,0,800,0,400"])
+    with pytest.raises(CalibrationError, match=r"poses.csv: header row, column 'q2': joint 2 is "
+                                               r"given twice \(q2 and q2_deg\)"):
+        read(path)
+
+
+def test_empty_cell(tmp_path):
+    path = write(tmp_path, [HEADER, GOOD_ROWS[0], "0.1,,0.3,800,0,400"])
+    with pytest.raises(CalibrationError, match=r"poses.csv: row 2, column 'q2': empty cell, "
+                                               r"expected an angle in rad"):
+        read(path)
+
+
+def test_nan_cell(tmp_path):
+    path = write(tmp_path, [HEADER, GOOD_ROWS[0], GOOD_ROWS[1], "0.1,0.2,0.3,800,nan,400"])
+    with pytest.raises(CalibrationError, match=r"poses.csv: row 3, column 'y': 'nan' is not a "
+                                               r"finite number, expected a position in mm"):
+        read(path)
+
+
+def test_text_in_number(tmp_path):
+    path = write(tmp_path, [HEADER, "0.1,0.2,abc,800,0,400"])
+    with pytest.raises(CalibrationError, match=r"poses.csv: row 1, column 'q3': 'abc' is not a "
+                                               r"number"):
+        read(path)
+
+
+def test_wrong_cell_count(tmp_path):
+    path = write(tmp_path, [HEADER, GOOD_ROWS[0], "0.1,0.2,0.3,800,0"])
+    with pytest.raises(CalibrationError, match=r"poses.csv: row 2: 5 cells, the header has 6"):
+        read(path)
+
+
+def test_beyond_joint_limit(tmp_path):
+    path = write(tmp_path, [HEADER, GOOD_ROWS[0], "0.1,2.2,0.3,800,0,400"])
+    with pytest.raises(CalibrationError, match=r"poses.csv: row 2, column 'q2': 2.2 rad "
+                                               r"\(126.1 deg\) is beyond the limit of joint 2, "
+                                               r"\[-120, 120\] deg"):
+        read(path)
+
+
+def test_beyond_joint_limit_in_degree_column(tmp_path):
+    path = write(tmp_path, ["q1,q2_deg,q3,x,y,z", "0.1,-125,0.3,800,0,400"])
+    with pytest.raises(CalibrationError, match=r"poses.csv: row 1, column 'q2_deg': -125.0 deg "
+                                               r"\(-125 deg\) is beyond the limit of joint 2"):
+        read(path)
+
+
+def test_degrees_in_radian_column_beyond_a_turn(tmp_path):
+    path = write(tmp_path, [HEADER, GOOD_ROWS[0], GOOD_ROWS[1], "0.1,0.2,95,800,0,400"])
+    with pytest.raises(CalibrationError, match=r"poses.csv: row 3, column 'q3': 95.0 is more than "
+                                               r"a full turn in radians; looks like degrees; name "
+                                               r"the column q3_deg"):
+        read(path)
+
+
+def test_degrees_in_radian_column_within_a_turn(tmp_path):
+    # 5 and -4 are below 2 pi but beyond the +-170 deg limit; as degrees they fit
+    path = write(tmp_path, ["q1,q2,q3,x,y,z", "5,0.2,0.3,800,0,400", "-4,0.2,0.3,800,0,400"])
+    with pytest.raises(CalibrationError, match=r"poses.csv: row 1, column 'q1': 5.0 rad .* beyond "
+                                               r"the limit .*looks like degrees; name the column "
+                                               r"q1_deg"):
+        read(path)
+
+
+def test_metres_in_millimetre_columns(tmp_path):
+    path = write(tmp_path, [HEADER, "0.1,0.2,0.3,0.8125,-0.013,0.44",
+                            "0.1,0.2,0.3,0.64,0.22,1.3"])
+    with pytest.raises(CalibrationError, match=r"poses.csv: row 2, column 'z': every x, y, z is "
+                                               r"below 5 .*looks like metres; the format wants "
+                                               r"millimetres"):
+        read(path)
+
+
+def test_partial_orientation(tmp_path):
+    path = write(tmp_path, [HEADER + ",rx,ry", GOOD_ROWS[0] + ",0,0"])
+    with pytest.raises(CalibrationError, match=r"poses.csv: header row, column 'rz': the "
+                                               r"orientation needs rx, ry and rz"):
+        read(path)
+
+
+def test_partial_directions(tmp_path):
+    path = write(tmp_path, [HEADER + ",dir1,dir3", GOOD_ROWS[0] + ",1,1"])
+    with pytest.raises(CalibrationError, match=r"poses.csv: header row, column 'dir2': approach "
+                                               r"directions need dir1..dir3; missing dir2"):
+        read(path)
+
+
+def test_bad_direction_value(tmp_path):
+    path = write(tmp_path, [HEADER + ",dir1,dir2,dir3", GOOD_ROWS[0] + ",1,1,0",
+                            GOOD_ROWS[1] + ",1,2,0"])
+    with pytest.raises(CalibrationError, match=r"poses.csv: row 2, column 'dir2': 2.0 is not an "
+                                               r"approach direction, expected \+1, -1 or 0"):
+        read(path)
+
+
+def test_empty_station(tmp_path):
+    path = write(tmp_path, [HEADER + ",station", GOOD_ROWS[0] + ",A", GOOD_ROWS[1] + ","])
+    with pytest.raises(CalibrationError, match=r"poses.csv: row 2, column 'station': empty cell, "
+                                               r"expected a station name"):
+        read(path)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(CalibrationError, match=r"nowhere.csv: no such file"):
+        read(tmp_path / "nowhere.csv")
