@@ -95,7 +95,8 @@ def read_inputs(npz_path):
     ------
     CalibrationError
         A key is missing, an array has the wrong shape or non-finite entries, the mode is
-        unknown, or the URDF does not exist. The message names the file and the key.
+        unknown, the URDF does not exist, has no frame ``tip_frame``, or is not a chain of
+        1-dof joints with one column of ``q`` each. The message names the file and the key.
     """
     npz_path = Path(npz_path)
     try:
@@ -128,7 +129,26 @@ def read_inputs(npz_path):
         raise CalibrationError(
             f"{npz_path}: 'q_train' has {out['q_train'].shape[1]} joints, 'q_test' {out['q_test'].shape[1]}"
         )
+    _check_model(npz_path, out)
     return out
+
+
+def _check_model(npz_path, inputs):
+    """The URDF has the tip frame and one 1-dof joint per column of ``q`` (pinocchio only)."""
+    import pinocchio as pin
+
+    try:
+        model = pin.buildModelFromUrdf(inputs["urdf_path"])
+    except (RuntimeError, ValueError) as exc:
+        raise CalibrationError(f"{npz_path}: key 'urdf_path': pinocchio cannot read it ({exc})") from exc
+    n = inputs["q_train"].shape[1]
+    if model.nq != n or any(model.joints[j].nq != 1 for j in range(1, model.njoints)):
+        raise CalibrationError(
+            f"{npz_path}: key 'q_train' has {n} columns; {inputs['urdf_path']} has nq={model.nq} "
+            f"over {model.njoints - 1} joints; expected one column per 1-dof joint")
+    if not model.existFrame(inputs["tip_frame"]):
+        raise CalibrationError(
+            f"{npz_path}: key 'tip_frame' is {inputs['tip_frame']!r}, not a frame of {inputs['urdf_path']}")
 
 
 def _atomic_write_text(path, text):
@@ -222,7 +242,45 @@ def _position_errors(model, data, x, q, calib_config, p_measured, calc_updated_f
     return np.linalg.norm(predicted - p_measured, axis=1)
 
 
-def run_figaroh(inputs, estimation="structural", outlier_threshold_m=None, workdir=None):
+def identifiable_candidates(calib):
+    """FIGAROH's data-level count of identifiable parameters, over every candidate.
+
+    The candidates are the base frame, every joint parameter of the calibration level and
+    the marker position; the columns of FIGAROH's ``measurement_jacobian`` at the training
+    postures go through its
+    ``select_identifiable_parameters`` (unit columns, residual tolerance 1e-4).
+
+    Parameters
+    ----------
+    calib : figaroh.calibration.BaseCalibration
+        An initialised calibrator (data loaded).
+
+    Returns
+    -------
+    list of str
+        The identifiable candidates, in candidate order.
+    """
+    from figaroh.calibration.calibration_tools import (
+        measurement_jacobian,
+        select_identifiable_parameters,
+    )
+    from figaroh.calibration.estimation import joint_candidates
+    from figaroh.calibration.parameter import BASE_TPL, EE_TPL
+
+    cfg = calib.calib_config
+    frames = list(BASE_TPL) + [f"{e}_1" for e in EE_TPL[:3]]
+    names = frames[:6] + joint_candidates(calib.model, cfg) + frames[6:]
+    # nominal joints, frames at FIGAROH's closed-form guess: the point its own
+    # eliminate_absorbed_parameters uses
+    guess = calib.initial_frame_guess()
+    values = np.array([guess.get(n, 0.0) for n in names])
+    J = measurement_jacobian(calib.model, calib.data, values, calib.q_measured,
+                             dict(cfg, param_name=names))
+    kept, _ = select_identifiable_parameters(J, names, frames)
+    return kept
+
+
+def run_figaroh(inputs, estimation="excitation", outlier_threshold_m=None, workdir=None):
     """Calibrate with FIGAROH and score the test poses.
 
     Parameters
@@ -230,12 +288,14 @@ def run_figaroh(inputs, estimation="structural", outlier_threshold_m=None, workd
     inputs : dict
         As returned by :func:`read_inputs`.
     estimation : str
-        FIGAROH's parameter selection (``parameters.estimation.method``): ``structural``
-        (its default: base parameters of the tip-frame regressor from random postures,
-        then the base frame renamed in and the marker appended) or ``excitation``
-        (identifiable columns of the full measurement Jacobian on the training postures,
-        then backward elimination of poorly excited ones), or ``map``, ``map_cv``,
-        ``cv_subset``.
+        FIGAROH's parameter selection (``parameters.estimation.method``). ``excitation``
+        (the driver's default): identifiable columns of FIGAROH's full measurement
+        Jacobian on the training postures, then backward elimination of poorly excited
+        ones. ``structural`` (FIGAROH's own default): base parameters of the tip-frame
+        origin's regressor at random postures, whose first six names are then overwritten
+        by the base frame and the marker appended; with an unknown base and an offset
+        marker it loses identifiable parameters (see ``benchmarks/FIGAROH.md``). Also
+        ``map``, ``map_cv``, ``cv_subset``.
     outlier_threshold_m : float or None
         FIGAROH's outlier rejection (``parameters.outlier_threshold``, metres of 3-D
         error, refits up to 3 times without the worse poses). ``None`` (default) turns it
@@ -281,13 +341,6 @@ def run_figaroh(inputs, estimation="structural", outlier_threshold_m=None, workd
                          "meshes and fails on unresolvable package:// paths; kinematics unchanged")
             robot = load_robot(str(urdf), load_by_urdf=True)
             model = robot.model
-            n = inputs["q_train"].shape[1]
-            if model.nq != n or any(model.joints[j].nq != 1 for j in range(1, model.njoints)):
-                raise CalibrationError(
-                    f"{inputs['urdf_path']}: model has nq={model.nq} over {model.njoints - 1} joints; "
-                    f"q_train has {n} columns; this driver maps one column per 1-dof joint")
-            if not model.existFrame(inputs["tip_frame"]):
-                raise CalibrationError(f"{inputs['urdf_path']}: no frame named {inputs['tip_frame']!r}")
             # columns of q follow the configuration vector (pinocchio's idx_q order)
             joint_names = [model.names[j] for j in sorted(range(1, model.njoints),
                                                            key=lambda j: model.joints[j].idx_q)]
@@ -344,6 +397,25 @@ def run_figaroh(inputs, estimation="structural", outlier_threshold_m=None, workd
             e_nominal = _position_errors(calib.model, calib.data, np.zeros_like(x), q_test_full, cfg,
                                          inputs["p_test"], calc_updated_fkm)
             validation = calib.results_data.get("validation_metrics") or {}
+            stage = "identifiability check"
+            identifiable = identifiable_candidates(calib)
+            # add_base_name overwrites the first six structural names with base_*; only
+            # the first joint's placement is equivalent to the base frame
+            first = model.names[cfg["actJoint_idx"][0]]
+            overwritten = [n for n in cfg.get("base_frame_row_names", [])
+                           if not n.endswith("_" + first)]
+            if overwritten:
+                notes.append(f"FIGAROH's add_base_name overwrote {overwritten} with base-frame "
+                             "parameters: they are not estimated")
+            missed = len(identifiable) - len(names)
+            if missed > 0:
+                why = (": it takes base parameters of the tip-frame origin's regressor, so "
+                       "rotations that only move an offset marker are dropped; --estimation "
+                       "excitation keeps them" if estimation == "structural" else "")
+                notes.append(
+                    f"FIGAROH's '{estimation}' selection kept {len(names)} parameters where its own "
+                    f"measurement Jacobian on these postures has {len(identifiable)} identifiable "
+                    f"directions{why}")
             result.update({
                 "status": "ok" if fit.success else "failed",
                 "n_params": len(names),
@@ -363,6 +435,10 @@ def run_figaroh(inputs, estimation="structural", outlier_threshold_m=None, workd
                 "param_names": names,
                 "param_values": [float(v) for v in x],
                 "absorbed_params": list(cfg.get("absorbed_param_name", [])),
+                "n_identifiable": len(identifiable),
+                "overwritten_by_base": overwritten,
+                "excitation_removed": [n for n, _ in (cfg.get("estimation_report") or {})
+                                       .get("removal_order", [])],
                 "nominal_identity_frames_test_mean_mm": float(np.mean(e_nominal) * 1e3),
             })
             if not fit.success:
@@ -522,9 +598,10 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--npz", help="benchmark input (.npz)")
     parser.add_argument("--json", help="where to write the result (.json)")
-    parser.add_argument("--estimation", default="structural",
+    parser.add_argument("--estimation", default="excitation",
                         choices=("structural", "excitation", "map", "map_cv", "cv_subset"),
-                        help="FIGAROH's parameter selection (default: its own default, structural)")
+                        help="FIGAROH's parameter selection (default excitation; FIGAROH's own "
+                             "default, structural, loses parameters here: see FIGAROH.md)")
     parser.add_argument("--outlier-threshold-mm", type=float, default=None,
                         help="turn FIGAROH's outlier rejection on at this 3-D error [mm]")
     parser.add_argument("--simulate", metavar="OUT.npz",
