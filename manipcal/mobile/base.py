@@ -33,6 +33,8 @@ name                   effect              unit   acts on
 ``wheel{i}_y``
 ``wheel{i}_yaw``       ``wheel_mount_angle`` rad  psi_i += d
 ``scale``              ``scale``           1      all radii times (1 + s)
+``ref_x``, ``ref_y``   ``reference_offset`` m     the tracked point sits at (ref_x, ref_y) in
+                                                  the nominal base frame: p_i -= (ref_x, ref_y)
 =====================  ==================  =====  ==========================================
 
 The whole space is redundant on purpose (``scale`` is the sum of the diameters, ``wheelbase`` a
@@ -244,7 +246,7 @@ def spec_from_session(session, name: str | None = None) -> BaseSpec:
 
 
 def param_space(spec: BaseSpec) -> ParamSpace:
-    """The full error-parameter space of a base (see the module table), shape (4n + 2,)."""
+    """The full error-parameter space of a base (see the module table), shape (4n + 4,)."""
     n = spec.n_wheels
     ps = [Param(f"wheel_diameter{i}", "wheel_diameter", "m", i) for i in range(1, n + 1)]
     ps.append(Param("wheelbase", "wheelbase", "m", None))
@@ -253,6 +255,7 @@ def param_space(spec: BaseSpec) -> ParamSpace:
                Param(f"wheel{i}_y", "wheel_position", "m", i)]
     ps += [Param(f"wheel{i}_yaw", "wheel_mount_angle", "rad", i) for i in range(1, n + 1)]
     ps.append(Param("scale", "scale", "1", None))
+    ps += [Param("ref_x", "reference_offset", "m", None), Param("ref_y", "reference_offset", "m", None)]
     return ParamSpace(tuple(ps))
 
 
@@ -262,15 +265,16 @@ def _geometry(spec: BaseSpec, x: np.ndarray):
     Returns p (n, 2), psi (n,), r (n,), dp (P, n, 2), dpsi (P, n), dr (P, n).
     """
     n = spec.n_wheels
-    P = 4 * n + 2
+    P = 4 * n + 4
     x = np.asarray(x, dtype=float)
     if x.shape != (P,):
         raise CalibrationError(f"expected a parameter vector of shape ({P},), got {x.shape}")
     dD, dL = x[:n], x[n]
     dxy = x[n + 1:3 * n + 1].reshape(n, 2)
     dyaw, s = x[3 * n + 1:4 * n + 1], x[4 * n + 1]
+    ref = x[4 * n + 2:4 * n + 4]
     p0, D0, L0 = spec.positions, spec.diameters, spec.wheelbase
-    p = p0 * (1.0 + dL / L0) + dxy
+    p = p0 * (1.0 + dL / L0) + dxy - ref
     psi = spec.yaws + dyaw
     r = 0.5 * (D0 + dD) * (1.0 + s)
     dp = np.zeros((P, n, 2))
@@ -283,6 +287,8 @@ def _geometry(spec: BaseSpec, x: np.ndarray):
     dp[n + 2 + 2 * idx, idx, 1] = 1.0
     dpsi[3 * n + 1 + idx, idx] = 1.0
     dr[4 * n + 1] = 0.5 * (D0 + dD)
+    dp[4 * n + 2, :, 0] = -1.0
+    dp[4 * n + 3, :, 1] = -1.0
     return p, psi, r, dp, dpsi, dr
 
 

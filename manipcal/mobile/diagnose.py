@@ -1,0 +1,224 @@
+"""Diagnosis for wheeled bases: which physical effect makes the nominal odometry wrong.
+
+As for arms: start from the nominal spec; every candidate effect (one wheel's diameter, the
+wheelbase / centre distance, a wheel's mounting angle, the common scale) is tried on its own on
+top of the effects already accepted; candidates are scored by the held-out path error over
+grouped folds (a run is a group, so a held-out run is never seen by the fit).
+
+**Acceptance rule.** The best-scoring candidate of a round is accepted only if all hold:
+
+1. nested least squares F-test on the calibration residuals (``trace.residuals``),
+   ``F = ((RSS0 - RSS1) / k) / (RSS1 / (m - p1))``, gives ``p < alpha`` (default 1e-3);
+2. the cross-validated path RMS drops by at least ``min_rel_gain`` (default 5 %) relative to
+   the current model; the F-test alone is too lenient because successive path residuals are
+   correlated (it counts m residuals where far fewer are independent), the CV gain guards
+   against that;
+3. the CV gain is at least ``min_gain_mm`` (default 0.1 mm), below the ground-truth noise.
+
+The loop repeats until no candidate passes; every candidate of the last round is recorded as
+rejected with its reason. Reported values come from a joint refit of the accepted effects on all
+runs.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.stats
+from sklearn.model_selection import GroupKFold
+
+from ..errors import CalibrationError
+from . import base as B
+from . import trace as T
+
+__all__ = ["Candidate", "candidates", "Diagnosis", "diagnose"]
+
+ALPHA = 1e-3
+MIN_REL_GAIN = 0.05
+MIN_GAIN_MM = 0.1
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One candidate effect: ``effect`` and, when it belongs to one, the 1-based ``wheel``."""
+
+    effect: str
+    wheel: int | None
+    mask: np.ndarray
+
+    @property
+    def label(self) -> str:
+        return self.effect if self.wheel is None else f"{self.effect}[wheel {self.wheel}]"
+
+
+def candidates(spec: B.BaseSpec, effects=("wheel_diameter", "wheelbase", "wheel_mount_angle",
+                                          "scale")) -> list[Candidate]:
+    """The candidate effects of a base.
+
+    ``wheel_diameter`` and (for omni wheels) ``wheel_mount_angle`` give one candidate per wheel;
+    for fixed wheels the mounting angle is the common crab angle (one candidate, tied yaws).
+    """
+    space = B.param_space(spec)
+    all_fixed = all(w.kind == "fixed" for w in spec.wheels)
+    out = []
+    for eff in effects:
+        if eff == "wheel_diameter" or (eff == "wheel_mount_angle" and not all_fixed):
+            out += [Candidate(eff, i, space.mask(eff, i)) for i in range(1, spec.n_wheels + 1)]
+        elif eff == "wheel_mount_angle":
+            out.append(Candidate(eff, None, space.mask(eff, 1)))
+        elif eff in ("wheelbase", "scale", "reference_offset"):
+            out.append(Candidate(eff, None, space.mask(eff)))
+        else:
+            raise CalibrationError(f"unknown base effect {eff!r}")
+    return out
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """Result of :func:`diagnose`.
+
+    Attributes
+    ----------
+    findings : list of dict
+        ``{"effect", "wheel", "value", "unit", "gain_mm", "evidence"}`` per accepted effect, in
+        acceptance order; ``value`` [m, rad or 1] from the joint refit, ``gain_mm`` the drop of
+        cross-validated path RMS when the effect was accepted.
+    rejected : list of dict
+        Every candidate of the final round with ``reason``.
+    history : list of dict
+        Per round, every candidate's scores.
+    fit : TraceFit or None
+        Joint refit of the accepted effects (None when nothing was accepted).
+    cv_nominal_mm, cv_final_mm : float
+        Cross-validated path RMS of the nominal and of the final model.
+    """
+
+    findings: list
+    rejected: list
+    history: list
+    fit: object
+    cv_nominal_mm: float
+    cv_final_mm: float = field(default=float("nan"))
+
+
+def _cv_score(runs, spec, mask, folds, kw) -> float:
+    """Held-out path RMS [m] over the folds (refit on each training part)."""
+    sq, n = 0.0, 0
+    for train, test in folds:
+        tr = [runs[i] for i in train]
+        te = [runs[i] for i in test]
+        x = T.calibrate_trace(tr, spec, mask, **kw).x_full if mask.any() else \
+            np.zeros(len(B.param_space(spec)))
+        for run in te:
+            pose = B.odometry(spec, x, run.dphi, T.start_pose(run))
+            e = pose[:, :2] - run.pose[:, :2]
+            sq += float(np.sum(e ** 2))
+            n += len(e)
+    return float(np.sqrt(sq / n))
+
+
+def diagnose(runs, spec: B.BaseSpec, *, effects=("wheel_diameter", "wheelbase",
+                                                 "wheel_mount_angle", "scale"),
+             n_folds: int = 5, alpha: float = ALPHA, min_rel_gain: float = MIN_REL_GAIN,
+             min_gain_mm: float = MIN_GAIN_MM, mode: str = T.MODE, window: int = T.WINDOW,
+             heading_weight: float = T.HEADING_WEIGHT) -> Diagnosis:
+    """Greedy forward selection of base effects with grouped cross-validation.
+
+    Parameters
+    ----------
+    runs : list of RunData
+        At least 2 runs (the groups of the folds).
+    spec : BaseSpec
+        Nominal spec.
+    effects : sequence of str
+        Candidate effect names (see :func:`candidates`).
+    n_folds : int
+        Grouped folds (at most the number of runs).
+    alpha, min_rel_gain, min_gain_mm
+        Acceptance rule, see the module docstring.
+    mode, window, heading_weight
+        Residual definition of :mod:`manipcal.mobile.trace`.
+
+    Returns
+    -------
+    Diagnosis
+    """
+    if len(runs) < 2:
+        raise CalibrationError(f"diagnosis needs at least 2 runs for grouped folds, got {len(runs)}")
+    kw = dict(mode=mode, window=window, heading_weight=heading_weight)
+    groups = np.arange(len(runs))
+    folds = list(GroupKFold(n_splits=min(n_folds, len(runs))).split(groups, groups=groups))
+    pool = candidates(spec, effects)
+    mask = np.zeros(len(B.param_space(spec)), dtype=bool)
+    cv_cur = _cv_score(runs, spec, mask, folds, kw)
+    cv_nominal = cv_cur
+    rss_cur = float(np.sum(T.residuals(spec, np.zeros(len(mask)), runs, **kw) ** 2))
+    p_cur = 0
+    findings, history, rejected = [], [], []
+    while pool:
+        rows = []
+        for cand in pool:
+            m1 = mask | cand.mask
+            full = T.calibrate_trace(runs, spec, m1, **kw)
+            k = len(full.space) - p_cur
+            row = {"effect": cand.effect, "wheel": cand.wheel, "cand": cand}
+            if k <= 0:
+                row.update(reason="not identifiable together with the accepted effects",
+                           cv_mm=np.nan, rel_gain=0.0, p=1.0)
+                rows.append(row)
+                continue
+            rss1 = full.fit.rss
+            dof = max(full.fit.residual.size - len(full.space), 1)
+            F = ((rss_cur - rss1) / k) / (rss1 / dof) if rss1 > 0 else np.inf
+            p = float(scipy.stats.f.sf(F, k, dof)) if np.isfinite(F) else 0.0
+            cv1 = _cv_score(runs, spec, m1, folds, kw)
+            row.update(cv_mm=1e3 * cv1, rel_gain=(cv_cur - cv1) / cv_cur, p=p, F=float(F),
+                       rss=rss1, n_params=len(full.space), gain_mm=1e3 * (cv_cur - cv1))
+            rows.append(row)
+        scored = [r for r in rows if np.isfinite(r["cv_mm"])]
+        history.append([{k: v for k, v in r.items() if k != "cand"} for r in rows])
+        best = min(scored, key=lambda r: r["cv_mm"]) if scored else None
+        ok = (best is not None and best["p"] < alpha and best["rel_gain"] >= min_rel_gain
+              and best["gain_mm"] >= min_gain_mm)
+        if not ok:
+            for r in rows:
+                if "reason" not in r:
+                    why = []
+                    if r["p"] >= alpha:
+                        why.append(f"F-test p = {r['p']:.3g} >= {alpha:g}")
+                    if r["rel_gain"] < min_rel_gain:
+                        why.append(f"CV gain {100 * r['rel_gain']:.1f} % < {100 * min_rel_gain:g} %")
+                    if r["gain_mm"] < min_gain_mm:
+                        why.append(f"CV gain {r['gain_mm']:.3f} mm < {min_gain_mm:g} mm")
+                    if not why:
+                        why.append(f"passes, but {best['cand'].label} scores better")
+                    r["reason"] = "; ".join(why)
+                rejected.append({k: v for k, v in r.items() if k != "cand"})
+            break
+        cand = best["cand"]
+        mask |= cand.mask
+        p_cur = best["n_params"]
+        rss_cur = best["rss"]
+        findings.append({"effect": cand.effect, "wheel": cand.wheel, "mask": cand.mask,
+                         "gain_mm": best["gain_mm"],
+                         "evidence": {"F": best["F"], "p": best["p"],
+                                      "cv_before_mm": 1e3 * cv_cur, "cv_after_mm": best["cv_mm"],
+                                      "rel_gain": best["rel_gain"]}})
+        cv_cur = best["cv_mm"] / 1e3
+        pool = [c for c in pool if c is not cand]
+    fit = T.calibrate_trace(runs, spec, mask, **kw) if mask.any() else None
+    if fit is not None:
+        space = B.param_space(spec)
+        for f in findings:
+            idx = [i for i, nm in enumerate(fit.space.names) if f["mask"][space.index(nm)]]
+            vals = fit.x[idx]
+            f["value"] = float(vals[0]) if len(vals) == 1 else [float(v) for v in vals]
+            f["std"] = float(fit.std[idx[0]]) if len(idx) == 1 else [float(fit.std[i]) for i in idx]
+            f["unit"] = fit.space.params[idx[0]].unit if idx else ""
+            f["evidence"]["std"] = f.pop("std")
+    for f in findings:
+        f.pop("mask")
+    findings = [{k: f[k] for k in ("effect", "wheel", "value", "unit", "gain_mm", "evidence")}
+                for f in findings]
+    return Diagnosis(findings=findings, rejected=rejected, history=history, fit=fit,
+                     cv_nominal_mm=1e3 * cv_nominal, cv_final_mm=1e3 * cv_cur)

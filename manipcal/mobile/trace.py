@@ -1,0 +1,318 @@
+"""Trace-based calibration of a wheeled base: least squares on whole runs with ground truth.
+
+Each run gives wheel rotations per sample and the ground-truth pose (motion capture). The
+odometry of :func:`manipcal.mobile.base.odometry` is started at the run's ground-truth start pose
+(:func:`start_pose`; this aligns the mocap frame with the odometry frame) and compared with the
+ground truth.
+
+Two residuals are available:
+
+``"path"`` (default)
+    Accumulated pose error ``pose_odo(t_k) - pose_gt(t_k)`` every ``window`` samples. This is
+    what the end-point and path metrics measure; the residuals are strongly correlated (errors
+    accumulate), which the diagnosis accounts for (see :mod:`manipcal.mobile.diagnose`).
+``"segment"``
+    Relative displacement over consecutive windows of ``window`` samples, expressed in the
+    frame of the window's start pose, odometry against ground truth:
+    ``R(theta_k)^T (p_{k+W} - p_k)`` and ``theta_{k+W} - theta_k``. Errors do not accumulate
+    from window to window, so the residuals are closer to independent.
+
+Heading enters as ``heading_weight * dtheta`` [m]: a heading error dtheta over a distance d
+moves the end point by about d dtheta; in ``"path"`` mode the heading error is already felt by
+every later position residual, so it only needs a small weight of its own.
+
+**Choice, by results** (calibrate on the OptiOdom diff/square session 230620202317, mean
+end-point error of the three other June square sessions, nominal -> calibrated): path, window 20,
+heading weight 0.1 m/rad: 83.9 % mean improvement (80.9 / 92.0 / 78.7 %); heading weight 1: 81.4 %;
+segment residuals: window 10: 74.5 %, window 40: 62.8 %, window 5: 55.2 %. The segment estimates
+of the wheelbase also drift with the window (0.77 -> 1.15 mm), the path ones do not. Hence the
+defaults ``MODE = "path"``, ``WINDOW = 20`` (1 s at 20 Hz), ``HEADING_WEIGHT = 0.1`` m/rad.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import CalibrationError
+from ..identify import Fit, identifiability, levenberg_marquardt
+from ..params import ParamSpace
+from . import base as B
+
+__all__ = ["RunData", "runs_from_session", "start_pose", "TraceFit", "physical_mask", "residuals",
+           "calibrate_trace", "run_errors", "summarise_errors"]
+
+#: Defaults, see the module docstring.
+MODE = "path"
+WINDOW = 20
+HEADING_WEIGHT = 0.1
+
+
+@dataclass(frozen=True)
+class RunData:
+    """One run ready for calibration.
+
+    Attributes
+    ----------
+    name : str
+        ``"SESSION/run-NN"``.
+    dphi : ndarray, shape (T, n) [rad]
+        Wheel rotation during each sample.
+    pose : ndarray, shape (T, 3) [m, m, rad]
+        Ground truth.
+    """
+
+    name: str
+    dphi: np.ndarray
+    pose: np.ndarray
+
+
+#: At most this many leading samples without a tick are averaged for the start pose.
+MAX_STILL = 20
+
+
+def start_pose(run: RunData) -> np.ndarray:
+    """Ground-truth start pose [m, m, rad]: the mean over the leading samples in which no wheel
+    has turned yet (at most :data:`MAX_STILL`), else the first sample.
+
+    Averaging the still samples cuts the motion-capture noise of the alignment (the OptiOdom
+    files are expressed relative to their first, noisy, sample: the still diff samples scatter
+    by ~0.5 mrad in heading), and a heading error at the start rotates the whole run.
+    """
+    moving = np.flatnonzero(np.any(run.dphi[1:] != 0.0, axis=1))
+    n = 1 + (int(moving[0]) if moving.size else len(run.dphi) - 1)
+    n = max(1, min(n, MAX_STILL))
+    return run.pose[:n].mean(axis=0)
+
+
+def runs_from_session(session, spec: B.BaseSpec | None = None) -> list[RunData]:
+    """Wheel rotations and ground truth of every run of an OptiOdom session.
+
+    The tick conversion uses the session's ``ngear * encRes`` (or ``spec.ticks_per_rad``).
+    """
+    tpr = spec.ticks_per_rad if spec is not None and spec.ticks_per_rad else session.ticks_per_rad
+    return [RunData(f"{session.id}/{r.name}", B.wheel_angles_from_ticks(r.ticks, tpr), r.pose)
+            for r in session.runs]
+
+
+def physical_mask(spec: B.BaseSpec) -> np.ndarray:
+    """The physical parameters of a trace calibration, mask over :func:`base.param_space`.
+
+    Every wheel diameter, the wheelbase (centre distance) and, for omni wheels, every mounting
+    angle. For fixed wheels only the common mounting yaw is physical (toe-in of two fixed
+    wheels contradicts the no-slip model), so wheel 1's yaw stands for the crab angle.
+    """
+    space = B.param_space(spec)
+    m = space.mask(["wheel_diameter", "wheelbase"])
+    kinds = [w.kind for w in spec.wheels]
+    for i, k in enumerate(kinds, start=1):
+        if k == "omni":
+            m |= space.mask("wheel_mount_angle", i)
+    if all(k == "fixed" for k in kinds):
+        m |= space.mask("wheel_mount_angle", 1)
+    return m
+
+
+def _fixed_yaw_tie(spec: B.BaseSpec, mask: np.ndarray) -> np.ndarray:
+    """Expansion matrix E (P, k) with x_full = E z: for fixed-wheel bases a single free yaw
+    moves every wheel's yaw (common crab angle)."""
+    space = B.param_space(spec)
+    P = len(space)
+    free = np.flatnonzero(mask)
+    E = np.zeros((P, len(free)))
+    E[free, np.arange(len(free))] = 1.0
+    if all(w.kind == "fixed" for w in spec.wheels):
+        yaw = space.mask("wheel_mount_angle")
+        for j, f in enumerate(free):
+            if yaw[f]:
+                E[yaw, j] = 1.0
+    return E
+
+
+def _run_residual(spec, x_full, run: RunData, mode, window, heading_weight, with_jac):
+    out = B.odometry(spec, x_full, run.dphi, start_pose(run), with_jac=with_jac)
+    pose, dpose = out if with_jac else (out, None)
+    gt = run.pose
+    if mode == "path":
+        idx = np.arange(window, len(gt), window)
+        if idx.size == 0 or idx[-1] != len(gt) - 1:
+            idx = np.append(idx, len(gt) - 1)
+        e = pose[idx] - gt[idx]
+        e[:, 2] *= heading_weight
+        r = e.ravel()
+        if not with_jac:
+            return r, None
+        J = dpose[idx].copy()
+        J[:, 2] *= heading_weight
+        return r, J.reshape(-1, J.shape[-1])
+    if mode != "segment":
+        raise CalibrationError(f"unknown residual mode {mode!r}; expected 'segment' or 'path'")
+    a = np.arange(0, len(gt) - 1, window)
+    b = np.minimum(a + window, len(gt) - 1)
+
+    def rel(p):
+        d = p[b, :2] - p[a, :2]
+        c, s = np.cos(p[a, 2]), np.sin(p[a, 2])
+        return np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1],
+                         p[b, 2] - p[a, 2]], axis=1), d, c, s
+
+    rel_o, d, c, s = rel(pose)
+    rel_g = rel(gt)[0]
+    e = rel_o - rel_g
+    e[:, 2] *= heading_weight
+    r = e.ravel()
+    if not with_jac:
+        return r, None
+    dd = dpose[b, :2] - dpose[a, :2]                     # (S, 2, P)
+    dth = dpose[a, 2]                                    # (S, P)
+    c_, s_ = c[:, None], s[:, None]
+    j0 = c_ * dd[:, 0] + s_ * dd[:, 1] + (-s * d[:, 0] + c * d[:, 1])[:, None] * dth
+    j1 = -s_ * dd[:, 0] + c_ * dd[:, 1] + (-c * d[:, 0] - s * d[:, 1])[:, None] * dth
+    j2 = heading_weight * (dpose[b, 2] - dpose[a, 2])
+    J = np.stack([j0, j1, j2], axis=1)
+    return r, J.reshape(-1, J.shape[-1])
+
+
+def residuals(spec: B.BaseSpec, x_full: np.ndarray, runs, *, mode: str = MODE,
+              window: int = WINDOW, heading_weight: float = HEADING_WEIGHT,
+              with_jac: bool = False):
+    """Stacked residuals [m] (and Jacobian w.r.t. the full parameter vector) over runs.
+
+    Parameters
+    ----------
+    spec : BaseSpec
+    x_full : ndarray, shape (P,)
+    runs : list of RunData
+    mode, window, heading_weight
+        See the module docstring.
+    with_jac : bool
+
+    Returns
+    -------
+    r : ndarray, shape (m,) [m]
+    J : ndarray, shape (m, P), only with ``with_jac``
+    """
+    if int(window) < 1:
+        raise CalibrationError(f"window must be >= 1 sample, got {window}")
+    rs, Js = [], []
+    for run in runs:
+        if run.dphi.shape[1] != spec.n_wheels:
+            raise CalibrationError(f"{run.name}: {run.dphi.shape[1]} tick columns, the spec "
+                                   f"{spec.name!r} has {spec.n_wheels} wheels")
+        r, J = _run_residual(spec, x_full, run, mode, int(window), heading_weight, with_jac)
+        rs.append(r)
+        Js.append(J)
+    r = np.concatenate(rs)
+    return (r, np.vstack(Js)) if with_jac else r
+
+
+@dataclass(frozen=True)
+class TraceFit:
+    """Result of :func:`calibrate_trace`.
+
+    Attributes
+    ----------
+    spec : BaseSpec
+        The nominal spec the parameters are deviations from.
+    space : ParamSpace
+        The fitted (identifiable) parameters.
+    x : ndarray, shape (k,)
+        Their estimates (deviations from nominal, SI units).
+    std : ndarray, shape (k,)
+        Standard deviations from the Gauss-Newton covariance.
+    x_full : ndarray, shape (P,)
+        The full error vector (ties expanded).
+    eliminated : list of str
+        Requested parameters the data could not determine (held at zero).
+    fit : Fit
+    """
+
+    spec: B.BaseSpec
+    space: ParamSpace
+    x: np.ndarray
+    std: np.ndarray
+    x_full: np.ndarray
+    eliminated: list
+    fit: Fit
+
+    @property
+    def calibrated(self) -> B.BaseSpec:
+        """The spec with the estimates folded in (absolute geometry)."""
+        return B.apply(self.spec, self.x_full)
+
+    def as_dict(self) -> dict:
+        return {n: {"value": float(v), "std": float(s), "unit": p.unit}
+                for n, v, s, p in zip(self.space.names, self.x, self.std, self.space.params)}
+
+
+def calibrate_trace(runs, spec: B.BaseSpec, mask: np.ndarray | None = None, *,
+                    x_fixed: np.ndarray | None = None, mode: str = MODE,
+                    window: int = WINDOW, heading_weight: float = HEADING_WEIGHT) -> TraceFit:
+    """Fit error parameters to whole runs by Levenberg-Marquardt.
+
+    Parameters
+    ----------
+    runs : list of RunData
+    spec : BaseSpec
+        Nominal geometry (start of the fit).
+    mask : ndarray of bool, shape (P,), optional
+        Parameters to fit; default :func:`physical_mask`. Parameters the data cannot determine
+        (pivoted QR of the Jacobian at the start, :func:`manipcal.identify.identifiability`)
+        are held at their start value and reported in ``eliminated``.
+    x_fixed : ndarray, shape (P,), optional
+        Start vector (default zero): the parameters not fitted keep these values, the fitted
+        ones start from them.
+    mode, window, heading_weight
+        Residual definition, see the module docstring.
+
+    Returns
+    -------
+    TraceFit
+    """
+    full = B.param_space(spec)
+    P = len(full)
+    mask = physical_mask(spec) if mask is None else np.asarray(mask, dtype=bool)
+    x0 = np.zeros(P) if x_fixed is None else np.asarray(x_fixed, dtype=float).copy()
+    E = _fixed_yaw_tie(spec, mask)
+    sub = full.subset(mask)
+    kw = dict(mode=mode, window=window, heading_weight=heading_weight)
+    _, J0 = residuals(spec, x0, runs, with_jac=True, **kw)
+    ident = identifiability(J0 @ E, sub)
+    keep = np.sort(ident.kept)
+    E = E[:, keep]
+
+    def xf(z):  # fitted parameters move from their start values x0
+        return x0 + E @ z
+
+    fit = levenberg_marquardt(lambda z: residuals(spec, xf(z), runs, **kw),
+                              lambda z: residuals(spec, xf(z), runs, with_jac=True, **kw)[1] @ E,
+                              np.zeros(len(keep)))
+    space = sub.subset(np.isin(np.arange(len(sub)), keep))
+    x_full = xf(fit.x)
+    return TraceFit(spec=spec, space=space, x=x_full[np.flatnonzero(mask)[keep]], std=fit.std,
+                    x_full=x_full,
+                    eliminated=[sub.names[i] for i in ident.eliminated], fit=fit)
+
+
+def run_errors(spec: B.BaseSpec, x_full: np.ndarray, runs) -> list[dict]:
+    """Per run: end-point position error [m], heading error [rad] and path RMS [m].
+
+    The odometry starts at :func:`start_pose`.
+    """
+    out = []
+    for run in runs:
+        pose = B.odometry(spec, x_full, run.dphi, start_pose(run))
+        e = pose - run.pose
+        out.append({"run": run.name,
+                    "end_m": float(np.hypot(e[-1, 0], e[-1, 1])),
+                    "end_heading_rad": float(e[-1, 2]),
+                    "path_rms_m": float(np.sqrt(np.mean(e[:, 0] ** 2 + e[:, 1] ** 2)))})
+    return out
+
+
+def summarise_errors(errors: list[dict]) -> dict:
+    """Mean end-point error and mean path RMS [m] over runs."""
+    return {"end_mean_m": float(np.mean([e["end_m"] for e in errors])),
+            "end_max_m": float(np.max([e["end_m"] for e in errors])),
+            "path_rms_mean_m": float(np.mean([e["path_rms_m"] for e in errors])),
+            "n_runs": len(errors)}
