@@ -1,0 +1,159 @@
+"""A fitted calibration: an immutable description that predicts and round-trips through JSON."""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .arm import ArmModel
+from .effects.base import PoseSet, effect_from_json
+from .errors import CalibrationError
+from .io import write_text_atomic
+from .robot import load_robot
+
+#: Version of the ``calibration.json`` layout; bumped on any incompatible change.
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True, eq=False)
+class Calibration:
+    """Nominal model + effects + fitted parameters.
+
+    Attributes
+    ----------
+    model : ArmModel
+    x : ndarray, shape (P,)
+        Parameter values in ``model.space()`` order (SI units: m, rad, rad/(N m), 1/K).
+    std : ndarray, shape (P,) or None
+        Standard uncertainty of each value (0 for parameters held fixed).
+    info : dict
+        Free-form provenance (data file, poses used, figures) written with the file.
+    learned : object, optional
+        A fitted residual model with ``predict(q) -> (N, 3)`` [m, base frame], added on top.
+    """
+
+    model: ArmModel
+    x: np.ndarray
+    std: np.ndarray | None = None
+    info: dict = field(default_factory=dict)
+    learned: object | None = None
+
+    def poses(self, q, station=None, temp_c=None, direction=None) -> PoseSet:
+        """Validate prediction inputs into a :class:`PoseSet`."""
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        n = self.model.robot.n_joints
+        if q.ndim != 2 or q.shape[1] != n:
+            raise CalibrationError(f"expected joint angles of shape (N, {n}), got {q.shape}")
+        stations = self.model.stations
+        if station is None:
+            idx = np.zeros(len(q), dtype=int)
+        else:
+            station = np.broadcast_to(np.asarray(station, dtype=str), (len(q),))
+            unknown = sorted(set(station) - set(stations))
+            if unknown:
+                raise CalibrationError(f"unknown tracker station(s) {unknown}; this calibration knows {list(stations)}")
+            idx = np.array([stations.index(s) for s in station], dtype=int)
+        temp = None if temp_c is None else np.broadcast_to(np.asarray(temp_c, dtype=float), (len(q),))
+        if temp is None and any(e.name == "thermal" for e in self.model.effects):
+            raise CalibrationError("this calibration has a thermal effect: give temp_c for every pose")
+        return PoseSet(q=q, station=idx, temp_c=temp,
+                       direction=None if direction is None else np.asarray(direction, dtype=float))
+
+    def predict(self, q, station=None, temp_c=None, direction=None, frame: str = "tracker") -> np.ndarray:
+        """Predicted measured points.
+
+        Parameters
+        ----------
+        q : ndarray, shape (N, n) [rad]
+        station : str or sequence of str, optional
+            Tracker station of each pose (the first station by default).
+        temp_c : float or ndarray, shape (N,) [deg C], optional
+            Needed when the calibration has a thermal effect.
+        direction : ndarray, shape (N, n), optional
+            Approach directions, for backlash (none: backlash not applied).
+        frame : {"tracker", "base"}
+
+        Returns
+        -------
+        ndarray, shape (N, 3) [m]
+        """
+        poses = self.poses(q, station, temp_c, direction)
+        p, _ = self.model.evaluate(self.x, poses, jacobian=False, frame="base")
+        if self.learned is not None:
+            p = p + self.learned.predict(poses.q)
+        if frame == "base":
+            return p
+        if frame != "tracker":
+            raise CalibrationError(f"unknown frame {frame!r}; expected 'tracker' or 'base'")
+        import pinocchio as pin
+        S = len(self.model.stations)
+        reg = self.x[: 6 * S].reshape(S, 6)
+        R = np.array([pin.exp3(w) for w in reg[:, 3:]])[poses.station]
+        return np.einsum("nij,nj->ni", R, p) + reg[poses.station, :3]
+
+    def values(self) -> dict[str, float]:
+        return self.model.space().as_dict(self.x)
+
+    def to_json(self) -> dict:
+        sp = self.model.space()
+        std = self.std if self.std is not None else np.zeros(len(sp))
+        robot = self.model.robot
+        out = {
+            "format": "manipcal-calibration",
+            "version": FORMAT_VERSION,
+            "robot": {"urdf": robot.source_name, "urdf_path": str(Path(robot.urdf_path).resolve()),
+                      "tip": robot.tip, "joints": list(robot.joint_names)},
+            "stations": list(self.model.stations),
+            "effects": [e.to_json() for e in self.model.effects],
+            "parameters": [
+                {"name": p.name, "effect": p.effect, "unit": p.unit, "joint": p.joint,
+                 "value": float(v), "std": float(s)}
+                for p, v, s in zip(sp, self.x, std)
+            ],
+            "info": self.info,
+        }
+        if self.learned is not None:
+            out["learned"] = self.learned.to_json()
+        return out
+
+    def save(self, path) -> None:
+        """Write ``calibration.json`` atomically."""
+        write_text_atomic(path, json.dumps(self.to_json(), indent=1) + "\n")
+
+
+def load_calibration(path) -> Calibration:
+    """Read a ``calibration.json`` written by :meth:`Calibration.save`.
+
+    The robot is reloaded from its name (``iiwa7``, ``ur10``) or, failing that, from the
+    absolute URDF path recorded at calibration time.
+    """
+    path = Path(path)
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise CalibrationError(f"{path}: cannot read the calibration ({exc})") from exc
+    if d.get("format") != "manipcal-calibration":
+        raise CalibrationError(f"{path}: not a manipcal calibration file")
+    if d.get("version") != FORMAT_VERSION:
+        raise CalibrationError(f"{path}: calibration format version {d.get('version')}, "
+                               f"this manipcal reads version {FORMAT_VERSION}")
+    rd = d["robot"]
+    try:
+        robot = load_robot(rd["urdf"], rd["tip"])
+    except CalibrationError:
+        robot = load_robot(rd["urdf_path"], rd["tip"])
+    model = ArmModel(robot, tuple(d["stations"]), tuple(effect_from_json(e) for e in d["effects"]))
+    names = model.space().names
+    stored = [p["name"] for p in d["parameters"]]
+    if stored != names:
+        raise CalibrationError(f"{path}: parameters do not match the effects; file has {len(stored)}, "
+                               f"the model {len(names)}")
+    x = np.array([p["value"] for p in d["parameters"]])
+    std = np.array([p.get("std", 0.0) for p in d["parameters"]])
+    learned = None
+    if "learned" in d:
+        from .learned import learned_from_json
+        learned = learned_from_json(d["learned"], robot)
+    return Calibration(model, x, std, d.get("info", {}), learned)

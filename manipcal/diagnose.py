@@ -1,0 +1,380 @@
+"""Diagnosis: what the nominal model gets wrong, which cause explains it, and the gain.
+
+The search, on the training poses:
+
+1. **nominal**: registration (per station) + tool, the URDF as it is.
+2. **geometry**: the complete kinematic error model: a zero offset per joint (``joint_offset``)
+   and the identifiable error-frame components (``geometry``), the latter chosen by pivoted QR
+   *after* the joint offsets and frame by frame from the base (so a link-length error stays on
+   the frame it belongs to, as seed 004 eq. 15 keeps e13 and eliminates e22). Accepted by the
+   rule below. Per-joint findings for ``joint_offset`` and ``geometry`` come from drop-one tests:
+   how much the cross-validated error grows when that joint's block is removed.
+3. **physical effects**, one candidate per effect and joint (``compliance@2``,
+   ``transmission@5``, ``backlash@3``, ``thermal@4``): the best is accepted if it passes the
+   rule, then the search repeats on the extended model until no candidate passes.
+
+**Scoring.** Grouped K-fold cross-validation: poses are cut into blocks of consecutive poses (so
+drift and approach history do not leak between folds), blocks are dealt to folds at random. Each
+fold refits every free parameter of the model on its training blocks and the score is the mean
+distance error on the held-out blocks [mm]. The refit is the Gauss-Newton step from the model's
+fit on all training poses (a linearisation: its error is second order in the parameter change,
+~(1e-3 rad)^2 x 1 m = 1 um here, far below tracker noise), which makes the whole search cost one
+Jacobian evaluation per round.
+
+**Rule** (documented, used everywhere): a candidate is accepted when (a) its CV error is at least
+``min_rel_gain`` (2 %) below the current model's, and (b) the nested-model F-test on all
+training residuals, F = ((RSS0 - RSS1)/(p1 - p0)) / (RSS1/(m - p1)), has p < ``alpha``
+(1e-3). (a) guards against overfitting with many parameters, (b) against a lucky split.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import scipy.stats
+from threadpoolctl import threadpool_limits
+
+from .arm import ArmModel
+from .effects import Backlash, Compliance, ErrorFrames, JointOffset, Thermal, Transmission, error_frame_names
+from .effects.base import Effect, PoseSet
+from .effects.thermal import MIN_LINK_LENGTH, link_translation
+from .fitting import calibrate_model, fit_model
+from .identify import identifiability
+
+#: Minimum relative CV gain for acceptance (rule (a) above).
+MIN_REL_GAIN = 0.02
+#: Significance level of the nested F-test (rule (b) above).
+ALPHA = 1e-3
+#: Physical effects tried per joint, in this order.
+PHYSICAL_EFFECTS = ("compliance", "transmission", "backlash", "thermal")
+
+
+def cv_folds(n: int, k: int = 5, block: int = 10, seed: int = 0) -> np.ndarray:
+    """Fold index of each pose: blocks of ``block`` consecutive poses dealt to ``k`` folds.
+
+    Returns
+    -------
+    ndarray of int, shape (n,)
+    """
+    n_blocks = int(np.ceil(n / block))
+    k = max(2, min(k, n_blocks))
+    order = np.random.default_rng(seed).permutation(n_blocks)
+    fold_of_block = np.empty(n_blocks, dtype=int)
+    fold_of_block[order] = np.arange(n_blocks) % k
+    return fold_of_block[np.arange(n) // block]
+
+
+@dataclass
+class _Linear:
+    """Linearised problem at a fitted point: residual r0 (N, 3) and Jacobian J (N, 3, P)."""
+
+    r0: np.ndarray
+    J: np.ndarray
+    folds: np.ndarray
+
+    def cv(self, cols: np.ndarray) -> float:
+        """Mean held-out distance error [m] refitting ``cols`` in each fold."""
+        errs = np.empty(len(self.r0))
+        for f in np.unique(self.folds):
+            tr, te = self.folds != f, self.folds == f
+            A = self.J[tr][:, :, cols].reshape(-1, len(cols))
+            dx = np.linalg.lstsq(A, -self.r0[tr].ravel(), rcond=None)[0]
+            res = self.r0[te] + self.J[te][:, :, cols] @ dx
+            errs[te] = np.linalg.norm(res, axis=1)
+        return float(np.mean(errs))
+
+    def without(self, idx: np.ndarray, x_idx: np.ndarray) -> "_Linear":
+        """The problem with parameters ``idx`` set back to zero (from their values ``x_idx``)."""
+        return _Linear(self.r0 - self.J[:, :, idx] @ x_idx, self.J, self.folds)
+
+    def rss(self, cols: np.ndarray) -> float:
+        A = self.J[:, :, cols].reshape(-1, len(cols))
+        b = -self.r0.ravel()
+        dx = np.linalg.lstsq(A, b, rcond=None)[0]
+        r = b - A @ dx
+        return float(r @ r)
+
+
+def f_test(rss0: float, rss1: float, p0: int, p1: int, m: int) -> tuple[float, float]:
+    """Nested-model F statistic and its p-value (``m`` scalar residuals)."""
+    if p1 <= p0 or rss1 <= 0 or m <= p1:
+        return 0.0, 1.0
+    F = ((rss0 - rss1) / (p1 - p0)) / (rss1 / (m - p1))
+    return float(F), float(scipy.stats.f.sf(F, p1 - p0, m - p1))
+
+
+@dataclass
+class Step:
+    """One model of the ladder."""
+
+    name: str
+    model: ArmModel
+    x: np.ndarray
+    free: np.ndarray
+    cv_m: float
+
+
+@dataclass
+class Diagnosis:
+    """Result of :func:`diagnose`.
+
+    Attributes
+    ----------
+    steps : list of Step
+        Accepted models, nominal first; the last is the selected one.
+    findings : list of dict
+        ``{"effect", "joint", "value", "unit", "gain_mm", "evidence"}``.
+    rejected : list of dict
+        ``{"candidate", "effect", "joint", "reason", ...}``: why each candidate was not taken.
+    """
+
+    steps: list = field(default_factory=list)
+    findings: list = field(default_factory=list)
+    rejected: list = field(default_factory=list)
+
+    @property
+    def selected(self) -> Step:
+        return self.steps[-1]
+
+
+def geometry_effects(model: ArmModel, poses: PoseSet, x: np.ndarray, error_model: str = "full") -> list[Effect]:
+    """Joint offsets + the identifiable error-frame components on these poses.
+
+    Parameters
+    ----------
+    model : ArmModel
+        The nominal model (registration + tool) fitted at ``x``.
+    error_model : {"full", "rotxyz"}
+
+    Returns
+    -------
+    list of Effect
+        ``JointOffset`` for every joint whose offset is identifiable, then one ``ErrorFrames``.
+    """
+    n = model.robot.n_joints
+    offsets = [JointOffset(j) for j in range(1, n + 1)]
+    frames = ErrorFrames(tuple(error_frame_names(n, error_model)))
+    trial = model.with_effects(list(model.effects) + offsets + [frames])
+    xt = np.concatenate([x, np.zeros(len(trial.space()) - len(x))])
+    _, J = trial.evaluate(xt, poses)
+    P0 = len(x)
+    groups = [np.arange(P0), np.arange(P0, P0 + n)]
+    start = P0 + n
+    for j in range(1, n + 1):  # frame by frame from the base
+        idx = [start + k for k, (jj, _) in enumerate(frames.components) if jj == j]
+        groups.append(np.array(idx, dtype=int))
+    ident = identifiability(J.reshape(-1, J.shape[2]), trial.space(), groups=groups)
+    kept = set(ident.kept.tolist())
+    kept_offsets = [o for k, o in enumerate(offsets) if P0 + k in kept]
+    kept_frames = tuple(c for k, c in enumerate(frames.components) if start + k in kept)
+    return kept_offsets + [ErrorFrames(kept_frames)]
+
+
+def physical_candidates(robot, poses: PoseSet, present: set[str]) -> tuple[list[Effect], list[dict]]:
+    """Candidate physical effects per joint, and those not applicable with the reason."""
+    cands, skipped = [], []
+    for j in range(1, robot.n_joints + 1):
+        for name in PHYSICAL_EFFECTS:
+            if name == "thermal":
+                _, t = link_translation(robot, j)
+                if np.linalg.norm(t) < MIN_LINK_LENGTH:
+                    continue
+                e = Thermal(j)
+            else:
+                e = {"compliance": Compliance, "transmission": Transmission, "backlash": Backlash}[name](j)
+            if e.label in present:
+                continue
+            why = e.applicable(poses)
+            if why:
+                skipped.append({"candidate": e.label, "effect": e.name, "joint": j, "reason": f"not applicable: {why}"})
+                continue
+            cands.append(e.prepare(robot, poses))
+    return cands, skipped
+
+
+def _free_columns(model: ArmModel, J: np.ndarray) -> np.ndarray:
+    ident = identifiability(J.reshape(-1, J.shape[2]), model.space(), groups=model.groups())
+    free = np.zeros(J.shape[2], dtype=bool)
+    free[ident.kept] = True
+    return free
+
+
+def diagnose(robot, poses: PoseSet, p_meas: np.ndarray, stations: tuple[str, ...], *,
+             folds: int = 5, seed: int = 0, error_model: str = "full",
+             effects: tuple[str, ...] = PHYSICAL_EFFECTS, max_rounds: int = 6,
+             progress: Callable[[str], None] | None = None) -> Diagnosis:
+    """Run the search of the module docstring on training poses.
+
+    Parameters
+    ----------
+    robot : Robot
+    poses : PoseSet
+    p_meas : ndarray, shape (N, 3) [m]
+        Measured points, tracker frame of each pose's station.
+    stations : tuple of str
+    folds : int
+        K of the grouped K-fold CV.
+    seed : int
+        Seeds the fold assignment.
+    error_model : {"full", "rotxyz"}
+    effects : tuple of str
+        Physical effect types to try.
+    max_rounds : int
+        At most this many physical effects are added.
+    progress : callable, optional
+        Called with a line of text at each step.
+
+    Returns
+    -------
+    Diagnosis
+    """
+    # The linear algebra here is many small problems (<= 3 N x ~200): BLAS threads only add
+    # overhead (measured 40x slower lstsq with 2 threads on a loaded 2-core machine).
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects, max_rounds, progress)
+
+
+def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects, max_rounds, progress):
+    say = progress or (lambda s: None)
+    fold = cv_folds(poses.n, folds, seed=seed)
+    diag = Diagnosis()
+    m_scalar = 3 * poses.n
+
+    def linearise(model, x):
+        p, J = model.evaluate(x, poses)
+        return _Linear(p - p_meas, J, fold)
+
+    # 1. nominal
+    nominal = ArmModel(robot, tuple(stations), ())
+    x0, fit0, _ = calibrate_model(nominal, poses, p_meas)
+    free0 = np.ones(len(x0), dtype=bool)
+    lin0 = linearise(nominal, x0)
+    cv0 = lin0.cv(np.flatnonzero(free0))
+    diag.steps.append(Step("nominal", nominal, x0, free0, cv0))
+    say(f"nominal: CV error {cv0 * 1e3:.4f} mm")
+
+    # 2. geometry
+    geo_effects = geometry_effects(nominal, poses, x0, error_model)
+    geo = nominal.with_effects(geo_effects)
+    xg0 = np.concatenate([x0, np.zeros(len(geo.space()) - len(x0))])
+    ling = linearise(geo, xg0)
+    freeg = _free_columns(geo, ling.J)
+    colsg = np.flatnonzero(freeg)
+    cvg = ling.cv(colsg)
+    F, pval = f_test(lin0.rss(np.flatnonzero(free0)), ling.rss(colsg), int(free0.sum()), len(colsg), m_scalar)
+    if cvg < cv0 * (1 - MIN_REL_GAIN) and pval < ALPHA:
+        xg, _ = fit_model(geo, poses, p_meas, xg0, freeg)
+        ling = linearise(geo, xg)
+        cvg = ling.cv(colsg)
+        diag.steps.append(Step("geometry", geo, xg, freeg, cvg))
+        say(f"geometry: {len(colsg)} parameters, CV error {cvg * 1e3:.4f} mm (F = {F:.1f})")
+        diag.findings += _geometry_findings(geo, xg, colsg, ling, cvg, m_scalar)
+    else:
+        diag.rejected.append({"candidate": "geometry", "effect": "geometry", "joint": None,
+                              "reason": _why_rejected(cv0, cvg, pval), "cv_mm": cvg * 1e3, "p_value": pval})
+
+    # 3. physical effects
+    present: set[str] = set()
+    for _ in range(max_rounds):
+        cur = diag.selected
+        cands, skipped = physical_candidates(robot, poses, present)
+        cands = [c for c in cands if c.name in effects]
+        if not cands:
+            break
+        big = cur.model.with_effects(list(cur.model.effects) + cands)
+        xb = np.concatenate([cur.x, np.zeros(len(big.space()) - len(cur.x))])
+        lin = linearise(big, xb)
+        P_cur = len(cur.x)
+        cur_cols = np.flatnonzero(cur.free)
+        rss_cur = lin.rss(cur_cols)
+        scored = []
+        start = P_cur
+        for c in cands:
+            k = len(c.space())
+            cols_c = np.arange(start, start + k)
+            start += k
+            trial = cur.model.with_effects(list(cur.model.effects) + [c])
+            Jt = lin.J[:, :, np.concatenate([np.arange(P_cur), cols_c])]
+            free_t = _free_columns(trial, Jt)
+            new = cols_c[free_t[P_cur:]]
+            if new.size == 0:
+                scored.append((c, None, None, None, "not identifiable on these poses: folds into the current model"))
+                continue
+            cols = np.concatenate([cur_cols, new])
+            cvt = lin.cv(cols)
+            F, pval = f_test(rss_cur, lin.rss(cols), len(cur_cols), len(cols), m_scalar)
+            scored.append((c, cvt, F, pval, free_t))
+        ok = [s for s in scored if s[1] is not None and s[1] < cur.cv_m * (1 - MIN_REL_GAIN) and s[3] < ALPHA]
+        if not ok:
+            for c, cvt, F, pval, why in scored:
+                reason = why if cvt is None else _why_rejected(cur.cv_m, cvt, pval)
+                rec = {"candidate": c.label, "effect": c.name, "joint": c.joint, "reason": reason}
+                if cvt is not None:
+                    rec.update(cv_mm=cvt * 1e3, p_value=pval)
+                diag.rejected.append(rec)
+            diag.rejected += skipped
+            break
+        c, cvt, F, pval, free_t = min(ok, key=lambda s: s[1])
+        trial = cur.model.with_effects(list(cur.model.effects) + [c])
+        xt0 = np.concatenate([cur.x, np.zeros(len(c.space()))])
+        xt, _ = fit_model(trial, poses, p_meas, xt0, free_t)
+        lint = linearise(trial, xt)
+        cv_t = lint.cv(np.flatnonzero(free_t))
+        name = f"{cur.name} + {c.label}"
+        diag.steps.append(Step(name, trial, xt, free_t, cv_t))
+        present.add(c.label)
+        vals = xt[trial.effect_slices()[-1]]
+        desc = c.describe(vals, robot, poses)
+        diag.findings.append({
+            "effect": c.name, "joint": c.joint, "value": desc["value"], "unit": desc["unit"],
+            "gain_mm": (cur.cv_m - cv_t) * 1e3,
+            "evidence": {"cv_before_mm": cur.cv_m * 1e3, "cv_after_mm": cv_t * 1e3, "F": F, "p_value": pval,
+                         "n_params": int(free_t[P_cur:].sum()), "text": desc["text"]},
+        })
+        say(f"{c.label}: CV error {cur.cv_m * 1e3:.4f} -> {cv_t * 1e3:.4f} mm (F = {F:.1f}); {desc['text']}")
+    return diag
+
+
+def _why_rejected(cv_before: float, cv_after: float, pval: float) -> str:
+    gain = 1 - cv_after / cv_before
+    if gain < MIN_REL_GAIN:
+        return (f"CV error {cv_before * 1e3:.4f} -> {cv_after * 1e3:.4f} mm "
+                f"({gain * 100:+.1f} %), below the {MIN_REL_GAIN * 100:.0f} % needed")
+    return f"not significant: F-test p = {pval:.2g} >= {ALPHA:g}"
+
+
+def _geometry_findings(model: ArmModel, x: np.ndarray, cols: np.ndarray, lin: _Linear, cv_full: float,
+                       m_scalar: int) -> list[dict]:
+    """Drop-one findings: each joint offset and each frame's error block that the data need."""
+    out = []
+    sp = model.space()
+    rss_full = lin.rss(cols)
+    colset = set(cols.tolist())
+    blocks: list[tuple[str, int, np.ndarray]] = []
+    for e, sl in zip(model.effects, model.effect_slices()):
+        idx = np.arange(sl.start, sl.stop)
+        if e.name == "joint_offset":
+            blocks.append(("joint_offset", e.joint, idx))
+        else:
+            for j in sorted({p.joint for p in e.space()}):
+                blocks.append(("geometry", j, np.array([i for i in idx if sp.params[i].joint == j])))
+    for effect, joint, idx in blocks:
+        idx = np.array([i for i in idx if i in colset], dtype=int)
+        if idx.size == 0:
+            continue
+        rest = np.array([c for c in cols if c not in set(idx.tolist())], dtype=int)
+        lin_without = lin.without(idx, x[idx])
+        cv_without = lin_without.cv(rest)
+        F, pval = f_test(lin_without.rss(rest), rss_full, len(rest), len(cols), m_scalar)
+        if cv_without * (1 - MIN_REL_GAIN) > cv_full and pval < ALPHA:
+            vals = x[idx]
+            k = int(np.argmax(np.abs(vals)))
+            p = sp.params[idx[k]]
+            text = ", ".join(f"{sp.params[i].name} = {x[i]:+.4g} {sp.params[i].unit}" for i in idx)
+            out.append({"effect": effect, "joint": joint, "value": float(vals[k]), "unit": p.unit,
+                        "gain_mm": (cv_without - cv_full) * 1e3,
+                        "evidence": {"cv_without_mm": cv_without * 1e3, "cv_with_mm": cv_full * 1e3,
+                                     "F": F, "p_value": pval, "n_params": int(idx.size), "text": text}})
+    out.sort(key=lambda f: -f["gain_mm"])
+    return out
