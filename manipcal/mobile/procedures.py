@@ -186,14 +186,16 @@ class Segment:
 
 
 def split_run(run, spec: BaseSpec, *, min_length_m: float = 0.2,
-              min_angle_rad: float = np.pi / 4, straight_ratio: float = 0.05,
-              rotation_ratio: float = 0.05, still_m: float = 1e-4) -> list[Segment]:
+              min_angle_rad: float = np.pi / 4, straight_ratio: float = 0.2,
+              rotation_ratio: float = 0.5, still_m: float = 2e-4, window: int = 5) -> list[Segment]:
     """Cut a run into straight legs and on-the-spot rotations (from the nominal odometry).
 
-    Each sample's nominal body displacement gives a translation ``s = |(dx, dy)|`` and a
+    The nominal body displacements, summed over a centred window of ``window`` samples (one
+    tick of quantisation on a 20 Hz cycle swings a single sample's heading by as much as its
+    translation; the window averages that out), give a translation ``s = |(dx, dy)|`` and a
     rotation arc ``a = |dtheta| L0`` (L0 the spec's wheelbase / centre distance). A sample is
     *straight* when ``a <= straight_ratio s``, a *rotation* when ``s <= rotation_ratio a``,
-    still when ``s + a < still_m``, mixed otherwise. Consecutive samples of one kind form a
+    still when its own ``s + a < still_m`` [m], mixed otherwise. Consecutive samples of one kind form a
     segment; straight legs shorter than ``min_length_m`` and rotations smaller than
     ``min_angle_rad`` (both by nominal odometry) are dropped. Still samples never split a
     segment but are trimmed from its ends.
@@ -208,11 +210,14 @@ def split_run(run, spec: BaseSpec, *, min_length_m: float = 0.2,
     delta = dphi @ odometry_matrix(spec, _zero_x(spec)).T
     delta[0] = 0.0
     s = np.hypot(delta[:, 0], delta[:, 1])
-    a = np.abs(delta[:, 2]) * spec.wheelbase
+    kernel = np.ones(max(int(window), 1))
+    sm = np.stack([np.convolve(delta[:, j], kernel, mode="same") for j in range(3)], axis=1)
+    s_w = np.hypot(sm[:, 0], sm[:, 1])
+    a_w = np.abs(sm[:, 2]) * spec.wheelbase
     label = np.full(len(pose), "", dtype=object)
-    label[a <= straight_ratio * s] = "straight"
-    label[s <= rotation_ratio * a] = "rotation"
-    label[s + a < still_m] = "still"
+    label[a_w <= straight_ratio * s_w] = "straight"
+    label[s_w <= rotation_ratio * a_w] = "rotation"
+    label[s + np.abs(delta[:, 2]) * spec.wheelbase < still_m] = "still"
     label[0] = "still"
     segments, cur, first, last = [], None, None, None
 
@@ -456,7 +461,8 @@ def _straight_geometry(runs, spec: BaseSpec, where: str, max_turn_rad: float):
     return L, lam, dx, dy, chord, lam_abs, theta
 
 
-def straight_line(runs, spec: BaseSpec, *, max_turn_rad: float = 0.2) -> StraightLineResult:
+def straight_line(runs, spec: BaseSpec, *, max_turn_rad: float = 0.2,
+                  deviation: str = "chord") -> StraightLineResult:
     """The straight-line method of seed 002: lambda, F_lat, F_lon and corrected diameters.
 
     Factors as the seed defines them: eq. (13) lambda (mean over runs), eq. (12)
@@ -478,14 +484,27 @@ def straight_line(runs, spec: BaseSpec, *, max_turn_rad: float = 0.2) -> Straigh
         Nominal differential drive.
     max_turn_rad : float [rad]
         Runs whose odometric heading changes by more are rejected.
+    deviation : {"chord", "heading"}
+        Where the true lambda of the diameter equations comes from. ``"chord"`` (the seed):
+        the direction of the true end point, half the heading change on an arc. ``"heading"``:
+        half the measured true heading change, which holds for any wheel-rate profile (a
+        robot steering on its odometry does not drive arcs) and is blind to a yaw offset
+        between the motion-capture body frame and the robot's forward axis, which biases the
+        chord angle of every run alike. The reported eq. (12)-(14) factors always use the
+        end point, as the seed does.
 
     Returns
     -------
     StraightLineResult
     """
     right, left, l = _diff_wheels(spec, "straight_line")
+    if deviation not in ("chord", "heading"):
+        raise CalibrationError(f"straight_line: deviation must be 'chord' or 'heading', got {deviation!r}")
+    runs = list(runs)
     L, lam, dx, dy, chord, lam_abs, theta = _straight_geometry(runs, spec, "straight_line",
                                                                max_turn_rad)
+    if deviation == "heading":
+        lam_abs = 0.5 * end_points(runs, spec)[0][:, 2]
     D0 = spec.diameters
     th_R, th_L = theta[:, right], theta[:, left]
     lam_m, dx_m, dy_m, L_m = lam.mean(), dx.mean(), dy.mean(), L.mean()
@@ -672,16 +691,17 @@ def _end_residual(runs_pt, spec: BaseSpec, columns: np.ndarray, rows: slice):
     return (lambda p: evaluate(p)[0]), (lambda p: evaluate(p)[1])
 
 
-#: Pivot ratio below which a wheel diameter counts as not determined by the straight runs. An
-#: idle wheel of a k_ij path still turns a little under its speed controller (OptiOdom: ~1 % of
-#: the driven wheels' rotation), far above round-off, so the rank test of identify.RANK_TOL
-#: would call it identifiable and fit noise; 1e-3 keeps only diameters whose end-point
-#: sensitivity is within a factor 1000 of the best-determined one.
+#: Relative end-point sensitivity below which a wheel diameter counts as not determined by the
+#: straight runs. An idle wheel of a k_ij path still turns a little (a tick of jitter, or its
+#: speed controller holding zero), so its Jacobian column is small but not zero, and the
+#: pivoted QR of identify.identifiability, which scales columns to unit norm, would keep it and
+#: fit noise; 1e-3 keeps only diameters whose column norm is within a factor 1000 of the largest.
 OMNI_RANK_TOL = 1e-3
 
 
 def omni_calibration(straight_runs, spec: BaseSpec, rotation_runs=(), *,
-                     max_turn_rad: float = 0.2, rank_tol: float = OMNI_RANK_TOL) -> OmniResult:
+                     max_turn_rad: float = 0.2, rank_tol: float = OMNI_RANK_TOL,
+                     max_iter: int = 20) -> OmniResult:
     """Seed 001 calibration of an omnidirectional base from straight and rotation tests.
 
     1. **Forward straight tests** (Sec. V-B): each run is classed by its driven wheels
@@ -707,6 +727,8 @@ def omni_calibration(straight_runs, spec: BaseSpec, rotation_runs=(), *,
         Straight runs whose odometric heading changes by more are rejected.
     rank_tol : float
         See :data:`OMNI_RANK_TOL`.
+    max_iter : int
+        Rounds of the straight / rotation alternation.
 
     Returns
     -------
@@ -735,38 +757,50 @@ def omni_calibration(straight_runs, spec: BaseSpec, rotation_runs=(), *,
                                         float(L[idx].mean() / chord[idx].mean()), float(L[idx].mean()))
 
     runs_pt = [_pose_ticks(r) for r in straight_runs]
-    cols = np.arange(n)
-    res, jac = _end_residual(runs_pt, spec, cols, slice(0, 2))
+    rot_pt = [_pose_ticks(r) for r in rotation_runs]
     space = param_space(spec)
-    ident = identifiability(jac(np.zeros(n)), space.subset(np.arange(len(space)) < n), tol=rank_tol)
-    kept = np.sort(ident.kept)
-    undetermined = ident.eliminated_names()
-    dD = np.zeros(n)
-    std = np.zeros(n)
-    if len(kept):
-        res_k, jac_k = _end_residual(runs_pt, spec, cols[kept], slice(0, 2))
-        fit = levenberg_marquardt(res_k, jac_k, np.zeros(len(kept)))
-        dD[kept] = fit.x
-        std[kept] = fit.std
+    cols = np.arange(n)
+    # Which diameters the straight runs determine: weakly excited columns (an idle wheel) by
+    # their size, then collinear ones by the pivoted QR (which compares unit-norm columns).
+    J0 = _end_residual(runs_pt, spec, cols, slice(0, 2))[1](np.zeros(n))
+    norms = np.linalg.norm(J0, axis=0)
+    strong = np.flatnonzero(norms >= rank_tol * norms.max())
+    ident = identifiability(J0[:, strong], space.subset(np.isin(np.arange(len(space)), strong)))
+    kept = strong[np.sort(ident.kept)]
+    undetermined = [space.params[i].name for i in range(n) if i not in kept]
     x = _zero_x(spec)
-    x[:n] = dD
+    std = np.zeros(n)
+    # Straight runs fix the diameters at the current centre distance, rotation runs the centre
+    # distance at the current diameters; a diameter difference also turns the base (at a rate
+    # set by the centre distance), so alternate until neither moves.
+    for _ in range(max_iter):
+        previous = x.copy()
+        if len(kept):
+            x_L = _zero_x(spec)
+            x_L[n] = x[n]
+            res_k, jac_k = _end_residual(runs_pt, apply(spec, x_L), kept, slice(0, 2))
+            fit = levenberg_marquardt(res_k, jac_k, x[kept])
+            x[kept] = fit.x
+            std[kept] = fit.std
+        if not rot_pt:
+            break
+        x_D = _zero_x(spec)
+        x_D[:n] = x[:n]
+        res_r, jac_r = _end_residual(rot_pt, apply(spec, x_D), np.array([n]), slice(2, 3))
+        x[n] = levenberg_marquardt(res_r, jac_r, x[n:n + 1]).x[0]
+        if np.max(np.abs(x - previous)) < 1e-12:
+            break
     rotation = None
     if rotation_runs:
-        rot_pt = [_pose_ticks(r) for r in rotation_runs]
-        spec_d = apply(spec, x)
-        err = end_errors(rotation_runs, spec_d)
-        true_end, odo_end = end_points(rotation_runs, spec_d)
-        res_r, jac_r = _end_residual(rot_pt, spec_d, np.array([n]), slice(2, 3))
-        fit_r = levenberg_marquardt(res_r, jac_r, np.zeros(1))
-        x[n] = fit_r.x[0]
-        # eq. (9): wheel rotations that move the base by -(x_c, y_c, theta_c), expressed in
-        # the body frame at the mean end heading, through the nominal rolling rows of eq. (8).
-        xc, yc, thc = err.mean(axis=0)
+        # the test's own factors: end errors of the uncorrected robot (seed 001 Fig. 7) and the
+        # eq. (9) wheel rotations that move the base by -(x_c, y_c, theta_c), expressed in the
+        # body frame at the mean end heading, through the nominal rolling rows of eq. (8)
+        true_end, odo_end = end_points(rotation_runs, spec)
+        xc, yc, thc = (true_end - odo_end).mean(axis=0)
         psi = odo_end[:, 2].mean()
         c, s = np.cos(psi), np.sin(psi)
         body = np.array([-(c * xc + s * yc), -(-s * xc + c * yc), -thc])
-        M = odometry_matrix(spec, _zero_x(spec))
-        wheel_corr = np.linalg.lstsq(M, body, rcond=None)[0]
+        wheel_corr = np.linalg.lstsq(odometry_matrix(spec, _zero_x(spec)), body, rcond=None)[0]
         rotation = RotationFactors(len(rotation_runs), float(true_end[:, 2].mean()), float(xc),
                                    float(yc), float(thc), wheel_corr)
     corrected = apply(spec, x)

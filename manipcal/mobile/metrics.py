@@ -1,0 +1,206 @@
+"""End-point error statistics of wheeled-base calibrations (seed 002 eq. 18-22, seed 001 Table 4).
+
+Radial error (seed 002 eq. 18, seed 001 eq. 10), the mean error improvement index (seed 002
+eq. 19, seed 001 eq. 11), standard deviation, skewness (seed 002 eq. 22) and kurtosis (eq. 21),
+and the two normality criteria the seeds apply:
+
+* seed 002 (Sec. 7, Fig. 7): the kurtosis and skewness of eq. (21)-(22) both within +-2;
+* seed 001 (Sec. VI, Table 4, computed "using SPSS"): "Std. Error of Skewness" and "Std. Error
+  of Kurtosis" within +-2. Standard errors are positive by construction (0.687 and 1.334 for
+  n = 10) while Table 4 prints negative values, so the criterion is read as SPSS's usual one:
+  the bias-corrected statistic divided by its standard error (a z score) within +-2.
+
+:func:`validate` compares end points predicted before and after a calibration with the true
+ones on runs not used to calibrate (seed 002 Fig. 8-9: the double square; or other sessions).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import CalibrationError
+
+__all__ = [
+    "radial_error", "improvement_index", "skewness", "kurtosis", "skewness_se", "kurtosis_se",
+    "ErrorStats", "error_stats", "Validation", "validate",
+]
+
+#: Bound of both normality criteria (seed 002 Fig. 7 caption, seed 001 Sec. VI).
+NORMALITY_BOUND = 2.0
+
+
+def _vector(r, where: str, min_n: int = 1) -> np.ndarray:
+    r = np.asarray(r, dtype=float)
+    if r.ndim != 1 or len(r) < min_n or not np.all(np.isfinite(r)):
+        raise CalibrationError(f"{where}: expected a finite vector of at least {min_n} values, "
+                               f"got shape {r.shape}")
+    return r
+
+
+def radial_error(errors) -> np.ndarray:
+    """Seed 002 eq. (18): ``dr = sqrt(dx^2 + dy^2)``.
+
+    Parameters
+    ----------
+    errors : ndarray, shape (n, 2) or (n, 3) [m]
+        End-point errors (dx, dy[, dtheta]); a heading column is ignored.
+
+    Returns
+    -------
+    ndarray, shape (n,) [m]
+    """
+    e = np.asarray(errors, dtype=float)
+    if e.ndim != 2 or e.shape[1] not in (2, 3):
+        raise CalibrationError(f"radial_error: expected errors of shape (n, 2) or (n, 3), got {e.shape}")
+    return np.hypot(e[:, 0], e[:, 1])
+
+
+def improvement_index(before, after) -> float:
+    """Seed 002 eq. (19): ``100 (mean(dr_BF) - mean(dr_AF)) / mean(dr_BF)`` [%].
+
+    Parameters
+    ----------
+    before, after : ndarray, shape (n,) and (m,) [m]
+        Radial errors before and after calibration (the runs need not be the same ones).
+    """
+    b = _vector(before, "improvement_index (before)")
+    a = _vector(after, "improvement_index (after)")
+    mb = b.mean()
+    if mb <= 0:
+        raise CalibrationError("improvement_index: the mean error before calibration is zero")
+    return float(100.0 * (mb - a.mean()) / mb)
+
+
+def _central_moments(r):
+    d = r - r.mean()
+    return np.mean(d ** 2), np.mean(d ** 3), np.mean(d ** 4)
+
+
+def skewness(r) -> float:
+    """Seed 002 eq. (22): ``m3 / m2^1.5`` with population moments (0 for constant data)."""
+    m2, m3, _ = _central_moments(_vector(r, "skewness", 2))
+    return 0.0 if m2 == 0 else float(m3 / m2 ** 1.5)
+
+
+def kurtosis(r) -> float:
+    """Seed 002 eq. (21): excess kurtosis ``m4 / m2^2 - 3`` with population moments."""
+    m2, _, m4 = _central_moments(_vector(r, "kurtosis", 2))
+    return 0.0 if m2 == 0 else float(m4 / m2 ** 2 - 3.0)
+
+
+def skewness_se(n: int) -> float:
+    """Standard error of SPSS's skewness, ``sqrt(6 n (n-1) / ((n-2)(n+1)(n+3)))``, n >= 3."""
+    if n < 3:
+        raise CalibrationError(f"skewness_se: needs n >= 3, got {n}")
+    return float(np.sqrt(6.0 * n * (n - 1) / ((n - 2) * (n + 1) * (n + 3))))
+
+
+def kurtosis_se(n: int) -> float:
+    """Standard error of SPSS's kurtosis, ``2 SES sqrt((n^2 - 1) / ((n-3)(n+5)))``, n >= 4."""
+    if n < 4:
+        raise CalibrationError(f"kurtosis_se: needs n >= 4, got {n}")
+    return float(2.0 * skewness_se(n) * np.sqrt((n * n - 1.0) / ((n - 3) * (n + 5))))
+
+
+def _spss_skew_kurt(r):
+    """Bias-corrected G1, G2 (what SPSS prints) from the population g1, g2."""
+    n = len(r)
+    g1, g2 = skewness(r), kurtosis(r)
+    G1 = g1 * np.sqrt(n * (n - 1)) / (n - 2)
+    G2 = ((n + 1) * g2 + 6) * (n - 1) / ((n - 2) * (n - 3))
+    return G1, G2
+
+
+@dataclass(frozen=True)
+class ErrorStats:
+    """Statistics of a group of radial errors (seed 002 Table III, seed 001 Table 4).
+
+    Attributes
+    ----------
+    n : int
+    mean_m, std_m, min_m, max_m : float [m]
+        ``std_m`` is the sample standard deviation (n - 1), as SPSS and the seeds' tables.
+    skewness, kurtosis : float
+        Seed 002 eq. (22) and (21) (population moments, excess kurtosis).
+    skewness_z, kurtosis_z : float
+        SPSS's bias-corrected skewness and kurtosis over their standard errors (NaN when n is
+        too small: n < 3 and n < 4).
+    normal_seed002 : bool
+        ``|skewness| <= 2 and |kurtosis| <= 2``.
+    normal_seed001 : bool
+        ``|skewness_z| <= 2 and |kurtosis_z| <= 2`` (False when they are NaN).
+    """
+
+    n: int
+    mean_m: float
+    std_m: float
+    min_m: float
+    max_m: float
+    skewness: float
+    kurtosis: float
+    skewness_z: float
+    kurtosis_z: float
+    normal_seed002: bool
+    normal_seed001: bool
+
+
+def error_stats(radial) -> ErrorStats:
+    """:class:`ErrorStats` of radial errors, shape (n,) [m], n >= 2."""
+    r = _vector(radial, "error_stats", 2)
+    n = len(r)
+    s, k = skewness(r), kurtosis(r)
+    G1, G2 = _spss_skew_kurt(r) if n >= 4 else (np.nan, np.nan)
+    zs = G1 / skewness_se(n) if n >= 4 else np.nan
+    zk = G2 / kurtosis_se(n) if n >= 4 else np.nan
+    b = NORMALITY_BOUND
+    return ErrorStats(n, float(r.mean()), float(r.std(ddof=1)), float(r.min()), float(r.max()),
+                      s, k, float(zs), float(zk), bool(abs(s) <= b and abs(k) <= b),
+                      bool(np.isfinite(zs) and abs(zs) <= b and abs(zk) <= b))
+
+
+@dataclass(frozen=True)
+class Validation:
+    """Before/after comparison on held-out runs.
+
+    Attributes
+    ----------
+    before, after : ErrorStats
+        Of the radial end-point errors with the nominal and the calibrated parameters.
+    improvement_pct : float
+        Seed 002 eq. (19).
+    errors_before_m, errors_after_m : ndarray, shape (n, 2) [m]
+        true - predicted end points.
+    """
+
+    before: ErrorStats
+    after: ErrorStats
+    improvement_pct: float
+    errors_before_m: np.ndarray
+    errors_after_m: np.ndarray
+
+
+def validate(true_end, predicted_before, predicted_after) -> Validation:
+    """Validate a calibration on unseen paths from predicted and true end points.
+
+    Parameters
+    ----------
+    true_end : ndarray, shape (n, 2) or (n, 3) [m]
+        True end positions of the held-out runs (e.g. from
+        :func:`manipcal.mobile.procedures.end_points`, start frame).
+    predicted_before, predicted_after : ndarray, same shape [m]
+        End points predicted by odometry with the nominal and with the calibrated parameters.
+
+    Returns
+    -------
+    Validation
+    """
+    t = np.asarray(true_end, dtype=float)
+    pb = np.asarray(predicted_before, dtype=float)
+    pa = np.asarray(predicted_after, dtype=float)
+    if t.ndim != 2 or t.shape[1] not in (2, 3) or pb.shape != t.shape or pa.shape != t.shape:
+        raise CalibrationError(f"validate: expected three arrays of one shape (n, 2) or (n, 3), got "
+                               f"{t.shape}, {pb.shape}, {pa.shape}")
+    eb, ea = (t - pb)[:, :2], (t - pa)[:, :2]
+    rb, ra = radial_error(eb), radial_error(ea)
+    return Validation(error_stats(rb), error_stats(ra), improvement_index(rb, ra), eb, ea)
