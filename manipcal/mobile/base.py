@@ -150,6 +150,8 @@ def _spec_check(spec: BaseSpec, where: str) -> BaseSpec:
             raise CalibrationError(f"{where}: wheel {i} kind must be 'fixed' or 'omni', got {w.kind!r}")
         if not w.diameter > 0:
             raise CalibrationError(f"{where}: wheel {i} diameter must be positive, got {w.diameter}")
+    if not spec.wheelbase > 1e-9:
+        raise CalibrationError(f"{where}: the wheels coincide (wheelbase {spec.wheelbase} m)")
     A, _ = constraint_matrices(spec, np.zeros(len(param_space(spec))))
     if np.linalg.matrix_rank(A) < 3:
         raise CalibrationError(f"{where}: the wheels do not determine the base twist "

@@ -13,7 +13,11 @@ grouped folds (a run is a group, so a held-out run is never seen by the fit).
    the current model; the F-test alone is too lenient because successive path residuals are
    correlated (it counts m residuals where far fewer are independent), the CV gain guards
    against that;
-3. the CV gain is at least ``min_gain_mm`` (default 0.1 mm), below the ground-truth noise.
+3. the CV gain is at least ``min_gain_mm`` (default 0.1 mm), below the ground-truth noise;
+4. the estimate is at least ``min_z`` (default 4) jackknife standard deviations (over the
+   grouped folds) from zero. The Gauss-Newton std of correlated path residuals is too small
+   (about 5-7x on simulated runs with wheel slip); the fold-to-fold scatter of the estimate is
+   not. This removes noise-level "effects" that a lucky realisation of slip makes look useful.
 
 The loop repeats until no candidate passes; every candidate of the last round is recorded as
 rejected with its reason. Reported values come from a joint refit of the accepted effects on all
@@ -36,6 +40,7 @@ __all__ = ["Candidate", "candidates", "Diagnosis", "diagnose"]
 ALPHA = 1e-3
 MIN_REL_GAIN = 0.05
 MIN_GAIN_MM = 0.1
+MIN_Z = 4.0
 
 
 @dataclass(frozen=True)
@@ -101,26 +106,39 @@ class Diagnosis:
     cv_final_mm: float = field(default=float("nan"))
 
 
-def _cv_score(runs, spec, mask, folds, kw) -> float:
-    """Held-out path RMS [m] over the folds (refit on each training part)."""
+def _cv_score(runs, spec, mask, folds, kw, track=None):
+    """Held-out path RMS [m] over the folds (refit on each training part).
+
+    With ``track`` (a mask over the full space), also the jackknife standard deviation of
+    those parameters over the folds (grouped, so it sees the run-to-run scatter that the
+    Gauss-Newton covariance of correlated path residuals misses).
+    """
     sq, n = 0.0, 0
+    xs = []
     for train, test in folds:
         tr = [runs[i] for i in train]
         te = [runs[i] for i in test]
         x = T.calibrate_trace(tr, spec, mask, **kw).x_full if mask.any() else \
             np.zeros(len(B.param_space(spec)))
+        xs.append(x)
         for run in te:
             pose = B.odometry(spec, x, run.dphi, T.start_pose(run))
             e = pose[:, :2] - run.pose[:, :2]
             sq += float(np.sum(e ** 2))
             n += len(e)
-    return float(np.sqrt(sq / n))
+    rms = float(np.sqrt(sq / n))
+    if track is None:
+        return rms
+    X = np.array(xs)[:, track]
+    K = len(xs)
+    jk = np.sqrt((K - 1) / K * np.sum((X - X.mean(axis=0)) ** 2, axis=0))
+    return rms, jk
 
 
 def diagnose(runs, spec: B.BaseSpec, *, effects=("wheel_diameter", "wheelbase",
                                                  "wheel_mount_angle", "scale"),
              n_folds: int = 5, alpha: float = ALPHA, min_rel_gain: float = MIN_REL_GAIN,
-             min_gain_mm: float = MIN_GAIN_MM, mode: str = T.MODE, window: int = T.WINDOW,
+             min_gain_mm: float = MIN_GAIN_MM, min_z: float = MIN_Z, mode: str = T.MODE, window: int = T.WINDOW,
              heading_weight: float = T.HEADING_WEIGHT) -> Diagnosis:
     """Greedy forward selection of base effects with grouped cross-validation.
 
@@ -134,7 +152,7 @@ def diagnose(runs, spec: B.BaseSpec, *, effects=("wheel_diameter", "wheelbase",
         Candidate effect names (see :func:`candidates`).
     n_folds : int
         Grouped folds (at most the number of runs).
-    alpha, min_rel_gain, min_gain_mm
+    alpha, min_rel_gain, min_gain_mm, min_z
         Acceptance rule, see the module docstring.
     mode, window, heading_weight
         Residual definition of :mod:`manipcal.mobile.trace`.
@@ -171,15 +189,17 @@ def diagnose(runs, spec: B.BaseSpec, *, effects=("wheel_diameter", "wheelbase",
             dof = max(full.fit.residual.size - len(full.space), 1)
             F = ((rss_cur - rss1) / k) / (rss1 / dof) if rss1 > 0 else np.inf
             p = float(scipy.stats.f.sf(F, k, dof)) if np.isfinite(F) else 0.0
-            cv1 = _cv_score(runs, spec, m1, folds, kw)
-            row.update(cv_mm=1e3 * cv1, rel_gain=(cv_cur - cv1) / cv_cur, p=p, F=float(F),
+            cv1, jk = _cv_score(runs, spec, m1, folds, kw, track=cand.mask)
+            value = full.x_full[cand.mask]
+            z = float(np.min(np.abs(value) / np.maximum(jk, 1e-300)))
+            row.update(cv_mm=1e3 * cv1, rel_gain=(cv_cur - cv1) / cv_cur, p=p, F=float(F), z=z,
                        rss=rss1, n_params=len(full.space), gain_mm=1e3 * (cv_cur - cv1))
             rows.append(row)
         scored = [r for r in rows if np.isfinite(r["cv_mm"])]
         history.append([{k: v for k, v in r.items() if k != "cand"} for r in rows])
         best = min(scored, key=lambda r: r["cv_mm"]) if scored else None
         ok = (best is not None and best["p"] < alpha and best["rel_gain"] >= min_rel_gain
-              and best["gain_mm"] >= min_gain_mm)
+              and best["gain_mm"] >= min_gain_mm and best["z"] >= min_z)
         if not ok:
             for r in rows:
                 if "reason" not in r:
@@ -190,6 +210,8 @@ def diagnose(runs, spec: B.BaseSpec, *, effects=("wheel_diameter", "wheelbase",
                         why.append(f"CV gain {100 * r['rel_gain']:.1f} % < {100 * min_rel_gain:g} %")
                     if r["gain_mm"] < min_gain_mm:
                         why.append(f"CV gain {r['gain_mm']:.3f} mm < {min_gain_mm:g} mm")
+                    if r["z"] < min_z:
+                        why.append(f"|value| / jackknife std = {r['z']:.2f} < {min_z:g}")
                     if not why:
                         why.append(f"passes, but {best['cand'].label} scores better")
                     r["reason"] = "; ".join(why)
@@ -203,7 +225,7 @@ def diagnose(runs, spec: B.BaseSpec, *, effects=("wheel_diameter", "wheelbase",
                          "gain_mm": best["gain_mm"],
                          "evidence": {"F": best["F"], "p": best["p"],
                                       "cv_before_mm": 1e3 * cv_cur, "cv_after_mm": best["cv_mm"],
-                                      "rel_gain": best["rel_gain"]}})
+                                      "rel_gain": best["rel_gain"], "z_jackknife": best["z"]}})
         cv_cur = best["cv_mm"] / 1e3
         pool = [c for c in pool if c is not cand]
     fit = T.calibrate_trace(runs, spec, mask, **kw) if mask.any() else None
