@@ -201,10 +201,11 @@ def test_straight_line_recovers_diameters():
     # i.e. 3e-5 relative or 2.6e-6 m of diameter
     assert res.d_right_m == pytest.approx(D_R, abs=3e-6)
     assert res.d_left_m == pytest.approx(D_L, abs=3e-6)
-    # eq. (12) is the first-order effective ratio D_R / D_L (O(lambda) ~ 7e-2 relative here);
+    # eq. (12) is the first-order effective ratio D_R / D_L: it divides by the nominal D_R and
+    # the measured theta_L, so the 0.4 % mean-diameter error enters F_lat - 1 (2 % bound);
     # eq. (14) measures the chord, shorter than the arc by sin(lambda) / lambda, so F_lon is the
     # nominal over the true mean diameter times lambda / sin(lambda) (to the ticks, 3e-5)
-    assert res.F_lat - 1 == pytest.approx(D_R / D_L - 1, rel=0.1)
+    assert res.F_lat - 1 == pytest.approx(D_R / D_L - 1, rel=0.02)
     lam = res.lambda_rad
     assert res.F_lon == pytest.approx(0.084 / ((D_R + D_L) / 2) * lam / np.sin(lam), rel=1e-4)
     assert res.lambda_rad > 0                           # right wheel larger: drifts left (CCW)

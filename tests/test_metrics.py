@@ -1,0 +1,92 @@
+"""End-point error statistics: seed 002 eq. (18)-(22), seed 001 Table 4."""
+import numpy as np
+import pytest
+import scipy.stats
+
+from manipcal.errors import CalibrationError
+from manipcal.mobile import metrics as M
+
+# Seed 002 Table III: mean radial error before / after [mm] and the printed improvement [%].
+TABLE_III = [
+    (38.6, 4.8, 87.57), (35.3, 3.8, 89.24), (37.3, 7.1, 80.97), (43.0, 7.4, 82.79),
+    (50.3, 5.6, 88.87), (47.4, 5.6, 88.19), (53.6, 6.2, 88.43), (51.1, 7.4, 85.52),
+    (54.9, 6.2, 88.71), (42.2, 6.8, 83.89), (48.1, 6.1, 87.32), (47.5, 8.1, 82.95),
+]
+# Seed 001 Table 4: mean error before / after [mm] and the improvements of Sec. VII [%].
+TABLE_4 = {"k12": (40.35, 8.40, 79.18), "k13": (30.78, 7.81, 74.63),
+           "k23": (35.74, 8.23, 76.97), "k123": (15.32, 1.61, 89.49)}
+
+
+def test_radial_error_eq18():
+    np.testing.assert_allclose(M.radial_error([[3.0, 4.0], [0.0, -2.0]]), [5.0, 2.0])
+    np.testing.assert_allclose(M.radial_error([[3.0, 4.0, 0.3]]), [5.0])   # heading ignored
+    with pytest.raises(CalibrationError, match=r"shape \(n, 2\) or \(n, 3\), got \(2,\)"):
+        M.radial_error([1.0, 2.0])
+
+
+@pytest.mark.parametrize("before, after, printed", TABLE_III)
+def test_improvement_index_reproduces_seed002_table3(before, after, printed):
+    # The means are printed to 0.1 mm: rounding each by up to 0.05 mm moves the index
+    # 100 (1 - AF / BF) by at most 100 (0.05 / BF + 0.05 AF / BF^2), below 0.2 points.
+    bound = 100 * (0.05 / before + 0.05 * after / before ** 2)
+    assert M.improvement_index([before], [after]) == pytest.approx(printed, abs=bound)
+
+
+@pytest.mark.parametrize("path", sorted(TABLE_4))
+def test_improvement_index_reproduces_seed001_table4(path):
+    before, after, printed = TABLE_4[path]
+    # means printed to 0.01 mm, improvements to 0.01 %: rounding alone, < 0.02 points
+    bound = 100 * (0.005 / before + 0.005 * after / before ** 2) + 0.005
+    assert M.improvement_index([before], [after]) == pytest.approx(printed, abs=bound)
+
+
+def test_skewness_kurtosis_eq21_22_and_spss_standard_errors():
+    rng = np.random.default_rng(0)
+    r = rng.gamma(2.0, 1.0, size=10)
+    # eq. (21)-(22) are the population (biased) moments: scipy's bias=True, excess kurtosis
+    assert M.skewness(r) == pytest.approx(scipy.stats.skew(r, bias=True), rel=1e-12)
+    assert M.kurtosis(r) == pytest.approx(scipy.stats.kurtosis(r, fisher=True, bias=True), rel=1e-12)
+    # SPSS's printed standard errors for n = 10 (3 decimals in its output)
+    assert M.skewness_se(10) == pytest.approx(0.687, abs=5e-4)
+    assert M.kurtosis_se(10) == pytest.approx(1.334, abs=5e-4)
+    s = M.error_stats(r)
+    # the z scores use SPSS's bias-corrected G1, G2 = scipy's bias=False
+    assert s.skewness_z * M.skewness_se(10) == pytest.approx(scipy.stats.skew(r, bias=False), rel=1e-12)
+    assert s.kurtosis_z * M.kurtosis_se(10) == pytest.approx(
+        scipy.stats.kurtosis(r, fisher=True, bias=False), rel=1e-12)
+    assert s.std_m == pytest.approx(np.std(r, ddof=1)) and s.n == 10
+    assert M.skewness(np.ones(5)) == 0.0 and M.kurtosis(np.ones(5)) == 0.0
+
+
+def test_normality_criteria_accept_normal_and_reject_heavy_tails():
+    rng = np.random.default_rng(1)
+    normal = M.error_stats(np.abs(10 + rng.standard_normal(200)))
+    assert normal.normal_seed002 and normal.normal_seed001
+    # a cubed Student t with 3 degrees of freedom: kurtosis in the hundreds
+    heavy = M.error_stats(rng.standard_t(3, size=200) ** 3)
+    assert not heavy.normal_seed002 and not heavy.normal_seed001
+    tiny = M.error_stats([1.0, 2.0, 4.0])                  # too few values for the z scores
+    assert np.isnan(tiny.kurtosis_z) and not tiny.normal_seed001
+
+
+def test_validate_before_after():
+    true = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [2.0, 0.0]])
+    before = true + [[0.03, 0.04], [0.0, 0.05], [0.05, 0.0], [0.03, -0.04]]   # 5 cm each
+    after = true + [[0.006, 0.008], [0.0, 0.01], [0.01, 0.0], [0.006, -0.008]]  # 1 cm each
+    v = M.validate(true, before, after)
+    assert v.before.mean_m == pytest.approx(0.05) and v.after.mean_m == pytest.approx(0.01)
+    assert v.improvement_pct == pytest.approx(80.0)
+    np.testing.assert_allclose(v.errors_before_m, true - before)
+    with pytest.raises(CalibrationError, match=r"three arrays of one shape"):
+        M.validate(true, before[:3], after)
+
+
+def test_bad_inputs():
+    with pytest.raises(CalibrationError, match=r"improvement_index \(before\)"):
+        M.improvement_index([], [1.0])
+    with pytest.raises(CalibrationError, match=r"mean error before calibration is zero"):
+        M.improvement_index([0.0, 0.0], [1.0])
+    with pytest.raises(CalibrationError, match=r"at least 2 values"):
+        M.error_stats([1.0])
+    with pytest.raises(CalibrationError, match=r"needs n >= 4"):
+        M.kurtosis_se(3)
