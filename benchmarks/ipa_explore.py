@@ -1,0 +1,304 @@
+"""Explore the IPA UR10 laser-tracker data set: what is in it, which conventions it uses, how far
+the nominal UR10 model is from the measurements.
+
+    python benchmarks/ipa_explore.py [--data DIR]
+
+Prints the tables summarised in ``docs/ipa_notes.md``. Exploration code, not library: it reads
+/work/shared/data/ipa-robot-accuracy (the default, relative to this file) and writes nothing.
+
+Model of a measured probe pose (all rigid transforms, metres):
+
+    probe_in_tracker = base_in_tracker * tool0_in_base(q) * probe_in_tool0
+
+with ``tool0_in_base`` the nominal forward kinematics of example-robot-data ``ur10_robot.urdf``
+(Pinocchio). ``base_in_tracker`` (6) and the probe position ``p_probe_in_tool0`` (3) are fitted
+on positions by ``scipy.optimize.least_squares``; the probe rotation, when needed, in closed form.
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import site
+import sys
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from manipcal.ipa import read_ipa_measurements
+
+HERE = Path(__file__).resolve().parent
+DEFAULT_DATA = HERE.parents[0] / ".." / "shared" / "data" / "ipa-robot-accuracy"
+SERIES = {
+    "A": "Series_A/measurements_grid.csv",
+    "B": "Series_B/measurements_joint_configurations.csv",
+    "C": "Series_C/measurements_random_poses.csv",
+    "D": "Series_D/measurements_iso_cubes.csv",
+}
+
+
+def ur10_urdf() -> Path:
+    for root in site.getsitepackages():
+        p = (Path(root) / "cmeel.prefix/share/example-robot-data/robots/ur_description/urdf"
+             / "ur10_robot.urdf")
+        if p.exists():
+            return p
+    sys.exit("ur10_robot.urdf of example-robot-data not found in site-packages")
+
+
+class NominalUR10:
+    def __init__(self):
+        self.model = pin.buildModelFromUrdf(str(ur10_urdf()))
+        self.data = self.model.createData()
+        self.tool0 = self.model.getFrameId("tool0")
+
+    def tool0_in_base(self, q: np.ndarray) -> np.ndarray:
+        """(n, 6) rad -> (n, 4, 4) homogeneous, metres."""
+        out = np.empty((len(q), 4, 4))
+        for k, qk in enumerate(q):
+            pin.framesForwardKinematics(self.model, self.data, qk)
+            out[k] = self.data.oMf[self.tool0].homogeneous
+        return out
+
+
+def project_to_rotation(M: np.ndarray) -> np.ndarray:
+    """Closest rotation to M (seed 004 eq. 13-14, with the det(U V^T) fix of INDEX.md)."""
+    U, _, Vt = np.linalg.svd(M)
+    return U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+
+
+def angle_deg(R: np.ndarray) -> np.ndarray:
+    """Rotation angle of (n, 3, 3) matrices, degrees."""
+    c = (np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0
+    return np.rad2deg(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def two_sided_fit(R_left: np.ndarray, R_meas: np.ndarray, n_sweeps: int = 50):
+    """Constant A, B with R_meas_i ~= A R_left_i B (chordal least squares, alternating Procrustes
+    from the 24 cube rotations as starts for B). Returns A, B, per-pose angle residual (deg)."""
+    best = None
+    for B in Rotation.create_group("O").as_matrix():
+        for _ in range(n_sweeps):
+            A = project_to_rotation(np.einsum("nij,nkj->ik", R_meas, R_left @ B))
+            B = project_to_rotation(np.einsum("nji,njk->ik", A @ R_left, R_meas))
+        res = angle_deg(np.swapaxes(A @ R_left @ B, 1, 2) @ R_meas)
+        if best is None or np.mean(res**2) < np.mean(best[2] ** 2):
+            best = (A, B, res)
+    return best
+
+
+def euler_candidates():
+    """(name, scipy sequence, column order) for every Tait-Bryan reading of rx, ry, rz."""
+    for perm in itertools.permutations("xyz"):
+        order = ["xyz".index(a) for a in perm]
+        for seq in ("".join(perm).upper(), "".join(perm)):
+            kind = "intrinsic" if seq.isupper() else "extrinsic"
+            yield f"{kind} {seq.upper()} (angles r{', r'.join(perm)})", seq, order
+
+
+def check_conventions(meas, T_fk) -> None:
+    R_fk = T_fk[:, :3, :3]
+    print("  Goal roll/pitch/yaw against the FK of the joint angles (tool0_R_goal constant?):")
+    for name, seq in (("ROS RPY = extrinsic xyz, Rz(y)Ry(p)Rx(r)", "xyz"),
+                      ("intrinsic XYZ, Rx(r)Ry(p)Rz(y)", "XYZ")):
+        R_goal = Rotation.from_euler(seq, meas.goal_rpy_in_base).as_matrix()
+        _, _, res = two_sided_fit(R_fk, R_goal)
+        print(f"    {name:44s} residual rms {np.sqrt(np.mean(res**2)):8.4f} deg, "
+              f"max {res.max():8.4f} deg")
+    R_goal = Rotation.from_euler("xyz", meas.goal_rpy_in_base).as_matrix()
+    print("  measurement_rx/ry/rz: R_meas = A * R_goal(ROS RPY) * B with constant A, B:")
+    rows = []
+    for name, seq, order in euler_candidates():
+        R_meas = Rotation.from_euler(seq, meas.probe_euler_in_tracker[:, order]).as_matrix()
+        _, _, res = two_sided_fit(R_goal, R_meas)
+        rows.append((np.sqrt(np.mean(res**2)), res.max(), name))
+    for rms, mx, name in sorted(rows):
+        print(f"    {name:44s} residual rms {rms:8.4f} deg, max {mx:8.4f} deg")
+
+
+def fit_registration(T_fk: np.ndarray, p_meas: np.ndarray, p0_tool0=(0.0, 0.0, 0.109),
+                     fit_probe: bool = True):
+    """base_in_tracker (R, t) and p_probe_in_tool0 minimising the position residual.
+
+    Parameters: T_fk (n, 4, 4) m, p_meas (n, 3) m; ``fit_probe=False`` holds the probe offset at
+    ``p0_tool0``. Returns R (3, 3), t (3,) m, p (3,) m."""
+    p0 = np.asarray(p0_tool0, dtype=float)
+    # Start: Kabsch on the nominal probe points with the README's ~109 mm along tool0 z.
+    a = T_fk[:, :3, :3] @ p0 + T_fk[:, :3, 3]
+    ca, cb = a.mean(0), p_meas.mean(0)
+    R0 = project_to_rotation((p_meas - cb).T @ (a - ca))
+    x0 = np.r_[Rotation.from_matrix(R0).as_rotvec(), cb - R0 @ ca, p0]
+
+    n_x = 9 if fit_probe else 6
+
+    def residual(x):
+        R = Rotation.from_rotvec(x[:3]).as_matrix()
+        p = x[6:9] if fit_probe else p0
+        pred = (T_fk[:, :3, :3] @ p + T_fk[:, :3, 3]) @ R.T + x[3:6]
+        return (pred - p_meas).ravel()
+
+    sol = least_squares(residual, x0[:n_x], x_scale=np.r_[np.ones(3), 0.1 * np.ones(n_x - 3)])
+    p = sol.x[6:9] if fit_probe else p0
+    return Rotation.from_rotvec(sol.x[:3]).as_matrix(), sol.x[3:6], p
+
+
+def predict(T_fk, R, t, p):
+    return (T_fk[:, :3, :3] @ p + T_fk[:, :3, 3]) @ R.T + t
+
+
+def distance_stats_mm(pred, p_meas) -> str:
+    d = np.linalg.norm(pred - p_meas, axis=1) * 1e3
+    return (f"mean {d.mean():6.3f}  rms {np.sqrt(np.mean(d**2)):6.3f}  "
+            f"p95 {np.percentile(d, 95):6.3f}  max {d.max():6.3f} mm")
+
+
+def describe(letter, meas) -> None:
+    n = len(meas)
+    t = meas.temperature_c
+    half = n // 2
+    print(f"\n== Series {letter}: {meas.path.name}, {n} poses, "
+          f"{'with' if meas.position_std is not None else 'without'} std columns")
+    print(f"  temperature {t.min():.4f} .. {t.max():.4f} degC, first {t[0]:.4f}, last {t[-1]:.4f}, "
+          f"{len(np.unique(t))} distinct values (steps {np.unique(np.round(np.diff(np.unique(t)), 4))}"
+          f" degC); mean of first/second half {t[:half].mean():.3f} / {t[half:].mean():.3f}")
+    # Temperature change points (row -> new value), to see the drift against the row order.
+    change = np.flatnonzero(np.diff(t)) + 1
+    print(f"  temperature changes at data rows {(meas.source_rows[change]).tolist()[:20]}"
+          f"{' ...' if len(change) > 20 else ''} ({len(change)} changes)")
+    stamps = set(meas.timestamp)
+    if len(stamps) > 1:
+        print(f"  timestamps {meas.timestamp[0]} .. {meas.timestamp[-1]}, {len(stamps)} distinct; "
+              f"largest gap at row {int(meas.source_rows[1 + np.argmax(np.diff(_seconds(meas.timestamp)))])}"
+              f" ({np.max(np.diff(_seconds(meas.timestamp))) / 3600:.1f} h)")
+    else:
+        print(f"  timestamps: a single truncated value {meas.timestamp[0]!r} for every row")
+    qd = np.rad2deg(meas.q)
+    print("  joint ranges deg  " + "  ".join(f"q{j + 1} [{qd[:, j].min():7.1f},{qd[:, j].max():7.1f}]"
+                                            for j in range(6)))
+    pm = meas.probe_position_in_tracker * 1e3
+    print("  measured x/y/z mm " + "  ".join(f"[{pm[:, j].min():8.1f},{pm[:, j].max():8.1f}]"
+                                            for j in range(3)))
+    pg = meas.goal_position_in_base * 1e3
+    print("  goal x/y/z mm     " + "  ".join(f"[{pg[:, j].min():8.1f},{pg[:, j].max():8.1f}]"
+                                            for j in range(3)))
+    if meas.position_std is not None:
+        s = meas.position_std * 1e3
+        r = np.rad2deg(meas.euler_std)
+        print(f"  tracker std x/y/z mm median {np.round(np.median(s, 0), 4)} max {np.round(s.max(0), 4)};"
+              f" rx/ry/rz deg median {np.round(np.median(r, 0), 4)} max {np.round(r.max(0), 4)}")
+    dup = n - len(np.unique(np.round(meas.q, 4), axis=0))
+    print(f"  repeated joint configurations (to 1e-4 rad): {dup}")
+
+
+def _seconds(stamps):
+    from datetime import datetime
+
+    return np.array([datetime.strptime(s, "%Y%m%d%H%M%S").timestamp() for s in stamps])
+
+
+def print_trafos(root: Path) -> None:
+    print("\n== Trafo_TM_F_init*.txt")
+    for f in sorted(root.glob("Series_*/Trafo_TM_F_init*.txt")):
+        M = np.loadtxt(f)
+        rv = np.rad2deg(Rotation.from_matrix(project_to_rotation(M[:3, :3])).as_rotvec())
+        print(f"  {f.parent.name}/{f.name}: translation {np.round(M[:3, 3], 5)} (mm), rotation "
+              f"vector {np.round(rv, 3)} deg, orthogonality error "
+              f"{np.abs(M[:3, :3] @ M[:3, :3].T - np.eye(3)).max():.1e}")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=DEFAULT_DATA)
+    args = parser.parse_args(argv)
+    root = args.data.resolve()
+    if not root.is_dir():
+        sys.exit(f"{root}: not found")
+    robot = NominalUR10()
+    meas = {k: read_ipa_measurements(root / v) for k, v in SERIES.items()}
+    T_fk = {k: robot.tool0_in_base(m.q) for k, m in meas.items()}
+
+    for k, m in meas.items():
+        describe(k, m)
+    print_trafos(root)
+
+    print("\n== Commanded goal against the nominal FK (goal point in the tool0 frame, mm)")
+    for k, m in meas.items():
+        T = T_fk[k]
+        d = np.einsum("nji,nj->ni", T[:, :3, :3], m.goal_position_in_base - T[:, :3, 3]) * 1e3
+        print(f"  {k}: mean {np.round(d.mean(0), 4)}, std {np.round(d.std(0), 4)}")
+
+    print("\n== Euler conventions (series C, then B)")
+    for k in ("C", "B"):
+        print(f" series {k}")
+        check_conventions(meas[k], T_fk[k])
+
+    print("\n== Registration base -> tracker + probe offset in tool0, nominal UR10 FK")
+    fits = {}
+    for k, m in meas.items():
+        R, t, p = fit_registration(T_fk[k], m.probe_position_in_tracker)
+        fits[k] = (R, t, p)
+        rv = np.rad2deg(Rotation.from_matrix(R).as_rotvec())
+        print(f"  {k}: p_probe_in_tool0 {np.round(p * 1e3, 3)} mm, base_in_tracker t "
+              f"{np.round(t * 1e3, 2)} mm, rotvec {np.round(rv, 4)} deg")
+        print(f"     own-fit residual: {distance_stats_mm(predict(T_fk[k], R, t, p), m.probe_position_in_tracker)}")
+    print("  the same with the probe offset held at the README's (0, 0, 109) mm:")
+    for k, m in meas.items():
+        fixed = fit_registration(T_fk[k], m.probe_position_in_tracker, fit_probe=False)
+        print(f"    {k}: {distance_stats_mm(predict(T_fk[k], *fixed), m.probe_position_in_tracker)}")
+    print("  cross prediction (registration fitted on row series, applied to column series):")
+    for a in meas:
+        for b in meas:
+            if a != b:
+                pred = predict(T_fk[b], *fits[a])
+                print(f"    fit {a} -> predict {b}: "
+                      f"{distance_stats_mm(pred, meas[b].probe_position_in_tracker)}")
+    Rc, tc, pc = fits["C"]
+    Rb, tb, pb = fits["B"]
+    dR = angle_deg((Rc.T @ Rb)[None])[0]
+    print(f"  B vs C registrations: translation differs by {np.linalg.norm(tb - tc) * 1e3:.3f} mm, "
+          f"rotation by {dR:.4f} deg, probe offset by {np.linalg.norm(pb - pc) * 1e3:.3f} mm")
+    # Same first pose in B and C (the UR home pose): the direct measure of a station change.
+    q0b, q0c = meas["B"].q[0], meas["C"].q[0]
+    if np.allclose(q0b, q0c, atol=1e-4):
+        d0 = (meas["B"].probe_position_in_tracker[0] - meas["C"].probe_position_in_tracker[0]) * 1e3
+        print(f"  first pose identical in B and C; measured positions differ by {np.round(d0, 3)} mm "
+              f"(|d| {np.linalg.norm(d0):.3f} mm)")
+
+    print("\n== Series B: one goal reached in several joint configurations (IK branches)")
+    b = meas["B"]
+    key = np.round(np.c_[b.goal_position_in_base * 1e3, np.rad2deg(b.goal_rpy_in_base)], 1)
+    _, group, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    group = group.ravel()
+    spread = []
+    for g in np.flatnonzero(count > 1):
+        pts = b.probe_position_in_tracker[group == g]
+        spread.append(max(np.linalg.norm(u - v) for u in pts for v in pts) * 1e3)
+    spread = np.array(spread)
+    print(f"  {len(count)} distinct goals, {np.sum(count > 1)} reached more than once "
+          f"(up to {count.max()} times); max pairwise distance of the measured points per goal: "
+          f"median {np.median(spread):.3f}, max {spread.max():.3f} mm")
+
+    print("\n== Probe orientation with the C registration: R_meas = base_in_tracker R_fk R_probe")
+    R_meas_c = Rotation.from_euler("XYZ", meas["C"].probe_euler_in_tracker).as_matrix()
+    R_probe = project_to_rotation(np.einsum("nji,njk->ik", Rc @ T_fk["C"][:, :3, :3], R_meas_c))
+    print(f"  R_probe_in_tool0 (fitted on C) rotvec "
+          f"{np.round(np.rad2deg(Rotation.from_matrix(R_probe).as_rotvec()), 3)} deg")
+    for k in ("C", "B"):
+        R_meas = Rotation.from_euler("XYZ", meas[k].probe_euler_in_tracker).as_matrix()
+        res = angle_deg(np.swapaxes(Rc @ T_fk[k][:, :3, :3] @ R_probe, 1, 2) @ R_meas)
+        print(f"  {k}: orientation error mean {res.mean():.4f}, max {res.max():.4f} deg")
+
+    print("\n== Position error against temperature (C registration on B and C together)")
+    for k in ("B", "C"):
+        d = np.linalg.norm(predict(T_fk[k], Rc, tc, pc) - meas[k].probe_position_in_tracker, axis=1)
+        temps = meas[k].temperature_c
+        for T in np.unique(temps):
+            sel = temps == T
+            print(f"  {k} {T:8.4f} degC: {sel.sum():5d} poses, mean error {d[sel].mean() * 1e3:6.3f} mm")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
