@@ -269,7 +269,6 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
         cvg = ling.cv(colsg)
         diag.steps.append(Step("geometry", geo, xg, freeg, cvg))
         say(f"geometry: {len(colsg)} parameters, CV error {cvg * 1e3:.4f} mm (F = {F:.1f})")
-        diag.findings += _geometry_findings(geo, xg, colsg, ling, cvg, m_scalar)
     else:
         diag.rejected.append({"candidate": "geometry", "effect": "geometry", "joint": None,
                               "reason": _why_rejected(cv0, cvg, pval), "cv_mm": cvg * 1e3, "p_value": pval})
@@ -333,6 +332,12 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
                          "n_params": int(free_t[P_cur:].sum()), "text": desc["text"]},
         })
         say(f"{c.label}: CV error {cur.cv_m * 1e3:.4f} -> {cv_t * 1e3:.4f} mm (F = {F:.1f}); {desc['text']}")
+    if len(diag.steps) > 1 and diag.steps[1].name == "geometry":
+        # per-joint geometric findings on the final model, so physical effects do not leak into them
+        final = diag.selected
+        lin = linearise(final.model, final.x)
+        diag.findings = _geometry_findings(final.model, final.x, np.flatnonzero(final.free), lin,
+                                           final.cv_m, m_scalar) + diag.findings
     return diag
 
 
@@ -356,7 +361,7 @@ def _geometry_findings(model: ArmModel, x: np.ndarray, cols: np.ndarray, lin: _L
         idx = np.arange(sl.start, sl.stop)
         if e.name == "joint_offset":
             blocks.append(("joint_offset", e.joint, idx))
-        else:
+        elif e.name == "geometry":
             for j in sorted({p.joint for p in e.space()}):
                 blocks.append(("geometry", j, np.array([i for i in idx if sp.params[i].joint == j])))
     for effect, joint, idx in blocks:

@@ -337,6 +337,29 @@ def _check_millimetres(table: _Table, p_mm: np.ndarray) -> None:
             f"{_METRES_SUSPECT_MM:g}: looks like metres; the format wants millimetres")
 
 
+def _read_joints(table: _Table, q_cols, lower, upper, limit_tol: float) -> np.ndarray:
+    """Joint angles [rad] from the q columns, with the degree and limit checks."""
+    # Cells, in reading order of the columns.
+    names = [name for name, _ in q_cols]
+    degrees = [deg for _, deg in q_cols]
+    q_in_file = np.column_stack([
+        table.numbers(name, "an angle in deg" if deg else "an angle in rad")
+        for name, deg in q_cols])
+    for j, (name, deg) in enumerate(q_cols):
+        if deg:
+            continue
+        big = np.abs(q_in_file[:, j]) > _MAX_RAD
+        if big.any():
+            k = int(np.argmax(big))
+            raise table.error(table.rows[k], name,
+                              f"{float(q_in_file[k, j])!r} is more than a full turn in "
+                              f"radians; looks like degrees; name the column q{j + 1}_deg")
+    q = np.where(degrees, np.deg2rad(q_in_file), q_in_file)
+    _check_limits(table, names, q, q_in_file, degrees, lower, upper, limit_tol)
+    return q
+
+
+
 def read_tracker_csv(path, n_joints: int, lower=None, upper=None, *,
                      limit_tol: float = 1e-6) -> TrackerData:
     """Read a canonical tracker CSV (see the module docstring for the columns).
@@ -391,23 +414,7 @@ def read_tracker_csv(path, n_joints: int, lower=None, upper=None, *,
                           f"approach directions need dir1..dir{n_joints}; missing "
                           f"{', '.join(f'dir{j}' for j in absent)}")
 
-    # Cells, in reading order of the columns.
-    names = [name for name, _ in q_cols]
-    degrees = [deg for _, deg in q_cols]
-    q_in_file = np.column_stack([
-        table.numbers(name, "an angle in deg" if deg else "an angle in rad")
-        for name, deg in q_cols])
-    for j, (name, deg) in enumerate(q_cols):
-        if deg:
-            continue
-        big = np.abs(q_in_file[:, j]) > _MAX_RAD
-        if big.any():
-            k = int(np.argmax(big))
-            raise table.error(table.rows[k], name,
-                              f"{float(q_in_file[k, j])!r} is more than a full turn in "
-                              f"radians; looks like degrees; name the column q{j + 1}_deg")
-    q = np.where(degrees, np.deg2rad(q_in_file), q_in_file)
-    _check_limits(table, names, q, q_in_file, degrees, lower, upper, limit_tol)
+    q = _read_joints(table, q_cols, lower, upper, limit_tol)
 
     p_mm = np.column_stack([table.numbers(c, "a position in mm") for c in _POS])
     _check_millimetres(table, p_mm)
@@ -434,6 +441,33 @@ def read_tracker_csv(path, n_joints: int, lower=None, upper=None, *,
 
     return TrackerData(q=q, p=p_mm * 1e-3, station=station, temp_c=temp_c, rot=rot,
                        direction=direction, source=str(path), rows=np.asarray(table.rows, int))
+
+
+def read_joint_csv(path, n_joints: int, lower=None, upper=None, *,
+                   limit_tol: float = 1e-6) -> TrackerData:
+    """Read the poses of a CSV that may have no measurements (input of ``predict``).
+
+    Same rules as :func:`read_tracker_csv` for ``q1..qn``, ``station``, ``temp_c`` and
+    ``dir1..dirn``; positions are not needed (``p`` is NaN where the file has none).
+
+    Returns
+    -------
+    TrackerData
+    """
+    n_joints = int(n_joints)
+    table = _read_table(path, n_joints)
+    q = _read_joints(table, _joint_columns(table, n_joints), lower, upper, limit_tol)
+    N = len(table.rows)
+    p = np.full((N, 3), np.nan)
+    if all(c in table.col for c in _POS):
+        p = np.column_stack([table.numbers(c, "a position in mm") for c in _POS]) * 1e-3
+    station = table.text("station", "a station name") if "station" in table.col else np.full(N, "0")
+    temp_c = table.numbers("temp_c", "a temperature in deg C") if "temp_c" in table.col else None
+    direction = None
+    if all(f"dir{k}" in table.col for k in range(1, n_joints + 1)):
+        direction = np.column_stack([table.numbers(f"dir{k}", "+1, -1 or 0") for k in range(1, n_joints + 1)])
+    return TrackerData(q=q, p=p, station=station, temp_c=temp_c, rot=None, direction=direction,
+                       source=str(path), rows=np.asarray(table.rows, int))
 
 
 # --- writing ----------------------------------------------------------------------------------

@@ -39,7 +39,8 @@ from ..identify import Fit, identifiability, levenberg_marquardt
 from ..params import ParamSpace
 from . import base as B
 
-__all__ = ["RunData", "runs_from_session", "start_pose", "TraceFit", "physical_mask", "residuals",
+__all__ = ["RunData", "runs_from_session", "start_pose", "calibrate_session", "validate",
+           "ros_multipliers", "TraceFit", "physical_mask", "residuals",
            "calibrate_trace", "run_errors", "summarise_errors"]
 
 #: Defaults, see the module docstring.
@@ -316,3 +317,122 @@ def summarise_errors(errors: list[dict]) -> dict:
             "end_max_m": float(np.max([e["end_m"] for e in errors])),
             "path_rms_mean_m": float(np.mean([e["path_rms_m"] for e in errors])),
             "n_runs": len(errors)}
+
+
+# --------------------------------------------------------------------------- session level
+
+METHODS = ("trace", "umbmark", "straight", "omni")
+
+
+def _json_float(v):
+    return None if v is None or not np.isfinite(v) else float(v)
+
+
+def _diameters_out(spec: B.BaseSpec) -> list:
+    """Differential: [left, right]; otherwise file order."""
+    D = spec.diameters
+    if spec.drive == "diff" and [w.name for w in spec.wheels] == ["right", "left"]:
+        return [float(D[1]), float(D[0])]
+    return [float(d) for d in D]
+
+
+def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = None,
+                      *, diagnose_effects: bool = True) -> dict:
+    """Calibrate a base on one OptiOdom session with one method.
+
+    Parameters
+    ----------
+    session : Session
+    method : {"trace", "umbmark", "straight", "omni"}
+        ``trace``: :func:`calibrate_trace` of the physical parameters plus the diagnosis of
+        :mod:`manipcal.mobile.diagnose`; the others call :mod:`manipcal.mobile.procedures`
+        (``straight`` and ``omni`` on the straight legs / on-the-spot rotations cut by
+        ``procedures.split_run``).
+    spec : BaseSpec, optional
+        Nominal spec (default: from the session metadata).
+    diagnose_effects : bool
+        Run the diagnosis (trace only).
+
+    Returns
+    -------
+    dict
+        ``spec`` (calibrated BaseSpec), ``nominal`` (BaseSpec), ``wheel_diameters_m``,
+        ``wheelbase_m``, ``factors``, ``parameters``, ``findings``, ``rejected``.
+    """
+    from . import procedures as PR
+    from .diagnose import diagnose
+
+    if method not in METHODS:
+        raise CalibrationError(f"unknown method {method!r}; expected one of {METHODS}")
+    nominal = spec or B.spec_from_session(session)
+    out = {"method": method, "session": session.id, "findings": [], "rejected": [],
+           "factors": {}, "parameters": {}}
+    if method == "trace":
+        runs = runs_from_session(session, nominal)
+        fit = calibrate_trace(runs, nominal)
+        cal = fit.calibrated
+        out["parameters"] = fit.as_dict()
+        out["eliminated"] = fit.eliminated
+        if diagnose_effects and len(runs) >= 2:
+            d = diagnose(runs, nominal)
+            out["findings"] = d.findings
+            out["rejected"] = [{k: r.get(k) for k in ("effect", "wheel", "cv_mm", "rel_gain",
+                                                      "p", "z", "reason")} for r in d.rejected]
+            out["cv_path_rms_mm"] = {"nominal": d.cv_nominal_mm, "final": d.cv_final_mm}
+    elif method == "umbmark":
+        if session.side_m is None:
+            raise CalibrationError(f"{session.path}: UMBmark needs the square side L in the metadata")
+        res = PR.umbmark(session.runs, nominal, session.side_m)
+        cal = res.spec
+        out["factors"] = {"E_d": res.E_d, "E_b": res.E_b, "alpha_rad": res.alpha_rad,
+                          "beta_rad": res.beta_rad}
+    else:
+        segs = [s for r in session.runs for s in PR.split_run(r, nominal)]
+        straight = [s for s in segs if s.kind == "straight"]
+        rotation = [s for s in segs if s.kind == "rotation"]
+        if not straight:
+            raise CalibrationError(f"{session.path}: no straight legs found for method {method!r}")
+        if method == "straight":
+            res = PR.straight_line(straight, nominal)
+            out["factors"] = {"F_lat": res.F_lat, "F_lon": res.F_lon, "lambda_rad": res.lambda_rad}
+        else:
+            res = PR.omni_calibration(straight, nominal, rotation)
+            out["factors"] = {k: {"F_lat": v.F_lat, "F_lon": v.F_lon, "lambda_rad": v.lambda_rad,
+                                  "n_runs": v.n_runs} for k, v in res.straight.items()}
+        cal = res.spec
+        out["n_segments"] = {"straight": len(straight), "rotation": len(rotation)}
+    out["spec"] = cal
+    out["nominal"] = nominal
+    out["wheel_diameters_m"] = _diameters_out(cal)
+    out["wheelbase_m"] = cal.wheelbase
+    return out
+
+
+def validate(cal_spec: B.BaseSpec, session, nominal: B.BaseSpec | None = None) -> dict:
+    """End-point error and path RMS of a session's runs, nominal (its own metadata) vs calibrated.
+
+    Returns
+    -------
+    dict
+        ``session``, ``end_before_mm``, ``end_after_mm``, ``improvement_pct`` (of the mean
+        end-point error), ``path_rms_before_mm``, ``path_rms_after_mm``, ``n_runs``.
+    """
+    nominal = nominal or B.spec_from_session(session)
+    zero = np.zeros(len(B.param_space(cal_spec)))
+    before = summarise_errors(run_errors(nominal, zero, runs_from_session(session, nominal)))
+    after = summarise_errors(run_errors(cal_spec, zero, runs_from_session(session, cal_spec)))
+    return {"session": session.id, "n_runs": before["n_runs"],
+            "end_before_mm": 1e3 * before["end_mean_m"], "end_after_mm": 1e3 * after["end_mean_m"],
+            "improvement_pct": 100 * (1 - after["end_mean_m"] / before["end_mean_m"]),
+            "path_rms_before_mm": 1e3 * before["path_rms_mean_m"],
+            "path_rms_after_mm": 1e3 * after["path_rms_mean_m"]}
+
+
+def ros_multipliers(cal_spec: B.BaseSpec, nominal: B.BaseSpec) -> dict | None:
+    """ros ``diff_drive_controller`` multipliers (calibrated / nominal), differential only."""
+    names = [w.name for w in nominal.wheels]
+    if nominal.drive != "diff" or names != ["right", "left"]:
+        return None
+    return {"wheel_separation_multiplier": cal_spec.wheelbase / nominal.wheelbase,
+            "left_wheel_radius_multiplier": cal_spec.diameters[1] / nominal.diameters[1],
+            "right_wheel_radius_multiplier": cal_spec.diameters[0] / nominal.diameters[0]}

@@ -1,0 +1,22 @@
+"""manipcal: calibrate robots from measured data.
+
+Show what the nominal model gets wrong, name the cause, extend the model with it and measure the
+gain on held-out data. Public API::
+
+    robot = manipcal.load_robot("iiwa7")              # or a URDF path, "ur10", "panda", ...
+    data = manipcal.read_tracker_csv("tracker.csv", robot.n_joints, robot.lower, robot.upper)
+    result = manipcal.run_calibrate(robot, data, "out/")
+    cal = manipcal.load_calibration("out/calibration.json")
+    p = cal.predict(q)                                 # (N, 3) [m], tracker frame
+
+Importing manipcal has no side effects (no I/O, no viewer).
+"""
+from .calibration import Calibration, load_calibration
+from .errors import CalibrationError
+from .pipeline import run_calibrate
+from .robot import Robot, load_robot
+from .tracker import TrackerData, read_tracker_csv, write_tracker_csv
+
+__all__ = ["Calibration", "CalibrationError", "Robot", "TrackerData", "load_calibration", "load_robot",
+           "read_tracker_csv", "run_calibrate", "write_tracker_csv"]
+__version__ = "0.1.0"

@@ -1,0 +1,217 @@
+"""``python -m manipcal``: calibrate, predict, identifiability, simulate, inspect.
+
+Thin: parse, call the library, print. Errors in the input print one clear line and exit 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _progress(t0):
+    def say(msg: str) -> None:
+        print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
+    return say
+
+
+def print_summary(report: dict, out: Path) -> None:
+    """The table of models and the findings, for the terminal."""
+    print(f"\n{'model':48s} {'params':>6s} {'CV mm':>9s} {'test mean':>10s} {'test max':>9s}")
+    for m in report["models"]:
+        tm = "-" if m["test_mean_mm"] is None else f"{m['test_mean_mm']:.4f}"
+        tx = "-" if m["test_max_mm"] is None else f"{m['test_max_mm']:.4f}"
+        print(f"{m['name'][:48]:48s} {m['n_params']:6d} {m['cv_mean_mm']:9.4f} {tm:>10s} {tx:>9s}")
+    print(f"\nselected: {report['selected']}")
+    if report["findings"]:
+        print("findings:")
+        for f in report["findings"]:
+            j = "" if f["joint"] is None else f" joint {f['joint']}"
+            print(f"  {f['effect']}{j}: {f['value']:.4g} {f['unit']}, gain {f['gain_mm']:.4f} mm"
+                  f"  ({f['evidence'].get('text', '')})")
+    else:
+        print("findings: none")
+    print(f"\nwrote {out}/calibration.json, report.json, report.md"
+          + (", calibrated.urdf" if report.get("calibrated_urdf") else "")
+          + "".join(f", {p}" for p in report.get("plots", [])))
+
+
+def cmd_calibrate(args) -> int:
+    from .pipeline import run_calibrate
+    from .robot import load_robot
+    from .tracker import read_tracker_csv
+
+    t0 = time.perf_counter()
+    say = _progress(t0)
+    robot = load_robot(args.urdf, args.tip)
+    data = read_tracker_csv(args.data, robot.n_joints, robot.lower, robot.upper)
+    res = run_calibrate(robot, data, args.out, effects=args.effects, seed=args.seed,
+                        test_fraction=args.test_fraction, error_model=args.error_model,
+                        plots=not args.no_plots, progress=say)
+    print_summary(res.report, Path(args.out))
+    return 0
+
+
+def cmd_predict(args) -> int:
+    from .calibration import load_calibration
+    from .io import atomic_path
+    from .tracker import read_joint_csv
+
+    cal = load_calibration(args.calibration)
+    robot = cal.model.robot
+    data = read_joint_csv(args.poses, robot.n_joints, robot.lower, robot.upper)
+    # no station column (read as "0") on a calibration without a station "0": its first station
+    no_column = np.all(data.station == "0") and "0" not in cal.model.stations
+    station = None if no_column or args.frame == "base" else data.station
+    p = cal.predict(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
+    out = Path(args.out)
+    if out.exists() and out.resolve() == Path(args.poses).resolve():
+        raise SystemExit(f"{out}: this is the input file; manipcal never overwrites an input")
+    with atomic_path(out) as tmp:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write("x,y,z\n")
+            for row in p * 1e3:
+                fh.write(",".join(repr(float(v)) for v in row) + "\n")
+    print(f"wrote {len(p)} predictions ({args.frame} frame, mm) to {out}")
+    return 0
+
+
+def cmd_identifiability(args) -> int:
+    from .arm import ArmModel
+    from .effects import ErrorFrames, PoseSet, error_frame_names
+    from .identify import identifiability
+    from .robot import load_robot
+    from .tracker import read_tracker_csv
+
+    robot = load_robot(args.urdf, args.tip)
+    n = robot.n_joints
+    if args.data:
+        q = read_tracker_csv(args.data, n, robot.lower, robot.upper).q
+    else:
+        rng = np.random.default_rng(args.seed)
+        q = rng.uniform(robot.lower, robot.upper, size=(200, n))
+    poses = PoseSet(q=q, station=np.zeros(len(q), dtype=int))
+    model = ArmModel(robot, (), (ErrorFrames(tuple(error_frame_names(n, args.model))),))
+    _, J = model.evaluate(np.zeros(len(model.space())), poses, frame="base")
+    sp = model.space()
+    cols = np.arange(3, len(sp))  # error frames only: no base frame, no tool (seed 004 eq. 15)
+    ident = identifiability(J.reshape(-1, len(sp))[:, cols], sp.subset(np.isin(np.arange(len(sp)), cols)))
+    res = {"identifiable": ident.n_identifiable, "eliminated": ident.eliminated_names(),
+           "folds_into": ident.folds_into()}
+    if args.json:
+        print(json.dumps(res, indent=1))
+    else:
+        print(f"{ident.n_identifiable} identifiable of {len(cols)} ({args.model}, position only, no base frame)")
+        for name, into in res["folds_into"].items():
+            print(f"  {name} -> " + (", ".join(f"{v:+.3g} {k}" for k, v in into.items()) or "no effect"))
+    return 0
+
+
+def cmd_simulate(args) -> int:
+    from .robot import load_robot
+    from .simulate import SimSpec, simulate
+    from .tracker import TrackerData, write_tracker_csv
+
+    robot = load_robot(args.urdf, args.tip)
+    kw = {}
+    for item in args.effect or []:
+        name, _, rest = item.partition("@")
+        j, _, v = rest.partition("=")
+        kw.setdefault(name, {})[int(j)] = float(v)
+    q_fixed = {}
+    for item in args.fix or []:
+        j, _, v = item.partition("=")
+        q_fixed[int(j)] = float(v)
+    spec = SimSpec(n_poses=args.poses, seed=args.seed, q_fixed=q_fixed,
+                   stations=tuple(args.stations.split(",")),
+                   temp_range_c=tuple(float(t) for t in args.temp.split(",")), **kw)
+    cols, truth = simulate(robot, spec)
+    data = TrackerData(q=cols["q"], p=cols["p"], station=cols["station"], temp_c=cols["temp_c"], rot=None,
+                       direction=cols["direction"], source="", rows=np.arange(1, len(cols["q"]) + 1))
+    extra = {f"{c}_true": truth.p_true[:, k] * 1e3 for k, c in enumerate("xyz")}
+    write_tracker_csv(args.out, data, extra=extra)
+    print(f"wrote {args.poses} simulated poses of {args.urdf} to {args.out} "
+          f"(noise-free positions in x_true, y_true, z_true)")
+    return 0
+
+
+def cmd_inspect(args) -> int:
+    try:
+        from .viz import inspect_main
+    except ImportError as exc:
+        print(f"manipcal inspect needs the viewer: {exc}", file=sys.stderr)
+        return 2
+    return inspect_main(args)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="manipcal", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    c = sub.add_parser("calibrate", help="diagnose and calibrate from a tracker CSV")
+    c.add_argument("data", help="tracker CSV (q1..qN rad, x,y,z mm; optional station, temp_c, dir1..dirN)")
+    c.add_argument("--urdf", default="iiwa7", help="URDF path or robot name (iiwa7, ur10, ur5, panda...)")
+    c.add_argument("--tip", default=None, help="tip frame (default: the robot's flange/tool0)")
+    c.add_argument("--effects", default=None,
+                   help="comma-separated effects to fit, e.g. geometry,compliance@2 (default: run the diagnosis)")
+    c.add_argument("--out", default="out", help="output folder")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--test-fraction", type=float, default=0.25, help="share of poses held out for the report")
+    c.add_argument("--error-model", choices=("full", "rotxyz"), default="full")
+    c.add_argument("--no-plots", action="store_true")
+    c.set_defaults(func=cmd_calibrate)
+
+    p = sub.add_parser("predict", help="predict measured points with a calibration")
+    p.add_argument("calibration")
+    p.add_argument("poses", help="CSV with q1..qN columns (others ignored; station, temp_c, dir used)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--frame", choices=("tracker", "base"), default="tracker")
+    p.set_defaults(func=cmd_predict)
+
+    i = sub.add_parser("identifiability", help="identifiable error-frame parameters")
+    i.add_argument("data", nargs="?", default=None, help="tracker CSV (default: 200 random configurations)")
+    i.add_argument("--urdf", default="iiwa7")
+    i.add_argument("--tip", default=None)
+    i.add_argument("--model", choices=("full", "rotxyz"), default="full")
+    i.add_argument("--seed", type=int, default=0)
+    i.add_argument("--json", action="store_true")
+    i.set_defaults(func=cmd_identifiability)
+
+    s = sub.add_parser("simulate", help="simulated tracker CSV of a true robot")
+    s.add_argument("--urdf", default="iiwa7")
+    s.add_argument("--tip", default=None)
+    s.add_argument("--poses", type=int, default=800)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--effect", action="append",
+                   help="hidden effect NAME@JOINT=VALUE, e.g. compliance@2=2e-5 (rad/(N m)), transmission@3=3e-4 (rad), "
+                        "joint_offset@4=1e-3, backlash@5=2e-4, thermal@3=1e-4 (1/K)")
+    s.add_argument("--fix", action="append", help="hold a joint: JOINT=VALUE [rad], e.g. 3=0")
+    s.add_argument("--stations", default="0")
+    s.add_argument("--temp", default="20,20", help="warm-up from,to [deg C]")
+    s.add_argument("--out", required=True)
+    s.set_defaults(func=cmd_simulate)
+
+    v = sub.add_parser("inspect", help="3-D view of a calibration (meshcat)")
+    v.add_argument("dir")
+    v.add_argument("--html", default=None, help="write a self-contained static page instead of serving")
+    v.set_defaults(func=cmd_inspect)
+    return ap
+
+
+def main(argv=None) -> int:
+    from .errors import CalibrationError
+
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except CalibrationError as exc:
+        print(f"manipcal: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

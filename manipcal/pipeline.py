@@ -1,0 +1,260 @@
+"""The main job: measured poses in, report + calibration out.
+
+``calibrate`` holds out part of the file for the report (blocks of consecutive poses, seeded),
+runs the diagnosis (or fits the effects asked for) on the rest, scores every model of the ladder
+on the held-out poses, then fits the selected model on *all* poses for ``calibration.json`` and
+``calibrated.urdf``. All outputs are built in a temporary folder and moved into ``--out`` only
+when every one of them is complete, so a failed run leaves no half set of files.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .arm import ArmModel
+from .calibration import Calibration
+from .diagnose import (ALPHA, MIN_REL_GAIN, Diagnosis, Step, _free_columns, _Linear, cv_folds, diagnose,
+                       geometry_effects)
+from .effects import Backlash, Compliance, JointOffset, Thermal, Transmission
+from .effects.base import PoseSet, direction_from_order
+from .errors import CalibrationError
+from .fitting import calibrate_model, fit_model
+from .tracker import TrackerData, check_enough_poses
+
+_PER_JOINT = {"joint_offset": JointOffset, "compliance": Compliance, "transmission": Transmission,
+              "backlash": Backlash, "thermal": Thermal}
+EFFECT_NAMES = ("geometry",) + tuple(_PER_JOINT) + ("learned",)
+
+
+def poses_from_data(data: TrackerData, stations: tuple[str, ...] | None = None) -> tuple[PoseSet, tuple[str, ...]]:
+    """PoseSet and station names (in order of first appearance) of tracker data.
+
+    Approach directions come from the ``dir`` columns, or from the pose order when absent.
+    """
+    if stations is None:
+        seen: dict[str, None] = {}
+        for s in data.station:
+            seen.setdefault(str(s), None)
+        stations = tuple(seen)
+    unknown = sorted(set(map(str, data.station)) - set(stations))
+    if unknown:
+        raise CalibrationError(f"{data.source}: station(s) {unknown} are not in this calibration ({list(stations)})")
+    idx = np.array([stations.index(str(s)) for s in data.station], dtype=int)
+    direction = data.direction if data.direction is not None else direction_from_order(data.q)
+    return PoseSet(q=data.q, station=idx, temp_c=data.temp_c, direction=direction), tuple(stations)
+
+
+def split_blocks(n: int, test_fraction: float, seed: int, block: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """Train and held-out indices: blocks of consecutive poses, a seeded share held out."""
+    if test_fraction <= 0:
+        return np.arange(n), np.arange(0)
+    n_blocks = int(np.ceil(n / block))
+    n_test = max(1, int(round(test_fraction * n_blocks)))
+    test_blocks = np.random.default_rng(seed + 7919).choice(n_blocks, n_test, replace=False)
+    is_test = np.isin(np.arange(n) // block, test_blocks)
+    return np.flatnonzero(~is_test), np.flatnonzero(is_test)
+
+
+def parse_effects(text: str, n_joints: int) -> list[str]:
+    """``"geometry,compliance@2,transmission"`` -> labels, a bare per-joint name for every joint."""
+    out = []
+    for item in [t.strip() for t in text.split(",") if t.strip()]:
+        name, _, joint = item.partition("@")
+        if name not in EFFECT_NAMES:
+            raise CalibrationError(f"--effects: unknown effect {name!r}; expected {', '.join(EFFECT_NAMES)}"
+                                   " (per-joint ones as name@joint)")
+        if joint:
+            if not joint.isdigit() or not 1 <= int(joint) <= n_joints:
+                raise CalibrationError(f"--effects: {item!r}: the joint must be 1..{n_joints}")
+            out.append(item)
+        elif name in _PER_JOINT:
+            out += [f"{name}@{j}" for j in range(1, n_joints + 1)]
+        else:
+            out.append(name)
+    return out
+
+
+def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, say) -> Diagnosis:
+    """Fit the asked-for effects without a search (still scored by the same CV)."""
+    nominal = ArmModel(robot, stations, ())
+    x0, _, _ = calibrate_model(nominal, poses, p_meas)
+    effects = []
+    if "geometry" in labels:
+        effects += geometry_effects(nominal, poses, x0, error_model)
+    for lab in labels:
+        name, _, j = lab.partition("@")
+        if name in _PER_JOINT:
+            e = _PER_JOINT[name](int(j))
+            if any(x.label == e.label for x in effects):
+                continue
+            why = e.applicable(poses)
+            if why:
+                raise CalibrationError(f"--effects {lab}: {why}")
+            effects.append(e.prepare(robot, poses))
+    fold = cv_folds(poses.n, folds, seed=seed)
+    diag = Diagnosis()
+    steps = [(nominal, x0)]
+    if effects:
+        model = nominal.with_effects(effects)
+        x, _, _ = calibrate_model(model, poses, p_meas, np.concatenate([x0, np.zeros(len(model.space()) - len(x0))]))
+        steps.append((model, x))
+    for k, (model, x) in enumerate(steps):
+        p, J = model.evaluate(x, poses)
+        lin = _Linear(p - p_meas, J, fold)
+        free = _free_columns(model, J)
+        name = "nominal" if k == 0 else " + ".join(["geometry"] * ("geometry" in labels) +
+                                                    [e.label for e in model.effects if e.name not in ("geometry", "joint_offset")])
+        diag.steps.append(Step(name or "nominal", model, x, free, lin.cv(np.flatnonzero(free))))
+        say(f"{diag.steps[-1].name}: CV error {diag.steps[-1].cv_m * 1e3:.4f} mm")
+    return diag
+
+
+@dataclass
+class RunResult:
+    """What :func:`run_calibrate` produced (also written to ``out``)."""
+
+    report: dict
+    calibration: Calibration
+    diagnosis: Diagnosis
+
+
+def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray) -> np.ndarray:
+    p, _ = model.evaluate(x, poses, jacobian=False)
+    return np.linalg.norm(p - p_meas, axis=1) * 1e3
+
+
+def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | None = None,
+                  seed: int = 0, test_fraction: float = 0.25, error_model: str = "full",
+                  folds: int = 5, plots: bool = True,
+                  progress: Callable[[str], None] | None = None) -> RunResult:
+    """Calibrate ``robot`` on ``data`` and write the outputs to ``out``.
+
+    Parameters
+    ----------
+    robot : Robot
+    data : TrackerData
+    out : str or Path
+        Output folder (created); existing files of the same names are replaced.
+    effects : str, optional
+        Comma-separated effects (``"geometry,compliance@2"``); the diagnosis when omitted.
+    seed : int
+        Seeds the held-out split and the CV folds.
+    test_fraction : float
+        Share of the poses held out for the report (0: none).
+    error_model : {"full", "rotxyz"}
+    folds : int
+    plots : bool
+    progress : callable, optional
+
+    Returns
+    -------
+    RunResult
+    """
+    say = progress or (lambda s: None)
+    out = Path(out)
+    poses_all, stations = poses_from_data(data)
+    labels = parse_effects(effects, robot.n_joints) if effects else None
+    want_learned = bool(labels and "learned" in labels)
+    if labels is not None:
+        labels = [lab for lab in labels if lab != "learned"]
+    # enough poses for the largest model we may fit: registration + tool + 6 per joint
+    check_enough_poses(data, 6 * len(stations) + 3 + 6 * robot.n_joints, "parameters of the geometric model")
+    train, test = split_blocks(data.n, test_fraction, seed)
+    if len(test) and len(train) < 0.5 * data.n:
+        raise CalibrationError(f"{data.source}: test fraction {test_fraction} leaves too few training poses")
+    poses_tr, p_tr = poses_all.subset(train), data.p[train]
+    say(f"{data.source}: {data.n} poses, {len(stations)} station(s); {len(train)} for training, "
+        f"{len(test)} held out for the report")
+    if labels is None:
+        diag = diagnose(robot, poses_tr, p_tr, stations, folds=folds, seed=seed, error_model=error_model,
+                        progress=say)
+    else:
+        diag = _explicit(robot, poses_tr, p_tr, stations, labels, error_model, folds, seed, say)
+
+    models = []
+    for st in diag.steps:
+        row = {"name": st.name, "effects": ["registration", "tool"] + [e.label for e in st.model.effects],
+               "n_params": int(st.free.sum()), "cv_mean_mm": st.cv_m * 1e3}
+        if len(test):
+            err = _errors_mm(st.model, st.x, poses_all.subset(test), data.p[test])
+            row.update(test_mean_mm=float(err.mean()), test_max_mm=float(err.max()))
+        else:
+            row.update(test_mean_mm=None, test_max_mm=None)
+        models.append(row)
+
+    sel = diag.selected
+    say(f"final fit of '{sel.name}' on all {data.n} poses")
+    x_all, fit_all, ident = calibrate_model(sel.model, poses_all, data.p, sel.x)
+    std = np.zeros(len(x_all))
+    std[ident.kept] = fit_all.std
+    learned = None
+    if want_learned:
+        learned = _fit_learned(robot, sel.model, x_all, poses_all, data.p, seed, say)
+    info = {"data": str(data.source), "n_poses": int(data.n), "n_train_report": int(len(train)),
+            "n_test_report": int(len(test)), "seed": seed, "error_model": error_model,
+            "rms_all_mm": float(np.sqrt(fit_all.rss / data.n) * 1e3),
+            "identifiable": int(ident.n_identifiable), "eliminated": ident.eliminated_names()}
+    cal = Calibration(sel.model, x_all, std, info, learned)
+    report = {
+        "data": str(data.source), "robot": robot.source_name, "tip": robot.tip,
+        "n_poses": int(data.n), "stations": list(stations),
+        "rule": {"min_rel_cv_gain": MIN_REL_GAIN, "f_test_alpha": ALPHA, "folds": folds,
+                 "fold_block_poses": 10, "test_fraction": test_fraction},
+        "models": models,
+        "findings": diag.findings,
+        "rejected": diag.rejected,
+        "selected": sel.name,
+        "identifiability": {"n_identifiable": int(ident.n_identifiable),
+                            "eliminated": ident.folds_into(atol=1e-6)},
+    }
+    _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed, say)
+    return RunResult(report, cal, diag)
+
+
+def _fit_learned(robot, model, x, poses, p_meas, seed, say):
+    """The seed 004 model on the residual that the physical model leaves (base frame)."""
+    try:
+        from .learned import fit_learned_residual
+    except ImportError as exc:  # pragma: no cover - until the learned module lands
+        raise CalibrationError(f"the learned effect is not available: {exc}") from exc
+    say("learned: fitting the seed 004 polynomial error model on the residual")
+    return fit_learned_residual(robot, model, x, poses, p_meas, seed=seed)
+
+
+def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plots, seed, say):
+    from .report import write_plots, report_markdown
+    from .urdf_export import write_calibrated_urdf
+
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".manipcal-", dir=out))
+    try:
+        cal.save(tmp / "calibration.json")
+        try:
+            write_calibrated_urdf(cal, tmp / "calibrated.urdf")
+            report["calibrated_urdf"] = "calibrated.urdf"
+        except CalibrationError as exc:
+            report["calibrated_urdf"] = None
+            report["calibrated_urdf_why_not"] = str(exc)
+        if plots:
+            report["plots"] = write_plots(tmp, report, diag, cal, robot, poses, data, train, test, seed, say)
+        (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
+        (tmp / "report.md").write_text(report_markdown(report, cal))
+        for f in tmp.iterdir():
+            os.replace(f, out / f.name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o))

@@ -1,0 +1,161 @@
+"""Reports for a person: ``report.md`` and PNG plots (matplotlib, Agg, written atomically)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .io import atomic_path
+
+_UNIT_TEXT = {"rad/(N m)": "rad per N m", "1/K": "per K"}
+
+
+def _fmt_mm(v) -> str:
+    return "-" if v is None else f"{v:.4f}"
+
+
+def report_markdown(report: dict, cal) -> str:
+    """The human summary of a calibration run (markdown)."""
+    models = report["models"]
+    nominal, final = models[0], models[-1]
+    lines = [f"# Calibration report: {report['robot']} (tip `{report['tip']}`)", "",
+             f"Data: `{report['data']}`, {report['n_poses']} poses, station(s) "
+             + ", ".join(f"`{s}`" for s in report["stations"]) + ".", ""]
+    held = nominal.get("test_mean_mm") is not None
+    lines += ["## What the nominal model gets wrong", ""]
+    if held:
+        lines.append(f"With only the tracker registration and the reflector offset fitted, the URDF misses the "
+                     f"held-out poses by **{nominal['test_mean_mm']:.3f} mm on average, {nominal['test_max_mm']:.3f} mm at worst** "
+                     f"(cross-validated on the training poses: {nominal['cv_mean_mm']:.3f} mm).")
+    else:
+        lines.append(f"Cross-validated error of the URDF with registration and reflector offset: "
+                     f"{nominal['cv_mean_mm']:.3f} mm.")
+    lines += ["", "## Causes found", ""]
+    if not report["findings"]:
+        lines.append("No cause passed the acceptance rule.")
+    for f in report["findings"]:
+        where = f"joint {f['joint']}" if f["joint"] is not None else "the robot"
+        if f["effect"] == "geometry":
+            where = f"the frame after joint {f['joint']}"
+        unit = _UNIT_TEXT.get(f["unit"], f["unit"])
+        lines.append(f"- **{f['effect']}** at {where}: {f['value']:.4g} {unit}; "
+                     f"{f['gain_mm']:.4f} mm of the cross-validated error. "
+                     f"{f['evidence'].get('text', '')} (F = {f['evidence'].get('F', float('nan')):.1f}, "
+                     f"p = {f['evidence'].get('p_value', float('nan')):.2g})")
+    lines += ["", "## Models", "",
+              "| model | parameters | CV mean [mm] | held-out mean [mm] | held-out max [mm] |",
+              "|---|---:|---:|---:|---:|"]
+    for m in models:
+        lines.append(f"| {m['name']} | {m['n_params']} | {m['cv_mean_mm']:.4f} | {_fmt_mm(m['test_mean_mm'])} | "
+                     f"{_fmt_mm(m['test_max_mm'])} |")
+    lines += ["", f"Selected: **{report['selected']}**."]
+    if held:
+        lines.append(f"On the held-out poses it brings the mean error from {nominal['test_mean_mm']:.4f} mm to "
+                     f"{final['test_mean_mm']:.4f} mm (max {nominal['test_max_mm']:.4f} -> {final['test_max_mm']:.4f} mm). "
+                     "`calibration.json` is then fitted on all poses.")
+    rule = report["rule"]
+    lines += ["", "## How candidates were judged", "",
+              f"Grouped {rule['folds']}-fold cross-validation (blocks of {rule['fold_block_poses']} consecutive poses); "
+              f"a candidate is accepted when it lowers the CV error by at least {rule['min_rel_cv_gain'] * 100:.0f} % and "
+              f"the nested F-test gives p < {rule['f_test_alpha']:g}.", ""]
+    if report["rejected"]:
+        lines += ["Rejected in the last round:", ""]
+        for r in report["rejected"]:
+            lines.append(f"- `{r['candidate']}`: {r['reason']}")
+    ident = report["identifiability"]
+    lines += ["", "## Identifiability", "",
+              f"{ident['n_identifiable']} parameters are identifiable on these poses. Not identifiable (and what they fold into):", ""]
+    for name, into in list(ident["eliminated"].items())[:60]:
+        fold = ", ".join(f"{v:+.3g} {k}" for k, v in into.items()) or "nothing (no effect on the measured point)"
+        lines.append(f"- `{name}` -> {fold}")
+    if report.get("calibrated_urdf"):
+        lines += ["", "`calibrated.urdf` holds the geometric part (error frames and joint offsets folded into the joint "
+                  "origins, the reflector as link `reflector`); non-geometric effects live only in `calibration.json`."]
+    elif report.get("calibrated_urdf_why_not"):
+        lines += ["", f"No calibrated URDF: {report['calibrated_urdf_why_not']}"]
+    if report.get("plots"):
+        lines += ["", "## Plots", ""] + [f"![{p}]({p})" for p in report["plots"]]
+    return "\n".join(lines) + "\n"
+
+
+def _save(fig, path: Path) -> None:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
+
+
+def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, seed, say) -> list[str]:
+    """Error histogram, residual against each joint, error against training size.
+
+    Returns
+    -------
+    list of str
+        File names written in ``out``.
+    """
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .fitting import calibrate_model
+
+    idx = test if len(test) else train
+    label = "held-out" if len(test) else "training"
+    nominal, sel = diag.steps[0], diag.selected
+    sub = poses.subset(idx)
+    p_nom, _ = nominal.model.evaluate(nominal.x, sub, jacobian=False)
+    p_sel, _ = sel.model.evaluate(sel.x, sub, jacobian=False)
+    e_nom = np.linalg.norm(p_nom - data.p[idx], axis=1) * 1e3
+    e_sel = np.linalg.norm(p_sel - data.p[idx], axis=1) * 1e3
+    names = []
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    bins = np.linspace(0, max(e_nom.max(), e_sel.max()) * 1.05, 40)
+    ax.hist(e_nom, bins=bins, alpha=0.6, label=f"nominal (mean {e_nom.mean():.3f} mm)")
+    ax.hist(e_sel, bins=bins, alpha=0.6, label=f"{sel.name} (mean {e_sel.mean():.3f} mm)")
+    ax.set_xlabel(f"{label} distance error [mm]")
+    ax.set_ylabel("poses")
+    ax.legend(fontsize=8)
+    _save(fig, out / "error_histogram.png")
+    plt.close(fig)
+    names.append("error_histogram.png")
+
+    n = robot.n_joints
+    fig, axes = plt.subplots(1, n, figsize=(2.2 * n, 2.6), sharey=True)
+    for j, ax in enumerate(np.atleast_1d(axes)):
+        qj = np.degrees(sub.q[:, j])
+        ax.plot(qj, e_nom, ".", ms=3, alpha=0.5, label="nominal")
+        ax.plot(qj, e_sel, ".", ms=3, alpha=0.7, label="calibrated")
+        ax.set_xlabel(f"q{j + 1} [deg]")
+    np.atleast_1d(axes)[0].set_ylabel(f"{label} error [mm]")
+    np.atleast_1d(axes)[0].legend(fontsize=7)
+    _save(fig, out / "residual_vs_joint.png")
+    plt.close(fig)
+    names.append("residual_vs_joint.png")
+
+    if len(test) and len(train) >= 40:
+        say("learning curve: refitting the selected model on shares of the training poses")
+        sizes, errs = [], []
+        rng = np.random.default_rng(seed)
+        min_poses = int(np.ceil(len(sel.x) / 3)) + 5
+        for frac in (0.25, 0.5, 0.75, 1.0):
+            k = int(frac * len(train))
+            if k < min_poses:
+                continue
+            pick = np.sort(rng.choice(train, k, replace=False))
+            try:
+                x, _, _ = calibrate_model(sel.model, poses.subset(pick), data.p[pick])
+            except Exception:  # too few poses for this share: skip the point, keep the plot
+                continue
+            p, _ = sel.model.evaluate(x, sub, jacobian=False)
+            sizes.append(k)
+            errs.append(np.linalg.norm(p - data.p[idx], axis=1).mean() * 1e3)
+        if sizes:
+            fig, ax = plt.subplots(figsize=(5, 3.5))
+            ax.plot(sizes, errs, "o-", label=sel.name)
+            ax.axhline(e_nom.mean(), color="grey", ls="--", label="nominal")
+            ax.set_xlabel("training poses")
+            ax.set_ylabel("held-out mean error [mm]")
+            ax.legend(fontsize=8)
+            _save(fig, out / "learning_curve.png")
+            plt.close(fig)
+            names.append("learning_curve.png")
+    return names
