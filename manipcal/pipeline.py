@@ -242,6 +242,7 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
         except CalibrationError as exc:
             report["calibrated_urdf"] = None
             report["calibrated_urdf_why_not"] = str(exc)
+        _write_predictions(tmp / "predictions.csv", diag, robot, poses, data, test)
         if plots:
             report["plots"] = write_plots(tmp, report, diag, cal, robot, poses, data, train, test, seed, say)
         (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
@@ -250,6 +251,28 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
             os.replace(f, out / f.name)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _write_predictions(path, diag, robot, poses, data, test) -> None:
+    """Per pose: joints, measured point, nominal and selected-model predictions (both fitted on the
+    training poses of the report, so held-out rows show true prediction errors) [mm]."""
+    nominal, sel = diag.steps[0], diag.selected
+    p_nom, _ = nominal.model.evaluate(nominal.x, poses, jacobian=False)
+    p_cal, _ = sel.model.evaluate(sel.x, poses, jacobian=False)
+    split = np.full(data.n, "train", dtype=object)
+    split[test] = "test"
+    n = robot.n_joints
+    header = [f"q{j}" for j in range(1, n + 1)] + ["station", "x", "y", "z", "x_nom", "y_nom", "z_nom",
+                                                   "x_cal", "y_cal", "z_cal", "err_nom_mm", "err_cal_mm", "split"]
+    e_nom = np.linalg.norm(p_nom - data.p, axis=1) * 1e3
+    e_cal = np.linalg.norm(p_cal - data.p, axis=1) * 1e3
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(",".join(header) + "\n")
+        for k in range(data.n):
+            vals = [repr(float(v)) for v in data.q[k]] + [str(data.station[k])]
+            vals += [repr(float(v)) for v in np.concatenate([data.p[k], p_nom[k], p_cal[k]]) * 1e3]
+            vals += [repr(float(e_nom[k])), repr(float(e_cal[k])), split[k]]
+            fh.write(",".join(vals) + "\n")
 
 
 def _json_default(o):
