@@ -7,13 +7,14 @@ sub-steps; encoder ticks are the true wheel rotations quantised per 20 Hz cycle,
 truth is sampled at the same cycle (optionally with noise). Hidden diameter, wheelbase and
 centre-distance errors must come back out of the procedures.
 """
-from dataclasses import replace
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from manipcal.errors import CalibrationError
-from manipcal.mobile.base import (BaseSpec, Wheel, apply, constraint_matrices, integrate,
+from manipcal.mobile.base import (BaseSpec, Wheel, constraint_matrices, integrate, load_spec,
                                   odometry_matrix, param_space)
 from manipcal.mobile import metrics
 from manipcal.mobile import procedures as P
@@ -355,3 +356,36 @@ def test_run_input_validation():
         P.end_points([(np.zeros((5, 3)), np.zeros((5, 3)))], diff_spec())
     with pytest.raises(CalibrationError, match=r"\.pose and \.ticks"):
         P.end_points([42], diff_spec())
+
+
+# ------------------------------------------------------------------------------ robot specs
+
+ROBOTS = Path(__file__).resolve().parents[1] / "mobile" / "robots"
+# seed 002 Table I: wheel radius [cm], wheelbase [cm], encoder [pulse/rev]
+TABLE_I = {1: (5.0, 10.5, 48), 2: (3.5, 6.1, 48), 3: (5.5, 8.6, 60), 4: (1.3, 9.0, 36),
+           5: (2.5, 3.2, 60), 6: (3.5, 13.5, 36)}
+
+
+@pytest.mark.parametrize("robot", sorted(TABLE_I))
+def test_seed002_robot_specs(robot):
+    (path,) = ROBOTS.glob(f"seed002_robot{robot}_*.toml")
+    spec = load_spec(path)
+    r_cm, b_cm, enc = TABLE_I[robot]
+    np.testing.assert_allclose(spec.diameters, 2 * r_cm / 100)
+    assert spec.wheelbase == pytest.approx(b_cm / 100)
+    assert spec.ticks_per_rad == pytest.approx(enc / (2 * np.pi))      # eq. (20), no gearbox
+    right, left, _ = P._diff_wheels(spec, "spec")
+    assert spec.wheels[right].name == "right" and spec.wheels[left].name == "left"
+
+
+def test_seed001_omni_spec_follows_eq8():
+    spec = load_spec(ROBOTS / "seed001_omni3.toml")
+    l, r = 0.16, 0.07
+    A, W = constraint_matrices(spec, np.zeros(len(param_space(spec))))
+    a = np.deg2rad([0.0, 120.0, 240.0])
+    rng = np.random.default_rng(2)
+    for xi in rng.standard_normal((5, 3)):
+        # eq. (8) at theta = 0: r phi_dot_i = l psi_dot - cos(a_i) x_dot - sin(a_i) y_dot
+        phi_dot = (l * xi[2] - np.cos(a) * xi[0] - np.sin(a) * xi[1]) / r
+        np.testing.assert_allclose(A @ xi, W @ phi_dot, atol=1e-9)   # positions to 1e-9 m in the file
+    assert spec.ticks_per_rad == pytest.approx(36 / (2 * np.pi))

@@ -48,7 +48,7 @@ E_b-corrected wheelbase (as OptiOdom's implementation does; the difference is se
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
