@@ -52,11 +52,17 @@ POSITION_COLUMNS = ("x1", "y1", "z1")
 
 
 def _calibration_error_type():
-    """manipcal's ``CalibrationError``, read from its file so manipcal need not be installed.
+    """manipcal's ``CalibrationError``, read from its file when manipcal is not installed.
 
     The FIGAROH venv has no manipcal; ``manipcal/errors.py`` has no imports, so it is
-    loaded on its own (not through ``manipcal/__init__``, which may pull in the rest).
+    loaded on its own there (not through ``manipcal/__init__``, which may pull in the rest).
     """
+    try:
+        from manipcal.errors import CalibrationError
+    except ImportError:
+        pass
+    else:
+        return CalibrationError
     path = REPO / "manipcal" / "errors.py"
     if path.is_file():
         spec = importlib.util.spec_from_file_location("_manipcal_errors", path)
@@ -389,12 +395,13 @@ def run_figaroh(inputs, estimation="excitation", outlier_threshold_m=None, workd
             names = list(cfg["param_name"])
             e_train = _position_errors(calib.model, calib.data, x, calib.q_measured, cfg,
                                        inputs["p_train"], calc_updated_fkm)
-            q_test_full = np.tile(cfg["q0"], (len(inputs["q_test"]), 1))
-            q_test_full[:, cfg["config_idx"]] = inputs["q_test"][:, [joint_names.index(model.names[j])
-                                                                    for j in cfg["actJoint_idx"]]]
-            e_test = _position_errors(calib.model, calib.data, x, q_test_full, cfg,
+            # every joint is active and 1-dof, so q is FIGAROH's full configuration
+            e_test = _position_errors(calib.model, calib.data, x, inputs["q_test"], cfg,
                                       inputs["p_test"], calc_updated_fkm)
-            e_nominal = _position_errors(calib.model, calib.data, np.zeros_like(x), q_test_full, cfg,
+            # before calibration: nominal joints, base and marker at FIGAROH's closed-form guess
+            guess = calib.initial_frame_guess()
+            x_nominal = np.array([guess.get(n, 0.0) for n in names])
+            e_nominal = _position_errors(calib.model, calib.data, x_nominal, inputs["q_test"], cfg,
                                          inputs["p_test"], calc_updated_fkm)
             validation = calib.results_data.get("validation_metrics") or {}
             stage = "identifiability check"
@@ -430,8 +437,7 @@ def run_figaroh(inputs, estimation="excitation", outlier_threshold_m=None, workd
                 "excluded_train_poses": [int(i) for i in calib.outlier_indices],
                 # FIGAROH's own held-out figure (same test CSV, its validation code)
                 "figaroh_validation_rmse_mm": validation.get("pos_rmse_calibrated_mm"),
-                # test error with the measurement frame and marker at their closed-form
-                # guess would need FIGAROH internals; zeros = nominal chain, identity frames
+                "test_mean_nominal_mm": float(np.mean(e_nominal) * 1e3),
                 "param_names": names,
                 "param_values": [float(v) for v in x],
                 "absorbed_params": list(cfg.get("absorbed_param_name", [])),
@@ -439,7 +445,6 @@ def run_figaroh(inputs, estimation="excitation", outlier_threshold_m=None, workd
                 "overwritten_by_base": overwritten,
                 "excitation_removed": [n for n, _ in (cfg.get("estimation_report") or {})
                                        .get("removal_order", [])],
-                "nominal_identity_frames_test_mean_mm": float(np.mean(e_nominal) * 1e3),
             })
             if not fit.success:
                 result["error"] = f"scipy least_squares did not converge: {fit.message}"

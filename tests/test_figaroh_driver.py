@@ -30,8 +30,12 @@ NOISE_FLOOR_MEAN_MM = NOISE_M * np.sqrt(8 / np.pi) * 1e3
 
 
 def _figaroh_python():
-    candidates = [os.environ.get("FIGAROH_PYTHON"), "/tmp/figaroh-venv/bin/python", sys.executable]
-    for exe in filter(None, candidates):
+    """An interpreter that imports figaroh: ``$FIGAROH_PYTHON`` alone when set."""
+    if os.environ.get("FIGAROH_PYTHON"):
+        candidates = [os.environ["FIGAROH_PYTHON"]]
+    else:
+        candidates = ["/tmp/figaroh-venv/bin/python", sys.executable]
+    for exe in candidates:
         if Path(exe).is_file() and subprocess.run(
             [exe, "-c", "import figaroh"], capture_output=True
         ).returncode == 0:
@@ -163,6 +167,8 @@ def test_full_params_reaches_the_noise_floor(figaroh_python, placement_npz, tmp_
     assert out["status"] == "ok" and out["tool"] == "figaroh" and out["version"]
     # 6 base + 18 joint + 3 marker: 4 per revolute joint + 6 base - 3 unseen tool rotations
     assert out["n_params"] == out["n_identifiable"] == 27
+    # calibration must matter: the nominal chain is off by millimetres (3 mm / 3 mrad errors)
+    assert out["test_mean_nominal_mm"] > 1.0
     # 1.5x the perfect-model mean: 27 parameters from 300 coordinates inflate the test error
     # by ~5 %, and the mean of 60 distances fluctuates by ~5 % (their spread is 0.42 x mean)
     assert out["test_mean_mm"] < 1.5 * NOISE_FLOOR_MEAN_MM
