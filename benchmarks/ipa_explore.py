@@ -169,9 +169,11 @@ def describe(letter, meas) -> None:
           f"{' ...' if len(change) > 20 else ''} ({len(change)} changes)")
     stamps = set(meas.timestamp)
     if len(stamps) > 1:
-        print(f"  timestamps {meas.timestamp[0]} .. {meas.timestamp[-1]}, {len(stamps)} distinct; "
-              f"largest gap at row {int(meas.source_rows[1 + np.argmax(np.diff(_seconds(meas.timestamp)))])}"
-              f" ({np.max(np.diff(_seconds(meas.timestamp))) / 3600:.1f} h)")
+        sec = _seconds(meas.timestamp)
+        span = (sec.max() - sec.min()) / 3600
+        print(f"  timestamps {min(meas.timestamp)} .. {max(meas.timestamp)} ({span:.1f} h), "
+              f"{len(stamps)} distinct; file order goes back in time {np.sum(np.diff(sec) < 0)} "
+              f"times; {len(sessions(meas))} sessions (breaks of more than 1 h)")
     else:
         print(f"  timestamps: a single truncated value {meas.timestamp[0]!r} for every row")
     qd = np.rad2deg(meas.q)
@@ -190,6 +192,14 @@ def describe(letter, meas) -> None:
               f" rx/ry/rz deg median {np.round(np.median(r, 0), 4)} max {np.round(r.max(0), 4)}")
     dup = n - len(np.unique(np.round(meas.q, 4), axis=0))
     print(f"  repeated joint configurations (to 1e-4 rad): {dup}")
+
+
+def sessions(meas, gap_s: float = 3600.0) -> list[np.ndarray]:
+    """Row indices of each measuring session, in time order (breaks longer than ``gap_s``)."""
+    sec = _seconds(meas.timestamp)
+    order = np.argsort(sec, kind="stable")
+    cut = np.flatnonzero(np.diff(sec[order]) > gap_s) + 1
+    return np.split(order, cut)
 
 
 def _seconds(stamps):
@@ -265,6 +275,14 @@ def main(argv=None) -> int:
         d0 = (meas["B"].probe_position_in_tracker[0] - meas["C"].probe_position_in_tracker[0]) * 1e3
         print(f"  first pose identical in B and C; measured positions differ by {np.round(d0, 3)} mm "
               f"(|d| {np.linalg.norm(d0):.3f} mm)")
+
+    print("\n== Series A: sessions in time order, temperature and own-registration error")
+    a = meas["A"]
+    d = np.linalg.norm(predict(T_fk["A"], *fits["A"]) - a.probe_position_in_tracker, axis=1) * 1e3
+    for idx in sessions(a):
+        print(f"  {a.timestamp[idx[0]]} .. {a.timestamp[idx[-1]]}: {len(idx):5d} poses, "
+              f"{a.temperature_c[idx].min():.3f}..{a.temperature_c[idx].max():.3f} degC, "
+              f"mean error {d[idx].mean():.3f} mm")
 
     print("\n== Series B: one goal reached in several joint configurations (IK branches)")
     b = meas["B"]
