@@ -195,8 +195,10 @@ def split_run(run, spec: BaseSpec, *, min_length_m: float = 0.2,
     translation; the window averages that out), give a translation ``s = |(dx, dy)|`` and a
     rotation arc ``a = |dtheta| L0`` (L0 the spec's wheelbase / centre distance). A sample is
     *straight* when ``a <= straight_ratio s``, a *rotation* when ``s <= rotation_ratio a``,
-    still when its own ``s + a < still_m`` [m], mixed otherwise. Consecutive samples of one kind form a
-    segment; straight legs shorter than ``min_length_m`` and rotations smaller than
+    still when its own ``s + a < still_m`` [m], mixed otherwise. The rotation bound is looser
+    because real turns drift: the OptiOdom omni robot translates at up to ~30 % of its turning
+    arc, and a bound of 0.2 keeps only 56-63 of its 90 degrees (0.5: ~82). Consecutive samples
+    of one kind form a segment; straight legs shorter than ``min_length_m`` and rotations smaller than
     ``min_angle_rad`` (both by nominal odometry) are dropped. Still samples never split a
     segment but are trimmed from its ends.
 
