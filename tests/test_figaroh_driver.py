@@ -36,9 +36,9 @@ def _figaroh_python():
     else:
         candidates = ["/tmp/figaroh-venv/bin/python", sys.executable]
     for exe in candidates:
-        if Path(exe).is_file() and subprocess.run(
-            [exe, "-c", "import figaroh"], capture_output=True
-        ).returncode == 0:
+        # find_spec, not import: importing figaroh takes seconds
+        probe = "import importlib.util, sys; sys.exit(importlib.util.find_spec('figaroh') is None)"
+        if Path(exe).is_file() and subprocess.run([exe, "-c", probe], capture_output=True).returncode == 0:
             return exe
     return None
 
@@ -157,7 +157,7 @@ def test_simulated_positions_come_from_the_true_chain(tmp_path):
 def placement_npz(tmp_path_factory):
     folder = tmp_path_factory.mktemp("figaroh")
     return fc.simulate_benchmark(_ur10_urdf(), "tool0", folder / "placement.npz", "full_params",
-                                 n_train=100, n_test=60, noise_m=NOISE_M, seed=0)
+                                 n_train=80, n_test=60, noise_m=NOISE_M, seed=0)
 
 
 def test_full_params_reaches_the_noise_floor(figaroh_python, placement_npz, tmp_path):
@@ -169,8 +169,8 @@ def test_full_params_reaches_the_noise_floor(figaroh_python, placement_npz, tmp_
     assert out["n_params"] == out["n_identifiable"] == 27
     # calibration must matter: the nominal chain is off by millimetres (3 mm / 3 mrad errors)
     assert out["test_mean_nominal_mm"] > 1.0
-    # 1.5x the perfect-model mean: 27 parameters from 300 coordinates inflate the test error
-    # by ~5 %, and the mean of 60 distances fluctuates by ~5 % (their spread is 0.42 x mean)
+    # 1.5x the perfect-model mean: 27 parameters from 240 coordinates inflate the test error
+    # by ~6 %, and the mean of 60 distances fluctuates by ~5 % (their spread is 0.42 x mean)
     assert out["test_mean_mm"] < 1.5 * NOISE_FLOOR_MEAN_MM
     # our prediction path and FIGAROH's own validation code agree (same FK, same data)
     assert out["figaroh_validation_rmse_mm"] == pytest.approx(out["test_rms_mm"], rel=1e-9)
