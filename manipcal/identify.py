@@ -19,6 +19,8 @@ from .params import ParamSpace
 #: (seed 004 eq. 10-12) give ratios at round-off level, ~1e-14 on unit-norm columns; genuine but
 #: weakly excited parameters on 100+ poses stay above ~1e-5. 1e-8 sits between the two.
 RANK_TOL = 1e-8
+#: Columns below this fraction of the largest column norm are exactly zero (round-off).
+ZERO_COLUMN = 1e-10
 
 
 @dataclass(frozen=True)
@@ -104,8 +106,12 @@ def identifiability(
         raise CalibrationError(f"expected a Jacobian of shape (m, {len(space)}), got {J.shape}")
     n = J.shape[1]
     norms = np.linalg.norm(J, axis=0)
-    scale = np.where(norms <= np.finfo(float).tiny, 1.0, norms)
-    Js = np.where(norms <= np.finfo(float).tiny, 0.0, J / scale)
+    # A column that is zero up to round-off (a rotation about an axis through the measured point:
+    # ~1e-17 against columns of ~1) must not be blown up to unit norm: below ZERO_COLUMN of the
+    # largest column it is zero. Genuine columns of these problems span < 1e6 in scale.
+    zero = norms <= ZERO_COLUMN * (norms.max() if norms.size else 0.0)
+    scale = np.where(zero, 1.0, norms)
+    Js = np.where(zero, 0.0, J / scale)
     if groups is None:
         groups = [range(n)]
     ratios = np.zeros(n)

@@ -1,0 +1,63 @@
+"""The analytic identification Jacobian against central differences on the manifold.
+
+Every parameter of manipcal is a coordinate of a chart (twists through exp6/exp3, joint-angle
+changes through pin.integrate of a 1-DoF joint, which is plain addition), so a central difference
+in the parameter is a difference on the manifold. Step h = 1e-6: truncation error ~h^2 |f'''| ~ 1e-12
+(lever ~1 m), round-off ~eps |f| / h ~ 1e-10 m; hence atol 1e-8 on columns of size ~1.
+"""
+import numpy as np
+import pytest
+
+from manipcal.arm import ArmModel
+from manipcal.effects import (Backlash, Compliance, ErrorFrames, JointOffset, PoseSet, Thermal, Transmission,
+                              error_frame_names)
+from manipcal.effects.base import direction_from_order
+from manipcal.robot import load_robot
+
+H = 1e-6
+ATOL = 1e-8  # see module docstring
+
+
+def _fd(model, x, poses, maps):
+    P = len(x)
+    out = np.empty((poses.n, 3, P))
+    for i in range(P):
+        dx = np.zeros(P)
+        dx[i] = H
+        pp, _ = model.evaluate(x + dx, poses, maps, jacobian=False)
+        pm, _ = model.evaluate(x - dx, poses, maps, jacobian=False)
+        out[:, :, i] = (pp - pm) / (2 * H)
+    return out
+
+
+@pytest.mark.parametrize("urdf", ["iiwa7", "ur10"])
+def test_jacobian_matches_central_differences(urdf):
+    robot = load_robot(urdf)
+    rng = np.random.default_rng(3)
+    N, n = 12, robot.n_joints
+    q = rng.uniform(robot.lower * 0.9, robot.upper * 0.9, (N, n))
+    poses = PoseSet(q=q, station=rng.integers(0, 2, N), temp_c=20 + rng.uniform(-4, 4, N),
+                    direction=direction_from_order(q))
+    effects = [ErrorFrames(tuple(error_frame_names(n, "full"))), JointOffset(2), Compliance(2), Transmission(3),
+               Backlash(4), Thermal(3)]
+    effects = [e.prepare(robot, poses) for e in effects]
+    model = ArmModel(robot, ("A", "B"), tuple(effects))
+    # away from zero so that Jexp6/Jexp3 are not the identity: the chain rule is exercised
+    x = rng.normal(0.0, 1e-2, len(model.space()))
+    maps = model.maps(poses)
+    _, J = model.evaluate(x, poses, maps)
+    Jfd = _fd(model, x, poses, maps)
+    scale = np.maximum(1.0, np.abs(Jfd).max(axis=(0, 1)))  # compliance columns are in rad/(N m): ~1e2
+    err = np.abs(J - Jfd).max(axis=(0, 1)) / scale
+    worst = int(np.argmax(err))
+    assert err.max() < ATOL, f"{model.space().names[worst]}: {err.max():.2e}"
+
+
+def test_base_frame_jacobian_has_no_registration_columns():
+    robot = load_robot("iiwa7")
+    q = np.random.default_rng(0).uniform(-1, 1, (5, 7))
+    model = ArmModel(robot, ("0",), (ErrorFrames(((1, 0),)),))
+    _, J = model.evaluate(np.zeros(len(model.space())), PoseSet(q=q, station=np.zeros(5, int)), frame="base")
+    assert np.all(J[:, :, :6] == 0.0)
+    # a translation error on frame 1 moves the point by R_F1 * dt: a unit column
+    np.testing.assert_allclose(np.linalg.norm(J[:, :, 9], axis=1), 1.0, atol=1e-12)  # rotations keep lengths
