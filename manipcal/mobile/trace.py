@@ -96,12 +96,15 @@ def runs_from_session(session, spec: B.BaseSpec | None = None) -> list[RunData]:
             for r in session.runs]
 
 
-def physical_mask(spec: B.BaseSpec) -> np.ndarray:
+def physical_mask(spec: B.BaseSpec, *, crab: bool = False) -> np.ndarray:
     """The physical parameters of a trace calibration, mask over :func:`base.param_space`.
 
     Every wheel diameter, the wheelbase (centre distance) and, for omni wheels, every mounting
-    angle. For fixed wheels only the common mounting yaw is physical (toe-in of two fixed
-    wheels contradicts the no-slip model), so wheel 1's yaw stands for the crab angle.
+    angle. For fixed wheels only a common mounting yaw (crab angle: the driving direction
+    against the tracked heading) is consistent with the no-slip model; it is included only with
+    ``crab=True`` (wheel 1's yaw then moves every wheel's yaw). On the OptiOdom diff data it is
+    ~4.5 mrad but fails the diagnosis's jackknife rule (4.0 sigma) at 3.5 sigma, and leaving it
+    out validates better on the other June sessions (85.9 % against 83.9 % mean end-point gain).
     """
     space = B.param_space(spec)
     m = space.mask(["wheel_diameter", "wheelbase"])
@@ -109,7 +112,7 @@ def physical_mask(spec: B.BaseSpec) -> np.ndarray:
     for i, k in enumerate(kinds, start=1):
         if k == "omni":
             m |= space.mask("wheel_mount_angle", i)
-    if all(k == "fixed" for k in kinds):
+    if crab and all(k == "fixed" for k in kinds):
         m |= space.mask("wheel_mount_angle", 1)
     return m
 

@@ -1,0 +1,98 @@
+"""Calibrate a wheeled base on an OptiOdom session and validate on others.
+
+    python scripts/calibrate_base.py SESSION_DIR --method umbmark|straight|omni|trace \
+        --json out.json [--validate DIR ...] [--spec mobile/robots/X.toml]
+
+``trace`` is the least-squares fit of the whole runs (manipcal.mobile.trace) with the diagnosis;
+the others are the classic procedures (manipcal.mobile.procedures).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from manipcal.errors import CalibrationError  # noqa: E402
+from manipcal.mobile import base as B, trace as T  # noqa: E402
+from manipcal.mobile.optiodom import read_session  # noqa: E402
+
+
+def _jsonable(o):
+    if isinstance(o, dict):
+        return {str(k): _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _jsonable(o.tolist())
+    if isinstance(o, (np.floating, float)):
+        return None if not np.isfinite(o) else float(o)
+    if isinstance(o, (np.integer, np.bool_)):
+        return o.item()
+    return o
+
+
+def _write_atomic(path: Path, text: str):
+    path = path.resolve()
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(text)
+    os.replace(tmp, path)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("session", type=Path)
+    ap.add_argument("--method", choices=T.METHODS, default="trace")
+    ap.add_argument("--json", type=Path)
+    ap.add_argument("--validate", type=Path, nargs="*", default=[])
+    ap.add_argument("--spec", type=Path, help="nominal TOML spec (default: session metadata)")
+    ap.add_argument("--no-diagnosis", action="store_true", help="trace: skip the diagnosis")
+    a = ap.parse_args(argv)
+    try:
+        session = read_session(a.session)
+        spec = B.load_spec(a.spec) if a.spec else None
+        res = T.calibrate_session(session, a.method, spec, diagnose_effects=not a.no_diagnosis)
+        cal, nominal = res.pop("spec"), res.pop("nominal")
+        res["calibration"] = T.validate(cal, session, nominal if a.spec else None)
+        res["validation"] = [T.validate(cal, read_session(d)) for d in a.validate]
+    except CalibrationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    ros = T.ros_multipliers(cal, nominal)
+    if ros:
+        res["ros_diff_drive_controller"] = ros
+    print(f"{a.method} on {session.id} ({session.kind}, {len(session.runs)} runs)")
+    print(f"  wheel_diameters_m: {np.round(res['wheel_diameters_m'], 6).tolist()}"
+          + ("  [left, right]" if ros else ""))
+    print(f"  wheelbase_m: {res['wheelbase_m']:.6f}")
+    for name, p in res.get("parameters", {}).items():
+        print(f"  {name:18s} {p['value']:+.6g} +- {p['std']:.2g} {p['unit']}")
+    for k, v in res["factors"].items():
+        print(f"  {k}: {v}")
+    for f in res["findings"]:
+        print(f"  finding: {f['effect']} wheel={f['wheel']} value={f['value']:+.4g} {f['unit']} "
+              f"gain={f['gain_mm']:.2f} mm")
+    print("  session          runs  end before  end after   gain   path RMS before/after [mm]")
+    for v in [res["calibration"]] + res["validation"]:
+        print(f"  {v['session']:15s} {v['n_runs']:4d} {v['end_before_mm']:10.1f} "
+              f"{v['end_after_mm']:10.1f} {v['improvement_pct']:6.1f} % "
+              f"{v['path_rms_before_mm']:8.1f} / {v['path_rms_after_mm']:.1f}")
+    if ros:
+        print("  ros diff_drive_controller:")
+        for k, v in ros.items():
+            print(f"    {k}: {v:.6f}")
+    if a.json:
+        _write_atomic(a.json, json.dumps(_jsonable(res), indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
