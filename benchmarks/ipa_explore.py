@@ -208,6 +208,21 @@ def _seconds(stamps):
     return np.array([datetime.strptime(s, "%Y%m%d%H%M%S").timestamp() for s in stamps])
 
 
+def read_handeye(path: Path):
+    """calibration_handeye.csv -> flange_in_base (n, 4, 4) m, measured probe position (n, 3) m.
+    Series D's rows end in a NUL byte, stripped here."""
+    with open(path, encoding="utf-8") as f:
+        lines = [ln.strip("\x00 \r\n").split(";") for ln in f if ln.strip("\x00 \r\n")]
+    head, body = lines[0], np.array([[float(c.replace(",", ".")) for c in ln] for ln in lines[1:]])
+    col = {c: body[:, k] for k, c in enumerate(head)}
+    T = np.tile(np.eye(4), (len(body), 1, 1))
+    T[:, :3, :3] = Rotation.from_quat(
+        np.c_[col["flange_qx"], col["flange_qy"], col["flange_qz"], col["flange_qw"]]).as_matrix()
+    T[:, :3, 3] = np.c_[col["flange_x"], col["flange_y"], col["flange_z"]]
+    p = np.c_[col["measurement_x"], col["measurement_y"], col["measurement_z"]] * 1e-3
+    return T, p
+
+
 def print_trafos(root: Path) -> None:
     print("\n== Trafo_TM_F_init*.txt")
     for f in sorted(root.glob("Series_*/Trafo_TM_F_init*.txt")):
@@ -275,6 +290,19 @@ def main(argv=None) -> int:
         d0 = (meas["B"].probe_position_in_tracker[0] - meas["C"].probe_position_in_tracker[0]) * 1e3
         print(f"  first pose identical in B and C; measured positions differ by {np.round(d0, 3)} mm "
               f"(|d| {np.linalg.norm(d0):.3f} mm)")
+
+    print("\n== calibration_handeye.csv: flange poses (m, quaternion) with measured T-Mac positions")
+    for k in ("B", "C", "D"):
+        T_h, p_h = read_handeye(root / f"Series_{k}" / "calibration_handeye.csv")
+        R, t, p = fit_registration(T_h, p_h, p0_tool0=(0.109, 0.0, 0.0))
+        ref = fits["C" if k in "BC" else k]
+        print(f"  {k}: {len(p_h)} poses; p_probe_in_flange {np.round(p * 1e3, 3)} mm; "
+              f"{distance_stats_mm(predict(T_h, R, t, p), p_h)}")
+        print(f"     base_in_tracker differs from the {'C' if k in 'BC' else k} registration by "
+              f"{np.linalg.norm(t - ref[1]) * 1e3:.3f} mm, {angle_deg((ref[0].T @ R)[None])[0]:.4f} deg")
+        if k == "D":  # D's flange frame is tool0 (probe along z): its registration applies as is
+            print(f"     applied to the D measurements: "
+                  f"{distance_stats_mm(predict(T_fk['D'], R, t, p), meas['D'].probe_position_in_tracker)}")
 
     print("\n== Series A: sessions in time order, temperature and own-registration error")
     a = meas["A"]
