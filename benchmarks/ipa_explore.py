@@ -281,6 +281,15 @@ def main(argv=None) -> int:
                       f"{distance_stats_mm(pred, meas[b].probe_position_in_tracker)}")
     Rc, tc, pc = fits["C"]
     Rb, tb, pb = fits["B"]
+    d = (predict(T_fk["B"], Rc, tc, pc) - meas["B"].probe_position_in_tracker) * 1e3
+    print(f"  fit C -> predict B: mean residual vector {np.round(d.mean(0), 3)} mm; without it "
+          f"the mean distance is {np.linalg.norm(d - d.mean(0), axis=1).mean():.3f} mm")
+    T_bc = np.r_[T_fk["B"], T_fk["C"]]
+    p_bc = np.r_[meas["B"].probe_position_in_tracker, meas["C"].probe_position_in_tracker]
+    joint = fit_registration(T_bc, p_bc)
+    print(f"  one registration fitted on B and C together (probe {np.round(joint[2] * 1e3, 3)} mm):")
+    for k in ("B", "C"):
+        print(f"    {k}: {distance_stats_mm(predict(T_fk[k], *joint), meas[k].probe_position_in_tracker)}")
     dR = angle_deg((Rc.T @ Rb)[None])[0]
     print(f"  B vs C registrations: translation differs by {np.linalg.norm(tb - tc) * 1e3:.3f} mm, "
           f"rotation by {dR:.4f} deg, probe offset by {np.linalg.norm(pb - pc) * 1e3:.3f} mm")
