@@ -174,6 +174,8 @@ def read_ipa_measurements(path: str | os.PathLike) -> IpaMeasurements:
         raise CalibrationError(f"{path}: no such file") from None
     except UnicodeDecodeError as exc:
         raise CalibrationError(f"{path}: not a text file ({exc.reason})") from None
+    except csv.Error as exc:
+        raise CalibrationError(f"{path}: not a readable ';'-separated file ({exc})") from None
     if not lines:
         raise CalibrationError(f"{path}: empty file, expected an IPA header line")
     header = [c.strip() for c in lines[0]]

@@ -173,6 +173,20 @@ def test_slice_orientation_convention_matches_goal():
     assert rms(bad) > 1.0
 
 
+def test_slices_read_by_the_tracker_reader():
+    from manipcal.tracker import read_tracker_csv
+
+    for letter, path in SLICE.items():
+        rows = read_canonical(path)
+        data = read_tracker_csv(path, 6)
+        assert len(data.q) == N_SLICE[letter]
+        x_mm = np.array([[float(r[c]) for c in ("x", "y", "z")] for r in rows])
+        np.testing.assert_allclose(data.p, x_mm / 1000, rtol=1e-15)  # mm -> m, one rounding
+        euler = np.array([[float(r[c]) for c in ("rx", "ry", "rz")] for r in rows])
+        R = Rotation.from_euler("XYZ", euler, degrees=True).as_matrix()
+        np.testing.assert_allclose(data.rot, R, atol=1e-12)  # same convention, float round-off
+
+
 def test_slice_units_and_station():
     for letter, path in SLICE.items():
         rows = read_canonical(path)
@@ -215,6 +229,17 @@ def test_missing_column_names_file_and_column(tmp_path):
     src = write(tmp_path, f"{header}\n{row}\n")
     with pytest.raises(CalibrationError, match=r"measurements\.csv: header: missing .*'measurement_ry'"):
         read_ipa_measurements(src)
+
+
+def test_handeye_file_is_not_a_measurement_file(tmp_path):
+    header = ("flange_x;flange_y;flange_z;flange_qx;flange_qy;flange_qz;flange_qw;"
+              "measurement_x;measurement_y;measurement_z;measurement_rx;measurement_ry;"
+              "measurement_rz")
+    src = write(tmp_path, f"{header}\n" + ";".join(["0,1"] * 13) + "\n",
+                "Series_C/calibration_handeye.csv")
+    with pytest.raises(CalibrationError, match=r"calibration_handeye\.csv: header: missing "
+                                               r"column\(s\) 'Timestamp', 'Goal x'"):
+        import_ipa(src, tmp_path / "out.csv")
 
 
 def test_text_cell_names_file_row_and_column(tmp_path):
