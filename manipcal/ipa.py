@@ -21,7 +21,8 @@ the stamp as ``2,02011E+13``, truncated by a spreadsheet to six digits).
 
 The IPA orientation convention was checked against the data (``benchmarks/ipa_explore.py``,
 ``docs/ipa_notes.md``): ``measurement_rx/ry/rz`` are intrinsic XYZ Euler angles, the canonical
-convention, so they are copied unchanged.
+convention, so they are copied unchanged. Note for registration: the measured T-Mac point lies
+~93 mm along the ``tool0`` z axis of the nominal UR10, not at the commanded TCP's 109 mm.
 """
 from __future__ import annotations
 
@@ -103,7 +104,8 @@ class IpaMeasurements:
     goal_position_in_base : ndarray, shape (n, 3) [m]
         Commanded T-Mac position in the robot base frame.
     goal_rpy_in_base : ndarray, shape (n, 3) [rad]
-        Commanded T-Mac orientation, roll-pitch-yaw.
+        Commanded T-Mac orientation, ROS roll-pitch-yaw R = Rz(yaw) Ry(pitch) Rx(roll) (checked
+        against the nominal forward kinematics: 0.01 deg rms from one constant rotation).
     temperature_c : ndarray, shape (n,) [deg C]
     probe_position_in_tracker : ndarray, shape (n, 3) [m]
         Measured T-Mac position in the tracker frame.
