@@ -371,6 +371,9 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
         perturbed forward kinematics (eq. 4), or the linearised ``J_e(q) e(q)`` of eq. (9).
     tool_in_tip : tuple of 3 float, optional
         The measured point in the tip frame [m] (the flange origin by default, as in the seed).
+    features : {"angles", "trig"}
+        Polynomial inputs: the joint angles (the seed's) or their sines and cosines (an
+        extension: gravity torques and Jacobians are polynomials of those, not of the angles).
     random_state : int
         Seed of the fold assignment.
 
@@ -397,8 +400,9 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
 
     def __init__(self, robot="iiwa7", tip=None, error_model="rotxyz", degree=3, method="per_pose",
                  per_pose_solution="anchored", alphas=None, cv=5, rotation="svd", tool_in_tip=None,
-                 random_state=0):
+                 features="angles", random_state=0):
         self.robot = robot
+        self.features = features
         self.tip = tip
         self.error_model = error_model
         self.degree = degree
@@ -425,7 +429,8 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
         for name, value, allowed in (("error_model", self.error_model, ("rotxyz", "full")),
                                      ("method", self.method, ("per_pose", "direct")),
                                      ("per_pose_solution", self.per_pose_solution, ("anchored", "min_norm")),
-                                     ("rotation", self.rotation, ("svd", "exp", "linear"))):
+                                     ("rotation", self.rotation, ("svd", "exp", "linear")),
+                                     ("features", self.features, ("angles", "trig"))):
             if value not in allowed:
                 raise CalibrationError(f"{name}={value!r}; expected one of {list(allowed)}")
         if int(self.degree) != self.degree or not 1 <= self.degree <= 6:
@@ -435,10 +440,14 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
         n = robot.n_joints
         if X.shape[1] != n:
             raise CalibrationError(f"expected joint angles of shape (N, {n}) for {robot.source_name}, "
-                                   f"got {X.shape[1]} columns")
+                                   f"got n_features = {X.shape[1]}")
+
+    def _inputs(self, X: np.ndarray) -> np.ndarray:
+        """Regression inputs: the joint angles (seed) or their sines and cosines."""
+        return X if self.features == "angles" else np.hstack([np.sin(X), np.cos(X)])
 
     def _features(self, X: np.ndarray) -> np.ndarray:
-        return self.scaler_.transform(self.poly_.transform(X))
+        return self.scaler_.transform(self.poly_.transform(self._inputs(X)))
 
     # -- fit -------------------------------------------------------------------------------
     def fit(self, X, y):
@@ -457,13 +466,14 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
         """
         self._check_options()
         X, y = validate_data(self, X, y, multi_output=True, y_numeric=True, dtype=np.float64)
+        cv = int(self.cv)
+        if len(X) < max(cv, 2):
+            raise CalibrationError(f"n_samples = {len(X)} poses: need at least {max(cv, 2)} for "
+                                   f"{cv}-fold cross-validation")
         robot = self._get_robot()
         self._check_q(X, robot)
         if y.ndim != 2 or y.shape[1] != 3:
             raise CalibrationError(f"expected position residuals of shape (N, 3) [m], got {y.shape}")
-        cv = int(self.cv)
-        if len(X) < max(cv, 2):
-            raise CalibrationError(f"{len(X)} poses: need at least {max(cv, 2)} for {cv}-fold cross-validation")
         alphas = np.asarray(DEFAULT_ALPHAS if self.alphas is None else self.alphas, dtype=float)
         tool = _tool(self.tool_in_tip)
 
@@ -472,8 +482,9 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
         scale = np.sqrt(np.mean(np.sum(J ** 2, axis=1), axis=0))
         self.col_scale_ = np.where(scale > 0, scale, 1.0)
         Js = J / self.col_scale_
-        self.poly_ = PolynomialFeatures(int(self.degree), include_bias=False).fit(X)
-        F = self.poly_.transform(X)
+        Z = self._inputs(X)
+        self.poly_ = PolynomialFeatures(int(self.degree), include_bias=False).fit(Z)
+        F = self.poly_.transform(Z)
         self.scaler_ = StandardScaler().fit(F)
         Fs = self.scaler_.transform(F)
         folds = list(KFold(cv, shuffle=True, random_state=self.random_state).split(X))
@@ -624,7 +635,7 @@ def learned_from_json(d: dict, robot: Robot | None = None) -> ReducedErrorModel:
     m.n_features_in_ = n
     m.components_ = tuple((int(j), int(c)) for j, c in d["components"])
     m.col_scale_ = np.array(d["col_scale"], dtype=float)
-    m.poly_ = PolynomialFeatures(int(m.degree), include_bias=False).fit(np.zeros((1, n)))
+    m.poly_ = PolynomialFeatures(int(m.degree), include_bias=False).fit(m._inputs(np.zeros((1, n))))
     m.scaler_ = StandardScaler()
     m.scaler_.mean_ = np.array(d["scaler_mean"], dtype=float)
     m.scaler_.scale_ = np.array(d["scaler_scale"], dtype=float)
