@@ -415,10 +415,16 @@ def run_figaroh(inputs, estimation="excitation", outlier_threshold_m=None, workd
                 notes.append(f"FIGAROH's add_base_name overwrote {overwritten} with base-frame "
                              "parameters: they are not estimated")
             missed = len(identifiable) - len(names)
+            removed = [n for n, _ in (cfg.get("estimation_report") or {}).get("removal_order", [])]
             if missed > 0:
-                why = (": it takes base parameters of the tip-frame origin's regressor, so "
-                       "rotations that only move an offset marker are dropped; --estimation "
-                       "excitation keeps them" if estimation == "structural" else "")
+                if estimation == "structural":
+                    why = (": it takes base parameters of the tip-frame origin's regressor, so "
+                           "rotations that only move an offset marker are dropped; --estimation "
+                           "excitation keeps them")
+                elif removed:
+                    why = f" ({removed} removed as poorly excited for their prior sizes)"
+                else:
+                    why = ""
                 notes.append(
                     f"FIGAROH's '{estimation}' selection kept {len(names)} parameters where its own "
                     f"measurement Jacobian on these postures has {len(identifiable)} identifiable "
@@ -443,8 +449,7 @@ def run_figaroh(inputs, estimation="excitation", outlier_threshold_m=None, workd
                 "absorbed_params": list(cfg.get("absorbed_param_name", [])),
                 "n_identifiable": len(identifiable),
                 "overwritten_by_base": overwritten,
-                "excitation_removed": [n for n, _ in (cfg.get("estimation_report") or {})
-                                       .get("removal_order", [])],
+                "excitation_removed": removed,
             })
             if not fit.success:
                 result["error"] = f"scipy least_squares did not converge: {fit.message}"
