@@ -1,0 +1,215 @@
+"""Shared pieces of the benchmarks: thread limits, the machine record, timing, data sets.
+
+Import this module first (``benchmarks/run.py`` does): it pins the BLAS/OpenMP thread pools to
+one thread through the environment *before* numpy is imported, so every timing of the run (and
+of the FIGAROH subprocess, which inherits the environment) uses one BLAS thread. On this 2-core
+machine shared with other jobs, BLAS threads only add contention to problems of a few hundred
+columns; manipcal's diagnosis limits itself to one BLAS thread anyway (``threadpoolctl``).
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+#: Every BLAS/OpenMP pool at one thread (set before numpy loads; kept if the caller set them).
+THREAD_ENV = {k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+for _k, _v in THREAD_ENV.items():
+    os.environ.setdefault(_k, _v)
+
+import json  # noqa: E402
+import platform  # noqa: E402
+import subprocess  # noqa: E402
+import time  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+# The editable install of this checkout resolves ``manipcal`` as a namespace package when the
+# interpreter does not start in the repository (no ``manipcal.load_robot``): put the checkout first.
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+import numpy as np  # noqa: E402
+
+import manipcal  # noqa: E402
+from manipcal.effects.base import PoseSet  # noqa: E402
+from manipcal.io import write_text_atomic  # noqa: E402
+from manipcal.simulate import SimSpec, simulate  # noqa: E402
+
+SHARED = REPO / ".." / "shared"
+IPA_SERIES_C = SHARED / "data" / "ipa-robot-accuracy" / "Series_C" / "measurements_random_poses.csv"
+FIGAROH_PYTHON = Path(os.environ.get("FIGAROH_PYTHON", "/tmp/figaroh-venv/bin/python"))
+
+#: Simulated iiwa scenarios: hidden effects on top of the random geometry (SimSpec defaults:
+#: 0.2 mm / 0.2 mrad per placement component, 0.01 mm tracker noise, 2 urad joint jitter).
+#: q3 is held at 0 as in the seed's experiment. Compliance 2e-5 rad/(N m) on joint 2 sags the
+#: flange by ~1 mm; the transmission error of 1e-4 rad per harmonic on joint 4 moves it ~0.05 mm.
+SCENARIOS = {
+    "geometry": {},
+    "geometry+compliance": {"compliance": {2: 2e-5}},
+    "geometry+compliance+transmission": {"compliance": {2: 2e-5}, "transmission": {4: 1e-4}},
+}
+Q_FIXED = {3: 0.0}
+
+
+def machine() -> dict:
+    """Where and how the benchmark ran: CPU, versions, thread settings, load."""
+    import pinocchio as pin
+    import scipy
+
+    try:
+        lscpu = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=10).stdout.splitlines()[:12]
+    except (OSError, subprocess.SubprocessError):
+        lscpu = []
+    return {
+        "nproc": os.cpu_count(),
+        "lscpu_head": lscpu,
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "pinocchio": pin.__version__,
+        "manipcal": manipcal.__version__,
+        "threads": {k: os.environ.get(k) for k in THREAD_ENV},
+        "loadavg_start": list(os.getloadavg()),
+        "command": " ".join([Path(sys.executable).name] + sys.argv),
+        "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+    }
+
+
+def load() -> list[float]:
+    """1, 5, 15-minute load averages (other jobs share the machine)."""
+    return [round(v, 2) for v in os.getloadavg()]
+
+
+def best_time(fn, repeat: int = 3):
+    """Minimum wall time of ``repeat`` calls [s] (the least disturbed by other jobs), and the
+    last result."""
+    best, out = np.inf, None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """Measured poses split into training and held-out parts.
+
+    Attributes
+    ----------
+    name : str
+    robot : manipcal.Robot
+    stations : tuple of str
+    poses_train, poses_test : PoseSet
+    p_train, p_test : ndarray, shape (N, 3) [m]
+        Measured points, tracker frame.
+    p_true_test : ndarray, shape (M, 3) [m] or None
+        Noise-free held-out points (simulations only: the noise floor).
+    """
+
+    name: str
+    robot: object
+    stations: tuple
+    poses_train: PoseSet
+    poses_test: PoseSet
+    p_train: np.ndarray
+    p_test: np.ndarray
+    p_true_test: np.ndarray | None = None
+
+    def noise_floor_mm(self) -> float | None:
+        """Mean held-out distance between measured and true points [mm]: what a perfect model scores."""
+        if self.p_true_test is None:
+            return None
+        return float(np.mean(np.linalg.norm(self.p_test - self.p_true_test, axis=1)) * 1e3)
+
+
+def iiwa() -> object:
+    return manipcal.load_robot("iiwa7")
+
+
+def simulated(scenario: str, n_train: int, n_test: int, seed: int = 0, robot=None) -> Dataset:
+    """A simulated iiwa data set of one scenario of :data:`SCENARIOS`, split at random.
+
+    One simulation of ``n_train + n_test`` poses (one true robot), poses dealt to the two parts
+    by a seeded permutation.
+    """
+    robot = robot or iiwa()
+    n = n_train + n_test
+    cols, truth = simulate(robot, SimSpec(n_poses=n, seed=seed, q_fixed=Q_FIXED, **SCENARIOS[scenario]))
+    poses = PoseSet(cols["q"], np.zeros(n, dtype=int), cols["temp_c"], cols["direction"])
+    perm = np.random.default_rng(seed + 1).permutation(n)
+    tr, te = np.sort(perm[:n_train]), np.sort(perm[n_train:])
+    return Dataset(f"iiwa sim, {scenario}", robot, ("0",), poses.subset(tr), poses.subset(te),
+                   cols["p"][tr], cols["p"][te], truth.p_true[te])
+
+
+def simulated_all(scenario: str, n: int, seed: int = 0, robot=None):
+    """All poses of a simulated scenario as (robot, PoseSet, p_meas (n, 3) [m])."""
+    robot = robot or iiwa()
+    cols, _ = simulate(robot, SimSpec(n_poses=n, seed=seed, q_fixed=Q_FIXED, **SCENARIOS[scenario]))
+    return robot, PoseSet(cols["q"], np.zeros(n, dtype=int), cols["temp_c"], cols["direction"]), cols["p"]
+
+
+def ur10_series_c(n_train: int = 300, seed: int = 0, workdir: Path | None = None) -> Dataset | None:
+    """Real UR10 series C of the IPA data: ``n_train`` random training poses, the rest held out.
+
+    Returns None when /work/shared is absent. The IPA file is converted to the canonical tracker
+    CSV in ``workdir`` (a temporary folder by default) with ``manipcal.ipa.import_ipa``.
+    """
+    import tempfile
+
+    from manipcal.ipa import import_ipa
+    from manipcal.pipeline import poses_from_data
+
+    if not IPA_SERIES_C.is_file():
+        return None
+    robot = manipcal.load_robot("ur10")
+    with tempfile.TemporaryDirectory(prefix="bench_ipa_", dir=workdir) as tmp:
+        csv = Path(tmp) / "series_C.csv"
+        import_ipa(IPA_SERIES_C, csv, station="C")
+        data = manipcal.read_tracker_csv(csv, robot.n_joints, robot.lower, robot.upper)
+    poses, stations = poses_from_data(data)
+    perm = np.random.default_rng(seed).permutation(data.n)
+    tr, te = np.sort(perm[:n_train]), np.sort(perm[n_train:])
+    return Dataset(f"UR10 IPA series C ({n_train} train / {data.n - n_train} test)", robot, stations,
+                   poses.subset(tr), poses.subset(te), data.p[tr], data.p[te])
+
+
+def held_out_mm(model, x, poses: PoseSet, p_meas: np.ndarray) -> tuple[float, float]:
+    """Mean and max distance error of a fitted model on poses [mm]."""
+    p, _ = model.evaluate(x, poses, jacobian=False)
+    e = np.linalg.norm(p - p_meas, axis=1) * 1e3
+    return float(e.mean()), float(e.max())
+
+
+def table(rows: list[dict], columns: list[tuple[str, str, str]]) -> str:
+    """Plain-text table: ``columns`` are (key, header, format) triples; missing cells print '-'."""
+    cells = [[h for _, h, _ in columns]]
+    for r in rows:
+        line = []
+        for key, _, fmt in columns:
+            v = r.get(key)
+            line.append("-" if v is None else (format(v, fmt) if fmt else str(v)))
+        cells.append(line)
+    widths = [max(len(c[i]) for c in cells) for i in range(len(columns))]
+    out = ["  ".join(c.ljust(w) for c, w in zip(cells[0], widths))]
+    out.append("  ".join("-" * w for w in widths))
+    out += ["  ".join(c.rjust(w) if k else c.ljust(w) for k, (c, w) in enumerate(zip(line, widths)))
+            for line in cells[1:]]
+    return "\n".join(out)
+
+
+def write_json(path: Path, obj) -> None:
+    """Write ``obj`` as indented JSON, atomically (numpy scalars and arrays converted)."""
+    def default(o):
+        if isinstance(o, np.generic):
+            return o.item()
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+        if isinstance(o, Path):
+            return str(o)
+        raise TypeError(type(o))
+
+    write_text_atomic(path, json.dumps(obj, indent=1, default=default) + "\n")

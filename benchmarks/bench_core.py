@@ -1,0 +1,237 @@
+"""Speed and memory of manipcal's arm core: Jacobian, diagnosis, prediction, peak memory.
+
+Each ``bench_*`` function returns a dict (JSON-ready) with its figures; ``benchmarks/run.py``
+prints and saves them. Run this file with ``--memory-child N`` to get one diagnosis's peak RSS
+(used by :func:`bench_memory` in a fresh subprocess, so earlier work does not inflate the peak).
+"""
+from __future__ import annotations
+
+import bench_common as bc  # noqa: I001  (first: thread limits and sys.path)
+
+import argparse
+import cProfile
+import io
+import json
+import pstats
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+import manipcal
+from manipcal.arm import ArmModel
+from manipcal.calibration import Calibration
+from manipcal.diagnose import diagnose
+from manipcal.effects import ErrorFrames, error_frame_names
+from manipcal.effects.base import PoseSet
+
+#: Central-difference step [m or rad]: truncation ~h^2/6 |p'''| ~ 2e-11 m (lever ~1 m) and
+#: round-off ~eps |p| / h ~ 2e-11 m, so both Jacobians should agree to ~1e-10 m per unit.
+FD_STEP = 1e-5
+
+
+def bench_jacobian(n_poses: int = 800, seed: int = 0) -> dict:
+    """Analytic identification Jacobian against central finite differences.
+
+    iiwa, full error frames (6 per joint, 42) + the tool (3): 45 columns, base frame (the
+    registration columns are zero there and left out). Evaluated at a perturbed point (error
+    twists ~1 mrad / 1 mm, so the ``Jexp6`` factors are exercised) on random poses; the maps are
+    computed once and shared by both.
+    """
+    robot = bc.iiwa()
+    rng = np.random.default_rng(seed)
+    n = robot.n_joints
+    model = ArmModel(robot, ("0",), (ErrorFrames(tuple(error_frame_names(n, "full"))),))
+    lo, hi = robot.lower, robot.upper
+    poses = PoseSet(rng.uniform(lo, hi, (n_poses, n)) * 0.9, np.zeros(n_poses, dtype=int))
+    P = len(model.space())
+    x = np.zeros(P)
+    x[6:9] = [0.01, -0.02, 0.05]
+    x[9:] = rng.normal(0.0, 1e-3, P - 9)
+    cols = np.arange(6, P)  # tool + error frames
+    maps = model.maps(poses)
+
+    def analytic():
+        return model.evaluate(x, poses, maps, jacobian=True, frame="base")[1][:, :, cols]
+
+    def numeric():
+        J = np.empty((n_poses, 3, len(cols)))
+        for k, c in enumerate(cols):
+            xp, xm = x.copy(), x.copy()
+            xp[c] += FD_STEP
+            xm[c] -= FD_STEP
+            pp = model.evaluate(xp, poses, maps, jacobian=False, frame="base")[0]
+            pm = model.evaluate(xm, poses, maps, jacobian=False, frame="base")[0]
+            J[:, :, k] = (pp - pm) / (2 * FD_STEP)
+        return J
+
+    t_a, Ja = bc.best_time(analytic, 3)
+    t_n, Jn = bc.best_time(numeric, 1)
+    diff = np.abs(Ja - Jn)
+    return {"n_poses": n_poses, "n_params": len(cols), "fd_step": FD_STEP,
+            "analytic_s": t_a, "finite_diff_s": t_n, "speedup": t_n / t_a,
+            "max_abs_diff": float(diff.max()), "max_abs_entry": float(np.abs(Ja).max()),
+            "load": bc.load()}
+
+
+def bench_diagnosis(sizes=(100, 400, 800, 3000), scenario: str = "geometry+compliance", seed: int = 0,
+                    target_s: float = 60.0) -> dict:
+    """Wall time of the full diagnosis against the number of poses (simulated iiwa)."""
+    robot = bc.iiwa()
+    rows = []
+    for n in sizes:
+        _, poses, p = bc.simulated_all(scenario, n, seed, robot)
+        t0 = time.perf_counter()
+        diag = diagnose(robot, poses, p, ("0",), seed=seed)
+        dt = time.perf_counter() - t0
+        rows.append({"n_poses": n, "wall_s": dt, "selected": diag.selected.name,
+                     "cv_mm": diag.selected.cv_m * 1e3, "load": bc.load()})
+    t800 = next((r["wall_s"] for r in rows if r["n_poses"] == 800), None)
+    return {"scenario": scenario, "rows": rows, "target_s_800": target_s,
+            "met": None if t800 is None else bool(t800 < target_s)}
+
+
+def _fk_loop(robot, Q: np.ndarray) -> np.ndarray:
+    """Nominal flange positions by one ``pin.framesForwardKinematics`` per pose (the reference)."""
+    model = robot.model
+    data = model.createData()
+    out = np.empty((len(Q), 3))
+    for k, q in enumerate(Q):
+        pin.framesForwardKinematics(model, data, q)
+        out[k] = data.oMf[robot.tip_id].translation
+    return out
+
+
+def _profile(fn, top: int = 8) -> list[str]:
+    """The ``top`` functions by own time of one call (cProfile), as printed lines."""
+    prof = cProfile.Profile()
+    prof.enable()
+    fn()
+    prof.disable()
+    buf = io.StringIO()
+    pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(top)
+    lines = [ln.rstrip() for ln in buf.getvalue().splitlines() if ln.strip()]
+    start = next((i for i, ln in enumerate(lines) if ln.lstrip().startswith("ncalls")), 0)
+    return lines[start: start + top + 1]
+
+
+def _breakdown(cal, Q: np.ndarray) -> dict:
+    """Where one batched ``predict`` spends its time [s]: each effect's map, the assembly of the
+    maps (``ArmModel.maps``), and the evaluation loop given the maps."""
+    model = cal.model
+    poses = cal.poses(Q)
+    out = {}
+    for e in model.effects:
+        t0 = time.perf_counter()
+        if e.kind == "joint":
+            e.joint_map(model.robot, poses)
+        else:
+            e.frame_map(model.robot, poses)
+        out[f"map {e.label} ({len(e.space())} p)"] = time.perf_counter() - t0
+    t_maps, maps = bc.best_time(lambda: model.maps(poses), 1)
+    out["ArmModel.maps total"] = t_maps
+    out["ArmModel.maps G array MB"] = maps.G.nbytes / 1e6
+    out["evaluate given maps"], _ = bc.best_time(
+        lambda: model.evaluate(cal.x, poses, maps, jacobian=False, frame="base"), 1)
+    out["predict total"], _ = bc.best_time(lambda: cal.predict(Q), 1)
+    return out
+
+
+def bench_prediction(batch_sizes=(1000, 10000), n_loop: int = 1000, n_fit: int = 400, seed: int = 0) -> dict:
+    """Throughput of ``Calibration.predict`` against a plain Pinocchio FK loop [poses/s].
+
+    Two calibrations fitted on ``n_fit`` simulated poses (geometry + compliance scenario), each
+    saved and reloaded with ``manipcal.load_calibration``: the diagnosis's selected model
+    (joint offsets + identifiable error frames + compliance@2) and its geometry step alone.
+    ``predict`` is timed batched (N poses in one call) and one pose per call in a loop; the
+    reference is ``pin.framesForwardKinematics`` per pose on the nominal model (best of 3 each).
+    Target: batched calibrated prediction at least half the FK-loop throughput.
+    """
+    robot, poses, p = bc.simulated_all("geometry+compliance", n_fit, seed)
+    diag = diagnose(robot, poses, p, ("0",), seed=seed)
+    steps = [diag.selected] + [s for s in diag.steps if s.name == "geometry" and s is not diag.selected]
+    rng = np.random.default_rng(seed + 5)
+    Q = rng.uniform(robot.lower, robot.upper, (max(batch_sizes), robot.n_joints)) * 0.9
+    Ql = Q[:n_loop]
+    rows, breakdown, profiles = [], {}, {}
+    for step in steps:
+        with tempfile.TemporaryDirectory(prefix="bench_cal_") as tmp:
+            Calibration(step.model, step.x).save(Path(tmp) / "calibration.json")
+            cal = manipcal.load_calibration(Path(tmp) / "calibration.json")
+        for N in batch_sizes:
+            t_fk, _ = bc.best_time(lambda: _fk_loop(robot, Q[:N]), 3)
+            t_cal, _ = bc.best_time(lambda: cal.predict(Q[:N]), 3)
+            rows.append({"model": step.name, "case": f"batched N={N}", "n": N, "fk_loop_per_s": N / t_fk,
+                         "predict_per_s": N / t_cal, "ratio": t_fk / t_cal})
+        t_fk, _ = bc.best_time(lambda: _fk_loop(robot, Ql), 3)
+        t_one, _ = bc.best_time(lambda: [cal.predict(q) for q in Ql], 1)
+        rows.append({"model": step.name, "case": f"one pose per call x{n_loop}", "n": n_loop,
+                     "fk_loop_per_s": n_loop / t_fk, "predict_per_s": n_loop / t_one, "ratio": t_fk / t_one})
+        breakdown[step.name] = _breakdown(cal, Q)
+        profiles[step.name] = {"batched": _profile(lambda: cal.predict(Q)),
+                               "one_pose": _profile(lambda: [cal.predict(q) for q in Ql[:200]])}
+    batched = [r for r in rows if r["case"].startswith("batched")]
+    one = [r for r in rows if not r["case"].startswith("batched")]
+    return {"rows": rows, "target_ratio": 0.5,
+            "met_batched": bool(min(r["ratio"] for r in batched) >= 0.5),
+            "met_one_pose": bool(min(r["ratio"] for r in one) >= 0.5),
+            "breakdown_s": breakdown, "profiles": profiles, "load": bc.load()}
+
+
+def _vm_kib(key: str) -> int:
+    """A ``/proc/self/status`` figure [KiB] (``VmRSS``, ``VmHWM``: the peak RSS of this process).
+
+    ``VmHWM`` belongs to the address space created by ``execve``, so unlike ``ru_maxrss`` (kept
+    across ``execve``, hence the parent's peak when the child was started by vfork) it measures
+    the child alone. Falls back to ``ru_maxrss`` off Linux.
+    """
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
+def _memory_child(n: int, seed: int = 0) -> dict:
+    """Peak RSS of one diagnosis of ``n`` simulated poses (run in a fresh process)."""
+    robot, poses, p = bc.simulated_all("geometry+compliance", n, seed)
+    before = _vm_kib("VmHWM")
+    t0 = time.perf_counter()
+    diagnose(robot, poses, p, ("0",), seed=seed)
+    dt = time.perf_counter() - t0
+    after = _vm_kib("VmHWM")
+    return {"n_poses": n, "peak_rss_mb": after / 1024, "before_diagnosis_mb": before / 1024,
+            "diagnosis_increase_mb": (after - before) / 1024, "wall_s": dt}
+
+
+def bench_memory(sizes=(800, 3000)) -> dict:
+    """Peak memory (``VmHWM``, the peak RSS) of the diagnosis, each size in its own subprocess."""
+    rows = []
+    for n in sizes:
+        proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--memory-child", str(n)],
+                              capture_output=True, text=True, timeout=1800)
+        if proc.returncode != 0:
+            rows.append({"n_poses": n, "error": proc.stderr.strip().splitlines()[-1:]})
+            continue
+        rows.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    return {"rows": rows, "load": bc.load()}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description="child process of bench_memory")
+    parser.add_argument("--memory-child", type=int, required=True, metavar="N")
+    args = parser.parse_args(argv)
+    print(json.dumps(_memory_child(args.memory_child)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
