@@ -1,8 +1,8 @@
 """Run FIGAROH's geometric calibration on one data set, for a side-by-side benchmark.
 
 FIGAROH (PyPI ``figaroh``) is an optional peer, installed in its own virtual environment
-(see ``benchmarks/FIGAROH.md``); this file never imports manipcal, and manipcal never
-imports this file. Run it with the interpreter that has FIGAROH::
+(see ``benchmarks/FIGAROH.md``); of manipcal this file takes only ``CalibrationError``
+(from ``manipcal/errors.py``, read by path in the FIGAROH venv), and manipcal never imports it. Run it with the interpreter that has FIGAROH::
 
     /tmp/figaroh-venv/bin/python benchmarks/figaroh_compare.py --npz IN.npz --json OUT.json
 
