@@ -5,10 +5,16 @@ The search, on the training poses:
 1. **nominal**: registration (per station) + tool, the URDF as it is.
 2. **geometry**: the complete kinematic error model: a zero offset per joint (``joint_offset``)
    and the identifiable error-frame components (``geometry``), the latter chosen by pivoted QR
-   *after* the joint offsets and frame by frame from the base (so a link-length error stays on
-   the frame it belongs to, as seed 004 eq. 15 keeps e13 and eliminates e22). Accepted by the
-   rule below. Per-joint findings for ``joint_offset`` and ``geometry`` come from drop-one tests:
-   how much the cross-validated error grows when that joint's block is removed.
+   *after* the joint offsets and frame by frame from the tip (so a length error of DH link j
+   stays on frame j). Accepted by the rule below. Per-joint findings for ``joint_offset`` and
+   ``geometry`` are the blocks whose drop-one test passes the rule (the cross-validated error
+   grows when that joint's block is set to zero and the rest refitted: ``gain_mm``). They are
+   ordered by ``largest_mm``: how far the block's largest single parameter moves the measured
+   point (RMS over the poses). Under redundancy other blocks absorb part of a large error, so
+   neither the drop-one gain nor the block's gain alone ranks the dominant cause reliably; on
+   simulated robots (0.2 mm random errors + one 1.2 mm link-length error, 21 seeds) this one
+   named the right frame every time, ``size_mm`` (the block's whole displacement) 20 of 21 and
+   ``alone_mm`` (the block fitted alone) 20 of 21.
 3. **physical effects**, one candidate per effect and joint (``compliance@2``,
    ``transmission@5``, ``backlash@3``, ``thermal@4``): the best is accepted if it passes the
    rule, then the search repeats on the extended model until no candidate passes.
@@ -161,7 +167,10 @@ def geometry_effects(model: ArmModel, poses: PoseSet, x: np.ndarray, error_model
     P0 = len(x)
     groups = [np.arange(P0), np.arange(P0, P0 + n)]
     start = P0 + n
-    for j in range(1, n + 1):  # frame by frame from the base
+    # Frame by frame from the tip: of two equivalent components (seed 004 eq. 10: a translation
+    # along joint i's axis before or after the joint) the later frame's is kept, so that a length
+    # error of DH link j (d_j) stays on frame j. (Seed eq. 15 keeps the earlier one, e13 for e22.)
+    for j in range(n, 0, -1):
         idx = [start + k for k, (jj, _) in enumerate(frames.components) if jj == j]
         groups.append(np.array(idx, dtype=int))
     ident = identifiability(J.reshape(-1, J.shape[2]), trial.space(), groups=groups)
@@ -323,12 +332,15 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
         name = f"{cur.name} + {c.label}"
         diag.steps.append(Step(name, trial, xt, free_t, cv_t))
         present.add(c.label)
-        vals = xt[trial.effect_slices()[-1]]
+        sl = trial.effect_slices()[-1]
+        vals = xt[sl]
         desc = c.describe(vals, robot, poses)
+        size = np.sqrt(np.mean(np.sum((lint.J[:, :, sl] @ vals) ** 2, axis=1)))
         diag.findings.append({
             "effect": c.name, "joint": c.joint, "value": desc["value"], "unit": desc["unit"],
             "gain_mm": (cur.cv_m - cv_t) * 1e3,
-            "evidence": {"cv_before_mm": cur.cv_m * 1e3, "cv_after_mm": cv_t * 1e3, "F": F, "p_value": pval,
+            "evidence": {"size_mm": size * 1e3, "cv_before_mm": cur.cv_m * 1e3, "cv_after_mm": cv_t * 1e3,
+                         "F": F, "p_value": pval,
                          "n_params": int(free_t[P_cur:].sum()), "text": desc["text"]},
         })
         say(f"{c.label}: CV error {cur.cv_m * 1e3:.4f} -> {cv_t * 1e3:.4f} mm (F = {F:.1f}); {desc['text']}")
@@ -364,6 +376,11 @@ def _geometry_findings(model: ArmModel, x: np.ndarray, cols: np.ndarray, lin: _L
         elif e.name == "geometry":
             for j in sorted({p.joint for p in e.space()}):
                 blocks.append(("geometry", j, np.array([i for i in idx if sp.params[i].joint == j])))
+    # the model with no geometric block at all: every geometric parameter back to zero
+    geo_all = np.array([i for _, _, idx in blocks for i in idx if i in colset], dtype=int)
+    lin_bare = lin.without(geo_all, x[geo_all])
+    bare_cols = np.array([c for c in cols if c not in set(geo_all.tolist())], dtype=int)
+    cv_bare = lin_bare.cv(bare_cols)
     for effect, joint, idx in blocks:
         idx = np.array([i for i in idx if i in colset], dtype=int)
         if idx.size == 0:
@@ -374,12 +391,17 @@ def _geometry_findings(model: ArmModel, x: np.ndarray, cols: np.ndarray, lin: _L
         F, pval = f_test(lin_without.rss(rest), rss_full, len(rest), len(cols), m_scalar)
         if cv_without * (1 - MIN_REL_GAIN) > cv_full and pval < ALPHA:
             vals = x[idx]
+            size = np.sqrt(np.mean(np.sum((lin.J[:, :, idx] @ vals) ** 2, axis=1)))
+            largest = max(np.sqrt(np.mean(np.sum((lin.J[:, :, i] * x[i]) ** 2, axis=1))) for i in idx)
+            alone = cv_bare - lin_bare.cv(np.concatenate([bare_cols, idx]))
             k = int(np.argmax(np.abs(vals)))
             p = sp.params[idx[k]]
             text = ", ".join(f"{sp.params[i].name} = {x[i]:+.4g} {sp.params[i].unit}" for i in idx)
             out.append({"effect": effect, "joint": joint, "value": float(vals[k]), "unit": p.unit,
                         "gain_mm": (cv_without - cv_full) * 1e3,
-                        "evidence": {"cv_without_mm": cv_without * 1e3, "cv_with_mm": cv_full * 1e3,
-                                     "F": F, "p_value": pval, "n_params": int(idx.size), "text": text}})
-    out.sort(key=lambda f: -f["gain_mm"])
+                        "evidence": {"largest_mm": largest * 1e3, "size_mm": size * 1e3, "alone_mm": alone * 1e3,
+                                     "cv_without_mm": cv_without * 1e3,
+                                     "cv_with_mm": cv_full * 1e3, "F": F, "p_value": pval,
+                                     "n_params": int(idx.size), "text": text}})
+    out.sort(key=lambda f: -f["evidence"]["largest_mm"])
     return out

@@ -193,7 +193,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     say(f"final fit of '{sel.name}' on all {data.n} poses")
     x_all, fit_all, ident = calibrate_model(sel.model, poses_all, data.p, sel.x)
     std = np.zeros(len(x_all))
-    std[ident.kept] = fit_all.std
+    std[np.sort(ident.kept)] = fit_all.std  # the fit's order is the free mask's: sorted
     learned = None
     if want_learned:
         learned = _fit_learned(robot, sel.model, x_all, poses_all, data.p, seed, say)

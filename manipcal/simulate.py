@@ -74,6 +74,9 @@ class SimSpec:
         [m], rotation [rad]); 0 for a perfect geometry.
     compliance, joint_offset, backlash, thermal : dict[int, float]
         Per joint (1-based) hidden effect sizes, units as in :class:`Truth`.
+    link_length : dict[int, float]
+        Per joint, a length error [m] of the link after it, along the link (the placement's
+        translation), on top of the random geometry.
     transmission : dict[int, float]
         Per joint amplitude of each harmonic [rad] (random phase), harmonics ``harmonics``.
     harmonics : tuple of int
@@ -102,6 +105,7 @@ class SimSpec:
     transmission: dict = field(default_factory=dict)
     harmonics: tuple = (1, 2, 3)
     joint_offset: dict = field(default_factory=dict)
+    link_length: dict = field(default_factory=dict)
     backlash: dict = field(default_factory=dict)
     thermal: dict = field(default_factory=dict)
     mass_scatter: float = 0.15
@@ -120,6 +124,13 @@ def _true_model(robot: Robot, spec: SimSpec, rng) -> tuple[pin.Model, list]:
     for i in range(n):
         dt = rng.normal(0.0, spec.geometry_m, 3)
         dw = rng.normal(0.0, spec.geometry_rad, 3)
+        if i + 1 in spec.link_length:
+            M = model.jointPlacements[i + 2] if i < n - 1 else robot.model.frames[robot.tip_id].placement
+            t = M.translation
+            if np.linalg.norm(t) < 1e-9:
+                raise CalibrationError(f"link_length: the link after joint {i + 1} has no length")
+            # along the link, expressed in the frame after the error (placement * E)
+            dt = dt + spec.link_length[i + 1] * (M.rotation.T @ t) / np.linalg.norm(t)
         E = pin.SE3(pin.exp3(dw), dt)
         errors.append(E)
         if i < n - 1:
