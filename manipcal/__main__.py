@@ -25,7 +25,8 @@ def print_summary(report: dict, out: Path) -> None:
     for m in report["models"]:
         tm = "-" if m["test_mean_mm"] is None else f"{m['test_mean_mm']:.4f}"
         tx = "-" if m["test_max_mm"] is None else f"{m['test_max_mm']:.4f}"
-        print(f"{m['name'][:48]:48s} {m['n_params']:6d} {m['cv_mean_mm']:9.4f} {tm:>10s} {tx:>9s}")
+        cv = "-" if m["cv_mean_mm"] is None else f"{m['cv_mean_mm']:.4f}"
+        print(f"{m['name'][:48]:48s} {m['n_params']:6d} {cv:>9s} {tm:>10s} {tx:>9s}")
     print(f"\nselected: {report['selected']}")
     if report["findings"]:
         print("findings:")

@@ -125,8 +125,13 @@ class RunResult:
     diagnosis: Diagnosis
 
 
-def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray) -> np.ndarray:
-    p, _ = model.evaluate(x, poses, jacobian=False)
+def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, learned=None) -> np.ndarray:
+    """Distance errors [mm] of a fitted model (and a learned residual model on top)."""
+    if learned is None:
+        p, _ = model.evaluate(x, poses, jacobian=False)
+    else:
+        p = Calibration(model, x, learned=learned).predict(poses.q, station=np.array(model.stations)[poses.station],
+                                                           temp_c=poses.temp_c, direction=poses.direction)
     return np.linalg.norm(p - p_meas, axis=1) * 1e3
 
 
@@ -190,6 +195,17 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         models.append(row)
 
     sel = diag.selected
+    if want_learned:
+        learned_tr = _fit_learned(robot, sel.model, sel.x, poses_tr, p_tr, seed, say)
+        row = {"name": f"{sel.name} + learned", "effects": models[-1]["effects"] + ["learned"],
+               # the learned model's own CV is an RMS per coordinate, not comparable: not quoted
+               "n_params": int(sel.free.sum()) + int(np.size(learned_tr.coef_)), "cv_mean_mm": None}
+        if len(test):
+            err = _errors_mm(sel.model, sel.x, poses_all.subset(test), data.p[test], learned_tr)
+            row.update(test_mean_mm=float(err.mean()), test_max_mm=float(err.max()))
+        else:
+            row.update(test_mean_mm=None, test_max_mm=None)
+        models.append(row)
     say(f"final fit of '{sel.name}' on all {data.n} poses")
     x_all, fit_all, ident = calibrate_model(sel.model, poses_all, data.p, sel.x)
     std = np.zeros(len(x_all))
@@ -219,13 +235,19 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
 
 
 def _fit_learned(robot, model, x, poses, p_meas, seed, say):
-    """The seed 004 model on the residual that the physical model leaves (base frame)."""
-    try:
-        from .learned import fit_learned_residual
-    except ImportError as exc:  # pragma: no cover - until the learned module lands
-        raise CalibrationError(f"the learned effect is not available: {exc}") from exc
+    """The seed 004 model on the residual that the physical model leaves (base frame).
+
+    Direct variant, full error model, degree 2: on simulated compliant iiwa data fitted on top of
+    geometry it was the best of seed Table 2's grid (docs/seed004).
+    """
+    from .learned import ReducedErrorModel, base_residual
+
     say("learned: fitting the seed 004 polynomial error model on the residual")
-    return fit_learned_residual(robot, model, x, poses, p_meas, seed=seed)
+    S = len(model.stations)
+    tool = tuple(float(v) for v in x[6 * S: 6 * S + 3])
+    est = ReducedErrorModel(robot=str(robot.urdf_path), tip=robot.tip, error_model="full", degree=2,
+                            method="direct", tool_in_tip=tool, random_state=seed)
+    return est.fit(poses.q, base_residual(model, x, poses, p_meas))
 
 
 def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plots, seed, say):

@@ -46,7 +46,7 @@ def report_markdown(report: dict, cal) -> str:
               "| model | parameters | CV mean [mm] | held-out mean [mm] | held-out max [mm] |",
               "|---|---:|---:|---:|---:|"]
     for m in models:
-        lines.append(f"| {m['name']} | {m['n_params']} | {m['cv_mean_mm']:.4f} | {_fmt_mm(m['test_mean_mm'])} | "
+        lines.append(f"| {m['name']} | {m['n_params']} | {_fmt_mm(m['cv_mean_mm'])} | {_fmt_mm(m['test_mean_mm'])} | "
                      f"{_fmt_mm(m['test_max_mm'])} |")
     lines += ["", f"Selected: **{report['selected']}**."]
     if held:

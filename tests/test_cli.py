@@ -1,0 +1,121 @@
+"""End to end through the command line: calibrate, predict, calibrated URDF, bad input."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import manipcal
+from manipcal.tracker import read_tracker_csv
+
+REPO = Path(__file__).resolve().parents[1]
+EXAMPLE = REPO / "examples" / "iiwa7_tracker.csv"
+
+
+def cli(*args, check=True):
+    return subprocess.run([sys.executable, "-m", "manipcal", *map(str, args)], capture_output=True, text=True,
+                          check=check, cwd=REPO)
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    out = tmp_path_factory.mktemp("cal")
+    before = EXAMPLE.read_bytes()
+    res = cli("calibrate", EXAMPLE, "--urdf", "iiwa7", "--out", out)
+    assert EXAMPLE.read_bytes() == before  # the input is never modified
+    return out, res
+
+
+def test_calibrate_writes_every_output(calibrated):
+    out, res = calibrated
+    for name in ("calibration.json", "report.json", "report.md", "calibrated.urdf", "predictions.csv",
+                 "error_histogram.png", "residual_vs_joint.png", "learning_curve.png"):
+        assert (out / name).stat().st_size > 0, name
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary leftovers
+    report = json.loads((out / "report.json").read_text())
+    assert {"models", "findings", "selected"} <= set(report)
+    for m in report["models"]:
+        assert {"name", "effects", "n_params", "cv_mean_mm", "test_mean_mm", "test_max_mm"} <= set(m)
+    for f in report["findings"]:
+        assert {"effect", "joint", "value", "unit", "gain_mm", "evidence"} <= set(f)
+    # the bundled example hides a compliant joint 2 (examples/README.md): it must be named
+    assert any(f["effect"] == "compliance" and f["joint"] == 2 for f in report["findings"])
+    assert "selected:" in res.stdout and "compliance joint 2" in res.stdout
+
+
+def test_predict_matches_python_api(calibrated, tmp_path):
+    out, _ = calibrated
+    pred = tmp_path / "pred.csv"
+    cli("predict", out / "calibration.json", EXAMPLE, "--out", pred)
+    p_cli = np.loadtxt(pred, delimiter=",", skiprows=1) * 1e-3
+    cal = manipcal.load_calibration(out / "calibration.json")
+    data = read_tracker_csv(EXAMPLE, 7)
+    p_api = cal.predict(data.q, station=data.station, temp_c=data.temp_c, direction=data.direction)
+    np.testing.assert_allclose(p_cli, p_api, atol=1e-12)  # repr round trip of mm values
+    # a calibration fitted on all poses predicts them near the tracker noise (0.01 mm per axis)
+    assert np.linalg.norm(p_api - data.p, axis=1).mean() < 3e-5
+
+
+def test_calibrated_urdf_reproduces_geometric_model(calibrated):
+    out, _ = calibrated
+    cal = manipcal.load_calibration(out / "calibration.json")
+    geometric = [e for e in cal.model.effects if e.name in ("geometry", "joint_offset")]
+    sl = dict(zip([e.label for e in cal.model.effects], cal.model.effect_slices()))
+    keep = np.ones(len(cal.x), dtype=bool)
+    for e in cal.model.effects:
+        if e not in geometric:
+            keep[sl[e.label]] = False
+    geo_model = cal.model.with_effects(geometric)
+    x_geo = cal.x[keep]
+    q = np.random.default_rng(0).uniform(cal.model.robot.lower, cal.model.robot.upper, (50, 7))
+    poses = cal.poses(q)
+    p_model, _ = geo_model.evaluate(x_geo, poses, jacobian=False, frame="base")
+    model = pin.buildModelFromUrdf(str(out / "calibrated.urdf"))
+    data = model.createData()
+    fid = model.getFrameId("reflector")
+    p_urdf = []
+    for qk in q:
+        pin.framesForwardKinematics(model, data, qk)
+        p_urdf.append(data.oMf[fid].translation.copy())
+    np.testing.assert_allclose(np.array(p_urdf), p_model, atol=1e-9)  # the issue's bound
+
+
+def test_identifiability_cli_counts():
+    assert json.loads(cli("identifiability", "--urdf", "iiwa7", "--model", "full", "--json").stdout)["identifiable"] == 25
+
+
+def test_bad_urdf_is_named(tmp_path):
+    bad = tmp_path / "broken.urdf"
+    bad.write_text("<robot name='x'><link name='a'></robot")
+    res = cli("calibrate", EXAMPLE, "--urdf", bad, "--out", tmp_path / "o", check=False)
+    assert res.returncode == 2 and "broken.urdf" in res.stderr and "cannot read the URDF" in res.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_too_few_poses_is_named(tmp_path):
+    few = tmp_path / "few.csv"
+    lines = EXAMPLE.read_text().splitlines()[:15]
+    few.write_text("\n".join(lines) + "\n")
+    res = cli("calibrate", few, "--out", tmp_path / "o", check=False)
+    assert res.returncode == 2 and "few.csv" in res.stderr and "poses" in res.stderr
+    assert not (tmp_path / "o").exists()  # a failed run leaves no files
+
+
+def test_unknown_effect_is_named(tmp_path):
+    res = cli("calibrate", EXAMPLE, "--effects", "geometry,magic", "--out", tmp_path / "o", check=False)
+    assert res.returncode == 2 and "magic" in res.stderr
+
+
+def test_simulate_then_calibrate_explicit_effects(tmp_path):
+    csv = tmp_path / "sim.csv"
+    cli("simulate", "--urdf", "iiwa7", "--poses", "200", "--seed", "4", "--effect", "transmission@3=5e-4", "--out", csv)
+    out = tmp_path / "o"
+    cli("calibrate", csv, "--effects", "geometry,transmission@3", "--out", out, "--no-plots")
+    rep = json.loads((out / "report.json").read_text())
+    nominal, final = rep["models"][0], rep["models"][-1]
+    assert final["name"] == "geometry + transmission@3"
+    # 0.5 mrad of cyclic error at ~0.5 m is ~0.25 mm; the fit comes to the tracker noise (~0.017 mm)
+    assert final["test_mean_mm"] < 0.03 < nominal["test_mean_mm"]
