@@ -73,8 +73,21 @@ def machine() -> dict:
         "threads": {k: os.environ.get(k) for k in THREAD_ENV},
         "loadavg_start": list(os.getloadavg()),
         "command": " ".join([Path(sys.executable).name] + sys.argv),
+        "git": _git_state(),
         "date": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
     }
+
+
+def _git_state() -> dict:
+    """Commit of the checkout and the library files modified in the working tree (other helpers
+    edit the same checkout: the figures belong to the code as it was when they ran)."""
+    def git(*args):
+        try:
+            return subprocess.run(["git", *args], cwd=REPO, capture_output=True, text=True, timeout=10).stdout.rstrip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+    dirty = [ln[3:] for ln in git("status", "--porcelain", "--", "manipcal", "urdf").splitlines()]
+    return {"commit": git("rev-parse", "HEAD").strip(), "modified_library_files": dirty}
 
 
 def load() -> list[float]:

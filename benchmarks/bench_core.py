@@ -121,24 +121,20 @@ def _profile(fn, top: int = 8) -> list[str]:
 
 
 def _breakdown(cal, Q: np.ndarray) -> dict:
-    """Where one batched ``predict`` spends its time [s]: each effect's map, the assembly of the
-    maps (``ArmModel.maps``), and the evaluation loop given the maps."""
+    """Where one batched ``predict`` spends its time [s, best of 3 each]: each effect's map, the
+    assembly of the maps (``ArmModel.maps``), and the evaluation loop given the maps."""
     model = cal.model
     poses = cal.poses(Q)
     out = {}
     for e in model.effects:
-        t0 = time.perf_counter()
-        if e.kind == "joint":
-            e.joint_map(model.robot, poses)
-        else:
-            e.frame_map(model.robot, poses)
-        out[f"map {e.label} ({len(e.space())} p)"] = time.perf_counter() - t0
-    t_maps, maps = bc.best_time(lambda: model.maps(poses), 1)
+        build = e.joint_map if e.kind == "joint" else e.frame_map
+        out[f"map {e.label} ({len(e.space())} p)"], _ = bc.best_time(lambda: build(model.robot, poses), 3)
+    t_maps, maps = bc.best_time(lambda: model.maps(poses), 3)
     out["ArmModel.maps total"] = t_maps
     out["ArmModel.maps G array MB"] = maps.G.nbytes / 1e6
     out["evaluate given maps"], _ = bc.best_time(
-        lambda: model.evaluate(cal.x, poses, maps, jacobian=False, frame="base"), 1)
-    out["predict total"], _ = bc.best_time(lambda: cal.predict(Q), 1)
+        lambda: model.evaluate(cal.x, poses, maps, jacobian=False, frame="base"), 3)
+    out["predict total"], _ = bc.best_time(lambda: cal.predict(Q), 3)
     return out
 
 

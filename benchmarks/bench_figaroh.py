@@ -164,3 +164,29 @@ def targets(rows: list[dict]) -> list[dict]:
                     "speedup": f["fit_wall_s"] / m["fit_wall_s"],
                     "faster": bool(m["fit_wall_s"] < f["fit_wall_s"])})
     return out
+
+
+def bench_ur10_splits(seeds=(0, 1, 2, 3, 4), mode: str = "full_params", estimation: str = "excitation") -> dict:
+    """manipcal vs FIGAROH on several random 300-pose training draws of the real UR10 series C.
+
+    One draw cannot tell a systematic accuracy difference of a micrometre from the luck of the
+    draw; this repeats the comparison of :func:`bench_figaroh` per seed of the draw.
+    """
+    rows = []
+    for seed in seeds:
+        ds = bc.ur10_series_c(300, seed)
+        if ds is None:
+            return {"rows": [], "skipped": f"real UR10 data not found ({bc.IPA_SERIES_C.resolve()})"}
+        m = manipcal_fit(ds, mode)
+        f = figaroh_fit(ds, mode, estimation)
+        row = {"seed": seed, "manipcal_test_mean_mm": m["test_mean_mm"], "manipcal_n_params": m["n_params"],
+               "manipcal_fit_s": m["fit_wall_s"], "figaroh_status": f.get("status"),
+               "figaroh_test_mean_mm": f.get("test_mean_mm"), "figaroh_n_params": f.get("n_params"),
+               "figaroh_fit_s": f.get("fit_wall_s"), "load": bc.load()}
+        if f.get("status") == "ok":
+            row["diff_um"] = (m["test_mean_mm"] - f["test_mean_mm"]) * 1e3
+        rows.append(row)
+    diffs = [r["diff_um"] for r in rows if "diff_um" in r]
+    return {"mode": mode, "estimation": estimation, "rows": rows,
+            "mean_diff_um": float(np.mean(diffs)) if diffs else None,
+            "manipcal_as_accurate": sum(d <= SAME_MM * 1e3 for d in diffs), "compared": len(diffs)}

@@ -13,7 +13,8 @@ Sections (``benchmarks/README.md`` says what each number means):
 * ``memory``     peak RSS of the diagnosis (800, 3000 poses), each in a fresh subprocess;
 * ``accuracy``   held-out error of nominal / geometry / selected models against the noise floor
                  (simulated iiwa scenarios, real UR10 series C when /work/shared is present);
-* ``figaroh``    manipcal's geometric calibration and FIGAROH's on the same training poses.
+* ``figaroh``    manipcal's geometric calibration and FIGAROH's on the same training poses;
+* ``ur10_splits`` (only when asked) the UR10 comparison repeated on ``--splits`` random draws.
 
 ``--quick`` runs a reduced set (fewer poses, no 3000-pose runs, no FIGAROH full_params on the
 real UR10) in under two minutes. Every BLAS/OpenMP pool runs on one thread (set through the
@@ -33,11 +34,13 @@ import bench_accuracy
 import bench_core
 import bench_figaroh
 
-SECTIONS = ("jacobian", "diagnosis", "prediction", "memory", "accuracy", "figaroh")
+SECTIONS = ("jacobian", "diagnosis", "prediction", "memory", "accuracy", "figaroh", "ur10_splits")
+#: Sections run by default (``ur10_splits`` takes 2-3 minutes of FIGAROH per draw: ask for it).
+DEFAULT_SECTIONS = SECTIONS[:-1]
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
-def run_sections(sections, quick: bool) -> dict:
+def run_sections(sections, quick: bool, n_splits: int = 5) -> dict:
     """Run the chosen sections; a dict of their results (see each ``bench_*`` function)."""
     out = {}
     runners = {
@@ -47,6 +50,7 @@ def run_sections(sections, quick: bool) -> dict:
         "memory": lambda: bench_core.bench_memory((800,) if quick else (800, 3000)),
         "accuracy": lambda: bench_accuracy.bench_accuracy(*((400, 200) if quick else (800, 400))),
         "figaroh": lambda: bench_figaroh.bench_figaroh(quick),
+        "ur10_splits": lambda: bench_figaroh.bench_ur10_splits(tuple(range(n_splits))),
     }
     for name in sections:
         print(f"[{time.strftime('%H:%M:%S')}] {name} (load {bc.load()})", flush=True)
@@ -105,6 +109,16 @@ def render(name: str, r: dict) -> str:
                     lines.append(f"  note ({x['mode']}, {x.get('estimation')}, {x['data']}): {s}")
         lines += [f"  {s}" for s in r["skipped"]]
         return "\n".join(lines)
+    if name == "ur10_splits":
+        text = bc.table(r["rows"], [
+            ("seed", "draw seed", "d"), ("manipcal_test_mean_mm", "manipcal mm", ".4f"),
+            ("figaroh_test_mean_mm", "FIGAROH mm", ".4f"), ("diff_um", "diff um", "+.2f"),
+            ("manipcal_n_params", "manipcal p", "d"), ("figaroh_n_params", "FIGAROH p", "d"),
+            ("manipcal_fit_s", "manipcal s", ".2f"), ("figaroh_fit_s", "FIGAROH s", ".1f")])
+        if r.get("skipped"):
+            return r["skipped"]
+        return text + (f"\nmanipcal at least as accurate on {r['manipcal_as_accurate']} of {r['compared']} draws; "
+                       f"mean difference {r['mean_diff_um']:+.2f} um")
     raise KeyError(name)
 
 
@@ -145,15 +159,18 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="reduced set, under two minutes")
     parser.add_argument("--json", type=Path, help="output (default benchmarks/results/run.json, "
                                                   "quick.json with --quick)")
-    parser.add_argument("--only", nargs="+", choices=SECTIONS, help="run only these sections")
+    parser.add_argument("--only", nargs="+", choices=SECTIONS,
+                        help="run only these sections (default: all but ur10_splits)")
+    parser.add_argument("--splits", type=int, default=5,
+                        help="ur10_splits: number of random 300-pose training draws (seeds 0..K-1)")
     args = parser.parse_args(argv)
     out_path = args.json or RESULTS / ("quick.json" if args.quick else "run.json")
-    sections = args.only or list(SECTIONS)
+    sections = args.only or list(DEFAULT_SECTIONS)
     t0 = time.perf_counter()
     record = {"machine": bc.machine(), "quick": args.quick, "sections": sections}
     print(f"manipcal benchmarks ({'quick' if args.quick else 'full'}); BLAS threads: "
           f"{record['machine']['threads']}; nproc {record['machine']['nproc']}; load {bc.load()}")
-    record["results"] = run_sections(sections, args.quick)
+    record["results"] = run_sections(sections, args.quick, args.splits)
     record["targets"] = summarize_targets(record["results"])
     record["machine"]["loadavg_end"] = bc.load()
     record["total_wall_s"] = time.perf_counter() - t0
