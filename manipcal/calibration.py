@@ -93,6 +93,44 @@ class Calibration:
         R = np.array([pin.exp3(w) for w in reg[:, 3:]])[poses.station]
         return np.einsum("nij,nj->ni", R, p) + reg[poses.station, :3]
 
+    def with_station(self, name: str, q, p_meas, temp_c=None, direction=None) -> "Calibration":
+        """The same robot seen from a new tracker station: only that station's registration is fitted.
+
+        Parameters
+        ----------
+        name : str
+            New station name (not already in the calibration).
+        q : ndarray, shape (N, n) [rad]
+        p_meas : ndarray, shape (N, 3) [m]
+            Measured points in the new station's frame (N >= 3).
+
+        Returns
+        -------
+        Calibration
+            With the registration block of ``name`` appended; every other value unchanged.
+        """
+        from .fitting import fit_model, initial_registration
+
+        if name in self.model.stations:
+            raise CalibrationError(f"station {name!r} is already in this calibration")
+        S = len(self.model.stations)
+        model = ArmModel(self.model.robot, self.model.stations + (name,), self.model.effects)
+        x = np.concatenate([self.x[: 6 * S], np.zeros(6), self.x[6 * S:]])
+        poses = PoseSet(q=np.atleast_2d(np.asarray(q, dtype=float)), station=np.full(len(q), S),
+                        temp_c=None if temp_c is None else np.asarray(temp_c, dtype=float),
+                        direction=None if direction is None else np.asarray(direction, dtype=float))
+        p_meas = np.asarray(p_meas, dtype=float)
+        # Kabsch on the calibrated base-frame predictions, then LM on the 6 registration values
+        p_base, _ = model.evaluate(x, poses, jacobian=False, frame="base")
+        x = initial_registration(model, poses, p_meas, x, stations=[S], p_base=p_base)
+        free = np.zeros(len(x), dtype=bool)
+        free[6 * S: 6 * S + 6] = True
+        x, fit = fit_model(model, poses, p_meas, x, free)
+        std = None
+        if self.std is not None:
+            std = np.concatenate([self.std[: 6 * S], fit.std, self.std[6 * S:]])
+        return Calibration(model, x, std, dict(self.info), self.learned)
+
     def values(self) -> dict[str, float]:
         return self.model.space().as_dict(self.x)
 

@@ -16,7 +16,8 @@ from .identify import Fit, Identifiability, identifiability, levenberg_marquardt
 
 
 def initial_registration(model: ArmModel, poses: PoseSet, p_meas: np.ndarray,
-                         x: np.ndarray | None = None) -> np.ndarray:
+                         x: np.ndarray | None = None, stations=None,
+                         p_base: np.ndarray | None = None) -> np.ndarray:
     """Parameter vector with each station's registration from Kabsch on nominal predictions.
 
     Parameters
@@ -27,14 +28,19 @@ def initial_registration(model: ArmModel, poses: PoseSet, p_meas: np.ndarray,
         Measured points in each pose's tracker frame.
     x : ndarray, shape (P,), optional
         Values of the other parameters (zeros by default).
+    stations : sequence of int, optional
+        Stations to register (all by default).
+    p_base : ndarray, shape (N, 3), optional
+        Base-frame predictions at ``x`` if already computed.
 
     Returns
     -------
     ndarray, shape (P,)
     """
     x = np.zeros(len(model.space())) if x is None else np.array(x, dtype=float)
-    p_base, _ = model.evaluate(x, poses, jacobian=False, frame="base")
-    for s in range(len(model.stations)):
+    if p_base is None:
+        p_base, _ = model.evaluate(x, poses, jacobian=False, frame="base")
+    for s in (range(len(model.stations)) if stations is None else stations):
         m = poses.station == s
         if np.sum(m) < 3:
             raise CalibrationError(f"station {model.stations[s]!r} has {int(np.sum(m))} poses; "
