@@ -1,0 +1,827 @@
+"""Visual inspection of a calibration: meshcat scenes (served or a static page) and base plots.
+
+``python -m manipcal inspect DIR [--html FILE]`` calls :func:`inspect_main`:
+
+* ``DIR`` written by ``manipcal calibrate`` (``calibration.json`` + ``predictions.csv``): the
+  robot (its URDF visuals, Pinocchio's ``MeshcatVisualizer``) in its base frame, the measured
+  points brought from the tracker frame into the base frame with the fitted registration, the
+  nominal and calibrated predictions and the error vectors (magnified, coloured by size), and an
+  animation whose time slider steps the robot through the poses (:func:`arm_scene`);
+* ``DIR`` holding a base calibration JSON of ``scripts/calibrate_base.py``: ground truth and
+  odometry paths before and after the calibration (:func:`base_scene`, in
+  :mod:`manipcal.mobile.viz_base`).
+
+``--html FILE`` writes one self-contained page (meshcat's viewer script and the scene inline, a
+legend and colour bar laid over it) and needs no server: :class:`StaticWindow` stands in for
+meshcat's zmq server and keeps the scene tree the way that server does. Without ``--html`` a
+meshcat server is started, the scene is sent to it, and the server is stopped on Ctrl-C.
+
+meshcat, Pinocchio's visualiser and matplotlib are imported inside the functions that need them:
+``import manipcal.viz`` works without them, and a missing one gives a one-line hint
+(:class:`ViewerMissing`).
+"""
+from __future__ import annotations
+
+import base64
+import csv
+import html as _html
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CalibrationError
+from .io import write_text_atomic
+
+__all__ = ["ViewerMissing", "StaticWindow", "static_visualizer", "ArmInspection", "load_arm_inspection",
+           "arm_scene", "arm_html", "base_scene", "plot_base_paths", "plot_end_points", "inspect_main",
+           "colours_from_values", "nice_magnification"]
+
+#: One line telling what to install when the viewer cannot be imported.
+VIEWER_HINT = "the 3-D viewer needs meshcat and Pinocchio's visualiser: pip install meshcat"
+
+#: Viridis at 0, 1/8, ..., 1 (matplotlib's table, 4 decimals): perceptually ordered, readable in
+#: grey, and free of the robot's orange (the browser test counts orange pixels).
+_VIRIDIS = np.array([
+    [0.2670, 0.0049, 0.3294], [0.2788, 0.1755, 0.4834], [0.2297, 0.3224, 0.5457],
+    [0.1727, 0.4488, 0.5579], [0.1276, 0.5669, 0.5506], [0.1579, 0.6838, 0.5017],
+    [0.3692, 0.7889, 0.3829], [0.6785, 0.8637, 0.1895], [0.9932, 0.9062, 0.1439]])
+
+#: Colours of the point sets [RGB 0..1].
+MEASURED_RGB = (0.08, 0.08, 0.08)
+NOMINAL_RGB = (0.86, 0.08, 0.35)
+CALIBRATED_RGB = (0.10, 0.55, 0.95)
+#: Largest number of poses put in the animation (the page carries every keyframe).
+MAX_ANIMATED_POSES = 400
+
+
+class ViewerMissing(ImportError):
+    """meshcat (or Pinocchio's meshcat visualiser, or matplotlib for plots) is not installed."""
+
+
+def _import_meshcat():
+    try:
+        import meshcat  # noqa: F401
+        import meshcat.geometry  # noqa: F401
+        import meshcat.animation  # noqa: F401
+        import meshcat.transformations  # noqa: F401
+    except ImportError as exc:
+        raise ViewerMissing(f"{VIEWER_HINT} ({exc})") from None
+    return meshcat
+
+
+def _import_pyplot():
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as exc:
+        raise ViewerMissing(f"the plots need matplotlib: pip install matplotlib ({exc})") from None
+    return plt
+
+
+# --------------------------------------------------------------------------- static page
+
+class StaticWindow:
+    """A meshcat ``ViewerWindow`` without a server: records the scene for a static page.
+
+    ``meshcat.Visualizer(window=StaticWindow())`` accepts every drawing command; the scene tree
+    is kept exactly as meshcat 0.3.2's zmq server keeps it (``set_object`` replaces an object and
+    clears its properties, ``delete`` removes a subtree), and :meth:`html` writes the page the
+    server's ``get_scene`` would write, with the commands decoded synchronously (in order) rather
+    than through ``fetch`` and an optional overlay (legend) above the canvas.
+    """
+
+    def __init__(self):
+        _import_meshcat()
+        from meshcat.servers.tree import SceneTree
+
+        self._new_tree = SceneTree
+        self.tree = SceneTree()
+        self.web_url = None
+        self.zmq_url = None
+        self.server_proc = None
+
+    def send(self, command) -> None:
+        import umsgpack
+        from meshcat.servers.tree import find_node
+
+        data = command.lower()
+        cmd = data["type"]
+        path = [p for p in data["path"].split("/") if p]
+        blob = umsgpack.packb(data)
+        node = find_node(self.tree, path)
+        if cmd == "set_transform":
+            node.transform = blob
+        elif cmd == "set_object":
+            node.object = blob
+            node.properties = []
+        elif cmd == "set_property":
+            node.properties.append(blob)
+        elif cmd == "set_animation":
+            node.animation = blob
+        elif cmd == "delete":
+            if path:
+                parent = find_node(self.tree, path[:-1])
+                parent.pop(path[-1], None)
+            else:
+                self.tree = self._new_tree()
+        else:
+            raise ValueError(f"StaticWindow: unsupported meshcat command {cmd!r}")
+
+    def get_scene(self) -> str:
+        """The static page (meshcat's ``Visualizer.static_html`` calls this)."""
+        return self.html()
+
+    def get_image(self):  # pragma: no cover - needs a browser connected to a server
+        raise RuntimeError("a static scene has no browser attached; open the page to see it")
+
+    def close(self) -> None:
+        pass
+
+    def _blobs(self):
+        from meshcat.servers.tree import walk
+
+        for node in walk(self.tree):
+            if node.object is not None:
+                yield node.object
+            yield from node.properties
+            if node.transform is not None:
+                yield node.transform
+            if node.animation is not None:
+                yield node.animation
+
+    def html(self, overlay: str = "", title: str = "manipcal inspect") -> str:
+        """The self-contained page: meshcat's viewer script, the scene, ``overlay`` (HTML)."""
+        import meshcat
+
+        js = (Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js").read_text(encoding="utf-8")
+        cmds = "\n".join(f'run("{base64.b64encode(b).decode("ascii")}");' for b in self._blobs())
+        return f"""<!DOCTYPE html>
+<html>
+<head><meta charset="utf-8"><title>{_html.escape(title)}</title>
+<style>
+body {{ margin: 0; }}
+#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+#manipcal-overlay {{ position: absolute; left: 10px; top: 10px; z-index: 10; max-width: 330px;
+  background: rgba(255, 255, 255, 0.88); border-radius: 6px; padding: 8px 10px;
+  font: 13px/1.35 sans-serif; color: #111; }}
+#manipcal-overlay h1 {{ font-size: 15px; margin: 0 0 4px 0; }}
+#manipcal-overlay .sw {{ display: inline-block; width: 12px; height: 12px; margin-right: 6px;
+  vertical-align: -1px; border: 1px solid #555; }}
+#manipcal-overlay .bar {{ height: 14px; border: 1px solid #555; margin-top: 3px; }}
+#manipcal-overlay .ticks {{ display: flex; justify-content: space-between; font-size: 12px; }}
+#manipcal-overlay .small {{ font-size: 11.5px; color: #333; }}
+</style></head>
+<body>
+<div id="meshcat-pane"></div>
+{overlay}
+<script>
+{js}
+</script>
+<script>
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+function run(b64) {{
+  var s = atob(b64), a = new Uint8Array(s.length);
+  for (var i = 0; i < s.length; i++) a[i] = s.charCodeAt(i);
+  viewer.handle_command_bytearray(a);
+}}
+{cmds}
+</script>
+</body>
+</html>
+"""
+
+
+def static_visualizer():
+    """A ``meshcat.Visualizer`` drawing into a :class:`StaticWindow` (no server, no process).
+
+    Returns
+    -------
+    vis : meshcat.Visualizer
+    window : StaticWindow
+        ``window.html(overlay)`` gives the page.
+    """
+    meshcat = _import_meshcat()
+    window = StaticWindow()
+    return meshcat.Visualizer(window=window), window
+
+
+# --------------------------------------------------------------------------- geometry helpers
+
+def colours_from_values(values, vmax: float) -> np.ndarray:
+    """Viridis colours of ``values`` on the scale 0..``vmax`` (clipped).
+
+    Parameters
+    ----------
+    values : ndarray, shape (N,)
+    vmax : float
+        Value drawn in the top colour (yellow); must be positive.
+
+    Returns
+    -------
+    ndarray, shape (N, 3), RGB in 0..1
+    """
+    t = np.clip(np.asarray(values, dtype=float) / float(vmax), 0.0, 1.0) * (len(_VIRIDIS) - 1)
+    i = np.minimum(np.floor(t).astype(int), len(_VIRIDIS) - 2)
+    f = (t - i)[:, None]
+    return (1 - f) * _VIRIDIS[i] + f * _VIRIDIS[i + 1]
+
+
+def _css_gradient() -> str:
+    stops = ", ".join(f"rgb({int(r * 255)},{int(g * 255)},{int(b * 255)}) {100 * k / (len(_VIRIDIS) - 1):.1f}%"
+                      for k, (r, g, b) in enumerate(_VIRIDIS))
+    return f"linear-gradient(to right, {stops})"
+
+
+def _css_rgb(rgb) -> str:
+    return "rgb(" + ",".join(str(int(255 * c)) for c in rgb) + ")"
+
+
+def nice_magnification(lengths, target: float) -> float:
+    """A round factor (1, 2, 5 x 10^k) that draws the 95th percentile of ``lengths`` about ``target`` long.
+
+    Parameters
+    ----------
+    lengths : ndarray, shape (N,) [m]
+    target : float [m]
+
+    Returns
+    -------
+    float
+        1.0 when every length is zero.
+    """
+    p95 = float(np.percentile(np.asarray(lengths, dtype=float), 95)) if len(lengths) else 0.0
+    if not p95 > 0:
+        return 1.0
+    raw = target / p95
+    k = np.floor(np.log10(raw))
+    for m in (5.0, 2.0, 1.0):
+        if m * 10 ** k <= raw:
+            return float(m * 10 ** k)
+    return float(10 ** k)  # pragma: no cover - m = 1 always fits
+
+
+_ICO_T = (1 + 5 ** 0.5) / 2
+_ICO_V = np.array([[-1, _ICO_T, 0], [1, _ICO_T, 0], [-1, -_ICO_T, 0], [1, -_ICO_T, 0],
+                   [0, -1, _ICO_T], [0, 1, _ICO_T], [0, -1, -_ICO_T], [0, 1, -_ICO_T],
+                   [_ICO_T, 0, -1], [_ICO_T, 0, 1], [-_ICO_T, 0, -1], [-_ICO_T, 0, 1]]) / np.hypot(1, _ICO_T)
+_ICO_F = np.array([[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
+                   [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
+                   [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]])
+
+
+def balls_mesh(centres, radius: float, colours):
+    """One triangle mesh of small icosahedra (cheaper than one sphere object per point).
+
+    Parameters
+    ----------
+    centres : ndarray, shape (N, 3) [m]
+    radius : float [m]
+    colours : ndarray, shape (N, 3) or (3,), RGB 0..1
+
+    Returns
+    -------
+    vertices : ndarray, shape (12 N, 3); faces : ndarray, shape (20 N, 3); vertex_colours : (12 N, 3)
+    """
+    c = np.asarray(centres, dtype=float).reshape(-1, 3)
+    col = np.broadcast_to(np.asarray(colours, dtype=float), (len(c), 3))
+    v = (c[:, None, :] + radius * _ICO_V[None]).reshape(-1, 3)
+    f = (_ICO_F[None] + 12 * np.arange(len(c))[:, None, None]).reshape(-1, 3)
+    return v, f, np.repeat(col, 12, axis=0)
+
+
+def tubes_mesh(starts, ends, radius: float, colours):
+    """Thin triangular prisms from ``starts`` to ``ends`` (lines wider than WebGL's 1 px).
+
+    Parameters
+    ----------
+    starts, ends : ndarray, shape (N, 3) [m]
+    radius : float [m]
+    colours : ndarray, shape (N, 3) or (3,), RGB 0..1
+
+    Returns
+    -------
+    vertices : ndarray, shape (6 N, 3); faces : ndarray, shape (8 N, 3); vertex_colours : (6 N, 3)
+    """
+    a = np.asarray(starts, dtype=float).reshape(-1, 3)
+    b = np.asarray(ends, dtype=float).reshape(-1, 3)
+    col = np.broadcast_to(np.asarray(colours, dtype=float), (len(a), 3))
+    d = b - a
+    length = np.linalg.norm(d, axis=1, keepdims=True)
+    u = np.where(length > 0, d / np.where(length > 0, length, 1.0), [[0.0, 0.0, 1.0]])
+    helper = np.where(np.abs(u[:, [2]]) < 0.9, [[0.0, 0.0, 1.0]], [[1.0, 0.0, 0.0]])
+    e1 = np.cross(u, helper)
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(u, e1)
+    ang = 2 * np.pi * np.arange(3) / 3
+    ring = radius * (np.cos(ang)[None, :, None] * e1[:, None] + np.sin(ang)[None, :, None] * e2[:, None])
+    v = np.concatenate([a[:, None] + ring, b[:, None] + ring], axis=1).reshape(-1, 3)   # (N*6, 3)
+    one = np.array([[0, 1, 4], [0, 4, 3], [1, 2, 5], [1, 5, 4], [2, 0, 3], [2, 3, 5], [0, 2, 1], [3, 4, 5]])
+    f = (one[None] + 6 * np.arange(len(a))[:, None, None]).reshape(-1, 3)
+    return v, f, np.repeat(col, 6, axis=0)
+
+
+def ribbon_mesh(xy, width: float, z: float, colour):
+    """A flat strip of ``width`` along a planar path at height ``z`` (a path wider than 1 px).
+
+    Parameters
+    ----------
+    xy : ndarray, shape (T, 2) [m]
+    width : float [m]
+    z : float [m]
+    colour : sequence of 3 floats, RGB 0..1
+
+    Returns
+    -------
+    vertices : ndarray, shape (2 T, 3); faces : ndarray, shape (2 (T - 1), 3); vertex_colours
+    """
+    p = np.asarray(xy, dtype=float)
+    d = np.gradient(p, axis=0) if len(p) > 1 else np.array([[1.0, 0.0]])
+    n = np.stack([-d[:, 1], d[:, 0]], axis=1)
+    norm = np.linalg.norm(n, axis=1, keepdims=True)
+    n = np.where(norm > 0, n / np.where(norm > 0, norm, 1.0), [[0.0, 1.0]])
+    left, right = p + 0.5 * width * n, p - 0.5 * width * n
+    v = np.empty((2 * len(p), 3))
+    v[0::2, :2], v[1::2, :2], v[:, 2] = left, right, z
+    k = 2 * np.arange(len(p) - 1)
+    f = np.concatenate([np.stack([k, k + 1, k + 2], 1), np.stack([k + 1, k + 3, k + 2], 1)])
+    return v, f, np.tile(np.asarray(colour, dtype=float), (len(v), 1))
+
+
+def merge_meshes(meshes):
+    """One ``(vertices, faces, vertex_colours)`` mesh from several (face indices shifted)."""
+    meshes = list(meshes)
+    offsets = np.cumsum([0] + [len(m[0]) for m in meshes[:-1]])
+    return (np.concatenate([m[0] for m in meshes]), np.concatenate([m[1] + o for m, o in zip(meshes, offsets)]),
+            np.concatenate([m[2] for m in meshes]))
+
+
+def floor_grid(vis, lo, hi, step: float, width: float = 0.002) -> None:
+    """A floor grid of ``step`` [m] over the rectangle ``lo``..``hi`` (x, y) at z = 0, in place of
+    meshcat's 20 m grid (1 px lines, which headless renderers drop near the camera)."""
+    lo = np.floor(np.asarray(lo, dtype=float) / step) * step
+    hi = np.ceil(np.asarray(hi, dtype=float) / step) * step
+    grey = (0.62, 0.64, 0.7)
+    lines = [ribbon_mesh(np.array([[gx, lo[1]], [gx, hi[1]]]), width, 0.0, grey)
+             for gx in np.arange(lo[0], hi[0] + 1e-9, step)]
+    lines += [ribbon_mesh(np.array([[lo[0], gy], [hi[0], gy]]), width, 0.0, grey)
+              for gy in np.arange(lo[1], hi[1] + 1e-9, step)]
+    set_mesh(vis["floor_grid"], merge_meshes(lines))
+    vis["/Grid"].set_property("visible", False)
+
+
+def set_mesh(node, mesh, opacity: float = 1.0) -> None:
+    """Put a ``(vertices, faces, vertex_colours)`` mesh at a meshcat node, unlit (true colours)."""
+    import meshcat.geometry as mg
+
+    v, f, c = mesh
+    if len(f) == 0:
+        node.delete()
+        return
+    material = mg.MeshBasicMaterial(vertexColors=True, opacity=opacity)
+    node.set_object(mg.TriangularMeshGeometry(v, f, color=c), material)
+
+
+def set_camera(vis, position, target=(0.0, 0.0, 0.0)) -> None:
+    """Point meshcat's default camera from ``position`` at ``target`` (world frame, z up) [m].
+
+    meshcat 0.3.2 orbits about the origin of the scene, so the scene root (``vis``) is moved by
+    ``-target`` (with meshcat's floor grid and axes) and the camera placed at ``position - target``;
+    the coordinates of the nodes stay those of the scene.
+    """
+    import meshcat.transformations as tf
+
+    target = np.asarray(target, dtype=float)
+    rel = np.asarray(position, dtype=float) - target
+    shift = tf.translation_matrix(-target)
+    for node in (vis, vis["/Grid"], vis["/Axes"]):   # meshcat's grid and triad move with the scene
+        node.set_transform(shift)
+    # the camera lives in a y-up frame under /Cameras/default/rotated: world (x, y, z) -> (x, z, -y)
+    vis["/Cameras/default/rotated/<object>"].set_property("position", [float(rel[0]), float(rel[2]), float(-rel[1])])
+
+
+# --------------------------------------------------------------------------- arm
+
+@dataclass(frozen=True)
+class ArmInspection:
+    """What the arm scene shows, read from a ``manipcal calibrate`` output folder.
+
+    Attributes
+    ----------
+    robot : manipcal.Robot
+    q : ndarray, shape (N, n) [rad]
+    station : ndarray of str, shape (N,)
+    measured, nominal, calibrated : ndarray, shape (N, 3) [m]
+        Measured point and predictions in the robot base frame.
+    split : ndarray of str, shape (N,)
+        ``"train"`` or ``"test"``.
+    title : str
+    """
+
+    robot: object
+    q: np.ndarray
+    station: np.ndarray
+    measured: np.ndarray
+    nominal: np.ndarray
+    calibrated: np.ndarray
+    split: np.ndarray
+    title: str = ""
+
+    @property
+    def err_nominal(self) -> np.ndarray:
+        """|nominal - measured|, shape (N,) [m]."""
+        return np.linalg.norm(self.nominal - self.measured, axis=1)
+
+    @property
+    def err_calibrated(self) -> np.ndarray:
+        """|calibrated - measured|, shape (N,) [m]."""
+        return np.linalg.norm(self.calibrated - self.measured, axis=1)
+
+
+_PRED_XYZ = {"measured": ("x", "y", "z"), "nominal": ("x_nom", "y_nom", "z_nom"),
+             "calibrated": ("x_cal", "y_cal", "z_cal")}
+
+
+def _read_predictions(path: Path, n_joints: int) -> dict:
+    """``predictions.csv`` of ``manipcal calibrate``: columns in mm, returned in metres."""
+    qcols = [f"q{j}" for j in range(1, n_joints + 1)]
+    need = qcols + ["station"] + [c for cols in _PRED_XYZ.values() for c in cols]
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            reader = csv.DictReader(fh)
+            header = reader.fieldnames or []
+            missing = [c for c in need if c not in header]
+            if missing:
+                raise CalibrationError(f"{path}: missing column(s) {', '.join(missing)}")
+            rows = list(reader)
+    except OSError as exc:
+        raise CalibrationError(f"{path}: cannot read ({exc})") from None
+    if not rows:
+        raise CalibrationError(f"{path}: no data rows")
+    out = {"q": np.empty((len(rows), n_joints)), "station": [], "split": []}
+    for key in _PRED_XYZ:
+        out[key] = np.empty((len(rows), 3))
+    for r, row in enumerate(rows, start=1):
+        for col in need:
+            if col == "station":
+                continue
+            try:
+                v = float(row[col])
+            except (TypeError, ValueError):
+                raise CalibrationError(f"{path}: row {r}, column {col}: expected a number, got {row[col]!r}") from None
+            if not np.isfinite(v):
+                raise CalibrationError(f"{path}: row {r}, column {col}: expected a finite number, got {row[col]!r}")
+        out["q"][r - 1] = [float(row[c]) for c in qcols]
+        for key, cols in _PRED_XYZ.items():
+            out[key][r - 1] = [1e-3 * float(row[c]) for c in cols]
+        out["station"].append(row["station"])
+        out["split"].append(row.get("split") or "train")
+    out["station"] = np.array(out["station"], dtype=str)
+    out["split"] = np.array(out["split"], dtype=str)
+    return out
+
+
+def base_from_tracker(points, registration) -> np.ndarray:
+    """Tracker-frame points into the robot base frame with the inverse registration.
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, 3) [m], tracker frame
+    registration : ndarray, shape (6,) or (N, 6)
+        Base in tracker: translation [m] then rotation vector [rad] (``pin.exp3``), per point
+        or shared.
+
+    Returns
+    -------
+    ndarray, shape (N, 3) [m], base frame: ``R^T (p - t)``.
+    """
+    import pinocchio as pin
+
+    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    reg = np.broadcast_to(np.asarray(registration, dtype=float), (len(p), 6))
+    out = np.empty_like(p)
+    for key in np.unique(reg, axis=0):   # one rotation per station
+        rows = np.all(reg == key, axis=1)
+        base_in_tracker_R = pin.exp3(key[3:])
+        out[rows] = (p[rows] - key[:3]) @ base_in_tracker_R
+    return out
+
+
+def load_arm_inspection(out_dir) -> ArmInspection:
+    """Read ``calibration.json`` and ``predictions.csv`` of a ``manipcal calibrate`` folder.
+
+    The registration ``reg_{station}_x, y, z`` [m], ``reg_{station}_rx, ry, rz`` [rad, rotation
+    vector] of each station in ``calibration.json`` takes the tracker-frame columns into the base
+    frame. The error vectors are those of ``predictions.csv`` (the report's training-pose fit:
+    held-out rows show true prediction errors), rotated; the placement of the points follows the
+    all-pose fit of ``calibration.json`` (the two differ by a fraction of a millimetre).
+
+    Parameters
+    ----------
+    out_dir : str or Path
+
+    Returns
+    -------
+    ArmInspection
+
+    Raises
+    ------
+    CalibrationError
+        A missing file or column, a station without registration.
+    """
+    from .calibration import load_calibration
+
+    out_dir = Path(out_dir)
+    cal = load_calibration(out_dir / "calibration.json")
+    robot = cal.model.robot
+    pred = _read_predictions(out_dir / "predictions.csv", robot.n_joints)
+    values = cal.values()
+    reg = np.empty((len(pred["q"]), 6))
+    for s in np.unique(pred["station"]):
+        keys = [f"reg_{s}_{a}" for a in ("x", "y", "z", "rx", "ry", "rz")]
+        if any(k not in values for k in keys):
+            raise CalibrationError(f"{out_dir / 'predictions.csv'}: station {s!r} has no registration "
+                                   f"in calibration.json (stations: {list(cal.model.stations)})")
+        reg[pred["station"] == s] = [values[k] for k in keys]
+    pts = {k: base_from_tracker(pred[k], reg) for k in _PRED_XYZ}
+    return ArmInspection(robot=robot, q=pred["q"], station=pred["station"], split=pred["split"],
+                         title=f"{Path(robot.urdf_path).stem}: {out_dir.resolve().name}", **pts)
+
+
+def _robot_visualizer(vis, robot, show: bool = True):
+    """Pinocchio's MeshcatVisualizer of ``robot`` (URDF visuals) drawing into ``vis``."""
+    import pinocchio as pin
+
+    try:
+        from pinocchio.visualize import MeshcatVisualizer
+    except ImportError as exc:  # pragma: no cover - pinocchio always ships it
+        raise ViewerMissing(f"{VIEWER_HINT} ({exc})") from None
+    from .robot import example_robot_data_dir
+
+    urdf = str(robot.urdf_path)
+    dirs = [str(Path(urdf).parent)]
+    try:
+        dirs.append(str(example_robot_data_dir().parent))   # package://example-robot-data/...
+        dirs.append(str(example_robot_data_dir()))          # package://ur_description/...
+    except CalibrationError:  # pragma: no cover - example-robot-data is a dependency
+        pass
+    visual = pin.buildGeomFromUrdf(robot.model, urdf, pin.GeometryType.VISUAL, package_dirs=dirs)
+    viz = MeshcatVisualizer(robot.model, visual.copy(), visual)
+    viz.initViewer(viewer=vis)
+    if show:
+        viz.loadViewerModel(rootNodeName="robot")
+    return viz
+
+
+def arm_scene(vis, insp: ArmInspection, *, show_robot: bool = True, magnify: float | None = None,
+              animate: bool = True) -> dict:
+    """Draw an arm calibration into a meshcat visualiser.
+
+    Nodes (each can be hidden in meshcat's scene tree): ``robot`` (URDF visuals), ``points/measured``,
+    ``points/nominal`` and ``points/calibrated`` (the predictions drawn at ``measured + magnify *
+    (prediction - measured)``), ``errors/nominal`` and ``errors/calibrated`` (the magnified error
+    vectors coloured by their true length on one 0..``vmax_mm`` viridis scale), ``current`` (a ring
+    around the pose shown). The animation has one keyframe per pose (at most
+    :data:`MAX_ANIMATED_POSES`, evenly picked): its time slider steps the robot through the poses.
+
+    Parameters
+    ----------
+    vis : meshcat.Visualizer
+    insp : ArmInspection
+    show_robot : bool
+    magnify : float, optional
+        Error magnification (default :func:`nice_magnification` to 0.12 m).
+    animate : bool
+
+    Returns
+    -------
+    dict
+        ``magnify``, ``vmax_mm``, ``mean_nominal_mm``, ``max_nominal_mm``, ``mean_calibrated_mm``,
+        ``max_calibrated_mm``, ``n_poses``, ``n_test``, ``animated_poses`` (indices).
+    """
+    _import_meshcat()
+    import meshcat.animation as ma
+    import meshcat.geometry as mg
+    import meshcat.transformations as tf
+
+    e_nom, e_cal = insp.err_nominal, insp.err_calibrated
+    k = nice_magnification(e_nom, 0.15) if magnify is None else float(magnify)
+    vmax = float(np.percentile(e_nom, 99)) if len(e_nom) else 1e-3
+    vmax = max(vmax, float(e_cal.max(initial=0.0)), 1e-9)
+    m = insp.measured
+    tip_nom = m + k * (insp.nominal - m)
+    tip_cal = m + k * (insp.calibrated - m)
+    set_mesh(vis["points/measured"], balls_mesh(m, 0.008, MEASURED_RGB))
+    set_mesh(vis["points/nominal"], balls_mesh(tip_nom, 0.006, NOMINAL_RGB))
+    set_mesh(vis["points/calibrated"], balls_mesh(tip_cal, 0.006, CALIBRATED_RGB))
+    set_mesh(vis["errors/nominal"], tubes_mesh(m, tip_nom, 0.0035, colours_from_values(e_nom, vmax)))
+    set_mesh(vis["errors/calibrated"], tubes_mesh(m, tip_cal, 0.0035, colours_from_values(e_cal, vmax)))
+    test = insp.split == "test"
+    if test.any():  # held-out poses: a thin ring of the measured colour's complement
+        set_mesh(vis["points/held_out"], balls_mesh(m[test], 0.009, (0.75, 0.75, 0.75)), opacity=0.45)
+    vis["current"].set_object(mg.Sphere(0.03), mg.MeshBasicMaterial(color=0x1565C0, opacity=0.45,
+                                                                        transparent=True))
+    vis["current"].set_transform(tf.translation_matrix(m[0]))
+    reach = float(np.max(np.abs(m[:, :2]))) + 0.2
+    floor_grid(vis, [-reach, -reach], [reach, reach], 0.25)
+    picked = np.unique(np.linspace(0, len(m) - 1, min(len(m), MAX_ANIMATED_POSES)).round().astype(int))
+    if show_robot:
+        viz = _robot_visualizer(vis, insp.robot)
+        viz.display(insp.q[0])
+        if animate:
+            anim = ma.Animation(default_framerate=2)
+            for frame, i in enumerate(picked):
+                for t in (frame, frame + 0.96):   # hold each pose, then step to the next
+                    with anim.at_frame(vis, t) as f:
+                        viz.viewer = f
+                        viz.display(insp.q[i])
+                        f["current"].set_transform(tf.translation_matrix(m[i]))
+            viz.viewer = vis
+            vis.set_animation(anim, play=False)
+    return {"magnify": k, "vmax_mm": 1e3 * vmax, "mean_nominal_mm": 1e3 * float(e_nom.mean()),
+            "max_nominal_mm": 1e3 * float(e_nom.max()), "mean_calibrated_mm": 1e3 * float(e_cal.mean()),
+            "max_calibrated_mm": 1e3 * float(e_cal.max()), "n_poses": int(len(m)), "n_test": int(test.sum()),
+            "animated_poses": picked.tolist()}
+
+
+def _legend_html(title: str, rows: list[str], bar: tuple[float, str] | None = None, notes: list[str] = ()) -> str:
+    """The overlay: a title, legend rows (HTML), an optional colour bar (vmax, label), notes."""
+    parts = [f"<div id='manipcal-overlay'><h1>{_html.escape(title)}</h1>"]
+    parts += [f"<div>{r}</div>" for r in rows]
+    if bar is not None:
+        vmax, label = bar
+        ticks = "".join(f"<span>{v:.3g}</span>" for v in np.linspace(0, vmax, 5))
+        parts.append(f"<div style='margin-top:6px'>{_html.escape(label)}</div>"
+                     f"<div class='bar' style='background:{_css_gradient()}'></div><div class='ticks'>{ticks}</div>")
+    parts += [f"<div class='small'>{n}</div>" for n in notes]
+    parts.append("</div>")
+    return "\n".join(parts)
+
+
+def _swatch(rgb, text: str) -> str:
+    return f"<span class='sw' style='background:{_css_rgb(rgb)}'></span>{text}"
+
+
+def arm_legend(insp: ArmInspection, info: dict) -> str:
+    """The legend and colour bar of :func:`arm_scene` as HTML."""
+    k = info["magnify"]
+    rows = [_swatch(MEASURED_RGB, f"measured ({info['n_poses']} poses, {info['n_test']} held out, grey halo), base frame"),
+            _swatch(NOMINAL_RGB, f"nominal prediction: mean {info['mean_nominal_mm']:.3f}, max {info['max_nominal_mm']:.3f} mm"),
+            _swatch(CALIBRATED_RGB, f"calibrated: mean {info['mean_calibrated_mm']:.3f}, max {info['max_calibrated_mm']:.3f} mm")]
+    notes = [f"Error vectors from the measured point, magnified x{k:g}; predictions drawn at their tips.",
+             "Open Controls (right) &rsaquo; Animations: the time slider steps the robot through the poses; "
+             "the scene tree hides robot, points or errors."]
+    return _legend_html(insp.title, rows, (info["vmax_mm"], "|error| [mm]"), notes)
+
+
+def arm_camera(vis, insp: ArmInspection) -> None:
+    """A three-quarter view of the robot and its measured points."""
+    centre = 0.5 * (insp.measured.min(axis=0) + insp.measured.max(axis=0))
+    target = 0.5 * (centre + np.array([0.0, 0.0, 0.5]))       # between the points and the arm's waist
+    span = float(np.max(insp.measured.max(axis=0) - insp.measured.min(axis=0)))
+    dist = 1.05 * max(span, 1.0)
+    view = np.array([0.75, -0.55, 0.45])
+    set_camera(vis, target + dist * view / np.linalg.norm(view), target)
+
+
+def arm_html(out_dir, html_path, *, show_robot: bool = True) -> dict:
+    """Write the static page of a ``manipcal calibrate`` folder (atomically).
+
+    Parameters
+    ----------
+    out_dir : str or Path
+    html_path : str or Path
+    show_robot : bool
+
+    Returns
+    -------
+    dict
+        What :func:`arm_scene` returns.
+    """
+    insp = load_arm_inspection(out_dir)
+    vis, window = static_visualizer()
+    info = arm_scene(vis, insp, show_robot=show_robot)
+    arm_camera(vis, insp)
+    write_text_atomic(html_path, window.html(arm_legend(insp, info), title=insp.title))
+    return info
+
+
+# --------------------------------------------------------------------------- bases (thin wrappers)
+
+def base_scene(session_dir, calibration_json, html_path=None, *, vis=None) -> dict:
+    """Ground truth and odometry before/after a base calibration; see
+    :func:`manipcal.mobile.viz_base.base_scene`."""
+    from .mobile.viz_base import base_scene as _base_scene
+
+    return _base_scene(session_dir, calibration_json, html_path, vis=vis)
+
+
+def plot_base_paths(session, nominal, calibrated, path, *, title: str | None = None) -> None:
+    """Base paths plot (PNG); see :func:`manipcal.mobile.viz_base.plot_base_paths`."""
+    from .mobile.viz_base import plot_base_paths as _plot
+
+    _plot(session, nominal, calibrated, path, title=title)
+
+
+def plot_end_points(session, nominal, calibrated, path, *, title: str | None = None) -> dict:
+    """UMBmark end-point scatter (PNG); see :func:`manipcal.mobile.viz_base.plot_end_points`."""
+    from .mobile.viz_base import plot_end_points as _plot
+
+    return _plot(session, nominal, calibrated, path, title=title)
+
+
+# --------------------------------------------------------------------------- CLI
+
+def _find_base_json(d: Path) -> Path | None:
+    for p in sorted(d.glob("*.json")):
+        try:
+            doc = json.loads(p.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError):
+            continue
+        if isinstance(doc, dict) and "wheel_diameters_m" in doc and "session" in doc:
+            return p
+    return None
+
+
+def _serve(build) -> int:
+    """Start a meshcat server, draw with ``build(vis)``, wait for Ctrl-C, stop the server."""
+    meshcat = _import_meshcat()
+    vis = meshcat.Visualizer()
+    try:
+        build(vis)
+        print(f"scene at {vis.url()}  (Ctrl-C to stop the server)", flush=True)
+        try:
+            while True:
+                import time
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+    finally:
+        proc = vis.window.server_proc
+        if proc is not None:
+            proc.kill()
+            proc.wait()
+    return 0
+
+
+def _colour_bar_plane(vis, vmax_mm: float, where) -> None:
+    """The colour bar as a textured plane in the scene (the served page has no overlay)."""
+    import io
+
+    import meshcat.geometry as mg
+    import meshcat.transformations as tf
+
+    plt = _import_pyplot()
+    fig, ax = plt.subplots(figsize=(4, 0.9), dpi=100)
+    ax.imshow(np.linspace(0, 1, 256)[None, :], aspect="auto", extent=(0, vmax_mm, 0, 1),
+              cmap="viridis")
+    ax.set_yticks([])
+    ax.set_xlabel("|error| [mm]")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    tex = mg.ImageTexture(image=mg.PngImage(buf.getvalue()))
+    vis["colour_bar"].set_object(mg.Plane(width=0.4, height=0.09), mg.MeshBasicMaterial(map=tex))
+    vis["colour_bar"].set_transform(tf.translation_matrix(where) @ tf.rotation_matrix(np.pi / 2, [1, 0, 0]))
+
+
+def inspect_main(args) -> int:
+    """``python -m manipcal inspect DIR [--html FILE]`` (``args.dir``, ``args.html``)."""
+    d = Path(args.dir)
+    try:
+        _import_meshcat()
+        if (d / "calibration.json").is_file():
+            if args.html:
+                info = arm_html(d, args.html)
+                print(f"wrote {args.html}: {info['n_poses']} poses, errors magnified x{info['magnify']:g}, "
+                      f"colour scale 0..{info['vmax_mm']:.3g} mm")
+                return 0
+            insp = load_arm_inspection(d)
+
+            def build(vis):
+                info = arm_scene(vis, insp)
+                top = insp.measured.max(axis=0)
+                _colour_bar_plane(vis, info["vmax_mm"], [0.0, float(insp.measured.min(axis=0)[1]) - 0.2, float(top[2]) + 0.2])
+                print(f"{info['n_poses']} poses; errors magnified x{info['magnify']:g}; "
+                      f"nominal mean {info['mean_nominal_mm']:.3f} mm, calibrated {info['mean_calibrated_mm']:.3f} mm")
+            return _serve(build)
+        base_json = _find_base_json(d) if d.is_dir() else None
+        if base_json is not None:
+            from .mobile.viz_base import base_scene as _base_scene, session_dir_for
+
+            session_dir = session_dir_for(base_json)
+            if args.html:
+                info = _base_scene(session_dir, base_json, args.html)
+                print(f"wrote {args.html}: session {info['session']}, {info['n_runs']} runs")
+                return 0
+            return _serve(lambda vis: _base_scene(session_dir, base_json, None, vis=vis))
+    except ViewerMissing as exc:
+        print(f"manipcal inspect: {exc}", file=sys.stderr)
+        return 2
+    print(f"manipcal inspect: {d}: neither a calibrate output (calibration.json) nor a folder with a base "
+          f"calibration JSON (scripts/calibrate_base.py --json)", file=sys.stderr)
+    return 2

@@ -1,0 +1,365 @@
+"""Inspection scenes and plots: content of the scenes, frames, the base adapter, the CLI (no browser).
+
+The browser rendering itself is checked in tests/test_browser.py.
+"""
+from __future__ import annotations
+
+import base64
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import manipcal
+from manipcal import viz
+from manipcal.errors import CalibrationError
+from manipcal.mobile import base as B
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT / ".." / "shared"
+SQUARE = SHARED / "data" / "optiodom" / "diff" / "square" / "230620202317"
+
+pytest.importorskip("meshcat")
+
+
+# --------------------------------------------------------------------------- fixtures
+
+@pytest.fixture(scope="module")
+def iiwa_out(tmp_path_factory):
+    """A real ``calibrate`` output (geometry only: 3 s) of the bundled simulated iiwa data."""
+    robot = manipcal.load_robot("iiwa7")
+    data = manipcal.read_tracker_csv(ROOT / "examples" / "iiwa7_tracker.csv", robot.n_joints, robot.lower, robot.upper)
+    out = tmp_path_factory.mktemp("iiwa_out")
+    manipcal.run_calibrate(robot, data, out, effects="geometry", plots=False)
+    return out
+
+
+def synthetic_inspection(n=40, seed=0, planted=7, planted_mm=3.0):
+    """An ArmInspection of the iiwa: nominal errors ~0.3 mm, one pose (``planted``) off by ``planted_mm``."""
+    rng = np.random.default_rng(seed)
+    robot = manipcal.load_robot("iiwa7")
+    q = rng.uniform(0.8 * robot.lower, 0.8 * robot.upper, size=(n, robot.n_joints))
+    measured = robot.tip_positions(q)
+    nominal = measured + rng.normal(0, 0.3e-3, size=(n, 3))
+    direction = np.array([0.0, 0.6, 0.8])
+    nominal[planted] = measured[planted] + planted_mm * 1e-3 * direction
+    calibrated = measured + rng.normal(0, 0.02e-3, size=(n, 3))
+    split = np.where(np.arange(n) % 4 == 0, "test", "train")
+    return viz.ArmInspection(robot=robot, q=q, station=np.full(n, "0"), measured=measured, nominal=nominal,
+                             calibrated=calibrated, split=split, title="synthetic")
+
+
+def decoded_commands(window):
+    """The drawing commands of a StaticWindow's page, decoded back from the page text."""
+    import umsgpack
+
+    page = window.html()
+    return [umsgpack.unpackb(base64.b64decode(b)) for b in re.findall(r'run\("([A-Za-z0-9+/=]+)"\);', page)]
+
+
+# --------------------------------------------------------------------------- import and hints
+
+def test_import_needs_no_viewer():
+    code = ("import sys; import manipcal, manipcal.viz, manipcal.mobile.viz_base; "
+            "bad = [m for m in ('meshcat', 'matplotlib', 'pinocchio.visualize') if m in sys.modules]; "
+            "assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
+
+
+def test_missing_meshcat_gives_one_line_hint(tmp_path):
+    (tmp_path / "calibration.json").write_text("{}")
+    code = ("import sys; sys.modules['meshcat'] = None\n"   # makes 'import meshcat' raise ImportError
+            "from manipcal.__main__ import main\n"
+            f"sys.exit(main(['inspect', {str(tmp_path)!r}, '--html', {str(tmp_path / 'x.html')!r}]))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "pip install meshcat" in lines[0]
+    assert not (tmp_path / "x.html").exists()
+
+
+# --------------------------------------------------------------------------- static window
+
+def test_static_window_keeps_the_tree_like_the_meshcat_server():
+    import meshcat.geometry as mg
+
+    vis, window = viz.static_visualizer()
+    vis["a/b"].set_object(mg.Box([1, 1, 1]))
+    vis["a/b"].set_property("visible", False)
+    vis["a/b"].set_object(mg.Sphere(1.0))         # replaces the object and clears its properties
+    vis["a/c"].set_object(mg.Box([1, 2, 3]))
+    vis["a/c"].delete()
+    vis["a"].set_transform(np.eye(4))
+    cmds = decoded_commands(window)
+    assert [(c["type"], c["path"]) for c in cmds] == [("set_transform", "/meshcat/a"), ("set_object", "/meshcat/a/b")]
+    assert cmds[1]["object"]["geometries"][0]["type"] == "SphereGeometry"
+    vis.delete()
+    assert decoded_commands(window) == []
+
+
+def test_static_page_is_self_contained():
+    import meshcat
+
+    vis, window = viz.static_visualizer()
+    page = window.html("<div id='x'>legend</div>")
+    js = (Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js").read_text(encoding="utf-8")
+    assert page.count(js) == 1                     # the viewer script inline, once
+    rest = page.replace(js, "")
+    has_viewer = "var viewer = new MeshCat.Viewer" in rest
+    has_overlay = "<div id='x'>legend</div>" in rest
+    external = [w for w in ("src=", "href=", "http:", "https:", "fetch(") if w in rest]
+    assert has_viewer and has_overlay and external == []   # booleans: no 1 MB diff on failure
+
+
+# --------------------------------------------------------------------------- geometry helpers
+
+def test_colours_span_viridis_and_clip():
+    c = viz.colours_from_values([0.0, 0.5, 1.0, 7.0, -1.0], vmax=1.0)
+    np.testing.assert_allclose(c[0], viz._VIRIDIS[0])
+    np.testing.assert_allclose(c[2], viz._VIRIDIS[-1])
+    np.testing.assert_allclose(c[3], viz._VIRIDIS[-1])   # clipped above
+    np.testing.assert_allclose(c[4], viz._VIRIDIS[0])    # clipped below
+    np.testing.assert_allclose(c[1], viz._VIRIDIS[4])    # the middle of the 9-entry table
+
+
+@pytest.mark.parametrize("p95, target", [(1.9e-3, 0.15), (0.021, 0.3), (3e-6, 0.1)])
+def test_nice_magnification(p95, target):
+    k = viz.nice_magnification(np.full(10, p95), target)
+    mantissa = k / 10 ** np.floor(np.log10(k))
+    assert np.isclose(mantissa, 1) or np.isclose(mantissa, 2) or np.isclose(mantissa, 5)
+    assert target / 2.5 <= k * p95 <= target    # the 1-2-5 steps are at most 2.5 apart
+    assert viz.nice_magnification(np.zeros(3), 0.1) == 1.0
+
+
+def test_tubes_run_from_start_to_end():
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(size=(5, 3)), rng.normal(size=(5, 3))
+    b[0] = a[0] + [0, 0, 1e-3]                       # along z: the other helper axis
+    v, f, c = viz.tubes_mesh(a, b, 0.01, (0.2, 0.3, 0.4))
+    v = v.reshape(5, 2, 3, 3)
+    np.testing.assert_allclose(v[:, 0].mean(axis=1), a, atol=1e-12)   # ring centres
+    np.testing.assert_allclose(v[:, 1].mean(axis=1), b, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(v[:, 0] - a[:, None], axis=2), 0.01)
+    assert f.max() == 29 and f.shape == (40, 3) and c.shape == (30, 3)
+
+
+# --------------------------------------------------------------------------- arm
+
+def test_base_from_tracker_inverts_the_registration():
+    import pinocchio as pin
+
+    rng = np.random.default_rng(2)
+    p_base = rng.normal(size=(6, 3))
+    reg = np.array([[1.2, -0.4, 0.3, 0.1, -0.2, 2.5], [0.0, 2.0, 0.0, 0.0, 0.0, -1.0]])[np.arange(6) % 2]
+    p_tracker = np.array([pin.exp3(r[3:]) @ p + r[:3] for p, r in zip(p_base, reg)])
+    np.testing.assert_allclose(viz.base_from_tracker(p_tracker, reg), p_base, atol=1e-12)
+
+
+def test_loaded_points_are_in_the_calibrations_base_frame(iiwa_out):
+    import csv
+
+    insp = viz.load_arm_inspection(iiwa_out)
+    cal = manipcal.load_calibration(iiwa_out / "calibration.json")
+    with open(iiwa_out / "predictions.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    # a rigid change of frame keeps the lengths: the error columns of the file, to float rounding
+    np.testing.assert_allclose(insp.err_nominal, [1e-3 * float(r["err_nom_mm"]) for r in rows], rtol=1e-9)
+    np.testing.assert_allclose(insp.err_calibrated, [1e-3 * float(r["err_cal_mm"]) for r in rows], rtol=1e-9)
+    # the measured points land on the calibration's base-frame predictions within its residuals
+    # (geometry only leaves the example's hidden joint-2 compliance: ~0.3 mm mean, < 1 mm). A
+    # wrong transform (R for R^T, a missed translation) is off by metres: the tracker is ~3 m away.
+    expected = cal.predict(insp.q, station=insp.station, frame="base")
+    dist = np.linalg.norm(insp.measured - expected, axis=1)
+    assert dist.max() < 1e-3
+    # the simulated example: nominal misses by ~0.9 mm, geometry alone by ~0.3 mm
+    assert insp.err_nominal.mean() > 5e-4 and insp.err_calibrated.mean() < 0.5 * insp.err_nominal.mean()
+    assert set(insp.split) == {"train", "test"}
+
+
+def test_planted_error_is_the_longest_and_top_coloured_vector():
+    insp = synthetic_inspection()
+    vis, window = viz.static_visualizer()
+    info = viz.arm_scene(vis, insp, show_robot=False)
+    assert info["max_nominal_mm"] == pytest.approx(3.0, abs=1e-9)
+    # the colour scale ends at the 99th percentile of the nominal errors: near the planted 3 mm
+    assert 0.5 < info["vmax_mm"] <= 3.0
+    cmds = {c["path"]: c for c in decoded_commands(window) if c["type"] == "set_object"}
+    geo = cmds["/meshcat/errors/nominal"]["object"]["geometries"][0]["data"]["attributes"]
+    verts = np.frombuffer(geo["position"]["array"].data, dtype=np.float32).reshape(-1, 3)
+    cols = np.frombuffer(geo["color"]["array"].data, dtype=np.float32).reshape(-1, 3)
+    length = np.linalg.norm(verts[3::6] - verts[0::6], axis=1)       # ring vertex 0 at both ends
+    assert int(np.argmax(length)) == 7
+    # float32 positions: a 0.15 m vector to ~1e-7 m
+    assert length[7] == pytest.approx(info["magnify"] * 3e-3, rel=1e-5)
+    np.testing.assert_allclose(cols[6 * 7], viz._VIRIDIS[-1], atol=1e-6)
+
+
+def test_arm_page_from_cli(iiwa_out, tmp_path):
+    page = tmp_path / "iiwa.html"
+    r = subprocess.run([sys.executable, "-m", "manipcal", "inspect", str(iiwa_out), "--html", str(page)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stderr
+    text = page.read_text(encoding="utf-8")
+    assert "manipcal-overlay" in text and "|error| [mm]" in text
+    assert [p.name for p in tmp_path.iterdir()] == ["iiwa.html"]        # no temp file left behind
+    # the robot and an animation with one keyframe pair per pose
+    assert "/meshcat/robot/visuals/" in _all_paths(text)
+    anim = [c for c in _decode_page(text) if c["type"] == "set_animation"]
+    assert len(anim) == 1
+    keys = anim[0]["animations"][0]["clip"]["tracks"][0]["keys"]
+    assert len(keys) == 2 * 400     # 400 poses, each held then stepped
+
+
+def _decode_page(text):
+    import umsgpack
+
+    return [umsgpack.unpackb(base64.b64decode(b)) for b in re.findall(r'run\("([A-Za-z0-9+/=]+)"\);', text)]
+
+
+def _all_paths(text):
+    return " ".join(c["path"] for c in _decode_page(text))
+
+
+def test_inspect_rejects_a_folder_without_a_calibration(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "manipcal", "inspect", str(tmp_path), "--html", str(tmp_path / "x.html")],
+                       capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert r.returncode == 2 and "neither a calibrate output" in r.stderr
+
+
+# --------------------------------------------------------------------------- bases
+
+TPR = 43.7 * 64 / (2 * np.pi)   # OptiOdom diff: gear 43.7, 64 counts per motor turn
+
+
+def write_square_session(folder: Path, true_spec: B.BaseSpec, n_runs=4, side=0.75, seed=0) -> Path:
+    """A simulated OptiOdom diff square session: wheel rotations of a CW/CCW square, the ticks
+    rounded, and ground truth from the *true* spec (the metadata says 84 mm, 84 mm, 200 mm)."""
+    rng = np.random.default_rng(seed)
+    sid = "990101000000"
+    d = folder / sid
+    d.mkdir(parents=True)
+    (d / f"{sid}_metadata.csv").write_text(f"type,diff\nngear,43.7\nencRes,64\nLi,0.2\nDi,0.084,0.084\n"
+                                           f"N,{n_runs}\nL,{side}\n")
+    r = true_spec.diameters / 2
+    for k in range(n_runs):
+        turn = 1 if k % 2 else -1
+        legs = []
+        for _ in range(4):
+            s = np.full(60, side / 60)                                   # forward, 60 samples
+            legs.append(np.stack([s / r[0], s / r[1]], axis=1))
+            a = np.full(30, turn * (np.pi / 2) / 30) * true_spec.wheelbase / 2   # on the spot
+            legs.append(np.stack([-a / r[0], a / r[1]], axis=1))          # right back, left forward: CCW
+        dphi_cmd = np.concatenate([np.zeros((1, 2))] + legs) * (1 + rng.normal(0, 1e-3, size=(1, 2)))
+        ticks = np.round(np.cumsum(dphi_cmd, axis=0) * TPR)
+        ticks = np.diff(ticks, axis=0, prepend=0.0)
+        pose = B.odometry(true_spec, np.zeros(len(B.param_space(true_spec))), ticks / TPR, np.zeros(3))
+        t = 0.05 * np.arange(len(ticks))
+        rows = np.column_stack([t, pose, ticks])
+        np.savetxt(d / f"{sid}_run-{k + 1:02d}.csv", rows, delimiter=",", fmt="%.9g")
+    return d
+
+
+def true_diff_spec():
+    return B.BaseSpec("true", "diff", (B.Wheel("right", 0.0, -0.1012, 0.0, 0.0836, "fixed"),
+                                       B.Wheel("left", 0.0, 0.1012, 0.0, 0.0841, "fixed")), TPR)
+
+
+@pytest.fixture(scope="module")
+def sim_session(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("optiodom")
+    d = write_square_session(folder, true_diff_spec())
+    doc = {"method": "trace", "session": d.name, "session_path": str(d),
+           "wheel_diameters_m": [0.0841, 0.0836],      # [left, right], as calibrate_base.py writes
+           "wheelbase_m": 0.2024, "parameters": {}}
+    (folder / "base.json").write_text(json.dumps(doc))
+    return d, folder / "base.json"
+
+
+def test_json_adapter_puts_left_and_right_in_spec_order(sim_session):
+    from manipcal.mobile import viz_base as V
+
+    _, js = sim_session
+    doc, session, nominal, calibrated = V.load_base_calibration(sim_session[0], js)
+    assert [w.name for w in calibrated.wheels] == ["right", "left"]
+    np.testing.assert_allclose(calibrated.diameters, [0.0836, 0.0841], rtol=0, atol=1e-15)
+    assert calibrated.wheelbase == pytest.approx(0.2024, abs=1e-15)
+    bad = dict(doc, wheel_diameters_m=[0.084])
+    with pytest.raises(CalibrationError, match="1 values, the base has 2 wheels"):
+        V.calibrated_spec_from_json(bad, nominal)
+    with pytest.raises(CalibrationError, match="unknown base parameter 'warp'"):
+        V.calibrated_spec_from_json(dict(doc, parameters={"warp": {"value": 1.0}}), nominal)
+
+
+def test_true_geometry_removes_the_drift_in_the_scene(sim_session, tmp_path):
+    from manipcal.mobile import viz_base as V
+
+    d, js = sim_session
+    info = V.base_scene(d, js, tmp_path / "base.html")
+    # the nominal 84/84/200 mm against a true 83.6/84.1/202.4 mm drifts by centimetres over a
+    # 3 m square; with the true geometry only the tick rounding (1/445 rad) and the start
+    # alignment remain: well below a millimetre
+    assert info["end_before_mm"] > 20
+    assert info["end_after_mm"] < 0.5
+    assert "manipcal-overlay" in (tmp_path / "base.html").read_text(encoding="utf-8")
+
+
+def test_inspect_cli_finds_the_base_json(sim_session, tmp_path):
+    _, js = sim_session
+    page = tmp_path / "b.html"
+    r = subprocess.run([sys.executable, "-m", "manipcal", "inspect", str(js.parent), "--html", str(page)],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "session 990101000000, 4 runs" in r.stdout and page.stat().st_size > 100_000
+
+
+def test_session_dir_must_be_found(tmp_path):
+    from manipcal.mobile.viz_base import session_dir_for
+
+    js = tmp_path / "cal.json"
+    js.write_text(json.dumps({"session": "123", "wheel_diameters_m": [0.08, 0.08], "wheelbase_m": 0.2}))
+    with pytest.raises(CalibrationError, match="session '123' not found"):
+        session_dir_for(js)
+
+
+def test_base_plots(sim_session, tmp_path):
+    pytest.importorskip("matplotlib")
+    from manipcal.mobile import viz_base as V
+    from manipcal.mobile.procedures import umbmark
+
+    d, js = sim_session
+    _, session, nominal, calibrated = V.load_base_calibration(d, js)
+    V.plot_base_paths(session, nominal, calibrated, tmp_path / "paths.png")
+    res = V.plot_end_points(session, nominal, calibrated, tmp_path / "ends.png")
+    for name in ("paths.png", "ends.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the centroids are UMBmark's eq. (4)-(5)
+    u = umbmark(session.runs, nominal, session.side_m)
+    np.testing.assert_allclose(res["before"]["cw"], u.cw_mean_error_m, atol=1e-15)
+    np.testing.assert_allclose(res["before"]["ccw"], u.ccw_mean_error_m, atol=1e-15)
+    assert res["after"]["e_max_syst"] < 0.1 * res["before"]["e_max_syst"]
+
+
+def test_real_session_scene_reproduces_calibrate_base(tmp_path):
+    """On the real OptiOdom data: the rebuilt calibrated spec gives calibrate_base's own figures."""
+    if not SQUARE.is_dir():
+        pytest.skip(f"{SQUARE} not present (shared data)")
+    from manipcal.mobile import trace as T
+    from manipcal.mobile import viz_base as V
+    from manipcal.mobile.optiodom import read_session
+
+    session = read_session(SQUARE)
+    res = T.calibrate_session(session, "trace", diagnose_effects=False)
+    cal, nominal = res.pop("spec"), res.pop("nominal")
+    ref = T.validate(cal, session)
+    doc = {k: res[k] for k in ("method", "session", "wheel_diameters_m", "wheelbase_m", "parameters")}
+    doc["session_path"] = str(SQUARE)
+    (tmp_path / "base.json").write_text(json.dumps(doc))
+    info = V.base_scene(SQUARE, tmp_path / "base.json", tmp_path / "base.html")
+    # same odometry code and start poses: identical to rounding
+    assert info["end_before_mm"] == pytest.approx(ref["end_before_mm"], rel=1e-9)
+    assert info["end_after_mm"] == pytest.approx(ref["end_after_mm"], rel=1e-9)
+    assert info["end_after_mm"] < 0.5 * info["end_before_mm"]
