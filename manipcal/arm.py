@@ -23,6 +23,7 @@ Jacobian; registration rotations through Jexp3.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import pinocchio as pin
@@ -33,6 +34,9 @@ from .params import Param, ParamSpace
 from .robot import Robot
 
 _REG_NAMES = ("x", "y", "z", "rx", "ry", "rz")
+#: Up to this many poses, prediction loops over Pinocchio's FK on a cached workspace; above it the
+#: batched NumPy chain is faster (measured crossover ~10 poses for a 7-joint arm).
+_SMALL_BATCH = 8
 
 
 def skew(v: np.ndarray) -> np.ndarray:
@@ -62,17 +66,71 @@ class Maps:
 
     Attributes
     ----------
-    A : ndarray, shape (N, n, pj)
-        Joint-angle change per unit joint-effect parameter.
-    G : ndarray, shape (N, n, 6, pf)
-        Error twist per unit frame-effect parameter.
-    constant_frames : bool
-        True when G is the same for every pose (no thermal effect): placements are set once.
+    joint : list of (slice, ndarray (N, n, p))
+        Joint-angle change per unit parameter of each joint effect (its slice of x).
+    frame_const : list of (slice, ndarray (n, 6, p))
+        Error twist per unit parameter of each pose-independent frame effect (geometry).
+    frame_pose : list of (slice, ndarray (N, n, 6, p))
+        The same for pose-dependent frame effects (thermal growth).
     """
 
-    A: np.ndarray
-    G: np.ndarray
-    constant_frames: bool
+    joint: list
+    frame_const: list
+    frame_pose: list
+
+    @property
+    def constant_frames(self) -> bool:
+        """True when every pose has the same error twists: placements are set once."""
+        return not self.frame_pose
+
+    def joint_changes(self, x: np.ndarray, N: int, n: int) -> np.ndarray:
+        """dq, shape (N, n)."""
+        dq = np.zeros((N, n))
+        for sl, A in self.joint:
+            dq += A @ x[sl]
+        return dq
+
+    def twists(self, x: np.ndarray, N: int, n: int) -> np.ndarray:
+        """Error twists, shape (N, n, 6) (a broadcast view when constant)."""
+        tw = np.zeros((n, 6))
+        for sl, G in self.frame_const:
+            tw = tw + G @ x[sl]
+        if not self.frame_pose:
+            return np.broadcast_to(tw, (N, n, 6))
+        out = np.broadcast_to(tw, (N, n, 6)).copy()
+        for sl, G in self.frame_pose:
+            out += G @ x[sl]
+        return out
+
+
+_AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
+
+
+def _joint_axis(joint) -> tuple[bool, np.ndarray]:
+    """(is_prismatic, unit axis in the joint frame) of a 1-DoF Pinocchio joint model."""
+    name = joint.shortname()
+    prismatic = name.startswith("JointModelP")
+    if name[-1] in _AXES and (name.startswith("JointModelR") or name.startswith("JointModelP")) and len(name) == 12:
+        return prismatic, _AXES[name[-1]]
+    if name in ("JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned"):
+        a = np.asarray(joint.axis, dtype=float)
+        return prismatic, a / np.linalg.norm(a)
+    raise CalibrationError(f"unsupported joint type {name} for batched prediction")
+
+
+def _motion_batch(prismatic: bool, axis: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Joint transforms, shape (N, 4, 4), for joint values q (N,): Rodrigues or a translation."""
+    N = len(q)
+    M = np.zeros((N, 4, 4))
+    M[:, 3, 3] = 1.0
+    if prismatic:
+        M[:, :3, :3] = np.eye(3)
+        M[:, :3, 3] = q[:, None] * axis
+        return M
+    K = skew(axis)
+    s, c = np.sin(q)[:, None, None], np.cos(q)[:, None, None]
+    M[:, :3, :3] = np.eye(3) + s * K + (1.0 - c) * (K @ K)
+    return M
 
 
 @dataclass(frozen=True, eq=False)
@@ -94,20 +152,28 @@ class ArmModel:
 
     # -- parameter layout -------------------------------------------------------------------
     def space(self) -> ParamSpace:
-        sp = registration_space(self.stations) + TOOL_SPACE
+        return self._space
+
+    @cached_property
+    def _space(self) -> ParamSpace:
+        params = registration_space(self.stations).params + TOOL_SPACE.params
         for e in self.effects:
-            sp = sp + e.space()
-        return sp
+            params += e.space().params
+        return ParamSpace(params)
 
     def effect_slices(self) -> list[slice]:
         """Slice of each effect's block in the parameter vector."""
+        return list(self._slices)
+
+    @cached_property
+    def _slices(self) -> tuple[slice, ...]:
         start = 6 * len(self.stations) + 3
         out = []
         for e in self.effects:
             n = len(e.space())
             out.append(slice(start, start + n))
             start += n
-        return out
+        return tuple(out)
 
     def with_effects(self, effects) -> "ArmModel":
         return ArmModel(self.robot, self.stations, tuple(effects))
@@ -119,21 +185,15 @@ class ArmModel:
 
     # -- maps -------------------------------------------------------------------------------
     def maps(self, poses: PoseSet) -> Maps:
-        n = self.robot.n_joints
-        As, Gs = [], []
-        constant = True
-        for e in self.effects:
-            p = len(e.space())
+        joint, const, pose = [], [], []
+        for e, sl in zip(self.effects, self.effect_slices()):
             if e.kind == "joint":
-                As.append(e.joint_map(self.robot, poses))
-                Gs.append(np.zeros((poses.n, n, 6, p)))
+                joint.append((sl, e.joint_map(self.robot, poses)))
+            elif hasattr(e, "constant_frame_map"):
+                const.append((sl, e.constant_frame_map(self.robot.n_joints)))
             else:
-                As.append(np.zeros((poses.n, n, p)))
-                Gs.append(e.frame_map(self.robot, poses))
-                constant &= e.name == "geometry"
-        A = np.concatenate(As, axis=2) if As else np.zeros((poses.n, n, 0))
-        G = np.concatenate(Gs, axis=3) if Gs else np.zeros((poses.n, n, 6, 0))
-        return Maps(A, G, constant)
+                pose.append((sl, e.frame_map(self.robot, poses)))
+        return Maps(joint, const, pose)
 
     # -- evaluation -------------------------------------------------------------------------
     def evaluate(self, x: np.ndarray, poses: PoseSet, maps: Maps | None = None,
@@ -164,13 +224,30 @@ class ArmModel:
         P = len(self.space())
         if x.shape != (P,):
             raise CalibrationError(f"expected {P} parameters, got {x.shape}")
-        maps = maps or self.maps(poses)
         reg = x[: 6 * S].reshape(S, 6)
         tool = x[6 * S: 6 * S + 3]
-        xe = x[6 * S + 3:]
-        dq = np.einsum("nip,p->ni", maps.A, xe)
-        tw = np.einsum("nicp,p->nic", maps.G, xe)
         N = poses.n
+        if not jacobian and maps is None:
+            # prediction: each effect's own (possibly faster) evaluation, no Jacobian maps
+            dq = np.zeros((N, n))
+            tw = np.zeros((N, n, 6))
+            constant = True
+            for e, sl in zip(self.effects, self._slices):
+                if e.kind == "joint":
+                    dq += e.joint_change(robot, poses, x[sl])
+                elif hasattr(e, "constant_frame_map"):
+                    tw += e.constant_frame_map(n) @ x[sl]
+                else:
+                    tw += e.frame_map(robot, poses) @ x[sl]
+                    constant = False
+            p_base = self._positions_batched(poses.q + dq, tw, constant, tool)
+            return self._to_frame(p_base, reg, poses.station, frame), None
+        maps = maps or self.maps(poses)
+        dq = maps.joint_changes(x, N, n)
+        tw = maps.twists(x, N, n)
+        if not jacobian:
+            p_base = self._positions_batched(poses.q + dq, tw, maps.constant_frames, tool)
+            return self._to_frame(p_base, reg, poses.station, frame), None
 
         model = pin.Model(robot.model)  # workspace copy: the caller's model is never touched
         data = model.createData()
@@ -216,16 +293,8 @@ class ArmModel:
 
         R_s = np.array([pin.exp3(w) for w in reg[:, 3:]]) if S else np.zeros((0, 3, 3))
         st = poses.station
-        if frame == "tracker":
-            Rk = R_s[st]
-            p_out = np.einsum("nij,nj->ni", Rk, p_base) + reg[st, :3]
-        elif frame == "base":
-            Rk = np.broadcast_to(np.eye(3), (N, 3, 3))
-            p_out = p_base
-        else:
-            raise CalibrationError(f"unknown frame {frame!r}; expected 'tracker' or 'base'")
-        if not jacobian:
-            return p_out, None
+        p_out = self._to_frame(p_base, reg, st, frame)
+        Rk = R_s[st] if frame == "tracker" else np.broadcast_to(np.eye(3), (N, 3, 3))
 
         J = np.zeros((N, 3, P))
         if frame == "tracker":
@@ -235,16 +304,89 @@ class ArmModel:
                 Jr = pin.Jexp3(reg[s, 3:])
                 J[m, :, 6 * s + 3: 6 * s + 6] = -R_s[s] @ skew(p_base[m]) @ Jr
         J[:, :, 6 * S: 6 * S + 3] = np.einsum("nij,njk->nik", Rk, R_tip)
-        if xe.size:
-            # frame effects: R_F [I, -[r]x] Jexp6(e)
+        if maps.frame_const or maps.frame_pose:
+            # frame effects: R_F [I, -[r]x] Jexp6(e), rotated into the tracker frame
             B = np.concatenate([R_F, -R_F @ skew(r_F)], axis=3)  # (N, n, 3, 6)
             if np.any(tw):
-                Jexp = np.array([[pin.Jexp6(tw[k, i]) for i in range(n)] for k in range(N)])
-                B = B @ Jexp
-            Jf = np.einsum("nijc,nicp->njp", B, maps.G)
-            Jj = np.einsum("nji,nip->njp", Jq, maps.A)
-            J[:, :, 6 * S + 3:] = np.einsum("nij,njp->nip", Rk, Jf + Jj)
+                if maps.constant_frames:
+                    B = B @ np.array([pin.Jexp6(tw[0, i]) for i in range(n)])
+                else:
+                    B = B @ np.array([[pin.Jexp6(tw[k, i]) for i in range(n)] for k in range(N)])
+            B = np.einsum("nij,nkjc->nkic", Rk, B)
+            for sl, G in maps.frame_const:
+                J[:, :, sl] = np.einsum("nijc,icp->njp", B, G)
+            for sl, G in maps.frame_pose:
+                J[:, :, sl] = np.einsum("nijc,nicp->njp", B, G)
+        if maps.joint:
+            Jq = np.einsum("nij,njk->nik", Rk, Jq)
+            for sl, A in maps.joint:
+                J[:, :, sl] = Jq @ A
         return p_out, J
+
+    def _to_frame(self, p_base: np.ndarray, reg: np.ndarray, station: np.ndarray, frame: str) -> np.ndarray:
+        if frame == "base":
+            return p_base
+        if frame != "tracker":
+            raise CalibrationError(f"unknown frame {frame!r}; expected 'tracker' or 'base'")
+        R_s = np.array([pin.exp3(w) for w in reg[:, 3:]]) if len(reg) else np.zeros((0, 3, 3))
+        return np.einsum("nij,nj->ni", R_s[station], p_base) + reg[station, :3]
+
+    def _positions_batched(self, q: np.ndarray, tw: np.ndarray, constant: bool, tool: np.ndarray) -> np.ndarray:
+        """Reflector positions in the base frame for all poses at once, shape (N, 3) [m].
+
+        The same chain as Pinocchio's forward kinematics (checked against it to 1e-12 in the
+        tests), vectorised over poses: per joint one batched 4x4 product with the (perturbed)
+        placement and one with the joint's motion. This is the prediction path; the
+        identification Jacobian uses Pinocchio pose by pose.
+        """
+        robot = self.robot
+        model = robot.model
+        n, N = robot.n_joints, len(q)
+        if constant and N <= _SMALL_BATCH:
+            return self._positions_few(q, tw[0] if len(tw) else np.zeros((n, 6)), tool)
+        placements = [model.jointPlacements[i].homogeneous for i in range(1, n + 1)]
+        placements.append(model.frames[robot.tip_id].placement.homogeneous)
+        T = np.broadcast_to(np.eye(4), (N, 4, 4))
+        for i in range(n):
+            P = placements[i]
+            if i >= 1:  # error frame i-1 sits on this joint's placement
+                P = self._perturbed(P, tw, i - 1, constant)
+            prismatic, axis = _joint_axis(model.joints[i + 1])
+            T = (T @ P) @ _motion_batch(prismatic, axis, q[:, i])
+        T = T @ self._perturbed(placements[n], tw, n - 1, constant)
+        return np.einsum("nij,j->ni", T[:, :3, :3], tool) + T[:, :3, 3]
+
+    def _positions_few(self, q: np.ndarray, tw: np.ndarray, tool: np.ndarray) -> np.ndarray:
+        """A few poses: Pinocchio's forward kinematics on a cached perturbed workspace."""
+        key = tw.tobytes()
+        cache = self._workspaces
+        if key not in cache:
+            robot = self.robot
+            model = pin.Model(robot.model)
+            n = robot.n_joints
+            for i in range(1, n):
+                model.jointPlacements[i + 1] = model.jointPlacements[i + 1] * pin.exp6(tw[i - 1])
+            tip = robot.model.frames[robot.tip_id].placement * pin.exp6(tw[n - 1])
+            cache.clear()
+            cache[key] = (model, model.createData(), tip)
+        model, data, tip = cache[key]
+        n = self.robot.n_joints
+        out = np.empty((len(q), 3))
+        for k, qk in enumerate(q):
+            pin.forwardKinematics(model, data, qk)
+            out[k] = (data.oMi[n] * tip).act(tool)
+        return out
+
+    @cached_property
+    def _workspaces(self) -> dict:
+        return {}
+
+    @staticmethod
+    def _perturbed(P: np.ndarray, tw: np.ndarray, i: int, constant: bool) -> np.ndarray:
+        """Placement P right-multiplied by exp6 of frame i's error twist: (4, 4) or (N, 4, 4)."""
+        if constant:
+            return P @ pin.exp6(tw[0, i]).homogeneous if len(tw) and np.any(tw[0, i]) else P
+        return P @ np.array([pin.exp6(t).homogeneous for t in tw[:, i]])
 
 
 def kabsch(points_from: np.ndarray, points_to: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -94,6 +94,10 @@ class Effect:
         """(N, n_joints, n_params): joint-angle change per unit parameter."""
         raise NotImplementedError
 
+    def joint_change(self, robot, poses: PoseSet, values: np.ndarray) -> np.ndarray:
+        """(N, n_joints): the joint-angle change for parameter ``values`` (prediction path)."""
+        return self.joint_map(robot, poses) @ values
+
     def frame_map(self, robot, poses: PoseSet) -> np.ndarray:
         """(N, n_joints, 6, n_params): error twist of each frame per unit parameter."""
         raise NotImplementedError
