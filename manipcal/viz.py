@@ -627,6 +627,7 @@ def arm_scene(vis, insp: ArmInspection, *, show_robot: bool = True, magnify: flo
     vis["current"].set_transform(tf.translation_matrix(m[0]))
     reach = float(np.max(np.abs(m[:, :2]))) + 0.2
     floor_grid(vis, [-reach, -reach], [reach, reach], 0.25)
+    vis["/Axes"].set_property("visible", False)   # its x axis shades through the robot's orange
     picked = np.unique(np.linspace(0, len(m) - 1, min(len(m), MAX_ANIMATED_POSES)).round().astype(int))
     if show_robot:
         viz = _robot_visualizer(vis, insp.robot)
