@@ -11,10 +11,10 @@ The search, on the training poses:
    grows when that joint's block is set to zero and the rest refitted: ``gain_mm``). They are
    ordered by ``largest_mm``: how far the block's largest single parameter moves the measured
    point (RMS over the poses). Under redundancy other blocks absorb part of a large error, so
-   neither the drop-one gain nor the block's gain alone ranks the dominant cause reliably; on
-   simulated robots (0.2 mm random errors + one 1.2 mm link-length error, 21 seeds) this one
-   named the right frame every time, ``size_mm`` (the block's whole displacement) 20 of 21 and
-   ``alone_mm`` (the block fitted alone) 20 of 21.
+   the drop-one gain does not rank the dominant cause reliably; on simulated robots (0.2 mm
+   random errors + one 1.2 mm link-length error, 21 seeds) ``largest_mm`` named the right frame
+   every time, ``size_mm`` (the whole block's displacement) and the gain of the block fitted
+   alone 20 of 21.
 3. **physical effects**, one candidate per effect and joint (``compliance@2``,
    ``transmission@5``, ``backlash@3``, ``thermal@4``): the best is accepted if it passes the
    rule, then the search repeats on the extended model until no candidate passes.
@@ -348,8 +348,8 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
         # per-joint geometric findings on the final model, so physical effects do not leak into them
         final = diag.selected
         lin = linearise(final.model, final.x)
-        diag.findings = _geometry_findings(final.model, final.x, np.flatnonzero(final.free), lin,
-                                           final.cv_m, m_scalar) + diag.findings
+        diag.findings = block_findings(final.model, final.x, np.flatnonzero(final.free), lin,
+                                       final.cv_m, m_scalar) + diag.findings
     return diag
 
 
@@ -361,27 +361,31 @@ def _why_rejected(cv_before: float, cv_after: float, pval: float) -> str:
     return f"not significant: F-test p = {pval:.2g} >= {ALPHA:g}"
 
 
-def _geometry_findings(model: ArmModel, x: np.ndarray, cols: np.ndarray, lin: _Linear, cv_full: float,
-                       m_scalar: int) -> list[dict]:
-    """Drop-one findings: each joint offset and each frame's error block that the data need."""
-    out = []
+def block_findings(model: ArmModel, x: np.ndarray, cols: np.ndarray, lin: _Linear, cv_full: float,
+                   m_scalar: int, robot=None, poses: PoseSet | None = None, physical: bool = False) -> list[dict]:
+    """Drop-one findings: each block of the fitted model that the data need.
+
+    Blocks are each joint offset, each frame's error-frame components and, with ``physical``,
+    each physical effect (described by its own ``describe``; needs ``robot`` and ``poses``).
+    A block is a finding when setting it to zero and refitting the rest passes the acceptance
+    rule in reverse (CV error up by ``MIN_REL_GAIN``, F-test p < ``ALPHA``); ``gain_mm`` is that
+    CV increase. Geometric findings come first, ordered by ``largest_mm``.
+    """
     sp = model.space()
     rss_full = lin.rss(cols)
     colset = set(cols.tolist())
-    blocks: list[tuple[str, int, np.ndarray]] = []
+    blocks: list[tuple[str, int | None, np.ndarray, Effect | None]] = []
     for e, sl in zip(model.effects, model.effect_slices()):
         idx = np.arange(sl.start, sl.stop)
         if e.name == "joint_offset":
-            blocks.append(("joint_offset", e.joint, idx))
+            blocks.append(("joint_offset", e.joint, idx, None))
         elif e.name == "geometry":
             for j in sorted({p.joint for p in e.space()}):
-                blocks.append(("geometry", j, np.array([i for i in idx if sp.params[i].joint == j])))
-    # the model with no geometric block at all: every geometric parameter back to zero
-    geo_all = np.array([i for _, _, idx in blocks for i in idx if i in colset], dtype=int)
-    lin_bare = lin.without(geo_all, x[geo_all])
-    bare_cols = np.array([c for c in cols if c not in set(geo_all.tolist())], dtype=int)
-    cv_bare = lin_bare.cv(bare_cols)
-    for effect, joint, idx in blocks:
+                blocks.append(("geometry", j, np.array([i for i in idx if sp.params[i].joint == j]), None))
+        elif physical:
+            blocks.append((e.name, e.joint, idx, e))
+    geometric, other = [], []
+    for effect, joint, idx, e in blocks:
         idx = np.array([i for i in idx if i in colset], dtype=int)
         if idx.size == 0:
             continue
@@ -389,19 +393,25 @@ def _geometry_findings(model: ArmModel, x: np.ndarray, cols: np.ndarray, lin: _L
         lin_without = lin.without(idx, x[idx])
         cv_without = lin_without.cv(rest)
         F, pval = f_test(lin_without.rss(rest), rss_full, len(rest), len(cols), m_scalar)
-        if cv_without * (1 - MIN_REL_GAIN) > cv_full and pval < ALPHA:
-            vals = x[idx]
-            size = np.sqrt(np.mean(np.sum((lin.J[:, :, idx] @ vals) ** 2, axis=1)))
-            largest = max(np.sqrt(np.mean(np.sum((lin.J[:, :, i] * x[i]) ** 2, axis=1))) for i in idx)
-            alone = cv_bare - lin_bare.cv(np.concatenate([bare_cols, idx]))
+        if not (cv_without * (1 - MIN_REL_GAIN) > cv_full and pval < ALPHA):
+            continue
+        vals = x[idx]
+        size = np.sqrt(np.mean(np.sum((lin.J[:, :, idx] @ vals) ** 2, axis=1)))
+        largest = max(np.sqrt(np.mean(np.sum((lin.J[:, :, i] * x[i]) ** 2, axis=1))) for i in idx)
+        if e is None:
             k = int(np.argmax(np.abs(vals)))
-            p = sp.params[idx[k]]
+            value, unit = float(vals[k]), sp.params[idx[k]].unit
             text = ", ".join(f"{sp.params[i].name} = {x[i]:+.4g} {sp.params[i].unit}" for i in idx)
-            out.append({"effect": effect, "joint": joint, "value": float(vals[k]), "unit": p.unit,
-                        "gain_mm": (cv_without - cv_full) * 1e3,
-                        "evidence": {"largest_mm": largest * 1e3, "size_mm": size * 1e3, "alone_mm": alone * 1e3,
-                                     "cv_without_mm": cv_without * 1e3,
-                                     "cv_with_mm": cv_full * 1e3, "F": F, "p_value": pval,
-                                     "n_params": int(idx.size), "text": text}})
-    out.sort(key=lambda f: -f["evidence"]["largest_mm"])
-    return out
+        else:
+            sl = model.effect_slices()[model.effects.index(e)]
+            desc = e.describe(x[sl], robot, poses)
+            value, unit, text = desc["value"], desc["unit"], desc["text"]
+        finding = {"effect": effect, "joint": joint, "value": value, "unit": unit,
+                   "gain_mm": (cv_without - cv_full) * 1e3,
+                   "evidence": {"largest_mm": largest * 1e3, "size_mm": size * 1e3,
+                                "cv_without_mm": cv_without * 1e3, "cv_with_mm": cv_full * 1e3,
+                                "F": F, "p_value": pval, "n_params": int(idx.size), "text": text}}
+        (geometric if e is None else other).append(finding)
+    geometric.sort(key=lambda f: -f["evidence"]["largest_mm"])
+    other.sort(key=lambda f: -f["gain_mm"])
+    return geometric + other

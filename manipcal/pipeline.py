@@ -20,8 +20,8 @@ import numpy as np
 
 from .arm import ArmModel
 from .calibration import Calibration
-from .diagnose import (ALPHA, MIN_REL_GAIN, Diagnosis, Step, _free_columns, _Linear, cv_folds, diagnose,
-                       geometry_effects)
+from .diagnose import (ALPHA, MIN_REL_GAIN, Diagnosis, Step, _free_columns, _Linear, block_findings, cv_folds,
+                       diagnose, geometry_effects)
 from .effects import Backlash, Compliance, JointOffset, Thermal, Transmission
 from .effects.base import PoseSet, direction_from_order
 from .errors import CalibrationError
@@ -113,6 +113,10 @@ def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, 
                                                     [e.label for e in model.effects if e.name not in ("geometry", "joint_offset")])
         diag.steps.append(Step(name or "nominal", model, x, free, lin.cv(np.flatnonzero(free))))
         say(f"{diag.steps[-1].name}: CV error {diag.steps[-1].cv_m * 1e3:.4f} mm")
+    if len(steps) > 1:  # what each asked-for block is worth: drop-one findings
+        final = diag.steps[-1]
+        diag.findings = block_findings(final.model, final.x, np.flatnonzero(final.free), lin, final.cv_m,
+                                       3 * poses.n, robot, poses, physical=True)
     return diag
 
 
