@@ -547,8 +547,14 @@ def load_arm_inspection(out_dir) -> ArmInspection:
                                    f"in calibration.json (stations: {list(cal.model.stations)})")
         reg[pred["station"] == s] = [values[k] for k in keys]
     pts = {k: base_from_tracker(pred[k], reg) for k in _PRED_XYZ}
+    title = f"{Path(robot.urdf_path).stem}: {out_dir.resolve().name}"
+    try:   # the report names the data and the selected model
+        report = json.loads((out_dir / "report.json").read_text(encoding="utf-8"))
+        title = f"{report['robot']}: {Path(report['data']).name}, model {report['selected']}"
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
     return ArmInspection(robot=robot, q=pred["q"], station=pred["station"], split=pred["split"],
-                         title=f"{Path(robot.urdf_path).stem}: {out_dir.resolve().name}", **pts)
+                         title=title, **pts)
 
 
 def _robot_visualizer(vis, robot, show: bool = True):
@@ -620,8 +626,8 @@ def arm_scene(vis, insp: ArmInspection, *, show_robot: bool = True, magnify: flo
     set_mesh(vis["errors/nominal"], tubes_mesh(m, tip_nom, 0.0035, colours_from_values(e_nom, vmax)))
     set_mesh(vis["errors/calibrated"], tubes_mesh(m, tip_cal, 0.0035, colours_from_values(e_cal, vmax)))
     test = insp.split == "test"
-    if test.any():  # held-out poses: a thin ring of the measured colour's complement
-        set_mesh(vis["points/held_out"], balls_mesh(m[test], 0.009, (0.75, 0.75, 0.75)), opacity=0.45)
+    if test.any():  # held-out poses: a translucent grey halo
+        set_mesh(vis["points/held_out"], balls_mesh(m[test], 0.014, (0.75, 0.75, 0.75)), opacity=0.5)
     vis["current"].set_object(mg.Sphere(0.03), mg.MeshBasicMaterial(color=0x1565C0, opacity=0.45,
                                                                         transparent=True))
     vis["current"].set_transform(tf.translation_matrix(m[0]))

@@ -269,7 +269,7 @@ def base_scene(session_dir, calibration_json, html_path=None, *, vis=None, step:
     centre = 0.5 * (xy.min(axis=0) + xy.max(axis=0))
     span = float(np.max(xy.max(axis=0) - xy.min(axis=0)))
     target = np.array([centre[0], centre[1], 0.0])
-    set_camera(vis, target + max(span, 0.5) * np.array([0.2, -0.6, 0.85]), target)
+    set_camera(vis, target + max(span, 0.5) * np.array([0.1, -0.45, 0.95]), target)
     info = {"session": session.id, "method": str(doc.get("method", "?")), "n_runs": len(paths),
             "end_before_mm": _end_mean_mm(paths, "before"), "end_after_mm": _end_mean_mm(paths, "after"),
             "end_magnify": k_mag,
