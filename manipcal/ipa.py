@@ -30,7 +30,6 @@ import csv
 import math
 import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -38,6 +37,7 @@ from typing import Sequence
 import numpy as np
 
 from .errors import CalibrationError
+from .io import write_csv_atomic
 
 #: UR joint names in the order of q1..q6 (the order of the example-robot-data ``ur10_robot.urdf``).
 IPA_JOINTS = (
@@ -360,33 +360,6 @@ def canonical_table(meas: IpaMeasurements, station: str,
         for k, h, t, stamp in zip(pick, head, tail, stamps)
     ]
     return header, cells
-
-
-def write_csv_atomic(path: str | os.PathLike, header: Sequence[str],
-                     cells: Sequence[Sequence[str]]) -> None:
-    """Write a comma-separated file through a temporary file in the same folder and
-    ``os.replace``, so a reader never sees half a file.
-
-    Parameters
-    ----------
-    path : path-like
-        Destination.
-    header : sequence of str
-    cells : sequence of sequence of str
-        Rows of already formatted cells.
-    """
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "w", newline="", encoding="utf-8") as f:
-            writer = csv.writer(f, lineterminator="\n")
-            writer.writerow(header)
-            writer.writerows(cells)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def import_ipa(src: str | os.PathLike, out: str | os.PathLike, station: str | None = None,

@@ -25,7 +25,7 @@ from .diagnose import (ALPHA, MIN_REL_GAIN, Diagnosis, Step, _free_columns, _Lin
 from .effects import Backlash, Compliance, JointOffset, Thermal, Transmission
 from .effects.base import PoseSet, direction_from_order
 from .errors import CalibrationError
-from .fitting import calibrate_model, fit_model
+from .fitting import calibrate_model
 from .tracker import TrackerData, check_enough_poses
 
 _PER_JOINT = {"joint_offset": JointOffset, "compliance": Compliance, "transmission": Transmission,

@@ -26,15 +26,14 @@ from __future__ import annotations
 import csv
 import io
 import math
-import os
 import re
-import tempfile
 from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
 
 from .errors import CalibrationError
+from .io import write_csv_atomic
 
 __all__ = [
     "TrackerData",
@@ -524,21 +523,8 @@ def write_tracker_csv(path, data: TrackerData, *,
         columns.append(values)
     text_cols = [np.asarray(c).dtype.kind not in "biuf" for c in columns]
 
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "w", newline="", encoding="utf-8") as fh:
-            writer = csv.writer(fh, lineterminator="\n")
-            writer.writerow(header)
-            for k in range(n):
-                writer.writerow([str(c[k]) if is_text else _num(c[k])
-                                 for c, is_text in zip(columns, text_cols)])
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_csv_atomic(path, header, ([str(c[k]) if is_text else _num(c[k]) for c, is_text in zip(columns, text_cols)]
+                                    for k in range(n)))
 
 
 # --- sanity checks ----------------------------------------------------------------------------
