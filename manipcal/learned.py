@@ -56,11 +56,6 @@ JSON_VERSION = 1
 #: Ridge penalties tried by cross-validation (standardised features, so the penalty compares
 #: with N, the diagonal of X^T X: 1e-6 is no penalty, 1e6 removes every non-constant term).
 DEFAULT_ALPHAS = tuple(np.logspace(-6, 6, 25))
-#: A J_e column whose norm is below this fraction of the largest is a component with no effect
-#: on the point (seed eq. 12: the last frame's rotations for a point on the flange). Such columns
-#: are ~1e-17 from round-off; dropping them first keeps the unit-scaling of the pivoted QR from
-#: blowing round-off up into a "direction".
-NULL_COLUMN_TOL = 1e-9
 #: Random configurations for the structural identifiability of the error model.
 N_STRUCTURAL_POSES = 200
 
@@ -116,9 +111,8 @@ def reduced_error_model(robot: Robot, error_model: str = "rotxyz", tool_in_tip=N
                         q: np.ndarray | None = None, seed: int = 0) -> tuple[tuple[int, int], ...]:
     """The identifiable error components for position-only data and a known base frame.
 
-    The numeric counterpart of seed eq. (10)-(12), (15): components with no effect on the point
-    are dropped (``NULL_COLUMN_TOL``), then the pivoted QR keeps a basis frame by frame from the
-    base, so that a redundant pair keeps the component of the earlier frame (eq. 15 keeps e13 and
+    The numeric counterpart of seed eq. (10)-(12), (15): the pivoted QR (which drops the
+    components with no effect on the point) keeps a basis frame by frame from the base, so that a redundant pair keeps the component of the earlier frame (eq. 15 keeps e13 and
     eliminates e22).
 
     Parameters
@@ -146,12 +140,10 @@ def reduced_error_model(robot: Robot, error_model: str = "rotxyz", tool_in_tip=N
         rng = np.random.default_rng(seed)
         q = rng.uniform(robot.lower, robot.upper, size=(N_STRUCTURAL_POSES, n))
     J = error_jacobian(robot, q, components, tool_in_tip).reshape(-1, len(components))
-    norms = np.linalg.norm(J, axis=0)
-    live = np.flatnonzero(norms > NULL_COLUMN_TOL * norms.max())
-    live_components = [components[k] for k in live]
-    groups = [[k for k, (j, _) in enumerate(live_components) if j == jj] for jj in range(1, n + 1)]
-    ident = identifiability(J[:, live], ErrorFrames(tuple(live_components)).space(), groups=groups)
-    return tuple(live_components[k] for k in sorted(ident.kept))
+    # zero columns (round-off) are eliminated by identifiability itself (identify.ZERO_COLUMN)
+    groups = [[k for k, (j, _) in enumerate(components) if j == jj] for jj in range(1, n + 1)]
+    ident = identifiability(J, ErrorFrames(tuple(components)).space(), groups=groups)
+    return tuple(components[k] for k in sorted(ident.kept))
 
 
 # --------------------------------------------------------------------------------------------
