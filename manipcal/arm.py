@@ -106,7 +106,7 @@ class Maps:
 _AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
 
 
-def _joint_axis(joint) -> tuple[bool, np.ndarray]:
+def joint_axis(joint) -> tuple[bool, np.ndarray]:
     """(is_prismatic, unit axis in the joint frame) of a 1-DoF Pinocchio joint model."""
     name = joint.shortname()
     prismatic = name.startswith("JointModelP")
@@ -351,7 +351,7 @@ class ArmModel:
             P = placements[i]
             if i >= 1:  # error frame i-1 sits on this joint's placement
                 P = self._perturbed(P, tw, i - 1, constant)
-            prismatic, axis = _joint_axis(model.joints[i + 1])
+            prismatic, axis = joint_axis(model.joints[i + 1])
             T = (T @ P) @ _motion_batch(prismatic, axis, q[:, i])
         T = T @ self._perturbed(placements[n], tw, n - 1, constant)
         return np.einsum("nij,j->ni", T[:, :3, :3], tool) + T[:, :3, 3]

@@ -24,6 +24,7 @@ import pinocchio as pin
 
 from .effects.base import direction_from_order
 from .errors import CalibrationError
+from .arm import joint_axis
 from .robot import Robot
 
 #: Tracker noise per axis [m], as a FARO/Leica tracker at a few metres.
@@ -234,3 +235,87 @@ def simulate(robot: Robot, spec: SimSpec):
                   dict(spec.thermal), base_in_tracker, tool_in_tip, p_true)
     cols = {"q": q_cmd, "p": p_meas, "station": station, "temp_c": temp_c, "direction": direction}
     return cols, truth
+
+
+#: Joints of the iiwa that can show each hidden effect, for scenarios and tests. Left out for
+#: physical reasons: joint 1's axis is vertical (no gravity torque) and its offset is a
+#: registration yaw; joint 7's offset and the tip link's growth are a reflector offset; links of
+#: zero length (after joints 2, 4, 6) neither grow nor lengthen, and a length error of link 1
+#: (along joint 1's axis) is a registration height.
+IIWA_HIDDEN_JOINTS = {
+    "compliance": (2, 3, 4, 5, 6),
+    "transmission": (1, 2, 3, 4, 5, 6),
+    "joint_offset": (2, 3, 4, 5, 6),
+    "geometry": (3, 5),
+    "thermal": (1, 3, 5),
+    "backlash": (1, 2, 3, 4, 5, 6),
+}
+
+
+def lever_and_torque(robot: Robot, joint: int, rng, tool_in_tip=(0.0, 0.0, 0.05), n: int = 200):
+    """Typical lever arm of a joint and the gravity torque it carries.
+
+    Returns
+    -------
+    lever : float [m]
+        Mean distance from the joint's axis to the reflector over random configurations.
+    torque : float [N m]
+        RMS gravity torque of the joint (URDF masses).
+    """
+    model, data = robot.model, robot.model.createData()
+    lev, tau = [], []
+    for _ in range(n):
+        q = rng.uniform(robot.lower, robot.upper)
+        pin.forwardKinematics(model, data, q)
+        pin.updateFramePlacements(model, data)
+        p = data.oMf[robot.tip_id].act(np.asarray(tool_in_tip, dtype=float))
+        o = data.oMi[joint].translation
+        _, axis = joint_axis(model.joints[joint])
+        z = data.oMi[joint].rotation @ axis
+        lev.append(np.linalg.norm(np.cross(p - o, z)))
+        tau.append(pin.computeGeneralizedGravity(model, data, q)[joint - 1])
+    return float(np.mean(lev)), float(np.sqrt(np.mean(np.square(tau))))
+
+
+def hidden_effect_scenario(robot: Robot, effect: str, seed: int, joints=None, n_poses: int = 400,
+                           displacement: float = 3e-4) -> tuple[int, SimSpec]:
+    """A simulated robot with one hidden effect at a joint drawn by ``seed``.
+
+    The effect is sized to move the reflector by about ``displacement`` [m] at the joint's
+    typical lever arm (x3 for a joint offset and x4 for a link length, to stand above the random
+    0.2 mm / 0.2 mrad geometry); thermal growth over a 15 K warm-up.
+
+    Parameters
+    ----------
+    robot : Robot
+    effect : {"compliance", "transmission", "joint_offset", "geometry", "thermal", "backlash"}
+    seed : int
+    joints : sequence of int, optional
+        Joints to draw from (all by default; see :data:`IIWA_HIDDEN_JOINTS`).
+
+    Returns
+    -------
+    joint : int
+    spec : SimSpec
+    """
+    rng = np.random.default_rng(1000 + seed)
+    joint = int(rng.choice(list(joints or range(1, robot.n_joints + 1))))
+    lever, tau = lever_and_torque(robot, joint, rng)
+    kw: dict = {}
+    if effect == "compliance":
+        kw["compliance"] = {joint: displacement / (tau * lever)}
+    elif effect == "transmission":
+        kw["transmission"] = {joint: displacement / lever}
+    elif effect == "joint_offset":
+        kw["joint_offset"] = {joint: 3 * displacement / lever}
+    elif effect == "backlash":
+        kw["backlash"] = {joint: displacement / lever}
+    elif effect == "geometry":
+        kw["link_length"] = {joint: 4 * displacement}
+    elif effect == "thermal":
+        M = robot.model.jointPlacements[joint + 1] if joint < robot.n_joints else robot.model.frames[robot.tip_id].placement
+        kw["thermal"] = {joint: displacement / (15.0 * np.linalg.norm(M.translation))}
+        kw["temp_range_c"] = (20.0, 35.0)
+    else:
+        raise CalibrationError(f"unknown hidden effect {effect!r}")
+    return joint, SimSpec(n_poses=n_poses, seed=seed, **kw)
