@@ -53,6 +53,8 @@ _VIRIDIS = np.array([
 MEASURED_RGB = (0.08, 0.08, 0.08)
 NOMINAL_RGB = (0.86, 0.08, 0.35)
 CALIBRATED_RGB = (0.10, 0.55, 0.95)
+#: Direction from the target to the camera of the arm scene (x, y, z), a three-quarter view.
+ARM_VIEW = np.array([0.75, -0.55, 0.45])
 #: Largest number of poses put in the animation (the page carries every keyframe).
 MAX_ANIMATED_POSES = 400
 
@@ -675,9 +677,12 @@ def _swatch(rgb, text: str) -> str:
 def arm_legend(insp: ArmInspection, info: dict) -> str:
     """The legend and colour bar of :func:`arm_scene` as HTML."""
     k = info["magnify"]
-    rows = [_swatch(MEASURED_RGB, f"measured ({info['n_poses']} poses, {info['n_test']} held out, grey halo), base frame"),
-            _swatch(NOMINAL_RGB, f"nominal prediction: mean {info['mean_nominal_mm']:.3f}, max {info['max_nominal_mm']:.3f} mm"),
-            _swatch(CALIBRATED_RGB, f"calibrated: mean {info['mean_calibrated_mm']:.3f}, max {info['max_calibrated_mm']:.3f} mm")]
+    rows = [_swatch(MEASURED_RGB, f"measured ({info['n_poses']} poses, {info['n_test']} held out, grey halo), "
+                                  "base frame"),
+            _swatch(NOMINAL_RGB, f"nominal prediction: mean {info['mean_nominal_mm']:.3f}, "
+                                 f"max {info['max_nominal_mm']:.3f} mm"),
+            _swatch(CALIBRATED_RGB, f"calibrated: mean {info['mean_calibrated_mm']:.3f}, "
+                                    f"max {info['max_calibrated_mm']:.3f} mm")]
     notes = [f"Error vectors from the measured point, magnified x{k:g}; predictions drawn at their tips.",
              "Open Controls (right) &rsaquo; Animations: the time slider steps the robot through the poses; "
              "the scene tree hides robot, points or errors."]
@@ -690,8 +695,7 @@ def arm_camera(vis, insp: ArmInspection) -> None:
     target = 0.5 * (centre + np.array([0.0, 0.0, 0.5]))       # between the points and the arm's waist
     span = float(np.max(insp.measured.max(axis=0) - insp.measured.min(axis=0)))
     dist = 1.05 * max(span, 1.0)
-    view = np.array([0.75, -0.55, 0.45])
-    set_camera(vis, target + dist * view / np.linalg.norm(view), target)
+    set_camera(vis, target + dist * ARM_VIEW / np.linalg.norm(ARM_VIEW), target)
 
 
 def arm_html(out_dir, html_path, *, show_robot: bool = True) -> dict:
@@ -753,16 +757,25 @@ def _find_base_json(d: Path) -> Path | None:
     return None
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def _serve(build) -> int:
-    """Start a meshcat server, draw with ``build(vis)``, wait for Ctrl-C, stop the server."""
+    """Start a meshcat server, draw with ``build(vis)``, wait for Ctrl-C (or SIGTERM), stop the server."""
+    import signal
+    import time
+
     meshcat = _import_meshcat()
+    # Ctrl-C even when started in the background (SIGINT inherited as ignored), and a plain
+    # ``kill``: both end in the ``finally`` below, which stops the server process
+    old = {s: signal.signal(s, _interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     vis = meshcat.Visualizer()
     try:
         build(vis)
         print(f"scene at {vis.url()}  (Ctrl-C to stop the server)", flush=True)
         try:
             while True:
-                import time
                 time.sleep(1.0)
         except KeyboardInterrupt:
             pass
@@ -771,11 +784,23 @@ def _serve(build) -> int:
         if proc is not None:
             proc.kill()
             proc.wait()
+        for s, h in old.items():
+            signal.signal(s, h)
     return 0
 
 
-def _colour_bar_plane(vis, vmax_mm: float, where) -> None:
-    """The colour bar as a textured plane in the scene (the served page has no overlay)."""
+def _colour_bar_plane(vis, vmax_mm: float, where, facing=(0.0, -1.0)) -> None:
+    """The colour bar as a textured plane in the scene (the served page has no overlay).
+
+    Parameters
+    ----------
+    vmax_mm : float
+        Top of the scale [mm].
+    where : sequence of 3 floats [m]
+        Centre of the bar.
+    facing : sequence of 2 floats
+        Horizontal direction (x, y) towards the viewer.
+    """
     import io
 
     import meshcat.geometry as mg
@@ -792,8 +817,10 @@ def _colour_bar_plane(vis, vmax_mm: float, where) -> None:
     fig.savefig(buf, format="png")
     plt.close(fig)
     tex = mg.ImageTexture(image=mg.PngImage(buf.getvalue()))
-    vis["colour_bar"].set_object(mg.Plane(width=0.4, height=0.09), mg.MeshBasicMaterial(map=tex))
-    vis["colour_bar"].set_transform(tf.translation_matrix(where) @ tf.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    # meshcat 0.3.2 has no plane: a thin box, its -y face (towards a viewer at -y) carries the image
+    vis["colour_bar"].set_object(mg.Box([0.6, 0.001, 0.135]), mg.MeshBasicMaterial(map=tex))
+    yaw = float(np.arctan2(facing[0], -facing[1]))     # turns the box's -y face towards ``facing``
+    vis["colour_bar"].set_transform(tf.translation_matrix(where) @ tf.rotation_matrix(yaw, [0, 0, 1]))
 
 
 def inspect_main(args) -> int:
@@ -811,8 +838,10 @@ def inspect_main(args) -> int:
 
             def build(vis):
                 info = arm_scene(vis, insp)
-                top = insp.measured.max(axis=0)
-                _colour_bar_plane(vis, info["vmax_mm"], [0.0, float(insp.measured.min(axis=0)[1]) - 0.2, float(top[2]) + 0.2])
+                arm_camera(vis, insp)
+                lo, hi = insp.measured.min(axis=0), insp.measured.max(axis=0)
+                _colour_bar_plane(vis, info["vmax_mm"], [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), hi[2] + 0.15],
+                                  facing=ARM_VIEW[:2])
                 print(f"{info['n_poses']} poses; errors magnified x{info['magnify']:g}; "
                       f"nominal mean {info['mean_nominal_mm']:.3f} mm, calibrated {info['mean_calibrated_mm']:.3f} mm")
             return _serve(build)

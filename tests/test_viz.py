@@ -353,8 +353,8 @@ def test_real_session_scene_reproduces_calibrate_base(tmp_path):
 
     session = read_session(SQUARE)
     res = T.calibrate_session(session, "trace", diagnose_effects=False)
-    cal, nominal = res.pop("spec"), res.pop("nominal")
-    ref = T.validate(cal, session)
+    cal = res.pop("spec")
+    ref = T.validate(cal, session)            # what calibrate_base.py prints and writes
     doc = {k: res[k] for k in ("method", "session", "wheel_diameters_m", "wheelbase_m", "parameters")}
     doc["session_path"] = str(SQUARE)
     (tmp_path / "base.json").write_text(json.dumps(doc))
@@ -363,3 +363,33 @@ def test_real_session_scene_reproduces_calibrate_base(tmp_path):
     assert info["end_before_mm"] == pytest.approx(ref["end_before_mm"], rel=1e-9)
     assert info["end_after_mm"] == pytest.approx(ref["end_after_mm"], rel=1e-9)
     assert info["end_after_mm"] < 0.5 * info["end_before_mm"]
+
+
+def test_served_mode_stops_its_server(iiwa_out):
+    """Without --html a meshcat server serves the scene; SIGTERM ends both processes."""
+    import os
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "manipcal", "inspect", str(iiwa_out)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    children = []
+    try:
+        deadline = time.monotonic() + 60
+        line = ""
+        while "scene at" not in line and time.monotonic() < deadline and proc.poll() is None:
+            line = proc.stdout.readline()
+        assert "scene at http://127.0.0.1:" in line
+        children = [int(p) for p in subprocess.run(["ps", "-o", "pid=", "--ppid", str(proc.pid)],
+                                                   capture_output=True, text=True).stdout.split()]
+        assert children, "no meshcat server process"
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    time.sleep(0.5)
+    for pid in children:   # reaped by the inspect process (kill + wait): no such process left
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
