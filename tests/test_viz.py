@@ -198,11 +198,16 @@ def test_planted_error_is_the_longest_and_top_coloured_vector():
     np.testing.assert_allclose(cols[6 * 7], viz._VIRIDIS[-1], atol=1e-6)
 
 
-def test_arm_page_from_cli(iiwa_out, tmp_path):
+def cli(*args) -> int:
+    from manipcal.__main__ import main
+
+    return main(list(args))
+
+
+def test_arm_page_from_cli(iiwa_out, tmp_path, capsys):
     page = tmp_path / "iiwa.html"
-    r = subprocess.run([sys.executable, "-m", "manipcal", "inspect", str(iiwa_out), "--html", str(page)],
-                       capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert r.returncode == 0, r.stderr
+    assert cli("inspect", str(iiwa_out), "--html", str(page)) == 0
+    assert "400 poses, errors magnified x" in capsys.readouterr().out
     text = page.read_text(encoding="utf-8")
     assert "manipcal-overlay" in text and "|error| [mm]" in text
     assert [p.name for p in tmp_path.iterdir()] == ["iiwa.html"]        # no temp file left behind
@@ -224,10 +229,9 @@ def _all_paths(text):
     return " ".join(c["path"] for c in _decode_page(text))
 
 
-def test_inspect_rejects_a_folder_without_a_calibration(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "manipcal", "inspect", str(tmp_path), "--html", str(tmp_path / "x.html")],
-                       capture_output=True, text=True, cwd=ROOT, timeout=60)
-    assert r.returncode == 2 and "neither a calibrate output" in r.stderr
+def test_inspect_rejects_a_folder_without_a_calibration(tmp_path, capsys):
+    assert cli("inspect", str(tmp_path), "--html", str(tmp_path / "x.html")) == 2
+    assert "neither a calibrate output" in capsys.readouterr().err
 
 
 # --------------------------------------------------------------------------- bases
@@ -307,13 +311,11 @@ def test_true_geometry_removes_the_drift_in_the_scene(sim_session, tmp_path):
     assert "manipcal-overlay" in (tmp_path / "base.html").read_text(encoding="utf-8")
 
 
-def test_inspect_cli_finds_the_base_json(sim_session, tmp_path):
+def test_inspect_cli_finds_the_base_json(sim_session, tmp_path, capsys):
     _, js = sim_session
     page = tmp_path / "b.html"
-    r = subprocess.run([sys.executable, "-m", "manipcal", "inspect", str(js.parent), "--html", str(page)],
-                       capture_output=True, text=True, cwd=ROOT, timeout=120)
-    assert r.returncode == 0, r.stderr
-    assert "session 990101000000, 4 runs" in r.stdout and page.stat().st_size > 100_000
+    assert cli("inspect", str(js.parent), "--html", str(page)) == 0
+    assert "session 990101000000, 4 runs" in capsys.readouterr().out and page.stat().st_size > 100_000
 
 
 def test_session_dir_must_be_found(tmp_path):
