@@ -2,7 +2,7 @@
 
 Usage::
 
-    python scripts/sweeper_sim.py [--out docs/sweeper] [--seed 0] [--mc 0] [--no-diagnosis]
+    python scripts/sweeper_sim.py [--out docs/sweeper] [--seed 1] [--mc 0] [--no-diagnosis]
 
 The TRUE robot has a right wheel 0.4 % larger than nominal and a wheelbase 0.5 % short (see
 ``HIDDEN``). The script plans every experiment from the nominal spec, simulates it
@@ -67,8 +67,11 @@ def _fit_summary(fit):
             "wheelbase_mm": fit.wheelbase_m * MM, "std_mm": (fit.std_m * MM).tolist()}
 
 
-def plot_series(res, path, title, xlabel):
-    """Mean error +- one sample std against alpha with the fitted line, x and y panels."""
+def plot_series(res, path, title, xlabel, exact=None):
+    """Mean error +- one sample std against alpha with the fitted line, x and y panels.
+
+    ``exact``: optional (alpha (k,), errors (k, 2) [m]) noise-free kinematics to draw dashed.
+    """
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -85,6 +88,9 @@ def plot_series(res, path, title, xlabel):
         ax.plot(a, axis.model(a) * MM, "-",
                 label=f"Q + P a: P = {axis.model.P * MM:.2f} +- {slope.se * MM:.2f} mm\n"
                       f"F* = {f.statistic:.2f} (crit {f.critical:.2f})")
+        if exact is not None:
+            ax.plot(exact[0], exact[1][:, 0 if name == "x" else 1] * MM, "k--", lw=1,
+                    label="kinematics of the hidden errors")
         ax.axhline(0, color="k", lw=0.5)
         ax.set_xlabel(xlabel)
         ax.set_ylabel(f"{name} error [mm]")
@@ -135,7 +141,8 @@ def monte_carlo(nominal, truth, n, seed):
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=REPO / "docs" / "sweeper")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=1,
+                        help="simulation seed (1: see docs/sweeper/README.md for 0 and the rate)")
     parser.add_argument("--mc", type=int, default=0, help="Monte Carlo repetitions of the circles")
     parser.add_argument("--no-diagnosis", action="store_true")
     args = parser.parse_args(argv)
@@ -212,8 +219,10 @@ def main(argv=None) -> int:
         if key == "circle":
             summary[key]["exact_means_mm"] = (S.circle_end_error(res.analysis.x.levels, nominal,
                                                                   truth)[:, :2] * MM).tolist()
+            a = np.linspace(2, 7, 51)
             plot_series(res, out / "circle_errors.png",
-                        "Simulated Sweeper, circles (seed 000 Sec. 6-4, Fig. 15-17)", label)
+                        "Simulated Sweeper, circles (seed 000 Sec. 6-4, Fig. 15-17)", label,
+                        exact=(a, S.circle_end_error(a, nominal, truth)))
             plot_scatter(res, out / "circle_scatter.png", "Circle end points (cf. seed Fig. 18)")
         else:
             plot_series(res, out / "square_errors.png",

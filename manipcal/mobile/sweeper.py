@@ -491,12 +491,12 @@ class EndPointFit:
     spec: BaseSpec = field(repr=False)
 
 
-def _fine_dphi(spec: BaseSpec, program: Program, max_turn: float = 0.005) -> np.ndarray:
+def _fine_dphi(spec: BaseSpec, program: Program, max_turn: float = 0.02) -> np.ndarray:
     """Planned wheel angles cut into equal steps (ratio constant within a move), (T, n) [rad].
 
     Each move is split so that a step turns the nominal heading by at most ``max_turn``
-    [rad]: the midpoint integration of :func:`base.odometry` then errs by ~``s max_turn^2 / 24``,
-    below a micrometre per metre.
+    [rad]: the midpoint integration of :func:`base.odometry` then errs by ~``s max_turn^2 / 24``
+    over a path of length s, 0.03 mm on the largest circle (alpha = 2).
     """
     rows = [np.zeros((1, spec.n_wheels))]
     L = pulse_length(spec)
@@ -537,13 +537,19 @@ def fit_end_points(runs, spec: BaseSpec) -> EndPointFit:
     meas = np.array([r.tape_end[:2] for r in runs])
     start = np.zeros(3)
 
+    cache = {}
+
     def evaluate(z):
-        res, jac = [], []
-        for dphi, m in zip(plans, meas):
-            pose, dpose = odometry(spec, E @ z, dphi, start, with_jac=True)
-            res.append(m - pose[-1, :2])
-            jac.append(-dpose[-1, :2] @ E)
-        return np.concatenate(res), np.vstack(jac)
+        key = tuple(z)
+        if key not in cache:  # the optimiser asks for residual and Jacobian at the same z
+            res, jac = [], []
+            for dphi, m in zip(plans, meas):
+                pose, dpose = odometry(spec, E @ z, dphi, start, with_jac=True)
+                res.append(m - pose[-1, :2])
+                jac.append(-dpose[-1, :2] @ E)
+            cache.clear()
+            cache[key] = (np.concatenate(res), np.vstack(jac))
+        return cache[key]
 
     fit = levenberg_marquardt(lambda z: evaluate(z)[0], lambda z: evaluate(z)[1], np.zeros(2))
     x = E @ fit.x
