@@ -1,10 +1,15 @@
 """Calibrate a wheeled base on an OptiOdom session and validate on others.
 
     python scripts/calibrate_base.py SESSION_DIR --method umbmark|straight|omni|trace \
-        --json out.json [--validate DIR ...] [--spec mobile/robots/X.toml]
+        --json out.json [--validate DIR ...] [--spec mobile/robots/X.toml] [--double-square]
 
 ``trace`` is the least-squares fit of the whole runs (manipcal.mobile.trace) with the diagnosis;
-the others are the classic procedures (manipcal.mobile.procedures).
+the others are the classic procedures (manipcal.mobile.procedures). For every session (the
+calibration one and each --validate one) the radial end errors per run before / after and their
+statistics (seed 002 eq. 18-22, seed 001 Table 4) are printed and written. --double-square
+(differential only) adds seed 002 Fig. 8: a simulated base whose hidden errors are the trace
+fit of SESSION_DIR is calibrated by umbmark, straight and trace on simulated squares and drives
+10 unseen double squares (manipcal.mobile.double_square).
 """
 from __future__ import annotations
 
@@ -47,6 +52,17 @@ def _write_atomic(path: Path, text: str):
     os.replace(tmp, path)
 
 
+def _fmt(v, spec):
+    return format(v, spec) if v is not None else format("n/a", spec[:-2] + "s")
+
+
+def _print_stats(session: str, when: str, st: dict, indent: int = 2):
+    print(f"{' ' * indent}{session:15s} {when:6s} {st['mean_mm']:6.2f} {st['std_mm']:6.2f} "
+          f"{st['skewness']:6.2f} {st['kurtosis']:6.2f} {_fmt(st['skewness_z'], '7.2f')} "
+          f"{_fmt(st['kurtosis_z'], '7.2f')}  {'yes' if st['normal_seed002'] else 'no'}/"
+          f"{'yes' if st['normal_seed001'] else 'no'}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("session", type=Path)
@@ -55,6 +71,8 @@ def main(argv=None) -> int:
     ap.add_argument("--validate", type=Path, nargs="*", default=[])
     ap.add_argument("--spec", type=Path, help="nominal TOML spec (default: session metadata)")
     ap.add_argument("--no-diagnosis", action="store_true", help="trace: skip the diagnosis")
+    ap.add_argument("--double-square", action="store_true",
+                    help="differential: validate every method on the simulated double square")
     a = ap.parse_args(argv)
     try:
         session = read_session(a.session)
@@ -63,6 +81,12 @@ def main(argv=None) -> int:
         cal, nominal = res.pop("spec"), res.pop("nominal")
         res["calibration"] = T.validate(cal, session, nominal if a.spec else None)
         res["validation"] = [T.validate(cal, read_session(d)) for d in a.validate]
+        if a.double_square:
+            from manipcal.mobile import double_square as DS
+            truth = T.calibrate_trace(T.runs_from_session(session, nominal), nominal).calibrated
+            res["double_square"] = DS.double_square_validation(
+                nominal, truth, side_m=session.side_m or 0.75).as_dict()
+            res["double_square"]["truth"] = f"trace fit of {session.id}"
     except CalibrationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -85,6 +109,20 @@ def main(argv=None) -> int:
         print(f"  {v['session']:15s} {v['n_runs']:4d} {v['end_before_mm']:10.1f} "
               f"{v['end_after_mm']:10.1f} {v['improvement_pct']:6.1f} % "
               f"{v['path_rms_before_mm']:8.1f} / {v['path_rms_after_mm']:.1f}")
+    print("  radial end error statistics (seed 002 eq. 18-22, seed 001 Table 4) [mm]:")
+    print("  session          when    mean    std   skew   kurt  z_skew  z_kurt  normal 002/001")
+    for v in [res["calibration"]] + res["validation"]:
+        for when in ("before", "after"):
+            if v[f"stats_{when}"]:
+                _print_stats(v["session"], when, v[f"stats_{when}"])
+    if "double_square" in res:
+        ds = res["double_square"]
+        print(f"  simulated double square (seed 002 Fig. 8; truth = {ds['truth']}, "
+              f"{ds['n_trials']} trials):")
+        for m, v in list(ds["methods"].items()) + [("true spec", ds["true_parameters"])]:
+            print(f"    {m:10s} improvement {v['improvement_pct']:6.1f} %")
+            _print_stats("", "before", v["stats_before"], 4)
+            _print_stats("", "after", v["stats_after"], 4)
     if ros:
         print("  ros diff_drive_controller:")
         for k, v in ros.items():

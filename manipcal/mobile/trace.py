@@ -326,6 +326,16 @@ def summarise_errors(errors: list[dict]) -> dict:
 
 METHODS = ("trace", "umbmark", "straight", "omni")
 
+#: Which lambda the straight-line method's diameter equations use (``procedures.straight_line``).
+#: The OptiOdom robot steers on its odometry, so a leg is not an arc and the seed's chord angle
+#: (``"chord"``) is biased alike on every leg: on diff/square 230620202317 it gives
+#: D_R / D_L = 1.0056 against UMBmark's 0.9991 and makes the June squares worse (-148 / +21 /
+#: -139 %); half the true heading change of the leg (``"heading"``) holds for any wheel-rate
+#: profile and gives 0.9990 and +76.5 / +92.3 / +79.2 % on 230620202042 / 144 / 258.
+STRAIGHT_DEVIATION = "heading"
+STRAIGHT_WHY = ("legs are not arcs (the robot steers on its odometry), so the seed's chord "
+                "angle is biased; half the true heading change of each leg is used for lambda")
+
 
 def _json_float(v):
     return None if v is None or not np.isfinite(v) else float(v)
@@ -396,8 +406,11 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
         if not straight:
             raise CalibrationError(f"{session.path}: no straight legs found for method {method!r}")
         if method == "straight":
-            res = PR.straight_line(straight, nominal)
+            res = PR.straight_line(straight, nominal, deviation=STRAIGHT_DEVIATION)
             out["factors"] = {"F_lat": res.F_lat, "F_lon": res.F_lon, "lambda_rad": res.lambda_rad}
+            out["variant"] = {"deviation": STRAIGHT_DEVIATION, "wheelbase": "nominal",
+                              "runs": "straight legs of the session's runs (procedures.split_run)",
+                              "why": STRAIGHT_WHY}
         else:
             res = PR.omni_calibration(straight, nominal, rotation)
             out["factors"] = {k: {"F_lat": v.F_lat, "F_lon": v.F_lon, "lambda_rad": v.lambda_rad,
@@ -411,24 +424,50 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
     return out
 
 
+def _stats_mm(st) -> dict:
+    """:class:`manipcal.mobile.metrics.ErrorStats` as a JSON-ready dict, lengths in mm."""
+    return {"n": st.n, "mean_mm": 1e3 * st.mean_m, "std_mm": 1e3 * st.std_m,
+            "min_mm": 1e3 * st.min_m, "max_mm": 1e3 * st.max_m, "skewness": st.skewness,
+            "kurtosis": st.kurtosis, "skewness_z": _json_float(st.skewness_z),
+            "kurtosis_z": _json_float(st.kurtosis_z), "normal_seed002": st.normal_seed002,
+            "normal_seed001": st.normal_seed001}
+
+
 def validate(cal_spec: B.BaseSpec, session, nominal: B.BaseSpec | None = None) -> dict:
     """End-point error and path RMS of a session's runs, nominal (its own metadata) vs calibrated.
+
+    The end-point error of a run is the radial error of seed 002 eq. (18) (seed 001 eq. 10) of
+    the odometry started at :func:`start_pose`; ``improvement_pct`` is the mean error
+    improvement index of eq. (19) (seed 001 eq. 11); ``stats_before`` / ``stats_after`` hold
+    the std, skewness (eq. 22), kurtosis (eq. 21) and both normality criteria
+    (:func:`manipcal.mobile.metrics.error_stats`) of the per-run radial errors.
 
     Returns
     -------
     dict
         ``session``, ``end_before_mm``, ``end_after_mm``, ``improvement_pct`` (of the mean
-        end-point error), ``path_rms_before_mm``, ``path_rms_after_mm``, ``n_runs``.
+        end-point error), ``path_rms_before_mm``, ``path_rms_after_mm``, ``n_runs``,
+        ``radial_before_mm`` and ``radial_after_mm`` (per run, shape (n_runs,)),
+        ``stats_before``, ``stats_after`` (see :func:`_stats_mm`; ``None`` for a single run).
     """
+    from . import metrics as MT
+
     nominal = nominal or B.spec_from_session(session)
     zero = np.zeros(len(B.param_space(cal_spec)))
-    before = summarise_errors(run_errors(nominal, zero, runs_from_session(session, nominal)))
-    after = summarise_errors(run_errors(cal_spec, zero, runs_from_session(session, cal_spec)))
+    eb = run_errors(nominal, zero, runs_from_session(session, nominal))
+    ea = run_errors(cal_spec, zero, runs_from_session(session, cal_spec))
+    before, after = summarise_errors(eb), summarise_errors(ea)
+    rb = np.array([e["end_m"] for e in eb])
+    ra = np.array([e["end_m"] for e in ea])
+    two = len(rb) >= 2
     return {"session": session.id, "n_runs": before["n_runs"],
             "end_before_mm": 1e3 * before["end_mean_m"], "end_after_mm": 1e3 * after["end_mean_m"],
-            "improvement_pct": 100 * (1 - after["end_mean_m"] / before["end_mean_m"]),
+            "improvement_pct": MT.improvement_index(rb, ra),
             "path_rms_before_mm": 1e3 * before["path_rms_mean_m"],
-            "path_rms_after_mm": 1e3 * after["path_rms_mean_m"]}
+            "path_rms_after_mm": 1e3 * after["path_rms_mean_m"],
+            "radial_before_mm": (1e3 * rb).tolist(), "radial_after_mm": (1e3 * ra).tolist(),
+            "stats_before": _stats_mm(MT.error_stats(rb)) if two else None,
+            "stats_after": _stats_mm(MT.error_stats(ra)) if two else None}
 
 
 def ros_multipliers(cal_spec: B.BaseSpec, nominal: B.BaseSpec) -> dict | None:
