@@ -107,7 +107,7 @@ def _fk_loop(robot, Q: np.ndarray) -> np.ndarray:
     return out
 
 
-def _profile(fn, top: int = 8) -> list[str]:
+def _profile(fn, top: int = 10) -> list[str]:
     """The ``top`` functions by own time of one call (cProfile), as printed lines."""
     prof = cProfile.Profile()
     prof.enable()
@@ -120,24 +120,6 @@ def _profile(fn, top: int = 8) -> list[str]:
     return lines[start: start + top + 1]
 
 
-def _breakdown(cal, Q: np.ndarray) -> dict:
-    """Where one batched ``predict`` spends its time [s, best of 3 each]: each effect's map, the
-    assembly of the maps (``ArmModel.maps``), and the evaluation loop given the maps."""
-    model = cal.model
-    poses = cal.poses(Q)
-    out = {}
-    for e in model.effects:
-        build = e.joint_map if e.kind == "joint" else e.frame_map
-        out[f"map {e.label} ({len(e.space())} p)"], _ = bc.best_time(lambda: build(model.robot, poses), 3)
-    t_maps, maps = bc.best_time(lambda: model.maps(poses), 3)
-    out["ArmModel.maps total"] = t_maps
-    out["ArmModel.maps G array MB"] = maps.G.nbytes / 1e6
-    out["evaluate given maps"], _ = bc.best_time(
-        lambda: model.evaluate(cal.x, poses, maps, jacobian=False, frame="base"), 3)
-    out["predict total"], _ = bc.best_time(lambda: cal.predict(Q), 3)
-    return out
-
-
 def bench_prediction(batch_sizes=(1000, 10000), n_loop: int = 1000, n_fit: int = 400, seed: int = 0) -> dict:
     """Throughput of ``Calibration.predict`` against a plain Pinocchio FK loop [poses/s].
 
@@ -146,7 +128,9 @@ def bench_prediction(batch_sizes=(1000, 10000), n_loop: int = 1000, n_fit: int =
     (joint offsets + identifiable error frames + compliance@2) and its geometry step alone.
     ``predict`` is timed batched (N poses in one call) and one pose per call in a loop; the
     reference is ``pin.framesForwardKinematics`` per pose on the nominal model (best of 3 each).
-    Target: batched calibrated prediction at least half the FK-loop throughput.
+    Target: batched calibrated prediction at least half the FK-loop throughput. Where the time
+    goes: cProfile of one batched call (N = max of ``batch_sizes``) and of 200 one-pose calls,
+    the top functions by own time (``profiles``).
     """
     robot, poses, p = bc.simulated_all("geometry+compliance", n_fit, seed)
     diag = diagnose(robot, poses, p, ("0",), seed=seed)
@@ -154,7 +138,7 @@ def bench_prediction(batch_sizes=(1000, 10000), n_loop: int = 1000, n_fit: int =
     rng = np.random.default_rng(seed + 5)
     Q = rng.uniform(robot.lower, robot.upper, (max(batch_sizes), robot.n_joints)) * 0.9
     Ql = Q[:n_loop]
-    rows, breakdown, profiles = [], {}, {}
+    rows, profiles = [], {}
     for step in steps:
         with tempfile.TemporaryDirectory(prefix="bench_cal_") as tmp:
             Calibration(step.model, step.x).save(Path(tmp) / "calibration.json")
@@ -168,7 +152,6 @@ def bench_prediction(batch_sizes=(1000, 10000), n_loop: int = 1000, n_fit: int =
         t_one, _ = bc.best_time(lambda: [cal.predict(q) for q in Ql], 1)
         rows.append({"model": step.name, "case": f"one pose per call x{n_loop}", "n": n_loop,
                      "fk_loop_per_s": n_loop / t_fk, "predict_per_s": n_loop / t_one, "ratio": t_fk / t_one})
-        breakdown[step.name] = _breakdown(cal, Q)
         profiles[step.name] = {"batched": _profile(lambda: cal.predict(Q)),
                                "one_pose": _profile(lambda: [cal.predict(q) for q in Ql[:200]])}
     batched = [r for r in rows if r["case"].startswith("batched")]
@@ -176,7 +159,7 @@ def bench_prediction(batch_sizes=(1000, 10000), n_loop: int = 1000, n_fit: int =
     return {"rows": rows, "target_ratio": 0.5,
             "met_batched": bool(min(r["ratio"] for r in batched) >= 0.5),
             "met_one_pose": bool(min(r["ratio"] for r in one) >= 0.5),
-            "breakdown_s": breakdown, "profiles": profiles, "load": bc.load()}
+            "profiles": profiles, "load": bc.load()}
 
 
 def _vm_kib(key: str) -> int:

@@ -75,9 +75,10 @@ def render(name: str, r: dict) -> str:
         text = bc.table(r["rows"], [("model", "calibration", ""), ("case", "case", ""),
                                     ("fk_loop_per_s", "FK loop poses/s", ",.0f"),
                                     ("predict_per_s", "predict poses/s", ",.0f"), ("ratio", "predict/FK", ".3f")])
-        lines = [text, "where one batched predict (N = 10000) spends its time [s]:"]
-        for model, parts in r["breakdown_s"].items():
-            lines.append(f"  {model}: " + "; ".join(f"{k} {v:.3g}" for k, v in parts.items()))
+        lines = [text]
+        for model, prof in r["profiles"].items():
+            lines.append(f"cProfile of one batched predict, {model} (top by own time):")
+            lines += [f"  {ln}" for ln in prof["batched"][:7]]
         return "\n".join(lines)
     if name == "memory":
         return bc.table(r["rows"], [("n_poses", "poses", "d"), ("peak_rss_mb", "peak RSS MB", ".0f"),
