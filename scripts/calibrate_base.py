@@ -52,14 +52,14 @@ def _write_atomic(path: Path, text: str):
     os.replace(tmp, path)
 
 
-def _fmt(v, spec):
-    return format(v, spec) if v is not None else format("n/a", spec[:-2] + "s")
+def _fmt(v, width: int = 7):
+    return f"{v:{width}.2f}" if v is not None else f"{'n/a':>{width}s}"
 
 
 def _print_stats(session: str, when: str, st: dict, indent: int = 2):
     print(f"{' ' * indent}{session:15s} {when:6s} {st['mean_mm']:6.2f} {st['std_mm']:6.2f} "
-          f"{st['skewness']:6.2f} {st['kurtosis']:6.2f} {_fmt(st['skewness_z'], '7.2f')} "
-          f"{_fmt(st['kurtosis_z'], '7.2f')}  {'yes' if st['normal_seed002'] else 'no'}/"
+          f"{st['skewness']:6.2f} {st['kurtosis']:6.2f} {_fmt(st['skewness_z'])} "
+          f"{_fmt(st['kurtosis_z'])}  {'yes' if st['normal_seed002'] else 'no'}/"
           f"{'yes' if st['normal_seed001'] else 'no'}")
 
 
