@@ -37,7 +37,7 @@ from .io import write_text_atomic
 
 __all__ = ["ViewerMissing", "StaticWindow", "static_visualizer", "ArmInspection", "load_arm_inspection",
            "arm_scene", "arm_html", "base_scene", "plot_base_paths", "plot_end_points", "inspect_main",
-           "colours_from_values", "nice_magnification"]
+           "colours_from_values", "nice_magnification", "screenshot_html", "find_chromium"]
 
 #: One line telling what to install when the viewer cannot be imported.
 VIEWER_HINT = "the 3-D viewer needs meshcat and Pinocchio's visualiser: pip install meshcat"
@@ -742,6 +742,80 @@ def plot_end_points(session, nominal, calibrated, path, *, title: str | None = N
     from .mobile.viz_base import plot_end_points as _plot
 
     return _plot(session, nominal, calibrated, path, title=title)
+
+
+# --------------------------------------------------------------------------- screenshots
+
+#: Headless Chromium flags that render meshcat's WebGL without a GPU (SwiftShader).
+CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                  "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--virtual-time-budget=8000")
+
+
+def find_chromium() -> str | None:
+    """Path of a Chromium executable (``chromium``, ``chromium-browser``), or None."""
+    import shutil
+
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def screenshot_html(page, png, size=(1000, 800), timeout_s: float = 45.0) -> Path:
+    """Render a static page in headless Chromium and save a PNG (written atomically).
+
+    Parameters
+    ----------
+    page : path-like
+        An HTML file (e.g. from :func:`arm_html` or :func:`base_scene`).
+    png : path-like
+    size : (int, int)
+        Window width and height [px].
+    timeout_s : float
+        The browser and its helper processes are killed after this.
+
+    Returns
+    -------
+    Path
+        ``png``.
+
+    Raises
+    ------
+    ViewerMissing
+        No Chromium on the PATH.
+    RuntimeError
+        Chromium did not finish or wrote no image.
+    """
+    import os
+    import signal
+    import subprocess
+    import tempfile
+
+    exe = find_chromium()
+    if exe is None:
+        raise ViewerMissing("screenshots need Chromium (Debian: apt-get install -y chromium)")
+    png = Path(png)
+    png.parent.mkdir(parents=True, exist_ok=True)
+    # Chromium picks the format from the extension: the temporary file ends in .png
+    fd, tmp = tempfile.mkstemp(prefix=f".{png.stem}.", suffix=".png", dir=png.parent)
+    os.close(fd)
+    try:
+        with tempfile.TemporaryDirectory() as profile:
+            args = [exe, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", f"--screenshot={tmp}",
+                    f"--window-size={int(size[0])},{int(size[1])}", Path(page).resolve().as_uri()]
+            proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                    start_new_session=True)
+            try:
+                proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)   # the browser and its helpers: its own process group
+                proc.wait()
+                raise RuntimeError(f"chromium did not finish rendering {page} in {timeout_s:g} s") from None
+        if not os.path.getsize(tmp):
+            raise RuntimeError(f"chromium wrote no screenshot of {page}")
+        os.replace(tmp, png)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return png
 
 
 # --------------------------------------------------------------------------- CLI

@@ -5,11 +5,6 @@ Skipped when Chromium is not installed (Debian: ``apt-get install -y chromium``)
 """
 from __future__ import annotations
 
-import os
-import shutil
-import signal
-import subprocess
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -22,28 +17,14 @@ from manipcal import viz  # noqa: E402
 
 from test_viz import sim_session, synthetic_inspection  # noqa: E402,F401  (sim_session: fixture)
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="chromium not installed (apt-get install -y chromium)")
+pytestmark = pytest.mark.skipif(viz.find_chromium() is None, reason="chromium not installed (apt-get install -y chromium)")
 
 SIZE = (1000, 800)
 
 
 def screenshot(page: Path, out: Path) -> np.ndarray:
     """Render ``page`` in headless Chromium; the screenshot as an (H, W, 3) int array."""
-    with tempfile.TemporaryDirectory() as profile:
-        args = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                "--use-angle=swiftshader", "--enable-unsafe-swiftshader", f"--user-data-dir={profile}",
-                f"--screenshot={out}", f"--window-size={SIZE[0]},{SIZE[1]}", "--virtual-time-budget=8000",
-                page.resolve().as_uri()]
-        proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-        try:
-            proc.wait(timeout=45)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)   # the browser and its helpers: its own process group
-            proc.wait()
-            pytest.fail(f"chromium did not finish rendering {page} in 45 s")
-    assert out.is_file(), f"chromium wrote no screenshot of {page}"
+    viz.screenshot_html(page, out, SIZE)
     img = np.asarray(Image.open(out).convert("RGB")).astype(int)
     assert img.shape == (SIZE[1], SIZE[0], 3)
     return img
