@@ -86,7 +86,7 @@ def plot_series(res, path, title, xlabel, exact=None):
         a = np.linspace(axis.levels.min(), axis.levels.max(), 50)
         f = axis.lack_of_fit
         ax.plot(a, axis.model(a) * MM, "-",
-                label=f"Q + P a: P = {axis.model.P * MM:.2f} +- {slope.se * MM:.2f} mm\n"
+                label=f"Q + P a: P = {axis.model.P * MM:.2f} +- {slope.se * MM:.2f} mm/alpha\n"
                       f"F* = {f.statistic:.2f} (crit {f.critical:.2f})")
         if exact is not None:
             ax.plot(exact[0], exact[1][:, 0 if name == "x" else 1] * MM, "k--", lw=1,
