@@ -58,6 +58,8 @@ def registration_space(stations) -> ParamSpace:
 
 
 TOOL_SPACE = ParamSpace(tuple(Param(f"tool_{c}", "tool", "m", None) for c in "xyz"))
+#: The probe frame's rotation in the tip frame (rotation vector), when orientation is measured.
+TOOL_ROTATION_SPACE = ParamSpace(tuple(Param(f"tool_r{c}", "tool", "rad", None) for c in "xyz"))
 
 
 @dataclass(frozen=True)
@@ -149,6 +151,7 @@ class ArmModel:
     robot: Robot
     stations: tuple[str, ...]
     effects: tuple[Effect, ...] = field(default_factory=tuple)
+    orientation: bool = False
 
     # -- parameter layout -------------------------------------------------------------------
     def space(self) -> ParamSpace:
@@ -157,9 +160,22 @@ class ArmModel:
     @cached_property
     def _space(self) -> ParamSpace:
         params = registration_space(self.stations).params + TOOL_SPACE.params
+        if self.orientation:
+            params += TOOL_ROTATION_SPACE.params
         for e in self.effects:
             params += e.space().params
         return ParamSpace(params)
+
+    @property
+    def head_size(self) -> int:
+        """Number of set-up parameters: registrations, tool (and the probe's rotation)."""
+        return 6 * len(self.stations) + (6 if self.orientation else 3)
+
+    @property
+    def tool_slice(self) -> slice:
+        """Slice of ``tool_x, tool_y, tool_z`` in the parameter vector."""
+        S = len(self.stations)
+        return slice(6 * S, 6 * S + 3)
 
     def effect_slices(self) -> list[slice]:
         """Slice of each effect's block in the parameter vector."""
@@ -167,7 +183,7 @@ class ArmModel:
 
     @cached_property
     def _slices(self) -> tuple[slice, ...]:
-        start = 6 * len(self.stations) + 3
+        start = self.head_size
         out = []
         for e in self.effects:
             n = len(e.space())
@@ -176,11 +192,11 @@ class ArmModel:
         return tuple(out)
 
     def with_effects(self, effects) -> "ArmModel":
-        return ArmModel(self.robot, self.stations, tuple(effects))
+        return ArmModel(self.robot, self.stations, tuple(effects), self.orientation)
 
     def groups(self) -> list[np.ndarray]:
         """Priority groups for identifiability: registration + tool, then each effect in order."""
-        head = np.arange(6 * len(self.stations) + 3)
+        head = np.arange(self.head_size)
         return [head] + [np.arange(s.start, s.stop) for s in self.effect_slices()]
 
     # -- maps -------------------------------------------------------------------------------
@@ -249,47 +265,8 @@ class ArmModel:
             p_base = self._positions_batched(poses.q + dq, tw, maps.constant_frames, tool)
             return self._to_frame(p_base, reg, poses.station, frame), None
 
-        model = pin.Model(robot.model)  # workspace copy: the caller's model is never touched
-        data = model.createData()
-        nominal = [model.jointPlacements[i + 1].copy() for i in range(1, n)]
-        nominal.append(model.frames[robot.tip_id].placement.copy())
-
-        def set_placements(twists):
-            pert = []
-            for i in range(n):
-                M = nominal[i] * pin.exp6(twists[i])
-                if i < n - 1:
-                    model.jointPlacements[i + 2] = M
-                pert.append(M)
-            return pert
-
-        pert = set_placements(tw[0]) if N else []
-        p_base = np.empty((N, 3))
-        R_tip = np.empty((N, 3, 3))
-        if jacobian:
-            Jq = np.empty((N, 3, n))
-            R_F = np.empty((N, n, 3, 3))
-            r_F = np.empty((N, n, 3))
-        q = poses.q + dq
-        for k in range(N):
-            if not maps.constant_frames and k:
-                pert = set_placements(tw[k])
-            if jacobian:
-                pin.computeJointJacobians(model, data, q[k])
-            else:
-                pin.forwardKinematics(model, data, q[k])
-            oMn = data.oMi[n]
-            oMtip = oMn * pert[n - 1]
-            R_tip[k] = oMtip.rotation
-            p = oMtip.translation + oMtip.rotation @ tool
-            p_base[k] = p
-            if jacobian:
-                Jn = pin.getJointJacobian(model, data, n, pin.LOCAL_WORLD_ALIGNED)
-                Jq[k] = Jn[:3] - skew(p - oMn.translation) @ Jn[3:]
-                for i in range(n):
-                    oF = data.oMi[i + 1] * pert[i]
-                    R_F[k, i] = oF.rotation
-                    r_F[k, i] = oF.rotation.T @ (p - oF.translation)
+        kin = self._kinematics(poses.q + dq, tw, maps.constant_frames, tool)
+        p_base, R_tip, Jq, R_F, r_F = kin["p"], kin["R_tip"], kin["Jq"], kin["R_F"], kin["r_F"]
 
         R_s = np.array([pin.exp3(w) for w in reg[:, 3:]]) if S else np.zeros((0, 3, 3))
         st = poses.station
@@ -322,6 +299,104 @@ class ArmModel:
             for sl, A in maps.joint:
                 J[:, :, sl] = Jq @ A
         return p_out, J
+
+    def _kinematics(self, q: np.ndarray, tw: np.ndarray, constant: bool, tool: np.ndarray) -> dict:
+        """One Pinocchio pass per pose: what the Jacobians are made of (base frame).
+
+        Returns a dict of ``p`` (N, 3) reflector positions, ``R_tip`` (N, 3, 3), ``Jq`` (N, 3, n)
+        the reflector's joint Jacobian, ``Jw`` (N, 3, n) the tip's angular joint Jacobian,
+        ``R_F`` (N, n, 3, 3) and ``r_F`` (N, n, 3): each error frame's rotation and the
+        reflector expressed in it.
+        """
+        robot = self.robot
+        n, N = robot.n_joints, len(q)
+        model = pin.Model(robot.model)  # workspace copy: the caller's model is never touched
+        data = model.createData()
+        nominal = [model.jointPlacements[i + 1].copy() for i in range(1, n)]
+        nominal.append(model.frames[robot.tip_id].placement.copy())
+
+        def set_placements(twists):
+            pert = []
+            for i in range(n):
+                M = nominal[i] * pin.exp6(twists[i])
+                if i < n - 1:
+                    model.jointPlacements[i + 2] = M
+                pert.append(M)
+            return pert
+
+        pert = set_placements(tw[0]) if N else []
+        out = {"p": np.empty((N, 3)), "R_tip": np.empty((N, 3, 3)), "Jq": np.empty((N, 3, n)),
+               "Jw": np.empty((N, 3, n)), "R_F": np.empty((N, n, 3, 3)), "r_F": np.empty((N, n, 3))}
+        for k in range(N):
+            if not constant and k:
+                pert = set_placements(tw[k])
+            pin.computeJointJacobians(model, data, q[k])
+            oMn = data.oMi[n]
+            oMtip = oMn * pert[n - 1]
+            out["R_tip"][k] = oMtip.rotation
+            p = oMtip.translation + oMtip.rotation @ tool
+            out["p"][k] = p
+            Jn = pin.getJointJacobian(model, data, n, pin.LOCAL_WORLD_ALIGNED)
+            out["Jq"][k] = Jn[:3] - skew(p - oMn.translation) @ Jn[3:]
+            out["Jw"][k] = Jn[3:]
+            for i in range(n):
+                oF = data.oMi[i + 1] * pert[i]
+                out["R_F"][k, i] = oF.rotation
+                out["r_F"][k, i] = oF.rotation.T @ (p - oF.translation)
+        return out
+
+    def evaluate_orientation(self, x: np.ndarray, poses: PoseSet, maps: Maps | None = None):
+        """Predicted probe orientation in each pose's tracker frame and its Jacobian.
+
+        The probe frame is ``base_in_tracker * oMtip * exp3(tool_r)`` (needs ``orientation``).
+        The Jacobian is that of a local perturbation: R(x + dx) = R(x) exp3(Jrot dx), from the
+        same pass as the positions: joint effects through the tip's angular joint Jacobian,
+        error frames through R_F [0, I] Jexp6, registration rotations through Jexp3.
+
+        Returns
+        -------
+        R : ndarray, shape (N, 3, 3)
+        Jrot : ndarray, shape (N, 3, P) [rad per unit parameter]
+        """
+        if not self.orientation:
+            raise CalibrationError("this model has no probe rotation: build it with orientation=True")
+        n, S, N = self.robot.n_joints, len(self.stations), poses.n
+        x = np.asarray(x, dtype=float)
+        P = len(self.space())
+        maps = maps or self.maps(poses)
+        reg = x[: 6 * S].reshape(S, 6)
+        w_tool = x[6 * S + 3: 6 * S + 6]
+        dq = maps.joint_changes(x, N, n)
+        tw = maps.twists(x, N, n)
+        kin = self._kinematics(poses.q + dq, tw, maps.constant_frames, x[self.tool_slice])
+        R_s = np.array([pin.exp3(w) for w in reg[:, 3:]])[poses.station]
+        R_tool = pin.exp3(w_tool)
+        R = R_s @ kin["R_tip"] @ R_tool
+        Rt = np.transpose(R, (0, 2, 1))  # world (tracker) angular velocity -> local
+        Jrot = np.zeros((N, 3, P))
+        for s in range(S):
+            m = poses.station == s
+            Jrot[m, :, 6 * s + 3: 6 * s + 6] = Rt[m] @ R_s[m] @ pin.Jexp3(reg[s, 3:])
+        Jrot[:, :, 6 * S + 3: 6 * S + 6] = pin.Jexp3(w_tool)
+        RtRs = Rt @ R_s
+        if maps.frame_const or maps.frame_pose:
+            B = kin["R_F"]  # rotation part of R_F [I, -[r]x; 0, I]: the twist's angular block
+            B = np.concatenate([np.zeros_like(B), B], axis=3)
+            if np.any(tw):
+                if maps.constant_frames:
+                    B = B @ np.array([pin.Jexp6(tw[0, i]) for i in range(n)])
+                else:
+                    B = B @ np.array([[pin.Jexp6(tw[k, i]) for i in range(n)] for k in range(N)])
+            B = np.einsum("nij,nkjc->nkic", RtRs, B)
+            for sl, G in maps.frame_const:
+                Jrot[:, :, sl] = np.einsum("nijc,icp->njp", B, G)
+            for sl, G in maps.frame_pose:
+                Jrot[:, :, sl] = np.einsum("nijc,nicp->njp", B, G)
+        if maps.joint:
+            Jw = RtRs @ kin["Jw"]
+            for sl, A in maps.joint:
+                Jrot[:, :, sl] = Jw @ A
+        return R, Jrot
 
     def _to_frame(self, p_base: np.ndarray, reg: np.ndarray, station: np.ndarray, frame: str) -> np.ndarray:
         if frame == "base":

@@ -193,7 +193,10 @@ def physical_candidates(robot, poses: PoseSet, present: set[str]) -> tuple[list[
             else:
                 e = {"compliance": Compliance, "transmission": Transmission, "backlash": Backlash}[name](j)
             if e.label in present:
-                continue
+                if name != "compliance" or f"compliance@{j}+mass" in present:
+                    continue
+                # the stiffness alone is in the model: its mass-distribution correction is next
+                e = Compliance(j, "mass")
             why = e.applicable(poses)
             if why:
                 skipped.append({"candidate": e.label, "effect": e.name, "joint": j, "reason": f"not applicable: {why}"})

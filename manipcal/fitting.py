@@ -58,9 +58,20 @@ def model_identifiability(model: ArmModel, poses: PoseSet, x: np.ndarray,
     return identifiability(J.reshape(-1, J.shape[2]), model.space(), groups=model.groups())
 
 
+#: Weight of an orientation residual [m/rad]: tracker position noise over probe orientation noise
+#: (IPA UR10 data: ~0.01 mm per axis against ~0.003 deg = 5e-5 rad), so both count as one sigma.
+ORIENTATION_WEIGHT_M = 0.2
+
+
+def _rotation_residual(R_meas: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """log3(R_meas^T R) per pose, shape (N, 3) [rad]."""
+    return np.array([pin.log3(a.T @ b) for a, b in zip(R_meas, R)])
+
+
 def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarray,
               free: np.ndarray | None = None, maps: Maps | None = None,
-              max_nfev: int = 50) -> tuple[np.ndarray, Fit]:
+              max_nfev: int = 50, rot_meas: np.ndarray | None = None,
+              rot_weight: float = ORIENTATION_WEIGHT_M) -> tuple[np.ndarray, Fit]:
     """Levenberg-Marquardt on the free parameters, the others held at ``x0``.
 
     Parameters
@@ -72,21 +83,27 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
     free : ndarray of bool, shape (P,), optional
         Parameters to estimate (all by default; pass the identifiable ones).
     maps : Maps, optional
+    rot_meas : ndarray, shape (N, 3, 3), optional
+        Measured probe orientations (tracker frame); needs ``model.orientation``. Each pose then
+        adds ``rot_weight * log3(R_meas^T R)`` to the residual.
+    rot_weight : float [m/rad]
 
     Returns
     -------
     x : ndarray, shape (P,)
         Full parameter vector at the optimum.
     fit : Fit
-        On the free parameters; ``fit.residual`` has shape (3 N,) [m].
+        On the free parameters; ``fit.residual`` has shape (3 N,) [m] (positions, then
+        weighted orientations: (6 N,)).
     """
     maps = maps or model.maps(poses)
     P = len(model.space())
     free = np.ones(P, dtype=bool) if free is None else np.asarray(free, dtype=bool)
-    if 3 * poses.n < int(free.sum()):
+    per_pose = 3 if rot_meas is None else 6
+    if per_pose * poses.n < int(free.sum()):
         raise CalibrationError(
-            f"{poses.n} poses give {3 * poses.n} position equations, fewer than the "
-            f"{int(free.sum())} parameters to identify; need at least {int(np.ceil(free.sum() / 3))} poses")
+            f"{poses.n} poses give {per_pose * poses.n} equations, fewer than the "
+            f"{int(free.sum())} parameters to identify; need at least {int(np.ceil(free.sum() / per_pose))} poses")
     x_full = np.array(x0, dtype=float)
 
     def full(xf):
@@ -95,20 +112,49 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
         return x
 
     def residual(xf):
-        p, _ = model.evaluate(full(xf), poses, maps, jacobian=False)
-        return (p - p_meas).ravel()
+        x = full(xf)
+        p, _ = model.evaluate(x, poses, maps, jacobian=False)
+        r = (p - p_meas).ravel()
+        if rot_meas is None:
+            return r
+        R, _ = model.evaluate_orientation(x, poses, maps)
+        return np.concatenate([r, rot_weight * _rotation_residual(rot_meas, R).ravel()])
 
     def jacobian(xf):
-        _, J = model.evaluate(full(xf), poses, maps)
-        return J[:, :, free].reshape(3 * poses.n, -1)
+        x = full(xf)
+        _, J = model.evaluate(x, poses, maps)
+        J = J[:, :, free].reshape(3 * poses.n, -1)
+        if rot_meas is None:
+            return J
+        R, Jrot = model.evaluate_orientation(x, poses, maps)
+        Jl = np.array([pin.Jlog3(a.T @ b) for a, b in zip(rot_meas, R)])
+        Jr = rot_weight * (Jl @ Jrot[:, :, free]).reshape(3 * poses.n, -1)
+        return np.vstack([J, Jr])
 
     fit = levenberg_marquardt(residual, jacobian, x_full[free], max_nfev=max_nfev)
     return full(fit.x), fit
 
 
+def initial_probe_rotation(model: ArmModel, poses: PoseSet, x: np.ndarray, rot_meas: np.ndarray) -> np.ndarray:
+    """``x`` with the probe's rotation in the tip frame from the chordal mean (closed form)."""
+    x = np.array(x, dtype=float)
+    sl = slice(model.tool_slice.stop, model.tool_slice.stop + 3)
+    x[sl] = 0.0
+    R0, _ = model.evaluate_orientation(x, poses)
+    M = np.einsum("nji,njk->ik", R0, rot_meas)  # sum of R0^T R_meas
+    U, _, Vt = np.linalg.svd(M)
+    x[sl] = pin.log3(U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt)
+    return x
+
+
 def calibrate_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray,
-                    x0: np.ndarray | None = None) -> tuple[np.ndarray, Fit, Identifiability]:
+                    x0: np.ndarray | None = None, rot_meas: np.ndarray | None = None,
+                    rot_weight: float = ORIENTATION_WEIGHT_M) -> tuple[np.ndarray, Fit, Identifiability]:
     """Registration from Kabsch, then registration + tool, then all identifiable parameters.
+
+    With ``rot_meas`` (and ``model.orientation``) the probe rotation starts from its closed-form
+    mean and the orientations join the residual (see :func:`fit_model`); identifiability is
+    still decided on the positions, the probe rotation always being free.
 
     Returns
     -------
@@ -117,18 +163,25 @@ def calibrate_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray,
     fit : Fit
     ident : Identifiability
     """
+    if rot_meas is not None and not model.orientation:
+        raise CalibrationError("orientation measurements need a model built with orientation=True")
     maps = model.maps(poses)
     P = len(model.space())
     head = np.zeros(P, dtype=bool)
-    head[: 6 * len(model.stations) + 3] = True
+    head[: model.head_size] = True
     if x0 is None:
         x = initial_registration(model, poses, p_meas)
-        x, _ = fit_model(model, poses, p_meas, x, head, maps)
+        head_pos = head.copy()
+        head_pos[model.tool_slice.stop: model.head_size] = False
+        x, _ = fit_model(model, poses, p_meas, x, head_pos, maps)
+        if rot_meas is not None:
+            x = initial_probe_rotation(model, poses, x, rot_meas)
     else:
         x = np.array(x0, dtype=float)
     ident = model_identifiability(model, poses, x, maps)
     free = np.zeros(P, dtype=bool)
     free[ident.kept] = True
-    x[~free] = 0.0 if x0 is None else x[~free]
-    x, fit = fit_model(model, poses, p_meas, x, free, maps)
+    if model.orientation:
+        free[model.tool_slice.stop: model.head_size] = rot_meas is not None
+    x, fit = fit_model(model, poses, p_meas, x, free, maps, rot_meas=rot_meas, rot_weight=rot_weight)
     return x, fit, ident

@@ -69,10 +69,13 @@ def parse_effects(text: str, n_joints: int) -> list[str]:
         name, _, joint = item.partition("@")
         if name not in EFFECT_NAMES:
             raise CalibrationError(f"--effects: unknown effect {name!r}; expected {', '.join(EFFECT_NAMES)}"
-                                   " (per-joint ones as name@joint)")
+                                   " (per-joint ones as name@joint; compliance@j+mass adds the mass-distribution part)")
         if joint:
+            joint, _, part = joint.partition("+")
             if not joint.isdigit() or not 1 <= int(joint) <= n_joints:
                 raise CalibrationError(f"--effects: {item!r}: the joint must be 1..{n_joints}")
+            if part and (name != "compliance" or part not in ("mass", "all")):
+                raise CalibrationError(f"--effects: {item!r}: only compliance takes a part (+mass or +all)")
             out.append(item)
         elif name in _PER_JOINT:
             out += [f"{name}@{j}" for j in range(1, n_joints + 1)]
@@ -91,7 +94,8 @@ def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, 
     for lab in labels:
         name, _, j = lab.partition("@")
         if name in _PER_JOINT:
-            e = _PER_JOINT[name](int(j))
+            j, _, part = j.partition("+")
+            e = Compliance(int(j), part) if part else _PER_JOINT[name](int(j))
             if any(x.label == e.label for x in effects):
                 continue
             why = e.applicable(poses)

@@ -224,8 +224,8 @@ def simulate(robot: Robot, spec: SimSpec):
         q_def = q.copy()
         if np.any(compliance):
             for _ in range(5):  # fixed point: the arm sags at the deflected pose
-                g = pin.computeGeneralizedGravity(model, data, q_def)
-                q_def = q + compliance * g
+                g = pin.computeGeneralizedGravity(model, data, q_def)  # the torque holding the arm
+                q_def = q - compliance * g
         pin.forwardKinematics(model, data, q_def)
         oMtip = data.oMi[n] * tip_M
         p_base = oMtip.act(tool_in_tip)

@@ -61,3 +61,35 @@ def test_base_frame_jacobian_has_no_registration_columns():
     assert np.all(J[:, :, :6] == 0.0)
     # a translation error on frame 1 moves the point by R_F1 * dt: a unit column
     np.testing.assert_allclose(np.linalg.norm(J[:, :, 9], axis=1), 1.0, atol=1e-12)  # rotations keep lengths
+
+
+def test_orientation_jacobian_matches_central_differences():
+    """Local rotation Jacobian: R(x + dx) = R(x) exp3(Jrot dx); differences of log3 on SO(3)."""
+    import pinocchio as pin
+
+    robot = load_robot("iiwa7")
+    rng = np.random.default_rng(4)
+    N, n = 10, robot.n_joints
+    q = rng.uniform(robot.lower * 0.9, robot.upper * 0.9, (N, n))
+    poses = PoseSet(q=q, station=rng.integers(0, 2, N), temp_c=20 + rng.uniform(-4, 4, N),
+                    direction=direction_from_order(q))
+    effects = [e.prepare(robot, poses) for e in (ErrorFrames(tuple(error_frame_names(n, "full"))), Compliance(2),
+                                                   Transmission(3), Thermal(3))]
+    model = ArmModel(robot, ("A", "B"), tuple(effects), orientation=True)
+    x = rng.normal(0.0, 1e-2, len(model.space()))
+    maps = model.maps(poses)
+    R0, Jrot = model.evaluate_orientation(x, poses, maps)
+    fd = np.empty_like(Jrot)
+    for i in range(len(x)):
+        dx = np.zeros(len(x))
+        dx[i] = H
+        Rp, _ = model.evaluate_orientation(x + dx, poses, maps)
+        Rm, _ = model.evaluate_orientation(x - dx, poses, maps)
+        fd[:, :, i] = np.array([(pin.log3(a.T @ b) - pin.log3(a.T @ c)) / (2 * H) for a, b, c in zip(R0, Rp, Rm)])
+    scale = np.maximum(1.0, np.abs(fd).max(axis=(0, 1)))
+    err = np.abs(Jrot - fd).max(axis=(0, 1)) / scale
+    assert err.max() < ATOL, model.space().names[int(np.argmax(err))]
+    # positions do not depend on the probe's rotation
+    _, J = model.evaluate(x, poses, maps)
+    sl = slice(model.tool_slice.stop, model.tool_slice.stop + 3)
+    assert np.all(J[:, :, sl] == 0.0)

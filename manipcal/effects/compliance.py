@@ -1,19 +1,25 @@
 """``compliance``: one joint gives way under the gravity torque it carries.
 
-A compliant joint j deflects by c_j tau_j(q). Gravity torque is linear in the inertial
-parameters, tau_j(q) = Y_j(q) pi (Pinocchio's joint torque regressor at zero velocity and
-acceleration), so the deflection is Y_j(q) (c_j pi): a free combination of the columns of row j
-of the regressor. The URDF's inertias are estimates; the effect does not trust them:
+An elastic joint j holding the gravity load tau_j(q) sags by dq_j = -c_j tau_j(q) (the link lags
+the motor; Pinocchio's generalized gravity g(q) is the torque that holds the arm, so the sign is
+minus). Gravity torque is linear in the inertial parameters, tau_j(q) = Y_j(q) pi (Pinocchio's
+joint torque regressor at zero velocity and acceleration), so the deflection is
+-Y_j(q) (c_j pi): a free combination of the columns of row j of the regressor. The URDF's
+inertias are estimates; the effect does not trust them. Its basis has two parts:
 
-* the first basis function is the URDF's own gravity torque tau_j(q) = Y_j(q) pi_URDF, and its
-  coefficient ``compliance{j}`` [rad/(N m)] is the compliance if the URDF masses were right;
-* the others, ``compliance{j}_m{k}``, span the rest of the row space of Y_j on the training
-  poses (its right singular vectors), scaled to the same RMS torque, so any true mass
+* ``torque``: the URDF's own gravity torque tau_j(q) = Y_j(q) pi_URDF; its coefficient
+  ``compliance{j}`` [rad/(N m)] is the joint's compliance (1/stiffness) if the URDF masses were
+  right: the classical one-parameter model;
+* ``mass``: the rest of the row space of Y_j on the training poses (its right singular vectors,
+  scaled to the same RMS torque), ``compliance{j}_m{k}``: with both parts any true mass
   distribution is represented exactly.
 
-The report quotes the equivalent compliance: the least-squares ratio of the fitted deflection
-to the URDF gravity torque over the data (and the true stiffness's inverse when the masses are
-right).
+The diagnosis tries the torque part first and the mass part only on top of it, each by the
+acceptance rule: on simulated robots with +-15 % mass errors and 0.01 mm noise both are needed;
+on real data with limited excitation the mass part can overfit (the UR10 of the IPA set: joint 2
+with both parts predicts the other series worse than with the torque part alone).
+The report quotes the equivalent compliance: the least-squares ratio of the fitted sag to the
+URDF gravity torque over the data.
 """
 from __future__ import annotations
 
@@ -60,12 +66,26 @@ def urdf_inertial_parameters(robot) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Compliance(Effect):
-    """Gravity compliance of joint ``joint``; ``basis`` (10 n, r) is set by :meth:`prepare`."""
+    """Gravity compliance of joint ``joint``.
+
+    Parameters
+    ----------
+    joint : int
+    part : {"torque", "mass", "all"}
+        Which basis columns (see the module docstring); the label is ``compliance@j``,
+        ``compliance@j+mass`` or ``compliance@j+all``.
+    basis : tuple of tuples, shape (10 n, r), set by :meth:`prepare`
+    """
 
     joint: int
+    part: str = "torque"
     basis: tuple[tuple[float, ...], ...] | None = None
     name = "compliance"
     kind = "joint"
+
+    @property
+    def label(self) -> str:
+        return f"compliance@{self.joint}" + ("" if self.part == "torque" else f"+{self.part}")
 
     def _basis(self) -> np.ndarray:
         if self.basis is None:
@@ -76,8 +96,40 @@ class Compliance(Effect):
     def _basis_array(self) -> np.ndarray:
         return np.asarray(self.basis, dtype=float)
 
+    def space(self) -> ParamSpace:
+        r = 1 if self.basis is None else len(self.basis[0])
+        names = [f"compliance{self.joint}"] if self.part in ("torque", "all") else []
+        names += [f"compliance{self.joint}_m{k}" for k in range(1, 1 + r - len(names))]
+        return ParamSpace(tuple(Param(nm, self.name, "rad/(N m)", self.joint) for nm in names))
+
+    def prepare(self, robot, poses: PoseSet) -> "Compliance":
+        Y = gravity_regressor_rows(robot, poses.q, self.joint)
+        pi_urdf = urdf_inertial_parameters(robot)
+        tau = Y @ pi_urdf
+        rms = np.sqrt(np.mean(tau ** 2))
+        if rms <= 1e-9:  # a joint whose axis is vertical on all poses carries no gravity torque
+            V = np.zeros((len(pi_urdf), 0))
+        else:
+            # row space of Y on the data, minus the URDF torque direction
+            u = tau / np.linalg.norm(tau)
+            Yp = Y - np.outer(u, u @ Y)
+            _, s, Vt = np.linalg.svd(Yp, full_matrices=False)
+            keep = s > _RANK_TOL * max(s[0], np.linalg.norm(Y, 2))
+            V = Vt[keep].T  # (10n, r-1)
+            V = V * (rms / np.sqrt(np.mean((Y @ V) ** 2, axis=0)))
+        cols = {"torque": pi_urdf[:, None], "mass": V, "all": np.column_stack([pi_urdf, V])}[self.part]
+        if cols.shape[1] == 0:  # nothing to fit: a zero column, left to identifiability
+            cols = np.zeros((len(pi_urdf), 1))
+        return Compliance(self.joint, self.part, tuple(tuple(float(v) for v in row) for row in cols))
+
+    def joint_map(self, robot, poses: PoseSet) -> np.ndarray:
+        Y = gravity_regressor_rows(robot, poses.q, self.joint)
+        A = np.zeros((poses.n, robot.n_joints, self._basis().shape[1]))
+        A[:, self.joint - 1, :] = -Y @ self._basis()
+        return A
+
     def joint_change(self, robot, poses: PoseSet, values: np.ndarray) -> np.ndarray:
-        """Deflection by two gravity RNEA passes instead of the regressor (prediction path).
+        """Sag by two gravity RNEA passes instead of the regressor (prediction path).
 
         Gravity torques are linear in each body's mass and first moment (m, m c), so with
         pi = basis @ values, tau_j(q; pi) = tau_j(q; pi + lam pi_URDF) - lam tau_j(q; pi_URDF),
@@ -92,48 +144,16 @@ class Compliance(Effect):
         dq = np.zeros((poses.n, robot.n_joints))
         j = self.joint - 1
         for k, q in enumerate(poses.q):
-            dq[k, j] = (pin.computeGeneralizedGravity(shifted, d_s, q)[j]
-                        - lam * pin.computeGeneralizedGravity(model, d_r, q)[j])
+            dq[k, j] = -(pin.computeGeneralizedGravity(shifted, d_s, q)[j]
+                         - lam * pin.computeGeneralizedGravity(model, d_r, q)[j])
         return dq
-
-    def space(self) -> ParamSpace:
-        r = 1 if self.basis is None else len(self.basis[0])
-        ps = [Param(f"compliance{self.joint}", self.name, "rad/(N m)", self.joint)]
-        ps += [Param(f"compliance{self.joint}_m{k}", self.name, "rad/(N m)", self.joint) for k in range(1, r)]
-        return ParamSpace(tuple(ps))
-
-    def prepare(self, robot, poses: PoseSet) -> "Compliance":
-        Y = gravity_regressor_rows(robot, poses.q, self.joint)
-        pi_urdf = urdf_inertial_parameters(robot)
-        tau = Y @ pi_urdf
-        rms = np.sqrt(np.mean(tau ** 2))
-        if rms <= 1e-9:  # a joint whose axis is vertical on all poses carries no gravity torque
-            return Compliance(self.joint, tuple((float(v),) for v in pi_urdf))
-        # Row space of Y on the data, minus the URDF torque direction.
-        u = tau / np.linalg.norm(tau)
-        Yp = Y - np.outer(u, u @ Y)
-        _, s, Vt = np.linalg.svd(Yp, full_matrices=False)
-        keep = s > _RANK_TOL * max(s[0], np.linalg.norm(Y, 2))
-        V = Vt[keep].T  # (10n, r-1)
-        b = Y @ V
-        V = V * (rms / np.sqrt(np.mean(b ** 2, axis=0)))
-        basis = np.column_stack([pi_urdf, V])
-        return Compliance(self.joint, tuple(tuple(float(v) for v in row) for row in basis))
-
-    def joint_map(self, robot, poses: PoseSet) -> np.ndarray:
-        Y = gravity_regressor_rows(robot, poses.q, self.joint)
-        B = self._basis()
-        A = np.zeros((poses.n, robot.n_joints, B.shape[1]))
-        A[:, self.joint - 1, :] = Y @ B
-        return A
 
     def _shifted_model(self, robot, values: np.ndarray):
         """(model with inertias pi + lam pi_URDF, lam), cached per parameter values."""
         key = (id(robot.model), values.tobytes())
         cache = self._shift_cache
         if key not in cache:
-            B = self._basis()
-            pi, pi_ref = B @ values, B[:, 0]
+            pi, pi_ref = self._basis() @ values, urdf_inertial_parameters(robot)
             m, m_ref = pi[0::10], pi_ref[0::10]
             lam = 1.0 + max(0.0, float(np.max(-m / np.where(m_ref > 0, m_ref, np.inf))))
             shifted = pin.Model(robot.model)
@@ -152,25 +172,26 @@ class Compliance(Effect):
         return {}
 
     def to_json(self):
-        return {"effect": self.name, "joint": self.joint, "basis": [list(r) for r in self._basis()]}
+        return {"effect": self.name, "joint": self.joint, "part": self.part,
+                "basis": [list(r) for r in self._basis()]}
 
     @classmethod
     def from_json(cls, d):
-        return cls(int(d["joint"]), tuple(tuple(float(v) for v in r) for r in d["basis"]))
+        return cls(int(d["joint"]), d.get("part", "all"), tuple(tuple(float(v) for v in r) for r in d["basis"]))
 
     def equivalent_compliance(self, values: np.ndarray, robot, poses: PoseSet) -> float:
-        """Least-squares ratio deflection / URDF gravity torque over ``poses`` [rad/(N m)]."""
+        """Least-squares ratio sag / URDF gravity torque over ``poses`` [rad/(N m)]."""
         Y = gravity_regressor_rows(robot, poses.q, self.joint)
-        B = self._basis()
-        dq = Y @ (B @ values)
-        tau = Y @ B[:, 0]
-        return float(dq @ tau / max(tau @ tau, 1e-300))
+        sag = Y @ (self._basis() @ values)
+        tau = Y @ urdf_inertial_parameters(robot)
+        return float(sag @ tau / max(tau @ tau, 1e-300))
 
     def describe(self, values, robot, poses):
         c = self.equivalent_compliance(values, robot, poses)
         Y = gravity_regressor_rows(robot, poses.q, self.joint)
-        dq = Y @ (self._basis() @ values)
-        text = (f"joint {self.joint} gives way {c:.3e} rad per N m of its gravity torque "
+        sag = Y @ (self._basis() @ values)
+        what = {"torque": "", "mass": " (mass-distribution correction)", "all": ""}[self.part]
+        text = (f"joint {self.joint} gives way {c:.3e} rad per N m of its gravity torque{what} "
                 f"(URDF masses), stiffness {1 / c if c else float('inf'):.3e} N m/rad; "
-                f"deflection up to {np.max(np.abs(dq)):.3e} rad on these poses")
+                f"sag up to {np.max(np.abs(sag)):.3e} rad on these poses")
         return {"value": c, "unit": "rad/(N m)", "text": text}
