@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from manipcal.errors import CalibrationError
 from manipcal.mobile import base as B, trace as T
 from manipcal.mobile.optiodom import read_session
 
@@ -58,3 +59,69 @@ def test_cli_bad_session(tmp_path):
     r = subprocess.run([sys.executable, str(REPO / "scripts" / "calibrate_base.py"), str(tmp_path),
                         "--method", "trace"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "metadata file missing" in r.stderr
+
+
+def test_every_differential_method_on_the_june_squares(june):
+    """calibrate_session with each method on 230620202317, validated on the other June squares."""
+    cal = june["230620202317"]
+    gains = {}
+    for method in ("umbmark", "straight", "trace"):
+        res = T.calibrate_session(cal, method, diagnose_effects=False)
+        gains[method] = [T.validate(res["spec"], june[sid])["improvement_pct"]
+                         for sid in ("230620202042", "230620202144", "230620202258")]
+        if method == "straight":
+            assert res["variant"]["deviation"] == "heading"
+            assert res["wheelbase_m"] == cal.wheelbase_m          # a straight line cannot see it
+    # measured umbmark 80.1 / 90.7 / 75.6, straight (heading) 76.5 / 92.3 / 79.2, trace 77.8 /
+    # 94.3 / 85.5 %; with the seed's chord angle the straight method made them worse (-148 %),
+    # so 70 % on every session separates the variants with a margin for round-off.
+    for method, g in gains.items():
+        assert min(g) > 70.0, (method, g)
+
+
+def test_validate_reports_radial_error_statistics(june):
+    s = june["230620202042"]
+    cal = T.calibrate_trace(T.runs_from_session(june["230620202317"]),
+                            B.spec_from_session(june["230620202317"])).calibrated
+    v = T.validate(cal, s)
+    rb, ra = np.array(v["radial_before_mm"]), np.array(v["radial_after_mm"])
+    assert len(rb) == len(ra) == len(s.runs) == v["stats_after"]["n"]
+    assert v["end_before_mm"] == pytest.approx(rb.mean(), rel=1e-12)
+    # eq. (19) on the per-run radial errors is the gain of the mean end-point error
+    assert v["improvement_pct"] == pytest.approx(100 * (1 - ra.mean() / rb.mean()), rel=1e-12)
+    assert v["stats_after"]["std_mm"] == pytest.approx(ra.std(ddof=1), rel=1e-12)
+    assert v["stats_before"]["normal_seed002"] in (True, False)
+
+
+def test_umbmark_and_straight_refuse_an_omni_base():
+    path = OPTIODOM / "omni3" / "square" / "221220201934"
+    if not path.is_dir():
+        pytest.skip("shared OptiOdom data absent")
+    s = read_session(path)
+    for method in ("umbmark", "straight"):
+        with pytest.raises(CalibrationError, match=r"needs a differential drive"):
+            T.calibrate_session(s, method)
+
+
+def test_omni3_trace_fits_the_tracked_point_not_mounting_angles():
+    """The omni3 mocap body sits ~4 cm off the wheels' centre; fitted mounting angles fake it."""
+    folder = OPTIODOM / "omni3" / "square"
+    if not folder.is_dir():
+        pytest.skip("shared OptiOdom data absent")
+    cal, other = read_session(folder / "221220201934"), read_session(folder / "221220201953")
+    nom = B.spec_from_session(cal)
+    runs = T.runs_from_session(cal)
+    fit = T.calibrate_trace(runs, nom)
+    d = fit.as_dict()
+    # measured (-27.6, -33.3) mm, std ~0.3 mm: tens of sigma from zero
+    assert np.hypot(d["ref_x"]["value"], d["ref_y"]["value"]) > 0.02
+    mounts = T.calibrate_trace(runs, nom, T.physical_mask(nom, omni_mount=True))
+    g_new = T.validate(fit.calibrated, other)["improvement_pct"]
+    g_old = T.validate(T.calibrate_trace(runs, nom, T.physical_mask(nom, omni_mount=True) &
+                                         ~B.param_space(nom).mask("reference_offset")).calibrated,
+                       other)["improvement_pct"]
+    # measured 81.5 % against 69.2 % with mounting angles in place of the offset; own runs
+    # 27.7 mm against 48.3 mm mean end error
+    assert g_new > 75.0 and g_new > g_old + 8.0, (g_new, g_old)
+    assert T.validate(fit.calibrated, cal)["end_after_mm"] < 35.0
+    assert mounts.fit.rss <= fit.fit.rss * (1 + 1e-9)     # more parameters fit at least as well

@@ -96,22 +96,34 @@ def runs_from_session(session, spec: B.BaseSpec | None = None) -> list[RunData]:
             for r in session.runs]
 
 
-def physical_mask(spec: B.BaseSpec, *, crab: bool = False) -> np.ndarray:
+def physical_mask(spec: B.BaseSpec, *, crab: bool = False, omni_mount: bool = False) -> np.ndarray:
     """The physical parameters of a trace calibration, mask over :func:`base.param_space`.
 
-    Every wheel diameter, the wheelbase (centre distance) and, for omni wheels, every mounting
-    angle. For fixed wheels only a common mounting yaw (crab angle: the driving direction
-    against the tracked heading) is consistent with the no-slip model; it is included only with
-    ``crab=True`` (wheel 1's yaw then moves every wheel's yaw). On the OptiOdom diff data it is
-    ~4.5 mrad but fails the diagnosis's jackknife rule (4.0 sigma) at 3.5 sigma, and leaving it
-    out validates better on the other June sessions (85.9 % against 83.9 % mean end-point gain).
+    Every wheel diameter and the wheelbase (centre distance). Then, by drive type:
+
+    * **fixed wheels** (differential): only a common mounting yaw (crab angle: the driving
+      direction against the tracked heading) is consistent with the no-slip model; it is
+      included only with ``crab=True`` (wheel 1's yaw then moves every wheel's yaw). On the
+      OptiOdom diff data it is ~4.5 mrad but fails the diagnosis's jackknife rule (4.0 sigma) at
+      3.5 sigma; the tracked-point offset is rejected there too (0.05 sigma, CV worse by 6 %).
+    * **omni wheels**: the tracked-point offset ``ref_x, ref_y`` (where the motion-capture
+      body sits against the wheels' centre). Per-wheel mounting angles only with
+      ``omni_mount=True``. Chosen by leave-one-run-out cross-validation of the end-point error
+      on omni3/square 221220201934 (11 runs): diameters + centre distance + mounting angles
+      52.4 mm, + offset as well 34.8 mm, diameters + centre distance + offset 33.1 mm (the
+      offset comes out at (-28, -33) mm; the diagnosis accepts it at 6.4 jackknife sigma).
+      Without the offset, the mounting angles (up to 20 mrad) stand in for it and do not
+      transfer: on the other square session 69.2 % gain with them against 81.5 % without.
     """
     space = B.param_space(spec)
     m = space.mask(["wheel_diameter", "wheelbase"])
     kinds = [w.kind for w in spec.wheels]
-    for i, k in enumerate(kinds, start=1):
-        if k == "omni":
-            m |= space.mask("wheel_mount_angle", i)
+    if any(k == "omni" for k in kinds):
+        m |= space.mask("reference_offset")
+    if omni_mount:
+        for i, k in enumerate(kinds, start=1):
+            if k == "omni":
+                m |= space.mask("wheel_mount_angle", i)
     if crab and all(k == "fixed" for k in kinds):
         m |= space.mask("wheel_mount_angle", 1)
     return m
@@ -349,6 +361,10 @@ def _diameters_out(spec: B.BaseSpec) -> list:
     return [float(d) for d in D]
 
 
+def _is_diff(spec: B.BaseSpec) -> bool:
+    return spec.n_wheels == 2 and all(w.kind == "fixed" for w in spec.wheels)
+
+
 def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = None,
                       *, diagnose_effects: bool = True) -> dict:
     """Calibrate a base on one OptiOdom session with one method.
@@ -392,6 +408,9 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
             out["rejected"] = [{k: r.get(k) for k in ("effect", "wheel", "cv_mm", "rel_gain",
                                                       "p", "z", "reason")} for r in d.rejected]
             out["cv_path_rms_mm"] = {"nominal": d.cv_nominal_mm, "final": d.cv_final_mm}
+    elif method in ("umbmark", "straight") and not _is_diff(nominal):
+        raise CalibrationError(f"{session.path}: method {method!r} needs a differential drive (two "
+                               f"fixed wheels); the session is {session.kind!r}")
     elif method == "umbmark":
         if session.side_m is None:
             raise CalibrationError(f"{session.path}: UMBmark needs the square side L in the metadata")
