@@ -52,7 +52,7 @@ def cmd_calibrate(args) -> int:
     data = read_tracker_csv(args.data, robot.n_joints, robot.lower, robot.upper)
     res = run_calibrate(robot, data, args.out, effects=args.effects, seed=args.seed,
                         test_fraction=args.test_fraction, error_model=args.error_model,
-                        plots=not args.no_plots, progress=say)
+                        plots=not args.no_plots, orientation=args.orientation, progress=say)
     print_summary(res.report, Path(args.out))
     return 0
 
@@ -131,7 +131,7 @@ def cmd_simulate(args) -> int:
                    stations=tuple(args.stations.split(",")),
                    temp_range_c=tuple(float(t) for t in args.temp.split(",")), **kw)
     cols, truth = simulate(robot, spec)
-    data = TrackerData(q=cols["q"], p=cols["p"], station=cols["station"], temp_c=cols["temp_c"], rot=None,
+    data = TrackerData(q=cols["q"], p=cols["p"], station=cols["station"], temp_c=cols["temp_c"], rot=cols["rot"],
                        direction=cols["direction"], source="", rows=np.arange(1, len(cols["q"]) + 1))
     extra = {f"{c}_true": truth.p_true[:, k] * 1e3 for k, c in enumerate("xyz")}
     write_tracker_csv(args.out, data, extra=extra)
@@ -163,6 +163,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--test-fraction", type=float, default=0.25, help="share of poses held out for the report")
     c.add_argument("--error-model", choices=("full", "rotxyz"), default="full")
+    c.add_argument("--orientation", action="store_true",
+                   help="also fit the measured probe orientations (rx, ry, rz columns)")
     c.add_argument("--no-plots", action="store_true")
     c.set_defaults(func=cmd_calibrate)
 

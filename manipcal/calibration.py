@@ -114,7 +114,7 @@ class Calibration:
         if name in self.model.stations:
             raise CalibrationError(f"station {name!r} is already in this calibration")
         S = len(self.model.stations)
-        model = ArmModel(self.model.robot, self.model.stations + (name,), self.model.effects)
+        model = ArmModel(self.model.robot, self.model.stations + (name,), self.model.effects, self.model.orientation)
         x = np.concatenate([self.x[: 6 * S], np.zeros(6), self.x[6 * S:]])
         poses = PoseSet(q=np.atleast_2d(np.asarray(q, dtype=float)), station=np.full(len(q), S),
                         temp_c=None if temp_c is None else np.asarray(temp_c, dtype=float),
@@ -144,6 +144,7 @@ class Calibration:
             "robot": {"urdf": robot.source_name, "urdf_path": str(Path(robot.urdf_path).resolve()),
                       "tip": robot.tip, "joints": list(robot.joint_names)},
             "stations": list(self.model.stations),
+            "orientation": self.model.orientation,
             "effects": [e.to_json() for e in self.model.effects],
             "parameters": [
                 {"name": p.name, "effect": p.effect, "unit": p.unit, "joint": p.joint,
@@ -182,7 +183,8 @@ def load_calibration(path) -> Calibration:
         robot = load_robot(rd["urdf"], rd["tip"])
     except CalibrationError:
         robot = load_robot(rd["urdf_path"], rd["tip"])
-    model = ArmModel(robot, tuple(d["stations"]), tuple(effect_from_json(e) for e in d["effects"]))
+    model = ArmModel(robot, tuple(d["stations"]), tuple(effect_from_json(e) for e in d["effects"]),
+                     bool(d.get("orientation", False)))
     names = model.space().names
     stored = [p["name"] for p in d["parameters"]]
     if stored != names:

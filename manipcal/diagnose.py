@@ -45,7 +45,7 @@ from .arm import ArmModel
 from .effects import Backlash, Compliance, ErrorFrames, JointOffset, Thermal, Transmission, error_frame_names
 from .effects.base import Effect, PoseSet
 from .effects.thermal import MIN_LINK_LENGTH, link_translation
-from .fitting import calibrate_model, fit_model
+from .fitting import ORIENTATION_WEIGHT_M, calibrate_model, fit_model, stacked
 from .identify import identifiability
 
 #: Minimum relative CV gain for acceptance (rule (a) above).
@@ -73,7 +73,11 @@ def cv_folds(n: int, k: int = 5, block: int = 10, seed: int = 0) -> np.ndarray:
 
 @dataclass
 class _Linear:
-    """Linearised problem at a fitted point: residual r0 (N, 3) and Jacobian J (N, 3, P)."""
+    """Linearised problem at a fitted point: residual r0 (N, K) and Jacobian J (N, K, P).
+
+    K = 3 (positions) or 6 (positions, then weighted orientations); folds are refitted on all
+    rows, the score is the position distance only.
+    """
 
     r0: np.ndarray
     J: np.ndarray
@@ -87,7 +91,7 @@ class _Linear:
             A = self.J[tr][:, :, cols].reshape(-1, len(cols))
             dx = np.linalg.lstsq(A, -self.r0[tr].ravel(), rcond=None)[0]
             res = self.r0[te] + self.J[te][:, :, cols] @ dx
-            errs[te] = np.linalg.norm(res, axis=1)
+            errs[te] = np.linalg.norm(res[:, :3], axis=1)
         return float(np.mean(errs))
 
     def without(self, idx: np.ndarray, x_idx: np.ndarray) -> "_Linear":
@@ -144,7 +148,8 @@ class Diagnosis:
         return self.steps[-1]
 
 
-def geometry_effects(model: ArmModel, poses: PoseSet, x: np.ndarray, error_model: str = "full") -> list[Effect]:
+def geometry_effects(model: ArmModel, poses: PoseSet, x: np.ndarray, error_model: str = "full",
+                     rot_meas: np.ndarray | None = None) -> list[Effect]:
     """Joint offsets + the identifiable error-frame components on these poses.
 
     Parameters
@@ -152,6 +157,8 @@ def geometry_effects(model: ArmModel, poses: PoseSet, x: np.ndarray, error_model
     model : ArmModel
         The nominal model (registration + tool) fitted at ``x``.
     error_model : {"full", "rotxyz"}
+    rot_meas : ndarray, shape (N, 3, 3), optional
+        Measured probe orientations: identifiability then counts them too.
 
     Returns
     -------
@@ -163,7 +170,10 @@ def geometry_effects(model: ArmModel, poses: PoseSet, x: np.ndarray, error_model
     frames = ErrorFrames(tuple(error_frame_names(n, error_model)))
     trial = model.with_effects(list(model.effects) + offsets + [frames])
     xt = np.concatenate([x, np.zeros(len(trial.space()) - len(x))])
-    _, J = trial.evaluate(xt, poses)
+    if rot_meas is None:
+        _, J = trial.evaluate(xt, poses)
+    else:  # orientations make more components identifiable (the last frame's rotations)
+        _, J = stacked(trial, xt, poses, np.zeros((poses.n, 3)), rot_meas=rot_meas)
     P0 = len(x)
     groups = [np.arange(P0), np.arange(P0, P0 + n)]
     start = P0 + n
@@ -215,7 +225,8 @@ def _free_columns(model: ArmModel, J: np.ndarray) -> np.ndarray:
 def diagnose(robot, poses: PoseSet, p_meas: np.ndarray, stations: tuple[str, ...], *,
              folds: int = 5, seed: int = 0, error_model: str = "full",
              effects: tuple[str, ...] = PHYSICAL_EFFECTS, max_rounds: int = 6,
-             progress: Callable[[str], None] | None = None) -> Diagnosis:
+             progress: Callable[[str], None] | None = None, rot_meas: np.ndarray | None = None,
+             rot_weight: float = ORIENTATION_WEIGHT_M) -> Diagnosis:
     """Run the search of the module docstring on training poses.
 
     Parameters
@@ -236,6 +247,10 @@ def diagnose(robot, poses: PoseSet, p_meas: np.ndarray, stations: tuple[str, ...
         At most this many physical effects are added.
     progress : callable, optional
         Called with a line of text at each step.
+    rot_meas : ndarray, shape (N, 3, 3), optional
+        Measured probe orientations: every fit then also matches them (weighted by
+        ``rot_weight`` [m/rad], :data:`manipcal.fitting.ORIENTATION_WEIGHT_M`); scores stay position
+        distances.
 
     Returns
     -------
@@ -244,22 +259,25 @@ def diagnose(robot, poses: PoseSet, p_meas: np.ndarray, stations: tuple[str, ...
     # The linear algebra here is many small problems (<= 3 N x ~200): BLAS threads only add
     # overhead (measured 40x slower lstsq with 2 threads on a loaded 2-core machine).
     with threadpool_limits(limits=1, user_api="blas"):
-        return _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects, max_rounds, progress)
+        return _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects, max_rounds, progress,
+                         rot_meas, rot_weight)
 
 
-def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects, max_rounds, progress):
+def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects, max_rounds, progress,
+              rot_meas, rot_weight):
     say = progress or (lambda s: None)
     fold = cv_folds(poses.n, folds, seed=seed)
     diag = Diagnosis()
-    m_scalar = 3 * poses.n
+    m_scalar = (3 if rot_meas is None else 6) * poses.n
+    meas = {"rot_meas": rot_meas, "rot_weight": rot_weight}
 
     def linearise(model, x):
-        p, J = model.evaluate(x, poses)
-        return _Linear(p - p_meas, J, fold)
+        r, J = stacked(model, x, poses, p_meas, **meas)
+        return _Linear(r, J, fold)
 
     # 1. nominal
-    nominal = ArmModel(robot, tuple(stations), ())
-    x0, fit0, _ = calibrate_model(nominal, poses, p_meas)
+    nominal = ArmModel(robot, tuple(stations), (), orientation=rot_meas is not None)
+    x0, fit0, _ = calibrate_model(nominal, poses, p_meas, **meas)
     free0 = np.ones(len(x0), dtype=bool)
     lin0 = linearise(nominal, x0)
     cv0 = lin0.cv(np.flatnonzero(free0))
@@ -267,7 +285,7 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
     say(f"nominal: CV error {cv0 * 1e3:.4f} mm")
 
     # 2. geometry
-    geo_effects = geometry_effects(nominal, poses, x0, error_model)
+    geo_effects = geometry_effects(nominal, poses, x0, error_model, rot_meas)
     geo = nominal.with_effects(geo_effects)
     xg0 = np.concatenate([x0, np.zeros(len(geo.space()) - len(x0))])
     ling = linearise(geo, xg0)
@@ -276,7 +294,7 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
     cvg = ling.cv(colsg)
     F, pval = f_test(lin0.rss(np.flatnonzero(free0)), ling.rss(colsg), int(free0.sum()), len(colsg), m_scalar)
     if cvg < cv0 * (1 - MIN_REL_GAIN) and pval < ALPHA:
-        xg, _ = fit_model(geo, poses, p_meas, xg0, freeg)
+        xg, _ = fit_model(geo, poses, p_meas, xg0, freeg, **meas)
         ling = linearise(geo, xg)
         cvg = ling.cv(colsg)
         diag.steps.append(Step("geometry", geo, xg, freeg, cvg))
@@ -329,7 +347,7 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
         c, cvt, F, pval, free_t = min(ok, key=lambda s: s[1])
         trial = cur.model.with_effects(list(cur.model.effects) + [c])
         xt0 = np.concatenate([cur.x, np.zeros(len(c.space()))])
-        xt, _ = fit_model(trial, poses, p_meas, xt0, free_t)
+        xt, _ = fit_model(trial, poses, p_meas, xt0, free_t, **meas)
         lint = linearise(trial, xt)
         cv_t = lint.cv(np.flatnonzero(free_t))
         name = f"{cur.name} + {c.label}"

@@ -51,13 +51,6 @@ def initial_registration(model: ArmModel, poses: PoseSet, p_meas: np.ndarray,
     return x
 
 
-def model_identifiability(model: ArmModel, poses: PoseSet, x: np.ndarray,
-                          maps: Maps | None = None) -> Identifiability:
-    """Identifiable parameters of ``model`` on these poses, registration and tool first."""
-    _, J = model.evaluate(x, poses, maps)
-    return identifiability(J.reshape(-1, J.shape[2]), model.space(), groups=model.groups())
-
-
 #: Weight of an orientation residual [m/rad]: tracker position noise over probe orientation noise
 #: (IPA UR10 data: ~0.01 mm per axis against ~0.003 deg = 5e-5 rad), so both count as one sigma.
 ORIENTATION_WEIGHT_M = 0.2
@@ -135,6 +128,26 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
     return full(fit.x), fit
 
 
+def stacked(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, maps: Maps | None = None,
+            rot_meas: np.ndarray | None = None, rot_weight: float = ORIENTATION_WEIGHT_M):
+    """Residuals and Jacobian per pose, positions then (weighted) orientations.
+
+    Returns
+    -------
+    r : ndarray, shape (N, K) [m], K = 3 (positions) or 6 (with orientations)
+    J : ndarray, shape (N, K, P)
+    """
+    maps = maps or model.maps(poses)
+    p, J = model.evaluate(x, poses, maps)
+    r = p - p_meas
+    if rot_meas is None:
+        return r, J
+    R, Jrot = model.evaluate_orientation(x, poses, maps)
+    Jl = np.array([pin.Jlog3(a.T @ b) for a, b in zip(rot_meas, R)])
+    return (np.concatenate([r, rot_weight * _rotation_residual(rot_meas, R)], axis=1),
+            np.concatenate([J, rot_weight * (Jl @ Jrot)], axis=1))
+
+
 def initial_probe_rotation(model: ArmModel, poses: PoseSet, x: np.ndarray, rot_meas: np.ndarray) -> np.ndarray:
     """``x`` with the probe's rotation in the tip frame from the chordal mean (closed form)."""
     x = np.array(x, dtype=float)
@@ -153,8 +166,7 @@ def calibrate_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray,
     """Registration from Kabsch, then registration + tool, then all identifiable parameters.
 
     With ``rot_meas`` (and ``model.orientation``) the probe rotation starts from its closed-form
-    mean and the orientations join the residual (see :func:`fit_model`); identifiability is
-    still decided on the positions, the probe rotation always being free.
+    mean and the orientations join the residual (see :func:`fit_model`) and the identifiability.
 
     Returns
     -------
@@ -178,10 +190,9 @@ def calibrate_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray,
             x = initial_probe_rotation(model, poses, x, rot_meas)
     else:
         x = np.array(x0, dtype=float)
-    ident = model_identifiability(model, poses, x, maps)
+    _, J = stacked(model, x, poses, p_meas, maps, rot_meas, rot_weight)
+    ident = identifiability(J.reshape(-1, P), model.space(), groups=model.groups())
     free = np.zeros(P, dtype=bool)
     free[ident.kept] = True
-    if model.orientation:
-        free[model.tool_slice.stop: model.head_size] = rot_meas is not None
     x, fit = fit_model(model, poses, p_meas, x, free, maps, rot_meas=rot_meas, rot_weight=rot_weight)
     return x, fit, ident

@@ -25,7 +25,7 @@ from .diagnose import (ALPHA, MIN_REL_GAIN, Diagnosis, Step, _free_columns, _Lin
 from .effects import Backlash, Compliance, JointOffset, Thermal, Transmission
 from .effects.base import PoseSet, direction_from_order
 from .errors import CalibrationError
-from .fitting import calibrate_model
+from .fitting import _rotation_residual, calibrate_model, stacked
 from .tracker import TrackerData, check_enough_poses
 
 _PER_JOINT = {"joint_offset": JointOffset, "compliance": Compliance, "transmission": Transmission,
@@ -84,13 +84,14 @@ def parse_effects(text: str, n_joints: int) -> list[str]:
     return out
 
 
-def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, say) -> Diagnosis:
+def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, say, rot_meas=None) -> Diagnosis:
     """Fit the asked-for effects without a search (still scored by the same CV)."""
-    nominal = ArmModel(robot, stations, ())
-    x0, _, _ = calibrate_model(nominal, poses, p_meas)
+    meas = {"rot_meas": rot_meas}
+    nominal = ArmModel(robot, stations, (), orientation=rot_meas is not None)
+    x0, _, _ = calibrate_model(nominal, poses, p_meas, **meas)
     effects = []
     if "geometry" in labels:
-        effects += geometry_effects(nominal, poses, x0, error_model)
+        effects += geometry_effects(nominal, poses, x0, error_model, rot_meas)
     for lab in labels:
         name, _, j = lab.partition("@")
         if name in _PER_JOINT:
@@ -107,11 +108,12 @@ def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, 
     steps = [(nominal, x0)]
     if effects:
         model = nominal.with_effects(effects)
-        x, _, _ = calibrate_model(model, poses, p_meas, np.concatenate([x0, np.zeros(len(model.space()) - len(x0))]))
+        x, _, _ = calibrate_model(model, poses, p_meas, np.concatenate([x0, np.zeros(len(model.space()) - len(x0))]),
+                                  **meas)
         steps.append((model, x))
     for k, (model, x) in enumerate(steps):
-        p, J = model.evaluate(x, poses)
-        lin = _Linear(p - p_meas, J, fold)
+        r, J = stacked(model, x, poses, p_meas, **meas)
+        lin = _Linear(r, J, fold)
         free = _free_columns(model, J)
         name = "nominal" if k == 0 else " + ".join(["geometry"] * ("geometry" in labels) +
                                                     [e.label for e in model.effects if e.name not in ("geometry", "joint_offset")])
@@ -120,7 +122,7 @@ def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, 
     if len(steps) > 1:  # what each asked-for block is worth: drop-one findings
         final = diag.steps[-1]
         diag.findings = block_findings(final.model, final.x, np.flatnonzero(final.free), lin, final.cv_m,
-                                       3 * poses.n, robot, poses, physical=True)
+                                       r.size, robot, poses, physical=True)
     return diag
 
 
@@ -145,7 +147,7 @@ def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarra
 
 def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | None = None,
                   seed: int = 0, test_fraction: float = 0.25, error_model: str = "full",
-                  folds: int = 5, plots: bool = True,
+                  folds: int = 5, plots: bool = True, orientation: bool = False,
                   progress: Callable[[str], None] | None = None) -> RunResult:
     """Calibrate ``robot`` on ``data`` and write the outputs to ``out``.
 
@@ -164,6 +166,9 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     error_model : {"full", "rotxyz"}
     folds : int
     plots : bool
+    orientation : bool
+        Fit the measured probe orientations (``rx, ry, rz`` columns) as well as the positions;
+        held-out figures stay position distances, with the orientation error beside them.
     progress : callable, optional
 
     Returns
@@ -183,13 +188,17 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     if len(test) and len(train) < 0.5 * data.n:
         raise CalibrationError(f"{data.source}: test fraction {test_fraction} leaves too few training poses")
     poses_tr, p_tr = poses_all.subset(train), data.p[train]
+    if orientation and data.rot is None:
+        raise CalibrationError(f"{data.source}: --orientation needs the rx, ry, rz columns")
+    rot_all = data.rot if orientation else None
+    rot_tr = None if rot_all is None else rot_all[train]
     say(f"{data.source}: {data.n} poses, {len(stations)} station(s); {len(train)} for training, "
         f"{len(test)} held out for the report")
     if labels is None:
         diag = diagnose(robot, poses_tr, p_tr, stations, folds=folds, seed=seed, error_model=error_model,
-                        progress=say)
+                        progress=say, rot_meas=rot_tr)
     else:
-        diag = _explicit(robot, poses_tr, p_tr, stations, labels, error_model, folds, seed, say)
+        diag = _explicit(robot, poses_tr, p_tr, stations, labels, error_model, folds, seed, say, rot_tr)
 
     models = []
     for st in diag.steps:
@@ -198,6 +207,10 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         if len(test):
             err = _errors_mm(st.model, st.x, poses_all.subset(test), data.p[test])
             row.update(test_mean_mm=float(err.mean()), test_max_mm=float(err.max()))
+            if rot_all is not None:
+                R, _ = st.model.evaluate_orientation(st.x, poses_all.subset(test))
+                ang = np.degrees(np.linalg.norm(_rotation_residual(rot_all[test], R), axis=1))
+                row.update(test_rot_mean_deg=float(ang.mean()), test_rot_max_deg=float(ang.max()))
         else:
             row.update(test_mean_mm=None, test_max_mm=None)
         models.append(row)
@@ -215,15 +228,16 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
             row.update(test_mean_mm=None, test_max_mm=None)
         models.append(row)
     say(f"final fit of '{sel.name}' on all {data.n} poses")
-    x_all, fit_all, ident = calibrate_model(sel.model, poses_all, data.p, sel.x)
+    x_all, fit_all, ident = calibrate_model(sel.model, poses_all, data.p, sel.x, rot_meas=rot_all)
     std = np.zeros(len(x_all))
     std[np.sort(ident.kept)] = fit_all.std  # the fit's order is the free mask's: sorted
     learned = None
     if want_learned:
         learned = _fit_learned(robot, sel.model, x_all, poses_all, data.p, seed, say)
     info = {"data": str(data.source), "n_poses": int(data.n), "n_train_report": int(len(train)),
+            "orientation": bool(orientation),
             "n_test_report": int(len(test)), "seed": seed, "error_model": error_model,
-            "rms_all_mm": float(np.sqrt(fit_all.rss / data.n) * 1e3),
+            "fit_mean_all_mm": float(_errors_mm(sel.model, x_all, poses_all, data.p).mean()),
             "identifiable": int(ident.n_identifiable), "eliminated": ident.eliminated_names()}
     cal = Calibration(sel.model, x_all, std, info, learned)
     report = {

@@ -47,6 +47,8 @@ class Truth:
         [rad], [rad], [1/K].
     base_in_tracker : dict[str, pin.SE3]
     tool_in_tip : ndarray, shape (3,) [m]
+    probe_in_tip : ndarray, shape (3, 3)
+        Rotation of the probe frame in the tip frame.
     p_true : ndarray, shape (N, 3) [m]
         Noise-free reflector positions in the tracker frame (the noise floor's reference).
     """
@@ -59,6 +61,7 @@ class Truth:
     thermal: dict
     base_in_tracker: dict
     tool_in_tip: np.ndarray
+    probe_in_tip: np.ndarray
     p_true: np.ndarray
 
 
@@ -88,6 +91,8 @@ class SimSpec:
         Repeatability jitter per joint [rad].
     noise_m : float
         Tracker noise per axis [m].
+    orientation_noise_rad : float
+        Noise of the measured probe orientation per axis [rad] (a 6-DOF probe: ~0.003 deg).
     q_fixed : dict[int, float]
         Joints held at a value [rad] (the seed's experiment keeps q3 = 0).
     limit_fraction : float
@@ -112,6 +117,7 @@ class SimSpec:
     mass_scatter: float = 0.15
     jitter_rad: float = 2e-6
     noise_m: float = TRACKER_NOISE_M
+    orientation_noise_rad: float = 5e-5
     q_fixed: dict = field(default_factory=dict)
     limit_fraction: float = 0.9
     stations: tuple = ("0",)
@@ -158,7 +164,8 @@ def simulate(robot: Robot, spec: SimSpec):
     -------
     columns : dict[str, ndarray]
         ``q`` (N, n) [rad], ``p`` (N, 3) [m] measured in the tracker frame, ``station`` (N,)
-        str, ``temp_c`` (N,), ``direction`` (N, n).
+        str, ``temp_c`` (N,), ``direction`` (N, n), ``rot`` (N, 3, 3) the measured probe
+        orientation in the tracker frame.
     truth : Truth
     """
     rng = np.random.default_rng(spec.seed)
@@ -189,6 +196,9 @@ def simulate(robot: Robot, spec: SimSpec):
         trans_amp[j] = amp
 
     tool_in_tip = rng.normal(0.0, 0.03, 3) + np.array([0.0, 0.0, 0.05])
+    # orientations draw from their own stream, so adding them left every position draw unchanged
+    rng_rot = np.random.default_rng([spec.seed, 1])
+    probe_in_tip = pin.exp3(rng_rot.normal(0.0, 1.0, 3))
     base_in_tracker = {}
     for s in spec.stations:
         R = pin.exp3(rng.normal(size=3) * np.array([0.2, 0.2, np.pi]))
@@ -203,6 +213,7 @@ def simulate(robot: Robot, spec: SimSpec):
     nominal_t = {j: (model.jointPlacements[j + 1].translation.copy() if j < n else tip_placement.translation.copy())
                  for j in spec.thermal}
     p_true = np.empty((N, 3))
+    rot = np.empty((N, 3, 3))
     for k in range(N):
         dT = temp_c[k] - T0
         tip_M = tip_placement.copy()
@@ -230,10 +241,12 @@ def simulate(robot: Robot, spec: SimSpec):
         oMtip = data.oMi[n] * tip_M
         p_base = oMtip.act(tool_in_tip)
         p_true[k] = base_in_tracker[station[k]].act(p_base)
+        rot[k] = (base_in_tracker[station[k]].rotation @ oMtip.rotation @ probe_in_tip
+                  @ pin.exp3(rng_rot.normal(0.0, spec.orientation_noise_rad, 3)))
     p_meas = p_true + rng.normal(0.0, spec.noise_m, (N, 3))
     truth = Truth(errors, dict(spec.compliance), trans_amp, dict(spec.joint_offset), dict(spec.backlash),
-                  dict(spec.thermal), base_in_tracker, tool_in_tip, p_true)
-    cols = {"q": q_cmd, "p": p_meas, "station": station, "temp_c": temp_c, "direction": direction}
+                  dict(spec.thermal), base_in_tracker, tool_in_tip, probe_in_tip, p_true)
+    cols = {"q": q_cmd, "p": p_meas, "station": station, "temp_c": temp_c, "direction": direction, "rot": rot}
     return cols, truth
 
 

@@ -70,3 +70,24 @@ def test_issue2_noise_floor_800_poses_q3_zero(iiwa):
     err = np.linalg.norm(p - cols["p"][test], axis=1).mean()
     floor = np.linalg.norm(truth.p_true[test] - cols["p"][test], axis=1).mean()
     assert err < 1.15 * floor, (err, floor)
+
+
+def test_orientation_measurements_recover_the_probe_rotation(iiwa):
+    """With rx, ry, rz the probe's rotation in the tip frame is identified (6 tool parameters) and
+    held-out orientations are predicted to the probe's noise."""
+    from manipcal.fitting import _rotation_residual
+
+    cols, truth = simulate(iiwa, SimSpec(n_poses=300, seed=3))
+    poses = PoseSet(q=cols["q"], station=np.zeros(300, dtype=int))
+    tr, te = np.arange(200), np.arange(200, 300)
+    model = ArmModel(iiwa, ("0",), (ErrorFrames(tuple(error_frame_names(7, "full"))),), orientation=True)
+    x, fit, ident = calibrate_model(model, poses.subset(tr), cols["p"][tr], rot_meas=cols["rot"][tr])
+    assert all(i in ident.kept for i in range(model.tool_slice.start, model.head_size))  # tool: 6
+    R, _ = model.evaluate_orientation(x, poses.subset(te))
+    ang = np.linalg.norm(_rotation_residual(cols["rot"][te], R), axis=1)
+    # noise 5e-5 rad per axis: the angle of a 3-D normal error has mean 1.6 sigma = 8e-5 rad
+    assert ang.mean() < 1.5 * 8e-5
+    p, _ = model.evaluate(x, poses.subset(te), jacobian=False)
+    err = np.linalg.norm(p - cols["p"][te], axis=1).mean()
+    floor = np.linalg.norm(truth.p_true[te] - cols["p"][te], axis=1).mean()
+    assert err < 1.15 * floor
