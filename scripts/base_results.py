@@ -50,7 +50,7 @@ def main(argv=None) -> int:
             try:
                 res = T.calibrate_session(cal, method, diagnose_effects=False)
             except CalibrationError as exc:
-                print(f"| {method} | cannot run: {exc} |" + " |" * (len(groups["same"]) + 2))
+                print(f"| {method} | cannot run: {str(exc).replace(str(cal.path) + ': ', '')} |" + " |" * (len(groups["same"]) + 2))
                 continue
             own = T.validate(res["spec"], cal)
             cells = [f"{own['end_before_mm']:.1f} -> {own['end_after_mm']:.1f}"]
