@@ -31,17 +31,24 @@ def report_markdown(report: dict, cal) -> str:
         lines.append(f"Cross-validated error of the URDF with registration and reflector offset: "
                      f"{nominal['cv_mean_mm']:.3f} mm.")
     lines += ["", "## Causes found", ""]
+    geometric = [f for f in report["findings"] if f["effect"] in ("geometry", "joint_offset")]
+    physical = [f for f in report["findings"] if f not in geometric]
     if not report["findings"]:
         lines.append("No cause passed the acceptance rule.")
-    for f in report["findings"]:
+    for f in physical:
         where = f"joint {f['joint']}" if f["joint"] is not None else "the robot"
-        if f["effect"] == "geometry":
-            where = f"the frame after joint {f['joint']}"
         unit = _UNIT_TEXT.get(f["unit"], f["unit"])
-        lines.append(f"- **{f['effect']}** at {where}: {f['value']:.4g} {unit}; "
-                     f"{f['gain_mm']:.4f} mm of the cross-validated error. "
-                     f"{f['evidence'].get('text', '')} (F = {f['evidence'].get('F', float('nan')):.1f}, "
+        lines.append(f"- **{f['effect']}** at {where}: {f['value']:.4g} {unit}; {f['gain_mm']:.4f} mm of the "
+                     f"cross-validated error. {f['evidence'].get('text', '')} (F = {f['evidence'].get('F', float('nan')):.1f}, "
                      f"p = {f['evidence'].get('p_value', float('nan')):.2g})")
+    if geometric:
+        lines += ["", "Geometric errors the data need (largest first; *moves* is the RMS displacement of the block's "
+                  "largest parameter at the measured points, *gain* the CV error lost without the block):", "",
+                  "| cause | where | moves [mm] | gain [mm] | values |", "|---|---|---:|---:|---|"]
+        for f in geometric:
+            where = (f"frame after joint {f['joint']}" if f["effect"] == "geometry" else f"joint {f['joint']}")
+            lines.append(f"| {f['effect']} | {where} | {f['evidence'].get('largest_mm', float('nan')):.4f} | "
+                         f"{f['gain_mm']:.4f} | {f['evidence'].get('text', '')} |")
     lines += ["", "## Models", "",
               "| model | parameters | CV mean [mm] | held-out mean [mm] | held-out max [mm] |",
               "|---|---:|---:|---:|---:|"]

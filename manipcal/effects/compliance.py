@@ -187,11 +187,15 @@ class Compliance(Effect):
         return float(sag @ tau / max(tau @ tau, 1e-300))
 
     def describe(self, values, robot, poses):
-        c = self.equivalent_compliance(values, robot, poses)
         Y = gravity_regressor_rows(robot, poses.q, self.joint)
         sag = Y @ (self._basis() @ values)
-        what = {"torque": "", "mass": " (mass-distribution correction)", "all": ""}[self.part]
-        text = (f"joint {self.joint} gives way {c:.3e} rad per N m of its gravity torque{what} "
+        if self.part == "mass":
+            rms = float(np.sqrt(np.mean(sag ** 2)))
+            return {"value": rms, "unit": "rad",
+                    "text": f"joint {self.joint}'s sag does not follow the URDF's gravity torque (the true "
+                            f"masses differ): correction {rms:.3e} rad RMS, {np.max(np.abs(sag)):.3e} rad at most"}
+        c = self.equivalent_compliance(values, robot, poses)
+        text = (f"joint {self.joint} gives way {c:.3e} rad per N m of its gravity torque "
                 f"(URDF masses), stiffness {1 / c if c else float('inf'):.3e} N m/rad; "
                 f"sag up to {np.max(np.abs(sag)):.3e} rad on these poses")
         return {"value": c, "unit": "rad/(N m)", "text": text}
