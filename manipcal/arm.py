@@ -281,23 +281,8 @@ class ArmModel:
                 Jr = pin.Jexp3(reg[s, 3:])
                 J[m, :, 6 * s + 3: 6 * s + 6] = -R_s[s] @ skew(p_base[m]) @ Jr
         J[:, :, 6 * S: 6 * S + 3] = np.einsum("nij,njk->nik", Rk, R_tip)
-        if maps.frame_const or maps.frame_pose:
-            # frame effects: R_F [I, -[r]x] Jexp6(e), rotated into the tracker frame
-            B = np.concatenate([R_F, -R_F @ skew(r_F)], axis=3)  # (N, n, 3, 6)
-            if np.any(tw):
-                if maps.constant_frames:
-                    B = B @ np.array([pin.Jexp6(tw[0, i]) for i in range(n)])
-                else:
-                    B = B @ np.array([[pin.Jexp6(tw[k, i]) for i in range(n)] for k in range(N)])
-            B = np.einsum("nij,nkjc->nkic", Rk, B)
-            for sl, G in maps.frame_const:
-                J[:, :, sl] = np.einsum("nijc,icp->njp", B, G)
-            for sl, G in maps.frame_pose:
-                J[:, :, sl] = np.einsum("nijc,nicp->njp", B, G)
-        if maps.joint:
-            Jq = np.einsum("nij,njk->nik", Rk, Jq)
-            for sl, A in maps.joint:
-                J[:, :, sl] = Jq @ A
+        # frame effects: R_F [I, -[r]x] Jexp6(e); joint effects: the point's joint Jacobian
+        _effect_columns(J, Rk, np.concatenate([R_F, -R_F @ skew(r_F)], axis=3), Jq, tw, maps)
         return p_out, J
 
     def _kinematics(self, q: np.ndarray, tw: np.ndarray, constant: bool, tool: np.ndarray) -> dict:
@@ -378,24 +363,9 @@ class ArmModel:
             m = poses.station == s
             Jrot[m, :, 6 * s + 3: 6 * s + 6] = Rt[m] @ R_s[m] @ pin.Jexp3(reg[s, 3:])
         Jrot[:, :, 6 * S + 3: 6 * S + 6] = pin.Jexp3(w_tool)
-        RtRs = Rt @ R_s
-        if maps.frame_const or maps.frame_pose:
-            B = kin["R_F"]  # rotation part of R_F [I, -[r]x; 0, I]: the twist's angular block
-            B = np.concatenate([np.zeros_like(B), B], axis=3)
-            if np.any(tw):
-                if maps.constant_frames:
-                    B = B @ np.array([pin.Jexp6(tw[0, i]) for i in range(n)])
-                else:
-                    B = B @ np.array([[pin.Jexp6(tw[k, i]) for i in range(n)] for k in range(N)])
-            B = np.einsum("nij,nkjc->nkic", RtRs, B)
-            for sl, G in maps.frame_const:
-                Jrot[:, :, sl] = np.einsum("nijc,icp->njp", B, G)
-            for sl, G in maps.frame_pose:
-                Jrot[:, :, sl] = np.einsum("nijc,nicp->njp", B, G)
-        if maps.joint:
-            Jw = RtRs @ kin["Jw"]
-            for sl, A in maps.joint:
-                Jrot[:, :, sl] = Jw @ A
+        # the angular block of each error twist rotates the probe by R_F dw; joints by their axes
+        R_F = kin["R_F"]
+        _effect_columns(Jrot, Rt @ R_s, np.concatenate([np.zeros_like(R_F), R_F], axis=3), kin["Jw"], tw, maps)
         return R, Jrot
 
     def _to_frame(self, p_base: np.ndarray, reg: np.ndarray, station: np.ndarray, frame: str) -> np.ndarray:
@@ -462,6 +432,32 @@ class ArmModel:
         if constant:
             return P @ pin.exp6(tw[0, i]).homogeneous if len(tw) and np.any(tw[0, i]) else P
         return P @ np.array([pin.exp6(t).homogeneous for t in tw[:, i]])
+
+
+def _effect_columns(J: np.ndarray, Rk: np.ndarray, B: np.ndarray, Jq: np.ndarray, tw: np.ndarray,
+                    maps: Maps) -> None:
+    """Fill the effect columns of J (N, 3, P) in place.
+
+    ``B`` (N, n, 3, 6) maps each frame's error twist to the base-frame quantity (point velocity or
+    angular velocity), ``Jq`` (N, 3, n) the joint rates to it, ``Rk`` (N, 3, 3) rotates it into the
+    output frame; the twists' own Jacobian Jexp6(e) is applied when the twists are not zero.
+    """
+    N, n = B.shape[0], B.shape[1]
+    if maps.frame_const or maps.frame_pose:
+        if np.any(tw):
+            if maps.constant_frames:
+                B = B @ np.array([pin.Jexp6(tw[0, i]) for i in range(n)])
+            else:
+                B = B @ np.array([[pin.Jexp6(tw[k, i]) for i in range(n)] for k in range(N)])
+        B = np.einsum("nij,nkjc->nkic", Rk, B)
+        for sl, G in maps.frame_const:
+            J[:, :, sl] = np.einsum("nijc,icp->njp", B, G)
+        for sl, G in maps.frame_pose:
+            J[:, :, sl] = np.einsum("nijc,nicp->njp", B, G)
+    if maps.joint:
+        Jq = Rk @ Jq
+        for sl, A in maps.joint:
+            J[:, :, sl] = Jq @ A
 
 
 def kabsch(points_from: np.ndarray, points_to: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
