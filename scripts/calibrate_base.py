@@ -15,9 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from manipcal.errors import CalibrationError  # noqa: E402
+from manipcal.io import write_text_atomic  # noqa: E402
 from manipcal.mobile import base as B, trace as T  # noqa: E402
 from manipcal.mobile.optiodom import read_session  # noqa: E402
 
@@ -42,14 +41,6 @@ def _jsonable(o):
     if isinstance(o, (np.integer, np.bool_)):
         return o.item()
     return o
-
-
-def _write_atomic(path: Path, text: str):
-    path = path.resolve()
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
 
 
 def _fmt(v, width: int = 7):
@@ -73,12 +64,15 @@ def main(argv=None) -> int:
     ap.add_argument("--no-diagnosis", action="store_true", help="trace: skip the diagnosis")
     ap.add_argument("--double-square", action="store_true",
                     help="differential: validate every method on the simulated double square")
+    ap.add_argument("--plots", type=Path, default=None,
+                    help="folder for base_paths.png and base_end_points.png (paths and UMBmark clusters)")
     a = ap.parse_args(argv)
     try:
         session = read_session(a.session)
         spec = B.load_spec(a.spec) if a.spec else None
         res = T.calibrate_session(session, a.method, spec, diagnose_effects=not a.no_diagnosis)
         cal, nominal = res.pop("spec"), res.pop("nominal")
+        res["session_path"] = str(a.session.resolve())
         res["calibration"] = T.validate(cal, session, nominal if a.spec else None)
         res["validation"] = [T.validate(cal, read_session(d)) for d in a.validate]
         if a.double_square:
@@ -127,8 +121,14 @@ def main(argv=None) -> int:
         print("  ros diff_drive_controller:")
         for k, v in ros.items():
             print(f"    {k}: {v:.6f}")
+    if a.plots:
+        from manipcal.viz import plot_base_paths, plot_end_points
+        a.plots.mkdir(parents=True, exist_ok=True)
+        plot_base_paths(session, nominal, cal, a.plots / "base_paths.png")
+        plot_end_points(session, nominal, cal, a.plots / "base_end_points.png")
+        print(f"  plots: {a.plots / 'base_paths.png'}, {a.plots / 'base_end_points.png'}")
     if a.json:
-        _write_atomic(a.json, json.dumps(_jsonable(res), indent=2) + "\n")
+        write_text_atomic(a.json, json.dumps(_jsonable(res), indent=2) + "\n")
     return 0
 
 
