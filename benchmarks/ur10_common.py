@@ -1,0 +1,279 @@
+"""Shared pieces of the IPA UR10 benchmark and explorations (not library code).
+
+Loading the IPA series straight from /work/shared (through :mod:`manipcal.ipa`, no temporary
+files), the seeded 300-pose training draw of series C, fitting a model given by effect labels
+(``"geometry,compliance@2"``) and scoring it on other pose sets, also on a new tracker station
+through :meth:`manipcal.calibration.Calibration.with_station`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from manipcal.arm import ArmModel
+from manipcal.calibration import Calibration
+from manipcal.effects import Backlash, Compliance, JointOffset, Thermal, Transmission
+from manipcal.effects.base import Effect, PoseSet
+from manipcal.params import Param, ParamSpace
+from manipcal.diagnose import geometry_effects
+from manipcal.fitting import calibrate_model
+from manipcal.ipa import read_ipa_measurements
+from manipcal.pipeline import parse_effects, poses_from_data
+from manipcal.robot import load_robot
+from manipcal.tracker import TrackerData, rotation_from_euler_xyz_deg
+
+HERE = Path(__file__).resolve().parent
+DATA_DIR = HERE.parents[0] / ".." / "shared" / "data" / "ipa-robot-accuracy"
+SERIES_FILES = {
+    "A": "Series_A/measurements_grid.csv",
+    "B": "Series_B/measurements_joint_configurations.csv",
+    "C": "Series_C/measurements_random_poses.csv",
+    "D": "Series_D/measurements_iso_cubes.csv",
+}
+#: Station of each series: B and C share the tracker set-up (docs/ipa_notes.md).
+STATION_OF = {"A": "A", "B": "C", "C": "C", "D": "D"}
+#: Size and seed of the training draw of series C (the task's protocol).
+N_TRAIN = 300
+SEED = 0
+
+_PER_JOINT = {"joint_offset": JointOffset, "compliance": Compliance, "transmission": Transmission,
+              "backlash": Backlash, "thermal": Thermal}
+
+
+@dataclass(frozen=True)
+class Series:
+    """One IPA series: tracker data, its pose set (station index into ``stations``), extras."""
+
+    name: str
+    data: TrackerData
+    poses: PoseSet
+    stations: tuple
+    euler_std: np.ndarray | None
+    position_std: np.ndarray | None
+
+    @property
+    def p(self) -> np.ndarray:
+        return self.data.p
+
+    def subset(self, idx) -> "Series":
+        return Series(self.name, self.data.subset(idx), self.poses.subset(idx), self.stations,
+                      None if self.euler_std is None else self.euler_std[idx],
+                      None if self.position_std is None else self.position_std[idx])
+
+
+def load_series(name: str, data_dir: Path = DATA_DIR, stations: tuple | None = None) -> Series:
+    """Read IPA series ``name`` (A-D) into a :class:`Series`.
+
+    The approach directions (for backlash) come from the file order of the whole series, before
+    any subset is taken.
+    """
+    meas = read_ipa_measurements(Path(data_dir) / SERIES_FILES[name])
+    n = len(meas)
+    euler_deg = np.rad2deg(meas.probe_euler_in_tracker)
+    data = TrackerData(q=meas.q, p=meas.probe_position_in_tracker, station=np.full(n, STATION_OF[name]),
+                       temp_c=meas.temperature_c,
+                       rot=rotation_from_euler_xyz_deg(*euler_deg.T), direction=None,
+                       source=str(meas.path), rows=meas.source_rows)
+    stations = stations or (STATION_OF[name],)
+    poses, stations = poses_from_data(data, stations)
+    return Series(name, data, poses, stations, meas.euler_std, meas.position_std)
+
+
+def train_split(n: int, n_train: int = N_TRAIN, seed: int = SEED) -> tuple[np.ndarray, np.ndarray]:
+    """Seeded random training draw of ``n_train`` of ``n`` poses (sorted) and the rest."""
+    rng = np.random.default_rng(seed)
+    train = np.sort(rng.choice(n, n_train, replace=False))
+    return train, np.setdiff1d(np.arange(n), train)
+
+
+def build_effects(robot, poses: PoseSet, p_meas: np.ndarray, stations, labels: str | list,
+                  error_model: str = "full", rot_meas: np.ndarray | None = None):
+    """Nominal fit and the effects of ``labels`` configured on these poses.
+
+    Returns
+    -------
+    nominal : ArmModel
+    x0 : ndarray
+        Nominal fit (registration + tool).
+    effects : list of Effect
+    """
+    nominal = ArmModel(robot, tuple(stations), (), orientation=rot_meas is not None)
+    x0, _, _ = calibrate_model(nominal, poses, p_meas, rot_meas=rot_meas)
+    if isinstance(labels, str):
+        labels = parse_effects(labels, robot.n_joints) if labels else []
+    effects = []
+    if "geometry" in labels:
+        effects += geometry_effects(nominal, poses, x0, error_model, rot_meas)
+    for lab in labels:
+        name, _, j = lab.partition("@")
+        if name in _PER_JOINT:
+            j, _, part = j.partition("+")
+            e = Compliance(int(j), part) if part else _PER_JOINT[name](int(j))
+            if any(x.label == e.label for x in effects):
+                continue
+            effects.append(e.prepare(robot, poses))
+    return nominal, x0, effects
+
+
+def _is_prepared(e) -> bool:
+    return (isinstance(e, Compliance) and e.basis is not None) or (isinstance(e, JointTable) and bool(e.knots))
+
+
+def fit_labels(robot, poses: PoseSet, p_meas: np.ndarray, stations, labels, extra_effects=(),
+               error_model: str = "full", rot_meas: np.ndarray | None = None) -> Calibration:
+    """Fit registration + tool + the effects named by ``labels`` (plus ``extra_effects``) on
+    these poses; identifiable parameters only (pivoted QR). With ``rot_meas`` (N, 3, 3) the
+    measured probe orientations join the fit (the core's weighted log3 residual)."""
+    nominal, x0, effects = build_effects(robot, poses, p_meas, stations, labels, error_model, rot_meas)
+    effects = list(effects) + [e if _is_prepared(e) else e.prepare(robot, poses) for e in extra_effects]
+    if not effects:
+        return Calibration(nominal, x0)
+    model = nominal.with_effects(effects)
+    x, _, _ = calibrate_model(model, poses, p_meas, np.concatenate([x0, np.zeros(len(model.space()) - len(x0))]),
+                              rot_meas=rot_meas)
+    return Calibration(model, x)
+
+
+def errors_mm(cal: Calibration, s: Series) -> np.ndarray:
+    """Distance errors [mm] of a calibration on a series whose station it knows."""
+    st = np.array(s.stations)[s.poses.station]
+    p = cal.predict(s.poses.q, station=st, temp_c=s.poses.temp_c, direction=s.poses.direction)
+    return np.linalg.norm(p - s.p, axis=1) * 1e3
+
+
+def new_station_errors_mm(cal: Calibration, s: Series, fit_idx: np.ndarray, test_idx: np.ndarray,
+                          name: str = "D") -> np.ndarray:
+    """Register ``cal`` to a new station on ``fit_idx`` poses of ``s`` (registration only),
+    distance errors [mm] on ``test_idx``."""
+    fs, ts = s.subset(fit_idx), s.subset(test_idx)
+    cal2 = cal.with_station(name, fs.poses.q, fs.p, temp_c=fs.poses.temp_c, direction=fs.poses.direction)
+    p = cal2.predict(ts.poses.q, station=name, temp_c=ts.poses.temp_c, direction=ts.poses.direction)
+    return np.linalg.norm(p - ts.p, axis=1) * 1e3
+
+
+def ur10():
+    return load_robot("ur10", "tool0")
+
+
+def summary(err: np.ndarray) -> dict:
+    return {"mean_mm": float(np.mean(err)), "rms_mm": float(np.sqrt(np.mean(err ** 2))),
+            "p95_mm": float(np.percentile(err, 95)), "max_mm": float(np.max(err)), "n": int(len(err))}
+
+
+@dataclass(frozen=True)
+class Cyclic(Effect):
+    """Cyclic joint-angle error at chosen harmonics of the joint angle (exploration effect).
+
+    dq_j = sum_{k in orders} a_k sin(k q_j) + b_k cos(k q_j), parameters ``cyclic{j}_s{k}``,
+    ``cyclic{j}_c{k}`` [rad]. The core ``transmission`` effect has the orders 1..K; on the IPA
+    UR10 the cyclic error sits at orders ~10-22 (period 16-36 deg), which 1..K cannot reach
+    without dozens of ill-conditioned low orders.
+    """
+
+    joint: int
+    orders: tuple = (1, 2, 3)
+    name = "cyclic"
+    kind = "joint"
+
+    def space(self) -> ParamSpace:
+        ps = []
+        for k in self.orders:
+            ps.append(Param(f"cyclic{self.joint}_s{k}", self.name, "rad", self.joint))
+            ps.append(Param(f"cyclic{self.joint}_c{k}", self.name, "rad", self.joint))
+        return ParamSpace(tuple(ps))
+
+    def joint_map(self, robot, poses: PoseSet) -> np.ndarray:
+        qj = poses.q[:, self.joint - 1]
+        A = np.zeros((poses.n, robot.n_joints, 2 * len(self.orders)))
+        for i, k in enumerate(self.orders):
+            A[:, self.joint - 1, 2 * i] = np.sin(k * qj)
+            A[:, self.joint - 1, 2 * i + 1] = np.cos(k * qj)
+        return A
+
+    def to_json(self):
+        return {"effect": self.name, "joint": self.joint, "orders": list(self.orders)}
+
+    @classmethod
+    def from_json(cls, d):
+        return cls(int(d["joint"]), tuple(int(k) for k in d["orders"]))
+
+
+@dataclass(frozen=True)
+class JointTable(Effect):
+    """A joint-angle error table: dq_j(q_j) linear between knots ``step`` apart (exploration effect).
+
+    ``prepare`` lays the knots over the training range of q_j; the hat functions vanish one step
+    beyond the end knots, so the table corrects nothing outside the range it was measured on
+    (a ripple of unknown phase there is better left alone than extrapolated). With ``detrend``
+    = d >= 0 the knot values are constrained orthogonal to the polynomials of degree <= d over
+    the knots, so the table carries only the ripple and cannot trade smooth trends with the
+    geometry or the compliance. Parameters ``table{j}_{k}`` [rad] (knot values, or their
+    coordinates in the detrended subspace).
+    """
+
+    joint: int
+    step: float = float(np.deg2rad(4.0))
+    detrend: int = -1
+    knots: tuple = ()
+    name = "table"
+    kind = "joint"
+
+    def _n_params(self) -> int:
+        return max(1, len(self.knots) - (self.detrend + 1))
+
+    def space(self) -> ParamSpace:
+        return ParamSpace(tuple(Param(f"table{self.joint}_{k}", self.name, "rad", self.joint)
+                                for k in range(self._n_params())))
+
+    def prepare(self, robot, poses: PoseSet) -> "JointTable":
+        qj = poses.q[:, self.joint - 1]
+        lo, hi = float(qj.min()), float(qj.max())
+        n = max(self.detrend + 3, int(np.ceil((hi - lo) / self.step)) + 1)
+        return JointTable(self.joint, self.step, self.detrend, tuple(float(v) for v in np.linspace(lo, hi, n)))
+
+    def _subspace(self) -> np.ndarray:
+        k = np.asarray(self.knots)
+        if self.detrend < 0:
+            return np.eye(len(k))
+        u = (k - k.mean()) / (np.ptp(k) / 2)
+        V = np.vander(u, self.detrend + 1)
+        U, _, _ = np.linalg.svd(V, full_matrices=True)
+        return U[:, self.detrend + 1:]
+
+    def values_at_knots(self, x: np.ndarray) -> np.ndarray:
+        """Table values [rad] at the knots from the effect's parameters."""
+        return self._subspace() @ x
+
+    def basis(self, qj: np.ndarray) -> np.ndarray:
+        k = np.asarray(self.knots)
+        h = k[1] - k[0]
+        return np.clip(1.0 - np.abs(qj[:, None] - k[None, :]) / h, 0.0, None) @ self._subspace()
+
+    def joint_map(self, robot, poses: PoseSet) -> np.ndarray:
+        A = np.zeros((poses.n, robot.n_joints, self._n_params()))
+        A[:, self.joint - 1, :] = self.basis(poses.q[:, self.joint - 1])
+        return A
+
+    def to_json(self):
+        return {"effect": self.name, "joint": self.joint, "step": self.step, "detrend": self.detrend,
+                "knots": list(self.knots)}
+
+    @classmethod
+    def from_json(cls, d):
+        return cls(int(d["joint"]), float(d["step"]), int(d["detrend"]), tuple(float(v) for v in d["knots"]))
+
+
+def payload_compliance(robot, joint: int, offset_along_tip_z: float = 0.05) -> Compliance:
+    """``compliance@joint`` with two torque columns: the URDF's gravity torque and that of a 1 kg
+    point mass ``offset_along_tip_z`` [m] along the tip frame's z (the probe, absent from the
+    URDF). Parameters: the compliance [rad/(N m)] and compliance x payload mass [rad/(N m) kg]."""
+    from manipcal.effects.compliance import urdf_inertial_parameters
+
+    pi = urdf_inertial_parameters(robot)
+    M = robot.model.frames[robot.tip_id].placement
+    c = M.translation + M.rotation @ np.array([0.0, 0.0, offset_along_tip_z])
+    payload = np.zeros_like(pi)
+    payload[-10:-6] = [1.0, *c]  # last body: mass, first moment (inertia does not enter gravity)
+    return Compliance(joint, "torque", tuple((float(a), float(b)) for a, b in zip(pi, payload)))
