@@ -7,6 +7,8 @@ through :meth:`manipcal.calibration.Calibration.with_station`.
 """
 from __future__ import annotations
 
+import bench_common  # noqa: F401,I001  (first: thread limits and sys.path)
+
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -217,6 +219,7 @@ class JointTable(Effect):
     step: float = float(np.deg2rad(4.0))
     detrend: int = -1
     knots: tuple = ()
+    wrap: bool = False
     name = "table"
     kind = "joint"
 
@@ -231,7 +234,8 @@ class JointTable(Effect):
         qj = poses.q[:, self.joint - 1]
         lo, hi = float(qj.min()), float(qj.max())
         n = max(self.detrend + 3, int(np.ceil((hi - lo) / self.step)) + 1)
-        return JointTable(self.joint, self.step, self.detrend, tuple(float(v) for v in np.linspace(lo, hi, n)))
+        return JointTable(self.joint, self.step, self.detrend, tuple(float(v) for v in np.linspace(lo, hi, n)),
+                          self.wrap)
 
     def _subspace(self) -> np.ndarray:
         k = np.asarray(self.knots)
@@ -249,6 +253,8 @@ class JointTable(Effect):
     def basis(self, qj: np.ndarray) -> np.ndarray:
         k = np.asarray(self.knots)
         h = k[1] - k[0]
+        if self.wrap:  # the same physical angle one turn away: into [first knot - h, + 2 pi)
+            qj = k[0] - h + np.mod(qj - (k[0] - h), 2 * np.pi)
         return np.clip(1.0 - np.abs(qj[:, None] - k[None, :]) / h, 0.0, None) @ self._subspace()
 
     def joint_map(self, robot, poses: PoseSet) -> np.ndarray:
@@ -258,11 +264,12 @@ class JointTable(Effect):
 
     def to_json(self):
         return {"effect": self.name, "joint": self.joint, "step": self.step, "detrend": self.detrend,
-                "knots": list(self.knots)}
+                "knots": list(self.knots), "wrap": self.wrap}
 
     @classmethod
     def from_json(cls, d):
-        return cls(int(d["joint"]), float(d["step"]), int(d["detrend"]), tuple(float(v) for v in d["knots"]))
+        return cls(int(d["joint"]), float(d["step"]), int(d["detrend"]), tuple(float(v) for v in d["knots"]),
+                   bool(d.get("wrap", False)))
 
 
 def payload_compliance(robot, joint: int, offset_along_tip_z: float = 0.05) -> Compliance:
@@ -277,3 +284,19 @@ def payload_compliance(robot, joint: int, offset_along_tip_z: float = 0.05) -> C
     payload = np.zeros_like(pi)
     payload[-10:-6] = [1.0, *c]  # last body: mass, first moment (inertia does not enter gravity)
     return Compliance(joint, "torque", tuple((float(a), float(b)) for a, b in zip(pi, payload)))
+
+
+def add_ripple_tables(cal: Calibration, poses: PoseSet, p_meas: np.ndarray, joints=(1, 2, 3),
+                      step_deg: float = 4.0, detrend: int = 1, wrap: bool = False) -> Calibration:
+    """Second stage: joint-angle ripple tables fitted on the residual of ``cal``, every other
+    parameter held, so the tables cannot change what ``cal`` predicts outside their ranges."""
+    from manipcal.fitting import fit_model
+
+    tables = [JointTable(j, float(np.deg2rad(step_deg)), detrend, wrap=wrap).prepare(cal.model.robot, poses)
+              for j in joints]
+    model = cal.model.with_effects(list(cal.model.effects) + tables)
+    x0 = np.concatenate([cal.x, np.zeros(len(model.space()) - len(cal.x))])
+    free = np.zeros(len(x0), dtype=bool)
+    free[len(cal.x):] = True
+    x, _ = fit_model(model, poses, p_meas, x0, free)
+    return Calibration(model, x)
