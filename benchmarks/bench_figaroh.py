@@ -102,7 +102,7 @@ def figaroh_fit(ds: bc.Dataset, mode: str, estimation: str = "excitation", timeo
     return rec
 
 
-def datasets(quick: bool, seed: int = 0) -> tuple[list[bc.Dataset], list[str]]:
+def datasets(seed: int = 0) -> tuple[list[bc.Dataset], list[str]]:
     """The data sets of the comparison, and why any is missing."""
     out, skipped = [], []
     ur10 = bc.ur10_series_c(300, seed)
@@ -121,7 +121,7 @@ def bench_figaroh(quick: bool = False, seed: int = 0) -> dict:
     UR10 (its backward elimination refits on finite differences), so the quick run keeps
     ``joint_offset`` on both data sets and ``full_params`` on the simulation only.
     """
-    sets, skipped = datasets(quick, seed)
+    sets, skipped = datasets(seed)
     rows = []
     for ds in sets:
         for mode in MODES:
