@@ -14,8 +14,8 @@ Protocol (docs/ur10_findings.md explains every figure):
   the diagnosis' selection (``manipcal.diagnose``, positions only), ``geometry + compliance@2``
   (one parameter, the URDF gravity torque) fitted on positions, the same fitted on positions and
   measured probe orientations, and that model + the ripple tables of joints 1-3 (a second stage
-  fitted on its residual, everything else held; ``ur10_common.JointTable``, 4 deg knots,
-  detrended to degree 1, zero outside the training range);
+  fitted on its residual, everything else held; ``ur10_common.JointTable``, 4 deg knots over
+  the central 98 % of the training range, detrended to degree 1, zero outside);
 * ``--seeds K`` repeats the draw with seeds 0..K-1 for every model but the diagnosis.
 
 Prints a markdown table, writes the JSON atomically. About 1.5 min with 5 seeds on 2 cores.
@@ -37,10 +37,8 @@ from manipcal.diagnose import diagnose
 import ur10_common as uc
 
 RESULTS = Path(__file__).resolve().parent / "results"
-#: Joints whose ripple tables the final model carries, knot spacing [deg], detrend degree.
-RIPPLE_JOINTS = (1, 2, 3)
-RIPPLE_STEP_DEG = 4.0
-RIPPLE_DETREND = 1
+RIPPLE_JOINTS, RIPPLE_STEP_DEG, RIPPLE_DETREND, RIPPLE_TRIM = (uc.RIPPLE_JOINTS, uc.RIPPLE_STEP_DEG, uc.RIPPLE_DETREND,
+                                                            uc.RIPPLE_TRIM)
 
 
 def d_split(n: int, seed: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -64,8 +62,7 @@ def model_ladder(robot, train: uc.Series, with_diagnosis: bool, say=lambda s: No
                                                     "geometry,compliance@2")
     best = uc.fit_labels(robot, train.poses, train.p, train.stations, "geometry,compliance@2", rot_meas=rot)
     cals["geometry + compliance@2, orientations fitted"] = best
-    cals["... + ripple tables j1-3"] = uc.add_ripple_tables(best, train.poses, train.p, RIPPLE_JOINTS,
-                                                            RIPPLE_STEP_DEG, RIPPLE_DETREND)
+    cals["... + ripple tables j1-3"] = uc.add_ripple_tables(best, train.poses, train.p)
     return cals
 
 
@@ -130,7 +127,8 @@ def run(n_seeds: int, say=print) -> dict:
                          "n_B": int(B.data.n), "D_registration_poses": len(d_fit), "D_test_poses": len(d_test),
                          "D_split": "numpy default_rng(1) permutation of D's 632 rows: first half registers, "
                                     "second half is predicted",
-                         "ripple": {"joints": RIPPLE_JOINTS, "step_deg": RIPPLE_STEP_DEG, "detrend": RIPPLE_DETREND}},
+                         "ripple": {"joints": RIPPLE_JOINTS, "step_deg": RIPPLE_STEP_DEG, "detrend": RIPPLE_DETREND,
+                                    "trim": RIPPLE_TRIM}},
             "seed0": per_seed[0], "repeated": repeated, "named_causes": causes,
             "diagnosis": {"steps": steps, "rejected": rejected}}
 

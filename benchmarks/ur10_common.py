@@ -40,6 +40,15 @@ STATION_OF = {"A": "A", "B": "C", "C": "C", "D": "D"}
 N_TRAIN = 300
 SEED = 0
 
+#: The ripple tables of the final model: joints, knot spacing [deg] (>= 4 knots per period of the
+#: shortest ripple seen, ~16 deg), detrend degree, share of training poses left out at each end
+#: of a range (edge knots resting on one or two poses fit noise: 300 mm errors on one draw of
+#: five without it).
+RIPPLE_JOINTS = (1, 2, 3)
+RIPPLE_STEP_DEG = 4.0
+RIPPLE_DETREND = 1
+RIPPLE_TRIM = 0.01
+
 _PER_JOINT = {"joint_offset": JointOffset, "compliance": Compliance, "transmission": Transmission,
               "backlash": Backlash, "thermal": Thermal}
 
@@ -206,7 +215,8 @@ class Cyclic(Effect):
 class JointTable(Effect):
     """A joint-angle error table: dq_j(q_j) linear between knots ``step`` apart (exploration effect).
 
-    ``prepare`` lays the knots over the training range of q_j; the hat functions vanish one step
+    ``prepare`` lays the knots over the training range of q_j (less the ``trim`` share of poses
+    at each end, where a knot would rest on a handful of poses); the hat functions vanish one step
     beyond the end knots, so the table corrects nothing outside the range it was measured on
     (a ripple of unknown phase there is better left alone than extrapolated). With ``detrend``
     = d >= 0 the knot values are constrained orthogonal to the polynomials of degree <= d over
@@ -220,6 +230,7 @@ class JointTable(Effect):
     detrend: int = -1
     knots: tuple = ()
     wrap: bool = False
+    trim: float = 0.0
     name = "table"
     kind = "joint"
 
@@ -232,10 +243,10 @@ class JointTable(Effect):
 
     def prepare(self, robot, poses: PoseSet) -> "JointTable":
         qj = poses.q[:, self.joint - 1]
-        lo, hi = float(qj.min()), float(qj.max())
+        lo, hi = (float(v) for v in np.quantile(qj, [self.trim, 1.0 - self.trim]))
         n = max(self.detrend + 3, int(np.ceil((hi - lo) / self.step)) + 1)
         return JointTable(self.joint, self.step, self.detrend, tuple(float(v) for v in np.linspace(lo, hi, n)),
-                          self.wrap)
+                          self.wrap, self.trim)
 
     def _subspace(self) -> np.ndarray:
         k = np.asarray(self.knots)
@@ -264,12 +275,12 @@ class JointTable(Effect):
 
     def to_json(self):
         return {"effect": self.name, "joint": self.joint, "step": self.step, "detrend": self.detrend,
-                "knots": list(self.knots), "wrap": self.wrap}
+                "knots": list(self.knots), "wrap": self.wrap, "trim": self.trim}
 
     @classmethod
     def from_json(cls, d):
         return cls(int(d["joint"]), float(d["step"]), int(d["detrend"]), tuple(float(v) for v in d["knots"]),
-                   bool(d.get("wrap", False)))
+                   bool(d.get("wrap", False)), float(d.get("trim", 0.0)))
 
 
 def payload_compliance(robot, joint: int, offset_along_tip_z: float = 0.05) -> Compliance:
@@ -286,13 +297,14 @@ def payload_compliance(robot, joint: int, offset_along_tip_z: float = 0.05) -> C
     return Compliance(joint, "torque", tuple((float(a), float(b)) for a, b in zip(pi, payload)))
 
 
-def add_ripple_tables(cal: Calibration, poses: PoseSet, p_meas: np.ndarray, joints=(1, 2, 3),
-                      step_deg: float = 4.0, detrend: int = 1, wrap: bool = False) -> Calibration:
+def add_ripple_tables(cal: Calibration, poses: PoseSet, p_meas: np.ndarray, joints=RIPPLE_JOINTS,
+                      step_deg: float = RIPPLE_STEP_DEG, detrend: int = RIPPLE_DETREND, wrap: bool = False,
+                      trim: float = RIPPLE_TRIM) -> Calibration:
     """Second stage: joint-angle ripple tables fitted on the residual of ``cal``, every other
     parameter held, so the tables cannot change what ``cal`` predicts outside their ranges."""
     from manipcal.fitting import fit_model
 
-    tables = [JointTable(j, float(np.deg2rad(step_deg)), detrend, wrap=wrap).prepare(cal.model.robot, poses)
+    tables = [JointTable(j, float(np.deg2rad(step_deg)), detrend, wrap=wrap, trim=trim).prepare(cal.model.robot, poses)
               for j in joints]
     model = cal.model.with_effects(list(cal.model.effects) + tables)
     x0 = np.concatenate([cal.x, np.zeros(len(model.space()) - len(cal.x))])
