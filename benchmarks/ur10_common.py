@@ -48,6 +48,8 @@ RIPPLE_JOINTS = (1, 2, 3)
 RIPPLE_STEP_DEG = 4.0
 RIPPLE_DETREND = 1
 RIPPLE_TRIM = 0.01
+#: Fewest training poses under a table knot's hat (6 equations per knot at least 5x over).
+MIN_SUPPORT = 10
 
 _PER_JOINT = {"joint_offset": JointOffset, "compliance": Compliance, "transmission": Transmission,
               "backlash": Backlash, "thermal": Thermal}
@@ -231,6 +233,7 @@ class JointTable(Effect):
     knots: tuple = ()
     wrap: bool = False
     trim: float = 0.0
+    width: float = 0.0
     name = "table"
     kind = "joint"
 
@@ -245,8 +248,14 @@ class JointTable(Effect):
         qj = poses.q[:, self.joint - 1]
         lo, hi = (float(v) for v in np.quantile(qj, [self.trim, 1.0 - self.trim]))
         n = max(self.detrend + 3, int(np.ceil((hi - lo) / self.step)) + 1)
-        return JointTable(self.joint, self.step, self.detrend, tuple(float(v) for v in np.linspace(lo, hi, n)),
-                          self.wrap, self.trim)
+        knots = np.linspace(lo, hi, n)
+        width = float(knots[1] - knots[0])
+        # a knot whose hat covers fewer than MIN_SUPPORT poses would fit their noise: dropped, so the
+        # table is zero in a gap of the training range as it is outside it
+        support = np.sum(np.abs(qj[:, None] - knots[None, :]) < width, axis=0)
+        knots = knots[support >= MIN_SUPPORT]
+        return JointTable(self.joint, self.step, self.detrend, tuple(float(v) for v in knots),
+                          self.wrap, self.trim, width)
 
     def _subspace(self) -> np.ndarray:
         k = np.asarray(self.knots)
@@ -263,7 +272,7 @@ class JointTable(Effect):
 
     def basis(self, qj: np.ndarray) -> np.ndarray:
         k = np.asarray(self.knots)
-        h = k[1] - k[0]
+        h = self.width
         if self.wrap:  # the same physical angle one turn away: into [first knot - h, + 2 pi)
             qj = k[0] - h + np.mod(qj - (k[0] - h), 2 * np.pi)
         return np.clip(1.0 - np.abs(qj[:, None] - k[None, :]) / h, 0.0, None) @ self._subspace()
@@ -275,12 +284,12 @@ class JointTable(Effect):
 
     def to_json(self):
         return {"effect": self.name, "joint": self.joint, "step": self.step, "detrend": self.detrend,
-                "knots": list(self.knots), "wrap": self.wrap, "trim": self.trim}
+                "knots": list(self.knots), "wrap": self.wrap, "trim": self.trim, "width": self.width}
 
     @classmethod
     def from_json(cls, d):
         return cls(int(d["joint"]), float(d["step"]), int(d["detrend"]), tuple(float(v) for v in d["knots"]),
-                   bool(d.get("wrap", False)), float(d.get("trim", 0.0)))
+                   bool(d.get("wrap", False)), float(d.get("trim", 0.0)), float(d["width"]))
 
 
 def payload_compliance(robot, joint: int, offset_along_tip_z: float = 0.05) -> Compliance:

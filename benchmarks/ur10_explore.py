@@ -331,31 +331,39 @@ def section_rule(S: Setup) -> None:
 
 
 def section_orientation(S: Setup) -> None:
-    """Measured probe orientation vs the positions-only calibrated model (constant probe rotation)."""
-    from manipcal.fitting import initial_probe_rotation
+    """Measured probe orientation against the calibrated model's, positions-only and orientation fits."""
     from manipcal.arm import ArmModel
+    from manipcal.fitting import initial_probe_rotation
 
-    for labels in ("geometry", "geometry,compliance@2"):
-        cal = S.fit(labels)
-        model = ArmModel(cal.model.robot, cal.model.stations, cal.model.effects, orientation=True)
-        x = np.concatenate([cal.x[: model.tool_slice.stop], np.zeros(3), cal.x[model.tool_slice.stop:]])
-        x = initial_probe_rotation(model, S.train.poses, x, S.train.data.rot)  # fitted on training poses only
+    for labels, rot in (("geometry", False), ("geometry", True), ("geometry,compliance@2", True)):
+        cal = S.fit(labels, rot=rot)
+        vals = cal.values()
+        model, x = cal.model, cal.x
+        if not rot:  # add a probe rotation to the positions-only model, fitted in closed form on training poses
+            model = ArmModel(model.robot, model.stations, model.effects, orientation=True)
+            x = np.concatenate([x[: model.tool_slice.stop], np.zeros(3), x[model.tool_slice.stop:]])
+            x = initial_probe_rotation(model, S.train.poses, x, S.train.data.rot)
         R, _ = model.evaluate_orientation(x, S.held.poses)
         w = np.array([pin.log3(a.T @ b) for a, b in zip(S.held.data.rot, R)])  # (N, 3) rad, measured -> model
         ang = np.degrees(np.linalg.norm(w, axis=1))
         r = base_residual(cal.model, cal.x, S.held.poses, S.held.p) * 1e3
         e = np.linalg.norm(r, axis=1)
-        print(f"{labels}: held-out C orientation error {ang.mean():.4f} deg mean, {ang.max():.3f} max "
-              f"(tracker std median {np.degrees(np.median(np.linalg.norm(S.held.euler_std, axis=1))):.4f} deg)")
+        how = "positions + orientations" if rot else "positions only"
+        print(f"{labels}, fitted on {how}: held-out C position {e.mean():.3f} mm, orientation {ang.mean():.4f} deg "
+              f"mean / {ang.max():.3f} max (tracker std median "
+              f"{np.degrees(np.median(np.linalg.norm(S.held.euler_std, axis=1))):.4f} deg)")
+        print("   wrist parameters: " + ", ".join(f"{k} {vals[k] * (1e3 if k.startswith('e5_t') else 1):+.4g}"
+                                               + (" mm" if k.startswith("e5_t") else " rad")
+                                               for k in ("offset5", "e5_tx", "e5_tz", "e5_rx") if k in vals))
         print(f"   corr(|orientation error|, |position error|) {np.corrcoef(ang, e)[0, 1]:+.3f}")
-        # can the orientation residual (3) and the pose predict the position residual (3)? linear, 5-fold
         X = np.column_stack([w, np.sin(S.held.poses.q), np.cos(S.held.poses.q)])
         pred = cross_val_predict(RidgeCV(alphas=np.logspace(-6, 2, 9)), X, r, cv=KFold(5, shuffle=True, random_state=0))
-        print(f"   position residual predicted from the orientation residual (linear, 5-fold): "
-              f"{e.mean():.3f} -> {np.linalg.norm(r - pred, axis=1).mean():.3f} mm")
-        print(f"   kNN from the orientation residual: {knn_score(w, r):.3f} mm")
-    print("   fits with orientations: see `effects` and benchmarks/ipa_ur10.py "
-          "(B 0.821 -> 0.639 mm for geometry + compliance@2, seed 0)")
+        X0 = X[:, 3:]
+        pred0 = cross_val_predict(RidgeCV(alphas=np.logspace(-6, 2, 9)), X0, r, cv=KFold(5, shuffle=True, random_state=0))
+        print(f"   position residual from (orientation residual, sin/cos q), linear 5-fold: {e.mean():.3f} -> "
+              f"{np.linalg.norm(r - pred, axis=1).mean():.3f} mm (from sin/cos q alone: "
+              f"{np.linalg.norm(r - pred0, axis=1).mean():.3f}); kNN from the orientation residual alone: "
+              f"{knn_score(w, r):.3f} mm")
 
 
 def section_train_cb(S: Setup) -> None:
