@@ -129,9 +129,15 @@ def _motion_batch(prismatic: bool, axis: np.ndarray, q: np.ndarray) -> np.ndarra
         M[:, :3, :3] = np.eye(3)
         M[:, :3, 3] = q[:, None] * axis
         return M
+    s, c = np.sin(q), np.cos(q)
+    k = int(np.flatnonzero(axis)[0]) if np.count_nonzero(axis) == 1 else -1
+    if k >= 0 and axis[k] == 1.0:  # a coordinate axis: fill the plane rotation directly
+        i, j = (k + 1) % 3, (k + 2) % 3
+        M[:, k, k] = 1.0
+        M[:, i, i], M[:, i, j], M[:, j, i], M[:, j, j] = c, -s, s, c
+        return M
     K = skew(axis)
-    s, c = np.sin(q)[:, None, None], np.cos(q)[:, None, None]
-    M[:, :3, :3] = np.eye(3) + s * K + (1.0 - c) * (K @ K)
+    M[:, :3, :3] = np.eye(3) + s[:, None, None] * K + (1.0 - c)[:, None, None] * (K @ K)
     return M
 
 
@@ -248,14 +254,22 @@ class ArmModel:
             dq = np.zeros((N, n))
             tw = np.zeros((N, n, 6))
             constant = True
+            sag: dict[int, np.ndarray] = {}  # compliance parts of one joint share one gravity pass
             for e, sl in zip(self.effects, self._slices):
-                if e.kind == "joint":
+                if hasattr(e, "sag_parameters"):
+                    j, pi = e.sag_parameters(x[sl])
+                    sag[j] = sag.get(j, 0.0) + pi
+                elif e.kind == "joint":
                     dq += e.joint_change(robot, poses, x[sl])
                 elif hasattr(e, "constant_frame_map"):
                     tw += e.constant_frame_map(n) @ x[sl]
                 else:
                     tw += e.frame_map(robot, poses) @ x[sl]
                     constant = False
+            if sag:
+                frames = joint_frames_batched(robot, poses.q)
+                for j, pi in sag.items():  # the joint gives way: minus the torque holding it
+                    dq[:, j - 1] -= gravity_torque_batched(robot, poses.q, pi, j, frames)
             p_base = self._positions_batched(poses.q + dq, tw, constant, tool)
             return self._to_frame(p_base, reg, poses.station, frame), None
         maps = maps or self.maps(poses)
@@ -432,6 +446,69 @@ class ArmModel:
         if constant:
             return P @ pin.exp6(tw[0, i]).homogeneous if len(tw) and np.any(tw[0, i]) else P
         return P @ np.array([pin.exp6(t).homogeneous for t in tw[:, i]])
+
+
+def joint_frames_batched(robot: Robot, q: np.ndarray) -> np.ndarray:
+    """Frames of the chain's joints in the base frame (Pinocchio's ``data.oMi[1..n]``), batched.
+
+    Parameters
+    ----------
+    robot : Robot
+    q : ndarray, shape (N, n) [rad]
+
+    Returns
+    -------
+    ndarray, shape (N, n, 4, 4)
+    """
+    model = robot.model
+    n, N = robot.n_joints, len(q)
+    out = np.empty((N, n, 4, 4))
+    T = np.broadcast_to(np.eye(4), (N, 4, 4))
+    for i in range(n):
+        prismatic, axis = joint_axis(model.joints[i + 1])
+        T = (T @ model.jointPlacements[i + 1].homogeneous) @ _motion_batch(prismatic, axis, q[:, i])
+        out[:, i] = T
+    return out
+
+
+def gravity_torque_batched(robot: Robot, q: np.ndarray, pi: np.ndarray, joint: int,
+                           frames: np.ndarray | None = None) -> np.ndarray:
+    """Gravity torque of one joint for inertial parameters ``pi``, all poses at once [N m].
+
+    The same quantity as row ``joint`` of Pinocchio's torque regressor at rest times ``pi``
+    (Pinocchio's generalized gravity for a model with those masses; checked in the tests):
+    tau_j = -a_j . ((sum_k m_k c_k - M o_j) x g) for a revolute joint, -a_j . M g for a prismatic
+    one, over the bodies k >= j, with (m_k, m_k c_k) the mass and first moment of ``pi``. Linear
+    in ``pi``, so any vector (negative masses included) is fine.
+
+    Parameters
+    ----------
+    q : ndarray, shape (N, n) [rad]
+    pi : ndarray, shape (10 n,)
+        Dynamic parameters in Pinocchio's order (m, m c, inertia) per body.
+    joint : int
+        1-based.
+    frames : ndarray, shape (N, n, 4, 4), optional
+        :func:`joint_frames_batched` of ``q``, when already computed.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+    """
+    model = robot.model
+    frames = joint_frames_batched(robot, q) if frames is None else frames
+    j = joint - 1
+    g = np.asarray(model.gravity.linear, dtype=float)
+    pi = np.asarray(pi, dtype=float).reshape(-1, 10)[j:]
+    m, h = pi[:, 0], pi[:, 1:4]  # masses and first moments of bodies j..n (body frames)
+    R, o = frames[:, j:, :3, :3], frames[:, j:, :3, 3]
+    moment = np.einsum("k,nki->ni", m, o) + np.einsum("nkij,kj->ni", R, h)  # sum m_k c_k, world
+    prismatic, axis = joint_axis(model.joints[joint])
+    a = frames[:, j, :3, :3] @ axis
+    if prismatic:
+        return -(a @ g) * m.sum()
+    lever = moment - m.sum() * frames[:, j, :3, 3]
+    return -np.einsum("ni,ni->n", a, np.cross(lever, g))
 
 
 def _effect_columns(J: np.ndarray, Rk: np.ndarray, B: np.ndarray, Jq: np.ndarray, tw: np.ndarray,

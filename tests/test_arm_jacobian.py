@@ -93,3 +93,36 @@ def test_orientation_jacobian_matches_central_differences():
     _, J = model.evaluate(x, poses, maps)
     sl = slice(model.tool_slice.stop, model.tool_slice.stop + 3)
     assert np.all(J[:, :, sl] == 0.0)
+
+
+@pytest.mark.parametrize("urdf", ["iiwa7", "ur10", "panda"])
+def test_batched_gravity_equals_pinocchio_regressor(urdf):
+    """The prediction path's batched gravity torque against Pinocchio's regressor, for any pi
+    (negative masses too: the compliance basis is a free combination)."""
+    from manipcal.arm import gravity_torque_batched
+    from manipcal.effects.compliance import gravity_regressor_rows, urdf_inertial_parameters
+
+    robot = load_robot(urdf)
+    rng = np.random.default_rng(5)
+    q = rng.uniform(robot.lower, robot.upper, (20, robot.n_joints))
+    pi = urdf_inertial_parameters(robot) * rng.uniform(-1.0, 2.0, 10 * robot.n_joints)
+    for j in range(1, robot.n_joints + 1):
+        ref = gravity_regressor_rows(robot, q, j) @ pi
+        # two summation orders of the same torques (~10-100 N m): round-off ~1e-13 N m
+        np.testing.assert_allclose(gravity_torque_batched(robot, q, pi, j), ref, atol=1e-9)
+
+
+def test_batched_prediction_equals_pinocchio_path():
+    """evaluate(jacobian=False) (batched NumPy chain, batched gravity) against the Pinocchio pass."""
+    robot = load_robot("iiwa7")
+    rng = np.random.default_rng(6)
+    q = rng.uniform(robot.lower, robot.upper, (40, 7))
+    poses = PoseSet(q=q, station=np.zeros(40, dtype=int), temp_c=20 + rng.uniform(-3, 3, 40),
+                    direction=direction_from_order(q))
+    effects = [e.prepare(robot, poses) for e in (ErrorFrames(tuple(error_frame_names(7, "full"))), Compliance(2),
+                                                   Compliance(4, "mass"), Transmission(3), Thermal(3), Backlash(5))]
+    model = ArmModel(robot, ("0",), tuple(effects))
+    x = rng.normal(0.0, 1e-3, len(model.space()))
+    p_fast, _ = model.evaluate(x, poses, jacobian=False)
+    p_pin, _ = model.evaluate(x, poses)  # the identification pass (Pinocchio per pose)
+    np.testing.assert_allclose(p_fast, p_pin, atol=1e-12)  # same chain, round-off only

@@ -128,48 +128,21 @@ class Compliance(Effect):
         A[:, self.joint - 1, :] = -Y @ self._basis()
         return A
 
+    def sag_parameters(self, values: np.ndarray) -> tuple[int, np.ndarray]:
+        """(joint, pi): the sag is minus the joint's gravity torque for inertial parameters pi."""
+        return self.joint, self._basis() @ values
+
     def joint_change(self, robot, poses: PoseSet, values: np.ndarray) -> np.ndarray:
-        """Sag by two gravity RNEA passes instead of the regressor (prediction path).
+        """Sag for parameter ``values``, batched over poses (prediction path).
 
-        Gravity torques are linear in each body's mass and first moment (m, m c), so with
-        pi = basis @ values, tau_j(q; pi) = tau_j(q; pi + lam pi_URDF) - lam tau_j(q; pi_URDF),
-        where lam makes every mass of the first model positive (the rotational inertia does not
-        enter gravity, so any valid tensor will do). Exact; ~10x faster than the regressor.
+        The gravity torque for pi = basis @ values, from batched joint frames
+        (:func:`manipcal.arm.gravity_torque_batched`, equal to the regressor row times pi).
         """
-        model = robot.model
-        shifted, lam = self._shifted_model(robot, np.asarray(values, dtype=float))
-        if shifted is None:  # a body without mass in the URDF: the regressor path is exact
-            return super().joint_change(robot, poses, values)
-        d_s, d_r = shifted.createData(), model.createData()
+        from ..arm import gravity_torque_batched
+
         dq = np.zeros((poses.n, robot.n_joints))
-        j = self.joint - 1
-        for k, q in enumerate(poses.q):
-            dq[k, j] = -(pin.computeGeneralizedGravity(shifted, d_s, q)[j]
-                         - lam * pin.computeGeneralizedGravity(model, d_r, q)[j])
+        dq[:, self.joint - 1] = -gravity_torque_batched(robot, poses.q, self._basis() @ values, self.joint)
         return dq
-
-    def _shifted_model(self, robot, values: np.ndarray):
-        """(model with inertias pi + lam pi_URDF, lam), cached per parameter values."""
-        key = (id(robot.model), values.tobytes())
-        cache = self._shift_cache
-        if key not in cache:
-            pi, pi_ref = self._basis() @ values, urdf_inertial_parameters(robot)
-            m, m_ref = pi[0::10], pi_ref[0::10]
-            lam = 1.0 + max(0.0, float(np.max(-m / np.where(m_ref > 0, m_ref, np.inf))))
-            shifted = pin.Model(robot.model)
-            for i in range(1, robot.model.njoints):
-                v = pi[10 * (i - 1): 10 * i] + lam * pi_ref[10 * (i - 1): 10 * i]
-                if v[0] <= 0.0:
-                    shifted = None
-                    break
-                shifted.inertias[i] = pin.Inertia(v[0], v[1:4] / v[0], np.eye(3))
-            cache.clear()  # one calibration's values at a time is all prediction needs
-            cache[key] = (shifted, lam)
-        return cache[key]
-
-    @cached_property
-    def _shift_cache(self) -> dict:
-        return {}
 
     def to_json(self):
         return {"effect": self.name, "joint": self.joint, "part": self.part,
