@@ -13,8 +13,8 @@ Protocol (docs/ur10_findings.md explains every figure):
 * models: nominal (registration + tool), ``geometry`` (complete kinematic error model),
   the diagnosis' selection (``manipcal.diagnose``, positions only), ``geometry + compliance@2``
   (one parameter, the URDF gravity torque) fitted on positions, the same fitted on positions and
-  measured probe orientations, and that model + the ripple tables of joints 1-3 (a second stage
-  fitted on its residual, everything else held; ``ur10_common.JointTable``, 4 deg knots over
+  measured probe orientations, that model + the ripple tables of joints 1-3 fitted on its
+  residual with everything else held, and (the final model) all of them fitted together; ``ur10_common.JointTable``, 4 deg knots over
   the central 98 % of the training range, detrended to degree 1, zero outside);
 * ``--seeds K`` repeats the draw with seeds 0..K-1 for every model but the diagnosis.
 
@@ -37,6 +37,8 @@ from manipcal.diagnose import diagnose
 import ur10_common as uc
 
 RESULTS = Path(__file__).resolve().parent / "results"
+SECOND_STAGE = "... + ripple tables j1-3 fitted afterwards (rest held)"
+FINAL = "final: geometry + compliance@2 + ripple tables j1-3, one fit, orientations"
 RIPPLE_JOINTS, RIPPLE_STEP_DEG, RIPPLE_DETREND, RIPPLE_TRIM = (uc.RIPPLE_JOINTS, uc.RIPPLE_STEP_DEG, uc.RIPPLE_DETREND,
                                                             uc.RIPPLE_TRIM)
 
@@ -62,7 +64,11 @@ def model_ladder(robot, train: uc.Series, with_diagnosis: bool, say=lambda s: No
                                                     "geometry,compliance@2")
     best = uc.fit_labels(robot, train.poses, train.p, train.stations, "geometry,compliance@2", rot_meas=rot)
     cals["geometry + compliance@2, orientations fitted"] = best
-    cals["... + ripple tables j1-3"] = uc.add_ripple_tables(best, train.poses, train.p)
+    cals[SECOND_STAGE] = uc.add_ripple_tables(best, train.poses, train.p)
+    tables = tuple(uc.JointTable(j, float(np.deg2rad(RIPPLE_STEP_DEG)), RIPPLE_DETREND, trim=RIPPLE_TRIM)
+                   for j in RIPPLE_JOINTS)
+    cals[FINAL] = uc.fit_labels(
+        robot, train.poses, train.p, train.stations, "geometry,compliance@2", tables, rot_meas=rot)
     return cals
 
 
@@ -109,7 +115,7 @@ def run(n_seeds: int, say=print) -> dict:
         diag = cals.pop("_diagnosis", None)
         per_seed[seed] = {name: score(cal, C.subset(te), B, D, d_fit, d_test) for name, cal in cals.items()}
         if seed == 0:
-            final = cals["... + ripple tables j1-3"]
+            final = cals[FINAL]
             causes = named_causes(final, diag, C.subset(te))
             rejected = [{k: r.get(k) for k in ("candidate", "reason", "cv_mm", "p_value")} for r in diag.rejected]
             steps = [{"name": s.name, "cv_mm": s.cv_m * 1e3, "n_free": int(s.free.sum())} for s in diag.steps]
