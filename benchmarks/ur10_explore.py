@@ -200,7 +200,7 @@ def section_residuals(S: Setup, plots: Path | None) -> None:
             ax[k].set_title(f"held-out C residual {'xyz'[k]} (base) [mm], geometry model")
         fig.colorbar(sc, ax=ax)
         plots.mkdir(parents=True, exist_ok=True)
-        fig.savefig(plots / "ur10_residual_q1q2.png", dpi=80)
+        fig.savefig(plots / "ur10_findings_residual_q1q2.png", dpi=60)
         fig, ax = plt.subplots(1, 3, figsize=(16, 4))
         for j in range(3):
             Jj = S.Jq[:, :, j]
@@ -210,8 +210,8 @@ def section_residuals(S: Setup, plots: Path | None) -> None:
             ax[j].set_xlabel(f"q{j + 1} [deg]")
             ax[j].set_ylabel("residual along the joint's motion [mrad]")
         fig.tight_layout()
-        fig.savefig(plots / "ur10_ripple.png", dpi=80)
-        print(f"\n   plots: {plots / 'ur10_residual_q1q2.png'}, {plots / 'ur10_ripple.png'}")
+        fig.savefig(plots / "ur10_findings_ripple.png", dpi=60)
+        print(f"\n   plots: {plots / 'ur10_findings_residual_q1q2.png'}, {plots / 'ur10_findings_ripple.png'}")
 
 
 def section_effects(S: Setup) -> None:
@@ -319,15 +319,16 @@ def section_rule(S: Setup) -> None:
             cols = np.flatnonzero(_free_columns(cal.model, J))
             rr = t.data.rot if rot else None
             name = ("geometry" if lab == "geometry" else "geometry + compliance@2") + " + tables" + (", orientations" if rot else "")
-            rows[name] = (cv_mm(cal.model, cal.x, t.poses, t.p, grouped, cols, rr),
-                          cv_mm(cal.model, cal.x, t.poses, t.p, by_q2, cols, rr))
-            print(f"   {name:52s} {rows[name][0]:15.4f} {rows[name][1]:19.4f}")
+            # q2 fifths: not with tables (a held-out fifth leaves its knots without data; the
+            # detrend constraint then fills them from the other knots: not a test of anything)
+            rows[name] = (cv_mm(cal.model, cal.x, t.poses, t.p, grouped, cols, rr), np.nan)
+            print(f"   {name:52s} {rows[name][0]:15.4f} {'n/a':>19s}")
     print(f"   relative CV gain of compliance@2 (rule: >= {MIN_REL_GAIN * 100:.0f} %):")
     for a, b in [("geometry", "geometry + compliance@2"), ("geometry, orientations", "geometry + compliance@2, orientations"),
                  ("geometry + tables", "geometry + compliance@2 + tables"),
                  ("geometry + tables, orientations", "geometry + compliance@2 + tables, orientations")]:
         g = [(1 - rows[b][k] / rows[a][k]) * 100 for k in range(2)]
-        print(f"     {a:40s} grouped {g[0]:+.1f} %, q2 fifths {g[1]:+.1f} %")
+        print(f"     {a:40s} grouped {g[0]:+.1f} %" + ("" if np.isnan(g[1]) else f", q2 fifths {g[1]:+.1f} %"))
 
 
 def section_orientation(S: Setup) -> None:
