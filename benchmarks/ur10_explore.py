@@ -296,7 +296,6 @@ def section_rule(S: Setup) -> None:
     print("CV error of the 300 training poses [mm], linearised refit per fold (as the diagnosis)")
     print(f"   {'model':52s} {'grouped blocks':>15s} {'q2 fifths held out':>19s}")
     rows = {}
-    base = S.fit("geometry")
     for name, labels, extra, rot in [
         ("geometry", "geometry", (), False),
         ("geometry + compliance@2", "geometry,compliance@2", (), False),
