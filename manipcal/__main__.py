@@ -163,8 +163,10 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--test-fraction", type=float, default=0.25, help="share of poses held out for the report")
     c.add_argument("--error-model", choices=("full", "rotxyz"), default="full")
-    c.add_argument("--orientation", action="store_true",
-                   help="also fit the measured probe orientations (rx, ry, rz columns)")
+    c.add_argument("--orientation", dest="orientation", action="store_true", default=None,
+                   help="fit the measured probe orientations (rx, ry, rz columns): the default when present")
+    c.add_argument("--no-orientation", dest="orientation", action="store_false",
+                   help="fit positions only, even when the file has orientations")
     c.add_argument("--no-plots", action="store_true")
     c.set_defaults(func=cmd_calibrate)
 

@@ -344,7 +344,11 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
                 diag.rejected.append(rec)
             diag.rejected += skipped
             break
-        c, cvt, F, pval, free_t = min(ok, key=lambda s: s[1])
+        # the best CV wins, but a smaller candidate within half the acceptance margin of it is
+        # preferred (a 6-harmonic transmission can imitate a 1-parameter sag on real data)
+        best_cv = min(s[1] for s in ok)
+        close = [s for s in ok if s[1] <= best_cv * (1 + MIN_REL_GAIN / 2)]
+        c, cvt, F, pval, free_t = min(close, key=lambda s: (int(s[4].sum()), s[1]))
         trial = cur.model.with_effects(list(cur.model.effects) + [c])
         xt0 = np.concatenate([cur.x, np.zeros(len(c.space()))])
         xt, _ = fit_model(trial, poses, p_meas, xt0, free_t, **meas)

@@ -147,7 +147,7 @@ def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarra
 
 def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | None = None,
                   seed: int = 0, test_fraction: float = 0.25, error_model: str = "full",
-                  folds: int = 5, plots: bool = True, orientation: bool = False,
+                  folds: int = 5, plots: bool = True, orientation: bool | None = None,
                   progress: Callable[[str], None] | None = None) -> RunResult:
     """Calibrate ``robot`` on ``data`` and write the outputs to ``out``.
 
@@ -166,9 +166,11 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     error_model : {"full", "rotxyz"}
     folds : int
     plots : bool
-    orientation : bool
+    orientation : bool, optional
         Fit the measured probe orientations (``rx, ry, rz`` columns) as well as the positions;
-        held-out figures stay position distances, with the orientation error beside them.
+        by default whenever the file has them (on the IPA UR10 positions alone leave the wrist
+        nearly degenerate: a -8 deg joint-5 offset traded against e5 with 1.9 deg orientation
+        error). Held-out figures stay position distances, with the orientation error beside them.
     progress : callable, optional
 
     Returns
@@ -188,6 +190,8 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     if len(test) and len(train) < 0.5 * data.n:
         raise CalibrationError(f"{data.source}: test fraction {test_fraction} leaves too few training poses")
     poses_tr, p_tr = poses_all.subset(train), data.p[train]
+    if orientation is None:  # default: use the probe orientations when the file has them
+        orientation = data.rot is not None
     if orientation and data.rot is None:
         raise CalibrationError(f"{data.source}: --orientation needs the rx, ry, rz columns")
     rot_all = data.rot if orientation else None
@@ -260,15 +264,17 @@ def _fit_learned(robot, model, x, poses, p_meas, seed, say):
     """The seed 004 model on the residual that the physical model leaves (base frame).
 
     Direct variant, full error model, degree 2: on simulated compliant iiwa data fitted on top of
-    geometry it was the best of seed Table 2's grid (docs/seed004).
+    geometry it was the best of seed Table 2's grid (docs/seed004); linear error frames.
     """
     from .learned import ReducedErrorModel, base_residual
 
     say("learned: fitting the seed 004 polynomial error model on the residual")
     S = len(model.stations)
     tool = tuple(float(v) for v in x[6 * S: 6 * S + 3])
+    # linear error frames (seed eq. 9 as fitted): with a reflector ~0.1 m off the flange some error
+    # functions are near-null combinations that rigid (SVD/exp) frames amplify (IPA UR10: 35 mm)
     est = ReducedErrorModel(robot=str(robot.urdf_path), tip=robot.tip, error_model="full", degree=2,
-                            method="direct", tool_in_tip=tool, random_state=seed)
+                            method="direct", tool_in_tip=tool, rotation="linear", random_state=seed)
     return est.fit(poses.q, base_residual(model, x, poses, p_meas))
 
 

@@ -12,6 +12,9 @@ import numpy as np
 from ..params import Param, ParamSpace
 from .base import Effect, PoseSet
 
+#: Smallest range of motion [rad] on which transmission harmonics are tried: half a turn.
+MIN_SPAN_RAD = np.pi
+
 
 @dataclass(frozen=True)
 class Transmission(Effect):
@@ -19,6 +22,15 @@ class Transmission(Effect):
     harmonics: int = 3
     name = "transmission"
     kind = "joint"
+
+    def applicable(self, poses: PoseSet) -> str | None:
+        span = float(np.ptp(poses.q[:, self.joint - 1]))
+        if span < MIN_SPAN_RAD:
+            # over a short arc sin/cos(k q) are nearly constants and lines: their coefficients
+            # are ill-determined and blow up outside the measured range (seen on the IPA UR10)
+            return (f"joint {self.joint} moves over {np.degrees(span):.0f} deg, less than the "
+                    f"{np.degrees(MIN_SPAN_RAD):.0f} deg a cyclic error needs to be told from geometry")
+        return None
 
     def space(self) -> ParamSpace:
         ps = []
