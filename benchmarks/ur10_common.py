@@ -14,15 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from manipcal.arm import ArmModel
 from manipcal.calibration import Calibration
-from manipcal.effects import Backlash, Compliance, JointOffset, Thermal, Transmission
+from manipcal.effects import Compliance
 from manipcal.effects.base import Effect, PoseSet
 from manipcal.params import Param, ParamSpace
-from manipcal.diagnose import geometry_effects
 from manipcal.fitting import calibrate_model
 from manipcal.ipa import read_ipa_measurements
-from manipcal.pipeline import parse_effects, poses_from_data
+from manipcal.pipeline import build_effects as pipeline_build_effects, parse_effects, poses_from_data
 from manipcal.robot import load_robot
 from manipcal.tracker import TrackerData, rotation_from_euler_xyz_deg
 
@@ -50,9 +48,6 @@ RIPPLE_DETREND = 1
 RIPPLE_TRIM = 0.01
 #: Fewest training poses under a table knot's hat (6 equations per knot at least 5x over).
 MIN_SUPPORT = 10
-
-_PER_JOINT = {"joint_offset": JointOffset, "compliance": Compliance, "transmission": Transmission,
-              "backlash": Backlash, "thermal": Thermal}
 
 
 @dataclass(frozen=True)
@@ -107,27 +102,14 @@ def build_effects(robot, poses: PoseSet, p_meas: np.ndarray, stations, labels: s
 
     Returns
     -------
-    nominal : ArmModel
+    nominal : manipcal.arm.ArmModel
     x0 : ndarray
         Nominal fit (registration + tool).
     effects : list of Effect
     """
-    nominal = ArmModel(robot, tuple(stations), (), orientation=rot_meas is not None)
-    x0, _, _ = calibrate_model(nominal, poses, p_meas, rot_meas=rot_meas)
     if isinstance(labels, str):
         labels = parse_effects(labels, robot.n_joints) if labels else []
-    effects = []
-    if "geometry" in labels:
-        effects += geometry_effects(nominal, poses, x0, error_model, rot_meas)
-    for lab in labels:
-        name, _, j = lab.partition("@")
-        if name in _PER_JOINT:
-            j, _, part = j.partition("+")
-            e = Compliance(int(j), part) if part else _PER_JOINT[name](int(j))
-            if any(x.label == e.label for x in effects):
-                continue
-            effects.append(e.prepare(robot, poses))
-    return nominal, x0, effects
+    return pipeline_build_effects(robot, poses, p_meas, stations, labels, error_model, rot_meas)
 
 
 def _is_prepared(e) -> bool:

@@ -84,11 +84,25 @@ def parse_effects(text: str, n_joints: int) -> list[str]:
     return out
 
 
-def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, say, rot_meas=None) -> Diagnosis:
-    """Fit the asked-for effects without a search (still scored by the same CV)."""
-    meas = {"rot_meas": rot_meas}
-    nominal = ArmModel(robot, stations, (), orientation=rot_meas is not None)
-    x0, _, _ = calibrate_model(nominal, poses, p_meas, **meas)
+def build_effects(robot, poses: PoseSet, p_meas: np.ndarray, stations, labels, error_model: str = "full",
+                  rot_meas: np.ndarray | None = None):
+    """The nominal fit and the configured effects of an explicit ``--effects`` list.
+
+    Parameters
+    ----------
+    labels : list of str
+        From :func:`parse_effects` (``learned`` excluded).
+
+    Returns
+    -------
+    nominal : ArmModel
+    x0 : ndarray
+        The nominal fit (registration + tool).
+    effects : list of Effect
+        Prepared on ``poses``; ``geometry`` expands to joint offsets + identifiable error frames.
+    """
+    nominal = ArmModel(robot, tuple(stations), (), orientation=rot_meas is not None)
+    x0, _, _ = calibrate_model(nominal, poses, p_meas, rot_meas=rot_meas)
     effects = []
     if "geometry" in labels:
         effects += geometry_effects(nominal, poses, x0, error_model, rot_meas)
@@ -103,6 +117,13 @@ def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, 
             if why:
                 raise CalibrationError(f"--effects {lab}: {why}")
             effects.append(e.prepare(robot, poses))
+    return nominal, x0, effects
+
+
+def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, say, rot_meas=None) -> Diagnosis:
+    """Fit the asked-for effects without a search (still scored by the same CV)."""
+    meas = {"rot_meas": rot_meas}
+    nominal, x0, effects = build_effects(robot, poses, p_meas, stations, labels, error_model, rot_meas)
     fold = cv_folds(poses.n, folds, seed=seed)
     diag = Diagnosis()
     steps = [(nominal, x0)]

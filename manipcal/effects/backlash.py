@@ -37,13 +37,6 @@ class Backlash(Effect):
             A[:, self.joint - 1, 0] = poses.direction[:, self.joint - 1]
         return A
 
-    def to_json(self):
-        return {"effect": self.name, "joint": self.joint}
-
-    @classmethod
-    def from_json(cls, d):
-        return cls(int(d["joint"]))
-
     def describe(self, values, robot, poses):
         v = float(values[0])
         return {"value": v, "unit": "rad",

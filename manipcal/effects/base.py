@@ -103,11 +103,12 @@ class Effect:
         raise NotImplementedError
 
     def to_json(self) -> dict:
-        raise NotImplementedError
+        """JSON form; the default serves effects described by their joint alone."""
+        return {"effect": self.name, "joint": self.joint}
 
     @classmethod
     def from_json(cls, d: dict) -> "Effect":
-        raise NotImplementedError
+        return cls(int(d["joint"]))
 
     def describe(self, values: np.ndarray, robot, poses: PoseSet) -> dict:
         """Physical summary of fitted values: ``{"value", "unit", "text"}`` for reports."""

@@ -104,13 +104,6 @@ class JointOffset(Effect):
         A[:, self.joint - 1, 0] = 1.0
         return A
 
-    def to_json(self) -> dict:
-        return {"effect": self.name, "joint": self.joint}
-
-    @classmethod
-    def from_json(cls, d):
-        return cls(int(d["joint"]))
-
     def describe(self, values, robot, poses):
         v = float(values[0])
         return {"value": v, "unit": "rad",
