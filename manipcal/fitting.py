@@ -56,7 +56,7 @@ def initial_registration(model: ArmModel, poses: PoseSet, p_meas: np.ndarray,
 ORIENTATION_WEIGHT_M = 0.2
 
 
-def _rotation_residual(R_meas: np.ndarray, R: np.ndarray) -> np.ndarray:
+def rotation_residual(R_meas: np.ndarray, R: np.ndarray) -> np.ndarray:
     """log3(R_meas^T R) per pose, shape (N, 3) [rad]."""
     return np.array([pin.log3(a.T @ b) for a, b in zip(R_meas, R)])
 
@@ -111,7 +111,7 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
         if rot_meas is None:
             return r
         R, _ = model.evaluate_orientation(x, poses, maps)
-        return np.concatenate([r, rot_weight * _rotation_residual(rot_meas, R).ravel()])
+        return np.concatenate([r, rot_weight * rotation_residual(rot_meas, R).ravel()])
 
     def jacobian(xf):
         x = full(xf)
@@ -144,7 +144,7 @@ def stacked(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, 
         return r, J
     R, Jrot = model.evaluate_orientation(x, poses, maps)
     Jl = np.array([pin.Jlog3(a.T @ b) for a, b in zip(rot_meas, R)])
-    return (np.concatenate([r, rot_weight * _rotation_residual(rot_meas, R)], axis=1),
+    return (np.concatenate([r, rot_weight * rotation_residual(rot_meas, R)], axis=1),
             np.concatenate([J, rot_weight * (Jl @ Jrot)], axis=1))
 
 

@@ -25,7 +25,7 @@ from .diagnose import (ALPHA, MIN_REL_GAIN, Diagnosis, Step, _free_columns, _Lin
 from .effects import Backlash, Compliance, JointOffset, Thermal, Transmission
 from .effects.base import PoseSet, direction_from_order
 from .errors import CalibrationError
-from .fitting import _rotation_residual, calibrate_model, stacked
+from .fitting import rotation_residual, calibrate_model, stacked
 from .tracker import TrackerData, check_enough_poses
 
 _PER_JOINT = {"joint_offset": JointOffset, "compliance": Compliance, "transmission": Transmission,
@@ -234,7 +234,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
             row.update(test_mean_mm=float(err.mean()), test_max_mm=float(err.max()))
             if rot_all is not None:
                 R, _ = st.model.evaluate_orientation(st.x, poses_all.subset(test))
-                ang = np.degrees(np.linalg.norm(_rotation_residual(rot_all[test], R), axis=1))
+                ang = np.degrees(np.linalg.norm(rotation_residual(rot_all[test], R), axis=1))
                 row.update(test_rot_mean_deg=float(ang.mean()), test_rot_max_deg=float(ang.max()))
         else:
             row.update(test_mean_mm=None, test_max_mm=None)

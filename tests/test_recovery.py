@@ -75,7 +75,7 @@ def test_issue2_noise_floor_800_poses_q3_zero(iiwa):
 def test_orientation_measurements_recover_the_probe_rotation(iiwa):
     """With rx, ry, rz the probe's rotation in the tip frame is identified (6 tool parameters) and
     held-out orientations are predicted to the probe's noise."""
-    from manipcal.fitting import _rotation_residual
+    from manipcal.fitting import rotation_residual
 
     cols, truth = simulate(iiwa, SimSpec(n_poses=300, seed=3))
     poses = PoseSet(q=cols["q"], station=np.zeros(300, dtype=int))
@@ -84,7 +84,7 @@ def test_orientation_measurements_recover_the_probe_rotation(iiwa):
     x, fit, ident = calibrate_model(model, poses.subset(tr), cols["p"][tr], rot_meas=cols["rot"][tr])
     assert all(i in ident.kept for i in range(model.tool_slice.start, model.head_size))  # tool: 6
     R, _ = model.evaluate_orientation(x, poses.subset(te))
-    ang = np.linalg.norm(_rotation_residual(cols["rot"][te], R), axis=1)
+    ang = np.linalg.norm(rotation_residual(cols["rot"][te], R), axis=1)
     # noise 5e-5 rad per axis: the angle of a 3-D normal error has mean 1.6 sigma = 8e-5 rad
     assert ang.mean() < 1.5 * 8e-5
     p, _ = model.evaluate(x, poses.subset(te), jacobian=False)
