@@ -65,7 +65,8 @@ def model_ladder(robot, train: uc.Series, with_diagnosis: bool, say=lambda s: No
     best = uc.fit_labels(robot, train.poses, train.p, train.stations, "geometry,compliance@2", rot_meas=rot)
     cals["geometry + compliance@2, orientations fitted"] = best
     cals[SECOND_STAGE] = uc.add_ripple_tables(best, train.poses, train.p)
-    tables = tuple(uc.JointTable(j, float(np.deg2rad(RIPPLE_STEP_DEG)), RIPPLE_DETREND, trim=RIPPLE_TRIM)
+    tables = tuple(uc.JointTable(j, float(np.deg2rad(RIPPLE_STEP_DEG)), RIPPLE_DETREND, trim=RIPPLE_TRIM,
+                                 min_support=uc.MIN_SUPPORT)
                    for j in RIPPLE_JOINTS)
     cals[FINAL] = uc.fit_labels(
         robot, train.poses, train.p, train.stations, "geometry,compliance@2", tables, rot_meas=rot)
@@ -91,7 +92,7 @@ def named_causes(cal: Calibration, diag, held_c: uc.Series) -> dict:
         if e.name == "compliance":
             desc = e.describe(cal.x[sl], robot, held_c.poses)
             out["compliance"] = {"joint": e.joint, "rad_per_Nm": desc["value"], "text": desc["text"]}
-        elif e.name == "table":
+        elif e.name == "ripple":
             vals = e.values_at_knots(cal.x[sl])
             at_probe = np.linalg.norm(J[:, :, sl] @ cal.x[sl], axis=1) * 1e3
             out["ripple"].append({"joint": e.joint, "range_deg": [float(np.rad2deg(e.knots[0])),

@@ -16,6 +16,10 @@ import numpy as np
 
 from manipcal.calibration import Calibration
 from manipcal.effects import Compliance
+from manipcal.effects.ripple import Ripple as JointTable  # the library's ripple table
+
+#: Fewest training poses under a table knot's hat on this data (6 equations per knot at least 5x over).
+MIN_SUPPORT = 10
 from manipcal.effects.base import Effect, PoseSet
 from manipcal.params import Param, ParamSpace
 from manipcal.fitting import calibrate_model
@@ -46,8 +50,6 @@ RIPPLE_JOINTS = (1, 2, 3)
 RIPPLE_STEP_DEG = 4.0
 RIPPLE_DETREND = 1
 RIPPLE_TRIM = 0.01
-#: Fewest training poses under a table knot's hat (6 equations per knot at least 5x over).
-MIN_SUPPORT = 10
 
 
 @dataclass(frozen=True)
@@ -195,85 +197,6 @@ class Cyclic(Effect):
         return cls(int(d["joint"]), tuple(int(k) for k in d["orders"]))
 
 
-@dataclass(frozen=True)
-class JointTable(Effect):
-    """A joint-angle error table: dq_j(q_j) linear between knots ``step`` apart (exploration effect).
-
-    ``prepare`` lays the knots over the training range of q_j (less the ``trim`` share of poses
-    at each end, where a knot would rest on a handful of poses); the hat functions vanish one step
-    beyond the end knots, so the table corrects nothing outside the range it was measured on
-    (a ripple of unknown phase there is better left alone than extrapolated). With ``detrend``
-    = d >= 0 the knot values are constrained orthogonal to the polynomials of degree <= d over
-    the knots, so the table carries only the ripple and cannot trade smooth trends with the
-    geometry or the compliance. Parameters ``table{j}_{k}`` [rad] (knot values, or their
-    coordinates in the detrended subspace).
-    """
-
-    joint: int
-    step: float = float(np.deg2rad(4.0))
-    detrend: int = -1
-    knots: tuple = ()
-    wrap: bool = False
-    trim: float = 0.0
-    width: float = 0.0
-    name = "table"
-    kind = "joint"
-
-    def _n_params(self) -> int:
-        return max(1, len(self.knots) - (self.detrend + 1))
-
-    def space(self) -> ParamSpace:
-        return ParamSpace(tuple(Param(f"table{self.joint}_{k}", self.name, "rad", self.joint)
-                                for k in range(self._n_params())))
-
-    def prepare(self, robot, poses: PoseSet) -> "JointTable":
-        qj = poses.q[:, self.joint - 1]
-        lo, hi = (float(v) for v in np.quantile(qj, [self.trim, 1.0 - self.trim]))
-        n = max(self.detrend + 3, int(np.ceil((hi - lo) / self.step)) + 1)
-        knots = np.linspace(lo, hi, n)
-        width = float(knots[1] - knots[0])
-        # a knot whose hat covers fewer than MIN_SUPPORT poses would fit their noise: dropped, so the
-        # table is zero in a gap of the training range as it is outside it
-        support = np.sum(np.abs(qj[:, None] - knots[None, :]) < width, axis=0)
-        knots = knots[support >= MIN_SUPPORT]
-        return JointTable(self.joint, self.step, self.detrend, tuple(float(v) for v in knots),
-                          self.wrap, self.trim, width)
-
-    def _subspace(self) -> np.ndarray:
-        k = np.asarray(self.knots)
-        if self.detrend < 0:
-            return np.eye(len(k))
-        u = (k - k.mean()) / (np.ptp(k) / 2)
-        V = np.vander(u, self.detrend + 1)
-        U, _, _ = np.linalg.svd(V, full_matrices=True)
-        return U[:, self.detrend + 1:]
-
-    def values_at_knots(self, x: np.ndarray) -> np.ndarray:
-        """Table values [rad] at the knots from the effect's parameters."""
-        return self._subspace() @ x
-
-    def basis(self, qj: np.ndarray) -> np.ndarray:
-        k = np.asarray(self.knots)
-        h = self.width
-        if self.wrap:  # the same physical angle one turn away: into [first knot - h, + 2 pi)
-            qj = k[0] - h + np.mod(qj - (k[0] - h), 2 * np.pi)
-        return np.clip(1.0 - np.abs(qj[:, None] - k[None, :]) / h, 0.0, None) @ self._subspace()
-
-    def joint_map(self, robot, poses: PoseSet) -> np.ndarray:
-        A = np.zeros((poses.n, robot.n_joints, self._n_params()))
-        A[:, self.joint - 1, :] = self.basis(poses.q[:, self.joint - 1])
-        return A
-
-    def to_json(self):
-        return {"effect": self.name, "joint": self.joint, "step": self.step, "detrend": self.detrend,
-                "knots": list(self.knots), "wrap": self.wrap, "trim": self.trim, "width": self.width}
-
-    @classmethod
-    def from_json(cls, d):
-        return cls(int(d["joint"]), float(d["step"]), int(d["detrend"]), tuple(float(v) for v in d["knots"]),
-                   bool(d.get("wrap", False)), float(d.get("trim", 0.0)), float(d["width"]))
-
-
 def payload_compliance(robot, joint: int, offset_along_tip_z: float = 0.05) -> Compliance:
     """``compliance@joint`` with two torque columns: the URDF's gravity torque and that of a 1 kg
     point mass ``offset_along_tip_z`` [m] along the tip frame's z (the probe, absent from the
@@ -295,7 +218,7 @@ def add_ripple_tables(cal: Calibration, poses: PoseSet, p_meas: np.ndarray, join
     parameter held, so the tables cannot change what ``cal`` predicts outside their ranges."""
     from manipcal.fitting import fit_model
 
-    tables = [JointTable(j, float(np.deg2rad(step_deg)), detrend, wrap=wrap, trim=trim).prepare(cal.model.robot, poses)
+    tables = [JointTable(j, float(np.deg2rad(step_deg)), detrend, wrap=wrap, trim=trim, min_support=MIN_SUPPORT).prepare(cal.model.robot, poses)
               for j in joints]
     model = cal.model.with_effects(list(cal.model.effects) + tables)
     x0 = np.concatenate([cal.x, np.zeros(len(model.space()) - len(cal.x))])

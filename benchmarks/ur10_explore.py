@@ -235,9 +235,9 @@ def section_effects(S: Setup) -> None:
         ("geometry + cyclic j1 k=12, j2 k=20, j3 k=18", "geometry",
          (uc.Cyclic(1, (12,)), uc.Cyclic(2, (20,)), uc.Cyclic(3, (18,)))),
         ("geometry + compliance@2 + tables j1-3, one stage, no detrend", "geometry,compliance@2",
-         tuple(T(j, step) for j in uc.RIPPLE_JOINTS)),
+         tuple(T(j, step, -1, trim=0.0, min_support=uc.MIN_SUPPORT) for j in uc.RIPPLE_JOINTS)),
         ("geometry + compliance@2 + tables j1-3, one stage, detrend 1", "geometry,compliance@2",
-         tuple(T(j, step, 1) for j in uc.RIPPLE_JOINTS)),
+         tuple(T(j, step, 1, trim=0.0, min_support=uc.MIN_SUPPORT) for j in uc.RIPPLE_JOINTS)),
     ]
     for name, labels, extra in runs:
         t0 = time.perf_counter()

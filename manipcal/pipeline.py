@@ -22,14 +22,14 @@ from .arm import ArmModel
 from .calibration import Calibration
 from .diagnose import (ALPHA, MIN_REL_GAIN, Diagnosis, Step, _free_columns, _Linear, block_findings, cv_folds,
                        diagnose, geometry_effects)
-from .effects import Backlash, Compliance, JointOffset, Thermal, Transmission
+from .effects import Backlash, Compliance, JointOffset, Ripple, Thermal, Transmission
 from .effects.base import PoseSet, direction_from_order
 from .errors import CalibrationError
 from .fitting import rotation_residual, calibrate_model, stacked
 from .tracker import TrackerData, check_enough_poses
 
 _PER_JOINT = {"joint_offset": JointOffset, "compliance": Compliance, "transmission": Transmission,
-              "backlash": Backlash, "thermal": Thermal}
+              "backlash": Backlash, "thermal": Thermal, "ripple": Ripple}
 EFFECT_NAMES = ("geometry",) + tuple(_PER_JOINT) + ("learned",)
 
 

@@ -20,8 +20,9 @@ from .compliance import Compliance
 from .transmission import Transmission
 from .backlash import Backlash
 from .thermal import Thermal
+from .ripple import Ripple
 
 __all__ = [
     "Effect", "PoseSet", "effect_from_json", "ErrorFrames", "JointOffset", "error_frame_names",
-    "ERROR_FRAME_COMPONENTS", "Compliance", "Transmission", "Backlash", "Thermal",
+    "ERROR_FRAME_COMPONENTS", "Compliance", "Transmission", "Backlash", "Thermal", "Ripple",
 ]

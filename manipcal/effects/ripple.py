@@ -1,0 +1,126 @@
+"""``ripple``: a joint-angle error table, for cyclic errors a few harmonics do not describe.
+
+dq_j(q_j) is linear between knots ``step`` apart (hat functions). ``prepare`` lays the knots over
+the training range of q_j (less the ``trim`` share of poses at each end, where a knot would rest
+on a handful of poses) and drops knots supported by fewer than ``min_support`` poses; the hat
+functions vanish one step beyond the end knots, so the table corrects nothing outside the range
+it was measured on (a ripple of unknown phase is better left alone than extrapolated). With
+``detrend`` = d >= 0 the knot values are constrained orthogonal to the polynomials of degree <= d
+over the knots, so the table carries only the ripple and cannot trade smooth trends with the
+geometry or the compliance. Parameters ``ripple{j}_{k}`` [rad] (coordinates in that subspace).
+
+On the IPA UR10 (docs/ur10_findings.md) tables on joints 1-3 with 4 deg knots took the held-out
+error of series C from 0.44 to 0.18 mm, where harmonics of the joint angle explained < 1 %.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..params import Param, ParamSpace
+from .base import Effect, PoseSet
+
+#: Default fewest training poses under a knot's hat: 1 keeps every knot the data touch (a knot
+#: without poses is a zero column, eliminated by identifiability). On the IPA UR10 tables 10 was
+#: used, against knots fitted to the noise of a handful of poses at the ends of the range; on
+#: uniformly spread poses it opens holes in the table (a simulated cyclic error: 0.063 mm held-out
+#: mean with 10, 0.017 with 1, noise floor 0.016).
+MIN_SUPPORT = 1
+
+
+@dataclass(frozen=True)
+class Ripple(Effect):
+    """Joint-angle error table of joint ``joint`` (see the module docstring).
+
+    Parameters
+    ----------
+    joint : int
+    step : float [rad]
+        Knot spacing.
+    detrend : int
+        Degree of the polynomial trend removed (-1: none).
+    knots, width : set by :meth:`prepare`
+    wrap : bool
+        Treat q_j modulo one turn.
+    trim : float
+        Share of poses left out at each end of the range when laying the knots.
+    min_support : int
+        Fewest poses under a kept knot's hat.
+    """
+
+    joint: int
+    step: float = float(np.deg2rad(4.0))
+    detrend: int = 0
+    knots: tuple = ()
+    wrap: bool = False
+    trim: float = 0.0
+    width: float = 0.0
+    min_support: int = MIN_SUPPORT
+    name = "ripple"
+    kind = "joint"
+
+    def _n_params(self) -> int:
+        return max(1, len(self.knots) - (self.detrend + 1))
+
+    def space(self) -> ParamSpace:
+        return ParamSpace(tuple(Param(f"ripple{self.joint}_{k}", self.name, "rad", self.joint)
+                                for k in range(self._n_params())))
+
+    def prepare(self, robot, poses: PoseSet) -> "Ripple":
+        qj = poses.q[:, self.joint - 1]
+        lo, hi = (float(v) for v in np.quantile(qj, [self.trim, 1.0 - self.trim]))
+        n = max(self.detrend + 3, int(np.ceil((hi - lo) / self.step)) + 1)
+        knots = np.linspace(lo, hi, n)
+        width = float(knots[1] - knots[0])
+        # a knot whose hat covers fewer than min_support poses is dropped: the table is zero in a
+        # gap of the training range as it is outside it
+        support = np.sum(np.abs(qj[:, None] - knots[None, :]) < width, axis=0)
+        knots = knots[support >= self.min_support]
+        return Ripple(self.joint, self.step, self.detrend, tuple(float(v) for v in knots),
+                      self.wrap, self.trim, width, self.min_support)
+
+    def _subspace(self) -> np.ndarray:
+        k = np.asarray(self.knots)
+        if self.detrend < 0:
+            return np.eye(len(k))
+        u = (k - k.mean()) / (np.ptp(k) / 2)
+        V = np.vander(u, self.detrend + 1)
+        U, _, _ = np.linalg.svd(V, full_matrices=True)
+        return U[:, self.detrend + 1:]
+
+    def values_at_knots(self, x: np.ndarray) -> np.ndarray:
+        """Table values [rad] at the knots from the effect's parameters."""
+        return self._subspace() @ x
+
+    def basis(self, qj: np.ndarray) -> np.ndarray:
+        k = np.asarray(self.knots)
+        h = self.width
+        if self.wrap:  # the same physical angle one turn away: into [first knot - h, + 2 pi)
+            qj = k[0] - h + np.mod(qj - (k[0] - h), 2 * np.pi)
+        return np.clip(1.0 - np.abs(qj[:, None] - k[None, :]) / h, 0.0, None) @ self._subspace()
+
+    def joint_map(self, robot, poses: PoseSet) -> np.ndarray:
+        A = np.zeros((poses.n, robot.n_joints, self._n_params()))
+        A[:, self.joint - 1, :] = self.basis(poses.q[:, self.joint - 1])
+        return A
+
+    def to_json(self):
+        return {"effect": self.name, "joint": self.joint, "step": self.step, "detrend": self.detrend,
+                "knots": list(self.knots), "wrap": self.wrap, "trim": self.trim, "width": self.width,
+                "min_support": self.min_support}
+
+    @classmethod
+    def from_json(cls, d):
+        return cls(int(d["joint"]), float(d["step"]), int(d["detrend"]), tuple(float(v) for v in d["knots"]),
+                   bool(d.get("wrap", False)), float(d.get("trim", 0.0)), float(d["width"]),
+                   int(d.get("min_support", MIN_SUPPORT)))
+
+    def describe(self, values, robot, poses):
+        qj = poses.q[:, self.joint - 1]
+        dq = self.basis(qj) @ values
+        rms = float(np.sqrt(np.mean(dq ** 2)))
+        lo, hi = (np.degrees(self.knots[0]), np.degrees(self.knots[-1])) if self.knots else (0.0, 0.0)
+        return {"value": rms, "unit": "rad",
+                "text": f"joint {self.joint} ripple over {lo:.0f}..{hi:.0f} deg: {rms:.3e} rad RMS, "
+                        f"{np.max(np.abs(dq)) if len(dq) else 0.0:.3e} rad at most ({len(self.knots)} knots)"}
