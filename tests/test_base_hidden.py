@@ -9,8 +9,6 @@ and adds motion-capture noise to the ground truth at the 20 Hz samples.
 """
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 

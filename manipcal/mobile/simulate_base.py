@@ -50,7 +50,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..errors import CalibrationError
-from .base import BaseSpec, Wheel
+from .base import BaseSpec
 
 __all__ = ["Move", "Program", "NoiseModel", "SimRun", "true_spec", "simulate_run",
            "simulate_runs", "NO_NOISE"]
