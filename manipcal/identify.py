@@ -30,12 +30,13 @@ class Identifiability:
     Attributes
     ----------
     kept : ndarray of int, shape (r,)
-        Indices (into the analysed space) of an identifiable basis, in pivot order.
+        Indices (into the analysed space) of an identifiable basis, in pivot order (group by group).
     eliminated : ndarray of int, shape (n - r,)
         Indices of the parameters that the data cannot separate from the kept ones.
     fold : ndarray, shape (r, n - r)
         ``J[:, eliminated] ~= J[:, kept] @ fold`` (unscaled columns): a change ``d`` of the
-        eliminated parameters acts as ``fold @ d`` on the kept ones (R11^-1 R12 of the pivoted QR).
+        eliminated parameters acts as ``fold @ d`` on the kept ones (least squares of the
+        eliminated columns on the kept ones; R11^-1 R12 of the pivoted QR for a single group).
     ratios : ndarray, shape (n,)
         Per column, the norm of its unit-scaled column left unexplained by the columns pivoted
         before it (|R_kk|): the conditioning evidence, ~1e-15 for an exact redundancy.
