@@ -15,9 +15,10 @@ import scipy.optimize
 from .errors import CalibrationError
 from .params import ParamSpace
 
-#: Relative tolerance on |R_kk| / |R_11| below which a column is redundant. Exact redundancies
-#: (seed 004 eq. 10-12) give ratios at round-off level, ~1e-14 on unit-norm columns; genuine but
-#: weakly excited parameters on 100+ poses stay above ~1e-5. 1e-8 sits between the two.
+#: Relative tolerance on |R_kk| / |R_11| below which a column is redundant. Measured on random
+#: configurations (100 and 800 poses, full error frames + registration + tool): exact
+#: redundancies (seed 004 eq. 10-12) leave at most 1.6e-14 (iiwa) and 1.3e-12 (UR10); the
+#: weakest kept column is 0.22 (iiwa) and 0.61 (UR10). 1e-8 sits far from both.
 RANK_TOL = 1e-8
 #: Columns below this fraction of the largest column norm are exactly zero (round-off).
 ZERO_COLUMN = 1e-10
