@@ -32,9 +32,10 @@ import pinocchio as pin
 from ..params import Param, ParamSpace
 from .base import Effect, PoseSet
 
-#: Relative singular-value cut-off for the row space of Y_j: structural zeros of the regressor are
-#: at round-off (~1e-15 relative); genuine mass-distribution directions on 50+ spread poses are
-#: above ~1e-4. The gap is wide, 1e-8 sits in it.
+#: Relative singular-value cut-off for the row space of Y_j. Measured on 100 random poses (iiwa
+#: joints 2-6, UR10 joints 2-5): structural zeros at most 1.4e-16, the weakest genuine
+#: mass-distribution direction 0.26 (e.g. 12 directions for the iiwa's joint 2, 4 for its joint 6).
+#: 1e-8 sits deep in the gap.
 _RANK_TOL = 1e-8
 
 
