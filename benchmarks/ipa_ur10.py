@@ -39,6 +39,7 @@ import ur10_common as uc
 RESULTS = Path(__file__).resolve().parent / "results"
 SECOND_STAGE = "... + ripple tables j1-3 fitted afterwards (rest held)"
 FINAL = "final: geometry + compliance@2 + ripple tables j1-3, one fit, orientations"
+CLI_FINAL = "--effects geometry,compliance@2,ripple@1,ripple@2,ripple@3 (library defaults), orientations"
 RIPPLE_JOINTS, RIPPLE_STEP_DEG, RIPPLE_DETREND, RIPPLE_TRIM = (uc.RIPPLE_JOINTS, uc.RIPPLE_STEP_DEG, uc.RIPPLE_DETREND,
                                                             uc.RIPPLE_TRIM)
 
@@ -70,6 +71,9 @@ def model_ladder(robot, train: uc.Series, with_diagnosis: bool, say=lambda s: No
                    for j in RIPPLE_JOINTS)
     cals[FINAL] = uc.fit_labels(
         robot, train.poses, train.p, train.stations, "geometry,compliance@2", tables, rot_meas=rot)
+    # the same model from the command line's effect list, the library's ripple defaults
+    cals[CLI_FINAL] = uc.fit_labels(robot, train.poses, train.p, train.stations,
+                                    "geometry,compliance@2,ripple@1,ripple@2,ripple@3", rot_meas=rot)
     return cals
 
 

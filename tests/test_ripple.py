@@ -9,14 +9,16 @@ from manipcal.simulate import SimSpec, simulate
 
 
 def test_ripple_recovers_a_cyclic_error_to_the_noise_floor(iiwa, tmp_path):
-    # harmonics 1-3 of q2 with random phases, 0.6 mrad each: ~0.5 mm at joint 2's lever arm.
-    # A 4-degree piecewise-linear table approximates sin(3 q) to ~(3 x 0.07 rad)^2 / 8 = 0.5 %.
-    cols, truth = simulate(iiwa, SimSpec(n_poses=600, seed=8, transmission={2: 6e-4}))
+    # harmonics 4, 6, 8 of q2 (periods 90, 60, 45 deg) with random phases, 0.3 mrad each:
+    # ~0.4 mm at joint 2's lever arm. The 4-degree table approximates sin(8 q) to
+    # ~(8 x 0.07 rad)^2 / 8 = 4 %: ~7 um at 0.6 m, inside the 25 %. Over the ~210 deg the joint
+    # moves these sines keep a linear trend, which the default table (made for real ripple)
+    # removes: the test keeps it (detrend=0; the constant is joint 2's offset).
+    cols, truth = simulate(iiwa, SimSpec(n_poses=600, seed=8, transmission={2: 3e-4}, harmonics=(4, 6, 8)))
     poses = PoseSet(q=cols["q"], station=np.zeros(600, dtype=int))
     train, test = split_blocks(600, 0.25, 0)
-    nominal, x0, effects = build_effects(iiwa, poses.subset(train), cols["p"][train], ("0",),
-                                         ["geometry", "ripple@2"])
-    model = nominal.with_effects(effects)
+    nominal, x0, effects = build_effects(iiwa, poses.subset(train), cols["p"][train], ("0",), ["geometry"])
+    model = nominal.with_effects(effects + [Ripple(2, detrend=0).prepare(iiwa, poses.subset(train))])
     x, _, _ = calibrate_model(model, poses.subset(train), cols["p"][train],
                               np.concatenate([x0, np.zeros(len(model.space()) - len(x0))]))
     p, _ = model.evaluate(x, poses.subset(test), jacobian=False)

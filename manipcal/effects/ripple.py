@@ -9,8 +9,13 @@ it was measured on (a ripple of unknown phase is better left alone than extrapol
 over the knots, so the table carries only the ripple and cannot trade smooth trends with the
 geometry or the compliance. Parameters ``ripple{j}_{k}`` [rad] (coordinates in that subspace).
 
-On the IPA UR10 (docs/ur10_findings.md) tables on joints 1-3 with 4 deg knots took the held-out
-error of series C from 0.44 to 0.18 mm, where harmonics of the joint angle explained < 1 %.
+Defaults (4 deg knots, trend of degree 1 removed, every knot the data touch) come from the IPA
+UR10 (docs/ur10_findings.md): with compliance@2 and orientations, tables on joints 1-3 took the
+held-out error of series C from 0.44 to 0.157 mm and of series B (other poses, same station)
+from 0.64 to 0.46 mm, where harmonics of the joint angle explained < 1 %. With no trend removed
+the tables trade their linear part with the geometry and extrapolate worse (B 1.02 mm averaged
+over 10 draws, against 0.62). A table is for ripple: a slow error (a few harmonics over the whole
+range, a gear-ratio scale) is ``transmission``'s.
 """
 from __future__ import annotations
 
@@ -51,7 +56,7 @@ class Ripple(Effect):
 
     joint: int
     step: float = float(np.deg2rad(4.0))
-    detrend: int = 0
+    detrend: int = 1
     knots: tuple = ()
     wrap: bool = False
     trim: float = 0.0
