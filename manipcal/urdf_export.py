@@ -4,7 +4,8 @@ Error frame i (the twist after joint i, see :mod:`manipcal.effects.error_frames`
 the origin of joint i+1, and for the last joint the origin of the last fixed joint on the way to
 the tip link; a joint offset of joint j becomes a rotation about j's axis right-multiplied on j's
 origin (``origin * R(axis, offset) * R(axis, q) = origin * R(axis, q + offset)``). The reflector
-is added as a fixed link ``reflector`` on the tip. Non-geometric effects (compliance,
+is added as a fixed link ``reflector`` on the tip (oriented as the probe when orientations were
+fitted). Non-geometric effects (compliance,
 transmission, backlash, thermal, learned) have no URDF form and are left out; the registration
 belongs to the measurement set-up, not the robot. Written with yourdfpy.
 """
@@ -81,11 +82,13 @@ def write_calibrated_urdf(cal: Calibration, path) -> None:
         fj = fixed_chain[0]  # the joint whose child is the tip link
         fj.origin = np.asarray(fj.origin if fj.origin is not None else np.eye(4)) @ pin.exp6(twists[n - 1]).homogeneous
     # reflector
-    sl = slice(6 * len(cal.model.stations), 6 * len(cal.model.stations) + 3)
+    sl = cal.model.tool_slice
     tool = cal.x[sl]
     if tip_link in {l.name for l in urdf.robot.links}:
         T = np.eye(4)
         T[:3, 3] = tool
+        if cal.model.orientation:  # the probe frame's measured orientation
+            T[:3, :3] = pin.exp3(cal.x[sl.stop: sl.stop + 3])
         urdf.robot.links.append(yourdfpy.Link(name="reflector"))
         urdf.robot.joints.append(yourdfpy.Joint(name="reflector_joint", type="fixed", parent=tip_link,
                                                 child="reflector", origin=T))
