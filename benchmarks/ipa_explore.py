@@ -27,16 +27,10 @@ import pinocchio as pin
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from manipcal.ipa import read_ipa_measurements
+from manipcal.ipa import SERIES_FILES, read_ipa_measurements
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_DATA = HERE.parents[0] / ".." / "shared" / "data" / "ipa-robot-accuracy"
-SERIES = {
-    "A": "Series_A/measurements_grid.csv",
-    "B": "Series_B/measurements_joint_configurations.csv",
-    "C": "Series_C/measurements_random_poses.csv",
-    "D": "Series_D/measurements_iso_cubes.csv",
-}
 
 
 def ur10_urdf() -> Path:
@@ -241,7 +235,7 @@ def main(argv=None) -> int:
     if not root.is_dir():
         sys.exit(f"{root}: not found")
     robot = NominalUR10()
-    meas = {k: read_ipa_measurements(root / v) for k, v in SERIES.items()}
+    meas = {k: read_ipa_measurements(root / v) for k, v in SERIES_FILES.items()}
     T_fk = {k: robot.tool0_in_base(m.q) for k, m in meas.items()}
 
     for k, m in meas.items():

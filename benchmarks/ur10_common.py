@@ -23,19 +23,13 @@ MIN_SUPPORT = 10
 from manipcal.effects.base import Effect, PoseSet
 from manipcal.params import Param, ParamSpace
 from manipcal.fitting import calibrate_model
-from manipcal.ipa import read_ipa_measurements
+from manipcal.ipa import SERIES_FILES, read_ipa_measurements
 from manipcal.pipeline import build_effects as pipeline_build_effects, parse_effects, poses_from_data
 from manipcal.robot import load_robot
 from manipcal.tracker import TrackerData, rotation_from_euler_xyz_deg
 
 HERE = Path(__file__).resolve().parent
 DATA_DIR = HERE.parents[0] / ".." / "shared" / "data" / "ipa-robot-accuracy"
-SERIES_FILES = {
-    "A": "Series_A/measurements_grid.csv",
-    "B": "Series_B/measurements_joint_configurations.csv",
-    "C": "Series_C/measurements_random_poses.csv",
-    "D": "Series_D/measurements_iso_cubes.csv",
-}
 #: Station of each series: B and C share the tracker set-up (docs/ipa_notes.md).
 STATION_OF = {"A": "A", "B": "C", "C": "C", "D": "D"}
 #: Size and seed of the training draw of series C (the task's protocol).

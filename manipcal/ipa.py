@@ -78,6 +78,8 @@ SERIES_OF_FILE = {
     "measurements_random_poses": "C",
     "measurements_iso_cubes": "D",
 }
+#: Measurement file of each series inside the data set's folder (the inverse of SERIES_OF_FILE).
+SERIES_FILES = {series: f"Series_{series}/{stem}.csv" for stem, series in SERIES_OF_FILE.items()}
 _FULL_STAMP_RE = re.compile(r"\d{14}")
 _SERIES_RE = re.compile(r"series[_\- ]?([A-Za-z])(?![A-Za-z])", re.IGNORECASE)
 
