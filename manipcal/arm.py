@@ -271,20 +271,20 @@ class ArmModel:
                 for j, pi in sag.items():  # the joint gives way: minus the torque holding it
                     dq[:, j - 1] -= gravity_torque_batched(robot, poses.q, pi, j, frames)
             p_base = self._positions_batched(poses.q + dq, tw, constant, tool)
-            return self._to_frame(p_base, reg, poses.station, frame), None
+            return self.to_frame(p_base, reg, poses.station, frame), None
         maps = maps or self.maps(poses)
         dq = maps.joint_changes(x, N, n)
         tw = maps.twists(x, N, n)
         if not jacobian:
             p_base = self._positions_batched(poses.q + dq, tw, maps.constant_frames, tool)
-            return self._to_frame(p_base, reg, poses.station, frame), None
+            return self.to_frame(p_base, reg, poses.station, frame), None
 
         kin = self._kinematics(poses.q + dq, tw, maps.constant_frames, tool)
         p_base, R_tip, Jq, R_F, r_F = kin["p"], kin["R_tip"], kin["Jq"], kin["R_F"], kin["r_F"]
 
         R_s = np.array([pin.exp3(w) for w in reg[:, 3:]]) if S else np.zeros((0, 3, 3))
         st = poses.station
-        p_out = self._to_frame(p_base, reg, st, frame)
+        p_out = self.to_frame(p_base, reg, st, frame)
         Rk = R_s[st] if frame == "tracker" else np.broadcast_to(np.eye(3), (N, 3, 3))
 
         J = np.zeros((N, 3, P))
@@ -382,7 +382,9 @@ class ArmModel:
         _effect_columns(Jrot, Rt @ R_s, np.concatenate([np.zeros_like(R_F), R_F], axis=3), kin["Jw"], tw, maps)
         return R, Jrot
 
-    def _to_frame(self, p_base: np.ndarray, reg: np.ndarray, station: np.ndarray, frame: str) -> np.ndarray:
+    def to_frame(self, p_base: np.ndarray, reg: np.ndarray, station: np.ndarray, frame: str) -> np.ndarray:
+        """Base-frame points (N, 3) [m] into each pose's tracker frame (``frame="tracker"``) or as they
+        are (``"base"``); ``reg`` (S, 6) are the registration values, ``station`` (N,) indices."""
         if frame == "base":
             return p_base
         if frame != "tracker":

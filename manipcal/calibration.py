@@ -83,15 +83,8 @@ class Calibration:
         p, _ = self.model.evaluate(self.x, poses, jacobian=False, frame="base")
         if self.learned is not None:
             p = p + self.learned.predict(poses.q)
-        if frame == "base":
-            return p
-        if frame != "tracker":
-            raise CalibrationError(f"unknown frame {frame!r}; expected 'tracker' or 'base'")
-        import pinocchio as pin
         S = len(self.model.stations)
-        reg = self.x[: 6 * S].reshape(S, 6)
-        R = np.array([pin.exp3(w) for w in reg[:, 3:]])[poses.station]
-        return np.einsum("nij,nj->ni", R, p) + reg[poses.station, :3]
+        return self.model.to_frame(p, self.x[: 6 * S].reshape(S, 6), poses.station, frame)
 
     def with_station(self, name: str, q, p_meas, temp_c=None, direction=None) -> "Calibration":
         """The same robot seen from a new tracker station: only that station's registration is fitted.

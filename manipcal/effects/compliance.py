@@ -130,20 +130,12 @@ class Compliance(Effect):
         return A
 
     def sag_parameters(self, values: np.ndarray) -> tuple[int, np.ndarray]:
-        """(joint, pi): the sag is minus the joint's gravity torque for inertial parameters pi."""
-        return self.joint, self._basis() @ values
+        """(joint, pi): the sag is minus the joint's gravity torque for inertial parameters pi.
 
-    def joint_change(self, robot, poses: PoseSet, values: np.ndarray) -> np.ndarray:
-        """Sag for parameter ``values``, batched over poses (prediction path).
-
-        The gravity torque for pi = basis @ values, from batched joint frames
-        (:func:`manipcal.arm.gravity_torque_batched`, equal to the regressor row times pi).
+        The prediction path (:meth:`manipcal.arm.ArmModel.evaluate` without a Jacobian) sums the
+        parts of one joint and evaluates them in one batched gravity pass.
         """
-        from ..arm import gravity_torque_batched
-
-        dq = np.zeros((poses.n, robot.n_joints))
-        dq[:, self.joint - 1] = -gravity_torque_batched(robot, poses.q, self._basis() @ values, self.joint)
-        return dq
+        return self.joint, self._basis() @ values
 
     def to_json(self):
         return {"effect": self.name, "joint": self.joint, "part": self.part,
