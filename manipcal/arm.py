@@ -35,8 +35,9 @@ from .robot import Robot
 
 _REG_NAMES = ("x", "y", "z", "rx", "ry", "rz")
 #: Up to this many poses, prediction loops over Pinocchio's FK on a cached workspace; above it the
-#: batched NumPy chain is faster (measured crossover ~10 poses for a 7-joint arm).
-_SMALL_BATCH = 8
+#: batched NumPy chain is faster. Measured on the iiwa (geometry): 1 pose 4 us against 114 us
+#: batched, 32 poses 78 against 145 us; the batched chain's fixed cost is ~110 us.
+_SMALL_BATCH = 32
 
 
 def skew(v: np.ndarray) -> np.ndarray:
