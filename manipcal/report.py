@@ -143,7 +143,7 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
         sizes, errs = [], []
         rng = np.random.default_rng(seed)
         min_poses = int(np.ceil(len(sel.x) / 3)) + 5
-        for frac in (0.25, 0.5, 1.0):  # three refits: the curve's shape, at a third of the cost
+        for frac in (0.25, 0.5, 1.0):  # three refits give the curve its shape
             k = int(frac * len(train))
             if k < min_poses:
                 continue
