@@ -1,12 +1,34 @@
 """Diagnosis: what the nominal model gets wrong, which cause explains it, and the gain.
 
+Two decisions are taken apart (DESIGN.md, "Naming is not modelling"):
+
+* **findings** are the causes these data prove: a block enters the findings when it passes the
+  acceptance *rule* below;
+* the **model** used for prediction is chosen for the error it will make where it is used,
+  beyond the training poses too: a low-dimensional physical effect of plausible size (the
+  compliance of a joint that carries gravity) is *kept unproven* when it worsens neither the
+  random-block CV error nor the *extrapolation* score; flexible effects (transmission harmonics,
+  ripple tables) must pass the rule *and* not worsen the extrapolation score, and never
+  extrapolate beyond the range they were fitted on.
+
+Every candidate's status (named, kept unproven, left out) and the reason is in
+``Diagnosis.decisions``.
+
 The search, on the training poses:
 
 1. **nominal**: registration (per station) + tool, the URDF as it is.
-2. **geometry**: the complete kinematic error model: a zero offset per joint (``joint_offset``)
+2. **robust weights** (:func:`robust_weights`): the geometry model is fitted by iteratively
+   reweighted least squares with Huber weights on each pose's distance error, scaled by the
+   noise the residuals show (1.4826 MAD, for a 3-D distance the median over 1.538); poses
+   beyond :data:`OUTLIER_K` sigma are flagged as gross outliers, left out of every fit and of
+   every score. The weights hold for the whole search.
+3. **geometry**: the complete kinematic error model: a zero offset per joint (``joint_offset``)
    and the identifiable error-frame components (``geometry``), the latter chosen by pivoted QR
    *after* the joint offsets and frame by frame from the tip (so a length error of DH link j
-   stays on frame j). Accepted by the rule below. Per-joint findings for ``joint_offset`` and
+   stays on frame j). Fitted as a MAP estimate (priors of :meth:`manipcal.effects.Effect.
+   prior_sigma`: machining and mastering tolerances, joint stiffness ranges) whose prior weight
+   is chosen by the CV error among :data:`PRIOR_GRID`. Kept when it does not worsen the CV
+   error; named when it passes the rule. Per-joint findings for ``joint_offset`` and
    ``geometry`` are the blocks whose drop-one test passes the rule (the cross-validated error
    grows when that joint's block is set to zero and the rest refitted: ``gain_mm``). They are
    ordered by ``largest_mm``: how far the block's largest single parameter moves the measured
@@ -14,27 +36,35 @@ The search, on the training poses:
    the drop-one gain does not rank the dominant cause reliably; on simulated robots (0.2 mm
    random errors + one 1.2 mm link-length error, 21 seeds) ``largest_mm`` named the right frame
    every time, ``size_mm`` (the whole block's displacement) and the gain of the block fitted
-   alone 20 of 21.
-3. **physical effects**, one candidate per effect and joint (``compliance@2``,
+   alone 20 of 21. Without the geometry no physical effect is tried: an effect on top of a
+   wrong geometry would stand in for it.
+4. **physical effects**, one candidate per effect and joint (``compliance@2``,
    ``transmission@5``, ``backlash@3``, ``thermal@4``): the best is accepted if it passes the
-   rule, then the search repeats on the extended model until no candidate passes.
-4. **suggestions**: joint-angle ripple tables (``ripple@j``), explicit-only effects, are tried
-   on the selected model by the same rule and reported, not applied
-   (:func:`ripple_suggestions`): a table corrects nothing outside the joint ranges it was
-   fitted on.
+   rule (flexible ones: and the extrapolation check), then the search repeats on the extended
+   model until no candidate passes.
+5. **kept unproven**: the compliance of every joint that carries gravity (:data:`GRAVITY_SHARE`)
+   and is not yet in the model is added, best first, when neither CV error grows and its sag
+   stays within :data:`PLAUSIBLE_SIGMAS` prior standard deviations.
+6. **ripple tables** (``ripple@j``) are tried last, greedily, by the rule and the
+   extrapolation check; those that pass the rule but not the check are *suggested*, not applied.
 
-**Scoring.** Grouped K-fold cross-validation: poses are cut into blocks of consecutive poses (so
-drift and approach history do not leak between folds), blocks are dealt to folds at random. Each
-fold refits every free parameter of the model on its training blocks and the score is the mean
-distance error on the held-out blocks [mm]. The refit is the Gauss-Newton step from the model's
-fit on all training poses (a linearisation: its error is second order in the parameter change,
-~(1e-3 rad)^2 x 1 m = 1 um here, far below tracker noise), which makes the whole search cost one
+**Scoring.** Cross-validation refits every free parameter of the model on the training folds
+and scores the mean distance error on the held-out poses [mm]. Random-block folds: poses are
+cut into blocks of consecutive poses (so drift and approach history do not leak between folds),
+blocks dealt to folds at random; below :data:`LOO_BELOW` poses, leave-one-out, so that every
+fold trains on nearly all the poses the final fit will see. **Extrapolation score**: the same
+CV with folds that are whole regions of the space of the effects' drivers (:func:`region_folds`:
+k-means clusters of the joint values, the gravity torques and the temperature), so a model is
+scored where it has seen no pose. The refit is the Gauss-Newton step from the model's fit on all
+training poses (a linearisation: its error is second order in the parameter change, ~(1e-3
+rad)^2 x 1 m = 1 um here, far below tracker noise), which makes the whole search cost one
 Jacobian evaluation per round.
 
 **Rule** (documented, used everywhere): a candidate is accepted when (a) its CV error is at least
 ``min_rel_gain`` (2 %) below the current model's, and (b) the nested-model F-test on all
-training residuals, F = ((RSS0 - RSS1)/(p1 - p0)) / (RSS1/(m - p1)), has p < ``alpha``
-(1e-3). (a) guards against overfitting with many parameters, (b) against a lucky split.
+training residuals (weighted, without the prior), F = ((RSS0 - RSS1)/(p1 - p0)) / (RSS1/(m - p1)),
+has p < ``alpha`` (1e-3). (a) guards against overfitting with many parameters, (b) against a
+lucky split. The selected model is never one whose CV error is above the nominal model's.
 """
 from __future__ import annotations
 
@@ -42,15 +72,16 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
+import pinocchio as pin
 import scipy.stats
 from threadpoolctl import threadpool_limits
 
-from .arm import ArmModel
+from .arm import ArmModel, joint_axis
 from .effects import Backlash, Compliance, ErrorFrames, JointOffset, Thermal, Transmission, error_frame_names
 from .effects.base import Effect, PoseSet
 from .effects.thermal import MIN_LINK_LENGTH, link_translation
-from .fitting import ORIENTATION_WEIGHT_M, calibrate_model, fit_model, stacked
-from .identify import identifiability
+from .fitting import ORIENTATION_WEIGHT_M, calibrate_model, fit_model, prior_sigma, stacked
+from .identify import Prior, identifiability
 
 #: Minimum relative CV gain for acceptance (rule (a) above).
 MIN_REL_GAIN = 0.02
@@ -58,6 +89,30 @@ MIN_REL_GAIN = 0.02
 ALPHA = 1e-3
 #: Physical effects tried per joint, in this order.
 PHYSICAL_EFFECTS = ("compliance", "transmission", "backlash", "thermal")
+#: Flexible effects: a shape fitted over the data's range; they must not worsen the
+#: extrapolation score.
+FLEXIBLE_EFFECTS = ("transmission", "ripple")
+#: Below this many training poses the CV is leave-one-out: five folds of 10-pose blocks would
+#: train on 24 of 30 poses, and a 40-parameter geometry that predicts new poses best from 30 is
+#: rejected on 24 (issue 13's 8-joint arm).
+LOO_BELOW = 60
+#: Prior weights tried, in units of the residual noise sigma (0: least squares; 1: the MAP of
+#: the stated priors when the residual is noise).
+PRIOR_GRID = (0.0, 0.25, 1.0, 4.0, 16.0)
+#: Regions (k-means clusters in the drivers' space) of the extrapolation score.
+N_REGIONS = 5
+#: Huber threshold of the robust weights and outlier flag, in noise sigmas per axis. For a 3-D
+#: Gaussian error the distance exceeds 3 sigma with probability 2.9 % (down-weighted slightly)
+#: and 5 sigma with probability 1.5e-5 (flagged: about one false flag in 60,000 good poses).
+HUBER_K = 3.0
+OUTLIER_K = 5.0
+#: Median of the chi distribution with 3 degrees of freedom: median distance / sigma per axis.
+CHI3_MEDIAN = float(np.sqrt(scipy.stats.chi2.ppf(0.5, 3)))
+#: A joint carries gravity when its RMS URDF gravity torque over the poses is at least this
+#: share of the largest joint's (the wrist joints of a UR10 or an iiwa carry 1-5 % of joint 2's).
+GRAVITY_SHARE = 0.05
+#: An unproven effect is kept only while its fitted size is within this many prior sigmas.
+PLAUSIBLE_SIGMAS = 3.0
 
 
 def cv_folds(n: int, k: int = 5, block: int = 10, seed: int = 0) -> np.ndarray:
@@ -75,90 +130,202 @@ def cv_folds(n: int, k: int = 5, block: int = 10, seed: int = 0) -> np.ndarray:
     return fold_of_block[np.arange(n) // block]
 
 
-@dataclass
+def default_folds(n: int, k: int = 5, seed: int = 0) -> np.ndarray:
+    """The diagnosis's random folds: leave-one-out below :data:`LOO_BELOW` poses, else
+    :func:`cv_folds` (``k`` folds of 10-pose blocks). Shape (n,)."""
+    if n < LOO_BELOW:
+        return np.arange(n)
+    return cv_folds(n, k, seed=seed)
+
+
+def fold_description(n: int, k: int = 5) -> str:
+    """How :func:`default_folds` cuts ``n`` poses, for reports."""
+    if n < LOO_BELOW:
+        return f"leave-one-out ({n} folds: fewer than {LOO_BELOW} poses)"
+    return f"grouped {k}-fold (blocks of 10 consecutive poses)"
+
+
+def gravity_torques(robot, q: np.ndarray) -> np.ndarray:
+    """URDF gravity torque of every joint at every pose, shape (N, n) [N m] (m: [N])."""
+    model = robot.model
+    data = model.createData()
+    return np.array([pin.computeGeneralizedGravity(model, data, qk) for qk in q]).reshape(len(q), -1)
+
+
+def gravity_joints(robot, q: np.ndarray, tau: np.ndarray | None = None) -> list[int]:
+    """1-based joints that carry gravity on these poses (:data:`GRAVITY_SHARE`)."""
+    tau = gravity_torques(robot, q) if tau is None else tau
+    rms = np.sqrt(np.mean(tau ** 2, axis=0)) if len(tau) else np.zeros(robot.n_joints)
+    if not np.any(rms > 0):
+        return []
+    return [j + 1 for j in range(robot.n_joints) if rms[j] >= GRAVITY_SHARE * rms.max()]
+
+
+def region_folds(robot, poses: PoseSet, k: int = N_REGIONS, seed: int = 0,
+                 tau: np.ndarray | None = None) -> np.ndarray:
+    """Region of each pose for the extrapolation score: k-means clusters of the drivers.
+
+    The drivers are what the effects depend on: every joint's value, the URDF gravity torque of
+    the joints that carry gravity, and the temperature when there is one, each standardised
+    (constant drivers dropped). A region held out is a part of the configuration space (and of
+    the torque and temperature ranges) that the fold's model has not seen.
+
+    Returns
+    -------
+    ndarray of int, shape (N,)
+    """
+    from sklearn.cluster import KMeans
+
+    tau = gravity_torques(robot, poses.q) if tau is None else tau
+    cols = [poses.q] + [tau[:, [j - 1 for j in gravity_joints(robot, poses.q, tau)]]]
+    if poses.temp_c is not None:
+        cols.append(np.asarray(poses.temp_c, dtype=float)[:, None])
+    X = np.column_stack(cols)
+    sd = X.std(axis=0)
+    X = (X[:, sd > 0] - X[:, sd > 0].mean(axis=0)) / sd[sd > 0]
+    k = max(2, min(k, poses.n // 4))
+    if X.shape[1] == 0 or poses.n < 2 * k:
+        return np.arange(poses.n) % k
+    return KMeans(n_clusters=k, n_init=4, random_state=seed).fit_predict(X).astype(int)
+
+
+def robust_weights(d: np.ndarray, n_params: int = 0, n_per_pose: int = 3) -> tuple[np.ndarray, np.ndarray, float]:
+    """Huber weights of poses from their distance errors, and the gross outliers.
+
+    Parameters
+    ----------
+    d : ndarray, shape (N,) [m]
+        Distance error of each pose under a fitted model.
+    n_params : int
+        Parameters of that fit: the residuals' scale is corrected by sqrt(m / (m - p)) for the
+        degrees of freedom the fit took (m = ``n_per_pose`` N scalar residuals).
+
+    Returns
+    -------
+    row_weight : ndarray, shape (N,)
+        Multiplier of each pose's residual rows: sqrt of the Huber weight min(1, c / d),
+        c = :data:`HUBER_K` sigma; 0 for an outlier.
+    outlier : ndarray of bool, shape (N,)
+        Distance beyond :data:`OUTLIER_K` sigma.
+    sigma : float [m]
+        Noise per axis: median distance / :data:`CHI3_MEDIAN` (the MAD estimate for a 3-D error).
+    """
+    d = np.asarray(d, dtype=float)
+    m = n_per_pose * len(d)
+    dof = np.sqrt(m / max(m - n_params, 1)) if n_params < m else 1.0
+    sigma = float(np.median(d) / CHI3_MEDIAN * dof) if len(d) else 0.0
+    if sigma <= 0:
+        return np.ones(len(d)), np.zeros(len(d), dtype=bool), sigma
+    outlier = d > OUTLIER_K * sigma
+    w = np.sqrt(np.minimum(1.0, HUBER_K * sigma / np.maximum(d, 1e-300)))
+    w[outlier] = 0.0
+    return w, outlier, sigma
+
+
 class _Linear:
     """Linearised problem at a fitted point: residual r0 (N, K) and Jacobian J (N, K, P).
 
-    K = 3 (positions) or 6 (positions, then weighted orientations); folds are refitted on all
-    rows, the score is the position distance only.
+    K = 3 (positions) or 6 (positions, then weighted orientations). Folds are refitted on all
+    rows, weighted by the robust ``row_weight`` and stacked with the prior rows of the refitted
+    columns, ``scale * (x + dx) / sigma``; the score is the position distance over the poses of
+    ``score`` (not the flagged outliers).
+
+    Each fold's least squares runs on compressed rows: one QR of the fold's weighted training
+    rows with the residual appended, ``[J r] = Q R``, keeps the triangle (at most P + 1 rows), and
+    a column subset's fit is the same problem on ``R``'s rows (Q is orthogonal: same solution,
+    same conditioning, no normal equations), ``|J_c x + r|^2 = |R[:, c] x + R[:, P]|^2``. The
+    ladder tries dozens of subsets of one wide Jacobian; on the IPA UR10's B + C + D (3680 training
+    poses with orientations) the ripple tables took 38 s with a lstsq per subset and fold.
     """
 
-    r0: np.ndarray
-    J: np.ndarray
-    folds: np.ndarray
+    def __init__(self, r0: np.ndarray, J: np.ndarray, folds: np.ndarray, *, regions: np.ndarray | None = None,
+                 x: np.ndarray | None = None, sigma: np.ndarray | None = None, scale: float = 0.0,
+                 row_weight: np.ndarray | None = None, score: np.ndarray | None = None,
+                 _cache: dict | None = None, _shift: np.ndarray | None = None):
+        N, _, P = J.shape
+        self.r0, self.J, self.P = r0, J, P
+        self.fold_sets = {"random": np.asarray(folds), "region": regions}
+        self.x = np.zeros(P) if x is None else np.asarray(x, dtype=float)
+        self.sigma = np.full(P, np.inf) if sigma is None else np.asarray(sigma, dtype=float)
+        self.scale = float(scale)
+        self.w = np.ones(N) if row_weight is None else np.asarray(row_weight, dtype=float)
+        self.score = (self.w > 0) if score is None else np.asarray(score, dtype=bool)
+        self._cache = {} if _cache is None else _cache   # triangles of [J r0], shared by `without`
+        self._shift = np.zeros(P) if _shift is None else _shift
 
-    def cv(self, cols: np.ndarray) -> float:
-        """Mean held-out distance error [m] refitting ``cols`` in each fold."""
-        errs = np.empty(len(self.r0))
-        Jc = self.J[:, :, cols]  # the columns first: J[tr] would copy every column of J per fold
-        for f in np.unique(self.folds):
-            tr, te = self.folds != f, self.folds == f
-            A = Jc[tr].reshape(-1, len(cols))
-            dx = np.linalg.lstsq(A, -self.r0[tr].ravel(), rcond=None)[0]
+    @property
+    def folds(self) -> np.ndarray:
+        return self.fold_sets["random"]
+
+    def with_scale(self, scale: float) -> "_Linear":
+        """The same problem with another prior weight (triangles shared)."""
+        return _Linear(self.r0, self.J, self.folds, regions=self.fold_sets["region"], x=self.x, sigma=self.sigma,
+                       scale=scale, row_weight=self.w, score=self.score, _cache=self._cache, _shift=self._shift)
+
+    def _triangle(self, key) -> np.ndarray:
+        if key not in self._cache:
+            kind, f = key
+            base = self.r0 + self.J @ self._shift if self._shift.any() else self.r0   # the undisturbed residual
+            rows = np.ones(len(self.r0), dtype=bool) if kind == "all" else self.fold_sets[kind] != f
+            wr = self.w[rows][:, None, None]
+            A = np.concatenate([self.J[rows] * wr, base[rows][:, :, None] * wr], axis=2).reshape(-1, self.P + 1)
+            self._cache[key] = np.linalg.qr(A, mode="r")
+        R = self._cache[key]
+        if self._shift.any():   # residual r0 = base - J shift: in the triangle's column space exactly
+            R = R.copy()
+            R[:, self.P] -= R[:, : self.P] @ self._shift
+        return R
+
+    def _solve(self, R: np.ndarray, cols: np.ndarray, scale: float | None = None) -> np.ndarray:
+        # all of R's rows: the last one (when there is one) is zero but for the residual's
+        # column, so the same least squares holds with fewer rows than columns too
+        A, b = R[:, cols], -R[:, self.P]
+        scale = self.scale if scale is None else scale
+        if scale > 0:
+            s = self.sigma[cols]
+            on = np.isfinite(s)
+            if on.any():
+                d = scale / s[on]
+                Ap = np.zeros((int(on.sum()), len(cols)))
+                Ap[np.arange(len(d)), np.flatnonzero(on)] = d
+                A = np.vstack([A, Ap])
+                b = np.concatenate([b, -d * self.x[cols][on]])
+        return np.linalg.lstsq(A, b, rcond=None)[0]
+
+    def cv(self, cols: np.ndarray, kind: str = "random", scale: float | None = None) -> float:
+        """Mean held-out distance error [m] refitting ``cols`` in each fold of ``kind``
+        (``"random"`` blocks, or ``"region"``: the extrapolation score)."""
+        cols = np.asarray(cols, dtype=int)
+        folds = self.fold_sets[kind]
+        errs = np.full(len(self.r0), np.nan)
+        Jc = self.J[:, :, cols]  # the columns first: J[te] would copy every column of J per fold
+        for f in np.unique(folds):
+            te = folds == f
+            dx = self._solve(self._triangle((kind, f)), cols, scale)
             res = self.r0[te] + Jc[te] @ dx
             errs[te] = np.linalg.norm(res[:, :3], axis=1)
-        return float(np.mean(errs))
+        return float(np.mean(errs[self.score]))
+
+    def fit(self, cols: np.ndarray, scale: float | None = None) -> np.ndarray:
+        """The linearised MAP step on all training rows for ``cols``, shape (len(cols),)."""
+        return self._solve(self._triangle(("all", 0)), np.asarray(cols, dtype=int), scale)
+
+    def rss(self, cols: np.ndarray) -> float:
+        """Weighted residual sum of squares of the least-squares fit of ``cols`` (no prior)."""
+        R = self._triangle(("all", 0))
+        cols = np.asarray(cols, dtype=int)
+        e = R[:, cols] @ self._solve(R, cols, 0.0) + R[:, self.P]
+        return float(e @ e)
 
     def without(self, idx: np.ndarray, x_idx: np.ndarray) -> "_Linear":
         """The problem with parameters ``idx`` set back to zero (from their values ``x_idx``)."""
-        return _Linear(self.r0 - self.J[:, :, idx] @ x_idx, self.J, self.folds)
-
-    def rss(self, cols: np.ndarray) -> float:
-        A = self.J[:, :, cols].reshape(-1, len(cols))
-        b = -self.r0.ravel()
-        dx = np.linalg.lstsq(A, b, rcond=None)[0]
-        r = b - A @ dx
-        return float(r @ r)
-
-
-class _CompressedLinear:
-    """:class:`_Linear` for many column subsets of one wide Jacobian, on compressed rows.
-
-    Per fold, one QR of the training rows with the residual appended, ``[J r] = Q R``, keeps
-    the triangle (at most P + 1 rows). A subset's least squares on the fold is then the same
-    problem on ``R``'s rows (Q is orthogonal: same solution, same conditioning, no normal
-    equations), ``|J_c x + r|^2 = |R[:, c] x + R[:, P]|^2``. The ripple
-    suggestions try dozens of subsets of ~340 columns: on the IPA UR10's B + C + D (3680
-    training poses with orientations) they took 38 s through ``_Linear``.
-    """
-
-    def __init__(self, lin: _Linear):
-        self.lin = lin
-        P = lin.J.shape[2]
-        self.P = P
-
-        def triangle(J, r):
-            return np.linalg.qr(np.column_stack([J.reshape(-1, P), r.ravel()]), mode="r")
-
-        self.folds = {f: triangle(lin.J[lin.folds != f], lin.r0[lin.folds != f])
-                      for f in np.unique(lin.folds)}
-        self.all = triangle(lin.J, lin.r0)
-
-    @property
-    def J(self) -> np.ndarray:
-        return self.lin.J
-
-    def _fit(self, R, cols):
-        # all of R's rows: the last one (when there is one) is zero but for the residual's
-        # column, so the same least squares holds with fewer rows than columns too
-        dx, *_ = np.linalg.lstsq(R[:, cols], -R[:, self.P], rcond=None)
-        return dx
-
-    def cv(self, cols: np.ndarray) -> float:
-        """:meth:`_Linear.cv`."""
-        lin = self.lin
-        errs = np.empty(len(lin.r0))
-        for f, R in self.folds.items():
-            te = lin.folds == f
-            res = lin.r0[te] + lin.J[te][:, :, cols] @ self._fit(R, cols)
-            errs[te] = np.linalg.norm(res[:, :3], axis=1)
-        return float(np.mean(errs))
-
-    def rss(self, cols: np.ndarray) -> float:
-        """:meth:`_Linear.rss`."""
-        R = self.all
-        e = R[:, cols] @ self._fit(R, cols) + R[:, self.P]
-        return float(e @ e)
+        shift = self._shift.copy()
+        shift[idx] += x_idx
+        x = self.x.copy()
+        x[idx] = 0.0
+        return _Linear(self.r0 - self.J[:, :, idx] @ x_idx, self.J, self.folds, regions=self.fold_sets["region"],
+                       x=x, sigma=self.sigma, scale=self.scale, row_weight=self.w, score=self.score,
+                       _cache=self._cache, _shift=shift)
 
 
 def passes_rule(cv_new: float, cv_old: float, pval: float) -> bool:
@@ -177,13 +344,17 @@ def f_test(rss0: float, rss1: float, p0: int, p1: int, m: int) -> tuple[float, f
 
 @dataclass
 class Step:
-    """One model of the ladder."""
+    """One model of the ladder.
+
+    ``cv_m`` is the random-block CV error [m], ``cv_region_m`` the extrapolation score [m].
+    """
 
     name: str
     model: ArmModel
     x: np.ndarray
     free: np.ndarray
     cv_m: float
+    cv_region_m: float = float("nan")
 
 
 @dataclass
@@ -193,26 +364,51 @@ class Diagnosis:
     Attributes
     ----------
     steps : list of Step
-        Accepted models, nominal first; the last is the selected one.
+        Models of the ladder, nominal first; the last is the selected one.
     findings : list of dict
-        ``{"effect", "joint", "value", "unit", "gain_mm", "evidence"}``.
+        ``{"effect", "joint", "value", "unit", "gain_mm", "evidence"}``: the causes the data prove.
     rejected : list of dict
         ``{"candidate", "effect", "joint", "reason", ...}``: why each candidate was not taken.
     suggestions : list of dict
-        Explicit-only effects that pass the rule on top of the selected model but are not
-        applied (:func:`ripple_suggestions`): ``{"candidate", "effect", "joint", "cv_before_mm",
-        "cv_mm", "rel_gain", "p_value", "n_params", "text"}``, in the order of the greedy search
-        (each on top of those before it).
+        Ripple tables that pass the rule on top of the selected model but fail the
+        extrapolation check, not applied: ``{"candidate", "effect", "joint", "cv_before_mm",
+        "cv_mm", "rel_gain", "p_value", "n_params", "text"}``.
+    decisions : list of dict
+        ``{"effect", "status", "why"}`` for every effect considered, ``status`` one of
+        ``"named"``, ``"kept unproven"``, ``"left out"``.
+    outliers : ndarray of int
+        Indices (into the training poses) of the poses flagged as gross outliers.
+    residual_mm : ndarray, shape (N,)
+        Distance error of each training pose under the robust geometry fit [mm].
+    sigma_m : float
+        Noise per axis the robust fit shows [m].
+    prior_scale : float
+        Chosen prior weight, in units of ``sigma_m`` (:data:`PRIOR_GRID`).
+    row_weight : ndarray, shape (N,)
+        The robust weights the search used.
+    folds : str
+        How the random folds were cut.
     """
 
     steps: list = field(default_factory=list)
     findings: list = field(default_factory=list)
     rejected: list = field(default_factory=list)
     suggestions: list = field(default_factory=list)
+    decisions: list = field(default_factory=list)
+    outliers: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    residual_mm: np.ndarray | None = None
+    sigma_m: float = 0.0
+    prior_scale: float = 0.0
+    row_weight: np.ndarray | None = None
+    folds: str = ""
 
     @property
     def selected(self) -> Step:
         return self.steps[-1]
+
+    def prior(self) -> Prior:
+        """The prior of the selected model at the chosen weight."""
+        return Prior(prior_sigma(self.selected.model), self.prior_scale * self.sigma_m)
 
 
 def geometry_effects(model: ArmModel, poses: PoseSet, x: np.ndarray, error_model: str = "full",
@@ -257,8 +453,11 @@ def geometry_effects(model: ArmModel, poses: PoseSet, x: np.ndarray, error_model
     return kept_offsets + [ErrorFrames(kept_frames)]
 
 
-def physical_candidates(robot, poses: PoseSet, present: set[str]) -> tuple[list[Effect], list[dict]]:
-    """Candidate physical effects per joint, and those not applicable with the reason."""
+def physical_candidates(robot, poses: PoseSet, present: set[str],
+                        cur: Step | None = None) -> tuple[list[Effect], list[dict]]:
+    """Candidate physical effects per joint, and those not applicable with the reason.
+
+    ``cur``, the current model, sizes the prior of a mass part on its fitted compliance."""
     cands, skipped = [], []
     for j in range(1, robot.n_joints + 1):
         for name in PHYSICAL_EFFECTS:
@@ -273,7 +472,7 @@ def physical_candidates(robot, poses: PoseSet, present: set[str]) -> tuple[list[
                 if name != "compliance" or f"compliance@{j}+mass" in present:
                     continue
                 # the stiffness alone is in the model: its mass-distribution correction is next
-                e = Compliance(j, "mass")
+                e = Compliance(j, "mass", compliance_ref=_compliance_value(cur, j))
             why = e.applicable(poses)
             if why:
                 skipped.append({"candidate": e.label, "effect": e.name, "joint": j, "reason": f"not applicable: {why}"})
@@ -282,32 +481,49 @@ def physical_candidates(robot, poses: PoseSet, present: set[str]) -> tuple[list[
     return cands, skipped
 
 
+def _compliance_value(cur: Step | None, joint: int) -> float:
+    """The compliance of ``joint`` fitted in ``cur`` [rad/(N m)], 0 when it has none."""
+    if cur is not None:
+        for e, sl in zip(cur.model.effects, cur.model.effect_slices()):
+            if e.name == "compliance" and e.joint == joint and e.part == "torque":
+                return float(cur.x[sl][0])
+    return 0.0
+
+
+def _mass_part(cur: Step, joint: int, robot, poses: PoseSet) -> Compliance:
+    """``compliance@joint+mass`` whose prior is sized on the compliance fitted in ``cur``."""
+    return Compliance(joint, "mass", compliance_ref=_compliance_value(cur, joint)).prepare(robot, poses)
+
+
 def _candidates_on_top(cur: Step, cands: list, linearise) -> tuple:
     """Every candidate appended to the current model, linearised once at its fit.
 
     Returns
     -------
-    lin : _CompressedLinear
+    lin : _Linear
         Of the current model with all candidates' columns after its own.
     blocks : list of (Effect, ndarray of int or None, ndarray of bool)
         Per candidate: its identifiable columns of ``lin`` on top of the current model (None
         when it has none) and the free mask of the model extended by it alone.
     """
     big = cur.model.with_effects(list(cur.model.effects) + cands)
-    lin = _CompressedLinear(linearise(big, np.concatenate([cur.x, np.zeros(len(big.space()) - len(cur.x))])))
+    lin = linearise(big, np.concatenate([cur.x, np.zeros(len(big.space()) - len(cur.x))]))
     P_cur = len(cur.x)
     blocks, start = [], P_cur
     for c in cands:
         cols_c = np.arange(start, start + len(c.space()))
         start += len(cols_c)
         trial = cur.model.with_effects(list(cur.model.effects) + [c])
-        free_t = _free_columns(trial, lin.J[:, :, np.concatenate([np.arange(P_cur), cols_c])])
+        free_t = _free_columns(trial, lin.J[:, :, np.concatenate([np.arange(P_cur), cols_c])], lin.w)
         new = cols_c[free_t[P_cur:]]
         blocks.append((c, new if new.size else None, free_t))
     return lin, blocks
 
 
-def _free_columns(model: ArmModel, J: np.ndarray) -> np.ndarray:
+def _free_columns(model: ArmModel, J: np.ndarray, row_weight: np.ndarray | None = None) -> np.ndarray:
+    """Identifiable columns of ``model`` on the (weighted) Jacobian J (N, K, P), as a mask."""
+    if row_weight is not None:
+        J = J * row_weight[:, None, None]
     ident = identifiability(J.reshape(-1, J.shape[2]), model.space(), groups=model.groups())
     free = np.zeros(J.shape[2], dtype=bool)
     free[ident.kept] = True
@@ -318,7 +534,8 @@ def diagnose(robot, poses: PoseSet, p_meas: np.ndarray, stations: tuple[str, ...
              folds: int = 5, seed: int = 0, error_model: str = "full",
              effects: tuple[str, ...] = PHYSICAL_EFFECTS, max_rounds: int = 6,
              progress: Callable[[str], None] | None = None, rot_meas: np.ndarray | None = None,
-             rot_weight: float = ORIENTATION_WEIGHT_M, suggest: bool = True) -> Diagnosis:
+             rot_weight: float = ORIENTATION_WEIGHT_M, ripple: bool = True, robust: bool = True,
+             priors: bool = True) -> Diagnosis:
     """Run the search of the module docstring on training poses.
 
     Parameters
@@ -329,23 +546,26 @@ def diagnose(robot, poses: PoseSet, p_meas: np.ndarray, stations: tuple[str, ...
         Measured points, tracker frame of each pose's station.
     stations : tuple of str
     folds : int
-        K of the grouped K-fold CV.
+        K of the grouped K-fold CV (from :data:`LOO_BELOW` poses on; leave-one-out below).
     seed : int
-        Seeds the fold assignment.
+        Seeds the fold assignment and the regions.
     error_model : {"full", "rotxyz"}
     effects : tuple of str
         Physical effect types to try.
     max_rounds : int
-        At most this many physical effects are added.
+        At most this many physical effects are named.
     progress : callable, optional
         Called with a line of text at each step.
     rot_meas : ndarray, shape (N, 3, 3), optional
         Measured probe orientations: every fit then also matches them (weighted by
         ``rot_weight`` [m/rad], :data:`manipcal.fitting.ORIENTATION_WEIGHT_M`); scores stay position
         distances.
-    suggest : bool
-        Also try the explicit-only ripple tables on the selected model and report those that
-        pass (``Diagnosis.suggestions``, :func:`ripple_suggestions`).
+    ripple : bool
+        Try the joint-angle ripple tables last (step 6).
+    robust : bool
+        Robust weights and outlier flags (step 2); False: plain least squares.
+    priors : bool
+        MAP with the effects' priors, weight chosen by CV; False: plain least squares.
 
     Returns
     -------
@@ -355,54 +575,161 @@ def diagnose(robot, poses: PoseSet, p_meas: np.ndarray, stations: tuple[str, ...
     # overhead (measured 40x slower lstsq with 2 threads on a loaded 2-core machine).
     with threadpool_limits(limits=1, user_api="blas"):
         return _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects, max_rounds, progress,
-                         rot_meas, rot_weight, suggest)
+                         rot_meas, rot_weight, ripple, robust, priors)
 
 
 def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects, max_rounds, progress,
-              rot_meas, rot_weight, suggest):
+              rot_meas, rot_weight, ripple, robust, priors):
     say = progress or (lambda s: None)
-    fold = cv_folds(poses.n, folds, seed=seed)
-    diag = Diagnosis()
-    m_scalar = (3 if rot_meas is None else 6) * poses.n
+    n = poses.n
+    fold = default_folds(n, folds, seed)
+    tau = gravity_torques(robot, poses.q)
+    regions = region_folds(robot, poses, seed=seed, tau=tau)
+    diag = Diagnosis(folds=fold_description(n, folds))
+    per_pose = 3 if rot_meas is None else 6
     meas = {"rot_meas": rot_meas, "rot_weight": rot_weight}
+    state = {"w": None, "score": None, "scale": 0.0}
+    diag.prior_scale = 1.0   # until chosen: the MAP of the stated priors
+    decided: dict[str, tuple[str, str]] = {}   # label -> (status, why), the last word wins
 
     def linearise(model, x):
         r, J = stacked(model, x, poses, p_meas, **meas)
-        return _Linear(r, J, fold)
+        return _Linear(r, J, fold, regions=regions, x=x, sigma=prior_sigma(model), scale=state["scale"],
+                       row_weight=state["w"], score=state["score"])
 
-    # 1. nominal
+    def refit(model, x0, free):
+        return fit_model(model, poses, p_meas, x0, free, **meas, row_weight=state["w"],
+                         prior=Prior(prior_sigma(model), state["scale"]))[0]
+
+    def make_step(name, model, x, free):
+        lin = linearise(model, x)
+        cols = np.flatnonzero(free)
+        return Step(name, model, x, free, lin.cv(cols), lin.cv(cols, "region")), lin
+
+    def reweigh(model, x, free, rounds=2):
+        """IRLS: robust weights, noise and prior weight from the model's residuals; refitted
+        ``rounds`` times (0: the new weights serve the next fits only)."""
+        for k in range(max(rounds, 1) if (robust or priors) else 0):
+            p, _ = model.evaluate(x, poses, jacobian=False)
+            d = np.linalg.norm(p - p_meas, axis=1)
+            w, outlier, sigma = robust_weights(d, int(free.sum()), per_pose)
+            if robust:
+                state["w"], state["score"] = w, ~outlier
+                diag.outliers, diag.row_weight = np.flatnonzero(outlier), w
+            diag.sigma_m, diag.residual_mm = sigma, d * 1e3
+            state["scale"] = diag.prior_scale * sigma if priors else 0.0
+            if k < rounds:
+                x = refit(model, x, free)
+        return x
+
+    def settle(model, x0, free):
+        """An accepted model: fitted; its robust weights and noise re-estimated for what follows."""
+        return reweigh(model, refit(model, x0, free), free, 0)
+
+    def choose_prior(model, x, free):
+        """The prior weight of :data:`PRIOR_GRID` with the least CV error, refitted with it."""
+        if not priors:
+            return x, {}
+        lin = linearise(model, x)
+        cols = np.flatnonzero(free)
+        cvs = {g: lin.cv(cols, scale=g * diag.sigma_m) for g in PRIOR_GRID}
+        g = min(cvs, key=cvs.get)
+        if g != diag.prior_scale:
+            diag.prior_scale = g
+            state["scale"] = g * diag.sigma_m
+            x = refit(model, x, free)
+        return x, cvs
+
+    def m_scalar():
+        return per_pose * int(np.count_nonzero(state["w"] if state["w"] is not None else np.ones(n)))
+
+    # 1. nominal, and the geometry it will be compared with
     nominal = ArmModel(robot, tuple(stations), (), orientation=rot_meas is not None)
-    x0, fit0, _ = calibrate_model(nominal, poses, p_meas, **meas)
+    x0, _, _ = calibrate_model(nominal, poses, p_meas, **meas)
+    geo = nominal.with_effects(geometry_effects(nominal, poses, x0, error_model, rot_meas))
+    xg = np.concatenate([x0, np.zeros(len(geo.space()) - len(x0))])
+    _, Jg = stacked(geo, xg, poses, p_meas, **meas)
+    freeg = _free_columns(geo, Jg)
+    del Jg
+
+    # 2. robust weights: IRLS on the geometry model (least squares first, then MAP at the noise)
+    xg = refit(geo, xg, freeg)
+    xg = reweigh(geo, xg, freeg, 3)
+    if diag.outliers.size:
+        say(f"{diag.outliers.size} pose(s) flagged as gross outliers (> {OUTLIER_K:g} x {diag.sigma_m * 1e3:.4f} mm), "
+            "left out of the fits and scores")
+
+    x0 = refit(nominal, x0, np.ones(len(x0), dtype=bool))
     free0 = np.ones(len(x0), dtype=bool)
-    lin0 = linearise(nominal, x0)
-    cv0 = lin0.cv(np.flatnonzero(free0))
-    diag.steps.append(Step("nominal", nominal, x0, free0, cv0))
-    say(f"nominal: CV error {cv0 * 1e3:.4f} mm")
+    st0, lin0 = make_step("nominal", nominal, x0, free0)
+    diag.steps.append(st0)
+    say(f"nominal: CV error {st0.cv_m * 1e3:.4f} mm (extrapolation {st0.cv_region_m * 1e3:.4f} mm); {diag.folds}")
 
-    # 2. geometry
-    geo_effects = geometry_effects(nominal, poses, x0, error_model, rot_meas)
-    geo = nominal.with_effects(geo_effects)
-    xg0 = np.concatenate([x0, np.zeros(len(geo.space()) - len(x0))])
-    ling = linearise(geo, xg0)
-    freeg = _free_columns(geo, ling.J)
+    # 3. geometry, its prior weight chosen by CV
     colsg = np.flatnonzero(freeg)
-    cvg = ling.cv(colsg)
-    F, pval = f_test(lin0.rss(np.flatnonzero(free0)), ling.rss(colsg), int(free0.sum()), len(colsg), m_scalar)
-    if passes_rule(cvg, cv0, pval):
-        xg, _ = fit_model(geo, poses, p_meas, xg0, freeg, **meas)
-        ling = linearise(geo, xg)
-        cvg = ling.cv(colsg)
-        diag.steps.append(Step("geometry", geo, xg, freeg, cvg))
-        say(f"geometry: {len(colsg)} parameters, CV error {cvg * 1e3:.4f} mm (F = {F:.1f})")
+    xg, cvs = choose_prior(geo, xg, freeg)
+    if cvs:
+        say("prior weight " + ", ".join(f"{g:g}: {v * 1e3:.4f}" for g, v in cvs.items())
+            + f" mm CV -> {diag.prior_scale:g} x {diag.sigma_m * 1e3:.4f} mm")
+    stg, ling = make_step("geometry", geo, xg, freeg)
+    F, pval = f_test(lin0.rss(np.flatnonzero(free0)), ling.rss(colsg), int(free0.sum()), len(colsg), m_scalar())
+    geo_named = passes_rule(stg.cv_m, st0.cv_m, pval)
+    if stg.cv_m <= st0.cv_m:
+        diag.steps.append(stg)
+        decided["geometry"] = ("named" if geo_named else "kept unproven",
+                               (f"CV error {st0.cv_m * 1e3:.4f} -> {stg.cv_m * 1e3:.4f} mm, F-test p = {pval:.2g}"
+                                + ("" if geo_named else "; not proven, kept: the prior holds it where the data "
+                                   "are thin and it does not worsen the CV error")))
+        say(f"geometry: {len(colsg)} parameters, CV error {stg.cv_m * 1e3:.4f} mm "
+            f"(extrapolation {stg.cv_region_m * 1e3:.4f} mm, F = {F:.1f})")
     else:
+        why = _why_rejected(st0.cv_m, stg.cv_m, pval)
         diag.rejected.append({"candidate": "geometry", "effect": "geometry", "joint": None,
-                              "reason": _why_rejected(cv0, cvg, pval), "cv_mm": cvg * 1e3, "p_value": pval})
+                              "reason": why, "cv_mm": stg.cv_m * 1e3, "p_value": pval})
+        decided["geometry"] = ("left out", why + "; without it no physical effect is tried")
+        say(f"geometry left out: {why}")
 
-    # 3. physical effects
     present: set[str] = set()
+    if diag.selected.name == "geometry":
+        _physical_ladder(diag, robot, poses, effects, max_rounds, linearise, settle, make_step, m_scalar,
+                         present, decided, say)
+        if "compliance" in effects:
+            _keep_unproven(diag, robot, poses, tau, linearise, settle, make_step, present, decided, say)
+        if ripple:
+            _ripple_tables(diag, robot, poses, linearise, settle, make_step, m_scalar, decided, say)
+        # the final model's prior weight and robust weights; every step re-scored under them
+        # (the earlier steps keep their fits: the linearised CV refits them under the new weights)
+        sel = diag.selected
+        x, _ = choose_prior(sel.model, sel.x, sel.free)
+        diag.steps[-1] = Step(sel.name, sel.model, x, sel.free, sel.cv_m, sel.cv_region_m)
+        diag.steps = [make_step(st.name, st.model, st.x, st.free)[0] for st in diag.steps]
+        st0 = diag.steps[0]
+
+    if diag.selected.cv_m > st0.cv_m:   # never worse than registration alone
+        worse = diag.selected
+        diag.steps = [st0]
+        for lab, (status, why) in list(decided.items()):
+            if status != "left out":
+                decided[lab] = ("left out", f"the extended model's CV error ({worse.cv_m * 1e3:.4f} mm) is above "
+                                            f"the nominal's ({st0.cv_m * 1e3:.4f} mm)")
+    if len(diag.steps) > 1 and diag.steps[1].name == "geometry":
+        # per-joint geometric findings on the final model, so physical effects do not leak into them
+        final = diag.selected
+        lin = linearise(final.model, final.x)
+        diag.findings = block_findings(final.model, final.x, np.flatnonzero(final.free), lin,
+                                       final.cv_m, m_scalar()) + diag.findings
+    diag.findings = [f for f in diag.findings
+                     if f["effect"] in ("geometry", "joint_offset") or decided.get(f.get("label", ""), ("named",))[0] == "named"]
+    diag.decisions = [{"effect": lab, "status": st, "why": why} for lab, (st, why) in decided.items()]
+    return diag
+
+
+def _physical_ladder(diag, robot, poses, effects, max_rounds, linearise, refit, make_step, m_scalar, present,
+                     decided, say):
+    """Step 4: named physical effects, best first, while one passes the rule."""
     for _ in range(max_rounds):
         cur = diag.selected
-        cands, skipped = physical_candidates(robot, poses, present)
+        cands, skipped = physical_candidates(robot, poses, present, cur)
         cands = [c for c in cands if c.name in effects]
         if not cands:
             break
@@ -413,130 +740,198 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
         scored = []
         for c, new, free_t in blocks:
             if new is None:
-                scored.append((c, None, None, None, "not identifiable on these poses: folds into the current model"))
+                scored.append((c, None, None, None, "not identifiable on these poses: folds into the current model", None))
                 continue
             cols = np.concatenate([cur_cols, new])
             cvt = lin.cv(cols)
-            F, pval = f_test(rss_cur, lin.rss(cols), len(cur_cols), len(cols), m_scalar)
-            scored.append((c, cvt, F, pval, free_t))
-        ok = [s for s in scored if s[1] is not None and passes_rule(s[1], cur.cv_m, s[3])]
+            F, pval = f_test(rss_cur, lin.rss(cols), len(cur_cols), len(cols), m_scalar())
+            scored.append((c, cvt, F, pval, free_t, new))
+        ok = []
+        for sc in scored:
+            c, cvt, F, pval, free_t, new = sc
+            if cvt is None or not passes_rule(cvt, cur.cv_m, pval):
+                continue
+            if c.name in FLEXIBLE_EFFECTS:   # a flexible shape must not worsen the extrapolation
+                cvr = lin.cv(np.concatenate([cur_cols, new]), "region")
+                if cvr > cur.cv_region_m:
+                    decided[c.label] = ("left out", f"passes the rule (CV {cur.cv_m * 1e3:.4f} -> {cvt * 1e3:.4f} mm) "
+                                                    f"but worsens the extrapolation score ({cur.cv_region_m * 1e3:.4f} "
+                                                    f"-> {cvr * 1e3:.4f} mm)")
+                    continue
+            ok.append(sc)
         if not ok:
-            for c, cvt, F, pval, why in scored:
+            for c, cvt, F, pval, why, _ in scored:
                 reason = why if cvt is None else _why_rejected(cur.cv_m, cvt, pval)
                 rec = {"candidate": c.label, "effect": c.name, "joint": c.joint, "reason": reason}
                 if cvt is not None:
                     rec.update(cv_mm=cvt * 1e3, p_value=pval)
                 diag.rejected.append(rec)
+                decided.setdefault(c.label, ("left out", reason))
             diag.rejected += skipped
+            for sk in skipped:
+                decided.setdefault(sk["candidate"], ("left out", sk["reason"]))
             break
         # the best CV wins, but a smaller candidate within half the acceptance margin of it is
         # preferred (a 6-harmonic transmission can imitate a 1-parameter sag on real data)
-        best_cv = min(s[1] for s in ok)
-        close = [s for s in ok if s[1] <= best_cv * (1 + MIN_REL_GAIN / 2)]
-        c, cvt, F, pval, free_t = min(close, key=lambda s: (int(s[4].sum()), s[1]))
+        best_cv = min(sc[1] for sc in ok)
+        close = [sc for sc in ok if sc[1] <= best_cv * (1 + MIN_REL_GAIN / 2)]
+        c, cvt, F, pval, free_t, _ = min(close, key=lambda sc: (int(sc[4].sum()), sc[1]))
         trial = cur.model.with_effects(list(cur.model.effects) + [c])
-        xt0 = np.concatenate([cur.x, np.zeros(len(c.space()))])
-        xt, _ = fit_model(trial, poses, p_meas, xt0, free_t, **meas)
-        lint = linearise(trial, xt)
-        cv_t = lint.cv(np.flatnonzero(free_t))
-        name = f"{cur.name} + {c.label}"
-        diag.steps.append(Step(name, trial, xt, free_t, cv_t))
+        xt = refit(trial, np.concatenate([cur.x, np.zeros(len(c.space()))]), free_t)
+        st, lint = make_step(f"{cur.name} + {c.label}", trial, xt, free_t)
+        diag.steps.append(st)
         present.add(c.label)
         sl = trial.effect_slices()[-1]
         vals = xt[sl]
         desc = c.describe(vals, robot, poses)
         size = np.sqrt(np.mean(np.sum((lint.J[:, :, sl] @ vals) ** 2, axis=1)))
         diag.findings.append({
-            "effect": c.name, "joint": c.joint, "value": desc["value"], "unit": desc["unit"],
-            "gain_mm": (cur.cv_m - cv_t) * 1e3,
-            "evidence": {"size_mm": size * 1e3, "cv_before_mm": cur.cv_m * 1e3, "cv_after_mm": cv_t * 1e3,
+            "effect": c.name, "joint": c.joint, "label": c.label, "value": desc["value"], "unit": desc["unit"],
+            "gain_mm": (cur.cv_m - st.cv_m) * 1e3,
+            "evidence": {"size_mm": size * 1e3, "cv_before_mm": cur.cv_m * 1e3, "cv_after_mm": st.cv_m * 1e3,
                          "F": F, "p_value": pval,
                          "n_params": int(free_t[P_cur:].sum()), "text": desc["text"]},
         })
-        say(f"{c.label}: CV error {cur.cv_m * 1e3:.4f} -> {cv_t * 1e3:.4f} mm (F = {F:.1f}); {desc['text']}")
-    if len(diag.steps) > 1 and diag.steps[1].name == "geometry":
-        # per-joint geometric findings on the final model, so physical effects do not leak into them
-        final = diag.selected
-        lin = linearise(final.model, final.x)
-        diag.findings = block_findings(final.model, final.x, np.flatnonzero(final.free), lin,
-                                       final.cv_m, m_scalar) + diag.findings
-    if suggest:
-        diag.suggestions = ripple_suggestions(robot, poses, diag.selected, linearise, m_scalar)
-        for sug in diag.suggestions:
-            say(f"suggested, not applied: {sug['candidate']} (CV error {sug['cv_before_mm']:.4f} -> "
-                f"{sug['cv_mm']:.4f} mm)")
-    return diag
+        decided[c.label] = ("named", f"CV error {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm, F-test p = {pval:.2g}")
+        say(f"{c.label}: CV error {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm (F = {F:.1f}); {desc['text']}")
 
 
-def ripple_suggestions(robot, poses: PoseSet, cur: Step, linearise, m_scalar: int) -> list[dict]:
-    """Joint-angle ripple tables that would pass the rule on top of ``cur``, not applied.
+def _keep_unproven(diag, robot, poses, tau, linearise, refit, make_step, present, decided, say):
+    """Step 5: the compliance of joints that carry gravity, kept where it costs nothing.
+
+    A sag that the training poses cannot tell from a constant offset (its driver, the gravity
+    torque, barely varies on them) is not proven there, yet the model needs it wherever the
+    torque differs: on the IPA UR10, series C's training poses load joint 2 with 38..97 N m,
+    series B with -99..+32 N m. One parameter of plausible size, kept while neither CV error
+    grows, costs nothing where the data are and is right beyond them.
+    """
+    while True:
+        cur = diag.selected
+        cands = [Compliance(j).prepare(robot, poses) for j in gravity_joints(robot, poses.q, tau)
+                 if f"compliance@{j}" not in present]
+        # the mass part where the stiffness is in: its prior a share of the fitted compliance
+        cands += [_mass_part(cur, e.joint, robot, poses) for e in cur.model.effects
+                  if e.name == "compliance" and e.part == "torque" and f"{e.label}+mass" not in present]
+        if not cands:
+            return
+        lin, blocks = _candidates_on_top(cur, cands, linearise)
+        cur_cols = np.flatnonzero(cur.free)
+        ok = []
+        for c, new, free_t in blocks:
+            if new is None:
+                decided.setdefault(c.label, ("left out", "not identifiable on these poses"))
+                continue
+            cols = np.concatenate([cur_cols, new])
+            cvt = lin.cv(cols)
+            if cvt > cur.cv_m:
+                decided[c.label] = ("left out", f"not proven, and the CV error grows with it "
+                                                f"({cur.cv_m * 1e3:.4f} -> {cvt * 1e3:.4f} mm)")
+                continue
+            cvr = lin.cv(cols, "region")
+            if cvr > cur.cv_region_m:
+                decided[c.label] = ("left out", f"not proven, and the extrapolation score grows with it "
+                                                f"({cur.cv_region_m * 1e3:.4f} -> {cvr * 1e3:.4f} mm)")
+                continue
+            z = np.abs(lin.fit(cols)[-len(new):] + lin.x[new]) / lin.sigma[new]
+            if np.any(z > PLAUSIBLE_SIGMAS):
+                decided[c.label] = ("left out", f"not proven, and its fitted sag is {z.max():.1f} prior sigmas "
+                                                f"(more than {PLAUSIBLE_SIGMAS:g}): implausible")
+                continue
+            ok.append((cvt, cvr, c, free_t))
+        if not ok:
+            return
+        cvt, cvr, c, free_t = min(ok, key=lambda t: t[0])
+        trial = cur.model.with_effects(list(cur.model.effects) + [c])
+        xt = refit(trial, np.concatenate([cur.x, np.zeros(len(c.space()))]), free_t)
+        st, _ = make_step(f"{cur.name} + {c.label}", trial, xt, free_t)
+        diag.steps.append(st)
+        present.add(c.label)
+        if c.part == "mass":
+            present.add(f"compliance@{c.joint}+mass")
+        desc = c.describe(xt[trial.effect_slices()[-1]], robot, poses)
+        decided[c.label] = ("kept unproven", f"not proven on these poses, kept: it worsens neither the CV error "
+                                             f"({cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm) nor the "
+                                             f"extrapolation score ({cur.cv_region_m * 1e3:.4f} -> "
+                                             f"{st.cv_region_m * 1e3:.4f} mm); {desc['text']}")
+        say(f"{c.label} kept unproven: CV {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm, extrapolation "
+            f"{cur.cv_region_m * 1e3:.4f} -> {st.cv_region_m * 1e3:.4f} mm")
+
+
+def _ripple_tables(diag, robot, poses, linearise, refit, make_step, m_scalar, decided, say):
+    """Step 6: joint-angle ripple tables, greedily, by the rule and the extrapolation check.
 
     A ripple table (:class:`manipcal.effects.Ripple`, 4 deg knots) per joint is tried on the
-    selected model with the acceptance rule of the module docstring, greedily as the physical
-    effects are (the best passing table joins, the others are tried on top of it), on the
-    selected model's linearisation (a table is linear in its values). None is added to the
-    model: a table holds only inside the joint ranges it was fitted on and corrects
-    nothing outside them, and with tens of knots per joint it can stand in for a smooth physical
-    effect that the data do not yet separate (on the IPA UR10, tables chosen on series C
-    alone absorbed the joint-2 compliance that series B needs). The user adds it explicitly
-    (``--effects ...,ripple@j``). On the first 300 poses of the IPA UR10's series C the
-    diagnosis selects geometry + compliance@2 (CV 0.426 mm, 0.450 mm on the other 2473 poses)
-    and suggests ripple@2, @1, @3 (CV 0.317, 0.218, 0.166 mm): the cause found by hand in
-    docs/ur10_findings.md. Fitted as suggested, the other 2473 poses come to 0.186 mm.
-
-    Parameters
-    ----------
-    robot : Robot
-    poses : PoseSet
-    cur : Step
-        The selected model.
-    linearise : callable
-        ``(model, x) -> _Linear`` on the diagnosis's folds.
-    m_scalar : int
-        Scalar residuals of the F-test.
-
-    Returns
-    -------
-    list of dict, in the order of a greedy search (each table on top of those before it)
+    selected model, greedily as the physical effects are (the best passing table joins, the
+    others are tried on top of it), on the selected model's linearisation (a table is linear in
+    its values). A table that passes the rule and does not worsen the extrapolation score is
+    applied (it is zero outside the range it was fitted on); one that passes the rule only is
+    suggested (``Diagnosis.suggestions``).
     """
     from .effects import Ripple
 
+    cur = diag.selected
     present = {e.label for e in cur.model.effects}
     cands = [Ripple(j).prepare(robot, poses) for j in range(1, robot.n_joints + 1)
              if f"ripple@{j}" not in present and Ripple(j).applicable(poses) is None]
     if not cands:
-        return []
+        return
     lin, found = _candidates_on_top(cur, cands, linearise)
     blocks = [(c, new) for c, new, _ in found if new is not None]
-    # greedy, as the physical ladder: the best passing table joins, the rest are tried on top
-    cols_in, cv_in = np.flatnonzero(cur.free), cur.cv_m
+    cols_in, cv_in, cvr_in = np.flatnonzero(cur.free), cur.cv_m, cur.cv_region_m
     rss_in = lin.rss(cols_in)
-    out = []
+    applied = []
     while blocks:
         scored = []
         for c, new in blocks:
             cols = np.concatenate([cols_in, new])
             cvt, rss_t = lin.cv(cols), lin.rss(cols)
-            _, pval = f_test(rss_in, rss_t, len(cols_in), len(cols), m_scalar)
+            _, pval = f_test(rss_in, rss_t, len(cols_in), len(cols), m_scalar())
             scored.append((cvt, pval, rss_t, c, new))
         ok = [t for t in scored if passes_rule(t[0], cv_in, t[1])]
         if not ok:
+            for cvt, pval, _, c, _ in scored:
+                decided.setdefault(c.label, ("left out", _why_rejected(cv_in, cvt, pval)))
             break
         cvt, pval, rss_t, c, new = min(ok, key=lambda t: t[0])
+        blocks = [(b, nw) for b, nw in blocks if b is not c]
+        cols = np.concatenate([cols_in, new])
+        cvr = lin.cv(cols, "region")
         lo, hi = np.degrees(c.knots[0]), np.degrees(c.knots[-1])
         gain = 1.0 - cvt / cv_in
-        out.append({"candidate": c.label, "effect": c.name, "joint": c.joint,
-                    "cv_before_mm": cv_in * 1e3, "cv_mm": cvt * 1e3, "rel_gain": gain,
-                    "p_value": pval, "n_params": int(new.size),
-                    "text": f"a periodic error of joint {c.joint}'s angle that the selected model "
-                            f"does not describe: a {np.degrees(c.step):.0f}-deg table over "
-                            f"{lo:.0f}..{hi:.0f} deg lowers the CV error by {100 * gain:.0f} %"
-                            + (" on top of the tables above" if out else "")
-                            + f"; not applied (it holds only inside that range): add ripple@{c.joint} "
-                              "to --effects to fit it"})
-        cols_in, cv_in, rss_in = np.concatenate([cols_in, new]), cvt, rss_t
-        blocks = [(b, n) for b, n in blocks if b is not c]
-    return out
+        text = (f"a periodic error of joint {c.joint}'s angle: a {np.degrees(c.step):.0f}-deg table over "
+                f"{lo:.0f}..{hi:.0f} deg lowers the CV error by {100 * gain:.0f} %")
+        if cvr > cvr_in:
+            diag.suggestions.append({
+                "candidate": c.label, "effect": c.name, "joint": c.joint, "cv_before_mm": cv_in * 1e3,
+                "cv_mm": cvt * 1e3, "rel_gain": gain, "p_value": pval, "n_params": int(new.size),
+                "text": text + f" but worsens the extrapolation score ({cvr_in * 1e3:.4f} -> {cvr * 1e3:.4f} mm); "
+                               f"not applied: add ripple@{c.joint} to --effects to fit it"})
+            decided[c.label] = ("left out", diag.suggestions[-1]["text"])
+            continue
+        applied.append((c, (cv_in - cvt) * 1e3, pval))
+        decided[c.label] = ("named", text + f" (F-test p = {pval:.2g}); the extrapolation score "
+                                            f"{cvr_in * 1e3:.4f} -> {cvr * 1e3:.4f} mm; zero outside that range")
+        cols_in, cv_in, cvr_in, rss_in = cols, cvt, cvr, rss_t
+    if not applied:
+        return
+    effects = [c for c, _, _ in applied]
+    trial = cur.model.with_effects(list(cur.model.effects) + effects)
+    x0 = np.concatenate([cur.x, np.zeros(len(trial.space()) - len(cur.x))])
+    lt = linearise(trial, x0)
+    free_t = _free_columns(trial, lt.J, lt.w)
+    del lt
+    xt = refit(trial, x0, free_t)
+    st, lint = make_step(cur.name + "".join(f" + {c.label}" for c in effects), trial, xt, free_t)
+    diag.steps.append(st)
+    for (c, gain_mm, pval), sl in zip(applied, trial.effect_slices()[-len(effects):]):
+        desc = c.describe(xt[sl], robot, poses)
+        diag.findings.append({"effect": c.name, "joint": c.joint, "label": c.label, "value": desc["value"],
+                              "unit": desc["unit"], "gain_mm": gain_mm,   # its gain in the greedy order
+                              "evidence": {"cv_before_mm": cur.cv_m * 1e3, "cv_after_mm": st.cv_m * 1e3,
+                                           "p_value": pval, "n_params": int(free_t[sl].sum()),
+                                           "text": desc["text"]}})
+    say(f"ripple tables {', '.join(c.label for c in effects)}: CV {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm, "
+        f"extrapolation {cur.cv_region_m * 1e3:.4f} -> {st.cv_region_m * 1e3:.4f} mm")
 
 
 def _why_rejected(cv_before: float, cv_after: float, pval: float) -> str:

@@ -12,7 +12,16 @@ import pinocchio as pin
 from .arm import ArmModel, Maps, kabsch
 from .effects.base import PoseSet
 from .errors import CalibrationError
-from .identify import Fit, Identifiability, identifiability, levenberg_marquardt
+from .identify import Fit, Identifiability, Prior, identifiability, levenberg_marquardt
+
+
+def prior_sigma(model: ArmModel) -> np.ndarray:
+    """Prior standard deviation of every parameter of ``model``, shape (P,), in its unit.
+
+    Registration and tool have none (``inf``): where the tracker and the reflector stand is
+    not known beforehand. Each effect sizes its own (:meth:`manipcal.effects.Effect.prior_sigma`).
+    """
+    return np.concatenate([np.full(model.head_size, np.inf)] + [e.prior_sigma() for e in model.effects])
 
 
 def initial_registration(model: ArmModel, poses: PoseSet, p_meas: np.ndarray,
@@ -64,7 +73,8 @@ def rotation_residual(R_meas: np.ndarray, R: np.ndarray) -> np.ndarray:
 def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarray,
               free: np.ndarray | None = None, maps: Maps | None = None,
               max_nfev: int = 50, rot_meas: np.ndarray | None = None,
-              rot_weight: float = ORIENTATION_WEIGHT_M) -> tuple[np.ndarray, Fit]:
+              rot_weight: float = ORIENTATION_WEIGHT_M, row_weight: np.ndarray | None = None,
+              prior: Prior | None = None) -> tuple[np.ndarray, Fit]:
     """Levenberg-Marquardt on the free parameters, the others held at ``x0``.
 
     Parameters
@@ -80,6 +90,10 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
         Measured probe orientations (tracker frame); needs ``model.orientation``. Each pose then
         adds ``rot_weight * log3(R_meas^T R)`` to the residual.
     rot_weight : float [m/rad]
+    row_weight : ndarray, shape (N,), optional
+        Multiplies every residual row of pose i (robust weights; 0 leaves the pose out).
+    prior : Prior, optional
+        MAP: the rows ``prior.scale * x / prior.sigma`` of the free parameters join the residual.
 
     Returns
     -------
@@ -87,7 +101,7 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
         Full parameter vector at the optimum.
     fit : Fit
         On the free parameters; ``fit.residual`` has shape (3 N,) [m] (positions, then
-        weighted orientations: (6 N,)).
+        weighted orientations: (6 N,)), then the prior rows when there is a prior.
     """
     maps = maps or model.maps(poses)
     P = len(model.space())
@@ -98,6 +112,13 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
             f"{poses.n} poses give {per_pose * poses.n} equations, fewer than the "
             f"{int(free.sum())} parameters to identify; need at least {int(np.ceil(free.sum() / per_pose))} poses")
     x_full = np.array(x0, dtype=float)
+    w = None if row_weight is None else np.asarray(row_weight, dtype=float)
+    w3 = None if w is None else np.repeat(w, 3)
+    d = prior.weights(free) if prior is not None and prior.active else None
+    if d is not None and not np.any(d):
+        d = None
+    if d is not None:
+        d_rows = np.flatnonzero(d)
 
     def full(xf):
         x = x_full.copy()
@@ -108,21 +129,35 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
         x = full(xf)
         p, _ = model.evaluate(x, poses, maps, jacobian=False)
         r = (p - p_meas).ravel()
-        if rot_meas is None:
-            return r
-        R, _ = model.evaluate_orientation(x, poses, maps)
-        return np.concatenate([r, rot_weight * rotation_residual(rot_meas, R).ravel()])
+        if rot_meas is not None:
+            R, _ = model.evaluate_orientation(x, poses, maps)
+            rr = rot_weight * rotation_residual(rot_meas, R).ravel()
+        if w3 is not None:
+            r = r * w3
+            if rot_meas is not None:
+                rr = rr * w3
+        parts = [r] if rot_meas is None else [r, rr]
+        if d is not None:
+            parts.append(d[d_rows] * xf[d_rows])
+        return np.concatenate(parts) if len(parts) > 1 else r
 
     def jacobian(xf):
         x = full(xf)
         _, J = model.evaluate(x, poses, maps)
         J = J[:, :, free].reshape(3 * poses.n, -1)
-        if rot_meas is None:
-            return J
-        R, Jrot = model.evaluate_orientation(x, poses, maps)
-        Jl = np.array([pin.Jlog3(a.T @ b) for a, b in zip(rot_meas, R)])
-        Jr = rot_weight * (Jl @ Jrot[:, :, free]).reshape(3 * poses.n, -1)
-        return np.vstack([J, Jr])
+        if w3 is not None:
+            J = J * w3[:, None]
+        parts = [J]
+        if rot_meas is not None:
+            R, Jrot = model.evaluate_orientation(x, poses, maps)
+            Jl = np.array([pin.Jlog3(a.T @ b) for a, b in zip(rot_meas, R)])
+            Jr = rot_weight * (Jl @ Jrot[:, :, free]).reshape(3 * poses.n, -1)
+            parts.append(Jr if w3 is None else Jr * w3[:, None])
+        if d is not None:
+            Jp = np.zeros((len(d_rows), J.shape[1]))
+            Jp[np.arange(len(d_rows)), d_rows] = d[d_rows]
+            parts.append(Jp)
+        return np.vstack(parts) if len(parts) > 1 else J
 
     fit = levenberg_marquardt(residual, jacobian, x_full[free], max_nfev=max_nfev)
     return full(fit.x), fit
@@ -162,11 +197,14 @@ def initial_probe_rotation(model: ArmModel, poses: PoseSet, x: np.ndarray, rot_m
 
 def calibrate_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray,
                     x0: np.ndarray | None = None, rot_meas: np.ndarray | None = None,
-                    rot_weight: float = ORIENTATION_WEIGHT_M) -> tuple[np.ndarray, Fit, Identifiability]:
+                    rot_weight: float = ORIENTATION_WEIGHT_M, row_weight: np.ndarray | None = None,
+                    prior: Prior | None = None) -> tuple[np.ndarray, Fit, Identifiability]:
     """Registration from Kabsch, then registration + tool, then all identifiable parameters.
 
     With ``rot_meas`` (and ``model.orientation``) the probe rotation starts from its closed-form
     mean and the orientations join the residual (see :func:`fit_model`) and the identifiability.
+    ``row_weight`` (N,) and ``prior`` are passed to the last fit (:func:`fit_model`); poses of
+    weight 0 do not count for identifiability either.
 
     Returns
     -------
@@ -191,8 +229,11 @@ def calibrate_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray,
     else:
         x = np.array(x0, dtype=float)
     _, J = stacked(model, x, poses, p_meas, maps, rot_meas, rot_weight)
+    if row_weight is not None:
+        J = J * np.asarray(row_weight, dtype=float)[:, None, None]
     ident = identifiability(J.reshape(-1, P), model.space(), groups=model.groups())
     free = np.zeros(P, dtype=bool)
     free[ident.kept] = True
-    x, fit = fit_model(model, poses, p_meas, x, free, maps, rot_meas=rot_meas, rot_weight=rot_weight)
+    x, fit = fit_model(model, poses, p_meas, x, free, maps, rot_meas=rot_meas, rot_weight=rot_weight,
+                       row_weight=row_weight, prior=prior)
     return x, fit, ident

@@ -140,6 +140,40 @@ def identifiability(
 
 
 @dataclass(frozen=True)
+class Prior:
+    """A zero-mean Gaussian prior on parameters, as extra least-squares rows (MAP).
+
+    Maximum a posteriori with measurement noise of standard deviation ``scale`` and parameter
+    standard deviations ``sigma`` is least squares on the residual stacked with the rows
+    ``scale * x / sigma`` (DESIGN.md, "Priors"): ``|r|^2 + scale^2 |x / sigma|^2``, the data's
+    residual in metres. ``scale`` is therefore the residual scale the prior is weighed against;
+    the diagnosis chooses it by cross-validation (0: plain least squares).
+
+    Attributes
+    ----------
+    sigma : ndarray, shape (P,)
+        Prior standard deviation of each parameter in its own unit (m, rad, rad/(N m), 1/K);
+        ``inf`` for parameters without a prior (registration, tool).
+    scale : float [m]
+    """
+
+    sigma: np.ndarray
+    scale: float
+
+    def weights(self, free: np.ndarray | None = None) -> np.ndarray:
+        """Row weight ``scale / sigma`` of each (free) parameter, 0 where there is no prior."""
+        s = np.asarray(self.sigma, dtype=float)
+        if free is not None:
+            s = s[np.asarray(free)]
+        with np.errstate(divide="ignore"):
+            return np.where(np.isfinite(s), self.scale / s, 0.0)
+
+    @property
+    def active(self) -> bool:
+        return self.scale > 0 and bool(np.any(np.isfinite(self.sigma)))
+
+
+@dataclass(frozen=True)
 class Fit:
     """Result of a least-squares identification.
 

@@ -1,22 +1,87 @@
-"""The compressed linear problem of the ripple suggestions equals the plain one."""
+"""The diagnosis's linearised CV (QR-compressed folds, robust weights, prior rows) equals plain
+least squares written out here, fold by fold."""
 import numpy as np
 import pytest
 
-from manipcal.diagnose import _CompressedLinear, _Linear, cv_folds
+from manipcal.diagnose import _Linear, cv_folds, robust_weights
+
+
+def plain_cv(r0, J, folds, cols, w, x, sigma, scale, score):
+    """The reference: per fold, lstsq on the weighted training rows stacked with the prior rows
+    ``scale * (x + dx) / sigma``; mean held-out distance over the scored poses."""
+    errs = np.full(len(r0), np.nan)
+    for f in np.unique(folds):
+        tr, te = folds != f, folds == f
+        A = (J[tr][:, :, cols] * w[tr][:, None, None]).reshape(-1, len(cols))
+        b = -(r0[tr] * w[tr][:, None]).ravel()
+        s = sigma[cols]
+        on = np.isfinite(s)
+        D = np.zeros((on.sum(), len(cols)))
+        D[np.arange(on.sum()), np.flatnonzero(on)] = scale / s[on]
+        A, b = np.vstack([A, D]), np.concatenate([b, -scale / s[on] * x[cols][on]])
+        dx = np.linalg.lstsq(A, b, rcond=None)[0]
+        errs[te] = np.linalg.norm((r0[te] + J[te][:, :, cols] @ dx)[:, :3], axis=1)
+    return float(np.mean(errs[score]))
 
 
 @pytest.mark.parametrize("n_poses, P", [(200, 40), (30, 200)])   # more rows than columns, and fewer (180 < 200)
-def test_compressed_linear_equals_plain(n_poses, P):
+def test_compressed_cv_equals_plain_least_squares(n_poses, P):
     rng = np.random.default_rng(2)
     # columns of very different sizes (m, rad, rad/(N m) ~ 1e2) and two nearly collinear ones
     J = rng.normal(size=(n_poses, 6, P)) * np.logspace(-3, 2, P)
     J[:, :, 1] = J[:, :, 0] * 1e3 + 1e-6 * rng.normal(size=(n_poses, 6))
     r0 = rng.normal(size=(n_poses, 6)) * 1e-3
-    lin = _Linear(r0, J, cv_folds(n_poses, 5, block=5, seed=1))
-    comp = _CompressedLinear(lin)
-    for cols in (np.arange(10), np.array([0, 1, 5, 7]), np.arange(P)[::3]):
-        # the same least squares through an orthogonal transform: round-off only (the CV and
-        # RSS are ~1e-3 m and ~1e-6 m^2; the collinear pair's conditioning ~1e9 costs digits,
-        # so a relative 1e-6 is the bound)
-        assert comp.cv(cols) == pytest.approx(lin.cv(cols), rel=1e-6)
-        assert comp.rss(cols) == pytest.approx(lin.rss(cols), rel=1e-6, abs=1e-18)
+    folds = cv_folds(n_poses, 5, block=5, seed=1)
+    w = rng.uniform(0.2, 1.0, n_poses)
+    w[:3] = 0.0                                    # three flagged outliers: out of fits and scores
+    x = rng.normal(size=P) * 1e-3
+    sigma = np.where(np.arange(P) % 3 == 0, np.inf, np.logspace(-3, 1, P))   # every third without a prior
+    score = w > 0
+    for scale in (0.0, 1e-3):
+        lin = _Linear(r0, J, folds, x=x, sigma=sigma, scale=scale, row_weight=w, score=score)
+        for cols in (np.arange(10), np.array([0, 1, 5, 7]), np.arange(P)[::3]):
+            # the same least squares through an orthogonal transform: round-off only (the CV is
+            # ~1e-3 m; the collinear pair's conditioning ~1e9 costs digits, so a relative 1e-6)
+            ref = plain_cv(r0, J, folds, cols, w, x, sigma, scale, score)
+            assert lin.cv(cols) == pytest.approx(ref, rel=1e-6)
+            # the region folds take the same path with another fold vector
+            regions = np.arange(n_poses) % 4
+            lin_r = _Linear(r0, J, folds, regions=regions, x=x, sigma=sigma, scale=scale, row_weight=w, score=score)
+            assert lin_r.cv(cols, "region") == pytest.approx(plain_cv(r0, J, regions, cols, w, x, sigma, scale, score),
+                                                             rel=1e-6)
+
+
+def test_without_shares_triangles_and_equals_a_fresh_problem():
+    rng = np.random.default_rng(3)
+    n, P = 120, 30
+    J = rng.normal(size=(n, 3, P))
+    r0 = rng.normal(size=(n, 3)) * 1e-3
+    x = rng.normal(size=P) * 1e-3
+    sigma = np.full(P, 1e-2)
+    folds = cv_folds(n, 5, block=5, seed=0)
+    lin = _Linear(r0, J, folds, x=x, sigma=sigma, scale=1e-3)
+    cols = np.arange(P)
+    lin.cv(cols)                                  # fills the shared triangle cache
+    idx = np.array([4, 9, 11])
+    rest = np.setdiff1d(cols, idx)
+    dropped = lin.without(idx, x[idx])
+    x0 = x.copy()
+    x0[idx] = 0.0
+    fresh = _Linear(r0 - J[:, :, idx] @ x[idx], J, folds, x=x0, sigma=sigma, scale=1e-3)
+    # the shifted residual lies in the span of [J r0]: exact up to round-off (CV ~1e-3 m)
+    assert dropped.cv(rest) == pytest.approx(fresh.cv(rest), rel=1e-9)
+    assert dropped.rss(rest) == pytest.approx(fresh.rss(rest), rel=1e-9)
+
+
+def test_robust_weights_flag_gross_errors_only():
+    rng = np.random.default_rng(4)
+    sigma = 1e-5
+    d = np.linalg.norm(rng.normal(0.0, sigma, (2000, 3)), axis=1)
+    d[:20] += 5e-3                                  # 5 mm gross errors, 500 sigma
+    w, outlier, s = robust_weights(d)
+    assert outlier[:20].all()
+    # a good pose beyond 5 sigma has probability 1.5e-5: none of 1980 expected (P(any) = 3 %)
+    assert not outlier[20:].any()
+    # the MAD scale: sigma within 5 % (the median of 2000 chi-3 draws has ~2 % relative sd)
+    assert s == pytest.approx(sigma, rel=0.05)
+    assert np.all(w[:20] == 0.0) and np.all(w[20:] > 0.5)

@@ -110,6 +110,20 @@ class Effect:
     def from_json(cls, d: dict) -> "Effect":
         return cls(int(d["joint"]))
 
+    #: Prior standard deviation per parameter unit (:meth:`prior_sigma`): machining and
+    #: mastering tolerances of an industrial arm, 1 mm and 1 mrad per error component.
+    PRIOR_BY_UNIT: ClassVar[dict] = {"m": 1e-3, "rad": 1e-3, "1/K": 3e-5}
+
+    def prior_sigma(self) -> np.ndarray:
+        """Prior standard deviation of each parameter, shape (n_params,), in its unit.
+
+        The default looks the unit up in :attr:`PRIOR_BY_UNIT` (``inf``: no prior). 1 mm and
+        1 mrad are the size of the machining and mastering errors of industrial arms (five times
+        the 0.2 mm / 0.2 mrad the simulated robots carry); 3e-5 1/K is a thermal expansion
+        coefficient between steel's (1.2e-5) and aluminium's (2.3e-5) with room to spare.
+        """
+        return np.array([self.PRIOR_BY_UNIT.get(p.unit, np.inf) for p in self.space()], dtype=float)
+
     def describe(self, values: np.ndarray, robot, poses: PoseSet) -> dict:
         """Physical summary of fitted values: ``{"value", "unit", "text"}`` for reports."""
         sp = self.space()

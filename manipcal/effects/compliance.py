@@ -10,14 +10,19 @@ inertias are estimates; the effect does not trust them. Its basis has two parts:
 * ``torque``: the URDF's own gravity torque tau_j(q) = Y_j(q) pi_URDF; its coefficient
   ``compliance{j}`` [rad/(N m)] is the joint's compliance (1/stiffness) if the URDF masses were
   right: the classical one-parameter model;
-* ``mass``: the rest of the row space of Y_j on the training poses (its right singular vectors,
-  scaled to the same RMS torque), ``compliance{j}_m{k}``: with both parts any true mass
-  distribution is represented exactly.
+* ``mass``: one column per mass and first moment (m, m c) of every body the joint carries,
+  ``compliance{j}_b{k}_m``, ``_mx``, ``_my``, ``_mz`` (c times the error of that inertial
+  parameter): with both parts any true mass distribution is represented exactly, and the
+  columns' prior is physical (:meth:`Compliance.prior_sigma`: masses within 30 %, centres of
+  mass within 3 cm), so it holds on poses unlike the training ones. (A basis shaped on the
+  training poses' row space, scaled to their RMS torque, let directions those poses barely see
+  grow without bound elsewhere: at 30 poses it doubled the excess error of a compliant iiwa.)
 
-The diagnosis tries the torque part first and the mass part only on top of it, each by the
-acceptance rule: on simulated robots with +-15 % mass errors and 0.01 mm noise both are needed;
-on real data with limited excitation the mass part can overfit (the UR10 of the IPA set: joint 2
-with both parts predicts the other series worse than with the torque part alone).
+The diagnosis tries the torque part first and the mass part only on top of it: named by the
+acceptance rule (on simulated robots with +-15 % mass errors and 0.01 mm noise both are
+needed), or kept unproven under its prior. On real data with limited excitation the mass part
+can overfit (the UR10 of the IPA set: joint 2 with both parts predicts the other series worse
+than with the torque part alone).
 The report quotes the equivalent compliance: the least-squares ratio of the fitted sag to the
 URDF gravity torque over the data.
 """
@@ -32,11 +37,6 @@ import pinocchio as pin
 from ..params import Param, ParamSpace
 from .base import Effect, PoseSet
 
-#: Relative singular-value cut-off for the row space of Y_j. Measured on 100 random poses (iiwa
-#: joints 2-6, UR10 joints 2-5): structural zeros at most 1.4e-16, the weakest genuine
-#: mass-distribution direction 0.26 (e.g. 12 directions for the iiwa's joint 2, 4 for its joint 6).
-#: 1e-8 sits deep in the gap.
-_RANK_TOL = 1e-8
 
 
 def gravity_regressor_rows(robot, q: np.ndarray, joint: int) -> np.ndarray:
@@ -76,11 +76,21 @@ class Compliance(Effect):
         Which basis columns (see the module docstring); the label is ``compliance@j``,
         ``compliance@j+mass`` or ``compliance@j+all``.
     basis : tuple of tuples, shape (10 n, r), set by :meth:`prepare`
+    torque_rms : float [N m], set by :meth:`prepare`
+        RMS of the joint's URDF gravity torque over the poses it was prepared on; every basis
+        column has this RMS torque, which sizes the prior (:meth:`prior_sigma`).
+    compliance_ref : float [rad/(N m)]
+        The fitted compliance the mass part's prior is a share of (0: unknown).
+    prior : tuple of float, set by :meth:`prepare`
+        Prior standard deviation of each coefficient (:meth:`prior_sigma`).
     """
 
     joint: int
     part: str = "torque"
     basis: tuple[tuple[float, ...], ...] | None = None
+    torque_rms: float = 0.0
+    compliance_ref: float = 0.0
+    prior: tuple = ()
     name = "compliance"
     kind = "joint"
 
@@ -99,29 +109,67 @@ class Compliance(Effect):
 
     def space(self) -> ParamSpace:
         r = 1 if self.basis is None else len(self.basis[0])
-        names = [f"compliance{self.joint}"] if self.part in ("torque", "all") else []
-        names += [f"compliance{self.joint}_m{k}" for k in range(1, 1 + r - len(names))]
-        return ParamSpace(tuple(Param(nm, self.name, "rad/(N m)", self.joint) for nm in names))
+        params = [Param(f"compliance{self.joint}", self.name, "rad/(N m)", self.joint)] if self.part != "mass" else []
+        for k in range(r - len(params)):   # (m, m cx, m cy, m cz) of body joint + k // 4
+            body, c = self.joint + k // 4, ("m", "mx", "my", "mz")[k % 4]
+            params.append(Param(f"compliance{self.joint}_b{body}_{c}", self.name,
+                                "rad kg/(N m)" if c == "m" else "rad kg m/(N m)", self.joint))
+        return ParamSpace(tuple(params))
 
     def prepare(self, robot, poses: PoseSet) -> "Compliance":
         Y = gravity_regressor_rows(robot, poses.q, self.joint)
         pi_urdf = urdf_inertial_parameters(robot)
         tau = Y @ pi_urdf
-        rms = np.sqrt(np.mean(tau ** 2))
-        if rms <= 1e-9:  # a joint whose axis is vertical on all poses carries no gravity torque
-            V = np.zeros((len(pi_urdf), 0))
-        else:
-            # row space of Y on the data, minus the URDF torque direction
-            u = tau / np.linalg.norm(tau)
-            Yp = Y - np.outer(u, u @ Y)
-            _, s, Vt = np.linalg.svd(Yp, full_matrices=False)
-            keep = s > _RANK_TOL * max(s[0], np.linalg.norm(Y, 2))
-            V = Vt[keep].T  # (10n, r-1)
-            V = V * (rms / np.sqrt(np.mean((Y @ V) ** 2, axis=0)))
-        cols = {"torque": pi_urdf[:, None], "mass": V, "all": np.column_stack([pi_urdf, V])}[self.part]
-        if cols.shape[1] == 0:  # nothing to fit: a zero column, left to identifiability
-            cols = np.zeros((len(pi_urdf), 1))
-        return Compliance(self.joint, self.part, tuple(tuple(float(v) for v in row) for row in cols))
+        rms = float(np.sqrt(np.mean(tau ** 2)))
+        # the mass part: the mass and first moments (m, m c) of every body the joint carries, one
+        # unit column each. Gravity depends on nothing else, so any true mass distribution is
+        # represented; the columns are physical (not shaped on these poses), so their prior holds
+        # wherever the model predicts. Columns the poses do not see are left to identifiability.
+        bodies = range(self.joint, robot.model.njoints)
+        idx = [10 * (k - 1) + i for k in bodies for i in range(4)]
+        E = np.zeros((len(pi_urdf), len(idx)))
+        E[idx, np.arange(len(idx))] = 1.0
+        cols = {"torque": pi_urdf[:, None], "mass": E, "all": np.column_stack([pi_urdf, E])}[self.part]
+        prior = self._prior_columns(pi_urdf, idx, rms)
+        return Compliance(self.joint, self.part, tuple(tuple(float(v) for v in row) for row in cols), rms,
+                          self.compliance_ref, tuple(prior))
+
+    #: Prior standard deviation of the sag at the joint's RMS gravity torque [rad]. Arm joints
+    #: are 1e4..1e6 N m/rad stiff under loads of 10..100 N m, sags of 0.01..10 mrad; the IPA
+    #: UR10's joint 2 sags ~1 mrad at its RMS torque (0.3 mm at the probe).
+    PRIOR_SAG_RAD = 1e-3
+    #: The mass part's prior: each body's mass within this share of the URDF's, its centre of mass
+    #: within this share of :data:`COM_SCALE_M` (CAD masses without cables, motors and grease are
+    #: right to some 15-30 %, centres of mass to a few cm).
+    MASS_SHARE = 0.3
+    COM_SCALE_M = 0.1
+
+    def _prior_columns(self, pi_urdf: np.ndarray, idx: list, rms: float) -> list:
+        """Prior standard deviation of each coefficient (see :meth:`prior_sigma`)."""
+        if rms <= 0:   # no gravity torque on these poses: nothing to size a prior on
+            return [np.inf] * ((self.part != "mass") + (self.part != "torque") * len(idx))
+        c_sd = self.PRIOR_SAG_RAD / rms   # the stiffness's own prior
+        out = [c_sd] if self.part in ("torque", "all") else []
+        if self.part in ("mass", "all"):
+            # the coefficient of a mass column is c * (error of that inertial parameter)
+            c = abs(self.compliance_ref) if self.compliance_ref else c_sd
+            masses = pi_urdf[0::10]
+            for i in idx:
+                m = max(masses[i // 10], 1e-3 * masses.max())
+                out.append(c * self.MASS_SHARE * (m if i % 10 == 0 else m * self.COM_SCALE_M))
+        return out
+
+    def prior_sigma(self) -> np.ndarray:
+        """Prior standard deviation of each coefficient [rad/(N m) per unit inertial parameter].
+
+        The stiffness: a sag of :data:`PRIOR_SAG_RAD` at the joint's RMS torque. The mass part:
+        :data:`MASS_SHARE` of each body's mass and of its first moment at :data:`COM_SCALE_M`,
+        times the fitted compliance (``compliance_ref``; the stiffness's prior when unknown).
+        No prior before :meth:`prepare`.
+        """
+        if not self.prior:
+            return np.full(len(self.space()), np.inf)
+        return np.asarray(self.prior, dtype=float)
 
     def joint_map(self, robot, poses: PoseSet) -> np.ndarray:
         Y = gravity_regressor_rows(robot, poses.q, self.joint)
@@ -139,11 +187,14 @@ class Compliance(Effect):
 
     def to_json(self):
         return {"effect": self.name, "joint": self.joint, "part": self.part,
-                "basis": [list(r) for r in self._basis()]}
+                "basis": [list(r) for r in self._basis()], "torque_rms": self.torque_rms,
+                "compliance_ref": self.compliance_ref, "prior": list(self.prior)}
 
     @classmethod
     def from_json(cls, d):
-        return cls(int(d["joint"]), d.get("part", "all"), tuple(tuple(float(v) for v in r) for r in d["basis"]))
+        return cls(int(d["joint"]), d.get("part", "all"), tuple(tuple(float(v) for v in r) for r in d["basis"]),
+                   float(d.get("torque_rms", 0.0)), float(d.get("compliance_ref", 0.0)),
+                   tuple(float(v) for v in d.get("prior", ())))
 
     def equivalent_compliance(self, values: np.ndarray, robot, poses: PoseSet) -> float:
         """Least-squares ratio sag / URDF gravity torque over ``poses`` [rad/(N m)]."""

@@ -63,6 +63,9 @@ class Ripple(Effect):
     width: float = 0.0
     min_support: int = MIN_SUPPORT
     name = "ripple"
+    #: Prior standard deviation: cyclic gear and encoder errors and backlash of arm joints are tenths
+    #: of a mrad (the IPA UR10's ripple: 0.3-0.4 mrad RMS, 1 mrad at its peak).
+    PRIOR_BY_UNIT = {"rad": 5e-4, "m": 5e-4}
     kind = "joint"
 
     def _n_params(self) -> int:

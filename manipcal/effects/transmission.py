@@ -21,6 +21,9 @@ class Transmission(Effect):
     joint: int
     harmonics: int = 3
     name = "transmission"
+    #: Prior standard deviation: cyclic gear and encoder errors and backlash of arm joints are tenths
+    #: of a mrad (the IPA UR10's ripple: 0.3-0.4 mrad RMS, 1 mrad at its peak).
+    PRIOR_BY_UNIT = {"rad": 5e-4, "m": 5e-4}
     kind = "joint"
 
     def applicable(self, poses: PoseSet) -> str | None:
