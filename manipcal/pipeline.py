@@ -21,12 +21,18 @@ import numpy as np
 from .arm import ArmModel
 from .calibration import Calibration
 from .diagnose import (ALPHA, MIN_REL_GAIN, Diagnosis, Step, _free_columns, _Linear, block_findings, cv_folds,
-                       diagnose, geometry_effects)
+                       default_folds, diagnose, fold_description, geometry_effects, robust_weights)
 from .effects import Backlash, Compliance, JointOffset, Ripple, Thermal, Transmission
 from .effects.base import PoseSet, direction_from_order
 from .errors import CalibrationError
-from .fitting import rotation_residual, calibrate_model, stacked
+from .fitting import rotation_residual, calibrate_model, prior_sigma, stacked
+from .identify import Prior
 from .tracker import TrackerData, check_enough_poses
+
+#: Below this many poses no share is held out for the report: every pose goes to the fit (at 30
+#: poses the held-out error of a simulated iiwa is 1.2-1.4x the noise floor, at 100 poses
+#: 1.05x, so a quarter taken away costs more than the figure it buys), and the report says so.
+HOLDOUT_MIN_POSES = 100
 
 _PER_JOINT = {"joint_offset": JointOffset, "compliance": Compliance, "transmission": Transmission,
               "backlash": Backlash, "thermal": Thermal, "ripple": Ripple}
@@ -124,8 +130,8 @@ def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, 
     """Fit the asked-for effects without a search (still scored by the same CV)."""
     meas = {"rot_meas": rot_meas}
     nominal, x0, effects = build_effects(robot, poses, p_meas, stations, labels, error_model, rot_meas)
-    fold = cv_folds(poses.n, folds, seed=seed)
-    diag = Diagnosis()
+    fold = default_folds(poses.n, folds, seed)
+    diag = Diagnosis(folds=fold_description(poses.n, folds))
     steps = [(nominal, x0)]
     if effects:
         model = nominal.with_effects(effects)
@@ -167,7 +173,7 @@ def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarra
 
 
 def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | None = None,
-                  seed: int = 0, test_fraction: float = 0.25, error_model: str = "full",
+                  seed: int = 0, test_fraction: float | None = None, error_model: str = "full",
                   folds: int = 5, plots: bool = True, orientation: bool | None = None,
                   progress: Callable[[str], None] | None = None) -> RunResult:
     """Calibrate ``robot`` on ``data`` and write the outputs to ``out``.
@@ -182,8 +188,9 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         Comma-separated effects (``"geometry,compliance@2"``); the diagnosis when omitted.
     seed : int
         Seeds the held-out split and the CV folds.
-    test_fraction : float
-        Share of the poses held out for the report (0: none).
+    test_fraction : float, optional
+        Share of the poses held out for the report (0: none). By default a quarter, none below
+        :data:`HOLDOUT_MIN_POSES` poses.
     error_model : {"full", "rotxyz"}
     folds : int
     plots : bool
@@ -207,6 +214,12 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         labels = [lab for lab in labels if lab != "learned"]
     # enough poses for the largest model we may fit: registration + tool + 6 per joint
     check_enough_poses(data, 6 * len(stations) + 3 + 6 * robot.n_joints, "parameters of the geometric model")
+    holdout_note = None
+    if test_fraction is None:
+        test_fraction = 0.25 if data.n >= HOLDOUT_MIN_POSES else 0.0
+        if not test_fraction:
+            holdout_note = (f"no poses held out: {data.n} poses are fewer than {HOLDOUT_MIN_POSES}, every one goes to "
+                            "the fit; the errors quoted are cross-validated (set --test-fraction to hold some out)")
     train, test = split_blocks(data.n, test_fraction, seed)
     if len(test) and len(train) < 0.5 * data.n:
         raise CalibrationError(f"{data.source}: test fraction {test_fraction} leaves too few training poses")
@@ -225,16 +238,28 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     else:
         diag = _explicit(robot, poses_tr, p_tr, stations, labels, error_model, folds, seed, say, rot_tr)
 
+    say(f"final fit of '{diag.selected.name}' on all {data.n} poses")
+    x_all, fit_all, ident, outlier, d_all = _final_fit(diag.selected.model, diag.selected.x, poses_all, data.p, rot_all,
+                                                       diag.prior_scale, diag.row_weight is not None)
+    outliers = [{"row": int(data.rows[i]), "residual_mm": float(d_all[i] * 1e3),
+                 "split": "held out" if i in set(test.tolist()) else "train"} for i in np.flatnonzero(outlier)]
+    if outliers:
+        say(f"{len(outliers)} row(s) with gross residuals, left out of the final fit: "
+            + ", ".join(f"row {o['row']} ({o['residual_mm']:.2f} mm)" for o in outliers[:10])
+            + (" ..." if len(outliers) > 10 else ""))
+    # held-out figures leave out the rows flagged as gross outliers (listed in the report)
+    test_ok = test[~outlier[test]] if len(test) else test
     models = []
     for st in diag.steps:
         row = {"name": st.name, "effects": ["registration", "tool"] + [e.label for e in st.model.effects],
-               "n_params": int(st.free.sum()), "cv_mean_mm": st.cv_m * 1e3}
-        if len(test):
-            err = _errors_mm(st.model, st.x, poses_all.subset(test), data.p[test])
+               "n_params": int(st.free.sum()), "cv_mean_mm": st.cv_m * 1e3,
+               "extrapolation_cv_mm": None if np.isnan(st.cv_region_m) else st.cv_region_m * 1e3}
+        if len(test_ok):
+            err = _errors_mm(st.model, st.x, poses_all.subset(test_ok), data.p[test_ok])
             row.update(test_mean_mm=float(err.mean()), test_max_mm=float(err.max()))
             if rot_all is not None:
-                R, _ = st.model.evaluate_orientation(st.x, poses_all.subset(test))
-                ang = np.degrees(np.linalg.norm(rotation_residual(rot_all[test], R), axis=1))
+                R, _ = st.model.evaluate_orientation(st.x, poses_all.subset(test_ok))
+                ang = np.degrees(np.linalg.norm(rotation_residual(rot_all[test_ok], R), axis=1))
                 row.update(test_rot_mean_deg=float(ang.mean()), test_rot_max_deg=float(ang.max()))
         else:
             row.update(test_mean_mm=None, test_max_mm=None)
@@ -246,14 +271,12 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         row = {"name": f"{sel.name} + learned", "effects": models[-1]["effects"] + ["learned"],
                # the learned model's own CV is an RMS per coordinate, not comparable: not quoted
                "n_params": int(sel.free.sum()) + int(np.size(learned_tr.coef_)), "cv_mean_mm": None}
-        if len(test):
-            err = _errors_mm(sel.model, sel.x, poses_all.subset(test), data.p[test], learned_tr)
+        if len(test_ok):
+            err = _errors_mm(sel.model, sel.x, poses_all.subset(test_ok), data.p[test_ok], learned_tr)
             row.update(test_mean_mm=float(err.mean()), test_max_mm=float(err.max()))
         else:
             row.update(test_mean_mm=None, test_max_mm=None)
         models.append(row)
-    say(f"final fit of '{sel.name}' on all {data.n} poses")
-    x_all, fit_all, ident = calibrate_model(sel.model, poses_all, data.p, sel.x, rot_meas=rot_all)
     std = np.zeros(len(x_all))
     std[np.sort(ident.kept)] = fit_all.std  # the fit's order is the free mask's: sorted
     learned = None
@@ -270,9 +293,16 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         "data": str(data.source), "robot": robot.source_name, "tip": robot.tip,
         "n_poses": int(data.n), "stations": list(stations),
         "rule": {"min_rel_cv_gain": MIN_REL_GAIN, "f_test_alpha": ALPHA, "folds": folds,
-                 "fold_block_poses": 10, "test_fraction": test_fraction},
+                 "fold_block_poses": 10, "test_fraction": test_fraction,
+                 "cv": diag.folds or fold_description(len(train), folds)},
+        "holdout_note": holdout_note,
         "models": models,
         "findings": diag.findings,
+        "decisions": diag.decisions,
+        "outliers": outliers,
+        "prior": {"scale_sigmas": diag.prior_scale, "noise_sigma_mm": diag.sigma_m * 1e3,
+                  "sigma": {nm: float(v) for nm, v in zip(sel.model.space().names, prior_sigma(sel.model))
+                            if np.isfinite(v)}},
         "rejected": diag.rejected,
         "suggestions": diag.suggestions,
         "suggested_effects": suggested_effects(sel.model, diag.suggestions),
@@ -282,6 +312,33 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     }
     _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed, say)
     return RunResult(report, cal, diag)
+
+
+def _final_fit(model, x, poses, p_meas, rot_meas, prior_scale: float, robust: bool):
+    """The selected model on all poses: robust (IRLS, the diagnosis's Huber weights and outlier
+    flags) and MAP at the diagnosis's prior weight.
+
+    Returns
+    -------
+    x, fit, ident
+        As :func:`manipcal.fitting.calibrate_model`.
+    outlier : ndarray of bool, shape (N,)
+    d : ndarray, shape (N,) [m]
+        Distance error of each pose at the final fit.
+    """
+    per_pose = 3 if rot_meas is None else 6
+    w, prior = None, None
+    x_all, fit, ident = calibrate_model(model, poses, p_meas, x, rot_meas=rot_meas)
+    outlier = np.zeros(poses.n, dtype=bool)
+    for _ in range(2 if (robust or prior_scale) else 0):
+        p, _ = model.evaluate(x_all, poses, jacobian=False)
+        w_new, out_new, sigma = robust_weights(np.linalg.norm(p - p_meas, axis=1), ident.n_identifiable, per_pose)
+        if robust:
+            w, outlier = w_new, out_new
+        prior = Prior(prior_sigma(model), prior_scale * sigma) if prior_scale else None
+        x_all, fit, ident = calibrate_model(model, poses, p_meas, x_all, rot_meas=rot_meas, row_weight=w, prior=prior)
+    p, _ = model.evaluate(x_all, poses, jacobian=False)
+    return x_all, fit, ident, outlier, np.linalg.norm(p - p_meas, axis=1)
 
 
 def suggested_effects(model, suggestions: list) -> str | None:

@@ -30,7 +30,10 @@ def report_markdown(report: dict, cal) -> str:
     else:
         lines.append(f"Cross-validated error of the URDF with registration and reflector offset: "
                      f"{nominal['cv_mean_mm']:.3f} mm.")
-    lines += ["", "## Causes found", ""]
+    if report.get("holdout_note"):
+        lines += ["", f"*{report['holdout_note'][0].upper()}{report['holdout_note'][1:]}.*"]
+    lines += ["", "## Causes found", "",
+              "Causes these data prove (each passes the acceptance rule below):", ""]
     geometric = [f for f in report["findings"] if f["effect"] in ("geometry", "joint_offset")]
     physical = [f for f in report["findings"] if f not in geometric]
     if not report["findings"]:
@@ -58,11 +61,30 @@ def report_markdown(report: dict, cal) -> str:
         for sug in report["suggestions"]:
             lines.append(f"- `{sug['candidate']}`: {sug['text']} (CV {sug['cv_before_mm']:.4f} -> "
                          f"{sug['cv_mm']:.4f} mm, {sug['n_params']} parameters, p = {sug['p_value']:.2g})")
+    if report.get("decisions"):
+        lines += ["", "## What the model holds, and why", "",
+                  "Naming a cause and modelling it are two decisions: *named* effects are proven by these data; "
+                  "*kept unproven* ones are low-dimensional physical effects of plausible size that cost nothing in "
+                  "either CV error and are needed where the data do not reach; *left out* ones are not in the model.",
+                  "", "| effect | status | why |", "|---|---|---|"]
+        for d in report["decisions"]:
+            lines.append(f"| `{d['effect']}` | {d['status']} | {d['why']} |")
+    if report.get("outliers"):
+        lines += ["", "## Gross outliers", "",
+                  f"{len(report['outliers'])} row(s) of the input miss the robust fit by more than "
+                  "five times the noise it shows (a tracker glitch, a reflector swap, a wrong joint reading?). "
+                  "They are left out of every fit and score; check them:", "",
+                  "| row | residual [mm] | part |", "|---:|---:|---|"]
+        for o in report["outliers"]:
+            lines.append(f"| {o['row']} | {o['residual_mm']:.3f} | {o.get('split', '')} |")
     lines += ["", "## Models", "",
-              "| model | parameters | CV mean [mm] | held-out mean [mm] | held-out max [mm] |",
-              "|---|---:|---:|---:|---:|"]
+              "*Extrapolation* is the CV error with whole regions of the joint, torque and temperature space "
+              "held out: how the model does where it has seen no pose.", "",
+              "| model | parameters | CV mean [mm] | extrapolation [mm] | held-out mean [mm] | held-out max [mm] |",
+              "|---|---:|---:|---:|---:|---:|"]
     for m in models:
-        lines.append(f"| {m['name']} | {m['n_params']} | {_fmt_mm(m['cv_mean_mm'])} | {_fmt_mm(m['test_mean_mm'])} | "
+        lines.append(f"| {m['name']} | {m['n_params']} | {_fmt_mm(m['cv_mean_mm'])} | "
+                     f"{_fmt_mm(m.get('extrapolation_cv_mm'))} | {_fmt_mm(m['test_mean_mm'])} | "
                      f"{_fmt_mm(m['test_max_mm'])} |")
     lines += ["", f"Selected: **{report['selected']}**."]
     if held:
@@ -70,10 +92,16 @@ def report_markdown(report: dict, cal) -> str:
                      f"{final['test_mean_mm']:.4f} mm (max {nominal['test_max_mm']:.4f} -> {final['test_max_mm']:.4f} mm). "
                      "`calibration.json` is then fitted on all poses.")
     rule = report["rule"]
+    prior = report.get("prior") or {}
     lines += ["", "## How candidates were judged", "",
-              f"Grouped {rule['folds']}-fold cross-validation (blocks of {rule['fold_block_poses']} consecutive poses); "
-              f"a candidate is accepted when it lowers the CV error by at least {rule['min_rel_cv_gain'] * 100:.0f} % and "
-              f"the nested F-test gives p < {rule['f_test_alpha']:g}.", ""]
+              f"Cross-validation: {rule.get('cv', 'grouped ' + str(rule['folds']) + '-fold')}; "
+              f"a cause is named when it lowers the CV error by at least {rule['min_rel_cv_gain'] * 100:.0f} % and "
+              f"the nested F-test gives p < {rule['f_test_alpha']:g}. Fits are robust (Huber weights on each pose's "
+              "distance error, scaled by the noise the residuals show)"
+              + (f" and MAP: every error parameter has a physical prior (1 mm, 1 mrad for the geometry; a 1 mrad "
+                 f"sag at the joint's RMS torque for a compliance), weighed at {prior['scale_sigmas']:g} x the "
+                 f"{prior['noise_sigma_mm']:.4f} mm noise, the weight chosen by CV" if prior.get("scale_sigmas") else "")
+              + ".", ""]
     if report["rejected"]:
         lines += ["Rejected in the last round:", ""]
         for r in report["rejected"]:
