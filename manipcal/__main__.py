@@ -63,6 +63,46 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
+def _check_coverage(cal, data, out: Path) -> None:
+    """Poses outside the fitted coverage: a warning line per driver, the detail per pose in
+    ``<out stem>.outside.csv`` (written whenever the calibration knows its coverage, header only
+    when every pose is inside, so no stale detail survives a rerun)."""
+    from .coverage import BEHAVIOUR
+    from .io import atomic_path
+
+    check = cal.coverage_report(data.q, data.temp_c)
+    if check is None:
+        return
+    side = out.with_name(out.stem + ".outside" + (out.suffix or ".csv"))
+    where = f"rows in {side}"
+    if side.exists() and side.resolve() == Path(data.source).resolve():
+        where = f"{side} is the input file: the rows are not written"   # an input is never overwritten
+    else:
+        with atomic_path(side) as tmp:
+            with open(tmp, "w", encoding="utf-8") as fh:
+                fh.write("row,driver,unit,value,min,max,excess,effects\n")
+                for d in check.details(data.rows):
+                    fh.write(f"{d['row']},{d['driver']},{d['unit']},{d['value']!r},{d['min']!r},{d['max']!r},"
+                             f"{d['excess']!r},{';'.join(d['effects'])}\n")
+    summary = check.summary()
+    if not summary:
+        return
+    print(f"warning: {int(check.mask.any(axis=1).sum())} of {len(data.q)} poses leave the ranges the "
+          f"calibration was fitted on ({where}):")
+    for d in summary:
+        what = {"joint": f"joint {d['joint']}", "gravity_torque": f"joint {d['joint']} gravity torque",
+                "temperature": "temperature"}[d["kind"]]
+        lo, hi, worst, unit = d["min"], d["max"], d["worst"], d["unit"]
+        if unit == "rad":
+            lo, hi, worst, unit = np.degrees(lo), np.degrees(hi), np.degrees(worst), "deg"
+        kinds = {}
+        for label in d["effects"]:
+            kinds.setdefault(BEHAVIOUR[label.partition("@")[0]], []).append(label)
+        effects = "; ".join(f"{', '.join(v)} {k}" for k, v in kinds.items()) or "no fitted effect depends on it"
+        print(f"  {what}: {d['n_poses']} poses outside {lo:.4g}..{hi:.4g} {unit} (up to {worst:+.3g} {unit} "
+              f"beyond); {effects}")
+
+
 def cmd_predict(args) -> int:
     from .calibration import load_calibration
     from .io import atomic_path
@@ -84,16 +124,7 @@ def cmd_predict(args) -> int:
             for row in p * 1e3:
                 fh.write(",".join(repr(float(v)) for v in row) + "\n")
     print(f"wrote {len(p)} predictions ({args.frame} frame, mm) to {out}")
-    outside = cal.outside_range(data.q)
-    if outside is not None and outside.any():
-        rng = np.degrees(np.asarray(cal.info["joint_range_rad"]))
-        data_bound = sorted({e.label for e in cal.model.effects if e.name in ("ripple", "transmission")}
-                            | ({"learned"} if cal.learned is not None else set()))
-        print(f"warning: {int(outside.any(axis=1).sum())} of {len(p)} poses leave the joint ranges "
-              "the calibration was fitted on: "
-              + ", ".join(f"joint {j + 1} ({int(outside[:, j].sum())} poses; fitted on "
-                          f"{rng[j, 0]:.0f}..{rng[j, 1]:.0f} deg)" for j in np.flatnonzero(outside.any(axis=0)))
-              + (f"; {', '.join(data_bound)} hold only inside them" if data_bound else ""))
+    _check_coverage(cal, data, out)
     return 0
 
 
@@ -192,7 +223,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("predict", help="predict measured points with a calibration")
     p.add_argument("calibration")
     p.add_argument("poses", help="CSV with q1..qN columns (others ignored; station, temp_c, dir used)")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", required=True,
+                   help="predictions CSV (x, y, z mm); beside it OUT_STEM.outside.csv lists the rows outside "
+                        "the ranges the calibration was fitted on (row, driver, value, fitted range)")
     p.add_argument("--frame", choices=("tracker", "base"), default="tracker")
     p.set_defaults(func=cmd_predict)
 

@@ -13,8 +13,11 @@ from .errors import CalibrationError
 from .io import write_text_atomic
 from .robot import load_robot
 
-#: Version of the ``calibration.json`` layout; bumped on any incompatible change.
-FORMAT_VERSION = 1
+#: Version of the ``calibration.json`` layout; bumped on any incompatible change. 2: the
+#: ``coverage`` section, transmission ranges and the learned model's input range (clamping);
+#: version 1 files still load (joint ranges from ``info``, flexible effects unclamped).
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 
 
 @dataclass(frozen=True, eq=False)
@@ -32,6 +35,8 @@ class Calibration:
         Free-form provenance (data file, poses used, figures) written with the file.
     learned : object, optional
         A fitted residual model with ``predict(q) -> (N, 3)`` [m, base frame], added on top.
+    coverage : dict, optional
+        The ranges of the effect drivers over the poses of the fit (:func:`manipcal.coverage.coverage`).
     """
 
     model: ArmModel
@@ -39,6 +44,7 @@ class Calibration:
     std: np.ndarray | None = None
     info: dict = field(default_factory=dict)
     learned: object | None = None
+    coverage: dict | None = None
 
     def poses(self, q, station=None, temp_c=None, direction=None) -> PoseSet:
         """Validate prediction inputs into a :class:`PoseSet`."""
@@ -99,7 +105,8 @@ class Calibration:
             True where a joint is outside ``info["joint_range_rad"]`` (written by
             ``manipcal calibrate``); None for a calibration without it. Geometry and compliance
             are physical and carry over; a ripple table corrects nothing there, transmission
-            harmonics and a learned residual extrapolate.
+            harmonics and a learned residual are held at their values at the range's end.
+            :meth:`coverage_report` checks every driver (gravity torques, temperature too).
         """
         rng = self.info.get("joint_range_rad")
         if rng is None:
@@ -107,6 +114,33 @@ class Calibration:
         rng = np.asarray(rng, dtype=float)
         q = np.atleast_2d(np.asarray(q, dtype=float))
         return (q < rng[:, 0]) | (q > rng[:, 1])
+
+    def coverage_report(self, q, temp_c=None):
+        """Which poses leave the ranges the calibration was fitted on, driver by driver.
+
+        Parameters
+        ----------
+        q : ndarray, shape (N, n) [rad, or m for a prismatic joint]
+        temp_c : float or ndarray, shape (N,) [deg C], optional
+            Without it the temperature is not checked.
+
+        Returns
+        -------
+        CoverageCheck or None
+            Per pose and driver (joint values, URDF gravity torques of the joints that carry
+            gravity, temperature) the value and how far it is outside the fitted range, with the
+            effects each driver concerns (:mod:`manipcal.coverage`). A calibration written
+            before the coverage section has joint ranges only; None when it has neither.
+        """
+        from .coverage import joint_coverage, outside
+
+        cov = self.coverage
+        if cov is None:
+            rng = self.info.get("joint_range_rad")
+            if rng is None:
+                return None
+            cov = joint_coverage(self.model.robot, rng)
+        return outside(cov, self.model.robot, q, temp_c, self.model.effects, self.learned is not None)
 
     def point_predictor(self, station: str | None = None, frame: str = "tracker"):
         """A predictor of one pose per call with the fitted geometry baked into a Pinocchio model.
@@ -164,7 +198,7 @@ class Calibration:
         std = None
         if self.std is not None:
             std = np.concatenate([self.std[: 6 * S], fit.std, self.std[6 * S:]])
-        return Calibration(model, x, std, dict(self.info), self.learned)
+        return Calibration(model, x, std, dict(self.info), self.learned, self.coverage)
 
     def values(self) -> dict[str, float]:
         return self.model.space().as_dict(self.x)
@@ -190,6 +224,8 @@ class Calibration:
         }
         if self.learned is not None:
             out["learned"] = self.learned.to_json()
+        if self.coverage is not None:
+            out["coverage"] = self.coverage
         return out
 
     def save(self, path) -> None:
@@ -210,9 +246,9 @@ def load_calibration(path) -> Calibration:
         raise CalibrationError(f"{path}: cannot read the calibration ({exc})") from exc
     if d.get("format") != "manipcal-calibration":
         raise CalibrationError(f"{path}: not a manipcal calibration file")
-    if d.get("version") != FORMAT_VERSION:
+    if d.get("version") not in READABLE_VERSIONS:
         raise CalibrationError(f"{path}: calibration format version {d.get('version')}, "
-                               f"this manipcal reads version {FORMAT_VERSION}")
+                               f"this manipcal reads versions {', '.join(map(str, READABLE_VERSIONS))}")
     rd = d["robot"]
     try:
         robot = load_robot(rd["urdf"], rd["tip"])
@@ -231,4 +267,4 @@ def load_calibration(path) -> Calibration:
     if "learned" in d:
         from .learned import learned_from_json
         learned = learned_from_json(d["learned"], robot)
-    return Calibration(model, x, std, d.get("info", {}), learned)
+    return Calibration(model, x, std, d.get("info", {}), learned, d.get("coverage"))

@@ -52,7 +52,8 @@ from .robot import Robot, load_robot
 
 #: ``to_json`` layout tag and version.
 JSON_KIND = "manipcal-reduced-error-model"
-JSON_VERSION = 1
+#: 2 adds the training range of the joint angles (``q_range``); version 1 files still load.
+JSON_VERSION = 2
 #: Ridge penalties tried by cross-validation (standardised features, so the penalty compares
 #: with N, the diagonal of X^T X: 1e-6 is no penalty, 1e6 removes every non-constant term).
 DEFAULT_ALPHAS = tuple(np.logspace(-6, 6, 25))
@@ -387,6 +388,12 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
     cv_position_rmse_ : float
         Out-of-fold RMS position error per axis at the chosen penalty [m] (``direct``; for
         ``per_pose`` NaN, its CV works on the error functions).
+    q_range_ : ndarray, shape (n, 2) [rad] or None
+        Smallest and largest training angle of each joint. The error functions are evaluated at
+        the joint angles clamped to it, so the polynomial is never extrapolated (held at its
+        value at the nearest edge of the training box); the kinematics that carry the error
+        frames to the point (J_e(q), the chain) take the true angles. None for a model read
+        from a version-1 file: unclamped.
     n_features_in_ : int
     """
 
@@ -468,6 +475,7 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
             raise CalibrationError(f"expected position residuals of shape (N, 3) [m], got {y.shape}")
         alphas = np.asarray(DEFAULT_ALPHAS if self.alphas is None else self.alphas, dtype=float)
         tool = _tool(self.tool_in_tip)
+        self.q_range_ = np.column_stack([X.min(axis=0), X.max(axis=0)])
 
         self.components_ = _structural_components(robot, self.error_model, tuple(tool.tolist()))
         J = error_jacobian(robot, X, self.components_, tool)
@@ -528,6 +536,9 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
         check_is_fitted(self)
         X = validate_data(self, X, reset=False, dtype=np.float64)
         self._check_q(X, self._get_robot())
+        rng = getattr(self, "q_range_", None)
+        if rng is not None:  # no polynomial extrapolation: inputs clamped to the training box
+            X = np.clip(X, rng[:, 0], rng[:, 1])
         return (self.intercept_ + self._features(X) @ self.coef_.T) / self.col_scale_
 
     def twists(self, X) -> np.ndarray:
@@ -593,6 +604,7 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
             "alpha": self.alpha_.tolist(),
             "function_r2": None if self.function_r2_ is None else self.function_r2_.tolist(),
             "cv_position_rmse": None if np.isnan(self.cv_position_rmse_) else self.cv_position_rmse_,
+            "q_range": None if getattr(self, "q_range_", None) is None else self.q_range_.tolist(),
         }
 
 
@@ -610,7 +622,7 @@ def learned_from_json(d: dict, robot: Robot | None = None) -> ReducedErrorModel:
     -------
     ReducedErrorModel
     """
-    if d.get("kind") != JSON_KIND or d.get("version") != JSON_VERSION:
+    if d.get("kind") != JSON_KIND or d.get("version") not in (1, JSON_VERSION):
         raise CalibrationError(f"learned model: expected kind {JSON_KIND!r} version {JSON_VERSION}, "
                                f"got {d.get('kind')!r} version {d.get('version')!r}")
     params = dict(d["params"])
@@ -640,6 +652,9 @@ def learned_from_json(d: dict, robot: Robot | None = None) -> ReducedErrorModel:
     m.function_r2_ = None if d.get("function_r2") is None else np.array(d["function_r2"], dtype=float)
     rmse = d.get("cv_position_rmse")
     m.cv_position_rmse_ = float("nan") if rmse is None else float(rmse)
+    # version 1 stored no training range: such a model keeps evaluating its polynomial unclamped
+    rng = d.get("q_range")
+    m.q_range_ = None if rng is None else np.array(rng, dtype=float)
     return m
 
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from .arm import ArmModel
 from .calibration import Calibration
+from .coverage import coverage
 from .diagnose import (ALPHA, MIN_REL_GAIN, Diagnosis, Step, _free_columns, _Linear, block_findings, cv_folds,
                        diagnose, geometry_effects)
 from .effects import Backlash, Compliance, JointOffset, Ripple, Thermal, Transmission
@@ -253,19 +254,23 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
             row.update(test_mean_mm=None, test_max_mm=None)
         models.append(row)
     say(f"final fit of '{sel.name}' on all {data.n} poses")
-    x_all, fit_all, ident = calibrate_model(sel.model, poses_all, data.p, sel.x, rot_meas=rot_all)
+    # the final fit sees all poses: the transmission ranges (clamped beyond) widen to them
+    final_model = sel.model.with_effects([e.prepare(robot, poses_all) if e.name == "transmission" else e
+                                          for e in sel.model.effects])
+    x_all, fit_all, ident = calibrate_model(final_model, poses_all, data.p, sel.x, rot_meas=rot_all)
     std = np.zeros(len(x_all))
     std[np.sort(ident.kept)] = fit_all.std  # the fit's order is the free mask's: sorted
     learned = None
     if want_learned:
-        learned = _fit_learned(robot, sel.model, x_all, poses_all, data.p, seed, say)
+        learned = _fit_learned(robot, final_model, x_all, poses_all, data.p, seed, say)
     info = {"data": str(data.source), "n_poses": int(data.n), "n_train_report": int(len(train)),
             "orientation": bool(orientation),
             "n_test_report": int(len(test)), "seed": seed, "error_model": error_model,
-            "fit_mean_all_mm": float(_errors_mm(sel.model, x_all, poses_all, data.p).mean()),
+            "fit_mean_all_mm": float(_errors_mm(final_model, x_all, poses_all, data.p).mean()),
             "identifiable": int(ident.n_identifiable), "eliminated": ident.eliminated_names(),
             "joint_range_rad": np.column_stack([data.q.min(axis=0), data.q.max(axis=0)]).tolist()}
-    cal = Calibration(sel.model, x_all, std, info, learned)
+    cov = coverage(robot, data.q, data.temp_c)  # the drivers' ranges over the poses of the final fit
+    cal = Calibration(final_model, x_all, std, info, learned, cov)
     report = {
         "data": str(data.source), "robot": robot.source_name, "tip": robot.tip,
         "n_poses": int(data.n), "stations": list(stations),
@@ -279,6 +284,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         "selected": sel.name,
         "identifiability": {"n_identifiable": int(ident.n_identifiable),
                             "eliminated": ident.folds_into(atol=1e-6)},
+        "coverage": cov,
     }
     _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed, say)
     return RunResult(report, cal, diag)

@@ -69,6 +69,7 @@ def report_markdown(report: dict, cal) -> str:
         lines.append(f"On the held-out poses it brings the mean error from {nominal['test_mean_mm']:.4f} mm to "
                      f"{final['test_mean_mm']:.4f} mm (max {nominal['test_max_mm']:.4f} -> {final['test_max_mm']:.4f} mm). "
                      "`calibration.json` is then fitted on all poses.")
+    lines += coverage_markdown(report.get("coverage"), report["n_poses"])
     rule = report["rule"]
     lines += ["", "## How candidates were judged", "",
               f"Grouped {rule['folds']}-fold cross-validation (blocks of {rule['fold_block_poses']} consecutive poses); "
@@ -92,6 +93,26 @@ def report_markdown(report: dict, cal) -> str:
     if report.get("plots"):
         lines += ["", "## Plots", ""] + [f"![{p}]({p})" for p in report["plots"]]
     return "\n".join(lines) + "\n"
+
+
+def coverage_markdown(cov: dict | None, n_poses: int) -> list[str]:
+    """The coverage section of ``report.md``: a row per driver (min, max, unit)."""
+    if not cov:
+        return []
+    lines = ["", "## Coverage", "",
+             f"The ranges the {n_poses} poses of `calibration.json`'s fit cover, of every quantity an effect "
+             "depends on; `predict` warns per pose outside them (transmission harmonics and the learned "
+             "model are held at their values at the range ends, ripple tables correct nothing there, "
+             f"compliance and thermal growth extrapolate). Gravity torques: {cov.get('gravity_rule')}.", "",
+             "| driver | min | max | unit |", "|---|---:|---:|---|"]
+    what = {"joint": "joint {j} value", "gravity_torque": "joint {j} gravity torque (URDF)",
+            "temperature": "temperature"}
+    for d in cov["drivers"]:
+        lo, hi = f"{d['min']:.4g}", f"{d['max']:.4g}"
+        if d["unit"] == "rad":
+            lo, hi = f"{lo} ({np.degrees(d['min']):.1f} deg)", f"{hi} ({np.degrees(d['max']):.1f} deg)"
+        lines.append(f"| `{d['name']}`: {what[d['kind']].format(j=d['joint'])} | {lo} | {hi} | {d['unit']} |")
+    return lines
 
 
 def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, seed, say) -> list[str]:

@@ -72,9 +72,33 @@ def test_predict_warns_outside_the_calibrated_range(calibrated, tmp_path):
     poses = tmp_path / "poses.csv"
     poses.write_text("q1,q2,q3,q4,q5,q6,q7\n" + "\n".join(",".join(repr(float(v)) for v in row) for row in q) + "\n")
     res = cli("predict", out / "calibration.json", poses, "--out", tmp_path / "p.csv")
-    assert "warning: 1 of 3 poses leave the joint ranges" in res.stdout
-    assert "joint 4 (1 poses" in res.stdout
+    assert "warning: 1 of 3 poses leave the ranges the calibration was fitted on" in res.stdout
+    assert f"  joint 4: 1 poses outside {np.degrees(lo[3]):.4g}..{np.degrees(hi[3]):.4g} deg" in res.stdout
     np.testing.assert_array_equal(cal.outside_range(q).any(axis=1), [False, True, False])
+    # the per-pose detail beside the predictions: input row 2, driver q4, its value and range
+    side = (tmp_path / "p.outside.csv").read_text().splitlines()
+    assert side[0] == "row,driver,unit,value,min,max,excess,effects"
+    assert len(side) == 2 and side[1].startswith(f"2,q4,rad,{float(q[1, 3])!r},{float(lo[3])!r},{float(hi[3])!r},")
+
+
+def test_calibrate_records_the_coverage(calibrated):
+    out, _ = calibrated
+    data = read_tracker_csv(EXAMPLE, 7)
+    stored = json.loads((out / "calibration.json").read_text())
+    assert stored["version"] == 2
+    cov = stored["coverage"]
+    assert json.loads((out / "report.json").read_text())["coverage"] == cov
+    drivers = {d["name"]: d for d in cov["drivers"]}
+    for j in range(7):   # every joint over all poses (the final fit's), exactly
+        assert (drivers[f"q{j + 1}"]["min"], drivers[f"q{j + 1}"]["max"]) == (data.q[:, j].min(), data.q[:, j].max())
+    # the iiwa's gravity joints: 2, 3, 4 (5 carries < 5 % of joint 2's RMS torque on these poses,
+    # joint 1's vertical axis none); the bundled file has a temperature column
+    assert [d["name"] for d in cov["drivers"][7:]] == ["tau2", "tau3", "tau4", "temp_c"]
+    assert drivers["tau2"]["unit"] == "N m" and drivers["tau2"]["max"] > 10
+    md = (out / "report.md").read_text()
+    assert "## Coverage" in md and "| `tau2`: joint 2 gravity torque (URDF) |" in md
+    # the fitted poses are inside their own coverage: the detail file is the header alone
+    assert not manipcal.load_calibration(out / "calibration.json").coverage_report(data.q, data.temp_c).mask.any()
 
 
 def test_calibrated_urdf_reproduces_geometric_model(calibrated):

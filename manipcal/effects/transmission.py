@@ -2,6 +2,11 @@
 
 dq_j = sum_{k=1..K} a_k sin(k q_j) + b_k cos(k q_j), parameters ``transmission{j}_s{k}`` and
 ``transmission{j}_c{k}`` [rad]. Harmonics of the joint angle, K = 3 by default.
+
+The harmonics never extrapolate: ``prepare`` records the range of q_j on the training poses and
+the effect is evaluated at q_j clamped to it (constant continuation beyond the ends: the
+correction is held at its value at the nearest end). A range of a full turn or more determines
+the periodic error everywhere and is not clamped.
 """
 from __future__ import annotations
 
@@ -18,8 +23,21 @@ MIN_SPAN_RAD = np.pi
 
 @dataclass(frozen=True)
 class Transmission(Effect):
+    """Transmission harmonics of joint ``joint``.
+
+    Parameters
+    ----------
+    joint : int
+    harmonics : int
+        K, the highest harmonic.
+    q_range : (float, float) [rad], set by :meth:`prepare`
+        The fitted range of q_j, to which q_j is clamped; None (an effect not prepared, or read
+        from a calibration file written before the range was recorded): evaluated unclamped.
+    """
+
     joint: int
     harmonics: int = 3
+    q_range: tuple[float, float] | None = None
     name = "transmission"
     kind = "joint"
 
@@ -32,6 +50,15 @@ class Transmission(Effect):
                     f"{np.degrees(MIN_SPAN_RAD):.0f} deg a cyclic error needs to be told from geometry")
         return None
 
+    def prepare(self, robot, poses: PoseSet) -> "Transmission":
+        qj = poses.q[:, self.joint - 1]
+        return Transmission(self.joint, self.harmonics, (float(qj.min()), float(qj.max())))
+
+    @property
+    def covers_a_turn(self) -> bool:
+        """True when the fitted range spans a full turn: the periodic error is known everywhere."""
+        return self.q_range is not None and self.q_range[1] - self.q_range[0] >= 2 * np.pi
+
     def space(self) -> ParamSpace:
         ps = []
         for k in range(1, self.harmonics + 1):
@@ -41,6 +68,8 @@ class Transmission(Effect):
 
     def joint_map(self, robot, poses: PoseSet) -> np.ndarray:
         qj = poses.q[:, self.joint - 1]
+        if self.q_range is not None and not self.covers_a_turn:
+            qj = np.clip(qj, *self.q_range)  # constant continuation beyond the fitted range
         A = np.zeros((poses.n, robot.n_joints, 2 * self.harmonics))
         for k in range(1, self.harmonics + 1):
             A[:, self.joint - 1, 2 * k - 2] = np.sin(k * qj)
@@ -48,11 +77,16 @@ class Transmission(Effect):
         return A
 
     def to_json(self):
-        return {"effect": self.name, "joint": self.joint, "harmonics": self.harmonics}
+        return {"effect": self.name, "joint": self.joint, "harmonics": self.harmonics,
+                "q_range": None if self.q_range is None else list(self.q_range)}
 
     @classmethod
     def from_json(cls, d):
-        return cls(int(d["joint"]), int(d.get("harmonics", 3)))
+        # files of format version 1 have no range: their harmonics are evaluated unclamped, as
+        # they were fitted and used then
+        rng = d.get("q_range")
+        return cls(int(d["joint"]), int(d.get("harmonics", 3)),
+                   None if rng is None else (float(rng[0]), float(rng[1])))
 
     def describe(self, values, robot, poses):
         amps = np.hypot(values[0::2], values[1::2])
