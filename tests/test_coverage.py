@@ -289,3 +289,18 @@ def test_predict_names_the_effects_per_driver(iiwa, tmp_path):
     got = {(r[0], r[1], r[-1]) for r in side}
     assert {("2", "q4", "transmission@4;ripple@4"), ("2", "temp_c", "thermal@3"), ("3", "tau2", "compliance@2")} <= got
     assert all(r[0] != "1" for r in side)
+
+
+def test_calibrate_fits_transmission_on_the_range_of_all_poses(iiwa, tmp_path):
+    from manipcal.pipeline import run_calibrate, split_blocks
+    from manipcal.tracker import read_tracker_csv
+
+    data = read_tracker_csv(REPO / "examples" / "iiwa7_tracker.csv", 7)
+    train, _ = split_blocks(data.n, 0.25, 0)
+    # the held-out blocks of this file reach 1.5 deg further on joint 1 than the training poses
+    assert data.q[:, 0].max() > data.q[train, 0].max()
+    res = run_calibrate(iiwa, data, tmp_path, effects="geometry,transmission@1", plots=False)
+    (e,) = [e for e in res.calibration.model.effects if e.name == "transmission"]
+    # the report's model clamps at the training range, calibration.json's (fitted on all poses) at all of it
+    assert e.q_range == (data.q[:, 0].min(), data.q[:, 0].max())
+    assert res.diagnosis.selected.model.effects[-1].q_range[1] == data.q[train, 0].max()
