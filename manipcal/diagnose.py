@@ -189,6 +189,22 @@ def region_folds(robot, poses: PoseSet, k: int = N_REGIONS, seed: int = 0,
     return KMeans(n_clusters=k, n_init=4, random_state=seed).fit_predict(X).astype(int)
 
 
+#: Share of the poses at each end of a driver's range held out by :func:`range_folds`.
+RANGE_SHARE = 0.2
+
+
+def range_folds(v: np.ndarray, share: float = RANGE_SHARE) -> np.ndarray:
+    """Two folds at the ends of one driver's range: fold 0 its lowest ``share`` of the poses,
+    fold 1 its highest, -1 the rest (always trained on). Held out one at a time, they score a
+    model beyond the range it was fitted on, along that driver. Shape (N,)."""
+    v = np.asarray(v, dtype=float)
+    lo, hi = np.quantile(v, [share, 1.0 - share])
+    out = np.full(len(v), -1, dtype=int)
+    out[v <= lo] = 0
+    out[v >= hi] = 1
+    return out
+
+
 def robust_weights(d: np.ndarray, n_params: int = 0, n_per_pose: int = 3) -> tuple[np.ndarray, np.ndarray, float]:
     """Huber weights of poses from their distance errors, and the gross outliers.
 
@@ -294,17 +310,23 @@ class _Linear:
 
     def cv(self, cols: np.ndarray, kind: str = "random", scale: float | None = None) -> float:
         """Mean held-out distance error [m] refitting ``cols`` in each fold of ``kind``
-        (``"random"`` blocks, or ``"region"``: the extrapolation score)."""
+        (``"random"`` blocks, ``"region"``: the extrapolation score, or a fold set added with
+        :meth:`add_folds`); poses of fold -1 are never held out nor scored."""
         cols = np.asarray(cols, dtype=int)
         folds = self.fold_sets[kind]
         errs = np.full(len(self.r0), np.nan)
         Jc = self.J[:, :, cols]  # the columns first: J[te] would copy every column of J per fold
-        for f in np.unique(folds):
+        for f in np.unique(folds[folds >= 0]):
             te = folds == f
             dx = self._solve(self._triangle((kind, f)), cols, scale)
             res = self.r0[te] + Jc[te] @ dx
             errs[te] = np.linalg.norm(res[:, :3], axis=1)
-        return float(np.mean(errs[self.score]))
+        return float(np.mean(errs[self.score & (folds >= 0)]))
+
+    def add_folds(self, kind: str, folds: np.ndarray) -> "_Linear":
+        """Another fold set (shape (N,), -1: always trained on), scored with ``cv(cols, kind)``."""
+        self.fold_sets[kind] = np.asarray(folds, dtype=int)
+        return self
 
     def fit(self, cols: np.ndarray, scale: float | None = None) -> np.ndarray:
         """The linearised MAP step on all training rows for ``cols``, shape (len(cols),)."""
@@ -831,6 +853,14 @@ def _keep_unproven(diag, robot, poses, tau, linearise, refit, make_step, present
             if cvr > cur.cv_region_m:
                 decided[c.label] = ("left out", f"not proven, and the extrapolation score grows with it "
                                                 f"({cur.cv_region_m * 1e3:.4f} -> {cvr * 1e3:.4f} mm)")
+                continue
+            # along its own driver: the ends of the joint's torque range held out
+            kind = f"tau{c.joint}"
+            lin.add_folds(kind, range_folds(tau[:, c.joint - 1]))
+            e_with, e_without = lin.cv(cols, kind), lin.cv(cur_cols, kind)
+            if e_with > e_without:
+                decided[c.label] = ("left out", f"not proven, and beyond the ends of joint {c.joint}'s torque range "
+                                                f"it predicts worse ({e_without * 1e3:.4f} -> {e_with * 1e3:.4f} mm)")
                 continue
             z = np.abs(lin.fit(cols)[-len(new):] + lin.x[new]) / lin.sigma[new]
             if np.any(z > PLAUSIBLE_SIGMAS):

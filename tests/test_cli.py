@@ -163,27 +163,22 @@ def test_simulate_then_calibrate_explicit_effects(tmp_path):
     assert final["test_mean_mm"] < 0.03 < nominal["test_mean_mm"]
 
 
-def test_a_short_period_joint_error_is_suggested_as_a_ripple_table(tmp_path):
+def test_a_short_period_joint_error_is_named_as_a_ripple_table(tmp_path):
     """A cyclic error of joint 2 at harmonics 12, 16, 20 (periods 18-30 deg, like the IPA UR10's)
-    is no transmission (3 harmonics) and no geometry: the diagnosis leaves it out of the model,
-    names it as a suggestion with the --effects that fits it, and that fit gains."""
+    is no transmission (3 harmonics) and no geometry: the diagnosis names a ripple table of
+    joint 2, which passes the rule and does not worsen the extrapolation score, applies it
+    (zero outside the fitted range) and gains on held-out poses."""
     csv = tmp_path / "sim.csv"
     cli("simulate", "--urdf", "iiwa7", "--poses", "400", "--seed", "4", "--effect", "transmission@2=3e-4",
         "--harmonics", "12,16,20", "--out", csv)
     out = tmp_path / "o"
-    res = cli("calibrate", csv, "--urdf", "iiwa7", "--out", out, "--no-plots")
+    cli("calibrate", csv, "--urdf", "iiwa7", "--out", out, "--no-plots")
     rep = json.loads((out / "report.json").read_text())
-    assert "ripple" not in rep["selected"]                    # explicit only: suggested, not applied
-    first = rep["suggestions"][0]
-    assert first["candidate"] == "ripple@2"
-    # measured: CV 0.249 -> 0.025 mm (the noise floor is ~0.017 mm); half of that gain is plenty
-    assert first["rel_gain"] > 0.5 and first["p_value"] < 1e-3
-    assert rep["suggested_effects"].startswith("geometry") and "ripple@2" in rep["suggested_effects"]
-    assert "to fit them: --effects " + rep["suggested_effects"] in res.stdout
-    assert "Suggested, not applied" in (out / "report.md").read_text()
-    out2 = tmp_path / "o2"
-    cli("calibrate", csv, "--urdf", "iiwa7", "--effects", rep["suggested_effects"], "--out", out2, "--no-plots")
-    rep2 = json.loads((out2 / "report.json").read_text())
-    geometry = next(m for m in rep["models"] if m["name"] == rep["selected"])
-    # measured 0.247 -> 0.025 mm held out: the table takes out 90 % of what geometry leaves
-    assert rep2["models"][-1]["test_mean_mm"] < 0.2 * geometry["test_mean_mm"]
+    assert "ripple@2" in rep["selected"]
+    named = {d["effect"]: d["status"] for d in rep["decisions"]}
+    assert named["ripple@2"] == "named"
+    assert not [f for f in rep["findings"] if f["effect"] == "ripple" and f["joint"] != 2]
+    geometry = next(m for m in rep["models"] if m["name"] == "geometry")
+    # measured 0.247 -> 0.025 mm held out (the noise floor is ~0.017 mm): the table takes out
+    # 90 % of what geometry leaves; 80 % is the bound
+    assert rep["models"][-1]["test_mean_mm"] < 0.2 * geometry["test_mean_mm"]
