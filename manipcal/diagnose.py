@@ -722,7 +722,7 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
         # the final model's prior weight and robust weights; every step re-scored under them
         # (the earlier steps keep their fits: the linearised CV refits them under the new weights)
         sel = diag.selected
-        x, _ = choose_prior(sel.model, sel.x, sel.free)
+        x, _ = choose_prior(sel.model, reweigh(sel.model, sel.x, sel.free, 1), sel.free)
         diag.steps[-1] = Step(sel.name, sel.model, x, sel.free, sel.cv_m, sel.cv_region_m)
         diag.steps = [make_step(st.name, st.model, st.x, st.free)[0] for st in diag.steps]
         st0 = diag.steps[0]
