@@ -175,7 +175,7 @@ class ArmModel:
         if self.orientation:
             params += TOOL_ROTATION_SPACE.params
         for e in self.effects:
-            params += e.space().params
+            params += e.space_on(self.robot).params  # m, not rad, on a prismatic joint
         return ParamSpace(params)
 
     @property

@@ -269,12 +269,14 @@ def physical_candidates(robot, poses: PoseSet, present: set[str]) -> tuple[list[
                 e = Thermal(j)
             else:
                 e = {"compliance": Compliance, "transmission": Transmission, "backlash": Backlash}[name](j)
+            if e.angular and robot.joint_types()[j - 1] == "prismatic":
+                continue  # periodic in a joint angle (transmission): no candidate on a prismatic joint
             if e.label in present:
                 if name != "compliance" or f"compliance@{j}+mass" in present:
                     continue
                 # the stiffness alone is in the model: its mass-distribution correction is next
                 e = Compliance(j, "mass")
-            why = e.applicable(poses)
+            why = e.applicable(poses, robot)
             if why:
                 skipped.append({"candidate": e.label, "effect": e.name, "joint": j, "reason": f"not applicable: {why}"})
                 continue
@@ -503,7 +505,7 @@ def ripple_suggestions(robot, poses: PoseSet, cur: Step, linearise, m_scalar: in
 
     present = {e.label for e in cur.model.effects}
     cands = [Ripple(j).prepare(robot, poses) for j in range(1, robot.n_joints + 1)
-             if f"ripple@{j}" not in present and Ripple(j).applicable(poses) is None]
+             if f"ripple@{j}" not in present and Ripple(j).applicable(poses, robot) is None]
     if not cands:
         return []
     lin, found = _candidates_on_top(cur, cands, linearise)

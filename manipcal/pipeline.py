@@ -62,8 +62,22 @@ def split_blocks(n: int, test_fraction: float, seed: int, block: int = 10) -> tu
     return np.flatnonzero(~is_test), np.flatnonzero(is_test)
 
 
-def parse_effects(text: str, n_joints: int) -> list[str]:
-    """``"geometry,compliance@2,transmission"`` -> labels, a bare per-joint name for every joint."""
+def parse_effects(text: str, n_joints: int, joint_types=None) -> list[str]:
+    """``"geometry,compliance@2,transmission"`` -> labels, a bare per-joint name for every joint.
+
+    Parameters
+    ----------
+    text : str
+    n_joints : int
+    joint_types : sequence of str, optional
+        ``"revolute"`` / ``"prismatic"`` per joint (:meth:`Robot.joint_types`): a bare name of an
+        effect periodic in a joint angle (``transmission``) then skips the prismatic joints; an
+        explicit ``transmission@j`` on one is refused by :func:`build_effects`.
+
+    Returns
+    -------
+    list of str
+    """
     out = []
     for item in [t.strip() for t in text.split(",") if t.strip()]:
         name, _, joint = item.partition("@")
@@ -78,7 +92,9 @@ def parse_effects(text: str, n_joints: int) -> list[str]:
                 raise CalibrationError(f"--effects: {item!r}: only compliance takes a part (+mass or +all)")
             out.append(item)
         elif name in _PER_JOINT:
-            out += [f"{name}@{j}" for j in range(1, n_joints + 1)]
+            out += [f"{name}@{j}" for j in range(1, n_joints + 1)
+                    if not (_PER_JOINT[name].angular and joint_types is not None
+                            and joint_types[j - 1] == "prismatic")]
         else:
             out.append(name)
     return out
@@ -113,7 +129,7 @@ def build_effects(robot, poses: PoseSet, p_meas: np.ndarray, stations, labels, e
             e = Compliance(int(j), part) if part else _PER_JOINT[name](int(j))
             if any(x.label == e.label for x in effects):
                 continue
-            why = e.applicable(poses)
+            why = e.applicable(poses, robot)
             if why:
                 raise CalibrationError(f"--effects {lab}: {why}")
             effects.append(e.prepare(robot, poses))
@@ -201,7 +217,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     say = progress or (lambda s: None)
     out = Path(out)
     poses_all, stations = poses_from_data(data)
-    labels = parse_effects(effects, robot.n_joints) if effects else None
+    labels = parse_effects(effects, robot.n_joints, robot.joint_types()) if effects else None
     want_learned = bool(labels and "learned" in labels)
     if labels is not None:
         labels = [lab for lab in labels if lab != "learned"]

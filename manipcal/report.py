@@ -7,7 +7,7 @@ import numpy as np
 
 from .io import save_png
 
-_UNIT_TEXT = {"rad/(N m)": "rad per N m", "1/K": "per K"}
+_UNIT_TEXT = {"rad/(N m)": "rad per N m", "m/N": "m per N", "1/K": "per K"}
 
 
 def _fmt_mm(v) -> str:
@@ -128,12 +128,14 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     names.append("error_histogram.png")
 
     n = robot.n_joints
+    types = robot.joint_types()
     fig, axes = plt.subplots(1, n, figsize=(2.2 * n, 2.6), sharey=True)
     for j, ax in enumerate(np.atleast_1d(axes)):
-        qj = np.degrees(sub.q[:, j])
+        prismatic = types[j] == "prismatic"  # a length: in mm
+        qj = sub.q[:, j] * 1e3 if prismatic else np.degrees(sub.q[:, j])
         ax.plot(qj, e_nom, ".", ms=3, alpha=0.5, label="nominal")
         ax.plot(qj, e_sel, ".", ms=3, alpha=0.7, label="calibrated")
-        ax.set_xlabel(f"q{j + 1} [deg]")
+        ax.set_xlabel(f"q{j + 1} [{'mm' if prismatic else 'deg'}]")
     np.atleast_1d(axes)[0].set_ylabel(f"{label} error [mm]")
     np.atleast_1d(axes)[0].legend(fontsize=7)
     save_png(fig, out / "residual_vs_joint.png", bbox_inches="tight")

@@ -2,7 +2,7 @@
 
 dq_j = b_j * d_j with d_j in {-1, 0, +1} the approach direction (``dir{j}`` columns, or the
 sign of the move from the previous pose in file order). Parameter ``backlash{j}`` [rad] is half
-the dead band.
+the dead band ([m] on a prismatic joint: lost motion is a length there, the effect applies as is).
 """
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..params import Param, ParamSpace
-from .base import Effect, PoseSet
+from .base import Effect, PoseSet, is_prismatic
 
 
 @dataclass(frozen=True)
@@ -23,7 +23,7 @@ class Backlash(Effect):
     def space(self) -> ParamSpace:
         return ParamSpace((Param(f"backlash{self.joint}", self.name, "rad", self.joint),))
 
-    def applicable(self, poses: PoseSet) -> str | None:
+    def applicable(self, poses: PoseSet, robot=None) -> str | None:
         if poses.direction is None:
             return "no approach directions (dir columns or pose order)"
         d = poses.direction[:, self.joint - 1]
@@ -39,5 +39,8 @@ class Backlash(Effect):
 
     def describe(self, values, robot, poses):
         v = float(values[0])
+        if is_prismatic(robot, self.joint):
+            return {"value": v, "unit": "m",
+                    "text": f"joint {self.joint} (prismatic) backlash: half dead band {v:+.3e} m ({v * 1e3:+.4f} mm)"}
         return {"value": v, "unit": "rad",
                 "text": f"joint {self.joint} backlash: half dead band {v:+.3e} rad ({np.degrees(v) * 3600:+.1f} arcsec)"}

@@ -1,7 +1,7 @@
 """The effect contract and the pose set effects are evaluated on."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import ClassVar
 
 import numpy as np
@@ -54,6 +54,24 @@ def direction_from_order(q: np.ndarray) -> np.ndarray:
     return d
 
 
+#: Units of a joint-space quantity on a prismatic joint: q_j is a length [m] and the generalized
+#: force that holds it a force [N] (on a revolute joint an angle [rad] and a torque [N m]).
+_PRISMATIC_UNITS = {"rad": "m", "rad/(N m)": "m/N"}
+
+
+def is_prismatic(robot, joint: int | None) -> bool:
+    """Whether 1-based ``joint`` of ``robot`` is prismatic (False for ``joint`` None)."""
+    return joint is not None and robot.joint_types()[joint - 1] == "prismatic"
+
+
+def joint_unit(unit: str, prismatic: bool) -> str:
+    """``unit`` of a joint-space parameter written for a revolute joint, on a prismatic one.
+
+    ``rad`` -> ``m``, ``rad/(N m)`` -> ``m/N``; other units (``1/K``) are kept.
+    """
+    return _PRISMATIC_UNITS.get(unit, unit) if prismatic else unit
+
+
 _REGISTRY: dict[str, type] = {}
 
 
@@ -67,6 +85,9 @@ class Effect:
 
     name: ClassVar[str] = ""
     kind: ClassVar[str] = ""
+    #: True for an effect that is a function of q_j as an angle (periodic in it): it does not
+    #: apply to a prismatic joint (:meth:`applicable` says so when given the robot).
+    angular: ClassVar[bool] = False
     joint: int | None = None
 
     def __init_subclass__(cls, **kw):
@@ -82,12 +103,31 @@ class Effect:
     def space(self) -> ParamSpace:
         raise NotImplementedError
 
+    def space_on(self, robot) -> ParamSpace:
+        """:meth:`space` with the units of ``robot``'s joint: a joint effect's ``rad`` is ``m``
+        (``rad/(N m)`` is ``m/N``) on a prismatic joint. :class:`manipcal.arm.ArmModel` lists
+        these, so reports and ``calibration.json`` carry them."""
+        sp = self.space()
+        if self.kind != "joint" or not is_prismatic(robot, self.joint):
+            return sp
+        return ParamSpace(tuple(replace(p, unit=joint_unit(p.unit, True)) for p in sp))
+
     def prepare(self, robot, poses: PoseSet) -> "Effect":
         """Configure data-dependent parts (bases, reference temperature) on training data."""
         return self
 
-    def applicable(self, poses: PoseSet) -> str | None:
-        """``None`` if the effect can be fitted on these poses, else the reason it cannot."""
+    def applicable(self, poses: PoseSet, robot=None) -> str | None:
+        """``None`` if the effect can be fitted on these poses, else the reason it cannot.
+
+        Parameters
+        ----------
+        poses : PoseSet
+        robot : Robot, optional
+            With it, an :attr:`angular` effect on a prismatic joint is not applicable.
+        """
+        if self.angular and robot is not None and is_prismatic(robot, self.joint):
+            return (f"joint {self.joint} ({robot.joint_names[self.joint - 1]}) is prismatic and "
+                    f"{self.name} is periodic in a joint angle")
         return None
 
     def joint_map(self, robot, poses: PoseSet) -> np.ndarray:
@@ -112,7 +152,7 @@ class Effect:
 
     def describe(self, values: np.ndarray, robot, poses: PoseSet) -> dict:
         """Physical summary of fitted values: ``{"value", "unit", "text"}`` for reports."""
-        sp = self.space()
+        sp = self.space_on(robot)
         i = int(np.argmax(np.abs(values))) if len(values) else 0
         return {"value": float(values[i]) if len(values) else 0.0, "unit": sp.params[i].unit if len(sp) else "",
                 "text": ", ".join(f"{p.name} = {v:.4g} {p.unit}" for p, v in zip(sp, values))}

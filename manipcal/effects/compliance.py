@@ -30,7 +30,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..params import Param, ParamSpace
-from .base import Effect, PoseSet
+from .base import Effect, PoseSet, is_prismatic, joint_unit
 
 #: Relative singular-value cut-off for the row space of Y_j. Measured on 100 random poses (iiwa
 #: joints 2-6, UR10 joints 2-5): structural zeros at most 1.4e-16, the weakest genuine
@@ -146,7 +146,8 @@ class Compliance(Effect):
         return cls(int(d["joint"]), d.get("part", "all"), tuple(tuple(float(v) for v in r) for r in d["basis"]))
 
     def equivalent_compliance(self, values: np.ndarray, robot, poses: PoseSet) -> float:
-        """Least-squares ratio sag / URDF gravity torque over ``poses`` [rad/(N m)]."""
+        """Least-squares ratio sag / URDF gravity torque over ``poses`` [rad/(N m); m/N on a
+        prismatic joint, whose gravity load is a force]."""
         Y = gravity_regressor_rows(robot, poses.q, self.joint)
         sag = Y @ (self._basis() @ values)
         tau = Y @ urdf_inertial_parameters(robot)
@@ -155,13 +156,15 @@ class Compliance(Effect):
     def describe(self, values, robot, poses):
         Y = gravity_regressor_rows(robot, poses.q, self.joint)
         sag = Y @ (self._basis() @ values)
+        # a prismatic joint sags by a length under the gravity force it carries
+        q_u, load, f_u = ("m", "force", "N") if is_prismatic(robot, self.joint) else ("rad", "torque", "N m")
         if self.part == "mass":
             rms = float(np.sqrt(np.mean(sag ** 2)))
-            return {"value": rms, "unit": "rad",
-                    "text": f"joint {self.joint}'s sag does not follow the URDF's gravity torque (the true "
-                            f"masses differ): correction {rms:.3e} rad RMS, {np.max(np.abs(sag)):.3e} rad at most"}
+            return {"value": rms, "unit": q_u,
+                    "text": f"joint {self.joint}'s sag does not follow the URDF's gravity {load} (the true "
+                            f"masses differ): correction {rms:.3e} {q_u} RMS, {np.max(np.abs(sag)):.3e} {q_u} at most"}
         c = self.equivalent_compliance(values, robot, poses)
-        text = (f"joint {self.joint} gives way {c:.3e} rad per N m of its gravity torque "
-                f"(URDF masses), stiffness {1 / c if c else float('inf'):.3e} N m/rad; "
-                f"sag up to {np.max(np.abs(sag)):.3e} rad on these poses")
-        return {"value": c, "unit": "rad/(N m)", "text": text}
+        text = (f"joint {self.joint} gives way {c:.3e} {q_u} per {f_u} of its gravity {load} "
+                f"(URDF masses), stiffness {1 / c if c else float('inf'):.3e} {f_u}/{q_u}; "
+                f"sag up to {np.max(np.abs(sag)):.3e} {q_u} on these poses")
+        return {"value": c, "unit": joint_unit("rad/(N m)", q_u == "m"), "text": text}

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import CalibrationError
 from ..params import Param, ParamSpace
-from .base import Effect, PoseSet
+from .base import Effect, PoseSet, is_prismatic
 
 #: Twist components in Pinocchio's Motion order (linear first), seed 004's e_i1..e_i6.
 ERROR_FRAME_COMPONENTS = ("tx", "ty", "tz", "rx", "ry", "rz")
@@ -89,7 +89,8 @@ class ErrorFrames(Effect):
 class JointOffset(Effect):
     """``joint_offset``: a constant error of joint ``joint``'s zero (mastering/encoder offset).
 
-    Parameter ``offset{j}`` [rad] (or [m] for a prismatic joint): q_true = q_measured + offset.
+    Parameter ``offset{j}`` [rad] (or [m] for a prismatic joint, :meth:`Effect.space_on`):
+    q_true = q_measured + offset.
     """
 
     joint: int
@@ -106,5 +107,8 @@ class JointOffset(Effect):
 
     def describe(self, values, robot, poses):
         v = float(values[0])
+        if is_prismatic(robot, self.joint):
+            return {"value": v, "unit": "m",
+                    "text": f"joint {self.joint} (prismatic) zero is off by {v:+.3e} m ({v * 1e3:+.4f} mm)"}
         return {"value": v, "unit": "rad",
                 "text": f"joint {self.joint} zero is off by {v:+.3e} rad ({np.degrees(v):+.4f} deg)"}

@@ -64,6 +64,7 @@ class Ripple(Effect):
     min_support: int = MIN_SUPPORT
     name = "ripple"
     kind = "joint"
+    angular = True  # a table over q_j as an angle (knots in deg, wrap): not for a prismatic joint
 
     def _n_params(self) -> int:
         return max(1, len(self.knots) - (self.detrend + 1))
@@ -72,7 +73,10 @@ class Ripple(Effect):
         return ParamSpace(tuple(Param(f"ripple{self.joint}_{k}", self.name, "rad", self.joint)
                                 for k in range(self._n_params())))
 
-    def applicable(self, poses: PoseSet) -> str | None:
+    def applicable(self, poses: PoseSet, robot=None) -> str | None:
+        why = super().applicable(poses, robot)  # not on a prismatic joint
+        if why:
+            return why
         span = float(np.ptp(poses.q[:, self.joint - 1])) if poses.n else 0.0
         need = (self.detrend + 3) * self.step
         if span < need:

@@ -41,7 +41,7 @@ class Thermal(Effect):
     def space(self) -> ParamSpace:
         return ParamSpace((Param(f"thermal{self.joint}", self.name, "1/K", self.joint),))
 
-    def applicable(self, poses: PoseSet) -> str | None:
+    def applicable(self, poses: PoseSet, robot=None) -> str | None:
         if poses.temp_c is None:
             return "no temp_c column"
         if np.ptp(poses.temp_c) < MIN_TEMP_SPREAD:

@@ -1,7 +1,8 @@
 """``transmission``: cyclic gear transmission error of one joint.
 
 dq_j = sum_{k=1..K} a_k sin(k q_j) + b_k cos(k q_j), parameters ``transmission{j}_s{k}`` and
-``transmission{j}_c{k}`` [rad]. Harmonics of the joint angle, K = 3 by default.
+``transmission{j}_c{k}`` [rad]. Harmonics of the joint angle, K = 3 by default: periodic in
+q_j as an angle, so not for a prismatic joint (:attr:`Effect.angular`).
 """
 from __future__ import annotations
 
@@ -22,8 +23,12 @@ class Transmission(Effect):
     harmonics: int = 3
     name = "transmission"
     kind = "joint"
+    angular = True
 
-    def applicable(self, poses: PoseSet) -> str | None:
+    def applicable(self, poses: PoseSet, robot=None) -> str | None:
+        why = super().applicable(poses, robot)  # not on a prismatic joint
+        if why:
+            return why
         span = float(np.ptp(poses.q[:, self.joint - 1]))
         if span < MIN_SPAN_RAD:
             # over a short arc sin/cos(k q) are nearly constants and lines: their coefficients
