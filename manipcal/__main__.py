@@ -1,6 +1,7 @@
 """``python -m manipcal``: calibrate, predict, identifiability, simulate, inspect.
 
-Thin: parse, call the library, print. Errors in the input print one clear line and exit 2.
+Thin: parse, call the library, print. Errors in the input print one clear line and exit 2; the
+library's warnings (:class:`manipcal.errors.CalibrationWarning`) print as ``warning: ...`` lines.
 """
 from __future__ import annotations
 
@@ -55,7 +56,8 @@ def cmd_calibrate(args) -> int:
     t0 = time.perf_counter()
     say = _progress(t0)
     robot = load_robot(args.urdf, args.tip)
-    data = read_tracker_csv(args.data, robot.n_joints, robot.lower, robot.upper)
+    data = read_tracker_csv(args.data, robot.n_joints, robot.lower, robot.upper,
+                            limit_tol=args.limit_tolerance, joint_types=robot.joint_types())
     res = run_calibrate(robot, data, args.out, effects=args.effects, seed=args.seed,
                         test_fraction=args.test_fraction, error_model=args.error_model,
                         plots=not args.no_plots, orientation=args.orientation, progress=say)
@@ -70,7 +72,8 @@ def cmd_predict(args) -> int:
 
     cal = load_calibration(args.calibration)
     robot = cal.model.robot
-    data = read_joint_csv(args.poses, robot.n_joints, robot.lower, robot.upper)
+    data = read_joint_csv(args.poses, robot.n_joints, robot.lower, robot.upper,
+                          limit_tol=args.limit_tolerance, joint_types=robot.joint_types())
     # no station column (read as "0") on a calibration without a station "0": its first station
     no_column = np.all(data.station == "0") and "0" not in cal.model.stations
     station = None if no_column or args.frame == "base" else data.station
@@ -107,7 +110,7 @@ def cmd_identifiability(args) -> int:
     robot = load_robot(args.urdf, args.tip)
     n = robot.n_joints
     if args.data:
-        q = read_tracker_csv(args.data, n, robot.lower, robot.upper).q
+        q = read_tracker_csv(args.data, n, robot.lower, robot.upper, joint_types=robot.joint_types()).q
     else:
         rng = np.random.default_rng(args.seed)
         q = rng.uniform(robot.lower, robot.upper, size=(200, n))
@@ -167,6 +170,22 @@ def cmd_inspect(args) -> int:
     return inspect_main(args)
 
 
+def _limit_tolerance(text: str):
+    from .errors import CalibrationError
+    from .tracker import parse_limit_tolerance
+
+    try:
+        return parse_limit_tolerance(text)
+    except CalibrationError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("--limit-tolerance: ")) from None
+
+
+_LIMIT_TOLERANCE_HELP = ("accept joint readings past a URDF limit by up to this much, with a warning naming the "
+                         "rows (beyond it: an error): VALUEdeg|rad for revolute joints and/or VALUEmm|m for "
+                         "prismatic ones, comma-separated, e.g. 1deg,2mm; 0deg,0mm is strict "
+                         "(default 0.5deg,1mm)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="manipcal", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -187,6 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--no-orientation", dest="orientation", action="store_false",
                    help="fit positions only, even when the file has orientations")
     c.add_argument("--no-plots", action="store_true")
+    c.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
     c.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("predict", help="predict measured points with a calibration")
@@ -194,6 +214,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("poses", help="CSV with q1..qN columns (others ignored; station, temp_c, dir used)")
     p.add_argument("--out", required=True)
     p.add_argument("--frame", choices=("tracker", "base"), default="tracker")
+    p.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
     p.set_defaults(func=cmd_predict)
 
     i = sub.add_parser("identifiability", help="identifiable error-frame parameters")
@@ -228,14 +249,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    from .errors import CalibrationError
+    import warnings
+
+    from .errors import CalibrationError, CalibrationWarning
 
     args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except CalibrationError as exc:
-        print(f"manipcal: error: {exc}", file=sys.stderr)
-        return 2
+    show = warnings.showwarning
+
+    def show_manipcal(message, category, *rest, **kw):
+        if issubclass(category, CalibrationWarning):  # one plain line, as the other warnings
+            print(f"warning: {message}", flush=True)
+        else:
+            show(message, category, *rest, **kw)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", CalibrationWarning)
+        warnings.showwarning = show_manipcal
+        try:
+            return args.func(args)
+        except CalibrationError as exc:
+            print(f"manipcal: error: {exc}", file=sys.stderr)
+            return 2
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""The one exception type of manipcal."""
+"""The exception and the warning category of manipcal."""
 
 
 class CalibrationError(ValueError):
@@ -6,4 +6,12 @@ class CalibrationError(ValueError):
 
     The message names what is wrong and where: file, row (1-based, as a spreadsheet counts
     data rows after the header), column and what was expected.
+    """
+
+
+class CalibrationWarning(UserWarning):
+    """Input that manipcal accepts but the user should know about (``warnings.warn``).
+
+    E.g. joint readings just past a URDF limit, or approach directions taken from the pose order.
+    The library never prints; ``python -m manipcal`` prints these as ``warning: ...`` lines.
     """

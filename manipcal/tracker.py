@@ -3,7 +3,8 @@
 Columns (header required, ``,`` or ``;`` separated; with ``;`` a decimal comma is accepted):
 
 ``q1..qN``
-    Joint angles [rad]; ``q1_deg..qN_deg`` [deg] are accepted instead (per joint), converted.
+    Joint angles [rad]; ``q1_deg..qN_deg`` [deg] are accepted instead (per joint), converted. A
+    prismatic joint's column is a length [m] (``qj``, never ``qj_deg``).
 ``x, y, z``
     Measured reflector (or probe) position in the tracker frame [mm].
 ``station`` (optional)
@@ -19,7 +20,9 @@ Columns (header required, ``,`` or ``;`` separated; with ``;`` a decimal comma i
 Other columns are ignored. Inside manipcal positions are metres and angles radians; millimetres
 and degrees live only in the file. Every problem in the file raises
 :class:`~manipcal.errors.CalibrationError` naming the file, the 1-based data row (the header is
-not counted) and the column.
+not counted) and the column. Joint readings just past a URDF limit (within ``limit_tol``,
+:data:`LIMIT_TOLERANCE` by default) are accepted with a
+:class:`~manipcal.errors.CalibrationWarning` naming the joint, the rows and by how much.
 """
 from __future__ import annotations
 
@@ -27,16 +30,19 @@ import csv
 import io
 import math
 import re
+import warnings
 from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
 
-from .errors import CalibrationError
+from .errors import CalibrationError, CalibrationWarning
 from .io import write_csv_atomic
 
 __all__ = [
     "TrackerData",
+    "LIMIT_TOLERANCE",
+    "parse_limit_tolerance",
     "read_tracker_csv",
     "write_tracker_csv",
     "check_enough_poses",
@@ -48,6 +54,13 @@ __all__ = [
 _MAX_RAD = 2.0 * math.pi + 1e-6
 #: Positions whose |value| and spread are all below this [mm] are taken for metres.
 _METRES_SUSPECT_MM = 5.0
+#: Default tolerance on the URDF joint limits: (revolute [rad], prismatic [m]) = (0.5 deg, 1 mm).
+#: A reading past a limit by up to this much is accepted with a warning (encoders and URDFs
+#: disagree by that much at the end stops); beyond it, it is an error.
+LIMIT_TOLERANCE = (float(np.deg2rad(0.5)), 1e-3)
+#: Readings this little past a limit [rad or m] are at the limit (rounding of printed values):
+#: accepted without a warning.
+_LIMIT_ROUNDING = 1e-6
 
 _Q_RE = re.compile(r"^q(\d+)(_deg)?$")
 _DIR_RE = re.compile(r"^dir(\d+)$")
@@ -181,8 +194,40 @@ def _sniff_delimiter(header_line: str) -> str:
 
 
 def _expected_columns(n_joints: int) -> str:
-    return (f"q1..q{n_joints} [rad] (or q1_deg..q{n_joints}_deg), x, y, z [mm]; optional station, "
-            f"temp_c, rx, ry, rz [deg], dir1..dir{n_joints}")
+    return (f"q1..q{n_joints} [rad; m for a prismatic joint] (or q1_deg..q{n_joints}_deg), x, y, z [mm]; "
+            f"optional station, temp_c, rx, ry, rz [deg], dir1..dir{n_joints}")
+
+
+def parse_limit_tolerance(text: str) -> tuple[float, float]:
+    """``"0.5deg,1mm"`` -> (revolute [rad], prismatic [m]) tolerance on the joint limits.
+
+    Parameters
+    ----------
+    text : str
+        One or two comma-separated values, each with its unit: ``deg`` or ``rad`` for the
+        revolute joints, ``mm`` or ``m`` for the prismatic ones; the one not given keeps its
+        default (:data:`LIMIT_TOLERANCE`). ``"0deg,0mm"`` makes every limit strict.
+
+    Returns
+    -------
+    tuple of float
+        (rad, m).
+    """
+    tol = list(LIMIT_TOLERANCE)
+    seen = set()
+    scale = {"deg": (0, math.pi / 180.0), "rad": (0, 1.0), "mm": (1, 1e-3), "m": (1, 1.0)}
+    for item in [t.strip() for t in str(text).split(",")]:
+        m = re.fullmatch(r"([0-9.]+(?:[eE][-+]?[0-9]+)?)\s*(deg|rad|mm|m)", item)
+        if not m:
+            raise CalibrationError(f"--limit-tolerance: {item!r} is not a value with its unit; expected "
+                                   "e.g. 0.5deg,1mm (deg or rad for revolute joints, mm or m for prismatic ones)")
+        k, f = scale[m.group(2)]
+        if k in seen:
+            raise CalibrationError(f"--limit-tolerance: {text!r} gives the "
+                                   f"{('revolute', 'prismatic')[k]} tolerance twice")
+        seen.add(k)
+        tol[k] = float(m.group(1)) * f
+    return tol[0], tol[1]
 
 
 class _Table:
@@ -299,8 +344,22 @@ def _joint_columns(table: _Table, n_joints: int) -> list[tuple[str, bool]]:
     return [(found[j][0], found[j][0].endswith("_deg")) for j in range(1, n_joints + 1)]
 
 
+def _limit_tolerances(limit_tol) -> tuple[float, float]:
+    """(revolute [rad], prismatic [m]) from a pair or one number for both."""
+    tol = np.broadcast_to(np.asarray(limit_tol, dtype=float), (2,))
+    if not np.all(np.isfinite(tol)) or np.any(tol < 0):
+        raise CalibrationError(f"limit_tol must be finite and >= 0, got {limit_tol!r}")
+    return float(tol[0]), float(tol[1])
+
+
+def _rows_text(rows) -> str:
+    rows = [int(r) for r in rows]
+    shown = ", ".join(map(str, rows[:10])) + (f" and {len(rows) - 10} more" if len(rows) > 10 else "")
+    return f"row{'s' if len(rows) > 1 else ''} {shown}"
+
+
 def _check_limits(table: _Table, names: list[str], q: np.ndarray, q_in_file: np.ndarray,
-                  degrees: list[bool], lower, upper, limit_tol: float) -> None:
+                  degrees: list[bool], prismatic: list[bool], lower, upper, limit_tol) -> None:
     n = q.shape[1]
     lo = np.full(n, -np.inf) if lower is None else np.asarray(lower, float).reshape(-1)
     hi = np.full(n, np.inf) if upper is None else np.asarray(upper, float).reshape(-1)
@@ -308,20 +367,39 @@ def _check_limits(table: _Table, names: list[str], q: np.ndarray, q_in_file: np.
         if lim.shape != (n,):
             raise CalibrationError(f"{table.source}: {what} joint limits have shape {lim.shape}, "
                                    f"expected ({n},)")
+    tol_rad, tol_m = _limit_tolerances(limit_tol)
     for j in range(n):
-        bad = (q[:, j] < lo[j] - limit_tol) | (q[:, j] > hi[j] + limit_tol)
-        if not bad.any():
-            continue
-        k = int(np.argmax(bad))
-        unit = "deg" if degrees[j] else "rad"
-        msg = (f"{float(q_in_file[k, j])!r} {unit} ({np.rad2deg(q[k, j]):.4g} deg) is beyond "
-               f"the limit of joint {j + 1}, [{np.rad2deg(lo[j]):.6g}, "
-               f"{np.rad2deg(hi[j]):.6g}] deg")
-        as_rad = np.deg2rad(q[:, j])
-        if (not degrees[j] and np.abs(q[:, j]).max() > math.pi
-                and np.all((as_rad >= lo[j] - limit_tol) & (as_rad <= hi[j] + limit_tol))):
-            msg += f"; the column looks like degrees; name the column q{j + 1}_deg"
-        raise table.error(table.rows[k], names[j], msg)
+        # the joint's own unit: a length in m (past by mm), or an angle shown in deg
+        if prismatic[j]:
+            tol, unit, small, scale = tol_m, "m", "mm", 1e3
+            limits = f"[{lo[j]:.6g}, {hi[j]:.6g}] m"
+        else:
+            tol, unit, small, scale = tol_rad, "rad", "deg", 180.0 / math.pi
+            limits = f"[{np.rad2deg(lo[j]):.6g}, {np.rad2deg(hi[j]):.6g}] deg"
+        past = np.maximum(lo[j] - q[:, j], q[:, j] - hi[j])   # > 0 beyond the limit [rad or m]
+        bad = past > max(tol, _LIMIT_ROUNDING)
+        if bad.any():
+            k = int(np.argmax(bad))
+            if prismatic[j]:
+                msg = f"{float(q_in_file[k, j])!r} m is beyond the limit of joint {j + 1} (prismatic), {limits}"
+            else:
+                unit = "deg" if degrees[j] else "rad"
+                msg = (f"{float(q_in_file[k, j])!r} {unit} ({np.rad2deg(q[k, j]):.4g} deg) is beyond "
+                       f"the limit of joint {j + 1}, {limits}")
+            msg += (f", by {past[k] * scale:.3g} {small}, more than the limit tolerance of "
+                    f"{tol * scale:.3g} {small} (--limit-tolerance)")
+            as_rad = np.deg2rad(q[:, j])
+            if (not prismatic[j] and not degrees[j] and np.abs(q[:, j]).max() > math.pi
+                    and np.all((as_rad >= lo[j] - tol) & (as_rad <= hi[j] + tol))):
+                msg += f"; the column looks like degrees; name the column q{j + 1}_deg"
+            raise table.error(table.rows[k], names[j], msg)
+        near = past > _LIMIT_ROUNDING
+        if near.any():
+            rows = np.asarray(table.rows)[near]
+            warnings.warn(CalibrationWarning(
+                f"{table.source}: column '{names[j]}': joint {j + 1} is past its limit {limits} in "
+                f"{_rows_text(rows)}, by up to {past[near].max() * scale:.3g} {small}; accepted "
+                f"(within the limit tolerance of {tol * scale:.3g} {small}, --limit-tolerance)"), stacklevel=4)
 
 
 def _check_millimetres(table: _Table, p_mm: np.ndarray) -> None:
@@ -336,16 +414,25 @@ def _check_millimetres(table: _Table, p_mm: np.ndarray) -> None:
             f"{_METRES_SUSPECT_MM:g}: looks like metres; the format wants millimetres")
 
 
-def _read_joints(table: _Table, q_cols, lower, upper, limit_tol: float) -> np.ndarray:
-    """Joint angles [rad] from the q columns, with the degree and limit checks."""
+def _read_joints(table: _Table, q_cols, lower, upper, limit_tol, joint_types=None) -> np.ndarray:
+    """Joint values [rad, m for a prismatic joint] from the q columns, with the degree and limit
+    checks."""
     # Cells, in reading order of the columns.
     names = [name for name, _ in q_cols]
     degrees = [deg for _, deg in q_cols]
-    q_in_file = np.column_stack([
-        table.numbers(name, "an angle in deg" if deg else "an angle in rad")
-        for name, deg in q_cols])
+    n = len(q_cols)
+    if joint_types is not None and len(joint_types) != n:
+        raise CalibrationError(f"{table.source}: {len(joint_types)} joint types for {n} joints")
+    prismatic = [False] * n if joint_types is None else [t == "prismatic" for t in joint_types]
     for j, (name, deg) in enumerate(q_cols):
-        if deg:
+        if deg and prismatic[j]:
+            raise table.error(None, name, f"joint {j + 1} is prismatic: its value is a length in m, "
+                                          f"not an angle; name the column q{j + 1}")
+    q_in_file = np.column_stack([
+        table.numbers(name, "a length in m" if pris else "an angle in deg" if deg else "an angle in rad")
+        for (name, deg), pris in zip(q_cols, prismatic)])
+    for j, (name, deg) in enumerate(q_cols):
+        if deg or prismatic[j]:
             continue
         big = np.abs(q_in_file[:, j]) > _MAX_RAD
         if big.any():
@@ -354,13 +441,13 @@ def _read_joints(table: _Table, q_cols, lower, upper, limit_tol: float) -> np.nd
                               f"{float(q_in_file[k, j])!r} is more than a full turn in "
                               f"radians; looks like degrees; name the column q{j + 1}_deg")
     q = np.where(degrees, np.deg2rad(q_in_file), q_in_file)
-    _check_limits(table, names, q, q_in_file, degrees, lower, upper, limit_tol)
+    _check_limits(table, names, q, q_in_file, degrees, prismatic, lower, upper, limit_tol)
     return q
 
 
 
 def read_tracker_csv(path, n_joints: int, lower=None, upper=None, *,
-                     limit_tol: float = 1e-6) -> TrackerData:
+                     limit_tol=LIMIT_TOLERANCE, joint_types=None) -> TrackerData:
     """Read a canonical tracker CSV (see the module docstring for the columns).
 
     Parameters
@@ -369,10 +456,17 @@ def read_tracker_csv(path, n_joints: int, lower=None, upper=None, *,
         The file; it is only read.
     n_joints : int
         Number of joints n of the robot; the file must have exactly ``q1..qn``.
-    lower, upper : array_like, shape (n,) [rad], optional
-        Joint limits; an angle beyond them (by more than ``limit_tol``) is an error.
-    limit_tol : float [rad]
-        Tolerance on the limits (rounding of the printed angles).
+    lower, upper : array_like, shape (n,) [rad, m for a prismatic joint], optional
+        Joint limits; a reading beyond them by more than ``limit_tol`` is an error, a reading
+        past them by less (and more than 1e-6, rounding) a :class:`CalibrationWarning` naming
+        the joint, the rows and by how much.
+    limit_tol : (float, float) or float
+        Tolerance on the limits: (revolute [rad], prismatic [m]), or one number for both;
+        :data:`LIMIT_TOLERANCE` (0.5 deg, 1 mm) by default.
+    joint_types : sequence of str, optional
+        ``"revolute"`` or ``"prismatic"`` per joint (:meth:`manipcal.robot.Robot.joint_types`):
+        a prismatic joint's column is a length [m] and its messages say so. Every joint is
+        taken for revolute without it.
 
     Returns
     -------
@@ -382,8 +476,9 @@ def read_tracker_csv(path, n_joints: int, lower=None, upper=None, *,
     ------
     CalibrationError
         Missing, duplicate or surplus columns, an empty file, empty / NaN / text cells, angles
-        beyond the limits, degrees in a radian column, metres in the millimetre columns,
-        approach directions other than -1, 0, 1. The message names file, row and column.
+        beyond the limits (and their tolerance), degrees in a radian column, a degree column
+        for a prismatic joint, metres in the millimetre columns, approach directions other
+        than -1, 0, 1. The message names file, row and column.
     """
     if int(n_joints) != n_joints or n_joints < 1:
         raise CalibrationError(f"{path}: n_joints must be a positive integer, got {n_joints!r}")
@@ -413,7 +508,7 @@ def read_tracker_csv(path, n_joints: int, lower=None, upper=None, *,
                           f"approach directions need dir1..dir{n_joints}; missing "
                           f"{', '.join(f'dir{j}' for j in absent)}")
 
-    q = _read_joints(table, q_cols, lower, upper, limit_tol)
+    q = _read_joints(table, q_cols, lower, upper, limit_tol, joint_types)
 
     p_mm = np.column_stack([table.numbers(c, "a position in mm") for c in _POS])
     _check_millimetres(table, p_mm)
@@ -443,11 +538,12 @@ def read_tracker_csv(path, n_joints: int, lower=None, upper=None, *,
 
 
 def read_joint_csv(path, n_joints: int, lower=None, upper=None, *,
-                   limit_tol: float = 1e-6) -> TrackerData:
+                   limit_tol=LIMIT_TOLERANCE, joint_types=None) -> TrackerData:
     """Read the poses of a CSV that may have no measurements (input of ``predict``).
 
-    Same rules as :func:`read_tracker_csv` for ``q1..qn``, ``station``, ``temp_c`` and
-    ``dir1..dirn``; positions are not needed (``p`` is NaN where the file has none).
+    Same rules (and parameters) as :func:`read_tracker_csv` for ``q1..qn``, ``station``,
+    ``temp_c`` and ``dir1..dirn``; positions are not needed (``p`` is NaN where the file has
+    none).
 
     Returns
     -------
@@ -455,7 +551,7 @@ def read_joint_csv(path, n_joints: int, lower=None, upper=None, *,
     """
     n_joints = int(n_joints)
     table = _read_table(path, n_joints)
-    q = _read_joints(table, _joint_columns(table, n_joints), lower, upper, limit_tol)
+    q = _read_joints(table, _joint_columns(table, n_joints), lower, upper, limit_tol, joint_types)
     N = len(table.rows)
     p = np.full((N, 3), np.nan)
     if all(c in table.col for c in _POS):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from manipcal.errors import CalibrationError
+from manipcal.errors import CalibrationError, CalibrationWarning
 from manipcal.tracker import (
     TrackerData,
     check_enough_poses,
@@ -313,3 +313,56 @@ def test_empty_station(tmp_path):
 def test_missing_file(tmp_path):
     with pytest.raises(CalibrationError, match=r"nowhere.csv: no such file"):
         read(tmp_path / "nowhere.csv")
+
+
+# --- limit tolerance and prismatic joints ------------------------------------------------------
+
+def test_reading_just_past_a_limit_is_accepted_with_a_warning(tmp_path):
+    # joint 2's limit is 120 deg = 2.0944 rad: 2.0990 rad is 0.26 deg past (default tolerance 0.5 deg)
+    path = write(tmp_path, [HEADER, GOOD_ROWS[0], "0.1,2.099,0.3,800,0,400", "0.1,-2.097,0.3,800,0,400"])
+    with pytest.warns(CalibrationWarning, match=r"poses.csv: column 'q2': joint 2 is past its limit "
+                                                 r"\[-120, 120\] deg in rows 2, 3, by up to 0.264 deg; "
+                                                 r"accepted \(within the limit tolerance of 0.5 deg"):
+        data = read(path)
+    assert data.q[1, 1] == 2.099                       # kept as read, not clipped
+    with pytest.raises(CalibrationError, match=r"row 2, column 'q2': 2.099 rad .* by 0.264 deg, more than "
+                                               r"the limit tolerance of 0 deg"):
+        read(path, limit_tol=0.0)
+
+
+def test_rounding_at_a_limit_is_silent(tmp_path):
+    import warnings
+    path = write(tmp_path, [HEADER, f"0.1,{repr(float(LIMIT[1]) + 5e-7)},0.3,800,0,400"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CalibrationWarning)
+        read(path)
+
+
+def test_prismatic_joint_is_read_in_metres(tmp_path):
+    kw = dict(lower=[-3.0, 0.0, -3.0], upper=[3.0, 0.35, 3.0], joint_types=["revolute", "prismatic", "revolute"])
+    path = write(tmp_path, [HEADER, "0.1,0.3505,0.3,800,0,400"])       # 0.5 mm past: accepted (1 mm)
+    with pytest.warns(CalibrationWarning, match=r"joint 2 is past its limit \[0, 0.35\] m in row 1, by up "
+                                                 r"to 0.5 mm; accepted \(within the limit tolerance of 1 mm"):
+        read_tracker_csv(path, 3, **kw)
+    path = write(tmp_path, [HEADER, "0.1,0.3525,0.3,800,0,400"])       # 2.5 mm past
+    with pytest.raises(CalibrationError, match=r"row 1, column 'q2': 0.3525 m is beyond the limit of joint 2 "
+                                               r"\(prismatic\), \[0, 0.35\] m, by 2.5 mm, more than the limit "
+                                               r"tolerance of 1 mm"):
+        read_tracker_csv(path, 3, **kw)
+    with pytest.warns(CalibrationWarning, match=r"by up to 2.5 mm; accepted \(within the limit tolerance of 3 mm"):
+        read_tracker_csv(path, 3, limit_tol=(0.0, 3e-3), **kw)   # a 3 mm tolerance accepts it
+    path = write(tmp_path, ["q1,q2_deg,q3,x,y,z", "0.1,0.3,0.3,800,0,400"])
+    with pytest.raises(CalibrationError, match=r"column 'q2_deg': joint 2 is prismatic: its value is a "
+                                               r"length in m, not an angle; name the column q2"):
+        read_tracker_csv(path, 3, **kw)
+
+
+def test_parse_limit_tolerance():
+    from manipcal.tracker import LIMIT_TOLERANCE, parse_limit_tolerance
+    assert parse_limit_tolerance("0.5deg,1mm") == pytest.approx(LIMIT_TOLERANCE, rel=1e-15)
+    assert parse_limit_tolerance("1mm, 0.01rad") == pytest.approx((0.01, 1e-3), rel=1e-15)
+    assert parse_limit_tolerance("2deg") == pytest.approx((math.radians(2), LIMIT_TOLERANCE[1]), rel=1e-15)
+    for bad, why in (("1", "not a value with its unit"), ("1deg,2rad", "revolute tolerance twice"),
+                     ("-1deg", "not a value with its unit"), ("1 inch", "not a value with its unit")):
+        with pytest.raises(CalibrationError, match=why):
+            parse_limit_tolerance(bad)
