@@ -2,14 +2,15 @@
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .arm import ArmModel
-from .effects.base import PoseSet, effect_from_json
-from .errors import CalibrationError
+from .effects.base import PoseSet, direction_from_order, effect_from_json
+from .errors import CalibrationError, CalibrationWarning
 from .io import write_text_atomic
 from .robot import load_robot
 
@@ -41,7 +42,7 @@ class Calibration:
     learned: object | None = None
 
     def poses(self, q, station=None, temp_c=None, direction=None) -> PoseSet:
-        """Validate prediction inputs into a :class:`PoseSet`."""
+        """Validate prediction inputs into a :class:`PoseSet` (directions as :meth:`predict` takes them)."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         n = self.model.robot.n_joints
         if q.ndim != 2 or q.shape[1] != n:
@@ -58,8 +59,23 @@ class Calibration:
         temp = None if temp_c is None else np.broadcast_to(np.asarray(temp_c, dtype=float), (len(q),))
         if temp is None and any(e.name == "thermal" for e in self.model.effects):
             raise CalibrationError("this calibration has a thermal effect: give temp_c for every pose")
-        return PoseSet(q=q, station=idx, temp_c=temp,
-                       direction=None if direction is None else np.asarray(direction, dtype=float))
+        return PoseSet(q=q, station=idx, temp_c=temp, direction=self._direction(q, direction))
+
+    def _direction(self, q: np.ndarray, direction) -> np.ndarray | None:
+        """Approach directions as ``calibrate`` takes them: given, else from the pose order when
+        an effect needs them (backlash), with a :class:`CalibrationWarning` naming the effects."""
+        if direction is not None:
+            return np.asarray(direction, dtype=float)
+        need = [e.label for e in self.model.effects if e.name == "backlash"]
+        if not need:
+            return None
+        n = self.model.robot.n_joints
+        warnings.warn(CalibrationWarning(
+            f"{', '.join(need)} of this calibration need{'s' if len(need) == 1 else ''} approach directions "
+            f"and none were given (no "
+            f"dir1..dir{n} columns): taken from the pose order, the sign of each joint's move from the "
+            "previous pose, as calibrate does; give them for the true ones"), stacklevel=4)
+        return direction_from_order(q)
 
     def predict(self, q, station=None, temp_c=None, direction=None, frame: str = "tracker") -> np.ndarray:
         """Predicted measured points.
@@ -72,7 +88,10 @@ class Calibration:
         temp_c : float or ndarray, shape (N,) [deg C], optional
             Needed when the calibration has a thermal effect.
         direction : ndarray, shape (N, n), optional
-            Approach directions, for backlash (none: backlash not applied).
+            Approach directions (-1/0/1), for backlash. None: taken from the order of the poses
+            (:func:`manipcal.effects.base.direction_from_order`, as ``calibrate`` does without
+            ``dir`` columns) with a :class:`~manipcal.errors.CalibrationWarning` when the
+            calibration has a backlash effect.
         frame : {"tracker", "base"}
 
         Returns
@@ -151,9 +170,10 @@ class Calibration:
         S = len(self.model.stations)
         model = ArmModel(self.model.robot, self.model.stations + (name,), self.model.effects, self.model.orientation)
         x = np.concatenate([self.x[: 6 * S], np.zeros(6), self.x[6 * S:]])
-        poses = PoseSet(q=np.atleast_2d(np.asarray(q, dtype=float)), station=np.full(len(q), S),
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        poses = PoseSet(q=q, station=np.full(len(q), S),
                         temp_c=None if temp_c is None else np.asarray(temp_c, dtype=float),
-                        direction=None if direction is None else np.asarray(direction, dtype=float))
+                        direction=self._direction(q, direction))
         p_meas = np.asarray(p_meas, dtype=float)
         # Kabsch on the calibrated base-frame predictions, then LM on the 6 registration values
         p_base, _ = model.evaluate(x, poses, jacobian=False, frame="base")
