@@ -136,6 +136,43 @@ def build_effects(robot, poses: PoseSet, p_meas: np.ndarray, stations, labels, e
     return nominal, x0, effects
 
 
+def explicit_model_name(robot, effects, geometry: bool) -> str:
+    """The name of an explicitly asked-for model: every block it holds, as ``--effects`` spells it.
+
+    Parameters
+    ----------
+    robot : Robot
+    effects : sequence of Effect
+        From :func:`build_effects`.
+    geometry : bool
+        Whether ``geometry`` was asked for: its joint offsets and error frames (the effects up to
+        the first ``ErrorFrames``) are named ``geometry``.
+
+    Returns
+    -------
+    str
+        E.g. ``"geometry + compliance@2"``; a per-joint effect on every joint it applies to by its
+        bare name (``"joint_offset"``, ``"geometry + transmission"``); ``"nominal"`` for none.
+    """
+    rest = list(effects)
+    if geometry:
+        k = next((i for i, e in enumerate(rest) if e.name == "geometry"), -1)
+        rest = rest[k + 1:]
+    labels = [e.label for e in rest]
+    types = robot.joint_types()
+    parts = ["geometry"] if geometry else []
+    for e in rest:
+        cls = _PER_JOINT.get(e.name)
+        every = None if cls is None else [f"{e.name}@{j}" for j in range(1, robot.n_joints + 1)
+                                          if not (cls.angular and types[j - 1] == "prismatic")]
+        if every and set(every) <= set(labels) and e.label in every:
+            if e.name not in parts:
+                parts.append(e.name)
+        else:
+            parts.append(e.label)
+    return " + ".join(parts) or "nominal"
+
+
 def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, say, rot_meas=None) -> Diagnosis:
     """Fit the asked-for effects without a search (still scored by the same CV)."""
     meas = {"rot_meas": rot_meas}
@@ -152,9 +189,8 @@ def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, 
         r, J = stacked(model, x, poses, p_meas, **meas)
         lin = _Linear(r, J, fold)
         free = _free_columns(model, J)
-        name = "nominal" if k == 0 else " + ".join(["geometry"] * ("geometry" in labels) +
-                                                    [e.label for e in model.effects if e.name not in ("geometry", "joint_offset")])
-        diag.steps.append(Step(name or "nominal", model, x, free, lin.cv(np.flatnonzero(free))))
+        name = "nominal" if k == 0 else explicit_model_name(robot, model.effects, "geometry" in labels)
+        diag.steps.append(Step(name, model, x, free, lin.cv(np.flatnonzero(free))))
         say(f"{diag.steps[-1].name}: CV error {diag.steps[-1].cv_m * 1e3:.4f} mm")
     if len(steps) > 1:  # what each asked-for block is worth: drop-one findings
         final = diag.steps[-1]
