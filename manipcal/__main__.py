@@ -27,8 +27,12 @@ def print_summary(report: dict, out: Path) -> None:
         tm = "-" if m["test_mean_mm"] is None else f"{m['test_mean_mm']:.4f}"
         tx = "-" if m["test_max_mm"] is None else f"{m['test_max_mm']:.4f}"
         cv = "-" if m["cv_mean_mm"] is None else f"{m['cv_mean_mm']:.4f}"
-        print(f"{m['name'][:48]:48s} {m['n_params']:6d} {cv:>9s} {tm:>10s} {tx:>9s}")
+        print(f"{m['name'][:48]:48s} {m['n_params']:6d} {cv:>9s} {tm:>10s} {tx:>9s}"
+              + ("  worse than nominal" if m.get("worse_than_nominal") else ""))
     print(f"\nselected: {report['selected']}")
+    from .report import worse_than_nominal
+    for m in worse_than_nominal(report):
+        print(f"warning: '{m['name']}' is {m['note']}")
     if report["findings"]:
         print("findings:")
         for f in report["findings"]:

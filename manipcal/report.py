@@ -14,6 +14,18 @@ def _fmt_mm(v) -> str:
     return "-" if v is None else f"{v:.4f}"
 
 
+def worse_than_nominal(report: dict) -> list[dict]:
+    """The selected model's row and the last one (what ``calibration.json`` holds, e.g. with
+    ``+ learned``) when they predict worse than the nominal model (``worse_than_nominal``)."""
+    models = report["models"]
+    rows = [m for m in models if m["name"] == report["selected"]] + [models[-1]]
+    out = []
+    for m in rows:
+        if m.get("worse_than_nominal") and m not in out:
+            out.append(m)
+    return out
+
+
 def report_markdown(report: dict, cal) -> str:
     """The human summary of a calibration run (markdown)."""
     models = report["models"]
@@ -62,9 +74,13 @@ def report_markdown(report: dict, cal) -> str:
               "| model | parameters | CV mean [mm] | held-out mean [mm] | held-out max [mm] |",
               "|---|---:|---:|---:|---:|"]
     for m in models:
-        lines.append(f"| {m['name']} | {m['n_params']} | {_fmt_mm(m['cv_mean_mm'])} | {_fmt_mm(m['test_mean_mm'])} | "
+        worse = " (**worse than nominal**)" if m.get("worse_than_nominal") else ""
+        lines.append(f"| {m['name']}{worse} | {m['n_params']} | {_fmt_mm(m['cv_mean_mm'])} | {_fmt_mm(m['test_mean_mm'])} | "
                      f"{_fmt_mm(m['test_max_mm'])} |")
     lines += ["", f"Selected: **{report['selected']}**."]
+    for m in worse_than_nominal(report):
+        lines.append(f"**`{m['name']}` is {m['note']}**: what it fits on the training poses does not carry "
+                     "over; prefer the nominal model or fewer effects.")
     if held:
         lines.append(f"On the held-out poses it brings the mean error from {nominal['test_mean_mm']:.4f} mm to "
                      f"{final['test_mean_mm']:.4f} mm (max {nominal['test_max_mm']:.4f} -> {final['test_max_mm']:.4f} mm). "
