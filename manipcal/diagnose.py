@@ -276,7 +276,7 @@ def physical_candidates(robot, poses: PoseSet, present: set[str]) -> tuple[list[
                     continue
                 # the stiffness alone is in the model: its mass-distribution correction is next
                 e = Compliance(j, "mass")
-            why = e.applicable(poses, robot)
+            why = e.applicable(poses)
             if why:
                 skipped.append({"candidate": e.label, "effect": e.name, "joint": j, "reason": f"not applicable: {why}"})
                 continue

@@ -54,9 +54,6 @@ def direction_from_order(q: np.ndarray) -> np.ndarray:
     return d
 
 
-#: Units of a joint-space quantity on a prismatic joint: q_j is a length [m] and the generalized
-#: force that holds it a force [N] (on a revolute joint an angle [rad] and a torque [N m]).
-_PRISMATIC_UNITS = {"rad": "m", "rad/(N m)": "m/N"}
 
 
 def is_prismatic(robot, joint: int | None) -> bool:
@@ -67,9 +64,13 @@ def is_prismatic(robot, joint: int | None) -> bool:
 def joint_unit(unit: str, prismatic: bool) -> str:
     """``unit`` of a joint-space parameter written for a revolute joint, on a prismatic one.
 
-    ``rad`` -> ``m``, ``rad/(N m)`` -> ``m/N``; other units (``1/K``) are kept.
+    On a prismatic joint q_j is a length [m] and the generalized force that holds it a force [N]
+    (on a revolute joint an angle [rad] and a torque [N m]): ``rad`` -> ``m``, ``rad/(N m)`` ->
+    ``m/N`` (``rad kg/(N m)`` -> ``m kg/N``); units without ``rad`` (``1/K``) are kept.
     """
-    return _PRISMATIC_UNITS.get(unit, unit) if prismatic else unit
+    if not prismatic or not unit.startswith("rad"):
+        return unit
+    return "m" + unit[3:].replace("/(N m)", "/N")
 
 
 _REGISTRY: dict[str, type] = {}

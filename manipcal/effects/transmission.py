@@ -1,8 +1,7 @@
 """``transmission``: cyclic gear transmission error of one joint.
 
 dq_j = sum_{k=1..K} a_k sin(k q_j) + b_k cos(k q_j), parameters ``transmission{j}_s{k}`` and
-``transmission{j}_c{k}`` [rad]. Harmonics of the joint angle, K = 3 by default: periodic in
-q_j as an angle, so not for a prismatic joint (:attr:`Effect.angular`).
+``transmission{j}_c{k}`` [rad]. Harmonics of the joint angle, K = 3 by default.
 """
 from __future__ import annotations
 
@@ -23,7 +22,7 @@ class Transmission(Effect):
     harmonics: int = 3
     name = "transmission"
     kind = "joint"
-    angular = True
+    angular = True  # harmonics of q_j as an angle: not for a prismatic joint
 
     def applicable(self, poses: PoseSet, robot=None) -> str | None:
         why = super().applicable(poses, robot)  # not on a prismatic joint
