@@ -304,7 +304,6 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         else:
             row.update(test_mean_mm=None, test_max_mm=None)
         models.append(row)
-    compare_with_nominal(models)
     say(f"final fit of '{sel.name}' on all {data.n} poses")
     x_all, fit_all, ident = calibrate_model(sel.model, poses_all, data.p, sel.x, rot_meas=rot_all)
     std = np.zeros(len(x_all))
@@ -335,39 +334,6 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     }
     _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed, say)
     return RunResult(report, cal, diag)
-
-
-def compare_with_nominal(models: list[dict]) -> list[dict]:
-    """Mark, in place, the model rows that predict worse than the nominal one (the first row).
-
-    Each row gets ``worse_than_nominal``: True when its held-out mean or its CV mean error is
-    above the nominal model's, False when neither is, None when there is nothing to compare
-    (no held-out poses and no CV error); and ``note``, the plain sentence saying so (None
-    otherwise), which the report and the terminal summary print.
-
-    Parameters
-    ----------
-    models : list of dict
-        Rows with ``test_mean_mm`` and ``cv_mean_mm`` [mm] (None where not computed).
-
-    Returns
-    -------
-    list of dict
-        ``models``.
-    """
-    nominal = models[0]
-    for m in models:
-        worse, compared = [], False
-        for key, what in (("test_mean_mm", "held-out mean"), ("cv_mean_mm", "CV mean")):
-            a, b = m.get(key), nominal.get(key)
-            if a is None or b is None:
-                continue
-            compared = True
-            if a > b:
-                worse.append(f"{what} {a:.4f} mm against the nominal's {b:.4f} mm")
-        m["worse_than_nominal"] = bool(worse) if compared else None
-        m["note"] = f"worse than the nominal model: {', '.join(worse)}" if worse else None
-    return models
 
 
 def suggested_effects(model, suggestions: list) -> str | None:
@@ -404,9 +370,44 @@ def _fit_learned(robot, model, x, poses, p_meas, seed, say):
     return est.fit(poses.q, base_residual(model, x, poses, p_meas))
 
 
+def compare_with_nominal(models: list[dict]) -> list[dict]:
+    """Mark, in place, the model rows that predict worse than the nominal one (the first row).
+
+    Each row gets ``worse_than_nominal``: True when its held-out mean or its CV mean error is
+    above the nominal model's, False when neither is, None when there is nothing to compare
+    (no held-out poses and no CV error); and ``note``, the plain sentence saying so (None
+    otherwise), which the report and the terminal summary print.
+
+    Parameters
+    ----------
+    models : list of dict
+        Rows with ``test_mean_mm`` and ``cv_mean_mm`` [mm] (None where not computed).
+
+    Returns
+    -------
+    list of dict
+        ``models``.
+    """
+    nominal = models[0]
+    for m in models:
+        worse, compared = [], False
+        for key, what in (("test_mean_mm", "held-out mean"), ("cv_mean_mm", "CV mean")):
+            a, b = m.get(key), nominal.get(key)
+            if a is None or b is None:
+                continue
+            compared = True
+            if a > b:
+                worse.append(f"{what} {a:.4f} mm against the nominal's {b:.4f} mm")
+        m["worse_than_nominal"] = bool(worse) if compared else None
+        m["note"] = f"worse than the nominal model: {', '.join(worse)}" if worse else None
+    return models
+
+
 def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plots, seed, say):
     from .report import write_plots, report_markdown
     from .urdf_export import write_calibrated_urdf
+
+    compare_with_nominal(report["models"])  # every row says whether it predicts worse than the nominal
 
     out.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".manipcal-", dir=out))

@@ -26,6 +26,22 @@ def worse_than_nominal(report: dict) -> list[dict]:
     return out
 
 
+def worse_than_nominal_markdown(report: dict) -> list[str]:
+    """Lines of ``report.md`` saying which models predict worse than the nominal one: in bold, with
+    what to do, for the selected model (and the one ``calibration.json`` holds)."""
+    lines = []
+    final = worse_than_nominal(report)
+    for m in report["models"]:
+        if not m.get("worse_than_nominal"):
+            continue
+        if m in final:
+            lines.append(f"- **`{m['name']}` is {m['note']}**: what it fits on the training poses does not carry "
+                         "over; prefer the nominal model or fewer effects.")
+        else:
+            lines.append(f"- `{m['name']}` is {m['note']}.")
+    return [""] + lines + [""] if lines else []
+
+
 def report_markdown(report: dict, cal) -> str:
     """The human summary of a calibration run (markdown)."""
     models = report["models"]
@@ -74,13 +90,10 @@ def report_markdown(report: dict, cal) -> str:
               "| model | parameters | CV mean [mm] | held-out mean [mm] | held-out max [mm] |",
               "|---|---:|---:|---:|---:|"]
     for m in models:
-        worse = " (**worse than nominal**)" if m.get("worse_than_nominal") else ""
-        lines.append(f"| {m['name']}{worse} | {m['n_params']} | {_fmt_mm(m['cv_mean_mm'])} | {_fmt_mm(m['test_mean_mm'])} | "
+        lines.append(f"| {m['name']} | {m['n_params']} | {_fmt_mm(m['cv_mean_mm'])} | {_fmt_mm(m['test_mean_mm'])} | "
                      f"{_fmt_mm(m['test_max_mm'])} |")
     lines += ["", f"Selected: **{report['selected']}**."]
-    for m in worse_than_nominal(report):
-        lines.append(f"**`{m['name']}` is {m['note']}**: what it fits on the training poses does not carry "
-                     "over; prefer the nominal model or fewer effects.")
+    lines += worse_than_nominal_markdown(report)
     if held:
         lines.append(f"On the held-out poses it brings the mean error from {nominal['test_mean_mm']:.4f} mm to "
                      f"{final['test_mean_mm']:.4f} mm (max {nominal['test_max_mm']:.4f} -> {final['test_max_mm']:.4f} mm). "

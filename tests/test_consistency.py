@@ -226,8 +226,7 @@ def test_report_says_when_a_model_is_worse_than_the_nominal(iiwa, tmp_path, caps
     assert geometry["note"].startswith("worse than the nominal model: held-out mean")
     assert json.loads((out / "report.json").read_text())["models"][1]["worse_than_nominal"] is True
     md = (out / "report.md").read_text()
-    assert "| geometry (**worse than nominal**) |" in md
-    assert "**`geometry` is worse than the nominal model: held-out mean" in md
+    assert "- **`geometry` is worse than the nominal model: held-out mean" in md
     print_summary(rep, out)
     text = capsys.readouterr().out
     assert "warning: 'geometry' is worse than the nominal model: held-out mean" in text
