@@ -1,6 +1,7 @@
 """``python -m manipcal``: calibrate, predict, identifiability, simulate, inspect.
 
-Thin: parse, call the library, print. Errors in the input print one clear line and exit 2.
+Thin: parse, call the library, print. Errors in the input print one clear line and exit 2; the
+library's warnings (:class:`manipcal.errors.CalibrationWarning`) print as ``warning: ...`` lines.
 """
 from __future__ import annotations
 
@@ -26,8 +27,12 @@ def print_summary(report: dict, out: Path) -> None:
         tm = "-" if m["test_mean_mm"] is None else f"{m['test_mean_mm']:.4f}"
         tx = "-" if m["test_max_mm"] is None else f"{m['test_max_mm']:.4f}"
         cv = "-" if m["cv_mean_mm"] is None else f"{m['cv_mean_mm']:.4f}"
-        print(f"{m['name'][:48]:48s} {m['n_params']:6d} {cv:>9s} {tm:>10s} {tx:>9s}")
+        print(f"{m['name'][:48]:48s} {m['n_params']:6d} {cv:>9s} {tm:>10s} {tx:>9s}"
+              + ("  worse than nominal" if m.get("worse_than_nominal") else ""))
     print(f"\nselected: {report['selected']}")
+    from .report import worse_than_nominal
+    for m in worse_than_nominal(report):
+        print(f"warning: '{m['name']}' is {m['note']}")
     if report["findings"]:
         print("findings:")
         for f in report["findings"]:
@@ -55,7 +60,8 @@ def cmd_calibrate(args) -> int:
     t0 = time.perf_counter()
     say = _progress(t0)
     robot = load_robot(args.urdf, args.tip)
-    data = read_tracker_csv(args.data, robot.n_joints, robot.lower, robot.upper)
+    data = read_tracker_csv(args.data, robot.n_joints, robot.lower, robot.upper,
+                            limit_tol=args.limit_tolerance, joint_types=robot.joint_types())
     res = run_calibrate(robot, data, args.out, effects=args.effects, seed=args.seed,
                         test_fraction=args.test_fraction, error_model=args.error_model,
                         plots=not args.no_plots, orientation=args.orientation, progress=say)
@@ -110,7 +116,8 @@ def cmd_predict(args) -> int:
 
     cal = load_calibration(args.calibration)
     robot = cal.model.robot
-    data = read_joint_csv(args.poses, robot.n_joints, robot.lower, robot.upper)
+    data = read_joint_csv(args.poses, robot.n_joints, robot.lower, robot.upper,
+                          limit_tol=args.limit_tolerance, joint_types=robot.joint_types())
     # no station column (read as "0") on a calibration without a station "0": its first station
     no_column = np.all(data.station == "0") and "0" not in cal.model.stations
     station = None if no_column or args.frame == "base" else data.station
@@ -138,7 +145,7 @@ def cmd_identifiability(args) -> int:
     robot = load_robot(args.urdf, args.tip)
     n = robot.n_joints
     if args.data:
-        q = read_tracker_csv(args.data, n, robot.lower, robot.upper).q
+        q = read_tracker_csv(args.data, n, robot.lower, robot.upper, joint_types=robot.joint_types()).q
     else:
         rng = np.random.default_rng(args.seed)
         q = rng.uniform(robot.lower, robot.upper, size=(200, n))
@@ -198,6 +205,22 @@ def cmd_inspect(args) -> int:
     return inspect_main(args)
 
 
+def _limit_tolerance(text: str):
+    from .errors import CalibrationError
+    from .tracker import parse_limit_tolerance
+
+    try:
+        return parse_limit_tolerance(text)
+    except CalibrationError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("--limit-tolerance: ")) from None
+
+
+_LIMIT_TOLERANCE_HELP = ("accept joint readings past a URDF limit by up to this much, with a warning naming the "
+                         "rows (beyond it: an error): VALUEdeg|rad for revolute joints and/or VALUEmm|m for "
+                         "prismatic ones, comma-separated, e.g. 1deg,2mm; 0deg,0mm is strict "
+                         "(default 0.5deg,1mm)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="manipcal", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -218,6 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--no-orientation", dest="orientation", action="store_false",
                    help="fit positions only, even when the file has orientations")
     c.add_argument("--no-plots", action="store_true")
+    c.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
     c.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("predict", help="predict measured points with a calibration")
@@ -227,6 +251,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="predictions CSV (x, y, z mm); beside it OUT_STEM.outside.csv lists the rows outside "
                         "the ranges the calibration was fitted on (row, driver, value, fitted range)")
     p.add_argument("--frame", choices=("tracker", "base"), default="tracker")
+    p.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
     p.set_defaults(func=cmd_predict)
 
     i = sub.add_parser("identifiability", help="identifiable error-frame parameters")
@@ -261,14 +286,27 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    from .errors import CalibrationError
+    import warnings
+
+    from .errors import CalibrationError, CalibrationWarning
 
     args = build_parser().parse_args(argv)
-    try:
-        return args.func(args)
-    except CalibrationError as exc:
-        print(f"manipcal: error: {exc}", file=sys.stderr)
-        return 2
+    show = warnings.showwarning
+
+    def show_manipcal(message, category, *rest, **kw):
+        if issubclass(category, CalibrationWarning):  # one plain line, as the other warnings
+            print(f"warning: {message}", flush=True)
+        else:
+            show(message, category, *rest, **kw)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", CalibrationWarning)
+        warnings.showwarning = show_manipcal
+        try:
+            return args.func(args)
+        except CalibrationError as exc:
+            print(f"manipcal: error: {exc}", file=sys.stderr)
+            return 2
 
 
 if __name__ == "__main__":

@@ -490,6 +490,8 @@ def physical_candidates(robot, poses: PoseSet, present: set[str],
                 e = Thermal(j)
             else:
                 e = {"compliance": Compliance, "transmission": Transmission, "backlash": Backlash}[name](j)
+            if e.angular and robot.joint_types()[j - 1] == "prismatic":
+                continue  # periodic in a joint angle (transmission): no candidate on a prismatic joint
             if e.label in present:
                 if name != "compliance" or f"compliance@{j}+mass" in present:
                     continue
@@ -902,7 +904,7 @@ def _ripple_tables(diag, robot, poses, linearise, refit, make_step, m_scalar, de
     cur = diag.selected
     present = {e.label for e in cur.model.effects}
     cands = [Ripple(j).prepare(robot, poses) for j in range(1, robot.n_joints + 1)
-             if f"ripple@{j}" not in present and Ripple(j).applicable(poses) is None]
+             if f"ripple@{j}" not in present and Ripple(j).applicable(poses, robot) is None]
     if not cands:
         return
     lin, found = _candidates_on_top(cur, cands, linearise)

@@ -69,8 +69,22 @@ def split_blocks(n: int, test_fraction: float, seed: int, block: int = 10) -> tu
     return np.flatnonzero(~is_test), np.flatnonzero(is_test)
 
 
-def parse_effects(text: str, n_joints: int) -> list[str]:
-    """``"geometry,compliance@2,transmission"`` -> labels, a bare per-joint name for every joint."""
+def parse_effects(text: str, n_joints: int, joint_types=None) -> list[str]:
+    """``"geometry,compliance@2,transmission"`` -> labels, a bare per-joint name for every joint.
+
+    Parameters
+    ----------
+    text : str
+    n_joints : int
+    joint_types : sequence of str, optional
+        ``"revolute"`` / ``"prismatic"`` per joint (:meth:`Robot.joint_types`): a bare name of an
+        effect periodic in a joint angle (``transmission``) then skips the prismatic joints; an
+        explicit ``transmission@j`` on one is refused by :func:`build_effects`.
+
+    Returns
+    -------
+    list of str
+    """
     out = []
     for item in [t.strip() for t in text.split(",") if t.strip()]:
         name, _, joint = item.partition("@")
@@ -85,7 +99,9 @@ def parse_effects(text: str, n_joints: int) -> list[str]:
                 raise CalibrationError(f"--effects: {item!r}: only compliance takes a part (+mass or +all)")
             out.append(item)
         elif name in _PER_JOINT:
-            out += [f"{name}@{j}" for j in range(1, n_joints + 1)]
+            out += [f"{name}@{j}" for j in range(1, n_joints + 1)
+                    if not (_PER_JOINT[name].angular and joint_types is not None
+                            and joint_types[j - 1] == "prismatic")]
         else:
             out.append(name)
     return out
@@ -120,11 +136,48 @@ def build_effects(robot, poses: PoseSet, p_meas: np.ndarray, stations, labels, e
             e = Compliance(int(j), part) if part else _PER_JOINT[name](int(j))
             if any(x.label == e.label for x in effects):
                 continue
-            why = e.applicable(poses)
+            why = e.applicable(poses, robot)
             if why:
                 raise CalibrationError(f"--effects {lab}: {why}")
             effects.append(e.prepare(robot, poses))
     return nominal, x0, effects
+
+
+def explicit_model_name(robot, effects, geometry: bool) -> str:
+    """The name of an explicitly asked-for model: every block it holds, as ``--effects`` spells it.
+
+    Parameters
+    ----------
+    robot : Robot
+    effects : sequence of Effect
+        From :func:`build_effects`.
+    geometry : bool
+        Whether ``geometry`` was asked for: its joint offsets and error frames (the effects up to
+        the first ``ErrorFrames``) are named ``geometry``.
+
+    Returns
+    -------
+    str
+        E.g. ``"geometry + compliance@2"``; a per-joint effect on every joint it applies to by its
+        bare name (``"joint_offset"``, ``"geometry + transmission"``); ``"nominal"`` for none.
+    """
+    rest = list(effects)
+    if geometry:
+        k = next((i for i, e in enumerate(rest) if e.name == "geometry"), -1)
+        rest = rest[k + 1:]
+    labels = [e.label for e in rest]
+    types = robot.joint_types()
+    parts = ["geometry"] if geometry else []
+    for e in rest:
+        cls = _PER_JOINT.get(e.name)
+        every = None if cls is None else [f"{e.name}@{j}" for j in range(1, robot.n_joints + 1)
+                                          if not (cls.angular and types[j - 1] == "prismatic")]
+        if every and set(every) <= set(labels) and e.label in every:
+            if e.name not in parts:
+                parts.append(e.name)
+        else:
+            parts.append(e.label)
+    return " + ".join(parts) or "nominal"
 
 
 def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, say, rot_meas=None) -> Diagnosis:
@@ -143,9 +196,8 @@ def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, 
         r, J = stacked(model, x, poses, p_meas, **meas)
         lin = _Linear(r, J, fold)
         free = _free_columns(model, J)
-        name = "nominal" if k == 0 else " + ".join(["geometry"] * ("geometry" in labels) +
-                                                    [e.label for e in model.effects if e.name not in ("geometry", "joint_offset")])
-        diag.steps.append(Step(name or "nominal", model, x, free, lin.cv(np.flatnonzero(free))))
+        name = "nominal" if k == 0 else explicit_model_name(robot, model.effects, "geometry" in labels)
+        diag.steps.append(Step(name, model, x, free, lin.cv(np.flatnonzero(free))))
         say(f"{diag.steps[-1].name}: CV error {diag.steps[-1].cv_m * 1e3:.4f} mm")
     if len(steps) > 1:  # what each asked-for block is worth: drop-one findings
         final = diag.steps[-1]
@@ -209,7 +261,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     say = progress or (lambda s: None)
     out = Path(out)
     poses_all, stations = poses_from_data(data)
-    labels = parse_effects(effects, robot.n_joints) if effects else None
+    labels = parse_effects(effects, robot.n_joints, robot.joint_types()) if effects else None
     want_learned = bool(labels and "learned" in labels)
     if labels is not None:
         labels = [lab for lab in labels if lab != "learned"]
@@ -381,9 +433,44 @@ def _fit_learned(robot, model, x, poses, p_meas, seed, say):
     return est.fit(poses.q, base_residual(model, x, poses, p_meas))
 
 
+def compare_with_nominal(models: list[dict]) -> list[dict]:
+    """Mark, in place, the model rows that predict worse than the nominal one (the first row).
+
+    Each row gets ``worse_than_nominal``: True when its held-out mean or its CV mean error is
+    above the nominal model's, False when neither is, None when there is nothing to compare
+    (no held-out poses and no CV error); and ``note``, the plain sentence saying so (None
+    otherwise), which the report and the terminal summary print.
+
+    Parameters
+    ----------
+    models : list of dict
+        Rows with ``test_mean_mm`` and ``cv_mean_mm`` [mm] (None where not computed).
+
+    Returns
+    -------
+    list of dict
+        ``models``.
+    """
+    nominal = models[0]
+    for m in models:
+        worse, compared = [], False
+        for key, what in (("test_mean_mm", "held-out mean"), ("cv_mean_mm", "CV mean")):
+            a, b = m.get(key), nominal.get(key)
+            if a is None or b is None:
+                continue
+            compared = True
+            if a > b:
+                worse.append(f"{what} {a:.4f} mm against the nominal's {b:.4f} mm")
+        m["worse_than_nominal"] = bool(worse) if compared else None
+        m["note"] = f"worse than the nominal model: {', '.join(worse)}" if worse else None
+    return models
+
+
 def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plots, seed, say):
     from .report import write_plots, report_markdown
     from .urdf_export import write_calibrated_urdf
+
+    compare_with_nominal(report["models"])  # every row says whether it predicts worse than the nominal
 
     out.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".manipcal-", dir=out))

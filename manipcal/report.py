@@ -7,11 +7,39 @@ import numpy as np
 
 from .io import save_png
 
-_UNIT_TEXT = {"rad/(N m)": "rad per N m", "1/K": "per K"}
+_UNIT_TEXT = {"rad/(N m)": "rad per N m", "m/N": "m per N", "1/K": "per K"}
 
 
 def _fmt_mm(v) -> str:
     return "-" if v is None else f"{v:.4f}"
+
+
+def worse_than_nominal(report: dict) -> list[dict]:
+    """The selected model's row and the last one (what ``calibration.json`` holds, e.g. with
+    ``+ learned``) when they predict worse than the nominal model (``worse_than_nominal``)."""
+    models = report["models"]
+    rows = [m for m in models if m["name"] == report["selected"]] + [models[-1]]
+    out = []
+    for m in rows:
+        if m.get("worse_than_nominal") and m not in out:
+            out.append(m)
+    return out
+
+
+def worse_than_nominal_markdown(report: dict) -> list[str]:
+    """Lines of ``report.md`` saying which models predict worse than the nominal one: in bold, with
+    what to do, for the selected model (and the one ``calibration.json`` holds)."""
+    lines = []
+    final = worse_than_nominal(report)
+    for m in report["models"]:
+        if not m.get("worse_than_nominal"):
+            continue
+        if m in final:
+            lines.append(f"- **`{m['name']}` is {m['note']}**: what it fits on the training poses does not carry "
+                         "over; prefer the nominal model or fewer effects.")
+        else:
+            lines.append(f"- `{m['name']}` is {m['note']}.")
+    return [""] + lines + [""] if lines else []
 
 
 def report_markdown(report: dict, cal) -> str:
@@ -87,6 +115,7 @@ def report_markdown(report: dict, cal) -> str:
                      f"{_fmt_mm(m.get('extrapolation_cv_mm'))} | {_fmt_mm(m['test_mean_mm'])} | "
                      f"{_fmt_mm(m['test_max_mm'])} |")
     lines += ["", f"Selected: **{report['selected']}**."]
+    lines += worse_than_nominal_markdown(report)
     if held:
         lines.append(f"On the held-out poses it brings the mean error from {nominal['test_mean_mm']:.4f} mm to "
                      f"{final['test_mean_mm']:.4f} mm (max {nominal['test_max_mm']:.4f} -> {final['test_max_mm']:.4f} mm). "
@@ -177,12 +206,14 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     names.append("error_histogram.png")
 
     n = robot.n_joints
+    types = robot.joint_types()
     fig, axes = plt.subplots(1, n, figsize=(2.2 * n, 2.6), sharey=True)
     for j, ax in enumerate(np.atleast_1d(axes)):
-        qj = np.degrees(sub.q[:, j])
+        prismatic = types[j] == "prismatic"  # a length: in mm
+        qj = sub.q[:, j] * 1e3 if prismatic else np.degrees(sub.q[:, j])
         ax.plot(qj, e_nom, ".", ms=3, alpha=0.5, label="nominal")
         ax.plot(qj, e_sel, ".", ms=3, alpha=0.7, label="calibrated")
-        ax.set_xlabel(f"q{j + 1} [deg]")
+        ax.set_xlabel(f"q{j + 1} [{'mm' if prismatic else 'deg'}]")
     np.atleast_1d(axes)[0].set_ylabel(f"{label} error [mm]")
     np.atleast_1d(axes)[0].legend(fontsize=7)
     save_png(fig, out / "residual_vs_joint.png", bbox_inches="tight")

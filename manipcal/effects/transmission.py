@@ -43,8 +43,12 @@ class Transmission(Effect):
     #: of a mrad (the IPA UR10's ripple: 0.3-0.4 mrad RMS, 1 mrad at its peak).
     PRIOR_BY_UNIT = {"rad": 5e-4, "m": 5e-4}
     kind = "joint"
+    angular = True  # harmonics of q_j as an angle: not for a prismatic joint
 
-    def applicable(self, poses: PoseSet) -> str | None:
+    def applicable(self, poses: PoseSet, robot=None) -> str | None:
+        why = super().applicable(poses, robot)  # not on a prismatic joint
+        if why:
+            return why
         span = float(np.ptp(poses.q[:, self.joint - 1]))
         if span < MIN_SPAN_RAD:
             # over a short arc sin/cos(k q) are nearly constants and lines: their coefficients
