@@ -189,22 +189,6 @@ def region_folds(robot, poses: PoseSet, k: int = N_REGIONS, seed: int = 0,
     return KMeans(n_clusters=k, n_init=4, random_state=seed).fit_predict(X).astype(int)
 
 
-#: Share of the poses at each end of a driver's range held out by :func:`range_folds`.
-RANGE_SHARE = 0.2
-
-
-def range_folds(v: np.ndarray, share: float = RANGE_SHARE) -> np.ndarray:
-    """Two folds at the ends of one driver's range: fold 0 its lowest ``share`` of the poses,
-    fold 1 its highest, -1 the rest (always trained on). Held out one at a time, they score a
-    model beyond the range it was fitted on, along that driver. Shape (N,)."""
-    v = np.asarray(v, dtype=float)
-    lo, hi = np.quantile(v, [share, 1.0 - share])
-    out = np.full(len(v), -1, dtype=int)
-    out[v <= lo] = 0
-    out[v >= hi] = 1
-    return out
-
-
 def robust_weights(d: np.ndarray, n_params: int = 0, n_per_pose: int = 3) -> tuple[np.ndarray, np.ndarray, float]:
     """Huber weights of poses from their distance errors, and the gross outliers.
 
@@ -310,23 +294,17 @@ class _Linear:
 
     def cv(self, cols: np.ndarray, kind: str = "random", scale: float | None = None) -> float:
         """Mean held-out distance error [m] refitting ``cols`` in each fold of ``kind``
-        (``"random"`` blocks, ``"region"``: the extrapolation score, or a fold set added with
-        :meth:`add_folds`); poses of fold -1 are never held out nor scored."""
+        (``"random"`` blocks, or ``"region"``: the extrapolation score)."""
         cols = np.asarray(cols, dtype=int)
         folds = self.fold_sets[kind]
         errs = np.full(len(self.r0), np.nan)
         Jc = self.J[:, :, cols]  # the columns first: J[te] would copy every column of J per fold
-        for f in np.unique(folds[folds >= 0]):
+        for f in np.unique(folds):
             te = folds == f
             dx = self._solve(self._triangle((kind, f)), cols, scale)
             res = self.r0[te] + Jc[te] @ dx
             errs[te] = np.linalg.norm(res[:, :3], axis=1)
-        return float(np.mean(errs[self.score & (folds >= 0)]))
-
-    def add_folds(self, kind: str, folds: np.ndarray) -> "_Linear":
-        """Another fold set (shape (N,), -1: always trained on), scored with ``cv(cols, kind)``."""
-        self.fold_sets[kind] = np.asarray(folds, dtype=int)
-        return self
+        return float(np.mean(errs[self.score]))
 
     def fit(self, cols: np.ndarray, scale: float | None = None) -> np.ndarray:
         """The linearised MAP step on all training rows for ``cols``, shape (len(cols),)."""
@@ -828,11 +806,20 @@ def _keep_unproven(diag, robot, poses, tau, linearise, refit, make_step, present
     torque differs: on the IPA UR10, series C's training poses load joint 2 with 38..97 N m,
     series B with -99..+32 N m. One parameter of plausible size, kept while neither CV error
     grows, costs nothing where the data are and is right beyond them.
+
+    Only the joint that carries the most gravity (the shoulder of any serial arm: its sag
+    dominates) is kept unproven; another joint's compliance must be named. Where the data cannot
+    prove a sag they cannot tell which joint sags either, and a choice among joints by CV
+    differences of 0.1 % picks noise: on simulated iiwas trained on a narrow torque range, a
+    spurious compliance@3 so kept made predictions beyond that range worse. The mass part of a
+    compliance in the model is tried the same way, under its prior.
     """
+    rms = np.sqrt(np.mean(tau ** 2, axis=0))
+    joints = gravity_joints(robot, poses.q, tau)
+    shoulder = max(joints, key=lambda j: rms[j - 1]) if joints else None
     while True:
         cur = diag.selected
-        cands = [Compliance(j).prepare(robot, poses) for j in gravity_joints(robot, poses.q, tau)
-                 if f"compliance@{j}" not in present]
+        cands = [Compliance(shoulder).prepare(robot, poses)] if shoulder and f"compliance@{shoulder}" not in present else []
         # the mass part where the stiffness is in: its prior a share of the fitted compliance
         cands += [_mass_part(cur, e.joint, robot, poses) for e in cur.model.effects
                   if e.name == "compliance" and e.part == "torque" and f"{e.label}+mass" not in present]
@@ -855,14 +842,6 @@ def _keep_unproven(diag, robot, poses, tau, linearise, refit, make_step, present
             if cvr > cur.cv_region_m:
                 decided[c.label] = ("left out", f"not proven, and the extrapolation score grows with it "
                                                 f"({cur.cv_region_m * 1e3:.4f} -> {cvr * 1e3:.4f} mm)")
-                continue
-            # along its own driver: the ends of the joint's torque range held out
-            kind = f"tau{c.joint}"
-            lin.add_folds(kind, range_folds(tau[:, c.joint - 1]))
-            e_with, e_without = lin.cv(cols, kind), lin.cv(cur_cols, kind)
-            if e_with > e_without:
-                decided[c.label] = ("left out", f"not proven, and beyond the ends of joint {c.joint}'s torque range "
-                                                f"it predicts worse ({e_without * 1e3:.4f} -> {e_with * 1e3:.4f} mm)")
                 continue
             z = np.abs(lin.fit(cols)[-len(new):] + lin.x[new]) / lin.sigma[new]
             if np.any(z > PLAUSIBLE_SIGMAS):
