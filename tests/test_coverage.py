@@ -276,8 +276,9 @@ def test_predict_names_the_effects_per_driver(iiwa, tmp_path):
     res = subprocess.run([sys.executable, "-m", "manipcal", "predict", tmp_path / "calibration.json", csv,
                           "--out", tmp_path / "pred.csv"], capture_output=True, text=True, check=True, cwd=REPO)
     lines = res.stdout.splitlines()
-    assert lines[1].startswith("warning: 2 of 3 poses leave the ranges the calibration was fitted on")
-    text = "\n".join(lines[2:])
+    # (the backlash's pose-order directions are warned about too, on a line of their own)
+    first = next(k for k, ln in enumerate(lines) if ln.startswith("warning: 2 of 3 poses leave the ranges"))
+    text = "\n".join(lines[first + 1:])
     assert "joint 4: 1 poses outside" in text and \
         "transmission@4 held at its value at the range end; ripple@4 no correction" in text
     assert "joint 2 gravity torque: 1 poses outside" in text and "compliance@2 extrapolated linearly" in text
