@@ -22,14 +22,24 @@ def _progress(t0):
 
 def print_summary(report: dict, out: Path) -> None:
     """The table of models and the findings, for the terminal."""
-    print(f"\n{'model':48s} {'params':>6s} {'CV mm':>9s} {'test mean':>10s} {'test max':>9s}")
+    def mm(v):
+        return "-" if v is None else f"{v:.4f}"
+
+    print(f"\n{'model':48s} {'params':>6s} {'CV mm':>9s} {'extrap mm':>9s} {'test mean':>10s} {'test max':>9s}")
     for m in report["models"]:
-        tm = "-" if m["test_mean_mm"] is None else f"{m['test_mean_mm']:.4f}"
-        tx = "-" if m["test_max_mm"] is None else f"{m['test_max_mm']:.4f}"
-        cv = "-" if m["cv_mean_mm"] is None else f"{m['cv_mean_mm']:.4f}"
-        print(f"{m['name'][:48]:48s} {m['n_params']:6d} {cv:>9s} {tm:>10s} {tx:>9s}"
+        print(f"{m['name'][:48]:48s} {m['n_params']:6d} {mm(m['cv_mean_mm']):>9s} "
+              f"{mm(m.get('extrapolation_cv_mm')):>9s} {mm(m['test_mean_mm']):>10s} {mm(m['test_max_mm']):>9s}"
               + ("  worse than nominal" if m.get("worse_than_nominal") else ""))
+    if report.get("holdout_note"):
+        print(f"({report['holdout_note']})")
     print(f"\nselected: {report['selected']}")
+    kept = [d["effect"] for d in report.get("decisions", []) if d["status"] == "kept unproven"]
+    if kept:
+        print(f"kept unproven (physical, plausible, costs nothing in CV; see report.md): {', '.join(kept)}")
+    if report.get("outliers"):
+        rows = report["outliers"]
+        print(f"gross outliers, left out of the fits: {len(rows)} row(s): "
+              + ", ".join(f"{o['row']} ({o['residual_mm']:.2f} mm)" for o in rows[:12]) + (" ..." if len(rows) > 12 else ""))
     from .report import worse_than_nominal
     for m in worse_than_nominal(report):
         print(f"warning: '{m['name']}' is {m['note']}")
@@ -37,12 +47,13 @@ def print_summary(report: dict, out: Path) -> None:
         print("findings:")
         for f in report["findings"]:
             j = "" if f["joint"] is None else f" joint {f['joint']}"
-            print(f"  {f['effect']}{j}: {f['value']:.4g} {f['unit']}, gain {f['gain_mm']:.4f} mm"
+            gain = "" if f.get("gain_mm") is None else f", gain {f['gain_mm']:.4f} mm"
+            print(f"  {f['effect']}{j}: {f['value']:.4g} {f['unit']}{gain}"
                   f"  ({f['evidence'].get('text', '')})")
     else:
         print("findings: none")
     if report.get("suggestions"):
-        print("suggested, not applied (explicit-only effects that pass the rule on top of the selection):")
+        print("suggested, not applied (they pass the rule but worsen the extrapolation score):")
         for sug in report["suggestions"]:
             print(f"  {sug['candidate']}: CV {sug['cv_before_mm']:.4f} -> {sug['cv_mm']:.4f} mm "
                   f"({sug['n_params']} parameters, p = {sug['p_value']:.2g})")
@@ -234,7 +245,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated effects to fit, e.g. geometry,compliance@2 (default: run the diagnosis)")
     c.add_argument("--out", default="out", help="output folder")
     c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--test-fraction", type=float, default=0.25, help="share of poses held out for the report")
+    c.add_argument("--test-fraction", type=float, default=None,
+                   help="share of poses held out for the report (default 0.25; none below 100 poses)")
     c.add_argument("--error-model", choices=("full", "rotxyz"), default="full")
     c.add_argument("--orientation", dest="orientation", action="store_true", default=None,
                    help="fit the measured probe orientations (rx, ry, rz columns): the default when present")

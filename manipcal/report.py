@@ -82,9 +82,9 @@ def report_markdown(report: dict, cal) -> str:
                          f"{f['gain_mm']:.4f} | {f['evidence'].get('text', '')} |")
     if report.get("suggestions"):
         lines += ["", "### Suggested, not applied", "",
-                  "Explicit-only effects that pass the acceptance rule on top of the selected model, each "
-                  "on top of the ones before it. They are left out of the model because a joint-angle table "
-                  "corrects nothing outside the joint ranges it was fitted on. Fit them with "
+                  "Ripple tables that pass the acceptance rule on top of the selected model, each on top of the "
+                  "ones before it, but worsen the extrapolation score (CV with whole regions of the joint and "
+                  "torque space held out): left out of the model. Fit them with "
                   f"`--effects {report['suggested_effects']}` and compare on held-out data:", ""]
         for sug in report["suggestions"]:
             lines.append(f"- `{sug['candidate']}`: {sug['text']} (CV {sug['cv_before_mm']:.4f} -> "
