@@ -385,16 +385,20 @@ def _final_fit(model, x, poses, p_meas, rot_meas, prior_scale: float, robust: bo
         Distance error of each pose at the final fit.
     """
     per_pose = 3 if rot_meas is None else 6
-    w, prior = None, None
-    x_all, fit, ident = calibrate_model(model, poses, p_meas, x, rot_meas=rot_meas)
     outlier = np.zeros(poses.n, dtype=bool)
-    for _ in range(2 if (robust or prior_scale) else 0):
+    if not (robust or prior_scale):
+        x_all, fit, ident = calibrate_model(model, poses, p_meas, x, rot_meas=rot_meas)
+    x_all = x
+    # IRLS from the diagnosis's robust fit (a least-squares start would let the outliers pull the
+    # flexible parts away first: 2x the noise floor with 12 rows moved 5 mm, against 1.04x)
+    for _ in range(3 if (robust or prior_scale) else 0):
         p, _ = model.evaluate(x_all, poses, jacobian=False)
-        w_new, out_new, sigma = robust_weights(np.linalg.norm(p - p_meas, axis=1), ident.n_identifiable, per_pose)
+        w, out_new, sigma = robust_weights(np.linalg.norm(p - p_meas, axis=1), len(x_all), per_pose)
         if robust:
-            w, outlier = w_new, out_new
+            outlier = out_new
         prior = Prior(prior_sigma(model), prior_scale * sigma) if prior_scale else None
-        x_all, fit, ident = calibrate_model(model, poses, p_meas, x_all, rot_meas=rot_meas, row_weight=w, prior=prior)
+        x_all, fit, ident = calibrate_model(model, poses, p_meas, x_all, rot_meas=rot_meas,
+                                            row_weight=w if robust else None, prior=prior)
     p, _ = model.evaluate(x_all, poses, jacobian=False)
     return x_all, fit, ident, outlier, np.linalg.norm(p - p_meas, axis=1)
 
