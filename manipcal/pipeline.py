@@ -386,9 +386,9 @@ def _final_fit(model, x, poses, p_meas, rot_meas, prior_scale: float, robust: bo
     """
     per_pose = 3 if rot_meas is None else 6
     outlier = np.zeros(poses.n, dtype=bool)
+    x_all = x
     if not (robust or prior_scale):
         x_all, fit, ident = calibrate_model(model, poses, p_meas, x, rot_meas=rot_meas)
-    x_all = x
     # IRLS from the diagnosis's robust fit (a least-squares start would let the outliers pull the
     # flexible parts away first: 2x the noise floor with 12 rows moved 5 mm, against 1.04x)
     for _ in range(3 if (robust or prior_scale) else 0):
