@@ -296,7 +296,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     final_model = diag.selected.model.with_effects([e.prepare(robot, poses_all) if e.name == "transmission" else e
                                                     for e in diag.selected.model.effects])
     x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected.x, poses_all, data.p, rot_all,
-                                                       diag.prior_scale, diag.row_weight is not None)
+                                                       diag.prior_scale, True)
     outliers = [{"row": int(data.rows[i]), "residual_mm": float(d_all[i] * 1e3),
                  "split": "held out" if i in set(test.tolist()) else "train"} for i in np.flatnonzero(outlier)]
     if outliers:
