@@ -76,7 +76,7 @@ import pinocchio as pin
 import scipy.stats
 from threadpoolctl import threadpool_limits
 
-from .arm import ArmModel, joint_axis
+from .arm import ArmModel
 from .effects import Backlash, Compliance, ErrorFrames, JointOffset, Thermal, Transmission, error_frame_names
 from .effects.base import Effect, PoseSet
 from .effects.thermal import MIN_LINK_LENGTH, link_translation
@@ -406,10 +406,6 @@ class Diagnosis:
     def selected(self) -> Step:
         return self.steps[-1]
 
-    def prior(self) -> Prior:
-        """The prior of the selected model at the chosen weight."""
-        return Prior(prior_sigma(self.selected.model), self.prior_scale * self.sigma_m)
-
 
 def geometry_effects(model: ArmModel, poses: PoseSet, x: np.ndarray, error_model: str = "full",
                      rot_meas: np.ndarray | None = None) -> list[Effect]:
@@ -591,7 +587,7 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
     per_pose = 3 if rot_meas is None else 6
     meas = {"rot_meas": rot_meas, "rot_weight": rot_weight}
     state = {"w": None, "score": None, "scale": 0.0}
-    diag.prior_scale = 1.0   # until chosen: the MAP of the stated priors
+    diag.prior_scale = 1.0 if priors else 0.0   # until chosen: the MAP of the stated priors
     decided: dict[str, tuple[str, str]] = {}   # label -> (status, why), the last word wins
 
     def linearise(model, x):

@@ -8,7 +8,6 @@ outlier flags, the unproven compliance kept for extrapolation.
 import dataclasses
 
 import numpy as np
-import pytest
 
 from manipcal.diagnose import diagnose, gravity_torques
 from manipcal.effects import PoseSet
