@@ -106,11 +106,17 @@ def identifiability(
     J = np.asarray(J, dtype=float)
     if J.ndim != 2 or J.shape[1] != len(space):
         raise CalibrationError(f"expected a Jacobian of shape (m, {len(space)}), got {J.shape}")
-    n = J.shape[1]
+    m, n = J.shape
+    # Everything below depends on J only through J^T J (column norms, projections, the pivoted QR's
+    # R, least squares), so it runs on the triangle R of J = Q R, min(m, n) rows: the pivoted QR
+    # of R is that of J up to signs and round-off, and no (m x n) copy or Q of m rows is formed
+    # (on the IPA UR10, 53586 rows x 45-430 columns: 0.1-0.6 s and up to 0.5 GB a call).
+    J = compress_rows(J)
     norms = np.linalg.norm(J, axis=0)
     # A column that is zero up to round-off (a rotation about an axis through the measured point:
     # ~1e-17 against columns of ~1) must not be blown up to unit norm: below ZERO_COLUMN of the
     # largest column it is zero. Genuine columns of these problems span < 1e6 in scale.
+    # (Householder QR is column-wise backward stable: such a column stays that small in R.)
     zero = norms <= ZERO_COLUMN * (norms.max() if norms.size else 0.0)
     scale = np.where(zero, 1.0, norms)
     Js = np.where(zero, 0.0, J / scale)
@@ -133,10 +139,47 @@ def identifiability(
     kept_a = np.array(kept, dtype=int)
     eliminated = np.array([i for i in range(n) if i not in set(kept)], dtype=int)
     if kept_a.size and eliminated.size:
-        fold = np.linalg.lstsq(J[:, kept_a], J[:, eliminated], rcond=None)[0]
+        # the cut-off that lstsq(rcond=None) takes on the m rows of the uncompressed J
+        fold = np.linalg.lstsq(J[:, kept_a], J[:, eliminated], rcond=_EPS * max(m, kept_a.size))[0]
     else:
         fold = np.zeros((kept_a.size, eliminated.size))
     return Identifiability(kept=kept_a, eliminated=eliminated, fold=fold, ratios=ratios, space=space)
+
+
+_EPS = np.finfo(float).eps
+#: Rows of J taken per QR update in :func:`compress_rows` (at least 8 x its columns).
+COMPRESS_CHUNK = 4096
+
+
+def compress_rows(J: np.ndarray, R: np.ndarray | None = None, chunk: int | None = None) -> np.ndarray:
+    """A triangle with the Gram matrix of ``J`` (stacked under ``R``): R' with R'^T R' = [R; J]^T [R; J].
+
+    The R factor of QR, built a block of rows at a time (``[R; J_block] = Q R'``), so memory
+    stays at one block whatever the number of rows; least squares, column norms, pivoted QR and
+    projections on R' are those on the stacked rows (Q orthogonal). Call it on successive row
+    blocks to compress a Jacobian that is never held whole.
+
+    Parameters
+    ----------
+    J : ndarray, shape (m, n)
+    R : ndarray, shape (k, n), optional
+        A triangle of earlier rows.
+    chunk : int, optional
+        Rows per QR update; ``max(COMPRESS_CHUNK, 8 n)`` by default (the updates then cost
+        <= 1/8 more than one QR of all rows).
+
+    Returns
+    -------
+    ndarray, shape (min(k + m, n), n)
+        Upper triangular (trapezoidal with fewer rows than columns).
+    """
+    J = np.asarray(J, dtype=float)
+    n = J.shape[1]
+    chunk = chunk or max(COMPRESS_CHUNK, 8 * n)
+    for a in range(0, len(J), chunk):
+        block = J[a: a + chunk] if R is None else np.concatenate([R, J[a: a + chunk]])
+        R = np.linalg.qr(block, mode="r")
+    return np.zeros((0, n)) if R is None else R
 
 
 @dataclass(frozen=True)
