@@ -3,6 +3,7 @@
 Each reference below is the replaced implementation, verbatim but for names.
 """
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from manipcal.arm import ArmModel
@@ -80,3 +81,17 @@ def test_compress_rows_keeps_the_gram_matrix():
     R = compress_rows(J[3000:], compress_rows(J[:3000]))
     np.testing.assert_allclose(R.T @ R, J.T @ J, rtol=0, atol=1e-12 * np.abs(J.T @ J).max())
     assert compress_rows(J[:7]).shape == (7, 40)
+
+
+def test_cached_gravity_regressor_equals_pinocchio():
+    from manipcal.effects.compliance import gravity_regressor_rows
+
+    robot = load_robot("ur10")
+    q = np.random.default_rng(3).uniform(robot.lower, robot.upper, (50, robot.n_joints))
+    zero = np.zeros(robot.model.nv)
+    data = robot.model.createData()
+    for j in (2, 3, 2):  # the second request of joint 2 comes from the cache
+        ref = np.array([pin.computeJointTorqueRegressor(robot.model, data, qk, zero, zero)[j - 1] for qk in q])
+        Y = gravity_regressor_rows(robot, q, j)
+        np.testing.assert_array_equal(Y, ref)
+        Y[:] = 0.0  # the caller's copy: the cache is not touched

@@ -23,6 +23,7 @@ URDF gravity torque over the data.
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -50,12 +51,30 @@ def gravity_regressor_rows(robot, q: np.ndarray, joint: int) -> np.ndarray:
     -------
     ndarray, shape (N, 10 n) [N m per unit inertial parameter]
     """
-    model = robot.model
+    return np.ascontiguousarray(_gravity_regressor(robot.model, np.asarray(q, dtype=float))[:, joint - 1])
+
+
+#: The last few regressors (all rows, per pose set): the diagnosis asks for rows of every joint on
+#: the same poses at each linearisation (a pose-by-pose Pinocchio pass, 0.1 s on 8931 poses).
+_REGRESSORS: dict = {}
+_REGRESSORS_KEPT = 2
+
+
+def _gravity_regressor(model: pin.Model, q: np.ndarray) -> np.ndarray:
+    """Pinocchio's joint torque regressor at rest, shape (N, n, 10 n), read-only, cached."""
+    key = (id(model), q.shape, hashlib.sha1(np.ascontiguousarray(q)).digest())
+    hit = _REGRESSORS.get(key)
+    if hit is not None and hit[0] is model:
+        return hit[1]
     data = model.createData()
     zero = np.zeros(model.nv)
-    out = np.empty((len(q), 10 * (model.njoints - 1)))
+    out = np.empty((len(q), model.nv, 10 * (model.njoints - 1)))
     for k, qk in enumerate(q):
-        out[k] = pin.computeJointTorqueRegressor(model, data, qk, zero, zero)[joint - 1]
+        out[k] = pin.computeJointTorqueRegressor(model, data, qk, zero, zero)
+    out.flags.writeable = False
+    while len(_REGRESSORS) >= _REGRESSORS_KEPT:
+        _REGRESSORS.pop(next(iter(_REGRESSORS)))
+    _REGRESSORS[key] = (model, out)  # the model is kept with it, so its id is not reused meanwhile
     return out
 
 
