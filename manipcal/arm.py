@@ -74,8 +74,11 @@ class Maps:
 
     Attributes
     ----------
-    joint : list of (slice, ndarray (N, n, p))
-        Joint-angle change per unit parameter of each joint effect (its slice of x).
+    joint : list of (slice, ndarray, int or None)
+        Joint-angle change per unit parameter of each joint effect (its slice of x): an
+        effect that moves one joint j (0-based) keeps only that joint's row, (N, p) with j;
+        others the whole map, (N, n, p) with None. (A ripple table's dense map on 8931 poses
+        is 28 MB, five sixths of it zeros, and every Jacobian multiplied through them.)
     frame_const : list of (slice, ndarray (n, 6, p))
         Error twist per unit parameter of each pose-independent frame effect (geometry).
     frame_pose : list of (slice, ndarray (N, n, 6, p))
@@ -94,8 +97,11 @@ class Maps:
     def joint_changes(self, x: np.ndarray, N: int, n: int) -> np.ndarray:
         """dq, shape (N, n)."""
         dq = np.zeros((N, n))
-        for sl, A in self.joint:
-            dq += A @ x[sl]
+        for sl, A, j in self.joint:
+            if j is None:
+                dq += A @ x[sl]
+            else:
+                dq[:, j] += A @ x[sl]
         return dq
 
     def twists(self, x: np.ndarray, N: int, n: int) -> np.ndarray:
@@ -216,7 +222,7 @@ class ArmModel:
         joint, const, pose = [], [], []
         for e, sl in zip(self.effects, self.effect_slices()):
             if e.kind == "joint":
-                joint.append((sl, e.joint_map(self.robot, poses)))
+                joint.append((sl, *_compact_joint_map(e.joint_map(self.robot, poses))))
             elif hasattr(e, "constant_frame_map"):
                 const.append((sl, e.constant_frame_map(self.robot.n_joints)))
             else:
@@ -284,71 +290,123 @@ class ArmModel:
             return self.to_frame(p_base, reg, poses.station, frame), None
 
         kin = self._kinematics(poses.q + dq, tw, maps.constant_frames, tool)
-        p_base, R_tip, Jq, R_F, r_F = kin["p"], kin["R_tip"], kin["Jq"], kin["R_F"], kin["r_F"]
+        J = np.zeros((N, 3, P))
+        return self._point_jacobian(J, kin, reg, poses.station, tw, maps, frame), J
 
+    def evaluate_frames(self, x: np.ndarray, poses: PoseSet, maps: Maps | None = None):
+        """Points and probe orientations in each pose's tracker frame, with both Jacobians from
+        one kinematic pass (needs ``orientation``).
+
+        Returns
+        -------
+        p : ndarray, shape (N, 3) [m]
+            As :meth:`evaluate`.
+        R : ndarray, shape (N, 3, 3)
+            As :meth:`evaluate_orientation`.
+        J : ndarray, shape (N, 6, P)
+            Rows 0-2: d p / d x (:meth:`evaluate`); rows 3-5: the local rotation Jacobian
+            (:meth:`evaluate_orientation`).
+        """
+        if not self.orientation:
+            raise CalibrationError("this model has no probe rotation: build it with orientation=True")
+        n, S, N = self.robot.n_joints, len(self.stations), poses.n
+        x = self._checked(x)
+        maps = maps or self.maps(poses)
+        reg = x[: 6 * S].reshape(S, 6)
+        tw = maps.twists(x, N, n)
+        kin = self._kinematics(poses.q + maps.joint_changes(x, N, n), tw, maps.constant_frames, x[self.tool_slice])
+        J = np.zeros((N, 6, len(x)))
+        p = self._point_jacobian(J[:, :3], kin, reg, poses.station, tw, maps, "tracker")
+        R = self._rotation_jacobian(J[:, 3:], kin, x, poses.station, tw, maps)
+        return p, R, J
+
+    def _checked(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        P = len(self.space())
+        if x.shape != (P,):
+            raise CalibrationError(f"expected {P} parameters, got {x.shape}")
+        return x
+
+    def _point_jacobian(self, J: np.ndarray, kin: dict, reg: np.ndarray, st: np.ndarray, tw: np.ndarray,
+                        maps: Maps, frame: str) -> np.ndarray:
+        """Fill ``J`` (N, 3, P), zeros on entry, with d p / d x; returns the points in ``frame``."""
+        S, N = len(reg), len(st)
+        p_base, R_tip, Jq, R_F, r_F = kin["p"], kin["R_tip"], kin["Jq"], kin["R_F"], kin["r_F"]
         R_s = np.array([pin.exp3(w) for w in reg[:, 3:]]) if S else np.zeros((0, 3, 3))
-        st = poses.station
         p_out = self.to_frame(p_base, reg, st, frame)
         Rk = R_s[st] if frame == "tracker" else np.broadcast_to(np.eye(3), (N, 3, 3))
-
-        J = np.zeros((N, 3, P))
         if frame == "tracker":
             for s in range(S):
                 m = st == s
                 J[m, :, 6 * s: 6 * s + 3] = np.eye(3)
                 Jr = pin.Jexp3(reg[s, 3:])
                 J[m, :, 6 * s + 3: 6 * s + 6] = -R_s[s] @ skew(p_base[m]) @ Jr
-        J[:, :, 6 * S: 6 * S + 3] = np.einsum("nij,njk->nik", Rk, R_tip)
+        J[:, :, 6 * S: 6 * S + 3] = Rk @ R_tip
         # frame effects: R_F [I, -[r]x] Jexp6(e); joint effects: the point's joint Jacobian
         _effect_columns(J, Rk, np.concatenate([R_F, -R_F @ skew(r_F)], axis=3), Jq, tw, maps)
-        return p_out, J
+        return p_out
 
     def _kinematics(self, q: np.ndarray, tw: np.ndarray, constant: bool, tool: np.ndarray) -> dict:
-        """One Pinocchio pass per pose: what the Jacobians are made of (base frame).
+        """What the Jacobians are made of (base frame), for all poses at once.
 
         Returns a dict of ``p`` (N, 3) reflector positions, ``R_tip`` (N, 3, 3), ``Jq`` (N, 3, n)
         the reflector's joint Jacobian, ``Jw`` (N, 3, n) the tip's angular joint Jacobian,
         ``R_F`` (N, n, 3, 3) and ``r_F`` (N, n, 3): each error frame's rotation and the
         reflector expressed in it.
+
+        The batched NumPy chain of :meth:`_positions_batched` (over chunks of ``_CHUNK`` poses)
+        with each joint's world axis a and origin o taken on the way: a revolute joint moves the
+        reflector by a x (p - o) and turns the tip by a, a prismatic one moves it by a. This is
+        Pinocchio's joint Jacobian (``computeJointJacobians``, LOCAL_WORLD_ALIGNED, shifted to
+        the reflector), which the pose-by-pose loop it replaced read (equal to 1e-15,
+        tests/test_linear_cost.py); on the UR10 with 8931 poses 35 ms against 0.72 s.
         """
-        robot = self.robot
-        n, N = robot.n_joints, len(q)
-        model = pin.Model(robot.model)  # workspace copy: the caller's model is never touched
-        data = model.createData()
-        nominal = [model.jointPlacements[i + 1].copy() for i in range(1, n)]
-        nominal.append(model.frames[robot.tip_id].placement.copy())
-
-        def set_placements(twists):
-            pert = []
-            for i in range(n):
-                M = nominal[i] * pin.exp6(twists[i])
-                if i < n - 1:
-                    model.jointPlacements[i + 2] = M
-                pert.append(M)
-            return pert
-
-        pert = set_placements(tw[0]) if N else []
+        n, N = self.robot.n_joints, len(q)
         out = {"p": np.empty((N, 3)), "R_tip": np.empty((N, 3, 3)), "Jq": np.empty((N, 3, n)),
                "Jw": np.empty((N, 3, n)), "R_F": np.empty((N, n, 3, 3)), "r_F": np.empty((N, n, 3))}
-        for k in range(N):
-            if not constant and k:
-                pert = set_placements(tw[k])
-            pin.computeJointJacobians(model, data, q[k])
-            oMn = data.oMi[n]
-            oMtip = oMn * pert[n - 1]
-            out["R_tip"][k] = oMtip.rotation
-            p = oMtip.translation + oMtip.rotation @ tool
-            out["p"][k] = p
-            Jn = pin.getJointJacobian(model, data, n, pin.LOCAL_WORLD_ALIGNED)
-            out["Jq"][k] = Jn[:3] - skew(p - oMn.translation) @ Jn[3:]
-            out["Jw"][k] = Jn[3:]
-            for i in range(n):
-                oF = data.oMi[i + 1] * pert[i]
-                out["R_F"][k, i] = oF.rotation
-                out["r_F"][k, i] = oF.rotation.T @ (p - oF.translation)
+        for a in range(0, N, _CHUNK):
+            b = min(a + _CHUNK, N)
+            self._kinematics_chunk(q[a:b], tw[a:b], constant, tool, {k: v[a:b] for k, v in out.items()})
         return out
 
-    def evaluate_orientation(self, x: np.ndarray, poses: PoseSet, maps: Maps | None = None):
+    def _kinematics_chunk(self, q: np.ndarray, tw: np.ndarray, constant: bool, tool: np.ndarray,
+                          out: dict) -> None:
+        """:meth:`_kinematics` of a few poses, written into the views ``out``."""
+        robot = self.robot
+        model = robot.model
+        n, N = robot.n_joints, len(q)
+        placements = [model.jointPlacements[i].homogeneous for i in range(1, n + 1)]
+        placements.append(model.frames[robot.tip_id].placement.homogeneous)
+        F = np.empty((N, n, 4, 4))  # error frame i: after joint i + 1, on joint i + 2's placement
+        axes, origins = np.empty((N, n, 3)), np.empty((N, n, 3))
+        prismatic = np.zeros(n, dtype=bool)
+        T = np.broadcast_to(np.eye(4), (N, 4, 4))
+        for i in range(n):
+            P = placements[i]
+            if i >= 1:
+                P = self._perturbed(P, tw, i - 1, constant)
+            T = T @ P
+            if i >= 1:
+                F[:, i - 1] = T
+            prismatic[i], axis = joint_axis(model.joints[i + 1])
+            # the joint's motion keeps its axis (and, revolute, its origin): read them before it
+            axes[:, i] = T[:, :3, :3] @ axis
+            origins[:, i] = T[:, :3, 3]
+            T = T @ _motion_batch(prismatic[i], axis, q[:, i])
+        F[:, n - 1] = T @ self._perturbed(placements[n], tw, n - 1, constant)
+        R_tip, t_tip = F[:, n - 1, :3, :3], F[:, n - 1, :3, 3]
+        p = R_tip @ tool + t_tip
+        out["p"][:] = p
+        out["R_tip"][:] = R_tip
+        lever = np.cross(axes, p[:, None, :] - origins)  # (N, n, 3)
+        out["Jq"][:] = np.where(prismatic[None, :, None], axes, lever).transpose(0, 2, 1)
+        out["Jw"][:] = np.where(prismatic[None, :, None], 0.0, axes).transpose(0, 2, 1)
+        R_F = F[:, :, :3, :3]
+        out["R_F"][:] = R_F
+        # r_F = R_F^T (p - t_F)
+        out["r_F"][:] = np.einsum("nkji,nkj->nki", R_F, p[:, None, :] - F[:, :, :3, 3])
+
+    def evaluate_orientation(self, x: np.ndarray, poses: PoseSet, maps: Maps | None = None, jacobian: bool = True):
         """Predicted probe orientation in each pose's tracker frame and its Jacobian.
 
         The probe frame is ``base_in_tracker * oMtip * exp3(tool_r)`` (needs ``orientation``).
@@ -359,32 +417,45 @@ class ArmModel:
         Returns
         -------
         R : ndarray, shape (N, 3, 3)
-        Jrot : ndarray, shape (N, 3, P) [rad per unit parameter]
+        Jrot : ndarray, shape (N, 3, P) [rad per unit parameter], or None without ``jacobian``
         """
         if not self.orientation:
             raise CalibrationError("this model has no probe rotation: build it with orientation=True")
-        n, S, N = self.robot.n_joints, len(self.stations), poses.n
-        x = np.asarray(x, dtype=float)
-        P = len(self.space())
+        n, N = self.robot.n_joints, poses.n
+        x = self._checked(x)
         maps = maps or self.maps(poses)
-        reg = x[: 6 * S].reshape(S, 6)
-        w_tool = x[6 * S + 3: 6 * S + 6]
         dq = maps.joint_changes(x, N, n)
         tw = maps.twists(x, N, n)
+        if not jacobian:
+            R_tip = self._tips_batched(poses.q + dq, tw, maps.constant_frames)[:, :3, :3]
+            return self._probe_rotation(R_tip, x, poses.station), None
         kin = self._kinematics(poses.q + dq, tw, maps.constant_frames, x[self.tool_slice])
-        R_s = np.array([pin.exp3(w) for w in reg[:, 3:]])[poses.station]
-        R_tool = pin.exp3(w_tool)
-        R = R_s @ kin["R_tip"] @ R_tool
+        Jrot = np.zeros((N, 3, len(x)))
+        return self._rotation_jacobian(Jrot, kin, x, poses.station, tw, maps), Jrot
+
+    def _probe_rotation(self, R_tip: np.ndarray, x: np.ndarray, st: np.ndarray) -> np.ndarray:
+        """The probe frame in each pose's tracker frame, ``R_s R_tip exp3(tool_r)``."""
+        S = len(self.stations)
+        R_s = np.array([pin.exp3(w) for w in x[: 6 * S].reshape(S, 6)[:, 3:]])[st]
+        return R_s @ R_tip @ pin.exp3(x[6 * S + 3: 6 * S + 6])
+
+    def _rotation_jacobian(self, Jrot: np.ndarray, kin: dict, x: np.ndarray, st: np.ndarray, tw: np.ndarray,
+                           maps: Maps) -> np.ndarray:
+        """Fill ``Jrot`` (N, 3, P), zeros on entry, with the local rotation Jacobian; returns R."""
+        S = len(self.stations)
+        reg = x[: 6 * S].reshape(S, 6)
+        w_tool = x[6 * S + 3: 6 * S + 6]
+        R_s = np.array([pin.exp3(w) for w in reg[:, 3:]])[st]
+        R = R_s @ kin["R_tip"] @ pin.exp3(w_tool)
         Rt = np.transpose(R, (0, 2, 1))  # world (tracker) angular velocity -> local
-        Jrot = np.zeros((N, 3, P))
         for s in range(S):
-            m = poses.station == s
+            m = st == s
             Jrot[m, :, 6 * s + 3: 6 * s + 6] = Rt[m] @ R_s[m] @ pin.Jexp3(reg[s, 3:])
         Jrot[:, :, 6 * S + 3: 6 * S + 6] = pin.Jexp3(w_tool)
         # the angular block of each error twist rotates the probe by R_F dw; joints by their axes
         R_F = kin["R_F"]
         _effect_columns(Jrot, Rt @ R_s, np.concatenate([np.zeros_like(R_F), R_F], axis=3), kin["Jw"], tw, maps)
-        return R, Jrot
+        return R
 
     def to_frame(self, p_base: np.ndarray, reg: np.ndarray, station: np.ndarray, frame: str) -> np.ndarray:
         """Base-frame points (N, 3) [m] into each pose's tracker frame (``frame="tracker"``) or as they
@@ -401,16 +472,25 @@ class ArmModel:
 
         The same chain as Pinocchio's forward kinematics (checked against it to 1e-12 in the
         tests), vectorised over poses: per joint one batched 4x4 product with the (perturbed)
-        placement and one with the joint's motion. This is the prediction path; the
-        identification Jacobian uses Pinocchio pose by pose.
+        placement and one with the joint's motion. The identification Jacobian
+        (:meth:`_kinematics`) runs the same chain.
         """
-        robot = self.robot
-        model = robot.model
-        n, N = robot.n_joints, len(q)
+        n, N = self.robot.n_joints, len(q)
         if constant and N <= _SMALL_BATCH:
             return self._positions_few(q, tw[0] if len(tw) else np.zeros((n, 6)), tool)
         if N > _CHUNK:
             return np.concatenate([self._positions_batched(q[i: i + _CHUNK], tw[i: i + _CHUNK], constant, tool)
+                                   for i in range(0, N, _CHUNK)])
+        T = self._tips_batched(q, tw, constant)
+        return np.einsum("nij,j->ni", T[:, :3, :3], tool) + T[:, :3, 3]
+
+    def _tips_batched(self, q: np.ndarray, tw: np.ndarray, constant: bool) -> np.ndarray:
+        """The tip frames in the base frame, shape (N, 4, 4): the chain of :meth:`_positions_batched`."""
+        robot = self.robot
+        model = robot.model
+        n, N = robot.n_joints, len(q)
+        if N > _CHUNK:
+            return np.concatenate([self._tips_batched(q[i: i + _CHUNK], tw[i: i + _CHUNK], constant)
                                    for i in range(0, N, _CHUNK)])
         placements = [model.jointPlacements[i].homogeneous for i in range(1, n + 1)]
         placements.append(model.frames[robot.tip_id].placement.homogeneous)
@@ -421,8 +501,7 @@ class ArmModel:
                 P = self._perturbed(P, tw, i - 1, constant)
             prismatic, axis = joint_axis(model.joints[i + 1])
             T = (T @ P) @ _motion_batch(prismatic, axis, q[:, i])
-        T = T @ self._perturbed(placements[n], tw, n - 1, constant)
-        return np.einsum("nij,j->ni", T[:, :3, :3], tool) + T[:, :3, 3]
+        return T @ self._perturbed(placements[n], tw, n - 1, constant)
 
     def _positions_few(self, q: np.ndarray, tw: np.ndarray, tool: np.ndarray) -> np.ndarray:
         """A few poses: Pinocchio's forward kinematics on a cached perturbed workspace."""
@@ -469,7 +548,7 @@ class ArmModel:
     @staticmethod
     def _perturbed(P: np.ndarray, tw: np.ndarray, i: int, constant: bool) -> np.ndarray:
         """Placement P right-multiplied by exp6 of frame i's error twist: (4, 4) or (N, 4, 4)."""
-        if constant:
+        if constant or _same_rows(tw[:, i]):
             return P @ pin.exp6(tw[0, i]).homogeneous if len(tw) and np.any(tw[0, i]) else P
         return P @ np.array([pin.exp6(t).homogeneous for t in tw[:, i]])
 
@@ -542,19 +621,37 @@ def _effect_columns(J: np.ndarray, Rk: np.ndarray, B: np.ndarray, Jq: np.ndarray
     N, n = B.shape[0], B.shape[1]
     if maps.frame_const or maps.frame_pose:
         if np.any(tw):
-            if maps.constant_frames:
+            if maps.constant_frames or _same_rows(tw):
                 B = B @ np.array([pin.Jexp6(tw[0, i]) for i in range(n)])
             else:
                 B = B @ np.array([[pin.Jexp6(tw[k, i]) for i in range(n)] for k in range(N)])
-        B = np.einsum("nij,nkjc->nkic", Rk, B)
+        # (N, 3, 6 n): pose by pose, the output row against (frame, twist component); the
+        # contractions over frames and components are then BLAS products (einsum's were 0.1 s of
+        # a 0.15 s Jacobian on 8931 UR10 poses)
+        B = (Rk[:, None] @ B).transpose(0, 2, 1, 3).reshape(N, 3, 6 * n)
         for sl, G in maps.frame_const:
-            J[:, :, sl] = np.einsum("nijc,icp->njp", B, G)
+            J[:, :, sl] = (B.reshape(3 * N, 6 * n) @ G.reshape(6 * n, -1)).reshape(N, 3, -1)
         for sl, G in maps.frame_pose:
-            J[:, :, sl] = np.einsum("nijc,nicp->njp", B, G)
+            J[:, :, sl] = B @ G.reshape(N, 6 * n, -1)
     if maps.joint:
         Jq = Rk @ Jq
-        for sl, A in maps.joint:
-            J[:, :, sl] = Jq @ A
+        for sl, A, j in maps.joint:
+            # one joint: the product with the others' zero rows added nothing
+            J[:, :, sl] = Jq @ A if j is None else Jq[:, :, j, None] * A[:, None, :]
+
+
+def _compact_joint_map(A: np.ndarray) -> tuple[np.ndarray, int | None]:
+    """A joint map (N, n, p) as :class:`Maps` keeps it: ``(A[:, j], j)`` when only joint j moves."""
+    moved = np.flatnonzero(np.any(A != 0.0, axis=(0, 2)))
+    if len(moved) > 1:
+        return A, None
+    j = int(moved[0]) if len(moved) else 0
+    return np.ascontiguousarray(A[:, j, :]), j
+
+
+def _same_rows(tw: np.ndarray) -> bool:
+    """True when every pose has the same error twists (pose-dependent effects at zero)."""
+    return len(tw) > 0 and bool(np.all(tw == tw[:1]))
 
 
 def kabsch(points_from: np.ndarray, points_to: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

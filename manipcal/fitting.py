@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .arm import ArmModel, Maps, kabsch
+from . import so3
+from .arm import _CHUNK, ArmModel, Maps, kabsch
 from .effects.base import PoseSet
 from .errors import CalibrationError
 from .identify import Fit, Identifiability, identifiability, levenberg_marquardt
@@ -58,7 +59,21 @@ ORIENTATION_WEIGHT_M = 0.2
 
 def rotation_residual(R_meas: np.ndarray, R: np.ndarray) -> np.ndarray:
     """log3(R_meas^T R) per pose, shape (N, 3) [rad]."""
-    return np.array([pin.log3(a.T @ b) for a, b in zip(R_meas, R)])
+    return so3.log3(_relative(R_meas, R))
+
+
+def _relative(R_meas: np.ndarray, R: np.ndarray) -> np.ndarray:
+    return np.matmul(np.transpose(R_meas, (0, 2, 1)), R)
+
+
+def _weigh_rotation_rows(J: np.ndarray, R_meas: np.ndarray, R: np.ndarray, rot_weight: float) -> np.ndarray:
+    """Rows 3-5 of ``J`` (N, 6, P) from local rotation Jacobians to the weighted residual's,
+    ``rot_weight * Jlog3(R_meas^T R) @ J[:, 3:]``, in place, a chunk of poses at a time (no
+    temporary of J's size)."""
+    Jl = rot_weight * so3.jlog3(_relative(R_meas, R))
+    for a in range(0, len(J), _CHUNK):
+        J[a: a + _CHUNK, 3:] = Jl[a: a + _CHUNK] @ J[a: a + _CHUNK, 3:]
+    return J
 
 
 def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarray,
@@ -110,19 +125,18 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
         r = (p - p_meas).ravel()
         if rot_meas is None:
             return r
-        R, _ = model.evaluate_orientation(x, poses, maps)
+        R, _ = model.evaluate_orientation(x, poses, maps, jacobian=False)
         return np.concatenate([r, rot_weight * rotation_residual(rot_meas, R).ravel()])
 
     def jacobian(xf):
         x = full(xf)
-        _, J = model.evaluate(x, poses, maps)
-        J = J[:, :, free].reshape(3 * poses.n, -1)
         if rot_meas is None:
-            return J
-        R, Jrot = model.evaluate_orientation(x, poses, maps)
-        Jl = np.array([pin.Jlog3(a.T @ b) for a, b in zip(rot_meas, R)])
-        Jr = rot_weight * (Jl @ Jrot[:, :, free]).reshape(3 * poses.n, -1)
-        return np.vstack([J, Jr])
+            _, J = model.evaluate(x, poses, maps)
+            return J[:, :, free].reshape(3 * poses.n, -1)
+        _, R, J = model.evaluate_frames(x, poses, maps)
+        J = _weigh_rotation_rows(J[:, :, free], rot_meas, R, rot_weight)
+        # positions of all poses, then their orientations: the residual's order
+        return np.concatenate([J[:, :3].reshape(3 * poses.n, -1), J[:, 3:].reshape(3 * poses.n, -1)])
 
     fit = levenberg_marquardt(residual, jacobian, x_full[free], max_nfev=max_nfev)
     return full(fit.x), fit
@@ -138,14 +152,12 @@ def stacked(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, 
     J : ndarray, shape (N, K, P)
     """
     maps = maps or model.maps(poses)
-    p, J = model.evaluate(x, poses, maps)
-    r = p - p_meas
     if rot_meas is None:
-        return r, J
-    R, Jrot = model.evaluate_orientation(x, poses, maps)
-    Jl = np.array([pin.Jlog3(a.T @ b) for a, b in zip(rot_meas, R)])
-    return (np.concatenate([r, rot_weight * rotation_residual(rot_meas, R)], axis=1),
-            np.concatenate([J, rot_weight * (Jl @ Jrot)], axis=1))
+        p, J = model.evaluate(x, poses, maps)
+        return p - p_meas, J
+    p, R, J = model.evaluate_frames(x, poses, maps)
+    return (np.concatenate([p - p_meas, rot_weight * rotation_residual(rot_meas, R)], axis=1),
+            _weigh_rotation_rows(J, rot_meas, R, rot_weight))
 
 
 def initial_probe_rotation(model: ArmModel, poses: PoseSet, x: np.ndarray, rot_meas: np.ndarray) -> np.ndarray:

@@ -116,7 +116,9 @@ def test_gravity_torque_equals_pinocchio_regressor(urdf):
 
 
 def test_batched_prediction_equals_pinocchio_path():
-    """evaluate(jacobian=False) (batched NumPy chain, batched gravity) against the Pinocchio pass."""
+    """evaluate(jacobian=False) (batched gravity through Pinocchio, each effect's own evaluation)
+    against the identification pass (the effects' linear maps; its chain is checked against
+    Pinocchio's joint Jacobians in test_linear_cost.py)."""
     robot = load_robot("iiwa7")
     rng = np.random.default_rng(6)
     q = rng.uniform(robot.lower, robot.upper, (40, 7))
@@ -127,7 +129,7 @@ def test_batched_prediction_equals_pinocchio_path():
     model = ArmModel(robot, ("0",), tuple(effects))
     x = rng.normal(0.0, 1e-3, len(model.space()))
     p_fast, _ = model.evaluate(x, poses, jacobian=False)
-    p_pin, _ = model.evaluate(x, poses)  # the identification pass (Pinocchio per pose)
+    p_pin, _ = model.evaluate(x, poses)  # the identification pass
     np.testing.assert_allclose(p_fast, p_pin, atol=1e-12)  # same chain, round-off only
 
 

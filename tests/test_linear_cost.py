@@ -1,17 +1,65 @@
-"""Batched and compressed paths (issue 13, "linear cost") against the code they replaced.
+"""The batched paths (issue 13, "linear cost") against the pose-by-pose code they replaced.
 
-Each reference below is the replaced implementation, verbatim but for names.
+Each reference below is the replaced implementation, verbatim but for names. Tolerances: the
+same arithmetic in another order (a chain of ~8 4x4 products, a 3x3 log) differs by a few ulp of
+quantities of size ~1-10 (metres, rotations, m/rad), so 1e-13 absolute; near a half turn acos
+loses digits (measured 2e-14 at 3 rad), hence 1e-13 there too. Where the replaced code and the
+new one do identical products with exact zeros added or left out, equality is exact.
 """
 import numpy as np
 import pinocchio as pin
 import pytest
 
-from manipcal.arm import ArmModel
-from manipcal.effects import Compliance, ErrorFrames, JointOffset, PoseSet, Transmission, error_frame_names
+from manipcal import arm, so3
+from manipcal.arm import ArmModel, Maps, skew
+from manipcal.effects import Compliance, ErrorFrames, JointOffset, PoseSet, Thermal, Transmission, error_frame_names
 from manipcal.effects.base import direction_from_order
+from manipcal.effects.ripple import Ripple
 from manipcal.fitting import stacked
 from manipcal.identify import compress_rows, identifiability
 from manipcal.robot import load_robot
+
+ATOL = 1e-13  # see module docstring
+
+
+def _kinematics_pinocchio(model, q, tw, constant, tool):
+    """The replaced ArmModel._kinematics: one Pinocchio pass per pose."""
+    robot = model.robot
+    n, N = robot.n_joints, len(q)
+    pm = pin.Model(robot.model)
+    data = pm.createData()
+    nominal = [pm.jointPlacements[i + 1].copy() for i in range(1, n)]
+    nominal.append(pm.frames[robot.tip_id].placement.copy())
+
+    def set_placements(twists):
+        pert = []
+        for i in range(n):
+            M = nominal[i] * pin.exp6(twists[i])
+            if i < n - 1:
+                pm.jointPlacements[i + 2] = M
+            pert.append(M)
+        return pert
+
+    pert = set_placements(tw[0]) if N else []
+    out = {"p": np.empty((N, 3)), "R_tip": np.empty((N, 3, 3)), "Jq": np.empty((N, 3, n)),
+           "Jw": np.empty((N, 3, n)), "R_F": np.empty((N, n, 3, 3)), "r_F": np.empty((N, n, 3))}
+    for k in range(N):
+        if not constant and k:
+            pert = set_placements(tw[k])
+        pin.computeJointJacobians(pm, data, q[k])
+        oMn = data.oMi[n]
+        oMtip = oMn * pert[n - 1]
+        out["R_tip"][k] = oMtip.rotation
+        p = oMtip.translation + oMtip.rotation @ tool
+        out["p"][k] = p
+        Jn = pin.getJointJacobian(pm, data, n, pin.LOCAL_WORLD_ALIGNED)
+        out["Jq"][k] = Jn[:3] - skew(p - oMn.translation) @ Jn[3:]
+        out["Jw"][k] = Jn[3:]
+        for i in range(n):
+            oF = data.oMi[i + 1] * pert[i]
+            out["R_F"][k, i] = oF.rotation
+            out["r_F"][k, i] = oF.rotation.T @ (p - oF.translation)
+    return out
 
 
 def _setup(urdf, N, effects, seed=0, orientation=True, stations=("A", "B")):
@@ -22,6 +70,70 @@ def _setup(urdf, N, effects, seed=0, orientation=True, stations=("A", "B")):
                     direction=direction_from_order(q))
     model = ArmModel(robot, stations, tuple(e.prepare(robot, poses) for e in effects), orientation=orientation)
     return robot, poses, model, rng.normal(0.0, 1e-2, len(model.space()))
+
+
+@pytest.mark.parametrize("urdf", ["iiwa7", "ur10", "tiago"])  # tiago: a prismatic joint first
+@pytest.mark.parametrize("pose_dependent", [False, True])
+def test_batched_kinematics_equal_the_pinocchio_loop(urdf, pose_dependent):
+    n = load_robot(urdf).n_joints
+    effects = [ErrorFrames(tuple(error_frame_names(n, "full")))] + [Thermal(3)] * pose_dependent
+    N = arm._CHUNK + 5  # a full chunk and a remainder
+    _, poses, model, x = _setup(urdf, N, effects)
+    maps = model.maps(poses)
+    assert maps.constant_frames is not pose_dependent
+    tw = maps.twists(x, N, n)
+    q = poses.q + maps.joint_changes(x, N, n)
+    new = model._kinematics(q, tw, maps.constant_frames, x[model.tool_slice])
+    ref = _kinematics_pinocchio(model, q, tw, maps.constant_frames, x[model.tool_slice])
+    for key in ref:
+        np.testing.assert_allclose(new[key], ref[key], rtol=0, atol=ATOL, err_msg=key)
+
+
+def test_log3_and_jlog3_equal_pinocchio():
+    rng = np.random.default_rng(1)
+    angles = [0.0, 1e-12, 1e-8, 1e-5, 1e-4, 1.3e-4, 1e-3, 0.1, 1.0, 3.0, np.pi - 1e-4, np.pi - 1e-7, np.pi]
+    axes = rng.normal(size=(len(angles) * 30, 3))
+    axes /= np.linalg.norm(axes, axis=1)[:, None]
+    R = np.array([pin.exp3(a * t) for a, t in zip(axes, np.repeat(angles, 30))])
+    R[::7] += rng.normal(0.0, 1e-9, R[::7].shape)  # not quite orthonormal: both renormalise
+    np.testing.assert_allclose(so3.log3(R), [pin.log3(r) for r in R], rtol=0, atol=ATOL)
+    np.testing.assert_allclose(so3.jlog3(R), [pin.Jlog3(r) for r in R], rtol=0, atol=ATOL)
+
+
+def test_stacked_equals_the_separate_passes():
+    """stacked (one kinematic pass, batched log3 / Jlog3) against the replaced formulation."""
+    n = 7
+    effects = [ErrorFrames(tuple(error_frame_names(n, "full"))), JointOffset(2), Compliance(2), Transmission(3),
+               Thermal(3), Ripple(4)]
+    _, poses, model, x = _setup("iiwa7", 300, effects)
+    maps = model.maps(poses)
+    p_meas = model.evaluate(x, poses, maps, jacobian=False)[0] + 1e-4
+    R_meas = model.evaluate_orientation(x + 1e-3, poses, maps)[0]
+    w = 0.2
+    r, J = stacked(model, x, poses, p_meas, maps, rot_meas=R_meas, rot_weight=w)
+    # the replaced code
+    p, Jp = model.evaluate(x, poses, maps)
+    R, Jrot = model.evaluate_orientation(x, poses, maps)
+    Jl = np.array([pin.Jlog3(a.T @ b) for a, b in zip(R_meas, R)])
+    r_ref = np.concatenate([p - p_meas, w * np.array([pin.log3(a.T @ b) for a, b in zip(R_meas, R)])], axis=1)
+    J_ref = np.concatenate([Jp, w * (Jl @ Jrot)], axis=1)
+    np.testing.assert_allclose(r, r_ref, rtol=0, atol=ATOL)
+    np.testing.assert_allclose(J, J_ref, rtol=0, atol=ATOL * 100)  # compliance columns reach ~1e2 m/(rad/(N m))
+    # without the Jacobian: the batched chain's rotations
+    np.testing.assert_allclose(model.evaluate_orientation(x, poses, maps, jacobian=False)[0], R, rtol=0, atol=ATOL)
+
+
+def test_compact_joint_maps_are_exact():
+    """A one-joint map keeps its joint's row only: the products with the zero rows added nothing."""
+    effects = [ErrorFrames(tuple(error_frame_names(7, "full"))), Compliance(2), Transmission(3), Ripple(4)]
+    _, poses, model, x = _setup("iiwa7", 200, effects)
+    maps = model.maps(poses)
+    assert all(j is not None for _, _, j in maps.joint)
+    dense = [(sl, e.joint_map(model.robot, poses), None) for e, sl in zip(model.effects, model.effect_slices())
+             if e.kind == "joint"]
+    maps_dense = Maps(dense, maps.frame_const, maps.frame_pose)
+    for a, b in zip(model.evaluate_frames(x, poses, maps), model.evaluate_frames(x, poses, maps_dense)):
+        np.testing.assert_array_equal(a, b)
 
 
 def _identifiability_full_rows(J, tol=1e-8, groups=None):
