@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from .arm import ArmModel
 from .calibration import Calibration
@@ -166,6 +167,9 @@ def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarra
     return np.linalg.norm(p - p_meas, axis=1) * 1e3
 
 
+# One BLAS thread, as in the diagnosis: its final fit and identifiability on all poses (71466 x 43 on
+# the IPA UR10's series A) took 2-10x longer with two threads while other jobs shared the 2 cores.
+@threadpool_limits.wrap(limits=1, user_api="blas")
 def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | None = None,
                   seed: int = 0, test_fraction: float = 0.25, error_model: str = "full",
                   folds: int = 5, plots: bool = True, orientation: bool | None = None,
@@ -233,7 +237,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
             err = _errors_mm(st.model, st.x, poses_all.subset(test), data.p[test])
             row.update(test_mean_mm=float(err.mean()), test_max_mm=float(err.max()))
             if rot_all is not None:
-                R, _ = st.model.evaluate_orientation(st.x, poses_all.subset(test))
+                R, _ = st.model.evaluate_orientation(st.x, poses_all.subset(test), jacobian=False)
                 ang = np.degrees(np.linalg.norm(rotation_residual(rot_all[test], R), axis=1))
                 row.update(test_rot_mean_deg=float(ang.mean()), test_rot_max_deg=float(ang.max()))
         else:
