@@ -38,6 +38,7 @@ from manipcal.simulate import SimSpec, simulate  # noqa: E402
 
 SHARED = REPO / ".." / "shared"
 IPA_SERIES_C = SHARED / "data" / "ipa-robot-accuracy" / "Series_C" / "measurements_random_poses.csv"
+IPA_SERIES_A = SHARED / "data" / "ipa-robot-accuracy" / "Series_A" / "measurements_grid.csv"
 FIGAROH_PYTHON = Path(os.environ.get("FIGAROH_PYTHON", "/tmp/figaroh-venv/bin/python"))
 
 #: Simulated iiwa scenarios: hidden effects on top of the random geometry (SimSpec defaults:

@@ -2,7 +2,9 @@
 
 Each ``bench_*`` function returns a dict (JSON-ready) with its figures; ``benchmarks/run.py``
 prints and saves them. Run this file with ``--memory-child N`` to get one diagnosis's peak RSS
-(used by :func:`bench_memory` in a fresh subprocess, so earlier work does not inflate the peak).
+(used by :func:`bench_memory` in a fresh subprocess, so earlier work does not inflate the peak),
+or with ``--cli-child CSV OUT`` for one default ``python -m manipcal calibrate`` run's wall time
+and peak RSS (:func:`bench_series_a`).
 """
 from __future__ import annotations
 
@@ -211,11 +213,71 @@ def bench_memory(sizes=(800, 3000)) -> dict:
     return {"rows": rows, "load": bc.load()}
 
 
+#: Issue 13 point 6 ("linear cost"): the default run on IPA series A (11911 poses, orientations).
+SERIES_A_TARGET_S = 30.0
+SERIES_A_TARGET_MB = 600.0
+
+
+def _cli_child(csv: str, out: str) -> dict:
+    """The default ``python -m manipcal calibrate CSV --urdf ur10 --tip tool0 --no-plots`` in this
+    (fresh) process: its wall time from the command line to the written outputs, and the peak RSS."""
+    import contextlib
+
+    from manipcal.__main__ import main as cli
+
+    t0 = time.perf_counter()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        rc = cli(["calibrate", csv, "--urdf", "ur10", "--tip", "tool0", "--no-plots", "--out", out])
+    dt = time.perf_counter() - t0
+    report = json.loads((Path(out) / "report.json").read_text())
+    return {"n_poses": report["n_poses"], "rc": rc, "wall_s": dt, "peak_rss_mb": _vm_kib("VmHWM") / 1024,
+            "selected": report["selected"], "suggested_effects": report["suggested_effects"]}
+
+
+def bench_series_a(sizes=(1500, 3000, 6000, None)) -> dict:
+    """The default calibrate run on IPA series A (its first n poses; None: all), each in a fresh
+    subprocess: the run's wall time (``wall_s``; ``process_s`` adds interpreter start-up and
+    imports) and the process's peak RSS (``VmHWM``). The IPA file is converted to a tracker CSV
+    in a temporary folder (the data folder is never written)."""
+    from manipcal.ipa import import_ipa
+
+    if not bc.IPA_SERIES_A.is_file():
+        return {"rows": [], "skipped": f"IPA series A not found at {bc.IPA_SERIES_A}: skipped"}
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bench_series_a_") as tmp:
+        full = Path(tmp) / "A.csv"
+        n_all = import_ipa(bc.IPA_SERIES_A, full)
+        lines = full.read_text().splitlines(keepends=True)
+        for n in sizes:
+            csv = full
+            if n is not None and n < n_all:
+                csv = Path(tmp) / f"A_{n}.csv"
+                csv.write_text("".join(lines[: n + 1]))
+            out = Path(tmp) / f"out_{n}"
+            t0 = time.perf_counter()
+            proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--cli-child", str(csv), str(out)],
+                                  capture_output=True, text=True, timeout=3600)
+            process_s = time.perf_counter() - t0
+            if proc.returncode != 0:
+                rows.append({"n_poses": n or n_all, "error": proc.stderr.strip().splitlines()[-1:]})
+                continue
+            rows.append(dict(json.loads(proc.stdout.strip().splitlines()[-1]), process_s=process_s, load=bc.load()))
+    full_row = next((r for r in rows if r.get("n_poses") == n_all and "error" not in r), None)
+    met = None if full_row is None else bool(full_row["process_s"] <= SERIES_A_TARGET_S
+                                             and full_row["peak_rss_mb"] <= SERIES_A_TARGET_MB)
+    return {"rows": rows, "met": met, "target_s": SERIES_A_TARGET_S, "target_mb": SERIES_A_TARGET_MB}
+
+
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description="child process of bench_memory")
-    parser.add_argument("--memory-child", type=int, required=True, metavar="N")
+    parser = argparse.ArgumentParser(description="child process of bench_memory / bench_series_a")
+    group = parser.add_mutually_exclusive_group(required=True)
+    group.add_argument("--memory-child", type=int, metavar="N")
+    group.add_argument("--cli-child", nargs=2, metavar=("CSV", "OUT"))
     args = parser.parse_args(argv)
-    print(json.dumps(_memory_child(args.memory_child)))
+    if args.cli_child:
+        print(json.dumps(_cli_child(*args.cli_child)))
+    else:
+        print(json.dumps(_memory_child(args.memory_child)))
     return 0
 
 

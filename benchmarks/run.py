@@ -11,6 +11,9 @@ Sections (``benchmarks/README.md`` says what each number means):
 * ``prediction`` ``Calibration.predict`` throughput against a Pinocchio FK loop; target: at least
                  half the FK-loop throughput;
 * ``memory``     peak RSS of the diagnosis (800, 3000 poses), each in a fresh subprocess;
+* ``series_a``   the default ``python -m manipcal calibrate`` on IPA series A (1500, 3000, 6000
+                 poses and all 11911; quick: all only), wall time and peak RSS, each in a fresh
+                 subprocess; target: all of it in <= 30 s and <= 600 MB;
 * ``accuracy``   held-out error of nominal / geometry / selected models against the noise floor
                  (simulated iiwa scenarios, real UR10 series C when /work/shared is present);
 * ``figaroh``    manipcal's geometric calibration and FIGAROH's on the same training poses;
@@ -34,7 +37,7 @@ import bench_accuracy
 import bench_core
 import bench_figaroh
 
-SECTIONS = ("jacobian", "diagnosis", "prediction", "memory", "accuracy", "figaroh", "ur10_splits")
+SECTIONS = ("jacobian", "diagnosis", "prediction", "memory", "series_a", "accuracy", "figaroh", "ur10_splits")
 #: Sections run by default (``ur10_splits`` takes 2-3 minutes of FIGAROH per draw: ask for it).
 DEFAULT_SECTIONS = SECTIONS[:-1]
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -48,6 +51,7 @@ def run_sections(sections, quick: bool, n_splits: int = 5) -> dict:
         "diagnosis": lambda: bench_core.bench_diagnosis((100, 400, 800) if quick else (100, 400, 800, 3000)),
         "prediction": lambda: bench_core.bench_prediction(),
         "memory": lambda: bench_core.bench_memory((800,) if quick else (800, 3000)),
+        "series_a": lambda: bench_core.bench_series_a((None,) if quick else (1500, 3000, 6000, None)),
         "accuracy": lambda: bench_accuracy.bench_accuracy(*((400, 200) if quick else (800, 400))),
         "figaroh": lambda: bench_figaroh.bench_figaroh(quick),
         "ur10_splits": lambda: bench_figaroh.bench_ur10_splits(tuple(range(n_splits))),
@@ -85,6 +89,13 @@ def render(name: str, r: dict) -> str:
                                     ("before_diagnosis_mb", "before diagnosis MB", ".0f"),
                                     ("diagnosis_increase_mb", "diagnosis adds MB", ".0f"),
                                     ("wall_s", "diagnosis s", ".1f"), ("error", "error", "")])
+    if name == "series_a":
+        if r.get("skipped"):
+            return r["skipped"]
+        return bc.table(r["rows"], [("n_poses", "poses", "d"), ("wall_s", "run s", ".1f"),
+                                    ("process_s", "process s", ".1f"), ("peak_rss_mb", "peak RSS MB", ".0f"),
+                                    ("selected", "selected model", ""), ("load", "load 1/5/15 min", ""),
+                                    ("error", "error", "")])
     if name == "accuracy":
         text = bc.table(r["rows"], [
             ("data", "data", ""), ("n_train", "train", "d"), ("n_test", "test", "d"),
@@ -124,7 +135,7 @@ def render(name: str, r: dict) -> str:
 
 
 def summarize_targets(res: dict) -> list[dict]:
-    """The four targets of the brief, met or not, with the numbers."""
+    """The targets of the briefs, met or not, with the numbers."""
     out = []
     if "diagnosis" in res:
         d = res["diagnosis"]
@@ -132,6 +143,12 @@ def summarize_targets(res: dict) -> list[dict]:
         if row:
             out.append({"target": "diagnosis of 800 poses under 60 s", "met": d["met"],
                         "value": f"{row['wall_s']:.1f} s (load {row['load'][0]})"})
+    if "series_a" in res and res["series_a"].get("met") is not None:
+        a = res["series_a"]
+        row = max(a["rows"], key=lambda x: x.get("n_poses", 0))
+        out.append({"target": f"default calibrate on IPA series A in <= {a['target_s']:.0f} s and "
+                              f"<= {a['target_mb']:.0f} MB", "met": a["met"],
+                    "value": f"{row['process_s']:.1f} s, {row['peak_rss_mb']:.0f} MB (load {row['load'][0]})"})
     if "prediction" in res:
         p = res["prediction"]
         worst = min((x for x in p["rows"] if x["case"].startswith("batched")), key=lambda x: x["ratio"])
