@@ -73,6 +73,7 @@ from typing import Callable
 
 import numpy as np
 import pinocchio as pin
+import scipy.linalg
 import scipy.stats
 from threadpoolctl import threadpool_limits
 
@@ -81,8 +82,12 @@ from .effects import Backlash, Compliance, ErrorFrames, JointOffset, Thermal, Tr
 from .effects.base import Effect, PoseSet
 from .effects.thermal import MIN_LINK_LENGTH, link_translation
 from .fitting import ORIENTATION_WEIGHT_M, calibrate_model, fit_model, prior_sigma, stacked
-from .identify import Prior, identifiability
+from .identify import Prior, compress_rows, identifiability
 
+#: Poses per block when a fold's rows are compressed to their triangle (1000 poses x 6 rows x
+#: ~350 columns: 17 MB a block on the IPA UR10 with ripple candidates).
+_POSE_BLOCK = 1000
+_XYZ = np.arange(3)
 #: Minimum relative CV gain for acceptance (rule (a) above).
 MIN_REL_GAIN = 0.02
 #: Significance level of the nested F-test (rule (b) above).
@@ -257,24 +262,46 @@ class _Linear:
     def folds(self) -> np.ndarray:
         return self.fold_sets["random"]
 
-    def with_scale(self, scale: float) -> "_Linear":
-        """The same problem with another prior weight (triangles shared)."""
-        return _Linear(self.r0, self.J, self.folds, regions=self.fold_sets["region"], x=self.x, sigma=self.sigma,
-                       scale=scale, row_weight=self.w, score=self.score, _cache=self._cache, _shift=self._shift)
+    def _own_triangles(self, kind: str) -> dict:
+        """Per fold of ``kind``, the triangle of its own weighted rows of [J r0], built a block
+        of poses at a time (every pose is compressed once per fold set, nothing of J's size is
+        copied)."""
+        key = ("own", kind)
+        if key not in self._cache:
+            base = self.r0 + self.J @ self._shift if self._shift.any() else self.r0   # the undisturbed residual
+            folds = self.fold_sets[kind]
+            tris = {}
+            for f in np.unique(folds):
+                idx = np.flatnonzero(folds == f)
+                R = None
+                for a in range(0, len(idx), _POSE_BLOCK):
+                    ii = idx[a: a + _POSE_BLOCK]
+                    w = self.w[ii][:, None, None]
+                    A = np.concatenate([self.J[ii] * w, base[ii][:, :, None] * w], axis=2)
+                    R = compress_rows(A.reshape(-1, self.P + 1), R)
+                tris[f] = R
+            self._cache[key] = tris
+        return self._cache[key]
 
     def _triangle(self, key) -> np.ndarray:
+        """The triangle of the training rows of fold ``key = (kind, f)`` (``("all", 0)``: every
+        row), from the folds' own triangles: the QR of the others' stacked."""
         if key not in self._cache:
             kind, f = key
-            base = self.r0 + self.J @ self._shift if self._shift.any() else self.r0   # the undisturbed residual
-            rows = np.ones(len(self.r0), dtype=bool) if kind == "all" else self.fold_sets[kind] != f
-            wr = self.w[rows][:, None, None]
-            A = np.concatenate([self.J[rows] * wr, base[rows][:, :, None] * wr], axis=2).reshape(-1, self.P + 1)
-            self._cache[key] = np.linalg.qr(A, mode="r")
+            own = self._own_triangles("random" if kind == "all" else kind)
+            parts = [R for g, R in own.items() if kind == "all" or g != f]
+            self._cache[key] = np.linalg.qr(np.concatenate(parts), mode="r")
         R = self._cache[key]
         if self._shift.any():   # residual r0 = base - J shift: in the triangle's column space exactly
             R = R.copy()
             R[:, self.P] -= R[:, : self.P] @ self._shift
         return R
+
+    @property
+    def triangle(self) -> np.ndarray:
+        """The triangle of all weighted rows of [J r0], shape (<= P + 1, P + 1): column norms,
+        identifiability and least squares on it are those of all rows."""
+        return self._triangle(("all", 0))
 
     def _solve(self, R: np.ndarray, cols: np.ndarray, scale: float | None = None) -> np.ndarray:
         # all of R's rows: the last one (when there is one) is zero but for the residual's
@@ -290,7 +317,9 @@ class _Linear:
                 Ap[np.arange(len(d)), np.flatnonzero(on)] = d
                 A = np.vstack([A, Ap])
                 b = np.concatenate([b, -d * self.x[cols][on]])
-        return np.linalg.lstsq(A, b, rcond=None)[0]
+        # pivoted QR (LAPACK gelsy): a fold may not determine every column (a ripple knot whose
+        # poses are all held out), and it is 5-10x faster than the SVD on these 400-column problems
+        return scipy.linalg.lstsq(A, b, lapack_driver="gelsy", check_finite=False)[0]
 
     def cv(self, cols: np.ndarray, kind: str = "random", scale: float | None = None) -> float:
         """Mean held-out distance error [m] refitting ``cols`` in each fold of ``kind``
@@ -298,21 +327,21 @@ class _Linear:
         cols = np.asarray(cols, dtype=int)
         folds = self.fold_sets[kind]
         errs = np.full(len(self.r0), np.nan)
-        Jc = self.J[:, :, cols]  # the columns first: J[te] would copy every column of J per fold
         for f in np.unique(folds):
-            te = folds == f
+            te = np.flatnonzero(folds == f)
             dx = self._solve(self._triangle((kind, f)), cols, scale)
-            res = self.r0[te] + Jc[te] @ dx
-            errs[te] = np.linalg.norm(res[:, :3], axis=1)
+            # only the held-out poses' position rows of the refitted columns are gathered
+            res = self.r0[te, :3] + self.J[np.ix_(te, _XYZ, cols)] @ dx
+            errs[te] = np.linalg.norm(res, axis=1)
         return float(np.mean(errs[self.score]))
 
     def fit(self, cols: np.ndarray, scale: float | None = None) -> np.ndarray:
         """The linearised MAP step on all training rows for ``cols``, shape (len(cols),)."""
-        return self._solve(self._triangle(("all", 0)), np.asarray(cols, dtype=int), scale)
+        return self._solve(self.triangle, np.asarray(cols, dtype=int), scale)
 
     def rss(self, cols: np.ndarray) -> float:
         """Weighted residual sum of squares of the least-squares fit of ``cols`` (no prior)."""
-        R = self._triangle(("all", 0))
+        R = self.triangle
         cols = np.asarray(cols, dtype=int)
         e = R[:, cols] @ self._solve(R, cols, 0.0) + R[:, self.P]
         return float(e @ e)
@@ -512,10 +541,19 @@ def _candidates_on_top(cur: Step, cands: list, linearise) -> tuple:
         cols_c = np.arange(start, start + len(c.space()))
         start += len(cols_c)
         trial = cur.model.with_effects(list(cur.model.effects) + [c])
-        free_t = _free_columns(trial, lin.J[:, :, np.concatenate([np.arange(P_cur), cols_c])], lin.w)
+        free_t = _free_on_triangle(trial, lin.triangle[:, np.concatenate([np.arange(P_cur), cols_c])])
         new = cols_c[free_t[P_cur:]]
         blocks.append((c, new if new.size else None, free_t))
     return lin, blocks
+
+
+def _free_on_triangle(model: ArmModel, R: np.ndarray) -> np.ndarray:
+    """Identifiable columns of ``model`` from a triangle of its (weighted) Jacobian's rows
+    (:attr:`_Linear.triangle`: the same Gram matrix, so the same pivoted QR), as a mask."""
+    ident = identifiability(R, model.space(), groups=model.groups())
+    free = np.zeros(R.shape[1], dtype=bool)
+    free[ident.kept] = True
+    return free
 
 
 def _free_columns(model: ArmModel, J: np.ndarray, row_weight: np.ndarray | None = None) -> np.ndarray:
@@ -611,11 +649,16 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
             p, _ = model.evaluate(x, poses, jacobian=False)
             d = np.linalg.norm(p - p_meas, axis=1)
             w, outlier, sigma = robust_weights(d, int(free.sum()), per_pose)
+            # converged (IRLS): the same outliers, every weight within 1 %, the noise within 1 %
+            settled = (state["w"] is not None and np.array_equal(w > 0, state["w"] > 0)
+                       and np.max(np.abs(w - state["w"])) < 0.01 and abs(sigma - diag.sigma_m) < 0.01 * sigma)
             if robust:
                 state["w"], state["score"] = w, ~outlier
                 diag.outliers, diag.row_weight = np.flatnonzero(outlier), w
             diag.sigma_m, diag.residual_mm = sigma, d * 1e3
             state["scale"] = diag.prior_scale * sigma if priors else 0.0
+            if settled:
+                break
             if k < rounds:
                 x = refit(model, x, free)
         return x
@@ -652,7 +695,7 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
 
     # 2. robust weights: IRLS on the geometry model (least squares first, then MAP at the noise)
     xg = refit(geo, xg, freeg)
-    xg = reweigh(geo, xg, freeg, 3)
+    xg = reweigh(geo, xg, freeg, 2)
     if diag.outliers.size:
         say(f"{diag.outliers.size} pose(s) flagged as gross outliers (> {OUTLIER_K:g} x {diag.sigma_m * 1e3:.4f} mm), "
             "left out of the fits and scores")
@@ -921,11 +964,12 @@ def _ripple_tables(diag, robot, poses, linearise, refit, make_step, m_scalar, de
         cols_in, cv_in, cvr_in, rss_in = cols, cvt, cvr, rss_t
     if not applied:
         return
+    del lin, found   # the candidates' Jacobian: not held beside the trial's
     effects = [c for c, _, _ in applied]
     trial = cur.model.with_effects(list(cur.model.effects) + effects)
     x0 = np.concatenate([cur.x, np.zeros(len(trial.space()) - len(cur.x))])
     lt = linearise(trial, x0)
-    free_t = _free_columns(trial, lt.J, lt.w)
+    free_t = _free_on_triangle(trial, lt.triangle[:, : lt.P])
     del lt
     xt = refit(trial, x0, free_t)
     st, lint = make_step(cur.name + "".join(f" + {c.label}" for c in effects), trial, xt, free_t)

@@ -115,8 +115,8 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
     x : ndarray, shape (P,)
         Full parameter vector at the optimum.
     fit : Fit
-        On the free parameters; ``fit.residual`` has shape (3 N,) [m] (positions, then
-        weighted orientations: (6 N,)), then the prior rows when there is a prior.
+        On the free parameters; ``fit.residual`` has shape (3 N,) [m] (with orientations
+        (6 N,): each pose's position, then its weighted orientation), then the prior rows.
     """
     maps = maps or model.maps(poses)
     P = len(model.space())
@@ -128,12 +128,9 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
             f"{int(free.sum())} parameters to identify; need at least {int(np.ceil(free.sum() / per_pose))} poses")
     x_full = np.array(x0, dtype=float)
     w = None if row_weight is None else np.asarray(row_weight, dtype=float)
-    w3 = None if w is None else np.repeat(w, 3)
     d = prior.weights(free) if prior is not None and prior.active else None
-    if d is not None and not np.any(d):
-        d = None
-    if d is not None:
-        d_rows = np.flatnonzero(d)
+    d_rows = np.zeros(0, dtype=int) if d is None else np.flatnonzero(d)
+    n_free, K = int(free.sum()), per_pose
 
     def full(xf):
         x = x_full.copy()
@@ -143,37 +140,34 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
     def residual(xf):
         x = full(xf)
         p, _ = model.evaluate(x, poses, maps, jacobian=False)
-        r = (p - p_meas).ravel()
+        r = p - p_meas
         if rot_meas is not None:
             R, _ = model.evaluate_orientation(x, poses, maps, jacobian=False)
-            rr = rot_weight * rotation_residual(rot_meas, R).ravel()
-        if w3 is not None:
-            r = r * w3
-            if rot_meas is not None:
-                rr = rr * w3
-        parts = [r] if rot_meas is None else [r, rr]
-        if d is not None:
-            parts.append(d[d_rows] * xf[d_rows])
-        return np.concatenate(parts) if len(parts) > 1 else r
+            r = np.concatenate([r, rot_weight * rotation_residual(rot_meas, R)], axis=1)
+        if w is not None:
+            r = r * w[:, None]
+        return np.concatenate([r.ravel(), d[d_rows] * xf[d_rows]]) if d_rows.size else r.ravel()
 
     def jacobian(xf):
         x = full(xf)
         if rot_meas is None:
             _, J = model.evaluate(x, poses, maps)
-            J = J[:, :, free].reshape(3 * poses.n, -1)
-            parts = [J if w3 is None else J * w3[:, None]]
         else:
             _, R, J = model.evaluate_frames(x, poses, maps)
-            J = _weigh_rotation_rows(J[:, :, free], rot_meas, R, rot_weight)
+            J = _weigh_rotation_rows(J, rot_meas, R, rot_weight)
+        # the rows of each pose together (the residual's order), the free columns, the robust
+        # weights and the prior rows written into one array a block of poses at a time
+        out = np.empty((K * poses.n + d_rows.size, n_free))
+        for a in range(0, poses.n, _CHUNK):
+            blk = J[a: a + _CHUNK][:, :, free]
             if w is not None:
-                J *= w[:, None, None]
-            # positions of all poses, then their orientations: the residual's order
-            parts = [J[:, :3].reshape(3 * poses.n, -1), J[:, 3:].reshape(3 * poses.n, -1)]
-        if d is not None:
-            Jp = np.zeros((len(d_rows), parts[0].shape[1]))
-            Jp[np.arange(len(d_rows)), d_rows] = d[d_rows]
-            parts.append(Jp)
-        return np.concatenate(parts) if len(parts) > 1 else parts[0]
+                blk *= w[a: a + _CHUNK, None, None]
+            out[K * a: K * (a + len(blk))] = blk.reshape(-1, n_free)
+        del J
+        out[K * poses.n:] = 0.0
+        if d_rows.size:
+            out[K * poses.n + np.arange(d_rows.size), d_rows] = d[d_rows]
+        return out
 
     fit = levenberg_marquardt(residual, jacobian, x_full[free], max_nfev=max_nfev)
     return full(fit.x), fit
@@ -243,9 +237,12 @@ def calibrate_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray,
     else:
         x = np.array(x0, dtype=float)
     _, J = stacked(model, x, poses, p_meas, maps, rot_meas, rot_weight)
-    if row_weight is not None:
-        J = J * np.asarray(row_weight, dtype=float)[:, None, None]
+    if row_weight is not None:   # in place, a block at a time: no second array of J's size
+        w = np.asarray(row_weight, dtype=float)
+        for a in range(0, len(J), _CHUNK):
+            J[a: a + _CHUNK] *= w[a: a + _CHUNK, None, None]
     ident = identifiability(J.reshape(-1, P), model.space(), groups=model.groups())
+    del J
     free = np.zeros(P, dtype=bool)
     free[ident.kept] = True
     x, fit = fit_model(model, poses, p_meas, x, free, maps, rot_meas=rot_meas, rot_weight=rot_weight,

@@ -246,6 +246,69 @@ class Fit:
         return np.sqrt(np.clip(np.diag(self.cov), 0.0, None))
 
 
+#: Above this many Jacobian entries the fit runs on the QR triangle of [J r] (LAPACK's blocked QR,
+#: a block of rows at a time) instead of MINPACK's unblocked one: on 36000 x 450 one
+#: factorisation takes 1.3 s against 3.8 s per MINPACK iteration (one BLAS thread).
+TRIANGLE_LM_ENTRIES = 2_000_000
+#: Relative decrease of the sum of squares below which the triangle LM stops (at least): 1e-10
+#: of the RSS moves the parameters by ~1e-5 of their uncertainty; MINPACK's 1e-12 cost one more
+#: Jacobian per fit (a quarter of a fit's time on the IPA UR10's series A).
+TRIANGLE_FTOL = 1e-10
+
+
+def _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol) -> Fit:
+    """Levenberg-Marquardt whose steps are solved on the triangle of [J r].
+
+    Each iteration compresses the Jacobian and the residual to R (``compress_rows``; R^T R is
+    their Gram matrix) and solves the damped step ``min |R_J d + R_r|^2 + lam |D d|^2``
+    (Marquardt's scaling D^2 = diag(J^T J)) on R's few rows; a step is taken when it lowers the
+    sum of squares, else the damping grows. Stops when the relative decrease falls below
+    ``ftol`` (at least :data:`TRIANGLE_FTOL`) or the step below ``xtol`` relative to x.
+    """
+    ftol = max(ftol, TRIANGLE_FTOL)
+    x = np.array(x0, dtype=float)
+    n = x.size
+    r = residual(x)
+    cost, nfev, lam, A = float(r @ r), 1, None, None
+    while nfev < max_nfev:
+        J = jacobian(x)
+        R = None
+        for a in range(0, len(r), COMPRESS_CHUNK):
+            R = compress_rows(np.column_stack([J[a: a + COMPRESS_CHUNK], r[a: a + COMPRESS_CHUNK]]), R)
+        del J
+        RJ, Rr = R[:, :n], R[:, n]
+        A = RJ.T @ RJ
+        D = np.sqrt(np.clip(np.diag(A), 1e-300, None))
+        # the problems here are nearly linear and start close to their minimum (closed-form
+        # registration, then the fit of the model before): Gauss-Newton, damped only when a step
+        # fails (Marquardt damping from 1e-3 slowed ill-conditioned directions to a factor ~100
+        # per iteration: 7-12 iterations instead of 3)
+        lam = 1e-9 if lam is None else lam
+        done = False
+        while True:
+            M = np.vstack([RJ, np.sqrt(lam) * np.diag(D)])
+            d = scipy.linalg.lstsq(M, np.concatenate([-Rr, np.zeros(n)]), lapack_driver="gelsy",
+                                   check_finite=False)[0]
+            x_new = x + d
+            r_new = residual(x_new)
+            nfev += 1
+            c_new = float(r_new @ r_new)
+            if c_new <= cost:
+                rel = (cost - c_new) / max(cost, 1e-300)
+                x, r, cost, lam = x_new, r_new, c_new, max(lam / 10.0, 1e-12)
+                done = rel <= ftol or np.linalg.norm(d) <= xtol * (xtol + np.linalg.norm(x))
+                break
+            lam = max(lam * 10.0, 1e-6)
+            if lam > 1e16 or nfev >= max_nfev:   # no step lowers the cost: at the minimum
+                done = True
+                break
+        if done:
+            break
+    dof = max(len(r) - n, 1)
+    cov = cost / dof * np.linalg.pinv(A) if A is not None else np.zeros((n, n))
+    return Fit(x, cov, r, cost, nfev)
+
+
 def levenberg_marquardt(
     residual: Callable[[np.ndarray], np.ndarray],
     jacobian: Callable[[np.ndarray], np.ndarray],
@@ -277,6 +340,8 @@ def levenberg_marquardt(
         raise CalibrationError(
             f"too few measurements: {m} scalar residuals for {x0.size} parameters"
         )
+    if m * x0.size > TRIANGLE_LM_ENTRIES:
+        return _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol)
     method = "lm" if m >= x0.size else "trf"
     sol = scipy.optimize.least_squares(residual, x0, jac=jacobian, method=method,
                                        max_nfev=max_nfev, xtol=xtol, ftol=ftol, gtol=1e-14)

@@ -393,18 +393,21 @@ def _final_fit(model, x, poses, p_meas, rot_meas, prior_scale: float, robust: bo
     x_all = x
     if not (robust or prior_scale):
         x_all, fit, ident = calibrate_model(model, poses, p_meas, x, rot_meas=rot_meas)
-    # IRLS from the diagnosis's robust fit (a least-squares start would let the outliers pull the
+    # IRLS from the diagnosis's robust fit (a least-squares start lets the outliers pull the
     # flexible parts away first: 2x the noise floor with 12 rows moved 5 mm, against 1.04x)
-    for _ in range(3 if (robust or prior_scale) else 0):
+    # (one IRLS round: the diagnosis's weights have converged on the training poses; the flags
+    # reported are those of the final residuals)
+    if robust or prior_scale:
         p, _ = model.evaluate(x_all, poses, jacobian=False)
-        w, out_new, sigma = robust_weights(np.linalg.norm(p - p_meas, axis=1), len(x_all), per_pose)
-        if robust:
-            outlier = out_new
+        w, _, sigma = robust_weights(np.linalg.norm(p - p_meas, axis=1), len(x_all), per_pose)
         prior = Prior(prior_sigma(model), prior_scale * sigma) if prior_scale else None
         x_all, fit, ident = calibrate_model(model, poses, p_meas, x_all, rot_meas=rot_meas,
                                             row_weight=w if robust else None, prior=prior)
     p, _ = model.evaluate(x_all, poses, jacobian=False)
-    return x_all, fit, ident, outlier, np.linalg.norm(p - p_meas, axis=1)
+    d = np.linalg.norm(p - p_meas, axis=1)
+    if robust:
+        outlier = robust_weights(d, ident.n_identifiable, per_pose)[1]
+    return x_all, fit, ident, outlier, d
 
 
 def suggested_effects(model, suggestions: list) -> str | None:
