@@ -624,7 +624,7 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
     diag = Diagnosis(folds=fold_description(n, folds))
     per_pose = 3 if rot_meas is None else 6
     meas = {"rot_meas": rot_meas, "rot_weight": rot_weight}
-    state = {"w": None, "score": None, "scale": 0.0}
+    state = {"w": None, "score": None, "scale": 0.0, "fitted": (None, None, None)}
     diag.prior_scale = 1.0 if priors else 0.0   # until chosen: the MAP of the stated priors
     decided: dict[str, tuple[str, str]] = {}   # label -> (status, why), the last word wins
 
@@ -634,6 +634,7 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
                        row_weight=state["w"], score=state["score"])
 
     def refit(model, x0, free):
+        state["fitted"] = (model, state["w"], state["scale"])   # what the last fit used
         return fit_model(model, poses, p_meas, x0, free, **meas, row_weight=state["w"],
                          prior=Prior(prior_sigma(model), state["scale"]))[0]
 
@@ -649,9 +650,13 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
             p, _ = model.evaluate(x, poses, jacobian=False)
             d = np.linalg.norm(p - p_meas, axis=1)
             w, outlier, sigma = robust_weights(d, int(free.sum()), per_pose)
-            # converged (IRLS): the same outliers, every weight within 1 %, the noise within 1 %
-            settled = (state["w"] is not None and np.array_equal(w > 0, state["w"] > 0)
-                       and np.max(np.abs(w - state["w"])) < 0.01 and abs(sigma - diag.sigma_m) < 0.01 * sigma)
+            # converged (IRLS): the last fit was of this model with the same outliers, every weight
+            # within 1 % and the prior weight within 1 % of these
+            m_fit, w_fit, scale_fit = state.get("fitted", (None, None, None))
+            scale = diag.prior_scale * sigma if priors else 0.0
+            settled = (m_fit is model and (w_fit is None) == (not robust)
+                       and (w_fit is None or (np.array_equal(w > 0, w_fit > 0) and np.max(np.abs(w - w_fit)) < 0.01))
+                       and abs(scale - scale_fit) <= 0.01 * max(scale, 1e-300))
             if robust:
                 state["w"], state["score"] = w, ~outlier
                 diag.outliers, diag.row_weight = np.flatnonzero(outlier), w
