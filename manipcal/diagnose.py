@@ -42,9 +42,10 @@ The search, on the training poses:
    ``transmission@5``, ``backlash@3``, ``thermal@4``): the best is accepted if it passes the
    rule (flexible ones: and the extrapolation check), then the search repeats on the extended
    model until no candidate passes.
-5. **kept unproven**: the compliance of every joint that carries gravity (:data:`GRAVITY_SHARE`)
-   and is not yet in the model is added, best first, when neither CV error grows and its sag
-   stays within :data:`PLAUSIBLE_SIGMAS` prior standard deviations.
+5. **kept unproven**: the compliance of the joint that carries the most gravity, when not yet in
+   the model, is added when neither CV error grows and its sag stays within
+   :data:`PLAUSIBLE_SIGMAS` prior standard deviations; then the mass part of each compliance in
+   the model, under its prior (:func:`_keep_unproven`).
 6. **ripple tables** (``ripple@j``) are tried last, greedily, by the rule and the
    extrapolation check; those that pass the rule but not the check are *suggested*, not applied.
 
