@@ -207,3 +207,35 @@ def test_cached_gravity_regressor_equals_pinocchio():
         Y = gravity_regressor_rows(robot, q, j)
         np.testing.assert_array_equal(Y, ref)
         Y[:] = 0.0  # the caller's copy: the cache is not touched
+
+
+def test_lm_on_the_triangle_finds_minpacks_minimum(iiwa, monkeypatch):
+    """The large-problem path of levenberg_marquardt (steps solved on the QR triangle of [J r])
+    reaches the same minimum as MINPACK, with robust weights and a prior in the fit."""
+    import manipcal.identify as identify
+    from manipcal.arm import ArmModel
+    from manipcal.effects import Compliance, ErrorFrames, PoseSet, error_frame_names
+    from manipcal.fitting import calibrate_model, prior_sigma
+    from manipcal.simulate import SimSpec, simulate
+
+    cols, _ = simulate(iiwa, SimSpec(n_poses=300, seed=5, compliance={2: 2e-5}))
+    poses = PoseSet(q=cols["q"], station=np.zeros(300, dtype=int))
+    model = ArmModel(iiwa, ("0",), (ErrorFrames(tuple(error_frame_names(7, "rotxyz"))),
+                                    Compliance(2).prepare(iiwa, poses)), orientation=True)
+    w = np.ones(300)
+    w[:5] = 0.3
+    prior = identify.Prior(prior_sigma(model), 1e-5)
+    fits = {}
+    for name, entries in (("minpack", 10 ** 12), ("triangle", 0)):
+        monkeypatch.setattr(identify, "TRIANGLE_LM_ENTRIES", entries)
+        x, fit, _ = calibrate_model(model, poses, cols["p"], rot_meas=cols["rot"], row_weight=w, prior=prior)
+        fits[name] = (x, fit)
+    (x1, f1), (x2, f2) = fits["minpack"], fits["triangle"]
+    # one minimum: the sums of squares agree to the triangle's stopping rule (1e-10 relative
+    # decrease); the two optimisers stop at different points of the valley's weakly determined
+    # directions (near-redundant last-frame rotations and probe rotation), which move the
+    # predicted points by far less than the 10 um tracker noise
+    assert f2.rss == pytest.approx(f1.rss, rel=1e-8)
+    p1, _ = model.evaluate(x1, poses, jacobian=False)
+    p2, _ = model.evaluate(x2, poses, jacobian=False)
+    assert np.max(np.linalg.norm(p1 - p2, axis=1)) < 1e-9   # measured 1.5e-13 m
