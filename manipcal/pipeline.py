@@ -390,19 +390,18 @@ def _final_fit(model, x, poses, p_meas, rot_meas, prior_scale: float, robust: bo
     """
     per_pose = 3 if rot_meas is None else 6
     outlier = np.zeros(poses.n, dtype=bool)
-    x_all = x
-    if not (robust or prior_scale):
-        x_all, fit, ident = calibrate_model(model, poses, p_meas, x, rot_meas=rot_meas)
-    # IRLS from the diagnosis's robust fit (a least-squares start lets the outliers pull the
-    # flexible parts away first: 2x the noise floor with 12 rows moved 5 mm, against 1.04x)
-    # (one IRLS round: the diagnosis's weights have converged on the training poses; the flags
-    # reported are those of the final residuals)
     if robust or prior_scale:
-        p, _ = model.evaluate(x_all, poses, jacobian=False)
-        w, _, sigma = robust_weights(np.linalg.norm(p - p_meas, axis=1), len(x_all), per_pose)
+        # one IRLS round from the diagnosis's robust fit, whose weights have converged on the
+        # training poses (a least-squares start lets the outliers pull the flexible parts away
+        # first: 2x the noise floor with 12 rows moved 5 mm, against 1.03x); the flags reported
+        # are those of the final residuals
+        p, _ = model.evaluate(x, poses, jacobian=False)
+        w, _, sigma = robust_weights(np.linalg.norm(p - p_meas, axis=1), len(x), per_pose)
         prior = Prior(prior_sigma(model), prior_scale * sigma) if prior_scale else None
-        x_all, fit, ident = calibrate_model(model, poses, p_meas, x_all, rot_meas=rot_meas,
+        x_all, fit, ident = calibrate_model(model, poses, p_meas, x, rot_meas=rot_meas,
                                             row_weight=w if robust else None, prior=prior)
+    else:
+        x_all, fit, ident = calibrate_model(model, poses, p_meas, x, rot_meas=rot_meas)
     p, _ = model.evaluate(x_all, poses, jacobian=False)
     d = np.linalg.norm(p - p_meas, axis=1)
     if robust:
