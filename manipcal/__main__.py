@@ -60,6 +60,7 @@ def print_summary(report: dict, out: Path) -> None:
         print(f"  to fit them: --effects {report['suggested_effects']}")
     print(f"\nwrote {out}/calibration.json, report.json, report.md"
           + (", calibrated.urdf" if report.get("calibrated_urdf") else "")
+          + (f", meshes/ ({copied} files)" if (copied := (report.get("calibrated_urdf_meshes") or {}).get("copied_files")) else "")
           + "".join(f", {p}" for p in report.get("plots", [])))
 
 
@@ -75,7 +76,8 @@ def cmd_calibrate(args) -> int:
                             limit_tol=args.limit_tolerance, joint_types=robot.joint_types())
     res = run_calibrate(robot, data, args.out, effects=args.effects, seed=args.seed,
                         test_fraction=args.test_fraction, error_model=args.error_model,
-                        plots=not args.no_plots, orientation=args.orientation, progress=say)
+                        plots=not args.no_plots, orientation=args.orientation,
+                        copy_meshes=args.copy_meshes, progress=say)
     print_summary(res.report, Path(args.out))
     return 0
 
@@ -253,6 +255,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--no-orientation", dest="orientation", action="store_false",
                    help="fit positions only, even when the file has orientations")
     c.add_argument("--no-plots", action="store_true")
+    c.add_argument("--copy-meshes", action="store_true",
+                   help="copy meshes the URDF names by absolute path into OUT/meshes/ and reference them "
+                        "relative to calibrated.urdf (package:// and relative references are kept as written)")
     c.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
     c.set_defaults(func=cmd_calibrate)
 

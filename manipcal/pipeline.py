@@ -232,7 +232,7 @@ def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarra
 def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | None = None,
                   seed: int = 0, test_fraction: float | None = None, error_model: str = "full",
                   folds: int = 5, plots: bool = True, orientation: bool | None = None,
-                  progress: Callable[[str], None] | None = None) -> RunResult:
+                  copy_meshes: bool = False, progress: Callable[[str], None] | None = None) -> RunResult:
     """Calibrate ``robot`` on ``data`` and write the outputs to ``out``.
 
     Parameters
@@ -256,6 +256,10 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         by default whenever the file has them (on the IPA UR10 positions alone leave the wrist
         nearly degenerate: a -8 deg joint-5 offset traded against e5 with 1.9 deg orientation
         error). Held-out figures stay position distances, with the orientation error beside them.
+    copy_meshes : bool
+        Copy the meshes the URDF names by absolute path into ``out/meshes/`` and reference them
+        relative to ``calibrated.urdf`` (:func:`manipcal.urdf_export.write_calibrated_urdf`);
+        otherwise they are kept absolute, with a warning.
     progress : callable, optional
 
     Returns
@@ -372,7 +376,8 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
                             "eliminated": ident.folds_into(atol=1e-6)},
         "coverage": cov,
     }
-    _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed, say)
+    _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed, say,
+                   copy_meshes=copy_meshes)
     return RunResult(report, cal, diag)
 
 
@@ -477,7 +482,8 @@ def compare_with_nominal(models: list[dict]) -> list[dict]:
     return models
 
 
-def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plots, seed, say):
+def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plots, seed, say,
+                   copy_meshes=False):
     from .report import write_plots, report_markdown
     from .urdf_export import write_calibrated_urdf
 
@@ -488,7 +494,8 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
     try:
         cal.save(tmp / "calibration.json")
         try:
-            write_calibrated_urdf(cal, tmp / "calibrated.urdf")
+            report["calibrated_urdf_meshes"] = write_calibrated_urdf(cal, tmp / "calibrated.urdf",
+                                                                     copy_meshes=copy_meshes)
             report["calibrated_urdf"] = "calibrated.urdf"
         except CalibrationError as exc:
             report["calibrated_urdf"] = None
@@ -498,7 +505,9 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
             report["plots"] = write_plots(tmp, report, diag, cal, robot, poses, data, train, test, seed, say)
         (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
         (tmp / "report.md").write_text(report_markdown(report, cal))
-        for f in tmp.iterdir():
+        for f in sorted(tmp.iterdir()):
+            if f.is_dir() and (out / f.name).is_dir():  # meshes/ of an earlier run: into tmp, then removed
+                os.replace(out / f.name, tmp / f".old-{f.name}")
             os.replace(f, out / f.name)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -145,6 +145,11 @@ def report_markdown(report: dict, cal) -> str:
     if report.get("calibrated_urdf"):
         lines += ["", "`calibrated.urdf` holds the geometric part (error frames and joint offsets folded into the joint "
                   "origins, the reflector as link `reflector`); non-geometric effects live only in `calibration.json`."]
+        meshes = report.get("calibrated_urdf_meshes") or {}
+        if meshes.get("copied") or meshes.get("absolute"):
+            lines.append(f"Its mesh references: {meshes.get('kept', 0)} as the source URDF writes them, "
+                         f"{meshes.get('copied', 0)} copied into `meshes/` beside it, "
+                         f"{meshes.get('absolute', 0)} absolute paths of this machine (`--copy-meshes` copies them).")
     elif report.get("calibrated_urdf_why_not"):
         lines += ["", f"No calibrated URDF: {report['calibrated_urdf_why_not']}"]
     if report.get("plots"):

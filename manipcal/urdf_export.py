@@ -7,17 +7,37 @@ origin (``origin * R(axis, offset) * R(axis, q) = origin * R(axis, q + offset)``
 is added as a fixed link ``reflector`` on the tip (oriented as the probe when orientations were
 fitted). Non-geometric effects (compliance,
 transmission, backlash, thermal, learned) have no URDF form and are left out; the registration
-belongs to the measurement set-up, not the robot. Written with yourdfpy.
+belongs to the measurement set-up, not the robot.
+
+The source URDF's XML is edited in place (``xml.etree``), not rebuilt: every other element
+(geometry, limits, inertias, ``<transmission>``, ``<gazebo>``, comments) is written as the source
+has it, and only the origins of the joints the calibration moves change. A yourdfpy round trip
+drops ``<transmission>`` and ``<gazebo>`` and writes every mesh as the absolute path it resolved
+on this machine. Mesh references (``<mesh filename>``, ``<texture filename>``) stay as written
+when they are ``package://`` URIs or relative paths; an absolute path (or ``file://`` URI) is
+copied into ``meshes/`` beside the output and referenced relative to it when asked
+(``copy_meshes``), else kept with a :class:`~manipcal.errors.CalibrationWarning`.
 """
 from __future__ import annotations
 
+import io
+import os
+import re
+import shutil
+import warnings
+import xml.etree.ElementTree as ET
+from pathlib import Path
+from urllib.parse import unquote, urlparse
+
 import numpy as np
 import pinocchio as pin
-import yourdfpy
 
 from .calibration import Calibration
-from .errors import CalibrationError
+from .errors import CalibrationError, CalibrationWarning
 from .io import atomic_path
+
+#: Folder, beside the calibrated URDF, that receives the meshes copied with ``copy_meshes``.
+MESH_DIR = "meshes"
 
 
 def _geometric_twists(cal: Calibration) -> tuple[np.ndarray, np.ndarray]:
@@ -34,63 +54,199 @@ def _geometric_twists(cal: Calibration) -> tuple[np.ndarray, np.ndarray]:
     return twists, offsets
 
 
-def write_calibrated_urdf(cal: Calibration, path) -> None:
-    """Write the calibrated URDF atomically.
+def _floats(text: str | None, default) -> np.ndarray:
+    return np.array([float(v) for v in text.split()] if text else default, dtype=float)
+
+
+def _origin_matrix(joint: ET.Element) -> np.ndarray:
+    """A joint's ``<origin>`` as a 4x4 matrix: Trans(xyz) R(rpy), R = Rz(y) Ry(p) Rx(r) (URDF)."""
+    o = joint.find("origin")
+    M = np.eye(4)
+    if o is not None:
+        M[:3, 3] = _floats(o.get("xyz"), [0.0, 0.0, 0.0])
+        M[:3, :3] = pin.rpy.rpyToMatrix(*_floats(o.get("rpy"), [0.0, 0.0, 0.0]))
+    return M
+
+
+def _set_origin(joint: ET.Element, M: np.ndarray) -> None:
+    """Write ``M`` into the joint's ``<origin>`` (created after ``<child>`` when missing)."""
+    o = joint.find("origin")
+    if o is None:
+        o = ET.Element("origin")
+        kids = list(joint)
+        at = next((k + 1 for k, c in enumerate(kids) if c.tag == "child"), len(kids))
+        joint.insert(at, o)
+        o.tail = kids[at - 1].tail if at > 0 else joint.text
+    fmt = lambda v: " ".join(repr(float(x)) for x in v)  # noqa: E731 - repr: exact doubles
+    o.set("xyz", fmt(M[:3, 3]))
+    o.set("rpy", fmt(pin.rpy.matrixToRpy(M[:3, :3])))
+
+
+def _parse(path: Path) -> tuple[str, ET.Element]:
+    """The source text and its root element, comments kept, namespace prefixes registered."""
+    text = path.read_text(encoding="utf-8")
+    for _, (prefix, uri) in ET.iterparse(io.StringIO(text), events=("start-ns",)):
+        if prefix:
+            ET.register_namespace(prefix, uri)
+    parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
+    return text, ET.fromstring(text, parser=parser)
+
+
+def _serialise(text: str, root: ET.Element) -> str:
+    """The edited tree as text, with the source's prolog and root start tag kept verbatim.
+
+    ElementTree drops what precedes the root (declaration, comments) and namespace declarations
+    it does not use; copying the source up to the end of the root's start tag keeps them. Empty
+    elements are closed as the source closes them (``<a/>`` or ElementTree's ``<a />``).
+    """
+    out = ET.tostring(root, encoding="unicode")
+    if text.count(" />") <= text.count("/>") // 2:  # the source closes empty tags as <a/>, not <a />
+        out = re.sub(r"<!--.*?-->|( />)", lambda m: "/>" if m.group(1) else m.group(0), out, flags=re.S)
+    src = re.compile(r"<!--.*?-->|<\?.*?\?>|<!DOCTYPE[^>]*>|(<%s\b[^>]*>)" % re.escape(root.tag), re.S)
+    m = next((m for m in src.finditer(text) if m.group(1)), None)
+    new = re.match(r"<%s\b[^>]*>" % re.escape(root.tag), out)
+    if m is None or new is None or m.group(1).endswith("/>") != new.group(0).endswith("/>"):
+        return out + "\n"  # pragma: no cover - unusual layouts: ElementTree's own start tag
+    return text[: m.end(1)] + out[new.end():] + "\n"
+
+
+def _mesh_path(filename: str) -> Path | None:
+    """The local absolute path a mesh reference names, or None (``package://``, relative, URL)."""
+    if filename.startswith("file://"):
+        return Path(unquote(urlparse(filename).path))
+    if re.match(r"^[A-Za-z][A-Za-z0-9+.-]*://", filename):
+        return None
+    p = Path(filename)
+    return p if p.is_absolute() else None
+
+
+def _rewrite_meshes(root: ET.Element, source: Path, out_dir: Path, copy_meshes: bool) -> dict:
+    """Keep or copy every mesh reference of the tree; see the module docstring.
+
+    Returns
+    -------
+    dict
+        ``kept`` (references written as the source has them), ``copied`` (absolute paths now
+        relative to ``out_dir``), ``absolute`` (absolute paths kept, warned about) and
+        ``copied_files`` (files copied into ``out_dir/meshes``).
+    """
+    refs = [el for el in root.iter() if el.tag in ("mesh", "texture") and el.get("filename")]
+    absolute = {el.get("filename"): _mesh_path(el.get("filename")) for el in refs}
+    absolute = {k: v for k, v in absolute.items() if v is not None}
+    copyable = {k: v for k, v in absolute.items() if copy_meshes and v.is_file()}
+    # the copies keep the layout under the deepest folder common to all copied meshes, so
+    # visual/base.dae and collision/base.dae stay apart
+    base = Path(os.path.commonpath([str(v.parent) for v in copyable.values()])) if copyable else None
+    target = {k: Path(MESH_DIR) / v.relative_to(base) for k, v in copyable.items()}
+    for k, rel in target.items():
+        dest = out_dir / rel
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(copyable[k], dest)
+    summary = {"kept": 0, "copied": 0, "absolute": 0, "copied_files": len(target)}
+    for el in refs:
+        name = el.get("filename")
+        if name in target:
+            el.set("filename", target[name].as_posix())
+            summary["copied"] += 1
+        elif name in absolute:
+            summary["absolute"] += 1
+        else:
+            summary["kept"] += 1
+    left = sorted(set(absolute) - set(target))
+    if left:
+        why = ("these files are missing" if copy_meshes else
+               "calibrate with --copy-meshes (copy_meshes=True) to copy them beside it")
+        warnings.warn(CalibrationWarning(
+            f"{source}: the calibrated URDF keeps {len(left)} absolute mesh path(s) of this machine "
+            f"({left[0]}{', ...' if len(left) > 1 else ''}); elsewhere they will not resolve: {why}"),
+            stacklevel=3)
+    return summary
+
+
+def write_calibrated_urdf(cal: Calibration, path, copy_meshes: bool = False) -> dict:
+    """Write the calibrated URDF atomically: the source URDF with the calibrated joint origins.
 
     Parameters
     ----------
     cal : Calibration
     path : str or Path
+    copy_meshes : bool
+        Copy the meshes the source names by absolute path into ``meshes/`` beside ``path`` and
+        reference them relative to it (``package://`` and relative references are always kept).
+
+    Returns
+    -------
+    dict
+        Mesh references ``kept`` as written, ``copied`` and left ``absolute``, and the number of
+        ``copied_files``.
 
     Raises
     ------
     CalibrationError
         When the last error frame cannot be folded (the tip link is the last joint's child
         itself, with no fixed joint to carry it) while it is non-zero.
+
+    Warns
+    -----
+    CalibrationWarning
+        When absolute mesh paths are kept (no ``copy_meshes``, or the files are missing).
     """
     robot = cal.model.robot
-    urdf = yourdfpy.URDF.load(str(robot.urdf_path), build_scene_graph=False, load_meshes=False)
-    joints = {j.name: j for j in urdf.robot.joints}
+    path = Path(path)
+    text, root = _parse(Path(robot.urdf_path))
+    joints = {j.get("name"): j for j in root.findall("joint")}
     twists, offsets = _geometric_twists(cal)
     n = robot.n_joints
     names = robot.joint_names
     for i, name in enumerate(names):
         j = joints[name]
-        M = np.asarray(j.origin if j.origin is not None else np.eye(4), dtype=float)
-        if i > 0:
+        M0 = _origin_matrix(j)
+        M = M0.copy()
+        if i > 0 and np.any(twists[i - 1]):
             M = M @ pin.exp6(twists[i - 1]).homogeneous
         if offsets[i]:
-            axis = np.asarray(j.axis if j.axis is not None else [1.0, 0.0, 0.0], dtype=float)
+            ax = j.find("axis")
+            axis = _floats(ax.get("xyz") if ax is not None else None, [1.0, 0.0, 0.0])
             R = np.eye(4)
             R[:3, :3] = pin.exp3(axis / np.linalg.norm(axis) * offsets[i])
             M = M @ R
-        j.origin = M
+        if not np.array_equal(M, M0):  # joints the calibration leaves alone keep their text
+            _set_origin(j, M)
     # last error frame: on the last fixed joint between the last chain joint's child and the tip link
     tip_link = robot.model.frames[robot.tip_id].name
-    by_child = {j.child: j for j in urdf.robot.joints}
-    last = joints[names[-1]]
+    by_child = {j.find("child").get("link"): j for j in joints.values() if j.find("child") is not None}
+    last = names[-1]
     fixed_chain = []
     link = tip_link
-    while link in by_child and by_child[link].name != last.name:
+    while link in by_child and by_child[link].get("name") != last:
         fixed_chain.append(by_child[link])
-        link = by_child[link].parent
+        link = by_child[link].find("parent").get("link")
     if np.any(twists[n - 1]):
         if not fixed_chain:
             raise CalibrationError(
-                f"{robot.urdf_path}: the tip {tip_link!r} is the child link of {last.name!r}; the last "
+                f"{robot.urdf_path}: the tip {tip_link!r} is the child link of {last!r}; the last "
                 "error frame has no fixed joint to fold into")
         fj = fixed_chain[0]  # the joint whose child is the tip link
-        fj.origin = np.asarray(fj.origin if fj.origin is not None else np.eye(4)) @ pin.exp6(twists[n - 1]).homogeneous
-    # reflector
+        _set_origin(fj, _origin_matrix(fj) @ pin.exp6(twists[n - 1]).homogeneous)
+    # reflector: a link and a fixed joint appended at the end of the robot element
     sl = cal.model.tool_slice
-    tool = cal.x[sl]
-    if tip_link in {l.name for l in urdf.robot.links}:
+    if tip_link in {l.get("name") for l in root.findall("link")}:
         T = np.eye(4)
-        T[:3, 3] = tool
+        T[:3, 3] = cal.x[sl]
         if cal.model.orientation:  # the probe frame's measured orientation
             T[:3, :3] = pin.exp3(cal.x[sl.stop: sl.stop + 3])
-        urdf.robot.links.append(yourdfpy.Link(name="reflector"))
-        urdf.robot.joints.append(yourdfpy.Joint(name="reflector_joint", type="fixed", parent=tip_link,
-                                                child="reflector", origin=T))
+        indent = (root.text or "\n  ") if len(root) else "\n  "
+        if len(root):
+            root[-1].tail = indent
+        ET.SubElement(root, "link", name="reflector").tail = indent
+        joint = ET.SubElement(root, "joint", name="reflector_joint", type="fixed")
+        joint.text = indent + "  "
+        ET.SubElement(joint, "parent", link=tip_link).tail = indent + "  "
+        ET.SubElement(joint, "child", link="reflector").tail = indent + "  "
+        _set_origin(joint, T)
+        joint.find("origin").tail = indent
+        joint.tail = "\n"
+    meshes = _rewrite_meshes(root, Path(robot.urdf_path), path.parent, copy_meshes)
     with atomic_path(path) as tmp:
-        urdf.write_xml_file(str(tmp))
+        tmp.write_text(_serialise(text, root), encoding="utf-8")
+    return meshes
