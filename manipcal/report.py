@@ -66,12 +66,20 @@ def report_markdown(report: dict, cal) -> str:
     physical = [f for f in report["findings"] if f not in geometric]
     if not report["findings"]:
         lines.append("No cause passed the acceptance rule.")
+    shown: set[str] = set()   # evidence plots already linked (two parts of one effect share one)
     for f in physical:
         where = f"joint {f['joint']}" if f["joint"] is not None else "the robot"
         unit = _UNIT_TEXT.get(f["unit"], f["unit"])
         lines.append(f"- **{f['effect']}** at {where}: {f['value']:.4g} {unit}; {f['gain_mm']:.4f} mm of the "
                      f"cross-validated error. {f['evidence'].get('text', '')} (F = {f['evidence'].get('F', float('nan')):.1f}, "
                      f"p = {f['evidence'].get('p_value', float('nan')):.2g})")
+        if f.get("evidence_plot") and f["evidence_plot"] in shown:
+            lines.append(f"  Evidence: the plot above ({f['evidence_plot']}).")
+        elif f.get("evidence_plot"):
+            shown.add(f["evidence_plot"])
+            lines.append(f"  ![evidence: {f['effect']} at {where}]({f['evidence_plot']}) "
+                         f"(what the model without it leaves, against {f['evidence_driver']}; data: "
+                         f"[{f['evidence_csv']}]({f['evidence_csv']}))")
     if geometric:
         lines += ["", "Geometric errors the data need (largest first; *moves* is the RMS displacement of the block's "
                   "largest parameter at the measured points, *gain* the CV error lost without the block):", "",
@@ -173,13 +181,20 @@ def coverage_markdown(cov: dict | None, n_poses: int) -> list[str]:
 
 
 def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, seed, say) -> list[str]:
-    """Error histogram, residual against each joint, error against training size.
+    """Error histogram, residual against each joint, error against training size, and an
+    evidence plot per physical finding (:mod:`manipcal.evidence`).
+
+    The evidence plots are linked under their findings, not listed in the returned names: each
+    physical finding of ``report["findings"]`` (copied, so ``diag.findings`` stays as it was)
+    gets ``evidence_plot``, ``evidence_csv``, ``evidence_driver``, ``evidence_quantity`` and
+    ``evidence_correlation``.
 
     Returns
     -------
     list of str
-        File names written in ``out``.
+        File names written in ``out`` (the evidence plots left out).
     """
+    from .evidence import write_evidence_plots
     from .fitting import calibrate_model
     from .viz import _import_pyplot
 
@@ -245,4 +260,9 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
             ax.legend(fontsize=8)
             save_png(fig, out / "learning_curve.png", bbox_inches="tight")
             names.append("learning_curve.png")
+
+    report["findings"] = [dict(f) for f in report["findings"]]
+    physical = [f for f in report["findings"] if f["effect"] not in ("geometry", "joint_offset")]
+    write_evidence_plots(out, physical, sel.model, sel.x, getattr(cal, "std", None), robot, poses, data.p, test,
+                         [o["row"] for o in report.get("outliers") or []], data.rows, say)
     return names

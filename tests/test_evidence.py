@@ -1,0 +1,71 @@
+"""Evidence plots (issue 19): every physical finding's plot can fail a test.
+
+The plot of a finding shows, against the effect's driver, the joint-angle change that explains
+what the selected model *without* the effect leaves at each pose (the points) and the change the
+fitted effect makes (the curve); the CSV beside it holds the plotted data (manipcal.evidence).
+Here a compliance is hidden in a simulated iiwa (manipcal.simulate.hidden_effect_scenario: 0.3 mm
+at the joint's typical lever arm, 0.01 mm tracker noise per axis, 2 urad joint jitter, true masses
++-15 % off the URDF's), the default pipeline runs, and the CSV is read back.
+"""
+import csv
+
+import numpy as np
+import pytest
+
+from manipcal.pipeline import run_calibrate
+from manipcal.simulate import IIWA_HIDDEN_JOINTS, TRACKER_NOISE_M, SimSpec, hidden_effect_scenario, simulate
+from manipcal.tracker import TrackerData
+
+
+def tracker_data(cols, n):
+    return TrackerData(q=cols["q"], p=cols["p"], station=np.array(["0"] * n), temp_c=cols["temp_c"], rot=None,
+                       direction=cols["direction"], source="sim", rows=np.arange(1, n + 1))
+
+
+def read_csv(path):
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    get = lambda k: np.array([float(r[k]) for r in rows])   # noqa: E731
+    return {k: get(k) for k in ("driver", "point", "fitted", "noise_per_m")}, np.array([r["split"] for r in rows])
+
+
+@pytest.mark.parametrize("seed", [21, 22])
+def test_hidden_compliance_points_lie_on_the_fitted_line(iiwa, tmp_path, seed):
+    joint, spec = hidden_effect_scenario(iiwa, "compliance", seed, joints=IIWA_HIDDEN_JOINTS["compliance"])
+    cols, _ = simulate(iiwa, spec)
+    res = run_calibrate(iiwa, tracker_data(cols, spec.n_poses), tmp_path, seed=seed)
+    found = [f for f in res.report["findings"] if f["effect"] == "compliance" and f["joint"] == joint]
+    assert found, [(f["effect"], f["joint"]) for f in res.report["findings"]]
+    f = found[0]
+    assert f["evidence_plot"] == f"evidence_compliance_{joint}.png" and (tmp_path / f["evidence_plot"]).is_file()
+    assert f"]({f['evidence_plot']})" in (tmp_path / "report.md").read_text()
+    d, split = read_csv(tmp_path / f["evidence_csv"])
+    assert set(split) <= {"train", "held out", "outlier"} and (split == "held out").sum() == 100
+    ok = split != "outlier"
+    # the points scatter about the curve by the tracker noise along the joint's direction divided
+    # by the lever arm (noise_per_m = 1 / lever): a sag moving the point by 0.3 mm against
+    # 0.01 mm noise gives a signal-to-noise ratio near 30, a correlation of 1 / sqrt(1 + 1/30^2)
+    # = 0.9994; 0.99 leaves room for poses near the joint's axis (short lever arms)
+    r = np.corrcoef(d["point"][ok], d["fitted"][ok])[0, 1]
+    assert r > 0.99, r
+    # In metres at the point ((point - fitted) * lever) the deviation is the selected model's
+    # residual along the joint's direction: one axis of the 0.01 mm noise, plus the 2 urad joint
+    # jitter at a <= 1.3 m lever arm (2.6 um), the mass scatter the model leaves and, on held-out
+    # poses, the prediction error of a 35-46 parameter fit on 300 poses (1.05-1.1x the noise):
+    # RMS below 1.5x the noise per axis.
+    dev_m = (d["point"] - d["fitted"]) / d["noise_per_m"]
+    for part in ("train", "held out"):
+        rms = np.sqrt(np.mean(dev_m[split == part] ** 2))
+        assert rms < 1.5 * TRACKER_NOISE_M, (part, rms)
+    # the fitted line is the sag: minus the compliance times the URDF torque (the stiffness part)
+    c = f["value"]
+    slope = np.polyfit(d["driver"][ok], d["fitted"][ok], 1)[0]
+    assert slope == pytest.approx(-c, rel=0.05)
+
+
+def test_geometric_only_data_has_no_compliance_evidence(iiwa, tmp_path):
+    spec = SimSpec(n_poses=400, seed=31)
+    cols, _ = simulate(iiwa, spec)
+    res = run_calibrate(iiwa, tracker_data(cols, spec.n_poses), tmp_path, seed=31)
+    assert not [f for f in res.report["findings"] if f.get("evidence_plot")]
+    assert not list(tmp_path.glob("evidence_*"))
