@@ -19,6 +19,10 @@ ripple) [deg], the approach direction -1 / +1 (backlash), the temperature [deg C
 Every PNG has a CSV beside it with the plotted data (``row, split, driver, point, fitted,
 fitted_sd, noise_per_m``; ``split`` is ``train``, ``held out`` or ``outlier``, the latter not
 drawn), so a test can check that the points lie on the curve.
+
+The geometry as a whole (joint offsets and error frames, :func:`geometry_evidence_data`) has one
+plot too: at each pose, what the model without it leaves along the displacement it makes, against
+that displacement (the points on the diagonal).
 """
 from __future__ import annotations
 
@@ -159,7 +163,7 @@ def _plot(plt, ev: dict, split: np.ndarray, title: str, backlash: bool):
                 ax.fill_between([s - 0.3, s + 0.3], f - 2 * b, f + 2 * b, color="k", alpha=0.15,
                                 label="+-2 sd" if s < 0 else None)
         ax.set_xticks([-1, 1])
-        ax.set_xticklabels(["-1 (from above)", "+1 (from below)"])
+        ax.set_xticklabels(["-1", "+1"])
         ax.set_xlim(-2, 2)
     else:
         o = np.argsort(drv[shown])
@@ -182,6 +186,80 @@ def _plot(plt, ev: dict, split: np.ndarray, title: str, backlash: bool):
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7)
     return fig
+
+
+_COLUMNS = ["row", "split", "driver", "point", "fitted", "fitted_sd", "noise_per_m"]
+
+
+def _splits(n: int, test, outlier_rows, rows) -> np.ndarray:
+    """``train`` / ``held out`` / ``outlier`` of every pose, shape (n,)."""
+    split = np.full(n, "train", dtype=object)
+    split[np.asarray(test, dtype=int)] = "held out"
+    split[np.isin(np.asarray(rows), list(outlier_rows))] = "outlier"
+    return split
+
+
+def _write_csv(path: Path, ev: dict, split: np.ndarray, rows) -> None:
+    """The plotted data of an evidence plot (:data:`_COLUMNS`), atomically."""
+    write_csv_atomic(path, _COLUMNS, [[int(rows[k]), split[k]] + [repr(float(ev[c][k])) for c in _COLUMNS[2:]]
+                                      for k in range(len(split))])
+
+
+def geometry_evidence_data(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray) -> dict | None:
+    """The evidence of the geometry as a whole (joint offsets and error frames).
+
+    Per pose, c_k = p_sel - p_without (the displacement the geometric blocks make at the fit,
+    the rest held) and e_k = p_meas - p_without: ``fitted`` = |c_k|, ``point`` = the part of e_k
+    along c_k / |c_k|, both [m]; ``driver`` is ``fitted`` (the points lie on the diagonal when
+    the geometry explains what its absence leaves).
+
+    Returns
+    -------
+    dict or None
+        As :func:`evidence_data`; None without geometric blocks.
+    """
+    idx = [i for i, e in enumerate(model.effects) if e.name in ("geometry", "joint_offset")]
+    if not idx:
+        return None
+    slices = model.effect_slices()
+    x0 = np.array(x, dtype=float)
+    for i in idx:
+        x0[slices[i]] = 0.0
+    p_sel, _ = model.evaluate(x, poses, jacobian=False)
+    p_wo, _ = model.evaluate(x0, poses, jacobian=False)
+    c = p_sel - p_wo
+    size = np.linalg.norm(c, axis=1)
+    u = c / np.maximum(size, 1e-300)[:, None]
+    return {"driver": size, "point": np.sum(u * (p_meas - p_wo), axis=1), "fitted": size,
+            "fitted_sd": np.zeros(poses.n), "noise_per_m": np.ones(poses.n), "unit": "m", "curve": True,
+            "driver_label": "displacement the fitted geometry makes at the point [mm]",
+            "quantity_label": "what the model without it leaves, along it"}
+
+
+def write_geometry_evidence(out: Path, model, x, poses: PoseSet, p_meas: np.ndarray, test, outlier_rows,
+                            rows) -> dict | None:
+    """Write ``evidence_geometry.png`` and ``.csv`` (:func:`geometry_evidence_data`).
+
+    Returns
+    -------
+    dict or None
+        ``{"plot", "csv", "correlation"}`` (file names in ``out``); None without geometry.
+    """
+    from .viz import _import_pyplot
+
+    ev = geometry_evidence_data(model, x, poses, p_meas)
+    if ev is None:
+        return None
+    plt = _import_pyplot()
+    split = _splits(poses.n, test, outlier_rows, rows)
+    ok = split != "outlier"
+    r = float(np.corrcoef(ev["point"][ok], ev["fitted"][ok])[0, 1]) if ok.sum() > 2 else float("nan")
+    ev_mm = dict(ev, driver=ev["driver"] * 1e3)
+    fig = _plot(plt, ev_mm, split, f"geometry (joint offsets and error frames) as a whole (correlation {r:.3f})", False)
+    save_png(fig, out / "evidence_geometry.png", bbox_inches="tight")
+    _write_csv(out / "evidence_geometry.csv", ev, split, rows)
+    return {"plot": "evidence_geometry.png", "csv": "evidence_geometry.csv",
+            "correlation": None if np.isnan(r) else r}
 
 
 def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, poses: PoseSet,
@@ -217,9 +295,7 @@ def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, 
     from .viz import _import_pyplot
 
     plt = _import_pyplot()
-    split = np.full(poses.n, "train", dtype=object)
-    split[np.asarray(test, dtype=int)] = "held out"
-    split[np.isin(np.asarray(rows), list(outlier_rows))] = "outlier"
+    split = _splits(poses.n, test, outlier_rows, rows)
     names, done = [], {}
     for f in findings:
         stem = f"evidence_{f['effect']}_{f['joint']}" if f.get("joint") is not None else f"evidence_{f['effect']}"
@@ -235,10 +311,7 @@ def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, 
                  f"(correlation {r:.3f})")
         fig = _plot(plt, ev, split, title, f["effect"] == "backlash")
         save_png(fig, out / f"{stem}.png", bbox_inches="tight")
-        write_csv_atomic(out / f"{stem}.csv", ["row", "split", "driver", "point", "fitted", "fitted_sd", "noise_per_m"],
-                         [[int(rows[k]), split[k], repr(float(ev["driver"][k])), repr(float(ev["point"][k])),
-                           repr(float(ev["fitted"][k])), repr(float(ev["fitted_sd"][k])),
-                           repr(float(ev["noise_per_m"][k]))] for k in range(poses.n)])
+        _write_csv(out / f"{stem}.csv", ev, split, rows)
         f.update(evidence_plot=f"{stem}.png", evidence_csv=f"{stem}.csv",
                  evidence_driver=ev["driver_label"], evidence_quantity=f"{ev['quantity_label']} [{ev['unit']}]",
                  evidence_correlation=None if np.isnan(r) else float(r))

@@ -84,6 +84,11 @@ def report_markdown(report: dict, cal) -> str:
         lines += ["", "Geometric errors the data need (largest first; *moves* is the RMS displacement of the block's "
                   "largest parameter at the measured points, *gain* the CV error lost without the block):", "",
                   "| cause | where | moves [mm] | gain [mm] | values |", "|---|---|---:|---:|---|"]
+        if report.get("geometry_evidence"):
+            ge = report["geometry_evidence"]
+            lines[-2:-2] = [f"![evidence: geometry]({ge['plot']}) (at each pose, what the model without its "
+                            "geometry leaves, along the displacement the fitted geometry makes there; data: "
+                            f"[{ge['csv']}]({ge['csv']}))", ""]
         for f in geometric:
             where = (f"frame after joint {f['joint']}" if f["effect"] == "geometry" else f"joint {f['joint']}")
             lines.append(f"| {f['effect']} | {where} | {f['evidence'].get('largest_mm', float('nan')):.4f} | "
@@ -194,7 +199,7 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     list of str
         File names written in ``out`` (the evidence plots left out).
     """
-    from .evidence import write_evidence_plots
+    from .evidence import write_evidence_plots, write_geometry_evidence
     from .fitting import calibrate_model
     from .viz import _import_pyplot
 
@@ -211,10 +216,15 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     names = []
 
     fig, ax = plt.subplots(figsize=(6, 4))
-    bins = np.linspace(0, max(e_nom.max(), e_sel.max()) * 1.05, 40)
-    ax.hist(e_nom, bins=bins, alpha=0.6, label=f"nominal (mean {e_nom.mean():.3f} mm)")
-    ax.hist(e_sel, bins=bins, alpha=0.6, label=f"{sel.name} (mean {e_sel.mean():.3f} mm)")
-    ax.set_xlabel(f"{label} distance error [mm]")
+    # log-spaced bins on a log axis: a calibrated model 50x better than the nominal one is a
+    # distribution too, not a single bar at zero
+    both = np.concatenate([e_nom, e_sel])
+    lo = max(float(both[both > 0].min()) if np.any(both > 0) else 1e-6, 1e-6)
+    bins = np.geomspace(lo * 0.95, max(float(both.max()), lo) * 1.05, 50)
+    ax.hist(np.maximum(e_nom, lo), bins=bins, alpha=0.6, label=f"nominal (mean {e_nom.mean():.3f} mm)")
+    ax.hist(np.maximum(e_sel, lo), bins=bins, alpha=0.6, label=f"{sel.name} (mean {e_sel.mean():.3f} mm)")
+    ax.set_xscale("log")
+    ax.set_xlabel(f"{label} distance error [mm] (log scale)")
     ax.set_ylabel("poses")
     ax.legend(fontsize=8)
     save_png(fig, out / "error_histogram.png", bbox_inches="tight")
@@ -229,7 +239,8 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
         ax.plot(qj, e_nom, ".", ms=3, alpha=0.5, label="nominal")
         ax.plot(qj, e_sel, ".", ms=3, alpha=0.7, label="calibrated")
         ax.set_xlabel(f"q{j + 1} [{'mm' if prismatic else 'deg'}]")
-    np.atleast_1d(axes)[0].set_ylabel(f"{label} error [mm]")
+    np.atleast_1d(axes)[0].set_yscale("log")   # shared: the calibrated errors are not squashed onto zero
+    np.atleast_1d(axes)[0].set_ylabel(f"{label} error [mm] (log)")
     np.atleast_1d(axes)[0].legend(fontsize=7)
     save_png(fig, out / "residual_vs_joint.png", bbox_inches="tight")
     names.append("residual_vs_joint.png")
@@ -263,6 +274,10 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
 
     report["findings"] = [dict(f) for f in report["findings"]]
     physical = [f for f in report["findings"] if f["effect"] not in ("geometry", "joint_offset")]
+    outlier_rows = [o["row"] for o in report.get("outliers") or []]
     write_evidence_plots(out, physical, sel.model, sel.x, getattr(cal, "std", None), robot, poses, data.p, test,
-                         [o["row"] for o in report.get("outliers") or []], data.rows, say)
+                         outlier_rows, data.rows, say)
+    if any(f["effect"] in ("geometry", "joint_offset") for f in report["findings"]):
+        report["geometry_evidence"] = write_geometry_evidence(out, sel.model, sel.x, poses, data.p, test,
+                                                              outlier_rows, data.rows)
     return names

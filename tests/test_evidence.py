@@ -68,4 +68,34 @@ def test_geometric_only_data_has_no_compliance_evidence(iiwa, tmp_path):
     cols, _ = simulate(iiwa, spec)
     res = run_calibrate(iiwa, tracker_data(cols, spec.n_poses), tmp_path, seed=31)
     assert not [f for f in res.report["findings"] if f.get("evidence_plot")]
-    assert not list(tmp_path.glob("evidence_*"))
+    assert not [p.name for p in tmp_path.glob("evidence_*") if not p.name.startswith("evidence_geometry.")]
+    # the geometry as a whole has its plot: its points on the diagonal (0.2 mm random errors of
+    # every placement component against 0.01 mm noise along one direction)
+    ge = res.report["geometry_evidence"]
+    d, split = read_csv(tmp_path / ge["csv"])
+    assert ge["plot"] == "evidence_geometry.png" and (tmp_path / ge["plot"]).is_file()
+    assert np.sqrt(np.mean((d["point"] - d["fitted"]) ** 2)) < 1.5 * TRACKER_NOISE_M
+
+
+@pytest.mark.parametrize("effect", ["transmission", "backlash", "thermal"])
+def test_other_hidden_effects_points_lie_on_the_fitted_curve(iiwa, tmp_path, effect):
+    joint, spec = hidden_effect_scenario(iiwa, effect, 21, joints=IIWA_HIDDEN_JOINTS[effect])
+    cols, _ = simulate(iiwa, spec)
+    res = run_calibrate(iiwa, tracker_data(cols, spec.n_poses), tmp_path, seed=21)
+    f = next(f for f in res.report["findings"] if f["effect"] == effect and f["joint"] == joint)
+    d, split = read_csv(tmp_path / f["evidence_csv"])
+    ok = split != "outlier"
+    # the weakest signal, thermal growth over 15 K, spreads the points by ~8x the 0.01 mm noise:
+    # a correlation of 1 / sqrt(1 + 1/8^2) = 0.992
+    assert np.corrcoef(d["point"][ok], d["fitted"][ok])[0, 1] > 0.98
+    # as for the compliance: one axis of the tracker noise at the point, 1.5x for the held-out
+    # prediction error and the jitter
+    dev_m = (d["point"] - d["fitted"]) / d["noise_per_m"]
+    assert np.sqrt(np.mean(dev_m[ok] ** 2)) < 1.5 * TRACKER_NOISE_M
+    if effect == "backlash":   # two groups, the fitted value +-b on each
+        assert set(d["driver"][ok]) == {-1.0, 1.0}
+        b = np.abs(d["fitted"][ok])
+        assert np.ptp(b) < 1e-12 * b.max() and np.allclose(d["fitted"][ok] * d["driver"][ok], b)
+        # the finding's value is from the fit where it was named, the plot the selected model's
+        # final fit (robust weights and prior weight re-chosen at the end): a few % apart at most
+        assert b[0] == pytest.approx(abs(f["value"]), rel=0.05)
