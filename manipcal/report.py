@@ -186,7 +186,7 @@ def coverage_markdown(cov: dict | None, n_poses: int) -> list[str]:
 
 
 def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, seed, say) -> list[str]:
-    """Error histogram, residual against each joint, error against training size, and an
+    """Error histogram, residual against each joint, error against training size (log axes), and an
     evidence plot per physical finding (:mod:`manipcal.evidence`).
 
     The evidence plots are linked under their findings, not listed in the returned names: each
@@ -267,7 +267,8 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
             ax.plot(sizes, errs, "o-", label=sel.name)
             ax.axhline(e_nom.mean(), color="grey", ls="--", label="nominal")
             ax.set_xlabel("training poses")
-            ax.set_ylabel("held-out mean error [mm]")
+            ax.set_yscale("log")   # the calibrated model's curve is not flattened onto zero
+            ax.set_ylabel("held-out mean error [mm] (log)")
             ax.legend(fontsize=8)
             save_png(fig, out / "learning_curve.png", bbox_inches="tight")
             names.append("learning_curve.png")
