@@ -66,16 +66,29 @@ def report_markdown(report: dict, cal) -> str:
     physical = [f for f in report["findings"] if f not in geometric]
     if not report["findings"]:
         lines.append("No cause passed the acceptance rule.")
+    shown: set[str] = set()   # evidence plots already linked (two parts of one effect share one)
     for f in physical:
         where = f"joint {f['joint']}" if f["joint"] is not None else "the robot"
         unit = _UNIT_TEXT.get(f["unit"], f["unit"])
         lines.append(f"- **{f['effect']}** at {where}: {f['value']:.4g} {unit}; {f['gain_mm']:.4f} mm of the "
                      f"cross-validated error. {f['evidence'].get('text', '')} (F = {f['evidence'].get('F', float('nan')):.1f}, "
                      f"p = {f['evidence'].get('p_value', float('nan')):.2g})")
+        if f.get("evidence_plot") and f["evidence_plot"] in shown:
+            lines.append(f"  Evidence: the plot above ({f['evidence_plot']}).")
+        elif f.get("evidence_plot"):
+            shown.add(f["evidence_plot"])
+            lines.append(f"  ![evidence: {f['effect']} at {where}]({f['evidence_plot']}) "
+                         f"(what the model without it leaves, against {f['evidence_driver']}; data: "
+                         f"[{f['evidence_csv']}]({f['evidence_csv']}))")
     if geometric:
         lines += ["", "Geometric errors the data need (largest first; *moves* is the RMS displacement of the block's "
                   "largest parameter at the measured points, *gain* the CV error lost without the block):", "",
                   "| cause | where | moves [mm] | gain [mm] | values |", "|---|---|---:|---:|---|"]
+        if report.get("geometry_evidence"):
+            ge = report["geometry_evidence"]
+            lines[-2:-2] = [f"![evidence: geometry]({ge['plot']}) (at each pose, what the model without its "
+                            "geometry leaves, along the displacement the fitted geometry makes there; data: "
+                            f"[{ge['csv']}]({ge['csv']}))", ""]
         for f in geometric:
             where = (f"frame after joint {f['joint']}" if f["effect"] == "geometry" else f"joint {f['joint']}")
             lines.append(f"| {f['effect']} | {where} | {f['evidence'].get('largest_mm', float('nan')):.4f} | "
@@ -178,13 +191,20 @@ def coverage_markdown(cov: dict | None, n_poses: int) -> list[str]:
 
 
 def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, seed, say) -> list[str]:
-    """Error histogram, residual against each joint, error against training size.
+    """Error histogram, residual against each joint, error against training size (log axes), and an
+    evidence plot per physical finding (:mod:`manipcal.evidence`).
+
+    The evidence plots are linked under their findings, not listed in the returned names: each
+    physical finding of ``report["findings"]`` (copied, so ``diag.findings`` stays as it was)
+    gets ``evidence_plot``, ``evidence_csv``, ``evidence_driver``, ``evidence_quantity`` and
+    ``evidence_correlation``.
 
     Returns
     -------
     list of str
-        File names written in ``out``.
+        File names written in ``out`` (the evidence plots left out).
     """
+    from .evidence import write_evidence_plots, write_geometry_evidence
     from .fitting import calibrate_model
     from .viz import _import_pyplot
 
@@ -201,10 +221,15 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     names = []
 
     fig, ax = plt.subplots(figsize=(6, 4))
-    bins = np.linspace(0, max(e_nom.max(), e_sel.max()) * 1.05, 40)
-    ax.hist(e_nom, bins=bins, alpha=0.6, label=f"nominal (mean {e_nom.mean():.3f} mm)")
-    ax.hist(e_sel, bins=bins, alpha=0.6, label=f"{sel.name} (mean {e_sel.mean():.3f} mm)")
-    ax.set_xlabel(f"{label} distance error [mm]")
+    # log-spaced bins on a log axis: a calibrated model 50x better than the nominal one is a
+    # distribution too, not a single bar at zero
+    both = np.concatenate([e_nom, e_sel])
+    lo = max(float(both[both > 0].min()) if np.any(both > 0) else 1e-6, 1e-6)
+    bins = np.geomspace(lo * 0.95, max(float(both.max()), lo) * 1.05, 50)
+    ax.hist(np.maximum(e_nom, lo), bins=bins, alpha=0.6, label=f"nominal (mean {e_nom.mean():.3f} mm)")
+    ax.hist(np.maximum(e_sel, lo), bins=bins, alpha=0.6, label=f"{sel.name} (mean {e_sel.mean():.3f} mm)")
+    ax.set_xscale("log")
+    ax.set_xlabel(f"{label} distance error [mm] (log scale)")
     ax.set_ylabel("poses")
     ax.legend(fontsize=8)
     save_png(fig, out / "error_histogram.png", bbox_inches="tight")
@@ -219,7 +244,8 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
         ax.plot(qj, e_nom, ".", ms=3, alpha=0.5, label="nominal")
         ax.plot(qj, e_sel, ".", ms=3, alpha=0.7, label="calibrated")
         ax.set_xlabel(f"q{j + 1} [{'mm' if prismatic else 'deg'}]")
-    np.atleast_1d(axes)[0].set_ylabel(f"{label} error [mm]")
+    np.atleast_1d(axes)[0].set_yscale("log")   # shared: the calibrated errors are not squashed onto zero
+    np.atleast_1d(axes)[0].set_ylabel(f"{label} error [mm] (log)")
     np.atleast_1d(axes)[0].legend(fontsize=7)
     save_png(fig, out / "residual_vs_joint.png", bbox_inches="tight")
     names.append("residual_vs_joint.png")
@@ -246,8 +272,18 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
             ax.plot(sizes, errs, "o-", label=sel.name)
             ax.axhline(e_nom.mean(), color="grey", ls="--", label="nominal")
             ax.set_xlabel("training poses")
-            ax.set_ylabel("held-out mean error [mm]")
+            ax.set_yscale("log")   # the calibrated model's curve is not flattened onto zero
+            ax.set_ylabel("held-out mean error [mm] (log)")
             ax.legend(fontsize=8)
             save_png(fig, out / "learning_curve.png", bbox_inches="tight")
             names.append("learning_curve.png")
+
+    report["findings"] = [dict(f) for f in report["findings"]]
+    physical = [f for f in report["findings"] if f["effect"] not in ("geometry", "joint_offset")]
+    outlier_rows = [o["row"] for o in report.get("outliers") or []]
+    write_evidence_plots(out, physical, sel.model, sel.x, getattr(cal, "std", None), robot, poses, data.p, test,
+                         outlier_rows, data.rows, say)
+    if any(f["effect"] in ("geometry", "joint_offset") for f in report["findings"]):
+        report["geometry_evidence"] = write_geometry_evidence(out, sel.model, sel.x, poses, data.p, test,
+                                                              outlier_rows, data.rows)
     return names
