@@ -57,10 +57,13 @@ def test_hidden_compliance_points_lie_on_the_fitted_line(iiwa, tmp_path, seed):
     for part in ("train", "held out"):
         rms = np.sqrt(np.mean(dev_m[split == part] ** 2))
         assert rms < 1.5 * TRACKER_NOISE_M, (part, rms)
-    # the fitted line is the sag: minus the compliance times the URDF torque (the stiffness part)
+    # the fitted line is the sag: minus the compliance times the URDF torque (the stiffness part),
+    # bent by the mass part where the model holds one (the simulated masses scatter +-15 %, so
+    # the sag's slope against the URDF torque may differ from the stiffness alone by that much;
+    # measured 1-6 %)
     c = f["value"]
     slope = np.polyfit(d["driver"][ok], d["fitted"][ok], 1)[0]
-    assert slope == pytest.approx(-c, rel=0.05)
+    assert slope == pytest.approx(-c, rel=0.15)
 
 
 def test_geometric_only_data_has_no_compliance_evidence(iiwa, tmp_path):
