@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import save_png
+from .io import save_png, write_csv_atomic
 
 _UNIT_TEXT = {"rad/(N m)": "rad per N m", "m/N": "m per N", "1/K": "per K"}
 
@@ -167,6 +167,9 @@ def report_markdown(report: dict, cal) -> str:
         lines += ["", f"No calibrated URDF: {report['calibrated_urdf_why_not']}"]
     if report.get("plots"):
         lines += ["", "## Plots", ""] + [f"![{p}]({p})" for p in report["plots"]]
+        if report.get("learning_curve_csv"):
+            lines += ["", f"The learning curve's data (every ladder model, every random subset): "
+                          f"[{report['learning_curve_csv']}]({report['learning_curve_csv']})."]
     return "\n".join(lines) + "\n"
 
 
@@ -190,6 +193,80 @@ def coverage_markdown(cov: dict | None, n_poses: int) -> list[str]:
     return lines
 
 
+LC_SHARES = (0.25, 0.4375, 0.625, 0.8125, 1.0)   # five training sizes, 25 % to 100 % of the training poses
+LC_REPEATS = 3            # random subsets per share below 100 % (the whole set is one subset)
+LC_MAX_FIT_POSES = 4000   # repeats x shares x ladder models x training poses above this: one repeat
+_LC_COLUMNS = ["model", "selected", "share", "train_poses", "repeat", "heldout_mean_mm"]
+
+
+def learning_curve_data(diag, poses, p_meas: np.ndarray, train, test, seed: int) -> list[dict]:
+    """Held-out mean error of every ladder model refitted on random shares of the training poses.
+
+    Each model of ``diag.steps`` is refitted with :func:`manipcal.fitting.calibrate_model` on
+    :data:`LC_REPEATS` seeded random subsets of each share of :data:`LC_SHARES` (one at 100 %:
+    every subset is the whole set), and scored on the held-out poses ``test``. The cost is
+    bounded: one repeat when ``len(train)`` times the number of models exceeds
+    :data:`LC_MAX_FIT_POSES`. A share leaving a model fewer than ``P / 3 + 5`` poses (``P`` its
+    parameters), or whose fit fails, is skipped for that model.
+
+    Returns
+    -------
+    list of dict
+        One row per fit: ``model``, ``selected`` (bool), ``share``, ``train_poses``, ``repeat``,
+        ``heldout_mean_mm``.
+    """
+    from .fitting import calibrate_model
+
+    train, test = np.asarray(train), np.asarray(test)
+    repeats = LC_REPEATS if len(train) * len(diag.steps) <= LC_MAX_FIT_POSES else 1
+    rng = np.random.default_rng(seed)
+    picks = {}   # the same subsets for every model: the curves differ by the model, not the draw
+    for share in LC_SHARES:
+        k = int(round(share * len(train)))
+        for r in range(1 if k >= len(train) else repeats):
+            picks[share, r] = np.sort(rng.choice(train, min(k, len(train)), replace=False))
+    sub_test = poses.subset(test)
+    rows = []
+    for st in diag.steps:
+        min_poses = int(np.ceil(len(st.x) / 3)) + 5
+        for (share, r), pick in picks.items():
+            if len(pick) < min_poses:
+                continue
+            try:
+                x, _, _ = calibrate_model(st.model, poses.subset(pick), p_meas[pick])
+            except Exception:  # too few poses for this share: skip the point, keep the plot
+                continue
+            p, _ = st.model.evaluate(x, sub_test, jacobian=False)
+            err = float(np.linalg.norm(p - p_meas[test], axis=1).mean() * 1e3)
+            if np.isfinite(err):
+                rows.append(dict(model=st.name, selected=st is diag.selected, share=share,
+                                 train_poses=len(pick), repeat=r, heldout_mean_mm=err))
+    return rows
+
+
+def write_learning_curve(out: Path, plt, rows: list[dict], selected: str, label: str) -> None:
+    """``learning_curve.png`` (mean +- sd over the repeats, one curve per ladder model, log error
+    axis) and ``learning_curve.csv`` (the rows of :func:`learning_curve_data`)."""
+    write_csv_atomic(out / "learning_curve.csv", _LC_COLUMNS,
+                     [[r["model"], int(r["selected"]), repr(r["share"]), r["train_poses"], r["repeat"],
+                       repr(r["heldout_mean_mm"])] for r in rows])
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    models = list(dict.fromkeys(r["model"] for r in rows))
+    for m in models:
+        mine = [r for r in rows if r["model"] == m]
+        ks = sorted({r["train_poses"] for r in mine})
+        e = [np.array([r["heldout_mean_mm"] for r in mine if r["train_poses"] == k]) for k in ks]
+        mean = np.array([v.mean() for v in e])
+        sd = np.array([v.std(ddof=1) if len(v) > 1 else 0.0 for v in e])
+        ax.errorbar(ks, mean, yerr=sd, fmt="o-", capsize=3, ms=4,
+                    lw=2.2 if m == selected else 1.0, label=m + ("  (selected)" if m == selected else ""))
+    ax.set_xlabel("training poses (random subsets; error bar: +- 1 sd over the subsets)")
+    ax.set_yscale("log")   # the calibrated models' curves are not flattened onto zero
+    ax.set_ylabel(f"{label} mean error [mm] (log)")
+    ax.legend(fontsize=7)
+    save_png(fig, out / "learning_curve.png", bbox_inches="tight")
+
+
 def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, seed, say) -> list[str]:
     """Error histogram, residual against each joint, error against training size (log axes), and an
     evidence plot per physical finding (:mod:`manipcal.evidence`).
@@ -205,7 +282,6 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
         File names written in ``out`` (the evidence plots left out).
     """
     from .evidence import write_evidence_plots, write_geometry_evidence
-    from .fitting import calibrate_model
     from .viz import _import_pyplot
 
     plt = _import_pyplot()
@@ -251,32 +327,12 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     names.append("residual_vs_joint.png")
 
     if len(test) and len(train) >= 40:
-        say("learning curve: refitting the selected model on shares of the training poses")
-        sizes, errs = [], []
-        rng = np.random.default_rng(seed)
-        min_poses = int(np.ceil(len(sel.x) / 3)) + 5
-        for frac in (0.25, 0.5, 1.0):  # three refits give the curve its shape
-            k = int(frac * len(train))
-            if k < min_poses:
-                continue
-            pick = np.sort(rng.choice(train, k, replace=False))
-            try:
-                x, _, _ = calibrate_model(sel.model, poses.subset(pick), data.p[pick])
-            except Exception:  # too few poses for this share: skip the point, keep the plot
-                continue
-            p, _ = sel.model.evaluate(x, sub, jacobian=False)
-            sizes.append(k)
-            errs.append(np.linalg.norm(p - data.p[idx], axis=1).mean() * 1e3)
-        if sizes:
-            fig, ax = plt.subplots(figsize=(5, 3.5))
-            ax.plot(sizes, errs, "o-", label=sel.name)
-            ax.axhline(e_nom.mean(), color="grey", ls="--", label="nominal")
-            ax.set_xlabel("training poses")
-            ax.set_yscale("log")   # the calibrated model's curve is not flattened onto zero
-            ax.set_ylabel("held-out mean error [mm] (log)")
-            ax.legend(fontsize=8)
-            save_png(fig, out / "learning_curve.png", bbox_inches="tight")
+        say("learning curve: refitting every model of the ladder on random shares of the training poses")
+        lc = learning_curve_data(diag, poses, data.p, train, test, seed)
+        if lc:
+            write_learning_curve(out, plt, lc, sel.name, label)
             names.append("learning_curve.png")
+            report["learning_curve_csv"] = "learning_curve.csv"
 
     report["findings"] = [dict(f) for f in report["findings"]]
     physical = [f for f in report["findings"] if f["effect"] not in ("geometry", "joint_offset")]
