@@ -1,0 +1,57 @@
+"""Base evidence plots (issue 19, manipcal.mobile.evidence_base): for a wheel finding, what the
+odometry without it leaves against the effect's driver, the fitted effect drawn through.
+
+A differential base is simulated with a hidden wheelbase error (the independent simulator of
+test_base_hidden: 1 kHz truth, random wheel slip 0.2 % per cycle, ticks, 0.5 mm / 0.5 mrad mocap
+noise), the wheelbase alone is fitted (manipcal.mobile.trace.calibrate_trace), and the CSV the
+plot is drawn from is read back.
+"""
+import csv
+
+import numpy as np
+
+from manipcal.mobile import trace as T
+from manipcal.mobile.diagnose import candidates
+from manipcal.mobile.evidence_base import base_evidence_data, write_base_evidence
+from test_base_hidden import _diff_spec, _twists_diff, simulate
+
+D_WHEELBASE = 2e-3   # m: 1 % of the 0.2 m wheel separation
+
+
+def _wheelbase_finding(runs, spec):
+    (cand,) = candidates(spec, ("wheelbase",))
+    fit = T.calibrate_trace(runs, spec, cand.mask)
+    return {"effect": "wheelbase", "wheel": None, "value": float(fit.x_full[cand.mask][0])}
+
+
+def test_hidden_wheelbase_points_follow_the_fitted_line(tmp_path):
+    spec = _diff_spec()
+    runs = simulate(31, spec, _twists_diff, d_wheelbase=D_WHEELBASE)
+    f = _wheelbase_finding(runs, spec)
+    assert abs(f["value"] - D_WHEELBASE) < 0.2 * D_WHEELBASE, f   # the fit finds the hidden error
+    names = write_base_evidence(tmp_path, runs, spec, [f])
+    assert names == ["base_evidence_wheelbase.png"] and (tmp_path / names[0]).is_file()
+    with open(tmp_path / "base_evidence_wheelbase.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r["run"] for r in rows} == {r.name for r in runs}
+    drv, point, fitted = (np.array([float(r[k]) for r in rows]) for k in ("driver", "point", "fitted"))
+    # A 1 % longer wheelbase makes the odometry over-turn by 1 % of the heading turned: each run
+    # turns 4 x 90 deg + 360 deg = 12.6 rad, a 126 mrad heading error at its end, against
+    # 0.5 mrad mocap heading noise and the slip's random walk (0.2 % of each wheel's step: ~1e-4
+    # rad a cycle at the spot turns' 0.05 rad a cycle, sqrt(300 cycles) -> ~2 mrad over a run):
+    # the points lie on the line, correlation > 0.99 (seen 0.9996 / 0.9989 for seeds 31 / 33 at a
+    # mean |signal| of ~49 mrad), and what they leave about it is below 6 mrad RMS (seen 1.7 / 3.1
+    # mrad; 6 is twice the worse, far below the 49 mrad signal).
+    r = np.corrcoef(point, fitted)[0, 1]
+    assert r > 0.99, r
+    assert np.sqrt(np.mean((point - fitted) ** 2)) < 6e-3
+    # the fitted effect is the line through the origin, heading error = -(dL / L) * heading turned
+    # (the odometry of the nominal, shorter, wheelbase turns too far): slope within 20 % as the value
+    slope = np.sum(fitted * drv) / np.sum(drv ** 2)
+    assert abs(slope + D_WHEELBASE / 0.2) < 0.2 * D_WHEELBASE / 0.2, slope
+
+
+def test_no_plot_without_a_wheel_finding():
+    spec = _diff_spec()
+    runs = simulate(32, spec, _twists_diff)[:2]
+    assert base_evidence_data(runs, spec, [{"effect": "reference_offset", "wheel": None, "value": [0.0, 0.0]}]) == []
