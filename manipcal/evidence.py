@@ -47,6 +47,17 @@ def _matching(model, effect: str, joint: int | None) -> list[int]:
     return [i for i, e in enumerate(model.effects) if e.name == effect and e.joint == joint]
 
 
+def _with_and_without(model, x: np.ndarray, poses: PoseSet, idx: list):
+    """Predicted points (N, 3) [m] of the fitted model and with effects ``idx`` set to zero (the
+    rest held), and that parameter vector (P,)."""
+    x0 = np.array(x, dtype=float)
+    for i in idx:
+        x0[model.effect_slices()[i]] = 0.0
+    p_sel, _ = model.evaluate(x, poses, jacobian=False)
+    p_wo, _ = model.evaluate(x0, poses, jacobian=False)
+    return p_sel, p_wo, x0
+
+
 def evidence_data(finding: dict, model, x: np.ndarray, std: np.ndarray | None, robot, poses: PoseSet,
                   p_meas: np.ndarray) -> dict | None:
     """The points and fitted curve of one finding's evidence plot.
@@ -80,11 +91,7 @@ def evidence_data(finding: dict, model, x: np.ndarray, std: np.ndarray | None, r
     if not idx:
         return None
     slices = model.effect_slices()
-    x0 = np.array(x, dtype=float)
-    for i in idx:
-        x0[slices[i]] = 0.0
-    p_sel, _ = model.evaluate(x, poses, jacobian=False)
-    p_wo, _ = model.evaluate(x0, poses, jacobian=False)
+    p_sel, p_wo, x0 = _with_and_without(model, x, poses, idx)
     e = p_meas - p_wo
     std = np.zeros(len(x)) if std is None else np.asarray(std, dtype=float)
     if effect == "thermal":
@@ -221,12 +228,7 @@ def geometry_evidence_data(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndar
     idx = [i for i, e in enumerate(model.effects) if e.name in ("geometry", "joint_offset")]
     if not idx:
         return None
-    slices = model.effect_slices()
-    x0 = np.array(x, dtype=float)
-    for i in idx:
-        x0[slices[i]] = 0.0
-    p_sel, _ = model.evaluate(x, poses, jacobian=False)
-    p_wo, _ = model.evaluate(x0, poses, jacobian=False)
+    p_sel, p_wo, _ = _with_and_without(model, x, poses, idx)
     c = p_sel - p_wo
     size = np.linalg.norm(c, axis=1)
     u = c / np.maximum(size, 1e-300)[:, None]
