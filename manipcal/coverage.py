@@ -27,8 +27,10 @@ import pinocchio as pin
 #: Version of the ``coverage`` section.
 COVERAGE_VERSION = 1
 #: A joint carries gravity when the RMS of its URDF gravity torque over the poses is at least this
-#: share of the largest joint's RMS: below it (a vertical first axis: round-off; a wrist joint of
-#: a light tool: a few percent of the shoulder's) its compliance is not a candidate worth a range.
+#: share of the largest joint's RMS: below it (a vertical first axis: round-off; a wrist joint)
+#: its compliance is not a candidate worth a range. Measured on 500 random poses, URDF masses:
+#: iiwa joints 3 and 4 carry 18 % and 25 % of joint 2's, joints 5-7 at most 2.4 %; UR10 joint 3
+#: 35 %, joints 4-6 at most 0.2 %.
 GRAVITY_SHARE = 0.05
 
 #: Relative slack of the range check: a value is outside when it passes an end by more than this
@@ -65,6 +67,21 @@ def urdf_gravity_torques(robot, q) -> np.ndarray:
     return out
 
 
+def gravity_joints(robot, q, tau: np.ndarray | None = None) -> list[int]:
+    """1-based joints that carry gravity on the poses ``q`` (:data:`GRAVITY_SHARE`).
+
+    Parameters
+    ----------
+    tau : ndarray, shape (N, n), optional
+        :func:`urdf_gravity_torques` of ``q`` when already computed.
+    """
+    tau = urdf_gravity_torques(robot, q) if tau is None else tau
+    rms = np.sqrt(np.mean(tau ** 2, axis=0)) if len(tau) else np.zeros(robot.n_joints)
+    if not np.any(rms > 0):
+        return []
+    return [j + 1 for j in range(robot.n_joints) if rms[j] >= GRAVITY_SHARE * rms.max()]
+
+
 def coverage(robot, q, temp_c=None) -> dict:
     """The range of every effect driver over the poses ``q``.
 
@@ -90,8 +107,7 @@ def coverage(robot, q, temp_c=None) -> dict:
                 "unit": "m" if types[j] == "prismatic" else "rad",
                 "min": float(q[:, j].min()), "max": float(q[:, j].max())} for j in range(robot.n_joints)]
     tau = urdf_gravity_torques(robot, q)
-    rms = np.sqrt(np.mean(tau ** 2, axis=0))
-    for j in np.flatnonzero(rms >= GRAVITY_SHARE * rms.max()) if rms.max() > 0 else []:
+    for j in (k - 1 for k in gravity_joints(robot, q, tau)):
         drivers.append({"name": f"tau{j + 1}", "kind": "gravity_torque", "joint": int(j) + 1,
                         "unit": "N" if types[j] == "prismatic" else "N m",
                         "min": float(tau[:, j].min()), "max": float(tau[:, j].max())})

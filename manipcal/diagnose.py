@@ -73,12 +73,12 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-import pinocchio as pin
 import scipy.linalg
 import scipy.stats
 from threadpoolctl import threadpool_limits
 
 from .arm import ArmModel
+from .coverage import gravity_joints, urdf_gravity_torques
 from .effects import Backlash, Compliance, ErrorFrames, JointOffset, Thermal, Transmission, error_frame_names
 from .effects.base import Effect, PoseSet
 from .effects.thermal import MIN_LINK_LENGTH, link_translation
@@ -98,13 +98,14 @@ PHYSICAL_EFFECTS = ("compliance", "transmission", "backlash", "thermal")
 #: Flexible effects: a shape fitted over the data's range; they must not worsen the
 #: extrapolation score.
 FLEXIBLE_EFFECTS = ("transmission", "ripple")
-#: Below this many training poses the CV is leave-one-out: five folds of 10-pose blocks would
-#: train on 24 of 30 poses, and a 40-parameter geometry that predicts new poses best from 30 is
-#: rejected on 24 (issue 13's 8-joint arm).
+#: Below this many training poses the CV is leave-one-out: folds of 10-pose blocks train on 10
+#: to 24 of 20-30 poses and reject a geometry the final fit on all of them needs (simulated iiwa,
+#: 20 poses, positions only: geometry rejected, 48-58x the noise floor; with leave-one-out
+#: 1.9-2.5x, tests/test_diagnosis_real_data.py).
 LOO_BELOW = 60
 #: Prior weights tried, in units of the residual noise sigma (0: least squares; 1: the MAP of
 #: the stated priors when the residual is noise), a factor 2 apart: on simulated iiwas at 30
-#: poses a grid a factor 4 apart gave 1.31-1.49x the noise floor (two compliant joints, 5 seeds),
+#: poses a grid a factor 4 apart gave 1.26-1.49x the noise floor (two compliant joints, 5 seeds),
 #: this one 1.24-1.47x; it costs a few solves on the CV triangles.
 PRIOR_GRID = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0)
 #: Regions (k-means clusters in the drivers' space) of the extrapolation score.
@@ -116,9 +117,6 @@ HUBER_K = 3.0
 OUTLIER_K = 5.0
 #: Median of the chi distribution with 3 degrees of freedom: median distance / sigma per axis.
 CHI3_MEDIAN = float(np.sqrt(scipy.stats.chi2.ppf(0.5, 3)))
-#: A joint carries gravity when its RMS URDF gravity torque over the poses is at least this
-#: share of the largest joint's (the wrist joints of a UR10 or an iiwa carry 1-5 % of joint 2's).
-GRAVITY_SHARE = 0.05
 #: An unproven effect is kept only while its fitted size is within this many prior sigmas.
 PLAUSIBLE_SIGMAS = 3.0
 
@@ -153,22 +151,6 @@ def fold_description(n: int, k: int = 5) -> str:
     return f"grouped {k}-fold (blocks of 10 consecutive poses)"
 
 
-def gravity_torques(robot, q: np.ndarray) -> np.ndarray:
-    """URDF gravity torque of every joint at every pose, shape (N, n) [N m] (m: [N])."""
-    model = robot.model
-    data = model.createData()
-    return np.array([pin.computeGeneralizedGravity(model, data, qk) for qk in q]).reshape(len(q), -1)
-
-
-def gravity_joints(robot, q: np.ndarray, tau: np.ndarray | None = None) -> list[int]:
-    """1-based joints that carry gravity on these poses (:data:`GRAVITY_SHARE`)."""
-    tau = gravity_torques(robot, q) if tau is None else tau
-    rms = np.sqrt(np.mean(tau ** 2, axis=0)) if len(tau) else np.zeros(robot.n_joints)
-    if not np.any(rms > 0):
-        return []
-    return [j + 1 for j in range(robot.n_joints) if rms[j] >= GRAVITY_SHARE * rms.max()]
-
-
 def region_folds(robot, poses: PoseSet, k: int = N_REGIONS, seed: int = 0,
                  tau: np.ndarray | None = None) -> np.ndarray:
     """Region of each pose for the extrapolation score: k-means clusters of the drivers.
@@ -184,7 +166,7 @@ def region_folds(robot, poses: PoseSet, k: int = N_REGIONS, seed: int = 0,
     """
     from sklearn.cluster import KMeans
 
-    tau = gravity_torques(robot, poses.q) if tau is None else tau
+    tau = urdf_gravity_torques(robot, poses.q) if tau is None else tau
     cols = [poses.q] + [tau[:, [j - 1 for j in gravity_joints(robot, poses.q, tau)]]]
     if poses.temp_c is not None:
         cols.append(np.asarray(poses.temp_c, dtype=float)[:, None])
@@ -409,15 +391,12 @@ class Diagnosis:
         ``{"effect", "status", "why"}`` for every effect considered, ``status`` one of
         ``"named"``, ``"kept unproven"``, ``"left out"``.
     outliers : ndarray of int
-        Indices (into the training poses) of the poses flagged as gross outliers.
-    residual_mm : ndarray, shape (N,)
-        Distance error of each training pose under the robust geometry fit [mm].
+        Indices (into the training poses) of the poses flagged as gross outliers (the robust
+        weights of the last round).
     sigma_m : float
         Noise per axis the robust fit shows [m].
     prior_scale : float
         Chosen prior weight, in units of ``sigma_m`` (:data:`PRIOR_GRID`).
-    row_weight : ndarray, shape (N,)
-        The robust weights the search used.
     folds : str
         How the random folds were cut.
     """
@@ -428,10 +407,8 @@ class Diagnosis:
     suggestions: list = field(default_factory=list)
     decisions: list = field(default_factory=list)
     outliers: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
-    residual_mm: np.ndarray | None = None
     sigma_m: float = 0.0
     prior_scale: float = 0.0
-    row_weight: np.ndarray | None = None
     folds: str = ""
 
     @property
@@ -559,10 +536,8 @@ def _free_on_triangle(model: ArmModel, R: np.ndarray) -> np.ndarray:
     return free
 
 
-def _free_columns(model: ArmModel, J: np.ndarray, row_weight: np.ndarray | None = None) -> np.ndarray:
-    """Identifiable columns of ``model`` on the (weighted) Jacobian J (N, K, P), as a mask."""
-    if row_weight is not None:
-        J = J * row_weight[:, None, None]
+def _free_columns(model: ArmModel, J: np.ndarray) -> np.ndarray:
+    """Identifiable columns of ``model`` on the Jacobian J (N, K, P), as a mask."""
     ident = identifiability(J.reshape(-1, J.shape[2]), model.space(), groups=model.groups())
     free = np.zeros(J.shape[2], dtype=bool)
     free[ident.kept] = True
@@ -622,7 +597,7 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
     say = progress or (lambda s: None)
     n = poses.n
     fold = default_folds(n, folds, seed)
-    tau = gravity_torques(robot, poses.q)
+    tau = urdf_gravity_torques(robot, poses.q)
     regions = region_folds(robot, poses, seed=seed, tau=tau)
     diag = Diagnosis(folds=fold_description(n, folds))
     per_pose = 3 if rot_meas is None else 6
@@ -662,8 +637,8 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
                        and abs(scale - scale_fit) <= 0.01 * max(scale, 1e-300))
             if robust:
                 state["w"], state["score"] = w, ~outlier
-                diag.outliers, diag.row_weight = np.flatnonzero(outlier), w
-            diag.sigma_m, diag.residual_mm = sigma, d * 1e3
+                diag.outliers = np.flatnonzero(outlier)
+            diag.sigma_m = sigma
             state["scale"] = diag.prior_scale * sigma if priors else 0.0
             if settled:
                 break

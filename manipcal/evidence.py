@@ -130,9 +130,9 @@ def evidence_data(finding: dict, model, x: np.ndarray, std: np.ndarray | None, r
     point = np.sum(d * e, axis=1) / np.maximum(lever ** 2, 1e-300)
     prismatic = is_prismatic(robot, joint)
     if effect == "compliance":
-        from .diagnose import gravity_torques
+        from .coverage import urdf_gravity_torques
 
-        driver = gravity_torques(robot, poses.q)[:, j]
+        driver = urdf_gravity_torques(robot, poses.q)[:, j]
         dl = f"joint {joint} URDF gravity {'force [N]' if prismatic else 'torque [N m]'}"
     elif effect == "backlash":
         driver = np.asarray(poses.direction[:, j], dtype=float)

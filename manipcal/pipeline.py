@@ -32,8 +32,9 @@ from .identify import Prior
 from .tracker import TrackerData, check_enough_poses
 
 #: Below this many poses no share is held out for the report: every pose goes to the fit (at 30
-#: poses the held-out error of a simulated iiwa is 1.2-1.4x the noise floor, at 100 poses
-#: 1.05x, so a quarter taken away costs more than the figure it buys), and the report says so.
+#: poses the held-out error of a simulated iiwa is 1.2-1.4x the noise floor, at 50 poses
+#: 1.1-1.2x, at 100 poses 1.04-1.08x: below 100 a quarter taken away costs more than the figure
+#: it buys), and the report says so.
 HOLDOUT_MIN_POSES = 100
 
 _PER_JOINT = {"joint_offset": JointOffset, "compliance": Compliance, "transmission": Transmission,

@@ -9,7 +9,8 @@ import dataclasses
 
 import numpy as np
 
-from manipcal.diagnose import diagnose, gravity_torques
+from manipcal.coverage import urdf_gravity_torques
+from manipcal.diagnose import diagnose
 from manipcal.effects import PoseSet
 from manipcal.pipeline import run_calibrate
 from manipcal.robot import load_robot
@@ -108,7 +109,7 @@ def test_an_unproven_shoulder_compliance_is_kept_for_extrapolation(iiwa):
     rng = np.random.default_rng(1000)
     lever, tau = lever_and_torque(iiwa, 2, rng)
     cols, truth = simulate(iiwa, SimSpec(n_poses=1500, seed=0, compliance={2: 2e-5 / (tau * lever)}))
-    t2 = gravity_torques(iiwa, cols["q"])[:, 1]
+    t2 = urdf_gravity_torques(iiwa, cols["q"])[:, 1]
     lo, hi = np.quantile(t2, [0.5, 0.9])
     train, test = np.flatnonzero(t2 >= hi)[:300], np.flatnonzero(t2 <= lo)[:600]
     diag = diagnose(iiwa, poses_of(cols, train), cols["p"][train], ("0",), seed=0, rot_meas=cols["rot"][train])

@@ -95,9 +95,6 @@ class Compliance(Effect):
         Which basis columns (see the module docstring); the label is ``compliance@j``,
         ``compliance@j+mass`` or ``compliance@j+all``.
     basis : tuple of tuples, shape (10 n, r), set by :meth:`prepare`
-    torque_rms : float [N m], set by :meth:`prepare`
-        RMS of the joint's URDF gravity torque over the poses it was prepared on; every basis
-        column has this RMS torque, which sizes the prior (:meth:`prior_sigma`).
     compliance_ref : float [rad/(N m)]
         The fitted compliance the mass part's prior is a share of (0: unknown).
     prior : tuple of float, set by :meth:`prepare`
@@ -107,7 +104,6 @@ class Compliance(Effect):
     joint: int
     part: str = "torque"
     basis: tuple[tuple[float, ...], ...] | None = None
-    torque_rms: float = 0.0
     compliance_ref: float = 0.0
     prior: tuple = ()
     name = "compliance"
@@ -150,12 +146,12 @@ class Compliance(Effect):
         E[idx, np.arange(len(idx))] = 1.0
         cols = {"torque": pi_urdf[:, None], "mass": E, "all": np.column_stack([pi_urdf, E])}[self.part]
         prior = self._prior_columns(pi_urdf, idx, rms)
-        return Compliance(self.joint, self.part, tuple(tuple(float(v) for v in row) for row in cols), rms,
+        return Compliance(self.joint, self.part, tuple(tuple(float(v) for v in row) for row in cols),
                           self.compliance_ref, tuple(prior))
 
     #: Prior standard deviation of the sag at the joint's RMS gravity torque [rad]. Arm joints
     #: are 1e4..1e6 N m/rad stiff under loads of 10..100 N m, sags of 0.01..10 mrad; the IPA
-    #: UR10's joint 2 sags ~1 mrad at its RMS torque (0.3 mm at the probe).
+    #: UR10's joint 2 sags up to 1.25 mrad, ~1.2 mm at the probe (docs/ur10_findings.md).
     PRIOR_SAG_RAD = 1e-3
     #: The mass part's prior: each body's mass within this share of the URDF's, its centre of mass
     #: within this share of :data:`COM_SCALE_M` (CAD masses without cables, motors and grease are
@@ -206,13 +202,13 @@ class Compliance(Effect):
 
     def to_json(self):
         return {"effect": self.name, "joint": self.joint, "part": self.part,
-                "basis": [list(r) for r in self._basis()], "torque_rms": self.torque_rms,
-                "compliance_ref": self.compliance_ref, "prior": list(self.prior)}
+                "basis": [list(r) for r in self._basis()], "compliance_ref": self.compliance_ref,
+                "prior": list(self.prior)}
 
     @classmethod
     def from_json(cls, d):
         return cls(int(d["joint"]), d.get("part", "all"), tuple(tuple(float(v) for v in r) for r in d["basis"]),
-                   float(d.get("torque_rms", 0.0)), float(d.get("compliance_ref", 0.0)),
+                   float(d.get("compliance_ref", 0.0)),
                    tuple(float(v) for v in d.get("prior", ())))
 
     def equivalent_compliance(self, values: np.ndarray, robot, poses: PoseSet) -> float:
