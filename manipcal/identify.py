@@ -250,9 +250,10 @@ class Fit:
 #: a block of rows at a time) instead of MINPACK's unblocked one: on 36000 x 450 one
 #: factorisation takes 1.3 s against 3.8 s per MINPACK iteration (one BLAS thread).
 TRIANGLE_LM_ENTRIES = 2_000_000
-#: Relative decrease of the sum of squares below which the triangle LM stops (at least): 1e-10
-#: of the RSS moves the parameters by ~1e-5 of their uncertainty; MINPACK's 1e-12 cost one more
-#: Jacobian per fit (a quarter of a fit's time on the IPA UR10's series A).
+#: Relative decrease of the sum of squares below which the triangle LM stops (at least): a step
+#: that lowers the RSS by 1e-10 of itself moves the parameters by sqrt(1e-10 m) of their standard
+#: uncertainty (m residuals: 0.003 on the 71,466 of the IPA UR10's series A); MINPACK's 1e-12
+#: cost one more Jacobian per fit there (4 instead of 3).
 TRIANGLE_FTOL = 1e-10
 
 

@@ -305,9 +305,10 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     final_model = diag.selected.model.with_effects([e.prepare(robot, poses_all) if e.name == "transmission" else e
                                                     for e in diag.selected.model.effects])
     x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected.x, poses_all, data.p, rot_all,
-                                                       diag.prior_scale, True)
+                                                       diag.prior_scale)
+    held = np.isin(np.arange(data.n), test)
     outliers = [{"row": int(data.rows[i]), "residual_mm": float(d_all[i] * 1e3),
-                 "split": "held out" if i in set(test.tolist()) else "train"} for i in np.flatnonzero(outlier)]
+                 "split": "held out" if held[i] else "train"} for i in np.flatnonzero(outlier)]
     if outliers:
         say(f"{len(outliers)} row(s) with gross residuals, left out of the final fit: "
             + ", ".join(f"row {o['row']} ({o['residual_mm']:.2f} mm)" for o in outliers[:10])
@@ -359,7 +360,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         "data": str(data.source), "robot": robot.source_name, "tip": robot.tip,
         "n_poses": int(data.n), "stations": list(stations),
         "rule": {"min_rel_cv_gain": MIN_REL_GAIN, "f_test_alpha": ALPHA, "folds": folds,
-                 "fold_block_poses": 10, "test_fraction": test_fraction,
+                 "test_fraction": test_fraction,
                  "cv": diag.folds or fold_description(len(train), folds)},
         "holdout_note": holdout_note,
         "models": models,
@@ -382,9 +383,14 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     return RunResult(report, cal, diag)
 
 
-def _final_fit(model, x, poses, p_meas, rot_meas, prior_scale: float, robust: bool):
-    """The selected model on all poses: robust (IRLS, the diagnosis's Huber weights and outlier
-    flags) and MAP at the diagnosis's prior weight.
+def _final_fit(model, x, poses, p_meas, rot_meas, prior_scale: float):
+    """The selected model on all poses: robust (the diagnosis's Huber weights and outlier flags)
+    and MAP at the diagnosis's prior weight (none when it is 0).
+
+    One IRLS round from the diagnosis's robust fit, whose weights have converged on the training
+    poses (a least-squares start lets the outliers pull the flexible parts away first: 2x the
+    noise floor with 12 rows moved 5 mm, against 1.03x); the flags reported are those of the
+    final residuals.
 
     Returns
     -------
@@ -395,24 +401,13 @@ def _final_fit(model, x, poses, p_meas, rot_meas, prior_scale: float, robust: bo
         Distance error of each pose at the final fit.
     """
     per_pose = 3 if rot_meas is None else 6
-    outlier = np.zeros(poses.n, dtype=bool)
-    if robust or prior_scale:
-        # one IRLS round from the diagnosis's robust fit, whose weights have converged on the
-        # training poses (a least-squares start lets the outliers pull the flexible parts away
-        # first: 2x the noise floor with 12 rows moved 5 mm, against 1.03x); the flags reported
-        # are those of the final residuals
-        p, _ = model.evaluate(x, poses, jacobian=False)
-        w, _, sigma = robust_weights(np.linalg.norm(p - p_meas, axis=1), len(x), per_pose)
-        prior = Prior(prior_sigma(model), prior_scale * sigma) if prior_scale else None
-        x_all, fit, ident = calibrate_model(model, poses, p_meas, x, rot_meas=rot_meas,
-                                            row_weight=w if robust else None, prior=prior)
-    else:
-        x_all, fit, ident = calibrate_model(model, poses, p_meas, x, rot_meas=rot_meas)
+    p, _ = model.evaluate(x, poses, jacobian=False)
+    w, _, sigma = robust_weights(np.linalg.norm(p - p_meas, axis=1), len(x), per_pose)
+    prior = Prior(prior_sigma(model), prior_scale * sigma) if prior_scale else None
+    x_all, fit, ident = calibrate_model(model, poses, p_meas, x, rot_meas=rot_meas, row_weight=w, prior=prior)
     p, _ = model.evaluate(x_all, poses, jacobian=False)
     d = np.linalg.norm(p - p_meas, axis=1)
-    if robust:
-        outlier = robust_weights(d, ident.n_identifiable, per_pose)[1]
-    return x_all, fit, ident, outlier, d
+    return x_all, fit, ident, robust_weights(d, ident.n_identifiable, per_pose)[1], d
 
 
 def suggested_effects(model, suggestions: list) -> str | None:

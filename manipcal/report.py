@@ -5,6 +5,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .effects import Compliance, Effect
+from .errors import CalibrationError
 from .io import save_png, write_csv_atomic
 
 _UNIT_TEXT = {"rad/(N m)": "rad per N m", "m/N": "m per N", "1/K": "per K"}
@@ -141,8 +143,10 @@ def report_markdown(report: dict, cal) -> str:
               f"a cause is named when it lowers the CV error by at least {rule['min_rel_cv_gain'] * 100:.0f} % and "
               f"the nested F-test gives p < {rule['f_test_alpha']:g}. Fits are robust (Huber weights on each pose's "
               "distance error, scaled by the noise the residuals show)"
-              + (f" and MAP: every error parameter has a physical prior (1 mm, 1 mrad for the geometry; a 1 mrad "
-                 f"sag at the joint's RMS torque for a compliance), weighed at {prior['scale_sigmas']:g} x the "
+              + (f" and MAP: every error parameter has a physical prior ({Effect.PRIOR_BY_UNIT['m'] * 1e3:g} mm, "
+                 f"{Effect.PRIOR_BY_UNIT['rad'] * 1e3:g} mrad for the geometry; a "
+                 f"{Compliance.PRIOR_SAG_RAD * 1e3:g} mrad sag at the joint's RMS torque for a compliance), "
+                 f"weighed at {prior['scale_sigmas']:g} x the "
                  f"{prior['noise_sigma_mm']:.4f} mm noise, the weight chosen by CV" if prior.get("scale_sigmas") else "")
               + ".", ""]
     if report["rejected"]:
@@ -234,7 +238,7 @@ def learning_curve_data(diag, poses, p_meas: np.ndarray, train, test, seed: int)
                 continue
             try:
                 x, _, _ = calibrate_model(st.model, poses.subset(pick), p_meas[pick])
-            except Exception:  # too few poses for this share: skip the point, keep the plot
+            except (CalibrationError, np.linalg.LinAlgError):  # too few poses for this share: skip it
                 continue
             p, _ = st.model.evaluate(x, sub_test, jacobian=False)
             err = float(np.linalg.norm(p - p_meas[test], axis=1).mean() * 1e3)
