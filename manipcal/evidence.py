@@ -8,7 +8,7 @@ the selected model is evaluated with the effect's blocks set to zero and the res
 A joint effect changes joint j's angle by ``dq_j = A_k x_e`` (``Effect.joint_map``): that is the
 **fitted** value drawn as a curve. The **point** of pose k is the joint-angle change that best
 explains e_k on its own, the least squares of the 3-row problem ``d_k dq ~ e_k`` with d_k = dp/dq_j
-(the position Jacobian of joint j, by central differences): ``point_k = d_k . e_k / |d_k|^2``.
+(the position Jacobian of joint j, analytic: the column of an offset of joint j): ``point_k = d_k . e_k / |d_k|^2``.
 Were the model exact, ``point_k - fitted_k`` would be the tracker noise along d_k divided by the
 lever arm |d_k|: ``noise_per_m = 1 / |d_k|`` is written beside it. Thermal growth (a frame effect)
 is shown as the growth of its link [m] along the growth direction w_k (the unit displacement of
@@ -30,12 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
+from .effects import JointOffset
 from .effects.base import PoseSet, is_prismatic
 from .io import save_png, write_csv_atomic
 
-#: Central-difference step of the joint Jacobian d p / d q_j [rad or m]: truncation error
-#: ~h^2 |p'''| ~ 1e-10 of the lever arm, rounding ~1e-16 m / h = 1e-11 (both far below 1e-5 m noise).
-_H = 1e-5
 #: Effects with an evidence plot and what drives them.
 DRIVERS = {"compliance": "gravity torque", "transmission": "angle", "ripple": "angle",
            "backlash": "direction", "thermal": "temperature"}
@@ -56,6 +54,16 @@ def _with_and_without(model, x: np.ndarray, poses: PoseSet, idx: list):
     p_sel, _ = model.evaluate(x, poses, jacobian=False)
     p_wo, _ = model.evaluate(x0, poses, jacobian=False)
     return p_sel, p_wo, x0
+
+
+def _joint_column(model, x: np.ndarray, poses: PoseSet, joint: int) -> np.ndarray:
+    """d p / d q_j (N, 3) at the fitted model's configuration [m per rad or per m]: the analytic
+    Jacobian column of an offset of joint j (the model's own, or one added at zero)."""
+    for e, sl in zip(model.effects, model.effect_slices()):
+        if e.name == "joint_offset" and e.joint == joint:
+            return model.evaluate(x, poses)[1][:, :, sl.start]
+    probe = model.with_effects(list(model.effects) + [JointOffset(joint)])
+    return probe.evaluate(np.append(x, 0.0), poses)[1][:, :, -1]
 
 
 def evidence_data(finding: dict, model, x: np.ndarray, std: np.ndarray | None, robot, poses: PoseSet,
@@ -120,12 +128,7 @@ def evidence_data(finding: dict, model, x: np.ndarray, std: np.ndarray | None, r
         A = model.effects[i].joint_map(robot, poses)[:, j, :]
         dq += A @ x[slices[i]]
         var += (A ** 2) @ (std[slices[i]] ** 2)
-    # d p / d q_j of the selected model (its effects included), central differences
-    qp, qm = poses.q.copy(), poses.q.copy()
-    qp[:, j] += _H
-    qm[:, j] -= _H
-    d = (model.evaluate(x, PoseSet(qp, poses.station, poses.temp_c, poses.direction), jacobian=False)[0]
-         - model.evaluate(x, PoseSet(qm, poses.station, poses.temp_c, poses.direction), jacobian=False)[0]) / (2 * _H)
+    d = _joint_column(model, x, poses, joint)
     lever = np.linalg.norm(d, axis=1)
     point = np.sum(d * e, axis=1) / np.maximum(lever ** 2, 1e-300)
     prismatic = is_prismatic(robot, joint)
