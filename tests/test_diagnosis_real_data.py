@@ -2,8 +2,8 @@
 gross outliers, an effect whose driver barely varies in the training poses.
 
 Each test hides the fault in simulated data (or uses the committed IPA UR10 slices) and fails
-without the change it covers: leave-one-out folds and priors (few poses), robust weights and
-outlier flags, the unproven compliance kept for extrapolation.
+without the change it covers (leave-one-out folds and priors at few poses, robust weights and
+outlier flags, the unproven compliance kept for extrapolation), but for the 30-pose guard.
 """
 import dataclasses
 
@@ -63,7 +63,8 @@ def test_twenty_poses_positions_only_keep_the_geometry(iiwa):
 
 def test_thirty_poses_with_orientations_near_the_floor(iiwa):
     """30 poses of a geometric-only robot with probe orientations: the issue's 1.3x (measured
-    1.23-1.28 over seeds 0-3, the variance of ~34 parameters fitted from 180 equations)."""
+    1.16-1.28 over seeds 0-4, the variance of ~34 parameters fitted from 180 equations). A guard
+    against the priors and robust weights costing accuracy: the code before met it too (1.23)."""
     cols, truth = simulate(iiwa, SimSpec(n_poses=630, seed=0))
     train, test = np.arange(30), np.arange(30, 630)
     diag = diagnose(iiwa, poses_of(cols, train), cols["p"][train], ("0",), seed=0, rot_meas=cols["rot"][train])
