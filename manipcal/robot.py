@@ -14,14 +14,12 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import CalibrationError
+from .resources import data_dir
 
 #: Range given to a URDF ``continuous`` joint [rad] when the URDF states no limits: one turn
 #: each way. Pinocchio models a continuous joint by (cos q, sin q) (two coordinates); the
 #: calibration needs one angle per joint, so such joints are read as revolute joints.
 CONTINUOUS_RANGE = 2.0 * np.pi
-
-#: Project URDFs shipped in ``urdf/`` beside the package.
-PROJECT_URDF_DIR = Path(__file__).resolve().parents[1] / "urdf"
 
 #: example-robot-data names -> (path inside its ``robots`` folder, default tip frame).
 _ERD_ROBOTS = {
@@ -36,7 +34,8 @@ _ERD_ROBOTS = {
     # are off the chain and locked)
     "tiago": ("tiago_description/robots/tiago_no_hand.urdf", "arm_tool_link"),
 }
-#: Names of the URDFs of this project -> (file in ``urdf/``, default tip frame).
+#: Names of the URDFs of this project -> (file in ``urdf/``, shipped in the package by
+#: :func:`manipcal.resources.data_dir`, default tip frame).
 _PROJECT_ROBOTS = {"iiwa7": ("iiwa7.urdf", "flange")}
 
 
@@ -69,7 +68,7 @@ def resolve_urdf(urdf: str | Path) -> tuple[Path, str | None]:
     key = str(urdf)
     if key in _PROJECT_ROBOTS:
         name, tip = _PROJECT_ROBOTS[key]
-        return PROJECT_URDF_DIR / name, tip
+        return data_dir("urdf") / name, tip
     if key in _ERD_ROBOTS:
         rel, tip = _ERD_ROBOTS[key]
         return example_robot_data_dir() / rel, tip

@@ -160,7 +160,7 @@ def _spec_check(spec: BaseSpec, where: str) -> BaseSpec:
 
 
 def load_spec(path: str | Path) -> BaseSpec:
-    """Read a base spec from TOML.
+    """Read a base spec from TOML, by path or by the name of a shipped spec.
 
     Format (the one of ``mobile/robots/*.toml``)::
 
@@ -176,11 +176,25 @@ def load_spec(path: str | Path) -> BaseSpec:
         diameter_m = 0.084
         kind = "fixed"                       # or omni
 
+    Parameters
+    ----------
+    path : str or Path
+        A ``.toml`` file, or the name of a spec shipped with manipcal (a file of
+        ``mobile/robots/`` without ``.toml``: ``optiodom_diff``, ``optiodom_omni3``, ``sweeper``,
+        ...; :func:`manipcal.resources.spec_names`).
+
     Returns
     -------
     BaseSpec
     """
+    from ..resources import data_dir, spec_names
+
     path = Path(path)
+    if not path.exists() and path.suffix == "" and path.parent == Path("."):
+        if str(path) not in spec_names():
+            raise CalibrationError(f"{path}: no such spec file, and not a shipped spec name "
+                                   f"({', '.join(spec_names())})")
+        path = data_dir("robots") / f"{path}.toml"
     try:
         doc = tomllib.loads(path.read_text())
     except (OSError, tomllib.TOMLDecodeError) as exc:

@@ -38,11 +38,16 @@ from __future__ import annotations
 
 import csv
 import math
-import tomllib
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10: the tomli backport (a dependency there)
+    import tomli as tomllib
 import scipy.stats
 
 from ..errors import CalibrationError
