@@ -1,17 +1,22 @@
-"""``python -m manipcal``: calibrate, predict, identifiability, simulate, inspect.
+"""``manipcal`` (or ``python -m manipcal``): calibrate, predict, identifiability, simulate, inspect, base.
 
-Thin: parse, call the library, print. Errors in the input print one clear line and exit 2; the
-library's warnings (:class:`manipcal.errors.CalibrationWarning`) print as ``warning: ...`` lines.
+Thin: parse, call the library, print. Every user error (a bad argument, a bad input, refusing to
+overwrite an input) prints one line naming the argument or file and what was expected and exits
+2 (:mod:`manipcal.cli`); the library's warnings (:class:`manipcal.errors.CalibrationWarning`)
+print as ``warning: ...`` lines.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+from . import cli
 
 
 def _progress(t0):
@@ -137,7 +142,8 @@ def cmd_predict(args) -> int:
     p = cal.predict(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
     out = Path(args.out)
     if out.exists() and out.resolve() == Path(args.poses).resolve():
-        raise SystemExit(f"{out}: this is the input file; manipcal never overwrites an input")
+        raise cli.usage_error("--out", "a file other than the input POSES file (manipcal never "
+                              "overwrites an input)", str(out))
     with atomic_path(out) as tmp:
         with open(tmp, "w", encoding="utf-8") as fh:
             fh.write("x,y,z\n")
@@ -163,7 +169,7 @@ def cmd_identifiability(args) -> int:
         rng = np.random.default_rng(args.seed)
         q = rng.uniform(robot.lower, robot.upper, size=(200, n))
     poses = PoseSet(q=q, station=np.zeros(len(q), dtype=int))
-    model = ArmModel(robot, (), (ErrorFrames(tuple(error_frame_names(n, args.model))),))
+    model = ArmModel(robot, (), (ErrorFrames(tuple(error_frame_names(n, args.error_model))),))
     _, J = model.evaluate(np.zeros(len(model.space())), poses, frame="base")
     sp = model.space()
     cols = np.arange(3, len(sp))  # error frames only: no base frame, no tool (seed 004 eq. 15)
@@ -173,7 +179,8 @@ def cmd_identifiability(args) -> int:
     if args.json:
         print(json.dumps(res, indent=1))
     else:
-        print(f"{ident.n_identifiable} identifiable of {len(cols)} ({args.model}, position only, no base frame)")
+        print(f"{ident.n_identifiable} identifiable of {len(cols)} ({args.error_model}, position only, "
+              "no base frame)")
         for name, into in res["folds_into"].items():
             print(f"  {name} -> " + (", ".join(f"{v:+.3g} {k}" for k, v in into.items()) or "no effect"))
     return 0
@@ -186,19 +193,17 @@ def cmd_simulate(args) -> int:
 
     robot = load_robot(args.urdf, args.tip)
     kw = {}
-    for item in args.effect or []:
-        name, _, rest = item.partition("@")
-        j, _, v = rest.partition("=")
-        kw.setdefault(name, {})[int(j)] = float(v)
+    for e in args.effect or []:
+        cli.check_joint("--effect", e, robot.n_joints, str(args.urdf))
+        kw.setdefault(e.name, {})[e.joint] = e.value
     q_fixed = {}
-    for item in args.fix or []:
-        j, _, v = item.partition("=")
-        q_fixed[int(j)] = float(v)
+    for f in args.fix or []:
+        cli.check_joint("--fix", f, robot.n_joints, str(args.urdf))
+        q_fixed[f.joint] = f.value
     if args.harmonics:
-        kw["harmonics"] = tuple(int(h) for h in args.harmonics.split(","))
-    spec = SimSpec(n_poses=args.poses, seed=args.seed, q_fixed=q_fixed,
-                   stations=tuple(args.stations.split(",")),
-                   temp_range_c=tuple(float(t) for t in args.temp.split(",")), **kw)
+        kw["harmonics"] = args.harmonics
+    spec = SimSpec(n_poses=args.poses, seed=args.seed, q_fixed=q_fixed, stations=args.stations,
+                   temp_range_c=args.temp, **kw)
     cols, truth = simulate(robot, spec)
     data = TrackerData(q=cols["q"], p=cols["p"], station=cols["station"], temp_c=cols["temp_c"], rot=cols["rot"],
                        direction=cols["direction"], source="", rows=np.arange(1, len(cols["q"]) + 1))
@@ -207,6 +212,12 @@ def cmd_simulate(args) -> int:
     print(f"wrote {args.poses} simulated poses of {args.urdf} to {args.out} "
           f"(noise-free positions in x_true, y_true, z_true)")
     return 0
+
+
+def cmd_base(args) -> int:
+    from .mobile.cli import run
+
+    return run(args)
 
 
 def cmd_inspect(args) -> int:
@@ -234,27 +245,36 @@ _LIMIT_TOLERANCE_HELP = ("accept joint readings past a URDF limit by up to this 
                          "(default 0.5deg,1mm)")
 
 
+_URDF_HELP = "URDF path or robot name (iiwa7, ur3, ur5, ur10, panda, kinova, xarm7, z1, tiago; default iiwa7)"
+_TIP_HELP = "tip frame of the chain (default: the robot's flange / tool0)"
+_ERROR_MODEL_HELP = ("error frame per joint: full (3 rotations + 3 translations) or rotxyz (3 rotations); "
+                     "--model is the old spelling (default full)")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="manipcal", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="cmd", required=True)
+    ap = cli.Parser(prog="manipcal", description=__doc__.splitlines()[0])
+    ap.add_argument("--version", action="version", version=f"manipcal {cli.version()}",
+                    help="print manipcal's version and exit")
+    sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
 
     c = sub.add_parser("calibrate", help="diagnose and calibrate from a tracker CSV")
     c.add_argument("data", help="tracker CSV (q1..qN rad, x,y,z mm; optional station, temp_c, dir1..dirN)")
-    c.add_argument("--urdf", default="iiwa7",
-                   help="URDF path or robot name (iiwa7, ur3, ur5, ur10, panda, kinova, xarm7, z1, tiago)")
-    c.add_argument("--tip", default=None, help="tip frame (default: the robot's flange/tool0)")
+    c.add_argument("--urdf", default="iiwa7", help=_URDF_HELP)
+    c.add_argument("--tip", default=None, help=_TIP_HELP)
     c.add_argument("--effects", default=None,
                    help="comma-separated effects to fit, e.g. geometry,compliance@2 (default: run the diagnosis)")
-    c.add_argument("--out", default="out", help="output folder")
-    c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--test-fraction", type=float, default=None,
-                   help="share of poses held out for the report (default 0.25; none below 100 poses)")
-    c.add_argument("--error-model", choices=("full", "rotxyz"), default="full")
+    c.add_argument("--out", default="out", help="output folder (default out)")
+    c.add_argument("--seed", type=int, default=0,
+                   help="seed of the held-out split and the cross-validation folds (default 0)")
+    c.add_argument("--test-fraction", type=cli.fraction, default=None,
+                   help="share of poses held out for the report, in [0, 1) (default 0.25; none below 100 poses)")
+    c.add_argument("--error-model", "--model", dest="error_model", choices=("full", "rotxyz"), default="full",
+                   help=_ERROR_MODEL_HELP)
     c.add_argument("--orientation", dest="orientation", action="store_true", default=None,
                    help="fit the measured probe orientations (rx, ry, rz columns): the default when present")
     c.add_argument("--no-orientation", dest="orientation", action="store_false",
                    help="fit positions only, even when the file has orientations")
-    c.add_argument("--no-plots", action="store_true")
+    c.add_argument("--no-plots", action="store_true", help="skip the PNG plots (faster; the reports are written)")
     c.add_argument("--copy-meshes", action="store_true",
                    help="copy meshes the URDF names by absolute path into OUT/meshes/ and reference them "
                         "relative to calibrated.urdf (package:// and relative references are kept as written)")
@@ -262,43 +282,61 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("predict", help="predict measured points with a calibration")
-    p.add_argument("calibration")
+    p.add_argument("calibration", help="calibration.json written by manipcal calibrate")
     p.add_argument("poses", help="CSV with q1..qN columns (others ignored; station, temp_c, dir used)")
     p.add_argument("--out", required=True,
                    help="predictions CSV (x, y, z mm); beside it OUT_STEM.outside.csv lists the rows outside "
                         "the ranges the calibration was fitted on (row, driver, value, fitted range)")
-    p.add_argument("--frame", choices=("tracker", "base"), default="tracker")
+    p.add_argument("--frame", choices=("tracker", "base"), default="tracker",
+                   help="frame of the predicted points: the tracker's (of each row's station) or the robot "
+                        "base's (default tracker)")
     p.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
     p.set_defaults(func=cmd_predict)
 
     i = sub.add_parser("identifiability", help="identifiable error-frame parameters")
     i.add_argument("data", nargs="?", default=None, help="tracker CSV (default: 200 random configurations)")
-    i.add_argument("--urdf", default="iiwa7")
-    i.add_argument("--tip", default=None)
-    i.add_argument("--model", choices=("full", "rotxyz"), default="full")
-    i.add_argument("--seed", type=int, default=0)
-    i.add_argument("--json", action="store_true")
+    i.add_argument("--urdf", default="iiwa7", help=_URDF_HELP)
+    i.add_argument("--tip", default=None, help=_TIP_HELP)
+    i.add_argument("--error-model", "--model", dest="error_model", choices=("full", "rotxyz"), default="full",
+                   help=_ERROR_MODEL_HELP)
+    i.add_argument("--seed", type=int, default=0, help="seed of the random configurations (default 0)")
+    i.add_argument("--json", action="store_true", help="print the result as JSON")
     i.set_defaults(func=cmd_identifiability)
 
+    from .simulate import PER_JOINT_EFFECTS
+
     s = sub.add_parser("simulate", help="simulated tracker CSV of a true robot")
-    s.add_argument("--urdf", default="iiwa7")
-    s.add_argument("--tip", default=None)
-    s.add_argument("--poses", type=int, default=800)
-    s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--effect", action="append",
-                   help="hidden effect NAME@JOINT=VALUE, e.g. compliance@2=2e-5 (rad/(N m)), transmission@3=3e-4 (rad), "
-                        "joint_offset@4=1e-3, backlash@5=2e-4, thermal@3=1e-4 (1/K)")
-    s.add_argument("--fix", action="append", help="hold a joint: JOINT=VALUE [rad], e.g. 3=0")
-    s.add_argument("--stations", default="0")
-    s.add_argument("--temp", default="20,20", help="warm-up from,to [deg C]")
-    s.add_argument("--harmonics", help="harmonics of the transmission error, e.g. 12,16,20 (default 1,2,3)")
-    s.add_argument("--out", required=True)
+    s.add_argument("--urdf", default="iiwa7", help=_URDF_HELP + "; the nominal model the truth is drawn around")
+    s.add_argument("--tip", default=None, help=_TIP_HELP)
+    s.add_argument("--poses", type=cli.positive_int, default=800, help="number of poses (default 800)")
+    s.add_argument("--seed", type=int, default=0, help="seed of the true robot, the poses and the noise (default 0)")
+    s.add_argument("--effect", action="append", type=cli.effect_assignment(PER_JOINT_EFFECTS),
+                   help="hidden effect NAME@JOINT=VALUE, repeatable, e.g. compliance@2=2e-5 (rad/(N m)), "
+                        "transmission@3=3e-4 (rad), joint_offset@4=1e-3 (rad), link_length@2=1e-3 (m), "
+                        "backlash@5=2e-4 (rad), thermal@3=1e-4 (1/K)")
+    s.add_argument("--fix", action="append", type=cli.joint_value,
+                   help="hold a joint: JOINT=VALUE [rad], repeatable, e.g. 3=0")
+    s.add_argument("--stations", type=cli.names, default=("0",),
+                   help="comma-separated tracker station names; poses are split evenly (default 0)")
+    s.add_argument("--temp", type=cli.number_pair, default=(20.0, 20.0),
+                   help="warm-up FROM,TO [deg C] over the pose order (default 20,20)")
+    s.add_argument("--harmonics", type=cli.positive_ints, default=None,
+                   help="harmonics of the transmission error, e.g. 12,16,20 (default 1,2,3)")
+    s.add_argument("--out", required=True, help="tracker CSV to write (with x_true, y_true, z_true)")
     s.set_defaults(func=cmd_simulate)
 
     v = sub.add_parser("inspect", help="3-D view of a calibration (meshcat)")
-    v.add_argument("dir")
+    v.add_argument("dir", help="output folder of manipcal calibrate, or one holding a manipcal base --json file")
     v.add_argument("--html", default=None, help="write a self-contained static page instead of serving")
     v.set_defaults(func=cmd_inspect)
+
+    from .mobile.cli import add_arguments as add_base_arguments
+    from .mobile.cli import __doc__ as base_doc
+
+    b = sub.add_parser("base", help="calibrate a wheeled base on an OptiOdom session, validate on others",
+                       description=base_doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_base_arguments(b)
+    b.set_defaults(func=cmd_base)
     return ap
 
 
@@ -322,8 +360,15 @@ def main(argv=None) -> int:
         try:
             return args.func(args)
         except CalibrationError as exc:
-            print(f"manipcal: error: {exc}", file=sys.stderr)
-            return 2
+            print(f"manipcal {args.cmd}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+            return cli.EXIT_USAGE
+        except BrokenPipeError:          # e.g. `manipcal ... | head`: the reader left; not an error
+            sys.stdout = open(os.devnull, "w")
+            return 0
+        except OSError as exc:           # a path the user gave: a folder for a file, no permission...
+            where = f"{exc.filename}: " if exc.filename else ""
+            print(f"manipcal {args.cmd}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+            return cli.EXIT_USAGE
 
 
 if __name__ == "__main__":

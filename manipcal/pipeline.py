@@ -269,6 +269,8 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     """
     say = progress or (lambda s: None)
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise CalibrationError(f"--out {out}: expected an output folder, this is a file")
     poses_all, stations = poses_from_data(data)
     labels = parse_effects(effects, robot.n_joints, robot.joint_types()) if effects else None
     want_learned = bool(labels and "learned" in labels)
@@ -282,6 +284,8 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         if not test_fraction:
             holdout_note = (f"no poses held out: {data.n} poses are fewer than {HOLDOUT_MIN_POSES}, every one goes to "
                             "the fit; the errors quoted are cross-validated (set --test-fraction to hold some out)")
+    if not 0.0 <= test_fraction < 1.0:
+        raise CalibrationError(f"test fraction: expected a share in [0, 1), got {test_fraction!r}")
     train, test = split_blocks(data.n, test_fraction, seed)
     if len(test) and len(train) < 0.5 * data.n:
         raise CalibrationError(f"{data.source}: test fraction {test_fraction} leaves too few training poses")

@@ -65,6 +65,10 @@ class Truth:
     p_true: np.ndarray
 
 
+#: The :class:`SimSpec` fields that map a joint (1-based) to a hidden effect size.
+PER_JOINT_EFFECTS = ("compliance", "transmission", "joint_offset", "link_length", "backlash", "thermal")
+
+
 @dataclass(frozen=True)
 class SimSpec:
     """What to simulate.
@@ -173,6 +177,15 @@ def simulate(robot: Robot, spec: SimSpec):
     N = spec.n_poses
     if N < 1:
         raise CalibrationError("n_poses must be positive")
+    for name in PER_JOINT_EFFECTS + ("q_fixed",):
+        for j in getattr(spec, name):
+            if not (isinstance(j, (int, np.integer)) and 1 <= j <= n):
+                raise CalibrationError(f"{name}: joint {j!r} is not a joint of {robot.source_name} "
+                                       f"(1..{n})")
+    if not spec.harmonics or any(int(h) != h or h < 1 for h in spec.harmonics):
+        raise CalibrationError(f"harmonics: expected positive integers, got {spec.harmonics!r}")
+    if len(spec.temp_range_c) != 2:
+        raise CalibrationError(f"temp_range_c: expected (from, to) [deg C], got {spec.temp_range_c!r}")
     model, errors = _true_model(robot, spec, rng)
     data = model.createData()
     tip_placement = robot.model.frames[robot.tip_id].placement * errors[n - 1]

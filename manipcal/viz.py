@@ -7,7 +7,7 @@
   points brought from the tracker frame into the base frame with the fitted registration, the
   nominal and calibrated predictions and the error vectors (magnified, coloured by size), and an
   animation whose time slider steps the robot through the poses (:func:`arm_scene`);
-* ``DIR`` holding a base calibration JSON of ``scripts/calibrate_base.py``: ground truth and
+* ``DIR`` holding a base calibration JSON of ``manipcal base``: ground truth and
   odometry paths before and after the calibration (:func:`base_scene`, in
   :mod:`manipcal.mobile.viz_base`).
 
@@ -930,8 +930,8 @@ def inspect_main(args) -> int:
                 return 0
             return _serve(lambda vis: _base_scene(session_dir, base_json, None, vis=vis))
     except ViewerMissing as exc:
-        print(f"manipcal inspect: {exc}", file=sys.stderr)
+        print(f"manipcal inspect: error: {exc}", file=sys.stderr)
         return 2
-    print(f"manipcal inspect: {d}: neither a calibrate output (calibration.json) nor a folder with a base "
-          f"calibration JSON (scripts/calibrate_base.py --json)", file=sys.stderr)
+    print(f"manipcal inspect: error: {d}: neither a calibrate output (calibration.json) nor a folder with a base "
+          f"calibration JSON (manipcal base --json)", file=sys.stderr)
     return 2

@@ -1,162 +1,16 @@
-"""Calibrate a wheeled base on an OptiOdom session and validate on others.
+"""Calibrate a wheeled base on an OptiOdom session: ``manipcal base`` (manipcal.mobile.cli).
 
     python scripts/calibrate_base.py SESSION_DIR --method umbmark|straight|omni|trace \
-        --json out.json [--validate DIR ...] [--spec mobile/robots/X.toml] [--double-square]
+        --json out.json [--validate DIR ...] [--spec optiodom_diff|X.toml] [--double-square]
 
-``trace`` is the least-squares fit of the whole runs (manipcal.mobile.trace) with the diagnosis;
-the others are the classic procedures (manipcal.mobile.procedures). For every session (the
-calibration one and each --validate one) the radial end errors per run before / after and their
-statistics (seed 002 eq. 18-22, seed 001 Table 4) are printed and written, with a 95 % paired
-bootstrap interval of the gain over runs. A validated session is compared with its own
-metadata and, when those differ, also with the calibration session's nominal model (the
-baseline of the outside reference figures, docs/base_results.md). --double-square
-(differential only) adds seed 002 Fig. 8: a simulated base whose hidden errors are the trace
-fit of SESSION_DIR is calibrated by umbmark, straight and trace on simulated squares and drives
-10 unseen double squares (manipcal.mobile.double_square).
+Kept for the commands in docs/; ``manipcal base --help`` lists the options.
 """
-from __future__ import annotations
-
-import argparse
-import json
 import sys
 from pathlib import Path
 
-import numpy as np
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from manipcal.errors import CalibrationError  # noqa: E402
-from manipcal.io import write_text_atomic  # noqa: E402
-from manipcal.mobile import base as B, trace as T  # noqa: E402
-from manipcal.mobile.optiodom import read_session  # noqa: E402
-
-
-def _jsonable(o):
-    if isinstance(o, dict):
-        return {str(k): _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _jsonable(o.tolist())
-    if isinstance(o, (np.floating, float)):
-        return None if not np.isfinite(o) else float(o)
-    if isinstance(o, (np.integer, np.bool_)):
-        return o.item()
-    return o
-
-
-def _fmt(v, width: int = 7):
-    return f"{v:{width}.2f}" if v is not None else f"{'n/a':>{width}s}"
-
-
-def _print_stats(session: str, when: str, st: dict, indent: int = 2):
-    print(f"{' ' * indent}{session:15s} {when:6s} {st['mean_mm']:6.2f} {st['std_mm']:6.2f} "
-          f"{st['skewness']:6.2f} {st['kurtosis']:6.2f} {_fmt(st['skewness_z'])} "
-          f"{_fmt(st['kurtosis_z'])}  {'yes' if st['normal_seed002'] else 'no'}/"
-          f"{'yes' if st['normal_seed001'] else 'no'}")
-
-
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("session", type=Path)
-    ap.add_argument("--method", choices=T.METHODS, default="trace")
-    ap.add_argument("--json", type=Path)
-    ap.add_argument("--validate", type=Path, nargs="*", default=[])
-    ap.add_argument("--spec", type=Path, help="nominal TOML spec (default: session metadata)")
-    ap.add_argument("--no-diagnosis", action="store_true", help="trace: skip the diagnosis")
-    ap.add_argument("--double-square", action="store_true",
-                    help="differential: validate every method on the simulated double square")
-    ap.add_argument("--plots", type=Path, default=None,
-                    help="folder for base_paths.png and base_end_points.png (paths and UMBmark clusters) "
-                         "and an evidence plot + CSV per wheel finding (manipcal.mobile.evidence_base)")
-    a = ap.parse_args(argv)
-    try:
-        session = read_session(a.session)
-        spec = B.load_spec(a.spec) if a.spec else None
-        res = T.calibrate_session(session, a.method, spec, diagnose_effects=not a.no_diagnosis)
-        cal, nominal = res.pop("spec"), res.pop("nominal")
-        res["session_path"] = str(a.session.resolve())
-        res["calibration"] = T.validate(cal, session, nominal if a.spec else None)
-        res["validation"] = [T.validate(cal, read_session(d), cal_nominal=nominal)
-                             for d in a.validate]
-        if a.double_square:
-            from manipcal.mobile import double_square as DS
-            truth = T.calibrate_trace(T.runs_from_session(session, nominal), nominal).calibrated
-            res["double_square"] = DS.double_square_validation(
-                nominal, truth, side_m=session.side_m or 0.75).as_dict()
-            res["double_square"]["truth"] = f"trace fit of {session.id}"
-    except CalibrationError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    ros = T.ros_multipliers(cal, nominal)
-    if ros:
-        res["ros_diff_drive_controller"] = ros
-    print(f"{a.method} on {session.id} ({session.kind}, {len(session.runs)} runs)")
-    print(f"  wheel_diameters_m: {np.round(res['wheel_diameters_m'], 6).tolist()}"
-          + ("  [left, right]" if ros else ""))
-    print(f"  wheelbase_m: {res['wheelbase_m']:.6f}")
-    for name, p in res.get("parameters", {}).items():
-        print(f"  {name:18s} {p['value']:+.6g} +- {p['std']:.2g} {p['unit']}")
-    for k, v in res["factors"].items():
-        print(f"  {k}: {v}")
-    if res.get("sync_misaligned_runs"):
-        lag = res["sync_offsets_ms"]
-        print(f"  ground truth vs ticks misaligned (> {T.SYNC_WARN_SAMPLES:g} sample) in "
-              + ", ".join(f"{n} ({lag[n]:+.0f} ms)" for n in res["sync_misaligned_runs"])
-              + "; path residuals are biased while moving, end points at rest are not")
-    for f in res["findings"]:
-        value = ", ".join(f"{v:+.4g}" for v in np.atleast_1d(f["value"]))
-        print(f"  finding: {f['effect']} wheel={f['wheel']} value={value} {f['unit']} "
-              f"gain={f['gain_mm']:.2f} mm")
-    print("  session          runs  end before  end after   gain  [95 % over runs]   path RMS "
-          "before/after [mm]")
-    for v in [res["calibration"]] + res["validation"]:
-        ci = v["improvement_ci95_pct"]
-        ci = f"[{ci[0]:5.1f}, {ci[1]:5.1f}]" if ci else " " * 14
-        print(f"  {v['session']:15s} {v['n_runs']:4d} {v['end_before_mm']:10.1f} "
-              f"{v['end_after_mm']:10.1f} {v['improvement_pct']:6.1f} % {ci}   "
-              f"{v['path_rms_before_mm']:8.1f} / {v['path_rms_after_mm']:.1f}")
-        if "end_before_cal_nominal_mm" in v and not np.isclose(v["end_before_cal_nominal_mm"],
-                                                                 v["end_before_mm"]):
-            c = v["improvement_vs_cal_nominal_ci95_pct"]
-            c = f"[{c[0]:5.1f}, {c[1]:5.1f}]" if c else ""
-            print(f"  {'':15s} {'':4s} {v['end_before_cal_nominal_mm']:10.1f} {'':10s} "
-                  f"{v['improvement_vs_cal_nominal_pct']:6.1f} % {c}   before = nominal of "
-                  f"{session.id} (this session's metadata differ)")
-    print("  radial end error statistics (seed 002 eq. 18-22, seed 001 Table 4) [mm]:")
-    print("  session          when    mean    std   skew   kurt  z_skew  z_kurt  normal 002/001")
-    for v in [res["calibration"]] + res["validation"]:
-        for when in ("before", "after"):
-            if v[f"stats_{when}"]:
-                _print_stats(v["session"], when, v[f"stats_{when}"])
-    if "double_square" in res:
-        ds = res["double_square"]
-        print(f"  simulated double square (seed 002 Fig. 8; truth = {ds['truth']}, "
-              f"{ds['n_trials']} trials):")
-        for m, v in list(ds["methods"].items()) + [("true spec", ds["true_parameters"])]:
-            print(f"    {m:10s} improvement {v['improvement_pct']:6.1f} %")
-            _print_stats("", "before", v["stats_before"], 4)
-            _print_stats("", "after", v["stats_after"], 4)
-    if ros:
-        print("  ros diff_drive_controller:")
-        for k, v in ros.items():
-            print(f"    {k}: {v:.6f}")
-    if a.plots:
-        from manipcal.viz import plot_base_paths, plot_end_points
-        a.plots.mkdir(parents=True, exist_ok=True)
-        plot_base_paths(session, nominal, cal, a.plots / "base_paths.png")
-        plot_end_points(session, nominal, cal, a.plots / "base_end_points.png")
-        print(f"  plots: {a.plots / 'base_paths.png'}, {a.plots / 'base_end_points.png'}")
-        if res["findings"]:
-            from manipcal.mobile.evidence_base import write_base_evidence
-            ev = write_base_evidence(a.plots, T.runs_from_session(session, nominal), nominal, res["findings"])
-            if ev:
-                print(f"  evidence plots (+ .csv): {', '.join(str(a.plots / n) for n in ev)}")
-    if a.json:
-        write_text_atomic(a.json, json.dumps(_jsonable(res), indent=2) + "\n")
-    return 0
-
+from manipcal.__main__ import main  # noqa: E402
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(["base", *sys.argv[1:]]))

@@ -2,7 +2,7 @@
 
     python scripts/inspect_base.py SESSION_DIR CALIBRATION_JSON [--html page.html] [--plots DIR]
 
-CALIBRATION_JSON is written by ``scripts/calibrate_base.py SESSION_DIR --json``; SESSION_DIR is
+CALIBRATION_JSON is written by ``manipcal base SESSION_DIR --json``; SESSION_DIR is
 the OptiOdom session it was fitted on. ``--plots DIR`` writes ``base_paths.png`` and
 ``base_end_points.png`` there.
 """

@@ -277,7 +277,7 @@ def sim_session(tmp_path_factory):
     folder = tmp_path_factory.mktemp("optiodom")
     d = write_square_session(folder, true_diff_spec())
     doc = {"method": "trace", "session": d.name, "session_path": str(d),
-           "wheel_diameters_m": [0.0841, 0.0836],      # [left, right], as calibrate_base.py writes
+           "wheel_diameters_m": [0.0841, 0.0836],      # [left, right]: a file from before wheel_names
            "wheelbase_m": 0.2024, "parameters": {}}
     (folder / "base.json").write_text(json.dumps(doc))
     return d, folder / "base.json"
@@ -296,6 +296,21 @@ def test_json_adapter_puts_left_and_right_in_spec_order(sim_session):
         V.calibrated_spec_from_json(bad, nominal)
     with pytest.raises(CalibrationError, match="unknown base parameter 'warp'"):
         V.calibrated_spec_from_json(dict(doc, parameters={"warp": {"value": 1.0}}), nominal)
+
+
+def test_json_adapter_reads_named_wheel_order(sim_session):
+    """Files with wheel_names (what manipcal base writes: the spec's order) are read by name, in
+    either order; names that are not the base's wheels are refused."""
+    from manipcal.mobile import viz_base as V
+
+    doc, _, nominal, _ = V.load_base_calibration(*sim_session)
+    spec_order = dict(doc, wheel_names=["right", "left"], wheel_diameters_m=[0.0836, 0.0841])
+    swapped = dict(doc, wheel_names=["left", "right"], wheel_diameters_m=[0.0841, 0.0836])
+    for d in (spec_order, swapped):
+        np.testing.assert_allclose(V.calibrated_spec_from_json(d, nominal).diameters, [0.0836, 0.0841],
+                                   rtol=0, atol=1e-15)
+    with pytest.raises(CalibrationError, match="are not the wheels of the base"):
+        V.calibrated_spec_from_json(dict(doc, wheel_names=["front", "back"]), nominal)
 
 
 def test_true_geometry_removes_the_drift_in_the_scene(sim_session, tmp_path):
@@ -357,7 +372,8 @@ def test_real_session_scene_reproduces_calibrate_base(tmp_path):
     res = T.calibrate_session(session, "trace", diagnose_effects=False)
     cal = res.pop("spec")
     ref = T.validate(cal, session)            # what calibrate_base.py prints and writes
-    doc = {k: res[k] for k in ("method", "session", "wheel_diameters_m", "wheelbase_m", "parameters")}
+    doc = {k: res[k] for k in ("method", "session", "wheel_names", "wheel_diameters_m", "wheelbase_m",
+                               "parameters")}
     doc["session_path"] = str(SQUARE)
     (tmp_path / "base.json").write_text(json.dumps(doc))
     info = V.base_scene(SQUARE, tmp_path / "base.json", tmp_path / "base.html")

@@ -420,12 +420,6 @@ def _json_float(v):
     return None if v is None or not np.isfinite(v) else float(v)
 
 
-def _diameters_out(spec: B.BaseSpec) -> list:
-    """Differential: [left, right]; otherwise file order."""
-    D = spec.diameters
-    if spec.drive == "diff" and [w.name for w in spec.wheels] == ["right", "left"]:
-        return [float(D[1]), float(D[0])]
-    return [float(d) for d in D]
 
 
 def _is_diff(spec: B.BaseSpec) -> bool:
@@ -452,7 +446,8 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
     Returns
     -------
     dict
-        ``spec`` (calibrated BaseSpec), ``nominal`` (BaseSpec), ``wheel_diameters_m``,
+        ``spec`` (calibrated BaseSpec), ``nominal`` (BaseSpec), ``wheel_diameters_m`` (in the
+        spec's wheel order, the encoder columns) and ``wheel_names``,
         ``wheelbase_m``, ``factors``, ``parameters``, ``findings``, ``rejected``; trace also
         ``sync_offsets_ms`` (run -> ground truth against ticks, :func:`sync_offsets`) and
         ``sync_misaligned_runs`` (beyond :data:`SYNC_WARN_SAMPLES`).
@@ -512,7 +507,9 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
         out["n_segments"] = {"straight": len(straight), "rotation": len(rotation)}
     out["spec"] = cal
     out["nominal"] = nominal
-    out["wheel_diameters_m"] = _diameters_out(cal)
+    # the spec's wheel order (the encoder columns), named: one order in specs, sessions and JSON
+    out["wheel_names"] = [w.name for w in cal.wheels]
+    out["wheel_diameters_m"] = [float(d) for d in cal.diameters]
     out["wheelbase_m"] = cal.wheelbase
     return out
 

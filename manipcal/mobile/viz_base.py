@@ -9,7 +9,7 @@
   figure): per run the end error ``truth - odometry`` in the run's start frame, before and after,
   with the CW and CCW centroids and ``E_max,syst = max(|c_cw|, |c_ccw|)``.
 
-The calibration is read from the JSON of ``scripts/calibrate_base.py --json`` with
+The calibration is read from the JSON of ``manipcal base --json`` with
 :func:`calibrated_spec_from_json` (an adapter: that format carries the calibrated diameters and
 wheelbase and, for a trace fit, the fitted deviations, but not the calibrated spec itself).
 meshcat and matplotlib are imported inside the functions.
@@ -41,16 +41,18 @@ def _read_json(path) -> dict:
         raise CalibrationError(f"{path}: cannot read the base calibration ({exc})") from None
     for key in ("session", "wheel_diameters_m", "wheelbase_m"):
         if key not in doc:
-            raise CalibrationError(f"{path}: not a base calibration of scripts/calibrate_base.py "
+            raise CalibrationError(f"{path}: not a base calibration of manipcal base "
                                    f"(key {key!r} missing)")
     return doc
 
 
 def calibrated_spec_from_json(doc: dict, nominal: B.BaseSpec, where: str = "calibration JSON") -> B.BaseSpec:
-    """The calibrated spec of a ``calibrate_base.py`` JSON, rebuilt on the nominal spec.
+    """The calibrated spec of a ``manipcal base --json`` file, rebuilt on the nominal spec.
 
-    Uses ``wheel_diameters_m`` (differential drives with wheels ``right, left``: written
-    ``[left, right]``, as ``trace._diameters_out`` does), ``wheelbase_m`` (separation or mean
+    Uses ``wheel_diameters_m`` (in the order of ``wheel_names``, the spec's wheel order, as
+    :func:`manipcal.mobile.trace.calibrate_session` writes them; a file without
+    ``wheel_names``, written before they existed, holds a differential drive's ``[left,
+    right]``), ``wheelbase_m`` (separation or mean
     centre distance, :attr:`BaseSpec.wheelbase`) and, when present, the fitted deviations in
     ``parameters`` other than diameters and wheelbase (mounting yaws, wheel positions).
 
@@ -75,8 +77,15 @@ def calibrated_spec_from_json(doc: dict, nominal: B.BaseSpec, where: str = "cali
     D = np.asarray(doc["wheel_diameters_m"], dtype=float)
     if D.shape != (n,):
         raise CalibrationError(f"{where}: wheel_diameters_m has {D.size} values, the base has {n} wheels")
-    if nominal.drive == "diff" and [w.name for w in nominal.wheels] == ["right", "left"]:
-        D = D[::-1]                                   # written [left, right]; spec order right, left
+    spec_names = [w.name for w in nominal.wheels]
+    if "wheel_names" in doc:
+        written = [str(w) for w in doc["wheel_names"]]
+        if sorted(written) != sorted(spec_names):
+            raise CalibrationError(f"{where}: wheel_names {written} are not the wheels of the base "
+                                   f"{spec_names}")
+        D = D[[written.index(w) for w in spec_names]]
+    elif nominal.drive == "diff" and spec_names == ["right", "left"]:
+        D = D[::-1]                                   # legacy files: [left, right]
     L = float(doc["wheelbase_m"])
     if not (np.all(D > 0) and L > 0):
         raise CalibrationError(f"{where}: diameters and wheelbase must be positive, got {D.tolist()}, {L}")
@@ -143,7 +152,7 @@ def _end_mean_mm(paths, key) -> float:
 
 
 def load_base_calibration(session_dir, calibration_json):
-    """Session, nominal and calibrated specs of a ``calibrate_base.py`` JSON.
+    """Session, nominal and calibrated specs of a ``manipcal base --json`` file.
 
     Returns
     -------
@@ -205,7 +214,7 @@ def base_scene(session_dir, calibration_json, html_path=None, *, vis=None, step:
     session_dir : path-like
         The OptiOdom session the calibration was fitted on.
     calibration_json : path-like
-        Written by ``scripts/calibrate_base.py --json``.
+        Written by ``manipcal base --json``.
     html_path : path-like, optional
         Write the self-contained page there (atomically).
     vis : meshcat.Visualizer, optional

@@ -1,0 +1,179 @@
+"""What every ``manipcal`` command shares: the parser, argument types and the exit convention.
+
+Convention: a user error (a bad argument, a bad input file, refusing to overwrite an input)
+prints one line ``manipcal CMD: error: ...`` naming the argument or file and what was expected,
+and exits :data:`EXIT_USAGE` (2); never a traceback. Argument types raise
+:class:`argparse.ArgumentTypeError` (the parser adds ``argument --NAME:``); checks that need
+more than the argument's text (a joint number against the robot) call :func:`usage_error`, which
+raises a :class:`~manipcal.errors.CalibrationError` that ``main`` prints the same way.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from typing import NamedTuple
+
+from .errors import CalibrationError
+
+#: Exit status of every user error.
+EXIT_USAGE = 2
+
+
+class Parser(argparse.ArgumentParser):
+    """An :class:`argparse.ArgumentParser` whose errors are one line (no usage block).
+
+    The subcommand parsers made by ``add_subparsers`` are of the same class.
+    """
+
+    def error(self, message: str):  # noqa: D401 - argparse's hook
+        message = " ".join(message.split())           # argparse's own messages may wrap
+        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
+        raise SystemExit(EXIT_USAGE)
+
+
+def usage_error(argument: str, expected: str, got=None) -> CalibrationError:
+    """A :class:`CalibrationError` for an argument that parsed but is wrong in context.
+
+    Parameters
+    ----------
+    argument : str
+        The option as the user typed it, e.g. ``"--effect compliance@9=1e-5"``.
+    expected : str
+        What is expected, e.g. ``"a joint of iiwa7 (1..7)"``.
+    got : optional
+        The offending value, quoted in the message when given.
+
+    Returns
+    -------
+    CalibrationError
+        To ``raise``; ``main`` prints it as one line and exits 2.
+    """
+    tail = "" if got is None else f", got {got!r}"
+    return CalibrationError(f"argument {argument}: expected {expected}{tail}")
+
+
+def _number(text: str, what: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+    return v
+
+
+def number(text: str) -> float:
+    """A finite float."""
+    return _number(text, "a finite number")
+
+
+def fraction(text: str) -> float:
+    """A share in [0, 1)."""
+    v = _number(text, "a fraction in [0, 1)")
+    if not 0.0 <= v < 1.0:
+        raise argparse.ArgumentTypeError(f"expected a fraction in [0, 1), got {text!r}")
+    return v
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+def positive_ints(text: str) -> tuple[int, ...]:
+    """Comma-separated integers >= 1, e.g. ``12,16,20``."""
+    try:
+        out = tuple(int(t) for t in text.split(","))
+    except ValueError:
+        out = ()
+    if not out or min(out) < 1:
+        raise argparse.ArgumentTypeError(f"expected comma-separated positive integers, e.g. 1,2,3, "
+                                         f"got {text!r}")
+    return out
+
+
+def names(text: str) -> tuple[str, ...]:
+    """Comma-separated non-empty names, e.g. ``0,1``."""
+    out = tuple(t.strip() for t in text.split(","))
+    if not all(out):
+        raise argparse.ArgumentTypeError(f"expected comma-separated names, e.g. 0,1, got {text!r}")
+    return out
+
+
+def number_pair(text: str) -> tuple[float, float]:
+    """Two comma-separated finite numbers, e.g. ``20,35``."""
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"expected two comma-separated numbers FROM,TO, got {text!r}")
+    return tuple(_number(p, "two comma-separated numbers FROM,TO") for p in parts)
+
+
+class Assignment(NamedTuple):
+    """A parsed ``[NAME@]JOINT=VALUE`` argument; ``text`` as typed, for messages."""
+
+    name: str
+    joint: int
+    value: float
+    text: str
+
+
+def joint_value(text: str) -> Assignment:
+    """``JOINT=VALUE``, e.g. ``3=0`` -> ``Assignment("", 3, 0.0, "3=0")``; the joint 1-based
+    (checked against the robot by the command, :func:`check_joint`)."""
+    j, eq, v = text.partition("=")
+    try:
+        joint = int(j)
+    except ValueError:
+        joint = 0
+    if not eq or joint < 1:
+        raise argparse.ArgumentTypeError(f"expected JOINT=VALUE with JOINT a joint number from 1, e.g. "
+                                         f"3=0, got {text!r}")
+    return Assignment("", joint, _number(v, f"JOINT=VALUE with a finite VALUE, e.g. 3=0 (in {text!r})"), text)
+
+
+def effect_assignment(names_allowed) -> callable:
+    """A type for ``NAME@JOINT=VALUE`` -> :class:`Assignment`, NAME one of ``names_allowed``."""
+    allowed = tuple(names_allowed)
+
+    def parse(text: str) -> Assignment:
+        name, at, rest = text.partition("@")
+        if not at or "=" not in rest:
+            raise argparse.ArgumentTypeError(f"expected NAME@JOINT=VALUE, e.g. compliance@2=2e-5, "
+                                             f"got {text!r}")
+        if name not in allowed:
+            raise argparse.ArgumentTypeError(f"unknown effect {name!r} in {text!r}; expected one of "
+                                             f"{', '.join(allowed)}")
+        return joint_value(rest)._replace(name=name, text=text)
+
+    parse.__name__ = "NAME@JOINT=VALUE"
+    return parse
+
+
+def check_joint(option: str, item: Assignment, n_joints: int, robot_name: str) -> None:
+    """Raise :func:`usage_error` unless ``1 <= item.joint <= n_joints``.
+
+    Parameters
+    ----------
+    option : str
+        The option, e.g. ``"--effect"``.
+    item : Assignment
+    n_joints : int
+    robot_name : str
+        Named in the message.
+    """
+    if not 1 <= item.joint <= n_joints:
+        raise usage_error(f"{option} {item.text}", f"a joint of {robot_name} (1..{n_joints})", item.joint)
+
+
+def version() -> str:
+    """manipcal's version (``manipcal.__version__``, which ``pyproject.toml`` reads too)."""
+    from . import __version__
+
+    return __version__

@@ -1,0 +1,210 @@
+"""``manipcal base``: calibrate a wheeled base on an OptiOdom session and validate on others.
+
+    manipcal base SESSION_DIR --method trace|umbmark|straight|omni [--json out.json]
+        [--validate DIR ...] [--spec optiodom_diff | X.toml] [--no-diagnosis] [--double-square]
+        [--plots DIR]
+
+trace is the least-squares fit of the whole runs (manipcal.mobile.trace) with the diagnosis;
+the others are the classic procedures (manipcal.mobile.procedures). For every session (the
+calibration one and each --validate one) the radial end errors per run before / after and their
+statistics are printed and written (eq. 18-22 of "Calibration of wheeled mobile robots with
+differential drive mechanisms: an experimental approach"; Table 4 of "Localization of redundant
+robotic systems with wheeled mobile base: Theory and experiment"), with a 95 % paired bootstrap
+interval of the gain over runs. A validated session is compared with its own metadata and, when
+those differ, also with the calibration session's nominal model (the baseline of the outside
+reference figures, docs/base_results.md). --double-square (differential only) adds the unseen
+double-square path of the differential-drive paper (its Fig. 8): a simulated base whose hidden
+errors are the trace fit of SESSION_DIR is calibrated by umbmark, straight and trace on simulated
+squares and drives 10 unseen double squares (manipcal.mobile.double_square).
+
+Wheel order: wheel_diameters_m in the JSON is in the spec's wheel order (the encoder-column
+order of the session, [right, left] for the OptiOdom differential drive), named by
+wheel_names; files written before wheel_names existed hold [left, right] for a
+differential drive and stay readable (manipcal.mobile.viz_base.calibrated_spec_from_json).
+scripts/calibrate_base.py is this command.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import CalibrationError
+from ..io import write_text_atomic
+
+_DIFF_PAPER = "the differential-drive calibration paper"
+_OMNI_PAPER = "the three-wheeled omnidirectional base paper"
+
+
+def _jsonable(o):
+    """Numpy scalars and arrays -> JSON types; non-finite floats -> None."""
+    if isinstance(o, dict):
+        return {str(k): _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, np.ndarray):
+        return _jsonable(o.tolist())
+    if isinstance(o, (np.floating, float)):
+        return None if not np.isfinite(o) else float(o)
+    if isinstance(o, (np.integer, np.bool_)):
+        return o.item()
+    return o
+
+
+def _fmt(v, width: int = 7):
+    return f"{v:{width}.2f}" if v is not None else f"{'n/a':>{width}s}"
+
+
+def _print_stats(session: str, when: str, st: dict, indent: int = 2):
+    print(f"{' ' * indent}{session:15s} {when:6s} {st['mean_mm']:6.2f} {st['std_mm']:6.2f} "
+          f"{st['skewness']:6.2f} {st['kurtosis']:6.2f} {_fmt(st['skewness_z'])} "
+          f"{_fmt(st['kurtosis_z'])}  {'yes' if st['normal_seed002'] else 'no'}/"
+          f"{'yes' if st['normal_seed001'] else 'no'}")
+
+
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """The options of ``manipcal base`` on ``ap``."""
+    from . import trace as T
+
+    ap.add_argument("session", type=Path,
+                    help="OptiOdom session folder ID/ (ID_metadata.csv and ID_run-NN.csv) to calibrate on")
+    ap.add_argument("--method", choices=T.METHODS, default="trace",
+                    help="trace: least-squares fit of the whole runs plus the diagnosis; umbmark, "
+                         "straight (differential drives) and omni: the classic procedures (default trace)")
+    ap.add_argument("--json", type=Path, default=None,
+                    help="write the calibration, per-session validation and statistics to this JSON file")
+    ap.add_argument("--validate", type=Path, nargs="*", default=[], metavar="DIR",
+                    help="further session folders to validate the calibration on (end errors before/after)")
+    ap.add_argument("--spec", default=None,
+                    help="nominal base spec: a TOML file or a shipped spec name "
+                         "(optiodom_diff, optiodom_omni3, ...; default: from the session metadata)")
+    ap.add_argument("--no-diagnosis", action="store_true",
+                    help="trace: fit the physical parameters only, skip the diagnosis of further effects")
+    ap.add_argument("--double-square", action="store_true",
+                    help="differential: validate every method on the simulated unseen double square")
+    ap.add_argument("--plots", type=Path, default=None, metavar="DIR",
+                    help="folder for base_paths.png and base_end_points.png (paths and UMBmark clusters) "
+                         "and an evidence plot + CSV per wheel finding (manipcal.mobile.evidence_base)")
+
+
+def calibrate(args) -> tuple[dict, object, object, object]:
+    """The calibration and validations of ``manipcal base`` (no printing).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        From :func:`add_arguments`.
+
+    Returns
+    -------
+    res : dict
+        What ``--json`` writes (before :func:`_jsonable`).
+    session : Session
+    nominal, cal : BaseSpec
+        The nominal and calibrated specs.
+
+    Raises
+    ------
+    CalibrationError
+        A bad session folder, spec or method for the drive.
+    """
+    from . import base as B, trace as T
+    from .optiodom import read_session
+
+    session = read_session(args.session)
+    spec = B.load_spec(args.spec) if args.spec else None
+    res = T.calibrate_session(session, args.method, spec, diagnose_effects=not args.no_diagnosis)
+    cal, nominal = res.pop("spec"), res.pop("nominal")
+    res["session_path"] = str(Path(args.session).resolve())
+    res["calibration"] = T.validate(cal, session, nominal if args.spec else None)
+    res["validation"] = [T.validate(cal, read_session(d), cal_nominal=nominal) for d in args.validate]
+    if args.double_square:
+        from . import double_square as DS
+        truth = T.calibrate_trace(T.runs_from_session(session, nominal), nominal).calibrated
+        res["double_square"] = DS.double_square_validation(
+            nominal, truth, side_m=session.side_m or 0.75).as_dict()
+        res["double_square"]["truth"] = f"trace fit of {session.id}"
+    ros = T.ros_multipliers(cal, nominal)
+    if ros:
+        res["ros_diff_drive_controller"] = ros
+    return res, session, nominal, cal
+
+
+def run(args) -> int:
+    """``manipcal base``: calibrate, print, write the JSON and plots. Returns the exit status."""
+    from . import trace as T
+
+    if args.json is not None and args.json.exists():
+        inputs = {Path(d).resolve() for d in [args.session, *args.validate]}
+        if args.json.is_dir() or args.json.resolve().parent in inputs:
+            raise CalibrationError(f"argument --json: {args.json} is a folder or a file of an input "
+                                   "session; manipcal never overwrites an input")
+    res, session, nominal, cal = calibrate(args)
+    ros = res.get("ros_diff_drive_controller")
+    print(f"{args.method} on {session.id} ({session.kind}, {len(session.runs)} runs)")
+    print(f"  wheel_diameters_m: {np.round(res['wheel_diameters_m'], 6).tolist()}  "
+          f"[{', '.join(res['wheel_names'])}]")
+    print(f"  wheelbase_m: {res['wheelbase_m']:.6f}")
+    for name, p in res.get("parameters", {}).items():
+        print(f"  {name:18s} {p['value']:+.6g} +- {p['std']:.2g} {p['unit']}")
+    for k, v in res["factors"].items():
+        print(f"  {k}: {v}")
+    if res.get("sync_misaligned_runs"):
+        lag = res["sync_offsets_ms"]
+        print(f"  ground truth vs ticks misaligned (> {T.SYNC_WARN_SAMPLES:g} sample) in "
+              + ", ".join(f"{n} ({lag[n]:+.0f} ms)" for n in res["sync_misaligned_runs"])
+              + "; path residuals are biased while moving, end points at rest are not")
+    for f in res["findings"]:
+        value = ", ".join(f"{v:+.4g}" for v in np.atleast_1d(f["value"]))
+        print(f"  finding: {f['effect']} wheel={f['wheel']} value={value} {f['unit']} "
+              f"gain={f['gain_mm']:.2f} mm")
+    print("  session          runs  end before  end after   gain  [95 % over runs]   path RMS "
+          "before/after [mm]")
+    for v in [res["calibration"]] + res["validation"]:
+        ci = v["improvement_ci95_pct"]
+        ci = f"[{ci[0]:5.1f}, {ci[1]:5.1f}]" if ci else " " * 14
+        print(f"  {v['session']:15s} {v['n_runs']:4d} {v['end_before_mm']:10.1f} "
+              f"{v['end_after_mm']:10.1f} {v['improvement_pct']:6.1f} % {ci}   "
+              f"{v['path_rms_before_mm']:8.1f} / {v['path_rms_after_mm']:.1f}")
+        if "end_before_cal_nominal_mm" in v and not np.isclose(v["end_before_cal_nominal_mm"],
+                                                                 v["end_before_mm"]):
+            c = v["improvement_vs_cal_nominal_ci95_pct"]
+            c = f"[{c[0]:5.1f}, {c[1]:5.1f}]" if c else ""
+            print(f"  {'':15s} {'':4s} {v['end_before_cal_nominal_mm']:10.1f} {'':10s} "
+                  f"{v['improvement_vs_cal_nominal_pct']:6.1f} % {c}   before = nominal of "
+                  f"{session.id} (this session's metadata differ)")
+    print(f"  radial end error statistics [mm] (eq. 18-22 of {_DIFF_PAPER}, Table 4 of {_OMNI_PAPER}):")
+    print("  session          when    mean    std   skew   kurt  z_skew  z_kurt  normal diff/omni paper")
+    for v in [res["calibration"]] + res["validation"]:
+        for when in ("before", "after"):
+            if v[f"stats_{when}"]:
+                _print_stats(v["session"], when, v[f"stats_{when}"])
+    if "double_square" in res:
+        ds = res["double_square"]
+        print(f"  simulated unseen double square (Fig. 8 of {_DIFF_PAPER}; truth = {ds['truth']}, "
+              f"{ds['n_trials']} trials):")
+        for m, v in list(ds["methods"].items()) + [("true spec", ds["true_parameters"])]:
+            print(f"    {m:10s} improvement {v['improvement_pct']:6.1f} %")
+            _print_stats("", "before", v["stats_before"], 4)
+            _print_stats("", "after", v["stats_after"], 4)
+    if ros:
+        print("  ros diff_drive_controller:")
+        for k, v in ros.items():
+            print(f"    {k}: {v:.6f}")
+    if args.plots:
+        from ..viz import plot_base_paths, plot_end_points
+        args.plots.mkdir(parents=True, exist_ok=True)
+        plot_base_paths(session, nominal, cal, args.plots / "base_paths.png")
+        plot_end_points(session, nominal, cal, args.plots / "base_end_points.png")
+        print(f"  plots: {args.plots / 'base_paths.png'}, {args.plots / 'base_end_points.png'}")
+        if res["findings"]:
+            from .evidence_base import write_base_evidence
+            ev = write_base_evidence(args.plots, T.runs_from_session(session, nominal), nominal,
+                                     res["findings"])
+            if ev:
+                print(f"  evidence plots (+ .csv): {', '.join(str(args.plots / n) for n in ev)}")
+    if args.json:
+        write_text_atomic(args.json, json.dumps(_jsonable(res), indent=2) + "\n")
+    return 0

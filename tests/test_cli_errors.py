@@ -1,0 +1,212 @@
+"""Every command's bad arguments: exit 2, one line naming the argument, never a traceback.
+
+The cases run in-process through ``manipcal.__main__.main`` (an exception escaping ``main`` is
+the traceback a user would see, and fails the test); the examples of the issue also run as a
+real subprocess. Every option of every command has a help text.
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from manipcal.__main__ import build_parser, main
+
+REPO = Path(__file__).resolve().parents[1]
+EXAMPLE = REPO / "examples" / "iiwa7_tracker.csv"
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    """Inputs the cases refer to: a calibration, a session, broken files."""
+    from test_viz import true_diff_spec, write_square_session
+
+    d = tmp_path_factory.mktemp("fuzz")
+    shutil.copy(EXAMPLE, d / "ex.csv")
+    assert main(["calibrate", str(d / "ex.csv"), "--effects", "geometry", "--no-plots",
+                 "--out", str(d / "cal")]) == 0
+    session = write_square_session(d / "sessions", true_diff_spec())
+    (d / "garbage.csv").write_text("this,is\nnot,a tracker file\n")
+    (d / "garbage.toml").write_text("drive = [unclosed\n")
+    (d / "garbage.json").write_text("{not json")
+    (d / "empty").mkdir()
+    return {"EX": str(d / "ex.csv"), "CAL": str(d / "cal" / "calibration.json"), "OUT": str(d / "cal"),
+            "S": str(session), "META": str(session / f"{session.name}_metadata.csv"),
+            "GCSV": str(d / "garbage.csv"), "GTOML": str(d / "garbage.toml"),
+            "GJSON": str(d / "garbage.json"), "EMPTY": str(d / "empty"), "D": str(d),
+            "MISSING": str(d / "no_such_file.csv")}
+
+
+# (argv with placeholders, a word the one line must contain: the argument or the file it names)
+CASES = [
+    # top level
+    ("", "COMMAND"),
+    ("bogus", "bogus"),
+    ("--bogus", "COMMAND"),
+    # calibrate: the issue's example and its neighbours
+    ("calibrate EX --test-fraction 1.5", "--test-fraction"),
+    ("calibrate EX --test-fraction -0.1", "--test-fraction"),
+    ("calibrate EX --test-fraction nan", "--test-fraction"),
+    ("calibrate EX --test-fraction x", "--test-fraction"),
+    ("calibrate EX --test-fraction 0.9 --out D/o1", "test fraction"),
+    ("calibrate", "data"),
+    ("calibrate MISSING --out D/o2", "no_such_file.csv"),
+    ("calibrate GCSV --out D/o3", "garbage.csv"),
+    ("calibrate EMPTY --out D/o4", "empty"),
+    ("calibrate EX --seed x", "--seed"),
+    ("calibrate EX --urdf nosuch --out D/o5", "nosuch"),
+    ("calibrate EX --tip nosuch_frame --out D/o6", "nosuch_frame"),
+    ("calibrate EX --effects magic --out D/o7", "magic"),
+    ("calibrate EX --effects compliance@9 --out D/o8", "compliance@9"),
+    ("calibrate EX --effects compliance@x --out D/o9", "compliance@x"),
+    ("calibrate EX --effects transmission@2+mass --out D/o10", "transmission@2+mass"),
+    ("calibrate EX --error-model foo", "--error-model"),
+    ("calibrate EX --model foo", "--error-model"),
+    ("calibrate EX --limit-tolerance 5parsecs", "--limit-tolerance"),
+    ("calibrate EX --urdf ur10 --out D/o11", "ex.csv"),
+    ("calibrate EX --out EX", "ex.csv"),
+    ("calibrate EX --out CAL", "calibration.json"),
+    # predict
+    ("predict", "calibration"),
+    ("predict CAL EX", "--out"),
+    ("predict MISSING EX --out D/p.csv", "no_such_file.csv"),
+    ("predict GJSON EX --out D/p.csv", "garbage.json"),
+    ("predict CAL MISSING --out D/p.csv", "no_such_file.csv"),
+    ("predict CAL GCSV --out D/p.csv", "garbage.csv"),
+    ("predict CAL EX --out EX", "--out"),
+    ("predict CAL EX --frame moon --out D/p.csv", "--frame"),
+    # identifiability
+    ("identifiability --urdf nosuch", "nosuch"),
+    ("identifiability --error-model xyz", "--error-model"),
+    ("identifiability --model xyz", "--error-model"),
+    ("identifiability --seed abc", "--seed"),
+    ("identifiability MISSING", "no_such_file.csv"),
+    ("identifiability GCSV", "garbage.csv"),
+    ("identifiability --tip nosuch_frame", "nosuch_frame"),
+    # simulate: the issue's three and their neighbours
+    ("simulate --effect compliance=2e-5 --out D/s.csv", "--effect"),
+    ("simulate --effect magic@2=1 --out D/s.csv", "--effect"),
+    ("simulate --effect compliance@9=1e-5 --out D/s.csv", "--effect compliance@9=1e-5"),
+    ("simulate --effect compliance@0=1e-5 --out D/s.csv", "--effect"),
+    ("simulate --effect compliance@2=x --out D/s.csv", "--effect"),
+    ("simulate --effect compliance@2=inf --out D/s.csv", "--effect"),
+    ("simulate --effect compliance@-1=1 --out D/s.csv", "--effect"),
+    ("simulate --fix 9=0 --out D/s.csv", "--fix 9=0"),
+    ("simulate --fix 3 --out D/s.csv", "--fix"),
+    ("simulate --fix a=1 --out D/s.csv", "--fix"),
+    ("simulate --fix 3=abc --out D/s.csv", "--fix"),
+    ("simulate --poses 0 --out D/s.csv", "--poses"),
+    ("simulate --poses -5 --out D/s.csv", "--poses"),
+    ("simulate --poses many --out D/s.csv", "--poses"),
+    ("simulate --temp 20 --out D/s.csv", "--temp"),
+    ("simulate --temp a,b --out D/s.csv", "--temp"),
+    ("simulate --harmonics 0 --out D/s.csv", "--harmonics"),
+    ("simulate --harmonics 1,x --out D/s.csv", "--harmonics"),
+    ("simulate --stations 0,,1 --out D/s.csv", "--stations"),
+    ("simulate --urdf nosuch --out D/s.csv", "nosuch"),
+    ("simulate", "--out"),
+    ("simulate --poses 5 --out EMPTY", "empty"),
+    # inspect
+    ("inspect", "dir"),
+    ("inspect MISSING --html D/x.html", "no_such_file.csv"),
+    ("inspect EMPTY --html D/x.html", "empty"),
+    # base
+    ("base", "session"),
+    ("base MISSING", "no_such_file.csv"),
+    ("base EMPTY", "empty"),
+    ("base S --method foo", "--method"),
+    ("base S --spec nosuch", "nosuch"),
+    ("base S --spec GTOML", "garbage.toml"),
+    ("base S --validate MISSING", "no_such_file.csv"),
+    ("base S --validate EMPTY", "empty"),
+    ("base S --json META", "--json"),
+    ("base S --json S", "--json"),
+    ("base S --method omni --no-diagnosis", "omni"),
+    ("base S --spec optiodom_omni3 --no-diagnosis", "optiodom_omni3"),
+    ("base S --spec seed001_omni3 --method umbmark", "umbmark"),
+    ("base S --no-diagnosis --json EMPTY", "--json"),
+]
+
+
+def _argv(text: str, files: dict) -> list[str]:
+    out = []
+    for tok in text.split():
+        for key in sorted(files, key=len, reverse=True):   # longest first: S inside S_..., etc.
+            if tok == key or tok.startswith(key + "/"):
+                tok = files[key] + tok[len(key):]
+                break
+        out.append(tok)
+    return out
+
+
+@pytest.mark.parametrize("case, named", CASES, ids=[c for c, _ in CASES])
+def test_bad_argument_is_one_line_exit_2(case, named, files, capsys):
+    argv = _argv(case, files)
+    before = Path(files["EX"]).read_bytes()
+    try:
+        code = main(argv)
+    except SystemExit as exc:            # argparse's errors exit through the parser
+        code = exc.code
+    out = capsys.readouterr()
+    lines = out.err.strip().splitlines()
+    assert code == 2, (argv, code, out.err)
+    assert len(lines) == 1 and "Traceback" not in out.err + out.out, out.err
+    assert lines[0].startswith("manipcal") and "error:" in lines[0], lines[0]
+    assert named in lines[0], lines[0]
+    assert Path(files["EX"]).read_bytes() == before       # an input is never overwritten
+
+
+@pytest.mark.parametrize("args", [
+    ["simulate", "--effect", "compliance=2e-5", "--out", "x.csv"],
+    ["simulate", "--effect", "magic@2=1", "--out", "x.csv"],
+    ["simulate", "--effect", "compliance@9=1e-5", "--out", "x.csv"],
+    ["calibrate", str(EXAMPLE), "--test-fraction", "1.5"],
+])
+def test_issue_examples_in_a_real_process(args, tmp_path):
+    """The issue's four commands, as the user runs them."""
+    r = subprocess.run([sys.executable, "-m", "manipcal", *args], capture_output=True, text=True,
+                       cwd=REPO, timeout=120)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not (REPO / "x.csv").exists()
+
+
+def _parsers(ap: argparse.ArgumentParser, prog: str = "manipcal"):
+    yield prog, ap
+    for action in ap._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from _parsers(sub, f"{prog} {name}")
+
+
+def test_every_option_has_help():
+    missing = [f"{prog} {a.option_strings or a.dest}" for prog, ap in _parsers(build_parser())
+               for a in ap._actions
+               if not isinstance(a, argparse._SubParsersAction) and not (a.help and a.help.strip())]
+    assert missing == []
+    names = {prog for prog, _ in _parsers(build_parser())}
+    assert {"manipcal base", "manipcal calibrate", "manipcal simulate"} <= names
+
+
+def test_error_model_has_one_name_and_the_old_alias(capsys):
+    """--error-model everywhere; --model is kept as the old spelling of the same option."""
+    for prog, ap in _parsers(build_parser()):
+        for a in ap._actions:
+            if "--model" in a.option_strings or "--error-model" in a.option_strings:
+                assert a.option_strings == ["--error-model", "--model"] and a.dest == "error_model", prog
+    assert main(["identifiability", "--model", "rotxyz", "--json"]) == 0
+    old = capsys.readouterr().out
+    assert main(["identifiability", "--error-model", "rotxyz", "--json"]) == 0
+    assert capsys.readouterr().out == old
+
+
+def test_version(capsys):
+    import manipcal
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out.strip() == f"manipcal {manipcal.__version__}"
