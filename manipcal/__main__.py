@@ -224,7 +224,7 @@ def cmd_inspect(args) -> int:
     try:
         from .viz import inspect_main
     except ImportError as exc:
-        print(f"manipcal inspect needs the viewer: {exc}", file=sys.stderr)
+        print(f"manipcal inspect: error: the viewer is not installed ({exc}); pip install meshcat", file=sys.stderr)
         return 2
     return inspect_main(args)
 
@@ -252,7 +252,8 @@ _ERROR_MODEL_HELP = ("error frame per joint: full (3 rotations + 3 translations)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = cli.Parser(prog="manipcal", description=__doc__.splitlines()[0])
+    ap = cli.Parser(prog="manipcal", description="Calibrate robots from measured data: find what the nominal "
+                    "model gets wrong, name the cause, measure the gain. `manipcal COMMAND --help` for a command.")
     ap.add_argument("--version", action="version", version=f"manipcal {cli.version()}",
                     help="print manipcal's version and exit")
     sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
@@ -308,19 +309,20 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="simulated tracker CSV of a true robot")
     s.add_argument("--urdf", default="iiwa7", help=_URDF_HELP + "; the nominal model the truth is drawn around")
     s.add_argument("--tip", default=None, help=_TIP_HELP)
-    s.add_argument("--poses", type=cli.positive_int, default=800, help="number of poses (default 800)")
+    s.add_argument("--poses", type=cli.positive_int, default=800, metavar="N", help="number of poses (default 800)")
     s.add_argument("--seed", type=int, default=0, help="seed of the true robot, the poses and the noise (default 0)")
     s.add_argument("--effect", action="append", type=cli.effect_assignment(PER_JOINT_EFFECTS),
+                   metavar="NAME@JOINT=VALUE",
                    help="hidden effect NAME@JOINT=VALUE, repeatable, e.g. compliance@2=2e-5 (rad/(N m)), "
                         "transmission@3=3e-4 (rad), joint_offset@4=1e-3 (rad), link_length@2=1e-3 (m), "
                         "backlash@5=2e-4 (rad), thermal@3=1e-4 (1/K)")
-    s.add_argument("--fix", action="append", type=cli.joint_value,
+    s.add_argument("--fix", action="append", type=cli.joint_value, metavar="JOINT=VALUE",
                    help="hold a joint: JOINT=VALUE [rad], repeatable, e.g. 3=0")
-    s.add_argument("--stations", type=cli.names, default=("0",),
+    s.add_argument("--stations", type=cli.names, default=("0",), metavar="NAME,NAME,...",
                    help="comma-separated tracker station names; poses are split evenly (default 0)")
-    s.add_argument("--temp", type=cli.number_pair, default=(20.0, 20.0),
+    s.add_argument("--temp", type=cli.number_pair, default=(20.0, 20.0), metavar="FROM,TO",
                    help="warm-up FROM,TO [deg C] over the pose order (default 20,20)")
-    s.add_argument("--harmonics", type=cli.positive_ints, default=None,
+    s.add_argument("--harmonics", type=cli.positive_ints, default=None, metavar="K,K,...",
                    help="harmonics of the transmission error, e.g. 12,16,20 (default 1,2,3)")
     s.add_argument("--out", required=True, help="tracker CSV to write (with x_true, y_true, z_true)")
     s.set_defaults(func=cmd_simulate)

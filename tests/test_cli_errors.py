@@ -70,6 +70,7 @@ CASES = [
     ("calibrate EX --urdf ur10 --out D/o11", "ex.csv"),
     ("calibrate EX --out EX", "ex.csv"),
     ("calibrate EX --out CAL", "calibration.json"),
+    ("calibrate EX --urdf GCSV --out D/o12", "garbage.csv"),
     # predict
     ("predict", "calibration"),
     ("predict CAL EX", "--out"),
@@ -79,6 +80,8 @@ CASES = [
     ("predict CAL GCSV --out D/p.csv", "garbage.csv"),
     ("predict CAL EX --out EX", "--out"),
     ("predict CAL EX --frame moon --out D/p.csv", "--frame"),
+    ("predict CAL EX --out EMPTY", "empty"),
+    ("predict CAL EX --limit-tolerance 1furlong --out D/p.csv", "--limit-tolerance"),
     # identifiability
     ("identifiability --urdf nosuch", "nosuch"),
     ("identifiability --error-model xyz", "--error-model"),
@@ -87,6 +90,7 @@ CASES = [
     ("identifiability MISSING", "no_such_file.csv"),
     ("identifiability GCSV", "garbage.csv"),
     ("identifiability --tip nosuch_frame", "nosuch_frame"),
+    ("identifiability EX --urdf ur10", "ex.csv"),
     # simulate: the three and their neighbours
     ("simulate --effect compliance=2e-5 --out D/s.csv", "--effect"),
     ("simulate --effect magic@2=1 --out D/s.csv", "--effect"),
@@ -114,6 +118,7 @@ CASES = [
     ("inspect", "dir"),
     ("inspect MISSING --html D/x.html", "no_such_file.csv"),
     ("inspect EMPTY --html D/x.html", "empty"),
+    ("inspect OUT --html EMPTY", "empty"),
     # base
     ("base", "session"),
     ("base MISSING", "no_such_file.csv"),
@@ -121,6 +126,7 @@ CASES = [
     ("base S --method foo", "--method"),
     ("base S --spec nosuch", "nosuch"),
     ("base S --spec GTOML", "garbage.toml"),
+    ("base S --spec GCSV", "garbage.csv"),
     ("base S --validate MISSING", "no_such_file.csv"),
     ("base S --validate EMPTY", "empty"),
     ("base S --json META", "--json"),

@@ -1,7 +1,7 @@
 """The built wheel works anywhere: installed into a fresh venv, run from a folder outside the checkout.
 
-The venv sees the already installed dependencies (``--system-site-packages``) and the wheel is
-installed with ``--no-deps --no-index``, so the test needs no network beyond what building the
+The venv sees the already installed dependencies (this interpreter's site folders) and the wheel
+is installed with ``--no-deps --no-index``, so the test needs no network beyond what building the
 wheel takes (setuptools, from the registry or pip's cache, when the environment lacks a
 ``bdist_wheel``).
 """
@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import site
 import subprocess
 import sys
 import zipfile
@@ -120,9 +121,17 @@ def test_wheel_installs_and_runs_outside_the_checkout(tmp_path):
     assert code <= set(names)
 
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True, timeout=300)
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
     py = venv / ("Scripts" if os.name == "nt" else "bin") / "python"
     exe = py.with_name("manipcal")
+    # the dependencies: this interpreter's site folders, appended after the venv's own (so the
+    # wheel's manipcal comes first) and processed as site folders (their .pth files: cmeel's
+    # prefix of Pinocchio). --system-site-packages would miss them when this is itself a venv.
+    purelib = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                             capture_output=True, text=True, check=True).stdout.strip()
+    dirs = [d for d in site.getsitepackages() + [site.getusersitepackages()] if Path(d).is_dir()]
+    (Path(purelib) / "zz_test_dependencies.pth").write_text(
+        "import site; " + "; ".join(f"site.addsitedir({d!r})" for d in dirs) + "\n")
     r = subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", "--no-index", str(whl)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
