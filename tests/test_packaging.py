@@ -121,7 +121,7 @@ def test_wheel_installs_and_runs_outside_the_checkout(tmp_path):
     assert code <= set(names)
 
     venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=300)
     py = venv / ("Scripts" if os.name == "nt" else "bin") / "python"
     exe = py.with_name("manipcal")
     # the dependencies: this interpreter's site folders, appended after the venv's own (so the
@@ -132,7 +132,10 @@ def test_wheel_installs_and_runs_outside_the_checkout(tmp_path):
     dirs = [d for d in site.getsitepackages() + [site.getusersitepackages()] if Path(d).is_dir()]
     (Path(purelib) / "zz_test_dependencies.pth").write_text(
         "import site; " + "; ".join(f"site.addsitedir({d!r})" for d in dirs) + "\n")
-    r = subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", "--no-index", str(whl)],
+    # --ignore-installed: the dependency folders may hold a manipcal (an editable one) of the same version
+    # this interpreter's pip installs into the venv (pip >= 22.3: --python), which needs no pip of its own
+    r = subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "-q", "--no-deps",
+                        "--no-index", "--ignore-installed", str(whl)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
 
@@ -148,7 +151,7 @@ def test_wheel_installs_and_runs_outside_the_checkout(tmp_path):
         return r
 
     where = subprocess.run([str(py), "-c", "import manipcal; print(manipcal.__file__)"], capture_output=True,
-                           text=True, cwd=work, env=env, check=True).stdout
+                           text=True, cwd=work, env=env, check=True).stdout.strip()
     assert Path(where).resolve().is_relative_to(venv.resolve()), where   # the wheel, not the checkout
 
     assert run("--version").stdout.strip() == f"manipcal {manipcal.__version__}"
