@@ -216,3 +216,28 @@ def test_version(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["--version"])
     assert exc.value.code == 0 and capsys.readouterr().out.strip() == f"manipcal {manipcal.__version__}"
+
+
+def test_every_typed_option_rejects_nonsense_in_one_line(capsys):
+    """Any option with a type or choices (those of commands added later too) refuses a value that
+    is no number, name or list: exit 2, one line naming the option."""
+    checked = []
+    for prog, ap in _parsers(build_parser()):
+        for a in ap._actions:
+            if not a.option_strings or a.nargs == 0 or (a.type in (None, str, Path) and a.choices is None):
+                continue                          # flags, and paths (checked when used)
+            if isinstance(a, (argparse._HelpAction, argparse._VersionAction)):
+                continue
+            from manipcal import cli
+            # "%bogus%" is a fine station name; nothing typed takes an empty value
+            for value in ("",) if a.type is cli.names else ("%bogus%", ""):
+                argv = prog.split()[1:] + [a.option_strings[0], value]
+                with pytest.raises(SystemExit) as exc:
+                    main(argv)
+                err = capsys.readouterr().err
+                assert exc.value.code == 2, (argv, err)
+                assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+                assert a.option_strings[0] in err, err
+            checked.append(f"{prog} {a.option_strings[0]}")
+    assert {"manipcal calibrate --test-fraction", "manipcal simulate --effect",
+            "manipcal base --method"} <= set(checked)
