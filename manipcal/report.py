@@ -10,6 +10,7 @@ from .errors import CalibrationError
 from .io import save_png, write_csv_atomic
 
 _UNIT_TEXT = {"rad/(N m)": "rad per N m", "m/N": "m per N", "1/K": "per K"}
+_STIFFNESS_UNIT = {"rad/(N m)": "N m per rad", "m/N": "N per m"}
 
 
 def _fmt_mm(v) -> str:
@@ -44,6 +45,88 @@ def worse_than_nominal_markdown(report: dict) -> list[str]:
     return [""] + lines + [""] if lines else []
 
 
+def _label_gloss(label: str) -> str:
+    """A few words after an effect label whose meaning is not its name (the mass part of a compliance)."""
+    name, _, rest = label.partition("@")
+    joint, _, part = rest.partition("+")
+    if name == "compliance" and part == "mass":
+        return f" (joint {joint}'s carried masses)"
+    return ""
+
+
+def physical_groups(findings: list[dict]) -> list[dict]:
+    """The physical findings grouped into one entry per effect and joint, for a person to read.
+
+    A compliance named in two parts (``compliance@j``, the stiffness against the URDF's gravity
+    torque, and ``compliance@j+mass``, the correction of the carried masses and first moments
+    ``(m, m c)`` that this torque is computed from) is one effect, joint j's sag: one entry whose
+    headline names both parts and whose ``parts`` explain each.
+
+    Parameters
+    ----------
+    findings : list of dict
+        The physical entries of ``report["findings"]`` (not ``geometry`` / ``joint_offset``).
+
+    Returns
+    -------
+    list of dict
+        In the order of the first finding of each group: ``title`` (``"compliance at joint 2"``),
+        ``headline`` (str), ``gain_mm`` (the parts' CV gains added) [mm], ``parts`` (list of dict:
+        ``name``, ``text``, ``gain_mm``, ``F``, ``p_value``), ``plot``, ``csv``, ``driver`` (the
+        evidence plot shared by the group, None without plots).
+    """
+    groups: dict[tuple, list[dict]] = {}
+    for f in findings:
+        groups.setdefault((f["effect"], f["joint"]), []).append(f)
+    out = []
+    for (effect, joint), fs in groups.items():
+        where = f"joint {joint}" if joint is not None else "the robot"
+        parts, heads = [], []
+        for f in fs:
+            ev = f.get("evidence") or {}
+            unit = _UNIT_TEXT.get(f["unit"], f["unit"])
+            mass = str(f.get("label", "")).endswith("+mass")
+            if effect == "compliance" and mass:
+                name = "carried masses"
+                heads.append(f"a correction of the carried masses (m, m c) that the gravity torque uses "
+                             f"({f['value']:.3g} {unit} RMS)")
+            elif effect == "compliance":
+                name = "stiffness"
+                stiff = _STIFFNESS_UNIT.get(f["unit"], f"1/({unit})")
+                heads.append(f"compliance {f['value']:.3g} {unit}"
+                             + (f" (stiffness {1 / f['value']:.3g} {stiff})" if f["value"] else ""))
+            else:
+                name = f.get("label") or effect
+                heads.append(f"{f['value']:.4g} {unit}")
+            parts.append({"name": name, "text": ev.get("text", ""), "gain_mm": float(f["gain_mm"]),
+                          "F": float(ev.get("F", float("nan"))), "p_value": float(ev.get("p_value", float("nan")))})
+        headline = heads[0] + "".join(f", with {h}" for h in heads[1:])
+        plot = next((f for f in fs if f.get("evidence_plot")), None)
+        out.append({"title": f"{effect} at {where}", "headline": headline,
+                    "gain_mm": float(sum(p["gain_mm"] for p in parts)), "parts": parts,
+                    "plot": plot and plot["evidence_plot"], "csv": plot and plot.get("evidence_csv"),
+                    "driver": plot and plot.get("evidence_driver")})
+    return out
+
+
+def identifiability_markdown(ident: dict, max_listed: int = 60) -> list[str]:
+    """The identifiability section: the count, and what each unidentifiable parameter folds into
+    (no list when every parameter is identifiable)."""
+    eliminated = list(ident["eliminated"].items())
+    lines = ["", "## Identifiability", ""]
+    if not eliminated:
+        return lines + [f"All {ident['n_identifiable']} parameters of the model are identifiable on these poses."]
+    lines += [f"{ident['n_identifiable']} parameters are identifiable on these poses; {len(eliminated)} are not. "
+              "Each is held at zero: on these poses, moving it by 1 is the same as moving the "
+              "identifiable ones it folds into by the factors given:", ""]
+    for name, into in eliminated[:max_listed]:
+        fold = ", ".join(f"{v:+.3g} {k}" for k, v in into.items()) or "nothing (no effect on the measured point)"
+        lines.append(f"- `{name}` -> {fold}")
+    if len(eliminated) > max_listed:
+        lines.append(f"- ... and {len(eliminated) - max_listed} more (`report.json`, `identifiability`)")
+    return lines
+
+
 def report_markdown(report: dict, cal) -> str:
     """The human summary of a calibration run (markdown)."""
     models = report["models"]
@@ -68,20 +151,15 @@ def report_markdown(report: dict, cal) -> str:
     physical = [f for f in report["findings"] if f not in geometric]
     if not report["findings"]:
         lines.append("No cause passed the acceptance rule.")
-    shown: set[str] = set()   # evidence plots already linked (two parts of one effect share one)
-    for f in physical:
-        where = f"joint {f['joint']}" if f["joint"] is not None else "the robot"
-        unit = _UNIT_TEXT.get(f["unit"], f["unit"])
-        lines.append(f"- **{f['effect']}** at {where}: {f['value']:.4g} {unit}; {f['gain_mm']:.4f} mm of the "
-                     f"cross-validated error. {f['evidence'].get('text', '')} (F = {f['evidence'].get('F', float('nan')):.1f}, "
-                     f"p = {f['evidence'].get('p_value', float('nan')):.2g})")
-        if f.get("evidence_plot") and f["evidence_plot"] in shown:
-            lines.append(f"  Evidence: the plot above ({f['evidence_plot']}).")
-        elif f.get("evidence_plot"):
-            shown.add(f["evidence_plot"])
-            lines.append(f"  ![evidence: {f['effect']} at {where}]({f['evidence_plot']}) "
-                         f"(what the model without it leaves, against {f['evidence_driver']}; data: "
-                         f"[{f['evidence_csv']}]({f['evidence_csv']}))")
+    for g in physical_groups(physical):
+        lines.append(f"- **{g['title']}**: {g['headline']}; {g['gain_mm']:.4f} mm of the cross-validated error"
+                     + (" (its parts' gains added)." if len(g["parts"]) > 1 else "."))
+        for part in g["parts"]:
+            lines.append(f"  - {part['name']}: {part['text']} ({part['gain_mm']:.4f} mm; F = {part['F']:.1f}, "
+                         f"p = {part['p_value']:.2g})")
+        if g.get("plot"):
+            lines.append(f"  ![evidence: {g['title']}]({g['plot']}) (what the model without it leaves, against "
+                         f"{g['driver']}; data: [{g['csv']}]({g['csv']}))")
     if geometric:
         lines += ["", "Geometric errors the data need (largest first; *moves* is the RMS displacement of the block's "
                   "largest parameter at the measured points, *gain* the CV error lost without the block):", "",
@@ -111,7 +189,7 @@ def report_markdown(report: dict, cal) -> str:
                   "either CV error and are needed where the data do not reach; *left out* ones are not in the model.",
                   "", "| effect | status | why |", "|---|---|---|"]
         for d in report["decisions"]:
-            lines.append(f"| `{d['effect']}` | {d['status']} | {d['why']} |")
+            lines.append(f"| `{d['effect']}`{_label_gloss(d['effect'])} | {d['status']} | {d['why']} |")
     if report.get("outliers"):
         lines += ["", "## Gross outliers", "",
                   f"{len(report['outliers'])} row(s) of the input miss the robust fit by more than "
@@ -130,6 +208,12 @@ def report_markdown(report: dict, cal) -> str:
                      f"{_fmt_mm(m.get('extrapolation_cv_mm'))} | {_fmt_mm(m['test_mean_mm'])} | "
                      f"{_fmt_mm(m['test_max_mm'])} |")
     lines += ["", f"Selected: **{report['selected']}**."]
+    mass_joints = sorted({lab.split("@")[1].split("+")[0] for m in models for lab in m["effects"] if lab.endswith("+mass")},
+                         key=int)
+    if mass_joints:
+        lines.append("(`compliance@j+mass` is not a second compliance: it is the correction of the masses and first "
+                     "moments (m, m c) of the bodies joint j carries, which the gravity torque of `compliance@j` "
+                     "uses; the two are one effect, joint j's sag.)")
     lines += worse_than_nominal_markdown(report)
     if held:
         lines.append(f"On the held-out poses it brings the mean error from {nominal['test_mean_mm']:.4f} mm to "
@@ -149,16 +233,16 @@ def report_markdown(report: dict, cal) -> str:
                  f"weighed at {prior['scale_sigmas']:g} x the "
                  f"{prior['noise_sigma_mm']:.4f} mm noise, the weight chosen by CV" if prior.get("scale_sigmas") else "")
               + ".", ""]
-    if report["rejected"]:
-        lines += ["Rejected in the last round:", ""]
-        for r in report["rejected"]:
+    # the rejected candidates the decision table already lists (as "left out") are not repeated
+    tabled = {d["effect"] for d in report.get("decisions") or []}
+    rejected = [r for r in report["rejected"] if r["candidate"] not in tabled]
+    if rejected:
+        lines += ["Rejected in the last round" + (" (besides the *left out* rows above)" if tabled else "") + ":", ""]
+        for r in rejected:
             lines.append(f"- `{r['candidate']}`: {r['reason']}")
-    ident = report["identifiability"]
-    lines += ["", "## Identifiability", "",
-              f"{ident['n_identifiable']} parameters are identifiable on these poses. Not identifiable (and what they fold into):", ""]
-    for name, into in list(ident["eliminated"].items())[:60]:
-        fold = ", ".join(f"{v:+.3g} {k}" for k, v in into.items()) or "nothing (no effect on the measured point)"
-        lines.append(f"- `{name}` -> {fold}")
+    elif report["rejected"]:
+        lines.append("The candidates rejected in the last round are the *left out* rows of the table above.")
+    lines += identifiability_markdown(report["identifiability"])
     if report.get("calibrated_urdf"):
         lines += ["", "`calibrated.urdf` holds the geometric part (error frames and joint offsets folded into the joint "
                   "origins, the reflector as link `reflector`); non-geometric effects live only in `calibration.json`."]
