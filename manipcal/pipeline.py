@@ -480,6 +480,7 @@ def compare_with_nominal(models: list[dict]) -> list[dict]:
 def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plots, seed, say,
                    copy_meshes=False):
     from .report import write_plots, report_markdown
+    from .report_html import write_arm_report_html
     from .urdf_export import write_calibrated_urdf
 
     compare_with_nominal(report["models"])  # every row says whether it predicts worse than the nominal
@@ -498,8 +499,15 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
         _write_predictions(tmp / "predictions.csv", diag, robot, poses, data, test)
         if plots:
             report["plots"] = write_plots(tmp, report, diag, cal, robot, poses, data, train, test, seed, say)
+        # report.html embeds the plots: without them there is none (report.json says so)
+        report["report_html"] = "report.html" if plots else None
+        markdown = report_markdown(report, cal)
         (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
-        (tmp / "report.md").write_text(report_markdown(report, cal))
+        (tmp / "report.md").write_text(markdown)
+        if plots:
+            write_arm_report_html(tmp, report=report, markdown=markdown)
+        else:
+            say("report.html not written: plots are disabled (it shows them)")
         for f in sorted(tmp.iterdir()):
             if f.is_dir() and (out / f.name).is_dir():  # meshes/ of an earlier run: into tmp, then removed
                 os.replace(out / f.name, tmp / f".old-{f.name}")
