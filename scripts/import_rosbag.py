@@ -1,0 +1,100 @@
+"""Import a ROS 2 bag (sqlite3 or mcap; no ROS install needed) for calibration.
+
+    python scripts/import_rosbag.py arm BAG OUT.csv [--urdf iiwa7] [--joint-topic /joint_states]
+        [--tracker-topic /tracker/pose] [--tolerance 0.01] [--station NAME] [--no-orientation]
+        [--temperature-topic TOPIC] [--joint-names a,b,...]
+    python scripts/import_rosbag.py base BAG [BAG ...] --spec mobile/robots/X.toml --out SESSION_DIR
+        [--joint-topic /joint_states] [--pose-topic /ground_truth/pose] [--wheel-joints a,b]
+        [--tolerance 0.01] [--side 0.75]
+
+``arm``: sensor_msgs/msg/JointState paired with a geometry_msgs/msg/PoseStamped or PointStamped
+tracker topic (nearest joint state within the tolerance; readings without one are dropped and
+counted) into the canonical tracker CSV (mm), ready for ``manipcal calibrate OUT.csv``.
+``base``: one bag per run, wheel joint states and a ground-truth pose topic, into an OptiOdom-layout
+session folder, ready for ``scripts/calibrate_base.py SESSION_DIR``. The logic is in
+:mod:`manipcal.rosbag`.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from manipcal.errors import CalibrationError  # noqa: E402
+from manipcal.rosbag import TOLERANCE_S  # noqa: E402
+
+
+def _names(text: str | None):
+    return None if text is None else [t.strip() for t in text.split(",") if t.strip()]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                 epilog="See the module docstring of manipcal.rosbag for the details.")
+    sub = ap.add_subparsers(dest="what", required=True)
+    a = sub.add_parser("arm", help="joint states + tracker topic -> tracker CSV")
+    a.add_argument("bag", type=Path, help="rosbag2 folder (holding metadata.yaml)")
+    a.add_argument("out", type=Path, help="tracker CSV to write (mm, atomically)")
+    a.add_argument("--urdf", default="iiwa7", help="robot: a bundled name or a URDF path (its joint order is q1..qn)")
+    a.add_argument("--tip", default=None, help="tip frame (default: the robot's flange/tool0)")
+    a.add_argument("--joint-topic", default="/joint_states", help="sensor_msgs/msg/JointState topic")
+    a.add_argument("--tracker-topic", default="/tracker/pose",
+                   help="geometry_msgs/msg/PoseStamped or PointStamped topic, tracker frame [m]")
+    a.add_argument("--tolerance", type=float, default=TOLERANCE_S,
+                   help=f"largest time between a reading and its joint state [s] (default {TOLERANCE_S:g})")
+    a.add_argument("--station", default=None, help="tracker station of every pose (default: the messages' frame_id)")
+    a.add_argument("--no-orientation", action="store_true",
+                   help="drop a PoseStamped's orientation (a reflector or marker whose frame is not measured)")
+    a.add_argument("--temperature-topic", default=None, help="sensor_msgs/msg/Temperature topic [deg C]")
+    a.add_argument("--joint-names", default=None,
+                   help="comma-separated joint-state names of q1..qn, when they differ from the URDF's")
+    b = sub.add_parser("base", help="wheel joint states + ground-truth pose -> OptiOdom session folder")
+    b.add_argument("bags", type=Path, nargs="+", help="one rosbag2 folder per run, in run order")
+    b.add_argument("--spec", type=Path, required=True,
+                   help="nominal base spec TOML (mobile/robots/*.toml): wheels, diameters, ticks per rad")
+    b.add_argument("--out", type=Path, required=True, help="session folder to create (its name is the session id)")
+    b.add_argument("--joint-topic", default="/joint_states", help="sensor_msgs/msg/JointState with the wheel angles [rad]")
+    b.add_argument("--pose-topic", default="/ground_truth/pose",
+                   help="ground truth: PoseStamped, PoseWithCovarianceStamped or nav_msgs/msg/Odometry")
+    b.add_argument("--wheel-joints", default=None,
+                   help="comma-separated joint names of the spec's wheels, in its order (default: matched by wheel name)")
+    b.add_argument("--tolerance", type=float, default=TOLERANCE_S,
+                   help=f"largest time between a cycle and its ground-truth pose [s] (default {TOLERANCE_S:g})")
+    b.add_argument("--side", type=float, default=None, help="square side of a UMBmark session [m]")
+    args = ap.parse_args(argv)
+    try:
+        if not args.tolerance > 0:
+            raise CalibrationError(f"--tolerance: expected a positive number of seconds, got {args.tolerance}")
+        if args.what == "arm":
+            from manipcal.robot import load_robot
+            from manipcal.rosbag import import_arm_bag
+
+            robot = load_robot(args.urdf, args.tip)
+            res = import_arm_bag(args.bag, robot, args.out, joint_topic=args.joint_topic,
+                                 tracker_topic=args.tracker_topic, tolerance_s=args.tolerance, station=args.station,
+                                 orientation=not args.no_orientation, temperature_topic=args.temperature_topic,
+                                 joint_names=_names(args.joint_names))
+            print(f"{args.out}: {res.data.n} poses ({res.n_dropped} of {res.n_tracker} tracker messages without a "
+                  f"joint state within {args.tolerance:g} s, dropped; largest gap {1e3 * res.max_dt_s:.2f} ms; "
+                  f"times: {res.clock})")
+        else:
+            from manipcal.mobile.base import load_spec
+            from manipcal.rosbag import base_session_from_bags
+
+            res = base_session_from_bags(args.bags, args.out, load_spec(args.spec), joint_topic=args.joint_topic,
+                                         pose_topic=args.pose_topic, wheel_joints=_names(args.wheel_joints),
+                                         tolerance_s=args.tolerance, side_m=args.side)
+            print(f"{res.session_dir}: {len(res.n_cycles)} runs, {sum(res.n_cycles)} cycles "
+                  f"({sum(res.n_dropped)} without a ground-truth pose within {args.tolerance:g} s, dropped; "
+                  f"times: {res.clock})")
+    except CalibrationError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

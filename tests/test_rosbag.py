@@ -1,0 +1,254 @@
+"""ROS 2 bags in (manipcal.rosbag): bags written here with ``rosbags`` are imported and calibrated.
+
+Arm: a simulated iiwa with a hidden compliance (manipcal.simulate.hidden_effect_scenario) is
+written as a bag the way a cell records it: joint states at 100 Hz while the arm dwells at each
+pose and moves between poses, in the driver's own joint order with a gripper joint added, and one
+tracker message per pose 3 ms after a joint state. The import must pair each reading with the
+joint state of its pose, write the tracker CSV (mm), and the default calibration of that file
+must name the hidden compliance.
+
+Base: a simulated OptiOdom square session (the one of test_viz, true wheels 83.6 / 84.1 mm and
+202.4 mm against a nominal 84 / 84 / 200 mm) is written as one bag per run: wheel joint states
+(angles) at 20 Hz and a ground-truth PoseStamped 2 ms after each, some missing. The imported
+session, read back with the OptiOdom reader, must hold the same runs and calibrate to the true
+geometry.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rosbags")
+
+from rosbags.rosbag2 import StoragePlugin, Writer  # noqa: E402
+from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from scipy.spatial.transform import Rotation  # noqa: E402
+
+from manipcal.errors import CalibrationError  # noqa: E402
+from manipcal.mobile import base as B, trace as T  # noqa: E402
+from manipcal.mobile.optiodom import read_session  # noqa: E402
+from manipcal.pipeline import run_calibrate  # noqa: E402
+from manipcal.rosbag import arm_from_bag, base_session_from_bags, import_arm_bag, match_nearest  # noqa: E402
+from manipcal.simulate import hidden_effect_scenario, simulate  # noqa: E402
+from manipcal.tracker import read_tracker_csv  # noqa: E402
+
+from test_viz import true_diff_spec, write_square_session  # noqa: E402
+
+TS = get_typestore(Stores.ROS2_HUMBLE)
+T0_NS = 1_700_000_000 * 10**9   # a wall-clock epoch, as recorded bags carry; times below are from it
+STORAGE = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}
+
+
+def _header(t: float, frame: str = ""):
+    """A header stamped ``t`` [s] after :data:`T0_NS` (integer nanoseconds: no float of epoch seconds)."""
+    sec, nsec = divmod(T0_NS + int(round(t * 1e9)), 10**9)
+    return TS.types["std_msgs/msg/Header"](
+        stamp=TS.types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec), frame_id=frame)
+
+
+def joint_state(t: float, names, q):
+    return TS.types["sensor_msgs/msg/JointState"](header=_header(t), name=list(names), position=np.asarray(q, float),
+                                                   velocity=np.zeros(0), effort=np.zeros(0))
+
+
+def point_stamped(t: float, p, frame="tracker"):
+    g = TS.types
+    return g["geometry_msgs/msg/PointStamped"](header=_header(t, frame), point=g["geometry_msgs/msg/Point"](*map(float, p)))
+
+
+def pose_stamped(t: float, p, quat, frame="tracker"):
+    g = TS.types
+    pose = g["geometry_msgs/msg/Pose"](position=g["geometry_msgs/msg/Point"](*map(float, p)),
+                                       orientation=g["geometry_msgs/msg/Quaternion"](*map(float, quat)))
+    return g["geometry_msgs/msg/PoseStamped"](header=_header(t, frame), pose=pose)
+
+
+def write_bag(path: Path, messages, storage: str = "sqlite3") -> Path:
+    """A rosbag2 folder of ``(topic, msg)`` pairs, received at their header stamps."""
+    with Writer(path, version=9, storage_plugin=STORAGE[storage]) as w:
+        conns = {}
+        for topic, msg in sorted(messages, key=lambda m: (m[1].header.stamp.sec, m[1].header.stamp.nanosec)):
+            if topic not in conns:
+                conns[topic] = w.add_connection(topic, msg.__msgtype__, typestore=TS)
+            t_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            w.write(conns[topic], t_ns, TS.serialize_cdr(msg, msg.__msgtype__))
+    return path
+
+
+# --------------------------------------------------------------------------- arm
+
+def arm_bag_messages(robot, cols, with_orientation: bool):
+    """Joint states: 21 at each pose (100 Hz over +-0.1 s around its reading), 4 while moving to
+    the next; the driver's order reversed, a gripper joint added; one tracker message per pose at
+    +3 ms; and one more reading 5 s after the last, with no joint state near it."""
+    names = list(robot.joint_names)[::-1] + ["gripper_finger_joint"]
+    q, p = cols["q"], cols["p"]
+    msgs = []
+    for k in range(len(q)):
+        tk = 1.0 * k
+        for dt in np.arange(-10, 11) * 0.01:
+            msgs.append(("/joint_states", joint_state(tk + dt, names, list(q[k][::-1]) + [0.02])))
+        if k + 1 < len(q):
+            for s in (0.3, 0.4, 0.5, 0.6):   # moving: never within 10 ms of a reading
+                msgs.append(("/joint_states", joint_state(tk + s, names, list(((1 - s) * q[k] + s * q[k + 1])[::-1]) + [0.02])))
+        if with_orientation:
+            quat = Rotation.from_matrix(cols["rot"][k]).as_quat()
+            msgs.append(("/tracker/pose", pose_stamped(tk + 0.003, p[k], quat)))
+        else:
+            msgs.append(("/tracker/pose", point_stamped(tk + 0.003, p[k])))
+    last = msgs[-1][1]
+    stray = (pose_stamped(len(q) + 5.0, p[0], [0, 0, 0, 1]) if with_orientation
+             else point_stamped(len(q) + 5.0, p[0]))
+    msgs.append(("/tracker/pose", stray))
+    assert last.header.stamp.sec < stray.header.stamp.sec
+    return msgs
+
+
+@pytest.mark.parametrize("storage,orientation", [("sqlite3", False), ("mcap", True)])
+def test_arm_bag_imported_and_calibrated(iiwa, tmp_path, storage, orientation):
+    joint, spec = hidden_effect_scenario(iiwa, "compliance", 23, joints=(2, 3, 4), n_poses=200)
+    cols, _ = simulate(iiwa, spec)
+    bag = write_bag(tmp_path / "cell", arm_bag_messages(iiwa, cols, orientation), storage)
+    res = import_arm_bag(bag, iiwa, tmp_path / "tracker.csv")
+    assert (res.n_tracker, res.n_dropped) == (spec.n_poses + 1, 1)
+    assert res.max_dt_s == pytest.approx(0.003, abs=1e-6)   # nanosecond stamps: the 3 ms offset exactly
+    data = read_tracker_csv(tmp_path / "tracker.csv", iiwa.n_joints, iiwa.lower, iiwa.upper)
+    # the joint state of each reading's own pose, in URDF order; the file is in mm, repr-exact
+    np.testing.assert_array_equal(data.q, cols["q"])
+    np.testing.assert_allclose(data.p, cols["p"], rtol=0, atol=1e-12)
+    assert set(data.station) == {"tracker"}   # the messages' frame_id
+    if orientation:
+        # a quaternion round trip and the CSV's degrees: 1e-9 rad of rounding
+        np.testing.assert_allclose(data.rot, cols["rot"], rtol=0, atol=1e-9)
+    else:
+        assert data.rot is None
+    rep = run_calibrate(iiwa, data, tmp_path / "out", seed=0, plots=False).report
+    named = {(f["effect"], f["joint"]) for f in rep["findings"]}
+    assert ("compliance", joint) in named, named
+
+
+def test_match_nearest_drops_what_is_beyond_the_tolerance():
+    t_ref = np.array([0.0, 1.0, 2.0, 0.5])          # any order
+    k = match_nearest(np.array([0.004, 0.505, 0.74, 2.2, -0.004]), t_ref, 0.01)
+    np.testing.assert_array_equal(k, [0, 3, -1, -1, 0])
+
+
+def test_arm_bag_errors_name_the_topic(iiwa, tmp_path):
+    names = list(iiwa.joint_names)
+    q = np.zeros(iiwa.n_joints)
+    bag = write_bag(tmp_path / "b", [("/joint_states", joint_state(0.0, names[:-1], q[:-1])),
+                                     ("/tracker/pose", point_stamped(0.0, [1, 2, 3])),
+                                     ("/temperature", joint_state(0.0, names, q))])
+    with pytest.raises(CalibrationError, match=r"no topic '/tracker/point' \(the bag has: /joint_states"):
+        arm_from_bag(bag, iiwa, tracker_topic="/tracker/point")
+    with pytest.raises(CalibrationError, match=r"topic '/tracker/pose' carries geometry_msgs/msg/PointStamped, "
+                                               r"expected sensor_msgs/msg/JointState"):
+        arm_from_bag(bag, iiwa, joint_topic="/tracker/pose")
+    with pytest.raises(CalibrationError, match=rf"topic '/joint_states', message 1: joint\(s\) \['{names[-1]}'\] missing"):
+        arm_from_bag(bag, iiwa)
+    with pytest.raises(CalibrationError, match="topic '/temperature' carries sensor_msgs/msg/JointState, expected "
+                                               "sensor_msgs/msg/Temperature"):
+        arm_from_bag(bag, iiwa, temperature_topic="/temperature", joint_names=names[:-1] + [names[0]])
+    with pytest.raises(CalibrationError, match="no such bag"):
+        arm_from_bag(tmp_path / "nothing", iiwa)
+
+
+def test_arm_bag_with_no_pair_within_tolerance(iiwa, tmp_path):
+    names = list(iiwa.joint_names)
+    bag = write_bag(tmp_path / "b", [("/joint_states", joint_state(0.0, names, np.zeros(7))),
+                                     ("/tracker/pose", point_stamped(0.5, [1, 2, 3]))])
+    with pytest.raises(CalibrationError, match="no message of '/tracker/pose' has a '/joint_states' joint state within 0.01 s"):
+        arm_from_bag(bag, iiwa)
+
+
+# --------------------------------------------------------------------------- base
+
+def base_bag_messages(run, tpr: float, skip=()):
+    """Wheel angles (the cumulated ticks) at the run's 20 Hz cycles, names as a ROS driver gives
+    them (left first); a ground-truth pose 2 ms after each cycle except at the indices ``skip``."""
+    phi = np.cumsum(run.ticks, axis=0) / tpr               # tick columns: right, left
+    msgs = []
+    for k, t in enumerate(run.t):
+        msgs.append(("/wheels/joint_states", joint_state(t, ["wheel_left_joint", "wheel_right_joint"],
+                                                         [phi[k, 1], phi[k, 0]])))
+        if k not in skip:
+            quat = Rotation.from_euler("z", run.pose[k, 2]).as_quat()
+            msgs.append(("/mocap/base", pose_stamped(t + 0.002, [run.pose[k, 0], run.pose[k, 1], 0.0], quat, "world")))
+    return msgs
+
+
+def test_base_bags_become_an_optiodom_session(tmp_path):
+    from test_viz import TPR
+
+    original = read_session(write_square_session(tmp_path / "sim", true_diff_spec()))
+    nominal = B.spec_from_session(original)
+    skip = (5, 6, 40)    # three cycles without ground truth (a mocap dropout)
+    bags = [write_bag(tmp_path / f"bag{i}", base_bag_messages(r, TPR, skip if i == 0 else ()), "mcap" if i % 2 else "sqlite3")
+            for i, r in enumerate(original.runs)]
+    res = base_session_from_bags(bags, tmp_path / "imported" / "991231000000", nominal,
+                                 joint_topic="/wheels/joint_states", pose_topic="/mocap/base", side_m=original.side_m)
+    assert res.n_dropped == [3, 0, 0, 0]
+    session = read_session(res.session_dir)
+    assert (session.kind, session.side_m, len(session.runs)) == ("diff", original.side_m, len(original.runs))
+    np.testing.assert_allclose(session.wheel_diameters_m, original.wheel_diameters_m, rtol=1e-15)
+    assert session.wheelbase_m == pytest.approx(original.wheelbase_m, rel=1e-15)
+    assert session.ticks_per_rad == pytest.approx(original.ticks_per_rad, rel=1e-12)
+    for r_new, r_old, s in zip(session.runs, original.runs, [skip, (), (), ()]):
+        keep = np.setdiff1d(np.arange(len(r_old.t)), s)
+        np.testing.assert_allclose(r_new.t, r_old.t[keep] - r_old.t[keep][0], rtol=0, atol=1e-8)  # ns stamps
+        # the pose of each cycle (the 2 ms later one: the same sample), heading unwrapped
+        np.testing.assert_allclose(r_new.pose, r_old.pose[keep], rtol=0, atol=1e-12)
+        # the ticks of a dropped cycle go into the next kept one: every total is kept
+        np.testing.assert_allclose(r_new.ticks.sum(axis=0), r_old.ticks.sum(axis=0), rtol=0, atol=1e-6)
+    # the imported session calibrates to the true geometry as the original does
+    fits = [T.calibrate_session(s, "trace", diagnose_effects=False) for s in (original, session)]
+    np.testing.assert_allclose(fits[1]["wheel_diameters_m"], fits[0]["wheel_diameters_m"], rtol=0, atol=2e-6)
+    # the trace fit of the simulated square finds the true 202.4 mm (tick rounding, 1/445 rad: 0.1 mm)
+    assert fits[1]["wheelbase_m"] == pytest.approx(0.2024, abs=1e-4)
+    np.testing.assert_allclose(sorted(fits[1]["wheel_diameters_m"]), [0.0836, 0.0841], rtol=0, atol=1e-4)
+
+
+def test_base_bag_refuses_an_existing_folder_and_leaves_nothing(tmp_path):
+    from test_viz import TPR
+
+    original = read_session(write_square_session(tmp_path / "sim", true_diff_spec(), n_runs=2))
+    nominal = B.spec_from_session(original)
+    good = write_bag(tmp_path / "good", base_bag_messages(original.runs[0], TPR))
+    with pytest.raises(CalibrationError, match="exists; the session is written into a new folder"):
+        base_session_from_bags([good], original.path, nominal, joint_topic="/wheels/joint_states", pose_topic="/mocap/base")
+    # the second bag lacks the pose topic: an error naming it, and no half session left behind
+    with pytest.raises(CalibrationError, match="no topic '/mocap/base'"):
+        base_session_from_bags([good, write_bag(tmp_path / "bad", base_bag_messages(original.runs[1], TPR)[::2][:1])],
+                               tmp_path / "out" / "s1", nominal, joint_topic="/wheels/joint_states",
+                               pose_topic="/mocap/base")
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == []
+
+
+def _script():
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "import_rosbag.py"
+    spec = importlib.util.spec_from_file_location("import_rosbag", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_script_writes_a_session_and_exits_2_naming_the_topic(tmp_path, capsys):
+    from test_viz import TPR
+
+    original = read_session(write_square_session(tmp_path / "sim", true_diff_spec(), n_runs=2))
+    bags = [str(write_bag(tmp_path / f"b{i}", base_bag_messages(r, TPR))) for i, r in enumerate(original.runs)]
+    spec_toml = Path(__file__).resolve().parents[1] / "mobile" / "robots" / "optiodom_diff.toml"
+    main = _script().main
+    out = tmp_path / "s" / "990101000001"
+    assert main(["base", *bags, "--spec", str(spec_toml), "--out", str(out), "--joint-topic", "/wheels/joint_states",
+                 "--pose-topic", "/mocap/base", "--side", "0.75"]) == 0
+    assert "2 runs" in capsys.readouterr().out
+    assert len(read_session(out).runs) == 2
+    assert main(["base", bags[0], "--spec", str(spec_toml), "--out", str(tmp_path / "s" / "x"),
+                 "--pose-topic", "/vicon/base"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "no topic '/joint_states'" in err and err.count("\n") == 1
