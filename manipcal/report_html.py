@@ -26,6 +26,8 @@ import html
 import json
 from pathlib import Path
 
+import numpy as np
+
 from .errors import CalibrationError
 from .io import write_text_atomic
 
@@ -96,13 +98,25 @@ def png_data_uri(path) -> str:
     return "data:image/png;base64," + base64.b64encode(data).decode("ascii")
 
 
+def _caption_from_name(name: str) -> str:
+    stem = Path(name).stem
+    if stem.startswith("base_evidence_"):
+        return (f"evidence for the {stem[len('base_evidence_'):].replace('_', ' ')} finding: what the odometry without it "
+                f"leaves (truth - odometry, one colour a run) against its driver, the fitted effect drawn through; "
+                f"data: {stem}.csv")
+    if stem.startswith("evidence_"):
+        return (f"evidence for {stem[len('evidence_'):].replace('_', ' ')}: what the model without it leaves, against "
+                f"its driver, the fitted effect drawn through; data: {stem}.csv")
+    return stem.replace("_", " ")
+
+
 def _figure(folder: Path, name: str, caption: str | None = None) -> str:
     """A ``<figure>`` with the PNG ``folder / name`` inline; a note in its place when it is missing."""
     try:
         uri = png_data_uri(folder / name)
     except CalibrationError as exc:
         return f"<p class='note'>{_e(exc)}</p>"
-    caption = caption or PLOT_CAPTIONS.get(name) or Path(name).stem.replace("_", " ")
+    caption = caption or PLOT_CAPTIONS.get(name) or _caption_from_name(name)
     return (f"<figure><img alt='{_e(name)}' src='{uri}'>"
             f"<figcaption><b>{_e(name)}</b>: {_e(caption)}</figcaption></figure>")
 
@@ -351,7 +365,9 @@ def base_report_html(folder, result: dict, plots: list[str], *, scene_page: str 
         body += [_iframe(scene_page, "3-D scene of the paths"),
                  "<p class='note'>Ground truth (dark), nominal (crimson) and calibrated (blue) odometry on the floor, "
                  "end errors as magnified arrows; Controls (right) > Animations drives the base along run 1.</p>"]
-    rows = [["wheel diameters [m]", _e(", ".join(f"{d:.6f}" for d in result.get("wheel_diameters_m", [])))],
+    # the order calibrate_base.py prints: [left, right] for a differential drive (ROS's convention)
+    order = " [left, right]" if result.get("ros_diff_drive_controller") else ""
+    rows = [[f"wheel diameters [m]{order}", _e(", ".join(f"{d:.6f}" for d in result.get("wheel_diameters_m", [])))],
             ["wheelbase [m]", f"{result['wheelbase_m']:.6f}" if "wheelbase_m" in result else "-"]]
     rows += [[_e(name), f"{p['value']:+.6g} &plusmn; {p['std']:.2g} {_e(p['unit'])}"]
              for name, p in (result.get("parameters") or {}).items()]
@@ -359,8 +375,9 @@ def base_report_html(folder, result: dict, plots: list[str], *, scene_page: str 
     if result.get("findings"):
         body.append("<h2>Causes found</h2>")
         body.append(_table(["effect", "wheel", "value", "gain [mm]"],
-                           [[_e(f["effect"]), _e(f.get("wheel")), _e(f.get("value")), f"{f['gain_mm']:.2f}"]
-                            for f in result["findings"]], {3}))
+                           [[_e(f["effect"]), _e("-" if f.get("wheel") is None else f["wheel"]),
+                             _e(", ".join(f"{v:+.4g}" for v in np.atleast_1d(f["value"])) + f" {f.get('unit', '')}"),
+                             f"{f['gain_mm']:.2f}"] for f in result["findings"]], {3}))
     sessions = [v for v in [cal] + list(result.get("validation") or []) if v]
     if sessions:
         def ci(v):
@@ -379,27 +396,36 @@ def base_report_html(folder, result: dict, plots: list[str], *, scene_page: str 
     return _page(title, body)
 
 
-def write_base_report_html(folder, result: dict, plots: list[str], session_dir=None, calibration_json=None,
-                           path=None) -> Path:
+def write_base_report_html(folder, result: dict, plots: list[str], session_dir=None, path=None) -> Path:
     """Write :func:`base_report_html` to ``path`` (default ``folder / "report.html"``), atomically.
 
-    The meshcat scene of the paths is embedded when ``session_dir`` and ``calibration_json`` (the
-    run's ``--json`` output) are given and meshcat is installed.
+    Parameters
+    ----------
+    folder : path-like
+    result : dict
+        As written by ``scripts/calibrate_base.py --json`` (JSON types).
+    plots : list of str
+    session_dir : path-like, optional
+        The session ``result`` was fitted on: the meshcat scene of its paths
+        (:func:`manipcal.mobile.viz_base.base_scene`) is embedded when given and meshcat is
+        installed.
 
     Returns
     -------
     Path
     """
     scene_page = None
-    if session_dir is not None and calibration_json is not None:
+    if session_dir is not None:
         import tempfile
 
         from .viz import ViewerMissing
         from .mobile.viz_base import base_scene
 
         with tempfile.TemporaryDirectory() as tmp:
+            doc = Path(tmp) / "calibration.json"   # base_scene reads the calibration as calibrate_base.py writes it
+            doc.write_text(json.dumps(result), encoding="utf-8")
             try:
-                base_scene(session_dir, calibration_json, Path(tmp) / "scene.html")
+                base_scene(session_dir, doc, Path(tmp) / "scene.html")
                 scene_page = (Path(tmp) / "scene.html").read_text(encoding="utf-8")
             except ViewerMissing:
                 scene_page = None

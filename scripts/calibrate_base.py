@@ -68,8 +68,9 @@ def main(argv=None) -> int:
     ap.add_argument("--double-square", action="store_true",
                     help="differential: validate every method on the simulated double square")
     ap.add_argument("--plots", type=Path, default=None,
-                    help="folder for base_paths.png and base_end_points.png (paths and UMBmark clusters) "
-                         "and an evidence plot + CSV per wheel finding (manipcal.mobile.evidence_base)")
+                    help="folder for base_paths.png and base_end_points.png (paths and UMBmark clusters), "
+                         "an evidence plot + CSV per wheel finding (manipcal.mobile.evidence_base) and "
+                         "report.html, one self-contained page with them and the 3-D scene of the paths")
     a = ap.parse_args(argv)
     try:
         session = read_session(a.session)
@@ -148,11 +149,16 @@ def main(argv=None) -> int:
         plot_base_paths(session, nominal, cal, a.plots / "base_paths.png")
         plot_end_points(session, nominal, cal, a.plots / "base_end_points.png")
         print(f"  plots: {a.plots / 'base_paths.png'}, {a.plots / 'base_end_points.png'}")
+        ev = []
         if res["findings"]:
             from manipcal.mobile.evidence_base import write_base_evidence
             ev = write_base_evidence(a.plots, T.runs_from_session(session, nominal), nominal, res["findings"])
             if ev:
                 print(f"  evidence plots (+ .csv): {', '.join(str(a.plots / n) for n in ev)}")
+        from manipcal.report_html import write_base_report_html
+        page = write_base_report_html(a.plots, _jsonable(res), ["base_paths.png", "base_end_points.png"] + ev,
+                                      session_dir=a.session)
+        print(f"  report (one self-contained page): {page}")
     if a.json:
         write_text_atomic(a.json, json.dumps(_jsonable(res), indent=2) + "\n")
     return 0

@@ -29,6 +29,7 @@ from manipcal.simulate import hidden_effect_scenario, simulate  # noqa: E402
 from manipcal.tracker import TrackerData  # noqa: E402
 
 from test_browser import orange_pixels  # noqa: E402
+from test_viz import sim_session  # noqa: E402,F401  (a fixture: the simulated OptiOdom session)
 
 pytestmark = pytest.mark.skipif(viz.find_chromium() is None, reason="chromium not installed (apt-get install -y chromium)")
 
@@ -119,3 +120,29 @@ def test_report_html_shows_the_robot(report_dir, tmp_path):
     assert orange_pixels(img[250:]) > 300, orange_pixels(img[250:])
     # the page is not blank: the headline cards and the scene's sky gradient
     assert img.std() > 20
+
+
+def test_base_report_html_renders_paths_and_end_points(sim_session, tmp_path):  # noqa: F811 (pytest fixture)
+    import subprocess
+    import sys
+
+    session_dir, _ = sim_session
+    plots = tmp_path / "plots"
+    script = Path(__file__).resolve().parents[1] / "scripts" / "calibrate_base.py"
+    run = subprocess.run([sys.executable, str(script), str(session_dir), "--method", "trace", "--no-diagnosis",
+                          "--plots", str(plots)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    page = (plots / "report.html").read_text(encoding="utf-8")
+    assert not re.search(r"""(src|href)=['"](?!data:)""", page)    # self-contained
+    checked = tmp_path / "checked.html"
+    checked.write_text(page.replace("</body>", CHECK_JS + "</body>"), encoding="utf-8")
+    m = re.search(r'<pre id="manipcal-check">(.*?)</pre>', dump_dom(checked), re.S)
+    assert m
+    res = json.loads(m.group(1).replace("&quot;", '"').replace("&amp;", "&"))
+    shown = {im["alt"]: im for im in res["images"]}
+    assert set(shown) == {"base_paths.png", "base_end_points.png"}   # no finding searched: no evidence plot
+    for name, im in shown.items():
+        with Image.open(plots / name) as png:
+            assert im["complete"] and (im["w"], im["h"]) == png.size, (name, im, png.size)
+    (canvas,) = res["canvases"]
+    assert canvas is not None and canvas["webgl"] and canvas["w"] > 300 and canvas["h"] > 300, canvas
