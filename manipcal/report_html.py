@@ -240,7 +240,7 @@ def arm_report_html(folder, report: dict | None = None, markdown: str | None = N
     CalibrationError
         ``report.json`` unreadable.
     """
-    from .report import worse_than_nominal
+    from .report import _label_gloss, worse_than_nominal
 
     folder = Path(folder)
     if report is None:
@@ -283,14 +283,18 @@ def arm_report_html(folder, report: dict | None = None, markdown: str | None = N
              "<p class='note'><i>Extrapolation</i>: the CV error with whole regions of the joint, torque and "
              "temperature space held out. The selected row is blue; a row worse than the nominal red.</p>",
              _models_table(report)]
+    if any(lab.endswith("+mass") for m in models for lab in m["effects"]):
+        body.append("<p class='note'><code>compliance@j+mass</code> is not a second compliance: it is the correction "
+                    "of the masses and first moments (m, m c) of the bodies joint j carries, which the gravity torque "
+                    "of <code>compliance@j</code> uses; the two are one effect, joint j's sag.</p>")
     plots = report.get("plots") or []
     if plots:
         body.append("<h2>Plots</h2>")
         body += [_figure(folder, p) for p in plots]
     if report.get("decisions"):
         body += ["<h2>What the model holds, and why</h2>",
-                 _table(["effect", "status", "why"], [[f"<code>{_e(d['effect'])}</code>", _e(d["status"]), _e(d["why"])]
-                                                      for d in report["decisions"]])]
+                 _table(["effect", "status", "why"], [[f"<code>{_e(d['effect'])}</code>{_e(_label_gloss(d['effect']))}",
+                                                       _e(d["status"]), _e(d["why"])] for d in report["decisions"]])]
     if report.get("outliers"):
         body += ["<h2>Gross outliers</h2>",
                  "<p>Rows of the input that miss the robust fit by more than five times the noise: left out of every "
