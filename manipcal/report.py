@@ -45,6 +45,12 @@ def worse_than_nominal_markdown(report: dict) -> list[str]:
     return [""] + lines + [""] if lines else []
 
 
+#: What a ``compliance@j+mass`` label in a model's name means (markdown).
+MASS_PART_NOTE = ("`compliance@j+mass` is not a second compliance: it is the correction of the masses and first "
+                  "moments (m, m c) of the bodies joint j carries, which the gravity torque of `compliance@j` uses; "
+                  "the two are one effect, joint j's sag.")
+
+
 def _label_gloss(label: str) -> str:
     """A few words after an effect label whose meaning is not its name (the mass part of a compliance)."""
     name, _, rest = label.partition("@")
@@ -211,9 +217,7 @@ def report_markdown(report: dict, cal) -> str:
     mass_joints = sorted({lab.split("@")[1].split("+")[0] for m in models for lab in m["effects"] if lab.endswith("+mass")},
                          key=int)
     if mass_joints:
-        lines.append("(`compliance@j+mass` is not a second compliance: it is the correction of the masses and first "
-                     "moments (m, m c) of the bodies joint j carries, which the gravity torque of `compliance@j` "
-                     "uses; the two are one effect, joint j's sag.)")
+        lines.append(f"({MASS_PART_NOTE})")
     lines += worse_than_nominal_markdown(report)
     if held:
         lines.append(f"On the held-out poses it brings the mean error from {nominal['test_mean_mm']:.4f} mm to "

@@ -24,6 +24,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -74,6 +75,11 @@ code { font-size: 13px; }
 
 def _e(text) -> str:
     return html.escape(str(text), quote=True)
+
+
+def _code_spans(markdown: str) -> str:
+    """Escaped text with markdown's `code` spans as <code>."""
+    return re.sub(r"`([^`]*)`", r"<code>\1</code>", _e(markdown))
 
 
 def _mm(v, digits: int = 4) -> str:
@@ -240,7 +246,7 @@ def arm_report_html(folder, report: dict | None = None, markdown: str | None = N
     CalibrationError
         ``report.json`` unreadable.
     """
-    from .report import _label_gloss, worse_than_nominal
+    from .report import MASS_PART_NOTE, _label_gloss, worse_than_nominal
 
     folder = Path(folder)
     if report is None:
@@ -284,9 +290,7 @@ def arm_report_html(folder, report: dict | None = None, markdown: str | None = N
              "temperature space held out. The selected row is blue; a row worse than the nominal red.</p>",
              _models_table(report)]
     if any(lab.endswith("+mass") for m in models for lab in m["effects"]):
-        body.append("<p class='note'><code>compliance@j+mass</code> is not a second compliance: it is the correction "
-                    "of the masses and first moments (m, m c) of the bodies joint j carries, which the gravity torque "
-                    "of <code>compliance@j</code> uses; the two are one effect, joint j's sag.</p>")
+        body.append(f"<p class='note'>{_code_spans(MASS_PART_NOTE)}</p>")
     plots = report.get("plots") or []
     if plots:
         body.append("<h2>Plots</h2>")
