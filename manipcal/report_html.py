@@ -160,7 +160,9 @@ def _arm_scene_page(folder: Path) -> tuple[str | None, str]:
         vis, window = static_visualizer()
         info = arm_scene(vis, insp)
         arm_camera(vis, insp)
-    except (ViewerMissing, CalibrationError) as exc:
+    # the scene is a view: a robot description the viewer cannot draw costs the page its scene,
+    # never the calibration its outputs
+    except (ViewerMissing, CalibrationError, OSError, ValueError, RuntimeError) as exc:
         return None, f"No 3-D scene: {exc}"
     page = window.html(arm_legend(insp, info), title=insp.title)
     caption = (f"The robot in its base frame with the {info['n_poses']} measured points (dark), the nominal "

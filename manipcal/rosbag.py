@@ -1,7 +1,8 @@
 """ROS 2 bags in: the tracker CSV of an arm, or an OptiOdom-layout session of a base.
 
-Reads rosbag2 folders (sqlite3 or mcap storage; ROS 1 ``.bag`` files too) with the ``rosbags``
-package (``pip install manipcal[ros]``): no ROS installation is needed.
+Reads rosbag2 folders (sqlite3 or mcap storage) with the ``rosbags`` package
+(``pip install manipcal[ros]``): no ROS installation is needed. (Its ``AnyReader`` opens ROS 1
+``.bag`` files as well; the tests here write rosbag2 only.)
 
 Arm (:func:`arm_from_bag`, :func:`import_arm_bag`)
     ``sensor_msgs/msg/JointState`` (the joint readings) and a tracker or motion-capture topic,
