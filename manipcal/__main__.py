@@ -44,12 +44,20 @@ def print_summary(report: dict, out: Path) -> None:
     for m in worse_than_nominal(report):
         print(f"warning: '{m['name']}' is {m['note']}")
     if report["findings"]:
+        from .report import physical_groups
+
         print("findings:")
-        for f in report["findings"]:
+        geometric = [f for f in report["findings"] if f["effect"] in ("geometry", "joint_offset")]
+        for f in geometric:
             j = "" if f["joint"] is None else f" joint {f['joint']}"
             gain = "" if f.get("gain_mm") is None else f", gain {f['gain_mm']:.4f} mm"
             print(f"  {f['effect']}{j}: {f['value']:.4g} {f['unit']}{gain}"
                   f"  ({f['evidence'].get('text', '')})")
+        # a physical effect once, its parts (a compliance's stiffness and carried masses) beneath
+        for g in physical_groups([f for f in report["findings"] if f not in geometric]):
+            print(f"  {g['title']}: {g['headline']}, gain {g['gain_mm']:.4f} mm")
+            for part in g["parts"] if len(g["parts"]) > 1 else ():
+                print(f"    {part['name']}: {part['text']}")
     else:
         print("findings: none")
     if report.get("suggestions"):
@@ -59,6 +67,7 @@ def print_summary(report: dict, out: Path) -> None:
                   f"({sug['n_params']} parameters, p = {sug['p_value']:.2g})")
         print(f"  to fit them: --effects {report['suggested_effects']}")
     print(f"\nwrote {out}/calibration.json, report.json, report.md"
+          + (", report.html" if report.get("report_html") else "")
           + (", calibrated.urdf" if report.get("calibrated_urdf") else "")
           + (f", meshes/ ({copied} files)" if (copied := (report.get("calibrated_urdf_meshes") or {}).get("copied_files")) else "")
           + "".join(f", {p}" for p in report.get("plots", [])))
