@@ -31,7 +31,7 @@ def calibrated(tmp_path_factory):
 
 def test_calibrate_writes_every_output(calibrated):
     out, res = calibrated
-    for name in ("calibration.json", "report.json", "report.md", "calibrated.urdf", "predictions.csv",
+    for name in ("calibration.json", "report.json", "report.md", "report.html", "calibrated.urdf", "predictions.csv",
                  "error_histogram.png", "residual_vs_joint.png", "learning_curve.png"):
         assert (out / name).stat().st_size > 0, name
     assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary leftovers
@@ -43,7 +43,7 @@ def test_calibrate_writes_every_output(calibrated):
         assert {"effect", "joint", "value", "unit", "gain_mm", "evidence"} <= set(f)
     # the bundled example hides a compliant joint 2 (examples/README.md): it must be named
     assert any(f["effect"] == "compliance" and f["joint"] == 2 for f in report["findings"])
-    assert "selected:" in res.stdout and "compliance joint 2" in res.stdout
+    assert "selected:" in res.stdout and "compliance at joint 2" in res.stdout
 
 
 def test_predict_matches_python_api(calibrated, tmp_path):
