@@ -38,19 +38,29 @@ def test_package_list_holds_every_code_package():
         assert not (REPO / Path(*pkg.split("."))).exists(), f"{pkg}: a second copy inside manipcal/"
 
 
+def _dist_names(requirements) -> set[str]:
+    import re
+
+    return {re.split(r"[<>=!~;\[ ]", r, maxsplit=1)[0].strip().lower() for r in requirements}
+
+
 def test_declared_dependencies_cover_every_import():
-    """Every third-party module manipcal imports is a declared dependency."""
+    """Every third-party module manipcal imports is a declared dependency; one of an optional
+    extra (``ros``) only inside a function, so that importing manipcal never needs it."""
     import ast
 
     # import name -> distribution name where they differ
-    dist_of = {"pinocchio": "pin", "sklearn": "scikit-learn", "umsgpack": "u-msgpack-python",
-               "tomli": "tomli", "yaml": "pyyaml"}
-    declared = {d.split(";")[0].split(">")[0].split("=")[0].split("<")[0].strip().lower()
-                for d in PYPROJECT["project"]["dependencies"]}
-    stdlib = set(sys.stdlib_module_names)
+    dist_of = {"pinocchio": "pin", "sklearn": "scikit-learn", "umsgpack": "u-msgpack-python"}
+    required = _dist_names(PYPROJECT["project"]["dependencies"])
+    optional = _dist_names(r for extra, reqs in PYPROJECT["project"]["optional-dependencies"].items()
+                           if extra != "test" for r in reqs)
+    stdlib = set(sys.stdlib_module_names) | {"tomllib"}       # tomllib: stdlib from 3.11 (tomli before)
     missing = set()
     for path in (REPO / "manipcal").rglob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        top_level = {id(n) for n in tree.body} | {id(n) for stmt in tree.body if isinstance(stmt, (ast.If, ast.Try))
+                                                  for n in ast.walk(stmt)}
+        for node in ast.walk(tree):
             if isinstance(node, ast.Import):
                 mods = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom) and node.level == 0:
@@ -59,9 +69,11 @@ def test_declared_dependencies_cover_every_import():
                 continue
             for m in mods:
                 top = m.split(".")[0]
-                if top not in stdlib and top != "manipcal" and top != "tomllib":
-                    if dist_of.get(top, top).lower() not in declared:
-                        missing.add(f"{top} ({path.relative_to(REPO)})")
+                if top in stdlib or top == "manipcal":
+                    continue
+                dist = dist_of.get(top, top).lower()
+                if dist not in required and not (dist in optional and id(node) not in top_level):
+                    missing.add(f"{top} ({path.relative_to(REPO)}:{node.lineno})")
     assert not missing, sorted(missing)
 
 

@@ -85,8 +85,9 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--double-square", action="store_true",
                     help="differential: validate every method on the simulated unseen double square")
     ap.add_argument("--plots", type=Path, default=None, metavar="DIR",
-                    help="folder for base_paths.png and base_end_points.png (paths and UMBmark clusters) "
-                         "and an evidence plot + CSV per wheel finding (manipcal.mobile.evidence_base)")
+                    help="folder for base_paths.png and base_end_points.png (paths and UMBmark clusters), "
+                         "an evidence plot + CSV per wheel finding (manipcal.mobile.evidence_base) and "
+                         "report.html, one self-contained page with them and the 3-D scene of the paths")
 
 
 def calibrate(args) -> tuple[dict, object, object, object]:
@@ -199,12 +200,17 @@ def run(args) -> int:
         plot_base_paths(session, nominal, cal, args.plots / "base_paths.png")
         plot_end_points(session, nominal, cal, args.plots / "base_end_points.png")
         print(f"  plots: {args.plots / 'base_paths.png'}, {args.plots / 'base_end_points.png'}")
+        ev = []
         if res["findings"]:
             from .evidence_base import write_base_evidence
             ev = write_base_evidence(args.plots, T.runs_from_session(session, nominal), nominal,
                                      res["findings"])
             if ev:
                 print(f"  evidence plots (+ .csv): {', '.join(str(args.plots / n) for n in ev)}")
+        from ..report_html import write_base_report_html
+        page = write_base_report_html(args.plots, _jsonable(res), ["base_paths.png", "base_end_points.png"] + ev,
+                                      session_dir=args.session)
+        print(f"  report (one self-contained page): {page}")
     if args.json:
         write_text_atomic(args.json, json.dumps(_jsonable(res), indent=2) + "\n")
     return 0
