@@ -354,7 +354,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     import warnings
 
-    from .errors import CalibrationError, CalibrationWarning
+    from .errors import CalibrationError, CalibrationWarning, MissingDependency
 
     args = build_parser().parse_args(argv)
     show = warnings.showwarning
@@ -370,7 +370,7 @@ def main(argv=None) -> int:
         warnings.showwarning = show_manipcal
         try:
             return args.func(args)
-        except CalibrationError as exc:
+        except (CalibrationError, MissingDependency) as exc:
             print(f"manipcal {args.cmd}: error: {' '.join(str(exc).split())}", file=sys.stderr)
             return cli.EXIT_USAGE
         except BrokenPipeError:          # e.g. `manipcal ... | head`: the reader left; not an error

@@ -15,3 +15,10 @@ class CalibrationWarning(UserWarning):
     E.g. joint readings just past a URDF limit, or approach directions taken from the pose order.
     The library never prints; ``python -m manipcal`` prints these as ``warning: ...`` lines.
     """
+
+
+class MissingDependency(ImportError):
+    """A package manipcal needs for this request is not installed or does not import.
+
+    The message says what to install; ``manipcal`` prints it as one line and exits 2.
+    """

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import CalibrationError
+from .errors import CalibrationError, MissingDependency
 from .io import write_text_atomic
 
 __all__ = ["ViewerMissing", "StaticWindow", "static_visualizer", "ArmInspection", "load_arm_inspection",
@@ -59,7 +59,7 @@ ARM_VIEW = np.array([0.75, -0.55, 0.45])
 MAX_ANIMATED_POSES = 400
 
 
-class ViewerMissing(ImportError):
+class ViewerMissing(MissingDependency):
     """meshcat (or Pinocchio's meshcat visualiser, or matplotlib for plots) is not installed."""
 
 

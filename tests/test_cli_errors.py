@@ -241,3 +241,21 @@ def test_every_typed_option_rejects_nonsense_in_one_line(capsys):
             checked.append(f"{prog} {a.option_strings[0]}")
     assert {"manipcal calibrate --test-fraction", "manipcal simulate --effect",
             "manipcal base --method"} <= set(checked)
+
+
+def test_a_broken_dependency_is_one_line_exit_2(files, tmp_path, monkeypatch, capsys):
+    """matplotlib that does not import (e.g. built for another numpy): one line saying what to
+    install, exit 2, no traceback and no half output."""
+    from manipcal import viz
+
+    def broken():
+        raise viz.ViewerMissing("the plots need matplotlib: pip install matplotlib (numpy.core.multiarray "
+                                "failed to import)")
+
+    monkeypatch.setattr(viz, "_import_pyplot", broken)
+    code = main(["calibrate", files["EX"], "--effects", "geometry", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err          # the progress lines ([  0.1 s] ...), then the one error line
+    last = err.strip().splitlines()[-1]
+    assert code == 2 and "Traceback" not in err and err.count("error:") == 1, err
+    assert last.startswith("manipcal calibrate: error:") and "pip install matplotlib" in last, err
+    assert not (tmp_path / "o" / "calibration.json").exists()
