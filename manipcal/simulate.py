@@ -151,7 +151,7 @@ def _true_model(robot: Robot, spec: SimSpec, rng) -> tuple[pin.Model, list]:
     return model, errors
 
 
-def simulate(robot: Robot, spec: SimSpec):
+def simulate(robot: Robot, spec: SimSpec, q: np.ndarray | None = None):
     """Simulate tracker measurements.
 
     Parameters
@@ -159,6 +159,10 @@ def simulate(robot: Robot, spec: SimSpec):
     robot : Robot
         The nominal robot; the true one is derived from it (see the module docstring).
     spec : SimSpec
+    q : ndarray, shape (spec.n_poses, n) [rad], optional
+        Commanded poses to measure (a plan) instead of random ones; the random ones are drawn
+        all the same, so the true robot, tracker and noise are those of the same ``spec``.
+        ``spec.q_fixed`` is not applied to them.
 
     Returns
     -------
@@ -182,6 +186,11 @@ def simulate(robot: Robot, spec: SimSpec):
     q_cmd = rng.uniform(mid - half, mid + half, size=(N, n))
     for j, v in spec.q_fixed.items():
         q_cmd[:, j - 1] = v
+    if q is not None:
+        q = np.asarray(q, dtype=float)
+        if q.shape != (N, n):
+            raise CalibrationError(f"expected commanded poses of shape ({N}, {n}), got {q.shape}")
+        q_cmd = q.copy()
     direction = direction_from_order(q_cmd)
     t = np.linspace(0.0, 1.0, N)
     T0, T1 = spec.temp_range_c

@@ -41,7 +41,18 @@
   models give the same gravity torques for random q.
 
   Visuals are primitives (cylinder for the base housing 0-0.15 m and along each link with d_i > 0, sphere at each joint housing
-  with d_i = 0); collision equals visual.
+  with d_i = 0).
+
+  Collision geometry (what `manipcal plan` checks for self-collision) is a separate envelope of
+  the real arm's housings, sized from the outer dimensions of the LBR iiwa 7 R800 (KUKA's
+  specification drawing: a base of about 200 mm diameter and 150 mm high, link housings of about
+  150 mm diameter at the shoulder, 130-140 mm at the elbow, 120-130 mm at the wrist, a 90 mm
+  flange), radii rounded up: a cylinder for the base (r 0.10 m, z 0-0.15), a sphere on each
+  joint-housing link (r 0.075 / 0.07 / 0.065 at joints 2, 4, 6), a cylinder along links 1, 3
+  and 5 (r 0.075 / 0.065 / 0.06) and the flange (r 0.045, its last 52 mm). Links 3 and 5 stop
+  0.15 m short of the joint they turn about: the real housings taper there, so the elbow can
+  fold to its 120 deg limit (cylinders reaching the joint would report a collision there that
+  the arm does not have). The shapes are an approximation, not a CAD envelope.
 -->
 <robot name="iiwa7">
   <material name="orange"><color rgba="1.0 0.42 0.04 1.0"/></material>
@@ -54,7 +65,7 @@
     </visual>
     <collision>
       <origin xyz="0 0 0.075" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.07" length="0.15"/></geometry>
+      <geometry><cylinder radius="0.1" length="0.15"/></geometry>
     </collision>
   </link>
   <joint name="iiwa_joint_1" type="revolute">
@@ -76,8 +87,8 @@
       <material name="grey"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.245" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.06" length="0.19"/></geometry>
+      <origin xyz="0 0 0.22" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.075" length="0.12"/></geometry>
     </collision>
   </link>
   <joint name="iiwa_joint_2" type="revolute">
@@ -100,7 +111,7 @@
     </visual>
     <collision>
       <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="0.07"/></geometry>
+      <geometry><sphere radius="0.075"/></geometry>
     </collision>
   </link>
   <joint name="iiwa_joint_3" type="revolute">
@@ -122,8 +133,8 @@
       <material name="grey"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.2" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.06" length="0.4"/></geometry>
+      <origin xyz="0 0 0.225" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.065" length="0.15"/></geometry>
     </collision>
   </link>
   <joint name="iiwa_joint_4" type="revolute">
@@ -168,8 +179,8 @@
       <material name="grey"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.2" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.06" length="0.4"/></geometry>
+      <origin xyz="0 0 0.225" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.06" length="0.15"/></geometry>
     </collision>
   </link>
   <joint name="iiwa_joint_6" type="revolute">
@@ -192,7 +203,7 @@
     </visual>
     <collision>
       <origin xyz="0 0 0" rpy="0 0 0"/>
-      <geometry><sphere radius="0.07"/></geometry>
+      <geometry><sphere radius="0.065"/></geometry>
     </collision>
   </link>
   <joint name="iiwa_joint_7" type="revolute">
@@ -214,8 +225,8 @@
       <material name="grey"/>
     </visual>
     <collision>
-      <origin xyz="0 0 0.063" rpy="0 0 0"/>
-      <geometry><cylinder radius="0.06" length="0.126"/></geometry>
+      <origin xyz="0 0 0.1" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.045" length="0.052"/></geometry>
     </collision>
   </link>
   <joint name="iiwa_joint_flange" type="fixed">
