@@ -135,14 +135,18 @@ def cmd_predict(args) -> int:
     no_column = np.all(data.station == "0") and "0" not in cal.model.stations
     station = None if no_column or args.frame == "base" else data.station
     p = cal.predict(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
+    u = None
+    if args.uncertainty:  # the radius holding the measured point with 95 % probability
+        u = cal.u95(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
     out = Path(args.out)
     if out.exists() and out.resolve() == Path(args.poses).resolve():
         raise SystemExit(f"{out}: this is the input file; manipcal never overwrites an input")
     with atomic_path(out) as tmp:
         with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write("x,y,z\n")
-            for row in p * 1e3:
-                fh.write(",".join(repr(float(v)) for v in row) + "\n")
+            fh.write("x,y,z" + (",u95_mm" if u is not None else "") + "\n")
+            for k, row in enumerate(p * 1e3):
+                cells = [repr(float(v)) for v in row] + ([] if u is None else [repr(float(u[k] * 1e3))])
+                fh.write(",".join(cells) + "\n")
     print(f"wrote {len(p)} predictions ({args.frame} frame, mm) to {out}")
     _check_coverage(cal, data, out)
     return 0
@@ -268,6 +272,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="predictions CSV (x, y, z mm); beside it OUT_STEM.outside.csv lists the rows outside "
                         "the ranges the calibration was fitted on (row, driver, value, fitted range)")
     p.add_argument("--frame", choices=("tracker", "base"), default="tracker")
+    p.add_argument("--uncertainty", action="store_true",
+                   help="add u95_mm: the radius [mm] that holds the measured point with 95 %% probability")
     p.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
     p.set_defaults(func=cmd_predict)
 

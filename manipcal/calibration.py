@@ -16,9 +16,11 @@ from .robot import load_robot
 
 #: Version of the ``calibration.json`` layout; bumped on any incompatible change. 2: the
 #: ``coverage`` section, transmission ranges and the learned model's input range (clamping);
-#: version 1 files still load (joint ranges from ``info``, flexible effects unclamped).
-FORMAT_VERSION = 2
-READABLE_VERSIONS = (1, 2)
+#: version 1 files still load (joint ranges from ``info``, flexible effects unclamped). 3: the
+#: ``uncertainty`` section (noise sigma and the free parameters' covariance factor, for
+#: :meth:`Calibration.u95`); older files load without it (no u95).
+FORMAT_VERSION = 3
+READABLE_VERSIONS = (1, 2, 3)
 
 
 @dataclass(frozen=True, eq=False)
@@ -38,6 +40,10 @@ class Calibration:
         A fitted residual model with ``predict(q) -> (N, 3)`` [m, base frame], added on top.
     coverage : dict, optional
         The ranges of the effect drivers over the poses of the fit (:func:`manipcal.coverage.coverage`).
+    uncertainty : dict, optional
+        ``sigma_m`` [m] (the fit's per-axis noise), ``free`` (indices of the fitted parameters) and
+        ``factor`` (F, r) with ``factor @ factor.T`` their covariance
+        (:func:`manipcal.uncertainty.fit_uncertainty`); what :meth:`u95` needs.
     """
 
     model: ArmModel
@@ -46,6 +52,7 @@ class Calibration:
     info: dict = field(default_factory=dict)
     learned: object | None = None
     coverage: dict | None = None
+    uncertainty: dict | None = None
 
     def poses(self, q, station=None, temp_c=None, direction=None) -> PoseSet:
         """Validate prediction inputs into a :class:`PoseSet` (directions as :meth:`predict` takes them)."""
@@ -110,6 +117,33 @@ class Calibration:
             p = p + self.learned.predict(poses.q)
         S = len(self.model.stations)
         return self.model.to_frame(p, self.x[: 6 * S].reshape(S, 6), poses.station, frame)
+
+    def u95(self, q, station=None, temp_c=None, direction=None, frame: str = "tracker") -> np.ndarray:
+        """Radius around each prediction that holds the measured point with 95 % probability.
+
+        Parameters
+        ----------
+        q, station, temp_c, direction, frame
+            As :meth:`predict`.
+
+        Returns
+        -------
+        ndarray, shape (N,) [m]
+            From the fitted parameters' covariance through the model's Jacobian, the fit's noise
+            and, beyond the fitted ranges, what the shaped effects cannot know
+            (:mod:`manipcal.uncertainty`).
+
+        Raises
+        ------
+        CalibrationError
+            A calibration without its uncertainty (written before format version 3).
+        """
+        from .uncertainty import u95
+
+        if self.uncertainty is None:
+            raise CalibrationError("this calibration has no uncertainty section (written before calibration "
+                                   f"format {FORMAT_VERSION}): calibrate again for u95")
+        return u95(self, self.poses(q, station, temp_c, direction), frame)
 
     def outside_range(self, q) -> np.ndarray | None:
         """Which poses leave the joint ranges the calibration was fitted on.
@@ -218,7 +252,12 @@ class Calibration:
         std = None
         if self.std is not None:
             std = np.concatenate([self.std[: 6 * S], fit.std, self.std[6 * S:]])
-        return Calibration(model, x, std, dict(self.info), self.learned, self.coverage)
+        unc = None
+        if self.uncertainty is not None:   # the new station's 6 values slot in after the others' registrations
+            u = self.uncertainty
+            free = np.asarray(u["free"])
+            unc = dict(u, free=np.where(free >= 6 * S, free + 6, free))
+        return Calibration(model, x, std, dict(self.info), self.learned, self.coverage, unc)
 
     def values(self) -> dict[str, float]:
         return self.model.space().as_dict(self.x)
@@ -246,6 +285,10 @@ class Calibration:
             out["learned"] = self.learned.to_json()
         if self.coverage is not None:
             out["coverage"] = self.coverage
+        if self.uncertainty is not None:
+            u = self.uncertainty
+            out["uncertainty"] = {"sigma_m": float(u["sigma_m"]), "free": [sp.names[i] for i in u["free"]],
+                                  "factor": [[float(f"{v:.9g}") for v in row] for row in np.asarray(u["factor"])]}
         return out
 
     def save(self, path) -> None:
@@ -287,4 +330,14 @@ def load_calibration(path) -> Calibration:
     if "learned" in d:
         from .learned import learned_from_json
         learned = learned_from_json(d["learned"], robot)
-    return Calibration(model, x, std, d.get("info", {}), learned, d.get("coverage"))
+    unc = None
+    if "uncertainty" in d:
+        u = d["uncertainty"]
+        unknown = [nm for nm in u["free"] if nm not in names]
+        if unknown:
+            raise CalibrationError(f"{path}: uncertainty names unknown parameters {unknown[:3]}")
+        factor = (np.array(u["factor"], dtype=float).reshape(len(u["free"]), -1) if u["free"]
+                  else np.zeros((0, 0)))
+        unc = {"sigma_m": float(u["sigma_m"]), "free": np.array([names.index(nm) for nm in u["free"]], dtype=int),
+               "factor": factor}
+    return Calibration(model, x, std, d.get("info", {}), learned, d.get("coverage"), unc)

@@ -28,6 +28,7 @@ from .effects import Backlash, Compliance, JointOffset, Ripple, Thermal, Transmi
 from .effects.base import PoseSet, direction_from_order
 from .errors import CalibrationError
 from .fitting import rotation_residual, calibrate_model, prior_sigma, stacked
+from .uncertainty import fit_uncertainty, heldout_u95
 from .identify import Prior
 from .tracker import TrackerData, check_enough_poses
 
@@ -355,7 +356,16 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
             "identifiable": int(ident.n_identifiable), "eliminated": ident.eliminated_names(),
             "joint_range_rad": np.column_stack([data.q.min(axis=0), data.q.max(axis=0)]).tolist()}
     cov = coverage(robot, data.q, data.temp_c)  # the drivers' ranges over the poses of the final fit
-    cal = Calibration(final_model, x_all, std, info, learned, cov)
+    say("uncertainty: the parameters' covariance and the noise (u95)")
+    unc = fit_uncertainty(final_model, x_all, poses_all, data.p, np.sort(ident.kept), diag.prior_scale, rot_all)
+    cal = Calibration(final_model, x_all, std, info, learned, cov, unc)
+    # u95 of the training-pose fit (the one predictions.csv shows), checked on the held-out poses
+    cal_tr = Calibration(sel.model, sel.x, coverage=coverage(robot, data.q[train], None if data.temp_c is None
+                                                             else data.temp_c[train]),
+                         uncertainty=fit_uncertainty(sel.model, sel.x, poses_tr, p_tr, sel.free, diag.prior_scale,
+                                                     rot_tr))
+    u95_train_fit = cal_tr.u95(data.q, station=data.station, temp_c=data.temp_c, direction=poses_all.direction)
+    u95_check = heldout_u95(cal_tr, poses_all.subset(test_ok), data.p[test_ok]) if len(test_ok) else None
     report = {
         "data": str(data.source), "robot": robot.source_name, "tip": robot.tip,
         "n_poses": int(data.n), "stations": list(stations),
@@ -377,9 +387,10 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         "identifiability": {"n_identifiable": int(ident.n_identifiable),
                             "eliminated": ident.folds_into(atol=1e-6)},
         "coverage": cov,
+        "u95": u95_check,
     }
     _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed, say,
-                   copy_meshes=copy_meshes)
+                   copy_meshes=copy_meshes, u95=u95_train_fit)
     return RunResult(report, cal, diag)
 
 
@@ -478,7 +489,7 @@ def compare_with_nominal(models: list[dict]) -> list[dict]:
 
 
 def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plots, seed, say,
-                   copy_meshes=False):
+                   copy_meshes=False, u95=None):
     from .report import write_plots, report_markdown
     from .urdf_export import write_calibrated_urdf
 
@@ -495,7 +506,7 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
         except CalibrationError as exc:
             report["calibrated_urdf"] = None
             report["calibrated_urdf_why_not"] = str(exc)
-        _write_predictions(tmp / "predictions.csv", diag, robot, poses, data, test)
+        _write_predictions(tmp / "predictions.csv", diag, robot, poses, data, test, u95)
         if plots:
             report["plots"] = write_plots(tmp, report, diag, cal, robot, poses, data, train, test, seed, say)
         (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
@@ -508,9 +519,10 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _write_predictions(path, diag, robot, poses, data, test) -> None:
+def _write_predictions(path, diag, robot, poses, data, test, u95=None) -> None:
     """Per pose: joints, measured point, nominal and selected-model predictions (both fitted on the
-    training poses of the report, so held-out rows show true prediction errors) [mm]."""
+    training poses of the report, so held-out rows show true prediction errors) [mm], and the
+    selected model's ``u95_mm`` when given (``u95`` [m], shape (N,))."""
     nominal, sel = diag.steps[0], diag.selected
     p_nom, _ = nominal.model.evaluate(nominal.x, poses, jacobian=False)
     p_cal, _ = sel.model.evaluate(sel.x, poses, jacobian=False)
@@ -519,6 +531,8 @@ def _write_predictions(path, diag, robot, poses, data, test) -> None:
     n = robot.n_joints
     header = [f"q{j}" for j in range(1, n + 1)] + ["station", "x", "y", "z", "x_nom", "y_nom", "z_nom",
                                                    "x_cal", "y_cal", "z_cal", "err_nom_mm", "err_cal_mm", "split"]
+    if u95 is not None:
+        header.append("u95_mm")
     e_nom = np.linalg.norm(p_nom - data.p, axis=1) * 1e3
     e_cal = np.linalg.norm(p_cal - data.p, axis=1) * 1e3
     with open(path, "w", encoding="utf-8") as fh:
@@ -527,6 +541,8 @@ def _write_predictions(path, diag, robot, poses, data, test) -> None:
             vals = [repr(float(v)) for v in data.q[k]] + [str(data.station[k])]
             vals += [repr(float(v)) for v in np.concatenate([data.p[k], p_nom[k], p_cal[k]]) * 1e3]
             vals += [repr(float(e_nom[k])), repr(float(e_cal[k])), split[k]]
+            if u95 is not None:
+                vals.append(repr(float(u95[k] * 1e3)))
             fh.write(",".join(vals) + "\n")
 
 

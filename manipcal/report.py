@@ -44,6 +44,26 @@ def worse_than_nominal_markdown(report: dict) -> list[str]:
     return [""] + lines + [""] if lines else []
 
 
+def u95_markdown(check: dict | None) -> list[str]:
+    """The report's lines on u95 against the held-out errors (``report["u95"]``; none without held-out poses)."""
+    lines = ["", "## How far a prediction can be off (u95)", ""]
+    if not check:
+        return lines + ["`predict --uncertainty` gives each prediction `u95_mm`, the radius that holds the measured "
+                        "point with 95 % probability; with no poses held out it is not checked here."]
+    u, e = check["u95_mm"], check["error_mm"]
+    lines += [f"`predict --uncertainty` gives each prediction `u95_mm`: the radius that should hold the measured point "
+              f"with {check['level']:.0%} probability (the fitted parameters' covariance through the model's Jacobian, "
+              "the noise the fit shows, and what shaped effects cannot know beyond their fitted range). On the "
+              f"{check['n']} held-out poses, with the model fitted on the training poses: **{check['covered_share']:.1%} "
+              f"of the measured points lie within their u95** (median u95 {u['median']:.4f} mm, largest "
+              f"{u['max']:.4f} mm; median error {e['median']:.4f} mm, largest {e['max']:.4f} mm).", "",
+              "| poses, by u95 | n | median u95 mm | median error mm | within u95 |", "|---|---|---|---|---|"]
+    for name, t in zip(("smallest third", "middle third", "largest third"), check["by_u95"]):
+        lines.append(f"| {name} | {t['n']} | {t['u95_median_mm']:.4f} | {t['error_median_mm']:.4f} | "
+                     f"{t['covered_share']:.1%} |")
+    return lines
+
+
 def report_markdown(report: dict, cal) -> str:
     """The human summary of a calibration run (markdown)."""
     models = report["models"]
@@ -135,6 +155,7 @@ def report_markdown(report: dict, cal) -> str:
         lines.append(f"On the held-out poses it brings the mean error from {nominal['test_mean_mm']:.4f} mm to "
                      f"{final['test_mean_mm']:.4f} mm (max {nominal['test_max_mm']:.4f} -> {final['test_max_mm']:.4f} mm). "
                      "`calibration.json` is then fitted on all poses.")
+    lines += u95_markdown(report.get("u95"))
     lines += coverage_markdown(report.get("coverage"), report["n_poses"])
     rule = report["rule"]
     prior = report.get("prior") or {}
