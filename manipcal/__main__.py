@@ -213,6 +213,47 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_plan(args) -> int:
+    from .errors import CalibrationError
+    from .plan import make_plan, write_plan
+    from .robot import load_robot
+    from .tracker import read_joint_csv
+
+    robot = load_robot(args.urdf, args.tip)
+    fixed = {}
+    for item in args.fix or []:
+        j, _, v = item.partition("=")
+        try:
+            fixed[int(j)] = float(v)
+        except ValueError:
+            raise CalibrationError(f"--fix {item!r}: expected JOINT=VALUE, e.g. 3=0") from None
+    q_from = None
+    if args.from_csv:
+        q_from = read_joint_csv(args.from_csv, robot.n_joints, robot.lower, robot.upper,
+                                joint_types=robot.joint_types()).q
+    out = Path(args.out)
+    if args.from_csv and out.exists() and out.resolve() == Path(args.from_csv).resolve():
+        raise CalibrationError(f"{out}: this is the --from file; manipcal never overwrites an input")
+    plan = make_plan(robot, args.poses, effects=args.effects, fixed=fixed, q_from=q_from,
+                     candidates=args.candidates, seed=args.seed, margin_deg=args.margin_deg,
+                     criterion=args.criterion, noise_m=args.noise_mm * 1e-3, floor_z=args.floor_z,
+                     srdf=args.srdf, progress=_progress(time.perf_counter()))
+    side = write_plan(plan, out, robot)
+    s, pr = plan.summary, plan.summary["predicted"]
+    print(f"wrote {len(plan.q)} poses to {out} (measuring order, joint path {s['path_length_rad']:.1f} rad) "
+          f"and {side}")
+    print(f"criterion {s['criterion']['key']}: {s['criterion']['value']:.4g} {s['criterion']['unit']}; "
+          f"{s['n_parameters']} parameters ({', '.join(s['effects'])}, registration, tool)")
+    print(f"predicted held-out RMS error: plan {pr['plan_heldout_rms_mm']:.4f} mm, {len(plan.q)} random poses "
+          f"{pr['random_heldout_rms_mm']:.4f} mm (noise alone {pr['noise_floor_rms_mm']:.4f} mm)"
+          + ("" if s["from_only_heldout_rms_mm"] is None
+             else f"; the {s['n_from']} measured poses alone {s['from_only_heldout_rms_mm']:.4f} mm"))
+    worst = sorted(s["std"], key=lambda r: -r["plan"] / r["prior"])[:5]
+    print("least determined (std plan / random, prior): " + "; ".join(
+        f"{r['name']} {r['plan']:.3g} / {r['random']:.3g} ({r['prior']:.3g}) {r['unit']}" for r in worst))
+    return 0
+
+
 def cmd_inspect(args) -> int:
     try:
         from .viz import inspect_main
@@ -301,9 +342,32 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True)
     s.set_defaults(func=cmd_simulate)
 
+    pl = sub.add_parser("plan", help="plan the poses to measure (optimal, collision-free, ordered)")
+    pl.add_argument("--urdf", default="iiwa7", help="URDF path or robot name, as for calibrate")
+    pl.add_argument("--tip", default=None)
+    pl.add_argument("--poses", type=int, required=True, help="number of poses to plan")
+    pl.add_argument("--out", default="poses.csv", help="poses CSV (q1..qN [rad or m]); OUT_STEM.json beside it")
+    pl.add_argument("--effects", default=None,
+                    help="effects to plan for, as calibrate --effects (default: geometry + compliance of every "
+                         "joint that carries gravity)")
+    pl.add_argument("--fix", action="append", help="hold a joint: JOINT=VALUE [rad], e.g. 3=0")
+    pl.add_argument("--from", dest="from_csv", default=None,
+                    help="CSV of poses already measured (q1..qN): the plan adds to them")
+    pl.add_argument("--candidates", type=int, default=2000, help="feasible random candidates to choose from")
+    pl.add_argument("--seed", type=int, default=0)
+    pl.add_argument("--margin-deg", type=float, default=5.0, help="margin from revolute joints' limits [deg]")
+    pl.add_argument("--criterion", choices=("I", "D"), default="I",
+                    help="I: predicted held-out error (default); D: log det of the information")
+    pl.add_argument("--noise-mm", type=float, default=0.01, help="tracker noise per axis [mm]")
+    pl.add_argument("--floor-z", type=float, default=0.0, help="the tip stays above this height [m] of the base")
+    pl.add_argument("--srdf", default=None, help="SRDF of disabled collision pairs (default: the robot's own)")
+    pl.set_defaults(func=cmd_plan)
+
     v = sub.add_parser("inspect", help="3-D view of a calibration (meshcat)")
     v.add_argument("dir")
     v.add_argument("--html", default=None, help="write a self-contained static page instead of serving")
+    v.add_argument("--colour-by", choices=("error", "u95"), default="error",
+                   help="u95: colour the calibrated errors and the measured points by u95_mm of predictions.csv")
     v.set_defaults(func=cmd_inspect)
     return ap
 

@@ -421,6 +421,8 @@ class ArmInspection:
     split : ndarray of str, shape (N,)
         ``"train"`` or ``"test"``.
     title : str
+    u95 : ndarray, shape (N,) [m], or None
+        The calibrated prediction's 95 % radius (``u95_mm`` of ``predictions.csv``, when written).
     """
 
     robot: object
@@ -431,6 +433,7 @@ class ArmInspection:
     calibrated: np.ndarray
     split: np.ndarray
     title: str = ""
+    u95: np.ndarray | None = None
 
     @property
     def err_nominal(self) -> np.ndarray:
@@ -481,6 +484,11 @@ def _read_predictions(path: Path, n_joints: int) -> dict:
             out[key][r - 1] = [1e-3 * float(row[c]) for c in cols]
         out["station"].append(row["station"])
         out["split"].append(row.get("split") or "train")
+    if "u95_mm" in header:
+        try:
+            out["u95"] = np.array([1e-3 * float(row["u95_mm"]) for row in rows])
+        except (TypeError, ValueError):
+            raise CalibrationError(f"{path}: column u95_mm: expected numbers") from None
     out["station"] = np.array(out["station"], dtype=str)
     out["split"] = np.array(out["split"], dtype=str)
     return out
@@ -556,7 +564,7 @@ def load_arm_inspection(out_dir) -> ArmInspection:
     except (OSError, ValueError, KeyError, TypeError):
         pass
     return ArmInspection(robot=robot, q=pred["q"], station=pred["station"], split=pred["split"],
-                         title=title, **pts)
+                         title=title, u95=pred.get("u95"), **pts)
 
 
 def _robot_visualizer(vis, robot, show: bool = True):
@@ -585,7 +593,7 @@ def _robot_visualizer(vis, robot, show: bool = True):
 
 
 def arm_scene(vis, insp: ArmInspection, *, show_robot: bool = True, magnify: float | None = None,
-              animate: bool = True) -> dict:
+              animate: bool = True, colour_by: str = "error") -> dict:
     """Draw an arm calibration into a meshcat visualiser.
 
     Nodes (each can be hidden in meshcat's scene tree): ``robot`` (URDF visuals), ``points/measured``,
@@ -603,11 +611,15 @@ def arm_scene(vis, insp: ArmInspection, *, show_robot: bool = True, magnify: flo
     magnify : float, optional
         Error magnification (default :func:`nice_magnification` to 0.12 m).
     animate : bool
+    colour_by : {"error", "u95"}
+        ``"u95"``: the calibrated error vectors and a ``points/u95`` ball at each measured point
+        are coloured by the pose's u95 on a 0..``vmax_u95_mm`` scale (needs ``insp.u95``); the
+        nominal errors keep their own scale.
 
     Returns
     -------
     dict
-        ``magnify``, ``vmax_mm``, ``mean_nominal_mm``, ``max_nominal_mm``, ``mean_calibrated_mm``,
+        ``magnify``, ``vmax_mm``, ``vmax_u95_mm`` (with u95), ``mean_nominal_mm``, ``max_nominal_mm``, ``mean_calibrated_mm``,
         ``max_calibrated_mm``, ``n_poses``, ``n_test``, ``animated_poses`` (indices).
     """
     _import_meshcat()
@@ -626,7 +638,14 @@ def arm_scene(vis, insp: ArmInspection, *, show_robot: bool = True, magnify: flo
     set_mesh(vis["points/nominal"], balls_mesh(tip_nom, 0.006, NOMINAL_RGB))
     set_mesh(vis["points/calibrated"], balls_mesh(tip_cal, 0.006, CALIBRATED_RGB))
     set_mesh(vis["errors/nominal"], tubes_mesh(m, tip_nom, 0.0035, colours_from_values(e_nom, vmax)))
-    set_mesh(vis["errors/calibrated"], tubes_mesh(m, tip_cal, 0.0035, colours_from_values(e_cal, vmax)))
+    if colour_by == "u95":
+        if insp.u95 is None:
+            raise CalibrationError("--colour-by u95: predictions.csv has no u95_mm column (calibrate again)")
+        vmax_u = max(float(insp.u95.max(initial=0.0)), 1e-9)
+        set_mesh(vis["errors/calibrated"], tubes_mesh(m, tip_cal, 0.0035, colours_from_values(insp.u95, vmax_u)))
+        set_mesh(vis["points/u95"], balls_mesh(m, 0.011, colours_from_values(insp.u95, vmax_u)), opacity=0.6)
+    else:
+        set_mesh(vis["errors/calibrated"], tubes_mesh(m, tip_cal, 0.0035, colours_from_values(e_cal, vmax)))
     test = insp.split == "test"
     if test.any():  # held-out poses: a translucent grey halo
         set_mesh(vis["points/held_out"], balls_mesh(m[test], 0.014, (0.75, 0.75, 0.75)), opacity=0.5)
@@ -653,7 +672,8 @@ def arm_scene(vis, insp: ArmInspection, *, show_robot: bool = True, magnify: flo
     return {"magnify": k, "vmax_mm": 1e3 * vmax, "mean_nominal_mm": 1e3 * float(e_nom.mean()),
             "max_nominal_mm": 1e3 * float(e_nom.max()), "mean_calibrated_mm": 1e3 * float(e_cal.mean()),
             "max_calibrated_mm": 1e3 * float(e_cal.max()), "n_poses": int(len(m)), "n_test": int(test.sum()),
-            "animated_poses": picked.tolist()}
+            "animated_poses": picked.tolist(), "colour_by": colour_by,
+            **({"vmax_u95_mm": 1e3 * vmax_u} if colour_by == "u95" else {})}
 
 
 def _legend_html(title: str, rows: list[str], bar: tuple[float, str] | None = None, notes: list[str] = ()) -> str:
@@ -686,6 +706,10 @@ def arm_legend(insp: ArmInspection, info: dict) -> str:
     notes = [f"Error vectors from the measured point, magnified x{k:g}; predictions drawn at their tips.",
              "Open Controls (right) &rsaquo; Animations: the time slider steps the robot through the poses; "
              "the scene tree hides robot, points or errors."]
+    if info.get("colour_by") == "u95":
+        notes.insert(0, "Calibrated error vectors and the balls at the measured points coloured by u95, the radius "
+                        "holding the measured point with 95 % probability (the nominal's by |error|).")
+        return _legend_html(insp.title, rows, (info["vmax_u95_mm"], "u95 [mm]"), notes)
     return _legend_html(insp.title, rows, (info["vmax_mm"], "|error| [mm]"), notes)
 
 
@@ -698,7 +722,7 @@ def arm_camera(vis, insp: ArmInspection) -> None:
     set_camera(vis, target + dist * ARM_VIEW / np.linalg.norm(ARM_VIEW), target)
 
 
-def arm_html(out_dir, html_path, *, show_robot: bool = True) -> dict:
+def arm_html(out_dir, html_path, *, show_robot: bool = True, colour_by: str = "error") -> dict:
     """Write the static page of a ``manipcal calibrate`` folder (atomically).
 
     Parameters
@@ -714,7 +738,7 @@ def arm_html(out_dir, html_path, *, show_robot: bool = True) -> dict:
     """
     insp = load_arm_inspection(out_dir)
     vis, window = static_visualizer()
-    info = arm_scene(vis, insp, show_robot=show_robot)
+    info = arm_scene(vis, insp, show_robot=show_robot, colour_by=colour_by)
     arm_camera(vis, insp)
     write_text_atomic(html_path, window.html(arm_legend(insp, info), title=insp.title))
     return info
@@ -904,17 +928,17 @@ def inspect_main(args) -> int:
         _import_meshcat()
         if (d / "calibration.json").is_file():
             if args.html:
-                info = arm_html(d, args.html)
+                info = arm_html(d, args.html, colour_by=getattr(args, "colour_by", "error"))
                 print(f"wrote {args.html}: {info['n_poses']} poses, errors magnified x{info['magnify']:g}, "
                       f"colour scale 0..{info['vmax_mm']:.3g} mm")
                 return 0
             insp = load_arm_inspection(d)
 
             def build(vis):
-                info = arm_scene(vis, insp)
+                info = arm_scene(vis, insp, colour_by=getattr(args, "colour_by", "error"))
                 arm_camera(vis, insp)
                 lo, hi = insp.measured.min(axis=0), insp.measured.max(axis=0)
-                _colour_bar_plane(vis, info["vmax_mm"], [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), hi[2] + 0.15],
+                _colour_bar_plane(vis, info.get("vmax_u95_mm", info["vmax_mm"]), [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), hi[2] + 0.15],
                                   facing=ARM_VIEW[:2])
                 print(f"{info['n_poses']} poses; errors magnified x{info['magnify']:g}; "
                       f"nominal mean {info['mean_nominal_mm']:.3f} mm, calibrated {info['mean_calibrated_mm']:.3f} mm")

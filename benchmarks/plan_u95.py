@@ -1,0 +1,181 @@
+#!/usr/bin/env python
+"""Issue 15: planned poses and the u95 radius, measured.
+
+Sections (``--only a,b``; results merged section by section into ``results/plan_u95.json``):
+
+* ``iiwa``: simulated iiwa, hidden compliance on joints 2 and 4 (``real_data_diagnosis.
+  compliant_spec``), q3 held at 0. ``manipcal plan --fix 3=0 --poses 20`` (library call, seed
+  = the scenario seed) against the simulator's own 20 random poses, each calibrated by the
+  default ``calibrate --test-fraction 0`` (the diagnosis) and scored on the simulator's 600
+  random held-out poses: mean distance error / noise floor (mean distance between the
+  noise-free and the measured held-out points). Target: planned <= 1.3x, every seed.
+* ``panda``: ``plan --urdf panda --poses 30``: every pose checked again, on a fresh collision
+  model built from the Panda's collision meshes and its SRDF, inside the limits less the margin,
+  flange above z = 0.
+* ``u95sim``: simulated iiwa, compliant (as above, q3 free) and geometric (SimSpec defaults),
+  default calibrate on 100 poses, ``Calibration.u95`` on 600 held-out poses: share of measured
+  points within their u95. Target 90-99 %.
+* ``ur10``: IPA UR10, default calibrate on 300 random poses of series C (seeds as
+  ``real_data_diagnosis``), u95 on the rest of C and on series B.
+* ``timing``: wall time of ``make_plan`` for 20 and 50 poses (iiwa, default options), best of 3.
+
+``python benchmarks/plan_u95.py [--only iiwa,panda,u95sim,ur10,timing] [--seeds 0 1 2 3 4]``
+"""
+from __future__ import annotations
+
+import bench_common as bc  # noqa: I001  (first: thread limits, sys.path)
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+
+import numpy as np
+
+import real_data_diagnosis as rdd
+from manipcal.plan import CollisionChecker, joint_bounds, make_plan, tip_heights
+from manipcal.robot import load_robot
+from manipcal.simulate import SimSpec, simulate
+
+RESULTS = bc.REPO / "benchmarks" / "results" / "plan_u95.json"
+N_PLAN = 20
+N_TEST = 600
+
+
+def _say(sec, row):
+    print(f"[{sec}] " + json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()
+                                      if k not in ("std",)}), flush=True)
+
+
+def bench_iiwa(seeds) -> dict:
+    robot = load_robot("iiwa7")
+    rows = []
+    for seed in seeds:
+        spec = dataclasses.replace(rdd.compliant_spec(robot, N_PLAN + N_TEST, seed), q_fixed={3: 0.0})
+        cols_r, truth_r = simulate(robot, spec)
+        t0 = time.perf_counter()
+        plan = make_plan(robot, N_PLAN, fixed={3: 0.0}, seed=seed)
+        t_plan = time.perf_counter() - t0
+        q = cols_r["q"].copy()
+        q[:N_PLAN] = plan.q      # same true robot, tracker, noise stream and held-out poses
+        cols_p, truth_p = simulate(robot, spec, q=q)
+        row = {"seed": seed, "plan_s": t_plan, "hidden": {str(j): c for j, c in spec.compliance.items()},
+               "predicted": plan.summary["predicted"], "load": bc.load()}
+        test = np.arange(N_PLAN, N_PLAN + N_TEST)
+        for name, cols, truth in (("planned", cols_p, truth_p), ("random", cols_r, truth_r)):
+            res, wall, err = rdd.calibrate(robot, rdd.sim_data(cols, np.arange(N_PLAN)), test_fraction=0)
+            if err:
+                row[name] = {"error": err}
+                continue
+            mean_mm, ratio = rdd.held_out_ratio(res.calibration, cols, truth, test)
+            row[name] = {"ratio": ratio, "test_mean_mm": mean_mm, "selected": res.report["selected"],
+                         "wall_s": wall}
+        rows.append(row)
+        _say("iiwa", {"seed": seed, "planned": row["planned"].get("ratio"), "random": row["random"].get("ratio")})
+    return {"rows": rows, "target": "planned ratio <= 1.3 every seed"}
+
+
+def bench_panda(seed: int = 0) -> dict:
+    robot = load_robot("panda")
+    t0 = time.perf_counter()
+    plan = make_plan(robot, 30, seed=seed)
+    wall = time.perf_counter() - t0
+    check = CollisionChecker(robot)            # a fresh model: the SRDF's pairs, nothing else removed
+    lo, hi = joint_bounds(robot, plan.summary["constraints"]["margin_deg"])
+    collide = check.colliding(plan.q)
+    row = {"n": len(plan.q), "wall_s": wall, "srdf": str(check.srdf), "collision_pairs": check.n_pairs,
+           "n_colliding": int(collide.sum()), "inside_limits": bool(np.all((plan.q >= lo) & (plan.q <= hi))),
+           "min_flange_z_m": float(tip_heights(robot, plan.q).min()),
+           "predicted": plan.summary["predicted"], "candidates": plan.summary["candidates"]}
+    _say("panda", {k: v for k, v in row.items() if k != "predicted"})
+    return {"rows": [row]}
+
+
+def _u95_row(cal, q, p, direction, temp_c=None, station=None) -> dict:
+    pred = cal.predict(q, station=station, temp_c=temp_c, direction=direction)
+    u = cal.u95(q, station=station, temp_c=temp_c, direction=direction)
+    e = np.linalg.norm(pred - p, axis=1)
+    return {"n": int(len(e)), "covered": float(np.mean(e <= u)), "u95_median_mm": float(np.median(u) * 1e3),
+            "error_median_mm": float(np.median(e) * 1e3), "error_max_mm": float(e.max() * 1e3),
+            "u95_max_mm": float(u.max() * 1e3)}
+
+
+def bench_u95sim(seeds, n_train: int = 100) -> dict:
+    robot = load_robot("iiwa7")
+    rows = []
+    for kind in ("compliant", "geometric"):
+        for seed in seeds:
+            total = n_train + N_TEST
+            spec = rdd.compliant_spec(robot, total, seed) if kind == "compliant" else SimSpec(n_poses=total, seed=seed)
+            cols, _ = simulate(robot, spec)
+            res, wall, err = rdd.calibrate(robot, rdd.sim_data(cols, np.arange(n_train)), test_fraction=0)
+            row = {"kind": kind, "seed": seed, "n_train": n_train, "wall_s": wall}
+            if err:
+                row["error"] = err
+            else:
+                te = np.arange(n_train, total)
+                row.update(_u95_row(res.calibration, cols["q"][te], cols["p"][te], cols["direction"][te]),
+                           selected=res.report["selected"], sigma_mm=res.calibration.uncertainty["sigma_m"] * 1e3)
+            rows.append(row)
+            _say("u95sim", row)
+    return {"rows": rows, "target": "covered between 0.90 and 0.99"}
+
+
+def bench_ur10(seeds) -> dict:
+    import ur10_common as uc
+
+    robot = uc.ur10()
+    C, B = uc.load_series("C"), uc.load_series("B")
+    rows = []
+    for seed in seeds:
+        train = np.sort(np.random.default_rng(seed).choice(C.data.n, uc.N_TRAIN, replace=False))
+        rest = np.setdiff1d(np.arange(C.data.n), train)
+        tr = C.subset(train)
+        res, wall, err = rdd.calibrate(robot, dataclasses.replace(tr.data, direction=tr.poses.direction))
+        row = {"seed": seed, "wall_s": wall}
+        if err:
+            row["error"] = err
+        else:
+            cal = res.calibration
+            for name, s in (("rest_C", C.subset(rest)), ("B", B)):
+                st = np.array(s.stations)[s.poses.station]
+                row[name] = _u95_row(cal, s.poses.q, s.p, s.poses.direction, s.poses.temp_c, st)
+            row.update(selected=res.report["selected"], sigma_mm=cal.uncertainty["sigma_m"] * 1e3,
+                       report_u95=res.report.get("u95"))
+        rows.append(row)
+        _say("ur10", {"seed": seed, "rest_C": row.get("rest_C"), "B": row.get("B")})
+    return {"rows": rows}
+
+
+def bench_timing(sizes=(20, 50)) -> dict:
+    robot = load_robot("iiwa7")
+    rows = []
+    for n in sizes:
+        best, plan = bc.best_time(lambda: make_plan(robot, n, seed=0), repeat=3)
+        rows.append({"n": n, "best_s": best, "candidates": plan.summary["candidates"]["n"], "load": bc.load(),
+                     "n_parameters": plan.summary["n_parameters"]})
+        _say("timing", rows[-1])
+    return {"rows": rows, "note": "best of 3, one BLAS thread, machine shared with other jobs"}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", default="iiwa,panda,u95sim,ur10,timing")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    args = ap.parse_args(argv)
+    results = json.loads(RESULTS.read_text()) if RESULTS.is_file() else {}
+    fns = {"iiwa": lambda: bench_iiwa(args.seeds), "panda": bench_panda, "u95sim": lambda: bench_u95sim(args.seeds),
+           "ur10": lambda: bench_ur10(args.seeds), "timing": bench_timing}
+    for sec in args.only.split(","):
+        t0 = time.perf_counter()
+        out = fns[sec]()
+        out["machine"] = bc.machine()
+        out["wall_s"] = time.perf_counter() - t0
+        results[sec] = out
+        bc.write_text_atomic(RESULTS, json.dumps(results, indent=1, default=float) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
