@@ -85,7 +85,8 @@ def test_calibrate_records_the_coverage(calibrated):
     out, _ = calibrated
     data = read_tracker_csv(EXAMPLE, 7)
     stored = json.loads((out / "calibration.json").read_text())
-    assert stored["version"] == 2
+    assert stored["version"] == 3   # 3: the uncertainty section (u95) beside the coverage
+    assert {"sigma_m", "free", "factor"} <= set(stored["uncertainty"])
     cov = stored["coverage"]
     assert json.loads((out / "report.json").read_text())["coverage"] == cov
     drivers = {d["name"]: d for d in cov["drivers"]}
