@@ -353,7 +353,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--fix", action="append", help="hold a joint: JOINT=VALUE [rad], e.g. 3=0")
     pl.add_argument("--from", dest="from_csv", default=None,
                     help="CSV of poses already measured (q1..qN): the plan adds to them")
-    pl.add_argument("--candidates", type=int, default=2000, help="feasible random candidates to choose from")
+    pl.add_argument("--candidates", type=int, default=6000, help="feasible random candidates to choose from")
     pl.add_argument("--seed", type=int, default=0)
     pl.add_argument("--margin-deg", type=float, default=5.0, help="margin from revolute joints' limits [deg]")
     pl.add_argument("--criterion", choices=("I", "D"), default="I",

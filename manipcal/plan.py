@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
+from threadpoolctl import threadpool_limits
 
 from .arm import ArmModel
 from .effects.base import PoseSet
@@ -265,14 +266,17 @@ def planning_model(robot: Robot, poses: PoseSet, effects: str | None = None) -> 
     effects : str, optional
         As ``calibrate --effects`` (``geometry,compliance@2``); default: geometry plus the
         compliance of every joint that carries gravity on the candidates
-        (:func:`manipcal.coverage.gravity_joints`).
+        (:func:`manipcal.coverage.gravity_joints`), stiffness and mass part (``compliance@j+all``:
+        the true masses differ from the URDF's, and the diagnosis fits that part under its prior;
+        on the simulated iiwa of benchmarks/plan_u95.py planning for it took 20 poses from
+        1.24-1.43x the noise floor to 1.20-1.35x, 5 seeds, 6000 candidates).
     """
     from .coverage import gravity_joints
     from .diagnose import geometry_effects
     from .pipeline import _PER_JOINT, parse_effects
 
     if effects is None:
-        labels = ["geometry"] + [f"compliance@{j}" for j in gravity_joints(robot, poses.q)]
+        labels = ["geometry"] + [f"compliance@{j}+all" for j in gravity_joints(robot, poses.q)]
     else:
         labels = parse_effects(effects, robot.n_joints, robot.joint_types())
     if "learned" in labels:
@@ -347,12 +351,15 @@ class Design:
         posterior is Sigma - B^T S^-1 B: the MSE falls by tr(S^-1 B W B^T) and log det M rises
         by log det S.
         """
+        K, P = len(self.rows), self.rows.shape[-1]
+        # one GEMM over every candidate's rows (a batched product of 3 x P blocks is ~10x slower)
+        B = (self.rows.reshape(3 * K, P) @ Sigma).reshape(K, 3, P)[cand]
         A = self.rows[cand]
-        B = A @ Sigma
         S = B @ A.transpose(0, 2, 1) + np.eye(3)
         if criterion == "D":
             return np.linalg.slogdet(S)[1]
-        T = B @ self.W @ B.transpose(0, 2, 1)
+        BW = (B.reshape(-1, P) @ self.W).reshape(B.shape)
+        T = BW @ B.transpose(0, 2, 1)
         return np.trace(np.linalg.solve(S, T), axis1=1, axis2=2)
 
     def value(self, M: np.ndarray, criterion: str) -> float:
@@ -514,8 +521,11 @@ class Plan:
     summary: dict
 
 
+# One BLAS thread, as in the calibration: the products here are small (a few hundred columns), and
+# with two threads on the 2 shared cores a 43 x 43 Cholesky solve took 46 ms instead of 0.1 ms.
+@threadpool_limits.wrap(limits=1, user_api="blas")
 def make_plan(robot: Robot, n: int, *, effects: str | None = None, fixed: dict | None = None,
-              q_from: np.ndarray | None = None, candidates: int = 2000, seed: int = 0,
+              q_from: np.ndarray | None = None, candidates: int = 6000, seed: int = 0,
               margin_deg: float = 5.0, criterion: str = "I", noise_m: float = DEFAULT_NOISE_M,
               floor_z: float = 0.0, srdf=None, progress=None) -> Plan:
     """Plan ``n`` poses to measure (see the module docstring).
