@@ -287,7 +287,9 @@ class Calibration:
             out["coverage"] = self.coverage
         if self.uncertainty is not None:
             u = self.uncertainty
-            out["uncertainty"] = {"sigma_m": float(u["sigma_m"]), "free": [sp.names[i] for i in u["free"]],
+            out["uncertainty"] = {"sigma_m": float(u["sigma_m"]),
+                                  **{k: u[k] for k in ("sigma_fit_m", "sigma_cv_m") if k in u},
+                                  "free": [sp.names[i] for i in u["free"]],
                                   "factor": [[float(f"{v:.9g}") for v in row] for row in np.asarray(u["factor"])]}
         return out
 
@@ -339,5 +341,5 @@ def load_calibration(path) -> Calibration:
         factor = (np.array(u["factor"], dtype=float).reshape(len(u["free"]), -1) if u["free"]
                   else np.zeros((0, 0)))
         unc = {"sigma_m": float(u["sigma_m"]), "free": np.array([names.index(nm) for nm in u["free"]], dtype=int),
-               "factor": factor}
+               "factor": factor, **{k: u[k] for k in ("sigma_fit_m", "sigma_cv_m") if k in u}}
     return Calibration(model, x, std, d.get("info", {}), learned, d.get("coverage"), unc)

@@ -357,13 +357,14 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
             "joint_range_rad": np.column_stack([data.q.min(axis=0), data.q.max(axis=0)]).tolist()}
     cov = coverage(robot, data.q, data.temp_c)  # the drivers' ranges over the poses of the final fit
     say("uncertainty: the parameters' covariance and the noise (u95)")
-    unc = fit_uncertainty(final_model, x_all, poses_all, data.p, np.sort(ident.kept), diag.prior_scale, rot_all)
+    unc = fit_uncertainty(final_model, x_all, poses_all, data.p, np.sort(ident.kept), diag.prior_scale, rot_all,
+                          sel.cv_m)
     cal = Calibration(final_model, x_all, std, info, learned, cov, unc)
     # u95 of the training-pose fit (the one predictions.csv shows), checked on the held-out poses
     cal_tr = Calibration(sel.model, sel.x, coverage=coverage(robot, data.q[train], None if data.temp_c is None
                                                              else data.temp_c[train]),
                          uncertainty=fit_uncertainty(sel.model, sel.x, poses_tr, p_tr, sel.free, diag.prior_scale,
-                                                     rot_tr))
+                                                     rot_tr, sel.cv_m))
     u95_train_fit = cal_tr.u95(data.q, station=data.station, temp_c=data.temp_c, direction=poses_all.direction)
     u95_check = heldout_u95(cal_tr, poses_all.subset(test_ok), data.p[test_ok]) if len(test_ok) else None
     report = {

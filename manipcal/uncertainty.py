@@ -8,8 +8,10 @@ The error of a predicted point is the sum of three independent parts, each a 3x3
    Seber & Wild, "Nonlinear Regression", 1989, eq. 2.20 with the prior as extra observations).
    It grows by itself where the poses did not constrain the parameters, e.g. a compliance's
    sag extrapolated to torques beyond the fitted range.
-2. **The measurement noise** of the new point, ``sigma^2 I``, with ``sigma`` the per-axis noise
-   the fit's residuals show (degrees of freedom corrected, robust weights as in the fit).
+2. **The noise of the new point**, ``sigma^2 I``: the per-axis noise the fit's residuals show
+   (degrees of freedom corrected, robust weights as in the fit), or, when larger, the one the
+   model's cross-validated mean error implies (what the model misses that the training poses
+   do not repeat, as on a real robot: the in-sample residual hides it).
 3. **What the effects cannot know outside the fitted poses.** A transmission harmonic or a
    ripple table is a shape fitted over the joint range the poses covered, held (or dropped)
    beyond it: there the joint's true error is unknown up to its prior,
@@ -44,6 +46,9 @@ U95_LEVEL = 0.95
 #: Eigenvalues of the parameter covariance below this share of the largest are dropped from the
 #: stored factor (round-off of a pseudo-inverse; they move no point by a measurable amount).
 FACTOR_RTOL = 1e-14
+#: Mean of the chi distribution with 3 degrees of freedom, 2 sqrt(2 / pi): the mean distance of an
+#: isotropic Gaussian 3-D error over its per-axis sigma.
+CHI3_MEAN = 2.0 * np.sqrt(2.0 / np.pi)
 #: Effects shaped over their driver's fitted range (unknown beyond it, part 3 of the module docstring).
 SHAPED_EFFECTS = ("transmission", "ripple")
 
@@ -99,7 +104,8 @@ def covariance_factor(cov: np.ndarray) -> np.ndarray:
 
 
 def fit_uncertainty(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, free: np.ndarray,
-                    prior_scale: float = 0.0, rot_meas: np.ndarray | None = None) -> dict:
+                    prior_scale: float = 0.0, rot_meas: np.ndarray | None = None,
+                    cv_mean_m: float | None = None) -> dict:
     """What :meth:`manipcal.calibration.Calibration.u95` needs, from a fit.
 
     Parameters
@@ -116,14 +122,22 @@ def fit_uncertainty(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, fr
         ``prior_scale * sigma / prior_sigma`` (:class:`manipcal.identify.Prior`).
     rot_meas : ndarray, shape (N, 3, 3), optional
         Measured orientations, when the fit used them.
+    cv_mean_m : float, optional
+        The model's cross-validated mean distance error [m] (the diagnosis's): the noise of the
+        new point is taken as the larger of the fit's and the one this mean implies for an
+        isotropic Gaussian error (:data:`CHI3_MEAN`). The fit's residuals are in-sample: where
+        the model misses structure the poses do not repeat (a real robot), the CV error, scored
+        on poses each fold did not see, is the honest figure.
 
     Returns
     -------
     dict
-        ``sigma_m`` [m], the per-axis noise of the position residuals under the fit's robust
-        weights (outliers left out), degrees of freedom taken; ``free`` (indices into the
-        model's parameters); ``factor`` (F, r) of the free parameters' covariance.
+        ``sigma_m`` [m], the per-axis noise of a new point: the position residuals' under the
+        fit's robust weights (outliers left out, degrees of freedom taken), ``sigma_fit_m``, or
+        the CV's, ``sigma_cv_m``, if larger; ``free`` (indices into the model's parameters);
+        ``factor`` (F, r) of the free parameters' covariance (from the fit's own sigma).
     """
+    from .arm import _CHUNK
     from .diagnose import robust_weights
     from .fitting import prior_sigma, stacked
 
@@ -132,18 +146,22 @@ def fit_uncertainty(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, fr
     r, J = stacked(model, x, poses, p_meas, rot_meas=rot_meas)
     K = r.shape[1]
     w, _, _ = robust_weights(np.linalg.norm(r[:, :3], axis=1), len(idx), K)
-    Jf = (J[:, :, idx] * w[:, None, None]).reshape(-1, len(idx))
-    rw = r * w[:, None]
     n_ok = int(np.count_nonzero(w))
     dof = max(3 * n_ok - len(idx), 1)
-    sigma = float(np.sqrt(np.sum(rw[:, :3] ** 2) / dof))
-    A = Jf.T @ Jf
+    sigma = float(np.sqrt(np.sum((r[:, :3] * w[:, None]) ** 2) / dof))
+    A = np.zeros((len(idx), len(idx)))
+    for a in range(0, len(J), _CHUNK):   # J^T W J a block of poses at a time: no copy of J's size
+        blk = (J[a: a + _CHUNK][:, :, idx] * w[a: a + _CHUNK, None, None]).reshape(-1, len(idx))
+        A += blk.T @ blk
+    del J
     if prior_scale:
         s = prior_sigma(model)[idx]
         d = np.where(np.isfinite(s), prior_scale * sigma / s, 0.0)
         A = A + np.diag(d ** 2)
     cov = sigma ** 2 * np.linalg.pinv(A)
-    return {"sigma_m": sigma, "free": idx, "factor": covariance_factor(cov)}
+    sigma_cv = None if cv_mean_m is None or not np.isfinite(cv_mean_m) else float(cv_mean_m) / CHI3_MEAN
+    return {"sigma_m": max(sigma, sigma_cv or 0.0), "sigma_fit_m": sigma, "sigma_cv_m": sigma_cv,
+            "free": idx, "factor": covariance_factor(cov)}
 
 
 def u95(cal, poses: PoseSet, frame: str = "tracker") -> np.ndarray:
