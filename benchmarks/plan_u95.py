@@ -129,8 +129,7 @@ def bench_ur10(seeds) -> dict:
     C, B = uc.load_series("C"), uc.load_series("B")
     rows = []
     for seed in seeds:
-        train = np.sort(np.random.default_rng(seed).choice(C.data.n, uc.N_TRAIN, replace=False))
-        rest = np.setdiff1d(np.arange(C.data.n), train)
+        train, rest = uc.train_split(C.data.n, uc.N_TRAIN, seed)   # the draws of real_data_diagnosis.bench_ur10
         tr = C.subset(train)
         res, wall, err = rdd.calibrate(robot, dataclasses.replace(tr.data, direction=tr.poses.direction))
         row = {"seed": seed, "wall_s": wall}

@@ -132,18 +132,32 @@ def build_effects(robot, poses: PoseSet, p_meas: np.ndarray, stations, labels, e
     effects = []
     if "geometry" in labels:
         effects += geometry_effects(nominal, poses, x0, error_model, rot_meas)
+    return nominal, x0, effects + per_joint_effects(robot, poses, labels, effects)
+
+
+def per_joint_effects(robot, poses: PoseSet, labels, present=()) -> list:
+    """The per-joint effects of ``labels`` (``compliance@2+mass``, ``transmission@3``...), prepared
+    on ``poses``; labels of other effects and those already in ``present`` are skipped.
+
+    Raises
+    ------
+    CalibrationError
+        An effect that cannot be fitted on these poses (:meth:`Effect.applicable`).
+    """
+    out, seen = [], {e.label for e in present}
     for lab in labels:
         name, _, j = lab.partition("@")
         if name in _PER_JOINT:
             j, _, part = j.partition("+")
             e = Compliance(int(j), part) if part else _PER_JOINT[name](int(j))
-            if any(x.label == e.label for x in effects):
+            if e.label in seen:
                 continue
             why = e.applicable(poses, robot)
             if why:
                 raise CalibrationError(f"--effects {lab}: {why}")
-            effects.append(e.prepare(robot, poses))
-    return nominal, x0, effects
+            out.append(e.prepare(robot, poses))
+            seen.add(e.label)
+    return out
 
 
 def explicit_model_name(robot, effects, geometry: bool) -> str:

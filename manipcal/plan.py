@@ -273,7 +273,7 @@ def planning_model(robot: Robot, poses: PoseSet, effects: str | None = None) -> 
     """
     from .coverage import gravity_joints
     from .diagnose import geometry_effects
-    from .pipeline import _PER_JOINT, parse_effects
+    from .pipeline import parse_effects, per_joint_effects
 
     if effects is None:
         labels = ["geometry"] + [f"compliance@{j}+all" for j in gravity_joints(robot, poses.q)]
@@ -285,18 +285,7 @@ def planning_model(robot: Robot, poses: PoseSet, effects: str | None = None) -> 
     out = []
     if "geometry" in labels:
         out += geometry_effects(nominal, poses, np.zeros(len(nominal.space())))
-    for lab in labels:
-        name, _, j = lab.partition("@")
-        if name not in _PER_JOINT:
-            continue
-        j, _, part = j.partition("+")
-        e = _PER_JOINT[name](int(j), part) if part else _PER_JOINT[name](int(j))
-        if any(x.label == e.label for x in out):
-            continue
-        why = e.applicable(poses, robot)
-        if why:
-            raise CalibrationError(f"--effects {lab}: {why}")
-        out.append(e.prepare(robot, poses))
+    out += per_joint_effects(robot, poses, labels, out)
     return nominal.with_effects(out)
 
 
