@@ -69,10 +69,14 @@ def bench_iiwa(seeds) -> dict:
                 row[name] = {"error": err}
                 continue
             mean_mm, ratio = rdd.held_out_ratio(res.calibration, cols, truth, test)
+            # beside it: the held-out poses the plan could have chosen (flange above the floor)
+            up = test[tip_heights(robot, cols["q"][test]) > 0]
+            _, ratio_up = rdd.held_out_ratio(res.calibration, cols, truth, up)
             row[name] = {"ratio": ratio, "test_mean_mm": mean_mm, "selected": res.report["selected"],
-                         "wall_s": wall}
+                         "ratio_flange_above_floor": ratio_up, "n_above_floor": int(len(up)), "wall_s": wall}
         rows.append(row)
-        _say("iiwa", {"seed": seed, "planned": row["planned"].get("ratio"), "random": row["random"].get("ratio")})
+        _say("iiwa", {"seed": seed, **{f"{k}{suffix}": row[k].get(key) for k in ("planned", "random")
+                                       for suffix, key in (("", "ratio"), ("_above_floor", "ratio_flange_above_floor"))}})
     return {"rows": rows, "target": "planned ratio <= 1.3 every seed"}
 
 

@@ -351,9 +351,26 @@ class Design:
         T = BW @ B.transpose(0, 2, 1)
         return np.trace(np.linalg.solve(S, T), axis1=1, axis2=2)
 
+    def loo_mse(self, M: np.ndarray, chosen) -> float:
+        """Mean over the chosen poses of the predicted MSE with that pose left out [m^2].
+
+        Dropping pose i (whitened rows A) turns the posterior into Sigma + B^T (I - H)^-1 B with
+        B = A Sigma and H = B A^T (Woodbury), so its MSE grows by tr((I - H)^-1 B W B^T): the
+        linearised leave-one-out error of the design.
+        """
+        Sigma = self.posterior(M)
+        A = self.rows[np.asarray(chosen)]
+        P = A.shape[-1]
+        B = (A.reshape(-1, P) @ Sigma).reshape(A.shape)
+        H = B @ A.transpose(0, 2, 1)
+        BW = (B.reshape(-1, P) @ self.W).reshape(B.shape)
+        G = BW @ B.transpose(0, 2, 1)
+        grow = np.trace(np.linalg.solve(np.eye(3) - H, G), axis1=1, axis2=2)
+        return float(np.sum(self.W * Sigma) + np.mean(grow))
+
     def value(self, M: np.ndarray, criterion: str) -> float:
         """The criterion of an information matrix: MSE [m^2] (I) or -log det M (D); lower is better."""
-        return self.mse(M) if criterion == "I" else -float(np.linalg.slogdet(M)[1])
+        return self.mse(M) if criterion in ("I", "L") else -float(np.linalg.slogdet(M)[1])
 
 
 def build_design(model: ArmModel, q_cand: np.ndarray, sigma: float = DEFAULT_NOISE_M) -> tuple[Design, np.ndarray]:
@@ -432,7 +449,49 @@ def greedy_exchange(design: Design, n: int, criterion: str = "I", M0: np.ndarray
             M = M_minus + gram(chosen[k])
         if not changed:
             break
+    if criterion == "L":
+        chosen = _loo_exchange(design, chosen, M, passes)
     return np.array(chosen, dtype=int)
+
+
+#: The criteria of ``plan --criterion``.
+CRITERIA = {"I": "I-optimal (predicted mean squared error over the candidates)",
+            "L": "I-optimal with every pose left out in turn (mean predicted MSE of the leave-one-out designs)",
+            "D": "D-optimal (log det of the Bayesian information matrix)"}
+#: Candidates the leave-one-out exchange scores exactly per swap: the best by the plain I gain.
+LOO_SHORTLIST = 30
+
+
+def _loo_exchange(design: Design, chosen: list, M: np.ndarray, passes: int) -> list:
+    """Exchange passes on :meth:`Design.loo_mse` (criterion ``"L"``): each chosen pose is swapped
+    for the one of the :data:`LOO_SHORTLIST` best candidates by the plain gain that lowers the
+    leave-one-out MSE most, while that improves it."""
+    K = len(design.rows)
+    free = np.ones(K, dtype=bool)
+    free[chosen] = False
+    best_val = design.loo_mse(M, chosen)
+    for _ in range(passes):
+        changed = False
+        for k in range(len(chosen)):
+            i = chosen[k]
+            A = design.rows[i]
+            M_minus = M - A.T @ A
+            cand = np.flatnonzero(free)
+            g = design.gains(design.posterior(M_minus), cand, "I")
+            short = cand[np.argsort(g)[::-1][:LOO_SHORTLIST]]
+            for c in short:
+                trial = list(chosen)
+                trial[k] = int(c)
+                Ac = design.rows[c]
+                M_c = M_minus + Ac.T @ Ac
+                v = design.loo_mse(M_c, trial)
+                if v < best_val * (1 - 1e-9):
+                    free[chosen[k]], free[c] = True, False
+                    chosen, M, best_val, changed = trial, M_c, v, True
+                    M_minus = M - Ac.T @ Ac
+        if not changed:
+            break
+    return chosen
 
 
 def order_path(q: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
@@ -551,8 +610,8 @@ def make_plan(robot: Robot, n: int, *, effects: str | None = None, fixed: dict |
     t0 = time.perf_counter()
     if n < 1:
         raise CalibrationError("--poses must be at least 1")
-    if criterion not in ("I", "D"):
-        raise CalibrationError(f"--criterion {criterion!r}: expected I or D")
+    if criterion not in ("I", "D", "L"):
+        raise CalibrationError(f"--criterion {criterion!r}: expected I, L or D")
     rng = np.random.default_rng(seed)
     checker = CollisionChecker(robot, srdf)
     q_cand, stats = candidate_poses(robot, candidates, rng, margin_deg, fixed, checker, floor_z)
@@ -587,10 +646,9 @@ def make_plan(robot: Robot, n: int, *, effects: str | None = None, fixed: dict |
     summary = {
         "robot": robot.source_name, "tip": robot.tip, "n_poses": int(n),
         "n_from": 0 if q_from is None else int(len(q_from)),
-        "criterion": {"name": "I-optimal (predicted mean squared error over the candidates)" if criterion == "I"
-                      else "D-optimal (log det of the Bayesian information matrix)",
-                      "key": criterion, "value": design.value(M_plan, criterion),
-                      "unit": "m^2" if criterion == "I" else "-log det"},
+        "criterion": {"name": CRITERIA[criterion], "key": criterion,
+                      "value": design.loo_mse(M_plan, pick) if criterion == "L" else design.value(M_plan, criterion),
+                      "unit": "-log det" if criterion == "D" else "m^2"},
         "effects": [e.label for e in model.effects], "n_parameters": len(design.names),
         "noise_sigma_mm": noise_m * 1e3,
         "predicted": {
