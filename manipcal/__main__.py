@@ -356,8 +356,9 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--candidates", type=int, default=6000, help="feasible random candidates to choose from")
     pl.add_argument("--seed", type=int, default=0)
     pl.add_argument("--margin-deg", type=float, default=5.0, help="margin from revolute joints' limits [deg]")
-    pl.add_argument("--criterion", choices=("I", "D"), default="I",
-                    help="I: predicted held-out error (default); D: log det of the information")
+    pl.add_argument("--criterion", choices=("L", "I", "D"), default="L",
+                    help="L: predicted held-out error with each pose left out in turn (default); I: predicted "
+                         "held-out error; D: log det of the information")
     pl.add_argument("--noise-mm", type=float, default=0.01, help="tracker noise per axis [mm]")
     pl.add_argument("--floor-z", type=float, default=0.0, help="the tip stays above this height [m] of the base")
     pl.add_argument("--srdf", default=None, help="SRDF of disabled collision pairs (default: the robot's own)")

@@ -25,10 +25,16 @@ calibration (``python -m manipcal plan``):
    variance criterion). It weighs every parameter by what it does to predictions, so a direction
    the prior already pins down or that barely moves the point does not dominate, as it can in
    D-optimality (``log det M``, FIGAROH's and the calibration literature's usual choice, also
-   available).
+   available). The default, ``L``, is the same error averaged over the designs with each pose
+   left out in turn (Woodbury downdates): the calibration chooses its effects by leave-one-out
+   CV below 60 poses, and a design in which some pose alone determines a direction makes that
+   CV see errors the final fit would not make, so it drops effects the fit needs (simulated
+   iiwa, 20 poses, 10 seeds: I 1.19-1.57x the noise floor, L 1.20-1.34x; chosen on those
+   simulations, benchmarks/README.md).
 4. **Search.** Greedy (each step the candidate that lowers the criterion most, by the rank-3
    update of ``M^-1``), then Fedorov exchange passes (each chosen pose swapped for the best
-   candidate while that improves the criterion).
+   candidate while that improves the criterion); for ``L`` then exchange passes on the
+   leave-one-out error among the :data:`LOO_SHORTLIST` best candidates of each swap.
 5. **Order.** Nearest neighbour from the last measured pose (or the pose nearest the middle of
    the joint ranges), then 2-opt, on the joint-space distance: a short path between poses.
 
@@ -574,7 +580,7 @@ class Plan:
 @threadpool_limits.wrap(limits=1, user_api="blas")
 def make_plan(robot: Robot, n: int, *, effects: str | None = None, fixed: dict | None = None,
               q_from: np.ndarray | None = None, candidates: int = 6000, seed: int = 0,
-              margin_deg: float = 5.0, criterion: str = "I", noise_m: float = DEFAULT_NOISE_M,
+              margin_deg: float = 5.0, criterion: str = "L", noise_m: float = DEFAULT_NOISE_M,
               floor_z: float = 0.0, srdf=None, progress=None) -> Plan:
     """Plan ``n`` poses to measure (see the module docstring).
 
@@ -594,7 +600,8 @@ def make_plan(robot: Robot, n: int, *, effects: str | None = None, fixed: dict |
     seed : int
     margin_deg : float
         Margin from revolute joints' limits [deg].
-    criterion : {"I", "D"}
+    criterion : {"L", "I", "D"}
+        See the module docstring (:data:`CRITERIA`).
     noise_m : float
         Measurement noise per axis [m].
     floor_z : float

@@ -148,7 +148,7 @@ def test_plan_cli_writes_poses_and_json(tmp_path):
     q = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])
     assert np.all(q[:, 2] == 0.0)
     side = json.loads(out.with_suffix(".json").read_text())
-    assert side["criterion"]["key"] == "I" and side["n_poses"] == 12
+    assert side["criterion"]["key"] == "L" and side["n_poses"] == 12
     assert {"plan", "random", "prior"} <= set(side["std"][0])
     assert side["predicted"]["plan_heldout_rms_mm"] < side["predicted"]["random_heldout_rms_mm"]
     # --from names the file; then a bad --fix is one clear line, exit 2
