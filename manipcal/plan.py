@@ -43,7 +43,6 @@ calibration (``python -m manipcal plan``):
 from __future__ import annotations
 
 import time
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -701,8 +700,3 @@ def write_plan(plan: Plan, out, robot: Robot) -> Path:
     write_text_atomic(side, json.dumps(plan.summary, indent=1) + "\n")
     return side
 
-
-def srdf_disabled_pairs(path) -> set[frozenset]:
-    """Link pairs an SRDF disables (``<disable_collisions link1 link2>``), for checks."""
-    root = ET.parse(str(path)).getroot()
-    return {frozenset((e.get("link1"), e.get("link2"))) for e in root.iter("disable_collisions")}
