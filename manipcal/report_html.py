@@ -307,6 +307,17 @@ def arm_report_html(folder, report: dict | None = None, markdown: str | None = N
                  "fit and score. Check them.</p>",
                  _table(["row", "residual [mm]", "part"], [[o["row"], f"{o['residual_mm']:.3f}", _e(o.get("split", ""))]
                                                           for o in report["outliers"]], {0, 1})]
+    u95 = report.get("u95")
+    if u95:
+        body += ["<h2>How far a prediction can be off (u95)</h2>",
+                 f"<p><code>predict --uncertainty</code> gives each prediction <code>u95_mm</code>, the radius that "
+                 f"should hold the measured point with {u95['level']:.0%} probability. On the {u95['n']} held-out "
+                 f"poses (model fitted on the training poses) <b>{u95['covered_share']:.1%}</b> of the measured points "
+                 "lie within their u95.</p>",
+                 _table(["poses, by u95", "n", "median u95 [mm]", "median error [mm]", "within u95"],
+                        [[name, t["n"], _mm(t["u95_median_mm"]), _mm(t["error_median_mm"]), f"{t['covered_share']:.1%}"]
+                         for name, t in zip(("smallest third", "middle third", "largest third"), u95["by_u95"])],
+                        {1, 2, 3, 4})]
     cov = report.get("coverage")
     if cov:
         body += ["<h2>Coverage</h2>",

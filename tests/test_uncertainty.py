@@ -102,3 +102,23 @@ def test_predict_uncertainty_cli_and_old_files(calibrated, tmp_path):
         cal.u95(cols["q"][:2])
     assert main(["predict", str(old), str(poses), "--out", str(tmp_path / "p2.csv"), "--uncertainty"]) == 2
     assert not (tmp_path / "p2.csv").exists()
+
+
+def test_report_checks_u95_on_the_held_out_poses(iiwa, tmp_path):
+    """120 poses: a quarter held out (blocks of 10); report.json, report.md and predictions.csv
+    carry u95 of the training-pose fit, report.md checks it against the held-out errors."""
+    import csv
+
+    cols, _ = simulate(iiwa, SimSpec(n_poses=120, seed=8, compliance={2: 1.6e-5}))
+    res = run_calibrate(iiwa, _data(cols, np.arange(120)), tmp_path, plots=False)
+    check = res.report["u95"]
+    assert check["n"] == res.calibration.info["n_test_report"] == 30   # no outlier among them
+    assert sum(t["n"] for t in check["by_u95"]) == 30
+    # 30 points: a 95 % share has a binomial sd of 4 %; 80 % is 3.7 sd below it
+    assert 0.8 <= check["covered_share"] <= 1.0
+    md = (tmp_path / "report.md").read_text()
+    assert "## How far a prediction can be off (u95)" in md and f"{check['covered_share']:.1%}" in md
+    with open(tmp_path / "predictions.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    u = np.array([float(r["u95_mm"]) for r in rows])
+    assert len(u) == 120 and np.all((u > 0.02) & (u < 0.2))   # mm: ~2.8 x the 0.01 mm noise
