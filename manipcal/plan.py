@@ -309,6 +309,9 @@ class Design:
     W : ndarray, shape (P, P)
         Mean over the candidates of (J D)^T (J D) [m^2]: predicted mean squared error = tr(W Sigma).
     sigma : float [m]
+        Measurement noise per axis.
+    units : list of str
+        Unit of each parameter (``m``, ``rad``, ``rad/(N m)``...).
     """
 
     names: list
