@@ -531,6 +531,20 @@ class ArmModel:
     def _gravity_torque(self, q: np.ndarray, pi: np.ndarray, joint: int) -> np.ndarray:
         """:func:`gravity_torque` with the gravity model of ``pi`` cached (a calibration
         predicts with one ``pi`` per compliant joint; a fit changes it every step)."""
+        return gravity_torque(self.robot, q, pi, joint, self._gravity_workspace(pi, joint))
+
+    def gravity_torque_rate(self, q: np.ndarray, pi: np.ndarray, joint: int) -> np.ndarray:
+        """:func:`gravity_torque_rate` with the gravity model of ``pi`` cached."""
+        cache = self._gravity_workspaces
+        key = ("rate", joint, np.asarray(pi, dtype=float).tobytes())
+        if key not in cache:
+            if len(cache) >= 8:
+                cache.clear()
+            cache[key] = gravity_rate_models(self.robot.model, pi)
+        return gravity_torque_rate(self.robot, q, pi, joint, cache[key])
+
+    def _gravity_workspace(self, pi: np.ndarray, joint: int) -> tuple:
+        """(:func:`gravity_model` of ``pi``, its data), cached."""
         cache = self._gravity_workspaces
         key = (joint, np.asarray(pi, dtype=float).tobytes())
         if key not in cache:
@@ -538,8 +552,7 @@ class ArmModel:
                 cache.clear()
             gm = gravity_model(self.robot.model, pi)
             cache[key] = (gm, gm.createData())
-        gm, gd = cache[key]
-        return gravity_torque(self.robot, q, pi, joint, (gm, gd))
+        return cache[key]
 
     @cached_property
     def _gravity_workspaces(self) -> dict:
@@ -608,6 +621,65 @@ def gravity_torque(robot: Robot, q: np.ndarray, pi: np.ndarray, joint: int,
     gm, gd = workspace
     g, j = pin.computeGeneralizedGravity, joint - 1
     return np.fromiter((g(gm, gd, qk)[j] for qk in q), dtype=float, count=len(q))
+
+
+def gravity_rate_models(model: pin.Model, pi: np.ndarray) -> list:
+    """The models whose gravity derivatives sum to those of ``pi``: ``[(model, data, sign)]``.
+
+    Pinocchio's ``computeGeneralizedGravityDerivatives`` goes wrong on a body of negative or
+    nearly zero mass (a fitted compliance basis is a free combination, :func:`gravity_model`:
+    a -2e-5 kg rad/(N m) body gave derivatives of 1e8 where central differences gave 1e-3). Gravity
+    is linear in ``pi``, so when a body's mass is below 1e-3 of the largest, ``pi`` is taken as
+    ``(pi + s) - s`` with ``s`` a point mass of ``|m_k| + max |m|`` at each body's origin: both
+    terms have positive masses and bounded levers.
+    """
+    rows = np.asarray(pi, dtype=float).reshape(-1, 10)
+    m = rows[:, 0]
+    big = max(float(np.max(np.abs(m))), 1e-300)
+    if np.all(m > 1e-3 * big):
+        gm = gravity_model(model, pi)
+        return [(gm, gm.createData(), 1.0)]
+    shift = np.zeros_like(rows)
+    shift[:, 0] = np.abs(m) + big
+    out = []
+    for part, sign in ((rows + shift, 1.0), (shift, -1.0)):
+        gm = gravity_model(model, part.ravel())
+        out.append((gm, gm.createData(), sign))
+    return out
+
+
+def gravity_torque_rate(robot: Robot, q: np.ndarray, pi: np.ndarray, joint: int,
+                        workspace: list | None = None) -> np.ndarray:
+    """d tau_joint / d q of :func:`gravity_torque` at every pose [N m/rad].
+
+    Row ``joint`` of Pinocchio's analytic ``computeGeneralizedGravityDerivatives`` on
+    :func:`gravity_rate_models` (~1.6 us per pose and model on the iiwa); checked against
+    central differences of :func:`gravity_torque` in the tests.
+
+    Parameters
+    ----------
+    q : ndarray, shape (N, n) [rad]
+    pi : ndarray, shape (10 n,)
+    joint : int
+        1-based.
+    workspace : list, optional
+        :func:`gravity_rate_models` of ``pi``, when already built.
+
+    Returns
+    -------
+    ndarray, shape (N, n)
+    """
+    if workspace is None:
+        workspace = gravity_rate_models(robot.model, pi)
+    d, j = pin.computeGeneralizedGravityDerivatives, joint - 1
+    q = np.asarray(q, dtype=float)
+    out = np.zeros(q.shape)
+    for gm, gd, sign in workspace:
+        rate = np.empty(q.shape)
+        for k, qk in enumerate(q):
+            rate[k] = d(gm, gd, qk)[j]
+        out += sign * rate
+    return out
 
 
 def _effect_columns(J: np.ndarray, Rk: np.ndarray, B: np.ndarray, Jq: np.ndarray, tw: np.ndarray,

@@ -51,6 +51,8 @@ class Truth:
         Rotation of the probe frame in the tip frame.
     p_true : ndarray, shape (N, 3) [m]
         Noise-free reflector positions in the tracker frame (the noise floor's reference).
+    robot : TrueRobot
+        The true robot itself, to drive to other commands (:meth:`TrueRobot.points`).
     """
 
     placements_error: list
@@ -63,6 +65,130 @@ class Truth:
     tool_in_tip: np.ndarray
     probe_in_tip: np.ndarray
     p_true: np.ndarray
+    robot: "TrueRobot | None" = None
+
+
+@dataclass(frozen=True, eq=False)
+class TrueRobot:
+    """The simulated true robot, to be driven to any joint command (the simulator's own code path).
+
+    :func:`simulate` measures its poses through it; a test drives it to the commands a
+    calibration computed (``manipcal compensate``) and measures where the reflector really goes.
+
+    Attributes
+    ----------
+    model : pin.Model
+        The true placements (geometric errors applied) and masses.
+    tip_placement : pin.SE3
+        The true tip frame in the last joint's frame.
+    compliance : ndarray, shape (n,) [rad/(N m)]
+    joint_offset, backlash : dict[int, float] [rad]
+    transmission : dict[int, ndarray]
+        Per joint, (K, 2) amplitudes of sin(k q), cos(k q) [rad].
+    harmonics : tuple of int
+    thermal : dict[int, float] [1/K]
+    t_ref_c : float [deg C]
+        The temperature at which the placements are as in ``model``.
+    tool_in_tip : ndarray, shape (3,) [m]
+    base_in_tracker : dict[str, pin.SE3]
+    probe_in_tip : ndarray, shape (3, 3)
+    """
+
+    model: pin.Model
+    tip_placement: pin.SE3
+    compliance: np.ndarray
+    joint_offset: dict
+    backlash: dict
+    transmission: dict
+    harmonics: tuple
+    thermal: dict
+    t_ref_c: float
+    tool_in_tip: np.ndarray
+    base_in_tracker: dict
+    probe_in_tip: np.ndarray
+
+    def tip_frames(self, q_cmd, direction=None, temp_c=None, jitter=None) -> list:
+        """The true tip frame in the base frame at each command.
+
+        Parameters
+        ----------
+        q_cmd : ndarray, shape (N, n) [rad]
+            Joint commands.
+        direction : ndarray, shape (N, n), optional
+            Approach directions (-1/0/1) for backlash; from the command order by default.
+        temp_c : ndarray, shape (N,) [deg C], optional
+            Temperature for link growth; ``t_ref_c`` (no growth) by default.
+        jitter : ndarray, shape (N, n) [rad], optional
+            Repeatability jitter added to the joints (none by default).
+
+        Returns
+        -------
+        list of pin.SE3
+            ``oMtip`` of each command: the joints move by the offsets, backlash and transmission
+            error, then sag under the true gravity at the deflected pose (a fixed point).
+        """
+        q_cmd = np.atleast_2d(np.asarray(q_cmd, dtype=float))
+        N, n = q_cmd.shape
+        if direction is None:
+            direction = direction_from_order(q_cmd)
+        model = pin.Model(self.model)   # thermal growth changes placements: on a copy
+        data = model.createData()
+        nominal_t = {j: (self.model.jointPlacements[j + 1].translation.copy() if j < n
+                         else self.tip_placement.translation.copy()) for j in self.thermal}
+        out = []
+        for k in range(N):
+            dT = 0.0 if temp_c is None else float(np.broadcast_to(temp_c, (N,))[k]) - self.t_ref_c
+            tip_M = self.tip_placement.copy()
+            for j, kappa in self.thermal.items():
+                if j < n:
+                    M = model.jointPlacements[j + 1]
+                    model.jointPlacements[j + 1] = pin.SE3(M.rotation, nominal_t[j] * (1 + kappa * dT))
+                else:
+                    tip_M = pin.SE3(tip_M.rotation, nominal_t[j] * (1 + kappa * dT))
+            q = q_cmd[k].copy()
+            for j, v in self.joint_offset.items():
+                q[j - 1] += v
+            for j, b in self.backlash.items():
+                q[j - 1] += b * direction[k, j - 1]
+            for j, amp in self.transmission.items():
+                qj = q_cmd[k, j - 1]
+                q[j - 1] += sum(amp[h - 1, 0] * np.sin(h * qj) + amp[h - 1, 1] * np.cos(h * qj)
+                                for h in self.harmonics)
+            if jitter is not None:
+                q += jitter[k]
+            q_def = q.copy()
+            if np.any(self.compliance):
+                for _ in range(5):  # fixed point: the arm sags at the deflected pose
+                    g = pin.computeGeneralizedGravity(model, data, q_def)  # the torque holding the arm
+                    q_def = q - self.compliance * g
+            pin.forwardKinematics(model, data, q_def)
+            out.append(data.oMi[n] * tip_M)
+        return out
+
+    def points(self, q_cmd, station=None, direction=None, temp_c=None, frame: str = "tracker") -> np.ndarray:
+        """Noise-free reflector positions at the commands ``q_cmd`` (N, n) [rad].
+
+        Parameters
+        ----------
+        station : str, optional
+            Tracker station (the first by default); ignored in the base frame.
+        direction, temp_c
+            As :meth:`tip_frames`.
+        frame : {"tracker", "base"}
+
+        Returns
+        -------
+        ndarray, shape (N, 3) [m]
+        """
+        frames = self.tip_frames(q_cmd, direction, temp_c)
+        p = np.array([M.act(self.tool_in_tip) for M in frames]).reshape(-1, 3)
+        if frame == "base":
+            return p
+        if frame != "tracker":
+            raise CalibrationError(f"unknown frame {frame!r}; expected 'tracker' or 'base'")
+        M = self.base_in_tracker[station if station is not None else next(iter(self.base_in_tracker))]
+        return p @ M.rotation.T + M.translation
+
 
 
 @dataclass(frozen=True)
@@ -174,7 +300,6 @@ def simulate(robot: Robot, spec: SimSpec):
     if N < 1:
         raise CalibrationError("n_poses must be positive")
     model, errors = _true_model(robot, spec, rng)
-    data = model.createData()
     tip_placement = robot.model.frames[robot.tip_id].placement * errors[n - 1]
 
     lo, hi = robot.lower, robot.upper
@@ -209,43 +334,21 @@ def simulate(robot: Robot, spec: SimSpec):
     compliance = np.zeros(n)
     for j, c in spec.compliance.items():
         compliance[j - 1] = c
-    # placements with thermal growth are set per pose
-    nominal_t = {j: (model.jointPlacements[j + 1].translation.copy() if j < n else tip_placement.translation.copy())
-                 for j in spec.thermal}
+    true_robot = TrueRobot(model, tip_placement, compliance, dict(spec.joint_offset), dict(spec.backlash),
+                           trans_amp, tuple(spec.harmonics), dict(spec.thermal), float(T0), tool_in_tip,
+                           base_in_tracker, probe_in_tip)
+    # the joints' repeatability jitter: the last draws of the stream before the tracker noise
+    jitter = rng.normal(0.0, spec.jitter_rad, (N, n))
+    oMtip = true_robot.tip_frames(q_cmd, direction, temp_c, jitter)
     p_true = np.empty((N, 3))
     rot = np.empty((N, 3, 3))
     for k in range(N):
-        dT = temp_c[k] - T0
-        tip_M = tip_placement.copy()
-        for j, kappa in spec.thermal.items():
-            if j < n:
-                M = model.jointPlacements[j + 1]
-                model.jointPlacements[j + 1] = pin.SE3(M.rotation, nominal_t[j] * (1 + kappa * dT))
-            else:
-                tip_M = pin.SE3(tip_M.rotation, nominal_t[j] * (1 + kappa * dT))
-        q = q_cmd[k].copy()
-        for j, v in spec.joint_offset.items():
-            q[j - 1] += v
-        for j, b in spec.backlash.items():
-            q[j - 1] += b * direction[k, j - 1]
-        for j, amp in trans_amp.items():
-            qj = q_cmd[k, j - 1]
-            q[j - 1] += sum(amp[h - 1, 0] * np.sin(h * qj) + amp[h - 1, 1] * np.cos(h * qj) for h in spec.harmonics)
-        q += rng.normal(0.0, spec.jitter_rad, n)
-        q_def = q.copy()
-        if np.any(compliance):
-            for _ in range(5):  # fixed point: the arm sags at the deflected pose
-                g = pin.computeGeneralizedGravity(model, data, q_def)  # the torque holding the arm
-                q_def = q - compliance * g
-        pin.forwardKinematics(model, data, q_def)
-        oMtip = data.oMi[n] * tip_M
-        p_base = oMtip.act(tool_in_tip)
-        p_true[k] = base_in_tracker[station[k]].act(p_base)
-        rot[k] = (base_in_tracker[station[k]].rotation @ oMtip.rotation @ probe_in_tip
+        p_true[k] = base_in_tracker[station[k]].act(oMtip[k].act(tool_in_tip))
+        rot[k] = (base_in_tracker[station[k]].rotation @ oMtip[k].rotation @ probe_in_tip
                   @ pin.exp3(rng_rot.normal(0.0, spec.orientation_noise_rad, 3)))
     p_meas = p_true + rng.normal(0.0, spec.noise_m, (N, 3))
     truth = Truth(errors, dict(spec.compliance), trans_amp, dict(spec.joint_offset), dict(spec.backlash),
-                  dict(spec.thermal), base_in_tracker, tool_in_tip, probe_in_tip, p_true)
+                  dict(spec.thermal), base_in_tracker, tool_in_tip, probe_in_tip, p_true, true_robot)
     cols = {"q": q_cmd, "p": p_meas, "station": station, "temp_c": temp_c, "direction": direction, "rot": rot}
     return cols, truth
 

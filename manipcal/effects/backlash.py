@@ -40,6 +40,9 @@ class Backlash(Effect):
             A[:, self.joint - 1, 0] = poses.direction[:, self.joint - 1]
         return A
 
+    def joint_change_rate(self, robot, poses: PoseSet, values: np.ndarray) -> None:
+        return None  # depends on the approach direction only, not on q
+
     def describe(self, values, robot, poses):
         v = float(values[0])
         if is_prismatic(robot, self.joint):

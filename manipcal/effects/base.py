@@ -139,6 +139,39 @@ class Effect:
         """(N, n_joints): the joint-angle change for parameter ``values`` (prediction path)."""
         return self.joint_map(robot, poses) @ values
 
+    #: Step [rad or m] of the central differences of :meth:`joint_change_rate`'s default: their
+    #: truncation error is ~h^2/6 times the change's third derivative (1e-13 of its size for
+    #: harmonics), their round-off ~eps |dq| / h (~1e-10 of it).
+    RATE_STEP: ClassVar[float] = 1e-6
+
+    def joint_change_rate(self, robot, poses: PoseSet, values: np.ndarray) -> np.ndarray | None:
+        """d(joint change)/d(commanded joint values) at each pose, for compensation's Jacobian.
+
+        Parameters
+        ----------
+        robot : Robot
+        poses : PoseSet
+        values : ndarray, shape (n_params,)
+
+        Returns
+        -------
+        ndarray, shape (N, n, n), or None
+            ``[k, i, j]`` = d dq_i / d q_j at pose k [rad/rad]; None when the change does not
+            depend on the joint values (joint offsets, backlash). This default takes central
+            differences of :meth:`joint_change` in the effect's own joint (every joint for an
+            effect of no joint), step :data:`RATE_STEP` (exact for a piecewise linear table away
+            from its knots); effects with a closed form override it.
+        """
+        N, n = poses.n, robot.n_joints
+        out = np.zeros((N, n, n))
+        for j in ([self.joint - 1] if self.joint is not None else range(n)):
+            h = np.zeros(n)
+            h[j] = self.RATE_STEP
+            up = self.joint_change(robot, replace(poses, q=poses.q + h), values)
+            down = self.joint_change(robot, replace(poses, q=poses.q - h), values)
+            out[:, :, j] = (up - down) / (2 * self.RATE_STEP)
+        return out
+
     def frame_map(self, robot, poses: PoseSet) -> np.ndarray:
         """(N, n_joints, 6, n_params): error twist of each frame per unit parameter."""
         raise NotImplementedError

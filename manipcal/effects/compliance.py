@@ -200,6 +200,17 @@ class Compliance(Effect):
         """
         return self.joint, self._basis() @ values
 
+    def joint_change_rate(self, robot, poses: PoseSet, values: np.ndarray) -> np.ndarray:
+        """d dq_j / d q = -d tau_j(q; pi) / d q: the sag's rate through every joint that moves the
+        load (Pinocchio's analytic gravity derivatives, :func:`manipcal.arm.gravity_torque_rate`);
+        shape (N, n, n), row j only."""
+        from ..arm import gravity_torque_rate  # manipcal.arm imports the effects
+
+        j, pi = self.sag_parameters(values)
+        out = np.zeros((poses.n, robot.n_joints, robot.n_joints))
+        out[:, j - 1, :] = -gravity_torque_rate(robot, poses.q, pi, j)
+        return out
+
     def to_json(self):
         return {"effect": self.name, "joint": self.joint, "part": self.part,
                 "basis": [list(r) for r in self._basis()], "compliance_ref": self.compliance_ref,

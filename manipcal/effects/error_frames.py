@@ -105,6 +105,9 @@ class JointOffset(Effect):
         A[:, self.joint - 1, 0] = 1.0
         return A
 
+    def joint_change_rate(self, robot, poses: PoseSet, values: np.ndarray) -> None:
+        return None  # a constant: no dependence on q
+
     def describe(self, values, robot, poses):
         v = float(values[0])
         if is_prismatic(robot, self.joint):

@@ -83,6 +83,21 @@ class Transmission(Effect):
             A[:, self.joint - 1, 2 * k - 1] = np.cos(k * qj)
         return A
 
+    def joint_change_rate(self, robot, poses: PoseSet, values: np.ndarray) -> np.ndarray:
+        """d dq_j / d q_j = sum_k k (a_k cos(k q_j) - b_k sin(k q_j)), zero where q_j is clamped
+        (the correction is constant beyond the fitted range); shape (N, n, n)."""
+        qj = poses.q[:, self.joint - 1]
+        inside = np.ones(poses.n, dtype=bool)
+        if self.q_range is not None and not self.covers_a_turn:
+            inside = (qj > self.q_range[0]) & (qj < self.q_range[1])
+        rate = np.zeros(poses.n)
+        for k in range(1, self.harmonics + 1):
+            a, b = values[2 * k - 2], values[2 * k - 1]
+            rate += k * (a * np.cos(k * qj) - b * np.sin(k * qj))
+        out = np.zeros((poses.n, robot.n_joints, robot.n_joints))
+        out[:, self.joint - 1, self.joint - 1] = np.where(inside, rate, 0.0)
+        return out
+
     def to_json(self):
         return {"effect": self.name, "joint": self.joint, "harmonics": self.harmonics,
                 "q_range": None if self.q_range is None else list(self.q_range)}
