@@ -181,6 +181,30 @@ class Calibration:
 
         return PointPredictor(self, station, frame)
 
+    def compensate(self, targets, q_near=None, **kw):
+        """Joint commands that put the calibrated point on each target (:mod:`manipcal.compensate`).
+
+        Parameters
+        ----------
+        targets : ndarray, shape (N, 3) [m]
+            Target points (tracker frame of ``station`` by default; ``frame="base"``).
+        q_near : ndarray, shape (N, n) [rad], optional
+            Nominal commands to stay closest to: redundancy and IK branch.
+        **kw
+            ``rotation`` (N, 3, 3) full-pose targets, ``station``, ``frame``, ``temp_c``,
+            ``direction``, ``fixed`` ({joint: value}), ``tolerance_m``, ``max_iter``, ``seed``:
+            see :func:`manipcal.compensate.compensate`.
+
+        Returns
+        -------
+        Compensation
+            Commands ``q`` (N, n), the residual the calibrated model predicts, ``status`` per
+            target (``ok``, ``limit``, ``unreachable``).
+        """
+        from .compensate import compensate
+
+        return compensate(self, targets, q_near, **kw)
+
     def with_station(self, name: str, q, p_meas, temp_c=None, direction=None) -> "Calibration":
         """The same robot seen from a new tracker station: only that station's registration is fitted.
 

@@ -1,0 +1,427 @@
+"""Compensation: the joint commands that put the calibrated robot's tool where a target says.
+
+A calibration predicts where the robot goes for a command (:meth:`Calibration.predict`);
+compensation inverts it. For each target point (optionally with an orientation) it finds the
+command ``q`` whose *calibrated* prediction is the target, closest to a given nominal command
+``q_near`` (the taught or planned one: it picks the redundancy and the IK branch)::
+
+    minimise |q - q_near|^2  subject to  p_cal(q) = p_target  [, R_cal(q) = R_target],
+    lower <= q <= upper,  q_j = v_j for the held joints
+
+**The model inverted** is the calibration's whole prediction:
+``p_cal(q) = oMtip(q + dq(q); placements * exp6(e)) * tool + learned(q)`` with
+``dq(q) = offsets + backlash(direction) + transmission / ripple(q_j) - sum_j c_j tau_j(q)``
+(compliance sags with the commanded pose, backlash needs the approach direction, which can be
+given) and thermal error twists at the given temperature.
+
+**Jacobian.** ``d p_cal / d q = J_chain(q + dq) (I + d dq / d q)``: ``J_chain`` is the analytic
+point (and angular) Jacobian of the calibrated chain, error frames included, from the batched
+chain that predicts (:meth:`manipcal.arm.ArmModel.evaluate`'s ``_kinematics``); ``d dq / d q``
+is each effect's :meth:`~manipcal.effects.base.Effect.joint_change_rate` (the compliance sag's
+through Pinocchio's analytic gravity derivatives, transmission harmonics in closed form). A
+learned residual model (``--effects ...,learned``) is in the residual but not in the Jacobian:
+the iteration is then a quasi-Newton fixed point whose contraction ratio is the residual's
+slope over the arm's, ~1e-4 (0.1 mm of residual varying over a radian against ~0.5 m/rad of
+arm); it converges to the same tolerance in one or two more iterations (checked in the tests).
+Checked against central differences of :meth:`Calibration.predict` in the tests.
+
+**Solver.** Damped Gauss-Newton (Levenberg-Marquardt), batched over targets: with ``r`` the
+residual, ``J`` its Jacobian on the free joints and ``z = q_near - q``, the step
+
+    d = J^T (J J^T + lam I)^{-1} (-r - J z) + z
+
+is the damped solution of the linearised problem ``min |q + d - q_near|`` s.t. ``r + J d = 0``
+(the minimum-distance Gauss-Newton step: its null-space part pulls the redundant joints back
+toward ``q_near``, its range part closes the residual). ``lam`` [m^2] starts at
+:data:`LAMBDA0`, is divided by 10 after an accepted step and multiplied by 10 after a rejected
+one (a trial is accepted when it lowers ``|r|``, or leaves it below :data:`ACCEPT_M`); after a
+rejection the next trial drops the pull toward ``q_near`` (plain damped least squares on
+``|r|``). Joints at a limit whose step points out of the range are frozen for that step
+(active set) and every step is clipped into the limits; held joints (``fixed``) never move.
+Orientation residuals are the rotation vector ``log3(R R_target^T)`` (base frame) times
+:data:`ORIENTATION_LENGTH_M`, their Jacobian through the inverse left Jacobian of SO(3).
+
+**Status.** ``ok``: the calibrated model puts the point within ``tolerance`` of the target
+(and the orientation within ``tolerance / ORIENTATION_LENGTH_M``); ``limit``: not ok and a
+joint at its limit stops the residual from decreasing (the target needs a joint beyond it);
+``unreachable``: not ok otherwise (out of reach, or a held joint makes it so), the residual
+is the distance left. Targets out of reach are reported, never silently approximated.
+
+**Cartesian pre-distortion** (:func:`cartesian_targets`): for a controller that takes only
+Cartesian targets on its own nominal model, the target to send is the nominal forward
+kinematics of the compensated joints, in the robot's base frame (the URDF's root, the
+frame of the controller's own model), for the controller's TCP (by default the calibrated
+tool point in the tip frame): the controller's nominal IK of it returns the compensated joints
+(as long as it picks the same branch).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from scipy.spatial.transform import Rotation
+
+from .arm import skew
+from .effects.base import PoseSet
+from .errors import CalibrationError
+
+__all__ = ["Compensation", "compensate", "cartesian_targets", "ORIENTATION_LENGTH_M", "DEFAULT_TOLERANCE_M"]
+
+#: An orientation error of 1 rad counts as this length [m] in the residual and the tolerance:
+#: 1 mrad weighs as 0.1 mm, what it moves a point 0.1 m from the wrist (a probe or a tool tip).
+ORIENTATION_LENGTH_M = 0.1
+#: Default tolerance of status ``ok`` [m]: 1 um, ten times below a laser tracker's noise (the
+#: solver reaches ~1e-12 m on reachable targets; what is left is the calibration's accuracy).
+DEFAULT_TOLERANCE_M = 1e-6
+#: A trial that leaves the residual below this [m] is accepted even if it grew (the pull toward
+#: q_near may add a few pm while it moves the redundant joints): far below any tolerance.
+ACCEPT_M = 1e-9
+#: Initial damping [m^2]: an arm's position Jacobian has singular values ~0.1-1 m, so 1e-6
+#: damps only near singularities; bounds of the adaptive damping.
+LAMBDA0, LAMBDA_MIN, LAMBDA_MAX = 1e-6, 1e-12, 1e4
+#: A target has converged when an accepted step moves no joint by more than this [rad or m].
+STEP_TOL = 1e-10
+#: Random restarts for targets not reached from the default start when no q_near is given.
+RESTARTS = 8
+
+
+@dataclass(frozen=True)
+class Compensation:
+    """Compensated commands for a batch of targets.
+
+    Attributes
+    ----------
+    q : ndarray, shape (N, n) [rad, m for a prismatic joint]
+        The commands.
+    q_near : ndarray, shape (N, n), or None
+        The given nominal commands (None when none were given).
+    point : ndarray, shape (N, 3) [m]
+        Where the calibrated model puts the point at ``q``, in the targets' frame.
+    residual_m : ndarray, shape (N,) [m]
+        Its distance to the target.
+    residual_rad : ndarray, shape (N,) [rad], or None
+        Angle between the predicted and the target orientation (full-pose targets).
+    status : ndarray of str, shape (N,)
+        ``ok``, ``limit`` or ``unreachable`` (module docstring).
+    at_limit : ndarray of bool, shape (N, n)
+        Joints at a limit that stop the residual from decreasing.
+    iterations : ndarray of int, shape (N,)
+    frame : str
+        The targets' frame, ``tracker`` or ``base``.
+    """
+
+    q: np.ndarray
+    q_near: np.ndarray | None
+    point: np.ndarray
+    residual_m: np.ndarray
+    residual_rad: np.ndarray | None
+    status: np.ndarray
+    at_limit: np.ndarray
+    iterations: np.ndarray
+    frame: str
+
+    @property
+    def dq(self) -> np.ndarray | None:
+        """``q - q_near``, shape (N, n), or None without ``q_near``."""
+        return None if self.q_near is None else self.q - self.q_near
+
+    @property
+    def ok(self) -> np.ndarray:
+        """Boolean mask of the targets reached (status ``ok``)."""
+        return self.status == "ok"
+
+
+class _CalibratedArm:
+    """The calibration's prediction in the base frame with its joint-space Jacobian, for a fixed
+    batch of poses (stations, temperatures, approach directions), evaluated on subsets of it."""
+
+    def __init__(self, cal, poses: PoseSet):
+        arm = cal.model
+        robot = arm.robot
+        x = np.asarray(cal.x, dtype=float)
+        n, N = robot.n_joints, poses.n
+        self.arm, self.robot, self.poses, self.n = arm, robot, poses, n
+        self.tool = x[arm.tool_slice]
+        S = len(arm.stations)
+        self.R_tool = pin.exp3(x[6 * S + 3: 6 * S + 6]) if arm.orientation else np.eye(3)
+        tw = np.zeros((n, 6))
+        pose_tw = None
+        self.joint_effects, sag = [], {}
+        for e, sl in zip(arm.effects, arm.effect_slices()):
+            v = x[sl]
+            if hasattr(e, "sag_parameters"):    # compliance parts of one joint: one gravity pass
+                j, pi = e.sag_parameters(v)
+                sag[j] = sag.get(j, 0.0) + pi
+            elif e.kind == "joint":
+                self.joint_effects.append((e, v))
+            elif hasattr(e, "constant_frame_map"):
+                tw = tw + e.constant_frame_map(n) @ v
+            else:                               # thermal growth: the temperature's, not q's
+                g = e.frame_map(robot, poses) @ v
+                pose_tw = g if pose_tw is None else pose_tw + g
+        self.constant = pose_tw is None
+        self.tw = np.broadcast_to(tw, (N, n, 6)) if pose_tw is None else tw + pose_tw
+        self.sag = sorted(sag.items())
+        self.learned = cal.learned
+
+    def __call__(self, q: np.ndarray, idx: np.ndarray):
+        """Predicted point and probe rotation (base frame) at commands ``q`` (M, n) of the poses
+        ``idx`` (M,), with their Jacobians: p (M, 3), R (M, 3, 3), Jp, Jw (M, 3, n)."""
+        ps = self.poses.subset(idx)
+        ps = PoseSet(q=q, station=ps.station, temp_c=ps.temp_c, direction=ps.direction)
+        M, n = q.shape
+        dq = np.zeros((M, n))
+        D = np.broadcast_to(np.eye(n), (M, n, n)).copy()    # d (q + dq) / d q
+        for e, v in self.joint_effects:
+            dq += e.joint_change(self.robot, ps, v)
+            rate = e.joint_change_rate(self.robot, ps, v)
+            if rate is not None:
+                D += rate
+        for j, pi in self.sag:                   # the joint gives way: minus the torque holding it
+            dq[:, j - 1] -= self.arm._gravity_torque(q, pi, j)
+            D[:, j - 1, :] -= self.arm.gravity_torque_rate(q, pi, j)
+        kin = self.arm._kinematics(q + dq, self.tw[idx], self.constant, self.tool)
+        p = kin["p"]
+        if self.learned is not None:             # in the residual, not in the Jacobian (quasi-Newton)
+            p = p + self.learned.predict(q)
+        return p, kin["R_tip"] @ self.R_tool, kin["Jq"] @ D, kin["Jw"] @ D
+
+
+def _log3(R: np.ndarray) -> np.ndarray:
+    """Rotation vectors of rotations (M, 3, 3) -> (M, 3) [rad]."""
+    return Rotation.from_matrix(R).as_rotvec()
+
+
+def _left_jacobian_inverse(theta: np.ndarray) -> np.ndarray:
+    """Inverse left Jacobian of SO(3), (M, 3) -> (M, 3, 3): log(exp(w) exp(theta)) = theta + Jl^-1 w."""
+    a = np.linalg.norm(theta, axis=1)
+    K = skew(theta)
+    small = a < 1e-6
+    safe = np.where(small, 1.0, a)
+    coef = np.where(small, 1.0 / 12.0, 1.0 / safe ** 2 - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(safe)))
+    return np.eye(3) - 0.5 * K + coef[:, None, None] * (K @ K)
+
+
+def _residual(model: _CalibratedArm, q, idx, p_target, R_target):
+    """Residual r (M, m) [m] and its Jacobian (M, m, n); m = 3, or 6 with orientations."""
+    p, R, Jp, Jw = model(q, idx)
+    r = p - p_target[idx]
+    if R_target is None:
+        return r, Jp
+    theta = _log3(R @ np.transpose(R_target[idx], (0, 2, 1)))
+    L = ORIENTATION_LENGTH_M
+    Jr = L * (_left_jacobian_inverse(theta) @ Jw)
+    return np.concatenate([r, L * theta], axis=1), np.concatenate([Jp, Jr], axis=1)
+
+
+def _step(J, r, q, z, free, lam, gamma, lo, hi):
+    """The damped minimum-distance step (module docstring) toward ``q + z`` with the active set
+    of the limits."""
+    M, m, n = J.shape
+    eye = np.eye(m)
+    for _ in range(2):                           # once more with the joints the limits stop frozen
+        Jf = J * free[:, None, :]
+        zf = z * free * gamma[:, None]
+        A = Jf @ np.transpose(Jf, (0, 2, 1)) + lam[:, None, None] * eye
+        rhs = -r - np.einsum("kmn,kn->km", Jf, zf)
+        d = np.einsum("kmn,km->kn", Jf, np.linalg.solve(A, rhs[..., None])[..., 0]) + zf
+        out = free & (((q <= lo) & (d < 0)) | ((q >= hi) & (d > 0)))
+        if not out.any():
+            break
+        free = free & ~out
+    return d
+
+
+def _solve(model, p_target, R_target, q0, pull, free, lo, hi, max_iter):
+    """Batched damped Gauss-Newton from ``q0``; returns q, residual vectors, Jacobians, iterations."""
+    N = len(q0)
+    q = q0.copy()
+    idx = np.arange(N)
+    r, J = _residual(model, q, idx, p_target, R_target)
+    phi = np.einsum("km,km->k", r, r)
+    lam = np.full(N, LAMBDA0)
+    gamma = np.ones(N)
+    done = np.zeros(N, dtype=bool)
+    iters = np.zeros(N, dtype=int)
+    for _ in range(max_iter):
+        act = np.flatnonzero(~done)
+        if not len(act):
+            break
+        d = _step(J[act], r[act], q[act], pull[act] - q[act], free[act], lam[act], gamma[act], lo, hi)
+        q_t = np.clip(q[act] + d, lo, hi)
+        r_t, J_t = _residual(model, q_t, act, p_target, R_target)
+        phi_t = np.einsum("km,km->k", r_t, r_t)
+        iters[act] += 1
+        acc = (phi_t < phi[act]) | (phi_t <= ACCEPT_M ** 2)
+        a, rej = act[acc], act[~acc]
+        moved = np.max(np.abs(q_t[acc] - q[a]), axis=1) if len(a) else np.zeros(0)
+        q[a], r[a], J[a], phi[a] = q_t[acc], r_t[acc], J_t[acc], phi_t[acc]
+        lam[a] = np.maximum(lam[a] / 10.0, LAMBDA_MIN)
+        gamma[a] = 1.0
+        lam[rej] *= 10.0
+        gamma[rej] = 0.0
+        done[a[moved < STEP_TOL]] = True
+        done[rej[lam[rej] > LAMBDA_MAX]] = True
+    return q, r, J, iters
+
+
+def _status(r, J, q, free, lo, hi, tolerance, has_rot):
+    """Status per target and the joints at a limit that stop the residual from decreasing."""
+    pos = np.linalg.norm(r[:, :3], axis=1)
+    ok = pos <= tolerance
+    if has_rot:
+        ok &= np.linalg.norm(r[:, 3:], axis=1) <= tolerance
+    g = np.einsum("kmn,km->kn", J, r)            # gradient of |r|^2 / 2: descent is -g
+    eps = 1e-12 * np.maximum(1.0, np.abs(hi - lo))
+    at_limit = free & (((q <= lo + eps) & (g > 0)) | ((q >= hi - eps) & (g < 0)))
+    status = np.where(ok, "ok", np.where(at_limit.any(axis=1), "limit", "unreachable"))
+    return status.astype("<U11"), at_limit & ~ok[:, None]
+
+
+def compensate(cal, targets, q_near=None, *, rotation=None, station=None, frame: str = "tracker",
+               temp_c=None, direction=None, fixed: dict | None = None,
+               tolerance_m: float = DEFAULT_TOLERANCE_M, max_iter: int = 50, seed: int = 0) -> Compensation:
+    """Joint commands that put the calibrated robot's point on each target (module docstring).
+
+    Parameters
+    ----------
+    cal : Calibration
+    targets : ndarray, shape (N, 3) [m]
+        Target points in ``frame``.
+    q_near : ndarray, shape (N, n) [rad], optional
+        Nominal commands to stay closest to (and to start from). Without them the solve starts
+        at the middle of the joint ranges, stays closest to it, and retries the targets it does
+        not reach from :data:`RESTARTS` seeded random configurations.
+    rotation : ndarray, shape (N, 3, 3), optional
+        Target orientations of the probe frame in ``frame`` (full-pose targets): the calibrated
+        probe frame when the calibration fitted orientations, else the tip frame.
+    station : str or sequence of str, optional
+        Tracker station of each target (the first by default); unused in the base frame.
+    frame : {"tracker", "base"}
+    temp_c : float or ndarray, shape (N,) [deg C], optional
+        Needed when the calibration has a thermal effect.
+    direction : ndarray, shape (N, n), optional
+        Approach direction of each joint (-1/0/1) for backlash; else from the order of the
+        starting commands, with a warning (as :meth:`Calibration.predict`).
+    fixed : dict[int, float], optional
+        Held joints, 1-based joint -> value [rad]: they never move.
+    tolerance_m : float [m]
+        Residual below which a target is ``ok``.
+    max_iter : int
+    seed : int
+        Seeds the restarts (only without ``q_near``).
+
+    Returns
+    -------
+    Compensation
+    """
+    robot = cal.model.robot
+    n = robot.n_joints
+    lo, hi = np.asarray(robot.lower, dtype=float), np.asarray(robot.upper, dtype=float)
+    p_t = np.atleast_2d(np.asarray(targets, dtype=float))
+    if p_t.ndim != 2 or p_t.shape[1] != 3 or not np.all(np.isfinite(p_t)):
+        raise CalibrationError(f"expected finite target points of shape (N, 3) [m], got shape {p_t.shape}")
+    N = len(p_t)
+    if frame not in ("tracker", "base"):
+        raise CalibrationError(f"unknown frame {frame!r}; expected 'tracker' or 'base'")
+    R_t = None
+    if rotation is not None:
+        R_t = np.asarray(rotation, dtype=float).reshape(-1, 3, 3)
+        if len(R_t) != N:
+            raise CalibrationError(f"{len(R_t)} target orientations for {N} target points")
+    fixed = dict(fixed or {})
+    for j, v in fixed.items():
+        if not 1 <= int(j) <= n:
+            raise CalibrationError(f"fixed joint {j}: the robot has joints 1..{n}")
+        if not lo[j - 1] <= v <= hi[j - 1]:
+            raise CalibrationError(f"fixed joint {j} = {v!r} is outside its limits [{lo[j - 1]:.6g}, {hi[j - 1]:.6g}]")
+    mid = np.clip((lo + hi) / 2, lo, hi)
+    if q_near is not None:
+        q_near = np.atleast_2d(np.asarray(q_near, dtype=float))
+        if q_near.shape != (N, n):
+            raise CalibrationError(f"expected q_near of shape ({N}, {n}), got {q_near.shape}")
+        pull = q_near.copy()
+    else:
+        pull = np.broadcast_to(mid, (N, n)).copy()
+    free = np.ones((N, n), dtype=bool)
+    for j, v in fixed.items():
+        pull[:, j - 1] = v
+        free[:, j - 1] = False
+    q0 = np.clip(pull, lo, hi)
+    # stations, temperatures, directions validated once (the directions from the starting order)
+    poses = cal.poses(q0, None if frame == "base" else station, temp_c, direction)
+    S = len(cal.model.stations)
+    if frame == "tracker":                      # the targets into the base frame of their station
+        reg = cal.x[: 6 * S].reshape(S, 6)
+        R_s = np.array([pin.exp3(w) for w in reg[:, 3:]])[poses.station]
+        p_base = np.einsum("kji,kj->ki", R_s, p_t - reg[poses.station, :3])
+        R_base = None if R_t is None else np.transpose(R_s, (0, 2, 1)) @ R_t
+    else:
+        p_base, R_base = p_t, R_t
+    model = _CalibratedArm(cal, poses)
+    q, r, J, iters = _solve(model, p_base, R_base, q0, pull, free, lo, hi, max_iter)
+    status, at_limit = _status(r, J, q, free, lo, hi, tolerance_m, R_t is not None)
+    if q_near is None:
+        rng = np.random.default_rng(seed)
+        for _ in range(RESTARTS):
+            miss = np.flatnonzero(status != "ok")
+            if not len(miss):
+                break
+            start = rng.uniform(lo, hi, (len(miss), n))
+            start[~free[miss]] = q0[miss][~free[miss]]
+            sub = _CalibratedArm(cal, poses.subset(miss))
+            q2, r2, J2, it2 = _solve(sub, p_base[miss], None if R_base is None else R_base[miss], start,
+                                     pull[miss], free[miss], lo, hi, max_iter)
+            st2, lim2 = _status(r2, J2, q2, free[miss], lo, hi, tolerance_m, R_t is not None)
+            better = np.einsum("km,km->k", r2, r2) < np.einsum("km,km->k", r[miss], r[miss])
+            k = miss[better]
+            q[k], r[k], J[k], status[k], at_limit[k] = q2[better], r2[better], J2[better], st2[better], lim2[better]
+            iters[miss] += it2
+    point_base = r[:, :3] + p_base
+    if frame == "tracker":
+        point = np.einsum("kij,kj->ki", R_s, point_base) + reg[poses.station, :3]
+    else:
+        point = point_base
+    res_rad = None if R_t is None else np.linalg.norm(r[:, 3:], axis=1) / ORIENTATION_LENGTH_M
+    return Compensation(q=q, q_near=q_near, point=point, residual_m=np.linalg.norm(r[:, :3], axis=1),
+                        residual_rad=res_rad, status=status, at_limit=at_limit, iterations=iters, frame=frame)
+
+
+def cartesian_targets(cal, q, tcp=None) -> tuple[np.ndarray, np.ndarray]:
+    """Cartesian targets to send a controller that runs its own nominal model (pre-distortion).
+
+    Parameters
+    ----------
+    cal : Calibration
+    q : ndarray, shape (N, n) [rad]
+        Compensated commands (:attr:`Compensation.q`).
+    tcp : array_like, shape (3,) [m], optional
+        The controller's tool centre point in the tip frame; the calibrated tool point (the
+        point the targets refer to) by default.
+
+    Returns
+    -------
+    p : ndarray, shape (N, 3) [m]
+        The nominal forward kinematics (the URDF without calibration) of the TCP at ``q``, in
+        the robot's base frame (the URDF root: the frame of the controller's own model).
+    R : ndarray, shape (N, 3, 3)
+        The nominal tip rotation at ``q`` (times the calibrated probe rotation when the
+        calibration fitted orientations), same frame.
+    """
+    robot = cal.model.robot
+    arm = cal.model
+    x = np.asarray(cal.x, dtype=float)
+    tcp = x[arm.tool_slice] if tcp is None else np.asarray(tcp, dtype=float)
+    S = len(arm.stations)
+    R_tool = pin.exp3(x[6 * S + 3: 6 * S + 6]) if arm.orientation else np.eye(3)
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    data = robot.model.createData()
+    p = np.empty((len(q), 3))
+    R = np.empty((len(q), 3, 3))
+    for k, qk in enumerate(q):
+        pin.framesForwardKinematics(robot.model, data, qk)
+        oMf = data.oMf[robot.tip_id]
+        p[k] = oMf.act(tcp)
+        R[k] = oMf.rotation @ R_tool
+    return p, R
