@@ -1,4 +1,4 @@
-"""``python -m manipcal``: calibrate, predict, identifiability, simulate, inspect.
+"""``python -m manipcal``: calibrate, predict, compensate, identifiability, simulate, inspect.
 
 Thin: parse, call the library, print. Errors in the input print one clear line and exit 2; the
 library's warnings (:class:`manipcal.errors.CalibrationWarning`) print as ``warning: ...`` lines.
@@ -148,6 +148,92 @@ def cmd_predict(args) -> int:
     return 0
 
 
+def _fixed_joints(items, n_joints: int | None = None) -> dict[int, float]:
+    """``--fix J=V`` options -> {joint (1-based): value [rad]}."""
+    from .errors import CalibrationError
+
+    out = {}
+    for item in items or []:
+        j, sep, v = item.partition("=")
+        try:
+            joint, value = int(j), float(v)
+        except ValueError:
+            joint = None
+        if not sep or joint is None or (n_joints is not None and not 1 <= joint <= n_joints):
+            raise CalibrationError(f"--fix {item!r}: expected JOINT=VALUE with JOINT in 1.."
+                                   f"{n_joints or 'n'} and VALUE in rad, e.g. 3=0")
+        out[joint] = value
+    return out
+
+
+def cmd_compensate(args) -> int:
+    from types import SimpleNamespace
+
+    from .calibration import load_calibration
+    from .compensate import cartesian_targets
+    from .errors import CalibrationError
+    from .io import write_csv_atomic
+    from .tracker import euler_xyz_deg_from_rotation, read_targets_csv
+
+    cal = load_calibration(args.calibration)
+    robot = cal.model.robot
+    n = robot.n_joints
+    fixed = _fixed_joints(args.fix, n)
+    tcp = None
+    if args.tcp is not None:
+        try:
+            tcp = np.array([float(v) for v in args.tcp.split(",")]) * 1e-3
+        except ValueError:
+            tcp = np.zeros(0)
+        if tcp.shape != (3,):
+            raise CalibrationError(f"--tcp {args.tcp!r}: expected X,Y,Z [mm] in the tip frame")
+    out = Path(args.out)
+    if out.exists() and out.resolve() == Path(args.targets).resolve():
+        raise CalibrationError(f"{out}: this is the input file; manipcal never overwrites an input")
+    data = read_targets_csv(args.targets, n, robot.lower, robot.upper, limit_tol=args.limit_tolerance,
+                            joint_types=robot.joint_types())
+    if args.station is not None:
+        station = args.station
+    else:   # no station column (read as "0") on a calibration without a station "0": its first
+        no_column = np.all(data.station == "0") and "0" not in cal.model.stations
+        station = None if no_column else data.station
+    comp = cal.compensate(data.p, data.q, rotation=data.rot, station=None if args.frame == "base" else station,
+                          frame=args.frame, temp_c=data.temp_c, direction=data.direction, fixed=fixed,
+                          tolerance_m=args.tolerance_mm * 1e-3)
+    header, cols = [], []
+    if args.mode == "cartesian":
+        p_nom, R_nom = cartesian_targets(cal, comp.q, tcp)
+        header += ["x", "y", "z", "rx", "ry", "rz"]
+        cols += [p_nom * 1e3, euler_xyz_deg_from_rotation(R_nom)]
+    header += [f"q{j}" for j in range(1, n + 1)] + [f"dq{j}" for j in range(1, n + 1)] + ["residual_mm"]
+    dq = comp.dq if comp.dq is not None else np.full((data.n, n), np.nan)
+    cols += [comp.q, dq, comp.residual_m[:, None] * 1e3]
+    if comp.residual_rad is not None:
+        header.append("residual_deg")
+        cols.append(np.degrees(comp.residual_rad)[:, None])
+    table = np.hstack(cols)
+    limits = [";".join(str(j + 1) for j in np.flatnonzero(row)) for row in comp.at_limit]
+    rows = [[("" if np.isnan(v) else repr(float(v))) for v in values] + [st, lim]
+            for values, st, lim in zip(table, comp.status, limits)]
+    write_csv_atomic(out, header + ["status", "limit_joints"], rows)
+    counts = {k: int(np.sum(comp.status == k)) for k in ("ok", "limit", "unreachable")}
+    what = ("Cartesian targets for the controller's nominal model (robot base frame, mm / deg XYZ), "
+            "with the joint commands") if args.mode == "cartesian" else "joint commands"
+    print(f"wrote {data.n} {what} to {out}: {counts['ok']} ok, {counts['limit']} limit, "
+          f"{counts['unreachable']} unreachable (tolerance {args.tolerance_mm:g} mm; the residual is the "
+          f"calibrated model's prediction)")
+    if comp.dq is not None:
+        moved = np.abs(comp.dq).max(axis=1)
+        print(f"change from the given commands: median {np.degrees(np.median(moved)):.4f} deg, "
+              f"max {np.degrees(moved.max()):.4f} deg (largest joint change per target)")
+    bad = np.flatnonzero(~comp.ok)
+    if len(bad):
+        shown = ", ".join(f"row {data.rows[k]} ({comp.status[k]}, {comp.residual_m[k] * 1e3:.3f} mm)" for k in bad[:10])
+        print(f"warning: {len(bad)} target(s) not reached: {shown}" + (" ..." if len(bad) > 10 else ""))
+    _check_coverage(cal, SimpleNamespace(q=comp.q, temp_c=data.temp_c, rows=data.rows, source=data.source), out)
+    return 0
+
+
 def cmd_identifiability(args) -> int:
     from .arm import ArmModel
     from .effects import ErrorFrames, PoseSet, error_frame_names
@@ -190,10 +276,7 @@ def cmd_simulate(args) -> int:
         name, _, rest = item.partition("@")
         j, _, v = rest.partition("=")
         kw.setdefault(name, {})[int(j)] = float(v)
-    q_fixed = {}
-    for item in args.fix or []:
-        j, _, v = item.partition("=")
-        q_fixed[int(j)] = float(v)
+    q_fixed = _fixed_joints(args.fix, robot.n_joints)
     if args.harmonics:
         kw["harmonics"] = tuple(int(h) for h in args.harmonics.split(","))
     spec = SimSpec(n_poses=args.poses, seed=args.seed, q_fixed=q_fixed,
@@ -270,6 +353,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame", choices=("tracker", "base"), default="tracker")
     p.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
     p.set_defaults(func=cmd_predict)
+
+    m = sub.add_parser("compensate", help="joint commands that put the tool on targets, with a calibration")
+    m.add_argument("calibration")
+    m.add_argument("targets", help="CSV: x, y, z [mm]; optional rx, ry, rz [deg] (full-pose targets), q1..qN "
+                                   "[rad] (the nominal command to stay near), station, temp_c, dir1..dirN")
+    m.add_argument("--out", required=True,
+                   help="commands CSV: q1..qN [rad], dq1..dqN (change from the given command), residual_mm "
+                        "(the calibrated model's), status (ok, limit, unreachable), limit_joints")
+    m.add_argument("--frame", choices=("tracker", "base"), default="tracker", help="frame of the targets")
+    m.add_argument("--fix", action="append", help="hold a joint: JOINT=VALUE [rad], e.g. 3=0 (repeatable)")
+    m.add_argument("--station", default=None,
+                   help="tracker station of every target (default: the station column, else the first)")
+    m.add_argument("--tolerance-mm", type=float, default=1e-3,
+                   help="residual below which a target is ok [mm] (default 0.001)")
+    m.add_argument("--mode", choices=("joint", "cartesian"), default="joint",
+                   help="cartesian: also write x, y, z [mm], rx, ry, rz [deg] to send a controller that runs its "
+                        "own nominal model (the nominal forward kinematics of the compensated joints, robot base "
+                        "frame)")
+    m.add_argument("--tcp", default=None,
+                   help="cartesian mode: the controller's TCP in the tip frame, X,Y,Z [mm] (default: the "
+                        "calibrated tool point)")
+    m.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
+    m.set_defaults(func=cmd_compensate)
 
     i = sub.add_parser("identifiability", help="identifiable error-frame parameters")
     i.add_argument("data", nargs="?", default=None, help="tracker CSV (default: 200 random configurations)")

@@ -626,21 +626,22 @@ def gravity_torque(robot: Robot, q: np.ndarray, pi: np.ndarray, joint: int,
 def gravity_rate_models(model: pin.Model, pi: np.ndarray) -> list:
     """The models whose gravity derivatives sum to those of ``pi``: ``[(model, data, sign)]``.
 
-    Pinocchio's ``computeGeneralizedGravityDerivatives`` goes wrong on a body of negative or
-    nearly zero mass (a fitted compliance basis is a free combination, :func:`gravity_model`:
-    a -2e-5 kg rad/(N m) body gave derivatives of 1e8 where central differences gave 1e-3). Gravity
-    is linear in ``pi``, so when a body's mass is below 1e-3 of the largest, ``pi`` is taken as
-    ``(pi + s) - s`` with ``s`` a point mass of ``|m_k| + max |m|`` at each body's origin: both
-    terms have positive masses and bounded levers.
+    Pinocchio's ``computeGeneralizedGravityDerivatives`` goes wrong on a body of negative, zero
+    or nearly zero mass, whose lever ``h / m`` is huge (a fitted compliance basis is a free
+    combination, :func:`gravity_model`: a -2e-5 kg rad/(N m) body gave derivatives of 1e8 where
+    central differences gave 1e-3; a fit with the mass columns eliminated has no mass at all).
+    Gravity is linear in ``pi``, so then ``pi`` is taken as ``(pi + s) - s`` with ``s`` a point
+    mass at each body's origin of ``|m_k| + max(max |m|, max |h| / 1 m)``: both terms have
+    positive masses and levers below ~1 m.
     """
     rows = np.asarray(pi, dtype=float).reshape(-1, 10)
-    m = rows[:, 0]
-    big = max(float(np.max(np.abs(m))), 1e-300)
-    if np.all(m > 1e-3 * big):
+    m, h = rows[:, 0], np.linalg.norm(rows[:, 1:4], axis=1)
+    scale = max(float(np.max(np.abs(m))), float(np.max(h)) / 1.0, 1e-300)   # [kg]; h / (1 m)
+    if np.all(m > 1e-3 * scale) and np.all(h < 10.0 * m):
         gm = gravity_model(model, pi)
         return [(gm, gm.createData(), 1.0)]
     shift = np.zeros_like(rows)
-    shift[:, 0] = np.abs(m) + big
+    shift[:, 0] = np.abs(m) + scale
     out = []
     for part, sign in ((rows + shift, 1.0), (shift, -1.0)):
         gm = gravity_model(model, part.ravel())

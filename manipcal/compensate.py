@@ -42,10 +42,10 @@ Orientation residuals are the rotation vector ``log3(R R_target^T)`` (base frame
 :data:`ORIENTATION_LENGTH_M`, their Jacobian through the inverse left Jacobian of SO(3).
 
 **Status.** ``ok``: the calibrated model puts the point within ``tolerance`` of the target
-(and the orientation within ``tolerance / ORIENTATION_LENGTH_M``); ``limit``: not ok and a
-joint at its limit stops the residual from decreasing (the target needs a joint beyond it);
-``unreachable``: not ok otherwise (out of reach, or a held joint makes it so), the residual
-is the distance left. Targets out of reach are reported, never silently approximated.
+(and the orientation within ``tolerance / ORIENTATION_LENGTH_M``); ``limit``: not ok, but reached
+when the joint limits are lifted (a second solve from where the first stopped): the target
+needs the joints listed in ``at_limit`` beyond their limits; ``unreachable``: not even then
+(out of reach, or the held joints make it so), the residual is the distance left. Targets out of reach are reported, never silently approximated.
 
 **Cartesian pre-distortion** (:func:`cartesian_targets`): for a controller that takes only
 Cartesian targets on its own nominal model, the target to send is the nominal forward
@@ -105,7 +105,7 @@ class Compensation:
     status : ndarray of str, shape (N,)
         ``ok``, ``limit`` or ``unreachable`` (module docstring).
     at_limit : ndarray of bool, shape (N, n)
-        Joints at a limit that stop the residual from decreasing.
+        For status ``limit``: the joints the target needs beyond their limits.
     iterations : ndarray of int, shape (N,)
     frame : str
         The targets' frame, ``tracker`` or ``base``.
@@ -206,6 +206,9 @@ def _left_jacobian_inverse(theta: np.ndarray) -> np.ndarray:
 def _residual(model: _CalibratedArm, q, idx, p_target, R_target):
     """Residual r (M, m) [m] and its Jacobian (M, m, n); m = 3, or 6 with orientations."""
     p, R, Jp, Jw = model(q, idx)
+    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(Jp)) and np.all(np.isfinite(Jw))):
+        raise CalibrationError("the calibrated model's prediction or Jacobian is not finite at some commands: "
+                               "the calibration cannot be inverted there")
     r = p - p_target[idx]
     if R_target is None:
         return r, Jp
@@ -266,17 +269,12 @@ def _solve(model, p_target, R_target, q0, pull, free, lo, hi, max_iter):
     return q, r, J, iters
 
 
-def _status(r, J, q, free, lo, hi, tolerance, has_rot):
-    """Status per target and the joints at a limit that stop the residual from decreasing."""
-    pos = np.linalg.norm(r[:, :3], axis=1)
-    ok = pos <= tolerance
+def _reached(r, tolerance, has_rot) -> np.ndarray:
+    """True where the residual is within the tolerance (position, and orientation x L)."""
+    ok = np.linalg.norm(r[:, :3], axis=1) <= tolerance
     if has_rot:
         ok &= np.linalg.norm(r[:, 3:], axis=1) <= tolerance
-    g = np.einsum("kmn,km->kn", J, r)            # gradient of |r|^2 / 2: descent is -g
-    eps = 1e-12 * np.maximum(1.0, np.abs(hi - lo))
-    at_limit = free & (((q <= lo + eps) & (g > 0)) | ((q >= hi - eps) & (g < 0)))
-    status = np.where(ok, "ok", np.where(at_limit.any(axis=1), "limit", "unreachable"))
-    return status.astype("<U11"), at_limit & ~ok[:, None]
+    return ok
 
 
 def compensate(cal, targets, q_near=None, *, rotation=None, station=None, frame: str = "tracker",
@@ -360,24 +358,39 @@ def compensate(cal, targets, q_near=None, *, rotation=None, station=None, frame:
     else:
         p_base, R_base = p_t, R_t
     model = _CalibratedArm(cal, poses)
-    q, r, J, iters = _solve(model, p_base, R_base, q0, pull, free, lo, hi, max_iter)
-    status, at_limit = _status(r, J, q, free, lo, hi, tolerance_m, R_t is not None)
+    q, r, _, iters = _solve(model, p_base, R_base, q0, pull, free, lo, hi, max_iter)
+    has_rot = R_t is not None
+    ok = _reached(r, tolerance_m, has_rot)
     if q_near is None:
         rng = np.random.default_rng(seed)
         for _ in range(RESTARTS):
-            miss = np.flatnonzero(status != "ok")
+            miss = np.flatnonzero(~ok)
             if not len(miss):
                 break
             start = rng.uniform(lo, hi, (len(miss), n))
             start[~free[miss]] = q0[miss][~free[miss]]
             sub = _CalibratedArm(cal, poses.subset(miss))
-            q2, r2, J2, it2 = _solve(sub, p_base[miss], None if R_base is None else R_base[miss], start,
-                                     pull[miss], free[miss], lo, hi, max_iter)
-            st2, lim2 = _status(r2, J2, q2, free[miss], lo, hi, tolerance_m, R_t is not None)
+            q2, r2, _, it2 = _solve(sub, p_base[miss], None if R_base is None else R_base[miss], start,
+                                    pull[miss], free[miss], lo, hi, max_iter)
             better = np.einsum("km,km->k", r2, r2) < np.einsum("km,km->k", r[miss], r[miss])
             k = miss[better]
-            q[k], r[k], J[k], status[k], at_limit[k] = q2[better], r2[better], J2[better], st2[better], lim2[better]
+            q[k], r[k] = q2[better], r2[better]
+            ok[k] = _reached(r2[better], tolerance_m, has_rot)
             iters[miss] += it2
+    # not reached: would the calibrated model reach it with the limits lifted? then "limit",
+    # with the joints that solution puts beyond them; else "unreachable"
+    status = np.where(ok, "ok", "unreachable").astype("<U11")
+    at_limit = np.zeros((N, n), dtype=bool)
+    miss = np.flatnonzero(~ok)
+    if len(miss):
+        inf = np.full(n, np.inf)
+        sub = _CalibratedArm(cal, poses.subset(miss))
+        q_u, r_u, _, _ = _solve(sub, p_base[miss], None if R_base is None else R_base[miss], q[miss],
+                                pull[miss], free[miss], -inf, inf, max_iter)
+        beyond = (q_u < lo) | (q_u > hi)
+        need = _reached(r_u, tolerance_m, has_rot) & beyond.any(axis=1)
+        status[miss[need]] = "limit"
+        at_limit[miss[need]] = beyond[need]
     point_base = r[:, :3] + p_base
     if frame == "tracker":
         point = np.einsum("kij,kj->ki", R_s, point_base) + reg[poses.station, :3]

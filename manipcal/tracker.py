@@ -44,6 +44,9 @@ __all__ = [
     "LIMIT_TOLERANCE",
     "parse_limit_tolerance",
     "read_tracker_csv",
+    "read_joint_csv",
+    "TargetData",
+    "read_targets_csv",
     "write_tracker_csv",
     "check_enough_poses",
     "rotation_from_euler_xyz_deg",
@@ -446,6 +449,59 @@ def _read_joints(table: _Table, q_cols, lower, upper, limit_tol, joint_types=Non
 
 
 
+def _rotation_header(table: _Table) -> bool:
+    """True when the file has rx, ry and rz; an error when it has only some."""
+    has_rot = [c in table.col for c in _ROT]
+    if any(has_rot) and not all(has_rot):
+        absent = [c for c, h in zip(_ROT, has_rot) if not h]
+        raise table.error(None, absent[0], f"the orientation needs rx, ry and rz; missing "
+                                           f"{', '.join(absent)}")
+    return all(has_rot)
+
+
+def _direction_header(table: _Table, n_joints: int) -> bool:
+    """True when the file has dir1..dirN; an error when it has some, or more."""
+    dir_idx = sorted(int(m.group(1)) for m in map(_DIR_RE.match, table.header) if m)
+    if dir_idx and dir_idx != list(range(1, n_joints + 1)):
+        surplus = [j for j in dir_idx if j > n_joints or j < 1]
+        if surplus:
+            raise table.error(None, f"dir{surplus[0]}",
+                              f"the robot has {n_joints} joints, the file has "
+                              f"dir1..dir{max(dir_idx)}")
+        absent = [j for j in range(1, n_joints + 1) if j not in dir_idx]
+        raise table.error(None, f"dir{absent[0]}",
+                          f"approach directions need dir1..dir{n_joints}; missing "
+                          f"{', '.join(f'dir{j}' for j in absent)}")
+    return bool(dir_idx)
+
+
+def _station_and_temperature(table: _Table) -> tuple[np.ndarray, np.ndarray | None]:
+    station = (table.text("station", "a station name") if "station" in table.col
+               else np.full(len(table.rows), "0"))
+    temp_c = table.numbers("temp_c", "a temperature in deg C") if "temp_c" in table.col else None
+    return station, temp_c
+
+
+def _rotations(table: _Table) -> np.ndarray:
+    """(N, 3, 3) from the rx, ry, rz columns [deg, intrinsic XYZ]."""
+    return rotation_from_euler_xyz_deg(*[table.numbers(c, "an angle in deg") for c in _ROT])
+
+
+def _directions(table: _Table, n_joints: int) -> np.ndarray:
+    """(N, n) approach directions from dir1..dirN, each +1, -1 or 0."""
+    direction = np.empty((len(table.rows), n_joints))
+    for j in range(n_joints):
+        name = f"dir{j + 1}"
+        values = table.numbers(name, "+1, -1 or 0")
+        bad = ~np.isin(values, (-1.0, 0.0, 1.0))
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise table.error(table.rows[k], name, f"{float(values[k])!r} is not an approach "
+                                                   f"direction, expected +1, -1 or 0")
+        direction[:, j] = values
+    return direction
+
+
 def read_tracker_csv(path, n_joints: int, lower=None, upper=None, *,
                      limit_tol=LIMIT_TOLERANCE, joint_types=None) -> TrackerData:
     """Read a canonical tracker CSV (see the module docstring for the columns).
@@ -491,47 +547,17 @@ def read_tracker_csv(path, n_joints: int, lower=None, upper=None, *,
         raise table.error(None, missing[0],
                           f"missing column(s) {', '.join(missing)}; the file has {table.header}; "
                           f"expected {_expected_columns(n_joints)}")
-    has_rot = [c in table.col for c in _ROT]
-    if any(has_rot) and not all(has_rot):
-        absent = [c for c, h in zip(_ROT, has_rot) if not h]
-        raise table.error(None, absent[0], f"the orientation needs rx, ry and rz; missing "
-                                           f"{', '.join(absent)}")
-    dir_idx = sorted(int(m.group(1)) for m in map(_DIR_RE.match, table.header) if m)
-    if dir_idx and dir_idx != list(range(1, n_joints + 1)):
-        surplus = [j for j in dir_idx if j > n_joints or j < 1]
-        if surplus:
-            raise table.error(None, f"dir{surplus[0]}",
-                              f"the robot has {n_joints} joints, the file has "
-                              f"dir1..dir{max(dir_idx)}")
-        absent = [j for j in range(1, n_joints + 1) if j not in dir_idx]
-        raise table.error(None, f"dir{absent[0]}",
-                          f"approach directions need dir1..dir{n_joints}; missing "
-                          f"{', '.join(f'dir{j}' for j in absent)}")
+    has_rot = _rotation_header(table)
+    dir_idx = _direction_header(table, n_joints)
 
     q = _read_joints(table, q_cols, lower, upper, limit_tol, joint_types)
 
     p_mm = np.column_stack([table.numbers(c, "a position in mm") for c in _POS])
     _check_millimetres(table, p_mm)
 
-    station = (table.text("station", "a station name") if "station" in table.col
-               else np.full(len(table.rows), "0"))
-    temp_c = table.numbers("temp_c", "a temperature in deg C") if "temp_c" in table.col else None
-    rot = None
-    if all(has_rot):
-        euler = [table.numbers(c, "an angle in deg") for c in _ROT]
-        rot = rotation_from_euler_xyz_deg(*euler)
-    direction = None
-    if dir_idx:
-        direction = np.empty((len(table.rows), n_joints))
-        for j in range(n_joints):
-            name = f"dir{j + 1}"
-            values = table.numbers(name, "+1, -1 or 0")
-            bad = ~np.isin(values, (-1.0, 0.0, 1.0))
-            if bad.any():
-                k = int(np.argmax(bad))
-                raise table.error(table.rows[k], name, f"{float(values[k])!r} is not an approach "
-                                                       f"direction, expected +1, -1 or 0")
-            direction[:, j] = values
+    station, temp_c = _station_and_temperature(table)
+    rot = _rotations(table) if has_rot else None
+    direction = _directions(table, n_joints) if dir_idx else None
 
     return TrackerData(q=q, p=p_mm * 1e-3, station=station, temp_c=temp_c, rot=rot,
                        direction=direction, source=str(path), rows=np.asarray(table.rows, int))
@@ -556,13 +582,80 @@ def read_joint_csv(path, n_joints: int, lower=None, upper=None, *,
     p = np.full((N, 3), np.nan)
     if all(c in table.col for c in _POS):
         p = np.column_stack([table.numbers(c, "a position in mm") for c in _POS]) * 1e-3
-    station = table.text("station", "a station name") if "station" in table.col else np.full(N, "0")
-    temp_c = table.numbers("temp_c", "a temperature in deg C") if "temp_c" in table.col else None
-    direction = None
-    if all(f"dir{k}" in table.col for k in range(1, n_joints + 1)):
-        direction = np.column_stack([table.numbers(f"dir{k}", "+1, -1 or 0") for k in range(1, n_joints + 1)])
+    station, temp_c = _station_and_temperature(table)
+    direction = _directions(table, n_joints) if _direction_header(table, n_joints) else None
     return TrackerData(q=q, p=p, station=station, temp_c=temp_c, rot=None, direction=direction,
                        source=str(path), rows=np.asarray(table.rows, int))
+
+
+@dataclass(frozen=True)
+class TargetData:
+    """Targets read by :func:`read_targets_csv`.
+
+    Attributes
+    ----------
+    p : ndarray, shape (N, 3) [m]
+        Target points.
+    rot : ndarray, shape (N, 3, 3) or None
+        Target orientations (full-pose targets), when the file has rx, ry, rz.
+    q : ndarray, shape (N, n) [rad] or None
+        The nominal commands to stay near, when the file has q1..qN.
+    station, temp_c, direction, source, rows
+        As :class:`TrackerData`.
+    """
+
+    p: np.ndarray
+    rot: np.ndarray | None
+    q: np.ndarray | None
+    station: np.ndarray
+    temp_c: np.ndarray | None
+    direction: np.ndarray | None
+    source: str
+    rows: np.ndarray
+
+    @property
+    def n(self) -> int:
+        """Number of targets N."""
+        return int(self.p.shape[0])
+
+
+def read_targets_csv(path, n_joints: int, lower=None, upper=None, *,
+                     limit_tol=LIMIT_TOLERANCE, joint_types=None) -> TargetData:
+    """Read compensation targets (input of ``manipcal compensate``).
+
+    Columns: ``x, y, z`` [mm] (required); optional ``rx, ry, rz`` [deg, intrinsic XYZ, all three]
+    for full-pose targets, ``q1..qN`` [rad] (or ``_deg``) the nominal commands to stay near
+    (all of them), ``station``, ``temp_c``, ``dir1..dirN``, with the rules (and parameters) of
+    :func:`read_tracker_csv`.
+
+    Returns
+    -------
+    TargetData
+
+    Raises
+    ------
+    CalibrationError
+        Naming file, row and column, as :func:`read_tracker_csv`.
+    """
+    n_joints = int(n_joints)
+    table = _read_table(path, n_joints)
+    missing = [c for c in _POS if c not in table.col]
+    if missing:
+        raise table.error(None, missing[0],
+                          f"missing column(s) {', '.join(missing)}; the file has {table.header}; expected "
+                          f"x, y, z [mm]; optional rx, ry, rz [deg], q1..q{n_joints} [rad] (the nominal "
+                          f"command), station, temp_c, dir1..dir{n_joints}")
+    has_rot = _rotation_header(table)
+    has_dir = _direction_header(table, n_joints)
+    q = None
+    if any(_Q_RE.match(name) for name in table.header):
+        q = _read_joints(table, _joint_columns(table, n_joints), lower, upper, limit_tol, joint_types)
+    p_mm = np.column_stack([table.numbers(c, "a position in mm") for c in _POS])
+    _check_millimetres(table, p_mm)
+    station, temp_c = _station_and_temperature(table)
+    return TargetData(p=p_mm * 1e-3, rot=_rotations(table) if has_rot else None, q=q, station=station,
+                      temp_c=temp_c, direction=_directions(table, n_joints) if has_dir else None,
+                      source=str(path), rows=np.asarray(table.rows, int))
 
 
 # --- writing ----------------------------------------------------------------------------------
