@@ -28,15 +28,22 @@ Checked against central differences of :meth:`Calibration.predict` in the tests.
 **Solver.** Damped Gauss-Newton (Levenberg-Marquardt), batched over targets: with ``r`` the
 residual, ``J`` its Jacobian on the free joints and ``z = q_near - q``, the step
 
-    d = J^T (J J^T + lam I)^{-1} (-r - J z) + z
+    d = J^T (J J^T + lam I)^{-1} (-r) + (I - J^+ J) z
 
 is the damped solution of the linearised problem ``min |q + d - q_near|`` s.t. ``r + J d = 0``
 (the minimum-distance Gauss-Newton step: its null-space part pulls the redundant joints back
 toward ``q_near``, its range part closes the residual). ``lam`` [m^2] starts at
 :data:`LAMBDA0`, is divided by 10 after an accepted step and multiplied by 10 after a rejected
-one (a trial is accepted when it lowers ``|r|``, or leaves it below :data:`ACCEPT_M`); after a
-rejection the next trial drops the pull toward ``q_near`` (plain damped least squares on
-``|r|``). Joints at a limit whose step points out of the range are frozen for that step
+one (a trial is accepted when it lowers ``|r|``, or leaves it below :data:`ACCEPT_M`). The pull
+``z`` is projected on the exact null space of ``J`` (from its SVD), and it joins only once
+``|r|`` is below :data:`PULL_BELOW_M`: the steps before are the minimum-norm damped steps from
+``q_near`` (closest to first order). Pulling from the start, or with ``z`` damped along with
+``J``, dragged back the joints a task needs where the Jacobian is nearly singular (a stretched
+iiwa: 1000 iterations and still 0.03 mm off; without: 127 iterations to 1e-16 m). A pull trial
+is accepted when it brings ``q`` nearer ``q_near`` and leaves ``|r|`` below
+:data:`PULL_ACCEPT_M` (halved otherwise); the plain steps then close ``|r|`` again. At
+convergence ``q - q_near`` has no null-space component (first-order optimality, checked in
+the tests). Joints at a limit whose step points out of the range are frozen for that step
 (active set) and every step is clipped into the limits; held joints (``fixed``) never move.
 Orientation residuals are the rotation vector ``log3(R R_target^T)`` (base frame) times
 :data:`ORIENTATION_LENGTH_M`, their Jacobian through the inverse left Jacobian of SO(3).
@@ -80,6 +87,14 @@ ACCEPT_M = 1e-9
 #: Initial damping [m^2]: an arm's position Jacobian has singular values ~0.1-1 m, so 1e-6
 #: damps only near singularities; bounds of the adaptive damping.
 LAMBDA0, LAMBDA_MIN, LAMBDA_MAX = 1e-6, 1e-12, 1e4
+#: The pull toward q_near is tried once the residual is below PULL_BELOW_M [m]; a pull trial is
+#: accepted when it brings q nearer q_near and leaves the residual below PULL_ACCEPT_M (the
+#: next plain steps close it again, quadratically: 0.1 mm -> 1e-8 m -> 1e-16 m).
+PULL_BELOW_M, PULL_ACCEPT_M = ACCEPT_M, 1e-4
+#: At most this many pull steps per target: each leaves a second-order remainder, so a few
+#: suffice (4-12 for q_near 0.05 rad per joint off a solution); near a singularity the pull and
+#: the plain steps can trade a small remainder for ever (1000 iterations on a stretched iiwa).
+MAX_PULLS = 30
 #: A target has converged when an accepted step moves no joint by more than this [rad or m].
 STEP_TOL = 1e-10
 #: Random restarts for targets not reached from the default start when no q_near is given.
@@ -219,53 +234,82 @@ def _residual(model: _CalibratedArm, q, idx, p_target, R_target):
 
 
 def _step(J, r, q, z, free, lam, gamma, lo, hi):
-    """The damped minimum-distance step (module docstring) toward ``q + z`` with the active set
-    of the limits."""
+    """The damped step toward ``r = 0`` plus the pull ``z`` in the null space (module docstring),
+    with the active set of the limits."""
     M, m, n = J.shape
     eye = np.eye(m)
     for _ in range(2):                           # once more with the joints the limits stop frozen
         Jf = J * free[:, None, :]
-        zf = z * free * gamma[:, None]
         A = Jf @ np.transpose(Jf, (0, 2, 1)) + lam[:, None, None] * eye
-        rhs = -r - np.einsum("kmn,kn->km", Jf, zf)
-        d = np.einsum("kmn,km->kn", Jf, np.linalg.solve(A, rhs[..., None])[..., 0]) + zf
+        d = np.einsum("kmn,km->kn", Jf, np.linalg.solve(A, -r[..., None])[..., 0])
+        # the pull, projected on the exact null space of the free columns (their row space spanned
+        # by the right singular vectors of the nonzero singular values): a direction the task
+        # needs, however weakly (near a singularity), is never pulled back
+        zf = z * free * gamma[:, None]
+        _, S, Vt = np.linalg.svd(Jf, full_matrices=False)
+        Vt = Vt * (S > 1e-12 * np.maximum(S[:, :1], 1e-300))[:, :, None]
+        dz = zf - np.einsum("kmn,km->kn", Vt, np.einsum("kmn,kn->km", Vt, zf))
+        d += dz
         out = free & (((q <= lo) & (d < 0)) | ((q >= hi) & (d > 0)))
         if not out.any():
             break
         free = free & ~out
-    return d
+    return d, np.max(np.abs(dz), axis=1)
 
 
 def _solve(model, p_target, R_target, q0, pull, free, lo, hi, max_iter):
-    """Batched damped Gauss-Newton from ``q0``; returns q, residual vectors, Jacobians, iterations."""
+    """Batched damped Gauss-Newton from ``q0`` (module docstring); returns q, residual vectors,
+    Jacobians, iterations."""
     N = len(q0)
     q = q0.copy()
     idx = np.arange(N)
     r, J = _residual(model, q, idx, p_target, R_target)
     phi = np.einsum("km,km->k", r, r)
     lam = np.full(N, LAMBDA0)
-    gamma = np.ones(N)
+    gamma = np.ones(N)                            # share of the pull tried (halved on rejection)
+    pulls = np.zeros(N, dtype=int)                # pull steps accepted
     done = np.zeros(N, dtype=bool)
     iters = np.zeros(N, dtype=int)
+    best = np.where(phi <= ACCEPT_M ** 2, np.linalg.norm(q - pull, axis=1), np.inf)
+    q_best, r_best, J_best = q.copy(), r.copy(), J.copy()
     for _ in range(max_iter):
         act = np.flatnonzero(~done)
         if not len(act):
             break
-        d = _step(J[act], r[act], q[act], pull[act] - q[act], free[act], lam[act], gamma[act], lo, hi)
+        pulling = phi[act] <= PULL_BELOW_M ** 2
+        g = np.where(pulling, gamma[act], 0.0)
+        d, dz = _step(J[act], r[act], q[act], pull[act] - q[act], free[act], lam[act], g, lo, hi)
+        settled = pulling & (dz < STEP_TOL) & (gamma[act] == 1.0)   # nothing left to pull: converged
+        done[act[settled]] = True
+        act, pulling, d, g = act[~settled], pulling[~settled], d[~settled], g[~settled]
+        if not len(act):
+            break
         q_t = np.clip(q[act] + d, lo, hi)
         r_t, J_t = _residual(model, q_t, act, p_target, R_target)
         phi_t = np.einsum("km,km->k", r_t, r_t)
         iters[act] += 1
-        acc = (phi_t < phi[act]) | (phi_t <= ACCEPT_M ** 2)
+        dist_t = np.linalg.norm(q_t - pull[act], axis=1)
+        acc = np.where(pulling, phi_t <= PULL_ACCEPT_M ** 2, (phi_t < phi[act]) | (phi_t <= ACCEPT_M ** 2))
+        moved = np.max(np.abs(q_t - q[act]), axis=1)
         a, rej = act[acc], act[~acc]
-        moved = np.max(np.abs(q_t[acc] - q[a]), axis=1) if len(a) else np.zeros(0)
         q[a], r[a], J[a], phi[a] = q_t[acc], r_t[acc], J_t[acc], phi_t[acc]
         lam[a] = np.maximum(lam[a] / 10.0, LAMBDA_MIN)
         gamma[a] = 1.0
-        lam[rej] *= 10.0
-        gamma[rej] = 0.0
-        done[a[moved < STEP_TOL]] = True
+        pulls[act[acc & pulling]] += 1
+        lam[rej[~pulling[~acc]]] *= 10.0         # a plain step failed: damp more
+        gamma[rej[pulling[~acc]]] /= 2.0         # a pull failed: pull less
+        # done: a plain step that moves nothing and cannot reach the pull's threshold (out of
+        # reach), a damping that has grown useless, a pull that has shrunk to nothing
+        done[a[(moved[acc] < STEP_TOL) & (phi_t[acc] > PULL_BELOW_M ** 2)]] = True
         done[rej[lam[rej] > LAMBDA_MAX]] = True
+        done[rej[gamma[rej] < 1e-6]] = True
+        done[act[pulls[act] >= MAX_PULLS]] = True
+        feasible = acc & (phi_t <= ACCEPT_M ** 2) & (dist_t < best[act])
+        k = act[feasible]
+        best[k], q_best[k], r_best[k], J_best[k] = dist_t[feasible], q_t[feasible], r_t[feasible], J_t[feasible]
+    # a run that stopped just after a pull (residual up to PULL_ACCEPT_M) returns its best solution
+    back = np.isfinite(best) & (phi > ACCEPT_M ** 2)
+    q[back], r[back], J[back] = q_best[back], r_best[back], J_best[back]
     return q, r, J, iters
 
 
@@ -279,7 +323,7 @@ def _reached(r, tolerance, has_rot) -> np.ndarray:
 
 def compensate(cal, targets, q_near=None, *, rotation=None, station=None, frame: str = "tracker",
                temp_c=None, direction=None, fixed: dict | None = None,
-               tolerance_m: float = DEFAULT_TOLERANCE_M, max_iter: int = 50, seed: int = 0) -> Compensation:
+               tolerance_m: float = DEFAULT_TOLERANCE_M, max_iter: int = 200, seed: int = 0) -> Compensation:
     """Joint commands that put the calibrated robot's point on each target (module docstring).
 
     Parameters
@@ -307,6 +351,9 @@ def compensate(cal, targets, q_near=None, *, rotation=None, station=None, frame:
     tolerance_m : float [m]
         Residual below which a target is ``ok``.
     max_iter : int
+        Most iterations per target. Interior targets take 4-10; a target at the edge of the
+        workspace (the arm stretched, the Jacobian's smallest singular value ~2e-3 m) took 127
+        on a simulated iiwa (1 of 1000 targets): the damped steps zigzag along the fold.
     seed : int
         Seeds the restarts (only without ``q_near``).
 
