@@ -346,13 +346,15 @@ class ArmModel:
         _effect_columns(J, Rk, np.concatenate([R_F, -R_F @ skew(r_F)], axis=3), Jq, tw, maps)
         return p_out
 
-    def _kinematics(self, q: np.ndarray, tw: np.ndarray, constant: bool, tool: np.ndarray) -> dict:
+    def _kinematics(self, q: np.ndarray, tw: np.ndarray, constant: bool, tool: np.ndarray,
+                    frames: bool = True) -> dict:
         """What the Jacobians are made of (base frame), for all poses at once.
 
         Returns a dict of ``p`` (N, 3) reflector positions, ``R_tip`` (N, 3, 3), ``Jq`` (N, 3, n)
         the reflector's joint Jacobian, ``Jw`` (N, 3, n) the tip's angular joint Jacobian,
-        ``R_F`` (N, n, 3, 3) and ``r_F`` (N, n, 3): each error frame's rotation and the
-        reflector expressed in it.
+        and with ``frames`` (the identification Jacobian's; compensation needs only the joint
+        Jacobians) ``R_F`` (N, n, 3, 3) and ``r_F`` (N, n, 3): each error frame's rotation and
+        the reflector expressed in it.
 
         The batched NumPy chain of :meth:`_positions_batched` (over chunks of ``_CHUNK`` poses)
         with each joint's world axis a and origin o taken on the way: a revolute joint moves the
@@ -363,7 +365,9 @@ class ArmModel:
         """
         n, N = self.robot.n_joints, len(q)
         out = {"p": np.empty((N, 3)), "R_tip": np.empty((N, 3, 3)), "Jq": np.empty((N, 3, n)),
-               "Jw": np.empty((N, 3, n)), "R_F": np.empty((N, n, 3, 3)), "r_F": np.empty((N, n, 3))}
+               "Jw": np.empty((N, 3, n))}
+        if frames:
+            out.update(R_F=np.empty((N, n, 3, 3)), r_F=np.empty((N, n, 3)))
         for a in range(0, N, _CHUNK):
             b = min(a + _CHUNK, N)
             self._kinematics_chunk(q[a:b], tw[a:b], constant, tool, {k: v[a:b] for k, v in out.items()})
@@ -377,7 +381,8 @@ class ArmModel:
         n, N = robot.n_joints, len(q)
         placements = [model.jointPlacements[i].homogeneous for i in range(1, n + 1)]
         placements.append(model.frames[robot.tip_id].placement.homogeneous)
-        F = np.empty((N, n, 4, 4))  # error frame i: after joint i + 1, on joint i + 2's placement
+        frames = "R_F" in out
+        F = np.empty((N, n if frames else 1, 4, 4))  # error frame i: after joint i + 1, on joint i + 2's placement
         axes, origins = np.empty((N, n, 3)), np.empty((N, n, 3))
         prismatic = np.zeros(n, dtype=bool)
         T = np.broadcast_to(np.eye(4), (N, 4, 4))
@@ -386,21 +391,23 @@ class ArmModel:
             if i >= 1:
                 P = self._perturbed(P, tw, i - 1, constant)
             T = T @ P
-            if i >= 1:
+            if i >= 1 and frames:
                 F[:, i - 1] = T
             prismatic[i], axis = joint_axis(model.joints[i + 1])
             # the joint's motion keeps its axis (and, revolute, its origin): read them before it
             axes[:, i] = T[:, :3, :3] @ axis
             origins[:, i] = T[:, :3, 3]
             T = T @ _motion_batch(prismatic[i], axis, q[:, i])
-        F[:, n - 1] = T @ self._perturbed(placements[n], tw, n - 1, constant)
-        R_tip, t_tip = F[:, n - 1, :3, :3], F[:, n - 1, :3, 3]
+        F[:, -1] = T @ self._perturbed(placements[n], tw, n - 1, constant)
+        R_tip, t_tip = F[:, -1, :3, :3], F[:, -1, :3, 3]
         p = R_tip @ tool + t_tip
         out["p"][:] = p
         out["R_tip"][:] = R_tip
         lever = np.cross(axes, p[:, None, :] - origins)  # (N, n, 3)
         out["Jq"][:] = np.where(prismatic[None, :, None], axes, lever).transpose(0, 2, 1)
         out["Jw"][:] = np.where(prismatic[None, :, None], 0.0, axes).transpose(0, 2, 1)
+        if not frames:
+            return
         R_F = F[:, :, :3, :3]
         out["R_F"][:] = R_F
         # r_F = R_F^T (p - t_F)
@@ -533,8 +540,8 @@ class ArmModel:
         predicts with one ``pi`` per compliant joint; a fit changes it every step)."""
         return gravity_torque(self.robot, q, pi, joint, self._gravity_workspace(pi, joint))
 
-    def gravity_torque_rate(self, q: np.ndarray, pi: np.ndarray, joint: int) -> np.ndarray:
-        """:func:`gravity_torque_rate` with the gravity model of ``pi`` cached."""
+    def gravity_torque_rate(self, q: np.ndarray, pi: np.ndarray, joint: int) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`gravity_torque_rate` (torque and rate) with the gravity models of ``pi`` cached."""
         cache = self._gravity_workspaces
         key = ("rate", joint, np.asarray(pi, dtype=float).tobytes())
         if key not in cache:
@@ -650,12 +657,13 @@ def gravity_rate_models(model: pin.Model, pi: np.ndarray) -> list:
 
 
 def gravity_torque_rate(robot: Robot, q: np.ndarray, pi: np.ndarray, joint: int,
-                        workspace: list | None = None) -> np.ndarray:
-    """d tau_joint / d q of :func:`gravity_torque` at every pose [N m/rad].
+                        workspace: list | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Gravity torque of one joint and its rate d tau / d q at every pose, in one pass.
 
     Row ``joint`` of Pinocchio's analytic ``computeGeneralizedGravityDerivatives`` on
-    :func:`gravity_rate_models` (~1.6 us per pose and model on the iiwa); checked against
-    central differences of :func:`gravity_torque` in the tests.
+    :func:`gravity_rate_models` (~1.6 us per pose and model on the iiwa); the same pass leaves
+    the torque itself in the data's ``g`` (equal to :func:`gravity_torque` to round-off, and the
+    rate to central differences of it, in the tests).
 
     Parameters
     ----------
@@ -668,19 +676,23 @@ def gravity_torque_rate(robot: Robot, q: np.ndarray, pi: np.ndarray, joint: int,
 
     Returns
     -------
-    ndarray, shape (N, n)
+    tau : ndarray, shape (N,) [N m]
+    rate : ndarray, shape (N, n) [N m/rad]
     """
     if workspace is None:
         workspace = gravity_rate_models(robot.model, pi)
     d, j = pin.computeGeneralizedGravityDerivatives, joint - 1
     q = np.asarray(q, dtype=float)
-    out = np.zeros(q.shape)
+    tau, rate = np.zeros(len(q)), np.zeros(q.shape)
     for gm, gd, sign in workspace:
-        rate = np.empty(q.shape)
+        r = np.empty(q.shape)
+        t = np.empty(len(q))
         for k, qk in enumerate(q):
-            rate[k] = d(gm, gd, qk)[j]
-        out += sign * rate
-    return out
+            r[k] = d(gm, gd, qk)[j]
+            t[k] = gd.g[j]
+        rate += sign * r
+        tau += sign * t
+    return tau, rate
 
 
 def _effect_columns(J: np.ndarray, Rk: np.ndarray, B: np.ndarray, Jq: np.ndarray, tw: np.ndarray,

@@ -35,7 +35,8 @@ is the damped solution of the linearised problem ``min |q + d - q_near|`` s.t. `
 toward ``q_near``, its range part closes the residual). ``lam`` [m^2] starts at
 :data:`LAMBDA0`, is divided by 10 after an accepted step and multiplied by 10 after a rejected
 one (a trial is accepted when it lowers ``|r|``, or leaves it below :data:`ACCEPT_M`). The pull
-``z`` is projected on the exact null space of ``J`` (from its SVD), and it joins only once
+``z`` is projected on the null space of ``J`` (undamped: regularised at :data:`NULL_EPS`
+only), and it joins only once
 ``|r|`` is below :data:`PULL_BELOW_M`: the steps before are the minimum-norm damped steps from
 ``q_near`` (closest to first order). Pulling from the start, or with ``z`` damped along with
 ``J``, dragged back the joints a task needs where the Jacobian is nearly singular (a stretched
@@ -91,6 +92,17 @@ LAMBDA0, LAMBDA_MIN, LAMBDA_MAX = 1e-6, 1e-12, 1e4
 #: accepted when it brings q nearer q_near and leaves the residual below PULL_ACCEPT_M (the
 #: next plain steps close it again, quadratically: 0.1 mm -> 1e-8 m -> 1e-16 m).
 PULL_BELOW_M, PULL_ACCEPT_M = ACCEPT_M, 1e-4
+#: ... or once it is below EARLY_PULL_M [m] where the Jacobian's smallest singular value is at
+#: least EARLY_PULL_SIGMA [m/rad] (far from a singularity: the pull's second-order remainder is
+#: closed by the same steps; 10,000 iiwa targets: 5-6 iterations instead of 7-8).
+EARLY_PULL_M, EARLY_PULL_SIGMA = 1e-5, 0.05
+#: The compliance sag's rate is evaluated again when a command has moved more than this [rad]
+#: from where it was last evaluated (see ``_CalibratedArm.__call__``).
+RATE_REFRESH_RAD = 1e-3
+#: Regularisation of the null-space projector of the pull [m^2]: exact for every direction
+#: the task moves by more than ~1e-7 m/rad (a singular value of 1e-7, 1e4 below the smallest
+#: met near a stretched iiwa), and finite at an exact singularity.
+NULL_EPS = 1e-14
 #: At most this many pull steps per target: each leaves a second-order remainder, so a few
 #: suffice (4-12 for q_near 0.05 rad per joint off a solution); near a singularity the pull and
 #: the plain steps can trade a small remainder for ever (1000 iterations on a stretched iiwa).
@@ -178,11 +190,21 @@ class _CalibratedArm:
         self.constant = pose_tw is None
         self.tw = np.broadcast_to(tw, (N, n, 6)) if pose_tw is None else tw + pose_tw
         self.sag = sorted(sag.items())
+        # the sag's rate d tau / d q, evaluated at each pose's first call and held (NaN: not yet)
+        self._sag_rate = {j: np.full((N, n), np.nan) for j, _ in self.sag}
+        self._rate_at = np.full((N, n), np.nan)
         self.learned = cal.learned
 
     def __call__(self, q: np.ndarray, idx: np.ndarray):
         """Predicted point and probe rotation (base frame) at commands ``q`` (M, n) of the poses
-        ``idx`` (M,), with their Jacobians: p (M, 3), R (M, 3, 3), Jp, Jw (M, 3, n)."""
+        ``idx`` (M,), with their Jacobians: p (M, 3), R (M, 3, 3), Jp, Jw (M, 3, n).
+
+        The compliance sag's rate is Pinocchio's analytic gravity derivative, evaluated again
+        only when a pose's command has moved by more than :data:`RATE_REFRESH_RAD` since: it then
+        changes by ~1e-3 of itself, and the sag's rate is itself ~1e-3 of the arm's
+        (2e-5 rad/(N m) x ~50 N m/rad), so the Jacobian is right to ~1e-6 relative (the steps stay
+        Newton's to that order); holding it halves the cost of a step (the derivatives cost
+        twice the torque)."""
         ps = self.poses.subset(idx)
         ps = PoseSet(q=q, station=ps.station, temp_c=ps.temp_c, direction=ps.direction)
         M, n = q.shape
@@ -194,9 +216,21 @@ class _CalibratedArm:
             if rate is not None:
                 D += rate
         for j, pi in self.sag:                   # the joint gives way: minus the torque holding it
-            dq[:, j - 1] -= self.arm._gravity_torque(q, pi, j)
-            D[:, j - 1, :] -= self.arm.gravity_torque_rate(q, pi, j)
-        kin = self.arm._kinematics(q + dq, self.tw[idx], self.constant, self.tool)
+            held = self._sag_rate[j]
+            new = np.max(np.abs(q - self._rate_at[idx]), axis=1) > RATE_REFRESH_RAD   # NaN: never
+            new |= np.isnan(held[idx, 0])
+            if new.all():
+                tau, rate = self.arm.gravity_torque_rate(q, pi, j)
+            else:
+                tau = self.arm._gravity_torque(q, pi, j)
+                rate = held[idx]
+                if new.any():
+                    rate[new] = self.arm.gravity_torque_rate(q[new], pi, j)[1]
+            held[idx[new]] = rate[new]
+            self._rate_at[idx[new]] = q[new]
+            dq[:, j - 1] -= tau
+            D[:, j - 1, :] -= rate
+        kin = self.arm._kinematics(q + dq, self.tw[idx], self.constant, self.tool, frames=False)
         p = kin["p"]
         if self.learned is not None:             # in the residual, not in the Jacobian (quasi-Newton)
             p = p + self.learned.predict(q)
@@ -242,13 +276,16 @@ def _step(J, r, q, z, free, lam, gamma, lo, hi):
         Jf = J * free[:, None, :]
         A = Jf @ np.transpose(Jf, (0, 2, 1)) + lam[:, None, None] * eye
         d = np.einsum("kmn,km->kn", Jf, np.linalg.solve(A, -r[..., None])[..., 0])
-        # the pull, projected on the exact null space of the free columns (their row space spanned
-        # by the right singular vectors of the nonzero singular values): a direction the task
-        # needs, however weakly (near a singularity), is never pulled back
+        # the pull, projected on the null space of the free columns, undamped: a direction the
+        # task needs, however weakly (near a singularity), is never pulled back
         zf = z * free * gamma[:, None]
-        _, S, Vt = np.linalg.svd(Jf, full_matrices=False)
-        Vt = Vt * (S > 1e-12 * np.maximum(S[:, :1], 1e-300))[:, :, None]
-        dz = zf - np.einsum("kmn,km->kn", Vt, np.einsum("kmn,kn->km", Vt, zf))
+        dz = np.zeros_like(zf)
+        k = np.flatnonzero(gamma > 0)
+        if len(k):   # (I - J^+ J) z with J^+ = J^T (J J^T)^-1, regularised at NULL_EPS only
+            Jk = Jf[k]
+            Ak = Jk @ np.transpose(Jk, (0, 2, 1)) + NULL_EPS * eye
+            w = np.linalg.solve(Ak, np.einsum("kmn,kn->km", Jk, zf[k])[..., None])[..., 0]
+            dz[k] = zf[k] - np.einsum("kmn,km->kn", Jk, w)
         d += dz
         out = free & (((q <= lo) & (d < 0)) | ((q >= hi) & (d > 0)))
         if not out.any():
@@ -277,9 +314,15 @@ def _solve(model, p_target, R_target, q0, pull, free, lo, hi, max_iter):
         if not len(act):
             break
         pulling = phi[act] <= PULL_BELOW_M ** 2
+        early = ~pulling & (phi[act] <= EARLY_PULL_M ** 2)
+        if early.any():   # well away from a singularity the pull may join sooner (fewer steps)
+            Jf = J[act[early]] * free[act[early]][:, None, :]
+            sing = np.linalg.eigvalsh(Jf @ np.transpose(Jf, (0, 2, 1)))[:, 0]
+            pulling[np.flatnonzero(early)[sing >= EARLY_PULL_SIGMA ** 2]] = True
         g = np.where(pulling, gamma[act], 0.0)
         d, dz = _step(J[act], r[act], q[act], pull[act] - q[act], free[act], lam[act], g, lo, hi)
-        settled = pulling & (dz < STEP_TOL) & (gamma[act] == 1.0)   # nothing left to pull: converged
+        # nothing left to pull and the residual closed: converged
+        settled = pulling & (dz < STEP_TOL) & (gamma[act] == 1.0) & (phi[act] <= ACCEPT_M ** 2)
         done[act[settled]] = True
         act, pulling, d, g = act[~settled], pulling[~settled], d[~settled], g[~settled]
         if not len(act):

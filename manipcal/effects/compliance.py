@@ -208,7 +208,7 @@ class Compliance(Effect):
 
         j, pi = self.sag_parameters(values)
         out = np.zeros((poses.n, robot.n_joints, robot.n_joints))
-        out[:, j - 1, :] = -gravity_torque_rate(robot, poses.q, pi, j)
+        out[:, j - 1, :] = -gravity_torque_rate(robot, poses.q, pi, j)[1]
         return out
 
     def to_json(self):
