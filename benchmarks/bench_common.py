@@ -245,3 +245,51 @@ def write_json(path: Path, obj) -> None:
         raise TypeError(type(o))
 
     write_text_atomic(path, json.dumps(obj, indent=1, default=default) + "\n")
+
+
+def run_sections(ap, only: str, sections, runners: dict, json_path: Path, targets, render=None) -> dict:
+    """Run the chosen sections of a benchmark script, merging each into its JSON as it ends.
+
+    Parameters
+    ----------
+    ap : argparse.ArgumentParser
+        For the error on an unknown ``--only`` section.
+    only : str
+        Comma-separated section names.
+    sections : sequence of str
+        The script's sections.
+    runners : dict
+        Section name -> function returning the section's dict.
+    json_path : Path
+        The results JSON; sections already in it are kept unless run again.
+    targets : callable
+        ``targets(doc["sections"])`` -> the list of targets, recomputed after every section.
+    render : callable, optional
+        ``render(name, section)`` -> text printed after each section.
+
+    Returns
+    -------
+    dict
+        The document written: ``sections`` (each with wall time, load at start and end, git
+        state, date, command), ``machine``, ``targets``.
+    """
+    names = [s.strip() for s in only.split(",") if s.strip()]
+    unknown = sorted(set(names) - set(sections))
+    if unknown:
+        ap.error(f"--only: unknown section(s) {unknown}; expected {','.join(sections)}")
+    doc = json.loads(json_path.read_text()) if json_path.is_file() else {}
+    doc.setdefault("sections", {})
+    info = machine()
+    for name in names:
+        print(f"[{time.strftime('%H:%M:%S')}] {name} (load {load()})", file=sys.stderr, flush=True)
+        start, t0 = load(), time.perf_counter()
+        sec = runners[name]()
+        sec.update(wall_s=time.perf_counter() - t0, load_start=start, load_end=load(), git=info["git"],
+                   date=time.strftime("%Y-%m-%d %H:%M:%S %Z"), command=info["command"])
+        doc["sections"][name] = sec
+        doc["machine"] = info
+        doc["targets"] = targets(doc["sections"])
+        write_json(json_path, doc)  # after every section: a long run keeps what it has
+        if render is not None:
+            print(render(name, sec) + "\n", flush=True)
+    return doc

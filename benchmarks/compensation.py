@@ -47,7 +47,7 @@ import pinocchio as pin  # noqa: E402
 
 from manipcal.pipeline import run_calibrate  # noqa: E402
 from manipcal.robot import load_robot  # noqa: E402
-from manipcal.simulate import SimSpec, simulate  # noqa: E402
+from manipcal.simulate import SimSpec, random_commands, simulate  # noqa: E402
 from manipcal.tracker import TrackerData, read_tracker_csv, write_tracker_csv  # noqa: E402
 
 RESULTS = bc.REPO / "benchmarks" / "results" / "compensation.json"
@@ -57,12 +57,7 @@ N_SPEED = 10_000
 
 
 def _commands(robot, n: int, seed: int, fixed=None) -> np.ndarray:
-    rng = np.random.default_rng(seed)
-    mid, half = (robot.lower + robot.upper) / 2, (robot.upper - robot.lower) / 2 * 0.9
-    q = rng.uniform(mid - half, mid + half, (n, robot.n_joints))
-    for j, v in (fixed or {}).items():
-        q[:, j - 1] = v
-    return q
+    return random_commands(robot, n, np.random.default_rng(seed), 0.9, fixed)
 
 
 def _stats_mm(d_m: np.ndarray) -> dict:
@@ -254,28 +249,12 @@ def main(argv=None) -> int:
                     help="seeds (default: iiwa 0..4, ur10 0)")
     ap.add_argument("--json", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
-    only = [s.strip() for s in args.only.split(",") if s.strip()]
-    unknown = sorted(set(only) - set(SECTIONS))
-    if unknown:
-        ap.error(f"--only: unknown section(s) {unknown}; expected {','.join(SECTIONS)}")
     runners = {"iiwa": lambda: bench_iiwa(args.seeds if args.seeds is not None else range(5)),
                "ur10": lambda: bench_ur10(args.seeds if args.seeds is not None else (0,)),
                "speed": bench_speed}
-    doc = json.loads(args.json.read_text()) if args.json.is_file() else {}
-    doc.setdefault("sections", {})
-    machine = bc.machine()
-    for name in only:
-        print(f"[{time.strftime('%H:%M:%S')}] {name} (load {bc.load()})", file=sys.stderr, flush=True)
-        start, t0 = bc.load(), time.perf_counter()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")   # limit-tolerance and coverage notes of the data sets
-            sec = runners[name]()
-        sec.update(wall_s=time.perf_counter() - t0, load_start=start, load_end=bc.load(), git=machine["git"],
-                   date=time.strftime("%Y-%m-%d %H:%M:%S %Z"), command=machine["command"])
-        doc["sections"][name] = sec
-        doc["machine"] = machine
-        doc["targets"] = targets(doc["sections"])
-        bc.write_json(args.json, doc)   # after every section: a long run keeps what it has
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")   # limit-tolerance and coverage notes of the data sets
+        doc = bc.run_sections(ap, args.only, SECTIONS, runners, args.json, targets)
     print(json.dumps(doc["targets"], indent=1))
     return 0
 

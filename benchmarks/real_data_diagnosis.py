@@ -518,28 +518,11 @@ def main(argv=None) -> int:
     if args.scale_child is not None:
         scale_child(args.scale_child)
         return 0
-    only = [s.strip() for s in args.only.split(",") if s.strip()]
-    unknown = sorted(set(only) - set(SECTIONS))
-    if unknown:
-        ap.error(f"--only: unknown section(s) {unknown}; expected {','.join(SECTIONS)}")
     runners = {"ur10": lambda: bench_ur10(args.seeds if args.seeds is not None else range(5)),
                "few": lambda: bench_few(args.seeds if args.seeds is not None else range(4)),
                "outliers": lambda: bench_outliers(args.seeds if args.seeds is not None else range(4)),
                "scale": bench_scale}
-    doc = json.loads(args.json.read_text()) if args.json.is_file() else {}
-    doc.setdefault("sections", {})
-    machine = bc.machine()
-    for name in only:
-        print(f"[{time.strftime('%H:%M:%S')}] {name} (load {bc.load()})", file=sys.stderr, flush=True)
-        start, t0 = bc.load(), time.perf_counter()
-        sec = runners[name]()
-        sec.update(wall_s=time.perf_counter() - t0, load_start=start, load_end=bc.load(), git=machine["git"],
-                   date=time.strftime("%Y-%m-%d %H:%M:%S %Z"), command=machine["command"])
-        doc["sections"][name] = sec
-        doc["machine"] = machine
-        doc["targets"] = targets(doc["sections"])
-        bc.write_json(args.json, doc)  # after every section: a long run keeps what it has
-        print(render(name, sec) + "\n", flush=True)
+    doc = bc.run_sections(ap, args.only, SECTIONS, runners, args.json, targets, render)
     print(render_targets(doc["targets"]), flush=True)
     return 0
 

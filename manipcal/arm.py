@@ -663,16 +663,8 @@ def gravity_torque_rate(robot: Robot, q: np.ndarray, pi: np.ndarray, joint: int,
     Row ``joint`` of Pinocchio's analytic ``computeGeneralizedGravityDerivatives`` on
     :func:`gravity_rate_models` (~1.6 us per pose and model on the iiwa); the same pass leaves
     the torque itself in the data's ``g`` (equal to :func:`gravity_torque` to round-off, and the
-    rate to central differences of it, in the tests).
-
-    Parameters
-    ----------
-    q : ndarray, shape (N, n) [rad]
-    pi : ndarray, shape (10 n,)
-    joint : int
-        1-based.
-    workspace : list, optional
-        :func:`gravity_rate_models` of ``pi``, when already built.
+    rate to central differences of it, in the tests). Parameters as :func:`gravity_torque`,
+    ``workspace`` being :func:`gravity_rate_models` of ``pi``.
 
     Returns
     -------

@@ -277,6 +277,31 @@ def _true_model(robot: Robot, spec: SimSpec, rng) -> tuple[pin.Model, list]:
     return model, errors
 
 
+def random_commands(robot: Robot, n: int, rng, limit_fraction: float = 0.9, q_fixed=None) -> np.ndarray:
+    """Joint commands as :func:`simulate` draws them.
+
+    Parameters
+    ----------
+    robot : Robot
+    n : int
+    rng : numpy.random.Generator
+    limit_fraction : float
+        Share of each joint's range, around its middle, drawn uniformly.
+    q_fixed : dict[int, float], optional
+        Joints (1-based) held at a value [rad].
+
+    Returns
+    -------
+    ndarray, shape (n, n_joints) [rad]
+    """
+    lo, hi = robot.lower, robot.upper
+    mid, half = (lo + hi) / 2, (hi - lo) / 2 * limit_fraction
+    q = rng.uniform(mid - half, mid + half, size=(n, robot.n_joints))
+    for j, v in (q_fixed or {}).items():
+        q[:, j - 1] = v
+    return q
+
+
 def simulate(robot: Robot, spec: SimSpec):
     """Simulate tracker measurements.
 
@@ -302,11 +327,7 @@ def simulate(robot: Robot, spec: SimSpec):
     model, errors = _true_model(robot, spec, rng)
     tip_placement = robot.model.frames[robot.tip_id].placement * errors[n - 1]
 
-    lo, hi = robot.lower, robot.upper
-    mid, half = (lo + hi) / 2, (hi - lo) / 2 * spec.limit_fraction
-    q_cmd = rng.uniform(mid - half, mid + half, size=(N, n))
-    for j, v in spec.q_fixed.items():
-        q_cmd[:, j - 1] = v
+    q_cmd = random_commands(robot, N, rng, spec.limit_fraction, spec.q_fixed)
     direction = direction_from_order(q_cmd)
     t = np.linspace(0.0, 1.0, N)
     T0, T1 = spec.temp_range_c

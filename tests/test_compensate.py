@@ -24,6 +24,7 @@ from manipcal.effects import (Backlash, Compliance, ErrorFrames, JointOffset, Po
 from manipcal.errors import CalibrationError
 from manipcal.pipeline import run_calibrate
 from manipcal.simulate import SimSpec, simulate
+from manipcal.simulate import random_commands as sample_commands
 from manipcal.tracker import TrackerData, write_tracker_csv
 
 REPO = Path(__file__).resolve().parents[1]
@@ -38,12 +39,7 @@ SCENARIOS = {
 
 def random_commands(robot, n, seed, fixed=None):
     """Commands drawn as the simulator draws them (90 % of each joint's range)."""
-    rng = np.random.default_rng(seed)
-    mid, half = (robot.lower + robot.upper) / 2, (robot.upper - robot.lower) / 2 * 0.9
-    q = rng.uniform(mid - half, mid + half, (n, robot.n_joints))
-    for j, v in (fixed or {}).items():
-        q[:, j - 1] = v
-    return q
+    return sample_commands(robot, n, np.random.default_rng(seed), 0.9, fixed)
 
 
 def calibrate_sim(robot, tmp_path, seed, effects, **kw):
@@ -174,6 +170,34 @@ def test_q_jacobian_matches_finite_differences(iiwa, every_effect):
     assert ripple_knot.sum() <= 2                            # only a pose beside a ripple knot
     np.testing.assert_allclose(Jp[~ripple_knot], Jp_fd[~ripple_knot], atol=1e-8)
     np.testing.assert_allclose(Jw[~ripple_knot], Jw_fd[~ripple_knot], atol=1e-8)
+
+
+@pytest.mark.parametrize("masses", ["urdf", "negative", "zero"])
+def test_gravity_torque_rate_matches_differences(iiwa, masses):
+    """Torque and rate from one derivative pass, for the free combinations a compliance fit
+    gives (a body of negative mass; no mass at all, only first moments), against the torque
+    regressor (Pinocchio's, linear in pi) and its central differences."""
+    from manipcal.arm import gravity_torque_rate
+    from manipcal.effects.compliance import gravity_regressor_rows, urdf_inertial_parameters
+
+    pi = urdf_inertial_parameters(iiwa).reshape(-1, 10) * 2e-5      # c x pi: rad/(N m) x kg
+    if masses == "negative":
+        pi[6, 0] = -2e-5
+    elif masses == "zero":
+        pi[:, 0] = 0.0
+    pi = pi.ravel()
+    q = random_commands(iiwa, 30, 20)
+
+    def torque(qq):
+        return gravity_regressor_rows(iiwa, qq, 2) @ pi
+
+    tau, rate = gravity_torque_rate(iiwa, q, pi, 2)
+    np.testing.assert_allclose(tau, torque(q), rtol=0, atol=1e-15)   # |tau| ~4e-4 rad: round-off
+    # central differences, step 1e-6 rad: truncation ~h^2/6 times the third derivative (~1e-16
+    # here), round-off ~eps |tau| / h (~1e-13)
+    h = 1e-6
+    fd = np.column_stack([(torque(q + h * e) - torque(q - h * e)) / (2 * h) for e in np.eye(7)])
+    np.testing.assert_allclose(rate, fd, rtol=0, atol=1e-10)
 
 
 def test_full_pose_targets_and_the_closest_solution(iiwa, every_effect):
