@@ -16,8 +16,9 @@ sections into ``benchmarks/results/compensation.json`` (each with its commit and
 * **ur10**: IPA UR10, the default calibration on 300 random poses of series C (seeded as
   ``real_data_diagnosis.py``), then the rest of C and series B compensated: the measured points
   as targets (station C, tracker frame), the commands as ``q_near``, their approach directions
-  and temperatures. Reported: how far the compensated commands move from the commanded ones,
-  and the residuals the calibrated model predicts. The robot cannot be re-measured here: the
+  and temperatures; once more as full-pose targets (the measured probe orientations too).
+  Reported: how far the compensated commands move from the commanded ones, and the residuals
+  the calibrated model predicts. The robot cannot be re-measured here: the
   figures say what the calibration asks for, not what the robot then does.
 * **speed**: a geometry + compliance calibration (the default run on 400 simulated iiwa poses,
   hidden compliance@2), 10,000 position targets on the calibrated model, commands 0.02 rad per
@@ -111,14 +112,16 @@ def bench_iiwa(seeds=range(5)) -> dict:
     return {"rows": rows}
 
 
-def _compensate_series(cal, s, idx=None) -> dict:
-    """Compensate the measured points of series ``s`` (rows ``idx``) with their commands as q_near."""
+def _compensate_series(cal, s, idx=None, full_pose: bool = False) -> dict:
+    """Compensate the measured points (and, ``full_pose``, the measured probe orientations) of
+    series ``s`` (rows ``idx``) with their commands as q_near."""
     q = s.poses.q if idx is None else s.poses.q[idx]
     pick = (lambda a: a) if idx is None else (lambda a: None if a is None else a[idx])
     station = np.array(s.stations)[pick(s.poses.station)]
     temp, direction, p = pick(s.poses.temp_c), pick(s.poses.direction), pick(s.p)
+    rot = pick(s.data.rot) if full_pose else None
     t0 = time.perf_counter()
-    comp = cal.compensate(p, q, station=station, temp_c=temp, direction=direction)
+    comp = cal.compensate(p, q, rotation=rot, station=station, temp_c=temp, direction=direction)
     wall = time.perf_counter() - t0
     before = np.linalg.norm(cal.predict(q, station=station, temp_c=temp, direction=direction) - p, axis=1)
     moved = np.degrees(np.abs(comp.dq).max(axis=1))
@@ -135,7 +138,8 @@ def _compensate_series(cal, s, idx=None) -> dict:
                                  "max": float(moved.max())},
             "dq_rms_per_joint_deg": np.sqrt(np.mean(per_joint ** 2, axis=0)).tolist(),
             "nominal_tool_shift_mm": {"median": float(np.median(shift) * 1e3), "max": float(shift.max() * 1e3)},
-            "iterations_max": int(comp.iterations.max()), "compensate_s": wall}
+            "iterations_max": int(comp.iterations.max()), "compensate_s": wall,
+            "predicted_residual_max_deg": None if comp.residual_rad is None else float(np.degrees(comp.residual_rad.max()))}
 
 
 def bench_ur10(seeds=(0,)) -> dict:
@@ -158,7 +162,9 @@ def bench_ur10(seeds=(0,)) -> dict:
         cal = res.calibration
         row = {"seed": seed, "selected": res.report["selected"],
                "labels": list(dict.fromkeys(e.label for e in cal.model.effects)), "calibrate_s": cal_s,
-               "rest_of_C": _compensate_series(cal, C, rest), "B": _compensate_series(cal, B), "load": bc.load()}
+               "rest_of_C": _compensate_series(cal, C, rest), "B": _compensate_series(cal, B),
+               "rest_of_C_full_pose": _compensate_series(cal, C, rest, full_pose=True),
+               "B_full_pose": _compensate_series(cal, B, full_pose=True), "load": bc.load()}
         rows.append(row)
         _progress("ur10", row)
     return {"rows": rows, "note": "the UR10 cannot be re-measured here: the figures are the calibrated model's, "

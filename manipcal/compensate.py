@@ -18,7 +18,8 @@ given) and thermal error twists at the given temperature.
 point (and angular) Jacobian of the calibrated chain, error frames included, from the batched
 chain that predicts (:meth:`manipcal.arm.ArmModel.evaluate`'s ``_kinematics``); ``d dq / d q``
 is each effect's :meth:`~manipcal.effects.base.Effect.joint_change_rate` (the compliance sag's
-through Pinocchio's analytic gravity derivatives, transmission harmonics in closed form). A
+through Pinocchio's analytic gravity derivatives, held within :data:`RATE_REFRESH_RAD`;
+transmission harmonics in closed form; a ripple table by central differences). A
 learned residual model (``--effects ...,learned``) is in the residual but not in the Jacobian:
 the iteration is then a quasi-Newton fixed point whose contraction ratio is the residual's
 slope over the arm's, ~1e-4 (0.1 mm of residual varying over a radian against ~0.5 m/rad of
@@ -28,23 +29,23 @@ Checked against central differences of :meth:`Calibration.predict` in the tests.
 **Solver.** Damped Gauss-Newton (Levenberg-Marquardt), batched over targets: with ``r`` the
 residual, ``J`` its Jacobian on the free joints and ``z = q_near - q``, the step
 
-    d = J^T (J J^T + lam I)^{-1} (-r) + (I - J^+ J) z
+    d = J^T (J J^T + lam I)^{-1} (-r) + gamma (I - J^+ J) z
 
 is the damped solution of the linearised problem ``min |q + d - q_near|`` s.t. ``r + J d = 0``
-(the minimum-distance Gauss-Newton step: its null-space part pulls the redundant joints back
-toward ``q_near``, its range part closes the residual). ``lam`` [m^2] starts at
+(the minimum-distance Gauss-Newton step: its range part closes the residual, its null-space
+part pulls the redundant joints back toward ``q_near``). ``lam`` [m^2] starts at
 :data:`LAMBDA0`, is divided by 10 after an accepted step and multiplied by 10 after a rejected
 one (a trial is accepted when it lowers ``|r|``, or leaves it below :data:`ACCEPT_M`). The pull
-``z`` is projected on the null space of ``J`` (undamped: regularised at :data:`NULL_EPS`
-only), and it joins only once
-``|r|`` is below :data:`PULL_BELOW_M`: the steps before are the minimum-norm damped steps from
-``q_near`` (closest to first order). Pulling from the start, or with ``z`` damped along with
-``J``, dragged back the joints a task needs where the Jacobian is nearly singular (a stretched
-iiwa: 1000 iterations and still 0.03 mm off; without: 127 iterations to 1e-16 m). A pull trial
-is accepted when it brings ``q`` nearer ``q_near`` and leaves ``|r|`` below
-:data:`PULL_ACCEPT_M` (halved otherwise); the plain steps then close ``|r|`` again. At
-convergence ``q - q_near`` has no null-space component (first-order optimality, checked in
-the tests). Joints at a limit whose step points out of the range are frozen for that step
+is projected on the null space of ``J`` undamped (regularised at :data:`NULL_EPS` only) and
+joins once ``|r|`` is below :data:`PULL_BELOW_M` (or :data:`EARLY_PULL_M` far from a
+singularity); the steps before are the minimum-norm damped steps from ``q_near``, closest to
+first order. Pulling from the start, or with the pull damped along with ``J``, dragged back the
+joints a task needs where the Jacobian is nearly singular (a stretched iiwa: 1000 iterations and
+still 0.03 mm off; as done here: 127 iterations to 1e-13 m). A pull trial is accepted when it
+leaves ``|r|`` below :data:`PULL_ACCEPT_M` (``gamma`` halved otherwise); the plain steps then
+close ``|r|`` again, and the best solution within :data:`ACCEPT_M` is kept. At convergence
+``q - q_near`` has no null-space component (first-order optimality, checked in the tests).
+Joints at a limit whose step points out of the range are frozen for that step
 (active set) and every step is clipped into the limits; held joints (``fixed``) never move.
 Orientation residuals are the rotation vector ``log3(R R_target^T)`` (base frame) times
 :data:`ORIENTATION_LENGTH_M`, their Jacobian through the inverse left Jacobian of SO(3).
@@ -53,7 +54,8 @@ Orientation residuals are the rotation vector ``log3(R R_target^T)`` (base frame
 (and the orientation within ``tolerance / ORIENTATION_LENGTH_M``); ``limit``: not ok, but reached
 when the joint limits are lifted (a second solve from where the first stopped): the target
 needs the joints listed in ``at_limit`` beyond their limits; ``unreachable``: not even then
-(out of reach, or the held joints make it so), the residual is the distance left. Targets out of reach are reported, never silently approximated.
+(out of reach, or the held joints make it so), the residual is the distance left. Targets out
+of reach are reported, never silently approximated.
 
 **Cartesian pre-distortion** (:func:`cartesian_targets`): for a controller that takes only
 Cartesian targets on its own nominal model, the target to send is the nominal forward

@@ -88,6 +88,22 @@ def test_true_robot_reaches_the_targets_at_the_models_accuracy(iiwa, scenario):
     assert missed.mean() > 20 * reached.mean()              # the nominal program misses by ~1 mm
 
 
+def test_a_learned_residual_converges_without_its_jacobian(iiwa, tmp_path):
+    """The learned residual is in the residual, not in the Jacobian (quasi-Newton): it must still
+    converge to the solver's tolerance, in a few more iterations at most."""
+    cal, truth = calibrate_sim(iiwa, tmp_path, 10, "geometry,compliance@2,learned", compliance={2: 2e-5})
+    assert cal.learned is not None
+    q_nom = random_commands(iiwa, 50, 21, {3: 0.0})
+    M = truth.base_in_tracker["0"]
+    targets = iiwa.tip_positions(q_nom, truth.tool_in_tip) @ M.rotation.T + M.translation
+    comp = cal.compensate(targets, q_nom, fixed={3: 0.0})
+    assert np.all(comp.ok)
+    np.testing.assert_allclose(cal.predict(comp.q), targets, rtol=0, atol=1e-9)
+    plain = Calibration(cal.model, cal.x).compensate(targets, q_nom, fixed={3: 0.0})
+    # a contraction ratio of ~1e-4 per step costs at most a step or two over Newton's
+    assert np.median(comp.iterations) <= np.median(plain.iterations) + 2
+
+
 def test_out_of_reach_targets_are_reported(iiwa, scenario):
     _, cal, truth = scenario
     q_nom = random_commands(iiwa, 5, 13, {3: 0.0})
