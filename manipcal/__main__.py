@@ -153,7 +153,8 @@ def _fixed_joints(items, n_joints: int | None = None) -> dict[int, float]:
     from .errors import CalibrationError
 
     out = {}
-    for item in items or []:
+    flat = [i for item in items or [] for i in ([item] if isinstance(item, str) else item)]
+    for item in flat:
         j, sep, v = item.partition("=")
         try:
             joint, value = int(j), float(v)
@@ -362,7 +363,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="commands CSV: q1..qN [rad], dq1..dqN (change from the given command), residual_mm "
                         "(the calibrated model's), status (ok, limit, unreachable), limit_joints")
     m.add_argument("--frame", choices=("tracker", "base"), default="tracker", help="frame of the targets")
-    m.add_argument("--fix", action="append", help="hold a joint: JOINT=VALUE [rad], e.g. 3=0 (repeatable)")
+    m.add_argument("--fix", action="append", nargs="+", metavar="J=V",
+                   help="hold joints: JOINT=VALUE [rad], e.g. --fix 3=0 5=0.1 (repeatable)")
     m.add_argument("--station", default=None,
                    help="tracker station of every target (default: the station column, else the first)")
     m.add_argument("--tolerance-mm", type=float, default=1e-3,
