@@ -8,6 +8,7 @@ gain on held-out data. Public API::
     result = manipcal.run_calibrate(robot, data, "out/")
     cal = manipcal.load_calibration("out/calibration.json")
     p = cal.predict(q)                                 # (N, 3) [m], tracker frame
+    comp = cal.compensate(targets, q_near)             # commands that put the point on targets
 
 Importing manipcal has no side effects (no I/O, no viewer).
 """
