@@ -106,9 +106,10 @@ RATE_REFRESH_RAD = 1e-3
 #: met near a stretched iiwa), and finite at an exact singularity.
 NULL_EPS = 1e-14
 #: At most this many pull steps per target: each leaves a second-order remainder, so a few
-#: suffice (4-12 for q_near 0.05 rad per joint off a solution); near a singularity the pull and
-#: the plain steps can trade a small remainder for ever (1000 iterations on a stretched iiwa).
-MAX_PULLS = 30
+#: suffice (6-9 with q_near 0.05 rad per joint off a solution: a cap of 5 changed the result,
+#: 10 and 30 did not); near a singularity the pull and the plain steps can trade a small
+#: remainder for ever (1000 iterations on a stretched iiwa).
+MAX_PULLS = 10
 #: A target has converged when an accepted step moves no joint by more than this [rad or m].
 STEP_TOL = 1e-10
 #: Random restarts for targets not reached from the default start when no q_near is given.
