@@ -366,8 +366,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     m = sub.add_parser("compensate", help="joint commands that put the tool on targets, with a calibration")
     m.add_argument("calibration")
-    m.add_argument("targets", help="CSV: x, y, z [mm]; optional rx, ry, rz [deg] (full-pose targets), q1..qN "
-                                   "[rad] (the nominal command to stay near), station, temp_c, dir1..dirN")
+    m.add_argument("targets", help="CSV: x, y, z [mm]; optional rx, ry, rz [deg] (full-pose targets: the probe "
+                                   "frame, or the tip frame of a calibration without orientations), q1..qN [rad] "
+                                   "(the nominal command to stay near), station, temp_c, dir1..dirN")
     m.add_argument("--out", required=True,
                    help="commands CSV: q1..qN [rad], dq1..dqN (change from the given command), residual_mm "
                         "(the calibrated model's), status (ok, limit, unreachable), limit_joints")

@@ -255,6 +255,21 @@ def test_full_pose_targets_and_the_closest_solution(iiwa, every_effect):
             assert max(ang) < 1e-8
 
 
+def test_base_frame_targets_give_the_same_commands(iiwa, scenario):
+    _, cal, truth = scenario
+    q_nom = random_commands(iiwa, 20, 22, {3: 0.0})
+    M = truth.base_in_tracker["0"]
+    targets = iiwa.tip_positions(q_nom, truth.tool_in_tip) @ M.rotation.T + M.translation
+    in_tracker = cal.compensate(targets, q_nom, fixed={3: 0.0})
+    reg = cal.x[:6]                               # the calibration's base in the tracker
+    R = pin.exp3(reg[3:])
+    in_base = cal.compensate((targets - reg[:3]) @ R, q_nom, fixed={3: 0.0}, frame="base")
+    # the same problem in another frame: the same commands to the solver's convergence
+    # (residuals < 1e-9 m over levers of ~1 m)
+    np.testing.assert_allclose(in_base.q, in_tracker.q, atol=1e-8)
+    np.testing.assert_allclose(in_base.point, cal.predict(in_base.q, frame="base"), atol=1e-12)
+
+
 def test_without_q_near_restarts_find_a_solution(iiwa, every_effect):
     cal = every_effect
     q_ref = random_commands(iiwa, 30, 18)
