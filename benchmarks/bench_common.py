@@ -247,6 +247,17 @@ def write_json(path: Path, obj) -> None:
     write_text_atomic(path, json.dumps(obj, indent=1, default=default) + "\n")
 
 
+def section_parser(doc: str, sections, seeds_help: str, results: Path):
+    """The argument parser of a benchmark script run by sections: ``--only``, ``--seeds``, ``--json``."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--only", default=",".join(sections), help="comma-separated sections: " + ",".join(sections))
+    ap.add_argument("--seeds", type=int, nargs="+", default=None, help=seeds_help)
+    ap.add_argument("--json", type=Path, default=results)
+    return ap
+
+
 def run_sections(ap, only: str, sections, runners: dict, json_path: Path, targets, render=None) -> dict:
     """Run the chosen sections of a benchmark script, merging each into its JSON as it ends.
 

@@ -36,7 +36,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_common as bc  # noqa: E402,I001  (first: thread limits and sys.path)
 
-import argparse  # noqa: E402
 import dataclasses  # noqa: E402
 import json  # noqa: E402
 import tempfile  # noqa: E402
@@ -249,11 +248,7 @@ def _progress(section: str, row: dict) -> None:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--only", default=",".join(SECTIONS), help="comma-separated sections: " + ",".join(SECTIONS))
-    ap.add_argument("--seeds", type=int, nargs="+", default=None,
-                    help="seeds (default: iiwa 0..4, ur10 0)")
-    ap.add_argument("--json", type=Path, default=RESULTS)
+    ap = bc.section_parser(__doc__, SECTIONS, "seeds (default: iiwa 0..4, ur10 0)", RESULTS)
     args = ap.parse_args(argv)
     runners = {"iiwa": lambda: bench_iiwa(args.seeds if args.seeds is not None else range(5)),
                "ur10": lambda: bench_ur10(args.seeds if args.seeds is not None else (0,)),

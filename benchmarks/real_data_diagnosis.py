@@ -508,11 +508,8 @@ def _progress(section: str, row: dict) -> None:
 
 def main(argv=None) -> int:
     """Run the chosen sections, merge them into the JSON, print the tables and the targets."""
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--only", default=",".join(SECTIONS), help="comma-separated sections: " + ",".join(SECTIONS))
-    ap.add_argument("--seeds", type=int, nargs="+", default=None,
-                    help="seeds of every section run (default: ur10 0..4, few and outliers 0..3)")
-    ap.add_argument("--json", type=Path, default=RESULTS)
+    ap = bc.section_parser(__doc__, SECTIONS, "seeds of every section run (default: ur10 0..4, few and outliers 0..3)",
+                           RESULTS)
     ap.add_argument("--scale-child", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.scale_child is not None:

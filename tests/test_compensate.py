@@ -42,6 +42,15 @@ def random_commands(robot, n, seed, fixed=None):
     return sample_commands(robot, n, np.random.default_rng(seed), 0.9, fixed)
 
 
+def nominal_program(robot, truth, n, seed):
+    """A program taught on the nominal model: commands (q3 = 0) and where the nominal model puts
+    the reflector, in the tracker frame (the workcell knows where the robot stands: the true
+    base in the tracker, the true reflector offset)."""
+    q_nom = random_commands(robot, n, seed, {3: 0.0})
+    M = truth.base_in_tracker["0"]
+    return q_nom, robot.tip_positions(q_nom, truth.tool_in_tip) @ M.rotation.T + M.translation
+
+
 def calibrate_sim(robot, tmp_path, seed, effects, **kw):
     spec = SimSpec(n_poses=100, seed=seed, q_fixed={3: 0.0}, **kw)
     cols, truth = simulate(robot, spec)
@@ -60,11 +69,7 @@ def scenario(request, iiwa, tmp_path_factory):
 
 def test_true_robot_reaches_the_targets_at_the_models_accuracy(iiwa, scenario):
     name, cal, truth = scenario
-    # a program taught on the nominal model: commands, and where the nominal model says the
-    # reflector goes (the workcell knows where the robot stands: the true base in the tracker)
-    q_nom = random_commands(iiwa, 200, 11, {3: 0.0})
-    M = truth.base_in_tracker["0"]
-    targets = iiwa.tip_positions(q_nom, truth.tool_in_tip) @ M.rotation.T + M.translation
+    q_nom, targets = nominal_program(iiwa, truth, 200, 11)
     comp = cal.compensate(targets, q_nom, fixed={3: 0.0})
     assert np.all(comp.status == "ok"), np.unique(comp.status, return_counts=True)
     assert np.all(comp.q[:, 2] == 0.0)                       # the held joint never moved
@@ -93,9 +98,7 @@ def test_a_learned_residual_converges_without_its_jacobian(iiwa, tmp_path):
     converge to the solver's tolerance, in a few more iterations at most."""
     cal, truth = calibrate_sim(iiwa, tmp_path, 10, "geometry,compliance@2,learned", compliance={2: 2e-5})
     assert cal.learned is not None
-    q_nom = random_commands(iiwa, 50, 21, {3: 0.0})
-    M = truth.base_in_tracker["0"]
-    targets = iiwa.tip_positions(q_nom, truth.tool_in_tip) @ M.rotation.T + M.translation
+    q_nom, targets = nominal_program(iiwa, truth, 50, 21)
     comp = cal.compensate(targets, q_nom, fixed={3: 0.0})
     assert np.all(comp.ok)
     np.testing.assert_allclose(cal.predict(comp.q), targets, rtol=0, atol=1e-9)
@@ -106,10 +109,8 @@ def test_a_learned_residual_converges_without_its_jacobian(iiwa, tmp_path):
 
 def test_out_of_reach_targets_are_reported(iiwa, scenario):
     _, cal, truth = scenario
-    q_nom = random_commands(iiwa, 5, 13, {3: 0.0})
-    M = truth.base_in_tracker["0"]
-    targets = iiwa.tip_positions(q_nom, truth.tool_in_tip) @ M.rotation.T + M.translation
-    far = M.act(np.array([2.5, 0.0, 0.3]))                    # the iiwa reaches ~1.3 m
+    q_nom, targets = nominal_program(iiwa, truth, 5, 13)
+    far = truth.base_in_tracker["0"].act(np.array([2.5, 0.0, 0.3]))   # the iiwa reaches ~1.3 m
     comp = cal.compensate(np.vstack([targets, far]), np.vstack([q_nom, q_nom[:1]]), fixed={3: 0.0})
     assert list(comp.status[:5]) == ["ok"] * 5
     assert comp.status[5] == "unreachable"
@@ -257,9 +258,7 @@ def test_full_pose_targets_and_the_closest_solution(iiwa, every_effect):
 
 def test_base_frame_targets_give_the_same_commands(iiwa, scenario):
     _, cal, truth = scenario
-    q_nom = random_commands(iiwa, 20, 22, {3: 0.0})
-    M = truth.base_in_tracker["0"]
-    targets = iiwa.tip_positions(q_nom, truth.tool_in_tip) @ M.rotation.T + M.translation
+    q_nom, targets = nominal_program(iiwa, truth, 20, 22)
     in_tracker = cal.compensate(targets, q_nom, fixed={3: 0.0})
     reg = cal.x[:6]                               # the calibration's base in the tracker
     R = pin.exp3(reg[3:])
@@ -300,10 +299,8 @@ def cli(*args, check=False):
 def test_cli_compensate_joint_and_cartesian(iiwa, tmp_path):
     cal_dir = tmp_path / "cal"
     cal, truth = calibrate_sim(iiwa, cal_dir, 8, "geometry,compliance@2", compliance={2: 2e-5})
-    q_nom = random_commands(iiwa, 10, 19, {3: 0.0})
-    M = truth.base_in_tracker["0"]
-    p = iiwa.tip_positions(q_nom, truth.tool_in_tip) @ M.rotation.T + M.translation
-    p = np.vstack([p, M.act(np.array([3.0, 0.0, 0.0]))])     # out of reach
+    q_nom, p = nominal_program(iiwa, truth, 10, 19)
+    p = np.vstack([p, truth.base_in_tracker["0"].act(np.array([3.0, 0.0, 0.0]))])   # out of reach
     q = np.vstack([q_nom, q_nom[:1]])
     targets = tmp_path / "targets.csv"
     with warnings.catch_warnings():
