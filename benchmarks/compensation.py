@@ -149,15 +149,16 @@ def bench_ur10(seeds=(0,)) -> dict:
     robot = uc.ur10()
     C, B = uc.load_series("C"), uc.load_series("B")
     rows = []
+    from real_data_diagnosis import calibrate
+
     for seed in seeds:
-        train = np.sort(np.random.default_rng(seed).choice(C.data.n, uc.N_TRAIN, replace=False))
-        rest = np.setdiff1d(np.arange(C.data.n), train)
+        train, rest = uc.train_split(C.data.n, uc.N_TRAIN, seed)   # the draw of real_data_diagnosis.py
         tr = C.subset(train)
-        data = dataclasses.replace(tr.data, direction=tr.poses.direction)
-        with tempfile.TemporaryDirectory(prefix="bench18_") as tmp:
-            t0 = time.perf_counter()
-            res = run_calibrate(robot, data, tmp, plots=False)
-            cal_s = time.perf_counter() - t0
+        # the approach directions of the whole series' order, as the compensation uses them
+        res, cal_s, err = calibrate(robot, dataclasses.replace(tr.data, direction=tr.poses.direction))
+        if err:
+            rows.append({"seed": seed, "error": err})
+            continue
         cal = res.calibration
         row = {"seed": seed, "selected": res.report["selected"],
                "labels": list(dict.fromkeys(e.label for e in cal.model.effects)), "calibrate_s": cal_s,
