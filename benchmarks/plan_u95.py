@@ -129,6 +129,8 @@ def bench_u95sim(seeds, n_train: int = 100) -> dict:
 def bench_ur10(seeds) -> dict:
     import ur10_common as uc
 
+    if not uc.DATA_DIR.is_dir():
+        return {"skipped": f"{uc.DATA_DIR} is absent"}
     robot = uc.ur10()
     C, B = uc.load_series("C"), uc.load_series("B")
     rows = []
