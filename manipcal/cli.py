@@ -68,6 +68,22 @@ def number(text: str) -> float:
     return _number(text, "a finite number")
 
 
+def positive_number(text: str) -> float:
+    """A finite float > 0."""
+    v = _number(text, "a positive number")
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return v
+
+
+def non_negative_number(text: str) -> float:
+    """A finite float >= 0."""
+    v = _number(text, "a number >= 0")
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
+    return v
+
+
 def fraction(text: str) -> float:
     """A share in [0, 1)."""
     v = _number(text, "a fraction in [0, 1)")
