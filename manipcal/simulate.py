@@ -151,7 +151,7 @@ def _true_model(robot: Robot, spec: SimSpec, rng) -> tuple[pin.Model, list]:
     return model, errors
 
 
-def simulate(robot: Robot, spec: SimSpec):
+def simulate(robot: Robot, spec: SimSpec, q_cmd: np.ndarray | None = None):
     """Simulate tracker measurements.
 
     Parameters
@@ -159,6 +159,11 @@ def simulate(robot: Robot, spec: SimSpec):
     robot : Robot
         The nominal robot; the true one is derived from it (see the module docstring).
     spec : SimSpec
+    q_cmd : ndarray, shape (spec.n_poses, n) [rad], optional
+        Commanded joint values to use instead of the random ones. The random draws are made
+        anyway, so the true robot (and the jitter of pose k) is that of the same ``spec``
+        without ``q_cmd``: contact simulations (:mod:`manipcal.measure.simulate`) move the
+        poses onto planes or sockets through repeated calls.
 
     Returns
     -------
@@ -179,7 +184,13 @@ def simulate(robot: Robot, spec: SimSpec):
 
     lo, hi = robot.lower, robot.upper
     mid, half = (lo + hi) / 2, (hi - lo) / 2 * spec.limit_fraction
-    q_cmd = rng.uniform(mid - half, mid + half, size=(N, n))
+    q_random = rng.uniform(mid - half, mid + half, size=(N, n))
+    if q_cmd is None:
+        q_cmd = q_random
+    else:
+        q_cmd = np.array(q_cmd, dtype=float)
+        if q_cmd.shape != (N, n):
+            raise CalibrationError(f"q_cmd: expected shape ({N}, {n}), got {q_cmd.shape}")
     for j, v in spec.q_fixed.items():
         q_cmd[:, j - 1] = v
     direction = direction_from_order(q_cmd)

@@ -1,0 +1,238 @@
+"""One data set of several measurement kinds over one parameter vector.
+
+``z = [x (the arm's: registration, tool, probe rotation, effects), theta_1, theta_2, ...]``, one
+nuisance block per measurement model. The stacked residual and its Jacobian compose each
+model's rows (:mod:`manipcal.measure.base`) with the arm's Jacobian; identifiability is the
+pivoted QR of :func:`manipcal.identify.identifiability` on that composed Jacobian, fitting the
+Levenberg-Marquardt of :func:`manipcal.identify.levenberg_marquardt`.
+
+Some parameters are held fixed (:meth:`Problem.fixed`), not left to the QR, because no data of
+the set can see them by construction:
+
+* the registration of a station with no tracker-frame data (contacts live in the base frame:
+  the plane and socket parameters absorb it);
+* the tool point when no model uses it (markers alone: their offsets place them);
+* the probe rotation ``tool_r``: the probe orientation is the tip's (markers carry their body's
+  orientation through their offsets).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..arm import ArmModel
+from ..errors import CalibrationError
+from ..fitting import fit_model, initial_registration
+from ..identify import Fit, Identifiability, identifiability, levenberg_marquardt
+from ..params import ParamSpace
+from .base import ArmOutput, Measurement
+
+
+@dataclass(frozen=True, eq=False)
+class Problem:
+    """The arm and the measurement models of one data set.
+
+    Parameters
+    ----------
+    arm : ArmModel
+        Built with ``orientation=True`` when a model needs the probe orientation (markers).
+    measurements : tuple of Measurement
+    """
+
+    arm: ArmModel
+    measurements: tuple
+
+    def __post_init__(self):
+        if not self.measurements:
+            raise CalibrationError("a calibration needs at least one measurement model")
+        if any(m.needs_rotation for m in self.measurements) and not self.arm.orientation:
+            raise CalibrationError("markers need the tip orientation: build the ArmModel with orientation=True")
+        self.space()   # unique names
+
+    # -- layout -------------------------------------------------------------------------------
+    def space(self) -> ParamSpace:
+        params = self.arm.space().params
+        for m in self.measurements:
+            params += m.space().params
+        return ParamSpace(params)
+
+    def slices(self) -> list[slice]:
+        """Slice of each model's nuisance block in z."""
+        start, out = len(self.arm.space()), []
+        for m in self.measurements:
+            out.append(slice(start, start + len(m.space())))
+            start = out[-1].stop
+        return out
+
+    def fixed(self) -> np.ndarray:
+        """Mask (len z,) of the parameters held at their value (see the module docstring)."""
+        fixed = np.zeros(len(self.space()), dtype=bool)
+        seen = set().union(*(m.stations for m in self.measurements))
+        for s in range(len(self.arm.stations)):
+            if s not in seen:
+                fixed[6 * s: 6 * s + 6] = True
+        if not any(m.uses_tool_point for m in self.measurements):
+            fixed[self.arm.tool_slice] = True
+        if self.arm.orientation:
+            fixed[self.arm.tool_slice.stop: self.arm.head_size] = True
+        return fixed
+
+    def groups(self) -> list[np.ndarray]:
+        """Identifiability priority: set-up (registration, tool), each nuisance block, each effect.
+
+        The nuisance parameters come before the effects: a plane's offset is kept and a geometric
+        error that moves every contact of that plane alike is folded into it."""
+        g = self.arm.groups()
+        return [g[0]] + [np.arange(s.start, s.stop) for s in self.slices()] + g[1:]
+
+    def with_arm(self, arm: ArmModel) -> "Problem":
+        return Problem(arm, self.measurements)
+
+    def extend(self, z: np.ndarray, arm: ArmModel) -> np.ndarray:
+        """``z`` of this problem laid out for ``self.with_arm(arm)``: the arm's extra effects at zero.
+
+        ``arm`` must start with this arm's parameters (the same head, effects appended)."""
+        P0, P1 = len(self.arm.space()), len(arm.space())
+        return np.concatenate([z[:P0], np.zeros(P1 - P0), z[P0:]])
+
+    # -- evaluation ---------------------------------------------------------------------------
+    def arm_output(self, m: Measurement, x: np.ndarray, jacobian: bool = True) -> ArmOutput:
+        """The arm's prediction for the poses of ``m``."""
+        if m.needs_rotation:
+            p, R, J = self.arm.evaluate_frames(x, m.poses)
+            return ArmOutput(p, J[:, :3], R, J[:, 3:])
+        p, J = self.arm.evaluate(x, m.poses, jacobian=jacobian, frame=m.frame)
+        return ArmOutput(p, J)
+
+    def evaluate(self, z: np.ndarray, jacobian: bool = True):
+        """Stacked residual (m,) [m] and Jacobian (m, len z) (None without ``jacobian``)."""
+        z = np.asarray(z, dtype=float)
+        P = len(self.arm.space())
+        if z.shape != (len(self.space()),):
+            raise CalibrationError(f"expected {len(self.space())} parameters, got {z.shape}")
+        x = z[:P]
+        rs, Js = [], []
+        for m, sl in zip(self.measurements, self.slices()):
+            r, Jx, Jt = m.rows(self.arm_output(m, x, jacobian), z[sl], jacobian)
+            rs.append(r)
+            if jacobian:
+                J = np.zeros((len(r), len(z)))
+                J[:, :P], J[:, sl] = Jx, Jt
+                Js.append(J)
+        return np.concatenate(rs), (np.vstack(Js) if jacobian else None)
+
+    def errors(self, z: np.ndarray) -> list[np.ndarray]:
+        """Per model, one error per observation [m] (see :meth:`Measurement.errors`)."""
+        x = z[: len(self.arm.space())]
+        return [m.errors(self.arm_output(m, x, False), z[sl]) for m, sl in zip(self.measurements, self.slices())]
+
+    def subset(self, idx_per_model) -> "Problem":
+        """The same problem on other poses of each model (e.g. held-out ones)."""
+        return Problem(self.arm, tuple(m.subset(i) for m, i in zip(self.measurements, idx_per_model)))
+
+    # -- identification -----------------------------------------------------------------------
+    def identify(self, z: np.ndarray, fixed: np.ndarray | None = None) -> tuple[Identifiability, np.ndarray]:
+        """Identifiability of the parameters not held fixed, on the composed Jacobian at ``z``.
+
+        Returns
+        -------
+        ident : Identifiability
+            On the sub-space of the parameters not fixed (``ident.space``).
+        idx : ndarray of int
+            Their positions in z: ``idx[ident.kept]`` are the identifiable ones.
+        """
+        fixed = self.fixed() if fixed is None else np.asarray(fixed, dtype=bool)
+        idx = np.flatnonzero(~fixed)
+        _, J = self.evaluate(z)
+        pos = {int(i): k for k, i in enumerate(idx)}
+        groups = [np.array([pos[int(i)] for i in g if int(i) in pos], dtype=int) for g in self.groups()]
+        ident = identifiability(J[:, idx], self.space().subset(~fixed), groups=groups)
+        return ident, idx
+
+    def fit(self, z0: np.ndarray, free: np.ndarray, max_nfev: int = 50) -> tuple[np.ndarray, Fit]:
+        """Levenberg-Marquardt on the ``free`` parameters, the others held at ``z0``."""
+        z_full = np.array(z0, dtype=float)
+        free = np.asarray(free, dtype=bool)
+
+        def full(zf):
+            z = z_full.copy()
+            z[free] = zf
+            return z
+
+        fit = levenberg_marquardt(lambda zf: self.evaluate(full(zf), False)[0],
+                                  lambda zf: self.evaluate(full(zf))[1][:, free], z_full[free], max_nfev=max_nfev)
+        return full(fit.x), fit
+
+    def initial(self, tool0=None) -> tuple["Problem", np.ndarray]:
+        """A start in closed form, the models anchored on it, then registration, tool and nuisance
+        refined with the arm's effects at zero.
+
+        Each station with tracker data is registered by Kabsch on a point the arm predicts (the
+        tracker points, else the most seen marker with a fitted offset); contacts start from
+        ``tool0`` [m] in the tip frame (the probe's drawing; zeros by default), planes and
+        sockets from the points the nominal arm predicts.
+        """
+        arm = self.arm
+        P = len(arm.space())
+        x = np.zeros(P)
+        if tool0 is not None:
+            x[arm.tool_slice] = tool0
+        for s in sorted(set().union(*(m.stations for m in self.measurements))):
+            poses, pts = self._reference(s)
+            xs = initial_registration(arm, poses, pts, x, stations=[s])
+            free = np.zeros(P, dtype=bool)
+            free[6 * s: 6 * s + 6] = True
+            if not any(m.kind == "point" for m in self.measurements):
+                free[arm.tool_slice] = True   # the marker's offset, dropped below
+            xs, _ = fit_model(arm, poses, pts, xs, free)
+            x[6 * s: 6 * s + 6] = xs[6 * s: 6 * s + 6]
+            if any(m.kind == "point" for m in self.measurements):
+                x[arm.tool_slice] = xs[arm.tool_slice]
+        models, thetas = [], []
+        for m in self.measurements:
+            m2, th = m.initial(self.arm_output(m, x, False))
+            models.append(m2)
+            thetas.append(th)
+        prob = Problem(arm, tuple(models))
+        z = np.concatenate([x] + thetas)
+        head = np.zeros(len(z), dtype=bool)
+        head[: arm.head_size] = True
+        for sl in prob.slices():
+            head[sl] = True
+        head &= ~prob.fixed()
+        z, _ = prob.fit(z, head)
+        return prob, z
+
+    def _reference(self, s: int):
+        """(PoseSet, points) of station ``s`` for its closed-form registration."""
+        for kind in ("point", "markers"):
+            for m in self.measurements:
+                if m.kind != kind or s not in m.stations:
+                    continue
+                idx = np.flatnonzero(m.poses.station == s)
+                if kind == "point":
+                    return m.poses.subset(idx), m.p_meas[idx]
+                ref_idx, pts = m.reference()
+                keep = np.isin(ref_idx, idx)
+                return m.poses.subset(ref_idx[keep]), pts[keep]
+        raise CalibrationError(f"station {self.arm.stations[s]!r} has no tracker points to register")
+
+    def calibrate(self, z0: np.ndarray | None = None, tool0=None, max_nfev: int = 50):
+        """Start (:meth:`initial` unless ``z0``), identifiability, then every identifiable parameter.
+
+        Returns
+        -------
+        prob : Problem
+            The anchored problem (its planes' reference normals set).
+        z : ndarray
+        fit : Fit
+        ident : Identifiability
+            See :meth:`identify`; non-identifiable parameters stay at their start value.
+        """
+        prob, z = (self, np.asarray(z0, dtype=float)) if z0 is not None else self.initial(tool0)
+        ident, idx = prob.identify(z)
+        free = np.zeros(len(z), dtype=bool)
+        free[idx[ident.kept]] = True
+        z, fit = prob.fit(z, free, max_nfev)
+        return prob, z, fit, ident

@@ -1,0 +1,76 @@
+"""The measurement layer's composed Jacobians against central finite differences.
+
+Every model's rows are differentiated in z = [arm parameters, nuisance parameters] at a point
+away from zero (error frames, a compliance, marker offsets, planes tilted in their chart), so
+the chain through the arm's point and local-rotation Jacobians and each model's own
+parametrisation (the plane normal on its manifold chart, the socket distance rows) is checked.
+"""
+import numpy as np
+import pytest
+
+from manipcal.arm import ArmModel
+from manipcal.effects import Compliance, ErrorFrames, JointOffset, PoseSet, error_frame_names
+from manipcal.measure import MarkerModel, PlaneModel, PointModel, Problem, SocketModel
+
+#: Central differences of step h: truncation ~h^2 x (third derivative, O(1) in these units),
+#: round-off ~eps / h ~1e-10; h = 1e-6 leaves both below 1e-8 relative to the largest entry.
+STEP = 1e-6
+TOL = 1e-6
+
+
+def _problem(robot, seed=0, N=12):
+    rng = np.random.default_rng(seed)
+    n = robot.n_joints
+    q = rng.uniform(robot.lower, robot.upper, size=(N, n)) * 0.8
+    poses = PoseSet(q=q, station=np.zeros(N, dtype=int))
+    effects = [JointOffset(2), ErrorFrames(tuple(error_frame_names(n))), Compliance(3, "all").prepare(robot, poses)]
+    arm = ArmModel(robot, ("0",), tuple(effects), orientation=True)
+    K = 4
+    markers = rng.normal(0, 1.0, (N, K, 3))
+    markers[rng.random((N, K)) < 0.25] = np.nan
+    models = (
+        PointModel(poses, rng.normal(0, 1.0, (N, 3))),
+        MarkerModel(poses, markers),
+        PlaneModel(poses, np.arange(N) % 3, ("A", "B", "C"), n0=np.linalg.qr(rng.normal(size=(3, 3)))[0]),
+        SocketModel(poses, np.arange(N) % 2, ("s", "t"), distances=((0, 1, 0.3),), distance_weight=2.0),
+    )
+    prob = Problem(arm, models)
+    z = rng.normal(0.0, 1e-3, len(prob.space()))
+    z[: 6] = rng.normal(0.0, 0.5, 6)            # registration: a real rotation
+    for sl in prob.slices():
+        z[sl] = rng.normal(0.0, 0.1, sl.stop - sl.start)   # offsets of cm, planes tilted 0.1 rad
+    return prob, z
+
+
+@pytest.mark.parametrize("kind", ["point", "markers", "plane", "socket"])
+def test_model_jacobian_matches_central_differences(iiwa, kind):
+    prob, z = _problem(iiwa)
+    m = [m for m in prob.measurements if m.kind == kind]
+    sub = Problem(prob.arm, tuple(m))
+    zs = np.concatenate([z[: len(prob.arm.space())]] + [z[sl] for mm, sl in zip(prob.measurements, prob.slices())
+                                                         if mm.kind == kind])
+    _, J = sub.evaluate(zs)
+    Jfd = np.empty_like(J)
+    for i in range(len(zs)):
+        dz = np.zeros_like(zs)
+        dz[i] = STEP
+        Jfd[:, i] = (sub.evaluate(zs + dz, False)[0] - sub.evaluate(zs - dz, False)[0]) / (2 * STEP)
+    err = np.abs(J - Jfd).max()
+    assert err < TOL * max(1.0, np.abs(Jfd).max()), (kind, err)
+
+
+def test_mixed_problem_stacks_the_models(iiwa):
+    prob, z = _problem(iiwa)
+    r, J = prob.evaluate(z)
+    parts = [Problem(prob.arm, (m,)).evaluate(np.concatenate([z[: len(prob.arm.space())], z[sl]]))[0]
+             for m, sl in zip(prob.measurements, prob.slices())]
+    np.testing.assert_array_equal(r, np.concatenate(parts))
+    assert J.shape == (len(r), len(prob.space()))
+
+
+def test_marker_rows_skip_hidden_markers(iiwa):
+    prob, z = _problem(iiwa)
+    m = next(m for m in prob.measurements if m.kind == "markers")
+    sub = Problem(prob.arm, (m,))
+    r, _ = sub.evaluate(np.concatenate([z[: len(prob.arm.space())], z[prob.slices()[1]]]))
+    assert len(r) == 3 * int(m.seen.sum())
