@@ -100,6 +100,17 @@ class Measurement:
         """The same model (same nuisance parameters) on the poses ``idx``."""
         raise NotImplementedError
 
+    def scale_direction(self, theta: np.ndarray, origin: np.ndarray) -> np.ndarray:
+        """d theta / d lambda when every length of the set-up grows by the factor (1 + lambda)
+        about the point ``origin`` [m, base frame] (see :meth:`Problem.scale_direction`); zero for
+        models that do not move with the arm's lengths (tracker-frame data measure them)."""
+        return np.zeros(len(self.space()))
+
+    def anchored_like(self, other: "Measurement") -> "Measurement":
+        """This model (its data) with the anchors :meth:`initial` set on ``other`` (a model of the
+        same kind and ids, e.g. the one fitted on training poses); most models have none."""
+        return self
+
     @property
     def stations(self) -> set[int]:
         """Stations whose registration this model observes."""

@@ -126,5 +126,17 @@ class PlaneModel(Measurement):
     def errors(self, out: ArmOutput, theta: np.ndarray) -> np.ndarray:
         return np.abs(self.signed_distance(out, theta))
 
+    def scale_direction(self, theta: np.ndarray, origin: np.ndarray) -> np.ndarray:
+        """Scaling about ``origin`` keeps the normals and moves each offset to d + lambda (d - n.o)."""
+        n, d = self.normals(theta)
+        v = np.zeros((len(self.ids), 3))
+        v[:, 2] = d - n @ origin
+        return v.ravel()
+
+    def anchored_like(self, other: "PlaneModel") -> "PlaneModel":
+        if tuple(other.ids) != tuple(self.ids):
+            raise CalibrationError(f"planes {self.ids} and {other.ids} differ")
+        return PlaneModel(self.poses, self.plane, self.ids, other.n0)
+
     def subset(self, idx) -> "PlaneModel":
         return PlaneModel(self.poses.subset(idx), self.plane[idx], self.ids, self.n0)

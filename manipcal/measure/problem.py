@@ -14,10 +14,21 @@ the set can see them by construction:
 * the tool point when no model uses it (markers alone: their offsets place them);
 * the probe rotation ``tool_r``: the probe orientation is the tip's (markers carry their body's
   orientation through their offsets).
+
+**Scale.** Contacts alone (planes, sockets without a known distance, on an arm without a
+prismatic joint) cannot see the overall scale: every length of the arm (the error frames'
+translations along the placements), the tool and the planes' offsets and sockets' positions
+grown by one factor about the first joint's origin scale every residual by that factor
+(:meth:`Problem.scale_direction`). It is worse than unobservable: shrinking everything lowers
+the sum of squares, so unconstrained least squares collapses the arm. The direction is removed:
+the identifiability counts it out (:class:`Gauged`) and the fit holds the overall scale at the
+start (the URDF's) with one row ``v . (z - z0)``, v its unit direction: the minimum-norm choice,
+so a single link's length error stays mostly on that link (holding one chosen length fixed
+instead would push the error of that link onto all the others).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -27,6 +38,26 @@ from ..fitting import fit_model, initial_registration
 from ..identify import Fit, Identifiability, identifiability, levenberg_marquardt
 from ..params import ParamSpace
 from .base import ArmOutput, Measurement
+
+
+@dataclass(frozen=True)
+class Gauged(Identifiability):
+    """:class:`~manipcal.identify.Identifiability` of data blind to some directions (the scale).
+
+    The kept columns still span those directions (a scale change moves many parameters at
+    once); :meth:`Problem.fit` holds them at their start. ``n_identifiable`` counts them out.
+
+    Attributes
+    ----------
+    gauge : ndarray, shape (k, len z)
+        Unit directions in the problem's full parameter vector.
+    """
+
+    gauge: np.ndarray = None
+
+    @property
+    def n_identifiable(self) -> int:
+        return len(self.kept) - len(self.gauge)
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,13 +158,57 @@ class Problem:
         x = z[: len(self.arm.space())]
         return [m.errors(self.arm_output(m, x, False), z[sl]) for m, sl in zip(self.measurements, self.slices())]
 
+    def on(self, measurements) -> "Problem":
+        """This problem's arm on other data of the same kinds (held-out poses), the models
+        anchored as this problem's (:meth:`Measurement.anchored_like`): ``z`` carries over."""
+        if len(measurements) != len(self.measurements):
+            raise CalibrationError(f"expected {len(self.measurements)} measurement models, got {len(measurements)}")
+        return Problem(self.arm, tuple(m.anchored_like(f) for m, f in zip(measurements, self.measurements)))
+
     def subset(self, idx_per_model) -> "Problem":
         """The same problem on other poses of each model (e.g. held-out ones)."""
         return Problem(self.arm, tuple(m.subset(i) for m, i in zip(self.measurements, idx_per_model)))
 
+    # -- scale ----------------------------------------------------------------------------------
+    @property
+    def scale_observable(self) -> bool:
+        """True when the data measure a length: tracker-frame data, a known socket distance or a
+        prismatic joint (its readings are lengths)."""
+        return (any(m.frame == "tracker" for m in self.measurements)
+                or any(getattr(m, "distances", ()) for m in self.measurements)
+                or "prismatic" in self.arm.robot.joint_types())
+
+    def scale_direction(self, z: np.ndarray) -> np.ndarray:
+        """dz / d lambda of the whole set-up grown by (1 + lambda) about the first joint's origin.
+
+        The error frame after joint j sits on the placement (R, t) of the next joint (the tip
+        frame's for the last): growing that link by lambda is the error translation lambda R^T t.
+        The tool grows to (1 + lambda) tool; each nuisance block by its
+        :meth:`Measurement.scale_direction`. Joint angles, compliance (an angle per torque of the
+        URDF's own masses) and registrations (fixed without tracker data) do not move.
+        Returns a vector of z's length, unit norm (first order at z).
+        """
+        from ..effects import ERROR_FRAME_COMPONENTS, ErrorFrames
+        arm, robot = self.arm, self.arm.robot
+        model, n = robot.model, robot.n_joints
+        v = np.zeros(len(z))
+        v[arm.tool_slice] = z[arm.tool_slice]
+        for e, sl in zip(arm.effects, arm.effect_slices()):
+            if not isinstance(e, ErrorFrames):
+                continue
+            for k, (j, c) in enumerate(e.components):
+                if c < 3:
+                    M = model.jointPlacements[j + 1] if j < n else model.frames[robot.tip_id].placement
+                    v[sl.start + k] = (M.rotation.T @ M.translation)[c]
+        origin = model.jointPlacements[1].translation
+        for m, sl in zip(self.measurements, self.slices()):
+            v[sl] = m.scale_direction(z[sl], origin)
+        return v / np.linalg.norm(v)
+
     # -- identification -----------------------------------------------------------------------
     def identify(self, z: np.ndarray, fixed: np.ndarray | None = None) -> tuple[Identifiability, np.ndarray]:
-        """Identifiability of the parameters not held fixed, on the composed Jacobian at ``z``.
+        """Identifiability of the parameters not held fixed, on the composed Jacobian at ``z``
+        with the arm's effects at zero, the :meth:`gauge` directions projected out.
 
         Returns
         -------
@@ -144,24 +219,57 @@ class Problem:
         """
         fixed = self.fixed() if fixed is None else np.asarray(fixed, dtype=bool)
         idx = np.flatnonzero(~fixed)
+        # at the effects' zero: there the error model's redundancies are exact (a tool offset and
+        # the tip frame's translation); at fitted errors of ~1e-3 they leave ratios of ~1e-3,
+        # above any rank tolerance, and both columns of a pair would be fitted against each other
+        z = np.array(z, dtype=float)
+        z[self.arm.head_size: len(self.arm.space())] = 0.0
         _, J = self.evaluate(z)
         pos = {int(i): k for k, i in enumerate(idx)}
         groups = [np.array([pos[int(i)] for i in g if int(i) in pos], dtype=int) for g in self.groups()]
-        ident = identifiability(J[:, idx], self.space().subset(~fixed), groups=groups)
+        J = J[:, idx]
+        ident = identifiability(J, self.space().subset(~fixed), groups=groups)
+        if not self.scale_observable:
+            ident = Gauged(**vars(ident), gauge=self.scale_direction(z)[None, :])
+        return ident, idx
+        # the scale: its direction on the kept columns (the eliminated ones folded in), projected
+        # out of them; the QR then drops one more kept column, whose value will hold the scale
+        v = self.scale_direction(z)[idx]
+        K = ident.kept
+        vK = v[K] + (ident.fold @ v[ident.eliminated] if ident.eliminated.size else 0.0)
+        vK /= np.linalg.norm(vK)
+        JK = J[:, K] - np.outer(J[:, K] @ vK, vK)
+        posK = {int(i): k for k, i in enumerate(K)}
+        ident2 = identifiability(JK, ParamSpace(tuple(sub.params[i] for i in K)),
+                                 groups=[[posK[int(i)] for i in g if int(i) in posK] for g in groups])
+        kept = K[ident2.kept]
+        elim = np.array([i for i in range(len(idx)) if i not in set(kept.tolist())], dtype=int)
+        fold = np.linalg.lstsq(J[:, kept], J[:, elim], rcond=None)[0] if elim.size else np.zeros((len(kept), 0))
+        ratios = ident.ratios.copy()
+        ratios[K[ident2.eliminated]] = ident2.ratios[ident2.eliminated]
+        held = tuple(sub.params[i].name for i in K[ident2.eliminated])
+        ident = ScaleHeld(kept=kept, eliminated=elim, fold=fold, ratios=ratios, space=sub, scale_held=held)
         return ident, idx
 
     def fit(self, z0: np.ndarray, free: np.ndarray, max_nfev: int = 50) -> tuple[np.ndarray, Fit]:
-        """Levenberg-Marquardt on the ``free`` parameters, the others held at ``z0``."""
+        """Levenberg-Marquardt on the ``free`` parameters, the others held at ``z0``; without an
+        observable scale, the scale held at ``z0`` by the row ``v . (z - z0)`` (``fit.residual``
+        ends with it). The row's weight, 1 per metre along the unit direction v, is exact for all
+        purposes: the data pull along v only by their own residual (J v = r / |v|, shrinking
+        scales r), which moves the scale by |r|^2 / |v|^2 ~ 1e-8 of itself."""
         z_full = np.array(z0, dtype=float)
         free = np.asarray(free, dtype=bool)
+        zf0 = z_full[free]
+        G = np.zeros((0, int(free.sum()))) if self.scale_observable else self.scale_direction(z_full)[None, free]
 
         def full(zf):
             z = z_full.copy()
             z[free] = zf
             return z
 
-        fit = levenberg_marquardt(lambda zf: self.evaluate(full(zf), False)[0],
-                                  lambda zf: self.evaluate(full(zf))[1][:, free], z_full[free], max_nfev=max_nfev)
+        fit = levenberg_marquardt(lambda zf: np.concatenate([self.evaluate(full(zf), False)[0], G @ (zf - zf0)]),
+                                  lambda zf: np.vstack([self.evaluate(full(zf))[1][:, free], G]), zf0,
+                                  max_nfev=max_nfev)
         return full(fit.x), fit
 
     def initial(self, tool0=None) -> tuple["Problem", np.ndarray]:

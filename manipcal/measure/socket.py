@@ -109,5 +109,9 @@ class SocketModel(Measurement):
         s = np.asarray(theta, dtype=float).reshape(-1, 3)
         return np.linalg.norm(out.p - s[self.socket], axis=1)
 
+    def scale_direction(self, theta: np.ndarray, origin: np.ndarray) -> np.ndarray:
+        """Scaling about ``origin`` moves each socket to s + lambda (s - o)."""
+        return (np.asarray(theta, dtype=float).reshape(-1, 3) - origin).ravel()
+
     def subset(self, idx) -> "SocketModel":
         return SocketModel(self.poses.subset(idx), self.socket[idx], self.ids, self.distances, self.distance_weight)

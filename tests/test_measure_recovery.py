@@ -1,0 +1,131 @@
+"""Hidden effects recovered from each measurement kind alone, and from a mix (issue 14).
+
+Two robots as in tests/test_diagnose_hidden.py (``hidden_effect_scenario``, seed 21): an iiwa
+with a compliant joint (drawn among 2-6) and a UR10 with a 1.2 mm link-length error (joint 2 or
+3), both on top of 0.2 mm / 0.2 mrad random geometry and +-15 % true link masses. Data of one
+kind each, simulated by :mod:`manipcal.measure.simulate` from the true robot:
+
+* ``markers``: a 4-marker body 8-12 cm from the flange, 20 % of the markers hidden, 0.01 mm
+  tracker noise per axis;
+* ``planes``: contacts with 3 planes in general position, 0.01 mm scatter along the normal;
+* ``sockets``: contacts with 4 sockets, 0.01 mm seating scatter per axis, one known distance;
+* ``mix``: a third of the poses of each.
+
+The fit is :func:`manipcal.measure.search.search_effects`: geometry, then compliance candidates
+named by the nested F-test; the diagnosis itself (CV, priors, every effect family) is not wired
+to the measurement layer yet. A quarter of the poses (blocks) is held out; each kind's held-out
+error (mean per observation: marker distance, distance to the plane, distance to the socket) must
+be within NEAR_FLOOR of the noise floor (the same mean of the true errors of those observations).
+"""
+import numpy as np
+import pytest
+
+from manipcal.arm import ArmModel
+from manipcal.effects import PoseSet
+from manipcal.measure import MarkerModel, PlaneModel, Problem, SocketModel
+from manipcal.measure.search import search_effects
+from manipcal.measure.simulate import simulate_markers, simulate_planes, simulate_sockets
+from manipcal.pipeline import split_blocks
+from manipcal.robot import load_robot
+from manipcal.simulate import hidden_effect_scenario
+
+NEAR_FLOOR = 1.25   # held-out error within 25 % of the noise floor (issue 4, issue 14)
+N_POSES = 300
+#: A plane contact gives one equation, a marker or socket contact three: planes alone get three
+#: times the contacts for the same equations (at 300 the iiwa's ~55 parameters on 220 training
+#: equations predicted 1.29x the floor).
+N_PLANE_CONTACTS = 900
+#: Marker offsets in the tip frame [m]: a non-planar body, as a motion-capture target.
+MARKERS = np.array([[0.0, 0.0, 0.08], [0.05, 0.0, 0.10], [0.0, 0.05, 0.10], [-0.04, -0.03, 0.12]])
+#: Planes (normal, offset [m]) and sockets [m] in the base frame, inside both arms' reach.
+PLANES = {"iiwa7": [((0, 0, 1), 0.3), ((1, 0, 0), 0.5), ((0, 1, 1), 0.4)],
+          "ur10": [((0, 0, 1), 0.2), ((1, 0, 0), 0.7), ((0, 1, 1), 0.6)]}
+SOCKETS = np.array([[0.5, 0.0, 0.3], [0.4, 0.3, 0.4], [0.5, -0.3, 0.5], [0.3, 0.2, 0.7]])
+#: The contacts' tool start: the probe's drawing, 1 mm off per axis (the fit recovers the rest).
+TOOL_DRAWING_ERROR_M = 1e-3
+
+
+@pytest.fixture(scope="module")
+def robots():
+    return {"iiwa7": load_robot("iiwa7"), "ur10": load_robot("ur10")}
+
+
+def scenario(robot, name, n_poses):
+    if name == "iiwa7":
+        return hidden_effect_scenario(robot, "compliance", 21, joints=(2, 3, 4, 5, 6), n_poses=n_poses)
+    return hidden_effect_scenario(robot, "geometry", 21, joints=(2, 3), n_poses=n_poses)
+
+
+def simulated(robot, name, spec, kind):
+    """(model on all poses, per-observation noise floor errors, true tool) of one kind."""
+    N = spec.n_poses
+    if kind == "markers":
+        cols, truth = simulate_markers(robot, spec, MARKERS, hidden=0.2)
+        poses = PoseSet(q=cols["q"], station=np.zeros(N, dtype=int))
+        floor = np.linalg.norm(cols["markers"] - cols["markers_true"], axis=2)   # NaN where hidden
+        return MarkerModel(poses, cols["markers"]), floor, truth
+    if kind == "planes":
+        cols, truth = simulate_planes(robot, spec, PLANES[name])
+        poses = PoseSet(q=cols["q"], station=np.zeros(N, dtype=int))
+        return PlaneModel(poses, cols["plane"], ("A", "B", "C")), np.abs(cols["contact_error"]), truth
+    cols, truth = simulate_sockets(robot, spec, SOCKETS)
+    poses = PoseSet(q=cols["q"], station=np.zeros(N, dtype=int))
+    D = float(np.linalg.norm(SOCKETS[0] - SOCKETS[1]))
+    return (SocketModel(poses, cols["socket"], ("a", "b", "c", "d"), distances=((0, 1, D),)),
+            np.linalg.norm(cols["contact_error"], axis=1), truth)
+
+
+def held_out_ratio(model, floor, fitted, z, test):
+    """Mean held-out error over the noise floor of the same observations."""
+    prob = fitted.on([model.subset(test)])
+    err = prob.errors(z)[0]
+    f = floor[test]
+    return err.mean() / f[~np.isnan(f)].mean()   # hidden markers: NaN, no observation
+
+
+def run(robot, name, kinds):
+    joint, spec = scenario(robot, name, N_PLANE_CONTACTS if kinds == ("planes",) else N_POSES)
+    N = spec.n_poses
+    train, test = split_blocks(N, 0.25, spec.seed)
+    parts = [simulated(robot, name, spec, k) for k in kinds]
+    # a mix takes every len(kinds)-th block of 10 poses of each kind (one truth: the same spec;
+    # blocks, as planes and sockets are dealt in turn)
+    pick = [np.flatnonzero((np.arange(N) // 10) % len(kinds) == i) for i in range(len(kinds))]
+    tr = [np.intersect1d(train, p) for p in pick]
+    te = [np.intersect1d(test, p) for p in pick]
+    arm = ArmModel(robot, ("0",), orientation="markers" in kinds)
+    prob = Problem(arm, tuple(m.subset(i) for (m, _, _), i in zip(parts, tr)))
+    tool0 = parts[0][2].tool_in_tip + TOOL_DRAWING_ERROR_M
+    res = search_effects(prob, tool0=None if kinds == ("markers",) else tool0)
+    ratios = {}
+    for k, (m, floor, _), i in zip(kinds, parts, te):
+        fitted = Problem(res.problem.arm, (next(mm for mm in res.problem.measurements if mm.kind == m.kind),))
+        zs = np.concatenate([res.z[: len(res.problem.arm.space())]]
+                            + [res.z[sl] for mm, sl in zip(res.problem.measurements, res.problem.slices())
+                               if mm.kind == m.kind])
+        ratios[k] = held_out_ratio(m, floor, fitted, zs, i)
+    return joint, res, ratios
+
+
+CASES = [("iiwa7", ("markers",)), ("iiwa7", ("planes",)), ("iiwa7", ("sockets",)),
+         ("iiwa7", ("markers", "planes", "sockets")),
+         ("ur10", ("markers",)), ("ur10", ("planes",)), ("ur10", ("sockets",)),
+         ("ur10", ("markers", "planes", "sockets"))]
+
+
+@pytest.mark.parametrize("name,kinds", CASES, ids=[f"{n}-{'+'.join(k)}" for n, k in CASES])
+def test_hidden_effect_from_one_kind(robots, name, kinds):
+    robot = robots[name]
+    joint, res, ratios = run(robot, name, kinds)
+    for k, r in ratios.items():
+        assert r < NEAR_FLOOR, f"{k}: held-out {r:.3f} x the noise floor; {res.log}"
+    if name == "iiwa7":
+        assert res.named == [f"compliance@{joint}"], (joint, res.log)
+        return
+    assert not res.named, res.log   # geometric only: no physical effect is named
+    if kinds == ("planes",):
+        # Planes see no length (tests/test_measure_identifiability.py): a 1.2 mm error of one link
+        # is the same data as the other links shorter by the same share; the fit holds the
+        # overall scale at the URDF's and the error is shared among the long links. Not named.
+        return
+    assert res.geometry[0]["joint"] == joint, (joint, res.geometry[:3])
