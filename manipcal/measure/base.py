@@ -106,6 +106,11 @@ class Measurement:
         models that do not move with the arm's lengths (tracker-frame data measure them)."""
         return np.zeros(len(self.space()))
 
+    def rotation_direction(self, theta: np.ndarray, axis: np.ndarray, origin: np.ndarray) -> np.ndarray:
+        """d theta / d angle when everything turns about ``axis`` through ``origin`` [base frame]
+        (see :meth:`Problem.gauge`); zero for tracker-frame models."""
+        return np.zeros(len(self.space()))
+
     def anchored_like(self, other: "Measurement") -> "Measurement":
         """This model (its data) with the anchors :meth:`initial` set on ``other`` (a model of the
         same kind and ids, e.g. the one fitted on training poses); most models have none."""

@@ -47,6 +47,13 @@ def tangent_basis(n0: np.ndarray) -> np.ndarray:
     return np.column_stack([b1, np.cross(n0, b1)])
 
 
+def normal_jacobian(n0: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """d n / d a (3, 2) of the chart n(a) = exp3(B a) n0 (see the module docstring)."""
+    B = tangent_basis(n0)
+    w = B @ a
+    return -pin.exp3(w) @ pin.skew(n0) @ pin.Jexp3(w) @ B
+
+
 def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
     """Least-squares plane (unit normal, offset) through points (M, 3), M >= 3, by SVD."""
     c = points.mean(axis=0)
@@ -115,9 +122,7 @@ class PlaneModel(Measurement):
         Jx = np.einsum("ni,nip->np", n[self.plane], out.Jp)
         Jt = np.zeros((len(r), t.size))
         for j, n0 in enumerate(self.n0):
-            B = tangent_basis(n0)
-            w = B @ t[j, :2]
-            dn_da = -pin.exp3(w) @ pin.skew(n0) @ pin.Jexp3(w) @ B   # (3, 2)
+            dn_da = normal_jacobian(n0, t[j, :2])
             sel = self.plane == j
             Jt[sel, 3 * j: 3 * j + 2] = out.p[sel] @ dn_da
             Jt[sel, 3 * j + 2] = -1.0
@@ -131,6 +136,18 @@ class PlaneModel(Measurement):
         n, d = self.normals(theta)
         v = np.zeros((len(self.ids), 3))
         v[:, 2] = d - n @ origin
+        return v.ravel()
+
+    def rotation_direction(self, theta: np.ndarray, axis: np.ndarray, origin: np.ndarray) -> np.ndarray:
+        """Turning about the axis through o: dn = axis x n (tangent: through the chart's d n / d a),
+        dd = (axis x n) . o."""
+        n, _ = self.normals(theta)
+        t = np.asarray(theta, dtype=float).reshape(-1, 3)
+        v = np.zeros_like(t)
+        for j, n0 in enumerate(self.n0):
+            dn = np.cross(axis, n[j])
+            v[j, :2] = np.linalg.lstsq(normal_jacobian(n0, t[j, :2]), dn, rcond=None)[0]
+            v[j, 2] = dn @ origin
         return v.ravel()
 
     def anchored_like(self, other: "PlaneModel") -> "PlaneModel":

@@ -24,13 +24,15 @@ the sum of squares, so unconstrained least squares collapses the arm. The direct
 the identifiability counts it out (:class:`Gauged`) and the fit holds the overall scale at the
 start (the URDF's) with one row ``v . (z - z0)``, v its unit direction: the minimum-norm choice,
 so a single link's length error stays mostly on that link (holding one chosen length fixed
-instead would push the error of that link onto all the others).
+instead would push the error of that link onto all the others). Socket-only data also leave
+the turn about joint 1's axis to such a row (:meth:`Problem.gauge`).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 from ..arm import ArmModel
 from ..errors import CalibrationError
@@ -205,6 +207,56 @@ class Problem:
             v[sl] = m.scale_direction(z[sl], origin)
         return v / np.linalg.norm(v)
 
+    def yaw_direction(self, z: np.ndarray) -> np.ndarray | None:
+        """dz / d angle of the whole set-up turned about the first joint's axis (unit norm), or None
+        when joint 1 is not revolute or has no ``offset1``.
+
+        The arm turns by its joint-1 offset; each nuisance block by
+        :meth:`Measurement.rotation_direction`."""
+        from ..effects import JointOffset
+        arm, robot = self.arm, self.arm.robot
+        if robot.joint_types()[0] != "revolute":
+            return None
+        col = [sl.start for e, sl in zip(arm.effects, arm.effect_slices()) if isinstance(e, JointOffset) and e.joint == 1]
+        if not col:
+            return None
+        from ..arm import joint_axis
+        M1 = robot.model.jointPlacements[1]
+        axis = M1.rotation @ joint_axis(robot.model.joints[1])[1]
+        v = np.zeros(len(z))
+        v[col[0]] = 1.0
+        o = M1.translation
+        for s in set().union(*(m.stations for m in self.measurements)):
+            # the tracker sees nothing move: base_in_tracker turns back, T' = T Rot_o(-angle):
+            # R_s exp3(Jexp3(w) dw) with Jexp3(w) dw = -axis, and dt = R_s (axis x o)
+            w = z[6 * s + 3: 6 * s + 6]
+            v[6 * s: 6 * s + 3] = pin.exp3(w) @ np.cross(axis, o)
+            v[6 * s + 3: 6 * s + 6] = -np.linalg.solve(pin.Jexp3(w), axis)
+        for m, sl in zip(self.measurements, self.slices()):
+            v[sl] = m.rotation_direction(z[sl], axis, o)
+        return v / np.linalg.norm(v)
+
+    def gauge(self, z: np.ndarray) -> np.ndarray:
+        """Directions (k, len z) no data of the set see and the fit holds at their start.
+
+        * the scale, when it is not observable (:attr:`scale_observable`);
+        * with sockets, the turn of everything in the base frame about joint 1's axis (with
+          tracker data, their registration turning back): the sockets' residuals turn with it,
+          so the cost is unchanged though the residual vector is not (J v = w x r, of the
+          noise's size), and the pivoted QR, which looks for J v = 0, would keep it. (Planes'
+          residuals are distances and tracker points are registered rigidly: there the QR finds
+          it exactly.)
+        """
+        rows = [] if self.scale_observable else [self.scale_direction(z)]
+        if any(m.kind == "socket" for m in self.measurements):
+            v = self.yaw_direction(z)
+            if v is not None:
+                rows.append(v)
+        if len(rows) == 2:   # orthonormal rows: the projection and the fit's rows are then one gauge
+            rows[1] = rows[1] - (rows[1] @ rows[0]) * rows[0]
+            rows[1] /= np.linalg.norm(rows[1])
+        return np.array(rows).reshape(len(rows), len(z))
+
     # -- identification -----------------------------------------------------------------------
     def identify(self, z: np.ndarray, fixed: np.ndarray | None = None) -> tuple[Identifiability, np.ndarray]:
         """Identifiability of the parameters not held fixed, on the composed Jacobian at ``z``
@@ -229,26 +281,9 @@ class Problem:
         groups = [np.array([pos[int(i)] for i in g if int(i) in pos], dtype=int) for g in self.groups()]
         J = J[:, idx]
         ident = identifiability(J, self.space().subset(~fixed), groups=groups)
-        if not self.scale_observable:
-            ident = Gauged(**vars(ident), gauge=self.scale_direction(z)[None, :])
-        return ident, idx
-        # the scale: its direction on the kept columns (the eliminated ones folded in), projected
-        # out of them; the QR then drops one more kept column, whose value will hold the scale
-        v = self.scale_direction(z)[idx]
-        K = ident.kept
-        vK = v[K] + (ident.fold @ v[ident.eliminated] if ident.eliminated.size else 0.0)
-        vK /= np.linalg.norm(vK)
-        JK = J[:, K] - np.outer(J[:, K] @ vK, vK)
-        posK = {int(i): k for k, i in enumerate(K)}
-        ident2 = identifiability(JK, ParamSpace(tuple(sub.params[i] for i in K)),
-                                 groups=[[posK[int(i)] for i in g if int(i) in posK] for g in groups])
-        kept = K[ident2.kept]
-        elim = np.array([i for i in range(len(idx)) if i not in set(kept.tolist())], dtype=int)
-        fold = np.linalg.lstsq(J[:, kept], J[:, elim], rcond=None)[0] if elim.size else np.zeros((len(kept), 0))
-        ratios = ident.ratios.copy()
-        ratios[K[ident2.eliminated]] = ident2.ratios[ident2.eliminated]
-        held = tuple(sub.params[i].name for i in K[ident2.eliminated])
-        ident = ScaleHeld(kept=kept, eliminated=elim, fold=fold, ratios=ratios, space=sub, scale_held=held)
+        G = self.gauge(z)
+        if len(G):
+            ident = Gauged(**vars(ident), gauge=G)
         return ident, idx
 
     def fit(self, z0: np.ndarray, free: np.ndarray, max_nfev: int = 50) -> tuple[np.ndarray, Fit]:
@@ -260,7 +295,7 @@ class Problem:
         z_full = np.array(z0, dtype=float)
         free = np.asarray(free, dtype=bool)
         zf0 = z_full[free]
-        G = np.zeros((0, int(free.sum()))) if self.scale_observable else self.scale_direction(z_full)[None, free]
+        G = self.gauge(z_full)[:, free]
 
         def full(zf):
             z = z_full.copy()

@@ -113,5 +113,9 @@ class SocketModel(Measurement):
         """Scaling about ``origin`` moves each socket to s + lambda (s - o)."""
         return (np.asarray(theta, dtype=float).reshape(-1, 3) - origin).ravel()
 
+    def rotation_direction(self, theta: np.ndarray, axis: np.ndarray, origin: np.ndarray) -> np.ndarray:
+        """Turning about the axis moves each socket by axis x (s - o)."""
+        return np.cross(axis, np.asarray(theta, dtype=float).reshape(-1, 3) - origin).ravel()
+
     def subset(self, idx) -> "SocketModel":
         return SocketModel(self.poses.subset(idx), self.socket[idx], self.ids, self.distances, self.distance_weight)
