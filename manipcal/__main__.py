@@ -65,6 +65,7 @@ def print_summary(report: dict, out: Path) -> None:
 
 
 def cmd_calibrate(args) -> int:
+    from .measure.csvdata import is_measurement_csv
     from .pipeline import run_calibrate
     from .robot import load_robot
     from .tracker import read_tracker_csv
@@ -72,6 +73,8 @@ def cmd_calibrate(args) -> int:
     t0 = time.perf_counter()
     say = _progress(t0)
     robot = load_robot(args.urdf, args.tip)
+    if is_measurement_csv(args.data):   # several points, planes, sockets: the measurement layer
+        return _calibrate_measurements(robot, args, say)
     data = read_tracker_csv(args.data, robot.n_joints, robot.lower, robot.upper,
                             limit_tol=args.limit_tolerance, joint_types=robot.joint_types())
     res = run_calibrate(robot, data, args.out, effects=args.effects, seed=args.seed,
@@ -79,6 +82,33 @@ def cmd_calibrate(args) -> int:
                         plots=not args.no_plots, orientation=args.orientation,
                         copy_meshes=args.copy_meshes, progress=say)
     print_summary(res.report, Path(args.out))
+    return 0
+
+
+def _calibrate_measurements(robot, args, say) -> int:
+    """``calibrate`` on x1..zK / plane / socket columns (manipcal.measure.run)."""
+    from .errors import CalibrationError
+    from .measure.run import run_measure_calibrate
+
+    tool0 = None
+    if args.tool0:
+        try:
+            tool0 = np.array([float(v) for v in args.tool0.split(",")]) * 1e-3
+        except ValueError:
+            raise CalibrationError(f"--tool0 {args.tool0!r}: expected X,Y,Z in mm") from None
+        if tool0.shape != (3,):
+            raise CalibrationError(f"--tool0 {args.tool0!r}: expected X,Y,Z in mm")
+    r = run_measure_calibrate(robot, args.data, args.out, seed=args.seed, test_fraction=args.test_fraction,
+                              socket_distances=args.socket_distance or (), tool0=tool0,
+                              limit_tol=args.limit_tolerance, progress=say)
+    print(f"\n{r['rows']} rows ({', '.join(r['kinds'])}), {r['identifiable']} identifiable parameters"
+          + (f"; not observable: {', '.join(r['unobservable_directions'])}" if r["unobservable_directions"] else ""))
+    for k in r["kinds"]:
+        h = r["held_out"].get(k)
+        print(f"  {k}: train {r['train_mean_mm'][k]:.4f} mm" + (f", held out {h['mean_mm']:.4f} mm (max "
+                                                               f"{h['max_mm']:.4f}, {h['n']})" if h else ""))
+    print("named: " + (", ".join(r["named"]) or "none"))
+    print(f"wrote {args.out}/calibration.json, report.json, report.md")
     return 0
 
 
@@ -134,13 +164,23 @@ def cmd_predict(args) -> int:
     # no station column (read as "0") on a calibration without a station "0": its first station
     no_column = np.all(data.station == "0") and "0" not in cal.model.stations
     station = None if no_column or args.frame == "base" else data.station
-    p = cal.predict(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
+    markers = bool(cal.info.get("measure", {}).get("markers"))   # several points per pose
+    if markers:
+        from .measure.run import predict_markers
+        if args.frame != "tracker":
+            from .errors import CalibrationError
+            raise CalibrationError("a marker calibration predicts its markers in the tracker frame only")
+        p = predict_markers(cal, data.q, station).reshape(len(data.q), -1)
+        header = ",".join(f"{c}{k}" for k in range(1, p.shape[1] // 3 + 1) for c in "xyz")
+    else:
+        p = cal.predict(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
+        header = "x,y,z"
     out = Path(args.out)
     if out.exists() and out.resolve() == Path(args.poses).resolve():
         raise SystemExit(f"{out}: this is the input file; manipcal never overwrites an input")
     with atomic_path(out) as tmp:
         with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write("x,y,z\n")
+            fh.write(header + "\n")
             for row in p * 1e3:
                 fh.write(",".join(repr(float(v)) for v in row) + "\n")
     print(f"wrote {len(p)} predictions ({args.frame} frame, mm) to {out}")
@@ -259,6 +299,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="copy meshes the URDF names by absolute path into OUT/meshes/ and reference them "
                         "relative to calibrated.urdf (package:// and relative references are kept as written)")
     c.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
+    c.add_argument("--socket-distance", action="append", metavar="A,B,MM",
+                   help="known distance between sockets A and B [mm] (socket contacts; repeatable)")
+    c.add_argument("--tool0", metavar="X,Y,Z", help="probe tip in the tip frame to start from [mm] (contacts)")
     c.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("predict", help="predict measured points with a calibration")

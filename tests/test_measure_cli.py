@@ -1,0 +1,90 @@
+"""``python -m manipcal calibrate`` and ``predict`` on a 4-marker file of the Tiago arm (issue 14).
+
+The Tiago's chain starts with its prismatic torso lift (8 joints). 300 simulated poses
+(0.2 mm / 0.2 mrad random geometry, 0.01 mm noise per axis), 4 markers on the wrist's tool link,
+20 % hidden. The calibration holds out a quarter of the rows; its held-out marker error must be
+within NEAR_FLOOR of the noise floor of those markers, and ``predict`` must write the four points.
+"""
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from manipcal.__main__ import main
+from manipcal.measure.simulate import simulate_markers
+from manipcal.pipeline import split_blocks
+from manipcal.robot import load_robot
+from manipcal.simulate import SimSpec
+
+NEAR_FLOOR = 1.25   # as tests/test_measure_recovery.py
+MARKERS = np.array([[0.0, 0.0, 0.08], [0.05, 0.0, 0.10], [0.0, 0.05, 0.10], [-0.04, -0.03, 0.12]])
+TIP = "wrist_ft_tool_link"
+
+
+def write_points(path, q, pts_m, plane=None):
+    K = pts_m.shape[1]
+    header = [f"q{j + 1}" for j in range(q.shape[1])] + [f"{c}{k + 1}" for k in range(K) for c in "xyz"]
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        for qk, pk in zip(q, pts_m * 1e3):
+            w.writerow([repr(float(v)) for v in qk] + ["" if np.isnan(v) else f"{v:.6f}" for v in pk.ravel()])
+
+
+@pytest.fixture(scope="module")
+def tiago_file(tmp_path_factory):
+    robot = load_robot("tiago", TIP)
+    spec = SimSpec(n_poses=300, seed=8)
+    cols, _ = simulate_markers(robot, spec, MARKERS, hidden=0.2)
+    path = tmp_path_factory.mktemp("tiago") / "markers.csv"
+    write_points(path, cols["q"], cols["markers"])
+    return path, cols, spec
+
+
+def test_calibrate_and_predict_four_markers(tiago_file, tmp_path):
+    path, cols, spec = tiago_file
+    out = tmp_path / "out"
+    assert main(["calibrate", str(path), "--urdf", "tiago", "--tip", TIP, "--out", str(out)]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["kinds"] == ["markers"] and report["points_per_pose"] == 4
+    assert not report["unobservable_directions"]   # a tracker measures lengths and registers itself
+    _, test = split_blocks(300, 0.25, 0)            # the CLI's default split (seed 0)
+    floor = np.linalg.norm(cols["markers"] - cols["markers_true"], axis=2)[test]
+    ratio = report["held_out"]["markers"]["mean_mm"] / (np.nanmean(floor) * 1e3)
+    assert ratio < NEAR_FLOOR, ratio
+    pred = tmp_path / "pred.csv"
+    assert main(["predict", str(out / "calibration.json"), str(path), "--out", str(pred)]) == 0
+    with open(pred, newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == [f"{c}{k}" for k in range(1, 5) for c in "xyz"]
+    p = np.array([[float(v) for v in r] for r in rows[1:]]).reshape(-1, 4, 3) * 1e-3
+    err = np.linalg.norm(p - cols["markers_true"], axis=2)[test]
+    # every marker, hidden ones too, against the truth: the model error alone, below the noise
+    assert np.mean(err) < np.nanmean(floor), (np.mean(err), np.nanmean(floor))
+
+
+def test_bad_files_exit_2_naming_the_row(tiago_file, tmp_path, capsys):
+    path, cols, _ = tiago_file
+    pts = cols["markers"].copy()
+    pts[4, 2, 1] = np.nan   # marker 3 of data row 5 partly blank
+    bad = tmp_path / "bad.csv"
+    write_points(bad, cols["q"], pts)
+    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    assert "row 5: point 3 is partly blank (y3)" in capsys.readouterr().err
+    pts = cols["markers"].copy()
+    pts[7] = np.nan          # no point seen in row 8
+    write_points(bad, cols["q"], pts)
+    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    assert "row 8: no point seen" in capsys.readouterr().err
+    write_points(bad, cols["q"], cols["markers"] * 1e-3)   # metres written as mm
+    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    assert "looks like metres" in capsys.readouterr().err
+    with open(path) as fh:   # K inconsistent: drop z4
+        rows = list(csv.reader(fh))
+    j = rows[0].index("z4")
+    with open(bad, "w", newline="") as fh:
+        csv.writer(fh).writerows([[c for i, c in enumerate(r) if i != j] for r in rows])
+    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    assert "no column z4" in capsys.readouterr().err
+    assert not (tmp_path / "o" / "calibration.json").exists()
