@@ -88,3 +88,48 @@ def test_bad_files_exit_2_naming_the_row(tiago_file, tmp_path, capsys):
     assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
     assert "no column z4" in capsys.readouterr().err
     assert not (tmp_path / "o" / "calibration.json").exists()
+
+
+def test_mixed_file_markers_planes_sockets(tmp_path):
+    """One iiwa file mixing 4-marker rows, contacts with 3 planes and with 4 sockets (blocks of 10
+    rows of each kind), a known socket distance on the command line."""
+    from manipcal.measure.simulate import simulate_planes, simulate_sockets
+
+    robot = load_robot("iiwa7")
+    spec = SimSpec(n_poses=300, seed=9)
+    planes = [((0, 0, 1), 0.3), ((1, 0, 0), 0.5), ((0, 1, 1), 0.4)]
+    sockets = np.array([[0.5, 0.0, 0.3], [0.4, 0.3, 0.4], [0.5, -0.3, 0.5], [0.3, 0.2, 0.7]])
+    mk, truth = simulate_markers(robot, spec, MARKERS, hidden=0.2)
+    pl, _ = simulate_planes(robot, spec, planes)
+    so, _ = simulate_sockets(robot, spec, sockets)
+    kind = (np.arange(300) // 10) % 3
+    n = robot.n_joints
+    path = tmp_path / "mixed.csv"
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow([f"q{j + 1}" for j in range(n)] + [f"{c}{k + 1}" for k in range(4) for c in "xyz"]
+                   + ["plane", "socket"])
+        for i in range(300):
+            if kind[i] == 0:
+                pts = ["" if np.isnan(v) else f"{v:.6f}" for v in mk["markers"][i].ravel() * 1e3]
+                w.writerow([repr(float(v)) for v in mk["q"][i]] + pts + ["", ""])
+            elif kind[i] == 1:
+                w.writerow([repr(float(v)) for v in pl["q"][i]] + [""] * 12 + ["ABC"[pl["plane"][i]], ""])
+            else:
+                w.writerow([repr(float(v)) for v in so["q"][i]] + [""] * 12 + ["", "abcd"[so["socket"][i]]])
+    D_mm = float(np.linalg.norm(sockets[0] - sockets[1])) * 1e3
+    tool0 = ",".join(f"{v:.3f}" for v in (truth.tool_in_tip + 1e-3) * 1e3)   # the probe's drawing, 1 mm off
+    out = tmp_path / "out"
+    assert main(["calibrate", str(path), "--out", str(out), "--socket-distance", f"a,b,{D_mm:.4f}",
+                 "--tool0", tool0]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["kinds"] == ["markers", "plane", "socket"]
+    assert report["unobservable_directions"] == ["the turn about joint 1's axis (sockets)"]
+    _, test = split_blocks(300, 0.25, 0)
+    floors = {"markers": np.nanmean(np.linalg.norm(mk["markers"] - mk["markers_true"], axis=2)[test[kind[test] == 0]]),
+              "plane": np.mean(np.abs(pl["contact_error"][test[kind[test] == 1]])),
+              "socket": np.mean(np.linalg.norm(so["contact_error"][test[kind[test] == 2]], axis=1))}
+    for k, f in floors.items():
+        assert report["held_out"][k]["mean_mm"] < NEAR_FLOOR * f * 1e3, (k, report["held_out"][k], f)
+    cal = json.loads((out / "calibration.json").read_text())
+    assert set(cal["info"]["measure"]["sockets"]) == set("abcd") and set(cal["info"]["measure"]["planes"]) == set("ABC")

@@ -30,6 +30,7 @@ import numpy as np
 from ..coverage import gravity_joints
 from ..diagnose import ALPHA, f_test
 from ..effects import Compliance, ErrorFrames, JointOffset, error_frame_names
+from ..effects.base import PoseSet
 from .problem import Problem
 
 
@@ -72,10 +73,6 @@ def _fit(prob: Problem, z: np.ndarray):
     return prob, z, fit.rss, ident
 
 
-def _all_poses(prob: Problem) -> np.ndarray:
-    return np.vstack([m.poses.q for m in prob.measurements])
-
-
 def search_effects(prob: Problem, tool0=None, candidates: list[int] | None = None,
                    max_rounds: int = 3) -> Search:
     """Steps 1-4 of the module docstring.
@@ -101,7 +98,7 @@ def search_effects(prob: Problem, tool0=None, candidates: list[int] | None = Non
     m = len(prob_g.evaluate(z_g, False)[0])
     log.append(f"geometry: {ident_g.n_identifiable} identifiable parameters, RSS {rss_g:.4g} m^2 on {m} rows")
     robot = prob.arm.robot
-    joints = gravity_joints(robot, _all_poses(prob)) if candidates is None else list(candidates)
+    joints = gravity_joints(robot, _poses_of(prob).q) if candidates is None else list(candidates)
     cur, z_cur, rss_cur, ident_cur = prob_g, z_g, rss_g, ident_g
     named: list[int] = []
     for _ in range(max_rounds):
@@ -139,7 +136,6 @@ def search_effects(prob: Problem, tool0=None, candidates: list[int] | None = Non
 
 def _poses_of(prob: Problem):
     """All poses of the problem as one PoseSet (the effects' preparation)."""
-    from ..effects.base import PoseSet
     ps = [m.poses for m in prob.measurements]
     return PoseSet(q=np.vstack([p.q for p in ps]), station=np.concatenate([p.station for p in ps]))
 
