@@ -133,3 +133,10 @@ def test_mixed_file_markers_planes_sockets(tmp_path):
         assert report["held_out"][k]["mean_mm"] < NEAR_FLOOR * f * 1e3, (k, report["held_out"][k], f)
     cal = json.loads((out / "calibration.json").read_text())
     assert set(cal["info"]["measure"]["sockets"]) == set("abcd") and set(cal["info"]["measure"]["planes"]) == set("ABC")
+    # what each kind identifies alone and together (tests/test_measure_identifiability.py has the
+    # reasons): planes and sockets alone miss the scale; together with markers nothing is missing
+    # but the sockets' turn about joint 1
+    by = report["identifiable_by_kind"]
+    assert "the overall scale (no known length)" in by["plane"]["unobservable"]
+    assert by["socket"]["unobservable"] == ["the turn about joint 1's axis (sockets)"]   # a distance is known
+    assert by["together"]["identifiable"] > max(by[k]["identifiable"] for k in ("markers", "plane", "socket"))

@@ -20,7 +20,7 @@ from ..io import write_text_atomic
 from ..pipeline import split_blocks
 from .csvdata import read_measurement_csv
 from .problem import Problem
-from .search import search_effects
+from .search import geometry_arm, search_effects
 
 #: Below this many rows no share is held out (as ``calibrate`` on tracker data).
 HOLDOUT_MIN_ROWS = 100
@@ -88,6 +88,7 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         "points_per_pose": data.n_points, "named": res.named, "geometry": res.geometry[:5],
         "identifiable": int(ident.n_identifiable), "eliminated": ident.eliminated_names(),
         "unobservable_directions": _unobservable(fitted, res.z),
+        "identifiable_by_kind": identifiable_by_kind(fitted, res.z),
         "train_mean_mm": {k: float(e.mean() * 1e3) for k, e in zip(kinds, errs_train) if e.size},
         "held_out": held, "log": res.log,
     }
@@ -98,6 +99,26 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     write_text_atomic(out / "report.json", json.dumps(report, indent=1) + "\n")
     write_text_atomic(out / "report.md", _markdown(report))
     return report
+
+
+def identifiable_by_kind(prob: Problem, z: np.ndarray) -> dict:
+    """What each kind of data identifies on its own and all together: the number of identifiable
+    parameters of the complete geometric error model (:func:`manipcal.measure.search.geometry_arm`,
+    on top of the set-up and the nuisance parameters) and the directions held for want of data.
+
+    Returns ``{kind: {"identifiable", "unobservable"}, ..., "together": {...}}``."""
+    geo_arm = geometry_arm(prob.arm.with_effects(()))
+    x = np.concatenate([z[: prob.arm.head_size], np.zeros(len(geo_arm.space()) - prob.arm.head_size)])
+    out = {}
+    parts = [(m.kind, (m,), [z[sl]]) for m, sl in zip(prob.measurements, prob.slices())]
+    if len(parts) > 1:
+        parts.append(("together", prob.measurements, [z[sl] for sl in prob.slices()]))
+    for name, models, thetas in parts:
+        p = Problem(geo_arm, tuple(models))
+        zz = np.concatenate([x] + thetas)
+        ident, _ = p.identify(zz)
+        out[name] = {"identifiable": int(ident.n_identifiable), "unobservable": _unobservable(p, zz)}
+    return out
 
 
 def _unobservable(prob: Problem, z: np.ndarray) -> list[str]:
@@ -119,6 +140,11 @@ def _markdown(r: dict) -> str:
         h = r["held_out"].get(k, {})
         lines.append(f"| {k} | {r['train_mean_mm'].get(k, float('nan')):.4f} | "
                      f"{h.get('mean_mm', float('nan')):.4f} | {h.get('max_mm', float('nan')):.4f} |")
+    lines += ["", "What each kind of data identifies (the complete geometric error model on top of the set-up "
+              "and the kinds' own parameters):", ""]
+    lines += [f"- {k}: {v['identifiable']} parameters" + (f"; not seen: {', '.join(v['unobservable'])}"
+                                                          if v["unobservable"] else "")
+              for k, v in r["identifiable_by_kind"].items()]
     lines += ["", "Named effects: " + (", ".join(r["named"]) or "none"), "",
               "Geometry, largest single parameter's effect per joint (mm): "
               + ", ".join(f"joint {g['joint']} {g['largest_mm']:.3f}" for g in r["geometry"]), "",
