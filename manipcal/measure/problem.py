@@ -24,7 +24,7 @@ the sum of squares, so unconstrained least squares collapses the arm. The direct
 the identifiability counts it out (:class:`Gauged`) and the fit holds the overall scale at the
 start (the URDF's) with one row ``v . (z - z0)``, v its unit direction: the minimum-norm choice,
 so a single link's length error stays mostly on that link (holding one chosen length fixed
-instead would push the error of that link onto all the others). Socket-only data also leave
+instead would push the error of that link onto all the others). Data with sockets also leave
 the turn about joint 1's axis to such a row (:meth:`Problem.gauge`).
 """
 from __future__ import annotations
@@ -34,7 +34,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ..arm import ArmModel
+from ..arm import ArmModel, joint_axis
+from ..effects import ErrorFrames, JointOffset
 from ..errors import CalibrationError
 from ..fitting import fit_model, initial_registration
 from ..identify import Fit, Identifiability, identifiability, levenberg_marquardt
@@ -190,7 +191,6 @@ class Problem:
         URDF's own masses) and registrations (fixed without tracker data) do not move.
         Returns a vector of z's length, unit norm (first order at z).
         """
-        from ..effects import ERROR_FRAME_COMPONENTS, ErrorFrames
         arm, robot = self.arm, self.arm.robot
         model, n = robot.model, robot.n_joints
         v = np.zeros(len(z))
@@ -213,14 +213,12 @@ class Problem:
 
         The arm turns by its joint-1 offset; each nuisance block by
         :meth:`Measurement.rotation_direction`."""
-        from ..effects import JointOffset
         arm, robot = self.arm, self.arm.robot
         if robot.joint_types()[0] != "revolute":
             return None
         col = [sl.start for e, sl in zip(arm.effects, arm.effect_slices()) if isinstance(e, JointOffset) and e.joint == 1]
         if not col:
             return None
-        from ..arm import joint_axis
         M1 = robot.model.jointPlacements[1]
         axis = M1.rotation @ joint_axis(robot.model.joints[1])[1]
         v = np.zeros(len(z))
