@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from threadpoolctl import threadpool_limits
 
 from ..arm import ArmModel, joint_axis
 from ..effects import ErrorFrames, JointOffset
@@ -274,6 +275,10 @@ class Problem:
         # above any rank tolerance, and both columns of a pair would be fitted against each other
         z = np.array(z, dtype=float)
         z[self.arm.head_size: len(self.arm.space())] = 0.0
+        with threadpool_limits(limits=1, user_api="blas"):   # see manipcal.measure.search
+            return self._identify(z, fixed, idx)
+
+    def _identify(self, z, fixed, idx):
         _, J = self.evaluate(z)
         pos = {int(i): k for k, i in enumerate(idx)}
         groups = [np.array([pos[int(i)] for i in g if int(i) in pos], dtype=int) for g in self.groups()]

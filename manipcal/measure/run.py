@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ..arm import ArmModel
 from ..calibration import Calibration
@@ -83,12 +84,14 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         elif m.kind == "socket":
             nuisance["sockets"] = {i: th[3 * j: 3 * j + 3].tolist() for j, i in enumerate(m.ids)}
     ident = res.ident
+    with threadpool_limits(limits=1, user_api="blas"):   # small QRs, as in search_effects
+        by_kind = identifiable_by_kind(fitted, res.z)
     report = {
         "data": str(data_path), "kinds": kinds, "rows": n_rows, "held_out_rows": int(len(test)),
         "points_per_pose": data.n_points, "named": res.named, "geometry": res.geometry[:5],
         "identifiable": int(ident.n_identifiable), "eliminated": ident.eliminated_names(),
         "unobservable_directions": _unobservable(fitted, res.z),
-        "identifiable_by_kind": identifiable_by_kind(fitted, res.z),
+        "identifiable_by_kind": by_kind,
         "train_mean_mm": {k: float(e.mean() * 1e3) for k, e in zip(kinds, errs_train) if e.size},
         "held_out": held, "log": res.log,
     }

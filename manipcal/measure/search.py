@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ..coverage import gravity_joints
 from ..diagnose import ALPHA, f_test
@@ -91,6 +92,14 @@ def search_effects(prob: Problem, tool0=None, candidates: list[int] | None = Non
     -------
     Search
     """
+    # many small problems (a few thousand rows x ~60 columns): BLAS threads only add overhead, as
+    # in the diagnosis (a 2862 x 60 QR: 87 ms with the default threads on a loaded 2-core
+    # machine, 10 ms with one)
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _search(prob, tool0, candidates, max_rounds)
+
+
+def _search(prob: Problem, tool0, candidates, max_rounds) -> Search:
     log = []
     prob0, z0 = prob.initial(tool0)
     geo = prob0.with_arm(geometry_arm(prob0.arm))
