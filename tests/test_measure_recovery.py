@@ -35,6 +35,11 @@ N_POSES = 300
 #: times the contacts for the same equations (at 300 the iiwa's ~55 parameters on 220 training
 #: equations predicted 1.29x the floor).
 N_PLANE_CONTACTS = 900
+#: The mix: blocks of 10 poses dealt in this cycle, planes three times as often for the same
+#: reason (with a third of 300 poses, 25 held-out plane contacts: their mean scatters by +-16 %
+#: and one seed of four gave 1.38x the floor), on 500 poses.
+MIX_CYCLE = ("markers", "planes", "planes", "planes", "sockets")
+N_MIX = 500
 #: Marker offsets in the tip frame [m]: a non-planar body, as a motion-capture target.
 MARKERS = np.array([[0.0, 0.0, 0.08], [0.05, 0.0, 0.10], [0.0, 0.05, 0.10], [-0.04, -0.03, 0.12]])
 #: Planes (normal, offset [m]) and sockets [m] in the base frame, inside both arms' reach.
@@ -50,10 +55,10 @@ def robots():
     return {"iiwa7": load_robot("iiwa7"), "ur10": load_robot("ur10")}
 
 
-def scenario(robot, name, n_poses):
+def scenario(robot, name, n_poses, seed=21):
     if name == "iiwa7":
-        return hidden_effect_scenario(robot, "compliance", 21, joints=(2, 3, 4, 5, 6), n_poses=n_poses)
-    return hidden_effect_scenario(robot, "geometry", 21, joints=(2, 3), n_poses=n_poses)
+        return hidden_effect_scenario(robot, "compliance", seed, joints=(2, 3, 4, 5, 6), n_poses=n_poses)
+    return hidden_effect_scenario(robot, "geometry", seed, joints=(2, 3), n_poses=n_poses)
 
 
 def simulated(robot, name, spec, kind):
@@ -83,14 +88,16 @@ def held_out_ratio(model, floor, fitted, z, test):
     return err.mean() / f[~np.isnan(f)].mean()   # hidden markers: NaN, no observation
 
 
-def run(robot, name, kinds):
-    joint, spec = scenario(robot, name, N_PLANE_CONTACTS if kinds == ("planes",) else N_POSES)
+def run(robot, name, kinds, seed=21):
+    mix = len(kinds) > 1
+    joint, spec = scenario(robot, name, N_PLANE_CONTACTS if kinds == ("planes",) else N_MIX if mix else N_POSES, seed)
     N = spec.n_poses
     train, test = split_blocks(N, 0.25, spec.seed)
     parts = [simulated(robot, name, spec, k) for k in kinds]
-    # a mix takes every len(kinds)-th block of 10 poses of each kind (one truth: the same spec;
-    # blocks, as planes and sockets are dealt in turn)
-    pick = [np.flatnonzero((np.arange(N) // 10) % len(kinds) == i) for i in range(len(kinds))]
+    # a mix takes blocks of 10 poses of each kind in MIX_CYCLE (one truth: the same spec; blocks,
+    # as planes and sockets are dealt in turn)
+    cycle = np.array(MIX_CYCLE if mix else kinds)[(np.arange(N) // 10) % (len(MIX_CYCLE) if mix else 1)]
+    pick = [np.flatnonzero(cycle == k) for k in kinds]
     tr = [np.intersect1d(train, p) for p in pick]
     te = [np.intersect1d(test, p) for p in pick]
     arm = ArmModel(robot, ("0",), orientation="markers" in kinds)
@@ -107,16 +114,16 @@ def run(robot, name, kinds):
     return joint, res, ratios
 
 
-CASES = [("iiwa7", ("markers",)), ("iiwa7", ("planes",)), ("iiwa7", ("sockets",)),
-         ("iiwa7", ("markers", "planes", "sockets")),
-         ("ur10", ("markers",)), ("ur10", ("planes",)), ("ur10", ("sockets",)),
-         ("ur10", ("markers", "planes", "sockets"))]
+KINDS = [("markers",), ("planes",), ("sockets",), ("markers", "planes", "sockets")]
+#: Seed 22 puts the compliance on the iiwa's joint 6: a wrist joint with 2 % of joint 2's gravity
+#: torque (the candidates once left it out: 30x the floor).
+CASES = [("iiwa7", k, s) for s in (21, 22) for k in KINDS] + [("ur10", k, 21) for k in KINDS]
 
 
-@pytest.mark.parametrize("name,kinds", CASES, ids=[f"{n}-{'+'.join(k)}" for n, k in CASES])
-def test_hidden_effect_from_one_kind(robots, name, kinds):
+@pytest.mark.parametrize("name,kinds,seed", CASES, ids=[f"{n}-{'+'.join(k)}-{s}" for n, k, s in CASES])
+def test_hidden_effect_from_one_kind(robots, name, kinds, seed):
     robot = robots[name]
-    joint, res, ratios = run(robot, name, kinds)
+    joint, res, ratios = run(robot, name, kinds, seed)
     for k, r in ratios.items():
         assert r < NEAR_FLOOR, f"{k}: held-out {r:.3f} x the noise floor; {res.log}"
     if name == "iiwa7":

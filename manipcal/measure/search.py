@@ -28,7 +28,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ..coverage import gravity_joints
 from ..diagnose import ALPHA, f_test
 from ..effects import Compliance, ErrorFrames, JointOffset, error_frame_names
 from ..effects.base import PoseSet
@@ -85,8 +84,9 @@ def search_effects(prob: Problem, tool0=None, candidates: list[int] | None = Non
     tool0 : ndarray, shape (3,), optional
         Start of the tool point in the tip frame [m] (contacts; see :meth:`Problem.initial`).
     candidates : list of int, optional
-        Joints whose compliance is tried (the gravity-carrying ones by default,
-        :func:`manipcal.coverage.gravity_joints`).
+        Joints whose compliance is tried (by default every joint where it applies,
+        :meth:`manipcal.effects.Effect.applicable`, as the diagnosis's candidates: a wrist joint
+        carries a small torque but can be soft enough to move the tip by 0.3 mm).
 
     Returns
     -------
@@ -107,7 +107,9 @@ def _search(prob: Problem, tool0, candidates, max_rounds) -> Search:
     m = len(prob_g.evaluate(z_g, False)[0])
     log.append(f"geometry: {ident_g.n_identifiable} identifiable parameters, RSS {rss_g:.4g} m^2 on {m} rows")
     robot = prob.arm.robot
-    joints = gravity_joints(robot, _poses_of(prob).q) if candidates is None else list(candidates)
+    poses = _poses_of(prob)
+    joints = ([j for j in range(1, robot.n_joints + 1) if not Compliance(j).applicable(poses, robot)]
+              if candidates is None else list(candidates))
     cur, z_cur, rss_cur, ident_cur = prob_g, z_g, rss_g, ident_g
     named: list[int] = []
     for _ in range(max_rounds):
@@ -115,7 +117,7 @@ def _search(prob: Problem, tool0, candidates, max_rounds) -> Search:
         for j in joints:
             if j in named:
                 continue
-            eff = Compliance(j).prepare(robot, _poses_of(prob))
+            eff = Compliance(j).prepare(robot, poses)
             cand = cur.with_arm(cur.arm.with_effects(list(cur.arm.effects) + [eff]))
             res = _fit(cand, cur.extend(z_cur, cand.arm))
             F, p = f_test(rss_cur, res[2], ident_cur.n_identifiable, res[3].n_identifiable, m)
@@ -131,7 +133,7 @@ def _search(prob: Problem, tool0, candidates, max_rounds) -> Search:
         cur, z_cur, rss_cur, ident_cur = res
     if named:   # the mass part of each named compliance (the URDF masses are estimates)
         effects = [e for e in cur.arm.effects if not isinstance(e, Compliance)]
-        effects += [Compliance(j, "all").prepare(robot, _poses_of(prob)) for j in named]
+        effects += [Compliance(j, "all").prepare(robot, poses) for j in named]
         arm = cur.arm.with_effects(effects)
         P_geo = len(prob_g.arm.space())
         z = np.concatenate([z_cur[:P_geo], np.zeros(len(arm.space()) - P_geo), z_cur[len(cur.arm.space()):]])
