@@ -1,6 +1,6 @@
 """Hidden effects recovered from each measurement kind alone, and from a mix (issue 14).
 
-Two robots as in tests/test_diagnose_hidden.py (``hidden_effect_scenario``, seed 21): an iiwa
+Two robots as in tests/test_diagnose_hidden.py (``hidden_effect_scenario``, seeds 21 and 22): an iiwa
 with a compliant joint (drawn among 2-6) and a UR10 with a 1.2 mm link-length error (joint 2 or
 3), both on top of 0.2 mm / 0.2 mrad random geometry and +-15 % true link masses. Data of one
 kind each, simulated by :mod:`manipcal.measure.simulate` from the true robot:
@@ -9,7 +9,9 @@ kind each, simulated by :mod:`manipcal.measure.simulate` from the true robot:
   tracker noise per axis;
 * ``planes``: contacts with 3 planes in general position, 0.01 mm scatter along the normal;
 * ``sockets``: contacts with 4 sockets, 0.01 mm seating scatter per axis, one known distance;
-* ``mix``: a third of the poses of each.
+* ``mix``: blocks of poses of each kind, planes three times as many (:data:`MIX_CYCLE`).
+
+Figures: ``python benchmarks/measure_models.py`` (benchmarks/results/measure_models.json).
 
 The fit is :func:`manipcal.measure.search.search_effects`: geometry, then compliance candidates
 named by the nested F-test; the diagnosis itself (CV, priors, every effect family) is not wired
@@ -133,6 +135,7 @@ def test_hidden_effect_from_one_kind(robots, name, kinds, seed):
     if kinds == ("planes",):
         # Planes see no length (tests/test_measure_identifiability.py): a 1.2 mm error of one link
         # is the same data as the other links shorter by the same share; the fit holds the
-        # overall scale at the URDF's and the error is shared among the long links. Not named.
+        # overall scale at the URDF's and the error shows on the other long link (joint 3 for the
+        # link-2 error of seeds 21 and 23, joint 2 for the link-3 error of seed 22). Not named.
         return
     assert res.geometry[0]["joint"] == joint, (joint, res.geometry[:3])

@@ -1,0 +1,53 @@
+#!/usr/bin/env python3
+"""Held-out accuracy of the measurement models (issue 14's closing figures).
+
+    python benchmarks/measure_models.py [--seeds 21 22] [--json benchmarks/results/measure_models.json]
+
+The cases of tests/test_measure_recovery.py (its simulation and scoring are reused, not
+repeated): a compliant iiwa and a UR10 with a link-length error, data of one kind (4 markers
+with 20 % hidden, contacts with 3 planes, 4 sockets with one known distance) or a mix; per kind
+the held-out mean error over the noise floor, the named effects and the top geometric joint.
+"""
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))
+
+import test_measure_recovery as cases  # noqa: E402
+from manipcal.io import write_text_atomic  # noqa: E402
+from manipcal.robot import load_robot  # noqa: E402
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[21, 22])
+    ap.add_argument("--json", default=str(ROOT / "benchmarks" / "results" / "measure_models.json"))
+    args = ap.parse_args(argv)
+    robots = {"iiwa7": load_robot("iiwa7"), "ur10": load_robot("ur10")}
+    rows = []
+    for seed in args.seeds:
+        for name in robots:
+            for kinds in cases.KINDS:
+                t0 = time.perf_counter()
+                joint, res, ratios = cases.run(robots[name], name, kinds, seed)
+                row = {"robot": name, "seed": seed, "kinds": "+".join(kinds), "hidden_joint": joint,
+                       "named": res.named, "geometry_top_joint": res.geometry[0]["joint"],
+                       "held_out_over_floor": {k: round(float(v), 4) for k, v in ratios.items()},
+                       "seconds": round(time.perf_counter() - t0, 2)}
+                rows.append(row)
+                print(f"{name:6s} seed {seed} {row['kinds']:24s} hidden@{joint} named {res.named or '-'} "
+                      f"geometry top {row['geometry_top_joint']}  "
+                      + "  ".join(f"{k} {v:.3f}x" for k, v in row["held_out_over_floor"].items()), flush=True)
+    write_text_atomic(args.json, json.dumps({"cases": rows, "note": "held-out mean error / noise floor per kind; "
+                                             "timings on a shared 2-core machine"}, indent=1) + "\n")
+    print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
