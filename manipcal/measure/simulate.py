@@ -8,8 +8,8 @@ calibrator's model:
   free probe orientation; each marker is placed at its offset in it, noise added per axis, a
   share hidden at random (at least one seen per pose);
 * contacts: poses are drawn where the nominal arm is near the surface (a plane, a socket), then
-  moved onto it by Newton steps on the *true* tool point (re-simulated with the commanded joints
-  each step, :func:`manipcal.simulate.simulate` ``q_cmd``) with the nominal arm's Jacobian.
+  moved onto it by Newton steps on the *true* tool point (the simulated robot driven to the
+  commands each step, :meth:`manipcal.simulate.TrueRobot.points`) with the nominal arm's Jacobian.
   The contact is made with an error of ``noise_m`` per axis (along the normal for a plane): the
   probe's trigger or seating scatter, the noise floor of these data.
 """
@@ -21,7 +21,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..arm import ArmModel
-from ..effects.base import PoseSet
+from ..effects.base import PoseSet, direction_from_order
 from ..errors import CalibrationError
 from ..simulate import SimSpec, simulate
 
@@ -132,8 +132,8 @@ def _draws(robot, spec, tool, surface: np.ndarray, near: list, rng) -> np.ndarra
     return q
 
 
-def _contact_solve(robot, spec: SimSpec, q: np.ndarray, spare: np.ndarray, target, rows):
-    """Newton on the commanded joints until the true tool point meets ``target``.
+def _contact_solve(robot, true_robot, q: np.ndarray, spare: np.ndarray, target, rows) -> np.ndarray:
+    """Newton on the commanded joints until the true tool point meets ``target``; the commands.
 
     ``target(p_base)`` -> (N, c) the error to cancel, ``rows(p_base)`` -> (N, c, 3) its derivative
     in the point; min-norm steps through the nominal Jacobian, at most :data:`MAX_STEP_RAD` per
@@ -141,27 +141,26 @@ def _contact_solve(robot, spec: SimSpec, q: np.ndarray, spare: np.ndarray, targe
     :data:`NEWTON_STEPS` steps (a limit, a singularity) starts again from its next spare
     (``spare`` (N, M, n): M other draws near the same surface)."""
     q = np.array(q, dtype=float)
-    done = np.zeros(len(q), dtype=bool)
+    tool = true_robot.tool_in_tip
     for _ in range(NEWTON_STEPS):
-        cols, truth = simulate(robot, spec, q)
-        tool = truth.tool_in_tip
-        e = target(_base_points(truth, cols))
+        p = true_robot.points(q, frame="base")
+        e = target(p)
         done = np.max(np.abs(e), axis=1) <= CONTACT_TOL_M
         if done.all():
-            return cols, truth
-        A = rows(_base_points(truth, cols)) @ _point_jacobian(robot, q, tool)     # (N, c, n)
+            return q
+        A = rows(p) @ _point_jacobian(robot, q, tool)     # (N, c, n)
         dq = -np.einsum("nji,nj->ni", A, np.linalg.solve(A @ A.transpose(0, 2, 1), e[:, :, None])[:, :, 0])
         dq *= np.minimum(1.0, MAX_STEP_RAD / np.max(np.abs(dq), axis=1, initial=1e-300))[:, None]
         q = np.clip(q + dq, robot.lower, robot.upper)
     if spare.shape[1] == 0:
         raise CalibrationError(f"contact simulation: {int(np.sum(~done))} poses did not meet their contact")
     q[~done] = spare[~done, 0]   # a fresh start for the poses that did not converge
-    return _contact_solve(robot, spec, q, spare[:, 1:], target, rows)
+    return _contact_solve(robot, true_robot, q, spare[:, 1:], target, rows)
 
 
-def _true_tool(robot, spec):
-    """The true tool offset of ``spec`` (the screening of the draws uses it; the calibrator does not)."""
-    return simulate(robot, spec)[1].tool_in_tip
+def _contact_columns(cols: dict, q: np.ndarray) -> dict:
+    """The simulation's columns for the contact commands ``q`` (the approach order is theirs)."""
+    return {"q": q, "station": cols["station"], "temp_c": cols["temp_c"], "direction": direction_from_order(q)}
 
 
 def simulate_planes(robot, spec: SimSpec, planes, noise_m: float = 1e-5):
@@ -177,8 +176,9 @@ def simulate_planes(robot, spec: SimSpec, planes, noise_m: float = 1e-5):
     Returns
     -------
     cols : dict
-        As :func:`manipcal.simulate.simulate`, plus ``plane`` (N,) the plane index and
-        ``contact_error`` (N,) the true signed distance of each contact [m] (the noise).
+        ``q`` (N, n) the contact commands [rad], ``station``, ``temp_c`` and ``direction`` as
+        :func:`manipcal.simulate.simulate`, ``plane`` (N,) the plane index and ``contact_error``
+        (N,) the true signed distance of each contact [m] (the noise).
     truth : Truth
     """
     N = spec.n_poses
@@ -187,14 +187,13 @@ def simulate_planes(robot, spec: SimSpec, planes, noise_m: float = 1e-5):
     offsets = np.array([d for _, d in planes], dtype=float)
     plane = np.arange(N) % len(planes)
     err = rng.normal(0.0, noise_m, N)
-    tool = _true_tool(robot, spec)
-    q = _draws(robot, spec, tool, plane, [lambda p, j=j: np.abs(p @ normals[j] - offsets[j])
-                                          for j in range(len(planes))], rng)
-    cols, truth = _contact_solve(
-        robot, spec, q[:, 0], q[:, 1:],
-        lambda p: (np.einsum("ni,ni->n", normals[plane], p) - offsets[plane] - err)[:, None],
-        lambda p: normals[plane][:, None, :])
-    return {**cols, "plane": plane, "contact_error": err}, truth
+    cols, truth = simulate(robot, spec)
+    q = _draws(robot, spec, truth.tool_in_tip, plane, [lambda p, j=j: np.abs(p @ normals[j] - offsets[j])
+                                                        for j in range(len(planes))], rng)
+    q = _contact_solve(robot, truth.robot, q[:, 0], q[:, 1:],
+                       lambda p: (np.einsum("ni,ni->n", normals[plane], p) - offsets[plane] - err)[:, None],
+                       lambda p: normals[plane][:, None, :])
+    return {**_contact_columns(cols, q), "plane": plane, "contact_error": err}, truth
 
 
 def simulate_sockets(robot, spec: SimSpec, sockets: np.ndarray, noise_m: float = 1e-5):
@@ -209,7 +208,8 @@ def simulate_sockets(robot, spec: SimSpec, sockets: np.ndarray, noise_m: float =
     Returns
     -------
     cols : dict
-        As :func:`manipcal.simulate.simulate`, plus ``socket`` (N,) and ``contact_error`` (N, 3).
+        ``q``, ``station``, ``temp_c``, ``direction`` as :func:`simulate_planes`, ``socket`` (N,)
+        and ``contact_error`` (N, 3) [m].
     truth : Truth
     """
     N = spec.n_poses
@@ -217,8 +217,9 @@ def simulate_sockets(robot, spec: SimSpec, sockets: np.ndarray, noise_m: float =
     rng = np.random.default_rng([spec.seed, 4])
     socket = np.arange(N) % len(sockets)
     err = rng.normal(0.0, noise_m, (N, 3))
-    tool = _true_tool(robot, spec)
-    q = _draws(robot, spec, tool, socket, [lambda p, s=s: np.linalg.norm(p - s, axis=1) for s in sockets], rng)
-    cols, truth = _contact_solve(robot, spec, q[:, 0], q[:, 1:], lambda p: p - sockets[socket] - err,
-                                    lambda p: np.broadcast_to(np.eye(3), (N, 3, 3)))
-    return {**cols, "socket": socket, "contact_error": err}, truth
+    cols, truth = simulate(robot, spec)
+    q = _draws(robot, spec, truth.tool_in_tip, socket,
+               [lambda p, s=s: np.linalg.norm(p - s, axis=1) for s in sockets], rng)
+    q = _contact_solve(robot, truth.robot, q[:, 0], q[:, 1:], lambda p: p - sockets[socket] - err,
+                       lambda p: np.broadcast_to(np.eye(3), (N, 3, 3)))
+    return {**_contact_columns(cols, q), "socket": socket, "contact_error": err}, truth
