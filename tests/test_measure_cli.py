@@ -140,3 +140,15 @@ def test_mixed_file_markers_planes_sockets(tmp_path):
     assert "the overall scale (no known length)" in by["plane"]["unobservable"]
     assert by["socket"]["unobservable"] == ["the turn about joint 1's axis (sockets)"]   # a distance is known
     assert by["together"]["identifiable"] > max(by[k]["identifiable"] for k in ("markers", "plane", "socket"))
+
+
+def test_row_numbers_count_blank_lines_as_a_spreadsheet(tiago_file, tmp_path, capsys):
+    path, cols, _ = tiago_file
+    pts = cols["markers"].copy()
+    pts[4, 2, 1] = np.nan   # data row 5 partly blank; a blank line above it makes it row 6
+    bad = tmp_path / "bad.csv"
+    write_points(bad, cols["q"], pts)
+    lines = bad.read_text().splitlines()
+    bad.write_text("\n".join(lines[:3] + [""] + lines[3:]) + "\n")
+    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    assert "row 6: point 3 is partly blank (y3)" in capsys.readouterr().err

@@ -11,8 +11,9 @@ Columns (header required, comma-separated):
 * ``station`` (a name), optional: the tracker station of a point row (``"0"`` by default).
 
 Row numbers in errors are 1-based data rows (the header is row 0), as a spreadsheet shows them
-after the header. The reading of the joint columns is this module's own until the tracker CSV
-readers (:mod:`manipcal.tracker`) take these columns; the limit check uses the same tolerance.
+after the header. The joint, ``station``, ``temp_c`` and ``dir`` columns are read by
+:func:`manipcal.tracker.read_joint_csv` (degrees, limits and their tolerance as everywhere);
+this module reads the points and contacts.
 """
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ import numpy as np
 
 from ..effects.base import PoseSet
 from ..errors import CalibrationError
-from ..tracker import LIMIT_TOLERANCE
+from ..tracker import LIMIT_TOLERANCE, read_joint_csv
 from .markers import MarkerModel
 from .plane import PlaneModel
 from .point import PointModel
@@ -57,7 +58,9 @@ class MeasurementData:
     models : tuple of Measurement
         In the order markers (or point), plane, socket; those present.
     rows : tuple of ndarray of int
-        Per model, the 1-based data row of each of its poses.
+        Per model, the 1-based data row of each of its poses (as a spreadsheet counts them).
+    index : tuple of ndarray of int
+        Per model, the position of each of its poses among the file's data rows (0-based).
     stations : tuple of str
     n_points : int
         K, the points per pose (0 without point rows).
@@ -66,6 +69,7 @@ class MeasurementData:
 
     models: tuple
     rows: tuple
+    index: tuple
     stations: tuple
     n_points: int
     source: str
@@ -81,63 +85,57 @@ def read_measurement_csv(path, robot, socket_distances=(), limit_tol=None) -> Me
     socket_distances : sequence of str
         ``"A,B,MM"`` known distances between sockets (:func:`parse_socket_distance`).
     limit_tol : (float, float), optional
-        Tolerance on the URDF limits (revolute [rad], prismatic [m]); past it an error.
+        Tolerance on the URDF limits (revolute [rad], prismatic [m]), as
+        :func:`manipcal.tracker.read_joint_csv` takes it.
     """
     path = Path(path)
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            table = [r for r in csv.reader(fh) if any(c.strip() for c in r)]
-    except OSError as exc:
-        raise CalibrationError(f"{path}: cannot read ({exc.strerror})") from None
-    if len(table) < 2:
-        raise CalibrationError(f"{path}: expected a header and data rows")
-    header = [h.strip() for h in table[0]]
-    cells = [[c.strip() for c in r] for r in table[1:]]
-    for k, r in enumerate(cells, start=1):
-        if len(r) != len(header):
-            raise CalibrationError(f"{path}, row {k}: {len(r)} cells, the header has {len(header)}")
+    # the joints, station, temperature and directions as every manipcal CSV reads them (degrees,
+    # limits with their tolerance, row numbers as a spreadsheet counts them)
+    jt = read_joint_csv(path, robot.n_joints, robot.lower, robot.upper,
+                        limit_tol=LIMIT_TOLERANCE if limit_tol is None else limit_tol,
+                        joint_types=robot.joint_types())
+    text = path.read_text(encoding="utf-8-sig").splitlines()
+    first = next(k for k, line in enumerate(text) if line.strip())
+    delimiter = ";" if ";" in text[first] and "," not in text[first] else ","
+    records = list(csv.reader(text[first:], delimiter=delimiter))
+    header = [h.strip() for h in records[0]]
+    cells = [[c.strip() for c in records[r]] for r in jt.rows]   # jt.rows: 1-based after the header
+    rows = np.asarray(jt.rows, dtype=int)
     col = {h: j for j, h in enumerate(header)}
-    n = robot.n_joints
-    missing = [f"q{j}" for j in range(1, n + 1) if f"q{j}" not in col]
-    if missing:
-        raise CalibrationError(f"{path}: no column {', '.join(missing)}; expected q1..q{n} [rad, m for a prismatic joint]")
     K, point_cols = _point_columns(path, header)
 
     def number(k, name, cell, what):
         try:
-            return float(cell)
+            return float(cell.replace(",", ".") if delimiter == ";" else cell)
         except ValueError:
             raise CalibrationError(f"{path}, row {k}, column {name}: {cell!r} is not a number; expected {what}") from None
 
-    q = np.array([[number(k, f"q{j}", r[col[f"q{j}"]], "a joint value [rad, m]") for j in range(1, n + 1)]
-                  for k, r in enumerate(cells, start=1)])
-    _check_limits(path, robot, q, limit_tol)
     pts = np.full((len(cells), K, 3), np.nan)
-    for k, r in enumerate(cells, start=1):
-        for i, names in enumerate(point_cols):
+    for i, (k, r) in enumerate(zip(rows, cells)):
+        for m, names in enumerate(point_cols):
             v = [r[col[c]] for c in names]
             if all(c == "" for c in v):
                 continue
             blank = [c for c, x in zip(names, v) if x == ""]
             if blank:
-                raise CalibrationError(f"{path}, row {k}: point {i + 1} is partly blank ({', '.join(blank)}); "
+                raise CalibrationError(f"{path}, row {k}: point {m + 1} is partly blank ({', '.join(blank)}); "
                                        "a point not seen is blank on x, y and z")
-            pts[k - 1, i] = [number(k, c, x, "a coordinate in mm") for c, x in zip(names, v)]
+            pts[i, m] = [number(k, c, x, "a coordinate in mm") for c, x in zip(names, v)]
     kind = np.full(len(cells), "", dtype=object)
     ids = {"plane": [], "socket": []}
-    for k, r in enumerate(cells, start=1):
+    for i, (k, r) in enumerate(zip(rows, cells)):
         contact = [(c, r[col[c]]) for c in ("plane", "socket") if c in col and r[col[c]] != ""]
-        seen = not np.all(np.isnan(pts[k - 1, :, 0])) if K else False
+        seen = not np.all(np.isnan(pts[i, :, 0])) if K else False
         if len(contact) > 1:
             raise CalibrationError(f"{path}, row {k}: both a plane and a socket; a contact is one or the other")
         if contact and seen:
             raise CalibrationError(f"{path}, row {k}, column {contact[0][0]}: a {contact[0][0]} contact with a "
                                    "measured point; a contact row leaves the points blank")
         if contact:
-            kind[k - 1] = contact[0][0]
+            kind[i] = contact[0][0]
             ids[contact[0][0]].append(contact[0][1])
         elif seen:
-            kind[k - 1] = "points"
+            kind[i] = "points"
         else:
             raise CalibrationError(f"{path}, row {k}: no point seen and no plane or socket; expected at least one "
                                    "point (x1, y1, z1, ...) or a contact")
@@ -148,18 +146,18 @@ def read_measurement_csv(path, robot, socket_distances=(), limit_tol=None) -> Me
             raise CalibrationError(f"{path}: every point coordinate is below {METRES_SUSPECT_MM:g} in size and they "
                                    f"spread over less than {METRES_SUSPECT_MM:g}: looks like metres; the format "
                                    "wants millimetres")
-    station_names = np.array([r[col["station"]] or "0" for r in cells] if "station" in col else ["0"] * len(cells))
+    station_names = np.asarray(jt.station, dtype=str)
     stations = tuple(dict.fromkeys(station_names[kind == "points"].tolist())) or ("0",)
     st = np.array([stations.index(s) if s in stations else 0 for s in station_names])
-    poses = PoseSet(q=q, station=st)
-    models, rows = [], []
+    poses = PoseSet(q=jt.q, station=st, temp_c=jt.temp_c, direction=jt.direction)
+    models, model_rows = [], []
     m = np.flatnonzero(kind == "points")
     if m.size:
         if K == 1 and point_cols[0] == ("x", "y", "z"):
             models.append(PointModel(poses.subset(m), pts[m, 0] * 1e-3))
         else:
             models.append(MarkerModel(poses.subset(m), pts[m] * 1e-3))
-        rows.append(m + 1)
+        model_rows.append(m)
     for c in ("plane", "socket"):
         m = np.flatnonzero(kind == c)
         if not m.size:
@@ -171,10 +169,11 @@ def read_measurement_csv(path, robot, socket_distances=(), limit_tol=None) -> Me
         else:
             dist = tuple(parse_socket_distance(t, names) for t in socket_distances)
             models.append(SocketModel(poses.subset(m), index, names, distances=dist))
-        rows.append(m + 1)
+        model_rows.append(m)
     if socket_distances and not any(isinstance(x, SocketModel) for x in models):
         raise CalibrationError(f"{path}: --socket-distance given but the file has no socket rows")
-    return MeasurementData(tuple(models), tuple(rows), stations, K, str(path))
+    return MeasurementData(tuple(models), tuple(rows[m] for m in model_rows), tuple(model_rows), stations, K,
+                           str(path))
 
 
 def _point_columns(path, header) -> tuple[int, list[tuple[str, str, str]]]:
@@ -196,13 +195,3 @@ def _point_columns(path, header) -> tuple[int, list[tuple[str, str, str]]]:
             raise CalibrationError(f"{path}: points up to {K} in the header but no column "
                                    f"{', '.join(f'{c}{i}' for i in lack)}; expected x1, y1, z1 .. x{K}, y{K}, z{K}")
     return K, [(f"x{i}", f"y{i}", f"z{i}") for i in range(1, K + 1)]
-
-
-def _check_limits(path, robot, q, limit_tol) -> None:
-    tol_rad, tol_m = LIMIT_TOLERANCE if limit_tol is None else limit_tol
-    tol = np.array([tol_m if t == "prismatic" else tol_rad for t in robot.joint_types()])
-    bad = (q < robot.lower - tol) | (q > robot.upper + tol)
-    if np.any(bad):
-        k, j = np.argwhere(bad)[0]
-        raise CalibrationError(f"{path}, row {k + 1}, column q{j + 1}: {q[k, j]!r} is beyond the URDF limits "
-                               f"[{robot.lower[j]:.6g}, {robot.upper[j]:.6g}]")

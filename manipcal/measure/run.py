@@ -55,8 +55,8 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     if test_fraction is None:
         test_fraction = 0.25 if n_rows >= HOLDOUT_MIN_ROWS else 0.0
     train, test = split_blocks(n_rows, test_fraction, seed)
-    per_train = [np.flatnonzero(np.isin(r - 1, train)) for r in data.rows]
-    per_test = [np.flatnonzero(np.isin(r - 1, test)) for r in data.rows]
+    per_train = [np.flatnonzero(np.isin(i, train)) for i in data.index]
+    per_test = [np.flatnonzero(np.isin(i, test)) for i in data.index]
     kinds = [m.kind for m in data.models]
     say(f"{n_rows} rows: " + ", ".join(f"{k} {len(r)}" for k, r in zip(kinds, data.rows))
         + f"; {len(test)} held out")
