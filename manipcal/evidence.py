@@ -36,7 +36,7 @@ from .io import save_png, write_csv_atomic
 
 #: Effects with an evidence plot and what drives them.
 DRIVERS = {"compliance": "gravity torque", "transmission": "angle", "ripple": "angle",
-           "backlash": "direction", "thermal": "temperature"}
+           "backlash": "direction", "thermal": "temperature", "joint_offset": "angle"}
 
 
 def _matching(model, effect: str, joint: int | None) -> list[int]:
@@ -45,12 +45,14 @@ def _matching(model, effect: str, joint: int | None) -> list[int]:
     return [i for i, e in enumerate(model.effects) if e.name == effect and e.joint == joint]
 
 
-def _with_and_without(model, x: np.ndarray, poses: PoseSet, idx: list):
-    """Predicted points (N, 3) [m] of the fitted model and with effects ``idx`` set to zero (the
-    rest held), and that parameter vector (P,)."""
+def _with_and_without(model, x: np.ndarray, poses: PoseSet, idx: list, params=None):
+    """Predicted points (N, 3) [m] of the fitted model and with effects ``idx`` (and parameters
+    ``params``, indices into x) set to zero, the rest held, and that parameter vector (P,)."""
     x0 = np.array(x, dtype=float)
     for i in idx:
         x0[model.effect_slices()[i]] = 0.0
+    if params is not None:
+        x0[np.asarray(params, dtype=int)] = 0.0
     p_sel, _ = model.evaluate(x, poses, jacobian=False)
     p_wo, _ = model.evaluate(x0, poses, jacobian=False)
     return p_sel, p_wo, x0
@@ -150,10 +152,11 @@ def evidence_data(finding: dict, model, x: np.ndarray, std: np.ndarray | None, r
             "driver_label": dl, "quantity_label": f"joint {joint} {'position' if prismatic else 'angle'} correction"}
 
 
-def _plot(plt, ev: dict, split: np.ndarray, title: str, backlash: bool):
-    """The figure of one evidence plot (points by split, fitted curve and band)."""
+def _plot(plt, ev: dict, split: np.ndarray, title: str, backlash: bool, ax=None, legend: bool = True):
+    """The figure of one evidence plot (points by split, fitted curve and band), or that plot
+    drawn into ``ax`` (then the figure is ``ax``'s)."""
     scale, unit = (1e3, "mrad") if ev["unit"] == "rad" else (1e3, "mm")
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(6, 4)) if ax is None else (ax.figure, ax)
     drv, pt, fit, sd = ev["driver"], ev["point"] * scale, ev["fitted"] * scale, ev["fitted_sd"] * scale
     shown = split != "outlier"
     rng = np.random.default_rng(0)
@@ -194,7 +197,8 @@ def _plot(plt, ev: dict, split: np.ndarray, title: str, backlash: bool):
     ax.set_xlabel(ev["driver_label"])
     ax.set_ylabel(f"{ev['quantity_label']} [{unit}]")
     ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7)
+    if legend:
+        ax.legend(fontsize=7)
     return fig
 
 
@@ -215,29 +219,58 @@ def _write_csv(path: Path, ev: dict, split: np.ndarray, rows) -> None:
                                       for k in range(len(split))])
 
 
-def geometry_evidence_data(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray) -> dict | None:
-    """The evidence of the geometry as a whole (joint offsets and error frames).
+def _frame_params(model, frame: int | None) -> list[int]:
+    """Indices into x of the geometric parameters: of error frame ``frame`` (the frame after
+    joint ``frame``), or every error-frame component and joint offset (``frame=None``)."""
+    out = []
+    for e, sl in zip(model.effects, model.effect_slices()):
+        if e.name == "geometry":
+            out += [sl.start + k for k, (j, _) in enumerate(e.components) if frame is None or j == frame]
+        elif e.name == "joint_offset" and frame is None:
+            out += list(range(sl.start, sl.stop))
+    return out
 
-    Per pose, c_k = p_sel - p_without (the displacement the geometric blocks make at the fit,
+
+def geometry_evidence_data(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, frame: int | None = None,
+                           std: np.ndarray | None = None) -> dict | None:
+    """The evidence of the geometry as a whole (joint offsets and error frames), or of one error frame.
+
+    Per pose, c_k = p_sel - p_without (the displacement the geometric parameters make at the fit,
     the rest held) and e_k = p_meas - p_without: ``fitted`` = |c_k|, ``point`` = the part of e_k
-    along c_k / |c_k|, both [m]; ``driver`` is ``fitted`` (the points lie on the diagonal when
-    the geometry explains what its absence leaves).
+    along u_k = c_k / |c_k|, both [m] (the points follow the fitted values when the geometry
+    explains what its absence leaves).
+
+    Parameters
+    ----------
+    model, x : ArmModel, ndarray (P,)
+    poses : PoseSet
+    p_meas : ndarray, shape (N, 3) [m]
+    frame : int, optional
+        The error frame after joint ``frame`` alone (its components of the ``geometry`` effect).
+    std : ndarray, shape (P,), optional
+        Parameter standard deviations: ``fitted_sd`` is then the sd of u_k . c_k through the
+        position Jacobian, their correlations ignored (0 without).
 
     Returns
     -------
     dict or None
-        As :func:`evidence_data`; None without geometric blocks.
+        As :func:`evidence_data` with ``driver`` = ``fitted``; None without those parameters.
     """
-    idx = [i for i, e in enumerate(model.effects) if e.name in ("geometry", "joint_offset")]
-    if not idx:
+    params = _frame_params(model, frame)
+    if not params:
         return None
-    p_sel, p_wo, _ = _with_and_without(model, x, poses, idx)
+    p_sel, p_wo, _ = _with_and_without(model, x, poses, [], params)
     c = p_sel - p_wo
     size = np.linalg.norm(c, axis=1)
     u = c / np.maximum(size, 1e-300)[:, None]
+    sd = np.zeros(poses.n)
+    if std is not None and np.any(np.asarray(std)[params] > 0):
+        J = model.evaluate(x, poses)[1][:, :, params]          # (N, 3, m) [m per unit parameter]
+        sd = np.sqrt(np.einsum("nc,ncm->nm", u, J) ** 2 @ (np.asarray(std)[params] ** 2))
+    what = "geometry" if frame is None else f"frame {frame}"
     return {"driver": size, "point": np.sum(u * (p_meas - p_wo), axis=1), "fitted": size,
-            "fitted_sd": np.zeros(poses.n), "noise_per_m": np.ones(poses.n), "unit": "m", "curve": True,
-            "driver_label": "displacement the fitted geometry makes at the point [mm]",
+            "fitted_sd": sd, "noise_per_m": np.ones(poses.n), "unit": "m", "curve": True,
+            "driver_label": f"displacement the fitted {what} makes at the point [mm]",
             "quantity_label": "what the model without it leaves, along it"}
 
 
@@ -325,3 +358,116 @@ def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, 
         if say:
             say(f"evidence plot {stem}.png (points against the fitted effect: correlation {r:.3f})")
     return names
+
+
+def write_frame_evidence(out: Path, findings: list[dict], model, x, robot, poses: PoseSet, p_meas: np.ndarray,
+                         test, outlier_rows, rows, say=None, std=None) -> list[str]:
+    """``evidence_geometry_<j>.png`` and ``.csv`` per ``geometry`` finding (the error frame after joint j).
+
+    The figure has one panel of the points against the fitted values
+    (:func:`geometry_evidence_data` for that frame: on the diagonal when the frame explains what
+    its absence leaves) and one per joint i <= j, the joints that move the frame: points and
+    fitted values against q_i. The CSV holds ``row, split, driver`` (q_j [deg or mm]),
+    ``point, fitted, fitted_sd, noise_per_m`` [m] and ``q1..qj`` [deg or mm]. Findings get the
+    keys of :func:`write_evidence_plots`.
+
+    Returns
+    -------
+    list of str
+        PNG names written.
+    """
+    from .viz import _import_pyplot
+
+    plt = _import_pyplot()
+    split = _splits(poses.n, test, outlier_rows, rows)
+    ok = split != "outlier"
+    types = robot.joint_types()
+    names = []
+    for f in findings:
+        j = int(f["joint"])
+        ev = geometry_evidence_data(model, x, poses, p_meas, frame=j, std=std)
+        if ev is None:
+            continue
+        stem = f"evidence_geometry_{j}"
+        r = (float(np.corrcoef(ev["point"][ok], ev["fitted"][ok])[0, 1])
+             if ok.sum() > 2 and np.std(ev["fitted"][ok]) > 0 else float("nan"))
+        qs = [poses.q[:, i] * 1e3 if types[i] == "prismatic" else np.degrees(poses.q[:, i]) for i in range(j)]
+        qnames = [f"q{i + 1}_{'mm' if types[i] == 'prismatic' else 'deg'}" for i in range(j)]
+        fig, axes = plt.subplots(1, j + 1, figsize=(3.0 * (j + 1), 3.2), sharey=True, squeeze=False)
+        _plot(plt, dict(ev, driver=ev["fitted"] * 1e3, driver_label="fitted displacement [mm]"), split,
+              f"frame {j}: correlation {r:.3f}", False, ax=axes[0, 0])
+        for i in range(j):
+            _plot(plt, dict(ev, driver=qs[i], curve=False, driver_label=qnames[i].replace("_", " [") + "]",
+                            quantity_label=""), split, f"against joint {i + 1}", False, ax=axes[0, i + 1],
+                  legend=False)
+        fig.suptitle(f"error frame after joint {j}: what the model without it leaves, along the displacement "
+                     "it makes, against the joints that move it", fontsize=9)
+        save_png(fig, out / f"{stem}.png", bbox_inches="tight")
+        write_csv_atomic(out / f"{stem}.csv", _COLUMNS + qnames,
+                         [[int(rows[k]), split[k], repr(float(qs[j - 1][k]))]
+                          + [repr(float(ev[c][k])) for c in _COLUMNS[3:]] + [repr(float(v[k])) for v in qs]
+                          for k in range(poses.n)])
+        f.update(evidence_plot=f"{stem}.png", evidence_csv=f"{stem}.csv",
+                 evidence_driver="the joint angles that move the frame", evidence_quantity="displacement [m]",
+                 evidence_correlation=None if np.isnan(r) else r)
+        names.append(f"{stem}.png")
+        if say:
+            say(f"evidence plot {stem}.png (points against the fitted frame: correlation {r:.3f})")
+    return names
+
+
+def learned_evidence_data(learned, model, x, poses: PoseSet, p_meas: np.ndarray) -> dict:
+    """The learned residual model's prediction against what the physical model leaves.
+
+    Returns
+    -------
+    dict
+        ``measured`` (:func:`manipcal.learned.base_residual` of the selected model) and
+        ``predicted`` (``learned.predict``), both shape (N, 3) [m], robot base frame.
+    """
+    from .learned import base_residual
+
+    return {"measured": base_residual(model, x, poses, p_meas), "predicted": learned.predict(poses.q)}
+
+
+def write_learned_evidence(out: Path, learned, model, x, poses: PoseSet, p_meas: np.ndarray, test, outlier_rows,
+                           rows) -> dict:
+    """``evidence_learned.png`` and ``.csv``: per axis of the base frame, the residual the physical
+    model leaves (measured) against the learned model's prediction, the diagonal drawn.
+
+    The CSV holds ``row, split, axis, driver`` (the prediction), ``point`` (the measured residual)
+    and ``fitted`` (the prediction again, the curve), all [m].
+
+    Returns
+    -------
+    dict
+        ``{"plot", "csv", "correlation"}`` (over the three axes, outliers left out).
+    """
+    from .viz import _import_pyplot
+
+    plt = _import_pyplot()
+    ev = learned_evidence_data(learned, model, x, poses, p_meas)
+    split = _splits(poses.n, test, outlier_rows, rows)
+    ok = split != "outlier"
+    meas, pred = ev["measured"] * 1e3, ev["predicted"] * 1e3
+    r = float(np.corrcoef(meas[ok].ravel(), pred[ok].ravel())[0, 1]) if ok.sum() > 2 else float("nan")
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.6), squeeze=False)
+    for a, (ax, axis) in enumerate(zip(axes[0], "xyz")):
+        for name, colour, marker in (("train", "tab:blue", "."), ("held out", "tab:orange", "x")):
+            m = split == name
+            if m.any():
+                ax.plot(pred[m, a], meas[m, a], marker, color=colour, ms=4, alpha=0.6, ls="none",
+                        label=f"{name} poses ({m.sum()})")
+        lim = [min(pred[ok, a].min(), meas[ok, a].min()), max(pred[ok, a].max(), meas[ok, a].max())]
+        ax.plot(lim, lim, "k-", lw=1, label="measured = predicted")
+        ax.set_xlabel(f"learned prediction, base {axis} [mm]")
+        ax.set_ylabel(f"what the physical model leaves, {axis} [mm]")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(f"learned residual model: predicted against measured (correlation {r:.3f})", fontsize=9)
+    fig.tight_layout()
+    save_png(fig, out / "evidence_learned.png", bbox_inches="tight")
+    write_csv_atomic(out / "evidence_learned.csv", ["row", "split", "axis", "driver", "point", "fitted"],
+                     [[int(rows[k]), split[k], axis, repr(float(ev["predicted"][k, a])),
+                       repr(float(ev["measured"][k, a])), repr(float(ev["predicted"][k, a]))]
+                      for k in range(poses.n) for a, axis in enumerate("xyz")])
+    return {"plot": "evidence_learned.png", "csv": "evidence_learned.csv", "correlation": None if np.isnan(r) else r}

@@ -217,14 +217,17 @@ class RunResult:
     diagnosis: Diagnosis
 
 
+def predicted_points(model: ArmModel, x: np.ndarray, poses: PoseSet, learned=None) -> np.ndarray:
+    """Predicted points (N, 3) [m, tracker frame] of a fitted model (and a learned residual model on top)."""
+    if learned is None:
+        return model.evaluate(x, poses, jacobian=False)[0]
+    return Calibration(model, x, learned=learned).predict(poses.q, station=np.array(model.stations)[poses.station],
+                                                          temp_c=poses.temp_c, direction=poses.direction)
+
+
 def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, learned=None) -> np.ndarray:
     """Distance errors [mm] of a fitted model (and a learned residual model on top)."""
-    if learned is None:
-        p, _ = model.evaluate(x, poses, jacobian=False)
-    else:
-        p = Calibration(model, x, learned=learned).predict(poses.q, station=np.array(model.stations)[poses.station],
-                                                           temp_c=poses.temp_c, direction=poses.direction)
-    return np.linalg.norm(p - p_meas, axis=1) * 1e3
+    return np.linalg.norm(predicted_points(model, x, poses, learned) - p_meas, axis=1) * 1e3
 
 
 # One BLAS thread, as in the diagnosis: its final fit and identifiability on all poses (71466 x 43 on
@@ -332,6 +335,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         models.append(row)
 
     sel = diag.selected
+    learned_tr = None   # the learned model fitted on the training poses (the report's figures and plots)
     if want_learned:
         learned_tr = _fit_learned(robot, sel.model, sel.x, poses_tr, p_tr, seed, say)
         row = {"name": f"{sel.name} + learned", "effects": models[-1]["effects"] + ["learned"],
@@ -379,7 +383,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         "coverage": cov,
     }
     _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed, say,
-                   copy_meshes=copy_meshes)
+                   copy_meshes=copy_meshes, learned_tr=learned_tr)
     return RunResult(report, cal, diag)
 
 
@@ -478,7 +482,7 @@ def compare_with_nominal(models: list[dict]) -> list[dict]:
 
 
 def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plots, seed, say,
-                   copy_meshes=False):
+                   copy_meshes=False, learned_tr=None):
     from .report import write_plots, report_markdown
     from .urdf_export import write_calibrated_urdf
 
@@ -497,7 +501,8 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
             report["calibrated_urdf_why_not"] = str(exc)
         _write_predictions(tmp / "predictions.csv", diag, robot, poses, data, test)
         if plots:
-            report["plots"] = write_plots(tmp, report, diag, cal, robot, poses, data, train, test, seed, say)
+            report["plots"] = write_plots(tmp, report, diag, cal, robot, poses, data, train, test, seed, say,
+                                          learned=learned_tr)
         (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
         (tmp / "report.md").write_text(report_markdown(report, cal))
         for f in sorted(tmp.iterdir()):

@@ -85,7 +85,7 @@ def report_markdown(report: dict, cal) -> str:
     if geometric:
         lines += ["", "Geometric errors the data need (largest first; *moves* is the RMS displacement of the block's "
                   "largest parameter at the measured points, *gain* the CV error lost without the block):", "",
-                  "| cause | where | moves [mm] | gain [mm] | values |", "|---|---|---:|---:|---|"]
+                  "| cause | where | moves [mm] | gain [mm] | values | evidence |", "|---|---|---:|---:|---|---|"]
         if report.get("geometry_evidence"):
             ge = report["geometry_evidence"]
             lines[-2:-2] = [f"![evidence: geometry]({ge['plot']}) (at each pose, what the model without its "
@@ -93,8 +93,11 @@ def report_markdown(report: dict, cal) -> str:
                             f"[{ge['csv']}]({ge['csv']}))", ""]
         for f in geometric:
             where = (f"frame after joint {f['joint']}" if f["effect"] == "geometry" else f"joint {f['joint']}")
+            plot = (f"[{f['evidence_plot']}]({f['evidence_plot']}) (r = {f['evidence_correlation']:.3f})"
+                    if f.get("evidence_plot") and f.get("evidence_correlation") is not None else
+                    f"[{f['evidence_plot']}]({f['evidence_plot']})" if f.get("evidence_plot") else "")
             lines.append(f"| {f['effect']} | {where} | {f['evidence'].get('largest_mm', float('nan')):.4f} | "
-                         f"{f['gain_mm']:.4f} | {f['evidence'].get('text', '')} |")
+                         f"{f['gain_mm']:.4f} | {f['evidence'].get('text', '')} | {plot} |")
     if report.get("suggestions"):
         lines += ["", "### Suggested, not applied", "",
                   "Ripple tables that pass the acceptance rule on top of the selected model, each on top of the "
@@ -169,11 +172,22 @@ def report_markdown(report: dict, cal) -> str:
                          f"{meshes.get('absolute', 0)} absolute paths of this machine (`--copy-meshes` copies them).")
     elif report.get("calibrated_urdf_why_not"):
         lines += ["", f"No calibrated URDF: {report['calibrated_urdf_why_not']}"]
+    if report.get("learned_evidence"):
+        le = report["learned_evidence"]
+        lines += ["", "## Learned residual", "",
+                  f"![evidence: learned residual]({le['plot']}) (per axis of the base frame, what the physical model "
+                  "leaves against what the learned model predicts, the training and held-out poses apart; "
+                  f"data: [{le['csv']}]({le['csv']}))"]
     if report.get("plots"):
-        lines += ["", "## Plots", ""] + [f"![{p}]({p})" for p in report["plots"]]
-        if report.get("learning_curve_csv"):
-            lines += ["", f"The learning curve's data (every ladder model, every random subset): "
-                          f"[{report['learning_curve_csv']}]({report['learning_curve_csv']})."]
+        data = report.get("plot_data") or {}
+        lines += ["", "## Plots", "",
+                  "Every plot, one a line: the PNG, then the CSV of the plotted data beside it.", ""]
+        for p in report["plots"]:
+            link = f"![{p}]({p})" if not p.startswith("evidence_") else f"[{p}]({p})"
+            lines.append(f"- {link}" + (f" data: [{data[p]}]({data[p]})" if p in data else ""))
+        if report.get("noise_floor_mm") is not None:
+            lines += ["", f"Noise floor (the noise-free points the file gives: the true robot's held-out error): "
+                          f"{report['noise_floor_mm']:.4f} mm, the dashed line of the learning curve."]
     return "\n".join(lines) + "\n"
 
 
@@ -248,12 +262,24 @@ def learning_curve_data(diag, poses, p_meas: np.ndarray, train, test, seed: int)
     return rows
 
 
-def write_learning_curve(out: Path, plt, rows: list[dict], selected: str, label: str) -> None:
+def write_learning_curve(out: Path, plt, rows: list[dict], selected: str, label: str,
+                         noise_floor_mm: float | None = None) -> None:
     """``learning_curve.png`` (mean +- sd over the repeats, one curve per ladder model, log error
-    axis) and ``learning_curve.csv`` (the rows of :func:`learning_curve_data`)."""
+    axis, the noise floor as a dashed line when known) and ``learning_curve.csv`` (the rows of
+    :func:`learning_curve_data`; the floor, when known, as rows of model ``noise floor``).
+
+    Parameters
+    ----------
+    noise_floor_mm : float, optional
+        Mean distance between the measured and the noise-free points of the held-out poses [mm]:
+        what the true robot would score (known for simulated data only).
+    """
     write_csv_atomic(out / "learning_curve.csv", _LC_COLUMNS,
                      [[r["model"], int(r["selected"]), repr(r["share"]), r["train_poses"], r["repeat"],
-                       repr(r["heldout_mean_mm"])] for r in rows])
+                       repr(r["heldout_mean_mm"])] for r in rows]
+                     + ([] if noise_floor_mm is None else
+                        [["noise floor", 0, repr(sh), k, 0, repr(noise_floor_mm)]
+                         for sh, k in sorted({(r["share"], r["train_poses"]) for r in rows})]))
     fig, ax = plt.subplots(figsize=(6.5, 4))
     models = list(dict.fromkeys(r["model"] for r in rows))
     for m in models:
@@ -264,6 +290,9 @@ def write_learning_curve(out: Path, plt, rows: list[dict], selected: str, label:
         sd = np.array([v.std(ddof=1) if len(v) > 1 else 0.0 for v in e])
         ax.errorbar(ks, mean, yerr=sd, fmt="o-", capsize=3, ms=4,
                     lw=2.2 if m == selected else 1.0, label=m + ("  (selected)" if m == selected else ""))
+    if noise_floor_mm is not None:
+        ax.axhline(noise_floor_mm, color="k", ls="--", lw=1,
+                   label=f"noise floor: the true robot's error ({noise_floor_mm:.4f} mm)")
     ax.set_xlabel("training poses (random subsets; error bar: +- 1 sd over the subsets)")
     ax.set_yscale("log")   # the calibrated models' curves are not flattened onto zero
     ax.set_ylabel(f"{label} mean error [mm] (log)")
@@ -271,79 +300,206 @@ def write_learning_curve(out: Path, plt, rows: list[dict], selected: str, label:
     save_png(fig, out / "learning_curve.png", bbox_inches="tight")
 
 
-def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, seed, say) -> list[str]:
-    """Error histogram, residual against each joint, error against training size (log axes), and an
-    evidence plot per physical finding (:mod:`manipcal.evidence`).
+def _model_residuals(diag, poses, data, idx, learned=None) -> list[dict]:
+    """Signed residuals of every ladder model (and the learned model on top of the selected one)
+    at the poses ``idx``.
 
-    The evidence plots are linked under their findings, not listed in the returned names: each
-    physical finding of ``report["findings"]`` (copied, so ``diag.findings`` stays as it was)
-    gets ``evidence_plot``, ``evidence_csv``, ``evidence_driver``, ``evidence_quantity`` and
-    ``evidence_correlation``.
+    Returns
+    -------
+    list of dict
+        ``name``, ``selected`` (bool), ``dp`` (measured minus predicted point, shape (M, 3) [m],
+        tracker frame), ``drot`` (the rotation error log3(R_meas^T R) as a vector in the tracker
+        frame, shape (M, 3) [rad], or None without measured orientations or when the model does
+        not predict them).
+    """
+    from .fitting import rotation_residual
+    from .pipeline import predicted_points
+
+    sub = poses.subset(idx)
+    rot = None if data.rot is None else data.rot[idx]
+    out = []
+    for st in diag.steps:
+        drot = None
+        if rot is not None and getattr(st.model, "orientation", False):
+            R, _ = st.model.evaluate_orientation(st.x, sub, jacobian=False)
+            drot = np.einsum("nij,nj->ni", rot, rotation_residual(rot, R))
+        out.append(dict(name=st.name, selected=st is diag.selected, drot=drot,
+                        dp=data.p[idx] - predicted_points(st.model, st.x, sub)))
+    if learned is not None:
+        sel = diag.selected
+        out.append(dict(name=f"{sel.name} + learned", selected=False, drot=None,   # positions only
+                        dp=data.p[idx] - predicted_points(sel.model, sel.x, sub, learned)))
+    return out
+
+
+def _split_of(n: int, test, data, report) -> np.ndarray:
+    """``train`` / ``held out`` / ``outlier`` of every pose (:func:`manipcal.evidence._splits`)."""
+    from .evidence import _splits
+
+    return _splits(n, test, [o["row"] for o in report.get("outliers") or []], data.rows)
+
+
+def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, label: str) -> list[str]:
+    """``error_histogram``, ``residual_components`` and ``residual_vs_joint`` (PNG and CSV each).
+
+    Parameters
+    ----------
+    out : Path
+    plt : module
+        ``matplotlib.pyplot``.
+    res : list of dict
+        :func:`_model_residuals` at the plotted poses.
+    rows, split : ndarray, shape (M,)
+        Input row and ``train`` / ``held out`` of each plotted pose.
+    q : ndarray, shape (M, n) [rad or m]
+        Their joint values; ``types`` the joint types.
+    label : str
+        ``"held-out"`` or ``"training"``.
 
     Returns
     -------
     list of str
-        File names written in ``out`` (the evidence plots left out).
+        The PNG names written.
     """
-    from .evidence import write_evidence_plots, write_geometry_evidence
-    from .viz import _import_pyplot
-
-    plt = _import_pyplot()
-
-    idx = test if len(test) else train
-    label = "held-out" if len(test) else "training"
-    nominal, sel = diag.steps[0], diag.selected
-    sub = poses.subset(idx)
-    p_nom, _ = nominal.model.evaluate(nominal.x, sub, jacobian=False)
-    p_sel, _ = sel.model.evaluate(sel.x, sub, jacobian=False)
-    e_nom = np.linalg.norm(p_nom - data.p[idx], axis=1) * 1e3
-    e_sel = np.linalg.norm(p_sel - data.p[idx], axis=1) * 1e3
     names = []
+    dist = [np.linalg.norm(r["dp"], axis=1) * 1e3 for r in res]
+    has_rot = any(r["drot"] is not None for r in res)
+    ang = [None if r["drot"] is None else np.degrees(np.linalg.norm(r["drot"], axis=1)) for r in res]
 
-    fig, ax = plt.subplots(figsize=(6, 4))
-    # log-spaced bins on a log axis: a calibrated model 50x better than the nominal one is a
-    # distribution too, not a single bar at zero
-    both = np.concatenate([e_nom, e_sel])
-    lo = max(float(both[both > 0].min()) if np.any(both > 0) else 1e-6, 1e-6)
-    bins = np.geomspace(lo * 0.95, max(float(both.max()), lo) * 1.05, 50)
-    ax.hist(np.maximum(e_nom, lo), bins=bins, alpha=0.6, label=f"nominal (mean {e_nom.mean():.3f} mm)")
-    ax.hist(np.maximum(e_sel, lo), bins=bins, alpha=0.6, label=f"{sel.name} (mean {e_sel.mean():.3f} mm)")
-    ax.set_xscale("log")
-    ax.set_xlabel(f"{label} distance error [mm] (log scale)")
-    ax.set_ylabel("poses")
-    ax.legend(fontsize=8)
+    # distance errors of every model, log-spaced bins on a log axis: a calibrated model 50x better
+    # than the nominal one is a distribution too, not a single bar at zero
+    fig, axes = plt.subplots(1, 2 if has_rot else 1, figsize=(11 if has_rot else 6.5, 4), squeeze=False)
+    for ax, vals, unit, what in ((axes[0, 0], dist, "mm", "distance"),) + (
+            ((axes[0, 1], ang, "deg", "orientation"),) if has_rot else ()):
+        allv = np.concatenate([v for v in vals if v is not None])
+        lo = max(float(allv[allv > 0].min()) if np.any(allv > 0) else 1e-6, 1e-6)
+        bins = np.geomspace(lo * 0.95, max(float(allv.max()), lo) * 1.05, 50)
+        for r, v in zip(res, vals):
+            if v is not None:
+                ax.hist(np.maximum(v, lo), bins=bins, histtype="step", lw=2.2 if r["selected"] else 1.2,
+                        label=f"{r['name']} (mean {v.mean():.3g} {unit})" + ("  selected" if r["selected"] else ""))
+        ax.set_xscale("log")
+        ax.set_xlabel(f"{label} {what} error [{unit}] (log scale)")
+        ax.set_ylabel("poses")
+        ax.legend(fontsize=6)
     save_png(fig, out / "error_histogram.png", bbox_inches="tight")
+    write_csv_atomic(out / "error_histogram.csv", ["row", "split", "model", "error_mm", "error_deg"],
+                     [[int(rows[k]), split[k], r["name"], repr(float(dist[i][k])),
+                       "" if ang[i] is None else repr(float(ang[i][k]))]
+                      for i, r in enumerate(res) for k in range(len(rows))])
     names.append("error_histogram.png")
 
-    n = robot.n_joints
-    types = robot.joint_types()
+    # signed components in the tracker frame, one panel per model (each on its own scale)
+    ncol = 2 if has_rot else 1
+    fig, axes = plt.subplots(len(res), ncol, figsize=(5.5 * ncol, 1.9 * len(res) + 0.6), squeeze=False)
+    for i, r in enumerate(res):
+        for c, (v, unit, scale) in enumerate(((r["dp"], "mm", 1e3), (r["drot"], "mrad", 1e3))[:ncol]):
+            ax = axes[i, c]
+            if v is None:
+                ax.text(0.5, 0.5, "no orientation predicted", ha="center", va="center", transform=ax.transAxes)
+                ax.set_axis_off()
+                continue
+            v = v * scale
+            edges = np.histogram_bin_edges(v, bins=40)
+            for a, axis in enumerate("xyz"):
+                ax.hist(v[:, a], bins=edges, histtype="step", lw=1.3,
+                        label=f"{axis}: mean {v[:, a].mean():+.3g}, sd {v[:, a].std():.3g} {unit}")
+            ax.axvline(0, color="0.5", lw=0.7)
+            ax.set_title(r["name"] + ("  (selected)" if r["selected"] else ""), fontsize=8)
+            ax.legend(fontsize=6)
+            if i == len(res) - 1:
+                ax.set_xlabel(f"{label} {'rotation' if c else 'position'} residual, measured - model, "
+                              f"tracker frame [{unit}]")
+    fig.tight_layout()
+    save_png(fig, out / "residual_components.png", bbox_inches="tight")
+    write_csv_atomic(out / "residual_components.csv",
+                     ["row", "split", "model", "dx_mm", "dy_mm", "dz_mm"] + (["drx_mrad", "dry_mrad", "drz_mrad"] if has_rot else []),
+                     [[int(rows[k]), split[k], r["name"]] + [repr(float(v)) for v in r["dp"][k] * 1e3]
+                      + ([] if not has_rot else [""] * 3 if r["drot"] is None else [repr(float(v)) for v in r["drot"][k] * 1e3])
+                      for r in res for k in range(len(rows))])
+    names.append("residual_components.png")
+
+    # the distance error against each joint, nominal and selected
+    nom, sel = dist[0], dist[next(i for i, r in enumerate(res) if r["selected"])]
+    n = q.shape[1]
+    qs = np.column_stack([q[:, j] * 1e3 if types[j] == "prismatic" else np.degrees(q[:, j]) for j in range(n)])
     fig, axes = plt.subplots(1, n, figsize=(2.2 * n, 2.6), sharey=True)
     for j, ax in enumerate(np.atleast_1d(axes)):
-        prismatic = types[j] == "prismatic"  # a length: in mm
-        qj = sub.q[:, j] * 1e3 if prismatic else np.degrees(sub.q[:, j])
-        ax.plot(qj, e_nom, ".", ms=3, alpha=0.5, label="nominal")
-        ax.plot(qj, e_sel, ".", ms=3, alpha=0.7, label="calibrated")
-        ax.set_xlabel(f"q{j + 1} [{'mm' if prismatic else 'deg'}]")
+        ax.plot(qs[:, j], nom, ".", ms=3, alpha=0.5, label="nominal")
+        ax.plot(qs[:, j], sel, ".", ms=3, alpha=0.7, label="selected")
+        ax.set_xlabel(f"q{j + 1} [{'mm' if types[j] == 'prismatic' else 'deg'}]")
     np.atleast_1d(axes)[0].set_yscale("log")   # shared: the calibrated errors are not squashed onto zero
     np.atleast_1d(axes)[0].set_ylabel(f"{label} error [mm] (log)")
     np.atleast_1d(axes)[0].legend(fontsize=7)
     save_png(fig, out / "residual_vs_joint.png", bbox_inches="tight")
+    write_csv_atomic(out / "residual_vs_joint.csv",
+                     ["row", "split"] + [f"q{j + 1}_{'mm' if types[j] == 'prismatic' else 'deg'}" for j in range(n)]
+                     + ["nominal_mm", "selected_mm"],
+                     [[int(rows[k]), split[k]] + [repr(float(v)) for v in qs[k]] + [repr(float(nom[k])), repr(float(sel[k]))]
+                      for k in range(len(rows))])
     names.append("residual_vs_joint.png")
+    return names
+
+
+def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, seed, say,
+                learned=None) -> list[str]:
+    """Every plot of the report, each PNG with a CSV of the plotted data beside it (same stem).
+
+    The error plots (:func:`write_error_plots`: distances on log axes, signed components per
+    model, against each joint) at the held-out poses (the training poses without any), gross
+    outliers left out; the learning curve; an evidence plot per finding
+    (:mod:`manipcal.evidence`), and of the learned residual model when there is one
+    (``learned``, fitted on the training poses).
+
+    Each finding of ``report["findings"]`` with a plot (copied, so ``diag.findings`` stays as it
+    was) gets ``evidence_plot``, ``evidence_csv``, ``evidence_driver``, ``evidence_quantity`` and
+    ``evidence_correlation``; ``report["plot_data"]`` maps each PNG to its CSV.
+
+    Returns
+    -------
+    list of str
+        Every PNG written in ``out`` (the overview plots first, then the evidence plots).
+    """
+    from .evidence import write_evidence_plots, write_frame_evidence, write_geometry_evidence, write_learned_evidence
+    from .viz import _import_pyplot
+
+    plt = _import_pyplot()
+    split = _split_of(poses.n, test, data, report)
+    idx = test if len(test) else train
+    idx = np.asarray(idx)[split[idx] != "outlier"]
+    label = "held-out" if len(test) else "training"
+    res = _model_residuals(diag, poses, data, idx, learned)
+    names = write_error_plots(out, plt, res, data.rows[idx], split[idx], data.q[idx], robot.joint_types(), label)
 
     if len(test) and len(train) >= 40:
         say("learning curve: refitting every model of the ladder on random shares of the training poses")
-        lc = learning_curve_data(diag, poses, data.p, train, test, seed)
+        lc = learning_curve_data(diag, poses, data.p, train, idx, seed)   # scored as the models table: no outliers
         if lc:
-            write_learning_curve(out, plt, lc, sel.name, label)
+            floor = None
+            if data.p_true is not None:   # the noise-free points of a simulation: the error of the true robot
+                floor = float(np.linalg.norm(data.p[idx] - data.p_true[idx], axis=1).mean() * 1e3)
+                report["noise_floor_mm"] = floor
+            write_learning_curve(out, plt, lc, diag.selected.name, label, floor)
             names.append("learning_curve.png")
             report["learning_curve_csv"] = "learning_curve.csv"
 
     report["findings"] = [dict(f) for f in report["findings"]]
-    physical = [f for f in report["findings"] if f["effect"] not in ("geometry", "joint_offset")]
+    sel = diag.selected
     outlier_rows = [o["row"] for o in report.get("outliers") or []]
-    write_evidence_plots(out, physical, sel.model, sel.x, getattr(cal, "std", None), robot, poses, data.p, test,
-                         outlier_rows, data.rows, say)
+    joint_like = [f for f in report["findings"] if f["effect"] != "geometry"]
+    names += write_evidence_plots(out, joint_like, sel.model, sel.x, getattr(cal, "std", None), robot, poses,
+                                  data.p, test, outlier_rows, data.rows, say)
+    names += write_frame_evidence(out, [f for f in report["findings"] if f["effect"] == "geometry"], sel.model,
+                                  sel.x, robot, poses, data.p, test, outlier_rows, data.rows, say,
+                                  std=getattr(cal, "std", None))
     if any(f["effect"] in ("geometry", "joint_offset") for f in report["findings"]):
         report["geometry_evidence"] = write_geometry_evidence(out, sel.model, sel.x, poses, data.p, test,
                                                               outlier_rows, data.rows)
+        if report["geometry_evidence"]:
+            names.append(report["geometry_evidence"]["plot"])
+    if learned is not None:
+        report["learned_evidence"] = write_learned_evidence(out, learned, sel.model, sel.x, poses, data.p, test,
+                                                            outlier_rows, data.rows)
+        names.append(report["learned_evidence"]["plot"])
+    report["plot_data"] = {p: p[:-4] + ".csv" for p in names}
     return names

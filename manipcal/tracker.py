@@ -17,6 +17,10 @@ Columns (header required, ``,`` or ``;`` separated; with ``;`` a decimal comma i
 ``dir1..dirN`` (optional, all of them)
     Direction from which each joint approached its angle: +1, -1 or 0 (unknown / at rest).
 
+``x_true, y_true, z_true`` (optional, all three)
+    The noise-free point of a simulation [mm] (``manipcal simulate`` writes it): read only for the
+    report's noise floor, never fitted.
+
 Other columns are ignored. Inside manipcal positions are metres and angles radians; millimetres
 and degrees live only in the file. Every problem in the file raises
 :class:`~manipcal.errors.CalibrationError` naming the file, the 1-based data row (the header is
@@ -90,6 +94,9 @@ class TrackerData:
         The path as given, for messages.
     rows : ndarray, shape (N,), int
         1-based data-row number of each pose in ``source`` (header not counted).
+    p_true : ndarray, shape (N, 3) [m] or None
+        The noise-free point, when the file has it (``x_true, y_true, z_true`` [mm], as
+        ``manipcal simulate`` writes them): the report's noise floor. Never used in a fit.
     """
 
     q: np.ndarray
@@ -100,6 +107,7 @@ class TrackerData:
     direction: np.ndarray | None
     source: str
     rows: np.ndarray
+    p_true: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -533,8 +541,11 @@ def read_tracker_csv(path, n_joints: int, lower=None, upper=None, *,
                                                        f"direction, expected +1, -1 or 0")
             direction[:, j] = values
 
+    p_true = None
+    if all(f"{c}_true" in table.col for c in _POS):  # a simulation's noise-free points: the noise floor
+        p_true = 1e-3 * np.column_stack([table.numbers(f"{c}_true", "a position in mm") for c in _POS])
     return TrackerData(q=q, p=p_mm * 1e-3, station=station, temp_c=temp_c, rot=rot,
-                       direction=direction, source=str(path), rows=np.asarray(table.rows, int))
+                       direction=direction, source=str(path), rows=np.asarray(table.rows, int), p_true=p_true)
 
 
 def read_joint_csv(path, n_joints: int, lower=None, upper=None, *,
