@@ -344,9 +344,16 @@ def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, 
         if ev is None:
             continue
         ok = split != "outlier"
-        r = np.corrcoef(ev["point"][ok], ev["fitted"][ok])[0, 1] if ok.sum() > 2 and np.std(ev["fitted"][ok]) > 0 else np.nan
-        title = (f"{f['effect']} at joint {f['joint']}: the model without it, projected on it "
-                 f"(correlation {r:.3f})")
+        scale, unit = 1e3, "mrad" if ev["unit"] == "rad" else "mm"
+        if np.ptp(ev["fitted"][ok]) <= 1e-9 * np.max(np.abs(ev["fitted"][ok])):
+            # a constant (a joint offset): no correlation; the points' mean against the value
+            r, pts = np.nan, ev["point"][ok]
+            stat = (f"points' mean {pts.mean() * scale:.4g} +- {pts.std(ddof=1) / np.sqrt(len(pts)) * scale:.2g} "
+                    f"{unit}, fitted {ev['fitted'][ok][0] * scale:.4g} {unit}")
+        else:
+            r = np.corrcoef(ev["point"][ok], ev["fitted"][ok])[0, 1] if ok.sum() > 2 else np.nan
+            stat = f"correlation {r:.3f}"
+        title = f"{f['effect']} at joint {f['joint']}: the model without it, projected on it ({stat})"
         fig = _plot(plt, ev, split, title, f["effect"] == "backlash")
         save_png(fig, out / f"{stem}.png", bbox_inches="tight")
         _write_csv(out / f"{stem}.csv", ev, split, rows)
@@ -356,20 +363,62 @@ def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, 
         done[stem] = {k: f[k] for k in f if k.startswith("evidence_")}
         names.append(f"{stem}.png")
         if say:
-            say(f"evidence plot {stem}.png (points against the fitted effect: correlation {r:.3f})")
+            say(f"evidence plot {stem}.png (points against the fitted effect: {stat})")
     return names
+
+
+def frame_evidence_data(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, frame: int,
+                        std: np.ndarray | None = None) -> dict | None:
+    """The evidence of the error frame after joint ``frame``, as signed components in the tracker frame.
+
+    Per pose and axis a of the tracker frame: ``point`` = e_ka, e_k = p_meas - p_without (what the
+    model without this frame's components leaves, the rest held), and ``fitted`` = c_ka,
+    c_k = p_sel - p_without (the displacement the fitted frame makes); their difference is the
+    selected model's residual. A frame error is constant in the frame's own coordinates, so its
+    displacement in the tracker frame turns with the joints that move the frame: the components
+    are drawn against them.
+
+    Parameters
+    ----------
+    model, x : ArmModel, ndarray (P,)
+    poses : PoseSet
+    p_meas : ndarray, shape (N, 3) [m]
+    frame : int
+        Joint j of the frame after joint j.
+    std : ndarray, shape (P,), optional
+        Parameter standard deviations: ``fitted_sd`` is the sd of c_ka through the position
+        Jacobian, their correlations ignored (0 without).
+
+    Returns
+    -------
+    dict or None
+        ``point``, ``fitted``, ``fitted_sd``, shape (N, 3) [m]; None when the model has no
+        component of that frame.
+    """
+    params = _frame_params(model, frame)
+    if not params:
+        return None
+    p_sel, p_wo, _ = _with_and_without(model, x, poses, [], params)
+    sd = np.zeros((poses.n, 3))
+    if std is not None and np.any(np.asarray(std)[params] > 0):
+        J = model.evaluate(x, poses)[1][:, :, params]          # (N, 3, m) [m per unit parameter]
+        sd = np.sqrt(J ** 2 @ (np.asarray(std)[params] ** 2))
+    return {"point": p_meas - p_wo, "fitted": p_sel - p_wo, "fitted_sd": sd}
+
+
+_FRAME_COLUMNS = ["row", "split", "axis", "driver", "point", "fitted", "fitted_sd"]
 
 
 def write_frame_evidence(out: Path, findings: list[dict], model, x, robot, poses: PoseSet, p_meas: np.ndarray,
                          test, outlier_rows, rows, say=None, std=None) -> list[str]:
     """``evidence_geometry_<j>.png`` and ``.csv`` per ``geometry`` finding (the error frame after joint j).
 
-    The figure has one panel of the points against the fitted values
-    (:func:`geometry_evidence_data` for that frame: on the diagonal when the frame explains what
-    its absence leaves) and one per joint i <= j, the joints that move the frame: points and
-    fitted values against q_i. The CSV holds ``row, split, driver`` (q_j [deg or mm]),
-    ``point, fitted, fitted_sd, noise_per_m`` [m] and ``q1..qj`` [deg or mm]. Findings get the
-    keys of :func:`write_evidence_plots`.
+    From :func:`frame_evidence_data`: one panel of the points against the fitted values, the
+    three tracker axes together (on the diagonal when the frame explains what its absence
+    leaves), and one per joint i <= j, the joints that move the frame: the points against q_i,
+    the fitted value of each pose a black dash beside them. The CSV holds ``row, split, axis``
+    (x, y, z), ``driver`` (q_j [deg or mm]), ``point, fitted, fitted_sd`` [m] and ``q1..qj``
+    [deg or mm]. Findings get the keys of :func:`write_evidence_plots`.
 
     Returns
     -------
@@ -382,34 +431,51 @@ def write_frame_evidence(out: Path, findings: list[dict], model, x, robot, poses
     split = _splits(poses.n, test, outlier_rows, rows)
     ok = split != "outlier"
     types = robot.joint_types()
+    colours = ("tab:red", "tab:green", "tab:blue")
     names = []
     for f in findings:
         j = int(f["joint"])
-        ev = geometry_evidence_data(model, x, poses, p_meas, frame=j, std=std)
+        ev = frame_evidence_data(model, x, poses, p_meas, j, std)
         if ev is None:
             continue
         stem = f"evidence_geometry_{j}"
-        r = (float(np.corrcoef(ev["point"][ok], ev["fitted"][ok])[0, 1])
-             if ok.sum() > 2 and np.std(ev["fitted"][ok]) > 0 else float("nan"))
+        pt, fit = ev["point"] * 1e3, ev["fitted"] * 1e3
+        r = (float(np.corrcoef(pt[ok].ravel(), fit[ok].ravel())[0, 1])
+             if ok.sum() > 2 and np.std(fit[ok]) > 0 else float("nan"))
         qs = [poses.q[:, i] * 1e3 if types[i] == "prismatic" else np.degrees(poses.q[:, i]) for i in range(j)]
         qnames = [f"q{i + 1}_{'mm' if types[i] == 'prismatic' else 'deg'}" for i in range(j)]
-        fig, axes = plt.subplots(1, j + 1, figsize=(3.0 * (j + 1), 3.2), sharey=True, squeeze=False)
-        _plot(plt, dict(ev, driver=ev["fitted"] * 1e3, driver_label="fitted displacement [mm]"), split,
-              f"frame {j}: correlation {r:.3f}", False, ax=axes[0, 0])
+        fig, axes = plt.subplots(1, j + 1, figsize=(3.0 * (j + 1), 3.3), sharey=True, squeeze=False)
+        ax = axes[0, 0]
+        for a, axis in enumerate("xyz"):
+            for name, marker in (("train", "."), ("held out", "x")):
+                m = split == name
+                ax.plot(fit[m, a], pt[m, a], marker, color=colours[a], ms=3, alpha=0.5, ls="none",
+                        label=f"{axis}, {name}")
+        lim = [float(min(fit[ok].min(), pt[ok].min())), float(max(fit[ok].max(), pt[ok].max()))]
+        ax.plot(lim, lim, "k-", lw=1, label="fitted")
+        ax.set_xlabel("fitted displacement [mm]")
+        ax.set_ylabel("what the model without it leaves [mm]")
+        ax.set_title(f"frame {j}: correlation {r:.3f}", fontsize=9)
+        ax.legend(fontsize=6, ncol=2)
         for i in range(j):
-            _plot(plt, dict(ev, driver=qs[i], curve=False, driver_label=qnames[i].replace("_", " [") + "]",
-                            quantity_label=""), split, f"against joint {i + 1}", False, ax=axes[0, i + 1],
-                  legend=False)
-        fig.suptitle(f"error frame after joint {j}: what the model without it leaves, along the displacement "
-                     "it makes, against the joints that move it", fontsize=9)
+            ax = axes[0, i + 1]
+            for a in range(3):
+                ax.plot(qs[i][ok], pt[ok, a], ".", color=colours[a], ms=3, alpha=0.5, ls="none")
+                ax.plot(qs[i][ok], fit[ok, a], "k_", ms=3, alpha=0.6)
+            ax.set_xlabel(qnames[i].replace("_", " [") + "]")
+            ax.set_title(f"against joint {i + 1}", fontsize=9)
+        fig.suptitle(f"error frame after joint {j}: what the model without it leaves, x y z of the tracker frame, "
+                     "against the fitted displacement and the joints that move the frame (black: fitted)", fontsize=9)
+        fig.tight_layout()
         save_png(fig, out / f"{stem}.png", bbox_inches="tight")
-        write_csv_atomic(out / f"{stem}.csv", _COLUMNS + qnames,
-                         [[int(rows[k]), split[k], repr(float(qs[j - 1][k]))]
-                          + [repr(float(ev[c][k])) for c in _COLUMNS[3:]] + [repr(float(v[k])) for v in qs]
-                          for k in range(poses.n)])
+        write_csv_atomic(out / f"{stem}.csv", _FRAME_COLUMNS + qnames,
+                         [[int(rows[k]), split[k], axis, repr(float(qs[j - 1][k]))]
+                          + [repr(float(ev[c][k, a])) for c in ("point", "fitted", "fitted_sd")]
+                          + [repr(float(v[k])) for v in qs]
+                          for k in range(poses.n) for a, axis in enumerate("xyz")])
         f.update(evidence_plot=f"{stem}.png", evidence_csv=f"{stem}.csv",
-                 evidence_driver="the joint angles that move the frame", evidence_quantity="displacement [m]",
-                 evidence_correlation=None if np.isnan(r) else r)
+                 evidence_driver="the joint angles that move the frame",
+                 evidence_quantity="tracker-frame components [m]", evidence_correlation=None if np.isnan(r) else r)
         names.append(f"{stem}.png")
         if say:
             say(f"evidence plot {stem}.png (points against the fitted frame: correlation {r:.3f})")

@@ -295,6 +295,10 @@ def write_learning_curve(out: Path, plt, rows: list[dict], selected: str, label:
                    label=f"noise floor: the true robot's error ({noise_floor_mm:.4f} mm)")
     ax.set_xlabel("training poses (random subsets; error bar: +- 1 sd over the subsets)")
     ax.set_yscale("log")   # the calibrated models' curves are not flattened onto zero
+    from matplotlib.ticker import FuncFormatter
+
+    for axis in (ax.yaxis.set_major_formatter, ax.yaxis.set_minor_formatter):   # 0.02, not 2 x 10^-2
+        axis(FuncFormatter(lambda v, _: f"{v:g}"))
     ax.set_ylabel(f"{label} mean error [mm] (log)")
     ax.legend(fontsize=7)
     save_png(fig, out / "learning_curve.png", bbox_inches="tight")
@@ -308,8 +312,8 @@ def _model_residuals(diag, poses, data, idx, learned=None) -> list[dict]:
     -------
     list of dict
         ``name``, ``selected`` (bool), ``dp`` (measured minus predicted point, shape (M, 3) [m],
-        tracker frame), ``drot`` (the rotation error log3(R_meas^T R) as a vector in the tracker
-        frame, shape (M, 3) [rad], or None without measured orientations or when the model does
+        tracker frame), ``drot`` (the rotation from the predicted to the measured probe frame as a
+        rotation vector in the tracker frame, shape (M, 3) [rad], or None without measured orientations or when the model does
         not predict them).
     """
     from .fitting import rotation_residual
@@ -322,7 +326,8 @@ def _model_residuals(diag, poses, data, idx, learned=None) -> list[dict]:
         drot = None
         if rot is not None and getattr(st.model, "orientation", False):
             R, _ = st.model.evaluate_orientation(st.x, sub, jacobian=False)
-            drot = np.einsum("nij,nj->ni", rot, rotation_residual(rot, R))
+            # R_meas^T R = exp3(w) in the probe frame: measured = exp3(-R_meas w) R in the tracker's
+            drot = -np.einsum("nij,nj->ni", rot, rotation_residual(rot, R))
         out.append(dict(name=st.name, selected=st is diag.selected, drot=drot,
                         dp=data.p[idx] - predicted_points(st.model, st.x, sub)))
     if learned is not None:
