@@ -148,9 +148,14 @@ def main(argv=None) -> int:
         plot_base_paths(session, nominal, cal, a.plots / "base_paths.png")
         plot_end_points(session, nominal, cal, a.plots / "base_end_points.png")
         print(f"  plots: {a.plots / 'base_paths.png'}, {a.plots / 'base_end_points.png'}")
+        res["plots"] = ["base_paths.png", "base_end_points.png"]
         if res["findings"]:
             from manipcal.mobile.evidence_base import write_base_evidence
-            ev = write_base_evidence(a.plots, T.runs_from_session(session, nominal), nominal, res["findings"])
+            # the --validate sessions' runs, through the same nominal spec and findings: held out
+            held = [r for d in a.validate for r in T.runs_from_session(read_session(d), nominal)]
+            ev = write_base_evidence(a.plots, T.runs_from_session(session, nominal), nominal, res["findings"], held)
+            res["plots"] += ev
+            res["plot_data"] = {n: n[:-4] + ".csv" for n in ev}
             if ev:
                 print(f"  evidence plots (+ .csv): {', '.join(str(a.plots / n) for n in ev)}")
     if a.json:

@@ -21,3 +21,32 @@ def shared_data():
     if not path.is_dir():
         pytest.skip(f"{path} is absent: real-data tests skipped")
     return path
+
+
+@pytest.fixture(scope="session")
+def hidden_compliance_run(iiwa, tmp_path_factory):
+    """``run(seed) -> (joint, RunResult, out folder)``: the default pipeline on a simulated iiwa with
+    a hidden compliance (manipcal.simulate.hidden_effect_scenario: 300 training + 100 held-out
+    poses, 0.01 mm tracker noise per axis), the noise-free points given (the noise floor). Run once
+    per seed and shared (test_evidence, test_learning_curve); the folder is only read."""
+    import numpy as np
+
+    from manipcal.pipeline import run_calibrate
+    from manipcal.simulate import IIWA_HIDDEN_JOINTS, hidden_effect_scenario, simulate
+    from manipcal.tracker import TrackerData
+
+    cache = {}
+
+    def run(seed):
+        if seed not in cache:
+            joint, spec = hidden_effect_scenario(iiwa, "compliance", seed, joints=IIWA_HIDDEN_JOINTS["compliance"])
+            cols, truth = simulate(iiwa, spec)
+            n = spec.n_poses
+            data = TrackerData(q=cols["q"], p=cols["p"], station=np.array(["0"] * n), temp_c=cols["temp_c"],
+                               rot=None, direction=cols["direction"], source="sim", rows=np.arange(1, n + 1),
+                               p_true=truth.p_true)
+            out = tmp_path_factory.mktemp(f"compliance{seed}")
+            cache[seed] = (joint, run_calibrate(iiwa, data, out, seed=seed), out)
+        return cache[seed]
+
+    return run

@@ -1,11 +1,13 @@
-"""Evidence plots (issue 19): every physical finding's plot can fail a test.
+"""Evidence plots (issue 19): every finding's plot, and every other plot, can fail a test.
 
 The plot of a finding shows, against the effect's driver, the joint-angle change that explains
 what the selected model *without* the effect leaves at each pose (the points) and the change the
-fitted effect makes (the curve); the CSV beside it holds the plotted data (manipcal.evidence).
-Here a compliance is hidden in a simulated iiwa (manipcal.simulate.hidden_effect_scenario: 0.3 mm
-at the joint's typical lever arm, 0.01 mm tracker noise per axis, 2 urad joint jitter, true masses
-+-15 % off the URDF's), the default pipeline runs, and the CSV is read back.
+fitted effect makes (the curve); an error frame's plot shows the same as signed tracker-frame
+components against the joints that move the frame; the CSV beside each PNG holds the plotted
+data (manipcal.evidence, manipcal.report). Here effects are hidden in a simulated iiwa
+(manipcal.simulate.hidden_effect_scenario: 0.3 mm at the joint's typical lever arm, 0.01 mm
+tracker noise per axis, 2 urad joint jitter, true masses +-15 % off the URDF's; random 0.2 mm /
+0.2 mrad geometry), the default pipeline runs, and the CSVs are read back.
 """
 import csv
 
@@ -22,18 +24,32 @@ def tracker_data(cols, n):
                        direction=cols["direction"], source="sim", rows=np.arange(1, n + 1))
 
 
-def read_csv(path):
+def read_rows(path):
     with open(path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
+        return list(csv.DictReader(fh))
+
+
+def read_csv(path, keys=("driver", "point", "fitted", "noise_per_m")):
+    rows = read_rows(path)
     get = lambda k: np.array([float(r[k]) for r in rows])   # noqa: E731
-    return {k: get(k) for k in ("driver", "point", "fitted", "noise_per_m")}, np.array([r["split"] for r in rows])
+    return {k: get(k) for k in keys}, np.array([r["split"] for r in rows])
+
+
+def check_plots_listed(report, out):
+    """Every PNG written is in report.json's ``plots`` with its CSV beside it, and report.md's plot
+    section has one line per plot linking both."""
+    pngs = sorted(p.name for p in out.glob("*.png"))
+    assert sorted(report["plots"]) == pngs
+    md = (out / "report.md").read_text().split("## Plots", 1)[1]
+    for p in report["plots"]:
+        csv_name = report["plot_data"][p]
+        assert csv_name == p[:-4] + ".csv" and (out / csv_name).is_file() and read_rows(out / csv_name), p
+        assert f"]({p}) data: [{csv_name}]({csv_name})" in md, p
 
 
 @pytest.mark.parametrize("seed", [21, 22])
-def test_hidden_compliance_points_lie_on_the_fitted_line(iiwa, tmp_path, seed):
-    joint, spec = hidden_effect_scenario(iiwa, "compliance", seed, joints=IIWA_HIDDEN_JOINTS["compliance"])
-    cols, _ = simulate(iiwa, spec)
-    res = run_calibrate(iiwa, tracker_data(cols, spec.n_poses), tmp_path, seed=seed)
+def test_hidden_compliance_points_lie_on_the_fitted_line(hidden_compliance_run, seed):
+    joint, res, tmp_path = hidden_compliance_run(seed)
     found = [f for f in res.report["findings"] if f["effect"] == "compliance" and f["joint"] == joint]
     assert found, [(f["effect"], f["joint"]) for f in res.report["findings"]]
     f = found[0]
@@ -64,14 +80,67 @@ def test_hidden_compliance_points_lie_on_the_fitted_line(iiwa, tmp_path, seed):
     c = f["value"]
     slope = np.polyfit(d["driver"][ok], d["fitted"][ok], 1)[0]
     assert slope == pytest.approx(-c, rel=0.15)
+    check_plots_listed(res.report, tmp_path)
+
+
+@pytest.mark.parametrize("seed", [21])
+def test_error_plots_show_every_model_as_signed_components(hidden_compliance_run, seed):
+    _, res, out = hidden_compliance_run(seed)
+    models = [m["name"] for m in res.report["models"]]
+    # the histogram's data are the report's held-out figures, model by model
+    hist = read_rows(out / "error_histogram.csv")
+    for m in res.report["models"]:
+        e = [float(r["error_mm"]) for r in hist if r["model"] == m["name"]]
+        assert len(e) == 100 and np.mean(e) == pytest.approx(m["test_mean_mm"], rel=1e-9), m["name"]
+        assert {r["split"] for r in hist} == {"held out"}
+    comp = read_rows(out / "residual_components.csv")
+    assert list(dict.fromkeys(r["model"] for r in comp)) == models
+    sd = {m: np.std([[float(r[k]) for k in ("dx_mm", "dy_mm", "dz_mm")] for r in comp if r["model"] == m], axis=0)
+          for m in models}
+    # signed components in the tracker frame: the selected model leaves the 0.01 mm tracker noise
+    # on every axis (its held-out prediction error adds 1.05-1.1x, the +-15 % mass scatter a
+    # little; 100 poses give the sd to +-7 %): 0.8-1.3x the noise. The nominal model leaves the
+    # 0.2 mm geometry and the 0.3 mm sag: above 10x on every axis.
+    noise_mm = TRACKER_NOISE_M * 1e3
+    assert np.all((0.8 * noise_mm < sd[res.diagnosis.selected.name]) & (sd[res.diagnosis.selected.name] < 1.3 * noise_mm))
+    assert np.all(sd["nominal"] > 10 * noise_mm), sd["nominal"]
 
 
 def test_geometric_only_data_has_no_compliance_evidence(iiwa, tmp_path):
     spec = SimSpec(n_poses=400, seed=31)
     cols, _ = simulate(iiwa, spec)
     res = run_calibrate(iiwa, tracker_data(cols, spec.n_poses), tmp_path, seed=31)
-    assert not [f for f in res.report["findings"] if f.get("evidence_plot")]
-    assert not [p.name for p in tmp_path.glob("evidence_*") if not p.name.startswith("evidence_geometry.")]
+    assert {f["effect"] for f in res.report["findings"]} <= {"geometry", "joint_offset"}
+    assert not list(tmp_path.glob("evidence_compliance*"))
+    plotted = {p.name for p in tmp_path.glob("evidence_*.png")}
+    assert plotted == {f["evidence_plot"] for f in res.report["findings"]} | {"evidence_geometry.png"}
+    check_plots_listed(res.report, tmp_path)
+    noise = TRACKER_NOISE_M
+    for f in res.report["findings"]:
+        if f["effect"] == "geometry":
+            # an error frame: per pose and tracker axis, what the model without the frame leaves
+            # minus the displacement the fitted frame makes is the selected model's residual, one
+            # axis of the 0.01 mm noise (x1.05-1.1 on held-out poses): RMS below 1.5x; and the
+            # points follow the fitted values with the correlation the signal-to-noise ratio
+            # allows, 1 / sqrt(1 + (noise / RMS fitted)^2), less 0.01 for the held-out poses
+            d, split = read_csv(tmp_path / f["evidence_csv"], ("point", "fitted"))
+            assert f["evidence_plot"] == f"evidence_geometry_{f['joint']}.png"
+            assert np.sqrt(np.mean((d["point"] - d["fitted"]) ** 2)) < 1.5 * noise, f["joint"]
+            rms = np.sqrt(np.mean(d["fitted"] ** 2))
+            r = np.corrcoef(d["point"], d["fitted"])[0, 1]
+            assert r > 1 / np.sqrt(1 + (noise / rms) ** 2) - 0.01, (f["joint"], r, rms)
+        else:
+            # a joint offset: the fitted value is constant, and the lever^2-weighted mean of the
+            # training points is what the fit's normal equation for that offset gives, up to the
+            # robust weights and the prior (seen <= 0.1 %; 1 %)
+            d, split = read_csv(tmp_path / f["evidence_csv"])
+            tr = split == "train"
+            w = 1.0 / d["noise_per_m"][tr] ** 2
+            assert np.ptp(d["fitted"]) == 0 and d["fitted"][0] == pytest.approx(f["value"], rel=0.05)
+            assert np.sum(w * d["point"][tr]) / np.sum(w) == pytest.approx(d["fitted"][0], rel=0.01)
+            # in metres at the point, the scatter is one axis of the noise (1.5x as above)
+            dev_m = (d["point"] - d["fitted"]) / d["noise_per_m"]
+            assert np.sqrt(np.mean(dev_m ** 2)) < 1.5 * noise
     # the geometry as a whole has its plot: its points on the diagonal (0.2 mm random errors of
     # every placement component against 0.01 mm noise along one direction)
     ge = res.report["geometry_evidence"]
@@ -102,3 +171,24 @@ def test_other_hidden_effects_points_lie_on_the_fitted_curve(iiwa, tmp_path, eff
         # the finding's value is from the fit where it was named, the plot the selected model's
         # final fit (robust weights and prior weight re-chosen at the end): a few % apart at most
         assert b[0] == pytest.approx(abs(f["value"]), rel=0.05)
+
+
+def test_learned_residual_predicts_what_the_physical_model_leaves(iiwa, tmp_path):
+    # a compliance hidden and only the geometry fitted: the learned model (manipcal.learned, the
+    # polynomial error frames) takes the sag on; its plot is predicted against measured per axis
+    joint, spec = hidden_effect_scenario(iiwa, "compliance", 21, joints=IIWA_HIDDEN_JOINTS["compliance"])
+    cols, _ = simulate(iiwa, spec)
+    res = run_calibrate(iiwa, tracker_data(cols, spec.n_poses), tmp_path, seed=21, effects="geometry,learned")
+    le = res.report["learned_evidence"]
+    assert le["plot"] in res.report["plots"] and f"]({le['plot']})" in (tmp_path / "report.md").read_text()
+    rows = read_rows(tmp_path / le["csv"])
+    assert {r["axis"] for r in rows} == set("xyz")
+    for part in ("train", "held out"):
+        pt = np.array([float(r["point"]) for r in rows if r["split"] == part])
+        ft = np.array([float(r["fitted"]) for r in rows if r["split"] == part])
+        # the residual geometry leaves (the sag, ~0.13 mm RMS per axis) against what the learned
+        # model predicts: on the training poses it leaves the noise and its own fit error (seen 18
+        # um RMS, correlation 0.99), on held-out poses more (seen 55 um, 0.91): 0.8 and half the
+        # signal bound both; a model that learned nothing would give a correlation near 0
+        assert np.corrcoef(pt, ft)[0, 1] > 0.8, part
+        assert np.sqrt(np.mean((pt - ft) ** 2)) < 0.5 * np.sqrt(np.mean(pt ** 2)), part

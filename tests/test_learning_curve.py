@@ -1,19 +1,16 @@
 """The learning curve (issue 19): every ladder model refitted on random shares of the training
 poses, its data in ``learning_curve.csv`` beside ``learning_curve.png`` (manipcal.report).
 
-A compliance is hidden in a simulated iiwa (manipcal.simulate.hidden_effect_scenario: 300
-training + 100 held-out poses, 0.01 mm tracker noise per axis), the default pipeline runs, and the
-CSV is read back.
+A compliance is hidden in a simulated iiwa (the conftest's ``hidden_compliance_run``: 300
+training + 100 held-out poses, 0.01 mm tracker noise per axis, the noise-free points given), the
+default pipeline runs, and the CSV is read back.
 """
 import csv
 
 import numpy as np
 import pytest
 
-from manipcal.pipeline import run_calibrate
 from manipcal.report import LC_REPEATS, LC_SHARES
-from manipcal.simulate import IIWA_HIDDEN_JOINTS, hidden_effect_scenario, simulate
-from manipcal.tracker import TrackerData
 
 
 def read_rows(path):
@@ -22,16 +19,14 @@ def read_rows(path):
 
 
 @pytest.mark.parametrize("seed", [21, 22])
-def test_learning_curve_csv_has_every_ladder_model_and_the_selected_error_falls(iiwa, tmp_path, seed):
-    _, spec = hidden_effect_scenario(iiwa, "compliance", seed, joints=IIWA_HIDDEN_JOINTS["compliance"])
-    cols, _ = simulate(iiwa, spec)
-    n = spec.n_poses
-    data = TrackerData(q=cols["q"], p=cols["p"], station=np.array(["0"] * n), temp_c=cols["temp_c"], rot=None,
-                       direction=cols["direction"], source="sim", rows=np.arange(1, n + 1))
-    res = run_calibrate(iiwa, data, tmp_path, seed=seed)
+def test_learning_curve_csv_has_every_ladder_model_and_the_selected_error_falls(hidden_compliance_run, seed):
+    _, res, tmp_path = hidden_compliance_run(seed)
+    n = res.report["n_poses"]
     assert "learning_curve.png" in res.report["plots"] and (tmp_path / "learning_curve.png").is_file()
     assert "](learning_curve.csv)" in (tmp_path / "report.md").read_text()
     rows = read_rows(tmp_path / "learning_curve.csv")
+    floor_rows = [r for r in rows if r["model"] == "noise floor"]
+    rows = [r for r in rows if r["model"] != "noise floor"]
     steps = [st.name for st in res.diagnosis.steps]
     assert sorted({r["model"] for r in rows}) == sorted(steps)
     assert {r["model"] for r in rows if r["selected"] == "1"} == {res.diagnosis.selected.name}
@@ -59,3 +54,11 @@ def test_learning_curve_csv_has_every_ladder_model_and_the_selected_error_falls(
     # (the pipeline's fit may weight poses and use a prior, the curve's refits do not)
     test_mean = next(m["test_mean_mm"] for m in res.report["models"] if m["name"] == res.diagnosis.selected.name)
     assert abs(mean[-1] - test_mean) < 0.1 * test_mean, (mean[-1], test_mean)
+    # the noise floor (the noise-free points are given): one row per training size, the true
+    # robot's held-out error, 2 sqrt(2 / pi) x 0.01 mm = 0.0160 mm for 0.01 mm per axis (the
+    # distance's sd is 0.67 x 0.01 mm: +-4.2 % on the mean of 100 poses, +-13 % at 3 sd). The selected model cannot beat it, and its prediction error is 1.02-1.03x it at
+    # 300 poses (above) plus the +-15 % mass scatter the model leaves (seen 1.04x): below 1.2x.
+    floor = res.report["noise_floor_mm"]
+    assert {float(r["heldout_mean_mm"]) for r in floor_rows} == {floor}
+    assert sorted(float(r["share"]) for r in floor_rows) == list(LC_SHARES)
+    assert 0.0139 < floor < 0.0181 and floor < mean[-1] < 1.2 * floor, (floor, mean[-1])

@@ -19,7 +19,10 @@ effect               driver (nominal odometry, from the run's start)  quantity
 
 The point is ``truth - odometry(x_wo)``, the fitted curve ``odometry(x_all) - odometry(x_wo)``:
 where the finding is real the points follow the curve (a line through the origin for these
-three effects, the residual's other causes scattered about it). The heading is unwrapped, and
+three effects, the residual's other causes scattered about it). Its band is +-2 sd of the
+finding's value (``evidence["std"]``) scaling the curve (``fitted_sd = |fitted| sd / |value|``,
+these effects being linear in their value to first order). Runs of other sessions (``held_out``,
+e.g. ``calibrate_base.py --validate``) are drawn apart, with the same parameters. The heading is unwrapped, and
 the distance error is the same forward sum taken on the ground truth minus that of the odometry,
 so neither depends on where the run went. Other effects (mounting angle, reference offset) get
 no plot. Samples every :data:`STEP` cycles (1 s at 20 Hz) keep the files small.
@@ -42,7 +45,7 @@ _DRIVER = {"wheelbase": ("heading turned [deg]", np.degrees),
            "scale": ("distance driven [m]", None)}
 _QUANTITY = {"wheelbase": ("heading error [mrad]", 1e3), "wheel_diameter": ("heading error [mrad]", 1e3),
              "scale": ("distance error [mm]", 1e3)}
-_COLUMNS = ["run", "sample", "driver", "point", "fitted"]
+_COLUMNS = ["run", "split", "sample", "driver", "point", "fitted", "fitted_sd"]
 
 
 def _forward(pose: np.ndarray) -> np.ndarray:
@@ -69,23 +72,26 @@ def _x_of(spec: B.BaseSpec, findings: list[dict]) -> tuple[np.ndarray, list[np.n
     return x, masks
 
 
-def base_evidence_data(runs, spec: B.BaseSpec, findings: list[dict]) -> list[dict]:
+def base_evidence_data(runs, spec: B.BaseSpec, findings: list[dict], held_out=()) -> list[dict]:
     """Driver, point and fitted curve of every plotted finding (see the module docstring).
 
     Parameters
     ----------
     runs : list of RunData
+        The runs the findings were fitted on (split ``train``).
     spec : BaseSpec
         The nominal spec the findings were fitted on.
     findings : list of dict
-        ``effect``, ``wheel``, ``value`` (the diagnosis' findings).
+        ``effect``, ``wheel``, ``value`` (the diagnosis' findings), ``evidence["std"]`` optional.
+    held_out : list of RunData
+        Runs not fitted on (split ``held out``).
 
     Returns
     -------
     list of dict
-        Per plotted finding: ``effect``, ``wheel``, ``run`` (names), ``sample`` (int), ``driver``,
-        ``point``, ``fitted`` (ndarrays over the samples of all runs, SI units) and
-        ``correlation`` of point and fitted.
+        Per plotted finding: ``effect``, ``wheel``, ``run`` (names), ``split``, ``sample`` (int),
+        ``driver``, ``point``, ``fitted``, ``fitted_sd`` (ndarrays over the samples of all runs,
+        SI units) and ``correlation`` of point and fitted (the training runs).
     """
     x_all, masks = _x_of(spec, findings)
     out = []
@@ -93,34 +99,43 @@ def base_evidence_data(runs, spec: B.BaseSpec, findings: list[dict]) -> list[dic
         if f["effect"] not in _DRIVER:
             continue
         x_wo = np.where(mask, 0.0, x_all)
+        value = float(np.atleast_1d(f["value"])[0])
+        sd = (f.get("evidence") or {}).get("std")
+        rel_sd = abs(float(np.atleast_1d(sd)[0]) / value) if sd is not None and value else 0.0
         cols = {k: [] for k in _COLUMNS}
-        for run in runs:
-            start = T.start_pose(run)
-            wo = B.odometry(spec, x_wo, run.dphi, start)
-            w = B.odometry(spec, x_all, run.dphi, start)
-            if f["effect"] == "scale":
-                drv, q = _forward(wo), _forward
-            elif f["effect"] == "wheelbase":
-                drv, q = _heading(wo), _heading
-            else:
-                r = spec.wheels[f["wheel"] - 1].diameter / 2
-                drv, q = np.cumsum(r * run.dphi[:, f["wheel"] - 1]), _heading
-            idx = np.arange(0, len(run.pose), STEP)
-            cols["run"] += [run.name] * len(idx)
-            cols["sample"].append(idx)
-            cols["driver"].append(drv[idx])
-            cols["point"].append((q(run.pose) - q(wo))[idx])
-            cols["fitted"].append((q(w) - q(wo))[idx])
-        ev = {k: (np.array(v) if k == "run" else np.concatenate(v)) for k, v in cols.items()}
-        ok = np.std(ev["point"]) > 0 and np.std(ev["fitted"]) > 0
+        for split, group in (("train", runs), ("held out", held_out)):
+            for run in group:
+                start = T.start_pose(run)
+                wo = B.odometry(spec, x_wo, run.dphi, start)
+                w = B.odometry(spec, x_all, run.dphi, start)
+                if f["effect"] == "scale":
+                    drv, q = _forward(wo), _forward
+                elif f["effect"] == "wheelbase":
+                    drv, q = _heading(wo), _heading
+                else:
+                    r = spec.wheels[f["wheel"] - 1].diameter / 2
+                    drv, q = np.cumsum(r * run.dphi[:, f["wheel"] - 1]), _heading
+                idx = np.arange(0, len(run.pose), STEP)
+                fitted = (q(w) - q(wo))[idx]
+                cols["run"] += [run.name] * len(idx)
+                cols["split"] += [split] * len(idx)
+                cols["sample"].append(idx)
+                cols["driver"].append(drv[idx])
+                cols["point"].append((q(run.pose) - q(wo))[idx])
+                cols["fitted"].append(fitted)
+                cols["fitted_sd"].append(np.abs(fitted) * rel_sd)
+        ev = {k: (np.array(v) if k in ("run", "split") else np.concatenate(v)) for k, v in cols.items()}
+        tr = ev["split"] == "train"
+        ok = np.std(ev["point"][tr]) > 0 and np.std(ev["fitted"][tr]) > 0
         ev.update(effect=f["effect"], wheel=f["wheel"],
-                  correlation=float(np.corrcoef(ev["point"], ev["fitted"])[0, 1]) if ok else float("nan"))
+                  correlation=float(np.corrcoef(ev["point"][tr], ev["fitted"][tr])[0, 1]) if ok else float("nan"))
         out.append(ev)
     return out
 
 
-def write_base_evidence(folder, runs, spec: B.BaseSpec, findings: list[dict]) -> list[str]:
-    """``base_evidence_<effect>[_<wheel>].png`` and ``.csv`` per plotted finding in ``folder``.
+def write_base_evidence(folder, runs, spec: B.BaseSpec, findings: list[dict], held_out=()) -> list[str]:
+    """``base_evidence_<effect>[_<wheel>].png`` and ``.csv`` per plotted finding in ``folder``
+    (:func:`base_evidence_data`; ``held_out`` runs drawn apart).
 
     Returns
     -------
@@ -132,21 +147,27 @@ def write_base_evidence(folder, runs, spec: B.BaseSpec, findings: list[dict]) ->
     plt = _import_pyplot()
     folder = Path(folder)
     names = []
-    for ev in base_evidence_data(runs, spec, findings):
+    for ev in base_evidence_data(runs, spec, findings, held_out):
         stem = f"base_evidence_{ev['effect']}" + (f"_{ev['wheel']}" if ev["wheel"] is not None else "")
         write_csv_atomic(folder / f"{stem}.csv", _COLUMNS,
-                         [[ev["run"][k], int(ev["sample"][k])] + [repr(float(ev[c][k])) for c in _COLUMNS[2:]]
-                          for k in range(len(ev["sample"]))])
+                         [[ev["run"][k], ev["split"][k], int(ev["sample"][k])]
+                          + [repr(float(ev[c][k])) for c in _COLUMNS[3:]] for k in range(len(ev["sample"]))])
         xlabel, xf = _DRIVER[ev["effect"]]
         ylabel, yk = _QUANTITY[ev["effect"]]
         xv = xf(ev["driver"]) if xf else ev["driver"]
         fig, ax = plt.subplots(figsize=(6.2, 4.2))
-        for name in dict.fromkeys(ev["run"]):
-            sel = ev["run"] == name
-            ax.plot(xv[sel], yk * ev["point"][sel], ".", ms=3, alpha=0.6)
+        for split, colour, marker in (("train", "tab:blue", "."), ("held out", "tab:orange", "x")):
+            sel = ev["split"] == split
+            if sel.any():
+                n_runs = len(set(ev["run"][sel]))
+                ax.plot(xv[sel], yk * ev["point"][sel], marker, color=colour, ms=3, alpha=0.5, ls="none",
+                        label=f"truth - odometry without it, {'fitted' if split == 'train' else 'held-out'} "
+                              f"runs ({n_runs})")
         order = np.argsort(xv)
-        ax.plot(xv[order], yk * ev["fitted"][order], "k-", lw=1.5, label="fitted effect")
-        ax.plot([], [], ".", color="0.5", label="truth - odometry without it (one colour a run)")
+        f, b = yk * ev["fitted"][order], yk * ev["fitted_sd"][order]
+        ax.plot(xv[order], f, "k-", lw=1.5, label="fitted effect")
+        if np.any(b > 0):
+            ax.fill_between(xv[order], f - 2 * b, f + 2 * b, color="k", alpha=0.15, lw=0, label="+-2 sd")
         ax.axhline(0, color="0.6", lw=0.7)
         ax.grid(alpha=0.3)
         ax.set_xlabel(xlabel.format(w=ev["wheel"]) + " (nominal odometry)")
