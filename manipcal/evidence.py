@@ -1,7 +1,7 @@
-"""Evidence plots: for every named physical cause, the data it explains against its driver.
+"""Evidence plots: for every named cause, the data it explains against its driver.
 
-For a finding (``compliance@2``, ``transmission@5``, ``backlash@3``, ``ripple@4``, ``thermal@4``)
-the selected model is evaluated with the effect's blocks set to zero and the rest held:
+For a finding (``compliance@2``, ``transmission@5``, ``backlash@3``, ``ripple@4``, ``thermal@4``,
+``joint_offset@3``) the selected model is evaluated with the effect's blocks set to zero and the rest held:
 
     e_k = p_meas_k - p_without_k            (what the model without the effect leaves, pose k)
 
@@ -15,14 +15,20 @@ is shown as the growth of its link [m] along the growth direction w_k (the unit 
 the tip for k = 1 / K at T0 + 1 K): ``point_k = w_k . e_k``, ``fitted_k = w_k . (p_sel - p_without)``.
 
 Drivers: the URDF gravity torque of the joint (compliance) [N m], the joint angle (transmission,
-ripple) [deg], the approach direction -1 / +1 (backlash), the temperature [deg C] (thermal).
+ripple, joint offset: a flat line) [deg], the approach direction -1 / +1 (backlash), the
+temperature [deg C] (thermal).
 Every PNG has a CSV beside it with the plotted data (``row, split, driver, point, fitted,
 fitted_sd, noise_per_m``; ``split`` is ``train``, ``held out`` or ``outlier``, the latter not
 drawn), so a test can check that the points lie on the curve.
 
-The geometry as a whole (joint offsets and error frames, :func:`geometry_evidence_data`) has one
-plot too: at each pose, what the model without it leaves along the displacement it makes, against
-that displacement (the points on the diagonal).
+An error frame (the ``geometry`` finding of joint j, :func:`frame_evidence_data`) is shown as
+signed components in the tracker frame: per pose and axis, what the model without the frame's
+components leaves against the displacement the fitted frame makes (the diagonal), and both against
+the joints 1..j that move the frame (a constant error in the frame turns with them). The geometry
+as a whole (joint offsets and error frames, :func:`geometry_evidence_data`) has one plot too: at
+each pose, what the model without it leaves along the displacement it makes, against that
+displacement. A learned residual model (:func:`write_learned_evidence`) is shown as its
+prediction against what the physical model leaves, per axis of the base frame.
 """
 from __future__ import annotations
 
@@ -302,7 +308,7 @@ def write_geometry_evidence(out: Path, model, x, poses: PoseSet, p_meas: np.ndar
 
 def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, poses: PoseSet,
                          p_meas: np.ndarray, test: np.ndarray, outlier_rows, rows, say=None) -> list[dict]:
-    """Write ``evidence_<effect>_<joint>.png`` and ``.csv`` for every physical finding.
+    """Write ``evidence_<effect>_<joint>.png`` and ``.csv`` for every finding of an effect in :data:`DRIVERS`.
 
     Parameters
     ----------
@@ -359,7 +365,7 @@ def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, 
         _write_csv(out / f"{stem}.csv", ev, split, rows)
         f.update(evidence_plot=f"{stem}.png", evidence_csv=f"{stem}.csv",
                  evidence_driver=ev["driver_label"], evidence_quantity=f"{ev['quantity_label']} [{ev['unit']}]",
-                 evidence_correlation=None if np.isnan(r) else float(r))
+                 evidence_correlation=None if np.isnan(r) else float(r), evidence_stat=stat)
         done[stem] = {k: f[k] for k in f if k.startswith("evidence_")}
         names.append(f"{stem}.png")
         if say:
@@ -475,7 +481,8 @@ def write_frame_evidence(out: Path, findings: list[dict], model, x, robot, poses
                           for k in range(poses.n) for a, axis in enumerate("xyz")])
         f.update(evidence_plot=f"{stem}.png", evidence_csv=f"{stem}.csv",
                  evidence_driver="the joint angles that move the frame",
-                 evidence_quantity="tracker-frame components [m]", evidence_correlation=None if np.isnan(r) else r)
+                 evidence_quantity="tracker-frame components [m]", evidence_correlation=None if np.isnan(r) else r,
+                 evidence_stat=f"correlation {r:.3f}")
         names.append(f"{stem}.png")
         if say:
             say(f"evidence plot {stem}.png (points against the fitted frame: correlation {r:.3f})")

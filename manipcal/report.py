@@ -1,6 +1,7 @@
 """Reports for a person: ``report.md`` and PNG plots (matplotlib, Agg, written atomically)."""
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -80,7 +81,8 @@ def report_markdown(report: dict, cal) -> str:
         elif f.get("evidence_plot"):
             shown.add(f["evidence_plot"])
             lines.append(f"  ![evidence: {f['effect']} at {where}]({f['evidence_plot']}) "
-                         f"(what the model without it leaves, against {f['evidence_driver']}; data: "
+                         f"(what the model without it leaves, against {f['evidence_driver']}: "
+                         f"{f.get('evidence_stat', '')}; data: "
                          f"[{f['evidence_csv']}]({f['evidence_csv']}))")
     if geometric:
         lines += ["", "Geometric errors the data need (largest first; *moves* is the RMS displacement of the block's "
@@ -93,9 +95,8 @@ def report_markdown(report: dict, cal) -> str:
                             f"[{ge['csv']}]({ge['csv']}))", ""]
         for f in geometric:
             where = (f"frame after joint {f['joint']}" if f["effect"] == "geometry" else f"joint {f['joint']}")
-            plot = (f"[{f['evidence_plot']}]({f['evidence_plot']}) (r = {f['evidence_correlation']:.3f})"
-                    if f.get("evidence_plot") and f.get("evidence_correlation") is not None else
-                    f"[{f['evidence_plot']}]({f['evidence_plot']})" if f.get("evidence_plot") else "")
+            plot = (f"[{f['evidence_plot']}]({f['evidence_plot']}) ({f.get('evidence_stat', '')})"
+                    if f.get("evidence_plot") else "")
             lines.append(f"| {f['effect']} | {where} | {f['evidence'].get('largest_mm', float('nan')):.4f} | "
                          f"{f['gain_mm']:.4f} | {f['evidence'].get('text', '')} | {plot} |")
     if report.get("suggestions"):
@@ -217,10 +218,13 @@ LC_MAX_FIT_POSES = 4000   # repeats x shares x ladder models x training poses ab
 _LC_COLUMNS = ["model", "selected", "share", "train_poses", "repeat", "heldout_mean_mm"]
 
 
-def learning_curve_data(diag, poses, p_meas: np.ndarray, train, test, seed: int) -> list[dict]:
+def learning_curve_data(diag, poses, p_meas: np.ndarray, train, test, seed: int,
+                        rot_meas: np.ndarray | None = None) -> list[dict]:
     """Held-out mean error of every ladder model refitted on random shares of the training poses.
 
-    Each model of ``diag.steps`` is refitted with :func:`manipcal.fitting.calibrate_model` on
+    Each model of ``diag.steps`` is refitted as the report's fits are (the measured orientations
+    ``rot_meas`` (N, 3, 3) when given, the diagnosis' prior at its chosen weight; not the robust
+    weights) with :func:`manipcal.fitting.calibrate_model` on
     :data:`LC_REPEATS` seeded random subsets of each share of :data:`LC_SHARES` (one at 100 %:
     every subset is the whole set), and scored on the held-out poses ``test``. The cost is
     bounded: one repeat when ``len(train)`` times the number of models exceeds
@@ -233,7 +237,8 @@ def learning_curve_data(diag, poses, p_meas: np.ndarray, train, test, seed: int)
         One row per fit: ``model``, ``selected`` (bool), ``share``, ``train_poses``, ``repeat``,
         ``heldout_mean_mm``.
     """
-    from .fitting import calibrate_model
+    from .fitting import calibrate_model, prior_sigma
+    from .identify import Prior
 
     train, test = np.asarray(train), np.asarray(test)
     repeats = LC_REPEATS if len(train) * len(diag.steps) <= LC_MAX_FIT_POSES else 1
@@ -250,8 +255,10 @@ def learning_curve_data(diag, poses, p_meas: np.ndarray, train, test, seed: int)
         for (share, r), pick in picks.items():
             if len(pick) < min_poses:
                 continue
+            prior = Prior(prior_sigma(st.model), diag.prior_scale * diag.sigma_m) if diag.prior_scale else None
             try:
-                x, _, _ = calibrate_model(st.model, poses.subset(pick), p_meas[pick])
+                x, _, _ = calibrate_model(st.model, poses.subset(pick), p_meas[pick], prior=prior,
+                                          rot_meas=None if rot_meas is None else rot_meas[pick])
             except (CalibrationError, np.linalg.LinAlgError):  # too few poses for this share: skip it
                 continue
             p, _ = st.model.evaluate(x, sub_test, jacobian=False)
@@ -289,7 +296,7 @@ def write_learning_curve(out: Path, plt, rows: list[dict], selected: str, label:
         mean = np.array([v.mean() for v in e])
         sd = np.array([v.std(ddof=1) if len(v) > 1 else 0.0 for v in e])
         ax.errorbar(ks, mean, yerr=sd, fmt="o-", capsize=3, ms=4,
-                    lw=2.2 if m == selected else 1.0, label=m + ("  (selected)" if m == selected else ""))
+                    lw=2.2 if m == selected else 1.0, label=_wrap(m + ("  (selected)" if m == selected else ""), 70))
     if noise_floor_mm is not None:
         ax.axhline(noise_floor_mm, color="k", ls="--", lw=1,
                    label=f"noise floor: the true robot's error ({noise_floor_mm:.4f} mm)")
@@ -300,7 +307,7 @@ def write_learning_curve(out: Path, plt, rows: list[dict], selected: str, label:
     for axis in (ax.yaxis.set_major_formatter, ax.yaxis.set_minor_formatter):   # 0.02, not 2 x 10^-2
         axis(FuncFormatter(lambda v, _: f"{v:g}"))
     ax.set_ylabel(f"{label} mean error [mm] (log)")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.16))   # below: the curves stay visible
     save_png(fig, out / "learning_curve.png", bbox_inches="tight")
 
 
@@ -344,6 +351,11 @@ def _split_of(n: int, test, data, report) -> np.ndarray:
     return _splits(n, test, [o["row"] for o in report.get("outliers") or []], data.rows)
 
 
+def _wrap(text: str, width: int = 60) -> str:
+    """A model name broken into lines for a title or a legend (the ladder's names grow long)."""
+    return textwrap.fill(text, width, subsequent_indent="  ")
+
+
 def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, label: str) -> list[str]:
     """``error_histogram``, ``residual_components`` and ``residual_vs_joint`` (PNG and CSV each).
 
@@ -382,11 +394,11 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
         for r, v in zip(res, vals):
             if v is not None:
                 ax.hist(np.maximum(v, lo), bins=bins, histtype="step", lw=2.2 if r["selected"] else 1.2,
-                        label=f"{r['name']} (mean {v.mean():.3g} {unit})" + ("  selected" if r["selected"] else ""))
+                        label=_wrap(f"{r['name']} (mean {v.mean():.3g} {unit})" + ("  selected" if r["selected"] else "")))
         ax.set_xscale("log")
         ax.set_xlabel(f"{label} {what} error [{unit}] (log scale)")
         ax.set_ylabel("poses")
-        ax.legend(fontsize=6)
+        ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(0.0, -0.15))   # below: the histograms stay visible
     save_png(fig, out / "error_histogram.png", bbox_inches="tight")
     write_csv_atomic(out / "error_histogram.csv", ["row", "split", "model", "error_mm", "error_deg"],
                      [[int(rows[k]), split[k], r["name"], repr(float(dist[i][k])),
@@ -410,7 +422,7 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
                 ax.hist(v[:, a], bins=edges, histtype="step", lw=1.3,
                         label=f"{axis}: mean {v[:, a].mean():+.3g}, sd {v[:, a].std():.3g} {unit}")
             ax.axvline(0, color="0.5", lw=0.7)
-            ax.set_title(r["name"] + ("  (selected)" if r["selected"] else ""), fontsize=8)
+            ax.set_title(_wrap(r["name"] + ("  (selected)" if r["selected"] else ""), 80), fontsize=8)
             ax.legend(fontsize=6)
             if i == len(res) - 1:
                 ax.set_xlabel(f"{label} {'rotation' if c else 'position'} residual, measured - model, "
@@ -478,7 +490,8 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
 
     if len(test) and len(train) >= 40:
         say("learning curve: refitting every model of the ladder on random shares of the training poses")
-        lc = learning_curve_data(diag, poses, data.p, train, idx, seed)   # scored as the models table: no outliers
+        rot = data.rot if getattr(diag.selected.model, "orientation", False) else None
+        lc = learning_curve_data(diag, poses, data.p, train, idx, seed, rot)   # scored as the models table: no outliers
         if lc:
             floor = None
             if data.p_true is not None:   # the noise-free points of a simulation: the error of the true robot

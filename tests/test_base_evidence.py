@@ -7,6 +7,7 @@ noise), the wheelbase alone is fitted (manipcal.mobile.trace.calibrate_trace), a
 plot is drawn from is read back.
 """
 import csv
+import dataclasses
 
 import numpy as np
 
@@ -21,7 +22,8 @@ D_WHEELBASE = 2e-3   # m: 1 % of the 0.2 m wheel separation
 def _wheelbase_finding(runs, spec):
     (cand,) = candidates(spec, ("wheelbase",))
     fit = T.calibrate_trace(runs, spec, cand.mask)
-    return {"effect": "wheelbase", "wheel": None, "value": float(fit.x_full[cand.mask][0])}
+    return {"effect": "wheelbase", "wheel": None, "value": float(fit.x_full[cand.mask][0]),
+            "evidence": {"std": float(fit.std[0])}}
 
 
 def test_hidden_wheelbase_points_follow_the_fitted_line(tmp_path):
@@ -29,12 +31,22 @@ def test_hidden_wheelbase_points_follow_the_fitted_line(tmp_path):
     runs = simulate(31, spec, _twists_diff, d_wheelbase=D_WHEELBASE)
     f = _wheelbase_finding(runs, spec)
     assert abs(f["value"] - D_WHEELBASE) < 0.2 * D_WHEELBASE, f   # the fit finds the hidden error
-    names = write_base_evidence(tmp_path, runs, spec, [f])
+    # held-out runs: the same base driving another simulated session (its own slip and noise)
+    held = [dataclasses.replace(r, name="other/" + r.name) for r in simulate(33, spec, _twists_diff,
+                                                                               d_wheelbase=D_WHEELBASE)[:3]]
+    names = write_base_evidence(tmp_path, runs, spec, [f], held)
     assert names == ["base_evidence_wheelbase.png"] and (tmp_path / names[0]).is_file()
     with open(tmp_path / "base_evidence_wheelbase.csv", newline="") as fh:
-        rows = list(csv.DictReader(fh))
+        all_rows = list(csv.DictReader(fh))
+    rows = [r for r in all_rows if r["split"] == "train"]
     assert {r["run"] for r in rows} == {r.name for r in runs}
-    drv, point, fitted = (np.array([float(r[k]) for r in rows]) for k in ("driver", "point", "fitted"))
+    assert {r["run"] for r in all_rows if r["split"] == "held out"} == {r.name for r in held}
+    drv, point, fitted, sd = (np.array([float(r[k]) for r in rows]) for k in ("driver", "point", "fitted", "fitted_sd"))
+    # the band: the value's sd scaling the curve (linear in the value to first order)
+    assert np.allclose(sd, np.abs(fitted) * f["evidence"]["std"] / abs(f["value"]))
+    hp, hf = (np.array([float(r[k]) for r in all_rows if r["split"] == "held out"]) for k in ("point", "fitted"))
+    # the held-out runs follow the same line (the same physics, other slip and noise): as below
+    assert np.corrcoef(hp, hf)[0, 1] > 0.99
     # A 1 % longer wheelbase makes the odometry over-turn by 1 % of the heading turned: each run
     # turns 4 x 90 deg + 360 deg = 12.6 rad, a 126 mrad heading error at its end, against
     # 0.5 mrad mocap heading noise and the slip's random walk (0.2 % of each wheel's step: ~1e-4

@@ -91,7 +91,8 @@ def base_evidence_data(runs, spec: B.BaseSpec, findings: list[dict], held_out=()
     list of dict
         Per plotted finding: ``effect``, ``wheel``, ``run`` (names), ``split``, ``sample`` (int),
         ``driver``, ``point``, ``fitted``, ``fitted_sd`` (ndarrays over the samples of all runs,
-        SI units) and ``correlation`` of point and fitted (the training runs).
+        SI units), ``correlation`` of point and fitted on the training runs and
+        ``correlation_held_out`` on the others (NaN without).
     """
     x_all, masks = _x_of(spec, findings)
     out = []
@@ -125,10 +126,13 @@ def base_evidence_data(runs, spec: B.BaseSpec, findings: list[dict], held_out=()
                 cols["fitted"].append(fitted)
                 cols["fitted_sd"].append(np.abs(fitted) * rel_sd)
         ev = {k: (np.array(v) if k in ("run", "split") else np.concatenate(v)) for k, v in cols.items()}
-        tr = ev["split"] == "train"
-        ok = np.std(ev["point"][tr]) > 0 and np.std(ev["fitted"][tr]) > 0
-        ev.update(effect=f["effect"], wheel=f["wheel"],
-                  correlation=float(np.corrcoef(ev["point"][tr], ev["fitted"][tr])[0, 1]) if ok else float("nan"))
+        corr = {}
+        for split in ("train", "held out"):
+            m = ev["split"] == split
+            ok = m.sum() > 2 and np.std(ev["point"][m]) > 0 and np.std(ev["fitted"][m]) > 0
+            corr[split] = float(np.corrcoef(ev["point"][m], ev["fitted"][m])[0, 1]) if ok else float("nan")
+        ev.update(effect=f["effect"], wheel=f["wheel"], correlation=corr["train"],
+                  correlation_held_out=corr["held out"])
         out.append(ev)
     return out
 
@@ -173,7 +177,8 @@ def write_base_evidence(folder, runs, spec: B.BaseSpec, findings: list[dict], he
         ax.set_xlabel(xlabel.format(w=ev["wheel"]) + " (nominal odometry)")
         ax.set_ylabel(ylabel)
         label = ev["effect"] + (f"[wheel {ev['wheel']}]" if ev["wheel"] is not None else "")
-        ax.set_title(f"{label}: correlation of points and fitted effect {ev['correlation']:.3f}", fontsize=10)
+        held = "" if np.isnan(ev["correlation_held_out"]) else f", held-out runs {ev['correlation_held_out']:.3f}"
+        ax.set_title(f"{label}: correlation of points and fitted effect {ev['correlation']:.3f}{held}", fontsize=10)
         ax.legend(fontsize=8)
         fig.tight_layout()
         save_png(fig, folder / f"{stem}.png", dpi=110)
