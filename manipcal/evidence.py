@@ -219,6 +219,13 @@ def _splits(n: int, test, outlier_rows, rows) -> np.ndarray:
     return split
 
 
+def _pyplot_and_splits(poses: PoseSet, test, outlier_rows, rows):
+    """``matplotlib.pyplot`` (Agg) and the split of every pose (:func:`_splits`)."""
+    from .viz import _import_pyplot
+
+    return _import_pyplot(), _splits(poses.n, test, outlier_rows, rows)
+
+
 def _write_csv(path: Path, ev: dict, split: np.ndarray, rows) -> None:
     """The plotted data of an evidence plot (:data:`_COLUMNS`), atomically."""
     write_csv_atomic(path, _COLUMNS, [[int(rows[k]), split[k]] + [repr(float(ev[c][k])) for c in _COLUMNS[2:]]
@@ -289,13 +296,10 @@ def write_geometry_evidence(out: Path, model, x, poses: PoseSet, p_meas: np.ndar
     dict or None
         ``{"plot", "csv", "correlation"}`` (file names in ``out``); None without geometry.
     """
-    from .viz import _import_pyplot
-
     ev = geometry_evidence_data(model, x, poses, p_meas)
     if ev is None:
         return None
-    plt = _import_pyplot()
-    split = _splits(poses.n, test, outlier_rows, rows)
+    plt, split = _pyplot_and_splits(poses, test, outlier_rows, rows)
     ok = split != "outlier"
     r = float(np.corrcoef(ev["point"][ok], ev["fitted"][ok])[0, 1]) if ok.sum() > 2 else float("nan")
     ev_mm = dict(ev, driver=ev["driver"] * 1e3)
@@ -336,10 +340,7 @@ def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, 
     list of str
         PNG names written.
     """
-    from .viz import _import_pyplot
-
-    plt = _import_pyplot()
-    split = _splits(poses.n, test, outlier_rows, rows)
+    plt, split = _pyplot_and_splits(poses, test, outlier_rows, rows)
     names, done = [], {}
     for f in findings:
         stem = f"evidence_{f['effect']}_{f['joint']}" if f.get("joint") is not None else f"evidence_{f['effect']}"
@@ -431,10 +432,7 @@ def write_frame_evidence(out: Path, findings: list[dict], model, x, robot, poses
     list of str
         PNG names written.
     """
-    from .viz import _import_pyplot
-
-    plt = _import_pyplot()
-    split = _splits(poses.n, test, outlier_rows, rows)
+    plt, split = _pyplot_and_splits(poses, test, outlier_rows, rows)
     ok = split != "outlier"
     types = robot.joint_types()
     colours = ("tab:red", "tab:green", "tab:blue")
@@ -516,11 +514,8 @@ def write_learned_evidence(out: Path, learned, model, x, poses: PoseSet, p_meas:
     dict
         ``{"plot", "csv", "correlation"}`` (over the three axes, outliers left out).
     """
-    from .viz import _import_pyplot
-
-    plt = _import_pyplot()
     ev = learned_evidence_data(learned, model, x, poses, p_meas)
-    split = _splits(poses.n, test, outlier_rows, rows)
+    plt, split = _pyplot_and_splits(poses, test, outlier_rows, rows)
     ok = split != "outlier"
     meas, pred = ev["measured"] * 1e3, ev["predicted"] * 1e3
     r = float(np.corrcoef(meas[ok].ravel(), pred[ok].ravel())[0, 1]) if ok.sum() > 2 else float("nan")

@@ -320,7 +320,8 @@ def _model_residuals(diag, poses, data, idx, learned=None) -> list[dict]:
     list of dict
         ``name``, ``selected`` (bool), ``dp`` (measured minus predicted point, shape (M, 3) [m],
         tracker frame), ``drot`` (the rotation from the predicted to the measured probe frame as a
-        rotation vector in the tracker frame, shape (M, 3) [rad], or None without measured orientations or when the model does
+        rotation vector in the tracker frame, shape (M, 3) [rad], or None without measured orientations
+        or when the model does
         not predict them).
     """
     from .fitting import rotation_residual
@@ -394,7 +395,8 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
         for r, v in zip(res, vals):
             if v is not None:
                 ax.hist(np.maximum(v, lo), bins=bins, histtype="step", lw=2.2 if r["selected"] else 1.2,
-                        label=_wrap(f"{r['name']} (mean {v.mean():.3g} {unit})" + ("  selected" if r["selected"] else "")))
+                        label=_wrap(f"{r['name']} (mean {v.mean():.3g} {unit})"
+                                    + ("  selected" if r["selected"] else "")))
         ax.set_xscale("log")
         ax.set_xlabel(f"{label} {what} error [{unit}] (log scale)")
         ax.set_ylabel("poses")
@@ -430,9 +432,11 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
     fig.tight_layout()
     save_png(fig, out / "residual_components.png", bbox_inches="tight")
     write_csv_atomic(out / "residual_components.csv",
-                     ["row", "split", "model", "dx_mm", "dy_mm", "dz_mm"] + (["drx_mrad", "dry_mrad", "drz_mrad"] if has_rot else []),
+                     ["row", "split", "model", "dx_mm", "dy_mm", "dz_mm"]
+                     + (["drx_mrad", "dry_mrad", "drz_mrad"] if has_rot else []),
                      [[int(rows[k]), split[k], r["name"]] + [repr(float(v)) for v in r["dp"][k] * 1e3]
-                      + ([] if not has_rot else [""] * 3 if r["drot"] is None else [repr(float(v)) for v in r["drot"][k] * 1e3])
+                      + ([] if not has_rot else [""] * 3 if r["drot"] is None
+                         else [repr(float(v)) for v in r["drot"][k] * 1e3])
                       for r in res for k in range(len(rows))])
     names.append("residual_components.png")
 
@@ -452,7 +456,8 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
     write_csv_atomic(out / "residual_vs_joint.csv",
                      ["row", "split"] + [f"q{j + 1}_{'mm' if types[j] == 'prismatic' else 'deg'}" for j in range(n)]
                      + ["nominal_mm", "selected_mm"],
-                     [[int(rows[k]), split[k]] + [repr(float(v)) for v in qs[k]] + [repr(float(nom[k])), repr(float(sel[k]))]
+                     [[int(rows[k]), split[k]] + [repr(float(v)) for v in qs[k]]
+                      + [repr(float(nom[k])), repr(float(sel[k]))]
                       for k in range(len(rows))])
     names.append("residual_vs_joint.png")
     return names

@@ -102,7 +102,8 @@ def test_error_plots_show_every_model_as_signed_components(hidden_compliance_run
     # little; 100 poses give the sd to +-7 %): 0.8-1.3x the noise. The nominal model leaves the
     # 0.2 mm geometry and the 0.3 mm sag: above 10x on every axis.
     noise_mm = TRACKER_NOISE_M * 1e3
-    assert np.all((0.8 * noise_mm < sd[res.diagnosis.selected.name]) & (sd[res.diagnosis.selected.name] < 1.3 * noise_mm))
+    sel = sd[res.diagnosis.selected.name]
+    assert np.all((0.8 * noise_mm < sel) & (sel < 1.3 * noise_mm)), sel
     assert np.all(sd["nominal"] > 10 * noise_mm), sd["nominal"]
 
 

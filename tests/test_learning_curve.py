@@ -56,8 +56,9 @@ def test_learning_curve_csv_has_every_ladder_model_and_the_selected_error_falls(
     assert abs(mean[-1] - test_mean) < 0.1 * test_mean, (mean[-1], test_mean)
     # the noise floor (the noise-free points are given): one row per training size, the true
     # robot's held-out error, 2 sqrt(2 / pi) x 0.01 mm = 0.0160 mm for 0.01 mm per axis (the
-    # distance's sd is 0.67 x 0.01 mm: +-4.2 % on the mean of 100 poses, +-13 % at 3 sd). The selected model cannot beat it, and its prediction error is 1.02-1.03x it at
-    # 300 poses (above) plus the +-15 % mass scatter the model leaves (seen 1.04x): below 1.2x.
+    # distance's sd is 0.67 x 0.01 mm: +-4.2 % on the mean of 100 poses, +-13 % at 3 sd). The
+    # selected model cannot beat it, and its prediction error is 1.02-1.03x it at 300 poses
+    # (above) plus the +-15 % mass scatter the model leaves (seen 1.04x): below 1.2x.
     floor = res.report["noise_floor_mm"]
     assert {float(r["heldout_mean_mm"]) for r in floor_rows} == {floor}
     assert sorted(float(r["share"]) for r in floor_rows) == list(LC_SHARES)
