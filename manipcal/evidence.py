@@ -423,7 +423,7 @@ def write_frame_evidence(out: Path, findings: list[dict], model, x, robot, poses
     From :func:`frame_evidence_data`: one panel of the points against the fitted values, the
     three tracker axes together (on the diagonal when the frame explains what its absence
     leaves), and one per joint i <= j, the joints that move the frame: the points against q_i,
-    the fitted value of each pose a black dash beside them. The CSV holds ``row, split, axis``
+    the fitted value of each pose a black dash (+-2 sd) beside them. The CSV holds ``row, split, axis``
     (x, y, z), ``driver`` (q_j [deg or mm]), ``point, fitted, fitted_sd`` [m] and ``q1..qj``
     [deg or mm]. Findings get the keys of :func:`write_evidence_plots`.
 
@@ -465,11 +465,13 @@ def write_frame_evidence(out: Path, findings: list[dict], model, x, robot, poses
             ax = axes[0, i + 1]
             for a in range(3):
                 ax.plot(qs[i][ok], pt[ok, a], ".", color=colours[a], ms=3, alpha=0.5, ls="none")
-                ax.plot(qs[i][ok], fit[ok, a], "k_", ms=3, alpha=0.6)
+                ax.errorbar(qs[i][ok], fit[ok, a], yerr=2e3 * ev["fitted_sd"][ok, a], fmt="k_", ms=3, alpha=0.6,
+                            elinewidth=0.6)   # the fitted value of each pose, +-2 sd
             ax.set_xlabel(qnames[i].replace("_", " [") + "]")
             ax.set_title(f"against joint {i + 1}", fontsize=9)
         fig.suptitle(f"error frame after joint {j}: what the model without it leaves, x y z of the tracker frame, "
-                     "against the fitted displacement and the joints that move the frame (black: fitted)", fontsize=9)
+                     "against the fitted displacement and the joints that move the frame (black: fitted, +-2 sd)",
+                     fontsize=9)
         fig.tight_layout()
         save_png(fig, out / f"{stem}.png", bbox_inches="tight")
         write_csv_atomic(out / f"{stem}.csv", _FRAME_COLUMNS + qnames,

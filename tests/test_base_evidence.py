@@ -10,6 +10,7 @@ import csv
 import dataclasses
 
 import numpy as np
+import pytest
 
 from manipcal.mobile import trace as T
 from manipcal.mobile.diagnose import candidates
@@ -63,7 +64,43 @@ def test_hidden_wheelbase_points_follow_the_fitted_line(tmp_path):
     assert abs(slope + D_WHEELBASE / 0.2) < 0.2 * D_WHEELBASE / 0.2, slope
 
 
-def test_no_plot_without_a_wheel_finding():
+def test_every_base_effect_has_a_plot_and_no_finding_none():
+    from manipcal.mobile.diagnose import BASE_EFFECTS
+    from manipcal.mobile.evidence_base import _DRIVER, _QUANTITIES
+
+    assert set(_DRIVER) == set(_QUANTITIES) == set(BASE_EFFECTS)
     spec = _diff_spec()
-    runs = simulate(32, spec, _twists_diff)[:2]
-    assert base_evidence_data(runs, spec, [{"effect": "reference_offset", "wheel": None, "value": [0.0, 0.0]}]) == []
+    assert base_evidence_data(simulate(32, spec, _twists_diff)[:1], spec, []) == []
+
+
+def test_hidden_reference_offset_points_follow_the_fitted_lines(tmp_path):
+    # the tracked point sits at REF in the base frame, not at its centre: the ground truth of the
+    # independent simulator moved by R(heading) REF (written here, not through manipcal.mobile.base)
+    ref = np.array([0.03, -0.02])   # m
+    spec = _diff_spec()
+    runs = []
+    for r in simulate(34, spec, _twists_diff)[:3]:
+        pose = r.pose.copy()
+        c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+        pose[:, 0] += c * ref[0] - s * ref[1]
+        pose[:, 1] += s * ref[0] + c * ref[1]
+        runs.append(dataclasses.replace(r, pose=pose))
+    (cand,) = candidates(spec, ("reference_offset",))
+    fit = T.calibrate_trace(runs, spec, cand.mask)
+    f = {"effect": "reference_offset", "wheel": None, "value": fit.x_full[cand.mask].tolist(),
+         "evidence": {"std": fit.std.tolist()}}
+    names = write_base_evidence(tmp_path, runs, spec, [f])
+    assert names == ["base_evidence_reference_offset.png"]
+    with open(tmp_path / "base_evidence_reference_offset.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r["quantity"] for r in rows} == {"forward", "lateral"}
+    for q, slope_true in (("forward", -ref[1]), ("lateral", ref[0])):
+        drv, point, fitted = (np.array([float(r[k]) for r in rows if r["quantity"] == q])
+                              for k in ("driver", "point", "fitted"))
+        # In the base frame the offset point moves by (-ref_y, ref_x) per radian turned: a line
+        # through the origin against the heading turned, 12.6 rad a run (4 x 90 deg + 360 deg),
+        # i.e. 0.25-0.38 m at the end, against 0.5 mm mocap noise and the slip's few mm: the
+        # points on the fitted line (correlation > 0.99), whose slope is the offset within 5 %
+        # (the decomposition takes each step in the heading of its own trajectory, second order)
+        assert np.corrcoef(point, fitted)[0, 1] > 0.99, q
+        assert np.sum(fitted * drv) / np.sum(drv ** 2) == pytest.approx(slope_true, rel=0.05), q

@@ -1,31 +1,35 @@
 """Evidence plots for base findings (issue 19): what the model *without* an effect leaves, against
 the effect's driver, with the fitted effect drawn through.
 
-For every finding of the base diagnosis (:func:`manipcal.mobile.diagnose.diagnose`) of effect
-``wheelbase``, ``wheel_diameter`` or ``scale``, the diagnosis' joint fit ``x_all`` (the sum of the
-findings' values in the full parameter space) is compared with ``x_wo`` (the same without this
-finding's parameters), both run through :func:`manipcal.mobile.base.odometry` from the run's
-ground-truth start pose:
+For every finding of the base diagnosis (:func:`manipcal.mobile.diagnose.diagnose`), the
+diagnosis' joint fit ``x_all`` (the sum of the findings' values in the full parameter space) is
+compared with ``x_wo`` (the same without this finding's parameters), both run through
+:func:`manipcal.mobile.base.odometry` from the run's ground-truth start pose. The error is
+decomposed along the path, in the base's own frame: the **forward** and **lateral** distance are
+the sums of every sample's step along and across the heading it starts from, the **heading** is
+unwrapped from the start; none depends on where the run went. Per effect:
 
-===================  ===============================================  ==============================
-effect               driver (nominal odometry, from the run's start)  quantity
-===================  ===============================================  ==============================
-``wheelbase``        heading turned [rad] (signed)                    heading error [rad]
-``wheel_diameter``   distance rolled by that wheel [m] (signed,       heading error [rad]
-                     nominal radius times its rotation)
-``scale``            distance driven [m] (forward, every sample's     distance error [m]
-                     step in its start heading, summed)
-===================  ===============================================  ==============================
+=====================  ===============================================  ==========================
+effect                 driver (nominal odometry, from the run's start)  quantity
+=====================  ===============================================  ==========================
+``wheelbase``          heading turned [rad] (signed)                    heading error [rad]
+``wheel_diameter``     distance rolled by that wheel [m] (signed,       heading error [rad]
+                       nominal radius times its rotation)
+``scale``              distance driven [m] (the forward sum)            forward error [m]
+``wheel_mount_angle``  distance rolled by that wheel (by every wheel,    forward, lateral [m] and
+                       the forward sum, for the common crab angle)      heading error [rad]
+``reference_offset``   heading turned [rad]                             forward, lateral error [m]
+=====================  ===============================================  ==========================
 
-The point is ``truth - odometry(x_wo)``, the fitted curve ``odometry(x_all) - odometry(x_wo)``:
-where the finding is real the points follow the curve (a line through the origin for these
-three effects, the residual's other causes scattered about it). Its band is +-2 sd of the
-finding's value (``evidence["std"]``) scaling the curve (``fitted_sd = |fitted| sd / |value|``,
-these effects being linear in their value to first order). Runs of other sessions (``held_out``,
-e.g. ``calibrate_base.py --validate``) are drawn apart, with the same parameters. The heading is unwrapped, and
-the distance error is the same forward sum taken on the ground truth minus that of the odometry,
-so neither depends on where the run went. Other effects (mounting angle, reference offset) get
-no plot. Samples every :data:`STEP` cycles (1 s at 20 Hz) keep the files small.
+The point is the quantity of the truth minus that of ``odometry(x_wo)``, the fitted curve that of
+``odometry(x_all)`` minus ``odometry(x_wo)``: where the finding is real the points follow the
+curve (to first order a line through the origin for every effect here: each changes the body
+twist in proportion to the wheel rotations, or, for the reference offset, moves the tracked
+point by (-ref_y, ref_x) per radian turned in the base frame), the residual's other causes
+scattered about it. Its band is +-2 sd of the finding's value (``evidence["std"]``) scaling the
+curve (``fitted_sd = |fitted| sd / |value|``, linear in the value to first order). Runs of other
+sessions (``held_out``, e.g. ``calibrate_base.py --validate``) are drawn apart, with the same
+parameters. Samples every :data:`STEP` cycles (1 s at 20 Hz) keep the files small.
 """
 from __future__ import annotations
 
@@ -40,24 +44,44 @@ from . import trace as T
 __all__ = ["base_evidence_data", "write_base_evidence"]
 
 STEP = 20
+#: Driver of each effect: label, unit scale for the plot.
 _DRIVER = {"wheelbase": ("heading turned [deg]", np.degrees),
            "wheel_diameter": ("distance rolled by wheel {w} [m]", None),
-           "scale": ("distance driven [m]", None)}
-_QUANTITY = {"wheelbase": ("heading error [mrad]", 1e3), "wheel_diameter": ("heading error [mrad]", 1e3),
-             "scale": ("distance error [mm]", 1e3)}
-_COLUMNS = ["run", "split", "sample", "driver", "point", "fitted", "fitted_sd"]
+           "scale": ("distance driven [m]", None),
+           "wheel_mount_angle": ("distance rolled by wheel {w} [m]", None),
+           "reference_offset": ("heading turned [deg]", np.degrees)}
+#: Quantities of each effect's plot (one panel each).
+_QUANTITIES = {"wheelbase": ("heading",), "wheel_diameter": ("heading",), "scale": ("forward",),
+               "wheel_mount_angle": ("forward", "lateral", "heading"), "reference_offset": ("forward", "lateral")}
+_LABEL = {"forward": ("forward distance error [mm]", 1e3), "lateral": ("lateral distance error [mm]", 1e3),
+          "heading": ("heading error [mrad]", 1e3)}
+_COLUMNS = ["run", "split", "sample", "quantity", "driver", "point", "fitted", "fitted_sd"]
+
+
+def _along(pose: np.ndarray, lateral: bool) -> np.ndarray:
+    """Cumulative distance [m] along (or, ``lateral``, to the left of) the heading each sample's step starts from."""
+    d = np.diff(pose[:, :2], axis=0)
+    c, s = np.cos(pose[:-1, 2]), np.sin(pose[:-1, 2])
+    step = -s * d[:, 0] + c * d[:, 1] if lateral else c * d[:, 0] + s * d[:, 1]
+    return np.concatenate([[0.0], np.cumsum(step)])
 
 
 def _forward(pose: np.ndarray) -> np.ndarray:
     """Cumulative forward distance [m]: each sample's step in the heading it starts from."""
-    d = np.diff(pose[:, :2], axis=0)
-    c, s = np.cos(pose[:-1, 2]), np.sin(pose[:-1, 2])
-    return np.concatenate([[0.0], np.cumsum(c * d[:, 0] + s * d[:, 1])])
+    return _along(pose, False)
+
+
+def _lateral(pose: np.ndarray) -> np.ndarray:
+    """Cumulative lateral distance [m]: each sample's step across the heading it starts from (left +)."""
+    return _along(pose, True)
 
 
 def _heading(pose: np.ndarray) -> np.ndarray:
     th = np.unwrap(pose[:, 2])
     return th - th[0]
+
+
+_OF = {"forward": _forward, "lateral": _lateral, "heading": _heading}
 
 
 def _x_of(spec: B.BaseSpec, findings: list[dict]) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -89,50 +113,60 @@ def base_evidence_data(runs, spec: B.BaseSpec, findings: list[dict], held_out=()
     Returns
     -------
     list of dict
-        Per plotted finding: ``effect``, ``wheel``, ``run`` (names), ``split``, ``sample`` (int),
-        ``driver``, ``point``, ``fitted``, ``fitted_sd`` (ndarrays over the samples of all runs,
-        SI units), ``correlation`` of point and fitted on the training runs and
-        ``correlation_held_out`` on the others (NaN without).
+        Per plotted finding: ``effect``, ``wheel``, ``run`` (names), ``split``, ``quantity``,
+        ``sample`` (int), ``driver``, ``point``, ``fitted``, ``fitted_sd`` (ndarrays over the
+        samples of all runs and the effect's quantities, SI units); ``correlations`` of point and
+        fitted per quantity on the training runs, ``correlation`` the smallest of them and
+        ``correlation_held_out`` that on the other runs (NaN without).
     """
     x_all, masks = _x_of(spec, findings)
     out = []
     for f, mask in zip(findings, masks):
         if f["effect"] not in _DRIVER:
-            continue
+            continue   # an effect this module does not know (none of the diagnosis' today)
         x_wo = np.where(mask, 0.0, x_all)
-        value = float(np.atleast_1d(f["value"])[0])
+        value = np.atleast_1d(np.asarray(f["value"], dtype=float))
         sd = (f.get("evidence") or {}).get("std")
-        rel_sd = abs(float(np.atleast_1d(sd)[0]) / value) if sd is not None and value else 0.0
+        # a two-parameter finding (the reference offset): the relative sd of its size
+        rel_sd = (float(np.linalg.norm(np.atleast_1d(sd)) / np.linalg.norm(value))
+                  if sd is not None and np.any(value) else 0.0)
         cols = {k: [] for k in _COLUMNS}
         for split, group in (("train", runs), ("held out", held_out)):
             for run in group:
                 start = T.start_pose(run)
                 wo = B.odometry(spec, x_wo, run.dphi, start)
                 w = B.odometry(spec, x_all, run.dphi, start)
-                if f["effect"] == "scale":
-                    drv, q = _forward(wo), _forward
-                elif f["effect"] == "wheelbase":
-                    drv, q = _heading(wo), _heading
+                if f["effect"] in ("wheelbase", "reference_offset"):
+                    drv = _heading(wo)
+                elif f["wheel"] is None:   # scale, the common crab angle of fixed wheels
+                    drv = _forward(wo)
                 else:
                     r = spec.wheels[f["wheel"] - 1].diameter / 2
-                    drv, q = np.cumsum(r * run.dphi[:, f["wheel"] - 1]), _heading
+                    drv = np.cumsum(r * run.dphi[:, f["wheel"] - 1])
                 idx = np.arange(0, len(run.pose), STEP)
-                fitted = (q(w) - q(wo))[idx]
-                cols["run"] += [run.name] * len(idx)
-                cols["split"] += [split] * len(idx)
-                cols["sample"].append(idx)
-                cols["driver"].append(drv[idx])
-                cols["point"].append((q(run.pose) - q(wo))[idx])
-                cols["fitted"].append(fitted)
-                cols["fitted_sd"].append(np.abs(fitted) * rel_sd)
-        ev = {k: (np.array(v) if k in ("run", "split") else np.concatenate(v)) for k, v in cols.items()}
+                for qname in _QUANTITIES[f["effect"]]:
+                    q = _OF[qname]
+                    fitted = (q(w) - q(wo))[idx]
+                    cols["run"] += [run.name] * len(idx)
+                    cols["split"] += [split] * len(idx)
+                    cols["quantity"] += [qname] * len(idx)
+                    cols["sample"].append(idx)
+                    cols["driver"].append(drv[idx])
+                    cols["point"].append((q(run.pose) - q(wo))[idx])
+                    cols["fitted"].append(fitted)
+                    cols["fitted_sd"].append(np.abs(fitted) * rel_sd)
+        ev = {k: (np.array(v) if k in ("run", "split", "quantity") else np.concatenate(v)) for k, v in cols.items()}
         corr = {}
         for split in ("train", "held out"):
-            m = ev["split"] == split
-            ok = m.sum() > 2 and np.std(ev["point"][m]) > 0 and np.std(ev["fitted"][m]) > 0
-            corr[split] = float(np.corrcoef(ev["point"][m], ev["fitted"][m])[0, 1]) if ok else float("nan")
-        ev.update(effect=f["effect"], wheel=f["wheel"], correlation=corr["train"],
-                  correlation_held_out=corr["held out"])
+            for qname in _QUANTITIES[f["effect"]]:
+                m = (ev["split"] == split) & (ev["quantity"] == qname)
+                ok = m.sum() > 2 and np.std(ev["point"][m]) > 0 and np.std(ev["fitted"][m]) > 0
+                corr[split, qname] = float(np.corrcoef(ev["point"][m], ev["fitted"][m])[0, 1]) if ok else float("nan")
+        weakest = {split: min((corr[split, q] for q in _QUANTITIES[f["effect"]]), key=lambda r: (np.isnan(r), r))
+                   for split in ("train", "held out")}
+        ev.update(effect=f["effect"], wheel=f["wheel"], correlation=weakest["train"],
+                  correlation_held_out=weakest["held out"],
+                  correlations={q: corr["train", q] for q in _QUANTITIES[f["effect"]]})
         out.append(ev)
     return out
 
@@ -154,32 +188,38 @@ def write_base_evidence(folder, runs, spec: B.BaseSpec, findings: list[dict], he
     for ev in base_evidence_data(runs, spec, findings, held_out):
         stem = f"base_evidence_{ev['effect']}" + (f"_{ev['wheel']}" if ev["wheel"] is not None else "")
         write_csv_atomic(folder / f"{stem}.csv", _COLUMNS,
-                         [[ev["run"][k], ev["split"][k], int(ev["sample"][k])]
-                          + [repr(float(ev[c][k])) for c in _COLUMNS[3:]] for k in range(len(ev["sample"]))])
+                         [[ev["run"][k], ev["split"][k], int(ev["sample"][k]), ev["quantity"][k]]
+                          + [repr(float(ev[c][k])) for c in _COLUMNS[4:]] for k in range(len(ev["sample"]))])
         xlabel, xf = _DRIVER[ev["effect"]]
-        ylabel, yk = _QUANTITY[ev["effect"]]
         xv = xf(ev["driver"]) if xf else ev["driver"]
-        fig, ax = plt.subplots(figsize=(6.2, 4.2))
-        for split, colour, marker in (("train", "tab:blue", "."), ("held out", "tab:orange", "x")):
-            sel = ev["split"] == split
-            if sel.any():
-                n_runs = len(set(ev["run"][sel]))
-                ax.plot(xv[sel], yk * ev["point"][sel], marker, color=colour, ms=3, alpha=0.5, ls="none",
-                        label=f"truth - odometry without it, {'fitted' if split == 'train' else 'held-out'} "
-                              f"runs ({n_runs})")
-        order = np.argsort(xv)
-        f, b = yk * ev["fitted"][order], yk * ev["fitted_sd"][order]
-        ax.plot(xv[order], f, "k-", lw=1.5, label="fitted effect")
-        if np.any(b > 0):
-            ax.fill_between(xv[order], f - 2 * b, f + 2 * b, color="k", alpha=0.15, lw=0, label="+-2 sd")
-        ax.axhline(0, color="0.6", lw=0.7)
-        ax.grid(alpha=0.3)
-        ax.set_xlabel(xlabel.format(w=ev["wheel"]) + " (nominal odometry)")
-        ax.set_ylabel(ylabel)
+        quantities = _QUANTITIES[ev["effect"]]
+        fig, axes = plt.subplots(1, len(quantities), figsize=(6.2 * len(quantities), 4.2), squeeze=False)
+        for ax, qname in zip(axes[0], quantities):
+            ylabel, yk = _LABEL[qname]
+            mq = ev["quantity"] == qname
+            for split, colour, marker in (("train", "tab:blue", "."), ("held out", "tab:orange", "x")):
+                sel = mq & (ev["split"] == split)
+                if sel.any():
+                    n_runs = len(set(ev["run"][sel]))
+                    ax.plot(xv[sel], yk * ev["point"][sel], marker, color=colour, ms=3, alpha=0.5, ls="none",
+                            label=f"truth - odometry without it, {'fitted' if split == 'train' else 'held-out'} "
+                                  f"runs ({n_runs})")
+            order = np.flatnonzero(mq)[np.argsort(xv[mq])]
+            f, b = yk * ev["fitted"][order], yk * ev["fitted_sd"][order]
+            ax.plot(xv[order], f, "k-", lw=1.5, label="fitted effect")
+            if np.any(b > 0):
+                ax.fill_between(xv[order], f - 2 * b, f + 2 * b, color="k", alpha=0.15, lw=0, label="+-2 sd")
+            ax.axhline(0, color="0.6", lw=0.7)
+            ax.grid(alpha=0.3)
+            ax.set_xlabel(xlabel.format(w=ev["wheel"]) + " (nominal odometry)")
+            ax.set_ylabel(ylabel)
+        axes[0, 0].legend(fontsize=8)
         label = ev["effect"] + (f"[wheel {ev['wheel']}]" if ev["wheel"] is not None else "")
         held = "" if np.isnan(ev["correlation_held_out"]) else f", held-out runs {ev['correlation_held_out']:.3f}"
-        ax.set_title(f"{label}: correlation of points and fitted effect {ev['correlation']:.3f}{held}", fontsize=10)
-        ax.legend(fontsize=8)
+        each = ("" if len(quantities) == 1 else
+                " (" + ", ".join(f"{q} {r:.3f}" for q, r in ev["correlations"].items()) + ")")
+        fig.suptitle(f"{label}: correlation of points and fitted effect {ev['correlation']:.3f}{each}{held}",
+                     fontsize=10)
         fig.tight_layout()
         save_png(fig, folder / f"{stem}.png", dpi=110)
         names.append(f"{stem}.png")
