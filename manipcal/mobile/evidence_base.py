@@ -33,6 +33,7 @@ parameters. Samples every :data:`STEP` cycles (1 s at 20 Hz) keep the files smal
 """
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -116,8 +117,9 @@ def base_evidence_data(runs, spec: B.BaseSpec, findings: list[dict], held_out=()
         Per plotted finding: ``effect``, ``wheel``, ``run`` (names), ``split``, ``quantity``,
         ``sample`` (int), ``driver``, ``point``, ``fitted``, ``fitted_sd`` (ndarrays over the
         samples of all runs and the effect's quantities, SI units); ``correlations`` of point and
-        fitted per quantity on the training runs, ``correlation`` the smallest of them and
-        ``correlation_held_out`` that on the other runs (NaN without).
+        fitted per quantity on the training runs; ``main_quantity``, the one where the fitted
+        effect's RMS is the largest share of the points', its ``correlation`` and
+        ``correlation_held_out`` (on the other runs, NaN without).
     """
     x_all, masks = _x_of(spec, findings)
     out = []
@@ -162,10 +164,14 @@ def base_evidence_data(runs, spec: B.BaseSpec, findings: list[dict], held_out=()
                 m = (ev["split"] == split) & (ev["quantity"] == qname)
                 ok = m.sum() > 2 and np.std(ev["point"][m]) > 0 and np.std(ev["fitted"][m]) > 0
                 corr[split, qname] = float(np.corrcoef(ev["point"][m], ev["fitted"][m])[0, 1]) if ok else float("nan")
-        weakest = {split: min((corr[split, q] for q in _QUANTITIES[f["effect"]]), key=lambda r: (np.isnan(r), r))
-                   for split in ("train", "held out")}
-        ev.update(effect=f["effect"], wheel=f["wheel"], correlation=weakest["train"],
-                  correlation_held_out=weakest["held out"],
+        # the main quantity: where the fitted effect is the largest share of what the points show
+        tr = ev["split"] == "train"
+        share = {q: np.sqrt(np.mean(ev["fitted"][tr & (ev["quantity"] == q)] ** 2))
+                 / max(np.sqrt(np.mean(ev["point"][tr & (ev["quantity"] == q)] ** 2)), 1e-300)
+                 for q in _QUANTITIES[f["effect"]]}
+        main = max(share, key=share.get)
+        ev.update(effect=f["effect"], wheel=f["wheel"], main_quantity=main, correlation=corr["train", main],
+                  correlation_held_out=corr["held out", main],
                   correlations={q: corr["train", q] for q in _QUANTITIES[f["effect"]]})
         out.append(ev)
     return out
@@ -204,11 +210,15 @@ def write_base_evidence(folder, runs, spec: B.BaseSpec, findings: list[dict], he
                     ax.plot(xv[sel], yk * ev["point"][sel], marker, color=colour, ms=3, alpha=0.5, ls="none",
                             label=f"truth - odometry without it, {'fitted' if split == 'train' else 'held-out'} "
                                   f"runs ({n_runs})")
-            order = np.flatnonzero(mq)[np.argsort(xv[mq])]
-            f, b = yk * ev["fitted"][order], yk * ev["fitted_sd"][order]
-            ax.plot(xv[order], f, "k-", lw=1.5, label="fitted effect")
-            if np.any(b > 0):
-                ax.fill_between(xv[order], f - 2 * b, f + 2 * b, color="k", alpha=0.15, lw=0, label="+-2 sd")
+            # the fitted effect run by run in time order (a driver need not be monotonic: the
+            # distance a wheel rolls goes back and forth), +-2 sd dotted
+            for i, name in enumerate(dict.fromkeys(ev["run"][mq])):
+                k = np.flatnonzero(mq & (ev["run"] == name))
+                f, b = yk * ev["fitted"][k], yk * ev["fitted_sd"][k]
+                ax.plot(xv[k], f, "k-", lw=1.2, label="fitted effect" if i == 0 else None)
+                if np.any(b > 0):
+                    for sgn in (-1, 1):
+                        ax.plot(xv[k], f + sgn * 2 * b, "k:", lw=0.7, label="+-2 sd" if i == 0 and sgn < 0 else None)
             ax.axhline(0, color="0.6", lw=0.7)
             ax.grid(alpha=0.3)
             ax.set_xlabel(xlabel.format(w=ev["wheel"]) + " (nominal odometry)")
@@ -217,9 +227,10 @@ def write_base_evidence(folder, runs, spec: B.BaseSpec, findings: list[dict], he
         label = ev["effect"] + (f"[wheel {ev['wheel']}]" if ev["wheel"] is not None else "")
         held = "" if np.isnan(ev["correlation_held_out"]) else f", held-out runs {ev['correlation_held_out']:.3f}"
         each = ("" if len(quantities) == 1 else
-                " (" + ", ".join(f"{q} {r:.3f}" for q, r in ev["correlations"].items()) + ")")
-        fig.suptitle(f"{label}: correlation of points and fitted effect {ev['correlation']:.3f}{each}{held}",
-                     fontsize=10)
+                f" ({ev['main_quantity']}; " + ", ".join(f"{q} {r:.3f}" for q, r in ev["correlations"].items()
+                                                         if q != ev["main_quantity"]) + ")")
+        fig.suptitle(textwrap.fill(f"{label}: correlation of points and fitted effect {ev['correlation']:.3f}{each}"
+                                   f"{held}", 60 * len(quantities)), fontsize=10)
         fig.tight_layout()
         save_png(fig, folder / f"{stem}.png", dpi=110)
         names.append(f"{stem}.png")
