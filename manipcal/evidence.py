@@ -353,10 +353,14 @@ def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, 
         ok = split != "outlier"
         scale, unit = 1e3, "mrad" if ev["unit"] == "rad" else "mm"
         if np.ptp(ev["fitted"][ok]) <= 1e-9 * np.max(np.abs(ev["fitted"][ok])):
-            # a constant (a joint offset): no correlation; the points' mean against the value
-            r, pts = np.nan, ev["point"][ok]
-            stat = (f"points' mean {pts.mean() * scale:.4g} +- {pts.std(ddof=1) / np.sqrt(len(pts)) * scale:.2g} "
-                    f"{unit}, fitted {ev['fitted'][ok][0] * scale:.4g} {unit}")
+            # a constant (a joint offset): no correlation; the points' mean weighted by the lever
+            # arm squared (the least-squares estimate of a constant from them) against the value
+            r, pts, npm = np.nan, ev["point"][ok], ev["noise_per_m"][ok]
+            w = 1.0 / npm ** 2
+            mean = float(np.sum(w * pts) / np.sum(w))
+            se = float(np.sqrt(np.mean(((pts - mean) / npm) ** 2) / np.sum(w)))
+            stat = (f"points' lever-weighted mean {mean * scale:.4g} +- {se * scale:.2g} {unit}, "
+                    f"fitted {ev['fitted'][ok][0] * scale:.4g} {unit}")
         else:
             r = np.corrcoef(ev["point"][ok], ev["fitted"][ok])[0, 1] if ok.sum() > 2 else np.nan
             stat = f"correlation {r:.3f}"
