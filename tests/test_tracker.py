@@ -81,6 +81,16 @@ def test_optional_columns(tmp_path):
     np.testing.assert_array_equal(data.direction, [[1, -1, 0], [1, 1, -1]])
 
 
+def test_noise_free_points_read_when_all_three_columns_are_there(tmp_path):
+    # x_true, y_true, z_true (mm, as `manipcal simulate` writes them): the report's noise floor
+    path = write(tmp_path, [HEADER + ",x_true,y_true,z_true", GOOD_ROWS[0] + ",812.4,-13.2,440.1"])
+    np.testing.assert_allclose(read(path).p_true, [[0.8124, -0.0132, 0.4401]], rtol=1e-15)
+    assert read(path).subset([0]).p_true.shape == (1, 3)
+    # one or two of them are other columns, ignored
+    assert read(write(tmp_path, [HEADER + ",x_true", GOOD_ROWS[0] + ",1"], "b.csv")).p_true is None
+    assert read(write(tmp_path, [HEADER] + GOOD_ROWS, "c.csv")).p_true is None
+
+
 def test_round_trip(tmp_path):
     rng = np.random.default_rng(11)
     n = 25
