@@ -70,7 +70,9 @@ def print_summary(report: dict, out: Path) -> None:
           + (", report.html" if report.get("report_html") else "")
           + (", calibrated.urdf" if report.get("calibrated_urdf") else "")
           + (f", meshes/ ({copied} files)" if (copied := (report.get("calibrated_urdf_meshes") or {}).get("copied_files")) else "")
-          + "".join(f", {p}" for p in report.get("plots", [])))
+          + "".join(f", {p}" for p in report.get("plots", []) if not p.startswith("evidence_"))
+          + (f", {n} evidence plots (evidence_*.png, each with its .csv)"
+             if (n := sum(p.startswith("evidence_") for p in report.get("plots", []))) else ""))
 
 
 def cmd_calibrate(args) -> int:
