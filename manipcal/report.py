@@ -270,8 +270,11 @@ def report_markdown(report: dict, cal) -> str:
         data = report.get("plot_data") or {}
         lines += ["", "## Plots", "",
                   "Every plot, one a line: the PNG, then the CSV of the plotted data beside it.", ""]
+        # an image, or a link where the image is shown under its finding above
+        inline = {f.get("evidence_plot") for f in report["findings"] if f["effect"] not in ("geometry", "joint_offset")}
+        inline.add((report.get("geometry_evidence") or {}).get("plot"))
         for p in report["plots"]:
-            link = f"![{p}]({p})" if not p.startswith("evidence_") else f"[{p}]({p})"
+            link = f"[{p}]({p})" if p in inline else f"![{p}]({p})"
             lines.append(f"- {link}" + (f" data: [{data[p]}]({data[p]})" if p in data else ""))
         if report.get("noise_floor_mm") is not None:
             lines += ["", f"Noise floor (the noise-free points the file gives: the true robot's held-out error): "
