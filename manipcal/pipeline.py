@@ -232,14 +232,17 @@ class RunResult:
     diagnosis: Diagnosis
 
 
+def predicted_points(model: ArmModel, x: np.ndarray, poses: PoseSet, learned=None) -> np.ndarray:
+    """Predicted points (N, 3) [m, tracker frame] of a fitted model (and a learned residual model on top)."""
+    if learned is None:
+        return model.evaluate(x, poses, jacobian=False)[0]
+    return Calibration(model, x, learned=learned).predict(poses.q, station=np.array(model.stations)[poses.station],
+                                                          temp_c=poses.temp_c, direction=poses.direction)
+
+
 def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, learned=None) -> np.ndarray:
     """Distance errors [mm] of a fitted model (and a learned residual model on top)."""
-    if learned is None:
-        p, _ = model.evaluate(x, poses, jacobian=False)
-    else:
-        p = Calibration(model, x, learned=learned).predict(poses.q, station=np.array(model.stations)[poses.station],
-                                                           temp_c=poses.temp_c, direction=poses.direction)
-    return np.linalg.norm(p - p_meas, axis=1) * 1e3
+    return np.linalg.norm(predicted_points(model, x, poses, learned) - p_meas, axis=1) * 1e3
 
 
 # One BLAS thread, as in the diagnosis: its final fit and identifiability on all poses (71466 x 43 on
@@ -347,6 +350,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         models.append(row)
 
     sel = diag.selected
+    learned_tr = None   # the learned model fitted on the training poses (the report's figures and plots)
     if want_learned:
         learned_tr = _fit_learned(robot, sel.model, sel.x, poses_tr, p_tr, seed, say)
         row = {"name": f"{sel.name} + learned", "effects": models[-1]["effects"] + ["learned"],
@@ -405,7 +409,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         "u95": u95_check,
     }
     _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed, say,
-                   copy_meshes=copy_meshes, u95=u95_train_fit)
+                   copy_meshes=copy_meshes, u95=u95_train_fit, learned_tr=learned_tr)
     return RunResult(report, cal, diag)
 
 
@@ -504,7 +508,7 @@ def compare_with_nominal(models: list[dict]) -> list[dict]:
 
 
 def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plots, seed, say,
-                   copy_meshes=False, u95=None):
+                   copy_meshes=False, u95=None, learned_tr=None):
     from .report import write_plots, report_markdown
     from .report_html import write_arm_report_html
     from .urdf_export import write_calibrated_urdf
@@ -524,7 +528,8 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
             report["calibrated_urdf_why_not"] = str(exc)
         _write_predictions(tmp / "predictions.csv", diag, robot, poses, data, test, u95)
         if plots:
-            report["plots"] = write_plots(tmp, report, diag, cal, robot, poses, data, train, test, seed, say)
+            report["plots"] = write_plots(tmp, report, diag, cal, robot, poses, data, train, test, seed, say,
+                                          learned=learned_tr)
         # report.html embeds the plots: without them there is none (report.json says so)
         report["report_html"] = "report.html" if plots else None
         markdown = report_markdown(report, cal)

@@ -7,8 +7,10 @@ noise), the wheelbase alone is fitted (manipcal.mobile.trace.calibrate_trace), a
 plot is drawn from is read back.
 """
 import csv
+import dataclasses
 
 import numpy as np
+import pytest
 
 from manipcal.mobile import trace as T
 from manipcal.mobile.diagnose import candidates
@@ -21,7 +23,8 @@ D_WHEELBASE = 2e-3   # m: 1 % of the 0.2 m wheel separation
 def _wheelbase_finding(runs, spec):
     (cand,) = candidates(spec, ("wheelbase",))
     fit = T.calibrate_trace(runs, spec, cand.mask)
-    return {"effect": "wheelbase", "wheel": None, "value": float(fit.x_full[cand.mask][0])}
+    return {"effect": "wheelbase", "wheel": None, "value": float(fit.x_full[cand.mask][0]),
+            "evidence": {"std": float(fit.std[0])}}
 
 
 def test_hidden_wheelbase_points_follow_the_fitted_line(tmp_path):
@@ -29,12 +32,22 @@ def test_hidden_wheelbase_points_follow_the_fitted_line(tmp_path):
     runs = simulate(31, spec, _twists_diff, d_wheelbase=D_WHEELBASE)
     f = _wheelbase_finding(runs, spec)
     assert abs(f["value"] - D_WHEELBASE) < 0.2 * D_WHEELBASE, f   # the fit finds the hidden error
-    names = write_base_evidence(tmp_path, runs, spec, [f])
+    # held-out runs: the same base driving another simulated session (its own slip and noise)
+    held = [dataclasses.replace(r, name="other/" + r.name) for r in simulate(33, spec, _twists_diff,
+                                                                               d_wheelbase=D_WHEELBASE)[:3]]
+    names = write_base_evidence(tmp_path, runs, spec, [f], held)
     assert names == ["base_evidence_wheelbase.png"] and (tmp_path / names[0]).is_file()
     with open(tmp_path / "base_evidence_wheelbase.csv", newline="") as fh:
-        rows = list(csv.DictReader(fh))
+        all_rows = list(csv.DictReader(fh))
+    rows = [r for r in all_rows if r["split"] == "train"]
     assert {r["run"] for r in rows} == {r.name for r in runs}
-    drv, point, fitted = (np.array([float(r[k]) for r in rows]) for k in ("driver", "point", "fitted"))
+    assert {r["run"] for r in all_rows if r["split"] == "held out"} == {r.name for r in held}
+    drv, point, fitted, sd = (np.array([float(r[k]) for r in rows]) for k in ("driver", "point", "fitted", "fitted_sd"))
+    # the band: the value's sd scaling the curve (linear in the value to first order)
+    assert np.allclose(sd, np.abs(fitted) * f["evidence"]["std"] / abs(f["value"]))
+    hp, hf = (np.array([float(r[k]) for r in all_rows if r["split"] == "held out"]) for k in ("point", "fitted"))
+    # the held-out runs follow the same line (the same physics, other slip and noise): as below
+    assert np.corrcoef(hp, hf)[0, 1] > 0.99
     # A 1 % longer wheelbase makes the odometry over-turn by 1 % of the heading turned: each run
     # turns 4 x 90 deg + 360 deg = 12.6 rad, a 126 mrad heading error at its end, against
     # 0.5 mrad mocap heading noise and the slip's random walk (0.2 % of each wheel's step: ~1e-4
@@ -51,7 +64,43 @@ def test_hidden_wheelbase_points_follow_the_fitted_line(tmp_path):
     assert abs(slope + D_WHEELBASE / 0.2) < 0.2 * D_WHEELBASE / 0.2, slope
 
 
-def test_no_plot_without_a_wheel_finding():
+def test_every_base_effect_has_a_plot_and_no_finding_none():
+    from manipcal.mobile.diagnose import BASE_EFFECTS
+    from manipcal.mobile.evidence_base import _DRIVER, _QUANTITIES
+
+    assert set(_DRIVER) == set(_QUANTITIES) == set(BASE_EFFECTS)
     spec = _diff_spec()
-    runs = simulate(32, spec, _twists_diff)[:2]
-    assert base_evidence_data(runs, spec, [{"effect": "reference_offset", "wheel": None, "value": [0.0, 0.0]}]) == []
+    assert base_evidence_data(simulate(32, spec, _twists_diff)[:1], spec, []) == []
+
+
+def test_hidden_reference_offset_points_follow_the_fitted_lines(tmp_path):
+    # the tracked point sits at REF in the base frame, not at its centre: the ground truth of the
+    # independent simulator moved by R(heading) REF (written here, not through manipcal.mobile.base)
+    ref = np.array([0.03, -0.02])   # m
+    spec = _diff_spec()
+    runs = []
+    for r in simulate(34, spec, _twists_diff)[:3]:
+        pose = r.pose.copy()
+        c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+        pose[:, 0] += c * ref[0] - s * ref[1]
+        pose[:, 1] += s * ref[0] + c * ref[1]
+        runs.append(dataclasses.replace(r, pose=pose))
+    (cand,) = candidates(spec, ("reference_offset",))
+    fit = T.calibrate_trace(runs, spec, cand.mask)
+    f = {"effect": "reference_offset", "wheel": None, "value": fit.x_full[cand.mask].tolist(),
+         "evidence": {"std": fit.std.tolist()}}
+    names = write_base_evidence(tmp_path, runs, spec, [f])
+    assert names == ["base_evidence_reference_offset.png"]
+    with open(tmp_path / "base_evidence_reference_offset.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {r["quantity"] for r in rows} == {"forward", "lateral"}
+    for q, slope_true in (("forward", -ref[1]), ("lateral", ref[0])):
+        drv, point, fitted = (np.array([float(r[k]) for r in rows if r["quantity"] == q])
+                              for k in ("driver", "point", "fitted"))
+        # In the base frame the offset point moves by (-ref_y, ref_x) per radian turned: a line
+        # through the origin against the heading turned, 12.6 rad a run (4 x 90 deg + 360 deg),
+        # i.e. 0.25-0.38 m at the end, against 0.5 mm mocap noise and the slip's few mm: the
+        # points on the fitted line (correlation > 0.99), whose slope is the offset within 5 %
+        # (the decomposition takes each step in the heading of its own trajectory, second order)
+        assert np.corrcoef(point, fitted)[0, 1] > 0.99, q
+        assert np.sum(fitted * drv) / np.sum(drv ** 2) == pytest.approx(slope_true, rel=0.05), q
