@@ -76,10 +76,13 @@ def print_summary(report: dict, out: Path) -> None:
           + (", report.html" if report.get("report_html") else "")
           + (", calibrated.urdf" if report.get("calibrated_urdf") else "")
           + (f", meshes/ ({copied} files)" if (copied := (report.get("calibrated_urdf_meshes") or {}).get("copied_files")) else "")
-          + "".join(f", {p}" for p in report.get("plots", [])))
+          + "".join(f", {p}" for p in report.get("plots", []) if not p.startswith("evidence_"))
+          + (f", {n} evidence plots (evidence_*.png, each with its .csv)"
+             if (n := sum(p.startswith("evidence_") for p in report.get("plots", []))) else ""))
 
 
 def cmd_calibrate(args) -> int:
+    from .measure.csvdata import is_measurement_csv
     from .pipeline import run_calibrate
     from .robot import load_robot
     from .tracker import read_tracker_csv
@@ -87,6 +90,8 @@ def cmd_calibrate(args) -> int:
     t0 = time.perf_counter()
     say = _progress(t0)
     robot = load_robot(args.urdf, args.tip)
+    if is_measurement_csv(args.data):   # several points, planes, sockets: the measurement layer
+        return _calibrate_measurements(robot, args, say)
     data = read_tracker_csv(args.data, robot.n_joints, robot.lower, robot.upper,
                             limit_tol=args.limit_tolerance, joint_types=robot.joint_types())
     res = run_calibrate(robot, data, args.out, effects=args.effects, seed=args.seed,
@@ -94,6 +99,33 @@ def cmd_calibrate(args) -> int:
                         plots=not args.no_plots, orientation=args.orientation,
                         copy_meshes=args.copy_meshes, progress=say)
     print_summary(res.report, Path(args.out))
+    return 0
+
+
+def _calibrate_measurements(robot, args, say) -> int:
+    """``calibrate`` on x1..zK / plane / socket columns (manipcal.measure.run)."""
+    from .errors import CalibrationError
+    from .measure.run import run_measure_calibrate
+
+    tool0 = None
+    if args.tool0:
+        try:
+            tool0 = np.array([float(v) for v in args.tool0.split(",")]) * 1e-3
+        except ValueError:
+            raise CalibrationError(f"--tool0 {args.tool0!r}: expected X,Y,Z in mm") from None
+        if tool0.shape != (3,):
+            raise CalibrationError(f"--tool0 {args.tool0!r}: expected X,Y,Z in mm")
+    r = run_measure_calibrate(robot, args.data, args.out, seed=args.seed, test_fraction=args.test_fraction,
+                              socket_distances=args.socket_distance or (), tool0=tool0,
+                              limit_tol=args.limit_tolerance, progress=say)
+    print(f"\n{r['rows']} rows ({', '.join(r['kinds'])}), {r['identifiable']} identifiable parameters"
+          + (f"; not observable: {', '.join(r['unobservable_directions'])}" if r["unobservable_directions"] else ""))
+    for k in r["kinds"]:
+        h = r["held_out"].get(k)
+        print(f"  {k}: train {r['train_mean_mm'][k]:.4f} mm" + (f", held out {h['mean_mm']:.4f} mm (max "
+                                                               f"{h['max_mm']:.4f}, {h['n']})" if h else ""))
+    print("named: " + (", ".join(r["named"]) or "none"))
+    print(f"wrote {args.out}/calibration.json, report.json, report.md")
     return 0
 
 
@@ -149,17 +181,28 @@ def cmd_predict(args) -> int:
     # no station column (read as "0") on a calibration without a station "0": its first station
     no_column = np.all(data.station == "0") and "0" not in cal.model.stations
     station = None if no_column or args.frame == "base" else data.station
-    p = cal.predict(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
+    markers = bool(cal.info.get("measure", {}).get("markers"))   # several points per pose
     u = None
-    if args.uncertainty:  # the radius holding the measured point with 95 % probability
-        u = cal.u95(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
+    if markers:
+        from .errors import CalibrationError
+        from .measure.run import predict_markers
+        if args.frame != "tracker" or args.uncertainty:
+            raise CalibrationError("a marker calibration predicts its markers in the tracker frame, "
+                                   "without --uncertainty (not yet)")
+        p = predict_markers(cal, data.q, station).reshape(len(data.q), -1)
+        header = ",".join(f"{c}{k}" for k in range(1, p.shape[1] // 3 + 1) for c in "xyz")
+    else:
+        p = cal.predict(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
+        header = "x,y,z"
+        if args.uncertainty:  # the radius holding the measured point with 95 % probability
+            u = cal.u95(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
     out = Path(args.out)
     if out.exists() and out.resolve() == Path(args.poses).resolve():
         raise cli.usage_error("--out", "a file other than the input POSES file (manipcal never "
                               "overwrites an input)", str(out))
     with atomic_path(out) as tmp:
         with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write("x,y,z" + (",u95_mm" if u is not None else "") + "\n")
+            fh.write(header + (",u95_mm" if u is not None else "") + "\n")
             for k, row in enumerate(p * 1e3):
                 cells = [repr(float(v)) for v in row] + ([] if u is None else [repr(float(u[k] * 1e3))])
                 fh.write(",".join(cells) + "\n")
@@ -414,6 +457,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="copy meshes the URDF names by absolute path into OUT/meshes/ and reference them "
                         "relative to calibrated.urdf (package:// and relative references are kept as written)")
     c.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
+    c.add_argument("--socket-distance", action="append", metavar="A,B,MM",
+                   help="known distance between sockets A and B [mm] (socket contacts; repeatable)")
+    c.add_argument("--tool0", metavar="X,Y,Z", help="probe tip in the tip frame to start from [mm] (contacts)")
     c.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("predict", help="predict measured points with a calibration")

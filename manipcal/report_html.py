@@ -37,8 +37,13 @@ __all__ = ["arm_report_html", "write_arm_report_html", "base_report_html", "writ
 
 #: Captions of the plots ``report.json`` lists by name; a plot not named here gets its file name.
 PLOT_CAPTIONS = {
-    "error_histogram.png": "Distance errors of the nominal and the selected model (held-out poses when some "
-                           "are held out), log scale.",
+    "error_histogram.png": "Distance (and, where measured, orientation) errors of every model of the ladder "
+                           "(held-out poses when some are held out), log scale.",
+    "residual_components.png": "Signed residuals (measured - model) in the tracker frame, x y z, one panel per "
+                               "model on its own scale; rotations beside them where measured.",
+    "evidence_learned.png": "The learned residual model: what the physical model leaves against what the "
+                            "learned model predicts, per axis of the base frame; on the diagonal where it learned "
+                            "the residual.",
     "residual_vs_joint.png": "Error of each pose against each joint angle, nominal and calibrated: a joint "
                              "whose value the nominal errors follow is a joint the URDF gets wrong.",
     "learning_curve.png": "Held-out mean error of every model of the ladder refitted on random shares of the "
@@ -293,7 +298,10 @@ def arm_report_html(folder, report: dict | None = None, markdown: str | None = N
              _models_table(report)]
     if any(lab.endswith("+mass") for m in models for lab in m["effects"]):
         body.append(f"<p class='note'>{_code_spans(MASS_PART_NOTE)}</p>")
-    plots = report.get("plots") or []
+    # every plot report.json lists, except those embedded under their findings above
+    shown = {f.get("evidence_plot") for f in report.get("findings") or []
+             if f["effect"] not in ("geometry", "joint_offset")} | {(report.get("geometry_evidence") or {}).get("plot")}
+    plots = [p for p in report.get("plots") or [] if p not in shown]
     if plots:
         body.append("<h2>Plots</h2>")
         body += [_figure(folder, p) for p in plots]

@@ -200,16 +200,20 @@ def run(args) -> int:
         plot_base_paths(session, nominal, cal, args.plots / "base_paths.png")
         plot_end_points(session, nominal, cal, args.plots / "base_end_points.png")
         print(f"  plots: {args.plots / 'base_paths.png'}, {args.plots / 'base_end_points.png'}")
-        ev = []
+        res["plots"] = ["base_paths.png", "base_end_points.png"]
         if res["findings"]:
             from .evidence_base import write_base_evidence
+            from .optiodom import read_session
+            # the --validate sessions' runs, through the same nominal spec and findings: held out
+            held = [r for d in args.validate for r in T.runs_from_session(read_session(d), nominal)]
             ev = write_base_evidence(args.plots, T.runs_from_session(session, nominal), nominal,
-                                     res["findings"])
+                                     res["findings"], held)
+            res["plots"] += ev
+            res["plot_data"] = {n: n[:-4] + ".csv" for n in ev}
             if ev:
                 print(f"  evidence plots (+ .csv): {', '.join(str(args.plots / n) for n in ev)}")
         from ..report_html import write_base_report_html
-        page = write_base_report_html(args.plots, _jsonable(res), ["base_paths.png", "base_end_points.png"] + ev,
-                                      session_dir=args.session)
+        page = write_base_report_html(args.plots, _jsonable(res), res["plots"], session_dir=args.session)
         print(f"  report (one self-contained page): {page}")
     if args.json:
         write_text_atomic(args.json, json.dumps(_jsonable(res), indent=2) + "\n")
