@@ -3,14 +3,24 @@
     python scripts/calibrate_base.py SESSION_DIR --method umbmark|straight|omni|trace \
         --json out.json [--validate DIR ...] [--spec mobile/robots/X.toml] [--double-square]
 
+Every method names its findings (effect, wheel, value, gain), in the text and in the JSON:
+umbmark (J. Borenstein and L. Feng, "Measurement and correction of systematic odometry errors
+in mobile robots", IEEE Trans. Robotics and Automation 12(6), 1996) gives E_b as a
+``wheelbase`` and E_d as a ``wheel_diameter`` mismatch; straight (the straight-line method of
+"Calibration of wheeled mobile robots with differential drive mechanisms: an experimental
+approach") gives F_lat as a ``wheel_diameter`` mismatch and F_lon as a ``scale``; trace gives
+the diagnosis' accepted effects.
+
 ``trace`` is the least-squares fit of the whole runs (manipcal.mobile.trace) with the diagnosis;
 the others are the classic procedures (manipcal.mobile.procedures). For every session (the
 calibration one and each --validate one) the radial end errors per run before / after and their
-statistics (seed 002 eq. 18-22, seed 001 Table 4) are printed and written, with a 95 % paired
+statistics (eq. 18-22 of "Calibration of wheeled mobile robots with differential drive
+mechanisms: an experimental approach", Table 4 of "Localization of redundant robotic systems
+with wheeled mobile base: Theory and experiment") are printed and written, with a 95 % paired
 bootstrap interval of the gain over runs. A validated session is compared with its own
 metadata and, when those differ, also with the calibration session's nominal model (the
 baseline of the outside reference figures, docs/base_results.md). --double-square
-(differential only) adds seed 002 Fig. 8: a simulated base whose hidden errors are the trace
+(differential only) adds Fig. 8 of the differential-drive paper: a simulated base whose hidden errors are the trace
 fit of SESSION_DIR is calibrated by umbmark, straight and trace on simulated squares and drives
 10 unseen double squares (manipcal.mobile.double_square).
 """
@@ -107,8 +117,14 @@ def main(argv=None) -> int:
               + "; path residuals are biased while moving, end points at rest are not")
     for f in res["findings"]:
         value = ", ".join(f"{v:+.4g}" for v in np.atleast_1d(f["value"]))
-        print(f"  finding: {f['effect']} wheel={f['wheel']} value={value} {f['unit']} "
-              f"gain={f['gain_mm']:.2f} mm")
+        factors = ", ".join(f"{k} {v:.6g}" for k, v in f["evidence"].items()
+                            if k.startswith(("E_", "F_")))
+        pct = f" ({f['gain_pct']:.1f} %)" if "gain_pct" in f else ""
+        print(f"  finding: {f['effect']} wheel={f['wheel']} value={value} {f['unit']}"
+              + (f" [{factors}]" if factors else "")
+              + f" gain={f['gain_mm']:.2f} mm{pct} ({f.get('gain_metric', 'cross-validated path RMS')})")
+    for f in res.get("not_measured", []):
+        print(f"  not measured: {f['effect']} ({f['why']})")
     print("  session          runs  end before  end after   gain  [95 % over runs]   path RMS "
           "before/after [mm]")
     for v in [res["calibration"]] + res["validation"]:
@@ -124,7 +140,8 @@ def main(argv=None) -> int:
             print(f"  {'':15s} {'':4s} {v['end_before_cal_nominal_mm']:10.1f} {'':10s} "
                   f"{v['improvement_vs_cal_nominal_pct']:6.1f} % {c}   before = nominal of "
                   f"{session.id} (this session's metadata differ)")
-    print("  radial end error statistics (seed 002 eq. 18-22, seed 001 Table 4) [mm]:")
+    print("  radial end error statistics (differential-drive paper eq. 18-22, omni localization "
+          "paper Table 4) [mm]:")
     print("  session          when    mean    std   skew   kurt  z_skew  z_kurt  normal 002/001")
     for v in [res["calibration"]] + res["validation"]:
         for when in ("before", "after"):
@@ -132,7 +149,7 @@ def main(argv=None) -> int:
                 _print_stats(v["session"], when, v[f"stats_{when}"])
     if "double_square" in res:
         ds = res["double_square"]
-        print(f"  simulated double square (seed 002 Fig. 8; truth = {ds['truth']}, "
+        print(f"  simulated double square (differential-drive paper Fig. 8; truth = {ds['truth']}, "
               f"{ds['n_trials']} trials):")
         for m, v in list(ds["methods"].items()) + [("true spec", ds["true_parameters"])]:
             print(f"    {m:10s} improvement {v['improvement_pct']:6.1f} %")

@@ -186,6 +186,24 @@ def test_umbmark_correction_on_the_unseen_double_square():
     assert v.improvement_pct > floor.improvement_pct - 10
 
 
+def test_umbmark_names_its_findings():
+    """E_b is a wheelbase finding, E_d a diameter mismatch naming the smaller wheel."""
+    nom = diff_spec()
+    res = P.umbmark(umbmark_runs(n=1), nom, 1.0)
+    fb, fd = res.findings(nom)
+    assert (fb["effect"], fb["wheel"], fb["unit"]) == ("wheelbase", None, "m")
+    # first order in alpha, as E_b above: 3 % of the 3 mm hidden wheelbase error
+    assert fb["value"] == pytest.approx(TRUE_B - 0.2, rel=0.03)
+    # D_R / D_L = 1.004: the left wheel (spec wheel 2) is the smaller one
+    assert (fd["effect"], fd["wheel"], fd["unit"]) == ("wheel_diameter", 2, "m")
+    true = true_diff()
+    # first order in beta, as E_d above: 3 % of the 0.34 mm mismatch
+    assert fd["value"] == pytest.approx(true.diameters[1] - true.diameters[0], rel=0.03)
+    assert fd["evidence"]["E_d"] == res.E_d and fb["evidence"]["E_b"] == res.E_b
+    # the findings' corrections add up to the whole correction
+    np.testing.assert_allclose(fb["x"] + fd["x"], res.x, atol=1e-15)
+
+
 # ---------------------------------------------------------------------------- straight line
 
 def straight_runs(true, n=3, seed=3):
@@ -215,6 +233,14 @@ def test_straight_line_recovers_diameters():
     assert res_h.d_right_m == pytest.approx(D_R, abs=3e-6)
     with pytest.raises(CalibrationError, match=r"should not turn"):
         P.straight_line(umbmark_runs(n=1)[:1], diff_spec())
+    # findings: F_lat a mismatch naming the smaller (left, spec wheel 2) wheel, F_lon a scale;
+    # the exact arc equations, to the tick bound above (2 x 2.6e-6 m, 3e-5 relative)
+    fd, fs = res.findings(diff_spec())
+    assert (fd["effect"], fd["wheel"]) == ("wheel_diameter", 2)
+    assert fd["value"] == pytest.approx((D_L - D_R) * 0.084 / ((D_R + D_L) / 2), abs=6e-6)
+    assert (fs["effect"], fs["wheel"], fs["unit"]) == ("scale", None, "1")
+    assert fs["value"] == pytest.approx((D_R + D_L) / 2 / 0.084 - 1, abs=3e-5)
+    assert "wheelbase" not in [f["effect"] for f in (fd, fs)]       # a line does not turn
 
 
 def test_straight_line_cannot_see_the_wheelbase():

@@ -1,11 +1,26 @@
 """The classic wheeled-base calibration procedures, from the end points of dedicated runs.
 
-* **UMBmark** (Borenstein & Feng; seed 002 eq. 4-9): CW and CCW squares, the turn error alpha
-  and the leg curvature beta, then the wheelbase factor E_b and the diameter ratio E_d.
-* **Straight line** (seed 002 eq. 10-14): the deviation angle lambda, the lateral and
+* **UMBmark** (J. Borenstein and L. Feng, "Measurement and correction of systematic odometry
+  errors in mobile robots", IEEE Trans. Robotics and Automation 12(6), 1996; as restated in
+  "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental
+  approach", eq. 4-9): CW and CCW squares, the turn error alpha and the leg curvature beta,
+  then the wheelbase factor E_b and the diameter ratio E_d.
+* **Straight line** ("Calibration of wheeled mobile robots with differential drive mechanisms:
+  an experimental approach", eq. 10-14): the deviation angle lambda, the lateral and
   longitudinal corrective factors F_lat and F_lon, the corrected Jacobians (eq. 16-17).
-* **Omni** (seed 001): forward straight tests on the k12, k13, k23, k123 paths (F_lat eq. 5-7,
+* **Omni** ("Localization of redundant robotic systems with wheeled mobile base: Theory and
+  experiment"): forward straight tests on the k12, k13, k23, k123 paths (F_lat eq. 5-7,
   F_lon = L / L') and the 90-degree rotation test with its Jacobian (eq. 8-9).
+
+References: [DDM] "Calibration of wheeled mobile robots with differential drive mechanisms: an
+experimental approach"; [LRW] "Localization of redundant robotic systems with wheeled mobile
+base: Theory and experiment"; [UMB] Borenstein and Feng 1996 above.
+
+Every procedure names its **findings** (:meth:`UMBmarkResult.findings`,
+:meth:`StraightLineResult.findings`) in the vocabulary of the trace diagnosis
+(:mod:`manipcal.mobile.diagnose`): E_d is a ``wheel_diameter`` mismatch of one wheel against
+the other, E_b a ``wheelbase`` error, F_lat a ``wheel_diameter`` mismatch and F_lon a common
+``scale`` of both diameters.
 
 Every procedure returns a small frozen dataclass with its own factors *and* the corrected
 physical parameters (wheel diameters, wheelbase or centre distance) as a corrected
@@ -30,14 +45,14 @@ Conventions
   Using the odometric end rather than "the start point" keeps the method right when the
   robot's own controller does not close the square exactly.
 * Angles are counter-clockwise positive. In this frame Borenstein's relations hold as printed
-  in seed 002 eq. (6)-(7) with alpha the *under*-turn of each 90-degree corner (the robot turns
+  in [DDM] eq. (6)-(7) with alpha the *under*-turn of each 90-degree corner (the robot turns
   ``pi/2 - alpha``; consistent with eq. 8, ``E_b = (pi/2) / (pi/2 - alpha)``) and beta the
   counter-clockwise heading change of each leg caused by unequal wheels.
 * A run's direction (CW/CCW) is the sign of its accumulated true heading change, never its
   number.
 
-Known slip in seed 002 eq. (9)
-------------------------------
+Known slip in eq. (9) of the differential-drive paper
+----------------------------------------------------
 The seed prints ``E_d = (D_R L + l sin(beta/2)) / (D_L L - l sin(beta/2))``, which adds a
 length to an area. Borenstein's original is ``E_d = (R + b/2) / (R - b/2)`` with the leg's arc
 radius ``R = (L/2) / sin(beta/2)``: the outer and inner wheels roll on radii ``R +- b/2`` while
@@ -266,9 +281,27 @@ def _corrected(spec: BaseSpec, diameters: np.ndarray, wheelbase: float):
     return x, apply(spec, x)
 
 
+def _mismatch_finding(spec: BaseSpec, diameters: np.ndarray, evidence: dict) -> dict:
+    """A ``wheel_diameter`` finding from corrected diameters of a differential drive.
+
+    The mismatch keeps the nominal mean diameter: the named ``wheel`` (1-based, spec order) is
+    the one that comes out smaller, ``value`` its diameter minus the other's [m] (what the trace
+    diagnosis reports when it holds the other wheel at nominal), ``x`` the error vector of the
+    mismatch alone (nominal mean kept).
+    """
+    D = np.asarray(diameters, dtype=float)
+    D0 = spec.diameters
+    Dm = D * D0.mean() / D.mean()
+    small = int(np.argmin(Dm))
+    x = _zero_x(spec)
+    x[:2] = Dm - D0
+    return {"effect": "wheel_diameter", "wheel": small + 1, "value": float(Dm[small] - Dm[1 - small]),
+            "unit": "m", "x": x, "evidence": {**evidence, "ratio_to_other": float(Dm[small] / Dm[1 - small])}}
+
+
 @dataclass(frozen=True)
 class UMBmarkResult:
-    """UMBmark (seed 002 eq. 4-9) factors and corrected parameters.
+    """UMBmark ([DDM] eq. 4-9) factors and corrected parameters.
 
     Attributes
     ----------
@@ -326,15 +359,40 @@ class UMBmarkResult:
     def beta_disagreement_rad(self) -> float:
         return self.beta_from_x_rad - self.beta_from_y_rad
 
+    def findings(self, nominal: BaseSpec) -> list[dict]:
+        """E_b as a ``wheelbase`` finding, then E_d as a ``wheel_diameter`` mismatch.
+
+        Parameters
+        ----------
+        nominal : BaseSpec
+            The spec the procedure ran on.
+
+        Returns
+        -------
+        list of dict
+            ``{"effect", "wheel", "value", "unit", "x", "evidence"}``: ``value`` the actual
+            minus nominal wheelbase [m] (E_b, [UMB] eq. 8 / [DDM] eq. 8) and the smaller wheel's
+            diameter minus the other's [m] (E_d, Borenstein's form); ``x`` (P,) the error vector
+            of that correction alone (the two add up to :attr:`x`).
+        """
+        xb = _zero_x(nominal)
+        xb[nominal.n_wheels] = self.x[nominal.n_wheels]
+        right, left, _ = _diff_wheels(nominal, "umbmark findings")
+        D = np.empty(2)
+        D[right], D[left] = self.d_right_m, self.d_left_m
+        return [{"effect": "wheelbase", "wheel": None, "value": float(self.wheelbase_m - nominal.wheelbase),
+                 "unit": "m", "x": xb, "evidence": {"E_b": self.E_b, "alpha_rad": self.alpha_rad}},
+                _mismatch_finding(nominal, D, {"E_d": self.E_d, "beta_rad": self.beta_rad})]
+
 
 def umbmark(runs, spec: BaseSpec, side_m: float, *, min_turn_rad: float = 1.5 * np.pi) -> UMBmarkResult:
     """UMBmark: CW and CCW square runs -> alpha, beta, E_b, E_d, corrected diameters and wheelbase.
 
-    Implements seed 002 eq. (4)-(5) (mean end errors per direction), (6)-(7) (alpha and beta
+    Implements [DDM] eq. (4)-(5) (mean end errors per direction), (6)-(7) (alpha and beta
     from x and from y), (8) (``E_b = (pi/2) / (pi/2 - alpha)``) and Borenstein's
     ``E_d = (R + b/2) / (R - b/2)``, ``R = (L/2) / sin(beta/2)`` in place of the misprinted
     eq. (9). Corrected values: ``b = E_b b0``; ``D_R = 2 D_a / (1 + 1/E_d)``,
-    ``D_L = 2 D_a / (1 + E_d)`` with the nominal mean diameter ``D_a`` kept (seed 002 Sec. 3,
+    ``D_L = 2 D_a / (1 + E_d)`` with the nominal mean diameter ``D_a`` kept ([DDM] Sec. 3,
     eq. A3).
 
     Parameters
@@ -399,7 +457,7 @@ def umbmark(runs, spec: BaseSpec, side_m: float, *, min_turn_rad: float = 1.5 * 
 
 @dataclass(frozen=True)
 class StraightLineResult:
-    """Straight-line method (seed 002 eq. 10-14) factors and corrected parameters.
+    """Straight-line method ([DDM] eq. 10-14) factors and corrected parameters.
 
     Attributes
     ----------
@@ -413,7 +471,7 @@ class StraightLineResult:
         Eq. (14), odometric over true travelled distance.
     mean_error_m : ndarray, shape (2,)
         Mean (dx, dy): longitudinal shortfall ``L - x_true`` and lateral error ``y_true - y_odo``
-        measured along and across the odometric line, as in seed 002 Fig. 4 [m].
+        measured along and across the odometric line, as in [DDM] Fig. 4 [m].
     length_m : float
         Mean odometric length L of the runs [m].
     ratio : float
@@ -436,6 +494,33 @@ class StraightLineResult:
     wheelbase_m: float
     x: np.ndarray = field(repr=False)
     spec: BaseSpec = field(repr=False)
+
+    def findings(self, nominal: BaseSpec) -> list[dict]:
+        """F_lat as a ``wheel_diameter`` mismatch, then F_lon as a common ``scale``.
+
+        The corrected diameters are split into their mismatch with the nominal mean diameter
+        kept (the lateral factor, eq. 12) and the common change of the mean (the longitudinal
+        factor, eq. 14). The wheelbase is not a finding: a straight line does not turn.
+
+        Parameters
+        ----------
+        nominal : BaseSpec
+            The spec the procedure ran on.
+
+        Returns
+        -------
+        list of dict
+            As :meth:`UMBmarkResult.findings`; the ``scale`` value is the relative change of the
+            mean diameter [1].
+        """
+        right, left, _ = _diff_wheels(nominal, "straight_line findings")
+        D = np.empty(2)
+        D[right], D[left] = self.d_right_m, self.d_left_m
+        mis = _mismatch_finding(nominal, D, {"F_lat": self.F_lat, "lambda_rad": self.lambda_rad})
+        xs = self.x - mis["x"]
+        return [mis, {"effect": "scale", "wheel": None,
+                      "value": float(D.mean() / nominal.diameters.mean() - 1.0), "unit": "1",
+                      "x": xs, "evidence": {"F_lon": self.F_lon}}]
 
 
 def _straight_geometry(runs, spec: BaseSpec, where: str, max_turn_rad: float):
@@ -465,7 +550,7 @@ def _straight_geometry(runs, spec: BaseSpec, where: str, max_turn_rad: float):
 
 def straight_line(runs, spec: BaseSpec, *, max_turn_rad: float = 0.2,
                   deviation: str = "chord") -> StraightLineResult:
-    """The straight-line method of seed 002: lambda, F_lat, F_lon and corrected diameters.
+    """The straight-line method of [DDM]: lambda, F_lat, F_lon and corrected diameters.
 
     Factors as the seed defines them: eq. (13) lambda (mean over runs), eq. (12)
     ``F_lat = D_L/D_R + 4 l lambda / (D_R theta_L)`` and eq. (14)
@@ -566,13 +651,13 @@ def jacobian_straight_line(F_lat: float, F_lon: float, d_left_m: float, d_right_
                      [2 * kr * c, 2 * kr * s, kr * wheelbase_m]])
 
 
-# --------------------------------------------------------------------------- omni (seed 001)
+# --------------------------------------------------------------------------- omni ([LRW])
 
 def omni_path_class(run, spec: BaseSpec, *, driven_fraction: float = 0.25) -> str:
     """Seed 001 path class of a run: ``"k"`` + the 1-based driven wheels (``"k12"``, ``"k123"``).
 
     A wheel is driven when its total rolled distance (nominal) exceeds ``driven_fraction`` of
-    the largest one; the others are idle (seed 001 Table 2: "caster").
+    the largest one; the others are idle ([LRW] Table 2: "caster").
     """
     _, ticks = _pose_ticks(run)
     _check_spec(spec, [ticks], "omni_path_class")
@@ -591,7 +676,7 @@ class StraightFactors:
         ``"k12"``, ``"k13"``, ``"k23"``, ``"k123"``...
     n_runs : int
     lambda_rad : float
-        Mean deviation of the true end from the odometric line (CCW positive), seed 001 Fig. 4.
+        Mean deviation of the true end from the odometric line (CCW positive), [LRW] Fig. 4.
     F_lat : float
         Eq. (7), ``1 + 2 l lambda / (r theta)`` with theta the slower driven wheel's rotation
         (eq. 4) -- the seed's differential-drive analogy, reported as the seed defines it.
@@ -620,7 +705,7 @@ class RotationFactors:
         Mean true heading change.
     x_c_m, y_c_m, theta_c_rad : float
         Mean end error (truth - odometry) of the centre in the start frame and of the heading,
-        seed 001 Fig. 7.
+        [LRW] Fig. 7.
     wheel_correction_rad : ndarray, shape (n_wheels,)
         Eq. (9): the wheel rotations that undo (x_c, y_c, theta_c), from the nominal rolling
         constraints (eq. 8) at the end heading.
@@ -710,7 +795,7 @@ def omni_calibration(straight_runs, spec: BaseSpec, rotation_runs=(), *,
        (:func:`omni_path_class`) and each class gets the seed's lambda, F_lat (eq. 5-7) and
        F_lon = L / L'. The corrected diameters are then fitted to the same end points
        (truth - odometry, x and y in the start frame) by Levenberg-Marquardt on the rolling-
-       constraint odometry (:func:`manipcal.mobile.base.odometry`, seed 001 eq. 8); a k_ij path
+       constraint odometry (:func:`manipcal.mobile.base.odometry`, [LRW] eq. 8); a k_ij path
        alone fixes D_i and D_j (ratio through lambda, scale through F_lon) but says nothing on
        the idle wheel, so diameters the data do not determine (pivoted QR,
        :func:`manipcal.identify.identifiability`) stay nominal and are listed.
@@ -794,7 +879,7 @@ def omni_calibration(straight_runs, spec: BaseSpec, rotation_runs=(), *,
             break
     rotation = None
     if rotation_runs:
-        # the test's own factors: end errors of the uncorrected robot (seed 001 Fig. 7) and the
+        # the test's own factors: end errors of the uncorrected robot ([LRW] Fig. 7) and the
         # eq. (9) wheel rotations that move the base by -(x_c, y_c, theta_c), expressed in the
         # body frame at the mean end heading, through the nominal rolling rows of eq. (8)
         true_end, odo_end = end_points(rotation_runs, spec)

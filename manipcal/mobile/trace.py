@@ -432,6 +432,35 @@ def _is_diff(spec: B.BaseSpec) -> bool:
     return spec.n_wheels == 2 and all(w.kind == "fixed" for w in spec.wheels)
 
 
+def _procedure_findings(findings: list[dict], session, nominal: B.BaseSpec) -> list[dict]:
+    """A procedure's findings with their gain on the calibration session's own runs.
+
+    The corrections are added in the listed order; ``gain_mm`` is the drop of the mean end-point
+    error (radial, odometry from :func:`start_pose`) of the session's runs when a finding's
+    correction joins the ones before it, ``gain_pct`` the same relative to the nominal error.
+    The findings' error vectors ``x`` are consumed.
+    """
+    runs = runs_from_session(session, nominal)
+    x = np.zeros(len(B.param_space(nominal)))
+
+    def end_mm(xv):
+        return 1e3 * summarise_errors(run_errors(nominal, xv, runs))["end_mean_m"]
+
+    e0 = prev = end_mm(x)
+    out = []
+    for f in findings:
+        x = x + f["x"]
+        cur = end_mm(x)
+        g = {k: v for k, v in f.items() if k != "x"}
+        g["gain_mm"] = prev - cur
+        g["gain_pct"] = 100.0 * (prev - cur) / e0 if e0 > 0 else float("nan")
+        g["gain_metric"] = "mean end-point error of the calibration session's runs"
+        out.append({k: g[k] for k in ("effect", "wheel", "value", "unit", "gain_mm", "gain_pct",
+                                      "gain_metric", "evidence")})
+        prev = cur
+    return out
+
+
 def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = None,
                       *, diagnose_effects: bool = True) -> dict:
     """Calibrate a base on one OptiOdom session with one method.
@@ -492,6 +521,7 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
         cal = res.spec
         out["factors"] = {"E_d": res.E_d, "E_b": res.E_b, "alpha_rad": res.alpha_rad,
                           "beta_rad": res.beta_rad}
+        out["findings"] = _procedure_findings(res.findings(nominal), session, nominal)
     else:
         segs = [s for r in session.runs for s in PR.split_run(r, nominal)]
         straight = [s for s in segs if s.kind == "straight"]
@@ -501,6 +531,9 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
         if method == "straight":
             res = PR.straight_line(straight, nominal, deviation=STRAIGHT_DEVIATION)
             out["factors"] = {"F_lat": res.F_lat, "F_lon": res.F_lon, "lambda_rad": res.lambda_rad}
+            out["findings"] = _procedure_findings(res.findings(nominal), session, nominal)
+            out["not_measured"] = [{"effect": "wheelbase", "why": "a straight line does not "
+                                    "turn; the wheelbase stays nominal"}]
             out["variant"] = {"deviation": STRAIGHT_DEVIATION, "wheelbase": "nominal",
                               "runs": "straight legs of the session's runs (procedures.split_run)",
                               "why": STRAIGHT_WHY}
