@@ -1,5 +1,9 @@
 """Hidden-effect tests for bases: simulate a base with a hidden error, the diagnosis must name it.
 
+Every base effect of the diagnosis (``manipcal.mobile.diagnose.BASE_EFFECTS``) has one: a wheel
+diameter, the wheelbase / centre distance, the common scale, a mounting angle (per omni wheel;
+the common crab angle of a differential drive) and the tracked-point offset.
+
 The simulator shares nothing with the calibrator but the spec: it drives the *true* geometry
 with a commanded body twist at 1 kHz (50 substeps per 20 Hz cycle), integrates the pose with the
 exact constant-twist arc of every substep, gets wheel rates from the inverse kinematics (seed 003
@@ -38,15 +42,19 @@ def _omni_spec():
         for i, a in enumerate(ang)), ticks_per_rad=12 * 1024 / (2 * np.pi))
 
 
-def _true_geometry(spec, d_diameter=None, d_wheelbase=0.0):
-    """True wheel positions (n, 2), yaws (n,), radii (n,), written independently of base.py."""
+def _true_geometry(spec, d_diameter=None, d_wheelbase=0.0, d_yaw=None, scale=0.0, ref=(0.0, 0.0)):
+    """True wheel positions (n, 2), yaws (n,), radii (n,) and the tracked point (2,) in the
+    wheels' frame, written independently of base.py."""
     p = np.array([[w.x, w.y] for w in spec.wheels])
     L0 = np.linalg.norm(p[0] - p[1]) if len(p) == 2 else np.mean(np.linalg.norm(p, axis=1))
     p = p * (L0 + d_wheelbase) / L0
     D = np.array([w.diameter for w in spec.wheels])
     if d_diameter is not None:
         D = D + d_diameter
-    return p, np.array([w.yaw for w in spec.wheels]), D / 2
+    yaw = np.array([w.yaw for w in spec.wheels])
+    if d_yaw is not None:
+        yaw = yaw + d_yaw
+    return p, yaw, D / 2 * (1.0 + scale), np.asarray(ref, dtype=float)
 
 
 def _twists_diff(rng, direction):
@@ -78,10 +86,16 @@ def _twists_omni(rng, direction):
 
 def simulate_run(rng, spec, geometry, twists, name):
     """One run: 20 Hz ticks from the true geometry and noisy ground truth."""
-    p, yaw, r = geometry
+    p, yaw, r, ref = geometry
     h = DT / SUB
     n_cyc = len(twists) // SUB
-    tw = twists[: n_cyc * SUB]
+    tw = twists[: n_cyc * SUB].copy()
+    if all(w.kind == "fixed" for w in spec.wheels):
+        # fixed wheels yawed alike by c (a crab angle) can only roll along (cos c, sin c) of the
+        # tracked body frame: the commanded forward speed is turned by c
+        crab = float(np.mean(yaw - np.array([w.yaw for w in spec.wheels])))
+        v = tw[:, 0].copy()
+        tw[:, 0], tw[:, 1] = v * np.cos(crab), v * np.sin(crab)
     # true pose, exact arc per substep
     th0 = rng.uniform(-np.pi, np.pi)
     start = np.array([rng.uniform(-2, 2), rng.uniform(-2, 2), th0])
@@ -105,6 +119,10 @@ def simulate_run(rng, spec, geometry, twists, name):
     ticks = np.diff(np.floor(phi * spec.ticks_per_rad + 0.5), axis=0, prepend=0.0)
     ticks[0] = 0.0
     pose = np.column_stack([xy[::SUB], th[::SUB]])
+    # the motion capture tracks a point at ref in the wheels' frame, not the wheels' centre
+    cs, sn = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+    pose[:, 0] += cs * ref[0] - sn * ref[1]
+    pose[:, 1] += sn * ref[0] + cs * ref[1]
     pose[:, :2] += rng.normal(0.0, MOCAP_MM * 1e-3, (len(pose), 2))
     pose[:, 2] += rng.normal(0.0, MOCAP_RAD, len(pose))
     return RunData(name, ticks / spec.ticks_per_rad, pose)
@@ -164,3 +182,67 @@ def test_hidden_wheelbase(kind):
     # slip) / ~15 um (omni3); 150 um is 4 sigma of the worse case (5-15 % of the effect).
     assert f["value"] == pytest.approx(size, abs=150e-6), (f, size)
     assert len(d.findings) == 1, d.findings
+
+
+@pytest.mark.parametrize("kind", ["diff", "omni3"])
+def test_hidden_scale(kind):
+    """All wheels larger by the same factor (tyre pressure, a common radius error)."""
+    make_spec, tw = CASES[kind]
+    spec = make_spec()
+    rng = np.random.default_rng({"diff": 5, "omni3": 6}[kind])
+    size = rng.choice([-1, 1]) * rng.uniform(0.004, 0.008)      # 0.4-0.8 % of every radius
+    d = diagnose(simulate(40, spec, tw, scale=size), spec, n_folds=FOLDS)
+    assert [f["effect"] for f in d.findings] == ["scale"], (d.findings, d.rejected)
+    # Monte Carlo of this simulator (diff, seeds 40-45, scale 0.72 %): the estimate scatters by
+    # 2.6e-4 around the truth, all from the random slip (without it < 3e-5: the tick
+    # quantisation and the 20 Hz midpoint integration); 1e-3 is 4 sigma (12-25 % of the effect)
+    assert d.findings[0]["value"] == pytest.approx(size, abs=1e-3), d.findings
+
+
+def test_hidden_wheel_mount_angle_omni():
+    """One omni wheel mounted off its nominal rolling direction."""
+    make_spec, tw = CASES["omni3"]
+    spec = make_spec()
+    rng = np.random.default_rng(7)
+    wheel = int(rng.integers(1, 4))
+    size = rng.choice([-1, 1]) * rng.uniform(0.015, 0.03)      # rad, 1-2 degrees
+    dyaw = np.zeros(3)
+    dyaw[wheel - 1] = size
+    d = diagnose(simulate(50, spec, tw, d_yaw=dyaw), spec, n_folds=FOLDS)
+    assert len(d.findings) >= 1, d.rejected
+    f = d.findings[0]
+    assert (f["effect"], f["wheel"]) == ("wheel_mount_angle", wheel), d.findings
+    # Monte Carlo of this simulator (seeds 50-55, wheel 2 at 20 mrad, the angle alone fitted):
+    # the estimate scatters by 1.5e-4 rad (from the slip); 8e-4 is 5 sigma (3-5 % of the effect)
+    assert f["value"] == pytest.approx(size, abs=8e-4), (f, size)
+    assert len(d.findings) == 1, d.findings
+
+
+def test_hidden_crab_angle_diff():
+    """Both fixed wheels yawed alike: the differential drive crabs against its tracked heading."""
+    make_spec, tw = CASES["diff"]
+    spec = make_spec()
+    size = -0.02                                              # rad, ~1.1 degrees
+    d = diagnose(simulate(60, spec, tw, d_yaw=np.full(2, size)), spec, n_folds=FOLDS)
+    assert [(f["effect"], f["wheel"]) for f in d.findings] == [("wheel_mount_angle", None)], \
+        (d.findings, d.rejected)
+    # Monte Carlo (seeds 50-55, -20 mrad, the angle alone fitted): error +0.4 +- 0.55 mrad, the
+    # slip's heading walk felt by every later leg; 2 mrad is 3 sigma beyond the mean offset
+    # (10 % of the effect)
+    assert d.findings[0]["value"] == pytest.approx(size, abs=2e-3), d.findings
+
+
+@pytest.mark.parametrize("kind", ["diff", "omni3"])
+def test_hidden_reference_offset(kind):
+    """The motion-capture body sits off the wheels' centre (the OptiOdom omni3 case)."""
+    make_spec, tw = CASES[kind]
+    spec = make_spec()
+    rng = np.random.default_rng({"diff": 8, "omni3": 9}[kind])
+    ang = rng.uniform(-np.pi, np.pi)
+    ref = 0.03 * np.array([np.cos(ang), np.sin(ang)])          # m, 3 cm (OptiOdom omni3: 4 cm)
+    d = diagnose(simulate(70, spec, tw, ref=ref), spec, n_folds=FOLDS)
+    assert [f["effect"] for f in d.findings] == ["reference_offset"], (d.findings, d.rejected)
+    # every heading change moves the tracked point on a 3 cm circle. Monte Carlo (seeds 50-55,
+    # (30, -10) mm, the offset alone fitted): it scatters by 0.13 mm (omni3) / 0.3 mm (diff)
+    # per coordinate; 1.5 mm is 5 sigma of the worse case (5 % of the offset)
+    np.testing.assert_allclose(d.findings[0]["value"], ref, atol=1.5e-3)

@@ -1,26 +1,38 @@
-"""Classic base procedures (seed 002 UMBmark and straight line, seed 001 omni) on simulated runs.
+"""Classic base procedures (UMBmark, the straight-line method and the omni procedure) on simulated runs.
 
-The simulator below is the test's own: a robot whose controller believes the nominal spec
-commands each segment of a plan through the nominal rolling constraints (open loop, constant
-wheel rates), while the base actually moves by the *true* spec's kinematics, integrated with
-sub-steps; encoder ticks are the true wheel rotations quantised per 20 Hz cycle, the ground
-truth is sampled at the same cycle (optionally with noise). Hidden diameter, wheelbase and
-centre-distance errors must come back out of the procedures.
+UMBmark: J. Borenstein and L. Feng, "Measurement and correction of systematic odometry errors
+in mobile robots", 1996; straight line: "Calibration of wheeled mobile robots with differential
+drive mechanisms: an experimental approach"; omni: "Localization of redundant robotic systems
+with wheeled mobile base: Theory and experiment".
+
+The simulator below is the test's own and shares no odometry code with the calibrator: a robot
+whose controller believes the nominal spec commands each segment of a plan through the nominal
+rolling constraints, written out here (open loop, constant wheel rates), while the base
+actually moves as the *true* planar Pinocchio model (``base.build_model``) says: the true twist
+comes from Pinocchio's contact-frame Jacobians (``constraint_matrices_from_model``, not the
+closed form ``constraint_matrices`` / ``odometry_matrix`` the calibrator uses) and the pose is
+advanced by ``pin.integrate`` on the planar root joint (the exact SE(2) exponential of a constant
+twist, not the calibrator's midpoint ``integrate``). Encoder ticks are the true wheel rotations
+quantised per 20 Hz cycle, the ground truth is sampled at the same cycle (optionally with
+noise). Hidden diameter, wheelbase and centre-distance errors must come back out of the
+procedures.
 """
 
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from manipcal.errors import CalibrationError
-from manipcal.mobile.base import (BaseSpec, Wheel, constraint_matrices, integrate, load_spec,
-                                  odometry_matrix, param_space)
+from manipcal.mobile.base import (BaseSpec, Wheel, build_model, constraint_matrices,
+                                  constraint_matrices_from_model, load_spec, param_space)
 from manipcal.mobile import metrics
 from manipcal.mobile import procedures as P
 
 TPR = 43.7 * 64 / (2 * np.pi)      # OptiOdom differential: ticks per wheel radian
-DT, SUB = 0.05, 10                 # 20 Hz cycle, 10 integration sub-steps per cycle
+DT = 0.05                          # 20 Hz cycle
 
 
 def diff_spec(d_right=0.084, d_left=0.084, b=0.2, tpr=TPR):
@@ -35,6 +47,39 @@ def omni_spec(d=(0.102, 0.102, 0.102), L=0.195, tpr=12 * 1024 / (2 * np.pi)):
         for i, a in enumerate(angles)), tpr)
 
 
+def nominal_wheel_angles(spec, xi):
+    """Nominal inverse kinematics, written out: wheel i turns by u_i . (v + omega z x p_i) / r_i
+    for a body displacement ``xi = (dx, dy, dtheta)``."""
+    out = []
+    for w in spec.wheels:
+        u = np.array([np.cos(w.yaw), np.sin(w.yaw)])
+        out.append(u @ (np.asarray(xi[:2]) + xi[2] * np.array([-w.y, w.x])) / (w.diameter / 2))
+    return np.array(out)
+
+
+@lru_cache(maxsize=None)
+def _true_robot(spec):
+    model = build_model(spec)
+    A, W = constraint_matrices_from_model(model, spec)
+    return model, np.linalg.pinv(A) @ W           # wheel angles -> body displacement
+
+
+def true_twist(spec, dphi):
+    """Body displacement (dx, dy, dtheta) of the true robot for wheel angles ``dphi`` [rad]."""
+    return _true_robot(spec)[1] @ dphi
+
+
+def true_step(spec, pose, dphi):
+    """Advance ``pose`` (x, y, theta) by wheel angles ``dphi`` turned at constant rates: the
+    planar joint of the true Pinocchio model integrated by ``pin.integrate``."""
+    model, M = _true_robot(spec)
+    q = pin.neutral(model)
+    q[:4] = [pose[0], pose[1], np.cos(pose[2]), np.sin(pose[2])]
+    v = np.concatenate([M @ dphi, dphi])          # root (vx, vy, omega) then the wheel joints
+    q = pin.integrate(model, q, v)
+    return np.array([q[0], q[1], pose[2] + v[2]])
+
+
 def simulate(true_spec, nominal_spec, plan, rng=None, *, start=(0.0, 0.0, 0.0), speed=0.3,
              omega=0.8, slip=0.0, gt_noise=0.0, pause=5):
     """Execute ``plan`` (body displacements (dx, dy, dtheta) per segment) open loop.
@@ -45,22 +90,18 @@ def simulate(true_spec, nominal_spec, plan, rng=None, *, start=(0.0, 0.0, 0.0), 
     """
     rng = np.random.default_rng(0) if rng is None else rng
     n = nominal_spec.n_wheels
-    A_nom, _ = constraint_matrices(nominal_spec, np.zeros(len(param_space(nominal_spec))))
-    r_nom = nominal_spec.diameters / 2
-    M_true = odometry_matrix(true_spec, np.zeros(len(param_space(true_spec))))
     pose = np.array(start, dtype=float)
     poses, ticks = [pose.copy()], [np.zeros(n)]
     phi = np.zeros(n)
     counted = np.zeros(n)
     for seg in plan:
         xi = np.asarray(seg, dtype=float)
-        phi_total = A_nom[:n] @ xi / r_nom        # nominal inverse kinematics (roll rows)
+        phi_total = nominal_wheel_angles(nominal_spec, xi)
         duration = max(np.hypot(xi[0], xi[1]) / speed, abs(xi[2]) / omega)
         cycles = max(int(np.ceil(duration / DT)), 1)
         for _ in range(cycles):
             step = phi_total / cycles * (1 + slip * rng.standard_normal(n))
-            sub = np.tile(M_true @ (step / SUB), (SUB + 1, 1))
-            pose = integrate(sub, pose)[-1]
+            pose = true_step(true_spec, pose, step)
             phi += phi_total / cycles               # the encoders count the commanded rotation
             tk = np.floor(phi * true_spec.ticks_per_rad) - counted
             counted += tk
@@ -70,6 +111,19 @@ def simulate(true_spec, nominal_spec, plan, rng=None, *, start=(0.0, 0.0, 0.0), 
             poses.append(pose + np.r_[gt_noise * rng.standard_normal(2), 0.0])
             ticks.append(np.zeros(n))
     return np.array(poses), np.array(ticks)
+
+
+def test_simulator_is_the_true_rigid_motion():
+    """The simulator's own check: a constant-rate step of a differential drive is an arc of
+    radius R = (b / 2) (s_R + s_L) / (s_R - s_L) (wheel travels s), written out here."""
+    spec = diff_spec(0.0843, 0.0835, 0.21)
+    dphi = np.array([3.0, 2.0])
+    s_R, s_L = dphi * spec.diameters / 2
+    dth = (s_R - s_L) / 0.21
+    R = 0.21 / 2 * (s_R + s_L) / (s_R - s_L)
+    end = true_step(spec, np.zeros(3), dphi)
+    # the arc's chord, exact; Pinocchio's exp and the written-out arc agree to round-off
+    np.testing.assert_allclose(end, [R * np.sin(dth), R * (1 - np.cos(dth)), dth], atol=1e-12)
 
 
 def square(L, direction):
@@ -273,9 +327,8 @@ def test_jacobian_eq17_drives_the_true_robot_straight():
     res = P.straight_line(runs, diff_spec())
     J17 = P.jacobian_straight_line(res.F_lat, res.F_lon, 0.084, 0.084, 0.2, 0.0)
     rates = J17 @ np.array([1.0, 0.0, 0.0])                 # (left, right) for 1 m/s ahead
-    M_true = odometry_matrix(true, np.zeros(len(param_space(true))))
-    v = M_true @ rates[::-1]                                # true twist (spec order right, left)
-    nominal = M_true @ (2 / 0.084 * np.ones(2))
+    v = true_twist(true, rates[::-1])                      # true twist (spec order right, left)
+    nominal = true_twist(true, 2 / 0.084 * np.ones(2))
     # F_lat cancels the curvature to first order (O((F_lat - 1)^2) ~ 1e-4 of the nominal one)
     assert abs(v[2]) < 0.02 * abs(nominal[2])
     # eq. (A7) puts F_lat on the left wheel only, which also changes the mean speed by about
@@ -324,8 +377,8 @@ def test_omni_recovers_diameters_and_centre_distance():
     straight, rot = omni_runs()
     res = P.omni_calibration(straight, omni_spec(), rot)
     assert res.undetermined == []
-    # Noise-free apart from ticks (1956 per rad, 0.03 mm of rim) and the 10-sub-step
-    # integration: the fit is exact to ~1e-6 m on 1.5 m paths
+    # Noise-free apart from ticks (1956 per rad, 0.03 mm of rim) and the calibrator's midpoint
+    # integration against the simulator's exact arcs: the fit is exact to ~1e-6 m on 1.5 m paths
     np.testing.assert_allclose(res.diameters_m, TRUE_OMNI_D, atol=2e-6)
     assert res.centre_distance_m == pytest.approx(TRUE_OMNI_L, abs=2e-5)
     assert set(res.straight) == {"k12", "k13", "k23"}
@@ -335,7 +388,7 @@ def test_omni_recovers_diameters_and_centre_distance():
     assert k12.F_lon == pytest.approx(0.102 / TRUE_OMNI_D[:2].mean(), rel=2e-4)
     assert res.rotation.n_runs == 4
     # the eq. (9) wheel corrections undo the rotation test's end error with the nominal model
-    body = odometry_matrix(omni_spec(), np.zeros(len(param_space(omni_spec())))) @ res.rotation.wheel_correction_rad
+    body = true_twist(omni_spec(), res.rotation.wheel_correction_rad)     # the nominal robot
     assert abs(body[2] + res.rotation.theta_c_rad) < 1e-12
 
 
