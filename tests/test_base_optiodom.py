@@ -1,4 +1,5 @@
-"""The OptiOdom reader: real layout (skipped without /work/shared) and malformed files."""
+"""The OptiOdom reader: the committed slices of the real layout, their provenance (skipped
+without /work/shared) and malformed files."""
 from pathlib import Path
 
 import numpy as np
@@ -53,10 +54,33 @@ def test_run_count_mismatch(tmp_path):
         read_session(_write_session(tmp_path, meta=META_DIFF.replace("N,1", "N,2")))
 
 
-def test_real_sessions():
+def test_real_sessions(optiodom_slices):
+    """The committed slices read as OptiOdom sessions (tests/data/README.md)."""
+    s = read_session(optiodom_slices / "diff" / "square" / "230620202317")
+    assert s.kind == "diff" and len(s.runs) == 4 and s.runs[0].ticks.shape[1] == 2
+    assert s.side_m == 0.75 and len(s.runs[0].t) == 1813       # whole runs, every sample
+    o = read_session(optiodom_slices / "omni3" / "square" / "221220201934")
+    assert o.kind == "omni3" and o.n_wheels == 3 and len(o.runs) == 4
+
+
+def test_slices_reproduce_from_the_full_data(tmp_path):
+    """Re-slicing the shared data reproduces the committed files byte for byte, and the kept
+    runs equal the source runs to the rounding (1e-5 m / rad, 1 ms)."""
     if not OPTIODOM.is_dir():
         pytest.skip("shared OptiOdom data absent")
-    s = read_session(OPTIODOM / "diff" / "square" / "230620202317")
-    assert s.kind == "diff" and len(s.runs) == 10 and s.runs[0].ticks.shape[1] == 2
-    o = read_session(OPTIODOM / "omni3" / "square" / "221220201934")
-    assert o.kind == "omni3" and o.n_wheels == 3 and len(o.runs) == 11
+    import gzip
+    import importlib.util
+
+    data = Path(__file__).resolve().parent / "data"
+    spec = importlib.util.spec_from_file_location("mk", data / "make_optiodom_slices.py")
+    mk = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mk)
+    for f in mk.main(OPTIODOM, tmp_path):
+        rel = f.relative_to(tmp_path)
+        assert f.read_bytes() == (data / "optiodom" / rel).read_bytes(), rel
+    full = read_session(OPTIODOM / "diff" / "square" / "230620202317")
+    rows = np.loadtxt(gzip.open(data / "optiodom" / "diff" / "square" / "230620202317" /
+                                "230620202317_run-03.csv.gz", "rt"), delimiter=",")
+    src = full.runs[5]                                      # run-03 of the slice is source run 6
+    np.testing.assert_allclose(rows[:, 1:4], src.pose, atol=5e-6 + 1e-12)
+    np.testing.assert_array_equal(rows[:, 4:], src.ticks)

@@ -1,4 +1,11 @@
-"""Trace calibration on real OptiOdom data (skipped without /work/shared) and the CLI."""
+"""Trace calibration on real OptiOdom data and the CLI.
+
+Most tests run on the committed slices of the OptiOdom sessions (``optiodom_slices``,
+tests/data/README.md: a few whole runs per session), so they run without /work/shared; the
+figures they quote were measured on the slices (the full sessions' figures are in
+docs/base_results.md). Tests whose point is a full-session figure (the outside reference's
+77 / 85 / 87 %, the omni3 diagnosis on 11 runs) read /work/shared and skip without it.
+"""
 import json
 import subprocess
 import sys
@@ -17,31 +24,40 @@ SQUARE = OPTIODOM / "diff" / "square"
 
 
 @pytest.fixture(scope="module")
-def june():
+def june_full():
     if not OPTIODOM.is_dir():
         pytest.skip("shared OptiOdom data absent")
     return {sid: read_session(SQUARE / sid)
             for sid in ("230620202317", "230620202042", "230620202144", "230620202258")}
 
 
+@pytest.fixture(scope="module")
+def june(optiodom_slices):
+    """The slices of the June squares: 230620202317 (4 runs) and 230620202042 (2 runs)."""
+    return {sid: read_session(optiodom_slices / "diff" / "square" / sid)
+            for sid in ("230620202317", "230620202042")}
+
+
 def test_trace_calibration_transfers_to_other_sessions(june):
     cal = june["230620202317"]
     fit = T.calibrate_trace(T.runs_from_session(cal), B.spec_from_session(cal))
     assert fit.eliminated == []
-    gains = {sid: T.validate(fit.calibrated, s)["improvement_pct"]
-             for sid, s in june.items() if sid != "230620202317"}
-    # Measured 77.8 / 94.3 / 85.5 %; the outside trace fit reached 77 / 85 / 87 %. A 70 %
-    # floor on each and 83 % (theirs) on the mean keeps a margin for platform round-off.
-    assert min(gains.values()) > 70.0, gains
-    assert np.mean(list(gains.values())) > 83.0, gains
+    v = T.validate(fit.calibrated, june["230620202042"])
+    # Measured on the slices: 65.4 % (the full sessions: 77.8 %); four calibration runs give a
+    # noisier fit than ten, and two validation runs a noisier figure (the full session's gain
+    # is uncertain by +-6-10 points over its six runs). 55 % keeps a margin for round-off.
+    assert v["improvement_pct"] > 55.0, v
+    own = T.validate(fit.calibrated, cal)
+    assert own["end_after_mm"] < 0.35 * own["end_before_mm"]      # measured 22.7 -> 5.4 mm
     # The fit moves the physical parameters by sub-millimetre amounts, well outside their std.
     d = fit.as_dict()
     assert abs(d["wheelbase"]["value"]) > 5 * d["wheelbase"]["std"]
 
 
-def test_against_the_reference_baseline(june):
+def test_against_the_reference_baseline(june_full):
     """The outside reference (77 / 85 / 87 %) takes the calibration session's nominal model as
     the baseline of every session; with that baseline the trace fit lands on it."""
+    june = june_full
     cal = june["230620202317"]
     nominal = B.spec_from_session(cal)
     fit = T.calibrate_trace(T.runs_from_session(cal), nominal)
@@ -61,11 +77,12 @@ def test_against_the_reference_baseline(june):
     assert v["end_before_cal_nominal_mm"] == pytest.approx(v["end_before_mm"], rel=1e-12)
 
 
-def test_cli_trace_json(june, tmp_path):
+def test_cli_trace_json(optiodom_slices, tmp_path):
+    sq = optiodom_slices / "diff" / "square"
     out = tmp_path / "out.json"
     r = subprocess.run([sys.executable, str(REPO / "scripts" / "calibrate_base.py"),
-                        str(SQUARE / "231220200045"), "--method", "trace", "--json", str(out),
-                        "--no-diagnosis", "--validate", str(SQUARE / "231220200048")],
+                        str(sq / "231220200029"), "--method", "trace", "--json", str(out),
+                        "--no-diagnosis", "--validate", str(sq / "231220200048")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "wheel_separation_multiplier" in r.stdout
@@ -79,6 +96,35 @@ def test_cli_trace_json(june, tmp_path):
         "wheel_separation_multiplier", "left_wheel_radius_multiplier", "right_wheel_radius_multiplier"}
 
 
+@pytest.mark.parametrize("method,effects", [("umbmark", ["wheelbase", "wheel_diameter"]),
+                                            ("straight", ["wheel_diameter", "scale"])])
+def test_cli_procedures_name_their_findings(optiodom_slices, tmp_path, method, effects):
+    """UMBmark's E_b / E_d and the straight-line F_lat / F_lon as findings, JSON and text."""
+    sq = optiodom_slices / "diff" / "square"
+    out = tmp_path / "out.json"
+    r = subprocess.run([sys.executable, str(REPO / "scripts" / "calibrate_base.py"),
+                        str(sq / "230620202317"), "--method", method, "--json", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(out.read_text())
+    assert [f["effect"] for f in res["findings"]] == effects
+    for f in res["findings"]:
+        assert f"finding: {f['effect']} wheel={f['wheel']}" in r.stdout
+        assert {"value", "unit", "gain_mm", "gain_pct", "evidence"} <= set(f)
+    wd = next(f for f in res["findings"] if f["effect"] == "wheel_diameter")
+    # the right wheel (spec wheel 1) is the smaller one in every June session (E_d < 1):
+    # measured -0.088 mm (umbmark) / -0.041 mm (straight) on the slice
+    assert wd["wheel"] == 1 and -0.3e-3 < wd["value"] < 0
+    # the corrections' gains add up to the calibration runs' own gain (sequential)
+    own = res["calibration"]
+    assert sum(f["gain_mm"] for f in res["findings"]) == pytest.approx(
+        own["end_before_mm"] - own["end_after_mm"], rel=1e-9)
+    if method == "umbmark":
+        assert res["findings"][0]["evidence"]["E_b"] == res["factors"]["E_b"]
+    else:
+        assert res["not_measured"][0]["effect"] == "wheelbase"
+
+
 def test_cli_bad_session(tmp_path):
     r = subprocess.run([sys.executable, str(REPO / "scripts" / "calibrate_base.py"), str(tmp_path),
                         "--method", "trace"], capture_output=True, text=True, timeout=60)
@@ -86,21 +132,20 @@ def test_cli_bad_session(tmp_path):
 
 
 def test_every_differential_method_on_the_june_squares(june):
-    """calibrate_session with each method on 230620202317, validated on the other June squares."""
+    """calibrate_session with each method on 230620202317, validated on 230620202042 (slices)."""
     cal = june["230620202317"]
     gains = {}
     for method in ("umbmark", "straight", "trace"):
         res = T.calibrate_session(cal, method, diagnose_effects=False)
-        gains[method] = [T.validate(res["spec"], june[sid])["improvement_pct"]
-                         for sid in ("230620202042", "230620202144", "230620202258")]
+        gains[method] = T.validate(res["spec"], june["230620202042"])["improvement_pct"]
         if method == "straight":
             assert res["variant"]["deviation"] == "heading"
             assert res["wheelbase_m"] == cal.wheelbase_m          # a straight line cannot see it
-    # measured umbmark 80.1 / 90.7 / 75.6, straight (heading) 76.5 / 92.3 / 79.2, trace 77.8 /
-    # 94.3 / 85.5 %; with the seed's chord angle the straight method made them worse (-148 %),
-    # so 70 % on every session separates the variants with a margin for round-off.
+    # measured on the slices: umbmark 80.1, straight (heading) 59.4, trace 65.4 % (full
+    # sessions 80.1 / 76.5 / 77.8 %); with the seed's chord angle the straight method made the
+    # full June squares worse (-148 %), so 50 % on every method keeps the variants apart
     for method, g in gains.items():
-        assert min(g) > 70.0, (method, g)
+        assert g > 50.0, (method, g)
 
 
 def test_validate_reports_radial_error_statistics(june):
@@ -115,46 +160,45 @@ def test_validate_reports_radial_error_statistics(june):
     assert v["improvement_pct"] == pytest.approx(100 * (1 - ra.mean() / rb.mean()), rel=1e-12)
     assert v["stats_after"]["std_mm"] == pytest.approx(ra.std(ddof=1), rel=1e-12)
     assert v["stats_before"]["normal_seed002"] in (True, False)
+    assert v["stats_after"]["skewness_z"] is None      # two runs: no z score (n >= 4)
 
 
-def test_umbmark_and_straight_refuse_an_omni_base():
-    path = OPTIODOM / "omni3" / "square" / "221220201934"
-    if not path.is_dir():
-        pytest.skip("shared OptiOdom data absent")
-    s = read_session(path)
+def test_umbmark_and_straight_refuse_an_omni_base(optiodom_slices):
+    s = read_session(optiodom_slices / "omni3" / "square" / "221220201934")
     for method in ("umbmark", "straight"):
         with pytest.raises(CalibrationError, match=r"needs a differential drive"):
             T.calibrate_session(s, method)
 
 
-def test_omni3_trace_fits_the_tracked_point_not_mounting_angles():
-    """The omni3 mocap body sits ~4 cm off the wheels' centre; fitted mounting angles fake it."""
-    folder = OPTIODOM / "omni3" / "square"
-    if not folder.is_dir():
-        pytest.skip("shared OptiOdom data absent")
+def test_omni3_trace_fits_the_tracked_point_not_mounting_angles(optiodom_slices):
+    """The omni3 mocap body sits ~4 cm off the wheels' centre; fitted mounting angles fake it.
+    On the slices (4 calibration runs, 2 validation runs)."""
+    folder = optiodom_slices / "omni3" / "square"
     cal, other = read_session(folder / "221220201934"), read_session(folder / "221220201953")
     nom = B.spec_from_session(cal)
     runs = T.runs_from_session(cal)
     fit = T.calibrate_trace(runs, nom)
     d = fit.as_dict()
-    # measured (-27.6, -33.3) mm, std ~0.3 mm: tens of sigma from zero
+    # measured (-34.2, -27.0) mm on the slice (full session (-29.5, -27.5) mm), std ~0.5 mm:
+    # tens of sigma from zero
     assert np.hypot(d["ref_x"]["value"], d["ref_y"]["value"]) > 0.02
     mounts = T.calibrate_trace(runs, nom, T.physical_mask(nom, omni_mount=True))
     g_new = T.validate(fit.calibrated, other)["improvement_pct"]
     g_old = T.validate(T.calibrate_trace(runs, nom, T.physical_mask(nom, omni_mount=True) &
                                          ~B.param_space(nom).mask("reference_offset")).calibrated,
                        other)["improvement_pct"]
-    # measured 81.5 % against 69.2 % with mounting angles in place of the offset; own runs
-    # 27.7 mm against 48.3 mm mean end error
-    assert g_new > 75.0 and g_new > g_old + 8.0, (g_new, g_old)
-    assert T.validate(fit.calibrated, cal)["end_after_mm"] < 35.0
+    # measured on the slices 87.1 % against 78.2 % with mounting angles in place of the offset
+    # (full sessions 81.5 / 69.2 %); own runs 19.7 mm mean end error (full: 27.7 mm)
+    assert g_new > 75.0 and g_new > g_old + 6.0, (g_new, g_old)
+    assert T.validate(fit.calibrated, cal)["end_after_mm"] < 30.0
     assert mounts.fit.rss <= fit.fit.rss * (1 + 1e-9)     # more parameters fit at least as well
 
 
 def test_omni3_diagnosis_names_the_tracked_point_offset():
     """With reference_offset among its default candidates the base diagnosis names what the
     omni3 trace calibration fits: the mocap body ~4 cm off the wheels' centre (and the third
-    wheel's mounting angle). ~25 s."""
+    wheel's mounting angle). ~25 s. Full session only: on the four-run slice the jackknife over
+    four folds is too wide for the 4-sigma rule and nothing is named."""
     from manipcal.mobile.diagnose import diagnose
 
     folder = OPTIODOM / "omni3" / "square" / "221220201934"

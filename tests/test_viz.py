@@ -21,7 +21,6 @@ from manipcal.mobile import base as B
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT / ".." / "shared"
-SQUARE = SHARED / "data" / "optiodom" / "diff" / "square" / "230620202317"
 
 pytest.importorskip("meshcat")
 
@@ -345,10 +344,10 @@ def test_base_plots(sim_session, tmp_path):
     assert res["after"]["e_max_syst"] < 0.1 * res["before"]["e_max_syst"]
 
 
-def test_real_session_scene_reproduces_calibrate_base(tmp_path):
-    """On the real OptiOdom data: the rebuilt calibrated spec gives calibrate_base's own figures."""
-    if not SQUARE.is_dir():
-        pytest.skip(f"{SQUARE} not present (shared data)")
+def test_real_session_scene_reproduces_calibrate_base(tmp_path, optiodom_slices):
+    """On real OptiOdom data (the committed slice of 230620202317): the rebuilt calibrated spec
+    gives calibrate_base's own figures."""
+    SQUARE = optiodom_slices / "diff" / "square" / "230620202317"
     from manipcal.mobile import trace as T
     from manipcal.mobile import viz_base as V
     from manipcal.mobile.optiodom import read_session
