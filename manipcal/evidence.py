@@ -250,12 +250,12 @@ def write_geometry_evidence(out: Path, model, x, poses: PoseSet, p_meas: np.ndar
     dict or None
         ``{"plot", "csv", "correlation"}`` (file names in ``out``); None without geometry.
     """
-    from .viz import _import_pyplot
+    from .scene import import_pyplot
 
     ev = geometry_evidence_data(model, x, poses, p_meas)
     if ev is None:
         return None
-    plt = _import_pyplot()
+    plt = import_pyplot()
     split = _splits(poses.n, test, outlier_rows, rows)
     ok = split != "outlier"
     r = float(np.corrcoef(ev["point"][ok], ev["fitted"][ok])[0, 1]) if ok.sum() > 2 else float("nan")
@@ -297,9 +297,9 @@ def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, 
     list of str
         PNG names written.
     """
-    from .viz import _import_pyplot
+    from .scene import import_pyplot
 
-    plt = _import_pyplot()
+    plt = import_pyplot()
     split = _splits(poses.n, test, outlier_rows, rows)
     names, done = [], {}
     for f in findings:

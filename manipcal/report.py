@@ -286,9 +286,9 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
         File names written in ``out`` (the evidence plots left out).
     """
     from .evidence import write_evidence_plots, write_geometry_evidence
-    from .viz import _import_pyplot
+    from .scene import import_pyplot
 
-    plt = _import_pyplot()
+    plt = import_pyplot()
 
     idx = test if len(test) else train
     label = "held-out" if len(test) else "training"

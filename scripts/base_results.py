@@ -3,9 +3,9 @@
     python scripts/base_results.py [--data ../shared/data/optiodom]
 
 For each data set (differential square, differential circular, omni3) one calibration session;
-every method that applies runs on it (manipcal.mobile.trace.calibrate_session, no diagnosis) and
+every method that applies runs on it (manipcal.mobile.session.calibrate_session, no diagnosis) and
 is validated on every other session of that data set and of the other path type
-(trace.validate: mean radial end error with each session's own nominal metadata before, the
+(session.validate: mean radial end error with each session's own nominal metadata before, the
 calibrated geometry after). A method that cannot run says why. Prints Markdown.
 
 Then the comparison with the outside reference (a trace-based least-squares fit on diff/square
@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from manipcal.errors import CalibrationError  # noqa: E402
-from manipcal.mobile import base as B, trace as T  # noqa: E402
+from manipcal.mobile import base as B, session as SS, trace as T  # noqa: E402
 from manipcal.mobile.optiodom import read_session  # noqa: E402
 
 #: (label, calibration session folder, validation folders: same path type, other path type)
@@ -119,19 +119,19 @@ def reference_table(data: Path) -> None:
     print("|---" * (len(REFERENCE) + 2) + "|")
     print("| reference (outside this project) | " + " | ".join(f"{g:.0f} %" for g in REFERENCE.values())
           + " | 0 |")
-    rows = [(m, T.calibrate_session(cal, m, diagnose_effects=False)["spec"])
+    rows = [(m, SS.calibrate_session(cal, m, diagnose_effects=False)["spec"])
             for m in ("trace", "umbmark", "straight")]
     runs = T.runs_from_session(cal, nominal)
     rows.insert(1, ("trace, position residuals only (heading weight 0)",
                     T.calibrate_trace(runs, nominal, heading_weight=0.0).calibrated))
     for label, spec in rows:
-        vs = [T.validate(spec, s, cal_nominal=nominal) for s in sessions]
+        vs = [SS.validate(spec, s, cal_nominal=nominal) for s in sessions]
         margin = min(v["improvement_vs_cal_nominal_pct"] - REFERENCE[v["session"]] for v in vs)
         print(f"| {label} | " + " | ".join(_fmt_gain(v) for v in vs) + f" | {margin:+.2f} |")
-    own_rms = T.validate(rows[0][1], cal)["path_rms_after_mm"]
+    own_rms = SS.validate(rows[0][1], cal)["path_rms_after_mm"]
     for box, bounds in CEILING_BOXES.items():
         margin, gains, off, spec = geometry_ceiling(rows[0][1], nominal, sessions, REFERENCE, bounds)
-        rms = T.validate(spec, cal)["path_rms_after_mm"]
+        rms = SS.validate(spec, cal)["path_rms_after_mm"]
         print(f"| ceiling, {box}: the best wheel geometry chosen on these sessions (D_R - D_L "
               f"{off[0]:+.1f} um, mean D {off[1]:+.0f} um, wheelbase {off[2]:+.0f} um from the "
               f"trace fit; path RMS on {cal.id} {rms:.1f} mm, the fit's {own_rms:.1f}) | "
@@ -156,24 +156,24 @@ def main(argv=None) -> int:
         print("| method | own runs before -> after [mm] | " + " | ".join(
             s.id for s in groups["same"]) + " | mean gain, same path | mean gain, other path |")
         print("|---" * (len(groups["same"]) + 4) + "|")
-        for method in T.METHODS:
+        for method in SS.METHODS:
             try:
-                res = T.calibrate_session(cal, method, diagnose_effects=False)
+                res = SS.calibrate_session(cal, method, diagnose_effects=False)
             except CalibrationError as exc:
                 print(f"| {method} | cannot run: {str(exc).replace(str(cal.path) + ': ', '')} |" + " |" * (len(groups["same"]) + 2))
                 continue
-            own = T.validate(res["spec"], cal)
+            own = SS.validate(res["spec"], cal)
             cells = [f"{own['end_before_mm']:.1f} -> {own['end_after_mm']:.1f}"]
             gains = {}
             for key, sess in groups.items():
-                vs = [T.validate(res["spec"], s) for s in sess]
+                vs = [SS.validate(res["spec"], s) for s in sess]
                 gains[key] = np.mean([v["improvement_pct"] for v in vs])
                 if key == "same":
                     cells += [f"{v['end_before_mm']:.1f} -> {v['end_after_mm']:.1f} "
                               f"({v['improvement_pct']:.1f} %)" for v in vs]
             cells += [f"{gains['same']:.1f} %", f"{gains['other']:.1f} % ({len(groups['other'])} sessions)"]
             print(f"| {method} | " + " | ".join(cells) + " |")
-            ros = T.ros_multipliers(res["spec"], res["nominal"])
+            ros = SS.ros_multipliers(res["spec"], res["nominal"])
             if ros:
                 print("|  ros: " + ", ".join(f"{k} {v:.6f}" for k, v in ros.items())
                       + " |" * (len(groups["same"]) + 3))

@@ -38,7 +38,7 @@ sys.path.insert(0, str(ROOT))
 
 from manipcal.errors import CalibrationError  # noqa: E402
 from manipcal.io import write_text_atomic  # noqa: E402
-from manipcal.mobile import base as B, trace as T  # noqa: E402
+from manipcal.mobile import base as B, session as SS, trace as T  # noqa: E402
 from manipcal.mobile.optiodom import read_session  # noqa: E402
 
 
@@ -70,7 +70,7 @@ def _print_stats(session: str, when: str, st: dict, indent: int = 2):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("session", type=Path)
-    ap.add_argument("--method", choices=T.METHODS, default="trace")
+    ap.add_argument("--method", choices=SS.METHODS, default="trace")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--validate", type=Path, nargs="*", default=[])
     ap.add_argument("--spec", type=Path, help="nominal TOML spec (default: session metadata)")
@@ -84,11 +84,11 @@ def main(argv=None) -> int:
     try:
         session = read_session(a.session)
         spec = B.load_spec(a.spec) if a.spec else None
-        res = T.calibrate_session(session, a.method, spec, diagnose_effects=not a.no_diagnosis)
+        res = SS.calibrate_session(session, a.method, spec, diagnose_effects=not a.no_diagnosis)
         cal, nominal = res.pop("spec"), res.pop("nominal")
         res["session_path"] = str(a.session.resolve())
-        res["calibration"] = T.validate(cal, session, nominal if a.spec else None)
-        res["validation"] = [T.validate(cal, read_session(d), cal_nominal=nominal)
+        res["calibration"] = SS.validate(cal, session, nominal if a.spec else None)
+        res["validation"] = [SS.validate(cal, read_session(d), cal_nominal=nominal)
                              for d in a.validate]
         if a.double_square:
             from manipcal.mobile import double_square as DS
@@ -99,7 +99,7 @@ def main(argv=None) -> int:
     except CalibrationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    ros = T.ros_multipliers(cal, nominal)
+    ros = SS.ros_multipliers(cal, nominal)
     if ros:
         res["ros_diff_drive_controller"] = ros
     print(f"{a.method} on {session.id} ({session.kind}, {len(session.runs)} runs)")

@@ -29,7 +29,7 @@ from manipcal.mobile import simulate_base as SB
 from manipcal.mobile import sweeper as S
 from manipcal.mobile.base import load_spec
 from manipcal.mobile.diagnose import diagnose
-from manipcal.viz import _import_pyplot
+from manipcal.scene import import_pyplot
 
 REPO = Path(__file__).resolve().parents[1]
 SPEC = REPO / "mobile" / "robots" / "sweeper.toml"
@@ -73,7 +73,7 @@ def plot_series(res, path, title, xlabel, exact=None):
 
     ``exact``: optional (alpha (k,), errors (k, 2) [m]) noise-free kinematics to draw dashed.
     """
-    plt = _import_pyplot()
+    plt = import_pyplot()
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     for ax, name, axis, slope, vals in ((axes[0], "x", res.analysis.x, res.slope_x, res.trials.x),
@@ -101,7 +101,7 @@ def plot_series(res, path, title, xlabel, exact=None):
 
 def plot_scatter(res, path, title):
     """End points of every trial, coloured by alpha (seed Fig. 18)."""
-    plt = _import_pyplot()
+    plt = import_pyplot()
 
     fig, ax = plt.subplots(figsize=(5.5, 5))
     for a in np.unique(res.trials.alpha):

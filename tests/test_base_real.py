@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from manipcal.errors import CalibrationError
-from manipcal.mobile import base as B, trace as T
+from manipcal.mobile import base as B, session as SS, trace as T
 from manipcal.mobile.optiodom import read_session
 
 REPO = Path(__file__).resolve().parents[1]
@@ -42,12 +42,12 @@ def test_trace_calibration_transfers_to_other_sessions(june):
     cal = june["230620202317"]
     fit = T.calibrate_trace(T.runs_from_session(cal), B.spec_from_session(cal))
     assert fit.eliminated == []
-    v = T.validate(fit.calibrated, june["230620202042"])
+    v = SS.validate(fit.calibrated, june["230620202042"])
     # Measured on the slices: 65.4 % (the full sessions: 77.8 %); four calibration runs give a
     # noisier fit than ten, and two validation runs a noisier figure (the full session's gain
     # is uncertain by +-6-10 points over its six runs). 55 % keeps a margin for round-off.
     assert v["improvement_pct"] > 55.0, v
-    own = T.validate(fit.calibrated, cal)
+    own = SS.validate(fit.calibrated, cal)
     assert own["end_after_mm"] < 0.35 * own["end_before_mm"]      # measured 22.7 -> 5.4 mm
     # The fit moves the physical parameters by sub-millimetre amounts, well outside their std.
     d = fit.as_dict()
@@ -63,8 +63,8 @@ def test_against_the_reference_baseline(june_full):
     fit = T.calibrate_trace(T.runs_from_session(cal), nominal)
     reference = {"230620202042": 77.0, "230620202144": 85.0, "230620202258": 87.0}
     for sid, ref in reference.items():
-        v = T.validate(fit.calibrated, june[sid], cal_nominal=nominal)
-        own = T.validate(fit.calibrated, june[sid], nominal)
+        v = SS.validate(fit.calibrated, june[sid], cal_nominal=nominal)
+        own = SS.validate(fit.calibrated, june[sid], nominal)
         assert v["improvement_vs_cal_nominal_pct"] == pytest.approx(own["improvement_pct"], rel=1e-12)
         # measured 77.8 / 84.8 / 86.8 %; the reference is printed to whole percent (+-0.5) and
         # no plausible wheel geometry beats it by more than 0.41 points (scripts/base_results.py
@@ -73,7 +73,7 @@ def test_against_the_reference_baseline(june_full):
         lo, hi = v["improvement_vs_cal_nominal_ci95_pct"]
         assert lo < ref < hi                  # six runs: the draw of runs spans several points
     # 230620202042 states the calibration session's nominal values: both baselines coincide
-    v = T.validate(fit.calibrated, june["230620202042"], cal_nominal=nominal)
+    v = SS.validate(fit.calibrated, june["230620202042"], cal_nominal=nominal)
     assert v["end_before_cal_nominal_mm"] == pytest.approx(v["end_before_mm"], rel=1e-12)
 
 
@@ -136,8 +136,8 @@ def test_every_differential_method_on_the_june_squares(june):
     cal = june["230620202317"]
     gains = {}
     for method in ("umbmark", "straight", "trace"):
-        res = T.calibrate_session(cal, method, diagnose_effects=False)
-        gains[method] = T.validate(res["spec"], june["230620202042"])["improvement_pct"]
+        res = SS.calibrate_session(cal, method, diagnose_effects=False)
+        gains[method] = SS.validate(res["spec"], june["230620202042"])["improvement_pct"]
         if method == "straight":
             assert res["variant"]["deviation"] == "heading"
             assert res["wheelbase_m"] == cal.wheelbase_m          # a straight line cannot see it
@@ -152,7 +152,7 @@ def test_validate_reports_radial_error_statistics(june):
     s = june["230620202042"]
     cal = T.calibrate_trace(T.runs_from_session(june["230620202317"]),
                             B.spec_from_session(june["230620202317"])).calibrated
-    v = T.validate(cal, s)
+    v = SS.validate(cal, s)
     rb, ra = np.array(v["radial_before_mm"]), np.array(v["radial_after_mm"])
     assert len(rb) == len(ra) == len(s.runs) == v["stats_after"]["n"]
     assert v["end_before_mm"] == pytest.approx(rb.mean(), rel=1e-12)
@@ -167,7 +167,7 @@ def test_umbmark_and_straight_refuse_an_omni_base(optiodom_slices):
     s = read_session(optiodom_slices / "omni3" / "square" / "221220201934")
     for method in ("umbmark", "straight"):
         with pytest.raises(CalibrationError, match=r"needs a differential drive"):
-            T.calibrate_session(s, method)
+            SS.calibrate_session(s, method)
 
 
 def test_omni3_trace_fits_the_tracked_point_not_mounting_angles(optiodom_slices):
@@ -183,14 +183,14 @@ def test_omni3_trace_fits_the_tracked_point_not_mounting_angles(optiodom_slices)
     # tens of sigma from zero
     assert np.hypot(d["ref_x"]["value"], d["ref_y"]["value"]) > 0.02
     mounts = T.calibrate_trace(runs, nom, T.physical_mask(nom, omni_mount=True))
-    g_new = T.validate(fit.calibrated, other)["improvement_pct"]
-    g_old = T.validate(T.calibrate_trace(runs, nom, T.physical_mask(nom, omni_mount=True) &
+    g_new = SS.validate(fit.calibrated, other)["improvement_pct"]
+    g_old = SS.validate(T.calibrate_trace(runs, nom, T.physical_mask(nom, omni_mount=True) &
                                          ~B.param_space(nom).mask("reference_offset")).calibrated,
                        other)["improvement_pct"]
     # measured on the slices 87.1 % against 78.2 % with mounting angles in place of the offset
     # (full sessions 81.5 / 69.2 %); own runs 19.7 mm mean end error (full: 27.7 mm)
     assert g_new > 75.0 and g_new > g_old + 6.0, (g_new, g_old)
-    assert T.validate(fit.calibrated, cal)["end_after_mm"] < 30.0
+    assert SS.validate(fit.calibrated, cal)["end_after_mm"] < 30.0
     assert mounts.fit.rss <= fit.fit.rss * (1 + 1e-9)     # more parameters fit at least as well
 
 

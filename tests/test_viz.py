@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import manipcal
-from manipcal import viz
+from manipcal import scene, viz
 from manipcal.errors import CalibrationError
 from manipcal.mobile import base as B
 
@@ -118,11 +118,11 @@ def test_static_page_is_self_contained():
 
 def test_colours_span_viridis_and_clip():
     c = viz.colours_from_values([0.0, 0.5, 1.0, 7.0, -1.0], vmax=1.0)
-    np.testing.assert_allclose(c[0], viz._VIRIDIS[0])
-    np.testing.assert_allclose(c[2], viz._VIRIDIS[-1])
-    np.testing.assert_allclose(c[3], viz._VIRIDIS[-1])   # clipped above
-    np.testing.assert_allclose(c[4], viz._VIRIDIS[0])    # clipped below
-    np.testing.assert_allclose(c[1], viz._VIRIDIS[4])    # the middle of the 9-entry table
+    np.testing.assert_allclose(c[0], scene._VIRIDIS[0])
+    np.testing.assert_allclose(c[2], scene._VIRIDIS[-1])
+    np.testing.assert_allclose(c[3], scene._VIRIDIS[-1])   # clipped above
+    np.testing.assert_allclose(c[4], scene._VIRIDIS[0])    # clipped below
+    np.testing.assert_allclose(c[1], scene._VIRIDIS[4])    # the middle of the 9-entry table
 
 
 @pytest.mark.parametrize("p95, target", [(1.9e-3, 0.15), (0.021, 0.3), (3e-6, 0.1)])
@@ -194,7 +194,7 @@ def test_planted_error_is_the_longest_and_top_coloured_vector():
     assert int(np.argmax(length)) == 7
     # float32 positions: a 0.15 m vector to ~1e-7 m
     assert length[7] == pytest.approx(info["magnify"] * 3e-3, rel=1e-5)
-    np.testing.assert_allclose(cols[6 * 7], viz._VIRIDIS[-1], atol=1e-6)
+    np.testing.assert_allclose(cols[6 * 7], scene._VIRIDIS[-1], atol=1e-6)
 
 
 def cli(*args) -> int:
@@ -348,14 +348,14 @@ def test_real_session_scene_reproduces_calibrate_base(tmp_path, optiodom_slices)
     """On real OptiOdom data (the committed slice of 230620202317): the rebuilt calibrated spec
     gives calibrate_base's own figures."""
     SQUARE = optiodom_slices / "diff" / "square" / "230620202317"
-    from manipcal.mobile import trace as T
+    from manipcal.mobile import session as SS
     from manipcal.mobile import viz_base as V
     from manipcal.mobile.optiodom import read_session
 
     session = read_session(SQUARE)
-    res = T.calibrate_session(session, "trace", diagnose_effects=False)
+    res = SS.calibrate_session(session, "trace", diagnose_effects=False)
     cal = res.pop("spec")
-    ref = T.validate(cal, session)            # what calibrate_base.py prints and writes
+    ref = SS.validate(cal, session)            # what calibrate_base.py prints and writes
     doc = {k: res[k] for k in ("method", "session", "wheel_diameters_m", "wheelbase_m", "parameters")}
     doc["session_path"] = str(SQUARE)
     (tmp_path / "base.json").write_text(json.dumps(doc))

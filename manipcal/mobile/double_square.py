@@ -14,7 +14,7 @@ random wheel slip, motion-capture noise) with a TRUE spec that differs from the 
    (:func:`~manipcal.mobile.procedures.umbmark`), ``straight``
    (:func:`~manipcal.mobile.procedures.straight_line` on the legs cut by
    :func:`~manipcal.mobile.procedures.split_run`, the deviation of
-   :data:`manipcal.mobile.trace.STRAIGHT_DEVIATION`), ``trace``
+   :data:`manipcal.mobile.session.STRAIGHT_DEVIATION`), ``trace``
    (:func:`~manipcal.mobile.trace.calibrate_trace`);
 3. ``n_trials`` double squares (:func:`plan_double_square`) are driven with the same nominal
    pulses; each method's odometry predicts their end points, started at the true start pose
@@ -34,6 +34,7 @@ import numpy as np
 from ..errors import CalibrationError
 from . import metrics as MT
 from . import procedures as PR
+from . import session as SS
 from . import trace as T
 from .base import BaseSpec
 from .simulate_base import NoiseModel, Program, simulate_runs
@@ -87,7 +88,7 @@ def calibrate_simulated(runs, nominal: BaseSpec, side_m: float, method: str) -> 
         return PR.umbmark(runs, nominal, side_m).spec
     if method == "straight":
         legs = [g for r in runs for g in PR.split_run(r, nominal) if g.kind == "straight"]
-        return PR.straight_line(legs, nominal, deviation=T.STRAIGHT_DEVIATION).spec
+        return PR.straight_line(legs, nominal, deviation=SS.STRAIGHT_DEVIATION).spec
     if method == "trace":
         return T.calibrate_trace(runs, nominal).calibrated
     raise CalibrationError(f"double square: method {method!r} does not apply to a differential "
@@ -122,7 +123,7 @@ class DoubleSquareResult:
             return {"improvement_pct": v.improvement_pct,
                     "radial_before_mm": (1e3 * MT.radial_error(v.errors_before_m)).tolist(),
                     "radial_after_mm": (1e3 * MT.radial_error(v.errors_after_m)).tolist(),
-                    "stats_before": T._stats_mm(v.before), "stats_after": T._stats_mm(v.after)}
+                    "stats_before": SS._stats_mm(v.before), "stats_after": SS._stats_mm(v.after)}
         return {"n_calibration_per_direction": self.n_calibration, "n_trials": self.n_trials,
                 "methods": {m: one(v) for m, v in self.validations.items()},
                 "true_parameters": one(self.ideal),

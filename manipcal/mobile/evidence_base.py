@@ -127,9 +127,9 @@ def write_base_evidence(folder, runs, spec: B.BaseSpec, findings: list[dict]) ->
     list of str
         The PNG file names written.
     """
-    from ..viz import _import_pyplot
+    from ..scene import import_pyplot
 
-    plt = _import_pyplot()
+    plt = import_pyplot()
     folder = Path(folder)
     names = []
     for ev in base_evidence_data(runs, spec, findings):

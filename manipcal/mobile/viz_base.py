@@ -50,7 +50,7 @@ def calibrated_spec_from_json(doc: dict, nominal: B.BaseSpec, where: str = "cali
     """The calibrated spec of a ``calibrate_base.py`` JSON, rebuilt on the nominal spec.
 
     Uses ``wheel_diameters_m`` (differential drives with wheels ``right, left``: written
-    ``[left, right]``, as ``trace._diameters_out`` does), ``wheelbase_m`` (separation or mean
+    ``[left, right]``, as ``session._diameters_out`` does), ``wheelbase_m`` (separation or mean
     centre distance, :attr:`BaseSpec.wheelbase`) and, when present, the fitted deviations in
     ``parameters`` other than diameters and wheelbase (mounting yaws, wheel positions).
 
@@ -221,10 +221,11 @@ def base_scene(session_dir, calibration_json, html_path=None, *, vis=None, step:
         before/after.
     """
     from ..io import write_text_atomic
-    from ..viz import (_import_meshcat, _legend_html, _swatch, balls_mesh, floor_grid, merge_meshes, nice_magnification,
-                       ribbon_mesh, set_camera, set_mesh, static_visualizer, tubes_mesh)
+    from ..scene import (balls_mesh, floor_grid, import_meshcat, legend_html, merge_meshes,
+                         nice_magnification, ribbon_mesh, set_camera, set_mesh, static_visualizer,
+                         swatch, tubes_mesh)
 
-    _import_meshcat()
+    import_meshcat()
     import meshcat.animation as ma
     import meshcat.geometry as mg
 
@@ -279,17 +280,17 @@ def base_scene(session_dir, calibration_json, html_path=None, *, vis=None, step:
         names = ", ".join(w.name for w in nominal.wheels)
         dn = ", ".join(f"{1e3 * d:.3f}" for d in nominal.diameters)
         dc = ", ".join(f"{1e3 * d:.3f}" for d in calibrated.diameters)
-        rows = [_swatch(GROUND_TRUTH_RGB, f"ground truth (motion capture), {len(paths)} runs"),
-                _swatch(BEFORE_RGB, f"odometry, nominal: D = {dn} mm, L = {1e3 * nominal.wheelbase:.2f} mm; "
+        rows = [swatch(GROUND_TRUTH_RGB, f"ground truth (motion capture), {len(paths)} runs"),
+                swatch(BEFORE_RGB, f"odometry, nominal: D = {dn} mm, L = {1e3 * nominal.wheelbase:.2f} mm; "
                         f"end error mean {info['end_before_mm']:.1f} mm"),
-                _swatch(AFTER_RGB, f"odometry, calibrated ({info['method']}): D = {dc} mm, "
+                swatch(AFTER_RGB, f"odometry, calibrated ({info['method']}): D = {dc} mm, "
                         f"L = {1e3 * calibrated.wheelbase:.2f} mm; end error mean {info['end_after_mm']:.1f} mm")]
         notes = [f"Wheels in order {names}. Odometry starts at each run's true start pose; dots mark the ends, "
                  f"arrows go from each true end to the odometry's end, magnified x{k_mag:g}. Grid 0.25 m.",
                  "Open Controls (right) &rsaquo; Animations: the base follows run 1, the red and blue balls its "
                  "nominal and calibrated odometry."]
         title = f"Base {session.kind} session {session.id}"
-        write_text_atomic(html_path, window.html(_legend_html(title, rows, None, notes), title=title))
+        write_text_atomic(html_path, window.html(legend_html(title, rows, None, notes), title=title))
     return info
 
 
@@ -313,9 +314,9 @@ def plot_base_paths(session, nominal: B.BaseSpec, calibrated: B.BaseSpec, path, 
     title : str, optional
     """
     from ..io import save_png
-    from ..viz import _import_pyplot
+    from ..scene import import_pyplot
 
-    plt = _import_pyplot()
+    plt = import_pyplot()
     paths = session_paths(session, nominal, calibrated)
     groups = [(d, [p for p in paths if p["direction"] == d]) for d in (-1, 1)]
     groups = [(d, g) for d, g in groups if g]
@@ -380,9 +381,9 @@ def plot_end_points(session, nominal: B.BaseSpec, calibrated: B.BaseSpec, path, 
         ``before`` and ``after``: what :func:`end_point_clusters` returns.
     """
     from ..io import save_png
-    from ..viz import _import_pyplot
+    from ..scene import import_pyplot
 
-    plt = _import_pyplot()
+    plt = import_pyplot()
     res = {"before": end_point_clusters(session, nominal), "after": end_point_clusters(session, calibrated)}
     fig, ax = plt.subplots(figsize=(6.6, 6.2))
     for key, rgb, fill in (("before", BEFORE_RGB, "none"), ("after", AFTER_RGB, None)):

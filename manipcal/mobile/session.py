@@ -1,0 +1,252 @@
+"""Session-level orchestration of a base calibration: one OptiOdom session, one method.
+
+:func:`calibrate_session` runs a method on a session (the trace fit of
+:mod:`manipcal.mobile.trace` with the diagnosis of :mod:`manipcal.mobile.diagnose`, or a classic
+procedure of :mod:`manipcal.mobile.procedures`), :func:`validate` replays a calibrated geometry on
+a session's runs, :func:`ros_multipliers` converts a differential calibration for ros. This
+module sits above the fit and the diagnosis, so that neither imports the other's caller.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import CalibrationError
+from . import base as B
+from . import procedures as PR
+from .diagnose import diagnose
+from .trace import (SYNC_WARN_SAMPLES, calibrate_trace, run_errors, runs_from_session,
+                    summarise_errors, sync_offsets)
+
+__all__ = ["METHODS", "STRAIGHT_DEVIATION", "calibrate_session", "validate", "ros_multipliers"]
+
+METHODS = ("trace", "umbmark", "straight", "omni")
+
+#: Which lambda the straight-line method's diameter equations use (``procedures.straight_line``).
+#: The OptiOdom robot steers on its odometry, so a leg is not an arc and the seed's chord angle
+#: (``"chord"``) is biased alike on every leg: on diff/square 230620202317 it gives
+#: D_R / D_L = 1.0056 against UMBmark's 0.9991 and makes the June squares worse (-148 / +21 /
+#: -139 %); half the true heading change of the leg (``"heading"``) holds for any wheel-rate
+#: profile and gives 0.9990 and +76.5 / +92.3 / +79.2 % on 230620202042 / 144 / 258.
+STRAIGHT_DEVIATION = "heading"
+STRAIGHT_WHY = ("legs are not arcs (the robot steers on its odometry), so the seed's chord "
+                "angle is biased; half the true heading change of each leg is used for lambda")
+
+
+def _json_float(v):
+    return None if v is None or not np.isfinite(v) else float(v)
+
+
+def _diameters_out(spec: B.BaseSpec) -> list:
+    """Differential: [left, right]; otherwise file order."""
+    D = spec.diameters
+    if spec.drive == "diff" and [w.name for w in spec.wheels] == ["right", "left"]:
+        return [float(D[1]), float(D[0])]
+    return [float(d) for d in D]
+
+
+def _is_diff(spec: B.BaseSpec) -> bool:
+    return spec.n_wheels == 2 and all(w.kind == "fixed" for w in spec.wheels)
+
+
+def _procedure_findings(findings: list[dict], session, nominal: B.BaseSpec) -> list[dict]:
+    """A procedure's findings with their gain on the calibration session's own runs.
+
+    The corrections are added in the listed order; ``gain_mm`` is the drop of the mean end-point
+    error (radial, odometry from :func:`~manipcal.mobile.trace.start_pose`) of the session's runs when a finding's
+    correction joins the ones before it, ``gain_pct`` the same relative to the nominal error.
+    The findings' error vectors ``x`` are consumed.
+    """
+    runs = runs_from_session(session, nominal)
+    x = np.zeros(len(B.param_space(nominal)))
+
+    def end_mm(xv):
+        return 1e3 * summarise_errors(run_errors(nominal, xv, runs))["end_mean_m"]
+
+    e0 = prev = end_mm(x)
+    out = []
+    for f in findings:
+        x = x + f["x"]
+        cur = end_mm(x)
+        g = {k: v for k, v in f.items() if k != "x"}
+        g["gain_mm"] = prev - cur
+        g["gain_pct"] = 100.0 * (prev - cur) / e0 if e0 > 0 else float("nan")
+        g["gain_metric"] = "mean end-point error of the calibration session's runs"
+        out.append({k: g[k] for k in ("effect", "wheel", "value", "unit", "gain_mm", "gain_pct",
+                                      "gain_metric", "evidence")})
+        prev = cur
+    return out
+
+
+def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = None,
+                      *, diagnose_effects: bool = True) -> dict:
+    """Calibrate a base on one OptiOdom session with one method.
+
+    Parameters
+    ----------
+    session : Session
+    method : {"trace", "umbmark", "straight", "omni"}
+        ``trace``: :func:`calibrate_trace` of the physical parameters plus the diagnosis of
+        :mod:`manipcal.mobile.diagnose`; the others call :mod:`manipcal.mobile.procedures`
+        (``straight`` and ``omni`` on the straight legs / on-the-spot rotations cut by
+        ``procedures.split_run``).
+    spec : BaseSpec, optional
+        Nominal spec (default: from the session metadata).
+    diagnose_effects : bool
+        Run the diagnosis (trace only).
+
+    Returns
+    -------
+    dict
+        ``spec`` (calibrated BaseSpec), ``nominal`` (BaseSpec), ``wheel_diameters_m``,
+        ``wheelbase_m``, ``factors``, ``parameters``, ``findings``, ``rejected``; trace also
+        ``sync_offsets_ms`` (run -> ground truth against ticks, :func:`sync_offsets`) and
+        ``sync_misaligned_runs`` (beyond :data:`SYNC_WARN_SAMPLES`).
+    """
+    if method not in METHODS:
+        raise CalibrationError(f"unknown method {method!r}; expected one of {METHODS}")
+    nominal = spec or B.spec_from_session(session)
+    out = {"method": method, "session": session.id, "findings": [], "rejected": [],
+           "factors": {}, "parameters": {}}
+    if method == "trace":
+        runs = runs_from_session(session, nominal)
+        fit = calibrate_trace(runs, nominal)
+        cal = fit.calibrated
+        out["parameters"] = fit.as_dict()
+        out["eliminated"] = fit.eliminated
+        dt = float(np.median(np.concatenate([np.diff(r.t) for r in session.runs])))
+        lag = sync_offsets(nominal, fit.x_full, runs)
+        out["sync_offsets_ms"] = {r.name: float(1e3 * dt * a) for r, a in zip(session.runs, lag)}
+        out["sync_misaligned_runs"] = [r.name for r, a in zip(session.runs, lag)
+                                       if abs(a) > SYNC_WARN_SAMPLES]
+        if diagnose_effects and len(runs) >= 2:
+            d = diagnose(runs, nominal)
+            out["findings"] = d.findings
+            out["rejected"] = [{k: r.get(k) for k in ("effect", "wheel", "cv_mm", "rel_gain",
+                                                      "p", "z", "reason")} for r in d.rejected]
+            out["cv_path_rms_mm"] = {"nominal": d.cv_nominal_mm, "final": d.cv_final_mm}
+    elif method in ("umbmark", "straight") and not _is_diff(nominal):
+        raise CalibrationError(f"{session.path}: method {method!r} needs a differential drive (two "
+                               f"fixed wheels); the session is {session.kind!r}")
+    elif method == "umbmark":
+        if session.side_m is None:
+            raise CalibrationError(f"{session.path}: UMBmark needs the square side L in the metadata")
+        res = PR.umbmark(session.runs, nominal, session.side_m)
+        cal = res.spec
+        out["factors"] = {"E_d": res.E_d, "E_b": res.E_b, "alpha_rad": res.alpha_rad,
+                          "beta_rad": res.beta_rad}
+        out["findings"] = _procedure_findings(res.findings(nominal), session, nominal)
+    else:
+        segs = [s for r in session.runs for s in PR.split_run(r, nominal)]
+        straight = [s for s in segs if s.kind == "straight"]
+        rotation = [s for s in segs if s.kind == "rotation"]
+        if not straight:
+            raise CalibrationError(f"{session.path}: no straight legs found for method {method!r}")
+        if method == "straight":
+            res = PR.straight_line(straight, nominal, deviation=STRAIGHT_DEVIATION)
+            out["factors"] = {"F_lat": res.F_lat, "F_lon": res.F_lon, "lambda_rad": res.lambda_rad}
+            out["findings"] = _procedure_findings(res.findings(nominal), session, nominal)
+            out["not_measured"] = [{"effect": "wheelbase", "why": "a straight line does not "
+                                    "turn; the wheelbase stays nominal"}]
+            out["variant"] = {"deviation": STRAIGHT_DEVIATION, "wheelbase": "nominal",
+                              "runs": "straight legs of the session's runs (procedures.split_run)",
+                              "why": STRAIGHT_WHY}
+        else:
+            res = PR.omni_calibration(straight, nominal, rotation)
+            out["factors"] = {k: {"F_lat": v.F_lat, "F_lon": v.F_lon, "lambda_rad": v.lambda_rad,
+                                  "n_runs": v.n_runs} for k, v in res.straight.items()}
+        cal = res.spec
+        out["n_segments"] = {"straight": len(straight), "rotation": len(rotation)}
+    out["spec"] = cal
+    out["nominal"] = nominal
+    out["wheel_diameters_m"] = _diameters_out(cal)
+    out["wheelbase_m"] = cal.wheelbase
+    return out
+
+
+def _stats_mm(st) -> dict:
+    """:class:`manipcal.mobile.metrics.ErrorStats` as a JSON-ready dict, lengths in mm."""
+    return {"n": st.n, "mean_mm": 1e3 * st.mean_m, "std_mm": 1e3 * st.std_m,
+            "min_mm": 1e3 * st.min_m, "max_mm": 1e3 * st.max_m, "skewness": st.skewness,
+            "kurtosis": st.kurtosis, "skewness_z": _json_float(st.skewness_z),
+            "kurtosis_z": _json_float(st.kurtosis_z), "normal_seed002": st.normal_seed002,
+            "normal_seed001": st.normal_seed001}
+
+
+def validate(cal_spec: B.BaseSpec, session, nominal: B.BaseSpec | None = None, *,
+             cal_nominal: B.BaseSpec | None = None) -> dict:
+    """End-point error and path RMS of a session's runs, nominal (its own metadata) vs calibrated.
+
+    The end-point error of a run is the radial error of seed 002 eq. (18) (seed 001 eq. 10) of
+    the odometry started at :func:`~manipcal.mobile.trace.start_pose`; ``improvement_pct`` is the mean error
+    improvement index of eq. (19) (seed 001 eq. 11) with its paired bootstrap interval over
+    runs (:func:`manipcal.mobile.metrics.improvement_interval`); ``stats_before`` /
+    ``stats_after`` hold the std, skewness (eq. 22), kurtosis (eq. 21) and both normality
+    criteria (:func:`manipcal.mobile.metrics.error_stats`) of the per-run radial errors.
+
+    Two *before* baselines answer two questions. The session's own metadata: how much better
+    is the odometry than what the robot ran with that day. ``cal_nominal`` (the nominal of the
+    calibration session): how much the calibration gains over one fixed nominal model of the
+    robot. They differ when sessions state different nominal values (OptiOdom's June squares:
+    ``Li`` 0.2 / 0.205 m, ``Di`` 84 / 85 mm); the outside reference figures of the diff square
+    calibration use the second (docs/base_results.md).
+
+    Parameters
+    ----------
+    cal_spec : BaseSpec
+        Calibrated geometry.
+    session : Session
+    nominal : BaseSpec, optional
+        Baseline of ``improvement_pct`` (default: the session's own metadata).
+    cal_nominal : BaseSpec, optional
+        Second baseline; adds ``end_before_cal_nominal_mm``, ``improvement_vs_cal_nominal_pct``
+        and its interval.
+
+    Returns
+    -------
+    dict
+        ``session``, ``end_before_mm``, ``end_after_mm``, ``improvement_pct`` (of the mean
+        end-point error), ``improvement_ci95_pct`` ([low, high], ``None`` for one run),
+        ``path_rms_before_mm``, ``path_rms_after_mm``, ``n_runs``,
+        ``radial_before_mm`` and ``radial_after_mm`` (per run, shape (n_runs,)),
+        ``stats_before``, ``stats_after`` (see :func:`_stats_mm`; ``None`` for a single run),
+        and the ``cal_nominal`` keys above when it is given.
+    """
+    from . import metrics as MT
+
+    nominal = nominal or B.spec_from_session(session)
+    zero = np.zeros(len(B.param_space(cal_spec)))
+
+    def radial(spec):
+        errs = run_errors(spec, zero, runs_from_session(session, spec))
+        return errs, np.array([e["end_m"] for e in errs])
+
+    eb, rb = radial(nominal)
+    ea, ra = radial(cal_spec)
+    before, after = summarise_errors(eb), summarise_errors(ea)
+    two = len(rb) >= 2
+    out = {"session": session.id, "n_runs": before["n_runs"],
+           "end_before_mm": 1e3 * before["end_mean_m"], "end_after_mm": 1e3 * after["end_mean_m"],
+           "improvement_pct": MT.improvement_index(rb, ra),
+           "improvement_ci95_pct": list(MT.improvement_interval(rb, ra)) if two else None,
+           "path_rms_before_mm": 1e3 * before["path_rms_mean_m"],
+           "path_rms_after_mm": 1e3 * after["path_rms_mean_m"],
+           "radial_before_mm": (1e3 * rb).tolist(), "radial_after_mm": (1e3 * ra).tolist(),
+           "stats_before": _stats_mm(MT.error_stats(rb)) if two else None,
+           "stats_after": _stats_mm(MT.error_stats(ra)) if two else None}
+    if cal_nominal is not None:
+        _, rc = radial(cal_nominal)
+        out["end_before_cal_nominal_mm"] = 1e3 * float(rc.mean())
+        out["improvement_vs_cal_nominal_pct"] = MT.improvement_index(rc, ra)
+        out["improvement_vs_cal_nominal_ci95_pct"] = (list(MT.improvement_interval(rc, ra))
+                                                      if two else None)
+    return out
+
+
+def ros_multipliers(cal_spec: B.BaseSpec, nominal: B.BaseSpec) -> dict | None:
+    """ros ``diff_drive_controller`` multipliers (calibrated / nominal), differential only."""
+    names = [w.name for w in nominal.wheels]
+    if nominal.drive != "diff" or names != ["right", "left"]:
+        return None
+    return {"wheel_separation_multiplier": cal_spec.wheelbase / nominal.wheelbase,
+            "left_wheel_radius_multiplier": cal_spec.diameters[1] / nominal.diameters[1],
+            "right_wheel_radius_multiplier": cal_spec.diameters[0] / nominal.diameters[0]}
