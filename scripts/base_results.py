@@ -139,14 +139,85 @@ def reference_table(data: Path) -> None:
     print("\nBrackets: 95 % paired bootstrap interval of the gain over the session's 6 runs.")
 
 
+#: The two months of differential squares: calibration session -> validated sessions (the
+#: December ones were never used to choose anything; the June ones were, by the first session).
+MONTHS = {"June": ("230620202317", ("230620202042", "230620202144", "230620202258")),
+          "December": ("231220200029", ("231220200040", "231220200045", "231220200048"))}
+
+
+def months_table(data: Path) -> None:
+    """Print the gains of every differential method on both months' squares (own metadata as
+    the baseline), the trace fit's setup and what it was chosen on, and the geometry ceiling."""
+    folder = data / "diff" / "square"
+    for month, (cal_id, val_ids) in MONTHS.items():
+        cal = read_session(folder / cal_id)
+        vals = [read_session(folder / v) for v in val_ids]
+        print(f"\n### {month}: calibrated on {cal_id} ({len(cal.runs)} runs), validated on "
+              f"{' / '.join(val_ids)}\n")
+        print("| method | chosen on | own runs before -> after [mm] | " + " | ".join(val_ids)
+              + " | mean |")
+        print("|---" * (len(val_ids) + 4) + "|")
+        for method, kw in (("trace", {}), ("trace, module defaults", {"tune": False}),
+                           ("umbmark", {}), ("straight", {})):
+            res = SS.calibrate_session(cal, method.split(",")[0], diagnose_effects=False, **kw)
+            where = (res["setup"]["label"] + f" (CV on {res['setup']['chosen_on']})"
+                     if "scores" in res.get("setup", {}) else
+                     "defaults picked on the June validation sessions" if kw else
+                     "no hyper-parameter" if method == "umbmark" else
+                     "principle (STRAIGHT_DEVIATION), checked on the calibration session")
+            own = SS.validate(res["spec"], cal)
+            g = [SS.validate(res["spec"], v)["improvement_pct"] for v in vals]
+            print(f"| {method} | {where} | {own['end_before_mm']:.1f} -> {own['end_after_mm']:.1f} | "
+                  + " | ".join(f"{x:.1f} %" for x in g) + f" | {np.mean(g):.1f} % |")
+        for label, objective in (("the best worst session", np.min), ("the best mean", np.mean)):
+            gains = geometry_oracle(cal, vals, objective)
+            print(f"| ceiling: wheel geometry with {label}, chosen on the validated sessions (an "
+                  f"oracle) | validated sessions | | " + " | ".join(f"{x:.1f} %" for x in gains)
+                  + f" | {np.mean(gains):.1f} % |")
+
+
+def geometry_oracle(cal, vals, objective, *, seed: int = 0) -> list:
+    """Gains [%] on ``vals`` of the wheel geometry (D_R, D_L, wheelbase) that maximises
+    ``objective`` of those gains, searched by differential evolution within +-0.4 mm / +-0.4 mm
+    / +-6 mm of the trace fit's defaults on ``cal`` (an oracle: it reads the validated
+    sessions; own metadata as the baseline)."""
+    from scipy.optimize import differential_evolution
+
+    nominal = B.spec_from_session(cal)
+    P = len(B.param_space(nominal))
+    data = []
+    for v in vals:
+        vn = B.spec_from_session(v)
+        runs = T.runs_from_session(v, vn)
+        data.append((runs, np.mean([e["end_m"] for e in T.run_errors(vn, np.zeros(P), runs)])))
+    z0 = T.calibrate_trace(T.runs_from_session(cal, nominal), nominal).x_full[:3]
+
+    def gains(z):
+        x = np.zeros(P)
+        x[:3] = z
+        spec = B.apply(nominal, x)
+        return [100 * (1 - np.mean([e["end_m"] for e in T.run_errors(spec, np.zeros(P), r)]) / e0)
+                for r, e0 in data]
+
+    box = [(z0[0] - 4e-4, z0[0] + 4e-4), (z0[1] - 4e-4, z0[1] + 4e-4), (z0[2] - 6e-3, z0[2] + 6e-3)]
+    res = differential_evolution(lambda z: -objective(gains(z)), bounds=box, seed=seed,
+                                 maxiter=40, popsize=12, tol=1e-6, polish=False)
+    return gains(res.x)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", type=Path, default=ROOT / ".." / "shared" / "data" / "optiodom")
     ap.add_argument("--reference", action="store_true",
                     help="only the comparison with the outside reference")
+    ap.add_argument("--months", action="store_true",
+                    help="only the June and December squares, every differential method")
     a = ap.parse_args(argv)
     if a.reference:
         reference_table(a.data)
+        return 0
+    if a.months:
+        months_table(a.data)
         return 0
     for label, cal_dir, same, other in PLAN:
         cal = read_session(a.data / cal_dir)

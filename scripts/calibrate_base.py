@@ -75,6 +75,9 @@ def main(argv=None) -> int:
     ap.add_argument("--validate", type=Path, nargs="*", default=[])
     ap.add_argument("--spec", type=Path, help="nominal TOML spec (default: session metadata)")
     ap.add_argument("--no-diagnosis", action="store_true", help="trace: skip the diagnosis")
+    ap.add_argument("--no-tuning", action="store_true",
+                    help="trace: use the module defaults instead of choosing the residual, heading "
+                         "weight and extra effects by CV on the calibration session")
     ap.add_argument("--double-square", action="store_true",
                     help="differential: validate every method on the simulated double square")
     ap.add_argument("--plots", type=Path, default=None,
@@ -84,7 +87,8 @@ def main(argv=None) -> int:
     try:
         session = read_session(a.session)
         spec = B.load_spec(a.spec) if a.spec else None
-        res = SS.calibrate_session(session, a.method, spec, diagnose_effects=not a.no_diagnosis)
+        res = SS.calibrate_session(session, a.method, spec, diagnose_effects=not a.no_diagnosis,
+                                   tune=not a.no_tuning)
         cal, nominal = res.pop("spec"), res.pop("nominal")
         res["session_path"] = str(a.session.resolve())
         res["calibration"] = SS.validate(cal, session, nominal if a.spec else None)
@@ -106,6 +110,11 @@ def main(argv=None) -> int:
     print(f"  wheel_diameters_m: {np.round(res['wheel_diameters_m'], 6).tolist()}"
           + ("  [left, right]" if ros else ""))
     print(f"  wheelbase_m: {res['wheelbase_m']:.6f}")
+    if "setup" in res:
+        st = res["setup"]
+        print(f"  setup: {st['label']} (chosen on {st['chosen_on']}"
+              + (f", {st['n_folds']}-fold CV end-point error {st['scores'][0]['cv_end_mm']:.2f} mm"
+                 if "scores" in st else "") + ")")
     for name, p in res.get("parameters", {}).items():
         print(f"  {name:18s} {p['value']:+.6g} +- {p['std']:.2g} {p['unit']}")
     for k, v in res["factors"].items():

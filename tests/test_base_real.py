@@ -138,12 +138,18 @@ def test_every_differential_method_on_the_june_squares(june):
     for method in ("umbmark", "straight", "trace"):
         res = SS.calibrate_session(cal, method, diagnose_effects=False)
         gains[method] = SS.validate(res["spec"], june["230620202042"])["improvement_pct"]
+        if method == "trace":
+            # chosen on the calibration runs alone, and the JSON says so
+            assert res["setup"]["chosen_on"] == "230620202317" and res["setup"]["scores"]
+            assert res["setup"]["setup"]["mode"] == "end"
         if method == "straight":
             assert res["variant"]["deviation"] == "heading"
             assert res["wheelbase_m"] == cal.wheelbase_m          # a straight line cannot see it
-    # measured on the slices: umbmark 80.1, straight (heading) 59.4, trace 65.4 % (full
-    # sessions 80.1 / 76.5 / 77.8 %); with the seed's chord angle the straight method made the
-    # full June squares worse (-148 %), so 50 % on every method keeps the variants apart
+    # measured on the slices: umbmark 80.1, straight (heading) 59.4, trace 80.1 % (its setup
+    # chosen by CV on the four calibration runs: end-point residuals; the path residuals of the
+    # module defaults give 65.4 %); full sessions 80.1 / 76.5 / 80.0 %. With the seed's chord
+    # angle the straight method made the full June squares worse (-148 %), so 50 % on every
+    # method keeps the variants apart
     for method, g in gains.items():
         assert g > 50.0, (method, g)
 

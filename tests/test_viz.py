@@ -353,7 +353,7 @@ def test_real_session_scene_reproduces_calibrate_base(tmp_path, optiodom_slices)
     from manipcal.mobile.optiodom import read_session
 
     session = read_session(SQUARE)
-    res = SS.calibrate_session(session, "trace", diagnose_effects=False)
+    res = SS.calibrate_session(session, "trace", diagnose_effects=False, tune=False)
     cal = res.pop("spec")
     ref = SS.validate(cal, session)            # what calibrate_base.py prints and writes
     doc = {k: res[k] for k in ("method", "session", "wheel_diameters_m", "wheelbase_m", "parameters")}

@@ -13,6 +13,7 @@ import numpy as np
 from ..errors import CalibrationError
 from . import base as B
 from . import procedures as PR
+from . import tuning as TU
 from .diagnose import diagnose
 from .trace import (SYNC_WARN_SAMPLES, calibrate_trace, run_errors, runs_from_session,
                     summarise_errors, sync_offsets)
@@ -22,11 +23,14 @@ __all__ = ["METHODS", "STRAIGHT_DEVIATION", "calibrate_session", "validate", "ro
 METHODS = ("trace", "umbmark", "straight", "omni")
 
 #: Which lambda the straight-line method's diameter equations use (``procedures.straight_line``).
-#: The OptiOdom robot steers on its odometry, so a leg is not an arc and the seed's chord angle
-#: (``"chord"``) is biased alike on every leg: on diff/square 230620202317 it gives
-#: D_R / D_L = 1.0056 against UMBmark's 0.9991 and makes the June squares worse (-148 / +21 /
-#: -139 %); half the true heading change of the leg (``"heading"``) holds for any wheel-rate
-#: profile and gives 0.9990 and +76.5 / +92.3 / +79.2 % on 230620202042 / 144 / 258.
+#: Chosen by principle: the seed's chord angle (``"chord"``) is half the heading change only
+#: on an arc, and the OptiOdom robot steers on its odometry, so its legs are not arcs; half the
+#: true heading change of the leg (``"heading"``) holds for any wheel-rate profile
+#: (``tests/test_procedures.py`` checks both on arcs). Checked on the calibration session only:
+#: on diff/square 230620202317 the chord variant gives D_R / D_L = 1.0056 where UMBmark on the
+#: same runs gives 0.9991, the heading variant 0.9990. (The validation sessions were looked at
+#: too, in the first session -- the chord variant makes them worse, -148 / +21 / -139 % -- but
+#: the choice does not rest on them.)
 STRAIGHT_DEVIATION = "heading"
 STRAIGHT_WHY = ("legs are not arcs (the robot steers on its odometry), so the seed's chord "
                 "angle is biased; half the true heading change of each leg is used for lambda")
@@ -78,7 +82,7 @@ def _procedure_findings(findings: list[dict], session, nominal: B.BaseSpec) -> l
 
 
 def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = None,
-                      *, diagnose_effects: bool = True) -> dict:
+                      *, diagnose_effects: bool = True, tune: bool = True) -> dict:
     """Calibrate a base on one OptiOdom session with one method.
 
     Parameters
@@ -92,7 +96,14 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
     spec : BaseSpec, optional
         Nominal spec (default: from the session metadata).
     diagnose_effects : bool
-        Run the diagnosis (trace only).
+        Run the diagnosis (trace only). The diagnosis explains the path (its own residuals and
+        acceptance rule, :mod:`manipcal.mobile.diagnose`); the calibration is the fit of the
+        setup below.
+    tune : bool
+        Trace only: choose the fit's hyper-parameters (residual, heading weight, extra
+        effects) by grouped CV of the end-point error on this session's runs
+        (:func:`manipcal.mobile.tuning.select_setup`; reported under ``setup``); without it the
+        module defaults of :mod:`manipcal.mobile.trace` are used.
 
     Returns
     -------
@@ -109,7 +120,14 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
            "factors": {}, "parameters": {}}
     if method == "trace":
         runs = runs_from_session(session, nominal)
-        fit = calibrate_trace(runs, nominal)
+        if tune and len(runs) >= 2:
+            sel = TU.select_setup(runs, nominal)
+            setup, out["setup"] = sel.setup, sel.as_dict()
+        else:
+            setup = TU.default_setup(nominal)
+            out["setup"] = {"setup": setup.as_dict(), "label": setup.label,
+                            "chosen_on": "module defaults (manipcal.mobile.trace), no selection"}
+        fit = calibrate_trace(runs, nominal, setup.mask(nominal), **setup.fit_kwargs())
         cal = fit.calibrated
         out["parameters"] = fit.as_dict()
         out["eliminated"] = fit.eliminated

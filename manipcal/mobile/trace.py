@@ -11,6 +11,10 @@ Two residuals are available:
     Accumulated pose error ``pose_odo(t_k) - pose_gt(t_k)`` every ``window`` samples. This is
     what the end-point and path metrics measure; the residuals are strongly correlated (errors
     accumulate), which the diagnosis accounts for (see :mod:`manipcal.mobile.diagnose`).
+``"end"``
+    The pose error of the last sample of each run only: the end-point error that the
+    validation reports (:func:`manipcal.mobile.session.validate`), the information UMBmark
+    uses. ``window`` is ignored.
 ``"segment"``
     Relative displacement over consecutive windows of ``window`` samples, expressed in the
     frame of the window's start pose, odometry against ground truth:
@@ -21,16 +25,15 @@ Heading enters as ``heading_weight * dtheta`` [m]: a heading error dtheta over a
 moves the end point by about d dtheta; in ``"path"`` mode the heading error is already felt by
 every later position residual, so it only needs a small weight of its own.
 
-**Choice, by results** (calibrate on the OptiOdom diff/square session 230620202317, mean
-end-point error of the three other June square sessions, each against its own metadata,
-nominal -> calibrated; docs/base_results.md has both baselines): path, window 20, heading
-weight 0.1 m/rad: 77.8 / 94.3 / 85.5 % (mean 85.9 %); heading weight 1: 80.7 / 90.5 / 76.4 %
-(82.5 %); segment residuals: window 10: 77.4 %, window 5: 54.7 %, window 40: -21.4 %. These
-defaults were picked on those validation sessions; the leave-one-run-out CV of the
-calibration session alone would pick a heavier heading weight (1 m/rad: 4.68 mm against 5.51),
-which transfers worse. Position residuals only (0) give 77.5 / 85.1 / 87.0 % against the
-calibration session's nominal: the outside reference's figures. Defaults ``MODE = "path"``,
-``WINDOW = 20`` (1 s at 20 Hz), ``HEADING_WEIGHT = 0.1`` m/rad.
+**Where the defaults come from.** ``MODE = "path"``, ``WINDOW = 20`` (1 s at 20 Hz) and
+``HEADING_WEIGHT = 0.1`` m/rad are the residual of the base diagnosis (which explains the path,
+:mod:`manipcal.mobile.diagnose`) and of :func:`calibrate_trace` called without one. The first
+session picked them on the June validation sessions (calibrate 230620202317, gains on 2042 /
+2144 / 2258: 77.8 / 94.3 / 85.5 %), which is tuning on what is reported; a session calibration
+no longer uses them: :func:`manipcal.mobile.session.calibrate_session` chooses the residual
+(path or end point), the heading weight and the extra effects by grouped CV of the end-point
+error on the calibration session's runs alone (:mod:`manipcal.mobile.tuning`; the choices and
+their figures on both months are in docs/base_results.md).
 """
 from __future__ import annotations
 
@@ -113,11 +116,12 @@ def physical_mask(spec: B.BaseSpec, *, crab: bool = False, omni_mount: bool = Fa
     * **omni wheels**: the tracked-point offset ``ref_x, ref_y`` (where the motion-capture
       body sits against the wheels' centre). Per-wheel mounting angles only with
       ``omni_mount=True``. Chosen by leave-one-run-out cross-validation of the end-point error
-      on omni3/square 221220201934 (11 runs): diameters + centre distance + mounting angles
+      on the calibration session omni3/square 221220201934 (11 runs) alone: diameters + centre distance + mounting angles
       52.4 mm, + offset as well 34.8 mm, diameters + centre distance + offset 33.1 mm (the
       offset comes out at (-28, -33) mm; the diagnosis accepts it at 6.4 jackknife sigma).
-      Without the offset, the mounting angles (up to 20 mrad) stand in for it and do not
-      transfer: on the other square session 69.2 % gain with them against 81.5 % without.
+      Without the offset, the mounting angles (up to 20 mrad) stand in for it (seen afterwards
+      on the other square session: 69.2 % gain with them against 81.5 % without). A session
+      calibration chooses among these by the same CV (:mod:`manipcal.mobile.tuning`).
     """
     space = B.param_space(spec)
     m = space.mask(["wheel_diameter", "wheelbase"])
@@ -153,8 +157,8 @@ def _run_residual(spec, x_full, run: RunData, mode, window, heading_weight, with
     out = B.odometry(spec, x_full, run.dphi, start_pose(run), with_jac=with_jac)
     pose, dpose = out if with_jac else (out, None)
     gt = run.pose
-    if mode == "path":
-        idx = np.arange(window, len(gt), window)
+    if mode in ("path", "end"):
+        idx = np.arange(window, len(gt), window) if mode == "path" else np.zeros(0, dtype=int)
         if idx.size == 0 or idx[-1] != len(gt) - 1:
             idx = np.append(idx, len(gt) - 1)
         e = pose[idx] - gt[idx]
@@ -166,7 +170,7 @@ def _run_residual(spec, x_full, run: RunData, mode, window, heading_weight, with
         J[:, 2] *= heading_weight
         return r, J.reshape(-1, J.shape[-1])
     if mode != "segment":
-        raise CalibrationError(f"unknown residual mode {mode!r}; expected 'segment' or 'path'")
+        raise CalibrationError(f"unknown residual mode {mode!r}; expected 'path', 'end' or 'segment'")
     a = np.arange(0, len(gt) - 1, window)
     b = np.minimum(a + window, len(gt) - 1)
 
@@ -267,7 +271,8 @@ class TraceFit:
 
 def calibrate_trace(runs, spec: B.BaseSpec, mask: np.ndarray | None = None, *,
                     x_fixed: np.ndarray | None = None, mode: str = MODE,
-                    window: int = WINDOW, heading_weight: float = HEADING_WEIGHT) -> TraceFit:
+                    window: int = WINDOW, heading_weight: float = HEADING_WEIGHT,
+                    hold_mean_diameter: bool = False) -> TraceFit:
     """Fit error parameters to whole runs by Levenberg-Marquardt.
 
     Parameters
@@ -284,6 +289,12 @@ def calibrate_trace(runs, spec: B.BaseSpec, mask: np.ndarray | None = None, *,
         ones start from them.
     mode, window, heading_weight
         Residual definition, see the module docstring.
+    hold_mean_diameter : bool
+        Keep the mean of the fitted wheel diameters at its start value, as UMBmark does: the
+        last fitted diameter moves against the others and is not reported in ``space``. The end
+        point of a closed run (a square, a circle) does not see a common scale of the diameters
+        and the wheel positions (the scaled path closes the same), so an end-point fit leaves
+        that direction to the noise (on simulated closed runs it drifts by centimetres).
 
     Returns
     -------
@@ -291,9 +302,19 @@ def calibrate_trace(runs, spec: B.BaseSpec, mask: np.ndarray | None = None, *,
     """
     full = B.param_space(spec)
     P = len(full)
-    mask = physical_mask(spec) if mask is None else np.asarray(mask, dtype=bool)
+    mask = physical_mask(spec) if mask is None else np.asarray(mask, dtype=bool).copy()
     x0 = np.zeros(P) if x_fixed is None else np.asarray(x_fixed, dtype=float).copy()
+    held = None
+    if hold_mean_diameter:
+        dia = np.flatnonzero(mask & full.mask("wheel_diameter"))
+        if dia.size >= 2:
+            held = dia[-1]
+            mask[held] = False
     E = _fixed_yaw_tie(spec, mask)
+    if held is not None:
+        for j, f in enumerate(np.flatnonzero(mask)):
+            if full.params[f].effect == "wheel_diameter":
+                E[held, j] = -1.0          # d_i up, the held wheel down: the mean stays
     sub = full.subset(mask)
     kw = dict(mode=mode, window=window, heading_weight=heading_weight)
     _, J0 = residuals(spec, x0, runs, with_jac=True, **kw)

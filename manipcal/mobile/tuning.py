@@ -1,0 +1,203 @@
+"""Hyper-parameters of the trace fit, chosen on the calibration session only.
+
+What the trace fit of :mod:`manipcal.mobile.trace` needs besides the data -- the residual
+(``mode``: accumulated path errors every ``window`` samples or the end point only), the weight
+of heading against position (``heading_weight``) and which effects beyond the wheel diameters
+and the wheelbase it fits (a differential drive's crab angle, the tracked-point offset, an omni
+wheel's mounting angles) -- is chosen here by grouped cross-validation **on the calibration
+session's runs alone** (a run is a group: a held-out run is never seen by the fit). No other
+session is read, so every session validated afterwards is data nothing was tuned on.
+
+**The score is what is reported**: the mean end-point error (radial error of the last sample,
+odometry started at :func:`manipcal.mobile.trace.start_pose`) of the held-out runs. The path
+error is not the score because on the OptiOdom data the two disagree: on the December
+differential squares (231220200029) the path residuals give a held-out end-point error of
+26.9 mm, the end-point residuals 9.5 mm (docs/base_results.md). A fit is judged by the error it
+is asked to make small.
+
+**Fixed by principle, not searched**: ``window = 20`` samples (1 s at the OptiOdom 20 Hz) for
+the path residual. Successive path residuals are strongly correlated (the error accumulates),
+so a denser sampling adds little information and a sparser one little bias; on the June
+calibration session the CV end-point error moves by 0.2 mm between windows 5 and 50 (5.55 /
+5.51 / 5.33 mm), below the run-to-run scatter. The candidate heading weights span the range in
+which heading and position carry comparable weight for the OptiOdom runs (0: position only, as
+the OptiOdom authors fit; 1 m/rad: a heading error counts like a position error of a run of
+1 m, the scale of the 0.75-1.7 m squares; 0.1 m/rad between them).
+
+Why not nested CV: the chosen setup's own CV score is not what is reported. The reported
+figures are the other sessions' (never read here), so the selection needs one level of
+cross-validation only; the CV score of each candidate is written out (``scores``) to show how
+clear the choice was.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from sklearn.model_selection import GroupKFold
+
+from ..errors import CalibrationError
+from . import base as B
+from . import trace as T
+
+__all__ = ["TraceSetup", "candidate_setups", "default_setup", "cv_end_error", "select_setup", "Selection",
+           "WINDOW", "HEADING_WEIGHTS", "N_FOLDS"]
+
+#: Path-residual spacing [samples], fixed by principle (module docstring).
+WINDOW = 20
+#: Candidate heading weights [m/rad] (module docstring).
+HEADING_WEIGHTS = (0.0, 0.1, 1.0)
+#: Grouped folds of the selection (at most the number of runs).
+N_FOLDS = 5
+
+
+@dataclass(frozen=True)
+class TraceSetup:
+    """One candidate hyper-parameter setting of the trace fit.
+
+    Attributes
+    ----------
+    mode : str
+        ``"path"`` or ``"end"`` (:func:`manipcal.mobile.trace.residuals`).
+    heading_weight : float [m/rad]
+    extra : tuple of str
+        Effects fitted beyond the wheel diameters and the wheelbase: ``"crab"`` (fixed wheels:
+        common mounting yaw), ``"reference_offset"``, ``"wheel_mount_angle"`` (omni wheels).
+    window : int [samples]
+    """
+
+    mode: str
+    heading_weight: float
+    extra: tuple = ()
+    window: int = WINDOW
+
+    @property
+    def label(self) -> str:
+        ex = " + " + " + ".join(self.extra) if self.extra else ""
+        return f"{self.mode} residuals, heading weight {self.heading_weight:g} m/rad{ex}"
+
+    def mask(self, spec: B.BaseSpec) -> np.ndarray:
+        """Mask over :func:`manipcal.mobile.base.param_space` of the fitted parameters."""
+        m = T.physical_mask(spec, crab="crab" in self.extra,
+                            omni_mount="wheel_mount_angle" in self.extra)
+        space = B.param_space(spec)
+        off = space.mask("reference_offset")
+        return (m | off) if "reference_offset" in self.extra else (m & ~off)
+
+    def fit_kwargs(self) -> dict:
+        """Keyword arguments of :func:`manipcal.mobile.trace.calibrate_trace`; end-point
+        residuals hold the mean diameter (closed runs do not see it)."""
+        return {"mode": self.mode, "window": self.window, "heading_weight": self.heading_weight,
+                "hold_mean_diameter": self.mode == "end"}
+
+    def as_dict(self) -> dict:
+        d = asdict(self)
+        d["extra"] = list(self.extra)
+        return d
+
+
+def candidate_setups(spec: B.BaseSpec) -> list[TraceSetup]:
+    """Residual modes x heading weights x extra effects for the base's drive type.
+
+    Fixed wheels (differential): extras none, crab, offset, both. Omni wheels: none, offset,
+    mounting angles, both.
+    """
+    fixed = all(w.kind == "fixed" for w in spec.wheels)
+    other = "crab" if fixed else "wheel_mount_angle"
+    extras = [(), (other,), ("reference_offset",), (other, "reference_offset")]
+    return [TraceSetup(mode, hw, ex) for mode in ("path", "end") for hw in HEADING_WEIGHTS
+            for ex in extras]
+
+
+def default_setup(spec: B.BaseSpec) -> TraceSetup:
+    """The module defaults of :mod:`manipcal.mobile.trace` as a setup (no selection): path
+    residuals, ``trace.WINDOW``, ``trace.HEADING_WEIGHT`` and :func:`trace.physical_mask`."""
+    omni = any(w.kind == "omni" for w in spec.wheels)
+    return TraceSetup(T.MODE, T.HEADING_WEIGHT, ("reference_offset",) if omni else (), T.WINDOW)
+
+
+def _folds(n_runs: int, n_folds: int):
+    groups = np.arange(n_runs)
+    return list(GroupKFold(n_splits=min(n_folds, n_runs)).split(groups, groups=groups))
+
+
+def cv_end_error(runs, spec: B.BaseSpec, setup: TraceSetup, *, n_folds: int = N_FOLDS) -> float:
+    """Mean end-point error [m] of held-out runs, grouped folds (a run is a group).
+
+    Parameters
+    ----------
+    runs : list of RunData
+        The calibration session's runs (at least 2).
+    spec : BaseSpec
+        Nominal spec.
+    setup : TraceSetup
+    n_folds : int
+
+    Returns
+    -------
+    float [m]
+    """
+    if len(runs) < 2:
+        raise CalibrationError(f"hyper-parameter selection needs at least 2 runs, got {len(runs)}")
+    mask = setup.mask(spec)
+    errs = []
+    for train, test in _folds(len(runs), n_folds):
+        fit = T.calibrate_trace([runs[i] for i in train], spec, mask, **setup.fit_kwargs())
+        errs += [e["end_m"] for e in T.run_errors(spec, fit.x_full, [runs[i] for i in test])]
+    return float(np.mean(errs))
+
+
+@dataclass(frozen=True)
+class Selection:
+    """Result of :func:`select_setup`.
+
+    Attributes
+    ----------
+    setup : TraceSetup
+        The chosen setting (lowest CV end-point error).
+    scores : list of dict
+        Every candidate: its setting and ``cv_end_mm``, best first.
+    chosen_on : str
+        What the choice saw (the calibration runs' names' session).
+    n_folds : int
+    """
+
+    setup: TraceSetup
+    scores: list
+    chosen_on: str
+    n_folds: int
+
+    def as_dict(self) -> dict:
+        return {"setup": self.setup.as_dict(), "label": self.setup.label,
+                "chosen_on": self.chosen_on, "n_folds": self.n_folds,
+                "criterion": "mean end-point error of held-out runs of the calibration session",
+                "scores": self.scores}
+
+
+def select_setup(runs, spec: B.BaseSpec, *, setups=None, n_folds: int = N_FOLDS) -> Selection:
+    """Choose the trace fit's hyper-parameters by grouped CV of the end-point error.
+
+    Parameters
+    ----------
+    runs : list of RunData
+        The calibration session's runs only.
+    spec : BaseSpec
+        Nominal spec.
+    setups : list of TraceSetup, optional
+        Default :func:`candidate_setups`.
+    n_folds : int
+
+    Returns
+    -------
+    Selection
+    """
+    setups = candidate_setups(spec) if setups is None else list(setups)
+    if not setups:
+        raise CalibrationError("hyper-parameter selection: no candidate setups")
+    scores = [(cv_end_error(runs, spec, s, n_folds=n_folds), i, s) for i, s in enumerate(setups)]
+    scores.sort(key=lambda t: (t[0], t[1]))        # ties: the earlier (simpler) candidate
+    sessions = sorted({r.name.split("/")[0] for r in runs})
+    return Selection(setup=scores[0][2],
+                     scores=[{**s.as_dict(), "label": s.label, "cv_end_mm": 1e3 * e}
+                             for e, _, s in scores],
+                     chosen_on=", ".join(sessions), n_folds=min(n_folds, len(runs)))

@@ -1,0 +1,79 @@
+"""The trace fit's hyper-parameters chosen on the calibration runs alone
+(:mod:`manipcal.mobile.tuning`), on runs of the independent simulator of test_base_hidden."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from manipcal.errors import CalibrationError
+from manipcal.mobile import base as B, trace as T, tuning as TU
+
+from test_base_hidden import _diff_spec, _twists_diff, simulate  # noqa: E402
+
+PATH, END = TU.TraceSetup("path", 0.1), TU.TraceSetup("end", 0.1)
+D_TRUE = np.array([0.4e-3, 0.0])      # m: the right wheel 0.5 % large
+
+
+def _lagged(run, lag):
+    """The ground truth ``lag`` samples behind the ticks (linear interpolation): what the
+    OptiOdom diff squares show run by run (-2.7 to +1.7 samples, trace.sync_offsets). The runs
+    end at rest, so the end points do not move."""
+    t = np.arange(len(run.pose), dtype=float)
+    pose = np.column_stack([np.interp(np.clip(t - lag, 0, t[-1]), t, run.pose[:, j]) for j in range(3)])
+    return T.RunData(run.name, run.dphi, pose)
+
+
+@pytest.mark.parametrize("seed", [11, 12])
+def test_time_offsets_make_the_selection_fit_the_end_points(seed):
+    spec = _diff_spec()
+    rng = np.random.default_rng(seed)
+    runs = [_lagged(r, a) for r in simulate(seed, spec, _twists_diff, d_diameter=D_TRUE)
+            for a in [rng.uniform(-3, 3)]]
+    sel = TU.select_setup(runs, spec, setups=[PATH, END], n_folds=3)
+    assert sel.setup == END, sel.scores
+    cv = {s["mode"]: s["cv_end_mm"] for s in sel.scores}
+    # the lags bias the path residuals while the robot moves (3 samples at 0.3 m/s: 45 mm):
+    # measured CV 12.5 / 12.7 mm (path) against 6.8 / 5.2 mm (end), so a factor 1.5 holds
+    assert cv["path"] > 1.5 * cv["end"], cv
+    assert sel.chosen_on == "sim" and sel.n_folds == 3
+
+
+def test_without_time_offsets_neither_residual_is_much_better():
+    spec = _diff_spec()
+    sel = TU.select_setup(simulate(13, spec, _twists_diff, d_diameter=D_TRUE), spec,
+                          setups=[PATH, END], n_folds=3)
+    cv = [s["cv_end_mm"] for s in sel.scores]
+    # measured 5.17 / 5.23 mm (seeds 11, 12: 4.48 / 4.74, 3.62 / 3.77): within 15 %
+    assert max(cv) < 1.15 * min(cv), sel.scores
+
+
+def test_end_point_fit_holds_the_mean_diameter():
+    """Closed runs do not see a common scale: the end-point fit keeps the mean diameter and
+    finds the mismatch (half the 0.4 mm on each wheel)."""
+    spec = _diff_spec()
+    runs = simulate(11, spec, _twists_diff, d_diameter=D_TRUE)
+    fit = T.calibrate_trace(runs, spec, END.mask(spec), **END.fit_kwargs())
+    dD = fit.x_full[:2]
+    assert dD.sum() == pytest.approx(0.0, abs=1e-15)
+    assert fit.space.names == ["wheel_diameter1", "wheelbase"]
+    # measured +0.198 mm. An end-point fit has 3 residuals a run against the path fit's ~100,
+    # so its slip scatter is some 5x the path fit's 4 um (hidden-diameter Monte Carlo): 50 um
+    # is over 2 sigma of that guess and a quarter of the effect
+    assert dD[0] == pytest.approx(D_TRUE[0] / 2, abs=50e-6)
+    # the held direction is the one a closed run cannot see: the wheelbase follows the mean
+    # diameter (turn rate ~ D / b), -0.2 m x 0.2 mm / 84 mm = -0.48 mm for the true mean
+    # being 0.2 mm larger than the held one; measured -0.41 mm, 0.15 mm is the wheelbase's
+    # own scatter in the hidden-wheelbase Monte Carlo (35 um) times four
+    assert fit.x_full[2] == pytest.approx(-0.2 * D_TRUE[0] / 2 / 0.084, abs=0.15e-3)
+
+
+def test_candidates_and_bad_input():
+    diff = TU.candidate_setups(_diff_spec())
+    assert len(diff) == 2 * len(TU.HEADING_WEIGHTS) * 4
+    assert {ex for s in diff for ex in s.extra} == {"crab", "reference_offset"}
+    spec = _diff_spec()
+    m = TU.TraceSetup("path", 0.1, ("crab", "reference_offset")).mask(spec)
+    space = B.param_space(spec)
+    assert m[space.index("ref_x")] and m[space.index("wheel1_yaw")]
+    with pytest.raises(CalibrationError, match="at least 2 runs"):
+        TU.select_setup(simulate(1, spec, _twists_diff, n_runs=1), spec, setups=[PATH])
