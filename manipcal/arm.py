@@ -223,7 +223,7 @@ class ArmModel:
         for e, sl in zip(self.effects, self.effect_slices()):
             if e.kind == "joint":
                 joint.append((sl, *_compact_joint_map(e.joint_map(self.robot, poses))))
-            elif hasattr(e, "constant_frame_map"):
+            elif e.constant_frame:
                 const.append((sl, e.constant_frame_map(self.robot.n_joints)))
             else:
                 pose.append((sl, e.frame_map(self.robot, poses)))
@@ -268,12 +268,12 @@ class ArmModel:
             constant = True
             sag: dict[int, np.ndarray] = {}  # compliance parts of one joint share one gravity pass
             for e, sl in zip(self.effects, self._slices):
-                if hasattr(e, "sag_parameters"):
+                if e.gravity_sag:
                     j, pi = e.sag_parameters(x[sl])
                     sag[j] = sag.get(j, 0.0) + pi
                 elif e.kind == "joint":
                     dq += e.joint_change(robot, poses, x[sl])
-                elif hasattr(e, "constant_frame_map"):
+                elif e.constant_frame:
                     tw += e.constant_frame_map(n) @ x[sl]
                 else:
                     tw += e.frame_map(robot, poses) @ x[sl]

@@ -84,15 +84,17 @@ from .effects.base import Effect, PoseSet
 from .effects.thermal import MIN_LINK_LENGTH, link_translation
 from .fitting import ORIENTATION_WEIGHT_M, calibrate_model, fit_model, prior_sigma, stacked
 from .identify import Prior, compress_rows, identifiability
+from .selection import ARM_RULE, block_folds, f_test  # noqa: F401  (f_test: part of this API)
 
 #: Poses per block when a fold's rows are compressed to their triangle (1000 poses x 6 rows x
 #: ~350 columns: 17 MB a block on the IPA UR10 with ripple candidates).
 _POSE_BLOCK = 1000
 _XYZ = np.arange(3)
-#: Minimum relative CV gain for acceptance (rule (a) above).
-MIN_REL_GAIN = 0.02
-#: Significance level of the nested F-test (rule (b) above).
-ALPHA = 1e-3
+#: The acceptance rule (:data:`manipcal.selection.ARM_RULE`): minimum relative CV gain (rule (a)
+#: above) and significance level of the nested F-test (rule (b) above).
+RULE = ARM_RULE
+MIN_REL_GAIN = RULE.min_rel_gain
+ALPHA = RULE.alpha
 #: Physical effects tried per joint, in this order.
 PHYSICAL_EFFECTS = ("compliance", "transmission", "backlash", "thermal")
 #: Flexible effects: a shape fitted over the data's range; they must not worsen the
@@ -122,18 +124,14 @@ PLAUSIBLE_SIGMAS = 3.0
 
 
 def cv_folds(n: int, k: int = 5, block: int = 10, seed: int = 0) -> np.ndarray:
-    """Fold index of each pose: blocks of ``block`` consecutive poses dealt to ``k`` folds.
+    """Fold index of each pose: blocks of ``block`` consecutive poses dealt to ``k`` folds
+    (:func:`manipcal.selection.block_folds`, the fold logic arms and bases share).
 
     Returns
     -------
     ndarray of int, shape (n,)
     """
-    n_blocks = int(np.ceil(n / block))
-    k = max(2, min(k, n_blocks))
-    order = np.random.default_rng(seed).permutation(n_blocks)
-    fold_of_block = np.empty(n_blocks, dtype=int)
-    fold_of_block[order] = np.arange(n_blocks) % k
-    return fold_of_block[np.arange(n) // block]
+    return block_folds(n, k, block, seed)
 
 
 def default_folds(n: int, k: int = 5, seed: int = 0) -> np.ndarray:
@@ -344,16 +342,9 @@ class _Linear:
 
 def passes_rule(cv_new: float, cv_old: float, pval: float) -> bool:
     """The acceptance rule of the module docstring: the CV error at least ``MIN_REL_GAIN``
-    below the smaller model's and the nested F-test's p below ``ALPHA``."""
-    return cv_new < cv_old * (1 - MIN_REL_GAIN) and pval < ALPHA
-
-
-def f_test(rss0: float, rss1: float, p0: int, p1: int, m: int) -> tuple[float, float]:
-    """Nested-model F statistic and its p-value (``m`` scalar residuals)."""
-    if p1 <= p0 or rss1 <= 0 or m <= p1:
-        return 0.0, 1.0
-    F = ((rss0 - rss1) / (p1 - p0)) / (rss1 / (m - p1))
-    return float(F), float(scipy.stats.f.sf(F, p1 - p0, m - p1))
+    below the smaller model's and the nested F-test's p below ``ALPHA``
+    (:data:`RULE`, the rule arms and bases share: :mod:`manipcal.selection`)."""
+    return RULE.passes(cv_new, cv_old, pval)
 
 
 @dataclass

@@ -86,12 +86,12 @@ class PointPredictor:
             v = x[sl]
             if e.name == "joint_offset":
                 offsets[e.joint - 1] += v[0]
-            elif hasattr(e, "sag_parameters"):
+            elif e.gravity_sag:
                 j, pi = e.sag_parameters(v)
                 sag[j] = sag.get(j, 0.0) + pi
             elif e.kind == "joint":
                 self._slow.append((e, v))
-            elif hasattr(e, "constant_frame_map"):
+            elif e.constant_frame:
                 tw += e.constant_frame_map(n) @ v
             else:                # pose-dependent frame effect (thermal growth)
                 self._fallback = True

@@ -141,7 +141,7 @@ def test_every_differential_method_on_the_june_squares(june):
         if method == "trace":
             # chosen on the calibration runs alone, and the JSON says so
             assert res["setup"]["chosen_on"] == "230620202317" and res["setup"]["scores"]
-            assert res["setup"]["setup"]["mode"] == "end"
+            assert res["setup"]["setup"]["mode"] == "path"
         if method == "straight":
             assert res["variant"]["deviation"] == "heading"
             assert res["wheelbase_m"] == cal.wheelbase_m          # a straight line cannot see it

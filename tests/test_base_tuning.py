@@ -24,7 +24,10 @@ def _lagged(run, lag):
 
 
 @pytest.mark.parametrize("seed", [11, 12])
-def test_time_offsets_make_the_selection_fit_the_end_points(seed):
+def test_the_criterion_sees_what_time_offsets_do_to_the_path_fit(seed):
+    """The selection scores the end-point error: with per-run time offsets the path residuals'
+    fit transfers worse than an end-point fit, and the CV says so (end-point residuals are not
+    among the default candidates, tuning.MODES, but the criterion must see the difference)."""
     spec = _diff_spec()
     rng = np.random.default_rng(seed)
     runs = [_lagged(r, a) for r in simulate(seed, spec, _twists_diff, d_diameter=D_TRUE)
@@ -69,7 +72,7 @@ def test_end_point_fit_holds_the_mean_diameter():
 
 def test_candidates_and_bad_input():
     diff = TU.candidate_setups(_diff_spec())
-    assert len(diff) == 2 * len(TU.HEADING_WEIGHTS) * 4
+    assert len(diff) == len(TU.MODES) * len(TU.HEADING_WEIGHTS) * 4
     assert {ex for s in diff for ex in s.extra} == {"crab", "reference_offset"}
     spec = _diff_spec()
     m = TU.TraceSetup("path", 0.1, ("crab", "reference_offset")).mask(spec)

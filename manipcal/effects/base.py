@@ -91,8 +91,27 @@ class Effect:
     angular: ClassVar[bool] = False
     joint: int | None = None
 
+    #: What the effect provides beyond its kind's map, declared (callers read these flags,
+    #: they never probe for methods): ``constant_frame`` -- a frame effect whose map does not
+    #: depend on the pose, :meth:`constant_frame_map`; ``gravity_sag`` -- a joint effect that is
+    #: minus the joint's gravity torque for inertial parameters, :meth:`sag_parameters` (the
+    #: prediction path sums those of one joint into one batched gravity pass). Checked when a
+    #: subclass is defined: a declared capability must be implemented and an implemented one
+    #: declared.
+    constant_frame: ClassVar[bool] = False
+    gravity_sag: ClassVar[bool] = False
+    _CAPABILITIES: ClassVar[dict] = {"constant_frame": "constant_frame_map",
+                                     "gravity_sag": "sag_parameters"}
+
     def __init_subclass__(cls, **kw):
         super().__init_subclass__(**kw)
+        for flag, method in Effect._CAPABILITIES.items():
+            implemented = getattr(cls, method) is not getattr(Effect, method)
+            if implemented != bool(getattr(cls, flag)):
+                raise TypeError(f"effect {cls.__name__}: {flag} = {getattr(cls, flag)} but "
+                                f"{method} is {'' if implemented else 'not '}implemented")
+        if cls.kind and cls.kind not in ("joint", "frame"):
+            raise TypeError(f"effect {cls.__name__}: kind must be 'joint' or 'frame', got {cls.kind!r}")
         if cls.name:
             _REGISTRY[cls.name] = cls
 
@@ -142,6 +161,15 @@ class Effect:
     def frame_map(self, robot, poses: PoseSet) -> np.ndarray:
         """(N, n_joints, 6, n_params): error twist of each frame per unit parameter."""
         raise NotImplementedError
+
+    def constant_frame_map(self, n_joints: int) -> np.ndarray:
+        """(n_joints, 6, n_params): the pose-independent frame map (only with
+        :attr:`constant_frame`)."""
+        raise NotImplementedError(f"{self.name} declares no constant frame map")
+
+    def sag_parameters(self, values: np.ndarray) -> tuple[int, np.ndarray]:
+        """(joint, inertial parameters) of a gravity sag (only with :attr:`gravity_sag`)."""
+        raise NotImplementedError(f"{self.name} declares no gravity sag")
 
     def to_json(self) -> dict:
         """JSON form; the default serves effects described by their joint alone."""

@@ -108,6 +108,7 @@ class Compliance(Effect):
     prior: tuple = ()
     name = "compliance"
     kind = "joint"
+    gravity_sag = True
 
     @property
     def label(self) -> str:

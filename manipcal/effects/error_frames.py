@@ -49,6 +49,7 @@ class ErrorFrames(Effect):
     components: tuple[tuple[int, int], ...]
     name = "geometry"
     kind = "frame"
+    constant_frame = True
 
     def space(self) -> ParamSpace:
         return ParamSpace(tuple(

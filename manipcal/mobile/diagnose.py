@@ -5,19 +5,24 @@ wheelbase / centre distance, a wheel's mounting angle, the common scale) is trie
 top of the effects already accepted; candidates are scored by the held-out path error over
 grouped folds (a run is a group, so a held-out run is never seen by the fit).
 
-**Acceptance rule.** The best-scoring candidate of a round is accepted only if all hold:
+**Acceptance rule.** The best-scoring candidate of a round is accepted only if it passes
+:data:`manipcal.selection.BASE_RULE`: the nested least-squares F-test and the relative CV gain
+of the arms' rule (:mod:`manipcal.selection`, the same F-test, the same rule, the same fold
+logic), with the base's thresholds as the rule's parameters and their reasons:
 
-1. nested least squares F-test on the calibration residuals (``trace.residuals``),
-   ``F = ((RSS0 - RSS1) / k) / (RSS1 / (m - p1))``, gives ``p < alpha`` (default 1e-3);
-2. the cross-validated path RMS drops by at least ``min_rel_gain`` (default 5 %) relative to
-   the current model; the F-test alone is too lenient because successive path residuals are
-   correlated (it counts m residuals where far fewer are independent), the CV gain guards
-   against that;
-3. the CV gain is at least ``min_gain_mm`` (default 0.1 mm), below the ground-truth noise;
-4. the estimate is at least ``min_z`` (default 4) jackknife standard deviations (over the
-   grouped folds) from zero. The Gauss-Newton std of correlated path residuals is too small
-   (about 5-7x on simulated runs with wheel slip); the fold-to-fold scatter of the estimate is
-   not. This removes noise-level "effects" that a lucky realisation of slip makes look useful.
+1. F-test on the calibration residuals (``trace.residuals``) ``p < alpha`` (1e-3);
+2. the cross-validated path RMS drops by more than ``min_rel_gain`` (5 %; the arms' 2 % is
+   too lenient here because successive path residuals are correlated: the F-test counts m
+   residuals where far fewer are independent, the CV gain guards against that);
+3. the CV gain is at least ``min_gain`` (0.1 mm), below the ground-truth noise;
+4. the estimate is at least ``min_z`` (4) jackknife standard deviations (over the grouped
+   folds) from zero. The Gauss-Newton std of correlated path residuals is too small (about
+   5-7x on simulated runs with wheel slip); the fold-to-fold scatter of the estimate is not.
+   This removes noise-level "effects" that a lucky realisation of slip makes look useful.
+
+Folds: whole runs dealt round robin to the folds in their recorded order
+(:func:`manipcal.selection.group_folds`; the arms deal blocks of poses the same way, over a
+random permutation).
 
 The loop repeats until no candidate passes; every candidate of the last round is recorded as
 rejected with its reason. Reported values come from a joint refit of the accepted effects on all
@@ -28,19 +33,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.stats
-from sklearn.model_selection import GroupKFold
 
 from ..errors import CalibrationError
+from ..selection import BASE_RULE, Rule, f_test, fold_pairs, group_folds
 from . import base as B
 from . import trace as T
 
 __all__ = ["Candidate", "candidates", "Diagnosis", "diagnose"]
 
-ALPHA = 1e-3
-MIN_REL_GAIN = 0.05
-MIN_GAIN_MM = 0.1
-MIN_Z = 4.0
+#: The base's acceptance rule (module docstring).
+RULE = BASE_RULE
 
 
 @dataclass(frozen=True)
@@ -143,9 +145,8 @@ def _cv_score(runs, spec, mask, folds, kw, track=None):
 
 
 def diagnose(runs, spec: B.BaseSpec, *, effects=BASE_EFFECTS,
-             n_folds: int = 5, alpha: float = ALPHA, min_rel_gain: float = MIN_REL_GAIN,
-             min_gain_mm: float = MIN_GAIN_MM, min_z: float = MIN_Z, mode: str = T.MODE, window: int = T.WINDOW,
-             heading_weight: float = T.HEADING_WEIGHT) -> Diagnosis:
+             n_folds: int = 5, rule: Rule = RULE, seed: int | None = None, mode: str = T.MODE,
+             window: int = T.WINDOW, heading_weight: float = T.HEADING_WEIGHT) -> Diagnosis:
     """Greedy forward selection of base effects with grouped cross-validation.
 
     Parameters
@@ -158,8 +159,12 @@ def diagnose(runs, spec: B.BaseSpec, *, effects=BASE_EFFECTS,
         Candidate effect names (see :func:`candidates`).
     n_folds : int
         Grouped folds (at most the number of runs).
-    alpha, min_rel_gain, min_gain_mm, min_z
-        Acceptance rule, see the module docstring.
+    rule : Rule
+        Acceptance rule (:data:`RULE`, see the module docstring); CV errors in metres.
+    seed : int or None
+        None (default): runs dealt to the folds in their recorded order (round robin, so each
+        fold holds a share of every kind of run); an int: at random with that seed
+        (:func:`manipcal.selection.group_folds`).
     mode, window, heading_weight
         Residual definition of :mod:`manipcal.mobile.trace`.
 
@@ -170,8 +175,7 @@ def diagnose(runs, spec: B.BaseSpec, *, effects=BASE_EFFECTS,
     if len(runs) < 2:
         raise CalibrationError(f"diagnosis needs at least 2 runs for grouped folds, got {len(runs)}")
     kw = dict(mode=mode, window=window, heading_weight=heading_weight)
-    groups = np.arange(len(runs))
-    folds = list(GroupKFold(n_splits=min(n_folds, len(runs))).split(groups, groups=groups))
+    folds = fold_pairs(group_folds(len(runs), n_folds, seed))
     pool = candidates(spec, effects)
     mask = np.zeros(len(B.param_space(spec)), dtype=bool)
     cv_cur = _cv_score(runs, spec, mask, folds, kw)
@@ -192,9 +196,7 @@ def diagnose(runs, spec: B.BaseSpec, *, effects=BASE_EFFECTS,
                 rows.append(row)
                 continue
             rss1 = full.fit.rss
-            dof = max(full.fit.residual.size - len(full.space), 1)
-            F = ((rss_cur - rss1) / k) / (rss1 / dof) if rss1 > 0 else np.inf
-            p = float(scipy.stats.f.sf(F, k, dof)) if np.isfinite(F) else 0.0
+            F, p = f_test(rss_cur, rss1, p_cur, len(full.space), full.fit.residual.size)
             cv1, jk = _cv_score(runs, spec, m1, folds, kw, track=cand.mask)
             value = full.x_full[cand.mask]
             z = float(np.min(np.abs(value) / np.maximum(jk, 1e-300)))
@@ -204,20 +206,11 @@ def diagnose(runs, spec: B.BaseSpec, *, effects=BASE_EFFECTS,
         scored = [r for r in rows if np.isfinite(r["cv_mm"])]
         history.append([{k: v for k, v in r.items() if k != "cand"} for r in rows])
         best = min(scored, key=lambda r: r["cv_mm"]) if scored else None
-        ok = (best is not None and best["p"] < alpha and best["rel_gain"] >= min_rel_gain
-              and best["gain_mm"] >= min_gain_mm and best["z"] >= min_z)
+        ok = best is not None and rule.passes(best["cv_mm"] / 1e3, cv_cur, best["p"], best["z"])
         if not ok:
             for r in rows:
                 if "reason" not in r:
-                    why = []
-                    if r["p"] >= alpha:
-                        why.append(f"F-test p = {r['p']:.3g} >= {alpha:g}")
-                    if r["rel_gain"] < min_rel_gain:
-                        why.append(f"CV gain {100 * r['rel_gain']:.1f} % < {100 * min_rel_gain:g} %")
-                    if r["gain_mm"] < min_gain_mm:
-                        why.append(f"CV gain {r['gain_mm']:.3f} mm < {min_gain_mm:g} mm")
-                    if r["z"] < min_z:
-                        why.append(f"|value| / jackknife std = {r['z']:.2f} < {min_z:g}")
+                    why = rule.reasons(r["cv_mm"] / 1e3, cv_cur, r["p"], r["z"], unit="mm", scale=1e3)
                     if not why:
                         why.append(f"passes, but {best['cand'].label} scores better")
                     r["reason"] = "; ".join(why)

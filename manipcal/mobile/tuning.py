@@ -5,15 +5,17 @@ What the trace fit of :mod:`manipcal.mobile.trace` needs besides the data -- the
 of heading against position (``heading_weight``) and which effects beyond the wheel diameters
 and the wheelbase it fits (a differential drive's crab angle, the tracked-point offset, an omni
 wheel's mounting angles) -- is chosen here by grouped cross-validation **on the calibration
-session's runs alone** (a run is a group: a held-out run is never seen by the fit). No other
+session's runs alone** (a run is a group dealt whole to a fold, :func:`manipcal.selection.group_folds`: a
+held-out run is never seen by the fit). No other
 session is read, so every session validated afterwards is data nothing was tuned on.
 
 **The score is what is reported**: the mean end-point error (radial error of the last sample,
 odometry started at :func:`manipcal.mobile.trace.start_pose`) of the held-out runs. The path
-error is not the score because on the OptiOdom data the two disagree: on the December
-differential squares (231220200029) the path residuals give a held-out end-point error of
-26.9 mm, the end-point residuals 9.5 mm (docs/base_results.md). A fit is judged by the error it
-is asked to make small.
+RMS is not the score because on the OptiOdom data the two disagree (on the December
+differential squares 231220200029 the path residuals' held-out end-point error is 27 mm, an
+end-point fit's 8 mm: ground truth and ticks are misaligned by up to 0.5 s in one run, which
+biases the path while the robot moves and not the end points at rest). The residual stays the
+path's (:data:`MODES`): an end-point fit breaks where a session's runs share one curvature.
 
 **Fixed by principle, not searched**: ``window = 20`` samples (1 s at the OptiOdom 20 Hz) for
 the path residual. Successive path residuals are strongly correlated (the error accumulates),
@@ -34,19 +36,24 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from sklearn.model_selection import GroupKFold
-
 from ..errors import CalibrationError
+from ..selection import fold_pairs, group_folds
 from . import base as B
 from . import trace as T
 
-__all__ = ["TraceSetup", "candidate_setups", "default_setup", "cv_end_error", "select_setup", "Selection",
+__all__ = ["MODES", "TraceSetup", "candidate_setups", "default_setup", "cv_end_error", "select_setup", "Selection",
            "WINDOW", "HEADING_WEIGHTS", "N_FOLDS"]
 
 #: Path-residual spacing [samples], fixed by principle (module docstring).
 WINDOW = 20
 #: Candidate heading weights [m/rad] (module docstring).
 HEADING_WEIGHTS = (0.0, 0.1, 1.0)
+#: Residual modes offered. End-point residuals are not: a session's runs share one path type,
+#: and the end points of runs of one curvature cannot separate the wheelbase from a
+#: curvature-dependent slip, which no CV over those runs can see. Measured: chosen on the June
+#: circles (250620202251) an end-point fit won the CV and made the December circles worse by
+#: 158-416 % (wheelbase +2.7 %); on the squares it ties UMBmark (docs/base_results.md).
+MODES = ("path",)
 #: Grouped folds of the selection (at most the number of runs).
 N_FOLDS = 5
 
@@ -97,7 +104,7 @@ class TraceSetup:
 
 
 def candidate_setups(spec: B.BaseSpec) -> list[TraceSetup]:
-    """Residual modes x heading weights x extra effects for the base's drive type.
+    """:data:`MODES` x heading weights x extra effects for the base's drive type.
 
     Fixed wheels (differential): extras none, crab, offset, both. Omni wheels: none, offset,
     mounting angles, both.
@@ -105,8 +112,7 @@ def candidate_setups(spec: B.BaseSpec) -> list[TraceSetup]:
     fixed = all(w.kind == "fixed" for w in spec.wheels)
     other = "crab" if fixed else "wheel_mount_angle"
     extras = [(), (other,), ("reference_offset",), (other, "reference_offset")]
-    return [TraceSetup(mode, hw, ex) for mode in ("path", "end") for hw in HEADING_WEIGHTS
-            for ex in extras]
+    return [TraceSetup(mode, hw, ex) for mode in MODES for hw in HEADING_WEIGHTS for ex in extras]
 
 
 def default_setup(spec: B.BaseSpec) -> TraceSetup:
@@ -117,8 +123,9 @@ def default_setup(spec: B.BaseSpec) -> TraceSetup:
 
 
 def _folds(n_runs: int, n_folds: int):
-    groups = np.arange(n_runs)
-    return list(GroupKFold(n_splits=min(n_folds, n_runs)).split(groups, groups=groups))
+    """Whole runs dealt to the folds (:func:`manipcal.selection.group_folds`, the diagnoses'
+    fold logic)."""
+    return fold_pairs(group_folds(n_runs, n_folds, seed=None))
 
 
 def cv_end_error(runs, spec: B.BaseSpec, setup: TraceSetup, *, n_folds: int = N_FOLDS) -> float:
