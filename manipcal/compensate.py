@@ -180,12 +180,12 @@ class _CalibratedArm:
         self.joint_effects, sag = [], {}
         for e, sl in zip(arm.effects, arm.effect_slices()):
             v = x[sl]
-            if hasattr(e, "sag_parameters"):    # compliance parts of one joint: one gravity pass
+            if e.gravity_sag:    # compliance parts of one joint: one gravity pass
                 j, pi = e.sag_parameters(v)
                 sag[j] = sag.get(j, 0.0) + pi
             elif e.kind == "joint":
                 self.joint_effects.append((e, v))
-            elif hasattr(e, "constant_frame_map"):
+            elif e.constant_frame:
                 tw = tw + e.constant_frame_map(n) @ v
             else:                               # thermal growth: the temperature's, not q's
                 g = e.frame_map(robot, poses) @ v

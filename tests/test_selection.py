@@ -64,3 +64,15 @@ def test_effect_capabilities_are_declared_not_probed():
         type("Sneaky", (Effect,), {"kind": "joint", "sag_parameters": lambda self, v: (1, v)})
     with pytest.raises(TypeError, match="kind must be"):
         type("Odd", (Effect,), {"kind": "wheel"})
+
+
+def test_no_capability_probing_left():
+    """Every Effect has constant_frame_map and sag_parameters (raising unless declared), so a
+    hasattr probe would be true for all of them: callers must read the declared flags."""
+    from pathlib import Path
+
+    pkg = Path(__file__).resolve().parents[1] / "manipcal"
+    bad = [f"{f.relative_to(pkg)}:{i}" for f in pkg.rglob("*.py")
+           for i, line in enumerate(f.read_text().splitlines(), 1)
+           if "hasattr(" in line and ("constant_frame_map" in line or "sag_parameters" in line)]
+    assert bad == []
