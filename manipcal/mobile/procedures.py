@@ -281,6 +281,14 @@ def _corrected(spec: BaseSpec, diameters: np.ndarray, wheelbase: float):
     return x, apply(spec, x)
 
 
+def _spec_order(spec: BaseSpec, d_right: float, d_left: float, where: str) -> np.ndarray:
+    """Right and left diameters of a differential drive in the spec's wheel order, shape (2,)."""
+    right, left, _ = _diff_wheels(spec, where)
+    D = np.empty(2)
+    D[right], D[left] = d_right, d_left
+    return D
+
+
 def _mismatch_finding(spec: BaseSpec, diameters: np.ndarray, evidence: dict) -> dict:
     """A ``wheel_diameter`` finding from corrected diameters of a differential drive.
 
@@ -377,9 +385,7 @@ class UMBmarkResult:
         """
         xb = _zero_x(nominal)
         xb[nominal.n_wheels] = self.x[nominal.n_wheels]
-        right, left, _ = _diff_wheels(nominal, "umbmark findings")
-        D = np.empty(2)
-        D[right], D[left] = self.d_right_m, self.d_left_m
+        D = _spec_order(nominal, self.d_right_m, self.d_left_m, "umbmark findings")
         return [{"effect": "wheelbase", "wheel": None, "value": float(self.wheelbase_m - nominal.wheelbase),
                  "unit": "m", "x": xb, "evidence": {"E_b": self.E_b, "alpha_rad": self.alpha_rad}},
                 _mismatch_finding(nominal, D, {"E_d": self.E_d, "beta_rad": self.beta_rad})]
@@ -513,9 +519,7 @@ class StraightLineResult:
             As :meth:`UMBmarkResult.findings`; the ``scale`` value is the relative change of the
             mean diameter [1].
         """
-        right, left, _ = _diff_wheels(nominal, "straight_line findings")
-        D = np.empty(2)
-        D[right], D[left] = self.d_right_m, self.d_left_m
+        D = _spec_order(nominal, self.d_right_m, self.d_left_m, "straight_line findings")
         mis = _mismatch_finding(nominal, D, {"F_lat": self.F_lat, "lambda_rad": self.lambda_rad})
         xs = self.x - mis["x"]
         return [mis, {"effect": "scale", "wheel": None,
