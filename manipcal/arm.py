@@ -22,6 +22,8 @@ Jacobian; registration rotations through Jexp3.
 """
 from __future__ import annotations
 
+import threading
+import weakref
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -151,6 +153,23 @@ def _motion_batch(prismatic: bool, axis: np.ndarray, q: np.ndarray) -> np.ndarra
     K = skew(axis)
     M[:, :3, :3] = np.eye(3) + s[:, None, None] * K + (1.0 - c)[:, None, None] * (K @ K)
     return M
+
+
+#: Per-thread workspaces (Pinocchio's model / data split): an :class:`ArmModel` is immutable and
+#: shared; the ``pin.Data`` that forward kinematics and gravity passes write into live here, one
+#: set per thread and model, never on the model itself.
+_WORKSPACES = threading.local()
+
+
+def _thread_workspace(owner, kind: str) -> dict:
+    """The calling thread's cache ``kind`` for ``owner`` (dropped with the owner)."""
+    per_thread = getattr(_WORKSPACES, "by_owner", None)
+    if per_thread is None:
+        per_thread = _WORKSPACES.by_owner = weakref.WeakKeyDictionary()
+    caches = per_thread.get(owner)
+    if caches is None:
+        caches = per_thread[owner] = {}
+    return caches.setdefault(kind, {})
 
 
 @dataclass(frozen=True, eq=False)
@@ -531,9 +550,10 @@ class ArmModel:
             out[k] = (data.oMi[n] * tip).act(tool)
         return out
 
-    @cached_property
+    @property
     def _workspaces(self) -> dict:
-        return {}
+        """This thread's perturbed models and their ``pin.Data`` (:func:`_thread_workspace`)."""
+        return _thread_workspace(self, "kinematics")
 
     def _gravity_torque(self, q: np.ndarray, pi: np.ndarray, joint: int) -> np.ndarray:
         """:func:`gravity_torque` with the gravity model of ``pi`` cached (a calibration
@@ -561,9 +581,10 @@ class ArmModel:
             cache[key] = (gm, gm.createData())
         return cache[key]
 
-    @cached_property
+    @property
     def _gravity_workspaces(self) -> dict:
-        return {}
+        """This thread's gravity models and their ``pin.Data`` (:func:`_thread_workspace`)."""
+        return _thread_workspace(self, "gravity")
 
     @staticmethod
     def _perturbed(P: np.ndarray, tw: np.ndarray, i: int, constant: bool) -> np.ndarray:
