@@ -27,7 +27,7 @@ from rosbags.typesys import Stores, get_typestore  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 from manipcal.errors import CalibrationError  # noqa: E402
-from manipcal.mobile import base as B, trace as T  # noqa: E402
+from manipcal.mobile import base as B, session as SS  # noqa: E402
 from manipcal.mobile.optiodom import read_session  # noqa: E402
 from manipcal.pipeline import run_calibrate  # noqa: E402
 from manipcal.rosbag import arm_from_bag, base_session_from_bags, import_arm_bag, match_nearest  # noqa: E402
@@ -203,7 +203,7 @@ def test_base_bags_become_an_optiodom_session(tmp_path):
         # the ticks of a dropped cycle go into the next kept one: every total is kept
         np.testing.assert_allclose(r_new.ticks.sum(axis=0), r_old.ticks.sum(axis=0), rtol=0, atol=1e-6)
     # the imported session calibrates to the true geometry as the original does
-    fits = [T.calibrate_session(s, "trace", diagnose_effects=False) for s in (original, session)]
+    fits = [SS.calibrate_session(s, "trace", diagnose_effects=False) for s in (original, session)]
     np.testing.assert_allclose(fits[1]["wheel_diameters_m"], fits[0]["wheel_diameters_m"], rtol=0, atol=2e-6)
     # the trace fit of the simulated square finds the true 202.4 mm (tick rounding, 1/445 rad: 0.1 mm)
     assert fits[1]["wheelbase_m"] == pytest.approx(0.2024, abs=1e-4)
