@@ -70,10 +70,13 @@ def print_summary(report: dict, out: Path) -> None:
           + (", report.html" if report.get("report_html") else "")
           + (", calibrated.urdf" if report.get("calibrated_urdf") else "")
           + (f", meshes/ ({copied} files)" if (copied := (report.get("calibrated_urdf_meshes") or {}).get("copied_files")) else "")
-          + "".join(f", {p}" for p in report.get("plots", [])))
+          + "".join(f", {p}" for p in report.get("plots", []) if not p.startswith("evidence_"))
+          + (f", {n} evidence plots (evidence_*.png, each with its .csv)"
+             if (n := sum(p.startswith("evidence_") for p in report.get("plots", []))) else ""))
 
 
 def cmd_calibrate(args) -> int:
+    from .measure.csvdata import is_measurement_csv
     from .pipeline import run_calibrate
     from .robot import load_robot
     from .tracker import read_tracker_csv
@@ -81,6 +84,8 @@ def cmd_calibrate(args) -> int:
     t0 = time.perf_counter()
     say = _progress(t0)
     robot = load_robot(args.urdf, args.tip)
+    if is_measurement_csv(args.data):   # several points, planes, sockets: the measurement layer
+        return _calibrate_measurements(robot, args, say)
     data = read_tracker_csv(args.data, robot.n_joints, robot.lower, robot.upper,
                             limit_tol=args.limit_tolerance, joint_types=robot.joint_types())
     res = run_calibrate(robot, data, args.out, effects=args.effects, seed=args.seed,
@@ -88,6 +93,33 @@ def cmd_calibrate(args) -> int:
                         plots=not args.no_plots, orientation=args.orientation,
                         copy_meshes=args.copy_meshes, progress=say)
     print_summary(res.report, Path(args.out))
+    return 0
+
+
+def _calibrate_measurements(robot, args, say) -> int:
+    """``calibrate`` on x1..zK / plane / socket columns (manipcal.measure.run)."""
+    from .errors import CalibrationError
+    from .measure.run import run_measure_calibrate
+
+    tool0 = None
+    if args.tool0:
+        try:
+            tool0 = np.array([float(v) for v in args.tool0.split(",")]) * 1e-3
+        except ValueError:
+            raise CalibrationError(f"--tool0 {args.tool0!r}: expected X,Y,Z in mm") from None
+        if tool0.shape != (3,):
+            raise CalibrationError(f"--tool0 {args.tool0!r}: expected X,Y,Z in mm")
+    r = run_measure_calibrate(robot, args.data, args.out, seed=args.seed, test_fraction=args.test_fraction,
+                              socket_distances=args.socket_distance or (), tool0=tool0,
+                              limit_tol=args.limit_tolerance, progress=say)
+    print(f"\n{r['rows']} rows ({', '.join(r['kinds'])}), {r['identifiable']} identifiable parameters"
+          + (f"; not observable: {', '.join(r['unobservable_directions'])}" if r["unobservable_directions"] else ""))
+    for k in r["kinds"]:
+        h = r["held_out"].get(k)
+        print(f"  {k}: train {r['train_mean_mm'][k]:.4f} mm" + (f", held out {h['mean_mm']:.4f} mm (max "
+                                                               f"{h['max_mm']:.4f}, {h['n']})" if h else ""))
+    print("named: " + (", ".join(r["named"]) or "none"))
+    print(f"wrote {args.out}/calibration.json, report.json, report.md")
     return 0
 
 
@@ -143,15 +175,30 @@ def cmd_predict(args) -> int:
     # no station column (read as "0") on a calibration without a station "0": its first station
     no_column = np.all(data.station == "0") and "0" not in cal.model.stations
     station = None if no_column or args.frame == "base" else data.station
-    p = cal.predict(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
+    markers = bool(cal.info.get("measure", {}).get("markers"))   # several points per pose
+    u = None
+    if markers:
+        from .errors import CalibrationError
+        from .measure.run import predict_markers
+        if args.frame != "tracker" or args.uncertainty:
+            raise CalibrationError("a marker calibration predicts its markers in the tracker frame, "
+                                   "without --uncertainty (not yet)")
+        p = predict_markers(cal, data.q, station).reshape(len(data.q), -1)
+        header = ",".join(f"{c}{k}" for k in range(1, p.shape[1] // 3 + 1) for c in "xyz")
+    else:
+        p = cal.predict(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
+        header = "x,y,z"
+        if args.uncertainty:  # the radius holding the measured point with 95 % probability
+            u = cal.u95(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
     out = Path(args.out)
     if out.exists() and out.resolve() == Path(args.poses).resolve():
         raise SystemExit(f"{out}: this is the input file; manipcal never overwrites an input")
     with atomic_path(out) as tmp:
         with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write("x,y,z\n")
-            for row in p * 1e3:
-                fh.write(",".join(repr(float(v)) for v in row) + "\n")
+            fh.write(header + (",u95_mm" if u is not None else "") + "\n")
+            for k, row in enumerate(p * 1e3):
+                cells = [repr(float(v)) for v in row] + ([] if u is None else [repr(float(u[k] * 1e3))])
+                fh.write(",".join(cells) + "\n")
     print(f"wrote {len(p)} predictions ({args.frame} frame, mm) to {out}")
     _check_coverage(cal, data, out)
     return 0
@@ -302,6 +349,47 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def cmd_plan(args) -> int:
+    from .errors import CalibrationError
+    from .plan import make_plan, write_plan
+    from .robot import load_robot
+    from .tracker import read_joint_csv
+
+    robot = load_robot(args.urdf, args.tip)
+    fixed = {}
+    for item in args.fix or []:
+        j, _, v = item.partition("=")
+        try:
+            fixed[int(j)] = float(v)
+        except ValueError:
+            raise CalibrationError(f"--fix {item!r}: expected JOINT=VALUE, e.g. 3=0") from None
+    q_from = None
+    if args.from_csv:
+        q_from = read_joint_csv(args.from_csv, robot.n_joints, robot.lower, robot.upper,
+                                joint_types=robot.joint_types()).q
+    out = Path(args.out)
+    if args.from_csv and out.exists() and out.resolve() == Path(args.from_csv).resolve():
+        raise CalibrationError(f"{out}: this is the --from file; manipcal never overwrites an input")
+    plan = make_plan(robot, args.poses, effects=args.effects, fixed=fixed, q_from=q_from,
+                     candidates=args.candidates, seed=args.seed, margin_deg=args.margin_deg,
+                     criterion=args.criterion, noise_m=args.noise_mm * 1e-3, floor_z=args.floor_z,
+                     srdf=args.srdf, progress=_progress(time.perf_counter()))
+    side = write_plan(plan, out, robot)
+    s, pr = plan.summary, plan.summary["predicted"]
+    print(f"wrote {len(plan.q)} poses to {out} (measuring order, joint path {s['path_length_rad']:.1f} rad) "
+          f"and {side}")
+    print(f"criterion {s['criterion']['key']}: {s['criterion']['value']:.4g} {s['criterion']['unit']}; "
+          f"{s['n_parameters']} parameters ({', '.join(s['effects'])}, registration, tool)")
+    print(f"predicted held-out RMS error: plan {pr['plan_heldout_rms_mm']:.4f} mm, {len(plan.q)} random poses "
+          f"{pr['random_heldout_rms_mm']:.4f} mm (noise alone {pr['noise_floor_rms_mm']:.4f} mm)"
+          + ("" if s["from_only_heldout_rms_mm"] is None
+             else f"; the {s['n_from']} measured poses alone {s['from_only_heldout_rms_mm']:.4f} mm"))
+    worst = sorted(s["std"], key=lambda r: -r["plan"] / r["prior"])[:5]
+    print("least determined (std plan / random, prior): " + "; ".join(
+        f"{r['name']} {r['plan']:.3g} / {r['random']:.3g} ({r['prior']:.3g}) {r['unit']}" for r in worst))
+    return 0
+
+
 def cmd_inspect(args) -> int:
     try:
         from .viz import inspect_main
@@ -352,6 +440,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="copy meshes the URDF names by absolute path into OUT/meshes/ and reference them "
                         "relative to calibrated.urdf (package:// and relative references are kept as written)")
     c.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
+    c.add_argument("--socket-distance", action="append", metavar="A,B,MM",
+                   help="known distance between sockets A and B [mm] (socket contacts; repeatable)")
+    c.add_argument("--tool0", metavar="X,Y,Z", help="probe tip in the tip frame to start from [mm] (contacts)")
     c.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("predict", help="predict measured points with a calibration")
@@ -361,6 +452,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="predictions CSV (x, y, z mm); beside it OUT_STEM.outside.csv lists the rows outside "
                         "the ranges the calibration was fitted on (row, driver, value, fitted range)")
     p.add_argument("--frame", choices=("tracker", "base"), default="tracker")
+    p.add_argument("--uncertainty", action="store_true",
+                   help="add u95_mm: the radius [mm] that holds the measured point with 95 %% probability")
     p.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
     p.set_defaults(func=cmd_predict)
 
@@ -413,9 +506,33 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True)
     s.set_defaults(func=cmd_simulate)
 
+    pl = sub.add_parser("plan", help="plan the poses to measure (optimal, collision-free, ordered)")
+    pl.add_argument("--urdf", default="iiwa7", help="URDF path or robot name, as for calibrate")
+    pl.add_argument("--tip", default=None)
+    pl.add_argument("--poses", type=int, required=True, help="number of poses to plan")
+    pl.add_argument("--out", default="poses.csv", help="poses CSV (q1..qN [rad or m]); OUT_STEM.json beside it")
+    pl.add_argument("--effects", default=None,
+                    help="effects to plan for, as calibrate --effects (default: geometry + compliance of every "
+                         "joint that carries gravity)")
+    pl.add_argument("--fix", action="append", help="hold a joint: JOINT=VALUE [rad], e.g. 3=0")
+    pl.add_argument("--from", dest="from_csv", default=None,
+                    help="CSV of poses already measured (q1..qN): the plan adds to them")
+    pl.add_argument("--candidates", type=int, default=6000, help="feasible random candidates to choose from")
+    pl.add_argument("--seed", type=int, default=0)
+    pl.add_argument("--margin-deg", type=float, default=5.0, help="margin from revolute joints' limits [deg]")
+    pl.add_argument("--criterion", choices=("L", "I", "D"), default="L",
+                    help="L: predicted held-out error with each pose left out in turn (default); I: predicted "
+                         "held-out error; D: log det of the information")
+    pl.add_argument("--noise-mm", type=float, default=0.01, help="tracker noise per axis [mm]")
+    pl.add_argument("--floor-z", type=float, default=0.0, help="the tip stays above this height [m] of the base")
+    pl.add_argument("--srdf", default=None, help="SRDF of disabled collision pairs (default: the robot's own)")
+    pl.set_defaults(func=cmd_plan)
+
     v = sub.add_parser("inspect", help="3-D view of a calibration (meshcat)")
     v.add_argument("dir")
     v.add_argument("--html", default=None, help="write a self-contained static page instead of serving")
+    v.add_argument("--colour-by", choices=("error", "u95"), default="error",
+                   help="u95: colour the calibrated errors and the measured points by u95_mm of predictions.csv")
     v.set_defaults(func=cmd_inspect)
     return ap
 

@@ -1,7 +1,7 @@
-"""Evidence plots: for every named physical cause, the data it explains against its driver.
+"""Evidence plots: for every named cause, the data it explains against its driver.
 
-For a finding (``compliance@2``, ``transmission@5``, ``backlash@3``, ``ripple@4``, ``thermal@4``)
-the selected model is evaluated with the effect's blocks set to zero and the rest held:
+For a finding (``compliance@2``, ``transmission@5``, ``backlash@3``, ``ripple@4``, ``thermal@4``,
+``joint_offset@3``) the selected model is evaluated with the effect's blocks set to zero and the rest held:
 
     e_k = p_meas_k - p_without_k            (what the model without the effect leaves, pose k)
 
@@ -15,14 +15,20 @@ is shown as the growth of its link [m] along the growth direction w_k (the unit 
 the tip for k = 1 / K at T0 + 1 K): ``point_k = w_k . e_k``, ``fitted_k = w_k . (p_sel - p_without)``.
 
 Drivers: the URDF gravity torque of the joint (compliance) [N m], the joint angle (transmission,
-ripple) [deg], the approach direction -1 / +1 (backlash), the temperature [deg C] (thermal).
+ripple, joint offset: a flat line) [deg], the approach direction -1 / +1 (backlash), the
+temperature [deg C] (thermal).
 Every PNG has a CSV beside it with the plotted data (``row, split, driver, point, fitted,
 fitted_sd, noise_per_m``; ``split`` is ``train``, ``held out`` or ``outlier``, the latter not
 drawn), so a test can check that the points lie on the curve.
 
-The geometry as a whole (joint offsets and error frames, :func:`geometry_evidence_data`) has one
-plot too: at each pose, what the model without it leaves along the displacement it makes, against
-that displacement (the points on the diagonal).
+An error frame (the ``geometry`` finding of joint j, :func:`frame_evidence_data`) is shown as
+signed components in the tracker frame: per pose and axis, what the model without the frame's
+components leaves against the displacement the fitted frame makes (the diagonal), and both against
+the joints 1..j that move the frame (a constant error in the frame turns with them). The geometry
+as a whole (joint offsets and error frames, :func:`geometry_evidence_data`) has one plot too: at
+each pose, what the model without it leaves along the displacement it makes, against that
+displacement. A learned residual model (:func:`write_learned_evidence`) is shown as its
+prediction against what the physical model leaves, per axis of the base frame.
 """
 from __future__ import annotations
 
@@ -36,7 +42,7 @@ from .io import save_png, write_csv_atomic
 
 #: Effects with an evidence plot and what drives them.
 DRIVERS = {"compliance": "gravity torque", "transmission": "angle", "ripple": "angle",
-           "backlash": "direction", "thermal": "temperature"}
+           "backlash": "direction", "thermal": "temperature", "joint_offset": "angle"}
 
 
 def _matching(model, effect: str, joint: int | None) -> list[int]:
@@ -45,12 +51,14 @@ def _matching(model, effect: str, joint: int | None) -> list[int]:
     return [i for i, e in enumerate(model.effects) if e.name == effect and e.joint == joint]
 
 
-def _with_and_without(model, x: np.ndarray, poses: PoseSet, idx: list):
-    """Predicted points (N, 3) [m] of the fitted model and with effects ``idx`` set to zero (the
-    rest held), and that parameter vector (P,)."""
+def _with_and_without(model, x: np.ndarray, poses: PoseSet, idx: list, params=None):
+    """Predicted points (N, 3) [m] of the fitted model and with effects ``idx`` (and parameters
+    ``params``, indices into x) set to zero, the rest held, and that parameter vector (P,)."""
     x0 = np.array(x, dtype=float)
     for i in idx:
         x0[model.effect_slices()[i]] = 0.0
+    if params is not None:
+        x0[np.asarray(params, dtype=int)] = 0.0
     p_sel, _ = model.evaluate(x, poses, jacobian=False)
     p_wo, _ = model.evaluate(x0, poses, jacobian=False)
     return p_sel, p_wo, x0
@@ -150,10 +158,11 @@ def evidence_data(finding: dict, model, x: np.ndarray, std: np.ndarray | None, r
             "driver_label": dl, "quantity_label": f"joint {joint} {'position' if prismatic else 'angle'} correction"}
 
 
-def _plot(plt, ev: dict, split: np.ndarray, title: str, backlash: bool):
-    """The figure of one evidence plot (points by split, fitted curve and band)."""
+def _plot(plt, ev: dict, split: np.ndarray, title: str, backlash: bool, ax=None, legend: bool = True):
+    """The figure of one evidence plot (points by split, fitted curve and band), or that plot
+    drawn into ``ax`` (then the figure is ``ax``'s)."""
     scale, unit = (1e3, "mrad") if ev["unit"] == "rad" else (1e3, "mm")
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig, ax = plt.subplots(figsize=(6, 4)) if ax is None else (ax.figure, ax)
     drv, pt, fit, sd = ev["driver"], ev["point"] * scale, ev["fitted"] * scale, ev["fitted_sd"] * scale
     shown = split != "outlier"
     rng = np.random.default_rng(0)
@@ -194,7 +203,8 @@ def _plot(plt, ev: dict, split: np.ndarray, title: str, backlash: bool):
     ax.set_xlabel(ev["driver_label"])
     ax.set_ylabel(f"{ev['quantity_label']} [{unit}]")
     ax.set_title(title, fontsize=9)
-    ax.legend(fontsize=7)
+    if legend:
+        ax.legend(fontsize=7)
     return fig
 
 
@@ -209,35 +219,71 @@ def _splits(n: int, test, outlier_rows, rows) -> np.ndarray:
     return split
 
 
+def _pyplot_and_splits(poses: PoseSet, test, outlier_rows, rows):
+    """``matplotlib.pyplot`` (Agg) and the split of every pose (:func:`_splits`)."""
+    from .scene import import_pyplot
+
+    return import_pyplot(), _splits(poses.n, test, outlier_rows, rows)
+
+
 def _write_csv(path: Path, ev: dict, split: np.ndarray, rows) -> None:
     """The plotted data of an evidence plot (:data:`_COLUMNS`), atomically."""
     write_csv_atomic(path, _COLUMNS, [[int(rows[k]), split[k]] + [repr(float(ev[c][k])) for c in _COLUMNS[2:]]
                                       for k in range(len(split))])
 
 
-def geometry_evidence_data(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray) -> dict | None:
-    """The evidence of the geometry as a whole (joint offsets and error frames).
+def _frame_params(model, frame: int | None) -> list[int]:
+    """Indices into x of the geometric parameters: of error frame ``frame`` (the frame after
+    joint ``frame``), or every error-frame component and joint offset (``frame=None``)."""
+    out = []
+    for e, sl in zip(model.effects, model.effect_slices()):
+        if e.name == "geometry":
+            out += [sl.start + k for k, (j, _) in enumerate(e.components) if frame is None or j == frame]
+        elif e.name == "joint_offset" and frame is None:
+            out += list(range(sl.start, sl.stop))
+    return out
 
-    Per pose, c_k = p_sel - p_without (the displacement the geometric blocks make at the fit,
+
+def geometry_evidence_data(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, frame: int | None = None,
+                           std: np.ndarray | None = None) -> dict | None:
+    """The evidence of the geometry as a whole (joint offsets and error frames), or of one error frame.
+
+    Per pose, c_k = p_sel - p_without (the displacement the geometric parameters make at the fit,
     the rest held) and e_k = p_meas - p_without: ``fitted`` = |c_k|, ``point`` = the part of e_k
-    along c_k / |c_k|, both [m]; ``driver`` is ``fitted`` (the points lie on the diagonal when
-    the geometry explains what its absence leaves).
+    along u_k = c_k / |c_k|, both [m] (the points follow the fitted values when the geometry
+    explains what its absence leaves).
+
+    Parameters
+    ----------
+    model, x : ArmModel, ndarray (P,)
+    poses : PoseSet
+    p_meas : ndarray, shape (N, 3) [m]
+    frame : int, optional
+        The error frame after joint ``frame`` alone (its components of the ``geometry`` effect).
+    std : ndarray, shape (P,), optional
+        Parameter standard deviations: ``fitted_sd`` is then the sd of u_k . c_k through the
+        position Jacobian, their correlations ignored (0 without).
 
     Returns
     -------
     dict or None
-        As :func:`evidence_data`; None without geometric blocks.
+        As :func:`evidence_data` with ``driver`` = ``fitted``; None without those parameters.
     """
-    idx = [i for i, e in enumerate(model.effects) if e.name in ("geometry", "joint_offset")]
-    if not idx:
+    params = _frame_params(model, frame)
+    if not params:
         return None
-    p_sel, p_wo, _ = _with_and_without(model, x, poses, idx)
+    p_sel, p_wo, _ = _with_and_without(model, x, poses, [], params)
     c = p_sel - p_wo
     size = np.linalg.norm(c, axis=1)
     u = c / np.maximum(size, 1e-300)[:, None]
+    sd = np.zeros(poses.n)
+    if std is not None and np.any(np.asarray(std)[params] > 0):
+        J = model.evaluate(x, poses)[1][:, :, params]          # (N, 3, m) [m per unit parameter]
+        sd = np.sqrt(np.einsum("nc,ncm->nm", u, J) ** 2 @ (np.asarray(std)[params] ** 2))
+    what = "geometry" if frame is None else f"frame {frame}"
     return {"driver": size, "point": np.sum(u * (p_meas - p_wo), axis=1), "fitted": size,
-            "fitted_sd": np.zeros(poses.n), "noise_per_m": np.ones(poses.n), "unit": "m", "curve": True,
-            "driver_label": "displacement the fitted geometry makes at the point [mm]",
+            "fitted_sd": sd, "noise_per_m": np.ones(poses.n), "unit": "m", "curve": True,
+            "driver_label": f"displacement the fitted {what} makes at the point [mm]",
             "quantity_label": "what the model without it leaves, along it"}
 
 
@@ -250,13 +296,10 @@ def write_geometry_evidence(out: Path, model, x, poses: PoseSet, p_meas: np.ndar
     dict or None
         ``{"plot", "csv", "correlation"}`` (file names in ``out``); None without geometry.
     """
-    from .scene import import_pyplot
-
     ev = geometry_evidence_data(model, x, poses, p_meas)
     if ev is None:
         return None
-    plt = import_pyplot()
-    split = _splits(poses.n, test, outlier_rows, rows)
+    plt, split = _pyplot_and_splits(poses, test, outlier_rows, rows)
     ok = split != "outlier"
     r = float(np.corrcoef(ev["point"][ok], ev["fitted"][ok])[0, 1]) if ok.sum() > 2 else float("nan")
     ev_mm = dict(ev, driver=ev["driver"] * 1e3)
@@ -269,7 +312,7 @@ def write_geometry_evidence(out: Path, model, x, poses: PoseSet, p_meas: np.ndar
 
 def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, poses: PoseSet,
                          p_meas: np.ndarray, test: np.ndarray, outlier_rows, rows, say=None) -> list[dict]:
-    """Write ``evidence_<effect>_<joint>.png`` and ``.csv`` for every physical finding.
+    """Write ``evidence_<effect>_<joint>.png`` and ``.csv`` for every finding of an effect in :data:`DRIVERS`.
 
     Parameters
     ----------
@@ -297,10 +340,7 @@ def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, 
     list of str
         PNG names written.
     """
-    from .scene import import_pyplot
-
-    plt = import_pyplot()
-    split = _splits(poses.n, test, outlier_rows, rows)
+    plt, split = _pyplot_and_splits(poses, test, outlier_rows, rows)
     names, done = [], {}
     for f in findings:
         stem = f"evidence_{f['effect']}_{f['joint']}" if f.get("joint") is not None else f"evidence_{f['effect']}"
@@ -311,17 +351,197 @@ def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, 
         if ev is None:
             continue
         ok = split != "outlier"
-        r = np.corrcoef(ev["point"][ok], ev["fitted"][ok])[0, 1] if ok.sum() > 2 and np.std(ev["fitted"][ok]) > 0 else np.nan
-        title = (f"{f['effect']} at joint {f['joint']}: the model without it, projected on it "
-                 f"(correlation {r:.3f})")
+        scale, unit = 1e3, "mrad" if ev["unit"] == "rad" else "mm"
+        if np.ptp(ev["fitted"][ok]) <= 1e-9 * np.max(np.abs(ev["fitted"][ok])):
+            # a constant (a joint offset): no correlation; the points' mean weighted by the lever
+            # arm squared (the least-squares estimate of a constant from them) against the value
+            r, pts, npm = np.nan, ev["point"][ok], ev["noise_per_m"][ok]
+            w = 1.0 / npm ** 2
+            mean = float(np.sum(w * pts) / np.sum(w))
+            se = float(np.sqrt(np.mean(((pts - mean) / npm) ** 2) / np.sum(w)))
+            stat = (f"points' lever-weighted mean {mean * scale:.4g} +- {se * scale:.2g} {unit}, "
+                    f"fitted {ev['fitted'][ok][0] * scale:.4g} {unit}")
+        else:
+            r = np.corrcoef(ev["point"][ok], ev["fitted"][ok])[0, 1] if ok.sum() > 2 else np.nan
+            stat = f"correlation {r:.3f}"
+        title = f"{f['effect']} at joint {f['joint']}: the model without it, projected on it ({stat})"
         fig = _plot(plt, ev, split, title, f["effect"] == "backlash")
         save_png(fig, out / f"{stem}.png", bbox_inches="tight")
         _write_csv(out / f"{stem}.csv", ev, split, rows)
         f.update(evidence_plot=f"{stem}.png", evidence_csv=f"{stem}.csv",
                  evidence_driver=ev["driver_label"], evidence_quantity=f"{ev['quantity_label']} [{ev['unit']}]",
-                 evidence_correlation=None if np.isnan(r) else float(r))
+                 evidence_correlation=None if np.isnan(r) else float(r), evidence_stat=stat)
         done[stem] = {k: f[k] for k in f if k.startswith("evidence_")}
         names.append(f"{stem}.png")
         if say:
-            say(f"evidence plot {stem}.png (points against the fitted effect: correlation {r:.3f})")
+            say(f"evidence plot {stem}.png (points against the fitted effect: {stat})")
     return names
+
+
+def frame_evidence_data(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, frame: int,
+                        std: np.ndarray | None = None) -> dict | None:
+    """The evidence of the error frame after joint ``frame``, as signed components in the tracker frame.
+
+    Per pose and axis a of the tracker frame: ``point`` = e_ka, e_k = p_meas - p_without (what the
+    model without this frame's components leaves, the rest held), and ``fitted`` = c_ka,
+    c_k = p_sel - p_without (the displacement the fitted frame makes); their difference is the
+    selected model's residual. A frame error is constant in the frame's own coordinates, so its
+    displacement in the tracker frame turns with the joints that move the frame: the components
+    are drawn against them.
+
+    Parameters
+    ----------
+    model, x : ArmModel, ndarray (P,)
+    poses : PoseSet
+    p_meas : ndarray, shape (N, 3) [m]
+    frame : int
+        Joint j of the frame after joint j.
+    std : ndarray, shape (P,), optional
+        Parameter standard deviations: ``fitted_sd`` is the sd of c_ka through the position
+        Jacobian, their correlations ignored (0 without).
+
+    Returns
+    -------
+    dict or None
+        ``point``, ``fitted``, ``fitted_sd``, shape (N, 3) [m]; None when the model has no
+        component of that frame.
+    """
+    params = _frame_params(model, frame)
+    if not params:
+        return None
+    p_sel, p_wo, _ = _with_and_without(model, x, poses, [], params)
+    sd = np.zeros((poses.n, 3))
+    if std is not None and np.any(np.asarray(std)[params] > 0):
+        J = model.evaluate(x, poses)[1][:, :, params]          # (N, 3, m) [m per unit parameter]
+        sd = np.sqrt(J ** 2 @ (np.asarray(std)[params] ** 2))
+    return {"point": p_meas - p_wo, "fitted": p_sel - p_wo, "fitted_sd": sd}
+
+
+_FRAME_COLUMNS = ["row", "split", "axis", "driver", "point", "fitted", "fitted_sd"]
+
+
+def write_frame_evidence(out: Path, findings: list[dict], model, x, robot, poses: PoseSet, p_meas: np.ndarray,
+                         test, outlier_rows, rows, say=None, std=None) -> list[str]:
+    """``evidence_geometry_<j>.png`` and ``.csv`` per ``geometry`` finding (the error frame after joint j).
+
+    From :func:`frame_evidence_data`: one panel of the points against the fitted values, the
+    three tracker axes together (on the diagonal when the frame explains what its absence
+    leaves), and one per joint i <= j, the joints that move the frame: the points against q_i,
+    the fitted value of each pose a black dash (+-2 sd) beside them. The CSV holds ``row, split, axis``
+    (x, y, z), ``driver`` (q_j [deg or mm]), ``point, fitted, fitted_sd`` [m] and ``q1..qj``
+    [deg or mm]. Findings get the keys of :func:`write_evidence_plots`.
+
+    Returns
+    -------
+    list of str
+        PNG names written.
+    """
+    plt, split = _pyplot_and_splits(poses, test, outlier_rows, rows)
+    ok = split != "outlier"
+    types = robot.joint_types()
+    colours = ("tab:red", "tab:green", "tab:blue")
+    names = []
+    for f in findings:
+        j = int(f["joint"])
+        ev = frame_evidence_data(model, x, poses, p_meas, j, std)
+        if ev is None:
+            continue
+        stem = f"evidence_geometry_{j}"
+        pt, fit = ev["point"] * 1e3, ev["fitted"] * 1e3
+        r = (float(np.corrcoef(pt[ok].ravel(), fit[ok].ravel())[0, 1])
+             if ok.sum() > 2 and np.std(fit[ok]) > 0 else float("nan"))
+        qs = [poses.q[:, i] * 1e3 if types[i] == "prismatic" else np.degrees(poses.q[:, i]) for i in range(j)]
+        qnames = [f"q{i + 1}_{'mm' if types[i] == 'prismatic' else 'deg'}" for i in range(j)]
+        fig, axes = plt.subplots(1, j + 1, figsize=(3.0 * (j + 1), 3.3), sharey=True, squeeze=False)
+        ax = axes[0, 0]
+        for a, axis in enumerate("xyz"):
+            for name, marker in (("train", "."), ("held out", "x")):
+                m = split == name
+                ax.plot(fit[m, a], pt[m, a], marker, color=colours[a], ms=3, alpha=0.5, ls="none",
+                        label=f"{axis}, {name}")
+        lim = [float(min(fit[ok].min(), pt[ok].min())), float(max(fit[ok].max(), pt[ok].max()))]
+        ax.plot(lim, lim, "k-", lw=1, label="fitted")
+        ax.set_xlabel("fitted displacement [mm]")
+        ax.set_ylabel("what the model without it leaves [mm]")
+        ax.set_title(f"frame {j}: correlation {r:.3f}", fontsize=9)
+        ax.legend(fontsize=6, ncol=2)
+        for i in range(j):
+            ax = axes[0, i + 1]
+            for a in range(3):
+                ax.plot(qs[i][ok], pt[ok, a], ".", color=colours[a], ms=3, alpha=0.5, ls="none")
+                ax.errorbar(qs[i][ok], fit[ok, a], yerr=2e3 * ev["fitted_sd"][ok, a], fmt="k_", ms=3, alpha=0.6,
+                            elinewidth=0.6)   # the fitted value of each pose, +-2 sd
+            ax.set_xlabel(qnames[i].replace("_", " [") + "]")
+            ax.set_title(f"against joint {i + 1}", fontsize=9)
+        fig.suptitle(f"error frame after joint {j}: what the model without it leaves, x y z of the tracker frame, "
+                     "against the fitted displacement and the joints that move the frame (black: fitted, +-2 sd)",
+                     fontsize=9)
+        fig.tight_layout()
+        save_png(fig, out / f"{stem}.png", bbox_inches="tight")
+        write_csv_atomic(out / f"{stem}.csv", _FRAME_COLUMNS + qnames,
+                         [[int(rows[k]), split[k], axis, repr(float(qs[j - 1][k]))]
+                          + [repr(float(ev[c][k, a])) for c in ("point", "fitted", "fitted_sd")]
+                          + [repr(float(v[k])) for v in qs]
+                          for k in range(poses.n) for a, axis in enumerate("xyz")])
+        f.update(evidence_plot=f"{stem}.png", evidence_csv=f"{stem}.csv",
+                 evidence_driver="the joint angles that move the frame",
+                 evidence_quantity="tracker-frame components [m]", evidence_correlation=None if np.isnan(r) else r,
+                 evidence_stat=f"correlation {r:.3f}")
+        names.append(f"{stem}.png")
+        if say:
+            say(f"evidence plot {stem}.png (points against the fitted frame: correlation {r:.3f})")
+    return names
+
+
+def learned_evidence_data(learned, model, x, poses: PoseSet, p_meas: np.ndarray) -> dict:
+    """The learned residual model's prediction against what the physical model leaves.
+
+    Returns
+    -------
+    dict
+        ``measured`` (:func:`manipcal.learned.base_residual` of the selected model) and
+        ``predicted`` (``learned.predict``), both shape (N, 3) [m], robot base frame.
+    """
+    from .learned import base_residual
+
+    return {"measured": base_residual(model, x, poses, p_meas), "predicted": learned.predict(poses.q)}
+
+
+def write_learned_evidence(out: Path, learned, model, x, poses: PoseSet, p_meas: np.ndarray, test, outlier_rows,
+                           rows) -> dict:
+    """``evidence_learned.png`` and ``.csv``: per axis of the base frame, the residual the physical
+    model leaves (measured) against the learned model's prediction, the diagonal drawn.
+
+    The CSV holds ``row, split, axis, driver`` (the prediction), ``point`` (the measured residual)
+    and ``fitted`` (the prediction again, the curve), all [m].
+
+    Returns
+    -------
+    dict
+        ``{"plot", "csv", "correlation"}`` (over the three axes, outliers left out).
+    """
+    ev = learned_evidence_data(learned, model, x, poses, p_meas)
+    plt, split = _pyplot_and_splits(poses, test, outlier_rows, rows)
+    ok = split != "outlier"
+    meas, pred = ev["measured"] * 1e3, ev["predicted"] * 1e3
+    r = float(np.corrcoef(meas[ok].ravel(), pred[ok].ravel())[0, 1]) if ok.sum() > 2 else float("nan")
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.6), squeeze=False)
+    for a, (ax, axis) in enumerate(zip(axes[0], "xyz")):
+        for name, colour, marker in (("train", "tab:blue", "."), ("held out", "tab:orange", "x")):
+            m = split == name
+            if m.any():
+                ax.plot(pred[m, a], meas[m, a], marker, color=colour, ms=4, alpha=0.6, ls="none",
+                        label=f"{name} poses ({m.sum()})")
+        lim = [min(pred[ok, a].min(), meas[ok, a].min()), max(pred[ok, a].max(), meas[ok, a].max())]
+        ax.plot(lim, lim, "k-", lw=1, label="measured = predicted")
+        ax.set_xlabel(f"learned prediction, base {axis} [mm]")
+        ax.set_ylabel(f"what the physical model leaves, {axis} [mm]")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(f"learned residual model: predicted against measured (correlation {r:.3f})", fontsize=9)
+    fig.tight_layout()
+    save_png(fig, out / "evidence_learned.png", bbox_inches="tight")
+    write_csv_atomic(out / "evidence_learned.csv", ["row", "split", "axis", "driver", "point", "fitted"],
+                     [[int(rows[k]), split[k], axis, repr(float(ev["predicted"][k, a])),
+                       repr(float(ev["measured"][k, a])), repr(float(ev["predicted"][k, a]))]
+                      for k in range(poses.n) for a, axis in enumerate("xyz")])
+    return {"plot": "evidence_learned.png", "csv": "evidence_learned.csv", "correlation": None if np.isnan(r) else r}

@@ -302,7 +302,7 @@ def random_commands(robot: Robot, n: int, rng, limit_fraction: float = 0.9, q_fi
     return q
 
 
-def simulate(robot: Robot, spec: SimSpec):
+def simulate(robot: Robot, spec: SimSpec, q: np.ndarray | None = None):
     """Simulate tracker measurements.
 
     Parameters
@@ -310,6 +310,10 @@ def simulate(robot: Robot, spec: SimSpec):
     robot : Robot
         The nominal robot; the true one is derived from it (see the module docstring).
     spec : SimSpec
+    q : ndarray, shape (spec.n_poses, n) [rad], optional
+        Commanded poses to measure (a plan) instead of random ones; the random ones are drawn
+        all the same, so the true robot, tracker and noise are those of the same ``spec``.
+        ``spec.q_fixed`` is not applied to them.
 
     Returns
     -------
@@ -328,6 +332,11 @@ def simulate(robot: Robot, spec: SimSpec):
     tip_placement = robot.model.frames[robot.tip_id].placement * errors[n - 1]
 
     q_cmd = random_commands(robot, N, rng, spec.limit_fraction, spec.q_fixed)
+    if q is not None:   # a plan: the random draw above still keeps the rng stream of this spec
+        q = np.asarray(q, dtype=float)
+        if q.shape != (N, n):
+            raise CalibrationError(f"expected commanded poses of shape ({N}, {n}), got {q.shape}")
+        q_cmd = q.copy()
     direction = direction_from_order(q_cmd)
     t = np.linspace(0.0, 1.0, N)
     T0, T1 = spec.temp_range_c

@@ -1,0 +1,154 @@
+"""``python -m manipcal calibrate`` and ``predict`` on a 4-marker file of the Tiago arm (issue 14).
+
+The Tiago's chain starts with its prismatic torso lift (8 joints). 300 simulated poses
+(0.2 mm / 0.2 mrad random geometry, 0.01 mm noise per axis), 4 markers on the wrist's tool link,
+20 % hidden. The calibration holds out a quarter of the rows; its held-out marker error must be
+within NEAR_FLOOR of the noise floor of those markers, and ``predict`` must write the four points.
+"""
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from manipcal.__main__ import main
+from manipcal.measure.simulate import simulate_markers
+from manipcal.pipeline import split_blocks
+from manipcal.robot import load_robot
+from manipcal.simulate import SimSpec
+
+NEAR_FLOOR = 1.25   # as tests/test_measure_recovery.py
+MARKERS = np.array([[0.0, 0.0, 0.08], [0.05, 0.0, 0.10], [0.0, 0.05, 0.10], [-0.04, -0.03, 0.12]])
+TIP = "wrist_ft_tool_link"
+
+
+def write_points(path, q, pts_m, plane=None):
+    K = pts_m.shape[1]
+    header = [f"q{j + 1}" for j in range(q.shape[1])] + [f"{c}{k + 1}" for k in range(K) for c in "xyz"]
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        for qk, pk in zip(q, pts_m * 1e3):
+            w.writerow([repr(float(v)) for v in qk] + ["" if np.isnan(v) else f"{v:.6f}" for v in pk.ravel()])
+
+
+@pytest.fixture(scope="module")
+def tiago_file(tmp_path_factory):
+    robot = load_robot("tiago", TIP)
+    spec = SimSpec(n_poses=300, seed=8)
+    cols, _ = simulate_markers(robot, spec, MARKERS, hidden=0.2)
+    path = tmp_path_factory.mktemp("tiago") / "markers.csv"
+    write_points(path, cols["q"], cols["markers"])
+    return path, cols, spec
+
+
+def test_calibrate_and_predict_four_markers(tiago_file, tmp_path):
+    path, cols, spec = tiago_file
+    out = tmp_path / "out"
+    assert main(["calibrate", str(path), "--urdf", "tiago", "--tip", TIP, "--out", str(out)]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["kinds"] == ["markers"] and report["points_per_pose"] == 4
+    assert not report["unobservable_directions"]   # a tracker measures lengths and registers itself
+    _, test = split_blocks(300, 0.25, 0)            # the CLI's default split (seed 0)
+    floor = np.linalg.norm(cols["markers"] - cols["markers_true"], axis=2)[test]
+    ratio = report["held_out"]["markers"]["mean_mm"] / (np.nanmean(floor) * 1e3)
+    assert ratio < NEAR_FLOOR, ratio
+    pred = tmp_path / "pred.csv"
+    assert main(["predict", str(out / "calibration.json"), str(path), "--out", str(pred)]) == 0
+    with open(pred, newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == [f"{c}{k}" for k in range(1, 5) for c in "xyz"]
+    p = np.array([[float(v) for v in r] for r in rows[1:]]).reshape(-1, 4, 3) * 1e-3
+    err = np.linalg.norm(p - cols["markers_true"], axis=2)[test]
+    # every marker, hidden ones too, against the truth: the model error alone, below the noise
+    assert np.mean(err) < np.nanmean(floor), (np.mean(err), np.nanmean(floor))
+
+
+def test_bad_files_exit_2_naming_the_row(tiago_file, tmp_path, capsys):
+    path, cols, _ = tiago_file
+    pts = cols["markers"].copy()
+    pts[4, 2, 1] = np.nan   # marker 3 of data row 5 partly blank
+    bad = tmp_path / "bad.csv"
+    write_points(bad, cols["q"], pts)
+    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    assert "row 5: point 3 is partly blank (y3)" in capsys.readouterr().err
+    pts = cols["markers"].copy()
+    pts[7] = np.nan          # no point seen in row 8
+    write_points(bad, cols["q"], pts)
+    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    assert "row 8: no point seen" in capsys.readouterr().err
+    write_points(bad, cols["q"], cols["markers"] * 1e-3)   # metres written as mm
+    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    assert "looks like metres" in capsys.readouterr().err
+    with open(path) as fh:   # K inconsistent: drop z4
+        rows = list(csv.reader(fh))
+    j = rows[0].index("z4")
+    with open(bad, "w", newline="") as fh:
+        csv.writer(fh).writerows([[c for i, c in enumerate(r) if i != j] for r in rows])
+    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    assert "no column z4" in capsys.readouterr().err
+    assert not (tmp_path / "o" / "calibration.json").exists()
+
+
+def test_mixed_file_markers_planes_sockets(tmp_path):
+    """One iiwa file mixing 4-marker rows, contacts with 3 planes and with 4 sockets (blocks of 10
+    rows of each kind), a known socket distance on the command line."""
+    from manipcal.measure.simulate import simulate_planes, simulate_sockets
+
+    robot = load_robot("iiwa7")
+    spec = SimSpec(n_poses=300, seed=9)
+    planes = [((0, 0, 1), 0.3), ((1, 0, 0), 0.5), ((0, 1, 1), 0.4)]
+    sockets = np.array([[0.5, 0.0, 0.3], [0.4, 0.3, 0.4], [0.5, -0.3, 0.5], [0.3, 0.2, 0.7]])
+    mk, truth = simulate_markers(robot, spec, MARKERS, hidden=0.2)
+    pl, _ = simulate_planes(robot, spec, planes)
+    so, _ = simulate_sockets(robot, spec, sockets)
+    kind = (np.arange(300) // 10) % 3
+    n = robot.n_joints
+    path = tmp_path / "mixed.csv"
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow([f"q{j + 1}" for j in range(n)] + [f"{c}{k + 1}" for k in range(4) for c in "xyz"]
+                   + ["plane", "socket"])
+        for i in range(300):
+            if kind[i] == 0:
+                pts = ["" if np.isnan(v) else f"{v:.6f}" for v in mk["markers"][i].ravel() * 1e3]
+                w.writerow([repr(float(v)) for v in mk["q"][i]] + pts + ["", ""])
+            elif kind[i] == 1:
+                w.writerow([repr(float(v)) for v in pl["q"][i]] + [""] * 12 + ["ABC"[pl["plane"][i]], ""])
+            else:
+                w.writerow([repr(float(v)) for v in so["q"][i]] + [""] * 12 + ["", "abcd"[so["socket"][i]]])
+    D_mm = float(np.linalg.norm(sockets[0] - sockets[1])) * 1e3
+    tool0 = ",".join(f"{v:.3f}" for v in (truth.tool_in_tip + 1e-3) * 1e3)   # the probe's drawing, 1 mm off
+    out = tmp_path / "out"
+    assert main(["calibrate", str(path), "--out", str(out), "--socket-distance", f"a,b,{D_mm:.4f}",
+                 "--tool0", tool0]) == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["kinds"] == ["markers", "plane", "socket"]
+    assert report["unobservable_directions"] == ["the turn about joint 1's axis (sockets)"]
+    _, test = split_blocks(300, 0.25, 0)
+    floors = {"markers": np.nanmean(np.linalg.norm(mk["markers"] - mk["markers_true"], axis=2)[test[kind[test] == 0]]),
+              "plane": np.mean(np.abs(pl["contact_error"][test[kind[test] == 1]])),
+              "socket": np.mean(np.linalg.norm(so["contact_error"][test[kind[test] == 2]], axis=1))}
+    for k, f in floors.items():
+        assert report["held_out"][k]["mean_mm"] < NEAR_FLOOR * f * 1e3, (k, report["held_out"][k], f)
+    cal = json.loads((out / "calibration.json").read_text())
+    assert set(cal["info"]["measure"]["sockets"]) == set("abcd") and set(cal["info"]["measure"]["planes"]) == set("ABC")
+    # what each kind identifies alone and together (tests/test_measure_identifiability.py has the
+    # reasons): planes and sockets alone miss the scale; together with markers nothing is missing
+    # but the sockets' turn about joint 1
+    by = report["identifiable_by_kind"]
+    assert "the overall scale (no known length)" in by["plane"]["unobservable"]
+    assert by["socket"]["unobservable"] == ["the turn about joint 1's axis (sockets)"]   # a distance is known
+    assert by["together"]["identifiable"] > max(by[k]["identifiable"] for k in ("markers", "plane", "socket"))
+
+
+def test_row_numbers_count_blank_lines_as_a_spreadsheet(tiago_file, tmp_path, capsys):
+    path, cols, _ = tiago_file
+    pts = cols["markers"].copy()
+    pts[4, 2, 1] = np.nan   # data row 5 partly blank; a blank line above it makes it row 6
+    bad = tmp_path / "bad.csv"
+    write_points(bad, cols["q"], pts)
+    lines = bad.read_text().splitlines()
+    bad.write_text("\n".join(lines[:3] + [""] + lines[3:]) + "\n")
+    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    assert "row 6: point 3 is partly blank (y3)" in capsys.readouterr().err
