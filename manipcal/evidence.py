@@ -221,9 +221,9 @@ def _splits(n: int, test, outlier_rows, rows) -> np.ndarray:
 
 def _pyplot_and_splits(poses: PoseSet, test, outlier_rows, rows):
     """``matplotlib.pyplot`` (Agg) and the split of every pose (:func:`_splits`)."""
-    from .viz import _import_pyplot
+    from .scene import import_pyplot
 
-    return _import_pyplot(), _splits(poses.n, test, outlier_rows, rows)
+    return import_pyplot(), _splits(poses.n, test, outlier_rows, rows)
 
 
 def _write_csv(path: Path, ev: dict, split: np.ndarray, rows) -> None:

@@ -20,7 +20,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from .arm import ArmModel
-from .calibration import Calibration
+from .calibration import Calibration, predicted_points
 from .coverage import coverage
 from .diagnose import (ALPHA, MIN_REL_GAIN, Diagnosis, Step, _free_columns, _Linear, block_findings,
                        default_folds, diagnose, fold_description, geometry_effects, robust_weights)
@@ -230,14 +230,6 @@ class RunResult:
     report: dict
     calibration: Calibration
     diagnosis: Diagnosis
-
-
-def predicted_points(model: ArmModel, x: np.ndarray, poses: PoseSet, learned=None) -> np.ndarray:
-    """Predicted points (N, 3) [m, tracker frame] of a fitted model (and a learned residual model on top)."""
-    if learned is None:
-        return model.evaluate(x, poses, jacobian=False)[0]
-    return Calibration(model, x, learned=learned).predict(poses.q, station=np.array(model.stations)[poses.station],
-                                                          temp_c=poses.temp_c, direction=poses.direction)
 
 
 def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, learned=None) -> np.ndarray:

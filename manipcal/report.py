@@ -436,7 +436,7 @@ def _model_residuals(diag, poses, data, idx, learned=None) -> list[dict]:
         not predict them).
     """
     from .fitting import rotation_residual
-    from .pipeline import predicted_points
+    from .calibration import predicted_points
 
     sub = poses.subset(idx)
     rot = None if data.rot is None else data.rot[idx]
@@ -594,9 +594,9 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
         Every PNG written in ``out`` (the overview plots first, then the evidence plots).
     """
     from .evidence import write_evidence_plots, write_frame_evidence, write_geometry_evidence, write_learned_evidence
-    from .viz import _import_pyplot
+    from .scene import import_pyplot
 
-    plt = _import_pyplot()
+    plt = import_pyplot()
     split = _split_of(poses.n, test, data, report)
     idx = test if len(test) else train
     idx = np.asarray(idx)[split[idx] != "outlier"]

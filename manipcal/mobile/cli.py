@@ -5,7 +5,13 @@
         [--plots DIR]
 
 trace is the least-squares fit of the whole runs (manipcal.mobile.trace) with the diagnosis;
-the others are the classic procedures (manipcal.mobile.procedures). For every session (the
+the others are the classic procedures (manipcal.mobile.procedures). Every method names its
+findings (effect, wheel, value, gain), in the text and in the JSON: umbmark (J. Borenstein and
+L. Feng, "Measurement and correction of systematic odometry errors in mobile robots", IEEE
+Trans. Robotics and Automation 12(6), 1996) gives E_b as a wheelbase and E_d as a
+wheel_diameter mismatch; straight (the straight-line method of the differential-drive paper)
+gives F_lat as a wheel_diameter mismatch and F_lon as a scale; trace gives the diagnosis'
+accepted effects. For every session (the
 calibration one and each --validate one) the radial end errors per run before / after and their
 statistics are printed and written (eq. 18-22 of "Calibration of wheeled mobile robots with
 differential drive mechanisms: an experimental approach"; Table 4 of "Localization of redundant
@@ -66,11 +72,11 @@ def _print_stats(session: str, when: str, st: dict, indent: int = 2):
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
     """The options of ``manipcal base`` on ``ap``."""
-    from . import trace as T
+    from . import session as SS
 
     ap.add_argument("session", type=Path,
                     help="OptiOdom session folder ID/ (ID_metadata.csv and ID_run-NN.csv) to calibrate on")
-    ap.add_argument("--method", choices=T.METHODS, default="trace",
+    ap.add_argument("--method", choices=SS.METHODS, default="trace",
                     help="trace: least-squares fit of the whole runs plus the diagnosis; umbmark, "
                          "straight (differential drives) and omni: the classic procedures (default trace)")
     ap.add_argument("--json", type=Path, default=None,
@@ -82,6 +88,9 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                          "(optiodom_diff, optiodom_omni3, ...; default: from the session metadata)")
     ap.add_argument("--no-diagnosis", action="store_true",
                     help="trace: fit the physical parameters only, skip the diagnosis of further effects")
+    ap.add_argument("--no-tuning", action="store_true",
+                    help="trace: use the module defaults instead of choosing the residual, heading "
+                         "weight and extra effects by CV on the calibration session")
     ap.add_argument("--double-square", action="store_true",
                     help="differential: validate every method on the simulated unseen double square")
     ap.add_argument("--plots", type=Path, default=None, metavar="DIR",
@@ -111,23 +120,24 @@ def calibrate(args) -> tuple[dict, object, object, object]:
     CalibrationError
         A bad session folder, spec or method for the drive.
     """
-    from . import base as B, trace as T
+    from . import base as B, session as SS, trace as T
     from .optiodom import read_session
 
     session = read_session(args.session)
     spec = B.load_spec(args.spec) if args.spec else None
-    res = T.calibrate_session(session, args.method, spec, diagnose_effects=not args.no_diagnosis)
+    res = SS.calibrate_session(session, args.method, spec, diagnose_effects=not args.no_diagnosis,
+                               tune=not args.no_tuning)
     cal, nominal = res.pop("spec"), res.pop("nominal")
     res["session_path"] = str(Path(args.session).resolve())
-    res["calibration"] = T.validate(cal, session, nominal if args.spec else None)
-    res["validation"] = [T.validate(cal, read_session(d), cal_nominal=nominal) for d in args.validate]
+    res["calibration"] = SS.validate(cal, session, nominal if args.spec else None)
+    res["validation"] = [SS.validate(cal, read_session(d), cal_nominal=nominal) for d in args.validate]
     if args.double_square:
         from . import double_square as DS
         truth = T.calibrate_trace(T.runs_from_session(session, nominal), nominal).calibrated
         res["double_square"] = DS.double_square_validation(
             nominal, truth, side_m=session.side_m or 0.75).as_dict()
         res["double_square"]["truth"] = f"trace fit of {session.id}"
-    ros = T.ros_multipliers(cal, nominal)
+    ros = SS.ros_multipliers(cal, nominal)
     if ros:
         res["ros_diff_drive_controller"] = ros
     return res, session, nominal, cal
@@ -148,6 +158,11 @@ def run(args) -> int:
     print(f"  wheel_diameters_m: {np.round(res['wheel_diameters_m'], 6).tolist()}  "
           f"[{', '.join(res['wheel_names'])}]")
     print(f"  wheelbase_m: {res['wheelbase_m']:.6f}")
+    if "setup" in res:
+        st = res["setup"]
+        print(f"  setup: {st['label']} (chosen on {st['chosen_on']}"
+              + (f", {st['n_folds']}-fold CV end-point error {st['scores'][0]['cv_end_mm']:.2f} mm"
+                 if "scores" in st else "") + ")")
     for name, p in res.get("parameters", {}).items():
         print(f"  {name:18s} {p['value']:+.6g} +- {p['std']:.2g} {p['unit']}")
     for k, v in res["factors"].items():
@@ -159,8 +174,14 @@ def run(args) -> int:
               + "; path residuals are biased while moving, end points at rest are not")
     for f in res["findings"]:
         value = ", ".join(f"{v:+.4g}" for v in np.atleast_1d(f["value"]))
-        print(f"  finding: {f['effect']} wheel={f['wheel']} value={value} {f['unit']} "
-              f"gain={f['gain_mm']:.2f} mm")
+        factors = ", ".join(f"{k} {v:.6g}" for k, v in f["evidence"].items()
+                            if k.startswith(("E_", "F_")))
+        pct = f" ({f['gain_pct']:.1f} %)" if "gain_pct" in f else ""
+        print(f"  finding: {f['effect']} wheel={f['wheel']} value={value} {f['unit']}"
+              + (f" [{factors}]" if factors else "")
+              + f" gain={f['gain_mm']:.2f} mm{pct} ({f.get('gain_metric', 'cross-validated path RMS')})")
+    for f in res.get("not_measured", []):
+        print(f"  not measured: {f['effect']} ({f['why']})")
     print("  session          runs  end before  end after   gain  [95 % over runs]   path RMS "
           "before/after [mm]")
     for v in [res["calibration"]] + res["validation"]:
