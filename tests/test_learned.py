@@ -11,8 +11,9 @@ from sklearn.exceptions import NotFittedError
 from sklearn.linear_model import Ridge
 from sklearn.model_selection import GridSearchCV, KFold
 from sklearn.pipeline import make_pipeline
-from sklearn.preprocessing import StandardScaler
+from sklearn.preprocessing import FunctionTransformer, StandardScaler
 from sklearn.utils.estimator_checks import parametrize_with_checks
+from sklearn.utils.validation import check_is_fitted
 
 from manipcal.arm import ArmModel, skew
 from manipcal.calibration import Calibration, load_calibration
@@ -226,7 +227,7 @@ def test_bad_inputs_name_the_problem():
 # -- scikit-learn's contract ---------------------------------------------------------------------
 #: Checks that feed X with a number of columns other than the robot's 7 joints (or 1-D y, or
 #: features made for classifiers): the estimator rightly raises, so they cannot apply. The
-#: contract they test is checked on 7-joint data in ``test_sklearn_contract_on_joint_data``.
+#: contract they test is checked on 7-joint data in the ``test_sklearn_*`` tests below.
 NEEDS_7_JOINTS = (
     "check_fit_score_takes_y", "check_estimators_overwrite_params", "check_dont_overwrite_parameters",
     "check_estimators_fit_returns_self", "check_readonly_memmap_input", "check_n_features_in_after_fitting",
@@ -248,19 +249,161 @@ def test_sklearn_estimator_checks(estimator, check):
     check(estimator)
 
 
-def test_sklearn_contract_on_joint_data():
+@pytest.fixture(scope="module")
+def joint_data():
+    """60 iiwa poses and the residual of a constant geometric error in the model's span [m]."""
     q = random_q(60, seed=6)
     y = error_jacobian(ROBOT, q, reduced_error_model(ROBOT, "rotxyz")) @ np.linspace(-1e-4, 1e-4, 12)
-    est = ReducedErrorModel(degree=2, cv=3)
+    return q, y
+
+
+def _est():
+    return ReducedErrorModel(degree=2, cv=3)
+
+
+@pytest.fixture(scope="module")
+def fitted_on_joints(joint_data):
+    q, y = joint_data
+    return _est().fit(q, y)
+
+
+# The checks below are the contracts of the 28 estimator checks above that need 7-joint data,
+# rerun on iiwa joint angles (check names in brackets). "Same predictions" is bit-for-bit where
+# the same float64 numbers reach the same code, else to round-off as stated.
+def test_sklearn_fit_returns_self_and_keeps_params(joint_data):
+    # [check_estimators_fit_returns_self, check_estimators_overwrite_params, check_dont_overwrite_parameters]
+    q, y = joint_data
+    est = _est()
+    params = est.get_params(deep=True)
+    before = set(vars(est))
+    assert est.fit(q, y) is est
+    assert est.get_params(deep=True) == params
+    added = set(vars(est)) - before
+    assert added and all(a.endswith("_") and not a.startswith("_") for a in added), added
+    assert est.n_features_in_ == 7   # [check_n_features_in, check_n_features_in_after_fitting]
+
+
+def test_sklearn_check_is_fitted(joint_data):
+    # [check_fit_check_is_fitted]
+    q, y = joint_data
+    est = _est()
     with pytest.raises(NotFittedError):
-        est.predict(q)
-    params = est.get_params()
-    assert est.fit(q, y) is est and est.get_params() == params  # fit returns self, params untouched
-    assert est.n_features_in_ == 7
+        check_is_fitted(est)
+    for call in (lambda: est.predict(q), lambda: est.error_parameters(q), lambda: est.twists(q), est.to_json):
+        with pytest.raises(NotFittedError):
+            call()
+    check_is_fitted(est.fit(q, y))
+
+
+def test_sklearn_rejects_nan_and_inf(joint_data, fitted_on_joints):
+    # [check_estimators_nan_inf]: a clear ValueError at fit and at predict, for X and for y
+    q, y = joint_data
+    for bad in (np.nan, np.inf, -np.inf):
+        qb, yb = q.copy(), y.copy()
+        qb[3, 4], yb[5, 1] = bad, bad
+        with pytest.raises(ValueError, match="Input X contains"):
+            _est().fit(qb, y)
+        with pytest.raises(ValueError, match="Input y contains"):
+            _est().fit(q, yb)
+        with pytest.raises(ValueError, match="Input X contains"):
+            fitted_on_joints.predict(qb)
+
+
+def test_sklearn_dtypes_lists_and_object_arrays(joint_data, fitted_on_joints):
+    # [check_estimators_dtypes, check_dtype_object, check_regressor_data_not_an_array,
+    #  check_regressors_int]: every input form reaches the model as the same float64 numbers
+    q, y = joint_data
+    p = fitted_on_joints.predict(q)
+    q32 = q.astype(np.float32)
+    p32 = _est().fit(q32, y).predict(q32)
+    # float32 angles are the float64 ones rounded (6e-8 relative): same model on those numbers
+    np.testing.assert_array_equal(p32, _est().fit(q32.astype(np.float64), y).predict(q32.astype(np.float64)))
+    # ... and they move the learned error by ~1e-7 rad x 1 m lever on 1e-4 m errors: far below 1e-9 m
+    np.testing.assert_allclose(p32, p, atol=1e-9)
+    np.testing.assert_array_equal(_est().fit(q.tolist(), y.tolist()).predict(q.tolist()), p)
+    np.testing.assert_array_equal(_est().fit(q.astype(object), y).predict(q.astype(object)), p)
+    with pytest.raises(ValueError):
+        _est().fit(np.full(q.shape, "argh", dtype=object), y)
+    # integer inputs: whole radians and micrometres as integers give the model of their floats
+    qi = np.clip(np.round(q), ROBOT.lower, ROBOT.upper).astype(np.int64)
+    yi = np.round(y * 1e6).astype(np.int64)
+    for dtype in (np.int32, np.int64):
+        np.testing.assert_array_equal(_est().fit(qi.astype(dtype), yi.astype(dtype)).predict(qi.astype(dtype)),
+                                      _est().fit(qi.astype(float), yi.astype(float)).predict(qi.astype(float)))
+
+
+def test_sklearn_readonly_memmap_and_f_order(joint_data, fitted_on_joints, tmp_path):
+    # [check_readonly_memmap_input, check_estimators_pickle(readonly_memmap=True),
+    #  check_regressors_train(readonly_memmap=True), check_f_contiguous_array_estimator]
+    q, y = joint_data
+    p = fitted_on_joints.predict(q)
+    np.save(tmp_path / "q.npy", q)
+    np.save(tmp_path / "y.npy", y)
+    qm, ym = np.load(tmp_path / "q.npy", mmap_mode="r"), np.load(tmp_path / "y.npy", mmap_mode="r")
+    assert not qm.flags.writeable and not ym.flags.writeable
+    est = _est().fit(qm, ym)
+    np.testing.assert_array_equal(est.predict(qm), p)
+    np.testing.assert_array_equal(pickle.loads(pickle.dumps(est)).predict(qm), p)
+    np.testing.assert_array_equal(np.asarray(qm), q)   # the read-only inputs were not written to
+    qf, yf = np.asfortranarray(q), np.asfortranarray(y)
+    # F-order changes the summation order inside BLAS only: round-off on 1e-4 m errors
+    np.testing.assert_allclose(_est().fit(qf, yf).predict(qf), p, rtol=0, atol=1e-15)
+
+
+def test_sklearn_rejects_1d_and_wrong_width(joint_data, fitted_on_joints):
+    # [check_fit2d_predict1d, check_n_features_in, check_regressor_multioutput]
+    q, y = joint_data
+    with pytest.raises(ValueError, match="Expected 2D array"):
+        fitted_on_joints.predict(q[0])
+    with pytest.raises(ValueError, match="Expected 2D array"):
+        _est().fit(q[:, 0], y)
+    with pytest.raises(ValueError, match="X has 6 features, but ReducedErrorModel is expecting 7"):
+        fitted_on_joints.predict(q[:, :6])
+    with pytest.raises(CalibrationError, match=r"\(N, 3\)"):
+        _est().fit(q, y[:, 0])           # a single output cannot be a position residual
+    assert fitted_on_joints.predict(q[:1]).shape == (1, 3)
+    assert not hasattr(fitted_on_joints, "decision_function")   # [check_regressors_no_decision_function]
+    assert not hasattr(fitted_on_joints, "predict_proba")
+
+
+def test_sklearn_dict_unchanged_by_predict(joint_data, fitted_on_joints):
+    # [check_dict_unchanged]: predicting, scoring and serialising leave the fitted state alone
+    q, y = joint_data
+    est = clone(fitted_on_joints).fit(q, y)
+    state = pickle.dumps(vars(est))
+    est.predict(q)
+    est.error_parameters(q)
+    est.twists(q)
+    est.score(q, y)
+    est.to_json()
+    assert pickle.dumps(vars(est)) == state
+
+
+def test_sklearn_idempotent_pickle_and_invariances(joint_data, fitted_on_joints):
+    # [check_fit_idempotent, check_estimators_pickle, check_methods_sample_order_invariance,
+    #  check_methods_subset_invariance, check_fit_score_takes_y, check_regressors_train]
+    q, y = joint_data
+    est = fitted_on_joints
     p1 = est.predict(q)
-    np.testing.assert_array_equal(clone(est).fit(q, y).predict(q), p1)  # idempotent, seeded folds
+    np.testing.assert_array_equal(clone(est).fit(q, y).predict(q), p1)  # seeded folds
+    refit = clone(est).fit(q, y)
+    refit.fit(q, y)
+    np.testing.assert_array_equal(refit.predict(q), p1)
     np.testing.assert_array_equal(pickle.loads(pickle.dumps(est)).predict(q), p1)
     perm = np.random.default_rng(0).permutation(len(q))
-    np.testing.assert_allclose(est.predict(q[perm]), p1[perm], atol=1e-18)  # pose order invariance
-    np.testing.assert_allclose(np.vstack([est.predict(q[i:i + 1]) for i in range(5)]), p1[:5], atol=1e-18)
+    # one pose's prediction does not depend on the others: only vectorised round-off (1e-18 m)
+    np.testing.assert_allclose(est.predict(q[perm]), p1[perm], rtol=0, atol=1e-18)
+    np.testing.assert_allclose(np.vstack([est.predict(q[i:i + 1]) for i in range(5)]), p1[:5], rtol=0, atol=1e-18)
     assert est.score(q, y) > 0.99  # a constant error in the model's own span: R^2 ~ 1
+    assert est.score(q, y) > est.score(q, -y)   # score uses y
+
+
+def test_sklearn_pipeline_and_grid_search(joint_data, fitted_on_joints):
+    # [check_pipeline_consistency]: in a pipeline the model sees the same angles and predicts the same
+    q, y = joint_data
+    pipe = make_pipeline(FunctionTransformer(validate=True), _est()).fit(q, y)
+    np.testing.assert_array_equal(pipe.predict(q), fitted_on_joints.predict(q))
+    assert pipe.score(q, y) == fitted_on_joints.score(q, y)
+    # and it is tunable by the usual tools: the degree chosen by cross-validated search
+    gs = GridSearchCV(_est(), {"degree": [1, 2]}, cv=3).fit(q, y)
+    assert gs.best_params_["degree"] in (1, 2) and gs.best_estimator_.n_features_in_ == 7
