@@ -114,7 +114,18 @@ def test_validate_reports_radial_error_statistics(june):
     # eq. (19) on the per-run radial errors is the gain of the mean end-point error
     assert v["improvement_pct"] == pytest.approx(100 * (1 - ra.mean() / rb.mean()), rel=1e-12)
     assert v["stats_after"]["std_mm"] == pytest.approx(ra.std(ddof=1), rel=1e-12)
-    assert v["stats_before"]["normal_seed002"] in (True, False)
+    # the moments from their definitions (population moments, excess kurtosis), and the
+    # normality rule |skewness| <= 2 and |kurtosis| <= 2 applied to them
+    for key, r in (("stats_before", rb), ("stats_after", ra)):
+        d = r - r.mean()
+        m2, m3, m4 = (np.mean(d ** k) for k in (2, 3, 4))
+        st = v[key]
+        assert st["skewness"] == pytest.approx(m3 / m2 ** 1.5, rel=1e-9, abs=1e-12)  # round-off
+        assert st["kurtosis"] == pytest.approx(m4 / m2 ** 2 - 3.0, rel=1e-9)
+        assert st["normal_seed002"] is bool(abs(st["skewness"]) <= 2 and abs(st["kurtosis"]) <= 2)
+    # measured on these 6 runs: skewness 0.08 / 0.28, kurtosis -1.82 / -1.32 before / after: both
+    # pass the rule, the flatter before-errors by 0.18 on the kurtosis
+    assert v["stats_before"]["normal_seed002"] and v["stats_after"]["normal_seed002"]
 
 
 def test_umbmark_and_straight_refuse_an_omni_base():

@@ -2,11 +2,16 @@
 
 Each case (`manipcal.simulate.hidden_effect_scenario`) simulates an iiwa with realistic geometry
 errors (0.2 mm, 0.2 mrad per placement component), true link masses scattered +-15 % from the
-URDF's, one hidden effect at a joint drawn by the test's seed, 2 urad joint jitter and 0.01 mm
-tracker noise; 400 poses, a quarter held out. Sizes are set so the effect moves the reflector by
-~0.3 mm at its typical lever arm, well above the noise (0.017 mm mean distance) and of the order
-of real robots' (a 1.5e-5 rad/(N m) joint under 50 N m, a gear error of some 1e-4 rad). Which
-joints can show which effect is in `IIWA_HIDDEN_JOINTS`, with the physical reasons.
+URDF's, one hidden effect at a joint drawn by the case's seed, 2 urad joint jitter and 0.01 mm
+tracker noise; 400 poses, a quarter held out. Sizes are drawn per case so the effect moves the
+reflector by 0.2 to 0.5 mm at its typical lever arm, well above the noise (0.017 mm mean
+distance) and of the order of real robots' (a 1.5e-5 rad/(N m) joint under 50 N m, a gear error
+of some 1e-4 rad). Which joints can show which effect is in `IIWA_HIDDEN_JOINTS`, with the
+physical reasons.
+
+Each effect runs on four seeds of its own (``10 k + 1 .. 10 k + 4`` for the k-th effect), so the
+joints drawn differ between effects as well as between seeds (one seed for all put four of six
+effects on joint 2); the joint and size of each case are in its test id.
 
 Geometric findings are ranked by ``largest_mm`` (see manipcal.diagnose): the test takes the first.
 """
@@ -22,8 +27,33 @@ NEAR_FLOOR = 1.25  # held-out error within 25 % of the noise floor (issue 4)
 CASES = IIWA_HIDDEN_JOINTS
 
 
+#: Reflector displacement drawn per case [m]: 2/3 to 5/3 of the scenario's 0.3 mm default. The
+#: lower end is ~12x the 0.017 mm mean noise distance; all 24 cases pass with the held-out error
+#: 1.01-1.06 x the noise floor (measured), so NEAR_FLOOR keeps its margin over the whole range.
+SIZE_RANGE_M = (2e-4, 5e-4)
+SEEDS_PER_EFFECT = 4
+
+
+def case_seeds(effect):
+    k = list(CASES).index(effect)
+    return [10 * k + s for s in range(1, SEEDS_PER_EFFECT + 1)]
+
+
 def hidden_spec(robot, effect, seed):
-    return hidden_effect_scenario(robot, effect, seed, joints=CASES[effect])
+    """(joint, spec) of one case: the joint drawn by the scenario, the size by ``seed``."""
+    size = float(np.random.default_rng([seed, 7]).uniform(*SIZE_RANGE_M))
+    return hidden_effect_scenario(robot, effect, seed, joints=CASES[effect], displacement=size)
+
+
+def _cases():
+    from manipcal.robot import load_robot
+    iiwa = load_robot("iiwa7")
+    out = []
+    for effect in CASES:
+        for seed in case_seeds(effect):
+            joint, spec = hidden_spec(iiwa, effect, seed)
+            out.append(pytest.param(effect, seed, id=f"{effect}@{joint}-seed{seed}"))
+    return out
 
 
 def run(robot, spec):
@@ -43,9 +73,19 @@ def run(robot, spec):
 GEOMETRIC = {"geometry", "joint_offset"}
 
 
-@pytest.mark.parametrize("effect", list(CASES))
-def test_hidden_effect_is_named_and_gained(iiwa, effect):
-    joint, spec = hidden_spec(iiwa, effect, seed=21)
+def test_cases_cover_several_joints(iiwa):
+    """The draw is not degenerate: every effect with more than one candidate joint meets at
+    least two of them, and no joint takes most of the cases."""
+    joints = {e: [hidden_spec(iiwa, e, s)[0] for s in case_seeds(e)] for e in CASES}
+    for e, js in joints.items():
+        assert len(set(js)) >= min(2, len(CASES[e])), (e, js)
+    flat = [j for js in joints.values() for j in js]
+    assert max(flat.count(j) for j in set(flat)) <= len(flat) // 2, joints
+
+
+@pytest.mark.parametrize("effect, seed", _cases())
+def test_hidden_effect_is_named_and_gained(iiwa, effect, seed):
+    joint, spec = hidden_spec(iiwa, effect, seed)
     diag, err, floor = run(iiwa, spec)
     named = [f for f in diag.findings if f["effect"] == effect]
     assert named, f"{effect}@{joint} not found; findings {[(f['effect'], f['joint']) for f in diag.findings]}"

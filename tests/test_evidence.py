@@ -80,11 +80,13 @@ def test_geometric_only_data_has_no_compliance_evidence(iiwa, tmp_path):
     assert np.sqrt(np.mean((d["point"] - d["fitted"]) ** 2)) < 1.5 * TRACKER_NOISE_M
 
 
-@pytest.mark.parametrize("effect", ["transmission", "backlash", "thermal"])
-def test_other_hidden_effects_points_lie_on_the_fitted_curve(iiwa, tmp_path, effect):
-    joint, spec = hidden_effect_scenario(iiwa, effect, 21, joints=IIWA_HIDDEN_JOINTS[effect])
+# a seed per effect (the first of each effect's seeds in test_diagnose_hidden): the joints drawn
+# are 2, 1 and 5, where one seed for all (21) put transmission and backlash both on joint 2
+@pytest.mark.parametrize("effect, seed", [("transmission", 11), ("backlash", 51), ("thermal", 41)])
+def test_other_hidden_effects_points_lie_on_the_fitted_curve(iiwa, tmp_path, effect, seed):
+    joint, spec = hidden_effect_scenario(iiwa, effect, seed, joints=IIWA_HIDDEN_JOINTS[effect])
     cols, _ = simulate(iiwa, spec)
-    res = run_calibrate(iiwa, tracker_data(cols, spec.n_poses), tmp_path, seed=21)
+    res = run_calibrate(iiwa, tracker_data(cols, spec.n_poses), tmp_path, seed=seed)
     f = next(f for f in res.report["findings"] if f["effect"] == effect and f["joint"] == joint)
     d, split = read_csv(tmp_path / f["evidence_csv"])
     ok = split != "outlier"

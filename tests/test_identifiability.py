@@ -66,15 +66,16 @@ def test_q3_fixed_has_fewer(iiwa, random_q):
 
     The full model loses the directions that only joint 3's motion separated (25 -> 21). In the
     rotxyz model the rotations of E_2 and E_3 stay apart through their lever arms (the frames are
-    0.4 m apart and there is no translation to trade with), so its count does not grow, whatever
-    set is eliminated.
+    0.4 m apart and there is no translation to trade with), so its count stays at the 12 of a
+    moving q3, whatever set is eliminated. Both counts are checked against the numerical rank of
+    the Jacobian (singular values above 1e-8 of the largest; the next ones are below 1e-15 of it).
     """
     q = random_q.copy()
     q[:, 2] = 0.0
-    J, sp = frame_jacobian(iiwa, "full", q)
-    assert identifiability(J, sp).n_identifiable == 21
-    J, sp = frame_jacobian(iiwa, "rotxyz", q)
-    assert identifiability(J, sp).n_identifiable <= 12
+    for model_name, expected in (("full", 21), ("rotxyz", 12)):
+        J, sp = frame_jacobian(iiwa, model_name, q)
+        assert identifiability(J, sp).n_identifiable == expected, model_name
+        assert np.linalg.matrix_rank(J, tol=1e-8 * np.linalg.norm(J, 2)) == expected, model_name
 
 
 def test_cli_json():

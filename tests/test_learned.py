@@ -5,6 +5,7 @@ import json
 import pickle
 
 import numpy as np
+import pinocchio as pin
 import pytest
 from sklearn.base import clone
 from sklearn.exceptions import NotFittedError
@@ -103,8 +104,17 @@ def with_rotation(model, rotation):
 
 
 def pin_log3(R):
-    import pinocchio as pin
     return pin.log3(R)
+
+
+def pin_se3(reg):
+    """The registration's 6 values (translation [m], rotation vector [rad]) as an SE3."""
+    return pin.SE3(pin.exp3(reg[3:]), reg[:3])
+
+
+def pin_fk(robot, data, q):
+    pin.forwardKinematics(robot.model, data, q)
+    pin.updateFramePlacements(robot.model, data)
 
 
 def test_svd_exp_and_linear_predictions_agree(compliant, fitted):
@@ -209,7 +219,15 @@ def test_json_round_trip_is_bit_identical(compliant, fitted, tmp_path):
     assert with_learning < 0.5 * without  # the stored correction is the one that was learned
     point = again.point_predictor()          # a learned residual: the call goes through predict
     assert not point.fast
-    np.testing.assert_allclose([point(qk) for qk in q[te[:5]]], again.predict(q[te[:5]]), atol=1e-12)
+    # against an independent sum: Pinocchio's nominal point with the fitted registration and tool,
+    # plus the learned model's own base-frame correction turned into the tracker frame
+    data = ROBOT.model.createData()
+    base_in_tracker = pin_se3(x[:6])
+    for qk in q[te[:5]]:
+        pin_fk(ROBOT, data, qk)
+        p_base = data.oMf[ROBOT.tip_id].act(x[6:9]) + fitted.predict(qk[None])[0]
+        # ~1 m of chain composed in another order: round-off ~1e-15 m, 1e-12 m catches any frame mix-up
+        np.testing.assert_allclose(point(qk), base_in_tracker.act(p_base), atol=1e-12)
 
 
 def test_bad_inputs_name_the_problem():

@@ -1,5 +1,6 @@
 """The prepared one-pose predictor against Calibration.predict, effect by effect."""
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from manipcal.arm import ArmModel
@@ -61,16 +62,51 @@ def test_point_predictor_slow_effects_give_the_same_points():
     np.testing.assert_allclose([pred(qk, direction=dk) for qk, dk in zip(q, d)], ref, atol=ATOL)
 
 
-def test_point_predictor_thermal_goes_through_predict():
+def _independent_point(robot, x, stations, q, offsets=None, growth=None, station=0):
+    """The measured point from Pinocchio alone: joint offsets added to q, the links after the
+    ``growth`` joints scaled in length, the tip's tool point, the station's registration.
+
+    Parameters are read from ``x`` in the calibration's layout (6 registration values per
+    station, then the 3 tool coordinates); ``growth`` maps joint -> relative length change.
+    """
+    model = pin.Model(robot.model)
+    n = robot.n_joints
+    for j, g in (growth or {}).items():          # t_j -> t_j (1 + g): the thermal effect's law
+        assert j < n                              # (the tip link is not used here)
+        M = model.jointPlacements[j + 1]
+        model.jointPlacements[j + 1] = pin.SE3(M.rotation, M.translation * (1.0 + g))
+    data = model.createData()
+    q = np.array(q, dtype=float)
+    for j, d in (offsets or {}).items():
+        q[j - 1] += d
+    pin.forwardKinematics(model, data, q)
+    oMtip = data.oMi[n] * robot.model.frames[robot.tip_id].placement
+    S = len(stations)
+    reg = x[6 * station: 6 * station + 6]
+    base_in_tracker = pin.SE3(pin.exp3(reg[3:]), reg[:3])
+    return base_in_tracker.act(oMtip.act(x[6 * S: 6 * S + 3]))
+
+
+def test_point_predictor_thermal_matches_grown_links():
+    """Thermal growth goes through the batch path; it is checked against links scaled in a
+    Pinocchio model built here (not against Calibration.predict, which the predictor calls)."""
     robot = load_robot("iiwa7")
-    cal, rng = _calibration(robot, (ErrorFrames(tuple(error_frame_names(7, "rotxyz"))), Thermal(3)),
-                            seed=9, stations=("0",))
+    cal, rng = _calibration(robot, (Thermal(3), Thermal(5), JointOffset(2)), seed=9, stations=("0",))
+    x = np.asarray(cal.x)
+    names = cal.model.space().names
+    kappa = {j: x[names.index(f"thermal{j}")] for j in (3, 5)}
+    t0 = {e.joint: e.t0_c for e in cal.model.effects if e.name == "thermal"}
+    offset = x[names.index("offset2")]
     q = rng.uniform(robot.lower, robot.upper, (5, 7))
     temp = 20 + rng.uniform(-3, 3, 5)
     pred = cal.point_predictor()
     assert not pred.fast
-    np.testing.assert_allclose([pred(qk, temp_c=t) for qk, t in zip(q, temp)],
-                               cal.predict(q, temp_c=temp), atol=ATOL)
+    ref = [_independent_point(robot, x, ("0",), qk, {2: offset},
+                              {j: kappa[j] * (t - t0[j]) for j in kappa}) for qk, t in zip(q, temp)]
+    # growth ~2e-3 /K (x ~ N(0, 2e-3)) over +-3 K moves the point by mm: a wrong law or sign shows far above ATOL
+    moved = [_independent_point(robot, x, ("0",), qk, {2: offset}) for qk in q]
+    assert np.abs(np.subtract(ref, moved)).max() > 1e-4
+    np.testing.assert_allclose([pred(qk, temp_c=t) for qk, t in zip(q, temp)], ref, atol=ATOL)
     with pytest.raises(CalibrationError, match=r"give temp_c"):
         pred(q[0])
 
