@@ -35,6 +35,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from .errors import CalibrationError, CalibrationWarning
 from .io import write_csv_atomic
@@ -126,6 +127,8 @@ class TrackerData:
 def rotation_from_euler_xyz_deg(rx, ry, rz) -> np.ndarray:
     """Rotation matrices from intrinsic XYZ Euler angles, ``R = Rx(rx) Ry(ry) Rz(rz)``.
 
+    scipy's ``Rotation.from_euler("XYZ", ...)`` (capitals: intrinsic).
+
     Parameters
     ----------
     rx, ry, rz : float or array_like, shape (N,) [deg]
@@ -135,26 +138,14 @@ def rotation_from_euler_xyz_deg(rx, ry, rz) -> np.ndarray:
     -------
     R : ndarray, shape (N, 3, 3)
     """
-    a, b, c = np.broadcast_arrays(*(np.deg2rad(np.atleast_1d(np.asarray(v, float)))
-                                    for v in (rx, ry, rz)))
-    a, b, c = a.ravel(), b.ravel(), c.ravel()
-    ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
-    R = np.empty((a.size, 3, 3))
-    R[:, 0, 0] = cb * cc
-    R[:, 0, 1] = -cb * sc
-    R[:, 0, 2] = sb
-    R[:, 1, 0] = ca * sc + sa * sb * cc
-    R[:, 1, 1] = ca * cc - sa * sb * sc
-    R[:, 1, 2] = -sa * cb
-    R[:, 2, 0] = sa * sc - ca * sb * cc
-    R[:, 2, 1] = sa * cc + ca * sb * sc
-    R[:, 2, 2] = ca * cb
-    return R
+    angles = np.stack([a.ravel() for a in np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, float))
+                                                                 for v in (rx, ry, rz)))], axis=1)
+    return Rotation.from_euler("XYZ", angles, degrees=True).as_matrix().reshape(-1, 3, 3)
 
 
 def euler_xyz_deg_from_rotation(R) -> np.ndarray:
     """Intrinsic XYZ Euler angles of rotation matrices, inverse of
-    :func:`rotation_from_euler_xyz_deg`.
+    :func:`rotation_from_euler_xyz_deg` (scipy's ``Rotation.as_euler("XYZ")``).
 
     Parameters
     ----------
@@ -171,18 +162,9 @@ def euler_xyz_deg_from_rotation(R) -> np.ndarray:
         R = R[None]
     if R.ndim != 3 or R.shape[1:] != (3, 3):
         raise CalibrationError(f"expected rotations of shape (N, 3, 3), got {R.shape}")
-    cb = np.hypot(R[:, 0, 0], R[:, 0, 1])
-    b = np.arctan2(R[:, 0, 2], cb)
-    a = np.arctan2(-R[:, 1, 2], R[:, 2, 2])
-    c = np.arctan2(-R[:, 0, 1], R[:, 0, 0])
-    # cos(ry) below ~1e-10: rx and rz turn about the same axis; only their sum (ry = +90 deg)
-    # or difference (ry = -90 deg) is defined.
-    lock = cb < 1e-10
-    if lock.any():
-        sb = np.sign(R[lock, 0, 2])
-        a[lock] = np.arctan2(sb * R[lock, 1, 0], R[lock, 1, 1])
-        c[lock] = 0.0
-    return np.rad2deg(np.stack([a, b, c], axis=1))
+    with warnings.catch_warnings():   # scipy warns at the lock; the docstring says what it returns
+        warnings.filterwarnings("ignore", message="Gimbal lock detected")
+        return Rotation.from_matrix(R).as_euler("XYZ", degrees=True)
 
 
 # --- reading ----------------------------------------------------------------------------------

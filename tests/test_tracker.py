@@ -3,7 +3,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 from manipcal.errors import CalibrationError, CalibrationWarning
 from manipcal.tracker import (
@@ -142,12 +141,22 @@ def test_check_enough_poses(tmp_path):
 
 # --- rotations ----------------------------------------------------------------------------
 
-def test_euler_matches_scipy_intrinsic_xyz():
+def _elementary(axis, deg):
+    c, s_ = np.cos(np.deg2rad(deg)), np.sin(np.deg2rad(deg))
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    R = np.eye(3)
+    R[i, i], R[i, j], R[j, i], R[j, j] = c, -s_, s_, c
+    return R
+
+
+def test_euler_is_the_product_of_elementary_rotations():
+    """Intrinsic XYZ: R = Rx(rx) Ry(ry) Rz(rz), each written out here (not through scipy)."""
     rng = np.random.default_rng(3)
     euler = rng.uniform([-180, -90, -180], [180, 90, 180], size=(200, 3))
-    expected = Rotation.from_euler("XYZ", euler, degrees=True).as_matrix()  # capitals: intrinsic
-    # same formula evaluated in another order: a few ulps
+    expected = [_elementary(0, a) @ _elementary(1, b) @ _elementary(2, c) for a, b, c in euler]
+    # scipy goes through quaternions: a few ulps on unit entries
     np.testing.assert_allclose(rotation_from_euler_xyz_deg(*euler.T), expected, atol=1e-14)
+    assert rotation_from_euler_xyz_deg(10.0, 20.0, 30.0).shape == (1, 3, 3)   # scalars: one rotation
 
 
 def test_euler_round_trip_including_gimbal_lock():
