@@ -32,6 +32,7 @@ from .effects.base import Effect, PoseSet
 from .errors import CalibrationError
 from .params import Param, ParamSpace
 from .robot import Robot
+from .so3 import closest_rotation, skew
 
 _REG_NAMES = ("x", "y", "z", "rx", "ry", "rz")
 #: Up to this many poses, prediction loops over Pinocchio's FK on a cached workspace; above it the
@@ -43,16 +44,6 @@ _SMALL_BATCH = 32
 #: and faulted in anew for every product. Measured on the iiwa (geometry, 10000 poses, fresh
 #: process): one chunk 12.8 ms, chunks of 1024 / 2048 / 4096 / 8192: 10.2 / 9.6 / 9.5 / 12.7 ms.
 _CHUNK = 2048
-
-
-def skew(v: np.ndarray) -> np.ndarray:
-    """Skew matrices [v]x of vectors v, shape (..., 3) -> (..., 3, 3)."""
-    v = np.asarray(v)
-    S = np.zeros(v.shape[:-1] + (3, 3))
-    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
-    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
-    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
-    return S
 
 
 def registration_space(stations) -> ParamSpace:
@@ -671,7 +662,5 @@ def kabsch(points_from: np.ndarray, points_to: np.ndarray) -> tuple[np.ndarray, 
     b = np.asarray(points_to, dtype=float)
     ca, cb = a.mean(axis=0), b.mean(axis=0)
     H = (a - ca).T @ (b - cb)
-    U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(Vt.T @ U.T))
-    R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+    R = closest_rotation(H.T)   # maximises tr(R H): the projection of H^T onto SO(3)
     return R, cb - R @ ca

@@ -198,8 +198,7 @@ def initial_probe_rotation(model: ArmModel, poses: PoseSet, x: np.ndarray, rot_m
     x[sl] = 0.0
     R0, _ = model.evaluate_orientation(x, poses)
     M = np.einsum("nji,njk->ik", R0, rot_meas)  # sum of R0^T R_meas
-    U, _, Vt = np.linalg.svd(M)
-    x[sl] = pin.log3(U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt)
+    x[sl] = pin.log3(so3.closest_rotation(M))
     return x
 
 

@@ -42,13 +42,14 @@ from sklearn.model_selection import KFold
 from sklearn.preprocessing import PolynomialFeatures, StandardScaler
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from .arm import ArmModel, skew
+from .arm import ArmModel
 from .effects.base import Effect, PoseSet
 from .effects.error_frames import ErrorFrames, error_frame_names
 from .errors import CalibrationError
 from .identify import identifiability
 from .params import Param, ParamSpace
 from .robot import Robot, load_robot
+from .so3 import closest_rotation, skew
 
 #: ``to_json`` layout tag and version.
 JSON_KIND = "manipcal-reduced-error-model"
@@ -150,30 +151,6 @@ def reduced_error_model(robot: Robot, error_model: str = "rotxyz", tool_in_tip=N
 # --------------------------------------------------------------------------------------------
 # error frames as rigid transforms (seed eq. 3, 13-14)
 # --------------------------------------------------------------------------------------------
-def closest_rotation(M: np.ndarray) -> np.ndarray:
-    """The rotation closest to ``M`` in the Frobenius norm (seed eq. 13-14, corrected).
-
-    ``M = U S V^T`` -> ``R = U diag(1, 1, det(U V^T)) V^T``. The seed prints sign(det(S)), which
-    is +1 for every M (S holds non-negative singular values) and so would return a reflection
-    when det(M) < 0; the det(U V^T) factor is Horn et al.'s correction.
-
-    Parameters
-    ----------
-    M : ndarray, shape (..., 3, 3)
-
-    Returns
-    -------
-    ndarray, shape (..., 3, 3)
-        Proper rotations (det +1).
-    """
-    U, _, Vt = np.linalg.svd(np.asarray(M, dtype=float))
-    d = np.sign(np.linalg.det(U @ Vt))
-    D = np.zeros(U.shape[:-2] + (3,))
-    D[..., 0] = D[..., 1] = 1.0
-    D[..., 2] = d
-    return (U * D[..., None, :]) @ Vt
-
-
 def error_frame(e: np.ndarray, rotation: str = "svd") -> pin.SE3:
     """A rigid error frame E from the six error parameters (tx, ty, tz, rx, ry, rz).
 
@@ -182,7 +159,10 @@ def error_frame(e: np.ndarray, rotation: str = "svd") -> pin.SE3:
     e : ndarray, shape (6,) [m, rad]
     rotation : {"svd", "exp"}
         ``svd``: the matrix of seed eq. (3), translation as is and rotation ``I + [w]x``
-        projected by :func:`closest_rotation` (eq. 13-14). ``exp``: ``pin.exp6(e)``.
+        projected by :func:`manipcal.so3.closest_rotation` (eq. 13-14, corrected: the seed
+        prints sign(det(S)), which is +1 for every M since S holds non-negative singular values,
+        and so would return a reflection when det(M) < 0; det(U V^T) is Horn et al.'s
+        correction). ``exp``: ``pin.exp6(e)``.
 
     Returns
     -------

@@ -1,4 +1,5 @@
-"""Pinocchio's ``log3`` and ``Jlog3`` over many rotations at once.
+"""SO(3) helpers used across manipcal: the skew matrix, the projection onto SO(3), and
+Pinocchio's ``log3`` and ``Jlog3`` over many rotations at once.
 
 The orientation residual of every pose, ``log3(R_meas^T R)``, and its Jacobian went through
 ``pin.log3`` / ``pin.Jlog3`` pose by pose: 2 x 30 ms per evaluation on 8931 UR10 poses, against
@@ -12,10 +13,56 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+__all__ = ["skew", "closest_rotation", "log3_theta", "log3", "jlog3"]
+
 _EPS = np.finfo(float).eps
 #: Pinocchio's TaylorSeriesExpansion<double>::precision<k>() = eps^(1 / (k + 1)).
 _PREC2 = _EPS ** (1.0 / 3.0)
 _PREC3 = _EPS ** (1.0 / 4.0)
+
+
+#: ``[v]x`` is linear in v: ``sum_k v_k [e_k]x``; row k holds ``pin.skew(e_k)`` flattened.
+_SKEW_BASIS = np.stack([pin.skew(e).ravel() for e in np.eye(3)])
+
+
+def skew(v) -> np.ndarray:
+    """Skew matrices ``[v]x`` (``[v]x w = v x w``), shape (3,) -> (3, 3) or (..., 3) -> (..., 3, 3).
+
+    One vector: ``pin.skew``. Many at once: one product with the basis ``pin.skew(e_k)``, the
+    same numbers as ``pin.skew`` per vector (one nonzero term per entry: exact, tested) and
+    ~2x faster than filling six slices (0.41 against 0.83 ms on (2048, 8, 3), one of the
+    Jacobian's chunks).
+    """
+    v = np.asarray(v, dtype=float)
+    if v.shape == (3,):
+        return pin.skew(v)
+    return (v @ _SKEW_BASIS).reshape(v.shape[:-1] + (3, 3))
+
+
+def closest_rotation(M) -> np.ndarray:
+    """The rotation closest to ``M`` in the Frobenius norm (the projection onto SO(3)).
+
+    ``M = U S V^T`` -> ``R = U diag(1, 1, det(U V^T)) V^T``: the det(U V^T) factor (Horn, Hilden
+    and Negahdaripour, "Closed-form solution of absolute orientation using orthonormal
+    matrices", 1988) keeps R proper when det(M) < 0, where ``U V^T`` alone is a reflection.
+    It is the rotation of the Kabsch registration (of ``H^T`` for the cross-covariance H), the
+    chordal mean of rotations (of their sum) and the rigid error frame of a learned reduced
+    error model (of ``I + [w]x``).
+
+    Parameters
+    ----------
+    M : ndarray, shape (..., 3, 3)
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+        Proper rotations (det +1).
+    """
+    U, _, Vt = np.linalg.svd(np.asarray(M, dtype=float))
+    d = np.sign(np.linalg.det(U @ Vt))
+    D = np.ones(U.shape[:-2] + (3,))
+    D[..., 2] = d
+    return (U * D[..., None, :]) @ Vt
 
 
 def _renormalize(R: np.ndarray) -> np.ndarray:

@@ -11,13 +11,14 @@ import pinocchio as pin
 import pytest
 
 from manipcal import arm, so3
-from manipcal.arm import ArmModel, Maps, skew
+from manipcal.arm import ArmModel, Maps
 from manipcal.effects import Compliance, ErrorFrames, JointOffset, PoseSet, Thermal, Transmission, error_frame_names
 from manipcal.effects.base import direction_from_order
 from manipcal.effects.ripple import Ripple
 from manipcal.fitting import stacked
 from manipcal.identify import compress_rows, identifiability
 from manipcal.robot import load_robot
+from manipcal.so3 import skew
 
 ATOL = 1e-13  # see module docstring
 
