@@ -37,17 +37,24 @@ from .io import write_text_atomic
 
 __all__ = ["ViewerMissing", "StaticWindow", "static_visualizer", "ArmInspection", "load_arm_inspection",
            "arm_scene", "arm_html", "base_scene", "plot_base_paths", "plot_end_points", "inspect_main",
-           "colours_from_values", "nice_magnification", "screenshot_html", "find_chromium"]
+           "colours_from_values", "viridis", "nice_magnification", "screenshot_html", "find_chromium"]
 
 #: One line telling what to install when the viewer cannot be imported.
 VIEWER_HINT = "the 3-D viewer needs meshcat and Pinocchio's visualiser: pip install meshcat"
 
-#: Viridis at 0, 1/8, ..., 1 (matplotlib's table, 4 decimals): perceptually ordered, readable in
-#: grey, and free of the robot's orange (the browser test counts orange pixels).
-_VIRIDIS = np.array([
-    [0.2670, 0.0049, 0.3294], [0.2788, 0.1755, 0.4834], [0.2297, 0.3224, 0.5457],
-    [0.1727, 0.4488, 0.5579], [0.1276, 0.5669, 0.5506], [0.1579, 0.6838, 0.5017],
-    [0.3692, 0.7889, 0.3829], [0.6785, 0.8637, 0.1895], [0.9932, 0.9062, 0.1439]])
+#: The error colour scale, matplotlib's viridis: perceptually ordered, readable in grey, and free
+#: of the robot's orange (the browser test counts orange pixels).
+COLOURMAP = "viridis"
+#: Stops of the legend's CSS gradient (0, 1/8, ..., 1 of the scale).
+_CSS_STOPS = 9
+
+
+def viridis(t) -> np.ndarray:
+    """RGB in 0..1 of matplotlib's viridis at ``t`` in 0..1 (clipped), shape (N,) -> (N, 3)."""
+    import matplotlib   # imported here: the scene does not otherwise need it
+
+    t = np.clip(np.atleast_1d(np.asarray(t, dtype=float)), 0.0, 1.0)
+    return np.asarray(matplotlib.colormaps[COLOURMAP](t))[:, :3]
 
 #: Colours of the point sets [RGB 0..1].
 MEASURED_RGB = (0.08, 0.08, 0.08)
@@ -226,15 +233,12 @@ def colours_from_values(values, vmax: float) -> np.ndarray:
     -------
     ndarray, shape (N, 3), RGB in 0..1
     """
-    t = np.clip(np.asarray(values, dtype=float) / float(vmax), 0.0, 1.0) * (len(_VIRIDIS) - 1)
-    i = np.minimum(np.floor(t).astype(int), len(_VIRIDIS) - 2)
-    f = (t - i)[:, None]
-    return (1 - f) * _VIRIDIS[i] + f * _VIRIDIS[i + 1]
+    return viridis(np.asarray(values, dtype=float) / float(vmax))
 
 
 def _css_gradient() -> str:
-    stops = ", ".join(f"rgb({int(r * 255)},{int(g * 255)},{int(b * 255)}) {100 * k / (len(_VIRIDIS) - 1):.1f}%"
-                      for k, (r, g, b) in enumerate(_VIRIDIS))
+    stops = ", ".join(f"rgb({int(r * 255)},{int(g * 255)},{int(b * 255)}) {100 * k / (_CSS_STOPS - 1):.1f}%"
+                      for k, (r, g, b) in enumerate(viridis(np.linspace(0.0, 1.0, _CSS_STOPS))))
     return f"linear-gradient(to right, {stops})"
 
 

@@ -73,8 +73,8 @@ def test_colour_bar_and_points_are_visible(arm_pages, tmp_path):
     img = screenshot(arm_pages[True], tmp_path / "page.png")
     overlay = img[:300, :380]                            # the legend box, top left (CSS: left/top 10 px)
     # both ends of the viridis bar, rendered by the page's CSS gradient (rows of >= 100 px each)
-    assert near(overlay, viz._VIRIDIS[-1]).sum() > 100
-    assert near(overlay, viz._VIRIDIS[0]).sum() > 100
+    assert near(overlay, viz.viridis(1.0)[0]).sum() > 100
+    assert near(overlay, viz.viridis(0.0)[0]).sum() > 100
     scene = img[300:, :]
     # the measured points (dark balls) and the nominal predictions (crimson) are in the 3-D view
     assert near(scene, viz.MEASURED_RGB, 25).sum() > 50

@@ -1,7 +1,6 @@
 """End-point error statistics: seed 002 eq. (18)-(22), seed 001 Table 4."""
 import numpy as np
 import pytest
-import scipy.stats
 
 from manipcal.errors import CalibrationError
 from manipcal.mobile import metrics as M
@@ -43,19 +42,27 @@ def test_improvement_index_reproduces_seed001_table4(path):
 def test_skewness_kurtosis_eq21_22_and_spss_standard_errors():
     rng = np.random.default_rng(0)
     r = rng.gamma(2.0, 1.0, size=10)
-    # eq. (21)-(22) are the population (biased) moments: scipy's bias=True, excess kurtosis
-    assert M.skewness(r) == pytest.approx(scipy.stats.skew(r, bias=True), rel=1e-12)
-    assert M.kurtosis(r) == pytest.approx(scipy.stats.kurtosis(r, fisher=True, bias=True), rel=1e-12)
+    n = len(r)
+    d = r - r.mean()
+    m2, m3, m4 = (np.mean(d ** k) for k in (2, 3, 4))
+    g1, g2 = m3 / m2 ** 1.5, m4 / m2 ** 2 - 3.0   # eq. (22), (21): population moments
+    # the library goes through scipy.stats; these are the formulas written out (round-off)
+    assert M.skewness(r) == pytest.approx(g1, rel=1e-12)
+    assert M.kurtosis(r) == pytest.approx(g2, rel=1e-12)
     # SPSS's printed standard errors for n = 10 (3 decimals in its output)
     assert M.skewness_se(10) == pytest.approx(0.687, abs=5e-4)
     assert M.kurtosis_se(10) == pytest.approx(1.334, abs=5e-4)
     s = M.error_stats(r)
-    # the z scores use SPSS's bias-corrected G1, G2 = scipy's bias=False
-    assert s.skewness_z * M.skewness_se(10) == pytest.approx(scipy.stats.skew(r, bias=False), rel=1e-12)
-    assert s.kurtosis_z * M.kurtosis_se(10) == pytest.approx(
-        scipy.stats.kurtosis(r, fisher=True, bias=False), rel=1e-12)
+    # the z scores use SPSS's bias-corrected G1, G2 (Joanes and Gill 1998, "Comparing measures of
+    # sample skewness and kurtosis", their G1 and G2)
+    G1 = g1 * np.sqrt(n * (n - 1)) / (n - 2)
+    G2 = ((n + 1) * g2 + 6) * (n - 1) / ((n - 2) * (n - 3))
+    assert s.skewness_z * M.skewness_se(10) == pytest.approx(G1, rel=1e-12)
+    assert s.kurtosis_z * M.kurtosis_se(10) == pytest.approx(G2, rel=1e-12)
     assert s.std_m == pytest.approx(np.std(r, ddof=1)) and s.n == 10
     assert M.skewness(np.ones(5)) == 0.0 and M.kurtosis(np.ones(5)) == 0.0
+    flat = M.error_stats(np.ones(5))    # no spread: no shape, both z scores 0
+    assert flat.skewness_z == 0.0 and flat.kurtosis_z == 0.0
 
 
 def test_normality_criteria_accept_normal_and_reject_heavy_tails():
@@ -91,6 +98,12 @@ def test_improvement_interval_is_paired_and_covers_the_index():
     lo, hi = M.improvement_interval(before, after)
     assert lo < M.improvement_index(before, after) < hi
     assert (lo, hi) == M.improvement_interval(before, after)          # seeded: reproducible
+    # the percentile interval of eq. (19) over paired resamples, drawn here by hand: another
+    # stream of draws, so the ends agree to the bootstrap's own scatter (sd 0.03 / 0.06 point at
+    # 4000 draws of these 6 runs, measured over 40 seeds); 0.3 point is 5 sd of the upper end
+    idx = np.random.default_rng(11).integers(0, 6, size=(4000, 6))
+    g = 100.0 * (1.0 - after[idx].mean(axis=1) / before[idx].mean(axis=1))
+    np.testing.assert_allclose((lo, hi), np.percentile(g, [2.5, 97.5]), atol=0.3)
     lo99, hi99 = M.improvement_interval(before, after, level=0.99)
     assert lo99 <= lo and hi99 >= hi
     with pytest.raises(CalibrationError, match=r"paired runs expected"):

@@ -164,6 +164,31 @@ def test_t_test_detects_a_bias():
     assert not t_test_zero_mean(np.array([1.0, -1.0, 0.5, -0.5])).reject  # mean exactly 0
 
 
+def test_t_and_slope_statistics_are_the_textbook_formulas():
+    """The library calls scipy (ttest_1samp, linregress); here the formulas are written out."""
+    from scipy.stats import t as student_t
+
+    from manipcal.mobile.sweeper import slope_test
+    rng = np.random.default_rng(4)
+    m = rng.normal(1.0, 2.0, 6)
+    test = t_test_zero_mean(m)
+    t_star = m.mean() * np.sqrt(6) / m.std(ddof=1)          # eq. (18)-(19)
+    assert test.statistic == pytest.approx(t_star, rel=1e-12) and test.dof == 5
+    assert test.p_value == pytest.approx(2 * student_t.sf(abs(t_star), 5), rel=1e-10)
+    a = np.repeat(np.arange(2.0, 8.0), 3)
+    v = 0.5 + 0.2 * a + rng.normal(0.0, 0.3, a.size)
+    st = slope_test(a, v)
+    sxx = np.sum((a - a.mean()) ** 2)
+    P = np.sum((a - a.mean()) * (v - v.mean())) / sxx
+    res = v - v.mean() - P * (a - a.mean())
+    se = np.sqrt(res @ res / (a.size - 2) / sxx)
+    assert st.P == pytest.approx(P, rel=1e-12) and st.se == pytest.approx(se, rel=1e-10)
+    assert st.t == pytest.approx(P / se, rel=1e-10) and st.dof == a.size - 2
+    assert st.p_value == pytest.approx(2 * student_t.sf(abs(P / se), a.size - 2), rel=1e-8)
+    exact = slope_test(a, 1.0 + 2.0 * a)                    # no residual: an infinite t
+    assert exact.significant and exact.t == np.inf and exact.p_value == 0.0
+
+
 # ---- path plans, eq. (9)-(15) ---------------------------------------------------------------
 
 def test_circle_plan_eq_9_to_15():

@@ -117,13 +117,20 @@ def test_static_page_is_self_contained():
 
 # --------------------------------------------------------------------------- geometry helpers
 
+#: Viridis's published ends and middle (van der Walt and Smith's table, as matplotlib ships it).
+VIRIDIS_0, VIRIDIS_HALF, VIRIDIS_1 = (0.267004, 0.004874, 0.329415), (0.127568, 0.566949, 0.550556), \
+    (0.993248, 0.906157, 0.143936)
+
+
 def test_colours_span_viridis_and_clip():
     c = viz.colours_from_values([0.0, 0.5, 1.0, 7.0, -1.0], vmax=1.0)
-    np.testing.assert_allclose(c[0], viz._VIRIDIS[0])
-    np.testing.assert_allclose(c[2], viz._VIRIDIS[-1])
-    np.testing.assert_allclose(c[3], viz._VIRIDIS[-1])   # clipped above
-    np.testing.assert_allclose(c[4], viz._VIRIDIS[0])    # clipped below
-    np.testing.assert_allclose(c[1], viz._VIRIDIS[4])    # the middle of the 9-entry table
+    # 6 decimals in the table; 0.5 falls between two of matplotlib's 256 entries (5e-3 apart)
+    np.testing.assert_allclose(c[0], VIRIDIS_0, atol=1e-6)
+    np.testing.assert_allclose(c[2], VIRIDIS_1, atol=1e-6)
+    np.testing.assert_allclose(c[3], VIRIDIS_1, atol=1e-6)   # clipped above
+    np.testing.assert_allclose(c[4], VIRIDIS_0, atol=1e-6)   # clipped below
+    np.testing.assert_allclose(c[1], VIRIDIS_HALF, atol=5e-3)
+    assert viz._css_gradient().startswith("linear-gradient(to right, rgb(68,1,84) 0.0%")
 
 
 @pytest.mark.parametrize("p95, target", [(1.9e-3, 0.15), (0.021, 0.3), (3e-6, 0.1)])
@@ -195,7 +202,7 @@ def test_planted_error_is_the_longest_and_top_coloured_vector():
     assert int(np.argmax(length)) == 7
     # float32 positions: a 0.15 m vector to ~1e-7 m
     assert length[7] == pytest.approx(info["magnify"] * 3e-3, rel=1e-5)
-    np.testing.assert_allclose(cols[6 * 7], viz._VIRIDIS[-1], atol=1e-6)
+    np.testing.assert_allclose(cols[6 * 7], VIRIDIS_1, atol=1e-6)
 
 
 def cli(*args) -> int:

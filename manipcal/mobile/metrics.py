@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.stats
 
 from ..errors import CalibrationError
 
@@ -77,7 +78,8 @@ def improvement_interval(before, after, *, level: float = 0.95, n_boot: int = 40
     """Paired bootstrap interval of :func:`improvement_index` over runs [%].
 
     The runs are resampled with replacement, the same draw for *before* and *after* (each run
-    keeps its pair), and the percentile interval of eq. (19) is returned. On a session of six
+    keeps its pair), and the percentile interval of eq. (19) is returned
+    (``scipy.stats.bootstrap(paired=True, method="percentile")``). On a session of six
     runs it says how much of a gain difference between two calibrations is the draw of runs.
 
     Parameters
@@ -102,28 +104,29 @@ def improvement_interval(before, after, *, level: float = 0.95, n_boot: int = 40
                                f"and {len(a)} after")
     if not 0.0 < level < 1.0:
         raise CalibrationError(f"improvement_interval: level must be in (0, 1), got {level}")
-    idx = np.random.default_rng(seed).integers(0, len(b), size=(int(n_boot), len(b)))
-    g = 100.0 * (1.0 - a[idx].mean(axis=1) / b[idx].mean(axis=1))
-    q = 50.0 * (1.0 - level)
-    lo, hi = np.percentile(g, [q, 100.0 - q])
-    return float(lo), float(hi)
 
+    def index(bb, aa, axis=-1):   # eq. (19) of each resample, vectorised over draws
+        return 100.0 * (1.0 - aa.mean(axis=axis) / bb.mean(axis=axis))
 
-def _central_moments(r):
-    d = r - r.mean()
-    return np.mean(d ** 2), np.mean(d ** 3), np.mean(d ** 4)
+    res = scipy.stats.bootstrap((b, a), index, n_resamples=int(n_boot), paired=True, vectorized=True,
+                                confidence_level=level, method="percentile", rng=np.random.default_rng(seed))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 def skewness(r) -> float:
-    """Seed 002 eq. (22): ``m3 / m2^1.5`` with population moments (0 for constant data)."""
-    m2, m3, _ = _central_moments(_vector(r, "skewness", 2))
-    return 0.0 if m2 == 0 else float(m3 / m2 ** 1.5)
+    """Seed 002 eq. (22): ``m3 / m2^1.5`` with population moments (0 for constant data).
+
+    ``scipy.stats.skew(r, bias=True)``.
+    """
+    r = _vector(r, "skewness", 2)
+    return 0.0 if np.ptp(r) == 0 else float(scipy.stats.skew(r, bias=True))
 
 
 def kurtosis(r) -> float:
-    """Seed 002 eq. (21): excess kurtosis ``m4 / m2^2 - 3`` with population moments."""
-    m2, _, m4 = _central_moments(_vector(r, "kurtosis", 2))
-    return 0.0 if m2 == 0 else float(m4 / m2 ** 2 - 3.0)
+    """Seed 002 eq. (21): excess kurtosis ``m4 / m2^2 - 3`` with population moments (0 for
+    constant data). ``scipy.stats.kurtosis(r, fisher=True, bias=True)``."""
+    r = _vector(r, "kurtosis", 2)
+    return 0.0 if np.ptp(r) == 0 else float(scipy.stats.kurtosis(r, fisher=True, bias=True))
 
 
 def skewness_se(n: int) -> float:
@@ -141,12 +144,11 @@ def kurtosis_se(n: int) -> float:
 
 
 def _spss_skew_kurt(r):
-    """Bias-corrected G1, G2 (what SPSS prints) from the population g1, g2."""
-    n = len(r)
-    g1, g2 = skewness(r), kurtosis(r)
-    G1 = g1 * np.sqrt(n * (n - 1)) / (n - 2)
-    G2 = ((n + 1) * g2 + 6) * (n - 1) / ((n - 2) * (n - 3))
-    return G1, G2
+    """Bias-corrected G1, G2 (what SPSS prints): scipy's ``bias=False`` skewness and kurtosis
+    (0 for constant data, as :func:`skewness`)."""
+    if np.ptp(r) == 0:
+        return 0.0, 0.0
+    return scipy.stats.skew(r, bias=False), scipy.stats.kurtosis(r, fisher=True, bias=False)
 
 
 @dataclass(frozen=True)

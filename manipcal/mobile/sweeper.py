@@ -375,7 +375,8 @@ class SlopeTest:
 
 
 def slope_test(alpha, values, level: float = 0.95) -> SlopeTest:
-    """Ordinary regression ``v = Q + P alpha`` on all trials and the t-test of ``P = 0``.
+    """Ordinary regression ``v = Q + P alpha`` on all trials and the t-test of ``P = 0``
+    (``scipy.stats.linregress``).
 
     Parameters
     ----------
@@ -391,14 +392,11 @@ def slope_test(alpha, values, level: float = 0.95) -> SlopeTest:
     v = np.asarray(values, dtype=float)
     if a.size < 3 or np.ptp(a) == 0:
         raise CalibrationError("slope_test: needs at least 3 trials at 2 or more alpha values")
-    sxx = float(np.sum((a - a.mean()) ** 2))
-    P = float(np.sum((a - a.mean()) * (v - v.mean())) / sxx)
-    res = v - (v.mean() + P * (a - a.mean()))
-    dof = a.size - 2
-    se = float(np.sqrt(res @ res / dof / sxx))
+    fit = scipy.stats.linregress(a, v)   # two-sided t-test of the slope, N - 2 dof
+    P, se, dof = float(fit.slope), float(fit.stderr), a.size - 2
     t = P / se if se > 0 else math.copysign(math.inf, P)
     crit = float(scipy.stats.t.ppf(0.5 + level / 2, dof))
-    p = float(2 * scipy.stats.t.sf(abs(t), dof))
+    p = float(fit.pvalue) if se > 0 else 0.0
     return SlopeTest(P, se, float(t), dof, p, crit, bool(abs(t) > crit))
 
 

@@ -493,8 +493,8 @@ def t_test_zero_mean(means, level: float = 0.95, label: str = "") -> TTest:
     """Test H0: mu = 0 on the per-alpha mean errors, seed 000 eq. (16)-(21).
 
     ``t* = mean(m) sqrt(b) / s(m)`` with ``s`` the sample deviation (divisor ``b - 1``) of the
-    ``b`` per-alpha means ``m`` (eq. 18-19); H0 is kept when ``|t*| <= t_{(1+level)/2, b-1}``
-    (eq. 20-21).
+    ``b`` per-alpha means ``m`` (eq. 18-19), ``scipy.stats.ttest_1samp``; H0 is kept when
+    ``|t*| <= t_{(1+level)/2, b-1}`` (eq. 20-21).
 
     Parameters
     ----------
@@ -513,15 +513,15 @@ def t_test_zero_mean(means, level: float = 0.95, label: str = "") -> TTest:
     b = means.size
     if b < 2:
         raise CalibrationError(f"t-test needs at least 2 alpha values, got {b}")
-    spread = means.std(ddof=1)
-    if spread > 0:
-        statistic = float(means.mean() * np.sqrt(b) / spread)
+    dof = b - 1
+    if np.ptp(means) > 0:
+        res = scipy.stats.ttest_1samp(means, 0.0)   # two-sided, eq. (18)-(19)
+        statistic, p_value = float(res.statistic), float(res.pvalue)
     else:  # identical means: t* is infinite unless they are all zero
         statistic = math.copysign(math.inf, means.mean()) if means.mean() != 0 else 0.0
-    dof = b - 1
+        p_value = float(2.0 * scipy.stats.t.sf(abs(statistic), dof))
     quantile = 0.5 + level / 2.0
     critical = float(scipy.stats.t.ppf(quantile, dof))
-    p_value = float(2.0 * scipy.stats.t.sf(abs(statistic), dof))
     reject = bool(abs(statistic) > critical)
     sentence = (f"{_axis(label)}t* = {statistic:.4g}; |t*| {'>' if reject else '<='} "
                 f"t({quantile:.3g}, {dof}) = {critical:.4g}, so the hypothesis of a zero mean "
