@@ -19,7 +19,7 @@ roll-pitch-yaw: R = Rz(yaw) Ry(pitch) Rx(roll)] and, when the IPA file has them,
 (``YYYYmmddHHMMSS`` local time) when every row has a full one (series A only: series B-D store
 the stamp as ``2,02011E+13``, truncated by a spreadsheet to six digits).
 
-The IPA orientation convention was checked against the data (``benchmarks/ipa_explore.py``,
+The IPA orientation convention was checked against the data (``research/ipa_explore.py``,
 ``docs/ipa_notes.md``): ``measurement_rx/ry/rz`` are intrinsic XYZ Euler angles, the canonical
 convention, so they are copied unchanged. Note for registration: the measured T-Mac point lies
 ~93 mm along the ``tool0`` z axis of the nominal UR10, not at the commanded TCP's 109 mm.

@@ -22,11 +22,12 @@ import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
 from manipcal.io import save_png, write_text_atomic  # noqa: E402
-from manipcal.learned import compare_on_split, training_size_study  # noqa: E402
 from manipcal.robot import load_robot  # noqa: E402
 from manipcal.simulate import SimSpec, simulate  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "research"))   # the study code lives beside the library, not in it
+from learned_study import compare_on_split, training_size_study  # noqa: E402
 #: The hidden truth: random geometry (simulator default, 0.2 mm / 0.2 mrad per component),
 #: gravity compliance of joints 2 and 4, cyclic transmission errors of joints 1 and 2, q3 = 0.
 SPEC = SimSpec(n_poses=800, seed=4, compliance={2: 2e-5, 4: 1.5e-5}, transmission={1: 2e-5, 2: 2e-5},

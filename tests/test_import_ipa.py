@@ -166,7 +166,7 @@ def test_slice_orientation_convention_matches_goal():
     good = np.abs(relative_angles_deg(Rotation.from_euler("XYZ", meas).as_matrix()) - ref)
     bad = np.abs(relative_angles_deg(Rotation.from_euler("xyz", meas).as_matrix()) - ref)
     rms = lambda d: np.sqrt(np.mean(d**2))  # noqa: E731
-    # The nominal UR10 misses orientations by ~0.08 deg rms per pose (benchmarks/ipa_explore.py),
+    # The nominal UR10 misses orientations by ~0.08 deg rms per pose (research/ipa_explore.py),
     # so the relative angle of two poses is off by ~0.1 deg rms (0.06 measured, max 0.19) when the
     # convention is right; reading the angles as extrinsic xyz is off by 2.5 deg rms (max 14).
     assert rms(good) < 0.15 and good.max() < 0.6

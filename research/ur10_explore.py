@@ -1,6 +1,6 @@
 """What holds the IPA UR10 at 0.44 mm on series C, what the diagnosis rule sees, what orientation adds.
 
-    python benchmarks/ur10_explore.py [--only residuals effects rule orientation train_cb] [--plots DIR]
+    python research/ur10_explore.py [--only residuals effects rule orientation train_cb] [--plots DIR]
 
 Exploration, not library: reads /work/shared (relative to this file), prints tables (the figures
 of docs/ur10_findings.md), writes nothing unless ``--plots DIR`` is given. Same protocol as
@@ -24,12 +24,15 @@ all of B are held out. Sections:
 """
 from __future__ import annotations
 
-import bench_common  # noqa: F401,I001  (first: thread limits and sys.path)
-
-import argparse
-import sys
-import time
+import sys  # noqa: I001
 from pathlib import Path
+
+# the benchmarks' shared pieces (thread limits, the checkout on sys.path, the UR10 data sets)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import bench_common  # noqa: E402,F401  (first: thread limits and sys.path)
+
+import argparse  # noqa: E402
+import time  # noqa: E402
 
 import numpy as np
 import pinocchio as pin
