@@ -108,3 +108,28 @@ def test_urdf_and_toml_agree_with_the_geometry():
                                    atol=1e-12)  # exact decimals in the file
     mass = sum(inertia.mass for inertia in model.inertias)
     assert mass == pytest.approx(5.0, abs=0.5)  # Table 1: 5 kg, printed to the kilogram
+
+
+def test_one_spec_reader_for_the_sweeper_and_every_base(tmp_path):
+    """The Sweeper's wheels are a BaseSpec read by the base-spec reader; its own keys add the arm."""
+    from manipcal.errors import CalibrationError
+    from manipcal.mobile.base import load_spec
+
+    g = geometry_from_toml(TOML)
+    assert g.base == load_spec(TOML)
+    assert g.base == SWEEPER_GEOMETRY.base            # the seed's wheels, written once in the code
+    text = TOML.read_text()
+    bad = tmp_path / "lopsided.toml"
+    bad.write_text(text.replace("y_m = 0.088", "y_m = 0.090"))
+    with pytest.raises(CalibrationError, match=r"lopsided.toml: the Sweeper model needs equal wheel "
+                                               r"diameters and wheels at y = \+-l"):
+        geometry_from_toml(bad)
+    bad.write_text(text.replace("h_m = 0.150", "height = 0.150"))
+    with pytest.raises(CalibrationError, match=r"lopsided.toml: missing key 'h_m' in \[arm\]"):
+        geometry_from_toml(bad)
+    bad.write_text(text.replace("diameter_m = 0.150\nkind", "kind", 1))
+    with pytest.raises(CalibrationError, match=r"lopsided.toml: wheel 1: missing key 'diameter_m'"):
+        geometry_from_toml(bad)
+    bad.write_text("name = [")
+    with pytest.raises(CalibrationError, match=r"lopsided.toml: cannot read TOML spec"):
+        geometry_from_toml(bad)

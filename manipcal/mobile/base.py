@@ -62,7 +62,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 __all__ = [
-    "Wheel", "BaseSpec", "load_spec", "spec_from_session", "param_space", "build_model",
+    "Wheel", "BaseSpec", "read_toml", "spec_from_toml", "load_spec", "spec_from_session", "param_space", "build_model",
     "constraint_matrices", "constraint_matrices_from_model", "odometry_matrix", "integrate",
     "odometry", "wheel_angles_from_ticks",
 ]
@@ -159,32 +159,31 @@ def _spec_check(spec: BaseSpec, where: str) -> BaseSpec:
     return spec
 
 
-def load_spec(path: str | Path) -> BaseSpec:
-    """Read a base spec from TOML.
+def read_toml(path: str | Path) -> dict:
+    """The TOML document of a robot spec file, or a :class:`CalibrationError` naming the file.
 
-    Format (the one of ``mobile/robots/*.toml``)::
-
-        name = "optiodom_diff"
-        drive = "diff"                       # or differential / omni3 / omni4
-        gear_ratio = 43.7                    # optional, with encoder_counts_per_motor_turn
-        encoder_counts_per_motor_turn = 64
-        [[wheels]]                           # in encoder-column order
-        name = "right"
-        x_m = 0.0
-        y_m = -0.1
-        yaw_rad = 0.0                        # or yaw_deg
-        diameter_m = 0.084
-        kind = "fixed"                       # or omni
-
-    Returns
-    -------
-    BaseSpec
+    The one reader of ``mobile/robots/*.toml`` (:func:`load_spec`,
+    :func:`manipcal.mobile.sweeper_stats.geometry_from_toml`).
     """
     path = Path(path)
     try:
-        doc = tomllib.loads(path.read_text())
+        with open(path, "rb") as f:
+            return tomllib.load(f)
     except (OSError, tomllib.TOMLDecodeError) as exc:
         raise CalibrationError(f"{path}: cannot read TOML spec: {exc}") from None
+
+
+def spec_from_toml(doc: dict, path: str | Path) -> BaseSpec:
+    """A :class:`BaseSpec` from a parsed spec document (see :func:`load_spec` for the keys).
+
+    Parameters
+    ----------
+    doc : dict
+        What :func:`read_toml` returned.
+    path : str or Path
+        The file, named in errors and giving the default ``name``.
+    """
+    path = Path(path)
     drive = _DRIVES.get(str(doc.get("drive", "")).lower())
     if drive is None:
         raise CalibrationError(f"{path}: key 'drive': expected one of {sorted(_DRIVES)}, "
@@ -208,6 +207,30 @@ def load_spec(path: str | Path) -> BaseSpec:
     spec = BaseSpec(name=str(doc.get("name", path.stem)), drive=drive, wheels=tuple(wheels),
                     ticks_per_rad=tpr)
     return _spec_check(spec, str(path))
+
+
+def load_spec(path: str | Path) -> BaseSpec:
+    """Read a base spec from TOML.
+
+    Format (the one of ``mobile/robots/*.toml``)::
+
+        name = "optiodom_diff"
+        drive = "diff"                       # or differential / omni3 / omni4
+        gear_ratio = 43.7                    # optional, with encoder_counts_per_motor_turn
+        encoder_counts_per_motor_turn = 64
+        [[wheels]]                           # in encoder-column order
+        name = "right"
+        x_m = 0.0
+        y_m = -0.1
+        yaw_rad = 0.0                        # or yaw_deg
+        diameter_m = 0.084
+        kind = "fixed"                       # or omni
+
+    Returns
+    -------
+    BaseSpec
+    """
+    return spec_from_toml(read_toml(path), path)
 
 
 #: OptiOdom omni3 layout: wheel i at polar angle a_i, rolling clockwise-tangential

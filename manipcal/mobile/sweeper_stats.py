@@ -38,14 +38,14 @@ from __future__ import annotations
 
 import csv
 import math
-import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import scipy.stats
 
 from ..errors import CalibrationError
+from .base import BaseSpec, Wheel, read_toml, spec_from_toml
 
 __all__ = [
     "SweeperGeometry", "SWEEPER_GEOMETRY", "geometry_from_toml", "gripper_positions_from_seed",
@@ -61,16 +61,24 @@ __all__ = [
 # Geometry and gripper kinematics, eq. (1)-(6)
 # --------------------------------------------------------------------------------------------
 
+def _seed_base() -> BaseSpec:
+    """The Sweeper's wheels as the seed gives them: r = 75 mm, l = 88 mm, right wheel first."""
+    return BaseSpec("sweeper", "diff", (Wheel("right", 0.0, -0.088, 0.0, 0.150, "fixed"),
+                                        Wheel("left", 0.0, 0.088, 0.0, 0.150, "fixed")),
+                    ticks_per_rad=4.0 / math.radians(1.8))
+
+
 @dataclass(frozen=True)
 class SweeperGeometry:
     """Dimensions of the Sweeper (seed 000, Fig. 4-5, Table 1, eq. 9 and 14).
 
+    The wheels are a :class:`~manipcal.mobile.base.BaseSpec` (the one spec class of a wheeled
+    base); this class adds the drive train and the arm of eq. (1)-(6).
+
     Attributes
     ----------
-    wheel_radius : float [m]
-        ``r``, 0.075 in the seed.
-    half_track : float [m]
-        ``l``, distance from each wheel to the robot centre, 0.088 in the seed.
+    base : BaseSpec
+        Two wheels of one diameter at ``y = -l`` (right, first) and ``+l``.
     gear_ratio : float [1]
         ``beta``, motor turns per wheel turn, 4 in the seed.
     step_angle : float [rad]
@@ -86,14 +94,29 @@ class SweeperGeometry:
         Height of gripper 2 above the ground, the "cte" of eq. (6) (not given; 0.060 chosen).
     """
 
-    wheel_radius: float = 0.075
-    half_track: float = 0.088
+    base: BaseSpec = field(default_factory=_seed_base)
     gear_ratio: float = 4.0
     step_angle: float = math.radians(1.8)
     k: float = 0.120
     b: float = 0.200
     h: float = 0.150
     gripper2_z: float = 0.060
+
+    def __post_init__(self):
+        d, y = self.base.diameters, self.base.positions[:, 1]
+        if (self.base.n_wheels != 2 or not math.isclose(d[0], d[1]) or not math.isclose(y[0], -y[1])):
+            raise CalibrationError(f"the Sweeper model needs equal wheel diameters and wheels at "
+                                   f"y = +-l; got diameters {d.tolist()}, y {y.tolist()}")
+
+    @property
+    def wheel_radius(self) -> float:
+        """``r`` [m], 0.075 in the seed."""
+        return float(self.base.diameters[0] / 2.0)
+
+    @property
+    def half_track(self) -> float:
+        """``l`` [m], distance from each wheel to the robot centre, 0.088 in the seed."""
+        return float(abs(self.base.positions[0, 1]))
 
 
 #: The Sweeper as built (seed values plus the arm geometry chosen for ``urdf/sweeper.urdf``).
@@ -103,11 +126,14 @@ SWEEPER_GEOMETRY = SweeperGeometry()
 def geometry_from_toml(path: str | Path) -> SweeperGeometry:
     """Read a Sweeper robot spec (``mobile/robots/sweeper.toml``).
 
+    The wheels go through :func:`manipcal.mobile.base.spec_from_toml` (the reader of every base
+    spec); the drive train and the ``[arm]`` table are the Sweeper's own keys.
+
     Parameters
     ----------
     path : str or Path
-        TOML file with ``gear_ratio``, ``step_angle_deg``, two ``[[wheels]]`` (``y_m``,
-        ``diameter_m``) and an ``[arm]`` table (``k_m``, ``b_m``, ``h_m``, ``gripper2_z_m``).
+        TOML file with ``gear_ratio``, ``step_angle_deg``, two ``[[wheels]]`` (a base spec's
+        keys) and an ``[arm]`` table (``k_m``, ``b_m``, ``h_m``, ``gripper2_z_m``).
 
     Returns
     -------
@@ -120,11 +146,7 @@ def geometry_from_toml(path: str | Path) -> SweeperGeometry:
         seed's model has one ``r`` and one ``l``).
     """
     path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            spec = tomllib.load(f)
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise CalibrationError(f"{path}: cannot read robot spec: {exc}") from exc
+    spec = read_toml(path)
 
     def need(table, key, where):
         if key not in table:
@@ -135,24 +157,18 @@ def geometry_from_toml(path: str | Path) -> SweeperGeometry:
     if len(wheels) != 2:
         raise CalibrationError(f"{path}: expected 2 [[wheels]] for a differential base, "
                                f"got {len(wheels)}")
-    diameters = [need(w, "diameter_m", f"[[wheels]] #{i + 1}") for i, w in enumerate(wheels)]
-    ys = [need(w, "y_m", f"[[wheels]] #{i + 1}") for i, w in enumerate(wheels)]
-    if not math.isclose(diameters[0], diameters[1]) or not math.isclose(ys[0], -ys[1]):
-        raise CalibrationError(f"{path}: the Sweeper model needs equal wheel diameters and "
-                               f"wheels at y = +-l; got diameters {diameters}, y {ys}")
+    base = spec_from_toml(spec, path)
     arm = spec.get("arm")
     if arm is None:
         raise CalibrationError(f"{path}: missing table [arm]")
-    return SweeperGeometry(
-        wheel_radius=diameters[0] / 2.0,
-        half_track=abs(ys[0]),
-        gear_ratio=need(spec, "gear_ratio", "the top level"),
-        step_angle=math.radians(need(spec, "step_angle_deg", "the top level")),
-        k=need(arm, "k_m", "[arm]"),
-        b=need(arm, "b_m", "[arm]"),
-        h=need(arm, "h_m", "[arm]"),
-        gripper2_z=need(arm, "gripper2_z_m", "[arm]"),
-    )
+    kw = dict(gear_ratio=need(spec, "gear_ratio", "the top level"),
+              step_angle=math.radians(need(spec, "step_angle_deg", "the top level")),
+              k=need(arm, "k_m", "[arm]"), b=need(arm, "b_m", "[arm]"), h=need(arm, "h_m", "[arm]"),
+              gripper2_z=need(arm, "gripper2_z_m", "[arm]"))
+    try:
+        return SweeperGeometry(base=base, **kw)
+    except CalibrationError as exc:   # the wheels' symmetry: say which file
+        raise CalibrationError(f"{path}: {exc}") from None
 
 
 def gripper_positions_from_seed(x, y, heading, arm_angle,
