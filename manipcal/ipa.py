@@ -26,8 +26,6 @@ convention, so they are copied unchanged. Note for registration: the measured T-
 """
 from __future__ import annotations
 
-import csv
-import math
 import os
 import re
 from dataclasses import dataclass
@@ -36,6 +34,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .csvtable import read_table
 from .errors import CalibrationError
 from .io import write_csv_atomic
 
@@ -134,22 +133,6 @@ class IpaMeasurements:
         return len(self.source_rows)
 
 
-def _parse_number(cell: str, path: Path, row: int, column: str) -> float:
-    text = cell.strip()
-    try:
-        value = float(text.replace(",", "."))
-    except ValueError:
-        value = None
-    if value is None or not math.isfinite(value) or "." in text:
-        # A '.' means the file was not written with the IPA ',' decimal mark (or holds a
-        # thousands separator): refuse rather than guess.
-        raise CalibrationError(
-            f"{path}: data row {row}, column '{column}': expected a finite number with ',' "
-            f"as decimal mark, got {cell!r}"
-        )
-    return value
-
-
 def read_ipa_measurements(path: str | os.PathLike) -> IpaMeasurements:
     """Read one IPA ``measurements_*.csv`` file.
 
@@ -171,52 +154,22 @@ def read_ipa_measurements(path: str | os.PathLike) -> IpaMeasurements:
         the column.
     """
     path = Path(path)
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as f:
-            lines = list(csv.reader(f, delimiter=";"))
-    except FileNotFoundError:
-        raise CalibrationError(f"{path}: no such file") from None
-    except UnicodeDecodeError as exc:
-        raise CalibrationError(f"{path}: not a text file ({exc.reason})") from None
-    except csv.Error as exc:
-        raise CalibrationError(f"{path}: not a readable ';'-separated file ({exc})") from None
-    if not lines:
-        raise CalibrationError(f"{path}: empty file, expected an IPA header line")
-    header = [c.strip() for c in lines[0]]
+    table = read_table(path, delimiter=";", decimal_comma=True, strict_decimal=True,
+                       expected="an IPA header line (';' between cells, ',' as decimal mark)")
+    header = table.header
     if len(header) == 1 and "," in header[0]:
         raise CalibrationError(
             f"{path}: header has no ';' separator; expected an IPA measurement file "
             f"(';' between cells, ',' as decimal mark)"
         )
-    missing = [c for c in REQUIRED_COLUMNS if c not in header]
-    if missing:
-        raise CalibrationError(
-            f"{path}: header: missing column(s) {', '.join(repr(c) for c in missing)}; "
-            f"an IPA measurement file has {', '.join(REQUIRED_COLUMNS)}"
-        )
+    table.require(REQUIRED_COLUMNS, f"an IPA measurement file's {', '.join(REQUIRED_COLUMNS)}")
     has_std = all(c in header for c in _STD_POS + _STD_ROT)
     numeric = [c for c in REQUIRED_COLUMNS if c != _TIMESTAMP]
     if has_std:
         numeric += list(_STD_POS + _STD_ROT)
-    index = {c: header.index(c) for c in numeric + [_TIMESTAMP]}
-
-    rows, stamps, values = [], [], []
-    for row, cells in enumerate(lines[1:], start=1):
-        if not any(c.strip() for c in cells):
-            continue  # blank line (trailing newline, spreadsheet export)
-        if len(cells) != len(header):
-            raise CalibrationError(
-                f"{path}: data row {row}: expected {len(header)} ';'-separated cells as in "
-                f"the header, got {len(cells)}"
-            )
-        values.append([_parse_number(cells[index[c]], path, row, c) for c in numeric])
-        stamps.append(cells[index[_TIMESTAMP]].strip())
-        rows.append(row)
-    if not rows:
-        raise CalibrationError(f"{path}: header only, expected at least one data row")
-
-    table = np.asarray(values, dtype=float)
-    col = {c: table[:, k] for k, c in enumerate(numeric)}
+    col = {c: table.numbers(c, "a finite number with ',' as decimal mark") for c in numeric}
+    stamps = list(table.text(_TIMESTAMP, "a timestamp"))
+    rows = table.rows
 
     def stack(names, scale=1.0):
         return np.column_stack([col[c] for c in names]) * scale

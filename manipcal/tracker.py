@@ -26,8 +26,6 @@ not counted) and the column. Joint readings just past a URDF limit (within ``lim
 """
 from __future__ import annotations
 
-import csv
-import io
 import math
 import re
 import warnings
@@ -37,6 +35,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .csvtable import Table, read_table
 from .errors import CalibrationError, CalibrationWarning
 from .io import write_csv_atomic
 
@@ -169,12 +168,6 @@ def euler_xyz_deg_from_rotation(R) -> np.ndarray:
 
 # --- reading ----------------------------------------------------------------------------------
 
-def _sniff_delimiter(header_line: str) -> str:
-    counts = {d: header_line.count(d) for d in (",", ";", "\t")}
-    best = max(counts, key=counts.get)
-    return best if counts[best] > 0 else ","
-
-
 def _expected_columns(n_joints: int) -> str:
     return (f"q1..q{n_joints} [rad; m for a prismatic joint] (or q1_deg..q{n_joints}_deg), x, y, z [mm]; "
             f"optional station, temp_c, rx, ry, rz [deg], dir1..dir{n_joints}")
@@ -212,97 +205,11 @@ def parse_limit_tolerance(text: str) -> tuple[float, float]:
     return tol[0], tol[1]
 
 
-class _Table:
-    """Header and text cells of one CSV, with error messages that point into the file."""
-
-    def __init__(self, source: str, header: list[str], cells: list[list[str]], rows: list[int],
-                 decimal_comma: bool):
-        self.source = source
-        self.header = header
-        self.col = {name: i for i, name in enumerate(header)}
-        self.cells = cells
-        self.rows = rows
-        self.decimal_comma = decimal_comma
-
-    def error(self, row: int | None, column: str | None, what: str) -> CalibrationError:
-        where = "header row" if row is None else f"row {row}"
-        if column is not None:
-            where += f", column '{column}'"
-        return CalibrationError(f"{self.source}: {where}: {what}")
-
-    def text(self, name: str, what: str) -> np.ndarray:
-        j = self.col[name]
-        out = []
-        for r, cells in zip(self.rows, self.cells):
-            cell = cells[j].strip()
-            if not cell:
-                raise self.error(r, name, f"empty cell, expected {what}")
-            out.append(cell)
-        return np.array(out, dtype=str)
-
-    def numbers(self, name: str, what: str) -> np.ndarray:
-        j = self.col[name]
-        out = np.empty(len(self.cells))
-        for k, (r, cells) in enumerate(zip(self.rows, self.cells)):
-            cell = cells[j].strip()
-            if not cell:
-                raise self.error(r, name, f"empty cell, expected {what}")
-            if self.decimal_comma:
-                cell = cell.replace(",", ".")
-            shown = cells[j].strip()
-            try:
-                v = float(cell)
-            except ValueError:
-                raise self.error(r, name, f"{shown!r} is not a number, expected {what}") from None
-            if not math.isfinite(v):
-                raise self.error(r, name, f"{shown!r} is not a finite number, expected {what}")
-            out[k] = v
-        return out
+def _read_table(path, n_joints: int) -> Table:
+    return read_table(path, expected=f"a header row with {_expected_columns(n_joints)}")
 
 
-def _read_table(path, n_joints: int) -> _Table:
-    source = str(path)
-    try:
-        raw = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise CalibrationError(f"{source}: no such file") from None
-    except OSError as exc:
-        raise CalibrationError(f"{source}: cannot read the file ({exc.strerror})") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise CalibrationError(f"{source}: not UTF-8 text (byte {exc.start})") from None
-    lines = text.splitlines()
-    first = next((k for k, line in enumerate(lines) if line.strip()), None)
-    if first is None:
-        raise CalibrationError(f"{source}: the file is empty; expected a header row with "
-                               f"{_expected_columns(n_joints)}")
-    delimiter = _sniff_delimiter(lines[first])
-    records = list(csv.reader(io.StringIO("\n".join(lines[first:])), delimiter=delimiter))
-    header = [h.strip() for h in records[0]]
-    table = _Table(source, header, [], [], decimal_comma=(delimiter != ","))
-    seen: dict[str, int] = {}
-    for k, name in enumerate(header, start=1):
-        if not name:
-            continue  # e.g. a trailing separator: an unnamed column is ignored like any extra
-        if name in seen:
-            raise table.error(None, name, f"column {name!r} appears twice (columns {seen[name]} "
-                                          f"and {k}); keep one")
-        seen[name] = k
-    for r, record in enumerate(records[1:], start=1):
-        if not any(c.strip() for c in record):
-            continue  # blank line: keep counting so row numbers match a spreadsheet
-        if len(record) != len(header):
-            raise table.error(r, None, f"{len(record)} cells, the header has {len(header)} "
-                                       f"(separator {delimiter!r})")
-        table.cells.append(record)
-        table.rows.append(r)
-    if not table.cells:
-        raise table.error(None, None, "no data rows after the header")
-    return table
-
-
-def _joint_columns(table: _Table, n_joints: int) -> list[tuple[str, bool]]:
+def _joint_columns(table: Table, n_joints: int) -> list[tuple[str, bool]]:
     """(column name, is_degrees) for joints 1..n_joints."""
     found: dict[int, list[str]] = {}
     for name in table.header:
@@ -340,7 +247,7 @@ def _rows_text(rows) -> str:
     return f"row{'s' if len(rows) > 1 else ''} {shown}"
 
 
-def _check_limits(table: _Table, names: list[str], q: np.ndarray, q_in_file: np.ndarray,
+def _check_limits(table: Table, names: list[str], q: np.ndarray, q_in_file: np.ndarray,
                   degrees: list[bool], prismatic: list[bool], lower, upper, limit_tol) -> None:
     n = q.shape[1]
     lo = np.full(n, -np.inf) if lower is None else np.asarray(lower, float).reshape(-1)
@@ -384,7 +291,7 @@ def _check_limits(table: _Table, names: list[str], q: np.ndarray, q_in_file: np.
                 f"(within the limit tolerance of {tol * scale:.3g} {small}, --limit-tolerance)"), stacklevel=4)
 
 
-def _check_millimetres(table: _Table, p_mm: np.ndarray) -> None:
+def _check_millimetres(table: Table, p_mm: np.ndarray) -> None:
     """All three columns tiny and nearly constant: the file holds metres."""
     spread = p_mm.max(axis=0) - p_mm.min(axis=0)
     if np.abs(p_mm).max() < _METRES_SUSPECT_MM and spread.max() < _METRES_SUSPECT_MM:
@@ -396,7 +303,7 @@ def _check_millimetres(table: _Table, p_mm: np.ndarray) -> None:
             f"{_METRES_SUSPECT_MM:g}: looks like metres; the format wants millimetres")
 
 
-def _read_joints(table: _Table, q_cols, lower, upper, limit_tol, joint_types=None) -> np.ndarray:
+def _read_joints(table: Table, q_cols, lower, upper, limit_tol, joint_types=None) -> np.ndarray:
     """Joint values [rad, m for a prismatic joint] from the q columns, with the degree and limit
     checks."""
     # Cells, in reading order of the columns.

@@ -227,7 +227,7 @@ def test_missing_column_names_file_and_column(tmp_path):
     header = GOOD_HEADER.replace(";measurement_ry", "")
     row = GOOD_ROW.rsplit(";", 2)[0] + ";" + GOOD_ROW.rsplit(";", 1)[1]
     src = write(tmp_path, f"{header}\n{row}\n")
-    with pytest.raises(CalibrationError, match=r"measurements\.csv: header: missing .*'measurement_ry'"):
+    with pytest.raises(CalibrationError, match=r"measurements\.csv: header row, column 'measurement_ry': missing .*'measurement_ry'"):
         read_ipa_measurements(src)
 
 
@@ -237,7 +237,7 @@ def test_handeye_file_is_not_a_measurement_file(tmp_path):
               "measurement_rz")
     src = write(tmp_path, f"{header}\n" + ";".join(["0,1"] * 13) + "\n",
                 "Series_C/calibration_handeye.csv")
-    with pytest.raises(CalibrationError, match=r"calibration_handeye\.csv: header: missing "
+    with pytest.raises(CalibrationError, match=r"calibration_handeye\.csv: header row, column 'Timestamp': missing "
                                                r"column\(s\) 'Timestamp', 'Goal x'"):
         import_ipa(src, tmp_path / "out.csv")
 
@@ -246,19 +246,19 @@ def test_text_cell_names_file_row_and_column(tmp_path):
     bad = GOOD_ROW.replace("-415,81103", "n/a")
     src = write(tmp_path, f"{GOOD_HEADER}\n{GOOD_ROW}\n{bad}\n")
     with pytest.raises(CalibrationError,
-                       match=r"measurements\.csv: data row 2, column 'measurement_z': expected"):
+                       match=r"measurements\.csv: row 2, column 'measurement_z': 'n/a' is not a number, expected"):
         read_ipa_measurements(src)
 
 
 def test_point_decimal_is_refused(tmp_path):
     src = write(tmp_path, f"{GOOD_HEADER}\n{GOOD_ROW.replace('23,68', '23.68')}\n")
-    with pytest.raises(CalibrationError, match=r"data row 1, column 'measurement_temperature'"):
+    with pytest.raises(CalibrationError, match=r"row 1, column 'measurement_temperature': '23\.68' is not a number with ',' as decimal mark"):
         read_ipa_measurements(src)
 
 
 def test_short_row_names_row(tmp_path):
     src = write(tmp_path, f"{GOOD_HEADER}\n{GOOD_ROW.rsplit(';', 1)[0]}\n")
-    with pytest.raises(CalibrationError, match=r"data row 1: expected 20 .* got 19"):
+    with pytest.raises(CalibrationError, match=r"row 1: 19 cells, the header has 20"):
         read_ipa_measurements(src)
 
 
@@ -269,9 +269,9 @@ def test_comma_separated_file_is_refused(tmp_path):
 
 
 def test_header_only_and_empty(tmp_path):
-    with pytest.raises(CalibrationError, match="header only"):
+    with pytest.raises(CalibrationError, match="no data rows after the header"):
         read_ipa_measurements(write(tmp_path, GOOD_HEADER + "\n", "a.csv"))
-    with pytest.raises(CalibrationError, match="empty file"):
+    with pytest.raises(CalibrationError, match="the file is empty"):
         read_ipa_measurements(write(tmp_path, "", "b.csv"))
 
 
