@@ -34,13 +34,18 @@ def test_minimal_session(tmp_path):
 
 @pytest.mark.parametrize("rows, match", [
     ("0,0,0,0,0,0\n0.05,0.001,0,0.002,3\n", r"row 2: expected 6 columns"),
-    ("0,0,0,0,0,0\n0.05,0.001,abc,0.002,3,4\n", r"row 2, column 3: expected a number"),
-    ("0,0,0,0,0,0\n0.05,nan,0,0.002,3,4\n", r"row 2, column 2: expected a finite"),
+    ("0,0,0,0,0,0\n0.05,0.001,abc,0.002,3,4\n", r"123_run-01.csv: row 2, column 3: 'abc' is not a number, expected y \[m\]"),
+    ("0,0,0,0,0,0\n0.05,nan,0,0.002,3,4\n", r"row 2, column 2: 'nan' is not a finite number"),
     ("0,0,0,0,0,0\n0,0.001,0,0.002,3,4\n", r"row 2, column 1: time"),
 ])
 def test_bad_run_rows(tmp_path, rows, match):
     with pytest.raises(CalibrationError, match=match):
         read_session(_write_session(tmp_path, rows=rows))
+
+
+def test_repeated_metadata_key_names_row_and_column(tmp_path):
+    with pytest.raises(CalibrationError, match=r"123_metadata.csv: row 3, column 1: key 'ngear' repeated"):
+        read_session(_write_session(tmp_path, meta=META_DIFF.replace("encRes,64", "ngear,43.7")))
 
 
 def test_bad_metadata(tmp_path):

@@ -17,13 +17,13 @@ the cycle that ends at ``t``, one column per wheel (differential: right, then le
 """
 from __future__ import annotations
 
-import csv
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ..csvtable import read_table
 from ..errors import CalibrationError
 
 __all__ = ["Run", "Session", "read_session", "read_run", "ticks_per_rad"]
@@ -117,16 +117,17 @@ def ticks_per_rad(gear_ratio: float, enc_res: float) -> float:
 def _read_metadata(path: Path) -> dict:
     if not path.is_file():
         raise CalibrationError(f"{path}: metadata file missing (expected ID_metadata.csv)")
+    table = read_table(path, header=False, delimiter=",", decimal_comma=False, ragged=True,
+                       expected="key,value rows (type, ngear, encRes, Li, Di, N)")
     meta: dict[str, tuple[str, ...]] = {}
-    with open(path, newline="") as fh:
-        for row_no, row in enumerate(csv.reader(fh), start=1):
-            cells = [c.strip() for c in row]
-            if not cells or not cells[0]:
-                continue
-            key = cells[0]
-            if key in meta:
-                raise CalibrationError(f"{path}: row {row_no}, column 1: key {key!r} repeated")
-            meta[key] = tuple(c for c in cells[1:] if c)
+    for row_no, row in zip(table.rows, table.cells):
+        cells = [c.strip() for c in row]
+        if not cells or not cells[0]:
+            continue
+        key = cells[0]
+        if key in meta:
+            raise table.error(row_no, 1, f"key {key!r} repeated")
+        meta[key] = tuple(c for c in cells[1:] if c)
     return meta
 
 
@@ -173,37 +174,22 @@ def read_run(path: str | Path, n_wheels: int) -> Run:
     """
     path = Path(path)
     ncol = 4 + n_wheels
-    rows = []
-    with open(path, newline="") as fh:
-        for row_no, row in enumerate(csv.reader(fh), start=1):
-            cells = [c.strip() for c in row]
-            while cells and cells[-1] == "":
-                cells.pop()
-            if not cells:
-                continue
-            if len(cells) != ncol:
-                raise CalibrationError(
-                    f"{path}: row {row_no}: expected {ncol} columns (t, x, y, theta and "
-                    f"{n_wheels} tick columns), got {len(cells)}")
-            vals = []
-            for j, c in enumerate(cells, start=1):
-                try:
-                    v = float(c)
-                except ValueError:
-                    raise CalibrationError(
-                        f"{path}: row {row_no}, column {j}: expected a number, got {c!r}") from None
-                if not np.isfinite(v):
-                    raise CalibrationError(
-                        f"{path}: row {row_no}, column {j}: expected a finite number, got {c!r}")
-                vals.append(v)
-            if rows and vals[0] <= rows[-1][0]:
-                raise CalibrationError(
-                    f"{path}: row {row_no}, column 1: time {vals[0]} s does not increase "
-                    f"(previous row {rows[-1][0]} s)")
-            rows.append(vals)
-    if len(rows) < 2:
-        raise CalibrationError(f"{path}: expected at least 2 data rows, got {len(rows)}")
-    a = np.asarray(rows, dtype=float)
+    table = read_table(path, header=False, delimiter=",", decimal_comma=False, ragged=True, min_rows=0,
+                       expected=f"rows of t, x, y, theta and {n_wheels} tick columns")
+    for row_no, cells in zip(table.rows, table.cells):
+        if len(cells) != ncol:   # trailing empty cells are already dropped
+            raise table.error(row_no, None, f"expected {ncol} columns (t, x, y, theta and "
+                                            f"{n_wheels} tick columns), got {len(cells)}")
+    names = ["a time [s]", "x [m]", "y [m]", "theta [rad]"] + [f"wheel {i} ticks" for i in range(1, n_wheels + 1)]
+    a = np.column_stack([table.numbers(j, what) for j, what in enumerate(names, start=1)]) if len(table) else \
+        np.zeros((0, ncol))
+    back = np.flatnonzero(np.diff(a[:, 0]) <= 0)
+    if back.size:
+        k = int(back[0]) + 1
+        raise table.error(table.rows[k], 1, f"time {a[k, 0]} s does not increase "
+                                            f"(previous row {a[k - 1, 0]} s)")
+    if len(a) < 2:
+        raise CalibrationError(f"{path}: expected at least 2 data rows, got {len(a)}")
     m = _RUN_RE.search(path.name)
     name = f"run-{m.group(1)}" if m else path.stem
     return Run(name=name, t=a[:, 0].copy(), pose=a[:, 1:4].copy(), ticks=a[:, 4:].copy())
