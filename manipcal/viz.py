@@ -23,7 +23,6 @@ meshcat, Pinocchio's visualiser and matplotlib are imported inside the functions
 from __future__ import annotations
 
 import base64
-import csv
 import html as _html
 import json
 import sys
@@ -32,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .csvtable import read_table
 from .errors import CalibrationError
 from .io import write_text_atomic
 
@@ -454,39 +454,18 @@ _PRED_XYZ = {"measured": ("x", "y", "z"), "nominal": ("x_nom", "y_nom", "z_nom")
 def _read_predictions(path: Path, n_joints: int) -> dict:
     """``predictions.csv`` of ``manipcal calibrate``: columns in mm, returned in metres."""
     qcols = [f"q{j}" for j in range(1, n_joints + 1)]
-    need = qcols + ["station"] + [c for cols in _PRED_XYZ.values() for c in cols]
-    try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            reader = csv.DictReader(fh)
-            header = reader.fieldnames or []
-            missing = [c for c in need if c not in header]
-            if missing:
-                raise CalibrationError(f"{path}: missing column(s) {', '.join(missing)}")
-            rows = list(reader)
-    except OSError as exc:
-        raise CalibrationError(f"{path}: cannot read ({exc})") from None
-    if not rows:
-        raise CalibrationError(f"{path}: no data rows")
-    out = {"q": np.empty((len(rows), n_joints)), "station": [], "split": []}
-    for key in _PRED_XYZ:
-        out[key] = np.empty((len(rows), 3))
-    for r, row in enumerate(rows, start=1):
-        for col in need:
-            if col == "station":
-                continue
-            try:
-                v = float(row[col])
-            except (TypeError, ValueError):
-                raise CalibrationError(f"{path}: row {r}, column {col}: expected a number, got {row[col]!r}") from None
-            if not np.isfinite(v):
-                raise CalibrationError(f"{path}: row {r}, column {col}: expected a finite number, got {row[col]!r}")
-        out["q"][r - 1] = [float(row[c]) for c in qcols]
-        for key, cols in _PRED_XYZ.items():
-            out[key][r - 1] = [1e-3 * float(row[c]) for c in cols]
-        out["station"].append(row["station"])
-        out["split"].append(row.get("split") or "train")
-    out["station"] = np.array(out["station"], dtype=str)
-    out["split"] = np.array(out["split"], dtype=str)
+    xyz = [c for cols in _PRED_XYZ.values() for c in cols]
+    table = read_table(path, delimiter=",", decimal_comma=False,
+                       expected="the predictions.csv header of manipcal calibrate")
+    table.require(qcols + ["station"] + xyz, "the predictions.csv columns of manipcal calibrate")
+    num = {c: table.numbers(c, "a number") for c in qcols + xyz}
+    out = {"q": np.column_stack([num[c] for c in qcols]),
+           "station": np.array([c.strip() for c in (row[table.col["station"]] for row in table.cells)], dtype=str)}
+    for key, cols in _PRED_XYZ.items():
+        out[key] = 1e-3 * np.column_stack([num[c] for c in cols])
+    split = table.col.get("split")
+    out["split"] = np.array([(row[split].strip() if split is not None else "") or "train" for row in table.cells],
+                            dtype=str)
     return out
 
 

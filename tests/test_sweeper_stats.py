@@ -263,13 +263,19 @@ def test_reader_missing_column(tmp_path):
 
 
 def test_reader_bad_cell_names_row_and_column(tmp_path):
-    with pytest.raises(CalibrationError, match=r"data row 2, column 'x_mm'.*'abc'"):
+    with pytest.raises(CalibrationError, match=r"row 2, column 'x_mm': 'abc' is not a number"):
         read_trials(_write(tmp_path, "alpha,trial,x_mm,y_mm\n2,1,3,4\n2,2,abc,4\n"))
 
 
 def test_reader_duplicate_trial(tmp_path):
-    with pytest.raises(CalibrationError, match=r"data row 2: alpha 2, trial 1 appears twice"):
+    with pytest.raises(CalibrationError, match=r"row 2: alpha 2, trial 1 appears twice"):
         read_trials(_write(tmp_path, "alpha,trial,x_mm,y_mm\n2,1,3,4\n2,1,5,4\n"))
+
+
+def test_reader_counts_comment_lines_as_rows(tmp_path):
+    # a comment after the header keeps its row: the number points at the line a spreadsheet shows
+    with pytest.raises(CalibrationError, match=r"row 3, column 'y_mm': empty cell, expected a finite number"):
+        read_trials(_write(tmp_path, "# a note\nalpha,trial,x_mm,y_mm\n2,1,3,4\n# done\n2,2,3,\n"))
 
 
 def test_reader_bad_trial_number(tmp_path):

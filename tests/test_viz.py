@@ -166,6 +166,21 @@ def test_base_from_tracker_inverts_the_registration():
     np.testing.assert_allclose(viz.base_from_tracker(p_tracker, reg), p_base, atol=1e-12)
 
 
+def test_a_bad_predictions_cell_names_file_row_and_column(iiwa_out, tmp_path):
+    import shutil
+
+    bad = tmp_path / "bad_out"
+    shutil.copytree(iiwa_out, bad)
+    lines = (bad / "predictions.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    cells = lines[3].split(",")
+    cells[header.index("x_nom")] = "n/a"
+    lines[3] = ",".join(cells)
+    (bad / "predictions.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(CalibrationError, match=r"predictions.csv: row 3, column 'x_nom': 'n/a' is not a number"):
+        viz.load_arm_inspection(bad)
+
+
 def test_loaded_points_are_in_the_calibrations_base_frame(iiwa_out):
     import csv
 

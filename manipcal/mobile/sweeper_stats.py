@@ -36,7 +36,6 @@ metres, t and F are dimensionless.
 """
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,6 +43,7 @@ from pathlib import Path
 import numpy as np
 import scipy.stats
 
+from ..csvtable import read_table
 from ..errors import CalibrationError
 from .base import BaseSpec, Wheel, read_toml, spec_from_toml
 
@@ -401,39 +401,17 @@ def read_trials(path: str | Path) -> Trials:
         (alpha, trial) pair, or an empty table.
     """
     path = Path(path)
-    try:
-        with open(path, newline="") as f:
-            lines = [line for line in f if not line.lstrip().startswith("#") and line.strip()]
-    except OSError as exc:
-        raise CalibrationError(f"{path}: cannot read trial table: {exc}") from exc
-    reader = csv.DictReader(lines)
-    header = [h.strip() for h in (reader.fieldnames or [])]
-    missing = [c for c in _REQUIRED if c not in header]
-    if missing:
-        raise CalibrationError(f"{path}: missing column(s) {missing}; expected at least "
-                               f"{list(_REQUIRED)}, got {header}")
-    reader.fieldnames = header
-    values = {c: [] for c in _REQUIRED}
+    table = read_table(path, delimiter=",", comment="#", min_rows=0,
+                       expected=f"a header row with at least {list(_REQUIRED)}")
+    table.require(_REQUIRED, f"at least {list(_REQUIRED)}")
+    values = {c: table.numbers(c, "a finite number") for c in _REQUIRED}
     seen = set()
-    for row_no, row in enumerate(reader, start=1):
-        for c in _REQUIRED:
-            cell = (row.get(c) or "").strip()
-            try:
-                v = float(cell)
-            except ValueError:
-                v = math.nan
-            if not math.isfinite(v):
-                raise CalibrationError(f"{path}: data row {row_no}, column {c!r}: expected a "
-                                       f"finite number, got {cell!r}")
-            values[c].append(v)
-        trial = values["trial"][-1]
+    for row_no, alpha, trial in zip(table.rows, values["alpha"], values["trial"]):
         if trial != int(trial) or trial < 1:
-            raise CalibrationError(f"{path}: data row {row_no}, column 'trial': expected a "
-                                   f"positive integer, got {trial!r}")
-        key = (values["alpha"][-1], trial)
+            raise table.error(row_no, "trial", f"expected a positive integer, got {trial!r}")
+        key = (alpha, trial)
         if key in seen:
-            raise CalibrationError(f"{path}: data row {row_no}: alpha {key[0]:g}, trial "
-                                   f"{int(trial)} appears twice")
+            raise table.error(row_no, None, f"alpha {key[0]:g}, trial {int(trial)} appears twice")
         seen.add(key)
     if not seen:
         raise CalibrationError(f"{path}: no data rows")
