@@ -1,4 +1,4 @@
-"""Analytic redundancy rules of error frames on a Denavit-Hartenberg chain (seed 004 eq. 10-12).
+"""Analytic redundancy rules of error frames on a Denavit-Hartenberg chain ("Reduced Error Model for Learning-based Calibration of Serial Manipulators", eq. 10-12).
 
 With A_i = Rz(q_i) Tz(d_i) Tx(a_i) Rx(alpha_i) and the error twist E_i right-multiplied after A_i
 (the convention of :mod:`manipcal.effects.error_frames`), for a revolute joint i >= 2 two error
@@ -13,7 +13,7 @@ for a revolute last joint with a_n = 0 the point sits on joint n's axis at heigh
 
     e_{n-1,rx} == -d_n e_{n-1,ty},    e_{n-1,ry} == d_n e_{n-1,tx}.
 
-The seed prints these as equalities between parameters; here they are identities between Jacobian
+The reduced-error-model paper prints these as equalities between parameters; here they are identities between Jacobian
 columns, col(eliminated) = sum factor * col(kept), which a test checks numerically.
 Prismatic joints (eq. 11) are not handled.
 """

@@ -1,28 +1,28 @@
-"""Learning-based calibration with a reduced error model (seed 004, sections 2.3-2.5).
+"""Learning-based calibration with a reduced error model ("Reduced Error Model for Learning-based Calibration of Serial Manipulators", sections 2.3-2.5).
 
-The position error of the arm at a pose is written, as in seed eq. (9), through per-joint error
+The position error of the arm at a pose is written, as in the reduced-error-model paper, eq. (9), through per-joint error
 frames ``E_i`` (eq. 3, or the rotation-only eq. 5) on the frames after each joint::
 
     dp(q) = J_e(q) e(q)                                   (eq. 9, one pose)
 
-where ``e(q)`` holds only the *identifiable* error components (the seed removes the redundant
+where ``e(q)`` holds only the *identifiable* error components (the reduced-error-model paper removes the redundant
 ones analytically, eq. 10-12, 15; here they are found numerically with the pivoted QR of
 :func:`manipcal.identify.identifiability` on ``J_e`` at random configurations: 12 functions for
 the rotation model of the iiwa and 25 for the full one, with the measured point on the flange).
 Every error function is a polynomial of the joint angles up to degree 4 on centred and scaled
 features, ``e_k(q) = b_k + w_k . phi(q)``. Two ways to fit ``b, W``:
 
-* ``method="per_pose"`` (the seed's): solve eq. (9) pose by pose for ``e_i`` (3 equations, K
+* ``method="per_pose"`` (the reduced-error-model paper's): solve eq. (9) pose by pose for ``e_i`` (3 equations, K
   unknowns, see :class:`ReducedErrorModel` for the solution used), then one ridge regression per
   error function with the penalty chosen by m-fold cross-validation;
 * ``method="direct"``: all coefficients at once from the stacked linear equations
   ``dp_i = J_e(q_i) (b + W phi(q_i))``, one ridge problem (``b`` not penalised) solved in its
   dual (kernel) form, the penalty chosen by m-fold cross-validation over poses.
 
-Predicted error frames are made rigid before use (the seed's remark before eq. 13): the
+Predicted error frames are made rigid before use (the reduced-error-model paper's remark before eq. 13): the
 rotation part ``I + [w]x`` of eq. (3) is projected to the closest rotation
 ``R = U diag(1, 1, det(U V^T)) V^T`` (eq. 13-14, with the determinant correction in place of the
-seed's sign(det(S)), which is always +1), or the twist is mapped with ``pin.exp6``. The two
+paper's sign(det(S)), which is always +1), or the twist is mapped with ``pin.exp6``. The two
 agree to second order in the error size (see :func:`error_frame`).
 
 The model is a scikit-learn regressor: ``X`` = joint angles (N, n) [rad], ``y`` = position
@@ -79,7 +79,7 @@ def _tool(tool_in_tip) -> np.ndarray:
 
 
 def error_jacobian(robot: Robot, q: np.ndarray, components, tool_in_tip=None) -> np.ndarray:
-    """J_e(q) of seed eq. (7)/(9): the point's motion per unit error component, base frame.
+    """J_e(q) of the reduced-error-model paper, eq. (7)/(9): the point's motion per unit error component, base frame.
 
     Parameters
     ----------
@@ -88,7 +88,7 @@ def error_jacobian(robot: Robot, q: np.ndarray, components, tool_in_tip=None) ->
     components : sequence of (int, int)
         ``(joint, component)`` pairs, see :class:`~manipcal.effects.ErrorFrames`.
     tool_in_tip : array_like, shape (3,) [m], optional
-        The measured point in the tip frame (the flange origin by default, as in the seed).
+        The measured point in the tip frame (the flange origin by default, as in the reduced-error-model paper).
 
     Returns
     -------
@@ -113,7 +113,7 @@ def reduced_error_model(robot: Robot, error_model: str = "rotxyz", tool_in_tip=N
                         q: np.ndarray | None = None, seed: int = 0) -> tuple[tuple[int, int], ...]:
     """The identifiable error components for position-only data and a known base frame.
 
-    The numeric counterpart of seed eq. (10)-(12), (15): the pivoted QR (which drops the
+    The numeric counterpart of the reduced-error-model paper, eq. (10)-(12), (15): the pivoted QR (which drops the
     components with no effect on the point) keeps a basis frame by frame from the base, so that a redundant pair keeps the component of the earlier frame (eq. 15 keeps e13 and
     eliminates e22).
 
@@ -149,7 +149,7 @@ def reduced_error_model(robot: Robot, error_model: str = "rotxyz", tool_in_tip=N
 
 
 # --------------------------------------------------------------------------------------------
-# error frames as rigid transforms (seed eq. 3, 13-14)
+# error frames as rigid transforms (the reduced-error-model paper, eq. 3, 13-14)
 # --------------------------------------------------------------------------------------------
 def error_frame(e: np.ndarray, rotation: str = "svd") -> pin.SE3:
     """A rigid error frame E from the six error parameters (tx, ty, tz, rx, ry, rz).
@@ -158,8 +158,8 @@ def error_frame(e: np.ndarray, rotation: str = "svd") -> pin.SE3:
     ----------
     e : ndarray, shape (6,) [m, rad]
     rotation : {"svd", "exp"}
-        ``svd``: the matrix of seed eq. (3), translation as is and rotation ``I + [w]x``
-        projected by :func:`manipcal.so3.closest_rotation` (eq. 13-14, corrected: the seed
+        ``svd``: the matrix of the reduced-error-model paper, eq. (3), translation as is and rotation ``I + [w]x``
+        projected by :func:`manipcal.so3.closest_rotation` (eq. 13-14, corrected: the reduced-error-model paper
         prints sign(det(S)), which is +1 for every M since S holds non-negative singular values,
         and so would return a reflection when det(M) < 0; det(U V^T) is Horn et al.'s
         correction). ``exp``: ``pin.exp6(e)``.
@@ -188,7 +188,7 @@ class _PoseTwists(Effect):
     """Given error twists per pose and joint, as a frame effect of one unit parameter.
 
     Lets :meth:`ArmModel.evaluate` (with its per-pose placements) do the perturbed forward
-    kinematics of ``A_E = prod A_i E_i`` (seed eq. 4) with ``x = 1``.
+    kinematics of ``A_E = prod A_i E_i`` (the reduced-error-model paper, eq. 4) with ``x = 1``.
     """
 
     twists: np.ndarray  # (N, n, 6)
@@ -308,7 +308,7 @@ def _direct_path(Phi: np.ndarray, Js: np.ndarray, dp: np.ndarray, alphas):
 # the estimator
 # --------------------------------------------------------------------------------------------
 class ReducedErrorModel(RegressorMixin, BaseEstimator):
-    """Learned configuration-dependent error frames (seed 004), as a scikit-learn regressor.
+    """Learned configuration-dependent error frames (the reduced-error-model paper), as a scikit-learn regressor.
 
     Parameters
     ----------
@@ -317,10 +317,10 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
     tip : str, optional
         Tip frame (the robot's default when omitted).
     error_model : {"rotxyz", "full"}
-        Rotation-only error frames (seed eq. 5) or full ones (eq. 3); the identifiable set is
+        Rotation-only error frames (the reduced-error-model paper, eq. 5) or full ones (eq. 3); the identifiable set is
         found by :func:`reduced_error_model` (12 or 25 functions on the iiwa, flange point).
     degree : int
-        Polynomial degree of the joint-angle features (seed: up to 4).
+        Polynomial degree of the joint-angle features (the reduced-error-model paper: up to 4).
     method : {"per_pose", "direct"}
         See the module docstring.
     per_pose_solution : {"anchored", "min_norm"}
@@ -343,9 +343,9 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
         How predicted error frames act: rigid frames from :func:`error_frame` through the
         perturbed forward kinematics (eq. 4), or the linearised ``J_e(q) e(q)`` of eq. (9).
     tool_in_tip : tuple of 3 float, optional
-        The measured point in the tip frame [m] (the flange origin by default, as in the seed).
+        The measured point in the tip frame [m] (the flange origin by default, as in the reduced-error-model paper).
     features : {"angles", "trig"}
-        Polynomial inputs: the joint angles (the seed's) or their sines and cosines (an
+        Polynomial inputs: the joint angles (the reduced-error-model paper's) or their sines and cosines (an
         extension: gravity torques and Jacobians are polynomials of those, not of the angles).
     random_state : int
         Seed of the fold assignment.
@@ -422,7 +422,7 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
                                    f"got n_features = {X.shape[1]}")
 
     def _inputs(self, X: np.ndarray) -> np.ndarray:
-        """Regression inputs: the joint angles (seed) or their sines and cosines."""
+        """Regression inputs: the joint angles (the reduced-error-model paper's) or their sines and cosines."""
         return X if self.features == "angles" else np.hstack([np.sin(X), np.cos(X)])
 
     def _features(self, X: np.ndarray) -> np.ndarray:

@@ -263,10 +263,10 @@ def section_effects(S: Setup) -> None:
     for extra in ("backlash@3", "backlash"):
         cal = uc.add_ripple_tables(S.fit("geometry,compliance@2," + extra, rot=True), S.train.poses, S.train.p)
         print(f"   {'geometry + compliance@2 + ' + extra + ', orientations, + tables':64s} {S.scores(cal)}")
-    # the learned effect (seed 004 polynomial model) on top, as `--effects geometry,compliance@2,learned`
+    # the learned effect ("Reduced Error Model for Learning-based Calibration of Serial Manipulators" polynomial model) on top, as `--effects geometry,compliance@2,learned`
     pos = S.fit("geometry,compliance@2")
     learned = _fit_learned(S.robot, pos.model, pos.x, S.train.poses, S.train.p, 0, lambda s: None)
-    print(f"   {'geometry + compliance@2 + learned (as the CLI: seed 004, degree 2)':64s} "
+    print(f"   {'geometry + compliance@2 + learned (as the CLI: the reduced-error-model paper, degree 2)':64s} "
           f"{S.scores(Calibration(pos.model, pos.x, learned=learned))}")
     e = learned.error_parameters(S.held.poses.q)
     print(f"     its error functions reach {np.abs(e).max():.3g} (m or rad) on held-out C: rigid error frames "

@@ -6,11 +6,11 @@
 ``trace`` is the least-squares fit of the whole runs (manipcal.mobile.trace) with the diagnosis;
 the others are the classic procedures (manipcal.mobile.procedures). For every session (the
 calibration one and each --validate one) the radial end errors per run before / after and their
-statistics (seed 002 eq. 18-22, seed 001 Table 4) are printed and written, with a 95 % paired
+statistics ("Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach", eq. 18-22, "Localization of redundant robotic systems with wheeled mobile base: Theory and experiment", Table 4) are printed and written, with a 95 % paired
 bootstrap interval of the gain over runs. A validated session is compared with its own
 metadata and, when those differ, also with the calibration session's nominal model (the
 baseline of the outside reference figures, docs/base_results.md). --double-square
-(differential only) adds seed 002 Fig. 8: a simulated base whose hidden errors are the trace
+(differential only) adds the differential-drive paper, Fig. 8: a simulated base whose hidden errors are the trace
 fit of SESSION_DIR is calibrated by umbmark, straight and trace on simulated squares and drives
 10 unseen double squares (manipcal.mobile.double_square).
 """
@@ -53,8 +53,8 @@ def _fmt(v, width: int = 7):
 def _print_stats(session: str, when: str, st: dict, indent: int = 2):
     print(f"{' ' * indent}{session:15s} {when:6s} {st['mean_mm']:6.2f} {st['std_mm']:6.2f} "
           f"{st['skewness']:6.2f} {st['kurtosis']:6.2f} {_fmt(st['skewness_z'])} "
-          f"{_fmt(st['kurtosis_z'])}  {'yes' if st['normal_seed002'] else 'no'}/"
-          f"{'yes' if st['normal_seed001'] else 'no'}")
+          f"{_fmt(st['kurtosis_z'])}  {'yes' if st['normal_moments'] else 'no'}/"
+          f"{'yes' if st['normal_z_scores'] else 'no'}")
 
 
 def main(argv=None) -> int:
@@ -124,15 +124,19 @@ def main(argv=None) -> int:
             print(f"  {'':15s} {'':4s} {v['end_before_cal_nominal_mm']:10.1f} {'':10s} "
                   f"{v['improvement_vs_cal_nominal_pct']:6.1f} % {c}   before = nominal of "
                   f"{session.id} (this session's metadata differ)")
-    print("  radial end error statistics (seed 002 eq. 18-22, seed 001 Table 4) [mm]:")
-    print("  session          when    mean    std   skew   kurt  z_skew  z_kurt  normal 002/001")
+    print("  radial end error statistics [mm] (eq. 18-22 of \"Calibration of wheeled mobile robots with "
+          "differential drive mechanisms\"; Table 4 of \"Localization of redundant robotic systems with "
+          "wheeled mobile base\"):")
+    print("  session          when    mean    std   skew   kurt  z_skew  z_kurt  normal m/z"
+          "   (m: |skew|, |kurt| <= 2; z: |z_skew|, |z_kurt| <= 2)")
     for v in [res["calibration"]] + res["validation"]:
         for when in ("before", "after"):
             if v[f"stats_{when}"]:
                 _print_stats(v["session"], when, v[f"stats_{when}"])
     if "double_square" in res:
         ds = res["double_square"]
-        print(f"  simulated double square (seed 002 Fig. 8; truth = {ds['truth']}, "
+        print(f"  simulated double square (Fig. 8 of \"Calibration of wheeled mobile robots with differential "
+              f"drive mechanisms\"; truth = {ds['truth']}, "
               f"{ds['n_trials']} trials):")
         for m, v in list(ds["methods"].items()) + [("true spec", ds["true_parameters"])]:
             print(f"    {m:10s} improvement {v['improvement_pct']:6.1f} %")

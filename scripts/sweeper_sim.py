@@ -1,4 +1,4 @@
-"""The Sweeper's experiments (seed 000 Sec. 6) on a simulated Sweeper with hidden errors.
+"""The Sweeper's experiments (M. Habibnejad Korayem and A. Nakhaei, "Design and performance tests of a mobile mechanical manipulator", Sec. 6) on a simulated Sweeper with hidden errors.
 
 Usage::
 
@@ -8,11 +8,11 @@ The TRUE robot has a right wheel 0.4 % larger than nominal and a wheelbase 0.5 %
 ``HIDDEN``). The script plans every experiment from the nominal spec, simulates it
 (:mod:`manipcal.mobile.simulate_base`), analyses it (:mod:`manipcal.mobile.sweeper`), writes the
 circle and square trial tables in the format of ``mobile/trials/sweeper_circle.csv``
-(``sim_circle.csv``, ``sim_square.csv``), the seed's statistics of both
+(``sim_circle.csv``, ``sim_square.csv``), the Sweeper paper's statistics of both
 (:func:`manipcal.mobile.sweeper_stats.analyse_trials`), ``summary.json``, ``results.md`` and
 the plots ``circle_errors.png``, ``circle_scatter.png``, ``square_errors.png``. It then runs the
 base diagnosis (:func:`manipcal.mobile.diagnose.diagnose`) on tracked squares and circles.
-``--mc N`` repeats the circle experiment N times to estimate how often the seed's conclusions
+``--mc N`` repeats the circle experiment N times to estimate how often the Sweeper paper's conclusions
 (line accepted, slope significant) hold.
 """
 from __future__ import annotations
@@ -40,7 +40,7 @@ NOISE = SB.NoiseModel(slip=0.002, placement_m=0.006)
 
 
 def robots():
-    """Nominal spec (seed pulse mapping) and the TRUE spec with the hidden errors."""
+    """Nominal spec (the Sweeper paper's pulse mapping) and the TRUE spec with the hidden errors."""
     nominal = S.pulse_spec(load_spec(SPEC))
     right = int(np.argmin(nominal.positions[:, 1]))
     dD = np.zeros(2)
@@ -49,12 +49,12 @@ def robots():
 
 
 def circle_programs(nominal, n=6):
-    return [S.plan_circle(nominal, a) for a in S.SEED_CIRCLE_ALPHAS for _ in range(n)]
+    return [S.plan_circle(nominal, a) for a in S.PAPER_CIRCLE_ALPHAS for _ in range(n)]
 
 
 def square_programs(nominal, n=6):
-    return [S.plan_square(nominal, S.SEED_SQUARE_UNIT_M * a, 1, alpha=a)
-            for a in S.SEED_SQUARE_ALPHAS for _ in range(n)]
+    return [S.plan_square(nominal, S.PAPER_SQUARE_UNIT_M * a, 1, alpha=a)
+            for a in S.PAPER_SQUARE_ALPHAS for _ in range(n)]
 
 
 def _axis_summary(axis, slope):
@@ -100,7 +100,7 @@ def plot_series(res, path, title, xlabel, exact=None):
 
 
 def plot_scatter(res, path, title):
-    """End points of every trial, coloured by alpha (seed Fig. 18)."""
+    """End points of every trial, coloured by alpha (the Sweeper paper, Fig. 18)."""
     plt = _import_pyplot()
 
     fig, ax = plt.subplots(figsize=(5.5, 5))
@@ -118,7 +118,7 @@ def plot_scatter(res, path, title):
 
 
 def monte_carlo(nominal, truth, n, seed):
-    """Fraction of repeated circle experiments with the seed's conclusions."""
+    """Fraction of repeated circle experiments with the Sweeper paper's conclusions."""
     lin = sig = both = 0
     for k in range(n):
         runs = SB.simulate_runs(circle_programs(nominal), truth, seed + 1000 + k, noise=NOISE)
@@ -178,7 +178,7 @@ def main(argv=None) -> int:
                  f"{np.degrees(tt2.mean_error_rad):+.3f} deg; effective wheelbase "
                  f"{tt.wheelbase_m * MM:.2f} mm")
 
-    # 6-3 square 1300 mm CW/CCW, UMBmark, then the seed's corrections
+    # 6-3 square 1300 mm CW/CCW, UMBmark, then the Sweeper paper's corrections
     squares = [S.plan_square(nominal, 1.3, d) for d in (1, -1) for _ in range(20)]
     sq_runs = sim(squares, 5)
     umb = S.square_test(sq_runs, nominal)
@@ -201,7 +201,7 @@ def main(argv=None) -> int:
                                      "alpha (side = 300 alpha mm)")):
         runs = sim(progs, 7 if key == "circle" else 8)
         res = test(runs, nominal)
-        extra = {"side_mm": res.trials.alpha * S.SEED_SQUARE_UNIT_M * MM} if key == "square" else None
+        extra = {"side_mm": res.trials.alpha * S.PAPER_SQUARE_UNIT_M * MM} if key == "square" else None
         S.write_trials_csv(out / f"sim_{key}.csv", res.trials,
                            f"source: scripts/sweeper_sim.py (seed {rng_seed}), simulated Sweeper "
                            f"with hidden errors {HIDDEN}; end error after one {key}, x along the "
@@ -214,9 +214,9 @@ def main(argv=None) -> int:
                                                                   truth)[:, :2] * MM).tolist()
             a = np.linspace(2, 7, 51)
             plot_series(res, out / "circle_errors.png",
-                        "Simulated Sweeper, circles (seed 000 Sec. 6-4, Fig. 15-17)", label,
+                        "Simulated Sweeper, circles (the Sweeper paper, Sec. 6-4, Fig. 15-17)", label,
                         exact=(a, S.circle_end_error(a, nominal, truth)))
-            plot_scatter(res, out / "circle_scatter.png", "Circle end points (cf. seed Fig. 18)")
+            plot_scatter(res, out / "circle_scatter.png", "Circle end points (cf. the Sweeper paper, Fig. 18)")
         else:
             plot_series(res, out / "square_errors.png",
                         "Simulated Sweeper, squares of 300 alpha mm (Sec. 6-5, Fig. 20-22)", label)
@@ -236,7 +236,7 @@ def main(argv=None) -> int:
 
     if not args.no_diagnosis:
         tracked = sim([S.plan_square(nominal, 1.3, d) for d in (1, -1, 1, -1)]
-                      + [S.plan_circle(nominal, a) for a in S.SEED_CIRCLE_ALPHAS], 9)
+                      + [S.plan_circle(nominal, a) for a in S.PAPER_CIRCLE_ALPHAS], 9)
         d = diagnose(tracked, nominal, n_folds=5)
         summary["diagnosis"] = [{"effect": f["effect"], "wheel": f["wheel"], "value": f["value"],
                                  "unit": f["unit"], "gain_mm": f["gain_mm"]} for f in d.findings]

@@ -1,4 +1,4 @@
-"""The statistics of the Sweeper circle and square tests (seed 000 Sec. 6-4, 6-5).
+"""The statistics of the Sweeper circle and square tests (M. Habibnejad Korayem and A. Nakhaei, "Design and performance tests of a mobile mechanical manipulator", Sec. 6-4, 6-5).
 
 Usage::
 
@@ -73,7 +73,7 @@ def main(argv=None) -> int:
     for row in rows:
         print("  " + row)
     if args.test == "square":
-        print("(the seed reports no t-test for the squares; it is printed here for completeness)")
+        print("(the Sweeper paper reports no t-test for the squares; it is printed here for completeness)")
     for label, axis in (("x", analysis.x), ("y", analysis.y)):
         print(f"\n{label} error [mm]: alpha, n, mean, std (divisor n, eq. 8)")
         for a, n, m, s in zip(axis.levels, axis.counts, axis.means, axis.stds):

@@ -1,4 +1,4 @@
-"""Seed 002 Fig. 8: every differential method calibrates a simulated base, then the unseen
+""""Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach", Fig. 8: every differential method calibrates a simulated base, then the unseen
 double square (a CCW square then a CW one, back to O; 10 trials) validates it.
 
 The simulator is manipcal.mobile.simulate_base (its own kinematics: motor pulses, random wheel

@@ -122,10 +122,10 @@ def test_validate_reports_radial_error_statistics(june):
         st = v[key]
         assert st["skewness"] == pytest.approx(m3 / m2 ** 1.5, rel=1e-9, abs=1e-12)  # round-off
         assert st["kurtosis"] == pytest.approx(m4 / m2 ** 2 - 3.0, rel=1e-9)
-        assert st["normal_seed002"] is bool(abs(st["skewness"]) <= 2 and abs(st["kurtosis"]) <= 2)
+        assert st["normal_moments"] is bool(abs(st["skewness"]) <= 2 and abs(st["kurtosis"]) <= 2)
     # measured on these 6 runs: skewness 0.08 / 0.28, kurtosis -1.82 / -1.32 before / after: both
     # pass the rule, the flatter before-errors by 0.18 on the kurtosis
-    assert v["stats_before"]["normal_seed002"] and v["stats_after"]["normal_seed002"]
+    assert v["stats_before"]["normal_moments"] and v["stats_after"]["normal_moments"]
 
 
 def test_umbmark_and_straight_refuse_an_omni_base():

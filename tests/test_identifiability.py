@@ -1,4 +1,4 @@
-"""Identifiability of the iiwa's error frames: seed 004 eq. (15) counts, eq. (10)-(12) rules."""
+"""Identifiability of the iiwa's error frames: "Reduced Error Model for Learning-based Calibration of Serial Manipulators", eq. (15) counts, eq. (10)-(12) rules."""
 import json
 import subprocess
 import sys
@@ -11,7 +11,7 @@ from manipcal.dh import dh_redundancies
 from manipcal.effects import ErrorFrames, PoseSet, error_frame_names
 from manipcal.identify import identifiability
 
-# seed 004 Table 1 [m, rad]
+# the reduced-error-model paper, Table 1 [m, rad]
 D = [0.340, 0.0, 0.400, 0.0, 0.400, 0.0, 0.126]
 A = [0.0] * 7
 ALPHA = [-np.pi / 2, np.pi / 2, np.pi / 2, -np.pi / 2, -np.pi / 2, np.pi / 2, 0.0]

@@ -1,4 +1,4 @@
-"""The iiwa 7 R800 URDF is the DH chain of seed 004 (Table 1, eq. 1-2) with published inertias.
+"""The iiwa 7 R800 URDF is the DH chain of the reduced-error-model paper ("Reduced Error Model for Learning-based Calibration of Serial Manipulators"; Table 1, eq. 1-2) with published inertias.
 
 The DH product is computed here with plain numpy, independently of Pinocchio and of the URDF.
 The published model (IFL-CAMP/iiwa_stack, iiwa_description/urdf/iiwa7.xacro, commit
@@ -14,7 +14,7 @@ import pytest
 
 URDF = Path(__file__).resolve().parents[1] / "urdf" / "iiwa7.urdf"
 
-# Seed 004, Table 1 (metres, radians).
+# The reduced-error-model paper, Table 1 (metres, radians).
 D = np.array([340.0, 0.0, 400.0, 0.0, 400.0, 0.0, 126.0]) / 1000.0
 A = np.zeros(7)
 ALPHA = np.array([-1, 1, 1, -1, -1, 1, 0]) * np.pi / 2
@@ -28,7 +28,7 @@ POSE_ATOL = 1e-9
 
 
 def dh_matrix(theta, d, a, alpha):
-    """Seed 004 eq. (1): A_i = Rz(theta) Tz(d) Tx(a) Rx(alpha), shape (4, 4)."""
+    """The reduced-error-model paper, eq. (1): A_i = Rz(theta) Tz(d) Tx(a) Rx(alpha), shape (4, 4)."""
     ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
     return np.array([
         [ct, -st * ca, st * sa, a * ct],
@@ -39,7 +39,7 @@ def dh_matrix(theta, d, a, alpha):
 
 
 def dh_chain(q):
-    """Seed 004 eq. (2): the list A_1, A_1 A_2, ..., A_1 ... A_7 for one q of shape (7,)."""
+    """The reduced-error-model paper, eq. (2): the list A_1, A_1 A_2, ..., A_1 ... A_7 for one q of shape (7,)."""
     poses, pose = [], np.eye(4)
     for i in range(7):
         pose = pose @ dh_matrix(q[i], D[i], A[i], ALPHA[i])

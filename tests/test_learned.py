@@ -1,4 +1,4 @@
-"""Seed 004's learned reduced error model: counts, rigid frames, CV, save/load, sklearn contract."""
+"""The learned reduced error model: counts, rigid frames, CV, save/load, sklearn contract."""
 from __future__ import annotations
 
 import json

@@ -1,17 +1,17 @@
-"""End-point error statistics: seed 002 eq. (18)-(22), seed 001 Table 4."""
+"""End-point error statistics: "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach", eq. (18)-(22), "Localization of redundant robotic systems with wheeled mobile base: Theory and experiment", Table 4."""
 import numpy as np
 import pytest
 
 from manipcal.errors import CalibrationError
 from manipcal.mobile import metrics as M
 
-# Seed 002 Table III: mean radial error before / after [mm] and the printed improvement [%].
+# The differential-drive paper, Table III: mean radial error before / after [mm] and the printed improvement [%].
 TABLE_III = [
     (38.6, 4.8, 87.57), (35.3, 3.8, 89.24), (37.3, 7.1, 80.97), (43.0, 7.4, 82.79),
     (50.3, 5.6, 88.87), (47.4, 5.6, 88.19), (53.6, 6.2, 88.43), (51.1, 7.4, 85.52),
     (54.9, 6.2, 88.71), (42.2, 6.8, 83.89), (48.1, 6.1, 87.32), (47.5, 8.1, 82.95),
 ]
-# Seed 001 Table 4: mean error before / after [mm] and the improvements of Sec. VII [%].
+# The omni-base paper, Table 4: mean error before / after [mm] and the improvements of Sec. VII [%].
 TABLE_4 = {"k12": (40.35, 8.40, 79.18), "k13": (30.78, 7.81, 74.63),
            "k23": (35.74, 8.23, 76.97), "k123": (15.32, 1.61, 89.49)}
 
@@ -68,12 +68,12 @@ def test_skewness_kurtosis_eq21_22_and_spss_standard_errors():
 def test_normality_criteria_accept_normal_and_reject_heavy_tails():
     rng = np.random.default_rng(1)
     normal = M.error_stats(np.abs(10 + rng.standard_normal(200)))
-    assert normal.normal_seed002 and normal.normal_seed001
+    assert normal.normal_moments and normal.normal_z_scores
     # a cubed Student t with 3 degrees of freedom: kurtosis in the hundreds
     heavy = M.error_stats(rng.standard_t(3, size=200) ** 3)
-    assert not heavy.normal_seed002 and not heavy.normal_seed001
+    assert not heavy.normal_moments and not heavy.normal_z_scores
     tiny = M.error_stats([1.0, 2.0, 4.0])                  # too few values for the z scores
-    assert np.isnan(tiny.kurtosis_z) and not tiny.normal_seed001
+    assert np.isnan(tiny.kurtosis_z) and not tiny.normal_z_scores
 
 
 def test_validate_before_after():

@@ -1,4 +1,4 @@
-"""Classic base procedures (seed 002 UMBmark and straight line, seed 001 omni) on simulated runs.
+"""Classic base procedures ("Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach" UMBmark and straight line, "Localization of redundant robotic systems with wheeled mobile base: Theory and experiment" omni) on simulated runs.
 
 The simulator below is the test's own: a robot whose controller believes the nominal spec
 commands each segment of a plan through the nominal rolling constraints (open loop, constant
@@ -134,7 +134,7 @@ def test_umbmark_with_noise_tolerance_from_the_scatter():
 
 
 def test_seed002_eq9_as_printed_is_wrong_and_borenstein_is_right():
-    """Seed 002 eq. (9) adds D L (an area) to l sin(beta/2) (a length)."""
+    """The differential-drive paper, eq. (9) adds D L (an area) to l sin(beta/2) (a length)."""
     res = P.umbmark(umbmark_runs(n=1), diff_spec(), 1.0)
     D, L, l = 0.084, 1.0, 0.2
     sb = np.sin(res.beta_rad / 2)
@@ -168,7 +168,7 @@ def test_umbmark_reads_direction_from_data_not_order():
 
 
 def test_umbmark_correction_on_the_unseen_double_square():
-    """Seed 002 Fig. 8: lines 1-8, a CCW square then a CW one, back to O; 10 trials."""
+    """The differential-drive paper, Fig. 8: lines 1-8, a CCW square then a CW one, back to O; 10 trials."""
     res = P.umbmark(umbmark_runs(n=3, slip=0.02), diff_spec(), 1.0)
     rng = np.random.default_rng(7)
     plan = square(1.0, 1) + square(1.0, -1)
@@ -179,7 +179,7 @@ def test_umbmark_correction_on_the_unseen_double_square():
     _, ideal = P.end_points(runs, true_diff())
     v = metrics.validate(t, before, after)
     floor = metrics.validate(t, before, ideal)        # the true parameters: only slip is left
-    # seed 002 reports 73 % on its real robot; here, with only the two modelled errors hidden,
+    # the differential-drive paper reports 73 % on its real robot; here, with only the two modelled errors hidden,
     # the UMBmark correction must come within 5 points of what the true parameters achieve
     # (within 10 points: E_d and E_b from 6 noisy squares carry their own scatter)
     assert v.improvement_pct > 55
@@ -361,7 +361,7 @@ def test_run_input_validation():
 # ------------------------------------------------------------------------------ robot specs
 
 ROBOTS = Path(__file__).resolve().parents[1] / "mobile" / "robots"
-# seed 002 Table I: wheel radius [cm], wheelbase [cm], encoder [pulse/rev]
+# the differential-drive paper, Table I: wheel radius [cm], wheelbase [cm], encoder [pulse/rev]
 TABLE_I = {1: (5.0, 10.5, 48), 2: (3.5, 6.1, 48), 3: (5.5, 8.6, 60), 4: (1.3, 9.0, 36),
            5: (2.5, 3.2, 60), 6: (3.5, 13.5, 36)}
 

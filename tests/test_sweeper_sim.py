@@ -1,4 +1,4 @@
-"""The Sweeper's experiments (seed 000 Sec. 6) on a simulated Sweeper with hidden errors.
+"""The Sweeper's experiments (M. Habibnejad Korayem and A. Nakhaei, "Design and performance tests of a mobile mechanical manipulator", Sec. 6) on a simulated Sweeper with hidden errors.
 
 The TRUE robot (the script's ``HIDDEN``): right wheel 0.4 % larger in diameter (0.6 mm), wheel
 separation 0.5 % short (0.88 mm). Noise: the script's ``NOISE`` (placement on the start mark
@@ -48,7 +48,7 @@ def test_seed_mapping_reproduces_the_straight_count_and_eq14_the_stats_module():
     # eq. (14) with full steps: 0.589 mm per pulse, 2207 pulses for 1300 mm
     assert S.plan_straight(eq14).moves[0].pulses == (2207, 2207)
     geo = geometry_from_toml(SPEC)
-    for a in S.SEED_CIRCLE_ALPHAS:                    # eq. (15) of sweeper_stats, rounded
+    for a in S.PAPER_CIRCLE_ALPHAS:                    # eq. (15) of sweeper_stats, rounded
         right, left = S.plan_circle(eq14, a).moves[0].pulses
         assert left == round(float(circle_pulses(a, geo)))
         assert right == round(a * float(circle_pulses(a, geo)))
@@ -58,11 +58,11 @@ def test_seed_turn_count_is_not_a_spot_turn_with_l_88mm():
     L = S.pulse_length(NOMINAL)
     assert S.plan_turn(NOMINAL).moves[0].pulses == (3630, -3630)
     # 7600 pulses per wheel roll 1158 mm: a spot turn needs l = 184 mm, twice the seed's 88
-    l_implied = S.SEED_TURN_PULSES * L / (2 * np.pi)
+    l_implied = S.PAPER_TURN_PULSES * L / (2 * np.pi)
     assert l_implied == pytest.approx(0.1842, abs=5e-4)   # rounding of the printed 184.2 mm
     # and the seed's correction: 7.2 deg of 360 is 2 %, 100 pulses of 7600 is 1.3 %
-    assert S.SEED_TURN_EXTRA_RAD / (2 * np.pi) == pytest.approx(0.02)
-    assert S.SEED_TURN_EXTRA_PULSES / S.SEED_TURN_PULSES == pytest.approx(0.01316, abs=1e-5)
+    assert S.PAPER_TURN_EXTRA_RAD / (2 * np.pi) == pytest.approx(0.02)
+    assert S.PAPER_TURN_EXTRA_PULSES / S.PAPER_TURN_PULSES == pytest.approx(0.01316, abs=1e-5)
 
 
 # ---- simulator against independent closed forms ---------------------------------------------
@@ -156,12 +156,12 @@ def test_circle_end_point_fit_recovers_ratio_and_effective_wheelbase():
 def test_straight_line_veers_left_and_the_pre_rotation_cancels_it():
     st = S.straight_test(_sim([S.plan_straight(NOMINAL)] * 20, 11), NOMINAL)
     eps = W.HIDDEN["right_diameter"]
-    lam = S.SEED_STRAIGHT_LENGTH_M * eps / (2 * TRUTH.wheelbase)      # half the arc's turn
+    lam = S.PAPER_STRAIGHT_LENGTH_M * eps / (2 * TRUTH.wheelbase)      # half the arc's turn
     assert st.mean_error_m[1] > 0                      # "in the left side", as the seed
     # 20 runs, placement heading 0.2 deg each: se of lambda ~0.05 deg; 0.2 deg is 4 se
     assert st.lambda_rad == pytest.approx(lam, abs=np.radians(0.2))
     assert st.pre_rotation_rad == -st.lambda_rad and st.pre_rotation_pulses < 0   # clockwise
-    # seed 002 straight-line diameters on the end points: ratio 1.004 within the noise
+    # "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach" straight-line diameters on the end points: ratio 1.004 within the noise
     # (0.1 % is ~3 se of lambda converted by 4 l lambda / L)
     assert st.line.ratio == pytest.approx(1 + eps, abs=1e-3)
     fixed = S.plan_straight(NOMINAL, correction=st.correction)
@@ -170,7 +170,7 @@ def test_straight_line_veers_left_and_the_pre_rotation_cancels_it():
     # whole pulses (one pulse per wheel turns 1.7 mrad, 2.3 mm at the line's end) of an
     # estimate from 20 noisy runs
     pre = 2 * abs(fixed.moves[0].pulses[0]) * S.pulse_length(NOMINAL) / TRUTH.wheelbase
-    left = S.SEED_STRAIGHT_LENGTH_M * (lam - pre)
+    left = S.PAPER_STRAIGHT_LENGTH_M * (lam - pre)
     se = after.std_error_m[1] / np.sqrt(after.n_runs)
     assert after.mean_error_m[1] == pytest.approx(left, abs=4 * se), (after.mean_error_m, left, se)
     assert abs(after.mean_error_m[1]) < 0.5 * st.mean_error_m[1]
@@ -208,7 +208,7 @@ def test_umbmark_squares_and_the_seeds_corrections():
 
 def test_diagnosis_names_the_hidden_causes():
     runs = _sim([S.plan_square(NOMINAL, 1.3, d) for d in (1, -1, 1, -1)]
-                + [S.plan_circle(NOMINAL, a) for a in S.SEED_CIRCLE_ALPHAS], 909)
+                + [S.plan_circle(NOMINAL, a) for a in S.PAPER_CIRCLE_ALPHAS], 909)
     d = diagnose(runs, NOMINAL, n_folds=5)
     found = {(f["effect"], f["wheel"]): f["value"] for f in d.findings}
     assert set(found) == {("wheel_diameter", 1), ("wheelbase", None)}, d.findings

@@ -1,6 +1,6 @@
-"""Validation on an unseen path: the double square of seed 002 Fig. 8 on a simulated base.
+"""Validation on an unseen path: the double square of "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach", Fig. 8 on a simulated base.
 
-Seed 002 Sec. 7 calibrates a robot with UMBmark and with the straight-line method, then drives
+The differential-drive paper, Sec. 7 calibrates a robot with UMBmark and with the straight-line method, then drives
 an *unseen* path -- lines 1 to 8, a square in one direction followed by a square in the other,
 back to the start point O -- ten times and compares the mean radial end error before and after
 (eq. 18-19; 73.18 % for UMBmark, 79.62 % for the straight line on its robot).
@@ -23,7 +23,7 @@ random wheel slip, motion-capture noise) with a TRUE spec that differs from the 
 
 As on the real sessions, what is validated is the odometry (the end point the robot *believes*
 it reached), not a re-planned corrected motion. ``omni`` is not run: the simulator drives a
-differential base only, and seed 001's procedure needs omni wheels.
+differential base only, and the procedure of "Localization of redundant robotic systems with wheeled mobile base: Theory and experiment" needs omni wheels.
 """
 from __future__ import annotations
 
@@ -48,7 +48,7 @@ DIFF_METHODS = ("umbmark", "straight", "trace")
 
 def plan_double_square(spec: BaseSpec, side_m: float, first: int = 1,
                        name: str = "double_square") -> Program:
-    """Seed 002 Fig. 8: a square in direction ``first`` then one in the other, back to O.
+    """The differential-drive paper, Fig. 8: a square in direction ``first`` then one in the other, back to O.
 
     Parameters
     ----------
@@ -126,8 +126,9 @@ class DoubleSquareResult:
         return {"n_calibration_per_direction": self.n_calibration, "n_trials": self.n_trials,
                 "methods": {m: one(v) for m, v in self.validations.items()},
                 "true_parameters": one(self.ideal),
-                "not_run": {"omni": "the simulator drives a differential base; seed 001's "
-                                    "procedure needs omni wheels"}}
+                "not_run": {"omni": "the simulator drives a differential base; the procedure of "
+                                    "\"Localization of redundant robotic systems with wheeled mobile "
+                                    "base\" needs omni wheels"}}
 
 
 def double_square_validation(nominal: BaseSpec, truth: BaseSpec, *, side_m: float = 0.75,
@@ -147,7 +148,7 @@ def double_square_validation(nominal: BaseSpec, truth: BaseSpec, *, side_m: floa
     n_calibration : int
         Calibration squares per direction.
     n_trials : int
-        Double squares driven (seed 002: 10); alternately CCW-first and CW-first.
+        Double squares driven (the differential-drive paper: 10); alternately CCW-first and CW-first.
     seed : int
         Seed of the simulator's generator (calibration and trials draw from one generator).
     noise : NoiseModel

@@ -1,17 +1,17 @@
-"""End-point error statistics of wheeled-base calibrations (seed 002 eq. 18-22, seed 001 Table 4).
+"""End-point error statistics of wheeled-base calibrations ("Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach", eq. 18-22, "Localization of redundant robotic systems with wheeled mobile base: Theory and experiment", Table 4).
 
-Radial error (seed 002 eq. 18, seed 001 eq. 10), the mean error improvement index (seed 002
-eq. 19, seed 001 eq. 11), standard deviation, skewness (seed 002 eq. 22) and kurtosis (eq. 21),
-and the two normality criteria the seeds apply:
+Radial error (the differential-drive paper, eq. 18, the omni-base paper, eq. 10), the mean error improvement index (the differential-drive paper
+eq. 19, the omni-base paper, eq. 11), standard deviation, skewness (the differential-drive paper, eq. 22) and kurtosis (eq. 21),
+and the two normality criteria the papers apply:
 
-* seed 002 (Sec. 7, Fig. 7): the kurtosis and skewness of eq. (21)-(22) both within +-2;
-* seed 001 (Sec. VI, Table 4, computed "using SPSS"): "Std. Error of Skewness" and "Std. Error
+* the differential-drive paper (Sec. 7, Fig. 7): the kurtosis and skewness of eq. (21)-(22) both within +-2;
+* the omni-base paper (Sec. VI, Table 4, computed "using SPSS"): "Std. Error of Skewness" and "Std. Error
   of Kurtosis" within +-2. Standard errors are positive by construction (0.687 and 1.334 for
   n = 10) while Table 4 prints negative values, so the criterion is read as SPSS's usual one:
   the bias-corrected statistic divided by its standard error (a z score) within +-2.
 
 :func:`validate` compares end points predicted before and after a calibration with the true
-ones on runs not used to calibrate (seed 002 Fig. 8-9: the double square; or other sessions).
+ones on runs not used to calibrate (the differential-drive paper, Fig. 8-9: the double square; or other sessions).
 """
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ __all__ = [
     "skewness_se", "kurtosis_se", "ErrorStats", "error_stats", "Validation", "validate",
 ]
 
-#: Bound of both normality criteria (seed 002 Fig. 7 caption, seed 001 Sec. VI).
+#: Bound of both normality criteria (the differential-drive paper, Fig. 7 caption, the omni-base paper, Sec. VI).
 NORMALITY_BOUND = 2.0
 
 
@@ -40,7 +40,7 @@ def _vector(r, where: str, min_n: int = 1) -> np.ndarray:
 
 
 def radial_error(errors) -> np.ndarray:
-    """Seed 002 eq. (18): ``dr = sqrt(dx^2 + dy^2)``.
+    """The differential-drive paper, eq. (18): ``dr = sqrt(dx^2 + dy^2)``.
 
     Parameters
     ----------
@@ -58,7 +58,7 @@ def radial_error(errors) -> np.ndarray:
 
 
 def improvement_index(before, after) -> float:
-    """Seed 002 eq. (19): ``100 (mean(dr_BF) - mean(dr_AF)) / mean(dr_BF)`` [%].
+    """The differential-drive paper, eq. (19): ``100 (mean(dr_BF) - mean(dr_AF)) / mean(dr_BF)`` [%].
 
     Parameters
     ----------
@@ -114,7 +114,7 @@ def improvement_interval(before, after, *, level: float = 0.95, n_boot: int = 40
 
 
 def skewness(r) -> float:
-    """Seed 002 eq. (22): ``m3 / m2^1.5`` with population moments (0 for constant data).
+    """The differential-drive paper, eq. (22): ``m3 / m2^1.5`` with population moments (0 for constant data).
 
     ``scipy.stats.skew(r, bias=True)``.
     """
@@ -123,7 +123,7 @@ def skewness(r) -> float:
 
 
 def kurtosis(r) -> float:
-    """Seed 002 eq. (21): excess kurtosis ``m4 / m2^2 - 3`` with population moments (0 for
+    """The differential-drive paper, eq. (21): excess kurtosis ``m4 / m2^2 - 3`` with population moments (0 for
     constant data). ``scipy.stats.kurtosis(r, fisher=True, bias=True)``."""
     r = _vector(r, "kurtosis", 2)
     return 0.0 if np.ptp(r) == 0 else float(scipy.stats.kurtosis(r, fisher=True, bias=True))
@@ -153,22 +153,24 @@ def _spss_skew_kurt(r):
 
 @dataclass(frozen=True)
 class ErrorStats:
-    """Statistics of a group of radial errors (seed 002 Table III, seed 001 Table 4).
+    """Statistics of a group of radial errors (the differential-drive paper, Table III, the omni-base paper, Table 4).
 
     Attributes
     ----------
     n : int
     mean_m, std_m, min_m, max_m : float [m]
-        ``std_m`` is the sample standard deviation (n - 1), as SPSS and the seeds' tables.
+        ``std_m`` is the sample standard deviation (n - 1), as SPSS and both papers' tables.
     skewness, kurtosis : float
-        Seed 002 eq. (22) and (21) (population moments, excess kurtosis).
+        The differential-drive paper, eq. (22) and (21) (population moments, excess kurtosis).
     skewness_z, kurtosis_z : float
         SPSS's bias-corrected skewness and kurtosis over their standard errors (NaN when n is
         too small: n < 3 and n < 4).
-    normal_seed002 : bool
-        ``|skewness| <= 2 and |kurtosis| <= 2``.
-    normal_seed001 : bool
-        ``|skewness_z| <= 2 and |kurtosis_z| <= 2`` (False when they are NaN).
+    normal_moments : bool
+        ``|skewness| <= 2 and |kurtosis| <= 2``, the differential-drive paper's criterion
+        (JSON key ``normal_moments``, formerly ``normal_seed002``).
+    normal_z_scores : bool
+        ``|skewness_z| <= 2 and |kurtosis_z| <= 2`` (False when they are NaN), the omni-base
+        paper's criterion (JSON key ``normal_z_scores``, formerly ``normal_seed001``).
     """
 
     n: int
@@ -180,8 +182,8 @@ class ErrorStats:
     kurtosis: float
     skewness_z: float
     kurtosis_z: float
-    normal_seed002: bool
-    normal_seed001: bool
+    normal_moments: bool
+    normal_z_scores: bool
 
 
 def error_stats(radial) -> ErrorStats:
@@ -207,7 +209,7 @@ class Validation:
     before, after : ErrorStats
         Of the radial end-point errors with the nominal and the calibrated parameters.
     improvement_pct : float
-        Seed 002 eq. (19).
+        The differential-drive paper, eq. (19).
     errors_before_m, errors_after_m : ndarray, shape (n, 2) [m]
         true - predicted end points.
     """

@@ -1,10 +1,10 @@
 """The classic wheeled-base calibration procedures, from the end points of dedicated runs.
 
-* **UMBmark** (Borenstein & Feng; seed 002 eq. 4-9): CW and CCW squares, the turn error alpha
+* **UMBmark** (Borenstein & Feng; "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach", eq. 4-9): CW and CCW squares, the turn error alpha
   and the leg curvature beta, then the wheelbase factor E_b and the diameter ratio E_d.
-* **Straight line** (seed 002 eq. 10-14): the deviation angle lambda, the lateral and
+* **Straight line** (the differential-drive paper, eq. 10-14): the deviation angle lambda, the lateral and
   longitudinal corrective factors F_lat and F_lon, the corrected Jacobians (eq. 16-17).
-* **Omni** (seed 001): forward straight tests on the k12, k13, k23, k123 paths (F_lat eq. 5-7,
+* **Omni** ("Localization of redundant robotic systems with wheeled mobile base: Theory and experiment"): forward straight tests on the k12, k13, k23, k123 paths (F_lat eq. 5-7,
   F_lon = L / L') and the 90-degree rotation test with its Jacobian (eq. 8-9).
 
 Every procedure returns a small frozen dataclass with its own factors *and* the corrected
@@ -30,15 +30,15 @@ Conventions
   Using the odometric end rather than "the start point" keeps the method right when the
   robot's own controller does not close the square exactly.
 * Angles are counter-clockwise positive. In this frame Borenstein's relations hold as printed
-  in seed 002 eq. (6)-(7) with alpha the *under*-turn of each 90-degree corner (the robot turns
+  in the differential-drive paper, eq. (6)-(7) with alpha the *under*-turn of each 90-degree corner (the robot turns
   ``pi/2 - alpha``; consistent with eq. 8, ``E_b = (pi/2) / (pi/2 - alpha)``) and beta the
   counter-clockwise heading change of each leg caused by unequal wheels.
 * A run's direction (CW/CCW) is the sign of its accumulated true heading change, never its
   number.
 
-Known slip in seed 002 eq. (9)
+Known slip in the differential-drive paper, eq. (9)
 ------------------------------
-The seed prints ``E_d = (D_R L + l sin(beta/2)) / (D_L L - l sin(beta/2))``, which adds a
+The differential-drive paper prints ``E_d = (D_R L + l sin(beta/2)) / (D_L L - l sin(beta/2))``, which adds a
 length to an area. Borenstein's original is ``E_d = (R + b/2) / (R - b/2)`` with the leg's arc
 radius ``R = (L/2) / sin(beta/2)``: the outer and inner wheels roll on radii ``R +- b/2`` while
 turning the same angle (the nominal model commands equal wheel angles on a leg), so their
@@ -268,12 +268,12 @@ def _corrected(spec: BaseSpec, diameters: np.ndarray, wheelbase: float):
 
 @dataclass(frozen=True)
 class UMBmarkResult:
-    """UMBmark (seed 002 eq. 4-9) factors and corrected parameters.
+    """UMBmark (the differential-drive paper, eq. 4-9) factors and corrected parameters.
 
     Attributes
     ----------
     alpha_rad, beta_rad : float
-        Mean of the estimates from x and from y (eq. 6-7), in radians (the seed prints degrees).
+        Mean of the estimates from x and from y (eq. 6-7), in radians (the paper prints degrees).
     alpha_from_x_rad, alpha_from_y_rad, beta_from_x_rad, beta_from_y_rad : float
         The two sides of eq. (6) and (7); they agree when the model (wheelbase and diameter
         ratio only) explains the data.
@@ -330,11 +330,11 @@ class UMBmarkResult:
 def umbmark(runs, spec: BaseSpec, side_m: float, *, min_turn_rad: float = 1.5 * np.pi) -> UMBmarkResult:
     """UMBmark: CW and CCW square runs -> alpha, beta, E_b, E_d, corrected diameters and wheelbase.
 
-    Implements seed 002 eq. (4)-(5) (mean end errors per direction), (6)-(7) (alpha and beta
+    Implements the differential-drive paper, eq. (4)-(5) (mean end errors per direction), (6)-(7) (alpha and beta
     from x and from y), (8) (``E_b = (pi/2) / (pi/2 - alpha)``) and Borenstein's
     ``E_d = (R + b/2) / (R - b/2)``, ``R = (L/2) / sin(beta/2)`` in place of the misprinted
     eq. (9). Corrected values: ``b = E_b b0``; ``D_R = 2 D_a / (1 + 1/E_d)``,
-    ``D_L = 2 D_a / (1 + E_d)`` with the nominal mean diameter ``D_a`` kept (seed 002 Sec. 3,
+    ``D_L = 2 D_a / (1 + E_d)`` with the nominal mean diameter ``D_a`` kept (the differential-drive paper, Sec. 3,
     eq. A3).
 
     Parameters
@@ -399,7 +399,7 @@ def umbmark(runs, spec: BaseSpec, side_m: float, *, min_turn_rad: float = 1.5 * 
 
 @dataclass(frozen=True)
 class StraightLineResult:
-    """Straight-line method (seed 002 eq. 10-14) factors and corrected parameters.
+    """Straight-line method (the differential-drive paper, eq. 10-14) factors and corrected parameters.
 
     Attributes
     ----------
@@ -413,7 +413,7 @@ class StraightLineResult:
         Eq. (14), odometric over true travelled distance.
     mean_error_m : ndarray, shape (2,)
         Mean (dx, dy): longitudinal shortfall ``L - x_true`` and lateral error ``y_true - y_odo``
-        measured along and across the odometric line, as in seed 002 Fig. 4 [m].
+        measured along and across the odometric line, as in the differential-drive paper, Fig. 4 [m].
     length_m : float
         Mean odometric length L of the runs [m].
     ratio : float
@@ -465,9 +465,9 @@ def _straight_geometry(runs, spec: BaseSpec, where: str, max_turn_rad: float):
 
 def straight_line(runs, spec: BaseSpec, *, max_turn_rad: float = 0.2,
                   deviation: str = "chord") -> StraightLineResult:
-    """The straight-line method of seed 002: lambda, F_lat, F_lon and corrected diameters.
+    """The straight-line method of the differential-drive paper: lambda, F_lat, F_lon and corrected diameters.
 
-    Factors as the seed defines them: eq. (13) lambda (mean over runs), eq. (12)
+    Factors as the differential-drive paper defines them: eq. (13) lambda (mean over runs), eq. (12)
     ``F_lat = D_L/D_R + 4 l lambda / (D_R theta_L)`` and eq. (14)
     ``F_lon = L / sqrt((L - dx)^2 + dy^2)`` from the mean errors.
 
@@ -487,13 +487,13 @@ def straight_line(runs, spec: BaseSpec, *, max_turn_rad: float = 0.2,
     max_turn_rad : float [rad]
         Runs whose odometric heading changes by more are rejected.
     deviation : {"chord", "heading"}
-        Where the true lambda of the diameter equations comes from. ``"chord"`` (the seed):
+        Where the true lambda of the diameter equations comes from. ``"chord"`` (the paper's):
         the direction of the true end point, half the heading change on an arc. ``"heading"``:
         half the measured true heading change, which holds for any wheel-rate profile (a
         robot steering on its odometry does not drive arcs) and is blind to a yaw offset
         between the motion-capture body frame and the robot's forward axis, which biases the
         chord angle of every run alike. The reported eq. (12)-(14) factors always use the
-        end point, as the seed does.
+        end point, as the paper does.
 
     Returns
     -------
@@ -525,7 +525,7 @@ def straight_line(runs, spec: BaseSpec, *, max_turn_rad: float = 0.2,
 
 def jacobian_umbmark(E_d: float, E_b: float, d_mean_m: float, wheelbase_m: float,
                      theta_rad: float) -> np.ndarray:
-    """Seed 002 eq. (16) (= A4): (x_dot, y_dot, theta_dot) -> (theta_L_dot, theta_R_dot).
+    """The differential-drive paper, eq. (16) (= A4): (x_dot, y_dot, theta_dot) -> (theta_L_dot, theta_R_dot).
 
     Parameters
     ----------
@@ -552,7 +552,7 @@ def jacobian_umbmark(E_d: float, E_b: float, d_mean_m: float, wheelbase_m: float
 
 def jacobian_straight_line(F_lat: float, F_lon: float, d_left_m: float, d_right_m: float,
                            wheelbase_m: float, theta_rad: float) -> np.ndarray:
-    """Seed 002 eq. (17) (= A7): the nominal eq. (15) with F_lon on both rows, F_lat on the left.
+    """The differential-drive paper, eq. (17) (= A7): the nominal eq. (15) with F_lon on both rows, F_lat on the left.
 
     Returns
     -------
@@ -566,13 +566,13 @@ def jacobian_straight_line(F_lat: float, F_lon: float, d_left_m: float, d_right_
                      [2 * kr * c, 2 * kr * s, kr * wheelbase_m]])
 
 
-# --------------------------------------------------------------------------- omni (seed 001)
+# --------------------------------------------------------------------------- omni (the omni-base paper)
 
 def omni_path_class(run, spec: BaseSpec, *, driven_fraction: float = 0.25) -> str:
-    """Seed 001 path class of a run: ``"k"`` + the 1-based driven wheels (``"k12"``, ``"k123"``).
+    """The omni-base paper path class of a run: ``"k"`` + the 1-based driven wheels (``"k12"``, ``"k123"``).
 
     A wheel is driven when its total rolled distance (nominal) exceeds ``driven_fraction`` of
-    the largest one; the others are idle (seed 001 Table 2: "caster").
+    the largest one; the others are idle (the omni-base paper, Table 2: "caster").
     """
     _, ticks = _pose_ticks(run)
     _check_spec(spec, [ticks], "omni_path_class")
@@ -583,7 +583,7 @@ def omni_path_class(run, spec: BaseSpec, *, driven_fraction: float = 0.25) -> st
 
 @dataclass(frozen=True)
 class StraightFactors:
-    """Seed 001 forward straight test of one path class.
+    """The omni-base paper forward straight test of one path class.
 
     Attributes
     ----------
@@ -591,10 +591,10 @@ class StraightFactors:
         ``"k12"``, ``"k13"``, ``"k23"``, ``"k123"``...
     n_runs : int
     lambda_rad : float
-        Mean deviation of the true end from the odometric line (CCW positive), seed 001 Fig. 4.
+        Mean deviation of the true end from the odometric line (CCW positive), the omni-base paper, Fig. 4.
     F_lat : float
         Eq. (7), ``1 + 2 l lambda / (r theta)`` with theta the slower driven wheel's rotation
-        (eq. 4) -- the seed's differential-drive analogy, reported as the seed defines it.
+        (eq. 4) -- the omni-base paper's differential-drive analogy, reported as that paper defines it.
     F_lon : float
         ``L / L'``, odometric over true length.
     length_m : float
@@ -611,7 +611,7 @@ class StraightFactors:
 
 @dataclass(frozen=True)
 class RotationFactors:
-    """Seed 001 90-degree rotation test.
+    """The omni-base paper 90-degree rotation test.
 
     Attributes
     ----------
@@ -620,7 +620,7 @@ class RotationFactors:
         Mean true heading change.
     x_c_m, y_c_m, theta_c_rad : float
         Mean end error (truth - odometry) of the centre in the start frame and of the heading,
-        seed 001 Fig. 7.
+        the omni-base paper, Fig. 7.
     wheel_correction_rad : ndarray, shape (n_wheels,)
         Eq. (9): the wheel rotations that undo (x_c, y_c, theta_c), from the nominal rolling
         constraints (eq. 8) at the end heading.
@@ -636,7 +636,7 @@ class RotationFactors:
 
 @dataclass(frozen=True)
 class OmniResult:
-    """Seed 001 procedure: per-path factors, rotation test and corrected physical parameters.
+    """The omni-base paper procedure: per-path factors, rotation test and corrected physical parameters.
 
     Attributes
     ----------
@@ -704,13 +704,13 @@ OMNI_RANK_TOL = 1e-3
 def omni_calibration(straight_runs, spec: BaseSpec, rotation_runs=(), *,
                      max_turn_rad: float = 0.2, rank_tol: float = OMNI_RANK_TOL,
                      max_iter: int = 20) -> OmniResult:
-    """Seed 001 calibration of an omnidirectional base from straight and rotation tests.
+    """The omni-base paper calibration of an omnidirectional base from straight and rotation tests.
 
     1. **Forward straight tests** (Sec. V-B): each run is classed by its driven wheels
-       (:func:`omni_path_class`) and each class gets the seed's lambda, F_lat (eq. 5-7) and
+       (:func:`omni_path_class`) and each class gets the omni-base paper's lambda, F_lat (eq. 5-7) and
        F_lon = L / L'. The corrected diameters are then fitted to the same end points
        (truth - odometry, x and y in the start frame) by Levenberg-Marquardt on the rolling-
-       constraint odometry (:func:`manipcal.mobile.base.odometry`, seed 001 eq. 8); a k_ij path
+       constraint odometry (:func:`manipcal.mobile.base.odometry`, the omni-base paper, eq. 8); a k_ij path
        alone fixes D_i and D_j (ratio through lambda, scale through F_lon) but says nothing on
        the idle wheel, so diameters the data do not determine (pivoted QR,
        :func:`manipcal.identify.identifiability`) stay nominal and are listed.
@@ -724,7 +724,7 @@ def omni_calibration(straight_runs, spec: BaseSpec, rotation_runs=(), *,
     spec : BaseSpec
         Nominal omnidirectional base.
     rotation_runs : sequence of run-like, optional
-        On-the-spot rotations (any angle; the seed uses 90 degrees).
+        On-the-spot rotations (any angle; the omni-base paper uses 90 degrees).
     max_turn_rad : float [rad]
         Straight runs whose odometric heading changes by more are rejected.
     rank_tol : float
@@ -794,7 +794,7 @@ def omni_calibration(straight_runs, spec: BaseSpec, rotation_runs=(), *,
             break
     rotation = None
     if rotation_runs:
-        # the test's own factors: end errors of the uncorrected robot (seed 001 Fig. 7) and the
+        # the test's own factors: end errors of the uncorrected robot (the omni-base paper, Fig. 7) and the
         # eq. (9) wheel rotations that move the base by -(x_c, y_c, theta_c), expressed in the
         # body frame at the mean end heading, through the nominal rolling rows of eq. (8)
         true_end, odo_end = end_points(rotation_runs, spec)

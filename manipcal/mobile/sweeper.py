@@ -1,12 +1,12 @@
-"""The Sweeper's experiments (seed 000 Sec. 6) as procedures: plan the pulses, analyse the ends.
+"""The Sweeper's experiments (M. Habibnejad Korayem and A. Nakhaei, "Design and performance tests of a mobile mechanical manipulator", Sec. 6) as procedures: plan the pulses, analyse the ends.
 
 Every experiment has a *plan* (whole motor pulses from the NOMINAL spec, a
 :class:`~manipcal.mobile.simulate_base.Program`) and an *analysis* of the end points of the
-runs, which returns the seed's figures and corrected physical parameters (an error vector ``x``
+runs, which returns the Sweeper paper's figures and corrected physical parameters (an error vector ``x``
 of :func:`manipcal.mobile.base.param_space` and the corrected spec):
 
 =================  ==========================  ==============================================
-seed 000           plan                        analysis
+the Sweeper paper           plan                        analysis
 =================  ==========================  ==============================================
 6-1 straight line  :func:`plan_straight`       :func:`straight_test`: mean lateral error, the
                                                deviation angle and the pre-rotation that
@@ -24,27 +24,27 @@ seed 000           plan                        analysis
 
 Pulses and wheel angles
 -----------------------
-The seed's counts do not follow its own eq. (14) (r = 75 mm, 4:1, 1.8 deg: 0.589 mm per pulse,
-2207 pulses for 1300 mm; the seed commands 8535). We take the seed's straight-line count as the
-calibration of the pulse: :func:`pulse_spec` with ``mapping="seed"`` sets
+The Sweeper paper's counts do not follow its own eq. (14) (r = 75 mm, 4:1, 1.8 deg: 0.589 mm per pulse,
+2207 pulses for 1300 mm; the Sweeper paper commands 8535). We take the Sweeper paper's straight-line count as the
+calibration of the pulse: :func:`pulse_spec` with ``mapping="paper"`` sets
 ``ticks_per_rad = 8535 / (1.3 m / r)`` = 492.4 pulses per wheel radian, 0.1523 mm of travel per
 pulse. It is 3.87 times eq. (14): 3094 pulses per wheel turn, close to quarter-stepping (3200;
 or half steps with r = 75 mm read as a diameter) on a rolling radius 3.4 % above 75 mm (the
 elastic band of Sec. 6-6-1). ``mapping="eq14"`` keeps the spec's own full-step
 ``ticks_per_rad`` (127.3).
 
-The seed's turn count cannot be made consistent with l = 88 mm: a spot turn rolls each wheel
-``2 pi l`` = 553 mm, 3630 pulses at 0.1523 mm; the seed's 7600 "in each wheel" would need
+The Sweeper paper's turn count cannot be made consistent with l = 88 mm: a spot turn rolls each wheel
+``2 pi l`` = 553 mm, 3630 pulses at 0.1523 mm; the Sweeper paper's 7600 "in each wheel" would need
 l = 184 mm (or a pivot turn about one wheel, whose outer wheel rolls ``2 pi 2l``: 7260 pulses,
 4.7 % below 7600). Its correction is not self-consistent either: 7.2 deg of 360 is 2 %, 100
 pulses of 7600 is 1.3 %. :func:`plan_turn` therefore plans spot turns from the spec (3630
-pulses) and :func:`turn_test` reports the correction in pulses and as a fraction; the seed's
+pulses) and :func:`turn_test` reports the correction in pulses and as a fraction; the Sweeper paper's
 figures are kept as constants (``SEED_*``) for reference.
 
 Sign conventions
 ----------------
 Frames as in :mod:`~manipcal.mobile.procedures`: errors in the start (mark) frame, x along the
-start heading, y to its left, angles counter-clockwise positive. The seed's "40 mm in the left
+start heading, y to its left, angles counter-clockwise positive. The Sweeper paper's "40 mm in the left
 side" is ``y = +0.040`` and its "1.8 degree CW pre-rotation" ``-1.8 deg``. Seed-style errors
 (:func:`seed_errors`) are *measured end minus target* (Tables 2-3: where the robot ended, the
 target being the start); :func:`procedures.end_errors` is truth minus odometry, which differs
@@ -68,9 +68,9 @@ from .sweeper_stats import (TrialAnalysis, Trials, analyse_trials, left_wheel_pa
                             path_radius)
 
 __all__ = [
-    "SEED_STRAIGHT_PULSES", "SEED_STRAIGHT_LENGTH_M", "SEED_LATERAL_ERROR_M",
-    "SEED_PREROTATION_RAD", "SEED_TURN_PULSES", "SEED_TURN_EXTRA_PULSES", "SEED_TURN_EXTRA_RAD",
-    "SEED_QUARTER_TURN_PULSES", "SEED_CIRCLE_ALPHAS", "SEED_SQUARE_ALPHAS", "SEED_SQUARE_UNIT_M",
+    "PAPER_STRAIGHT_PULSES", "PAPER_STRAIGHT_LENGTH_M", "PAPER_LATERAL_ERROR_M",
+    "PAPER_PREROTATION_RAD", "PAPER_TURN_PULSES", "PAPER_TURN_EXTRA_PULSES", "PAPER_TURN_EXTRA_RAD",
+    "PAPER_QUARTER_TURN_PULSES", "PAPER_CIRCLE_ALPHAS", "PAPER_SQUARE_ALPHAS", "PAPER_SQUARE_UNIT_M",
     "pulse_spec", "pulse_length", "half_track", "Correction",
     "plan_straight", "plan_turn", "plan_square", "plan_circle",
     "seed_errors", "end_runs", "trials_from_runs", "write_trials_csv",
@@ -81,20 +81,20 @@ __all__ = [
 ]
 
 #: Sec. 6-1: pulses for the 1300 mm straight line, the mean end error (left) and the fix.
-SEED_STRAIGHT_PULSES = 8535
-SEED_STRAIGHT_LENGTH_M = 1.300
-SEED_LATERAL_ERROR_M = 0.040
-SEED_PREROTATION_RAD = -math.radians(1.8)
+PAPER_STRAIGHT_PULSES = 8535
+PAPER_STRAIGHT_LENGTH_M = 1.300
+PAPER_LATERAL_ERROR_M = 0.040
+PAPER_PREROTATION_RAD = -math.radians(1.8)
 #: Sec. 6-2: pulses per wheel for a 360 deg turn, the under-turn and the pulse correction.
-SEED_TURN_PULSES = 7600
-SEED_TURN_EXTRA_RAD = math.radians(7.2)
-SEED_TURN_EXTRA_PULSES = 100
+PAPER_TURN_PULSES = 7600
+PAPER_TURN_EXTRA_RAD = math.radians(7.2)
+PAPER_TURN_EXTRA_PULSES = 100
 #: Sec. 7: pulses of a 90 deg turn.
-SEED_QUARTER_TURN_PULSES = 1925
+PAPER_QUARTER_TURN_PULSES = 1925
 #: Sec. 6-4 and 6-5: the alpha values and the square side unit.
-SEED_CIRCLE_ALPHAS = (2, 3, 4, 5, 6, 7)
-SEED_SQUARE_ALPHAS = (1, 2, 3, 4, 5, 6)
-SEED_SQUARE_UNIT_M = 0.300
+PAPER_CIRCLE_ALPHAS = (2, 3, 4, 5, 6, 7)
+PAPER_SQUARE_ALPHAS = (1, 2, 3, 4, 5, 6)
+PAPER_SQUARE_UNIT_M = 0.300
 
 
 # --------------------------------------------------------------------------- pulses and plans
@@ -114,15 +114,15 @@ def _right_left(spec: BaseSpec, where: str):
     return (0, 1) if y[0] < y[1] else (1, 0)
 
 
-def pulse_spec(spec: BaseSpec, mapping: str = "seed") -> BaseSpec:
+def pulse_spec(spec: BaseSpec, mapping: str = "paper") -> BaseSpec:
     """The spec with the pulse-to-wheel-angle mapping of the module note.
 
     Parameters
     ----------
     spec : BaseSpec
         Nominal Sweeper (``mobile/robots/sweeper.toml``).
-    mapping : {"seed", "eq14"}
-        ``"seed"``: ``ticks_per_rad = SEED_STRAIGHT_PULSES r / SEED_STRAIGHT_LENGTH_M`` with r the
+    mapping : {"paper", "eq14"}
+        (``"seed"`` is an old spelling of ``"paper"``.) ``"paper"``: ``ticks_per_rad = PAPER_STRAIGHT_PULSES r / PAPER_STRAIGHT_LENGTH_M`` with r the
         mean nominal wheel radius (8535 pulses roll 1300 mm); ``"eq14"``: the spec unchanged.
 
     Returns
@@ -134,10 +134,10 @@ def pulse_spec(spec: BaseSpec, mapping: str = "seed") -> BaseSpec:
         if spec.ticks_per_rad is None:
             raise CalibrationError(f"pulse_spec: the spec {spec.name!r} has no ticks_per_rad")
         return spec
-    if mapping != "seed":
-        raise CalibrationError(f"pulse_spec: mapping must be 'seed' or 'eq14', got {mapping!r}")
+    if mapping not in ("paper", "seed"):
+        raise CalibrationError(f"pulse_spec: mapping must be 'paper' or 'eq14', got {mapping!r}")
     r = 0.5 * float(np.mean(spec.diameters))
-    return replace(spec, ticks_per_rad=SEED_STRAIGHT_PULSES * r / SEED_STRAIGHT_LENGTH_M)
+    return replace(spec, ticks_per_rad=PAPER_STRAIGHT_PULSES * r / PAPER_STRAIGHT_LENGTH_M)
 
 
 def pulse_length(spec: BaseSpec) -> float:
@@ -153,7 +153,7 @@ def half_track(spec: BaseSpec) -> float:
 
 @dataclass(frozen=True)
 class Correction:
-    """The seed's program corrections (Sec. 6-1, 6-2, 6-3 step 2).
+    """The Sweeper paper's program corrections (Sec. 6-1, 6-2, 6-3 step 2).
 
     Attributes
     ----------
@@ -183,11 +183,11 @@ def _leg(spec: BaseSpec, length: float) -> Move:
     return Move((n, n), "straight")
 
 
-def plan_straight(spec: BaseSpec, length: float = SEED_STRAIGHT_LENGTH_M,
+def plan_straight(spec: BaseSpec, length: float = PAPER_STRAIGHT_LENGTH_M,
                   correction: Correction = Correction(), name: str = "straight") -> Program:
     """Sec. 6-1: a straight line of ``length`` [m], optionally pre-rotated by ``-lambda``.
 
-    With the seed mapping (:func:`pulse_spec`) 1300 mm is 8535 pulses per motor.
+    With the Sweeper paper's mapping (:func:`pulse_spec`) 1300 mm is 8535 pulses per motor.
 
     Returns
     -------
@@ -300,7 +300,7 @@ def seed_errors(runs) -> np.ndarray:
 
 
 def end_runs(runs) -> list[tuple]:
-    """The seed's view of each run: ``(pose, ticks)`` with two rows, the mark and the measured end.
+    """The Sweeper paper's view of each run: ``(pose, ticks)`` with two rows, the mark and the measured end.
 
     ``pose = [[0, 0, 0], tape_end]``, ``ticks = [[0...], total pulses]``: the run-like input of
     :mod:`~manipcal.mobile.procedures` for end-point methods (not for UMBmark, which reads the
@@ -351,7 +351,7 @@ def write_trials_csv(path, trials: Trials, comment: str = "", extra: dict | None
 
 @dataclass(frozen=True)
 class SlopeTest:
-    """t-test of the slope P of the linear error model (not in the seed, which fits P but
+    """t-test of the slope P of the linear error model (not in the Sweeper paper, which fits P but
     tests only the fit's adequacy).
 
     Attributes
@@ -418,7 +418,7 @@ def circle_end_error(alpha, nominal: BaseSpec, actual: BaseSpec) -> np.ndarray:
     Returns
     -------
     ndarray, shape (b, 3) [m, m, rad]
-        x, y and the heading error ``Delta - 2 pi`` (the seed-style error of a noise-free run).
+        x, y and the heading error ``Delta - 2 pi`` (the Sweeper paper-style error of a noise-free run).
     """
     right, left = _right_left(nominal, "circle_end_error")
     r = actual.diameters / 2.0
@@ -572,11 +572,11 @@ class StraightTest:
     lambda_rad : float
         Direction of the mean end seen from the mark (CCW positive): the deviation angle.
     pre_rotation_rad : float
-        ``-lambda``: the seed's "1.8 degree CW pre-rotation" is -1.8 deg.
+        ``-lambda``: the Sweeper paper's "1.8 degree CW pre-rotation" is -1.8 deg.
     pre_rotation_pulses : int
         Pulses per wheel of that spot turn (sign: right wheel, CCW positive).
     line : procedures.StraightLineResult or None
-        Diameters by seed 002's straight-line method on the end points (None when the runs are
+        Diameters by the straight-line method of "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach" on the end points (None when the runs are
         pre-rotated, which that method does not model).
     correction : Correction
     """
@@ -636,7 +636,7 @@ class TurnTest:
     turn_gain : float
         ``target / (target + mean error)``: multiply the turn pulses by it.
     extra_pulses : int
-        ``round(pulses * turn_gain) - pulses``, the seed's "adding 100 pulses".
+        ``round(pulses * turn_gain) - pulses``, the Sweeper paper's "adding 100 pulses".
     wheelbase_m : float
         Effective wheelbase ``2 N L / turn`` (nominal radii): what the turn says.
     x : ndarray, shape (P,)
@@ -690,7 +690,7 @@ def turn_test(runs, spec: BaseSpec) -> TurnTest:
                     int(round(N * gain)) - N, float(b), x, apply(spec, x))
 
 
-def square_test(runs, spec: BaseSpec, side: float = SEED_STRAIGHT_LENGTH_M):
+def square_test(runs, spec: BaseSpec, side: float = PAPER_STRAIGHT_LENGTH_M):
     """Sec. 6-3: CW and CCW squares analysed by UMBmark (:func:`procedures.umbmark`).
 
     UMBmark needs the heading track to tell CW from CCW, so the runs' motion-capture ``pose``
@@ -705,7 +705,7 @@ def square_test(runs, spec: BaseSpec, side: float = SEED_STRAIGHT_LENGTH_M):
 
 @dataclass(frozen=True)
 class SeriesTest:
-    """Sec. 6-4 / 6-5: repeated runs at several alpha, the seed's statistics and a fit.
+    """Sec. 6-4 / 6-5: repeated runs at several alpha, the Sweeper paper's statistics and a fit.
 
     Attributes
     ----------

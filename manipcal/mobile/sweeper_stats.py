@@ -1,6 +1,6 @@
-"""The Sweeper mobile manipulator of seed 000: gripper kinematics, path plans and trial statistics.
+"""The Sweeper mobile manipulator of M. Habibnejad Korayem and A. Nakhaei, "Design and performance tests of a mobile mechanical manipulator": gripper kinematics, path plans and trial statistics.
 
-Seed 000 (Korayem & Nakhaei, "Design and performance tests of a mobile mechanical manipulator")
+The Sweeper paper (Korayem & Nakhaei, "Design and performance tests of a mobile mechanical manipulator")
 describes a differential base with a one-degree-of-freedom parallelogram arm. This module holds
 
 * the geometry (:class:`SweeperGeometry`, :func:`geometry_from_toml`) and the gripper positions
@@ -15,18 +15,18 @@ describes a differential base with a one-degree-of-freedom parallelogram arm. Th
   (eq. 32-34, 38). :func:`analyse_trials` runs them all on a :class:`Trials` table read by
   :func:`read_trials`.
 
-Critical values come from ``scipy.stats`` (the seed reads tables: t(0.975, 5) = 2.571,
+Critical values come from ``scipy.stats`` (the Sweeper paper reads tables: t(0.975, 5) = 2.571,
 F(0.95, 4, 30) = 2.69). Every decision is returned as data (``reject`` / ``linear_ok``) and as a
 sentence.
 
-Two remarks on the seed's formulas, both harmless for its own data:
+Two remarks on the Sweeper paper's formulas, both harmless for its own data:
 
 * eq. (32)-(33) write the replicate count as the literal 6 and the pure-error degrees of freedom
   as ``b (b - 1)``; the textbook lack-of-fit test has ``n_i`` and ``N - b``. They agree because
-  the seed has ``n_i = b = 6``. :func:`lack_of_fit_test` uses the general form (and fits the line
-  to all points, which for equal ``n_i`` is the seed's fit to the means, eq. 25-28).
-* eq. (14)-(15) with the seed's r = 75 mm, beta = 4 and 1.8 deg give 0.589 mm per pulse, hence
-  2207 pulses for 1300 mm and 939 per wheel for a 360 deg turn; the seed reports 8535 and 7600
+  the Sweeper paper has ``n_i = b = 6``. :func:`lack_of_fit_test` uses the general form (and fits the line
+  to all points, which for equal ``n_i`` is the Sweeper paper's fit to the means, eq. 25-28).
+* eq. (14)-(15) with the Sweeper paper's r = 75 mm, beta = 4 and 1.8 deg give 0.589 mm per pulse, hence
+  2207 pulses for 1300 mm and 939 per wheel for a 360 deg turn; the Sweeper paper reports 8535 and 7600
   (Sec. 6-1, 6-2). No single pulse length explains both (8535 / 2207 = 3.87, 7600 / 939 = 8.1),
   so the pulse functions follow eq. (14) literally and take the pulse length as an argument.
 
@@ -62,7 +62,7 @@ __all__ = [
 # --------------------------------------------------------------------------------------------
 
 def _seed_base() -> BaseSpec:
-    """The Sweeper's wheels as the seed gives them: r = 75 mm, l = 88 mm, right wheel first."""
+    """The Sweeper's wheels as the Sweeper paper gives them: r = 75 mm, l = 88 mm, right wheel first."""
     return BaseSpec("sweeper", "diff", (Wheel("right", 0.0, -0.088, 0.0, 0.150, "fixed"),
                                         Wheel("left", 0.0, 0.088, 0.0, 0.150, "fixed")),
                     ticks_per_rad=4.0 / math.radians(1.8))
@@ -70,7 +70,7 @@ def _seed_base() -> BaseSpec:
 
 @dataclass(frozen=True)
 class SweeperGeometry:
-    """Dimensions of the Sweeper (seed 000, Fig. 4-5, Table 1, eq. 9 and 14).
+    """Dimensions of the Sweeper (the Sweeper paper, Fig. 4-5, Table 1, eq. 9 and 14).
 
     The wheels are a :class:`~manipcal.mobile.base.BaseSpec` (the one spec class of a wheeled
     base); this class adds the drive train and the arm of eq. (1)-(6).
@@ -80,12 +80,12 @@ class SweeperGeometry:
     base : BaseSpec
         Two wheels of one diameter at ``y = -l`` (right, first) and ``+l``.
     gear_ratio : float [1]
-        ``beta``, motor turns per wheel turn, 4 in the seed.
+        ``beta``, motor turns per wheel turn, 4 in the Sweeper paper.
     step_angle : float [rad]
-        Motor rotation per pulse, 1.8 deg in the seed.
+        Motor rotation per pulse, 1.8 deg in the Sweeper paper.
     k : float [m]
         Forward distance from the robot centre to the arm pivot and to gripper 2 (not given by
-        the seed; 0.120 chosen).
+        the Sweeper paper; 0.120 chosen).
     b : float [m]
         Arm length, pivot to gripper 1 (not given; 0.200 chosen).
     h : float [m]
@@ -110,16 +110,16 @@ class SweeperGeometry:
 
     @property
     def wheel_radius(self) -> float:
-        """``r`` [m], 0.075 in the seed."""
+        """``r`` [m], 0.075 in the Sweeper paper."""
         return float(self.base.diameters[0] / 2.0)
 
     @property
     def half_track(self) -> float:
-        """``l`` [m], distance from each wheel to the robot centre, 0.088 in the seed."""
+        """``l`` [m], distance from each wheel to the robot centre, 0.088 in the Sweeper paper."""
         return float(abs(self.base.positions[0, 1]))
 
 
-#: The Sweeper as built (seed values plus the arm geometry chosen for ``urdf/sweeper.urdf``).
+#: The Sweeper as built (the Sweeper paper's values plus the arm geometry chosen for ``urdf/sweeper.urdf``).
 SWEEPER_GEOMETRY = SweeperGeometry()
 
 
@@ -143,7 +143,7 @@ def geometry_from_toml(path: str | Path) -> SweeperGeometry:
     ------
     CalibrationError
         Missing key, not two wheels, or wheels that are not symmetric about the centre (the
-        seed's model has one ``r`` and one ``l``).
+        paper's model has one ``r`` and one ``l``).
     """
     path = Path(path)
     spec = read_toml(path)
@@ -173,7 +173,7 @@ def geometry_from_toml(path: str | Path) -> SweeperGeometry:
 
 def gripper_positions_from_seed(x, y, heading, arm_angle,
                                 geometry: SweeperGeometry = SWEEPER_GEOMETRY):
-    """World positions of the two grippers, seed 000 eq. (1)-(6).
+    """World positions of the two grippers, the Sweeper paper, eq. (1)-(6).
 
     Parameters
     ----------
@@ -269,7 +269,7 @@ def left_wheel_path_length(alpha, half_track: float = SWEEPER_GEOMETRY.half_trac
 def distance_per_pulse(geometry: SweeperGeometry = SWEEPER_GEOMETRY) -> float:
     """Distance a wheel rolls per motor pulse, eq. (14): ``L = r * step / beta``.
 
-    With the seed's 1.8 deg steps this is ``r pi / (100 beta)``: 0.589 mm for the Sweeper.
+    With the Sweeper paper's 1.8 deg steps this is ``r pi / (100 beta)``: 0.589 mm for the Sweeper.
 
     Parameters
     ----------
@@ -304,12 +304,12 @@ def circle_pulses(alpha, geometry: SweeperGeometry = SWEEPER_GEOMETRY):
 
 @dataclass(frozen=True)
 class SquarePlan:
-    """Motor pulses for one square (seed 000 Sec. 6-5; turns on the spot).
+    """Motor pulses for one square (the Sweeper paper, Sec. 6-5; turns on the spot).
 
     Attributes
     ----------
     side : ndarray [m]
-        Side length, ``300 alpha`` mm in the seed.
+        Side length, ``300 alpha`` mm in the Sweeper paper.
     side_pulses : ndarray [pulses]
         Pulses per motor (both forward) for one side, ``side / L`` (eq. 14).
     corner_pulses : float [pulses]
@@ -327,15 +327,15 @@ class SquarePlan:
 
 def square_pulses(alpha, geometry: SweeperGeometry = SWEEPER_GEOMETRY,
                   side_unit: float = 0.300) -> SquarePlan:
-    """Pulse plan of the square of side ``side_unit * alpha`` (seed 000 Sec. 6-5, eq. 14).
+    """Pulse plan of the square of side ``side_unit * alpha`` (the Sweeper paper, Sec. 6-5, eq. 14).
 
     Parameters
     ----------
     alpha : float or ndarray [1]
-        > 0; the seed uses 1, 2, ..., 6.
+        > 0; the Sweeper paper uses 1, 2, ..., 6.
     geometry : SweeperGeometry
     side_unit : float [m]
-        Side per unit alpha, 0.300 in the seed.
+        Side per unit alpha, 0.300 in the Sweeper paper.
 
     Returns
     -------
@@ -368,7 +368,7 @@ class Trials:
     trial : ndarray of int, shape (N,)
         1-based repetition number within its alpha.
     x, y : ndarray, shape (N,) [m]
-        End-point error along the seed's X and Y axes.
+        End-point error along the Sweeper paper's X and Y axes.
     source : str
         File the rows were read from ("" if built in memory).
     """
@@ -426,7 +426,7 @@ def read_trials(path: str | Path) -> Trials:
 # --------------------------------------------------------------------------------------------
 
 def group_statistics(alpha, values, ddof: int = 0):
-    """Per-alpha count, mean and standard deviation (seed 000 eq. 8 and the "Ave." rows).
+    """Per-alpha count, mean and standard deviation (the Sweeper paper, eq. 8 and the "Ave." rows).
 
     Parameters
     ----------
@@ -456,7 +456,7 @@ def group_statistics(alpha, values, ddof: int = 0):
 
 @dataclass(frozen=True)
 class TTest:
-    """Two-sided t-test of a zero mean (seed 000 eq. 16-22).
+    """Two-sided t-test of a zero mean (the Sweeper paper, eq. 16-22).
 
     Attributes
     ----------
@@ -484,7 +484,7 @@ class TTest:
 
 
 def t_test_zero_mean(means, level: float = 0.95, label: str = "") -> TTest:
-    """Test H0: mu = 0 on the per-alpha mean errors, seed 000 eq. (16)-(21).
+    """Test H0: mu = 0 on the per-alpha mean errors, the Sweeper paper, eq. (16)-(21).
 
     ``t* = mean(m) sqrt(b) / s(m)`` with ``s`` the sample deviation (divisor ``b - 1``) of the
     ``b`` per-alpha means ``m`` (eq. 18-19), ``scipy.stats.ttest_1samp``; H0 is kept when
@@ -495,7 +495,7 @@ def t_test_zero_mean(means, level: float = 0.95, label: str = "") -> TTest:
     means : ndarray, shape (b,) [any unit]
         Per-alpha mean errors, b >= 2.
     level : float
-        Confidence level, 0.95 in the seed.
+        Confidence level, 0.95 in the Sweeper paper.
     label : str
         Axis name used in the sentence ("x", "y").
 
@@ -526,7 +526,7 @@ def t_test_zero_mean(means, level: float = 0.95, label: str = "") -> TTest:
 
 @dataclass(frozen=True)
 class LinearModel:
-    """Mean error as a line in alpha, ``mean = Q + P alpha`` (seed 000 eq. 23-31, 36-37).
+    """Mean error as a line in alpha, ``mean = Q + P alpha`` (the Sweeper paper, eq. 23-31, 36-37).
 
     Attributes
     ----------
@@ -543,11 +543,11 @@ class LinearModel:
 
 
 def fit_linear_model(levels, means, counts=None) -> LinearModel:
-    """Least-squares line through the per-alpha means, seed 000 eq. (25)-(28).
+    """Least-squares line through the per-alpha means, the Sweeper paper, eq. (25)-(28).
 
     ``P = sum (a_i - a_bar)(m_i - m_bar) / sum (a_i - a_bar)^2``, ``Q = m_bar - P a_bar``.
     With ``counts`` the sums are weighted by the number of trials per alpha, which is the
-    ordinary least-squares line through all trials; for equal counts it is exactly the seed's.
+    ordinary least-squares line through all trials; for equal counts it is exactly the Sweeper paper's.
 
     Parameters
     ----------
@@ -574,7 +574,7 @@ def fit_linear_model(levels, means, counts=None) -> LinearModel:
 
 @dataclass(frozen=True)
 class LackOfFitTest:
-    """Lack-of-fit F-test of the linear error model (seed 000 eq. 32-34, 38).
+    """Lack-of-fit F-test of the linear error model (the Sweeper paper, eq. 32-34, 38).
 
     Attributes
     ----------
@@ -583,7 +583,7 @@ class LackOfFitTest:
     dof_lack : int
         ``b - 2``.
     dof_error : int
-        ``N - b`` (the seed's ``b (b - 1)`` = 30).
+        ``N - b`` (the Sweeper paper's ``b (b - 1)`` = 30).
     critical : float
         ``F_{level, b-2, N-b}``, 2.69 for 95%, 4 and 30.
     p_value : float
@@ -605,10 +605,10 @@ class LackOfFitTest:
 
 def lack_of_fit_test(alpha, values, model: LinearModel | None = None, level: float = 0.95,
                      label: str = "") -> LackOfFitTest:
-    """Test H0: mu(alpha) = Q + P alpha, seed 000 eq. (23)-(24), (32)-(33).
+    """Test H0: mu(alpha) = Q + P alpha, the Sweeper paper, eq. (23)-(24), (32)-(33).
 
     ``F* = [sum_i n_i (m_i - (Q + P a_i))^2 / (b - 2)] / [sum_ij (v_ij - m_i)^2 / (N - b)]``;
-    the line is accepted when ``F* < F_{level, b-2, N-b}``. The seed writes ``n_i`` as 6 and
+    the line is accepted when ``F* < F_{level, b-2, N-b}``. The Sweeper paper writes ``n_i`` as 6 and
     ``N - b`` as ``b (b - 1)``, which is the same for its 6 x 6 tables.
 
     Parameters
@@ -619,7 +619,7 @@ def lack_of_fit_test(alpha, values, model: LinearModel | None = None, level: flo
     model : LinearModel, optional
         Line to test; by default :func:`fit_linear_model` on these data.
     level : float
-        Confidence level, 0.95 in the seed.
+        Confidence level, 0.95 in the Sweeper paper.
     label : str
         Axis name used in the sentence.
 
@@ -713,13 +713,13 @@ class TrialAnalysis:
 
 
 def analyse_trials(trials: Trials, level: float = 0.95) -> TrialAnalysis:
-    """Run the seed's statistics (eq. 8, 16-34, 36-38) on both axes of a trial table.
+    """Run the Sweeper paper's statistics (eq. 8, 16-34, 36-38) on both axes of a trial table.
 
     Parameters
     ----------
     trials : Trials
     level : float
-        Confidence level of both tests, 0.95 in the seed.
+        Confidence level of both tests, 0.95 in the Sweeper paper.
 
     Returns
     -------

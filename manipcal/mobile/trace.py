@@ -406,14 +406,15 @@ def summarise_errors(errors: list[dict]) -> dict:
 METHODS = ("trace", "umbmark", "straight", "omni")
 
 #: Which lambda the straight-line method's diameter equations use (``procedures.straight_line``).
-#: The OptiOdom robot steers on its odometry, so a leg is not an arc and the seed's chord angle
+#: The OptiOdom robot steers on its odometry, so a leg is not an arc and the chord angle of "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach"
 #: (``"chord"``) is biased alike on every leg: on diff/square 230620202317 it gives
 #: D_R / D_L = 1.0056 against UMBmark's 0.9991 and makes the June squares worse (-148 / +21 /
 #: -139 %); half the true heading change of the leg (``"heading"``) holds for any wheel-rate
 #: profile and gives 0.9990 and +76.5 / +92.3 / +79.2 % on 230620202042 / 144 / 258.
 STRAIGHT_DEVIATION = "heading"
-STRAIGHT_WHY = ("legs are not arcs (the robot steers on its odometry), so the seed's chord "
-                "angle is biased; half the true heading change of each leg is used for lambda")
+STRAIGHT_WHY = ("legs are not arcs (the robot steers on its odometry), so the chord angle of \"Calibration of "
+                "wheeled mobile robots with differential drive mechanisms\" is biased; half the true heading "
+                "change of each leg is used for lambda")
 
 
 def _json_float(v):
@@ -522,17 +523,17 @@ def _stats_mm(st) -> dict:
     return {"n": st.n, "mean_mm": 1e3 * st.mean_m, "std_mm": 1e3 * st.std_m,
             "min_mm": 1e3 * st.min_m, "max_mm": 1e3 * st.max_m, "skewness": st.skewness,
             "kurtosis": st.kurtosis, "skewness_z": _json_float(st.skewness_z),
-            "kurtosis_z": _json_float(st.kurtosis_z), "normal_seed002": st.normal_seed002,
-            "normal_seed001": st.normal_seed001}
+            "kurtosis_z": _json_float(st.kurtosis_z), "normal_moments": st.normal_moments,
+            "normal_z_scores": st.normal_z_scores}
 
 
 def validate(cal_spec: B.BaseSpec, session, nominal: B.BaseSpec | None = None, *,
              cal_nominal: B.BaseSpec | None = None) -> dict:
     """End-point error and path RMS of a session's runs, nominal (its own metadata) vs calibrated.
 
-    The end-point error of a run is the radial error of seed 002 eq. (18) (seed 001 eq. 10) of
+    The end-point error of a run is the radial error of the differential-drive paper, eq. (18) ("Localization of redundant robotic systems with wheeled mobile base: Theory and experiment", eq. 10) of
     the odometry started at :func:`start_pose`; ``improvement_pct`` is the mean error
-    improvement index of eq. (19) (seed 001 eq. 11) with its paired bootstrap interval over
+    improvement index of eq. (19) (the omni-base paper, eq. 11) with its paired bootstrap interval over
     runs (:func:`manipcal.mobile.metrics.improvement_interval`); ``stats_before`` /
     ``stats_after`` hold the std, skewness (eq. 22), kurtosis (eq. 21) and both normality
     criteria (:func:`manipcal.mobile.metrics.error_stats`) of the per-run radial errors.

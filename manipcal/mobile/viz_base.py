@@ -5,7 +5,7 @@
   along the first run (ground truth) next to its two odometry estimates; a static page with
   ``html_path``.
 * :func:`plot_base_paths`: the same paths in a PNG (CW and CCW runs side by side).
-* :func:`plot_end_points`: the UMBmark end-point scatter (seed 002 eq. 4-5, Borenstein's
+* :func:`plot_end_points`: the UMBmark end-point scatter ("Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach", eq. 4-5, Borenstein's
   figure): per run the end error ``truth - odometry`` in the run's start frame, before and after,
   with the CW and CCW centroids and ``E_max,syst = max(|c_cw|, |c_ccw|)``.
 
@@ -342,7 +342,7 @@ def plot_base_paths(session, nominal: B.BaseSpec, calibrated: B.BaseSpec, path, 
 def end_point_clusters(session, spec: B.BaseSpec) -> dict:
     """UMBmark end errors (truth - odometry, start frame) and their CW / CCW centroids [m].
 
-    Implements seed 002 eq. (4)-(5) (centroids per direction) and Borenstein's
+    Implements the differential-drive paper, eq. (4)-(5) (centroids per direction) and Borenstein's
     ``E_max,syst = max(|c_cw|, |c_ccw|)``. The odometry starts at the first sample, as in
     :func:`manipcal.mobile.procedures.end_points`.
 

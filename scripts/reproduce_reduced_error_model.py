@@ -1,6 +1,6 @@
-"""Reproduce seed 004's experiments (Tables 2-3, Figs. 2-3) on a simulated compliant iiwa 7.
+"""Reproduce "Reduced Error Model for Learning-based Calibration of Serial Manipulators"'s experiments (Tables 2-3, Figs. 2-3) on a simulated compliant iiwa 7.
 
-    python scripts/reproduce_seed004.py [--out docs/seed004] [--quick]
+    python scripts/reproduce_reduced_error_model.py [--out docs/reduced_error_model] [--quick]
 
 Writes table2.md/.csv, table3.md/.csv, fig2.png, fig3.png and README.md into --out. Progress
 goes to stderr, one line per step.
@@ -32,11 +32,11 @@ from learned_study import compare_on_split, training_size_study  # noqa: E402
 #: gravity compliance of joints 2 and 4, cyclic transmission errors of joints 1 and 2, q3 = 0.
 SPEC = SimSpec(n_poses=800, seed=4, compliance={2: 2e-5, 4: 1.5e-5}, transmission={1: 2e-5, 2: 2e-5},
                q_fixed={3: 0.0})
-SEED_TABLE2 = {  # seed 004 Table 2, mm: (degree 2, 3, 4) x (mean, std, max)
+PAPER_TABLE2 = {  # the reduced-error-model paper, Table 2, mm: (degree 2, 3, 4) x (mean, std, max)
     "full": ((0.1658, 0.0972, 0.8147), (0.1583, 0.0889, 0.5612), (0.1570, 0.0878, 0.5242)),
     "rotxyz": ((0.1759, 0.1134, 0.8953), (0.1648, 0.0975, 0.6241), (0.1563, 0.0885, 0.5102)),
 }
-SEED_TABLE3 = {25: (0.2979, 0.2965, 8.5011), 35: (0.2469, 0.2047, 6.5084), 45: (0.2316, 0.2047, 4.4081),
+PAPER_TABLE3 = {25: (0.2979, 0.2965, 8.5011), 35: (0.2469, 0.2047, 6.5084), 45: (0.2316, 0.2047, 4.4081),
                55: (0.2163, 0.1634, 4.8526), 65: (0.2039, 0.1553, 5.2877), 75: (0.2013, 0.1456, 5.3608),
                85: (0.1933, 0.1579, 3.4861), 95: (0.1911, 0.1279, 3.7388), 105: (0.1879, 0.1265, 3.8411),
                115: (0.1841, 0.1162, 3.5205), 125: (0.1799, 0.1044, 2.4463)}
@@ -44,7 +44,7 @@ NAMES = {"full": "RotXYZTransXYZ", "rotxyz": "RotXYZ", "-": "-"}
 
 
 def say(msg: str) -> None:
-    print(f"[seed004] {msg}", file=sys.stderr, flush=True)
+    print(f"[reduced-error-model] {msg}", file=sys.stderr, flush=True)
 
 
 def csv_text(rows: list[dict]) -> str:
@@ -74,8 +74,8 @@ def table2_markdown(rows: list[dict], degrees) -> str:
             nf = r["n_functions"]
             cells.append(f"{r['mean_mm']:.4f} | {r['std_mm']:.4f} | {r['max_mm']:.4f}")
         lines.append(f"| {base} | {NAMES[em]} | {method} | {nf} | " + " | ".join(cells) + " |")
-    for em, vals in SEED_TABLE2.items():
-        lines.append(f"| seed 004 Table 2 (real iiwa) | {NAMES[em]} | per_pose | {12 if em == 'rotxyz' else 25} | "
+    for em, vals in PAPER_TABLE2.items():
+        lines.append(f"| the reduced-error-model paper, Table 2 (real iiwa) | {NAMES[em]} | per_pose | {12 if em == 'rotxyz' else 25} | "
                      + " | ".join(" | ".join(f"{v:.4f}" for v in vals[k]) for k in range(len(degrees))
                                   if k < 3) + " |")
     return "\n".join(lines) + "\n"
@@ -96,7 +96,7 @@ def figure2(distances, path: Path) -> None:
                 label=f"geometry + RotXYZ deg 3 (mean {1e3 * on_geo.mean():.3f} mm)")
     ax.set_xlabel("distance error on held-out poses [mm]")
     ax.set_ylabel("poses")
-    ax.set_title("Fig. 2 (seed 004) on the simulated compliant iiwa")
+    ax.set_title("Fig. 2 (the reduced-error-model paper) on the simulated compliant iiwa")
     ax.legend(fontsize=8)
     fig.tight_layout()
     save_png(fig, path, dpi=120)
@@ -110,14 +110,14 @@ def figure3(study, path: Path) -> None:
     ax.set_xlabel("training points")
     ax.set_ylabel("held-out distance error [mm]")
     ax.set_yscale("log")
-    ax.set_title("Fig. 3 (seed 004): RotXYZ, degree 3, on the simulated compliant iiwa")
+    ax.set_title("Fig. 3 (the reduced-error-model paper): RotXYZ, degree 3, on the simulated compliant iiwa")
     fig.tight_layout()
     save_png(fig, path, dpi=120)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=REPO / "docs" / "seed004")
+    ap.add_argument("--out", type=Path, default=REPO / "docs" / "reduced_error_model")
     ap.add_argument("--quick", action="store_true", help="fewer repeats and sizes (a smoke run)")
     args = ap.parse_args(argv)
     t0 = time.time()
@@ -144,23 +144,23 @@ def main(argv=None) -> int:
     t2 = table2_markdown(rows, degrees)
     write_text_atomic(out / "table2.md", t2)
     rows3 = [{"training_points": s, "mean_mm": 1e3 * d.mean(), "std_mm": 1e3 * d.std(), "max_mm": 1e3 * d.max(),
-              "seed_mean_mm": SEED_TABLE3[s][0], "seed_std_mm": SEED_TABLE3[s][1], "seed_max_mm": SEED_TABLE3[s][2]}
+              "seed_mean_mm": PAPER_TABLE3[s][0], "seed_std_mm": PAPER_TABLE3[s][1], "seed_max_mm": PAPER_TABLE3[s][2]}
              for s, d in sorted(study.items())]
     write_text_atomic(out / "table3.csv", csv_text(rows3))
-    t3 = ["| training points | mean, mm | std, mm | max, mm | seed mean | seed std | seed max |", "|---|---|---|---|---|---|---|"]
+    t3 = ["| training points | mean, mm | std, mm | max, mm | paper mean | paper std | paper max |", "|---|---|---|---|---|---|---|"]
     t3 += [f"| {r['training_points']} | {r['mean_mm']:.4f} | {r['std_mm']:.4f} | {r['max_mm']:.4f} | "
            f"{r['seed_mean_mm']:.4f} | {r['seed_std_mm']:.4f} | {r['seed_max_mm']:.4f} |" for r in rows3]
     write_text_atomic(out / "table3.md", "\n".join(t3) + "\n")
     figure2(distances, out / "fig2.png")
     figure3(study, out / "fig3.png")
     readme = [
-        "# Seed 004 reproduced on a simulated compliant iiwa 7",
+        "# The reduced-error-model paper reproduced on a simulated compliant iiwa 7",
         "",
-        f"Generated by `python scripts/reproduce_seed004.py{' --quick' if args.quick else ''}` "
+        f"Generated by `python scripts/reproduce_reduced_error_model.py{' --quick' if args.quick else ''}` "
         f"in {time.time() - t0:.0f} s.",
         "",
         f"Data: `{SPEC}`.",
-        f"Split as in the seed: 100 training and 600 test poses of 800. Tracker noise floor on the test "
+        f"Split as in the reduced-error-model paper: 100 training and 600 test poses of 800. Tracker noise floor on the test "
         f"poses: mean {1e3 * noise.mean():.4f} mm.",
         "Registration + tool are fitted on the training poses with the nominal model, then each learned "
         "model is fitted on the base-frame residual (rows `nominal`) or on the residual a geometric "
