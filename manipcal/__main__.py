@@ -166,7 +166,9 @@ def cmd_identifiability(args) -> int:
     model = ArmModel(robot, (), (ErrorFrames(tuple(error_frame_names(n, args.model))),))
     _, J = model.evaluate(np.zeros(len(model.space())), poses, frame="base")
     sp = model.space()
-    cols = np.arange(3, len(sp))  # error frames only: no base frame, no tool ("Reduced Error Model for Learning-based Calibration of Serial Manipulators", eq. 15)
+    # error frames only: no base frame, no tool (eq. 15 of "Reduced Error Model for Learning-based
+    # Calibration of Serial Manipulators")
+    cols = np.arange(3, len(sp))
     ident = identifiability(J.reshape(-1, len(sp))[:, cols], sp.subset(np.isin(np.arange(len(sp)), cols)))
     res = {"identifiable": ident.n_identifiable, "eliminated": ident.eliminated_names(),
            "folds_into": ident.folds_into()}

@@ -1,11 +1,13 @@
-"""Analytic redundancy rules of error frames on a Denavit-Hartenberg chain ("Reduced Error Model for Learning-based Calibration of Serial Manipulators", eq. 10-12).
+"""Analytic redundancy rules of error frames on a Denavit-Hartenberg chain ("Reduced Error Model for
+Learning-based Calibration of Serial Manipulators", eq. 10-12).
 
 With A_i = Rz(q_i) Tz(d_i) Tx(a_i) Rx(alpha_i) and the error twist E_i right-multiplied after A_i
 (the convention of :mod:`manipcal.effects.error_frames`), for a revolute joint i >= 2 two error
 components of frame i-1 move the end-effector exactly as a combination of frame i's (eq. 10):
 
     e_{i-1,tz} == s(alpha_i) e_{i,ty} + c(alpha_i) e_{i,tz}
-    e_{i-1,rz} == a_i c(alpha_i) e_{i,ty} - a_i s(alpha_i) e_{i,tz} + s(alpha_i) e_{i,ry} + c(alpha_i) e_{i,rz}
+    e_{i-1,rz} == a_i c(alpha_i) e_{i,ty} - a_i s(alpha_i) e_{i,tz} + s(alpha_i) e_{i,ry} +
+    c(alpha_i) e_{i,rz}
 
 (a translation along, or a rotation about, joint i's axis commutes with the joint's rotation).
 When only the position of frame n's origin is measured, the rotations of E_n do not move it, and
@@ -13,9 +15,9 @@ for a revolute last joint with a_n = 0 the point sits on joint n's axis at heigh
 
     e_{n-1,rx} == -d_n e_{n-1,ty},    e_{n-1,ry} == d_n e_{n-1,tx}.
 
-The reduced-error-model paper prints these as equalities between parameters; here they are identities between Jacobian
-columns, col(eliminated) = sum factor * col(kept), which a test checks numerically.
-Prismatic joints (eq. 11) are not handled.
+The reduced-error-model paper prints these as equalities between parameters; here they are
+identities between Jacobian columns, col(eliminated) = sum factor * col(kept), which a test checks
+numerically. Prismatic joints (eq. 11) are not handled.
 """
 from __future__ import annotations
 

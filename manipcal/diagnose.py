@@ -445,9 +445,11 @@ def geometry_effects(model: ArmModel, poses: PoseSet, x: np.ndarray, error_model
     P0 = len(x)
     groups = [np.arange(P0), np.arange(P0, P0 + n)]
     start = P0 + n
-    # Frame by frame from the tip: of two equivalent components ("Reduced Error Model for Learning-based Calibration of Serial Manipulators", eq. 10: a translation
-    # along joint i's axis before or after the joint) the later frame's is kept, so that a length
-    # error of DH link j (d_j) stays on frame j. (Seed eq. 15 keeps the earlier one, e13 for e22.)
+    # Frame by frame from the tip: of two equivalent components ("Reduced Error Model for
+    # Learning-based Calibration of Serial Manipulators", eq. 10: a translation along joint i's axis
+    # before or after the joint) the later frame's is kept, so that a length error of DH link j
+    # (d_j) stays on frame j. (Eq. 15 of the reduced-error-model paper keeps the earlier one, e13
+    # for e22.)
     for j in range(n, 0, -1):
         idx = [start + k for k, (jj, _) in enumerate(frames.components) if jj == j]
         groups.append(np.array(idx, dtype=int))

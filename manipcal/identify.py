@@ -17,8 +17,9 @@ from .params import ParamSpace
 
 #: Relative tolerance on |R_kk| / |R_11| below which a column is redundant. Measured on random
 #: configurations (100 and 800 poses, full error frames + registration + tool): exact
-#: redundancies ("Reduced Error Model for Learning-based Calibration of Serial Manipulators", eq. 10-12) leave at most 1.6e-14 (iiwa) and 1.3e-12 (UR10); the
-#: weakest kept column is 0.22 (iiwa) and 0.61 (UR10). 1e-8 sits far from both.
+#: redundancies ("Reduced Error Model for Learning-based Calibration of Serial Manipulators", eq.
+#: 10-12) leave at most 1.6e-14 (iiwa) and 1.3e-12 (UR10); the weakest kept column is 0.22 (iiwa)
+#: and 0.61 (UR10). 1e-8 sits far from both.
 RANK_TOL = 1e-8
 #: Columns below this fraction of the largest column norm are exactly zero (round-off).
 ZERO_COLUMN = 1e-10

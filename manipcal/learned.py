@@ -1,20 +1,22 @@
-"""Learning-based calibration with a reduced error model ("Reduced Error Model for Learning-based Calibration of Serial Manipulators", sections 2.3-2.5).
+"""Learning-based calibration with a reduced error model ("Reduced Error Model for Learning-based
+Calibration of Serial Manipulators", sections 2.3-2.5).
 
-The position error of the arm at a pose is written, as in the reduced-error-model paper, eq. (9), through per-joint error
-frames ``E_i`` (eq. 3, or the rotation-only eq. 5) on the frames after each joint::
+The position error of the arm at a pose is written, as in the reduced-error-model paper, eq. (9),
+through per-joint error frames ``E_i`` (eq. 3, or the rotation-only eq. 5) on the frames after each
+joint::
 
     dp(q) = J_e(q) e(q)                                   (eq. 9, one pose)
 
-where ``e(q)`` holds only the *identifiable* error components (the reduced-error-model paper removes the redundant
-ones analytically, eq. 10-12, 15; here they are found numerically with the pivoted QR of
-:func:`manipcal.identify.identifiability` on ``J_e`` at random configurations: 12 functions for
+where ``e(q)`` holds only the *identifiable* error components (the reduced-error-model paper removes
+the redundant ones analytically, eq. 10-12, 15; here they are found numerically with the pivoted QR
+of :func:`manipcal.identify.identifiability` on ``J_e`` at random configurations: 12 functions for
 the rotation model of the iiwa and 25 for the full one, with the measured point on the flange).
 Every error function is a polynomial of the joint angles up to degree 4 on centred and scaled
 features, ``e_k(q) = b_k + w_k . phi(q)``. Two ways to fit ``b, W``:
 
-* ``method="per_pose"`` (the reduced-error-model paper's): solve eq. (9) pose by pose for ``e_i`` (3 equations, K
-  unknowns, see :class:`ReducedErrorModel` for the solution used), then one ridge regression per
-  error function with the penalty chosen by m-fold cross-validation;
+* ``method="per_pose"`` (the reduced-error-model paper's): solve eq. (9) pose by pose for ``e_i`` (3
+  equations, K unknowns, see :class:`ReducedErrorModel` for the solution used), then one ridge
+  regression per error function with the penalty chosen by m-fold cross-validation;
 * ``method="direct"``: all coefficients at once from the stacked linear equations
   ``dp_i = J_e(q_i) (b + W phi(q_i))``, one ridge problem (``b`` not penalised) solved in its
   dual (kernel) form, the penalty chosen by m-fold cross-validation over poses.
@@ -79,7 +81,8 @@ def _tool(tool_in_tip) -> np.ndarray:
 
 
 def error_jacobian(robot: Robot, q: np.ndarray, components, tool_in_tip=None) -> np.ndarray:
-    """J_e(q) of the reduced-error-model paper, eq. (7)/(9): the point's motion per unit error component, base frame.
+    """J_e(q) of the reduced-error-model paper, eq. (7)/(9): the point's motion per unit error
+    component, base frame.
 
     Parameters
     ----------
@@ -88,7 +91,8 @@ def error_jacobian(robot: Robot, q: np.ndarray, components, tool_in_tip=None) ->
     components : sequence of (int, int)
         ``(joint, component)`` pairs, see :class:`~manipcal.effects.ErrorFrames`.
     tool_in_tip : array_like, shape (3,) [m], optional
-        The measured point in the tip frame (the flange origin by default, as in the reduced-error-model paper).
+        The measured point in the tip frame (the flange origin by default, as in the
+        reduced-error-model paper).
 
     Returns
     -------
@@ -113,15 +117,16 @@ def reduced_error_model(robot: Robot, error_model: str = "rotxyz", tool_in_tip=N
                         q: np.ndarray | None = None, seed: int = 0) -> tuple[tuple[int, int], ...]:
     """The identifiable error components for position-only data and a known base frame.
 
-    The numeric counterpart of the reduced-error-model paper, eq. (10)-(12), (15): the pivoted QR (which drops the
-    components with no effect on the point) keeps a basis frame by frame from the base, so that a redundant pair keeps the component of the earlier frame (eq. 15 keeps e13 and
+    The numeric counterpart of the reduced-error-model paper, eq. (10)-(12), (15): the pivoted QR
+    (which drops the components with no effect on the point) keeps a basis frame by frame from the
+    base, so that a redundant pair keeps the component of the earlier frame (eq. 15 keeps e13 and
     eliminates e22).
 
     Parameters
     ----------
     robot : Robot
     error_model : {"rotxyz", "full"}
-        Seed eq. (5) (3 rotations per joint) or eq. (3) (all 6 components).
+        Eq. (5) of the reduced-error-model paper (3 rotations per joint) or eq. (3) (all 6 components).
     tool_in_tip : array_like, shape (3,) [m], optional
         The measured point in the tip frame; the flange origin by default.
     q : ndarray, shape (N, n) [rad], optional
@@ -158,11 +163,11 @@ def error_frame(e: np.ndarray, rotation: str = "svd") -> pin.SE3:
     ----------
     e : ndarray, shape (6,) [m, rad]
     rotation : {"svd", "exp"}
-        ``svd``: the matrix of the reduced-error-model paper, eq. (3), translation as is and rotation ``I + [w]x``
-        projected by :func:`manipcal.so3.closest_rotation` (eq. 13-14, corrected: the reduced-error-model paper
-        prints sign(det(S)), which is +1 for every M since S holds non-negative singular values,
-        and so would return a reflection when det(M) < 0; det(U V^T) is Horn et al.'s
-        correction). ``exp``: ``pin.exp6(e)``.
+        ``svd``: the matrix of the reduced-error-model paper, eq. (3), translation as is and
+        rotation ``I + [w]x`` projected by :func:`manipcal.so3.closest_rotation` (eq. 13-14,
+        corrected: the reduced-error-model paper prints sign(det(S)), which is +1 for every M since
+        S holds non-negative singular values, and so would return a reflection when det(M) < 0;
+        det(U V^T) is Horn et al.'s correction). ``exp``: ``pin.exp6(e)``.
 
     Returns
     -------
@@ -308,7 +313,8 @@ def _direct_path(Phi: np.ndarray, Js: np.ndarray, dp: np.ndarray, alphas):
 # the estimator
 # --------------------------------------------------------------------------------------------
 class ReducedErrorModel(RegressorMixin, BaseEstimator):
-    """Learned configuration-dependent error frames (the reduced-error-model paper), as a scikit-learn regressor.
+    """Learned configuration-dependent error frames (the reduced-error-model paper), as a
+    scikit-learn regressor.
 
     Parameters
     ----------
@@ -317,8 +323,9 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
     tip : str, optional
         Tip frame (the robot's default when omitted).
     error_model : {"rotxyz", "full"}
-        Rotation-only error frames (the reduced-error-model paper, eq. 5) or full ones (eq. 3); the identifiable set is
-        found by :func:`reduced_error_model` (12 or 25 functions on the iiwa, flange point).
+        Rotation-only error frames (the reduced-error-model paper, eq. 5) or full ones (eq. 3); the
+        identifiable set is found by :func:`reduced_error_model` (12 or 25 functions on the iiwa,
+        flange point).
     degree : int
         Polynomial degree of the joint-angle features (the reduced-error-model paper: up to 4).
     method : {"per_pose", "direct"}
@@ -343,7 +350,8 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
         How predicted error frames act: rigid frames from :func:`error_frame` through the
         perturbed forward kinematics (eq. 4), or the linearised ``J_e(q) e(q)`` of eq. (9).
     tool_in_tip : tuple of 3 float, optional
-        The measured point in the tip frame [m] (the flange origin by default, as in the reduced-error-model paper).
+        The measured point in the tip frame [m] (the flange origin by default, as in the
+        reduced-error-model paper).
     features : {"angles", "trig"}
         Polynomial inputs: the joint angles (the reduced-error-model paper's) or their sines and cosines (an
         extension: gravity torques and Jacobians are polynomials of those, not of the angles).
@@ -422,7 +430,8 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
                                    f"got n_features = {X.shape[1]}")
 
     def _inputs(self, X: np.ndarray) -> np.ndarray:
-        """Regression inputs: the joint angles (the reduced-error-model paper's) or their sines and cosines."""
+        """Regression inputs: the joint angles (the reduced-error-model paper's) or their sines and
+        cosines."""
         return X if self.features == "angles" else np.hstack([np.sin(X), np.cos(X)])
 
     def _features(self, X: np.ndarray) -> np.ndarray:

@@ -427,10 +427,12 @@ def suggested_effects(model, suggestions: list) -> str | None:
 
 
 def _fit_learned(robot, model, x, poses, p_meas, seed, say):
-    """The polynomial error model of "Reduced Error Model for Learning-based Calibration of Serial Manipulators" on the residual that the physical model leaves (base frame).
+    """The polynomial error model of "Reduced Error Model for Learning-based Calibration of Serial
+    Manipulators" on the residual that the physical model leaves (base frame).
 
     Direct variant, full error model, degree 2: on simulated compliant iiwa data fitted on top of
-    geometry it was the best of the grid of the paper's Table 2 (docs/reduced_error_model); linear error frames.
+    geometry it was the best of the grid of the paper's Table 2 (docs/reduced_error_model); linear
+    error frames.
     """
     from .learned import ReducedErrorModel, base_residual
 
@@ -438,8 +440,9 @@ def _fit_learned(robot, model, x, poses, p_meas, seed, say):
         'Calibration of Serial Manipulators" on the residual')
     S = len(model.stations)
     tool = tuple(float(v) for v in x[6 * S: 6 * S + 3])
-    # linear error frames (the reduced-error-model paper, eq. 9 as fitted): with a reflector ~0.1 m off the flange some error
-    # functions are near-null combinations that rigid (SVD/exp) frames amplify (IPA UR10: 35 mm)
+    # linear error frames (the reduced-error-model paper, eq. 9 as fitted): with a reflector ~0.1 m
+    # off the flange some error functions are near-null combinations that rigid (SVD/exp) frames
+    # amplify (IPA UR10: 35 mm)
     est = ReducedErrorModel(robot=str(robot.urdf_path), tip=robot.tip, error_model="full", degree=2,
                             method="direct", tool_in_tip=tool, rotation="linear", random_state=seed)
     return est.fit(poses.q, base_residual(model, x, poses, p_meas))

@@ -7,8 +7,9 @@ and runs a vectorised chain. For one pose that fixed cost is ~37 us (geometry) t
 `prediction` at 7601c0e).
 :class:`PointPredictor` moves the fixed cost to its construction:
 
-* the error frames ("Reduced Error Model for Learning-based Calibration of Serial Manipulators", eq. 3-5, constant twists) right-multiply the joint placements of a
-  copy of the model, as in the identification pass;
+* the error frames ("Reduced Error Model for Learning-based Calibration of Serial Manipulators", eq.
+  3-5, constant twists) right-multiply the joint placements of a copy of the model, as in the
+  identification pass;
 * constant joint offsets are baked in too: a revolute or prismatic joint's motion satisfies
   ``M(q + d) = M(q) M(d)``, so ``M(d)`` left-multiplies the next placement (the tip frame for
   the last joint);

@@ -94,7 +94,8 @@ class SimSpec:
     orientation_noise_rad : float
         Noise of the measured probe orientation per axis [rad] (a 6-DOF probe: ~0.003 deg).
     q_fixed : dict[int, float]
-        Joints held at a value [rad] (the experiment of "Reduced Error Model for Learning-based Calibration of Serial Manipulators" keeps q3 = 0).
+        Joints held at a value [rad] (the experiment of "Reduced Error Model for Learning-based
+        Calibration of Serial Manipulators" keeps q3 = 0).
     limit_fraction : float
         Fraction of the joint range sampled.
     stations : tuple of str

@@ -58,7 +58,8 @@ class NominalUR10:
 
 
 def project_to_rotation(M: np.ndarray) -> np.ndarray:
-    """Closest rotation to M ("Reduced Error Model for Learning-based Calibration of Serial Manipulators", eq. 13-14, with the det(U V^T) fix of INDEX.md)."""
+    """Closest rotation to M ("Reduced Error Model for Learning-based Calibration of Serial
+    Manipulators", eq. 13-14, with the det(U V^T) correction in place of its sign(det(S)))."""
     U, _, Vt = np.linalg.svd(M)
     return U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
 

@@ -1,7 +1,7 @@
-"""The experiments of "Reduced Error Model for Learning-based Calibration of Serial Manipulators"'s section 3 (Tables 2-3, Figs. 2-3) on any
-measured or simulated data set: study code, not library (``scripts/reproduce_reduced_error_model.py`` runs
-it). Moved out of :mod:`manipcal.learned` (issue 17): the library keeps the model, this folder the
-comparisons made with it.
+"""The experiments of section 3 (Tables 2-3, Figs. 2-3) of "Reduced Error Model for Learning-based
+Calibration of Serial Manipulators" on any measured or simulated data set: study code, not library
+(``scripts/reproduce_reduced_error_model.py`` runs it). Moved out of :mod:`manipcal.learned` (issue
+17): the library keeps the model, this folder the comparisons made with it.
 """
 from __future__ import annotations
 
@@ -36,7 +36,8 @@ def _poses(q, idx) -> PoseSet:
 def compare_on_split(robot: Robot, q: np.ndarray, p_meas: np.ndarray, train, test,
                      degrees=(2, 3, 4), error_models=("full", "rotxyz"), methods=("per_pose", "direct"),
                      on_geometry: bool = True, cv: int = 5, at_tool: bool = False, progress=None):
-    """Held-out distance errors of the learned models and of the references (the reduced-error-model paper, Table 2).
+    """Held-out distance errors of the learned models and of the references (the reduced-error-model
+    paper, Table 2).
 
     The data are registered first: nominal model + registration + tool (``calibrate_model`` on
     ``ArmModel(robot, ("0",), ())``) on the training poses, then every learned model is fitted
@@ -44,8 +45,8 @@ def compare_on_split(robot: Robot, q: np.ndarray, p_meas: np.ndarray, train, tes
     references are the nominal model itself and a geometric calibration (the identifiable set of
     full error frames, ``ErrorFrames``); with ``on_geometry`` every learned model is also fitted
     on the residual that the geometric calibration leaves (the ``learned`` effect's intended use).
-    ``J_e`` is taken at the flange as in the reduced-error-model paper (12 / 25 functions on the iiwa), or at the
-    calibrated reflector with ``at_tool``.
+    ``J_e`` is taken at the flange as in the reduced-error-model paper (12 / 25 functions on the
+    iiwa), or at the calibrated reflector with ``at_tool``.
 
     Parameters
     ----------
@@ -110,7 +111,8 @@ def training_size_study(robot: Robot, q: np.ndarray, p_meas: np.ndarray, sizes, 
                         folds: int = 5, error_model: str = "rotxyz", degree: int = 3,
                         method: str = "per_pose", cv: int = 5, seed: int = 0, at_tool: bool = False,
                         progress=None):
-    """Held-out distance errors against the training-set size (the reduced-error-model paper, Table 3, Fig. 3).
+    """Held-out distance errors against the training-set size (the reduced-error-model paper, Table
+    3, Fig. 3).
 
     Each repeat shuffles the poses into ``folds`` folds (seeded); for each fold, the model is
     registered and fitted on the first ``size`` poses of the other folds and scored on the fold,

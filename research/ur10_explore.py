@@ -263,7 +263,8 @@ def section_effects(S: Setup) -> None:
     for extra in ("backlash@3", "backlash"):
         cal = uc.add_ripple_tables(S.fit("geometry,compliance@2," + extra, rot=True), S.train.poses, S.train.p)
         print(f"   {'geometry + compliance@2 + ' + extra + ', orientations, + tables':64s} {S.scores(cal)}")
-    # the learned effect ("Reduced Error Model for Learning-based Calibration of Serial Manipulators" polynomial model) on top, as `--effects geometry,compliance@2,learned`
+    # the learned effect ("Reduced Error Model for Learning-based Calibration of Serial
+    # Manipulators" polynomial model) on top, as `--effects geometry,compliance@2,learned`
     pos = S.fit("geometry,compliance@2")
     learned = _fit_learned(S.robot, pos.model, pos.x, S.train.poses, S.train.p, 0, lambda s: None)
     print(f"   {'geometry + compliance@2 + learned (as the CLI: the reduced-error-model paper, degree 2)':64s} "

@@ -6,13 +6,15 @@
 ``trace`` is the least-squares fit of the whole runs (manipcal.mobile.trace) with the diagnosis;
 the others are the classic procedures (manipcal.mobile.procedures). For every session (the
 calibration one and each --validate one) the radial end errors per run before / after and their
-statistics ("Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach", eq. 18-22, "Localization of redundant robotic systems with wheeled mobile base: Theory and experiment", Table 4) are printed and written, with a 95 % paired
-bootstrap interval of the gain over runs. A validated session is compared with its own
-metadata and, when those differ, also with the calibration session's nominal model (the
-baseline of the outside reference figures, docs/base_results.md). --double-square
-(differential only) adds the differential-drive paper, Fig. 8: a simulated base whose hidden errors are the trace
-fit of SESSION_DIR is calibrated by umbmark, straight and trace on simulated squares and drives
-10 unseen double squares (manipcal.mobile.double_square).
+statistics ("Calibration of wheeled mobile robots with differential drive mechanisms: an
+experimental approach", eq. 18-22, "Localization of redundant robotic systems with wheeled mobile
+base: Theory and experiment", Table 4) are printed and written, with a 95 % paired bootstrap
+interval of the gain over runs. A validated session is compared with its own metadata and, when
+those differ, also with the calibration session's nominal model (the baseline of the outside
+reference figures, docs/base_results.md). --double-square (differential only) adds the
+differential-drive paper, Fig. 8: a simulated base whose hidden errors are the trace fit of
+SESSION_DIR is calibrated by umbmark, straight and trace on simulated squares and drives 10 unseen
+double squares (manipcal.mobile.double_square).
 """
 from __future__ import annotations
 

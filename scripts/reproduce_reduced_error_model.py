@@ -1,4 +1,5 @@
-"""Reproduce "Reduced Error Model for Learning-based Calibration of Serial Manipulators"'s experiments (Tables 2-3, Figs. 2-3) on a simulated compliant iiwa 7.
+"""Reproduce the experiments (Tables 2-3, Figs. 2-3) of "Reduced Error Model for Learning-based
+Calibration of Serial Manipulators" on a simulated compliant iiwa 7.
 
     python scripts/reproduce_reduced_error_model.py [--out docs/reduced_error_model] [--quick]
 
@@ -144,12 +145,12 @@ def main(argv=None) -> int:
     t2 = table2_markdown(rows, degrees)
     write_text_atomic(out / "table2.md", t2)
     rows3 = [{"training_points": s, "mean_mm": 1e3 * d.mean(), "std_mm": 1e3 * d.std(), "max_mm": 1e3 * d.max(),
-              "seed_mean_mm": PAPER_TABLE3[s][0], "seed_std_mm": PAPER_TABLE3[s][1], "seed_max_mm": PAPER_TABLE3[s][2]}
+              "paper_mean_mm": PAPER_TABLE3[s][0], "paper_std_mm": PAPER_TABLE3[s][1], "paper_max_mm": PAPER_TABLE3[s][2]}
              for s, d in sorted(study.items())]
     write_text_atomic(out / "table3.csv", csv_text(rows3))
     t3 = ["| training points | mean, mm | std, mm | max, mm | paper mean | paper std | paper max |", "|---|---|---|---|---|---|---|"]
     t3 += [f"| {r['training_points']} | {r['mean_mm']:.4f} | {r['std_mm']:.4f} | {r['max_mm']:.4f} | "
-           f"{r['seed_mean_mm']:.4f} | {r['seed_std_mm']:.4f} | {r['seed_max_mm']:.4f} |" for r in rows3]
+           f"{r['paper_mean_mm']:.4f} | {r['paper_std_mm']:.4f} | {r['paper_max_mm']:.4f} |" for r in rows3]
     write_text_atomic(out / "table3.md", "\n".join(t3) + "\n")
     figure2(distances, out / "fig2.png")
     figure3(study, out / "fig3.png")

@@ -1,4 +1,5 @@
-"""The Sweeper's experiments (M. Habibnejad Korayem and A. Nakhaei, "Design and performance tests of a mobile mechanical manipulator", Sec. 6) on a simulated Sweeper with hidden errors.
+"""The Sweeper's experiments (M. Habibnejad Korayem and A. Nakhaei, "Design and performance tests of
+a mobile mechanical manipulator", Sec. 6) on a simulated Sweeper with hidden errors.
 
 Usage::
 

@@ -1,4 +1,5 @@
-"""The statistics of the Sweeper circle and square tests (M. Habibnejad Korayem and A. Nakhaei, "Design and performance tests of a mobile mechanical manipulator", Sec. 6-4, 6-5).
+"""The statistics of the Sweeper circle and square tests (M. Habibnejad Korayem and A. Nakhaei,
+"Design and performance tests of a mobile mechanical manipulator", Sec. 6-4, 6-5).
 
 Usage::
 

@@ -1,5 +1,6 @@
-""""Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach", Fig. 8: every differential method calibrates a simulated base, then the unseen
-double square (a CCW square then a CW one, back to O; 10 trials) validates it.
+""""Calibration of wheeled mobile robots with differential drive mechanisms: an experimental
+approach", Fig. 8: every differential method calibrates a simulated base, then the unseen double
+square (a CCW square then a CW one, back to O; 10 trials) validates it.
 
 The simulator is manipcal.mobile.simulate_base (its own kinematics: motor pulses, random wheel
 slip 0.5 % per cycle, 0.5 mm / 0.5 mrad motion-capture noise); the reference is the odometry of

@@ -2,10 +2,12 @@
 
 The simulator shares nothing with the calibrator but the spec: it drives the *true* geometry
 with a commanded body twist at 1 kHz (50 substeps per 20 Hz cycle), integrates the pose with the
-exact constant-twist arc of every substep, gets wheel rates from the inverse kinematics (M. H. Korayem and T. Bani Rostam, "Design, modelling and experimental analysis of wheeled mobile robots", IFAC Mechatronic Systems, Sydney, 2004
-eq. 3-4: phi_dot_i = u_i . (v + omega z x p_i) / r_i, not the calibrator's least squares),
-adds random wheel slip, accumulates wheel angles continuously and quantises them to whole ticks,
-and adds motion-capture noise to the ground truth at the 20 Hz samples.
+exact constant-twist arc of every substep, gets wheel rates from the inverse kinematics (M. H.
+Korayem and T. Bani Rostam, "Design, modelling and experimental analysis of wheeled mobile robots",
+IFAC Mechatronic Systems, Sydney, 2004 eq. 3-4: phi_dot_i = u_i . (v + omega z x p_i) / r_i, not the
+calibrator's least squares), adds random wheel slip, accumulates wheel angles continuously and
+quantises them to whole ticks, and adds motion-capture noise to the ground truth at the 20 Hz
+samples.
 """
 from __future__ import annotations
 

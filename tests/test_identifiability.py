@@ -1,4 +1,5 @@
-"""Identifiability of the iiwa's error frames: "Reduced Error Model for Learning-based Calibration of Serial Manipulators", eq. (15) counts, eq. (10)-(12) rules."""
+"""Identifiability of the iiwa's error frames: "Reduced Error Model for Learning-based Calibration
+of Serial Manipulators", eq. (15) counts, eq. (10)-(12) rules."""
 import json
 import subprocess
 import sys

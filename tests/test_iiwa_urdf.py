@@ -1,4 +1,5 @@
-"""The iiwa 7 R800 URDF is the DH chain of the reduced-error-model paper ("Reduced Error Model for Learning-based Calibration of Serial Manipulators"; Table 1, eq. 1-2) with published inertias.
+"""The iiwa 7 R800 URDF is the DH chain of the reduced-error-model paper ("Reduced Error Model for
+Learning-based Calibration of Serial Manipulators"; Table 1, eq. 1-2) with published inertias.
 
 The DH product is computed here with plain numpy, independently of Pinocchio and of the URDF.
 The published model (IFL-CAMP/iiwa_stack, iiwa_description/urdf/iiwa7.xacro, commit
@@ -39,7 +40,8 @@ def dh_matrix(theta, d, a, alpha):
 
 
 def dh_chain(q):
-    """The reduced-error-model paper, eq. (2): the list A_1, A_1 A_2, ..., A_1 ... A_7 for one q of shape (7,)."""
+    """The reduced-error-model paper, eq. (2): the list A_1, A_1 A_2, ..., A_1 ... A_7 for one q of
+    shape (7,)."""
     poses, pose = [], np.eye(4)
     for i in range(7):
         pose = pose @ dh_matrix(q[i], D[i], A[i], ALPHA[i])

@@ -1,11 +1,14 @@
-"""End-point error statistics: "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach", eq. (18)-(22), "Localization of redundant robotic systems with wheeled mobile base: Theory and experiment", Table 4."""
+"""End-point error statistics: "Calibration of wheeled mobile robots with differential drive
+mechanisms: an experimental approach", eq. (18)-(22), "Localization of redundant robotic systems
+with wheeled mobile base: Theory and experiment", Table 4."""
 import numpy as np
 import pytest
 
 from manipcal.errors import CalibrationError
 from manipcal.mobile import metrics as M
 
-# The differential-drive paper, Table III: mean radial error before / after [mm] and the printed improvement [%].
+# The differential-drive paper, Table III: mean radial error before / after [mm] and the printed
+# improvement [%].
 TABLE_III = [
     (38.6, 4.8, 87.57), (35.3, 3.8, 89.24), (37.3, 7.1, 80.97), (43.0, 7.4, 82.79),
     (50.3, 5.6, 88.87), (47.4, 5.6, 88.19), (53.6, 6.2, 88.43), (51.1, 7.4, 85.52),

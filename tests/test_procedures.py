@@ -1,4 +1,6 @@
-"""Classic base procedures ("Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach" UMBmark and straight line, "Localization of redundant robotic systems with wheeled mobile base: Theory and experiment" omni) on simulated runs.
+"""Classic base procedures ("Calibration of wheeled mobile robots with differential drive
+mechanisms: an experimental approach" UMBmark and straight line, "Localization of redundant robotic
+systems with wheeled mobile base: Theory and experiment" omni) on simulated runs.
 
 The simulator below is the test's own: a robot whose controller believes the nominal spec
 commands each segment of a plan through the nominal rolling constraints (open loop, constant
@@ -179,9 +181,9 @@ def test_umbmark_correction_on_the_unseen_double_square():
     _, ideal = P.end_points(runs, true_diff())
     v = metrics.validate(t, before, after)
     floor = metrics.validate(t, before, ideal)        # the true parameters: only slip is left
-    # the differential-drive paper reports 73 % on its real robot; here, with only the two modelled errors hidden,
-    # the UMBmark correction must come within 5 points of what the true parameters achieve
-    # (within 10 points: E_d and E_b from 6 noisy squares carry their own scatter)
+    # the differential-drive paper reports 73 % on its real robot; here, with only the two modelled
+    # errors hidden, the UMBmark correction must come within 5 points of what the true parameters
+    # achieve (within 10 points: E_d and E_b from 6 noisy squares carry their own scatter)
     assert v.improvement_pct > 55
     assert v.improvement_pct > floor.improvement_pct - 10
 

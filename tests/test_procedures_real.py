@@ -1,10 +1,12 @@
 """The classic procedures on the real OptiOdom sessions (skipped without /work/shared).
 
 Differential: UMBmark on every ``diff/square`` session, checked on the other square sessions and
-on the ``diff/circular`` ones (paths never used to calibrate, the role of "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach", Fig. 8); the
-straight-line method on the square legs. Omni: the ``omni3/square`` runs hold k12 legs (wheels 1
-and 2 driven, wheel 3 held still) and k123 legs (sideways, all three driven) joined by ~90-degree
-on-the-spot turns -- no k13 or k23 path -- so the procedure of "Localization of redundant robotic systems with wheeled mobile base: Theory and experiment" runs on those legs and turns.
+on the ``diff/circular`` ones (paths never used to calibrate, the role of "Calibration of wheeled
+mobile robots with differential drive mechanisms: an experimental approach", Fig. 8); the
+straight-line method on the square legs. Omni: the ``omni3/square`` runs hold k12 legs (wheels 1 and
+2 driven, wheel 3 held still) and k123 legs (sideways, all three driven) joined by ~90-degree
+on-the-spot turns -- no k13 or k23 path -- so the procedure of "Localization of redundant robotic
+systems with wheeled mobile base: Theory and experiment" runs on those legs and turns.
 """
 from pathlib import Path
 

@@ -1,4 +1,5 @@
-"""The Sweeper's experiments (M. Habibnejad Korayem and A. Nakhaei, "Design and performance tests of a mobile mechanical manipulator", Sec. 6) on a simulated Sweeper with hidden errors.
+"""The Sweeper's experiments (M. Habibnejad Korayem and A. Nakhaei, "Design and performance tests of
+a mobile mechanical manipulator", Sec. 6) on a simulated Sweeper with hidden errors.
 
 The TRUE robot (the script's ``HIDDEN``): right wheel 0.4 % larger in diameter (0.6 mm), wheel
 separation 0.5 % short (0.88 mm). Noise: the script's ``NOISE`` (placement on the start mark
@@ -161,8 +162,9 @@ def test_straight_line_veers_left_and_the_pre_rotation_cancels_it():
     # 20 runs, placement heading 0.2 deg each: se of lambda ~0.05 deg; 0.2 deg is 4 se
     assert st.lambda_rad == pytest.approx(lam, abs=np.radians(0.2))
     assert st.pre_rotation_rad == -st.lambda_rad and st.pre_rotation_pulses < 0   # clockwise
-    # "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach" straight-line diameters on the end points: ratio 1.004 within the noise
-    # (0.1 % is ~3 se of lambda converted by 4 l lambda / L)
+    # "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental
+    # approach" straight-line diameters on the end points: ratio 1.004 within the noise (0.1 % is ~3
+    # se of lambda converted by 4 l lambda / L)
     assert st.line.ratio == pytest.approx(1 + eps, abs=1e-3)
     fixed = S.plan_straight(NOMINAL, correction=st.correction)
     after = S.straight_test(_sim([fixed] * 20, 12), NOMINAL)

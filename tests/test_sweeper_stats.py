@@ -1,4 +1,6 @@
-"""Statistics of the Sweeper paper (M. Habibnejad Korayem and A. Nakhaei, "Design and performance tests of a mobile mechanical manipulator"): the printed figures, the tests' behaviour, the path plans."""
+"""Statistics of the Sweeper paper (M. Habibnejad Korayem and A. Nakhaei, "Design and performance
+tests of a mobile mechanical manipulator"): the printed figures, the tests' behaviour, the path
+plans."""
 import importlib.util
 import io
 import json

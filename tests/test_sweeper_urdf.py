@@ -1,4 +1,5 @@
-"""urdf/sweeper.urdf against the seed's gripper kinematics (M. Habibnejad Korayem and A. Nakhaei, "Design and performance tests of a mobile mechanical manipulator", eq. 1-6).
+"""urdf/sweeper.urdf against the seed's gripper kinematics (M. Habibnejad Korayem and A. Nakhaei,
+"Design and performance tests of a mobile mechanical manipulator", eq. 1-6).
 
 Pinocchio 4.1 and <mimic>: ``pin.buildModelFromUrdf(path, root)`` (``mimic=False``, the default)
 turns the mimicking ``gripper1_level_joint`` into an ordinary revolute joint with its own q, so

@@ -5,9 +5,10 @@ Every effect is small and linear in its own parameters, of one of two kinds:
 * ``joint`` effects change the joint angles: ``dq(pose) = A(pose) x`` with ``A`` of shape
   (N, n_joints, n_params) (joint offsets, compliance under gravity, transmission harmonics,
   backlash);
-* ``frame`` effects add an error twist to the frame after each joint ("Reduced Error Model for Learning-based Calibration of Serial Manipulators", eq. 3-5):
-  ``e_i(pose) = G_i(pose) x`` with ``G`` of shape (N, n_joints, 6, n_params) (geometry: constant;
-  thermal growth: proportional to the temperature change).
+* ``frame`` effects add an error twist to the frame after each joint ("Reduced Error Model for
+  Learning-based Calibration of Serial Manipulators", eq. 3-5): ``e_i(pose) = G_i(pose) x`` with
+  ``G`` of shape (N, n_joints, 6, n_params) (geometry: constant; thermal growth: proportional to the
+  temperature change).
 
 Registration (tracker-from-base per station) and the tool (reflector offset) are handled by
 :mod:`manipcal.arm`, which stacks every effect into one model and one Jacobian. An effect is

@@ -1,10 +1,12 @@
-"""Per-joint error frames ("Reduced Error Model for Learning-based Calibration of Serial Manipulators", eq. 3-5) and joint offsets.
+"""Per-joint error frames ("Reduced Error Model for Learning-based Calibration of Serial
+Manipulators", eq. 3-5) and joint offsets.
 
 Error frame ``E_i`` is a twist ``e_i = (tx, ty, tz, rx, ry, rz)`` (m, rad) right-multiplied on
 the frame after joint i: with the placement convention of this project (joint i+1's origin holds
 the fixed part of DH transform A_i), the next joint's placement becomes ``placement * exp6(e_i)``,
-and the tip frame's for the last joint, so that ``A_E = prod_i A_i E_i`` (the reduced-error-model paper, eq. 4). To first
-order ``exp6(e_i)`` is the matrix of the reduced-error-model paper, eq. (3); the reduced-error-model paper, eq. (5) is the ``rotxyz`` mask.
+and the tip frame's for the last joint, so that ``A_E = prod_i A_i E_i`` (the reduced-error-model
+paper, eq. 4). To first order ``exp6(e_i)`` is the matrix of the reduced-error-model paper, eq. (3);
+the reduced-error-model paper, eq. (5) is the ``rotxyz`` mask.
 """
 from __future__ import annotations
 
@@ -28,7 +30,8 @@ def error_frame_names(n_joints: int, model: str = "full") -> list[tuple[int, int
     ----------
     n_joints : int
     model : {"rotxyz", "full"}
-        3 rotations per joint (the reduced-error-model paper, eq. 5) or all 6 components (the reduced-error-model paper, eq. 3).
+        3 rotations per joint (the reduced-error-model paper, eq. 5) or all 6 components (the
+        reduced-error-model paper, eq. 3).
     """
     if model not in _MODELS:
         raise CalibrationError(f"unknown error model {model!r}; expected one of {sorted(_MODELS)}")

@@ -5,9 +5,13 @@ joint per wheel, placed at the wheel centre ``(x_i, y_i, r_i)`` and turned by th
 rolling yaw ``psi_i`` (the wheel frame's x axis is the rolling direction, its y axis the axle,
 so a positive wheel rotation rolls forward along x).
 
-**Rolling constraints** ("Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach", eq. 1-3 and 15; "Localization of redundant robotic systems with wheeled mobile base: Theory and experiment", eq. 8; M. H. Korayem and T. Bani Rostam, "Design, modelling and experimental analysis of wheeled mobile robots", IFAC Mechatronic Systems, Sydney, 2004, eq. 3-4). For a base
-twist ``xi = (v_x, v_y, omega)`` in the base frame, the velocity of wheel i's contact point is
-``v + omega z x p_i``. No slip along the rolling direction ``u_i = (cos psi_i, sin psi_i)``::
+**Rolling constraints** ("Calibration of wheeled mobile robots with differential drive mechanisms:
+an experimental approach", eq. 1-3 and 15; "Localization of redundant robotic systems with wheeled
+mobile base: Theory and experiment", eq. 8; M. H. Korayem and T. Bani Rostam, "Design, modelling and
+experimental analysis of wheeled mobile robots", IFAC Mechatronic Systems, Sydney, 2004, eq. 3-4).
+For a base twist ``xi = (v_x, v_y, omega)`` in the base frame, the velocity of wheel i's contact
+point is ``v + omega z x p_i``. No slip along the rolling direction ``u_i = (cos psi_i, sin
+psi_i)``::
 
     [cos psi_i, sin psi_i, x_i sin psi_i - y_i cos psi_i] . xi = r_i phi_dot_i        (roll)
 
@@ -18,8 +22,9 @@ and, for a fixed (conventional) wheel only, none sideways (``n_i = (-sin psi_i, 
 An omni wheel's rollers leave the sideways velocity free, so it contributes the first row only.
 Stacking the rows gives ``A xi = W phi_dot`` with ``W = [diag(r); 0]``; odometry is the least-
 squares solution ``xi = A^+ W phi_dot = M phi_dot``. For a differential drive (right wheel at
-``y = -b/2``, left at ``+b/2``) this is exactly the differential-drive paper, eq. (1)-(3); for the three-wheel omni it
-inverts the omni-base paper, eq. (8) / the wheeled-mobile-robots paper, eq. (3)-(4). One code path for every drive type.
+``y = -b/2``, left at ``+b/2``) this is exactly the differential-drive paper, eq. (1)-(3); for the
+three-wheel omni it inverts the omni-base paper, eq. (8) / the wheeled-mobile-robots paper, eq.
+(3)-(4). One code path for every drive type.
 
 **Error parameters** (deviations from the nominal spec, all zero at nominal):
 

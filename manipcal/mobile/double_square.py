@@ -1,9 +1,10 @@
-"""Validation on an unseen path: the double square of "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach", Fig. 8 on a simulated base.
+"""Validation on an unseen path: the double square of "Calibration of wheeled mobile robots with
+differential drive mechanisms: an experimental approach", Fig. 8 on a simulated base.
 
-The differential-drive paper, Sec. 7 calibrates a robot with UMBmark and with the straight-line method, then drives
-an *unseen* path -- lines 1 to 8, a square in one direction followed by a square in the other,
-back to the start point O -- ten times and compares the mean radial end error before and after
-(eq. 18-19; 73.18 % for UMBmark, 79.62 % for the straight line on its robot).
+The differential-drive paper, Sec. 7 calibrates a robot with UMBmark and with the straight-line
+method, then drives an *unseen* path -- lines 1 to 8, a square in one direction followed by a square
+in the other, back to the start point O -- ten times and compares the mean radial end error before
+and after (eq. 18-19; 73.18 % for UMBmark, 79.62 % for the straight line on its robot).
 
 Here the robot is :mod:`manipcal.mobile.simulate_base` (its own kinematics, motor pulses,
 random wheel slip, motion-capture noise) with a TRUE spec that differs from the nominal one:
@@ -23,7 +24,8 @@ random wheel slip, motion-capture noise) with a TRUE spec that differs from the 
 
 As on the real sessions, what is validated is the odometry (the end point the robot *believes*
 it reached), not a re-planned corrected motion. ``omni`` is not run: the simulator drives a
-differential base only, and the procedure of "Localization of redundant robotic systems with wheeled mobile base: Theory and experiment" needs omni wheels.
+differential base only, and the procedure of "Localization of redundant robotic systems with wheeled
+mobile base: Theory and experiment" needs omni wheels.
 """
 from __future__ import annotations
 

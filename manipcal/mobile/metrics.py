@@ -1,8 +1,11 @@
-"""End-point error statistics of wheeled-base calibrations ("Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach", eq. 18-22, "Localization of redundant robotic systems with wheeled mobile base: Theory and experiment", Table 4).
+"""End-point error statistics of wheeled-base calibrations ("Calibration of wheeled mobile robots
+with differential drive mechanisms: an experimental approach", eq. 18-22, "Localization of redundant
+robotic systems with wheeled mobile base: Theory and experiment", Table 4).
 
-Radial error (the differential-drive paper, eq. 18, the omni-base paper, eq. 10), the mean error improvement index (the differential-drive paper
-eq. 19, the omni-base paper, eq. 11), standard deviation, skewness (the differential-drive paper, eq. 22) and kurtosis (eq. 21),
-and the two normality criteria the papers apply:
+Radial error (the differential-drive paper, eq. 18, the omni-base paper, eq. 10), the mean error
+improvement index (the differential-drive paper eq. 19, the omni-base paper, eq. 11), standard
+deviation, skewness (the differential-drive paper, eq. 22) and kurtosis (eq. 21), and the two
+normality criteria the papers apply:
 
 * the differential-drive paper (Sec. 7, Fig. 7): the kurtosis and skewness of eq. (21)-(22) both within +-2;
 * the omni-base paper (Sec. VI, Table 4, computed "using SPSS"): "Std. Error of Skewness" and "Std. Error
@@ -11,7 +14,8 @@ and the two normality criteria the papers apply:
   the bias-corrected statistic divided by its standard error (a z score) within +-2.
 
 :func:`validate` compares end points predicted before and after a calibration with the true
-ones on runs not used to calibrate (the differential-drive paper, Fig. 8-9: the double square; or other sessions).
+ones on runs not used to calibrate (the differential-drive paper, Fig. 8-9: the double square; or
+other sessions).
 """
 from __future__ import annotations
 
@@ -27,7 +31,8 @@ __all__ = [
     "skewness_se", "kurtosis_se", "ErrorStats", "error_stats", "Validation", "validate",
 ]
 
-#: Bound of both normality criteria (the differential-drive paper, Fig. 7 caption, the omni-base paper, Sec. VI).
+#: Bound of both normality criteria (the differential-drive paper, Fig. 7 caption, the omni-base
+#: paper, Sec. VI).
 NORMALITY_BOUND = 2.0
 
 
@@ -123,7 +128,8 @@ def skewness(r) -> float:
 
 
 def kurtosis(r) -> float:
-    """The differential-drive paper, eq. (21): excess kurtosis ``m4 / m2^2 - 3`` with population moments (0 for
+    """The differential-drive paper, eq. (21): excess kurtosis ``m4 / m2^2 - 3`` with population
+    moments (0 for
     constant data). ``scipy.stats.kurtosis(r, fisher=True, bias=True)``."""
     r = _vector(r, "kurtosis", 2)
     return 0.0 if np.ptp(r) == 0 else float(scipy.stats.kurtosis(r, fisher=True, bias=True))
@@ -153,7 +159,8 @@ def _spss_skew_kurt(r):
 
 @dataclass(frozen=True)
 class ErrorStats:
-    """Statistics of a group of radial errors (the differential-drive paper, Table III, the omni-base paper, Table 4).
+    """Statistics of a group of radial errors (the differential-drive paper, Table III, the
+    omni-base paper, Table 4).
 
     Attributes
     ----------
@@ -167,10 +174,10 @@ class ErrorStats:
         too small: n < 3 and n < 4).
     normal_moments : bool
         ``|skewness| <= 2 and |kurtosis| <= 2``, the differential-drive paper's criterion
-        (JSON key ``normal_moments``, formerly ``normal_seed002``).
+        (JSON key ``normal_moments``).
     normal_z_scores : bool
         ``|skewness_z| <= 2 and |kurtosis_z| <= 2`` (False when they are NaN), the omni-base
-        paper's criterion (JSON key ``normal_z_scores``, formerly ``normal_seed001``).
+        paper's criterion (JSON key ``normal_z_scores``).
     """
 
     n: int

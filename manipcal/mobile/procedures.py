@@ -1,11 +1,13 @@
 """The classic wheeled-base calibration procedures, from the end points of dedicated runs.
 
-* **UMBmark** (Borenstein & Feng; "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach", eq. 4-9): CW and CCW squares, the turn error alpha
-  and the leg curvature beta, then the wheelbase factor E_b and the diameter ratio E_d.
+* **UMBmark** (Borenstein & Feng; "Calibration of wheeled mobile robots with differential drive
+  mechanisms: an experimental approach", eq. 4-9): CW and CCW squares, the turn error alpha and the
+  leg curvature beta, then the wheelbase factor E_b and the diameter ratio E_d.
 * **Straight line** (the differential-drive paper, eq. 10-14): the deviation angle lambda, the lateral and
   longitudinal corrective factors F_lat and F_lon, the corrected Jacobians (eq. 16-17).
-* **Omni** ("Localization of redundant robotic systems with wheeled mobile base: Theory and experiment"): forward straight tests on the k12, k13, k23, k123 paths (F_lat eq. 5-7,
-  F_lon = L / L') and the 90-degree rotation test with its Jacobian (eq. 8-9).
+* **Omni** ("Localization of redundant robotic systems with wheeled mobile base: Theory and
+  experiment"): forward straight tests on the k12, k13, k23, k123 paths (F_lat eq. 5-7, F_lon = L /
+  L') and the 90-degree rotation test with its Jacobian (eq. 8-9).
 
 Every procedure returns a small frozen dataclass with its own factors *and* the corrected
 physical parameters (wheel diameters, wheelbase or centre distance) as a corrected
@@ -30,9 +32,9 @@ Conventions
   Using the odometric end rather than "the start point" keeps the method right when the
   robot's own controller does not close the square exactly.
 * Angles are counter-clockwise positive. In this frame Borenstein's relations hold as printed
-  in the differential-drive paper, eq. (6)-(7) with alpha the *under*-turn of each 90-degree corner (the robot turns
-  ``pi/2 - alpha``; consistent with eq. 8, ``E_b = (pi/2) / (pi/2 - alpha)``) and beta the
-  counter-clockwise heading change of each leg caused by unequal wheels.
+  in the differential-drive paper, eq. (6)-(7) with alpha the *under*-turn of each 90-degree corner
+  (the robot turns ``pi/2 - alpha``; consistent with eq. 8, ``E_b = (pi/2) / (pi/2 - alpha)``) and
+  beta the counter-clockwise heading change of each leg caused by unequal wheels.
 * A run's direction (CW/CCW) is the sign of its accumulated true heading change, never its
   number.
 
@@ -330,12 +332,11 @@ class UMBmarkResult:
 def umbmark(runs, spec: BaseSpec, side_m: float, *, min_turn_rad: float = 1.5 * np.pi) -> UMBmarkResult:
     """UMBmark: CW and CCW square runs -> alpha, beta, E_b, E_d, corrected diameters and wheelbase.
 
-    Implements the differential-drive paper, eq. (4)-(5) (mean end errors per direction), (6)-(7) (alpha and beta
-    from x and from y), (8) (``E_b = (pi/2) / (pi/2 - alpha)``) and Borenstein's
-    ``E_d = (R + b/2) / (R - b/2)``, ``R = (L/2) / sin(beta/2)`` in place of the misprinted
-    eq. (9). Corrected values: ``b = E_b b0``; ``D_R = 2 D_a / (1 + 1/E_d)``,
-    ``D_L = 2 D_a / (1 + E_d)`` with the nominal mean diameter ``D_a`` kept (the differential-drive paper, Sec. 3,
-    eq. A3).
+    Implements the differential-drive paper, eq. (4)-(5) (mean end errors per direction), (6)-(7)
+    (alpha and beta from x and from y), (8) (``E_b = (pi/2) / (pi/2 - alpha)``) and Borenstein's
+    ``E_d = (R + b/2) / (R - b/2)``, ``R = (L/2) / sin(beta/2)`` in place of the misprinted eq. (9).
+    Corrected values: ``b = E_b b0``; ``D_R = 2 D_a / (1 + 1/E_d)``, ``D_L = 2 D_a / (1 + E_d)``
+    with the nominal mean diameter ``D_a`` kept (the differential-drive paper, Sec. 3, eq. A3).
 
     Parameters
     ----------
@@ -552,7 +553,8 @@ def jacobian_umbmark(E_d: float, E_b: float, d_mean_m: float, wheelbase_m: float
 
 def jacobian_straight_line(F_lat: float, F_lon: float, d_left_m: float, d_right_m: float,
                            wheelbase_m: float, theta_rad: float) -> np.ndarray:
-    """The differential-drive paper, eq. (17) (= A7): the nominal eq. (15) with F_lon on both rows, F_lat on the left.
+    """The differential-drive paper, eq. (17) (= A7): the nominal eq. (15) with F_lon on both rows,
+    F_lat on the left.
 
     Returns
     -------

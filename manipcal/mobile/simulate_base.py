@@ -17,7 +17,8 @@ leg ``(N, N)``, a spot turn ``(N, -N)``, a circle ``(alpha N, N)``). For each mo
    ``floor(|N_i| u(t))`` with ``u`` the profile's progress: a stepper wheel moves in whole steps,
    ``pulses / ticks_per_rad`` radians of the TRUE spec (pulses are not lost);
 3. each wheel rolls ``r_i dphi_i (1 + slip)`` on the floor, ``slip`` a zero-mean Gaussian drawn
-   per wheel per ``cycle`` (the random, non-systematic error of M. Habibnejad Korayem and A. Nakhaei, "Design and performance tests of a mobile mechanical manipulator", Sec. 6-6-2);
+   per wheel per ``cycle`` (the random, non-systematic error of M. Habibnejad Korayem and A.
+   Nakhaei, "Design and performance tests of a mobile mechanical manipulator", Sec. 6-6-2);
 4. the axle-frame rolling constraint of two fixed wheels on one axle gives, for rolled distances
    ``ds_R``, ``ds_L`` of wheels at lateral positions ``y_R < y_L`` (axle frame),
    ``dtheta = (ds_R - ds_L) / (y_L - y_R)``, forward ``du = (ds_R y_L - ds_L y_R) / (y_L - y_R)``,

@@ -1,4 +1,5 @@
-"""The Sweeper's experiments (M. Habibnejad Korayem and A. Nakhaei, "Design and performance tests of a mobile mechanical manipulator", Sec. 6) as procedures: plan the pulses, analyse the ends.
+"""The Sweeper's experiments (M. Habibnejad Korayem and A. Nakhaei, "Design and performance tests of
+a mobile mechanical manipulator", Sec. 6) as procedures: plan the pulses, analyse the ends.
 
 Every experiment has a *plan* (whole motor pulses from the NOMINAL spec, a
 :class:`~manipcal.mobile.simulate_base.Program`) and an *analysis* of the end points of the
@@ -25,13 +26,12 @@ the Sweeper paper           plan                        analysis
 Pulses and wheel angles
 -----------------------
 The Sweeper paper's counts do not follow its own eq. (14) (r = 75 mm, 4:1, 1.8 deg: 0.589 mm per pulse,
-2207 pulses for 1300 mm; the Sweeper paper commands 8535). We take the Sweeper paper's straight-line count as the
-calibration of the pulse: :func:`pulse_spec` with ``mapping="paper"`` sets
+2207 pulses for 1300 mm; the Sweeper paper commands 8535). We take the Sweeper paper's straight-line
+count as the calibration of the pulse: :func:`pulse_spec` with ``mapping="paper"`` sets
 ``ticks_per_rad = 8535 / (1.3 m / r)`` = 492.4 pulses per wheel radian, 0.1523 mm of travel per
-pulse. It is 3.87 times eq. (14): 3094 pulses per wheel turn, close to quarter-stepping (3200;
-or half steps with r = 75 mm read as a diameter) on a rolling radius 3.4 % above 75 mm (the
-elastic band of Sec. 6-6-1). ``mapping="eq14"`` keeps the spec's own full-step
-``ticks_per_rad`` (127.3).
+pulse. It is 3.87 times eq. (14): 3094 pulses per wheel turn, close to quarter-stepping (3200; or
+half steps with r = 75 mm read as a diameter) on a rolling radius 3.4 % above 75 mm (the elastic
+band of Sec. 6-6-1). ``mapping="eq14"`` keeps the spec's own full-step ``ticks_per_rad`` (127.3).
 
 The Sweeper paper's turn count cannot be made consistent with l = 88 mm: a spot turn rolls each wheel
 ``2 pi l`` = 553 mm, 3630 pulses at 0.1523 mm; the Sweeper paper's 7600 "in each wheel" would need
@@ -122,8 +122,9 @@ def pulse_spec(spec: BaseSpec, mapping: str = "paper") -> BaseSpec:
     spec : BaseSpec
         Nominal Sweeper (``mobile/robots/sweeper.toml``).
     mapping : {"paper", "eq14"}
-        (``"seed"`` is an old spelling of ``"paper"``.) ``"paper"``: ``ticks_per_rad = PAPER_STRAIGHT_PULSES r / PAPER_STRAIGHT_LENGTH_M`` with r the
-        mean nominal wheel radius (8535 pulses roll 1300 mm); ``"eq14"``: the spec unchanged.
+        (``"seed"`` is an old spelling of ``"paper"``.) ``"paper"``: ``ticks_per_rad =
+        PAPER_STRAIGHT_PULSES r / PAPER_STRAIGHT_LENGTH_M`` with r the mean nominal wheel radius
+        (8535 pulses roll 1300 mm); ``"eq14"``: the spec unchanged.
 
     Returns
     -------
@@ -576,8 +577,9 @@ class StraightTest:
     pre_rotation_pulses : int
         Pulses per wheel of that spot turn (sign: right wheel, CCW positive).
     line : procedures.StraightLineResult or None
-        Diameters by the straight-line method of "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach" on the end points (None when the runs are
-        pre-rotated, which that method does not model).
+        Diameters by the straight-line method of "Calibration of wheeled mobile robots with
+        differential drive mechanisms: an experimental approach" on the end points (None when the
+        runs are pre-rotated, which that method does not model).
     correction : Correction
     """
 

@@ -1,4 +1,5 @@
-"""The Sweeper mobile manipulator of M. Habibnejad Korayem and A. Nakhaei, "Design and performance tests of a mobile mechanical manipulator": gripper kinematics, path plans and trial statistics.
+"""The Sweeper mobile manipulator of M. Habibnejad Korayem and A. Nakhaei, "Design and performance
+tests of a mobile mechanical manipulator": gripper kinematics, path plans and trial statistics.
 
 The Sweeper paper (Korayem & Nakhaei, "Design and performance tests of a mobile mechanical manipulator")
 describes a differential base with a one-degree-of-freedom parallelogram arm. This module holds

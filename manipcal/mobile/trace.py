@@ -406,11 +406,12 @@ def summarise_errors(errors: list[dict]) -> dict:
 METHODS = ("trace", "umbmark", "straight", "omni")
 
 #: Which lambda the straight-line method's diameter equations use (``procedures.straight_line``).
-#: The OptiOdom robot steers on its odometry, so a leg is not an arc and the chord angle of "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach"
-#: (``"chord"``) is biased alike on every leg: on diff/square 230620202317 it gives
-#: D_R / D_L = 1.0056 against UMBmark's 0.9991 and makes the June squares worse (-148 / +21 /
-#: -139 %); half the true heading change of the leg (``"heading"``) holds for any wheel-rate
-#: profile and gives 0.9990 and +76.5 / +92.3 / +79.2 % on 230620202042 / 144 / 258.
+#: The OptiOdom robot steers on its odometry, so a leg is not an arc and the chord angle of
+#: "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental
+#: approach" (``"chord"``) is biased alike on every leg: on diff/square 230620202317 it gives D_R /
+#: D_L = 1.0056 against UMBmark's 0.9991 and makes the June squares worse (-148 / +21 / -139 %);
+#: half the true heading change of the leg (``"heading"``) holds for any wheel-rate profile and
+#: gives 0.9990 and +76.5 / +92.3 / +79.2 % on 230620202042 / 144 / 258.
 STRAIGHT_DEVIATION = "heading"
 STRAIGHT_WHY = ("legs are not arcs (the robot steers on its odometry), so the chord angle of \"Calibration of "
                 "wheeled mobile robots with differential drive mechanisms\" is biased; half the true heading "
@@ -531,12 +532,13 @@ def validate(cal_spec: B.BaseSpec, session, nominal: B.BaseSpec | None = None, *
              cal_nominal: B.BaseSpec | None = None) -> dict:
     """End-point error and path RMS of a session's runs, nominal (its own metadata) vs calibrated.
 
-    The end-point error of a run is the radial error of the differential-drive paper, eq. (18) ("Localization of redundant robotic systems with wheeled mobile base: Theory and experiment", eq. 10) of
-    the odometry started at :func:`start_pose`; ``improvement_pct`` is the mean error
-    improvement index of eq. (19) (the omni-base paper, eq. 11) with its paired bootstrap interval over
-    runs (:func:`manipcal.mobile.metrics.improvement_interval`); ``stats_before`` /
-    ``stats_after`` hold the std, skewness (eq. 22), kurtosis (eq. 21) and both normality
-    criteria (:func:`manipcal.mobile.metrics.error_stats`) of the per-run radial errors.
+    The end-point error of a run is the radial error of the differential-drive paper, eq. (18)
+    ("Localization of redundant robotic systems with wheeled mobile base: Theory and experiment",
+    eq. 10) of the odometry started at :func:`start_pose`; ``improvement_pct`` is the mean error
+    improvement index of eq. (19) (the omni-base paper, eq. 11) with its paired bootstrap interval
+    over runs (:func:`manipcal.mobile.metrics.improvement_interval`); ``stats_before`` /
+    ``stats_after`` hold the std, skewness (eq. 22), kurtosis (eq. 21) and both normality criteria
+    (:func:`manipcal.mobile.metrics.error_stats`) of the per-run radial errors.
 
     Two *before* baselines answer two questions. The session's own metadata: how much better
     is the odometry than what the robot ran with that day. ``cal_nominal`` (the nominal of the

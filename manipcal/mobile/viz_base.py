@@ -5,9 +5,10 @@
   along the first run (ground truth) next to its two odometry estimates; a static page with
   ``html_path``.
 * :func:`plot_base_paths`: the same paths in a PNG (CW and CCW runs side by side).
-* :func:`plot_end_points`: the UMBmark end-point scatter ("Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach", eq. 4-5, Borenstein's
-  figure): per run the end error ``truth - odometry`` in the run's start frame, before and after,
-  with the CW and CCW centroids and ``E_max,syst = max(|c_cw|, |c_ccw|)``.
+* :func:`plot_end_points`: the UMBmark end-point scatter ("Calibration of wheeled mobile robots with
+  differential drive mechanisms: an experimental approach", eq. 4-5, Borenstein's figure): per run
+  the end error ``truth - odometry`` in the run's start frame, before and after, with the CW and CCW
+  centroids and ``E_max,syst = max(|c_cw|, |c_ccw|)``.
 
 The calibration is read from the JSON of ``scripts/calibrate_base.py --json`` with
 :func:`calibrated_spec_from_json` (an adapter: that format carries the calibrated diameters and
