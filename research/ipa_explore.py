@@ -28,6 +28,7 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from manipcal.ipa import SERIES_FILES, read_ipa_measurements
+from manipcal.so3 import closest_rotation
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_DATA = HERE.parents[0] / ".." / "shared" / "data" / "ipa-robot-accuracy"
@@ -57,13 +58,6 @@ class NominalUR10:
         return out
 
 
-def project_to_rotation(M: np.ndarray) -> np.ndarray:
-    """Closest rotation to M ("Reduced Error Model for Learning-based Calibration of Serial
-    Manipulators", eq. 13-14, with the det(U V^T) correction in place of its sign(det(S)))."""
-    U, _, Vt = np.linalg.svd(M)
-    return U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
-
-
 def angle_deg(R: np.ndarray) -> np.ndarray:
     """Rotation angle of (n, 3, 3) matrices, degrees."""
     c = (np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0
@@ -76,8 +70,8 @@ def two_sided_fit(R_left: np.ndarray, R_meas: np.ndarray, n_sweeps: int = 50):
     best = None
     for B in Rotation.create_group("O").as_matrix():
         for _ in range(n_sweeps):
-            A = project_to_rotation(np.einsum("nij,nkj->ik", R_meas, R_left @ B))
-            B = project_to_rotation(np.einsum("nji,njk->ik", A @ R_left, R_meas))
+            A = closest_rotation(np.einsum("nij,nkj->ik", R_meas, R_left @ B))
+            B = closest_rotation(np.einsum("nji,njk->ik", A @ R_left, R_meas))
         res = angle_deg(np.swapaxes(A @ R_left @ B, 1, 2) @ R_meas)
         if best is None or np.mean(res**2) < np.mean(best[2] ** 2):
             best = (A, B, res)
@@ -123,7 +117,7 @@ def fit_registration(T_fk: np.ndarray, p_meas: np.ndarray, p0_tool0=(0.0, 0.0, 0
     # Start: Kabsch on the nominal probe points with the README's ~109 mm along tool0 z.
     a = T_fk[:, :3, :3] @ p0 + T_fk[:, :3, 3]
     ca, cb = a.mean(0), p_meas.mean(0)
-    R0 = project_to_rotation((p_meas - cb).T @ (a - ca))
+    R0 = closest_rotation((p_meas - cb).T @ (a - ca))
     x0 = np.r_[Rotation.from_matrix(R0).as_rotvec(), cb - R0 @ ca, p0]
 
     n_x = 9 if fit_probe else 6
@@ -222,7 +216,7 @@ def print_trafos(root: Path) -> None:
     print("\n== Trafo_TM_F_init*.txt")
     for f in sorted(root.glob("Series_*/Trafo_TM_F_init*.txt")):
         M = np.loadtxt(f)
-        rv = np.rad2deg(Rotation.from_matrix(project_to_rotation(M[:3, :3])).as_rotvec())
+        rv = np.rad2deg(Rotation.from_matrix(closest_rotation(M[:3, :3])).as_rotvec())
         print(f"  {f.parent.name}/{f.name}: translation {np.round(M[:3, 3], 5)} (mm), rotation "
               f"vector {np.round(rv, 3)} deg, orthogonality error "
               f"{np.abs(M[:3, :3] @ M[:3, :3].T - np.eye(3)).max():.1e}")
@@ -332,7 +326,7 @@ def main(argv=None) -> int:
 
     print("\n== Probe orientation with the C registration: R_meas = base_in_tracker R_fk R_probe")
     R_meas_c = Rotation.from_euler("XYZ", meas["C"].probe_euler_in_tracker).as_matrix()
-    R_probe = project_to_rotation(np.einsum("nji,njk->ik", Rc @ T_fk["C"][:, :3, :3], R_meas_c))
+    R_probe = closest_rotation(np.einsum("nji,njk->ik", Rc @ T_fk["C"][:, :3, :3], R_meas_c))
     print(f"  R_probe_in_tool0 (fitted on C) rotvec "
           f"{np.round(np.rad2deg(Rotation.from_matrix(R_probe).as_rotvec()), 3)} deg")
     for k in ("C", "B"):
