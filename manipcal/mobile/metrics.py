@@ -19,6 +19,7 @@ other sessions).
 """
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +31,9 @@ __all__ = [
     "radial_error", "improvement_index", "improvement_interval", "skewness", "kurtosis",
     "skewness_se", "kurtosis_se", "ErrorStats", "error_stats", "Validation", "validate",
 ]
+
+#: scipy >= 1.15 takes the bootstrap's generator as ``rng`` (SPEC 7), older ones as ``random_state``.
+_BOOTSTRAP_RNG = "rng" if "rng" in inspect.signature(scipy.stats.bootstrap).parameters else "random_state"
 
 #: Bound of both normality criteria (the differential-drive paper, Fig. 7 caption, the omni-base
 #: paper, Sec. VI).
@@ -114,7 +118,8 @@ def improvement_interval(before, after, *, level: float = 0.95, n_boot: int = 40
         return 100.0 * (1.0 - aa.mean(axis=axis) / bb.mean(axis=axis))
 
     res = scipy.stats.bootstrap((b, a), index, n_resamples=int(n_boot), paired=True, vectorized=True,
-                                confidence_level=level, method="percentile", rng=np.random.default_rng(seed))
+                                confidence_level=level, method="percentile",
+                                **{_BOOTSTRAP_RNG: np.random.default_rng(seed)})
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
