@@ -28,7 +28,7 @@ def test_closed_form_constraints_equal_pinocchio_jacobians(spec):
     np.testing.assert_allclose(W, W_pin, atol=1e-12)
 
 
-def test_differential_is_seed002_eq1_to_3():
+def test_differential_is_eq1_to_3_of_the_differential_drive_paper():
     spec = B.load_spec(ROBOTS / "optiodom_diff.toml")
     M = B.odometry_matrix(spec, np.zeros(len(B.param_space(spec))))
     r, b = 0.042, 0.2

@@ -27,7 +27,7 @@ def test_radial_error_eq18():
 
 
 @pytest.mark.parametrize("before, after, printed", TABLE_III)
-def test_improvement_index_reproduces_seed002_table3(before, after, printed):
+def test_improvement_index_reproduces_differential_drive_paper_table3(before, after, printed):
     # The means are printed to 0.1 mm: rounding each by up to 0.05 mm moves the index
     # 100 (1 - AF / BF) by at most 100 (0.05 / BF + 0.05 AF / BF^2), below 0.2 points.
     bound = 100 * (0.05 / before + 0.05 * after / before ** 2)
@@ -35,7 +35,7 @@ def test_improvement_index_reproduces_seed002_table3(before, after, printed):
 
 
 @pytest.mark.parametrize("path", sorted(TABLE_4))
-def test_improvement_index_reproduces_seed001_table4(path):
+def test_improvement_index_reproduces_omni_base_paper_table4(path):
     before, after, printed = TABLE_4[path]
     # means printed to 0.01 mm, improvements to 0.01 %: rounding alone, < 0.02 points
     bound = 100 * (0.005 / before + 0.005 * after / before ** 2) + 0.005

@@ -135,7 +135,7 @@ def test_umbmark_with_noise_tolerance_from_the_scatter():
     assert abs(res.E_b - TRUE_B / 0.2) < tol_b
 
 
-def test_seed002_eq9_as_printed_is_wrong_and_borenstein_is_right():
+def test_differential_drive_paper_eq9_as_printed_is_wrong_and_borenstein_is_right():
     """The differential-drive paper, eq. (9) adds D L (an area) to l sin(beta/2) (a length)."""
     res = P.umbmark(umbmark_runs(n=1), diff_spec(), 1.0)
     D, L, l = 0.084, 1.0, 0.2
@@ -369,7 +369,7 @@ TABLE_I = {1: (5.0, 10.5, 48), 2: (3.5, 6.1, 48), 3: (5.5, 8.6, 60), 4: (1.3, 9.
 
 
 @pytest.mark.parametrize("robot", sorted(TABLE_I))
-def test_seed002_robot_specs(robot):
+def test_differential_drive_paper_robot_specs(robot):
     (path,) = ROBOTS.glob(f"seed002_robot{robot}_*.toml")
     spec = load_spec(path)
     r_cm, b_cm, enc = TABLE_I[robot]
@@ -380,7 +380,7 @@ def test_seed002_robot_specs(robot):
     assert spec.wheels[right].name == "right" and spec.wheels[left].name == "left"
 
 
-def test_seed001_omni_spec_follows_eq8():
+def test_omni_base_paper_spec_follows_eq8():
     spec = load_spec(ROBOTS / "seed001_omni3.toml")
     l, r = 0.16, 0.07
     A, W = constraint_matrices(spec, np.zeros(len(param_space(spec))))
