@@ -127,7 +127,7 @@ class Table:
 
 
 def read_table(path, *, header: bool = True, delimiter: str | None = None, decimal_comma: bool | None = None,
-               strict_decimal: bool = False, comment: str | None = None, n_columns: int | None = None, ragged: bool = False,
+               strict_decimal: bool = False, comment: str | None = None, ragged: bool = False,
                expected: str = "a header row", min_rows: int = 1) -> Table:
     """Read a CSV file into a :class:`Table`.
 
@@ -145,10 +145,9 @@ def read_table(path, *, header: bool = True, delimiter: str | None = None, decim
         See :class:`Table`.
     comment : str, optional
         Lines starting with it (after blanks) are skipped, like blank lines.
-    n_columns : int, optional
-        Cells per record when there is no header (trailing empty cells dropped first).
     ragged : bool
-        Records may have any number of cells (no check against the header or ``n_columns``).
+        Records may have any number of cells (no check against the header). A file without a
+        header is always ragged: its caller checks the cells (trailing empty cells are dropped).
     expected : str
         What the file should hold, for the message of an empty file.
     min_rows : int
@@ -209,11 +208,9 @@ def read_table(path, *, header: bool = True, delimiter: str | None = None, decim
         if names is None:
             while record and not record[-1].strip():
                 record = record[:-1]
-        if not ragged:
-            want = len(names) if names is not None else n_columns
-            if want is not None and len(record) != want:
-                what = f"the header has {want}" if names is not None else f"expected {want}"
-                raise table.error(r, None, f"{len(record)} cells, {what} (separator {delimiter!r})")
+        if not ragged and names is not None and len(record) != len(names):
+            raise table.error(r, None, f"{len(record)} cells, the header has {len(names)} "
+                                       f"(separator {delimiter!r})")
         table.cells.append(record)
         table.rows.append(r)
     if len(table.cells) < min_rows:
