@@ -1,4 +1,4 @@
-"""``python -m manipcal``: calibrate, predict, identifiability, simulate, inspect.
+"""``python -m manipcal``: calibrate, predict, compensate, identifiability, simulate, inspect.
 
 Thin: parse, call the library, print. Errors in the input print one clear line and exit 2; the
 library's warnings (:class:`manipcal.errors.CalibrationWarning`) print as ``warning: ...`` lines.
@@ -144,16 +144,107 @@ def cmd_predict(args) -> int:
     no_column = np.all(data.station == "0") and "0" not in cal.model.stations
     station = None if no_column or args.frame == "base" else data.station
     p = cal.predict(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
+    u = None
+    if args.uncertainty:  # the radius holding the measured point with 95 % probability
+        u = cal.u95(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
     out = Path(args.out)
     if out.exists() and out.resolve() == Path(args.poses).resolve():
         raise SystemExit(f"{out}: this is the input file; manipcal never overwrites an input")
     with atomic_path(out) as tmp:
         with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write("x,y,z\n")
-            for row in p * 1e3:
-                fh.write(",".join(repr(float(v)) for v in row) + "\n")
+            fh.write("x,y,z" + (",u95_mm" if u is not None else "") + "\n")
+            for k, row in enumerate(p * 1e3):
+                cells = [repr(float(v)) for v in row] + ([] if u is None else [repr(float(u[k] * 1e3))])
+                fh.write(",".join(cells) + "\n")
     print(f"wrote {len(p)} predictions ({args.frame} frame, mm) to {out}")
     _check_coverage(cal, data, out)
+    return 0
+
+
+def _fixed_joints(items, n_joints: int | None = None) -> dict[int, float]:
+    """``--fix J=V`` options -> {joint (1-based): value [rad]}."""
+    from .errors import CalibrationError
+
+    out = {}
+    flat = [i for item in items or [] for i in ([item] if isinstance(item, str) else item)]
+    for item in flat:
+        j, sep, v = item.partition("=")
+        try:
+            joint, value = int(j), float(v)
+        except ValueError:
+            joint = None
+        if not sep or joint is None or (n_joints is not None and not 1 <= joint <= n_joints):
+            raise CalibrationError(f"--fix {item!r}: expected JOINT=VALUE with JOINT in 1.."
+                                   f"{n_joints or 'n'} and VALUE in rad, e.g. 3=0")
+        out[joint] = value
+    return out
+
+
+def cmd_compensate(args) -> int:
+    from types import SimpleNamespace
+
+    from .calibration import load_calibration
+    from .compensate import cartesian_targets
+    from .errors import CalibrationError
+    from .io import write_csv_atomic
+    from .tracker import euler_xyz_deg_from_rotation, read_targets_csv
+
+    cal = load_calibration(args.calibration)
+    robot = cal.model.robot
+    n = robot.n_joints
+    fixed = _fixed_joints(args.fix, n)
+    tcp = None
+    if args.tcp is not None:
+        try:
+            tcp = np.array([float(v) for v in args.tcp.split(",")]) * 1e-3
+        except ValueError:
+            tcp = np.zeros(0)
+        if tcp.shape != (3,):
+            raise CalibrationError(f"--tcp {args.tcp!r}: expected X,Y,Z [mm] in the tip frame")
+    out = Path(args.out)
+    if out.exists() and out.resolve() == Path(args.targets).resolve():
+        raise CalibrationError(f"{out}: this is the input file; manipcal never overwrites an input")
+    data = read_targets_csv(args.targets, n, robot.lower, robot.upper, limit_tol=args.limit_tolerance,
+                            joint_types=robot.joint_types())
+    if args.station is not None:
+        station = args.station
+    else:   # no station column (read as "0") on a calibration without a station "0": its first
+        no_column = np.all(data.station == "0") and "0" not in cal.model.stations
+        station = None if no_column else data.station
+    comp = cal.compensate(data.p, data.q, rotation=data.rot, station=None if args.frame == "base" else station,
+                          frame=args.frame, temp_c=data.temp_c, direction=data.direction, fixed=fixed,
+                          tolerance_m=args.tolerance_mm * 1e-3)
+    header, cols = [], []
+    if args.mode == "cartesian":
+        p_nom, R_nom = cartesian_targets(cal, comp.q, tcp)
+        header += ["x", "y", "z", "rx", "ry", "rz"]
+        cols += [p_nom * 1e3, euler_xyz_deg_from_rotation(R_nom)]
+    header += [f"q{j}" for j in range(1, n + 1)] + [f"dq{j}" for j in range(1, n + 1)] + ["residual_mm"]
+    dq = comp.dq if comp.dq is not None else np.full((data.n, n), np.nan)
+    cols += [comp.q, dq, comp.residual_m[:, None] * 1e3]
+    if comp.residual_rad is not None:
+        header.append("residual_deg")
+        cols.append(np.degrees(comp.residual_rad)[:, None])
+    table = np.hstack(cols)
+    limits = [";".join(str(j + 1) for j in np.flatnonzero(row)) for row in comp.at_limit]
+    rows = [[("" if np.isnan(v) else repr(float(v))) for v in values] + [st, lim]
+            for values, st, lim in zip(table, comp.status, limits)]
+    write_csv_atomic(out, header + ["status", "limit_joints"], rows)
+    counts = {k: int(np.sum(comp.status == k)) for k in ("ok", "limit", "unreachable")}
+    what = ("Cartesian targets for the controller's nominal model (robot base frame, mm / deg XYZ), "
+            "with the joint commands") if args.mode == "cartesian" else "joint commands"
+    print(f"wrote {data.n} {what} to {out}: {counts['ok']} ok, {counts['limit']} limit, "
+          f"{counts['unreachable']} unreachable (tolerance {args.tolerance_mm:g} mm; the residual is the "
+          f"calibrated model's prediction)")
+    if comp.dq is not None:
+        moved = np.abs(comp.dq).max(axis=1)
+        print(f"change from the given commands: median {np.degrees(np.median(moved)):.4f} deg, "
+              f"max {np.degrees(moved.max()):.4f} deg (largest joint change per target)")
+    bad = np.flatnonzero(~comp.ok)
+    if len(bad):
+        shown = ", ".join(f"row {data.rows[k]} ({comp.status[k]}, {comp.residual_m[k] * 1e3:.3f} mm)" for k in bad[:10])
+        print(f"warning: {len(bad)} target(s) not reached: {shown}" + (" ..." if len(bad) > 10 else ""))
+    _check_coverage(cal, SimpleNamespace(q=comp.q, temp_c=data.temp_c, rows=data.rows, source=data.source), out)
     return 0
 
 
@@ -201,10 +292,7 @@ def cmd_simulate(args) -> int:
         name, _, rest = item.partition("@")
         j, _, v = rest.partition("=")
         kw.setdefault(name, {})[int(j)] = float(v)
-    q_fixed = {}
-    for item in args.fix or []:
-        j, _, v = item.partition("=")
-        q_fixed[int(j)] = float(v)
+    q_fixed = _fixed_joints(args.fix, robot.n_joints)
     if args.harmonics:
         kw["harmonics"] = tuple(int(h) for h in args.harmonics.split(","))
     spec = SimSpec(n_poses=args.poses, seed=args.seed, q_fixed=q_fixed,
@@ -217,6 +305,47 @@ def cmd_simulate(args) -> int:
     write_tracker_csv(args.out, data, extra=extra)
     print(f"wrote {args.poses} simulated poses of {args.urdf} to {args.out} "
           f"(noise-free positions in x_true, y_true, z_true)")
+    return 0
+
+
+def cmd_plan(args) -> int:
+    from .errors import CalibrationError
+    from .plan import make_plan, write_plan
+    from .robot import load_robot
+    from .tracker import read_joint_csv
+
+    robot = load_robot(args.urdf, args.tip)
+    fixed = {}
+    for item in args.fix or []:
+        j, _, v = item.partition("=")
+        try:
+            fixed[int(j)] = float(v)
+        except ValueError:
+            raise CalibrationError(f"--fix {item!r}: expected JOINT=VALUE, e.g. 3=0") from None
+    q_from = None
+    if args.from_csv:
+        q_from = read_joint_csv(args.from_csv, robot.n_joints, robot.lower, robot.upper,
+                                joint_types=robot.joint_types()).q
+    out = Path(args.out)
+    if args.from_csv and out.exists() and out.resolve() == Path(args.from_csv).resolve():
+        raise CalibrationError(f"{out}: this is the --from file; manipcal never overwrites an input")
+    plan = make_plan(robot, args.poses, effects=args.effects, fixed=fixed, q_from=q_from,
+                     candidates=args.candidates, seed=args.seed, margin_deg=args.margin_deg,
+                     criterion=args.criterion, noise_m=args.noise_mm * 1e-3, floor_z=args.floor_z,
+                     srdf=args.srdf, progress=_progress(time.perf_counter()))
+    side = write_plan(plan, out, robot)
+    s, pr = plan.summary, plan.summary["predicted"]
+    print(f"wrote {len(plan.q)} poses to {out} (measuring order, joint path {s['path_length_rad']:.1f} rad) "
+          f"and {side}")
+    print(f"criterion {s['criterion']['key']}: {s['criterion']['value']:.4g} {s['criterion']['unit']}; "
+          f"{s['n_parameters']} parameters ({', '.join(s['effects'])}, registration, tool)")
+    print(f"predicted held-out RMS error: plan {pr['plan_heldout_rms_mm']:.4f} mm, {len(plan.q)} random poses "
+          f"{pr['random_heldout_rms_mm']:.4f} mm (noise alone {pr['noise_floor_rms_mm']:.4f} mm)"
+          + ("" if s["from_only_heldout_rms_mm"] is None
+             else f"; the {s['n_from']} measured poses alone {s['from_only_heldout_rms_mm']:.4f} mm"))
+    worst = sorted(s["std"], key=lambda r: -r["plan"] / r["prior"])[:5]
+    print("least determined (std plan / random, prior): " + "; ".join(
+        f"{r['name']} {r['plan']:.3g} / {r['random']:.3g} ({r['prior']:.3g}) {r['unit']}" for r in worst))
     return 0
 
 
@@ -279,8 +408,35 @@ def build_parser() -> argparse.ArgumentParser:
                    help="predictions CSV (x, y, z mm); beside it OUT_STEM.outside.csv lists the rows outside "
                         "the ranges the calibration was fitted on (row, driver, value, fitted range)")
     p.add_argument("--frame", choices=("tracker", "base"), default="tracker")
+    p.add_argument("--uncertainty", action="store_true",
+                   help="add u95_mm: the radius [mm] that holds the measured point with 95 %% probability")
     p.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
     p.set_defaults(func=cmd_predict)
+
+    m = sub.add_parser("compensate", help="joint commands that put the tool on targets, with a calibration")
+    m.add_argument("calibration")
+    m.add_argument("targets", help="CSV: x, y, z [mm]; optional rx, ry, rz [deg] (full-pose targets: the probe "
+                                   "frame, or the tip frame of a calibration without orientations), q1..qN [rad] "
+                                   "(the nominal command to stay near), station, temp_c, dir1..dirN")
+    m.add_argument("--out", required=True,
+                   help="commands CSV: q1..qN [rad], dq1..dqN (change from the given command), residual_mm "
+                        "(the calibrated model's), status (ok, limit, unreachable), limit_joints")
+    m.add_argument("--frame", choices=("tracker", "base"), default="tracker", help="frame of the targets")
+    m.add_argument("--fix", action="append", nargs="+", metavar="J=V",
+                   help="hold joints: JOINT=VALUE [rad], e.g. --fix 3=0 5=0.1 (repeatable)")
+    m.add_argument("--station", default=None,
+                   help="tracker station of every target (default: the station column, else the first)")
+    m.add_argument("--tolerance-mm", type=float, default=1e-3,
+                   help="residual below which a target is ok [mm] (default 0.001)")
+    m.add_argument("--mode", choices=("joint", "cartesian"), default="joint",
+                   help="cartesian: also write x, y, z [mm], rx, ry, rz [deg] to send a controller that runs its "
+                        "own nominal model (the nominal forward kinematics of the compensated joints, robot base "
+                        "frame)")
+    m.add_argument("--tcp", default=None,
+                   help="cartesian mode: the controller's TCP in the tip frame, X,Y,Z [mm] (default: the "
+                        "calibrated tool point)")
+    m.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
+    m.set_defaults(func=cmd_compensate)
 
     i = sub.add_parser("identifiability", help="identifiable error-frame parameters")
     i.add_argument("data", nargs="?", default=None, help="tracker CSV (default: 200 random configurations)")
@@ -306,9 +462,33 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True)
     s.set_defaults(func=cmd_simulate)
 
+    pl = sub.add_parser("plan", help="plan the poses to measure (optimal, collision-free, ordered)")
+    pl.add_argument("--urdf", default="iiwa7", help="URDF path or robot name, as for calibrate")
+    pl.add_argument("--tip", default=None)
+    pl.add_argument("--poses", type=int, required=True, help="number of poses to plan")
+    pl.add_argument("--out", default="poses.csv", help="poses CSV (q1..qN [rad or m]); OUT_STEM.json beside it")
+    pl.add_argument("--effects", default=None,
+                    help="effects to plan for, as calibrate --effects (default: geometry + compliance of every "
+                         "joint that carries gravity)")
+    pl.add_argument("--fix", action="append", help="hold a joint: JOINT=VALUE [rad], e.g. 3=0")
+    pl.add_argument("--from", dest="from_csv", default=None,
+                    help="CSV of poses already measured (q1..qN): the plan adds to them")
+    pl.add_argument("--candidates", type=int, default=6000, help="feasible random candidates to choose from")
+    pl.add_argument("--seed", type=int, default=0)
+    pl.add_argument("--margin-deg", type=float, default=5.0, help="margin from revolute joints' limits [deg]")
+    pl.add_argument("--criterion", choices=("L", "I", "D"), default="L",
+                    help="L: predicted held-out error with each pose left out in turn (default); I: predicted "
+                         "held-out error; D: log det of the information")
+    pl.add_argument("--noise-mm", type=float, default=0.01, help="tracker noise per axis [mm]")
+    pl.add_argument("--floor-z", type=float, default=0.0, help="the tip stays above this height [m] of the base")
+    pl.add_argument("--srdf", default=None, help="SRDF of disabled collision pairs (default: the robot's own)")
+    pl.set_defaults(func=cmd_plan)
+
     v = sub.add_parser("inspect", help="3-D view of a calibration (meshcat)")
     v.add_argument("dir")
     v.add_argument("--html", default=None, help="write a self-contained static page instead of serving")
+    v.add_argument("--colour-by", choices=("error", "u95"), default="error",
+                   help="u95: colour the calibrated errors and the measured points by u95_mm of predictions.csv")
     v.set_defaults(func=cmd_inspect)
     return ap
 
