@@ -338,7 +338,7 @@ def _read_joints(table: Table, q_cols, lower, upper, limit_tol, joint_types=None
 
 
 
-def _rotation_header(table: _Table) -> bool:
+def _rotation_header(table: Table) -> bool:
     """True when the file has rx, ry and rz; an error when it has only some."""
     has_rot = [c in table.col for c in _ROT]
     if any(has_rot) and not all(has_rot):
@@ -348,7 +348,7 @@ def _rotation_header(table: _Table) -> bool:
     return all(has_rot)
 
 
-def _direction_header(table: _Table, n_joints: int) -> bool:
+def _direction_header(table: Table, n_joints: int) -> bool:
     """True when the file has dir1..dirN; an error when it has some, or more."""
     dir_idx = sorted(int(m.group(1)) for m in map(_DIR_RE.match, table.header) if m)
     if dir_idx and dir_idx != list(range(1, n_joints + 1)):
@@ -364,19 +364,19 @@ def _direction_header(table: _Table, n_joints: int) -> bool:
     return bool(dir_idx)
 
 
-def _station_and_temperature(table: _Table) -> tuple[np.ndarray, np.ndarray | None]:
+def _station_and_temperature(table: Table) -> tuple[np.ndarray, np.ndarray | None]:
     station = (table.text("station", "a station name") if "station" in table.col
                else np.full(len(table.rows), "0"))
     temp_c = table.numbers("temp_c", "a temperature in deg C") if "temp_c" in table.col else None
     return station, temp_c
 
 
-def _rotations(table: _Table) -> np.ndarray:
+def _rotations(table: Table) -> np.ndarray:
     """(N, 3, 3) from the rx, ry, rz columns [deg, intrinsic XYZ]."""
     return rotation_from_euler_xyz_deg(*[table.numbers(c, "an angle in deg") for c in _ROT])
 
 
-def _directions(table: _Table, n_joints: int) -> np.ndarray:
+def _directions(table: Table, n_joints: int) -> np.ndarray:
     """(N, n) approach directions from dir1..dirN, each +1, -1 or 0."""
     direction = np.empty((len(table.rows), n_joints))
     for j in range(n_joints):
