@@ -367,3 +367,15 @@ def load_calibration(path) -> Calibration:
         unc = {"sigma_m": float(u["sigma_m"]), "free": np.array([names.index(nm) for nm in u["free"]], dtype=int),
                "factor": factor, **{k: u[k] for k in ("sigma_fit_m", "sigma_cv_m") if k in u}}
     return Calibration(model, x, std, d.get("info", {}), learned, d.get("coverage"), unc)
+
+
+def predicted_points(model: ArmModel, x: np.ndarray, poses: PoseSet, learned=None) -> np.ndarray:
+    """Predicted points (N, 3) [m, tracker frame] of a fitted model (and a learned residual model on top).
+
+    Here rather than in :mod:`manipcal.pipeline`, so that the report (which the pipeline
+    writes) can use it without importing the pipeline back.
+    """
+    if learned is None:
+        return model.evaluate(x, poses, jacobian=False)[0]
+    return Calibration(model, x, learned=learned).predict(poses.q, station=np.array(model.stations)[poses.station],
+                                                          temp_c=poses.temp_c, direction=poses.direction)

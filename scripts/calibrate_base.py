@@ -3,16 +3,25 @@
     python scripts/calibrate_base.py SESSION_DIR --method umbmark|straight|omni|trace \
         --json out.json [--validate DIR ...] [--spec mobile/robots/X.toml] [--double-square]
 
+Every method names its findings (effect, wheel, value, gain), in the text and in the JSON:
+umbmark (J. Borenstein and L. Feng, "Measurement and correction of systematic odometry errors
+in mobile robots", IEEE Trans. Robotics and Automation 12(6), 1996) gives E_b as a
+``wheelbase`` and E_d as a ``wheel_diameter`` mismatch; straight (the straight-line method of
+"Calibration of wheeled mobile robots with differential drive mechanisms: an experimental
+approach") gives F_lat as a ``wheel_diameter`` mismatch and F_lon as a ``scale``; trace gives
+the diagnosis' accepted effects.
+
 ``trace`` is the least-squares fit of the whole runs (manipcal.mobile.trace) with the diagnosis;
 the others are the classic procedures (manipcal.mobile.procedures). For every session (the
 calibration one and each --validate one) the radial end errors per run before / after and their
-statistics ("Calibration of wheeled mobile robots with differential drive mechanisms: an
-experimental approach", eq. 18-22, "Localization of redundant robotic systems with wheeled mobile
-base: Theory and experiment", Table 4) are printed and written, with a 95 % paired bootstrap
-interval of the gain over runs. A validated session is compared with its own metadata and, when
-those differ, also with the calibration session's nominal model (the baseline of the outside
-reference figures, docs/base_results.md). --double-square (differential only) adds the
-differential-drive paper, Fig. 8: a simulated base whose hidden errors are the trace fit of
+statistics (eq. 18-22 of "Calibration of wheeled mobile robots with differential drive
+mechanisms: an experimental approach", Table 4 of "Localization of redundant robotic systems
+with wheeled mobile base: Theory and experiment") are printed and written, with a 95 % paired
+bootstrap interval of the gain over runs. A validated session is compared with its own
+metadata and, when those differ, also with the calibration session's nominal model (the
+baseline of the outside reference figures, docs/base_results.md). --double-square
+(differential only) adds Fig. 8 of "Calibration of wheeled mobile robots with differential drive
+mechanisms: an experimental approach": a simulated base whose hidden errors are the trace fit of
 SESSION_DIR is calibrated by umbmark, straight and trace on simulated squares and drives 10 unseen
 double squares (manipcal.mobile.double_square).
 """
@@ -30,7 +39,7 @@ sys.path.insert(0, str(ROOT))
 
 from manipcal.errors import CalibrationError  # noqa: E402
 from manipcal.io import write_text_atomic  # noqa: E402
-from manipcal.mobile import base as B, trace as T  # noqa: E402
+from manipcal.mobile import base as B, session as SS, trace as T  # noqa: E402
 from manipcal.mobile.optiodom import read_session  # noqa: E402
 
 
@@ -62,11 +71,14 @@ def _print_stats(session: str, when: str, st: dict, indent: int = 2):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("session", type=Path)
-    ap.add_argument("--method", choices=T.METHODS, default="trace")
+    ap.add_argument("--method", choices=SS.METHODS, default="trace")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--validate", type=Path, nargs="*", default=[])
     ap.add_argument("--spec", type=Path, help="nominal TOML spec (default: session metadata)")
     ap.add_argument("--no-diagnosis", action="store_true", help="trace: skip the diagnosis")
+    ap.add_argument("--no-tuning", action="store_true",
+                    help="trace: use the module defaults instead of choosing the residual, heading "
+                         "weight and extra effects by CV on the calibration session")
     ap.add_argument("--double-square", action="store_true",
                     help="differential: validate every method on the simulated double square")
     ap.add_argument("--plots", type=Path, default=None,
@@ -77,11 +89,12 @@ def main(argv=None) -> int:
     try:
         session = read_session(a.session)
         spec = B.load_spec(a.spec) if a.spec else None
-        res = T.calibrate_session(session, a.method, spec, diagnose_effects=not a.no_diagnosis)
+        res = SS.calibrate_session(session, a.method, spec, diagnose_effects=not a.no_diagnosis,
+                                   tune=not a.no_tuning)
         cal, nominal = res.pop("spec"), res.pop("nominal")
         res["session_path"] = str(a.session.resolve())
-        res["calibration"] = T.validate(cal, session, nominal if a.spec else None)
-        res["validation"] = [T.validate(cal, read_session(d), cal_nominal=nominal)
+        res["calibration"] = SS.validate(cal, session, nominal if a.spec else None)
+        res["validation"] = [SS.validate(cal, read_session(d), cal_nominal=nominal)
                              for d in a.validate]
         if a.double_square:
             from manipcal.mobile import double_square as DS
@@ -92,13 +105,18 @@ def main(argv=None) -> int:
     except CalibrationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    ros = T.ros_multipliers(cal, nominal)
+    ros = SS.ros_multipliers(cal, nominal)
     if ros:
         res["ros_diff_drive_controller"] = ros
     print(f"{a.method} on {session.id} ({session.kind}, {len(session.runs)} runs)")
     print(f"  wheel_diameters_m: {np.round(res['wheel_diameters_m'], 6).tolist()}"
           + ("  [left, right]" if ros else ""))
     print(f"  wheelbase_m: {res['wheelbase_m']:.6f}")
+    if "setup" in res:
+        st = res["setup"]
+        print(f"  setup: {st['label']} (chosen on {st['chosen_on']}"
+              + (f", {st['n_folds']}-fold CV end-point error {st['scores'][0]['cv_end_mm']:.2f} mm"
+                 if "scores" in st else "") + ")")
     for name, p in res.get("parameters", {}).items():
         print(f"  {name:18s} {p['value']:+.6g} +- {p['std']:.2g} {p['unit']}")
     for k, v in res["factors"].items():
@@ -110,8 +128,14 @@ def main(argv=None) -> int:
               + "; path residuals are biased while moving, end points at rest are not")
     for f in res["findings"]:
         value = ", ".join(f"{v:+.4g}" for v in np.atleast_1d(f["value"]))
-        print(f"  finding: {f['effect']} wheel={f['wheel']} value={value} {f['unit']} "
-              f"gain={f['gain_mm']:.2f} mm")
+        factors = ", ".join(f"{k} {v:.6g}" for k, v in f["evidence"].items()
+                            if k.startswith(("E_", "F_")))
+        pct = f" ({f['gain_pct']:.1f} %)" if "gain_pct" in f else ""
+        print(f"  finding: {f['effect']} wheel={f['wheel']} value={value} {f['unit']}"
+              + (f" [{factors}]" if factors else "")
+              + f" gain={f['gain_mm']:.2f} mm{pct} ({f.get('gain_metric', 'cross-validated path RMS')})")
+    for f in res.get("not_measured", []):
+        print(f"  not measured: {f['effect']} ({f['why']})")
     print("  session          runs  end before  end after   gain  [95 % over runs]   path RMS "
           "before/after [mm]")
     for v in [res["calibration"]] + res["validation"]:
@@ -155,15 +179,19 @@ def main(argv=None) -> int:
         plot_base_paths(session, nominal, cal, a.plots / "base_paths.png")
         plot_end_points(session, nominal, cal, a.plots / "base_end_points.png")
         print(f"  plots: {a.plots / 'base_paths.png'}, {a.plots / 'base_end_points.png'}")
+        res["plots"] = ["base_paths.png", "base_end_points.png"]
         ev = []
         if res["findings"]:
             from manipcal.mobile.evidence_base import write_base_evidence
-            ev = write_base_evidence(a.plots, T.runs_from_session(session, nominal), nominal, res["findings"])
+            # the --validate sessions' runs, through the same nominal spec and findings: held out
+            held = [r for d in a.validate for r in T.runs_from_session(read_session(d), nominal)]
+            ev = write_base_evidence(a.plots, T.runs_from_session(session, nominal), nominal, res["findings"], held)
+            res["plots"] += ev
+            res["plot_data"] = {n: n[:-4] + ".csv" for n in ev}
             if ev:
                 print(f"  evidence plots (+ .csv): {', '.join(str(a.plots / n) for n in ev)}")
         from manipcal.report_html import write_base_report_html
-        page = write_base_report_html(a.plots, _jsonable(res), ["base_paths.png", "base_end_points.png"] + ev,
-                                      session_dir=a.session)
+        page = write_base_report_html(a.plots, _jsonable(res), res["plots"], session_dir=a.session)
         print(f"  report (one self-contained page): {page}")
     if a.json:
         write_text_atomic(a.json, json.dumps(_jsonable(res), indent=2) + "\n")

@@ -21,3 +21,63 @@ def shared_data():
     if not path.is_dir():
         pytest.skip(f"{path} is absent: real-data tests skipped")
     return path
+
+
+#: Committed OptiOdom slices (tests/data/README.md, made by tests/data/make_optiodom_slices.py).
+OPTIODOM_SLICES = REPO / "tests" / "data" / "optiodom"
+
+
+def expand_optiodom_slices(dst: Path) -> Path:
+    """Expand the committed slices (gzip run files) into ``dst`` in the OptiOdom layout.
+
+    Returns ``dst``, which then holds ``diff/square/ID/ID_metadata.csv``, ``ID_run-NN.csv`` ...
+    """
+    import gzip
+    import shutil
+
+    for src in OPTIODOM_SLICES.rglob("*"):
+        if src.is_dir():
+            continue
+        rel = src.relative_to(OPTIODOM_SLICES)
+        out = dst / rel.parent
+        out.mkdir(parents=True, exist_ok=True)
+        if src.suffix == ".gz":
+            (out / src.stem).write_bytes(gzip.decompress(src.read_bytes()))
+        else:
+            shutil.copyfile(src, out / src.name)
+    return dst
+
+
+@pytest.fixture(scope="session")
+def optiodom_slices(tmp_path_factory):
+    """Root of the OptiOdom slices, expanded (needs no /work/shared)."""
+    return expand_optiodom_slices(tmp_path_factory.mktemp("optiodom"))
+
+
+@pytest.fixture(scope="session")
+def hidden_compliance_run(iiwa, tmp_path_factory):
+    """``run(seed) -> (joint, RunResult, out folder)``: the default pipeline on a simulated iiwa with
+    a hidden compliance (manipcal.simulate.hidden_effect_scenario: 300 training + 100 held-out
+    poses, 0.01 mm tracker noise per axis), the noise-free points given (the noise floor). Run once
+    per seed and shared (test_evidence, test_learning_curve); the folder is only read."""
+    import numpy as np
+
+    from manipcal.pipeline import run_calibrate
+    from manipcal.simulate import IIWA_HIDDEN_JOINTS, hidden_effect_scenario, simulate
+    from manipcal.tracker import TrackerData
+
+    cache = {}
+
+    def run(seed):
+        if seed not in cache:
+            joint, spec = hidden_effect_scenario(iiwa, "compliance", seed, joints=IIWA_HIDDEN_JOINTS["compliance"])
+            cols, truth = simulate(iiwa, spec)
+            n = spec.n_poses
+            data = TrackerData(q=cols["q"], p=cols["p"], station=np.array(["0"] * n), temp_c=cols["temp_c"],
+                               rot=None, direction=cols["direction"], source="sim", rows=np.arange(1, n + 1),
+                               p_true=truth.p_true)
+            out = tmp_path_factory.mktemp(f"compliance{seed}")
+            cache[seed] = (joint, run_calibrate(iiwa, data, out, seed=seed), out)
+        return cache[seed]
+
+    return run

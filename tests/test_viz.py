@@ -15,13 +15,12 @@ import numpy as np
 import pytest
 
 import manipcal
-from manipcal import viz
+from manipcal import scene, viz
 from manipcal.errors import CalibrationError
 from manipcal.mobile import base as B
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT / ".." / "shared"
-SQUARE = SHARED / "data" / "optiodom" / "diff" / "square" / "230620202317"
 
 pytest.importorskip("meshcat")
 
@@ -130,7 +129,7 @@ def test_colours_span_viridis_and_clip():
     np.testing.assert_allclose(c[3], VIRIDIS_1, atol=1e-6)   # clipped above
     np.testing.assert_allclose(c[4], VIRIDIS_0, atol=1e-6)   # clipped below
     np.testing.assert_allclose(c[1], VIRIDIS_HALF, atol=5e-3)
-    assert viz._css_gradient().startswith("linear-gradient(to right, rgb(68,1,84) 0.0%")
+    assert scene._css_gradient().startswith("linear-gradient(to right, rgb(68,1,84) 0.0%")
 
 
 @pytest.mark.parametrize("p95, target", [(1.9e-3, 0.15), (0.021, 0.3), (3e-6, 0.1)])
@@ -367,18 +366,18 @@ def test_base_plots(sim_session, tmp_path):
     assert res["after"]["e_max_syst"] < 0.1 * res["before"]["e_max_syst"]
 
 
-def test_real_session_scene_reproduces_calibrate_base(tmp_path):
-    """On the real OptiOdom data: the rebuilt calibrated spec gives calibrate_base's own figures."""
-    if not SQUARE.is_dir():
-        pytest.skip(f"{SQUARE} not present (shared data)")
-    from manipcal.mobile import trace as T
+def test_real_session_scene_reproduces_calibrate_base(tmp_path, optiodom_slices):
+    """On real OptiOdom data (the committed slice of 230620202317): the rebuilt calibrated spec
+    gives calibrate_base's own figures."""
+    SQUARE = optiodom_slices / "diff" / "square" / "230620202317"
+    from manipcal.mobile import session as SS
     from manipcal.mobile import viz_base as V
     from manipcal.mobile.optiodom import read_session
 
     session = read_session(SQUARE)
-    res = T.calibrate_session(session, "trace", diagnose_effects=False)
+    res = SS.calibrate_session(session, "trace", diagnose_effects=False, tune=False)
     cal = res.pop("spec")
-    ref = T.validate(cal, session)            # what calibrate_base.py prints and writes
+    ref = SS.validate(cal, session)            # what calibrate_base.py prints and writes
     doc = {k: res[k] for k in ("method", "session", "wheel_diameters_m", "wheelbase_m", "parameters")}
     doc["session_path"] = str(SQUARE)
     (tmp_path / "base.json").write_text(json.dumps(doc))

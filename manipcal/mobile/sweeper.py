@@ -39,7 +39,7 @@ l = 184 mm (or a pivot turn about one wheel, whose outer wheel rolls ``2 pi 2l``
 4.7 % below 7600). Its correction is not self-consistent either: 7.2 deg of 360 is 2 %, 100
 pulses of 7600 is 1.3 %. :func:`plan_turn` therefore plans spot turns from the spec (3630
 pulses) and :func:`turn_test` reports the correction in pulses and as a fraction; the Sweeper paper's
-figures are kept as constants (``SEED_*``) for reference.
+figures are kept as constants (``PAPER_*``) for reference.
 
 Sign conventions
 ----------------

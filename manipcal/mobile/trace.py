@@ -11,6 +11,10 @@ Two residuals are available:
     Accumulated pose error ``pose_odo(t_k) - pose_gt(t_k)`` every ``window`` samples. This is
     what the end-point and path metrics measure; the residuals are strongly correlated (errors
     accumulate), which the diagnosis accounts for (see :mod:`manipcal.mobile.diagnose`).
+``"end"``
+    The pose error of the last sample of each run only: the end-point error that the
+    validation reports (:func:`manipcal.mobile.session.validate`), the information UMBmark
+    uses. ``window`` is ignored.
 ``"segment"``
     Relative displacement over consecutive windows of ``window`` samples, expressed in the
     frame of the window's start pose, odometry against ground truth:
@@ -21,16 +25,15 @@ Heading enters as ``heading_weight * dtheta`` [m]: a heading error dtheta over a
 moves the end point by about d dtheta; in ``"path"`` mode the heading error is already felt by
 every later position residual, so it only needs a small weight of its own.
 
-**Choice, by results** (calibrate on the OptiOdom diff/square session 230620202317, mean
-end-point error of the three other June square sessions, each against its own metadata,
-nominal -> calibrated; docs/base_results.md has both baselines): path, window 20, heading
-weight 0.1 m/rad: 77.8 / 94.3 / 85.5 % (mean 85.9 %); heading weight 1: 80.7 / 90.5 / 76.4 %
-(82.5 %); segment residuals: window 10: 77.4 %, window 5: 54.7 %, window 40: -21.4 %. These
-defaults were picked on those validation sessions; the leave-one-run-out CV of the
-calibration session alone would pick a heavier heading weight (1 m/rad: 4.68 mm against 5.51),
-which transfers worse. Position residuals only (0) give 77.5 / 85.1 / 87.0 % against the
-calibration session's nominal: the outside reference's figures. Defaults ``MODE = "path"``,
-``WINDOW = 20`` (1 s at 20 Hz), ``HEADING_WEIGHT = 0.1`` m/rad.
+**Where the defaults come from.** ``MODE = "path"``, ``WINDOW = 20`` (1 s at 20 Hz) and
+``HEADING_WEIGHT = 0.1`` m/rad are the residual of the base diagnosis (which explains the path,
+:mod:`manipcal.mobile.diagnose`) and of :func:`calibrate_trace` called without one. The first
+session picked them on the June validation sessions (calibrate 230620202317, gains on 2042 /
+2144 / 2258: 77.8 / 94.3 / 85.5 %), which is tuning on what is reported; a session calibration
+no longer uses them: :func:`manipcal.mobile.session.calibrate_session` chooses the residual
+(path or end point), the heading weight and the extra effects by grouped CV of the end-point
+error on the calibration session's runs alone (:mod:`manipcal.mobile.tuning`; the choices and
+their figures on both months are in docs/base_results.md).
 """
 from __future__ import annotations
 
@@ -43,8 +46,7 @@ from ..identify import Fit, identifiability, levenberg_marquardt
 from ..params import ParamSpace
 from . import base as B
 
-__all__ = ["RunData", "runs_from_session", "start_pose", "calibrate_session", "validate",
-           "ros_multipliers", "TraceFit", "physical_mask", "residuals",
+__all__ = ["RunData", "runs_from_session", "start_pose", "TraceFit", "physical_mask", "residuals",
            "calibrate_trace", "run_errors", "summarise_errors", "sync_offsets",
            "SYNC_WARN_SAMPLES"]
 
@@ -114,11 +116,12 @@ def physical_mask(spec: B.BaseSpec, *, crab: bool = False, omni_mount: bool = Fa
     * **omni wheels**: the tracked-point offset ``ref_x, ref_y`` (where the motion-capture
       body sits against the wheels' centre). Per-wheel mounting angles only with
       ``omni_mount=True``. Chosen by leave-one-run-out cross-validation of the end-point error
-      on omni3/square 221220201934 (11 runs): diameters + centre distance + mounting angles
-      52.4 mm, + offset as well 34.8 mm, diameters + centre distance + offset 33.1 mm (the
-      offset comes out at (-28, -33) mm; the diagnosis accepts it at 6.4 jackknife sigma).
-      Without the offset, the mounting angles (up to 20 mrad) stand in for it and do not
-      transfer: on the other square session 69.2 % gain with them against 81.5 % without.
+      on the calibration session omni3/square 221220201934 (11 runs) alone: diameters + centre
+      distance + mounting angles 52.4 mm, + offset as well 34.8 mm, diameters + centre distance +
+      offset 33.1 mm (the offset comes out at (-28, -33) mm; the diagnosis accepts it at 6.4
+      jackknife sigma). Without the offset, the mounting angles (up to 20 mrad) stand in for it
+      (seen afterwards on the other square session: 69.2 % gain with them against 81.5 % without). A
+      session calibration chooses among these by the same CV (:mod:`manipcal.mobile.tuning`).
     """
     space = B.param_space(spec)
     m = space.mask(["wheel_diameter", "wheelbase"])
@@ -154,8 +157,8 @@ def _run_residual(spec, x_full, run: RunData, mode, window, heading_weight, with
     out = B.odometry(spec, x_full, run.dphi, start_pose(run), with_jac=with_jac)
     pose, dpose = out if with_jac else (out, None)
     gt = run.pose
-    if mode == "path":
-        idx = np.arange(window, len(gt), window)
+    if mode in ("path", "end"):
+        idx = np.arange(window, len(gt), window) if mode == "path" else np.zeros(0, dtype=int)
         if idx.size == 0 or idx[-1] != len(gt) - 1:
             idx = np.append(idx, len(gt) - 1)
         e = pose[idx] - gt[idx]
@@ -167,7 +170,7 @@ def _run_residual(spec, x_full, run: RunData, mode, window, heading_weight, with
         J[:, 2] *= heading_weight
         return r, J.reshape(-1, J.shape[-1])
     if mode != "segment":
-        raise CalibrationError(f"unknown residual mode {mode!r}; expected 'segment' or 'path'")
+        raise CalibrationError(f"unknown residual mode {mode!r}; expected 'path', 'end' or 'segment'")
     a = np.arange(0, len(gt) - 1, window)
     b = np.minimum(a + window, len(gt) - 1)
 
@@ -268,7 +271,8 @@ class TraceFit:
 
 def calibrate_trace(runs, spec: B.BaseSpec, mask: np.ndarray | None = None, *,
                     x_fixed: np.ndarray | None = None, mode: str = MODE,
-                    window: int = WINDOW, heading_weight: float = HEADING_WEIGHT) -> TraceFit:
+                    window: int = WINDOW, heading_weight: float = HEADING_WEIGHT,
+                    hold_mean_diameter: bool = False) -> TraceFit:
     """Fit error parameters to whole runs by Levenberg-Marquardt.
 
     Parameters
@@ -285,6 +289,12 @@ def calibrate_trace(runs, spec: B.BaseSpec, mask: np.ndarray | None = None, *,
         ones start from them.
     mode, window, heading_weight
         Residual definition, see the module docstring.
+    hold_mean_diameter : bool
+        Keep the mean of the fitted wheel diameters at its start value, as UMBmark does: the
+        last fitted diameter moves against the others and is not reported in ``space``. The end
+        point of a closed run (a square, a circle) does not see a common scale of the diameters
+        and the wheel positions (the scaled path closes the same), so an end-point fit leaves
+        that direction to the noise (on simulated closed runs it drifts by centimetres).
 
     Returns
     -------
@@ -292,9 +302,19 @@ def calibrate_trace(runs, spec: B.BaseSpec, mask: np.ndarray | None = None, *,
     """
     full = B.param_space(spec)
     P = len(full)
-    mask = physical_mask(spec) if mask is None else np.asarray(mask, dtype=bool)
+    mask = physical_mask(spec) if mask is None else np.asarray(mask, dtype=bool).copy()
     x0 = np.zeros(P) if x_fixed is None else np.asarray(x_fixed, dtype=float).copy()
+    held = None
+    if hold_mean_diameter:
+        dia = np.flatnonzero(mask & full.mask("wheel_diameter"))
+        if dia.size >= 2:
+            held = dia[-1]
+            mask[held] = False
     E = _fixed_yaw_tie(spec, mask)
+    if held is not None:
+        for j, f in enumerate(np.flatnonzero(mask)):
+            if full.params[f].effect == "wheel_diameter":
+                E[held, j] = -1.0          # d_i up, the held wheel down: the mean stays
     sub = full.subset(mask)
     kw = dict(mode=mode, window=window, heading_weight=heading_weight)
     _, J0 = residuals(spec, x0, runs, with_jac=True, **kw)
@@ -399,211 +419,3 @@ def summarise_errors(errors: list[dict]) -> dict:
             "end_max_m": float(np.max([e["end_m"] for e in errors])),
             "path_rms_mean_m": float(np.mean([e["path_rms_m"] for e in errors])),
             "n_runs": len(errors)}
-
-
-# --------------------------------------------------------------------------- session level
-
-METHODS = ("trace", "umbmark", "straight", "omni")
-
-#: Which lambda the straight-line method's diameter equations use (``procedures.straight_line``).
-#: The OptiOdom robot steers on its odometry, so a leg is not an arc and the chord angle of
-#: "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental
-#: approach" (``"chord"``) is biased alike on every leg: on diff/square 230620202317 it gives D_R /
-#: D_L = 1.0056 against UMBmark's 0.9991 and makes the June squares worse (-148 / +21 / -139 %);
-#: half the true heading change of the leg (``"heading"``) holds for any wheel-rate profile and
-#: gives 0.9990 and +76.5 / +92.3 / +79.2 % on 230620202042 / 144 / 258.
-STRAIGHT_DEVIATION = "heading"
-STRAIGHT_WHY = ("legs are not arcs (the robot steers on its odometry), so the chord angle of \"Calibration of "
-                "wheeled mobile robots with differential drive mechanisms\" is biased; half the true heading "
-                "change of each leg is used for lambda")
-
-
-def _json_float(v):
-    return None if v is None or not np.isfinite(v) else float(v)
-
-
-def _diameters_out(spec: B.BaseSpec) -> list:
-    """Differential: [left, right]; otherwise file order."""
-    D = spec.diameters
-    if spec.drive == "diff" and [w.name for w in spec.wheels] == ["right", "left"]:
-        return [float(D[1]), float(D[0])]
-    return [float(d) for d in D]
-
-
-def _is_diff(spec: B.BaseSpec) -> bool:
-    return spec.n_wheels == 2 and all(w.kind == "fixed" for w in spec.wheels)
-
-
-def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = None,
-                      *, diagnose_effects: bool = True) -> dict:
-    """Calibrate a base on one OptiOdom session with one method.
-
-    Parameters
-    ----------
-    session : Session
-    method : {"trace", "umbmark", "straight", "omni"}
-        ``trace``: :func:`calibrate_trace` of the physical parameters plus the diagnosis of
-        :mod:`manipcal.mobile.diagnose`; the others call :mod:`manipcal.mobile.procedures`
-        (``straight`` and ``omni`` on the straight legs / on-the-spot rotations cut by
-        ``procedures.split_run``).
-    spec : BaseSpec, optional
-        Nominal spec (default: from the session metadata).
-    diagnose_effects : bool
-        Run the diagnosis (trace only).
-
-    Returns
-    -------
-    dict
-        ``spec`` (calibrated BaseSpec), ``nominal`` (BaseSpec), ``wheel_diameters_m``,
-        ``wheelbase_m``, ``factors``, ``parameters``, ``findings``, ``rejected``; trace also
-        ``sync_offsets_ms`` (run -> ground truth against ticks, :func:`sync_offsets`) and
-        ``sync_misaligned_runs`` (beyond :data:`SYNC_WARN_SAMPLES`).
-    """
-    from . import procedures as PR
-    from .diagnose import diagnose
-
-    if method not in METHODS:
-        raise CalibrationError(f"unknown method {method!r}; expected one of {METHODS}")
-    nominal = spec or B.spec_from_session(session)
-    out = {"method": method, "session": session.id, "findings": [], "rejected": [],
-           "factors": {}, "parameters": {}}
-    if method == "trace":
-        runs = runs_from_session(session, nominal)
-        fit = calibrate_trace(runs, nominal)
-        cal = fit.calibrated
-        out["parameters"] = fit.as_dict()
-        out["eliminated"] = fit.eliminated
-        dt = float(np.median(np.concatenate([np.diff(r.t) for r in session.runs])))
-        lag = sync_offsets(nominal, fit.x_full, runs)
-        out["sync_offsets_ms"] = {r.name: float(1e3 * dt * a) for r, a in zip(session.runs, lag)}
-        out["sync_misaligned_runs"] = [r.name for r, a in zip(session.runs, lag)
-                                       if abs(a) > SYNC_WARN_SAMPLES]
-        if diagnose_effects and len(runs) >= 2:
-            d = diagnose(runs, nominal)
-            out["findings"] = d.findings
-            out["rejected"] = [{k: r.get(k) for k in ("effect", "wheel", "cv_mm", "rel_gain",
-                                                      "p", "z", "reason")} for r in d.rejected]
-            out["cv_path_rms_mm"] = {"nominal": d.cv_nominal_mm, "final": d.cv_final_mm}
-    elif method in ("umbmark", "straight") and not _is_diff(nominal):
-        raise CalibrationError(f"{session.path}: method {method!r} needs a differential drive (two "
-                               f"fixed wheels); the session is {session.kind!r}")
-    elif method == "umbmark":
-        if session.side_m is None:
-            raise CalibrationError(f"{session.path}: UMBmark needs the square side L in the metadata")
-        res = PR.umbmark(session.runs, nominal, session.side_m)
-        cal = res.spec
-        out["factors"] = {"E_d": res.E_d, "E_b": res.E_b, "alpha_rad": res.alpha_rad,
-                          "beta_rad": res.beta_rad}
-    else:
-        segs = [s for r in session.runs for s in PR.split_run(r, nominal)]
-        straight = [s for s in segs if s.kind == "straight"]
-        rotation = [s for s in segs if s.kind == "rotation"]
-        if not straight:
-            raise CalibrationError(f"{session.path}: no straight legs found for method {method!r}")
-        if method == "straight":
-            res = PR.straight_line(straight, nominal, deviation=STRAIGHT_DEVIATION)
-            out["factors"] = {"F_lat": res.F_lat, "F_lon": res.F_lon, "lambda_rad": res.lambda_rad}
-            out["variant"] = {"deviation": STRAIGHT_DEVIATION, "wheelbase": "nominal",
-                              "runs": "straight legs of the session's runs (procedures.split_run)",
-                              "why": STRAIGHT_WHY}
-        else:
-            res = PR.omni_calibration(straight, nominal, rotation)
-            out["factors"] = {k: {"F_lat": v.F_lat, "F_lon": v.F_lon, "lambda_rad": v.lambda_rad,
-                                  "n_runs": v.n_runs} for k, v in res.straight.items()}
-        cal = res.spec
-        out["n_segments"] = {"straight": len(straight), "rotation": len(rotation)}
-    out["spec"] = cal
-    out["nominal"] = nominal
-    out["wheel_diameters_m"] = _diameters_out(cal)
-    out["wheelbase_m"] = cal.wheelbase
-    return out
-
-
-def _stats_mm(st) -> dict:
-    """:class:`manipcal.mobile.metrics.ErrorStats` as a JSON-ready dict, lengths in mm."""
-    return {"n": st.n, "mean_mm": 1e3 * st.mean_m, "std_mm": 1e3 * st.std_m,
-            "min_mm": 1e3 * st.min_m, "max_mm": 1e3 * st.max_m, "skewness": st.skewness,
-            "kurtosis": st.kurtosis, "skewness_z": _json_float(st.skewness_z),
-            "kurtosis_z": _json_float(st.kurtosis_z), "normal_moments": st.normal_moments,
-            "normal_z_scores": st.normal_z_scores}
-
-
-def validate(cal_spec: B.BaseSpec, session, nominal: B.BaseSpec | None = None, *,
-             cal_nominal: B.BaseSpec | None = None) -> dict:
-    """End-point error and path RMS of a session's runs, nominal (its own metadata) vs calibrated.
-
-    The end-point error of a run is the radial error of the differential-drive paper, eq. (18)
-    ("Localization of redundant robotic systems with wheeled mobile base: Theory and experiment",
-    eq. 10) of the odometry started at :func:`start_pose`; ``improvement_pct`` is the mean error
-    improvement index of eq. (19) (the omni-base paper, eq. 11) with its paired bootstrap interval
-    over runs (:func:`manipcal.mobile.metrics.improvement_interval`); ``stats_before`` /
-    ``stats_after`` hold the std, skewness (eq. 22), kurtosis (eq. 21) and both normality criteria
-    (:func:`manipcal.mobile.metrics.error_stats`) of the per-run radial errors.
-
-    Two *before* baselines answer two questions. The session's own metadata: how much better
-    is the odometry than what the robot ran with that day. ``cal_nominal`` (the nominal of the
-    calibration session): how much the calibration gains over one fixed nominal model of the
-    robot. They differ when sessions state different nominal values (OptiOdom's June squares:
-    ``Li`` 0.2 / 0.205 m, ``Di`` 84 / 85 mm); the outside reference figures of the diff square
-    calibration use the second (docs/base_results.md).
-
-    Parameters
-    ----------
-    cal_spec : BaseSpec
-        Calibrated geometry.
-    session : Session
-    nominal : BaseSpec, optional
-        Baseline of ``improvement_pct`` (default: the session's own metadata).
-    cal_nominal : BaseSpec, optional
-        Second baseline; adds ``end_before_cal_nominal_mm``, ``improvement_vs_cal_nominal_pct``
-        and its interval.
-
-    Returns
-    -------
-    dict
-        ``session``, ``end_before_mm``, ``end_after_mm``, ``improvement_pct`` (of the mean
-        end-point error), ``improvement_ci95_pct`` ([low, high], ``None`` for one run),
-        ``path_rms_before_mm``, ``path_rms_after_mm``, ``n_runs``,
-        ``radial_before_mm`` and ``radial_after_mm`` (per run, shape (n_runs,)),
-        ``stats_before``, ``stats_after`` (see :func:`_stats_mm`; ``None`` for a single run),
-        and the ``cal_nominal`` keys above when it is given.
-    """
-    from . import metrics as MT
-
-    nominal = nominal or B.spec_from_session(session)
-    zero = np.zeros(len(B.param_space(cal_spec)))
-
-    def radial(spec):
-        errs = run_errors(spec, zero, runs_from_session(session, spec))
-        return errs, np.array([e["end_m"] for e in errs])
-
-    eb, rb = radial(nominal)
-    ea, ra = radial(cal_spec)
-    before, after = summarise_errors(eb), summarise_errors(ea)
-    two = len(rb) >= 2
-    out = {"session": session.id, "n_runs": before["n_runs"],
-           "end_before_mm": 1e3 * before["end_mean_m"], "end_after_mm": 1e3 * after["end_mean_m"],
-           "improvement_pct": MT.improvement_index(rb, ra),
-           "improvement_ci95_pct": list(MT.improvement_interval(rb, ra)) if two else None,
-           "path_rms_before_mm": 1e3 * before["path_rms_mean_m"],
-           "path_rms_after_mm": 1e3 * after["path_rms_mean_m"],
-           "radial_before_mm": (1e3 * rb).tolist(), "radial_after_mm": (1e3 * ra).tolist(),
-           "stats_before": _stats_mm(MT.error_stats(rb)) if two else None,
-           "stats_after": _stats_mm(MT.error_stats(ra)) if two else None}
-    if cal_nominal is not None:
-        _, rc = radial(cal_nominal)
-        out["end_before_cal_nominal_mm"] = 1e3 * float(rc.mean())
-        out["improvement_vs_cal_nominal_pct"] = MT.improvement_index(rc, ra)
-        out["improvement_vs_cal_nominal_ci95_pct"] = (list(MT.improvement_interval(rc, ra))
-                                                      if two else None)
-    return out
-
-
-def ros_multipliers(cal_spec: B.BaseSpec, nominal: B.BaseSpec) -> dict | None:
-    """ros ``diff_drive_controller`` multipliers (calibrated / nominal), differential only."""
-    names = [w.name for w in nominal.wheels]
-    if nominal.drive != "diff" or names != ["right", "left"]:
-        return None
-    return {"wheel_separation_multiplier": cal_spec.wheelbase / nominal.wheelbase,
-            "left_wheel_radius_multiplier": cal_spec.diameters[1] / nominal.diameters[1],
-            "right_wheel_radius_multiplier": cal_spec.diameters[0] / nominal.diameters[0]}
