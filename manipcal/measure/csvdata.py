@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..csvtable import read_table
 from ..effects.base import PoseSet
 from ..errors import CalibrationError
 from ..tracker import LIMIT_TOLERANCE, read_joint_csv
@@ -94,12 +95,11 @@ def read_measurement_csv(path, robot, socket_distances=(), limit_tol=None) -> Me
     jt = read_joint_csv(path, robot.n_joints, robot.lower, robot.upper,
                         limit_tol=LIMIT_TOLERANCE if limit_tol is None else limit_tol,
                         joint_types=robot.joint_types())
-    text = path.read_text(encoding="utf-8-sig").splitlines()
-    first = next(k for k, line in enumerate(text) if line.strip())
-    delimiter = ";" if ";" in text[first] and "," not in text[first] else ","
-    records = list(csv.reader(text[first:], delimiter=delimiter))
-    header = [h.strip() for h in records[0]]
-    cells = [[c.strip() for c in records[r]] for r in jt.rows]   # jt.rows: 1-based after the header
+    table = read_table(path)   # the reader read_joint_csv used: the same rows and their numbers
+    delimiter = table.delimiter
+    header = table.header
+    by_row = dict(zip(table.rows, table.cells))
+    cells = [[c.strip() for c in by_row[r]] for r in jt.rows]
     rows = np.asarray(jt.rows, dtype=int)
     col = {h: j for j, h in enumerate(header)}
     K, point_cols = _point_columns(path, header)

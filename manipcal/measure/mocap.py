@@ -20,12 +20,12 @@ left out and counted.
 """
 from __future__ import annotations
 
-import csv
 import re
 from pathlib import Path
 
 import numpy as np
 
+from ..csvtable import read_table
 from ..errors import CalibrationError
 from ..io import write_csv_atomic
 
@@ -42,22 +42,9 @@ _AXIS_RE = re.compile(r"^(?P<name>.+)_(?P<axis>[xyz])$")
 
 
 def _read(path) -> tuple[list[str], list[list[str]]]:
-    path = Path(path)
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            rows = [r for r in csv.reader(fh)]
-    except OSError as exc:
-        raise CalibrationError(f"{path}: cannot read ({exc.strerror})") from None
-    rows = [r for r in rows if any(c.strip() for c in r)]
-    if not rows:
-        raise CalibrationError(f"{path}: empty file; expected a header row")
-    header = [c.strip() for c in rows[0]]
-    for k, r in enumerate(rows[1:], start=1):
-        if len(r) != len(header):
-            raise CalibrationError(f"{path}, row {k}: {len(r)} cells, the header has {len(header)}")
-    if len(rows) < 2:
-        raise CalibrationError(f"{path}: no data rows after the header")
-    return header, [[c.strip() for c in r] for r in rows[1:]]
+    """Header and stripped data records, through manipcal's CSV core (file, row, cell errors)."""
+    table = read_table(path, delimiter=",", decimal_comma=False, expected="a header row")
+    return table.header, [[c.strip() for c in r] for r in table.cells]
 
 
 def _number(path, k: int, col: str, cell: str, what: str, blank_ok: bool = False) -> float:
