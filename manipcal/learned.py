@@ -1,28 +1,30 @@
-"""Learning-based calibration with a reduced error model (seed 004, sections 2.3-2.5).
+"""Learning-based calibration with a reduced error model ("Reduced Error Model for Learning-based
+Calibration of Serial Manipulators", sections 2.3-2.5).
 
-The position error of the arm at a pose is written, as in seed eq. (9), through per-joint error
-frames ``E_i`` (eq. 3, or the rotation-only eq. 5) on the frames after each joint::
+The position error of the arm at a pose is written, as in the reduced-error-model paper, eq. (9),
+through per-joint error frames ``E_i`` (eq. 3, or the rotation-only eq. 5) on the frames after each
+joint::
 
     dp(q) = J_e(q) e(q)                                   (eq. 9, one pose)
 
-where ``e(q)`` holds only the *identifiable* error components (the seed removes the redundant
-ones analytically, eq. 10-12, 15; here they are found numerically with the pivoted QR of
-:func:`manipcal.identify.identifiability` on ``J_e`` at random configurations: 12 functions for
+where ``e(q)`` holds only the *identifiable* error components (the reduced-error-model paper removes
+the redundant ones analytically, eq. 10-12, 15; here they are found numerically with the pivoted QR
+of :func:`manipcal.identify.identifiability` on ``J_e`` at random configurations: 12 functions for
 the rotation model of the iiwa and 25 for the full one, with the measured point on the flange).
 Every error function is a polynomial of the joint angles up to degree 4 on centred and scaled
 features, ``e_k(q) = b_k + w_k . phi(q)``. Two ways to fit ``b, W``:
 
-* ``method="per_pose"`` (the seed's): solve eq. (9) pose by pose for ``e_i`` (3 equations, K
-  unknowns, see :class:`ReducedErrorModel` for the solution used), then one ridge regression per
-  error function with the penalty chosen by m-fold cross-validation;
+* ``method="per_pose"`` (the reduced-error-model paper's): solve eq. (9) pose by pose for ``e_i`` (3
+  equations, K unknowns, see :class:`ReducedErrorModel` for the solution used), then one ridge
+  regression per error function with the penalty chosen by m-fold cross-validation;
 * ``method="direct"``: all coefficients at once from the stacked linear equations
   ``dp_i = J_e(q_i) (b + W phi(q_i))``, one ridge problem (``b`` not penalised) solved in its
   dual (kernel) form, the penalty chosen by m-fold cross-validation over poses.
 
-Predicted error frames are made rigid before use (the seed's remark before eq. 13): the
+Predicted error frames are made rigid before use (the reduced-error-model paper's remark before eq. 13): the
 rotation part ``I + [w]x`` of eq. (3) is projected to the closest rotation
 ``R = U diag(1, 1, det(U V^T)) V^T`` (eq. 13-14, with the determinant correction in place of the
-seed's sign(det(S)), which is always +1), or the twist is mapped with ``pin.exp6``. The two
+paper's sign(det(S)), which is always +1), or the twist is mapped with ``pin.exp6``. The two
 agree to second order in the error size (see :func:`error_frame`).
 
 The model is a scikit-learn regressor: ``X`` = joint angles (N, n) [rad], ``y`` = position
@@ -42,13 +44,14 @@ from sklearn.model_selection import KFold
 from sklearn.preprocessing import PolynomialFeatures, StandardScaler
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from .arm import ArmModel, skew
+from .arm import ArmModel
 from .effects.base import Effect, PoseSet
 from .effects.error_frames import ErrorFrames, error_frame_names
 from .errors import CalibrationError
 from .identify import identifiability
 from .params import Param, ParamSpace
 from .robot import Robot, load_robot
+from .so3 import closest_rotation, skew
 
 #: ``to_json`` layout tag and version.
 JSON_KIND = "manipcal-reduced-error-model"
@@ -78,7 +81,8 @@ def _tool(tool_in_tip) -> np.ndarray:
 
 
 def error_jacobian(robot: Robot, q: np.ndarray, components, tool_in_tip=None) -> np.ndarray:
-    """J_e(q) of seed eq. (7)/(9): the point's motion per unit error component, base frame.
+    """J_e(q) of the reduced-error-model paper, eq. (7)/(9): the point's motion per unit error
+    component, base frame.
 
     Parameters
     ----------
@@ -87,7 +91,8 @@ def error_jacobian(robot: Robot, q: np.ndarray, components, tool_in_tip=None) ->
     components : sequence of (int, int)
         ``(joint, component)`` pairs, see :class:`~manipcal.effects.ErrorFrames`.
     tool_in_tip : array_like, shape (3,) [m], optional
-        The measured point in the tip frame (the flange origin by default, as in the seed).
+        The measured point in the tip frame (the flange origin by default, as in the
+        reduced-error-model paper).
 
     Returns
     -------
@@ -112,15 +117,16 @@ def reduced_error_model(robot: Robot, error_model: str = "rotxyz", tool_in_tip=N
                         q: np.ndarray | None = None, seed: int = 0) -> tuple[tuple[int, int], ...]:
     """The identifiable error components for position-only data and a known base frame.
 
-    The numeric counterpart of seed eq. (10)-(12), (15): the pivoted QR (which drops the
-    components with no effect on the point) keeps a basis frame by frame from the base, so that a redundant pair keeps the component of the earlier frame (eq. 15 keeps e13 and
+    The numeric counterpart of the reduced-error-model paper, eq. (10)-(12), (15): the pivoted QR
+    (which drops the components with no effect on the point) keeps a basis frame by frame from the
+    base, so that a redundant pair keeps the component of the earlier frame (eq. 15 keeps e13 and
     eliminates e22).
 
     Parameters
     ----------
     robot : Robot
     error_model : {"rotxyz", "full"}
-        Seed eq. (5) (3 rotations per joint) or eq. (3) (all 6 components).
+        Eq. (5) of the reduced-error-model paper (3 rotations per joint) or eq. (3) (all 6 components).
     tool_in_tip : array_like, shape (3,) [m], optional
         The measured point in the tip frame; the flange origin by default.
     q : ndarray, shape (N, n) [rad], optional
@@ -148,32 +154,8 @@ def reduced_error_model(robot: Robot, error_model: str = "rotxyz", tool_in_tip=N
 
 
 # --------------------------------------------------------------------------------------------
-# error frames as rigid transforms (seed eq. 3, 13-14)
+# error frames as rigid transforms (the reduced-error-model paper, eq. 3, 13-14)
 # --------------------------------------------------------------------------------------------
-def closest_rotation(M: np.ndarray) -> np.ndarray:
-    """The rotation closest to ``M`` in the Frobenius norm (seed eq. 13-14, corrected).
-
-    ``M = U S V^T`` -> ``R = U diag(1, 1, det(U V^T)) V^T``. The seed prints sign(det(S)), which
-    is +1 for every M (S holds non-negative singular values) and so would return a reflection
-    when det(M) < 0; the det(U V^T) factor is Horn et al.'s correction.
-
-    Parameters
-    ----------
-    M : ndarray, shape (..., 3, 3)
-
-    Returns
-    -------
-    ndarray, shape (..., 3, 3)
-        Proper rotations (det +1).
-    """
-    U, _, Vt = np.linalg.svd(np.asarray(M, dtype=float))
-    d = np.sign(np.linalg.det(U @ Vt))
-    D = np.zeros(U.shape[:-2] + (3,))
-    D[..., 0] = D[..., 1] = 1.0
-    D[..., 2] = d
-    return (U * D[..., None, :]) @ Vt
-
-
 def error_frame(e: np.ndarray, rotation: str = "svd") -> pin.SE3:
     """A rigid error frame E from the six error parameters (tx, ty, tz, rx, ry, rz).
 
@@ -181,8 +163,11 @@ def error_frame(e: np.ndarray, rotation: str = "svd") -> pin.SE3:
     ----------
     e : ndarray, shape (6,) [m, rad]
     rotation : {"svd", "exp"}
-        ``svd``: the matrix of seed eq. (3), translation as is and rotation ``I + [w]x``
-        projected by :func:`closest_rotation` (eq. 13-14). ``exp``: ``pin.exp6(e)``.
+        ``svd``: the matrix of the reduced-error-model paper, eq. (3), translation as is and
+        rotation ``I + [w]x`` projected by :func:`manipcal.so3.closest_rotation` (eq. 13-14,
+        corrected: the reduced-error-model paper prints sign(det(S)), which is +1 for every M since
+        S holds non-negative singular values, and so would return a reflection when det(M) < 0;
+        det(U V^T) is Horn et al.'s correction). ``exp``: ``pin.exp6(e)``.
 
     Returns
     -------
@@ -208,7 +193,7 @@ class _PoseTwists(Effect):
     """Given error twists per pose and joint, as a frame effect of one unit parameter.
 
     Lets :meth:`ArmModel.evaluate` (with its per-pose placements) do the perturbed forward
-    kinematics of ``A_E = prod A_i E_i`` (seed eq. 4) with ``x = 1``.
+    kinematics of ``A_E = prod A_i E_i`` (the reduced-error-model paper, eq. 4) with ``x = 1``.
     """
 
     twists: np.ndarray  # (N, n, 6)
@@ -328,7 +313,8 @@ def _direct_path(Phi: np.ndarray, Js: np.ndarray, dp: np.ndarray, alphas):
 # the estimator
 # --------------------------------------------------------------------------------------------
 class ReducedErrorModel(RegressorMixin, BaseEstimator):
-    """Learned configuration-dependent error frames (seed 004), as a scikit-learn regressor.
+    """Learned configuration-dependent error frames (the reduced-error-model paper), as a
+    scikit-learn regressor.
 
     Parameters
     ----------
@@ -337,10 +323,11 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
     tip : str, optional
         Tip frame (the robot's default when omitted).
     error_model : {"rotxyz", "full"}
-        Rotation-only error frames (seed eq. 5) or full ones (eq. 3); the identifiable set is
-        found by :func:`reduced_error_model` (12 or 25 functions on the iiwa, flange point).
+        Rotation-only error frames (the reduced-error-model paper, eq. 5) or full ones (eq. 3); the
+        identifiable set is found by :func:`reduced_error_model` (12 or 25 functions on the iiwa,
+        flange point).
     degree : int
-        Polynomial degree of the joint-angle features (seed: up to 4).
+        Polynomial degree of the joint-angle features (the reduced-error-model paper: up to 4).
     method : {"per_pose", "direct"}
         See the module docstring.
     per_pose_solution : {"anchored", "min_norm"}
@@ -363,9 +350,10 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
         How predicted error frames act: rigid frames from :func:`error_frame` through the
         perturbed forward kinematics (eq. 4), or the linearised ``J_e(q) e(q)`` of eq. (9).
     tool_in_tip : tuple of 3 float, optional
-        The measured point in the tip frame [m] (the flange origin by default, as in the seed).
+        The measured point in the tip frame [m] (the flange origin by default, as in the
+        reduced-error-model paper).
     features : {"angles", "trig"}
-        Polynomial inputs: the joint angles (the seed's) or their sines and cosines (an
+        Polynomial inputs: the joint angles (the reduced-error-model paper's) or their sines and cosines (an
         extension: gravity torques and Jacobians are polynomials of those, not of the angles).
     random_state : int
         Seed of the fold assignment.
@@ -442,7 +430,8 @@ class ReducedErrorModel(RegressorMixin, BaseEstimator):
                                    f"got n_features = {X.shape[1]}")
 
     def _inputs(self, X: np.ndarray) -> np.ndarray:
-        """Regression inputs: the joint angles (seed) or their sines and cosines."""
+        """Regression inputs: the joint angles (the reduced-error-model paper's) or their sines and
+        cosines."""
         return X if self.features == "angles" else np.hstack([np.sin(X), np.cos(X)])
 
     def _features(self, X: np.ndarray) -> np.ndarray:
@@ -659,7 +648,7 @@ def learned_from_json(d: dict, robot: Robot | None = None) -> ReducedErrorModel:
 
 
 # --------------------------------------------------------------------------------------------
-# the experiments of seed 004 section 3 (Tables 2-3), on any measured or simulated data set
+# the residual the learned model is fitted on
 # --------------------------------------------------------------------------------------------
 def base_residual(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray) -> np.ndarray:
     """Measured minus modelled point in the robot base frame, through each pose's registration.
@@ -683,131 +672,3 @@ def base_residual(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.nda
     p_meas_in_base = np.einsum("nji,nj->ni", base_in_tracker_R, p_meas - reg[poses.station, :3])
     p_model, _ = model.evaluate(x, poses, jacobian=False, frame="base")
     return p_meas_in_base - p_model
-
-
-def _distances(model: ArmModel, x, poses: PoseSet, p_meas, learned=None) -> np.ndarray:
-    r = base_residual(model, x, poses, p_meas)
-    if learned is not None:
-        r = r - learned.predict(poses.q)
-    return np.linalg.norm(r, axis=1)
-
-
-def _poses(q, idx) -> PoseSet:
-    return PoseSet(q[idx], np.zeros(len(idx), dtype=int))
-
-
-def compare_on_split(robot: Robot, q: np.ndarray, p_meas: np.ndarray, train, test,
-                     degrees=(2, 3, 4), error_models=("full", "rotxyz"), methods=("per_pose", "direct"),
-                     on_geometry: bool = True, cv: int = 5, at_tool: bool = False, progress=None):
-    """Held-out distance errors of the learned models and of the references (seed Table 2).
-
-    The data are registered first: nominal model + registration + tool (``calibrate_model`` on
-    ``ArmModel(robot, ("0",), ())``) on the training poses, then every learned model is fitted
-    on the base-frame residual of the training poses and scored on the test poses. The
-    references are the nominal model itself and a geometric calibration (the identifiable set of
-    full error frames, ``ErrorFrames``); with ``on_geometry`` every learned model is also fitted
-    on the residual that the geometric calibration leaves (the ``learned`` effect's intended use).
-    ``J_e`` is taken at the flange as in the seed (12 / 25 functions on the iiwa), or at the
-    calibrated reflector with ``at_tool``.
-
-    Parameters
-    ----------
-    robot : Robot
-    q : ndarray, shape (N, n) [rad]
-    p_meas : ndarray, shape (N, 3) [m]
-        Measured points, one tracker station.
-    train, test : ndarray of int
-        Pose indices.
-    progress : callable(str), optional
-        Called with a line per step.
-
-    Returns
-    -------
-    rows : list of dict
-        ``base`` ("nominal"/"geometry"), ``error_model``, ``method``, ``degree``,
-        ``n_functions``, ``mean_mm``, ``std_mm``, ``max_mm`` (``error_model`` is "-" for the
-        reference rows).
-    distances : dict
-        ``(base, error_model, method, degree) -> ndarray (n_test,) [m]``, and the references
-        under ``(base, "-", "-", 0)``.
-    """
-    from .fitting import calibrate_model
-
-    say = progress or (lambda s: None)
-    q = np.asarray(q, dtype=float)
-    tr, te = _poses(q, train), _poses(q, test)
-    nominal = ArmModel(robot, ("0",), ())
-    x_nom, _, _ = calibrate_model(nominal, tr, p_meas[train])
-    tool = tuple(float(v) for v in x_nom[6:9])
-    point = tool if at_tool else None
-    bases = {"nominal": (nominal, x_nom)}
-    say(f"registered on {len(train)} poses; tool at {np.round(np.array(tool) * 1e3, 2).tolist()} mm")
-    geometry = ArmModel(robot, ("0",), (ErrorFrames(tuple(error_frame_names(robot.n_joints, "full"))),))
-    x_geo, _, ident = calibrate_model(geometry, tr, p_meas[train])
-    bases["geometry"] = (geometry, x_geo)
-    say(f"geometric calibration: {ident.n_identifiable - 9} identifiable error-frame components")
-
-    rows, distances = [], {}
-
-    def record(base, em, method, degree, nf, d):
-        distances[(base, em, method, degree)] = d
-        rows.append({"base": base, "error_model": em, "method": method, "degree": degree, "n_functions": nf,
-                     "mean_mm": 1e3 * d.mean(), "std_mm": 1e3 * d.std(), "max_mm": 1e3 * d.max()})
-
-    for base, (model, x) in bases.items():
-        record(base, "-", "-", 0, 0, _distances(model, x, te, p_meas[test]))
-    for base in (("nominal", "geometry") if on_geometry else ("nominal",)):
-        model, x = bases[base]
-        y_train = base_residual(model, x, tr, p_meas[train])
-        for em in error_models:
-            for method in methods:
-                for degree in degrees:
-                    est = ReducedErrorModel(robot=robot.source_name, tip=robot.tip, error_model=em,
-                                            degree=degree, method=method, cv=cv, tool_in_tip=point)
-                    est.fit(q[train], y_train)
-                    d = _distances(model, x, te, p_meas[test], est)
-                    record(base, em, method, degree, len(est.components_), d)
-                    say(f"{base} + {em} {method} degree {degree}: held-out mean {1e3 * d.mean():.4f} mm")
-    return rows, distances
-
-
-def training_size_study(robot: Robot, q: np.ndarray, p_meas: np.ndarray, sizes, repeats: int = 25,
-                        folds: int = 5, error_model: str = "rotxyz", degree: int = 3,
-                        method: str = "per_pose", cv: int = 5, seed: int = 0, at_tool: bool = False,
-                        progress=None):
-    """Held-out distance errors against the training-set size (seed Table 3, Fig. 3).
-
-    Each repeat shuffles the poses into ``folds`` folds (seeded); for each fold, the model is
-    registered and fitted on the first ``size`` poses of the other folds and scored on the fold,
-    so every pose is tested once per repeat. Registration as in :func:`compare_on_split`.
-
-    Returns
-    -------
-    dict
-        ``size -> ndarray (repeats * N,)`` of held-out distance errors [m].
-    """
-    from .fitting import calibrate_model
-
-    say = progress or (lambda s: None)
-    q = np.asarray(q, dtype=float)
-    rng = np.random.default_rng(seed)
-    nominal = ArmModel(robot, ("0",), ())
-    out = {int(s): [] for s in sizes}
-    for r in range(repeats):
-        fold_of = np.empty(len(q), dtype=int)
-        fold_of[rng.permutation(len(q))] = np.arange(len(q)) % folds
-        order = rng.permutation(len(q))
-        for f in range(folds):
-            test = np.flatnonzero(fold_of == f)
-            pool = order[fold_of[order] != f]
-            for s in out:
-                train = pool[:s]
-                tr = _poses(q, train)
-                x, _, _ = calibrate_model(nominal, tr, p_meas[train])
-                est = ReducedErrorModel(robot=robot.source_name, tip=robot.tip, error_model=error_model,
-                                        degree=degree, method=method, cv=cv,
-                                        tool_in_tip=tuple(float(v) for v in x[6:9]) if at_tool else None)
-                est.fit(q[train], base_residual(nominal, x, tr, p_meas[train]))
-                out[s].append(_distances(nominal, x, _poses(q, test), p_meas[test], est))
-        say(f"training-size study: repeat {r + 1}/{repeats} done")
-    return {s: np.concatenate(v) for s, v in out.items()}

@@ -30,8 +30,6 @@ not counted) and the column. Joint readings just past a URDF limit (within ``lim
 """
 from __future__ import annotations
 
-import csv
-import io
 import math
 import re
 import warnings
@@ -39,7 +37,9 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
+from .csvtable import Table, read_table
 from .errors import CalibrationError, CalibrationWarning
 from .io import write_csv_atomic
 
@@ -137,6 +137,8 @@ class TrackerData:
 def rotation_from_euler_xyz_deg(rx, ry, rz) -> np.ndarray:
     """Rotation matrices from intrinsic XYZ Euler angles, ``R = Rx(rx) Ry(ry) Rz(rz)``.
 
+    scipy's ``Rotation.from_euler("XYZ", ...)`` (capitals: intrinsic).
+
     Parameters
     ----------
     rx, ry, rz : float or array_like, shape (N,) [deg]
@@ -146,26 +148,14 @@ def rotation_from_euler_xyz_deg(rx, ry, rz) -> np.ndarray:
     -------
     R : ndarray, shape (N, 3, 3)
     """
-    a, b, c = np.broadcast_arrays(*(np.deg2rad(np.atleast_1d(np.asarray(v, float)))
-                                    for v in (rx, ry, rz)))
-    a, b, c = a.ravel(), b.ravel(), c.ravel()
-    ca, sa, cb, sb, cc, sc = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(c), np.sin(c)
-    R = np.empty((a.size, 3, 3))
-    R[:, 0, 0] = cb * cc
-    R[:, 0, 1] = -cb * sc
-    R[:, 0, 2] = sb
-    R[:, 1, 0] = ca * sc + sa * sb * cc
-    R[:, 1, 1] = ca * cc - sa * sb * sc
-    R[:, 1, 2] = -sa * cb
-    R[:, 2, 0] = sa * sc - ca * sb * cc
-    R[:, 2, 1] = sa * cc + ca * sb * sc
-    R[:, 2, 2] = ca * cb
-    return R
+    angles = np.stack([a.ravel() for a in np.broadcast_arrays(*(np.atleast_1d(np.asarray(v, float))
+                                                                 for v in (rx, ry, rz)))], axis=1)
+    return Rotation.from_euler("XYZ", angles, degrees=True).as_matrix().reshape(-1, 3, 3)
 
 
 def euler_xyz_deg_from_rotation(R) -> np.ndarray:
     """Intrinsic XYZ Euler angles of rotation matrices, inverse of
-    :func:`rotation_from_euler_xyz_deg`.
+    :func:`rotation_from_euler_xyz_deg` (scipy's ``Rotation.as_euler("XYZ")``).
 
     Parameters
     ----------
@@ -182,27 +172,12 @@ def euler_xyz_deg_from_rotation(R) -> np.ndarray:
         R = R[None]
     if R.ndim != 3 or R.shape[1:] != (3, 3):
         raise CalibrationError(f"expected rotations of shape (N, 3, 3), got {R.shape}")
-    cb = np.hypot(R[:, 0, 0], R[:, 0, 1])
-    b = np.arctan2(R[:, 0, 2], cb)
-    a = np.arctan2(-R[:, 1, 2], R[:, 2, 2])
-    c = np.arctan2(-R[:, 0, 1], R[:, 0, 0])
-    # cos(ry) below ~1e-10: rx and rz turn about the same axis; only their sum (ry = +90 deg)
-    # or difference (ry = -90 deg) is defined.
-    lock = cb < 1e-10
-    if lock.any():
-        sb = np.sign(R[lock, 0, 2])
-        a[lock] = np.arctan2(sb * R[lock, 1, 0], R[lock, 1, 1])
-        c[lock] = 0.0
-    return np.rad2deg(np.stack([a, b, c], axis=1))
+    with warnings.catch_warnings():   # scipy warns at the lock; the docstring says what it returns
+        warnings.filterwarnings("ignore", message="Gimbal lock detected")
+        return Rotation.from_matrix(R).as_euler("XYZ", degrees=True)
 
 
 # --- reading ----------------------------------------------------------------------------------
-
-def _sniff_delimiter(header_line: str) -> str:
-    counts = {d: header_line.count(d) for d in (",", ";", "\t")}
-    best = max(counts, key=counts.get)
-    return best if counts[best] > 0 else ","
-
 
 def _expected_columns(n_joints: int) -> str:
     return (f"q1..q{n_joints} [rad; m for a prismatic joint] (or q1_deg..q{n_joints}_deg), x, y, z [mm]; "
@@ -241,97 +216,11 @@ def parse_limit_tolerance(text: str) -> tuple[float, float]:
     return tol[0], tol[1]
 
 
-class _Table:
-    """Header and text cells of one CSV, with error messages that point into the file."""
-
-    def __init__(self, source: str, header: list[str], cells: list[list[str]], rows: list[int],
-                 decimal_comma: bool):
-        self.source = source
-        self.header = header
-        self.col = {name: i for i, name in enumerate(header)}
-        self.cells = cells
-        self.rows = rows
-        self.decimal_comma = decimal_comma
-
-    def error(self, row: int | None, column: str | None, what: str) -> CalibrationError:
-        where = "header row" if row is None else f"row {row}"
-        if column is not None:
-            where += f", column '{column}'"
-        return CalibrationError(f"{self.source}: {where}: {what}")
-
-    def text(self, name: str, what: str) -> np.ndarray:
-        j = self.col[name]
-        out = []
-        for r, cells in zip(self.rows, self.cells):
-            cell = cells[j].strip()
-            if not cell:
-                raise self.error(r, name, f"empty cell, expected {what}")
-            out.append(cell)
-        return np.array(out, dtype=str)
-
-    def numbers(self, name: str, what: str) -> np.ndarray:
-        j = self.col[name]
-        out = np.empty(len(self.cells))
-        for k, (r, cells) in enumerate(zip(self.rows, self.cells)):
-            cell = cells[j].strip()
-            if not cell:
-                raise self.error(r, name, f"empty cell, expected {what}")
-            if self.decimal_comma:
-                cell = cell.replace(",", ".")
-            shown = cells[j].strip()
-            try:
-                v = float(cell)
-            except ValueError:
-                raise self.error(r, name, f"{shown!r} is not a number, expected {what}") from None
-            if not math.isfinite(v):
-                raise self.error(r, name, f"{shown!r} is not a finite number, expected {what}")
-            out[k] = v
-        return out
+def _read_table(path, n_joints: int) -> Table:
+    return read_table(path, expected=f"a header row with {_expected_columns(n_joints)}")
 
 
-def _read_table(path, n_joints: int) -> _Table:
-    source = str(path)
-    try:
-        raw = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise CalibrationError(f"{source}: no such file") from None
-    except OSError as exc:
-        raise CalibrationError(f"{source}: cannot read the file ({exc.strerror})") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise CalibrationError(f"{source}: not UTF-8 text (byte {exc.start})") from None
-    lines = text.splitlines()
-    first = next((k for k, line in enumerate(lines) if line.strip()), None)
-    if first is None:
-        raise CalibrationError(f"{source}: the file is empty; expected a header row with "
-                               f"{_expected_columns(n_joints)}")
-    delimiter = _sniff_delimiter(lines[first])
-    records = list(csv.reader(io.StringIO("\n".join(lines[first:])), delimiter=delimiter))
-    header = [h.strip() for h in records[0]]
-    table = _Table(source, header, [], [], decimal_comma=(delimiter != ","))
-    seen: dict[str, int] = {}
-    for k, name in enumerate(header, start=1):
-        if not name:
-            continue  # e.g. a trailing separator: an unnamed column is ignored like any extra
-        if name in seen:
-            raise table.error(None, name, f"column {name!r} appears twice (columns {seen[name]} "
-                                          f"and {k}); keep one")
-        seen[name] = k
-    for r, record in enumerate(records[1:], start=1):
-        if not any(c.strip() for c in record):
-            continue  # blank line: keep counting so row numbers match a spreadsheet
-        if len(record) != len(header):
-            raise table.error(r, None, f"{len(record)} cells, the header has {len(header)} "
-                                       f"(separator {delimiter!r})")
-        table.cells.append(record)
-        table.rows.append(r)
-    if not table.cells:
-        raise table.error(None, None, "no data rows after the header")
-    return table
-
-
-def _joint_columns(table: _Table, n_joints: int) -> list[tuple[str, bool]]:
+def _joint_columns(table: Table, n_joints: int) -> list[tuple[str, bool]]:
     """(column name, is_degrees) for joints 1..n_joints."""
     found: dict[int, list[str]] = {}
     for name in table.header:
@@ -369,7 +258,7 @@ def _rows_text(rows) -> str:
     return f"row{'s' if len(rows) > 1 else ''} {shown}"
 
 
-def _check_limits(table: _Table, names: list[str], q: np.ndarray, q_in_file: np.ndarray,
+def _check_limits(table: Table, names: list[str], q: np.ndarray, q_in_file: np.ndarray,
                   degrees: list[bool], prismatic: list[bool], lower, upper, limit_tol) -> None:
     n = q.shape[1]
     lo = np.full(n, -np.inf) if lower is None else np.asarray(lower, float).reshape(-1)
@@ -413,7 +302,7 @@ def _check_limits(table: _Table, names: list[str], q: np.ndarray, q_in_file: np.
                 f"(within the limit tolerance of {tol * scale:.3g} {small}, --limit-tolerance)"), stacklevel=4)
 
 
-def _check_millimetres(table: _Table, p_mm: np.ndarray) -> None:
+def _check_millimetres(table: Table, p_mm: np.ndarray) -> None:
     """All three columns tiny and nearly constant: the file holds metres."""
     spread = p_mm.max(axis=0) - p_mm.min(axis=0)
     if np.abs(p_mm).max() < _METRES_SUSPECT_MM and spread.max() < _METRES_SUSPECT_MM:
@@ -425,7 +314,7 @@ def _check_millimetres(table: _Table, p_mm: np.ndarray) -> None:
             f"{_METRES_SUSPECT_MM:g}: looks like metres; the format wants millimetres")
 
 
-def _read_joints(table: _Table, q_cols, lower, upper, limit_tol, joint_types=None) -> np.ndarray:
+def _read_joints(table: Table, q_cols, lower, upper, limit_tol, joint_types=None) -> np.ndarray:
     """Joint values [rad, m for a prismatic joint] from the q columns, with the degree and limit
     checks."""
     # Cells, in reading order of the columns.
@@ -457,7 +346,7 @@ def _read_joints(table: _Table, q_cols, lower, upper, limit_tol, joint_types=Non
 
 
 
-def _rotation_header(table: _Table) -> bool:
+def _rotation_header(table: Table) -> bool:
     """True when the file has rx, ry and rz; an error when it has only some."""
     has_rot = [c in table.col for c in _ROT]
     if any(has_rot) and not all(has_rot):
@@ -467,7 +356,7 @@ def _rotation_header(table: _Table) -> bool:
     return all(has_rot)
 
 
-def _direction_header(table: _Table, n_joints: int) -> bool:
+def _direction_header(table: Table, n_joints: int) -> bool:
     """True when the file has dir1..dirN; an error when it has some, or more."""
     dir_idx = sorted(int(m.group(1)) for m in map(_DIR_RE.match, table.header) if m)
     if dir_idx and dir_idx != list(range(1, n_joints + 1)):
@@ -483,19 +372,19 @@ def _direction_header(table: _Table, n_joints: int) -> bool:
     return bool(dir_idx)
 
 
-def _station_and_temperature(table: _Table) -> tuple[np.ndarray, np.ndarray | None]:
+def _station_and_temperature(table: Table) -> tuple[np.ndarray, np.ndarray | None]:
     station = (table.text("station", "a station name") if "station" in table.col
                else np.full(len(table.rows), "0"))
     temp_c = table.numbers("temp_c", "a temperature in deg C") if "temp_c" in table.col else None
     return station, temp_c
 
 
-def _rotations(table: _Table) -> np.ndarray:
+def _rotations(table: Table) -> np.ndarray:
     """(N, 3, 3) from the rx, ry, rz columns [deg, intrinsic XYZ]."""
     return rotation_from_euler_xyz_deg(*[table.numbers(c, "an angle in deg") for c in _ROT])
 
 
-def _directions(table: _Table, n_joints: int) -> np.ndarray:
+def _directions(table: Table, n_joints: int) -> np.ndarray:
     """(N, n) approach directions from dir1..dirN, each +1, -1 or 0."""
     direction = np.empty((len(table.rows), n_joints))
     for j in range(n_joints):

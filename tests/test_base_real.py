@@ -147,8 +147,9 @@ def test_every_differential_method_on_the_june_squares(june):
             assert res["wheelbase_m"] == cal.wheelbase_m          # a straight line cannot see it
     # measured on the slices: umbmark 80.1, straight (heading) 59.4, trace 80.1 % (its setup
     # chosen by CV on the four calibration runs: end-point residuals; the path residuals of the
-    # module defaults give 65.4 %); full sessions 80.1 / 76.5 / 80.0 %. With the seed's chord
-    # angle the straight method made the full June squares worse (-148 %), so 50 % on every
+    # module defaults give 65.4 %); full sessions 80.1 / 76.5 / 80.0 %. With the chord angle of
+    # "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental
+    # approach" the straight method made the full June squares worse (-148 %), so 50 % on every
     # method keeps the variants apart
     for method, g in gains.items():
         assert g > 50.0, (method, g)
@@ -165,7 +166,15 @@ def test_validate_reports_radial_error_statistics(june):
     # eq. (19) on the per-run radial errors is the gain of the mean end-point error
     assert v["improvement_pct"] == pytest.approx(100 * (1 - ra.mean() / rb.mean()), rel=1e-12)
     assert v["stats_after"]["std_mm"] == pytest.approx(ra.std(ddof=1), rel=1e-12)
-    assert v["stats_before"]["normal_seed002"] in (True, False)
+    # the moments from their definitions (population moments, excess kurtosis), and the
+    # normality rule |skewness| <= 2 and |kurtosis| <= 2 applied to them
+    for key, r in (("stats_before", rb), ("stats_after", ra)):
+        d = r - r.mean()
+        m2, m3, m4 = (np.mean(d ** k) for k in (2, 3, 4))
+        st = v[key]
+        assert st["skewness"] == pytest.approx(m3 / m2 ** 1.5, rel=1e-9, abs=1e-12)  # round-off
+        assert st["kurtosis"] == pytest.approx(m4 / m2 ** 2 - 3.0, rel=1e-9)
+        assert st["normal_moments"] is bool(abs(st["skewness"]) <= 2 and abs(st["kurtosis"]) <= 2)
     assert v["stats_after"]["skewness_z"] is None      # two runs: no z score (n >= 4)
 
 

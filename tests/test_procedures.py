@@ -187,8 +187,9 @@ def test_umbmark_with_noise_tolerance_from_the_scatter():
     assert abs(res.E_b - TRUE_B / 0.2) < tol_b
 
 
-def test_seed002_eq9_as_printed_is_wrong_and_borenstein_is_right():
-    """Seed 002 eq. (9) adds D L (an area) to l sin(beta/2) (a length)."""
+def test_differential_drive_paper_eq9_as_printed_is_wrong_and_borenstein_is_right():
+    """"Calibration of wheeled mobile robots with differential drive mechanisms: an experimental
+    approach", eq. (9) adds D L (an area) to l sin(beta/2) (a length)."""
     res = P.umbmark(umbmark_runs(n=1), diff_spec(), 1.0)
     D, L, l = 0.084, 1.0, 0.2
     sb = np.sin(res.beta_rad / 2)
@@ -222,7 +223,7 @@ def test_umbmark_reads_direction_from_data_not_order():
 
 
 def test_umbmark_correction_on_the_unseen_double_square():
-    """Seed 002 Fig. 8: lines 1-8, a CCW square then a CW one, back to O; 10 trials."""
+    """The differential-drive paper, Fig. 8: lines 1-8, a CCW square then a CW one, back to O; 10 trials."""
     res = P.umbmark(umbmark_runs(n=3, slip=0.02), diff_spec(), 1.0)
     rng = np.random.default_rng(7)
     plan = square(1.0, 1) + square(1.0, -1)
@@ -233,9 +234,9 @@ def test_umbmark_correction_on_the_unseen_double_square():
     _, ideal = P.end_points(runs, true_diff())
     v = metrics.validate(t, before, after)
     floor = metrics.validate(t, before, ideal)        # the true parameters: only slip is left
-    # seed 002 reports 73 % on its real robot; here, with only the two modelled errors hidden,
-    # the UMBmark correction must come within 5 points of what the true parameters achieve
-    # (within 10 points: E_d and E_b from 6 noisy squares carry their own scatter)
+    # the differential-drive paper reports 73 % on its real robot; here, with only the two modelled
+    # errors hidden, the UMBmark correction must come within 5 points of what the true parameters
+    # achieve (within 10 points: E_d and E_b from 6 noisy squares carry their own scatter)
     assert v.improvement_pct > 55
     assert v.improvement_pct > floor.improvement_pct - 10
 
@@ -440,13 +441,13 @@ def test_run_input_validation():
 # ------------------------------------------------------------------------------ robot specs
 
 ROBOTS = Path(__file__).resolve().parents[1] / "mobile" / "robots"
-# seed 002 Table I: wheel radius [cm], wheelbase [cm], encoder [pulse/rev]
+# the differential-drive paper, Table I: wheel radius [cm], wheelbase [cm], encoder [pulse/rev]
 TABLE_I = {1: (5.0, 10.5, 48), 2: (3.5, 6.1, 48), 3: (5.5, 8.6, 60), 4: (1.3, 9.0, 36),
            5: (2.5, 3.2, 60), 6: (3.5, 13.5, 36)}
 
 
 @pytest.mark.parametrize("robot", sorted(TABLE_I))
-def test_seed002_robot_specs(robot):
+def test_differential_drive_paper_robot_specs(robot):
     (path,) = ROBOTS.glob(f"seed002_robot{robot}_*.toml")
     spec = load_spec(path)
     r_cm, b_cm, enc = TABLE_I[robot]
@@ -457,7 +458,7 @@ def test_seed002_robot_specs(robot):
     assert spec.wheels[right].name == "right" and spec.wheels[left].name == "left"
 
 
-def test_seed001_omni_spec_follows_eq8():
+def test_omni_base_paper_spec_follows_eq8():
     spec = load_spec(ROBOTS / "seed001_omni3.toml")
     l, r = 0.16, 0.07
     A, W = constraint_matrices(spec, np.zeros(len(param_space(spec))))

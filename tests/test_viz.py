@@ -116,13 +116,20 @@ def test_static_page_is_self_contained():
 
 # --------------------------------------------------------------------------- geometry helpers
 
+#: Viridis's published ends and middle (van der Walt and Smith's table, as matplotlib ships it).
+VIRIDIS_0, VIRIDIS_HALF, VIRIDIS_1 = (0.267004, 0.004874, 0.329415), (0.127568, 0.566949, 0.550556), \
+    (0.993248, 0.906157, 0.143936)
+
+
 def test_colours_span_viridis_and_clip():
     c = viz.colours_from_values([0.0, 0.5, 1.0, 7.0, -1.0], vmax=1.0)
-    np.testing.assert_allclose(c[0], scene._VIRIDIS[0])
-    np.testing.assert_allclose(c[2], scene._VIRIDIS[-1])
-    np.testing.assert_allclose(c[3], scene._VIRIDIS[-1])   # clipped above
-    np.testing.assert_allclose(c[4], scene._VIRIDIS[0])    # clipped below
-    np.testing.assert_allclose(c[1], scene._VIRIDIS[4])    # the middle of the 9-entry table
+    # 6 decimals in the table; 0.5 falls between two of matplotlib's 256 entries (5e-3 apart)
+    np.testing.assert_allclose(c[0], VIRIDIS_0, atol=1e-6)
+    np.testing.assert_allclose(c[2], VIRIDIS_1, atol=1e-6)
+    np.testing.assert_allclose(c[3], VIRIDIS_1, atol=1e-6)   # clipped above
+    np.testing.assert_allclose(c[4], VIRIDIS_0, atol=1e-6)   # clipped below
+    np.testing.assert_allclose(c[1], VIRIDIS_HALF, atol=5e-3)
+    assert scene._css_gradient().startswith("linear-gradient(to right, rgb(68,1,84) 0.0%")
 
 
 @pytest.mark.parametrize("p95, target", [(1.9e-3, 0.15), (0.021, 0.3), (3e-6, 0.1)])
@@ -156,6 +163,21 @@ def test_base_from_tracker_inverts_the_registration():
     reg = np.array([[1.2, -0.4, 0.3, 0.1, -0.2, 2.5], [0.0, 2.0, 0.0, 0.0, 0.0, -1.0]])[np.arange(6) % 2]
     p_tracker = np.array([pin.exp3(r[3:]) @ p + r[:3] for p, r in zip(p_base, reg)])
     np.testing.assert_allclose(viz.base_from_tracker(p_tracker, reg), p_base, atol=1e-12)
+
+
+def test_a_bad_predictions_cell_names_file_row_and_column(iiwa_out, tmp_path):
+    import shutil
+
+    bad = tmp_path / "bad_out"
+    shutil.copytree(iiwa_out, bad)
+    lines = (bad / "predictions.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    cells = lines[3].split(",")
+    cells[header.index("x_nom")] = "n/a"
+    lines[3] = ",".join(cells)
+    (bad / "predictions.csv").write_text("\n".join(lines) + "\n")
+    with pytest.raises(CalibrationError, match=r"predictions.csv: row 3, column 'x_nom': 'n/a' is not a number"):
+        viz.load_arm_inspection(bad)
 
 
 def test_loaded_points_are_in_the_calibrations_base_frame(iiwa_out):
@@ -194,7 +216,7 @@ def test_planted_error_is_the_longest_and_top_coloured_vector():
     assert int(np.argmax(length)) == 7
     # float32 positions: a 0.15 m vector to ~1e-7 m
     assert length[7] == pytest.approx(info["magnify"] * 3e-3, rel=1e-5)
-    np.testing.assert_allclose(cols[6 * 7], scene._VIRIDIS[-1], atol=1e-6)
+    np.testing.assert_allclose(cols[6 * 7], VIRIDIS_1, atol=1e-6)
 
 
 def cli(*args) -> int:

@@ -5,9 +5,13 @@ joint per wheel, placed at the wheel centre ``(x_i, y_i, r_i)`` and turned by th
 rolling yaw ``psi_i`` (the wheel frame's x axis is the rolling direction, its y axis the axle,
 so a positive wheel rotation rolls forward along x).
 
-**Rolling constraints** (seed 002 eq. 1-3 and 15; seed 001 eq. 8; seed 003 eq. 3-4). For a base
-twist ``xi = (v_x, v_y, omega)`` in the base frame, the velocity of wheel i's contact point is
-``v + omega z x p_i``. No slip along the rolling direction ``u_i = (cos psi_i, sin psi_i)``::
+**Rolling constraints** ("Calibration of wheeled mobile robots with differential drive mechanisms:
+an experimental approach", eq. 1-3 and 15; "Localization of redundant robotic systems with wheeled
+mobile base: Theory and experiment", eq. 8; M. H. Korayem and T. Bani Rostam, "Design, modelling and
+experimental analysis of wheeled mobile robots", IFAC Mechatronic Systems, Sydney, 2004, eq. 3-4).
+For a base twist ``xi = (v_x, v_y, omega)`` in the base frame, the velocity of wheel i's contact
+point is ``v + omega z x p_i``. No slip along the rolling direction ``u_i = (cos psi_i, sin
+psi_i)``::
 
     [cos psi_i, sin psi_i, x_i sin psi_i - y_i cos psi_i] . xi = r_i phi_dot_i        (roll)
 
@@ -18,8 +22,9 @@ and, for a fixed (conventional) wheel only, none sideways (``n_i = (-sin psi_i, 
 An omni wheel's rollers leave the sideways velocity free, so it contributes the first row only.
 Stacking the rows gives ``A xi = W phi_dot`` with ``W = [diag(r); 0]``; odometry is the least-
 squares solution ``xi = A^+ W phi_dot = M phi_dot``. For a differential drive (right wheel at
-``y = -b/2``, left at ``+b/2``) this is exactly seed 002 eq. (1)-(3); for the three-wheel omni it
-inverts seed 001 eq. (8) / seed 003 eq. (3)-(4). One code path for every drive type.
+``y = -b/2``, left at ``+b/2``) this is exactly the differential-drive paper, eq. (1)-(3); for the
+three-wheel omni it inverts the omni-base paper, eq. (8) / the wheeled-mobile-robots paper, eq.
+(3)-(4). One code path for every drive type.
 
 **Error parameters** (deviations from the nominal spec, all zero at nominal):
 
@@ -62,7 +67,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 __all__ = [
-    "Wheel", "BaseSpec", "load_spec", "spec_from_session", "param_space", "build_model",
+    "Wheel", "BaseSpec", "read_toml", "spec_from_toml", "load_spec", "spec_from_session", "param_space", "build_model",
     "constraint_matrices", "constraint_matrices_from_model", "odometry_matrix", "integrate",
     "odometry", "wheel_angles_from_ticks",
 ]
@@ -159,6 +164,63 @@ def _spec_check(spec: BaseSpec, where: str) -> BaseSpec:
     return spec
 
 
+def read_toml(path: str | Path) -> dict:
+    """The TOML document of a robot spec file, or a :class:`CalibrationError` naming the file.
+
+    The one reader of ``mobile/robots/*.toml`` (:func:`load_spec`,
+    :func:`manipcal.mobile.sweeper_stats.geometry_from_toml`).
+    """
+    from ..resources import data_dir, spec_names
+
+    path = Path(path)
+    if not path.exists() and path.suffix == "" and path.parent == Path("."):
+        if str(path) not in spec_names():
+            raise CalibrationError(f"{path}: no such spec file, and not a shipped spec name "
+                                   f"({', '.join(spec_names())})")
+        path = data_dir("robots") / f"{path}.toml"
+    try:
+        with open(path, "rb") as f:
+            return tomllib.load(f)
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise CalibrationError(f"{path}: cannot read TOML spec: {exc}") from None
+
+
+def spec_from_toml(doc: dict, path: str | Path) -> BaseSpec:
+    """A :class:`BaseSpec` from a parsed spec document (see :func:`load_spec` for the keys).
+
+    Parameters
+    ----------
+    doc : dict
+        What :func:`read_toml` returned.
+    path : str or Path
+        The file, named in errors and giving the default ``name``.
+    """
+    path = Path(path)
+    drive = _DRIVES.get(str(doc.get("drive", "")).lower())
+    if drive is None:
+        raise CalibrationError(f"{path}: key 'drive': expected one of {sorted(_DRIVES)}, "
+                               f"got {doc.get('drive')!r}")
+    wheels = []
+    for i, w in enumerate(doc.get("wheels", []), start=1):
+        try:
+            yaw = float(w["yaw_rad"]) if "yaw_rad" in w else np.deg2rad(float(w.get("yaw_deg", 0.0)))
+            wheels.append(Wheel(name=str(w.get("name", f"wheel{i}")), x=float(w["x_m"]),
+                                y=float(w["y_m"]), yaw=float(yaw), diameter=float(w["diameter_m"]),
+                                kind=str(w.get("kind", "fixed"))))
+        except KeyError as exc:
+            raise CalibrationError(f"{path}: wheel {i}: missing key {exc}") from None
+        except (TypeError, ValueError) as exc:
+            raise CalibrationError(f"{path}: wheel {i}: {exc}") from None
+    tpr = None
+    if "ticks_per_rad" in doc:
+        tpr = float(doc["ticks_per_rad"])
+    elif "gear_ratio" in doc and "encoder_counts_per_motor_turn" in doc:
+        tpr = float(doc["gear_ratio"]) * float(doc["encoder_counts_per_motor_turn"]) / (2 * np.pi)
+    spec = BaseSpec(name=str(doc.get("name", path.stem)), drive=drive, wheels=tuple(wheels),
+                    ticks_per_rad=tpr)
+    return _spec_check(spec, str(path))
+
+
 def load_spec(path: str | Path) -> BaseSpec:
     """Read a base spec from TOML, by path or by the name of a shipped spec.
 
@@ -187,41 +249,7 @@ def load_spec(path: str | Path) -> BaseSpec:
     -------
     BaseSpec
     """
-    from ..resources import data_dir, spec_names
-
-    path = Path(path)
-    if not path.exists() and path.suffix == "" and path.parent == Path("."):
-        if str(path) not in spec_names():
-            raise CalibrationError(f"{path}: no such spec file, and not a shipped spec name "
-                                   f"({', '.join(spec_names())})")
-        path = data_dir("robots") / f"{path}.toml"
-    try:
-        doc = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise CalibrationError(f"{path}: cannot read TOML spec: {exc}") from None
-    drive = _DRIVES.get(str(doc.get("drive", "")).lower())
-    if drive is None:
-        raise CalibrationError(f"{path}: key 'drive': expected one of {sorted(_DRIVES)}, "
-                               f"got {doc.get('drive')!r}")
-    wheels = []
-    for i, w in enumerate(doc.get("wheels", []), start=1):
-        try:
-            yaw = float(w["yaw_rad"]) if "yaw_rad" in w else np.deg2rad(float(w.get("yaw_deg", 0.0)))
-            wheels.append(Wheel(name=str(w.get("name", f"wheel{i}")), x=float(w["x_m"]),
-                                y=float(w["y_m"]), yaw=float(yaw), diameter=float(w["diameter_m"]),
-                                kind=str(w.get("kind", "fixed"))))
-        except KeyError as exc:
-            raise CalibrationError(f"{path}: wheel {i}: missing key {exc}") from None
-        except (TypeError, ValueError) as exc:
-            raise CalibrationError(f"{path}: wheel {i}: {exc}") from None
-    tpr = None
-    if "ticks_per_rad" in doc:
-        tpr = float(doc["ticks_per_rad"])
-    elif "gear_ratio" in doc and "encoder_counts_per_motor_turn" in doc:
-        tpr = float(doc["gear_ratio"]) * float(doc["encoder_counts_per_motor_turn"]) / (2 * np.pi)
-    spec = BaseSpec(name=str(doc.get("name", path.stem)), drive=drive, wheels=tuple(wheels),
-                    ticks_per_rad=tpr)
-    return _spec_check(spec, str(path))
+    return spec_from_toml(read_toml(path), path)
 
 
 #: OptiOdom omni3 layout: wheel i at polar angle a_i, rolling clockwise-tangential

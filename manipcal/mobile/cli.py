@@ -66,8 +66,8 @@ def _fmt(v, width: int = 7):
 def _print_stats(session: str, when: str, st: dict, indent: int = 2):
     print(f"{' ' * indent}{session:15s} {when:6s} {st['mean_mm']:6.2f} {st['std_mm']:6.2f} "
           f"{st['skewness']:6.2f} {st['kurtosis']:6.2f} {_fmt(st['skewness_z'])} "
-          f"{_fmt(st['kurtosis_z'])}  {'yes' if st['normal_seed002'] else 'no'}/"
-          f"{'yes' if st['normal_seed001'] else 'no'}")
+          f"{_fmt(st['kurtosis_z'])}  {'yes' if st['normal_moments'] else 'no'}/"
+          f"{'yes' if st['normal_z_scores'] else 'no'}")
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
@@ -198,7 +198,7 @@ def run(args) -> int:
                   f"{v['improvement_vs_cal_nominal_pct']:6.1f} % {c}   before = nominal of "
                   f"{session.id} (this session's metadata differ)")
     print(f"  radial end error statistics [mm] (eq. 18-22 of {_DIFF_PAPER}, Table 4 of {_OMNI_PAPER}):")
-    print("  session          when    mean    std   skew   kurt  z_skew  z_kurt  normal diff/omni paper")
+    print("  session          when    mean    std   skew   kurt  z_skew  z_kurt  normal m/z   (m: |skew|, |kurt| <= 2; z: |z_skew|, |z_kurt| <= 2)")
     for v in [res["calibration"]] + res["validation"]:
         for when in ("before", "after"):
             if v[f"stats_{when}"]:

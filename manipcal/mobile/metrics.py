@@ -1,23 +1,29 @@
-"""End-point error statistics of wheeled-base calibrations (seed 002 eq. 18-22, seed 001 Table 4).
+"""End-point error statistics of wheeled-base calibrations ("Calibration of wheeled mobile robots
+with differential drive mechanisms: an experimental approach", eq. 18-22, "Localization of redundant
+robotic systems with wheeled mobile base: Theory and experiment", Table 4).
 
-Radial error (seed 002 eq. 18, seed 001 eq. 10), the mean error improvement index (seed 002
-eq. 19, seed 001 eq. 11), standard deviation, skewness (seed 002 eq. 22) and kurtosis (eq. 21),
-and the two normality criteria the seeds apply:
+Radial error (the differential-drive paper, eq. 18, the omni-base paper, eq. 10), the mean error
+improvement index (the differential-drive paper eq. 19, the omni-base paper, eq. 11), standard
+deviation, skewness (the differential-drive paper, eq. 22) and kurtosis (eq. 21), and the two
+normality criteria the papers apply:
 
-* seed 002 (Sec. 7, Fig. 7): the kurtosis and skewness of eq. (21)-(22) both within +-2;
-* seed 001 (Sec. VI, Table 4, computed "using SPSS"): "Std. Error of Skewness" and "Std. Error
+* the differential-drive paper (Sec. 7, Fig. 7): the kurtosis and skewness of eq. (21)-(22) both within +-2;
+* the omni-base paper (Sec. VI, Table 4, computed "using SPSS"): "Std. Error of Skewness" and "Std. Error
   of Kurtosis" within +-2. Standard errors are positive by construction (0.687 and 1.334 for
   n = 10) while Table 4 prints negative values, so the criterion is read as SPSS's usual one:
   the bias-corrected statistic divided by its standard error (a z score) within +-2.
 
 :func:`validate` compares end points predicted before and after a calibration with the true
-ones on runs not used to calibrate (seed 002 Fig. 8-9: the double square; or other sessions).
+ones on runs not used to calibrate (the differential-drive paper, Fig. 8-9: the double square; or
+other sessions).
 """
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.stats
 
 from ..errors import CalibrationError
 
@@ -26,7 +32,11 @@ __all__ = [
     "skewness_se", "kurtosis_se", "ErrorStats", "error_stats", "Validation", "validate",
 ]
 
-#: Bound of both normality criteria (seed 002 Fig. 7 caption, seed 001 Sec. VI).
+#: scipy >= 1.15 takes the bootstrap's generator as ``rng`` (SPEC 7), older ones as ``random_state``.
+_BOOTSTRAP_RNG = "rng" if "rng" in inspect.signature(scipy.stats.bootstrap).parameters else "random_state"
+
+#: Bound of both normality criteria (the differential-drive paper, Fig. 7 caption, the omni-base
+#: paper, Sec. VI).
 NORMALITY_BOUND = 2.0
 
 
@@ -39,7 +49,7 @@ def _vector(r, where: str, min_n: int = 1) -> np.ndarray:
 
 
 def radial_error(errors) -> np.ndarray:
-    """Seed 002 eq. (18): ``dr = sqrt(dx^2 + dy^2)``.
+    """The differential-drive paper, eq. (18): ``dr = sqrt(dx^2 + dy^2)``.
 
     Parameters
     ----------
@@ -57,7 +67,7 @@ def radial_error(errors) -> np.ndarray:
 
 
 def improvement_index(before, after) -> float:
-    """Seed 002 eq. (19): ``100 (mean(dr_BF) - mean(dr_AF)) / mean(dr_BF)`` [%].
+    """The differential-drive paper, eq. (19): ``100 (mean(dr_BF) - mean(dr_AF)) / mean(dr_BF)`` [%].
 
     Parameters
     ----------
@@ -77,7 +87,8 @@ def improvement_interval(before, after, *, level: float = 0.95, n_boot: int = 40
     """Paired bootstrap interval of :func:`improvement_index` over runs [%].
 
     The runs are resampled with replacement, the same draw for *before* and *after* (each run
-    keeps its pair), and the percentile interval of eq. (19) is returned. On a session of six
+    keeps its pair), and the percentile interval of eq. (19) is returned
+    (``scipy.stats.bootstrap(paired=True, method="percentile")``). On a session of six
     runs it says how much of a gain difference between two calibrations is the draw of runs.
 
     Parameters
@@ -102,28 +113,31 @@ def improvement_interval(before, after, *, level: float = 0.95, n_boot: int = 40
                                f"and {len(a)} after")
     if not 0.0 < level < 1.0:
         raise CalibrationError(f"improvement_interval: level must be in (0, 1), got {level}")
-    idx = np.random.default_rng(seed).integers(0, len(b), size=(int(n_boot), len(b)))
-    g = 100.0 * (1.0 - a[idx].mean(axis=1) / b[idx].mean(axis=1))
-    q = 50.0 * (1.0 - level)
-    lo, hi = np.percentile(g, [q, 100.0 - q])
-    return float(lo), float(hi)
 
+    def index(bb, aa, axis=-1):   # eq. (19) of each resample, vectorised over draws
+        return 100.0 * (1.0 - aa.mean(axis=axis) / bb.mean(axis=axis))
 
-def _central_moments(r):
-    d = r - r.mean()
-    return np.mean(d ** 2), np.mean(d ** 3), np.mean(d ** 4)
+    res = scipy.stats.bootstrap((b, a), index, n_resamples=int(n_boot), paired=True, vectorized=True,
+                                confidence_level=level, method="percentile",
+                                **{_BOOTSTRAP_RNG: np.random.default_rng(seed)})
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 def skewness(r) -> float:
-    """Seed 002 eq. (22): ``m3 / m2^1.5`` with population moments (0 for constant data)."""
-    m2, m3, _ = _central_moments(_vector(r, "skewness", 2))
-    return 0.0 if m2 == 0 else float(m3 / m2 ** 1.5)
+    """The differential-drive paper, eq. (22): ``m3 / m2^1.5`` with population moments (0 for constant data).
+
+    ``scipy.stats.skew(r, bias=True)``.
+    """
+    r = _vector(r, "skewness", 2)
+    return 0.0 if np.ptp(r) == 0 else float(scipy.stats.skew(r, bias=True))
 
 
 def kurtosis(r) -> float:
-    """Seed 002 eq. (21): excess kurtosis ``m4 / m2^2 - 3`` with population moments."""
-    m2, _, m4 = _central_moments(_vector(r, "kurtosis", 2))
-    return 0.0 if m2 == 0 else float(m4 / m2 ** 2 - 3.0)
+    """The differential-drive paper, eq. (21): excess kurtosis ``m4 / m2^2 - 3`` with population
+    moments (0 for
+    constant data). ``scipy.stats.kurtosis(r, fisher=True, bias=True)``."""
+    r = _vector(r, "kurtosis", 2)
+    return 0.0 if np.ptp(r) == 0 else float(scipy.stats.kurtosis(r, fisher=True, bias=True))
 
 
 def skewness_se(n: int) -> float:
@@ -141,32 +155,34 @@ def kurtosis_se(n: int) -> float:
 
 
 def _spss_skew_kurt(r):
-    """Bias-corrected G1, G2 (what SPSS prints) from the population g1, g2."""
-    n = len(r)
-    g1, g2 = skewness(r), kurtosis(r)
-    G1 = g1 * np.sqrt(n * (n - 1)) / (n - 2)
-    G2 = ((n + 1) * g2 + 6) * (n - 1) / ((n - 2) * (n - 3))
-    return G1, G2
+    """Bias-corrected G1, G2 (what SPSS prints): scipy's ``bias=False`` skewness and kurtosis
+    (0 for constant data, as :func:`skewness`)."""
+    if np.ptp(r) == 0:
+        return 0.0, 0.0
+    return scipy.stats.skew(r, bias=False), scipy.stats.kurtosis(r, fisher=True, bias=False)
 
 
 @dataclass(frozen=True)
 class ErrorStats:
-    """Statistics of a group of radial errors (seed 002 Table III, seed 001 Table 4).
+    """Statistics of a group of radial errors (the differential-drive paper, Table III, the
+    omni-base paper, Table 4).
 
     Attributes
     ----------
     n : int
     mean_m, std_m, min_m, max_m : float [m]
-        ``std_m`` is the sample standard deviation (n - 1), as SPSS and the seeds' tables.
+        ``std_m`` is the sample standard deviation (n - 1), as SPSS and both papers' tables.
     skewness, kurtosis : float
-        Seed 002 eq. (22) and (21) (population moments, excess kurtosis).
+        The differential-drive paper, eq. (22) and (21) (population moments, excess kurtosis).
     skewness_z, kurtosis_z : float
         SPSS's bias-corrected skewness and kurtosis over their standard errors (NaN when n is
         too small: n < 3 and n < 4).
-    normal_seed002 : bool
-        ``|skewness| <= 2 and |kurtosis| <= 2``.
-    normal_seed001 : bool
-        ``|skewness_z| <= 2 and |kurtosis_z| <= 2`` (False when they are NaN).
+    normal_moments : bool
+        ``|skewness| <= 2 and |kurtosis| <= 2``, the differential-drive paper's criterion
+        (JSON key ``normal_moments``).
+    normal_z_scores : bool
+        ``|skewness_z| <= 2 and |kurtosis_z| <= 2`` (False when they are NaN), the omni-base
+        paper's criterion (JSON key ``normal_z_scores``).
     """
 
     n: int
@@ -178,8 +194,8 @@ class ErrorStats:
     kurtosis: float
     skewness_z: float
     kurtosis_z: float
-    normal_seed002: bool
-    normal_seed001: bool
+    normal_moments: bool
+    normal_z_scores: bool
 
 
 def error_stats(radial) -> ErrorStats:
@@ -205,7 +221,7 @@ class Validation:
     before, after : ErrorStats
         Of the radial end-point errors with the nominal and the calibrated parameters.
     improvement_pct : float
-        Seed 002 eq. (19).
+        The differential-drive paper, eq. (19).
     errors_before_m, errors_after_m : ndarray, shape (n, 2) [m]
         true - predicted end points.
     """

@@ -51,9 +51,10 @@ Conventions
 * A run's direction (CW/CCW) is the sign of its accumulated true heading change, never its
   number.
 
-Known slip in eq. (9) of the differential-drive paper
+Known slip in eq. (9) of "Calibration of wheeled mobile robots with differential drive mechanisms:
+an experimental approach"
 ----------------------------------------------------
-The seed prints ``E_d = (D_R L + l sin(beta/2)) / (D_L L - l sin(beta/2))``, which adds a
+The differential-drive paper prints ``E_d = (D_R L + l sin(beta/2)) / (D_L L - l sin(beta/2))``, which adds a
 length to an area. Borenstein's original is ``E_d = (R + b/2) / (R - b/2)`` with the leg's arc
 radius ``R = (L/2) / sin(beta/2)``: the outer and inner wheels roll on radii ``R +- b/2`` while
 turning the same angle (the nominal model commands equal wheel angles on a leg), so their
@@ -314,7 +315,7 @@ class UMBmarkResult:
     Attributes
     ----------
     alpha_rad, beta_rad : float
-        Mean of the estimates from x and from y (eq. 6-7), in radians (the seed prints degrees).
+        Mean of the estimates from x and from y (eq. 6-7), in radians (the paper prints degrees).
     alpha_from_x_rad, alpha_from_y_rad, beta_from_x_rad, beta_from_y_rad : float
         The two sides of eq. (6) and (7); they agree when the model (wheelbase and diameter
         ratio only) explains the data.
@@ -556,7 +557,7 @@ def straight_line(runs, spec: BaseSpec, *, max_turn_rad: float = 0.2,
                   deviation: str = "chord") -> StraightLineResult:
     """The straight-line method of [DDM]: lambda, F_lat, F_lon and corrected diameters.
 
-    Factors as the seed defines them: eq. (13) lambda (mean over runs), eq. (12)
+    Factors as the differential-drive paper defines them: eq. (13) lambda (mean over runs), eq. (12)
     ``F_lat = D_L/D_R + 4 l lambda / (D_R theta_L)`` and eq. (14)
     ``F_lon = L / sqrt((L - dx)^2 + dy^2)`` from the mean errors.
 
@@ -576,13 +577,13 @@ def straight_line(runs, spec: BaseSpec, *, max_turn_rad: float = 0.2,
     max_turn_rad : float [rad]
         Runs whose odometric heading changes by more are rejected.
     deviation : {"chord", "heading"}
-        Where the true lambda of the diameter equations comes from. ``"chord"`` (the seed):
+        Where the true lambda of the diameter equations comes from. ``"chord"`` (the paper's):
         the direction of the true end point, half the heading change on an arc. ``"heading"``:
         half the measured true heading change, which holds for any wheel-rate profile (a
         robot steering on its odometry does not drive arcs) and is blind to a yaw offset
         between the motion-capture body frame and the robot's forward axis, which biases the
         chord angle of every run alike. The reported eq. (12)-(14) factors always use the
-        end point, as the seed does.
+        end point, as the paper does.
 
     Returns
     -------
@@ -614,7 +615,7 @@ def straight_line(runs, spec: BaseSpec, *, max_turn_rad: float = 0.2,
 
 def jacobian_umbmark(E_d: float, E_b: float, d_mean_m: float, wheelbase_m: float,
                      theta_rad: float) -> np.ndarray:
-    """Seed 002 eq. (16) (= A4): (x_dot, y_dot, theta_dot) -> (theta_L_dot, theta_R_dot).
+    """The differential-drive paper, eq. (16) (= A4): (x_dot, y_dot, theta_dot) -> (theta_L_dot, theta_R_dot).
 
     Parameters
     ----------
@@ -641,7 +642,8 @@ def jacobian_umbmark(E_d: float, E_b: float, d_mean_m: float, wheelbase_m: float
 
 def jacobian_straight_line(F_lat: float, F_lon: float, d_left_m: float, d_right_m: float,
                            wheelbase_m: float, theta_rad: float) -> np.ndarray:
-    """Seed 002 eq. (17) (= A7): the nominal eq. (15) with F_lon on both rows, F_lat on the left.
+    """The differential-drive paper, eq. (17) (= A7): the nominal eq. (15) with F_lon on both rows,
+    F_lat on the left.
 
     Returns
     -------
@@ -658,7 +660,8 @@ def jacobian_straight_line(F_lat: float, F_lon: float, d_left_m: float, d_right_
 # --------------------------------------------------------------------------- omni ([LRW])
 
 def omni_path_class(run, spec: BaseSpec, *, driven_fraction: float = 0.25) -> str:
-    """Seed 001 path class of a run: ``"k"`` + the 1-based driven wheels (``"k12"``, ``"k123"``).
+    """"Localization of redundant robotic systems with wheeled mobile base: Theory and experiment"
+    path class of a run: ``"k"`` + the 1-based driven wheels (``"k12"``, ``"k123"``).
 
     A wheel is driven when its total rolled distance (nominal) exceeds ``driven_fraction`` of
     the largest one; the others are idle ([LRW] Table 2: "caster").
@@ -672,7 +675,7 @@ def omni_path_class(run, spec: BaseSpec, *, driven_fraction: float = 0.25) -> st
 
 @dataclass(frozen=True)
 class StraightFactors:
-    """Seed 001 forward straight test of one path class.
+    """The omni-base paper forward straight test of one path class.
 
     Attributes
     ----------
@@ -683,7 +686,7 @@ class StraightFactors:
         Mean deviation of the true end from the odometric line (CCW positive), [LRW] Fig. 4.
     F_lat : float
         Eq. (7), ``1 + 2 l lambda / (r theta)`` with theta the slower driven wheel's rotation
-        (eq. 4) -- the seed's differential-drive analogy, reported as the seed defines it.
+        (eq. 4) -- the omni-base paper's differential-drive analogy, reported as that paper defines it.
     F_lon : float
         ``L / L'``, odometric over true length.
     length_m : float
@@ -700,7 +703,7 @@ class StraightFactors:
 
 @dataclass(frozen=True)
 class RotationFactors:
-    """Seed 001 90-degree rotation test.
+    """The omni-base paper 90-degree rotation test.
 
     Attributes
     ----------
@@ -725,7 +728,7 @@ class RotationFactors:
 
 @dataclass(frozen=True)
 class OmniResult:
-    """Seed 001 procedure: per-path factors, rotation test and corrected physical parameters.
+    """The omni-base paper procedure: per-path factors, rotation test and corrected physical parameters.
 
     Attributes
     ----------
@@ -793,10 +796,10 @@ OMNI_RANK_TOL = 1e-3
 def omni_calibration(straight_runs, spec: BaseSpec, rotation_runs=(), *,
                      max_turn_rad: float = 0.2, rank_tol: float = OMNI_RANK_TOL,
                      max_iter: int = 20) -> OmniResult:
-    """Seed 001 calibration of an omnidirectional base from straight and rotation tests.
+    """The omni-base paper calibration of an omnidirectional base from straight and rotation tests.
 
     1. **Forward straight tests** (Sec. V-B): each run is classed by its driven wheels
-       (:func:`omni_path_class`) and each class gets the seed's lambda, F_lat (eq. 5-7) and
+       (:func:`omni_path_class`) and each class gets the omni-base paper's lambda, F_lat (eq. 5-7) and
        F_lon = L / L'. The corrected diameters are then fitted to the same end points
        (truth - odometry, x and y in the start frame) by Levenberg-Marquardt on the rolling-
        constraint odometry (:func:`manipcal.mobile.base.odometry`, [LRW] eq. 8); a k_ij path
@@ -813,7 +816,7 @@ def omni_calibration(straight_runs, spec: BaseSpec, rotation_runs=(), *,
     spec : BaseSpec
         Nominal omnidirectional base.
     rotation_runs : sequence of run-like, optional
-        On-the-spot rotations (any angle; the seed uses 90 degrees).
+        On-the-spot rotations (any angle; the omni-base paper uses 90 degrees).
     max_turn_rad : float [rad]
         Straight runs whose odometric heading changes by more are rejected.
     rank_tol : float

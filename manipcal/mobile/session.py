@@ -23,17 +23,18 @@ __all__ = ["METHODS", "STRAIGHT_DEVIATION", "calibrate_session", "validate", "ro
 METHODS = ("trace", "umbmark", "straight", "omni")
 
 #: Which lambda the straight-line method's diameter equations use (``procedures.straight_line``).
-#: Chosen by principle: the seed's chord angle (``"chord"``) is half the heading change only
-#: on an arc, and the OptiOdom robot steers on its odometry, so its legs are not arcs; half the
-#: true heading change of the leg (``"heading"``) holds for any wheel-rate profile
-#: (``tests/test_procedures.py`` checks both on arcs). Checked on the calibration session only:
-#: on diff/square 230620202317 the chord variant gives D_R / D_L = 1.0056 where UMBmark on the
-#: same runs gives 0.9991, the heading variant 0.9990. (The validation sessions were looked at
-#: too, in the first session -- the chord variant makes them worse, -148 / +21 / -139 % -- but
-#: the choice does not rest on them.)
+#: Chosen by principle: "Calibration of wheeled mobile robots with differential drive mechanisms: an
+#: experimental approach"'s chord angle (``"chord"``) is half the heading change only on an arc, and
+#: the OptiOdom robot steers on its odometry, so its legs are not arcs; half the true heading change
+#: of the leg (``"heading"``) holds for any wheel-rate profile (``tests/test_procedures.py`` checks
+#: both on arcs). Checked on the calibration session only: on diff/square 230620202317 the chord
+#: variant gives D_R / D_L = 1.0056 where UMBmark on the same runs gives 0.9991, the heading variant
+#: 0.9990. (The validation sessions were looked at too, in the first session -- the chord variant
+#: makes them worse, -148 / +21 / -139 % -- but the choice does not rest on them.)
 STRAIGHT_DEVIATION = "heading"
-STRAIGHT_WHY = ("legs are not arcs (the robot steers on its odometry), so the seed's chord "
-                "angle is biased; half the true heading change of each leg is used for lambda")
+STRAIGHT_WHY = ("legs are not arcs (the robot steers on its odometry), so the chord angle of \"Calibration of "
+                "wheeled mobile robots with differential drive mechanisms\" is biased; half the true heading "
+                "change of each leg is used for lambda")
 
 
 def _json_float(v):
@@ -48,9 +49,9 @@ def _procedure_findings(findings: list[dict], session, nominal: B.BaseSpec) -> l
     """A procedure's findings with their gain on the calibration session's own runs.
 
     The corrections are added in the listed order; ``gain_mm`` is the drop of the mean end-point
-    error (radial, odometry from :func:`~manipcal.mobile.trace.start_pose`) of the session's runs when a finding's
-    correction joins the ones before it, ``gain_pct`` the same relative to the nominal error.
-    The findings' error vectors ``x`` are consumed.
+    error (radial, odometry from :func:`~manipcal.mobile.trace.start_pose`) of the session's runs
+    when a finding's correction joins the ones before it, ``gain_pct`` the same relative to the
+    nominal error. The findings' error vectors ``x`` are consumed.
     """
     runs = runs_from_session(session, nominal)
     x = np.zeros(len(B.param_space(nominal)))
@@ -180,20 +181,22 @@ def _stats_mm(st) -> dict:
     return {"n": st.n, "mean_mm": 1e3 * st.mean_m, "std_mm": 1e3 * st.std_m,
             "min_mm": 1e3 * st.min_m, "max_mm": 1e3 * st.max_m, "skewness": st.skewness,
             "kurtosis": st.kurtosis, "skewness_z": _json_float(st.skewness_z),
-            "kurtosis_z": _json_float(st.kurtosis_z), "normal_seed002": st.normal_seed002,
-            "normal_seed001": st.normal_seed001}
+            "kurtosis_z": _json_float(st.kurtosis_z), "normal_moments": st.normal_moments,
+            "normal_z_scores": st.normal_z_scores}
 
 
 def validate(cal_spec: B.BaseSpec, session, nominal: B.BaseSpec | None = None, *,
              cal_nominal: B.BaseSpec | None = None) -> dict:
     """End-point error and path RMS of a session's runs, nominal (its own metadata) vs calibrated.
 
-    The end-point error of a run is the radial error of seed 002 eq. (18) (seed 001 eq. 10) of
-    the odometry started at :func:`~manipcal.mobile.trace.start_pose`; ``improvement_pct`` is the mean error
-    improvement index of eq. (19) (seed 001 eq. 11) with its paired bootstrap interval over
-    runs (:func:`manipcal.mobile.metrics.improvement_interval`); ``stats_before`` /
-    ``stats_after`` hold the std, skewness (eq. 22), kurtosis (eq. 21) and both normality
-    criteria (:func:`manipcal.mobile.metrics.error_stats`) of the per-run radial errors.
+    The end-point error of a run is the radial error of the differential-drive paper, eq. (18)
+    ("Localization of redundant robotic systems with wheeled mobile base: Theory and experiment",
+    eq. 10) of the odometry started at :func:`~manipcal.mobile.trace.start_pose`;
+    ``improvement_pct`` is the mean error improvement index of eq. (19) (the omni-base paper, eq.
+    11) with its paired bootstrap interval over runs
+    (:func:`manipcal.mobile.metrics.improvement_interval`); ``stats_before`` / ``stats_after`` hold
+    the std, skewness (eq. 22), kurtosis (eq. 21) and both normality criteria
+    (:func:`manipcal.mobile.metrics.error_stats`) of the per-run radial errors.
 
     Two *before* baselines answer two questions. The session's own metadata: how much better
     is the odometry than what the robot ran with that day. ``cal_nominal`` (the nominal of the

@@ -1,6 +1,7 @@
-"""The Sweeper mobile manipulator of seed 000: gripper kinematics, path plans and trial statistics.
+"""The Sweeper mobile manipulator of M. Habibnejad Korayem and A. Nakhaei, "Design and performance
+tests of a mobile mechanical manipulator": gripper kinematics, path plans and trial statistics.
 
-Seed 000 (Korayem & Nakhaei, "Design and performance tests of a mobile mechanical manipulator")
+The Sweeper paper (Korayem & Nakhaei, "Design and performance tests of a mobile mechanical manipulator")
 describes a differential base with a one-degree-of-freedom parallelogram arm. This module holds
 
 * the geometry (:class:`SweeperGeometry`, :func:`geometry_from_toml`) and the gripper positions
@@ -15,18 +16,18 @@ describes a differential base with a one-degree-of-freedom parallelogram arm. Th
   (eq. 32-34, 38). :func:`analyse_trials` runs them all on a :class:`Trials` table read by
   :func:`read_trials`.
 
-Critical values come from ``scipy.stats`` (the seed reads tables: t(0.975, 5) = 2.571,
+Critical values come from ``scipy.stats`` (the Sweeper paper reads tables: t(0.975, 5) = 2.571,
 F(0.95, 4, 30) = 2.69). Every decision is returned as data (``reject`` / ``linear_ok``) and as a
 sentence.
 
-Two remarks on the seed's formulas, both harmless for its own data:
+Two remarks on the Sweeper paper's formulas, both harmless for its own data:
 
 * eq. (32)-(33) write the replicate count as the literal 6 and the pure-error degrees of freedom
   as ``b (b - 1)``; the textbook lack-of-fit test has ``n_i`` and ``N - b``. They agree because
-  the seed has ``n_i = b = 6``. :func:`lack_of_fit_test` uses the general form (and fits the line
-  to all points, which for equal ``n_i`` is the seed's fit to the means, eq. 25-28).
-* eq. (14)-(15) with the seed's r = 75 mm, beta = 4 and 1.8 deg give 0.589 mm per pulse, hence
-  2207 pulses for 1300 mm and 939 per wheel for a 360 deg turn; the seed reports 8535 and 7600
+  the Sweeper paper has ``n_i = b = 6``. :func:`lack_of_fit_test` uses the general form (and fits the line
+  to all points, which for equal ``n_i`` is the Sweeper paper's fit to the means, eq. 25-28).
+* eq. (14)-(15) with the Sweeper paper's r = 75 mm, beta = 4 and 1.8 deg give 0.589 mm per pulse, hence
+  2207 pulses for 1300 mm and 939 per wheel for a 360 deg turn; the Sweeper paper reports 8535 and 7600
   (Sec. 6-1, 6-2). No single pulse length explains both (8535 / 2207 = 3.87, 7600 / 939 = 8.1),
   so the pulse functions follow eq. (14) literally and take the pulse length as an argument.
 
@@ -36,21 +37,16 @@ metres, t and F are dimensionless.
 """
 from __future__ import annotations
 
-import csv
 import math
-import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10: the tomli backport (a dependency there)
-    import tomli as tomllib
 import scipy.stats
 
+from ..csvtable import read_table
 from ..errors import CalibrationError
+from .base import BaseSpec, Wheel, read_toml, spec_from_toml
 
 __all__ = [
     "SweeperGeometry", "SWEEPER_GEOMETRY", "geometry_from_toml", "gripper_positions_from_seed",
@@ -66,23 +62,31 @@ __all__ = [
 # Geometry and gripper kinematics, eq. (1)-(6)
 # --------------------------------------------------------------------------------------------
 
+def _seed_base() -> BaseSpec:
+    """The Sweeper's wheels as the Sweeper paper gives them: r = 75 mm, l = 88 mm, right wheel first."""
+    return BaseSpec("sweeper", "diff", (Wheel("right", 0.0, -0.088, 0.0, 0.150, "fixed"),
+                                        Wheel("left", 0.0, 0.088, 0.0, 0.150, "fixed")),
+                    ticks_per_rad=4.0 / math.radians(1.8))
+
+
 @dataclass(frozen=True)
 class SweeperGeometry:
-    """Dimensions of the Sweeper (seed 000, Fig. 4-5, Table 1, eq. 9 and 14).
+    """Dimensions of the Sweeper (the Sweeper paper, Fig. 4-5, Table 1, eq. 9 and 14).
+
+    The wheels are a :class:`~manipcal.mobile.base.BaseSpec` (the one spec class of a wheeled
+    base); this class adds the drive train and the arm of eq. (1)-(6).
 
     Attributes
     ----------
-    wheel_radius : float [m]
-        ``r``, 0.075 in the seed.
-    half_track : float [m]
-        ``l``, distance from each wheel to the robot centre, 0.088 in the seed.
+    base : BaseSpec
+        Two wheels of one diameter at ``y = -l`` (right, first) and ``+l``.
     gear_ratio : float [1]
-        ``beta``, motor turns per wheel turn, 4 in the seed.
+        ``beta``, motor turns per wheel turn, 4 in the Sweeper paper.
     step_angle : float [rad]
-        Motor rotation per pulse, 1.8 deg in the seed.
+        Motor rotation per pulse, 1.8 deg in the Sweeper paper.
     k : float [m]
         Forward distance from the robot centre to the arm pivot and to gripper 2 (not given by
-        the seed; 0.120 chosen).
+        the Sweeper paper; 0.120 chosen).
     b : float [m]
         Arm length, pivot to gripper 1 (not given; 0.200 chosen).
     h : float [m]
@@ -91,8 +95,7 @@ class SweeperGeometry:
         Height of gripper 2 above the ground, the "cte" of eq. (6) (not given; 0.060 chosen).
     """
 
-    wheel_radius: float = 0.075
-    half_track: float = 0.088
+    base: BaseSpec = field(default_factory=_seed_base)
     gear_ratio: float = 4.0
     step_angle: float = math.radians(1.8)
     k: float = 0.120
@@ -100,19 +103,38 @@ class SweeperGeometry:
     h: float = 0.150
     gripper2_z: float = 0.060
 
+    def __post_init__(self):
+        d, y = self.base.diameters, self.base.positions[:, 1]
+        if (self.base.n_wheels != 2 or not math.isclose(d[0], d[1]) or not math.isclose(y[0], -y[1])):
+            raise CalibrationError(f"the Sweeper model needs equal wheel diameters and wheels at "
+                                   f"y = +-l; got diameters {d.tolist()}, y {y.tolist()}")
 
-#: The Sweeper as built (seed values plus the arm geometry chosen for ``urdf/sweeper.urdf``).
+    @property
+    def wheel_radius(self) -> float:
+        """``r`` [m], 0.075 in the Sweeper paper."""
+        return float(self.base.diameters[0] / 2.0)
+
+    @property
+    def half_track(self) -> float:
+        """``l`` [m], distance from each wheel to the robot centre, 0.088 in the Sweeper paper."""
+        return float(abs(self.base.positions[0, 1]))
+
+
+#: The Sweeper as built (the Sweeper paper's values plus the arm geometry chosen for ``urdf/sweeper.urdf``).
 SWEEPER_GEOMETRY = SweeperGeometry()
 
 
 def geometry_from_toml(path: str | Path) -> SweeperGeometry:
     """Read a Sweeper robot spec (``mobile/robots/sweeper.toml``).
 
+    The wheels go through :func:`manipcal.mobile.base.spec_from_toml` (the reader of every base
+    spec); the drive train and the ``[arm]`` table are the Sweeper's own keys.
+
     Parameters
     ----------
     path : str or Path
-        TOML file with ``gear_ratio``, ``step_angle_deg``, two ``[[wheels]]`` (``y_m``,
-        ``diameter_m``) and an ``[arm]`` table (``k_m``, ``b_m``, ``h_m``, ``gripper2_z_m``).
+        TOML file with ``gear_ratio``, ``step_angle_deg``, two ``[[wheels]]`` (a base spec's
+        keys) and an ``[arm]`` table (``k_m``, ``b_m``, ``h_m``, ``gripper2_z_m``).
 
     Returns
     -------
@@ -122,14 +144,10 @@ def geometry_from_toml(path: str | Path) -> SweeperGeometry:
     ------
     CalibrationError
         Missing key, not two wheels, or wheels that are not symmetric about the centre (the
-        seed's model has one ``r`` and one ``l``).
+        paper's model has one ``r`` and one ``l``).
     """
     path = Path(path)
-    try:
-        with open(path, "rb") as f:
-            spec = tomllib.load(f)
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise CalibrationError(f"{path}: cannot read robot spec: {exc}") from exc
+    spec = read_toml(path)
 
     def need(table, key, where):
         if key not in table:
@@ -140,29 +158,23 @@ def geometry_from_toml(path: str | Path) -> SweeperGeometry:
     if len(wheels) != 2:
         raise CalibrationError(f"{path}: expected 2 [[wheels]] for a differential base, "
                                f"got {len(wheels)}")
-    diameters = [need(w, "diameter_m", f"[[wheels]] #{i + 1}") for i, w in enumerate(wheels)]
-    ys = [need(w, "y_m", f"[[wheels]] #{i + 1}") for i, w in enumerate(wheels)]
-    if not math.isclose(diameters[0], diameters[1]) or not math.isclose(ys[0], -ys[1]):
-        raise CalibrationError(f"{path}: the Sweeper model needs equal wheel diameters and "
-                               f"wheels at y = +-l; got diameters {diameters}, y {ys}")
+    base = spec_from_toml(spec, path)
     arm = spec.get("arm")
     if arm is None:
         raise CalibrationError(f"{path}: missing table [arm]")
-    return SweeperGeometry(
-        wheel_radius=diameters[0] / 2.0,
-        half_track=abs(ys[0]),
-        gear_ratio=need(spec, "gear_ratio", "the top level"),
-        step_angle=math.radians(need(spec, "step_angle_deg", "the top level")),
-        k=need(arm, "k_m", "[arm]"),
-        b=need(arm, "b_m", "[arm]"),
-        h=need(arm, "h_m", "[arm]"),
-        gripper2_z=need(arm, "gripper2_z_m", "[arm]"),
-    )
+    kw = dict(gear_ratio=need(spec, "gear_ratio", "the top level"),
+              step_angle=math.radians(need(spec, "step_angle_deg", "the top level")),
+              k=need(arm, "k_m", "[arm]"), b=need(arm, "b_m", "[arm]"), h=need(arm, "h_m", "[arm]"),
+              gripper2_z=need(arm, "gripper2_z_m", "[arm]"))
+    try:
+        return SweeperGeometry(base=base, **kw)
+    except CalibrationError as exc:   # the wheels' symmetry: say which file
+        raise CalibrationError(f"{path}: {exc}") from None
 
 
 def gripper_positions_from_seed(x, y, heading, arm_angle,
                                 geometry: SweeperGeometry = SWEEPER_GEOMETRY):
-    """World positions of the two grippers, seed 000 eq. (1)-(6).
+    """World positions of the two grippers, the Sweeper paper, eq. (1)-(6).
 
     Parameters
     ----------
@@ -258,7 +270,7 @@ def left_wheel_path_length(alpha, half_track: float = SWEEPER_GEOMETRY.half_trac
 def distance_per_pulse(geometry: SweeperGeometry = SWEEPER_GEOMETRY) -> float:
     """Distance a wheel rolls per motor pulse, eq. (14): ``L = r * step / beta``.
 
-    With the seed's 1.8 deg steps this is ``r pi / (100 beta)``: 0.589 mm for the Sweeper.
+    With the Sweeper paper's 1.8 deg steps this is ``r pi / (100 beta)``: 0.589 mm for the Sweeper.
 
     Parameters
     ----------
@@ -293,12 +305,12 @@ def circle_pulses(alpha, geometry: SweeperGeometry = SWEEPER_GEOMETRY):
 
 @dataclass(frozen=True)
 class SquarePlan:
-    """Motor pulses for one square (seed 000 Sec. 6-5; turns on the spot).
+    """Motor pulses for one square (the Sweeper paper, Sec. 6-5; turns on the spot).
 
     Attributes
     ----------
     side : ndarray [m]
-        Side length, ``300 alpha`` mm in the seed.
+        Side length, ``300 alpha`` mm in the Sweeper paper.
     side_pulses : ndarray [pulses]
         Pulses per motor (both forward) for one side, ``side / L`` (eq. 14).
     corner_pulses : float [pulses]
@@ -316,15 +328,15 @@ class SquarePlan:
 
 def square_pulses(alpha, geometry: SweeperGeometry = SWEEPER_GEOMETRY,
                   side_unit: float = 0.300) -> SquarePlan:
-    """Pulse plan of the square of side ``side_unit * alpha`` (seed 000 Sec. 6-5, eq. 14).
+    """Pulse plan of the square of side ``side_unit * alpha`` (the Sweeper paper, Sec. 6-5, eq. 14).
 
     Parameters
     ----------
     alpha : float or ndarray [1]
-        > 0; the seed uses 1, 2, ..., 6.
+        > 0; the Sweeper paper uses 1, 2, ..., 6.
     geometry : SweeperGeometry
     side_unit : float [m]
-        Side per unit alpha, 0.300 in the seed.
+        Side per unit alpha, 0.300 in the Sweeper paper.
 
     Returns
     -------
@@ -357,7 +369,7 @@ class Trials:
     trial : ndarray of int, shape (N,)
         1-based repetition number within its alpha.
     x, y : ndarray, shape (N,) [m]
-        End-point error along the seed's X and Y axes.
+        End-point error along the Sweeper paper's X and Y axes.
     source : str
         File the rows were read from ("" if built in memory).
     """
@@ -390,39 +402,17 @@ def read_trials(path: str | Path) -> Trials:
         (alpha, trial) pair, or an empty table.
     """
     path = Path(path)
-    try:
-        with open(path, newline="") as f:
-            lines = [line for line in f if not line.lstrip().startswith("#") and line.strip()]
-    except OSError as exc:
-        raise CalibrationError(f"{path}: cannot read trial table: {exc}") from exc
-    reader = csv.DictReader(lines)
-    header = [h.strip() for h in (reader.fieldnames or [])]
-    missing = [c for c in _REQUIRED if c not in header]
-    if missing:
-        raise CalibrationError(f"{path}: missing column(s) {missing}; expected at least "
-                               f"{list(_REQUIRED)}, got {header}")
-    reader.fieldnames = header
-    values = {c: [] for c in _REQUIRED}
+    table = read_table(path, delimiter=",", comment="#", min_rows=0,
+                       expected=f"a header row with at least {list(_REQUIRED)}")
+    table.require(_REQUIRED, f"at least {list(_REQUIRED)}")
+    values = {c: table.numbers(c, "a finite number") for c in _REQUIRED}
     seen = set()
-    for row_no, row in enumerate(reader, start=1):
-        for c in _REQUIRED:
-            cell = (row.get(c) or "").strip()
-            try:
-                v = float(cell)
-            except ValueError:
-                v = math.nan
-            if not math.isfinite(v):
-                raise CalibrationError(f"{path}: data row {row_no}, column {c!r}: expected a "
-                                       f"finite number, got {cell!r}")
-            values[c].append(v)
-        trial = values["trial"][-1]
+    for row_no, alpha, trial in zip(table.rows, values["alpha"], values["trial"]):
         if trial != int(trial) or trial < 1:
-            raise CalibrationError(f"{path}: data row {row_no}, column 'trial': expected a "
-                                   f"positive integer, got {trial!r}")
-        key = (values["alpha"][-1], trial)
+            raise table.error(row_no, "trial", f"expected a positive integer, got {trial!r}")
+        key = (alpha, trial)
         if key in seen:
-            raise CalibrationError(f"{path}: data row {row_no}: alpha {key[0]:g}, trial "
-                                   f"{int(trial)} appears twice")
+            raise table.error(row_no, None, f"alpha {key[0]:g}, trial {int(trial)} appears twice")
         seen.add(key)
     if not seen:
         raise CalibrationError(f"{path}: no data rows")
@@ -437,7 +427,7 @@ def read_trials(path: str | Path) -> Trials:
 # --------------------------------------------------------------------------------------------
 
 def group_statistics(alpha, values, ddof: int = 0):
-    """Per-alpha count, mean and standard deviation (seed 000 eq. 8 and the "Ave." rows).
+    """Per-alpha count, mean and standard deviation (the Sweeper paper, eq. 8 and the "Ave." rows).
 
     Parameters
     ----------
@@ -467,7 +457,7 @@ def group_statistics(alpha, values, ddof: int = 0):
 
 @dataclass(frozen=True)
 class TTest:
-    """Two-sided t-test of a zero mean (seed 000 eq. 16-22).
+    """Two-sided t-test of a zero mean (the Sweeper paper, eq. 16-22).
 
     Attributes
     ----------
@@ -495,18 +485,18 @@ class TTest:
 
 
 def t_test_zero_mean(means, level: float = 0.95, label: str = "") -> TTest:
-    """Test H0: mu = 0 on the per-alpha mean errors, seed 000 eq. (16)-(21).
+    """Test H0: mu = 0 on the per-alpha mean errors, the Sweeper paper, eq. (16)-(21).
 
     ``t* = mean(m) sqrt(b) / s(m)`` with ``s`` the sample deviation (divisor ``b - 1``) of the
-    ``b`` per-alpha means ``m`` (eq. 18-19); H0 is kept when ``|t*| <= t_{(1+level)/2, b-1}``
-    (eq. 20-21).
+    ``b`` per-alpha means ``m`` (eq. 18-19), ``scipy.stats.ttest_1samp``; H0 is kept when
+    ``|t*| <= t_{(1+level)/2, b-1}`` (eq. 20-21).
 
     Parameters
     ----------
     means : ndarray, shape (b,) [any unit]
         Per-alpha mean errors, b >= 2.
     level : float
-        Confidence level, 0.95 in the seed.
+        Confidence level, 0.95 in the Sweeper paper.
     label : str
         Axis name used in the sentence ("x", "y").
 
@@ -518,15 +508,15 @@ def t_test_zero_mean(means, level: float = 0.95, label: str = "") -> TTest:
     b = means.size
     if b < 2:
         raise CalibrationError(f"t-test needs at least 2 alpha values, got {b}")
-    spread = means.std(ddof=1)
-    if spread > 0:
-        statistic = float(means.mean() * np.sqrt(b) / spread)
+    dof = b - 1
+    if np.ptp(means) > 0:
+        res = scipy.stats.ttest_1samp(means, 0.0)   # two-sided, eq. (18)-(19)
+        statistic, p_value = float(res.statistic), float(res.pvalue)
     else:  # identical means: t* is infinite unless they are all zero
         statistic = math.copysign(math.inf, means.mean()) if means.mean() != 0 else 0.0
-    dof = b - 1
+        p_value = float(2.0 * scipy.stats.t.sf(abs(statistic), dof))
     quantile = 0.5 + level / 2.0
     critical = float(scipy.stats.t.ppf(quantile, dof))
-    p_value = float(2.0 * scipy.stats.t.sf(abs(statistic), dof))
     reject = bool(abs(statistic) > critical)
     sentence = (f"{_axis(label)}t* = {statistic:.4g}; |t*| {'>' if reject else '<='} "
                 f"t({quantile:.3g}, {dof}) = {critical:.4g}, so the hypothesis of a zero mean "
@@ -537,7 +527,7 @@ def t_test_zero_mean(means, level: float = 0.95, label: str = "") -> TTest:
 
 @dataclass(frozen=True)
 class LinearModel:
-    """Mean error as a line in alpha, ``mean = Q + P alpha`` (seed 000 eq. 23-31, 36-37).
+    """Mean error as a line in alpha, ``mean = Q + P alpha`` (the Sweeper paper, eq. 23-31, 36-37).
 
     Attributes
     ----------
@@ -554,11 +544,11 @@ class LinearModel:
 
 
 def fit_linear_model(levels, means, counts=None) -> LinearModel:
-    """Least-squares line through the per-alpha means, seed 000 eq. (25)-(28).
+    """Least-squares line through the per-alpha means, the Sweeper paper, eq. (25)-(28).
 
     ``P = sum (a_i - a_bar)(m_i - m_bar) / sum (a_i - a_bar)^2``, ``Q = m_bar - P a_bar``.
     With ``counts`` the sums are weighted by the number of trials per alpha, which is the
-    ordinary least-squares line through all trials; for equal counts it is exactly the seed's.
+    ordinary least-squares line through all trials; for equal counts it is exactly the Sweeper paper's.
 
     Parameters
     ----------
@@ -585,7 +575,7 @@ def fit_linear_model(levels, means, counts=None) -> LinearModel:
 
 @dataclass(frozen=True)
 class LackOfFitTest:
-    """Lack-of-fit F-test of the linear error model (seed 000 eq. 32-34, 38).
+    """Lack-of-fit F-test of the linear error model (the Sweeper paper, eq. 32-34, 38).
 
     Attributes
     ----------
@@ -594,7 +584,7 @@ class LackOfFitTest:
     dof_lack : int
         ``b - 2``.
     dof_error : int
-        ``N - b`` (the seed's ``b (b - 1)`` = 30).
+        ``N - b`` (the Sweeper paper's ``b (b - 1)`` = 30).
     critical : float
         ``F_{level, b-2, N-b}``, 2.69 for 95%, 4 and 30.
     p_value : float
@@ -616,10 +606,10 @@ class LackOfFitTest:
 
 def lack_of_fit_test(alpha, values, model: LinearModel | None = None, level: float = 0.95,
                      label: str = "") -> LackOfFitTest:
-    """Test H0: mu(alpha) = Q + P alpha, seed 000 eq. (23)-(24), (32)-(33).
+    """Test H0: mu(alpha) = Q + P alpha, the Sweeper paper, eq. (23)-(24), (32)-(33).
 
     ``F* = [sum_i n_i (m_i - (Q + P a_i))^2 / (b - 2)] / [sum_ij (v_ij - m_i)^2 / (N - b)]``;
-    the line is accepted when ``F* < F_{level, b-2, N-b}``. The seed writes ``n_i`` as 6 and
+    the line is accepted when ``F* < F_{level, b-2, N-b}``. The Sweeper paper writes ``n_i`` as 6 and
     ``N - b`` as ``b (b - 1)``, which is the same for its 6 x 6 tables.
 
     Parameters
@@ -630,7 +620,7 @@ def lack_of_fit_test(alpha, values, model: LinearModel | None = None, level: flo
     model : LinearModel, optional
         Line to test; by default :func:`fit_linear_model` on these data.
     level : float
-        Confidence level, 0.95 in the seed.
+        Confidence level, 0.95 in the Sweeper paper.
     label : str
         Axis name used in the sentence.
 
@@ -724,13 +714,13 @@ class TrialAnalysis:
 
 
 def analyse_trials(trials: Trials, level: float = 0.95) -> TrialAnalysis:
-    """Run the seed's statistics (eq. 8, 16-34, 36-38) on both axes of a trial table.
+    """Run the Sweeper paper's statistics (eq. 8, 16-34, 36-38) on both axes of a trial table.
 
     Parameters
     ----------
     trials : Trials
     level : float
-        Confidence level of both tests, 0.95 in the seed.
+        Confidence level of both tests, 0.95 in the Sweeper paper.
 
     Returns
     -------

@@ -116,12 +116,12 @@ def physical_mask(spec: B.BaseSpec, *, crab: bool = False, omni_mount: bool = Fa
     * **omni wheels**: the tracked-point offset ``ref_x, ref_y`` (where the motion-capture
       body sits against the wheels' centre). Per-wheel mounting angles only with
       ``omni_mount=True``. Chosen by leave-one-run-out cross-validation of the end-point error
-      on the calibration session omni3/square 221220201934 (11 runs) alone: diameters + centre distance + mounting angles
-      52.4 mm, + offset as well 34.8 mm, diameters + centre distance + offset 33.1 mm (the
-      offset comes out at (-28, -33) mm; the diagnosis accepts it at 6.4 jackknife sigma).
-      Without the offset, the mounting angles (up to 20 mrad) stand in for it (seen afterwards
-      on the other square session: 69.2 % gain with them against 81.5 % without). A session
-      calibration chooses among these by the same CV (:mod:`manipcal.mobile.tuning`).
+      on the calibration session omni3/square 221220201934 (11 runs) alone: diameters + centre
+      distance + mounting angles 52.4 mm, + offset as well 34.8 mm, diameters + centre distance +
+      offset 33.1 mm (the offset comes out at (-28, -33) mm; the diagnosis accepts it at 6.4
+      jackknife sigma). Without the offset, the mounting angles (up to 20 mrad) stand in for it
+      (seen afterwards on the other square session: 69.2 % gain with them against 81.5 % without). A
+      session calibration chooses among these by the same CV (:mod:`manipcal.mobile.tuning`).
     """
     space = B.param_space(spec)
     m = space.mask(["wheel_diameter", "wheelbase"])

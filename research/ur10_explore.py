@@ -1,6 +1,6 @@
 """What holds the IPA UR10 at 0.44 mm on series C, what the diagnosis rule sees, what orientation adds.
 
-    python benchmarks/ur10_explore.py [--only residuals effects rule orientation train_cb] [--plots DIR]
+    python research/ur10_explore.py [--only residuals effects rule orientation train_cb] [--plots DIR]
 
 Exploration, not library: reads /work/shared (relative to this file), prints tables (the figures
 of docs/ur10_findings.md), writes nothing unless ``--plots DIR`` is given. Same protocol as
@@ -24,12 +24,15 @@ all of B are held out. Sections:
 """
 from __future__ import annotations
 
-import bench_common  # noqa: F401,I001  (first: thread limits and sys.path)
-
-import argparse
-import sys
-import time
+import sys  # noqa: I001
 from pathlib import Path
+
+# the benchmarks' shared pieces (thread limits, the checkout on sys.path, the UR10 data sets)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import bench_common  # noqa: E402,F401  (first: thread limits and sys.path)
+
+import argparse  # noqa: E402
+import time  # noqa: E402
 
 import numpy as np
 import pinocchio as pin
@@ -260,10 +263,11 @@ def section_effects(S: Setup) -> None:
     for extra in ("backlash@3", "backlash"):
         cal = uc.add_ripple_tables(S.fit("geometry,compliance@2," + extra, rot=True), S.train.poses, S.train.p)
         print(f"   {'geometry + compliance@2 + ' + extra + ', orientations, + tables':64s} {S.scores(cal)}")
-    # the learned effect (seed 004 polynomial model) on top, as `--effects geometry,compliance@2,learned`
+    # the learned effect ("Reduced Error Model for Learning-based Calibration of Serial
+    # Manipulators" polynomial model) on top, as `--effects geometry,compliance@2,learned`
     pos = S.fit("geometry,compliance@2")
     learned = _fit_learned(S.robot, pos.model, pos.x, S.train.poses, S.train.p, 0, lambda s: None)
-    print(f"   {'geometry + compliance@2 + learned (as the CLI: seed 004, degree 2)':64s} "
+    print(f"   {'geometry + compliance@2 + learned (as the CLI: the reduced-error-model paper, degree 2)':64s} "
           f"{S.scores(Calibration(pos.model, pos.x, learned=learned))}")
     e = learned.error_parameters(S.held.poses.q)
     print(f"     its error functions reach {np.abs(e).max():.3g} (m or rad) on held-out C: rigid error frames "
