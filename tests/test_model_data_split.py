@@ -31,7 +31,9 @@ def test_threads_evaluate_in_their_own_data():
     def work(k):
         for _ in range(20):                      # interleave the threads' forward kinematics
             out[k] = model.evaluate(xs[k], poses, jacobian=False)[0]
-        datas.append({id(v[1]) for v in _thread_workspace(model, "kinematics").values()})
+        # the objects themselves, not their ids: a finished thread's freed Data could lend its
+        # id to the next thread's and make distinct Data look shared
+        datas.append([v[1] for v in _thread_workspace(model, "kinematics").values()])
 
     threads = [threading.Thread(target=work, args=(k,)) for k in range(len(xs))]
     for t in threads:
@@ -40,7 +42,7 @@ def test_threads_evaluate_in_their_own_data():
         t.join()
     for a, b in zip(out, serial):
         np.testing.assert_array_equal(a, b)      # same arithmetic: bit for bit
-    ids = set().union(*datas)
+    ids = {id(d) for ds in datas for d in ds}    # all still alive here: ids are unique
     assert len(ids) == len(xs)                   # one pin.Data per thread, none shared
     # and the model itself carries none
     assert not any(isinstance(v, pin.Data) for v in vars(model).values())
