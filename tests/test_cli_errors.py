@@ -159,7 +159,7 @@ CASES = [
     ("base S --json S", "--json"),
     ("base S --method omni --no-diagnosis", "omni"),
     ("base S --spec optiodom_omni3 --no-diagnosis", "optiodom_omni3"),
-    ("base S --spec seed001_omni3 --method umbmark", "umbmark"),
+    ("base S --spec omnipaper_omni3 --method umbmark", "umbmark"),
     ("base S --no-diagnosis --json EMPTY", "--json"),
 ]
 

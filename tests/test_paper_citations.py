@@ -13,8 +13,6 @@ REPO = Path(__file__).resolve().parents[1]
 #: Our names of the papers: "seed 004", "seed004", "Seed 002's", a seed file name, and the
 #: bare "seed eq./Table/Fig./Sec." of a module about one paper.
 INTERNAL = re.compile(r"(?i)(?<![a-z])seed ?0\d\d|\b00[0-4]_[0-9a-f]{16}\b|\bseed (eq\.|table|fig\.|sec\.)")
-#: The robot spec files keep their names (the packaging reads them by path); their text is checked.
-SPEC_FILE = re.compile(r"seed00\d_\w+\.toml")
 PRODUCT = ["manipcal", "scripts", "research", "docs", "mobile", "examples", "README.md"]
 SUFFIXES = {".py", ".md", ".toml", ".csv", ".txt", ".json", ".html", ".urdf"}
 
@@ -33,6 +31,12 @@ def test_the_pattern_catches_what_it_should():
         assert not INTERNAL.search(good), good
 
 
+def test_no_file_is_named_after_our_paper_files():
+    """The shipped specs are listed to users by file name (``--spec NAME``)."""
+    named = [str(p.relative_to(REPO)) for p in product_files() if INTERNAL.search(p.name)]
+    assert not named, named
+
+
 @pytest.mark.parametrize("name", PRODUCT)
 def test_no_internal_paper_names_in_the_product(name):
     hits = []
@@ -40,6 +44,6 @@ def test_no_internal_paper_names_in_the_product(name):
         if not str(path.relative_to(REPO)).startswith(name):
             continue
         for k, line in enumerate(path.read_text(errors="replace").splitlines(), start=1):
-            if INTERNAL.search(SPEC_FILE.sub("", line)):
+            if INTERNAL.search(line):
                 hits.append(f"{path.relative_to(REPO)}:{k}: {line.strip()[:100]}")
     assert not hits, "\n".join(hits[:30])

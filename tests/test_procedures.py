@@ -448,7 +448,7 @@ TABLE_I = {1: (5.0, 10.5, 48), 2: (3.5, 6.1, 48), 3: (5.5, 8.6, 60), 4: (1.3, 9.
 
 @pytest.mark.parametrize("robot", sorted(TABLE_I))
 def test_differential_drive_paper_robot_specs(robot):
-    (path,) = ROBOTS.glob(f"seed002_robot{robot}_*.toml")
+    (path,) = ROBOTS.glob(f"diffpaper_robot{robot}_*.toml")
     spec = load_spec(path)
     r_cm, b_cm, enc = TABLE_I[robot]
     np.testing.assert_allclose(spec.diameters, 2 * r_cm / 100)
@@ -459,7 +459,7 @@ def test_differential_drive_paper_robot_specs(robot):
 
 
 def test_omni_base_paper_spec_follows_eq8():
-    spec = load_spec(ROBOTS / "seed001_omni3.toml")
+    spec = load_spec(ROBOTS / "omnipaper_omni3.toml")
     l, r = 0.16, 0.07
     A, W = constraint_matrices(spec, np.zeros(len(param_space(spec))))
     a = np.deg2rad([0.0, 120.0, 240.0])
