@@ -413,8 +413,10 @@ def write_learning_curve(out: Path, plt, rows: list[dict], selected: str, label:
                    label=f"noise floor: the true robot's error ({noise_floor_mm:.4f} mm)")
     ax.set_xlabel("training poses (random subsets; error bar: +- 1 sd over the subsets)")
     ax.set_yscale("log")   # the calibrated models' curves are not flattened onto zero
-    from matplotlib.ticker import FuncFormatter
+    from matplotlib.ticker import FuncFormatter, LogLocator
 
+    # minor ticks (labelled) at 2 and 5 of each decade only: at every one the labels overlap
+    ax.yaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
     for axis in (ax.yaxis.set_major_formatter, ax.yaxis.set_minor_formatter):   # 0.02, not 2 x 10^-2
         axis(FuncFormatter(lambda v, _: f"{v:g}"))
     ax.set_ylabel(f"{label} mean error [mm] (log)")
