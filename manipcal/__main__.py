@@ -218,15 +218,14 @@ def _fixed_joints(items, n_joints: int | None = None) -> dict[int, float]:
     out = {}
     flat = [i for item in items or [] for i in ([item] if isinstance(item, str) else item)]
     for item in flat:
-        j, sep, v = item.partition("=")
         try:
-            joint, value = int(j), float(v)
-        except ValueError:
-            joint = None
-        if not sep or joint is None or (n_joints is not None and not 1 <= joint <= n_joints):
+            a = cli.joint_value(item)        # a finite VALUE: nan / inf would reach the solvers
+        except argparse.ArgumentTypeError:
+            a = None
+        if a is None or (n_joints is not None and not 1 <= a.joint <= n_joints):
             raise CalibrationError(f"--fix {item!r}: expected JOINT=VALUE with JOINT in 1.."
-                                   f"{n_joints or 'n'} and VALUE in rad, e.g. 3=0")
-        out[joint] = value
+                                   f"{n_joints or 'n'} and VALUE a finite number in rad, e.g. 3=0")
+        out[a.joint] = a.value
     return out
 
 

@@ -128,6 +128,8 @@ CASES = [
     ("simulate --fix 3 --out D/s.csv", "--fix"),
     ("simulate --fix a=1 --out D/s.csv", "--fix"),
     ("simulate --fix 3=abc --out D/s.csv", "--fix"),
+    ("simulate --fix 3=nan --out D/s.csv", "--fix '3=nan'"),   # a NaN pose was a LinAlgError traceback
+    ("simulate --fix 3=inf --out D/s.csv", "--fix '3=inf'"),
     ("simulate --poses 0 --out D/s.csv", "--poses"),
     ("simulate --poses -5 --out D/s.csv", "--poses"),
     ("simulate --poses many --out D/s.csv", "--poses"),
