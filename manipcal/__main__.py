@@ -197,9 +197,7 @@ def cmd_predict(args) -> int:
         if args.uncertainty:  # the radius holding the measured point with 95 % probability
             u = cal.u95(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
     out = Path(args.out)
-    if out.exists() and out.resolve() == Path(args.poses).resolve():
-        raise cli.usage_error("--out", "a file other than the input POSES file (manipcal never "
-                              "overwrites an input)", str(out))
+    cli.refuse_input(out, {"POSES": args.poses, "CALIBRATION": args.calibration})
     with atomic_path(out) as tmp:
         with open(tmp, "w", encoding="utf-8") as fh:
             fh.write(header + (",u95_mm" if u is not None else "") + "\n")
@@ -251,8 +249,7 @@ def cmd_compensate(args) -> int:
         if tcp.shape != (3,):
             raise CalibrationError(f"--tcp {args.tcp!r}: expected X,Y,Z [mm] in the tip frame")
     out = Path(args.out)
-    if out.exists() and out.resolve() == Path(args.targets).resolve():
-        raise CalibrationError(f"{out}: this is the input file; manipcal never overwrites an input")
+    cli.refuse_input(out, {"TARGETS": args.targets, "CALIBRATION": args.calibration})
     data = read_targets_csv(args.targets, n, robot.lower, robot.upper, limit_tol=args.limit_tolerance,
                             joint_types=robot.joint_types())
     if args.station is not None:
@@ -357,7 +354,6 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_plan(args) -> int:
-    from .errors import CalibrationError
     from .plan import make_plan, write_plan
     from .robot import load_robot
     from .tracker import read_joint_csv
@@ -369,8 +365,7 @@ def cmd_plan(args) -> int:
         q_from = read_joint_csv(args.from_csv, robot.n_joints, robot.lower, robot.upper,
                                 joint_types=robot.joint_types()).q
     out = Path(args.out)
-    if args.from_csv and out.exists() and out.resolve() == Path(args.from_csv).resolve():
-        raise CalibrationError(f"{out}: this is the --from file; manipcal never overwrites an input")
+    cli.refuse_input(out, {"--from": args.from_csv, "--srdf": args.srdf})
     plan = make_plan(robot, args.poses, effects=args.effects, fixed=fixed, q_from=q_from,
                      candidates=args.candidates, seed=args.seed, margin_deg=args.margin_deg,
                      criterion=args.criterion, noise_m=args.noise_mm * 1e-3, floor_z=args.floor_z,

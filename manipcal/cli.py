@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from pathlib import Path
 from typing import NamedTuple
 
 from .errors import CalibrationError
@@ -51,6 +52,26 @@ def usage_error(argument: str, expected: str, got=None) -> CalibrationError:
     """
     tail = "" if got is None else f", got {got!r}"
     return CalibrationError(f"argument {argument}: expected {expected}{tail}")
+
+
+def refuse_input(out, inputs: dict) -> None:
+    """Raise :func:`usage_error` when the output ``out`` is one of the command's input files.
+
+    Parameters
+    ----------
+    out : str or Path
+        The ``--out`` file.
+    inputs : dict of str to (str or Path or None)
+        The input files by what the help calls them, e.g. ``{"POSES": args.poses, "--from":
+        args.from_csv}`` (None: not given).
+    """
+    out = Path(out)
+    if not out.exists():
+        return
+    for what, path in inputs.items():
+        if path is not None and out.resolve() == Path(path).resolve():
+            raise usage_error("--out", f"a file other than the input {what} file (manipcal "
+                              "never overwrites an input)", str(out))
 
 
 def _number(text: str, what: str) -> float:

@@ -194,6 +194,18 @@ def test_bad_argument_is_one_line_exit_2(case, named, files, capsys):
     assert Path(files["EX"]).read_bytes() == before       # an input is never overwritten
 
 
+@pytest.mark.parametrize("cmd", ["predict", "compensate"])
+def test_out_never_overwrites_the_calibration(cmd, files, tmp_path, capsys):
+    """--out naming the calibration JSON (an input too, not only the CSV) is refused."""
+    cal = tmp_path / "calibration.json"
+    shutil.copy(files["CAL"], cal)
+    before = cal.read_bytes()
+    assert main([cmd, str(cal), files["EX"], "--out", str(cal)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out" in err[0] and "CALIBRATION" in err[0], err
+    assert cal.read_bytes() == before
+
+
 @pytest.mark.parametrize("args", [
     ["simulate", "--effect", "compliance=2e-5", "--out", "x.csv"],
     ["simulate", "--effect", "magic@2=1", "--out", "x.csv"],
