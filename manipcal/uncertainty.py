@@ -249,7 +249,9 @@ def heldout_u95(cal, poses: PoseSet, p_meas: np.ndarray) -> dict:
         ``error_mm`` (median, mean, max of each), ``by_u95`` (the poses in three thirds of u95:
         median u95, median error and the share covered of each), JSON-ready.
     """
-    p, _ = cal.model.evaluate(cal.x, poses, jacobian=False)
+    from .calibration import predicted_points
+
+    p = predicted_points(cal.model, cal.x, poses, cal.learned)   # with its learned residual, if any
     err = np.linalg.norm(p - p_meas, axis=1) * 1e3
     r = u95(cal, poses) * 1e3
 

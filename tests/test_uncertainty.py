@@ -78,6 +78,34 @@ def test_u95_grows_outside_the_fitted_torque_range(calibrated, iiwa):
     assert u[1] > u[0]
 
 
+class _ConstantResidual:
+    """A learned residual model stub: the same offset [m, base frame] at every pose."""
+
+    def __init__(self, offset):
+        self.offset = np.asarray(offset, dtype=float)
+
+    def predict(self, q):
+        return np.broadcast_to(self.offset, (len(q), 3)).copy()
+
+
+def test_heldout_u95_scores_the_prediction_with_its_learned_residual(calibrated):
+    """heldout_u95 compares what the calibration predicts, learned residual included: points
+    measured exactly where it predicts have no error (before, the residual was left out and
+    these scored its 1 mm)."""
+    import dataclasses
+
+    from manipcal.uncertainty import heldout_u95
+
+    res, cols, _ = calibrated
+    cal = dataclasses.replace(res.calibration, learned=_ConstantResidual([1e-3, 0.0, 0.0]))
+    te = np.arange(N_TRAIN, N_TRAIN + 20)
+    poses = cal.poses(cols["q"][te], None, None, cols["direction"][te])
+    p_meas = cal.predict(cols["q"][te], direction=cols["direction"][te])
+    check = heldout_u95(cal, poses, p_meas)
+    assert check["error_mm"]["max"] < 1e-9        # mm: round-off of the same prediction
+    assert check["covered_share"] == 1.0
+
+
 def test_predict_uncertainty_cli_and_old_files(calibrated, tmp_path):
     from manipcal.__main__ import main
 
