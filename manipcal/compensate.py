@@ -484,11 +484,7 @@ def compensate(cal, targets, q_near=None, *, rotation=None, station=None, frame:
         need = _reached(r_u, tolerance_m, has_rot) & beyond.any(axis=1)
         status[miss[need]] = "limit"
         at_limit[miss[need]] = beyond[need]
-    point_base = r[:, :3] + p_base
-    if frame == "tracker":
-        point = np.einsum("kij,kj->ki", R_s, point_base) + reg[poses.station, :3]
-    else:
-        point = point_base
+    point = cal.model.to_frame(r[:, :3] + p_base, cal.x[: 6 * S].reshape(S, 6), poses.station, frame)
     res_rad = None if R_t is None else np.linalg.norm(r[:, 3:], axis=1) / ORIENTATION_LENGTH_M
     return Compensation(q=q, q_near=q_near, point=point, residual_m=np.linalg.norm(r[:, :3], axis=1),
                         residual_rad=res_rad, status=status, at_limit=at_limit, iterations=iters, frame=frame)
