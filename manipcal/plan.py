@@ -18,7 +18,7 @@ calibration (``python -m manipcal plan``):
    prior_sigma`, the MAP priors of the fit), registration and tool a vague one (1 m, 1 rad), the
    measurement noise ``sigma`` per axis. The information of a design is
    ``M = D^-1 D^-1 + sum_i J_i^T J_i / sigma^2`` (D the prior sigmas) and the posterior
-   covariance ``M^-1``. The default criterion is **I-optimality**: the predicted mean squared
+   covariance ``M^-1``. The base criterion (``I``) is **I-optimality**: the predicted mean squared
    error of the calibrated model over the candidate poses (the workspace it will be used in),
    ``tr(W M^-1)`` with ``W`` the mean of ``J^T J`` over the candidates (Atkinson, Donev & Tobias,
    "Optimum Experimental Designs, with SAS", 2007, ch. 10.6, the "V-optimum" / integrated
