@@ -697,9 +697,12 @@ def write_plan(plan: Plan, out, robot: Robot) -> Path:
     from .io import write_csv_atomic, write_text_atomic
 
     out = Path(out)
+    side = out.with_suffix(".json")
+    if side == out:          # the summary would replace the poses just written
+        raise CalibrationError(f"{out}: the poses file needs a suffix other than .json (the summary is "
+                               f"written to {side.name} beside it), e.g. {out.with_suffix('.csv').name}")
     header = [f"q{j}" for j in range(1, robot.n_joints + 1)]
     write_csv_atomic(out, header, [[repr(float(v)) for v in row] for row in plan.q])
-    side = out.with_suffix(".json")
     write_text_atomic(side, json.dumps(plan.summary, indent=1) + "\n")
     return side
 

@@ -156,3 +156,16 @@ def test_plan_cli_writes_poses_and_json(tmp_path):
     assert rc == 0
     assert main(["plan", "--poses", "3", "--fix", "3=9", "--out", str(tmp_path / "x.csv")]) == 2
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_write_plan_refuses_a_json_poses_file(iiwa, tmp_path):
+    """--out poses.json: the summary JSON beside it has the same name and replaced the poses."""
+    from manipcal.errors import CalibrationError
+    from manipcal.plan import Plan, write_plan
+
+    plan = Plan(np.zeros((2, iiwa.n_joints)), {"n_poses": 2})
+    with pytest.raises(CalibrationError, match="other than .json"):
+        write_plan(plan, tmp_path / "poses.json", iiwa)
+    assert not (tmp_path / "poses.json").exists()
+    side = write_plan(plan, tmp_path / "poses.csv", iiwa)
+    assert side == tmp_path / "poses.json" and (tmp_path / "poses.csv").read_text().startswith("q1,")
