@@ -104,17 +104,9 @@ def cmd_calibrate(args) -> int:
 
 def _calibrate_measurements(robot, args, say) -> int:
     """``calibrate`` on x1..zK / plane / socket columns (manipcal.measure.run)."""
-    from .errors import CalibrationError
     from .measure.run import run_measure_calibrate
 
-    tool0 = None
-    if args.tool0:
-        try:
-            tool0 = np.array([float(v) for v in args.tool0.split(",")]) * 1e-3
-        except ValueError:
-            raise CalibrationError(f"--tool0 {args.tool0!r}: expected X,Y,Z in mm") from None
-        if tool0.shape != (3,):
-            raise CalibrationError(f"--tool0 {args.tool0!r}: expected X,Y,Z in mm")
+    tool0 = None if args.tool0 is None else np.array(args.tool0) * 1e-3   # mm -> m
     r = run_measure_calibrate(robot, args.data, args.out, seed=args.seed, test_fraction=args.test_fraction,
                               socket_distances=args.socket_distance or (), tool0=tool0,
                               limit_tol=args.limit_tolerance, progress=say)
@@ -232,7 +224,6 @@ def cmd_compensate(args) -> int:
 
     from .calibration import load_calibration
     from .compensate import cartesian_targets
-    from .errors import CalibrationError
     from .io import write_csv_atomic
     from .tracker import euler_xyz_deg_from_rotation, read_targets_csv
 
@@ -240,14 +231,7 @@ def cmd_compensate(args) -> int:
     robot = cal.model.robot
     n = robot.n_joints
     fixed = _fixed_joints(args.fix, n)
-    tcp = None
-    if args.tcp is not None:
-        try:
-            tcp = np.array([float(v) for v in args.tcp.split(",")]) * 1e-3
-        except ValueError:
-            tcp = np.zeros(0)
-        if tcp.shape != (3,):
-            raise CalibrationError(f"--tcp {args.tcp!r}: expected X,Y,Z [mm] in the tip frame")
+    tcp = None if args.tcp is None else np.array(args.tcp) * 1e-3       # mm -> m
     out = Path(args.out)
     cli.refuse_input(out, {"TARGETS": args.targets, "CALIBRATION": args.calibration})
     data = read_targets_csv(args.targets, n, robot.lower, robot.upper, limit_tol=args.limit_tolerance,
@@ -455,7 +439,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
     c.add_argument("--socket-distance", action="append", metavar="A,B,MM",
                    help="known distance between sockets A and B [mm] (socket contacts; repeatable)")
-    c.add_argument("--tool0", metavar="X,Y,Z", help="probe tip in the tip frame to start from [mm] (contacts)")
+    c.add_argument("--tool0", type=cli.number_triple, metavar="X,Y,Z", help="probe tip in the tip frame to start from [mm] (contacts)")
     c.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("predict", help="predict measured points with a calibration")
@@ -491,7 +475,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="cartesian: also write x, y, z [mm], rx, ry, rz [deg] to send a controller that runs its "
                         "own nominal model (the nominal forward kinematics of the compensated joints, robot base "
                         "frame)")
-    m.add_argument("--tcp", default=None,
+    m.add_argument("--tcp", type=cli.number_triple, default=None, metavar="X,Y,Z",
                    help="cartesian mode: the controller's TCP in the tip frame, X,Y,Z [mm] (default: the "
                         "calibrated tool point)")
     m.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)

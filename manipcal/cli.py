@@ -152,6 +152,14 @@ def number_pair(text: str) -> tuple[float, float]:
     return tuple(_number(p, "two comma-separated numbers FROM,TO") for p in parts)
 
 
+def number_triple(text: str) -> tuple[float, float, float]:
+    """Three comma-separated finite numbers, e.g. ``0,0,45.5`` (a point X,Y,Z)."""
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected three comma-separated numbers X,Y,Z, got {text!r}")
+    return tuple(_number(p, f"three comma-separated finite numbers X,Y,Z (in {text!r})") for p in parts)
+
+
 class Assignment(NamedTuple):
     """A parsed ``[NAME@]JOINT=VALUE`` argument; ``text`` as typed, for messages."""
 

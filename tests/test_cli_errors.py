@@ -92,6 +92,8 @@ CASES = [
     ("compensate CAL EX --fix 9=0 --out D/c.csv", "--fix"),
     ("compensate CAL EX --fix x --out D/c.csv", "--fix"),
     ("compensate CAL EX --tcp 1,2 --out D/c.csv", "--tcp"),
+    ("compensate CAL EX --mode cartesian --tcp nan,0,0 --out D/c.csv", "--tcp"),   # was empty x, y, z cells
+    ("calibrate EX --tool0 0,0,inf --out D/o13", "--tool0"),
     ("compensate CAL EX --tolerance-mm -1 --out D/c.csv", "--tolerance-mm"),
     ("compensate CAL EX --mode foo --out D/c.csv", "--mode"),
     ("compensate CAL EX --frame moon --out D/c.csv", "--frame"),
