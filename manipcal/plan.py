@@ -687,6 +687,14 @@ def make_plan(robot: Robot, n: int, *, effects: str | None = None, fixed: dict |
 def write_plan(plan: Plan, out, robot: Robot) -> Path:
     """``out`` (q1..qn, one pose a row) and ``<out stem>.json`` beside it, atomically.
 
+    Parameters
+    ----------
+    plan : Plan
+    out : str or Path
+        The poses CSV (q1..qn [rad, m for a prismatic joint]); not a ``.json`` name (the summary's).
+    robot : Robot
+        Names the columns (its joint count).
+
     Returns
     -------
     Path

@@ -72,6 +72,7 @@ def radius_quantile(C: np.ndarray, level: float = U95_LEVEL) -> np.ndarray:
     C : ndarray, shape (N, 3, 3) [m^2]
         Covariance of each error.
     level : float
+        Probability the radius holds the error with, in (0, 1) (default :data:`U95_LEVEL`).
 
     Returns
     -------
@@ -92,10 +93,12 @@ def covariance_factor(cov: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     cov : ndarray, shape (F, F)
+        A symmetric positive semi-definite covariance (of parameters in their own units).
 
     Returns
     -------
     ndarray, shape (F, r)
+        ``r`` the directions whose eigenvalue exceeds :data:`FACTOR_RTOL` of the largest.
     """
     cov = 0.5 * (cov + cov.T)
     w, V = np.linalg.eigh(cov)
