@@ -432,6 +432,10 @@ def compensate(cal, targets, q_near=None, *, rotation=None, station=None, frame:
         q_near = np.atleast_2d(np.asarray(q_near, dtype=float))
         if q_near.shape != (N, n):
             raise CalibrationError(f"expected q_near of shape ({N}, {n}), got {q_near.shape}")
+        bad = np.flatnonzero(~np.all(np.isfinite(q_near), axis=1))
+        if len(bad):       # else the solve fails later as "the calibration cannot be inverted"
+            raise CalibrationError(f"q_near is not finite at target(s) {', '.join(str(k) for k in bad[:5])}"
+                                   f"{' ...' if len(bad) > 5 else ''} (0-based)")
         pull = q_near.copy()
     else:
         pull = np.broadcast_to(mid, (N, n)).copy()

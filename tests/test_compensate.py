@@ -289,6 +289,10 @@ def test_bad_requests_are_one_line_errors(iiwa, every_effect):
         cal.compensate(p)
     with pytest.raises(CalibrationError, match="q_near of shape"):
         cal.compensate(p, np.zeros((3, 7)), temp_c=25.0)
+    q_nan = np.zeros((2, 7))
+    q_nan[1, 3] = np.nan          # was reported as a calibration that cannot be inverted
+    with pytest.raises(CalibrationError, match="q_near is not finite at target"):
+        cal.compensate(p, q_nan, temp_c=25.0)
 
 
 def cli(*args, check=False):
