@@ -421,6 +421,8 @@ def compensate(cal, targets, q_near=None, *, rotation=None, station=None, frame:
         R_t = np.asarray(rotation, dtype=float).reshape(-1, 3, 3)
         if len(R_t) != N:
             raise CalibrationError(f"{len(R_t)} target orientations for {N} target points")
+        if not np.all(np.isfinite(R_t)):   # else scipy's SVD fails inside the solve
+            raise CalibrationError("expected finite target orientations (N, 3, 3)")
     fixed = dict(fixed or {})
     for j, v in fixed.items():
         if not 1 <= int(j) <= n:

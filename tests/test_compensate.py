@@ -293,6 +293,8 @@ def test_bad_requests_are_one_line_errors(iiwa, every_effect):
     q_nan[1, 3] = np.nan          # was reported as a calibration that cannot be inverted
     with pytest.raises(CalibrationError, match="q_near is not finite at target"):
         cal.compensate(p, q_nan, temp_c=25.0)
+    with pytest.raises(CalibrationError, match="finite target orientations"):
+        cal.compensate(p, rotation=np.full((2, 3, 3), np.nan), temp_c=25.0)
 
 
 def cli(*args, check=False):
