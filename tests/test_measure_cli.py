@@ -152,3 +152,22 @@ def test_row_numbers_count_blank_lines_as_a_spreadsheet(tiago_file, tmp_path, ca
     bad.write_text("\n".join(lines[:3] + [""] + lines[3:]) + "\n")
     assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
     assert "row 6: point 3 is partly blank (y3)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("cell", ["nan", "inf", "-inf"])
+def test_non_finite_coordinate_is_an_error_naming_row_and_column(tiago_file, tmp_path, cell):
+    """A 'nan' or 'inf' cell is not a point left blank: it was read as a silent NaN (the point
+    half-unseen) or an infinite coordinate before."""
+    from manipcal.errors import CalibrationError
+    from manipcal.measure.csvdata import read_measurement_csv
+    path, _, _ = tiago_file
+    with open(path) as fh:
+        rows = list(csv.reader(fh))[:12]
+    j = rows[0].index("y2")
+    r = next(k for k in range(1, 12) if rows[k][j] != "")
+    rows[r][j] = cell
+    bad = tmp_path / "bad.csv"
+    with open(bad, "w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    with pytest.raises(CalibrationError, match=rf"row {r}, column 'y2': '{cell}' is not a finite number"):
+        read_measurement_csv(bad, load_robot("tiago", TIP))

@@ -96,19 +96,15 @@ def read_measurement_csv(path, robot, socket_distances=(), limit_tol=None) -> Me
                         limit_tol=LIMIT_TOLERANCE if limit_tol is None else limit_tol,
                         joint_types=robot.joint_types())
     table = read_table(path)   # the reader read_joint_csv used: the same rows and their numbers
-    delimiter = table.delimiter
     header = table.header
     by_row = dict(zip(table.rows, table.cells))
     cells = [[c.strip() for c in by_row[r]] for r in jt.rows]
     rows = np.asarray(jt.rows, dtype=int)
     col = {h: j for j, h in enumerate(header)}
     K, point_cols = _point_columns(path, header)
-
-    def number(k, name, cell, what):
-        try:
-            return float(cell.replace(",", ".") if delimiter == ";" else cell)
-        except ValueError:
-            raise CalibrationError(f"{path}, row {k}, column {name}: {cell!r} is not a number; expected {what}") from None
+    # the table's own cell reader: finite numbers only ('nan'/'inf' are errors, not unseen points),
+    # the decimal mark of the file's separator
+    number = table.number
 
     pts = np.full((len(cells), K, 3), np.nan)
     for i, (k, r) in enumerate(zip(rows, cells)):
