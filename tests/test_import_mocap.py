@@ -107,6 +107,7 @@ def test_a_gap_in_the_joint_log_is_not_bridged(tmp_path):
     ("unit_conflict", "the header says mm, the option says m"),
     ("time_back", "row 5: time"),
     ("no_match", "no frame matches the joint log"),
+    ("infinite", "row 4, column m2_x_mm: 'inf' is not a finite number"),
 ])
 def test_bad_input_is_a_clear_error(tmp_path, case, message):
     tj = np.arange(0.0, 1.0, 0.01)
@@ -125,6 +126,8 @@ def test_bad_input_is_a_clear_error(tmp_path, case, message):
         kw["unit"] = "m"
     if case == "time_back":
         t[4] = t[2]
+    if case == "infinite":   # was read as an infinite coordinate and written out
+        p[3, 1, 0] = np.inf
     path = marker_table(tmp_path / "markers.csv", t, p, header_unit=unit)
     if case == "missing_axis":   # drop m3_z
         with open(path) as fh:

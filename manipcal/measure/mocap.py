@@ -53,9 +53,12 @@ def _number(path, k: int, col: str, cell: str, what: str, blank_ok: bool = False
             return np.nan
         raise CalibrationError(f"{path}, row {k}, column {col}: blank; expected {what}")
     try:
-        return float(cell)
+        v = float(cell)
     except ValueError:
         raise CalibrationError(f"{path}, row {k}, column {col}: {cell!r} is not a number; expected {what}") from None
+    if not np.isfinite(v):
+        raise CalibrationError(f"{path}, row {k}, column {col}: {cell!r} is not a finite number; expected {what}")
+    return v
 
 
 def _time_column(path, header: list[str]) -> int:
