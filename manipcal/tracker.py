@@ -481,7 +481,9 @@ def read_joint_csv(path, n_joints: int, lower=None, upper=None, *,
     N = len(table.rows)
     p = np.full((N, 3), np.nan)
     if all(c in table.col for c in _POS):
-        p = np.column_stack([table.numbers(c, "a position in mm") for c in _POS]) * 1e-3
+        # a blank cell is a point not measured (a contact row of a measurement file): NaN, not an error
+        p = np.column_stack([[table.number(r, c, cell, "a position in mm") if cell else np.nan
+                              for r, cell in table._cells(c)] for c in _POS]) * 1e-3
     station, temp_c = _station_and_temperature(table)
     direction = _directions(table, n_joints) if _direction_header(table, n_joints) else None
     return TrackerData(q=q, p=p, station=station, temp_c=temp_c, rot=None, direction=direction,

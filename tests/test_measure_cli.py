@@ -171,3 +171,17 @@ def test_non_finite_coordinate_is_an_error_naming_row_and_column(tiago_file, tmp
         csv.writer(fh).writerows(rows)
     with pytest.raises(CalibrationError, match=rf"row {r}, column 'y2': '{cell}' is not a finite number"):
         read_measurement_csv(bad, load_robot("tiago", TIP))
+
+
+def test_one_point_file_with_contact_rows(tmp_path):
+    """An ``x, y, z`` file (one point per pose) whose plane rows leave the point blank, as the
+    format says: the joint reader refused the blank x of the contact row before."""
+    from manipcal.measure.csvdata import read_measurement_csv
+    robot = load_robot("tiago", TIP)
+    q = ",".join(["0.1"] * robot.n_joints)
+    path = tmp_path / "one.csv"
+    path.write_text(",".join(f"q{j + 1}" for j in range(robot.n_joints)) + ",x,y,z,plane\n"
+                    + q + ",100,200,300,\n" + q + ",,,,A\n")
+    data = read_measurement_csv(path, robot)
+    assert [m.kind for m in data.models] == ["point", "plane"]
+    assert [r.tolist() for r in data.rows] == [[1], [2]]
