@@ -346,6 +346,10 @@ def arm_from_bag(bag, robot, *, joint_topic: str = "/joint_states", tracker_topi
         raise CalibrationError(f"{bag}: no message of {tracker_topic!r} has a {joint_topic!r} joint state within "
                                f"{tolerance_s:g} s ({clock}); check the clocks or raise the tolerance")
     p, quat = zip(*(_pose_of(tr.msgs[i], tr.msgtype) for i in keep))
+    bad = np.flatnonzero(~np.all(np.isfinite(np.array(p)), axis=1))
+    if len(bad):   # a tracker that lost its reflector may publish NaN: refuse, do not write it out
+        raise CalibrationError(f"{bag}: topic {tracker_topic!r}, message {keep[bad[0]] + 1}: position "
+                               f"{np.array(p)[bad[0]].tolist()}, expected finite coordinates [m]")
     rot = None
     if orientation and tr.msgtype == POSE_STAMPED:
         rot = _rotations(bag, tracker_topic, np.array(quat))

@@ -252,3 +252,13 @@ def test_script_writes_a_session_and_exits_2_naming_the_topic(tmp_path, capsys):
                  "--pose-topic", "/vicon/base"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("import_rosbag.py base: error: ") and "no topic '/joint_states'" in err and err.count("\n") == 1
+
+
+def test_arm_bag_nan_position_is_an_error(iiwa, tmp_path):
+    """A tracker that lost its reflector may publish NaN; it was written out as a NaN pose."""
+    names = list(iiwa.joint_names)
+    bag = write_bag(tmp_path / "b", [("/joint_states", joint_state(0.0, names, np.zeros(7))),
+                                     ("/tracker/pose", point_stamped(0.001, [np.nan, 2, 3]))])
+    with pytest.raises(CalibrationError, match=r"topic '/tracker/pose', message 1: position \[nan, 2.0, 3.0\]"):
+        arm_from_bag(bag, iiwa)
+
