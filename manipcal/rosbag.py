@@ -391,6 +391,8 @@ def import_arm_bag(bag, robot, out_csv, **kw) -> ArmImport:
     from .tracker import write_tracker_csv
 
     out_csv = Path(out_csv)
+    if out_csv.resolve() == Path(bag).resolve():   # a ROS 1 .bag file is a file, not a folder
+        raise CalibrationError(f"{out_csv}: this is the bag; manipcal never overwrites an input, write elsewhere")
     if Path(bag).resolve() in out_csv.resolve().parents:
         raise CalibrationError(f"{out_csv}: inside the bag folder {bag}; manipcal never writes into an input, "
                                "write elsewhere")

@@ -262,3 +262,11 @@ def test_arm_bag_nan_position_is_an_error(iiwa, tmp_path):
     with pytest.raises(CalibrationError, match=r"topic '/tracker/pose', message 1: position \[nan, 2.0, 3.0\]"):
         arm_from_bag(bag, iiwa)
 
+
+def test_import_arm_bag_never_overwrites_a_bag_file(iiwa, tmp_path):
+    """A ROS 1 bag is one file: ``--out`` naming it must be refused before anything is read."""
+    bag = tmp_path / "run.bag"
+    bag.write_bytes(b"#ROSBAG V2.0\n")
+    with pytest.raises(CalibrationError, match="this is the bag; manipcal never overwrites an input"):
+        import_arm_bag(bag, iiwa, bag)
+    assert bag.read_bytes() == b"#ROSBAG V2.0\n"
