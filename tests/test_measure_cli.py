@@ -185,3 +185,13 @@ def test_one_point_file_with_contact_rows(tmp_path):
     data = read_measurement_csv(path, robot)
     assert [m.kind for m in data.models] == ["point", "plane"]
     assert [r.tolist() for r in data.rows] == [[1], [2]]
+
+
+@pytest.mark.parametrize("text", ["A,B,inf", "A,B,nan", "A,B,0", "A,A,100"])
+def test_socket_distance_must_be_finite_positive(text):
+    """``--socket-distance A,B,inf`` was accepted (float('inf')): an infinite known length."""
+    from manipcal.errors import CalibrationError
+    from manipcal.measure.socket import parse_socket_distance
+    with pytest.raises(CalibrationError, match="expected two different sockets and a finite positive distance"):
+        parse_socket_distance(text, ["A", "B"])
+    assert parse_socket_distance("B,A,250", ["A", "B"]) == (1, 0, 0.25)

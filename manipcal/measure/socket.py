@@ -37,8 +37,8 @@ def parse_socket_distance(text: str, ids) -> tuple[int, int, float]:
         D = float(mm) * 1e-3
     except ValueError:
         raise CalibrationError(f"--socket-distance {text!r}: distance {mm!r} is not a number (mm)") from None
-    if a == b or not D > 0:
-        raise CalibrationError(f"--socket-distance {text!r}: expected two different sockets and a positive distance")
+    if a == b or not 0 < D < np.inf:   # 'nan' and 'inf' parse as floats
+        raise CalibrationError(f"--socket-distance {text!r}: expected two different sockets and a finite positive distance in mm")
     return ids.index(a), ids.index(b), D
 
 
