@@ -146,16 +146,10 @@ def bench_ur10(seeds=(0,)) -> dict:
 
     if not uc.DATA_DIR.is_dir():
         return {"skipped": f"{uc.DATA_DIR} is absent"}
-    robot = uc.ur10()
-    C, B = uc.load_series("C"), uc.load_series("B")
-    rows = []
-    from real_data_diagnosis import calibrate
+    from real_data_diagnosis import ur10_c300_runs
 
-    for seed in seeds:
-        train, rest = uc.train_split(C.data.n, uc.N_TRAIN, seed)   # the draw of real_data_diagnosis.py
-        tr = C.subset(train)
-        # the approach directions of the whole series' order, as the compensation uses them
-        res, cal_s, err = calibrate(robot, dataclasses.replace(tr.data, direction=tr.poses.direction))
+    rows = []
+    for seed, C, B, rest, res, cal_s, err in ur10_c300_runs(seeds):
         if err:
             rows.append({"seed": seed, "error": err})
             continue

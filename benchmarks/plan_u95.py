@@ -131,13 +131,8 @@ def bench_ur10(seeds) -> dict:
 
     if not uc.DATA_DIR.is_dir():
         return {"skipped": f"{uc.DATA_DIR} is absent"}
-    robot = uc.ur10()
-    C, B = uc.load_series("C"), uc.load_series("B")
     rows = []
-    for seed in seeds:
-        train, rest = uc.train_split(C.data.n, uc.N_TRAIN, seed)   # the draws of real_data_diagnosis.bench_ur10
-        tr = C.subset(train)
-        res, wall, err = rdd.calibrate(robot, dataclasses.replace(tr.data, direction=tr.poses.direction))
+    for seed, C, B, rest, res, wall, err in rdd.ur10_c300_runs(seeds):
         row = {"seed": seed, "wall_s": wall}
         if err:
             row["error"] = err

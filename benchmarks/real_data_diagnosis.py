@@ -158,6 +158,34 @@ def held_out_ratio(cal, cols: dict, truth, test: np.ndarray) -> tuple[float, flo
 
 # --- sections --------------------------------------------------------------------------------
 
+def ur10_c300_runs(seeds):
+    """The default calibration of the IPA UR10 on 300 random poses of series C, per seed.
+
+    The draw is ``ur10_common.train_split``; the training data keep the approach directions of
+    the whole series' order, as the predictions on the other poses use them. Shared by the
+    diagnosis, compensation and u95 benchmarks, so they report the same calibrations.
+
+    Parameters
+    ----------
+    seeds : iterable of int
+
+    Yields
+    ------
+    tuple
+        ``(seed, C, B, rest, result, wall_s, error)``: the loaded series C and B
+        (``ur10_common.Series``), the indices of C not drawn, and :func:`calibrate`'s outputs.
+    """
+    import ur10_common as uc
+
+    robot = uc.ur10()
+    C, B = uc.load_series("C"), uc.load_series("B")
+    for seed in seeds:
+        train, rest = uc.train_split(C.data.n, uc.N_TRAIN, seed)
+        tr = C.subset(train)
+        res, wall, err = calibrate(robot, dataclasses.replace(tr.data, direction=tr.poses.direction))
+        yield seed, C, B, rest, res, wall, err
+
+
 def bench_ur10(seeds=range(5)) -> dict:
     """IPA UR10: 300 random poses of series C in, the rest of C and series B predicted.
 
@@ -176,15 +204,8 @@ def bench_ur10(seeds=range(5)) -> dict:
     """
     import ur10_common as uc
 
-    robot = uc.ur10()
-    C, B = uc.load_series("C"), uc.load_series("B")
     rows = []
-    for seed in seeds:
-        train = np.sort(np.random.default_rng(seed).choice(C.data.n, uc.N_TRAIN, replace=False))
-        rest = np.setdiff1d(np.arange(C.data.n), train)
-        tr = C.subset(train)
-        data = dataclasses.replace(tr.data, direction=tr.poses.direction)
-        res, wall, err = calibrate(robot, data)
+    for seed, C, B, rest, res, wall, err in ur10_c300_runs(seeds):
         row = {"seed": seed, "wall_s": wall, "load": bc.load()}
         if err:
             row["error"] = err
