@@ -154,3 +154,23 @@ def test_script_exits_2_with_one_line_and_never_overwrites_an_input(tmp_path):
                         str(tmp_path / "joints.csv"), str(tmp_path / "out.csv")],
                        capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""})
     assert r.returncode == 0 and f"{len(t)} poses, {K} markers" in r.stdout, r.stderr
+
+
+def test_row_numbers_count_blank_lines_as_a_spreadsheet(tmp_path):
+    """A blank line before the bad row: the message named the record's position (row 3), not the
+    row a spreadsheet shows (row 4) as every other manipcal CSV does."""
+    joint_log(tmp_path / "joints.csv", np.arange(0.0, 1.0, 0.01))
+    t, p = frames()
+    p[2, 1] = [1.0, np.nan, 2.0]
+    path = marker_table(tmp_path / "markers.csv", t, p)
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(lines[:2] + [""] + lines[2:]) + "\n")   # blank line after data row 1
+    with pytest.raises(CalibrationError, match=r"row 4: marker 'm2' is partly blank"):
+        import_mocap(path, tmp_path / "joints.csv", tmp_path / "out.csv")
+    t[4] = t[2]
+    p[2, 1] = [1.0, 3.0, 2.0]
+    path = marker_table(tmp_path / "markers.csv", t, p)
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(lines[:2] + [""] + lines[2:]) + "\n")
+    with pytest.raises(CalibrationError, match=r"row 6: time"):
+        import_mocap(path, tmp_path / "joints.csv", tmp_path / "out.csv")

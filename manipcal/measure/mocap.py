@@ -41,10 +41,11 @@ _UNIT_RE = re.compile(r"^(?P<base>.+?)\s*(?:_(?P<u1>mm|m)|\[(?P<u2>mm|m)\]|\((?P
 _AXIS_RE = re.compile(r"^(?P<name>.+)_(?P<axis>[xyz])$")
 
 
-def _read(path) -> tuple[list[str], list[list[str]]]:
-    """Header and stripped data records, through manipcal's CSV core (file, row, cell errors)."""
+def _read(path) -> tuple[list[str], list[list[str]], list[int]]:
+    """Header, stripped data records and their row numbers (blank lines counted, as a
+    spreadsheet shows them), through manipcal's CSV core (file, row, cell errors)."""
     table = read_table(path, delimiter=",", decimal_comma=False, expected="a header row")
-    return table.header, [[c.strip() for c in r] for r in table.cells]
+    return table.header, [[c.strip() for c in r] for r in table.cells], table.rows
 
 
 def _number(path, k: int, col: str, cell: str, what: str, blank_ok: bool = False) -> float:
@@ -80,7 +81,7 @@ def read_markers(path, unit: str | None = None) -> tuple[np.ndarray, list[str], 
     p : ndarray, shape (F, K, 3) [m]
         NaN where a marker was not seen.
     """
-    header, rows = _read(path)
+    header, rows, row_no = _read(path)
     it = _time_column(path, header)
     markers: dict[str, dict[str, int]] = {}
     units: set[str] = set()
@@ -113,9 +114,9 @@ def read_markers(path, unit: str | None = None) -> tuple[np.ndarray, list[str], 
         raise CalibrationError(f"{path}: the marker unit is not named; name it in the header (m1_x_mm) "
                                "or give --unit mm or --unit m")
     names = list(markers)
-    t = np.array([_number(path, k, header[it], r[it], "a time in s") for k, r in enumerate(rows, start=1)])
+    t = np.array([_number(path, k, header[it], r[it], "a time in s") for k, r in zip(row_no, rows)])
     p = np.empty((len(rows), len(names), 3))
-    for k, r in enumerate(rows, start=1):
+    for f, (k, r) in enumerate(zip(row_no, rows)):
         for i, name in enumerate(names):
             v = [_number(path, k, header[markers[name][c]], r[markers[name][c]], "a coordinate", blank_ok=True)
                  for c in "xyz"]
@@ -123,7 +124,7 @@ def read_markers(path, unit: str | None = None) -> tuple[np.ndarray, list[str], 
                 blank = [header[markers[name][c]] for c, x in zip("xyz", v) if np.isnan(x)]
                 raise CalibrationError(f"{path}, row {k}: marker {name!r} is partly blank ({', '.join(blank)}); "
                                        "a marker not seen is blank on x, y and z")
-            p[k - 1, i] = v
+            p[f, i] = v
     seen = p[~np.isnan(p)]
     if seen.size and unit == "mm":
         spread = np.nanmax(p, axis=(0, 1)) - np.nanmin(p, axis=(0, 1))
@@ -134,13 +135,13 @@ def read_markers(path, unit: str | None = None) -> tuple[np.ndarray, list[str], 
     if seen.size and unit == "m" and np.abs(seen).max() > MILLIMETRES_SUSPECT_M:
         raise CalibrationError(f"{path}: the markers are said to be in m but a coordinate is "
                                f"{np.abs(seen).max():.6g}: looks like millimetres (--unit mm)")
-    _check_increasing(path, t)
+    _check_increasing(path, t, row_no)
     return t, names, p * (1e-3 if unit == "mm" else 1.0)
 
 
 def read_joint_states(path, joints: list[str] | None = None) -> tuple[np.ndarray, list[str], np.ndarray]:
     """The joint log: time (M,) [s], joint names, q (M, n)."""
-    header, rows = _read(path)
+    header, rows, row_no = _read(path)
     it = _time_column(path, header)
     cols = [j for j in range(len(header)) if j != it]
     if joints:
@@ -150,18 +151,18 @@ def read_joint_states(path, joints: list[str] | None = None) -> tuple[np.ndarray
         cols = [header.index(n) for n in joints]
     if not cols:
         raise CalibrationError(f"{path}: no joint columns beside the time")
-    t = np.array([_number(path, k, header[it], r[it], "a time in s") for k, r in enumerate(rows, start=1)])
+    t = np.array([_number(path, k, header[it], r[it], "a time in s") for k, r in zip(row_no, rows)])
     q = np.array([[_number(path, k, header[j], r[j], "a joint value [rad or m]") for j in cols]
-                  for k, r in enumerate(rows, start=1)])
-    _check_increasing(path, t)
+                  for k, r in zip(row_no, rows)])
+    _check_increasing(path, t, row_no)
     return t, [header[j] for j in cols], q
 
 
-def _check_increasing(path, t: np.ndarray) -> None:
+def _check_increasing(path, t: np.ndarray, row_no) -> None:
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
-        k = int(bad[0]) + 2
-        raise CalibrationError(f"{path}, row {k}: time {t[k - 1]!r} is not after the row before ({t[k - 2]!r}); "
+        f = int(bad[0]) + 1
+        raise CalibrationError(f"{path}, row {row_no[f]}: time {t[f]!r} is not after the row before ({t[f - 1]!r}); "
                                "expected increasing times")
 
 
