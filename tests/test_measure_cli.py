@@ -195,3 +195,14 @@ def test_socket_distance_must_be_finite_positive(text):
     with pytest.raises(CalibrationError, match="expected two different sockets and a finite positive distance"):
         parse_socket_distance(text, ["A", "B"])
     assert parse_socket_distance("B,A,250", ["A", "B"]) == (1, 0, 0.25)
+
+
+def test_semicolon_measurement_file_is_recognised(tmp_path):
+    """A ';'-separated file (decimal commas) with x1.. columns goes to the measurement layer: the
+    header was split on ',' only, so it fell through to the one-point tracker reader."""
+    from manipcal.measure.csvdata import is_measurement_csv
+    path = tmp_path / "semi.csv"
+    path.write_text("\nq1;q2;x1;y1;z1;x2;y2;z2\n0,1;0,2;100,5;200;300;;;\n")
+    assert is_measurement_csv(path)
+    path.write_text("q1,q2,x,y,z\n0.1,0.2,100,200,300\n")
+    assert not is_measurement_csv(path)

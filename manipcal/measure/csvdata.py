@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..csvtable import read_table
+from ..csvtable import read_table, sniff_delimiter
 from ..effects.base import PoseSet
 from ..errors import CalibrationError
 from ..tracker import LIMIT_TOLERANCE, read_joint_csv
@@ -43,9 +43,11 @@ def is_measurement_csv(path) -> bool:
     """True when the header has several-points (``x1``...), ``plane`` or ``socket`` columns."""
     try:
         with open(path, newline="", encoding="utf-8-sig") as fh:
-            header = next(csv.reader(fh), [])
-    except OSError:
-        return False
+            first = next((line for line in fh if line.strip()), "")
+    except (OSError, UnicodeDecodeError):
+        return False   # the reader that follows names the problem
+    # the separator as read_table sniffs it: a ';' file was seen as one column before
+    header = next(csv.reader([first], delimiter=sniff_delimiter(first)), [])
     names = {h.strip() for h in header}
     return bool({"plane", "socket"} & names) or any(_POINT_RE.match(h) for h in names)
 
