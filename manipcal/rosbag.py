@@ -530,6 +530,12 @@ def base_session_from_bags(bags, out_dir, spec, *, joint_topic: str = "/joint_st
                 raise CalibrationError(f"{bag}: {len(ok)} of {len(t_js)} {joint_topic!r} cycles have a "
                                        f"{pose_topic!r} pose within {tolerance_s:g} s; need at least 2")
             xyz, quat = zip(*(_pose_of(gt.msgs[i], gt.msgtype) for i in k[ok]))
+            finite = np.all(np.isfinite(np.array(xyz)), axis=1) & np.all(np.isfinite(np.array(quat)), axis=1)
+            if not finite.all():   # a mocap dropout published as NaN: refuse, do not write it out
+                i = int(k[ok][np.flatnonzero(~finite)[0]])
+                raise CalibrationError(f"{bag}: topic {pose_topic!r}, message {i + 1}: non-finite pose "
+                                       f"{np.array(xyz)[~finite][0].tolist()}, expected finite x, y [m] and "
+                                       "orientation")
             xy = np.array(xyz)[:, :2]
             theta = np.unwrap(_yaw(np.array(quat)))
             ticks = np.diff(phi[ok], axis=0, prepend=phi[ok][:1]) * spec.ticks_per_rad

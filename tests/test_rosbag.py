@@ -270,3 +270,20 @@ def test_import_arm_bag_never_overwrites_a_bag_file(iiwa, tmp_path):
     with pytest.raises(CalibrationError, match="this is the bag; manipcal never overwrites an input"):
         import_arm_bag(bag, iiwa, bag)
     assert bag.read_bytes() == b"#ROSBAG V2.0\n"
+
+
+def test_base_bag_nan_pose_is_an_error_and_leaves_nothing(tmp_path):
+    """A ground-truth pose of NaN (a mocap dropout published as NaN) was written into the run."""
+    from test_viz import TPR
+
+    original = read_session(write_square_session(tmp_path / "sim", true_diff_spec(), n_runs=1))
+    nominal = B.spec_from_session(original)
+    msgs = base_bag_messages(original.runs[0], TPR)
+    k = [i for i, (topic, _) in enumerate(msgs) if topic == "/mocap/base"][10]
+    t = original.runs[0].t[10] + 0.002
+    msgs[k] = ("/mocap/base", pose_stamped(t, [np.nan, 0.0, 0.0], [0, 0, 0, 1], "world"))
+    bag = write_bag(tmp_path / "nan", msgs)
+    with pytest.raises(CalibrationError, match=r"topic '/mocap/base', message 11: non-finite pose \[nan"):
+        base_session_from_bags([bag], tmp_path / "out" / "s1", nominal, joint_topic="/wheels/joint_states",
+                               pose_topic="/mocap/base")
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == []
