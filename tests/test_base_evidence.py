@@ -104,3 +104,18 @@ def test_hidden_reference_offset_points_follow_the_fitted_lines(tmp_path):
         # (the decomposition takes each step in the heading of its own trajectory, second order)
         assert np.corrcoef(point, fitted)[0, 1] > 0.99, q
         assert np.sum(fitted * drv) / np.sum(drv ** 2) == pytest.approx(slope_true, rel=0.05), q
+
+
+def test_crab_angle_is_drawn_against_the_distance_driven(tmp_path, monkeypatch):
+    """The common crab angle of fixed wheels (``wheel_mount_angle``, wheel None) is plotted
+    against the distance driven (base_evidence_data's driver); the axis said "wheel None"."""
+    import manipcal.mobile.evidence_base as EB
+
+    spec = _diff_spec()
+    runs = simulate(35, spec, _twists_diff)[:2]
+    labels = []
+    monkeypatch.setattr(EB, "save_png", lambda fig, path, **kw: labels.extend(
+        ax.get_xlabel() for ax in fig.axes))
+    f = {"effect": "wheel_mount_angle", "wheel": None, "value": 4e-3}
+    assert write_base_evidence(tmp_path, runs, spec, [f]) == ["base_evidence_wheel_mount_angle.png"]
+    assert labels and all(lab.startswith("distance driven [m]") for lab in labels), labels

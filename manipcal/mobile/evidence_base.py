@@ -59,6 +59,14 @@ _LABEL = {"forward": ("forward distance error [mm]", 1e3), "lateral": ("lateral 
 _COLUMNS = ["run", "split", "sample", "quantity", "driver", "point", "fitted", "fitted_sd"]
 
 
+def _driver_label(effect: str, wheel: int | None) -> str:
+    """The x-axis label of an effect's plot: a finding of no one wheel (the common crab angle of
+    fixed wheels) is drawn against the distance driven, as :func:`base_evidence_data` computes."""
+    if wheel is None and "{w}" in _DRIVER[effect][0]:
+        return _DRIVER["scale"][0]
+    return _DRIVER[effect][0].format(w=wheel)
+
+
 def _along(pose: np.ndarray, lateral: bool) -> np.ndarray:
     """Cumulative distance [m] along (or, ``lateral``, to the left of) the heading each sample's step starts from."""
     d = np.diff(pose[:, :2], axis=0)
@@ -196,7 +204,7 @@ def write_base_evidence(folder, runs, spec: B.BaseSpec, findings: list[dict], he
         write_csv_atomic(folder / f"{stem}.csv", _COLUMNS,
                          [[ev["run"][k], ev["split"][k], int(ev["sample"][k]), ev["quantity"][k]]
                           + [repr(float(ev[c][k])) for c in _COLUMNS[4:]] for k in range(len(ev["sample"]))])
-        xlabel, xf = _DRIVER[ev["effect"]]
+        xf = _DRIVER[ev["effect"]][1]
         xv = xf(ev["driver"]) if xf else ev["driver"]
         quantities = _QUANTITIES[ev["effect"]]
         fig, axes = plt.subplots(1, len(quantities), figsize=(6.2 * len(quantities), 4.2), squeeze=False)
@@ -221,7 +229,7 @@ def write_base_evidence(folder, runs, spec: B.BaseSpec, findings: list[dict], he
                         ax.plot(xv[k], f + sgn * 2 * b, "k:", lw=0.7, label="+-2 sd" if i == 0 and sgn < 0 else None)
             ax.axhline(0, color="0.6", lw=0.7)
             ax.grid(alpha=0.3)
-            ax.set_xlabel(xlabel.format(w=ev["wheel"]) + " (nominal odometry)")
+            ax.set_xlabel(_driver_label(ev["effect"], ev["wheel"]) + " (nominal odometry)")
             ax.set_ylabel(ylabel)
         axes[0, 0].legend(fontsize=8)
         label = ev["effect"] + (f"[wheel {ev['wheel']}]" if ev["wheel"] is not None else "")
