@@ -80,3 +80,11 @@ def test_candidates_and_bad_input():
     assert m[space.index("ref_x")] and m[space.index("wheel1_yaw")]
     with pytest.raises(CalibrationError, match="at least 2 runs"):
         TU.select_setup(simulate(1, spec, _twists_diff, n_runs=1), spec, setups=[PATH])
+
+
+def test_reported_folds_are_the_folds_used():
+    """group_folds clips k to at least 2: asked for 1 fold, the selection runs 2 and must say 2
+    (it reported min(n_folds, n_runs) = 1)."""
+    spec = _diff_spec()
+    sel = TU.select_setup(simulate(14, spec, _twists_diff, n_runs=3), spec, setups=[PATH], n_folds=1)
+    assert sel.n_folds == 2 == len(TU._folds(3, 1))

@@ -193,6 +193,8 @@ def select_setup(runs, spec: B.BaseSpec, *, setups=None, n_folds: int = N_FOLDS)
     setups : list of TraceSetup, optional
         Default :func:`candidate_setups`.
     n_folds : int
+        Grouped folds, clipped to [2, number of runs] (:func:`manipcal.selection.group_folds`);
+        ``Selection.n_folds`` is the number used.
 
     Returns
     -------
@@ -207,4 +209,4 @@ def select_setup(runs, spec: B.BaseSpec, *, setups=None, n_folds: int = N_FOLDS)
     return Selection(setup=scores[0][2],
                      scores=[{**s.as_dict(), "label": s.label, "cv_end_mm": 1e3 * e}
                              for e, _, s in scores],
-                     chosen_on=", ".join(sessions), n_folds=min(n_folds, len(runs)))
+                     chosen_on=", ".join(sessions), n_folds=len(_folds(len(runs), n_folds)))
