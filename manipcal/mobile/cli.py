@@ -89,8 +89,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--no-diagnosis", action="store_true",
                     help="trace: fit the physical parameters only, skip the diagnosis of further effects")
     ap.add_argument("--no-tuning", action="store_true",
-                    help="trace: use the module defaults instead of choosing the residual, heading "
-                         "weight and extra effects by CV on the calibration session")
+                    help="trace: use the module defaults instead of choosing the heading weight and "
+                         "the extra effects by CV on the calibration session")
     ap.add_argument("--double-square", action="store_true",
                     help="differential: validate every method on the simulated unseen double square")
     ap.add_argument("--plots", type=Path, default=None, metavar="DIR",

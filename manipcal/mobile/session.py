@@ -93,8 +93,8 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
         acceptance rule, :mod:`manipcal.mobile.diagnose`); the calibration is the fit of the
         setup below.
     tune : bool
-        Trace only: choose the fit's hyper-parameters (residual, heading weight, extra
-        effects) by grouped CV of the end-point error on this session's runs
+        Trace only: choose the fit's hyper-parameters (heading weight, extra effects; the
+        residual stays the path's, :data:`manipcal.mobile.tuning.MODES`) by grouped CV of the end-point error on this session's runs
         (:func:`manipcal.mobile.tuning.select_setup`; reported under ``setup``); without it the
         module defaults of :mod:`manipcal.mobile.trace` are used.
 

@@ -30,8 +30,8 @@ every later position residual, so it only needs a small weight of its own.
 :mod:`manipcal.mobile.diagnose`) and of :func:`calibrate_trace` called without one. The first
 session picked them on the June validation sessions (calibrate 230620202317, gains on 2042 /
 2144 / 2258: 77.8 / 94.3 / 85.5 %), which is tuning on what is reported; a session calibration
-no longer uses them: :func:`manipcal.mobile.session.calibrate_session` chooses the residual
-(path or end point), the heading weight and the extra effects by grouped CV of the end-point
+no longer uses them: :func:`manipcal.mobile.session.calibrate_session` chooses the heading
+weight and the extra effects (the residual stays the path's: ``tuning.MODES``) by grouped CV of the end-point
 error on the calibration session's runs alone (:mod:`manipcal.mobile.tuning`; the choices and
 their figures on both months are in docs/base_results.md).
 """

@@ -1,9 +1,8 @@
 """Hyper-parameters of the trace fit, chosen on the calibration session only.
 
-What the trace fit of :mod:`manipcal.mobile.trace` needs besides the data -- the residual
-(``mode``: accumulated path errors every ``window`` samples or the end point only), the weight
-of heading against position (``heading_weight``) and which effects beyond the wheel diameters
-and the wheelbase it fits (a differential drive's crab angle, the tracked-point offset, an omni
+What the trace fit of :mod:`manipcal.mobile.trace` needs besides the data -- the weight of
+heading against position (``heading_weight``) and which effects beyond the wheel diameters and
+the wheelbase it fits (a differential drive's crab angle, the tracked-point offset, an omni
 wheel's mounting angles) -- is chosen here by grouped cross-validation **on the calibration
 session's runs alone** (a run is a group dealt whole to a fold, :func:`manipcal.selection.group_folds`: a
 held-out run is never seen by the fit). No other
@@ -65,7 +64,8 @@ class TraceSetup:
     Attributes
     ----------
     mode : str
-        ``"path"`` or ``"end"`` (:func:`manipcal.mobile.trace.residuals`).
+        ``"path"`` or ``"end"`` (:func:`manipcal.mobile.trace.residuals`); the default
+        candidates are path residuals only (:data:`MODES`).
     heading_weight : float [m/rad]
     extra : tuple of str
         Effects fitted beyond the wheel diameters and the wheelbase: ``"crab"`` (fixed wheels:
