@@ -37,6 +37,15 @@ def f_test(rss0: float, rss1: float, p0: int, p1: int, m: int) -> tuple[float, f
     ``F = ((rss0 - rss1) / (p1 - p0)) / (rss1 / (m - p1))`` for a model of ``p1`` parameters
     containing one of ``p0``, on ``m`` scalar residuals.
 
+    Parameters
+    ----------
+    rss0, rss1 : float
+        Residual sums of squares of the smaller and the larger model [residual unit squared].
+    p0, p1 : int
+        Their numbers of fitted parameters.
+    m : int
+        Number of scalar residuals.
+
     Returns
     -------
     F, p : float
@@ -126,6 +135,15 @@ def group_folds(n_groups: int, k: int = 5, seed: int | None = 0) -> np.ndarray:
     tests/test_sweeper_sim.py one random deal in three did, and the wheelbase's CV gain went
     to -78 %). An arm's pose blocks have no such design and are dealt at random.
 
+    Parameters
+    ----------
+    n_groups : int
+        Number of groups (runs, pose blocks).
+    k : int
+        Requested number of folds.
+    seed : int or None
+        Seed of the permutation; None: the groups in their order.
+
     Returns
     -------
     ndarray of int, shape (n_groups,)
@@ -139,12 +157,28 @@ def group_folds(n_groups: int, k: int = 5, seed: int | None = 0) -> np.ndarray:
 
 def block_folds(n: int, k: int = 5, block: int = 10, seed: int = 0) -> np.ndarray:
     """Fold of each of ``n`` items cut into groups of ``block`` consecutive items
-    (:func:`group_folds`). Shape (n,)."""
+    (:func:`group_folds` with ``k`` and ``seed``).
+
+    Returns
+    -------
+    ndarray of int, shape (n,)
+    """
     n_blocks = int(np.ceil(n / block))
     return group_folds(n_blocks, k, seed)[np.arange(n) // block]
 
 
 def fold_pairs(fold: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-    """``(train, test)`` index arrays for each fold label, in label order."""
+    """``(train, test)`` index arrays for each fold label, in label order.
+
+    Parameters
+    ----------
+    fold : array_like of int, shape (n,)
+        Fold label of each item (:func:`group_folds`, :func:`block_folds`).
+
+    Returns
+    -------
+    list of (ndarray, ndarray)
+        Per label, the indices into ``fold`` of the training and the test items.
+    """
     fold = np.asarray(fold)
     return [(np.flatnonzero(fold != f), np.flatnonzero(fold == f)) for f in np.unique(fold)]
