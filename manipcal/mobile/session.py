@@ -258,10 +258,25 @@ def validate(cal_spec: B.BaseSpec, session, nominal: B.BaseSpec | None = None, *
 
 
 def ros_multipliers(cal_spec: B.BaseSpec, nominal: B.BaseSpec) -> dict | None:
-    """ros ``diff_drive_controller`` multipliers (calibrated / nominal), differential only."""
-    names = [w.name for w in nominal.wheels]
-    if nominal.drive != "diff" or names != ["right", "left"]:
+    """ros ``diff_drive_controller`` multipliers (calibrated / nominal), differential only.
+
+    The right and the left wheel are found by their position (right: the smaller y, as the
+    procedures find them), not by the spec's wheel order or names.
+
+    Parameters
+    ----------
+    cal_spec, nominal : BaseSpec
+        Calibrated and nominal geometry of the same base.
+
+    Returns
+    -------
+    dict or None
+        ``wheel_separation_multiplier``, ``left_wheel_radius_multiplier``,
+        ``right_wheel_radius_multiplier`` [1]; None for a base that is not a differential drive.
+    """
+    if not _is_diff(nominal):
         return None
+    right, left, _ = PR._diff_wheels(nominal, "ros_multipliers")
     return {"wheel_separation_multiplier": cal_spec.wheelbase / nominal.wheelbase,
-            "left_wheel_radius_multiplier": cal_spec.diameters[1] / nominal.diameters[1],
-            "right_wheel_radius_multiplier": cal_spec.diameters[0] / nominal.diameters[0]}
+            "left_wheel_radius_multiplier": cal_spec.diameters[left] / nominal.diameters[left],
+            "right_wheel_radius_multiplier": cal_spec.diameters[right] / nominal.diameters[right]}
