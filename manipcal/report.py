@@ -237,9 +237,7 @@ def report_markdown(report: dict, cal) -> str:
                      f"{_fmt_mm(m.get('extrapolation_cv_mm'))} | {_fmt_mm(m['test_mean_mm'])} | "
                      f"{_fmt_mm(m['test_max_mm'])} |")
     lines += ["", f"Selected: **{report['selected']}**."]
-    mass_joints = sorted({lab.split("@")[1].split("+")[0] for m in models for lab in m["effects"] if lab.endswith("+mass")},
-                         key=int)
-    if mass_joints:
+    if any(lab.endswith("+mass") for m in models for lab in m["effects"]):
         lines.append(f"({MASS_PART_NOTE})")
     lines += worse_than_nominal_markdown(report)
     if held:
