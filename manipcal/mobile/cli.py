@@ -1,8 +1,8 @@
 """``manipcal base``: calibrate a wheeled base on an OptiOdom session and validate on others.
 
     manipcal base SESSION_DIR --method trace|umbmark|straight|omni [--json out.json]
-        [--validate DIR ...] [--spec optiodom_diff | X.toml] [--no-diagnosis] [--double-square]
-        [--plots DIR]
+        [--validate DIR ...] [--spec optiodom_diff | X.toml] [--no-diagnosis] [--no-tuning]
+        [--double-square] [--plots DIR]
 
 trace is the least-squares fit of the whole runs (manipcal.mobile.trace) with the diagnosis;
 the others are the classic procedures (manipcal.mobile.procedures). Every method names its
