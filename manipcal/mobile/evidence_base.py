@@ -187,7 +187,15 @@ def base_evidence_data(runs, spec: B.BaseSpec, findings: list[dict], held_out=()
 
 def write_base_evidence(folder, runs, spec: B.BaseSpec, findings: list[dict], held_out=()) -> list[str]:
     """``base_evidence_<effect>[_<wheel>].png`` and ``.csv`` per plotted finding in ``folder``
-    (:func:`base_evidence_data`; ``held_out`` runs drawn apart).
+    (:func:`base_evidence_data`; ``held_out`` runs drawn apart). Each file is written
+    atomically.
+
+    Parameters
+    ----------
+    folder : path
+        Existing output folder.
+    runs, spec, findings, held_out
+        As :func:`base_evidence_data`.
 
     Returns
     -------

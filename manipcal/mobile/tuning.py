@@ -138,7 +138,9 @@ def cv_end_error(runs, spec: B.BaseSpec, setup: TraceSetup, *, n_folds: int = N_
     spec : BaseSpec
         Nominal spec.
     setup : TraceSetup
+        The hyper-parameters scored.
     n_folds : int
+        Grouped folds, clipped to [2, number of runs].
 
     Returns
     -------
