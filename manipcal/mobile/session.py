@@ -93,8 +93,8 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
         acceptance rule, :mod:`manipcal.mobile.diagnose`); the calibration is the fit of the
         setup below.
     tune : bool
-        Trace only: choose the fit's hyper-parameters (residual, heading weight, extra
-        effects) by grouped CV of the end-point error on this session's runs
+        Trace only: choose the fit's hyper-parameters (heading weight, extra effects; the
+        residual stays the path's, :data:`manipcal.mobile.tuning.MODES`) by grouped CV of the end-point error on this session's runs
         (:func:`manipcal.mobile.tuning.select_setup`; reported under ``setup``); without it the
         module defaults of :mod:`manipcal.mobile.trace` are used.
 
@@ -258,10 +258,25 @@ def validate(cal_spec: B.BaseSpec, session, nominal: B.BaseSpec | None = None, *
 
 
 def ros_multipliers(cal_spec: B.BaseSpec, nominal: B.BaseSpec) -> dict | None:
-    """ros ``diff_drive_controller`` multipliers (calibrated / nominal), differential only."""
-    names = [w.name for w in nominal.wheels]
-    if nominal.drive != "diff" or names != ["right", "left"]:
+    """ros ``diff_drive_controller`` multipliers (calibrated / nominal), differential only.
+
+    The right and the left wheel are found by their position (right: the smaller y, as the
+    procedures find them), not by the spec's wheel order or names.
+
+    Parameters
+    ----------
+    cal_spec, nominal : BaseSpec
+        Calibrated and nominal geometry of the same base.
+
+    Returns
+    -------
+    dict or None
+        ``wheel_separation_multiplier``, ``left_wheel_radius_multiplier``,
+        ``right_wheel_radius_multiplier`` [1]; None for a base that is not a differential drive.
+    """
+    if not _is_diff(nominal):
         return None
+    right, left, _ = PR._diff_wheels(nominal, "ros_multipliers")
     return {"wheel_separation_multiplier": cal_spec.wheelbase / nominal.wheelbase,
-            "left_wheel_radius_multiplier": cal_spec.diameters[1] / nominal.diameters[1],
-            "right_wheel_radius_multiplier": cal_spec.diameters[0] / nominal.diameters[0]}
+            "left_wheel_radius_multiplier": cal_spec.diameters[left] / nominal.diameters[left],
+            "right_wheel_radius_multiplier": cal_spec.diameters[right] / nominal.diameters[right]}
