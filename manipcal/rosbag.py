@@ -346,6 +346,10 @@ def arm_from_bag(bag, robot, *, joint_topic: str = "/joint_states", tracker_topi
         raise CalibrationError(f"{bag}: no message of {tracker_topic!r} has a {joint_topic!r} joint state within "
                                f"{tolerance_s:g} s ({clock}); check the clocks or raise the tolerance")
     p, quat = zip(*(_pose_of(tr.msgs[i], tr.msgtype) for i in keep))
+    bad = np.flatnonzero(~np.all(np.isfinite(np.array(p)), axis=1))
+    if len(bad):   # a tracker that lost its reflector may publish NaN: refuse, do not write it out
+        raise CalibrationError(f"{bag}: topic {tracker_topic!r}, message {keep[bad[0]] + 1}: position "
+                               f"{np.array(p)[bad[0]].tolist()}, expected finite coordinates [m]")
     rot = None
     if orientation and tr.msgtype == POSE_STAMPED:
         rot = _rotations(bag, tracker_topic, np.array(quat))
@@ -387,6 +391,8 @@ def import_arm_bag(bag, robot, out_csv, **kw) -> ArmImport:
     from .tracker import write_tracker_csv
 
     out_csv = Path(out_csv)
+    if out_csv.resolve() == Path(bag).resolve():   # a ROS 1 .bag file is a file, not a folder
+        raise CalibrationError(f"{out_csv}: this is the bag; manipcal never overwrites an input, write elsewhere")
     if Path(bag).resolve() in out_csv.resolve().parents:
         raise CalibrationError(f"{out_csv}: inside the bag folder {bag}; manipcal never writes into an input, "
                                "write elsewhere")
@@ -524,6 +530,12 @@ def base_session_from_bags(bags, out_dir, spec, *, joint_topic: str = "/joint_st
                 raise CalibrationError(f"{bag}: {len(ok)} of {len(t_js)} {joint_topic!r} cycles have a "
                                        f"{pose_topic!r} pose within {tolerance_s:g} s; need at least 2")
             xyz, quat = zip(*(_pose_of(gt.msgs[i], gt.msgtype) for i in k[ok]))
+            finite = np.all(np.isfinite(np.array(xyz)), axis=1) & np.all(np.isfinite(np.array(quat)), axis=1)
+            if not finite.all():   # a mocap dropout published as NaN: refuse, do not write it out
+                i = int(k[ok][np.flatnonzero(~finite)[0]])
+                raise CalibrationError(f"{bag}: topic {pose_topic!r}, message {i + 1}: non-finite pose "
+                                       f"{np.array(xyz)[~finite][0].tolist()}, expected finite x, y [m] and "
+                                       "orientation")
             xy = np.array(xyz)[:, :2]
             theta = np.unwrap(_yaw(np.array(quat)))
             ticks = np.diff(phi[ok], axis=0, prepend=phi[ok][:1]) * spec.ticks_per_rad

@@ -107,6 +107,7 @@ def test_a_gap_in_the_joint_log_is_not_bridged(tmp_path):
     ("unit_conflict", "the header says mm, the option says m"),
     ("time_back", "row 5: time"),
     ("no_match", "no frame matches the joint log"),
+    ("infinite", "row 4, column m2_x_mm: 'inf' is not a finite number"),
 ])
 def test_bad_input_is_a_clear_error(tmp_path, case, message):
     tj = np.arange(0.0, 1.0, 0.01)
@@ -125,6 +126,8 @@ def test_bad_input_is_a_clear_error(tmp_path, case, message):
         kw["unit"] = "m"
     if case == "time_back":
         t[4] = t[2]
+    if case == "infinite":   # was read as an infinite coordinate and written out
+        p[3, 1, 0] = np.inf
     path = marker_table(tmp_path / "markers.csv", t, p, header_unit=unit)
     if case == "missing_axis":   # drop m3_z
         with open(path) as fh:
@@ -151,3 +154,23 @@ def test_script_exits_2_with_one_line_and_never_overwrites_an_input(tmp_path):
                         str(tmp_path / "joints.csv"), str(tmp_path / "out.csv")],
                        capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""})
     assert r.returncode == 0 and f"{len(t)} poses, {K} markers" in r.stdout, r.stderr
+
+
+def test_row_numbers_count_blank_lines_as_a_spreadsheet(tmp_path):
+    """A blank line before the bad row: the message named the record's position (row 3), not the
+    row a spreadsheet shows (row 4) as every other manipcal CSV does."""
+    joint_log(tmp_path / "joints.csv", np.arange(0.0, 1.0, 0.01))
+    t, p = frames()
+    p[2, 1] = [1.0, np.nan, 2.0]
+    path = marker_table(tmp_path / "markers.csv", t, p)
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(lines[:2] + [""] + lines[2:]) + "\n")   # blank line after data row 1
+    with pytest.raises(CalibrationError, match=r"row 4: marker 'm2' is partly blank"):
+        import_mocap(path, tmp_path / "joints.csv", tmp_path / "out.csv")
+    t[4] = t[2]
+    p[2, 1] = [1.0, 3.0, 2.0]
+    path = marker_table(tmp_path / "markers.csv", t, p)
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(lines[:2] + [""] + lines[2:]) + "\n")
+    with pytest.raises(CalibrationError, match=r"row 6: time"):
+        import_mocap(path, tmp_path / "joints.csv", tmp_path / "out.csv")

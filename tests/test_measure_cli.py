@@ -152,3 +152,57 @@ def test_row_numbers_count_blank_lines_as_a_spreadsheet(tiago_file, tmp_path, ca
     bad.write_text("\n".join(lines[:3] + [""] + lines[3:]) + "\n")
     assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
     assert "row 6: point 3 is partly blank (y3)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("cell", ["nan", "inf", "-inf"])
+def test_non_finite_coordinate_is_an_error_naming_row_and_column(tiago_file, tmp_path, cell):
+    """A 'nan' or 'inf' cell is not a point left blank: it was read as a silent NaN (the point
+    half-unseen) or an infinite coordinate before."""
+    from manipcal.errors import CalibrationError
+    from manipcal.measure.csvdata import read_measurement_csv
+    path, _, _ = tiago_file
+    with open(path) as fh:
+        rows = list(csv.reader(fh))[:12]
+    j = rows[0].index("y2")
+    r = next(k for k in range(1, 12) if rows[k][j] != "")
+    rows[r][j] = cell
+    bad = tmp_path / "bad.csv"
+    with open(bad, "w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+    with pytest.raises(CalibrationError, match=rf"row {r}, column 'y2': '{cell}' is not a finite number"):
+        read_measurement_csv(bad, load_robot("tiago", TIP))
+
+
+def test_one_point_file_with_contact_rows(tmp_path):
+    """An ``x, y, z`` file (one point per pose) whose plane rows leave the point blank, as the
+    format says: the joint reader refused the blank x of the contact row before."""
+    from manipcal.measure.csvdata import read_measurement_csv
+    robot = load_robot("tiago", TIP)
+    q = ",".join(["0.1"] * robot.n_joints)
+    path = tmp_path / "one.csv"
+    path.write_text(",".join(f"q{j + 1}" for j in range(robot.n_joints)) + ",x,y,z,plane\n"
+                    + q + ",100,200,300,\n" + q + ",,,,A\n")
+    data = read_measurement_csv(path, robot)
+    assert [m.kind for m in data.models] == ["point", "plane"]
+    assert [r.tolist() for r in data.rows] == [[1], [2]]
+
+
+@pytest.mark.parametrize("text", ["A,B,inf", "A,B,nan", "A,B,0", "A,A,100"])
+def test_socket_distance_must_be_finite_positive(text):
+    """``--socket-distance A,B,inf`` was accepted (float('inf')): an infinite known length."""
+    from manipcal.errors import CalibrationError
+    from manipcal.measure.socket import parse_socket_distance
+    with pytest.raises(CalibrationError, match="expected two different sockets and a finite positive distance"):
+        parse_socket_distance(text, ["A", "B"])
+    assert parse_socket_distance("B,A,250", ["A", "B"]) == (1, 0, 0.25)
+
+
+def test_semicolon_measurement_file_is_recognised(tmp_path):
+    """A ';'-separated file (decimal commas) with x1.. columns goes to the measurement layer: the
+    header was split on ',' only, so it fell through to the one-point tracker reader."""
+    from manipcal.measure.csvdata import is_measurement_csv
+    path = tmp_path / "semi.csv"
+    path.write_text("\nq1;q2;x1;y1;z1;x2;y2;z2\n0,1;0,2;100,5;200;300;;;\n")
+    assert is_measurement_csv(path)
+    path.write_text("q1,q2,x,y,z\n0.1,0.2,100,200,300\n")
+    assert not is_measurement_csv(path)

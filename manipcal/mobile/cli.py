@@ -1,8 +1,8 @@
 """``manipcal base``: calibrate a wheeled base on an OptiOdom session and validate on others.
 
     manipcal base SESSION_DIR --method trace|umbmark|straight|omni [--json out.json]
-        [--validate DIR ...] [--spec optiodom_diff | X.toml] [--no-diagnosis] [--double-square]
-        [--plots DIR]
+        [--validate DIR ...] [--spec optiodom_diff | X.toml] [--no-diagnosis] [--no-tuning]
+        [--double-square] [--plots DIR]
 
 trace is the least-squares fit of the whole runs (manipcal.mobile.trace) with the diagnosis;
 the others are the classic procedures (manipcal.mobile.procedures). Every method names its
@@ -89,8 +89,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--no-diagnosis", action="store_true",
                     help="trace: fit the physical parameters only, skip the diagnosis of further effects")
     ap.add_argument("--no-tuning", action="store_true",
-                    help="trace: use the module defaults instead of choosing the residual, heading "
-                         "weight and extra effects by CV on the calibration session")
+                    help="trace: use the module defaults instead of choosing the heading weight and "
+                         "the extra effects by CV on the calibration session")
     ap.add_argument("--double-square", action="store_true",
                     help="differential: validate every method on the simulated unseen double square")
     ap.add_argument("--plots", type=Path, default=None, metavar="DIR",
