@@ -65,7 +65,7 @@ class Calibration:
             idx = np.zeros(len(q), dtype=int)
         else:
             station = np.broadcast_to(np.asarray(station, dtype=str), (len(q),))
-            unknown = sorted(set(station) - set(stations))
+            unknown = sorted(str(s) for s in set(station) - set(stations))   # plain str: no np.str_(...) in the message
             if unknown:
                 raise CalibrationError(f"unknown tracker station(s) {unknown}; this calibration knows {list(stations)}")
             idx = np.array([stations.index(s) for s in station], dtype=int)
