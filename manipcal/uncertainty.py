@@ -252,9 +252,10 @@ def heldout_u95(cal, poses: PoseSet, p_meas: np.ndarray) -> dict:
         ``error_mm`` (median, mean, max of each), ``by_u95`` (the poses in three thirds of u95:
         median u95, median error and the share covered of each), JSON-ready.
     """
-    from .calibration import predicted_points
-
-    p = predicted_points(cal.model, cal.x, poses, cal.learned)   # with its learned residual, if any
+    # the calibration's own prediction: its learned residual included, if any (a method call, so
+    # this module does not import manipcal.calibration, which imports it)
+    p = cal.predict(poses.q, station=np.array(cal.model.stations)[poses.station], temp_c=poses.temp_c,
+                    direction=poses.direction)
     err = np.linalg.norm(p - p_meas, axis=1) * 1e3
     r = u95(cal, poses) * 1e3
 
