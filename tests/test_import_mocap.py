@@ -107,7 +107,7 @@ def test_a_gap_in_the_joint_log_is_not_bridged(tmp_path):
     ("unit_conflict", "the header says mm, the option says m"),
     ("time_back", "row 5: time"),
     ("no_match", "no frame matches the joint log"),
-    ("infinite", "row 4, column m2_x_mm: 'inf' is not a finite number"),
+    ("infinite", "row 4, column 'm2_x_mm': 'inf' is not a finite number"),
 ])
 def test_bad_input_is_a_clear_error(tmp_path, case, message):
     tj = np.arange(0.0, 1.0, 0.01)

@@ -41,25 +41,19 @@ _UNIT_RE = re.compile(r"^(?P<base>.+?)\s*(?:_(?P<u1>mm|m)|\[(?P<u2>mm|m)\]|\((?P
 _AXIS_RE = re.compile(r"^(?P<name>.+)_(?P<axis>[xyz])$")
 
 
-def _read(path) -> tuple[list[str], list[list[str]], list[int]]:
-    """Header, stripped data records and their row numbers (blank lines counted, as a
-    spreadsheet shows them), through manipcal's CSV core (file, row, cell errors)."""
+def _read(path):
+    """The table (blank lines counted in its row numbers, as a spreadsheet shows them), its
+    stripped data records and their row numbers, through manipcal's CSV core."""
     table = read_table(path, delimiter=",", decimal_comma=False, expected="a header row")
-    return table.header, [[c.strip() for c in r] for r in table.cells], table.rows
+    return table, [[c.strip() for c in r] for r in table.cells], table.rows
 
 
-def _number(path, k: int, col: str, cell: str, what: str, blank_ok: bool = False) -> float:
-    if cell == "" or cell.lower() == "nan":
-        if blank_ok:
-            return np.nan
-        raise CalibrationError(f"{path}, row {k}, column {col}: blank; expected {what}")
-    try:
-        v = float(cell)
-    except ValueError:
-        raise CalibrationError(f"{path}, row {k}, column {col}: {cell!r} is not a number; expected {what}") from None
-    if not np.isfinite(v):
-        raise CalibrationError(f"{path}, row {k}, column {col}: {cell!r} is not a finite number; expected {what}")
-    return v
+def _number(table, k: int, col: str, cell: str, what: str, blank_ok: bool = False) -> float:
+    """:meth:`manipcal.csvtable.Table.number`, with a blank (or ``nan``) cell read as NaN where
+    ``blank_ok`` (a marker not seen)."""
+    if blank_ok and (cell == "" or cell.lower() == "nan"):
+        return np.nan
+    return table.number(k, col, cell, what)
 
 
 def _time_column(path, header: list[str]) -> int:
@@ -81,7 +75,8 @@ def read_markers(path, unit: str | None = None) -> tuple[np.ndarray, list[str], 
     p : ndarray, shape (F, K, 3) [m]
         NaN where a marker was not seen.
     """
-    header, rows, row_no = _read(path)
+    table, rows, row_no = _read(path)
+    header = table.header
     it = _time_column(path, header)
     markers: dict[str, dict[str, int]] = {}
     units: set[str] = set()
@@ -114,11 +109,11 @@ def read_markers(path, unit: str | None = None) -> tuple[np.ndarray, list[str], 
         raise CalibrationError(f"{path}: the marker unit is not named; name it in the header (m1_x_mm) "
                                "or give --unit mm or --unit m")
     names = list(markers)
-    t = np.array([_number(path, k, header[it], r[it], "a time in s") for k, r in zip(row_no, rows)])
+    t = np.array([_number(table, k, header[it], r[it], "a time in s") for k, r in zip(row_no, rows)])
     p = np.empty((len(rows), len(names), 3))
     for f, (k, r) in enumerate(zip(row_no, rows)):
         for i, name in enumerate(names):
-            v = [_number(path, k, header[markers[name][c]], r[markers[name][c]], "a coordinate", blank_ok=True)
+            v = [_number(table, k, header[markers[name][c]], r[markers[name][c]], "a coordinate", blank_ok=True)
                  for c in "xyz"]
             if np.any(np.isnan(v)) and not np.all(np.isnan(v)):
                 blank = [header[markers[name][c]] for c, x in zip("xyz", v) if np.isnan(x)]
@@ -141,7 +136,8 @@ def read_markers(path, unit: str | None = None) -> tuple[np.ndarray, list[str], 
 
 def read_joint_states(path, joints: list[str] | None = None) -> tuple[np.ndarray, list[str], np.ndarray]:
     """The joint log: time (M,) [s], joint names, q (M, n)."""
-    header, rows, row_no = _read(path)
+    table, rows, row_no = _read(path)
+    header = table.header
     it = _time_column(path, header)
     cols = [j for j in range(len(header)) if j != it]
     if joints:
@@ -151,8 +147,8 @@ def read_joint_states(path, joints: list[str] | None = None) -> tuple[np.ndarray
         cols = [header.index(n) for n in joints]
     if not cols:
         raise CalibrationError(f"{path}: no joint columns beside the time")
-    t = np.array([_number(path, k, header[it], r[it], "a time in s") for k, r in zip(row_no, rows)])
-    q = np.array([[_number(path, k, header[j], r[j], "a joint value [rad or m]") for j in cols]
+    t = np.array([_number(table, k, header[it], r[it], "a time in s") for k, r in zip(row_no, rows)])
+    q = np.array([[_number(table, k, header[j], r[j], "a joint value [rad or m]") for j in cols]
                   for k, r in zip(row_no, rows)])
     _check_increasing(path, t, row_no)
     return t, [header[j] for j in cols], q
