@@ -60,7 +60,7 @@ __all__ = [
 #: Largest |q| [rad] accepted in a radian column: one full turn plus rounding.
 _MAX_RAD = 2.0 * math.pi + 1e-6
 #: Positions whose |value| and spread are all below this [mm] are taken for metres.
-_METRES_SUSPECT_MM = 5.0
+METRES_SUSPECT_MM = 5.0
 #: Default tolerance on the URDF joint limits: (revolute [rad], prismatic [m]) = (0.5 deg, 1 mm).
 #: A reading past a limit by up to this much is accepted with a warning (encoders and URDFs
 #: disagree by that much at the end stops); beyond it, it is an error.
@@ -302,16 +302,36 @@ def _check_limits(table: Table, names: list[str], q: np.ndarray, q_in_file: np.n
                 f"(within the limit tolerance of {tol * scale:.3g} {small}, --limit-tolerance)"), stacklevel=4)
 
 
+def looks_like_metres(p_mm: np.ndarray) -> bool:
+    """Coordinates said to be millimetres that are all tiny and nearly constant: metres.
+
+    Parameters
+    ----------
+    p_mm : ndarray, shape (..., 3) [mm]
+        NaN where a point was not seen (ignored).
+
+    Returns
+    -------
+    bool
+        Every seen |coordinate| and the spread of each axis below ``METRES_SUSPECT_MM``
+        (a workspace spreads over hundreds of mm); False when nothing was seen.
+    """
+    p = np.asarray(p_mm, dtype=float).reshape(-1, 3)
+    if np.isnan(p).all():
+        return False
+    spread = np.nanmax(p, axis=0) - np.nanmin(p, axis=0)
+    return bool(np.nanmax(np.abs(p)) < METRES_SUSPECT_MM and np.nanmax(spread) < METRES_SUSPECT_MM)
+
+
 def _check_millimetres(table: Table, p_mm: np.ndarray) -> None:
     """All three columns tiny and nearly constant: the file holds metres."""
-    spread = p_mm.max(axis=0) - p_mm.min(axis=0)
-    if np.abs(p_mm).max() < _METRES_SUSPECT_MM and spread.max() < _METRES_SUSPECT_MM:
+    if looks_like_metres(p_mm):
         k, c = np.unravel_index(np.argmax(np.abs(p_mm)), p_mm.shape)
         raise table.error(
             table.rows[int(k)], _POS[int(c)],
-            f"every x, y, z is below {_METRES_SUSPECT_MM:g} in size (largest "
+            f"every x, y, z is below {METRES_SUSPECT_MM:g} in size (largest "
             f"{float(p_mm[k, c])!r}, this cell) and they spread over less than "
-            f"{_METRES_SUSPECT_MM:g}: looks like metres; the format wants millimetres")
+            f"{METRES_SUSPECT_MM:g}: looks like metres; the format wants millimetres")
 
 
 def _read_joints(table: Table, q_cols, lower, upper, limit_tol, joint_types=None) -> np.ndarray:

@@ -27,15 +27,12 @@ import numpy as np
 from ..csvtable import read_table, sniff_delimiter
 from ..effects.base import PoseSet
 from ..errors import CalibrationError
-from ..tracker import LIMIT_TOLERANCE, read_joint_csv
+from ..tracker import LIMIT_TOLERANCE, METRES_SUSPECT_MM, looks_like_metres, read_joint_csv
 from .markers import MarkerModel
 from .plane import PlaneModel
 from .point import PointModel
 from .socket import SocketModel, parse_socket_distance
 
-#: Coordinates [mm] all below this in size and spread: the file holds metres (a robot's workspace
-#: spreads over hundreds of mm).
-METRES_SUSPECT_MM = 5.0
 _POINT_RE = re.compile(r"^([xyz])(\d+)$")
 
 
@@ -137,13 +134,10 @@ def read_measurement_csv(path, robot, socket_distances=(), limit_tol=None) -> Me
         else:
             raise CalibrationError(f"{path}, row {k}: no point seen and no plane or socket; expected at least one "
                                    "point (x1, y1, z1, ...) or a contact")
-    seen_mm = pts[~np.isnan(pts)]
-    if seen_mm.size:
-        spread = np.nanmax(pts, axis=(0, 1)) - np.nanmin(pts, axis=(0, 1))
-        if np.abs(seen_mm).max() < METRES_SUSPECT_MM and np.nanmax(spread) < METRES_SUSPECT_MM:
-            raise CalibrationError(f"{path}: every point coordinate is below {METRES_SUSPECT_MM:g} in size and they "
-                                   f"spread over less than {METRES_SUSPECT_MM:g}: looks like metres; the format "
-                                   "wants millimetres")
+    if looks_like_metres(pts):
+        raise CalibrationError(f"{path}: every point coordinate is below {METRES_SUSPECT_MM:g} in size and they "
+                               f"spread over less than {METRES_SUSPECT_MM:g}: looks like metres; the format "
+                               "wants millimetres")
     station_names = np.asarray(jt.station, dtype=str)
     stations = tuple(dict.fromkeys(station_names[kind == "points"].tolist())) or ("0",)
     st = np.array([stations.index(s) if s in stations else 0 for s in station_names])

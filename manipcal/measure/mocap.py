@@ -28,10 +28,8 @@ import numpy as np
 from ..csvtable import read_table
 from ..errors import CalibrationError
 from ..io import write_csv_atomic
+from ..tracker import METRES_SUSPECT_MM, looks_like_metres
 
-#: Marker coordinates declared in mm whose |value| and spread are all below this are metres (a
-#: capture volume is metres wide: in mm its coordinates spread over hundreds).
-METRES_SUSPECT_MM = 5.0
 #: Coordinates declared in m with a value beyond this are millimetres (no capture volume is 50 m).
 MILLIMETRES_SUSPECT_M = 50.0
 #: Default bridging gap: this many median joint-sample intervals.
@@ -121,12 +119,10 @@ def read_markers(path, unit: str | None = None) -> tuple[np.ndarray, list[str], 
                                        "a marker not seen is blank on x, y and z")
             p[f, i] = v
     seen = p[~np.isnan(p)]
-    if seen.size and unit == "mm":
-        spread = np.nanmax(p, axis=(0, 1)) - np.nanmin(p, axis=(0, 1))
-        if np.abs(seen).max() < METRES_SUSPECT_MM and np.nanmax(spread) < METRES_SUSPECT_MM:
-            raise CalibrationError(f"{path}: the markers are said to be in mm but every coordinate is below "
-                                   f"{METRES_SUSPECT_MM:g} and spreads over less than {METRES_SUSPECT_MM:g}: "
-                                   "looks like metres (--unit m)")
+    if unit == "mm" and looks_like_metres(p):
+        raise CalibrationError(f"{path}: the markers are said to be in mm but every coordinate is below "
+                               f"{METRES_SUSPECT_MM:g} and spreads over less than {METRES_SUSPECT_MM:g}: "
+                               "looks like metres (--unit m)")
     if seen.size and unit == "m" and np.abs(seen).max() > MILLIMETRES_SUSPECT_M:
         raise CalibrationError(f"{path}: the markers are said to be in m but a coordinate is "
                                f"{np.abs(seen).max():.6g}: looks like millimetres (--unit mm)")
