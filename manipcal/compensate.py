@@ -523,13 +523,5 @@ def cartesian_targets(cal, q, tcp=None) -> tuple[np.ndarray, np.ndarray]:
     tcp = x[arm.tool_slice] if tcp is None else np.asarray(tcp, dtype=float)
     S = len(arm.stations)
     R_tool = pin.exp3(x[6 * S + 3: 6 * S + 6]) if arm.orientation else np.eye(3)
-    q = np.atleast_2d(np.asarray(q, dtype=float))
-    data = robot.model.createData()
-    p = np.empty((len(q), 3))
-    R = np.empty((len(q), 3, 3))
-    for k, qk in enumerate(q):
-        pin.framesForwardKinematics(robot.model, data, qk)
-        oMf = data.oMf[robot.tip_id]
-        p[k] = oMf.act(tcp)
-        R[k] = oMf.rotation @ R_tool
-    return p, R
+    t, R_tip = robot.tip_poses(q)
+    return t + R_tip @ tcp, R_tip @ R_tool

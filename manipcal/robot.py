@@ -120,6 +120,27 @@ class Robot:
             out.append("prismatic" if j.shortname().startswith("JointModelP") else "revolute")
         return out
 
+    def tip_poses(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Nominal poses of the tip frame in the root frame (``oMf`` per configuration).
+
+        Parameters
+        ----------
+        q : ndarray, shape (N, n) [rad]
+
+        Returns
+        -------
+        translation : ndarray, shape (N, 3) [m]
+        rotation : ndarray, shape (N, 3, 3)
+        """
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        data = self.model.createData()
+        t, R = np.empty((len(q), 3)), np.empty((len(q), 3, 3))
+        for k, qk in enumerate(q):
+            pin.framesForwardKinematics(self.model, data, qk)
+            oMf = data.oMf[self.tip_id]
+            t[k], R[k] = oMf.translation, oMf.rotation
+        return t, R
+
     def tip_positions(self, q: np.ndarray, tool_in_tip: np.ndarray | None = None) -> np.ndarray:
         """Nominal positions of a point of the tip frame in the root frame.
 
@@ -133,15 +154,9 @@ class Robot:
         -------
         ndarray, shape (N, 3) [m]
         """
-        q = np.atleast_2d(np.asarray(q, dtype=float))
+        t, R = self.tip_poses(q)
         tool = np.zeros(3) if tool_in_tip is None else np.asarray(tool_in_tip, dtype=float)
-        data = self.model.createData()
-        out = np.empty((len(q), 3))
-        for k, qk in enumerate(q):
-            pin.framesForwardKinematics(self.model, data, qk)
-            oMf = data.oMf[self.tip_id]
-            out[k] = oMf.translation + oMf.rotation @ tool
-        return out
+        return t + R @ tool
 
 
 def _continuous_as_revolute(text: str) -> str | None:
