@@ -1,0 +1,63 @@
+"""The problem contract (manipcal.problem): the arm's tracker data satisfy it, its Jacobian is
+the finite-difference one, and the generic fit recovers a hidden link error as the arm's own
+fit does."""
+import numpy as np
+
+from manipcal.arm import ArmModel
+from manipcal.effects import ErrorFrames, JointOffset, PoseSet, error_frame_names
+from manipcal.fitting import calibrate_model
+from manipcal.problem import Problem, TrackerProblem, fit, group_rms, identify, jacobian_error
+
+#: Central differences of step 1e-7 on metre-sized residuals: truncation ~1e-14 x O(1) third
+#: derivatives, round-off ~eps / 1e-7 ~ 2e-9; 1e-6 relative leaves room for both.
+JAC_TOL = 1e-6
+
+
+def _data(robot, seed=0, N=40, rot=False):
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(robot.lower, robot.upper, size=(N, robot.n_joints)) * 0.8
+    poses = PoseSet(q=q, station=np.zeros(N, dtype=int))
+    n = robot.n_joints
+    effects = (JointOffset(n), ErrorFrames(tuple(error_frame_names(n))))
+    model = ArmModel(robot, ("0",), effects, orientation=rot)
+    x_true = np.zeros(len(model.space()))
+    x_true[:6] = rng.normal(0, 0.3, 6)
+    x_true[model.head_size:] = rng.normal(0, 2e-4, len(x_true) - model.head_size)
+    if rot:
+        p, R = model.evaluate_frames(x_true, poses)[:2]
+    else:
+        p, _ = model.evaluate(x_true, poses, jacobian=False)
+        R = None
+    return model, poses, p, R, x_true
+
+
+def test_tracker_problem_meets_the_contract(iiwa):
+    model, poses, p, R, x = _data(iiwa, rot=True)
+    prob = TrackerProblem(model, poses, p, rot_meas=R)
+    assert isinstance(prob, Problem)
+    r, J = prob.evaluate(x)
+    assert r.shape == (6 * poses.n,) and J.shape == (r.size, len(prob.space()))
+    assert np.abs(r).max() < 1e-12        # noise-free data at the true parameters
+    g = prob.cv_groups()
+    assert g.shape == r.shape and set(np.bincount(g)) == {6}
+    z = x + np.random.default_rng(1).normal(0, 1e-3, x.size)
+    assert jacobian_error(prob, z) < JAC_TOL
+    assert group_rms(prob, z).shape == (poses.n,)
+
+
+def test_generic_fit_matches_the_arms_fit(iiwa):
+    model, poses, p, _, x_true = _data(iiwa, seed=3)
+    noise = np.random.default_rng(4).normal(0, 20e-6, p.shape)   # 20 um tracker noise
+    prob = TrackerProblem(model, poses, p + noise)
+    x_arm, _, ident_arm = calibrate_model(model, poses, p + noise)
+    # the arm's fit chose its columns at the registration-only start, this at the optimum: the
+    # same rank (which of two near-equal columns is pivoted first may differ)
+    assert identify(prob, x_arm).n_identifiable == ident_arm.n_identifiable
+    free = np.zeros(len(x_arm), dtype=bool)
+    free[ident_arm.kept] = True
+    z, out = fit(prob, x_arm + np.where(free, 1e-4, 0.0), free)
+    # both minimise the same sum of squares from nearby starts: the same optimum to far below
+    # the noise (20 um on 120 rows moves parameters by ~1e-5; agreement asked: 1e-9 m)
+    pa, _ = model.evaluate(x_arm, poses, jacobian=False)
+    pz, _ = model.evaluate(z, poses, jacobian=False)
+    assert np.abs(pa - pz).max() < 1e-9
