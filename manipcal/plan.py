@@ -271,10 +271,17 @@ def planning_model(robot: Robot, poses: PoseSet, effects: str | None = None) -> 
     effects : str, optional
         As ``calibrate --effects`` (``geometry,compliance@2``); default: geometry plus the
         compliance of every joint that carries gravity on the candidates
-        (:func:`manipcal.coverage.gravity_joints`), stiffness and mass part (``compliance@j+all``:
-        the true masses differ from the URDF's, and the diagnosis fits that part under its prior;
-        on the simulated iiwa of benchmarks/plan_u95.py planning for it took 20 poses from
-        1.24-1.43x the noise floor to 1.20-1.35x, 5 seeds, 6000 candidates).
+        (:func:`manipcal.coverage.gravity_joints`), stiffness and mass part (``compliance@j`` then
+        ``compliance@j+mass``: the true masses differ from the URDF's, and the diagnosis fits
+        that part under its prior). ``compliance@j+all`` is planned for as those two effects:
+        its stiffness column is a combination of the mass columns, and in one identifiability
+        group the pivoted QR kept the mass columns and eliminated the stiffness, so the whole
+        sag had to be carried by the mass columns' small priors (a 0.4-0.8 mrad sag at 1.4-2.6
+        prior sigmas per column): the design then planned for the wrong uncertainty, and a MAP
+        fit of that model on 20 random poses of the simulated iiwa of benchmarks/plan_u95.py was
+        2.5-4.0x the noise floor against the 1.6-1.7x its posterior predicted (seeds 0-3; with
+        the stiffness first, 1.6-2.0x against 1.6-1.7x). Every stiffness comes before every
+        mass part, the order in which the diagnosis adds them.
     """
     from .coverage import gravity_joints
     from .diagnose import geometry_effects
@@ -284,6 +291,9 @@ def planning_model(robot: Robot, poses: PoseSet, effects: str | None = None) -> 
         labels = ["geometry"] + [f"compliance@{j}+all" for j in gravity_joints(robot, poses.q)]
     else:
         labels = parse_effects(effects, robot.n_joints, robot.joint_types())
+    # compliance@j+all as the stiffness, then (after every stiffness) the mass part
+    split = [lab[: -len("+all")] if lab.endswith("+all") else lab for lab in labels]
+    labels = split + [lab.replace("+all", "+mass") for lab in labels if lab.endswith("+all")]
     if "learned" in labels:
         raise CalibrationError("--effects: plan has no linear model of 'learned'; leave it out")
     nominal = ArmModel(robot, ("0",), ())

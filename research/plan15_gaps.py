@@ -1,0 +1,129 @@
+#!/usr/bin/env python
+"""Issue 15 study: where the 20-pose plan's held-out error comes from, per seed.
+
+For the simulated iiwa of ``benchmarks/plan_u95.py`` (hidden compliance on joints 2 and 4, q3 held
+at 0), per seed:
+
+* ``pred``: the plan's own linear prediction (RMS held-out error over the noise floor's RMS);
+* ``plan_map``: the plan's model (its effects) fitted on the planned poses, MAP at the stated
+  priors (prior weight 1 at the simulator's noise), scored on the 600 random held-out poses;
+* ``true_map``: the effects that are really there (geometry + compliance@2, @4 and their mass
+  parts), the same;
+* ``selected``: what the default diagnosis selected (``calibrate --test-fraction 0``), its prior
+  weight and decisions.
+
+``python research/plan15_gaps.py --seeds 0 1 2 [--plan-kw '{"criterion": "I"}'] [--out f.json]``
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import bench_common as bc  # noqa: E402,I001
+
+import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+import real_data_diagnosis as rdd  # noqa: E402
+from manipcal.arm import ArmModel  # noqa: E402
+from manipcal.diagnose import _free_columns, geometry_effects  # noqa: E402
+from manipcal.effects.base import PoseSet  # noqa: E402
+from manipcal.fitting import calibrate_model, fit_model, prior_sigma  # noqa: E402
+from manipcal.identify import Prior  # noqa: E402
+from manipcal.pipeline import per_joint_effects, poses_from_data  # noqa: E402
+from manipcal.plan import make_plan  # noqa: E402
+from manipcal.robot import load_robot  # noqa: E402
+from manipcal.simulate import simulate  # noqa: E402
+
+N_PLAN, N_TEST = 20, 600
+
+
+def fit_fixed(robot, data, labels, sigma, ref_poses=None):
+    """MAP fit of geometry + ``labels`` at prior weight 1 x ``sigma``; returns (model, x)."""
+    poses, stations = poses_from_data(data)
+    nominal = ArmModel(robot, stations, ())
+    x0, _, _ = calibrate_model(nominal, poses, data.p)
+    geo_on = poses if ref_poses is None else ref_poses
+    eff = geometry_effects(nominal, geo_on, x0)
+    eff += per_joint_effects(robot, poses, labels, eff)
+    model = nominal.with_effects(eff)
+    x = np.concatenate([x0, np.zeros(len(model.space()) - len(x0))])
+    _, J = model.evaluate(x, geo_on)
+    free = _free_columns(model, J)
+    x, _ = fit_model(model, poses, data.p, x, free, prior=Prior(prior_sigma(model), sigma))
+    x, _ = fit_model(model, poses, data.p, x, free, prior=Prior(prior_sigma(model), sigma))
+    return model, x
+
+
+def ratio_of(model, x, cols, truth, test):
+    poses = PoseSet(q=cols["q"][test], station=np.zeros(len(test), dtype=int))
+    p, _ = model.evaluate(x, poses, jacobian=False)
+    e = np.linalg.norm(p - cols["p"][test], axis=1).mean()
+    f = np.linalg.norm(truth.p_true[test] - cols["p"][test], axis=1).mean()
+    return float(e / f)
+
+
+def one(robot, seed, plan_kw, with_random=False):
+    spec = dataclasses.replace(rdd.compliant_spec(robot, N_PLAN + N_TEST, seed), q_fixed={3: 0.0})
+    cols_r, truth_r = simulate(robot, spec)
+    t0 = time.perf_counter()
+    plan = make_plan(robot, N_PLAN, fixed={3: 0.0}, seed=seed, **plan_kw)
+    t_plan = time.perf_counter() - t0
+    q = cols_r["q"].copy()
+    q[:N_PLAN] = plan.q
+    cols, truth = simulate(robot, spec, q=q)
+    test = np.arange(N_PLAN, N_PLAN + N_TEST)
+    pr = plan.summary["predicted"]
+    row = {"seed": seed, "plan_s": t_plan, "pred": pr["plan_heldout_rms_mm"] / pr["noise_floor_rms_mm"],
+           "pred_random": pr["random_heldout_rms_mm"] / pr["noise_floor_rms_mm"]}
+    ref = PoseSet(q=cols["q"][test], station=np.zeros(N_TEST, dtype=int))
+    data = rdd.sim_data(cols, np.arange(N_PLAN))
+    labels = [e for e in plan.summary["effects"] if e.startswith("compliance")]
+    labels = sorted({e.split("+")[0] for e in labels})
+    lab_all = labels + [f"{c}+mass" for c in labels]
+    m, x = fit_fixed(robot, data, lab_all, spec.noise_m, ref)
+    row["plan_map"] = ratio_of(m, x, cols, truth, test)
+    m, x = fit_fixed(robot, data, ["compliance@2", "compliance@4", "compliance@2+mass", "compliance@4+mass"],
+                     spec.noise_m, ref)
+    row["true_map"] = ratio_of(m, x, cols, truth, test)
+    res, wall, err = rdd.calibrate(robot, data, test_fraction=0)
+    if err:
+        row["selected"] = err
+    else:
+        _, row["sel"] = rdd.held_out_ratio(res.calibration, cols, truth, test)
+        row["selected"] = res.report["selected"]
+        row["prior_scale"] = res.report["prior"]["scale_sigmas"]
+        row["sigma_mm"] = res.report["prior"]["noise_sigma_mm"]
+        row["models"] = [(mm["name"], round(mm["cv_mean_mm"], 5)) for mm in res.report["models"]]
+        row["decisions"] = [(d["effect"], d["status"], d["why"][:140]) for d in res.report["decisions"]]
+    if with_random:
+        res, wall, err = rdd.calibrate(robot, rdd.sim_data(cols_r, np.arange(N_PLAN)), test_fraction=0)
+        row["random"] = None if err else rdd.held_out_ratio(res.calibration, cols_r, truth_r, test)[1]
+    return row
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0])
+    ap.add_argument("--plan-kw", default="{}")
+    ap.add_argument("--random", action="store_true")
+    ap.add_argument("--out")
+    a = ap.parse_args(argv)
+    robot = load_robot("iiwa7")
+    rows = []
+    for s in a.seeds:
+        row = one(robot, s, json.loads(a.plan_kw), a.random)
+        rows.append(row)
+        print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()
+                          if k not in ("decisions", "models")}), flush=True)
+        if a.out:
+            Path(a.out).write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()
