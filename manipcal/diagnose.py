@@ -121,6 +121,14 @@ OUTLIER_K = 5.0
 CHI3_MEDIAN = float(np.sqrt(scipy.stats.chi2.ppf(0.5, 3)))
 #: An unproven effect is kept only while its fitted size is within this many prior sigmas.
 PLAUSIBLE_SIGMAS = 3.0
+#: IRLS rounds after a model is accepted (:func:`diagnose`'s ``settle``): the noise, and the prior
+#: weight it scales (``prior_scale`` x noise), re-estimated from the extended model's own fit and
+#: the model refitted under them, until they settle. With none (the noise taken once from a fit
+#: under the previous model's prior weight) a 20-pose fit whose residual fell from 0.16 mm to the
+#: noise was refitted under a prior 16x too strong, the noise read from that fit 4x too high, and
+#: the mass parts could not show a gain under it (simulated iiwa of benchmarks/plan_u95.py, seed 0:
+#: noise 0.045 mm for 0.010, 1.46x the noise floor; with 2 rounds 0.009 mm and 1.28x).
+SETTLE_ROUNDS = 2
 
 
 def cv_folds(n: int, k: int = 5, block: int = 10, seed: int = 0) -> np.ndarray:
@@ -640,8 +648,9 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
         return x
 
     def settle(model, x0, free):
-        """An accepted model: fitted; its robust weights and noise re-estimated for what follows."""
-        return reweigh(model, refit(model, x0, free), free, 0)
+        """An accepted model: fitted; its robust weights, noise and prior weight re-estimated and
+        refitted under them (:data:`SETTLE_ROUNDS`) for what follows."""
+        return reweigh(model, refit(model, x0, free), free, SETTLE_ROUNDS)
 
     def choose_prior(model, x, free):
         """The prior weight of :data:`PRIOR_GRID` with the least CV error, refitted with it."""

@@ -319,7 +319,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     final_model = diag.selected.model.with_effects([e.prepare(robot, poses_all) if e.name == "transmission" else e
                                                     for e in diag.selected.model.effects])
     x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected.x, poses_all, data.p, rot_all,
-                                                       diag.prior_scale)
+                                                       diag.prior_scale, int(diag.selected.free.sum()))
     held = np.isin(np.arange(data.n), test)
     outliers = [{"row": int(data.rows[i]), "residual_mm": float(d_all[i] * 1e3),
                  "split": "held out" if held[i] else "train"} for i in np.flatnonzero(outlier)]
@@ -409,7 +409,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     return RunResult(report, cal, diag)
 
 
-def _final_fit(model, x, poses, p_meas, rot_meas, prior_scale: float):
+def _final_fit(model, x, poses, p_meas, rot_meas, prior_scale: float, n_free: int | None = None):
     """The selected model on all poses: robust (the diagnosis's Huber weights and outlier flags)
     and MAP at the diagnosis's prior weight (none when it is 0).
 
@@ -417,6 +417,11 @@ def _final_fit(model, x, poses, p_meas, rot_meas, prior_scale: float):
     poses (a least-squares start lets the outliers pull the flexible parts away first: 2x the
     noise floor with 12 rows moved 5 mm, against 1.03x); the flags reported are those of the
     final residuals.
+
+    ``n_free``, the parameters the diagnosis fitted (its free mask), corrects the noise estimate
+    for the degrees of freedom the fit took, as the diagnosis does; all of ``x`` when not given
+    (with 20 poses and 45 of 69 columns free that overstated the noise by 20 %, and the prior
+    weight it scales with it).
 
     Returns
     -------
@@ -428,7 +433,7 @@ def _final_fit(model, x, poses, p_meas, rot_meas, prior_scale: float):
     """
     per_pose = 3 if rot_meas is None else 6
     p, _ = model.evaluate(x, poses, jacobian=False)
-    w, _, sigma = robust_weights(np.linalg.norm(p - p_meas, axis=1), len(x), per_pose)
+    w, _, sigma = robust_weights(np.linalg.norm(p - p_meas, axis=1), len(x) if n_free is None else n_free, per_pose)
     prior = Prior(prior_sigma(model), prior_scale * sigma) if prior_scale else None
     x_all, fit, ident = calibrate_model(model, poses, p_meas, x, rot_meas=rot_meas, row_weight=w, prior=prior)
     p, _ = model.evaluate(x_all, poses, jacobian=False)

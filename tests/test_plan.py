@@ -56,7 +56,10 @@ def test_planned_poses_beat_random_ones(iiwa, case):
     joint 3 on top of the random 0.2 mm / 0.2 mrad geometry; q3 held at 0 in the first."""
     if case == "compliance":
         spec = SimSpec(n_poses=N + N_TEST, seed=2, compliance={2: 1.6e-5, 4: 4e-5}, q_fixed={3: 0.0})
-        fixed, labels = {3: 0.0}, ["geometry", "compliance@2", "compliance@4"]
+        # the estimator is the model the plan plans for (stiffness and mass part of the joints
+        # that carry gravity, q3 held: 2 and 4); the true masses are scattered (SimSpec's 15 %)
+        fixed, labels = {3: 0.0}, ["geometry", "compliance@2", "compliance@4", "compliance@2+mass",
+                                   "compliance@4+mass"]
     else:
         spec = SimSpec(n_poses=N + N_TEST, seed=5, link_length={3: 1.2e-3})
         fixed, labels = None, ["geometry", "compliance@2", "compliance@4"]
