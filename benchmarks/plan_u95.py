@@ -8,7 +8,13 @@ Sections (``--only a,b``; results merged section by section into ``results/plan_
   = the scenario seed) against the simulator's own 20 random poses, each calibrated by the
   default ``calibrate --test-fraction 0`` (the diagnosis) and scored on the simulator's 600
   random held-out poses: mean distance error / noise floor (mean distance between the
-  noise-free and the measured held-out points). Target: planned <= 1.3x, every seed.
+  noise-free and the measured held-out points). Target: planned <= 1.3x, every seed. Beside it,
+  per seed, where the error comes from: ``predicted_ratio`` (the plan's own linear prediction,
+  held-out RMS over the noise's), ``plan_model_ratio`` (the plan's model, its effects, fitted
+  on the planned poses as a MAP at the stated priors and the simulator's noise: what the
+  design assumed) and the diagnosis's selection with its prior weight, noise and decisions.
+  Rows are merged by seed (``--seeds 30 31`` adds to the rows of other seeds), each with its
+  commit.
 * ``panda``: ``plan --urdf panda --poses 30``: every pose checked again, on a fresh collision
   model built from the Panda's collision meshes and its SRDF, inside the limits less the margin,
   flange above z = 0.
@@ -19,7 +25,7 @@ Sections (``--only a,b``; results merged section by section into ``results/plan_
   ``real_data_diagnosis``), u95 on the rest of C and on series B.
 * ``timing``: wall time of ``make_plan`` for 20 and 50 poses (iiwa, default options), best of 3.
 
-``python benchmarks/plan_u95.py [--only iiwa,panda,u95sim,ur10,timing] [--seeds 0 1 2 3 4]``
+``python benchmarks/plan_u95.py [--only iiwa,panda,u95sim,ur10,timing] [--seeds 0 1 2 3 4] [--table]``
 """
 from __future__ import annotations
 
@@ -48,9 +54,40 @@ def _say(sec, row):
                                       if k not in ("std",)}), flush=True)
 
 
-def bench_iiwa(seeds) -> dict:
+def plan_model_ratio(robot, plan, cols, truth, train, test, noise_m) -> float:
+    """The plan's model fitted on the training poses as the design assumed (MAP at the stated
+    priors, noise ``noise_m`` per axis, positions only), held-out mean error / noise floor."""
+    from manipcal.arm import ArmModel
+    from manipcal.diagnose import geometry_effects
+    from manipcal.effects.base import PoseSet
+    from manipcal.fitting import calibrate_model, fit_model, prior_sigma
+    from manipcal.identify import Prior, identifiability
+    from manipcal.pipeline import per_joint_effects
+
+    def poses(idx):
+        return PoseSet(q=cols["q"][idx], station=np.zeros(len(idx), dtype=int), temp_c=cols["temp_c"][idx],
+                       direction=cols["direction"][idx])
+
+    tr, te, p_tr = poses(train), poses(test), cols["p"][train]
+    nominal = ArmModel(robot, ("0",), ())
+    x0, _, _ = calibrate_model(nominal, tr, p_tr)
+    eff = geometry_effects(nominal, te, x0)      # the components the workspace determines
+    eff += per_joint_effects(robot, tr, [e for e in plan.summary["effects"] if e.startswith("compliance")], eff)
+    model = nominal.with_effects(eff)
+    x = np.concatenate([x0, np.zeros(len(model.space()) - len(x0))])
+    _, J = model.evaluate(x, te)
+    free = np.zeros(len(x), dtype=bool)
+    free[identifiability(J.reshape(-1, len(x)), model.space(), groups=model.groups()).kept] = True
+    x, _ = fit_model(model, tr, p_tr, x, free, prior=Prior(prior_sigma(model), noise_m))
+    p, _ = model.evaluate(x, te, jacobian=False)
+    err = np.linalg.norm(p - cols["p"][test], axis=1).mean()
+    return float(err / np.linalg.norm(truth.p_true[test] - cols["p"][test], axis=1).mean())
+
+
+def bench_iiwa(seeds, old_rows=()) -> dict:
     robot = load_robot("iiwa7")
-    rows = []
+    commit = bc.machine()["git"]
+    rows = [r for r in old_rows if r.get("seed") not in set(seeds)]
     for seed in seeds:
         spec = dataclasses.replace(rdd.compliant_spec(robot, N_PLAN + N_TEST, seed), q_fixed={3: 0.0})
         cols_r, truth_r = simulate(robot, spec)
@@ -60,9 +97,13 @@ def bench_iiwa(seeds) -> dict:
         q = cols_r["q"].copy()
         q[:N_PLAN] = plan.q      # same true robot, tracker, noise stream and held-out poses
         cols_p, truth_p = simulate(robot, spec, q=q)
-        row = {"seed": seed, "plan_s": t_plan, "hidden": {str(j): c for j, c in spec.compliance.items()},
-               "predicted": plan.summary["predicted"], "load": bc.load()}
+        pr = plan.summary["predicted"]
         test = np.arange(N_PLAN, N_PLAN + N_TEST)
+        row = {"seed": seed, "plan_s": t_plan, "hidden": {str(j): c for j, c in spec.compliance.items()},
+               "predicted": pr, "predicted_ratio": pr["plan_heldout_rms_mm"] / pr["noise_floor_rms_mm"],
+               "plan_model_ratio": plan_model_ratio(robot, plan, cols_p, truth_p, np.arange(N_PLAN), test,
+                                                    spec.noise_m),
+               "load": bc.load(), "git": commit}
         for name, cols, truth in (("planned", cols_p, truth_p), ("random", cols_r, truth_r)):
             res, wall, err = rdd.calibrate(robot, rdd.sim_data(cols, np.arange(N_PLAN)), test_fraction=0)
             if err:
@@ -73,10 +114,17 @@ def bench_iiwa(seeds) -> dict:
             up = test[tip_heights(robot, cols["q"][test]) > 0]
             _, ratio_up = rdd.held_out_ratio(res.calibration, cols, truth, up)
             row[name] = {"ratio": ratio, "test_mean_mm": mean_mm, "selected": res.report["selected"],
-                         "ratio_flange_above_floor": ratio_up, "n_above_floor": int(len(up)), "wall_s": wall}
+                         "ratio_flange_above_floor": ratio_up, "n_above_floor": int(len(up)), "wall_s": wall,
+                         "prior_scale": res.report["prior"]["scale_sigmas"],
+                         "noise_sigma_mm": res.report["prior"]["noise_sigma_mm"],
+                         "decisions": {d["effect"]: d["status"] for d in res.report["decisions"]
+                                       if d["status"] != "left out"}}
         rows.append(row)
-        _say("iiwa", {"seed": seed, **{f"{k}{suffix}": row[k].get(key) for k in ("planned", "random")
-                                       for suffix, key in (("", "ratio"), ("_above_floor", "ratio_flange_above_floor"))}})
+        _say("iiwa", {"seed": seed, "predicted": row["predicted_ratio"], "plan_model": row["plan_model_ratio"],
+                      **{f"{k}{suffix}": row[k].get(key) for k in ("planned", "random")
+                         for suffix, key in (("", "ratio"), ("_above_floor", "ratio_flange_above_floor"))},
+                      "selected": row["planned"].get("selected")})
+    rows.sort(key=lambda r: r["seed"])
     return {"rows": rows, "target": "planned ratio <= 1.3 every seed"}
 
 
@@ -159,13 +207,36 @@ def bench_timing(sizes=(20, 50)) -> dict:
     return {"rows": rows, "note": "best of 3, one BLAS thread, machine shared with other jobs"}
 
 
+def iiwa_table(rows, seeds) -> str:
+    """The README's per-seed table of the ``iiwa`` rows of ``seeds`` (markdown)."""
+    short = {"geometry + ": "", "compliance@": "c", "backlash@": "b", "transmission@": "t"}
+
+    def name(sel):
+        for a, b in short.items():
+            sel = sel.replace(a, b)
+        return sel
+
+    out = ["| seed | predicted | plan's model, MAP | **planned** (diagnosis) | random | prior weight | selected on the planned poses |",
+           "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if r["seed"] in seeds:
+            p, q = r["planned"], r["random"]
+            out.append(f"| {r['seed']} | {r['predicted_ratio']:.3f} | {r['plan_model_ratio']:.3f} | **{p['ratio']:.3f}** | "
+                       f"{q['ratio']:.3f} | {p['prior_scale']:g} | `{name(p['selected'])}` |")
+    return "\n".join(out)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", default="iiwa,panda,u95sim,ur10,timing")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    ap.add_argument("--table", action="store_true", help="print the iiwa rows of --seeds as a markdown table, run nothing")
     args = ap.parse_args(argv)
     results = json.loads(RESULTS.read_text()) if RESULTS.is_file() else {}
-    fns = {"iiwa": lambda: bench_iiwa(args.seeds), "panda": bench_panda, "u95sim": lambda: bench_u95sim(args.seeds),
+    if args.table:
+        print(iiwa_table(results["iiwa"]["rows"], set(args.seeds)))
+        return 0
+    fns = {"iiwa": lambda: bench_iiwa(args.seeds, results.get("iiwa", {}).get("rows", ())), "panda": bench_panda, "u95sim": lambda: bench_u95sim(args.seeds),
            "ur10": lambda: bench_ur10(args.seeds), "timing": bench_timing}
     for sec in args.only.split(","):
         t0 = time.perf_counter()
