@@ -129,6 +129,12 @@ PLAUSIBLE_SIGMAS = 3.0
 #: the mass parts could not show a gain under it (simulated iiwa of benchmarks/plan_u95.py, seed 0:
 #: noise 0.045 mm for 0.010, 1.46x the noise floor; with 2 rounds 0.009 mm and 1.28x).
 SETTLE_ROUNDS = 2
+#: In the physical ladder, the mass part of a named compliance that passes the rule is taken before
+#: any new cause. On 20 planned poses of the simulated iiwa of benchmarks/plan_u95.py (hidden
+#: compliance on joints 2 and 4, true masses +-15 %), a backlash@2 the robot does not have passed
+#: the rule on the residual the mass parts leave (CV 0.0275 -> 0.0239 mm, p = 4.5e-4; the mass
+#: parts 0.0265 and 0.0251 mm) and was named: 1.49x the noise floor; mass part first 1.27x.
+REFINE_FIRST = True
 
 
 def cv_folds(n: int, k: int = 5, block: int = 10, seed: int = 0) -> np.ndarray:
@@ -799,6 +805,11 @@ def _physical_ladder(diag, robot, poses, effects, max_rounds, linearise, refit, 
             break
         # the best CV wins, but a smaller candidate within half the acceptance margin of it is
         # preferred (a 6-harmonic transmission can imitate a 1-parameter sag on real data)
+        # a named compliance's mass part that passes the rule goes before any new cause: it refines a
+        # sag already proven (the URDF's masses are off by their prior's 30 %), and a new one-parameter
+        # cause could otherwise stand in for it (:data:`REFINE_FIRST`)
+        if REFINE_FIRST:
+            ok = [sc for sc in ok if sc[0].name == "compliance" and sc[0].part == "mass"] or ok
         best_cv = min(sc[1] for sc in ok)
         close = [sc for sc in ok if sc[1] <= best_cv * (1 + MIN_REL_GAIN / 2)]
         c, cvt, F, pval, free_t, _ = min(close, key=lambda sc: (int(sc[4].sum()), sc[1]))
