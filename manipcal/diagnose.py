@@ -40,8 +40,9 @@ The search, on the training poses:
    wrong geometry would stand in for it.
 4. **physical effects**, one candidate per effect and joint (``compliance@2``,
    ``transmission@5``, ``backlash@3``, ``thermal@4``): the best is accepted if it passes the
-   rule (flexible ones: and the extrapolation check), then the search repeats on the extended
-   model until no candidate passes.
+   rule (flexible ones: and the extrapolation check), a named compliance's mass part before any
+   new cause (:data:`REFINE_FIRST`), then the search repeats on the extended model until no
+   candidate passes.
 5. **kept unproven**: the compliance of the joint that carries the most gravity, when not yet in
    the model, is added when neither CV error grows and its sag stays within
    :data:`PLAUSIBLE_SIGMAS` prior standard deviations; then the mass part of each compliance in

@@ -30,7 +30,11 @@ calibration (``python -m manipcal plan``):
    CV below 60 poses, and a design in which some pose alone determines a direction makes that
    CV see errors the final fit would not make, so it drops effects the fit needs (simulated
    iiwa, 20 poses, 10 seeds: I 1.19-1.57x the noise floor, L 1.20-1.34x; chosen on those
-   simulations, benchmarks/README.md).
+   simulations, benchmarks/README.md). Checked again once the planning model kept its
+   stiffness columns (:func:`planning_model`), on 20 seeds (0-9, 20-29): I 1.12-1.68x, mean
+   1.26x, 16 within 1.3x; L 1.21-1.39x, mean 1.28x, 13 within 1.3x. L stays: its worst seed is
+   the better one (I's 1.57x and 1.68x are transmissions and backlashes the robot does not have,
+   named on the leave-one-out CV of 20 poses).
 4. **Search.** Greedy (each step the candidate that lowers the criterion most, by the rank-3
    update of ``M^-1``), then Fedorov exchange passes (each chosen pose swapped for the best
    candidate while that improves the criterion); for ``L`` then exchange passes on the
