@@ -199,6 +199,11 @@ class ArmModel:
         """Number of set-up parameters: registrations, tool (and the probe's rotation)."""
         return 6 * len(self.stations) + (6 if self.orientation else 3)
 
+    def registration_slice(self, s: int) -> slice:
+        """Slice of station ``s``'s registration (translation, then rotation vector) in the
+        parameter vector."""
+        return slice(6 * s, 6 * s + 6)
+
     @property
     def tool_slice(self) -> slice:
         """Slice of ``tool_x, tool_y, tool_z`` in the parameter vector."""

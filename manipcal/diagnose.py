@@ -177,7 +177,8 @@ def region_folds(robot, poses: PoseSet, k: int = N_REGIONS, seed: int = 0,
     return KMeans(n_clusters=k, n_init=4, random_state=seed).fit_predict(X).astype(int)
 
 
-def robust_weights(d: np.ndarray, n_params: int = 0, n_per_pose: int = 3) -> tuple[np.ndarray, np.ndarray, float]:
+def robust_weights(d: np.ndarray, n_params: int = 0, n_per_pose: int = 3,
+                   dims: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
     """Huber weights of poses from their distance errors, and the gross outliers.
 
     Parameters
@@ -187,6 +188,12 @@ def robust_weights(d: np.ndarray, n_params: int = 0, n_per_pose: int = 3) -> tup
     n_params : int
         Parameters of that fit: the residuals' scale is corrected by sqrt(m / (m - p)) for the
         degrees of freedom the fit took (m = ``n_per_pose`` N scalar residuals).
+    dims : ndarray of int, shape (N,), optional
+        Residual rows behind each distance when they are not all 3 (a plane contact's 1, a pose
+        of k markers' 3 k): each distance is then replaced by the 3-D distance of the same
+        tail probability, ``sigma sqrt(chi2_3^-1(chi2_k(d^2 / sigma^2)))``, sigma the median
+        of ``d / chi_k median`` (under Gaussian noise every ratio has median 1, so their mixture
+        too); ``n_per_pose`` is then ignored (m = sum of ``dims``).
 
     Returns
     -------
@@ -199,7 +206,14 @@ def robust_weights(d: np.ndarray, n_params: int = 0, n_per_pose: int = 3) -> tup
         Noise per axis: median distance / :data:`CHI3_MEDIAN` (the MAD estimate for a 3-D error).
     """
     d = np.asarray(d, dtype=float)
-    m = n_per_pose * len(d)
+    if dims is not None and len(d):
+        dims = np.asarray(dims, dtype=int)
+        s0 = float(np.median(d / np.sqrt(scipy.stats.chi2.ppf(0.5, dims))))
+        if s0 > 0:
+            d = s0 * np.sqrt(scipy.stats.chi2.isf(scipy.stats.chi2.sf((d / s0) ** 2, dims), 3))
+        m = int(dims.sum())
+    else:
+        m = n_per_pose * len(d)
     dof = np.sqrt(m / max(m - n_params, 1)) if n_params < m else 1.0
     sigma = float(np.median(d) / CHI3_MEDIAN * dof) if len(d) else 0.0
     if sigma <= 0:
@@ -224,13 +238,24 @@ class _Linear:
     same conditioning, no normal equations), ``|J_c x + r|^2 = |R[:, c] x + R[:, P]|^2``. The
     ladder tries dozens of subsets of one wide Jacobian; on the IPA UR10's B + C + D (3680 training
     poses with orientations) the ripple tables took 38 s with a lstsq per subset and fold.
+
+    Data of other kinds (:class:`manipcal.measure.diagnosis.MeasureData`) pad a pose's rows to K
+    with zero rows (zero residual and Jacobian: no sum, fit or score changes) and give
+
+    * ``obs`` (N, K) int: the observation of each row (-1: padding); a pose's score is then the
+      distance of each of its observations (a marker, a contact), averaged over observations;
+    * ``extra`` ``(A (k, P), b (k,))``: rows ``A dx + b`` of every fit, unweighted, in no fold
+      and no score: a known distance between sockets, and the gauge rows that hold a direction
+      no data see (the overall scale of contacts; :meth:`manipcal.measure.problem.Problem.gauge`).
     """
 
     def __init__(self, r0: np.ndarray, J: np.ndarray, folds: np.ndarray, *, regions: np.ndarray | None = None,
                  x: np.ndarray | None = None, sigma: np.ndarray | None = None, scale: float = 0.0,
                  row_weight: np.ndarray | None = None, score: np.ndarray | None = None,
+                 obs: np.ndarray | None = None, extra: tuple | None = None,
                  _cache: dict | None = None, _shift: np.ndarray | None = None):
         N, _, P = J.shape
+        self.obs, self.extra = obs, extra
         self.r0, self.J, self.P = r0, J, P
         self.fold_sets = {"random": np.asarray(folds), "region": regions}
         self.x = np.zeros(P) if x is None else np.asarray(x, dtype=float)
@@ -300,6 +325,10 @@ class _Linear:
                 Ap[np.arange(len(d)), np.flatnonzero(on)] = d
                 A = np.vstack([A, Ap])
                 b = np.concatenate([b, -d * self.x[cols][on]])
+        if self.extra is not None:   # rows of every fit (their residual moves with the shift too)
+            Ae, be = self.extra
+            A = np.vstack([A, Ae[:, cols]])
+            b = np.concatenate([b, Ae @ self._shift - be])
         # pivoted QR (LAPACK gelsy): a fold may not determine every column (a ripple knot whose
         # poses are all held out), and it is 5-10x faster than the SVD on these 400-column problems
         return scipy.linalg.lstsq(A, b, lapack_driver="gelsy", check_finite=False)[0]
@@ -309,6 +338,8 @@ class _Linear:
         (``"random"`` blocks, or ``"region"``: the extrapolation score)."""
         cols = np.asarray(cols, dtype=int)
         folds = self.fold_sets[kind]
+        if self.obs is not None:
+            return self._cv_observations(cols, kind, scale)
         errs = np.full(len(self.r0), np.nan)
         for f in np.unique(folds):
             te = np.flatnonzero(folds == f)
@@ -317,6 +348,23 @@ class _Linear:
             res = self.r0[te, :3] + self.J[np.ix_(te, _XYZ, cols)] @ dx
             errs[te] = np.linalg.norm(res, axis=1)
         return float(np.mean(errs[self.score]))
+
+    def _cv_observations(self, cols, kind, scale) -> float:
+        """:meth:`cv` scored per observation (``obs``): the mean distance of the held-out
+        observations of the scored poses."""
+        folds = self.fold_sets[kind]
+        n_obs = int(self.obs.max()) + 1
+        sq = np.zeros(n_obs)
+        K = self.J.shape[1]
+        for f in np.unique(folds):
+            te = np.flatnonzero(folds == f)
+            dx = self._solve(self._triangle((kind, f)), cols, scale)
+            res = self.r0[te] + self.J[np.ix_(te, np.arange(K), cols)] @ dx
+            o = self.obs[te]
+            on = o >= 0
+            sq += np.bincount(o[on], weights=res[on] ** 2, minlength=n_obs)
+        scored = np.unique(self.obs[self.score][self.obs[self.score] >= 0])
+        return float(np.mean(np.sqrt(sq[scored])))
 
     def fit(self, cols: np.ndarray, scale: float | None = None) -> np.ndarray:
         """The linearised MAP step on all training rows for ``cols``, shape (len(cols),)."""
@@ -337,7 +385,7 @@ class _Linear:
         x[idx] = 0.0
         return _Linear(self.r0 - self.J[:, :, idx] @ x_idx, self.J, self.folds, regions=self.fold_sets["region"],
                        x=x, sigma=self.sigma, scale=self.scale, row_weight=self.w, score=self.score,
-                       _cache=self._cache, _shift=shift)
+                       obs=self.obs, extra=self.extra, _cache=self._cache, _shift=shift)
 
 
 def passes_rule(cv_new: float, cv_old: float, pval: float) -> bool:
@@ -408,16 +456,20 @@ class Diagnosis:
 
 
 def geometry_effects(model: ArmModel, poses: PoseSet, x: np.ndarray, error_model: str = "full",
-                     rot_meas: np.ndarray | None = None) -> list[Effect]:
+                     rot_meas: np.ndarray | None = None, jacobian: Callable | None = None) -> list[Effect]:
     """Joint offsets + the identifiable error-frame components on these poses.
 
     Parameters
     ----------
     model : ArmModel
-        The nominal model (registration + tool) fitted at ``x``.
+        The nominal model (registration + tool) fitted at ``x``; any model of the data seam
+        (:class:`DiagnosisData`) whose set-up is ``x`` and whose effects are appended after it.
     error_model : {"full", "rotxyz"}
     rot_meas : ndarray, shape (N, 3, 3), optional
         Measured probe orientations: identifiability then counts them too.
+    jacobian : callable, optional
+        ``jacobian(model, x) -> J (N, K, P)`` of the data (instead of the tracker points at
+        ``poses``).
 
     Returns
     -------
@@ -429,7 +481,9 @@ def geometry_effects(model: ArmModel, poses: PoseSet, x: np.ndarray, error_model
     frames = ErrorFrames(tuple(error_frame_names(n, error_model)))
     trial = model.with_effects(list(model.effects) + offsets + [frames])
     xt = np.concatenate([x, np.zeros(len(trial.space()) - len(x))])
-    if rot_meas is None:
+    if jacobian is not None:   # another data seam's rows (DiagnosisData.linear)
+        J = jacobian(trial, xt)
+    elif rot_meas is None:
         _, J = trial.evaluate(xt, poses)
     else:  # orientations make more components identifiable (the last frame's rotations)
         _, J = stacked(trial, xt, poses, np.zeros((poses.n, 3)), rot_meas=rot_meas)
@@ -537,6 +591,97 @@ def _free_columns(model: ArmModel, J: np.ndarray) -> np.ndarray:
     return free
 
 
+class DiagnosisData:
+    """The data seam of the diagnosis: what the search needs of a data set, whatever it measures.
+
+    The search works on N *poses* (the CV groups of a problem of :mod:`manipcal.problem`: rows
+    held out together) with up to K residual rows each, on a *model* that has the
+    :class:`~manipcal.arm.ArmModel` interface the search uses (``space``, ``groups``,
+    ``effects``, ``effect_slices``, ``with_effects``, ``head_size``): parameters are the set-up
+    first (registration, tool and, for other kinds, their nuisance parameters), then the
+    effects in order, so an effect appended to the model appends its columns.
+
+    This class is the tracker's (:class:`TrackerData`'s) documentation of the interface;
+    :class:`manipcal.measure.diagnosis.MeasureData` is the measurement layer's.
+
+    Attributes
+    ----------
+    robot : Robot
+    poses : PoseSet
+        The N poses (the effects' drivers: joint values, temperatures).
+    per_pose : int
+        Rows per pose when all poses have as many (robust weights' degrees of freedom).
+    dims : ndarray of int, shape (N,), or None
+        Scored rows per pose when they differ (:func:`robust_weights`).
+    """
+
+    robot = None
+    poses: PoseSet
+    per_pose: int = 3
+    dims = None
+
+    def nominal(self):
+        """The nominal model fitted: ``(model, x0 (P,), free0 (P,) bool)``."""
+        raise NotImplementedError
+
+    def geometry(self, nominal, x0, error_model: str):
+        """The geometry effects on top of the nominal (:func:`geometry_effects` on these rows)."""
+        return geometry_effects(nominal, self.poses, x0, error_model, jacobian=lambda m, x: self.linear(m, x)[1])
+
+    def linear(self, model, x):
+        """``(r (N, K), J (N, K, P), obs, extra)`` at ``x`` (:class:`_Linear`'s arguments)."""
+        raise NotImplementedError
+
+    def fit(self, model, x0, free, row_weight, prior):
+        """Levenberg-Marquardt on ``free``, rows of pose i weighed by ``row_weight[i]`` (None:
+        1), MAP under ``prior``; returns x (P,)."""
+        raise NotImplementedError
+
+    def distances(self, model, x) -> np.ndarray:
+        """Error of each pose at ``x`` (N,) [m]: the norm of its scored rows."""
+        raise NotImplementedError
+
+    def n_rows(self, w) -> int:
+        """Scalar residuals of the poses of non-zero weight (the F-test's m)."""
+        w = np.ones(self.poses.n) if w is None else w
+        return self.per_pose * int(np.count_nonzero(w))
+
+
+class TrackerData(DiagnosisData):
+    """Tracker points (and optionally probe orientations) of an arm: the diagnosis's own data.
+
+    Parameters as :func:`diagnose`.
+    """
+
+    def __init__(self, robot, poses: PoseSet, p_meas: np.ndarray, stations, rot_meas=None,
+                 rot_weight: float = ORIENTATION_WEIGHT_M):
+        self.robot, self.poses, self.p_meas, self.stations = robot, poses, p_meas, tuple(stations)
+        self.rot_meas = rot_meas
+        self.meas = {"rot_meas": rot_meas, "rot_weight": rot_weight}
+        self.per_pose = 3 if rot_meas is None else 6
+
+    def nominal(self):
+        nominal = ArmModel(self.robot, self.stations, (), orientation=self.rot_meas is not None)
+        x0, _, _ = calibrate_model(nominal, self.poses, self.p_meas, **self.meas)
+        return nominal, x0, np.ones(len(x0), dtype=bool)
+
+    def geometry(self, nominal, x0, error_model):
+        """The geometry effects on top of the nominal (:func:`geometry_effects`)."""
+        return geometry_effects(nominal, self.poses, x0, error_model, self.rot_meas)
+
+    def linear(self, model, x):
+        r, J = stacked(model, x, self.poses, self.p_meas, **self.meas)
+        return r, J, None, None
+
+    def fit(self, model, x0, free, row_weight, prior):
+        return fit_model(model, self.poses, self.p_meas, x0, free, **self.meas, row_weight=row_weight,
+                         prior=prior)[0]
+
+    def distances(self, model, x):
+        p, _ = model.evaluate(x, self.poses, jacobian=False)
+        return np.linalg.norm(p - self.p_meas, axis=1)
+
+
 def diagnose(robot, poses: PoseSet, p_meas: np.ndarray, stations: tuple[str, ...], *,
              folds: int = 5, seed: int = 0, error_model: str = "full",
              effects: tuple[str, ...] = PHYSICAL_EFFECTS, max_rounds: int = 6,
@@ -580,34 +725,44 @@ def diagnose(robot, poses: PoseSet, p_meas: np.ndarray, stations: tuple[str, ...
     """
     # The linear algebra here is many small problems (<= 3 N x ~200): BLAS threads only add
     # overhead (measured 40x slower lstsq with 2 threads on a loaded 2-core machine).
+    return diagnose_data(TrackerData(robot, poses, p_meas, stations, rot_meas, rot_weight), folds=folds, seed=seed,
+                         error_model=error_model, effects=effects, max_rounds=max_rounds, progress=progress,
+                         ripple=ripple, robust=robust, priors=priors)
+
+
+def diagnose_data(data: DiagnosisData, *, folds: int = 5, seed: int = 0, error_model: str = "full",
+                  effects: tuple[str, ...] = PHYSICAL_EFFECTS, max_rounds: int = 6,
+                  progress: Callable[[str], None] | None = None, ripple: bool = True, robust: bool = True,
+                  priors: bool = True) -> Diagnosis:
+    """The search of the module docstring on any data set behind the seam (:class:`DiagnosisData`):
+    the tracker's (:func:`diagnose`) or the measurement layer's
+    (:func:`manipcal.measure.diagnosis.diagnose_problem`). Parameters as :func:`diagnose`."""
+    # The linear algebra here is many small problems (<= 3 N x ~200): BLAS threads only add
+    # overhead (measured 40x slower lstsq with 2 threads on a loaded 2-core machine).
     with threadpool_limits(limits=1, user_api="blas"):
-        return _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects, max_rounds, progress,
-                         rot_meas, rot_weight, ripple, robust, priors)
+        return _diagnose(data, folds, seed, error_model, effects, max_rounds, progress, ripple, robust, priors)
 
 
-def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects, max_rounds, progress,
-              rot_meas, rot_weight, ripple, robust, priors):
+def _diagnose(data, folds, seed, error_model, effects, max_rounds, progress, ripple, robust, priors):
     say = progress or (lambda s: None)
+    robot, poses = data.robot, data.poses
     n = poses.n
     fold = default_folds(n, folds, seed)
     tau = urdf_gravity_torques(robot, poses.q)
     regions = region_folds(robot, poses, seed=seed, tau=tau)
     diag = Diagnosis(folds=fold_description(n, folds))
-    per_pose = 3 if rot_meas is None else 6
-    meas = {"rot_meas": rot_meas, "rot_weight": rot_weight}
     state = {"w": None, "score": None, "scale": 0.0, "fitted": (None, None, None)}
     diag.prior_scale = 1.0 if priors else 0.0   # until chosen: the MAP of the stated priors
     decided: dict[str, tuple[str, str]] = {}   # label -> (status, why), the last word wins
 
     def linearise(model, x):
-        r, J = stacked(model, x, poses, p_meas, **meas)
+        r, J, obs, extra = data.linear(model, x)
         return _Linear(r, J, fold, regions=regions, x=x, sigma=prior_sigma(model), scale=state["scale"],
-                       row_weight=state["w"], score=state["score"])
+                       row_weight=state["w"], score=state["score"], obs=obs, extra=extra)
 
     def refit(model, x0, free):
         state["fitted"] = (model, state["w"], state["scale"])   # what the last fit used
-        return fit_model(model, poses, p_meas, x0, free, **meas, row_weight=state["w"],
-                         prior=Prior(prior_sigma(model), state["scale"]))[0]
+        return data.fit(model, x0, free, state["w"], Prior(prior_sigma(model), state["scale"]))
 
     def make_step(name, model, x, free):
         lin = linearise(model, x)
@@ -618,9 +773,8 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
         """IRLS: robust weights, noise and prior weight from the model's residuals; refitted
         ``rounds`` times (0: the new weights serve the next fits only)."""
         for k in range(max(rounds, 1) if (robust or priors) else 0):
-            p, _ = model.evaluate(x, poses, jacobian=False)
-            d = np.linalg.norm(p - p_meas, axis=1)
-            w, outlier, sigma = robust_weights(d, int(free.sum()), per_pose)
+            d = data.distances(model, x)
+            w, outlier, sigma = robust_weights(d, int(free.sum()), data.per_pose, data.dims)
             # converged (IRLS): the last fit was of this model with the same outliers, every weight
             # within 1 % and the prior weight within 1 % of these
             m_fit, w_fit, scale_fit = state.get("fitted", (None, None, None))
@@ -658,14 +812,13 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
         return x, cvs
 
     def m_scalar():
-        return per_pose * int(np.count_nonzero(state["w"] if state["w"] is not None else np.ones(n)))
+        return data.n_rows(state["w"])
 
     # 1. nominal, and the geometry it will be compared with
-    nominal = ArmModel(robot, tuple(stations), (), orientation=rot_meas is not None)
-    x0, _, _ = calibrate_model(nominal, poses, p_meas, **meas)
-    geo = nominal.with_effects(geometry_effects(nominal, poses, x0, error_model, rot_meas))
+    nominal, x0, free0 = data.nominal()
+    geo = nominal.with_effects(data.geometry(nominal, x0, error_model))
     xg = np.concatenate([x0, np.zeros(len(geo.space()) - len(x0))])
-    _, Jg = stacked(geo, xg, poses, p_meas, **meas)
+    Jg = data.linear(geo, xg)[1]
     freeg = _free_columns(geo, Jg)
     del Jg
 
@@ -676,8 +829,7 @@ def _diagnose(robot, poses, p_meas, stations, folds, seed, error_model, effects,
         say(f"{diag.outliers.size} pose(s) flagged as gross outliers (> {OUTLIER_K:g} x {diag.sigma_m * 1e3:.4f} mm), "
             "left out of the fits and scores")
 
-    x0 = refit(nominal, x0, np.ones(len(x0), dtype=bool))
-    free0 = np.ones(len(x0), dtype=bool)
+    x0 = refit(nominal, x0, free0)
     st0, lin0 = make_step("nominal", nominal, x0, free0)
     diag.steps.append(st0)
     say(f"nominal: CV error {st0.cv_m * 1e3:.4f} mm (extrapolation {st0.cv_region_m * 1e3:.4f} mm); {diag.folds}")

@@ -8,7 +8,8 @@ measuring instrument:
   analytic (checked against finite differences by :func:`jacobian_error`);
 * the **CV group** of every residual row: rows of one group are held out together (a pose of
   a tracker, of several markers or of a contact; a run of a wheeled base), so a fold never
-  trains on part of what it scores;
+  trains on part of what it scores; -1 marks a row of no group (a constraint such as a known
+  distance between two sockets), which joins every training fold and no score;
 * the **identifiability priority** (``groups``): blocks of parameter indices, the set-up first
   (registration, tool, a plane's pose, a socket's position), the effects after, so that the
   pivoted QR (:func:`manipcal.identify.identifiability`) keeps the set-up and eliminates the
@@ -43,7 +44,7 @@ class Problem(Protocol):
         (None without ``jacobian``)."""
 
     def cv_groups(self) -> np.ndarray:
-        """Group index (m,) int of every residual row, 0 .. n_groups - 1."""
+        """Group index (m,) int of every residual row, 0 .. n_groups - 1 (-1: no group)."""
 
     def groups(self) -> list[np.ndarray]:
         """Identifiability priority: blocks of parameter indices covering ``range(P)``."""
@@ -123,9 +124,10 @@ def jacobian_error(problem: Problem, z: np.ndarray, step: float = 1e-7) -> float
 
 
 def group_rms(problem: Problem, z: np.ndarray) -> np.ndarray:
-    """RMS residual of each CV group, shape (n_groups,) [residual unit]."""
+    """RMS residual of each CV group, shape (n_groups,) [residual unit] (rows of no group left out)."""
     r, _ = problem.evaluate(z, jacobian=False)
     g = np.asarray(problem.cv_groups())
+    r, g = r[g >= 0], g[g >= 0]
     n = int(g.max()) + 1 if g.size else 0
     return np.sqrt(np.bincount(g, weights=r * r, minlength=n) / np.maximum(np.bincount(g, minlength=n), 1))
 

@@ -100,6 +100,15 @@ class Measurement:
         """The same model (same nuisance parameters) on the poses ``idx``."""
         raise NotImplementedError
 
+    def row_groups(self) -> tuple[np.ndarray, np.ndarray]:
+        """Pose and observation of each residual row of :meth:`rows`, both (m,) int.
+
+        Observations are numbered as :meth:`errors` lists them; -1 marks a row of no pose (a
+        known distance between sockets: a constraint in every fit, held out and scored never).
+        The default: one observation of 3 rows per pose (a point)."""
+        rows = np.repeat(np.arange(self.poses.n), 3)
+        return rows, rows
+
     def scale_direction(self, theta: np.ndarray, origin: np.ndarray) -> np.ndarray:
         """d theta / d lambda when every length of the set-up grows by the factor (1 + lambda)
         about the point ``origin`` [m, base frame] (see :meth:`Problem.scale_direction`); zero for

@@ -100,6 +100,11 @@ class MarkerModel(Measurement):
             Jt[sel, :, 3 * k: 3 * k + 3] = R[sel]
         return r, Jx.reshape(-1, Jx.shape[2]), Jt.reshape(-1, o.size)
 
+    def row_groups(self):
+        """3 rows per seen marker, pose-major (as :meth:`rows`)."""
+        n_idx, _ = np.nonzero(self.seen)
+        return np.repeat(n_idx, 3), np.repeat(np.arange(len(n_idx)), 3)
+
     def errors(self, out: ArmOutput, theta: np.ndarray) -> np.ndarray:
         d = np.linalg.norm(self.predict(out, theta) - self.p_meas, axis=2)
         return d[self.seen]

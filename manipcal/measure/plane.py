@@ -128,6 +128,11 @@ class PlaneModel(Measurement):
             Jt[sel, 3 * j + 2] = -1.0
         return r, Jx, Jt
 
+    def row_groups(self):
+        """One row per contact."""
+        rows = np.arange(self.poses.n)
+        return rows, rows
+
     def errors(self, out: ArmOutput, theta: np.ndarray) -> np.ndarray:
         return np.abs(self.signed_distance(out, theta))
 

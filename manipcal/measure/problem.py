@@ -106,7 +106,7 @@ class Problem:
         seen = set().union(*(m.stations for m in self.measurements))
         for s in range(len(self.arm.stations)):
             if s not in seen:
-                fixed[6 * s: 6 * s + 6] = True
+                fixed[self.arm.registration_slice(s)] = True
         if not any(m.uses_tool_point for m in self.measurements):
             fixed[self.arm.tool_slice] = True
         if self.arm.orientation:
@@ -156,6 +156,34 @@ class Problem:
                 J[:, :P], J[:, sl] = Jx, Jt
                 Js.append(J)
         return np.concatenate(rs), (np.vstack(Js) if jacobian else None)
+
+    def cv_groups(self) -> np.ndarray:
+        """Group (m,) int of every residual row: one group per pose (a CSV row), the models'
+        poses in turn; -1 for rows of no pose (known socket distances), which join every
+        training fold and no score (the contract of :mod:`manipcal.problem`)."""
+        return self._row_groups()[0]
+
+    def observations(self) -> np.ndarray:
+        """Observation (m,) int of every residual row, numbered as :meth:`errors` concatenated
+        (a marker, a contact); -1 for rows of no pose."""
+        return self._row_groups()[1]
+
+    def _row_groups(self):
+        groups, obs, n_pose, n_obs = [], [], 0, 0
+        for m in self.measurements:
+            g, o = m.row_groups()
+            groups.append(np.where(g >= 0, g + n_pose, -1))
+            obs.append(np.where(o >= 0, o + n_obs, -1))
+            n_pose += m.poses.n
+            n_obs += int(o.max()) + 1 if (o >= 0).any() else 0
+        return np.concatenate(groups).astype(int), np.concatenate(obs).astype(int)
+
+    def poses(self):
+        """Every model's poses as one PoseSet, in the order of :meth:`cv_groups`."""
+        from ..effects.base import PoseSet
+        ps = [m.poses for m in self.measurements]
+        temp = None if any(p.temp_c is None for p in ps) else np.concatenate([p.temp_c for p in ps])
+        return PoseSet(q=np.vstack([p.q for p in ps]), station=np.concatenate([p.station for p in ps]), temp_c=temp)
 
     def errors(self, z: np.ndarray) -> list[np.ndarray]:
         """Per model, one error per observation [m] (see :meth:`Measurement.errors`)."""
@@ -228,9 +256,11 @@ class Problem:
         for s in set().union(*(m.stations for m in self.measurements)):
             # the tracker sees nothing move: base_in_tracker turns back, T' = T Rot_o(-angle):
             # R_s exp3(Jexp3(w) dw) with Jexp3(w) dw = -axis, and dt = R_s (axis x o)
-            w = z[6 * s + 3: 6 * s + 6]
-            v[6 * s: 6 * s + 3] = pin.exp3(w) @ np.cross(axis, o)
-            v[6 * s + 3: 6 * s + 6] = -np.linalg.solve(pin.Jexp3(w), axis)
+            reg = self.arm.registration_slice(s)
+            t, r = slice(reg.start, reg.start + 3), slice(reg.start + 3, reg.stop)
+            w = z[r]
+            v[t] = pin.exp3(w) @ np.cross(axis, o)
+            v[r] = -np.linalg.solve(pin.Jexp3(w), axis)
         for m, sl in zip(self.measurements, self.slices()):
             v[sl] = m.rotation_direction(z[sl], axis, o)
         return v / np.linalg.norm(v)
@@ -289,25 +319,42 @@ class Problem:
             ident = Gauged(**vars(ident), gauge=G)
         return ident, idx
 
-    def fit(self, z0: np.ndarray, free: np.ndarray, max_nfev: int = 50) -> tuple[np.ndarray, Fit]:
+    def fit(self, z0: np.ndarray, free: np.ndarray, max_nfev: int = 50, row_weight: np.ndarray | None = None,
+            prior=None) -> tuple[np.ndarray, Fit]:
         """Levenberg-Marquardt on the ``free`` parameters, the others held at ``z0``; without an
         observable scale, the scale held at ``z0`` by the row ``v . (z - z0)`` (``fit.residual``
-        ends with it). The row's weight, 1 per metre along the unit direction v, is exact for all
-        purposes: the data pull along v only by their own residual (J v = r / |v|, shrinking
-        scales r), which moves the scale by |r|^2 / |v|^2 ~ 1e-8 of itself."""
+        ends with it, then the prior's rows). The row's weight, 1 per metre along the unit
+        direction v, is exact for all purposes: the data pull along v only by their own residual
+        (J v = r / |v|, shrinking scales r), which moves the scale by |r|^2 / |v|^2 ~ 1e-8 of
+        itself.
+
+        ``row_weight`` (m,) multiplies each residual row (robust weights); ``prior``
+        (:class:`manipcal.identify.Prior` over z) adds the MAP rows ``scale * z / sigma`` of the
+        free parameters (the nuisance parameters have none: sigma = inf)."""
         z_full = np.array(z0, dtype=float)
         free = np.asarray(free, dtype=bool)
         zf0 = z_full[free]
         G = self.gauge(z_full)[:, free]
+        w = np.ones(0) if row_weight is None else np.asarray(row_weight, dtype=float)
+        d = prior.weights(free) if prior is not None and prior.active else np.zeros(int(free.sum()))
+        on = np.flatnonzero(d)
+        Dp = np.zeros((on.size, int(free.sum())))
+        Dp[np.arange(on.size), on] = d[on]
 
         def full(zf):
             z = z_full.copy()
             z[free] = zf
             return z
 
-        fit = levenberg_marquardt(lambda zf: np.concatenate([self.evaluate(full(zf), False)[0], G @ (zf - zf0)]),
-                                  lambda zf: np.vstack([self.evaluate(full(zf))[1][:, free], G]), zf0,
-                                  max_nfev=max_nfev)
+        def residual(zf):
+            r = self.evaluate(full(zf), False)[0]
+            return np.concatenate([r * w if w.size else r, G @ (zf - zf0), d[on] * zf[on]])
+
+        def jacobian(zf):
+            J = self.evaluate(full(zf))[1][:, free]
+            return np.vstack([J * w[:, None] if w.size else J, G, Dp])
+
+        fit = levenberg_marquardt(residual, jacobian, zf0, max_nfev=max_nfev)
         return full(fit.x), fit
 
     def initial(self, tool0=None) -> tuple["Problem", np.ndarray]:
@@ -328,11 +375,12 @@ class Problem:
             poses, pts = self._reference(s)
             xs = initial_registration(arm, poses, pts, x, stations=[s])
             free = np.zeros(P, dtype=bool)
-            free[6 * s: 6 * s + 6] = True
+            reg = arm.registration_slice(s)
+            free[reg] = True
             if not any(m.kind == "point" for m in self.measurements):
                 free[arm.tool_slice] = True   # the marker's offset, dropped below
             xs, _ = fit_model(arm, poses, pts, xs, free)
-            x[6 * s: 6 * s + 6] = xs[6 * s: 6 * s + 6]
+            x[reg] = xs[reg]
             if any(m.kind == "point" for m in self.measurements):
                 x[arm.tool_slice] = xs[arm.tool_slice]
         models, thetas = [], []

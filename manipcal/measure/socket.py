@@ -105,6 +105,11 @@ class SocketModel(Measurement):
     def _distance_rows(self, s: np.ndarray) -> np.ndarray:
         return np.array([self.distance_weight * (np.linalg.norm(s[a] - s[b]) - D) for a, b, D in self.distances])
 
+    def row_groups(self):
+        """3 rows per contact, then one row of no pose per known distance."""
+        rows = np.concatenate([np.repeat(np.arange(self.poses.n), 3), np.full(len(self.distances), -1)])
+        return rows, rows
+
     def errors(self, out: ArmOutput, theta: np.ndarray) -> np.ndarray:
         s = np.asarray(theta, dtype=float).reshape(-1, 3)
         return np.linalg.norm(out.p - s[self.socket], axis=1)
