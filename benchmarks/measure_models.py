@@ -6,7 +6,9 @@
 The cases of tests/test_measure_recovery.py (its simulation and scoring are reused, not
 repeated): a compliant iiwa and a UR10 with a link-length error, data of one kind (4 markers
 with 20 % hidden, contacts with 3 planes, 4 sockets with one known distance) or a mix; per kind
-the held-out mean error over the noise floor, the named effects and the top geometric joint.
+the held-out mean error over the noise floor, the physical findings of the diagnosis
+(:func:`manipcal.measure.diagnosis.diagnose_problem`, default settings), whether the hidden
+effect is among them, and the first geometric finding (by ``largest_mm``).
 """
 import argparse
 import json
@@ -35,16 +37,23 @@ def main(argv=None) -> int:
             for kinds in cases.KINDS:
                 t0 = time.perf_counter()
                 joint, res, ratios = cases.run(robots[name], name, kinds, seed)
-                row = {"robot": name, "seed": seed, "kinds": "+".join(kinds), "hidden_joint": joint,
-                       "named": res.named, "geometry_top_joint": res.geometry[0]["joint"],
+                diag = res.diagnosis
+                named = [f["label"] for f in diag.findings if f["effect"] not in ("geometry", "joint_offset")]
+                geo = [f for f in diag.findings if f["effect"] == "geometry"]
+                hidden = f"compliance@{joint}" if name == "iiwa7" else f"geometry@{joint}"
+                top = geo[0]["joint"] if geo else None
+                row = {"robot": name, "seed": seed, "kinds": "+".join(kinds), "hidden": hidden,
+                       "named": named, "geometry_top_joint": top,
+                       "hidden_named": hidden in named if name == "iiwa7" else top == joint,
+                       "selected": diag.selected.name,
                        "held_out_over_floor": {k: round(float(v), 4) for k, v in ratios.items()},
                        "seconds": round(time.perf_counter() - t0, 2)}
                 rows.append(row)
-                print(f"{name:6s} seed {seed} {row['kinds']:24s} hidden@{joint} named {res.named or '-'} "
-                      f"geometry top {row['geometry_top_joint']}  "
+                print(f"{name:6s} seed {seed} {row['kinds']:24s} {hidden} named {named or '-'} "
+                      f"geometry top {top} hidden named {row['hidden_named']}  "
                       + "  ".join(f"{k} {v:.3f}x" for k, v in row["held_out_over_floor"].items()), flush=True)
-    write_text_atomic(args.json, json.dumps({"cases": rows, "note": "held-out mean error / noise floor per kind; "
-                                             "timings on a shared 2-core machine"}, indent=1) + "\n")
+    write_text_atomic(args.json, json.dumps({"cases": rows, "note": "held-out mean error / noise floor per kind; the diagnosis "
+                                             "(manipcal.measure.diagnosis); timings on a shared 2-core machine"}, indent=1) + "\n")
     print(f"wrote {args.json}")
     return 0
 

@@ -92,6 +92,10 @@ def cmd_calibrate(args) -> int:
     robot = load_robot(args.urdf, args.tip)
     if is_measurement_csv(args.data):   # several points, planes, sockets: the measurement layer
         return _calibrate_measurements(robot, args, say)
+    for opt, val in (("--tool0", args.tool0), ("--socket-distance", args.socket_distance)):
+        if val:   # contact options on a tracker file: not silently ignored
+            raise cli.usage_error(opt, "a measurement file with plane or socket rows (this one has x, y, z "
+                                       "tracker points only)")
     data = read_tracker_csv(args.data, robot.n_joints, robot.lower, robot.upper,
                             limit_tol=args.limit_tolerance, joint_types=robot.joint_types())
     res = run_calibrate(robot, data, args.out, effects=args.effects, seed=args.seed,
@@ -110,14 +114,15 @@ def _calibrate_measurements(robot, args, say) -> int:
     r = run_measure_calibrate(robot, args.data, args.out, seed=args.seed, test_fraction=args.test_fraction,
                               socket_distances=args.socket_distance or (), tool0=tool0,
                               limit_tol=args.limit_tolerance, progress=say)
-    print(f"\n{r['rows']} rows ({', '.join(r['kinds'])}), {r['identifiable']} identifiable parameters"
+    print(f"\n{r['rows']} rows ({', '.join(r['kinds'])}), {r['identifiable']} identifiable parameters; "
+          f"selected {r['selected']}"
           + (f"; not observable: {', '.join(r['unobservable_directions'])}" if r["unobservable_directions"] else ""))
     for k in r["kinds"]:
         h = r["held_out"].get(k)
         print(f"  {k}: train {r['train_mean_mm'][k]:.4f} mm" + (f", held out {h['mean_mm']:.4f} mm (max "
                                                                f"{h['max_mm']:.4f}, {h['n']})" if h else ""))
     print("named: " + (", ".join(r["named"]) or "none"))
-    print(f"wrote {args.out}/calibration.json, report.json, report.md")
+    print(f"wrote {args.out}/calibration.json, report.json, report.md, report.html")
     return 0
 
 
@@ -178,11 +183,14 @@ def cmd_predict(args) -> int:
     if markers:
         from .errors import CalibrationError
         from .measure.run import predict_markers
-        if args.frame != "tracker" or args.uncertainty:
-            raise CalibrationError("a marker calibration predicts its markers in the tracker frame, "
-                                   "without --uncertainty (not yet)")
+        if args.frame != "tracker":
+            raise CalibrationError("a marker calibration predicts its markers in the tracker frame "
+                                   "(--frame tracker)")
         p = predict_markers(cal, data.q, station).reshape(len(data.q), -1)
         header = ",".join(f"{c}{k}" for k in range(1, p.shape[1] // 3 + 1) for c in "xyz")
+        if args.uncertainty:   # the radius holding every marker with 95 % probability (the largest)
+            from .measure.run import marker_u95
+            u = marker_u95(cal, data.q, station, temp_c=data.temp_c, direction=data.direction).max(axis=1)
     else:
         p = cal.predict(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
         header = "x,y,z"

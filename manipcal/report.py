@@ -164,11 +164,12 @@ def report_markdown(report: dict, cal) -> str:
     held = nominal.get("test_mean_mm") is not None
     lines += ["## What the nominal model gets wrong", ""]
     if held:
-        lines.append(f"With only the tracker registration and the reflector offset fitted, the URDF misses the "
+        setup = report.get("nominal_setup", "the tracker registration and the reflector offset")
+        lines.append(f"With only {setup} fitted, the URDF misses the "
                      f"held-out poses by **{nominal['test_mean_mm']:.3f} mm on average, {nominal['test_max_mm']:.3f} mm at worst** "
                      f"(cross-validated on the training poses: {nominal['cv_mean_mm']:.3f} mm).")
     else:
-        lines.append(f"Cross-validated error of the URDF with registration and reflector offset: "
+        lines.append(f"Cross-validated error of the URDF with {report.get('nominal_setup', 'registration and reflector offset')}: "
                      f"{nominal['cv_mean_mm']:.3f} mm.")
     if report.get("holdout_note"):
         lines += ["", f"*{report['holdout_note'][0].upper()}{report['holdout_note'][1:]}.*"]

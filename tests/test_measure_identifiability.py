@@ -1,7 +1,7 @@
 """What each measurement kind alone can identify (issue 14), counted on the composed Jacobian.
 
 The error model is the complete one (a zero offset per joint and six error components per frame,
-:func:`manipcal.measure.search.geometry_arm`), analysed by the pivoted QR of
+:func:`manipcal.measure.run.geometry_arm`), analysed by the pivoted QR of
 :func:`manipcal.identify.identifiability` at the nominal on 200 random poses. The baseline is one
 tracker point per pose: registration (6) + tool point (3) + the error frames' identifiable part,
 4 R + 6 - 3 in all for R revolute joints (the classical count of a position-only calibration:
@@ -26,7 +26,7 @@ import pytest
 
 from manipcal.arm import ArmModel
 from manipcal.measure import MarkerModel, PlaneModel, PointModel, Problem, SocketModel
-from manipcal.measure.search import geometry_arm
+from manipcal.measure.run import geometry_arm
 from manipcal.measure.simulate import simulate_markers, simulate_planes, simulate_sockets
 from manipcal.effects import PoseSet
 from manipcal.robot import load_robot

@@ -13,11 +13,13 @@ kind each, simulated by :mod:`manipcal.measure.simulate` from the true robot:
 
 Figures: ``python benchmarks/measure_models.py`` (benchmarks/results/measure_models.json).
 
-The fit is :func:`manipcal.measure.search.search_effects`: geometry, then compliance candidates
-named by the nested F-test; the diagnosis itself (CV, priors, every effect family) is not wired
-to the measurement layer yet. A quarter of the poses (blocks) is held out; each kind's held-out
-error (mean per observation: marker distance, distance to the plane, distance to the socket) must
-be within NEAR_FLOOR of the noise floor (the same mean of the true errors of those observations).
+The search is the arm's diagnosis (:func:`manipcal.measure.diagnosis.diagnose_problem`: robust
+weights, geometry under priors weighed by CV, every physical effect family, effects kept
+unproven, ripple tables, drop-one findings) on the measurement layer, default settings (2-8 s a
+case). A quarter of the poses (blocks) is held out; each kind's held-out error (mean per
+observation: marker distance, distance to the plane, distance to the socket) must be within
+NEAR_FLOOR of the noise floor (the same mean of the true errors of those observations), and the
+hidden effect must be in the diagnosis's ``findings``.
 """
 import numpy as np
 import pytest
@@ -25,7 +27,7 @@ import pytest
 from manipcal.arm import ArmModel
 from manipcal.effects import PoseSet
 from manipcal.measure import MarkerModel, PlaneModel, Problem, SocketModel
-from manipcal.measure.search import search_effects
+from manipcal.measure.diagnosis import diagnose_problem
 from manipcal.measure.simulate import simulate_markers, simulate_planes, simulate_sockets
 from manipcal.pipeline import split_blocks
 from manipcal.robot import load_robot
@@ -105,7 +107,7 @@ def run(robot, name, kinds, seed=21):
     arm = ArmModel(robot, ("0",), orientation="markers" in kinds)
     prob = Problem(arm, tuple(m.subset(i) for (m, _, _), i in zip(parts, tr)))
     tool0 = parts[0][2].tool_in_tip + TOOL_DRAWING_ERROR_M
-    res = search_effects(prob, tool0=None if kinds == ("markers",) else tool0)
+    res = diagnose_problem(prob, tool0=None if kinds == ("markers",) else tool0, seed=spec.seed)
     ratios = {}
     for k, (m, floor, _), i in zip(kinds, parts, te):
         fitted = Problem(res.problem.arm, (next(mm for mm in res.problem.measurements if mm.kind == m.kind),))
@@ -126,16 +128,23 @@ CASES = [("iiwa7", k, s) for s in (21, 22) for k in KINDS] + [("ur10", k, 21) fo
 def test_hidden_effect_from_one_kind(robots, name, kinds, seed):
     robot = robots[name]
     joint, res, ratios = run(robot, name, kinds, seed)
+    diag = res.diagnosis
     for k, r in ratios.items():
-        assert r < NEAR_FLOOR, f"{k}: held-out {r:.3f} x the noise floor; {res.log}"
+        assert r < NEAR_FLOOR, f"{k}: held-out {r:.3f} x the noise floor; {diag.decisions}"
+    physical = {f["label"] for f in diag.findings if f["effect"] not in ("geometry", "joint_offset")}
     if name == "iiwa7":
-        assert res.named == [f"compliance@{joint}"], (joint, res.log)
+        # the compliance of the hidden joint, and its mass part (the true link masses are +-15 %
+        # off the URDF's) when the data prove it; nothing at another joint
+        assert f"compliance@{joint}" in physical, (joint, physical)
+        assert physical <= {f"compliance@{joint}", f"compliance@{joint}+mass"}, (joint, physical)
         return
-    assert not res.named, res.log   # geometric only: no physical effect is named
+    assert not physical, physical   # geometric only: no physical effect is named
+    geometric = [f for f in diag.findings if f["effect"] in ("geometry", "joint_offset")]
     if kinds == ("planes",):
         # Planes see no length (tests/test_measure_identifiability.py): a 1.2 mm error of one link
         # is the same data as the other links shorter by the same share; the fit holds the
         # overall scale at the URDF's and the error shows on the other long link (joint 3 for the
         # link-2 error of seeds 21 and 23, joint 2 for the link-3 error of seed 22). Not named.
         return
-    assert res.geometry[0]["joint"] == joint, (joint, res.geometry[:3])
+    # geometric findings come ranked by largest_mm (manipcal.diagnose): the link-length error first
+    assert geometric[0]["effect"] == "geometry" and geometric[0]["joint"] == joint, (joint, geometric[:3])

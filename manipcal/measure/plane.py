@@ -54,10 +54,29 @@ def normal_jacobian(n0: np.ndarray, a: np.ndarray) -> np.ndarray:
     return -pin.exp3(w) @ pin.skew(n0) @ pin.Jexp3(w) @ B
 
 
+#: Points whose RMS distance from their best-fitting line is below this [m] are collinear: they
+#: fix no plane (1 um: far below any contact scatter, far above round-off on metre coordinates).
+COLLINEAR_M = 1e-6
+
+
 def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
-    """Least-squares plane (unit normal, offset) through points (M, 3), M >= 3, by SVD."""
+    """Least-squares plane (unit normal, offset) through points (M, 3) [m] by SVD.
+
+    Raises
+    ------
+    CalibrationError
+        Fewer than 3 points, or points on a line (RMS distance from it below
+        :data:`COLLINEAR_M`): any plane through that line fits them.
+    """
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) < 3:
+        raise CalibrationError(f"a plane needs at least 3 points that are not on one line, got {len(points)}")
     c = points.mean(axis=0)
-    n = np.linalg.svd(points - c)[2][-1]
+    _, sv, Vt = np.linalg.svd(points - c)
+    if sv[1] / np.sqrt(len(points)) < COLLINEAR_M:
+        raise CalibrationError(f"a plane needs at least 3 points that are not on one line: its {len(points)} "
+                               f"points lie within {sv[1] / np.sqrt(len(points)) * 1e3:.2g} mm (RMS) of a line")
+    n = Vt[-1]
     return n, float(n @ c)
 
 
@@ -98,7 +117,10 @@ class PlaneModel(Measurement):
             pts = out.p[self.plane == j]
             if len(pts) < 3:
                 raise CalibrationError(f"plane {name!r} has {len(pts)} contacts; at least 3 are needed")
-            n0[j], theta[3 * j + 2] = fit_plane(pts)
+            try:
+                n0[j], theta[3 * j + 2] = fit_plane(pts)
+            except CalibrationError as exc:
+                raise CalibrationError(f"plane {name!r}: {exc} (its contacts' predicted tip points)") from None
         return PlaneModel(self.poses, self.plane, self.ids, n0), theta
 
     def normals(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -305,7 +305,7 @@ class Problem:
         # above any rank tolerance, and both columns of a pair would be fitted against each other
         z = np.array(z, dtype=float)
         z[self.arm.head_size: len(self.arm.space())] = 0.0
-        with threadpool_limits(limits=1, user_api="blas"):   # see manipcal.measure.search
+        with threadpool_limits(limits=1, user_api="blas"):   # many small QRs (as in manipcal.diagnose)
             return self._identify(z, fixed, idx)
 
     def _identify(self, z, fixed, idx):

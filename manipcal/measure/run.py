@@ -1,14 +1,24 @@
-"""``calibrate`` on a measurement-layer CSV: read, fit on the training rows, score the held-out
-rows per kind, write ``calibration.json`` and a short report.
+"""``calibrate`` on a measurement-layer CSV: read, diagnose on the training rows, score the
+held-out rows per kind, write ``calibration.json``, ``report.json``, ``report.md`` and
+``report.html``.
+
+The search is the arm's diagnosis (:mod:`manipcal.diagnose`) through the measurement layer's data
+seam (:mod:`manipcal.measure.diagnosis`): the report carries the same ``models``, ``findings``,
+``decisions``, ``selected``, ``outliers``, ``prior`` and ``identifiability`` as a tracker run
+(:func:`manipcal.pipeline.run_calibrate`), written by the same report writers, and per kind the
+held-out errors and what each kind identifies alone and together (:func:`identifiable_by_kind`).
 
 The calibration file is the usual one (:class:`manipcal.calibration.Calibration`: the arm, its
-effects and parameters; ``load_calibration`` and ``predict`` read it); the nuisance parameters
-(marker offsets, planes, sockets) and the figures are in its ``info["measure"]``, which
-:func:`predict_markers` reads.
+effects and parameters, fitted on all rows as a tracker calibration is, with the uncertainty
+``predict --uncertainty`` reads); the nuisance parameters (marker offsets, planes, sockets) and
+the figures are in its ``info["measure"]``, which :func:`predict_markers` reads.
 """
 from __future__ import annotations
 
 import json
+import shutil
+import tempfile
+import os
 from pathlib import Path
 
 import numpy as np
@@ -16,26 +26,45 @@ from threadpoolctl import threadpool_limits
 
 from ..arm import ArmModel
 from ..calibration import Calibration
+from ..coverage import coverage
+from ..diagnose import ALPHA, MIN_REL_GAIN, robust_weights
+from ..effects import ErrorFrames, JointOffset, error_frame_names
 from ..effects.base import PoseSet
-from ..io import write_text_atomic
-from ..pipeline import split_blocks
+from ..fitting import prior_sigma
+from ..identify import Prior
+from ..pipeline import compare_with_nominal, split_blocks, suggested_effects
+from ..uncertainty import CHI3_MEAN, covariance_factor
 from .csvdata import read_measurement_csv
+from .diagnosis import DiagnosisModel, diagnose_problem
 from .problem import Problem
-from .search import geometry_arm, search_effects
 
 #: Below this many rows no share is held out (as ``calibrate`` on tracker data).
 HOLDOUT_MIN_ROWS = 100
 
 
+def geometry_arm(arm, error_model: str = "full"):
+    """The arm with a joint offset per joint and one error-frame effect per joint, tip first (the
+    complete geometric error model of :func:`identifiable_by_kind`)."""
+    n = arm.robot.n_joints
+    comps = error_frame_names(n, error_model)
+    frames = [ErrorFrames(tuple(c for c in comps if c[0] == j)) for j in range(n, 0, -1)]
+    return arm.with_effects(list(arm.effects) + [JointOffset(j) for j in range(1, n + 1)]
+                            + [f for f in frames if f.components])
+
+
 def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction: float | None = None,
-                          socket_distances=(), tool0=None, limit_tol=None, progress=None) -> dict:
+                          socket_distances=(), tool0=None, limit_tol=None, progress=None,
+                          ripple: bool = True) -> dict:
     """Calibrate from a measurement-layer CSV (see :mod:`manipcal.measure.csvdata`).
 
     Parameters
     ----------
     robot : Robot
     data_path, out : path-like
-        The CSV; the output folder (``calibration.json``, ``report.json``, ``report.md``).
+        The CSV; the output folder (``calibration.json``, ``report.json``, ``report.md``,
+        ``report.html``), written atomically (a failed run leaves none of them).
+    seed : int
+        Seeds the held-out split and the diagnosis's folds.
     test_fraction : float, optional
         Share of the rows held out, in blocks of 10 consecutive rows (0.25; none below
         :data:`HOLDOUT_MIN_ROWS` rows).
@@ -43,6 +72,8 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         ``"A,B,MM"`` known socket distances.
     tool0 : ndarray, shape (3,) [m], optional
         Start of the probe tip in the tip frame, for contacts.
+    ripple : bool
+        Try the ripple tables (the diagnosis's step 6).
 
     Returns
     -------
@@ -62,51 +93,233 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         + f"; {len(test)} held out")
     arm = ArmModel(robot, data.stations, orientation=any(m.needs_rotation for m in data.models))
     prob = Problem(arm, tuple(m.subset(i) for m, i in zip(data.models, per_train)))
-    res = search_effects(prob, tool0=tool0)
-    for line in res.log:
-        say(line)
-    fitted = res.problem
+    res = diagnose_problem(prob, tool0=tool0, seed=seed, progress=say, ripple=ripple)
+    diag, fitted, z = res.diagnosis, res.problem, res.z
+    sel = diag.selected
     P = len(fitted.arm.space())
-    errs_train = fitted.errors(res.z)
-    held = {}
-    if len(test):
-        errs = fitted.on(tuple(m.subset(i) for m, i in zip(data.models, per_test))).errors(res.z)
-        held = {k: {"mean_mm": float(e.mean() * 1e3), "max_mm": float(e.max() * 1e3), "n": int(e.size)}
-                for k, e in zip(kinds, errs) if e.size}
-    nuisance = {}
-    for m, sl in zip(fitted.measurements, fitted.slices()):
-        th = res.z[sl]
-        if m.kind == "markers":
-            nuisance["markers"] = th.reshape(-1, 3).tolist()
-        elif m.kind == "plane":
-            n, d = m.normals(th)
-            nuisance["planes"] = {i: {"normal": n[j].tolist(), "offset_m": float(d[j])} for j, i in enumerate(m.ids)}
-        elif m.kind == "socket":
-            nuisance["sockets"] = {i: th[3 * j: 3 * j + 3].tolist() for j, i in enumerate(m.ids)}
-    ident = res.ident
-    with threadpool_limits(limits=1, user_api="blas"):   # small QRs, as in search_effects
-        by_kind = identifiable_by_kind(fitted, res.z)
+    test_models = tuple(m.subset(i) for m, i in zip(data.models, per_test))
+    errs_train = fitted.errors(z)
+    held, models = {}, []
+    for st in diag.steps:
+        row = {"name": st.name, "effects": ["registration", "tool"] + [m.kind for m in fitted.measurements]
+               + [e.label for e in st.model.effects], "n_params": int(st.free.sum()),
+               "cv_mean_mm": st.cv_m * 1e3,
+               "extrapolation_cv_mm": None if np.isnan(st.cv_region_m) else st.cv_region_m * 1e3,
+               "test_mean_mm": None, "test_max_mm": None}
+        if len(test):
+            errs = st.model.problem.on(test_models).errors(st.model.to_z(st.x))
+            e = np.concatenate(errs)
+            row.update(test_mean_mm=float(e.mean() * 1e3), test_max_mm=float(e.max() * 1e3),
+                       test_mean_by_kind_mm={k: float(v.mean() * 1e3) for k, v in zip(kinds, errs) if v.size})
+            if st is sel:
+                held = {k: {"mean_mm": float(v.mean() * 1e3), "max_mm": float(v.max() * 1e3), "n": int(v.size)}
+                        for k, v in zip(kinds, errs) if v.size}
+        models.append(row)
+    train_rows = np.concatenate([r[i] for r, i in zip(data.rows, per_train)])
+    d_train = _pose_distances(fitted, z)
+    outliers = [{"row": int(train_rows[i]), "residual_mm": float(d_train[i] * 1e3), "split": "train"}
+                for i in diag.outliers]
+
+    # calibration.json: the selected model on all rows (robust, MAP at the diagnosis's prior weight)
+    everything = fitted.on(tuple(data.models))
+    free_z = sel.model.to_z(sel.free) & ~everything.fixed()
+    z_all, w_all, prior_z = _final_fit(everything, sel.model, z, free_z, diag.prior_scale)
+    unc, std = _uncertainty(everything, z_all, free_z, w_all, prior_z, sel.cv_m, P)
+    with threadpool_limits(limits=1, user_api="blas"):   # small QRs, as in the diagnosis
+        ident, idx = fitted.identify(z)
+        by_kind = identifiable_by_kind(fitted, z)
+    nuisance = _nuisance(everything, z_all)
+    q_all = np.vstack([m.poses.q for m in data.models])
+    cov = coverage(robot, q_all, None)
+    named = [d["effect"] for d in diag.decisions if d["status"] == "named" and d["effect"] != "geometry"]
     report = {
-        "data": str(data_path), "kinds": kinds, "rows": n_rows, "held_out_rows": int(len(test)),
-        "points_per_pose": data.n_points, "named": res.named, "geometry": res.geometry[:5],
+        "data": str(data_path), "robot": robot.source_name, "tip": robot.tip, "n_poses": n_rows,
+        "stations": list(data.stations), "kinds": kinds, "rows": n_rows, "held_out_rows": int(len(test)),
+        "points_per_pose": data.n_points,
+        "nominal_setup": "the set-up (registration, tool" + "".join(
+            f", {k} parameters" for k in kinds if k != "point") + ")",
+        "rule": {"min_rel_cv_gain": MIN_REL_GAIN, "f_test_alpha": ALPHA, "folds": 5, "test_fraction": test_fraction,
+                 "cv": diag.folds},
+        "models": models, "findings": diag.findings, "decisions": diag.decisions, "outliers": outliers,
+        "prior": {"scale_sigmas": diag.prior_scale, "noise_sigma_mm": diag.sigma_m * 1e3,
+                  "sigma": {nm: float(v) for nm, v in zip(sel.model.space().names, prior_sigma(sel.model))
+                            if np.isfinite(v)}},
+        "rejected": diag.rejected, "suggestions": diag.suggestions,
+        "suggested_effects": suggested_effects(fitted.arm, diag.suggestions),
+        "selected": sel.name, "named": named,
+        "identifiability": {"n_identifiable": int(ident.n_identifiable), "eliminated": ident.folds_into(atol=1e-6)},
         "identifiable": int(ident.n_identifiable), "eliminated": ident.eliminated_names(),
-        "unobservable_directions": _unobservable(fitted, res.z),
+        "unobservable_directions": _unobservable(fitted, z),
         "identifiable_by_kind": by_kind,
         "train_mean_mm": {k: float(e.mean() * 1e3) for k, e in zip(kinds, errs_train) if e.size},
-        "held_out": held, "log": res.log,
+        "held_out": held, "coverage": cov, "u95": None,
     }
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    info = {"data": str(data_path), "measure": {**nuisance, "kinds": kinds, "held_out": held, "named": res.named}}
-    Calibration(fitted.arm, res.z[:P], None, info).save(out / "calibration.json")
-    write_text_atomic(out / "report.json", json.dumps(report, indent=1) + "\n")
-    write_text_atomic(out / "report.md", _markdown(report))
+    compare_with_nominal(report["models"])
+    info = {"data": str(data_path), "n_poses": n_rows, "n_train_report": int(len(train)),
+            "n_test_report": int(len(test)), "seed": seed, "orientation": bool(arm.orientation),
+            "joint_range_rad": np.column_stack([q_all.min(axis=0), q_all.max(axis=0)]).tolist(),
+            "identifiable": int(ident.n_identifiable),
+            "measure": {**nuisance, "kinds": kinds, "held_out": held, "named": named}}
+    cal = Calibration(everything.arm, z_all[:P], std, info, None, cov, unc)
+    nom = diag.steps[0]
+    split = np.full(n_rows, "train", dtype=object)
+    split[test] = "test"
+    preds = _predictions(data, nom.model.problem.on(tuple(data.models)), nom.model.to_z(nom.x),
+                         fitted.on(tuple(data.models)), z, split)
+    _write(Path(out), report, cal, preds)
     return report
+
+
+def _reference_points(prob: Problem, z: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per model, (measured, predicted) reference point of each pose (N, 3) [m, each pose's
+    tracker frame; the base frame for contacts]: the point, the first marker seen, or for a contact
+    the tip and where the model puts it on its constraint (projected on the plane, the socket)."""
+    x = z[: len(prob.arm.space())]
+    out = []
+    for m, sl in zip(prob.measurements, prob.slices()):
+        o, th = prob.arm_output(m, x, False), z[sl]
+        if m.kind == "markers":
+            k, i = np.argmax(m.seen, axis=1), np.arange(m.poses.n)
+            out.append((m.p_meas[i, k], m.predict(o, th)[i, k]))
+        elif m.kind == "plane":
+            n, d = m.normals(th)
+            dist = m.signed_distance(o, th)
+            out.append((o.p - dist[:, None] * n[m.plane], o.p))
+        elif m.kind == "socket":
+            out.append((th.reshape(-1, 3)[m.socket], o.p))
+        else:
+            out.append((m.p_meas, o.p))
+    return out
+
+
+def _predictions(data, prob_nom: Problem, z_nom, prob_sel: Problem, z_sel, split) -> str:
+    """``predictions.csv`` as a tracker calibration writes it (``manipcal inspect`` reads it): per
+    data row the reference point (:func:`_reference_points`) as ``x, y, z``, and each model's
+    prediction placed by its own error at it (``x_nom`` = measured + the nominal's error, for a
+    contact its distance from its own plane or socket), in mm; training-pose fits."""
+    n = data.models[0].poses.q.shape[1]
+    header = [f"q{j}" for j in range(1, n + 1)] + ["station", "kind", "x", "y", "z", "x_nom", "y_nom", "z_nom",
+                                                   "x_cal", "y_cal", "z_cal", "err_nom_mm", "err_cal_mm", "split"]
+    rows = {}
+    for m, r_idx, (mn, pn), (ms, ps) in zip(data.models, data.index, _reference_points(prob_nom, z_nom),
+                                            _reference_points(prob_sel, z_sel)):
+        for k, i in enumerate(r_idx):
+            e_nom, e_cal = pn[k] - mn[k], ps[k] - ms[k]
+            vals = [repr(float(v)) for v in m.poses.q[k]] + [str(data.stations[m.poses.station[k]]), m.kind]
+            vals += [repr(float(v)) for v in np.concatenate([ms[k], ms[k] + e_nom, ms[k] + e_cal]) * 1e3]
+            vals += [repr(float(np.linalg.norm(e_nom) * 1e3)), repr(float(np.linalg.norm(e_cal) * 1e3)), split[i]]
+            rows[int(i)] = ",".join(vals)
+    return ",".join(header) + "\n" + "".join(rows[i] + "\n" for i in sorted(rows))
+
+
+def _pose_distances(prob: Problem, z: np.ndarray) -> np.ndarray:
+    """Norm of each pose's residual rows (N,) [m], the poses in :meth:`Problem.cv_groups` order."""
+    r, _ = prob.evaluate(z, jacobian=False)
+    g = prob.cv_groups()
+    return np.sqrt(np.bincount(g[g >= 0], weights=r[g >= 0] ** 2))
+
+
+def _row_weights(prob: Problem, z: np.ndarray, n_params: int) -> np.ndarray:
+    """Robust weight of every residual row (m,) from its pose's distance
+    (:func:`manipcal.diagnose.robust_weights` with each pose's row count); 1 on rows of no pose."""
+    g = prob.cv_groups()
+    dims = np.bincount(g[g >= 0])
+    w_pose, _, _ = robust_weights(_pose_distances(prob, z), n_params, dims=dims)
+    return np.where(g >= 0, w_pose[np.maximum(g, 0)], 1.0)
+
+
+def _final_fit(prob: Problem, model: DiagnosisModel, z: np.ndarray, free_z: np.ndarray, prior_scale: float):
+    """The selected model on all rows: one IRLS round from the training fit, MAP at the
+    diagnosis's prior weight (as :func:`manipcal.pipeline._final_fit`). Returns z, the row
+    weights and the prior (over z)."""
+    w = _row_weights(prob, z, int(free_z.sum()))
+    r, _ = prob.evaluate(z, jacobian=False)
+    g = prob.cv_groups()
+    dims = np.bincount(g[g >= 0])
+    _, _, sigma = robust_weights(_pose_distances(prob, z), int(free_z.sum()), dims=dims)
+    prior = Prior(model.to_z(prior_sigma(model)), prior_scale * sigma) if prior_scale else None
+    z_all, _ = prob.fit(z, free_z, row_weight=w, prior=prior)
+    return z_all, w, prior
+
+
+def _uncertainty(prob: Problem, z: np.ndarray, free_z: np.ndarray, w: np.ndarray, prior, cv_m: float, P: int):
+    """What ``predict --uncertainty`` needs (:func:`manipcal.uncertainty.fit_uncertainty`'s dict)
+    from the measurement problem: the covariance of the free parameters, sigma^2 (J^T W J +
+    G^T G + Lambda)^-1 with the gauge rows G the fit holds and the prior's rows Lambda, the
+    nuisance parameters marginalised out (the arm's block of it). The noise of a new point: the
+    weighted residuals' per row, or the one the CV error implies when every observation is a
+    3-D point (markers, sockets, tracker points; a plane contact is one distance).
+
+    Returns
+    -------
+    unc : dict
+        ``sigma_m``, ``sigma_fit_m``, ``sigma_cv_m``, ``free`` (indices into the arm's x),
+        ``factor``.
+    std : ndarray, shape (P,)
+        Standard uncertainty of the arm's parameters (0 where held).
+    """
+    idx = np.flatnonzero(free_z)
+    r, J = prob.evaluate(z)
+    ok = w > 0
+    A = (J[:, idx] * w[:, None]).T @ (J[:, idx] * w[:, None])
+    G = prob.gauge(z)[:, idx]
+    A += G.T @ G
+    if prior is not None and prior.active:
+        A += np.diag(prior.weights(free_z) ** 2)
+    dof = max(int(ok.sum()) - len(idx), 1)
+    sigma = float(np.sqrt(np.sum((r * w) ** 2) / dof))
+    cov = sigma ** 2 * np.linalg.pinv(A)
+    arm = idx < P
+    cov_arm = cov[np.ix_(arm, arm)]
+    points = all(m.kind != "plane" for m in prob.measurements)
+    sigma_cv = float(cv_m) / CHI3_MEAN if points and np.isfinite(cv_m) else None
+    std = np.zeros(P)
+    std[idx[arm]] = np.sqrt(np.maximum(np.diag(cov_arm), 0.0))
+    return ({"sigma_m": max(sigma, sigma_cv or 0.0), "sigma_fit_m": sigma, "sigma_cv_m": sigma_cv,
+             "free": idx[arm], "factor": covariance_factor(cov_arm)}, std)
+
+
+def _nuisance(prob: Problem, z: np.ndarray) -> dict:
+    """The fitted nuisance parameters by kind, JSON-ready."""
+    out = {}
+    for m, sl in zip(prob.measurements, prob.slices()):
+        th = z[sl]
+        if m.kind == "markers":
+            out["markers"] = th.reshape(-1, 3).tolist()
+        elif m.kind == "plane":
+            n, d = m.normals(th)
+            out["planes"] = {i: {"normal": n[j].tolist(), "offset_m": float(d[j])} for j, i in enumerate(m.ids)}
+        elif m.kind == "socket":
+            out["sockets"] = {i: th[3 * j: 3 * j + 3].tolist() for j, i in enumerate(m.ids)}
+    return out
+
+
+def _write(out: Path, report: dict, cal: Calibration, predictions: str) -> None:
+    """calibration.json, predictions.csv, report.json, report.md and report.html, atomically as a
+    set (a folder beside them, then each moved in)."""
+    from ..pipeline import _json_default
+    from ..report import report_markdown
+    from ..report_html import write_arm_report_html
+
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".manipcal-", dir=out))
+    try:
+        cal.save(tmp / "calibration.json")
+        (tmp / "predictions.csv").write_text(predictions)
+        report["report_html"] = "report.html"
+        markdown = report_markdown(report, cal) + _markdown(report)
+        (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
+        (tmp / "report.md").write_text(markdown)
+        write_arm_report_html(tmp, report=report, markdown=markdown)
+        for f in sorted(tmp.iterdir()):
+            os.replace(f, out / f.name)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def identifiable_by_kind(prob: Problem, z: np.ndarray) -> dict:
     """What each kind of data identifies on its own and all together: the number of identifiable
-    parameters of the complete geometric error model (:func:`manipcal.measure.search.geometry_arm`,
+    parameters of the complete geometric error model (:func:`geometry_arm`,
     on top of the set-up and the nuisance parameters) and the directions held for want of data.
 
     Returns ``{kind: {"identifiable", "unobservable"}, ..., "together": {...}}``."""
@@ -133,11 +346,13 @@ def _unobservable(prob: Problem, z: np.ndarray) -> list[str]:
 
 
 def _markdown(r: dict) -> str:
-    lines = [f"# Calibration from {r['data']}", "",
-             f"{r['rows']} rows ({', '.join(r['kinds'])}), {r['held_out_rows']} held out; "
-             f"{r['identifiable']} identifiable parameters"
+    """The measurement layer's part of report.md: the kinds, their held-out errors and what each
+    identifies (after :func:`manipcal.report.report_markdown`'s sections)."""
+    lines = ["", "## Measurement kinds", "",
+             f"{r['rows']} rows ({', '.join(r['kinds'])}), {r['held_out_rows']} held out"
              + (f"; not observable from these data: {', '.join(r['unobservable_directions'])} "
                 "(held at the URDF's)" if r["unobservable_directions"] else "") + ".", "",
+             "Errors per observation (a marker's distance, a contact's distance to its plane or socket):", "",
              "| kind | train mean mm | held-out mean mm | held-out max mm |", "|---|---|---|---|"]
     for k in r["kinds"]:
         h = r["held_out"].get(k, {})
@@ -148,12 +363,7 @@ def _markdown(r: dict) -> str:
     lines += [f"- {k}: {v['identifiable']} parameters" + (f"; not seen: {', '.join(v['unobservable'])}"
                                                           if v["unobservable"] else "")
               for k, v in r["identifiable_by_kind"].items()]
-    lines += ["", "Named effects: " + (", ".join(r["named"]) or "none"), "",
-              "Geometry, largest single parameter's effect per joint (mm): "
-              + ", ".join(f"joint {g['joint']} {g['largest_mm']:.3f}" for g in r["geometry"]), "",
-              "The fit: geometry, then compliance candidates named by the nested F-test "
-              "(manipcal.measure.search); the full diagnosis is not yet wired to these data.", ""]
-    return "\n".join(lines)
+    return "\n".join(lines) + "\n"
 
 
 def predict_markers(cal: Calibration, q, station=None) -> np.ndarray:
@@ -169,3 +379,22 @@ def predict_markers(cal: Calibration, q, station=None) -> np.ndarray:
     p, _ = cal.model.evaluate(cal.x, poses, jacobian=False)
     R, _ = cal.model.evaluate_orientation(cal.x, poses, jacobian=False)
     return p[:, None, :] + np.einsum("nij,kj->nki", R, offsets)
+
+
+def marker_u95(cal: Calibration, q, station=None, temp_c=None, direction=None) -> np.ndarray:
+    """u95 of every marker of a marker calibration at the joint values q, shape (N, K) [m].
+
+    Marker k is the arm's tool point with the tool at its offset o_k (markers alone hold the tool
+    at zero: p_k = p + R o_k), so its radius is :meth:`Calibration.u95` of that calibration; the
+    offsets' own uncertainty (a few um from thousands of observations) is not added."""
+    from dataclasses import replace
+    offsets = np.asarray(cal.info.get("measure", {}).get("markers", []), dtype=float)
+    if offsets.size == 0:
+        from ..errors import CalibrationError
+        raise CalibrationError("this calibration has no marker offsets (it was not fitted on several points)")
+    out = []
+    for o in offsets:
+        x = cal.x.copy()
+        x[cal.model.tool_slice] += o
+        out.append(replace(cal, x=x).u95(q, station=station, temp_c=temp_c, direction=direction))
+    return np.column_stack(out)
