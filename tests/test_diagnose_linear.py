@@ -85,3 +85,21 @@ def test_robust_weights_flag_gross_errors_only():
     # the MAD scale: sigma within 5 % (the median of 2000 chi-3 draws has ~2 % relative sd)
     assert s == pytest.approx(sigma, rel=0.05)
     assert np.all(w[:20] == 0.0) and np.all(w[20:] > 0.5)
+
+
+def test_robust_weights_with_rows_per_pose():
+    """Distances of poses with 1, 3 or 12 rows (a plane contact, a point, 4 markers): sigma is the
+    per-row noise and a Gaussian pose is rarely flagged, whatever its row count."""
+    rng = np.random.default_rng(3)
+    dims = rng.choice([1, 3, 12], size=3000)
+    sigma = 1e-5
+    d = np.array([np.linalg.norm(rng.normal(0, sigma, k)) for k in dims])
+    w, outlier, s = robust_weights(d, dims=dims)
+    # the median of 3000 ratios: +-3 % (1.25 / sqrt(n) relative for a median)
+    assert abs(s / sigma - 1) < 0.05, s / sigma
+    # flag threshold: 5 sigma of a 3-D distance, tail 1.5e-5 for any row count
+    assert outlier.sum() <= 2, outlier.sum()
+    d3 = np.array([np.linalg.norm(rng.normal(0, sigma, 3)) for _ in range(50)])
+    w3, _, s3 = robust_weights(d3)
+    w3d, _, s3d = robust_weights(d3, dims=np.full(50, 3))
+    assert np.allclose(w3, w3d, rtol=1e-9) and np.isclose(s3, s3d, rtol=1e-9)   # the 3-D case unchanged

@@ -64,6 +64,39 @@ def test_calibrate_and_predict_four_markers(tiago_file, tmp_path):
     assert np.mean(err) < np.nanmean(floor), (np.mean(err), np.nanmean(floor))
 
 
+def test_predict_uncertainty_of_markers(tiago_file, tmp_path):
+    """``predict --uncertainty`` on a marker calibration: u95_mm, the largest of the markers' 95 %
+    radii, holds the measured markers of the held-out rows about as often as it claims."""
+    path, cols, _ = tiago_file
+    out = tmp_path / "out"
+    assert main(["calibrate", str(path), "--urdf", "tiago", "--tip", TIP, "--out", str(out)]) == 0
+    pred = tmp_path / "pred.csv"
+    assert main(["predict", str(out / "calibration.json"), str(path), "--out", str(pred), "--uncertainty"]) == 0
+    with open(pred, newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0][-1] == "u95_mm" and len(rows[0]) == 13
+    vals = np.array([[float(v) for v in r] for r in rows[1:]])
+    p, u = vals[:, :12].reshape(-1, 4, 3) * 1e-3, vals[:, 12] * 1e-3
+    _, test = split_blocks(300, 0.25, 0)
+    err = np.nanmax(np.linalg.norm(p - cols["markers"], axis=2), axis=1)[test]   # the worst seen marker
+    # 0.01 mm noise per axis: u95 ~ sqrt(7.81) x 0.01 mm = 0.028 mm plus the fit's share; the
+    # largest of up to 4 markers' errors is covered somewhat less often than one marker's
+    # (calibration.json is fitted on these rows too): at least 80 % of 80 rows
+    assert 0.02e-3 < np.median(u) < 0.05e-3, np.median(u)
+    assert np.mean(err <= u[test]) > 0.8, np.mean(err <= u[test])
+
+
+def test_contact_options_on_a_tracker_file_are_usage_errors(tmp_path, capsys):
+    """--tool0 / --socket-distance with a plain x, y, z tracker file were silently ignored."""
+    from pathlib import Path
+    example = Path(__file__).resolve().parents[1] / "examples" / "iiwa7_tracker.csv"
+    for opt in (["--tool0", "1,2,3"], ["--socket-distance", "a,b,100"]):
+        assert main(["calibrate", str(example), "--out", str(tmp_path / "o")] + opt) == 2
+        err = capsys.readouterr().err
+        assert opt[0] in err and "plane or socket rows" in err, err
+    assert not (tmp_path / "o").exists()
+
+
 def test_bad_files_exit_2_naming_the_row(tiago_file, tmp_path, capsys):
     path, cols, _ = tiago_file
     pts = cols["markers"].copy()
@@ -140,6 +173,18 @@ def test_mixed_file_markers_planes_sockets(tmp_path):
     assert "the overall scale (no known length)" in by["plane"]["unobservable"]
     assert by["socket"]["unobservable"] == ["the turn about joint 1's axis (sockets)"]   # a distance is known
     assert by["together"]["identifiable"] > max(by[k]["identifiable"] for k in ("markers", "plane", "socket"))
+    # the diagnosis's report, as a tracker run writes it: the geometric findings, every decision,
+    # the selected model, and the report.md / report.html of the shared writers
+    assert report["selected"] == report["models"][-1]["name"] and report["findings"] and report["decisions"]
+    assert {d["effect"]: d["status"] for d in report["decisions"]}["geometry"] == "named"
+    assert "## What the model holds, and why" in (out / "report.md").read_text()
+    assert "## Measurement kinds" in (out / "report.md").read_text()
+    assert (out / "report.html").stat().st_size > 0 and (out / "predictions.csv").is_file()
+    # manipcal inspect on it: the measured points are each row's reference (a marker, a contact's
+    # plane or socket point)
+    from manipcal.viz import load_arm_inspection
+    insp = load_arm_inspection(out)
+    assert len(insp.q) == 300 and np.all(np.isfinite(insp.calibrated))
 
 
 def test_row_numbers_count_blank_lines_as_a_spreadsheet(tiago_file, tmp_path, capsys):

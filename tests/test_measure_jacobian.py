@@ -74,3 +74,52 @@ def test_marker_rows_skip_hidden_markers(iiwa):
     sub = Problem(prob.arm, (m,))
     r, _ = sub.evaluate(np.concatenate([z[: len(prob.arm.space())], z[prob.slices()[1]]]))
     assert len(r) == 3 * int(m.seen.sum())
+
+
+def test_cv_groups_and_the_diagnosis_seam(iiwa):
+    """Problem.cv_groups gives every row its pose (markers: 3 rows per seen marker; a plane
+    contact 1; a socket contact 3; a known distance -1), and the diagnosis's data seam
+    (manipcal.measure.diagnosis.MeasureData) lays the same rows out per pose, padded with zero
+    rows, in the order [arm set-up, nuisance, arm effects] (DiagnosisModel)."""
+    from manipcal.measure.diagnosis import DiagnosisModel, MeasureData
+    prob, z = _problem(iiwa)
+    g, o = prob.cv_groups(), prob.observations()
+    r, J = prob.evaluate(z)
+    assert g.shape == o.shape == r.shape
+    mk = prob.measurements[1]
+    N = mk.poses.n
+    assert np.array_equal(np.bincount(g[g >= 0]),
+                          np.concatenate([np.full(N, 3), 3 * mk.seen.sum(axis=1), np.ones(N), np.full(N, 3)]))
+    assert np.count_nonzero(g < 0) == 1 and g[-1] == -1     # the socket distance
+    assert o.max() + 1 == sum(len(e) for e in prob.errors(z))
+    model = DiagnosisModel(prob)
+    x = model.from_z(z)
+    assert np.array_equal(model.to_z(x), z)
+    sp = model.space()
+    assert [p.name for p in sp.params[model.arm.head_size: model.head_size]] == \
+        [p.name for m in prob.measurements for p in m.space().params]   # nuisance in the set-up
+    assert [sp.params[s.start].effect for s in model.effect_slices()] == [e.name for e in model.effects]
+    data = MeasureData(Problem(prob.arm.with_effects(()), prob.measurements))
+    rp, Jp, obs, (A, b) = data.linear(model, x)
+    assert rp.shape[:2] == Jp.shape[:2] == obs.shape == (4 * N, data.K)
+    # the same rows, every fixed column zero (the probe rotation: markers carry their own)
+    ok = obs >= 0
+    assert np.isclose(np.sum(rp[ok] ** 2) + b[-1] ** 2, np.sum(r ** 2), rtol=1e-12)
+    assert np.all(rp[~ok] == 0) and np.all(Jp[~ok] == 0)
+    fixed = model.fixed
+    assert fixed.any() and np.all(Jp[:, :, fixed] == 0)
+    free = ~fixed
+    assert np.allclose(np.sort(np.abs(Jp[ok][:, free]).sum(axis=0)),
+                       np.sort(np.abs(J[g >= 0][:, model.z_of_x[free]]).sum(axis=0)), rtol=1e-12)
+
+
+def test_fit_plane_needs_three_points_off_a_line():
+    from manipcal.errors import CalibrationError
+    from manipcal.measure.plane import fit_plane
+    line = np.outer(np.linspace(0, 1, 5), [1.0, 2.0, 3.0])
+    with pytest.raises(CalibrationError, match="not on one line"):
+        fit_plane(line)
+    with pytest.raises(CalibrationError, match="at least 3 points"):
+        fit_plane(np.eye(3)[:2])
+    n, d = fit_plane(np.vstack([line, [0.0, 0.0, 1.0]]))   # one point off the line: a plane
+    assert np.isclose(np.linalg.norm(n), 1.0) and np.allclose(np.vstack([line, [0, 0, 1]]) @ n, d, atol=1e-12)
