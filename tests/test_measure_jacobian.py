@@ -82,8 +82,11 @@ def test_cv_groups_and_the_diagnosis_seam(iiwa):
     (manipcal.measure.diagnosis.MeasureData) lays the same rows out per pose, padded with zero
     rows, in the order [arm set-up, nuisance, arm effects] (DiagnosisModel)."""
     from manipcal.measure.diagnosis import DiagnosisModel, MeasureData
+    from manipcal.problem import Problem as Contract, group_rms
     prob, z = _problem(iiwa)
+    assert isinstance(prob, Contract)   # the problem contract of manipcal.problem
     g, o = prob.cv_groups(), prob.observations()
+    assert group_rms(prob, z).shape == (4 * prob.measurements[0].poses.n,)   # the distance row in no group
     r, J = prob.evaluate(z)
     assert g.shape == o.shape == r.shape
     mk = prob.measurements[1]
