@@ -256,8 +256,13 @@ def heldout_u95(cal, poses: PoseSet, p_meas: np.ndarray) -> dict:
     # this module does not import manipcal.calibration, which imports it)
     p = cal.predict(poses.q, station=np.array(cal.model.stations)[poses.station], temp_c=poses.temp_c,
                     direction=poses.direction)
-    err = np.linalg.norm(p - p_meas, axis=1) * 1e3
-    r = u95(cal, poses) * 1e3
+    return u95_check(np.linalg.norm(p - p_meas, axis=1), u95(cal, poses))
+
+
+def u95_check(err: np.ndarray, radius: np.ndarray) -> dict:
+    """:func:`heldout_u95`'s figures from the errors (N,) [m] of held-out points and their u95
+    radii (N,) [m] (any points: a tracker's, each marker of a body)."""
+    err, r = np.asarray(err, dtype=float) * 1e3, np.asarray(radius, dtype=float) * 1e3
 
     def stats(v):
         return {"median": float(np.median(v)), "mean": float(np.mean(v)), "max": float(np.max(v))}

@@ -212,7 +212,10 @@ def _robot_visualizer(vis, robot, show: bool = True):
         dirs.append(str(example_robot_data_dir()))          # package://ur_description/...
     except CalibrationError:  # pragma: no cover - example-robot-data is a dependency
         pass
-    visual = pin.buildGeomFromUrdf(robot.model, urdf, pin.GeometryType.VISUAL, package_dirs=dirs)
+    try:
+        visual = pin.buildGeomFromUrdf(robot.model, urdf, pin.GeometryType.VISUAL, package_dirs=dirs)
+    except ValueError as exc:   # a mesh the URDF names is not on this machine
+        raise CalibrationError(f"{urdf}: cannot draw the robot: {exc}") from None
     viz = MeshcatVisualizer(robot.model, visual.copy(), visual)
     viz.initViewer(viewer=vis)
     if show:

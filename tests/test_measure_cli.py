@@ -53,6 +53,8 @@ def test_calibrate_and_predict_four_markers(tiago_file, tmp_path):
     floor = np.linalg.norm(cols["markers"] - cols["markers_true"], axis=2)[test]
     ratio = report["held_out"]["markers"]["mean_mm"] / (np.nanmean(floor) * 1e3)
     assert ratio < NEAR_FLOOR, ratio
+    # u95 of the training fit on the ~240 held-out markers: 95 % claimed, binomial sd 1.4 %
+    assert report["u95"]["n"] == np.count_nonzero(~np.isnan(floor)) and report["u95"]["covered_share"] > 0.9
     pred = tmp_path / "pred.csv"
     assert main(["predict", str(out / "calibration.json"), str(path), "--out", str(pred)]) == 0
     with open(pred, newline="") as fh:

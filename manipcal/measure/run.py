@@ -33,13 +33,15 @@ from ..effects.base import PoseSet
 from ..fitting import prior_sigma
 from ..identify import Prior
 from ..pipeline import compare_with_nominal, split_blocks, suggested_effects
-from ..uncertainty import CHI3_MEAN, covariance_factor
+from ..uncertainty import CHI3_MEAN, covariance_factor, u95_check
 from .csvdata import read_measurement_csv
 from .diagnosis import DiagnosisModel, diagnose_problem
 from .problem import Problem
 
 #: Below this many rows no share is held out (as ``calibrate`` on tracker data).
 HOLDOUT_MIN_ROWS = 100
+#: The nuisance parameters of each kind, for the report's text.
+_NUISANCE_TEXT = {"markers": "marker offsets", "plane": "plane poses", "socket": "socket positions"}
 
 
 def geometry_arm(arm, error_model: str = "full"):
@@ -136,8 +138,10 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         "data": str(data_path), "robot": robot.source_name, "tip": robot.tip, "n_poses": n_rows,
         "stations": list(data.stations), "kinds": kinds, "rows": n_rows, "held_out_rows": int(len(test)),
         "points_per_pose": data.n_points,
-        "nominal_setup": "the set-up (registration, tool" + "".join(
-            f", {k} parameters" for k in kinds if k != "point") + ")",
+        "nominal_setup": "the set-up (" + ", ".join(
+            (["registration"] if any(m.frame == "tracker" for m in data.models) else [])
+            + (["tool"] if any(m.uses_tool_point for m in data.models) else [])
+            + [_NUISANCE_TEXT[k] for k in kinds if k in _NUISANCE_TEXT]) + ")",
         "rule": {"min_rel_cv_gain": MIN_REL_GAIN, "f_test_alpha": ALPHA, "folds": 5, "test_fraction": test_fraction,
                  "cv": diag.folds},
         "models": models, "findings": diag.findings, "decisions": diag.decisions, "outliers": outliers,
@@ -152,7 +156,8 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         "unobservable_directions": _unobservable(fitted, z),
         "identifiable_by_kind": by_kind,
         "train_mean_mm": {k: float(e.mean() * 1e3) for k, e in zip(kinds, errs_train) if e.size},
-        "held_out": held, "coverage": cov, "u95": None,
+        "held_out": held, "coverage": cov,
+        "u95": _heldout_u95(fitted, z, sel, diag.prior_scale, test_models, data.stations, cov) if len(test) else None,
     }
     compare_with_nominal(report["models"])
     info = {"data": str(data_path), "n_poses": n_rows, "n_train_report": int(len(train)),
@@ -210,6 +215,33 @@ def _predictions(data, prob_nom: Problem, z_nom, prob_sel: Problem, z_sel, split
             vals += [repr(float(np.linalg.norm(e_nom) * 1e3)), repr(float(np.linalg.norm(e_cal) * 1e3)), split[i]]
             rows[int(i)] = ",".join(vals)
     return ",".join(header) + "\n" + "".join(rows[i] + "\n" for i in sorted(rows))
+
+
+def _heldout_u95(fitted: Problem, z: np.ndarray, sel, prior_scale: float, test_models, stations, cov) -> dict | None:
+    """u95 of the training fit against the held-out points (markers, tracker points; a contact's
+    error is a distance to a plane or a socket, not a 3-D point): the figures of
+    :func:`manipcal.uncertainty.heldout_u95`, one entry per held-out marker or point."""
+    P = len(fitted.arm.space())
+    free_z = sel.model.to_z(sel.free) & ~fitted.fixed()
+    w = _row_weights(fitted, z, int(free_z.sum()))
+    g = fitted.cv_groups()
+    _, _, sigma = robust_weights(_pose_distances(fitted, z), int(free_z.sum()), dims=np.bincount(g[g >= 0]))
+    prior = Prior(sel.model.to_z(prior_sigma(sel.model)), prior_scale * sigma) if prior_scale else None
+    unc, _ = _uncertainty(fitted, z, free_z, w, prior, sel.cv_m, P)
+    cal = Calibration(fitted.arm, z[:P], None, {"measure": _nuisance(fitted, z)}, None, cov, unc)
+    errs, radii = [], []
+    for m in test_models:
+        if m.kind not in ("markers", "point") or m.poses.n == 0:
+            continue
+        station = np.asarray(stations)[m.poses.station]
+        if m.kind == "markers":
+            p = predict_markers(cal, m.poses.q, station)
+            errs.append(np.linalg.norm(p - m.p_meas, axis=2)[m.seen])
+            radii.append(marker_u95(cal, m.poses.q, station)[m.seen])
+        else:
+            errs.append(np.linalg.norm(cal.predict(m.poses.q, station=station) - m.p_meas, axis=1))
+            radii.append(cal.u95(m.poses.q, station=station))
+    return u95_check(np.concatenate(errs), np.concatenate(radii)) if errs else None
 
 
 def _pose_distances(prob: Problem, z: np.ndarray) -> np.ndarray:
