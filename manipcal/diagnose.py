@@ -14,6 +14,11 @@ Two decisions are taken apart (DESIGN.md, "Naming is not modelling"):
 Every candidate's status (named, kept unproven, left out) and the reason is in
 ``Diagnosis.decisions``.
 
+The search reads its data through a seam (:class:`DiagnosisData`): the tracker's points and
+orientations (:class:`TrackerData`, :func:`diagnose`), or any problem of the measurement layer,
+markers, plane and socket contacts, mixed (:mod:`manipcal.measure.diagnosis`), where a "pose" is
+a CV group of :mod:`manipcal.problem` and the distance scored is each observation's.
+
 The search, on the training poses:
 
 1. **nominal**: registration (per station) + tool, the URDF as it is.

@@ -103,3 +103,48 @@ def test_robust_weights_with_rows_per_pose():
     w3, _, s3 = robust_weights(d3)
     w3d, _, s3d = robust_weights(d3, dims=np.full(50, 3))
     assert np.allclose(w3, w3d, rtol=1e-9) and np.isclose(s3, s3d, rtol=1e-9)   # the 3-D case unchanged
+
+
+def test_observation_scores_and_rows_of_every_fit():
+    """Padded poses scored per observation, with rows held in every fit (a gauge, a known
+    distance: ``extra``), equal plain least squares written out: per fold, lstsq on the training
+    rows stacked with the extra rows; the mean distance of each held-out observation. Dropping a
+    block (``without``) moves the extra rows' residual with it."""
+    rng = np.random.default_rng(5)
+    n, K, P = 60, 4, 12
+    J = rng.normal(size=(n, K, P))
+    r0 = rng.normal(size=(n, K)) * 1e-3
+    # pose i: 1 or 4 rows (a plane contact; a socket contact and a marker...), the rest padding
+    rows = rng.choice([1, 4], size=n)
+    pad = np.arange(K)[None, :] >= rows[:, None]
+    J[pad], r0[pad] = 0.0, 0.0
+    obs = np.full((n, K), -1)
+    k = 0
+    for i in range(n):   # a 4-row pose: one observation of 3 rows and one of 1
+        groups = [[0]] if rows[i] == 1 else [[0, 1, 2], [3]]
+        for g in groups:
+            obs[i, g] = k
+            k += 1
+    A, b = rng.normal(size=(2, P)), rng.normal(size=2) * 1e-4
+    folds = cv_folds(n, 5, block=5, seed=1)
+    lin = _Linear(r0, J, folds, obs=obs, extra=(A, b))
+    cols = np.arange(P - 2)
+
+    def plain(r0, b, cols):
+        sq = np.zeros(k)
+        for f in np.unique(folds):
+            tr, te = folds != f, folds == f
+            M = np.vstack([J[tr][:, :, cols].reshape(-1, len(cols)), A[:, cols]])
+            dx = np.linalg.lstsq(M, -np.concatenate([r0[tr].ravel(), b]), rcond=None)[0]
+            res = r0[te] + J[te][:, :, cols] @ dx
+            o = obs[te]
+            np.add.at(sq, o[o >= 0], res[o >= 0] ** 2)
+        return float(np.mean(np.sqrt(sq)))
+
+    # round-off of two least-squares routes on ~1e-3 residuals: 1e-9 relative
+    assert lin.cv(cols) == pytest.approx(plain(r0, b, cols), rel=1e-9)
+    idx = np.array([1, 5])
+    rest = np.setdiff1d(cols, idx)
+    x_idx = np.array([2e-3, -1e-3])
+    shifted = plain(r0 - J[:, :, idx] @ x_idx, b - A[:, idx] @ x_idx, rest)
+    assert lin.without(idx, x_idx).cv(rest) == pytest.approx(shifted, rel=1e-9)
