@@ -26,7 +26,15 @@ squares solution ``xi = A^+ W phi_dot = M phi_dot``. For a differential drive (r
 three-wheel omni it inverts the omni-base paper, eq. (8) / the wheeled-mobile-robots paper, eq.
 (3)-(4). One code path for every drive type.
 
-**Error parameters** (deviations from the nominal spec, all zero at nominal):
+**Odometry from the Pinocchio model.** :func:`odometry_matrix` builds this planar model with
+the wheels where the error effects put them (:mod:`manipcal.mobile.base_effects`), reads ``A``
+and ``W`` off the LOCAL Jacobians of the contact frames (:func:`contact_constraints`) and their
+parameter derivatives through the wheel placements (``-ad(delta) J`` of a frame Jacobian whose
+placement moves by ``delta``), then takes ``M = A^+ W`` and its derivative in closed form.
+:func:`constraint_matrices` writes the rolling rows out: the check of that route.
+
+**Error parameters** (deviations from the nominal spec, all zero at nominal): the blocks of the
+effects of :mod:`manipcal.mobile.base_effects`, in this order:
 
 =====================  ==================  =====  ==========================================
 name                   effect              unit   acts on
@@ -59,7 +67,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CalibrationError
-from ..params import Param, ParamSpace
+from ..params import ParamSpace
+from .base_effects import WheeledModel, WheelGeometry, full_model
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -67,9 +76,10 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 __all__ = [
-    "Wheel", "BaseSpec", "read_toml", "spec_from_toml", "load_spec", "spec_from_session", "param_space", "build_model",
-    "constraint_matrices", "constraint_matrices_from_model", "odometry_matrix", "integrate",
-    "odometry", "wheel_angles_from_ticks",
+    "Wheel", "BaseSpec", "read_toml", "spec_from_toml", "load_spec", "spec_from_session", "param_space", "geometry",
+    "build_model", "model_from_geometry", "constraint_matrices", "contact_constraints",
+    "constraint_matrices_from_model", "odometry_matrix", "integrate", "odometry", "apply",
+    "wheel_angles_from_ticks",
 ]
 
 _DRIVES = {"diff": "diff", "differential": "diff", "omni3": "omni3", "omni4": "omni4",
@@ -290,50 +300,15 @@ def spec_from_session(session, name: str | None = None) -> BaseSpec:
 
 
 def param_space(spec: BaseSpec) -> ParamSpace:
-    """The full error-parameter space of a base (see the module table), shape (4n + 4,)."""
-    n = spec.n_wheels
-    ps = [Param(f"wheel_diameter{i}", "wheel_diameter", "m", i) for i in range(1, n + 1)]
-    ps.append(Param("wheelbase", "wheelbase", "m", None))
-    for i in range(1, n + 1):
-        ps += [Param(f"wheel{i}_x", "wheel_position", "m", i),
-               Param(f"wheel{i}_y", "wheel_position", "m", i)]
-    ps += [Param(f"wheel{i}_yaw", "wheel_mount_angle", "rad", i) for i in range(1, n + 1)]
-    ps.append(Param("scale", "scale", "1", None))
-    ps += [Param("ref_x", "reference_offset", "m", None), Param("ref_y", "reference_offset", "m", None)]
-    return ParamSpace(tuple(ps))
+    """The full error-parameter space of a base, shape (4n + 4,): the blocks of every effect of
+    :func:`manipcal.mobile.base_effects.effects_of` in their order (the module table)."""
+    return full_model(spec).space()
 
 
-def _geometry(spec: BaseSpec, x: np.ndarray):
-    """Actual (p, psi, r) and their derivatives w.r.t. the full parameter vector ``x``.
-
-    Returns p (n, 2), psi (n,), r (n,), dp (P, n, 2), dpsi (P, n), dr (P, n).
-    """
-    n = spec.n_wheels
-    P = 4 * n + 4
-    x = np.asarray(x, dtype=float)
-    if x.shape != (P,):
-        raise CalibrationError(f"expected a parameter vector of shape ({P},), got {x.shape}")
-    dD, dL = x[:n], x[n]
-    dxy = x[n + 1:3 * n + 1].reshape(n, 2)
-    dyaw, s = x[3 * n + 1:4 * n + 1], x[4 * n + 1]
-    ref = x[4 * n + 2:4 * n + 4]
-    p0, D0, L0 = spec.positions, spec.diameters, spec.wheelbase
-    p = p0 * (1.0 + dL / L0) + dxy - ref
-    psi = spec.yaws + dyaw
-    r = 0.5 * (D0 + dD) * (1.0 + s)
-    dp = np.zeros((P, n, 2))
-    dpsi = np.zeros((P, n))
-    dr = np.zeros((P, n))
-    idx = np.arange(n)
-    dr[idx, idx] = 0.5 * (1.0 + s)
-    dp[n] = p0 / L0
-    dp[n + 1 + 2 * idx, idx, 0] = 1.0
-    dp[n + 2 + 2 * idx, idx, 1] = 1.0
-    dpsi[3 * n + 1 + idx, idx] = 1.0
-    dr[4 * n + 1] = 0.5 * (D0 + dD)
-    dp[4 * n + 2, :, 0] = -1.0
-    dp[4 * n + 3, :, 1] = -1.0
-    return p, psi, r, dp, dpsi, dr
+def geometry(spec: BaseSpec, x: np.ndarray, *, with_jac: bool = False) -> WheelGeometry:
+    """The actual wheel centres, yaws and radii for the full parameter vector ``x`` (P,), and
+    with ``with_jac`` their derivatives (:meth:`manipcal.mobile.base_effects.WheeledModel.geometry`)."""
+    return full_model(spec).geometry(x, with_jac=with_jac)
 
 
 def _rows(spec: BaseSpec):
@@ -342,16 +317,17 @@ def _rows(spec: BaseSpec):
     return np.flatnonzero(fixed)
 
 
-def constraint_matrices(spec: BaseSpec, x: np.ndarray, *, with_jac: bool = False):
-    """Stacked rolling constraints ``A xi = W phi_dot`` (module docstring).
+def constraint_matrices(spec: BaseSpec, x: np.ndarray):
+    """Stacked rolling constraints ``A xi = W phi_dot``, written out (module docstring).
+
+    The papers' closed form: the check of the Pinocchio route the odometry takes
+    (:func:`contact_constraints`, tests/test_base_model.py) and the rank check of a spec.
 
     Parameters
     ----------
     spec : BaseSpec
     x : ndarray, shape (P,)
         Full error-parameter vector (:func:`param_space`).
-    with_jac : bool
-        Also return dA (P, m, 3) and dW (P, m, n).
 
     Returns
     -------
@@ -361,48 +337,191 @@ def constraint_matrices(spec: BaseSpec, x: np.ndarray, *, with_jac: bool = False
     W : ndarray, shape (m, n) [m]
         ``[diag(r); 0]``.
     """
-    p, psi, r, dp, dpsi, dr = _geometry(spec, x)
-    n = spec.n_wheels
+    geo = geometry(spec, x)
+    p, psi, r = geo.p, geo.psi, geo.r
     fixed = _rows(spec)
     c, s = np.cos(psi), np.sin(psi)
     roll = np.stack([c, s, p[:, 0] * s - p[:, 1] * c], axis=1)
     lat = np.stack([-s, c, p[:, 0] * c + p[:, 1] * s], axis=1)
     A = np.vstack([roll, lat[fixed]])
-    W = np.vstack([np.diag(r), np.zeros((len(fixed), n))])
-    if not with_jac:
-        return A, W
-    # d roll / d psi = lat row, d lat / d psi = -roll row; position enters the omega column.
-    droll = (dpsi[:, :, None] * lat[None]
-             + np.stack([np.zeros_like(dpsi), np.zeros_like(dpsi),
-                         dp[..., 0] * s - dp[..., 1] * c], axis=2))
-    dlat = (-dpsi[:, :, None] * roll[None]
-            + np.stack([np.zeros_like(dpsi), np.zeros_like(dpsi),
-                        dp[..., 0] * c + dp[..., 1] * s], axis=2))
-    dA = np.concatenate([droll, dlat[:, fixed]], axis=1)
-    dW = np.zeros((len(dr), len(A), n))
-    dW[:, np.arange(n), np.arange(n)] = dr
-    return A, W, dA, dW
+    W = np.vstack([np.diag(r), np.zeros((len(fixed), spec.n_wheels))])
+    return A, W
 
 
-def odometry_matrix(spec: BaseSpec, x: np.ndarray, *, with_jac: bool = False):
+def _placements(geo: WheelGeometry, i: int):
+    """Wheel ``i``'s joint placement in the base (``pin.SE3``: at the centre ``(x_i, y_i, r_i)``,
+    turned by the rolling yaw) and its contact frame's in the wheel (``(0, 0, -r_i)``)."""
+    import pinocchio as pin
+
+    c, s = np.cos(geo.psi[i]), np.sin(geo.psi[i])
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return (pin.SE3(R, np.array([geo.p[i, 0], geo.p[i, 1], geo.r[i]])),
+            pin.SE3(np.eye(3), np.array([0.0, 0.0, -geo.r[i]])))
+
+
+def _placement_twists(geo: WheelGeometry, i: int, joint_in_base):
+    """Per parameter, the local (body) twists that move wheel ``i``'s placements of
+    :func:`_placements`: ``delta_j`` of the joint in the base and ``delta_c`` of the contact frame
+    in the wheel, ``M' = M exp(delta)``, shape (P, 6) each (linear, angular; Pinocchio's order).
+
+    The joint's origin moves by ``(dx_i, dy_i, dr_i)`` in the base, seen in the joint frame
+    ``R^T (.)``, and turns by ``dpsi_i`` about the vertical; the contact point moves by ``-dr_i``
+    along the wheel's z.
+    """
+    P = len(geo.dp)
+    z = np.zeros(P)
+    dt = np.stack([geo.dp[:, i, 0], geo.dp[:, i, 1], geo.dr[:, i]], axis=1)
+    delta_j = np.hstack([dt @ joint_in_base.rotation, np.stack([z, z, geo.dpsi[:, i]], axis=1)])
+    delta_c = np.stack([z, z, -geo.dr[:, i], z, z, z], axis=1)
+    return delta_j, delta_c
+
+
+def _ad_columns(J: np.ndarray) -> np.ndarray:
+    """``ad(e_c) J`` for the six unit twists e_c (``pin.Motion.action``), shape (6, 6, k):
+    ``ad(delta) J = sum_c delta_c ad(e_c) J`` for a twist ``delta`` (6,)."""
+    import pinocchio as pin
+
+    return np.stack([pin.Motion(e).action @ J for e in np.eye(6)])
+
+
+def model_from_geometry(spec: BaseSpec, geo: WheelGeometry):
+    """The base as a ``pin.Model`` with the wheels where ``geo`` puts them (:func:`build_model`)."""
+    import pinocchio as pin
+
+    model = pin.Model()
+    model.name = spec.name
+    root = model.addJoint(0, pin.JointModelPlanar(), pin.SE3.Identity(), "root_joint")
+    model.appendBodyToJoint(root, pin.Inertia.FromBox(10.0, 0.4, 0.4, 0.2), pin.SE3.Identity())
+    for i in range(spec.n_wheels):
+        joint_in_base, contact_in_wheel = _placements(geo, i)
+        jid = model.addJoint(root, pin.JointModelRY(), joint_in_base, f"wheel{i + 1}")
+        model.appendBodyToJoint(jid, pin.Inertia.FromCylinder(0.3, geo.r[i], 0.03), pin.SE3.Identity())
+        model.addFrame(pin.Frame(f"wheel{i + 1}_contact", jid, 0, contact_in_wheel,
+                                 pin.FrameType.OP_FRAME))
+    return model
+
+
+def build_model(spec: BaseSpec, x: np.ndarray | None = None):
+    """The base as a ``pin.Model``: planar root joint plus one revolute (about local y) per wheel.
+
+    Wheel i's joint sits at ``(x_i, y_i, r_i)`` turned by its rolling yaw; a frame
+    ``wheel{i}_contact`` sits at the contact point ``(0, 0, -r_i)`` of the wheel body. This is
+    the model the odometry is read from (:func:`odometry_matrix`).
+
+    Parameters
+    ----------
+    spec : BaseSpec
+    x : ndarray, shape (P,), optional
+        Error parameters to build the actual (not nominal) geometry.
+
+    Returns
+    -------
+    pin.Model
+    """
+    x = np.zeros(len(param_space(spec))) if x is None else np.asarray(x, dtype=float)
+    return model_from_geometry(spec, geometry(spec, x))
+
+
+def contact_constraints(model, spec: BaseSpec, geo: WheelGeometry | None = None):
+    """``A`` and ``W`` read off Pinocchio's contact-frame Jacobians at the neutral pose, and
+    with a geometry carrying derivatives (:attr:`WheelGeometry.with_jac`) their derivatives.
+
+    The contact point, fixed to the wheel body, must not slip: its LOCAL x velocity (rolling
+    direction) is ``J_x,base xi + J_x,wheel phi_dot = 0`` and, for a fixed wheel, its y velocity
+    ``J_y,base xi = 0``. Hence ``A = J_base`` rows and ``W = -J_x,wheel``.
+
+    **Derivatives** (the chain through the wheel placements). A LOCAL frame Jacobian column is
+    ``Ad(X^-1) S`` with X the frame's placement relative to the column's joint; moving X by a
+    local twist ``delta`` (``X exp(delta)``) changes the column by ``-ad(delta)`` of itself.
+    For the base columns X is the contact frame in the base, ``M_j M_c`` (joint in base, contact
+    in wheel), moved by ``Ad(M_c^-1) delta_j + delta_c``; for the wheel's own column X is
+    ``M_c``, moved by ``delta_c`` (:func:`_placement_twists`).
+
+    Parameters
+    ----------
+    model : pin.Model
+        From :func:`build_model` / :func:`model_from_geometry`.
+    spec : BaseSpec
+    geo : WheelGeometry, optional
+        The geometry the model was built from, with derivatives for P parameters.
+
+    Returns
+    -------
+    A : ndarray, shape (m, 3)
+    W : ndarray, shape (m, n) [m]
+    dA : ndarray, shape (P, m, 3), only with ``geo``
+    dW : ndarray, shape (P, m, n), only with ``geo``
+    """
+    import pinocchio as pin
+
+    data = model.createData()
+    q = pin.neutral(model)
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    n = spec.n_wheels
+    fixed = _rows(spec)
+    lat_row = {int(i): n + k for k, i in enumerate(fixed)}
+    m = n + len(fixed)
+    A, W = np.zeros((m, 3)), np.zeros((m, n))
+    jac = geo is not None and geo.with_jac
+    if jac:
+        P = len(geo.dp)
+        dA, dW = np.zeros((P, m, 3)), np.zeros((P, m, n))
+    for i in range(n):
+        fid = model.getFrameId(f"wheel{i + 1}_contact")
+        frame = model.frames[fid]
+        J = pin.getFrameJacobian(model, data, fid, pin.LOCAL)           # (6, nv)
+        Jb, Jw = J[:, :3], J[:, model.joints[frame.parentJoint].idx_v]
+        A[i], W[i, i] = Jb[0], -Jw[0]
+        if i in lat_row:
+            A[lat_row[i]] = Jb[1]
+        if not jac:
+            continue
+        joint_in_base = model.jointPlacements[frame.parentJoint]
+        delta_j, delta_c = _placement_twists(geo, i, joint_in_base)
+        delta_f = delta_j @ frame.placement.inverse().action.T + delta_c
+        dJb = -np.einsum("pc,cij->pij", delta_f, _ad_columns(Jb))
+        dJw = -np.einsum("pc,ci->pi", delta_c, _ad_columns(Jw[:, None])[:, :, 0])
+        dA[:, i], dW[:, i, i] = dJb[:, 0], -dJw[:, 0]
+        if i in lat_row:
+            dA[:, lat_row[i]] = dJb[:, 1]
+    return (A, W, dA, dW) if jac else (A, W)
+
+
+def constraint_matrices_from_model(model, spec: BaseSpec):
+    """``A`` and ``W`` of a Pinocchio base model (:func:`contact_constraints` without derivatives)."""
+    return contact_constraints(model, spec)
+
+
+def odometry_matrix(spec: BaseSpec, x: np.ndarray, *, with_jac: bool = False, model: WheeledModel | None = None):
     """``M = A^+ W``: wheel rotations [rad] -> base displacement (dx, dy [m], dtheta [rad]).
+
+    The wheels are placed by the effects (:mod:`manipcal.mobile.base_effects`), the planar
+    Pinocchio model built there (:func:`model_from_geometry`) and ``A``, ``W`` read off its
+    contact-frame Jacobians (:func:`contact_constraints`). Computed once per parameter vector:
+    pass it to :func:`odometry` (``matrix=``) for many runs.
 
     Parameters
     ----------
     spec : BaseSpec
     x : ndarray, shape (P,)
     with_jac : bool
-        Also return dM, shape (P, 3, n), from
-        ``d(A^+) = -A^+ dA A^+ + (A^T A)^-1 dA^T (I - A A^+)`` (A has full column rank).
+        Also return dM, shape (P, 3, n): the placements' chain of :func:`contact_constraints`,
+        then ``d(A^+) = -A^+ dA A^+ + (A^T A)^-1 dA^T (I - A A^+)`` (A has full column rank).
+    model : WheeledModel, optional
+        The effects ``x`` is a vector of (default all of them, :func:`param_space`).
 
     Returns
     -------
     M : ndarray, shape (3, n)
     """
+    wm = full_model(spec) if model is None else model
+    geo = wm.geometry(x, with_jac=with_jac)
+    pm = model_from_geometry(spec, geo)
     if not with_jac:
-        A, W = constraint_matrices(spec, x)
+        A, W = contact_constraints(pm, spec)
         return np.linalg.lstsq(A, W, rcond=None)[0]
-    A, W, dA, dW = constraint_matrices(spec, x, with_jac=True)
+    A, W, dA, dW = contact_constraints(pm, spec, geo)
     AtA_inv = np.linalg.inv(A.T @ A)
     Ap = AtA_inv @ A.T
     proj = np.eye(len(A)) - A @ Ap
@@ -463,7 +582,7 @@ def integrate(delta: np.ndarray, start_pose: np.ndarray, ddelta: np.ndarray | No
 
 
 def odometry(spec: BaseSpec, x: np.ndarray, dphi: np.ndarray, start_pose: np.ndarray,
-             *, with_jac: bool = False):
+             *, with_jac: bool = False, matrix=None):
     """Odometry trajectory of one run.
 
     Parameters
@@ -476,17 +595,24 @@ def odometry(spec: BaseSpec, x: np.ndarray, dphi: np.ndarray, start_pose: np.nda
     start_pose : ndarray, shape (3,) [m, m, rad]
     with_jac : bool
         Also return the derivatives, shape (T, 3, P).
+    matrix : ndarray (3, n) or tuple (M, dM), optional
+        :func:`odometry_matrix` of ``x`` (with its Jacobian when ``with_jac``), computed once for
+        many runs; computed here when not given.
 
     Returns
     -------
     pose : ndarray, shape (T, 3) [m, m, rad]
     """
     if with_jac:
-        M, dM = odometry_matrix(spec, x, with_jac=True)
+        M, dM = odometry_matrix(spec, x, with_jac=True) if matrix is None else matrix
         delta = dphi @ M.T
         ddelta = np.einsum("tn,pin->pti", dphi, dM)
         return integrate(delta, start_pose, ddelta)
-    return integrate(dphi @ odometry_matrix(spec, x).T, start_pose)
+    if matrix is None:
+        M = odometry_matrix(spec, x)
+    else:
+        M = matrix[0] if isinstance(matrix, tuple) else matrix
+    return integrate(dphi @ M.T, start_pose)
 
 
 def apply(spec: BaseSpec, x: np.ndarray) -> BaseSpec:
@@ -494,71 +620,7 @@ def apply(spec: BaseSpec, x: np.ndarray) -> BaseSpec:
 
     The caller's spec is not modified. ``scale`` is folded into the diameters.
     """
-    p, psi, r, *_ = _geometry(spec, x)
-    wheels = tuple(replace(w, x=float(p[i, 0]), y=float(p[i, 1]), yaw=float(psi[i]),
-                           diameter=float(2 * r[i])) for i, w in enumerate(spec.wheels))
+    geo = geometry(spec, x)
+    wheels = tuple(replace(w, x=float(geo.p[i, 0]), y=float(geo.p[i, 1]), yaw=float(geo.psi[i]),
+                           diameter=float(2 * geo.r[i])) for i, w in enumerate(spec.wheels))
     return replace(spec, wheels=wheels)
-
-
-def build_model(spec: BaseSpec, x: np.ndarray | None = None):
-    """The base as a ``pin.Model``: planar root joint plus one revolute (about local y) per wheel.
-
-    Wheel i's joint sits at ``(x_i, y_i, r_i)`` turned by its rolling yaw; a frame
-    ``wheel{i}_contact`` sits at the contact point ``(0, 0, -r_i)`` of the wheel body.
-
-    Parameters
-    ----------
-    spec : BaseSpec
-    x : ndarray, shape (P,), optional
-        Error parameters to build the actual (not nominal) geometry.
-
-    Returns
-    -------
-    pin.Model
-    """
-    import pinocchio as pin
-
-    x = np.zeros(len(param_space(spec))) if x is None else np.asarray(x, dtype=float)
-    p, psi, r, *_ = _geometry(spec, x)
-    model = pin.Model()
-    model.name = spec.name
-    root = model.addJoint(0, pin.JointModelPlanar(), pin.SE3.Identity(), "root_joint")
-    model.appendBodyToJoint(root, pin.Inertia.FromBox(10.0, 0.4, 0.4, 0.2), pin.SE3.Identity())
-    for i in range(spec.n_wheels):
-        c, s = np.cos(psi[i]), np.sin(psi[i])
-        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        placement = pin.SE3(R, np.array([p[i, 0], p[i, 1], r[i]]))
-        jid = model.addJoint(root, pin.JointModelRY(), placement, f"wheel{i + 1}")
-        model.appendBodyToJoint(jid, pin.Inertia.FromCylinder(0.3, r[i], 0.03), pin.SE3.Identity())
-        model.addFrame(pin.Frame(f"wheel{i + 1}_contact", jid, 0,
-                                 pin.SE3(np.eye(3), np.array([0.0, 0.0, -r[i]])),
-                                 pin.FrameType.OP_FRAME))
-    return model
-
-
-def constraint_matrices_from_model(model, spec: BaseSpec):
-    """``A`` and ``W`` read off Pinocchio's contact-frame Jacobians at the neutral pose.
-
-    The contact point, fixed to the wheel body, must not slip: its LOCAL x velocity (rolling
-    direction) is ``J_x,base xi + J_x,wheel phi_dot = 0`` and, for a fixed wheel, its y velocity
-    ``J_y,base xi = 0``. Hence ``A = J_base`` rows and ``W = -J_x,wheel``. Used to check the
-    closed form of :func:`constraint_matrices`.
-    """
-    import pinocchio as pin
-
-    data = model.createData()
-    q = pin.neutral(model)
-    pin.computeJointJacobians(model, data, q)
-    pin.updateFramePlacements(model, data)
-    n = spec.n_wheels
-    roll, wcol, lat = [], [], []
-    for i in range(n):
-        fid = model.getFrameId(f"wheel{i + 1}_contact")
-        J = pin.getFrameJacobian(model, data, fid, pin.LOCAL)
-        roll.append(J[0, :3])
-        wcol.append(-J[0, 3 + i])
-        if spec.wheels[i].kind == "fixed":
-            lat.append(J[1, :3])
-    A = np.vstack([np.array(roll)] + ([np.array(lat)] if lat else []))
-    W = np.vstack([np.diag(wcol), np.zeros((len(lat), n))])
-    return A, W
