@@ -130,11 +130,9 @@ def _cv_score(runs, spec, mask, folds, kw, track=None):
         x = T.calibrate_trace(tr, spec, mask, **kw).x_full if mask.any() else \
             np.zeros(len(B.param_space(spec)))
         xs.append(x)
-        for run in te:
-            pose = B.odometry(spec, x, run.dphi, T.start_pose(run))
-            e = pose[:, :2] - run.pose[:, :2]
-            sq += float(np.sum(e ** 2))
-            n += len(e)
+        for run, err in zip(te, T.run_errors(spec, x, te)):
+            sq += err["path_rms_m"] ** 2 * len(run.pose)
+            n += len(run.pose)
     rms = float(np.sqrt(sq / n))
     if track is None:
         return rms
@@ -180,7 +178,8 @@ def diagnose(runs, spec: B.BaseSpec, *, effects=BASE_EFFECTS,
     mask = np.zeros(len(B.param_space(spec)), dtype=bool)
     cv_cur = _cv_score(runs, spec, mask, folds, kw)
     cv_nominal = cv_cur
-    rss_cur = float(np.sum(T.residuals(spec, np.zeros(len(mask)), runs, **kw) ** 2))
+    r_nominal, _ = T.TraceProblem(spec, runs, mask, **kw).evaluate(np.zeros(0), jacobian=False)
+    rss_cur = float(r_nominal @ r_nominal)
     p_cur = 0
     findings, history, rejected = [], [], []
     while pool:

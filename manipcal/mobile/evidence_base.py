@@ -141,11 +141,12 @@ def base_evidence_data(runs, spec: B.BaseSpec, findings: list[dict], held_out=()
         rel_sd = (float(np.linalg.norm(np.atleast_1d(sd)) / np.linalg.norm(value))
                   if sd is not None and np.any(value) else 0.0)
         cols = {k: [] for k in _COLUMNS}
+        M_wo, M_all = B.odometry_matrix(spec, x_wo), B.odometry_matrix(spec, x_all)
         for split, group in (("train", runs), ("held out", held_out)):
             for run in group:
                 start = T.start_pose(run)
-                wo = B.odometry(spec, x_wo, run.dphi, start)
-                w = B.odometry(spec, x_all, run.dphi, start)
+                wo = B.odometry(spec, x_wo, run.dphi, start, matrix=M_wo)
+                w = B.odometry(spec, x_all, run.dphi, start, matrix=M_all)
                 if f["effect"] in ("wheelbase", "reference_offset"):
                     drv = _heading(wo)
                 elif f["wheel"] is None:   # scale, the common crab angle of fixed wheels

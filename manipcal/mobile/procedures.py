@@ -121,9 +121,10 @@ def _zero_x(spec: BaseSpec) -> np.ndarray:
     return np.zeros(len(param_space(spec)))
 
 
-def _odo(spec: BaseSpec, x, pose, ticks, with_jac=False):
+def _odo(spec: BaseSpec, x, pose, ticks, with_jac=False, matrix=None):
     dphi = wheel_angles_from_ticks(ticks, spec.ticks_per_rad)
-    return odometry(spec, _zero_x(spec) if x is None else x, dphi, pose[0], with_jac=with_jac)
+    return odometry(spec, _zero_x(spec) if x is None else x, dphi, pose[0], with_jac=with_jac,
+                    matrix=matrix)
 
 
 def turn_direction(run) -> int:
@@ -160,10 +161,13 @@ def end_points(runs, spec: BaseSpec, x: np.ndarray | None = None):
         The same for the odometry (started at the true start pose).
     """
     true_end, odo_end = [], []
+    M = None
     for i, run in enumerate(runs, start=1):
         pose, ticks = _pose_ticks(run, f"run {i}")
         _check_spec(spec, [ticks], f"run {i}")
-        odo = _odo(spec, x, pose, ticks)
+        if M is None:   # once for every run
+            M = odometry_matrix(spec, _zero_x(spec) if x is None else x)
+        odo = _odo(spec, x, pose, ticks, matrix=M)
         turn = _total_turn(pose)
         true_end.append([*_in_start_frame(pose[0], pose[-1, :2]), turn])
         odo_end.append([*_in_start_frame(pose[0], odo[-1, :2]), odo[-1, 2] - odo[0, 2]])
@@ -772,8 +776,9 @@ def _end_residual(runs_pt, spec: BaseSpec, columns: np.ndarray, rows: slice):
 
     def evaluate(p):
         res, jac = [], []
+        matrix = odometry_matrix(spec, full(p), with_jac=True)   # once for every run
         for pose, ticks in runs_pt:
-            odo, dodo = _odo(spec, full(p), pose, ticks, with_jac=True)
+            odo, dodo = _odo(spec, full(p), pose, ticks, with_jac=True, matrix=matrix)
             c, s = np.cos(pose[0, 2]), np.sin(pose[0, 2])
             Rt = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
             d = pose[-1] - odo[-1]

@@ -62,7 +62,7 @@ from ..errors import CalibrationError
 from ..identify import levenberg_marquardt
 from ..io import write_text_atomic
 from . import procedures
-from .base import BaseSpec, apply, odometry, param_space
+from .base import BaseSpec, apply, odometry, odometry_matrix, param_space
 from .simulate_base import Move, Program
 from .sweeper_stats import (TrialAnalysis, Trials, analyse_trials, left_wheel_path_length,
                             path_radius)
@@ -542,8 +542,9 @@ def fit_end_points(runs, spec: BaseSpec) -> EndPointFit:
         key = tuple(z)
         if key not in cache:  # the optimiser asks for residual and Jacobian at the same z
             res, jac = [], []
+            matrix = odometry_matrix(spec, E @ z, with_jac=True)   # once for every run
             for dphi, m in zip(plans, meas):
-                pose, dpose = odometry(spec, E @ z, dphi, start, with_jac=True)
+                pose, dpose = odometry(spec, E @ z, dphi, start, with_jac=True, matrix=matrix)
                 res.append(m - pose[-1, :2])
                 jac.append(-dpose[-1, :2] @ E)
             cache.clear()

@@ -42,11 +42,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import CalibrationError
-from ..identify import Fit, identifiability, levenberg_marquardt
+from ..identify import Fit
+from ..problem import fit as fit_problem, identify
 from ..params import ParamSpace
 from . import base as B
 
 __all__ = ["RunData", "runs_from_session", "start_pose", "TraceFit", "physical_mask", "residuals",
+           "TraceProblem",
            "calibrate_trace", "run_errors", "summarise_errors", "sync_offsets",
            "SYNC_WARN_SAMPLES"]
 
@@ -153,14 +155,26 @@ def _fixed_yaw_tie(spec: B.BaseSpec, mask: np.ndarray) -> np.ndarray:
     return E
 
 
-def _run_residual(spec, x_full, run: RunData, mode, window, heading_weight, with_jac):
-    out = B.odometry(spec, x_full, run.dphi, start_pose(run), with_jac=with_jac)
+def _sample_index(n: int, mode: str, window: int):
+    """Samples of a run of ``n`` samples that enter its residual: the path / end samples, or the
+    segment starts ``a`` and ends ``b`` (module docstring)."""
+    if mode in ("path", "end"):
+        idx = np.arange(window, n, window) if mode == "path" else np.zeros(0, dtype=int)
+        if idx.size == 0 or idx[-1] != n - 1:
+            idx = np.append(idx, n - 1)
+        return idx
+    if mode != "segment":
+        raise CalibrationError(f"unknown residual mode {mode!r}; expected 'path', 'end' or 'segment'")
+    a = np.arange(0, n - 1, window)
+    return a, np.minimum(a + window, n - 1)
+
+
+def _run_residual(spec, x_full, run: RunData, mode, window, heading_weight, with_jac, matrix=None):
+    out = B.odometry(spec, x_full, run.dphi, start_pose(run), with_jac=with_jac, matrix=matrix)
     pose, dpose = out if with_jac else (out, None)
     gt = run.pose
     if mode in ("path", "end"):
-        idx = np.arange(window, len(gt), window) if mode == "path" else np.zeros(0, dtype=int)
-        if idx.size == 0 or idx[-1] != len(gt) - 1:
-            idx = np.append(idx, len(gt) - 1)
+        idx = _sample_index(len(gt), mode, window)
         e = pose[idx] - gt[idx]
         e[:, 2] *= heading_weight
         r = e.ravel()
@@ -169,10 +183,7 @@ def _run_residual(spec, x_full, run: RunData, mode, window, heading_weight, with
         J = dpose[idx].copy()
         J[:, 2] *= heading_weight
         return r, J.reshape(-1, J.shape[-1])
-    if mode != "segment":
-        raise CalibrationError(f"unknown residual mode {mode!r}; expected 'path', 'end' or 'segment'")
-    a = np.arange(0, len(gt) - 1, window)
-    b = np.minimum(a + window, len(gt) - 1)
+    a, b = _sample_index(len(gt), mode, window)
 
     def rel(p):
         d = p[b, :2] - p[a, :2]
@@ -199,7 +210,7 @@ def _run_residual(spec, x_full, run: RunData, mode, window, heading_weight, with
 
 def residuals(spec: B.BaseSpec, x_full: np.ndarray, runs, *, mode: str = MODE,
               window: int = WINDOW, heading_weight: float = HEADING_WEIGHT,
-              with_jac: bool = False):
+              with_jac: bool = False, tangent: np.ndarray | None = None):
     """Stacked residuals [m] (and Jacobian w.r.t. the full parameter vector) over runs.
 
     Parameters
@@ -210,24 +221,116 @@ def residuals(spec: B.BaseSpec, x_full: np.ndarray, runs, *, mode: str = MODE,
     mode, window, heading_weight
         See the module docstring.
     with_jac : bool
+    tangent : ndarray, shape (P, k), optional
+        With it the Jacobian is ``J @ tangent`` (the derivative along k directions, e.g. the
+        fitted parameters), carried through the trajectories on k columns instead of P.
 
     Returns
     -------
     r : ndarray, shape (m,) [m]
-    J : ndarray, shape (m, P), only with ``with_jac``
+    J : ndarray, shape (m, P) (or (m, k) with ``tangent``), only with ``with_jac``
     """
-    if int(window) < 1:
-        raise CalibrationError(f"window must be >= 1 sample, got {window}")
+    _check_runs(spec, runs, window)
+    matrix = B.odometry_matrix(spec, x_full, with_jac=with_jac)   # once for every run
+    if with_jac and tangent is not None:
+        matrix = (matrix[0], np.einsum("pin,pk->kin", matrix[1], tangent))
     rs, Js = [], []
     for run in runs:
-        if run.dphi.shape[1] != spec.n_wheels:
-            raise CalibrationError(f"{run.name}: {run.dphi.shape[1]} tick columns, the spec "
-                                   f"{spec.name!r} has {spec.n_wheels} wheels")
-        r, J = _run_residual(spec, x_full, run, mode, int(window), heading_weight, with_jac)
+        r, J = _run_residual(spec, x_full, run, mode, int(window), heading_weight, with_jac, matrix)
         rs.append(r)
         Js.append(J)
     r = np.concatenate(rs)
     return (r, np.vstack(Js)) if with_jac else r
+
+
+def _check_runs(spec: B.BaseSpec, runs, window: int) -> None:
+    if int(window) < 1:
+        raise CalibrationError(f"window must be >= 1 sample, got {window}")
+    for run in runs:
+        if run.dphi.shape[1] != spec.n_wheels:
+            raise CalibrationError(f"{run.name}: {run.dphi.shape[1]} tick columns, the spec "
+                                   f"{spec.name!r} has {spec.n_wheels} wheels")
+
+
+class TraceProblem:
+    """The trace fit as a :class:`manipcal.problem.Problem`: the residuals of :func:`residuals`
+    over whole runs, a run per CV group.
+
+    The problem's parameters are the masked ones of the full space (:func:`base.param_space`),
+    moving from a start vector ``x0``: ``x_full = x0 + E z``. ``E`` ties the mounting yaws of a
+    fixed-wheel base (one free yaw moves every wheel's: the common crab angle) and, with
+    ``hold_mean_diameter``, moves the last masked diameter against the others
+    (:func:`calibrate_trace`).
+
+    Parameters
+    ----------
+    spec : BaseSpec
+    runs : list of RunData
+    mask : ndarray of bool, shape (P_full,), optional
+        Parameters of the problem (default all).
+    x0 : ndarray, shape (P_full,), optional
+        Start vector (default zero); the parameters outside the mask keep its values.
+    mode, window, heading_weight
+        Residual definition, see the module docstring.
+    hold_mean_diameter : bool
+        See :func:`calibrate_trace`.
+
+    Attributes
+    ----------
+    index : ndarray of int, shape (P,)
+        The full-space index of each of the problem's parameters.
+    """
+
+    def __init__(self, spec: B.BaseSpec, runs, mask: np.ndarray | None = None, *,
+                 x0: np.ndarray | None = None, mode: str = MODE, window: int = WINDOW,
+                 heading_weight: float = HEADING_WEIGHT, hold_mean_diameter: bool = False):
+        _check_runs(spec, runs, window)
+        full = B.param_space(spec)
+        P = len(full)
+        mask = np.ones(P, dtype=bool) if mask is None else np.asarray(mask, dtype=bool).copy()
+        held = None
+        if hold_mean_diameter:
+            dia = np.flatnonzero(mask & full.mask("wheel_diameter"))
+            if dia.size >= 2:
+                held = dia[-1]
+                mask[held] = False
+        E = _fixed_yaw_tie(spec, mask)
+        if held is not None:
+            for j, f in enumerate(np.flatnonzero(mask)):
+                if full.params[f].effect == "wheel_diameter":
+                    E[held, j] = -1.0          # d_i up, the held wheel down: the mean stays
+        self.spec, self.runs, self.E = spec, list(runs), E
+        self.x0 = np.zeros(P) if x0 is None else np.asarray(x0, dtype=float).copy()
+        self.index = np.flatnonzero(mask)
+        self.kw = dict(mode=mode, window=int(window), heading_weight=heading_weight)
+        self._space = full.subset(mask)
+
+    def space(self) -> ParamSpace:
+        return self._space
+
+    def x_full(self, z: np.ndarray) -> np.ndarray:
+        """The full error vector (P_full,) of the problem's parameters ``z`` (P,)."""
+        return self.x0 + self.E @ np.asarray(z, dtype=float)
+
+    def evaluate(self, z: np.ndarray, jacobian: bool = True):
+        """Residual (m,) [m] of :func:`residuals` at ``x_full(z)`` and its Jacobian (m, P)."""
+        if not jacobian:
+            return residuals(self.spec, self.x_full(z), self.runs, **self.kw), None
+        return residuals(self.spec, self.x_full(z), self.runs, with_jac=True, tangent=self.E, **self.kw)
+
+    def cv_groups(self) -> np.ndarray:
+        """The run of every residual row (three rows per residual sample)."""
+        mode, window = self.kw["mode"], self.kw["window"]
+        sizes = []
+        for run in self.runs:
+            idx = _sample_index(len(run.pose), mode, window)
+            sizes.append(3 * len(idx[0] if mode == "segment" else idx))
+        return np.repeat(np.arange(len(self.runs)), sizes)
+
+    def groups(self) -> list[np.ndarray]:
+        """One group: a base's trace has no set-up parameter to keep before the effects (the
+        start pose is the ground truth's, :func:`start_pose`)."""
+        return [np.arange(len(self._space))]
 
 
 @dataclass(frozen=True)
@@ -300,39 +403,15 @@ def calibrate_trace(runs, spec: B.BaseSpec, mask: np.ndarray | None = None, *,
     -------
     TraceFit
     """
-    full = B.param_space(spec)
-    P = len(full)
-    mask = physical_mask(spec) if mask is None else np.asarray(mask, dtype=bool).copy()
-    x0 = np.zeros(P) if x_fixed is None else np.asarray(x_fixed, dtype=float).copy()
-    held = None
-    if hold_mean_diameter:
-        dia = np.flatnonzero(mask & full.mask("wheel_diameter"))
-        if dia.size >= 2:
-            held = dia[-1]
-            mask[held] = False
-    E = _fixed_yaw_tie(spec, mask)
-    if held is not None:
-        for j, f in enumerate(np.flatnonzero(mask)):
-            if full.params[f].effect == "wheel_diameter":
-                E[held, j] = -1.0          # d_i up, the held wheel down: the mean stays
-    sub = full.subset(mask)
-    kw = dict(mode=mode, window=window, heading_weight=heading_weight)
-    _, J0 = residuals(spec, x0, runs, with_jac=True, **kw)
-    ident = identifiability(J0 @ E, sub)
-    keep = np.sort(ident.kept)
-    E = E[:, keep]
-
-    def xf(z):  # fitted parameters move from their start values x0
-        return x0 + E @ z
-
-    fit = levenberg_marquardt(lambda z: residuals(spec, xf(z), runs, **kw),
-                              lambda z: residuals(spec, xf(z), runs, with_jac=True, **kw)[1] @ E,
-                              np.zeros(len(keep)))
-    space = sub.subset(np.isin(np.arange(len(sub)), keep))
-    x_full = xf(fit.x)
-    return TraceFit(spec=spec, space=space, x=x_full[np.flatnonzero(mask)[keep]], std=fit.std,
-                    x_full=x_full,
-                    eliminated=[sub.names[i] for i in ident.eliminated], fit=fit)
+    prob = TraceProblem(spec, runs, physical_mask(spec) if mask is None else mask, x0=x_fixed, mode=mode,
+                        window=window, heading_weight=heading_weight, hold_mean_diameter=hold_mean_diameter)
+    z0 = np.zeros(len(prob.space()))
+    ident = identify(prob, z0)
+    free = np.isin(np.arange(z0.size), ident.kept)
+    z, fit = fit_problem(prob, z0, free, max_nfev=100)
+    x_full = prob.x_full(z)
+    return TraceFit(spec=spec, space=prob.space().subset(free), x=x_full[prob.index[free]], std=fit.std,
+                    x_full=x_full, eliminated=[prob.space().names[i] for i in ident.eliminated], fit=fit)
 
 
 #: |offset| above which a run's ground truth and ticks are reported as misaligned [samples].
@@ -372,9 +451,10 @@ def sync_offsets(spec: B.BaseSpec, x_full: np.ndarray, runs, *, max_lag: float =
     """
     from scipy.optimize import minimize_scalar
 
+    M = B.odometry_matrix(spec, x_full)
     out = []
     for run in runs:
-        pose = B.odometry(spec, x_full, run.dphi, start_pose(run))
+        pose = B.odometry(spec, x_full, run.dphi, start_pose(run), matrix=M)
         n = len(pose)
         k = np.arange(window, n, window)
         if k.size == 0:
@@ -402,9 +482,10 @@ def run_errors(spec: B.BaseSpec, x_full: np.ndarray, runs) -> list[dict]:
 
     The odometry starts at :func:`start_pose`.
     """
+    M = B.odometry_matrix(spec, x_full)
     out = []
     for run in runs:
-        pose = B.odometry(spec, x_full, run.dphi, start_pose(run))
+        pose = B.odometry(spec, x_full, run.dphi, start_pose(run), matrix=M)
         e = pose - run.pose
         out.append({"run": run.name,
                     "end_m": float(np.hypot(e[-1, 0], e[-1, 1])),
