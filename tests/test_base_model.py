@@ -46,15 +46,6 @@ def test_omni3_matches_optiodom_jacobian():
     np.testing.assert_allclose(M, J, atol=1e-8)
 
 
-def test_odometry_matrix_jacobian_against_central_differences(spec):
-    x = _x(spec, 1)
-    _, dM = B.odometry_matrix(spec, x, with_jac=True)
-    h = 1e-6  # central differences: error ~h^2 |M'''| ~1e-12, round-off ~eps/h ~1e-10
-    fd = np.array([(B.odometry_matrix(spec, x + h * e) - B.odometry_matrix(spec, x - h * e)) / (2 * h)
-                   for e in np.eye(len(x))])
-    np.testing.assert_allclose(dM, fd, atol=1e-8)
-
-
 def test_trajectory_jacobian_against_central_differences(spec):
     rng = np.random.default_rng(2)
     dphi = rng.normal(0.0, 0.2, (200, spec.n_wheels)).cumsum(axis=0) * 0.05

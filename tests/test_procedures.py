@@ -8,11 +8,11 @@ with wheeled mobile base: Theory and experiment".
 The simulator below is the test's own and shares no odometry code with the calibrator: a robot
 whose controller believes the nominal spec commands each segment of a plan through the nominal
 rolling constraints, written out here (open loop, constant wheel rates), while the base
-actually moves as the *true* planar Pinocchio model (``base.build_model``) says: the true twist
-comes from Pinocchio's contact-frame Jacobians (``constraint_matrices_from_model``, not the
-closed form ``constraint_matrices`` / ``odometry_matrix`` the calibrator uses) and the pose is
-advanced by ``pin.integrate`` on the planar root joint (the exact SE(2) exponential of a constant
-twist, not the calibrator's midpoint ``integrate``). Encoder ticks are the true wheel rotations
+actually moves as the *true* rolling constraints say, written out here as well (no slip along
+``u_i`` and, for a fixed wheel, none across it: the twist is their least-squares solution, not
+the calibrator's Pinocchio contact-frame route ``base.odometry_matrix``), and the pose is
+advanced by ``pin.integrate`` on a planar joint of the test's own (the exact SE(2) exponential of
+a constant twist, not the calibrator's midpoint ``integrate``). Encoder ticks are the true wheel rotations
 quantised per 20 Hz cycle, the ground truth is sampled at the same cycle (optionally with
 noise). Hidden diameter, wheelbase and centre-distance errors must come back out of the
 procedures.
@@ -26,8 +26,7 @@ import pinocchio as pin
 import pytest
 
 from manipcal.errors import CalibrationError
-from manipcal.mobile.base import (BaseSpec, Wheel, build_model, constraint_matrices,
-                                  constraint_matrices_from_model, load_spec, param_space)
+from manipcal.mobile.base import BaseSpec, Wheel, constraint_matrices, load_spec, param_space
 from manipcal.mobile import metrics
 from manipcal.mobile import procedures as P
 
@@ -59,9 +58,19 @@ def nominal_wheel_angles(spec, xi):
 
 @lru_cache(maxsize=None)
 def _true_robot(spec):
-    model = build_model(spec)
-    A, W = constraint_matrices_from_model(model, spec)
-    return model, np.linalg.pinv(A) @ W           # wheel angles -> body displacement
+    """A bare planar joint (for ``pin.integrate``) and the true wheel-angle -> body-displacement
+    matrix from the rolling constraints written out: ``u_i . (v + omega z x p_i) = r_i phi_i``
+    for every wheel, ``n_i . (v + omega z x p_i) = 0`` for a fixed one."""
+    model = pin.Model()
+    model.addJoint(0, pin.JointModelPlanar(), pin.SE3.Identity(), "root_joint")
+    rows, rhs = [], []
+    for i, w in enumerate(spec.wheels):
+        for k, (cx, cy) in enumerate([(np.cos(w.yaw), np.sin(w.yaw)), (-np.sin(w.yaw), np.cos(w.yaw))]):
+            if k == 1 and w.kind != "fixed":
+                continue
+            rows.append([cx, cy, -cx * w.y + cy * w.x])
+            rhs.append(np.eye(spec.n_wheels)[i] * (w.diameter / 2 if k == 0 else 0.0))
+    return model, np.linalg.pinv(np.array(rows)) @ np.array(rhs)
 
 
 def true_twist(spec, dphi):
@@ -71,11 +80,10 @@ def true_twist(spec, dphi):
 
 def true_step(spec, pose, dphi):
     """Advance ``pose`` (x, y, theta) by wheel angles ``dphi`` turned at constant rates: the
-    planar joint of the true Pinocchio model integrated by ``pin.integrate``."""
+    test's planar joint integrated by ``pin.integrate``."""
     model, M = _true_robot(spec)
-    q = pin.neutral(model)
-    q[:4] = [pose[0], pose[1], np.cos(pose[2]), np.sin(pose[2])]
-    v = np.concatenate([M @ dphi, dphi])          # root (vx, vy, omega) then the wheel joints
+    q = np.array([pose[0], pose[1], np.cos(pose[2]), np.sin(pose[2])])
+    v = M @ dphi                                  # the planar joint's (vx, vy, omega)
     q = pin.integrate(model, q, v)
     return np.array([q[0], q[1], pose[2] + v[2]])
 
