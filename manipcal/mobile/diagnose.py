@@ -37,6 +37,7 @@ import numpy as np
 from ..errors import CalibrationError
 from ..selection import BASE_RULE, Rule, f_test, fold_pairs, group_folds
 from . import base as B
+from .base_effects import effects_of
 from . import trace as T
 
 __all__ = ["Candidate", "candidates", "Diagnosis", "diagnose"]
@@ -67,23 +68,24 @@ BASE_EFFECTS = ("wheel_diameter", "wheelbase", "wheel_mount_angle", "scale", "re
 
 
 def candidates(spec: B.BaseSpec, effects=BASE_EFFECTS) -> list[Candidate]:
-    """The candidate effects of a base.
+    """The candidate effects of a base: the effect blocks of
+    :func:`manipcal.mobile.base_effects.effects_of`, each a mask of the full space.
 
-    ``wheel_diameter`` and (for omni wheels) ``wheel_mount_angle`` give one candidate per wheel;
-    for fixed wheels the mounting angle is the common crab angle (one candidate, tied yaws).
+    ``wheel_diameter``, ``wheel_position`` (not tried by default: it duplicates the wheelbase and
+    the reference offset) and (for omni wheels) ``wheel_mount_angle`` give one candidate per wheel;
+    for fixed wheels the mounting angle is the common crab angle (one candidate: wheel 1's yaw,
+    which :class:`manipcal.mobile.trace.TraceProblem` ties to every wheel's).
     """
     space = B.param_space(spec)
     all_fixed = all(w.kind == "fixed" for w in spec.wheels)
     out = []
     for eff in effects:
-        if eff == "wheel_diameter" or (eff == "wheel_mount_angle" and not all_fixed):
-            out += [Candidate(eff, i, space.mask(eff, i)) for i in range(1, spec.n_wheels + 1)]
-        elif eff == "wheel_mount_angle":
-            out.append(Candidate(eff, None, space.mask(eff, 1)))
-        elif eff in ("wheelbase", "scale", "reference_offset"):
-            out.append(Candidate(eff, None, space.mask(eff)))
-        else:
-            raise CalibrationError(f"unknown base effect {eff!r}")
+        blocks = effects_of(spec, [eff])
+        if eff == "wheel_mount_angle" and all_fixed:
+            blocks = blocks[:1]
+            out.append(Candidate(eff, None, space.mask(eff, blocks[0].wheel)))
+            continue
+        out += [Candidate(eff, b.wheel, space.mask(eff, b.wheel)) for b in blocks]
     return out
 
 
