@@ -25,6 +25,14 @@ Heading enters as ``heading_weight * dtheta`` [m]: a heading error dtheta over a
 moves the end point by about d dtheta; in ``"path"`` mode the heading error is already felt by
 every later position residual, so it only needs a small weight of its own.
 
+**The problem.** :class:`TraceProblem` states the fit in the contract arms and bases share
+(:mod:`manipcal.problem`: parameter space, residual and Jacobian, CV groups, identifiability
+priority); a run is a CV group. :func:`calibrate_trace` is :func:`manipcal.problem.identify` and
+:func:`manipcal.problem.fit` on it. The odometry matrix and its Jacobian
+(:func:`manipcal.mobile.base.odometry_matrix`, read off the planar Pinocchio model) are computed
+once per parameter vector for all runs, and the trajectories' derivatives are carried only along
+the problem's parameters.
+
 **Where the defaults come from.** ``MODE = "path"``, ``WINDOW = 20`` (1 s at 20 Hz) and
 ``HEADING_WEIGHT = 0.1`` m/rad are the residual of the base diagnosis (which explains the path,
 :mod:`manipcal.mobile.diagnose`) and of :func:`calibrate_trace` called without one. The first
