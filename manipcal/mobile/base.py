@@ -62,6 +62,7 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass, replace
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -376,12 +377,18 @@ def _placement_twists(geo: WheelGeometry, i: int, joint_in_base):
     return delta_j, delta_c
 
 
-def _ad_columns(J: np.ndarray) -> np.ndarray:
-    """``ad(e_c) J`` for the six unit twists e_c (``pin.Motion.action``), shape (6, 6, k):
-    ``ad(delta) J = sum_c delta_c ad(e_c) J`` for a twist ``delta`` (6,)."""
+@lru_cache(maxsize=1)
+def _unit_ads() -> np.ndarray:
+    """``ad(e_c)`` of the six unit twists (``pin.Motion.action``, linear first), (6, 6, 6)."""
     import pinocchio as pin
 
-    return np.stack([pin.Motion(e).action @ J for e in np.eye(6)])
+    return np.stack([pin.Motion(e).action for e in np.eye(6)])
+
+
+def _ad_columns(J: np.ndarray) -> np.ndarray:
+    """``ad(e_c) J`` for the six unit twists e_c, shape (6, 6, k):
+    ``ad(delta) J = sum_c delta_c ad(e_c) J`` for a twist ``delta`` (6,)."""
+    return np.einsum("cij,jk->cik", _unit_ads(), J)
 
 
 def model_from_geometry(spec: BaseSpec, geo: WheelGeometry):
