@@ -164,6 +164,12 @@ class _PerWheel(WheelEffect):
             raise CalibrationError(f"{self.label}: the spec {spec.name!r} has {spec.n_wheels} wheels")
         return self.wheel - 1
 
+    def _this_wheel(self, spec, value: float = 1.0) -> np.ndarray:
+        """``value`` at this wheel, 0 at the others, shape (n,)."""
+        e = np.zeros(spec.n_wheels)
+        e[self._i(spec)] = value
+        return e
+
 
 class WheelDiameter(_PerWheel):
     """The rolling diameter of one wheel: ``D_i = D_i0 + d``."""
@@ -178,9 +184,7 @@ class WheelDiameter(_PerWheel):
         return (f"wheel_diameter{self.wheel}",)
 
     def move(self, spec, geo, values, cols):
-        i = self._i(spec)
-        dr = np.zeros(spec.n_wheels)
-        dr[i] = 0.5
+        dr = self._this_wheel(spec, 0.5)          # r = D / 2
         return _add(geo, r=values[0] * dr, dr={cols[0]: dr})
 
 
@@ -214,10 +218,8 @@ class WheelPosition(_PerWheel):
         return (f"wheel{self.wheel}_x", f"wheel{self.wheel}_y")
 
     def move(self, spec, geo, values, cols):
-        i = self._i(spec)
-        ex, ey = np.zeros((spec.n_wheels, 2)), np.zeros((spec.n_wheels, 2))
-        ex[i, 0] = 1.0
-        ey[i, 1] = 1.0
+        e = self._this_wheel(spec)
+        ex, ey = np.outer(e, [1.0, 0.0]), np.outer(e, [0.0, 1.0])
         return _add(geo, p=values[0] * ex + values[1] * ey, dp={cols[0]: ex, cols[1]: ey})
 
 
@@ -234,8 +236,7 @@ class WheelMountAngle(_PerWheel):
         return (f"wheel{self.wheel}_yaw",)
 
     def move(self, spec, geo, values, cols):
-        e = np.zeros(spec.n_wheels)
-        e[self._i(spec)] = 1.0
+        e = self._this_wheel(spec)
         return _add(geo, psi=values[0] * e, dpsi={cols[0]: e})
 
 
