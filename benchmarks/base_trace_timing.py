@@ -11,7 +11,9 @@ message.
 
     python benchmarks/base_trace_timing.py --label after --json benchmarks/results/base_trace_timing.json
 
-The JSON keeps earlier labels (``before`` was measured on commit d40dee6, the NumPy closed form).
+The JSON keeps earlier labels. benchmarks/results/base_trace_timing.json holds two runs of each,
+``before`` on commit d40dee6 (the NumPy closed form, the matrix per run) and ``after`` on the
+issue-16 branch, alternated under the same load.
 """
 from __future__ import annotations
 
