@@ -382,7 +382,9 @@ def _unit_ads() -> np.ndarray:
     """``ad(e_c)`` of the six unit twists (``pin.Motion.action``, linear first), (6, 6, 6)."""
     import pinocchio as pin
 
-    return np.stack([pin.Motion(e).action for e in np.eye(6)])
+    ads = np.stack([pin.Motion(e).action for e in np.eye(6)])
+    ads.flags.writeable = False       # shared by every call
+    return ads
 
 
 def _ad_columns(J: np.ndarray) -> np.ndarray:
