@@ -225,8 +225,13 @@ def cmd_compensate(args) -> int:
     from .calibration import load_calibration
     from .compensate import cartesian_targets
     from .io import write_csv_atomic
+    from .errors import CalibrationError
     from .tracker import euler_xyz_deg_from_rotation, read_targets_csv
 
+    if args.tcp is not None and args.mode != "cartesian":
+        # the joint commands put the calibrated tool point on the targets: a TCP has no say in them
+        raise CalibrationError("--tcp X,Y,Z is the controller's TCP of --mode cartesian; in joint mode "
+                               "(the default) it has no effect: add --mode cartesian or drop --tcp")
     cal = load_calibration(args.calibration)
     robot = cal.model.robot
     n = robot.n_joints
@@ -476,8 +481,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "own nominal model (the nominal forward kinematics of the compensated joints, robot base "
                         "frame)")
     m.add_argument("--tcp", type=cli.number_triple, default=None, metavar="X,Y,Z",
-                   help="cartesian mode: the controller's TCP in the tip frame, X,Y,Z [mm] (default: the "
-                        "calibrated tool point)")
+                   help="with --mode cartesian only (an error otherwise): the controller's TCP in the tip "
+                        "frame, X,Y,Z [mm] (default: the calibrated tool point)")
     m.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
     m.set_defaults(func=cmd_compensate)
 

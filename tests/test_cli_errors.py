@@ -93,6 +93,7 @@ CASES = [
     ("compensate CAL EX --fix x --out D/c.csv", "--fix"),
     ("compensate CAL EX --tcp 1,2 --out D/c.csv", "--tcp"),
     ("compensate CAL EX --mode cartesian --tcp nan,0,0 --out D/c.csv", "--tcp"),   # was empty x, y, z cells
+    ("compensate CAL EX --tcp 1,2,3 --out D/c1.csv", "--mode cartesian"),   # was silently ignored (joint mode)
     ("calibrate EX --tool0 0,0,inf --out D/o13", "--tool0"),
     ("compensate CAL EX --tolerance-mm -1 --out D/c.csv", "--tolerance-mm"),
     ("compensate CAL EX --mode foo --out D/c.csv", "--mode"),
