@@ -219,6 +219,31 @@ def _fixed_joints(items, n_joints: int | None = None) -> dict[int, float]:
     return out
 
 
+def _joint_change_line(dq: np.ndarray, joint_types) -> str:
+    """The compensate summary of the joint changes, per joint kind in its own unit.
+
+    Parameters
+    ----------
+    dq : ndarray, shape (N, n) [rad or m]
+        Change from the given commands (m for a prismatic joint).
+    joint_types : sequence of str, length n
+        ``"revolute"`` or ``"prismatic"`` per joint.
+
+    Returns
+    -------
+    str
+        The median and max over targets of the largest change per target: revolute joints in
+        deg, prismatic joints in mm (a max over both kinds would compare rad with m).
+    """
+    prismatic = np.array([t == "prismatic" for t in joint_types], dtype=bool)
+    parts = []
+    for mask, kind, scale, unit in ((~prismatic, "revolute", np.degrees(1.0), "deg"), (prismatic, "prismatic", 1e3, "mm")):
+        if mask.any():
+            moved = np.abs(dq[:, mask]).max(axis=1) * scale
+            parts.append(f"{kind} joints median {np.median(moved):.4f} {unit}, max {moved.max():.4f} {unit}")
+    return "change from the given commands (largest joint change per target): " + "; ".join(parts)
+
+
 def cmd_compensate(args) -> int:
     from types import SimpleNamespace
 
@@ -272,9 +297,7 @@ def cmd_compensate(args) -> int:
           f"{counts['unreachable']} unreachable (tolerance {args.tolerance_mm:g} mm; the residual is the "
           f"calibrated model's prediction)")
     if comp.dq is not None:
-        moved = np.abs(comp.dq).max(axis=1)
-        print(f"change from the given commands: median {np.degrees(np.median(moved)):.4f} deg, "
-              f"max {np.degrees(moved.max()):.4f} deg (largest joint change per target)")
+        print(_joint_change_line(comp.dq, robot.joint_types()))
     bad = np.flatnonzero(~comp.ok)
     if len(bad):
         shown = ", ".join(f"row {data.rows[k]} ({comp.status[k]}, {comp.residual_m[k] * 1e3:.3f} mm)" for k in bad[:10])
@@ -464,10 +487,11 @@ def build_parser() -> argparse.ArgumentParser:
     m = sub.add_parser("compensate", help="joint commands that put the tool on targets, with a calibration")
     m.add_argument("calibration", help=_CALIBRATION_HELP)
     m.add_argument("targets", help="CSV: x, y, z [mm]; optional rx, ry, rz [deg] (full-pose targets: the probe "
-                                   "frame, or the tip frame of a calibration without orientations), q1..qN [rad] "
+                                   "frame, or the tip frame of a calibration without orientations), q1..qN [rad; m prismatic] "
                                    "(the nominal command to stay near), station, temp_c, dir1..dirN")
     m.add_argument("--out", required=True,
-                   help="commands CSV: q1..qN [rad], dq1..dqN (change from the given command), residual_mm "
+                   help="commands CSV: q1..qN [rad; m for a prismatic joint], dq1..dqN (change from the given "
+                        "command, same units), residual_mm "
                         "(the calibrated model's), status (ok, limit, unreachable), limit_joints")
     m.add_argument("--frame", choices=("tracker", "base"), default="tracker", help="frame of the targets")
     m.add_argument("--fix", action="append", nargs="+", metavar="J=V",

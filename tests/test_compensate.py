@@ -359,3 +359,25 @@ def test_cli_bad_targets_name_file_row_column(iiwa, tmp_path):
     assert res.returncode == 2 and "missing column(s) q3" in res.stderr
     res = cli("compensate", cal_dir / "calibration.json", bad, "--fix", "3", "--out", tmp_path / "c.csv")
     assert res.returncode == 2 and "--fix '3': expected JOINT=VALUE" in res.stderr
+
+
+def test_cli_summary_gives_prismatic_joint_changes_in_mm(tmp_path, capsys):
+    """Tiago's joint 1 (torso lift) is prismatic: its change is a length [mm], the others' angles [deg]
+    (the summary took one max over rad and m together and printed it in deg)."""
+    from manipcal.__main__ import main
+
+    sim, cal_dir, out = tmp_path / "t.csv", tmp_path / "cal", tmp_path / "c.csv"
+    assert main(["simulate", "--urdf", "tiago", "--poses", "40", "--effect", "joint_offset@1=2e-3",
+                 "--out", str(sim)]) == 0
+    assert main(["calibrate", str(sim), "--urdf", "tiago", "--effects", "geometry", "--no-plots",
+                 "--out", str(cal_dir)]) == 0
+    capsys.readouterr()
+    assert main(["compensate", str(cal_dir / "calibration.json"), str(sim), "--out", str(out)]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("change from"))
+    rows = np.genfromtxt(out, delimiter=",", names=True, dtype=None, encoding="utf-8")
+    dq = np.column_stack([rows[f"dq{j}"] for j in range(1, 9)])
+    lift_mm = np.abs(dq[:, 0]) * 1e3
+    arm_deg = np.degrees(np.abs(dq[:, 1:]).max(axis=1))
+    # the line's 4 decimals, read back
+    assert f"revolute joints median {np.median(arm_deg):.4f} deg, max {arm_deg.max():.4f} deg" in line, line
+    assert f"prismatic joints median {np.median(lift_mm):.4f} mm, max {lift_mm.max():.4f} mm" in line, line
