@@ -14,8 +14,22 @@ _UNIT_TEXT = {"rad/(N m)": "rad per N m", "m/N": "m per N", "1/K": "per K"}
 _STIFFNESS_UNIT = {"rad/(N m)": "N m per rad", "m/N": "N per m"}
 
 
-def _fmt_mm(v) -> str:
-    return "-" if v is None else f"{v:.4f}"
+def format_mm(v, digits: int = 4) -> str:
+    """A length [mm] for a report table (report.md and report.html alike).
+
+    Parameters
+    ----------
+    v : float or None [mm]
+    digits : int
+        Decimals.
+
+    Returns
+    -------
+    str
+        ``"-"`` when ``v`` is absent or not finite (no held-out poses, a score not computed), else
+        ``v`` with ``digits`` decimals.
+    """
+    return "-" if v is None or not np.isfinite(v) else f"{v:.{digits}f}"
 
 
 def worse_than_nominal(report: dict) -> list[dict]:
@@ -200,7 +214,7 @@ def report_markdown(report: dict, cal) -> str:
             where = (f"frame after joint {f['joint']}" if f["effect"] == "geometry" else f"joint {f['joint']}")
             plot = (f"[{f['evidence_plot']}]({f['evidence_plot']}) ({f.get('evidence_stat', '')})"
                     if f.get("evidence_plot") else "")
-            lines.append(f"| {f['effect']} | {where} | {f['evidence'].get('largest_mm', float('nan')):.4f} | "
+            lines.append(f"| {f['effect']} | {where} | {format_mm(f['evidence'].get('largest_mm'))} | "
                          f"{f['gain_mm']:.4f} | {f['evidence'].get('text', '')} | {plot} |")
     if report.get("suggestions"):
         lines += ["", "### Suggested, not applied", "",
@@ -233,9 +247,9 @@ def report_markdown(report: dict, cal) -> str:
               "| model | parameters | CV mean [mm] | extrapolation [mm] | held-out mean [mm] | held-out max [mm] |",
               "|---|---:|---:|---:|---:|---:|"]
     for m in models:
-        lines.append(f"| {m['name']} | {m['n_params']} | {_fmt_mm(m['cv_mean_mm'])} | "
-                     f"{_fmt_mm(m.get('extrapolation_cv_mm'))} | {_fmt_mm(m['test_mean_mm'])} | "
-                     f"{_fmt_mm(m['test_max_mm'])} |")
+        lines.append(f"| {m['name']} | {m['n_params']} | {format_mm(m['cv_mean_mm'])} | "
+                     f"{format_mm(m.get('extrapolation_cv_mm'))} | {format_mm(m['test_mean_mm'])} | "
+                     f"{format_mm(m['test_max_mm'])} |")
     lines += ["", f"Selected: **{report['selected']}**."]
     if any(lab.endswith("+mass") for m in models for lab in m["effects"]):
         lines.append(f"({MASS_PART_NOTE})")

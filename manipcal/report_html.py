@@ -88,7 +88,9 @@ def _code_spans(markdown: str) -> str:
 
 
 def _mm(v, digits: int = 4) -> str:
-    return "-" if v is None else f"{v:.{digits}f}"
+    from .report import format_mm      # "-" for an absent or NaN score, as report.md
+
+    return format_mm(v, digits)
 
 
 def png_data_uri(path) -> str:
