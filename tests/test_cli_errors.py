@@ -38,7 +38,15 @@ def files(tmp_path_factory):
             "S": str(session), "META": str(session / f"{session.name}_metadata.csv"),
             "GCSV": str(d / "garbage.csv"), "GTOML": str(d / "garbage.toml"),
             "GJSON": str(d / "garbage.json"), "EMPTY": str(d / "empty"), "D": str(d),
-            "MISSING": str(d / "no_such_file.csv")}
+            "MISSING": str(d / "no_such_file.csv"), "NOSIDE": str(_without_side(session, d / "noside"))}
+
+
+def _without_side(session: Path, folder: Path) -> Path:
+    """A copy of the session whose metadata has no square side L (as the circular sessions)."""
+    shutil.copytree(session, folder / session.name)
+    meta = folder / session.name / f"{session.name}_metadata.csv"
+    meta.write_text("".join(line for line in meta.read_text().splitlines(keepends=True) if not line.startswith("L,")))
+    return folder / session.name
 
 
 # (argv with placeholders, a word the one line must contain: the argument or the file it names)
@@ -166,6 +174,9 @@ CASES = [
     ("base S --spec optiodom_omni3 --no-diagnosis", "optiodom_omni3"),
     ("base S --spec omnipaper_omni3 --method umbmark", "umbmark"),
     ("base S --no-diagnosis --json EMPTY", "--json"),
+    ("base S --square-side 1 --no-diagnosis", "--square-side"),      # was silently ignored
+    ("base S --double-square --square-side -1", "--square-side"),
+    ("base NOSIDE --double-square --no-diagnosis --no-tuning", "--square-side"),   # was 0.75 m, silently
 ]
 
 
@@ -302,3 +313,18 @@ def test_a_broken_dependency_is_one_line_exit_2(files, tmp_path, monkeypatch, ca
     assert code == 2 and "Traceback" not in err and err.count("error:") == 1, err
     assert last.startswith("manipcal calibrate: error:") and "pip install matplotlib" in last, err
     assert not (tmp_path / "o" / "calibration.json").exists()
+
+
+@pytest.mark.parametrize("side, expected_m, source", [(None, 0.75, "metadata L of"), ("0.5", 0.5, "--square-side")])
+def test_double_square_side_comes_from_the_metadata_or_the_option(side, expected_m, source, files, tmp_path, capsys):
+    """The simulated squares' side: --square-side, else the session's L (0.75 m in the fixture's
+    metadata), said in the JSON and in the text; never a silent constant."""
+    import json
+
+    session = files["NOSIDE"] if side else files["S"]
+    out = tmp_path / "b.json"
+    argv = ["base", session, "--double-square", "--no-diagnosis", "--no-tuning", "--json", str(out)]
+    assert main(argv + (["--square-side", side] if side else [])) == 0
+    ds = json.loads(out.read_text())["double_square"]
+    assert ds["side_m"] == expected_m and ds["side_from"].startswith(source)
+    assert f"side {expected_m:g} m from {source}" in capsys.readouterr().out

@@ -2,7 +2,7 @@
 
     manipcal base SESSION_DIR --method trace|umbmark|straight|omni [--json out.json]
         [--validate DIR ...] [--spec optiodom_diff | X.toml] [--no-diagnosis] [--no-tuning]
-        [--double-square] [--plots DIR]
+        [--double-square [--square-side M]] [--plots DIR]
 
 trace is the least-squares fit of the whole runs (manipcal.mobile.trace) with the diagnosis;
 the others are the classic procedures (manipcal.mobile.procedures). Every method names its
@@ -21,7 +21,8 @@ those differ, also with the calibration session's nominal model (the baseline of
 reference figures, docs/base_results.md). --double-square (differential only) adds the unseen
 double-square path of the differential-drive paper (its Fig. 8): a simulated base whose hidden
 errors are the trace fit of SESSION_DIR is calibrated by umbmark, straight and trace on simulated
-squares and drives 10 unseen double squares (manipcal.mobile.double_square).
+squares and drives 10 unseen double squares (manipcal.mobile.double_square); their side is
+--square-side M, else the session's square side L (its metadata), else an error.
 
 Wheel order: wheel_diameters_m in the JSON is in the spec's wheel order (the encoder-column
 order of the session, [right, left] for the OptiOdom differential drive), named by
@@ -37,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cli import positive_number
 from ..errors import CalibrationError
 from ..io import write_text_atomic
 
@@ -70,6 +72,36 @@ def _print_stats(session: str, when: str, st: dict, indent: int = 2):
           f"{'yes' if st['normal_z_scores'] else 'no'}")
 
 
+def double_square_side(session, side_m: float | None) -> tuple[float, str]:
+    """The side of the simulated double square and where it comes from.
+
+    Parameters
+    ----------
+    session : Session
+        The calibration session (its metadata ``L``, the side of its squares, when it has one).
+    side_m : float or None [m]
+        ``--square-side``.
+
+    Returns
+    -------
+    side_m : float [m]
+    source : str
+        ``"--square-side"`` or ``"metadata L of ID"``.
+
+    Raises
+    ------
+    CalibrationError
+        Neither is given: the simulated squares would have an arbitrary size (the differential-drive
+        paper's UMBmark squares are 4 m, the OptiOdom sessions' 0.75 m and 1.7 m).
+    """
+    if side_m is not None:
+        return float(side_m), "--square-side"
+    if session.side_m is not None:
+        return float(session.side_m), f"metadata L of {session.id}"
+    raise CalibrationError(f"--double-square: {session.path}: the metadata gives no square side L (a "
+                           "circular session?); give the side of the simulated squares with --square-side M")
+
+
 def add_arguments(ap: argparse.ArgumentParser) -> None:
     """The options of ``manipcal base`` on ``ap``."""
     from . import session as SS
@@ -93,6 +125,10 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                          "the extra effects by CV on the calibration session")
     ap.add_argument("--double-square", action="store_true",
                     help="differential: validate every method on the simulated unseen double square")
+    ap.add_argument("--square-side", type=positive_number, default=None, metavar="M",
+                    help="--double-square: side of its simulated squares [m] (default: the session's square "
+                         "side L from its metadata; required when the metadata has none, e.g. a circular "
+                         "session; there is no fixed default: UMBmark's own squares are 4 m)")
     ap.add_argument("--plots", type=Path, default=None, metavar="DIR",
                     help="folder for base_paths.png and base_end_points.png (paths and UMBmark clusters), "
                          "an evidence plot + CSV per wheel finding (manipcal.mobile.evidence_base) and "
@@ -124,6 +160,11 @@ def calibrate(args) -> tuple[dict, object, object, object]:
     from .optiodom import read_session
 
     session = read_session(args.session)
+    if args.double_square:      # before the fits: a missing side fails fast
+        side_m, side_from = double_square_side(session, args.square_side)
+    elif args.square_side is not None:
+        raise CalibrationError("--square-side is the side of the --double-square simulation; add --double-square "
+                               "or drop --square-side")
     spec = B.load_spec(args.spec) if args.spec else None
     res = SS.calibrate_session(session, args.method, spec, diagnose_effects=not args.no_diagnosis,
                                tune=not args.no_tuning)
@@ -134,9 +175,10 @@ def calibrate(args) -> tuple[dict, object, object, object]:
     if args.double_square:
         from . import double_square as DS
         truth = T.calibrate_trace(T.runs_from_session(session, nominal), nominal).calibrated
-        res["double_square"] = DS.double_square_validation(
-            nominal, truth, side_m=session.side_m or 0.75).as_dict()
+        res["double_square"] = DS.double_square_validation(nominal, truth, side_m=side_m).as_dict()
         res["double_square"]["truth"] = f"trace fit of {session.id}"
+        res["double_square"]["side_m"] = side_m
+        res["double_square"]["side_from"] = side_from
     ros = SS.ros_multipliers(cal, nominal)
     if ros:
         res["ros_diff_drive_controller"] = ros
@@ -206,7 +248,7 @@ def run(args) -> int:
     if "double_square" in res:
         ds = res["double_square"]
         print(f"  simulated unseen double square (Fig. 8 of {_DIFF_PAPER}; truth = {ds['truth']}, "
-              f"{ds['n_trials']} trials):")
+              f"{ds['n_trials']} trials, side {ds['side_m']:g} m from {ds['side_from']}):")
         for m, v in list(ds["methods"].items()) + [("true spec", ds["true_parameters"])]:
             print(f"    {m:10s} improvement {v['improvement_pct']:6.1f} %")
             _print_stats("", "before", v["stats_before"], 4)

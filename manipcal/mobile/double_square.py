@@ -147,7 +147,9 @@ def double_square_validation(nominal: BaseSpec, truth: BaseSpec, *, side_m: floa
     truth : BaseSpec
         The TRUE robot of the simulator (e.g. :func:`manipcal.mobile.simulate_base.true_spec`).
     side_m : float [m]
-        Side of the calibration squares and of each half of the double square.
+        Side of the calibration squares and of each half of the double square (default 0.75 m,
+        the side of the June OptiOdom squares, the reference figures of docs/base_results.md;
+        ``manipcal base --double-square`` passes the calibration session's own side).
     n_calibration : int
         Calibration squares per direction.
     n_trials : int
