@@ -319,6 +319,35 @@ def test_json_adapter_puts_left_and_right_in_spec_order(sim_session):
         V.calibrated_spec_from_json(dict(doc, parameters={"warp": {"value": 1.0}}), nominal)
 
 
+@pytest.mark.parametrize("change, expected", [
+    ({"wheel_diameters_m": None}, "'wheel_diameters_m': expected a list of 2 numbers"),
+    ({"wheel_diameters_m": ["a", "b"]}, "'wheel_diameters_m': expected a list of 2 numbers"),
+    ({"wheelbase_m": None}, "'wheelbase_m': expected a number"),        # _jsonable writes NaN as null
+    ({"wheelbase_m": "wide"}, "'wheelbase_m': expected a number"),
+    ({"parameters": {"wheel1_yaw": 0.01}}, "'wheel1_yaw': expected"),
+    ({"parameters": {"wheel1_yaw": {"std": 0.01}}}, "'wheel1_yaw': expected"),
+    ({"parameters": {"wheel1_yaw": {"value": None}}}, "'wheel1_yaw': expected"),
+    ({"parameters": ["wheel1_yaw"]}, "'parameters': expected"),
+])
+def test_json_adapter_bad_values_are_calibration_errors(sim_session, change, expected):
+    """A hand-edited or foreign JSON: one CalibrationError naming the key and what was expected
+    (a bare KeyError / TypeError escaped before)."""
+    from manipcal.mobile import viz_base as V
+
+    doc, _, nominal, _ = V.load_base_calibration(*sim_session)
+    with pytest.raises(CalibrationError, match=re.escape(expected)):
+        V.calibrated_spec_from_json(dict(doc, **change), nominal, "base.json")
+
+
+@pytest.mark.parametrize("key", ["wheel_diameters_m", "wheelbase_m"])
+def test_json_adapter_missing_key_is_a_calibration_error(sim_session, key):
+    from manipcal.mobile import viz_base as V
+
+    doc, _, nominal, _ = V.load_base_calibration(*sim_session)
+    with pytest.raises(CalibrationError, match=f"base.json: key '{key}' missing"):
+        V.calibrated_spec_from_json({k: v for k, v in doc.items() if k != key}, nominal, "base.json")
+
+
 def test_json_adapter_reads_named_wheel_order(sim_session):
     """Files with wheel_names (what manipcal base writes: the spec's order) are read by name, in
     either order; names that are not the base's wheels are refused."""

@@ -47,6 +47,18 @@ def _read_json(path) -> dict:
     return doc
 
 
+def _numbers(value, message: str, scalar: bool = False) -> np.ndarray:
+    """``value`` as finite float64 (an array, or a 0-d one when ``scalar``); CalibrationError(message)
+    otherwise (null, text, NaN)."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise CalibrationError(message) from None
+    if (a.ndim != 0 if scalar else a.ndim != 1) or not np.all(np.isfinite(a)):
+        raise CalibrationError(message)
+    return a
+
+
 def calibrated_spec_from_json(doc: dict, nominal: B.BaseSpec, where: str = "calibration JSON") -> B.BaseSpec:
     """The calibrated spec of a ``manipcal base --json`` file, rebuilt on the nominal spec.
 
@@ -75,7 +87,10 @@ def calibrated_spec_from_json(doc: dict, nominal: B.BaseSpec, where: str = "cali
         Wrong number of diameters, a non-positive value, an unknown parameter name.
     """
     n = nominal.n_wheels
-    D = np.asarray(doc["wheel_diameters_m"], dtype=float)
+    for key in ("wheel_diameters_m", "wheelbase_m"):
+        if key not in doc:
+            raise CalibrationError(f"{where}: key {key!r} missing: not a base calibration of manipcal base")
+    D = _numbers(doc["wheel_diameters_m"], f"{where}: 'wheel_diameters_m': expected a list of {n} numbers [m]")
     if D.shape != (n,):
         raise CalibrationError(f"{where}: wheel_diameters_m has {D.size} values, the base has {n} wheels")
     spec_names = [w.name for w in nominal.wheels]
@@ -87,19 +102,26 @@ def calibrated_spec_from_json(doc: dict, nominal: B.BaseSpec, where: str = "cali
         D = D[[written.index(w) for w in spec_names]]
     elif nominal.drive == "diff" and spec_names == ["right", "left"]:
         D = D[::-1]                                   # legacy files: [left, right]
-    L = float(doc["wheelbase_m"])
+    L = float(_numbers(doc["wheelbase_m"], f"{where}: 'wheelbase_m': expected a number [m]", scalar=True))
     if not (np.all(D > 0) and L > 0):
         raise CalibrationError(f"{where}: diameters and wheelbase must be positive, got {D.tolist()}, {L}")
     space = B.param_space(nominal)
     x = np.zeros(len(space))
     x[:n] = D - nominal.diameters
     x[space.names.index("wheelbase")] = L - nominal.wheelbase
-    for name, p in (doc.get("parameters") or {}).items():
+    params = doc.get("parameters") or {}
+    if not isinstance(params, dict):
+        raise CalibrationError(f"{where}: 'parameters': expected an object {{name: {{\"value\": number}}}}, "
+                               f"got {type(params).__name__}")
+    for name, p in params.items():
         if name.startswith("wheel_diameter") or name == "wheelbase":
             continue
         if name not in space.names:
             raise CalibrationError(f"{where}: parameters: unknown base parameter {name!r}")
-        x[space.names.index(name)] = float(p["value"])
+        what = f"{where}: parameters: {name!r}: expected {{\"value\": a finite number}}"
+        if not isinstance(p, dict) or "value" not in p:
+            raise CalibrationError(f"{what}, got {p!r}")
+        x[space.names.index(name)] = float(_numbers(p["value"], f"{what}, got {p['value']!r}", scalar=True))
     return B.apply(nominal, x)
 
 
