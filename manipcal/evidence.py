@@ -351,6 +351,10 @@ def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, 
         if ev is None:
             continue
         ok = split != "outlier"
+        if not ok.any():         # nothing to plot, and no spread (np.ptp) of nothing to take
+            if say:
+                say(f"evidence plot {stem}.png not written: every pose is a flagged outlier")
+            continue
         scale, unit = 1e3, "mrad" if ev["unit"] == "rad" else "mm"
         if np.ptp(ev["fitted"][ok]) <= 1e-9 * np.max(np.abs(ev["fitted"][ok])):
             # a constant (a joint offset): no correlation; the points' mean weighted by the lever

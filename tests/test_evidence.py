@@ -195,3 +195,20 @@ def test_learned_residual_predicts_what_the_physical_model_leaves(iiwa, tmp_path
         # signal bound both; a model that learned nothing would give a correlation near 0
         assert np.corrcoef(pt, ft)[0, 1] > 0.8, part
         assert np.sqrt(np.mean((pt - ft) ** 2)) < 0.5 * np.sqrt(np.mean(pt ** 2)), part
+
+
+def test_no_plot_and_no_crash_when_every_pose_is_an_outlier(tmp_path, monkeypatch):
+    """The spread of the fitted values over the non-outlier poses (np.ptp) was taken of an empty
+    array (ValueError) when every pose was flagged: the plot is skipped, and said so."""
+    from manipcal import evidence as E
+
+    n = 6
+    ev = {k: np.linspace(0.0, 1e-4, n) for k in ("driver", "point", "fitted", "noise_per_m")}
+    ev.update(unit="m", driver_label="tau2 [N m]", quantity_label="sag")
+    monkeypatch.setattr(E, "evidence_data", lambda *a, **k: ev)
+    monkeypatch.setattr(E, "_pyplot_and_splits", lambda *a: (None, np.full(n, "outlier")))
+    said = []
+    names = E.write_evidence_plots(tmp_path, [{"effect": "compliance", "joint": 2}], None, None, None, None,
+                                   None, None, np.arange(0), range(1, n + 1), range(1, n + 1), said.append)
+    assert names == [] and list(tmp_path.iterdir()) == []
+    assert said == ["evidence plot evidence_compliance_2.png not written: every pose is a flagged outlier"]
