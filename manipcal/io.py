@@ -4,8 +4,11 @@ from __future__ import annotations
 import contextlib
 import csv
 import os
+import shutil
 import tempfile
 from pathlib import Path
+
+__all__ = ["atomic_path", "atomic_outputs", "save_png", "write_text_atomic", "write_csv_atomic"]
 
 
 @contextlib.contextmanager
@@ -66,3 +69,89 @@ def write_csv_atomic(path, header, rows) -> None:
             writer.writerows(rows)
             fh.flush()
             os.fsync(fh.fileno())
+
+
+@contextlib.contextmanager
+def atomic_outputs(out):
+    """Yield a temporary folder inside ``out``; move what the block wrote into ``out`` as one set.
+
+    A run that writes several files (``calibration.json``, ``report.json``, ``report.md``, plots...)
+    writes them into the yielded folder; only when the block succeeds are they moved into ``out``,
+    each replacing the file (or folder) of the same name, other files in ``out`` left as they are::
+
+        with atomic_outputs(out) as tmp:
+            cal.save(tmp / "calibration.json")
+            write_text_atomic(tmp / "report.md", markdown)
+
+    A failure in the block leaves ``out`` as it was (and removes ``out`` if this created it and
+    it is empty). A failure while moving (a permission, a file system that refuses a rename) puts
+    back what was moved: the earlier set stays whole, not half old and half new. The moves are
+    renames within ``out`` (no data copied), so the window in which a reader can see some files
+    new and others old is a few renames long; every file it opens is whole, old or new.
+
+    Parameters
+    ----------
+    out : path-like
+        The output folder; created (with its parents) when missing.
+
+    Yields
+    ------
+    Path
+        The temporary folder (``out/.manipcal-*``), removed on exit.
+    """
+    out = Path(out)
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".manipcal-", dir=out))
+    try:
+        yield tmp
+        _move_set(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if created:
+            with contextlib.suppress(OSError):
+                out.rmdir()             # only when empty: nothing of anyone else is removed
+        raise
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _move_set(tmp: Path, out: Path) -> None:
+    """Move every entry of ``tmp`` into ``out``; on a failure, undo the moves made (old entries back)."""
+    names = sorted(f.name for f in tmp.iterdir())
+    backup = Path(tempfile.mkdtemp(prefix=".old-", dir=tmp))
+    steps = []          # [name, old kept in backup, new moved in]
+    try:
+        for name in names:
+            new, dest, old = tmp / name, out / name, backup / name
+            step = [name, False, False]
+            steps.append(step)
+            if os.path.lexists(dest):
+                if new.is_dir() or (dest.is_dir() and not dest.is_symlink()):
+                    os.replace(dest, old)           # a folder is not replaced in one step: moved aside
+                else:
+                    _keep_copy(dest, old)           # a file stays in place until replaced
+                step[1] = True
+            os.replace(new, dest)
+            step[2] = True
+    except BaseException:
+        for name, kept, moved in reversed(steps):
+            if moved:
+                _remove(out / name)
+            if kept:
+                os.replace(backup / name, out / name)
+        raise
+
+
+def _keep_copy(src: Path, dst: Path) -> None:
+    """A second name for ``src`` (a hard link; a copy where the file system has none)."""
+    try:
+        os.link(src, dst, follow_symlinks=False)
+    except OSError:
+        shutil.copy2(src, dst, follow_symlinks=False)
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    else:
+        path.unlink()

@@ -9,9 +9,6 @@ when every one of them is complete, so a failed run leaves no half set of files.
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -30,6 +27,7 @@ from .errors import CalibrationError
 from .fitting import rotation_residual, calibrate_model, prior_sigma, stacked
 from .uncertainty import fit_uncertainty, heldout_u95
 from .identify import Prior
+from .io import atomic_outputs
 from .tracker import TrackerData, check_enough_poses
 
 #: Below this many poses no share is held out for the report: every pose goes to the fit (at 30
@@ -515,9 +513,8 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
 
     compare_with_nominal(report["models"])  # every row says whether it predicts worse than the nominal
 
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".manipcal-", dir=out))
-    try:
+    # the whole set or none of it: a failed run leaves the earlier run's files as they were
+    with atomic_outputs(out) as tmp:
         cal.save(tmp / "calibration.json")
         try:
             report["calibrated_urdf_meshes"] = write_calibrated_urdf(cal, tmp / "calibrated.urdf",
@@ -539,12 +536,6 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
             write_arm_report_html(tmp, report=report, markdown=markdown)
         else:
             say("report.html not written: plots are disabled (it shows them)")
-        for f in sorted(tmp.iterdir()):
-            if f.is_dir() and (out / f.name).is_dir():  # meshes/ of an earlier run: into tmp, then removed
-                os.replace(out / f.name, tmp / f".old-{f.name}")
-            os.replace(f, out / f.name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _write_predictions(path, diag, robot, poses, data, test, u95=None) -> None:
