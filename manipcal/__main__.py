@@ -92,6 +92,13 @@ def cmd_calibrate(args) -> int:
     robot = load_robot(args.urdf, args.tip)
     if is_measurement_csv(args.data):   # several points, planes, sockets: the measurement layer
         return _calibrate_measurements(robot, args, say)
+    given = [opt for opt, v in (("--tool0", args.tool0), ("--socket-distance", args.socket_distance)) if v]
+    if given:
+        from .errors import CalibrationError
+        raise CalibrationError(f"{' and '.join(given)}: for a measurement CSV (x1..zK points, plane or socket "
+                               f"contacts); {args.data} is a tracker CSV (one point per pose), where "
+                               f"{'they have' if len(given) > 1 else 'it has'} no effect: drop "
+                               f"{'them' if len(given) > 1 else 'it'}")
     data = read_tracker_csv(args.data, robot.n_joints, robot.lower, robot.upper,
                             limit_tol=args.limit_tolerance, joint_types=robot.joint_types())
     res = run_calibrate(robot, data, args.out, effects=args.effects, seed=args.seed,

@@ -79,6 +79,8 @@ CASES = [
     ("calibrate EX --out EX", "ex.csv"),
     ("calibrate EX --out CAL", "calibration.json"),
     ("calibrate EX --urdf GCSV --out D/o12", "garbage.csv"),
+    ("calibrate EX --tool0 0,0,50 --out D/o14", "--tool0"),                 # were ignored on a tracker CSV
+    ("calibrate EX --socket-distance A,B,100 --out D/o15", "--socket-distance"),
     # predict
     ("predict", "calibration"),
     ("predict CAL EX", "--out"),
