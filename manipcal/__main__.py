@@ -168,6 +168,54 @@ def _check_coverage(cal, data, out: Path) -> None:
               f"beyond); {effects}")
 
 
+def _row_stations(cal, data, option: str | None = None, frame: str = "tracker"):
+    """The tracker station of each row of a predict / compensate input, checked against the
+    calibration's, and the thermal effect's temperatures.
+
+    Parameters
+    ----------
+    cal : Calibration
+    data : TrackerData
+        The rows read (``station`` is "0" on every row of a file without a station column).
+    option : str, optional
+        ``--station``: one station for every row.
+    frame : {"tracker", "base"}
+        In the base frame no station is used.
+
+    Returns
+    -------
+    None or str or ndarray of str, shape (N,)
+        What ``Calibration.predict`` / ``compensate`` take as ``station`` (None: the first).
+
+    Raises
+    ------
+    CalibrationError
+        A station the calibration does not know, naming the file, row and column (or the option);
+        no ``temp_c`` column for a calibration with a thermal effect.
+    """
+    from .errors import CalibrationError
+
+    known = list(cal.model.stations)
+    if data.temp_c is None and any(e.name == "thermal" for e in cal.model.effects):
+        raise CalibrationError(f"{data.source}: no temp_c column; this calibration has a thermal effect: "
+                               "expected the temperature [deg C] on every row")
+    if frame == "base":
+        return None
+    if option is not None:
+        if option not in known:
+            raise CalibrationError(f"--station {option!r}: not a station of this calibration (it knows {known})")
+        return option
+    if np.all(data.station == "0") and "0" not in known:   # no station column: the first station
+        return None
+    bad = np.flatnonzero(~np.isin(data.station, known))
+    if len(bad):
+        k = bad[0]
+        raise CalibrationError(f"{data.source}: row {data.rows[k]}, column 'station': {str(data.station[k])!r} is "
+                               f"not a station of this calibration (it knows {known})"
+                               + (f"; {len(bad)} rows in all" if len(bad) > 1 else ""))
+    return data.station
+
+
 def cmd_predict(args) -> int:
     from .calibration import load_calibration
     from .io import atomic_path
@@ -177,9 +225,7 @@ def cmd_predict(args) -> int:
     robot = cal.model.robot
     data = read_joint_csv(args.poses, robot.n_joints, robot.lower, robot.upper,
                           limit_tol=args.limit_tolerance, joint_types=robot.joint_types())
-    # no station column (read as "0") on a calibration without a station "0": its first station
-    no_column = np.all(data.station == "0") and "0" not in cal.model.stations
-    station = None if no_column or args.frame == "base" else data.station
+    station = _row_stations(cal, data, frame=args.frame)
     markers = bool(cal.info.get("measure", {}).get("markers"))   # several points per pose
     u = None
     if markers:
@@ -273,12 +319,8 @@ def cmd_compensate(args) -> int:
     cli.refuse_input(out, {"TARGETS": args.targets, "CALIBRATION": args.calibration})
     data = read_targets_csv(args.targets, n, robot.lower, robot.upper, limit_tol=args.limit_tolerance,
                             joint_types=robot.joint_types())
-    if args.station is not None:
-        station = args.station
-    else:   # no station column (read as "0") on a calibration without a station "0": its first
-        no_column = np.all(data.station == "0") and "0" not in cal.model.stations
-        station = None if no_column else data.station
-    comp = cal.compensate(data.p, data.q, rotation=data.rot, station=None if args.frame == "base" else station,
+    station = _row_stations(cal, data, args.station, args.frame)
+    comp = cal.compensate(data.p, data.q, rotation=data.rot, station=station,
                           frame=args.frame, temp_c=data.temp_c, direction=data.direction, fixed=fixed,
                           tolerance_m=args.tolerance_mm * 1e-3)
     header, cols = [], []

@@ -34,11 +34,16 @@ def files(tmp_path_factory):
     (d / "garbage.toml").write_text("drive = [unclosed\n")
     (d / "garbage.json").write_text("{not json")
     (d / "empty").mkdir()
+    rows = (d / "ex.csv").read_text().splitlines()
+    col = rows[0].split(",").index("station")
+    cells = rows[3].split(",")
+    cells[col] = "B"                                  # data row 3 on a station the calibration lacks
+    (d / "station_b.csv").write_text("\n".join(rows[:3] + [",".join(cells)] + rows[4:]) + "\n")
     return {"EX": str(d / "ex.csv"), "CAL": str(d / "cal" / "calibration.json"), "OUT": str(d / "cal"),
             "S": str(session), "META": str(session / f"{session.name}_metadata.csv"),
             "GCSV": str(d / "garbage.csv"), "GTOML": str(d / "garbage.toml"),
             "GJSON": str(d / "garbage.json"), "EMPTY": str(d / "empty"), "D": str(d),
-            "MISSING": str(d / "no_such_file.csv"), "NOSIDE": str(_without_side(session, d / "noside"))}
+            "MISSING": str(d / "no_such_file.csv"), "STB": str(d / "station_b.csv"), "NOSIDE": str(_without_side(session, d / "noside"))}
 
 
 def _without_side(session: Path, folder: Path) -> Path:
@@ -93,6 +98,7 @@ CASES = [
     ("predict CAL EX --out EMPTY", "empty"),
     ("predict CAL EX --limit-tolerance 1furlong --out D/p.csv", "--limit-tolerance"),
     ("predict CAL EX --uncertainty --out EX", "--out"),
+    ("predict CAL STB --out D/p.csv", "station_b.csv: row 3, column 'station': 'B'"),   # named no file nor row
     # compensate
     ("compensate", "calibration"),
     ("compensate CAL EX", "--out"),
@@ -108,6 +114,8 @@ CASES = [
     ("compensate CAL EX --tolerance-mm -1 --out D/c.csv", "--tolerance-mm"),
     ("compensate CAL EX --mode foo --out D/c.csv", "--mode"),
     ("compensate CAL EX --frame moon --out D/c.csv", "--frame"),
+    ("compensate CAL STB --out D/c.csv", "station_b.csv: row 3, column 'station': 'B'"),
+    ("compensate CAL EX --station nosuch --out D/c.csv", "--station 'nosuch'"),
     # plan
     ("plan", "--poses"),
     ("plan --poses 0", "--poses"),
@@ -330,3 +338,21 @@ def test_double_square_side_comes_from_the_metadata_or_the_option(side, expected
     ds = json.loads(out.read_text())["double_square"]
     assert ds["side_m"] == expected_m and ds["side_from"].startswith(source)
     assert f"side {expected_m:g} m from {source}" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("cmd", ["predict", "compensate"])
+def test_thermal_calibration_without_temperatures_names_the_file(cmd, tmp_path, capsys):
+    """A calibration with a thermal effect on poses without temp_c: the file is named (the message
+    named no file), and nothing is written."""
+    sim, cal_dir = tmp_path / "th.csv", tmp_path / "cal"
+    assert main(["simulate", "--poses", "60", "--effect", "thermal@3=1e-4", "--temp", "15,35", "--out", str(sim)]) == 0
+    assert main(["calibrate", str(sim), "--effects", "geometry,thermal@3", "--no-plots", "--out", str(cal_dir)]) == 0
+    rows = [line.split(",") for line in sim.read_text().splitlines()]
+    keep = [k for k, c in enumerate(rows[0]) if c != "temp_c"]
+    notemp = tmp_path / "notemp.csv"
+    notemp.write_text("\n".join(",".join(r[k] for k in keep) for r in rows) + "\n")
+    capsys.readouterr()
+    assert main([cmd, str(cal_dir / "calibration.json"), str(notemp), "--out", str(tmp_path / "o.csv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "notemp.csv: no temp_c column" in err[0] and "thermal" in err[0], err
+    assert not (tmp_path / "o.csv").exists()
