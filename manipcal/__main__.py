@@ -81,6 +81,20 @@ def print_summary(report: dict, out: Path) -> None:
              if (n := sum(p.startswith("evidence_") for p in report.get("plots", []))) else ""))
 
 
+def _check_out_folder(out) -> None:
+    """``--out`` can be made and written to, else a CalibrationError naming it."""
+    from .errors import CalibrationError
+    from .io import check_output_folder
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise CalibrationError(f"--out {out}: expected an output folder, this is a file")
+    try:
+        check_output_folder(out)
+    except OSError as exc:
+        raise CalibrationError(f"--out {out}: {exc.filename}: {exc.strerror}") from None
+
+
 def cmd_calibrate(args) -> int:
     from .measure.csvdata import is_measurement_csv
     from .pipeline import run_calibrate
@@ -90,6 +104,7 @@ def cmd_calibrate(args) -> int:
     t0 = time.perf_counter()
     say = _progress(t0)
     robot = load_robot(args.urdf, args.tip)
+    _check_out_folder(args.out)            # now, not after the fits
     if is_measurement_csv(args.data):   # several points, planes, sockets: the measurement layer
         return _calibrate_measurements(robot, args, say)
     given = [opt for opt, v in (("--tool0", args.tool0), ("--socket-distance", args.socket_distance)) if v]

@@ -3,12 +3,38 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import errno
 import os
 import shutil
 import tempfile
 from pathlib import Path
 
-__all__ = ["atomic_path", "atomic_outputs", "save_png", "write_text_atomic", "write_csv_atomic"]
+__all__ = ["atomic_path", "atomic_outputs", "check_output_folder", "save_png", "write_text_atomic",
+           "write_csv_atomic"]
+
+
+def check_output_folder(folder) -> None:
+    """Fail now, not after a long fit, when ``folder`` cannot be made or written to.
+
+    Parameters
+    ----------
+    folder : path-like
+        An output folder, existing or to be created (with its parents).
+
+    Raises
+    ------
+    NotADirectoryError
+        ``folder`` or one of its parents is a file (``filename`` names it).
+    PermissionError
+        The nearest existing one is not writable.
+    """
+    for p in (Path(folder), *Path(folder).parents):
+        if os.path.lexists(p):
+            if not p.is_dir():
+                raise NotADirectoryError(errno.ENOTDIR, "is a file, not a folder: the output cannot go in it", str(p))
+            if not os.access(p, os.W_OK | os.X_OK):
+                raise PermissionError(errno.EACCES, "folder not writable", str(p))
+            return
 
 
 @contextlib.contextmanager
@@ -21,6 +47,7 @@ def atomic_path(path):
             fig.savefig(tmp, format="png")
     """
     path = Path(path)
+    check_output_folder(path.parent)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
@@ -101,6 +128,7 @@ def atomic_outputs(out):
     """
     out = Path(out)
     created = not out.exists()
+    check_output_folder(out)
     out.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".manipcal-", dir=out))
     try:

@@ -84,6 +84,10 @@ CASES = [
     ("calibrate EX --out EX", "ex.csv"),
     ("calibrate EX --out CAL", "calibration.json"),
     ("calibrate EX --urdf GCSV --out D/o12", "garbage.csv"),
+    ("calibrate EX --out EX/sub", "ex.csv: is a file, not a folder"),     # was found after the fits
+    ("predict CAL EX --out EX/p.csv", "ex.csv: is a file, not a folder"),  # was "File exists"
+    ("base S --json EX/b.json --no-diagnosis", "ex.csv: is a file"),      # was found after the fits
+    ("base S --plots EX/plots --no-diagnosis", "ex.csv: is a file"),
     ("calibrate EX --tool0 0,0,50 --out D/o14", "--tool0"),                 # were ignored on a tracker CSV
     ("calibrate EX --socket-distance A,B,100 --out D/o15", "--socket-distance"),
     # predict
