@@ -514,7 +514,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--effects", default=None,
                    help="comma-separated effects to fit, e.g. geometry,compliance@2 (default: run the diagnosis)")
     c.add_argument("--out", default="out", help="output folder (default out)")
-    c.add_argument("--seed", type=int, default=0,
+    c.add_argument("--seed", type=cli.seed, default=0,
                    help="seed of the held-out split and the cross-validation folds (default 0)")
     c.add_argument("--test-fraction", type=cli.fraction, default=None,
                    help="share of poses held out for the report, in [0, 1) (default 0.25; none below 100 poses)")
@@ -580,7 +580,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--tip", default=None, help=_TIP_HELP)
     i.add_argument("--error-model", "--model", dest="error_model", choices=("full", "rotxyz"), default="full",
                    help=_ERROR_MODEL_HELP)
-    i.add_argument("--seed", type=int, default=0, help="seed of the random configurations (default 0)")
+    i.add_argument("--seed", type=cli.seed, default=0, help="seed of the random configurations (default 0)")
     i.add_argument("--json", action="store_true", help="print the result as JSON")
     i.set_defaults(func=cmd_identifiability)
 
@@ -590,7 +590,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--urdf", default="iiwa7", help=_URDF_HELP + "; the nominal model the truth is drawn around")
     s.add_argument("--tip", default=None, help=_TIP_HELP)
     s.add_argument("--poses", type=cli.positive_int, default=800, metavar="N", help="number of poses (default 800)")
-    s.add_argument("--seed", type=int, default=0, help="seed of the true robot, the poses and the noise (default 0)")
+    s.add_argument("--seed", type=cli.seed, default=0, help="seed of the true robot, the poses and the noise (default 0)")
     s.add_argument("--effect", action="append", type=cli.effect_assignment(PER_JOINT_EFFECTS),
                    metavar="NAME@JOINT=VALUE",
                    help="hidden effect NAME@JOINT=VALUE, repeatable, e.g. compliance@2=2e-5 (rad/(N m)), "
@@ -620,7 +620,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="CSV of poses already measured (q1..qN): the plan adds to them")
     pl.add_argument("--candidates", type=cli.positive_int, default=6000,
                     help="feasible random candidates to choose from (default 6000)")
-    pl.add_argument("--seed", type=int, default=0, help="seed of the random candidates (default 0)")
+    pl.add_argument("--seed", type=cli.seed, default=0, help="seed of the random candidates (default 0)")
     pl.add_argument("--margin-deg", type=cli.non_negative_number, default=5.0,
                     help="margin from revolute joints' limits [deg] (default 5)")
     pl.add_argument("--criterion", choices=("L", "I", "D"), default="L",

@@ -124,6 +124,17 @@ def positive_int(text: str) -> int:
     return v
 
 
+def seed(text: str) -> int:
+    """A random seed: an integer >= 0 (what ``numpy.random.default_rng`` takes)."""
+    try:
+        v = int(text)
+    except ValueError:
+        v = -1
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return v
+
+
 def positive_ints(text: str) -> tuple[int, ...]:
     """Comma-separated integers >= 1, e.g. ``12,16,20``."""
     try:

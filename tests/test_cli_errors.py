@@ -71,6 +71,10 @@ CASES = [
     ("calibrate GCSV --out D/o3", "garbage.csv"),
     ("calibrate EMPTY --out D/o4", "empty"),
     ("calibrate EX --seed x", "--seed"),
+    ("calibrate EX --seed -1 --out D/o16", "--seed"),      # was a numpy ValueError traceback (every --seed)
+    ("simulate --seed -1 --out D/s.csv", "--seed"),
+    ("plan --poses 5 --seed -1 --out D/pl.csv", "--seed"),
+    ("identifiability --seed -1", "--seed"),
     ("calibrate EX --urdf nosuch --out D/o5", "nosuch"),
     ("calibrate EX --tip nosuch_frame --out D/o6", "nosuch_frame"),
     ("calibrate EX --effects magic --out D/o7", "magic"),
