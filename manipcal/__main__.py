@@ -269,10 +269,12 @@ def cmd_predict(args) -> int:
     return 0
 
 
-def _fixed_joints(items, n_joints: int | None = None) -> dict[int, float]:
-    """``--fix J=V`` options -> {joint (1-based): value [rad]}."""
+def _fixed_joints(items, robot) -> dict[int, float]:
+    """``--fix J=V`` options -> {joint (1-based): value [rad, or m for a prismatic joint]}, each
+    value within the joint's URDF limits."""
     from .errors import CalibrationError
 
+    n_joints, types = robot.n_joints, robot.joint_types()
     out = {}
     flat = [i for item in items or [] for i in ([item] if isinstance(item, str) else item)]
     for item in flat:
@@ -280,9 +282,13 @@ def _fixed_joints(items, n_joints: int | None = None) -> dict[int, float]:
             a = cli.joint_value(item)        # a finite VALUE: nan / inf would reach the solvers
         except argparse.ArgumentTypeError:
             a = None
-        if a is None or (n_joints is not None and not 1 <= a.joint <= n_joints):
-            raise CalibrationError(f"--fix {item!r}: expected JOINT=VALUE with JOINT in 1.."
-                                   f"{n_joints or 'n'} and VALUE a finite number in rad, e.g. 3=0")
+        if a is None or not 1 <= a.joint <= n_joints:
+            raise CalibrationError(f"--fix {item!r}: expected JOINT=VALUE with JOINT in 1..{n_joints} and VALUE "
+                                   "a finite number in rad (m for a prismatic joint), e.g. 3=0")
+        lo, hi = robot.lower[a.joint - 1], robot.upper[a.joint - 1]
+        if not lo <= a.value <= hi:          # simulate wrote poses that calibrate then refused
+            unit = "m" if types[a.joint - 1] == "prismatic" else "rad"
+            raise CalibrationError(f"--fix {item!r}: outside joint {a.joint}'s limits {lo:.4g}..{hi:.4g} {unit}")
         out[a.joint] = a.value
     return out
 
@@ -328,7 +334,7 @@ def cmd_compensate(args) -> int:
     cal = load_calibration(args.calibration)
     robot = cal.model.robot
     n = robot.n_joints
-    fixed = _fixed_joints(args.fix, n)
+    fixed = _fixed_joints(args.fix, robot)
     tcp = None if args.tcp is None else np.array(args.tcp) * 1e-3       # mm -> m
     out = Path(args.out)
     cli.refuse_input(out, {"TARGETS": args.targets, "CALIBRATION": args.calibration})
@@ -414,7 +420,7 @@ def cmd_simulate(args) -> int:
     for e in args.effect or []:
         cli.check_joint("--effect", e, robot.n_joints, str(args.urdf))
         kw.setdefault(e.name, {})[e.joint] = e.value
-    q_fixed = _fixed_joints(args.fix, robot.n_joints)
+    q_fixed = _fixed_joints(args.fix, robot)
     if args.harmonics:
         kw["harmonics"] = args.harmonics
     spec = SimSpec(n_poses=args.poses, seed=args.seed, q_fixed=q_fixed, stations=args.stations,
@@ -435,7 +441,7 @@ def cmd_plan(args) -> int:
     from .tracker import read_joint_csv
 
     robot = load_robot(args.urdf, args.tip)
-    fixed = _fixed_joints(args.fix, robot.n_joints)
+    fixed = _fixed_joints(args.fix, robot)
     q_from = None
     if args.from_csv:
         q_from = read_joint_csv(args.from_csv, robot.n_joints, robot.lower, robot.upper,

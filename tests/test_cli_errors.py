@@ -159,6 +159,9 @@ CASES = [
     ("simulate --fix 3=abc --out D/s.csv", "--fix"),
     ("simulate --fix 3=nan --out D/s.csv", "--fix '3=nan'"),   # a NaN pose was a LinAlgError traceback
     ("simulate --fix 3=inf --out D/s.csv", "--fix '3=inf'"),
+    ("simulate --fix 3=10 --out D/s.csv", "outside joint 3's limits"),     # wrote poses calibrate refused
+    ("simulate --urdf tiago --fix 1=0.5 --out D/s.csv", "limits 0..0.35 m"),
+    ("compensate CAL EX --fix 3=10 --out D/c.csv", "outside joint 3's limits"),
     ("simulate --poses 0 --out D/s.csv", "--poses"),
     ("simulate --poses -5 --out D/s.csv", "--poses"),
     ("simulate --poses many --out D/s.csv", "--poses"),
