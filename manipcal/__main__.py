@@ -435,7 +435,28 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def _check_srdf(path) -> None:
+    """``--srdf``: an existing ``.srdf`` XML file with a ``<robot>`` root (Pinocchio raised a bare
+    ValueError or RuntimeError on anything else)."""
+    import xml.etree.ElementTree as ET
+
+    from .errors import CalibrationError
+
+    path = Path(path)
+    if not path.is_file() or path.suffix.lower() != ".srdf":
+        raise CalibrationError(f"--srdf {path}: expected an existing .srdf file (the robot's disabled collision "
+                               f"pairs), {'found none' if not path.exists() else 'got another kind of file'}")
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise CalibrationError(f"--srdf {path}: not readable as XML ({exc})") from None
+    if root.tag != "robot":
+        raise CalibrationError(f"--srdf {path}: expected a <robot> root element, got <{root.tag}>")
+
+
 def cmd_plan(args) -> int:
+    from .errors import CalibrationError
+    from .io import check_output_folder
     from .plan import make_plan, write_plan
     from .robot import load_robot
     from .tracker import read_joint_csv
@@ -448,6 +469,12 @@ def cmd_plan(args) -> int:
                                 joint_types=robot.joint_types()).q
     out = Path(args.out)
     cli.refuse_input(out, {"--from": args.from_csv, "--srdf": args.srdf})
+    if args.srdf is not None:
+        _check_srdf(args.srdf)
+    try:                                   # now, not after the planning
+        check_output_folder(out.parent)
+    except OSError as exc:
+        raise CalibrationError(f"--out {out}: {exc.filename}: {exc.strerror}") from None
     plan = make_plan(robot, args.poses, effects=args.effects, fixed=fixed, q_from=q_from,
                      candidates=args.candidates, seed=args.seed, margin_deg=args.margin_deg,
                      criterion=args.criterion, noise_m=args.noise_mm * 1e-3, floor_z=args.floor_z,

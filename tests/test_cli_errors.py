@@ -33,6 +33,7 @@ def files(tmp_path_factory):
     (d / "garbage.csv").write_text("this,is\nnot,a tracker file\n")
     (d / "garbage.toml").write_text("drive = [unclosed\n")
     (d / "garbage.json").write_text("{not json")
+    (d / "garbage.srdf").write_text("<robot><disable_collisions link1='a'")
     (d / "empty").mkdir()
     rows = (d / "ex.csv").read_text().splitlines()
     col = rows[0].split(",").index("station")
@@ -136,6 +137,10 @@ CASES = [
     ("plan --poses 5 --candidates 0", "--candidates"),
     ("plan --poses 5 --margin-deg -5", "--margin-deg"),
     ("plan --poses 5 --urdf nosuch --out D/pl.csv", "nosuch"),
+    ("plan --poses 5 --srdf D/no.srdf --out D/pl.csv", "--srdf"),         # were pinocchio tracebacks
+    ("plan --poses 5 --srdf EX --out D/pl.csv", "--srdf"),
+    ("plan --poses 5 --srdf D/garbage.srdf --out D/pl.csv", "not readable as XML"),
+    ("plan --poses 5 --out EX/pl.csv", "ex.csv: is a file"),               # was found after the planning
     # identifiability
     ("identifiability --urdf nosuch", "nosuch"),
     ("identifiability --error-model xyz", "--error-model"),
