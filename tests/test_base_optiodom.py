@@ -89,3 +89,11 @@ def test_slices_reproduce_from_the_full_data(tmp_path):
     src = full.runs[5]                                      # run-03 of the slice is source run 6
     np.testing.assert_allclose(rows[:, 1:4], src.pose, atol=5e-6 + 1e-12)
     np.testing.assert_array_equal(rows[:, 4:], src.ticks)
+
+
+@pytest.mark.parametrize("old, new, key", [("Di,0.084,0.084", "Di,84,84", "Di"), ("Li,0.2", "Li,200", "Li"),
+                                           ("L,0.75", "L,750", "L")])
+def test_metadata_in_millimetres_is_refused(tmp_path, old, new, key):
+    """Lengths in mm were read as metres: an 84 m wheel, and a 'calibration' that scaled it by 1e-3."""
+    with pytest.raises(CalibrationError, match=rf"key '{key}': .* looks like millimetres; the format wants metres"):
+        read_session(_write_session(tmp_path, meta=META_DIFF.replace(old, new)))

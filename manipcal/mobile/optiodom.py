@@ -32,6 +32,12 @@ __all__ = ["Run", "Session", "read_session", "read_run", "ticks_per_rad"]
 _KNOWN_TYPES = {"diff": 2, "tricyc": 2, "omni3": 3, "omni4": 4}
 _RUN_RE = re.compile(r"_run-(\d+)\.csv$")
 
+#: Largest plausible lengths in the metadata [m], by key: a wheel diameter (the largest AGV
+#: wheels are well under 1 m), a wheelbase (a few metres at most) and a square side (UMBmark's
+#: squares are 4 m). Each is far below the same length written in millimetres (84 mm wheels ->
+#: 84, a 0.2 m wheelbase -> 200), so a value above it is taken as a unit slip, not as a robot.
+MAX_METRES = {"Di": 5.0, "Li": 10.0, "L": 50.0}
+
 
 @dataclass(frozen=True)
 class Run:
@@ -235,6 +241,12 @@ def read_session(path: str | Path) -> Session:
             f"{meta_path}: key 'Di': expected {n_wheels} diameters for type {kind!r}, "
             f"got {len(diam)}")
     side = _meta_floats(meta_path, meta, "L", required=False, n=1)
+    for key, values in (("Di", diam), ("Li", li), ("L", side or ())):
+        big = [v for v in values if v > MAX_METRES[key]]
+        if big:
+            raise CalibrationError(f"{meta_path}: key {key!r}: {big[0]:g} is more than {MAX_METRES[key]:g} m, "
+                                   "larger than any such length of a wheeled base: looks like millimetres; "
+                                   "the format wants metres")
     n_runs = meta.get("N", ())
     files = sorted(path.glob(f"{sid}_run-*.csv"),
                    key=lambda p: int(_RUN_RE.search(p.name).group(1)) if _RUN_RE.search(p.name) else 0)
