@@ -333,25 +333,64 @@ def load_calibration(path) -> Calibration:
         d = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as exc:
         raise CalibrationError(f"{path}: cannot read the calibration ({exc})") from exc
-    if d.get("format") != "manipcal-calibration":
+    if not isinstance(d, dict) or d.get("format") != "manipcal-calibration":
         raise CalibrationError(f"{path}: not a manipcal calibration file")
     if d.get("version") not in READABLE_VERSIONS:
         raise CalibrationError(f"{path}: calibration format version {d.get('version')}, "
                                f"this manipcal reads versions {', '.join(map(str, READABLE_VERSIONS))}")
-    rd = d["robot"]
+
+    def bad(where: str, expected: str):
+        return CalibrationError(f"{path}: {where}: expected {expected} (a hand-edited or damaged file?)")
+
+    def number(value, where: str, finite: bool = True) -> float:
+        """A JSON number (NaN and inf pass when not ``finite``: a std or a CV score may be)."""
+        try:
+            v = float(value)
+        except (TypeError, ValueError):
+            raise bad(where, f"a {'finite ' if finite else ''}number, got {value!r}") from None
+        if finite and not np.isfinite(v):
+            raise bad(where, f"a finite number, got {value!r}")
+        return v
+
+    def listed(key: str, parent: dict, where: str | None = None) -> list:
+        value = parent.get(key)
+        if not isinstance(value, list):
+            raise bad(where or key, f"a list, got {type(value).__name__}")
+        return value
+
+    rd = d.get("robot")
+    if not isinstance(rd, dict) or not isinstance(rd.get("urdf"), str):
+        raise bad("robot", "{'urdf': NAME or PATH, 'tip': FRAME, ...}")
     try:
-        robot = load_robot(rd["urdf"], rd["tip"])
-    except CalibrationError:
-        robot = load_robot(rd["urdf_path"], rd["tip"])
-    model = ArmModel(robot, tuple(d["stations"]), tuple(effect_from_json(e) for e in d["effects"]),
-                     bool(d.get("orientation", False)))
+        robot = load_robot(rd["urdf"], rd.get("tip"))
+    except CalibrationError as first:
+        try:
+            robot = load_robot(rd.get("urdf_path") or rd["urdf"], rd.get("tip"))
+        except CalibrationError as exc:
+            raise CalibrationError(f"{path}: robot: {exc if rd.get('urdf_path') else first}") from None
+    if "joints" in rd and list(rd["joints"]) != list(robot.joint_names):
+        raise CalibrationError(f"{path}: calibrated on the joints {list(rd['joints'])}, the URDF {rd['urdf']!r} "
+                               f"now has {list(robot.joint_names)}: its parameters do not apply")
+    stations = listed("stations", d)
+    effects = []
+    for k, e in enumerate(listed("effects", d)):
+        try:
+            effects.append(effect_from_json(e))
+        except CalibrationError as exc:
+            raise CalibrationError(f"{path}: effects[{k}]: {exc}") from None
+        except (KeyError, TypeError, ValueError, AttributeError):
+            raise bad(f"effects[{k}]", f"an effect as manipcal writes it, got {e!r}") from None
+    model = ArmModel(robot, tuple(str(s) for s in stations), tuple(effects), bool(d.get("orientation", False)))
     names = model.space().names
-    stored = [p["name"] for p in d["parameters"]]
+    params = listed("parameters", d)
+    if not all(isinstance(p, dict) and "name" in p for p in params):
+        raise bad("parameters", "a list of {'name', 'value', 'std'}")
+    stored = [p["name"] for p in params]
     if stored != names:
         raise CalibrationError(f"{path}: parameters do not match the effects; file has {len(stored)}, "
                                f"the model {len(names)}")
-    x = np.array([p["value"] for p in d["parameters"]])
-    std = np.array([p.get("std", 0.0) for p in d["parameters"]])
+    x = np.array([number(p.get("value"), f"parameter {p['name']!r}, 'value'") for p in params])
+    std = np.array([number(p.get("std", 0.0), f"parameter {p['name']!r}, 'std'", False) for p in params])
     learned = None
     if "learned" in d:
         from .learned import learned_from_json
@@ -359,13 +398,21 @@ def load_calibration(path) -> Calibration:
     unc = None
     if "uncertainty" in d:
         u = d["uncertainty"]
-        unknown = [nm for nm in u["free"] if nm not in names]
+        if not isinstance(u, dict):
+            raise bad("uncertainty", "an object")
+        free = listed("free", u, "uncertainty, 'free'")
+        unknown = [nm for nm in free if nm not in names]
         if unknown:
             raise CalibrationError(f"{path}: uncertainty names unknown parameters {unknown[:3]}")
-        factor = (np.array(u["factor"], dtype=float).reshape(len(u["free"]), -1) if u["free"]
-                  else np.zeros((0, 0)))
-        unc = {"sigma_m": float(u["sigma_m"]), "free": np.array([names.index(nm) for nm in u["free"]], dtype=int),
-               "factor": factor, **{k: u[k] for k in ("sigma_fit_m", "sigma_cv_m") if k in u}}
+        try:
+            factor = (np.array(u["factor"], dtype=float).reshape(len(free), -1) if free else np.zeros((0, 0)))
+        except (KeyError, TypeError, ValueError):
+            raise bad("uncertainty, 'factor'", f"{len(free)} rows of numbers") from None
+        if not np.all(np.isfinite(factor)):
+            raise bad("uncertainty, 'factor'", "finite numbers")
+        unc = {"sigma_m": number(u.get("sigma_m"), "uncertainty, 'sigma_m'", False),
+               "free": np.array([names.index(nm) for nm in free], dtype=int), "factor": factor,
+               **{k: number(u[k], f"uncertainty, {k!r}", False) for k in ("sigma_fit_m", "sigma_cv_m") if k in u}}
     return Calibration(model, x, std, d.get("info", {}), learned, d.get("coverage"), unc)
 
 

@@ -372,3 +372,33 @@ def test_thermal_calibration_without_temperatures_names_the_file(cmd, tmp_path, 
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "notemp.csv: no temp_c column" in err[0] and "thermal" in err[0], err
     assert not (tmp_path / "o.csv").exists()
+
+
+def _edit_calibration(src: str, dst: Path, edit) -> Path:
+    import json
+
+    d = json.loads(Path(src).read_text())
+    edit(d)
+    dst.write_text(json.dumps(d))
+    return dst
+
+
+@pytest.mark.parametrize("name, edit, expected", [
+    ("null_value", lambda d: d["parameters"][3].update(value=None), "parameter 'reg_0_rx', 'value': expected a finite number"),
+    ("text_value", lambda d: d["parameters"][3].update(value="x"), "'value': expected a finite number, got 'x'"),
+    ("no_robot", lambda d: d.pop("robot"), "robot: expected"),
+    ("null_sigma", lambda d: d["uncertainty"].update(sigma_m=None), "uncertainty, 'sigma_m': expected a number"),
+    ("effects_dict", lambda d: d.update(effects={}), "effects: expected a list"),
+    ("bad_effect", lambda d: d["effects"][0].update(effect="magic"), "effects[0]: unknown effect 'magic'"),
+    ("a_list", lambda d: (d.clear(),), "not a manipcal calibration file"),
+    ("joints", lambda d: d["robot"].update(joints=d["robot"]["joints"][:-1]), "its parameters do not apply"),
+    ("no_urdf", lambda d: d["robot"].update(urdf="nosuch", urdf_path="/nonexistent.urdf"), "robot: /nonexistent.urdf"),
+])
+def test_damaged_calibration_file_is_one_line_naming_it(name, edit, expected, files, tmp_path, capsys):
+    """A hand-edited calibration.json: one line naming the file and the field (were KeyError,
+    TypeError, ValueError and Boost.Python tracebacks; a changed joint list was accepted)."""
+    cal = _edit_calibration(files["CAL"], tmp_path / f"{name}.json", edit)
+    assert main(["predict", str(cal), files["EX"], "--uncertainty", "--out", str(tmp_path / "p.csv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{name}.json" in err[0] and expected in err[0], err
+    assert not (tmp_path / "p.csv").exists()
