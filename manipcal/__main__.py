@@ -540,8 +540,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="print manipcal's version and exit")
     sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
 
-    c = sub.add_parser("calibrate", help="diagnose and calibrate from a tracker CSV")
-    c.add_argument("data", help="tracker CSV (q1..qN rad, x,y,z mm; optional station, temp_c, dir1..dirN)")
+    c = sub.add_parser("calibrate", help="diagnose and calibrate from a tracker or measurement CSV")
+    c.add_argument("data", help="tracker CSV (q1..qN rad, x,y,z mm; optional station, temp_c, dir1..dirN), or a "
+                   "measurement CSV (x1,y1,z1..xK,yK,zK points, plane or socket contacts: manipcal.measure)")
     c.add_argument("--urdf", default="iiwa7", help=_URDF_HELP)
     c.add_argument("--tip", default=None, help=_TIP_HELP)
     c.add_argument("--effects", default=None,
@@ -592,7 +593,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(the calibrated model's), status (ok, limit, unreachable), limit_joints")
     m.add_argument("--frame", choices=("tracker", "base"), default="tracker", help="frame of the targets")
     m.add_argument("--fix", action="append", nargs="+", metavar="J=V",
-                   help="hold joints: JOINT=VALUE [rad], e.g. --fix 3=0 5=0.1 (repeatable)")
+                   help="hold joints: JOINT=VALUE [rad; m for a prismatic joint], e.g. --fix 3=0 5=0.1 (repeatable)")
     m.add_argument("--station", default=None,
                    help="tracker station of every target (default: the station column, else the first)")
     m.add_argument("--tolerance-mm", type=cli.positive_number, default=1e-3,
@@ -630,7 +631,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "transmission@3=3e-4 (rad), joint_offset@4=1e-3 (rad), link_length@2=1e-3 (m), "
                         "backlash@5=2e-4 (rad), thermal@3=1e-4 (1/K)")
     s.add_argument("--fix", action="append", metavar="JOINT=VALUE",
-                   help="hold a joint: JOINT=VALUE [rad], repeatable, e.g. 3=0")
+                   help="hold a joint: JOINT=VALUE [rad; m for a prismatic joint], repeatable, e.g. 3=0")
     s.add_argument("--stations", type=cli.names, default=("0",), metavar="NAME,NAME,...",
                    help="comma-separated tracker station names; poses are split evenly (default 0)")
     s.add_argument("--temp", type=cli.number_pair, default=(20.0, 20.0), metavar="FROM,TO",
@@ -648,7 +649,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--effects", default=None,
                     help="effects to plan for, as calibrate --effects (default: geometry + compliance of every "
                          "joint that carries gravity)")
-    pl.add_argument("--fix", action="append", help="hold a joint: JOINT=VALUE [rad], e.g. 3=0")
+    pl.add_argument("--fix", action="append", metavar="JOINT=VALUE",
+                    help="hold a joint: JOINT=VALUE [rad; m for a prismatic joint], repeatable, e.g. 3=0")
     pl.add_argument("--from", dest="from_csv", default=None,
                     help="CSV of poses already measured (q1..qN): the plan adds to them")
     pl.add_argument("--candidates", type=cli.positive_int, default=6000,
