@@ -34,6 +34,9 @@ def files(tmp_path_factory):
     (d / "garbage.toml").write_text("drive = [unclosed\n")
     (d / "garbage.json").write_text("{not json")
     (d / "garbage.srdf").write_text("<robot><disable_collisions link1='a'")
+    from manipcal.resources import data_dir
+    spec = (data_dir("robots") / "optiodom_diff.toml").read_text()
+    (d / "spec_mm.toml").write_text(spec.replace("diameter_m = 0.084", "diameter_m = 84"))
     (d / "empty").mkdir()
     rows = (d / "ex.csv").read_text().splitlines()
     col = rows[0].split(",").index("station")
@@ -200,6 +203,7 @@ CASES = [
     ("base S --spec optiodom_omni3 --no-diagnosis", "optiodom_omni3"),
     ("base S --spec omnipaper_omni3 --method umbmark", "umbmark"),
     ("base S --no-diagnosis --json EMPTY", "--json"),
+    ("base S --spec D/spec_mm.toml --no-diagnosis", "looks like millimetres"),   # an 84 m wheel, exit 0
     ("base S --square-side 1 --no-diagnosis", "--square-side"),      # was silently ignored
     ("base S --double-square --square-side -1", "--square-side"),
     ("base NOSIDE --double-square --no-diagnosis --no-tuning", "--square-side"),   # was 0.75 m, silently

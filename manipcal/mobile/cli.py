@@ -72,6 +72,19 @@ def _print_stats(session: str, when: str, st: dict, indent: int = 2):
           f"{'yes' if st['normal_z_scores'] else 'no'}")
 
 
+def _check_spec_in_metres(spec, where) -> None:
+    """A --spec written in millimetres (an 84 m wheel) is refused, with the bounds of the session
+    metadata (:data:`manipcal.mobile.optiodom.MAX_METRES`)."""
+    from .optiodom import MAX_METRES
+
+    for w in spec.wheels:
+        for what, v, limit in (("diameter_m", w.diameter, MAX_METRES["Di"]), ("x_m", abs(w.x), MAX_METRES["Li"]),
+                               ("y_m", abs(w.y), MAX_METRES["Li"])):
+            if v > limit:
+                raise CalibrationError(f"--spec {where}: wheel {w.name!r}: {what} {v:g} is more than {limit:g} m, "
+                                       "larger than any wheeled base's: looks like millimetres; the spec wants metres")
+
+
 def double_square_side(session, side_m: float | None) -> tuple[float, str]:
     """The side of the simulated double square and where it comes from.
 
@@ -166,6 +179,8 @@ def calibrate(args) -> tuple[dict, object, object, object]:
         raise CalibrationError("--square-side is the side of the --double-square simulation; add --double-square "
                                "or drop --square-side")
     spec = B.load_spec(args.spec) if args.spec else None
+    if spec is not None:
+        _check_spec_in_metres(spec, args.spec)
     res = SS.calibrate_session(session, args.method, spec, diagnose_effects=not args.no_diagnosis,
                                tune=not args.no_tuning)
     cal, nominal = res.pop("spec"), res.pop("nominal")
