@@ -148,10 +148,10 @@ def positive_ints(text: str) -> tuple[int, ...]:
 
 
 def names(text: str) -> tuple[str, ...]:
-    """Comma-separated non-empty names, e.g. ``0,1``."""
+    """Comma-separated distinct non-empty names, e.g. ``0,1``."""
     out = tuple(t.strip() for t in text.split(","))
-    if not all(out):
-        raise argparse.ArgumentTypeError(f"expected comma-separated names, e.g. 0,1, got {text!r}")
+    if not all(out) or len(set(out)) != len(out):   # a repeated name: two things the file cannot tell apart
+        raise argparse.ArgumentTypeError(f"expected comma-separated distinct names, e.g. 0,1, got {text!r}")
     return out
 
 
