@@ -33,6 +33,11 @@ def files(tmp_path_factory):
     (d / "garbage.csv").write_text("this,is\nnot,a tracker file\n")
     (d / "garbage.toml").write_text("drive = [unclosed\n")
     (d / "garbage.json").write_text("{not json")
+    omni = d / "omni" / "990101000001"                 # a 3-wheel session: not the diff base of S
+    omni.mkdir(parents=True)
+    (omni / f"{omni.name}_metadata.csv").write_text("type,omni3\nngear,43.7\nencRes,64\nLi,0.2,0.2,0.2\n"
+                                                    "Di,0.102,0.102,0.102\nN,1\n")
+    (omni / f"{omni.name}_run-01.csv").write_text("0,0,0,0,0,0,0\n0.05,0.001,0,0.002,3,4,5\n")
     (d / "garbage.srdf").write_text("<robot><disable_collisions link1='a'")
     from manipcal.resources import data_dir
     spec = (data_dir("robots") / "optiodom_diff.toml").read_text()
@@ -47,7 +52,7 @@ def files(tmp_path_factory):
             "S": str(session), "META": str(session / f"{session.name}_metadata.csv"),
             "GCSV": str(d / "garbage.csv"), "GTOML": str(d / "garbage.toml"),
             "GJSON": str(d / "garbage.json"), "EMPTY": str(d / "empty"), "D": str(d),
-            "MISSING": str(d / "no_such_file.csv"), "STB": str(d / "station_b.csv"), "NOSIDE": str(_without_side(session, d / "noside"))}
+            "MISSING": str(d / "no_such_file.csv"), "STB": str(d / "station_b.csv"), "OMNI": str(omni), "NOSIDE": str(_without_side(session, d / "noside"))}
 
 
 def _without_side(session: Path, folder: Path) -> Path:
@@ -178,6 +183,7 @@ CASES = [
     ("simulate --harmonics 0 --out D/s.csv", "--harmonics"),
     ("simulate --harmonics 1,x --out D/s.csv", "--harmonics"),
     ("simulate --stations 0,,1 --out D/s.csv", "--stations"),
+    ("simulate --stations a,a --out D/s.csv", "--stations"),   # two registrations, one name in the file
     ("simulate --urdf nosuch --out D/s.csv", "nosuch"),
     ("simulate", "--out"),
     ("simulate --poses 5 --out EMPTY", "empty"),
@@ -204,6 +210,7 @@ CASES = [
     ("base S --spec omnipaper_omni3 --method umbmark", "umbmark"),
     ("base S --no-diagnosis --json EMPTY", "--json"),
     ("base S --spec D/spec_mm.toml --no-diagnosis", "looks like millimetres"),   # an 84 m wheel, exit 0
+    ("base S --validate OMNI --no-diagnosis --no-tuning", "--validate"),   # was "expected a parameter vector ..."
     ("base S --square-side 1 --no-diagnosis", "--square-side"),      # was silently ignored
     ("base S --double-square --square-side -1", "--square-side"),
     ("base NOSIDE --double-square --no-diagnosis --no-tuning", "--square-side"),   # was 0.75 m, silently

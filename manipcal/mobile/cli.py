@@ -181,12 +181,18 @@ def calibrate(args) -> tuple[dict, object, object, object]:
     spec = B.load_spec(args.spec) if args.spec else None
     if spec is not None:
         _check_spec_in_metres(spec, args.spec)
+    held = [read_session(d) for d in args.validate]       # before the fits: a bad folder fails fast
+    for d, v in zip(args.validate, held):
+        if v.kind != session.kind or len(v.wheel_diameters_m) != len(session.wheel_diameters_m):
+            raise CalibrationError(f"--validate {d}: a session of type {v.kind!r} with {len(v.wheel_diameters_m)} wheels; "
+                                   f"the calibration session {session.id} is of type {session.kind!r} with "
+                                   f"{len(session.wheel_diameters_m)}: validate on sessions of the same base")
     res = SS.calibrate_session(session, args.method, spec, diagnose_effects=not args.no_diagnosis,
                                tune=not args.no_tuning)
     cal, nominal = res.pop("spec"), res.pop("nominal")
     res["session_path"] = str(Path(args.session).resolve())
     res["calibration"] = SS.validate(cal, session, nominal if args.spec else None)
-    res["validation"] = [SS.validate(cal, read_session(d), cal_nominal=nominal) for d in args.validate]
+    res["validation"] = [SS.validate(cal, v, cal_nominal=nominal) for v in held]
     if args.double_square:
         from . import double_square as DS
         truth = T.calibrate_trace(T.runs_from_session(session, nominal), nominal).calibrated
