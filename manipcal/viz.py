@@ -539,8 +539,9 @@ def inspect_main(args) -> int:
         if (d / "calibration.json").is_file():
             if args.html:
                 info = arm_html(d, args.html, colour_by=getattr(args, "colour_by", "error"))
-                print(f"wrote {args.html}: {info['n_poses']} poses, errors magnified x{info['magnify']:g}, "
-                      f"colour scale 0..{info['vmax_mm']:.3g} mm")
+                scale = (f"colour scale u95 0..{info['vmax_u95_mm']:.3g} mm" if "vmax_u95_mm" in info
+                         else f"colour scale |error| 0..{info['vmax_mm']:.3g} mm")
+                print(f"wrote {args.html}: {info['n_poses']} poses, errors magnified x{info['magnify']:g}, {scale}")
                 return 0
             insp = load_arm_inspection(d)
 

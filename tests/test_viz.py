@@ -240,6 +240,18 @@ def test_arm_page_from_cli(iiwa_out, tmp_path, capsys):
     assert len(keys) == 2 * 400     # 400 poses, each held then stepped
 
 
+def test_arm_page_coloured_by_u95_says_its_scale(iiwa_out, tmp_path, capsys):
+    """--colour-by u95: the line gives the u95 scale (it printed the error scale, which the page
+    does not use then)."""
+    import csv
+
+    with open(iiwa_out / "predictions.csv", newline="") as fh:
+        u95 = [float(r["u95_mm"]) for r in csv.DictReader(fh)]
+    assert cli("inspect", str(iiwa_out), "--html", str(tmp_path / "u.html"), "--colour-by", "u95") == 0
+    line = capsys.readouterr().out
+    assert f"colour scale u95 0..{max(u95):.3g} mm" in line, line
+
+
 def _decode_page(text):
     import umsgpack
 
