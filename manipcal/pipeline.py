@@ -87,7 +87,11 @@ def parse_effects(text: str, n_joints: int, joint_types=None) -> list[str]:
     list of str
     """
     out = []
-    for item in [t.strip() for t in text.split(",") if t.strip()]:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise CalibrationError(f"--effects {text!r}: no effect named; expected comma-separated effects, e.g. "
+                               "geometry,compliance@2 (or leave --effects out to run the diagnosis)")
+    for item in items:
         name, _, joint = item.partition("@")
         if name not in EFFECT_NAMES:
             raise CalibrationError(f"--effects: unknown effect {name!r}; expected {', '.join(EFFECT_NAMES)}"
