@@ -227,6 +227,9 @@ def load_robot(urdf: str | Path, tip: str | None = None) -> Robot:
                                + ", ".join(f.name for f in full.frames))
     parent = full.frames[full.getFrameId(tip)].parentJoint
     chain = [j for j in full.supports[parent] if j != 0]
+    if not chain:
+        raise CalibrationError(f"{path}: tip frame {tip!r} has no joint between it and the root; expected a "
+                               "frame after at least one joint (--tip)")
     for j in chain:
         if full.joints[j].nq != 1 or full.joints[j].nv != 1:
             raise CalibrationError(

@@ -101,6 +101,8 @@ CASES = [
     ("predict CAL EX --out EX/p.csv", "ex.csv: is a file, not a folder"),  # was "File exists"
     ("base S --json EX/b.json --no-diagnosis", "ex.csv: is a file"),      # was found after the fits
     ("base S --plots EX/plots --no-diagnosis", "ex.csv: is a file"),
+    ("calibrate EX --effects , --out D/o17", "--effects ','"),              # fitted the nominal model only
+    ("calibrate EX --tip iiwa_link_0 --out D/o18", "'iiwa_link_0' has no joint"),   # was "n_joints must be ..."
     ("calibrate EX --tool0 0,0,50 --out D/o14", "--tool0"),                 # were ignored on a tracker CSV
     ("calibrate EX --socket-distance A,B,100 --out D/o15", "--socket-distance"),
     # predict
