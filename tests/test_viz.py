@@ -240,6 +240,18 @@ def test_arm_page_from_cli(iiwa_out, tmp_path, capsys):
     assert len(keys) == 2 * 400     # 400 poses, each held then stepped
 
 
+def test_arm_page_coloured_by_u95_says_its_scale(iiwa_out, tmp_path, capsys):
+    """--colour-by u95: the line gives the u95 scale (it printed the error scale, which the page
+    does not use then)."""
+    import csv
+
+    with open(iiwa_out / "predictions.csv", newline="") as fh:
+        u95 = [float(r["u95_mm"]) for r in csv.DictReader(fh)]
+    assert cli("inspect", str(iiwa_out), "--html", str(tmp_path / "u.html"), "--colour-by", "u95") == 0
+    line = capsys.readouterr().out
+    assert f"colour scale u95 0..{max(u95):.3g} mm" in line, line
+
+
 def _decode_page(text):
     import umsgpack
 
@@ -317,6 +329,35 @@ def test_json_adapter_puts_left_and_right_in_spec_order(sim_session):
         V.calibrated_spec_from_json(bad, nominal)
     with pytest.raises(CalibrationError, match="unknown base parameter 'warp'"):
         V.calibrated_spec_from_json(dict(doc, parameters={"warp": {"value": 1.0}}), nominal)
+
+
+@pytest.mark.parametrize("change, expected", [
+    ({"wheel_diameters_m": None}, "'wheel_diameters_m': expected a list of 2 numbers"),
+    ({"wheel_diameters_m": ["a", "b"]}, "'wheel_diameters_m': expected a list of 2 numbers"),
+    ({"wheelbase_m": None}, "'wheelbase_m': expected a number"),        # _jsonable writes NaN as null
+    ({"wheelbase_m": "wide"}, "'wheelbase_m': expected a number"),
+    ({"parameters": {"wheel1_yaw": 0.01}}, "'wheel1_yaw': expected"),
+    ({"parameters": {"wheel1_yaw": {"std": 0.01}}}, "'wheel1_yaw': expected"),
+    ({"parameters": {"wheel1_yaw": {"value": None}}}, "'wheel1_yaw': expected"),
+    ({"parameters": ["wheel1_yaw"]}, "'parameters': expected"),
+])
+def test_json_adapter_bad_values_are_calibration_errors(sim_session, change, expected):
+    """A hand-edited or foreign JSON: one CalibrationError naming the key and what was expected
+    (a bare KeyError / TypeError escaped before)."""
+    from manipcal.mobile import viz_base as V
+
+    doc, _, nominal, _ = V.load_base_calibration(*sim_session)
+    with pytest.raises(CalibrationError, match=re.escape(expected)):
+        V.calibrated_spec_from_json(dict(doc, **change), nominal, "base.json")
+
+
+@pytest.mark.parametrize("key", ["wheel_diameters_m", "wheelbase_m"])
+def test_json_adapter_missing_key_is_a_calibration_error(sim_session, key):
+    from manipcal.mobile import viz_base as V
+
+    doc, _, nominal, _ = V.load_base_calibration(*sim_session)
+    with pytest.raises(CalibrationError, match=f"base.json: key '{key}' missing"):
+        V.calibrated_spec_from_json({k: v for k, v in doc.items() if k != key}, nominal, "base.json")
 
 
 def test_json_adapter_reads_named_wheel_order(sim_session):

@@ -2,7 +2,7 @@
 
     manipcal base SESSION_DIR --method trace|umbmark|straight|omni [--json out.json]
         [--validate DIR ...] [--spec optiodom_diff | X.toml] [--no-diagnosis] [--no-tuning]
-        [--double-square] [--plots DIR]
+        [--double-square [--square-side M]] [--plots DIR]
 
 trace is the least-squares fit of the whole runs (manipcal.mobile.trace) with the diagnosis;
 the others are the classic procedures (manipcal.mobile.procedures). Every method names its
@@ -21,7 +21,8 @@ those differ, also with the calibration session's nominal model (the baseline of
 reference figures, docs/base_results.md). --double-square (differential only) adds the unseen
 double-square path of the differential-drive paper (its Fig. 8): a simulated base whose hidden
 errors are the trace fit of SESSION_DIR is calibrated by umbmark, straight and trace on simulated
-squares and drives 10 unseen double squares (manipcal.mobile.double_square).
+squares and drives 10 unseen double squares (manipcal.mobile.double_square); their side is
+--square-side M, else the session's square side L (its metadata), else an error.
 
 Wheel order: wheel_diameters_m in the JSON is in the spec's wheel order (the encoder-column
 order of the session, [right, left] for the OptiOdom differential drive), named by
@@ -37,8 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cli import positive_number
 from ..errors import CalibrationError
-from ..io import write_text_atomic
+from ..io import check_output_folder, write_text_atomic
 
 _DIFF_PAPER = "the differential-drive calibration paper"
 _OMNI_PAPER = "the three-wheeled omnidirectional base paper"
@@ -70,6 +72,49 @@ def _print_stats(session: str, when: str, st: dict, indent: int = 2):
           f"{'yes' if st['normal_z_scores'] else 'no'}")
 
 
+def _check_spec_in_metres(spec, where) -> None:
+    """A --spec written in millimetres (an 84 m wheel) is refused, with the bounds of the session
+    metadata (:data:`manipcal.mobile.optiodom.MAX_METRES`)."""
+    from .optiodom import MAX_METRES
+
+    for w in spec.wheels:
+        for what, v, limit in (("diameter_m", w.diameter, MAX_METRES["Di"]), ("x_m", abs(w.x), MAX_METRES["Li"]),
+                               ("y_m", abs(w.y), MAX_METRES["Li"])):
+            if v > limit:
+                raise CalibrationError(f"--spec {where}: wheel {w.name!r}: {what} {v:g} is more than {limit:g} m, "
+                                       "larger than any wheeled base's: looks like millimetres; the spec wants metres")
+
+
+def double_square_side(session, side_m: float | None) -> tuple[float, str]:
+    """The side of the simulated double square and where it comes from.
+
+    Parameters
+    ----------
+    session : Session
+        The calibration session (its metadata ``L``, the side of its squares, when it has one).
+    side_m : float or None [m]
+        ``--square-side``.
+
+    Returns
+    -------
+    side_m : float [m]
+    source : str
+        ``"--square-side"`` or ``"metadata L of ID"``.
+
+    Raises
+    ------
+    CalibrationError
+        Neither is given: the simulated squares would have an arbitrary size (the differential-drive
+        paper's UMBmark squares are 4 m, the OptiOdom sessions' 0.75 m and 1.7 m).
+    """
+    if side_m is not None:
+        return float(side_m), "--square-side"
+    if session.side_m is not None:
+        return float(session.side_m), f"metadata L of {session.id}"
+    raise CalibrationError(f"--double-square: {session.path}: the metadata gives no square side L (a "
+                           "circular session?); give the side of the simulated squares with --square-side M")
+
+
 def add_arguments(ap: argparse.ArgumentParser) -> None:
     """The options of ``manipcal base`` on ``ap``."""
     from . import session as SS
@@ -93,6 +138,10 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                          "the extra effects by CV on the calibration session")
     ap.add_argument("--double-square", action="store_true",
                     help="differential: validate every method on the simulated unseen double square")
+    ap.add_argument("--square-side", type=positive_number, default=None, metavar="M",
+                    help="--double-square: side of its simulated squares [m] (default: the session's square "
+                         "side L from its metadata; required when the metadata has none, e.g. a circular "
+                         "session; there is no fixed default: UMBmark's own squares are 4 m)")
     ap.add_argument("--plots", type=Path, default=None, metavar="DIR",
                     help="folder for base_paths.png and base_end_points.png (paths and UMBmark clusters), "
                          "an evidence plot + CSV per wheel finding (manipcal.mobile.evidence_base) and "
@@ -124,19 +173,33 @@ def calibrate(args) -> tuple[dict, object, object, object]:
     from .optiodom import read_session
 
     session = read_session(args.session)
+    if args.double_square:      # before the fits: a missing side fails fast
+        side_m, side_from = double_square_side(session, args.square_side)
+    elif args.square_side is not None:
+        raise CalibrationError("--square-side is the side of the --double-square simulation; add --double-square "
+                               "or drop --square-side")
     spec = B.load_spec(args.spec) if args.spec else None
+    if spec is not None:
+        _check_spec_in_metres(spec, args.spec)
+    held = [read_session(d) for d in args.validate]       # before the fits: a bad folder fails fast
+    for d, v in zip(args.validate, held):
+        if v.kind != session.kind or len(v.wheel_diameters_m) != len(session.wheel_diameters_m):
+            raise CalibrationError(f"--validate {d}: a session of type {v.kind!r} with {len(v.wheel_diameters_m)} wheels; "
+                                   f"the calibration session {session.id} is of type {session.kind!r} with "
+                                   f"{len(session.wheel_diameters_m)}: validate on sessions of the same base")
     res = SS.calibrate_session(session, args.method, spec, diagnose_effects=not args.no_diagnosis,
                                tune=not args.no_tuning)
     cal, nominal = res.pop("spec"), res.pop("nominal")
     res["session_path"] = str(Path(args.session).resolve())
     res["calibration"] = SS.validate(cal, session, nominal if args.spec else None)
-    res["validation"] = [SS.validate(cal, read_session(d), cal_nominal=nominal) for d in args.validate]
+    res["validation"] = [SS.validate(cal, v, cal_nominal=nominal) for v in held]
     if args.double_square:
         from . import double_square as DS
         truth = T.calibrate_trace(T.runs_from_session(session, nominal), nominal).calibrated
-        res["double_square"] = DS.double_square_validation(
-            nominal, truth, side_m=session.side_m or 0.75).as_dict()
+        res["double_square"] = DS.double_square_validation(nominal, truth, side_m=side_m).as_dict()
         res["double_square"]["truth"] = f"trace fit of {session.id}"
+        res["double_square"]["side_m"] = side_m
+        res["double_square"]["side_from"] = side_from
     ros = SS.ros_multipliers(cal, nominal)
     if ros:
         res["ros_diff_drive_controller"] = ros
@@ -152,6 +215,12 @@ def run(args) -> int:
         if args.json.is_dir() or args.json.resolve().parent in inputs:
             raise CalibrationError(f"argument --json: {args.json} is a folder or a file of an input "
                                    "session; manipcal never overwrites an input")
+    for option, folder in (("--json", None if args.json is None else args.json.parent), ("--plots", args.plots)):
+        if folder is not None:          # now, not after the fits
+            try:
+                check_output_folder(folder)
+            except OSError as exc:
+                raise CalibrationError(f"argument {option}: {exc.filename}: {exc.strerror}") from None
     res, session, nominal, cal = calibrate(args)
     ros = res.get("ros_diff_drive_controller")
     print(f"{args.method} on {session.id} ({session.kind}, {len(session.runs)} runs)")
@@ -206,7 +275,7 @@ def run(args) -> int:
     if "double_square" in res:
         ds = res["double_square"]
         print(f"  simulated unseen double square (Fig. 8 of {_DIFF_PAPER}; truth = {ds['truth']}, "
-              f"{ds['n_trials']} trials):")
+              f"{ds['n_trials']} trials, side {ds['side_m']:g} m from {ds['side_from']}):")
         for m, v in list(ds["methods"].items()) + [("true spec", ds["true_parameters"])]:
             print(f"    {m:10s} improvement {v['improvement_pct']:6.1f} %")
             _print_stats("", "before", v["stats_before"], 4)
