@@ -81,6 +81,20 @@ def print_summary(report: dict, out: Path) -> None:
              if (n := sum(p.startswith("evidence_") for p in report.get("plots", []))) else ""))
 
 
+def _check_out_folder(out) -> None:
+    """``--out`` can be made and written to, else a CalibrationError naming it."""
+    from .errors import CalibrationError
+    from .io import check_output_folder
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise CalibrationError(f"--out {out}: expected an output folder, this is a file")
+    try:
+        check_output_folder(out)
+    except OSError as exc:
+        raise CalibrationError(f"--out {out}: {exc.filename}: {exc.strerror}") from None
+
+
 def cmd_calibrate(args) -> int:
     from .measure.csvdata import is_measurement_csv
     from .pipeline import run_calibrate
@@ -90,8 +104,13 @@ def cmd_calibrate(args) -> int:
     t0 = time.perf_counter()
     say = _progress(t0)
     robot = load_robot(args.urdf, args.tip)
+    _check_out_folder(args.out)            # now, not after the fits
     if is_measurement_csv(args.data):   # several points, planes, sockets: the measurement layer
         return _calibrate_measurements(robot, args, say)
+    for opt, val in (("--tool0", args.tool0), ("--socket-distance", args.socket_distance)):
+        if val:   # contact options on a tracker file: not silently ignored
+            raise cli.usage_error(opt, "a measurement file with plane or socket rows (this one has x, y, z "
+                                       "tracker points only)")
     data = read_tracker_csv(args.data, robot.n_joints, robot.lower, robot.upper,
                             limit_tol=args.limit_tolerance, joint_types=robot.joint_types())
     res = run_calibrate(robot, data, args.out, effects=args.effects, seed=args.seed,
@@ -110,14 +129,15 @@ def _calibrate_measurements(robot, args, say) -> int:
     r = run_measure_calibrate(robot, args.data, args.out, seed=args.seed, test_fraction=args.test_fraction,
                               socket_distances=args.socket_distance or (), tool0=tool0,
                               limit_tol=args.limit_tolerance, progress=say)
-    print(f"\n{r['rows']} rows ({', '.join(r['kinds'])}), {r['identifiable']} identifiable parameters"
+    print(f"\n{r['rows']} rows ({', '.join(r['kinds'])}), {r['identifiable']} identifiable parameters; "
+          f"selected {r['selected']}"
           + (f"; not observable: {', '.join(r['unobservable_directions'])}" if r["unobservable_directions"] else ""))
     for k in r["kinds"]:
         h = r["held_out"].get(k)
         print(f"  {k}: train {r['train_mean_mm'][k]:.4f} mm" + (f", held out {h['mean_mm']:.4f} mm (max "
                                                                f"{h['max_mm']:.4f}, {h['n']})" if h else ""))
     print("named: " + (", ".join(r["named"]) or "none"))
-    print(f"wrote {args.out}/calibration.json, report.json, report.md")
+    print(f"wrote {args.out}/calibration.json, report.json, report.md, report.html")
     return 0
 
 
@@ -161,6 +181,54 @@ def _check_coverage(cal, data, out: Path) -> None:
               f"beyond); {effects}")
 
 
+def _row_stations(cal, data, option: str | None = None, frame: str = "tracker"):
+    """The tracker station of each row of a predict / compensate input, checked against the
+    calibration's, and the thermal effect's temperatures.
+
+    Parameters
+    ----------
+    cal : Calibration
+    data : TrackerData
+        The rows read (``station`` is "0" on every row of a file without a station column).
+    option : str, optional
+        ``--station``: one station for every row.
+    frame : {"tracker", "base"}
+        In the base frame no station is used.
+
+    Returns
+    -------
+    None or str or ndarray of str, shape (N,)
+        What ``Calibration.predict`` / ``compensate`` take as ``station`` (None: the first).
+
+    Raises
+    ------
+    CalibrationError
+        A station the calibration does not know, naming the file, row and column (or the option);
+        no ``temp_c`` column for a calibration with a thermal effect.
+    """
+    from .errors import CalibrationError
+
+    known = list(cal.model.stations)
+    if data.temp_c is None and any(e.name == "thermal" for e in cal.model.effects):
+        raise CalibrationError(f"{data.source}: no temp_c column; this calibration has a thermal effect: "
+                               "expected the temperature [deg C] on every row")
+    if frame == "base":
+        return None
+    if option is not None:
+        if option not in known:
+            raise CalibrationError(f"--station {option!r}: not a station of this calibration (it knows {known})")
+        return option
+    if np.all(data.station == "0") and "0" not in known:   # no station column: the first station
+        return None
+    bad = np.flatnonzero(~np.isin(data.station, known))
+    if len(bad):
+        k = bad[0]
+        raise CalibrationError(f"{data.source}: row {data.rows[k]}, column 'station': {str(data.station[k])!r} is "
+                               f"not a station of this calibration (it knows {known})"
+                               + (f"; {len(bad)} rows in all" if len(bad) > 1 else ""))
+    return data.station
+
+
 def cmd_predict(args) -> int:
     from .calibration import load_calibration
     from .io import atomic_path
@@ -170,19 +238,20 @@ def cmd_predict(args) -> int:
     robot = cal.model.robot
     data = read_joint_csv(args.poses, robot.n_joints, robot.lower, robot.upper,
                           limit_tol=args.limit_tolerance, joint_types=robot.joint_types())
-    # no station column (read as "0") on a calibration without a station "0": its first station
-    no_column = np.all(data.station == "0") and "0" not in cal.model.stations
-    station = None if no_column or args.frame == "base" else data.station
+    station = _row_stations(cal, data, frame=args.frame)
     markers = bool(cal.info.get("measure", {}).get("markers"))   # several points per pose
     u = None
     if markers:
         from .errors import CalibrationError
         from .measure.run import predict_markers
-        if args.frame != "tracker" or args.uncertainty:
-            raise CalibrationError("a marker calibration predicts its markers in the tracker frame, "
-                                   "without --uncertainty (not yet)")
+        if args.frame != "tracker":
+            raise CalibrationError("a marker calibration predicts its markers in the tracker frame "
+                                   "(--frame tracker)")
         p = predict_markers(cal, data.q, station).reshape(len(data.q), -1)
         header = ",".join(f"{c}{k}" for k in range(1, p.shape[1] // 3 + 1) for c in "xyz")
+        if args.uncertainty:   # the radius holding every marker with 95 % probability (the largest)
+            from .measure.run import marker_u95
+            u = marker_u95(cal, data.q, station, temp_c=data.temp_c, direction=data.direction).max(axis=1)
     else:
         p = cal.predict(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
         header = "x,y,z"
@@ -201,10 +270,12 @@ def cmd_predict(args) -> int:
     return 0
 
 
-def _fixed_joints(items, n_joints: int | None = None) -> dict[int, float]:
-    """``--fix J=V`` options -> {joint (1-based): value [rad]}."""
+def _fixed_joints(items, robot) -> dict[int, float]:
+    """``--fix J=V`` options -> {joint (1-based): value [rad, or m for a prismatic joint]}, each
+    value within the joint's URDF limits."""
     from .errors import CalibrationError
 
+    n_joints, types = robot.n_joints, robot.joint_types()
     out = {}
     flat = [i for item in items or [] for i in ([item] if isinstance(item, str) else item)]
     for item in flat:
@@ -212,11 +283,40 @@ def _fixed_joints(items, n_joints: int | None = None) -> dict[int, float]:
             a = cli.joint_value(item)        # a finite VALUE: nan / inf would reach the solvers
         except argparse.ArgumentTypeError:
             a = None
-        if a is None or (n_joints is not None and not 1 <= a.joint <= n_joints):
-            raise CalibrationError(f"--fix {item!r}: expected JOINT=VALUE with JOINT in 1.."
-                                   f"{n_joints or 'n'} and VALUE a finite number in rad, e.g. 3=0")
+        if a is None or not 1 <= a.joint <= n_joints:
+            raise CalibrationError(f"--fix {item!r}: expected JOINT=VALUE with JOINT in 1..{n_joints} and VALUE "
+                                   "a finite number in rad (m for a prismatic joint), e.g. 3=0")
+        lo, hi = robot.lower[a.joint - 1], robot.upper[a.joint - 1]
+        if not lo <= a.value <= hi:          # simulate wrote poses that calibrate then refused
+            unit = "m" if types[a.joint - 1] == "prismatic" else "rad"
+            raise CalibrationError(f"--fix {item!r}: outside joint {a.joint}'s limits {lo:.4g}..{hi:.4g} {unit}")
         out[a.joint] = a.value
     return out
+
+
+def _joint_change_line(dq: np.ndarray, joint_types) -> str:
+    """The compensate summary of the joint changes, per joint kind in its own unit.
+
+    Parameters
+    ----------
+    dq : ndarray, shape (N, n) [rad or m]
+        Change from the given commands (m for a prismatic joint).
+    joint_types : sequence of str, length n
+        ``"revolute"`` or ``"prismatic"`` per joint.
+
+    Returns
+    -------
+    str
+        The median and max over targets of the largest change per target: revolute joints in
+        deg, prismatic joints in mm (a max over both kinds would compare rad with m).
+    """
+    prismatic = np.array([t == "prismatic" for t in joint_types], dtype=bool)
+    parts = []
+    for mask, kind, scale, unit in ((~prismatic, "revolute", np.degrees(1.0), "deg"), (prismatic, "prismatic", 1e3, "mm")):
+        if mask.any():
+            moved = np.abs(dq[:, mask]).max(axis=1) * scale
+            parts.append(f"{kind} joints median {np.median(moved):.4f} {unit}, max {moved.max():.4f} {unit}")
+    return "change from the given commands (largest joint change per target): " + "; ".join(parts)
 
 
 def cmd_compensate(args) -> int:
@@ -225,23 +325,24 @@ def cmd_compensate(args) -> int:
     from .calibration import load_calibration
     from .compensate import cartesian_targets
     from .io import write_csv_atomic
+    from .errors import CalibrationError
     from .tracker import euler_xyz_deg_from_rotation, read_targets_csv
 
+    if args.tcp is not None and args.mode != "cartesian":
+        # the joint commands put the calibrated tool point on the targets: a TCP has no say in them
+        raise CalibrationError("--tcp X,Y,Z is the controller's TCP of --mode cartesian; in joint mode "
+                               "(the default) it has no effect: add --mode cartesian or drop --tcp")
     cal = load_calibration(args.calibration)
     robot = cal.model.robot
     n = robot.n_joints
-    fixed = _fixed_joints(args.fix, n)
+    fixed = _fixed_joints(args.fix, robot)
     tcp = None if args.tcp is None else np.array(args.tcp) * 1e-3       # mm -> m
     out = Path(args.out)
     cli.refuse_input(out, {"TARGETS": args.targets, "CALIBRATION": args.calibration})
     data = read_targets_csv(args.targets, n, robot.lower, robot.upper, limit_tol=args.limit_tolerance,
                             joint_types=robot.joint_types())
-    if args.station is not None:
-        station = args.station
-    else:   # no station column (read as "0") on a calibration without a station "0": its first
-        no_column = np.all(data.station == "0") and "0" not in cal.model.stations
-        station = None if no_column else data.station
-    comp = cal.compensate(data.p, data.q, rotation=data.rot, station=None if args.frame == "base" else station,
+    station = _row_stations(cal, data, args.station, args.frame)
+    comp = cal.compensate(data.p, data.q, rotation=data.rot, station=station,
                           frame=args.frame, temp_c=data.temp_c, direction=data.direction, fixed=fixed,
                           tolerance_m=args.tolerance_mm * 1e-3)
     header, cols = [], []
@@ -267,9 +368,7 @@ def cmd_compensate(args) -> int:
           f"{counts['unreachable']} unreachable (tolerance {args.tolerance_mm:g} mm; the residual is the "
           f"calibrated model's prediction)")
     if comp.dq is not None:
-        moved = np.abs(comp.dq).max(axis=1)
-        print(f"change from the given commands: median {np.degrees(np.median(moved)):.4f} deg, "
-              f"max {np.degrees(moved.max()):.4f} deg (largest joint change per target)")
+        print(_joint_change_line(comp.dq, robot.joint_types()))
     bad = np.flatnonzero(~comp.ok)
     if len(bad):
         shown = ", ".join(f"row {data.rows[k]} ({comp.status[k]}, {comp.residual_m[k] * 1e3:.3f} mm)" for k in bad[:10])
@@ -322,7 +421,7 @@ def cmd_simulate(args) -> int:
     for e in args.effect or []:
         cli.check_joint("--effect", e, robot.n_joints, str(args.urdf))
         kw.setdefault(e.name, {})[e.joint] = e.value
-    q_fixed = _fixed_joints(args.fix, robot.n_joints)
+    q_fixed = _fixed_joints(args.fix, robot)
     if args.harmonics:
         kw["harmonics"] = args.harmonics
     spec = SimSpec(n_poses=args.poses, seed=args.seed, q_fixed=q_fixed, stations=args.stations,
@@ -337,19 +436,46 @@ def cmd_simulate(args) -> int:
     return 0
 
 
+def _check_srdf(path) -> None:
+    """``--srdf``: an existing ``.srdf`` XML file with a ``<robot>`` root (Pinocchio raised a bare
+    ValueError or RuntimeError on anything else)."""
+    import xml.etree.ElementTree as ET
+
+    from .errors import CalibrationError
+
+    path = Path(path)
+    if not path.is_file() or path.suffix.lower() != ".srdf":
+        raise CalibrationError(f"--srdf {path}: expected an existing .srdf file (the robot's disabled collision "
+                               f"pairs), {'found none' if not path.exists() else 'got another kind of file'}")
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise CalibrationError(f"--srdf {path}: not readable as XML ({exc})") from None
+    if root.tag != "robot":
+        raise CalibrationError(f"--srdf {path}: expected a <robot> root element, got <{root.tag}>")
+
+
 def cmd_plan(args) -> int:
+    from .errors import CalibrationError
+    from .io import check_output_folder
     from .plan import make_plan, write_plan
     from .robot import load_robot
     from .tracker import read_joint_csv
 
     robot = load_robot(args.urdf, args.tip)
-    fixed = _fixed_joints(args.fix, robot.n_joints)
+    fixed = _fixed_joints(args.fix, robot)
     q_from = None
     if args.from_csv:
         q_from = read_joint_csv(args.from_csv, robot.n_joints, robot.lower, robot.upper,
                                 joint_types=robot.joint_types()).q
     out = Path(args.out)
     cli.refuse_input(out, {"--from": args.from_csv, "--srdf": args.srdf})
+    if args.srdf is not None:
+        _check_srdf(args.srdf)
+    try:                                   # now, not after the planning
+        check_output_folder(out.parent)
+    except OSError as exc:
+        raise CalibrationError(f"--out {out}: {exc.filename}: {exc.strerror}") from None
     plan = make_plan(robot, args.poses, effects=args.effects, fixed=fixed, q_from=q_from,
                      candidates=args.candidates, seed=args.seed, margin_deg=args.margin_deg,
                      criterion=args.criterion, noise_m=args.noise_mm * 1e-3, floor_z=args.floor_z,
@@ -415,14 +541,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="print manipcal's version and exit")
     sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
 
-    c = sub.add_parser("calibrate", help="diagnose and calibrate from a tracker CSV")
-    c.add_argument("data", help="tracker CSV (q1..qN rad, x,y,z mm; optional station, temp_c, dir1..dirN)")
+    c = sub.add_parser("calibrate", help="diagnose and calibrate from a tracker or measurement CSV")
+    c.add_argument("data", help="tracker CSV (q1..qN rad, x,y,z mm; optional station, temp_c, dir1..dirN), or a "
+                   "measurement CSV (x1,y1,z1..xK,yK,zK points, plane or socket contacts: manipcal.measure)")
     c.add_argument("--urdf", default="iiwa7", help=_URDF_HELP)
     c.add_argument("--tip", default=None, help=_TIP_HELP)
     c.add_argument("--effects", default=None,
                    help="comma-separated effects to fit, e.g. geometry,compliance@2 (default: run the diagnosis)")
     c.add_argument("--out", default="out", help="output folder (default out)")
-    c.add_argument("--seed", type=int, default=0,
+    c.add_argument("--seed", type=cli.seed, default=0,
                    help="seed of the held-out split and the cross-validation folds (default 0)")
     c.add_argument("--test-fraction", type=cli.fraction, default=None,
                    help="share of poses held out for the report, in [0, 1) (default 0.25; none below 100 poses)")
@@ -459,14 +586,15 @@ def build_parser() -> argparse.ArgumentParser:
     m = sub.add_parser("compensate", help="joint commands that put the tool on targets, with a calibration")
     m.add_argument("calibration", help=_CALIBRATION_HELP)
     m.add_argument("targets", help="CSV: x, y, z [mm]; optional rx, ry, rz [deg] (full-pose targets: the probe "
-                                   "frame, or the tip frame of a calibration without orientations), q1..qN [rad] "
+                                   "frame, or the tip frame of a calibration without orientations), q1..qN [rad; m prismatic] "
                                    "(the nominal command to stay near), station, temp_c, dir1..dirN")
     m.add_argument("--out", required=True,
-                   help="commands CSV: q1..qN [rad], dq1..dqN (change from the given command), residual_mm "
+                   help="commands CSV: q1..qN [rad; m for a prismatic joint], dq1..dqN (change from the given "
+                        "command, same units), residual_mm "
                         "(the calibrated model's), status (ok, limit, unreachable), limit_joints")
     m.add_argument("--frame", choices=("tracker", "base"), default="tracker", help="frame of the targets")
     m.add_argument("--fix", action="append", nargs="+", metavar="J=V",
-                   help="hold joints: JOINT=VALUE [rad], e.g. --fix 3=0 5=0.1 (repeatable)")
+                   help="hold joints: JOINT=VALUE [rad; m for a prismatic joint], e.g. --fix 3=0 5=0.1 (repeatable)")
     m.add_argument("--station", default=None,
                    help="tracker station of every target (default: the station column, else the first)")
     m.add_argument("--tolerance-mm", type=cli.positive_number, default=1e-3,
@@ -476,8 +604,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "own nominal model (the nominal forward kinematics of the compensated joints, robot base "
                         "frame)")
     m.add_argument("--tcp", type=cli.number_triple, default=None, metavar="X,Y,Z",
-                   help="cartesian mode: the controller's TCP in the tip frame, X,Y,Z [mm] (default: the "
-                        "calibrated tool point)")
+                   help="with --mode cartesian only (an error otherwise): the controller's TCP in the tip "
+                        "frame, X,Y,Z [mm] (default: the calibrated tool point)")
     m.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
     m.set_defaults(func=cmd_compensate)
 
@@ -487,7 +615,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--tip", default=None, help=_TIP_HELP)
     i.add_argument("--error-model", "--model", dest="error_model", choices=("full", "rotxyz"), default="full",
                    help=_ERROR_MODEL_HELP)
-    i.add_argument("--seed", type=int, default=0, help="seed of the random configurations (default 0)")
+    i.add_argument("--seed", type=cli.seed, default=0, help="seed of the random configurations (default 0)")
     i.add_argument("--json", action="store_true", help="print the result as JSON")
     i.set_defaults(func=cmd_identifiability)
 
@@ -497,14 +625,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--urdf", default="iiwa7", help=_URDF_HELP + "; the nominal model the truth is drawn around")
     s.add_argument("--tip", default=None, help=_TIP_HELP)
     s.add_argument("--poses", type=cli.positive_int, default=800, metavar="N", help="number of poses (default 800)")
-    s.add_argument("--seed", type=int, default=0, help="seed of the true robot, the poses and the noise (default 0)")
+    s.add_argument("--seed", type=cli.seed, default=0, help="seed of the true robot, the poses and the noise (default 0)")
     s.add_argument("--effect", action="append", type=cli.effect_assignment(PER_JOINT_EFFECTS),
                    metavar="NAME@JOINT=VALUE",
                    help="hidden effect NAME@JOINT=VALUE, repeatable, e.g. compliance@2=2e-5 (rad/(N m)), "
                         "transmission@3=3e-4 (rad), joint_offset@4=1e-3 (rad), link_length@2=1e-3 (m), "
                         "backlash@5=2e-4 (rad), thermal@3=1e-4 (1/K)")
     s.add_argument("--fix", action="append", metavar="JOINT=VALUE",
-                   help="hold a joint: JOINT=VALUE [rad], repeatable, e.g. 3=0")
+                   help="hold a joint: JOINT=VALUE [rad; m for a prismatic joint], repeatable, e.g. 3=0")
     s.add_argument("--stations", type=cli.names, default=("0",), metavar="NAME,NAME,...",
                    help="comma-separated tracker station names; poses are split evenly (default 0)")
     s.add_argument("--temp", type=cli.number_pair, default=(20.0, 20.0), metavar="FROM,TO",
@@ -522,12 +650,13 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--effects", default=None,
                     help="effects to plan for, as calibrate --effects (default: geometry + compliance of every "
                          "joint that carries gravity)")
-    pl.add_argument("--fix", action="append", help="hold a joint: JOINT=VALUE [rad], e.g. 3=0")
+    pl.add_argument("--fix", action="append", metavar="JOINT=VALUE",
+                    help="hold a joint: JOINT=VALUE [rad; m for a prismatic joint], repeatable, e.g. 3=0")
     pl.add_argument("--from", dest="from_csv", default=None,
                     help="CSV of poses already measured (q1..qN): the plan adds to them")
     pl.add_argument("--candidates", type=cli.positive_int, default=6000,
                     help="feasible random candidates to choose from (default 6000)")
-    pl.add_argument("--seed", type=int, default=0, help="seed of the random candidates (default 0)")
+    pl.add_argument("--seed", type=cli.seed, default=0, help="seed of the random candidates (default 0)")
     pl.add_argument("--margin-deg", type=cli.non_negative_number, default=5.0,
                     help="margin from revolute joints' limits [deg] (default 5)")
     pl.add_argument("--criterion", choices=("L", "I", "D"), default="L",

@@ -124,6 +124,17 @@ def positive_int(text: str) -> int:
     return v
 
 
+def seed(text: str) -> int:
+    """A random seed: an integer >= 0 (what ``numpy.random.default_rng`` takes)."""
+    try:
+        v = int(text)
+    except ValueError:
+        v = -1
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return v
+
+
 def positive_ints(text: str) -> tuple[int, ...]:
     """Comma-separated integers >= 1, e.g. ``12,16,20``."""
     try:
@@ -137,10 +148,10 @@ def positive_ints(text: str) -> tuple[int, ...]:
 
 
 def names(text: str) -> tuple[str, ...]:
-    """Comma-separated non-empty names, e.g. ``0,1``."""
+    """Comma-separated distinct non-empty names, e.g. ``0,1``."""
     out = tuple(t.strip() for t in text.split(","))
-    if not all(out):
-        raise argparse.ArgumentTypeError(f"expected comma-separated names, e.g. 0,1, got {text!r}")
+    if not all(out) or len(set(out)) != len(out):   # a repeated name: two things the file cannot tell apart
+        raise argparse.ArgumentTypeError(f"expected comma-separated distinct names, e.g. 0,1, got {text!r}")
     return out
 
 

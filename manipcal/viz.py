@@ -212,7 +212,10 @@ def _robot_visualizer(vis, robot, show: bool = True):
         dirs.append(str(example_robot_data_dir()))          # package://ur_description/...
     except CalibrationError:  # pragma: no cover - example-robot-data is a dependency
         pass
-    visual = pin.buildGeomFromUrdf(robot.model, urdf, pin.GeometryType.VISUAL, package_dirs=dirs)
+    try:
+        visual = pin.buildGeomFromUrdf(robot.model, urdf, pin.GeometryType.VISUAL, package_dirs=dirs)
+    except ValueError as exc:   # a mesh the URDF names is not on this machine
+        raise CalibrationError(f"{urdf}: cannot draw the robot: {exc}") from None
     viz = MeshcatVisualizer(robot.model, visual.copy(), visual)
     viz.initViewer(viewer=vis)
     if show:
@@ -539,8 +542,9 @@ def inspect_main(args) -> int:
         if (d / "calibration.json").is_file():
             if args.html:
                 info = arm_html(d, args.html, colour_by=getattr(args, "colour_by", "error"))
-                print(f"wrote {args.html}: {info['n_poses']} poses, errors magnified x{info['magnify']:g}, "
-                      f"colour scale 0..{info['vmax_mm']:.3g} mm")
+                scale = (f"colour scale u95 0..{info['vmax_u95_mm']:.3g} mm" if "vmax_u95_mm" in info
+                         else f"colour scale |error| 0..{info['vmax_mm']:.3g} mm")
+                print(f"wrote {args.html}: {info['n_poses']} poses, errors magnified x{info['magnify']:g}, {scale}")
                 return 0
             insp = load_arm_inspection(d)
 

@@ -33,12 +33,34 @@ def files(tmp_path_factory):
     (d / "garbage.csv").write_text("this,is\nnot,a tracker file\n")
     (d / "garbage.toml").write_text("drive = [unclosed\n")
     (d / "garbage.json").write_text("{not json")
+    omni = d / "omni" / "990101000001"                 # a 3-wheel session: not the diff base of S
+    omni.mkdir(parents=True)
+    (omni / f"{omni.name}_metadata.csv").write_text("type,omni3\nngear,43.7\nencRes,64\nLi,0.2,0.2,0.2\n"
+                                                    "Di,0.102,0.102,0.102\nN,1\n")
+    (omni / f"{omni.name}_run-01.csv").write_text("0,0,0,0,0,0,0\n0.05,0.001,0,0.002,3,4,5\n")
+    (d / "garbage.srdf").write_text("<robot><disable_collisions link1='a'")
+    from manipcal.resources import data_dir
+    spec = (data_dir("robots") / "optiodom_diff.toml").read_text()
+    (d / "spec_mm.toml").write_text(spec.replace("diameter_m = 0.084", "diameter_m = 84"))
     (d / "empty").mkdir()
+    rows = (d / "ex.csv").read_text().splitlines()
+    col = rows[0].split(",").index("station")
+    cells = rows[3].split(",")
+    cells[col] = "B"                                  # data row 3 on a station the calibration lacks
+    (d / "station_b.csv").write_text("\n".join(rows[:3] + [",".join(cells)] + rows[4:]) + "\n")
     return {"EX": str(d / "ex.csv"), "CAL": str(d / "cal" / "calibration.json"), "OUT": str(d / "cal"),
             "S": str(session), "META": str(session / f"{session.name}_metadata.csv"),
             "GCSV": str(d / "garbage.csv"), "GTOML": str(d / "garbage.toml"),
             "GJSON": str(d / "garbage.json"), "EMPTY": str(d / "empty"), "D": str(d),
-            "MISSING": str(d / "no_such_file.csv")}
+            "MISSING": str(d / "no_such_file.csv"), "STB": str(d / "station_b.csv"), "OMNI": str(omni), "NOSIDE": str(_without_side(session, d / "noside"))}
+
+
+def _without_side(session: Path, folder: Path) -> Path:
+    """A copy of the session whose metadata has no square side L (as the circular sessions)."""
+    shutil.copytree(session, folder / session.name)
+    meta = folder / session.name / f"{session.name}_metadata.csv"
+    meta.write_text("".join(line for line in meta.read_text().splitlines(keepends=True) if not line.startswith("L,")))
+    return folder / session.name
 
 
 # (argv with placeholders, a word the one line must contain: the argument or the file it names)
@@ -58,6 +80,10 @@ CASES = [
     ("calibrate GCSV --out D/o3", "garbage.csv"),
     ("calibrate EMPTY --out D/o4", "empty"),
     ("calibrate EX --seed x", "--seed"),
+    ("calibrate EX --seed -1 --out D/o16", "--seed"),      # was a numpy ValueError traceback (every --seed)
+    ("simulate --seed -1 --out D/s.csv", "--seed"),
+    ("plan --poses 5 --seed -1 --out D/pl.csv", "--seed"),
+    ("identifiability --seed -1", "--seed"),
     ("calibrate EX --urdf nosuch --out D/o5", "nosuch"),
     ("calibrate EX --tip nosuch_frame --out D/o6", "nosuch_frame"),
     ("calibrate EX --effects magic --out D/o7", "magic"),
@@ -71,6 +97,14 @@ CASES = [
     ("calibrate EX --out EX", "ex.csv"),
     ("calibrate EX --out CAL", "calibration.json"),
     ("calibrate EX --urdf GCSV --out D/o12", "garbage.csv"),
+    ("calibrate EX --out EX/sub", "ex.csv: is a file, not a folder"),     # was found after the fits
+    ("predict CAL EX --out EX/p.csv", "ex.csv: is a file, not a folder"),  # was "File exists"
+    ("base S --json EX/b.json --no-diagnosis", "ex.csv: is a file"),      # was found after the fits
+    ("base S --plots EX/plots --no-diagnosis", "ex.csv: is a file"),
+    ("calibrate EX --effects , --out D/o17", "--effects ','"),              # fitted the nominal model only
+    ("calibrate EX --tip iiwa_link_0 --out D/o18", "'iiwa_link_0' has no joint"),   # was "n_joints must be ..."
+    ("calibrate EX --tool0 0,0,50 --out D/o14", "--tool0"),                 # were ignored on a tracker CSV
+    ("calibrate EX --socket-distance A,B,100 --out D/o15", "--socket-distance"),
     # predict
     ("predict", "calibration"),
     ("predict CAL EX", "--out"),
@@ -83,6 +117,7 @@ CASES = [
     ("predict CAL EX --out EMPTY", "empty"),
     ("predict CAL EX --limit-tolerance 1furlong --out D/p.csv", "--limit-tolerance"),
     ("predict CAL EX --uncertainty --out EX", "--out"),
+    ("predict CAL STB --out D/p.csv", "station_b.csv: row 3, column 'station': 'B'"),   # named no file nor row
     # compensate
     ("compensate", "calibration"),
     ("compensate CAL EX", "--out"),
@@ -93,10 +128,13 @@ CASES = [
     ("compensate CAL EX --fix x --out D/c.csv", "--fix"),
     ("compensate CAL EX --tcp 1,2 --out D/c.csv", "--tcp"),
     ("compensate CAL EX --mode cartesian --tcp nan,0,0 --out D/c.csv", "--tcp"),   # was empty x, y, z cells
+    ("compensate CAL EX --tcp 1,2,3 --out D/c1.csv", "--mode cartesian"),   # was silently ignored (joint mode)
     ("calibrate EX --tool0 0,0,inf --out D/o13", "--tool0"),
     ("compensate CAL EX --tolerance-mm -1 --out D/c.csv", "--tolerance-mm"),
     ("compensate CAL EX --mode foo --out D/c.csv", "--mode"),
     ("compensate CAL EX --frame moon --out D/c.csv", "--frame"),
+    ("compensate CAL STB --out D/c.csv", "station_b.csv: row 3, column 'station': 'B'"),
+    ("compensate CAL EX --station nosuch --out D/c.csv", "--station 'nosuch'"),
     # plan
     ("plan", "--poses"),
     ("plan --poses 0", "--poses"),
@@ -109,6 +147,10 @@ CASES = [
     ("plan --poses 5 --candidates 0", "--candidates"),
     ("plan --poses 5 --margin-deg -5", "--margin-deg"),
     ("plan --poses 5 --urdf nosuch --out D/pl.csv", "nosuch"),
+    ("plan --poses 5 --srdf D/no.srdf --out D/pl.csv", "--srdf"),         # were pinocchio tracebacks
+    ("plan --poses 5 --srdf EX --out D/pl.csv", "--srdf"),
+    ("plan --poses 5 --srdf D/garbage.srdf --out D/pl.csv", "not readable as XML"),
+    ("plan --poses 5 --out EX/pl.csv", "ex.csv: is a file"),               # was found after the planning
     # identifiability
     ("identifiability --urdf nosuch", "nosuch"),
     ("identifiability --error-model xyz", "--error-model"),
@@ -132,6 +174,9 @@ CASES = [
     ("simulate --fix 3=abc --out D/s.csv", "--fix"),
     ("simulate --fix 3=nan --out D/s.csv", "--fix '3=nan'"),   # a NaN pose was a LinAlgError traceback
     ("simulate --fix 3=inf --out D/s.csv", "--fix '3=inf'"),
+    ("simulate --fix 3=10 --out D/s.csv", "outside joint 3's limits"),     # wrote poses calibrate refused
+    ("simulate --urdf tiago --fix 1=0.5 --out D/s.csv", "limits 0..0.35 m"),
+    ("compensate CAL EX --fix 3=10 --out D/c.csv", "outside joint 3's limits"),
     ("simulate --poses 0 --out D/s.csv", "--poses"),
     ("simulate --poses -5 --out D/s.csv", "--poses"),
     ("simulate --poses many --out D/s.csv", "--poses"),
@@ -140,6 +185,7 @@ CASES = [
     ("simulate --harmonics 0 --out D/s.csv", "--harmonics"),
     ("simulate --harmonics 1,x --out D/s.csv", "--harmonics"),
     ("simulate --stations 0,,1 --out D/s.csv", "--stations"),
+    ("simulate --stations a,a --out D/s.csv", "--stations"),   # two registrations, one name in the file
     ("simulate --urdf nosuch --out D/s.csv", "nosuch"),
     ("simulate", "--out"),
     ("simulate --poses 5 --out EMPTY", "empty"),
@@ -165,6 +211,11 @@ CASES = [
     ("base S --spec optiodom_omni3 --no-diagnosis", "optiodom_omni3"),
     ("base S --spec omnipaper_omni3 --method umbmark", "umbmark"),
     ("base S --no-diagnosis --json EMPTY", "--json"),
+    ("base S --spec D/spec_mm.toml --no-diagnosis", "looks like millimetres"),   # an 84 m wheel, exit 0
+    ("base S --validate OMNI --no-diagnosis --no-tuning", "--validate"),   # was "expected a parameter vector ..."
+    ("base S --square-side 1 --no-diagnosis", "--square-side"),      # was silently ignored
+    ("base S --double-square --square-side -1", "--square-side"),
+    ("base NOSIDE --double-square --no-diagnosis --no-tuning", "--square-side"),   # was 0.75 m, silently
 ]
 
 
@@ -301,3 +352,66 @@ def test_a_broken_dependency_is_one_line_exit_2(files, tmp_path, monkeypatch, ca
     assert code == 2 and "Traceback" not in err and err.count("error:") == 1, err
     assert last.startswith("manipcal calibrate: error:") and "pip install matplotlib" in last, err
     assert not (tmp_path / "o" / "calibration.json").exists()
+
+
+@pytest.mark.parametrize("side, expected_m, source", [(None, 0.75, "metadata L of"), ("0.5", 0.5, "--square-side")])
+def test_double_square_side_comes_from_the_metadata_or_the_option(side, expected_m, source, files, tmp_path, capsys):
+    """The simulated squares' side: --square-side, else the session's L (0.75 m in the fixture's
+    metadata), said in the JSON and in the text; never a silent constant."""
+    import json
+
+    session = files["NOSIDE"] if side else files["S"]
+    out = tmp_path / "b.json"
+    argv = ["base", session, "--double-square", "--no-diagnosis", "--no-tuning", "--json", str(out)]
+    assert main(argv + (["--square-side", side] if side else [])) == 0
+    ds = json.loads(out.read_text())["double_square"]
+    assert ds["side_m"] == expected_m and ds["side_from"].startswith(source)
+    assert f"side {expected_m:g} m from {source}" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("cmd", ["predict", "compensate"])
+def test_thermal_calibration_without_temperatures_names_the_file(cmd, tmp_path, capsys):
+    """A calibration with a thermal effect on poses without temp_c: the file is named (the message
+    named no file), and nothing is written."""
+    sim, cal_dir = tmp_path / "th.csv", tmp_path / "cal"
+    assert main(["simulate", "--poses", "60", "--effect", "thermal@3=1e-4", "--temp", "15,35", "--out", str(sim)]) == 0
+    assert main(["calibrate", str(sim), "--effects", "geometry,thermal@3", "--no-plots", "--out", str(cal_dir)]) == 0
+    rows = [line.split(",") for line in sim.read_text().splitlines()]
+    keep = [k for k, c in enumerate(rows[0]) if c != "temp_c"]
+    notemp = tmp_path / "notemp.csv"
+    notemp.write_text("\n".join(",".join(r[k] for k in keep) for r in rows) + "\n")
+    capsys.readouterr()
+    assert main([cmd, str(cal_dir / "calibration.json"), str(notemp), "--out", str(tmp_path / "o.csv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "notemp.csv: no temp_c column" in err[0] and "thermal" in err[0], err
+    assert not (tmp_path / "o.csv").exists()
+
+
+def _edit_calibration(src: str, dst: Path, edit) -> Path:
+    import json
+
+    d = json.loads(Path(src).read_text())
+    edit(d)
+    dst.write_text(json.dumps(d))
+    return dst
+
+
+@pytest.mark.parametrize("name, edit, expected", [
+    ("null_value", lambda d: d["parameters"][3].update(value=None), "parameter 'reg_0_rx', 'value': expected a finite number"),
+    ("text_value", lambda d: d["parameters"][3].update(value="x"), "'value': expected a finite number, got 'x'"),
+    ("no_robot", lambda d: d.pop("robot"), "robot: expected"),
+    ("null_sigma", lambda d: d["uncertainty"].update(sigma_m=None), "uncertainty, 'sigma_m': expected a number"),
+    ("effects_dict", lambda d: d.update(effects={}), "effects: expected a list"),
+    ("bad_effect", lambda d: d["effects"][0].update(effect="magic"), "effects[0]: unknown effect 'magic'"),
+    ("a_list", lambda d: (d.clear(),), "not a manipcal calibration file"),
+    ("joints", lambda d: d["robot"].update(joints=d["robot"]["joints"][:-1]), "its parameters do not apply"),
+    ("no_urdf", lambda d: d["robot"].update(urdf="nosuch", urdf_path="/nonexistent.urdf"), "robot: /nonexistent.urdf"),
+])
+def test_damaged_calibration_file_is_one_line_naming_it(name, edit, expected, files, tmp_path, capsys):
+    """A hand-edited calibration.json: one line naming the file and the field (were KeyError,
+    TypeError, ValueError and Boost.Python tracebacks; a changed joint list was accepted)."""
+    cal = _edit_calibration(files["CAL"], tmp_path / f"{name}.json", edit)
+    assert main(["predict", str(cal), files["EX"], "--uncertainty", "--out", str(tmp_path / "p.csv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{name}.json" in err[0] and expected in err[0], err
+    assert not (tmp_path / "p.csv").exists()
