@@ -6,9 +6,8 @@ at 0), per seed:
 
 * ``pred``: the plan's own linear prediction (RMS held-out error over the noise floor's RMS);
 * ``plan_map``: the plan's model (its effects) fitted on the planned poses, MAP at the stated
-  priors (prior weight 1 at the simulator's noise), scored on the 600 random held-out poses;
-* ``true_map``: the effects that are really there (geometry + compliance@2, @4 and their mass
-  parts), the same;
+  priors (prior weight 1 at the simulator's noise), scored on the 600 random held-out poses
+  (``plan_u95.plan_model_ratio``; on this robot the plan's effects are the true ones);
 * ``selected``: what the default diagnosis selected (``calibrate --test-fraction 0``), its prior
   weight and decisions.
 
@@ -20,7 +19,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import bench_common as bc  # noqa: E402,I001
+import bench_common  # noqa: E402,F401,I001  (first: thread limits, sys.path)
 
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
@@ -30,42 +29,12 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 import real_data_diagnosis as rdd  # noqa: E402
-from manipcal.arm import ArmModel  # noqa: E402
-from manipcal.diagnose import _free_columns, geometry_effects  # noqa: E402
-from manipcal.effects.base import PoseSet  # noqa: E402
-from manipcal.fitting import calibrate_model, fit_model, prior_sigma  # noqa: E402
-from manipcal.identify import Prior  # noqa: E402
-from manipcal.pipeline import per_joint_effects, poses_from_data  # noqa: E402
+from plan_u95 import plan_model_ratio  # noqa: E402
 from manipcal.plan import make_plan  # noqa: E402
 from manipcal.robot import load_robot  # noqa: E402
 from manipcal.simulate import simulate  # noqa: E402
 
 N_PLAN, N_TEST = 20, 600
-
-
-def fit_fixed(robot, data, labels, sigma, ref_poses=None):
-    """MAP fit of geometry + ``labels`` at prior weight 1 x ``sigma``; returns (model, x)."""
-    poses, stations = poses_from_data(data)
-    nominal = ArmModel(robot, stations, ())
-    x0, _, _ = calibrate_model(nominal, poses, data.p)
-    geo_on = poses if ref_poses is None else ref_poses
-    eff = geometry_effects(nominal, geo_on, x0)
-    eff += per_joint_effects(robot, poses, labels, eff)
-    model = nominal.with_effects(eff)
-    x = np.concatenate([x0, np.zeros(len(model.space()) - len(x0))])
-    _, J = model.evaluate(x, geo_on)
-    free = _free_columns(model, J)
-    x, _ = fit_model(model, poses, data.p, x, free, prior=Prior(prior_sigma(model), sigma))
-    x, _ = fit_model(model, poses, data.p, x, free, prior=Prior(prior_sigma(model), sigma))
-    return model, x
-
-
-def ratio_of(model, x, cols, truth, test):
-    poses = PoseSet(q=cols["q"][test], station=np.zeros(len(test), dtype=int))
-    p, _ = model.evaluate(x, poses, jacobian=False)
-    e = np.linalg.norm(p - cols["p"][test], axis=1).mean()
-    f = np.linalg.norm(truth.p_true[test] - cols["p"][test], axis=1).mean()
-    return float(e / f)
 
 
 def one(robot, seed, plan_kw, with_random=False):
@@ -81,16 +50,8 @@ def one(robot, seed, plan_kw, with_random=False):
     pr = plan.summary["predicted"]
     row = {"seed": seed, "plan_s": t_plan, "pred": pr["plan_heldout_rms_mm"] / pr["noise_floor_rms_mm"],
            "pred_random": pr["random_heldout_rms_mm"] / pr["noise_floor_rms_mm"]}
-    ref = PoseSet(q=cols["q"][test], station=np.zeros(N_TEST, dtype=int))
     data = rdd.sim_data(cols, np.arange(N_PLAN))
-    labels = [e for e in plan.summary["effects"] if e.startswith("compliance")]
-    labels = sorted({e.split("+")[0] for e in labels})
-    lab_all = labels + [f"{c}+mass" for c in labels]
-    m, x = fit_fixed(robot, data, lab_all, spec.noise_m, ref)
-    row["plan_map"] = ratio_of(m, x, cols, truth, test)
-    m, x = fit_fixed(robot, data, ["compliance@2", "compliance@4", "compliance@2+mass", "compliance@4+mass"],
-                     spec.noise_m, ref)
-    row["true_map"] = ratio_of(m, x, cols, truth, test)
+    row["plan_map"] = plan_model_ratio(robot, plan, cols, truth, np.arange(N_PLAN), test, spec.noise_m)
     res, wall, err = rdd.calibrate(robot, data, test_fraction=0)
     if err:
         row["selected"] = err
