@@ -125,6 +125,15 @@ def _calibrate_measurements(robot, args, say) -> int:
     """``calibrate`` on x1..zK / plane / socket columns (manipcal.measure.run)."""
     from .measure.run import run_measure_calibrate
 
+    # options of the tracker path this one does not take: an error, not silently ignored
+    for opt, given in (("--effects", args.effects is not None), ("--orientation", args.orientation is True),
+                       ("--no-orientation", args.orientation is False),
+                       ("--error-model", args.error_model != "full"), ("--no-plots", args.no_plots),
+                       ("--copy-meshes", args.copy_meshes)):
+        if given:
+            raise cli.usage_error(opt, f"a tracker CSV (x, y, z per pose); {args.data} is a measurement CSV "
+                                       "(x1..zK points, plane or socket contacts), which runs the diagnosis "
+                                       "with the full error model and writes no plots")
     tool0 = None if args.tool0 is None else np.array(args.tool0) * 1e-3   # mm -> m
     r = run_measure_calibrate(robot, args.data, args.out, seed=args.seed, test_fraction=args.test_fraction,
                               socket_distances=args.socket_distance or (), tool0=tool0,

@@ -99,6 +99,17 @@ def test_contact_options_on_a_tracker_file_are_usage_errors(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("opt", [["--effects", "geometry"], ["--orientation"], ["--no-orientation"],
+                                 ["--error-model", "rotxyz"], ["--no-plots"], ["--copy-meshes"]])
+def test_tracker_only_options_on_a_measurement_file_are_usage_errors(tiago_file, tmp_path, capsys, opt):
+    """Options of the tracker path that the measurement path does not take were silently ignored."""
+    path = tiago_file[0]
+    assert main(["calibrate", str(path), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")] + opt) == 2
+    err = capsys.readouterr().err
+    assert opt[0] in err and "measurement CSV" in err, err
+    assert not (tmp_path / "o").exists()
+
+
 def test_bad_files_exit_2_naming_the_row(tiago_file, tmp_path, capsys):
     path, cols, _ = tiago_file
     pts = cols["markers"].copy()

@@ -16,9 +16,6 @@ the figures are in its ``info["measure"]``, which :func:`predict_markers` reads.
 from __future__ import annotations
 
 import json
-import shutil
-import tempfile
-import os
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +29,7 @@ from ..effects import ErrorFrames, JointOffset, error_frame_names
 from ..effects.base import PoseSet
 from ..fitting import prior_sigma
 from ..identify import Prior
+from ..io import atomic_outputs
 from ..pipeline import compare_with_nominal, split_blocks, suggested_effects
 from ..uncertainty import CHI3_MEAN, covariance_factor, u95_check
 from .csvdata import read_measurement_csv
@@ -328,14 +326,12 @@ def _nuisance(prob: Problem, z: np.ndarray) -> dict:
 
 def _write(out: Path, report: dict, cal: Calibration, predictions: str) -> None:
     """calibration.json, predictions.csv, report.json, report.md and report.html, atomically as a
-    set (a folder beside them, then each moved in)."""
+    set (:func:`manipcal.io.atomic_outputs`)."""
     from ..pipeline import _json_default
     from ..report import report_markdown
     from ..report_html import write_arm_report_html
 
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".manipcal-", dir=out))
-    try:
+    with atomic_outputs(out) as tmp:
         cal.save(tmp / "calibration.json")
         (tmp / "predictions.csv").write_text(predictions)
         report["report_html"] = "report.html"
@@ -343,10 +339,6 @@ def _write(out: Path, report: dict, cal: Calibration, predictions: str) -> None:
         (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
         (tmp / "report.md").write_text(markdown)
         write_arm_report_html(tmp, report=report, markdown=markdown)
-        for f in sorted(tmp.iterdir()):
-            os.replace(f, out / f.name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def identifiable_by_kind(prob: Problem, z: np.ndarray) -> dict:
