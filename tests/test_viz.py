@@ -18,6 +18,7 @@ import manipcal
 from manipcal import scene, viz
 from manipcal.errors import CalibrationError
 from manipcal.mobile import base as B
+from manipcal.mobile import trace as T
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT / ".." / "shared"
@@ -473,3 +474,24 @@ def test_served_mode_stops_its_server(iiwa_out):
     for pid in children:   # reaped by the inspect process (kill + wait): no such process left
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
+
+
+def test_json_adapter_reads_a_crab_angle_as_every_wheels_yaw(sim_session):
+    """A differential drive's trace fit has one free yaw, wheel 1's, that moves both wheels' (the
+    common crab angle, manipcal.mobile.trace.TraceProblem); its JSON names only wheel1_yaw. The
+    adapter rebuilds the fit's calibrated spec: both wheels turned (it turned wheel 1 alone)."""
+    from manipcal.mobile import viz_base as V
+
+    doc, _, nominal, _ = V.load_base_calibration(*sim_session)
+    prob = T.TraceProblem(nominal, [], T.physical_mask(nominal, crab=True))
+    assert prob.space().names == ["wheel_diameter1", "wheel_diameter2", "wheelbase", "wheel1_yaw"]
+    z = np.array([3e-4, -2e-4, 1e-3, 4.5e-3])
+    cal = B.apply(nominal, prob.x_full(z))        # what TraceFit.calibrated is
+    written = dict(doc, wheel_names=[w.name for w in cal.wheels], wheel_diameters_m=cal.diameters.tolist(),
+                   wheelbase_m=cal.wheelbase,
+                   parameters={nm: {"value": float(v)} for nm, v in zip(prob.space().names, z)})
+    got = V.calibrated_spec_from_json(written, nominal)
+    # the same arithmetic on a few numbers of ~0.1 m: round-off only
+    np.testing.assert_allclose(got.yaws, cal.yaws, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(got.positions, cal.positions, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(got.diameters, cal.diameters, rtol=0, atol=1e-15)

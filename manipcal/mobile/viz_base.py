@@ -67,7 +67,8 @@ def calibrated_spec_from_json(doc: dict, nominal: B.BaseSpec, where: str = "cali
     ``wheel_names``, written before they existed, holds a differential drive's ``[left,
     right]``), ``wheelbase_m`` (separation or mean
     centre distance, :attr:`BaseSpec.wheelbase`) and, when present, the fitted deviations in
-    ``parameters`` other than diameters and wheelbase (mounting yaws, wheel positions).
+    ``parameters`` other than diameters and wheelbase (mounting yaws, wheel positions). On a
+    base of fixed wheels a yaw there is the common crab angle: every wheel's yaw turns by it.
 
     Parameters
     ----------
@@ -122,6 +123,11 @@ def calibrated_spec_from_json(doc: dict, nominal: B.BaseSpec, where: str = "cali
         if not isinstance(p, dict) or "value" not in p:
             raise CalibrationError(f"{what}, got {p!r}")
         x[space.names.index(name)] = float(_numbers(p["value"], f"{what}, got {p['value']!r}", scalar=True))
+    if all(w.kind == "fixed" for w in nominal.wheels):
+        # fixed wheels: a fitted yaw is the common crab angle, which moves every wheel's yaw
+        # (the tie of manipcal.mobile.trace.TraceProblem; its JSON names wheel 1's alone)
+        yaw = space.mask("wheel_mount_angle")
+        x[yaw] = x[yaw].sum()
     return B.apply(nominal, x)
 
 
