@@ -495,3 +495,21 @@ def test_json_adapter_reads_a_crab_angle_as_every_wheels_yaw(sim_session):
     np.testing.assert_allclose(got.yaws, cal.yaws, rtol=0, atol=1e-15)
     np.testing.assert_allclose(got.positions, cal.positions, rtol=0, atol=1e-15)
     np.testing.assert_allclose(got.diameters, cal.diameters, rtol=0, atol=1e-15)
+
+
+def test_json_adapter_does_not_scale_the_diameters_twice(sim_session):
+    """wheel_diameters_m are the calibrated spec's, the fitted scale folded in (base.apply); a
+    ``scale`` among the parameters must not be applied to them again."""
+    from manipcal.mobile import viz_base as V
+
+    doc, _, nominal, _ = V.load_base_calibration(*sim_session)
+    full = B.param_space(nominal)
+    x = np.zeros(len(full))
+    x[full.index("wheel_diameter1")], x[full.index("scale")] = 2e-4, 8e-3
+    cal = B.apply(nominal, x)
+    written = dict(doc, wheel_names=[w.name for w in cal.wheels], wheel_diameters_m=cal.diameters.tolist(),
+                   wheelbase_m=cal.wheelbase,
+                   parameters={nm: {"value": float(x[full.index(nm)])} for nm in ("wheel_diameter1", "scale")})
+    got = V.calibrated_spec_from_json(written, nominal)
+    # round-off only (the scale applied twice is 8e-3 x 84 mm = 0.7 mm off)
+    np.testing.assert_allclose(got.diameters, cal.diameters, rtol=0, atol=1e-15)

@@ -115,8 +115,8 @@ def calibrated_spec_from_json(doc: dict, nominal: B.BaseSpec, where: str = "cali
         raise CalibrationError(f"{where}: 'parameters': expected an object {{name: {{\"value\": number}}}}, "
                                f"got {type(params).__name__}")
     for name, p in params.items():
-        if name.startswith("wheel_diameter") or name == "wheelbase":
-            continue
+        if name.startswith("wheel_diameter") or name in ("wheelbase", "scale"):
+            continue    # in wheel_diameters_m and wheelbase_m already (base.apply folds the scale in)
         if name not in space.names:
             raise CalibrationError(f"{where}: parameters: unknown base parameter {name!r}")
         what = f"{where}: parameters: {name!r}: expected {{\"value\": a finite number}}"
