@@ -411,22 +411,3 @@ class Problem:
                 keep = np.isin(ref_idx, idx)
                 return m.poses.subset(ref_idx[keep]), pts[keep]
         raise CalibrationError(f"station {self.arm.stations[s]!r} has no tracker points to register")
-
-    def calibrate(self, z0: np.ndarray | None = None, tool0=None, max_nfev: int = 50):
-        """Start (:meth:`initial` unless ``z0``), identifiability, then every identifiable parameter.
-
-        Returns
-        -------
-        prob : Problem
-            The anchored problem (its planes' reference normals set).
-        z : ndarray
-        fit : Fit
-        ident : Identifiability
-            See :meth:`identify`; non-identifiable parameters stay at their start value.
-        """
-        prob, z = (self, np.asarray(z0, dtype=float)) if z0 is not None else self.initial(tool0)
-        ident, idx = prob.identify(z)
-        free = np.zeros(len(z), dtype=bool)
-        free[idx[ident.kept]] = True
-        z, fit = prob.fit(z, free, max_nfev)
-        return prob, z, fit, ident
