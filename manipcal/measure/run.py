@@ -221,11 +221,8 @@ def _heldout_u95(fitted: Problem, z: np.ndarray, sel, prior_scale: float, test_m
     :func:`manipcal.uncertainty.heldout_u95`, one entry per held-out marker or point."""
     P = len(fitted.arm.space())
     free_z = sel.model.to_z(sel.free) & ~fitted.fixed()
-    w = _row_weights(fitted, z, int(free_z.sum()))
-    g = fitted.cv_groups()
-    _, _, sigma = robust_weights(_pose_distances(fitted, z), int(free_z.sum()), dims=np.bincount(g[g >= 0]))
-    prior = Prior(sel.model.to_z(prior_sigma(sel.model)), prior_scale * sigma) if prior_scale else None
-    unc, _ = _uncertainty(fitted, z, free_z, w, prior, sel.cv_m, P)
+    w, sigma = _robust(fitted, z, int(free_z.sum()))
+    unc, _ = _uncertainty(fitted, z, free_z, w, _map_prior(sel.model, prior_scale, sigma), sel.cv_m, P)
     cal = Calibration(fitted.arm, z[:P], None, {"measure": _nuisance(fitted, z)}, None, cov, unc)
     errs, radii = [], []
     for m in test_models:
@@ -249,25 +246,27 @@ def _pose_distances(prob: Problem, z: np.ndarray) -> np.ndarray:
     return np.sqrt(np.bincount(g[g >= 0], weights=r[g >= 0] ** 2))
 
 
-def _row_weights(prob: Problem, z: np.ndarray, n_params: int) -> np.ndarray:
+def _robust(prob: Problem, z: np.ndarray, n_params: int) -> tuple[np.ndarray, float]:
     """Robust weight of every residual row (m,) from its pose's distance
-    (:func:`manipcal.diagnose.robust_weights` with each pose's row count); 1 on rows of no pose."""
+    (:func:`manipcal.diagnose.robust_weights` with each pose's row count; 1 on rows of no pose),
+    and the noise per axis sigma [m] it estimates."""
     g = prob.cv_groups()
-    dims = np.bincount(g[g >= 0])
-    w_pose, _, _ = robust_weights(_pose_distances(prob, z), n_params, dims=dims)
-    return np.where(g >= 0, w_pose[np.maximum(g, 0)], 1.0)
+    w_pose, _, sigma = robust_weights(_pose_distances(prob, z), n_params, dims=np.bincount(g[g >= 0]))
+    return np.where(g >= 0, w_pose[np.maximum(g, 0)], 1.0), sigma
+
+
+def _map_prior(model: DiagnosisModel, prior_scale: float, sigma: float) -> Prior | None:
+    """The diagnosis's MAP prior over the problem's z: the effects' stated sigmas at the weight
+    ``prior_scale * sigma`` (None when the diagnosis chose no prior)."""
+    return Prior(model.to_z(prior_sigma(model)), prior_scale * sigma) if prior_scale else None
 
 
 def _final_fit(prob: Problem, model: DiagnosisModel, z: np.ndarray, free_z: np.ndarray, prior_scale: float):
     """The selected model on all rows: one IRLS round from the training fit, MAP at the
     diagnosis's prior weight (as :func:`manipcal.pipeline._final_fit`). Returns z, the row
     weights and the prior (over z)."""
-    w = _row_weights(prob, z, int(free_z.sum()))
-    r, _ = prob.evaluate(z, jacobian=False)
-    g = prob.cv_groups()
-    dims = np.bincount(g[g >= 0])
-    _, _, sigma = robust_weights(_pose_distances(prob, z), int(free_z.sum()), dims=dims)
-    prior = Prior(model.to_z(prior_sigma(model)), prior_scale * sigma) if prior_scale else None
+    w, sigma = _robust(prob, z, int(free_z.sum()))
+    prior = _map_prior(model, prior_scale, sigma)
     z_all, _ = prob.fit(z, free_z, row_weight=w, prior=prior)
     return z_all, w, prior
 
