@@ -318,8 +318,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
 
     say(f"final fit of '{diag.selected.name}' on all {data.n} poses")
     # the final fit sees all poses: the transmission ranges (clamped beyond) widen to them
-    final_model = diag.selected.model.with_effects([e.prepare(robot, poses_all) if e.name == "transmission" else e
-                                                    for e in diag.selected.model.effects])
+    final_model = with_ranges_of(diag.selected.model, robot, poses_all)
     x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected.x, poses_all, data.p, rot_all,
                                                        diag.prior_scale)
     held = np.isin(np.arange(data.n), test)
@@ -409,6 +408,13 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed, say,
                    copy_meshes=copy_meshes, u95=u95_train_fit, learned_tr=learned_tr)
     return RunResult(report, cal, diag)
+
+
+def with_ranges_of(model: ArmModel, robot, poses: PoseSet) -> ArmModel:
+    """``model`` for a fit on ``poses``: its transmission effects' ranges (to which q is clamped,
+    :class:`manipcal.effects.Transmission`) prepared on them; the parameter layout is unchanged.
+    The final fit sees all poses, so the ranges the diagnosis's training poses gave widen to them."""
+    return model.with_effects([e.prepare(robot, poses) if e.name == "transmission" else e for e in model.effects])
 
 
 def _final_fit(model, x, poses, p_meas, rot_meas, prior_scale: float):

@@ -126,3 +126,22 @@ def test_fit_plane_needs_three_points_off_a_line():
         fit_plane(np.eye(3)[:2])
     n, d = fit_plane(np.vstack([line, [0.0, 0.0, 1.0]]))   # one point off the line: a plane
     assert np.isclose(np.linalg.norm(n), 1.0) and np.allclose(np.vstack([line, [0, 0, 1]]) @ n, d, atol=1e-12)
+
+
+def test_the_final_fit_widens_transmission_ranges_to_every_row(iiwa):
+    """calibrate on a measurement CSV fits calibration.json on all rows, as on tracker data
+    (manipcal.pipeline.run_calibrate): a transmission effect prepared on the training rows has its
+    range (clamped beyond) widened to every row's, or the held-out rows beyond it are fitted with
+    a constant continuation of the harmonics."""
+    from manipcal.effects import Transmission
+    from manipcal.measure.run import _on_all_rows
+    prob, _ = _problem(iiwa, N=16)
+    train = np.arange(8)
+    eff = Transmission(1).prepare(iiwa, prob.measurements[0].poses.subset(train))
+    fitted = Problem(prob.arm.with_effects((eff,)), tuple(m.subset(train) for m in prob.measurements))
+    q1 = prob.measurements[0].poses.q[:, 0]
+    assert eff.q_range[0] > q1.min() or eff.q_range[1] < q1.max()     # the training range is narrower
+    everything = _on_all_rows(fitted, prob.measurements, iiwa)
+    assert everything.poses().n == 4 * 16
+    (t,) = [e for e in everything.arm.effects if e.name == "transmission"]
+    assert t.q_range == (float(q1.min()), float(q1.max()))

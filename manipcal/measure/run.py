@@ -30,7 +30,7 @@ from ..effects.base import PoseSet
 from ..fitting import prior_sigma
 from ..identify import Prior
 from ..io import atomic_outputs
-from ..pipeline import compare_with_nominal, split_blocks, suggested_effects
+from ..pipeline import compare_with_nominal, split_blocks, suggested_effects, with_ranges_of
 from ..uncertainty import CHI3_MEAN, covariance_factor, u95_check
 from .csvdata import read_measurement_csv
 from .diagnosis import DiagnosisModel, diagnose_problem
@@ -121,7 +121,7 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
                 for i in diag.outliers]
 
     # calibration.json: the selected model on all rows (robust, MAP at the diagnosis's prior weight)
-    everything = fitted.on(tuple(data.models))
+    everything = _on_all_rows(fitted, data.models, robot)
     free_z = sel.model.to_z(sel.free) & ~everything.fixed()
     z_all, w_all, prior_z = _final_fit(everything, sel.model, z, free_z, diag.prior_scale)
     unc, std = _uncertainty(everything, z_all, free_z, w_all, prior_z, sel.cv_m, P)
@@ -171,6 +171,14 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
                          fitted.on(tuple(data.models)), z, split)
     _write(Path(out), report, cal, preds)
     return report
+
+
+def _on_all_rows(fitted: Problem, models, robot) -> Problem:
+    """The selected problem on every row of ``models`` (the nuisance models anchored as
+    ``fitted``'s), its transmission ranges widened to them as on tracker data
+    (:func:`manipcal.pipeline.with_ranges_of`)."""
+    everything = fitted.on(tuple(models))
+    return everything.with_arm(with_ranges_of(everything.arm, robot, everything.poses()))
 
 
 def _reference_points(prob: Problem, z: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
