@@ -84,15 +84,11 @@ def print_summary(report: dict, out: Path) -> None:
 def _check_out_folder(out) -> None:
     """``--out`` can be made and written to, else a CalibrationError naming it."""
     from .errors import CalibrationError
-    from .io import check_output_folder
 
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise CalibrationError(f"--out {out}: expected an output folder, this is a file")
-    try:
-        check_output_folder(out)
-    except OSError as exc:
-        raise CalibrationError(f"--out {out}: {exc.filename}: {exc.strerror}") from None
+    cli.check_output(f"--out {out}", out)
 
 
 def cmd_calibrate(args) -> int:
@@ -465,8 +461,6 @@ def _check_srdf(path) -> None:
 
 
 def cmd_plan(args) -> int:
-    from .errors import CalibrationError
-    from .io import check_output_folder
     from .plan import make_plan, write_plan
     from .robot import load_robot
     from .tracker import read_joint_csv
@@ -481,10 +475,7 @@ def cmd_plan(args) -> int:
     cli.refuse_input(out, {"--from": args.from_csv, "--srdf": args.srdf})
     if args.srdf is not None:
         _check_srdf(args.srdf)
-    try:                                   # now, not after the planning
-        check_output_folder(out.parent)
-    except OSError as exc:
-        raise CalibrationError(f"--out {out}: {exc.filename}: {exc.strerror}") from None
+    cli.check_output(f"--out {out}", out.parent)       # now, not after the planning
     plan = make_plan(robot, args.poses, effects=args.effects, fixed=fixed, q_from=q_from,
                      candidates=args.candidates, seed=args.seed, margin_deg=args.margin_deg,
                      criterion=args.criterion, noise_m=args.noise_mm * 1e-3, floor_z=args.floor_z,

@@ -33,6 +33,29 @@ class Parser(argparse.ArgumentParser):
         raise SystemExit(EXIT_USAGE)
 
 
+def check_output(what: str, folder) -> None:
+    """Fail now, not after a long fit, when the output ``folder`` cannot be made or written to
+    (:func:`manipcal.io.check_output_folder`).
+
+    Parameters
+    ----------
+    what : str
+        The option as the message names it, e.g. ``"--out out/cal"``.
+    folder : path-like
+
+    Raises
+    ------
+    CalibrationError
+        ``"WHAT: PATH: REASON"``, PATH the file in the way or the folder not writable.
+    """
+    from .io import check_output_folder
+
+    try:
+        check_output_folder(folder)
+    except OSError as exc:
+        raise CalibrationError(f"{what}: {exc.filename}: {exc.strerror}") from None
+
+
 def usage_error(argument: str, expected: str, got=None) -> CalibrationError:
     """A :class:`CalibrationError` for an argument that parsed but is wrong in context.
 

@@ -38,9 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cli import positive_number
+from ..cli import check_output, positive_number
 from ..errors import CalibrationError
-from ..io import check_output_folder, write_text_atomic
+from ..io import write_text_atomic
 
 _DIFF_PAPER = "the differential-drive calibration paper"
 _OMNI_PAPER = "the three-wheeled omnidirectional base paper"
@@ -217,10 +217,7 @@ def run(args) -> int:
                                    "session; manipcal never overwrites an input")
     for option, folder in (("--json", None if args.json is None else args.json.parent), ("--plots", args.plots)):
         if folder is not None:          # now, not after the fits
-            try:
-                check_output_folder(folder)
-            except OSError as exc:
-                raise CalibrationError(f"argument {option}: {exc.filename}: {exc.strerror}") from None
+            check_output(f"argument {option}", folder)
     res, session, nominal, cal = calibrate(args)
     ros = res.get("ros_diff_drive_controller")
     print(f"{args.method} on {session.id} ({session.kind}, {len(session.runs)} runs)")
