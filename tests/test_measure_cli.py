@@ -264,3 +264,23 @@ def test_semicolon_measurement_file_is_recognised(tmp_path):
     assert is_measurement_csv(path)
     path.write_text("q1,q2,x,y,z\n0.1,0.2,100,200,300\n")
     assert not is_measurement_csv(path)
+
+
+def test_a_gross_held_out_row_is_flagged_and_left_out_of_the_held_out_figures(tiago_file, tmp_path):
+    """As on tracker data (manipcal.pipeline.run_calibrate): the rows the final fit on all rows
+    flags as gross outliers are listed in ``outliers`` (train or held out) and left out of the
+    held-out figures; a held-out row 35 mm off was neither flagged nor left out."""
+    from manipcal.measure.run import run_measure_calibrate
+    path, cols, _ = tiago_file
+    _, test = split_blocks(300, 0.25, 0)
+    bad = int(test[3])
+    markers = cols["markers"].copy()
+    markers[bad] += 0.02                                  # every marker of that pose 35 mm off (20 mm per axis)
+    bad_file = tmp_path / "bad.csv"
+    write_points(bad_file, cols["q"], markers)
+    report = run_measure_calibrate(load_robot("tiago", TIP), bad_file, tmp_path / "out", ripple=False)
+    assert {"row": bad + 1, "split": "held out"}.items() <= next(
+        o for o in report["outliers"] if o["row"] == bad + 1).items(), report["outliers"]
+    # the other held-out markers: 0.01 mm noise per axis, the largest of ~240 well under 0.1 mm
+    assert report["held_out"]["markers"]["max_mm"] < 0.1, report["held_out"]
+    assert report["held_out"]["markers"]["n"] == np.count_nonzero(~np.isnan(markers[np.setdiff1d(test, [bad]), :, 0]))

@@ -7,6 +7,8 @@ seam (:mod:`manipcal.measure.diagnosis`): the report carries the same ``models``
 ``decisions``, ``selected``, ``outliers``, ``prior`` and ``identifiability`` as a tracker run
 (:func:`manipcal.pipeline.run_calibrate`), written by the same report writers, and per kind the
 held-out errors and what each kind identifies alone and together (:func:`identifiable_by_kind`).
+As there, ``outliers`` are the rows the final fit on all rows flags as gross (train or held out),
+and the held-out figures leave them out.
 
 The calibration file is the usual one (:class:`manipcal.calibration.Calibration`: the arm, its
 effects and parameters, fitted on all rows as a tracker calibration is, with the uncertainty
@@ -97,7 +99,26 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     diag, fitted, z = res.diagnosis, res.problem, res.z
     sel = diag.selected
     P = len(fitted.arm.space())
-    test_models = tuple(m.subset(i) for m, i in zip(data.models, per_test))
+
+    # calibration.json: the selected model on all rows (robust, MAP at the diagnosis's prior weight)
+    everything = _on_all_rows(fitted, data.models, robot)
+    free_z = sel.model.to_z(sel.free) & ~everything.fixed()
+    z_all, w_all, prior_z = _final_fit(everything, sel.model, z, free_z, diag.prior_scale)
+    unc, std = _uncertainty(everything, z_all, free_z, w_all, prior_z, sel.cv_m, P)
+    # the rows of gross residuals at the final fit: listed, and left out of the held-out figures
+    # (as on tracker data, manipcal.pipeline.run_calibrate)
+    d_all, flagged = _gross_rows(everything, z_all, int(free_z.sum()))
+    held_out = np.isin(np.arange(n_rows), test)
+    pos = np.concatenate(data.index)               # file position of each pose of `everything`
+    outliers = [{"row": int(np.concatenate(data.rows)[k]), "residual_mm": float(d_all[k] * 1e3),
+                 "split": "held out" if held_out[pos[k]] else "train"} for k in np.flatnonzero(flagged)]
+    if outliers:
+        say(f"{len(outliers)} row(s) with gross residuals, left out of the final fit and the held-out figures: "
+            + ", ".join(f"row {o['row']} ({o['residual_mm']:.2f} mm)" for o in outliers[:10])
+            + (" ..." if len(outliers) > 10 else ""))
+    flagged_by_model = np.split(flagged, np.cumsum([m.poses.n for m in data.models])[:-1])
+    per_test_ok = [i[~f[i]] for i, f in zip(per_test, flagged_by_model)]
+    test_models = tuple(m.subset(i) for m, i in zip(data.models, per_test_ok))
     errs_train = fitted.errors(z)
     held, models = {}, []
     for st in diag.steps:
@@ -106,7 +127,7 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
                "cv_mean_mm": st.cv_m * 1e3,
                "extrapolation_cv_mm": None if np.isnan(st.cv_region_m) else st.cv_region_m * 1e3,
                "test_mean_mm": None, "test_max_mm": None}
-        if len(test):
+        if any(len(i) for i in per_test_ok):
             errs = st.model.problem.on(test_models).errors(st.model.to_z(st.x))
             e = np.concatenate(errs)
             row.update(test_mean_mm=float(e.mean() * 1e3), test_max_mm=float(e.max() * 1e3),
@@ -115,16 +136,6 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
                 held = {k: {"mean_mm": float(v.mean() * 1e3), "max_mm": float(v.max() * 1e3), "n": int(v.size)}
                         for k, v in zip(kinds, errs) if v.size}
         models.append(row)
-    train_rows = np.concatenate([r[i] for r, i in zip(data.rows, per_train)])
-    d_train = _pose_distances(fitted, z)
-    outliers = [{"row": int(train_rows[i]), "residual_mm": float(d_train[i] * 1e3), "split": "train"}
-                for i in diag.outliers]
-
-    # calibration.json: the selected model on all rows (robust, MAP at the diagnosis's prior weight)
-    everything = _on_all_rows(fitted, data.models, robot)
-    free_z = sel.model.to_z(sel.free) & ~everything.fixed()
-    z_all, w_all, prior_z = _final_fit(everything, sel.model, z, free_z, diag.prior_scale)
-    unc, std = _uncertainty(everything, z_all, free_z, w_all, prior_z, sel.cv_m, P)
     with threadpool_limits(limits=1, user_api="blas"):   # small QRs, as in the diagnosis
         ident, idx = fitted.identify(z)
         by_kind = identifiable_by_kind(fitted, z)
@@ -155,7 +166,8 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         "identifiable_by_kind": by_kind,
         "train_mean_mm": {k: float(e.mean() * 1e3) for k, e in zip(kinds, errs_train) if e.size},
         "held_out": held, "coverage": cov,
-        "u95": _heldout_u95(fitted, z, sel, diag.prior_scale, test_models, data.stations, cov) if len(test) else None,
+        "u95": (_heldout_u95(fitted, z, sel, diag.prior_scale, test_models, data.stations, cov)
+                if any(len(i) for i in per_test_ok) else None),
     }
     compare_with_nominal(report["models"])
     info = {"data": str(data_path), "n_poses": n_rows, "n_train_report": int(len(train)),
@@ -261,6 +273,15 @@ def _robust(prob: Problem, z: np.ndarray, n_params: int) -> tuple[np.ndarray, fl
     g = prob.cv_groups()
     w_pose, _, sigma = robust_weights(_pose_distances(prob, z), n_params, dims=np.bincount(g[g >= 0]))
     return np.where(g >= 0, w_pose[np.maximum(g, 0)], 1.0), sigma
+
+
+def _gross_rows(prob: Problem, z: np.ndarray, n_params: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each pose's distance (N,) [m] at ``z`` and the gross outliers among them (N,) bool
+    (:func:`manipcal.diagnose.robust_weights` with each pose's row count), poses in
+    :meth:`Problem.cv_groups` order."""
+    g = prob.cv_groups()
+    d = _pose_distances(prob, z)
+    return d, robust_weights(d, n_params, dims=np.bincount(g[g >= 0]))[1]
 
 
 def _map_prior(model: DiagnosisModel, prior_scale: float, sigma: float) -> Prior | None:
