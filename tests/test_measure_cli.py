@@ -284,3 +284,25 @@ def test_a_gross_held_out_row_is_flagged_and_left_out_of_the_held_out_figures(ti
     # the other held-out markers: 0.01 mm noise per axis, the largest of ~240 well under 0.1 mm
     assert report["held_out"]["markers"]["max_mm"] < 0.1, report["held_out"]
     assert report["held_out"]["markers"]["n"] == np.count_nonzero(~np.isnan(markers[np.setdiff1d(test, [bad]), :, 0]))
+
+
+def test_a_plane_left_without_training_contacts_names_the_file_and_rows(tiago_file, tmp_path, capsys):
+    """The planes are fitted on the training rows: a plane whose contacts all fall in the held-out
+    share is an error naming the file, the plane, its rows and the split (it said "plane 'P' has
+    0 contacts; at least 3 are needed" of a plane with 3)."""
+    path, cols, _ = tiago_file
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    _, test = split_blocks(len(rows) - 1 + 3, 0.25, 0)
+    at = 10 * sorted(set(test // 10))[2]                     # a held-out block's first 3 rows
+    q_cols = rows[0].index("x1")
+    contacts = [r[:q_cols] + [""] * (len(r) - q_cols) + ["P"] for r in rows[1:4]]
+    body = [r + [""] for r in rows[1:]]
+    body[at:at] = contacts
+    bad = tmp_path / "plane.csv"
+    with open(bad, "w", newline="") as fh:
+        csv.writer(fh).writerows([rows[0] + ["plane"]] + body)
+    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert (f"{bad}: plane 'P': its 3 contacts (rows {at + 1}, {at + 2}, {at + 3}) are all held out "
+            "for the report (0 in the training rows); at least 3 are needed") in err, err

@@ -29,6 +29,7 @@ from ..coverage import coverage
 from ..diagnose import ALPHA, MIN_REL_GAIN, robust_weights
 from ..effects import ErrorFrames, JointOffset, error_frame_names
 from ..effects.base import PoseSet
+from ..errors import CalibrationError
 from ..fitting import prior_sigma
 from ..identify import Prior
 from ..io import atomic_outputs
@@ -91,6 +92,7 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     per_train = [np.flatnonzero(np.isin(i, train)) for i in data.index]
     per_test = [np.flatnonzero(np.isin(i, test)) for i in data.index]
     kinds = [m.kind for m in data.models]
+    _check_plane_contacts(data, per_train, data_path)
     say(f"{n_rows} rows: " + ", ".join(f"{k} {len(r)}" for k, r in zip(kinds, data.rows))
         + f"; {len(test)} held out")
     arm = ArmModel(robot, data.stations, orientation=any(m.needs_rotation for m in data.models))
@@ -183,6 +185,27 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
                          fitted.on(tuple(data.models)), z, split)
     _write(Path(out), report, cal, preds)
     return report
+
+
+def _check_plane_contacts(data, per_train, path) -> None:
+    """Every plane has at least 3 contacts among the training rows (the planes are fitted there,
+    :meth:`manipcal.measure.plane.PlaneModel.anchored`), else a CalibrationError naming the file,
+    the plane and its rows."""
+    for m, rows, tr in zip(data.models, data.rows, per_train):
+        if m.kind != "plane":
+            continue
+        for j, name in enumerate(m.ids):
+            mine = np.flatnonzero(m.plane == j)
+            n, t = len(mine), int(np.isin(mine, tr).sum())
+            if t >= 3:
+                continue
+            listed = ", ".join(str(int(r)) for r in rows[mine][:10]) + (", ..." if n > 10 else "")
+            if n < 3:
+                raise CalibrationError(f"{path}: plane {name!r}: {n} contact(s) (rows {listed}); at least 3 are needed")
+            held = (f"its {n} contacts (rows {listed}) are all held out" if t == 0 else
+                    f"{n - t} of its {n} contacts (rows {listed}) are held out")
+            raise CalibrationError(f"{path}: plane {name!r}: {held} for the report ({t} in the training rows); "
+                                   "at least 3 are needed there (--test-fraction 0 holds none out)")
 
 
 def _on_all_rows(fitted: Problem, models, robot) -> Problem:
@@ -425,7 +448,6 @@ def predict_markers(cal: Calibration, q, station=None) -> np.ndarray:
     (``cal.info["measure"]["markers"]``)."""
     offsets = np.asarray(cal.info.get("measure", {}).get("markers", []), dtype=float)
     if offsets.size == 0:
-        from ..errors import CalibrationError
         raise CalibrationError("this calibration has no marker offsets (it was not fitted on several points)")
     poses: PoseSet = cal.poses(q, station)
     p, _ = cal.model.evaluate(cal.x, poses, jacobian=False)
@@ -442,7 +464,6 @@ def marker_u95(cal: Calibration, q, station=None, temp_c=None, direction=None) -
     from dataclasses import replace
     offsets = np.asarray(cal.info.get("measure", {}).get("markers", []), dtype=float)
     if offsets.size == 0:
-        from ..errors import CalibrationError
         raise CalibrationError("this calibration has no marker offsets (it was not fitted on several points)")
     out = []
     for o in offsets:
