@@ -286,10 +286,11 @@ def test_a_gross_held_out_row_is_flagged_and_left_out_of_the_held_out_figures(ti
     assert report["held_out"]["markers"]["n"] == np.count_nonzero(~np.isnan(markers[np.setdiff1d(test, [bad]), :, 0]))
 
 
-def test_a_plane_left_without_training_contacts_names_the_file_and_rows(tiago_file, tmp_path, capsys):
-    """The planes are fitted on the training rows: a plane whose contacts all fall in the held-out
-    share is an error naming the file, the plane, its rows and the split (it said "plane 'P' has
-    0 contacts; at least 3 are needed" of a plane with 3)."""
+@pytest.mark.parametrize("kind, need", [("plane", "at least 3 are needed"), ("socket", "at least 1 is needed")])
+def test_a_contact_left_without_training_rows_names_the_file_and_rows(tiago_file, tmp_path, capsys, kind, need):
+    """Planes and sockets are fitted on the training rows: one whose contacts all fall in the
+    held-out share is an error naming the file, the plane or socket, its rows and the split (it
+    said "plane 'P' has 0 contacts; at least 3 are needed", "socket 'P' has no contact", of 3)."""
     path, cols, _ = tiago_file
     with open(path, newline="") as fh:
         rows = list(csv.reader(fh))
@@ -301,8 +302,8 @@ def test_a_plane_left_without_training_contacts_names_the_file_and_rows(tiago_fi
     body[at:at] = contacts
     bad = tmp_path / "plane.csv"
     with open(bad, "w", newline="") as fh:
-        csv.writer(fh).writerows([rows[0] + ["plane"]] + body)
+        csv.writer(fh).writerows([rows[0] + [kind]] + body)
     assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert (f"{bad}: plane 'P': its 3 contacts (rows {at + 1}, {at + 2}, {at + 3}) are all held out "
-            "for the report (0 in the training rows); at least 3 are needed") in err, err
+    assert (f"{bad}: {kind} 'P': its 3 contacts (rows {at + 1}, {at + 2}, {at + 3}) are all held out "
+            f"for the report (0 in the training rows); {need}") in err, err

@@ -92,7 +92,7 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     per_train = [np.flatnonzero(np.isin(i, train)) for i in data.index]
     per_test = [np.flatnonzero(np.isin(i, test)) for i in data.index]
     kinds = [m.kind for m in data.models]
-    _check_plane_contacts(data, per_train, data_path)
+    _check_training_contacts(data, per_train, data_path)
     say(f"{n_rows} rows: " + ", ".join(f"{k} {len(r)}" for k, r in zip(kinds, data.rows))
         + f"; {len(test)} held out")
     arm = ArmModel(robot, data.stations, orientation=any(m.needs_rotation for m in data.models))
@@ -187,25 +187,32 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     return report
 
 
-def _check_plane_contacts(data, per_train, path) -> None:
-    """Every plane has at least 3 contacts among the training rows (the planes are fitted there,
-    :meth:`manipcal.measure.plane.PlaneModel.anchored`), else a CalibrationError naming the file,
-    the plane and its rows."""
+#: Contacts a plane or socket needs among the training rows, where its pose or position is fitted
+#: (:meth:`Problem.initial`): a plane's three, a socket's one.
+_MIN_CONTACTS = {"plane": 3, "socket": 1}
+
+
+def _check_training_contacts(data, per_train, path) -> None:
+    """Every plane and socket has its :data:`_MIN_CONTACTS` among the training rows, else a
+    CalibrationError naming the file, the plane or socket and its rows."""
     for m, rows, tr in zip(data.models, data.rows, per_train):
-        if m.kind != "plane":
+        if m.kind not in _MIN_CONTACTS:
             continue
+        need, of = _MIN_CONTACTS[m.kind], getattr(m, m.kind)     # PlaneModel.plane, SocketModel.socket
         for j, name in enumerate(m.ids):
-            mine = np.flatnonzero(m.plane == j)
+            mine = np.flatnonzero(of == j)
             n, t = len(mine), int(np.isin(mine, tr).sum())
-            if t >= 3:
+            if t >= need:
                 continue
             listed = ", ".join(str(int(r)) for r in rows[mine][:10]) + (", ..." if n > 10 else "")
-            if n < 3:
-                raise CalibrationError(f"{path}: plane {name!r}: {n} contact(s) (rows {listed}); at least 3 are needed")
+            if n < need:
+                raise CalibrationError(f"{path}: {m.kind} {name!r}: {n} contact(s) (rows {listed}); at least "
+                                       f"{need} needed")
             held = (f"its {n} contacts (rows {listed}) are all held out" if t == 0 else
                     f"{n - t} of its {n} contacts (rows {listed}) are held out")
-            raise CalibrationError(f"{path}: plane {name!r}: {held} for the report ({t} in the training rows); "
-                                   "at least 3 are needed there (--test-fraction 0 holds none out)")
+            raise CalibrationError(f"{path}: {m.kind} {name!r}: {held} for the report ({t} in the training rows); "
+                                   f"at least {need} {'is' if need == 1 else 'are'} needed there "
+                                   "(--test-fraction 0 holds none out)")
 
 
 def _on_all_rows(fitted: Problem, models, robot) -> Problem:
