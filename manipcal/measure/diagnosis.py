@@ -80,13 +80,15 @@ class DiagnosisModel:
         return np.concatenate([np.arange(H), np.arange(P_arm, P_arm + self.n_nuisance), np.arange(H, P_arm)])
 
     def to_z(self, x: np.ndarray) -> np.ndarray:
-        """The problem's z (or a mask over it) from this model's x."""
+        """The problem's z (P,) (or a mask over it) from this model's x (P,): the same values,
+        reordered (:attr:`z_of_x`)."""
         x = np.asarray(x)
         z = np.empty_like(x)
         z[self.z_of_x] = x
         return z
 
     def from_z(self, z: np.ndarray) -> np.ndarray:
+        """This model's x (P,) (or a mask over it) from the problem's z (P,): :meth:`to_z` undone."""
         return np.asarray(z)[self.z_of_x]
 
     def space(self) -> ParamSpace:

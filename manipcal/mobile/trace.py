@@ -327,7 +327,8 @@ class TraceProblem:
         return residuals(self.spec, self.x_full(z), self.runs, with_jac=True, tangent=self.E, **self.kw)
 
     def cv_groups(self) -> np.ndarray:
-        """The run of every residual row (three rows per residual sample)."""
+        """The run of every residual row, shape (m,) int, 0 .. n_runs - 1 (three rows per residual
+        sample, in the order of :meth:`evaluate`)."""
         mode, window = self.kw["mode"], self.kw["window"]
         sizes = []
         for run in self.runs:
