@@ -72,7 +72,8 @@ def test_end_point_fit_holds_the_mean_diameter():
 
 def test_candidates_and_bad_input():
     diff = TU.candidate_setups(_diff_spec())
-    assert len(diff) == len(TU.MODES) * len(TU.HEADING_WEIGHTS) * 4
+    assert len(diff) == len(TU.MODES) * len(TU.HEADING_WEIGHTS) * len(TU.END_WEIGHTS) * 4
+    assert {s.end_weight for s in diff} == set(TU.END_WEIGHTS)
     assert {ex for s in diff for ex in s.extra} == {"crab", "reference_offset"}
     spec = _diff_spec()
     m = TU.TraceSetup("path", 0.1, ("crab", "reference_offset")).mask(spec)

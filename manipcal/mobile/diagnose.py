@@ -146,7 +146,8 @@ def _cv_score(runs, spec, mask, folds, kw, track=None):
 
 def diagnose(runs, spec: B.BaseSpec, *, effects=BASE_EFFECTS,
              n_folds: int = 5, rule: Rule = RULE, seed: int | None = None, mode: str = T.MODE,
-             window: int = T.WINDOW, heading_weight: float = T.HEADING_WEIGHT) -> Diagnosis:
+             window: int = T.WINDOW, heading_weight: float = T.HEADING_WEIGHT,
+             end_weight: float = 1.0) -> Diagnosis:
     """Greedy forward selection of base effects with grouped cross-validation.
 
     Parameters
@@ -165,8 +166,10 @@ def diagnose(runs, spec: B.BaseSpec, *, effects=BASE_EFFECTS,
         None (default): runs dealt to the folds in their recorded order (round robin, so each
         fold holds a share of every kind of run); an int: at random with that seed
         (:func:`manipcal.selection.group_folds`).
-    mode, window, heading_weight
-        Residual definition of :mod:`manipcal.mobile.trace`.
+    mode, window, heading_weight, end_weight
+        Residual definition of :mod:`manipcal.mobile.trace` (``trace.residuals``); a session
+        calibration passes the one chosen on the calibration session
+        (:meth:`manipcal.mobile.tuning.TraceSetup.residual_kwargs`).
 
     Returns
     -------
@@ -174,7 +177,7 @@ def diagnose(runs, spec: B.BaseSpec, *, effects=BASE_EFFECTS,
     """
     if len(runs) < 2:
         raise CalibrationError(f"diagnosis needs at least 2 runs for grouped folds, got {len(runs)}")
-    kw = dict(mode=mode, window=window, heading_weight=heading_weight)
+    kw = dict(mode=mode, window=window, heading_weight=heading_weight, end_weight=end_weight)
     folds = fold_pairs(group_folds(len(runs), n_folds, seed))
     pool = candidates(spec, effects)
     mask = np.zeros(len(B.param_space(spec)), dtype=bool)

@@ -14,6 +14,7 @@ from ..errors import CalibrationError
 from . import base as B
 from . import procedures as PR
 from . import tuning as TU
+from .clocks import MIN_LAG, align_clocks
 from .diagnose import diagnose
 from .trace import (SYNC_WARN_SAMPLES, calibrate_trace, run_errors, runs_from_session,
                     summarise_errors, sync_offsets)
@@ -75,7 +76,8 @@ def _procedure_findings(findings: list[dict], session, nominal: B.BaseSpec) -> l
 
 
 def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = None,
-                      *, diagnose_effects: bool = True, tune: bool = True) -> dict:
+                      *, diagnose_effects: bool = True, tune: bool = True,
+                      align: bool = True) -> dict:
     """Calibrate a base on one OptiOdom session with one method.
 
     Parameters
@@ -96,14 +98,25 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
         Trace only: choose the fit's hyper-parameters (heading weight, extra effects; the
         residual stays the path's, :data:`manipcal.mobile.tuning.MODES`) by grouped CV of the end-point error on this session's runs
         (:func:`manipcal.mobile.tuning.select_setup`; reported under ``setup``); without it the
-        module defaults of :mod:`manipcal.mobile.trace` are used.
+        module defaults of :mod:`manipcal.mobile.trace` are used. The diagnosis runs with the
+        same residual (heading weight, end weight, window) as the fit.
+    align : bool
+        Trace only: move each run's ground truth onto the tick clock where their lag, estimated
+        from the heading without a geometry (:func:`manipcal.mobile.clocks.clock_lags`), exceeds
+        :data:`manipcal.mobile.clocks.MIN_LAG` samples, before the selection, the fit and the
+        diagnosis (a lag of two recording systems is a measurement defect, not a robot
+        property). Validation never needs it: the runs end at rest.
 
     Returns
     -------
     dict
         ``spec`` (calibrated BaseSpec), ``nominal`` (BaseSpec), ``wheel_diameters_m`` (in the
-        spec's wheel order, the encoder columns) and ``wheel_names``, ``wheelbase_m``, ``factors``, ``parameters``, ``findings``, ``rejected``; trace also
-        ``sync_offsets_ms`` (run -> ground truth against ticks, :func:`sync_offsets`) and
+        spec's wheel order, the encoder columns) and ``wheel_names``, ``wheelbase_m``,
+        ``factors``, ``parameters``, ``findings``, ``rejected``; trace also ``clock_lags_ms``
+        (run -> lag from the heading, :func:`manipcal.mobile.clocks.clock_lags`; ``None`` for a
+        run that does not turn), ``clock_aligned_runs`` (the runs moved onto the tick clock),
+        ``sync_offsets_ms`` (run -> the position-based offset at the calibrated geometry of the
+        aligned runs, :func:`sync_offsets`: it mixes path-shape errors into the lag) and
         ``sync_misaligned_runs`` (beyond :data:`SYNC_WARN_SAMPLES`).
     """
     if method not in METHODS:
@@ -113,6 +126,13 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
            "factors": {}, "parameters": {}}
     if method == "trace":
         runs = runs_from_session(session, nominal)
+        dt = float(np.median(np.concatenate([np.diff(r.t) for r in session.runs])))
+        if align:
+            runs, clock = align_clocks(runs)
+            out["clock_lags_ms"] = {r.name: _json_float(1e3 * dt * a)
+                                    for r, a in zip(session.runs, clock)}
+            out["clock_aligned_runs"] = [r.name for r, a in zip(session.runs, clock)
+                                         if np.isfinite(a) and abs(a) > MIN_LAG]
         if tune and len(runs) >= 2:
             sel = TU.select_setup(runs, nominal)
             setup, out["setup"] = sel.setup, sel.as_dict()
@@ -124,13 +144,12 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
         cal = fit.calibrated
         out["parameters"] = fit.as_dict()
         out["eliminated"] = fit.eliminated
-        dt = float(np.median(np.concatenate([np.diff(r.t) for r in session.runs])))
         lag = sync_offsets(nominal, fit.x_full, runs)
         out["sync_offsets_ms"] = {r.name: float(1e3 * dt * a) for r, a in zip(session.runs, lag)}
         out["sync_misaligned_runs"] = [r.name for r, a in zip(session.runs, lag)
                                        if abs(a) > SYNC_WARN_SAMPLES]
         if diagnose_effects and len(runs) >= 2:
-            d = diagnose(runs, nominal)
+            d = diagnose(runs, nominal, **setup.residual_kwargs())
             out["findings"] = d.findings
             out["rejected"] = [{k: r.get(k) for k in ("effect", "wheel", "cv_mm", "rel_gain",
                                                       "p", "z", "reason")} for r in d.rejected]

@@ -265,7 +265,8 @@ def _se2_walk(start: np.ndarray, d_body: np.ndarray) -> np.ndarray:
 def simulate_run(program: Program, truth: BaseSpec, rng: np.random.Generator, *,
                  noise: NoiseModel = NoiseModel(), pulse_rate: float = 1000.0,
                  dt: float = 0.05, substep: float = 1e-3, ramp_s: float = 0.3,
-                 pause_s: float = 0.3, still_s: float = 0.5, name: str | None = None) -> SimRun:
+                 pause_s: float = 0.3, still_s: float = 0.5, name: str | None = None,
+                 lag_s: float = 0.0) -> SimRun:
     """Drive the TRUE robot through a program (module docstring, steps 1-5).
 
     Parameters
@@ -286,6 +287,10 @@ def simulate_run(program: Program, truth: BaseSpec, rng: np.random.Generator, *,
         Speed ramp of each move, pause between moves, still time at the start and the end.
     name : str, optional
         Default ``program.name``.
+    lag_s : float [s]
+        Clock lag of the motion capture behind the ticks: ``pose`` at cycle ``k`` is the track
+        at ``k dt - lag_s`` (rounded to a substep, held at the first / last pose; the still time
+        at the ends covers lags up to ``still_s``). ``pose_true`` stays on the tick clock.
 
     Returns
     -------
@@ -312,7 +317,8 @@ def simulate_run(program: Program, truth: BaseSpec, rng: np.random.Generator, *,
                       rng.normal(0.0, noise.placement_rad)])
     walk = _se2_walk(start, d_body)
     pose_true = walk[::sub]
-    pose = pose_true.copy()
+    seen = np.clip(np.arange(0, len(walk), sub) - int(round(lag_s / substep)), 0, len(walk) - 1)
+    pose = walk[seen].copy()
     pose[:, :2] += rng.normal(0.0, noise.mocap_m, (len(pose), 2))
     pose[:, 2] += rng.normal(0.0, noise.mocap_rad, len(pose))
     ticks = np.diff(steps[::sub], axis=0, prepend=steps[:1])

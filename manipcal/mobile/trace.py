@@ -153,7 +153,8 @@ def _fixed_yaw_tie(spec: B.BaseSpec, mask: np.ndarray) -> np.ndarray:
     return E
 
 
-def _run_residual(spec, x_full, run: RunData, mode, window, heading_weight, with_jac):
+def _run_residual(spec, x_full, run: RunData, mode, window, heading_weight, with_jac,
+                  end_weight=1.0):
     out = B.odometry(spec, x_full, run.dphi, start_pose(run), with_jac=with_jac)
     pose, dpose = out if with_jac else (out, None)
     gt = run.pose
@@ -161,12 +162,14 @@ def _run_residual(spec, x_full, run: RunData, mode, window, heading_weight, with
         idx = np.arange(window, len(gt), window) if mode == "path" else np.zeros(0, dtype=int)
         if idx.size == 0 or idx[-1] != len(gt) - 1:
             idx = np.append(idx, len(gt) - 1)
-        e = pose[idx] - gt[idx]
+        w = np.ones(len(idx))
+        w[-1] = end_weight if mode == "path" else 1.0
+        e = (pose[idx] - gt[idx]) * w[:, None]
         e[:, 2] *= heading_weight
         r = e.ravel()
         if not with_jac:
             return r, None
-        J = dpose[idx].copy()
+        J = dpose[idx] * w[:, None, None]
         J[:, 2] *= heading_weight
         return r, J.reshape(-1, J.shape[-1])
     if mode != "segment":
@@ -199,7 +202,7 @@ def _run_residual(spec, x_full, run: RunData, mode, window, heading_weight, with
 
 def residuals(spec: B.BaseSpec, x_full: np.ndarray, runs, *, mode: str = MODE,
               window: int = WINDOW, heading_weight: float = HEADING_WEIGHT,
-              with_jac: bool = False):
+              with_jac: bool = False, end_weight: float = 1.0):
     """Stacked residuals [m] (and Jacobian w.r.t. the full parameter vector) over runs.
 
     Parameters
@@ -210,6 +213,9 @@ def residuals(spec: B.BaseSpec, x_full: np.ndarray, runs, *, mode: str = MODE,
     mode, window, heading_weight
         See the module docstring.
     with_jac : bool
+    end_weight : float [1]
+        ``"path"`` mode: weight of each run's last residual (its end point) against the others
+        (1: the path alone; larger: the end point, which the validation reports, counts more).
 
     Returns
     -------
@@ -223,7 +229,8 @@ def residuals(spec: B.BaseSpec, x_full: np.ndarray, runs, *, mode: str = MODE,
         if run.dphi.shape[1] != spec.n_wheels:
             raise CalibrationError(f"{run.name}: {run.dphi.shape[1]} tick columns, the spec "
                                    f"{spec.name!r} has {spec.n_wheels} wheels")
-        r, J = _run_residual(spec, x_full, run, mode, int(window), heading_weight, with_jac)
+        r, J = _run_residual(spec, x_full, run, mode, int(window), heading_weight, with_jac,
+                             end_weight)
         rs.append(r)
         Js.append(J)
     r = np.concatenate(rs)
@@ -272,7 +279,7 @@ class TraceFit:
 def calibrate_trace(runs, spec: B.BaseSpec, mask: np.ndarray | None = None, *,
                     x_fixed: np.ndarray | None = None, mode: str = MODE,
                     window: int = WINDOW, heading_weight: float = HEADING_WEIGHT,
-                    hold_mean_diameter: bool = False) -> TraceFit:
+                    hold_mean_diameter: bool = False, end_weight: float = 1.0) -> TraceFit:
     """Fit error parameters to whole runs by Levenberg-Marquardt.
 
     Parameters
@@ -287,8 +294,8 @@ def calibrate_trace(runs, spec: B.BaseSpec, mask: np.ndarray | None = None, *,
     x_fixed : ndarray, shape (P,), optional
         Start vector (default zero): the parameters not fitted keep these values, the fitted
         ones start from them.
-    mode, window, heading_weight
-        Residual definition, see the module docstring.
+    mode, window, heading_weight, end_weight
+        Residual definition, see the module docstring and :func:`residuals`.
     hold_mean_diameter : bool
         Keep the mean of the fitted wheel diameters at its start value, as UMBmark does: the
         last fitted diameter moves against the others and is not reported in ``space``. The end
@@ -316,7 +323,7 @@ def calibrate_trace(runs, spec: B.BaseSpec, mask: np.ndarray | None = None, *,
             if full.params[f].effect == "wheel_diameter":
                 E[held, j] = -1.0          # d_i up, the held wheel down: the mean stays
     sub = full.subset(mask)
-    kw = dict(mode=mode, window=window, heading_weight=heading_weight)
+    kw = dict(mode=mode, window=window, heading_weight=heading_weight, end_weight=end_weight)
     _, J0 = residuals(spec, x0, runs, with_jac=True, **kw)
     ident = identifiability(J0 @ E, sub)
     keep = np.sort(ident.kept)

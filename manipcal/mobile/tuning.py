@@ -1,20 +1,23 @@
 """Hyper-parameters of the trace fit, chosen on the calibration session only.
 
 What the trace fit of :mod:`manipcal.mobile.trace` needs besides the data -- the weight of
-heading against position (``heading_weight``) and which effects beyond the wheel diameters and
-the wheelbase it fits (a differential drive's crab angle, the tracked-point offset, an omni
-wheel's mounting angles) -- is chosen here by grouped cross-validation **on the calibration
-session's runs alone** (a run is a group dealt whole to a fold, :func:`manipcal.selection.group_folds`: a
-held-out run is never seen by the fit). No other
-session is read, so every session validated afterwards is data nothing was tuned on.
+heading against position (``heading_weight``), the weight of each run's end point against its
+path (``end_weight``) and which effects beyond the wheel diameters and the wheelbase it fits (a
+differential drive's crab angle, the tracked-point offset, an omni wheel's mounting angles) --
+is chosen here by grouped cross-validation **on the calibration session's runs alone** (a run
+is a group dealt whole to a fold, :func:`manipcal.selection.group_folds`: a held-out run is
+never seen by the fit). No other session is read, so every session validated afterwards is
+data nothing was tuned on. :func:`manipcal.mobile.session.calibrate_session` hands the chosen
+residual (heading weight, end weight, window) to the base diagnosis as well, so no figure it
+reports rests on a value picked on a validation session.
 
 **The score is what is reported**: the mean end-point error (radial error of the last sample,
-odometry started at :func:`manipcal.mobile.trace.start_pose`) of the held-out runs. The path
-RMS is not the score because on the OptiOdom data the two disagree (on the December
-differential squares 231220200029 the path residuals' held-out end-point error is 27 mm, an
-end-point fit's 8 mm: ground truth and ticks are misaligned by up to 0.5 s in one run, which
-biases the path while the robot moves and not the end points at rest). The residual stays the
-path's (:data:`MODES`): an end-point fit breaks where a session's runs share one curvature.
+odometry started at :func:`manipcal.mobile.trace.start_pose`) of the held-out runs. The fit
+itself keeps the path (``"path"`` residuals, :data:`MODES`) and weights each run's end point
+by ``end_weight`` (:data:`END_WEIGHTS`): on the OptiOdom squares the path and the end points
+disagree (the December calibration session 231220200029: path residuals alone leave a CV
+end-point error of 27 mm, with the end point weighted 10-30x 8.1 mm), and an end-weighted path
+fit still sees what end points of closed runs cannot (the common scale of the diameters).
 
 **Fixed by principle, not searched**: ``window = 20`` samples (1 s at the OptiOdom 20 Hz) for
 the path residual. Successive path residuals are strongly correlated (the error accumulates),
@@ -23,7 +26,10 @@ calibration session the CV end-point error moves by 0.2 mm between windows 5 and
 5.51 / 5.33 mm), below the run-to-run scatter. The candidate heading weights span the range in
 which heading and position carry comparable weight for the OptiOdom runs (0: position only, as
 the OptiOdom authors fit; 1 m/rad: a heading error counts like a position error of a run of
-1 m, the scale of the 0.75-1.7 m squares; 0.1 m/rad between them).
+1 m, the scale of the 0.75-1.7 m squares; 0.1 m/rad between them). The candidate end weights
+span the end point counting as one path sample (1) to ten times the whole path: a run of
+70-90 s has 70-90 path samples at the window of 20, so ``end_weight**2`` = 9 / 100 / 900 makes
+the end point about a tenth of, equal to, and ten times the rest of the run.
 
 Why not nested CV: the chosen setup's own CV score is not what is reported. The reported
 figures are the other sessions' (never read here), so the selection needs one level of
@@ -40,18 +46,21 @@ from ..selection import fold_pairs, group_folds
 from . import base as B
 from . import trace as T
 
-__all__ = ["MODES", "TraceSetup", "candidate_setups", "default_setup", "cv_end_error", "select_setup", "Selection",
-           "WINDOW", "HEADING_WEIGHTS", "N_FOLDS"]
+__all__ = ["MODES", "TraceSetup", "candidate_setups", "default_setup", "cv_end_error",
+           "select_setup", "Selection", "WINDOW", "HEADING_WEIGHTS", "END_WEIGHTS", "N_FOLDS"]
 
 #: Path-residual spacing [samples], fixed by principle (module docstring).
 WINDOW = 20
 #: Candidate heading weights [m/rad] (module docstring).
 HEADING_WEIGHTS = (0.0, 0.1, 1.0)
-#: Residual modes offered. End-point residuals are not: a session's runs share one path type,
+#: Candidate end-point weights of the path residuals [1] (module docstring).
+END_WEIGHTS = (1.0, 3.0, 10.0, 30.0)
+#: Residual modes offered. End-point residuals alone are not: a session's runs share one path type,
 #: and the end points of runs of one curvature cannot separate the wheelbase from a
 #: curvature-dependent slip, which no CV over those runs can see. Measured: chosen on the June
 #: circles (250620202251) an end-point fit won the CV and made the December circles worse by
-#: 158-416 % (wheelbase +2.7 %); on the squares it ties UMBmark (docs/base_results.md).
+#: 158-416 % (wheelbase +2.7 %); on the squares it ties UMBmark (docs/base_results.md). The
+#: end point weighted within the path (:data:`END_WEIGHTS`) keeps what the path sees.
 MODES = ("path",)
 #: Grouped folds of the selection (at most the number of runs).
 N_FOLDS = 5
@@ -71,17 +80,21 @@ class TraceSetup:
         Effects fitted beyond the wheel diameters and the wheelbase: ``"crab"`` (fixed wheels:
         common mounting yaw), ``"reference_offset"``, ``"wheel_mount_angle"`` (omni wheels).
     window : int [samples]
+    end_weight : float [1]
+        Weight of each run's end-point residual among its path residuals (``"path"`` mode).
     """
 
     mode: str
     heading_weight: float
     extra: tuple = ()
     window: int = WINDOW
+    end_weight: float = 1.0
 
     @property
     def label(self) -> str:
         ex = " + " + " + ".join(self.extra) if self.extra else ""
-        return f"{self.mode} residuals, heading weight {self.heading_weight:g} m/rad{ex}"
+        ew = f", end weight {self.end_weight:g}" if self.mode == "path" and self.end_weight != 1 else ""
+        return f"{self.mode} residuals, heading weight {self.heading_weight:g} m/rad{ew}{ex}"
 
     def mask(self, spec: B.BaseSpec) -> np.ndarray:
         """Mask over :func:`manipcal.mobile.base.param_space` of the fitted parameters."""
@@ -95,7 +108,13 @@ class TraceSetup:
         """Keyword arguments of :func:`manipcal.mobile.trace.calibrate_trace`; end-point
         residuals hold the mean diameter (closed runs do not see it)."""
         return {"mode": self.mode, "window": self.window, "heading_weight": self.heading_weight,
-                "hold_mean_diameter": self.mode == "end"}
+                "hold_mean_diameter": self.mode == "end", "end_weight": self.end_weight}
+
+    def residual_kwargs(self) -> dict:
+        """The residual definition alone (``mode``, ``window``, ``heading_weight``,
+        ``end_weight``): what :func:`manipcal.mobile.diagnose.diagnose` takes."""
+        return {"mode": self.mode, "window": self.window, "heading_weight": self.heading_weight,
+                "end_weight": self.end_weight}
 
     def as_dict(self) -> dict:
         d = asdict(self)
@@ -104,7 +123,8 @@ class TraceSetup:
 
 
 def candidate_setups(spec: B.BaseSpec) -> list[TraceSetup]:
-    """:data:`MODES` x heading weights x extra effects for the base's drive type.
+    """:data:`MODES` x :data:`HEADING_WEIGHTS` x :data:`END_WEIGHTS` x extra effects for the
+    base's drive type.
 
     Fixed wheels (differential): extras none, crab, offset, both. Omni wheels: none, offset,
     mounting angles, both.
@@ -112,7 +132,8 @@ def candidate_setups(spec: B.BaseSpec) -> list[TraceSetup]:
     fixed = all(w.kind == "fixed" for w in spec.wheels)
     other = "crab" if fixed else "wheel_mount_angle"
     extras = [(), (other,), ("reference_offset",), (other, "reference_offset")]
-    return [TraceSetup(mode, hw, ex) for mode in MODES for hw in HEADING_WEIGHTS for ex in extras]
+    return [TraceSetup(mode, hw, ex, end_weight=ew) for mode in MODES for ew in END_WEIGHTS
+            for hw in HEADING_WEIGHTS for ex in extras]
 
 
 def default_setup(spec: B.BaseSpec) -> TraceSetup:

@@ -1,0 +1,123 @@
+"""Clock alignment of a base run: the ground truth against the ticks, without a geometry.
+
+Ground truth (motion capture) and wheel ticks come from two systems; a lag between their
+clocks is a defect of the measurement, not a property of the robot, so a trace fit should not
+absorb it into the geometry. :func:`clock_lags` estimates each run's lag **without a geometry**:
+for any rigid wheeled base that rolls without slipping the yaw rate is a fixed linear
+combination of the wheel rates (a differential drive: ``(r_R dphi_R - r_L dphi_L) / b``; an
+omni base: a row of the inverse wheel Jacobian), so the heading is linear in the cumulative
+wheel angles,
+
+    theta(t) = theta_0 + sum_i c_i Phi_i(t + a),
+
+whatever the wheel radii and positions are. For each trial lag ``a`` the coefficients ``c``
+are a linear least-squares fit; the lag minimises its residual. A wrong geometry cannot
+masquerade as a lag here (the coefficients are free), which it can in the position-based
+:func:`manipcal.mobile.trace.sync_offsets`: there the odometry of one geometry is shifted in
+time, and a path-shape error (slip in one leg, a wrong wheelbase) moves the best shift. On
+the December OptiOdom squares 231220200029 the position-based estimate gives 9.7 samples
+(487 ms) for run 2 at the fitted geometry and 10 samples at the nominal one; the heading gives
+1.2 samples (61 ms). On simulated runs with a known lag the heading estimate recovers it to
+0.01 sample with 0.5 % slip, where the position-based one is off by up to 0.5 sample
+(``tests/test_base_clocks.py``).
+
+:func:`align_clocks` re-samples a run's ground truth onto the tick clock (linear
+interpolation, held at the ends: the runs start and end at rest) when its lag is resolved
+beyond the sample period (``|a| > min_lag``, default one sample: below it the lag is within
+the quantisation of the resampling onto the tick clock that the recordings already carry).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import CalibrationError
+from .trace import RunData
+
+__all__ = ["clock_lags", "align_clocks", "MIN_LAG", "MIN_TURN"]
+
+#: Lags at or below this many samples are left alone (module docstring).
+MIN_LAG = 1.0
+#: A run whose heading spans less than this [rad] does not resolve a lag (nothing to time).
+MIN_TURN = 0.1
+
+
+def _heading_cost(run: RunData, a: float) -> float:
+    n = len(run.pose)
+    t = np.arange(n, dtype=float)
+    phi = np.cumsum(run.dphi, axis=0)
+    tq = np.clip(t + a, 0.0, n - 1.0)
+    X = np.column_stack([np.ones(n)] + [np.interp(tq, t, phi[:, j]) for j in range(phi.shape[1])])
+    c, *_ = np.linalg.lstsq(X, run.pose[:, 2], rcond=None)
+    return float(np.sum((X @ c - run.pose[:, 2]) ** 2))
+
+
+def clock_lags(runs, *, max_lag: float = 12.0) -> np.ndarray:
+    """Per run, the lag of the ticks against the ground truth [samples], from the heading.
+
+    Parameters
+    ----------
+    runs : list of RunData
+        ``dphi`` (T, n) [rad] and ``pose`` (T, 3) [m, m, rad], heading unwrapped.
+    max_lag : float [samples]
+        Search range ``[-max_lag, max_lag]``: whole lags first (the cost repeats with the legs
+        of a run), then a bounded scalar search within one sample of the best.
+
+    Returns
+    -------
+    ndarray, shape (n_runs,) [samples]
+        ``a > 0``: the ground truth at sample ``k`` shows the pose the ticks reach at ``k + a``
+        (the convention of :func:`manipcal.mobile.trace.sync_offsets`). NaN for a run whose
+        heading spans less than :data:`MIN_TURN`.
+    """
+    from scipy.optimize import minimize_scalar
+
+    out = []
+    for run in runs:
+        if len(run.pose) < 3:
+            raise CalibrationError(f"{run.name}: {len(run.pose)} samples, too few for a clock lag")
+        th = run.pose[:, 2]
+        if np.ptp(th) < MIN_TURN:
+            out.append(np.nan)
+            continue
+        whole = np.arange(-np.floor(max_lag), np.floor(max_lag) + 1)
+        a0 = whole[int(np.argmin([_heading_cost(run, a) for a in whole]))]
+        res = minimize_scalar(lambda a: _heading_cost(run, a), method="bounded",
+                              bounds=(max(a0 - 1, -max_lag), min(a0 + 1, max_lag)),
+                              options={"xatol": 1e-3})
+        out.append(float(res.x))
+    return np.asarray(out)
+
+
+def align_clocks(runs, lags=None, *, min_lag: float = MIN_LAG):
+    """The runs with their ground truth moved onto the tick clock where the lag is resolved.
+
+    Parameters
+    ----------
+    runs : list of RunData
+    lags : array_like, shape (n_runs,) [samples], optional
+        Default :func:`clock_lags`.
+    min_lag : float [samples]
+        Runs with ``|lag| <= min_lag`` (or a NaN lag) are returned unchanged.
+
+    Returns
+    -------
+    aligned : list of RunData
+        Same names and ticks; ``pose[j]`` is the ground truth at ``j - lag`` (linear
+        interpolation, held at the first / last sample).
+    lags : ndarray, shape (n_runs,) [samples]
+        The lags used (estimated or given).
+    """
+    lags = clock_lags(runs) if lags is None else np.asarray(lags, dtype=float)
+    if lags.shape != (len(runs),):
+        raise CalibrationError(f"align_clocks: {lags.size} lags for {len(runs)} runs")
+    out = []
+    for run, a in zip(runs, lags):
+        if not np.isfinite(a) or abs(a) <= min_lag:
+            out.append(run)
+            continue
+        n = len(run.pose)
+        t = np.arange(n, dtype=float)
+        tq = np.clip(t - a, 0.0, n - 1.0)
+        pose = np.column_stack([np.interp(tq, t, run.pose[:, j]) for j in range(3)])
+        out.append(RunData(run.name, run.dphi, pose))
+    return out, lags
