@@ -145,6 +145,19 @@ MONTHS = {"June": ("230620202317", ("230620202042", "230620202144", "23062020225
           "December": ("231220200029", ("231220200040", "231220200045", "231220200048"))}
 
 
+def _path_only(cal):
+    """The trace fit chosen by the same CV among the path-only candidates (end weight 1, the
+    candidate set before the end-point weight joined), on the clock-aligned runs."""
+    from manipcal.mobile import clocks as C, tuning as TU
+
+    nominal = B.spec_from_session(cal)
+    runs = C.align_clocks(T.runs_from_session(cal, nominal))[0]
+    sel = TU.select_setup(runs, nominal, setups=[s for s in TU.candidate_setups(nominal)
+                                                 if s.end_weight == 1])
+    fit = T.calibrate_trace(runs, nominal, sel.setup.mask(nominal), **sel.setup.fit_kwargs())
+    return fit.calibrated, sel.setup.label
+
+
 def months_table(data: Path) -> None:
     """Print the gains of every differential method on both months' squares (own metadata as
     the baseline), the trace fit's setup and what it was chosen on, and the geometry ceiling."""
@@ -157,16 +170,28 @@ def months_table(data: Path) -> None:
         print("| method | chosen on | own runs before -> after [mm] | " + " | ".join(val_ids)
               + " | mean |")
         print("|---" * (len(val_ids) + 4) + "|")
-        for method, kw in (("trace", {}), ("trace, module defaults", {"tune": False}),
-                           ("umbmark", {}), ("straight", {})):
-            res = SS.calibrate_session(cal, method.split(",")[0], diagnose_effects=False, **kw)
-            where = (res["setup"]["label"] + f" (CV on {res['setup']['chosen_on']})"
-                     if "scores" in res.get("setup", {}) else
-                     "defaults picked on the June validation sessions" if kw else
-                     "no hyper-parameter" if method == "umbmark" else
-                     "principle (STRAIGHT_DEVIATION), checked on the calibration session")
-            own = SS.validate(res["spec"], cal)
-            g = [SS.validate(res["spec"], v)["improvement_pct"] for v in vals]
+        rows = [("trace", {}), ("trace, clocks not aligned", {"align": False}),
+                ("trace, path residuals only (end weight 1)", None),
+                ("trace, module defaults", {"tune": False, "align": False}),
+                ("umbmark", {}), ("straight", {})]
+        lags = None
+        for method, kw in rows:
+            if kw is None:
+                spec, label = _path_only(cal)
+                where = f"{label} (CV on {cal_id}, clocks aligned)"
+            else:
+                res = SS.calibrate_session(cal, method.split(",")[0], diagnose_effects=False, **kw)
+                spec = res["spec"]
+                if method == "trace":
+                    lags = res["clock_lags_ms"], res["clock_aligned_runs"]
+                where = (res["setup"]["label"] + f" (CV on {res['setup']['chosen_on']}"
+                         + (", clocks aligned)" if kw.get("align", True) else ")")
+                         if "scores" in res.get("setup", {}) else
+                         "defaults picked on the June validation sessions" if kw else
+                         "no hyper-parameter" if method == "umbmark" else
+                         "principle (STRAIGHT_DEVIATION), checked on the calibration session")
+            own = SS.validate(spec, cal)
+            g = [SS.validate(spec, v)["improvement_pct"] for v in vals]
             print(f"| {method} | {where} | {own['end_before_mm']:.1f} -> {own['end_after_mm']:.1f} | "
                   + " | ".join(f"{x:.1f} %" for x in g) + f" | {np.mean(g):.1f} % |")
         for label, objective in (("the best worst session", np.min), ("the best mean", np.mean)):
@@ -174,6 +199,10 @@ def months_table(data: Path) -> None:
             print(f"| ceiling: wheel geometry with {label}, chosen on the validated sessions (an "
                   f"oracle) | validated sessions | | " + " | ".join(f"{x:.1f} %" for x in gains)
                   + f" | {np.mean(gains):.1f} % |")
+        ms, moved = lags
+        print(f"\nClock lags of {cal_id} from the heading (clocks.clock_lags) [ms]: "
+              + ", ".join(f"{n} {v:+.0f}" for n, v in ms.items() if v is not None)
+              + f"; aligned (> {1e3 * 0.05:.0f} ms, one sample): {', '.join(moved) or 'none'}")
 
 
 def geometry_oracle(cal, vals, objective, *, seed: int = 0) -> list:

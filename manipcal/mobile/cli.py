@@ -1,7 +1,7 @@
 """``manipcal base``: calibrate a wheeled base on an OptiOdom session and validate on others.
 
     manipcal base SESSION_DIR --method trace|umbmark|straight|omni [--json out.json]
-        [--validate DIR ...] [--spec optiodom_diff | X.toml] [--no-diagnosis] [--no-tuning]
+        [--validate DIR ...] [--spec optiodom_diff | X.toml] [--no-diagnosis] [--no-tuning] [--no-align]
         [--double-square] [--plots DIR]
 
 trace is the least-squares fit of the whole runs (manipcal.mobile.trace) with the diagnosis;
@@ -89,8 +89,11 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--no-diagnosis", action="store_true",
                     help="trace: fit the physical parameters only, skip the diagnosis of further effects")
     ap.add_argument("--no-tuning", action="store_true",
-                    help="trace: use the module defaults instead of choosing the heading weight and "
-                         "the extra effects by CV on the calibration session")
+                    help="trace: use the module defaults instead of choosing the heading weight, the "
+                         "end-point weight and the extra effects by CV on the calibration session")
+    ap.add_argument("--no-align", action="store_true",
+                    help="trace: do not move a run's ground truth onto the tick clock when their lag "
+                         "(estimated from the heading) exceeds one sample")
     ap.add_argument("--double-square", action="store_true",
                     help="differential: validate every method on the simulated unseen double square")
     ap.add_argument("--plots", type=Path, default=None, metavar="DIR",
@@ -126,7 +129,7 @@ def calibrate(args) -> tuple[dict, object, object, object]:
     session = read_session(args.session)
     spec = B.load_spec(args.spec) if args.spec else None
     res = SS.calibrate_session(session, args.method, spec, diagnose_effects=not args.no_diagnosis,
-                               tune=not args.no_tuning)
+                               tune=not args.no_tuning, align=not args.no_align)
     cal, nominal = res.pop("spec"), res.pop("nominal")
     res["session_path"] = str(Path(args.session).resolve())
     res["calibration"] = SS.validate(cal, session, nominal if args.spec else None)
@@ -167,11 +170,16 @@ def run(args) -> int:
         print(f"  {name:18s} {p['value']:+.6g} +- {p['std']:.2g} {p['unit']}")
     for k, v in res["factors"].items():
         print(f"  {k}: {v}")
+    if res.get("clock_aligned_runs"):
+        lag = res["clock_lags_ms"]
+        print("  clocks aligned (lag from the heading > 1 sample): "
+              + ", ".join(f"{n} ({lag[n]:+.0f} ms)" for n in res["clock_aligned_runs"]))
     if res.get("sync_misaligned_runs"):
         lag = res["sync_offsets_ms"]
         print(f"  ground truth vs ticks misaligned (> {T.SYNC_WARN_SAMPLES:g} sample) in "
               + ", ".join(f"{n} ({lag[n]:+.0f} ms)" for n in res["sync_misaligned_runs"])
-              + "; path residuals are biased while moving, end points at rest are not")
+              + " by the position-based offset at the calibrated geometry (path-shape errors "
+              "look like lags there; the heading-based clock lags above do not)")
     for f in res["findings"]:
         value = ", ".join(f"{v:+.4g}" for v in np.atleast_1d(f["value"]))
         factors = ", ".join(f"{k} {v:.6g}" for k, v in f["evidence"].items()

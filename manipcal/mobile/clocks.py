@@ -17,8 +17,9 @@ masquerade as a lag here (the coefficients are free), which it can in the positi
 time, and a path-shape error (slip in one leg, a wrong wheelbase) moves the best shift. On
 the December OptiOdom squares 231220200029 the position-based estimate gives 9.7 samples
 (487 ms) for run 2 at the fitted geometry and 10 samples at the nominal one; the heading gives
-1.2 samples (61 ms). On simulated runs with a known lag the heading estimate recovers it to
-0.01 sample with 0.5 % slip, where the position-based one is off by up to 0.5 sample
+1.2 samples (61 ms). On simulated runs with a known lag and 0.5 % slip the heading estimate
+recovers it to 0.021 sample; on simulated runs without a lag, the position-based offset at the
+nominal geometry of a robot with hidden wheel errors reads 4-6 samples
 (``tests/test_base_clocks.py``).
 
 :func:`align_clocks` re-samples a run's ground truth onto the tick clock (linear

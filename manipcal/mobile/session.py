@@ -125,6 +125,8 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
     out = {"method": method, "session": session.id, "findings": [], "rejected": [],
            "factors": {}, "parameters": {}}
     if method == "trace":
+        setup_default_why = ("module defaults (manipcal.mobile.trace, picked on the June "
+                             "validation squares by the first session), no selection")
         runs = runs_from_session(session, nominal)
         dt = float(np.median(np.concatenate([np.diff(r.t) for r in session.runs])))
         if align:
@@ -139,7 +141,7 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
         else:
             setup = TU.default_setup(nominal)
             out["setup"] = {"setup": setup.as_dict(), "label": setup.label,
-                            "chosen_on": "module defaults (manipcal.mobile.trace), no selection"}
+                            "chosen_on": setup_default_why}
         fit = calibrate_trace(runs, nominal, setup.mask(nominal), **setup.fit_kwargs())
         cal = fit.calibrated
         out["parameters"] = fit.as_dict()
@@ -149,7 +151,13 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
         out["sync_misaligned_runs"] = [r.name for r, a in zip(session.runs, lag)
                                        if abs(a) > SYNC_WARN_SAMPLES]
         if diagnose_effects and len(runs) >= 2:
-            d = diagnose(runs, nominal, **setup.residual_kwargs())
+            if tune:
+                res_d = TU.diagnosis_residual(runs, nominal)
+            else:
+                res_d = {**setup.residual_kwargs(), "chosen_on": setup_default_why}
+            out["diagnosis_residual"] = res_d
+            d = diagnose(runs, nominal, **{k: res_d[k] for k in ("mode", "window",
+                                                                 "heading_weight", "end_weight")})
             out["findings"] = d.findings
             out["rejected"] = [{k: r.get(k) for k in ("effect", "wheel", "cv_mm", "rel_gain",
                                                       "p", "z", "reason")} for r in d.rejected]

@@ -45,9 +45,10 @@ from ..errors import CalibrationError
 from ..selection import fold_pairs, group_folds
 from . import base as B
 from . import trace as T
+from .diagnose import _cv_score
 
 __all__ = ["MODES", "TraceSetup", "candidate_setups", "default_setup", "cv_end_error",
-           "select_setup", "Selection", "WINDOW", "HEADING_WEIGHTS", "END_WEIGHTS", "N_FOLDS"]
+           "select_setup", "Selection", "diagnosis_residual", "WINDOW", "HEADING_WEIGHTS", "END_WEIGHTS", "N_FOLDS"]
 
 #: Path-residual spacing [samples], fixed by principle (module docstring).
 WINDOW = 20
@@ -233,3 +234,44 @@ def select_setup(runs, spec: B.BaseSpec, *, setups=None, n_folds: int = N_FOLDS)
                      scores=[{**s.as_dict(), "label": s.label, "cv_end_mm": 1e3 * e}
                              for e, _, s in scores],
                      chosen_on=", ".join(sessions), n_folds=len(_folds(len(runs), n_folds)))
+
+
+def diagnosis_residual(runs, spec: B.BaseSpec, *, n_folds: int = N_FOLDS) -> dict:
+    """The residual of the base diagnosis, chosen on the calibration runs alone.
+
+    The diagnosis (:func:`manipcal.mobile.diagnose.diagnose`) explains the path: it scores a
+    candidate effect by the held-out path RMS. Its residual is therefore the path's, with the
+    end point weighted like any other sample (``end_weight = 1``: weighting it would make the
+    F-test count one residual per run like hundreds of path samples) and :data:`WINDOW` (both
+    by principle); its heading weight is the one of :data:`HEADING_WEIGHTS` whose fit of the
+    wheel geometry (:func:`manipcal.mobile.trace.physical_mask`) has the lowest held-out path
+    RMS over the same grouped folds, i.e. chosen by the diagnosis' own score.
+
+    Parameters
+    ----------
+    runs : list of RunData
+        The calibration session's runs (at least 2).
+    spec : BaseSpec
+    n_folds : int
+
+    Returns
+    -------
+    dict
+        ``mode``, ``window``, ``heading_weight``, ``end_weight`` (keyword arguments of
+        :func:`~manipcal.mobile.diagnose.diagnose`), ``scores`` (heading weight -> held-out
+        path RMS [mm]) and ``chosen_on``.
+    """
+    if len(runs) < 2:
+        raise CalibrationError(f"hyper-parameter selection needs at least 2 runs, got {len(runs)}")
+    folds = _folds(len(runs), n_folds)
+    mask = T.physical_mask(spec)
+    scores = {}
+    for hw in HEADING_WEIGHTS:
+        kw = dict(mode="path", window=WINDOW, heading_weight=hw, end_weight=1.0)
+        scores[hw] = 1e3 * _cv_score(runs, spec, mask, folds, kw)
+    best = min(HEADING_WEIGHTS, key=lambda h: (scores[h], HEADING_WEIGHTS.index(h)))
+    return {"mode": "path", "window": WINDOW, "heading_weight": best, "end_weight": 1.0,
+            "scores": {f"{h:g}": v for h, v in scores.items()},
+            "chosen_on": ", ".join(sorted({r.name.split("/")[0] for r in runs})),
+            "criterion": "held-out path RMS of the wheel geometry's fit, grouped folds of the "
+                         "calibration session's runs (the diagnosis' own score)"}

@@ -1,0 +1,97 @@
+"""Clock lag of the ground truth against the ticks (manipcal.mobile.clocks), on the
+independent procedure simulator (mobile/simulate_base.py) with a known lag."""
+import numpy as np
+import pytest
+
+from manipcal.errors import CalibrationError
+from manipcal.mobile import base as B, clocks as C, trace as T, tuning as TU
+from manipcal.mobile.simulate_base import NoiseModel, simulate_run, true_spec
+from manipcal.mobile.sweeper import plan_square
+
+DT = 0.05                                   # s: simulate_run's cycle, the OptiOdom 20 Hz
+LAGS_S = (0.0, 0.5, -0.08, 0.06, 0.1, -0.03)  # one run 10 samples late, as the position-based
+#                                              estimate read December's 231220200029 run 2
+
+
+def _spec():
+    return B.BaseSpec("sim_diff", "diff", (B.Wheel("right", 0.0, -0.1, 0.0, 0.084, "fixed"),
+                                           B.Wheel("left", 0.0, 0.1, 0.0, 0.084, "fixed")),
+                      ticks_per_rad=43.7 * 64 / (2 * np.pi))
+
+
+def _runs(spec, truth, seed, lags_s=LAGS_S):
+    rng = np.random.default_rng(seed)
+    progs = [plan_square(spec, 1.0, d) for d in (1, -1) * 3]
+    sims = [simulate_run(p, truth, rng, lag_s=a, name=f"sim/run-{i}")
+            for i, (p, a) in enumerate(zip(progs, lags_s))]
+    return [T.RunData(s.name, s.dphi, s.pose) for s in sims]
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_clock_lags_recover_a_known_lag_without_a_geometry(seed):
+    """The heading is linear in the cumulative wheel angles whatever the geometry, so the lag
+    comes back with the default 0.5 % slip and hidden wheel errors, and no spec is given."""
+    spec = _spec()
+    truth = true_spec(spec, [0.3e-3, -0.1e-3], 0.8e-3)
+    runs = _runs(spec, truth, seed)
+    est = C.clock_lags(runs)
+    # convention of trace.sync_offsets: a > 0 when the ground truth leads, so a lag of the
+    # ground truth is -lag_s / dt. Measured within 0.021 sample (seeds 0-3) (slip perturbs the heading
+    # rate by 0.5 % a cycle, the mocap 0.5 mrad); 0.05 sample is 2.5 ms
+    np.testing.assert_allclose(est, -np.array(LAGS_S) / DT, atol=0.05)
+
+
+def test_position_based_offset_mixes_the_geometry_into_the_lag():
+    """Why the lag is read from the heading: the position-based sync_offsets at the nominal
+    geometry of a robot with hidden wheel errors reports a lag where there is none."""
+    spec = _spec()
+    truth = true_spec(spec, [0.3e-3, -0.1e-3], 0.8e-3)
+    runs = _runs(spec, truth, 0, lags_s=(0.0,) * 6)
+    pos = T.sync_offsets(spec, np.zeros(len(B.param_space(spec))), runs)
+    head = C.clock_lags(runs)
+    # measured (seeds 0-3) |head| <= 0.021 sample; the position-based offsets at the nominal
+    # geometry are 3.9-6.4 samples, alternating with the direction of the square (the wheel
+    # errors bend the path, and a time shift is the nearest thing to a bend it can offer)
+    assert np.max(np.abs(head)) < 0.1, head
+    assert np.max(np.abs(pos)) > 5 * np.max(np.abs(head)) and np.max(np.abs(pos)) > 0.5, pos
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_alignment_removes_the_lag_bias_of_the_path_fit(seed):
+    """The decision: a 0.5 s lag in one run of six biases the path fit's geometry by about
+    0.25 mm; aligned, the fit recovers the hidden errors to the slip level."""
+    spec = _spec()
+    truth = true_spec(spec, [0.3e-3, -0.1e-3], 0.8e-3)
+    runs = _runs(spec, truth, seed)
+    aligned, lags = C.align_clocks(runs)
+    assert [r is a for r, a in zip(runs, aligned)] == [True, False, False, False, False, True]
+    setup = TU.TraceSetup("path", 0.1)
+
+    def geometry_error(rr):
+        d = T.calibrate_trace(rr, spec, setup.mask(spec), **setup.fit_kwargs()).calibrated
+        return np.abs(np.r_[d.diameters - truth.diameters, d.wheelbase - truth.wheelbase])
+
+    raw, fixed = geometry_error(runs), geometry_error(aligned)
+    # measured (seeds 0-3): 190-290 um unaligned on every parameter, 1-53 um aligned (the
+    # wheelbase's slip scatter is the larger); 150 / 80 um keep a margin on either side
+    assert np.all(raw > 150e-6), raw
+    assert np.all(fixed < 80e-6), fixed
+
+
+def test_alignment_leaves_the_unresolved_alone():
+    spec = _spec()
+    run = _runs(spec, spec, 3)[0]
+    straight = T.RunData("straight", np.ones((50, 2)), np.column_stack(
+        [np.arange(50) * 1e-3, np.zeros(50), np.zeros(50)]))
+    lags = C.clock_lags([straight, run])
+    assert np.isnan(lags[0])                    # no turn: nothing to time
+    out, used = C.align_clocks([straight, run], [np.nan, 0.9])
+    assert out[0] is straight and out[1] is run  # NaN and |lag| <= MIN_LAG: unchanged
+    moved = C.align_clocks([run], [4.0])[0][0]
+    # the ground truth moved 4 samples later onto the tick clock, held at the start
+    np.testing.assert_allclose(moved.pose[10:], run.pose[6:-4])
+    np.testing.assert_allclose(moved.pose[:4], np.repeat(run.pose[:1], 4, axis=0))
+    with pytest.raises(CalibrationError, match="2 lags for 1 runs"):
+        C.align_clocks([run], [1.0, 2.0])
+    with pytest.raises(CalibrationError, match="too few"):
+        C.clock_lags([T.RunData("tiny", np.zeros((2, 2)), np.zeros((2, 3)))])
