@@ -202,7 +202,7 @@ def months_table(data: Path) -> None:
         ms, moved = lags
         print(f"\nClock lags of {cal_id} from the heading (clocks.clock_lags) [ms]: "
               + ", ".join(f"{n} {v:+.0f}" for n, v in ms.items() if v is not None)
-              + f"; aligned (> {1e3 * 0.05:.0f} ms, one sample): {', '.join(moved) or 'none'}")
+              + f"; aligned (beyond one sample, clocks.MIN_LAG): {', '.join(moved) or 'none'}")
 
 
 def geometry_oracle(cal, vals, objective, *, seed: int = 0) -> list:

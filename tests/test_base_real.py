@@ -145,14 +145,42 @@ def test_every_differential_method_on_the_june_squares(june):
         if method == "straight":
             assert res["variant"]["deviation"] == "heading"
             assert res["wheelbase_m"] == cal.wheelbase_m          # a straight line cannot see it
-    # measured on the slices: umbmark 80.1, straight (heading) 59.4, trace 80.1 % (its setup
-    # chosen by CV on the four calibration runs: end-point residuals; the path residuals of the
-    # module defaults give 65.4 %); full sessions 80.1 / 76.5 / 80.0 %. With the chord angle of
-    # "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental
-    # approach" the straight method made the full June squares worse (-148 %), so 50 % on every
-    # method keeps the variants apart
+    # measured on the slices: umbmark 80.1, straight (heading) 59.4, trace 80.2 % (its setup
+    # chosen by CV on the four calibration runs: path residuals with the end point weighted
+    # 30, crab and offset; the path residuals of the module defaults give 65.4 %); full
+    # sessions 80.1 / 76.5 / 80.2 %. With the chord angle of "Calibration of wheeled mobile
+    # robots with differential drive mechanisms: an experimental approach" the straight method
+    # made the full June squares worse (-148 %), so 50 % on every method keeps the variants apart
     for method, g in gains.items():
         assert g > 50.0, (method, g)
+
+
+def test_diagnosis_runs_with_the_residual_chosen_on_the_calibration_session(june, monkeypatch):
+    """No figure rests on the trace module's defaults (picked on the June validation squares):
+    the diagnosis gets the heading weight chosen by its own held-out path RMS on the calibration
+    runs (tuning.diagnosis_residual), and the clocks are aligned before either sees the runs."""
+    from manipcal.mobile import diagnose as DG, tuning as TU
+
+    seen = {}
+
+    def record(runs, spec, **kw):
+        seen.update(kw, names=[r.name for r in runs])
+        return DG.Diagnosis([], [], [], None, 0.0, 0.0)
+
+    setup = TU.TraceSetup("path", 1.0, end_weight=3.0)
+    monkeypatch.setattr(SS, "diagnose", record)
+    # the fit's selection is tested elsewhere (test_base_tuning); a fixed one keeps this fast
+    monkeypatch.setattr(TU, "select_setup", lambda runs, spec: TU.Selection(setup, [], "stub", 2))
+    res = SS.calibrate_session(june["230620202317"], "trace")
+    chosen = res["diagnosis_residual"]
+    assert chosen["chosen_on"] == "230620202317" and set(chosen["scores"]) == {"0", "0.1", "1"}
+    assert seen["heading_weight"] == chosen["heading_weight"] == float(
+        min(chosen["scores"], key=chosen["scores"].get))
+    # the path's residual, whatever the fit's end weight (3 here): the diagnosis explains the path
+    assert seen["end_weight"] == 1.0 and seen["window"] == TU.WINDOW and seen["mode"] == "path"
+    assert len(seen["names"]) == 4 and set(res["clock_lags_ms"]) == {r.name for r in june["230620202317"].runs}
+    # measured on the slice: -23 to +25 ms, none beyond one sample (50 ms)
+    assert res["clock_aligned_runs"] == []
 
 
 def test_validate_reports_radial_error_statistics(june):

@@ -36,7 +36,7 @@ def test_the_criterion_sees_what_time_offsets_do_to_the_path_fit(seed):
     assert sel.setup == END, sel.scores
     cv = {s["mode"]: s["cv_end_mm"] for s in sel.scores}
     # the lags bias the path residuals while the robot moves (3 samples at 0.3 m/s: 45 mm):
-    # measured CV 12.5 / 12.7 mm (path) against 6.8 / 5.2 mm (end), so a factor 1.5 holds
+    # measured CV 19.66 / 19.42 mm (path) against 12.74 / 11.72 mm (end), ratio 1.54 / 1.66
     assert cv["path"] > 1.5 * cv["end"], cv
     assert sel.chosen_on == "sim" and sel.n_folds == 3
 
@@ -89,3 +89,59 @@ def test_reported_folds_are_the_folds_used():
     spec = _diff_spec()
     sel = TU.select_setup(simulate(14, spec, _twists_diff, n_runs=3), spec, setups=[PATH], n_folds=1)
     assert sel.n_folds == 2 == len(TU._folds(3, 1))
+
+
+def test_end_weight_scales_the_end_residual_and_its_jacobian():
+    """``end_weight`` multiplies each run's last path residual (rows and Jacobian); the Jacobian
+    stays the derivative of the residual (central differences)."""
+    spec = _diff_spec()
+    runs = simulate(15, spec, _twists_diff, n_runs=2)
+    rng = np.random.default_rng(0)
+    x = 1e-4 * rng.standard_normal(len(B.param_space(spec)))
+    r1, J1 = T.residuals(spec, x, runs, with_jac=True)
+    r5, J5 = T.residuals(spec, x, runs, with_jac=True, end_weight=5.0)
+    ends = np.zeros(r1.size, dtype=bool)
+    stop = 0
+    for run in runs:              # samples every WINDOW and the last; 3 rows (x, y, heading) each
+        n = len(run.pose)
+        stop += 3 * (len(range(T.WINDOW, n, T.WINDOW)) + ((n - 1) % T.WINDOW != 0))
+        ends[stop - 3:stop] = True
+    np.testing.assert_allclose(r5[ends], 5.0 * r1[ends], rtol=1e-12)
+    np.testing.assert_array_equal(r5[~ends], r1[~ends])
+    np.testing.assert_allclose(J5[ends], 5.0 * J1[ends], rtol=1e-12)
+    h = 1e-7                   # m or rad; the odometry is smooth in the parameters at 1e-4
+    for j in range(J5.shape[1]):
+        e = np.zeros_like(x)
+        e[j] = h
+        fd = (T.residuals(spec, x + e, runs, end_weight=5.0)
+              - T.residuals(spec, x - e, runs, end_weight=5.0)) / (2 * h)
+        # central differences: truncation ~h^2 times the third derivative, round-off ~1e-16 / h
+        np.testing.assert_allclose(J5[:, j], fd, atol=1e-6 * max(1.0, np.abs(fd).max()))
+
+
+@pytest.mark.parametrize("seed", [11, 12])
+def test_the_criterion_prefers_the_weighted_end_point_when_the_path_is_biased(seed):
+    """The same lagged runs as above: weighting the end point within the path residuals
+    (tuning.END_WEIGHTS) wins the CV over the path alone, as the end-point fit does."""
+    spec = _diff_spec()
+    rng = np.random.default_rng(seed)
+    runs = [_lagged(r, a) for r in simulate(seed, spec, _twists_diff, d_diameter=D_TRUE)
+            for a in [rng.uniform(-3, 3)]]
+    heavy = TU.TraceSetup("path", 0.1, end_weight=30.0)
+    sel = TU.select_setup(runs, spec, setups=[PATH, heavy], n_folds=3)
+    cv = {s["end_weight"]: s["cv_end_mm"] for s in sel.scores}
+    assert sel.setup == heavy, sel.scores
+    # measured 12.75 / 11.71 mm (end weight 30) against 19.66 / 19.42 mm (path alone), ratio
+    # 0.65 / 0.60, and the end-point fit 12.74 / 11.72 mm: 0.8 keeps a margin on the ratio
+    assert cv[30.0] < 0.8 * cv[1.0], cv
+
+
+def test_diagnosis_residual_is_chosen_by_the_diagnosis_score():
+    spec = _diff_spec()
+    runs = simulate(16, spec, _twists_diff, d_diameter=D_TRUE)
+    d = TU.diagnosis_residual(runs, spec, n_folds=3)
+    assert d["mode"] == "path" and d["end_weight"] == 1.0 and d["window"] == TU.WINDOW
+    assert d["chosen_on"] == "sim" and set(d["scores"]) == {f"{h:g}" for h in TU.HEADING_WEIGHTS}
+    assert d["scores"][f"{d['heading_weight']:g}"] == min(d["scores"].values())
+    with pytest.raises(CalibrationError, match="at least 2 runs"):
+        TU.diagnosis_residual(runs[:1], spec)
