@@ -31,9 +31,10 @@ every later position residual, so it only needs a small weight of its own.
 session picked them on the June validation sessions (calibrate 230620202317, gains on 2042 /
 2144 / 2258: 77.8 / 94.3 / 85.5 %), which is tuning on what is reported; a session calibration
 no longer uses them: :func:`manipcal.mobile.session.calibrate_session` chooses the heading
-weight and the extra effects (the residual stays the path's: ``tuning.MODES``) by grouped CV of the end-point
-error on the calibration session's runs alone (:mod:`manipcal.mobile.tuning`; the choices and
-their figures on both months are in docs/base_results.md).
+weight, the end-point weight and the extra effects (the residual stays the path's:
+``tuning.MODES``) by grouped CV of the end-point error on the calibration session's runs alone,
+and the diagnosis' heading weight by its own score there (:mod:`manipcal.mobile.tuning`; the
+choices and their figures on both months are in docs/base_results.md).
 """
 from __future__ import annotations
 
