@@ -240,8 +240,11 @@ def test_omni3_trace_fits_the_tracked_point_not_mounting_angles(optiodom_slices)
 def test_omni3_diagnosis_names_the_tracked_point_offset():
     """With reference_offset among its default candidates the base diagnosis names what the
     omni3 trace calibration fits: the mocap body ~4 cm off the wheels' centre (and the third
-    wheel's mounting angle). ~25 s. Full session only: on the four-run slice the jackknife over
-    four folds is too wide for the 4-sigma rule and nothing is named."""
+    wheel's mounting angle). As a session calibration runs it: clocks aligned, the residual
+    chosen on this calibration session (tuning.diagnosis_residual: heading weight 0 here).
+    ~30 s. Full session only: on the four-run slice the jackknife over four folds is too wide
+    for the 4-sigma rule and nothing is named."""
+    from manipcal.mobile import clocks as C, tuning as TU
     from manipcal.mobile.diagnose import diagnose
 
     folder = OPTIODOM / "omni3" / "square" / "221220201934"
@@ -249,10 +252,12 @@ def test_omni3_diagnosis_names_the_tracked_point_offset():
         pytest.skip("shared OptiOdom data absent")
     s = read_session(folder)
     nom = B.spec_from_session(s)
-    d = diagnose(T.runs_from_session(s, nom), nom)
+    runs = C.align_clocks(T.runs_from_session(s, nom))[0]
+    res = TU.diagnosis_residual(runs, nom)
+    d = diagnose(runs, nom, **{k: res[k] for k in ("mode", "window", "heading_weight", "end_weight")})
     named = {f["effect"]: f for f in d.findings}
     assert set(named) == {"wheel_mount_angle", "reference_offset"}, d.findings
-    # measured (-27.6, -33.3) mm, 43 mm from the centre (the trace fit: (-29.5, -27.5), 40 mm);
+    # measured (-27.7, -33.5) mm, 43 mm from the centre (the trace fit: (-29.5, -27.5), 40 mm);
     # its jackknife std is ~0.5 mm, so 30 mm is far below either and far from zero
     assert np.hypot(*named["reference_offset"]["value"]) > 0.03
     assert named["wheel_mount_angle"]["wheel"] == 3

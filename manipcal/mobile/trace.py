@@ -34,8 +34,8 @@ once per parameter vector for all runs, and the trajectories' derivatives are ca
 the problem's parameters.
 
 **Where the defaults come from.** ``MODE = "path"``, ``WINDOW = 20`` (1 s at 20 Hz) and
-``HEADING_WEIGHT = 0.1`` m/rad are the residual of the base diagnosis (which explains the path,
-:mod:`manipcal.mobile.diagnose`) and of :func:`calibrate_trace` called without one. The first
+``HEADING_WEIGHT = 0.1`` m/rad are the residual of :func:`calibrate_trace` and of the base
+diagnosis (:mod:`manipcal.mobile.diagnose`) called without one. The first
 session picked them on the June validation sessions (calibrate 230620202317, gains on 2042 /
 2144 / 2258: 77.8 / 94.3 / 85.5 %), which is tuning on what is reported; a session calibration
 no longer uses them: :func:`manipcal.mobile.session.calibrate_session` chooses the heading

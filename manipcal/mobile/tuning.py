@@ -48,7 +48,8 @@ from . import trace as T
 from .diagnose import _cv_score
 
 __all__ = ["MODES", "TraceSetup", "candidate_setups", "default_setup", "cv_end_error",
-           "select_setup", "Selection", "diagnosis_residual", "WINDOW", "HEADING_WEIGHTS", "END_WEIGHTS", "N_FOLDS"]
+           "select_setup", "Selection", "diagnosis_residual", "WINDOW", "HEADING_WEIGHTS",
+           "END_WEIGHTS", "N_FOLDS"]
 
 #: Path-residual spacing [samples], fixed by principle (module docstring).
 WINDOW = 20
