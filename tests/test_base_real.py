@@ -77,6 +77,28 @@ def test_against_the_reference_baseline(june_full):
     assert v["end_before_cal_nominal_mm"] == pytest.approx(v["end_before_mm"], rel=1e-12)
 
 
+@pytest.mark.parametrize("cal_id,val_ids", [
+    ("230620202317", ("230620202042", "230620202144", "230620202258")),
+    ("231220200029", ("231220200040", "231220200045", "231220200048"))])
+def test_both_months_the_chosen_fit_weights_the_end_point_and_ties_umbmark(cal_id, val_ids):
+    """Issue 16's figures (docs/base_results.md, ``scripts/base_results.py --months``): chosen
+    on the calibration session alone, the trace fit weights the end point 10-30x and lands on
+    UMBmark's gains on every validation session. ~10 s a month."""
+    if not SQUARE.is_dir():
+        pytest.skip("shared OptiOdom data absent")
+    cal = read_session(SQUARE / cal_id)
+    res = SS.calibrate_session(cal, "trace", diagnose_effects=False)
+    um = SS.calibrate_session(cal, "umbmark")
+    assert res["setup"]["chosen_on"] == cal_id and res["setup"]["setup"]["end_weight"] >= 10
+    for v in val_ids:
+        s = read_session(SQUARE / v)
+        g, gu = (SS.validate(r["spec"], s)["improvement_pct"] for r in (res, um))
+        # measured: June 80.2 / 90.9 / 76.3 % (UMBmark 80.1 / 90.7 / 75.6), December 70.6 /
+        # 78.1 / 79.9 % (71.2 / 78.5 / 80.2): within 0.7 points, against +-6-10 points of
+        # bootstrap scatter of one session's gain; 1.5 points holds the tie, not a ranking
+        assert abs(g - gu) < 1.5, (v, g, gu)
+
+
 def test_cli_trace_json(optiodom_slices, tmp_path):
     sq = optiodom_slices / "diff" / "square"
     out = tmp_path / "out.json"
