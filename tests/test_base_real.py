@@ -77,6 +77,28 @@ def test_against_the_reference_baseline(june_full):
     assert v["end_before_cal_nominal_mm"] == pytest.approx(v["end_before_mm"], rel=1e-12)
 
 
+@pytest.mark.parametrize("cal_id,val_ids", [
+    ("230620202317", ("230620202042", "230620202144", "230620202258")),
+    ("231220200029", ("231220200040", "231220200045", "231220200048"))])
+def test_both_months_the_chosen_fit_weights_the_end_point_and_ties_umbmark(cal_id, val_ids):
+    """Issue 16's figures (docs/base_results.md, ``scripts/base_results.py --months``): chosen
+    on the calibration session alone, the trace fit weights the end point 10-30x and lands on
+    UMBmark's gains on every validation session. ~10 s a month."""
+    if not SQUARE.is_dir():
+        pytest.skip("shared OptiOdom data absent")
+    cal = read_session(SQUARE / cal_id)
+    res = SS.calibrate_session(cal, "trace", diagnose_effects=False)
+    um = SS.calibrate_session(cal, "umbmark")
+    assert res["setup"]["chosen_on"] == cal_id and res["setup"]["setup"]["end_weight"] >= 10
+    for v in val_ids:
+        s = read_session(SQUARE / v)
+        g, gu = (SS.validate(r["spec"], s)["improvement_pct"] for r in (res, um))
+        # measured: June 80.2 / 90.9 / 76.3 % (UMBmark 80.1 / 90.7 / 75.6), December 70.6 /
+        # 78.1 / 79.9 % (71.2 / 78.5 / 80.2): within 0.7 points, against +-6-10 points of
+        # bootstrap scatter of one session's gain; 1.5 points holds the tie, not a ranking
+        assert abs(g - gu) < 1.5, (v, g, gu)
+
+
 def test_cli_trace_json(optiodom_slices, tmp_path):
     sq = optiodom_slices / "diff" / "square"
     out = tmp_path / "out.json"
@@ -145,14 +167,42 @@ def test_every_differential_method_on_the_june_squares(june):
         if method == "straight":
             assert res["variant"]["deviation"] == "heading"
             assert res["wheelbase_m"] == cal.wheelbase_m          # a straight line cannot see it
-    # measured on the slices: umbmark 80.1, straight (heading) 59.4, trace 80.1 % (its setup
-    # chosen by CV on the four calibration runs: end-point residuals; the path residuals of the
-    # module defaults give 65.4 %); full sessions 80.1 / 76.5 / 80.0 %. With the chord angle of
-    # "Calibration of wheeled mobile robots with differential drive mechanisms: an experimental
-    # approach" the straight method made the full June squares worse (-148 %), so 50 % on every
-    # method keeps the variants apart
+    # measured on the slices: umbmark 80.1, straight (heading) 59.4, trace 80.2 % (its setup
+    # chosen by CV on the four calibration runs: path residuals with the end point weighted
+    # 30, crab and offset; the path residuals of the module defaults give 65.4 %); full
+    # sessions 80.1 / 76.5 / 80.2 %. With the chord angle of "Calibration of wheeled mobile
+    # robots with differential drive mechanisms: an experimental approach" the straight method
+    # made the full June squares worse (-148 %), so 50 % on every method keeps the variants apart
     for method, g in gains.items():
         assert g > 50.0, (method, g)
+
+
+def test_diagnosis_runs_with_the_residual_chosen_on_the_calibration_session(june, monkeypatch):
+    """No figure rests on the trace module's defaults (picked on the June validation squares):
+    the diagnosis gets the heading weight chosen by its own held-out path RMS on the calibration
+    runs (tuning.diagnosis_residual), and the clocks are aligned before either sees the runs."""
+    from manipcal.mobile import diagnose as DG, tuning as TU
+
+    seen = {}
+
+    def record(runs, spec, **kw):
+        seen.update(kw, names=[r.name for r in runs])
+        return DG.Diagnosis([], [], [], None, 0.0, 0.0)
+
+    setup = TU.TraceSetup("path", 1.0, end_weight=3.0)
+    monkeypatch.setattr(SS, "diagnose", record)
+    # the fit's selection is tested elsewhere (test_base_tuning); a fixed one keeps this fast
+    monkeypatch.setattr(TU, "select_setup", lambda runs, spec: TU.Selection(setup, [], "stub", 2))
+    res = SS.calibrate_session(june["230620202317"], "trace")
+    chosen = res["diagnosis_residual"]
+    assert chosen["chosen_on"] == "230620202317" and set(chosen["scores"]) == {"0", "0.1", "1"}
+    assert seen["heading_weight"] == chosen["heading_weight"] == float(
+        min(chosen["scores"], key=chosen["scores"].get))
+    # the path's residual, whatever the fit's end weight (3 here): the diagnosis explains the path
+    assert seen["end_weight"] == 1.0 and seen["window"] == TU.WINDOW and seen["mode"] == "path"
+    assert len(seen["names"]) == 4 and set(res["clock_lags_ms"]) == {r.name for r in june["230620202317"].runs}
+    # measured on the slice: -23 to +25 ms, none beyond one sample (50 ms)
+    assert res["clock_aligned_runs"] == []
 
 
 def test_validate_reports_radial_error_statistics(june):
@@ -212,8 +262,11 @@ def test_omni3_trace_fits_the_tracked_point_not_mounting_angles(optiodom_slices)
 def test_omni3_diagnosis_names_the_tracked_point_offset():
     """With reference_offset among its default candidates the base diagnosis names what the
     omni3 trace calibration fits: the mocap body ~4 cm off the wheels' centre (and the third
-    wheel's mounting angle). ~25 s. Full session only: on the four-run slice the jackknife over
-    four folds is too wide for the 4-sigma rule and nothing is named."""
+    wheel's mounting angle). As a session calibration runs it: clocks aligned, the residual
+    chosen on this calibration session (tuning.diagnosis_residual: heading weight 0 here).
+    ~30 s. Full session only: on the four-run slice the jackknife over four folds is too wide
+    for the 4-sigma rule and nothing is named."""
+    from manipcal.mobile import clocks as C, tuning as TU
     from manipcal.mobile.diagnose import diagnose
 
     folder = OPTIODOM / "omni3" / "square" / "221220201934"
@@ -221,10 +274,12 @@ def test_omni3_diagnosis_names_the_tracked_point_offset():
         pytest.skip("shared OptiOdom data absent")
     s = read_session(folder)
     nom = B.spec_from_session(s)
-    d = diagnose(T.runs_from_session(s, nom), nom)
+    runs = C.align_clocks(T.runs_from_session(s, nom))[0]
+    res = TU.diagnosis_residual(runs, nom)
+    d = diagnose(runs, nom, **{k: res[k] for k in ("mode", "window", "heading_weight", "end_weight")})
     named = {f["effect"]: f for f in d.findings}
     assert set(named) == {"wheel_mount_angle", "reference_offset"}, d.findings
-    # measured (-27.6, -33.3) mm, 43 mm from the centre (the trace fit: (-29.5, -27.5), 40 mm);
+    # measured (-27.7, -33.5) mm, 43 mm from the centre (the trace fit: (-29.5, -27.5), 40 mm);
     # its jackknife std is ~0.5 mm, so 30 mm is far below either and far from zero
     assert np.hypot(*named["reference_offset"]["value"]) > 0.03
     assert named["wheel_mount_angle"]["wheel"] == 3

@@ -34,14 +34,15 @@ once per parameter vector for all runs, and the trajectories' derivatives are ca
 the problem's parameters.
 
 **Where the defaults come from.** ``MODE = "path"``, ``WINDOW = 20`` (1 s at 20 Hz) and
-``HEADING_WEIGHT = 0.1`` m/rad are the residual of the base diagnosis (which explains the path,
-:mod:`manipcal.mobile.diagnose`) and of :func:`calibrate_trace` called without one. The first
+``HEADING_WEIGHT = 0.1`` m/rad are the residual of :func:`calibrate_trace` and of the base
+diagnosis (:mod:`manipcal.mobile.diagnose`) called without one. The first
 session picked them on the June validation sessions (calibrate 230620202317, gains on 2042 /
 2144 / 2258: 77.8 / 94.3 / 85.5 %), which is tuning on what is reported; a session calibration
 no longer uses them: :func:`manipcal.mobile.session.calibrate_session` chooses the heading
-weight and the extra effects (the residual stays the path's: ``tuning.MODES``) by grouped CV of the end-point
-error on the calibration session's runs alone (:mod:`manipcal.mobile.tuning`; the choices and
-their figures on both months are in docs/base_results.md).
+weight, the end-point weight and the extra effects (the residual stays the path's:
+``tuning.MODES``) by grouped CV of the end-point error on the calibration session's runs alone,
+and the diagnosis' heading weight by its own score there (:mod:`manipcal.mobile.tuning`; the
+choices and their figures on both months are in docs/base_results.md).
 """
 from __future__ import annotations
 
@@ -177,18 +178,21 @@ def _sample_index(n: int, mode: str, window: int):
     return a, np.minimum(a + window, n - 1)
 
 
-def _run_residual(spec, x_full, run: RunData, mode, window, heading_weight, with_jac, matrix=None):
+def _run_residual(spec, x_full, run: RunData, mode, window, heading_weight, with_jac, matrix=None,
+                  end_weight=1.0):
     out = B.odometry(spec, x_full, run.dphi, start_pose(run), with_jac=with_jac, matrix=matrix)
     pose, dpose = out if with_jac else (out, None)
     gt = run.pose
     if mode in ("path", "end"):
         idx = _sample_index(len(gt), mode, window)
-        e = pose[idx] - gt[idx]
+        w = np.ones(len(idx))
+        w[-1] = end_weight if mode == "path" else 1.0
+        e = (pose[idx] - gt[idx]) * w[:, None]
         e[:, 2] *= heading_weight
         r = e.ravel()
         if not with_jac:
             return r, None
-        J = dpose[idx].copy()
+        J = dpose[idx] * w[:, None, None]
         J[:, 2] *= heading_weight
         return r, J.reshape(-1, J.shape[-1])
     a, b = _sample_index(len(gt), mode, window)
@@ -218,7 +222,8 @@ def _run_residual(spec, x_full, run: RunData, mode, window, heading_weight, with
 
 def residuals(spec: B.BaseSpec, x_full: np.ndarray, runs, *, mode: str = MODE,
               window: int = WINDOW, heading_weight: float = HEADING_WEIGHT,
-              with_jac: bool = False, tangent: np.ndarray | None = None):
+              with_jac: bool = False, tangent: np.ndarray | None = None,
+              end_weight: float = 1.0):
     """Stacked residuals [m] (and Jacobian w.r.t. the full parameter vector) over runs.
 
     Parameters
@@ -232,6 +237,9 @@ def residuals(spec: B.BaseSpec, x_full: np.ndarray, runs, *, mode: str = MODE,
     tangent : ndarray, shape (P, k), optional
         With it the Jacobian is ``J @ tangent`` (the derivative along k directions, e.g. the
         fitted parameters), carried through the trajectories on k columns instead of P.
+    end_weight : float [1]
+        ``"path"`` mode: weight of each run's last residual (its end point) against the others
+        (1: the path alone; larger: the end point, which the validation reports, counts more).
 
     Returns
     -------
@@ -244,7 +252,8 @@ def residuals(spec: B.BaseSpec, x_full: np.ndarray, runs, *, mode: str = MODE,
         matrix = (matrix[0], np.einsum("pin,pk->kin", matrix[1], tangent))
     rs, Js = [], []
     for run in runs:
-        r, J = _run_residual(spec, x_full, run, mode, int(window), heading_weight, with_jac, matrix)
+        r, J = _run_residual(spec, x_full, run, mode, int(window), heading_weight, with_jac, matrix,
+                             end_weight)
         rs.append(r)
         Js.append(J)
     r = np.concatenate(rs)
@@ -278,8 +287,8 @@ class TraceProblem:
         Parameters of the problem (default all).
     x0 : ndarray, shape (P_full,), optional
         Start vector (default zero); the parameters outside the mask keep its values.
-    mode, window, heading_weight
-        Residual definition, see the module docstring.
+    mode, window, heading_weight, end_weight
+        Residual definition, see the module docstring and :func:`residuals`.
     hold_mean_diameter : bool
         See :func:`calibrate_trace`.
 
@@ -291,7 +300,8 @@ class TraceProblem:
 
     def __init__(self, spec: B.BaseSpec, runs, mask: np.ndarray | None = None, *,
                  x0: np.ndarray | None = None, mode: str = MODE, window: int = WINDOW,
-                 heading_weight: float = HEADING_WEIGHT, hold_mean_diameter: bool = False):
+                 heading_weight: float = HEADING_WEIGHT, hold_mean_diameter: bool = False,
+                 end_weight: float = 1.0):
         _check_runs(spec, runs, window)
         full = B.param_space(spec)
         P = len(full)
@@ -310,7 +320,8 @@ class TraceProblem:
         self.spec, self.runs, self.E = spec, list(runs), E
         self.x0 = np.zeros(P) if x0 is None else np.asarray(x0, dtype=float).copy()
         self.index = np.flatnonzero(mask)
-        self.kw = dict(mode=mode, window=int(window), heading_weight=heading_weight)
+        self.kw = dict(mode=mode, window=int(window), heading_weight=heading_weight,
+                       end_weight=end_weight)
         self._space = full.subset(mask)
 
     def space(self) -> ParamSpace:
@@ -384,7 +395,7 @@ class TraceFit:
 def calibrate_trace(runs, spec: B.BaseSpec, mask: np.ndarray | None = None, *,
                     x_fixed: np.ndarray | None = None, mode: str = MODE,
                     window: int = WINDOW, heading_weight: float = HEADING_WEIGHT,
-                    hold_mean_diameter: bool = False) -> TraceFit:
+                    hold_mean_diameter: bool = False, end_weight: float = 1.0) -> TraceFit:
     """Fit error parameters to whole runs by Levenberg-Marquardt.
 
     Parameters
@@ -399,8 +410,8 @@ def calibrate_trace(runs, spec: B.BaseSpec, mask: np.ndarray | None = None, *,
     x_fixed : ndarray, shape (P,), optional
         Start vector (default zero): the parameters not fitted keep these values, the fitted
         ones start from them.
-    mode, window, heading_weight
-        Residual definition, see the module docstring.
+    mode, window, heading_weight, end_weight
+        Residual definition, see the module docstring and :func:`residuals`.
     hold_mean_diameter : bool
         Keep the mean of the fitted wheel diameters at its start value, as UMBmark does: the
         last fitted diameter moves against the others and is not reported in ``space``. The end
@@ -413,7 +424,8 @@ def calibrate_trace(runs, spec: B.BaseSpec, mask: np.ndarray | None = None, *,
     TraceFit
     """
     prob = TraceProblem(spec, runs, physical_mask(spec) if mask is None else mask, x0=x_fixed, mode=mode,
-                        window=window, heading_weight=heading_weight, hold_mean_diameter=hold_mean_diameter)
+                        window=window, heading_weight=heading_weight, hold_mean_diameter=hold_mean_diameter,
+                        end_weight=end_weight)
     z0 = np.zeros(len(prob.space()))
     ident = identify(prob, z0)
     free = np.isin(np.arange(z0.size), ident.kept)
