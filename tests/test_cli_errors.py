@@ -403,7 +403,7 @@ def _edit_calibration(src: str, dst: Path, edit) -> Path:
     ("null_sigma", lambda d: d["uncertainty"].update(sigma_m=None), "uncertainty, 'sigma_m': expected a number"),
     ("effects_dict", lambda d: d.update(effects={}), "effects: expected a list"),
     ("bad_effect", lambda d: d["effects"][0].update(effect="magic"), "effects[0]: unknown effect 'magic'"),
-    ("a_list", lambda d: (d.clear(),), "not a manipcal calibration file"),
+    ("empty", lambda d: d.clear(), "not a manipcal calibration file"),
     ("joints", lambda d: d["robot"].update(joints=d["robot"]["joints"][:-1]), "its parameters do not apply"),
     ("no_urdf", lambda d: d["robot"].update(urdf="nosuch", urdf_path="/nonexistent.urdf"), "robot: /nonexistent.urdf"),
 ])
@@ -415,3 +415,13 @@ def test_damaged_calibration_file_is_one_line_naming_it(name, edit, expected, fi
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"{name}.json" in err[0] and expected in err[0], err
     assert not (tmp_path / "p.csv").exists()
+
+
+def test_a_json_list_is_not_a_calibration_file(tmp_path, files, capsys):
+    """Valid JSON that is not an object (the parametrised case above named "a_list" wrote {}: the
+    list branch was never run; a list raised AttributeError before)."""
+    cal = tmp_path / "list.json"
+    cal.write_text("[1, 2]")
+    assert main(["predict", str(cal), files["EX"], "--out", str(tmp_path / "p.csv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "list.json: not a manipcal calibration file" in err[0], err
