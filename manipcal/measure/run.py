@@ -111,8 +111,8 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     # (as on tracker data, manipcal.pipeline.run_calibrate)
     d_all, flagged = _gross_rows(everything, z_all, int(free_z.sum()))
     held_out = np.isin(np.arange(n_rows), test)
-    pos = np.concatenate(data.index)               # file position of each pose of `everything`
-    outliers = [{"row": int(np.concatenate(data.rows)[k]), "residual_mm": float(d_all[k] * 1e3),
+    pos, rows_all = np.concatenate(data.index), np.concatenate(data.rows)   # of each pose of `everything`
+    outliers = [{"row": int(rows_all[k]), "residual_mm": float(d_all[k] * 1e3),
                  "split": "held out" if held_out[pos[k]] else "train"} for k in np.flatnonzero(flagged)]
     if outliers:
         say(f"{len(outliers)} row(s) with gross residuals, left out of the final fit and the held-out figures: "
