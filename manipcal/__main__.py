@@ -139,7 +139,8 @@ def _calibrate_measurements(robot, args, say) -> int:
           + (f"; not observable: {', '.join(r['unobservable_directions'])}" if r["unobservable_directions"] else ""))
     for k in r["kinds"]:
         h = r["held_out"].get(k)
-        print(f"  {k}: train {r['train_mean_mm'][k]:.4f} mm" + (f", held out {h['mean_mm']:.4f} mm (max "
+        tr = r["train_mean_mm"].get(k)   # a kind may have all its rows held out
+        print(f"  {k}: train " + ("-" if tr is None else f"{tr:.4f} mm") + (f", held out {h['mean_mm']:.4f} mm (max "
                                                                f"{h['max_mm']:.4f}, {h['n']})" if h else ""))
     print("named: " + (", ".join(r["named"]) or "none"))
     print(f"wrote {args.out}/calibration.json, report.json, report.md, report.html")
