@@ -84,15 +84,11 @@ def print_summary(report: dict, out: Path) -> None:
 def _check_out_folder(out) -> None:
     """``--out`` can be made and written to, else a CalibrationError naming it."""
     from .errors import CalibrationError
-    from .io import check_output_folder
 
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise CalibrationError(f"--out {out}: expected an output folder, this is a file")
-    try:
-        check_output_folder(out)
-    except OSError as exc:
-        raise CalibrationError(f"--out {out}: {exc.filename}: {exc.strerror}") from None
+    cli.check_output(f"--out {out}", out)
 
 
 def cmd_calibrate(args) -> int:
@@ -125,6 +121,15 @@ def _calibrate_measurements(robot, args, say) -> int:
     """``calibrate`` on x1..zK / plane / socket columns (manipcal.measure.run)."""
     from .measure.run import run_measure_calibrate
 
+    # options of the tracker path this one does not take: an error, not silently ignored
+    for opt, given in (("--effects", args.effects is not None), ("--orientation", args.orientation is True),
+                       ("--no-orientation", args.orientation is False),
+                       ("--error-model", args.error_model != "full"), ("--no-plots", args.no_plots),
+                       ("--copy-meshes", args.copy_meshes)):
+        if given:
+            raise cli.usage_error(opt, f"a tracker CSV (x, y, z per pose); {args.data} is a measurement CSV "
+                                       "(x1..zK points, plane or socket contacts), which runs the diagnosis "
+                                       "with the full error model and writes no plots")
     tool0 = None if args.tool0 is None else np.array(args.tool0) * 1e-3   # mm -> m
     r = run_measure_calibrate(robot, args.data, args.out, seed=args.seed, test_fraction=args.test_fraction,
                               socket_distances=args.socket_distance or (), tool0=tool0,
@@ -134,7 +139,8 @@ def _calibrate_measurements(robot, args, say) -> int:
           + (f"; not observable: {', '.join(r['unobservable_directions'])}" if r["unobservable_directions"] else ""))
     for k in r["kinds"]:
         h = r["held_out"].get(k)
-        print(f"  {k}: train {r['train_mean_mm'][k]:.4f} mm" + (f", held out {h['mean_mm']:.4f} mm (max "
+        tr = r["train_mean_mm"].get(k)   # a kind may have all its rows held out
+        print(f"  {k}: train " + ("-" if tr is None else f"{tr:.4f} mm") + (f", held out {h['mean_mm']:.4f} mm (max "
                                                                f"{h['max_mm']:.4f}, {h['n']})" if h else ""))
     print("named: " + (", ".join(r["named"]) or "none"))
     print(f"wrote {args.out}/calibration.json, report.json, report.md, report.html")
@@ -456,8 +462,6 @@ def _check_srdf(path) -> None:
 
 
 def cmd_plan(args) -> int:
-    from .errors import CalibrationError
-    from .io import check_output_folder
     from .plan import make_plan, write_plan
     from .robot import load_robot
     from .tracker import read_joint_csv
@@ -472,10 +476,7 @@ def cmd_plan(args) -> int:
     cli.refuse_input(out, {"--from": args.from_csv, "--srdf": args.srdf})
     if args.srdf is not None:
         _check_srdf(args.srdf)
-    try:                                   # now, not after the planning
-        check_output_folder(out.parent)
-    except OSError as exc:
-        raise CalibrationError(f"--out {out}: {exc.filename}: {exc.strerror}") from None
+    cli.check_output(f"--out {out}", out.parent)       # now, not after the planning
     plan = make_plan(robot, args.poses, effects=args.effects, fixed=fixed, q_from=q_from,
                      candidates=args.candidates, seed=args.seed, margin_deg=args.margin_deg,
                      criterion=args.criterion, noise_m=args.noise_mm * 1e-3, floor_z=args.floor_z,

@@ -99,6 +99,17 @@ def test_contact_options_on_a_tracker_file_are_usage_errors(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("opt", [["--effects", "geometry"], ["--orientation"], ["--no-orientation"],
+                                 ["--error-model", "rotxyz"], ["--no-plots"], ["--copy-meshes"]])
+def test_tracker_only_options_on_a_measurement_file_are_usage_errors(tiago_file, tmp_path, capsys, opt):
+    """Options of the tracker path that the measurement path does not take were silently ignored."""
+    path = tiago_file[0]
+    assert main(["calibrate", str(path), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")] + opt) == 2
+    err = capsys.readouterr().err
+    assert opt[0] in err and "measurement CSV" in err, err
+    assert not (tmp_path / "o").exists()
+
+
 def test_bad_files_exit_2_naming_the_row(tiago_file, tmp_path, capsys):
     path, cols, _ = tiago_file
     pts = cols["markers"].copy()
@@ -253,3 +264,46 @@ def test_semicolon_measurement_file_is_recognised(tmp_path):
     assert is_measurement_csv(path)
     path.write_text("q1,q2,x,y,z\n0.1,0.2,100,200,300\n")
     assert not is_measurement_csv(path)
+
+
+def test_a_gross_held_out_row_is_flagged_and_left_out_of_the_held_out_figures(tiago_file, tmp_path):
+    """As on tracker data (manipcal.pipeline.run_calibrate): the rows the final fit on all rows
+    flags as gross outliers are listed in ``outliers`` (train or held out) and left out of the
+    held-out figures; a held-out row 35 mm off was neither flagged nor left out."""
+    from manipcal.measure.run import run_measure_calibrate
+    path, cols, _ = tiago_file
+    _, test = split_blocks(300, 0.25, 0)
+    bad = int(test[3])
+    markers = cols["markers"].copy()
+    markers[bad] += 0.02                                  # every marker of that pose 35 mm off (20 mm per axis)
+    bad_file = tmp_path / "bad.csv"
+    write_points(bad_file, cols["q"], markers)
+    report = run_measure_calibrate(load_robot("tiago", TIP), bad_file, tmp_path / "out", ripple=False)
+    assert {"row": bad + 1, "split": "held out"}.items() <= next(
+        o for o in report["outliers"] if o["row"] == bad + 1).items(), report["outliers"]
+    # the other held-out markers: 0.01 mm noise per axis, the largest of ~240 well under 0.1 mm
+    assert report["held_out"]["markers"]["max_mm"] < 0.1, report["held_out"]
+    assert report["held_out"]["markers"]["n"] == np.count_nonzero(~np.isnan(markers[np.setdiff1d(test, [bad]), :, 0]))
+
+
+@pytest.mark.parametrize("kind, need", [("plane", "at least 3 are needed"), ("socket", "at least 1 is needed")])
+def test_a_contact_left_without_training_rows_names_the_file_and_rows(tiago_file, tmp_path, capsys, kind, need):
+    """Planes and sockets are fitted on the training rows: one whose contacts all fall in the
+    held-out share is an error naming the file, the plane or socket, its rows and the split (it
+    said "plane 'P' has 0 contacts; at least 3 are needed", "socket 'P' has no contact", of 3)."""
+    path, cols, _ = tiago_file
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    _, test = split_blocks(len(rows) - 1 + 3, 0.25, 0)
+    at = 10 * sorted(set(test // 10))[2]                     # a held-out block's first 3 rows
+    q_cols = rows[0].index("x1")
+    contacts = [r[:q_cols] + [""] * (len(r) - q_cols) + ["P"] for r in rows[1:4]]
+    body = [r + [""] for r in rows[1:]]
+    body[at:at] = contacts
+    bad = tmp_path / "plane.csv"
+    with open(bad, "w", newline="") as fh:
+        csv.writer(fh).writerows([rows[0] + [kind]] + body)
+    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert (f"{bad}: {kind} 'P': its 3 contacts (rows {at + 1}, {at + 2}, {at + 3}) are all held out "
+            f"for the report (0 in the training rows); {need}") in err, err

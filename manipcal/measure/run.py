@@ -7,6 +7,8 @@ seam (:mod:`manipcal.measure.diagnosis`): the report carries the same ``models``
 ``decisions``, ``selected``, ``outliers``, ``prior`` and ``identifiability`` as a tracker run
 (:func:`manipcal.pipeline.run_calibrate`), written by the same report writers, and per kind the
 held-out errors and what each kind identifies alone and together (:func:`identifiable_by_kind`).
+As there, ``outliers`` are the rows the final fit on all rows flags as gross (train or held out),
+and the held-out figures leave them out.
 
 The calibration file is the usual one (:class:`manipcal.calibration.Calibration`: the arm, its
 effects and parameters, fitted on all rows as a tracker calibration is, with the uncertainty
@@ -16,9 +18,6 @@ the figures are in its ``info["measure"]``, which :func:`predict_markers` reads.
 from __future__ import annotations
 
 import json
-import shutil
-import tempfile
-import os
 from pathlib import Path
 
 import numpy as np
@@ -30,9 +29,11 @@ from ..coverage import coverage
 from ..diagnose import ALPHA, MIN_REL_GAIN, robust_weights
 from ..effects import ErrorFrames, JointOffset, error_frame_names
 from ..effects.base import PoseSet
+from ..errors import CalibrationError
 from ..fitting import prior_sigma
 from ..identify import Prior
-from ..pipeline import compare_with_nominal, split_blocks, suggested_effects
+from ..io import atomic_outputs
+from ..pipeline import compare_with_nominal, split_blocks, suggested_effects, with_ranges_of
 from ..uncertainty import CHI3_MEAN, covariance_factor, u95_check
 from .csvdata import read_measurement_csv
 from .diagnosis import DiagnosisModel, diagnose_problem
@@ -91,6 +92,7 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     per_train = [np.flatnonzero(np.isin(i, train)) for i in data.index]
     per_test = [np.flatnonzero(np.isin(i, test)) for i in data.index]
     kinds = [m.kind for m in data.models]
+    _check_training_contacts(data, per_train, data_path)
     say(f"{n_rows} rows: " + ", ".join(f"{k} {len(r)}" for k, r in zip(kinds, data.rows))
         + f"; {len(test)} held out")
     arm = ArmModel(robot, data.stations, orientation=any(m.needs_rotation for m in data.models))
@@ -99,7 +101,26 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     diag, fitted, z = res.diagnosis, res.problem, res.z
     sel = diag.selected
     P = len(fitted.arm.space())
-    test_models = tuple(m.subset(i) for m, i in zip(data.models, per_test))
+
+    # calibration.json: the selected model on all rows (robust, MAP at the diagnosis's prior weight)
+    everything = _on_all_rows(fitted, data.models, robot)
+    free_z = sel.model.to_z(sel.free) & ~everything.fixed()
+    z_all, w_all, prior_z = _final_fit(everything, sel.model, z, free_z, diag.prior_scale)
+    unc, std = _uncertainty(everything, z_all, free_z, w_all, prior_z, sel.cv_m, P)
+    # the rows of gross residuals at the final fit: listed, and left out of the held-out figures
+    # (as on tracker data, manipcal.pipeline.run_calibrate)
+    d_all, flagged = _gross_rows(everything, z_all, int(free_z.sum()))
+    held_out = np.isin(np.arange(n_rows), test)
+    pos, rows_all = np.concatenate(data.index), np.concatenate(data.rows)   # of each pose of `everything`
+    outliers = [{"row": int(rows_all[k]), "residual_mm": float(d_all[k] * 1e3),
+                 "split": "held out" if held_out[pos[k]] else "train"} for k in np.flatnonzero(flagged)]
+    if outliers:
+        say(f"{len(outliers)} row(s) with gross residuals, left out of the final fit and the held-out figures: "
+            + ", ".join(f"row {o['row']} ({o['residual_mm']:.2f} mm)" for o in outliers[:10])
+            + (" ..." if len(outliers) > 10 else ""))
+    flagged_by_model = np.split(flagged, np.cumsum([m.poses.n for m in data.models])[:-1])
+    per_test_ok = [i[~f[i]] for i, f in zip(per_test, flagged_by_model)]
+    test_models = tuple(m.subset(i) for m, i in zip(data.models, per_test_ok))
     errs_train = fitted.errors(z)
     held, models = {}, []
     for st in diag.steps:
@@ -108,7 +129,7 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
                "cv_mean_mm": st.cv_m * 1e3,
                "extrapolation_cv_mm": None if np.isnan(st.cv_region_m) else st.cv_region_m * 1e3,
                "test_mean_mm": None, "test_max_mm": None}
-        if len(test):
+        if any(len(i) for i in per_test_ok):
             errs = st.model.problem.on(test_models).errors(st.model.to_z(st.x))
             e = np.concatenate(errs)
             row.update(test_mean_mm=float(e.mean() * 1e3), test_max_mm=float(e.max() * 1e3),
@@ -117,16 +138,6 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
                 held = {k: {"mean_mm": float(v.mean() * 1e3), "max_mm": float(v.max() * 1e3), "n": int(v.size)}
                         for k, v in zip(kinds, errs) if v.size}
         models.append(row)
-    train_rows = np.concatenate([r[i] for r, i in zip(data.rows, per_train)])
-    d_train = _pose_distances(fitted, z)
-    outliers = [{"row": int(train_rows[i]), "residual_mm": float(d_train[i] * 1e3), "split": "train"}
-                for i in diag.outliers]
-
-    # calibration.json: the selected model on all rows (robust, MAP at the diagnosis's prior weight)
-    everything = fitted.on(tuple(data.models))
-    free_z = sel.model.to_z(sel.free) & ~everything.fixed()
-    z_all, w_all, prior_z = _final_fit(everything, sel.model, z, free_z, diag.prior_scale)
-    unc, std = _uncertainty(everything, z_all, free_z, w_all, prior_z, sel.cv_m, P)
     with threadpool_limits(limits=1, user_api="blas"):   # small QRs, as in the diagnosis
         ident, idx = fitted.identify(z)
         by_kind = identifiable_by_kind(fitted, z)
@@ -157,7 +168,8 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         "identifiable_by_kind": by_kind,
         "train_mean_mm": {k: float(e.mean() * 1e3) for k, e in zip(kinds, errs_train) if e.size},
         "held_out": held, "coverage": cov,
-        "u95": _heldout_u95(fitted, z, sel, diag.prior_scale, test_models, data.stations, cov) if len(test) else None,
+        "u95": (_heldout_u95(fitted, z, sel, diag.prior_scale, test_models, data.stations, cov)
+                if any(len(i) for i in per_test_ok) else None),
     }
     compare_with_nominal(report["models"])
     info = {"data": str(data_path), "n_poses": n_rows, "n_train_report": int(len(train)),
@@ -173,6 +185,42 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
                          fitted.on(tuple(data.models)), z, split)
     _write(Path(out), report, cal, preds)
     return report
+
+
+#: Contacts a plane or socket needs among the training rows, where its pose or position is fitted
+#: (:meth:`Problem.initial`): a plane's three, a socket's one.
+_MIN_CONTACTS = {"plane": 3, "socket": 1}
+
+
+def _check_training_contacts(data, per_train, path) -> None:
+    """Every plane and socket has its :data:`_MIN_CONTACTS` among the training rows, else a
+    CalibrationError naming the file, the plane or socket and its rows."""
+    for m, rows, tr in zip(data.models, data.rows, per_train):
+        if m.kind not in _MIN_CONTACTS:
+            continue
+        need, of = _MIN_CONTACTS[m.kind], getattr(m, m.kind)     # PlaneModel.plane, SocketModel.socket
+        for j, name in enumerate(m.ids):
+            mine = np.flatnonzero(of == j)
+            n, t = len(mine), int(np.isin(mine, tr).sum())
+            if t >= need:
+                continue
+            listed = ", ".join(str(int(r)) for r in rows[mine][:10]) + (", ..." if n > 10 else "")
+            if n < need:
+                raise CalibrationError(f"{path}: {m.kind} {name!r}: {n} contact(s) (rows {listed}); at least "
+                                       f"{need} needed")
+            held = (f"its {n} contacts (rows {listed}) are all held out" if t == 0 else
+                    f"{n - t} of its {n} contacts (rows {listed}) are held out")
+            raise CalibrationError(f"{path}: {m.kind} {name!r}: {held} for the report ({t} in the training rows); "
+                                   f"at least {need} {'is' if need == 1 else 'are'} needed there "
+                                   "(--test-fraction 0 holds none out)")
+
+
+def _on_all_rows(fitted: Problem, models, robot) -> Problem:
+    """The selected problem on every row of ``models`` (the nuisance models anchored as
+    ``fitted``'s), its transmission ranges widened to them as on tracker data
+    (:func:`manipcal.pipeline.with_ranges_of`)."""
+    everything = fitted.on(tuple(models))
+    return everything.with_arm(with_ranges_of(everything.arm, robot, everything.poses()))
 
 
 def _reference_points(prob: Problem, z: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -223,11 +271,8 @@ def _heldout_u95(fitted: Problem, z: np.ndarray, sel, prior_scale: float, test_m
     :func:`manipcal.uncertainty.heldout_u95`, one entry per held-out marker or point."""
     P = len(fitted.arm.space())
     free_z = sel.model.to_z(sel.free) & ~fitted.fixed()
-    w = _row_weights(fitted, z, int(free_z.sum()))
-    g = fitted.cv_groups()
-    _, _, sigma = robust_weights(_pose_distances(fitted, z), int(free_z.sum()), dims=np.bincount(g[g >= 0]))
-    prior = Prior(sel.model.to_z(prior_sigma(sel.model)), prior_scale * sigma) if prior_scale else None
-    unc, _ = _uncertainty(fitted, z, free_z, w, prior, sel.cv_m, P)
+    w, sigma = _robust(fitted, z, int(free_z.sum()))
+    unc, _ = _uncertainty(fitted, z, free_z, w, _map_prior(sel.model, prior_scale, sigma), sel.cv_m, P)
     cal = Calibration(fitted.arm, z[:P], None, {"measure": _nuisance(fitted, z)}, None, cov, unc)
     errs, radii = [], []
     for m in test_models:
@@ -251,25 +296,36 @@ def _pose_distances(prob: Problem, z: np.ndarray) -> np.ndarray:
     return np.sqrt(np.bincount(g[g >= 0], weights=r[g >= 0] ** 2))
 
 
-def _row_weights(prob: Problem, z: np.ndarray, n_params: int) -> np.ndarray:
+def _robust(prob: Problem, z: np.ndarray, n_params: int) -> tuple[np.ndarray, float]:
     """Robust weight of every residual row (m,) from its pose's distance
-    (:func:`manipcal.diagnose.robust_weights` with each pose's row count); 1 on rows of no pose."""
+    (:func:`manipcal.diagnose.robust_weights` with each pose's row count; 1 on rows of no pose),
+    and the noise per axis sigma [m] it estimates."""
     g = prob.cv_groups()
-    dims = np.bincount(g[g >= 0])
-    w_pose, _, _ = robust_weights(_pose_distances(prob, z), n_params, dims=dims)
-    return np.where(g >= 0, w_pose[np.maximum(g, 0)], 1.0)
+    w_pose, _, sigma = robust_weights(_pose_distances(prob, z), n_params, dims=np.bincount(g[g >= 0]))
+    return np.where(g >= 0, w_pose[np.maximum(g, 0)], 1.0), sigma
+
+
+def _gross_rows(prob: Problem, z: np.ndarray, n_params: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each pose's distance (N,) [m] at ``z`` and the gross outliers among them (N,) bool
+    (:func:`manipcal.diagnose.robust_weights` with each pose's row count), poses in
+    :meth:`Problem.cv_groups` order."""
+    g = prob.cv_groups()
+    d = _pose_distances(prob, z)
+    return d, robust_weights(d, n_params, dims=np.bincount(g[g >= 0]))[1]
+
+
+def _map_prior(model: DiagnosisModel, prior_scale: float, sigma: float) -> Prior | None:
+    """The diagnosis's MAP prior over the problem's z: the effects' stated sigmas at the weight
+    ``prior_scale * sigma`` (None when the diagnosis chose no prior)."""
+    return Prior(model.to_z(prior_sigma(model)), prior_scale * sigma) if prior_scale else None
 
 
 def _final_fit(prob: Problem, model: DiagnosisModel, z: np.ndarray, free_z: np.ndarray, prior_scale: float):
     """The selected model on all rows: one IRLS round from the training fit, MAP at the
     diagnosis's prior weight (as :func:`manipcal.pipeline._final_fit`). Returns z, the row
     weights and the prior (over z)."""
-    w = _row_weights(prob, z, int(free_z.sum()))
-    r, _ = prob.evaluate(z, jacobian=False)
-    g = prob.cv_groups()
-    dims = np.bincount(g[g >= 0])
-    _, _, sigma = robust_weights(_pose_distances(prob, z), int(free_z.sum()), dims=dims)
-    prior = Prior(model.to_z(prior_sigma(model)), prior_scale * sigma) if prior_scale else None
+    w, sigma = _robust(prob, z, int(free_z.sum()))
+    prior = _map_prior(model, prior_scale, sigma)
     z_all, _ = prob.fit(z, free_z, row_weight=w, prior=prior)
     return z_all, w, prior
 
@@ -328,14 +384,12 @@ def _nuisance(prob: Problem, z: np.ndarray) -> dict:
 
 def _write(out: Path, report: dict, cal: Calibration, predictions: str) -> None:
     """calibration.json, predictions.csv, report.json, report.md and report.html, atomically as a
-    set (a folder beside them, then each moved in)."""
+    set (:func:`manipcal.io.atomic_outputs`)."""
     from ..pipeline import _json_default
     from ..report import report_markdown
     from ..report_html import write_arm_report_html
 
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".manipcal-", dir=out))
-    try:
+    with atomic_outputs(out) as tmp:
         cal.save(tmp / "calibration.json")
         (tmp / "predictions.csv").write_text(predictions)
         report["report_html"] = "report.html"
@@ -343,10 +397,6 @@ def _write(out: Path, report: dict, cal: Calibration, predictions: str) -> None:
         (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
         (tmp / "report.md").write_text(markdown)
         write_arm_report_html(tmp, report=report, markdown=markdown)
-        for f in sorted(tmp.iterdir()):
-            os.replace(f, out / f.name)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def identifiable_by_kind(prob: Problem, z: np.ndarray) -> dict:
@@ -405,7 +455,6 @@ def predict_markers(cal: Calibration, q, station=None) -> np.ndarray:
     (``cal.info["measure"]["markers"]``)."""
     offsets = np.asarray(cal.info.get("measure", {}).get("markers", []), dtype=float)
     if offsets.size == 0:
-        from ..errors import CalibrationError
         raise CalibrationError("this calibration has no marker offsets (it was not fitted on several points)")
     poses: PoseSet = cal.poses(q, station)
     p, _ = cal.model.evaluate(cal.x, poses, jacobian=False)
@@ -422,7 +471,6 @@ def marker_u95(cal: Calibration, q, station=None, temp_c=None, direction=None) -
     from dataclasses import replace
     offsets = np.asarray(cal.info.get("measure", {}).get("markers", []), dtype=float)
     if offsets.size == 0:
-        from ..errors import CalibrationError
         raise CalibrationError("this calibration has no marker offsets (it was not fitted on several points)")
     out = []
     for o in offsets:
