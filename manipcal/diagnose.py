@@ -386,6 +386,18 @@ class _Linear:
         scored = np.unique(self.obs[self.score][self.obs[self.score] >= 0])
         return float(np.mean(np.sqrt(sq[scored])))
 
+    def displacement_rms(self, idx: np.ndarray, dx: np.ndarray) -> float:
+        """RMS over the scored observations of how far the parameter change ``dx`` of columns
+        ``idx`` moves the measured point [m]: a pose's position rows (not its weighted
+        orientation rows) for tracker data, each observation's rows (a marker, a contact) with
+        ``obs``, so a pose of k markers counts k points, not one point k times as long."""
+        d = self.J[:, :, np.asarray(idx, dtype=int)] @ np.asarray(dx, dtype=float)   # (N, K)
+        if self.obs is None:
+            return float(np.sqrt(np.mean(np.sum(d[self.score, :3] ** 2, axis=1))))
+        o, keep = self.obs[self.score], self.obs[self.score] >= 0
+        sq = np.bincount(o[keep], weights=d[self.score][keep] ** 2)
+        return float(np.sqrt(np.mean(sq[np.unique(o[keep])])))
+
     def fit(self, cols: np.ndarray, scale: float | None = None) -> np.ndarray:
         """The linearised MAP step on all training rows for ``cols``, shape (len(cols),)."""
         return self._solve(self.triangle, np.asarray(cols, dtype=int), scale)
@@ -1182,8 +1194,8 @@ def block_findings(model: ArmModel, x: np.ndarray, cols: np.ndarray, lin: _Linea
         if not passes_rule(cv_full, cv_without, pval):
             continue
         vals = x[idx]
-        size = np.sqrt(np.mean(np.sum((lin.J[:, :, idx] @ vals) ** 2, axis=1)))
-        largest = max(np.sqrt(np.mean(np.sum((lin.J[:, :, i] * x[i]) ** 2, axis=1))) for i in idx)
+        size = lin.displacement_rms(idx, vals)
+        largest = max(lin.displacement_rms([i], [x[i]]) for i in idx)
         if e is None:
             k = int(np.argmax(np.abs(vals)))
             value, unit = float(vals[k]), sp.params[idx[k]].unit

@@ -148,3 +148,30 @@ def test_observation_scores_and_rows_of_every_fit():
     x_idx = np.array([2e-3, -1e-3])
     shifted = plain(r0 - J[:, :, idx] @ x_idx, b - A[:, idx] @ x_idx, rest)
     assert lin.without(idx, x_idx).cv(rest) == pytest.approx(shifted, rel=1e-9)
+
+
+def test_displacement_rms_is_per_measured_point():
+    """``largest_mm`` / ``size_mm`` of a finding: how far a parameter moves *the measured point*.
+    A pose's weighted orientation rows and the number of markers it carries must not enter
+    (they made a pose of 4 markers count as one point twice as far)."""
+    rng = np.random.default_rng(0)
+    N, P = 30, 2
+    folds = np.arange(N) % 5
+    # tracker with orientations: K = 6, the parameter moves the point by 1 mm along a random
+    # unit direction and the (weighted) orientation rows by 5 mm equivalents
+    u = rng.normal(size=(N, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    J = np.zeros((N, 6, P))
+    J[:, :3, 0] = 1e-3 * u
+    J[:, 3:, 0] = 5e-3
+    lin = _Linear(np.zeros((N, 6)), J, folds)
+    assert abs(lin.displacement_rms([0], [1.0]) - 1e-3) < 1e-15    # exact: unit vectors x 1 mm
+    # 4 markers per pose (K = 12), each moved by 1 mm; one pose sees only 2 (padding rows)
+    J = np.zeros((N, 12, P))
+    obs = np.arange(N * 12).reshape(N, 12) // 3
+    for k in range(4):
+        J[:, 3 * k: 3 * k + 3, 0] = 1e-3 * u
+    J[0, 6:, 0] = 0.0
+    obs[0, 6:] = -1
+    lin = _Linear(np.zeros((N, 12)), J, folds, obs=obs)
+    assert abs(lin.displacement_rms([0], [1.0]) - 1e-3) < 1e-15
