@@ -25,7 +25,14 @@ Sections (``--only a,b``; results merged section by section into ``results/plan_
   ``real_data_diagnosis``), u95 on the rest of C and on series B.
 * ``timing``: wall time of ``make_plan`` for 20 and 50 poses (iiwa, default options), best of 3.
 
-``python benchmarks/plan_u95.py [--only iiwa,panda,u95sim,ur10,timing] [--seeds 0 1 2 3 4] [--table]``
+``--n N`` (iiwa): N planned and N random poses instead of 20 (held-out poses N .. N + 599 of the
+same seed's draw: the true robot is the same at every N, its tool, tracker and held-out poses are
+drawn after the N training poses and differ). Each calibration's row carries ``floor``: the
+planning model's linear figures on its poses (its default effects are the hidden ones) (:func:`design_floor`: the
+parameters the data determine, ``P_eff``, and the design-point floor ``sqrt(1 + P_eff / 3N)``).
+Rows are merged by (seed, N).
+
+``python benchmarks/plan_u95.py [--only iiwa,panda,u95sim,ur10,timing] [--seeds 0 1 2 3 4] [--n 20] [--table]``
 """
 from __future__ import annotations
 
@@ -40,6 +47,7 @@ import time
 import numpy as np
 
 import real_data_diagnosis as rdd
+from manipcal.effects.base import PoseSet
 from manipcal.plan import CollisionChecker, joint_bounds, make_plan, tip_heights
 from manipcal.robot import load_robot
 from manipcal.simulate import SimSpec, simulate
@@ -84,28 +92,64 @@ def plan_model_ratio(robot, plan, cols, truth, train, test, noise_m) -> float:
     return float(err / np.linalg.norm(truth.p_true[test] - cols["p"][test], axis=1).mean())
 
 
-def bench_iiwa(seeds, old_rows=()) -> dict:
+def design_floor(robot, q_design, q_work, effects, noise_m, scales=(1.0,)) -> dict:
+    """Linear figures of a design of ``effects`` on the poses ``q_design``, over the workspace ``q_work``.
+
+    The planning model of ``effects`` (:func:`manipcal.plan.planning_model`, its identifiable
+    parameters on ``q_work``), whitened by its priors ``D`` and the noise ``noise_m`` per axis
+    (rows ``R = J D / sigma``, 3 a pose). At prior weight ``g`` (the diagnosis's ``prior_scale``:
+    prior sigmas ``D / g``; ``g = 1`` the plan's) the hat matrix of the MAP fit has the trace
+    ``P_eff(g) = sum_k lam_k / (lam_k + g^2)`` (``lam`` the eigenvalues of ``R^T R``): the
+    parameters the data, not the priors, determine. The fitted points' error variance averaged over
+    the design's own 3N coordinates is ``sigma^2 P_eff / (3N)`` (Seber & Lee, "Linear Regression
+    Analysis", 2003, eq. 10.4: the mean leverage is rank / n), so a new measurement there is off
+    by ``sqrt(1 + P_eff / (3N))`` noise floors (RMS); ``predicted`` is the same over ``q_work``
+    (``tr(W M^-1)``, as ``make_plan``'s prediction).
+
+    Returns
+    -------
+    dict
+        ``P``, ``predicted`` (g = 1) and per scale ``P_eff`` and ``design_points`` (the RMS ratio).
+    """
+    from manipcal.plan import build_design, planning_model
+
+    model = planning_model(robot, PoseSet(q=q_work, station=np.zeros(len(q_work), dtype=int)), effects)
+    design, _ = build_design(model, np.vstack([q_work, q_design]), noise_m)
+    R = design.rows[len(q_work):].reshape(-1, len(design.names))
+    lam = np.clip(np.linalg.eigvalsh(R.T @ R), 0.0, None)
+    rank = int(np.linalg.matrix_rank(R / np.linalg.norm(R, axis=0)))   # unit columns: units do not matter
+    design.rows = design.rows[: len(q_work)]
+    out = {"P": len(design.names), "n_rows": int(R.shape[0]),
+           "predicted": float(np.sqrt(1.0 + design.mse(design.information(design.rows[:0]) + R.T @ R)
+                                      / (3 * noise_m ** 2)))}
+    for g in scales:
+        p_eff = float(np.sum(lam / (lam + g ** 2))) if g > 0 else float(rank)   # g -> 0: the rank
+        out[f"g={g:g}"] = {"P_eff": p_eff, "design_points": float(np.sqrt(1.0 + p_eff / R.shape[0]))}
+    return out
+
+
+def bench_iiwa(seeds, old_rows=(), n_plan: int = N_PLAN) -> dict:
     robot = load_robot("iiwa7")
     commit = bc.machine()["git"]
-    rows = [r for r in old_rows if r.get("seed") not in set(seeds)]
+    rows = [r for r in old_rows if (r.get("seed"), r.get("n_plan", N_PLAN)) not in {(s, n_plan) for s in seeds}]
     for seed in seeds:
-        spec = dataclasses.replace(rdd.compliant_spec(robot, N_PLAN + N_TEST, seed), q_fixed={3: 0.0})
+        spec = dataclasses.replace(rdd.compliant_spec(robot, n_plan + N_TEST, seed), q_fixed={3: 0.0})
         cols_r, truth_r = simulate(robot, spec)
         t0 = time.perf_counter()
-        plan = make_plan(robot, N_PLAN, fixed={3: 0.0}, seed=seed)
+        plan = make_plan(robot, n_plan, fixed={3: 0.0}, seed=seed)
         t_plan = time.perf_counter() - t0
         q = cols_r["q"].copy()
-        q[:N_PLAN] = plan.q      # same true robot, tracker, noise stream and held-out poses
+        q[:n_plan] = plan.q      # same true robot, tracker, noise stream and held-out poses
         cols_p, truth_p = simulate(robot, spec, q=q)
         pr = plan.summary["predicted"]
-        test = np.arange(N_PLAN, N_PLAN + N_TEST)
-        row = {"seed": seed, "plan_s": t_plan, "hidden": {str(j): c for j, c in spec.compliance.items()},
+        train, test = np.arange(n_plan), np.arange(n_plan, n_plan + N_TEST)
+        row = {"seed": seed, "n_plan": n_plan, "plan_s": t_plan,
+               "hidden": {str(j): c for j, c in spec.compliance.items()},
                "predicted": pr, "predicted_ratio": pr["plan_heldout_rms_mm"] / pr["noise_floor_rms_mm"],
-               "plan_model_ratio": plan_model_ratio(robot, plan, cols_p, truth_p, np.arange(N_PLAN), test,
-                                                    spec.noise_m),
+               "plan_model_ratio": plan_model_ratio(robot, plan, cols_p, truth_p, train, test, spec.noise_m),
                "load": bc.load(), "git": commit}
         for name, cols, truth in (("planned", cols_p, truth_p), ("random", cols_r, truth_r)):
-            res, wall, err = rdd.calibrate(robot, rdd.sim_data(cols, np.arange(N_PLAN)), test_fraction=0)
+            res, wall, err = rdd.calibrate(robot, rdd.sim_data(cols, train), test_fraction=0)
             if err:
                 row[name] = {"error": err}
                 continue
@@ -119,13 +163,18 @@ def bench_iiwa(seeds, old_rows=()) -> dict:
                          "noise_sigma_mm": res.report["prior"]["noise_sigma_mm"],
                          "decisions": {d["effect"]: d["status"] for d in res.report["decisions"]
                                        if d["status"] != "left out"}}
+            # the floor: the planning model (its default effects are the hidden ones: geometry, the
+            # stiffness and mass part of joints 2 and 4) on these poses, at the plan's prior weight
+            # (1), none (0) and the one the diagnosis chose
+            scales = sorted({0.0, 1.0, float(res.report["prior"]["scale_sigmas"])})
+            row[name]["floor"] = design_floor(robot, cols["q"][train], cols["q"][test], None, spec.noise_m, scales)
         rows.append(row)
         _say("iiwa", {"seed": seed, "predicted": row["predicted_ratio"], "plan_model": row["plan_model_ratio"],
                       **{f"{k}{suffix}": row[k].get(key) for k in ("planned", "random")
                          for suffix, key in (("", "ratio"), ("_above_floor", "ratio_flange_above_floor"))},
                       "selected": row["planned"].get("selected")})
-    rows.sort(key=lambda r: r["seed"])
-    return {"rows": rows, "target": "planned ratio <= 1.3 every seed"}
+    rows.sort(key=lambda r: (r.get("n_plan", N_PLAN), r["seed"]))
+    return {"rows": rows, "target": "planned ratio <= 1.3 every seed (n_plan 20)"}
 
 
 def bench_panda(seed: int = 0) -> dict:
@@ -207,8 +256,8 @@ def bench_timing(sizes=(20, 50)) -> dict:
     return {"rows": rows, "note": "best of 3, one BLAS thread, machine shared with other jobs"}
 
 
-def iiwa_table(rows, seeds) -> str:
-    """The README's per-seed table of the ``iiwa`` rows of ``seeds`` (markdown)."""
+def iiwa_table(rows, seeds, n_plan: int = N_PLAN) -> str:
+    """The README's per-seed table of the ``iiwa`` rows of ``seeds`` at ``n_plan`` poses (markdown)."""
     short = {"geometry + ": "", "compliance@": "c", "backlash@": "b", "transmission@": "t"}
 
     def name(sel):
@@ -219,10 +268,35 @@ def iiwa_table(rows, seeds) -> str:
     out = ["| seed | predicted | plan's model, MAP | **planned** (diagnosis) | random | prior weight | selected on the planned poses |",
            "|---|---|---|---|---|---|---|"]
     for r in rows:
-        if r["seed"] in seeds:
+        if r["seed"] in seeds and r.get("n_plan", N_PLAN) == n_plan:
             p, q = r["planned"], r["random"]
             out.append(f"| {r['seed']} | {r['predicted_ratio']:.3f} | {r['plan_model_ratio']:.3f} | **{p['ratio']:.3f}** | "
                        f"{q['ratio']:.3f} | {p['prior_scale']:g} | `{name(p['selected'])}` |")
+    return "\n".join(out)
+
+
+def floor_table(rows, seeds) -> str:
+    """Per N (``n_plan``) over the ``iiwa`` rows of ``seeds``: predictions, the design-point floor
+    and the achieved ratios (markdown; the README's "What 20 poses can reach")."""
+    out = ["| N | rows 3N | predicted (plan) | P (plan's model) | P_eff at g=1 | floor sqrt(1+P_eff/3N) | "
+           "**planned** achieved | within 1.3x | random achieved |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for n in sorted({r.get("n_plan", N_PLAN) for r in rows}):
+        rs = [r for r in rows if r["seed"] in seeds and r.get("n_plan", N_PLAN) == n and "floor" in r["planned"]]
+        if not rs:
+            continue
+        pred = [r["predicted_ratio"] for r in rs]
+        fl = [r["planned"]["floor"] for r in rs]
+        pl = [r["planned"]["ratio"] for r in rs]
+        ra = [r["random"]["ratio"] for r in rs]
+
+        def rng(v, f="{:.2f}"):
+            return f"{f.format(min(v))}-{f.format(max(v))}"
+
+        out.append(f"| {n} | {3 * n} | {rng(pred)} | {rng([f['P'] for f in fl], '{:d}')} | "
+                   f"{rng([f['g=1']['P_eff'] for f in fl], '{:.1f}')} | "
+                   f"{rng([f['g=1']['design_points'] for f in fl])} | **{rng(pl)}** (mean {np.mean(pl):.2f}) | "
+                   f"{sum(v <= 1.3 for v in pl)}/{len(pl)} | {rng(ra)} (mean {np.mean(ra):.2f}) |")
     return "\n".join(out)
 
 
@@ -230,13 +304,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", default="iiwa,panda,u95sim,ur10,timing")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    ap.add_argument("--n", type=int, default=N_PLAN, help="iiwa: poses planned (and random) per calibration")
     ap.add_argument("--table", action="store_true", help="print the iiwa rows of --seeds as a markdown table, run nothing")
     args = ap.parse_args(argv)
     results = json.loads(RESULTS.read_text()) if RESULTS.is_file() else {}
     if args.table:
-        print(iiwa_table(results["iiwa"]["rows"], set(args.seeds)))
+        print(iiwa_table(results["iiwa"]["rows"], set(args.seeds), args.n))
+        print()
+        print(floor_table(results["iiwa"]["rows"], set(args.seeds)))
         return 0
-    fns = {"iiwa": lambda: bench_iiwa(args.seeds, results.get("iiwa", {}).get("rows", ())), "panda": bench_panda, "u95sim": lambda: bench_u95sim(args.seeds),
+    fns = {"iiwa": lambda: bench_iiwa(args.seeds, results.get("iiwa", {}).get("rows", ()), args.n), "panda": bench_panda, "u95sim": lambda: bench_u95sim(args.seeds),
            "ur10": lambda: bench_ur10(args.seeds), "timing": bench_timing}
     for sec in args.only.split(","):
         t0 = time.perf_counter()
