@@ -104,12 +104,14 @@ def design_floor(robot, q_design, q_work, effects, noise_m, scales=(1.0,)) -> di
     the design's own 3N coordinates is ``sigma^2 P_eff / (3N)`` (Seber & Lee, "Linear Regression
     Analysis", 2003, eq. 10.4: the mean leverage is rank / n), so a new measurement there is off
     by ``sqrt(1 + P_eff / (3N))`` noise floors (RMS); ``predicted`` is the same over ``q_work``
-    (``tr(W M^-1)``, as ``make_plan``'s prediction).
+    (``tr(W M^-1)``, as ``make_plan``'s prediction); ``p_within_1.3`` and ``ratio_5_95`` its
+    spread: one calibration's held-out MSE is ``3 sigma^2 + d^T W d`` with ``d ~ N(0, M^-1)``
+    (20,000 draws), so they say how often one design of this kind lands within 1.3x.
 
     Returns
     -------
     dict
-        ``P``, ``predicted`` (g = 1) and per scale ``P_eff`` and ``design_points`` (the RMS ratio).
+        ``P``, ``predicted``, ``p_within_1.3``, ``ratio_5_95`` (g = 1) and per scale ``P_eff`` and ``design_points`` (the RMS ratio).
     """
     from manipcal.plan import build_design, planning_model
 
@@ -119,9 +121,16 @@ def design_floor(robot, q_design, q_work, effects, noise_m, scales=(1.0,)) -> di
     lam = np.clip(np.linalg.eigvalsh(R.T @ R), 0.0, None)
     rank = int(np.linalg.matrix_rank(R / np.linalg.norm(R, axis=0)))   # unit columns: units do not matter
     design.rows = design.rows[: len(q_work)]
+    M = design.information(design.rows[:0]) + R.T @ R
+    # one calibration's held-out MSE is noise + d^T W d, d ~ N(0, M^-1) (the posterior): its
+    # distribution, not only its mean tr(W M^-1), says how often a single design lands within 1.3x
+    L = np.linalg.cholesky(design.posterior(M))
+    mu = np.clip(np.linalg.eigvalsh(L.T @ design.W @ L), 0.0, None)
+    z2 = np.random.default_rng(0).standard_normal((20000, len(mu))) ** 2
+    ratio = np.sqrt(1.0 + z2 @ mu / (3 * noise_m ** 2))
     out = {"P": len(design.names), "n_rows": int(R.shape[0]),
-           "predicted": float(np.sqrt(1.0 + design.mse(design.information(design.rows[:0]) + R.T @ R)
-                                      / (3 * noise_m ** 2)))}
+           "predicted": float(np.sqrt(1.0 + design.mse(M) / (3 * noise_m ** 2))),
+           "p_within_1.3": float(np.mean(ratio <= 1.3)), "ratio_5_95": np.percentile(ratio, [5, 95]).tolist()}
     for g in scales:
         p_eff = float(np.sum(lam / (lam + g ** 2))) if g > 0 else float(rank)   # g -> 0: the rank
         out[f"g={g:g}"] = {"P_eff": p_eff, "design_points": float(np.sqrt(1.0 + p_eff / R.shape[0]))}
@@ -279,10 +288,10 @@ def floor_table(rows, seeds) -> str:
     """Per N (``n_plan``) over the ``iiwa`` rows of ``seeds``: predictions, the design-point floor
     and the achieved ratios (markdown; the README's "What 20 poses can reach")."""
     out = ["| N | rows 3N | predicted (plan) | P (plan's model) | P_eff at g=1 | floor sqrt(1+P_eff/3N) | "
-           "**planned** achieved | within 1.3x | random achieved |",
-           "|---|---|---|---|---|---|---|---|---|"]
+           "linear 5-95 % | linear P(<= 1.3) | **planned** achieved | within 1.3x | random achieved |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
     for n in sorted({r.get("n_plan", N_PLAN) for r in rows}):
-        rs = [r for r in rows if r["seed"] in seeds and r.get("n_plan", N_PLAN) == n and "floor" in r["planned"]]
+        rs = [r for r in rows if r["seed"] in seeds and r.get("n_plan", N_PLAN) == n and "p_within_1.3" in r["planned"].get("floor", {})]
         if not rs:
             continue
         pred = [r["predicted_ratio"] for r in rs]
@@ -295,7 +304,9 @@ def floor_table(rows, seeds) -> str:
 
         out.append(f"| {n} | {3 * n} | {rng(pred)} | {rng([f['P'] for f in fl], '{:d}')} | "
                    f"{rng([f['g=1']['P_eff'] for f in fl], '{:.1f}')} | "
-                   f"{rng([f['g=1']['design_points'] for f in fl])} | **{rng(pl)}** (mean {np.mean(pl):.2f}) | "
+                   f"{rng([f['g=1']['design_points'] for f in fl])} | "
+                   f"{np.mean([f['ratio_5_95'][0] for f in fl]):.2f}-{np.mean([f['ratio_5_95'][1] for f in fl]):.2f} | "
+                   f"{np.mean([f['p_within_1.3'] for f in fl]):.2f} | **{rng(pl)}** (mean {np.mean(pl):.2f}) | "
                    f"{sum(v <= 1.3 for v in pl)}/{len(pl)} | {rng(ra)} (mean {np.mean(ra):.2f}) |")
     return "\n".join(out)
 
