@@ -102,7 +102,7 @@ def design_floor(robot, q_design, q_work, effects, noise_m, scales=(1.0,)) -> di
     ``P_eff(g) = sum_k lam_k / (lam_k + g^2)`` (``lam`` the eigenvalues of ``R^T R``): the
     parameters the data, not the priors, determine. The fitted points' error variance averaged over
     the design's own 3N coordinates is ``sigma^2 P_eff / (3N)`` (Seber & Lee, "Linear Regression
-    Analysis", 2003, eq. 10.4: the mean leverage is rank / n), so a new measurement there is off
+    Analysis", 2003: the trace of the hat matrix is its rank), so a new measurement there is off
     by ``sqrt(1 + P_eff / (3N))`` noise floors (RMS); ``predicted`` is the same over ``q_work``
     (``tr(W M^-1)``, as ``make_plan``'s prediction); ``p_within_1.3`` and ``ratio_5_95`` its
     spread: one calibration's held-out MSE is ``3 sigma^2 + d^T W d`` with ``d ~ N(0, M^-1)``
