@@ -95,3 +95,24 @@ def test_alignment_leaves_the_unresolved_alone():
         C.align_clocks([run], [1.0, 2.0])
     with pytest.raises(CalibrationError, match="too few"):
         C.clock_lags([T.RunData("tiny", np.zeros((2, 2)), np.zeros((2, 3)))])
+
+
+def test_bad_runs_are_refused_naming_the_run_and_the_row():
+    """A NaN in the ground truth gave a lag of -11.6 samples (a lstsq over NaN rows, then the
+    alignment resampled the run by it); ticks and ground truth of different lengths gave numpy's
+    'fp and xp are not of the same length' (clock_lags) or a run with 150 tick rows and 200 poses
+    (align_clocks)."""
+    spec = _spec()
+    run = _runs(spec, spec, 3)[0]
+    pose = run.pose.copy()
+    pose[50, 2] = np.nan
+    nan = T.RunData("s/run-01", run.dphi, pose)
+    with pytest.raises(CalibrationError, match=r"s/run-01: ground truth row 50 column theta"):
+        C.clock_lags([nan])
+    with pytest.raises(CalibrationError, match=r"s/run-01: ground truth row 50"):
+        C.align_clocks([nan], [3.0])
+    short = T.RunData("s/run-02", run.dphi[:-5], run.pose)
+    for call in (lambda: C.clock_lags([short]), lambda: C.align_clocks([short], [3.0])):
+        with pytest.raises(CalibrationError, match=rf"s/run-02: {len(run.pose) - 5} tick rows and "
+                                                   rf"{len(run.pose)} ground-truth rows"):
+            call()

@@ -42,6 +42,25 @@ MIN_LAG = 1.0
 MIN_TURN = 0.1
 
 
+_POSE_COLUMNS = ("x", "y", "theta")
+
+
+def _check_run(run: RunData) -> None:
+    """Ticks and ground truth of one run: the same number of rows, every value finite."""
+    n, m = len(run.dphi), len(run.pose)
+    if n != m:
+        raise CalibrationError(f"{run.name}: {n} tick rows and {m} ground-truth rows; a clock lag "
+                               "needs one tick row per ground-truth sample")
+    for what, a, cols in (("ground truth", run.pose, _POSE_COLUMNS),
+                          ("wheel rotation", run.dphi, None)):
+        bad = np.argwhere(~np.isfinite(a))
+        if bad.size:
+            i, j = bad[0]
+            col = cols[j] if cols else f"wheel {j + 1}"
+            raise CalibrationError(f"{run.name}: {what} row {i} column {col} is {a[i, j]}; "
+                                   "expected a finite number")
+
+
 def _heading_cost(run: RunData, a: float) -> float:
     n = len(run.pose)
     t = np.arange(n, dtype=float)
@@ -58,7 +77,9 @@ def clock_lags(runs, *, max_lag: float = 12.0) -> np.ndarray:
     Parameters
     ----------
     runs : list of RunData
-        ``dphi`` (T, n) [rad] and ``pose`` (T, 3) [m, m, rad], heading unwrapped.
+        ``dphi`` (T, n) [rad] and ``pose`` (T, 3) [m, m, rad], heading unwrapped, every value
+        finite (a run with a NaN or with ``dphi`` and ``pose`` of different lengths is a
+        :class:`~manipcal.errors.CalibrationError` naming the run and the row).
     max_lag : float [samples]
         Search range ``[-max_lag, max_lag]``: whole lags first (the cost repeats with the legs
         of a run), then a bounded scalar search within one sample of the best.
@@ -74,6 +95,7 @@ def clock_lags(runs, *, max_lag: float = 12.0) -> np.ndarray:
 
     out = []
     for run in runs:
+        _check_run(run)
         if len(run.pose) < 3:
             raise CalibrationError(f"{run.name}: {len(run.pose)} samples, too few for a clock lag")
         th = run.pose[:, 2]
@@ -95,6 +117,7 @@ def align_clocks(runs, lags=None, *, min_lag: float = MIN_LAG):
     Parameters
     ----------
     runs : list of RunData
+        As for :func:`clock_lags`: ``dphi`` (T, n) [rad], ``pose`` (T, 3) [m, m, rad], finite.
     lags : array_like, shape (n_runs,) [samples], optional
         Default :func:`clock_lags`.
     min_lag : float [samples]
@@ -113,6 +136,7 @@ def align_clocks(runs, lags=None, *, min_lag: float = MIN_LAG):
         raise CalibrationError(f"align_clocks: {lags.size} lags for {len(runs)} runs")
     out = []
     for run, a in zip(runs, lags):
+        _check_run(run)
         if not np.isfinite(a) or abs(a) <= min_lag:
             out.append(run)
             continue
