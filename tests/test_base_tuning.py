@@ -145,3 +145,18 @@ def test_diagnosis_residual_is_chosen_by_the_diagnosis_score():
     assert d["scores"][f"{d['heading_weight']:g}"] == min(d["scores"].values())
     with pytest.raises(CalibrationError, match="at least 2 runs"):
         TU.diagnosis_residual(runs[:1], spec)
+
+
+def test_end_weight_outside_the_path_residual_is_refused():
+    """end_weight weights the end point among the path samples; a NaN made every residual of the
+    fit NaN, and with the segment or end residuals it was silently ignored."""
+    spec = _diff_spec()
+    runs = simulate(15, spec, _twists_diff, n_runs=2)
+    x = np.zeros(len(B.param_space(spec)))
+    for bad in (np.nan, np.inf, 0.0, -2.0):
+        with pytest.raises(CalibrationError, match="end_weight .* expected a finite number > 0"):
+            T.residuals(spec, x, runs, end_weight=bad)
+    for mode in ("segment", "end"):
+        with pytest.raises(CalibrationError, match=f"end_weight 3 .* '{mode}' residuals"):
+            T.TraceProblem(spec, runs, mode=mode, end_weight=3.0)
+        T.residuals(spec, x, runs, mode=mode, end_weight=1.0)       # the default stays accepted

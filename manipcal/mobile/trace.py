@@ -247,6 +247,7 @@ def residuals(spec: B.BaseSpec, x_full: np.ndarray, runs, *, mode: str = MODE,
     J : ndarray, shape (m, P) (or (m, k) with ``tangent``), only with ``with_jac``
     """
     _check_runs(spec, runs, window)
+    _check_end_weight(mode, end_weight)
     matrix = B.odometry_matrix(spec, x_full, with_jac=with_jac)   # once for every run
     if with_jac and tangent is not None:
         matrix = (matrix[0], np.einsum("pin,pk->kin", matrix[1], tangent))
@@ -267,6 +268,18 @@ def _check_runs(spec: B.BaseSpec, runs, window: int) -> None:
         if run.dphi.shape[1] != spec.n_wheels:
             raise CalibrationError(f"{run.name}: {run.dphi.shape[1]} tick columns, the spec "
                                    f"{spec.name!r} has {spec.n_wheels} wheels")
+
+
+def _check_end_weight(mode: str, end_weight: float) -> None:
+    """``end_weight`` is a finite weight > 0 of the ``"path"`` residual's end sample; the other
+    modes have no end sample among path samples to weight (1 there, the default)."""
+    w = float(end_weight)
+    if not np.isfinite(w) or w <= 0:
+        raise CalibrationError(f"end_weight {end_weight}: expected a finite number > 0 (the weight "
+                               "of each run's end point among its path residuals)")
+    if mode != "path" and w != 1.0:
+        raise CalibrationError(f"end_weight {end_weight:g} with {mode!r} residuals: only the 'path' "
+                               "residuals weight their end point; expected end_weight 1")
 
 
 class TraceProblem:
@@ -303,6 +316,7 @@ class TraceProblem:
                  heading_weight: float = HEADING_WEIGHT, hold_mean_diameter: bool = False,
                  end_weight: float = 1.0):
         _check_runs(spec, runs, window)
+        _check_end_weight(mode, end_weight)
         full = B.param_space(spec)
         P = len(full)
         mask = np.ones(P, dtype=bool) if mask is None else np.asarray(mask, dtype=bool).copy()
