@@ -88,9 +88,13 @@ def test_alignment_leaves_the_unresolved_alone():
     out, used = C.align_clocks([straight, run], [np.nan, 0.9])
     assert out[0] is straight and out[1] is run  # NaN and |lag| <= MIN_LAG: unchanged
     moved = C.align_clocks([run], [4.0])[0][0]
-    # the ground truth moved 4 samples later onto the tick clock, held at the start
-    np.testing.assert_allclose(moved.pose[10:], run.pose[6:-4])
-    np.testing.assert_allclose(moved.pose[:4], np.repeat(run.pose[:1], 4, axis=0))
+    # the ground truth moved 4 samples later onto the tick clock: tick sample j >= 4 gets the
+    # ground truth of j - 4, the first 4 tick samples (no ground truth on their clock) are cut
+    np.testing.assert_allclose(moved.pose, run.pose[:-4])
+    np.testing.assert_array_equal(moved.dphi, run.dphi[4:])
+    early = C.align_clocks([run], [-2.5])[0][0]       # ground truth late: the end is cut
+    np.testing.assert_array_equal(early.dphi, run.dphi[:-3])
+    np.testing.assert_allclose(early.pose, 0.5 * (run.pose[2:-1] + run.pose[3:]))
     with pytest.raises(CalibrationError, match="2 lags for 1 runs"):
         C.align_clocks([run], [1.0, 2.0])
     with pytest.raises(CalibrationError, match="too few"):
@@ -116,3 +120,33 @@ def test_bad_runs_are_refused_naming_the_run_and_the_row():
         with pytest.raises(CalibrationError, match=rf"s/run-02: {len(run.pose) - 5} tick rows and "
                                                    rf"{len(run.pose)} ground-truth rows"):
             call()
+
+
+@pytest.mark.parametrize("lag_s", [-0.075, 0.075])
+def test_alignment_of_a_run_that_moves_from_its_first_sample(lag_s):
+    """Five of the six runs of the December squares 231220200029 and every omni3 run tick from
+    their first sample: there a ground truth 1.5 samples ahead of the ticks has no value for the
+    first 1.5 samples on the tick clock. Holding its first pose there (as the alignment did) put
+    the start pose 4.8 mm off, the start pose of the whole odometry; the aligned run is cut to the
+    samples both clocks cover instead."""
+    spec = _spec()
+    sim = simulate_run(plan_square(spec, 1.0, 1), spec, np.random.default_rng(0),
+                       noise=NoiseModel(mocap_m=0.0, mocap_rad=0.0), lag_s=lag_s, still_s=0.0,
+                       ramp_s=0.05, name="sim/moving")
+    run = T.RunData(sim.name, sim.dphi, sim.pose)
+    assert np.any(run.dphi[1] != 0)                 # moving from the first sample
+    a = -lag_s / DT
+    (aligned,), _ = C.align_clocks([run], [a])
+    n = len(run.pose)
+    cut = int(np.ceil(abs(a)))                       # samples the other clock does not cover
+    assert len(aligned.pose) == len(aligned.dphi) == n - cut
+    keep = np.arange(cut, n) if a > 0 else np.arange(0, n - cut)
+    np.testing.assert_array_equal(aligned.dphi, run.dphi[keep])
+    e = aligned.pose - sim.pose_true[keep]
+    # no mocap noise: what is left is the linear interpolation over one sample, |s''| dt^2 / 8
+    # on the 0.05 s speed ramp to 0.096 m/s (1.9 m/s^2: 0.6 mm; measured 0.66 mm at a corner)
+    assert np.max(np.hypot(e[:, 0], e[:, 1])) < 1e-3, np.max(np.hypot(e[:, 0], e[:, 1]))
+    # the start pose, which every later odometry pose inherits: measured 0.003 / 0.28 mm (the
+    # ramp's start inside the interpolated sample); holding the first pose put it 4.7 mm off
+    start = T.start_pose(aligned) - sim.pose_true[keep[0]]
+    assert np.hypot(start[0], start[1]) < 0.5e-3, start

@@ -23,9 +23,13 @@ nominal geometry of a robot with hidden wheel errors reads 4-6 samples
 (``tests/test_base_clocks.py``).
 
 :func:`align_clocks` re-samples a run's ground truth onto the tick clock (linear
-interpolation, held at the ends: the runs start and end at rest) when its lag is resolved
+interpolation) when its lag is resolved
 beyond the sample period (``|a| > min_lag``, default one sample: below it the lag is within
 the quantisation of the resampling onto the tick clock that the recordings already carry).
+The moved run keeps only the samples both clocks cover: the runs do not all start at rest (five
+of the six runs of 231220200029 and every omni3 run tick from their first sample), and holding
+the first ground-truth pose over the samples a leading ground truth never saw put a simulated
+run's start pose, and so its whole odometry, 4.7 mm off (``tests/test_base_clocks.py``).
 """
 from __future__ import annotations
 
@@ -126,8 +130,10 @@ def align_clocks(runs, lags=None, *, min_lag: float = MIN_LAG):
     Returns
     -------
     aligned : list of RunData
-        Same names and ticks; ``pose[j]`` is the ground truth at ``j - lag`` (linear
-        interpolation, held at the first / last sample).
+        Same names; a moved run keeps the tick samples ``j`` whose ground-truth time ``j - lag``
+        was recorded (``0 <= j - lag <= T - 1``: ``ceil(|lag|)`` samples fewer, cut at the start
+        when the ground truth leads, ``lag > 0``, at the end when it lags), ``dphi`` their rows
+        and ``pose`` the ground truth at ``j - lag`` (linear interpolation).
     lags : ndarray, shape (n_runs,) [samples]
         The lags used (estimated or given).
     """
@@ -142,7 +148,11 @@ def align_clocks(runs, lags=None, *, min_lag: float = MIN_LAG):
             continue
         n = len(run.pose)
         t = np.arange(n, dtype=float)
-        tq = np.clip(t - a, 0.0, n - 1.0)
-        pose = np.column_stack([np.interp(tq, t, run.pose[:, j]) for j in range(3)])
-        out.append(RunData(run.name, run.dphi, pose))
+        # tick samples j whose ground-truth time j - a was recorded: 0 <= j - a <= n - 1
+        keep = np.arange(max(0, int(np.ceil(a - 1e-9))), min(n, int(np.floor(n - 1 + a + 1e-9)) + 1))
+        if keep.size < 2:
+            raise CalibrationError(f"{run.name}: a lag of {a:g} samples leaves {keep.size} of its "
+                                   f"{n} samples on both clocks; expected |lag| < {n - 1}")
+        pose = np.column_stack([np.interp(keep - a, t, run.pose[:, j]) for j in range(3)])
+        out.append(RunData(run.name, run.dphi[keep], pose))
     return out, lags
