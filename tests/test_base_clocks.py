@@ -72,7 +72,7 @@ def test_alignment_removes_the_lag_bias_of_the_path_fit(seed):
         return np.abs(np.r_[d.diameters - truth.diameters, d.wheelbase - truth.wheelbase])
 
     raw, fixed = geometry_error(runs), geometry_error(aligned)
-    # measured (seeds 0-3): 190-290 um unaligned on every parameter, 1-53 um aligned (the
+    # measured (seeds 0-3): 190-290 um unaligned on every parameter, 0-46 um aligned (the
     # wheelbase's slip scatter is the larger); 150 / 80 um keep a margin on either side
     assert np.all(raw > 150e-6), raw
     assert np.all(fixed < 80e-6), fixed

@@ -105,7 +105,10 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
         from the heading without a geometry (:func:`manipcal.mobile.clocks.clock_lags`), exceeds
         :data:`manipcal.mobile.clocks.MIN_LAG` samples, before the selection, the fit and the
         diagnosis (a lag of two recording systems is a measurement defect, not a robot
-        property). Validation never needs it: the runs end at rest.
+        property). Validated sessions are not aligned (:func:`validate` scores the ground truth
+        as recorded, so nothing estimated on a validated session enters its figures); their
+        end-point figures barely depend on it, their path RMS does (docs/base_results.md,
+        "Which data each choice was made on").
 
     Returns
     -------
@@ -224,6 +227,13 @@ def validate(cal_spec: B.BaseSpec, session, nominal: B.BaseSpec | None = None, *
     (:func:`manipcal.mobile.metrics.improvement_interval`); ``stats_before`` / ``stats_after`` hold
     the std, skewness (eq. 22), kurtosis (eq. 21) and both normality criteria
     (:func:`manipcal.mobile.metrics.error_stats`) of the per-run radial errors.
+
+    The ground truth is scored as recorded: no clock alignment
+    (:func:`manipcal.mobile.clocks.align_clocks`) is estimated on or applied to the validated
+    session. Its runs' end points move little with a lag of a sample or two (they end at rest,
+    and the start pose moves only where a run ticks from its first sample); ``path_rms_*`` carries
+    the lag (omni3 221220201953: aligning its four runs that lag 1.3-2.0 samples would move the
+    nominal path RMS by up to 5.6 mm a run, the calibrated mean end-point error 31.66 -> 31.84 mm).
 
     Two *before* baselines answer two questions. The session's own metadata: how much better
     is the odometry than what the robot ran with that day. ``cal_nominal`` (the nominal of the
