@@ -93,8 +93,8 @@ def test_both_months_the_chosen_fit_weights_the_end_point_and_ties_umbmark(cal_i
     for v in val_ids:
         s = read_session(SQUARE / v)
         g, gu = (SS.validate(r["spec"], s)["improvement_pct"] for r in (res, um))
-        # measured: June 80.2 / 90.9 / 76.3 % (UMBmark 80.1 / 90.7 / 75.6), December 70.6 /
-        # 78.1 / 79.9 % (71.2 / 78.5 / 80.2): within 0.7 points, against +-6-10 points of
+        # measured: June 80.2 / 90.9 / 76.3 % (UMBmark 80.1 / 90.7 / 75.6), December 70.4 /
+        # 77.9 / 79.2 % (71.2 / 78.5 / 80.2): within 1.0 point, against +-6-10 points of
         # bootstrap scatter of one session's gain; 1.5 points holds the tie, not a ranking
         assert abs(g - gu) < 1.5, (v, g, gu)
 
