@@ -42,8 +42,8 @@ from ..cli import check_output, positive_number
 from ..errors import CalibrationError
 from ..io import write_text_atomic
 
-_DIFF_PAPER = "the differential-drive calibration paper"
-_OMNI_PAPER = "the three-wheeled omnidirectional base paper"
+_DIFF_PAPER = '"Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach"'
+_OMNI_PAPER = '"Localization of redundant robotic systems with wheeled mobile base: Theory and experiment"'
 
 
 def _jsonable(o):

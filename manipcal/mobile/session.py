@@ -219,11 +219,12 @@ def validate(cal_spec: B.BaseSpec, session, nominal: B.BaseSpec | None = None, *
              cal_nominal: B.BaseSpec | None = None) -> dict:
     """End-point error and path RMS of a session's runs, nominal (its own metadata) vs calibrated.
 
-    The end-point error of a run is the radial error of the differential-drive paper, eq. (18)
-    ("Localization of redundant robotic systems with wheeled mobile base: Theory and experiment",
-    eq. 10) of the odometry started at :func:`~manipcal.mobile.trace.start_pose`;
-    ``improvement_pct`` is the mean error improvement index of eq. (19) (the omni-base paper, eq.
-    11) with its paired bootstrap interval over runs
+    The end-point error of a run is the radial error of eq. (18) of "Calibration of wheeled mobile
+    robots with differential drive mechanisms: an experimental approach" (eq. 10 of "Localization
+    of redundant robotic systems with wheeled mobile base: Theory and experiment") of the odometry
+    started at :func:`~manipcal.mobile.trace.start_pose`; ``improvement_pct`` is the mean error
+    improvement index of its eq. (19) (eq. 11 of the omnidirectional one) with its paired
+    bootstrap interval over runs
     (:func:`manipcal.mobile.metrics.improvement_interval`); ``stats_before`` / ``stats_after`` hold
     the std, skewness (eq. 22), kurtosis (eq. 21) and both normality criteria
     (:func:`manipcal.mobile.metrics.error_stats`) of the per-run radial errors.
