@@ -101,7 +101,8 @@ def clock_lags(runs, *, max_lag: float = 12.0) -> np.ndarray:
     for run in runs:
         _check_run(run)
         if len(run.pose) < 3:
-            raise CalibrationError(f"{run.name}: {len(run.pose)} samples, too few for a clock lag")
+            raise CalibrationError(f"{run.name}: {len(run.pose)} samples, too few for a clock lag "
+                                   "(expected at least 3)")
         th = run.pose[:, 2]
         if np.ptp(th) < MIN_TURN:
             out.append(np.nan)
@@ -139,7 +140,8 @@ def align_clocks(runs, lags=None, *, min_lag: float = MIN_LAG):
     """
     lags = clock_lags(runs) if lags is None else np.asarray(lags, dtype=float)
     if lags.shape != (len(runs),):
-        raise CalibrationError(f"align_clocks: {lags.size} lags for {len(runs)} runs")
+        raise CalibrationError(f"align_clocks: {lags.size} lags for {len(runs)} runs; expected one "
+                               "lag [samples] per run, in the runs' order")
     out = []
     for run, a in zip(runs, lags):
         _check_run(run)
