@@ -55,6 +55,9 @@ def geometry_arm(arm, error_model: str = "full"):
                             + [f for f in frames if f.components])
 
 
+#: K of the diagnosis's grouped K-fold CV (the tracker path's default, ``manipcal calibrate``).
+FOLDS = 5
+
 def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction: float | None = None,
                           socket_distances=(), tool0=None, limit_tol=None, progress=None,
                           ripple: bool = True) -> dict:
@@ -97,7 +100,7 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         + f"; {len(test)} held out")
     arm = ArmModel(robot, data.stations, orientation=any(m.needs_rotation for m in data.models))
     prob = Problem(arm, tuple(m.subset(i) for m, i in zip(data.models, per_train)))
-    res = diagnose_problem(prob, tool0=tool0, seed=seed, progress=say, ripple=ripple)
+    res = diagnose_problem(prob, tool0=tool0, seed=seed, folds=FOLDS, progress=say, ripple=ripple)
     diag, fitted, z = res.diagnosis, res.problem, res.z
     sel = diag.selected
     P = len(fitted.arm.space())
@@ -153,7 +156,7 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
             (["registration"] if any(m.frame == "tracker" for m in data.models) else [])
             + (["tool"] if any(m.uses_tool_point for m in data.models) else [])
             + [_NUISANCE_TEXT[k] for k in kinds if k in _NUISANCE_TEXT]) + ")",
-        "rule": {"min_rel_cv_gain": MIN_REL_GAIN, "f_test_alpha": ALPHA, "folds": 5, "test_fraction": test_fraction,
+        "rule": {"min_rel_cv_gain": MIN_REL_GAIN, "f_test_alpha": ALPHA, "folds": FOLDS, "test_fraction": test_fraction,
                  "cv": diag.folds},
         "models": models, "findings": diag.findings, "decisions": diag.decisions, "outliers": outliers,
         "prior": {"scale_sigmas": diag.prior_scale, "noise_sigma_mm": diag.sigma_m * 1e3,
