@@ -8,7 +8,7 @@ belongs to and, where it has one, the 1-based joint (or wheel) it belongs to.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Iterable, Sequence
+from typing import Iterable, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
@@ -91,3 +91,30 @@ class ParamSpace:
         if x.shape != (len(self),):
             raise CalibrationError(f"expected a parameter vector of shape ({len(self)},), got {x.shape}")
         return {p.name: float(v) for p, v in zip(self.params, x)}
+
+
+@runtime_checkable
+class Block(Protocol):
+    """What every effect is, of an arm (:class:`manipcal.effects.base.Effect`) or of a wheeled
+    base (:class:`manipcal.mobile.base_effects.WheelEffect`): a named block of one parameter
+    vector with its priors. How it moves the model is the kind's own (an arm effect's joint or
+    frame map, a base effect's wheel placements); the selection sees only this.
+
+    Attributes
+    ----------
+    name : str
+        The effect's name in reports and masks (``compliance``, ``wheel_diameter``).
+    label : str
+        ``name@j`` for the effect of joint (or wheel) j, ``name`` for one of the whole robot.
+    """
+
+    name: str
+
+    @property
+    def label(self) -> str: ...
+
+    def space(self) -> ParamSpace:
+        """The block's parameters."""
+
+    def prior_sigma(self) -> np.ndarray:
+        """Prior standard deviation of each parameter, shape (len(space()),), in its unit."""

@@ -1,6 +1,6 @@
 """The problem contract (manipcal.problem): the arm's tracker data satisfy it, its Jacobian is
 the finite-difference one, and the generic fit recovers a hidden link error as the arm's own
-fit does."""
+fit does; arm and base effects are one kind of block (manipcal.params.Block)."""
 import numpy as np
 
 from manipcal.arm import ArmModel
@@ -61,3 +61,21 @@ def test_generic_fit_matches_the_arms_fit(iiwa):
     pa, _ = model.evaluate(x_arm, poses, jacobian=False)
     pz, _ = model.evaluate(z, poses, jacobian=False)
     assert np.abs(pa - pz).max() < 1e-9
+
+
+def test_arm_and_base_effects_are_one_kind_of_block(iiwa):
+    """Arm and base effects meet one declared interface (manipcal.params.Block): a name, a label,
+    a ParamSpace block and its priors, one finite-or-inf sigma per parameter."""
+    from manipcal.effects import Compliance
+    from manipcal.mobile import base as B
+    from manipcal.mobile.base_effects import effects_of
+    from manipcal.params import Block
+
+    from pathlib import Path
+    spec = B.load_spec(Path(__file__).resolve().parents[1] / "mobile" / "robots" / "optiodom_omni3.toml")
+    arm_effects = [JointOffset(2), ErrorFrames(tuple(error_frame_names(iiwa.n_joints))), Compliance(2)]
+    for e in arm_effects + list(effects_of(spec)):
+        assert isinstance(e, Block), e
+        assert e.label.startswith(e.name)
+        assert np.shape(e.prior_sigma()) == (len(e.space()),)
+        assert all(p.effect == e.name for p in e.space())
