@@ -991,7 +991,7 @@ def _physical_ladder(diag, robot, poses, effects, max_rounds, linearise, refit, 
         sl = trial.effect_slices()[-1]
         vals = xt[sl]
         desc = c.describe(vals, robot, poses)
-        size = np.sqrt(np.mean(np.sum((lint.J[:, :, sl] @ vals) ** 2, axis=1)))
+        size = lint.displacement_rms(np.arange(sl.start, sl.stop), vals)
         diag.findings.append({
             "effect": c.name, "joint": c.joint, "label": c.label, "value": desc["value"], "unit": desc["unit"],
             "gain_mm": (cur.cv_m - st.cv_m) * 1e3,
