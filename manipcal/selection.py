@@ -105,6 +105,27 @@ class Rule:
             why.append(f"|value| / jackknife std = {z:.2f} < {self.min_z:g}")
         return why
 
+    def best_passing(self, candidates, cv_old: float):
+        """The candidate to accept in a round of greedy selection: the least CV error among
+        those that pass the rule (None when none does). A candidate that scores better but
+        fails the rule does not block one that passes. Both diagnoses choose so (the arm's
+        ladder adds its own preference among near-equal passing candidates).
+
+        Parameters
+        ----------
+        candidates : iterable of dict
+            Each with ``cv`` (CV error, the unit of ``cv_old``), ``p`` (F-test p-value) and
+            optionally ``z`` (jackknife z score; inf when absent).
+        cv_old : float
+            The current model's CV error.
+
+        Returns
+        -------
+        dict or None
+        """
+        passing = [c for c in candidates if self.passes(c["cv"], cv_old, c["p"], c.get("z", np.inf))]
+        return min(passing, key=lambda c: c["cv"]) if passing else None
+
     def as_dict(self) -> dict:
         return {"f_test_alpha": self.alpha, "min_rel_cv_gain": self.min_rel_gain,
                 "min_cv_gain": self.min_gain, "min_jackknife_z": self.min_z, "why": self.why}

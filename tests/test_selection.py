@@ -76,3 +76,16 @@ def test_no_capability_probing_left():
            for i, line in enumerate(f.read_text().splitlines(), 1)
            if "hasattr(" in line and ("constant_frame_map" in line or "sag_parameters" in line)]
     assert bad == []
+
+
+def test_the_best_passing_candidate_is_chosen_not_the_best_scoring():
+    """A candidate that scores best but fails the rule (here: 2 jackknife sigmas) must not block
+    one that passes (the base diagnosis stopped there and named nothing on a session where the
+    wheelbase passed); the arm's ladder always chose among the passing ones."""
+    cands = [{"name": "offset", "cv": 0.80, "p": 1e-9, "z": 2.0},
+             {"name": "wheelbase", "cv": 0.85, "p": 1e-9, "z": 9.0},
+             {"name": "scale", "cv": 0.90, "p": 1e-9, "z": 9.0}]
+    assert BASE_RULE.best_passing(cands, 1.0)["name"] == "wheelbase"
+    assert BASE_RULE.best_passing(cands[:1], 1.0) is None
+    # the arm's rule has no z condition: the best scoring passes
+    assert ARM_RULE.best_passing(cands, 1.0)["name"] == "offset"

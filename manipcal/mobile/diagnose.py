@@ -5,8 +5,9 @@ wheelbase / centre distance, a wheel's mounting angle, the common scale) is trie
 top of the effects already accepted; candidates are scored by the held-out path error over
 grouped folds (a run is a group, so a held-out run is never seen by the fit).
 
-**Acceptance rule.** The best-scoring candidate of a round is accepted only if it passes
-:data:`manipcal.selection.BASE_RULE`: the nested least-squares F-test and the relative CV gain
+**Acceptance rule.** Of a round's candidates, the best-scoring among those that pass
+:data:`manipcal.selection.BASE_RULE` is accepted (as in the arm's ladder, :mod:`manipcal.diagnose`
+step 4): the nested least-squares F-test and the relative CV gain
 of the arms' rule (:mod:`manipcal.selection`, the same F-test, the same rule, the same fold
 logic), with the base's thresholds as the rule's parameters and their reasons:
 
@@ -209,17 +210,17 @@ def diagnose(runs, spec: B.BaseSpec, *, effects=BASE_EFFECTS,
             rows.append(row)
         scored = [r for r in rows if np.isfinite(r["cv_mm"])]
         history.append([{k: v for k, v in r.items() if k != "cand"} for r in rows])
-        best = min(scored, key=lambda r: r["cv_mm"]) if scored else None
-        ok = best is not None and rule.passes(best["cv_mm"] / 1e3, cv_cur, best["p"], best["z"])
-        if not ok:
+        # the best CV among the candidates that pass the rule, as in the arm's ladder
+        pick = rule.best_passing([{"cv": r["cv_mm"] / 1e3, "p": r["p"], "z": r["z"], "row": r} for r in scored],
+                                 cv_cur)
+        if pick is None:
             for r in rows:
                 if "reason" not in r:
-                    why = rule.reasons(r["cv_mm"] / 1e3, cv_cur, r["p"], r["z"], unit="mm", scale=1e3)
-                    if not why:
-                        why.append(f"passes, but {best['cand'].label} scores better")
-                    r["reason"] = "; ".join(why)
+                    r["reason"] = "; ".join(rule.reasons(r["cv_mm"] / 1e3, cv_cur, r["p"], r["z"],
+                                                         unit="mm", scale=1e3))
                 rejected.append({k: v for k, v in r.items() if k != "cand"})
             break
+        best = pick["row"]
         cand = best["cand"]
         mask |= cand.mask
         p_cur = best["n_params"]
