@@ -283,3 +283,36 @@ def test_omni3_diagnosis_names_the_tracked_point_offset():
     # its jackknife std is ~0.5 mm, so 30 mm is far below either and far from zero
     assert np.hypot(*named["reference_offset"]["value"]) > 0.03
     assert named["wheel_mount_angle"]["wheel"] == 3
+
+
+def test_evidence_plots_show_the_runs_the_diagnosis_saw(monkeypatch, tmp_path):
+    """The evidence of a finding is drawn on the runs the diagnosis was run on: clocks aligned
+    (December's run-02 cut by 2 samples, its ground truth 1.2 samples ahead). The plots were
+    drawn on the session's runs as recorded."""
+    if not SQUARE.is_dir():
+        pytest.skip("shared OptiOdom data absent")
+    import manipcal.report_html as RH
+    import manipcal.viz as V
+    from manipcal.mobile import cli as MC, clocks as C, evidence_base as EB
+
+    real = SS.calibrate_session
+    used = {}
+
+    def calibrate(session, method, spec=None, **kw):     # fast: no CV, no diagnosis, one finding
+        res = real(session, method, spec, **{**kw, "tune": False, "diagnose_effects": False})
+        used["runs"] = C.align_clocks(T.runs_from_session(session, res["nominal"]))[0]
+        res["findings"] = [{"effect": "wheelbase", "wheel": None, "value": 1e-3, "unit": "m",
+                            "evidence": {}, "gain_mm": 1.0}]
+        return res
+
+    seen = {}
+    monkeypatch.setattr(SS, "calibrate_session", calibrate)
+    monkeypatch.setattr(EB, "write_base_evidence", lambda folder, runs, *a, **k: seen.setdefault("runs", runs) and [])
+    monkeypatch.setattr(V, "plot_base_paths", lambda *a, **k: None)
+    monkeypatch.setattr(V, "plot_end_points", lambda *a, **k: None)
+    monkeypatch.setattr(RH, "write_base_report_html", lambda folder, *a, **k: folder / "report.html")
+    from manipcal.__main__ import main
+    assert main(["base", str(SQUARE / "231220200029"), "--plots", str(tmp_path / "p")]) == 0
+    lengths = [len(r.pose) for r in seen["runs"]]
+    assert lengths == [len(r.pose) for r in used["runs"]], lengths
+    assert lengths[1] == len(read_session(SQUARE / "231220200029").runs[1].pose) - 2

@@ -151,7 +151,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                          "report.html, one self-contained page with them and the 3-D scene of the paths")
 
 
-def calibrate(args) -> tuple[dict, object, object, object]:
+def calibrate(args) -> tuple[dict, object, object, object, list]:
     """The calibration and validations of ``manipcal base`` (no printing).
 
     Parameters
@@ -166,6 +166,9 @@ def calibrate(args) -> tuple[dict, object, object, object]:
     session : Session
     nominal, cal : BaseSpec
         The nominal and calibrated specs.
+    runs : list of RunData
+        The calibration session's runs as the fit and the diagnosis saw them (trace: clocks
+        aligned unless ``--no-align``); the evidence plots draw these.
 
     Raises
     ------
@@ -193,6 +196,7 @@ def calibrate(args) -> tuple[dict, object, object, object]:
     res = SS.calibrate_session(session, args.method, spec, diagnose_effects=not args.no_diagnosis,
                                tune=not args.no_tuning, align=not args.no_align)
     cal, nominal = res.pop("spec"), res.pop("nominal")
+    runs = res.pop("runs", None) or T.runs_from_session(session, nominal)
     res["session_path"] = str(Path(args.session).resolve())
     res["calibration"] = SS.validate(cal, session, nominal if args.spec else None)
     res["validation"] = [SS.validate(cal, v, cal_nominal=nominal) for v in held]
@@ -206,7 +210,7 @@ def calibrate(args) -> tuple[dict, object, object, object]:
     ros = SS.ros_multipliers(cal, nominal)
     if ros:
         res["ros_diff_drive_controller"] = ros
-    return res, session, nominal, cal
+    return res, session, nominal, cal, runs
 
 
 def run(args) -> int:
@@ -221,7 +225,7 @@ def run(args) -> int:
     for option, folder in (("--json", None if args.json is None else args.json.parent), ("--plots", args.plots)):
         if folder is not None:          # now, not after the fits
             check_output(f"argument {option}", folder)
-    res, session, nominal, cal = calibrate(args)
+    res, session, nominal, cal, cal_runs = calibrate(args)
     ros = res.get("ros_diff_drive_controller")
     print(f"{args.method} on {session.id} ({session.kind}, {len(session.runs)} runs)")
     print(f"  wheel_diameters_m: {np.round(res['wheel_diameters_m'], 6).tolist()}  "
@@ -301,8 +305,8 @@ def run(args) -> int:
             from .optiodom import read_session
             # the --validate sessions' runs, through the same nominal spec and findings: held out
             held = [r for d in args.validate for r in T.runs_from_session(read_session(d), nominal)]
-            ev = write_base_evidence(args.plots, T.runs_from_session(session, nominal), nominal,
-                                     res["findings"], held)
+            # the runs the findings were made on (clocks aligned); the held-out ones as recorded
+            ev = write_base_evidence(args.plots, cal_runs, nominal, res["findings"], held)
             res["plots"] += ev
             res["plot_data"] = {n: n[:-4] + ".csv" for n in ev}
             if ev:

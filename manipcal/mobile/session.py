@@ -115,7 +115,8 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
     dict
         ``spec`` (calibrated BaseSpec), ``nominal`` (BaseSpec), ``wheel_diameters_m`` (in the
         spec's wheel order, the encoder columns) and ``wheel_names``, ``wheelbase_m``,
-        ``factors``, ``parameters``, ``findings``, ``rejected``; trace also ``clock_lags_ms``
+        ``factors``, ``parameters``, ``findings``, ``rejected``; trace also ``runs`` (the
+        list of RunData the fit and the diagnosis saw: clocks aligned), ``clock_lags_ms``
         (run -> lag from the heading, :func:`manipcal.mobile.clocks.clock_lags`; ``None`` for a
         run that does not turn), ``clock_aligned_runs`` (the runs moved onto the tick clock),
         ``sync_offsets_ms`` (run -> the position-based offset at the calibrated geometry of the
@@ -147,6 +148,7 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
                             "chosen_on": setup_default_why}
         fit = calibrate_trace(runs, nominal, setup.mask(nominal), **setup.fit_kwargs())
         cal = fit.calibrated
+        out["runs"] = runs
         out["parameters"] = fit.as_dict()
         out["eliminated"] = fit.eliminated
         lag = sync_offsets(nominal, fit.x_full, runs)
