@@ -207,7 +207,8 @@ CASES = [
     ("base S --validate EMPTY", "empty"),
     ("base S --json META", "--json"),
     ("base S --json S", "--json"),
-    ("base S --method omni --no-diagnosis", "omni"),
+    ("base S --method omni", "omni"),
+    ("base S --method umbmark --no-tuning --no-align", "--no-tuning, --no-align: options of --method trace"),  # were ignored
     ("base S --spec optiodom_omni3 --no-diagnosis", "optiodom_omni3"),
     ("base S --spec omnipaper_omni3 --method umbmark", "umbmark"),
     ("base S --no-diagnosis --json EMPTY", "--json"),

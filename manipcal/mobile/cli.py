@@ -178,6 +178,12 @@ def calibrate(args) -> tuple[dict, object, object, object, list]:
     from . import base as B, session as SS, trace as T
     from .optiodom import read_session
 
+    trace_only = [opt for opt, on in (("--no-diagnosis", args.no_diagnosis), ("--no-tuning", args.no_tuning),
+                                      ("--no-align", args.no_align)) if on]
+    if trace_only and args.method != "trace":   # they switch off what only the trace fit does
+        raise CalibrationError(f"{', '.join(trace_only)}: options of --method trace; --method {args.method} "
+                               "has no diagnosis, tuning or clock alignment to switch off: drop "
+                               + ("them" if len(trace_only) > 1 else "it"))
     session = read_session(args.session)
     if args.double_square:      # before the fits: a missing side fails fast
         side_m, side_from = double_square_side(session, args.square_side)
