@@ -150,3 +150,16 @@ def test_alignment_of_a_run_that_moves_from_its_first_sample(lag_s):
     # ramp's start inside the interpolated sample); holding the first pose put it 4.7 mm off
     start = T.start_pose(aligned) - sim.pose_true[keep[0]]
     assert np.hypot(start[0], start[1]) < 0.5e-3, start
+
+
+def test_a_lag_at_the_edge_of_the_search_is_not_resolved():
+    """A run 1 s late (20 samples) searched within +-12 samples: the best lag sits at the bound,
+    where the true minimum may lie beyond; it was returned as a resolved lag of 12 samples (and
+    the run shifted by it). Now NaN, so the run is left as recorded."""
+    spec = _spec()
+    truth = true_spec(spec, [0.3e-3, -0.1e-3], 0.8e-3)
+    runs = _runs(spec, truth, 0, lags_s=(0.0, 1.0))
+    est = C.clock_lags(runs)
+    assert abs(est[0]) < 0.05            # the on-time run: within the 0.05 sample of the test above
+    assert np.isnan(est[1])
+    assert np.isfinite(C.clock_lags(runs[1:], max_lag=30.0)[0])   # a wider search resolves it

@@ -92,8 +92,10 @@ def clock_lags(runs, *, max_lag: float = 12.0) -> np.ndarray:
     -------
     ndarray, shape (n_runs,) [samples]
         ``a > 0``: the ground truth at sample ``k`` shows the pose the ticks reach at ``k + a``
-        (the convention of :func:`manipcal.mobile.trace.sync_offsets`). NaN for a run whose
-        heading spans less than :data:`MIN_TURN`.
+        (the convention of :func:`manipcal.mobile.trace.sync_offsets`). NaN (not resolved, so
+        :func:`align_clocks` leaves the run alone) for a run whose heading spans less than
+        :data:`MIN_TURN`, and for one whose best lag lies at the edge of the search range (the
+        minimum may lie beyond it).
     """
     from scipy.optimize import minimize_scalar
 
@@ -112,7 +114,8 @@ def clock_lags(runs, *, max_lag: float = 12.0) -> np.ndarray:
         res = minimize_scalar(lambda a: _heading_cost(run, a), method="bounded",
                               bounds=(max(a0 - 1, -max_lag), min(a0 + 1, max_lag)),
                               options={"xatol": 1e-3})
-        out.append(float(res.x))
+        # at the edge of the search the minimum may lie beyond it: not resolved
+        out.append(np.nan if abs(res.x) > max_lag - 0.01 else float(res.x))
     return np.asarray(out)
 
 
