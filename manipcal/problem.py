@@ -15,7 +15,7 @@ measuring instrument:
   pivoted QR (:func:`manipcal.identify.identifiability`) keeps the set-up and eliminates the
   effect component that duplicates it.
 
-:class:`Problem` states it; :func:`fit`, :func:`identify` and :func:`jacobian_error` work on any
+:class:`Problem` states it; :func:`fit`, :func:`identify`, :func:`jacobian_error` and :func:`group_norms` work on any
 problem. Implementations: :class:`TrackerProblem` (the arm seen by a laser tracker: one point,
 optionally an orientation, per pose), :class:`manipcal.measure.problem.Problem` (markers,
 planes, sockets), and the base's trace problem in :mod:`manipcal.mobile.trace`.
@@ -29,7 +29,7 @@ import numpy as np
 from .identify import Fit, Identifiability, Prior, identifiability, levenberg_marquardt
 from .params import ParamSpace
 
-__all__ = ["Problem", "TrackerProblem", "fit", "identify", "jacobian_error", "group_rms"]
+__all__ = ["Problem", "TrackerProblem", "fit", "identify", "jacobian_error", "group_norms"]
 
 
 @runtime_checkable
@@ -123,13 +123,15 @@ def jacobian_error(problem: Problem, z: np.ndarray, step: float = 1e-7) -> float
     return float(np.max(np.abs(J - fd)) / max(np.max(np.abs(J)), 1e-300))
 
 
-def group_rms(problem: Problem, z: np.ndarray) -> np.ndarray:
-    """RMS residual of each CV group, shape (n_groups,) [residual unit] (rows of no group left out)."""
+def group_norms(problem: Problem, z: np.ndarray, n_groups: int | None = None) -> np.ndarray:
+    """Norm of each CV group's residual rows, shape (n_groups,) [residual unit] (rows of no
+    group left out): a pose's distance error when its rows are the point's coordinates.
+    ``n_groups`` defaults to the largest group index + 1."""
     r, _ = problem.evaluate(z, jacobian=False)
     g = np.asarray(problem.cv_groups())
-    r, g = r[g >= 0], g[g >= 0]
-    n = int(g.max()) + 1 if g.size else 0
-    return np.sqrt(np.bincount(g, weights=r * r, minlength=n) / np.maximum(np.bincount(g, minlength=n), 1))
+    keep = g >= 0
+    n = (int(g.max()) + 1 if keep.any() else 0) if n_groups is None else int(n_groups)
+    return np.sqrt(np.bincount(g[keep], weights=r[keep] ** 2, minlength=n))
 
 
 class TrackerProblem:

@@ -9,7 +9,7 @@ from manipcal.errors import CalibrationError
 from manipcal.mobile import base as B
 from manipcal.mobile import base_effects as BE
 from manipcal.mobile import trace as T
-from manipcal.problem import Problem, fit, group_rms, identify, jacobian_error
+from manipcal.problem import Problem, fit, group_norms, identify, jacobian_error
 
 ROBOTS = Path(__file__).resolve().parents[1] / "mobile" / "robots"
 SPECS = sorted(p.stem for p in ROBOTS.glob("*.toml"))
@@ -145,7 +145,8 @@ def test_trace_problem_meets_the_contract(mode):
     np.testing.assert_allclose(r, r0, atol=1e-14)
     g = prob.cv_groups()
     assert g.shape == r.shape and list(np.unique(g)) == list(range(len(runs)))
-    assert group_rms(prob, z).shape == (len(runs),)
+    np.testing.assert_allclose(group_norms(prob, z), [np.linalg.norm(r[g == k]) for k in range(len(runs))],
+                               rtol=1e-12)   # summation order only
     assert jacobian_error(prob, z) < JAC_TOL
 
 

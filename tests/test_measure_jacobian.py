@@ -82,12 +82,15 @@ def test_cv_groups_and_the_diagnosis_seam(iiwa):
     (manipcal.measure.diagnosis.MeasureData) lays the same rows out per pose, padded with zero
     rows, in the order [arm set-up, nuisance, arm effects] (DiagnosisModel)."""
     from manipcal.measure.diagnosis import DiagnosisModel, MeasureData
-    from manipcal.problem import Problem as Contract, group_rms
+    from manipcal.problem import Problem as Contract, group_norms
     prob, z = _problem(iiwa)
     assert isinstance(prob, Contract)   # the problem contract of manipcal.problem
     g, o = prob.cv_groups(), prob.observations()
-    assert group_rms(prob, z).shape == (4 * prob.measurements[0].poses.n,)   # the distance row in no group
     r, J = prob.evaluate(z)
+    # the distance row (group -1) is in no group's norm
+    d = group_norms(prob, z)
+    assert d.shape == (4 * prob.measurements[0].poses.n,)
+    np.testing.assert_allclose(d, [np.linalg.norm(r[g == k]) for k in range(len(d))], rtol=1e-12)   # summation order only
     assert g.shape == o.shape == r.shape
     mk = prob.measurements[1]
     N = mk.poses.n

@@ -6,7 +6,7 @@ import numpy as np
 from manipcal.arm import ArmModel
 from manipcal.effects import ErrorFrames, JointOffset, PoseSet, error_frame_names
 from manipcal.fitting import calibrate_model
-from manipcal.problem import Problem, TrackerProblem, fit, group_rms, identify, jacobian_error
+from manipcal.problem import Problem, TrackerProblem, fit, group_norms, identify, jacobian_error
 
 #: Central differences of step 1e-7 on metre-sized residuals: truncation ~1e-14 x O(1) third
 #: derivatives, round-off ~eps / 1e-7 ~ 2e-9; 1e-6 relative leaves room for both.
@@ -42,7 +42,9 @@ def test_tracker_problem_meets_the_contract(iiwa):
     assert g.shape == r.shape and set(np.bincount(g)) == {6}
     z = x + np.random.default_rng(1).normal(0, 1e-3, x.size)
     assert jacobian_error(prob, z) < JAC_TOL
-    assert group_rms(prob, z).shape == (poses.n,)
+    r = prob.evaluate(z, jacobian=False)[0]
+    np.testing.assert_allclose(group_norms(prob, z), np.linalg.norm(r.reshape(poses.n, 6), axis=1),
+                               rtol=1e-12)   # summation order only
 
 
 def test_generic_fit_matches_the_arms_fit(iiwa):

@@ -34,6 +34,7 @@ import numpy as np
 from ..diagnose import Diagnosis, DiagnosisData, diagnose_data
 from ..identify import Prior
 from ..params import ParamSpace
+from ..problem import group_norms
 from .problem import Problem
 
 
@@ -186,8 +187,7 @@ class MeasureData(DiagnosisData):
         return model.from_z(z)
 
     def distances(self, model: DiagnosisModel, x) -> np.ndarray:
-        r, _ = model.problem.evaluate(model.to_z(x), jacobian=False)
-        return np.sqrt(np.bincount(self._gi, weights=r[self._rows] ** 2, minlength=self.poses.n))
+        return group_norms(model.problem, model.to_z(x), self.poses.n)
 
     def n_rows(self, w) -> int:
         return int(self.dims.sum() if w is None else self.dims[np.asarray(w) > 0].sum())

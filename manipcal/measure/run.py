@@ -33,6 +33,7 @@ from ..errors import CalibrationError
 from ..fitting import prior_sigma
 from ..identify import Prior
 from ..io import atomic_outputs
+from ..problem import group_norms
 from ..pipeline import compare_with_nominal, split_blocks, suggested_effects, with_ranges_of
 from ..uncertainty import CHI3_MEAN, covariance_factor, u95_check
 from .csvdata import read_measurement_csv
@@ -292,19 +293,12 @@ def _heldout_u95(fitted: Problem, z: np.ndarray, sel, prior_scale: float, test_m
     return u95_check(np.concatenate(errs), np.concatenate(radii)) if errs else None
 
 
-def _pose_distances(prob: Problem, z: np.ndarray) -> np.ndarray:
-    """Norm of each pose's residual rows (N,) [m], the poses in :meth:`Problem.cv_groups` order."""
-    r, _ = prob.evaluate(z, jacobian=False)
-    g = prob.cv_groups()
-    return np.sqrt(np.bincount(g[g >= 0], weights=r[g >= 0] ** 2))
-
-
 def _robust(prob: Problem, z: np.ndarray, n_params: int) -> tuple[np.ndarray, float]:
     """Robust weight of every residual row (m,) from its pose's distance
     (:func:`manipcal.diagnose.robust_weights` with each pose's row count; 1 on rows of no pose),
     and the noise per axis sigma [m] it estimates."""
     g = prob.cv_groups()
-    w_pose, _, sigma = robust_weights(_pose_distances(prob, z), n_params, dims=np.bincount(g[g >= 0]))
+    w_pose, _, sigma = robust_weights(group_norms(prob, z), n_params, dims=np.bincount(g[g >= 0]))
     return np.where(g >= 0, w_pose[np.maximum(g, 0)], 1.0), sigma
 
 
@@ -313,7 +307,7 @@ def _gross_rows(prob: Problem, z: np.ndarray, n_params: int) -> tuple[np.ndarray
     (:func:`manipcal.diagnose.robust_weights` with each pose's row count), poses in
     :meth:`Problem.cv_groups` order."""
     g = prob.cv_groups()
-    d = _pose_distances(prob, z)
+    d = group_norms(prob, z)
     return d, robust_weights(d, n_params, dims=np.bincount(g[g >= 0]))[1]
 
 
