@@ -112,7 +112,8 @@ def jacobian_error(problem: Problem, z: np.ndarray, step: float = 1e-7) -> float
     relative to the largest analytic entry (the parameters are on a vector space: error-frame
     rotations are first-order coordinates about their current value, so a central difference
     in ``z`` is the difference on the manifold). Truncation error ~ step^2 |r'''|, round-off ~
-    eps |r| / step: about 1e-8 relative at the default step for these metre-sized residuals."""
+    eps |r| / step ~ 2e-9 relative at the default step for these metre-sized residuals (measured
+    6e-10 to 1e-8 on the base's trace problem over whole OptiOdom sessions)."""
     z = np.asarray(z, dtype=float)
     _, J = problem.evaluate(z)
     fd = np.empty_like(J)

@@ -129,6 +129,13 @@ def test_fit_plane_needs_three_points_off_a_line():
         fit_plane(np.eye(3)[:2])
     n, d = fit_plane(np.vstack([line, [0.0, 0.0, 1.0]]))   # one point off the line: a plane
     assert np.isclose(np.linalg.norm(n), 1.0) and np.allclose(np.vstack([line, [0, 0, 1]]) @ n, d, atol=1e-12)
+    # 0.85 um off the line along each of y and z: 1.2 um RMS from it, above COLLINEAR_M (1 um), so
+    # a plane; one singular value alone (0.85 um) under-reads the distance by sqrt(2) and refused it
+    a = 0.85e-6
+    s1, s2 = np.array([1, -1, 1, -1, -1, 1, -1, 1.0]), np.array([1, 1, -1, -1, -1, -1, 1, 1.0])
+    pts = np.column_stack([np.linspace(0, 1, 8), a * s1, a * s2])
+    assert abs(np.sqrt(np.mean(pts[:, 1] ** 2 + pts[:, 2] ** 2)) - a * np.sqrt(2)) < 1e-12   # 1.2 um from the x axis
+    fit_plane(pts)
 
 
 def test_the_final_fit_widens_transmission_ranges_to_every_row(iiwa):

@@ -73,9 +73,10 @@ def fit_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
         raise CalibrationError(f"a plane needs at least 3 points that are not on one line, got {len(points)}")
     c = points.mean(axis=0)
     _, sv, Vt = np.linalg.svd(points - c)
-    if sv[1] / np.sqrt(len(points)) < COLLINEAR_M:
+    off_line = np.sqrt((sv[1] ** 2 + sv[2] ** 2) / len(points))   # RMS distance from the best line
+    if off_line < COLLINEAR_M:
         raise CalibrationError(f"a plane needs at least 3 points that are not on one line: its {len(points)} "
-                               f"points lie within {sv[1] / np.sqrt(len(points)) * 1e3:.2g} mm (RMS) of a line")
+                               f"points lie within {off_line * 1e3:.2g} mm (RMS) of a line")
     n = Vt[-1]
     return n, float(n @ c)
 
