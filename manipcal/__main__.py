@@ -689,7 +689,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     import warnings
 
-    from .errors import CalibrationError, CalibrationWarning, MissingDependency
+    from .errors import CalibrationError, CalibrationWarning, MissingDependency, SelfCheckError
 
     args = build_parser().parse_args(argv)
     show = warnings.showwarning
@@ -708,6 +708,10 @@ def main(argv=None) -> int:
         except (CalibrationError, MissingDependency) as exc:
             print(f"manipcal {args.cmd}: error: {' '.join(str(exc).split())}", file=sys.stderr)
             return cli.EXIT_USAGE
+        except SelfCheckError as exc:    # a bug: two figures of one quantity differ; no report written
+            print(f"manipcal {args.cmd}: internal error (a bug in manipcal; please report it with the input): "
+                  f"{exc}", file=sys.stderr)
+            return cli.EXIT_BUG
         except BrokenPipeError:          # e.g. `manipcal ... | head`: the reader left; not an error
             sys.stdout = open(os.devnull, "w")
             return 0

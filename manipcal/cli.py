@@ -19,6 +19,8 @@ from .errors import CalibrationError
 
 #: Exit status of every user error.
 EXIT_USAGE = 2
+#: Exit status of an internal error that manipcal detects itself (its report's self-check).
+EXIT_BUG = 3
 
 
 class Parser(argparse.ArgumentParser):

@@ -72,10 +72,20 @@ Jacobian evaluation per round.
 training residuals (weighted, without the prior), F = ((RSS0 - RSS1)/(p1 - p0)) / (RSS1/(m - p1)),
 has p < ``alpha`` (1e-3). (a) guards against overfitting with many parameters, (b) against a
 lucky split. The selected model is never one whose CV error is above the nominal model's.
+
+**One number per model.** Each model of the ladder is fitted and scored once, under its own
+state (:class:`SearchState`: robust weights, noise and prior weight, re-estimated when the model
+is accepted): its CV error, extrapolation score, held-out error and learning curve all come from
+that fit. Candidates are screened on the current model's linearisation under its state; the one
+taken is fitted in full and the decision is re-checked on the full fit's figures, which are the
+ones the report prints (a screen the full fit does not confirm leaves the candidate out).
+
+**Ties** (:data:`TIE_RULE`): a difference below the standard error of the paired CV difference
+is a tie; a tie never removes a kept-unproven effect, and never adds a flexible one.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -141,6 +151,16 @@ SETTLE_ROUNDS = 2
 #: the rule on the residual the mass parts leave (CV 0.0275 -> 0.0239 mm, p = 4.5e-4; the mass
 #: parts 0.0265 and 0.0251 mm) and was named: 1.49x the noise floor; mass part first 1.27x.
 REFINE_FIRST = True
+#: Ties, as the report states them. A CV error is a mean over the CV groups (poses, or
+#: observations), and two models' errors on the same groups are paired: the standard error of
+#: their difference is ``sd(e_1 - e_0) / sqrt(n)`` (:func:`cv_standard_error`). On the IPA UR10
+#: (300 random series-C poses) the extrapolation score of compliance@2 moved by 0.45 % between
+#: draws, and leaving it out on such a move took series B from 0.43-0.55 mm to 1.16 mm.
+TIE_RULE = ("A difference between two models' CV errors (or extrapolation scores) smaller than its standard "
+            "error over the CV groups (the paired per-pose errors) is a tie. A tie never removes a "
+            "low-dimensional physical effect of plausible size (a compliance kept unproven stays unless its CV "
+            "error or extrapolation score grows by more than that standard error) and never adds a flexible one "
+            "(transmission harmonics, ripple tables must gain more than it, on top of the rule).")
 
 
 def cv_folds(n: int, k: int = 5, block: int = 10, seed: int = 0) -> np.ndarray:
@@ -356,6 +376,11 @@ class _Linear:
     def cv(self, cols: np.ndarray, kind: str = "random", scale: float | None = None) -> float:
         """Mean held-out distance error [m] refitting ``cols`` in each fold of ``kind``
         (``"random"`` blocks, or ``"region"``: the extrapolation score)."""
+        return float(np.nanmean(self.cv_errors(cols, kind, scale)))
+
+    def cv_errors(self, cols: np.ndarray, kind: str = "random", scale: float | None = None) -> np.ndarray:
+        """Held-out distance error [m] of each CV group behind :meth:`cv`: per pose, shape (N,),
+        or per observation with ``obs``, shape (n_obs,); NaN where not scored (an outlier)."""
         cols = np.asarray(cols, dtype=int)
         folds = self.fold_sets[kind]
         if self.obs is not None:
@@ -367,11 +392,12 @@ class _Linear:
             # only the held-out poses' position rows of the refitted columns are gathered
             res = self.r0[te, :3] + self.J[np.ix_(te, _XYZ, cols)] @ dx
             errs[te] = np.linalg.norm(res, axis=1)
-        return float(np.mean(errs[self.score]))
+        errs[~self.score] = np.nan
+        return errs
 
-    def _cv_observations(self, cols, kind, scale) -> float:
-        """:meth:`cv` scored per observation (``obs``): the mean distance of the held-out
-        observations of the scored poses."""
+    def _cv_observations(self, cols, kind, scale) -> np.ndarray:
+        """:meth:`cv_errors` per observation (``obs``): the distance of each held-out
+        observation of the scored poses (NaN: not scored)."""
         folds = self.fold_sets[kind]
         n_obs = int(self.obs.max()) + 1
         sq = np.zeros(n_obs)
@@ -383,8 +409,10 @@ class _Linear:
             o = self.obs[te]
             on = o >= 0
             sq += np.bincount(o[on], weights=res[on] ** 2, minlength=n_obs)
+        out = np.full(n_obs, np.nan)
         scored = np.unique(self.obs[self.score][self.obs[self.score] >= 0])
-        return float(np.mean(np.sqrt(sq[scored])))
+        out[scored] = np.sqrt(sq[scored])
+        return out
 
     def displacement_rms(self, idx: np.ndarray, dx: np.ndarray) -> float:
         """RMS over the scored observations of how far the parameter change ``dx`` of columns
@@ -427,11 +455,55 @@ def passes_rule(cv_new: float, cv_old: float, pval: float) -> bool:
     return RULE.passes(cv_new, cv_old, pval)
 
 
+@dataclass(frozen=True)
+class SearchState:
+    """What a model of the ladder is fitted and scored under: the same for its fit, its CV, its
+    extrapolation score, its held-out figure and its learning curve.
+
+    Attributes
+    ----------
+    row_weight : ndarray, shape (N,), or None
+        Robust weight of each pose's rows (None: 1; 0: a gross outlier).
+    score : ndarray of bool, shape (N,), or None
+        Poses scored (None: all).
+    sigma_m : float
+        Noise per axis the model's robust fit shows [m].
+    prior_scale : float
+        Prior weight in units of ``sigma_m`` (:data:`PRIOR_GRID`; 0: least squares).
+    """
+
+    row_weight: np.ndarray | None = None
+    score: np.ndarray | None = None
+    sigma_m: float = 0.0
+    prior_scale: float = 0.0
+
+    @property
+    def scale(self) -> float:
+        """The MAP prior's absolute weight, ``prior_scale * sigma_m`` [m]."""
+        return self.prior_scale * self.sigma_m
+
+
+def cv_standard_error(e_new: np.ndarray, e_old: np.ndarray) -> float:
+    """Standard error [m] of the difference of two CV errors, from the paired per-group errors.
+
+    ``e_new`` and ``e_old`` are the held-out errors of the same CV groups (poses, or
+    observations) under two models (NaN: a group one of them does not score); the standard
+    error of the difference of their means is ``sd(e_new - e_old) / sqrt(n)`` over the groups
+    both score. A CV difference below it is a tie (:data:`TIE_RULE`)."""
+    d = np.asarray(e_new, dtype=float) - np.asarray(e_old, dtype=float)
+    d = d[np.isfinite(d)]
+    if d.size < 2:
+        return 0.0
+    return float(np.std(d, ddof=1) / np.sqrt(d.size))
+
+
 @dataclass
 class Step:
-    """One model of the ladder.
+    """One model of the ladder, fitted and scored once, under its own :class:`SearchState`.
 
-    ``cv_m`` is the random-block CV error [m], ``cv_region_m`` the extrapolation score [m].
+    ``cv_m`` is the random-block CV error [m], ``cv_region_m`` the extrapolation score [m];
+    ``cv_errors`` / ``cv_region_errors`` the held-out error of each CV group behind them (NaN:
+    not scored), so two models' difference has a standard error (:func:`cv_standard_error`).
     """
 
     name: str
@@ -440,6 +512,9 @@ class Step:
     free: np.ndarray
     cv_m: float
     cv_region_m: float = float("nan")
+    state: SearchState = field(default_factory=SearchState)
+    cv_errors: np.ndarray | None = None
+    cv_region_errors: np.ndarray | None = None
 
 
 @dataclass
@@ -459,15 +534,20 @@ class Diagnosis:
         extrapolation check, not applied: ``{"candidate", "effect", "joint", "cv_before_mm",
         "cv_mm", "rel_gain", "p_value", "n_params", "text"}``.
     decisions : list of dict
-        ``{"effect", "status", "why"}`` for every effect considered, ``status`` one of
-        ``"named"``, ``"kept unproven"``, ``"left out"``.
+        ``{"effect", "status", "why", ...}`` for every effect considered, ``status`` one of
+        ``"named"``, ``"kept unproven"``, ``"left out"``, with the figures the decision rests on
+        [mm]: ``cv_before_mm``, ``cv_after_mm``, ``extrapolation_before_mm``,
+        ``extrapolation_after_mm``, ``f_test_p``, ``cv_se_mm`` (standard error of the CV
+        difference), ``tie``, ``model_before``, ``model_after`` (the models table's names) and
+        ``figures``: ``"full fit"`` (both models as the models table scores them), ``"screen"``
+        (the candidate linearised at the model before's fit, never fitted alone) or ``"none"``.
     outliers : ndarray of int
         Indices (into the training poses) of the poses flagged as gross outliers (the robust
         weights of the last round).
     sigma_m : float
-        Noise per axis the robust fit shows [m].
+        Noise per axis the selected model's robust fit shows [m] (its :class:`SearchState`).
     prior_scale : float
-        Chosen prior weight, in units of ``sigma_m`` (:data:`PRIOR_GRID`).
+        The selected model's prior weight, in units of ``sigma_m`` (:data:`PRIOR_GRID`).
     folds : str
         How the random folds were cut.
     """
@@ -776,379 +856,518 @@ def diagnose_data(data: DiagnosisData, *, folds: int = 5, seed: int = 0, error_m
 
 
 def _diagnose(data, folds, seed, error_model, effects, max_rounds, progress, ripple, robust, priors):
-    say = progress or (lambda s: None)
-    robot, poses = data.robot, data.poses
-    n = poses.n
-    fold = default_folds(n, folds, seed)
-    tau = urdf_gravity_torques(robot, poses.q)
-    regions = region_folds(robot, poses, seed=seed, tau=tau)
-    diag = Diagnosis(folds=fold_description(n, folds))
-    state = {"w": None, "score": None, "scale": 0.0, "fitted": (None, None, None)}
-    diag.prior_scale = 1.0 if priors else 0.0   # until chosen: the MAP of the stated priors
-    decided: dict[str, tuple[str, str]] = {}   # label -> (status, why), the last word wins
+    return _Search(data, folds, seed, robust, priors, progress).run(error_model, effects, max_rounds, ripple)
 
-    def linearise(model, x):
-        r, J, obs, extra = data.linear(model, x)
-        return _Linear(r, J, fold, regions=regions, x=x, sigma=prior_sigma(model), scale=state["scale"],
-                       row_weight=state["w"], score=state["score"], obs=obs, extra=extra)
 
-    def refit(model, x0, free):
-        state["fitted"] = (model, state["w"], state["scale"])   # what the last fit used
-        return data.fit(model, x0, free, state["w"], Prior(prior_sigma(model), state["scale"]))
+def _figures(before: Step | None, cv_after: float, cvr_after: float, pval: float | None,
+             e_after: np.ndarray | None, model_after: str | None, figures: str) -> dict:
+    """The numbers of a decision (:attr:`Diagnosis.decisions`), in mm: the model before's CV error
+    and extrapolation score as its step gives them, the other model's (``figures``: ``"full
+    fit"``, a model fitted and scored as the models table's rows are, or ``"screen"``, the
+    candidate linearised at the model before's fit under its state), the F-test's p, the paired
+    standard error of the CV difference and whether the difference is a tie (:data:`TIE_RULE`)."""
+    out = {"model_before": None if before is None else before.name, "model_after": model_after,
+           "figures": figures, "f_test_p": None if pval is None else float(pval)}
+    mm = (lambda v: None if v is None or not np.isfinite(v) else float(v) * 1e3)
+    out.update(cv_before_mm=mm(None if before is None else before.cv_m), cv_after_mm=mm(cv_after),
+               extrapolation_before_mm=mm(None if before is None else before.cv_region_m),
+               extrapolation_after_mm=mm(cvr_after))
+    se = None
+    if before is not None and before.cv_errors is not None and e_after is not None:
+        se = cv_standard_error(e_after, before.cv_errors)
+    out["cv_se_mm"] = mm(se)
+    out["tie"] = None if se is None or before is None else bool(abs(cv_after - before.cv_m) <= se)
+    return out
 
-    def make_step(name, model, x, free):
-        lin = linearise(model, x)
+
+class _Search:
+    """The search of the module docstring, on one data seam (:class:`DiagnosisData`).
+
+    Every model of the ladder is a :class:`Step` fitted and scored once, under the
+    :class:`SearchState` (robust weights, noise, prior weight) it was settled under; a decision
+    compares two steps' own figures, so the report's decisions and models table print one
+    number per model. Candidates are screened on the current model's linearisation under its
+    state, and the one taken is re-checked by its full fit before it is accepted."""
+
+    def __init__(self, data: DiagnosisData, folds: int, seed: int, robust: bool, priors: bool, progress):
+        self.data, self.robot, self.poses = data, data.robot, data.poses
+        self.say = progress or (lambda s: None)
+        n = self.poses.n
+        self.fold = default_folds(n, folds, seed)
+        self.tau = urdf_gravity_torques(self.robot, self.poses.q)
+        self.regions = region_folds(self.robot, self.poses, seed=seed, tau=self.tau)
+        self.robust, self.priors = robust, priors
+        # until chosen: the MAP of the stated priors
+        self.state = SearchState(prior_scale=1.0 if priors else 0.0)
+        self._fitted = (None, None, None)   # (model, row weights, prior scale) of the last fit
+        self.diag = Diagnosis(folds=fold_description(n, folds))
+        self.decided: dict[str, dict] = {}   # label -> decision (status, why, figures), the last word wins
+        self.present: set[str] = set()
+
+    # -- fitting and scoring under the current state ------------------------------------------
+    def linearise(self, model, x) -> _Linear:
+        s = self.state
+        r, J, obs, extra = self.data.linear(model, x)
+        return _Linear(r, J, self.fold, regions=self.regions, x=x, sigma=prior_sigma(model), scale=s.scale,
+                       row_weight=s.row_weight, score=s.score, obs=obs, extra=extra)
+
+    def refit(self, model, x0, free) -> np.ndarray:
+        s = self.state
+        self._fitted = (model, s.row_weight, s.scale)
+        return self.data.fit(model, x0, free, s.row_weight, Prior(prior_sigma(model), s.scale))
+
+    def step(self, name, model, x, free) -> tuple[Step, _Linear]:
+        """``model`` fitted at ``x``, scored under the current state: a model of the ladder."""
+        lin = self.linearise(model, x)
         cols = np.flatnonzero(free)
-        return Step(name, model, x, free, lin.cv(cols), lin.cv(cols, "region")), lin
+        e, er = lin.cv_errors(cols), lin.cv_errors(cols, "region")
+        return Step(name, model, x, free, _mean(e), _mean(er), self.state, e, er), lin
 
-    def reweigh(model, x, free, rounds=2):
+    def reweigh(self, model, x, free, rounds=2) -> np.ndarray:
         """IRLS: robust weights, noise and prior weight from the model's residuals; refitted
         ``rounds`` times (0: the new weights serve the next fits only)."""
-        for k in range(max(rounds, 1) if (robust or priors) else 0):
-            d = data.distances(model, x)
-            w, outlier, sigma = robust_weights(d, int(free.sum()), data.per_pose, data.dims)
+        for k in range(max(rounds, 1) if (self.robust or self.priors) else 0):
+            d = self.data.distances(model, x)
+            w, outlier, sigma = robust_weights(d, int(free.sum()), self.data.per_pose, self.data.dims)
             # converged (IRLS): the last fit was of this model with the same outliers, every weight
             # within 1 % and the prior weight within 1 % of these
-            m_fit, w_fit, scale_fit = state.get("fitted", (None, None, None))
-            scale = diag.prior_scale * sigma if priors else 0.0
-            settled = (m_fit is model and (w_fit is None) == (not robust)
+            m_fit, w_fit, scale_fit = self._fitted
+            scale = self.state.prior_scale * sigma if self.priors else 0.0
+            settled = (m_fit is model and (w_fit is None) == (not self.robust)
                        and (w_fit is None or (np.array_equal(w > 0, w_fit > 0) and np.max(np.abs(w - w_fit)) < 0.01))
-                       and abs(scale - scale_fit) <= 0.01 * max(scale, 1e-300))
-            if robust:
-                state["w"], state["score"] = w, ~outlier
-                diag.outliers = np.flatnonzero(outlier)
-            diag.sigma_m = sigma
-            state["scale"] = diag.prior_scale * sigma if priors else 0.0
+                       and abs(scale - (scale_fit or 0.0)) <= 0.01 * max(scale, 1e-300))
+            upd = {"sigma_m": sigma}
+            if self.robust:
+                upd.update(row_weight=w, score=~outlier)
+            self.state = replace(self.state, **upd)
             if settled:
                 break
             if k < rounds:
-                x = refit(model, x, free)
+                x = self.refit(model, x, free)
         return x
 
-    def settle(model, x0, free):
-        """An accepted model: fitted; its robust weights, noise and prior weight re-estimated and
-        refitted under them (:data:`SETTLE_ROUNDS`) for what follows."""
-        return reweigh(model, refit(model, x0, free), free, SETTLE_ROUNDS)
-
-    def choose_prior(model, x, free):
+    def choose_prior(self, model, x, free) -> tuple[np.ndarray, dict]:
         """The prior weight of :data:`PRIOR_GRID` with the least CV error, refitted with it."""
-        if not priors:
+        if not self.priors:
             return x, {}
-        lin = linearise(model, x)
+        lin = self.linearise(model, x)
         cols = np.flatnonzero(free)
-        cvs = {g: lin.cv(cols, scale=g * diag.sigma_m) for g in PRIOR_GRID}
+        cvs = {g: lin.cv(cols, scale=g * self.state.sigma_m) for g in PRIOR_GRID}
         g = min(cvs, key=cvs.get)
-        if g != diag.prior_scale:
-            diag.prior_scale = g
-            state["scale"] = g * diag.sigma_m
-            x = refit(model, x, free)
+        if g != self.state.prior_scale:
+            self.state = replace(self.state, prior_scale=g)
+            x = self.refit(model, x, free)
         return x, cvs
 
-    def m_scalar():
-        return data.n_rows(state["w"])
+    def settle(self, model, x0, free) -> np.ndarray:
+        """A model to score: fitted; its robust weights, noise (:data:`SETTLE_ROUNDS`) and prior
+        weight re-estimated and refitted under them. Its step then carries that state."""
+        x = self.reweigh(model, self.refit(model, x0, free), free, SETTLE_ROUNDS)
+        return self.choose_prior(model, x, free)[0]
 
-    # 1. nominal, and the geometry it will be compared with
-    nominal, x0, free0 = data.nominal()
-    geo = nominal.with_effects(data.geometry(nominal, x0, error_model))
-    xg = np.concatenate([x0, np.zeros(len(geo.space()) - len(x0))])
-    Jg = data.linear(geo, xg)[1]
-    freeg = _free_columns(geo, Jg)
-    del Jg
+    def m_scalar(self) -> int:
+        return self.data.n_rows(self.state.row_weight)
 
-    # 2. robust weights: IRLS on the geometry model (least squares first, then MAP at the noise)
-    xg = refit(geo, xg, freeg)
-    xg = reweigh(geo, xg, freeg, 2)
-    if diag.outliers.size:
-        say(f"{diag.outliers.size} pose(s) flagged as gross outliers (> {OUTLIER_K:g} x {diag.sigma_m * 1e3:.4f} mm), "
-            "left out of the fits and scores")
+    def decide(self, label, status, why, before=None, after=None, pval=None, cv=None, figures="full fit",
+               default=False):
+        """Record the decision on ``label``: ``after`` a :class:`Step` (full fit), or ``cv`` a
+        screen's ``(cv, extrapolation, per-group errors)``; ``default``: only if none yet."""
+        if default and label in self.decided:
+            return
+        if after is not None:
+            fig = _figures(before, after.cv_m, after.cv_region_m, pval, after.cv_errors, after.name, figures)
+        elif cv is not None:
+            fig = _figures(before, cv[0], cv[1], pval, cv[2], None, "screen")
+        else:
+            fig = _figures(before, float("nan"), float("nan"), pval, None, None, "none")
+        self.decided[label] = {"status": status, "why": why, **fig}
 
-    x0 = refit(nominal, x0, free0)
-    st0, lin0 = make_step("nominal", nominal, x0, free0)
-    diag.steps.append(st0)
-    say(f"nominal: CV error {st0.cv_m * 1e3:.4f} mm (extrapolation {st0.cv_region_m * 1e3:.4f} mm); {diag.folds}")
+    # -- the search ----------------------------------------------------------------------------
+    def run(self, error_model, effects, max_rounds, ripple) -> Diagnosis:
+        diag, data, say = self.diag, self.data, self.say
+        # 1. nominal, and the geometry it will be compared with
+        nominal, x0, free0 = data.nominal()
+        geo = nominal.with_effects(data.geometry(nominal, x0, error_model))
+        xg = np.concatenate([x0, np.zeros(len(geo.space()) - len(x0))])
+        Jg = data.linear(geo, xg)[1]
+        freeg = _free_columns(geo, Jg)
+        del Jg
 
-    # 3. geometry, its prior weight chosen by CV
-    colsg = np.flatnonzero(freeg)
-    xg, cvs = choose_prior(geo, xg, freeg)
-    if cvs:
-        say("prior weight " + ", ".join(f"{g:g}: {v * 1e3:.4f}" for g, v in cvs.items())
-            + f" mm CV -> {diag.prior_scale:g} x {diag.sigma_m * 1e3:.4f} mm")
-    stg, ling = make_step("geometry", geo, xg, freeg)
-    F, pval = f_test(lin0.rss(np.flatnonzero(free0)), ling.rss(colsg), int(free0.sum()), len(colsg), m_scalar())
-    geo_named = passes_rule(stg.cv_m, st0.cv_m, pval)
-    if stg.cv_m <= st0.cv_m:
-        diag.steps.append(stg)
-        decided["geometry"] = ("named" if geo_named else "kept unproven",
-                               (f"CV error {st0.cv_m * 1e3:.4f} -> {stg.cv_m * 1e3:.4f} mm, F-test p = {pval:.2g}"
-                                + ("" if geo_named else "; not proven, kept: the prior holds it where the data "
-                                   "are thin and it does not worsen the CV error")))
-        say(f"geometry: {len(colsg)} parameters, CV error {stg.cv_m * 1e3:.4f} mm "
-            f"(extrapolation {stg.cv_region_m * 1e3:.4f} mm, F = {F:.1f})")
-    else:
-        why = _why_rejected(st0.cv_m, stg.cv_m, pval)
-        diag.rejected.append({"candidate": "geometry", "effect": "geometry", "joint": None,
-                              "reason": why, "cv_mm": stg.cv_m * 1e3, "p_value": pval})
-        decided["geometry"] = ("left out", why + "; without it no physical effect is tried")
-        say(f"geometry left out: {why}")
+        # 2. robust weights: IRLS on the geometry model (least squares first, then MAP at the noise)
+        xg = self.refit(geo, xg, freeg)
+        xg = self.reweigh(geo, xg, freeg, 2)
+        n_out = 0 if self.state.score is None else int(np.count_nonzero(~self.state.score))
+        if n_out:
+            say(f"{n_out} pose(s) flagged as gross outliers (> {OUTLIER_K:g} x {self.state.sigma_m * 1e3:.4f} mm), "
+                "left out of the fits and scores")
 
-    present: set[str] = set()
-    if diag.selected.name == "geometry":
-        _physical_ladder(diag, robot, poses, effects, max_rounds, linearise, settle, make_step, m_scalar,
-                         present, decided, say)
-        if "compliance" in effects:
-            _keep_unproven(diag, robot, poses, tau, linearise, settle, make_step, present, decided, say)
-        if ripple:
-            _ripple_tables(diag, robot, poses, linearise, settle, make_step, m_scalar, decided, say)
-        # the final model's prior weight and robust weights; every step re-scored under them
-        # (the earlier steps keep their fits: the linearised CV refits them under the new weights)
-        sel = diag.selected
-        x, _ = choose_prior(sel.model, reweigh(sel.model, sel.x, sel.free, 1), sel.free)
-        diag.steps[-1] = Step(sel.name, sel.model, x, sel.free, sel.cv_m, sel.cv_region_m)
-        diag.steps = [make_step(st.name, st.model, st.x, st.free)[0] for st in diag.steps]
+        x0 = self.refit(nominal, x0, free0)
+        st0, lin0 = self.step("nominal", nominal, x0, free0)
+        diag.steps.append(st0)
+        say(f"nominal: CV error {st0.cv_m * 1e3:.4f} mm (extrapolation {st0.cv_region_m * 1e3:.4f} mm); {diag.folds}")
+
+        # 3. geometry, its prior weight chosen by CV (the nominal has no prior: same weights, same score)
+        colsg = np.flatnonzero(freeg)
+        xg, cvs = self.choose_prior(geo, xg, freeg)
+        if cvs:
+            say("prior weight " + ", ".join(f"{g:g}: {v * 1e3:.4f}" for g, v in cvs.items())
+                + f" mm CV -> {self.state.prior_scale:g} x {self.state.sigma_m * 1e3:.4f} mm")
+        stg, ling = self.step("geometry", geo, xg, freeg)
+        F, pval = f_test(lin0.rss(np.flatnonzero(free0)), ling.rss(colsg), int(free0.sum()), len(colsg),
+                         self.m_scalar())
+        del lin0, ling
+        geo_named = passes_rule(stg.cv_m, st0.cv_m, pval)
+        if stg.cv_m <= st0.cv_m:
+            diag.steps.append(stg)
+            self.decide("geometry", "named" if geo_named else "kept unproven",
+                        f"CV error {st0.cv_m * 1e3:.4f} -> {stg.cv_m * 1e3:.4f} mm, F-test p = {pval:.2g}"
+                        + ("" if geo_named else "; not proven, kept: the prior holds it where the data "
+                           "are thin and it does not worsen the CV error"), st0, stg, pval)
+            say(f"geometry: {len(colsg)} parameters, CV error {stg.cv_m * 1e3:.4f} mm "
+                f"(extrapolation {stg.cv_region_m * 1e3:.4f} mm, F = {F:.1f})")
+        else:
+            why = _why_rejected(st0.cv_m, stg.cv_m, pval)
+            diag.rejected.append({"candidate": "geometry", "effect": "geometry", "joint": None,
+                                  "reason": why, "cv_mm": stg.cv_m * 1e3, "p_value": pval})
+            self.decide("geometry", "left out", why + "; without it no physical effect is tried", st0, stg, pval)
+            say(f"geometry left out: {why}")
+
+        if diag.selected.name == "geometry":
+            self.physical_ladder(effects, max_rounds)
+            if "compliance" in effects:
+                self.keep_unproven()
+            if ripple:
+                self.ripple_tables()
+
         st0 = diag.steps[0]
-
-    if diag.selected.cv_m > st0.cv_m:   # never worse than registration alone
-        worse = diag.selected
-        diag.steps = [st0]
-        for lab, (status, why) in list(decided.items()):
-            if status != "left out":
-                decided[lab] = ("left out", f"the extended model's CV error ({worse.cv_m * 1e3:.4f} mm) is above "
-                                            f"the nominal's ({st0.cv_m * 1e3:.4f} mm)")
-    if len(diag.steps) > 1 and diag.steps[1].name == "geometry":
-        # per-joint geometric findings on the final model, so physical effects do not leak into them
+        if diag.selected.cv_m > st0.cv_m:   # never worse than registration alone
+            worse = diag.selected
+            diag.steps = [st0]
+            for lab, d in list(self.decided.items()):
+                if d["status"] != "left out":
+                    self.decide(lab, "left out", f"the extended model's CV error ({worse.cv_m * 1e3:.4f} mm) is above "
+                                                 f"the nominal's ({st0.cv_m * 1e3:.4f} mm)", st0, worse)
         final = diag.selected
-        lin = linearise(final.model, final.x)
-        diag.findings = block_findings(final.model, final.x, np.flatnonzero(final.free), lin,
-                                       final.cv_m, m_scalar()) + diag.findings
-    diag.findings = [f for f in diag.findings
-                     if f["effect"] in ("geometry", "joint_offset") or decided.get(f.get("label", ""), ("named",))[0] == "named"]
-    diag.decisions = [{"effect": lab, "status": st, "why": why} for lab, (st, why) in decided.items()]
-    return diag
+        self.state = final.state   # what the selected model was fitted and scored under
+        if len(diag.steps) > 1 and diag.steps[1].name == "geometry":
+            # per-joint geometric findings on the final model, so physical effects do not leak into them
+            lin = self.linearise(final.model, final.x)
+            diag.findings = block_findings(final.model, final.x, np.flatnonzero(final.free), lin,
+                                           final.cv_m, self.m_scalar()) + diag.findings
+        named = {lab for lab, d in self.decided.items() if d["status"] == "named"}
+        diag.findings = [f for f in diag.findings
+                         if f["effect"] in ("geometry", "joint_offset") or f.get("label", "") in named]
+        diag.decisions = [{"effect": lab, **d} for lab, d in self.decided.items()]
+        diag.sigma_m, diag.prior_scale = final.state.sigma_m, final.state.prior_scale
+        score = final.state.score
+        diag.outliers = np.zeros(0, dtype=int) if score is None else np.flatnonzero(~score)
+        return diag
 
+    def _confirm(self, cur: Step, trial, x0, free_t, name) -> tuple[Step, _Linear]:
+        """The candidate model fitted and settled: its step (the state is now its own)."""
+        xt = self.settle(trial, x0, free_t)
+        return self.step(name, trial, xt, free_t)
 
-def _physical_ladder(diag, robot, poses, effects, max_rounds, linearise, refit, make_step, m_scalar, present,
-                     decided, say):
-    """Step 4: named physical effects, best first, while one passes the rule."""
-    for _ in range(max_rounds):
-        cur = diag.selected
-        cands, skipped = physical_candidates(robot, poses, present, cur)
-        cands = [c for c in cands if c.name in effects]
-        if not cands:
-            break
-        lin, blocks = _candidates_on_top(cur, cands, linearise)
-        P_cur = len(cur.x)
-        cur_cols = np.flatnonzero(cur.free)
-        rss_cur = lin.rss(cur_cols)
-        scored = []
-        for c, new, free_t in blocks:
-            if new is None:
-                scored.append((c, None, None, None, "not identifiable on these poses: folds into the current model", None))
-                continue
-            cols = np.concatenate([cur_cols, new])
-            cvt = lin.cv(cols)
-            F, pval = f_test(rss_cur, lin.rss(cols), len(cur_cols), len(cols), m_scalar())
-            scored.append((c, cvt, F, pval, free_t, new))
-        ok = []
-        for sc in scored:
-            c, cvt, F, pval, free_t, new = sc
-            if cvt is None or not passes_rule(cvt, cur.cv_m, pval):
-                continue
-            if c.name in FLEXIBLE_EFFECTS:   # a flexible shape must not worsen the extrapolation
-                cvr = lin.cv(np.concatenate([cur_cols, new]), "region")
-                if cvr > cur.cv_region_m:
-                    decided[c.label] = ("left out", f"passes the rule (CV {cur.cv_m * 1e3:.4f} -> {cvt * 1e3:.4f} mm) "
-                                                    f"but worsens the extrapolation score ({cur.cv_region_m * 1e3:.4f} "
-                                                    f"-> {cvr * 1e3:.4f} mm)")
+    def physical_ladder(self, effects, max_rounds):
+        """Step 4: named physical effects, best first, while one passes the rule (re-checked on
+        its full fit: one the full fit does not confirm is left out, the search goes on without)."""
+        diag, robot, poses = self.diag, self.robot, self.poses
+        vetoed: set[str] = set()
+        for _ in range(max_rounds):
+            cur = diag.selected
+            cands, skipped = physical_candidates(robot, poses, self.present, cur)
+            cands = [c for c in cands if c.name in effects and c.label not in vetoed]
+            if not cands:
+                break
+            lin, blocks = _candidates_on_top(cur, cands, self.linearise)
+            P_cur = len(cur.x)
+            cur_cols = np.flatnonzero(cur.free)
+            rss_cur = lin.rss(cur_cols)
+            scored = []
+            for c, new, free_t in blocks:
+                if new is None:
+                    scored.append((c, None, None, None, "not identifiable on these poses: folds into the current model",
+                                   None, None))
                     continue
-            ok.append(sc)
-        if not ok:
-            for c, cvt, F, pval, why, _ in scored:
-                reason = why if cvt is None else _why_rejected(cur.cv_m, cvt, pval)
-                rec = {"candidate": c.label, "effect": c.name, "joint": c.joint, "reason": reason}
-                if cvt is not None:
-                    rec.update(cv_mm=cvt * 1e3, p_value=pval)
-                diag.rejected.append(rec)
-                decided.setdefault(c.label, ("left out", reason))
-            diag.rejected += skipped
-            for sk in skipped:
-                decided.setdefault(sk["candidate"], ("left out", sk["reason"]))
-            break
-        # the best CV wins, but a smaller candidate within half the acceptance margin of it is
-        # preferred (a 6-harmonic transmission can imitate a 1-parameter sag on real data)
-        # a named compliance's mass part that passes the rule goes before any new cause: it refines a
-        # sag already proven (the URDF's masses are off by their prior's 30 %), and a new one-parameter
-        # cause could otherwise stand in for it (:data:`REFINE_FIRST`)
-        if REFINE_FIRST:
-            ok = [sc for sc in ok if sc[0].name == "compliance" and sc[0].part == "mass"] or ok
-        best_cv = min(sc[1] for sc in ok)
-        close = [sc for sc in ok if sc[1] <= best_cv * (1 + MIN_REL_GAIN / 2)]
-        c, cvt, F, pval, free_t, _ = min(close, key=lambda sc: (int(sc[4].sum()), sc[1]))
-        trial = cur.model.with_effects(list(cur.model.effects) + [c])
-        xt = refit(trial, np.concatenate([cur.x, np.zeros(len(c.space()))]), free_t)
-        st, lint = make_step(f"{cur.name} + {c.label}", trial, xt, free_t)
-        diag.steps.append(st)
-        present.add(c.label)
-        sl = trial.effect_slices()[-1]
-        vals = xt[sl]
-        desc = c.describe(vals, robot, poses)
-        size = lint.displacement_rms(np.arange(sl.start, sl.stop), vals)
-        diag.findings.append({
-            "effect": c.name, "joint": c.joint, "label": c.label, "value": desc["value"], "unit": desc["unit"],
-            "gain_mm": (cur.cv_m - st.cv_m) * 1e3,
-            "evidence": {"size_mm": size * 1e3, "cv_before_mm": cur.cv_m * 1e3, "cv_after_mm": st.cv_m * 1e3,
-                         "F": F, "p_value": pval,
-                         "n_params": int(free_t[P_cur:].sum()), "text": desc["text"]},
-        })
-        decided[c.label] = ("named", f"CV error {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm, F-test p = {pval:.2g}")
-        say(f"{c.label}: CV error {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm (F = {F:.1f}); {desc['text']}")
+                cols = np.concatenate([cur_cols, new])
+                e = lin.cv_errors(cols)
+                F, pval = f_test(rss_cur, lin.rss(cols), len(cur_cols), len(cols), self.m_scalar())
+                scored.append((c, _mean(e), F, pval, free_t, new, e))
+            ok = []
+            for sc in scored:
+                c, cvt, F, pval, free_t, new, e = sc
+                if cvt is None or not passes_rule(cvt, cur.cv_m, pval):
+                    continue
+                if c.name in FLEXIBLE_EFFECTS:
+                    # a flexible shape must not worsen the extrapolation, and a tie never adds it
+                    er = lin.cv_errors(np.concatenate([cur_cols, new]), "region")
+                    why = _flexible_veto(cur, cvt, e, _mean(er))
+                    if why:
+                        self.decide(c.label, "left out", why, cur, pval=pval, cv=(cvt, _mean(er), e))
+                        continue
+                ok.append(sc)
+            if not ok:
+                for c, cvt, F, pval, why, _, e in scored:
+                    reason = why if cvt is None else _why_rejected(cur.cv_m, cvt, pval)
+                    rec = {"candidate": c.label, "effect": c.name, "joint": c.joint, "reason": reason}
+                    if cvt is not None:
+                        rec.update(cv_mm=cvt * 1e3, p_value=pval)
+                    diag.rejected.append(rec)
+                    self.decide(c.label, "left out", reason, cur, pval=pval,
+                                cv=None if cvt is None else (cvt, float("nan"), e), default=True)
+                diag.rejected += skipped
+                for sk in skipped:
+                    self.decide(sk["candidate"], "left out", sk["reason"], default=True)
+                break
+            # the best CV wins, but a smaller candidate within half the acceptance margin of it is
+            # preferred (a 6-harmonic transmission can imitate a 1-parameter sag on real data)
+            # a named compliance's mass part that passes the rule goes before any new cause: it refines a
+            # sag already proven (the URDF's masses are off by their prior's 30 %), and a new one-parameter
+            # cause could otherwise stand in for it (:data:`REFINE_FIRST`)
+            if REFINE_FIRST:
+                ok = [sc for sc in ok if sc[0].name == "compliance" and sc[0].part == "mass"] or ok
+            best_cv = min(sc[1] for sc in ok)
+            close = [sc for sc in ok if sc[1] <= best_cv * (1 + MIN_REL_GAIN / 2)]
+            c, cvt, F, pval, free_t, _, _ = min(close, key=lambda sc: (int(sc[4].sum()), sc[1]))
+            del lin, blocks, scored, ok, close
+            trial = cur.model.with_effects(list(cur.model.effects) + [c])
+            st, lint = self._confirm(cur, trial, np.concatenate([cur.x, np.zeros(len(c.space()))]), free_t,
+                                     f"{cur.name} + {c.label}")
+            # the decision rests on the full fit's figures, the ones the models table prints
+            veto = _why_rejected(cur.cv_m, st.cv_m, pval) if not passes_rule(st.cv_m, cur.cv_m, pval) else None
+            if veto is None and c.name in FLEXIBLE_EFFECTS:
+                veto = _flexible_veto(cur, st.cv_m, st.cv_errors, st.cv_region_m)
+            if veto:
+                self.state = cur.state
+                vetoed.add(c.label)
+                why = f"the screen passed it (CV {cur.cv_m * 1e3:.4f} -> {cvt * 1e3:.4f} mm), its full fit does not: {veto}"
+                diag.rejected.append({"candidate": c.label, "effect": c.name, "joint": c.joint, "reason": why,
+                                      "cv_mm": st.cv_m * 1e3, "p_value": pval})
+                self.decide(c.label, "left out", why, cur, st, pval)
+                self.say(f"{c.label} left out: {why}")
+                continue
+            diag.steps.append(st)
+            self.present.add(c.label)
+            sl = trial.effect_slices()[-1]
+            vals = st.x[sl]
+            desc = c.describe(vals, robot, poses)
+            size = lint.displacement_rms(np.arange(sl.start, sl.stop), vals)
+            diag.findings.append({
+                "effect": c.name, "joint": c.joint, "label": c.label, "value": desc["value"], "unit": desc["unit"],
+                "gain_mm": (cur.cv_m - st.cv_m) * 1e3,
+                "evidence": {"size_mm": size * 1e3, "cv_before_mm": cur.cv_m * 1e3, "cv_after_mm": st.cv_m * 1e3,
+                             "F": F, "p_value": pval,
+                             "n_params": int(free_t[P_cur:].sum()), "text": desc["text"]},
+            })
+            self.decide(c.label, "named", f"CV error {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm, "
+                                          f"F-test p = {pval:.2g}", cur, st, pval)
+            self.say(f"{c.label}: CV error {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm (F = {F:.1f}); "
+                     f"{desc['text']}")
 
+    def keep_unproven(self):
+        """Step 5: the compliance of joints that carry gravity, kept where it costs nothing.
 
-def _keep_unproven(diag, robot, poses, tau, linearise, refit, make_step, present, decided, say):
-    """Step 5: the compliance of joints that carry gravity, kept where it costs nothing.
+        A sag that the training poses cannot tell from a constant offset (its driver, the
+        gravity torque, barely varies on them) is not proven there, yet the model needs it
+        wherever the torque differs: on the IPA UR10, series C's training poses load joint 2 with
+        38..97 N m, series B with -99..+32 N m. One parameter of plausible size, kept while
+        neither CV error grows by more than its standard error (a tie keeps it:
+        :data:`TIE_RULE`), costs nothing where the data are and is right beyond them.
 
-    A sag that the training poses cannot tell from a constant offset (its driver, the gravity
-    torque, barely varies on them) is not proven there, yet the model needs it wherever the
-    torque differs: on the IPA UR10, series C's training poses load joint 2 with 38..97 N m,
-    series B with -99..+32 N m. One parameter of plausible size, kept while neither CV error
-    grows, costs nothing where the data are and is right beyond them.
+        Only the joint that carries the most gravity (the shoulder of any serial arm: its sag
+        dominates) is kept unproven; another joint's compliance must be named. Where the data
+        cannot prove a sag they cannot tell which joint sags either, and a choice among joints by
+        CV differences of 0.1 % picks noise: on simulated iiwas trained on a narrow torque
+        range, a spurious compliance@3 so kept made predictions beyond that range worse. The mass
+        part of a compliance in the model is tried the same way, under its prior. The one kept
+        is re-checked on its full fit.
+        """
+        diag, robot, poses, tau = self.diag, self.robot, self.poses, self.tau
+        rms = np.sqrt(np.mean(tau ** 2, axis=0))
+        joints = gravity_joints(robot, poses.q, tau)
+        shoulder = max(joints, key=lambda j: rms[j - 1]) if joints else None
+        vetoed: set[str] = set()
+        while True:
+            cur = diag.selected
+            cands = ([Compliance(shoulder).prepare(robot, poses)]
+                     if shoulder and f"compliance@{shoulder}" not in self.present else [])
+            # the mass part where the stiffness is in: its prior a share of the fitted compliance
+            cands += [_mass_part(cur, e.joint, robot, poses) for e in cur.model.effects
+                      if e.name == "compliance" and e.part == "torque" and f"{e.label}+mass" not in self.present]
+            cands = [c for c in cands if c.label not in vetoed]
+            if not cands:
+                return
+            lin, blocks = _candidates_on_top(cur, cands, self.linearise)
+            cur_cols = np.flatnonzero(cur.free)
+            ok = []
+            for c, new, free_t in blocks:
+                if new is None:
+                    self.decide(c.label, "left out", "not identifiable on these poses", default=True)
+                    continue
+                cols = np.concatenate([cur_cols, new])
+                e, er = lin.cv_errors(cols), lin.cv_errors(cols, "region")
+                z = np.abs(lin.fit(cols)[-len(new):] + lin.x[new]) / lin.sigma[new]
+                why = _unproven_veto(cur, _mean(e), e, _mean(er), er, float(z.max()))
+                if why:
+                    self.decide(c.label, "left out", why, cur, cv=(_mean(e), _mean(er), e))
+                    continue
+                ok.append((_mean(e), c, free_t, new))
+            del lin, blocks
+            if not ok:
+                return
+            cvt, c, free_t, new = min(ok, key=lambda t: t[0])
+            trial = cur.model.with_effects(list(cur.model.effects) + [c])
+            st, _ = self._confirm(cur, trial, np.concatenate([cur.x, np.zeros(len(c.space()))]), free_t,
+                                  f"{cur.name} + {c.label}")
+            sl = trial.effect_slices()[-1]
+            sig = prior_sigma(trial)[sl][free_t[sl]]
+            z = float(np.max(np.abs(st.x[sl][free_t[sl]]) / sig)) if sig.size else 0.0
+            why = _unproven_veto(cur, st.cv_m, st.cv_errors, st.cv_region_m, st.cv_region_errors, z)
+            if why:
+                self.state = cur.state
+                vetoed.add(c.label)
+                self.decide(c.label, "left out", why + " (its full fit)", cur, st)
+                continue
+            diag.steps.append(st)
+            self.present.add(c.label)
+            if c.part == "mass":
+                self.present.add(f"compliance@{c.joint}+mass")
+            desc = c.describe(st.x[sl], robot, poses)
+            self.decide(c.label, "kept unproven",
+                        f"not proven on these poses, kept: within its standard error it worsens neither the CV "
+                        f"error ({cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm) nor the extrapolation score "
+                        f"({cur.cv_region_m * 1e3:.4f} -> {st.cv_region_m * 1e3:.4f} mm); {desc['text']}", cur, st)
+            self.say(f"{c.label} kept unproven: CV {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm, extrapolation "
+                     f"{cur.cv_region_m * 1e3:.4f} -> {st.cv_region_m * 1e3:.4f} mm")
 
-    Only the joint that carries the most gravity (the shoulder of any serial arm: its sag
-    dominates) is kept unproven; another joint's compliance must be named. Where the data cannot
-    prove a sag they cannot tell which joint sags either, and a choice among joints by CV
-    differences of 0.1 % picks noise: on simulated iiwas trained on a narrow torque range, a
-    spurious compliance@3 so kept made predictions beyond that range worse. The mass part of a
-    compliance in the model is tried the same way, under its prior.
-    """
-    rms = np.sqrt(np.mean(tau ** 2, axis=0))
-    joints = gravity_joints(robot, poses.q, tau)
-    shoulder = max(joints, key=lambda j: rms[j - 1]) if joints else None
-    while True:
+    def ripple_tables(self):
+        """Step 6: joint-angle ripple tables, greedily, by the rule and the extrapolation check.
+
+        A ripple table (:class:`manipcal.effects.Ripple`, 4 deg knots) per joint is tried on the
+        selected model, greedily as the physical effects are (the best passing table joins, the
+        others are tried on top of it), on the selected model's linearisation (a table is linear
+        in its values). A table that passes the rule, gains more than the CV's standard error and
+        does not worsen the extrapolation score is applied (it is zero outside the range it was
+        fitted on); one that passes the rule only is suggested (``Diagnosis.suggestions``). The
+        tables applied are re-checked together on their full fit.
+        """
+        from .effects import Ripple
+
+        diag, robot, poses = self.diag, self.robot, self.poses
         cur = diag.selected
-        cands = [Compliance(shoulder).prepare(robot, poses)] if shoulder and f"compliance@{shoulder}" not in present else []
-        # the mass part where the stiffness is in: its prior a share of the fitted compliance
-        cands += [_mass_part(cur, e.joint, robot, poses) for e in cur.model.effects
-                  if e.name == "compliance" and e.part == "torque" and f"{e.label}+mass" not in present]
+        present = {e.label for e in cur.model.effects}
+        cands = [Ripple(j).prepare(robot, poses) for j in range(1, robot.n_joints + 1)
+                 if f"ripple@{j}" not in present and Ripple(j).applicable(poses, robot) is None]
         if not cands:
             return
-        lin, blocks = _candidates_on_top(cur, cands, linearise)
-        cur_cols = np.flatnonzero(cur.free)
-        ok = []
-        for c, new, free_t in blocks:
-            if new is None:
-                decided.setdefault(c.label, ("left out", "not identifiable on these poses"))
-                continue
-            cols = np.concatenate([cur_cols, new])
-            cvt = lin.cv(cols)
-            if cvt > cur.cv_m:
-                decided[c.label] = ("left out", f"not proven, and the CV error grows with it "
-                                                f"({cur.cv_m * 1e3:.4f} -> {cvt * 1e3:.4f} mm)")
-                continue
-            cvr = lin.cv(cols, "region")
-            if cvr > cur.cv_region_m:
-                decided[c.label] = ("left out", f"not proven, and the extrapolation score grows with it "
-                                                f"({cur.cv_region_m * 1e3:.4f} -> {cvr * 1e3:.4f} mm)")
-                continue
-            z = np.abs(lin.fit(cols)[-len(new):] + lin.x[new]) / lin.sigma[new]
-            if np.any(z > PLAUSIBLE_SIGMAS):
-                decided[c.label] = ("left out", f"not proven, and its fitted sag is {z.max():.1f} prior sigmas "
-                                                f"(more than {PLAUSIBLE_SIGMAS:g}): implausible")
-                continue
-            ok.append((cvt, cvr, c, free_t))
-        if not ok:
-            return
-        cvt, cvr, c, free_t = min(ok, key=lambda t: t[0])
-        trial = cur.model.with_effects(list(cur.model.effects) + [c])
-        xt = refit(trial, np.concatenate([cur.x, np.zeros(len(c.space()))]), free_t)
-        st, _ = make_step(f"{cur.name} + {c.label}", trial, xt, free_t)
-        diag.steps.append(st)
-        present.add(c.label)
-        if c.part == "mass":
-            present.add(f"compliance@{c.joint}+mass")
-        desc = c.describe(xt[trial.effect_slices()[-1]], robot, poses)
-        decided[c.label] = ("kept unproven", f"not proven on these poses, kept: it worsens neither the CV error "
-                                             f"({cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm) nor the "
-                                             f"extrapolation score ({cur.cv_region_m * 1e3:.4f} -> "
-                                             f"{st.cv_region_m * 1e3:.4f} mm); {desc['text']}")
-        say(f"{c.label} kept unproven: CV {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm, extrapolation "
-            f"{cur.cv_region_m * 1e3:.4f} -> {st.cv_region_m * 1e3:.4f} mm")
-
-
-def _ripple_tables(diag, robot, poses, linearise, refit, make_step, m_scalar, decided, say):
-    """Step 6: joint-angle ripple tables, greedily, by the rule and the extrapolation check.
-
-    A ripple table (:class:`manipcal.effects.Ripple`, 4 deg knots) per joint is tried on the
-    selected model, greedily as the physical effects are (the best passing table joins, the
-    others are tried on top of it), on the selected model's linearisation (a table is linear in
-    its values). A table that passes the rule and does not worsen the extrapolation score is
-    applied (it is zero outside the range it was fitted on); one that passes the rule only is
-    suggested (``Diagnosis.suggestions``).
-    """
-    from .effects import Ripple
-
-    cur = diag.selected
-    present = {e.label for e in cur.model.effects}
-    cands = [Ripple(j).prepare(robot, poses) for j in range(1, robot.n_joints + 1)
-             if f"ripple@{j}" not in present and Ripple(j).applicable(poses, robot) is None]
-    if not cands:
-        return
-    lin, found = _candidates_on_top(cur, cands, linearise)
-    blocks = [(c, new) for c, new, _ in found if new is not None]
-    cols_in, cv_in, cvr_in = np.flatnonzero(cur.free), cur.cv_m, cur.cv_region_m
-    rss_in = lin.rss(cols_in)
-    applied = []
-    while blocks:
-        scored = []
-        for c, new in blocks:
+        lin, found = _candidates_on_top(cur, cands, self.linearise)
+        blocks = [(c, new) for c, new, _ in found if new is not None]
+        cols_in, cv_in, cvr_in, e_in = np.flatnonzero(cur.free), cur.cv_m, cur.cv_region_m, cur.cv_errors
+        rss_cur = rss_in = lin.rss(cols_in)
+        applied = []
+        while blocks:
+            scored = []
+            for c, new in blocks:
+                cols = np.concatenate([cols_in, new])
+                e, rss_t = lin.cv_errors(cols), lin.rss(cols)
+                _, pval = f_test(rss_in, rss_t, len(cols_in), len(cols), self.m_scalar())
+                scored.append((_mean(e), pval, rss_t, c, new, e))
+            ok = [t for t in scored if passes_rule(t[0], cv_in, t[1])]
+            if not ok:
+                for cvt, pval, _, c, _, e in scored:
+                    self.decide(c.label, "left out", _why_rejected(cv_in, cvt, pval), cur, pval=pval,
+                                cv=(cvt, float("nan"), e), default=True)
+                break
+            cvt, pval, rss_t, c, new, e = min(ok, key=lambda t: t[0])
+            blocks = [(b, nw) for b, nw in blocks if b is not c]
             cols = np.concatenate([cols_in, new])
-            cvt, rss_t = lin.cv(cols), lin.rss(cols)
-            _, pval = f_test(rss_in, rss_t, len(cols_in), len(cols), m_scalar())
-            scored.append((cvt, pval, rss_t, c, new))
-        ok = [t for t in scored if passes_rule(t[0], cv_in, t[1])]
-        if not ok:
-            for cvt, pval, _, c, _ in scored:
-                decided.setdefault(c.label, ("left out", _why_rejected(cv_in, cvt, pval)))
-            break
-        cvt, pval, rss_t, c, new = min(ok, key=lambda t: t[0])
-        blocks = [(b, nw) for b, nw in blocks if b is not c]
-        cols = np.concatenate([cols_in, new])
-        cvr = lin.cv(cols, "region")
-        lo, hi = np.degrees(c.knots[0]), np.degrees(c.knots[-1])
-        gain = 1.0 - cvt / cv_in
-        text = (f"a periodic error of joint {c.joint}'s angle: a {np.degrees(c.step):.0f}-deg table over "
-                f"{lo:.0f}..{hi:.0f} deg lowers the CV error by {100 * gain:.0f} %")
-        if cvr > cvr_in:
-            diag.suggestions.append({
-                "candidate": c.label, "effect": c.name, "joint": c.joint, "cv_before_mm": cv_in * 1e3,
-                "cv_mm": cvt * 1e3, "rel_gain": gain, "p_value": pval, "n_params": int(new.size),
-                "text": text + f" but worsens the extrapolation score ({cvr_in * 1e3:.4f} -> {cvr * 1e3:.4f} mm); "
-                               f"not applied: add ripple@{c.joint} to --effects to fit it"})
-            decided[c.label] = ("left out", diag.suggestions[-1]["text"])
-            continue
-        applied.append((c, (cv_in - cvt) * 1e3, pval))
-        decided[c.label] = ("named", text + f" (F-test p = {pval:.2g}); the extrapolation score "
-                                            f"{cvr_in * 1e3:.4f} -> {cvr * 1e3:.4f} mm; zero outside that range")
-        cols_in, cv_in, cvr_in, rss_in = cols, cvt, cvr, rss_t
-    if not applied:
-        return
-    del lin, found   # the candidates' Jacobian: not held beside the trial's
-    effects = [c for c, _, _ in applied]
-    trial = cur.model.with_effects(list(cur.model.effects) + effects)
-    x0 = np.concatenate([cur.x, np.zeros(len(trial.space()) - len(cur.x))])
-    lt = linearise(trial, x0)
-    free_t = _free_on_triangle(trial, lt.triangle[:, : lt.P])
-    del lt
-    xt = refit(trial, x0, free_t)
-    st, lint = make_step(cur.name + "".join(f" + {c.label}" for c in effects), trial, xt, free_t)
-    diag.steps.append(st)
-    for (c, gain_mm, pval), sl in zip(applied, trial.effect_slices()[-len(effects):]):
-        desc = c.describe(xt[sl], robot, poses)
-        diag.findings.append({"effect": c.name, "joint": c.joint, "label": c.label, "value": desc["value"],
-                              "unit": desc["unit"], "gain_mm": gain_mm,   # its gain in the greedy order
-                              "evidence": {"cv_before_mm": cur.cv_m * 1e3, "cv_after_mm": st.cv_m * 1e3,
-                                           "p_value": pval, "n_params": int(free_t[sl].sum()),
-                                           "text": desc["text"]}})
-    say(f"ripple tables {', '.join(c.label for c in effects)}: CV {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm, "
-        f"extrapolation {cur.cv_region_m * 1e3:.4f} -> {st.cv_region_m * 1e3:.4f} mm")
+            cvr = lin.cv(cols, "region")
+            lo, hi = np.degrees(c.knots[0]), np.degrees(c.knots[-1])
+            gain = 1.0 - cvt / cv_in
+            text = (f"a periodic error of joint {c.joint}'s angle: a {np.degrees(c.step):.0f}-deg table over "
+                    f"{lo:.0f}..{hi:.0f} deg lowers the CV error by {100 * gain:.0f} %")
+            se = cv_standard_error(e, e_in)
+            if cvr > cvr_in or cv_in - cvt <= se:
+                what = (f"worsens the extrapolation score ({cvr_in * 1e3:.4f} -> {cvr * 1e3:.4f} mm)" if cvr > cvr_in
+                        else f"its gain is within the CV's standard error ({se * 1e3:.4f} mm): a tie")
+                diag.suggestions.append({
+                    "candidate": c.label, "effect": c.name, "joint": c.joint, "cv_before_mm": cv_in * 1e3,
+                    "cv_mm": cvt * 1e3, "rel_gain": gain, "p_value": pval, "n_params": int(new.size),
+                    "text": text + f" but {what}; not applied: add ripple@{c.joint} to --effects to fit it"})
+                self.decide(c.label, "left out", diag.suggestions[-1]["text"], cur, pval=pval, cv=(cvt, cvr, e))
+                continue
+            applied.append((c, (cv_in - cvt) * 1e3, pval, text, cvr_in, cvr))
+            cols_in, cv_in, cvr_in, rss_in, e_in = cols, cvt, cvr, rss_t, e
+        if not applied:
+            return
+        _, pval_all = f_test(rss_cur, rss_in, int(cur.free.sum()), len(cols_in), self.m_scalar())
+        del lin, found   # the candidates' Jacobian: not held beside the trial's
+        effects = [a[0] for a in applied]
+        trial = cur.model.with_effects(list(cur.model.effects) + effects)
+        x0 = np.concatenate([cur.x, np.zeros(len(trial.space()) - len(cur.x))])
+        lt = self.linearise(trial, x0)
+        free_t = _free_on_triangle(trial, lt.triangle[:, : lt.P])
+        del lt
+        st, _ = self._confirm(cur, trial, x0, free_t, cur.name + "".join(f" + {c.label}" for c in effects))
+        veto = _why_rejected(cur.cv_m, st.cv_m, pval_all) if not passes_rule(st.cv_m, cur.cv_m, pval_all) else None
+        veto = veto or _flexible_veto(cur, st.cv_m, st.cv_errors, st.cv_region_m)
+        if veto:
+            self.state = cur.state
+            for c, *_ in applied:
+                self.decide(c.label, "left out", f"the screen passed the tables {', '.join(e.label for e in effects)}; "
+                                                 f"their full fit does not: {veto}", cur, st, pval_all)
+            return
+        diag.steps.append(st)
+        for (c, gain_mm, pval, text, cvr_a, cvr_b), sl in zip(applied, trial.effect_slices()[-len(effects):]):
+            desc = c.describe(st.x[sl], robot, poses)
+            diag.findings.append({"effect": c.name, "joint": c.joint, "label": c.label, "value": desc["value"],
+                                  "unit": desc["unit"], "gain_mm": gain_mm,   # its gain in the greedy order
+                                  "evidence": {"cv_before_mm": cur.cv_m * 1e3, "cv_after_mm": st.cv_m * 1e3,
+                                               "p_value": pval, "n_params": int(free_t[sl].sum()),
+                                               "text": desc["text"]}})
+            self.decide(c.label, "named", text + f" (F-test p = {pval:.2g}; in the greedy screen the extrapolation "
+                                                 f"score {cvr_a * 1e3:.4f} -> {cvr_b * 1e3:.4f} mm); zero outside "
+                                                 "that range", cur, st, pval_all)
+        self.say(f"ripple tables {', '.join(c.label for c in effects)}: CV {cur.cv_m * 1e3:.4f} -> "
+                 f"{st.cv_m * 1e3:.4f} mm, extrapolation {cur.cv_region_m * 1e3:.4f} -> {st.cv_region_m * 1e3:.4f} mm")
+
+
+def _mean(errors: np.ndarray) -> float:
+    """Mean of the scored groups' errors (NaN: not scored) [m]."""
+    errors = np.asarray(errors, dtype=float)
+    ok = np.isfinite(errors)
+    return float(errors[ok].mean()) if ok.any() else float("nan")
+
+
+def _flexible_veto(cur: Step, cv: float, errors: np.ndarray, cv_region: float) -> str | None:
+    """Why a flexible effect passing the rule is not added (None: it is): it worsens the
+    extrapolation score, or its CV gain is a tie (:data:`TIE_RULE`)."""
+    if cv_region > cur.cv_region_m:
+        return (f"passes the rule (CV {cur.cv_m * 1e3:.4f} -> {cv * 1e3:.4f} mm) but worsens the extrapolation "
+                f"score ({cur.cv_region_m * 1e3:.4f} -> {cv_region * 1e3:.4f} mm)")
+    se = cv_standard_error(errors, cur.cv_errors)
+    if cur.cv_m - cv <= se:
+        return (f"its CV gain ({cur.cv_m * 1e3:.4f} -> {cv * 1e3:.4f} mm) is within the standard error of the "
+                f"difference ({se * 1e3:.4f} mm): a tie, which never adds a flexible effect")
+    return None
+
+
+def _unproven_veto(cur: Step, cv: float, errors, cv_region: float, region_errors, z: float) -> str | None:
+    """Why an unproven low-dimensional effect is not kept (None: it is): its CV error or its
+    extrapolation score grows by more than the difference's standard error, or its fitted size is
+    beyond :data:`PLAUSIBLE_SIGMAS` prior sigmas."""
+    se = cv_standard_error(errors, cur.cv_errors)
+    if cv - cur.cv_m > se:
+        return (f"not proven, and the CV error grows with it ({cur.cv_m * 1e3:.4f} -> {cv * 1e3:.4f} mm, more than "
+                f"the standard error of the difference, {se * 1e3:.4f} mm)")
+    se_r = cv_standard_error(region_errors, cur.cv_region_errors)
+    if cv_region - cur.cv_region_m > se_r:
+        return (f"not proven, and the extrapolation score grows with it ({cur.cv_region_m * 1e3:.4f} -> "
+                f"{cv_region * 1e3:.4f} mm, more than the standard error of the difference, {se_r * 1e3:.4f} mm)")
+    if z > PLAUSIBLE_SIGMAS:
+        return (f"not proven, and its fitted sag is {z:.1f} prior sigmas (more than {PLAUSIBLE_SIGMAS:g}): "
+                "implausible")
+    return None
 
 
 def _why_rejected(cv_before: float, cv_after: float, pval: float) -> str:

@@ -22,3 +22,9 @@ class MissingDependency(ImportError):
 
     The message says what to install; ``manipcal`` prints it as one line and exits 2.
     """
+
+
+class SelfCheckError(RuntimeError):
+    """Two figures of one quantity in a report differ (:mod:`manipcal.selfcheck`): a bug in
+    manipcal, not in the input. No report is written; ``manipcal`` exits 3 asking for a bug
+    report."""

@@ -28,6 +28,7 @@ from .fitting import rotation_residual, calibrate_model, prior_sigma, stacked
 from .uncertainty import fit_uncertainty, heldout_u95
 from .identify import Prior
 from .io import atomic_outputs
+from .selfcheck import check_report
 from .tracker import TrackerData, check_enough_poses
 
 #: Below this many poses no share is held out for the report: every pose goes to the fit (at 30
@@ -381,6 +382,12 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
                          uncertainty=fit_uncertainty(sel.model, sel.x, poses_tr, p_tr, sel.free, diag.prior_scale,
                                                      rot_tr, sel.cv_m))
     u95_train_fit = cal_tr.u95(data.q, station=data.station, temp_c=data.temp_c, direction=poses_all.direction)
+    predicted_mm = None   # the held-out error by the training-pose calibration's own predict
+    if len(test_ok):
+        p_pred = cal_tr.predict(data.q[test_ok], station=data.station[test_ok],
+                                temp_c=None if data.temp_c is None else data.temp_c[test_ok],
+                                direction=None if poses_all.direction is None else poses_all.direction[test_ok])
+        predicted_mm = float(np.linalg.norm(p_pred - data.p[test_ok], axis=1).mean() * 1e3)
     u95_check = heldout_u95(cal_tr, poses_all.subset(test_ok), data.p[test_ok]) if len(test_ok) else None
     report = {
         "data": str(data.source), "robot": robot.source_name, "tip": robot.tip,
@@ -405,6 +412,8 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         "coverage": cov,
         "u95": u95_check,
     }
+    # refuse to write a report that contradicts itself (a bug, raised as such)
+    report["self_check"] = check_report(report, predicted_mm)
     _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed, say,
                    copy_meshes=copy_meshes, u95=u95_train_fit, learned_tr=learned_tr)
     return RunResult(report, cal, diag)

@@ -346,14 +346,15 @@ def learning_curve_data(diag, poses, p_meas: np.ndarray, train, test, seed: int,
                         rot_meas: np.ndarray | None = None) -> list[dict]:
     """Held-out mean error of every ladder model refitted on random shares of the training poses.
 
-    Each model of ``diag.steps`` is refitted as the report's fits are (the measured orientations
-    ``rot_meas`` (N, 3, 3) when given, the diagnosis' prior at its chosen weight; not the robust
-    weights) with :func:`manipcal.fitting.calibrate_model` on
-    :data:`LC_REPEATS` seeded random subsets of each share of :data:`LC_SHARES` (one at 100 %:
-    every subset is the whole set), and scored on the held-out poses ``test``. The cost is
-    bounded: one repeat when ``len(train)`` times the number of models exceeds
-    :data:`LC_MAX_FIT_POSES`. A share leaving a model fewer than ``P / 3 + 5`` poses (``P`` its
-    parameters), or whose fit fails, is skipped for that model.
+    Each model of ``diag.steps`` is refitted as the diagnosis fitted it: under its own state
+    (:class:`manipcal.diagnose.SearchState`: the robust weights of the poses drawn, its prior
+    weight), from its fit on all training poses, with the measured orientations ``rot_meas``
+    (N, 3, 3) when given (:func:`manipcal.fitting.fit_model`), on :data:`LC_REPEATS` seeded
+    random subsets of each share of :data:`LC_SHARES`, and scored on the held-out poses ``test``.
+    At 100 % the subset is the whole training set and the point is that fit itself, so it is the
+    models table's held-out figure. The cost is bounded: one repeat when ``len(train)`` times
+    the number of models exceeds :data:`LC_MAX_FIT_POSES`. A share leaving a model fewer than
+    ``P / 3 + 5`` poses (``P`` its parameters), or whose fit fails, is skipped for that model.
 
     Returns
     -------
@@ -361,30 +362,36 @@ def learning_curve_data(diag, poses, p_meas: np.ndarray, train, test, seed: int,
         One row per fit: ``model``, ``selected`` (bool), ``share``, ``train_poses``, ``repeat``,
         ``heldout_mean_mm``.
     """
-    from .fitting import calibrate_model, prior_sigma
+    from .fitting import fit_model, prior_sigma
     from .identify import Prior
 
     train, test = np.asarray(train), np.asarray(test)
     repeats = LC_REPEATS if len(train) * len(diag.steps) <= LC_MAX_FIT_POSES else 1
     rng = np.random.default_rng(seed)
-    picks = {}   # the same subsets for every model: the curves differ by the model, not the draw
+    picks = {}   # positions in ``train``; the same subsets for every model: the curves differ by the model
     for share in LC_SHARES:
         k = int(round(share * len(train)))
         for r in range(1 if k >= len(train) else repeats):
-            picks[share, r] = np.sort(rng.choice(train, min(k, len(train)), replace=False))
+            picks[share, r] = np.sort(rng.choice(len(train), min(k, len(train)), replace=False))
     sub_test = poses.subset(test)
     rows = []
     for st in diag.steps:
         min_poses = int(np.ceil(len(st.x) / 3)) + 5
-        for (share, r), pick in picks.items():
-            if len(pick) < min_poses:
+        w = st.state.row_weight
+        prior = Prior(prior_sigma(st.model), st.state.scale) if st.state.scale > 0 else None
+        for (share, r), pos in picks.items():
+            if len(pos) < min_poses:
                 continue
-            prior = Prior(prior_sigma(st.model), diag.prior_scale * diag.sigma_m) if diag.prior_scale else None
-            try:
-                x, _, _ = calibrate_model(st.model, poses.subset(pick), p_meas[pick], prior=prior,
-                                          rot_meas=None if rot_meas is None else rot_meas[pick])
-            except (CalibrationError, np.linalg.LinAlgError):  # too few poses for this share: skip it
-                continue
+            pick = train[pos]
+            if len(pos) == len(train):
+                x = st.x   # the model's own fit: the models table's held-out figure
+            else:
+                try:
+                    x, _ = fit_model(st.model, poses.subset(pick), p_meas[pick], st.x, st.free,
+                                     rot_meas=None if rot_meas is None else rot_meas[pick],
+                                     row_weight=None if w is None else w[pos], prior=prior)
+                except (CalibrationError, np.linalg.LinAlgError, ValueError):  # too few poses for this share
+                    continue
             p, _ = st.model.evaluate(x, sub_test, jacobian=False)
             err = float(np.linalg.norm(p - p_meas[test], axis=1).mean() * 1e3)
             if np.isfinite(err):
@@ -610,6 +617,7 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     """
     from .evidence import write_evidence_plots, write_frame_evidence, write_geometry_evidence, write_learned_evidence
     from .scene import import_pyplot
+    from .selfcheck import check_learning_curve
 
     plt = import_pyplot()
     split = _split_of(poses.n, test, data, report)
@@ -624,6 +632,7 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
         rot = data.rot if getattr(diag.selected.model, "orientation", False) else None
         lc = learning_curve_data(diag, poses, data.p, train, idx, seed, rot)   # scored as the models table: no outliers
         if lc:
+            report["self_check"]["learning_curve"] = check_learning_curve(report, lc)
             floor = None
             if data.p_true is not None:   # the noise-free points of a simulation: the error of the true robot
                 floor = float(np.linalg.norm(data.p[idx] - data.p_true[idx], axis=1).mean() * 1e3)
