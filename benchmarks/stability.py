@@ -171,6 +171,70 @@ def section_family(seeds) -> list[dict]:
     return rows
 
 
+#: The training poses' share of each joint's range (the middle of it) in the extrapolation check.
+INNER = 0.6
+
+
+def extrapolation_poses(robot, n_train: int, n_test: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Joint values: ``n_train`` poses inside the middle :data:`INNER` of every joint's range
+    (of the 90 % the simulator samples), ``n_test`` poses of the whole 90 % with at least one
+    joint beyond that middle. Shapes (n_train, n), (n_test, n) [rad, m]."""
+    rng = np.random.default_rng(7000 + seed)
+    lo, hi = robot.lower, robot.upper
+    mid, half = (lo + hi) / 2, 0.45 * (hi - lo)
+    q_train = mid + half * INNER * rng.uniform(-1, 1, (n_train, robot.n_joints))
+    q_test = np.zeros((0, robot.n_joints))
+    while len(q_test) < n_test:
+        q = mid + half * rng.uniform(-1, 1, (4 * n_test, robot.n_joints))
+        q_test = np.vstack([q_test, q[np.any(np.abs(q - mid) > INNER * half, axis=1)]])
+    return q_train, q_test[:n_test]
+
+
+def gravity_pair(robot) -> tuple[int, int]:
+    """The two joints that carry the most gravity torque (URDF masses, RMS over random poses):
+    2 and 4 on the iiwa; on the TIAGo, behind its torso lift, its shoulder and elbow."""
+    from manipcal.coverage import urdf_gravity_torques
+
+    rng = np.random.default_rng(0)
+    q = robot.lower + (robot.upper - robot.lower) * rng.uniform(0.05, 0.95, (200, robot.n_joints))
+    rms = np.sqrt(np.mean(urdf_gravity_torques(robot, q) ** 2, axis=0))
+    rms[np.asarray(robot.joint_types()) == "prismatic"] = 0.0
+    return tuple(sorted(int(j) + 1 for j in np.argsort(rms)[-2:]))
+
+
+def section_extrapolation(seeds) -> list[dict]:
+    """Trained on the inner 60 % of each joint's range, tested beyond it: the selected model
+    against the ladder's geometry model (both fitted on the training poses by the default run)."""
+    from manipcal.calibration import Calibration
+
+    rows = []
+    for name in ("iiwa7", "tiago"):
+        robot = load_robot(name)
+        for hidden in (False, True):
+            for seed, n_train in ((s, n) for s in seeds for n in (37, 200)):
+                q_train, q_test = extrapolation_poses(robot, n_train, N_TEST, seed)
+                spec = (compliant_spec(robot, n_train + N_TEST, seed, gravity_pair(robot)) if hidden
+                        else SimSpec(n_poses=n_train + N_TEST, seed=seed))
+                cols, truth = simulate(robot, spec, q=np.vstack([q_train, q_test]))
+                train, test = np.arange(n_train), np.arange(n_train, n_train + N_TEST)
+                res, wall, err = calibrate(robot, sim_data(cols, train), test_fraction=0)
+                row = {"robot": name, "hidden": hidden, "seed": seed, "n_train": n_train, "wall_s": wall}
+                if err:
+                    row["error"] = err
+                else:
+                    steps = {st.name: st for st in res.diagnosis.steps}
+                    sel = res.diagnosis.selected
+                    geo = steps.get("geometry", res.diagnosis.steps[0])
+                    for key, st in (("selected", sel), ("geometry", geo)):
+                        mean_mm, ratio = held_out(Calibration(st.model, st.x), cols, truth, test)
+                        row[f"{key}_mm"], row[f"{key}_ratio"] = mean_mm, ratio
+                    row["selected"] = sel.name
+                    row["no_worse"] = row["selected_mm"] <= row["geometry_mm"]
+                rows.append(row)
+                print("extrapolation", json.dumps(row, default=str), flush=True)
+    return rows
+
+
 def _say(section: str, row: dict) -> None:
     keys = ("seed", "n_train", "planned", "ratio", "selected", "named", "self_check", "wall_s", "error")
     print(section, json.dumps({k: row[k] for k in keys if k in row}, default=str), flush=True)
@@ -184,7 +248,8 @@ def parse_seeds(text: str) -> list[int]:
     return out
 
 
-SECTIONS = {"compliant100": section_compliant100, "planned20": section_planned20, "family": section_family}
+SECTIONS = {"compliant100": section_compliant100, "planned20": section_planned20, "family": section_family,
+            "extrapolation": section_extrapolation}
 
 
 def main(argv=None) -> int:

@@ -49,9 +49,9 @@ The search, on the training poses:
    new cause (:data:`REFINE_FIRST`), then the search repeats on the extended model until no
    candidate passes.
 5. **kept unproven**: the compliance of the joint that carries the most gravity, when not yet in
-   the model, is added when neither CV error grows and its sag stays within
-   :data:`PLAUSIBLE_SIGMAS` prior standard deviations; then the mass part of each compliance in
-   the model, under its prior (:func:`_keep_unproven`).
+   the model, is added when neither CV error grows by more than :data:`HARM_SE` standard errors
+   and its sag stays within :data:`PLAUSIBLE_SIGMAS` prior standard deviations; then the mass
+   part of each named compliance, under its prior (:meth:`_Search.keep_unproven`).
 6. **ripple tables** (``ripple@j``) are tried last, greedily, by the rule and the
    extrapolation check; those that pass the rule but not the check are *suggested*, not applied.
 
@@ -151,16 +151,25 @@ SETTLE_ROUNDS = 2
 #: the rule on the residual the mass parts leave (CV 0.0275 -> 0.0239 mm, p = 4.5e-4; the mass
 #: parts 0.0265 and 0.0251 mm) and was named: 1.49x the noise floor; mass part first 1.27x.
 REFINE_FIRST = True
+#: A kept-unproven effect is left out when its CV error or extrapolation score grows by more than
+#: this many standard errors of the paired difference (:func:`cv_standard_error`): evidence of
+#: harm at the conventional two-sided 95 % (1.96), rounded. Below one standard error the
+#: difference is a tie (:data:`TIE_RULE`); between one and two it is not evidence that the
+#: effect harms. Chosen on that principle; the IPA UR10 draw that showed the need (300 random
+#: series-C poses, seed 9: compliance@2's CV +0.17 %, 1.06 standard errors) is a validation
+#: set, and is reported as such.
+HARM_SE = 2.0
 #: Ties, as the report states them. A CV error is a mean over the CV groups (poses, or
 #: observations), and two models' errors on the same groups are paired: the standard error of
 #: their difference is ``sd(e_1 - e_0) / sqrt(n)`` (:func:`cv_standard_error`). On the IPA UR10
 #: (300 random series-C poses) the extrapolation score of compliance@2 moved by 0.45 % between
 #: draws, and leaving it out on such a move took series B from 0.43-0.55 mm to 1.16 mm.
 TIE_RULE = ("A difference between two models' CV errors (or extrapolation scores) smaller than its standard "
-            "error over the CV groups (the paired per-pose errors) is a tie. A tie never removes a "
-            "low-dimensional physical effect of plausible size (a compliance kept unproven stays unless its CV "
-            "error or extrapolation score grows by more than that standard error) and never adds a flexible one "
-            "(transmission harmonics, ripple tables must gain more than it, on top of the rule).")
+            "error over the CV groups (the paired per-pose errors, over the blocks the folds hold out together) "
+            "is a tie. A tie never removes a low-dimensional physical effect of plausible size: a compliance kept "
+            f"unproven stays unless its CV error or extrapolation score grows by more than {HARM_SE:g} standard "
+            "errors (evidence of harm at 95 %). A tie never adds a flexible effect: transmission harmonics and "
+            "ripple tables must gain more than one standard error, on top of the rule.")
 
 
 def cv_folds(n: int, k: int = 5, block: int = 10, seed: int = 0) -> np.ndarray:
@@ -483,18 +492,39 @@ class SearchState:
         return self.prior_scale * self.sigma_m
 
 
-def cv_standard_error(e_new: np.ndarray, e_old: np.ndarray) -> float:
+def cv_standard_error(e_new: np.ndarray, e_old: np.ndarray, block: int = 10) -> float:
     """Standard error [m] of the difference of two CV errors, from the paired per-group errors.
 
     ``e_new`` and ``e_old`` are the held-out errors of the same CV groups (poses, or
-    observations) under two models (NaN: a group one of them does not score); the standard
-    error of the difference of their means is ``sd(e_new - e_old) / sqrt(n)`` over the groups
-    both score. A CV difference below it is a tie (:data:`TIE_RULE`)."""
+    observations, in the data's order) under two models (NaN: a group one of them does not
+    score). The CV error is their mean; the standard error of the difference of the means is
+    cluster-robust over blocks of ``block`` consecutive groups, the blocks the random folds hold
+    out together (drift and approach history make neighbours' errors alike: a per-pose standard
+    error would count a block of ten as ten independent draws), and per group below
+    :data:`LOO_BELOW` groups (leave-one-out folds). A CV difference below it is a tie
+    (:data:`TIE_RULE`).
+
+    Returns
+    -------
+    float
+        ``sqrt(G / (G - 1) * sum_g (S_g - n_g dbar)^2) / n``: ``S_g`` the sum of the differences
+        in block g, ``n_g`` their count, ``dbar`` their mean over all ``n`` groups; 0 with fewer
+        than two blocks.
+    """
     d = np.asarray(e_new, dtype=float) - np.asarray(e_old, dtype=float)
-    d = d[np.isfinite(d)]
-    if d.size < 2:
+    ok = np.isfinite(d)
+    n = int(ok.sum())
+    if n < 2:
         return 0.0
-    return float(np.std(d, ddof=1) / np.sqrt(d.size))
+    cluster = (np.arange(d.size) // block if d.size >= LOO_BELOW else np.arange(d.size))[ok]
+    S = np.bincount(cluster, weights=d[ok])
+    cnt = np.bincount(cluster)
+    S, cnt = S[cnt > 0], cnt[cnt > 0]
+    G = len(S)
+    if G < 2:
+        return 0.0
+    dbar = S.sum() / n
+    return float(np.sqrt(G / (G - 1) * np.sum((S - cnt * dbar) ** 2)) / n)
 
 
 @dataclass
@@ -1063,9 +1093,11 @@ class _Search:
         diag.outliers = np.zeros(0, dtype=int) if score is None else np.flatnonzero(~score)
         return diag
 
-    def _confirm(self, cur: Step, trial, x0, free_t, name) -> tuple[Step, _Linear]:
-        """The candidate model fitted and settled: its step (the state is now its own)."""
-        xt = self.settle(trial, x0, free_t)
+    def _confirm(self, cur: Step, trial, x0, free_t, name, settle: bool = True) -> tuple[Step, _Linear]:
+        """The candidate model fitted, and settled (``settle``: its state is then its own; else
+        it is fitted under the current model's, so that the comparison is of the models alone):
+        its step."""
+        xt = self.settle(trial, x0, free_t) if settle else self.refit(trial, x0, free_t)
         return self.step(name, trial, xt, free_t)
 
     def physical_ladder(self, effects, max_rounds):
@@ -1179,8 +1211,9 @@ class _Search:
         cannot prove a sag they cannot tell which joint sags either, and a choice among joints by
         CV differences of 0.1 % picks noise: on simulated iiwas trained on a narrow torque
         range, a spurious compliance@3 so kept made predictions beyond that range worse. The mass
-        part of a compliance in the model is tried the same way, under its prior. The one kept
-        is re-checked on its full fit.
+        part of a named compliance is tried the same way, under its prior (not that of a
+        compliance kept unproven: where the data cannot prove a sag they cannot correct the masses
+        it carries). The one kept is re-checked on its full fit, under the current model's state.
         """
         diag, robot, poses, tau = self.diag, self.robot, self.poses, self.tau
         rms = np.sqrt(np.mean(tau ** 2, axis=0))
@@ -1191,9 +1224,12 @@ class _Search:
             cur = diag.selected
             cands = ([Compliance(shoulder).prepare(robot, poses)]
                      if shoulder and f"compliance@{shoulder}" not in self.present else [])
-            # the mass part where the stiffness is in: its prior a share of the fitted compliance
+            # the mass part where the stiffness is named: its prior a share of the fitted compliance
+            # (where the data cannot prove the sag they cannot correct the masses it carries: on the
+            # IPA UR10 such a part moved nothing on series C, 0.4599 -> 0.4599 mm, and series B by 0.28 mm)
             cands += [_mass_part(cur, e.joint, robot, poses) for e in cur.model.effects
-                      if e.name == "compliance" and e.part == "torque" and f"{e.label}+mass" not in self.present]
+                      if e.name == "compliance" and e.part == "torque" and f"{e.label}+mass" not in self.present
+                      and self.decided.get(e.label, {}).get("status") == "named"]
             cands = [c for c in cands if c.label not in vetoed]
             if not cands:
                 return
@@ -1217,8 +1253,10 @@ class _Search:
                 return
             cvt, c, free_t, new = min(ok, key=lambda t: t[0])
             trial = cur.model.with_effects(list(cur.model.effects) + [c])
+            # under the current model's state: an effect the data do not prove barely moves the
+            # residual, and a re-chosen prior weight or noise would be most of the difference
             st, _ = self._confirm(cur, trial, np.concatenate([cur.x, np.zeros(len(c.space()))]), free_t,
-                                  f"{cur.name} + {c.label}")
+                                  f"{cur.name} + {c.label}", settle=False)
             sl = trial.effect_slices()[-1]
             sig = prior_sigma(trial)[sl][free_t[sl]]
             z = float(np.max(np.abs(st.x[sl][free_t[sl]]) / sig)) if sig.size else 0.0
@@ -1234,9 +1272,10 @@ class _Search:
                 self.present.add(f"compliance@{c.joint}+mass")
             desc = c.describe(st.x[sl], robot, poses)
             self.decide(c.label, "kept unproven",
-                        f"not proven on these poses, kept: within its standard error it worsens neither the CV "
-                        f"error ({cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm) nor the extrapolation score "
-                        f"({cur.cv_region_m * 1e3:.4f} -> {st.cv_region_m * 1e3:.4f} mm); {desc['text']}", cur, st)
+                        f"not proven on these poses, kept: it worsens neither the CV error ({cur.cv_m * 1e3:.4f} "
+                        f"-> {st.cv_m * 1e3:.4f} mm) nor the extrapolation score ({cur.cv_region_m * 1e3:.4f} -> "
+                        f"{st.cv_region_m * 1e3:.4f} mm) by more than {HARM_SE:g} standard errors; {desc['text']}",
+                        cur, st)
             self.say(f"{c.label} kept unproven: CV {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm, extrapolation "
                      f"{cur.cv_region_m * 1e3:.4f} -> {st.cv_region_m * 1e3:.4f} mm")
 
@@ -1354,16 +1393,17 @@ def _flexible_veto(cur: Step, cv: float, errors: np.ndarray, cv_region: float) -
 
 def _unproven_veto(cur: Step, cv: float, errors, cv_region: float, region_errors, z: float) -> str | None:
     """Why an unproven low-dimensional effect is not kept (None: it is): its CV error or its
-    extrapolation score grows by more than the difference's standard error, or its fitted size is
-    beyond :data:`PLAUSIBLE_SIGMAS` prior sigmas."""
+    extrapolation score grows by more than :data:`HARM_SE` standard errors of the difference, or
+    its fitted size is beyond :data:`PLAUSIBLE_SIGMAS` prior sigmas."""
     se = cv_standard_error(errors, cur.cv_errors)
-    if cv - cur.cv_m > se:
+    if cv - cur.cv_m > HARM_SE * se:
         return (f"not proven, and the CV error grows with it ({cur.cv_m * 1e3:.4f} -> {cv * 1e3:.4f} mm, more than "
-                f"the standard error of the difference, {se * 1e3:.4f} mm)")
+                f"{HARM_SE:g} standard errors of the difference, {se * 1e3:.4f} mm)")
     se_r = cv_standard_error(region_errors, cur.cv_region_errors)
-    if cv_region - cur.cv_region_m > se_r:
+    if cv_region - cur.cv_region_m > HARM_SE * se_r:
         return (f"not proven, and the extrapolation score grows with it ({cur.cv_region_m * 1e3:.4f} -> "
-                f"{cv_region * 1e3:.4f} mm, more than the standard error of the difference, {se_r * 1e3:.4f} mm)")
+                f"{cv_region * 1e3:.4f} mm, more than {HARM_SE:g} standard errors of the difference, "
+                f"{se_r * 1e3:.4f} mm)")
     if z > PLAUSIBLE_SIGMAS:
         return (f"not proven, and its fitted sag is {z:.1f} prior sigmas (more than {PLAUSIBLE_SIGMAS:g}): "
                 "implausible")

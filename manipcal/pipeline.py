@@ -19,7 +19,7 @@ from threadpoolctl import threadpool_limits
 from .arm import ArmModel
 from .calibration import Calibration, predicted_points
 from .coverage import coverage
-from .diagnose import (ALPHA, MIN_REL_GAIN, Diagnosis, Step, _free_columns, _Linear, block_findings,
+from .diagnose import (ALPHA, MIN_REL_GAIN, TIE_RULE, Diagnosis, Step, _free_columns, _Linear, block_findings,
                        default_folds, diagnose, fold_description, geometry_effects, robust_weights)
 from .effects import Backlash, Compliance, JointOffset, Ripple, Thermal, Transmission
 from .effects.base import PoseSet, direction_from_order
@@ -394,7 +394,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         "n_poses": int(data.n), "stations": list(stations),
         "rule": {"min_rel_cv_gain": MIN_REL_GAIN, "f_test_alpha": ALPHA, "folds": folds,
                  "test_fraction": test_fraction,
-                 "cv": diag.folds or fold_description(len(train), folds)},
+                 "cv": diag.folds or fold_description(len(train), folds), "ties": TIE_RULE},
         "holdout_note": holdout_note,
         "models": models,
         "findings": diag.findings,

@@ -231,6 +231,8 @@ def report_markdown(report: dict, cal) -> str:
                   "Naming a cause and modelling it are two decisions: *named* effects are proven by these data; "
                   "*kept unproven* ones are low-dimensional physical effects of plausible size that cost nothing in "
                   "either CV error and are needed where the data do not reach; *left out* ones are not in the model.",
+                  "", "Each model is fitted and scored once: the CV errors a decision quotes are the models table's. "
+                  + (report["rule"].get("ties") or ""),
                   "", "| effect | status | why |", "|---|---|---|"]
         for d in report["decisions"]:
             lines.append(f"| `{d['effect']}`{_label_gloss(d['effect'])} | {d['status']} | {d['why']} |")

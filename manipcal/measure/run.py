@@ -26,7 +26,7 @@ from threadpoolctl import threadpool_limits
 from ..arm import ArmModel
 from ..calibration import Calibration
 from ..coverage import coverage
-from ..diagnose import ALPHA, MIN_REL_GAIN, robust_weights
+from ..diagnose import ALPHA, MIN_REL_GAIN, TIE_RULE, robust_weights
 from ..effects import ErrorFrames, JointOffset, error_frame_names
 from ..effects.base import PoseSet
 from ..errors import CalibrationError
@@ -34,6 +34,7 @@ from ..fitting import prior_sigma
 from ..identify import Prior
 from ..io import atomic_outputs
 from ..problem import group_norms
+from ..selfcheck import check_report
 from ..pipeline import compare_with_nominal, split_blocks, suggested_effects, with_ranges_of
 from ..uncertainty import CHI3_MEAN, covariance_factor, u95_check
 from .csvdata import read_measurement_csv
@@ -158,7 +159,7 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
             + (["tool"] if any(m.uses_tool_point for m in data.models) else [])
             + [_NUISANCE_TEXT[k] for k in kinds if k in _NUISANCE_TEXT]) + ")",
         "rule": {"min_rel_cv_gain": MIN_REL_GAIN, "f_test_alpha": ALPHA, "folds": FOLDS, "test_fraction": test_fraction,
-                 "cv": diag.folds},
+                 "cv": diag.folds, "ties": TIE_RULE},
         "models": models, "findings": diag.findings, "decisions": diag.decisions, "outliers": outliers,
         "prior": {"scale_sigmas": diag.prior_scale, "noise_sigma_mm": diag.sigma_m * 1e3,
                   "sigma": {nm: float(v) for nm, v in zip(sel.model.space().names, prior_sigma(sel.model))
@@ -176,6 +177,7 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
                 if any(len(i) for i in per_test_ok) else None),
     }
     compare_with_nominal(report["models"])
+    report["self_check"] = check_report(report)   # decisions against the models table: one number per model
     info = {"data": str(data_path), "n_poses": n_rows, "n_train_report": int(len(train)),
             "n_test_report": int(len(test)), "seed": seed, "orientation": bool(arm.orientation),
             "joint_range_rad": np.column_stack([q_all.min(axis=0), q_all.max(axis=0)]).tolist(),
