@@ -115,7 +115,44 @@ def summary(res) -> dict:
             "self_check": rep.get("self_check", {}).get("ok")}
 
 
-def run_one(robot, spec, n_train: int, planned: bool, fixed=None) -> dict:
+def oracle_ratio(robot, cols, truth, train, test, spec, scales=(1.0,)) -> dict:
+    """The ceiling of any selection: the true effects (geometry, and the stiffness and mass part
+    of every hidden compliance) fitted on the training poses as a MAP at the stated priors and
+    the simulator's own noise times each of ``scales`` (positions only), scored as the default
+    run is. ``{scale: ratio}``; the best of them is what a perfect choice of model and prior
+    weight would reach."""
+    from manipcal.arm import ArmModel
+    from manipcal.diagnose import geometry_effects
+    from manipcal.effects.base import PoseSet
+    from manipcal.fitting import calibrate_model, fit_model, prior_sigma
+    from manipcal.identify import Prior, identifiability
+    from manipcal.pipeline import per_joint_effects
+
+    def poses(idx):
+        return PoseSet(q=cols["q"][idx], station=np.zeros(len(idx), dtype=int), temp_c=cols["temp_c"][idx],
+                       direction=cols["direction"][idx])
+
+    tr, te, p_tr = poses(train), poses(test), cols["p"][train]
+    nominal = ArmModel(robot, ("0",), ())
+    x0, _, _ = calibrate_model(nominal, tr, p_tr)
+    eff = geometry_effects(nominal, tr, x0)
+    labels = [f"compliance@{j}" for j in sorted(spec.compliance)]
+    eff += per_joint_effects(robot, tr, labels + [f"{lab}+mass" for lab in labels], eff)
+    model = nominal.with_effects(eff)
+    x = np.concatenate([x0, np.zeros(len(model.space()) - len(x0))])
+    _, J = model.evaluate(x, tr)
+    free = np.zeros(len(x), dtype=bool)
+    free[identifiability(J.reshape(-1, len(x)), model.space(), groups=model.groups()).kept] = True
+    floor = np.linalg.norm(truth.p_true[test] - cols["p"][test], axis=1).mean()
+    out = {}
+    for g in scales:
+        xg, _ = fit_model(model, tr, p_tr, x, free, prior=Prior(prior_sigma(model), g * spec.noise_m))
+        p, _ = model.evaluate(xg, te, jacobian=False)
+        out[g] = float(np.linalg.norm(p - cols["p"][test], axis=1).mean() / floor)
+    return out
+
+
+def run_one(robot, spec, n_train: int, planned: bool, fixed=None, oracle: bool = False) -> dict:
     cols, truth = simulate(robot, spec)
     if planned:
         from manipcal.plan import make_plan
@@ -133,6 +170,11 @@ def run_one(robot, spec, n_train: int, planned: bool, fixed=None) -> dict:
         return row
     mean_mm, ratio = held_out(res.calibration, cols, truth, test)
     row.update(summary(res), test_mean_mm=mean_mm, ratio=ratio)
+    if oracle:
+        from manipcal.diagnose import PRIOR_GRID
+
+        o = oracle_ratio(robot, cols, truth, train, test, spec, scales=PRIOR_GRID[1:])
+        row.update(oracle_ratio_at_noise=o[1.0], oracle_ratio_best_prior=min(o.values()))
     return row
 
 
@@ -154,7 +196,7 @@ def section_planned20(seeds) -> list[dict]:
     rows = []
     for seed in seeds:
         spec = dataclasses.replace(compliant_spec(robot, 20 + N_TEST, seed), q_fixed={3: 0.0})
-        row = run_one(robot, spec, 20, True, fixed={3: 0.0})
+        row = run_one(robot, spec, 20, True, fixed={3: 0.0}, oracle=True)
         rows.append(row)
         _say("planned20", row)
     return rows
@@ -236,7 +278,8 @@ def section_extrapolation(seeds) -> list[dict]:
 
 
 def _say(section: str, row: dict) -> None:
-    keys = ("seed", "n_train", "planned", "ratio", "selected", "named", "self_check", "wall_s", "error")
+    keys = ("seed", "n_train", "planned", "ratio", "oracle_ratio_at_noise", "oracle_ratio_best_prior", "selected",
+            "named", "self_check", "wall_s", "error")
     print(section, json.dumps({k: row[k] for k in keys if k in row}, default=str), flush=True)
 
 

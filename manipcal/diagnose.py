@@ -1243,7 +1243,7 @@ class _Search:
                 cols = np.concatenate([cur_cols, new])
                 e, er = lin.cv_errors(cols), lin.cv_errors(cols, "region")
                 z = np.abs(lin.fit(cols)[-len(new):] + lin.x[new]) / lin.sigma[new]
-                why = _unproven_veto(cur, _mean(e), e, _mean(er), er, float(z.max()))
+                why = _unproven_veto(cur, _mean(e), e, _mean(er), er, _sag_sigmas(c, z))
                 if why:
                     self.decide(c.label, "left out", why, cur, cv=(_mean(e), _mean(er), e))
                     continue
@@ -1259,7 +1259,7 @@ class _Search:
                                   f"{cur.name} + {c.label}", settle=False)
             sl = trial.effect_slices()[-1]
             sig = prior_sigma(trial)[sl][free_t[sl]]
-            z = float(np.max(np.abs(st.x[sl][free_t[sl]]) / sig)) if sig.size else 0.0
+            z = _sag_sigmas(c, np.abs(st.x[sl][free_t[sl]]) / sig)
             why = _unproven_veto(cur, st.cv_m, st.cv_errors, st.cv_region_m, st.cv_region_errors, z)
             if why:
                 self.state = cur.state
@@ -1389,6 +1389,17 @@ def _flexible_veto(cur: Step, cv: float, errors: np.ndarray, cv_region: float) -
         return (f"its CV gain ({cur.cv_m * 1e3:.4f} -> {cv * 1e3:.4f} mm) is within the standard error of the "
                 f"difference ({se * 1e3:.4f} mm): a tie, which never adds a flexible effect")
     return None
+
+
+def _sag_sigmas(effect, z: np.ndarray) -> float:
+    """The plausibility figure of an unproven compliance: its stiffness's size in prior sigmas
+    (the largest of ``z``). A mass part's is 0: its parameters are the URDF's mass errors, held
+    by their prior in the MAP fit; a URDF's masses may be off by more than that prior's guess
+    (simulated iiwa, masses +-15 %: compliance@2+mass at 3.5 sigmas, and 1.17x the noise floor
+    without it), and whether the part harms is the standard-error check's to say."""
+    if getattr(effect, "part", "torque") != "torque" or not np.size(z):
+        return 0.0
+    return float(np.max(z))
 
 
 def _unproven_veto(cur: Step, cv: float, errors, cv_region: float, region_errors, z: float) -> str | None:

@@ -19,7 +19,7 @@ from threadpoolctl import threadpool_limits
 from .arm import ArmModel
 from .calibration import Calibration, predicted_points
 from .coverage import coverage
-from .diagnose import (ALPHA, MIN_REL_GAIN, TIE_RULE, Diagnosis, Step, _free_columns, _Linear, block_findings,
+from .diagnose import (ALPHA, HUBER_K, MIN_REL_GAIN, OUTLIER_K, TIE_RULE, Diagnosis, Step, _free_columns, _Linear, block_findings,
                        default_folds, diagnose, fold_description, geometry_effects, robust_weights)
 from .effects import Backlash, Compliance, JointOffset, Ripple, Thermal, Transmission
 from .effects.base import PoseSet, direction_from_order
@@ -320,8 +320,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     say(f"final fit of '{diag.selected.name}' on all {data.n} poses")
     # the final fit sees all poses: the transmission ranges (clamped beyond) widen to them
     final_model = with_ranges_of(diag.selected.model, robot, poses_all)
-    x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected.x, poses_all, data.p, rot_all,
-                                                       diag.prior_scale, int(diag.selected.free.sum()))
+    x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected, poses_all, data.p, rot_all, train)
     held = np.isin(np.arange(data.n), test)
     outliers = [{"row": int(data.rows[i]), "residual_mm": float(d_all[i] * 1e3),
                  "split": "held out" if held[i] else "train"} for i in np.flatnonzero(outlier)]
@@ -426,19 +425,27 @@ def with_ranges_of(model: ArmModel, robot, poses: PoseSet) -> ArmModel:
     return model.with_effects([e.prepare(robot, poses) if e.name == "transmission" else e for e in model.effects])
 
 
-def _final_fit(model, x, poses, p_meas, rot_meas, prior_scale: float, n_free: int | None = None):
-    """The selected model on all poses: robust (the diagnosis's Huber weights and outlier flags)
-    and MAP at the diagnosis's prior weight (none when it is 0).
+def _final_fit(model, step, poses, p_meas, rot_meas, train):
+    """The selected model on all poses, fitted as the diagnosis fitted it on the training poses.
 
-    One IRLS round from the diagnosis's robust fit, whose weights have converged on the training
-    poses (a least-squares start lets the outliers pull the flexible parts away first: 2x the
-    noise floor with 12 rows moved 5 mm, against 1.03x); the flags reported are those of the
-    final residuals.
+    Under the step's own state (:class:`manipcal.diagnose.SearchState`): the training poses keep
+    their robust weights, the other poses get the Huber weights of their distance at the
+    step's fit relative to the step's noise (0 beyond :data:`manipcal.diagnose.OUTLIER_K` of it),
+    and the prior weight is the step's (``prior_scale`` x its noise). The noise is not re-read
+    from these residuals: the held-out poses' residuals at a fit that did not see them are
+    prediction errors, not noise, and both the weights and the prior weight would follow them
+    (IPA UR10, 300 series-C poses, seed 5: series B 0.90 mm so, 0.66 mm for the training fit).
+    With every pose in training the fit starts at its optimum and stays there: calibration.json
+    is the model the report scores. The flags returned are those of the final residuals.
 
-    ``n_free``, the parameters the diagnosis fitted (its free mask), corrects the noise estimate
-    for the degrees of freedom the fit took, as the diagnosis does; all of ``x`` when not given
-    (with 20 poses and 45 of 69 columns free that overstated the noise by 20 %, and the prior
-    weight it scales with it).
+    Parameters
+    ----------
+    model : ArmModel
+        The selected model, prepared on all poses (:func:`with_ranges_of`).
+    step : Step
+        The diagnosis's selected model: its fit ``x`` on the training poses and its state.
+    train : ndarray of int
+        The training poses among ``poses``.
 
     Returns
     -------
@@ -449,10 +456,17 @@ def _final_fit(model, x, poses, p_meas, rot_meas, prior_scale: float, n_free: in
         Distance error of each pose at the final fit.
     """
     per_pose = 3 if rot_meas is None else 6
-    p, _ = model.evaluate(x, poses, jacobian=False)
-    w, _, sigma = robust_weights(np.linalg.norm(p - p_meas, axis=1), len(x) if n_free is None else n_free, per_pose)
-    prior = Prior(prior_sigma(model), prior_scale * sigma) if prior_scale else None
-    x_all, fit, ident = calibrate_model(model, poses, p_meas, x, rot_meas=rot_meas, row_weight=w, prior=prior)
+    state = step.state
+    p, _ = model.evaluate(step.x, poses, jacobian=False)
+    d0 = np.linalg.norm(p - p_meas, axis=1)
+    w = np.ones(poses.n)
+    if state.sigma_m > 0 and state.row_weight is not None:   # the robust fit: Huber at the step's noise
+        w = np.sqrt(np.minimum(1.0, HUBER_K * state.sigma_m / np.maximum(d0, 1e-300)))
+        w[d0 > OUTLIER_K * state.sigma_m] = 0.0
+        w[train] = state.row_weight
+    prior = Prior(prior_sigma(model), state.scale) if state.scale > 0 else None
+    x_all, fit, ident = calibrate_model(model, poses, p_meas, step.x, rot_meas=rot_meas,
+                                        row_weight=None if state.row_weight is None else w, prior=prior)
     p, _ = model.evaluate(x_all, poses, jacobian=False)
     d = np.linalg.norm(p - p_meas, axis=1)
     return x_all, fit, ident, robust_weights(d, ident.n_identifiable, per_pose)[1], d

@@ -93,6 +93,18 @@ def test_default_report_agrees_with_itself_over_the_family(iiwa7, seed, tmp_path
     assert rep["prior"]["scale_sigmas"] == res.diagnosis.selected.state.prior_scale
     assert rep["prior"]["noise_sigma_mm"] == pytest.approx(res.diagnosis.selected.state.sigma_m * 1e3, rel=1e-12)
     assert "standard error" in rep["rule"]["ties"]
+    # every pose in training: calibration.json holds the model the report scores, not a refit of it
+    from manipcal.calibration import Calibration
+
+    sel = res.diagnosis.selected
+    data = family_data(iiwa7, seed)
+    kw = dict(station=data.station, direction=data.direction)
+    gap = np.abs(res.calibration.predict(data.q, **kw) - Calibration(sel.model, sel.x).predict(data.q, **kw)).max()
+    # the fit restarted at its optimum: the final fit's own identifiability may free a column the
+    # diagnosis held (seed 0: 1.04 um); a tenth of the tracker noise (10 um per axis) bounds it.
+    # Before the final fit kept the step's state it moved by the noise re-read from its residuals
+    # (planned iiwa, 20 poses: 1.38x -> 1.43x the noise floor)
+    assert gap < 1e-6 * 10
 
 
 def test_held_out_and_learning_curve_agree_with_the_table(iiwa7, tmp_path):
