@@ -151,13 +151,17 @@ SETTLE_ROUNDS = 2
 #: the rule on the residual the mass parts leave (CV 0.0275 -> 0.0239 mm, p = 4.5e-4; the mass
 #: parts 0.0265 and 0.0251 mm) and was named: 1.49x the noise floor; mass part first 1.27x.
 REFINE_FIRST = True
-#: A kept-unproven effect is left out when its CV error or extrapolation score grows by more than
-#: this many standard errors of the paired difference (:func:`cv_standard_error`): evidence of
-#: harm at the conventional two-sided 95 % (1.96), rounded. Below one standard error the
-#: difference is a tie (:data:`TIE_RULE`); between one and two it is not evidence that the
-#: effect harms. Chosen on that principle; the IPA UR10 draw that showed the need (300 random
-#: series-C poses, seed 9: compliance@2's CV +0.17 %, 1.06 standard errors) is a validation
-#: set, and is reported as such.
+#: A kept-unproven effect is left out when its CV error grows by more than this many standard
+#: errors of the paired difference (:func:`cv_standard_error`): evidence of harm where the data
+#: are, at the conventional two-sided 95 % (1.96), rounded. Below one standard error the
+#: difference is a tie (:data:`TIE_RULE`); between one and two it is not evidence that the effect
+#: harms. Its extrapolation score, the score of the poses beyond the data it is kept for, may only
+#: tie (grow by at most one standard error): on simulated iiwas without compliance, trained on the
+#: inner 60 % of each joint's range (37 poses), a compliance@2 whose extrapolation score grew by
+#: 1.5-3 % was kept at two standard errors and predicted 2-6 % worse beyond that range. Chosen
+#: on these principles; the IPA UR10 draw that showed the need for the CV's margin (300 random
+#: series-C poses, seed 9: compliance@2's CV +0.17 %, 1.06 standard errors) is a validation set,
+#: and is reported as such.
 HARM_SE = 2.0
 #: Ties, as the report states them. A CV error is a mean over the CV groups (poses, or
 #: observations), and two models' errors on the same groups are paired: the standard error of
@@ -167,9 +171,10 @@ HARM_SE = 2.0
 TIE_RULE = ("A difference between two models' CV errors (or extrapolation scores) smaller than its standard "
             "error over the CV groups (the paired per-pose errors, over the blocks the folds hold out together) "
             "is a tie. A tie never removes a low-dimensional physical effect of plausible size: a compliance kept "
-            f"unproven stays unless its CV error or extrapolation score grows by more than {HARM_SE:g} standard "
-            "errors (evidence of harm at 95 %). A tie never adds a flexible effect: transmission harmonics and "
-            "ripple tables must gain more than one standard error, on top of the rule.")
+            f"unproven stays unless its CV error grows by more than {HARM_SE:g} standard errors (evidence of harm "
+            "at 95 %) or its extrapolation score by more than a tie. A tie never adds a flexible effect: "
+            "transmission harmonics and ripple tables must gain more than one standard error, on top of the "
+            "rule.")
 
 
 def cv_folds(n: int, k: int = 5, block: int = 10, seed: int = 0) -> np.ndarray:
@@ -1273,8 +1278,9 @@ class _Search:
             desc = c.describe(st.x[sl], robot, poses)
             self.decide(c.label, "kept unproven",
                         f"not proven on these poses, kept: it worsens neither the CV error ({cur.cv_m * 1e3:.4f} "
-                        f"-> {st.cv_m * 1e3:.4f} mm) nor the extrapolation score ({cur.cv_region_m * 1e3:.4f} -> "
-                        f"{st.cv_region_m * 1e3:.4f} mm) by more than {HARM_SE:g} standard errors; {desc['text']}",
+                        f"-> {st.cv_m * 1e3:.4f} mm, by more than {HARM_SE:g} standard errors) nor the extrapolation score "
+                        f"({cur.cv_region_m * 1e3:.4f} -> {st.cv_region_m * 1e3:.4f} mm, by more than one); "
+                        f"{desc['text']}",
                         cur, st)
             self.say(f"{c.label} kept unproven: CV {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm, extrapolation "
                      f"{cur.cv_region_m * 1e3:.4f} -> {st.cv_region_m * 1e3:.4f} mm")
@@ -1403,18 +1409,20 @@ def _sag_sigmas(effect, z: np.ndarray) -> float:
 
 
 def _unproven_veto(cur: Step, cv: float, errors, cv_region: float, region_errors, z: float) -> str | None:
-    """Why an unproven low-dimensional effect is not kept (None: it is): its CV error or its
-    extrapolation score grows by more than :data:`HARM_SE` standard errors of the difference, or
-    its fitted size is beyond :data:`PLAUSIBLE_SIGMAS` prior sigmas."""
+    """Why an unproven low-dimensional effect is not kept (None: it is): its CV error grows by
+    more than :data:`HARM_SE` standard errors of the difference (evidence of harm where the data
+    are), its extrapolation score by more than one (more than a tie: the score of what it is kept
+    for, the poses beyond the data), or its fitted size is beyond :data:`PLAUSIBLE_SIGMAS` prior
+    sigmas."""
     se = cv_standard_error(errors, cur.cv_errors)
     if cv - cur.cv_m > HARM_SE * se:
         return (f"not proven, and the CV error grows with it ({cur.cv_m * 1e3:.4f} -> {cv * 1e3:.4f} mm, more than "
                 f"{HARM_SE:g} standard errors of the difference, {se * 1e3:.4f} mm)")
     se_r = cv_standard_error(region_errors, cur.cv_region_errors)
-    if cv_region - cur.cv_region_m > HARM_SE * se_r:
+    if cv_region - cur.cv_region_m > se_r:
         return (f"not proven, and the extrapolation score grows with it ({cur.cv_region_m * 1e3:.4f} -> "
-                f"{cv_region * 1e3:.4f} mm, more than {HARM_SE:g} standard errors of the difference, "
-                f"{se_r * 1e3:.4f} mm)")
+                f"{cv_region * 1e3:.4f} mm, more than the standard error of the difference, {se_r * 1e3:.4f} mm: "
+                "not a tie)")
     if z > PLAUSIBLE_SIGMAS:
         return (f"not proven, and its fitted sag is {z:.1f} prior sigmas (more than {PLAUSIBLE_SIGMAS:g}): "
                 "implausible")
