@@ -9,7 +9,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-__all__ = ["atomic_path", "atomic_outputs", "check_output_folder", "save_png", "write_text_atomic",
+__all__ = ["atomic_path", "default_mode", "atomic_outputs", "check_output_folder", "save_png", "write_text_atomic",
            "write_csv_atomic"]
 
 
@@ -37,22 +37,51 @@ def check_output_folder(folder) -> None:
             return
 
 
+def default_mode(folder: bool = False) -> int:
+    """The permissions ``open(path, "w")`` gives a new file (``0o666``), or ``mkdir`` a new folder
+    (``0o777``), less the process's umask; temporary files and folders get ``0o600`` / ``0o700``."""
+    full = 0o777 if folder else 0o666
+    try:    # Linux: read it; os.umask would set it for a moment, under the other threads' feet
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return full & ~int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return full & ~mask
+
+
 @contextlib.contextmanager
-def atomic_path(path):
+def atomic_path(path, suffix: str = ".tmp"):
     """Yield a temporary path beside ``path``; move it into place only if the block succeeds.
 
     Use it for writers that want a file name (matplotlib's ``savefig``, yourdfpy)::
 
         with atomic_path(out / "plot.png") as tmp:
             fig.savefig(tmp, format="png")
+
+    The file gets the permissions of a file made by ``open`` (:func:`default_mode`: under umask
+    022, ``-rw-r--r--``), not the temporary file's ``-rw-------``.
+
+    Parameters
+    ----------
+    path : path-like
+        The file to write; an existing folder there is an error (``IsADirectoryError`` naming it).
+    suffix : str
+        Of the temporary name (a writer that picks its format from the extension wants ``.png``).
     """
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "is a folder, expected a file name", str(path))
     check_output_folder(path.parent)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
     os.close(fd)
     try:
         yield Path(tmp)
+        os.chmod(tmp, default_mode())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

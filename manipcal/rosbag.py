@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CalibrationError
+from .io import default_mode, write_csv_atomic
 
 __all__ = ["ROS_HINT", "JOINT_STATE", "POSE_STAMPED", "POINT_STAMPED", "BagTopic", "read_topic", "bag_topics",
            "match_nearest", "ArmImport", "arm_from_bag", "import_arm_bag", "BaseImport", "base_session_from_bags"]
@@ -549,6 +550,7 @@ def base_session_from_bags(bags, out_dir, spec, *, joint_topic: str = "/joint_st
             kept.append(int(len(ok)))
             dropped.append(int(len(t_js) - len(ok)))
         _write_rows(tmp / f"{sid}_metadata.csv", meta)
+        os.chmod(tmp, default_mode(folder=True))     # a folder made by mkdir, not a temporary one's 0o700
         os.replace(tmp, out_dir)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -557,8 +559,6 @@ def base_session_from_bags(bags, out_dir, spec, *, joint_topic: str = "/joint_st
 
 def _write_rows(path: Path, rows) -> None:
     """A headerless CSV (the OptiOdom files have none), numbers at full precision."""
-    from .io import write_csv_atomic
-
     if isinstance(rows, np.ndarray):
         rows = [[repr(float(v)) for v in row] for row in rows]
     write_csv_atomic(path, rows[0], rows[1:])   # its "header" is the first row: the layout has none

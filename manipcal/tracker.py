@@ -258,17 +258,45 @@ def _rows_text(rows) -> str:
     return f"row{'s' if len(rows) > 1 else ''} {shown}"
 
 
-def _check_limits(table: Table, names: list[str], q: np.ndarray, q_in_file: np.ndarray,
-                  degrees: list[bool], prismatic: list[bool], lower, upper, limit_tol) -> None:
-    n = q.shape[1]
+def _limit_arrays(table: Table, n: int, lower, upper) -> tuple[np.ndarray, np.ndarray]:
+    """The joint limits as arrays of shape (n,) [rad or m] (+-inf where not given)."""
     lo = np.full(n, -np.inf) if lower is None else np.asarray(lower, float).reshape(-1)
     hi = np.full(n, np.inf) if upper is None else np.asarray(upper, float).reshape(-1)
     for what, lim in (("lower", lo), ("upper", hi)):
         if lim.shape != (n,):
             raise CalibrationError(f"{table.source}: {what} joint limits have shape {lim.shape}, "
                                    f"expected ({n},)")
+    return lo, hi
+
+
+#: A radian column "looks like degrees" when at least this share of its rows is beyond +-pi
+#: (where an arm's joint readings in degrees almost all are, and readings in radians never are
+#: for most joints) and all of it fits the limits read as degrees; one bad cell is not a column
+#: in degrees.
+DEGREES_SHARE = 0.5
+
+
+def _looks_like_degrees(values: np.ndarray, lo: float, hi: float, tol: float) -> bool:
+    """A radian column whose values read as degrees: :data:`DEGREES_SHARE` of them beyond +-pi,
+    and every one within the limits [rad] (and their tolerance) as degrees."""
+    as_rad = np.deg2rad(values)
+    return bool(np.mean(np.abs(values) > math.pi) >= DEGREES_SHARE
+                and np.all((as_rad >= lo - tol) & (as_rad <= hi + tol)))
+
+
+def _degrees_hint(values: np.ndarray, j: int, looks: bool) -> str:
+    """What a radian column with an impossible value says about the column (``j`` 0-based)."""
+    if looks:
+        return f"; the column looks like degrees; name the column q{j + 1}_deg"
+    n_out = int(np.sum(np.abs(values) > math.pi))
+    return (f"; {n_out} of the column's {len(values)} rows {'is' if n_out == 1 else 'are'} beyond +-pi rad, the "
+            "others read as radians: a wrong cell?")
+
+
+def _check_limits(table: Table, names: list[str], q: np.ndarray, q_in_file: np.ndarray,
+                  degrees: list[bool], prismatic: list[bool], lo: np.ndarray, hi: np.ndarray, limit_tol) -> None:
     tol_rad, tol_m = _limit_tolerances(limit_tol)
-    for j in range(n):
+    for j in range(q.shape[1]):
         # the joint's own unit: a length in m (past by mm), or an angle shown in deg
         if prismatic[j]:
             tol, unit, small, scale = tol_m, "m", "mm", 1e3
@@ -288,10 +316,8 @@ def _check_limits(table: Table, names: list[str], q: np.ndarray, q_in_file: np.n
                        f"the limit of joint {j + 1}, {limits}")
             msg += (f", by {past[k] * scale:.3g} {small}, more than the limit tolerance of "
                     f"{tol * scale:.3g} {small} (--limit-tolerance)")
-            as_rad = np.deg2rad(q[:, j])
-            if (not prismatic[j] and not degrees[j] and np.abs(q[:, j]).max() > math.pi
-                    and np.all((as_rad >= lo[j] - tol) & (as_rad <= hi[j] + tol))):
-                msg += f"; the column looks like degrees; name the column q{j + 1}_deg"
+            if not prismatic[j] and not degrees[j] and np.abs(q[:, j]).max() > math.pi:
+                msg += _degrees_hint(q[:, j], j, _looks_like_degrees(q[:, j], lo[j], hi[j], tol))
             raise table.error(table.rows[k], names[j], msg)
         near = past > _LIMIT_ROUNDING
         if near.any():
@@ -334,9 +360,34 @@ def _check_millimetres(table: Table, p_mm: np.ndarray) -> None:
             f"{METRES_SUSPECT_MM:g}: looks like metres; the format wants millimetres")
 
 
+#: Degree columns whose values all lie within a full turn in radians and that spread over more
+#: than this [deg] (the joints move, so the file is a design) look like radians: a calibration
+#: design in degrees moves its joints over tens of degrees, not within +-6.3.
+RADIANS_SPREAD_DEG = 1.0
+
+
+def _check_radians_in_degrees(table: Table, q_in_file: np.ndarray, q_cols, prismatic: list[bool]) -> None:
+    """Every revolute degree column within +-2 pi while they move: the file holds radians."""
+    cols = [j for j, (_, deg) in enumerate(q_cols) if deg and not prismatic[j]]
+    if not cols or len(q_in_file) < 2:
+        return
+    v = q_in_file[:, cols]
+    spread = v.max(axis=0) - v.min(axis=0)
+    if np.abs(v).max() <= _MAX_RAD and spread.max() > RADIANS_SPREAD_DEG:
+        j = cols[int(np.argmax(spread))]
+        k = int(np.argmax(np.abs(q_in_file[:, j])))
+        names = [q_cols[c][0] for c in cols]
+        what = f"column {names[0]}" if len(names) == 1 else f"columns {names[0]}..{names[-1]}"
+        raise table.error(table.rows[k], q_cols[j][0],
+                          f"every value of the degree {what} is within +-{_MAX_RAD:.3g} (a full turn in "
+                          f"radians; largest {float(np.abs(v).max())!r}) while they move (this column over "
+                          f"{spread.max():.3g}): looks like radians; name the "
+                          + (f"column q{j + 1}" if len(names) == 1 else "columns q1..qN") + " (radians)")
+
+
 def _read_joints(table: Table, q_cols, lower, upper, limit_tol, joint_types=None) -> np.ndarray:
-    """Joint values [rad, m for a prismatic joint] from the q columns, with the degree and limit
-    checks."""
+    """Joint values [rad, m for a prismatic joint] from the q columns, with the degree / radian and
+    limit checks."""
     # Cells, in reading order of the columns.
     names = [name for name, _ in q_cols]
     degrees = [deg for _, deg in q_cols]
@@ -348,9 +399,11 @@ def _read_joints(table: Table, q_cols, lower, upper, limit_tol, joint_types=None
         if deg and prismatic[j]:
             raise table.error(None, name, f"joint {j + 1} is prismatic: its value is a length in m, "
                                           f"not an angle; name the column q{j + 1}")
+    lo, hi = _limit_arrays(table, n, lower, upper)
     q_in_file = np.column_stack([
         table.numbers(name, "a length in m" if pris else "an angle in deg" if deg else "an angle in rad")
         for (name, deg), pris in zip(q_cols, prismatic)])
+    tol_rad = _limit_tolerances(limit_tol)[0]
     for j, (name, deg) in enumerate(q_cols):
         if deg or prismatic[j]:
             continue
@@ -358,10 +411,12 @@ def _read_joints(table: Table, q_cols, lower, upper, limit_tol, joint_types=None
         if big.any():
             k = int(np.argmax(big))
             raise table.error(table.rows[k], name,
-                              f"{float(q_in_file[k, j])!r} is more than a full turn in "
-                              f"radians; looks like degrees; name the column q{j + 1}_deg")
+                              f"{float(q_in_file[k, j])!r} is more than a full turn in radians"
+                              + _degrees_hint(q_in_file[:, j], j,
+                                              _looks_like_degrees(q_in_file[:, j], lo[j], hi[j], tol_rad)))
+    _check_radians_in_degrees(table, q_in_file, q_cols, prismatic)
     q = np.where(degrees, np.deg2rad(q_in_file), q_in_file)
-    _check_limits(table, names, q, q_in_file, degrees, prismatic, lower, upper, limit_tol)
+    _check_limits(table, names, q, q_in_file, degrees, prismatic, lo, hi, limit_tol)
     return q
 
 

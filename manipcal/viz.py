@@ -31,7 +31,7 @@ import numpy as np
 
 from .csvtable import read_table
 from .errors import CalibrationError
-from .io import write_text_atomic
+from .io import atomic_path, write_text_atomic
 from .scene import (CALIBRATED_RGB, MEASURED_RGB, NOMINAL_RGB, VIEWER_HINT, StaticWindow,  # noqa: F401
                     ViewerMissing, balls_mesh, colours_from_values, floor_grid, import_meshcat,
                     import_pyplot, legend_html, nice_magnification, set_camera, set_mesh,
@@ -430,11 +430,8 @@ def screenshot_html(page, png, size=(1000, 800), timeout_s: float = 45.0) -> Pat
     if exe is None:
         raise ViewerMissing("screenshots need Chromium (Debian: apt-get install -y chromium)")
     png = Path(png)
-    png.parent.mkdir(parents=True, exist_ok=True)
     # Chromium picks the format from the extension: the temporary file ends in .png
-    fd, tmp = tempfile.mkstemp(prefix=f".{png.stem}.", suffix=".png", dir=png.parent)
-    os.close(fd)
-    try:
+    with atomic_path(png, suffix=".png") as tmp:
         with tempfile.TemporaryDirectory() as profile:
             args = [exe, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", f"--screenshot={tmp}",
                     f"--window-size={int(size[0])},{int(size[1])}", Path(page).resolve().as_uri()]
@@ -448,10 +445,6 @@ def screenshot_html(page, png, size=(1000, 800), timeout_s: float = 45.0) -> Pat
                 raise RuntimeError(f"chromium did not finish rendering {page} in {timeout_s:g} s") from None
         if not os.path.getsize(tmp):
             raise RuntimeError(f"chromium wrote no screenshot of {page}")
-        os.replace(tmp, png)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return png
 
 

@@ -15,16 +15,21 @@ REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "iiwa7_tracker.csv"
 
 
-def cli(*args, check=True):
+#: The umask of the calibrate run of the module: 027 gives -rw-r----- files, unlike both a
+#: temporary file's -rw------- and the common umask 022's -rw-r--r--.
+UMASK = 0o027
+
+
+def cli(*args, check=True, umask=-1):
     return subprocess.run([sys.executable, "-m", "manipcal", *map(str, args)], capture_output=True, text=True,
-                          check=check, cwd=REPO)
+                          check=check, cwd=REPO, umask=umask)
 
 
 @pytest.fixture(scope="module")
 def calibrated(tmp_path_factory):
     out = tmp_path_factory.mktemp("cal")
     before = EXAMPLE.read_bytes()
-    res = cli("calibrate", EXAMPLE, "--urdf", "iiwa7", "--out", out)
+    res = cli("calibrate", EXAMPLE, "--urdf", "iiwa7", "--out", out, umask=UMASK)
     assert EXAMPLE.read_bytes() == before  # the input is never modified
     return out, res
 
@@ -44,6 +49,16 @@ def test_calibrate_writes_every_output(calibrated):
     # the bundled example hides a compliant joint 2 (examples/README.md): it must be named
     assert any(f["effect"] == "compliance" and f["joint"] == 2 for f in report["findings"])
     assert "selected:" in res.stdout and "compliance at joint 2" in res.stdout
+
+
+def test_every_output_has_the_permissions_of_the_umask(calibrated):
+    """Every file of the run (calibration.json, calibrated.urdf, plots, report.html... and the
+    reports written with open()) is -rw-r----- under umask 027: the atomic writes kept their
+    temporary file's -rw------- whatever the umask."""
+    out, _ = calibrated
+    files = [p for p in out.rglob("*") if p.is_file()]
+    assert len(files) > 10
+    assert {p.name: oct(p.stat().st_mode & 0o777) for p in files} == {p.name: oct(0o666 & ~UMASK) for p in files}
 
 
 def test_predict_matches_python_api(calibrated, tmp_path):

@@ -102,3 +102,29 @@ def test_calibrate_failing_midway_leaves_the_earlier_run_whole(tmp_path, monkeyp
             main(argv + [str(folder), "--seed", "1"])
     assert _state(out) == before
     assert not (tmp_path / "fresh").exists()
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o027], ids=["umask022", "umask027"])
+def test_atomic_files_get_the_mode_of_the_umask(tmp_path, umask):
+    """As ``open(path, "w")`` would make them (they kept the temporary file's 0o600)."""
+    old = os.umask(umask)
+    try:
+        mio.write_text_atomic(tmp_path / "a.txt", "a")
+        mio.write_csv_atomic(tmp_path / "b.csv", ["x"], [["1"]])
+        with mio.atomic_outputs(tmp_path / "out") as tmp:
+            mio.write_text_atomic(tmp / "c.json", "{}")
+        assert mio.default_mode() == 0o666 & ~umask
+        assert mio.default_mode(folder=True) == 0o777 & ~umask
+    finally:
+        os.umask(old)
+    for p in (tmp_path / "a.txt", tmp_path / "b.csv", tmp_path / "out" / "c.json"):
+        assert p.stat().st_mode & 0o777 == 0o666 & ~umask, p
+
+
+def test_a_folder_named_as_the_output_file_is_named_in_the_error(tmp_path):
+    """Not the temporary file's name ("/x/.out.csv.k2j3.tmp: Is a directory")."""
+    (tmp_path / "out.csv").mkdir()
+    with pytest.raises(IsADirectoryError) as exc:
+        mio.write_text_atomic(tmp_path / "out.csv", "a")
+    assert exc.value.filename == str(tmp_path / "out.csv") and "is a folder" in exc.value.strerror
+    assert os.listdir(tmp_path) == ["out.csv"]

@@ -275,20 +275,53 @@ def test_beyond_joint_limit_in_degree_column(tmp_path):
 
 
 def test_degrees_in_radian_column_beyond_a_turn(tmp_path):
-    path = write(tmp_path, [HEADER, GOOD_ROWS[0], GOOD_ROWS[1], "0.1,0.2,95,800,0,400"])
-    with pytest.raises(CalibrationError, match=r"poses.csv: row 3, column 'q3': 95.0 is more than "
-                                               r"a full turn in radians; looks like degrees; name "
-                                               r"the column q3_deg"):
+    path = write(tmp_path, [HEADER, "0.1,0.2,95,800,0,400", "0.1,0.2,-35,800,0,400", "0.1,0.2,20,800,0,400"])
+    with pytest.raises(CalibrationError, match=r"poses.csv: row 1, column 'q3': 95.0 is more than "
+                                               r"a full turn in radians; the column looks like degrees; "
+                                               r"name the column q3_deg"):
         read(path)
+
+
+@pytest.mark.parametrize("cell, message", [
+    ("95", r"row 3, column 'q3': 95.0 is more than a full turn in radians; 1 of the column's 3 rows is beyond"),
+    ("3.5", r"row 3, column 'q3': 3.5 rad \(200.5 deg\) is beyond the limit .* 1 of the column's 3 rows is beyond"),
+])
+def test_one_bad_cell_is_not_a_column_in_degrees(tmp_path, cell, message):
+    """One impossible cell among radians is named as a wrong cell, not as "the column looks like
+    degrees" (a column of 0.3, -2.5 and 95 is no column of degrees)."""
+    path = write(tmp_path, [HEADER] + GOOD_ROWS[:2] + [f"1.5,-1.9,{cell},300.0,-510.0,700.0"])
+    with pytest.raises(CalibrationError, match=message + r" \+-pi rad, the others read as radians: a wrong cell\?") as exc:
+        read(path)
+    assert "degrees" not in str(exc.value)
 
 
 def test_degrees_in_radian_column_within_a_turn(tmp_path):
     # 5 and -4 are below 2 pi but beyond the +-170 deg limit; as degrees they fit
     path = write(tmp_path, ["q1,q2,q3,x,y,z", "5,0.2,0.3,800,0,400", "-4,0.2,0.3,800,0,400"])
     with pytest.raises(CalibrationError, match=r"poses.csv: row 1, column 'q1': 5.0 rad .* beyond "
-                                               r"the limit .*looks like degrees; name the column "
+                                               r"the limit .*the column looks like degrees; name the column "
                                                r"q1_deg"):
         read(path)
+
+
+@pytest.mark.parametrize("header, rows, column", [
+    ("q1_deg,q2_deg,q3_deg", ["0.1,0.2,0.3", "-0.4,1.0,-2.5", "1.5,-1.9,2.9"], "q3_deg"),   # all in radians
+    ("q1,q2,q3_deg", ["0.1,0.2,0.3", "-0.4,1.0,-2.5", "1.5,-1.9,2.9"], "q3_deg"),          # one column
+])
+def test_radians_in_degree_columns(tmp_path, header, rows, column):
+    """Degree columns whose values all lie within a full turn in radians while the joints move:
+    radians (they ran to a 689 mm nominal error, exit 0)."""
+    path = write(tmp_path, [header + ",x,y,z"] + [r + ",800,0,400" for r in rows])
+    with pytest.raises(CalibrationError, match=rf"poses.csv: row 3, column '{column}': every value of the degree "
+                                               r"column.* is within \+-6.28 \(a full turn in radians; largest 2.9\).*"
+                                               r"looks like radians; name the column"):
+        read(path)
+
+
+def test_degree_columns_of_a_joint_held_still_are_degrees(tmp_path):
+    """A degree column that does not move (a joint held at 0 deg, 2 deg) is no evidence of radians."""
+    data = read(write(tmp_path, ["q1,q2_deg,q3,x,y,z", "0.1,2,0.3,800,0,400", "-0.4,2,-2.5,640,220,300"]))
+    np.testing.assert_allclose(data.q[:, 1], np.deg2rad(2.0), rtol=1e-15)
 
 
 def test_metres_in_millimetre_columns(tmp_path):
