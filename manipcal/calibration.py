@@ -335,9 +335,15 @@ def load_calibration(path) -> Calibration:
         raise CalibrationError(f"{path}: cannot read the calibration ({exc})") from exc
     if not isinstance(d, dict) or d.get("format") != "manipcal-calibration":
         raise CalibrationError(f"{path}: not a manipcal calibration file")
-    if d.get("version") not in READABLE_VERSIONS:
-        raise CalibrationError(f"{path}: calibration format version {d.get('version')}, "
-                               f"this manipcal reads versions {', '.join(map(str, READABLE_VERSIONS))}")
+    version = d.get("version")
+    readable = ", ".join(map(str, READABLE_VERSIONS))
+    if not isinstance(version, int) or isinstance(version, bool):   # "3", 3.0, true: not what manipcal writes
+        raise CalibrationError(f"{path}: 'version': expected an integer ({readable}), got "
+                               + ("no version" if "version" not in d else
+                                  f"{version!r} ({type(version).__name__}): a hand-edited file?"))
+    if version not in READABLE_VERSIONS:
+        raise CalibrationError(f"{path}: calibration format version {version}, this manipcal reads versions "
+                               f"{readable}")
 
     def bad(where: str, expected: str):
         return CalibrationError(f"{path}: {where}: expected {expected} (a hand-edited or damaged file?)")

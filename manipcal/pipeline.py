@@ -289,7 +289,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     if labels is not None:
         labels = [lab for lab in labels if lab != "learned"]
     # enough poses for the largest model we may fit: registration + tool + 6 per joint
-    check_enough_poses(data, 6 * len(stations) + 3 + 6 * robot.n_joints, "parameters of the geometric model")
+    check_enough_poses(data, 3 + 6 * robot.n_joints, "of the geometric model (tool and error frames)", per_station=6)
     holdout_note = None
     if test_fraction is None:
         test_fraction = 0.25 if data.n >= HOLDOUT_MIN_POSES else 0.0

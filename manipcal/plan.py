@@ -714,6 +714,7 @@ def write_plan(plan: Plan, out, robot: Robot) -> Path:
     Path
         The JSON's path.
     """
+    import errno
     import json
 
     from .io import write_csv_atomic, write_text_atomic
@@ -723,6 +724,9 @@ def write_plan(plan: Plan, out, robot: Robot) -> Path:
     if side == out:          # the summary would replace the poses just written
         raise CalibrationError(f"{out}: the poses file needs a suffix other than .json (the summary is "
                                f"written to {side.name} beside it), e.g. {out.with_suffix('.csv').name}")
+    for path in (out, side):      # both before either is written: a failed run leaves neither
+        if path.is_dir():
+            raise IsADirectoryError(errno.EISDIR, "is a folder, expected a file name", str(path))
     header = [f"q{j}" for j in range(1, robot.n_joints + 1)]
     write_csv_atomic(out, header, [[repr(float(v)) for v in row] for row in plan.q])
     write_text_atomic(side, json.dumps(plan.summary, indent=1) + "\n")

@@ -695,20 +695,37 @@ def write_tracker_csv(path, data: TrackerData, *,
 
 # --- sanity checks ----------------------------------------------------------------------------
 
-def check_enough_poses(data: TrackerData, n_params: int, what: str = "parameters") -> None:
+def check_enough_poses(data: TrackerData, n_params: int, what: str = "parameters", *, per_station: int = 0) -> None:
     """Raise when the poses give fewer position equations (3 per pose) than unknowns.
 
     Parameters
     ----------
     data : TrackerData
     n_params : int
-        Number of parameters to identify.
+        Number of parameters to identify, besides the stations' own.
     what : str
         What the parameters are, for the message.
+    per_station : int
+        Parameters of each tracker station (a registration: 6); the message then names the
+        stations and their share, so that a station column that changes on every few rows (a
+        time stamp, a pose id) is not taken for too small a model.
     """
+    stations = list(dict.fromkeys(str(s) for s in data.station))     # in the order of the file
+    n_total = n_params + per_station * len(stations)
     n_eq = 3 * data.n
-    if n_eq < n_params:
-        need = -(-n_params // 3)
-        raise CalibrationError(
-            f"{data.source}: {data.n} poses give {n_eq} position equations, fewer than the "
-            f"{n_params} {what} to identify; need at least {need} poses")
+    if n_eq >= n_total:
+        return
+    need = -(-n_total // 3)
+    if not per_station:
+        raise CalibrationError(f"{data.source}: {data.n} poses give {n_eq} position equations, fewer than the "
+                               f"{n_total} {what} to identify; need at least {need} poses")
+    shown = ", ".join(repr(str(s)) for s in stations[:5]) + (", ..." if len(stations) > 5 else "")
+    msg = (f"{data.source}: {data.n} poses give {n_eq} position equations, fewer than the {n_total} parameters to "
+           f"identify: {n_params} {what}")
+    if len(stations) > 1:
+        msg += (f" and {per_station * len(stations)} for the registrations of {len(stations)} tracker stations "
+                f"({per_station} each; column 'station': {shown}; {data.n / len(stations):.3g} poses per station)")
+        msg += f"; need at least {need} poses, or fewer stations (one station is one tracker set-up)"
+    else:
+        msg += f" and {per_station} for the registration; need at least {need} poses"
+    raise CalibrationError(msg)

@@ -530,6 +530,13 @@ def _colour_bar_plane(vis, vmax_mm: float, where, facing=(0.0, -1.0)) -> None:
 def inspect_main(args) -> int:
     """``python -m manipcal inspect DIR [--html FILE]`` (``args.dir``, ``args.html``)."""
     d = Path(args.dir)
+    if not d.is_dir():     # before the viewer's import: a missing viewer would hide a missing folder
+        what = ("no such folder" if not d.exists() else
+                f"a file, expected a folder; its folder is {d.parent}" if d.name == "calibration.json" else
+                "a file, expected a folder")
+        print(f"manipcal inspect: error: {d}: {what} (the output folder of manipcal calibrate, or one holding "
+              "a manipcal base --json file)", file=sys.stderr)
+        return 2
     try:
         import_meshcat()
         if (d / "calibration.json").is_file():
@@ -550,7 +557,7 @@ def inspect_main(args) -> int:
                 print(f"{info['n_poses']} poses; errors magnified x{info['magnify']:g}; "
                       f"nominal mean {info['mean_nominal_mm']:.3f} mm, calibrated {info['mean_calibrated_mm']:.3f} mm")
             return _serve(build)
-        base_json = _find_base_json(d) if d.is_dir() else None
+        base_json = _find_base_json(d)
         if base_json is not None:
             from .mobile.viz_base import base_scene as _base_scene, session_dir_for
 

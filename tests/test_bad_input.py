@@ -81,3 +81,92 @@ def test_single_file_outputs_have_the_permissions_of_the_umask(cal, tmp_path, ca
     modes = {p.name: oct(p.stat().st_mode & 0o777) for p in tmp_path.iterdir() if not p.name.startswith(".")}
     assert {"sim.csv", "poses.csv", "poses.json", "pred.csv", "pred.outside.csv", "commands.csv"} <= set(modes)
     assert modes == {name: oct(0o640) for name in modes}
+
+
+# --- messages that mislead ----------------------------------------------------------------------
+
+def test_many_stations_are_named_not_the_geometric_model(tmp_path, capsys):
+    """200 stations in 300 rows: the registrations are what the poses cannot pay for (the message
+    blamed "the geometric model" and never named the stations)."""
+    header, rows = _rows()
+    k = header.index("station")
+    rows = [r[:k] + [f"S{i % 200}"] + r[k + 1:] for i, r in enumerate(rows[:300])]
+    line = refused(["calibrate", _write(tmp_path / "st.csv", header, rows), "--no-plots", "--out", tmp_path / "o"],
+                   capsys)
+    assert ("300 poses give 900 position equations, fewer than the 1245 parameters to identify: 45 of the "
+            "geometric model (tool and error frames) and 1200 for the registrations of 200 tracker stations") in line
+    assert "column 'station': 'S0', 'S1', 'S2', 'S3', 'S4', ...; 1.5 poses per station" in line
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("command", ["simulate", "plan"])
+def test_a_folder_given_as_an_output_file_is_named(tmp_path, capsys, command):
+    """Not the temporary file's name (``.poses.csv.x8f2.tmp: Is a directory``); plan's summary
+    (poses.json) a folder leaves no poses.csv either."""
+    if command == "simulate":
+        (tmp_path / "sim.csv").mkdir()
+        argv, folder = ["simulate", "--poses", "5", "--out", tmp_path / "sim.csv"], tmp_path / "sim.csv"
+    else:
+        (tmp_path / "poses.json").mkdir()
+        argv = ["plan", "--poses", "3", "--candidates", "100", "--out", tmp_path / "poses.csv"]
+        folder = tmp_path / "poses.json"
+    assert refused(argv, capsys) == f"manipcal {command}: error: {folder}: is a folder, expected a file name"
+    assert os.listdir(tmp_path) == [folder.name] and not os.listdir(folder)
+
+
+def test_omni_method_on_a_differential_session(optiodom_slices, capsys):
+    """The message names the method and the session's drive, not an internal function
+    ("omni_calibration: needs omni wheels")."""
+    session = optiodom_slices / "diff" / "square" / "230620202042"
+    line = refused(["base", session, "--method", "omni"], capsys)
+    assert line == (f"manipcal base: error: {session}: method 'omni' needs an omni base (omni wheels); the session "
+                    "is 'diff' (spec 'optiodom_diff', wheels fixed, fixed): use --method trace, umbmark or straight")
+
+
+def test_inspect_a_missing_folder(tmp_path, capsys):
+    """It said "neither a calibrate output nor a folder with a base calibration JSON"."""
+    line = refused(["inspect", tmp_path / "nothere"], capsys)
+    assert line.startswith(f"manipcal inspect: error: {tmp_path / 'nothere'}: no such folder (")
+
+
+def test_inspect_given_the_calibration_file_names_its_folder(cal, capsys):
+    line = refused(["inspect", cal / "calibration.json"], capsys)
+    assert f"{cal / 'calibration.json'}: a file, expected a folder; its folder is {cal} (" in line
+
+
+def test_validate_does_not_swallow_the_session_silently(optiodom_slices, capsys):
+    """``base --validate A B SESSION``: --validate takes all three; the message says so (argparse
+    said only "the following arguments are required: session")."""
+    a, b = (optiodom_slices / "diff" / "square" / s for s in ("230620202317", "230620202042"))
+    line = refused(["base", "--validate", a, b], capsys)
+    assert line == (f"manipcal base: error: argument session: missing; --validate took every folder after it ({a} "
+                    f"{b}): put the session to calibrate on first: manipcal base SESSION --validate {a} {b}")
+
+
+@pytest.mark.parametrize("version, shown", [('"3"', "'3' (str)"), ("true", "True (bool)"), ("3.0", "3.0 (float)")])
+def test_a_version_that_is_not_an_integer(cal, tmp_path, capsys, version, shown):
+    """``"version": "3"`` was "version 3, this manipcal reads versions 1, 2, 3" (and ``true`` was
+    read as version 1)."""
+    import json
+
+    d = json.loads((cal / "calibration.json").read_text())
+    d["version"] = json.loads(version)
+    bad = tmp_path / "calibration.json"
+    bad.write_text(json.dumps(d))
+    line = refused(["predict", bad, EXAMPLE, "--out", tmp_path / "pred.csv"], capsys)
+    assert line == f"manipcal predict: error: {bad}: 'version': expected an integer (1, 2, 3), got {shown}: a hand-edited file?"
+
+
+@pytest.mark.parametrize("which", ["metadata", "run-01"])
+def test_a_session_separated_by_semicolons(optiodom_slices, tmp_path, capsys, which):
+    """A spreadsheet's ';' export: said "metadata key 'type' missing or empty" (or "expected 6
+    columns, got 1" for a run)."""
+    src = optiodom_slices / "diff" / "square" / "230620202042"
+    session = tmp_path / src.name
+    shutil.copytree(src, session)
+    f = session / f"{src.name}_{which}.csv"
+    f.write_text(f.read_text().replace(",", ";"))
+    line = refused(["base", session], capsys)
+    first = f.read_text().splitlines()[0]
+    assert line == (f"manipcal base: error: {f}: row 1: {first!r} is separated by ';'; the OptiOdom files are "
+                    "','-separated (no header, '.' as decimal mark): write them with ','")

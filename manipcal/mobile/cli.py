@@ -119,8 +119,10 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     """The options of ``manipcal base`` on ``ap``."""
     from . import session as SS
 
-    ap.add_argument("session", type=Path,
-                    help="OptiOdom session folder ID/ (ID_metadata.csv and ID_run-NN.csv) to calibrate on")
+    # nargs="?" only so that a SESSION swallowed by --validate gets its own message (session_argument)
+    ap.add_argument("session", type=Path, nargs="?", default=None, metavar="SESSION",
+                    help="OptiOdom session folder ID/ (ID_metadata.csv and ID_run-NN.csv) to calibrate on "
+                         "(required; before --validate, which takes every folder after it)")
     ap.add_argument("--method", choices=SS.METHODS, default="trace",
                     help="trace: least-squares fit of the whole runs plus the diagnosis; umbmark, "
                          "straight (differential drives) and omni: the classic procedures (default trace)")
@@ -151,6 +153,26 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                          "report.html, one self-contained page with them and the 3-D scene of the paths")
 
 
+def session_argument(args) -> Path:
+    """The SESSION folder of ``manipcal base``, or an error saying where it went.
+
+    ``--validate`` takes every folder after it, so ``base --validate A B SESSION`` leaves no
+    SESSION (argparse said only "required: session").
+
+    Raises
+    ------
+    CalibrationError
+        No SESSION, naming the folders ``--validate`` took.
+    """
+    if args.session is not None:
+        return args.session
+    if args.validate:
+        took = " ".join(str(d) for d in args.validate)
+        raise CalibrationError(f"argument session: missing; --validate took every folder after it ({took}): put "
+                               f"the session to calibrate on first: manipcal base SESSION --validate {took}")
+    raise CalibrationError("argument session: missing; expected the OptiOdom session folder to calibrate on")
+
+
 def calibrate(args) -> tuple[dict, object, object, object, list]:
     """The calibration and validations of ``manipcal base`` (no printing).
 
@@ -178,6 +200,7 @@ def calibrate(args) -> tuple[dict, object, object, object, list]:
     from . import base as B, session as SS, trace as T
     from .optiodom import read_session
 
+    session_argument(args)
     trace_only = [opt for opt, on in (("--no-diagnosis", args.no_diagnosis), ("--no-tuning", args.no_tuning),
                                       ("--no-align", args.no_align)) if on]
     if trace_only and args.method != "trace":   # they switch off what only the trace fit does
@@ -223,6 +246,7 @@ def run(args) -> int:
     """``manipcal base``: calibrate, print, write the JSON and plots. Returns the exit status."""
     from . import trace as T
 
+    session_argument(args)
     if args.json is not None and args.json.exists():
         inputs = {Path(d).resolve() for d in [args.session, *args.validate]}
         if args.json.is_dir() or args.json.resolve().parent in inputs:

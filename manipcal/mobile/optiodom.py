@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..csvtable import read_table
+from ..csvtable import read_table, sniff_delimiter
 from ..errors import CalibrationError
 
 __all__ = ["Run", "Session", "read_session", "read_run", "ticks_per_rad"]
@@ -120,6 +120,16 @@ def ticks_per_rad(gear_ratio: float, enc_res: float) -> float:
     return float(gear_ratio) * float(enc_res) / (2.0 * np.pi)
 
 
+def _check_commas(table, row_no: int, cells) -> None:
+    """A row whose cells hold ``;`` or tabs: the file has another separator than the layout's
+    ``,`` (a spreadsheet's export, perhaps with decimal commas); say so, not that its keys or
+    columns are missing."""
+    line = ",".join(cells)
+    if (sep := sniff_delimiter(line.replace(",", ""))) != ",":
+        raise table.error(row_no, None, f"{line.strip()!r} is separated by {sep!r}; the OptiOdom files are "
+                                        "','-separated (no header, '.' as decimal mark): write them with ','")
+
+
 def _read_metadata(path: Path) -> dict:
     if not path.is_file():
         raise CalibrationError(f"{path}: metadata file missing (expected ID_metadata.csv)")
@@ -127,6 +137,7 @@ def _read_metadata(path: Path) -> dict:
                        expected="key,value rows (type, ngear, encRes, Li, Di, N)")
     meta: dict[str, tuple[str, ...]] = {}
     for row_no, row in zip(table.rows, table.cells):
+        _check_commas(table, row_no, row)
         cells = [c.strip() for c in row]
         if not cells or not cells[0]:
             continue
@@ -183,6 +194,7 @@ def read_run(path: str | Path, n_wheels: int) -> Run:
     table = read_table(path, header=False, delimiter=",", decimal_comma=False, ragged=True, min_rows=0,
                        expected=f"rows of t, x, y, theta and {n_wheels} tick columns")
     for row_no, cells in zip(table.rows, table.cells):
+        _check_commas(table, row_no, cells)
         if len(cells) != ncol:   # trailing empty cells are already dropped
             raise table.error(row_no, None, f"expected {ncol} columns (t, x, y, theta and "
                                             f"{n_wheels} tick columns), got {len(cells)}")

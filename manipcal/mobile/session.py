@@ -170,6 +170,11 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
     elif method in ("umbmark", "straight") and not _is_diff(nominal):
         raise CalibrationError(f"{session.path}: method {method!r} needs a differential drive (two "
                                f"fixed wheels); the session is {session.kind!r}")
+    elif method == "omni" and not all(w.kind == "omni" for w in nominal.wheels):
+        raise CalibrationError(f"{session.path}: method 'omni' needs an omni base (omni wheels); the session is "
+                               f"{session.kind!r} (spec {nominal.name!r}, wheels "
+                               f"{', '.join(w.kind for w in nominal.wheels)}): use --method trace"
+                               + (", umbmark or straight" if _is_diff(nominal) else ""))
     elif method == "umbmark":
         if session.side_m is None:
             raise CalibrationError(f"{session.path}: UMBmark needs the square side L in the metadata")
