@@ -65,10 +65,16 @@ def cal(tmp_path_factory):
 
 # --- permissions --------------------------------------------------------------------------------
 
-def test_single_file_outputs_have_the_permissions_of_the_umask(cal, tmp_path, capsys):
-    """simulate, plan, predict and compensate write -rw-r----- under umask 027 (they came out
-    -rw------- whatever the umask: the temporary file's mode)."""
-    old = os.umask(0o027)
+#: 022 (the common default: -rw-r--r--) and 027 (-rw-r-----): both differ from the temporary
+#: file's -rw------- that the outputs had whatever the umask.
+UMASKS = [0o022, 0o027]
+
+
+@pytest.mark.parametrize("umask", UMASKS, ids=["umask022", "umask027"])
+def test_single_file_outputs_have_the_permissions_of_the_umask(cal, tmp_path, capsys, umask):
+    """simulate, plan, predict and compensate write files as ``open`` would under the umask (they
+    came out -rw------- whatever the umask: the temporary file's mode)."""
+    old = os.umask(umask)
     try:
         assert run(["simulate", "--poses", "20", "--out", tmp_path / "sim.csv"], capsys)[0] == 0
         assert run(["plan", "--poses", "3", "--candidates", "200", "--out", tmp_path / "poses.csv"], capsys)[0] == 0
@@ -80,7 +86,21 @@ def test_single_file_outputs_have_the_permissions_of_the_umask(cal, tmp_path, ca
         os.umask(old)
     modes = {p.name: oct(p.stat().st_mode & 0o777) for p in tmp_path.iterdir() if not p.name.startswith(".")}
     assert {"sim.csv", "poses.csv", "poses.json", "pred.csv", "pred.outside.csv", "commands.csv"} <= set(modes)
-    assert modes == {name: oct(0o640) for name in modes}
+    assert modes == {name: oct(0o666 & ~umask) for name in modes}
+
+
+@pytest.mark.parametrize("umask", UMASKS, ids=["umask022", "umask027"])
+def test_base_outputs_have_the_permissions_of_the_umask(optiodom_slices, tmp_path, capsys, umask):
+    """``base --json --plots``: the JSON, the plots, the evidence CSVs and report.html."""
+    old = os.umask(umask)
+    try:
+        assert run(["base", optiodom_slices / "diff" / "square" / "230620202042", "--method", "umbmark",
+                    "--json", tmp_path / "base.json", "--plots", tmp_path / "plots"], capsys)[0] == 0
+    finally:
+        os.umask(old)
+    files = [p for p in tmp_path.rglob("*") if p.is_file()]
+    assert {"base.json", "report.html", "base_paths.png", "base_evidence_wheelbase.csv"} <= {p.name for p in files}
+    assert {p.name: oct(p.stat().st_mode & 0o777) for p in files} == {p.name: oct(0o666 & ~umask) for p in files}
 
 
 # --- messages that mislead ----------------------------------------------------------------------
