@@ -21,7 +21,8 @@ Columns (header required, ``,`` or ``;`` separated; with ``;`` a decimal comma i
     The noise-free point of a simulation [mm] (``manipcal simulate`` writes it): read only for the
     report's noise floor, never fitted.
 
-Other columns are ignored. Inside manipcal positions are metres and angles radians; millimetres
+Other columns are not read; those no manipcal format has are named in a
+:class:`~manipcal.errors.CalibrationWarning`, each with the nearest known name. Inside manipcal positions are metres and angles radians; millimetres
 and degrees live only in the file. Every problem in the file raises
 :class:`~manipcal.errors.CalibrationError` naming the file, the 1-based data row (the header is
 not counted) and the column. Joint readings just past a URDF limit (within ``limit_tol``,
@@ -30,8 +31,10 @@ not counted) and the column. Joint readings just past a URDF limit (within ``lim
 """
 from __future__ import annotations
 
+import difflib
 import math
 import re
+import unicodedata
 import warnings
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -216,8 +219,63 @@ def parse_limit_tolerance(text: str) -> tuple[float, float]:
     return tol[0], tol[1]
 
 
+#: Columns of manipcal's formats that a tracker reader does not read itself: the noise-free points
+#: of a simulation, the measurement layer's points and contacts (manipcal.measure), and what
+#: manipcal's own writers add for the record (the IPA import's ``source_row``, goals and stds;
+#: ``predictions.csv``'s predictions and errors; ``predict``'s ``u95_mm``; ``compensate``'s
+#: changes, residuals and status). Any other column is reported (:func:`_warn_unknown_columns`).
+_OTHER_COLUMNS = ("x_true", "y_true", "z_true", "plane", "socket", "kind", "source_row",
+                  "goal_x", "goal_y", "goal_z", "goal_roll", "goal_pitch", "goal_yaw",
+                  "std_x", "std_y", "std_z", "std_rx", "std_ry", "std_rz",
+                  "x_nom", "y_nom", "z_nom", "x_cal", "y_cal", "z_cal", "err_nom_mm", "err_cal_mm", "split",
+                  "u95_mm", "residual_mm", "status", "limit_joints")
+_OTHER_RE = re.compile(r"^(?:[xyz]\d+|dq\d+)$")
+#: Optional columns a reader reads, for the nearest-name hint.
+_OPTIONAL = ("station", "temp_c") + _ROT
+
+
+#: Cyrillic and Greek letters drawn like the Latin ones of the column names (a keyboard layout
+#: slip: a Cyrillic ``х`` for ``x``).
+_LOOKALIKE = str.maketrans("аеорсхуѕіјԛԁтмпгοαρντ", "aeopcxysijqdtmnroapvt")
+
+
+def _normal_name(name: str) -> str:
+    """A column name as its author meant it: Unicode compatibility forms folded (a full-width
+    ``ｘ`` is ``x``), invisible format characters (a zero-width space, a stray BOM) dropped,
+    case folded, look-alike Cyrillic and Greek letters read as Latin."""
+    name = unicodedata.normalize("NFKC", name)
+    name = "".join(c for c in name if unicodedata.category(c) != "Cf").strip().casefold()
+    return name.translate(_LOOKALIKE)
+
+
+def _warn_unknown_columns(table: Table, n_joints: int) -> None:
+    """A :class:`CalibrationWarning` naming every column no manipcal format has, each with the
+    nearest known name (``Station``: did you mean 'station'?): a misspelt optional column is
+    otherwise dropped in silence (a ``Station`` column merged two stations: 845 mm of error)."""
+    own = ([f"q{j}" for j in range(1, n_joints + 1)] + [f"q{j}_deg" for j in range(1, n_joints + 1)]
+           + list(_POS) + list(_OPTIONAL) + [f"dir{j}" for j in range(1, n_joints + 1)])
+    known = set(own) | set(_OTHER_COLUMNS)
+    unknown = [h for h in table.header if h and h not in known and not _OTHER_RE.match(h)
+               and not (_Q_RE.match(h) or _DIR_RE.match(h))]   # q9 on a 7-joint arm: the joint readers' error
+    if not unknown:
+        return
+    folded = {_normal_name(k): k for k in [*own, *_OTHER_COLUMNS]}
+
+    def hint(name: str) -> str:
+        near = folded.get(_normal_name(name)) or next(iter(difflib.get_close_matches(
+            _normal_name(name), list(folded), n=1, cutoff=0.6)), None)
+        return f"{name!r} (did you mean {folded.get(near, near)!r}?)" if near else repr(name)
+
+    warnings.warn(f"{table.source}: column{'s' if len(unknown) > 1 else ''} {', '.join(map(hint, unknown))} not "
+                  f"read: not a column of the format ({_expected_columns(n_joints)}); rename "
+                  f"{'them' if len(unknown) > 1 else 'it'} to be read, or drop {'them' if len(unknown) > 1 else 'it'}",
+                  CalibrationWarning, stacklevel=4)
+
+
 def _read_table(path, n_joints: int) -> Table:
-    return read_table(path, expected=f"a header row with {_expected_columns(n_joints)}")
+    table = read_table(path, expected=f"a header row with {_expected_columns(n_joints)}")
+    _warn_unknown_columns(table, n_joints)
+    return table
 
 
 def _joint_columns(table: Table, n_joints: int) -> list[tuple[str, bool]]:

@@ -103,6 +103,33 @@ def test_base_outputs_have_the_permissions_of_the_umask(optiodom_slices, tmp_pat
     assert {p.name: oct(p.stat().st_mode & 0o777) for p in files} == {p.name: oct(0o666 & ~umask) for p in files}
 
 
+# --- garbage with exit 0 -----------------------------------------------------------------------
+
+def test_a_misspelt_station_column_is_reported(tmp_path, capsys):
+    """``Station`` for ``station``: the column was dropped in silence (the stations merged: an
+    845 mm nominal error, exit 0); now a warning names it and the column it should be."""
+    header, rows = _rows()
+    header = ["Station" if h == "station" else h for h in header]
+    code, out, _ = run(["calibrate", _write(tmp_path / "t.csv", header, rows), "--effects", "geometry",
+                        "--no-plots", "--out", tmp_path / "o"], capsys)
+    assert code == 0
+    warned = [line for line in out.splitlines() if line.startswith("warning:") and "'Station'" in line]
+    assert warned == [f"warning: {tmp_path / 't.csv'}: column 'Station' (did you mean 'station'?) not read: not a "
+                      "column of the format (q1..q7 [rad; m for a prismatic joint] (or q1_deg..q7_deg), x, y, z [mm]; "
+                      "optional station, temp_c, rx, ry, rz [deg], dir1..dir7); rename it to be read, or drop it"]
+
+
+def test_radians_in_degree_columns_are_refused(tmp_path, capsys):
+    """The example's radians under q1_deg..q7_deg ran to a 689 mm nominal error, exit 0."""
+    header, rows = _rows()
+    header = [f"{h}_deg" if h[:1] == "q" and h[1:].isdigit() else h for h in header]
+    line = refused(["calibrate", _write(tmp_path / "t.csv", header, rows), "--no-plots", "--out", tmp_path / "o"],
+                   capsys)
+    assert "every value of the degree columns q1_deg..q7_deg is within +-6.28 (a full turn in radians" in line
+    assert line.endswith("looks like radians; name the columns q1..qN (radians)")
+    assert not (tmp_path / "o").exists()
+
+
 # --- messages that mislead ----------------------------------------------------------------------
 
 def test_many_stations_are_named_not_the_geometric_model(tmp_path, capsys):

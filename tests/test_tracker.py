@@ -1,5 +1,6 @@
 """The canonical tracker CSV: reading, writing, and one test per malformed input."""
 import math
+import re
 
 import numpy as np
 import pytest
@@ -63,7 +64,8 @@ def test_semicolon_with_decimal_comma(tmp_path):
 def test_extra_columns_ignored_and_blank_lines_keep_row_numbers(tmp_path):
     path = write(tmp_path, [HEADER + ",comment", GOOD_ROWS[0] + ",first", "",
                             GOOD_ROWS[1] + ",third line"])
-    data = read(path)
+    with pytest.warns(CalibrationWarning, match=r"column 'comment' not read"):   # not read, and said so
+        data = read(path)
     assert data.n == 2
     # the blank line is data row 2, as a spreadsheet shows it
     np.testing.assert_array_equal(data.rows, [1, 3])
@@ -107,7 +109,8 @@ def test_round_trip(tmp_path):
     path = tmp_path / "out.csv"
     write_tracker_csv(path, original, extra={"residual_mm": rng.normal(size=n),
                                              "note": np.array(["x"] * n)})
-    back = read(path)
+    with pytest.warns(CalibrationWarning, match=r"column 'note' not read"):
+        back = read(path)
     np.testing.assert_array_equal(back.q, original.q)  # written with repr: bit-exact
     # m -> mm -> m: two roundings of the unit conversion on values below 2 m
     np.testing.assert_allclose(back.p, original.p, rtol=0, atol=1e-15)
@@ -418,3 +421,36 @@ def test_parse_limit_tolerance():
                      ("-1deg", "not a value with its unit"), ("1 inch", "not a value with its unit")):
         with pytest.raises(CalibrationError, match=why):
             parse_limit_tolerance(bad)
+
+
+# --- columns no format has -----------------------------------------------------------------
+
+@pytest.mark.parametrize("name, nearest", [
+    ("Station", "station"),          # a capital: the column was dropped and two stations merged
+    ("station\u200b", "station"),    # a zero-width space pasted with the name
+    ("ｔｅｍｐ_ｃ", "temp_c"),        # full-width letters (an East Asian input method)
+    ("\u0445_true", "x_true"),        # a Cyrillic x (a keyboard layout slip)
+    ("tmp_c", "temp_c"),             # a typo
+    ("colour", None),                # nothing near it: named, without a guess
+])
+def test_an_unknown_column_is_named_with_the_nearest_known_one(tmp_path, name, nearest):
+    """A column that no manipcal format has is not dropped in silence: a warning names it (with
+    repr, so an invisible character shows) and the nearest known column."""
+    path = write(tmp_path, [HEADER + f",{name}"] + [r + ",A" for r in GOOD_ROWS])
+    hint = "" if nearest is None else rf" \(did you mean '{nearest}'\?\)"
+    with pytest.warns(CalibrationWarning, match=rf"poses.csv: column {re.escape(repr(name))}{hint} not read: not "
+                                                 r"a column of the format \(q1..q3 .*\); rename it to be read, "
+                                                 r"or drop it") as rec:
+        data = read(path)
+    assert len(rec) == 1 and list(data.station) == ["0", "0", "0"]
+
+
+def test_known_columns_that_are_not_read_are_silent(tmp_path):
+    """What manipcal's own writers add (the IPA import's goals, a simulation's true points,
+    predictions.csv's errors) is no misspelling."""
+    import warnings
+    extra = "x_true,y_true,z_true,source_row,goal_x,std_rz,err_cal_mm,split,u95_mm,x2,plane"
+    path = write(tmp_path, [HEADER + ",station,temp_c," + extra] + [r + ",A,20" + ",1" * 11 for r in GOOD_ROWS])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CalibrationWarning)
+        read(path)
