@@ -28,6 +28,7 @@ from .fitting import rotation_residual, calibrate_model, prior_sigma, stacked
 from .uncertainty import fit_uncertainty, heldout_u95
 from .identify import Prior
 from .io import atomic_outputs
+from .plausibility import check_arm_plausibility
 from .tracker import TrackerData, check_enough_poses
 
 #: Below this many poses no share is held out for the report: every pose goes to the fit (at 30
@@ -375,6 +376,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     unc = fit_uncertainty(final_model, x_all, poses_all, data.p, np.sort(ident.kept), diag.prior_scale, rot_all,
                           sel.cv_m)
     cal = Calibration(final_model, x_all, std, info, learned, cov, unc)
+    check_arm_plausibility(cal, diag.steps[0].cv_m, data.source)   # the wrong robot or units: no findings
     # u95 of the training-pose fit (the one predictions.csv shows), checked on the held-out poses
     cal_tr = Calibration(sel.model, sel.x, coverage=coverage(robot, data.q[train], None if data.temp_c is None
                                                              else data.temp_c[train]),

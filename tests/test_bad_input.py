@@ -130,6 +130,20 @@ def test_radians_in_degree_columns_are_refused(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+def test_a_ur5_file_calibrated_as_a_ur10_is_implausible(tmp_path, capsys):
+    """The error frames absorbed the other robot's links and the report named "geometry joint 2:
+    -0.1871 m" as a finding (exit 0); now the run is refused, saying the robot or the units are
+    probably wrong, and writes nothing."""
+    assert run(["simulate", "--urdf", "ur5", "--poses", "200", "--out", tmp_path / "ur5.csv"], capsys)[0] == 0
+    line = refused(["calibrate", tmp_path / "ur5.csv", "--urdf", "ur10", "--no-plots", "--out", tmp_path / "o"],
+                   capsys)
+    assert f"{tmp_path / 'ur5.csv'}: implausible for the robot 'ur10' (tip tool0): the nominal model misses the " \
+           "measured points by 260.8 mm (CV mean" in line
+    assert "the fit needs e2_tz = -0.1871 m (187 prior sigmas of 0.001 m)" in line
+    assert "The robot (--urdf, --tip) or the units of the file are probably wrong" in line
+    assert not (tmp_path / "o").exists()
+
+
 # --- messages that mislead ----------------------------------------------------------------------
 
 def test_many_stations_are_named_not_the_geometric_model(tmp_path, capsys):
