@@ -6,6 +6,11 @@ here, a joint sagging by a milliradian there (each effect states its prior,
 ``--urdf ur10``) or the wrong units, the same fit still converges: the error frames absorb
 the other robot's link lengths (``e2_tz = -0.187 m``) and the report would name them as the
 causes the data prove. These checks refuse such a run with what went wrong instead.
+
+A wheeled base gets the same two checks: its runs' ground truth against the wheel ticks at the
+nominal geometry (:func:`check_base_session`: a ground truth in millimetres travels a thousand
+times the wheels' distance), and the calibrated wheels against their priors
+(:func:`check_base_calibration`: a wheelbase of 0.03 m on a 0.2 m base is no correction).
 """
 from __future__ import annotations
 
@@ -15,7 +20,8 @@ from .errors import CalibrationError
 from .fitting import prior_sigma
 
 __all__ = ["NOMINAL_MAX_MM", "PRIOR_MAX_SIGMAS", "DETERMINED_SIGMAS", "implausible_parameters",
-           "check_arm_plausibility"]
+           "check_arm_plausibility", "BASE_RATIO_MAX", "base_session_ratios", "check_base_session",
+           "check_base_calibration"]
 
 #: Largest nominal error [mm] (CV mean distance after fitting the registration and the tool) an
 #: arm's own URDF leaves: industrial and collaborative arms are built to their drawings within a
@@ -98,3 +104,108 @@ def check_arm_plausibility(cal, nominal_cv_m: float, source: str) -> None:
         f"{source}: implausible for the robot {robot.source_name!r} (tip {robot.tip}): {'; '.join(why)}. The robot "
         "(--urdf, --tip) or the units of the file are probably wrong (joints in rad, or q1_deg..; positions in "
         "mm); nothing is reported as a finding and no output is written")
+
+
+#: Largest factor between a session's ground truth and its odometry at the nominal geometry, in
+#: distance travelled or in heading turned: on the OptiOdom slices they agree to 0.96-1.02 (the
+#: wheel diameters and the wheelbase are right to a few per cent); a ground truth in mm gives
+#: 1000, headings in degrees 57.
+BASE_RATIO_MAX = 2.0
+#: Every this many samples the paths are measured (0.5 s at the OptiOdom's 20 Hz): the motion
+#: capture's jitter between neighbouring samples does not add up to a length.
+_STRIDE = 10
+
+
+def base_session_ratios(session, spec) -> tuple[float, float, float, float]:
+    """Distance and heading of a session's ground truth against its odometry at ``spec``.
+
+    Parameters
+    ----------
+    session : Session
+    spec : BaseSpec
+        The nominal geometry.
+
+    Returns
+    -------
+    distance_gt, distance_odo : float [m]
+        Path lengths summed over the runs (the positions every :data:`_STRIDE` samples).
+    turn_gt, turn_odo : float [rad]
+        Absolute heading changes summed the same way.
+    """
+    from .mobile import base as B
+    from .mobile.trace import runs_from_session
+
+    x0 = np.zeros(len(B.param_space(spec)))
+    d_gt = d_odo = t_gt = t_odo = 0.0
+    for r in runs_from_session(session, spec):
+        odo = B.odometry(spec, x0, r.dphi, r.pose[0])[::_STRIDE]
+        gt = r.pose[::_STRIDE]
+        d_gt += float(np.linalg.norm(np.diff(gt[:, :2], axis=0), axis=1).sum())
+        d_odo += float(np.linalg.norm(np.diff(odo[:, :2], axis=0), axis=1).sum())
+        t_gt += float(np.abs(np.diff(gt[:, 2])).sum())
+        t_odo += float(np.abs(np.diff(odo[:, 2])).sum())
+    return d_gt, d_odo, t_gt, t_odo
+
+
+def check_base_session(session, spec, where: str | None = None) -> None:
+    """Refuse a session whose ground truth and wheel ticks disagree by more than
+    :data:`BASE_RATIO_MAX` in distance or heading: the units or the nominal spec are wrong.
+
+    Parameters
+    ----------
+    session : Session
+    spec : BaseSpec
+        The nominal geometry the session is calibrated against.
+    where : str, optional
+        How the message names the session (default its folder).
+
+    Raises
+    ------
+    CalibrationError
+        Naming both figures and the likely cause (mm or deg in the run files, or a wrong
+        ``Di``, ``ngear``, ``encRes`` or ``--spec``).
+    """
+    if spec.n_wheels != session.n_wheels:
+        return                  # not this base's spec at all: the calibration names the mismatch
+    d_gt, d_odo, t_gt, t_odo = base_session_ratios(session, spec)
+    where = where or str(session.path)
+    for what, gt, odo, unit, hint, small in (
+            ("travels", d_gt, d_odo, "m", "x, y in mm? the run files want metres", 0.05),
+            ("turns", t_gt, t_odo, "rad", "theta in degrees? the run files want radians", 0.1)):
+        if odo < small and gt < small:
+            continue            # no motion of that kind to compare (on-the-spot turns, straight lines)
+        ratio = gt / odo if odo > 0 else np.inf
+        if not 1.0 / BASE_RATIO_MAX <= ratio <= BASE_RATIO_MAX:
+            raise CalibrationError(
+                f"{where}: implausible: the ground truth {what} {gt:.4g} {unit}, the wheel ticks at the nominal "
+                f"geometry ({spec.name!r}) {odo:.4g} {unit}, {ratio:.3g} times as much (more than a factor "
+                f"{BASE_RATIO_MAX:g} apart): {hint}; or the metadata's Di, ngear, encRes (or --spec) are not this "
+                "base's; nothing is calibrated")
+
+
+def check_base_calibration(nominal, cal, where: str) -> None:
+    """Refuse a calibrated base whose wheel diameters or wheelbase moved beyond
+    :data:`PRIOR_MAX_SIGMAS` of their priors (:class:`manipcal.mobile.base_effects.WheelDiameter`,
+    :class:`~manipcal.mobile.base_effects.Wheelbase`): no correction of this base.
+
+    Parameters
+    ----------
+    nominal, cal : BaseSpec
+    where : str
+        The session and method, for the message.
+
+    Raises
+    ------
+    CalibrationError
+    """
+    from .mobile.base_effects import WheelDiameter, Wheelbase
+
+    far = [(f"wheel {i} ({w.name}) diameter", c.diameter, w.diameter, WheelDiameter.sigma)
+           for i, (w, c) in enumerate(zip(nominal.wheels, cal.wheels), start=1)]
+    far.append(("wheelbase", cal.wheelbase, nominal.wheelbase, Wheelbase.sigma))
+    far = [(what, c, n, abs(c - n) / s) for what, c, n, s in far if abs(c - n) > PRIOR_MAX_SIGMAS * s]
+    if far:
+        shown = ", ".join(f"{what} {c:.4g} m for the nominal {n:.4g} m ({k:.0f} prior sigmas)" for what, c, n, k in far)
+        raise CalibrationError(f"{where}: implausible: the calibration gives {shown}, beyond the {PRIOR_MAX_SIGMAS:g} "
+                               "prior sigmas of a correction: the units of the run files (x, y [m], theta [rad]) or "
+                               "the nominal spec are probably wrong; nothing is reported as a finding")

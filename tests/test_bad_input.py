@@ -144,6 +144,55 @@ def test_a_ur5_file_calibrated_as_a_ur10_is_implausible(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+def _scaled_session(src, dst, column, factor):
+    """A copy of session ``src`` with one column of its run files scaled (1: x, 2: y, 3: theta)."""
+    shutil.copytree(src, dst)
+    for f in dst.glob("*_run-*.csv"):
+        a = np.loadtxt(f, delimiter=",", ndmin=2)
+        a[:, column] *= factor
+        np.savetxt(f, a, delimiter=",", fmt="%.9g")
+    return dst
+
+
+@pytest.mark.parametrize("method", ["umbmark", "trace"])
+def test_a_base_session_with_its_ground_truth_in_mm_is_implausible(optiodom_slices, tmp_path, capsys, method):
+    """x, y in mm: UMBmark gave a 0.03 m wheelbase and findings with negative gains (exit 0)."""
+    src = optiodom_slices / "diff" / "square" / "230620202042"
+    session = _scaled_session(src, tmp_path / src.name, slice(1, 3), 1000.0)
+    line = refused(["base", session, "--method", method, "--json", tmp_path / "b.json"], capsys)
+    assert line.startswith(f"manipcal base: error: {session}: implausible: the ground truth travels 5990 m, the "
+                           "wheel ticks at the nominal geometry ('optiodom_diff') 5.982 m, 1e+03 times as much")
+    assert "x, y in mm? the run files want metres" in line
+    assert not (tmp_path / "b.json").exists()
+
+
+def test_a_validated_session_with_its_heading_in_degrees_is_implausible(optiodom_slices, tmp_path, capsys):
+    square = optiodom_slices / "diff" / "square"
+    bad = _scaled_session(square / "230620202317", tmp_path / "230620202317", 3, 180.0 / np.pi)
+    line = refused(["base", square / "230620202042", "--method", "umbmark", "--validate", bad], capsys)
+    assert f"--validate {bad}: implausible: the ground truth turns" in line
+    # 180/pi = 57.3 times the heading, and this session's ticks turn 0.4 % less than its ground truth
+    assert "57.5 times as much" in line and "theta in degrees? the run files want radians" in line
+
+
+def test_a_calibrated_wheelbase_far_beyond_its_prior_is_implausible():
+    """The check of the result (the mm session's UMBmark wheelbase, 0.031 m on a 0.2 m base)."""
+    from dataclasses import replace
+
+    from manipcal.errors import CalibrationError
+    from manipcal.mobile.base import load_spec
+    from manipcal.plausibility import check_base_calibration
+
+    nominal = load_spec("optiodom_diff")
+    shrink = 0.030938 / nominal.wheelbase
+    cal = replace(nominal, wheels=tuple(replace(w, x=w.x * shrink, y=w.y * shrink) for w in nominal.wheels))
+    with pytest.raises(CalibrationError, match=r"S: --method umbmark: implausible: the calibration gives wheelbase "
+                                               r"0.03094 m for the nominal 0.2 m \(34 prior sigmas\)"):
+        check_base_calibration(nominal, cal, "S: --method umbmark")
+    ok = replace(nominal, wheels=tuple(replace(w, diameter=w.diameter - 4.5e-3) for w in nominal.wheels))
+    check_base_calibration(nominal, ok, "S")     # the omni fits' 4.5 mm: a correction
+
+
 # --- messages that mislead ----------------------------------------------------------------------
 
 def test_many_stations_are_named_not_the_geometric_model(tmp_path, capsys):

@@ -197,6 +197,7 @@ def calibrate(args) -> tuple[dict, object, object, object, list]:
     CalibrationError
         A bad session folder, spec or method for the drive.
     """
+    from ..plausibility import check_base_calibration, check_base_session
     from . import base as B, session as SS, trace as T
     from .optiodom import read_session
 
@@ -222,9 +223,14 @@ def calibrate(args) -> tuple[dict, object, object, object, list]:
             raise CalibrationError(f"--validate {d}: a session of type {v.kind!r} with {len(v.wheel_diameters_m)} wheels; "
                                    f"the calibration session {session.id} is of type {session.kind!r} with "
                                    f"{len(session.wheel_diameters_m)}: validate on sessions of the same base")
+    # ground truth against the ticks, before the fits: mm or degrees in the run files are no robot
+    check_base_session(session, spec or B.spec_from_session(session))
+    for d, v in zip(args.validate, held):
+        check_base_session(v, spec or B.spec_from_session(v), f"--validate {d}")
     res = SS.calibrate_session(session, args.method, spec, diagnose_effects=not args.no_diagnosis,
                                tune=not args.no_tuning, align=not args.no_align)
     cal, nominal = res.pop("spec"), res.pop("nominal")
+    check_base_calibration(nominal, cal, f"{session.path}: --method {args.method}")
     runs = res.pop("runs", None) or T.runs_from_session(session, nominal)
     res["session_path"] = str(Path(args.session).resolve())
     res["calibration"] = SS.validate(cal, session, nominal if args.spec else None)
