@@ -12,7 +12,7 @@ from .arm import ArmModel
 from .effects.base import PoseSet, direction_from_order, effect_from_json
 from .errors import CalibrationError, CalibrationWarning
 from .io import write_text_atomic
-from .robot import load_robot
+from .robot import ROBOT_NAMES, load_robot, model_digest
 
 #: Version of the ``calibration.json`` layout; bumped on any incompatible change. 2: the
 #: ``coverage`` section, transmission ranges and the learned model's input range (clamping);
@@ -294,7 +294,7 @@ class Calibration:
             "format": "manipcal-calibration",
             "version": FORMAT_VERSION,
             "robot": {"urdf": robot.source_name, "urdf_path": str(Path(robot.urdf_path).resolve()),
-                      "tip": robot.tip, "joints": list(robot.joint_names)},
+                      "tip": robot.tip, "joints": list(robot.joint_names), "model_sha256": model_digest(robot)},
             "stations": list(self.model.stations),
             "orientation": self.model.orientation,
             "effects": [e.to_json() for e in self.model.effects],
@@ -325,8 +325,11 @@ class Calibration:
 def load_calibration(path) -> Calibration:
     """Read a ``calibration.json`` written by :meth:`Calibration.save`.
 
-    The robot is reloaded from its name (``iiwa7``, ``ur10``) or, failing that, from the
-    absolute URDF path recorded at calibration time.
+    The robot is reloaded from its name (``iiwa7``, ``ur10``), or from the URDF file recorded at
+    calibration time (its absolute path, else the file of that name beside ``path``, else the path
+    as given then). A file written with the URDF's :func:`~manipcal.robot.model_digest` refuses a
+    URDF whose chain or masses differ from it (an edited ``robot.urdf``): the parameters correct
+    the URDF as it was.
     """
     path = Path(path)
     try:
@@ -367,13 +370,27 @@ def load_calibration(path) -> Calibration:
     rd = d.get("robot")
     if not isinstance(rd, dict) or not isinstance(rd.get("urdf"), str):
         raise bad("robot", "{'urdf': NAME or PATH, 'tip': FRAME, ...}")
+    urdf = rd["urdf"]
+    if urdf not in ROBOT_NAMES and isinstance(rd.get("urdf_path"), str):
+        # the file that was calibrated (a relative --urdf would resolve against today's folder),
+        # else the one of that name beside calibration.json (the folder moved with its URDF)
+        for candidate in (Path(rd["urdf_path"]), path.parent / Path(rd["urdf_path"]).name):
+            if candidate.is_file():
+                urdf = str(candidate)
+                break
     try:
-        robot = load_robot(rd["urdf"], rd.get("tip"))
+        robot = load_robot(urdf, rd.get("tip"))
     except CalibrationError as first:
         try:
             robot = load_robot(rd.get("urdf_path") or rd["urdf"], rd.get("tip"))
         except CalibrationError as exc:
             raise CalibrationError(f"{path}: robot: {exc if rd.get('urdf_path') else first}") from None
+    if "model_sha256" in rd and rd["model_sha256"] != model_digest(robot):
+        raise CalibrationError(
+            f"{path}: robot: the URDF {robot.urdf_path} is not the one this calibration was fitted on: its joints' "
+            "placements or axes, or its links' masses or inertias, differ (their SHA-256 is stored in the file's "
+            "'robot', 'model_sha256'); the parameters correct the URDF as it was: restore it, or calibrate again "
+            "with the edited one")
     if "joints" in rd and list(rd["joints"]) != list(robot.joint_names):
         raise CalibrationError(f"{path}: calibrated on the joints {list(rd['joints'])}, the URDF {rd['urdf']!r} "
                                f"now has {list(robot.joint_names)}: its parameters do not apply")

@@ -37,6 +37,8 @@ _ERD_ROBOTS = {
 #: Names of the URDFs of this project -> (file in ``urdf/``, shipped in the package by
 #: :func:`manipcal.resources.data_dir`, default tip frame).
 _PROJECT_ROBOTS = {"iiwa7": ("iiwa7.urdf", "flange")}
+#: The robots known by name (``--urdf iiwa7``); anything else is a URDF path.
+ROBOT_NAMES = (*_PROJECT_ROBOTS, *_ERD_ROBOTS)
 
 
 def example_robot_data_dir() -> Path:
@@ -242,3 +244,41 @@ def load_robot(urdf: str | Path, tip: str | None = None) -> Robot:
     return Robot(model=model, tip=tip, tip_id=model.getFrameId(tip), joint_names=names,
                  lower=np.array(model.lowerPositionLimit), upper=np.array(model.upperPositionLimit),
                  urdf_path=path, source_name=str(urdf))
+
+
+def model_digest(robot: Robot) -> str:
+    """SHA-256 of what a calibration of ``robot`` depends on in its URDF.
+
+    The chain's joints (name, type, axis), their placements, the links' masses, centres of mass
+    and inertias (the compliance's gravity torques) and the tip frame's placement, each rounded
+    to 1e-9 of its unit (m, rad, kg, kg m^2; Pinocchio's reduction of the fixed joints composes
+    placements, whose last bits, such as cos(pi/2) = 6e-17, may differ between versions).
+    Meshes, colours, limits and comments do not enter it: editing them changes no fitted
+    parameter's meaning.
+
+    Parameters
+    ----------
+    robot : Robot
+
+    Returns
+    -------
+    str
+        64 hexadecimal digits.
+    """
+    import hashlib
+
+    m = robot.model
+
+    def numbers(a) -> str:
+        return ",".join(f"{v:.9f}" for v in np.round(np.asarray(a, dtype=float).ravel(), 9) + 0.0)   # + 0.0: no -0
+
+    lines = []
+    for j in range(1, m.njoints):
+        joint = m.joints[j]
+        axis = getattr(joint.extract(), "axis", None)
+        inertia = m.inertias[j]
+        lines.append(f"{m.names[j]};{joint.shortname()};{'' if axis is None else numbers(axis)};"
+                     f"{numbers(m.jointPlacements[j].homogeneous[:3])};{numbers([inertia.mass])};"
+                     f"{numbers(inertia.lever)};{numbers(inertia.inertia)}")
+    lines.append(f"{robot.tip};{numbers(m.frames[robot.tip_id].placement.homogeneous[:3])}")
+    return hashlib.sha256("\n".join(lines).encode()).hexdigest()

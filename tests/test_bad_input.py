@@ -193,6 +193,63 @@ def test_a_calibrated_wheelbase_far_beyond_its_prior_is_implausible():
     check_base_calibration(nominal, ok, "S")     # the omni fits' 4.5 mm: a correction
 
 
+@pytest.fixture
+def urdf_cal(tmp_path):
+    """A calibration folder holding the robot.urdf it was calibrated with."""
+    folder = tmp_path / "D"
+    folder.mkdir()
+    shutil.copyfile(REPO / "urdf" / "iiwa7.urdf", folder / "robot.urdf")
+    assert main(["calibrate", str(EXAMPLE), "--urdf", str(folder / "robot.urdf"), "--tip", "flange",
+                 "--effects", "geometry", "--no-plots", "--out", str(folder)]) == 0
+    return folder
+
+
+@pytest.mark.parametrize("edit, refuse", [
+    (('rgba="1.0 0.42 0.04 1.0"', 'rgba="1.0 0.5 0.04 1.0"'), False),                   # a colour: no kinematics
+    (('<origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/>\n    <axis xyz="0 0 1"/>',
+      '<origin xyz="0 0 0.001" rpy="1.5707963267948966 0 0"/>\n    <axis xyz="0 0 1"/>'), True),   # 1 mm
+    (('<mass value="', '<mass value="1'), True),                                          # a link 10 kg heavier
+])
+def test_an_edited_robot_urdf_in_the_calibration_folder(urdf_cal, tmp_path, capsys, edit, refuse):
+    """``predict`` used the edited URDF with parameters fitted on the old one, with no word; now an
+    edit of the chain or the masses is refused (the parameters correct the URDF as it was:
+    predictions through an edited one are wrong by the edit), a cosmetic one is not."""
+    folder = urdf_cal
+    text = (folder / "robot.urdf").read_text()
+    assert text.count(edit[0]) >= 1
+    (folder / "robot.urdf").write_text(text.replace(edit[0], edit[1], 1))
+    argv = ["predict", folder / "calibration.json", EXAMPLE, "--out", tmp_path / "pred.csv"]
+    if not refuse:
+        assert run(argv, capsys)[0] == 0
+        return
+    line = refused(argv, capsys)
+    assert line == (f"manipcal predict: error: {folder / 'calibration.json'}: robot: the URDF {folder / 'robot.urdf'} "
+                    "is not the one this calibration was fitted on: its joints' placements or axes, or its links' "
+                    "masses or inertias, differ (their SHA-256 is stored in the file's 'robot', 'model_sha256'); the "
+                    "parameters correct the URDF as it was: restore it, or calibrate again with the edited one")
+    assert not (tmp_path / "pred.csv").exists()
+
+
+def test_a_calibration_folder_moved_with_its_urdf_uses_that_urdf(urdf_cal, tmp_path, capsys):
+    """The URDF recorded at calibration time is gone; the one of its name beside calibration.json
+    is the one that moved with it (not a robot.urdf of today's working folder)."""
+    moved = tmp_path / "moved"
+    shutil.move(urdf_cal, moved)
+    assert run(["predict", moved / "calibration.json", EXAMPLE, "--out", tmp_path / "pred.csv"], capsys)[0] == 0
+
+
+def test_a_calibration_without_the_urdf_digest_still_loads(urdf_cal, tmp_path):
+    """Files written before model_sha256 existed (format versions 1-3) load as they did."""
+    import json
+
+    from manipcal.calibration import load_calibration
+
+    d = json.loads((urdf_cal / "calibration.json").read_text())
+    del d["robot"]["model_sha256"]
+    (tmp_path / "calibration.json").write_text(json.dumps(d))
+    assert load_calibration(tmp_path / "calibration.json").model.robot.n_joints == 7
+
+
 # --- messages that mislead ----------------------------------------------------------------------
 
 def test_many_stations_are_named_not_the_geometric_model(tmp_path, capsys):
