@@ -19,7 +19,7 @@ import numpy as np
 from .errors import CalibrationError
 from .fitting import prior_sigma
 
-__all__ = ["NOMINAL_MAX_MM", "PRIOR_MAX_SIGMAS", "DETERMINED_SIGMAS", "implausible_parameters",
+__all__ = ["NOMINAL_MAX_MM", "PRIOR_MAX_SIGMAS", "DETERMINED_SIGMAS", "CHECKED_EFFECTS", "implausible_parameters",
            "check_arm_plausibility", "BASE_RATIO_MAX", "base_session_ratios", "check_base_session",
            "check_base_calibration"]
 
@@ -29,13 +29,19 @@ __all__ = ["NOMINAL_MAX_MM", "PRIOR_MAX_SIGMAS", "DETERMINED_SIGMAS", "implausib
 #: before); 50 mm is ten times the worst of them, and less than any two arms of a family differ
 #: (UR5 / UR10: 260 mm).
 NOMINAL_MAX_MM = 50.0
-#: A fitted parameter beyond this many prior standard deviations is no correction of that
-#: parameter (on the iiwa example and the IPA UR10 slices the largest is 4.8, a carried mass of the
-#: compliance model; a UR5 file on the UR10: 187).
+#: A fitted error-frame or joint-offset parameter beyond this many prior standard deviations is
+#: no correction of that parameter (on the iiwa example and the IPA UR10 slice C the largest is
+#: 0.73; a UR5 file on the UR10: 187).
 PRIOR_MAX_SIGMAS = 10.0
 #: ... when the data determine it to this many of its own standard deviations: a parameter the
 #: poses barely see may wander under a weak prior without saying anything about the robot.
 DETERMINED_SIGMAS = 3.0
+#: The effects whose parameters are checked against their priors: the error frames and joint
+#: offsets, where another robot's links or a unit slip go, with priors of absolute tolerances
+#: (1 mm, 1 mrad). The physical effects' priors scale with URDF quantities (a carried body's first
+#: moment about a joint axis it nearly lies on has a prior of a few 1e-6 rad kg m/(N m)): a
+#: simulated compliant iiwa fits one at 32 of them, and is the right robot.
+CHECKED_EFFECTS = ("geometry", "joint_offset")
 
 
 def implausible_parameters(model, x, std) -> list[dict]:
@@ -52,16 +58,18 @@ def implausible_parameters(model, x, std) -> list[dict]:
     Returns
     -------
     list of dict
-        ``{"name", "value", "unit", "prior_sigma", "sigmas"}`` for each parameter beyond
-        :data:`PRIOR_MAX_SIGMAS` prior sigmas and determined to :data:`DETERMINED_SIGMAS` of its
-        own; registration and tool have no prior and are never listed.
+        ``{"name", "value", "unit", "prior_sigma", "sigmas"}`` for each parameter of the
+        :data:`CHECKED_EFFECTS` beyond :data:`PRIOR_MAX_SIGMAS` prior sigmas and determined to
+        :data:`DETERMINED_SIGMAS` of its own; registration and tool have no prior and are never
+        listed.
     """
     space = model.space()
     sigma = prior_sigma(model)
     x, std = np.asarray(x, float), np.asarray(std, float)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(np.isfinite(sigma) & (sigma > 0), np.abs(x) / sigma, 0.0)
-    bad = (ratio > PRIOR_MAX_SIGMAS) & (std > 0) & (np.abs(x) > DETERMINED_SIGMAS * std)
+    checked = np.array([p.effect in CHECKED_EFFECTS for p in space.params], dtype=bool)
+    bad = checked & (ratio > PRIOR_MAX_SIGMAS) & (std > 0) & (np.abs(x) > DETERMINED_SIGMAS * std)
     return [{"name": space.params[i].name, "value": float(x[i]), "unit": space.params[i].unit,
              "prior_sigma": float(sigma[i]), "sigmas": float(ratio[i])}
             for i in sorted(np.flatnonzero(bad), key=lambda i: -ratio[i])]

@@ -159,6 +159,11 @@ def session_argument(args) -> Path:
     ``--validate`` takes every folder after it, so ``base --validate A B SESSION`` leaves no
     SESSION (argparse said only "required: session").
 
+    Returns
+    -------
+    Path
+        ``args.session``.
+
     Raises
     ------
     CalibrationError
