@@ -28,6 +28,7 @@ from .fitting import rotation_residual, calibrate_model, prior_sigma, stacked
 from .uncertainty import fit_uncertainty, heldout_u95
 from .identify import Prior
 from .io import atomic_outputs
+from .plausibility import check_arm_plausibility
 from .selfcheck import check_report
 from .tracker import TrackerData, check_enough_poses
 
@@ -290,7 +291,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     if labels is not None:
         labels = [lab for lab in labels if lab != "learned"]
     # enough poses for the largest model we may fit: registration + tool + 6 per joint
-    check_enough_poses(data, 6 * len(stations) + 3 + 6 * robot.n_joints, "parameters of the geometric model")
+    check_enough_poses(data, 3 + 6 * robot.n_joints, "of the geometric model (tool and error frames)", per_station=6)
     holdout_note = None
     if test_fraction is None:
         test_fraction = 0.25 if data.n >= HOLDOUT_MIN_POSES else 0.0
@@ -375,6 +376,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     unc = fit_uncertainty(final_model, x_all, poses_all, data.p, np.sort(ident.kept), diag.prior_scale, rot_all,
                           sel.cv_m)
     cal = Calibration(final_model, x_all, std, info, learned, cov, unc)
+    check_arm_plausibility(cal, diag.steps[0].cv_m, data.source)   # the wrong robot or units: no findings
     # u95 of the training-pose fit (the one predictions.csv shows), checked on the held-out poses
     cal_tr = Calibration(sel.model, sel.x, coverage=coverage(robot, data.q[train], None if data.temp_c is None
                                                              else data.temp_c[train]),

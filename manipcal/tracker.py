@@ -21,7 +21,8 @@ Columns (header required, ``,`` or ``;`` separated; with ``;`` a decimal comma i
     The noise-free point of a simulation [mm] (``manipcal simulate`` writes it): read only for the
     report's noise floor, never fitted.
 
-Other columns are ignored. Inside manipcal positions are metres and angles radians; millimetres
+Other columns are not read; those no manipcal format has are named in a
+:class:`~manipcal.errors.CalibrationWarning`, each with the nearest known name. Inside manipcal positions are metres and angles radians; millimetres
 and degrees live only in the file. Every problem in the file raises
 :class:`~manipcal.errors.CalibrationError` naming the file, the 1-based data row (the header is
 not counted) and the column. Joint readings just past a URDF limit (within ``limit_tol``,
@@ -30,8 +31,10 @@ not counted) and the column. Joint readings just past a URDF limit (within ``lim
 """
 from __future__ import annotations
 
+import difflib
 import math
 import re
+import unicodedata
 import warnings
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -216,8 +219,63 @@ def parse_limit_tolerance(text: str) -> tuple[float, float]:
     return tol[0], tol[1]
 
 
+#: Columns of manipcal's formats that a tracker reader does not read itself: the noise-free points
+#: of a simulation, the measurement layer's points and contacts (manipcal.measure), and what
+#: manipcal's own writers add for the record (the IPA import's ``source_row``, goals and stds;
+#: ``predictions.csv``'s predictions and errors; ``predict``'s ``u95_mm``; ``compensate``'s
+#: changes, residuals and status). Any other column is reported (:func:`_warn_unknown_columns`).
+_OTHER_COLUMNS = ("x_true", "y_true", "z_true", "plane", "socket", "kind", "source_row",
+                  "goal_x", "goal_y", "goal_z", "goal_roll", "goal_pitch", "goal_yaw",
+                  "std_x", "std_y", "std_z", "std_rx", "std_ry", "std_rz",
+                  "x_nom", "y_nom", "z_nom", "x_cal", "y_cal", "z_cal", "err_nom_mm", "err_cal_mm", "split",
+                  "u95_mm", "residual_mm", "status", "limit_joints")
+_OTHER_RE = re.compile(r"^(?:[xyz]\d+|dq\d+)$")
+#: Optional columns a reader reads, for the nearest-name hint.
+_OPTIONAL = ("station", "temp_c") + _ROT
+
+
+#: Cyrillic and Greek letters drawn like the Latin ones of the column names (a keyboard layout
+#: slip: a Cyrillic ``х`` for ``x``).
+_LOOKALIKE = str.maketrans("аеорсхуѕіјԛԁтмпгοαρντ", "aeopcxysijqdtmnroapvt")
+
+
+def _normal_name(name: str) -> str:
+    """A column name as its author meant it: Unicode compatibility forms folded (a full-width
+    ``ｘ`` is ``x``), invisible format characters (a zero-width space, a stray BOM) dropped,
+    case folded, look-alike Cyrillic and Greek letters read as Latin."""
+    name = unicodedata.normalize("NFKC", name)
+    name = "".join(c for c in name if unicodedata.category(c) != "Cf").strip().casefold()
+    return name.translate(_LOOKALIKE)
+
+
+def _warn_unknown_columns(table: Table, n_joints: int) -> None:
+    """A :class:`CalibrationWarning` naming every column no manipcal format has, each with the
+    nearest known name (``Station``: did you mean 'station'?): a misspelt optional column is
+    otherwise dropped in silence (a ``Station`` column merged two stations: 845 mm of error)."""
+    own = ([f"q{j}" for j in range(1, n_joints + 1)] + [f"q{j}_deg" for j in range(1, n_joints + 1)]
+           + list(_POS) + list(_OPTIONAL) + [f"dir{j}" for j in range(1, n_joints + 1)])
+    known = set(own) | set(_OTHER_COLUMNS)
+    unknown = [h for h in table.header if h and h not in known and not _OTHER_RE.match(h)
+               and not (_Q_RE.match(h) or _DIR_RE.match(h))]   # q9 on a 7-joint arm: the joint readers' error
+    if not unknown:
+        return
+    folded = {_normal_name(k): k for k in [*own, *_OTHER_COLUMNS]}
+
+    def hint(name: str) -> str:
+        near = folded.get(_normal_name(name)) or next(iter(difflib.get_close_matches(
+            _normal_name(name), list(folded), n=1, cutoff=0.6)), None)
+        return f"{name!r} (did you mean {folded.get(near, near)!r}?)" if near else repr(name)
+
+    warnings.warn(f"{table.source}: column{'s' if len(unknown) > 1 else ''} {', '.join(map(hint, unknown))} not "
+                  f"read: not a column of the format ({_expected_columns(n_joints)}); rename "
+                  f"{'them' if len(unknown) > 1 else 'it'} to be read, or drop {'them' if len(unknown) > 1 else 'it'}",
+                  CalibrationWarning, stacklevel=4)
+
+
 def _read_table(path, n_joints: int) -> Table:
-    return read_table(path, expected=f"a header row with {_expected_columns(n_joints)}")
+    table = read_table(path, expected=f"a header row with {_expected_columns(n_joints)}")
+    _warn_unknown_columns(table, n_joints)
+    return table
 
 
 def _joint_columns(table: Table, n_joints: int) -> list[tuple[str, bool]]:
@@ -258,17 +316,45 @@ def _rows_text(rows) -> str:
     return f"row{'s' if len(rows) > 1 else ''} {shown}"
 
 
-def _check_limits(table: Table, names: list[str], q: np.ndarray, q_in_file: np.ndarray,
-                  degrees: list[bool], prismatic: list[bool], lower, upper, limit_tol) -> None:
-    n = q.shape[1]
+def _limit_arrays(table: Table, n: int, lower, upper) -> tuple[np.ndarray, np.ndarray]:
+    """The joint limits as arrays of shape (n,) [rad or m] (+-inf where not given)."""
     lo = np.full(n, -np.inf) if lower is None else np.asarray(lower, float).reshape(-1)
     hi = np.full(n, np.inf) if upper is None else np.asarray(upper, float).reshape(-1)
     for what, lim in (("lower", lo), ("upper", hi)):
         if lim.shape != (n,):
             raise CalibrationError(f"{table.source}: {what} joint limits have shape {lim.shape}, "
                                    f"expected ({n},)")
+    return lo, hi
+
+
+#: A radian column "looks like degrees" when at least this share of its rows is beyond +-pi
+#: (where an arm's joint readings in degrees almost all are, and readings in radians never are
+#: for most joints) and all of it fits the limits read as degrees; one bad cell is not a column
+#: in degrees.
+DEGREES_SHARE = 0.5
+
+
+def _looks_like_degrees(values: np.ndarray, lo: float, hi: float, tol: float) -> bool:
+    """A radian column whose values read as degrees: :data:`DEGREES_SHARE` of them beyond +-pi,
+    and every one within the limits [rad] (and their tolerance) as degrees."""
+    as_rad = np.deg2rad(values)
+    return bool(np.mean(np.abs(values) > math.pi) >= DEGREES_SHARE
+                and np.all((as_rad >= lo - tol) & (as_rad <= hi + tol)))
+
+
+def _degrees_hint(values: np.ndarray, j: int, looks: bool) -> str:
+    """What a radian column with an impossible value says about the column (``j`` 0-based)."""
+    if looks:
+        return f"; the column looks like degrees; name the column q{j + 1}_deg"
+    n_out = int(np.sum(np.abs(values) > math.pi))
+    return (f"; {n_out} of the column's {len(values)} rows {'is' if n_out == 1 else 'are'} beyond +-pi rad, the "
+            "others read as radians: a wrong cell?")
+
+
+def _check_limits(table: Table, names: list[str], q: np.ndarray, q_in_file: np.ndarray,
+                  degrees: list[bool], prismatic: list[bool], lo: np.ndarray, hi: np.ndarray, limit_tol) -> None:
     tol_rad, tol_m = _limit_tolerances(limit_tol)
-    for j in range(n):
+    for j in range(q.shape[1]):
         # the joint's own unit: a length in m (past by mm), or an angle shown in deg
         if prismatic[j]:
             tol, unit, small, scale = tol_m, "m", "mm", 1e3
@@ -288,10 +374,8 @@ def _check_limits(table: Table, names: list[str], q: np.ndarray, q_in_file: np.n
                        f"the limit of joint {j + 1}, {limits}")
             msg += (f", by {past[k] * scale:.3g} {small}, more than the limit tolerance of "
                     f"{tol * scale:.3g} {small} (--limit-tolerance)")
-            as_rad = np.deg2rad(q[:, j])
-            if (not prismatic[j] and not degrees[j] and np.abs(q[:, j]).max() > math.pi
-                    and np.all((as_rad >= lo[j] - tol) & (as_rad <= hi[j] + tol))):
-                msg += f"; the column looks like degrees; name the column q{j + 1}_deg"
+            if not prismatic[j] and not degrees[j] and np.abs(q[:, j]).max() > math.pi:
+                msg += _degrees_hint(q[:, j], j, _looks_like_degrees(q[:, j], lo[j], hi[j], tol))
             raise table.error(table.rows[k], names[j], msg)
         near = past > _LIMIT_ROUNDING
         if near.any():
@@ -334,9 +418,34 @@ def _check_millimetres(table: Table, p_mm: np.ndarray) -> None:
             f"{METRES_SUSPECT_MM:g}: looks like metres; the format wants millimetres")
 
 
+#: Degree columns whose values all lie within a full turn in radians and that spread over more
+#: than this [deg] (the joints move, so the file is a design) look like radians: a calibration
+#: design in degrees moves its joints over tens of degrees, not within +-6.3.
+RADIANS_SPREAD_DEG = 1.0
+
+
+def _check_radians_in_degrees(table: Table, q_in_file: np.ndarray, q_cols, prismatic: list[bool]) -> None:
+    """Every revolute degree column within +-2 pi while they move: the file holds radians."""
+    cols = [j for j, (_, deg) in enumerate(q_cols) if deg and not prismatic[j]]
+    if not cols or len(q_in_file) < 2:
+        return
+    v = q_in_file[:, cols]
+    spread = v.max(axis=0) - v.min(axis=0)
+    if np.abs(v).max() <= _MAX_RAD and spread.max() > RADIANS_SPREAD_DEG:
+        j = cols[int(np.argmax(spread))]
+        k = int(np.argmax(np.abs(q_in_file[:, j])))
+        names = [q_cols[c][0] for c in cols]
+        what = f"column {names[0]}" if len(names) == 1 else f"columns {names[0]}..{names[-1]}"
+        raise table.error(table.rows[k], q_cols[j][0],
+                          f"every value of the degree {what} is within +-{_MAX_RAD:.3g} (a full turn in "
+                          f"radians; largest {float(np.abs(v).max())!r}) while they move (this column over "
+                          f"{spread.max():.3g}): looks like radians; name the "
+                          + (f"column q{j + 1}" if len(names) == 1 else "columns q1..qN") + " (radians)")
+
+
 def _read_joints(table: Table, q_cols, lower, upper, limit_tol, joint_types=None) -> np.ndarray:
-    """Joint values [rad, m for a prismatic joint] from the q columns, with the degree and limit
-    checks."""
+    """Joint values [rad, m for a prismatic joint] from the q columns, with the degree / radian and
+    limit checks."""
     # Cells, in reading order of the columns.
     names = [name for name, _ in q_cols]
     degrees = [deg for _, deg in q_cols]
@@ -348,9 +457,11 @@ def _read_joints(table: Table, q_cols, lower, upper, limit_tol, joint_types=None
         if deg and prismatic[j]:
             raise table.error(None, name, f"joint {j + 1} is prismatic: its value is a length in m, "
                                           f"not an angle; name the column q{j + 1}")
+    lo, hi = _limit_arrays(table, n, lower, upper)
     q_in_file = np.column_stack([
         table.numbers(name, "a length in m" if pris else "an angle in deg" if deg else "an angle in rad")
         for (name, deg), pris in zip(q_cols, prismatic)])
+    tol_rad = _limit_tolerances(limit_tol)[0]
     for j, (name, deg) in enumerate(q_cols):
         if deg or prismatic[j]:
             continue
@@ -358,10 +469,12 @@ def _read_joints(table: Table, q_cols, lower, upper, limit_tol, joint_types=None
         if big.any():
             k = int(np.argmax(big))
             raise table.error(table.rows[k], name,
-                              f"{float(q_in_file[k, j])!r} is more than a full turn in "
-                              f"radians; looks like degrees; name the column q{j + 1}_deg")
+                              f"{float(q_in_file[k, j])!r} is more than a full turn in radians"
+                              + _degrees_hint(q_in_file[:, j], j,
+                                              _looks_like_degrees(q_in_file[:, j], lo[j], hi[j], tol_rad)))
+    _check_radians_in_degrees(table, q_in_file, q_cols, prismatic)
     q = np.where(degrees, np.deg2rad(q_in_file), q_in_file)
-    _check_limits(table, names, q, q_in_file, degrees, prismatic, lower, upper, limit_tol)
+    _check_limits(table, names, q, q_in_file, degrees, prismatic, lo, hi, limit_tol)
     return q
 
 
@@ -640,20 +753,37 @@ def write_tracker_csv(path, data: TrackerData, *,
 
 # --- sanity checks ----------------------------------------------------------------------------
 
-def check_enough_poses(data: TrackerData, n_params: int, what: str = "parameters") -> None:
+def check_enough_poses(data: TrackerData, n_params: int, what: str = "parameters", *, per_station: int = 0) -> None:
     """Raise when the poses give fewer position equations (3 per pose) than unknowns.
 
     Parameters
     ----------
     data : TrackerData
     n_params : int
-        Number of parameters to identify.
+        Number of parameters to identify, besides the stations' own.
     what : str
         What the parameters are, for the message.
+    per_station : int
+        Parameters of each tracker station (a registration: 6); the message then names the
+        stations and their share, so that a station column that changes on every few rows (a
+        time stamp, a pose id) is not taken for too small a model.
     """
+    stations = list(dict.fromkeys(str(s) for s in data.station))     # in the order of the file
+    n_total = n_params + per_station * len(stations)
     n_eq = 3 * data.n
-    if n_eq < n_params:
-        need = -(-n_params // 3)
-        raise CalibrationError(
-            f"{data.source}: {data.n} poses give {n_eq} position equations, fewer than the "
-            f"{n_params} {what} to identify; need at least {need} poses")
+    if n_eq >= n_total:
+        return
+    need = -(-n_total // 3)
+    if not per_station:
+        raise CalibrationError(f"{data.source}: {data.n} poses give {n_eq} position equations, fewer than the "
+                               f"{n_total} {what} to identify; need at least {need} poses")
+    shown = ", ".join(repr(str(s)) for s in stations[:5]) + (", ..." if len(stations) > 5 else "")
+    msg = (f"{data.source}: {data.n} poses give {n_eq} position equations, fewer than the {n_total} parameters to "
+           f"identify: {n_params} {what}")
+    if len(stations) > 1:
+        msg += (f" and {per_station * len(stations)} for the registrations of {len(stations)} tracker stations "
+                f"({per_station} each; column 'station': {shown}; {data.n / len(stations):.3g} poses per station)")
+        msg += f"; need at least {need} poses, or fewer stations (one station is one tracker set-up)"
+    else:
+        msg += f" and {per_station} for the registration; need at least {need} poses"
+    raise CalibrationError(msg)

@@ -1,5 +1,6 @@
 """The canonical tracker CSV: reading, writing, and one test per malformed input."""
 import math
+import re
 
 import numpy as np
 import pytest
@@ -63,7 +64,8 @@ def test_semicolon_with_decimal_comma(tmp_path):
 def test_extra_columns_ignored_and_blank_lines_keep_row_numbers(tmp_path):
     path = write(tmp_path, [HEADER + ",comment", GOOD_ROWS[0] + ",first", "",
                             GOOD_ROWS[1] + ",third line"])
-    data = read(path)
+    with pytest.warns(CalibrationWarning, match=r"column 'comment' not read"):   # not read, and said so
+        data = read(path)
     assert data.n == 2
     # the blank line is data row 2, as a spreadsheet shows it
     np.testing.assert_array_equal(data.rows, [1, 3])
@@ -107,7 +109,8 @@ def test_round_trip(tmp_path):
     path = tmp_path / "out.csv"
     write_tracker_csv(path, original, extra={"residual_mm": rng.normal(size=n),
                                              "note": np.array(["x"] * n)})
-    back = read(path)
+    with pytest.warns(CalibrationWarning, match=r"column 'note' not read"):
+        back = read(path)
     np.testing.assert_array_equal(back.q, original.q)  # written with repr: bit-exact
     # m -> mm -> m: two roundings of the unit conversion on values below 2 m
     np.testing.assert_allclose(back.p, original.p, rtol=0, atol=1e-15)
@@ -275,20 +278,53 @@ def test_beyond_joint_limit_in_degree_column(tmp_path):
 
 
 def test_degrees_in_radian_column_beyond_a_turn(tmp_path):
-    path = write(tmp_path, [HEADER, GOOD_ROWS[0], GOOD_ROWS[1], "0.1,0.2,95,800,0,400"])
-    with pytest.raises(CalibrationError, match=r"poses.csv: row 3, column 'q3': 95.0 is more than "
-                                               r"a full turn in radians; looks like degrees; name "
-                                               r"the column q3_deg"):
+    path = write(tmp_path, [HEADER, "0.1,0.2,95,800,0,400", "0.1,0.2,-35,800,0,400", "0.1,0.2,20,800,0,400"])
+    with pytest.raises(CalibrationError, match=r"poses.csv: row 1, column 'q3': 95.0 is more than "
+                                               r"a full turn in radians; the column looks like degrees; "
+                                               r"name the column q3_deg"):
         read(path)
+
+
+@pytest.mark.parametrize("cell, message", [
+    ("95", r"row 3, column 'q3': 95.0 is more than a full turn in radians; 1 of the column's 3 rows is beyond"),
+    ("3.5", r"row 3, column 'q3': 3.5 rad \(200.5 deg\) is beyond the limit .* 1 of the column's 3 rows is beyond"),
+])
+def test_one_bad_cell_is_not_a_column_in_degrees(tmp_path, cell, message):
+    """One impossible cell among radians is named as a wrong cell, not as "the column looks like
+    degrees" (a column of 0.3, -2.5 and 95 is no column of degrees)."""
+    path = write(tmp_path, [HEADER] + GOOD_ROWS[:2] + [f"1.5,-1.9,{cell},300.0,-510.0,700.0"])
+    with pytest.raises(CalibrationError, match=message + r" \+-pi rad, the others read as radians: a wrong cell\?") as exc:
+        read(path)
+    assert "degrees" not in str(exc.value)
 
 
 def test_degrees_in_radian_column_within_a_turn(tmp_path):
     # 5 and -4 are below 2 pi but beyond the +-170 deg limit; as degrees they fit
     path = write(tmp_path, ["q1,q2,q3,x,y,z", "5,0.2,0.3,800,0,400", "-4,0.2,0.3,800,0,400"])
     with pytest.raises(CalibrationError, match=r"poses.csv: row 1, column 'q1': 5.0 rad .* beyond "
-                                               r"the limit .*looks like degrees; name the column "
+                                               r"the limit .*the column looks like degrees; name the column "
                                                r"q1_deg"):
         read(path)
+
+
+@pytest.mark.parametrize("header, rows, column", [
+    ("q1_deg,q2_deg,q3_deg", ["0.1,0.2,0.3", "-0.4,1.0,-2.5", "1.5,-1.9,2.9"], "q3_deg"),   # all in radians
+    ("q1,q2,q3_deg", ["0.1,0.2,0.3", "-0.4,1.0,-2.5", "1.5,-1.9,2.9"], "q3_deg"),          # one column
+])
+def test_radians_in_degree_columns(tmp_path, header, rows, column):
+    """Degree columns whose values all lie within a full turn in radians while the joints move:
+    radians (they ran to a 689 mm nominal error, exit 0)."""
+    path = write(tmp_path, [header + ",x,y,z"] + [r + ",800,0,400" for r in rows])
+    with pytest.raises(CalibrationError, match=rf"poses.csv: row 3, column '{column}': every value of the degree "
+                                               r"column.* is within \+-6.28 \(a full turn in radians; largest 2.9\).*"
+                                               r"looks like radians; name the column"):
+        read(path)
+
+
+def test_degree_columns_of_a_joint_held_still_are_degrees(tmp_path):
+    """A degree column that does not move (a joint held at 0 deg, 2 deg) is no evidence of radians."""
+    data = read(write(tmp_path, ["q1,q2_deg,q3,x,y,z", "0.1,2,0.3,800,0,400", "-0.4,2,-2.5,640,220,300"]))
+    np.testing.assert_allclose(data.q[:, 1], np.deg2rad(2.0), rtol=1e-15)
 
 
 def test_metres_in_millimetre_columns(tmp_path):
@@ -385,3 +421,36 @@ def test_parse_limit_tolerance():
                      ("-1deg", "not a value with its unit"), ("1 inch", "not a value with its unit")):
         with pytest.raises(CalibrationError, match=why):
             parse_limit_tolerance(bad)
+
+
+# --- columns no format has -----------------------------------------------------------------
+
+@pytest.mark.parametrize("name, nearest", [
+    ("Station", "station"),          # a capital: the column was dropped and two stations merged
+    ("station\u200b", "station"),    # a zero-width space pasted with the name
+    ("ｔｅｍｐ_ｃ", "temp_c"),        # full-width letters (an East Asian input method)
+    ("\u0445_true", "x_true"),        # a Cyrillic x (a keyboard layout slip)
+    ("tmp_c", "temp_c"),             # a typo
+    ("colour", None),                # nothing near it: named, without a guess
+])
+def test_an_unknown_column_is_named_with_the_nearest_known_one(tmp_path, name, nearest):
+    """A column that no manipcal format has is not dropped in silence: a warning names it (with
+    repr, so an invisible character shows) and the nearest known column."""
+    path = write(tmp_path, [HEADER + f",{name}"] + [r + ",A" for r in GOOD_ROWS])
+    hint = "" if nearest is None else rf" \(did you mean '{nearest}'\?\)"
+    with pytest.warns(CalibrationWarning, match=rf"poses.csv: column {re.escape(repr(name))}{hint} not read: not "
+                                                 r"a column of the format \(q1..q3 .*\); rename it to be read, "
+                                                 r"or drop it") as rec:
+        data = read(path)
+    assert len(rec) == 1 and list(data.station) == ["0", "0", "0"]
+
+
+def test_known_columns_that_are_not_read_are_silent(tmp_path):
+    """What manipcal's own writers add (the IPA import's goals, a simulation's true points,
+    predictions.csv's errors) is no misspelling."""
+    import warnings
+    extra = "x_true,y_true,z_true,source_row,goal_x,std_rz,err_cal_mm,split,u95_mm,x2,plane"
+    path = write(tmp_path, [HEADER + ",station,temp_c," + extra] + [r + ",A,20" + ",1" * 11 for r in GOOD_ROWS])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CalibrationWarning)
+        read(path)

@@ -119,8 +119,10 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     """The options of ``manipcal base`` on ``ap``."""
     from . import session as SS
 
-    ap.add_argument("session", type=Path,
-                    help="OptiOdom session folder ID/ (ID_metadata.csv and ID_run-NN.csv) to calibrate on")
+    # nargs="?" only so that a SESSION swallowed by --validate gets its own message (session_argument)
+    ap.add_argument("session", type=Path, nargs="?", default=None, metavar="SESSION",
+                    help="OptiOdom session folder ID/ (ID_metadata.csv and ID_run-NN.csv) to calibrate on "
+                         "(required; before --validate, which takes every folder after it)")
     ap.add_argument("--method", choices=SS.METHODS, default="trace",
                     help="trace: least-squares fit of the whole runs plus the diagnosis; umbmark, "
                          "straight (differential drives) and omni: the classic procedures (default trace)")
@@ -151,6 +153,31 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                          "report.html, one self-contained page with them and the 3-D scene of the paths")
 
 
+def session_argument(args) -> Path:
+    """The SESSION folder of ``manipcal base``, or an error saying where it went.
+
+    ``--validate`` takes every folder after it, so ``base --validate A B SESSION`` leaves no
+    SESSION (argparse said only "required: session").
+
+    Returns
+    -------
+    Path
+        ``args.session``.
+
+    Raises
+    ------
+    CalibrationError
+        No SESSION, naming the folders ``--validate`` took.
+    """
+    if args.session is not None:
+        return args.session
+    if args.validate:
+        took = " ".join(str(d) for d in args.validate)
+        raise CalibrationError(f"argument session: missing; --validate took every folder after it ({took}): put "
+                               f"the session to calibrate on first: manipcal base SESSION --validate {took}")
+    raise CalibrationError("argument session: missing; expected the OptiOdom session folder to calibrate on")
+
+
 def calibrate(args) -> tuple[dict, object, object, object, list]:
     """The calibration and validations of ``manipcal base`` (no printing).
 
@@ -175,9 +202,11 @@ def calibrate(args) -> tuple[dict, object, object, object, list]:
     CalibrationError
         A bad session folder, spec or method for the drive.
     """
+    from ..plausibility import check_base_calibration, check_base_session
     from . import base as B, session as SS, trace as T
     from .optiodom import read_session
 
+    session_argument(args)
     trace_only = [opt for opt, on in (("--no-diagnosis", args.no_diagnosis), ("--no-tuning", args.no_tuning),
                                       ("--no-align", args.no_align)) if on]
     if trace_only and args.method != "trace":   # they switch off what only the trace fit does
@@ -199,9 +228,14 @@ def calibrate(args) -> tuple[dict, object, object, object, list]:
             raise CalibrationError(f"--validate {d}: a session of type {v.kind!r} with {len(v.wheel_diameters_m)} wheels; "
                                    f"the calibration session {session.id} is of type {session.kind!r} with "
                                    f"{len(session.wheel_diameters_m)}: validate on sessions of the same base")
+    # ground truth against the ticks, before the fits: mm or degrees in the run files are no robot
+    check_base_session(session, spec or B.spec_from_session(session))
+    for d, v in zip(args.validate, held):
+        check_base_session(v, spec or B.spec_from_session(v), f"--validate {d}")
     res = SS.calibrate_session(session, args.method, spec, diagnose_effects=not args.no_diagnosis,
                                tune=not args.no_tuning, align=not args.no_align)
     cal, nominal = res.pop("spec"), res.pop("nominal")
+    check_base_calibration(nominal, cal, f"{session.path}: --method {args.method}")
     runs = res.pop("runs", None) or T.runs_from_session(session, nominal)
     res["session_path"] = str(Path(args.session).resolve())
     res["calibration"] = SS.validate(cal, session, nominal if args.spec else None)
@@ -223,6 +257,7 @@ def run(args) -> int:
     """``manipcal base``: calibrate, print, write the JSON and plots. Returns the exit status."""
     from . import trace as T
 
+    session_argument(args)
     if args.json is not None and args.json.exists():
         inputs = {Path(d).resolve() for d in [args.session, *args.validate]}
         if args.json.is_dir() or args.json.resolve().parent in inputs:
