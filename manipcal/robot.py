@@ -113,6 +113,10 @@ class Robot:
     def n_joints(self) -> int:
         return self.model.nq
 
+    def urdf_text(self) -> str:
+        """The URDF text the model was built from (the file at ``urdf_path``)."""
+        return Path(self.urdf_path).read_text(encoding="utf-8")
+
     def joint_types(self) -> list[str]:
         """``"revolute"`` or ``"prismatic"`` per chain joint."""
         out = []

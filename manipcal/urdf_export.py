@@ -20,7 +20,6 @@ copied into ``meshes/`` beside the output and referenced relative to it when ask
 """
 from __future__ import annotations
 
-import io
 import os
 import re
 import shutil
@@ -35,6 +34,7 @@ import pinocchio as pin
 from .calibration import Calibration
 from .errors import CalibrationError, CalibrationWarning
 from .io import atomic_path
+from .urdf_xml import floats, origin_matrix, parse_urdf, set_origin, urdf_text
 
 #: Folder, beside the calibrated URDF, that receives the meshes copied with ``copy_meshes``.
 MESH_DIR = "meshes"
@@ -52,62 +52,6 @@ def _geometric_twists(cal: Calibration) -> tuple[np.ndarray, np.ndarray]:
         elif e.name == "joint_offset":
             offsets[e.joint - 1] += cal.x[sl][0]
     return twists, offsets
-
-
-def _floats(text: str | None, default) -> np.ndarray:
-    return np.array([float(v) for v in text.split()] if text else default, dtype=float)
-
-
-def _origin_matrix(joint: ET.Element) -> np.ndarray:
-    """A joint's ``<origin>`` as a 4x4 matrix: Trans(xyz) R(rpy), R = Rz(y) Ry(p) Rx(r) (URDF)."""
-    o = joint.find("origin")
-    M = np.eye(4)
-    if o is not None:
-        M[:3, 3] = _floats(o.get("xyz"), [0.0, 0.0, 0.0])
-        M[:3, :3] = pin.rpy.rpyToMatrix(*_floats(o.get("rpy"), [0.0, 0.0, 0.0]))
-    return M
-
-
-def _set_origin(joint: ET.Element, M: np.ndarray) -> None:
-    """Write ``M`` into the joint's ``<origin>`` (created after ``<child>`` when missing)."""
-    o = joint.find("origin")
-    if o is None:
-        o = ET.Element("origin")
-        kids = list(joint)
-        at = next((k + 1 for k, c in enumerate(kids) if c.tag == "child"), len(kids))
-        joint.insert(at, o)
-        o.tail = kids[at - 1].tail if at > 0 else joint.text
-    fmt = lambda v: " ".join(repr(float(x)) for x in v)  # noqa: E731 - repr: exact doubles
-    o.set("xyz", fmt(M[:3, 3]))
-    o.set("rpy", fmt(pin.rpy.matrixToRpy(M[:3, :3])))
-
-
-def _parse(path: Path) -> tuple[str, ET.Element]:
-    """The source text and its root element, comments kept, namespace prefixes registered."""
-    text = path.read_text(encoding="utf-8")
-    for _, (prefix, uri) in ET.iterparse(io.StringIO(text), events=("start-ns",)):
-        if prefix:
-            ET.register_namespace(prefix, uri)
-    parser = ET.XMLParser(target=ET.TreeBuilder(insert_comments=True))
-    return text, ET.fromstring(text, parser=parser)
-
-
-def _serialise(text: str, root: ET.Element) -> str:
-    """The edited tree as text, with the source's prolog and root start tag kept verbatim.
-
-    ElementTree drops what precedes the root (declaration, comments) and namespace declarations
-    it does not use; copying the source up to the end of the root's start tag keeps them. Empty
-    elements are closed as the source closes them (``<a/>`` or ElementTree's ``<a />``).
-    """
-    out = ET.tostring(root, encoding="unicode")
-    if text.count(" />") <= text.count("/>") // 2:  # the source closes empty tags as <a/>, not <a />
-        out = re.sub(r"<!--.*?-->|( />)", lambda m: "/>" if m.group(1) else m.group(0), out, flags=re.S)
-    src = re.compile(r"<!--.*?-->|<\?.*?\?>|<!DOCTYPE[^>]*>|(<%s\b[^>]*>)" % re.escape(root.tag), re.S)
-    m = next((m for m in src.finditer(text) if m.group(1)), None)
-    new = re.match(r"<%s\b[^>]*>" % re.escape(root.tag), out)
-    if m is None or new is None or m.group(1).endswith("/>") != new.group(0).endswith("/>"):
-        return out + "\n"  # pragma: no cover - unusual layouts: ElementTree's own start tag
-    return text[: m.end(1)] + out[new.end():] + "\n"
 
 
 def _mesh_path(filename: str) -> Path | None:
@@ -193,25 +137,26 @@ def write_calibrated_urdf(cal: Calibration, path, copy_meshes: bool = False) -> 
     """
     robot = cal.model.robot
     path = Path(path)
-    text, root = _parse(Path(robot.urdf_path))
+    text = robot.urdf_text()
+    root = parse_urdf(text)
     joints = {j.get("name"): j for j in root.findall("joint")}
     twists, offsets = _geometric_twists(cal)
     n = robot.n_joints
     names = robot.joint_names
     for i, name in enumerate(names):
         j = joints[name]
-        M0 = _origin_matrix(j)
+        M0 = origin_matrix(j)
         M = M0.copy()
         if i > 0 and np.any(twists[i - 1]):
             M = M @ pin.exp6(twists[i - 1]).homogeneous
         if offsets[i]:
             ax = j.find("axis")
-            axis = _floats(ax.get("xyz") if ax is not None else None, [1.0, 0.0, 0.0])
+            axis = floats(ax.get("xyz") if ax is not None else None, [1.0, 0.0, 0.0])
             R = np.eye(4)
             R[:3, :3] = pin.exp3(axis / np.linalg.norm(axis) * offsets[i])
             M = M @ R
         if not np.array_equal(M, M0):  # joints the calibration leaves alone keep their text
-            _set_origin(j, M)
+            set_origin(j, M)
     # last error frame: on the last fixed joint between the last chain joint's child and the tip link
     tip_link = robot.model.frames[robot.tip_id].name
     by_child = {j.find("child").get("link"): j for j in joints.values() if j.find("child") is not None}
@@ -227,7 +172,7 @@ def write_calibrated_urdf(cal: Calibration, path, copy_meshes: bool = False) -> 
                 f"{robot.urdf_path}: the tip {tip_link!r} is the child link of {last!r}; the last "
                 "error frame has no fixed joint to fold into")
         fj = fixed_chain[0]  # the joint whose child is the tip link
-        _set_origin(fj, _origin_matrix(fj) @ pin.exp6(twists[n - 1]).homogeneous)
+        set_origin(fj, origin_matrix(fj) @ pin.exp6(twists[n - 1]).homogeneous)
     # reflector: a link and a fixed joint appended at the end of the robot element
     sl = cal.model.tool_slice
     if tip_link in {l.get("name") for l in root.findall("link")}:
@@ -243,10 +188,10 @@ def write_calibrated_urdf(cal: Calibration, path, copy_meshes: bool = False) -> 
         joint.text = indent + "  "
         ET.SubElement(joint, "parent", link=tip_link).tail = indent + "  "
         ET.SubElement(joint, "child", link="reflector").tail = indent + "  "
-        _set_origin(joint, T)
+        set_origin(joint, T)
         joint.find("origin").tail = indent
         joint.tail = "\n"
     meshes = _rewrite_meshes(root, Path(robot.urdf_path), path.parent, copy_meshes)
     with atomic_path(path) as tmp:
-        tmp.write_text(_serialise(text, root), encoding="utf-8")
+        tmp.write_text(urdf_text(text, root), encoding="utf-8")
     return meshes
