@@ -75,6 +75,7 @@ def print_summary(report: dict, out: Path) -> None:
     print(f"\nwrote {out}/calibration.json, report.json, report.md"
           + (", report.html" if report.get("report_html") else "")
           + (", calibrated.urdf" if report.get("calibrated_urdf") else "")
+          + (", calibrated_kinematics.yaml" if report.get("calibrated_kinematics") else "")
           + (f", meshes/ ({copied} files)" if (copied := (report.get("calibrated_urdf_meshes") or {}).get("copied_files")) else "")
           + "".join(f", {p}" for p in report.get("plots", []) if not p.startswith("evidence_"))
           + (f", {n} evidence plots (evidence_*.png, each with its .csv)"
@@ -99,7 +100,7 @@ def cmd_calibrate(args) -> int:
 
     t0 = time.perf_counter()
     say = _progress(t0)
-    robot = load_robot(args.urdf, args.tip)
+    robot = load_robot(args.urdf, args.tip, kinematics=args.kinematics)
     _check_out_folder(args.out)            # now, not after the fits
     if is_measurement_csv(args.data):   # several points, planes, sockets: the measurement layer
         return _calibrate_measurements(robot, args, say)
@@ -235,12 +236,32 @@ def _row_stations(cal, data, option: str | None = None, frame: str = "tracker"):
     return data.station
 
 
+def _check_kinematics(cal, args) -> None:
+    """``--kinematics`` of predict / compensate: the UR kinematics file the calibration was fitted
+    on (calibration.json holds its entries, which are the nominal); another one is an error."""
+    from .errors import CalibrationError
+    from .ur_kinematics import read_ur_kinematics
+
+    if args.kinematics is None:
+        return
+    given = read_ur_kinematics(args.kinematics)
+    had = cal.model.robot.kinematics
+    if had is None:
+        raise CalibrationError(f"--kinematics {args.kinematics}: {args.calibration} was fitted on the URDF's own "
+                               "nominal, not on a UR kinematics file: its parameters do not apply to this one "
+                               "(calibrate with --kinematics)")
+    if not had.same_values(given):
+        raise CalibrationError(f"--kinematics {args.kinematics} (hash {given.hash}): {args.calibration} was fitted "
+                               f"on other kinematics ({had.source}, hash {had.hash}): its parameters do not apply")
+
+
 def cmd_predict(args) -> int:
     from .calibration import load_calibration
     from .io import atomic_path
     from .tracker import read_joint_csv
 
     cal = load_calibration(args.calibration)
+    _check_kinematics(cal, args)
     robot = cal.model.robot
     data = read_joint_csv(args.poses, robot.n_joints, robot.lower, robot.upper,
                           limit_tol=args.limit_tolerance, joint_types=robot.joint_types())
@@ -339,6 +360,7 @@ def cmd_compensate(args) -> int:
         raise CalibrationError("--tcp X,Y,Z is the controller's TCP of --mode cartesian; in joint mode "
                                "(the default) it has no effect: add --mode cartesian or drop --tcp")
     cal = load_calibration(args.calibration)
+    _check_kinematics(cal, args)
     robot = cal.model.robot
     n = robot.n_joints
     fixed = _fixed_joints(args.fix, robot)
@@ -422,7 +444,7 @@ def cmd_simulate(args) -> int:
     from .simulate import SimSpec, simulate
     from .tracker import TrackerData, write_tracker_csv
 
-    robot = load_robot(args.urdf, args.tip)
+    robot = load_robot(args.urdf, args.tip, kinematics=args.kinematics)
     kw = {}
     for e in args.effect or []:
         cli.check_joint("--effect", e, robot.n_joints, str(args.urdf))
@@ -466,7 +488,7 @@ def cmd_plan(args) -> int:
     from .robot import load_robot
     from .tracker import read_joint_csv
 
-    robot = load_robot(args.urdf, args.tip)
+    robot = load_robot(args.urdf, args.tip, kinematics=args.kinematics)
     fixed = _fixed_joints(args.fix, robot)
     q_from = None
     if args.from_csv:
@@ -533,6 +555,11 @@ _TIP_HELP = "tip frame of the chain (default: the robot's flange / tool0)"
 _ERROR_MODEL_HELP = ("error frame per joint: full (3 rotations + 3 translations) or rotxyz (3 rotations); "
                      "--model is the old spelling (default full)")
 _CALIBRATION_HELP = "calibration.json written by manipcal calibrate"
+_KINEMATICS_HELP = ("a Universal Robots kinematics YAML (ur_calibration's robot_calibration.yaml: kinematics: "
+                    "shoulder ... wrist_3 {x, y, z, roll, pitch, yaw}, hash), or ur3, ur5, ur10 for the published "
+                    "nominal: its six entries are the nominal joint origins (--urdf a UR robot: it gives the limits)")
+_KINEMATICS_CHECK_HELP = ("the UR kinematics YAML the calibration was fitted on (calibration.json holds its entries); "
+                          "another one is an error")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -547,6 +574,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "measurement CSV (x1,y1,z1..xK,yK,zK points, plane or socket contacts: manipcal.measure)")
     c.add_argument("--urdf", default="iiwa7", help=_URDF_HELP)
     c.add_argument("--tip", default=None, help=_TIP_HELP)
+    c.add_argument("--kinematics", default=None, metavar="FILE.yaml", help=_KINEMATICS_HELP)
     c.add_argument("--effects", default=None,
                    help="comma-separated effects to fit, e.g. geometry,compliance@2 (default: run the diagnosis)")
     c.add_argument("--out", default="out", help="output folder (default out)")
@@ -573,6 +601,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("predict", help="predict measured points with a calibration")
     p.add_argument("calibration", help=_CALIBRATION_HELP)
     p.add_argument("poses", help="CSV with q1..qN columns (others ignored; station, temp_c, dir used)")
+    p.add_argument("--kinematics", default=None, metavar="FILE.yaml", help=_KINEMATICS_CHECK_HELP)
     p.add_argument("--out", required=True,
                    help="predictions CSV (x, y, z mm); beside it OUT_STEM.outside.csv lists the rows outside "
                         "the ranges the calibration was fitted on (row, driver, value, fitted range)")
@@ -594,6 +623,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "command, same units), residual_mm "
                         "(the calibrated model's), status (ok, limit, unreachable), limit_joints")
     m.add_argument("--frame", choices=("tracker", "base"), default="tracker", help="frame of the targets")
+    m.add_argument("--kinematics", default=None, metavar="FILE.yaml", help=_KINEMATICS_CHECK_HELP)
     m.add_argument("--fix", action="append", nargs="+", metavar="J=V",
                    help="hold joints: JOINT=VALUE [rad; m for a prismatic joint], e.g. --fix 3=0 5=0.1 (repeatable)")
     m.add_argument("--station", default=None,
@@ -625,6 +655,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="simulated tracker CSV of a true robot")
     s.add_argument("--urdf", default="iiwa7", help=_URDF_HELP + "; the nominal model the truth is drawn around")
     s.add_argument("--tip", default=None, help=_TIP_HELP)
+    s.add_argument("--kinematics", default=None, metavar="FILE.yaml", help=_KINEMATICS_HELP)
     s.add_argument("--poses", type=cli.positive_int, default=800, metavar="N", help="number of poses (default 800)")
     s.add_argument("--seed", type=cli.seed, default=0, help="seed of the true robot, the poses and the noise (default 0)")
     s.add_argument("--effect", action="append", type=cli.effect_assignment(PER_JOINT_EFFECTS),
@@ -646,6 +677,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plan", help="plan the poses to measure (optimal, collision-free, ordered)")
     pl.add_argument("--urdf", default="iiwa7", help="URDF path or robot name, as for calibrate")
     pl.add_argument("--tip", default=None, help=_TIP_HELP)
+    pl.add_argument("--kinematics", default=None, metavar="FILE.yaml", help=_KINEMATICS_HELP)
     pl.add_argument("--poses", type=cli.positive_int, required=True, metavar="N", help="number of poses to plan")
     pl.add_argument("--out", default="poses.csv", help="poses CSV (q1..qN [rad or m]); OUT_STEM.json beside it")
     pl.add_argument("--effects", default=None,

@@ -294,7 +294,9 @@ class Calibration:
             "format": "manipcal-calibration",
             "version": FORMAT_VERSION,
             "robot": {"urdf": robot.source_name, "urdf_path": str(Path(robot.urdf_path).resolve()),
-                      "tip": robot.tip, "joints": list(robot.joint_names)},
+                      "tip": robot.tip, "joints": list(robot.joint_names),
+                      # the UR kinematics file's entries themselves: the nominal without the file
+                      **({"kinematics": robot.kinematics.to_json()} if robot.kinematics is not None else {})},
             "stations": list(self.model.stations),
             "orientation": self.model.orientation,
             "effects": [e.to_json() for e in self.model.effects],
@@ -326,7 +328,8 @@ def load_calibration(path) -> Calibration:
     """Read a ``calibration.json`` written by :meth:`Calibration.save`.
 
     The robot is reloaded from its name (``iiwa7``, ``ur10``) or, failing that, from the
-    absolute URDF path recorded at calibration time.
+    absolute URDF path recorded at calibration time; a UR kinematics nominal from the entries
+    ``calibration.json`` holds (the kinematics file is not needed).
     """
     path = Path(path)
     try:
@@ -361,11 +364,15 @@ def load_calibration(path) -> Calibration:
     rd = d.get("robot")
     if not isinstance(rd, dict) or not isinstance(rd.get("urdf"), str):
         raise bad("robot", "{'urdf': NAME or PATH, 'tip': FRAME, ...}")
+    kin = None
+    if rd.get("kinematics") is not None:   # a UR kinematics nominal (manipcal.ur_kinematics)
+        from .ur_kinematics import ur_kinematics_from_json
+        kin = ur_kinematics_from_json(rd["kinematics"], f"{path}: robot.kinematics")
     try:
-        robot = load_robot(rd["urdf"], rd.get("tip"))
+        robot = load_robot(rd["urdf"], rd.get("tip"), kinematics=kin)
     except CalibrationError as first:
         try:
-            robot = load_robot(rd.get("urdf_path") or rd["urdf"], rd.get("tip"))
+            robot = load_robot(rd.get("urdf_path") or rd["urdf"], rd.get("tip"), kinematics=kin)
         except CalibrationError as exc:
             raise CalibrationError(f"{path}: robot: {exc if rd.get('urdf_path') else first}") from None
     if "joints" in rd and list(rd["joints"]) != list(robot.joint_names):

@@ -538,6 +538,9 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
         except CalibrationError as exc:
             report["calibrated_urdf"] = None
             report["calibrated_urdf_why_not"] = str(exc)
+        if robot.kinematics is not None:   # a UR kinematics nominal: the driver's file, calibrated
+            from .ur_kinematics import write_calibrated_kinematics
+            report["calibrated_kinematics"] = write_calibrated_kinematics(cal, tmp / "calibrated_kinematics.yaml")
         _write_predictions(tmp / "predictions.csv", diag, robot, poses, data, test, u95)
         if plots:
             report["plots"] = write_plots(tmp, report, diag, cal, robot, poses, data, train, test, seed, say,

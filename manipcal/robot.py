@@ -95,9 +95,15 @@ class Robot:
     lower, upper : ndarray, shape (n,) [rad or m]
         Joint limits from the URDF.
     urdf_path : Path
-        The URDF the model was built from.
+        The URDF the model was built from (with ``kinematics``: the URDF that gave the joint
+        limits and the collision geometry).
     source_name : str
         What the user asked for (path or robot name), kept for ``calibration.json``.
+    kinematics : manipcal.ur_kinematics.URKinematics or None
+        The Universal Robots kinematics file whose six entries are the joint origins
+        (:func:`manipcal.ur_kinematics.ur_robot`), None for a model read from ``urdf_path`` alone.
+    text : str or None
+        The URDF text the model was built from when it is not the file at ``urdf_path``.
     """
 
     model: pin.Model
@@ -108,14 +114,16 @@ class Robot:
     upper: np.ndarray
     urdf_path: Path
     source_name: str
+    kinematics: object = None
+    text: str | None = None
 
     @property
     def n_joints(self) -> int:
         return self.model.nq
 
     def urdf_text(self) -> str:
-        """The URDF text the model was built from (the file at ``urdf_path``)."""
-        return Path(self.urdf_path).read_text(encoding="utf-8")
+        """The URDF text the model was built from (``text``, else the file at ``urdf_path``)."""
+        return self.text if self.text is not None else Path(self.urdf_path).read_text(encoding="utf-8")
 
     def joint_types(self) -> list[str]:
         """``"revolute"`` or ``"prismatic"`` per chain joint."""
@@ -191,7 +199,7 @@ def _continuous_as_revolute(text: str) -> str | None:
     return ET.tostring(root, encoding="unicode")
 
 
-def load_robot(urdf: str | Path, tip: str | None = None) -> Robot:
+def load_robot(urdf: str | Path, tip: str | None = None, kinematics=None) -> Robot:
     """Load a URDF into Pinocchio, reduced to the chain from the root to ``tip``.
 
     Parameters
@@ -200,6 +208,10 @@ def load_robot(urdf: str | Path, tip: str | None = None) -> Robot:
         URDF path or robot name, see :func:`resolve_urdf`.
     tip : str, optional
         Tip frame name; the robot's default (``flange``, ``tool0``...) when omitted.
+    kinematics : str or Path or manipcal.ur_kinematics.URKinematics, optional
+        A Universal Robots kinematics file (``ur_calibration``'s YAML, or ``ur3``, ``ur5``,
+        ``ur10`` for the published nominal): its six entries become the joint origins, the URDF
+        gives the joint limits (:func:`manipcal.ur_kinematics.ur_robot`).
 
     Returns
     -------
@@ -209,19 +221,52 @@ def load_robot(urdf: str | Path, tip: str | None = None) -> Robot:
     ------
     CalibrationError
         Unreadable URDF, unknown tip frame, or a chain joint that is not 1-DoF revolute or
-        prismatic.
+        prismatic; with ``kinematics``, a bad kinematics file or one of another robot.
 
     Notes
     -----
     URDF ``continuous`` joints are read as revolute joints (:func:`_continuous_as_revolute`):
     one angle each, limits from the URDF or +-:data:`CONTINUOUS_RANGE`.
     """
+    if kinematics is not None:
+        from .ur_kinematics import ur_robot
+
+        return ur_robot(urdf, kinematics, tip)
     path, default_tip = resolve_urdf(urdf)
-    tip = tip or default_tip
     try:
-        xml = _continuous_as_revolute(path.read_text())
-        full = pin.buildModelFromXML(xml) if xml is not None else pin.buildModelFromUrdf(str(path))
-    except Exception as exc:  # file, XML parser and Pinocchio errors alike
+        text = path.read_text()
+    except OSError as exc:
+        raise CalibrationError(f"{path}: cannot read the URDF ({exc})") from exc
+    return robot_from_urdf_text(text, path, tip or default_tip, str(urdf))
+
+
+def robot_from_urdf_text(text: str, path: Path, tip: str | None, source_name: str, kinematics=None,
+                         keep_text: bool = False) -> Robot:
+    """The :class:`Robot` of a URDF's text, reduced to the chain from the root to ``tip``.
+
+    Parameters
+    ----------
+    text : str
+        The URDF.
+    path : Path
+        Where it comes from (named in errors, kept as ``Robot.urdf_path``).
+    tip : str or None
+        Tip frame name (None: an error listing the frames).
+    source_name : str
+        What the user asked for, kept as ``Robot.source_name``.
+    kinematics : manipcal.ur_kinematics.URKinematics, optional
+        Kept as ``Robot.kinematics``.
+    keep_text : bool
+        Keep ``text`` as ``Robot.text`` (it is not the file at ``path``).
+
+    Returns
+    -------
+    Robot
+    """
+    try:
+        xml = _continuous_as_revolute(text)
+        full = pin.buildModelFromXML(xml if xml is not None else text)
+    except Exception as exc:  # XML parser and Pinocchio errors alike
         raise CalibrationError(f"{path}: cannot read the URDF ({exc})") from exc
     if tip is None:
         raise CalibrationError(f"{path}: name the tip frame (--tip); frames: "
@@ -245,4 +290,5 @@ def load_robot(urdf: str | Path, tip: str | None = None) -> Robot:
     names = tuple(model.names[1:])
     return Robot(model=model, tip=tip, tip_id=model.getFrameId(tip), joint_names=names,
                  lower=np.array(model.lowerPositionLimit), upper=np.array(model.upperPositionLimit),
-                 urdf_path=path, source_name=str(urdf))
+                 urdf_path=path, source_name=source_name, kinematics=kinematics,
+                 text=text if keep_text else None)

@@ -40,8 +40,9 @@ from .urdf_xml import floats, origin_matrix, parse_urdf, set_origin, urdf_text
 MESH_DIR = "meshes"
 
 
-def _geometric_twists(cal: Calibration) -> tuple[np.ndarray, np.ndarray]:
-    """Error twists per frame (n, 6) and joint offsets (n,) of a calibration."""
+def geometric_twists(cal: Calibration) -> tuple[np.ndarray, np.ndarray]:
+    """Error twists per frame, shape (n, 6) [m, rad] (``pin.exp6`` order), and joint offsets (n,) [rad]
+    of a calibration: the geometric part that folds into joint origins."""
     model = cal.model
     n = model.robot.n_joints
     twists = np.zeros((n, 6))
@@ -140,7 +141,7 @@ def write_calibrated_urdf(cal: Calibration, path, copy_meshes: bool = False) -> 
     text = robot.urdf_text()
     root = parse_urdf(text)
     joints = {j.get("name"): j for j in root.findall("joint")}
-    twists, offsets = _geometric_twists(cal)
+    twists, offsets = geometric_twists(cal)
     n = robot.n_joints
     names = robot.joint_names
     for i, name in enumerate(names):
