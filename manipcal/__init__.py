@@ -4,6 +4,7 @@ Show what the nominal model gets wrong, name the cause, extend the model with it
 gain on held-out data. Public API::
 
     robot = manipcal.load_robot("iiwa7")              # or a URDF path, "ur10", "panda", ...
+    robot = manipcal.ur_robot("ur10", "robot_calibration.yaml")   # a UR's factory kinematics file
     data = manipcal.read_tracker_csv("tracker.csv", robot.n_joints, robot.lower, robot.upper)
     result = manipcal.run_calibrate(robot, data, "out/")
     cal = manipcal.load_calibration("out/calibration.json")
@@ -17,7 +18,8 @@ from .errors import CalibrationError
 from .pipeline import run_calibrate
 from .robot import Robot, load_robot
 from .tracker import TrackerData, read_tracker_csv, write_tracker_csv
+from .ur_kinematics import ur_robot
 
 __all__ = ["Calibration", "CalibrationError", "Robot", "TrackerData", "load_calibration", "load_robot",
-           "read_tracker_csv", "run_calibrate", "write_tracker_csv"]
+           "read_tracker_csv", "run_calibrate", "ur_robot", "write_tracker_csv"]
 __version__ = "0.1.0"

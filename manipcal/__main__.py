@@ -82,6 +82,17 @@ def print_summary(report: dict, out: Path) -> None:
              if (n := sum(p.startswith("evidence_") for p in report.get("plots", []))) else ""))
 
 
+def _load_robot(args):
+    """The robot of ``--urdf``, ``--tip`` and ``--kinematics`` (a UR kinematics file's joint origins)."""
+    if args.kinematics is not None:
+        from .ur_kinematics import ur_robot
+
+        return ur_robot(args.urdf, args.kinematics, args.tip)
+    from .robot import load_robot
+
+    return load_robot(args.urdf, args.tip)
+
+
 def _check_out_folder(out) -> None:
     """``--out`` can be made and written to, else a CalibrationError naming it."""
     from .errors import CalibrationError
@@ -100,7 +111,7 @@ def cmd_calibrate(args) -> int:
 
     t0 = time.perf_counter()
     say = _progress(t0)
-    robot = load_robot(args.urdf, args.tip, kinematics=args.kinematics)
+    robot = _load_robot(args)
     _check_out_folder(args.out)            # now, not after the fits
     if is_measurement_csv(args.data):   # several points, planes, sockets: the measurement layer
         return _calibrate_measurements(robot, args, say)
@@ -444,7 +455,7 @@ def cmd_simulate(args) -> int:
     from .simulate import SimSpec, simulate
     from .tracker import TrackerData, write_tracker_csv
 
-    robot = load_robot(args.urdf, args.tip, kinematics=args.kinematics)
+    robot = _load_robot(args)
     kw = {}
     for e in args.effect or []:
         cli.check_joint("--effect", e, robot.n_joints, str(args.urdf))
@@ -488,7 +499,7 @@ def cmd_plan(args) -> int:
     from .robot import load_robot
     from .tracker import read_joint_csv
 
-    robot = load_robot(args.urdf, args.tip, kinematics=args.kinematics)
+    robot = _load_robot(args)
     fixed = _fixed_joints(args.fix, robot)
     q_from = None
     if args.from_csv:

@@ -590,6 +590,33 @@ class ArmModel:
         return P @ np.array([pin.exp6(t).homogeneous for t in tw[:, i]])
 
 
+def geometric_twists(model: ArmModel, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The geometric part of a fitted model, the part that folds into joint origins.
+
+    Parameters
+    ----------
+    model : ArmModel
+    x : ndarray, shape (len(model.space()),)
+        Its parameters.
+
+    Returns
+    -------
+    twists : ndarray, shape (n, 6) [m, rad]
+        Error twist after each joint (``pin.exp6`` order: linear, angular).
+    offsets : ndarray, shape (n,) [rad, or m for a prismatic joint]
+        Joint offsets.
+    """
+    n = model.robot.n_joints
+    twists = np.zeros((n, 6))
+    offsets = np.zeros(n)
+    for e, sl in zip(model.effects, model.effect_slices()):
+        if e.name == "geometry":
+            twists += e.constant_frame_map(n) @ x[sl]
+        elif e.name == "joint_offset":
+            offsets[e.joint - 1] += x[sl][0]
+    return twists, offsets
+
+
 def gravity_model(model: pin.Model, pi: np.ndarray) -> pin.Model:
     """A copy of ``model`` whose body inertias carry the dynamic parameters ``pi``.
 

@@ -366,13 +366,14 @@ def load_calibration(path) -> Calibration:
         raise bad("robot", "{'urdf': NAME or PATH, 'tip': FRAME, ...}")
     kin = None
     if rd.get("kinematics") is not None:   # a UR kinematics nominal (manipcal.ur_kinematics)
-        from .ur_kinematics import ur_kinematics_from_json
+        from .ur_kinematics import ur_kinematics_from_json, ur_robot
         kin = ur_kinematics_from_json(rd["kinematics"], f"{path}: robot.kinematics")
     try:
-        robot = load_robot(rd["urdf"], rd.get("tip"), kinematics=kin)
+        robot = load_robot(rd["urdf"], rd.get("tip")) if kin is None else ur_robot(rd["urdf"], kin, rd.get("tip"))
     except CalibrationError as first:
         try:
-            robot = load_robot(rd.get("urdf_path") or rd["urdf"], rd.get("tip"), kinematics=kin)
+            urdf = rd.get("urdf_path") or rd["urdf"]
+            robot = load_robot(urdf, rd.get("tip")) if kin is None else ur_robot(urdf, kin, rd.get("tip"))
         except CalibrationError as exc:
             raise CalibrationError(f"{path}: robot: {exc if rd.get('urdf_path') else first}") from None
     if "joints" in rd and list(rd["joints"]) != list(robot.joint_names):

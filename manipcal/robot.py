@@ -199,7 +199,7 @@ def _continuous_as_revolute(text: str) -> str | None:
     return ET.tostring(root, encoding="unicode")
 
 
-def load_robot(urdf: str | Path, tip: str | None = None, kinematics=None) -> Robot:
+def load_robot(urdf: str | Path, tip: str | None = None) -> Robot:
     """Load a URDF into Pinocchio, reduced to the chain from the root to ``tip``.
 
     Parameters
@@ -208,10 +208,6 @@ def load_robot(urdf: str | Path, tip: str | None = None, kinematics=None) -> Rob
         URDF path or robot name, see :func:`resolve_urdf`.
     tip : str, optional
         Tip frame name; the robot's default (``flange``, ``tool0``...) when omitted.
-    kinematics : str or Path or manipcal.ur_kinematics.URKinematics, optional
-        A Universal Robots kinematics file (``ur_calibration``'s YAML, or ``ur3``, ``ur5``,
-        ``ur10`` for the published nominal): its six entries become the joint origins, the URDF
-        gives the joint limits (:func:`manipcal.ur_kinematics.ur_robot`).
 
     Returns
     -------
@@ -221,17 +217,14 @@ def load_robot(urdf: str | Path, tip: str | None = None, kinematics=None) -> Rob
     ------
     CalibrationError
         Unreadable URDF, unknown tip frame, or a chain joint that is not 1-DoF revolute or
-        prismatic; with ``kinematics``, a bad kinematics file or one of another robot.
+        prismatic.
 
     Notes
     -----
     URDF ``continuous`` joints are read as revolute joints (:func:`_continuous_as_revolute`):
-    one angle each, limits from the URDF or +-:data:`CONTINUOUS_RANGE`.
+    one angle each, limits from the URDF or +-:data:`CONTINUOUS_RANGE`. A Universal Robots arm
+    whose joint origins come from its kinematics file: :func:`manipcal.ur_kinematics.ur_robot`.
     """
-    if kinematics is not None:
-        from .ur_kinematics import ur_robot
-
-        return ur_robot(urdf, kinematics, tip)
     path, default_tip = resolve_urdf(urdf)
     try:
         text = path.read_text()

@@ -593,13 +593,13 @@ def calibrated_ur_kinematics(cal) -> tuple[URKinematics, dict]:
         [mm] and rotation [mrad]), ``tool_mm`` (the tool point in the tip frame), ``stations``,
         ``effects`` (names of the fitted effects without an entry), ``learned`` (bool).
     """
-    from .urdf_export import geometric_twists
+    from .arm import geometric_twists
 
     robot = cal.model.robot
     if robot.kinematics is None:
         raise CalibrationError(f"{robot.source_name}: the nominal model is not a UR kinematics file "
                                "(--kinematics): there are no entries to write the calibration into")
-    twists, offsets = geometric_twists(cal)
+    twists, offsets = geometric_twists(cal.model, cal.x)
     origins = robot.kinematics.origins
     for i in range(6):
         if i > 0:

@@ -31,6 +31,7 @@ from urllib.parse import unquote, urlparse
 import numpy as np
 import pinocchio as pin
 
+from .arm import geometric_twists
 from .calibration import Calibration
 from .errors import CalibrationError, CalibrationWarning
 from .io import atomic_path
@@ -38,21 +39,6 @@ from .urdf_xml import floats, origin_matrix, parse_urdf, set_origin, urdf_text
 
 #: Folder, beside the calibrated URDF, that receives the meshes copied with ``copy_meshes``.
 MESH_DIR = "meshes"
-
-
-def geometric_twists(cal: Calibration) -> tuple[np.ndarray, np.ndarray]:
-    """Error twists per frame, shape (n, 6) [m, rad] (``pin.exp6`` order), and joint offsets (n,) [rad]
-    of a calibration: the geometric part that folds into joint origins."""
-    model = cal.model
-    n = model.robot.n_joints
-    twists = np.zeros((n, 6))
-    offsets = np.zeros(n)
-    for e, sl in zip(model.effects, model.effect_slices()):
-        if e.name == "geometry":
-            twists += e.constant_frame_map(n) @ cal.x[sl]
-        elif e.name == "joint_offset":
-            offsets[e.joint - 1] += cal.x[sl][0]
-    return twists, offsets
 
 
 def _mesh_path(filename: str) -> Path | None:
@@ -141,7 +127,7 @@ def write_calibrated_urdf(cal: Calibration, path, copy_meshes: bool = False) -> 
     text = robot.urdf_text()
     root = parse_urdf(text)
     joints = {j.get("name"): j for j in root.findall("joint")}
-    twists, offsets = geometric_twists(cal)
+    twists, offsets = geometric_twists(cal.model, cal.x)
     n = robot.n_joints
     names = robot.joint_names
     for i, name in enumerate(names):

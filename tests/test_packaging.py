@@ -50,7 +50,7 @@ def test_declared_dependencies_cover_every_import():
     import ast
 
     # import name -> distribution name where they differ
-    dist_of = {"pinocchio": "pin", "sklearn": "scikit-learn", "umsgpack": "u-msgpack-python"}
+    dist_of = {"pinocchio": "pin", "sklearn": "scikit-learn", "umsgpack": "u-msgpack-python", "yaml": "pyyaml"}
     required = _dist_names(PYPROJECT["project"]["dependencies"])
     optional = _dist_names(r for extra, reqs in PYPROJECT["project"]["optional-dependencies"].items()
                            if extra != "test" for r in reqs)

@@ -15,7 +15,7 @@ from manipcal.__main__ import main
 from manipcal.robot import load_robot
 from manipcal.ur_kinematics import (UR_ENTRIES, URKinematics, driver_reading_error, kinematics_report_line,
                                     matrix_from_ur_angles, read_ur_kinematics, shipped_kinematics,
-                                    ur_angles_from_matrix, write_ur_kinematics)
+                                    ur_angles_from_matrix, ur_robot, write_ur_kinematics)
 
 REPO = Path(__file__).resolve().parents[1]
 #: The UR10's published DH parameters (the issue's figures) [m, rad].
@@ -52,7 +52,7 @@ def frame_in(robot, q, frame, of="tool0"):
 def test_the_nominal_ur10_file_gives_the_published_dh():
     """The shipped UR10 file, read as the nominal model, is the published DH chain: tool0 in the
     controller's ``base`` frame (base_link turned by pi about z) is DH frame 6, no tool transform."""
-    robot = load_robot("ur10", kinematics=shipped_kinematics("ur10"))
+    robot = ur_robot("ur10", shipped_kinematics("ur10"))
     assert robot.tip == "tool0" and robot.kinematics.hash.startswith("calib_")
     rz_pi = np.eye(4)
     rz_pi[:3, :3] = pin.exp3(np.array([0, 0, np.pi]))
@@ -109,7 +109,7 @@ def test_the_angle_reading_is_the_one_that_reproduces_the_controller(tmp_path):
     """Decided by forward kinematics: read as Rx Ry Rz, a ur_calibration-style file reproduces the
     controller's DH chain; read as URDF rpy (Rz Ry Rx, what ur_macro.xacro does), tool0 is off."""
     path, (d, a, alpha, theta) = _controller_file(tmp_path)
-    robot = load_robot("ur10", kinematics=path)
+    robot = ur_robot("ur10", path)
     for q in np.random.default_rng(3).uniform(-np.pi, np.pi, (100, 6)):
         np.testing.assert_allclose(frame_in(robot, q, "base"), dh_forward(q, d, a, alpha, theta),
                                    atol=1e-12)   # the file's repr doubles: rounding only
@@ -139,12 +139,12 @@ def test_round_trip_reproduces_the_calibrated_geometric_model(calibrated):
     error frame after wrist_3 that it has no place for, gives the calibrated geometric model."""
     import manipcal
     from manipcal.effects import PoseSet
-    from manipcal.urdf_export import geometric_twists
+    from manipcal.arm import geometric_twists
 
     factory, out = calibrated
     cal = manipcal.load_calibration(out / "calibration.json")
     assert cal.model.robot.kinematics.same_values(read_ur_kinematics(factory))
-    back = load_robot("ur10", kinematics=out / "calibrated_kinematics.yaml")
+    back = ur_robot("ur10", out / "calibrated_kinematics.yaml")
     assert back.kinematics.hash not in (None, read_ur_kinematics(factory).hash)
     keep = [(e, sl) for e, sl in zip(cal.model.effects, cal.model.effect_slices())
             if e.name in ("geometry", "joint_offset")]
@@ -152,7 +152,7 @@ def test_round_trip_reproduces_the_calibrated_geometric_model(calibrated):
     geo = cal.model.with_effects([e for e, _ in keep])
     q = np.random.default_rng(0).uniform(back.lower, back.upper, (30, 6))
     p_model, _ = geo.evaluate(x_geo, PoseSet(q=q, station=np.zeros(30, dtype=int)), jacobian=False, frame="base")
-    last = pin.exp6(geometric_twists(cal)[0][5])
+    last = pin.exp6(geometric_twists(cal.model, cal.x)[0][5])
     tool = last.act(cal.x[cal.model.tool_slice][:3])
     # repr-printed entries are exact doubles; the angle conversions and the 9-frame chain add a
     # few 1e-16 m per frame: 1e-9 m is the issue's bound
