@@ -230,3 +230,33 @@ def test_another_robots_file_is_refused_by_calibrate(tmp_path, capsys):
 def test_a_urdf_without_ur_joints_is_refused(capsys, tmp_path):
     assert main(["simulate", "--urdf", "iiwa7", "--kinematics", "ur10", "--out", str(tmp_path / "x.csv")]) == 2
     assert "not a Universal Robots arm" in capsys.readouterr().err
+
+
+def test_plan_and_compensate_take_the_kinematics(calibrated, tmp_path, capsys):
+    """plan starts from the file's chain; compensate, like predict, accepts the calibration's own file only."""
+    factory, out = calibrated
+    assert main(["plan", "--urdf", "ur10", "--kinematics", str(factory), "--poses", "12", "--candidates", "300",
+                 "--out", str(tmp_path / "p.csv")]) == 0
+    assert (tmp_path / "p.csv").read_text().count("\n") == 13
+    bad = _bad(tmp_path, lambda t: t.replace("  wrist_2:", "  wrist_9:"))
+    assert main(["plan", "--urdf", "ur10", "--kinematics", str(bad), "--poses", "12",
+                 "--out", str(tmp_path / "p2.csv")]) == 2
+    targets = tmp_path / "t.csv"
+    targets.write_text("x,y,z\n800,200,400\n")
+    capsys.readouterr()
+    assert main(["compensate", str(out / "calibration.json"), str(targets), "--frame", "base", "--kinematics",
+                 str(factory), "--out", str(tmp_path / "c.csv")]) == 0
+    assert main(["compensate", str(out / "calibration.json"), str(targets), "--frame", "base", "--kinematics", "ur10",
+                 "--out", str(tmp_path / "c2.csv")]) == 2
+    assert "fitted on other kinematics" in capsys.readouterr().err and not (tmp_path / "c2.csv").exists()
+
+
+def test_a_calibration_without_kinematics_refuses_one(tmp_path, capsys):
+    """predict --kinematics on a calibration fitted on the URDF's own nominal: exit 2 saying so."""
+    cli("simulate", "--urdf", "ur10", "--poses", 120, "--out", tmp_path / "u.csv")
+    cli("calibrate", tmp_path / "u.csv", "--urdf", "ur10", "--effects", "geometry", "--out", tmp_path / "out",
+        "--no-plots")
+    assert not (tmp_path / "out" / "calibrated_kinematics.yaml").exists()
+    assert main(["predict", str(tmp_path / "out" / "calibration.json"), str(tmp_path / "u.csv"), "--kinematics",
+                 "ur10", "--out", str(tmp_path / "p.csv")]) == 2
+    assert "not on a UR kinematics file" in capsys.readouterr().err
