@@ -28,7 +28,7 @@ differ on a calibrated one: an upper_arm of roll ~pi/2 and yaw theta is Rx(pi/2)
 2's zero moved by theta) in the first reading, Rx(pi/2) Ry(theta) (its axis tilted by theta) in
 the second. On a UR10 DH chain with controller-like errors of 1 mrad and 1 mm per parameter, the
 chain of the entries read as Rx Ry Rz reproduces the controller's DH forward kinematics to
-1e-15 m; read as URDF rpy, tool0 is 1.5 mm off (tests/test_ur_kinematics.py measures both). The
+1e-15 m; read as URDF rpy, tool0 is 1.5 mm off (the module's tests measure both). The
 files are therefore read, and written, as Rx(roll) Ry(pitch) Rz(yaw), with Eigen's ranges (roll
 in [0, pi], pitch and yaw in [-pi, pi]). The UR macro itself puts the three angles into
 ``<origin rpy>``; :func:`driver_reading_error` says how far that moves tool0 on a given file
@@ -636,8 +636,8 @@ def _driver_gauge(origins: np.ndarray, n: int = 60, seed: int = 0) -> np.ndarray
     exactly as it is: Rz(psi) commutes with the joint's Rz(q). The two readings of an entry
     differ at first order where its roll is near pi/2 (upper_arm, wrist_2, wrist_3) and its pitch
     or yaw is not zero; the five psi are chosen by least squares on the gap between the two
-    readings' tool0 positions over ``n`` seeded configurations. On a calibrated UR10 (the closing
-    note of issue 29) it falls from 0.34 mm to 2e-8 m; tool0's orientation keeps a gap of 0.23 mrad
+    readings' tool0 positions over ``n`` seeded configurations. On a calibrated UR10 it falls from
+    0.34 mm to 2e-8 m; tool0's orientation keeps a gap of 0.23 mrad
     (wrist_2 and wrist_3 share one psi), the same with or without the orientation in the least
     squares, which then only moves the position gap up to 0.01 mm.
     """
