@@ -543,7 +543,7 @@ def ur_robot(urdf, kinematics, tip: str | None = None):
     return robot
 
 
-def driver_reading_error(kin: URKinematics, n: int = 200, seed: int = 0) -> tuple[float, float]:
+def driver_reading_error(kin: URKinematics, n: int = 200, seed: int = 0) -> tuple[float, float, float]:
     """How far the UR description's reading of ``kin`` puts tool0 from this module's.
 
     ``ur_macro.xacro`` puts roll, pitch, yaw into ``<origin rpy>`` (R = Rz Ry Rx); this module
@@ -554,7 +554,10 @@ def driver_reading_error(kin: URKinematics, n: int = 200, seed: int = 0) -> tupl
     position : float [m]
         The largest tool0 distance between the two chains over ``n`` random configurations (seeded).
     rotation : float [rad]
-        The largest angle between the two tool0 orientations there. Both are 0 on the nominal files.
+        The largest angle between the two tool0 orientations there.
+    tilt : float [rad]
+        The largest part of that angle about an axis across tool0's z (the rest, about z, turns a
+        tool point on tool0's z axis in place). All three are 0 on the nominal files.
     """
     Q = np.random.default_rng(seed).uniform(-np.pi, np.pi, (n, 6))
     limits = np.tile([-2 * np.pi, 2 * np.pi], (6, 1))
@@ -562,8 +565,9 @@ def driver_reading_error(kin: URKinematics, n: int = 200, seed: int = 0) -> tupl
                                    for v in kin.values), kin.hash, kin.source)
     a, b = (_tool_poses(pin.buildModelFromXML(ur_urdf_text(k, limits)), "base_link", "tool0", UR_JOINTS, Q)
             for k in (kin, urdf_read))
-    angle = max(np.linalg.norm(pin.log3(A[:3, :3].T @ B[:3, :3])) for A, B in zip(a, b))
-    return float(np.linalg.norm(a[:, :3, 3] - b[:, :3, 3], axis=1).max()), float(angle)
+    w = np.array([pin.log3(A[:3, :3].T @ B[:3, :3]) for A, B in zip(a, b)])   # in tool0
+    return (float(np.linalg.norm(a[:, :3, 3] - b[:, :3, 3], axis=1).max()), float(np.linalg.norm(w, axis=1).max()),
+            float(np.linalg.norm(w[:, :2], axis=1).max()))
 
 
 # -- the calibrated file ---------------------------------------------------------------------
@@ -638,8 +642,9 @@ def _driver_gauge(origins: np.ndarray, n: int = 60, seed: int = 0) -> np.ndarray
     or yaw is not zero; the five psi are chosen by least squares on the gap between the two
     readings' tool0 positions over ``n`` seeded configurations. On a calibrated UR10 it falls from
     0.34 mm to 2e-8 m; tool0's orientation keeps a gap of 0.23 mrad
-    (wrist_2 and wrist_3 share one psi), the same with or without the orientation in the least
-    squares, which then only moves the position gap up to 0.01 mm.
+    (wrist_2 and wrist_3 share one psi), nearly all of it about tool0's z axis, the same with or
+    without the orientation in the least squares, which then only moves the position gap up to
+    0.01 mm.
     """
     from scipy.optimize import least_squares
 
@@ -686,12 +691,13 @@ def write_calibrated_kinematics(cal, path) -> dict:
     -------
     dict
         For ``report.json``: ``file``, ``hash``, ``source``, ``source_hash``, ``driver_reading_mm``
-        and ``driver_reading_mrad`` (:func:`driver_reading_error` of the written file), ``left_out``
+        ``driver_reading_mrad`` and ``driver_reading_tilt_mrad`` (:func:`driver_reading_error` of the
+        written file), ``left_out``
         (:func:`calibrated_ur_kinematics`).
     """
     kin, left = calibrated_ur_kinematics(cal)
     src = cal.model.robot.kinematics
-    driver_m, driver_rad = driver_reading_error(kin)
+    driver_m, driver_rad, driver_tilt = driver_reading_error(kin)
     missing = ["the tool (probe point in tool0: " + ", ".join(f"{v:.3f}" for v in left["tool_mm"]) + " mm)",
                f"the registration of the tracker station(s) {', '.join(left['stations'])}",
                f"the error frame after wrist_3 ({left['last_frame_mm']:.4f} mm, {left['last_frame_mrad']:.4f} mrad: "
@@ -704,16 +710,19 @@ def write_calibrated_kinematics(cal, path) -> dict:
         f"starting from {src.source} (hash {src.hash}).",
         "Layout of the Universal Robots ROS 2 description's kinematics files (ur_calibration);",
         "angles compose as Rx(roll) Ry(pitch) Rz(yaw), as ur_calibration writes them (Eigen eulerAngles(0, 1, 2)).",
-        "The description's URDF macro reads them as URDF rpy (Rz Ry Rx); the link frames are turned about their",
-        "joint axes (no change to the kinematics) so that both readings put tool0 at one point: the macro's",
-        f"reading is within {driver_m * 1e3:.2g} mm of this file's, its tool0 orientation within "
-        f"{driver_rad * 1e3:.2g} mrad (200 random configurations).",
+        "The description's URDF macro reads them as URDF rpy (Rz Ry Rx); the link frames are turned about",
+        "their joint axes (no change to the kinematics) so that both readings put tool0 at one point:",
+        f"the macro's tool0 is within {driver_m * 1e3:.2g} mm of this file's, its orientation within "
+        f"{driver_rad * 1e3:.2g} mrad,",
+        f"of which {driver_tilt * 1e3:.2g} mrad across tool0's z axis (a TCP on that axis moves by this angle",
+        "times its distance; 200 random configurations).",
         "The hash is new: the driver warns that it is not the controller's calibration.",
         "Not in this file (it has no place for them; see calibration.json):",
         *[f"  - {m}" for m in missing]])
     write_ur_kinematics(path, kin, comment)
     return {"file": Path(path).name, "hash": kin.hash, "source": src.source, "source_hash": src.hash,
-            "driver_reading_mm": driver_m * 1e3, "driver_reading_mrad": driver_rad * 1e3, "left_out": left, "not_in_file": missing}
+            "driver_reading_mm": driver_m * 1e3, "driver_reading_mrad": driver_rad * 1e3,
+            "driver_reading_tilt_mrad": driver_tilt * 1e3, "left_out": left, "not_in_file": missing}
 
 
 def kinematics_report_line(info: dict | None) -> str | None:

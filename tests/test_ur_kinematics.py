@@ -113,7 +113,7 @@ def test_the_angle_reading_is_the_one_that_reproduces_the_controller(tmp_path):
     for q in np.random.default_rng(3).uniform(-np.pi, np.pi, (100, 6)):
         np.testing.assert_allclose(frame_in(robot, q, "base"), dh_forward(q, d, a, alpha, theta),
                                    atol=1e-12)   # the file's repr doubles: rounding only
-    position, rotation = driver_reading_error(read_ur_kinematics(path))
+    position, rotation, _ = driver_reading_error(read_ur_kinematics(path))
     # measured 1.6 mm and 2.3 mrad at 1 mrad / 1 mm errors: the other reading is wrong by a
     # hundred times the calibration's own size at the tool, not by rounding
     assert position > 5e-4 and rotation > 5e-4, (position, rotation)
@@ -158,8 +158,11 @@ def test_round_trip_reproduces_the_calibrated_geometric_model(calibrated):
     # few 1e-16 m per frame: 1e-9 m is the bound
     np.testing.assert_allclose(back.tip_positions(q, tool), p_model, atol=1e-9)
     # the driver's reading (URDF rpy) of the written file puts tool0 where manipcal's does:
-    # measured 2e-8 m (0.34 mm before the link frames are turned about their axes)
-    assert driver_reading_error(back.kinematics)[0] < 1e-6
+    # measured 9e-8 m (2.1 mm before the link frames are turned about their axes); its tool0
+    # orientation keeps 0.91 mrad, about tool0's z but 0.086 mrad (wrist_3's yaw has no second
+    # frame to go to)
+    position, _, tilt = driver_reading_error(back.kinematics)
+    assert position < 1e-6 and tilt < 2e-4, (position, tilt)
 
 
 def test_the_file_and_the_report_say_what_is_not_in_it(calibrated):
