@@ -263,3 +263,17 @@ def test_a_calibration_without_kinematics_refuses_one(tmp_path, capsys):
     assert main(["predict", str(tmp_path / "out" / "calibration.json"), str(tmp_path / "u.csv"), "--kinematics",
                  "ur10", "--out", str(tmp_path / "p.csv")]) == 2
     assert "not on a UR kinematics file" in capsys.readouterr().err
+
+
+def test_written_numbers_are_numbers_to_pyyaml(tmp_path):
+    """xacro reads the file with PyYAML (YAML 1.1), to which 1e-05 is text: every value written
+    reads back as the same double there, and in manipcal."""
+    import yaml
+
+    values = ((1e-05, -0.0, 1e22, 3.0, -2.5e-300, 0.1273),) + tuple((0.0,) * 6 for _ in range(5))
+    path = tmp_path / "k.yaml"
+    write_ur_kinematics(path, URKinematics(values, "calib_1", "k"))
+    loaded = yaml.safe_load(path.read_text())["kinematics"]["shoulder"]
+    assert [loaded[k] for k in ("x", "y", "z", "roll", "pitch", "yaw")] == list(values[0])
+    assert all(type(v) is float for v in loaded.values())
+    assert read_ur_kinematics(path).values == values
