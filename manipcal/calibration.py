@@ -294,7 +294,9 @@ class Calibration:
             "format": "manipcal-calibration",
             "version": FORMAT_VERSION,
             "robot": {"urdf": robot.source_name, "urdf_path": str(Path(robot.urdf_path).resolve()),
-                      "tip": robot.tip, "joints": list(robot.joint_names), "model_sha256": model_digest(robot)},
+                      "tip": robot.tip, "joints": list(robot.joint_names), "model_sha256": model_digest(robot),
+                      # the UR kinematics file's entries themselves: the nominal without the file
+                      **({"kinematics": robot.kinematics.to_json()} if robot.kinematics is not None else {})},
             "stations": list(self.model.stations),
             "orientation": self.model.orientation,
             "effects": [e.to_json() for e in self.model.effects],
@@ -327,9 +329,10 @@ def load_calibration(path) -> Calibration:
 
     The robot is reloaded from its name (``iiwa7``, ``ur10``), or from the URDF file recorded at
     calibration time (its absolute path, else the file of that name beside ``path``, else the path
-    as given then). A file written with the URDF's :func:`~manipcal.robot.model_digest` refuses a
-    URDF whose chain or masses differ from it (an edited ``robot.urdf``): the parameters correct
-    the URDF as it was.
+    as given then); a UR kinematics nominal from the entries ``calibration.json`` holds (the
+    kinematics file is not needed). A file written with the URDF's
+    :func:`~manipcal.robot.model_digest` refuses a URDF whose chain or masses differ from it (an
+    edited ``robot.urdf``): the parameters correct the URDF as it was.
     """
     path = Path(path)
     try:
@@ -378,11 +381,16 @@ def load_calibration(path) -> Calibration:
             if candidate.is_file():
                 urdf = str(candidate)
                 break
+    kin = None
+    if rd.get("kinematics") is not None:   # a UR kinematics nominal (manipcal.ur_kinematics)
+        from .ur_kinematics import ur_kinematics_from_json, ur_robot
+        kin = ur_kinematics_from_json(rd["kinematics"], f"{path}: robot.kinematics")
     try:
-        robot = load_robot(urdf, rd.get("tip"))
+        robot = load_robot(urdf, rd.get("tip")) if kin is None else ur_robot(urdf, kin, rd.get("tip"))
     except CalibrationError as first:
         try:
-            robot = load_robot(rd.get("urdf_path") or rd["urdf"], rd.get("tip"))
+            urdf = rd.get("urdf_path") or rd["urdf"]
+            robot = load_robot(urdf, rd.get("tip")) if kin is None else ur_robot(urdf, kin, rd.get("tip"))
         except CalibrationError as exc:
             raise CalibrationError(f"{path}: robot: {exc if rd.get('urdf_path') else first}") from None
     if "model_sha256" in rd and rd["model_sha256"] != model_digest(robot):
