@@ -53,6 +53,10 @@ __all__ = [
     "read_targets_csv",
     "write_tracker_csv",
     "check_enough_poses",
+    "check_distinct_poses",
+    "distinct_poses",
+    "still_joints",
+    "SAME_POSE",
     "rotation_from_euler_xyz_deg",
     "euler_xyz_deg_from_rotation",
 ]
@@ -68,6 +72,10 @@ LIMIT_TOLERANCE = (float(np.deg2rad(0.5)), 1e-3)
 #: Readings this little past a limit [rad or m] are at the limit (rounding of printed values):
 #: accepted without a warning.
 _LIMIT_ROUNDING = 1e-6
+#: Joint readings that differ by less than this [rad; m for a prismatic joint] in every joint are
+#: one pose: 1e-5 rad moves a point 1 m from the joint by 10 um, the noise of a laser tracker, so
+#: such a repeat adds no equation of its own (it only averages the noise).
+SAME_POSE = 1e-5
 
 _Q_RE = re.compile(r"^q(\d+)(_deg)?$")
 _DIR_RE = re.compile(r"^dir(\d+)$")
@@ -643,6 +651,9 @@ def write_tracker_csv(path, data: TrackerData, *,
 def check_enough_poses(data: TrackerData, n_params: int, what: str = "parameters") -> None:
     """Raise when the poses give fewer position equations (3 per pose) than unknowns.
 
+    The rows are counted, then the distinct poses among them (:func:`check_distinct_poses`): a
+    pose measured again adds no equation.
+
     Parameters
     ----------
     data : TrackerData
@@ -657,3 +668,81 @@ def check_enough_poses(data: TrackerData, n_params: int, what: str = "parameters
         raise CalibrationError(
             f"{data.source}: {data.n} poses give {n_eq} position equations, fewer than the "
             f"{n_params} {what} to identify; need at least {need} poses")
+    check_distinct_poses(data.source, data.q, data.station, n_params, what)
+
+
+def distinct_poses(q: np.ndarray, station=None, tol: float = SAME_POSE) -> int:
+    """The number of distinct poses among the rows of ``q``.
+
+    Parameters
+    ----------
+    q : ndarray, shape (N, n) [rad; m for a prismatic joint]
+    station : array-like, shape (N,), optional
+        A pose seen from two tracker stations is two poses (two registrations).
+    tol : float [rad or m]
+        Rows within ``tol`` in every joint are one pose (rounded to a grid of ``tol``, so two
+        readings astride a grid line count twice: the count errs on the generous side).
+
+    Returns
+    -------
+    int
+    """
+    key = np.round(np.asarray(q, dtype=float) / tol)
+    if station is not None:
+        key = np.column_stack([key, np.unique(np.asarray(station, dtype=str), return_inverse=True)[1]])
+    return int(len(np.unique(key, axis=0))) if len(key) else 0
+
+
+def still_joints(q: np.ndarray, tol: float = SAME_POSE) -> list[int]:
+    """The joints (1-based) whose readings span no more than ``tol`` [rad or m] over the rows of ``q``."""
+    q = np.asarray(q, dtype=float)
+    if not len(q):
+        return list(range(1, q.shape[1] + 1))
+    return [int(j) + 1 for j in np.flatnonzero(np.ptp(q, axis=0) <= tol)]
+
+
+def check_distinct_poses(source, q: np.ndarray, station, n_params: int,
+                         what: str = "parameters of the geometric model") -> None:
+    """Refuse a degenerate design: fewer distinct poses than the parameters need.
+
+    300 rows of one pose, or two poses repeated alternately, give the equations of one or two
+    poses: 3 or 6 position equations for the 51 parameters of an iiwa's geometric model.
+
+    Parameters
+    ----------
+    source : str
+        The file, for the message.
+    q : ndarray, shape (N, n) [rad; m for a prismatic joint]
+    station : array-like, shape (N,), optional
+    n_params : int
+        Parameters to identify (3 position equations per distinct pose).
+    what : str
+        What the parameters are, for the message.
+
+    Raises
+    ------
+    CalibrationError
+        Naming the file, the number of rows and of distinct poses, the joints that never move,
+        what cannot be identified and how many distinct poses are needed.
+    """
+    q = np.asarray(q, dtype=float)
+    k = distinct_poses(q, station)
+    if 3 * k >= n_params:
+        return
+    need = -(-n_params // 3)
+    still = still_joints(q)
+    if len(still) == q.shape[1]:
+        cannot = "; no joint moves, so no joint offset and no effect of a joint angle can be identified"
+    elif len(still) > 1:
+        cannot = (f"; joints {', '.join(map(str, still))} never move, so neither their offsets nor any effect of "
+                  "their angles can be identified")
+    elif still:
+        cannot = (f"; joint {still[0]} never moves, so neither its offset nor any effect of its angle can be "
+                  "identified")
+    else:
+        cannot = ""
+    raise CalibrationError(
+        f"{source}: {len(q)} poses but only {k} distinct (rows within {SAME_POSE:g} rad or m in every joint are "
+        f"one pose: a repeat adds no equation); {k} distinct pose{'s give' if k != 1 else ' gives'} {3 * k} "
+        f"position equations for the {n_params} {what}, so at most {3 * k} of them can be identified{cannot}; "
+        f"need at least {need} distinct poses, spread over the joints' ranges")

@@ -141,7 +141,7 @@ def test_subset(tmp_path):
 
 
 def test_check_enough_poses(tmp_path):
-    rows = [f"0.1,0.2,0.3,{800 + k},{k * 3},400" for k in range(20)]
+    rows = [f"0.1,0.2,{0.01 * k},{800 + k},{k * 3},400" for k in range(20)]   # 20 distinct poses
     data = read(write(tmp_path, [HEADER] + rows))
     with pytest.raises(CalibrationError, match=r"poses.csv: 20 poses give 60 position equations, "
                                                r"fewer than the 74 parameters .*at least 25 poses"):

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..params import Param, ParamSpace
+from ..tracker import distinct_poses
 from .base import Effect, PoseSet
 
 #: Default fewest training poses under a knot's hat: 1 keeps every knot the data touch (a knot
@@ -86,10 +87,18 @@ class Ripple(Effect):
             # fewer knots than the trend removed plus two leave no ripple to fit
             return (f"joint {self.joint} moves over {np.degrees(span):.1f} deg, less than the "
                     f"{np.degrees(need):.0f} deg ({self.detrend + 3} knots) a ripple table needs")
+        knots, _ = self._lay_knots(poses.q[:, self.joint - 1])
+        if len(knots) < self.detrend + 3:
+            # e.g. a joint measured at two angles only: the two end knots, no ripple left to fit
+            n_values = distinct_poses(poses.q[:, [self.joint - 1]])
+            return (f"joint {self.joint} takes {n_values} distinct value{'s' if n_values != 1 else ''}: "
+                    f"{len(knots)} of the table's knots ({np.degrees(self.step):.0f} deg apart) have poses under "
+                    f"them, fewer than the {self.detrend + 3} a ripple table needs")
         return None
 
-    def prepare(self, robot, poses: PoseSet) -> "Ripple":
-        qj = poses.q[:, self.joint - 1]
+    def _lay_knots(self, qj: np.ndarray) -> tuple[np.ndarray, float]:
+        """The knots over the range of ``qj`` [rad] that keep ``min_support`` poses under their
+        hats, and the hat half-width [rad]."""
         lo, hi = (float(v) for v in np.quantile(qj, [self.trim, 1.0 - self.trim]))
         n = max(self.detrend + 3, int(np.ceil((hi - lo) / self.step)) + 1)
         knots = np.linspace(lo, hi, n)
@@ -97,7 +106,10 @@ class Ripple(Effect):
         # a knot whose hat covers fewer than min_support poses is dropped: the table is zero in a
         # gap of the training range as it is outside it
         support = np.sum(np.abs(qj[:, None] - knots[None, :]) < width, axis=0)
-        knots = knots[support >= self.min_support]
+        return knots[support >= self.min_support], width
+
+    def prepare(self, robot, poses: PoseSet) -> "Ripple":
+        knots, width = self._lay_knots(poses.q[:, self.joint - 1])
         return Ripple(self.joint, self.step, self.detrend, tuple(float(v) for v in knots),
                       self.wrap, self.trim, width, self.min_support)
 

@@ -35,6 +35,7 @@ from ..identify import Prior
 from ..io import atomic_outputs
 from ..problem import group_norms
 from ..pipeline import compare_with_nominal, split_blocks, suggested_effects, with_ranges_of
+from ..tracker import check_distinct_poses
 from ..uncertainty import CHI3_MEAN, covariance_factor, u95_check
 from .csvdata import read_measurement_csv
 from .diagnosis import DiagnosisModel, diagnose_problem
@@ -89,6 +90,10 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     """
     say = progress or (lambda s: None)
     data = read_measurement_csv(data_path, robot, socket_distances, limit_tol)
+    # a degenerate design (one pose repeated, two alternating) is refused now, as on tracker data
+    check_distinct_poses(data.source, np.concatenate([m.poses.q for m in data.models]),
+                         np.concatenate([m.poses.station for m in data.models]),
+                         6 * len(data.stations) + 3 + 6 * robot.n_joints)
     n_rows = int(sum(len(r) for r in data.rows))
     if test_fraction is None:
         test_fraction = 0.25 if n_rows >= HOLDOUT_MIN_ROWS else 0.0
