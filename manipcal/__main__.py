@@ -81,17 +81,13 @@ def print_summary(report: dict, out: Path) -> None:
              if (n := sum(p.startswith("evidence_") for p in report.get("plots", []))) else ""))
 
 
-def _check_out_folder(out) -> None:
-    """``--out`` can be made and written to, else a CalibrationError naming it."""
-    from .errors import CalibrationError
-
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise CalibrationError(f"--out {out}: expected an output folder, this is a file")
-    cli.check_output(f"--out {out}", out)
+def _side_path(out: Path) -> Path:
+    """``OUT_STEM.outside.csv`` beside a predict / compensate output (:func:`_check_coverage`)."""
+    return out.with_name(out.stem + ".outside" + (out.suffix or ".csv"))
 
 
 def cmd_calibrate(args) -> int:
+    from .io import check_output_set
     from .measure.csvdata import is_measurement_csv
     from .pipeline import run_calibrate
     from .robot import load_robot
@@ -100,7 +96,9 @@ def cmd_calibrate(args) -> int:
     t0 = time.perf_counter()
     say = _progress(t0)
     robot = load_robot(args.urdf, args.tip)
-    _check_out_folder(args.out)            # now, not after the fits
+    # now, not after the fits: --out is replaced as a whole, so no input may sit in it, and a
+    # folder that is not a manipcal output needs --force
+    check_output_set(args.out, force=args.force, inputs={"DATA": args.data, "--urdf": robot.urdf_path})
     if is_measurement_csv(args.data):   # several points, planes, sockets: the measurement layer
         return _calibrate_measurements(robot, args, say)
     for opt, val in (("--tool0", args.tool0), ("--socket-distance", args.socket_distance)):
@@ -112,7 +110,7 @@ def cmd_calibrate(args) -> int:
     res = run_calibrate(robot, data, args.out, effects=args.effects, seed=args.seed,
                         test_fraction=args.test_fraction, error_model=args.error_model,
                         plots=not args.no_plots, orientation=args.orientation,
-                        copy_meshes=args.copy_meshes, progress=say)
+                        copy_meshes=args.copy_meshes, force=args.force, progress=say)
     print_summary(res.report, Path(args.out))
     return 0
 
@@ -133,7 +131,7 @@ def _calibrate_measurements(robot, args, say) -> int:
     tool0 = None if args.tool0 is None else np.array(args.tool0) * 1e-3   # mm -> m
     r = run_measure_calibrate(robot, args.data, args.out, seed=args.seed, test_fraction=args.test_fraction,
                               socket_distances=args.socket_distance or (), tool0=tool0,
-                              limit_tol=args.limit_tolerance, progress=say)
+                              limit_tol=args.limit_tolerance, force=args.force, progress=say)
     print(f"\n{r['rows']} rows ({', '.join(r['kinds'])}), {r['identifiable']} identifiable parameters; "
           f"selected {r['selected']}"
           + (f"; not observable: {', '.join(r['unobservable_directions'])}" if r["unobservable_directions"] else ""))
@@ -157,7 +155,7 @@ def _check_coverage(cal, data, out: Path) -> None:
     check = cal.coverage_report(data.q, data.temp_c)
     if check is None:
         return
-    side = out.with_name(out.stem + ".outside" + (out.suffix or ".csv"))
+    side = _side_path(out)
     where = f"rows in {side}"
     if side.exists() and side.resolve() == Path(data.source).resolve():
         where = f"{side} is the input file: the rows are not written"   # an input is never overwritten
@@ -240,6 +238,9 @@ def cmd_predict(args) -> int:
     from .io import atomic_path
     from .tracker import read_joint_csv
 
+    out = Path(args.out)
+    cli.check_overwrite("--out", [out, _side_path(out)], {"POSES": args.poses, "CALIBRATION": args.calibration},
+                        force=args.force)
     cal = load_calibration(args.calibration)
     robot = cal.model.robot
     data = read_joint_csv(args.poses, robot.n_joints, robot.lower, robot.upper,
@@ -263,8 +264,6 @@ def cmd_predict(args) -> int:
         header = "x,y,z"
         if args.uncertainty:  # the radius holding the measured point with 95 % probability
             u = cal.u95(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
-    out = Path(args.out)
-    cli.refuse_input(out, {"POSES": args.poses, "CALIBRATION": args.calibration})
     with atomic_path(out) as tmp:
         with open(tmp, "w", encoding="utf-8") as fh:
             fh.write(header + (",u95_mm" if u is not None else "") + "\n")
@@ -344,7 +343,8 @@ def cmd_compensate(args) -> int:
     fixed = _fixed_joints(args.fix, robot)
     tcp = None if args.tcp is None else np.array(args.tcp) * 1e-3       # mm -> m
     out = Path(args.out)
-    cli.refuse_input(out, {"TARGETS": args.targets, "CALIBRATION": args.calibration})
+    cli.check_overwrite("--out", [out, _side_path(out)], {"TARGETS": args.targets, "CALIBRATION": args.calibration},
+                        force=args.force)
     data = read_targets_csv(args.targets, n, robot.lower, robot.upper, limit_tol=args.limit_tolerance,
                             joint_types=robot.joint_types())
     station = _row_stations(cal, data, args.station, args.frame)
@@ -423,6 +423,7 @@ def cmd_simulate(args) -> int:
     from .tracker import TrackerData, write_tracker_csv
 
     robot = load_robot(args.urdf, args.tip)
+    cli.check_overwrite("--out", [args.out], {"--urdf": robot.urdf_path}, force=args.force)
     kw = {}
     for e in args.effect or []:
         cli.check_joint("--effect", e, robot.n_joints, str(args.urdf))
@@ -462,7 +463,7 @@ def _check_srdf(path) -> None:
 
 
 def cmd_plan(args) -> int:
-    from .plan import make_plan, write_plan
+    from .plan import make_plan, plan_summary_path, write_plan
     from .robot import load_robot
     from .tracker import read_joint_csv
 
@@ -473,7 +474,8 @@ def cmd_plan(args) -> int:
         q_from = read_joint_csv(args.from_csv, robot.n_joints, robot.lower, robot.upper,
                                 joint_types=robot.joint_types()).q
     out = Path(args.out)
-    cli.refuse_input(out, {"--from": args.from_csv, "--srdf": args.srdf})
+    cli.check_overwrite("--out", [out, plan_summary_path(out)],
+                        {"--from": args.from_csv, "--srdf": args.srdf, "--urdf": robot.urdf_path}, force=args.force)
     if args.srdf is not None:
         _check_srdf(args.srdf)
     cli.check_output(f"--out {out}", out.parent)       # now, not after the planning
@@ -504,6 +506,11 @@ def cmd_base(args) -> int:
 
 
 def cmd_inspect(args) -> int:
+    if args.html:   # the page never replaces what it shows (DIR's calibration.json...), nor a file without --force
+        d = Path(args.dir)
+        shown = [("DIR", f) for f in sorted(d.iterdir()) if f.is_file() and f.suffix.lower() != ".html"] \
+            if d.is_dir() else []
+        cli.check_overwrite("--html", [args.html], shown, force=args.force)
     try:
         from .viz import inspect_main
     except ImportError as exc:
@@ -533,6 +540,9 @@ _TIP_HELP = "tip frame of the chain (default: the robot's flange / tool0)"
 _ERROR_MODEL_HELP = ("error frame per joint: full (3 rotations + 3 translations) or rotxyz (3 rotations); "
                      "--model is the old spelling (default full)")
 _CALIBRATION_HELP = "calibration.json written by manipcal calibrate"
+_FORCE_HELP = "write over existing output files (never over an input)"
+_FORCE_FOLDER_HELP = ("replace an output folder that is not a manipcal output, or holds files its run did not "
+                      "write, with everything in it (it never holds an input)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -549,7 +559,11 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--tip", default=None, help=_TIP_HELP)
     c.add_argument("--effects", default=None,
                    help="comma-separated effects to fit, e.g. geometry,compliance@2 (default: run the diagnosis)")
-    c.add_argument("--out", default="out", help="output folder (default out)")
+    c.add_argument("--out", default="out",
+                   help="output folder (default out): the run replaces it as a whole, so no file of an earlier "
+                        "run stays beside the new ones; a non-empty folder that is not a manipcal output is "
+                        "refused (see --force)")
+    c.add_argument("--force", action="store_true", help=_FORCE_FOLDER_HELP)
     c.add_argument("--seed", type=cli.seed, default=0,
                    help="seed of the held-out split and the cross-validation folds (default 0)")
     c.add_argument("--test-fraction", type=cli.fraction, default=None,
@@ -576,6 +590,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True,
                    help="predictions CSV (x, y, z mm); beside it OUT_STEM.outside.csv lists the rows outside "
                         "the ranges the calibration was fitted on (row, driver, value, fitted range)")
+    p.add_argument("--force", action="store_true", help=_FORCE_HELP)
     p.add_argument("--frame", choices=("tracker", "base"), default="tracker",
                    help="frame of the predicted points: the tracker's (of each row's station) or the robot "
                         "base's (default tracker)")
@@ -593,6 +608,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="commands CSV: q1..qN [rad; m for a prismatic joint], dq1..dqN (change from the given "
                         "command, same units), residual_mm "
                         "(the calibrated model's), status (ok, limit, unreachable), limit_joints")
+    m.add_argument("--force", action="store_true", help=_FORCE_HELP)
     m.add_argument("--frame", choices=("tracker", "base"), default="tracker", help="frame of the targets")
     m.add_argument("--fix", action="append", nargs="+", metavar="J=V",
                    help="hold joints: JOINT=VALUE [rad; m for a prismatic joint], e.g. --fix 3=0 5=0.1 (repeatable)")
@@ -641,13 +657,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--harmonics", type=cli.positive_ints, default=None, metavar="K,K,...",
                    help="harmonics of the transmission error, e.g. 12,16,20 (default 1,2,3)")
     s.add_argument("--out", required=True, help="tracker CSV to write (with x_true, y_true, z_true)")
+    s.add_argument("--force", action="store_true", help=_FORCE_HELP)
     s.set_defaults(func=cmd_simulate)
 
     pl = sub.add_parser("plan", help="plan the poses to measure (optimal, collision-free, ordered)")
     pl.add_argument("--urdf", default="iiwa7", help="URDF path or robot name, as for calibrate")
     pl.add_argument("--tip", default=None, help=_TIP_HELP)
     pl.add_argument("--poses", type=cli.positive_int, required=True, metavar="N", help="number of poses to plan")
-    pl.add_argument("--out", default="poses.csv", help="poses CSV (q1..qN [rad or m]); OUT_STEM.json beside it")
+    pl.add_argument("--out", default="poses.csv",
+                    help="poses CSV (q1..qN [rad or m]); OUT_STEM.json beside it (default poses.csv and "
+                         "poses.json in the current folder; existing files are kept unless --force)")
+    pl.add_argument("--force", action="store_true", help=_FORCE_HELP)
     pl.add_argument("--effects", default=None,
                     help="effects to plan for, as calibrate --effects (default: geometry + compliance of every "
                          "joint that carries gravity)")
@@ -672,6 +692,7 @@ def build_parser() -> argparse.ArgumentParser:
     v = sub.add_parser("inspect", help="3-D view of a calibration (meshcat)")
     v.add_argument("dir", help="output folder of manipcal calibrate, or one holding a manipcal base --json file")
     v.add_argument("--html", default=None, help="write a self-contained static page instead of serving")
+    v.add_argument("--force", action="store_true", help=_FORCE_HELP + " (--html)")
     v.add_argument("--colour-by", choices=("error", "u95"), default="error",
                    help="u95: colour the calibrated errors and the measured points by u95_mm of predictions.csv")
     v.set_defaults(func=cmd_inspect)

@@ -77,24 +77,38 @@ def usage_error(argument: str, expected: str, got=None) -> CalibrationError:
     return CalibrationError(f"argument {argument}: expected {expected}{tail}")
 
 
-def refuse_input(out, inputs: dict) -> None:
-    """Raise :func:`usage_error` when the output ``out`` is one of the command's input files.
+def check_overwrite(option: str, outputs, inputs=None, *, force: bool = False) -> None:
+    """Refuse output files that would write over an input, or over an existing file without ``force``.
 
     Parameters
     ----------
-    out : str or Path
-        The ``--out`` file.
-    inputs : dict of str to (str or Path or None)
-        The input files by what the help calls them, e.g. ``{"POSES": args.poses, "--from":
-        args.from_csv}`` (None: not given).
+    option : str
+        The option the messages name, e.g. ``"--out"``.
+    outputs : sequence of path-like
+        Every file the command writes (``pred.csv`` and ``pred.outside.csv``...).
+    inputs : dict of str to (path-like or None), or sequence of (str, path-like), optional
+        The input files by what the help calls them, e.g. ``{"POSES": args.poses}``; never
+        overwritten, even with ``force``.
+    force : bool
+        Write over existing files that are not inputs (the user's ``--force``).
+
+    Raises
+    ------
+    CalibrationError
+        Naming the option and the file.
     """
-    out = Path(out)
-    if not out.exists():
-        return
-    for what, path in inputs.items():
-        if path is not None and out.resolve() == Path(path).resolve():
-            raise usage_error("--out", f"a file other than the input {what} file (manipcal "
-                              "never overwrites an input)", str(out))
+    for out in map(Path, outputs):
+        if not (out.exists() or out.is_symlink()):
+            continue
+        if out.is_dir():
+            raise CalibrationError(f"argument {option}: {out} is a folder; expected a file name")
+        for what, path in (inputs.items() if isinstance(inputs, dict) else inputs or ()):
+            if path is not None and str(path) != "" and Path(path).exists() and out.resolve() == Path(path).resolve():
+                raise CalibrationError(f"argument {option}: expected a file other than the input {what} file "
+                                       f"(manipcal never overwrites an input), got {str(out)!r}")
+        if not force:
+            raise CalibrationError(f"argument {option}: {out} exists; manipcal writes over a file only with "
+                                   "--force (or choose another name)")
 
 
 def _number(text: str, what: str) -> float:

@@ -1,16 +1,28 @@
-"""Atomic output files: a reader never sees half a file, a failed run leaves none."""
+"""Atomic outputs: a reader never sees half a file, a failed run leaves none, an output folder
+holds one run's set (:func:`output_folder`)."""
 from __future__ import annotations
 
 import contextlib
 import csv
+import ctypes
 import errno
+import json
+import logging
 import os
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 
-__all__ = ["atomic_path", "atomic_outputs", "check_output_folder", "save_png", "write_text_atomic",
-           "write_csv_atomic"]
+from .errors import CalibrationError
+
+__all__ = ["atomic_path", "check_output_folder", "save_png", "write_text_atomic",
+           "write_csv_atomic", "OUTPUT_MARKER", "output_folder", "check_output_set", "output_set_files"]
+
+log = logging.getLogger(__name__)
+
+#: The file in an output folder that names the run that wrote it and the entries of its set.
+OUTPUT_MARKER = ".manipcal-output.json"
 
 
 def check_output_folder(folder) -> None:
@@ -98,88 +110,242 @@ def write_csv_atomic(path, header, rows) -> None:
             os.fsync(fh.fileno())
 
 
-@contextlib.contextmanager
-def atomic_outputs(out):
-    """Yield a temporary folder inside ``out``; move what the block wrote into ``out`` as one set.
+# --------------------------------------------------------------------------- output folders: one run each
 
-    A run that writes several files (``calibration.json``, ``report.json``, ``report.md``, plots...)
-    writes them into the yielded folder; only when the block succeeds are they moved into ``out``,
-    each replacing the file (or folder) of the same name, other files in ``out`` left as they are::
+def output_set_files(folder) -> list[str] | None:
+    """The entries of ``folder`` that the manipcal run which wrote it made (its :data:`OUTPUT_MARKER`).
 
-        with atomic_outputs(out) as tmp:
-            cal.save(tmp / "calibration.json")
-            write_text_atomic(tmp / "report.md", markdown)
+    Returns
+    -------
+    list of str or None
+        Entry names (files and folders at the top level); None when ``folder`` has no readable
+        marker: it is not a manipcal output folder.
+    """
+    try:
+        doc = json.loads((Path(folder) / OUTPUT_MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    files = doc.get("files") if isinstance(doc, dict) else None
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+        return None
+    return files
 
-    A failure in the block leaves ``out`` as it was (and removes ``out`` if this created it and
-    it is empty). A failure while moving (a permission, a file system that refuses a rename) puts
-    back what was moved: the earlier set stays whole, not half old and half new. The moves are
-    renames within ``out`` (no data copied), so the window in which a reader can see some files
-    new and others old is a few renames long; every file it opens is whole, old or new.
+
+def _listing(names, limit: int = 6) -> str:
+    return ", ".join(names[:limit]) + (f" and {len(names) - limit} more" if len(names) > limit else "")
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    return path == folder or folder in path.parents
+
+
+def check_output_set(out, *, force: bool = False, inputs=None, option: str = "--out") -> None:
+    """Refuse an output folder that a run cannot replace as a whole without losing something.
+
+    A run's outputs replace the folder's content as one set (:func:`output_folder`), so that no
+    file of an earlier run sits beside the new ones. That is refused when
+
+    - the folder holds one of the run's inputs (never overwritten, even with ``force``), or is
+      the current folder or one above it;
+    - without ``force``: the folder is not empty and is not a manipcal output folder (no
+      :data:`OUTPUT_MARKER`), or holds entries that the earlier run did not write.
 
     Parameters
     ----------
     out : path-like
-        The output folder; created (with its parents) when missing.
+        The output folder (existing or not).
+    force : bool
+        Replace a folder of other content too (the user's ``--force``).
+    inputs : dict of str to (path-like or None), optional
+        The run's input files by what the help calls them, e.g. ``{"DATA": "poses.csv"}``.
+    option : str
+        The option named in the messages.
+
+    Raises
+    ------
+    CalibrationError
+        Naming the option, the folder and what is in the way.
+    """
+    out = Path(out)
+    if os.path.lexists(out) and not out.is_dir():
+        raise CalibrationError(f"{option} {out}: expected an output folder, this is a file")
+    target = out.resolve()
+    for what, path in (inputs or {}).items():
+        if path is not None and str(path) != "" and _inside(Path(path).resolve(), target):
+            verb = "is" if Path(path).resolve() == target else "holds"
+            raise CalibrationError(f"{option} {out}: {verb} the input {what} {path}; the run replaces its output "
+                                   "folder as a whole and manipcal never overwrites an input: choose another "
+                                   "output folder")
+    if _inside(Path.cwd().resolve(), target):
+        raise CalibrationError(f"{option} {out}: this is the current folder or holds it; the run replaces its "
+                               "output folder as a whole: name a folder of its own, e.g. out")
+    try:
+        check_output_folder(out.parent)
+    except OSError as exc:
+        raise CalibrationError(f"{option} {out}: {exc.filename}: {exc.strerror}") from None
+    if force or not out.is_dir():
+        return
+    entries = sorted(e.name for e in out.iterdir())
+    if not entries:
+        return
+    written = output_set_files(out)
+    if written is None:
+        raise CalibrationError(f"{option} {out}: not empty and not a manipcal output folder (it holds "
+                               f"{_listing(entries)}); the run replaces its output folder as a whole: give a new "
+                               "or empty folder, or add --force to replace this one with everything in it")
+    foreign = [e for e in entries if e not in written and e != OUTPUT_MARKER]
+    if foreign:
+        raise CalibrationError(f"{option} {out}: holds {_listing(foreign)}, which the earlier manipcal run there "
+                               "did not write; the run replaces its output folder as a whole: move them, or add "
+                               "--force to replace the folder, them included")
+
+
+def _folder_mode(out: Path) -> int:
+    """The mode of the folder the set replaces, else a new folder's (0o777 less the umask)."""
+    try:
+        return out.stat().st_mode & 0o7777
+    except OSError:
+        mask = os.umask(0)
+        os.umask(mask)
+        return 0o777 & ~mask
+
+
+def _pid_of(name: str, prefix: str) -> int | None:
+    try:
+        return int(name[len(prefix):].split("-", 1)[0])
+    except ValueError:
+        return None
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:        # someone else's process
+        return True
+    return True
+
+
+def _clear_stale(out: Path) -> None:
+    """Folders a killed run left beside ``out`` (its process gone): the earlier set, moved aside
+    by a swap that did not finish, goes back in place when ``out`` is missing; the rest is removed."""
+    if not out.parent.is_dir():
+        return
+    for kind in ("old", "new"):             # the earlier set first: it may have to go back
+        prefix = f".{out.name}.manipcal-{kind}-"
+        for d in sorted(out.parent.iterdir()):
+            pid = _pid_of(d.name, prefix) if d.name.startswith(prefix) else None
+            if pid is None or _alive(pid) or not d.is_dir() or d.is_symlink():
+                continue
+            if kind == "old" and not os.path.lexists(out):
+                os.rename(d, out)
+                log.warning("%s: put back the earlier run's outputs from %s (a run was killed while "
+                            "replacing them)", out, d.name)
+            else:
+                shutil.rmtree(d, ignore_errors=True)
+
+
+_AT_FDCWD, _RENAME_EXCHANGE = -100, 2
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap the folders ``a`` and ``b`` in one step (Linux ``renameat2(RENAME_EXCHANGE)``).
+
+    Returns False where the system or the file system has no such call (then nothing moved)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):       # a C library without it (glibc < 2.28, musl)
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    fn.restype = ctypes.c_int
+    if fn(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def _swap_in(new: Path, out: Path) -> Path | None:
+    """Put the folder ``new`` at ``out``; return where the earlier set went (to remove), if any.
+
+    One atomic exchange where the system has it; else two renames, the earlier set moved aside
+    first (a run killed between them leaves it at ``.NAME.manipcal-old-PID-*``, and the next run
+    into ``out`` puts it back: :func:`_clear_stale`)."""
+    if not os.path.lexists(out):
+        os.rename(new, out)
+        return None
+    if _exchange(new, out):
+        return new                                   # ``new`` now holds the earlier set
+    old = Path(tempfile.mkdtemp(prefix=f".{out.name}.manipcal-old-{os.getpid()}-", dir=out.parent))
+    os.rename(out, old)                              # replaces the empty folder just made
+    try:
+        os.rename(new, out)
+    except BaseException:
+        os.rename(old, out)
+        raise
+    return old
+
+
+@contextlib.contextmanager
+def output_folder(out, *, command: str, force: bool = False, inputs=None, option: str = "--out"):
+    """Yield an empty temporary folder beside ``out``; when the block succeeds, it becomes ``out``.
+
+    The run's outputs replace the whole of ``out``: no file of an earlier run is left beside the
+    new ones. Everything is written into the yielded folder (``.NAME.manipcal-new-PID-*``, in
+    ``out``'s parent, so the last step is a rename), with :data:`OUTPUT_MARKER` listing the set;
+    then that folder and ``out`` are exchanged in one step (Linux ``renameat2``; elsewhere two
+    renames, see :func:`_swap_in`) and the earlier set is removed. A failure in the block leaves
+    ``out`` as it was (or absent); a run killed at any point leaves at ``out`` the earlier set or
+    the new one, whole, and what it left beside is cleared by the next run into ``out``::
+
+        with output_folder(out, command="calibrate", inputs={"DATA": path}) as tmp:
+            cal.save(tmp / "calibration.json")
+            write_text_atomic(tmp / "report.md", markdown)
+
+    Parameters
+    ----------
+    out : path-like
+        The output folder, created with its parents when missing; a symbolic link to a folder
+        stays, the folder it points to is replaced.
+    command : str
+        The command named in the marker, e.g. ``"calibrate"``.
+    force, inputs, option
+        As :func:`check_output_set`, which runs before the block and again before the exchange
+        (a file put there during a long run is not lost).
 
     Yields
     ------
     Path
-        The temporary folder (``out/.manipcal-*``), removed on exit.
+        The temporary folder.
     """
+    from . import __version__
+
     out = Path(out)
-    created = not out.exists()
-    check_output_folder(out)
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".manipcal-", dir=out))
+    if out.is_symlink() and out.is_dir():
+        out = out.resolve()
+    _clear_stale(out)
+    check_output_set(out, force=force, inputs=inputs, option=option)
+    made = [p for p in (out.parent, *out.parent.parents) if not p.exists()]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.manipcal-new-{os.getpid()}-", dir=out.parent))
     try:
+        os.chmod(tmp, _folder_mode(out))
         yield tmp
-        _move_set(tmp, out)
+        entries = sorted(e.name for e in tmp.iterdir() if e.name != OUTPUT_MARKER)
+        write_text_atomic(tmp / OUTPUT_MARKER, json.dumps(
+            {"written_by": f"manipcal {command}", "manipcal_version": __version__, "files": entries}, indent=1) + "\n")
+        check_output_set(out, force=force, inputs=inputs, option=option)
+        earlier = _swap_in(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
-        if created:
+        for p in made:                              # the parents this made, innermost first, if empty
             with contextlib.suppress(OSError):
-                out.rmdir()             # only when empty: nothing of anyone else is removed
+                p.rmdir()
         raise
-    shutil.rmtree(tmp, ignore_errors=True)
+    if earlier is not None:
+        shutil.rmtree(earlier, ignore_errors=True)
 
-
-def _move_set(tmp: Path, out: Path) -> None:
-    """Move every entry of ``tmp`` into ``out``; on a failure, undo the moves made (old entries back)."""
-    names = sorted(f.name for f in tmp.iterdir())
-    backup = Path(tempfile.mkdtemp(prefix=".old-", dir=tmp))
-    steps = []          # [name, old kept in backup, new moved in]
-    try:
-        for name in names:
-            new, dest, old = tmp / name, out / name, backup / name
-            step = [name, False, False]
-            steps.append(step)
-            if os.path.lexists(dest):
-                if new.is_dir() or (dest.is_dir() and not dest.is_symlink()):
-                    os.replace(dest, old)           # a folder is not replaced in one step: moved aside
-                else:
-                    _keep_copy(dest, old)           # a file stays in place until replaced
-                step[1] = True
-            os.replace(new, dest)
-            step[2] = True
-    except BaseException:
-        for name, kept, moved in reversed(steps):
-            if moved:
-                _remove(out / name)
-            if kept:
-                os.replace(backup / name, out / name)
-        raise
-
-
-def _keep_copy(src: Path, dst: Path) -> None:
-    """A second name for ``src`` (a hard link; a copy where the file system has none)."""
-    try:
-        os.link(src, dst, follow_symlinks=False)
-    except OSError:
-        shutil.copy2(src, dst, follow_symlinks=False)
-
-
-def _remove(path: Path) -> None:
-    if path.is_dir() and not path.is_symlink():
-        shutil.rmtree(path)
-    else:
-        path.unlink()

@@ -27,7 +27,7 @@ from .errors import CalibrationError
 from .fitting import rotation_residual, calibrate_model, prior_sigma, stacked
 from .uncertainty import fit_uncertainty, heldout_u95
 from .identify import Prior
-from .io import atomic_outputs
+from .io import check_output_set, output_folder
 from .tracker import TrackerData, check_enough_poses
 
 #: Below this many poses no share is held out for the report: every pose goes to the fit (at 30
@@ -245,7 +245,8 @@ def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarra
 def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | None = None,
                   seed: int = 0, test_fraction: float | None = None, error_model: str = "full",
                   folds: int = 5, plots: bool = True, orientation: bool | None = None,
-                  copy_meshes: bool = False, progress: Callable[[str], None] | None = None) -> RunResult:
+                  copy_meshes: bool = False, force: bool = False,
+                  progress: Callable[[str], None] | None = None) -> RunResult:
     """Calibrate ``robot`` on ``data`` and write the outputs to ``out``.
 
     Parameters
@@ -253,7 +254,9 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     robot : Robot
     data : TrackerData
     out : str or Path
-        Output folder (created); existing files of the same names are replaced.
+        Output folder (created): the run's set replaces it as a whole
+        (:func:`manipcal.io.output_folder`); one that holds an input is refused, and so is one
+        that is not empty and not a manipcal output unless ``force``.
     effects : str, optional
         Comma-separated effects (``"geometry,compliance@2"``); the diagnosis when omitted.
     seed : int
@@ -273,6 +276,8 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         Copy the meshes the URDF names by absolute path into ``out/meshes/`` and reference them
         relative to ``calibrated.urdf`` (:func:`manipcal.urdf_export.write_calibrated_urdf`);
         otherwise they are kept absolute, with a warning.
+    force : bool
+        Replace an ``out`` that is not a manipcal output, or holds files its run did not write.
     progress : callable, optional
 
     Returns
@@ -281,8 +286,8 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     """
     say = progress or (lambda s: None)
     out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise CalibrationError(f"--out {out}: expected an output folder, this is a file")
+    inputs = {"DATA": data.source, "--urdf": robot.urdf_path}
+    check_output_set(out, force=force, inputs=inputs)   # now, not after the fits
     poses_all, stations = poses_from_data(data)
     labels = parse_effects(effects, robot.n_joints, robot.joint_types()) if effects else None
     want_learned = bool(labels and "learned" in labels)
@@ -406,7 +411,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         "u95": u95_check,
     }
     _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed, say,
-                   copy_meshes=copy_meshes, u95=u95_train_fit, learned_tr=learned_tr)
+                   copy_meshes=copy_meshes, u95=u95_train_fit, learned_tr=learned_tr, force=force, inputs=inputs)
     return RunResult(report, cal, diag)
 
 
@@ -521,15 +526,15 @@ def compare_with_nominal(models: list[dict]) -> list[dict]:
 
 
 def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plots, seed, say,
-                   copy_meshes=False, u95=None, learned_tr=None):
+                   copy_meshes=False, u95=None, learned_tr=None, force=False, inputs=None):
     from .report import write_plots, report_markdown
     from .report_html import write_arm_report_html
     from .urdf_export import write_calibrated_urdf
 
     compare_with_nominal(report["models"])  # every row says whether it predicts worse than the nominal
 
-    # the whole set or none of it: a failed run leaves the earlier run's files as they were
-    with atomic_outputs(out) as tmp:
+    # the whole set or none of it, replacing the earlier one: a failed run leaves it as it was
+    with output_folder(out, command="calibrate", force=force, inputs=inputs) as tmp:
         cal.save(tmp / "calibration.json")
         try:
             report["calibrated_urdf_meshes"] = write_calibrated_urdf(cal, tmp / "calibrated.urdf",

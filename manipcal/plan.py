@@ -698,6 +698,11 @@ def make_plan(robot: Robot, n: int, *, effects: str | None = None, fixed: dict |
     return Plan(q_plan, summary)
 
 
+def plan_summary_path(out) -> Path:
+    """``<out stem>.json``, the summary :func:`write_plan` writes beside the poses CSV ``out``."""
+    return Path(out).with_suffix(".json")
+
+
 def write_plan(plan: Plan, out, robot: Robot) -> Path:
     """``out`` (q1..qn, one pose a row) and ``<out stem>.json`` beside it, atomically.
 
@@ -719,7 +724,7 @@ def write_plan(plan: Plan, out, robot: Robot) -> Path:
     from .io import write_csv_atomic, write_text_atomic
 
     out = Path(out)
-    side = out.with_suffix(".json")
+    side = plan_summary_path(out)
     if side == out:          # the summary would replace the poses just written
         raise CalibrationError(f"{out}: the poses file needs a suffix other than .json (the summary is "
                                f"written to {side.name} beside it), e.g. {out.with_suffix('.csv').name}")

@@ -176,7 +176,8 @@ def test_copy_meshes_writes_them_beside_the_urdf(tmp_path):
                          "package://iiwa_description/meshes/link1.dae", "meshes/link1.dae"]
         for sub in ("visual", "collision"):
             assert (out / "meshes" / sub / "link1.stl").read_bytes() == (meshes / sub / "link1.stl").read_bytes()
-        assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary leftovers
+        # no temporary leftovers; the one hidden file is the marker naming the set
+        assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [".manipcal-output.json"]
     # only the mesh references differ from the source besides the origins and the reflector
     src, cal = parse(urdf), parse(out / "calibrated.urdf")
     for m in cal.iter("mesh"):

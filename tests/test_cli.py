@@ -34,7 +34,9 @@ def test_calibrate_writes_every_output(calibrated):
     for name in ("calibration.json", "report.json", "report.md", "report.html", "calibrated.urdf", "predictions.csv",
                  "error_histogram.png", "residual_vs_joint.png", "learning_curve.png"):
         assert (out / name).stat().st_size > 0, name
-    assert not [p for p in out.iterdir() if p.name.startswith(".")]  # no temporary leftovers
+    # no temporary leftovers, in the folder or beside it; the one hidden file is the marker naming the set
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == [".manipcal-output.json"]
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(f".{out.name}.")]
     report = json.loads((out / "report.json").read_text())
     assert {"models", "findings", "selected"} <= set(report)
     for m in report["models"]:

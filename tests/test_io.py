@@ -1,4 +1,4 @@
-"""Atomic outputs: a set of files lands in the output folder whole, or not at all."""
+"""Atomic outputs: a run's set of files replaces the output folder whole, or not at all."""
 from __future__ import annotations
 
 import os
@@ -6,22 +6,12 @@ import os
 import pytest
 
 from manipcal import io as mio
+from manipcal.errors import CalibrationError
 
 
 def _state(folder):
     """{relative path: bytes} of every file under ``folder``, hidden ones included."""
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
-
-
-@pytest.fixture
-def earlier_run(tmp_path):
-    out = tmp_path / "out"
-    (out / "meshes").mkdir(parents=True)
-    (out / "calibration.json").write_text("old calibration")
-    (out / "report.md").write_text("old report")
-    (out / "meshes" / "link1.stl").write_text("old mesh")
-    (out / "notes.txt").write_text("the user's own file")
-    return out
 
 
 def _write_set(tmp, fail_after=None):
@@ -33,52 +23,161 @@ def _write_set(tmp, fail_after=None):
     (tmp / "meshes" / "link2.stl").write_text("new mesh")
 
 
-def test_the_set_replaces_the_earlier_one_and_keeps_other_files(earlier_run):
-    with mio.atomic_outputs(earlier_run) as tmp:
+NEW_SET = {"calibration.json": b"new calibration.json", "report.json": b"new report.json",
+           "report.md": b"new report.md", "meshes/link2.stl": b"new mesh"}
+
+
+@pytest.fixture
+def earlier_run(tmp_path):
+    """A manipcal output folder of an earlier run, with files the new set does not have."""
+    out = tmp_path / "out"
+    with mio.output_folder(out, command="calibrate") as tmp:
+        (tmp / "meshes").mkdir()
+        (tmp / "calibration.json").write_text("old calibration")
+        (tmp / "report.html").write_text("old page")
+        (tmp / "error_histogram.png").write_text("old plot")
+        (tmp / "meshes" / "link1.stl").write_text("old mesh")
+    return out
+
+
+def _files(folder):
+    return {k: v for k, v in _state(folder).items() if k != mio.OUTPUT_MARKER}
+
+
+def _siblings(folder):
+    """What a run left beside ``folder`` (its temporary folders are ``.NAME.manipcal-*``)."""
+    return sorted(p.name for p in folder.parent.iterdir() if p.name.startswith(f".{folder.name}."))
+
+
+def test_the_set_replaces_the_earlier_one_as_a_whole(earlier_run):
+    """No file of the earlier run stays beside the new ones (report.html and a plot did)."""
+    with mio.output_folder(earlier_run, command="calibrate") as tmp:
         _write_set(tmp)
-    assert _state(earlier_run) == {"calibration.json": b"new calibration.json", "report.json": b"new report.json",
-                                   "report.md": b"new report.md", "meshes/link2.stl": b"new mesh",
-                                   "notes.txt": b"the user's own file"}
+    assert _files(earlier_run) == NEW_SET
+    assert mio.output_set_files(earlier_run) == ["calibration.json", "meshes", "report.json", "report.md"]
+    assert not _siblings(earlier_run)
 
 
 @pytest.mark.parametrize("fail_after", [0, 1, 2])
 def test_a_failure_while_writing_leaves_the_earlier_set(earlier_run, fail_after):
     before = _state(earlier_run)
     with pytest.raises(RuntimeError, match="injected"):
-        with mio.atomic_outputs(earlier_run) as tmp:
+        with mio.output_folder(earlier_run, command="calibrate") as tmp:
             _write_set(tmp, fail_after)
-    assert _state(earlier_run) == before          # nothing new, nothing lost, no temporary folder
+    assert _state(earlier_run) == before and not _siblings(earlier_run)
 
 
 def test_a_failure_on_a_fresh_folder_leaves_no_folder(tmp_path):
     with pytest.raises(RuntimeError):
-        with mio.atomic_outputs(tmp_path / "a" / "out") as tmp:
+        with mio.output_folder(tmp_path / "a" / "out", command="calibrate") as tmp:
             _write_set(tmp, 2)
-    assert not (tmp_path / "a" / "out").exists()
+    assert not (tmp_path / "a").exists()            # nor the parent it made
 
 
-@pytest.mark.parametrize("fail_on", ["meshes", "report.json", "report.md"])
-def test_a_failure_while_moving_puts_the_earlier_set_back(earlier_run, monkeypatch, fail_on):
-    """The moves are renames; one refused midway (here: the rename of FAIL_ON into place) undoes
-    the ones made, the earlier set comes back whole."""
-    before, replace, failed = _state(earlier_run), os.replace, []
+def test_a_folder_that_is_not_a_manipcal_output_is_refused_unless_forced(tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("the user's own file")
+    with pytest.raises(CalibrationError, match=r"--out .*mine: not empty and not a manipcal output folder "
+                                               r"\(it holds notes.txt\).*--force"):
+        with mio.output_folder(out, command="calibrate") as tmp:
+            _write_set(tmp)
+    assert _state(out) == {"notes.txt": b"the user's own file"}
+    with mio.output_folder(out, command="calibrate", force=True) as tmp:
+        _write_set(tmp)
+    assert _files(out) == NEW_SET
+
+
+def test_a_file_added_to_an_output_folder_is_not_lost_unless_forced(earlier_run):
+    (earlier_run / "notes.txt").write_text("added by the user")
+    before = _state(earlier_run)
+    with pytest.raises(CalibrationError, match=r"holds notes.txt, which the earlier manipcal run there did not write"):
+        with mio.output_folder(earlier_run, command="calibrate") as tmp:
+            _write_set(tmp)
+    assert _state(earlier_run) == before
+    # put there while the run was writing: checked again before the swap
+    (earlier_run / "notes.txt").unlink()
+    with pytest.raises(CalibrationError, match=r"holds late.txt"):
+        with mio.output_folder(earlier_run, command="calibrate") as tmp:
+            _write_set(tmp)
+            (earlier_run / "late.txt").write_text("written during the run")
+    assert (earlier_run / "late.txt").exists() and not _siblings(earlier_run)
+
+
+def test_a_folder_holding_an_input_is_refused_even_forced(earlier_run):
+    data = earlier_run / "meshes" / "link1.stl"
+    for force in (False, True):
+        with pytest.raises(CalibrationError, match=r"holds the input DATA .*link1.stl.*never overwrites an input"):
+            with mio.output_folder(earlier_run, command="calibrate", force=force, inputs={"DATA": data}) as tmp:
+                _write_set(tmp)
+    assert data.read_text() == "old mesh"
+
+
+def test_the_current_folder_is_refused(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(CalibrationError, match=r"the current folder or holds it"):
+        with mio.output_folder(".", command="calibrate", force=True) as tmp:
+            _write_set(tmp)
+
+
+@pytest.mark.parametrize("exchange", [True, False], ids=["renameat2", "two_renames"])
+def test_a_failure_while_swapping_keeps_the_earlier_set(earlier_run, monkeypatch, exchange):
+    """The last step renames; refused (a permission, a busy folder), the earlier set stays whole."""
+    before, rename = _state(earlier_run), os.rename
+
+    def refused(*a, **k):
+        raise PermissionError(13, "Permission denied", str(earlier_run))
 
     def flaky(src, dst):
-        if str(dst) == str(earlier_run / fail_on) and not failed:    # once: the undo renames too
-            failed.append(dst)
-            raise PermissionError(13, "Permission denied", str(dst))
-        replace(src, dst)
+        if str(dst) == str(earlier_run) and ".manipcal-new-" in str(src):   # the new set into place
+            refused()
+        rename(src, dst)
 
-    monkeypatch.setattr(mio.os, "replace", flaky)
+    if exchange:
+        monkeypatch.setattr(mio, "_exchange", refused)
+    else:
+        monkeypatch.setattr(mio, "_exchange", lambda a, b: False)
+        monkeypatch.setattr(mio.os, "rename", flaky)
     with pytest.raises(PermissionError):
-        with mio.atomic_outputs(earlier_run) as tmp:
+        with mio.output_folder(earlier_run, command="calibrate") as tmp:
             _write_set(tmp)
-    monkeypatch.setattr(mio.os, "replace", replace)
-    assert failed and _state(earlier_run) == before
+    monkeypatch.undo()
+    assert _state(earlier_run) == before and not _siblings(earlier_run)
+
+
+def _dead_pid():
+    """The id of a process that has ended."""
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    return proc.pid
+
+
+def test_what_a_killed_run_left_is_cleared_by_the_next(earlier_run):
+    """A run killed between the two renames of the fallback swap leaves the earlier set moved aside
+    (``.out.manipcal-old-PID-*``) and no ``out``; one killed while writing leaves its temporary
+    folder. The next run into ``out`` puts the earlier set back first, then removes the rest."""
+    pid = _dead_pid()
+    before = _state(earlier_run)
+    aside = earlier_run.parent / f".out.manipcal-old-{pid}-x1"
+    os.rename(earlier_run, aside)
+    (earlier_run.parent / f".out.manipcal-new-{pid}-x2").mkdir()
+    (earlier_run.parent / f".out.manipcal-new-{pid}-x2" / "report.md").write_text("half a run")
+    mine = earlier_run.parent / f".out.manipcal-new-{os.getpid()}-x3"     # a live run's: not touched
+    mine.mkdir()
+    mio.check_output_set(earlier_run)                                 # the check alone changes nothing
+    assert not earlier_run.exists()
+    with pytest.raises(RuntimeError):
+        with mio.output_folder(earlier_run, command="calibrate") as tmp:
+            raise RuntimeError("a failure in the block")
+    assert _state(earlier_run) == before                              # the earlier set is back
+    assert _siblings(earlier_run) == [mine.name]
 
 
 def test_calibrate_failing_midway_leaves_the_earlier_run_whole(tmp_path, monkeypatch):
-    """The tracker path (manipcal calibrate) writes its set through atomic_outputs: a failure after
+    """The tracker path (manipcal calibrate) writes its set through output_folder: a failure after
     calibration.json and predictions.csv are written (in report_markdown) leaves the earlier run's
     files as they were, and on a fresh folder no folder at all (an empty one was left before)."""
     from pathlib import Path

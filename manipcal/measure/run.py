@@ -32,7 +32,7 @@ from ..effects.base import PoseSet
 from ..errors import CalibrationError
 from ..fitting import prior_sigma
 from ..identify import Prior
-from ..io import atomic_outputs
+from ..io import check_output_set, output_folder
 from ..problem import group_norms
 from ..pipeline import compare_with_nominal, split_blocks, suggested_effects, with_ranges_of
 from ..tracker import check_distinct_poses
@@ -62,7 +62,7 @@ FOLDS = 5
 
 def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction: float | None = None,
                           socket_distances=(), tool0=None, limit_tol=None, progress=None,
-                          ripple: bool = True) -> dict:
+                          ripple: bool = True, force: bool = False) -> dict:
     """Calibrate from a measurement-layer CSV (see :mod:`manipcal.measure.csvdata`).
 
     Parameters
@@ -70,7 +70,8 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     robot : Robot
     data_path, out : path-like
         The CSV; the output folder (``calibration.json``, ``report.json``, ``report.md``,
-        ``report.html``), written atomically (a failed run leaves none of them).
+        ``report.html``), which the set replaces as a whole (:func:`manipcal.io.output_folder`:
+        a failed run leaves none of them; one holding an input is refused).
     seed : int
         Seeds the held-out split and the diagnosis's folds.
     test_fraction : float, optional
@@ -82,6 +83,8 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         Start of the probe tip in the tip frame, for contacts.
     ripple : bool
         Try the ripple tables (the diagnosis's step 6).
+    force : bool
+        Replace an ``out`` that is not a manipcal output, or holds files its run did not write.
 
     Returns
     -------
@@ -89,6 +92,8 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         The report (also written as ``report.json``).
     """
     say = progress or (lambda s: None)
+    inputs = {"DATA": data_path, "--urdf": robot.urdf_path}
+    check_output_set(out, force=force, inputs=inputs)       # now, not after the fits
     data = read_measurement_csv(data_path, robot, socket_distances, limit_tol)
     # a degenerate design (one pose repeated, two alternating) is refused now, as on tracker data
     check_distinct_poses(data.source, np.concatenate([m.poses.q for m in data.models]),
@@ -192,7 +197,7 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     split[test] = "test"
     preds = _predictions(data, nom.model.problem.on(tuple(data.models)), nom.model.to_z(nom.x),
                          fitted.on(tuple(data.models)), z, split)
-    _write(Path(out), report, cal, preds)
+    _write(Path(out), report, cal, preds, force, inputs)
     return report
 
 
@@ -384,14 +389,15 @@ def _nuisance(prob: Problem, z: np.ndarray) -> dict:
     return out
 
 
-def _write(out: Path, report: dict, cal: Calibration, predictions: str) -> None:
+def _write(out: Path, report: dict, cal: Calibration, predictions: str, force: bool = False,
+           inputs=None) -> None:
     """calibration.json, predictions.csv, report.json, report.md and report.html, atomically as a
-    set (:func:`manipcal.io.atomic_outputs`)."""
+    set replacing the earlier one (:func:`manipcal.io.output_folder`)."""
     from ..pipeline import _json_default
     from ..report import report_markdown
     from ..report_html import write_arm_report_html
 
-    with atomic_outputs(out) as tmp:
+    with output_folder(out, command="calibrate", force=force, inputs=inputs) as tmp:
         cal.save(tmp / "calibration.json")
         (tmp / "predictions.csv").write_text(predictions)
         report["report_html"] = "report.html"

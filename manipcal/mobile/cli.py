@@ -2,7 +2,7 @@
 
     manipcal base SESSION_DIR --method trace|umbmark|straight|omni [--json out.json]
         [--validate DIR ...] [--spec optiodom_diff | X.toml] [--no-diagnosis] [--no-tuning]
-        [--no-align] [--double-square [--square-side M]] [--plots DIR]
+        [--no-align] [--double-square [--square-side M]] [--plots DIR] [--force]
 
 trace is the least-squares fit of the whole runs (manipcal.mobile.trace) with the diagnosis;
 the others are the classic procedures (manipcal.mobile.procedures). Every method names its
@@ -38,9 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cli import check_output, positive_number
+from ..cli import check_output, check_overwrite, positive_number
 from ..errors import CalibrationError
-from ..io import write_text_atomic
+from ..io import check_output_set, output_folder, write_text_atomic
 
 _DIFF_PAPER = '"Calibration of wheeled mobile robots with differential drive mechanisms: an experimental approach"'
 _OMNI_PAPER = '"Localization of redundant robotic systems with wheeled mobile base: Theory and experiment"'
@@ -148,7 +148,11 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--plots", type=Path, default=None, metavar="DIR",
                     help="folder for base_paths.png and base_end_points.png (paths and UMBmark clusters), "
                          "an evidence plot + CSV per wheel finding (manipcal.mobile.evidence_base) and "
-                         "report.html, one self-contained page with them and the 3-D scene of the paths")
+                         "report.html, one self-contained page with them and the 3-D scene of the paths; the "
+                         "run replaces the folder as a whole (with the --json file when it is in it)")
+    ap.add_argument("--force", action="store_true",
+                    help="write over an existing --json file, and replace a --plots folder that is not a manipcal "
+                         "output or holds files its run did not write (never over an input)")
 
 
 def calibrate(args) -> tuple[dict, object, object, object, list]:
@@ -219,18 +223,62 @@ def calibrate(args) -> tuple[dict, object, object, object, list]:
     return res, session, nominal, cal, runs
 
 
+def _inputs(args) -> dict:
+    """The input folders and files of ``manipcal base`` (never overwritten), by what the help calls them."""
+    out = {"SESSION_DIR": args.session} | {f"--validate {d}": d for d in args.validate}
+    if args.spec and Path(args.spec).exists():
+        out["--spec"] = args.spec
+    return out
+
+
+def _write_plots(args, res, session, nominal, cal, cal_runs, inputs, json_in_plots) -> None:
+    """The ``--plots`` set (and the ``--json`` file when it is in that folder), replacing the folder."""
+    from ..report_html import write_base_report_html
+    from ..viz import plot_base_paths, plot_end_points
+    from . import trace as T
+
+    lines = []
+    with output_folder(args.plots, command="base", force=args.force, inputs=inputs, option="--plots") as tmp:
+        plot_base_paths(session, nominal, cal, tmp / "base_paths.png")
+        plot_end_points(session, nominal, cal, tmp / "base_end_points.png")
+        lines.append(f"  plots: {args.plots / 'base_paths.png'}, {args.plots / 'base_end_points.png'}")
+        res["plots"] = ["base_paths.png", "base_end_points.png"]
+        if res["findings"]:
+            from .evidence_base import write_base_evidence
+            from .optiodom import read_session
+            # the --validate sessions' runs, through the same nominal spec and findings: held out
+            held = [r for d in args.validate for r in T.runs_from_session(read_session(d), nominal)]
+            # the runs the findings were made on (clocks aligned); the held-out ones as recorded
+            ev = write_base_evidence(tmp, cal_runs, nominal, res["findings"], held)
+            res["plots"] += ev
+            res["plot_data"] = {n: n[:-4] + ".csv" for n in ev}
+            if ev:
+                lines.append(f"  evidence plots (+ .csv): {', '.join(str(args.plots / n) for n in ev)}")
+        page = write_base_report_html(tmp, _jsonable(res), res["plots"], session_dir=args.session)
+        lines.append(f"  report (one self-contained page): {args.plots / page.name}")
+        if json_in_plots:
+            write_text_atomic(tmp / args.json.name, json.dumps(_jsonable(res), indent=2) + "\n")
+    print("\n".join(lines))
+
+
 def run(args) -> int:
     """``manipcal base``: calibrate, print, write the JSON and plots. Returns the exit status."""
     from . import trace as T
 
+    inputs = _inputs(args)
+    json_in_plots = (args.json is not None and args.plots is not None
+                     and args.json.parent.resolve() == args.plots.resolve())
     if args.json is not None and args.json.exists():
-        inputs = {Path(d).resolve() for d in [args.session, *args.validate]}
-        if args.json.is_dir() or args.json.resolve().parent in inputs:
+        where = {Path(d).resolve() for d in [args.session, *args.validate]}
+        if args.json.is_dir() or args.json.resolve().parent in where:
             raise CalibrationError(f"argument --json: {args.json} is a folder or a file of an input "
                                    "session; manipcal never overwrites an input")
-    for option, folder in (("--json", None if args.json is None else args.json.parent), ("--plots", args.plots)):
-        if folder is not None:          # now, not after the fits
-            check_output(f"argument {option}", folder)
+        if not json_in_plots:                  # in --plots: part of the set that replaces the folder
+            check_overwrite("--json", [args.json], inputs, force=args.force)
+    if args.json is not None:              # now, not after the fits
+        check_output("argument --json", args.json.parent)
+    if args.plots is not None:
+        check_output_set(args.plots, force=args.force, inputs=inputs, option="--plots")
     res, session, nominal, cal, cal_runs = calibrate(args)
     ros = res.get("ros_diff_drive_controller")
     print(f"{args.method} on {session.id} ({session.kind}, {len(session.runs)} runs)")
@@ -300,26 +348,7 @@ def run(args) -> int:
         for k, v in ros.items():
             print(f"    {k}: {v:.6f}")
     if args.plots:
-        from ..viz import plot_base_paths, plot_end_points
-        args.plots.mkdir(parents=True, exist_ok=True)
-        plot_base_paths(session, nominal, cal, args.plots / "base_paths.png")
-        plot_end_points(session, nominal, cal, args.plots / "base_end_points.png")
-        print(f"  plots: {args.plots / 'base_paths.png'}, {args.plots / 'base_end_points.png'}")
-        res["plots"] = ["base_paths.png", "base_end_points.png"]
-        if res["findings"]:
-            from .evidence_base import write_base_evidence
-            from .optiodom import read_session
-            # the --validate sessions' runs, through the same nominal spec and findings: held out
-            held = [r for d in args.validate for r in T.runs_from_session(read_session(d), nominal)]
-            # the runs the findings were made on (clocks aligned); the held-out ones as recorded
-            ev = write_base_evidence(args.plots, cal_runs, nominal, res["findings"], held)
-            res["plots"] += ev
-            res["plot_data"] = {n: n[:-4] + ".csv" for n in ev}
-            if ev:
-                print(f"  evidence plots (+ .csv): {', '.join(str(args.plots / n) for n in ev)}")
-        from ..report_html import write_base_report_html
-        page = write_base_report_html(args.plots, _jsonable(res), res["plots"], session_dir=args.session)
-        print(f"  report (one self-contained page): {page}")
-    if args.json:
+        _write_plots(args, res, session, nominal, cal, cal_runs, inputs, json_in_plots)
+    if args.json and not json_in_plots:
         write_text_atomic(args.json, json.dumps(_jsonable(res), indent=2) + "\n")
     return 0
