@@ -9,6 +9,7 @@ import errno
 import json
 import logging
 import os
+import secrets
 import shutil
 import sys
 import tempfile
@@ -181,8 +182,9 @@ def check_output_set(out, *, force: bool = False, inputs=None, option: str = "--
                                "output folder as a whole: name a folder of its own, e.g. out")
     try:
         check_output_folder(out.parent)
-    except OSError as exc:
-        raise CalibrationError(f"{option} {out}: {exc.filename}: {exc.strerror}") from None
+    except OSError as exc:   # the set is written beside the folder, then swapped in
+        raise CalibrationError(f"{option} {out}: {exc.filename}: {exc.strerror} (the new set is written beside "
+                               f"{out.name or out} and renamed in place)") from None
     if force or not out.is_dir():
         return
     entries = sorted(e.name for e in out.iterdir())
@@ -218,6 +220,8 @@ def _pid_of(name: str, prefix: str) -> int | None:
 
 
 def _alive(pid: int) -> bool:
+    if os.name != "posix":         # os.kill(pid, 0) would end the process on Windows: keep its folders
+        return True
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -280,8 +284,8 @@ def _swap_in(new: Path, out: Path) -> Path | None:
         return None
     if _exchange(new, out):
         return new                                   # ``new`` now holds the earlier set
-    old = Path(tempfile.mkdtemp(prefix=f".{out.name}.manipcal-old-{os.getpid()}-", dir=out.parent))
-    os.rename(out, old)                              # replaces the empty folder just made
+    old = out.parent / f".{out.name}.manipcal-old-{os.getpid()}-{secrets.token_hex(4)}"
+    os.rename(out, old)
     try:
         os.rename(new, out)
     except BaseException:
