@@ -115,8 +115,12 @@ def test_end_weight_scales_the_end_residual_and_its_jacobian():
         e[j] = h
         fd = (T.residuals(spec, x + e, runs, end_weight=5.0)
               - T.residuals(spec, x - e, runs, end_weight=5.0)) / (2 * h)
-        # central differences: truncation ~h^2 times the third derivative, round-off ~1e-16 / h
-        np.testing.assert_allclose(J5[:, j], fd, atol=1e-6 * max(1.0, np.abs(fd).max()))
+        # central differences: truncation ~h^2 times the third derivative (measured 3.3e-5 at h =
+        # 1e-6, 3.3e-3 at 1e-5), round-off of the integrated trace ~1.3e-13 / h (1.3e-6 at h = 1e-7,
+        # 1.3e-5 at 1e-8, in every column: a small column, the wheels' yaw, met it at 1.36e-6 against
+        # a bound of 1e-6); at h = 1e-7 both are below 1.4e-6, so 1e-5 absolute (7x), or 1e-6 of a
+        # large column
+        np.testing.assert_allclose(J5[:, j], fd, atol=max(1e-5, 1e-6 * np.abs(fd).max()))
 
 
 @pytest.mark.parametrize("seed", [11, 12])
