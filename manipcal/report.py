@@ -296,6 +296,10 @@ def report_markdown(report: dict, cal) -> str:
                          f"{meshes.get('absolute', 0)} absolute paths of this machine (`--copy-meshes` copies them).")
     elif report.get("calibrated_urdf_why_not"):
         lines += ["", f"No calibrated URDF: {report['calibrated_urdf_why_not']}"]
+    if report.get("calibrated_kinematics"):   # the UR driver's own file, for a nominal read from one
+        from .ur_kinematics import kinematics_report_line
+
+        lines += ["", kinematics_report_line(report["calibrated_kinematics"])]
     if report.get("learned_evidence"):
         le = report["learned_evidence"]
         lines += ["", "## Learned residual", "",

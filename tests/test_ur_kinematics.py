@@ -178,6 +178,7 @@ def test_the_file_and_the_report_say_what_is_not_in_it(calibrated):
     line = kinematics_report_line(info)
     assert "calibrated_kinematics.yaml" in line and "the tool" in line and "registration" in line
     assert kinematics_report_line(None) is None
+    assert line in (out / "report.md").read_text()   # the report says it where the calibrated URDF is
 
 
 def test_predict_checks_the_kinematics_it_is_given(calibrated, tmp_path, capsys):
