@@ -195,12 +195,14 @@ def test_a_calibrated_wheelbase_far_beyond_its_prior_is_implausible():
 
 @pytest.fixture
 def urdf_cal(tmp_path):
-    """A calibration folder holding the robot.urdf it was calibrated with."""
-    folder = tmp_path / "D"
-    folder.mkdir()
-    shutil.copyfile(REPO / "urdf" / "iiwa7.urdf", folder / "robot.urdf")
-    assert main(["calibrate", str(EXAMPLE), "--urdf", str(folder / "robot.urdf"), "--tip", "flange",
+    """A calibration folder holding the robot.urdf it was calibrated with (put there after the run:
+    an output folder is replaced as a whole, so an input in it is refused)."""
+    folder, src = tmp_path / "D", tmp_path / "U"
+    src.mkdir()
+    shutil.copyfile(REPO / "urdf" / "iiwa7.urdf", src / "robot.urdf")
+    assert main(["calibrate", str(EXAMPLE), "--urdf", str(src / "robot.urdf"), "--tip", "flange",
                  "--effects", "geometry", "--no-plots", "--out", str(folder)]) == 0
+    shutil.move(src / "robot.urdf", folder / "robot.urdf")   # the recorded path is gone: the one beside it
     return folder
 
 
