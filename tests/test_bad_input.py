@@ -249,6 +249,7 @@ def test_a_calibration_without_the_urdf_digest_still_loads(urdf_cal, tmp_path):
     d = json.loads((urdf_cal / "calibration.json").read_text())
     del d["robot"]["model_sha256"]
     (tmp_path / "calibration.json").write_text(json.dumps(d))
+    shutil.copyfile(urdf_cal / "robot.urdf", tmp_path / "robot.urdf")   # the URDF beside it, as in urdf_cal
     assert load_calibration(tmp_path / "calibration.json").model.robot.n_joints == 7
 
 
@@ -279,7 +280,7 @@ def test_a_folder_given_as_an_output_file_is_named(tmp_path, capsys, command):
         (tmp_path / "poses.json").mkdir()
         argv = ["plan", "--poses", "3", "--candidates", "100", "--out", tmp_path / "poses.csv"]
         folder = tmp_path / "poses.json"
-    assert refused(argv, capsys) == f"manipcal {command}: error: {folder}: is a folder, expected a file name"
+    assert refused(argv, capsys) == f"manipcal {command}: error: argument --out: {folder} is a folder; expected a file name"
     assert os.listdir(tmp_path) == [folder.name] and not os.listdir(folder)
 
 
