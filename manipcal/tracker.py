@@ -783,7 +783,10 @@ def check_enough_poses(data: TrackerData, n_params: int, what: str = "parameters
     n_total = n_params + per_station * len(stations)
     n_eq = 3 * data.n
     if n_eq >= n_total:
-        check_distinct_poses(data.source, data.q, data.station, n_total, what)
+        regs = (f", {per_station * len(stations)} for the registration{'s' if len(stations) > 1 else ''}"
+                if per_station else "")
+        check_distinct_poses(data.source, data.q, data.station, n_total,
+                             f"parameters ({n_params} {what}{regs})" if per_station else what)
         return
     need = -(-n_total // 3)
     if not per_station:

@@ -48,7 +48,7 @@ def test_calibrate_refuses_too_few_distinct_poses(tmp_path, capsys, pick, distin
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "Traceback" not in err[0], err
     assert f"poses.csv: 300 poses but only {distinct} distinct" in err[0], err
-    assert "51 parameters of the geometric model" in err[0] and "need at least 17 distinct poses" in err[0], err
+    assert "51 parameters (45 of the geometric model (tool and error frames), 6 for the registration)" in err[0] and "need at least 17 distinct poses" in err[0], err
     if distinct == 1:
         assert "no joint moves" in err[0], err
     assert path.read_bytes() == before and not out.exists()
