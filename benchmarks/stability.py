@@ -183,7 +183,7 @@ def section_compliant100(seeds) -> list[dict]:
     rows = []
     for seed in seeds:
         spec = compliant_spec(robot, 100 + N_TEST, seed)
-        row = run_one(robot, spec, 100, False)
+        row = run_one(robot, spec, 100, False, oracle=True)
         row["exact"] = row.get("named") is not None and {lab.split("+")[0] for lab in row["named"]} == {
             f"compliance@{j}" for j in spec.compliance}
         rows.append(row)
@@ -272,6 +272,13 @@ def section_extrapolation(seeds) -> list[dict]:
                         row[f"{key}_mm"], row[f"{key}_ratio"] = mean_mm, ratio
                     row["selected"] = sel.name
                     row["no_worse"] = row["selected_mm"] <= row["geometry_mm"]
+                    # u95 of the calibration beyond the range: the share of measured points within it
+                    cal = res.calibration
+                    u = cal.u95(cols["q"][test], station=cols["station"][test], temp_c=cols["temp_c"][test],
+                                direction=cols["direction"][test])
+                    p = cal.predict(cols["q"][test], station=cols["station"][test], temp_c=cols["temp_c"][test],
+                                    direction=cols["direction"][test])
+                    row["u95_covered_share"] = float(np.mean(np.linalg.norm(p - cols["p"][test], axis=1) <= u))
                 rows.append(row)
                 print("extrapolation", json.dumps(row, default=str), flush=True)
     return rows
