@@ -1258,19 +1258,31 @@ class _Search:
                 return
             cvt, c, free_t, new = min(ok, key=lambda t: t[0])
             trial = cur.model.with_effects(list(cur.model.effects) + [c])
-            # under the current model's state: an effect the data do not prove barely moves the
-            # residual, and a re-chosen prior weight or noise would be most of the difference
-            st, _ = self._confirm(cur, trial, np.concatenate([cur.x, np.zeros(len(c.space()))]), free_t,
-                                  f"{cur.name} + {c.label}", settle=False)
+            # first under the current model's state: an effect the data do not prove barely moves
+            # the residual, and a re-chosen prior weight or noise would be most of the difference
+            x0 = np.concatenate([cur.x, np.zeros(len(c.space()))])
+            name = f"{cur.name} + {c.label}"
+            st, _ = self._confirm(cur, trial, x0, free_t, name, settle=False)
             sl = trial.effect_slices()[-1]
             sig = prior_sigma(trial)[sl][free_t[sl]]
-            z = _sag_sigmas(c, np.abs(st.x[sl][free_t[sl]]) / sig)
-            why = _unproven_veto(cur, st.cv_m, st.cv_errors, st.cv_region_m, st.cv_region_errors, z)
+
+            def veto(s):
+                z = _sag_sigmas(c, np.abs(s.x[sl][free_t[sl]]) / sig)
+                return _unproven_veto(cur, s.cv_m, s.cv_errors, s.cv_region_m, s.cv_region_errors, z)
+
+            why = veto(st)
             if why:
                 self.state = cur.state
                 vetoed.add(c.label)
                 self.decide(c.label, "left out", why + " (its full fit)", cur, st)
                 continue
+            # kept: then settled under its own state where that passes too and scores better (a prior
+            # weight chosen on the model before can hold the part at zero: simulated iiwa, 30 poses,
+            # prior weight 16 chosen on geometry + compliance@2 + compliance@4)
+            settled = self._confirm(cur, trial, st.x, free_t, name)[0]
+            if veto(settled) is None and settled.cv_m < st.cv_m:
+                st = settled
+            self.state = st.state
             diag.steps.append(st)
             self.present.add(c.label)
             if c.part == "mass":
