@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from .errors import SelfCheckError
 
-__all__ = ["RTOL", "check_report", "check_learning_curve"]
+__all__ = ["RTOL", "check_report", "check_learning_curve", "check_base_findings"]
 
 #: Relative tolerance of the self-check. Two copies of one figure differ by round-off (1e-12);
 #: the CV a decision and the table quote are one number. 1 % is far above round-off and half
@@ -94,3 +94,29 @@ def check_learning_curve(report: dict, rows: list[dict]) -> int:
     if problems:
         raise SelfCheckError("the report would contradict itself: " + "; ".join(problems))
     return n
+
+
+def check_base_findings(findings: list[dict], cv_path_mm: dict) -> dict:
+    """The wheeled base's diagnosis, checked as the arm's report is: each accepted effect's CV
+    error before it is the one after the effect before it (the first: the nominal's), the last
+    one's after is the final CV error the report prints, and each gain is the difference of the
+    two (figures in mm, :func:`manipcal.mobile.diagnose.diagnose`).
+
+    Returns ``{"ok": True, "compared": n}``; raises :class:`SelfCheckError` on a difference over
+    :data:`RTOL`.
+    """
+    problems, n, before = [], 0, cv_path_mm["nominal"]
+    for f in findings:
+        ev = f["evidence"]
+        for what, a, b in (("its CV error before", ev["cv_before_mm"], before),
+                           ("its gain", f["gain_mm"], ev["cv_before_mm"] - ev["cv_after_mm"])):
+            n += 1
+            if _differ(a, b):
+                problems.append(f"{f['effect']}: {what} {a:.6g} mm, the chain's {b:.6g} mm")
+        before = ev["cv_after_mm"]
+    n += 1
+    if _differ(before, cv_path_mm["final"]):
+        problems.append(f"final CV error {cv_path_mm['final']:.6g} mm, the last accepted effect's {before:.6g} mm")
+    if problems:
+        raise SelfCheckError("the base report would contradict itself: " + "; ".join(problems))
+    return {"ok": True, "compared": n}

@@ -283,6 +283,26 @@ def test_omni3_diagnosis_names_the_tracked_point_offset():
     # its jackknife std is ~0.5 mm, so 30 mm is far below either and far from zero
     assert np.hypot(*named["reference_offset"]["value"]) > 0.03
     assert named["wheel_mount_angle"]["wheel"] == 3
+    # the self-check the session report runs: each effect's CV before it is the one after the one
+    # before, the last one's after is the final figure (one number per model, on real data)
+    from manipcal.selfcheck import check_base_findings
+
+    cv = {"nominal": d.cv_nominal_mm, "final": d.cv_final_mm}
+    assert check_base_findings(d.findings, cv) == {"ok": True, "compared": 2 * len(d.findings) + 1}
+
+
+def test_the_base_self_check_refuses_a_chain_that_contradicts_itself():
+    from manipcal.errors import SelfCheckError
+    from manipcal.selfcheck import check_base_findings
+
+    f = [{"effect": "wheel_diameter", "gain_mm": 2.0, "evidence": {"cv_before_mm": 10.0, "cv_after_mm": 8.0}},
+         {"effect": "wheelbase", "gain_mm": 3.0, "evidence": {"cv_before_mm": 8.0, "cv_after_mm": 5.0}}]
+    assert check_base_findings(f, {"nominal": 10.0, "final": 5.0})["ok"]
+    with pytest.raises(SelfCheckError, match="final CV error 4.9"):
+        check_base_findings(f, {"nominal": 10.0, "final": 4.9})
+    f[1]["evidence"]["cv_before_mm"] = 7.0
+    with pytest.raises(SelfCheckError, match="wheelbase: its CV error before 7"):
+        check_base_findings(f, {"nominal": 10.0, "final": 5.0})
 
 
 def test_evidence_plots_show_the_runs_the_diagnosis_saw(monkeypatch, tmp_path):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import CalibrationError
+from ..selfcheck import check_base_findings
 from . import base as B
 from . import procedures as PR
 from . import tuning as TU
@@ -167,6 +168,7 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
             out["rejected"] = [{k: r.get(k) for k in ("effect", "wheel", "cv_mm", "rel_gain",
                                                       "p", "z", "reason")} for r in d.rejected]
             out["cv_path_rms_mm"] = {"nominal": d.cv_nominal_mm, "final": d.cv_final_mm}
+            out["self_check"] = check_base_findings(d.findings, out["cv_path_rms_mm"])   # one number per model
     elif method in ("umbmark", "straight") and not _is_diff(nominal):
         raise CalibrationError(f"{session.path}: method {method!r} needs a differential drive (two "
                                f"fixed wheels); the session is {session.kind!r}")
