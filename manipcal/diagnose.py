@@ -988,6 +988,7 @@ class _Search:
         lin = self.linearise(model, x)
         cols = np.flatnonzero(free)
         cvs = {g: lin.cv(cols, scale=g * self.state.sigma_m) for g in PRIOR_GRID}
+        del lin   # its Jacobian: not held beside the refit's
         g = min(cvs, key=cvs.get)
         if g != self.state.prior_scale:
             self.state = replace(self.state, prior_scale=g)
@@ -1098,7 +1099,7 @@ class _Search:
         diag.outliers = np.zeros(0, dtype=int) if score is None else np.flatnonzero(~score)
         return diag
 
-    def _confirm(self, cur: Step, trial, x0, free_t, name, settle: bool = True) -> tuple[Step, _Linear]:
+    def _confirm(self, trial, x0, free_t, name, settle: bool = True) -> tuple[Step, _Linear]:
         """The candidate model fitted, and settled (``settle``: its state is then its own; else
         it is fitted under the current model's, so that the comparison is of the models alone):
         its step."""
@@ -1168,7 +1169,7 @@ class _Search:
             c, cvt, F, pval, free_t, _, _ = min(close, key=lambda sc: (int(sc[4].sum()), sc[1]))
             del lin, blocks, scored, ok, close
             trial = cur.model.with_effects(list(cur.model.effects) + [c])
-            st, lint = self._confirm(cur, trial, np.concatenate([cur.x, np.zeros(len(c.space()))]), free_t,
+            st, lint = self._confirm(trial, np.concatenate([cur.x, np.zeros(len(c.space()))]), free_t,
                                      f"{cur.name} + {c.label}")
             # the decision rests on the full fit's figures, the ones the models table prints
             veto = _why_rejected(cur.cv_m, st.cv_m, pval) if not passes_rule(st.cv_m, cur.cv_m, pval) else None
@@ -1189,6 +1190,7 @@ class _Search:
             vals = st.x[sl]
             desc = c.describe(vals, robot, poses)
             size = lint.displacement_rms(np.arange(sl.start, sl.stop), vals)
+            del lint   # its Jacobian: not held beside the next round's candidates'
             diag.findings.append({
                 "effect": c.name, "joint": c.joint, "label": c.label, "value": desc["value"], "unit": desc["unit"],
                 "gain_mm": (cur.cv_m - st.cv_m) * 1e3,
@@ -1262,7 +1264,7 @@ class _Search:
             # the residual, and a re-chosen prior weight or noise would be most of the difference
             x0 = np.concatenate([cur.x, np.zeros(len(c.space()))])
             name = f"{cur.name} + {c.label}"
-            st, _ = self._confirm(cur, trial, x0, free_t, name, settle=False)
+            st = self._confirm(trial, x0, free_t, name, settle=False)[0]   # its Jacobian not held
             sl = trial.effect_slices()[-1]
             sig = prior_sigma(trial)[sl][free_t[sl]]
 
@@ -1279,7 +1281,7 @@ class _Search:
             # kept: then settled under its own state where that passes too and scores better (a prior
             # weight chosen on the model before can hold the part at zero: simulated iiwa, 30 poses,
             # prior weight 16 chosen on geometry + compliance@2 + compliance@4)
-            settled = self._confirm(cur, trial, st.x, free_t, name)[0]
+            settled = self._confirm(trial, st.x, free_t, name)[0]
             if veto(settled) is None and settled.cv_m < st.cv_m:
                 st = settled
             self.state = st.state
@@ -1365,7 +1367,7 @@ class _Search:
         lt = self.linearise(trial, x0)
         free_t = _free_on_triangle(trial, lt.triangle[:, : lt.P])
         del lt
-        st, _ = self._confirm(cur, trial, x0, free_t, cur.name + "".join(f" + {c.label}" for c in effects))
+        st = self._confirm(trial, x0, free_t, cur.name + "".join(f" + {c.label}" for c in effects))[0]
         veto = _why_rejected(cur.cv_m, st.cv_m, pval_all) if not passes_rule(st.cv_m, cur.cv_m, pval_all) else None
         veto = veto or _flexible_veto(cur, st.cv_m, st.cv_errors, st.cv_region_m)
         if veto:
