@@ -38,6 +38,7 @@ import numpy as np
 
 from .effects import JointOffset
 from .effects.base import PoseSet, is_prismatic
+from .figlayout import EDGE, Margins, grid, set_title, suptitle_top, top_margin, wrap
 from .io import save_png, write_csv_atomic
 
 #: Effects with an evidence plot and what drives them.
@@ -160,9 +161,17 @@ def evidence_data(finding: dict, model, x: np.ndarray, std: np.ndarray | None, r
 
 def _plot(plt, ev: dict, split: np.ndarray, title: str, backlash: bool, ax=None, legend: bool = True):
     """The figure of one evidence plot (points by split, fitted curve and band), or that plot
-    drawn into ``ax`` (then the figure is ``ax``'s)."""
+    drawn into ``ax`` (then the figure is ``ax``'s, laid out by its owner).
+
+    A figure of its own has a fixed layout (:mod:`manipcal.figlayout`): 4.9 x 3.0 in axes, the
+    title wrapped to them, the margins measured from the tick labels, one draw when saved."""
     scale, unit = (1e3, "mrad") if ev["unit"] == "rad" else (1e3, "mm")
-    fig, ax = plt.subplots(figsize=(6, 4)) if ax is None else (ax.figure, ax)
+    layout = None
+    if ax is None:
+        fig, axes, layout = grid(plt, 1, 1, 4.9, 3.0, Margins(right=0.3, bottom=0.6))
+        ax = axes[0, 0]
+    else:
+        fig = ax.figure
     drv, pt, fit, sd = ev["driver"], ev["point"] * scale, ev["fitted"] * scale, ev["fitted_sd"] * scale
     shown = split != "outlier"
     rng = np.random.default_rng(0)
@@ -202,9 +211,14 @@ def _plot(plt, ev: dict, split: np.ndarray, title: str, backlash: bool, ax=None,
         ax.set_ylim(lo - pad, hi + pad)
     ax.set_xlabel(ev["driver_label"])
     ax.set_ylabel(f"{ev['quantity_label']} [{unit}]")
-    ax.set_title(title, fontsize=9)
     if legend:
         ax.legend(fontsize=7)
+    if layout is None:
+        ax.set_title(title, fontsize=9)
+    else:
+        raised = set_title(ax, wrap(title, layout.axes_w + 0.5, 9), 9, layout.axes_h)
+        bottom, left = layout.place_labels(axes)
+        layout.set_margins(left=left[0, 0] + EDGE, bottom=bottom[0, 0] + EDGE, top=top_margin(ax, 9, raised=raised))
     return fig
 
 
@@ -304,49 +318,41 @@ def write_geometry_evidence(out: Path, model, x, poses: PoseSet, p_meas: np.ndar
     r = float(np.corrcoef(ev["point"][ok], ev["fitted"][ok])[0, 1]) if ok.sum() > 2 else float("nan")
     ev_mm = dict(ev, driver=ev["driver"] * 1e3)
     fig = _plot(plt, ev_mm, split, f"geometry (joint offsets and error frames) as a whole (correlation {r:.3f})", False)
-    save_png(fig, out / "evidence_geometry.png", bbox_inches="tight")
+    save_png(fig, out / "evidence_geometry.png")
     _write_csv(out / "evidence_geometry.csv", ev, split, rows)
     return {"plot": "evidence_geometry.png", "csv": "evidence_geometry.csv",
             "correlation": None if np.isnan(r) else r}
 
 
-def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, poses: PoseSet,
-                         p_meas: np.ndarray, test: np.ndarray, outlier_rows, rows, say=None) -> list[dict]:
-    """Write ``evidence_<effect>_<joint>.png`` and ``.csv`` for every finding of an effect in :data:`DRIVERS`.
+def evidence_plot_groups(findings: list[dict]) -> list[list[dict]]:
+    """The findings in groups that share one evidence plot (the parts of one effect at one joint,
+    ``compliance@2`` and ``compliance@2+mass``), in the order of each group's first finding."""
+    groups: dict[str, list[dict]] = {}
+    for f in findings:
+        groups.setdefault(_stem(f), []).append(f)
+    return list(groups.values())
 
-    Parameters
-    ----------
-    out : Path
-        Folder written to (atomically, file by file).
-    findings : list of dict
-        ``report.json`` findings; each physical one that gets a plot gets the keys
-        ``evidence_plot`` and ``evidence_csv`` (file names in ``out``), ``evidence_driver`` and
-        ``evidence_quantity`` (axis labels) in place.
-    model, x : ArmModel, ndarray
-        The selected model and its fit on the training poses.
-    std : ndarray, optional
-        Parameter standard deviations for the band.
-    robot : Robot
-    poses : PoseSet
-        All poses; ``p_meas`` their measured points [m].
-    test : ndarray of int
-        Held-out poses (the others are training poses).
-    outlier_rows, rows : sequence of int
-        Input rows flagged as gross outliers, and the input row of every pose.
-    say : callable, optional
+
+def _stem(f: dict) -> str:
+    return f"evidence_{f['effect']}_{f['joint']}" if f.get("joint") is not None else f"evidence_{f['effect']}"
+
+
+def write_evidence_plot(out: Path, group: list[dict], model, x, std, robot, poses: PoseSet, p_meas: np.ndarray,
+                        test: np.ndarray, outlier_rows, rows, say=None) -> dict | None:
+    """Write the evidence plot (``evidence_<effect>_<joint>.png`` and ``.csv``) of one group of
+    :func:`evidence_plot_groups`; the arguments as :func:`write_evidence_plots`.
 
     Returns
     -------
-    list of str
-        PNG names written.
+    dict or None
+        The keys its findings get (``evidence_plot``, ``evidence_csv``, ``evidence_driver``,
+        ``evidence_quantity``, ``evidence_correlation``, ``evidence_stat``); None when no plot was
+        written (an effect without a driver or not in the model, every pose a flagged outlier).
+        The findings are not changed.
     """
     plt, split = _pyplot_and_splits(poses, test, outlier_rows, rows)
-    names, done = [], {}
-    for f in findings:
-        stem = f"evidence_{f['effect']}_{f['joint']}" if f.get("joint") is not None else f"evidence_{f['effect']}"
-        if stem in done:   # another part of the same effect (compliance@2+mass): the same plot
-            f.update(done[stem])
-            continue
+    for f in group:
+        stem = _stem(f)
         ev = evidence_data(f, model, x, std, robot, poses, p_meas)
         if ev is None:
             continue
@@ -370,15 +376,53 @@ def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, 
             stat = f"correlation {r:.3f}"
         title = f"{f['effect']} at joint {f['joint']}: the model without it, projected on it ({stat})"
         fig = _plot(plt, ev, split, title, f["effect"] == "backlash")
-        save_png(fig, out / f"{stem}.png", bbox_inches="tight")
+        save_png(fig, out / f"{stem}.png")
         _write_csv(out / f"{stem}.csv", ev, split, rows)
-        f.update(evidence_plot=f"{stem}.png", evidence_csv=f"{stem}.csv",
-                 evidence_driver=ev["driver_label"], evidence_quantity=f"{ev['quantity_label']} [{ev['unit']}]",
-                 evidence_correlation=None if np.isnan(r) else float(r), evidence_stat=stat)
-        done[stem] = {k: f[k] for k in f if k.startswith("evidence_")}
-        names.append(f"{stem}.png")
         if say:
             say(f"evidence plot {stem}.png (points against the fitted effect: {stat})")
+        return dict(evidence_plot=f"{stem}.png", evidence_csv=f"{stem}.csv", evidence_driver=ev["driver_label"],
+                    evidence_quantity=f"{ev['quantity_label']} [{ev['unit']}]",
+                    evidence_correlation=None if np.isnan(r) else float(r), evidence_stat=stat)
+    return None
+
+
+def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, poses: PoseSet,
+                         p_meas: np.ndarray, test: np.ndarray, outlier_rows, rows, say=None) -> list[str]:
+    """Write ``evidence_<effect>_<joint>.png`` and ``.csv`` for every finding of an effect in :data:`DRIVERS`.
+
+    Parameters
+    ----------
+    out : Path
+        Folder written to (atomically, file by file).
+    findings : list of dict
+        ``report.json`` findings; each physical one that gets a plot gets the keys
+        ``evidence_plot`` and ``evidence_csv`` (file names in ``out``), ``evidence_driver`` and
+        ``evidence_quantity`` (axis labels) in place; the parts of one effect share its plot.
+    model, x : ArmModel, ndarray
+        The selected model and its fit on the training poses.
+    std : ndarray, optional
+        Parameter standard deviations for the band.
+    robot : Robot
+    poses : PoseSet
+        All poses; ``p_meas`` their measured points [m].
+    test : ndarray of int
+        Held-out poses (the others are training poses).
+    outlier_rows, rows : sequence of int
+        Input rows flagged as gross outliers, and the input row of every pose.
+    say : callable, optional
+
+    Returns
+    -------
+    list of str
+        PNG names written.
+    """
+    names = []
+    for group in evidence_plot_groups(findings):
+        keys = write_evidence_plot(out, group, model, x, std, robot, poses, p_meas, test, outlier_rows, rows, say)
+        if keys is not None:
+            for f in group:
+                f.update(keys)
+            names.append(keys["evidence_plot"])
     return names
 
 
@@ -440,61 +484,90 @@ def write_frame_evidence(out: Path, findings: list[dict], model, x, robot, poses
     list of str
         PNG names written.
     """
+    names = []
+    for f in findings:
+        keys = write_frame_evidence_plot(out, f, model, x, robot, poses, p_meas, test, outlier_rows, rows, say, std)
+        if keys is not None:
+            f.update(keys)
+            names.append(keys["evidence_plot"])
+    return names
+
+
+def write_frame_evidence_plot(out: Path, finding: dict, model, x, robot, poses: PoseSet, p_meas: np.ndarray,
+                              test, outlier_rows, rows, say=None, std=None) -> dict | None:
+    """The plot of :func:`write_frame_evidence` of one ``geometry`` finding (the arguments as there).
+
+    Returns
+    -------
+    dict or None
+        The keys the finding gets (``evidence_plot`` ...), None when the model has no component
+        of its frame. The finding is not changed.
+    """
     plt, split = _pyplot_and_splits(poses, test, outlier_rows, rows)
     ok = split != "outlier"
     types = robot.joint_types()
     colours = ("tab:red", "tab:green", "tab:blue")
-    names = []
-    for f in findings:
-        j = int(f["joint"])
-        ev = frame_evidence_data(model, x, poses, p_meas, j, std)
-        if ev is None:
-            continue
-        stem = f"evidence_geometry_{j}"
-        pt, fit = ev["point"] * 1e3, ev["fitted"] * 1e3
-        r = (float(np.corrcoef(pt[ok].ravel(), fit[ok].ravel())[0, 1])
-             if ok.sum() > 2 and np.std(fit[ok]) > 0 else float("nan"))
-        qs = [poses.q[:, i] * 1e3 if types[i] == "prismatic" else np.degrees(poses.q[:, i]) for i in range(j)]
-        qnames = [f"q{i + 1}_{'mm' if types[i] == 'prismatic' else 'deg'}" for i in range(j)]
-        fig, axes = plt.subplots(1, j + 1, figsize=(3.0 * (j + 1), 3.3), sharey=True, squeeze=False)
-        ax = axes[0, 0]
-        for a, axis in enumerate("xyz"):
-            for name, marker in (("train", "."), ("held out", "x")):
-                m = split == name
-                ax.plot(fit[m, a], pt[m, a], marker, color=colours[a], ms=3, alpha=0.5, ls="none",
-                        label=f"{axis}, {name}")
-        lim = [float(min(fit[ok].min(), pt[ok].min())), float(max(fit[ok].max(), pt[ok].max()))]
-        ax.plot(lim, lim, "k-", lw=1, label="fitted")
-        ax.set_xlabel("fitted displacement [mm]")
-        ax.set_ylabel("what the model without it leaves [mm]")
-        ax.set_title(f"frame {j}: correlation {r:.3f}", fontsize=9)
-        ax.legend(fontsize=6, ncol=2)
-        for i in range(j):
-            ax = axes[0, i + 1]
-            for a in range(3):
-                ax.plot(qs[i][ok], pt[ok, a], ".", color=colours[a], ms=3, alpha=0.5, ls="none")
-                ax.errorbar(qs[i][ok], fit[ok, a], yerr=2e3 * ev["fitted_sd"][ok, a], fmt="k_", ms=3, alpha=0.6,
-                            elinewidth=0.6)   # the fitted value of each pose, +-2 sd
-            ax.set_xlabel(qnames[i].replace("_", " [") + "]")
-            ax.set_title(f"against joint {i + 1}", fontsize=9)
-        fig.suptitle(f"error frame after joint {j}: what the model without it leaves, x y z of the tracker frame, "
-                     "against the fitted displacement and the joints that move the frame (black: fitted, +-2 sd)",
-                     fontsize=9)
-        fig.tight_layout()
-        save_png(fig, out / f"{stem}.png", bbox_inches="tight")
-        write_csv_atomic(out / f"{stem}.csv", _FRAME_COLUMNS + qnames,
-                         [[int(rows[k]), split[k], axis, repr(float(qs[j - 1][k]))]
-                          + [repr(float(ev[c][k, a])) for c in ("point", "fitted", "fitted_sd")]
-                          + [repr(float(v[k])) for v in qs]
-                          for k in range(poses.n) for a, axis in enumerate("xyz")])
-        f.update(evidence_plot=f"{stem}.png", evidence_csv=f"{stem}.csv",
-                 evidence_driver="the joint angles that move the frame",
-                 evidence_quantity="tracker-frame components [m]", evidence_correlation=None if np.isnan(r) else r,
-                 evidence_stat=f"correlation {r:.3f}")
-        names.append(f"{stem}.png")
-        if say:
-            say(f"evidence plot {stem}.png (points against the fitted frame: correlation {r:.3f})")
-    return names
+    j = int(finding["joint"])
+    ev = frame_evidence_data(model, x, poses, p_meas, j, std)
+    if ev is None:
+        return None
+    stem = f"evidence_geometry_{j}"
+    pt, fit = ev["point"] * 1e3, ev["fitted"] * 1e3
+    r = (float(np.corrcoef(pt[ok].ravel(), fit[ok].ravel())[0, 1])
+         if ok.sum() > 2 and np.std(fit[ok]) > 0 else float("nan"))
+    qs = [poses.q[:, i] * 1e3 if types[i] == "prismatic" else np.degrees(poses.q[:, i]) for i in range(j)]
+    qnames = [f"q{i + 1}_{'mm' if types[i] == 'prismatic' else 'deg'}" for i in range(j)]
+    fig, axes, layout = grid(plt, 1, j + 1, 2.55, 2.4, Margins(right=0.3, bottom=0.6, wspace=0.15),
+                             sharey=True)
+    ax = axes[0, 0]
+    for a, axis in enumerate("xyz"):
+        for name, marker in (("train", "."), ("held out", "x")):
+            m = split == name
+            ax.plot(fit[m, a], pt[m, a], marker, color=colours[a], ms=3, alpha=0.5, ls="none",
+                    label=f"{axis}, {name}")
+    lim = [float(min(fit[ok].min(), pt[ok].min())), float(max(fit[ok].max(), pt[ok].max()))]
+    ax.plot(lim, lim, "k-", lw=1, label="fitted")
+    ax.set_xlabel("fitted displacement [mm]")
+    ax.set_ylabel("what the model without it leaves [mm]")
+    ax.legend(fontsize=6, ncol=2)
+    # the fitted value of each pose (a black dash) and its +-2 sd (a bar), the three axes in
+    # one artist each: a bar per pose as one line broken by NaNs (an errorbar call per axis
+    # and joint made 800 path objects each)
+    yf = fit[ok].T.ravel()
+    bar = 2e3 * ev["fitted_sd"][ok].T.ravel()
+    for i in range(j):
+        ax = axes[0, i + 1]
+        for a in range(3):
+            ax.plot(qs[i][ok], pt[ok, a], ".", color=colours[a], ms=3, alpha=0.5, ls="none")
+        xq = np.tile(qs[i][ok], 3)
+        ax.plot(xq, yf, "k_", ms=3, alpha=0.6, ls="none")
+        if np.any(bar > 0):
+            nan = np.full_like(xq, np.nan)
+            ax.plot(np.column_stack([xq, xq, nan]).ravel(), np.column_stack([yf - bar, yf + bar, nan]).ravel(),
+                    "k-", lw=0.6, alpha=0.6)
+        ax.set_xlabel(qnames[i].replace("_", " [") + "]")
+    # the titles at one height (the panels share the y axis and its offset text)
+    raised = max(set_title(ax, f"frame {j}: correlation {r:.3f}" if i == 0 else f"against joint {i}", 9,
+                           layout.axes_h) for i, ax in enumerate(axes[0]))
+    sup = wrap(f"error frame after joint {j}: what the model without it leaves, x y z of the tracker frame, "
+               "against the fitted displacement and the joints that move the frame (black: fitted, +-2 sd)",
+               layout.size[0] - 0.3, 9)
+    bottom, left = layout.place_labels(axes)
+    layout.set_margins(left=left[0, 0] + EDGE, bottom=bottom.max() + EDGE,
+                       top=top_margin(axes[0, 0], 9, extra_lines=sup.count("\n") + 1, raised=raised))
+    suptitle_top(fig, sup, 9)
+    save_png(fig, out / f"{stem}.png")
+    write_csv_atomic(out / f"{stem}.csv", _FRAME_COLUMNS + qnames,
+                     [[int(rows[k]), split[k], axis, repr(float(qs[j - 1][k]))]
+                      + [repr(float(ev[c][k, a])) for c in ("point", "fitted", "fitted_sd")]
+                      + [repr(float(v[k])) for v in qs]
+                      for k in range(poses.n) for a, axis in enumerate("xyz")])
+    if say:
+        say(f"evidence plot {stem}.png (points against the fitted frame: correlation {r:.3f})")
+    return dict(evidence_plot=f"{stem}.png", evidence_csv=f"{stem}.csv",
+                evidence_driver="the joint angles that move the frame",
+                evidence_quantity="tracker-frame components [m]",
+                evidence_correlation=None if np.isnan(r) else r, evidence_stat=f"correlation {r:.3f}")
 
 
 def learned_evidence_data(learned, model, x, poses: PoseSet, p_meas: np.ndarray) -> dict:
@@ -529,7 +602,7 @@ def write_learned_evidence(out: Path, learned, model, x, poses: PoseSet, p_meas:
     ok = split != "outlier"
     meas, pred = ev["measured"] * 1e3, ev["predicted"] * 1e3
     r = float(np.corrcoef(meas[ok].ravel(), pred[ok].ravel())[0, 1]) if ok.sum() > 2 else float("nan")
-    fig, axes = plt.subplots(1, 3, figsize=(11, 3.6), squeeze=False)
+    fig, axes, layout = grid(plt, 1, 3, 2.9, 2.9, Margins(right=0.2, bottom=0.6, wspace=0.9))
     for a, (ax, axis) in enumerate(zip(axes[0], "xyz")):
         for name, colour, marker in (("train", "tab:blue", "."), ("held out", "tab:orange", "x")):
             m = split == name
@@ -541,9 +614,12 @@ def write_learned_evidence(out: Path, learned, model, x, poses: PoseSet, p_meas:
         ax.set_xlabel(f"learned prediction, base {axis} [mm]")
         ax.set_ylabel(f"what the physical model leaves, {axis} [mm]")
     axes[0, 0].legend(fontsize=7)
-    fig.suptitle(f"learned residual model: predicted against measured (correlation {r:.3f})", fontsize=9)
-    fig.tight_layout()
-    save_png(fig, out / "evidence_learned.png", bbox_inches="tight")
+    # each panel has its own y scale: the gap between them holds its tick labels and label
+    bottom, left = layout.place_labels(axes)
+    layout.set_margins(left=left[0, 0] + EDGE, wspace=left[0, 1:].max() + 0.3, bottom=bottom.max() + EDGE,
+                       top=top_margin(axes[0, 0], 9, extra_lines=1))
+    suptitle_top(fig, f"learned residual model: predicted against measured (correlation {r:.3f})", 9)
+    save_png(fig, out / "evidence_learned.png")
     write_csv_atomic(out / "evidence_learned.csv", ["row", "split", "axis", "driver", "point", "fitted"],
                      [[int(rows[k]), split[k], axis, repr(float(ev["predicted"][k, a])),
                        repr(float(ev["measured"][k, a])), repr(float(ev["predicted"][k, a]))]

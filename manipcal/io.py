@@ -60,6 +60,11 @@ def atomic_path(path):
         raise
 
 
+#: zlib level of the PNGs :func:`save_png` writes: on the report's plots level 3 takes 60 % of the
+#: time of matplotlib's default 6 (measured on three of them), for files 1-4 % larger.
+PNG_COMPRESS_LEVEL = 3
+
+
 def save_png(fig, path, dpi: int = 110, **savefig_kw) -> None:
     """Save a matplotlib figure as a PNG atomically, then close it.
 
@@ -68,11 +73,14 @@ def save_png(fig, path, dpi: int = 110, **savefig_kw) -> None:
     fig : matplotlib.figure.Figure
     path : path-like
     dpi : int
+        Pixels per inch (the PNG records it).
     **savefig_kw
-        Passed to ``fig.savefig`` (e.g. ``bbox_inches="tight"``).
+        Passed to ``fig.savefig`` (e.g. ``bbox_inches="tight"``, which draws the figure twice);
+        ``pil_kwargs`` defaults to zlib level :data:`PNG_COMPRESS_LEVEL`.
     """
     import matplotlib.pyplot as plt
 
+    savefig_kw.setdefault("pil_kwargs", {"compress_level": PNG_COMPRESS_LEVEL})
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=dpi, **savefig_kw)
     plt.close(fig)

@@ -532,7 +532,7 @@ def compare_with_nominal(models: list[dict]) -> list[dict]:
 def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plots, seed, say,
                    copy_meshes=False, u95=None, learned_tr=None):
     from .report import write_plots, report_markdown
-    from .report_html import write_arm_report_html
+    from .report_html import arm_scene_job, write_arm_report_html
     from .urdf_export import write_calibrated_urdf
 
     compare_with_nominal(report["models"])  # every row says whether it predicts worse than the nominal
@@ -548,6 +548,7 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
             report["calibrated_urdf"] = None
             report["calibrated_urdf_why_not"] = str(exc)
         _write_predictions(tmp / "predictions.csv", diag, robot, poses, data, test, u95)
+        scene = arm_scene_job(tmp, report) if plots else None   # drawn by a worker process while the plots are
         if plots:
             report["plots"] = write_plots(tmp, report, diag, cal, robot, poses, data, train, test, seed, say,
                                           learned=learned_tr)
@@ -557,7 +558,7 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
         (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
         (tmp / "report.md").write_text(markdown)
         if plots:
-            write_arm_report_html(tmp, report=report, markdown=markdown)
+            write_arm_report_html(tmp, report=report, markdown=markdown, scene=scene)
         else:
             say("report.html not written: plots are disabled (it shows them)")
 

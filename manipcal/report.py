@@ -8,6 +8,7 @@ import numpy as np
 
 from .effects import Compliance, Effect
 from .errors import CalibrationError
+from .figlayout import EDGE, Margins, grid, legend_depth, set_title, top_margin, wrap
 from .io import save_png, write_csv_atomic
 
 _UNIT_TEXT = {"rad/(N m)": "rad per N m", "m/N": "m per N", "1/K": "per K"}
@@ -420,7 +421,8 @@ def write_learning_curve(out: Path, plt, rows: list[dict], selected: str, label:
                      + ([] if noise_floor_mm is None else
                         [["noise floor", 0, repr(sh), k, 0, repr(noise_floor_mm)]
                          for sh, k in sorted({(r["share"], r["train_poses"]) for r in rows})]))
-    fig, ax = plt.subplots(figsize=(6.5, 4))
+    fig, axes, layout = grid(plt, 1, 1, 5.3, 2.9, Margins(right=0.3, top=0.15))
+    ax = axes[0, 0]
     models = list(dict.fromkeys(r["model"] for r in rows))
     for m in models:
         mine = [r for r in rows if r["model"] == m]
@@ -442,8 +444,8 @@ def write_learning_curve(out: Path, plt, rows: list[dict], selected: str, label:
     for axis in (ax.yaxis.set_major_formatter, ax.yaxis.set_minor_formatter):   # 0.02, not 2 x 10^-2
         axis(FuncFormatter(lambda v, _: f"{v:g}"))
     ax.set_ylabel(f"{label} mean error [mm] (log)")
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(0.0, -0.16))   # below: the curves stay visible
-    save_png(fig, out / "learning_curve.png", bbox_inches="tight")
+    _legends_below(layout, axes, fontsize=7)   # below: the curves stay visible
+    save_png(fig, out / "learning_curve.png")
 
 
 def _model_residuals(diag, poses, data, idx, learned=None) -> list[dict]:
@@ -492,6 +494,20 @@ def _wrap(text: str, width: int = 60) -> str:
     return textwrap.fill(text, width, subsequent_indent="  ")
 
 
+def _legends_below(layout, axes, fontsize: float) -> None:
+    """Each axes' legend below its x axis's tick labels and label (placed,
+    :meth:`manipcal.figlayout.GridLayout.place_labels`), the margins grown to hold them and
+    the y labels (one row of axes)."""
+    bottom, left = layout.place_labels(axes)
+    need = 0.0
+    for k, ax in enumerate(axes[0]):
+        leg = ax.legend(fontsize=fontsize, loc="upper left",
+                        bbox_to_anchor=(0.0, -(bottom[0, k] + 0.06) / layout.axes_h))
+        need = max(need, legend_depth(leg, ax))
+    layout.set_margins(left=left[0, 0] + EDGE, bottom=need + EDGE,
+                       wspace=max(left[0, 1:], default=0.0) + 0.35)
+
+
 def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, label: str) -> list[str]:
     """``error_histogram``, ``residual_components`` and ``residual_vs_joint`` (PNG and CSV each).
 
@@ -514,6 +530,8 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
     list of str
         The PNG names written.
     """
+    from matplotlib.ticker import LogLocator
+
     names = []
     dist = [np.linalg.norm(r["dp"], axis=1) * 1e3 for r in res]
     has_rot = any(r["drot"] is not None for r in res)
@@ -521,7 +539,8 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
 
     # distance errors of every model, log-spaced bins on a log axis: a calibrated model 50x better
     # than the nominal one is a distribution too, not a single bar at zero
-    fig, axes = plt.subplots(1, 2 if has_rot else 1, figsize=(11 if has_rot else 6.5, 4), squeeze=False)
+    fig, axes, layout = grid(plt, 1, 2 if has_rot else 1, 4.6 if has_rot else 5.4, 2.9,
+                             Margins(right=0.3, top=0.15, bottom=0.6))
     for ax, vals, unit, what in ((axes[0, 0], dist, "mm", "distance"),) + (
             ((axes[0, 1], ang, "deg", "orientation"),) if has_rot else ()):
         allv = np.concatenate([v for v in vals if v is not None])
@@ -533,10 +552,13 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
                         label=_wrap(f"{r['name']} (mean {v.mean():.3g} {unit})"
                                     + ("  selected" if r["selected"] else "")))
         ax.set_xscale("log")
+        # minor ticks at 2 and 5 of each decade (matplotlib's 2..9 made a tick object of each:
+        # a third of the draw; over several decades they are not labelled either way)
+        ax.xaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
         ax.set_xlabel(f"{label} {what} error [{unit}] (log scale)")
         ax.set_ylabel("poses")
-        ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(0.0, -0.15))   # below: the histograms stay visible
-    save_png(fig, out / "error_histogram.png", bbox_inches="tight")
+    _legends_below(layout, axes, fontsize=6)   # below: the histograms stay visible
+    save_png(fig, out / "error_histogram.png")
     write_csv_atomic(out / "error_histogram.csv", ["row", "split", "model", "error_mm", "error_deg"],
                      [[int(rows[k]), split[k], r["name"], repr(float(dist[i][k])),
                        "" if ang[i] is None else repr(float(ang[i][k]))]
@@ -545,7 +567,7 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
 
     # signed components in the tracker frame, one panel per model (each on its own scale)
     ncol = 2 if has_rot else 1
-    fig, axes = plt.subplots(len(res), ncol, figsize=(5.5 * ncol, 1.9 * len(res) + 0.6), squeeze=False)
+    fig, axes, layout = grid(plt, len(res), ncol, 4.6, 1.3, Margins(right=0.3, bottom=0.6))
     for i, r in enumerate(res):
         for c, (v, unit, scale) in enumerate(((r["dp"], "mm", 1e3), (r["drot"], "mrad", 1e3))[:ncol]):
             ax = axes[i, c]
@@ -559,13 +581,20 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
                 ax.hist(v[:, a], bins=edges, histtype="step", lw=1.3,
                         label=f"{axis}: mean {v[:, a].mean():+.3g}, sd {v[:, a].std():.3g} {unit}")
             ax.axvline(0, color="0.5", lw=0.7)
-            ax.set_title(_wrap(r["name"] + ("  (selected)" if r["selected"] else ""), 80), fontsize=8)
+            set_title(ax, wrap(r["name"] + ("  (selected)" if r["selected"] else ""), layout.axes_w + 0.3, 8,
+                               indent="  "), 8, layout.axes_h)
             ax.legend(fontsize=6)
             if i == len(res) - 1:
                 ax.set_xlabel(f"{label} {'rotation' if c else 'position'} residual, measured - model, "
                               f"tracker frame [{unit}]")
-    fig.tight_layout()
-    save_png(fig, out / "residual_components.png", bbox_inches="tight")
+    # between rows: the x tick labels of one and the (wrapped, maybe raised) title of the next
+    title = [max(top_margin(ax, 8) - EDGE + (ax.title.get_position()[1] - 1) * layout.axes_h for ax in row)
+             for row in axes]
+    bottom, left = layout.place_labels(axes)
+    layout.set_margins(left=left[:, 0].max() + EDGE, wspace=left[:, 1:].max(initial=0.0) + 0.35,
+                       top=title[0] + EDGE, bottom=bottom[-1].max() + EDGE,
+                       hspace=bottom[:-1].max(initial=0.0) + max(title[1:], default=0.0) + 0.12)
+    save_png(fig, out / "residual_components.png")
     write_csv_atomic(out / "residual_components.csv",
                      ["row", "split", "model", "dx_mm", "dy_mm", "dz_mm"]
                      + (["drx_mrad", "dry_mrad", "drz_mrad"] if has_rot else []),
@@ -579,15 +608,19 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
     nom, sel = dist[0], dist[next(i for i, r in enumerate(res) if r["selected"])]
     n = q.shape[1]
     qs = np.column_stack([q[:, j] * 1e3 if types[j] == "prismatic" else np.degrees(q[:, j]) for j in range(n)])
-    fig, axes = plt.subplots(1, n, figsize=(2.2 * n, 2.6), sharey=True)
-    for j, ax in enumerate(np.atleast_1d(axes)):
+    fig, axes, layout = grid(plt, 1, n, 1.75, 1.9, Margins(right=0.3, top=0.15, wspace=0.35), sharey=True)
+    axes = axes[0]
+    for j, ax in enumerate(axes):
         ax.plot(qs[:, j], nom, ".", ms=3, alpha=0.5, label="nominal")
         ax.plot(qs[:, j], sel, ".", ms=3, alpha=0.7, label="selected")
         ax.set_xlabel(f"q{j + 1} [{'mm' if types[j] == 'prismatic' else 'deg'}]")
-    np.atleast_1d(axes)[0].set_yscale("log")   # shared: the calibrated errors are not squashed onto zero
-    np.atleast_1d(axes)[0].set_ylabel(f"{label} error [mm] (log)")
-    np.atleast_1d(axes)[0].legend(fontsize=7)
-    save_png(fig, out / "residual_vs_joint.png", bbox_inches="tight")
+    axes[0].set_yscale("log")   # shared: the calibrated errors are not squashed onto zero
+    axes[0].yaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))   # as in the histogram
+    axes[0].set_ylabel(f"{label} error [mm] (log)")
+    axes[0].legend(fontsize=7)
+    bottom, left = layout.place_labels(axes)
+    layout.set_margins(left=left[0, 0] + EDGE, bottom=bottom.max() + EDGE)
+    save_png(fig, out / "residual_vs_joint.png")
     write_csv_atomic(out / "residual_vs_joint.csv",
                      ["row", "split"] + [f"q{j + 1}_{'mm' if types[j] == 'prismatic' else 'deg'}" for j in range(n)]
                      + ["nominal_mm", "selected_mm"],
@@ -608,6 +641,11 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     (:mod:`manipcal.evidence`), and of the learned residual model when there is one
     (``learned``, fitted on the training poses).
 
+    The error and evidence plots are drawn by forked worker processes
+    (:class:`manipcal.forked.ForkedJobs`, :func:`manipcal.forked.worker_count`) while this
+    process refits the learning curve; the files, the report's keys and the progress messages
+    are the same as drawn one after the other (the messages come in the order of the plots).
+
     Each finding of ``report["findings"]`` with a plot (copied, so ``diag.findings`` stays as it
     was) gets ``evidence_plot``, ``evidence_csv``, ``evidence_driver``, ``evidence_quantity`` and
     ``evidence_correlation``; ``report["plot_data"]`` maps each PNG to its CSV.
@@ -617,7 +655,9 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     list of str
         Every PNG written in ``out`` (the overview plots first, then the evidence plots).
     """
-    from .evidence import write_evidence_plots, write_frame_evidence, write_geometry_evidence, write_learned_evidence
+    from .evidence import (evidence_plot_groups, write_evidence_plot, write_frame_evidence_plot,
+                           write_geometry_evidence, write_learned_evidence)
+    from .forked import ForkedJobs, worker_count
     from .scene import import_pyplot
     from .selfcheck import check_learning_curve
 
@@ -627,34 +667,68 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     idx = np.asarray(idx)[split[idx] != "outlier"]
     label = "held-out" if len(test) else "training"
     res = _model_residuals(diag, poses, data, idx, learned)
-    names = write_error_plots(out, plt, res, data.rows[idx], split[idx], data.q[idx], robot.joint_types(), label)
-
-    if len(test) and len(train) >= 40:
-        say("learning curve: refitting every model of the ladder on random shares of the training poses")
-        rot = data.rot if getattr(diag.selected.model, "orientation", False) else None
-        lc = learning_curve_data(diag, poses, data.p, train, idx, seed, rot)   # scored as the models table: no outliers
-        if lc:
-            report["self_check"]["learning_curve"] = check_learning_curve(report, lc)
-            floor = None
-            if data.p_true is not None:   # the noise-free points of a simulation: the error of the true robot
-                floor = float(np.linalg.norm(data.p[idx] - data.p_true[idx], axis=1).mean() * 1e3)
-                report["noise_floor_mm"] = floor
-            write_learning_curve(out, plt, lc, diag.selected.name, label, floor)
-            names.append("learning_curve.png")
-            report["learning_curve_csv"] = "learning_curve.csv"
 
     report["findings"] = [dict(f) for f in report["findings"]]
     sel = diag.selected
+    std = getattr(cal, "std", None)
     outlier_rows = [o["row"] for o in report.get("outliers") or []]
-    joint_like = [f for f in report["findings"] if f["effect"] != "geometry"]
-    names += write_evidence_plots(out, joint_like, sel.model, sel.x, getattr(cal, "std", None), robot, poses,
-                                  data.p, test, outlier_rows, data.rows, say)
-    names += write_frame_evidence(out, [f for f in report["findings"] if f["effect"] == "geometry"], sel.model,
-                                  sel.x, robot, poses, data.p, test, outlier_rows, data.rows, say,
-                                  std=getattr(cal, "std", None))
-    if any(f["effect"] in ("geometry", "joint_offset") for f in report["findings"]):
-        report["geometry_evidence"] = write_geometry_evidence(out, sel.model, sel.x, poses, data.p, test,
-                                                              outlier_rows, data.rows)
+    groups = evidence_plot_groups([f for f in report["findings"] if f["effect"] != "geometry"])
+    frames = [f for f in report["findings"] if f["effect"] == "geometry"]
+    geometric = any(f["effect"] in ("geometry", "joint_offset") for f in report["findings"])
+
+    def saying(fn, *args, **kw):
+        # a job: its result and what it said (a worker's messages are said here, in job order)
+        said = []
+        return lambda: (fn(*args, say=said.append, **kw), said)
+
+    # the independent plots, as jobs; the frames with the most panels first (the workers end together)
+    jobs = {("frame", i): saying(write_frame_evidence_plot, out, f, sel.model, sel.x, robot, poses, data.p, test,
+                                 outlier_rows, data.rows, std=std)
+            for i, f in sorted(enumerate(frames), key=lambda t: -int(t[1]["joint"]))}
+    jobs["error"] = lambda: (write_error_plots(out, plt, res, data.rows[idx], split[idx], data.q[idx],
+                                               robot.joint_types(), label), [])
+    jobs.update({("group", i): saying(write_evidence_plot, out, g, sel.model, sel.x, std, robot, poses, data.p,
+                                      test, outlier_rows, data.rows) for i, g in enumerate(groups)})
+    if geometric:
+        jobs["geometry"] = lambda: (write_geometry_evidence(out, sel.model, sel.x, poses, data.p, test,
+                                                            outlier_rows, data.rows), [])
+    with ForkedJobs(jobs.values(), worker_count()) as run:   # the workers draw while this process refits
+        lc = None
+        if len(test) and len(train) >= 40:
+            say("learning curve: refitting every model of the ladder on random shares of the training poses")
+            rot = data.rot if getattr(diag.selected.model, "orientation", False) else None
+            lc = learning_curve_data(diag, poses, data.p, train, idx, seed, rot)   # scored as the models table: no outliers
+        done = dict(zip(jobs, run.results()))
+
+    def result(key):
+        value, said = done[key]
+        for msg in said:
+            say(msg)
+        return value
+
+    names = result("error")
+    if lc:
+        report["self_check"]["learning_curve"] = check_learning_curve(report, lc)
+        floor = None
+        if data.p_true is not None:   # the noise-free points of a simulation: the error of the true robot
+            floor = float(np.linalg.norm(data.p[idx] - data.p_true[idx], axis=1).mean() * 1e3)
+            report["noise_floor_mm"] = floor
+        write_learning_curve(out, plt, lc, diag.selected.name, label, floor)
+        names.append("learning_curve.png")
+        report["learning_curve_csv"] = "learning_curve.csv"
+    for i, g in enumerate(groups):
+        keys = result(("group", i))
+        if keys is not None:
+            for f in g:
+                f.update(keys)
+            names.append(keys["evidence_plot"])
+    for i, f in enumerate(frames):
+        keys = result(("frame", i))
+        if keys is not None:
+            f.update(keys)
+            names.append(keys["evidence_plot"])
+    if geometric:
+        report["geometry_evidence"] = result("geometry")
         if report["geometry_evidence"]:
             names.append(report["geometry_evidence"]["plot"])
     if learned is not None:

@@ -32,7 +32,7 @@ import numpy as np
 from .errors import CalibrationError
 from .io import write_text_atomic
 
-__all__ = ["arm_report_html", "write_arm_report_html", "base_report_html", "write_base_report_html",
+__all__ = ["arm_report_html", "arm_scene_job", "write_arm_report_html", "base_report_html", "write_base_report_html",
            "PLOT_CAPTIONS"]
 
 #: Captions of the plots ``report.json`` lists by name; a plot not named here gets its file name.
@@ -157,13 +157,18 @@ def _page(title: str, body: list[str]) -> str:
 
 # --------------------------------------------------------------------------- arm
 
-def _arm_scene_page(folder: Path) -> tuple[str | None, str]:
+def _arm_scene_page(folder: Path, title: str | None = None) -> tuple[str | None, str]:
     """The page of ``manipcal inspect --html`` for ``folder`` and a caption (None and the reason
-    when the scene cannot be drawn, e.g. meshcat missing)."""
+    when the scene cannot be drawn, e.g. meshcat missing); ``title`` instead of the one
+    ``report.json`` gives (:func:`manipcal.viz.arm_title`)."""
+    import dataclasses
+
     from .viz import ViewerMissing, arm_camera, arm_legend, arm_scene, load_arm_inspection, static_visualizer
 
     try:
         insp = load_arm_inspection(folder)
+        if title is not None:
+            insp = dataclasses.replace(insp, title=title)
         vis, window = static_visualizer()
         info = arm_scene(vis, insp)
         arm_camera(vis, insp)
@@ -230,7 +235,27 @@ def _causes(report: dict, folder: Path) -> list[str]:
     return out
 
 
-def arm_report_html(folder, report: dict | None = None, markdown: str | None = None, *, scene: bool = True) -> str:
+def arm_scene_job(folder, report: dict):
+    """Start drawing the 3-D scene of ``folder``'s ``report.html`` in a forked worker process
+    (:class:`manipcal.forked.ForkedJobs`; in this process, when its page is asked for, where
+    there are no workers): pass it to :func:`write_arm_report_html` as ``scene``.
+
+    ``calibration.json`` and ``predictions.csv`` must be in ``folder`` already; the title comes
+    from ``report`` (``report.json`` may be written later).
+
+    Returns
+    -------
+    ForkedJobs
+        Started; its one result is the scene page and its caption.
+    """
+    from .forked import ForkedJobs, worker_count
+    from .viz import arm_title
+
+    folder, title = Path(folder), arm_title(report)
+    return ForkedJobs([lambda: _arm_scene_page(folder, title)], min(1, worker_count())).start()
+
+
+def arm_report_html(folder, report: dict | None = None, markdown: str | None = None, *, scene=True) -> str:
     """The self-contained ``report.html`` of a ``manipcal calibrate`` output folder.
 
     Parameters
@@ -242,8 +267,9 @@ def arm_report_html(folder, report: dict | None = None, markdown: str | None = N
         The report (as written to ``report.json``).
     markdown : str, optional
         ``report.md``'s text, folded in at the end (default: read from the folder when present).
-    scene : bool
-        Embed the 3-D scene (a few MB: meshcat's viewer script and the robot's meshes).
+    scene : bool or ForkedJobs
+        Embed the 3-D scene (a few MB: meshcat's viewer script and the robot's meshes), or the
+        one :func:`arm_scene_job` is drawing.
 
     Returns
     -------
@@ -288,7 +314,11 @@ def arm_report_html(folder, report: dict | None = None, markdown: str | None = N
     for m in worse_than_nominal(report):
         body.append(f"<p class='warn'>{_e(m['name'])} is {_e(m['note'])}: prefer the nominal model or fewer effects.</p>")
     if scene:
-        page, caption = _arm_scene_page(folder)
+        if scene is True:
+            page, caption = _arm_scene_page(folder)
+        else:
+            page, caption = scene.results()[0]
+            scene.close()
         if page is not None:
             body += [_iframe(page, "3-D scene"), f"<p class='note'>{_e(caption)}</p>"]
         else:
@@ -342,7 +372,7 @@ def arm_report_html(folder, report: dict | None = None, markdown: str | None = N
 
 
 def write_arm_report_html(folder, path=None, *, report: dict | None = None, markdown: str | None = None,
-                          scene: bool = True) -> Path:
+                          scene=True) -> Path:
     """Write :func:`arm_report_html` of ``folder`` to ``path`` (default ``folder / "report.html"``),
     atomically.
 

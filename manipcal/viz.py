@@ -41,7 +41,7 @@ from .scene import (CALIBRATED_RGB, MEASURED_RGB, NOMINAL_RGB, VIEWER_HINT, Stat
 _import_meshcat = import_meshcat
 _import_pyplot = import_pyplot
 
-__all__ = ["ViewerMissing", "StaticWindow", "static_visualizer", "ArmInspection", "load_arm_inspection",
+__all__ = ["ViewerMissing", "StaticWindow", "static_visualizer", "ArmInspection", "arm_title", "load_arm_inspection",
            "arm_scene", "arm_html", "base_scene", "plot_base_paths", "plot_end_points", "inspect_main",
            "colours_from_values", "nice_magnification", "screenshot_html", "find_chromium"]
 
@@ -148,6 +148,11 @@ def base_from_tracker(points, registration) -> np.ndarray:
     return out
 
 
+def arm_title(report: dict) -> str:
+    """The arm scene's title: the robot, the data file and the selected model of a ``report.json``."""
+    return f"{report['robot']}: {Path(report['data']).name}, model {report['selected']}"
+
+
 def load_arm_inspection(out_dir) -> ArmInspection:
     """Read ``calibration.json`` and ``predictions.csv`` of a ``manipcal calibrate`` folder.
 
@@ -188,7 +193,7 @@ def load_arm_inspection(out_dir) -> ArmInspection:
     title = f"{Path(robot.urdf_path).stem}: {out_dir.resolve().name}"
     try:   # the report names the data and the selected model
         report = json.loads((out_dir / "report.json").read_text(encoding="utf-8"))
-        title = f"{report['robot']}: {Path(report['data']).name}, model {report['selected']}"
+        title = arm_title(report)
     except (OSError, ValueError, KeyError, TypeError):
         pass
     return ArmInspection(robot=robot, q=pred["q"], station=pred["station"], split=pred["split"],

@@ -107,6 +107,45 @@ def test_error_plots_show_every_model_as_signed_components(hidden_compliance_run
     assert np.all(sd["nominal"] > 10 * noise_mm), sd["nominal"]
 
 
+def test_no_plot_is_cut_at_its_edge(hidden_compliance_run):
+    """The plots are laid out in inches before their one draw (manipcal.figlayout), not measured
+    by savefig(bbox_inches="tight"): what they draw (labels, titles, legends below the axes)
+    stays off the image's edge, where a layout that left it too little room would cut it."""
+    from PIL import Image
+
+    _, res, out = hidden_compliance_run(21)
+    assert any(p.startswith("evidence_geometry_") for p in res.report["plots"])   # the many-panel plots too
+    for name in res.report["plots"]:
+        a = np.asarray(Image.open(out / name).convert("L"))
+        border = np.concatenate([a[:2].ravel(), a[-2:].ravel(), a[:, :2].ravel(), a[:, -2:].ravel()])
+        assert border.min() == 255, name   # the figure's white, untouched
+
+
+def test_plots_drawn_by_worker_processes_are_those_drawn_in_one(iiwa, tmp_path, monkeypatch):
+    """The plots and the 3-D scene are drawn by forked worker processes while the learning curve is
+    refitted (manipcal.forked): every PNG and CSV, the report's plot keys and the progress
+    messages are those of the run drawn in one process, byte for byte."""
+    from manipcal.forked import WORKERS_ENV
+
+    joint, spec = hidden_effect_scenario(iiwa, "compliance", 23, joints=IIWA_HIDDEN_JOINTS["compliance"])
+    cols, truth = simulate(iiwa, spec)
+    data = tracker_data(cols, spec.n_poses)
+    runs = {}
+    for workers in ("2", "0"):
+        monkeypatch.setenv(WORKERS_ENV, workers)
+        said = []
+        res = run_calibrate(iiwa, data, tmp_path / workers, seed=23, progress=said.append)
+        files = sorted(p.name for p in (tmp_path / workers).iterdir() if p.suffix in (".png", ".csv"))
+        runs[workers] = res.report, said, {f: (tmp_path / workers / f).read_bytes() for f in files}
+    (rep2, said2, files2), (rep0, said0, files0) = runs["2"], runs["0"]
+    assert sorted(files2) == sorted(files0) and len(files0) > 10
+    for name in files0:
+        assert files2[name] == files0[name], name
+    for key in ("plots", "plot_data", "findings", "geometry_evidence"):
+        assert rep2.get(key) == rep0.get(key), key
+    assert said2 == said0
+
+
 def test_geometric_only_data_has_no_compliance_evidence(iiwa, tmp_path):
     spec = SimSpec(n_poses=400, seed=31)
     cols, _ = simulate(iiwa, spec)
