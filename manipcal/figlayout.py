@@ -127,13 +127,19 @@ def grid(plt, nrows: int, ncols: int, axes_w: float, axes_h: float, margins: Mar
 
 
 def text_size(fig, text: str, fontsize) -> tuple[float, float]:
-    """Width and height [in] of ``text`` (mathtext too) as ``fig``'s renderer draws it at ``fontsize``."""
-    from matplotlib.text import Text
+    """Width and height [in] of a one-line ``text`` (mathtext too) as ``fig``'s renderer lays it
+    out at ``fontsize``: the width of its glyphs, the height of a line (matplotlib's text boxes
+    are a line high: that of "lp", or the formula's)."""
+    from matplotlib import cbook
+    from matplotlib.font_manager import FontProperties
 
-    t = Text(0, 0, text, fontsize=fontsize)
-    t.set_figure(fig)
-    bb = t.get_window_extent(fig.canvas.get_renderer())
-    return bb.width / fig.dpi, bb.height / fig.dpi
+    renderer = fig.canvas.get_renderer()
+    prop = FontProperties(size=fontsize)
+    math = cbook.is_math_text(text)
+    w, h, d = renderer.get_text_width_height_descent(text, prop, ismath=math)
+    if not math:
+        _, h, d = renderer.get_text_width_height_descent("lp", prop, ismath=False)
+    return w / renderer.dpi, h / renderer.dpi
 
 
 def tick_label_size(ax, axis: str = "y") -> tuple[float, float]:
@@ -147,7 +153,7 @@ def tick_label_size(ax, axis: str = "y") -> tuple[float, float]:
     a = ax.yaxis if axis == "y" else ax.xaxis
     lo, hi = sorted(a.get_view_interval())
     size = a.get_major_ticks(1)[0].label1.get_fontsize()   # (get_majorticklabels would update every tick)
-    width = height = 0.0
+    labels = set()
     # a tick a hair outside the view is drawn too (matplotlib keeps it within a rounding margin)
     tol = 1e-10 * max(abs(lo), abs(hi), 1e-300)
     for locs, fmt in ((a.get_majorticklocs(), a.get_major_formatter()),
@@ -155,11 +161,10 @@ def tick_label_size(ax, axis: str = "y") -> tuple[float, float]:
         locs = np.asarray(locs, dtype=float)
         # formatted as the draw formats them (all the locator's ticks: they set the offset and
         # the precision), measured where drawn
-        for v, s in zip(locs, fmt.format_ticks(locs) if len(locs) else []):
-            if s and lo - tol <= v <= hi + tol:
-                w, h = text_size(ax.figure, s, size)
-                width, height = max(width, w), max(height, h)
-    return width, height
+        labels.update(s for v, s in zip(locs, fmt.format_ticks(locs) if len(locs) else [])
+                      if s and lo - tol <= v <= hi + tol)
+    sizes = [text_size(ax.figure, s, size) for s in labels]
+    return max((w for w, _ in sizes), default=0.0), max((h for _, h in sizes), default=0.0)
 
 
 def place_axis_labels(ax, axes_w: float, axes_h: float) -> tuple[float, float]:
