@@ -52,31 +52,65 @@ def _matching(model, effect: str, joint: int | None) -> list[int]:
     return [i for i, e in enumerate(model.effects) if e.name == effect and e.joint == joint]
 
 
-def _with_and_without(model, x: np.ndarray, poses: PoseSet, idx: list, params=None):
-    """Predicted points (N, 3) [m] of the fitted model and with effects ``idx`` (and parameters
-    ``params``, indices into x) set to zero, the rest held, and that parameter vector (P,)."""
+class SelectedFit:
+    """The selected model's predicted points and Jacobian at its fit on every pose, each computed
+    once (when first asked for) and shared by the evidence plots that need them.
+
+    Parameters
+    ----------
+    model, x : ArmModel, ndarray (P,)
+    poses : PoseSet
+    """
+
+    def __init__(self, model, x: np.ndarray, poses: PoseSet):
+        self.model, self.x, self.poses = model, x, poses
+        self._p = self._J = None
+
+    @property
+    def p(self) -> np.ndarray:
+        """Predicted points, shape (N, 3) [m]."""
+        if self._p is None:
+            self._p = self.model.evaluate(self.x, self.poses, jacobian=False)[0]
+        return self._p
+
+    @property
+    def J(self) -> np.ndarray:
+        """d p / d x, shape (N, 3, P) [m per unit parameter]."""
+        if self._J is None:
+            self._J = self.model.evaluate(self.x, self.poses)[1]
+        return self._J
+
+    def computed(self) -> "SelectedFit":
+        """Both computed now (before forking the processes that share them)."""
+        self.p, self.J   # noqa: B018  (the properties compute and keep them)
+        return self
+
+
+def _with_and_without(model, x: np.ndarray, poses: PoseSet, idx: list, params=None, fit: SelectedFit | None = None):
+    """Predicted points (N, 3) [m] of the fitted model (``fit.p``) and with effects ``idx`` (and
+    parameters ``params``, indices into x) set to zero, the rest held, and that parameter vector (P,)."""
     x0 = np.array(x, dtype=float)
     for i in idx:
         x0[model.effect_slices()[i]] = 0.0
     if params is not None:
         x0[np.asarray(params, dtype=int)] = 0.0
-    p_sel, _ = model.evaluate(x, poses, jacobian=False)
+    p_sel = (fit or SelectedFit(model, x, poses)).p
     p_wo, _ = model.evaluate(x0, poses, jacobian=False)
     return p_sel, p_wo, x0
 
 
-def _joint_column(model, x: np.ndarray, poses: PoseSet, joint: int) -> np.ndarray:
+def _joint_column(model, x: np.ndarray, poses: PoseSet, joint: int, fit: SelectedFit | None = None) -> np.ndarray:
     """d p / d q_j (N, 3) at the fitted model's configuration [m per rad or per m]: the analytic
     Jacobian column of an offset of joint j (the model's own, or one added at zero)."""
     for e, sl in zip(model.effects, model.effect_slices()):
         if e.name == "joint_offset" and e.joint == joint:
-            return model.evaluate(x, poses)[1][:, :, sl.start]
+            return (fit or SelectedFit(model, x, poses)).J[:, :, sl.start]
     probe = model.with_effects(list(model.effects) + [JointOffset(joint)])
     return probe.evaluate(np.append(x, 0.0), poses)[1][:, :, -1]
 
 
 def evidence_data(finding: dict, model, x: np.ndarray, std: np.ndarray | None, robot, poses: PoseSet,
-                  p_meas: np.ndarray) -> dict | None:
+                  p_meas: np.ndarray, fit: SelectedFit | None = None) -> dict | None:
     """The points and fitted curve of one finding's evidence plot.
 
     Parameters
@@ -93,6 +127,8 @@ def evidence_data(finding: dict, model, x: np.ndarray, std: np.ndarray | None, r
     poses : PoseSet
         All poses.
     p_meas : ndarray, shape (N, 3) [m]
+    fit : SelectedFit, optional
+        ``model`` at ``x`` on ``poses``, shared with other plots (computed here when not given).
 
     Returns
     -------
@@ -108,7 +144,7 @@ def evidence_data(finding: dict, model, x: np.ndarray, std: np.ndarray | None, r
     if not idx:
         return None
     slices = model.effect_slices()
-    p_sel, p_wo, x0 = _with_and_without(model, x, poses, idx)
+    p_sel, p_wo, x0 = _with_and_without(model, x, poses, idx, fit=fit)
     e = p_meas - p_wo
     std = np.zeros(len(x)) if std is None else np.asarray(std, dtype=float)
     if effect == "thermal":
@@ -137,7 +173,7 @@ def evidence_data(finding: dict, model, x: np.ndarray, std: np.ndarray | None, r
         A = model.effects[i].joint_map(robot, poses)[:, j, :]
         dq += A @ x[slices[i]]
         var += (A ** 2) @ (std[slices[i]] ** 2)
-    d = _joint_column(model, x, poses, joint)
+    d = _joint_column(model, x, poses, joint, fit)
     lever = np.linalg.norm(d, axis=1)
     point = np.sum(d * e, axis=1) / np.maximum(lever ** 2, 1e-300)
     prismatic = is_prismatic(robot, joint)
@@ -259,7 +295,7 @@ def _frame_params(model, frame: int | None) -> list[int]:
 
 
 def geometry_evidence_data(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, frame: int | None = None,
-                           std: np.ndarray | None = None) -> dict | None:
+                           std: np.ndarray | None = None, fit: SelectedFit | None = None) -> dict | None:
     """The evidence of the geometry as a whole (joint offsets and error frames), or of one error frame.
 
     Per pose, c_k = p_sel - p_without (the displacement the geometric parameters make at the fit,
@@ -277,6 +313,8 @@ def geometry_evidence_data(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndar
     std : ndarray, shape (P,), optional
         Parameter standard deviations: ``fitted_sd`` is then the sd of u_k . c_k through the
         position Jacobian, their correlations ignored (0 without).
+    fit : SelectedFit, optional
+        As :func:`evidence_data`.
 
     Returns
     -------
@@ -286,13 +324,14 @@ def geometry_evidence_data(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndar
     params = _frame_params(model, frame)
     if not params:
         return None
-    p_sel, p_wo, _ = _with_and_without(model, x, poses, [], params)
+    fit = fit or SelectedFit(model, x, poses)
+    p_sel, p_wo, _ = _with_and_without(model, x, poses, [], params, fit)
     c = p_sel - p_wo
     size = np.linalg.norm(c, axis=1)
     u = c / np.maximum(size, 1e-300)[:, None]
     sd = np.zeros(poses.n)
     if std is not None and np.any(np.asarray(std)[params] > 0):
-        J = model.evaluate(x, poses)[1][:, :, params]          # (N, 3, m) [m per unit parameter]
+        J = fit.J[:, :, params]          # (N, 3, m) [m per unit parameter]
         sd = np.sqrt(np.einsum("nc,ncm->nm", u, J) ** 2 @ (np.asarray(std)[params] ** 2))
     what = "geometry" if frame is None else f"frame {frame}"
     return {"driver": size, "point": np.sum(u * (p_meas - p_wo), axis=1), "fitted": size,
@@ -302,15 +341,15 @@ def geometry_evidence_data(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndar
 
 
 def write_geometry_evidence(out: Path, model, x, poses: PoseSet, p_meas: np.ndarray, test, outlier_rows,
-                            rows) -> dict | None:
-    """Write ``evidence_geometry.png`` and ``.csv`` (:func:`geometry_evidence_data`).
+                            rows, fit: SelectedFit | None = None) -> dict | None:
+    """Write ``evidence_geometry.png`` and ``.csv`` (:func:`geometry_evidence_data`; ``fit`` as there).
 
     Returns
     -------
     dict or None
         ``{"plot", "csv", "correlation"}`` (file names in ``out``); None without geometry.
     """
-    ev = geometry_evidence_data(model, x, poses, p_meas)
+    ev = geometry_evidence_data(model, x, poses, p_meas, fit=fit)
     if ev is None:
         return None
     plt, split = _pyplot_and_splits(poses, test, outlier_rows, rows)
@@ -338,9 +377,10 @@ def _stem(f: dict) -> str:
 
 
 def write_evidence_plot(out: Path, group: list[dict], model, x, std, robot, poses: PoseSet, p_meas: np.ndarray,
-                        test: np.ndarray, outlier_rows, rows, say=None) -> dict | None:
+                        test: np.ndarray, outlier_rows, rows, say=None, fit: SelectedFit | None = None) -> dict | None:
     """Write the evidence plot (``evidence_<effect>_<joint>.png`` and ``.csv``) of one group of
-    :func:`evidence_plot_groups`; the arguments as :func:`write_evidence_plots`.
+    :func:`evidence_plot_groups`; the arguments as :func:`write_evidence_plots`, ``fit`` as
+    :func:`evidence_data`.
 
     Returns
     -------
@@ -353,7 +393,7 @@ def write_evidence_plot(out: Path, group: list[dict], model, x, std, robot, pose
     plt, split = _pyplot_and_splits(poses, test, outlier_rows, rows)
     for f in group:
         stem = _stem(f)
-        ev = evidence_data(f, model, x, std, robot, poses, p_meas)
+        ev = evidence_data(f, model, x, std, robot, poses, p_meas, fit)
         if ev is None:
             continue
         ok = split != "outlier"
@@ -416,9 +456,10 @@ def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, 
     list of str
         PNG names written.
     """
-    names = []
+    names, fit = [], SelectedFit(model, x, poses)
     for group in evidence_plot_groups(findings):
-        keys = write_evidence_plot(out, group, model, x, std, robot, poses, p_meas, test, outlier_rows, rows, say)
+        keys = write_evidence_plot(out, group, model, x, std, robot, poses, p_meas, test, outlier_rows, rows, say,
+                                   fit)
         if keys is not None:
             for f in group:
                 f.update(keys)
@@ -427,7 +468,7 @@ def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, 
 
 
 def frame_evidence_data(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, frame: int,
-                        std: np.ndarray | None = None) -> dict | None:
+                        std: np.ndarray | None = None, fit: SelectedFit | None = None) -> dict | None:
     """The evidence of the error frame after joint ``frame``, as signed components in the tracker frame.
 
     Per pose and axis a of the tracker frame: ``point`` = e_ka, e_k = p_meas - p_without (what the
@@ -447,6 +488,8 @@ def frame_evidence_data(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray
     std : ndarray, shape (P,), optional
         Parameter standard deviations: ``fitted_sd`` is the sd of c_ka through the position
         Jacobian, their correlations ignored (0 without).
+    fit : SelectedFit, optional
+        As :func:`evidence_data`.
 
     Returns
     -------
@@ -457,10 +500,11 @@ def frame_evidence_data(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray
     params = _frame_params(model, frame)
     if not params:
         return None
-    p_sel, p_wo, _ = _with_and_without(model, x, poses, [], params)
+    fit = fit or SelectedFit(model, x, poses)
+    p_sel, p_wo, _ = _with_and_without(model, x, poses, [], params, fit)
     sd = np.zeros((poses.n, 3))
     if std is not None and np.any(np.asarray(std)[params] > 0):
-        J = model.evaluate(x, poses)[1][:, :, params]          # (N, 3, m) [m per unit parameter]
+        J = fit.J[:, :, params]          # (N, 3, m) [m per unit parameter]
         sd = np.sqrt(J ** 2 @ (np.asarray(std)[params] ** 2))
     return {"point": p_meas - p_wo, "fitted": p_sel - p_wo, "fitted_sd": sd}
 
@@ -484,9 +528,10 @@ def write_frame_evidence(out: Path, findings: list[dict], model, x, robot, poses
     list of str
         PNG names written.
     """
-    names = []
+    names, fit = [], SelectedFit(model, x, poses)
     for f in findings:
-        keys = write_frame_evidence_plot(out, f, model, x, robot, poses, p_meas, test, outlier_rows, rows, say, std)
+        keys = write_frame_evidence_plot(out, f, model, x, robot, poses, p_meas, test, outlier_rows, rows, say, std,
+                                         fit)
         if keys is not None:
             f.update(keys)
             names.append(keys["evidence_plot"])
@@ -494,8 +539,10 @@ def write_frame_evidence(out: Path, findings: list[dict], model, x, robot, poses
 
 
 def write_frame_evidence_plot(out: Path, finding: dict, model, x, robot, poses: PoseSet, p_meas: np.ndarray,
-                              test, outlier_rows, rows, say=None, std=None) -> dict | None:
-    """The plot of :func:`write_frame_evidence` of one ``geometry`` finding (the arguments as there).
+                              test, outlier_rows, rows, say=None, std=None,
+                              fit: SelectedFit | None = None) -> dict | None:
+    """The plot of :func:`write_frame_evidence` of one ``geometry`` finding (the arguments as
+    there, ``fit`` as :func:`evidence_data`).
 
     Returns
     -------
@@ -508,7 +555,7 @@ def write_frame_evidence_plot(out: Path, finding: dict, model, x, robot, poses: 
     types = robot.joint_types()
     colours = ("tab:red", "tab:green", "tab:blue")
     j = int(finding["joint"])
-    ev = frame_evidence_data(model, x, poses, p_meas, j, std)
+    ev = frame_evidence_data(model, x, poses, p_meas, j, std, fit)
     if ev is None:
         return None
     stem = f"evidence_geometry_{j}"

@@ -655,7 +655,7 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     list of str
         Every PNG written in ``out`` (the overview plots first, then the evidence plots).
     """
-    from .evidence import (evidence_plot_groups, write_evidence_plot, write_frame_evidence_plot,
+    from .evidence import (SelectedFit, evidence_plot_groups, write_evidence_plot, write_frame_evidence_plot,
                            write_geometry_evidence, write_learned_evidence)
     from .forked import ForkedJobs, worker_count
     from .scene import import_pyplot
@@ -675,6 +675,9 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     groups = evidence_plot_groups([f for f in report["findings"] if f["effect"] != "geometry"])
     frames = [f for f in report["findings"] if f["effect"] == "geometry"]
     geometric = any(f["effect"] in ("geometry", "joint_offset") for f in report["findings"])
+    fit = SelectedFit(sel.model, sel.x, poses)   # shared by the evidence plots: computed once, here
+    if groups or frames or geometric:
+        fit.computed()
 
     def saying(fn, *args, **kw):
         # a job: its result and what it said (a worker's messages are said here, in job order)
@@ -683,15 +686,15 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
 
     # the independent plots, as jobs; the frames with the most panels first (the workers end together)
     jobs = {("frame", i): saying(write_frame_evidence_plot, out, f, sel.model, sel.x, robot, poses, data.p, test,
-                                 outlier_rows, data.rows, std=std)
+                                 outlier_rows, data.rows, std=std, fit=fit)
             for i, f in sorted(enumerate(frames), key=lambda t: -int(t[1]["joint"]))}
     jobs["error"] = lambda: (write_error_plots(out, plt, res, data.rows[idx], split[idx], data.q[idx],
                                                robot.joint_types(), label), [])
     jobs.update({("group", i): saying(write_evidence_plot, out, g, sel.model, sel.x, std, robot, poses, data.p,
-                                      test, outlier_rows, data.rows) for i, g in enumerate(groups)})
+                                      test, outlier_rows, data.rows, fit=fit) for i, g in enumerate(groups)})
     if geometric:
         jobs["geometry"] = lambda: (write_geometry_evidence(out, sel.model, sel.x, poses, data.p, test,
-                                                            outlier_rows, data.rows), [])
+                                                            outlier_rows, data.rows, fit), [])
     with ForkedJobs(jobs.values(), worker_count()) as run:   # the workers draw while this process refits
         lc = None
         if len(test) and len(train) >= 40:
