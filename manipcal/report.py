@@ -684,12 +684,13 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
         said = []
         return lambda: (fn(*args, say=said.append, **kw), said)
 
-    # the independent plots, as jobs; the frames with the most panels first (the workers end together)
-    jobs = {("frame", i): saying(write_frame_evidence_plot, out, f, sel.model, sel.x, robot, poses, data.p, test,
-                                 outlier_rows, data.rows, std=std, fit=fit)
-            for i, f in sorted(enumerate(frames), key=lambda t: -int(t[1]["joint"]))}
-    jobs["error"] = lambda: (write_error_plots(out, plt, res, data.rows[idx], split[idx], data.q[idx],
-                                               robot.joint_types(), label), [])
+    # the independent plots, as jobs, the longest first (the workers end together): the error
+    # plots (23 panels), the error frames by their panels (2 to 7), the one-panel plots
+    jobs = {"error": lambda: (write_error_plots(out, plt, res, data.rows[idx], split[idx], data.q[idx],
+                                                robot.joint_types(), label), [])}
+    jobs.update({("frame", i): saying(write_frame_evidence_plot, out, f, sel.model, sel.x, robot, poses, data.p,
+                                      test, outlier_rows, data.rows, std=std, fit=fit)
+                 for i, f in sorted(enumerate(frames), key=lambda t: -int(t[1]["joint"]))})
     jobs.update({("group", i): saying(write_evidence_plot, out, g, sel.model, sel.x, std, robot, poses, data.p,
                                       test, outlier_rows, data.rows, fit=fit) for i, g in enumerate(groups)})
     if geometric:
