@@ -10,22 +10,28 @@ Sections (merged into ``--json``, each with its commit, date and load, by
 * ``calibrate800``: ``manipcal simulate --poses 800 --effect compliance@2=2e-5 --effect
   compliance@4=2e-5 --seed 0`` writes the tracker CSV into a temporary folder, then
   ``manipcal calibrate SIM.csv --urdf iiwa7 --out OUT`` (the default: diagnosis, final fit,
-  learning curve, every plot, report.html) runs ``--repeat`` times, each time twice in a fresh
-  process:
+  learning curve, every plot, report.html) runs ``--repeat`` times, each time three times in a
+  fresh process:
 
   - **plain**: ``python -m manipcal calibrate ...`` itself. ``wall_s`` is its wall time from
     the parent's spawn to its exit (interpreter start-up and imports included: what a person
     waits for); ``cpu_s`` its user + system CPU time, from ``getrusage(RUSAGE_CHILDREN)`` around
-    it (so any worker process it waits for counts too). CPU time is the robust figure while
-    other jobs share the 2 cores; the wall time is the target (<= 10 s on an idle machine).
-  - **phases**: the same command line through ``manipcal.__main__.main`` in this script's
-    child (``--child``), the library's phases wrapped by timers: ``diagnosis``
-    (``pipeline.diagnose``), ``final fit``, ``uncertainty``, ``learning curve (fits)``
-    (``report.learning_curve_data``), each plot group (error plots, learning-curve plot,
-    evidence plots of the joint effects, of the error frames, of the geometry), ``html``
-    (``write_arm_report_html``, of which ``html: 3-D scene``), ``calibrated urdf`` and the rest.
-    Each phase's wall and CPU time [s] is its own, the phases it calls taken out (the shares add
-    up to the run); ``peak_rss_mb`` is the child's ``VmHWM``.
+    it (so the plot workers it waits for count too). CPU time is the robust figure while other
+    jobs share the 2 cores; the wall time is the target (<= 10 s on an idle machine).
+  - **phases** (``MANIPCAL_PLOT_WORKERS=0``: no workers, every phase in one process) and
+    **phases_parallel** (the default, workers): the same command line through
+    ``manipcal.__main__.main`` in this script's child (``--child``), the library's phases
+    wrapped by timers: ``diagnosis`` (``pipeline.diagnose``), ``final fit``, ``uncertainty``,
+    ``learning curve (fits)`` (``report.learning_curve_data``), each plot group (error plots,
+    learning-curve plot, evidence plots of the joint effects, of the error frames, of the
+    geometry), ``html`` (``write_arm_report_html``, of which ``html: 3-D scene``), ``calibrated
+    urdf``, ``imports`` and the rest. Each phase's wall and CPU time [s] is its own, the phases
+    it calls taken out (the shares add up to the run); with workers, what they draw is not
+    timed by phase (it shows as the wait of ``plots: other`` and ``html``, its CPU time once
+    they are joined). ``peak_rss_mb`` is the child's ``VmHWM``, ``workers_peak_rss_mb`` the
+    largest of its workers' (forks: their pages are shared with it).
+  - **projected_idle_wall_s** (:func:`projected_idle_wall`): the wall time on two free cores,
+    from the CPU times of the run without workers.
 
   The load average is recorded beside every run. Target (issue 25): wall <= 10 s idle.
 * ``series_a``: the scale figure of ``benchmarks/real_data_diagnosis.py`` (its ``bench_scale``,
@@ -149,12 +155,23 @@ def _child(argv: list[str]) -> None:
     phases["the CLI around run_calibrate"] = {"wall_s": wall - sum(p["wall_s"] for p in phases.values()),
                                               "cpu_s": cpu - sum(p["cpu_s"] for p in phases.values()), "calls": 1}
     phases["imports"] = {"wall_s": imports[0], "cpu_s": imports[1], "calls": 1}
-    from bench_core import _vm_kib  # VmHWM: this process's peak alone (after the run: it is a peak)
-
-    print(json.dumps({"rc": rc, "main_wall_s": wall, "main_cpu_s": cpu, "peak_rss_mb": _vm_kib("VmHWM") / 1024,
+    print(json.dumps({"rc": rc, "main_wall_s": wall, "main_cpu_s": cpu, "peak_rss_mb": _vm_hwm_kib() / 1024,
                       # the largest peak of the plot workers (forks of this process, its pages shared)
                       "workers_peak_rss_mb": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024,
                       "phases": phases}), flush=True)
+
+
+def _vm_hwm_kib() -> int:
+    """This process's peak RSS [KiB]: ``VmHWM`` of ``/proc/self/status`` (as bench_core._vm_kib, read
+    here without importing the benchmarks' modules into the timed process), ``ru_maxrss`` off Linux."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
 
 def _timed_process(cmd: list[str], **env_extra) -> tuple[subprocess.CompletedProcess, float, float]:
@@ -222,10 +239,43 @@ def bench_calibrate800(repeat: int = 1) -> dict:
                              for name in names}
                 best[f"{key}_peak_rss_mb"] = min(p["peak_rss_mb"] for p in ph)
                 best[f"{key}_workers_peak_rss_mb"] = min(p["workers_peak_rss_mb"] for p in ph)
+        if "phases" in best:
+            best["projected_idle_wall_s"] = projected_idle_wall(best["phases"],
+                                                                min(r["phases"]["process_cpu_s"] for r in ok
+                                                                    if "process_cpu_s" in r["phases"]))
     return {"job": "python -m manipcal " + " ".join(SIMULATE) + " --out SIM.csv; python -m manipcal "
                        "calibrate SIM.csv --urdf iiwa7 --out OUT",
             "runs": runs, "best": best, "target_wall_s": TARGET_WALL_S,
             "met": bool(best) and best["wall_s"] <= TARGET_WALL_S}
+
+
+#: The phases the plot and scene workers run, and those of the calling process meanwhile.
+WORKER_PHASES = ("plots: error plots", "plots: evidence, joint effects", "plots: evidence, error frames",
+                 "plots: evidence, geometry", "html: 3-D scene")
+PARENT_PHASES = ("learning curve (fits)", "plots: learning curve")
+
+
+def projected_idle_wall(phases: dict, process_cpu_s: float, cores: int = 2) -> dict:
+    """The wall time of the run with workers on ``cores`` free cores, from the CPU times of the
+    run without (a model: on this shared machine the measured wall time depends on the others).
+
+    ``serial`` is what runs before and after the plots (the process's CPU time, start-up and
+    imports included, less the plots, the scene and the learning curve); during the plots the
+    caller refits the learning curve (``parent``) while the workers draw (``workers``), and helps
+    them once done: the window lasts ``max(parent, (parent + workers) / cores)``. Forking and the
+    results' transfer are not counted (a few tens of ms).
+
+    Returns
+    -------
+    dict
+        ``serial_s``, ``parent_s``, ``workers_s``, ``window_s``, ``wall_s``, ``cores``.
+    """
+    workers = sum(phases.get(k, {}).get("cpu_s", 0.0) for k in WORKER_PHASES)
+    parent = sum(phases.get(k, {}).get("cpu_s", 0.0) for k in PARENT_PHASES)
+    serial = process_cpu_s - workers - parent
+    window = max(parent, (parent + workers) / cores)
+    return {"serial_s": serial, "parent_s": parent, "workers_s": workers, "window_s": window,
+            "wall_s": serial + window, "cores": cores}
 
 
 def bench_series_a() -> dict:
@@ -275,8 +325,13 @@ def render(name: str, sec: dict) -> str:
              f"(the process and its plot workers)", "",
              f"peak RSS {best.get('phases_parallel_peak_rss_mb', float('nan')):.0f} MB (the plot workers: "
              f"{best.get('phases_parallel_workers_peak_rss_mb', float('nan')):.0f} MB each at most, pages shared); "
-             f"{best.get('phases_peak_rss_mb', float('nan')):.0f} MB without workers", "",
-             "| phase | wall s | CPU s | with workers: wall s | CPU s |", "|---|---:|---:|---:|---:|"]
+             f"{best.get('phases_peak_rss_mb', float('nan')):.0f} MB without workers", ""]
+    if best.get("projected_idle_wall_s"):
+        pr = best["projected_idle_wall_s"]
+        lines += [f"projected on {pr['cores']} free cores from the CPU times without workers: **{pr['wall_s']:.2f} s** "
+                  f"(serial {pr['serial_s']:.2f} s + the plots' window {pr['window_s']:.2f} s: the caller "
+                  f"{pr['parent_s']:.2f} s, the workers {pr['workers_s']:.2f} s)", ""]
+    lines += ["| phase | wall s | CPU s | with workers: wall s | CPU s |", "|---|---:|---:|---:|---:|"]
     ser, par = best.get("phases", {}), best.get("phases_parallel", {})
     for k in dict.fromkeys(list(ser) + list(par)):
         a, b = ser.get(k, {}), par.get(k, {})
