@@ -16,8 +16,14 @@ pickled; only what each job returns comes back, through a pipe.
 * What the jobs write goes where the caller asked, file by file atomically
   (:mod:`manipcal.io`); the caller's ``atomic_outputs`` folder is moved into place only after every
   worker has exited, or removed after they were ended.
-* Without ``fork`` (not Linux or macOS), with one CPU, or with ``MANIPCAL_PLOT_WORKERS=0`` the
-  jobs run in the calling process, one after the other, with the same results.
+* Without ``fork`` (not Linux or macOS), with one CPU, in a daemonic process (a
+  ``multiprocessing`` pool's worker) or with ``MANIPCAL_PLOT_WORKERS=0`` the jobs run in the
+  calling process, one after the other, with the same results.
+
+The caller's threads do not follow it into a fork: the jobs use none of them (the BLAS pool,
+which OpenBLAS restarts after a fork, runs one thread under ``run_calibrate``; OpenMP, which the
+diagnosis's k-means uses, is not used by the plots). Python 3.12 and later warn
+(``DeprecationWarning``) on a fork of a process that has threads, which numpy's BLAS pool makes.
 """
 from __future__ import annotations
 
@@ -26,6 +32,8 @@ import os
 import traceback
 import weakref
 from multiprocessing.connection import wait
+
+from .errors import CalibrationError
 
 __all__ = ["ForkedJobs", "WorkerError", "worker_count", "WORKERS_ENV"]
 
@@ -40,20 +48,22 @@ class WorkerError(RuntimeError):
 
 def worker_count(default_max: int = 2) -> int:
     """Worker processes for the plots: ``$MANIPCAL_PLOT_WORKERS`` when set, else one per CPU this
-    process may run on, at most ``default_max``; 0 when ``fork`` is not available or there is
-    one CPU (nothing to run beside the caller).
+    process may run on, at most ``default_max``; 0 when ``fork`` is not available, there is one
+    CPU (nothing to run beside the caller), or this process is itself a daemonic worker (of a
+    ``multiprocessing`` pool, or of :class:`ForkedJobs`: it may not start processes).
 
     Raises
     ------
-    ValueError
+    CalibrationError
         ``$MANIPCAL_PLOT_WORKERS`` is not a non-negative integer.
     """
-    if "fork" not in mp.get_all_start_methods():
+    if "fork" not in mp.get_all_start_methods() or mp.current_process().daemon:
         return 0
     text = os.environ.get(WORKERS_ENV, "").strip()
     if text:
         if not text.isdigit():
-            raise ValueError(f"${WORKERS_ENV}={text!r}: expected a number of worker processes (0: none)")
+            raise CalibrationError(f"environment variable {WORKERS_ENV}={text!r}: expected the number of plot "
+                                   "worker processes, an integer >= 0 (0: every plot in this process)")
         return int(text)
     try:
         cpus = len(os.sched_getaffinity(0))

@@ -8,6 +8,7 @@ import time
 
 import pytest
 
+from manipcal.errors import CalibrationError
 from manipcal.forked import WORKERS_ENV, ForkedJobs, WorkerError, worker_count
 
 pytestmark = pytest.mark.skipif("fork" not in mp.get_all_start_methods(), reason="no fork on this platform")
@@ -89,11 +90,19 @@ def test_a_failure_ends_the_other_workers_before_the_caller_goes_on(tmp_path):
         os.kill(int(pid_file.read_text()), 0)
 
 
+def test_no_workers_inside_a_daemonic_worker():
+    """A run inside a multiprocessing pool's worker (daemonic: it may not start processes) draws
+    its plots itself."""
+    ctx = mp.get_context("fork")
+    with ctx.Pool(1) as pool:
+        assert pool.apply(worker_count) == 0
+
+
 def test_worker_count_follows_the_environment(monkeypatch):
     monkeypatch.setenv(WORKERS_ENV, "0")
     assert worker_count() == 0
     monkeypatch.setenv(WORKERS_ENV, "3")
     assert worker_count() == 3
     monkeypatch.setenv(WORKERS_ENV, "two")
-    with pytest.raises(ValueError, match=WORKERS_ENV):
+    with pytest.raises(CalibrationError, match=WORKERS_ENV):
         worker_count()
