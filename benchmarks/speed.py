@@ -64,8 +64,9 @@ TARGET_WALL_S = 10.0
 #: The library's switch for its plot workers (manipcal.forked.WORKERS_ENV; 0: none).
 WORKERS_ENV = "MANIPCAL_PLOT_WORKERS"
 
-#: (phase name, module, attribute): the functions timed in the ``--child`` run, each replaced by
-#: a timer around it in its module (the callers look them up there when they run).
+#: (phase name, module, attribute or the alternatives, the first present): the functions timed
+#: in the ``--child`` run, each replaced by a timer around it in its module (the callers look
+#: them up there when they run).
 PHASES = (
     ("run_calibrate", "manipcal.pipeline", "run_calibrate"),
     ("diagnosis", "manipcal.pipeline", "diagnose"),
@@ -76,8 +77,9 @@ PHASES = (
     ("learning curve (fits)", "manipcal.report", "learning_curve_data"),
     ("plots: error plots", "manipcal.report", "write_error_plots"),
     ("plots: learning curve", "manipcal.report", "write_learning_curve"),
-    ("plots: evidence, joint effects", "manipcal.evidence", "write_evidence_plot"),
-    ("plots: evidence, error frames", "manipcal.evidence", "write_frame_evidence_plot"),
+    # (the per-plot functions; the per-group ones of a checkout from before them)
+    ("plots: evidence, joint effects", "manipcal.evidence", ("write_evidence_plot", "write_evidence_plots")),
+    ("plots: evidence, error frames", "manipcal.evidence", ("write_frame_evidence_plot", "write_frame_evidence")),
     ("plots: evidence, geometry", "manipcal.evidence", "write_geometry_evidence"),
     ("plots: evidence, learned", "manipcal.evidence", "write_learned_evidence"),
     ("html", "manipcal.report_html", "write_arm_report_html"),
@@ -125,8 +127,9 @@ class PhaseTimer:
     def install(self):
         import importlib
 
-        for name, module, attr in PHASES:
+        for name, module, attrs in PHASES:
             mod = importlib.import_module(module)
+            attr = next(a for a in ((attrs,) if isinstance(attrs, str) else attrs) if hasattr(mod, a))
             setattr(mod, attr, self.wrap(name, getattr(mod, attr)))
 
 
