@@ -86,7 +86,8 @@ class SelectedFit:
         return self
 
 
-def _with_and_without(model, x: np.ndarray, poses: PoseSet, idx: list, params=None, fit: SelectedFit | None = None):
+def _with_and_without(model, x: np.ndarray, poses: PoseSet, idx: list, params=None,
+                      fit: SelectedFit | None = None):
     """Predicted points (N, 3) [m] of the fitted model (``fit.p``) and with effects ``idx`` (and
     parameters ``params``, indices into x) set to zero, the rest held, and that parameter vector (P,)."""
     x0 = np.array(x, dtype=float)

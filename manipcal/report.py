@@ -701,7 +701,8 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
         if len(test) and len(train) >= 40:
             say("learning curve: refitting every model of the ladder on random shares of the training poses")
             rot = data.rot if getattr(diag.selected.model, "orientation", False) else None
-            lc = learning_curve_data(diag, poses, data.p, train, idx, seed, rot)   # scored as the models table: no outliers
+            # scored as the models table: no outliers
+            lc = learning_curve_data(diag, poses, data.p, train, idx, seed, rot)
         done = dict(zip(jobs, run.results()))
 
     def result(key):

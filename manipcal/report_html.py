@@ -32,8 +32,8 @@ import numpy as np
 from .errors import CalibrationError
 from .io import write_text_atomic
 
-__all__ = ["arm_report_html", "arm_scene_job", "write_arm_report_html", "base_report_html", "write_base_report_html",
-           "PLOT_CAPTIONS"]
+__all__ = ["arm_report_html", "arm_scene_job", "write_arm_report_html", "base_report_html",
+           "write_base_report_html", "PLOT_CAPTIONS"]
 
 #: Captions of the plots ``report.json`` lists by name; a plot not named here gets its file name.
 PLOT_CAPTIONS = {

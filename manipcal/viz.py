@@ -41,9 +41,9 @@ from .scene import (CALIBRATED_RGB, MEASURED_RGB, NOMINAL_RGB, VIEWER_HINT, Stat
 _import_meshcat = import_meshcat
 _import_pyplot = import_pyplot
 
-__all__ = ["ViewerMissing", "StaticWindow", "static_visualizer", "ArmInspection", "arm_title", "load_arm_inspection",
-           "arm_scene", "arm_html", "base_scene", "plot_base_paths", "plot_end_points", "inspect_main",
-           "colours_from_values", "nice_magnification", "screenshot_html", "find_chromium"]
+__all__ = ["ViewerMissing", "StaticWindow", "static_visualizer", "ArmInspection", "arm_title",
+           "load_arm_inspection", "arm_scene", "arm_html", "base_scene", "plot_base_paths", "plot_end_points",
+           "inspect_main", "colours_from_values", "nice_magnification", "screenshot_html", "find_chromium"]
 
 #: Direction from the target to the camera of the arm scene (x, y, z), a three-quarter view.
 ARM_VIEW = np.array([0.75, -0.55, 0.45])
