@@ -8,6 +8,7 @@ when every one of them is complete, so a failed run leaves no half set of files.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -537,8 +538,9 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
 
     compare_with_nominal(report["models"])  # every row says whether it predicts worse than the nominal
 
-    # the whole set or none of it: a failed run leaves the earlier run's files as they were
-    with atomic_outputs(out) as tmp:
+    # the whole set or none of it: a failed run leaves the earlier run's files as they were (and
+    # the scene's worker, ended first, writes nothing there after)
+    with atomic_outputs(out) as tmp, contextlib.ExitStack() as workers:
         cal.save(tmp / "calibration.json")
         try:
             report["calibrated_urdf_meshes"] = write_calibrated_urdf(cal, tmp / "calibrated.urdf",
@@ -548,7 +550,8 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
             report["calibrated_urdf"] = None
             report["calibrated_urdf_why_not"] = str(exc)
         _write_predictions(tmp / "predictions.csv", diag, robot, poses, data, test, u95)
-        scene = arm_scene_job(tmp, report) if plots else None   # drawn by a worker process while the plots are
+        # the 3-D scene, drawn by a worker process while the plots are
+        scene = workers.enter_context(arm_scene_job(tmp, report)) if plots else None
         if plots:
             report["plots"] = write_plots(tmp, report, diag, cal, robot, poses, data, train, test, seed, say,
                                           learned=learned_tr)

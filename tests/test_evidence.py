@@ -146,6 +146,30 @@ def test_plots_drawn_by_worker_processes_are_those_drawn_in_one(iiwa, tmp_path, 
     assert said2 == said0
 
 
+def test_a_plot_failing_in_a_worker_fails_the_run_and_leaves_no_output(iiwa, tmp_path, monkeypatch):
+    """A plot that fails in a worker process fails the run with its exception; the output folder
+    is not left behind (atomic_outputs), and no worker outlives the run to write into it."""
+    import multiprocessing as mp
+
+    from manipcal import evidence as E
+    from manipcal.forked import WORKERS_ENV
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("the frame plot broke")
+
+    joint, spec = hidden_effect_scenario(iiwa, "compliance", 21, joints=IIWA_HIDDEN_JOINTS["compliance"])
+    cols, truth = simulate(iiwa, spec)
+    monkeypatch.setenv(WORKERS_ENV, "2")
+    monkeypatch.setattr(E, "write_frame_evidence_plot", broken)
+    out = tmp_path / "out"
+    with pytest.raises(RuntimeError, match="the frame plot broke") as info:
+        run_calibrate(iiwa, tracker_data(cols, spec.n_poses), out, seed=21)
+    assert not out.exists()
+    # the plot and scene workers ended and joined by the run itself (the traceback, kept here,
+    # keeps the run's frames alive: nothing is left to the garbage collector)
+    assert info.traceback and mp.active_children() == []
+
+
 def test_geometric_only_data_has_no_compliance_evidence(iiwa, tmp_path):
     spec = SimSpec(n_poses=400, seed=31)
     cols, _ = simulate(iiwa, spec)
