@@ -703,6 +703,14 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
             rot = data.rot if getattr(diag.selected.model, "orientation", False) else None
             # scored as the models table: no outliers
             lc = learning_curve_data(diag, poses, data.p, train, idx, seed, rot)
+        if lc:   # drawn here, while the workers still draw
+            report["self_check"]["learning_curve"] = check_learning_curve(report, lc)
+            floor = None
+            if data.p_true is not None:   # the noise-free points of a simulation: the error of the true robot
+                floor = float(np.linalg.norm(data.p[idx] - data.p_true[idx], axis=1).mean() * 1e3)
+                report["noise_floor_mm"] = floor
+            write_learning_curve(out, plt, lc, diag.selected.name, label, floor)
+            report["learning_curve_csv"] = "learning_curve.csv"
         done = dict(zip(jobs, run.results()))
 
     def result(key):
@@ -711,16 +719,7 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
             say(msg)
         return value
 
-    names = result("error")
-    if lc:
-        report["self_check"]["learning_curve"] = check_learning_curve(report, lc)
-        floor = None
-        if data.p_true is not None:   # the noise-free points of a simulation: the error of the true robot
-            floor = float(np.linalg.norm(data.p[idx] - data.p_true[idx], axis=1).mean() * 1e3)
-            report["noise_floor_mm"] = floor
-        write_learning_curve(out, plt, lc, diag.selected.name, label, floor)
-        names.append("learning_curve.png")
-        report["learning_curve_csv"] = "learning_curve.csv"
+    names = result("error") + (["learning_curve.png"] if lc else [])
     for i, g in enumerate(groups):
         keys = result(("group", i))
         if keys is not None:
