@@ -8,6 +8,7 @@ when every one of them is complete, so a failed run leaves no half set of files.
 """
 from __future__ import annotations
 
+import contextlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -553,13 +554,14 @@ def compare_with_nominal(models: list[dict]) -> list[dict]:
 def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plots, seed, say,
                    copy_meshes=False, u95=None, learned_tr=None, force=False, inputs=None):
     from .report import write_plots, report_markdown
-    from .report_html import write_arm_report_html
+    from .report_html import arm_scene_job, write_arm_report_html
     from .urdf_export import write_calibrated_urdf
 
     compare_with_nominal(report["models"])  # every row says whether it predicts worse than the nominal
 
-    # the whole set or none of it, replacing the earlier one: a failed run leaves it as it was
-    with output_folder(out, command="calibrate", force=force, inputs=inputs) as tmp:
+    # the whole set or none of it, replacing the earlier one: a failed run leaves it as it was (and
+    # the scene's worker, ended first, writes nothing there after)
+    with output_folder(out, command="calibrate", force=force, inputs=inputs) as tmp, contextlib.ExitStack() as workers:
         cal.save(tmp / "calibration.json")
         try:
             report["calibrated_urdf_meshes"] = write_calibrated_urdf(cal, tmp / "calibrated.urdf",
@@ -572,6 +574,8 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
             from .ur_kinematics import write_calibrated_kinematics
             report["calibrated_kinematics"] = write_calibrated_kinematics(cal, tmp / "calibrated_kinematics.yaml")
         _write_predictions(tmp / "predictions.csv", diag, robot, poses, data, test, u95)
+        # the 3-D scene, drawn by a worker process while the plots are
+        scene = workers.enter_context(arm_scene_job(tmp, report)) if plots else None
         if plots:
             report["plots"] = write_plots(tmp, report, diag, cal, robot, poses, data, train, test, seed, say,
                                           learned=learned_tr)
@@ -581,7 +585,7 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
         (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
         (tmp / "report.md").write_text(markdown)
         if plots:
-            write_arm_report_html(tmp, report=report, markdown=markdown)
+            write_arm_report_html(tmp, report=report, markdown=markdown, scene=scene)
         else:
             say("report.html not written: plots are disabled (it shows them)")
 
