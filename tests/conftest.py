@@ -81,3 +81,22 @@ def hidden_compliance_run(iiwa, tmp_path_factory):
         return cache[seed]
 
     return run
+
+
+# Property-based fuzzing of the readers (tests/test_fuzz_*.py, tests/fuzzing.py). "ci" (default):
+# the CI share, derandomized (the same inputs every run, so a failure reproduces); "long": many
+# more random inputs, on demand (HYPOTHESIS_PROFILE=long). No deadline: a CLI run takes seconds.
+def _register_hypothesis_profiles():
+    import os
+
+    from hypothesis import HealthCheck, settings
+
+    common = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
+                                                        HealthCheck.function_scoped_fixture],
+                  print_blob=True)
+    settings.register_profile("ci", max_examples=40, derandomize=True, database=None, **common)
+    settings.register_profile("long", max_examples=1000, **common)
+    settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+_register_hypothesis_profiles()
