@@ -190,9 +190,16 @@ def read_toml(path: str | Path) -> dict:
                                    f"({', '.join(spec_names())})")
         path = data_dir("robots") / f"{path}.toml"
     try:
-        with open(path, "rb") as f:
-            return tomllib.load(f)
-    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise CalibrationError(f"{path}: cannot read TOML spec: {exc.strerror or exc}") from None
+    try:    # a BOM (a spec saved by Windows Notepad) is no part of the document
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise CalibrationError(f"{path}: cannot read TOML spec: not UTF-8 text (byte {exc.start})") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
         raise CalibrationError(f"{path}: cannot read TOML spec: {exc}") from None
 
 
