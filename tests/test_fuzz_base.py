@@ -451,3 +451,52 @@ def test_base_cli_with_damaged_spec(session, root, data):
                              [session, spec], [out])
         if rc == 2:
             assert str(spec) in err or str(session) in err, err
+
+
+#: Specs the fuzzing found read wrong, each with what is now said (the optiodom_diff spec changed
+#: at one key). Before: a TypeError or AttributeError traceback (wheels not tables, a table for a
+#: number), a ValueError traceback (an empty string for a number), a NaN ticks_per_rad taken, a
+#: misspelt yaw_deg read as yaw 0, a lone gear_ratio dropped in silence, a LinAlgError (1e300 m).
+_BAD_SPECS = {
+    "wheels_scalar": (lambda d: d.update(wheels=3), r"key 'wheels': expected \[\[wheels\]\] tables"),
+    "wheels_string": (lambda d: d.update(wheels="right,left"), r"key 'wheels': expected \[\[wheels\]\] tables"),
+    "counts_empty_string": (lambda d: d.update(encoder_counts_per_motor_turn=""),
+                            r"key 'encoder_counts_per_motor_turn': expected a number \[counts\], got ''"),
+    "counts_nan": (lambda d: d.update(encoder_counts_per_motor_turn=math.nan),
+                   r"key 'encoder_counts_per_motor_turn': expected a positive number"),
+    "counts_table": (lambda d: d.update(encoder_counts_per_motor_turn={"a": 1.0}), r"expected a number \[counts\]"),
+    "gear_alone": (lambda d: d.pop("encoder_counts_per_motor_turn"),
+                   r"key 'gear_ratio' without 'encoder_counts_per_motor_turn'"),
+    "yaw_misspelt": (lambda d: d["wheels"][0].update(yaw_degs=d["wheels"][0].pop("yaw_rad")),
+                     r"wheel 1: unknown key 'yaw_degs' \(did you mean 'yaw_deg'\?\)"),
+    "yaw_twice": (lambda d: d["wheels"][1].update(yaw_deg=0.0), r"wheel 2: both 'yaw_rad' and 'yaw_deg'"),
+    "x_huge": (lambda d: d["wheels"][0].update(x_m=1e300), r"too large to compute with"),
+    "x_inf": (lambda d: d["wheels"][0].update(x_m=math.inf), r"wheel 1: key 'x_m': expected a finite number"),
+    "kind_number": (lambda d: d["wheels"][0].update(kind=1), r"wheel 1: key 'kind': expected a string"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(_BAD_SPECS))
+def test_spec_toml_found_by_fuzzing(root, case):
+    from manipcal.mobile.base import load_spec
+
+    change, message = _BAD_SPECS[case]
+    doc = spec_doc("optiodom_diff")
+    change(doc)
+    with scratch(root) as d:
+        (d / "spec.toml").write_text(toml_text(doc))
+        with pytest.raises(CalibrationError, match=message) as exc:
+            load_spec(d / "spec.toml")
+        assert str(d / "spec.toml") in str(exc.value)
+
+
+def test_spec_toml_unknown_top_level_key_is_named(root):
+    """A misspelt ``ticks_per_rad`` was dropped in silence (the spec then had no ticks per radian)."""
+    from manipcal.mobile.base import load_spec
+
+    doc = spec_doc("optiodom_diff")
+    doc["ticks_per_radian"] = 445.0
+    with scratch(root) as d:
+        (d / "spec.toml").write_text(toml_text(doc))
+        with pytest.warns(CalibrationWarning, match=r"'ticks_per_radian' \(did you mean 'ticks_per_rad'\?\) not read"):
+            load_spec(d / "spec.toml")

@@ -168,7 +168,11 @@ def _spec_check(spec: BaseSpec, where: str) -> BaseSpec:
             raise CalibrationError(f"{where}: wheel {i} diameter must be positive, got {w.diameter}")
     if not spec.wheelbase > 1e-9:
         raise CalibrationError(f"{where}: the wheels coincide (wheelbase {spec.wheelbase} m)")
-    A, _ = constraint_matrices(spec, np.zeros(len(param_space(spec))))
+    with np.errstate(all="ignore"):
+        A, _ = constraint_matrices(spec, np.zeros(len(param_space(spec))))
+    if not (np.isfinite(spec.wheelbase) and np.all(np.isfinite(A))):   # 1e300 m: overflows on the way
+        raise CalibrationError(f"{where}: the wheel positions ({spec.positions.tolist()} m) are too large "
+                               f"to compute with (wheelbase {spec.wheelbase} m)")
     if np.linalg.matrix_rank(A) < 3:
         raise CalibrationError(f"{where}: the wheels do not determine the base twist "
                                f"(rolling constraints of rank {np.linalg.matrix_rank(A)} < 3)")
@@ -203,6 +207,35 @@ def read_toml(path: str | Path) -> dict:
         raise CalibrationError(f"{path}: cannot read TOML spec: {exc}") from None
 
 
+#: Keys of a ``[[wheels]]`` table; any other is an error (a misspelt ``yaw_deg`` would turn the
+#: wheel to yaw 0 in silence).
+WHEEL_KEYS = ("name", "x_m", "y_m", "yaw_rad", "yaw_deg", "diameter_m", "kind")
+#: Top-level keys of the spec files: those :func:`spec_from_toml` reads, and those of the
+#: files' other readers (the Sweeper's drive train and arm, :mod:`manipcal.mobile.sweeper_stats`)
+#: or for the record (``source``, ``mass_kg``). Any other is named in a
+#: :class:`~manipcal.errors.CalibrationWarning`.
+SPEC_KEYS = ("name", "drive", "source", "gear_ratio", "encoder_counts_per_motor_turn", "ticks_per_rad", "wheels",
+             "mass_kg", "step_angle_deg", "arm")
+
+
+def _nearest(key: str, known) -> str:
+    import difflib
+
+    near = difflib.get_close_matches(key.strip().lower(), list(known), n=1, cutoff=0.6)
+    return f" (did you mean {near[0]!r}?)" if near else ""
+
+
+def _toml_number(value, where: str, unit: str, *, positive: bool = False) -> float:
+    """A TOML int or float, finite (and > 0 with ``positive``); else an error naming ``where``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise CalibrationError(f"{where}: expected a number [{unit}], got {value!r} ({type(value).__name__})")
+    v = float(value)
+    if not np.isfinite(v) or (positive and v <= 0):
+        raise CalibrationError(f"{where}: expected a {'positive' if positive else 'finite'} number [{unit}], "
+                               f"got {value!r}")
+    return v
+
+
 def spec_from_toml(doc: dict, path: str | Path) -> BaseSpec:
     """A :class:`BaseSpec` from a parsed spec document (see :func:`load_spec` for the keys).
 
@@ -212,28 +245,69 @@ def spec_from_toml(doc: dict, path: str | Path) -> BaseSpec:
         What :func:`read_toml` returned.
     path : str or Path
         The file, named in errors and giving the default ``name``.
+
+    Raises
+    ------
+    CalibrationError
+        Naming the file and the key: an unknown drive, ``wheels`` that are not ``[[wheels]]``
+        tables, a missing or unknown wheel key, a value that is not a finite number (a
+        diameter, gear ratio, encoder count or ``ticks_per_rad`` that is not positive), both
+        ``yaw_rad`` and ``yaw_deg``, ``gear_ratio`` without ``encoder_counts_per_motor_turn``
+        (or the reverse), wheels that do not determine the base twist. Unknown top-level keys
+        are named in a :class:`~manipcal.errors.CalibrationWarning`.
     """
+    import warnings
+
+    from ..errors import CalibrationWarning
+
     path = Path(path)
-    drive = _DRIVES.get(str(doc.get("drive", "")).lower())
+    unknown = [k for k in doc if k not in SPEC_KEYS]
+    if unknown:
+        warnings.warn(CalibrationWarning(
+            f"{path}: key{'s' if len(unknown) > 1 else ''} {', '.join(repr(k) + _nearest(k, SPEC_KEYS) for k in unknown)} "
+            f"not read (the spec keys are {', '.join(SPEC_KEYS)})"), stacklevel=3)
+    drive = _DRIVES.get(doc.get("drive", "").lower()) if isinstance(doc.get("drive", ""), str) else None
     if drive is None:
         raise CalibrationError(f"{path}: key 'drive': expected one of {sorted(_DRIVES)}, "
                                f"got {doc.get('drive')!r}")
+    tables = doc.get("wheels", [])
+    if not isinstance(tables, list) or not all(isinstance(w, dict) for w in tables):
+        raise CalibrationError(f"{path}: key 'wheels': expected [[wheels]] tables, one per wheel, got {tables!r}")
     wheels = []
-    for i, w in enumerate(doc.get("wheels", []), start=1):
-        try:
-            yaw = float(w["yaw_rad"]) if "yaw_rad" in w else np.deg2rad(float(w.get("yaw_deg", 0.0)))
-            wheels.append(Wheel(name=str(w.get("name", f"wheel{i}")), x=float(w["x_m"]),
-                                y=float(w["y_m"]), yaw=float(yaw), diameter=float(w["diameter_m"]),
-                                kind=str(w.get("kind", "fixed"))))
-        except KeyError as exc:
-            raise CalibrationError(f"{path}: wheel {i}: missing key {exc}") from None
-        except (TypeError, ValueError) as exc:
-            raise CalibrationError(f"{path}: wheel {i}: {exc}") from None
+    for i, w in enumerate(tables, start=1):
+        where = f"{path}: wheel {i}"
+        extra = [k for k in w if k not in WHEEL_KEYS]
+        if extra:
+            raise CalibrationError(f"{where}: unknown key {extra[0]!r}{_nearest(extra[0], WHEEL_KEYS)}; a wheel has "
+                                   f"{', '.join(WHEEL_KEYS)}")
+        missing = [k for k in ("x_m", "y_m", "diameter_m") if k not in w]
+        if missing:
+            raise CalibrationError(f"{where}: missing key {missing[0]!r}")
+        if "yaw_rad" in w and "yaw_deg" in w:
+            raise CalibrationError(f"{where}: both 'yaw_rad' and 'yaw_deg'; give one")
+        yaw = (_toml_number(w["yaw_rad"], f"{where}: key 'yaw_rad'", "rad") if "yaw_rad" in w
+               else float(np.deg2rad(_toml_number(w.get("yaw_deg", 0.0), f"{where}: key 'yaw_deg'", "deg"))))
+        for key in ("name", "kind"):
+            if key in w and not isinstance(w[key], str):
+                raise CalibrationError(f"{where}: key {key!r}: expected a string, got {w[key]!r}")
+        wheels.append(Wheel(name=w.get("name", f"wheel{i}"), x=_toml_number(w["x_m"], f"{where}: key 'x_m'", "m"),
+                            y=_toml_number(w["y_m"], f"{where}: key 'y_m'", "m"), yaw=yaw,
+                            diameter=_toml_number(w["diameter_m"], f"{where}: key 'diameter_m'", "m", positive=True),
+                            kind=w.get("kind", "fixed")))
     tpr = None
+    train = ("gear_ratio", "encoder_counts_per_motor_turn")
     if "ticks_per_rad" in doc:
-        tpr = float(doc["ticks_per_rad"])
-    elif "gear_ratio" in doc and "encoder_counts_per_motor_turn" in doc:
-        tpr = float(doc["gear_ratio"]) * float(doc["encoder_counts_per_motor_turn"]) / (2 * np.pi)
+        tpr = _toml_number(doc["ticks_per_rad"], f"{path}: key 'ticks_per_rad'", "ticks/rad", positive=True)
+    elif any(k in doc for k in train):
+        if not all(k in doc for k in train):
+            given, absent = (train if train[0] in doc else train[::-1])
+            raise CalibrationError(f"{path}: key {given!r} without {absent!r}: the ticks per wheel radian need both "
+                                   "(or give 'ticks_per_rad')")
+        tpr = (_toml_number(doc["gear_ratio"], f"{path}: key 'gear_ratio'", "motor turns per wheel turn", positive=True)
+               * _toml_number(doc["encoder_counts_per_motor_turn"], f"{path}: key 'encoder_counts_per_motor_turn'",
+                              "counts", positive=True) / (2 * np.pi))
+        if not np.isfinite(tpr):
+            raise CalibrationError(f"{path}: gear_ratio x encoder_counts_per_motor_turn overflows: {tpr}")
     spec = BaseSpec(name=str(doc.get("name", path.stem)), drive=drive, wheels=tuple(wheels),
                     ticks_per_rad=tpr)
     return _spec_check(spec, str(path))
