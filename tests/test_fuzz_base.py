@@ -148,6 +148,8 @@ def _damaged_metadata(draw, rows):
         k = draw(st.sampled_from(keyed))
         kind = draw(st.sampled_from(["value", "value", "extreme", "misspell", "drop", "repeat", "extra", "fewer",
                                      "table"]))
+        if kind in ("value", "extreme") and len(rows[k]) < 2:
+            rows[k].append("")              # a key whose values were all dropped: give it one
         if kind == "value":
             rows[k][draw(st.integers(1, max(1, len(rows[k]) - 1)))] = draw(st.sampled_from(NOT_NUMBERS + (
                 "diff", "omni3", "omni4", "tricyc", "Diff", "mecanum", "0", "-1", "2.5")))
@@ -191,7 +193,7 @@ def test_session_damaged_metadata_reads_or_names_the_file(session, root, data):
 
     rows = [r for r in _cells(next(session.glob("*_metadata.csv")))]
     rows, done = data.draw(_damaged_metadata(rows))
-    form = data.draw(st.sampled_from(("plain", "plain", "bom", "crlf", "no_final_newline") + DAMAGING))
+    form = data.draw(st.sampled_from(("plain",) * 10 + ("bom", "crlf", "no_final_newline") + DAMAGING))
     note(f"{done} {form}")
     with scratch(root) as d:
         s = _copy_session(session, d)
@@ -205,6 +207,48 @@ def test_session_damaged_metadata_reads_or_names_the_file(session, root, data):
         else:
             _sane_session(got, 4)
         assert {p.name: p.read_bytes() for p in s.iterdir()} == before
+
+
+#: Values a metadata key may be given instead of its own.
+_META_VALUES = NOT_NUMBERS + EXTREME_NUMBERS + ("diff", "omni3", "omni4", "tricyc", "Diff", "mecanum", "-1", "2.5",
+                                               "84", "200", "4.0", "1,2")
+
+
+@given(key=st.sampled_from(_META_KEYS), value=st.sampled_from(_META_VALUES), column=st.integers(1, 2))
+@examples(1.0)
+def test_session_one_metadata_value_reads_or_names_the_key(session, root, key, value, column):
+    """One value of one key replaced by a value of another kind or size: a sane session, or an
+    error naming the metadata file and the key."""
+    from manipcal.mobile.optiodom import read_session
+
+    rows = _cells(next(session.glob("*_metadata.csv")))
+    row = next(r for r in rows if r[0] == key)
+    row[min(column, len(row) - 1)] = value
+    with scratch(root) as d:
+        s = _copy_session(session, d)
+        meta = s / f"{s.name}_metadata.csv"
+        meta.write_bytes(encode(rows, "plain"))
+        try:
+            got = read_session(s)
+        except CalibrationError as exc:
+            assert str(s) in str(exc), str(exc)
+            if str(meta) in str(exc) and "separated by" not in str(exc):   # the key, or the one it contradicts
+                assert "key '" in str(exc), str(exc)
+        else:
+            _sane_session(got, 4)
+
+
+@pytest.mark.parametrize("n", ["inf", "1e309", "2.5", "0"])
+def test_session_run_count_that_is_no_count_is_named(session, root, n):
+    """``N`` of inf was an OverflowError traceback; 2.5 was read as 2 runs."""
+    from manipcal.mobile.optiodom import read_session
+
+    with scratch(root) as d:
+        s = _copy_session(session, d)
+        meta = s / f"{s.name}_metadata.csv"
+        meta.write_text(meta.read_text().replace("N,4", f"N,{n}"))
+        with pytest.raises(CalibrationError, match=rf"{meta}: key 'N', column 2: expected a whole number of runs"):
+            read_session(s)
 
 
 @given(data=st.data())

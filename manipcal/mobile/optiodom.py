@@ -17,6 +17,7 @@ the cycle that ends at ``t``, one column per wheel (differential: right, then le
 """
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -266,10 +267,13 @@ def read_session(path: str | Path) -> Session:
         raise CalibrationError(f"{path}: no run files {sid}_run-NN.csv")
     if n_runs:
         try:
-            n_expected = int(float(n_runs[0]))
+            n_float = float(n_runs[0])
         except ValueError:
+            n_float = math.nan
+        if not (math.isfinite(n_float) and n_float == int(n_float) and n_float >= 1):   # inf, 2.5, 0: no run count
             raise CalibrationError(
-                f"{meta_path}: key 'N', column 2: expected an integer, got {n_runs[0]!r}") from None
+                f"{meta_path}: key 'N', column 2: expected a whole number of runs (1 or more), got {n_runs[0]!r}")
+        n_expected = int(n_float)
         if n_expected != len(files):
             raise CalibrationError(
                 f"{path}: metadata says N={n_expected} runs, found {len(files)} run files")
