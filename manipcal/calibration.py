@@ -336,9 +336,21 @@ def load_calibration(path) -> Calibration:
     """
     path = Path(path)
     try:
-        d = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise CalibrationError(f"{path}: cannot read the calibration ({exc})") from exc
+        d = json.loads(path.read_bytes().decode("utf-8-sig"))   # a BOM (an editor's) is no part of the JSON
+    except UnicodeDecodeError as exc:
+        raise CalibrationError(f"{path}: cannot read the calibration (not UTF-8 text, byte {exc.start})") from None
+    except (OSError, ValueError, RecursionError) as exc:   # ValueError: bad JSON, or an integer of > 4300 digits
+        raise CalibrationError(f"{path}: cannot read the calibration ({exc})") from None
+    try:
+        return _calibration_from_json(d, path)
+    except CalibrationError as exc:      # raised below the reader (a model, an effect): say which file
+        if str(path) in str(exc):
+            raise
+        raise CalibrationError(f"{path}: {exc}") from None
+
+
+def _calibration_from_json(d, path: Path) -> Calibration:
+    """The :class:`Calibration` of a parsed ``calibration.json`` (:func:`load_calibration`)."""
     if not isinstance(d, dict) or d.get("format") != "manipcal-calibration":
         raise CalibrationError(f"{path}: not a manipcal calibration file")
     version = d.get("version")
@@ -358,7 +370,7 @@ def load_calibration(path) -> Calibration:
         """A JSON number (NaN and inf pass when not ``finite``: a std or a CV score may be)."""
         try:
             v = float(value)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):    # OverflowError: an integer beyond 1.8e308
             raise bad(where, f"a {'finite ' if finite else ''}number, got {value!r}") from None
         if finite and not np.isfinite(v):
             raise bad(where, f"a finite number, got {value!r}")
@@ -373,6 +385,9 @@ def load_calibration(path) -> Calibration:
     rd = d.get("robot")
     if not isinstance(rd, dict) or not isinstance(rd.get("urdf"), str):
         raise bad("robot", "{'urdf': NAME or PATH, 'tip': FRAME, ...}")
+    for key in ("tip", "urdf_path"):
+        if rd.get(key) is not None and not isinstance(rd[key], str):
+            raise bad(f"robot, {key!r}", f"a {'frame name' if key == 'tip' else 'path'}, got {rd[key]!r}")
     urdf = rd["urdf"]
     if urdf not in ROBOT_NAMES and isinstance(rd.get("urdf_path"), str):
         # the file that was calibrated (a relative --urdf would resolve against today's folder),
@@ -399,6 +414,8 @@ def load_calibration(path) -> Calibration:
             "placements or axes, or its links' masses or inertias, differ (their SHA-256 is stored in the file's "
             "'robot', 'model_sha256'); the parameters correct the URDF as it was: restore it, or calibrate again "
             "with the edited one")
+    if "joints" in rd and not isinstance(rd["joints"], list):
+        raise bad("robot, 'joints'", f"a list of joint names, got {rd['joints']!r}")
     if "joints" in rd and list(rd["joints"]) != list(robot.joint_names):
         raise CalibrationError(f"{path}: calibrated on the joints {list(rd['joints'])}, the URDF {rd['urdf']!r} "
                                f"now has {list(robot.joint_names)}: its parameters do not apply")
@@ -409,8 +426,11 @@ def load_calibration(path) -> Calibration:
             effects.append(effect_from_json(e))
         except CalibrationError as exc:
             raise CalibrationError(f"{path}: effects[{k}]: {exc}") from None
-        except (KeyError, TypeError, ValueError, AttributeError):
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError):
             raise bad(f"effects[{k}]", f"an effect as manipcal writes it, got {e!r}") from None
+        joint = getattr(effects[-1], "joint", None)
+        if isinstance(joint, int) and not 1 <= joint <= robot.n_joints:    # 0 or -1 would index from the end
+            raise bad(f"effects[{k}], 'joint'", f"a joint of the robot, 1..{robot.n_joints}, got {joint}")
     model = ArmModel(robot, tuple(str(s) for s in stations), tuple(effects), bool(d.get("orientation", False)))
     names = model.space().names
     params = listed("parameters", d)
