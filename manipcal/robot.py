@@ -75,6 +75,9 @@ def resolve_urdf(urdf: str | Path) -> tuple[Path, str | None]:
         rel, tip = _ERD_ROBOTS[key]
         return example_robot_data_dir() / rel, tip
     path = Path(urdf)
+    if not key.strip():
+        raise CalibrationError(f"URDF {key!r}: an empty name, expected a URDF file or a known robot name "
+                               f"({', '.join(sorted(_PROJECT_ROBOTS) + sorted(_ERD_ROBOTS))})")
     if not path.is_file():
         known = sorted(_PROJECT_ROBOTS) + sorted(_ERD_ROBOTS)
         raise CalibrationError(f"{urdf}: no such URDF file, and not a known robot name ({', '.join(known)})")
@@ -229,9 +232,11 @@ def load_robot(urdf: str | Path, tip: str | None = None) -> Robot:
     """
     path, default_tip = resolve_urdf(urdf)
     try:
-        text = path.read_text()
+        text = path.read_bytes().decode("utf-8-sig")     # a BOM is no part of the XML
+    except UnicodeDecodeError as exc:
+        raise CalibrationError(f"{path}: cannot read the URDF (not UTF-8 text, byte {exc.start})") from None
     except OSError as exc:
-        raise CalibrationError(f"{path}: cannot read the URDF ({exc})") from exc
+        raise CalibrationError(f"{path}: cannot read the URDF ({exc.strerror or exc})") from None
     return robot_from_urdf_text(text, path, tip or default_tip, str(urdf))
 
 

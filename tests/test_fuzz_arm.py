@@ -18,8 +18,8 @@ import pytest
 from hypothesis import HealthCheck, example, given, note, settings
 from hypothesis import strategies as st
 
-from fuzzing import (DAMAGING, EQUIVALENT, EXTREME_NUMBERS, NOT_NUMBERS, encode, examples, run_cli, scratch,
-                     table_mutations)
+from fuzzing import (DAMAGING, EQUIVALENT, EXTREME_NUMBERS, NOT_NUMBERS, encode, examples, misspellings, run_cli,
+                     scratch, table_mutations)
 from manipcal.errors import CalibrationError
 
 REPO = Path(__file__).resolve().parents[1]
@@ -200,3 +200,400 @@ def test_predict_cli_on_damaged_pose_files(tracker_rows, root, calibration, data
             assert pred.shape[1] == 3 and len(pred) >= 1 and np.all(np.isfinite(pred))
         else:
             assert str(path) in err or str(calibration) in err, err
+
+
+# --- measurement CSV: several points per pose, plane and socket contacts ---------------------------
+
+@pytest.fixture(scope="module")
+def measurement_rows(tracker_rows):
+    """A measurement file of the example's poses: two points on 16 rows (the second 0.1 m off the
+    first, unseen on every fourth row), plane contacts on 4 rows and socket contacts on 4."""
+    head = tracker_rows[0]
+    qi = [head.index(f"q{j}") for j in range(1, 8)]
+    xi = [head.index(c) for c in "xyz"]
+    rows = [[f"q{j}" for j in range(1, 8)] + ["x1", "y1", "z1", "x2", "y2", "z2", "station", "plane", "socket"]]
+    for k, r in enumerate(tracker_rows[1:]):
+        q = [r[i] for i in qi]
+        p = [float(r[i]) for i in xi]
+        if k < 16:
+            second = ["", "", ""] if k % 4 == 3 else [repr(v + 100.0) for v in p]
+            rows.append(q + [repr(v) for v in p] + second + ["0", "", ""])
+        elif k < 20:
+            rows.append(q + [""] * 6 + ["0", "AB"[k % 2], ""])
+        else:
+            rows.append(q + [""] * 6 + ["0", "", "S" + "12"[k % 2]])
+    return rows
+
+
+def _read_measurement(path, robot):
+    from manipcal.measure.csvdata import read_measurement_csv
+    return read_measurement_csv(path, robot)
+
+
+def _sane_measurement(data, robot):
+    assert data.models and len(data.models) == len(data.rows) == len(data.index)
+    for m, rows in zip(data.models, data.rows):
+        poses = m.poses
+        assert poses.n == len(rows) >= 1 and poses.q.shape == (poses.n, robot.n_joints)
+        assert np.all(np.isfinite(poses.q)) and np.all(np.diff(rows) > 0)
+        if m.kind in ("markers", "point"):
+            pts = np.asarray(m.p_meas).reshape(poses.n, -1, 3)
+            seen = ~np.isnan(pts[..., 0])
+            assert np.all(np.isfinite(pts[seen])) and np.all(seen.any(axis=1))
+        else:
+            idx = m.plane if m.kind == "plane" else m.socket
+            assert np.all((idx >= 0) & (idx < len(m.ids))) and all(str(i).strip() for i in m.ids)
+
+
+@given(form=st.sampled_from(EQUIVALENT))
+@examples(0.3)
+def test_measurement_equivalent_forms_read_alike(robot, measurement_rows, root, form):
+    with scratch(root) as d:
+        plain, other = d / "plain.csv", d / "other.csv"
+        plain.write_bytes(encode(measurement_rows, "plain"))
+        other.write_bytes(encode(measurement_rows, form))
+        a, b = _read_measurement(plain, robot), _read_measurement(other, robot)
+    assert [m.kind for m in a.models] == [m.kind for m in b.models]
+    for ma, mb, ra, rb in zip(a.models, b.models, a.rows, b.rows):
+        np.testing.assert_array_equal(ma.poses.q, mb.poses.q)
+        np.testing.assert_array_equal(ra, rb)
+        if ma.kind == "markers":
+            np.testing.assert_array_equal(ma.p_meas, mb.p_meas)
+
+
+@given(data=st.data())
+@examples(1.5)
+def test_measurement_any_damage_reads_or_names_the_file(robot, measurement_rows, root, data):
+    rows, done = data.draw(table_mutations(measurement_rows))
+    form = data.draw(st.sampled_from(EQUIVALENT + DAMAGING))
+    note(f"{done} {form}")
+    with scratch(root) as d:
+        path = d / "m.csv"
+        raw = encode(rows, form, data.draw(st.floats(0, 1)))
+        path.write_bytes(raw)
+        try:
+            got = _read_measurement(path, robot)
+        except CalibrationError as exc:
+            assert str(path) in str(exc), str(exc)
+        else:
+            _sane_measurement(got, robot)
+        assert path.read_bytes() == raw
+
+
+@given(row=st.integers(1, 16), column=st.sampled_from(["x1", "y1", "z2", "q3"]), value=st.sampled_from(NOT_NUMBERS))
+@examples(0.5)
+def test_measurement_bad_point_cell_is_named_by_row_and_column(robot, measurement_rows, root, row, column, value):
+    rows = [list(r) for r in measurement_rows]
+    c = rows[0].index(column)
+    if not value.strip() and (column != "q3"):
+        value = "abc"           # a blank point cell is a point partly blank: its own message
+    if not rows[row][c]:
+        return                  # the unseen second point of every fourth row
+    rows[row][c] = value
+    with scratch(root) as d:
+        path = d / "m.csv"
+        path.write_bytes(encode(rows, "plain"))
+        with pytest.raises(CalibrationError) as exc:
+            _read_measurement(path, robot)
+    msg = str(exc.value)
+    assert str(path) in msg and f"row {row}," in msg and f"column '{column}'" in msg, msg
+
+
+# --- calibration.json ---------------------------------------------------------------------------------
+
+def _json_paths(node, path=()):
+    yield path
+    if isinstance(node, dict):
+        for k, v in node.items():
+            yield from _json_paths(v, path + (k,))
+    elif isinstance(node, list):
+        for k, v in enumerate(node[:4]):        # the first few items of a long list: enough kinds
+            yield from _json_paths(v, path + (k,))
+
+
+_JSON_VALUES = st.one_of(
+    st.sampled_from([None, True, False, 0, -1, 1, 3, 10**30, 10**400, 0.5, -0.0, 1e308, -1e308, 5e-324,
+                     math.nan, math.inf, -math.inf, "", "3", "abc", "nan", "iiwa7", "ur10", "flange", [], [1.0], {},
+                     {"name": "x"}, [[1.0, 2.0]]]),
+    st.text(max_size=5), st.floats(allow_nan=True, allow_infinity=True))
+
+
+@st.composite
+def _damaged_json(draw, doc):
+    """``doc`` with 1-3 damages at drawn places of its tree: a value of another kind, a key
+    dropped, renamed or misspelt, a list item dropped or repeated."""
+    doc = json.loads(json.dumps(doc))
+    done = []
+    for _ in range(draw(st.integers(1, 3))):
+        paths = [p for p in _json_paths(doc) if p]
+        if not paths:
+            break
+        path = draw(st.sampled_from(paths))
+        parent = doc
+        for k in path[:-1]:
+            parent = parent[k]
+        key = path[-1]
+        kind = draw(st.sampled_from(["value", "value", "value", "drop", "rename", "repeat"]))
+        if kind == "value":
+            parent[key] = draw(_JSON_VALUES)
+        elif kind == "drop":
+            del parent[key]
+        elif kind == "rename" and isinstance(parent, dict):
+            parent[draw(st.sampled_from(misspellings(key)))] = parent.pop(key)
+        elif kind == "repeat" and isinstance(parent, list):
+            parent.insert(key, json.loads(json.dumps(parent[key])))
+        done.append((kind, path))
+    return doc, done
+
+
+@pytest.fixture(scope="module")
+def poses(robot, tracker_rows, root):
+    path = root / "poses.csv"
+    path.write_bytes(encode(tracker_rows, "plain"))
+    return _read_tracker(path, robot)
+
+
+def _json_bytes(doc, form, cut):
+    text = json.dumps(doc, indent=1)          # NaN and Infinity as Python writes them
+    if form == "plain":
+        return text.encode()
+    if form == "bom":
+        return b"\xef\xbb\xbf" + text.encode()
+    if form == "crlf":
+        return text.replace("\n", "\r\n").encode()
+    if form == "truncate":
+        return text.encode()[: int(len(text) * cut)]
+    return encode([["x"]], form)
+
+
+@given(data=st.data())
+@examples(1.5)
+def test_calibration_json_any_damage_loads_or_names_the_file(calibration, poses, root, data):
+    """A damaged calibration.json: a calibration whose predictions of the example's poses are
+    finite (or a CalibrationError when predicting: a file the reader could not tell from a good
+    one), or an error naming the file."""
+    from manipcal.calibration import load_calibration
+
+    doc, done = data.draw(_damaged_json(json.loads(calibration.read_text())))
+    form = data.draw(st.sampled_from(("plain",) * 6 + ("bom", "crlf", "truncate") + DAMAGING))
+    note(f"{done} {form}")
+    with scratch(root) as d:
+        path = d / "calibration.json"
+        raw = _json_bytes(doc, form, data.draw(st.floats(0, 1)))
+        path.write_bytes(raw)
+        try:
+            cal = load_calibration(path)
+        except CalibrationError as exc:
+            assert str(path) in str(exc), str(exc)
+        else:
+            p = cal.predict(poses.q, station=poses.station, temp_c=poses.temp_c, direction=poses.direction)
+            assert p.shape == (poses.n, 3) and np.all(np.isfinite(p)), done
+        assert path.read_bytes() == raw
+
+
+@given(data=st.data())
+@examples(0.3)
+def test_predict_cli_on_damaged_calibration_json(calibration, root, tracker_rows, data):
+    """``manipcal predict`` with a damaged calibration.json: exit 0 with finite predictions, or 2."""
+    doc, done = data.draw(_damaged_json(json.loads(calibration.read_text())))
+    note(f"{done}")
+    with scratch(root) as d:
+        cal, poses_csv, out = d / "calibration.json", d / "poses.csv", d / "pred.csv"
+        cal.write_text(json.dumps(doc))
+        poses_csv.write_bytes(encode(tracker_rows, "plain"))
+        rc, _, err = run_cli(["predict", str(cal), str(poses_csv), "--out", str(out)], [cal, poses_csv],
+                             [out, d / "pred.outside.csv"])
+        if rc == 0:
+            pred = np.loadtxt(out, delimiter=",", skiprows=1, ndmin=2)
+            assert pred.shape == (N_ROWS, 3) and np.all(np.isfinite(pred))
+        else:
+            assert str(cal) in err, err
+
+
+# --- URDF path ---------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def urdf_text(robot):
+    return Path(robot.urdf_path).read_text()
+
+
+_XML_VALUES = ("nan", "NaN", "inf", "-inf", "1e309", "1e300", "-1e300", "1e-320", "0", "", "abc", "0 0", "0 0 0 0",
+               "nan nan nan", "inf 0 0", "1e300 0 0", "0 0 0", "1 0 0", "0 0 1e-30", "revolute", "prismatic",
+               "continuous", "fixed", "floating", "planar", "iiwa_link_0", "iiwa_link_7", "flange", "-3.2", "3.2")
+
+
+@st.composite
+def _damaged_urdf(draw, text):
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(text)
+    done = []
+    for _ in range(draw(st.integers(1, 3))):
+        elements = [e for e in root.iter() if e is not root]
+        e = draw(st.sampled_from(elements))
+        parent = next(p for p in root.iter() if e in list(p))
+        kind = draw(st.sampled_from(["attr", "attr", "attr", "drop", "repeat", "drop_attr"]))
+        if kind in ("attr", "drop_attr") and e.attrib:
+            name = draw(st.sampled_from(sorted(e.attrib)))
+            if kind == "attr":
+                e.set(name, draw(st.sampled_from(_XML_VALUES)))
+            else:
+                del e.attrib[name]
+            done.append((kind, e.tag, name))
+        elif kind == "drop":
+            parent.remove(e)
+            done.append((kind, e.tag))
+        elif kind == "repeat":
+            parent.append(ET.fromstring(ET.tostring(e)))
+            done.append((kind, e.tag))
+    return ET.tostring(root, encoding="unicode"), done
+
+
+def _sane_robot(r):
+    n = r.n_joints
+    assert n >= 1 and r.lower.shape == r.upper.shape == (n,)
+    assert np.all(np.isfinite(r.lower)) and np.all(np.isfinite(r.upper)) and np.all(r.lower <= r.upper)
+    for j in range(1, r.model.njoints):
+        assert np.all(np.isfinite(r.model.jointPlacements[j].homogeneous))
+    t, R = r.tip_poses(np.stack([r.lower, 0.5 * (r.lower + r.upper), r.upper]))
+    assert np.all(np.isfinite(t)) and np.all(np.isfinite(R))
+
+
+@given(data=st.data())
+@examples(1.0)
+def test_urdf_any_damage_loads_or_names_the_file(urdf_text, root, data):
+    """A damaged URDF (an attribute of another kind, an element dropped or repeated, the bytes
+    damaged): a robot with finite limits (lower <= upper) and finite placements, or an error
+    naming the file."""
+    from manipcal.robot import load_robot
+
+    text, done = data.draw(_damaged_urdf(urdf_text))
+    form = data.draw(st.sampled_from(("plain",) * 8 + ("bom", "crlf", "truncate", "utf16", "binary", "empty", "nul")))
+    note(f"{done} {form}")
+    raw = {"plain": text.encode(), "bom": b"\xef\xbb\xbf" + text.encode(), "crlf": text.replace("\n", "\r\n").encode(),
+           "truncate": text.encode()[: len(text) // 2], "utf16": text.encode("utf-16"), "binary": bytes(range(256)),
+           "empty": b"", "nul": text.replace(">", ">\x00", 1).encode()}[form]
+    with scratch(root) as d:
+        path = d / "robot.urdf"
+        path.write_bytes(raw)
+        try:
+            got = load_robot(path, "flange")
+        except CalibrationError as exc:
+            assert str(path) in str(exc), str(exc)
+        else:
+            _sane_robot(got)
+        assert path.read_bytes() == raw
+
+
+@pytest.mark.parametrize("form", ["bom", "crlf"])
+def test_urdf_equivalent_forms_load_alike(robot, urdf_text, root, form):
+    from manipcal.robot import load_robot, model_digest
+
+    with scratch(root) as d:
+        path = d / "robot.urdf"
+        path.write_bytes(b"\xef\xbb\xbf" + urdf_text.encode() if form == "bom"
+                         else urdf_text.replace("\n", "\r\n").encode())
+        other = load_robot(path, "flange")
+    assert model_digest(other) == model_digest(robot)
+    np.testing.assert_array_equal(other.lower, robot.lower)
+
+
+@given(name=st.sampled_from(["", ".", "..", "nothere.urdf", "dir", "poses.csv", "robot urdf.urdf", "røbot.urdf",
+                             "IIWA7", "iiwa7 ", "iiwa7.urdf", "link", "robot.urdf/"]))
+@examples(0.3)
+def test_calibrate_cli_urdf_paths(tracker_rows, urdf_text, root, name):
+    """``calibrate --urdf PATH``: folders, missing files, a CSV, names with spaces or non-ASCII
+    letters, a robot name misspelt, a broken symbolic link: exit 0 or 2 naming the path."""
+    with scratch(root) as d:
+        data, out = d / "poses.csv", d / "out"
+        data.write_bytes(encode(tracker_rows, "plain"))
+        (d / "dir").mkdir()
+        (d / "robot urdf.urdf").write_text(urdf_text)
+        (d / "røbot.urdf").write_text(urdf_text)
+        (d / "link").symlink_to(d / "gone.urdf")
+        path = str(d / name) if name and name not in ("IIWA7", "iiwa7 ") else name
+        rc, _, err = run_cli(["calibrate", str(data), "--urdf", path, "--tip", "flange", "--effects", "joint_offset",
+                              "--no-plots", "--out", str(out)], [data, d / "robot urdf.urdf", d / "røbot.urdf"], [out])
+        if rc == 2:
+            assert (f"URDF {path!r}" if not path.strip() else path.strip()) in err, err
+
+
+def _set(doc, path, value):
+    node = doc
+    for k in path[:-1]:
+        node = node[k]
+    node[path[-1]] = value
+
+
+#: calibration.json files the fuzzing found read wrong (a change to a good file, then what is said).
+#: Before: a UnicodeDecodeError (not UTF-8), "Expecting value" (a BOM), an error that named no file
+#: (an effect listed twice: "duplicate parameter names"), an IndexError (an effect's joint of 10**30),
+#: a Boost.Python.ArgumentError (a tip that is a number), an OverflowError (a value of 10**400), a
+#: ValueError (an integer of 5000 digits), a TypeError (joints that are a number).
+_BAD_CALIBRATIONS = {
+    "utf16": (lambda d: None, "utf16", r"cannot read the calibration \(not UTF-8 text"),
+    "effect_twice": (lambda d: d["effects"].insert(0, dict(d["effects"][0])), "plain", r"duplicate parameter names"),
+    "joint_huge": (lambda d: _set(d, ("effects", 0, "joint"), 10**30), "plain", r"effects\[0\], 'joint': expected a joint"),
+    "joint_zero": (lambda d: _set(d, ("effects", 0, "joint"), 0), "plain", r"effects\[0\], 'joint': expected a joint"),
+    "tip_number": (lambda d: _set(d, ("robot", "tip"), 5), "plain", r"robot, 'tip': expected a frame name, got 5"),
+    "value_huge_int": (lambda d: _set(d, ("parameters", 0, "value"), 10**400), "plain",
+                       r"parameter 'reg_0_x', 'value': expected a finite number"),
+    "int_of_5000_digits": (lambda d: _set(d, ("info", "seed"), 10**5000), "plain",
+                           r"cannot read the calibration \(Exceeds the limit"),
+    "joints_number": (lambda d: _set(d, ("robot", "joints"), 5), "plain", r"robot, 'joints': expected a list"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(_BAD_CALIBRATIONS))
+def test_calibration_json_found_by_fuzzing(calibration, root, case):
+    import sys
+
+    from manipcal.calibration import load_calibration
+
+    change, form, message = _BAD_CALIBRATIONS[case]
+    doc = json.loads(calibration.read_text())
+    change(doc)
+    if case == "int_of_5000_digits":
+        if not hasattr(sys, "set_int_max_str_digits"):
+            pytest.skip("Python < 3.11 has no limit on integer digits")
+        old = sys.get_int_max_str_digits()
+        sys.set_int_max_str_digits(0)       # to write it; json.loads reads it under the default limit
+        try:
+            text = json.dumps(doc)
+        finally:
+            sys.set_int_max_str_digits(old)
+    else:
+        text = json.dumps(doc)
+    with scratch(root) as d:
+        path = d / "calibration.json"
+        path.write_bytes(text.encode("utf-16") if form == "utf16" else text.encode())
+        with pytest.raises(CalibrationError, match=message) as exc:
+            load_calibration(path)
+        assert str(exc.value).startswith(f"{path}: "), str(exc.value)
+
+
+def test_calibration_json_with_a_bom_loads(calibration, root):
+    from manipcal.calibration import load_calibration
+
+    with scratch(root) as d:
+        (d / "calibration.json").write_bytes(b"\xef\xbb\xbf" + calibration.read_bytes())
+        np.testing.assert_array_equal(load_calibration(d / "calibration.json").x, load_calibration(calibration).x)
+
+
+@pytest.mark.parametrize("raw", [lambda t: t.encode("utf-16"), lambda t: bytes(range(256))], ids=["utf16", "binary"])
+def test_urdf_that_is_not_utf8_is_named(urdf_text, root, raw):
+    """Was a UnicodeDecodeError traceback."""
+    from manipcal.robot import load_robot
+
+    with scratch(root) as d:
+        (d / "robot.urdf").write_bytes(raw(urdf_text))
+        with pytest.raises(CalibrationError, match=r"robot.urdf: cannot read the URDF \(not UTF-8 text"):
+            load_robot(d / "robot.urdf", "flange")
+
+
+def test_urdf_empty_name_is_said(capsys):
+    """``--urdf ''`` said ``error: : no such URDF file``."""
+    from manipcal.robot import load_robot
+
+    with pytest.raises(CalibrationError, match=r"^URDF '': an empty name, expected a URDF file or a known robot"):
+        load_robot("", "flange")
