@@ -132,8 +132,9 @@ def cell_values():
 
 
 @st.composite
-def table_mutations(draw, rows, header=True, max_mutations=3):
-    """``rows`` (a header row first when ``header``) with 1..``max_mutations`` drawn damages.
+def table_mutations(draw, rows, header=True, max_mutations=3, min_mutations=1):
+    """``rows`` (a header row first when ``header``) with ``min_mutations``..``max_mutations``
+    drawn damages.
 
     Returns
     -------
@@ -144,7 +145,7 @@ def table_mutations(draw, rows, header=True, max_mutations=3):
     rows = [list(r) for r in rows]
     done = []
     first = 1 if header else 0
-    for _ in range(draw(st.integers(1, max_mutations))):
+    for _ in range(draw(st.integers(min_mutations, max_mutations))):
         n_rows, n_cols = len(rows), max(len(r) for r in rows)
         if n_rows <= first or n_cols == 0:
             break                                   # nothing left to damage (header only, no columns)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, example, given, note, settings
+from hypothesis import event, given, note
 from hypothesis import strategies as st
 
 from fuzzing import (DAMAGING, EQUIVALENT, EXTREME_NUMBERS, NOT_NUMBERS, encode, examples, misspellings, run_cli,
@@ -139,7 +139,7 @@ def test_tracker_any_damage_reads_or_names_the_file(robot, tracker_rows, root, d
 
 @st.composite
 def _damaged_tracker(draw, rows):
-    rows, done = draw(table_mutations(rows, max_mutations=2))
+    rows, done = draw(table_mutations(rows, max_mutations=2, min_mutations=0))
     if draw(st.booleans()):                            # an extreme value in a numeric cell
         r, c = draw(st.integers(1, len(rows) - 1)), draw(st.integers(0, 24))
         if c < len(rows[r]):
@@ -149,7 +149,7 @@ def _damaged_tracker(draw, rows):
 
 
 @given(data=st.data())
-@examples(0.3)
+@examples(0.5)
 def test_calibrate_cli_on_damaged_tracker_files(tracker_rows, root, data):
     """``manipcal calibrate`` on a damaged tracker file: exit 0 with a calibration that loads, or
     exit 2 with one line; the input unchanged, no output left after a failure."""
@@ -162,6 +162,7 @@ def test_calibrate_cli_on_damaged_tracker_files(tracker_rows, root, data):
         path.write_bytes(encode(rows, form))
         rc, _, err = run_cli(["calibrate", str(path), "--effects", "joint_offset", "--no-plots", "--out", str(out)],
                              [path], [out])
+        event(f"exit {rc}")
         if rc == 0:
             cal = load_calibration(out / "calibration.json")
             assert np.all(np.isfinite(cal.x))
@@ -187,7 +188,7 @@ def calibration(root, tracker_rows):
 @examples(0.5)
 def test_predict_cli_on_damaged_pose_files(tracker_rows, root, calibration, data):
     """``manipcal predict`` on a damaged pose file: finite predictions, one per pose read, or exit 2."""
-    rows, done = data.draw(table_mutations(tracker_rows))
+    rows, done = data.draw(table_mutations(tracker_rows, min_mutations=0))
     form = data.draw(st.sampled_from(EQUIVALENT + DAMAGING))
     note(f"{done} {form}")
     with scratch(root) as d:
@@ -195,6 +196,7 @@ def test_predict_cli_on_damaged_pose_files(tracker_rows, root, calibration, data
         path.write_bytes(encode(rows, form))
         rc, _, err = run_cli(["predict", str(calibration), str(path), "--out", str(out)], [path, calibration],
                              [out, d / "pred.outside.csv"])
+        event(f"exit {rc}")
         if rc == 0:
             pred = np.loadtxt(out, delimiter=",", skiprows=1, ndmin=2)
             assert pred.shape[1] == 3 and len(pred) >= 1 and np.all(np.isfinite(pred))
@@ -246,7 +248,7 @@ def _sane_measurement(data, robot):
 
 
 @given(form=st.sampled_from(EQUIVALENT))
-@examples(0.3)
+@examples(0.5)
 def test_measurement_equivalent_forms_read_alike(robot, measurement_rows, root, form):
     with scratch(root) as d:
         plain, other = d / "plain.csv", d / "other.csv"
@@ -392,7 +394,7 @@ def test_calibration_json_any_damage_loads_or_names_the_file(calibration, poses,
 
 
 @given(data=st.data())
-@examples(0.3)
+@examples(0.5)
 def test_predict_cli_on_damaged_calibration_json(calibration, root, tracker_rows, data):
     """``manipcal predict`` with a damaged calibration.json: exit 0 with finite predictions, or 2."""
     doc, done = data.draw(_damaged_json(json.loads(calibration.read_text())))
@@ -403,6 +405,7 @@ def test_predict_cli_on_damaged_calibration_json(calibration, root, tracker_rows
         poses_csv.write_bytes(encode(tracker_rows, "plain"))
         rc, _, err = run_cli(["predict", str(cal), str(poses_csv), "--out", str(out)], [cal, poses_csv],
                              [out, d / "pred.outside.csv"])
+        event(f"exit {rc}")
         if rc == 0:
             pred = np.loadtxt(out, delimiter=",", skiprows=1, ndmin=2)
             assert pred.shape == (N_ROWS, 3) and np.all(np.isfinite(pred))
@@ -500,7 +503,7 @@ def test_urdf_equivalent_forms_load_alike(robot, urdf_text, root, form):
 
 @given(name=st.sampled_from(["", ".", "..", "nothere.urdf", "dir", "poses.csv", "robot urdf.urdf", "røbot.urdf",
                              "IIWA7", "iiwa7 ", "iiwa7.urdf", "link", "robot.urdf/"]))
-@examples(0.3)
+@examples(0.5)
 def test_calibrate_cli_urdf_paths(tracker_rows, urdf_text, root, name):
     """``calibrate --urdf PATH``: folders, missing files, a CSV, names with spaces or non-ASCII
     letters, a robot name misspelt, a broken symbolic link: exit 0 or 2 naming the path."""
@@ -514,6 +517,7 @@ def test_calibrate_cli_urdf_paths(tracker_rows, urdf_text, root, name):
         path = str(d / name) if name and name not in ("IIWA7", "iiwa7 ") else name
         rc, _, err = run_cli(["calibrate", str(data), "--urdf", path, "--tip", "flange", "--effects", "joint_offset",
                               "--no-plots", "--out", str(out)], [data, d / "robot urdf.urdf", d / "røbot.urdf"], [out])
+        event(f"exit {rc}")
         if rc == 2:
             assert (f"URDF {path!r}" if not path.strip() else path.strip()) in err, err
 

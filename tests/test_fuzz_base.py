@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, note
+from hypothesis import event, given, note
 from hypothesis import strategies as st
 
 from fuzzing import (DAMAGING, EXTREME_NUMBERS, NOT_NUMBERS, encode, examples, misspellings, run_cli, scratch,
@@ -136,12 +136,12 @@ _META_KEYS = ("type", "ngear", "encRes", "Li", "Di", "N", "L")
 
 
 @st.composite
-def _damaged_metadata(draw, rows):
+def _damaged_metadata(draw, rows, min_mutations=1):
     """Metadata rows with 1-3 damages: a value of another kind, a key misspelt, dropped,
     repeated, an extra value or one value less, or any generic table damage."""
     rows = [list(r) for r in rows]
     done = []
-    for _ in range(draw(st.integers(1, 3))):
+    for _ in range(draw(st.integers(min_mutations, 3))):
         keyed = [k for k, r in enumerate(rows) if r and r[0] in _META_KEYS]
         if not keyed:
             break
@@ -301,25 +301,27 @@ def _base_argv(s, out, method):
 
 
 @given(data=st.data())
-@examples(0.15)
+@examples(0.5)
 def test_base_cli_on_damaged_sessions(session, root, data):
     """``manipcal base`` on a session with damaged metadata or a damaged run: exit 0 with a JSON of
     finite, positive wheel diameters and wheelbase, or exit 2 with one line; the session unchanged,
     no JSON left after a failure."""
     with scratch(root) as d:
         s = _copy_session(session, d)
-        if data.draw(st.booleans()):
-            rows, done = data.draw(_damaged_metadata(_cells(s / f"{s.name}_metadata.csv")))
+        if data.draw(st.booleans()):   # no damage at all, a few times: the run must then work
+            rows, done = data.draw(_damaged_metadata(_cells(s / f"{s.name}_metadata.csv"), min_mutations=0))
             target = s / f"{s.name}_metadata.csv"
         else:
             target = sorted(s.glob("*_run-*.csv"))[data.draw(st.integers(0, 3))]
-            rows, done = data.draw(table_mutations(_cells(target), header=False, max_mutations=2))
-        form = data.draw(st.sampled_from(("plain", "plain", "crlf") + DAMAGING))
+            rows, done = data.draw(table_mutations(_cells(target), header=False, max_mutations=2, min_mutations=0))
+        form = data.draw(st.sampled_from(RUN_EQUIVALENT + DAMAGING))
         target.write_bytes(encode(rows, form))
         method = data.draw(st.sampled_from(["umbmark", "umbmark", "straight", "trace"]))
         note(f"{target.name} {done} {form} {method}")
         out = d / "base.json"
         rc, _, err = run_cli(_base_argv(s, out, method), [s], [out])
+        event(f"exit {rc}")
+        note(err)
         if rc == 0:
             res = json.loads(out.read_text())
             assert all(math.isfinite(v) and v > 0 for v in res["wheel_diameters_m"] + [res["wheelbase_m"]])
@@ -376,10 +378,10 @@ _TOML_VALUES = st.one_of(
 
 
 @st.composite
-def _damaged_spec(draw):
-    doc = spec_doc(draw(st.sampled_from(["optiodom_diff", "optiodom_omni3"])))
+def _damaged_spec(draw, names=("optiodom_diff", "optiodom_omni3"), min_mutations=1):
+    doc = spec_doc(draw(st.sampled_from(names)))
     done = []
-    for _ in range(draw(st.integers(1, 3))):
+    for _ in range(draw(st.integers(min_mutations, 3))):
         wheels = doc.get("wheels")
         in_wheel = isinstance(wheels, list) and wheels and isinstance(wheels[0], dict) and draw(st.booleans())
         table = draw(st.sampled_from([w for w in wheels if isinstance(w, dict)] or [doc])) if in_wheel else doc
@@ -482,17 +484,18 @@ def test_spec_toml_that_is_not_utf8_is_named(root, raw):
 
 
 @given(data=st.data())
-@examples(0.15)
+@examples(0.5)
 def test_base_cli_with_damaged_spec(session, root, data):
     """``manipcal base SESSION --spec X.toml`` with a damaged spec: exit 0 or 2, nothing left."""
-    doc, done = data.draw(_damaged_spec())
-    doc["drive"] = "diff" if doc.get("drive") == "omni3" else doc.get("drive", "diff")
+    doc, done = data.draw(_damaged_spec(("optiodom_diff",), min_mutations=0))
     note(f"{done}\n{toml_text(doc)}")
     with scratch(root) as d:
         spec, out = d / "spec.toml", d / "base.json"
         spec.write_text(toml_text(doc))
         rc, _, err = run_cli(["base", str(session), "--method", "umbmark", "--spec", str(spec), "--json", str(out)],
                              [session, spec], [out])
+        event(f"exit {rc}")
+        note(err)
         if rc == 2:
             assert str(spec) in err or str(session) in err, err
 
