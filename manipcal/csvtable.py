@@ -50,6 +50,10 @@ class Table:
     strict_decimal : bool
         With ``decimal_comma``: a ``.`` in a number is an error (a file of the other convention,
         or a thousands separator), not a decimal mark.
+    unnamed : list of tuple
+        ``(column, row, cell)`` for each column without a name in the header row that holds a
+        value (its 1-based number, the first row with a value and that value): not read, so a
+        reader names it (a header cell erased by mistake drops its column).
     """
 
     def __init__(self, source: str, header, cells, rows, delimiter: str, decimal_comma: bool,
@@ -62,6 +66,7 @@ class Table:
         self.delimiter = delimiter
         self.decimal_comma = decimal_comma
         self.strict_decimal = strict_decimal
+        self.unnamed: list[tuple[int, int, str]] = []
 
     def __len__(self) -> int:
         return len(self.cells)
@@ -213,6 +218,13 @@ def read_table(path, *, header: bool = True, delimiter: str | None = None, decim
                                        f"(separator {delimiter!r})")
         table.cells.append(record)
         table.rows.append(r)
+    if names is not None:
+        for k, name in enumerate(names):
+            if not name:
+                held = next(((r, c[k].strip()) for r, c in zip(table.rows, table.cells)
+                             if k < len(c) and c[k].strip()), None)
+                if held:
+                    table.unnamed.append((k + 1, *held))
     if len(table.cells) < min_rows:
         if names is not None and not table.cells:
             raise table.error(None, None, "no data rows after the header")

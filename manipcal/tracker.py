@@ -265,6 +265,10 @@ def _warn_unknown_columns(table: Table, n_joints: int) -> None:
     known = set(own) | set(_OTHER_COLUMNS)
     unknown = [h for h in table.header if h and h not in known and not _OTHER_RE.match(h)
                and not (_Q_RE.match(h) or _DIR_RE.match(h))]   # q9 on a 7-joint arm: the joint readers' error
+    for k, row, cell in table.unnamed:    # an erased header cell: a whole column dropped in silence otherwise
+        warnings.warn(f"{table.source}: column {k} has no name in the header row but holds values (row {row}: "
+                      f"{cell!r}); not read: name it ({_expected_columns(n_joints)}), or drop it",
+                      CalibrationWarning, stacklevel=4)
     if not unknown:
         return
     folded = {_normal_name(k): k for k in [*own, *_OTHER_COLUMNS]}

@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ from hypothesis import strategies as st
 
 from fuzzing import (DAMAGING, EQUIVALENT, EXTREME_NUMBERS, NOT_NUMBERS, encode, examples, misspellings, run_cli,
                      scratch, table_mutations)
-from manipcal.errors import CalibrationError
+from manipcal.errors import CalibrationError, CalibrationWarning
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "iiwa7_tracker.csv"
@@ -128,13 +129,34 @@ def test_tracker_any_damage_reads_or_names_the_file(robot, tracker_rows, root, d
         path = d / "t.csv"
         raw = encode(rows, form, cut)
         path.write_bytes(raw)
-        try:
-            got = _read_tracker(path, robot)
-        except CalibrationError as exc:
-            assert str(path) in str(exc), str(exc)
-        else:
-            _sane_tracker(got, robot, raw.count(b"\n") + raw.count(b"\r") + 1)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            try:
+                got = _read_tracker(path, robot)
+            except CalibrationError as exc:
+                assert str(path) in str(exc), str(exc)
+            else:
+                _sane_tracker(got, robot, raw.count(b"\n") + raw.count(b"\r") + 1)
+                if form in EQUIVALENT and form != "semicolon_decimal_comma":
+                    said = " ".join(str(w.message) for w in caught if issubclass(w.category, CalibrationWarning))
+                    _unread_columns_are_named(rows, said)
         assert path.read_bytes() == raw
+
+
+#: Every column name the tracker reader reads (iiwa7: 7 joints).
+_TRACKER_NAMES = ({f"q{j}" for j in range(1, 8)} | {f"q{j}_deg" for j in range(1, 8)} | {f"dir{j}" for j in range(1, 8)}
+                  | {"x", "y", "z", "station", "temp_c", "rx", "ry", "rz", "x_true", "y_true", "z_true"})
+
+
+def _unread_columns_are_named(rows, said):
+    """A column the reader did not read (a misspelt name, or none) is named in a warning: a
+    misspelt ``station`` dropped in silence merged two stations (issue 26)."""
+    for k, name in enumerate(c.strip() for c in rows[0]):
+        values = [r[k] for r in rows[1:] if k < len(r) and r[k].strip()]
+        if not name and values:
+            assert f"column {k + 1} has no name" in said, (k, said)
+        elif name and name not in _TRACKER_NAMES:
+            assert repr(name) in said, (name, said)
 
 
 @st.composite
@@ -593,6 +615,19 @@ def test_urdf_that_is_not_utf8_is_named(urdf_text, root, raw):
         (d / "robot.urdf").write_bytes(raw(urdf_text))
         with pytest.raises(CalibrationError, match=r"robot.urdf: cannot read the URDF \(not UTF-8 text"):
             load_robot(d / "robot.urdf", "flange")
+
+
+def test_tracker_column_without_a_name_is_named(robot, tracker_rows, root):
+    """A header cell erased (the station's) dropped its column in silence: every pose went to
+    station "0"."""
+    rows = [list(r) for r in tracker_rows]
+    k = rows[0].index("station")
+    rows[0][k] = ""
+    with scratch(root) as d:
+        (d / "t.csv").write_bytes(encode(rows, "plain"))
+        with pytest.warns(CalibrationWarning, match=rf"column {k + 1} has no name in the header row but holds values "
+                                                    r"\(row 1: '0'\); not read"):
+            _read_tracker(d / "t.csv", robot)
 
 
 def test_urdf_empty_name_is_said(capsys):
