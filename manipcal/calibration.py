@@ -457,7 +457,7 @@ def _calibration_from_json(d, path: Path) -> Calibration:
             raise CalibrationError(f"{path}: uncertainty names unknown parameters {unknown[:3]}")
         try:
             factor = (np.array(u["factor"], dtype=float).reshape(len(free), -1) if free else np.zeros((0, 0)))
-        except (KeyError, TypeError, ValueError):
+        except (KeyError, TypeError, ValueError, OverflowError):
             raise bad("uncertainty, 'factor'", f"{len(free)} rows of numbers") from None
         if not np.all(np.isfinite(factor)):
             raise bad("uncertainty, 'factor'", "finite numbers")
@@ -466,7 +466,77 @@ def _calibration_from_json(d, path: Path) -> Calibration:
                # sigma_cv_m is null when the fit had no CV score (see manipcal.uncertainty)
                **{k: None if u[k] is None else number(u[k], f"uncertainty, {k!r}", False)
                   for k in ("sigma_fit_m", "sigma_cv_m") if k in u}}
-    return Calibration(model, x, std, d.get("info", {}), learned, d.get("coverage"), unc)
+    info = d.get("info", {})
+    if not isinstance(info, dict):
+        raise bad("info", "an object")
+    n = robot.n_joints
+    if info.get("joint_range_rad") is not None:
+        rng = info["joint_range_rad"]
+        if not (isinstance(rng, list) and len(rng) == n and all(isinstance(r, list) and len(r) == 2 for r in rng)):
+            raise bad("info, 'joint_range_rad'", f"{n} pairs [min, max] of joint values")
+        for j, (lo, hi) in enumerate(rng, start=1):
+            if number(lo, f"info, 'joint_range_rad', joint {j}") > number(hi, f"info, 'joint_range_rad', joint {j}"):
+                raise bad(f"info, 'joint_range_rad', joint {j}", f"min <= max, got {[lo, hi]}")
+    measure = info.get("measure", {})
+    if not isinstance(measure, dict):
+        raise bad("info, 'measure'", "an object")
+    markers = measure.get("markers", [])
+    if not (isinstance(markers, list) and all(isinstance(m, list) and len(m) == 3 for m in markers)):
+        raise bad("info, 'measure', 'markers'", "a list of [x, y, z] marker offsets [m]")
+    for k, m in enumerate(markers, start=1):
+        for v in m:
+            number(v, f"info, 'measure', 'markers', marker {k}")
+    coverage = d.get("coverage")
+    if coverage is not None:
+        _check_coverage(coverage, n, bad, number)
+    cal = Calibration(model, x, std, info, learned, coverage, unc)
+    _check_finite_predictions(cal, bad)
+    return cal
+
+
+#: Farthest predicted point [m] a calibration may give at its robot's joint limits: a laser tracker
+#: measures within some 100 m, so a point 1000 km away is a damaged parameter (1e308 m is finite,
+#: and overflows to inf in millimetres).
+MAX_POINT_M = 1e6
+
+
+def _check_finite_predictions(cal: Calibration, bad) -> None:
+    """Refuse parameters whose predictions overflow, or land beyond :data:`MAX_POINT_M`, at the
+    joint limits and the middle of the range, from every station."""
+    robot, S = cal.model.robot, len(cal.model.stations)
+    lo, hi = np.nan_to_num(robot.lower, neginf=-np.pi), np.nan_to_num(robot.upper, posinf=np.pi)
+    q = np.tile(np.stack([lo, 0.5 * (lo + hi), hi]), (S, 1))
+    station = np.repeat(list(cal.model.stations), 3)
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        p = cal.predict(q, station=station, temp_c=20.0, direction=np.zeros_like(q))
+    if not np.all(np.abs(p) <= MAX_POINT_M):       # NaN too
+        k = int(np.argmax(np.abs(cal.x)))
+        raise bad("parameters", f"values that put the points within {MAX_POINT_M:g} m (the largest, "
+                                f"{cal.model.space().names[k]!r} = {cal.x[k]:g}, gives a point at "
+                                f"{np.nanmax(np.abs(p)):g} m)")
+
+
+#: Kinds of a coverage driver (:func:`manipcal.coverage.coverage`): those with a joint, and the temperature.
+_DRIVER_KINDS = {"joint": True, "gravity_torque": True, "temperature": False}
+
+
+def _check_coverage(cov, n_joints: int, bad, number) -> None:
+    """A ``coverage`` section as :func:`manipcal.coverage.coverage` writes it, or ``bad(...)``."""
+    drivers = cov.get("drivers") if isinstance(cov, dict) else None
+    if not isinstance(drivers, list):
+        raise bad("coverage", "an object with a list of 'drivers'")
+    for k, drv in enumerate(drivers):
+        where = f"coverage, 'drivers'[{k}]"
+        if not isinstance(drv, dict) or not isinstance(drv.get("name"), str) or not isinstance(drv.get("kind"), str) \
+                or drv["kind"] not in _DRIVER_KINDS:
+            raise bad(where, "{'name', 'kind' (joint, gravity_torque or temperature), 'joint', 'min', 'max'}")
+        joint = drv.get("joint")
+        if _DRIVER_KINDS[drv["kind"]] and not (isinstance(joint, int) and not isinstance(joint, bool)
+                                               and 1 <= joint <= n_joints):
+            raise bad(f"{where}, 'joint'", f"a joint of the robot, 1..{n_joints}, got {joint!r}")
+        if number(drv.get("min"), f"{where}, 'min'") > number(drv.get("max"), f"{where}, 'max'"):
+            raise bad(where, f"min <= max, got {drv.get('min')!r} > {drv.get('max')!r}")
 
 
 def predicted_points(model: ArmModel, x: np.ndarray, poses: PoseSet, learned=None) -> np.ndarray:

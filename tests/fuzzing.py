@@ -102,9 +102,10 @@ def run_cli(argv, inputs, outputs):
             rc = exc.code
     assert snapshot(*inputs) == before, f"an input was modified by {argv}"
     assert rc in (0, 2), (rc, err.getvalue())
-    if rc == 2:
-        lines = err.getvalue().strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("manipcal"), err.getvalue()
+    assert "Traceback" not in err.getvalue(), err.getvalue()
+    if rc == 2:     # one error line, after the progress lines ("[   0.1 s] ...") of a run that got that far
+        lines = [ln for ln in err.getvalue().strip().splitlines() if not ln.startswith("[")]
+        assert len(lines) == 1 and lines[0].startswith("manipcal") and ": error: " in lines[0], err.getvalue()
         for o in map(Path, outputs):
             assert not o.exists(), f"{o} left behind by a failed run: {err.getvalue()}"
         for parent, entries in parents.items():

@@ -567,6 +567,24 @@ _BAD_CALIBRATIONS = {
     "int_of_5000_digits": (lambda d: _set(d, ("info", "seed"), 10**5000), "plain",
                            r"cannot read the calibration \(Exceeds the limit"),
     "joints_number": (lambda d: _set(d, ("robot", "joints"), 5), "plain", r"robot, 'joints': expected a list"),
+    # found by the long profile through ``predict``: the coverage and info sections fed the range
+    # checks unchecked (TypeError, ValueError, KeyError, IndexError tracebacks), a registration of
+    # 1e308 m wrote infinite predictions with exit 0, an uncertainty factor of 10**400 overflowed
+    "driver_joint_none": (lambda d: _set(d, ("coverage", "drivers", 1, "joint"), None), "plain",
+                          r"coverage, 'drivers'\[1\], 'joint': expected a joint of the robot"),
+    "driver_min_text": (lambda d: _set(d, ("coverage", "drivers", 1, "min"), ""), "plain",
+                        r"coverage, 'drivers'\[1\], 'min': expected a finite number"),
+    "driver_kind_list": (lambda d: _set(d, ("coverage", "drivers", 1, "kind"), []), "plain",
+                         r"coverage, 'drivers'\[1\]: expected"),
+    "driver_no_max": (lambda d: d["coverage"]["drivers"][1].pop("max"), "plain",
+                      r"coverage, 'drivers'\[1\], 'max': expected a finite number"),
+    "info_list": (lambda d: _set(d, ("info",), []), "plain", r"info: expected an object"),
+    "joint_range_short": (lambda d: _set(d, ("info", "joint_range_rad"), [[0.0, 1.0]]), "plain",
+                          r"info, 'joint_range_rad': expected 7 pairs"),
+    "registration_1e308": (lambda d: _set(d, ("parameters", 1, "value"), 1e308), "plain",
+                           r"parameters: expected values that put the points within 1e\+06 m"),
+    "factor_huge_int": (lambda d: _set(d, ("uncertainty", "factor"), 10**400), "plain",
+                        r"uncertainty, 'factor': expected 17 rows of numbers"),
 }
 
 
