@@ -547,3 +547,18 @@ def test_spec_toml_unknown_top_level_key_is_named(root):
         (d / "spec.toml").write_text(toml_text(doc))
         with pytest.warns(CalibrationWarning, match=r"'ticks_per_radian' \(did you mean 'ticks_per_rad'\?\) not read"):
             load_spec(d / "spec.toml")
+
+
+def test_procedure_errors_name_the_session(session, root, capsys):
+    """``base --method umbmark`` on a session whose run stops half-way said ``umbmark: run 2 turns
+    by -179.9 deg in total`` without naming the session."""
+    from manipcal.__main__ import main
+
+    with scratch(root) as d:
+        s = _copy_session(session, d)
+        run = sorted(s.glob("*_run-*.csv"))[1]
+        lines = run.read_text().splitlines()
+        run.write_text("\n".join(lines[: len(lines) // 2]) + "\n")
+        assert main(["base", str(s), "--method", "umbmark"]) == 2
+        err = capsys.readouterr().err
+        assert f"error: {s}: umbmark: run 2 turns by" in err, err

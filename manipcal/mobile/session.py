@@ -125,6 +125,16 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
     """
     if method not in METHODS:
         raise CalibrationError(f"unknown method {method!r}; expected one of {METHODS}")
+    try:
+        return _calibrate_session(session, method, spec, diagnose_effects, tune, align)
+    except CalibrationError as exc:     # a procedure's "run 2 turns by ...": say which session
+        if str(session.path) in str(exc):
+            raise
+        raise CalibrationError(f"{session.path}: {exc}") from None
+
+
+def _calibrate_session(session, method, spec, diagnose_effects, tune, align) -> dict:
+    """:func:`calibrate_session` (its errors name the session there)."""
     nominal = spec or B.spec_from_session(session)
     out = {"method": method, "session": session.id, "findings": [], "rejected": [],
            "factors": {}, "parameters": {}}
