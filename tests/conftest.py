@@ -84,12 +84,18 @@ def hidden_compliance_run(iiwa, tmp_path_factory):
 
 
 # Property-based fuzzing of the readers (tests/test_fuzz_*.py, tests/fuzzing.py). "ci" (default):
-# the CI share, derandomized (the same inputs every run, so a failure reproduces); "long": many
-# more random inputs, on demand (HYPOTHESIS_PROFILE=long). No deadline: a CLI run takes seconds.
+# the CI share, derandomized (the same inputs every run, so a failure reproduces; no example
+# database); "long": 25 times the inputs, random each run, on demand:
+#     HYPOTHESIS_PROFILE=long python -m pytest tests/test_fuzz_*.py --hypothesis-show-statistics
+# No deadline: a CLI run takes up to seconds. Each property takes a share of max_examples
+# (fuzzing.examples). Without hypothesis installed (it is in the test extras) nothing is registered.
 def _register_hypothesis_profiles():
     import os
 
-    from hypothesis import HealthCheck, settings
+    try:
+        from hypothesis import HealthCheck, settings
+    except ImportError:
+        return
 
     common = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                                         HealthCheck.function_scoped_fixture],

@@ -1,10 +1,20 @@
-"""Property-based fuzzing of the arm readers: tracker CSV, measurement CSV, calibration.json, URDF.
+"""Property-based fuzzing of the arm readers: tracker CSV (and the pose files of ``predict``),
+measurement CSV, calibration.json, URDF path.
 
 Every drawn input either reads (with values a reader can stand behind: finite, in range, the
 shapes the data say) or raises :class:`CalibrationError` naming the file, and the row and column
-of a bad cell; through the CLI, exit 0 or 2 with one line, the input unchanged, nothing left
-behind (tests/fuzzing.py). The equivalent forms of a file (BOM, CRLF, ``;`` with decimal commas,
-tabs, quotes, blank lines) read exactly as the plain file.
+of a bad cell; a column the tracker reader does not read is named in a warning; through the CLI
+(``manipcal.__main__.main`` in-process, no subprocess), exit 0 or 2 with one error line, the
+input unchanged, nothing left behind (tests/fuzzing.py). The equivalent forms of a file (BOM,
+CRLF, ``;`` with decimal commas, tabs, quotes, blank lines) read exactly as the plain file. The
+``test_*_found_by_fuzzing`` cases are what the fuzzing found, kept as plain regression tests.
+
+Profiles (registered in conftest.py): ``ci``, the default, derandomized (the same inputs on every
+run), a few seconds; ``long`` on demand, 25 times the inputs, random each run::
+
+    HYPOTHESIS_PROFILE=long python -m pytest tests/test_fuzz_*.py --hypothesis-show-statistics
+
+(the statistics give the inputs each property got, and the exit statuses of the CLI runs).
 """
 from __future__ import annotations
 
@@ -162,7 +172,7 @@ def _unread_columns_are_named(rows, said):
 @st.composite
 def _damaged_tracker(draw, rows):
     rows, done = draw(table_mutations(rows, max_mutations=2, min_mutations=0))
-    if draw(st.booleans()):                            # an extreme value in a numeric cell
+    if len(rows) > 1 and draw(st.booleans()):          # an extreme value in a numeric cell
         r, c = draw(st.integers(1, len(rows) - 1)), draw(st.integers(0, 24))
         if c < len(rows[r]):
             rows[r][c] = draw(st.sampled_from(EXTREME_NUMBERS))
@@ -230,8 +240,9 @@ def test_predict_cli_on_damaged_pose_files(tracker_rows, root, calibration, data
 
 @pytest.fixture(scope="module")
 def measurement_rows(tracker_rows):
-    """A measurement file of the example's poses: two points on 16 rows (the second 0.1 m off the
-    first, unseen on every fourth row), plane contacts on 4 rows and socket contacts on 4."""
+    """A measurement file of the example's poses: two points on 14 rows (the second 0.1 m off the
+    first, unseen on every fourth row), plane contacts on 6 rows (3 per plane, the fewest a plane
+    takes) and socket contacts on 4."""
     head = tracker_rows[0]
     qi = [head.index(f"q{j}") for j in range(1, 8)]
     xi = [head.index(c) for c in "xyz"]
@@ -239,7 +250,7 @@ def measurement_rows(tracker_rows):
     for k, r in enumerate(tracker_rows[1:]):
         q = [r[i] for i in qi]
         p = [float(r[i]) for i in xi]
-        if k < 16:
+        if k < 14:
             second = ["", "", ""] if k % 4 == 3 else [repr(v + 100.0) for v in p]
             rows.append(q + [repr(v) for v in p] + second + ["0", "", ""])
         elif k < 20:
@@ -304,7 +315,7 @@ def test_measurement_any_damage_reads_or_names_the_file(robot, measurement_rows,
         assert path.read_bytes() == raw
 
 
-@given(row=st.integers(1, 16), column=st.sampled_from(["x1", "y1", "z2", "q3"]), value=st.sampled_from(NOT_NUMBERS))
+@given(row=st.integers(1, 14), column=st.sampled_from(["x1", "y1", "z2", "q3"]), value=st.sampled_from(NOT_NUMBERS))
 @examples(0.5)
 def test_measurement_bad_point_cell_is_named_by_row_and_column(robot, measurement_rows, root, row, column, value):
     rows = [list(r) for r in measurement_rows]
@@ -321,6 +332,23 @@ def test_measurement_bad_point_cell_is_named_by_row_and_column(robot, measuremen
             _read_measurement(path, robot)
     msg = str(exc.value)
     assert str(path) in msg and f"row {row}," in msg and f"column '{column}'" in msg, msg
+
+
+@given(data=st.data())
+@examples(0.2)
+def test_calibrate_cli_on_damaged_measurement_files(measurement_rows, root, data):
+    """``manipcal calibrate`` on a damaged measurement file: exit 0 or 2 with one line, the input
+    unchanged, no output left after a failure."""
+    rows, done = data.draw(table_mutations(measurement_rows, max_mutations=2, min_mutations=0))
+    form = data.draw(st.sampled_from(EQUIVALENT + DAMAGING))
+    note(f"{done} {form}")
+    with scratch(root) as d:
+        path, out = d / "m.csv", d / "out"
+        path.write_bytes(encode(rows, form))
+        rc, _, err = run_cli(["calibrate", str(path), "--out", str(out)], [path], [out])
+        event(f"exit {rc}")
+        if rc == 2:
+            assert str(path) in err or "argument" in err, err
 
 
 # --- calibration.json ---------------------------------------------------------------------------------

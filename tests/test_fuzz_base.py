@@ -7,8 +7,10 @@ the row and column of a bad cell); through ``manipcal base``, exit 0 or 2 with o
 session unchanged, nothing left behind (tests/fuzzing.py). The equivalent forms of a run file
 (BOM, CRLF, CR, quotes, blank lines, padded cells) read exactly as the plain file.
 
-Profiles: ``ci`` (the default, derandomized) and ``long``
-(``HYPOTHESIS_PROFILE=long python -m pytest tests/test_fuzz_*.py``), registered in conftest.py.
+Profiles (registered in conftest.py): ``ci``, the default, derandomized (the same inputs on every
+run); ``long`` on demand, 25 times the inputs, random each run::
+
+    HYPOTHESIS_PROFILE=long python -m pytest tests/test_fuzz_*.py --hypothesis-show-statistics
 """
 from __future__ import annotations
 
