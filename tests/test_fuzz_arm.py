@@ -18,6 +18,7 @@ run), a few seconds; ``long`` on demand, 25 times the inputs, random each run::
 """
 from __future__ import annotations
 
+import copy
 import csv
 import json
 import math
@@ -366,7 +367,7 @@ def _json_paths(node, path=()):
 _JSON_VALUES = st.one_of(
     st.sampled_from([None, True, False, 0, -1, 1, 3, 10**30, 10**400, 0.5, -0.0, 1e308, -1e308, 5e-324,
                      math.nan, math.inf, -math.inf, "", "3", "abc", "nan", "iiwa7", "ur10", "flange", [], [1.0], {},
-                     {"name": "x"}, [[1.0, 2.0]]]),
+                     {"name": "x"}, [[1.0, 2.0]]]).map(copy.deepcopy),     # fresh: a later damage may change it
     st.text(max_size=5), st.floats(allow_nan=True, allow_infinity=True))
 
 

@@ -14,6 +14,7 @@ run); ``long`` on demand, 25 times the inputs, random each run::
 """
 from __future__ import annotations
 
+import copy
 import json
 import math
 import shutil
@@ -376,7 +377,8 @@ _TOML_VALUES = st.one_of(
     st.sampled_from([math.nan, math.inf, -math.inf, 1e300, -1e300, 5e-324, 0.0, -0.0, -0.1, 1e-12, 84.0, 1e6]),
     st.sampled_from([0, -1, 10**18, -(10**18), 2**63 - 1, 1]),
     st.sampled_from(["", "0.1", "abc", "nan", "fixed", "omni", "diff", "mecanum", "Fixed", "0,084"]),
-    st.booleans(), st.lists(st.floats(allow_nan=True), max_size=3), st.just({"a": 1.0}), st.just([{}]))
+    st.booleans(), st.lists(st.floats(allow_nan=True), max_size=3),
+    st.builds(lambda: {"a": 1.0}), st.builds(lambda: [{}]))    # fresh objects: a later damage may change them
 
 
 @st.composite
@@ -402,7 +404,7 @@ def _damaged_spec(draw, names=("optiodom_diff", "optiodom_omni3"), min_mutations
             if what == "drop" and wheels:
                 wheels.pop(draw(st.integers(0, len(wheels) - 1)))
             elif what == "repeat" and wheels:
-                wheels.append(dict(wheels[0]))
+                wheels.append(copy.deepcopy(wheels[0]))      # a table, or whatever a damage put there
             elif what == "none":
                 doc.pop("wheels")
             elif what == "scalar":
