@@ -85,7 +85,7 @@ def hidden_compliance_run(iiwa, tmp_path_factory):
 
 # Property-based fuzzing of the readers (tests/test_fuzz_*.py, tests/fuzzing.py). "ci" (default):
 # the CI share, derandomized (the same inputs every run, so a failure reproduces; no example
-# database); "long": 25 times the inputs, random each run, on demand:
+# database; about 20 s on the 2-core machine); "long": 10 times the inputs, random each run, on demand:
 #     HYPOTHESIS_PROFILE=long python -m pytest tests/test_fuzz_*.py --hypothesis-show-statistics
 # No deadline: a CLI run takes up to seconds. Each property takes a share of max_examples
 # (fuzzing.examples). Without hypothesis installed (it is in the test extras) nothing is registered.
@@ -100,7 +100,7 @@ def _register_hypothesis_profiles():
     common = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
                                                         HealthCheck.function_scoped_fixture],
                   print_blob=True)
-    settings.register_profile("ci", max_examples=40, derandomize=True, database=None, **common)
+    settings.register_profile("ci", max_examples=100, derandomize=True, database=None, **common)
     settings.register_profile("long", max_examples=1000, **common)
     settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 

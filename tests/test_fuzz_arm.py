@@ -10,7 +10,7 @@ CRLF, ``;`` with decimal commas, tabs, quotes, blank lines) read exactly as the 
 ``test_*_found_by_fuzzing`` cases are what the fuzzing found, kept as plain regression tests.
 
 Profiles (registered in conftest.py): ``ci``, the default, derandomized (the same inputs on every
-run), a few seconds; ``long`` on demand, 25 times the inputs, random each run::
+run), about 20 s; ``long`` on demand, 10 times the inputs, random each run::
 
     HYPOTHESIS_PROFILE=long python -m pytest tests/test_fuzz_*.py --hypothesis-show-statistics
 

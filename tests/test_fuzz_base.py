@@ -8,7 +8,7 @@ session unchanged, nothing left behind (tests/fuzzing.py). The equivalent forms 
 (BOM, CRLF, CR, quotes, blank lines, padded cells) read exactly as the plain file.
 
 Profiles (registered in conftest.py): ``ci``, the default, derandomized (the same inputs on every
-run); ``long`` on demand, 25 times the inputs, random each run::
+run); ``long`` on demand, 10 times the inputs, random each run::
 
     HYPOTHESIS_PROFILE=long python -m pytest tests/test_fuzz_*.py --hypothesis-show-statistics
 """
