@@ -60,6 +60,8 @@ __all__ = [
     "distinct_poses",
     "still_joints",
     "SAME_POSE",
+    "MAX_POSITION_MM",
+    "check_positions_mm",
     "rotation_from_euler_xyz_deg",
     "euler_xyz_deg_from_rotation",
 ]
@@ -68,6 +70,12 @@ __all__ = [
 _MAX_RAD = 2.0 * math.pi + 1e-6
 #: Positions whose |value| and spread are all below this [mm] are taken for metres.
 METRES_SUSPECT_MM = 5.0
+#: Largest |coordinate| [mm] a reader takes: 1000 km. A laser tracker measures within some 100 m;
+#: a cell beyond this is damaged (1e300 mm was read, and its square overflowed in the fit: an
+#: "SVD did not converge" traceback).
+MAX_POSITION_MM = 1e9
+#: Temperatures [deg C] a reader takes: from absolute zero to where an arm's metal glows.
+TEMPERATURE_RANGE_C = (-273.15, 1000.0)
 #: Default tolerance on the URDF joint limits: (revolute [rad], prismatic [m]) = (0.5 deg, 1 mm).
 #: A reading past a limit by up to this much is accepted with a warning (encoders and URDFs
 #: disagree by that much at the end stops); beyond it, it is an error.
@@ -419,6 +427,36 @@ def looks_like_metres(p_mm: np.ndarray) -> bool:
     return bool(np.nanmax(np.abs(p)) < METRES_SUSPECT_MM and np.nanmax(spread) < METRES_SUSPECT_MM)
 
 
+def check_positions_mm(table: Table, p_mm: np.ndarray, columns) -> None:
+    """Raise naming the first cell of ``p_mm`` (NaN: not measured, skipped) beyond
+    :data:`MAX_POSITION_MM`.
+
+    Parameters
+    ----------
+    table : Table
+        The file, for the message (its rows number the rows of ``p_mm``).
+    p_mm : ndarray, shape (N, C) [mm]
+    columns : sequence of str, length C
+    """
+    big = np.abs(np.nan_to_num(p_mm)) > MAX_POSITION_MM
+    if big.any():
+        k, c = np.argwhere(big)[0]
+        raise table.error(table.rows[int(k)], columns[int(c)],
+                          f"{float(p_mm[k, c])!r} mm is more than {MAX_POSITION_MM:g} mm (1000 km) from the tracker, "
+                          "which measures within some 100 m: a damaged cell?")
+
+
+def _check_temperatures(table: Table, temp_c) -> None:
+    if temp_c is None:
+        return
+    lo, hi = TEMPERATURE_RANGE_C
+    bad = (temp_c < lo) | (temp_c > hi)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise table.error(table.rows[k], "temp_c", f"{float(temp_c[k])!r} deg C is outside [{lo:g}, {hi:g}] deg C "
+                                                   "(below absolute zero, or hotter than any arm runs)")
+
+
 def _check_millimetres(table: Table, p_mm: np.ndarray) -> None:
     """All three columns tiny and nearly constant: the file holds metres."""
     if looks_like_metres(p_mm):
@@ -521,6 +559,7 @@ def _station_and_temperature(table: Table) -> tuple[np.ndarray, np.ndarray | Non
     station = (table.text("station", "a station name") if "station" in table.col
                else np.full(len(table.rows), "0"))
     temp_c = table.numbers("temp_c", "a temperature in deg C") if "temp_c" in table.col else None
+    _check_temperatures(table, temp_c)
     return station, temp_c
 
 
@@ -595,6 +634,7 @@ def read_tracker_csv(path, n_joints: int, lower=None, upper=None, *,
     q = _read_joints(table, q_cols, lower, upper, limit_tol, joint_types)
 
     p_mm = np.column_stack([table.numbers(c, "a position in mm") for c in _POS])
+    check_positions_mm(table, p_mm, _POS)
     _check_millimetres(table, p_mm)
 
     station, temp_c = _station_and_temperature(table)
@@ -603,7 +643,9 @@ def read_tracker_csv(path, n_joints: int, lower=None, upper=None, *,
 
     p_true = None
     if all(f"{c}_true" in table.col for c in _POS):  # a simulation's noise-free points: the noise floor
-        p_true = 1e-3 * np.column_stack([table.numbers(f"{c}_true", "a position in mm") for c in _POS])
+        p_true_mm = np.column_stack([table.numbers(f"{c}_true", "a position in mm") for c in _POS])
+        check_positions_mm(table, p_true_mm, [f"{c}_true" for c in _POS])
+        p_true = 1e-3 * p_true_mm
     return TrackerData(q=q, p=p_mm * 1e-3, station=station, temp_c=temp_c, rot=rot,
                        direction=direction, source=str(path), rows=np.asarray(table.rows, int), p_true=p_true)
 
@@ -627,8 +669,10 @@ def read_joint_csv(path, n_joints: int, lower=None, upper=None, *,
     p = np.full((N, 3), np.nan)
     if all(c in table.col for c in _POS):
         # a blank cell is a point not measured (a contact row of a measurement file): NaN, not an error
-        p = np.column_stack([[table.number(r, c, cell, "a position in mm") if cell else np.nan
-                              for r, cell in table._cells(c)] for c in _POS]) * 1e-3
+        p_mm = np.column_stack([[table.number(r, c, cell, "a position in mm") if cell else np.nan
+                                 for r, cell in table._cells(c)] for c in _POS])
+        check_positions_mm(table, p_mm, _POS)
+        p = p_mm * 1e-3
     station, temp_c = _station_and_temperature(table)
     direction = _directions(table, n_joints) if _direction_header(table, n_joints) else None
     return TrackerData(q=q, p=p, station=station, temp_c=temp_c, rot=None, direction=direction,
@@ -698,6 +742,7 @@ def read_targets_csv(path, n_joints: int, lower=None, upper=None, *,
     if any(_Q_RE.match(name) for name in table.header):
         q = _read_joints(table, _joint_columns(table, n_joints), lower, upper, limit_tol, joint_types)
     p_mm = np.column_stack([table.numbers(c, "a position in mm") for c in _POS])
+    check_positions_mm(table, p_mm, _POS)
     _check_millimetres(table, p_mm)
     station, temp_c = _station_and_temperature(table)
     return TargetData(p=p_mm * 1e-3, rot=_rotations(table) if has_rot else None, q=q, station=station,

@@ -22,6 +22,7 @@ import copy
 import csv
 import json
 import math
+import re
 import warnings
 from pathlib import Path
 
@@ -683,3 +684,32 @@ def test_urdf_empty_name_is_said(capsys):
 
     with pytest.raises(CalibrationError, match=r"^URDF '': an empty name, expected a URDF file or a known robot"):
         load_robot("", "flange")
+
+
+@pytest.mark.parametrize("column, value, message", [
+    ("x", "1.7976931348623157e308", r"row 1, column 'x': 1\.7976931348623157e\+308 mm is more than 1e\+09 mm"),
+    ("z_true", "-1e300", r"row 1, column 'z_true': -1e\+300 mm is more than 1e\+09 mm"),
+    ("temp_c", "-300", r"row 1, column 'temp_c': -300\.0 deg C is outside \[-273\.15, 1000\] deg C"),
+])
+def test_tracker_values_beyond_any_tracker_are_named(tracker_rows, root, capsys, column, value, message):
+    """A position of 1.8e308 mm was read, and ``calibrate`` ended in an "SVD did not converge"
+    traceback (found by the long profile); a temperature below absolute zero was taken."""
+    from manipcal.__main__ import main
+
+    rows = [list(r) for r in tracker_rows]
+    rows[1][rows[0].index(column)] = value
+    with scratch(root) as d:
+        (d / "t.csv").write_bytes(encode(rows, "plain"))
+        assert main(["calibrate", str(d / "t.csv"), "--effects", "joint_offset", "--no-plots",
+                     "--out", str(d / "out")]) == 2
+    err = capsys.readouterr().err
+    assert re.search(message, err) and str(d / "t.csv") in err, err
+
+
+def test_measurement_point_beyond_any_tracker_is_named(robot, measurement_rows, root):
+    rows = [list(r) for r in measurement_rows]
+    rows[2][rows[0].index("y2")] = "1e300"
+    with scratch(root) as d:
+        (d / "m.csv").write_bytes(encode(rows, "plain"))
+        with pytest.raises(CalibrationError, match=r"m.csv: row 2, column 'y2': 1e\+300 mm is more than 1e\+09 mm"):
+            _read_measurement(d / "m.csv", robot)

@@ -27,7 +27,7 @@ import numpy as np
 from ..csvtable import read_table, sniff_delimiter
 from ..effects.base import PoseSet
 from ..errors import CalibrationError
-from ..tracker import LIMIT_TOLERANCE, METRES_SUSPECT_MM, looks_like_metres, read_joint_csv
+from ..tracker import LIMIT_TOLERANCE, METRES_SUSPECT_MM, check_positions_mm, looks_like_metres, read_joint_csv
 from .markers import MarkerModel
 from .plane import PlaneModel
 from .point import PointModel
@@ -134,6 +134,8 @@ def read_measurement_csv(path, robot, socket_distances=(), limit_tol=None) -> Me
         else:
             raise CalibrationError(f"{path}, row {k}: no point seen and no plane or socket; expected at least one "
                                    "point (x1, y1, z1, ...) or a contact")
+    for m, names in enumerate(point_cols):    # 1e300 mm: a damaged cell, which would overflow in the fit
+        check_positions_mm(table, pts[:, m], names)
     if looks_like_metres(pts):
         raise CalibrationError(f"{path}: every point coordinate is below {METRES_SUSPECT_MM:g} in size and they "
                                f"spread over less than {METRES_SUSPECT_MM:g}: looks like metres; the format "
