@@ -51,8 +51,8 @@ import numpy as np  # noqa: E402
 
 from manipcal.pipeline import run_calibrate  # noqa: E402
 from manipcal.robot import load_robot  # noqa: E402
-from manipcal.simulate import (IIWA_HIDDEN_JOINTS, SimSpec, hidden_effect_scenario,  # noqa: E402
-                               lever_and_torque, simulate)
+from manipcal.simulate import (IIWA_HIDDEN_JOINTS, SimSpec, compliant_scenario,  # noqa: E402
+                               hidden_effect_scenario, simulate)
 from manipcal.tracker import TrackerData  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "real_data_diagnosis.json"
@@ -220,26 +220,9 @@ def bench_ur10(seeds=range(5)) -> dict:
 
 
 def compliant_spec(robot, n_poses: int, seed: int) -> SimSpec:
-    """Hidden compliance on joints 2 and 4, each moving the reflector ~0.3 mm at its lever.
-
-    Sized as :func:`manipcal.simulate.hidden_effect_scenario` sizes one compliance
-    (``c = 3e-4 / (tau * lever)``, ``lever_and_torque`` drawing from ``default_rng(1000 + seed)``).
-
-    Parameters
-    ----------
-    robot : manipcal.Robot
-    n_poses, seed : int
-
-    Returns
-    -------
-    SimSpec
-    """
-    rng = np.random.default_rng(1000 + seed)
-    comp = {}
-    for j in COMPLIANT_JOINTS:
-        lever, tau = lever_and_torque(robot, j, rng)
-        comp[j] = 3e-4 / (tau * lever)
-    return SimSpec(n_poses=n_poses, seed=seed, compliance=comp)
+    """Hidden compliance on joints 2 and 4, each moving the reflector ~0.3 mm at its lever
+    (:func:`manipcal.simulate.compliant_scenario`)."""
+    return compliant_scenario(robot, n_poses, seed, COMPLIANT_JOINTS)
 
 
 def bench_few(seeds=range(4), sizes=FEW_N) -> dict:

@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from manipcal.robot import load_robot
-from manipcal.simulate import SimSpec, lever_and_torque, simulate
+from manipcal.simulate import SimSpec, compliant_scenario, simulate
 from manipcal.tracker import TrackerData
 
 RESULTS = Path(__file__).resolve().parent / "results" / "stability.json"
@@ -67,12 +67,7 @@ def held_out(cal, cols: dict, truth, test: np.ndarray) -> tuple[float, float]:
 
 def compliant_spec(robot, n_poses: int, seed: int, joints=(2, 4)) -> SimSpec:
     """Hidden compliance on ``joints``, each moving the reflector ~0.3 mm at its lever."""
-    rng = np.random.default_rng(1000 + seed)
-    comp = {}
-    for j in joints:
-        lever, tau = lever_and_torque(robot, j, rng)
-        comp[j] = 3e-4 / (tau * lever)
-    return SimSpec(n_poses=n_poses, seed=seed, compliance=comp)
+    return compliant_scenario(robot, n_poses, seed, joints)
 
 
 def family_spec(robot, seed: int) -> tuple[SimSpec, int, bool]:

@@ -437,6 +437,25 @@ def lever_and_torque(robot: Robot, joint: int, rng, tool_in_tip=(0.0, 0.0, 0.05)
     return float(np.mean(lev)), float(np.sqrt(np.mean(np.square(tau))))
 
 
+def compliant_scenario(robot: Robot, n_poses: int, seed: int, joints=(2, 4), displacement: float = 3e-4) -> SimSpec:
+    """A simulated robot with a hidden compliance at each of ``joints``, each sized as
+    :func:`hidden_effect_scenario` sizes one: ``c = displacement / (tau * lever)`` (the joint's
+    RMS gravity torque and typical lever arm, :func:`lever_and_torque` drawing from
+    ``default_rng(1000 + seed)``), so each moves the reflector by about ``displacement`` [m].
+
+    Returns
+    -------
+    SimSpec
+        ``n_poses`` poses of ``seed``, the default geometry errors and mass scatter.
+    """
+    rng = np.random.default_rng(1000 + seed)
+    comp = {}
+    for j in joints:
+        lever, tau = lever_and_torque(robot, j, rng)
+        comp[int(j)] = displacement / (tau * lever)
+    return SimSpec(n_poses=n_poses, seed=seed, compliance=comp)
+
+
 def hidden_effect_scenario(robot: Robot, effect: str, seed: int, joints=None, n_poses: int = 400,
                            displacement: float = 3e-4) -> tuple[int, SimSpec]:
     """A simulated robot with one hidden effect at a joint drawn by ``seed``.
