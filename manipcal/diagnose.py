@@ -1233,7 +1233,8 @@ class _Search:
                      if shoulder and f"compliance@{shoulder}" not in self.present else [])
             # the mass part where the stiffness is named: its prior a share of the fitted compliance
             # (where the data cannot prove the sag they cannot correct the masses it carries: on the
-            # IPA UR10 such a part moved nothing on series C, 0.4599 -> 0.4599 mm, and series B by 0.28 mm)
+            # IPA UR10, 300 series-C poses, such a part moved the CV error by 0.00003 mm, 0.4599 ->
+            # 0.4599 mm: its parameters are the prior's, not the data's)
             cands += [_mass_part(cur, e.joint, robot, poses) for e in cur.model.effects
                       if e.name == "compliance" and e.part == "torque" and f"{e.label}+mass" not in self.present
                       and self.decided.get(e.label, {}).get("status") == "named"]
@@ -1258,7 +1259,7 @@ class _Search:
             del lin, blocks
             if not ok:
                 return
-            cvt, c, free_t, new = min(ok, key=lambda t: t[0])
+            _, c, free_t, _ = min(ok, key=lambda t: t[0])
             trial = cur.model.with_effects(list(cur.model.effects) + [c])
             # first under the current model's state: an effect the data do not prove barely moves
             # the residual, and a re-chosen prior weight or noise would be most of the difference
