@@ -298,11 +298,16 @@ def arm_scene(vis, insp: ArmInspection, *, show_robot: bool = True, magnify: flo
         if animate:
             anim = ma.Animation(default_framerate=2)
             for frame, i in enumerate(picked):
-                for t in (frame, frame + 0.96):   # hold each pose, then step to the next
-                    with anim.at_frame(vis, t) as f:
-                        viz.viewer = f
-                        viz.display(insp.q[i])
-                        f["current"].set_transform(tf.translation_matrix(m[i]))
+                with anim.at_frame(vis, frame) as f:
+                    viz.viewer = f
+                    viz.display(insp.q[i])
+                    f["current"].set_transform(tf.translation_matrix(m[i]))
+                # hold each pose, then step to the next: the same keys again 0.96 later (what
+                # displaying the pose again records, without its kinematics and quaternions)
+                for clip in anim.clips.values():
+                    for track in clip.tracks.values():
+                        if track.frames and track.frames[-1] == frame:
+                            track.set_property(frame + 0.96, track.values[-1])
             viz.viewer = vis
             vis.set_animation(anim, play=False)
     return {"magnify": k, "vmax_mm": 1e3 * vmax, "mean_nominal_mm": 1e3 * float(e_nom.mean()),
