@@ -116,6 +116,9 @@ PHYSICAL_EFFECTS = ("compliance", "transmission", "backlash", "thermal")
 #: Flexible effects: a shape fitted over the data's range; they must not worsen the
 #: extrapolation score.
 FLEXIBLE_EFFECTS = ("transmission", "ripple")
+#: Consecutive poses per block of the random CV folds (held out together: drift and approach history
+#: make neighbours alike), and the clusters of the CV standard error (:func:`cv_standard_error`).
+CV_BLOCK = 10
 #: Below this many training poses the CV is leave-one-out: folds of 10-pose blocks train on 10
 #: to 24 of 20-30 poses and reject a geometry the final fit on all of them needs (simulated iiwa,
 #: 20 poses, positions only: geometry rejected, 48-58x the noise floor; with leave-one-out
@@ -157,8 +160,9 @@ REFINE_FIRST = True
 #: difference is a tie (:data:`TIE_RULE`); between one and two it is not evidence that the effect
 #: harms. Its extrapolation score, the score of the poses beyond the data it is kept for, may only
 #: tie (grow by at most one standard error): on simulated iiwas without compliance, trained on the
-#: inner 60 % of each joint's range (37 poses), a compliance@2 whose extrapolation score grew by
-#: 1.5-3 % was kept at two standard errors and predicted 2-6 % worse beyond that range. Chosen
+#: inner 60 % of each joint's range (37 poses, seeds 0, 3, 4), a compliance@2 whose extrapolation
+#: score grew by 1.4-3.4 % was kept at two standard errors and predicted 1.6-5.6 % worse beyond
+#: that range; at one, the growth beyond a tie (seed 4) leaves it out, the two ties keep it. Chosen
 #: on these principles; the IPA UR10 draw that showed the need for the CV's margin (300 random
 #: series-C poses, seed 9: compliance@2's CV +0.17 %, 1.06 standard errors) is a validation set,
 #: and is reported as such.
@@ -177,7 +181,7 @@ TIE_RULE = ("A difference between two models' CV errors (or extrapolation scores
             "rule.")
 
 
-def cv_folds(n: int, k: int = 5, block: int = 10, seed: int = 0) -> np.ndarray:
+def cv_folds(n: int, k: int = 5, block: int = CV_BLOCK, seed: int = 0) -> np.ndarray:
     """Fold index of each pose: blocks of ``block`` consecutive poses dealt to ``k`` folds
     (:func:`manipcal.selection.block_folds`, the fold logic arms and bases share).
 
@@ -232,7 +236,8 @@ def region_folds(robot, poses: PoseSet, k: int = N_REGIONS, seed: int = 0,
 
 
 def robust_weights(d: np.ndarray, n_params: int = 0, n_per_pose: int = 3,
-                   dims: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+                   dims: np.ndarray | None = None,
+                   sigma: float | None = None) -> tuple[np.ndarray, np.ndarray, float]:
     """Huber weights of poses from their distance errors, and the gross outliers.
 
     Parameters
@@ -249,6 +254,11 @@ def robust_weights(d: np.ndarray, n_params: int = 0, n_per_pose: int = 3,
         of ``d / chi_k median`` (under Gaussian noise every ratio has median 1, so their mixture
         too); ``n_per_pose`` is then ignored (m = sum of ``dims``).
 
+    sigma : float, optional
+        The noise per axis [m] to weigh at, instead of the one these distances show (a fit's
+        weights extended to poses it did not see: their distances are prediction errors, not
+        noise); ``n_params``, ``n_per_pose`` and ``dims`` are then not used.
+
     Returns
     -------
     row_weight : ndarray, shape (N,)
@@ -260,6 +270,8 @@ def robust_weights(d: np.ndarray, n_params: int = 0, n_per_pose: int = 3,
         Noise per axis: median distance / :data:`CHI3_MEDIAN` (the MAD estimate for a 3-D error).
     """
     d = np.asarray(d, dtype=float)
+    if sigma is not None:   # at a noise already estimated (a fit's state), on other distances
+        return _huber(d, float(sigma)) + (float(sigma),)
     if dims is not None and len(d):
         dims = np.asarray(dims, dtype=int)
         s0 = float(np.median(d / np.sqrt(scipy.stats.chi2.ppf(0.5, dims))))
@@ -270,12 +282,17 @@ def robust_weights(d: np.ndarray, n_params: int = 0, n_per_pose: int = 3,
         m = n_per_pose * len(d)
     dof = np.sqrt(m / max(m - n_params, 1)) if n_params < m else 1.0
     sigma = float(np.median(d) / CHI3_MEDIAN * dof) if len(d) else 0.0
+    return _huber(d, sigma) + (sigma,)
+
+
+def _huber(d: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """Row weights and outlier flags of distances ``d`` at the noise ``sigma`` (:func:`robust_weights`)."""
     if sigma <= 0:
-        return np.ones(len(d)), np.zeros(len(d), dtype=bool), sigma
+        return np.ones(len(d)), np.zeros(len(d), dtype=bool)
     outlier = d > OUTLIER_K * sigma
     w = np.sqrt(np.minimum(1.0, HUBER_K * sigma / np.maximum(d, 1e-300)))
     w[outlier] = 0.0
-    return w, outlier, sigma
+    return w, outlier
 
 
 class _Linear:
@@ -390,7 +407,7 @@ class _Linear:
     def cv(self, cols: np.ndarray, kind: str = "random", scale: float | None = None) -> float:
         """Mean held-out distance error [m] refitting ``cols`` in each fold of ``kind``
         (``"random"`` blocks, or ``"region"``: the extrapolation score)."""
-        return float(np.nanmean(self.cv_errors(cols, kind, scale)))
+        return _mean(self.cv_errors(cols, kind, scale))
 
     def cv_errors(self, cols: np.ndarray, kind: str = "random", scale: float | None = None) -> np.ndarray:
         """Held-out distance error [m] of each CV group behind :meth:`cv`: per pose, shape (N,),
@@ -497,7 +514,7 @@ class SearchState:
         return self.prior_scale * self.sigma_m
 
 
-def cv_standard_error(e_new: np.ndarray, e_old: np.ndarray, block: int = 10) -> float:
+def cv_standard_error(e_new: np.ndarray, e_old: np.ndarray, block: int = CV_BLOCK) -> float:
     """Standard error [m] of the difference of two CV errors, from the paired per-group errors.
 
     ``e_new`` and ``e_old`` are the held-out errors of the same CV groups (poses, or

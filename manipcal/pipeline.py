@@ -20,7 +20,7 @@ from threadpoolctl import threadpool_limits
 from .arm import ArmModel
 from .calibration import Calibration, predicted_points
 from .coverage import coverage
-from .diagnose import (ALPHA, HUBER_K, MIN_REL_GAIN, OUTLIER_K, TIE_RULE, Diagnosis, Step, _free_columns, _Linear, block_findings,
+from .diagnose import (ALPHA, MIN_REL_GAIN, TIE_RULE, Diagnosis, Step, _free_columns, _Linear, block_findings,
                        default_folds, diagnose, fold_description, geometry_effects, robust_weights)
 from .effects import Backlash, Compliance, JointOffset, Ripple, Thermal, Transmission
 from .effects.base import PoseSet, direction_from_order
@@ -441,10 +441,10 @@ def _final_fit(model, step, poses, p_meas, rot_meas, train):
     step's fit relative to the step's noise (0 beyond :data:`manipcal.diagnose.OUTLIER_K` of it),
     and the prior weight is the step's (``prior_scale`` x its noise). The noise is not re-read
     from these residuals: the held-out poses' residuals at a fit that did not see them are
-    prediction errors, not noise, and both the weights and the prior weight would follow them
-    (IPA UR10, 300 series-C poses, seed 5: series B 0.90 mm so, 0.66 mm for the training fit).
-    With every pose in training the fit starts at its optimum and stays there: calibration.json
-    is the model the report scores. The flags returned are those of the final residuals.
+    prediction errors, not noise, and the weights and the prior weight would follow them. With
+    every pose in training the fit starts at its optimum and stays there: calibration.json is
+    the model the report scores (20 planned poses of a simulated compliant iiwa, seed 4: the
+    refit with the noise re-read scored 1.43x the noise floor, the step's own fit 1.38x). The flags returned are those of the final residuals.
 
     Parameters
     ----------
@@ -468,9 +468,8 @@ def _final_fit(model, step, poses, p_meas, rot_meas, train):
     p, _ = model.evaluate(step.x, poses, jacobian=False)
     d0 = np.linalg.norm(p - p_meas, axis=1)
     w = np.ones(poses.n)
-    if state.sigma_m > 0 and state.row_weight is not None:   # the robust fit: Huber at the step's noise
-        w = np.sqrt(np.minimum(1.0, HUBER_K * state.sigma_m / np.maximum(d0, 1e-300)))
-        w[d0 > OUTLIER_K * state.sigma_m] = 0.0
+    if state.row_weight is not None:   # the robust fit: Huber at the step's noise
+        w = robust_weights(d0, sigma=state.sigma_m)[0]
         w[train] = state.row_weight
     prior = Prior(prior_sigma(model), state.scale) if state.scale > 0 else None
     x_all, fit, ident = calibrate_model(model, poses, p_meas, step.x, rot_meas=rot_meas,

@@ -397,7 +397,7 @@ def learning_curve_data(diag, poses, p_meas: np.ndarray, train, test, seed: int,
                     x, _ = fit_model(st.model, poses.subset(pick), p_meas[pick], st.x, st.free,
                                      rot_meas=None if rot_meas is None else rot_meas[pick],
                                      row_weight=None if w is None else w[pos], prior=prior)
-                except (CalibrationError, np.linalg.LinAlgError, ValueError):  # too few poses for this share
+                except (CalibrationError, np.linalg.LinAlgError):  # too few poses for this share
                     continue
             p, _ = st.model.evaluate(x, sub_test, jacobian=False)
             err = float(np.linalg.norm(p - p_meas[test], axis=1).mean() * 1e3)

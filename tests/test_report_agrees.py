@@ -11,7 +11,7 @@ import json
 import numpy as np
 import pytest
 
-from manipcal.diagnose import HARM_SE, TIE_RULE, cv_standard_error
+from manipcal.diagnose import cv_standard_error
 from manipcal.errors import SelfCheckError
 from manipcal.pipeline import run_calibrate
 from manipcal.robot import load_robot
@@ -84,7 +84,8 @@ def iiwa7():
 
 @pytest.mark.parametrize("seed", range(N_FAMILY))
 def test_default_report_agrees_with_itself_over_the_family(iiwa7, seed, tmp_path):
-    res = run_calibrate(iiwa7, family_data(iiwa7, seed), tmp_path, plots=False, test_fraction=0)
+    data = family_data(iiwa7, seed)
+    res = run_calibrate(iiwa7, data, tmp_path, plots=False, test_fraction=0)
     rep = json.loads((tmp_path / "report.json").read_text())
     assert rep["self_check"]["ok"] and rep["self_check"]["compared"] >= 2
     # the decisions that took the model there rest on its figures: at least the geometry's
@@ -97,14 +98,13 @@ def test_default_report_agrees_with_itself_over_the_family(iiwa7, seed, tmp_path
     from manipcal.calibration import Calibration
 
     sel = res.diagnosis.selected
-    data = family_data(iiwa7, seed)
     kw = dict(station=data.station, direction=data.direction)
     gap = np.abs(res.calibration.predict(data.q, **kw) - Calibration(sel.model, sel.x).predict(data.q, **kw)).max()
     # the fit restarted at its optimum: the final fit's own identifiability may free a column the
     # diagnosis held (seed 0: 1.04 um); a tenth of the tracker noise (10 um per axis) bounds it.
     # Before the final fit kept the step's state it moved by the noise re-read from its residuals
     # (planned iiwa, 20 poses: 1.38x -> 1.43x the noise floor)
-    assert gap < 1e-6 * 10
+    assert gap < 1e-5
 
 
 def test_held_out_and_learning_curve_agree_with_the_table(iiwa7, tmp_path):
@@ -191,4 +191,3 @@ def test_cv_standard_error_is_cluster_robust_over_the_fold_blocks():
     e_new[3] = np.nan
     ok = np.isfinite(e_new)
     assert cv_standard_error(e_new, e_old[:30]) == pytest.approx(d[ok].std(ddof=1) / np.sqrt(ok.sum()), rel=1e-9)
-    assert HARM_SE > 1 and "tie" in TIE_RULE
