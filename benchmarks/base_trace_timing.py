@@ -1,7 +1,7 @@
 """Wall time of a wheeled base's trace calibration and diagnosis on the OptiOdom sessions.
 
 Issue 16 moved the odometry matrix onto the planar Pinocchio model built from the base effects
-(:mod:`manipcal.mobile.base_effects`); this measures what that costs. Timed: one
+(:mod:`manipcal.effects.wheels`); this measures what that costs. Timed: one
 :func:`manipcal.mobile.trace.calibrate_trace` (default mask) on the differential square session
 230620202317 (10 runs) and on the omni3 square session 221220201934 (11 runs), one
 :func:`manipcal.mobile.diagnose.diagnose` on the differential session, and the odometry matrix
@@ -28,10 +28,11 @@ import time
 
 import numpy as np
 
-from manipcal.io import write_text_atomic
-from manipcal.mobile import base as B, trace as T
+from manipcal.io.files import write_text_atomic
+from manipcal.mobile import model as B
+from manipcal.mobile import trace as T
 from manipcal.mobile.diagnose import diagnose
-from manipcal.mobile.optiodom import read_session
+from manipcal.io.optiodom import read_session
 
 DATA = bc.SHARED / "data" / "optiodom"
 SESSIONS = {"diff": DATA / "diff" / "square" / "230620202317",

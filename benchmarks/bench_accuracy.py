@@ -11,7 +11,7 @@ import bench_common as bc  # noqa: I001  (first: thread limits and sys.path)
 
 import time
 
-from manipcal.diagnose import diagnose
+from manipcal.diagnosis.search import diagnose
 
 
 def ladder(ds: bc.Dataset, seed: int = 0) -> dict:

@@ -32,9 +32,9 @@ if str(REPO) not in sys.path:
 import numpy as np  # noqa: E402
 
 import manipcal  # noqa: E402
-from manipcal.effects.base import PoseSet  # noqa: E402
-from manipcal.io import write_text_atomic  # noqa: E402
-from manipcal.simulate import SimSpec, simulate  # noqa: E402
+from manipcal.effects.effect import PoseSet  # noqa: E402
+from manipcal.io.files import write_text_atomic  # noqa: E402
+from manipcal.arm.simulate import SimSpec, simulate  # noqa: E402
 
 SHARED = REPO / ".." / "shared"
 IPA_SERIES_C = SHARED / "data" / "ipa-robot-accuracy" / "Series_C" / "measurements_random_poses.csv"
@@ -188,12 +188,12 @@ def ur10_series_c(n_train: int = 300, seed: int = 0, workdir: Path | None = None
     """Real UR10 series C of the IPA data: ``n_train`` random training poses, the rest held out.
 
     Returns None when /work/shared is absent. The IPA file is converted to the canonical tracker
-    CSV in ``workdir`` (a temporary folder by default) with ``manipcal.ipa.import_ipa``.
+    CSV in ``workdir`` (a temporary folder by default) with ``manipcal.io.ipa.import_ipa``.
     """
     import tempfile
 
-    from manipcal.ipa import import_ipa
-    from manipcal.pipeline import poses_from_data
+    from manipcal.io.ipa import import_ipa
+    from manipcal.pipeline.run import poses_from_data
 
     if not IPA_SERIES_C.is_file():
         return None

@@ -26,11 +26,11 @@ import numpy as np
 import pinocchio as pin
 
 import manipcal
-from manipcal.arm import ArmModel
-from manipcal.calibration import Calibration
-from manipcal.diagnose import diagnose
+from manipcal.arm.model import ArmModel
+from manipcal.arm.calibration import Calibration
+from manipcal.diagnosis.search import diagnose
 from manipcal.effects import ErrorFrames, error_frame_names
-from manipcal.effects.base import PoseSet
+from manipcal.effects.effect import PoseSet
 
 #: Central-difference step [m or rad]: truncation ~h^2/6 |p'''| ~ 2e-11 m (lever ~1 m) and
 #: round-off ~eps |p| / h ~ 2e-11 m, so both Jacobians should agree to ~1e-10 m per unit.
@@ -130,7 +130,7 @@ def bench_prediction(batch_sizes=(1000, 10000), n_loop: int = 1000, n_fit: int =
     (joint offsets + identifiable error frames + compliance@2) and its geometry step alone.
     ``predict`` is timed batched (N poses in one call) and one pose per call in a loop, and
     ``Calibration.point_predictor()`` (the fitted geometry baked into a Pinocchio model,
-    :mod:`manipcal.predictor`) one pose per call; the reference is
+    :mod:`manipcal.arm.predictor`) one pose per call; the reference is
     ``pin.framesForwardKinematics`` per pose on the nominal model, timed in alternation with
     each case (``bench_common.paired_best_times``, best of 2-7 rounds).
     Target: batched calibrated prediction at least half the FK-loop throughput. Where the time
@@ -239,7 +239,7 @@ def bench_series_a(sizes=(1500, 3000, 6000, None)) -> dict:
     subprocess: the run's wall time (``wall_s``; ``process_s`` adds interpreter start-up and
     imports) and the process's peak RSS (``VmHWM``). The IPA file is converted to a tracker CSV
     in a temporary folder (the data folder is never written)."""
-    from manipcal.ipa import import_ipa
+    from manipcal.io.ipa import import_ipa
 
     if not bc.IPA_SERIES_A.is_file():
         return {"rows": [], "skipped": f"IPA series A not found at {bc.IPA_SERIES_A}: skipped"}

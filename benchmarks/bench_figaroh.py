@@ -27,10 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from manipcal.arm import ArmModel
-from manipcal.diagnose import geometry_effects
+from manipcal.arm.model import ArmModel
+from manipcal.diagnosis.search import geometry_effects
 from manipcal.effects import JointOffset
-from manipcal.fitting import calibrate_model
+from manipcal.arm.fitting import calibrate_model
 
 DRIVER = Path(__file__).resolve().parent / "figaroh_compare.py"
 MODES = ("full_params", "joint_offset")

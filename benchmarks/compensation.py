@@ -4,7 +4,7 @@
 sections into ``benchmarks/results/compensation.json`` (each with its commit and load).
 
 * **iiwa**: per seed, ``manipcal simulate --urdf iiwa7 --poses 100 --effect compliance@2=2e-5
-  --fix 3=0 --seed S`` (the same :class:`~manipcal.simulate.SimSpec`), written to a tracker CSV
+  --fix 3=0 --seed S`` (the same :class:`~manipcal.arm.simulate.SimSpec`), written to a tracker CSV
   and read back as ``calibrate`` reads it, then the default calibration (the diagnosis, as
   ``manipcal calibrate sim.csv --test-fraction 0``). A program taught on the nominal model:
   200 random commands (q3 = 0, 90 % of each range), their targets where the nominal model puts
@@ -45,10 +45,10 @@ import warnings  # noqa: E402
 import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 
-from manipcal.pipeline import run_calibrate  # noqa: E402
-from manipcal.robot import load_robot  # noqa: E402
-from manipcal.simulate import SimSpec, random_commands, simulate  # noqa: E402
-from manipcal.tracker import TrackerData, read_tracker_csv, write_tracker_csv  # noqa: E402
+from manipcal.pipeline.run import run_calibrate  # noqa: E402
+from manipcal.arm.robot import load_robot  # noqa: E402
+from manipcal.arm.simulate import SimSpec, random_commands, simulate  # noqa: E402
+from manipcal.io.tracker import TrackerData, read_tracker_csv, write_tracker_csv  # noqa: E402
 
 RESULTS = bc.REPO / "benchmarks" / "results" / "compensation.json"
 SECTIONS = ("iiwa", "ur10", "speed")

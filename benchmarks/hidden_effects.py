@@ -4,7 +4,7 @@
     python benchmarks/hidden_effects.py [--seeds 21 22 23] [--json benchmarks/results/hidden_effects.json]
 
 For each effect type, an iiwa with realistic geometry errors + that effect at a joint drawn by the
-seed (`manipcal.simulate.hidden_effect_scenario`), 400 poses, a quarter held out: held-out mean
+seed (`manipcal.arm.simulate.hidden_effect_scenario`), 400 poses, a quarter held out: held-out mean
 error of the nominal, geometry-only and selected models against the noise floor (the true
 robot's error on the same measurements), and the findings.
 """
@@ -18,11 +18,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from manipcal.diagnose import diagnose  # noqa: E402
+from manipcal.diagnosis.search import diagnose  # noqa: E402
 from manipcal.effects import PoseSet  # noqa: E402
-from manipcal.pipeline import split_blocks  # noqa: E402
-from manipcal.robot import load_robot  # noqa: E402
-from manipcal.simulate import IIWA_HIDDEN_JOINTS, SimSpec, hidden_effect_scenario, simulate  # noqa: E402
+from manipcal.pipeline.run import split_blocks  # noqa: E402
+from manipcal.arm.robot import load_robot  # noqa: E402
+from manipcal.arm.simulate import IIWA_HIDDEN_JOINTS, SimSpec, hidden_effect_scenario, simulate  # noqa: E402
 
 
 def run_case(robot, effect, seed):
@@ -71,7 +71,7 @@ def main(argv=None):
             print(f"| {effect} | {r['joint'] or '-'} | {seed} | {r['nominal_mm']:.4f} | {geo} | {r['selected']} | "
                   f"{r['selected_mm']:.4f} | {r['floor_mm']:.4f} | {r['ratio_to_floor']:.3f} | {named} |", flush=True)
     if args.json:
-        from manipcal.io import write_text_atomic
+        from manipcal.io.files import write_text_atomic
         write_text_atomic(args.json, json.dumps(rows, indent=1) + "\n")
 
 

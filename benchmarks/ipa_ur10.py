@@ -11,7 +11,7 @@ Protocol (docs/ur10_findings.md explains every figure):
   (``Calibration.with_station``) on a random half of D (316 poses, ``default_rng(1)``) and the
   other 316 are predicted;
 * models: nominal (registration + tool), ``geometry`` (complete kinematic error model),
-  the diagnosis' selection (``manipcal.diagnose``, positions only), ``geometry + compliance@2``
+  the diagnosis' selection (``manipcal.diagnosis.search``, positions only), ``geometry + compliance@2``
   (one parameter, the URDF gravity torque) fitted on positions, the same fitted on positions and
   measured probe orientations, that model + the ripple tables of joints 1-3 fitted on its
   residual with everything else held, and (the final model) all of them fitted together; ``ur10_common.JointTable``, 4 deg knots over
@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from manipcal.calibration import Calibration
-from manipcal.diagnose import diagnose
+from manipcal.arm.calibration import Calibration
+from manipcal.diagnosis.search import diagnose
 
 import ur10_common as uc
 

@@ -7,7 +7,7 @@ The cases of tests/test_measure_recovery.py (its simulation and scoring are reus
 repeated): a compliant iiwa and a UR10 with a link-length error, data of one kind (4 markers
 with 20 % hidden, contacts with 3 planes, 4 sockets with one known distance) or a mix; per kind
 the held-out mean error over the noise floor, the physical findings of the diagnosis
-(:func:`manipcal.measure.diagnosis.diagnose_problem`, default settings), whether the hidden
+(:func:`manipcal.measurements.diagnosis.diagnose_problem`, default settings), whether the hidden
 effect is among them, and the first geometric finding (by ``largest_mm``).
 """
 import argparse
@@ -21,8 +21,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 import test_measure_recovery as cases  # noqa: E402
-from manipcal.io import write_text_atomic  # noqa: E402
-from manipcal.robot import load_robot  # noqa: E402
+from manipcal.io.files import write_text_atomic  # noqa: E402
+from manipcal.arm.robot import load_robot  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -53,7 +53,7 @@ def main(argv=None) -> int:
                       f"geometry top {top} hidden named {row['hidden_named']}  "
                       + "  ".join(f"{k} {v:.3f}x" for k, v in row["held_out_over_floor"].items()), flush=True)
     write_text_atomic(args.json, json.dumps({"cases": rows, "note": "held-out mean error / noise floor per kind; the diagnosis "
-                                             "(manipcal.measure.diagnosis); timings on a shared 2-core machine"}, indent=1) + "\n")
+                                             "(manipcal.measurements.diagnosis); timings on a shared 2-core machine"}, indent=1) + "\n")
     print(f"wrote {args.json}")
     return 0
 

@@ -47,10 +47,10 @@ import time
 import numpy as np
 
 import real_data_diagnosis as rdd
-from manipcal.effects.base import PoseSet
-from manipcal.plan import CollisionChecker, joint_bounds, make_plan, tip_heights
-from manipcal.robot import load_robot
-from manipcal.simulate import SimSpec, simulate
+from manipcal.effects.effect import PoseSet
+from manipcal.arm.plan import CollisionChecker, joint_bounds, make_plan, tip_heights
+from manipcal.arm.robot import load_robot
+from manipcal.arm.simulate import SimSpec, simulate
 
 RESULTS = bc.REPO / "benchmarks" / "results" / "plan_u95.json"
 N_PLAN = 20
@@ -65,12 +65,12 @@ def _say(sec, row):
 def plan_model_ratio(robot, plan, cols, truth, train, test, noise_m) -> float:
     """The plan's model fitted on the training poses as the design assumed (MAP at the stated
     priors, noise ``noise_m`` per axis, positions only), held-out mean error / noise floor."""
-    from manipcal.arm import ArmModel
-    from manipcal.diagnose import geometry_effects
-    from manipcal.effects.base import PoseSet
-    from manipcal.fitting import calibrate_model, fit_model, prior_sigma
-    from manipcal.identify import Prior, identifiability
-    from manipcal.pipeline import per_joint_effects
+    from manipcal.arm.model import ArmModel
+    from manipcal.diagnosis.search import geometry_effects
+    from manipcal.effects.effect import PoseSet
+    from manipcal.arm.fitting import calibrate_model, fit_model, prior_sigma
+    from manipcal.core.identify import Prior, identifiability
+    from manipcal.pipeline.run import per_joint_effects
 
     def poses(idx):
         return PoseSet(q=cols["q"][idx], station=np.zeros(len(idx), dtype=int), temp_c=cols["temp_c"][idx],
@@ -95,7 +95,7 @@ def plan_model_ratio(robot, plan, cols, truth, train, test, noise_m) -> float:
 def design_floor(robot, q_design, q_work, effects, noise_m, scales=(1.0,)) -> dict:
     """Linear figures of a design of ``effects`` on the poses ``q_design``, over the workspace ``q_work``.
 
-    The planning model of ``effects`` (:func:`manipcal.plan.planning_model`, its identifiable
+    The planning model of ``effects`` (:func:`manipcal.arm.plan.planning_model`, its identifiable
     parameters on ``q_work``), whitened by its priors ``D`` and the noise ``noise_m`` per axis
     (rows ``R = J D / sigma``, 3 a pose). At prior weight ``g`` (the diagnosis's ``prior_scale``:
     prior sigmas ``D / g``; ``g = 1`` the plan's) the hat matrix of the MAP fit has the trace
@@ -113,7 +113,7 @@ def design_floor(robot, q_design, q_work, effects, noise_m, scales=(1.0,)) -> di
     dict
         ``P``, ``predicted``, ``p_within_1.3``, ``ratio_5_95`` (g = 1) and per scale ``P_eff`` and ``design_points`` (the RMS ratio).
     """
-    from manipcal.plan import build_design, planning_model
+    from manipcal.arm.plan import build_design, planning_model
 
     model = planning_model(robot, PoseSet(q=q_work, station=np.zeros(len(q_work), dtype=int)), effects)
     design, _ = build_design(model, np.vstack([q_work, q_design]), noise_m)

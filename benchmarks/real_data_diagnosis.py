@@ -4,7 +4,7 @@
     python benchmarks/real_data_diagnosis.py [--only ur10,few,outliers,scale] [--seeds 0 1 2 3]
                                              [--json benchmarks/results/real_data_diagnosis.json]
 
-Every figure goes through the default product path, ``manipcal.pipeline.run_calibrate(robot,
+Every figure goes through the default product path, ``manipcal.pipeline.run.run_calibrate(robot,
 data, out)`` without ``effects=`` (the diagnosis; only ``plots=False`` and, where stated,
 ``test_fraction``), and is read from the returned ``RunResult``: ``.report``, ``.calibration``
 (``predict``, ``model.effects`` labels) and ``report.get("outliers", [])`` (absent: none flagged).
@@ -49,11 +49,11 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from manipcal.pipeline import run_calibrate  # noqa: E402
-from manipcal.robot import load_robot  # noqa: E402
-from manipcal.simulate import (IIWA_HIDDEN_JOINTS, SimSpec, compliant_scenario,  # noqa: E402
+from manipcal.pipeline.run import run_calibrate  # noqa: E402
+from manipcal.arm.robot import load_robot  # noqa: E402
+from manipcal.arm.simulate import (IIWA_HIDDEN_JOINTS, SimSpec, compliant_scenario,  # noqa: E402
                                hidden_effect_scenario, simulate)
-from manipcal.tracker import TrackerData  # noqa: E402
+from manipcal.io.tracker import TrackerData  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "real_data_diagnosis.json"
 SECTIONS = ("ur10", "few", "outliers", "scale")
@@ -119,7 +119,7 @@ def sim_data(cols: dict, idx: np.ndarray) -> TrackerData:
     Parameters
     ----------
     cols : dict
-        The columns of :func:`manipcal.simulate.simulate`.
+        The columns of :func:`manipcal.arm.simulate.simulate`.
     idx : ndarray of int
 
     Returns
@@ -139,7 +139,7 @@ def held_out_ratio(cal, cols: dict, truth, test: np.ndarray) -> tuple[float, flo
     cal : Calibration
     cols : dict
         Simulated columns.
-    truth : manipcal.simulate.Truth
+    truth : manipcal.arm.simulate.Truth
     test : ndarray of int
         Held-out rows.
 
@@ -221,7 +221,7 @@ def bench_ur10(seeds=range(5)) -> dict:
 
 def compliant_spec(robot, n_poses: int, seed: int) -> SimSpec:
     """Hidden compliance on joints 2 and 4, each moving the reflector ~0.3 mm at its lever
-    (:func:`manipcal.simulate.compliant_scenario`)."""
+    (:func:`manipcal.arm.simulate.compliant_scenario`)."""
     return compliant_scenario(robot, n_poses, seed, COMPLIANT_JOINTS)
 
 

@@ -61,29 +61,29 @@ SECTIONS = ("calibrate800", "series_a")
 SIMULATE = ["simulate", "--poses", "800", "--effect", "compliance@2=2e-5", "--effect", "compliance@4=2e-5",
             "--seed", "0"]
 TARGET_WALL_S = 10.0
-#: The library's switch for its plot workers (manipcal.forked.WORKERS_ENV; 0: none).
+#: The library's switch for its plot workers (manipcal.report.forked.WORKERS_ENV; 0: none).
 WORKERS_ENV = "MANIPCAL_PLOT_WORKERS"
 
 #: (phase name, module, attribute or the alternatives, the first present): the functions timed
 #: in the ``--child`` run, each replaced by a timer around it in its module (the callers look
 #: them up there when they run).
 PHASES = (
-    ("run_calibrate", "manipcal.pipeline", "run_calibrate"),
-    ("diagnosis", "manipcal.pipeline", "diagnose"),
-    ("final fit", "manipcal.pipeline", "_final_fit"),
-    ("uncertainty", "manipcal.pipeline", "fit_uncertainty"),
-    ("calibrated urdf", "manipcal.urdf_export", "write_calibrated_urdf"),
-    ("plots: other (residuals, layout)", "manipcal.report", "write_plots"),
-    ("learning curve (fits)", "manipcal.report", "learning_curve_data"),
-    ("plots: error plots", "manipcal.report", "write_error_plots"),
-    ("plots: learning curve", "manipcal.report", "write_learning_curve"),
+    ("run_calibrate", "manipcal.pipeline.run", "run_calibrate"),
+    ("diagnosis", "manipcal.pipeline.run", "diagnose"),
+    ("final fit", "manipcal.pipeline.run", "_final_fit"),
+    ("uncertainty", "manipcal.pipeline.run", "fit_uncertainty"),
+    ("calibrated urdf", "manipcal.io.urdf_export", "write_calibrated_urdf"),
+    ("plots: other (residuals, layout)", "manipcal.report.markdown", "write_plots"),
+    ("learning curve (fits)", "manipcal.report.markdown", "learning_curve_data"),
+    ("plots: error plots", "manipcal.report.markdown", "write_error_plots"),
+    ("plots: learning curve", "manipcal.report.markdown", "write_learning_curve"),
     # (the per-plot functions; the per-group ones of a checkout from before them)
-    ("plots: evidence, joint effects", "manipcal.evidence", ("write_evidence_plot", "write_evidence_plots")),
-    ("plots: evidence, error frames", "manipcal.evidence", ("write_frame_evidence_plot", "write_frame_evidence")),
-    ("plots: evidence, geometry", "manipcal.evidence", "write_geometry_evidence"),
-    ("plots: evidence, learned", "manipcal.evidence", "write_learned_evidence"),
-    ("html", "manipcal.report_html", "write_arm_report_html"),
-    ("html: 3-D scene", "manipcal.report_html", "_arm_scene_page"),
+    ("plots: evidence, joint effects", "manipcal.report.evidence", ("write_evidence_plot", "write_evidence_plots")),
+    ("plots: evidence, error frames", "manipcal.report.evidence", ("write_frame_evidence_plot", "write_frame_evidence")),
+    ("plots: evidence, geometry", "manipcal.report.evidence", "write_geometry_evidence"),
+    ("plots: evidence, learned", "manipcal.report.evidence", "write_learned_evidence"),
+    ("html", "manipcal.report.html", "write_arm_report_html"),
+    ("html: 3-D scene", "manipcal.report.html", "_arm_scene_page"),
 )
 
 
@@ -140,10 +140,10 @@ def _child(argv: list[str]) -> None:
     """
     t_import, c_import = time.perf_counter(), _cpu_s()
     import manipcal.__main__ as cli
-    import manipcal.evidence  # noqa: F401  (imported by the run; here so that its phases can be wrapped)
-    import manipcal.report  # noqa: F401
-    import manipcal.report_html  # noqa: F401
-    import manipcal.urdf_export  # noqa: F401
+    import manipcal.report.evidence  # noqa: F401  (imported by the run; here so that its phases can be wrapped)
+    import manipcal.report.markdown  # noqa: F401
+    import manipcal.report.html  # noqa: F401
+    import manipcal.io.urdf_export  # noqa: F401
 
     timer = PhaseTimer()
     timer.install()

@@ -5,7 +5,7 @@
     python -m benchmarks.stability family --seeds 0-29
     python -m benchmarks.stability extrapolation --seeds 0-4
 
-Every figure goes through the default product path (:func:`manipcal.pipeline.run_calibrate`
+Every figure goes through the default product path (:func:`manipcal.pipeline.run.run_calibrate`
 without ``effects=``, ``plots=False``), reads the returned report and calibration, and scores
 the calibration on 600 new poses of the same simulated robot: the held-out mean distance over
 the noise floor (the mean distance between the measured and the noise-free true points).
@@ -21,7 +21,7 @@ Sections:
 * ``family``: robots drawn over the family of the issue: 1-3 compliant joints (5e-6 to 3e-5
   rad/(N m)), masses off by up to 30 %, geometry 0.2-1 mm / mrad, joint offsets up to 2 mrad,
   gear harmonics on one joint in three, 20-800 poses, random and planned. The self-check of
-  every report (:func:`manipcal.pipeline.self_check`) must pass.
+  every report (:func:`manipcal.pipeline.run.self_check`) must pass.
 * ``extrapolation``: the iiwa and the TIAGo trained on the inner 60 % of each joint's range,
   tested beyond it, with and without a hidden compliance. The selected model must be no worse
   than geometry alone there.
@@ -41,9 +41,9 @@ from pathlib import Path
 
 import numpy as np
 
-from manipcal.robot import load_robot
-from manipcal.simulate import SimSpec, compliant_scenario, simulate
-from manipcal.tracker import TrackerData
+from manipcal.arm.robot import load_robot
+from manipcal.arm.simulate import SimSpec, compliant_scenario, simulate
+from manipcal.io.tracker import TrackerData
 
 RESULTS = Path(__file__).resolve().parent / "results" / "stability.json"
 N_TEST = 600
@@ -89,7 +89,7 @@ def family_spec(robot, seed: int) -> tuple[SimSpec, int, bool]:
 
 def calibrate(robot, data, **kw):
     """One default run into a temporary folder: ``(result or None, wall s, error or None)``."""
-    from manipcal.pipeline import run_calibrate
+    from manipcal.pipeline.run import run_calibrate
 
     with tempfile.TemporaryDirectory(prefix="stability_") as out:
         t0 = time.perf_counter()
@@ -116,12 +116,12 @@ def oracle_ratio(robot, cols, truth, train, test, spec, scales=(1.0,)) -> dict:
     the simulator's own noise times each of ``scales`` (positions only), scored as the default
     run is. ``{scale: ratio}``; the best of them is what a perfect choice of model and prior
     weight would reach."""
-    from manipcal.arm import ArmModel
-    from manipcal.diagnose import geometry_effects
-    from manipcal.effects.base import PoseSet
-    from manipcal.fitting import calibrate_model, fit_model, prior_sigma
-    from manipcal.identify import Prior, identifiability
-    from manipcal.pipeline import per_joint_effects
+    from manipcal.arm.model import ArmModel
+    from manipcal.diagnosis.search import geometry_effects
+    from manipcal.effects.effect import PoseSet
+    from manipcal.arm.fitting import calibrate_model, fit_model, prior_sigma
+    from manipcal.core.identify import Prior, identifiability
+    from manipcal.pipeline.run import per_joint_effects
 
     def poses(idx):
         return PoseSet(q=cols["q"][idx], station=np.zeros(len(idx), dtype=int), temp_c=cols["temp_c"][idx],
@@ -150,7 +150,7 @@ def oracle_ratio(robot, cols, truth, train, test, spec, scales=(1.0,)) -> dict:
 def run_one(robot, spec, n_train: int, planned: bool, fixed=None, oracle: bool = False) -> dict:
     cols, truth = simulate(robot, spec)
     if planned:
-        from manipcal.plan import make_plan
+        from manipcal.arm.plan import make_plan
 
         plan = make_plan(robot, n_train, fixed=fixed, seed=spec.seed)
         q = cols["q"].copy()
@@ -166,7 +166,7 @@ def run_one(robot, spec, n_train: int, planned: bool, fixed=None, oracle: bool =
     mean_mm, ratio = held_out(res.calibration, cols, truth, test)
     row.update(summary(res), test_mean_mm=mean_mm, ratio=ratio)
     if oracle:
-        from manipcal.diagnose import PRIOR_GRID
+        from manipcal.diagnosis.search import PRIOR_GRID
 
         o = oracle_ratio(robot, cols, truth, train, test, spec, scales=PRIOR_GRID[1:])
         row.update(oracle_ratio_at_noise=o[1.0], oracle_ratio_best_prior=min(o.values()))
@@ -230,7 +230,7 @@ def extrapolation_poses(robot, n_train: int, n_test: int, seed: int) -> tuple[np
 def gravity_pair(robot) -> tuple[int, int]:
     """The two joints that carry the most gravity torque (URDF masses, RMS over random poses):
     2 and 4 on the iiwa; on the TIAGo, behind its torso lift, its shoulder and elbow."""
-    from manipcal.coverage import urdf_gravity_torques
+    from manipcal.arm.coverage import urdf_gravity_torques
 
     rng = np.random.default_rng(0)
     q = robot.lower + (robot.upper - robot.lower) * rng.uniform(0.05, 0.95, (200, robot.n_joints))
@@ -242,7 +242,7 @@ def gravity_pair(robot) -> tuple[int, int]:
 def section_extrapolation(seeds) -> list[dict]:
     """Trained on the inner 60 % of each joint's range, tested beyond it: the selected model
     against the ladder's geometry model (both fitted on the training poses by the default run)."""
-    from manipcal.calibration import Calibration
+    from manipcal.arm.calibration import Calibration
 
     rows = []
     for name in ("iiwa7", "tiago"):

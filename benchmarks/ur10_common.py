@@ -1,9 +1,9 @@
 """Shared pieces of the IPA UR10 benchmark and explorations (not library code).
 
-Loading the IPA series straight from /work/shared (through :mod:`manipcal.ipa`, no temporary
+Loading the IPA series straight from /work/shared (through :mod:`manipcal.io.ipa`, no temporary
 files), the seeded 300-pose training draw of series C, fitting a model given by effect labels
 (``"geometry,compliance@2"``) and scoring it on other pose sets, also on a new tracker station
-through :meth:`manipcal.calibration.Calibration.with_station`.
+through :meth:`manipcal.arm.calibration.Calibration.with_station`.
 """
 from __future__ import annotations
 
@@ -14,19 +14,19 @@ from pathlib import Path
 
 import numpy as np
 
-from manipcal.calibration import Calibration
+from manipcal.arm.calibration import Calibration
 from manipcal.effects import Compliance
 from manipcal.effects.ripple import Ripple as JointTable  # the library's ripple table
 
 #: Fewest training poses under a table knot's hat on this data (6 equations per knot at least 5x over).
 MIN_SUPPORT = 10
-from manipcal.effects.base import Effect, PoseSet
-from manipcal.params import Param, ParamSpace
-from manipcal.fitting import calibrate_model
-from manipcal.ipa import SERIES_FILES, read_ipa_measurements
-from manipcal.pipeline import build_effects as pipeline_build_effects, parse_effects, poses_from_data
-from manipcal.robot import load_robot
-from manipcal.tracker import TrackerData, rotation_from_euler_xyz_deg
+from manipcal.effects.effect import Effect, PoseSet
+from manipcal.core.params import Param, ParamSpace
+from manipcal.arm.fitting import calibrate_model
+from manipcal.io.ipa import SERIES_FILES, read_ipa_measurements
+from manipcal.pipeline.run import build_effects as pipeline_build_effects, parse_effects, poses_from_data
+from manipcal.arm.robot import load_robot
+from manipcal.io.tracker import TrackerData, rotation_from_euler_xyz_deg
 
 HERE = Path(__file__).resolve().parent
 DATA_DIR = HERE.parents[0] / ".." / "shared" / "data" / "ipa-robot-accuracy"
@@ -98,7 +98,7 @@ def build_effects(robot, poses: PoseSet, p_meas: np.ndarray, stations, labels: s
 
     Returns
     -------
-    nominal : manipcal.arm.ArmModel
+    nominal : manipcal.arm.model.ArmModel
     x0 : ndarray
         Nominal fit (registration + tool).
     effects : list of Effect
@@ -210,7 +210,7 @@ def add_ripple_tables(cal: Calibration, poses: PoseSet, p_meas: np.ndarray, join
                       trim: float = RIPPLE_TRIM) -> Calibration:
     """Second stage: joint-angle ripple tables fitted on the residual of ``cal``, every other
     parameter held, so the tables cannot change what ``cal`` predicts outside their ranges."""
-    from manipcal.fitting import fit_model
+    from manipcal.arm.fitting import fit_model
 
     tables = [JointTable(j, float(np.deg2rad(step_deg)), detrend, wrap=wrap, trim=trim, min_support=MIN_SUPPORT).prepare(cal.model.robot, poses)
               for j in joints]

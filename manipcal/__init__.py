@@ -13,12 +13,12 @@ gain on held-out data. Public API::
 
 Importing manipcal has no side effects (no I/O, no viewer).
 """
-from .calibration import Calibration, load_calibration
+from .arm.calibration import Calibration, load_calibration
 from .errors import CalibrationError
-from .pipeline import run_calibrate
-from .robot import Robot, load_robot
-from .tracker import TrackerData, read_tracker_csv, write_tracker_csv
-from .ur_kinematics import ur_robot
+from .pipeline.run import run_calibrate
+from .arm.robot import Robot, load_robot
+from .io.tracker import TrackerData, read_tracker_csv, write_tracker_csv
+from .io.ur_kinematics import ur_robot
 
 __all__ = ["Calibration", "CalibrationError", "Robot", "TrackerData", "load_calibration", "load_robot",
            "read_tracker_csv", "run_calibrate", "ur_robot", "write_tracker_csv"]

@@ -3,7 +3,7 @@ plan, inspect, base.
 
 Thin: parse, call the library, print. Every user error (a bad argument, a bad input, refusing to
 overwrite an input) prints one line naming the argument or file and what was expected and exits
-2 (:mod:`manipcal.cli`); the library's warnings (:class:`manipcal.errors.CalibrationWarning`)
+2 (:mod:`manipcal.cli.common`); the library's warnings (:class:`manipcal.errors.CalibrationWarning`)
 print as ``warning: ...`` lines.
 """
 from __future__ import annotations
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import cli
+from .cli import common as cli
 
 
 def _progress(t0):
@@ -46,11 +46,11 @@ def print_summary(report: dict, out: Path) -> None:
         rows = report["outliers"]
         print(f"gross outliers, left out of the fits: {len(rows)} row(s): "
               + ", ".join(f"{o['row']} ({o['residual_mm']:.2f} mm)" for o in rows[:12]) + (" ..." if len(rows) > 12 else ""))
-    from .report import worse_than_nominal
+    from .report.markdown import worse_than_nominal
     for m in worse_than_nominal(report):
         print(f"warning: '{m['name']}' is {m['note']}")
     if report["findings"]:
-        from .report import physical_groups
+        from .report.markdown import physical_groups
 
         print("findings:")
         geometric = [f for f in report["findings"] if f["effect"] in ("geometry", "joint_offset")]
@@ -85,10 +85,10 @@ def print_summary(report: dict, out: Path) -> None:
 def _load_robot(args):
     """The robot of ``--urdf``, ``--tip`` and ``--kinematics`` (a UR kinematics file's joint origins)."""
     if args.kinematics is not None:
-        from .ur_kinematics import ur_robot
+        from .io.ur_kinematics import ur_robot
 
         return ur_robot(args.urdf, args.kinematics, args.tip)
-    from .robot import load_robot
+    from .arm.robot import load_robot
 
     return load_robot(args.urdf, args.tip)
 
@@ -99,11 +99,11 @@ def _side_path(out: Path) -> Path:
 
 
 def cmd_calibrate(args) -> int:
-    from .io import check_output_set
-    from .measure.csvdata import is_measurement_csv
-    from .pipeline import run_calibrate
-    from .robot import load_robot
-    from .tracker import read_tracker_csv
+    from .io.files import check_output_set
+    from .io.measurement_csv import is_measurement_csv
+    from .pipeline.run import run_calibrate
+    from .arm.robot import load_robot
+    from .io.tracker import read_tracker_csv
 
     t0 = time.perf_counter()
     say = _progress(t0)
@@ -128,8 +128,8 @@ def cmd_calibrate(args) -> int:
 
 
 def _calibrate_measurements(robot, args, say) -> int:
-    """``calibrate`` on x1..zK / plane / socket columns (manipcal.measure.run)."""
-    from .measure.run import run_measure_calibrate
+    """``calibrate`` on x1..zK / plane / socket columns (manipcal.pipeline.measure)."""
+    from .pipeline.measure import run_measure_calibrate
 
     # options of the tracker path this one does not take: an error, not silently ignored
     for opt, given in (("--effects", args.effects is not None), ("--orientation", args.orientation is True),
@@ -161,8 +161,8 @@ def _check_coverage(cal, data, out: Path) -> None:
     """Poses outside the fitted coverage: a warning line per driver, the detail per pose in
     ``<out stem>.outside.csv`` (written whenever the calibration knows its coverage, header only
     when every pose is inside, so no stale detail survives a rerun)."""
-    from .coverage import BEHAVIOUR
-    from .io import atomic_path
+    from .arm.coverage import BEHAVIOUR
+    from .io.files import atomic_path
 
     check = cal.coverage_report(data.q, data.temp_c)
     if check is None:
@@ -249,7 +249,7 @@ def _check_kinematics(cal, args) -> None:
     """``--kinematics`` of predict / compensate: the UR kinematics file the calibration was fitted
     on (calibration.json holds its entries, which are the nominal); another one is an error."""
     from .errors import CalibrationError
-    from .ur_kinematics import read_ur_kinematics
+    from .io.ur_kinematics import read_ur_kinematics
 
     if args.kinematics is None:
         return
@@ -265,9 +265,9 @@ def _check_kinematics(cal, args) -> None:
 
 
 def cmd_predict(args) -> int:
-    from .calibration import load_calibration
-    from .io import atomic_path
-    from .tracker import read_joint_csv
+    from .arm.calibration import load_calibration
+    from .io.files import atomic_path
+    from .io.tracker import read_joint_csv
 
     out = Path(args.out)
     cli.check_overwrite("--out", [out, _side_path(out)], {"POSES": args.poses, "CALIBRATION": args.calibration},
@@ -282,14 +282,14 @@ def cmd_predict(args) -> int:
     u = None
     if markers:
         from .errors import CalibrationError
-        from .measure.run import predict_markers
+        from .pipeline.measure import predict_markers
         if args.frame != "tracker":
             raise CalibrationError("a marker calibration predicts its markers in the tracker frame "
                                    "(--frame tracker)")
         p = predict_markers(cal, data.q, station).reshape(len(data.q), -1)
         header = ",".join(f"{c}{k}" for k in range(1, p.shape[1] // 3 + 1) for c in "xyz")
         if args.uncertainty:   # the radius holding every marker with 95 % probability (the largest)
-            from .measure.run import marker_u95
+            from .pipeline.measure import marker_u95
             u = marker_u95(cal, data.q, station, temp_c=data.temp_c, direction=data.direction).max(axis=1)
     else:
         p = cal.predict(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
@@ -359,11 +359,11 @@ def _joint_change_line(dq: np.ndarray, joint_types) -> str:
 def cmd_compensate(args) -> int:
     from types import SimpleNamespace
 
-    from .calibration import load_calibration
-    from .compensate import cartesian_targets
-    from .io import write_csv_atomic
+    from .arm.calibration import load_calibration
+    from .arm.compensate import cartesian_targets
+    from .io.files import write_csv_atomic
     from .errors import CalibrationError
-    from .tracker import euler_xyz_deg_from_rotation, read_targets_csv
+    from .io.tracker import euler_xyz_deg_from_rotation, read_targets_csv
 
     if args.tcp is not None and args.mode != "cartesian":
         # the joint commands put the calibrated tool point on the targets: a TCP has no say in them
@@ -417,11 +417,11 @@ def cmd_compensate(args) -> int:
 
 
 def cmd_identifiability(args) -> int:
-    from .arm import ArmModel
+    from .arm.model import ArmModel
     from .effects import ErrorFrames, PoseSet, error_frame_names
-    from .identify import identifiability
-    from .robot import load_robot
-    from .tracker import read_tracker_csv
+    from .core.identify import identifiability
+    from .arm.robot import load_robot
+    from .io.tracker import read_tracker_csv
 
     robot = load_robot(args.urdf, args.tip)
     n = robot.n_joints
@@ -451,9 +451,9 @@ def cmd_identifiability(args) -> int:
 
 
 def cmd_simulate(args) -> int:
-    from .robot import load_robot
-    from .simulate import SimSpec, simulate
-    from .tracker import TrackerData, write_tracker_csv
+    from .arm.robot import load_robot
+    from .arm.simulate import SimSpec, simulate
+    from .io.tracker import TrackerData, write_tracker_csv
 
     robot = _load_robot(args)
     cli.check_overwrite("--out", [args.out], {"--urdf": robot.urdf_path}, force=args.force)
@@ -496,9 +496,9 @@ def _check_srdf(path) -> None:
 
 
 def cmd_plan(args) -> int:
-    from .plan import make_plan, plan_summary_path, write_plan
-    from .robot import load_robot
-    from .tracker import read_joint_csv
+    from .arm.plan import make_plan, plan_summary_path, write_plan
+    from .arm.robot import load_robot
+    from .io.tracker import read_joint_csv
 
     robot = _load_robot(args)
     fixed = _fixed_joints(args.fix, robot)
@@ -533,7 +533,7 @@ def cmd_plan(args) -> int:
 
 
 def cmd_base(args) -> int:
-    from .mobile.cli import run
+    from .cli.base import run
 
     return run(args)
 
@@ -545,7 +545,7 @@ def cmd_inspect(args) -> int:
             if d.is_dir() else []
         cli.check_overwrite("--html", [args.html], shown, force=args.force)
     try:
-        from .viz import inspect_main
+        from .viz.arm import inspect_main
     except ImportError as exc:
         print(f"manipcal inspect: error: the viewer is not installed ({exc}); pip install meshcat", file=sys.stderr)
         return 2
@@ -554,7 +554,7 @@ def cmd_inspect(args) -> int:
 
 def _limit_tolerance(text: str):
     from .errors import CalibrationError
-    from .tracker import parse_limit_tolerance
+    from .io.tracker import parse_limit_tolerance
 
     try:
         return parse_limit_tolerance(text)
@@ -592,7 +592,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("calibrate", help="diagnose and calibrate from a tracker or measurement CSV")
     c.add_argument("data", help="tracker CSV (q1..qN rad, x,y,z mm; optional station, temp_c, dir1..dirN), or a "
-                   "measurement CSV (x1,y1,z1..xK,yK,zK points, plane or socket contacts: manipcal.measure)")
+                   "measurement CSV (x1,y1,z1..xK,yK,zK points, plane or socket contacts: manipcal.measurements)")
     c.add_argument("--urdf", default="iiwa7", help=_URDF_HELP)
     c.add_argument("--tip", default=None, help=_TIP_HELP)
     c.add_argument("--kinematics", default=None, metavar="FILE.yaml", help=_KINEMATICS_HELP)
@@ -677,7 +677,7 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("--json", action="store_true", help="print the result as JSON")
     i.set_defaults(func=cmd_identifiability)
 
-    from .simulate import PER_JOINT_EFFECTS
+    from .arm.simulate import PER_JOINT_EFFECTS
 
     s = sub.add_parser("simulate", help="simulated tracker CSV of a true robot")
     s.add_argument("--urdf", default="iiwa7", help=_URDF_HELP + "; the nominal model the truth is drawn around")
@@ -740,8 +740,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="u95: colour the calibrated errors and the measured points by u95_mm of predictions.csv")
     v.set_defaults(func=cmd_inspect)
 
-    from .mobile.cli import __doc__ as base_doc
-    from .mobile.cli import add_arguments as add_base_arguments
+    from .cli.base import __doc__ as base_doc
+    from .cli.base import add_arguments as add_base_arguments
 
     b = sub.add_parser("base", help="calibrate a wheeled base on an OptiOdom session, validate on others",
                        description=base_doc, formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -25,6 +25,6 @@ class MissingDependency(ImportError):
 
 
 class SelfCheckError(RuntimeError):
-    """Two figures of one quantity in a report differ (:mod:`manipcal.selfcheck`): a bug in
+    """Two figures of one quantity in a report differ (:mod:`manipcal.diagnosis.selfcheck`): a bug in
     manipcal, not in the input. No report is written; ``manipcal`` exits 3 asking for a bug
     report."""

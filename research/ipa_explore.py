@@ -27,8 +27,8 @@ import pinocchio as pin
 from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
-from manipcal.ipa import SERIES_FILES, read_ipa_measurements
-from manipcal.so3 import closest_rotation
+from manipcal.io.ipa import SERIES_FILES, read_ipa_measurements
+from manipcal.core.so3 import closest_rotation
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_DATA = HERE.parents[0] / ".." / "shared" / "data" / "ipa-robot-accuracy"

@@ -1,6 +1,6 @@
 """The experiments of section 3 (Tables 2-3, Figs. 2-3) of "Reduced Error Model for Learning-based
 Calibration of Serial Manipulators" on any measured or simulated data set: study code, not library
-(``scripts/reproduce_reduced_error_model.py`` runs it). Moved out of :mod:`manipcal.learned` (issue
+(``scripts/reproduce_reduced_error_model.py`` runs it). Moved out of :mod:`manipcal.arm.learned` (issue
 17): the library keeps the model, this folder the comparisons made with it.
 """
 from __future__ import annotations
@@ -13,11 +13,11 @@ import numpy as np
 if __package__ in (None, ""):   # run from a checkout: the checkout's manipcal first
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from manipcal.arm import ArmModel  # noqa: E402
+from manipcal.arm.model import ArmModel  # noqa: E402
 from manipcal.effects import ErrorFrames, PoseSet, error_frame_names  # noqa: E402
-from manipcal.fitting import calibrate_model  # noqa: E402
-from manipcal.learned import ReducedErrorModel, base_residual  # noqa: E402
-from manipcal.robot import Robot  # noqa: E402
+from manipcal.arm.fitting import calibrate_model  # noqa: E402
+from manipcal.arm.learned import ReducedErrorModel, base_residual  # noqa: E402
+from manipcal.arm.robot import Robot  # noqa: E402
 
 __all__ = ["compare_on_split", "training_size_study"]
 

@@ -30,9 +30,9 @@ import numpy as np  # noqa: E402
 
 import real_data_diagnosis as rdd  # noqa: E402
 from plan_u95 import plan_model_ratio  # noqa: E402
-from manipcal.plan import make_plan  # noqa: E402
-from manipcal.robot import load_robot  # noqa: E402
-from manipcal.simulate import simulate  # noqa: E402
+from manipcal.arm.plan import make_plan  # noqa: E402
+from manipcal.arm.robot import load_robot  # noqa: E402
+from manipcal.arm.simulate import simulate  # noqa: E402
 
 N_PLAN, N_TEST = 20, 600
 

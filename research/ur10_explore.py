@@ -40,11 +40,11 @@ from sklearn.linear_model import RidgeCV
 from sklearn.model_selection import KFold, cross_val_predict
 from sklearn.neighbors import KNeighborsRegressor
 
-from manipcal.calibration import Calibration
-from manipcal.diagnose import MIN_REL_GAIN, cv_folds
-from manipcal.fitting import stacked
-from manipcal.learned import base_residual
-from manipcal.pipeline import _fit_learned
+from manipcal.arm.calibration import Calibration
+from manipcal.diagnosis.search import MIN_REL_GAIN, cv_folds
+from manipcal.arm.fitting import stacked
+from manipcal.arm.learned import base_residual
+from manipcal.pipeline.run import _fit_learned
 
 import ur10_common as uc
 
@@ -291,7 +291,7 @@ def cv_mm(model, x, poses, p, folds, cols=None, rot=None) -> float:
 
 
 def section_rule(S: Setup) -> None:
-    from manipcal.diagnose import _free_columns
+    from manipcal.diagnosis.search import _free_columns
 
     t = S.train
     q2 = t.poses.q[:, 1]
@@ -336,8 +336,8 @@ def section_rule(S: Setup) -> None:
 
 def section_orientation(S: Setup) -> None:
     """Measured probe orientation against the calibrated model's, positions-only and orientation fits."""
-    from manipcal.arm import ArmModel
-    from manipcal.fitting import initial_probe_rotation
+    from manipcal.arm.model import ArmModel
+    from manipcal.arm.fitting import initial_probe_rotation
 
     for labels, rot in (("geometry", False), ("geometry", True), ("geometry,compliance@2", True)):
         cal = S.fit(labels, rot=rot)

@@ -30,8 +30,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from manipcal.errors import CalibrationError  # noqa: E402
-from manipcal.mobile import base as B, session as SS, trace as T  # noqa: E402
-from manipcal.mobile.optiodom import read_session  # noqa: E402
+from manipcal.mobile import model as B  # noqa: E402
+from manipcal.mobile import session as SS
+from manipcal.mobile import trace as T
+from manipcal.io.optiodom import read_session  # noqa: E402
 
 #: (label, calibration session folder, validation folders: same path type, other path type)
 PLAN = [("differential, square", "diff/square/230620202317", "diff/square", "diff/circular"),
@@ -148,7 +150,8 @@ MONTHS = {"June": ("230620202317", ("230620202042", "230620202144", "23062020225
 def _path_only(cal):
     """The trace fit chosen by the same CV among the path-only candidates (end weight 1, the
     candidate set before the end-point weight joined), on the clock-aligned runs."""
-    from manipcal.mobile import clocks as C, tuning as TU
+    from manipcal.mobile import clocks as C
+    from manipcal.mobile import tuning as TU
 
     nominal = B.spec_from_session(cal)
     runs = C.align_clocks(T.runs_from_session(cal, nominal))[0]

@@ -1,4 +1,4 @@
-"""Calibrate a wheeled base on an OptiOdom session: ``manipcal base`` (manipcal.mobile.cli).
+"""Calibrate a wheeled base on an OptiOdom session: ``manipcal base`` (manipcal.cli.base).
 
     python scripts/calibrate_base.py SESSION_DIR --method umbmark|straight|omni|trace \
         --json out.json [--validate DIR ...] [--spec optiodom_diff|X.toml] [--double-square]

@@ -13,7 +13,7 @@ import argparse
 import sys
 
 from manipcal.errors import CalibrationError
-from manipcal.ipa import import_ipa
+from manipcal.io.ipa import import_ipa
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -6,7 +6,7 @@
 MARKERS: ``time, m1_x, m1_y, m1_z, m2_x, ...`` (unit in the header, ``m1_x_mm``, or ``--unit``;
 blank = not seen). JOINTS: ``time`` and one column per joint (all of them in order, or those of
 ``--joints``). OUT: ``q1..qN, x1, y1, z1, ..., xK, yK, zK`` [mm], written atomically; frames are
-matched to the joint log by time (linear interpolation). See :mod:`manipcal.measure.mocap`.
+matched to the joint log by time (linear interpolation). See :mod:`manipcal.io.mocap`.
 """
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import argparse
 import sys
 
 from manipcal.errors import CalibrationError
-from manipcal.measure.mocap import import_mocap
+from manipcal.io.mocap import import_mocap
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -12,7 +12,7 @@ tracker topic (nearest joint state within the tolerance; readings without one ar
 counted) into the canonical tracker CSV (mm), ready for ``manipcal calibrate OUT.csv``.
 ``base``: one bag per run, wheel joint states and a ground-truth pose topic, into an OptiOdom-layout
 session folder, ready for ``manipcal base SESSION_DIR``. The logic is in
-:mod:`manipcal.rosbag`.
+:mod:`manipcal.io.rosbag`.
 """
 from __future__ import annotations
 
@@ -23,9 +23,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from manipcal.cli import Parser  # noqa: E402
+from manipcal.cli.common import Parser  # noqa: E402
 from manipcal.errors import CalibrationError  # noqa: E402
-from manipcal.rosbag import TOLERANCE_S  # noqa: E402
+from manipcal.io.rosbag import TOLERANCE_S  # noqa: E402
 
 
 def _names(text: str | None):
@@ -34,7 +34,7 @@ def _names(text: str | None):
 
 def main(argv: list[str] | None = None) -> int:
     ap = Parser(prog="import_rosbag.py", description=__doc__.splitlines()[0],
-                                 epilog="See the module docstring of manipcal.rosbag for the details.")
+                                 epilog="See the module docstring of manipcal.io.rosbag for the details.")
     sub = ap.add_subparsers(dest="what", required=True)
     a = sub.add_parser("arm", help="joint states + tracker topic -> tracker CSV")
     a.add_argument("bag", type=Path, help="rosbag2 folder (holding metadata.yaml)")
@@ -71,8 +71,8 @@ def main(argv: list[str] | None = None) -> int:
         if not args.tolerance > 0:
             raise CalibrationError(f"--tolerance: expected a positive number of seconds, got {args.tolerance}")
         if args.what == "arm":
-            from manipcal.robot import load_robot
-            from manipcal.rosbag import import_arm_bag
+            from manipcal.arm.robot import load_robot
+            from manipcal.io.rosbag import import_arm_bag
 
             robot = load_robot(args.urdf, args.tip)
             res = import_arm_bag(args.bag, robot, args.out, joint_topic=args.joint_topic,
@@ -83,8 +83,8 @@ def main(argv: list[str] | None = None) -> int:
                   f"joint state within {args.tolerance:g} s, dropped; largest gap {1e3 * res.max_dt_s:.2f} ms; "
                   f"times: {res.clock})")
         else:
-            from manipcal.mobile.base import load_spec
-            from manipcal.rosbag import base_session_from_bags
+            from manipcal.mobile.model import load_spec
+            from manipcal.io.rosbag import base_session_from_bags
 
             res = base_session_from_bags(args.bags, args.out, load_spec(args.spec), joint_topic=args.joint_topic,
                                          pose_topic=args.pose_topic, wheel_joints=_names(args.wheel_joints),

@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from manipcal.errors import CalibrationError  # noqa: E402
-from manipcal.viz import ViewerMissing  # noqa: E402
+from manipcal.viz.arm import ViewerMissing  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -26,7 +26,7 @@ def main(argv=None) -> int:
     ap.add_argument("--html", type=Path, help="write the static 3-D page here")
     ap.add_argument("--plots", type=Path, help="write base_paths.png and base_end_points.png in this folder")
     a = ap.parse_args(argv)
-    from manipcal.mobile import viz_base as V
+    from manipcal.viz import base as V
 
     try:
         if a.html:

@@ -14,7 +14,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from manipcal.viz import ViewerMissing, screenshot_html  # noqa: E402
+from manipcal.viz.arm import ViewerMissing, screenshot_html  # noqa: E402
 
 
 def main(argv=None) -> int:

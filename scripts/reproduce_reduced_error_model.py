@@ -22,9 +22,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
-from manipcal.io import save_png, write_text_atomic  # noqa: E402
-from manipcal.robot import load_robot  # noqa: E402
-from manipcal.simulate import SimSpec, simulate  # noqa: E402
+from manipcal.io.files import save_png, write_text_atomic  # noqa: E402
+from manipcal.arm.robot import load_robot  # noqa: E402
+from manipcal.arm.simulate import SimSpec, simulate  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "research"))   # the study code lives beside the library, not in it

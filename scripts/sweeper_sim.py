@@ -7,10 +7,10 @@ Usage::
 
 The TRUE robot has a right wheel 0.4 % larger than nominal and a wheelbase 0.5 % short (see
 ``HIDDEN``). The script plans every experiment from the nominal spec, simulates it
-(:mod:`manipcal.mobile.simulate_base`), analyses it (:mod:`manipcal.mobile.sweeper`), writes the
+(:mod:`manipcal.mobile.simulate`), analyses it (:mod:`manipcal.mobile.papers.sweeper`), writes the
 circle and square trial tables in the format of ``mobile/trials/sweeper_circle.csv``
 (``sim_circle.csv``, ``sim_square.csv``), the Sweeper paper's statistics of both
-(:func:`manipcal.mobile.sweeper_stats.analyse_trials`), ``summary.json``, ``results.md`` and
+(:func:`manipcal.mobile.papers.sweeper_stats.analyse_trials`), ``summary.json``, ``results.md`` and
 the plots ``circle_errors.png``, ``circle_scatter.png``, ``square_errors.png``. It then runs the
 base diagnosis (:func:`manipcal.mobile.diagnose.diagnose`) on tracked squares and circles.
 ``--mc N`` repeats the circle experiment N times to estimate how often the Sweeper paper's conclusions
@@ -25,12 +25,12 @@ from pathlib import Path
 
 import numpy as np
 
-from manipcal.io import save_png, write_text_atomic
-from manipcal.mobile import simulate_base as SB
-from manipcal.mobile import sweeper as S
-from manipcal.mobile.base import load_spec
+from manipcal.io.files import save_png, write_text_atomic
+from manipcal.mobile import simulate as SB
+from manipcal.mobile.papers import sweeper as S
+from manipcal.mobile.model import load_spec
 from manipcal.mobile.diagnose import diagnose
-from manipcal.scene import import_pyplot
+from manipcal.viz.scene import import_pyplot
 
 REPO = Path(__file__).resolve().parents[1]
 SPEC = REPO / "mobile" / "robots" / "sweeper.toml"

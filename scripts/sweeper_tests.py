@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 
 from manipcal.errors import CalibrationError
-from manipcal.mobile.sweeper_stats import (SWEEPER_GEOMETRY, analyse_trials, circle_pulses,
+from manipcal.mobile.papers.sweeper_stats import (SWEEPER_GEOMETRY, analyse_trials, circle_pulses,
                                            distance_per_pulse, path_radius, read_trials,
                                            square_pulses)
 

@@ -11,7 +11,7 @@ SHARED = REPO.parent / "shared"
 
 @pytest.fixture(scope="session")
 def iiwa():
-    from manipcal.robot import load_robot
+    from manipcal.arm.robot import load_robot
     return load_robot("iiwa7")
 
 
@@ -57,14 +57,14 @@ def optiodom_slices(tmp_path_factory):
 @pytest.fixture(scope="session")
 def hidden_compliance_run(iiwa, tmp_path_factory):
     """``run(seed) -> (joint, RunResult, out folder)``: the default pipeline on a simulated iiwa with
-    a hidden compliance (manipcal.simulate.hidden_effect_scenario: 300 training + 100 held-out
+    a hidden compliance (manipcal.arm.simulate.hidden_effect_scenario: 300 training + 100 held-out
     poses, 0.01 mm tracker noise per axis), the noise-free points given (the noise floor). Run once
     per seed and shared (test_evidence, test_learning_curve); the folder is only read."""
     import numpy as np
 
-    from manipcal.pipeline import run_calibrate
-    from manipcal.simulate import IIWA_HIDDEN_JOINTS, hidden_effect_scenario, simulate
-    from manipcal.tracker import TrackerData
+    from manipcal.pipeline.run import run_calibrate
+    from manipcal.arm.simulate import IIWA_HIDDEN_JOINTS, hidden_effect_scenario, simulate
+    from manipcal.io.tracker import TrackerData
 
     cache = {}
 

@@ -24,7 +24,7 @@ from pathlib import Path
 from hypothesis import settings
 from hypothesis import strategies as st
 
-from manipcal.io import OUTPUT_MARKER
+from manipcal.io.files import OUTPUT_MARKER
 
 #: Cells that are not a finite number, each of a kind a file really holds: float() refuses them,
 #: or they are NaN / infinite (1e309 overflows to inf), or empty.

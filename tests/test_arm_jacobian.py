@@ -8,11 +8,11 @@ in the parameter is a difference on the manifold. Step h = 1e-6: truncation erro
 import numpy as np
 import pytest
 
-from manipcal.arm import ArmModel
+from manipcal.arm.model import ArmModel
 from manipcal.effects import (Backlash, Compliance, ErrorFrames, JointOffset, PoseSet, Thermal, Transmission,
                               error_frame_names)
-from manipcal.effects.base import direction_from_order
-from manipcal.robot import load_robot
+from manipcal.effects.effect import direction_from_order
+from manipcal.arm.robot import load_robot
 
 H = 1e-6
 ATOL = 1e-8  # see module docstring
@@ -100,7 +100,7 @@ def test_gravity_torque_equals_pinocchio_regressor(urdf):
     """The prediction path's gravity torque (Pinocchio's gravity on a model carrying pi) against
     the regressor, for any pi: negative masses too (the compliance basis is a free
     combination), and an exact zero mass."""
-    from manipcal.arm import gravity_torque
+    from manipcal.arm.model import gravity_torque
     from manipcal.effects.compliance import gravity_regressor_rows, urdf_inertial_parameters
 
     robot = load_robot(urdf)
@@ -136,7 +136,7 @@ def test_batched_prediction_equals_pinocchio_path():
 def test_batched_prediction_in_chunks_equals_one_pass():
     """Above arm._CHUNK poses the chain runs chunk by chunk: same points, pose-dependent frames
     (thermal growth) included."""
-    from manipcal import arm
+    from manipcal.arm import model as arm
 
     robot = load_robot("iiwa7")
     rng = np.random.default_rng(11)

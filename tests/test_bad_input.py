@@ -180,8 +180,8 @@ def test_a_calibrated_wheelbase_far_beyond_its_prior_is_implausible():
     from dataclasses import replace
 
     from manipcal.errors import CalibrationError
-    from manipcal.mobile.base import load_spec
-    from manipcal.plausibility import check_base_calibration
+    from manipcal.mobile.model import load_spec
+    from manipcal.diagnosis.plausibility import check_base_calibration
 
     nominal = load_spec("optiodom_diff")
     shrink = 0.030938 / nominal.wheelbase
@@ -244,7 +244,7 @@ def test_a_calibration_without_the_urdf_digest_still_loads(urdf_cal, tmp_path):
     """Files written before model_sha256 existed (format versions 1-3) load as they did."""
     import json
 
-    from manipcal.calibration import load_calibration
+    from manipcal.arm.calibration import load_calibration
 
     d = json.loads((urdf_cal / "calibration.json").read_text())
     del d["robot"]["model_sha256"]

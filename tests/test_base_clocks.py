@@ -4,9 +4,12 @@ import numpy as np
 import pytest
 
 from manipcal.errors import CalibrationError
-from manipcal.mobile import base as B, clocks as C, trace as T, tuning as TU
-from manipcal.mobile.simulate_base import NoiseModel, simulate_run, true_spec
-from manipcal.mobile.sweeper import plan_square
+from manipcal.mobile import model as B
+from manipcal.mobile import clocks as C
+from manipcal.mobile import trace as T
+from manipcal.mobile import tuning as TU
+from manipcal.mobile.simulate import NoiseModel, simulate_run, true_spec
+from manipcal.mobile.papers.sweeper import plan_square
 
 DT = 0.05                                   # s: simulate_run's cycle, the OptiOdom 20 Hz
 LAGS_S = (0.0, 0.5, -0.08, 0.06, 0.1, -0.03)  # one run 10 samples late, as the position-based

@@ -2,7 +2,7 @@
 approach", Fig. 8: every differential method calibrates a simulated base, then the unseen double
 square (a CCW square then a CW one, back to O; 10 trials) validates it.
 
-The simulator is manipcal.mobile.simulate_base (its own kinematics: motor pulses, random wheel
+The simulator is manipcal.mobile.simulate (its own kinematics: motor pulses, random wheel
 slip 0.5 % per cycle, 0.5 mm / 0.5 mrad motion-capture noise); the reference is the odometry of
 the TRUE spec, which leaves only slip and noise.
 """
@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from manipcal.errors import CalibrationError
-from manipcal.mobile import double_square as DS
-from manipcal.mobile.base import BaseSpec, Wheel
-from manipcal.mobile.simulate_base import true_spec
+from manipcal.mobile.papers import double_square as DS
+from manipcal.mobile.model import BaseSpec, Wheel
+from manipcal.mobile.simulate import true_spec
 
 
 def nominal():

@@ -1,15 +1,15 @@
 """Base effects as blocks of one parameter space, the odometry read off the planar Pinocchio model
-they build, and the trace fit as a problem of the shared contract (manipcal.problem)."""
+they build, and the trace fit as a problem of the shared contract (manipcal.core.problem)."""
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from manipcal.errors import CalibrationError
-from manipcal.mobile import base as B
-from manipcal.mobile import base_effects as BE
+from manipcal.mobile import model as B
+from manipcal.effects import wheels as BE
 from manipcal.mobile import trace as T
-from manipcal.problem import Problem, fit, group_norms, identify, jacobian_error
+from manipcal.core.problem import Problem, fit, group_norms, identify, jacobian_error
 
 ROBOTS = Path(__file__).resolve().parents[1] / "mobile" / "robots"
 SPECS = sorted(p.stem for p in ROBOTS.glob("*.toml"))

@@ -1,4 +1,4 @@
-"""Base evidence plots (issue 19, manipcal.mobile.evidence_base): for a wheel finding, what the
+"""Base evidence plots (issue 19, manipcal.report.evidence_base): for a wheel finding, what the
 odometry without it leaves against the effect's driver, the fitted effect drawn through.
 
 A differential base is simulated with a hidden wheelbase error (the independent simulator of
@@ -14,7 +14,7 @@ import pytest
 
 from manipcal.mobile import trace as T
 from manipcal.mobile.diagnose import candidates
-from manipcal.mobile.evidence_base import base_evidence_data, write_base_evidence
+from manipcal.report.evidence_base import base_evidence_data, write_base_evidence
 from test_base_hidden import _diff_spec, _twists_diff, simulate
 
 D_WHEELBASE = 2e-3   # m: 1 % of the 0.2 m wheel separation
@@ -66,7 +66,7 @@ def test_hidden_wheelbase_points_follow_the_fitted_line(tmp_path):
 
 def test_every_base_effect_has_a_plot_and_no_finding_none():
     from manipcal.mobile.diagnose import BASE_EFFECTS
-    from manipcal.mobile.evidence_base import _DRIVER, _QUANTITIES
+    from manipcal.report.evidence_base import _DRIVER, _QUANTITIES
 
     assert set(_DRIVER) == set(_QUANTITIES) == set(BASE_EFFECTS)
     spec = _diff_spec()
@@ -75,7 +75,7 @@ def test_every_base_effect_has_a_plot_and_no_finding_none():
 
 def test_hidden_reference_offset_points_follow_the_fitted_lines(tmp_path):
     # the tracked point sits at REF in the base frame, not at its centre: the ground truth of the
-    # independent simulator moved by R(heading) REF (written here, not through manipcal.mobile.base)
+    # independent simulator moved by R(heading) REF (written here, not through manipcal.mobile.model)
     ref = np.array([0.03, -0.02])   # m
     spec = _diff_spec()
     runs = []
@@ -109,7 +109,7 @@ def test_hidden_reference_offset_points_follow_the_fitted_lines(tmp_path):
 def test_crab_angle_is_drawn_against_the_distance_driven(tmp_path, monkeypatch):
     """The common crab angle of fixed wheels (``wheel_mount_angle``, wheel None) is plotted
     against the distance driven (base_evidence_data's driver); the axis said "wheel None"."""
-    import manipcal.mobile.evidence_base as EB
+    import manipcal.report.evidence_base as EB
 
     spec = _diff_spec()
     runs = simulate(35, spec, _twists_diff)[:2]

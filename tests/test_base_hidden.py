@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from manipcal.mobile import base as B
+from manipcal.mobile import model as B
 from manipcal.mobile.diagnose import diagnose
 from manipcal.mobile.trace import RunData
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from manipcal.errors import CalibrationError
-from manipcal.mobile import base as B
+from manipcal.mobile import model as B
 
 ROBOTS = Path(__file__).resolve().parents[1] / "mobile" / "robots"
 

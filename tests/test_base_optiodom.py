@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from manipcal.errors import CalibrationError
-from manipcal.mobile.optiodom import read_session
+from manipcal.io.optiodom import read_session
 
 SHARED = Path(__file__).resolve().parents[1] / ".." / "shared"
 OPTIODOM = SHARED / "data" / "optiodom"

@@ -15,8 +15,10 @@ import numpy as np
 import pytest
 
 from manipcal.errors import CalibrationError
-from manipcal.mobile import base as B, session as SS, trace as T
-from manipcal.mobile.optiodom import read_session
+from manipcal.mobile import model as B
+from manipcal.mobile import session as SS
+from manipcal.mobile import trace as T
+from manipcal.io.optiodom import read_session
 
 REPO = Path(__file__).resolve().parents[1]
 OPTIODOM = REPO / ".." / "shared" / "data" / "optiodom"
@@ -181,7 +183,8 @@ def test_diagnosis_runs_with_the_residual_chosen_on_the_calibration_session(june
     """No figure rests on the trace module's defaults (picked on the June validation squares):
     the diagnosis gets the heading weight chosen by its own held-out path RMS on the calibration
     runs (tuning.diagnosis_residual), and the clocks are aligned before either sees the runs."""
-    from manipcal.mobile import diagnose as DG, tuning as TU
+    from manipcal.mobile import diagnose as DG
+    from manipcal.mobile import tuning as TU
 
     seen = {}
 
@@ -266,7 +269,8 @@ def test_omni3_diagnosis_names_the_tracked_point_offset():
     chosen on this calibration session (tuning.diagnosis_residual: heading weight 0 here).
     ~30 s. Full session only: on the four-run slice the jackknife over four folds is too wide
     for the 4-sigma rule and nothing is named."""
-    from manipcal.mobile import clocks as C, tuning as TU
+    from manipcal.mobile import clocks as C
+    from manipcal.mobile import tuning as TU
     from manipcal.mobile.diagnose import diagnose
 
     folder = OPTIODOM / "omni3" / "square" / "221220201934"
@@ -285,7 +289,7 @@ def test_omni3_diagnosis_names_the_tracked_point_offset():
     assert named["wheel_mount_angle"]["wheel"] == 3
     # the self-check the session report runs: each effect's CV before it is the one after the one
     # before, the last one's after is the final figure (one number per model, on real data)
-    from manipcal.selfcheck import check_base_findings
+    from manipcal.diagnosis.selfcheck import check_base_findings
 
     cv = {"nominal": d.cv_nominal_mm, "final": d.cv_final_mm}
     assert check_base_findings(d.findings, cv) == {"ok": True, "compared": 2 * len(d.findings) + 1}
@@ -293,7 +297,7 @@ def test_omni3_diagnosis_names_the_tracked_point_offset():
 
 def test_the_base_self_check_refuses_a_chain_that_contradicts_itself():
     from manipcal.errors import SelfCheckError
-    from manipcal.selfcheck import check_base_findings
+    from manipcal.diagnosis.selfcheck import check_base_findings
 
     f = [{"effect": "wheel_diameter", "gain_mm": 2.0, "evidence": {"cv_before_mm": 10.0, "cv_after_mm": 8.0}},
          {"effect": "wheelbase", "gain_mm": 3.0, "evidence": {"cv_before_mm": 8.0, "cv_after_mm": 5.0}}]
@@ -311,9 +315,11 @@ def test_evidence_plots_show_the_runs_the_diagnosis_saw(monkeypatch, tmp_path):
     drawn on the session's runs as recorded."""
     if not SQUARE.is_dir():
         pytest.skip("shared OptiOdom data absent")
-    import manipcal.report_html as RH
-    import manipcal.viz as V
-    from manipcal.mobile import cli as MC, clocks as C, evidence_base as EB
+    import manipcal.report.html as RH
+    import manipcal.viz.arm as V
+    from manipcal.cli import base as MC
+    from manipcal.mobile import clocks as C
+    from manipcal.report import evidence_base as EB
 
     real = SS.calibrate_session
     used = {}

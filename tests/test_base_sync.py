@@ -3,9 +3,10 @@ import numpy as np
 import pytest
 
 from manipcal.errors import CalibrationError
-from manipcal.mobile import base as B, trace as T
-from manipcal.mobile.simulate_base import NoiseModel, simulate_runs
-from manipcal.mobile.sweeper import plan_square
+from manipcal.mobile import model as B
+from manipcal.mobile import trace as T
+from manipcal.mobile.simulate import NoiseModel, simulate_runs
+from manipcal.mobile.papers.sweeper import plan_square
 
 
 def _spec():

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 from manipcal.errors import CalibrationError
-from manipcal.mobile import base as B, trace as T, tuning as TU
+from manipcal.mobile import model as B
+from manipcal.mobile import trace as T
+from manipcal.mobile import tuning as TU
 
 from test_base_hidden import _diff_spec, _twists_diff, simulate  # noqa: E402
 

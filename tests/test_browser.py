@@ -13,7 +13,8 @@ import pytest
 pytest.importorskip("meshcat")
 Image = pytest.importorskip("PIL.Image")
 
-from manipcal import scene as S, viz  # noqa: E402
+from manipcal.viz import scene as S  # noqa: E402
+from manipcal.viz import arm as viz
 
 from test_viz import sim_session, synthetic_inspection  # noqa: E402,F401  (sim_session: fixture)
 
@@ -82,7 +83,7 @@ def test_colour_bar_and_points_are_visible(arm_pages, tmp_path):
 
 
 def test_base_paths_are_drawn(sim_session, tmp_path):  # noqa: F811 (pytest fixture)
-    from manipcal.mobile import viz_base as V
+    from manipcal.viz import base as V
 
     d, js = sim_session
     V.base_scene(d, js, tmp_path / "base.html")

@@ -66,7 +66,7 @@ def ur10(tmp_path_factory):
     cli("simulate", "--urdf", "ur10", "--tip", "tool0", "--poses", 300, "--out", tmp / "u.csv")
     cli("calibrate", tmp / "u.csv", "--urdf", "ur10", "--tip", "tool0", "--effects", "geometry",
         "--out", tmp / "out", "--no-plots")
-    from manipcal.robot import resolve_urdf
+    from manipcal.arm.robot import resolve_urdf
     return resolve_urdf("ur10")[0], tmp / "out"
 
 
@@ -89,7 +89,7 @@ def test_ur10_differs_from_source_only_in_joint_origins_and_reflector(ur10):
     # and puts the reflector where the geometric model does
     import manipcal
     from manipcal.effects import PoseSet
-    from manipcal.robot import load_robot
+    from manipcal.arm.robot import load_robot
 
     cal = manipcal.load_calibration(out / "calibration.json")
     back = load_robot(out / "calibrated.urdf", "reflector")

@@ -9,7 +9,7 @@ import pinocchio as pin
 import pytest
 
 import manipcal
-from manipcal.tracker import read_tracker_csv
+from manipcal.io.tracker import read_tracker_csv
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "iiwa7_tracker.csv"

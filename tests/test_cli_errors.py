@@ -39,7 +39,7 @@ def files(tmp_path_factory):
                                                     "Di,0.102,0.102,0.102\nN,1\n")
     (omni / f"{omni.name}_run-01.csv").write_text("0,0,0,0,0,0,0\n0.05,0.001,0,0.002,3,4,5\n")
     (d / "garbage.srdf").write_text("<robot><disable_collisions link1='a'")
-    from manipcal.resources import data_dir
+    from manipcal.io.resources import data_dir
     spec = (data_dir("robots") / "optiodom_diff.toml").read_text()
     (d / "spec_mm.toml").write_text(spec.replace("diameter_m = 0.084", "diameter_m = 84"))
     (d / "empty").mkdir()
@@ -322,7 +322,7 @@ def test_every_typed_option_rejects_nonsense_in_one_line(capsys):
                 continue                          # flags, and paths (checked when used)
             if isinstance(a, (argparse._HelpAction, argparse._VersionAction)):
                 continue
-            from manipcal import cli
+            from manipcal.cli import common as cli
             # "%bogus%" is a fine station name; nothing typed takes an empty value
             for value in ("",) if a.type is cli.names else ("%bogus%", ""):
                 argv = prog.split()[1:] + [a.option_strings[0], value]
@@ -340,7 +340,7 @@ def test_every_typed_option_rejects_nonsense_in_one_line(capsys):
 def test_a_broken_dependency_is_one_line_exit_2(files, tmp_path, monkeypatch, capsys):
     """matplotlib that does not import (e.g. built for another numpy): one line saying what to
     install, exit 2, no traceback and no half output."""
-    from manipcal import scene
+    from manipcal.viz import scene
 
     def broken():
         raise scene.ViewerMissing("the plots need matplotlib: pip install matplotlib (numpy.core.multiarray "

@@ -3,7 +3,7 @@ TRUE simulated robot (the simulator's own code path, `Truth.robot`) to the comma
 where it goes. Also: out-of-reach and beyond-limit targets reported, held joints held, the
 closest solution to q_near, the analytic q-Jacobian against finite differences, the CLI.
 
-Simulated robots (`manipcal.simulate`): 0.2 mm / 0.2 mrad random geometry per placement, true
+Simulated robots (`manipcal.arm.simulate`): 0.2 mm / 0.2 mrad random geometry per placement, true
 masses +-15 % off the URDF's, 2 urad joint jitter, 0.01 mm tracker noise per axis; 100 poses
 with joint 3 held at 0 (the seed paper's set-up), calibrated with the effects given explicitly.
 """
@@ -16,16 +16,16 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from manipcal.arm import ArmModel
-from manipcal.calibration import Calibration, load_calibration
-from manipcal.compensate import ORIENTATION_LENGTH_M, _CalibratedArm, cartesian_targets
+from manipcal.arm.model import ArmModel
+from manipcal.arm.calibration import Calibration, load_calibration
+from manipcal.arm.compensate import ORIENTATION_LENGTH_M, _CalibratedArm, cartesian_targets
 from manipcal.effects import (Backlash, Compliance, ErrorFrames, JointOffset, PoseSet, Ripple, Thermal,
                               Transmission, error_frame_names)
 from manipcal.errors import CalibrationError
-from manipcal.pipeline import run_calibrate
-from manipcal.simulate import SimSpec, simulate
-from manipcal.simulate import random_commands as sample_commands
-from manipcal.tracker import TrackerData, write_tracker_csv
+from manipcal.pipeline.run import run_calibrate
+from manipcal.arm.simulate import SimSpec, simulate
+from manipcal.arm.simulate import random_commands as sample_commands
+from manipcal.io.tracker import TrackerData, write_tracker_csv
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -194,7 +194,7 @@ def test_gravity_torque_rate_matches_differences(iiwa, masses):
     """Torque and rate from one derivative pass, for the free combinations a compliance fit
     gives (a body of negative mass; no mass at all, only first moments), against the torque
     regressor (Pinocchio's, linear in pi) and its central differences."""
-    from manipcal.arm import gravity_torque_rate
+    from manipcal.arm.model import gravity_torque_rate
     from manipcal.effects.compliance import gravity_regressor_rows, urdf_inertial_parameters
 
     pi = urdf_inertial_parameters(iiwa).reshape(-1, 10) * 2e-5      # c x pi: rad/(N m) x kg

@@ -9,18 +9,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from manipcal import diagnose as diagnose_mod
+from manipcal.diagnosis import search as diagnose_mod
 from manipcal.__main__ import print_summary
-from manipcal.arm import ArmModel
-from manipcal.calibration import Calibration, load_calibration
-from manipcal.diagnose import diagnose, physical_candidates
+from manipcal.arm.model import ArmModel
+from manipcal.arm.calibration import Calibration, load_calibration
+from manipcal.diagnosis.search import diagnose, physical_candidates
 from manipcal.effects import Backlash, Compliance, ErrorFrames, JointOffset, PoseSet, Ripple, Transmission
-from manipcal.effects.base import direction_from_order
+from manipcal.effects.effect import direction_from_order
 from manipcal.errors import CalibrationError, CalibrationWarning
-from manipcal.pipeline import explicit_model_name, parse_effects, poses_from_data, run_calibrate
-from manipcal.robot import load_robot
-from manipcal.simulate import SimSpec, simulate
-from manipcal.tracker import TrackerData
+from manipcal.pipeline.run import explicit_model_name, parse_effects, poses_from_data, run_calibrate
+from manipcal.arm.robot import load_robot
+from manipcal.arm.simulate import SimSpec, simulate
+from manipcal.io.tracker import TrackerData
 
 REPO = Path(__file__).resolve().parents[1]
 

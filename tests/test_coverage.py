@@ -8,14 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from manipcal.arm import ArmModel
-from manipcal.calibration import Calibration, load_calibration
-from manipcal.coverage import GRAVITY_SHARE, affected_effects, coverage, outside, urdf_gravity_torques
+from manipcal.arm.model import ArmModel
+from manipcal.arm.calibration import Calibration, load_calibration
+from manipcal.arm.coverage import GRAVITY_SHARE, affected_effects, coverage, outside, urdf_gravity_torques
 from manipcal.effects import (Backlash, Compliance, ErrorFrames, JointOffset, PoseSet, Ripple, Thermal,
                               Transmission, error_frame_names)
-from manipcal.effects.base import direction_from_order
-from manipcal.learned import ReducedErrorModel, learned_from_json
-from manipcal.robot import load_robot
+from manipcal.effects.effect import direction_from_order
+from manipcal.arm.learned import ReducedErrorModel, learned_from_json
+from manipcal.arm.robot import load_robot
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -293,8 +293,8 @@ def test_predict_names_the_effects_per_driver(iiwa, tmp_path):
 
 
 def test_calibrate_fits_transmission_on_the_range_of_all_poses(iiwa, tmp_path):
-    from manipcal.pipeline import run_calibrate, split_blocks
-    from manipcal.tracker import read_tracker_csv
+    from manipcal.pipeline.run import run_calibrate, split_blocks
+    from manipcal.io.tracker import read_tracker_csv
 
     data = read_tracker_csv(REPO / "examples" / "iiwa7_tracker.csv", 7)
     train, _ = split_blocks(data.n, 0.25, 0)

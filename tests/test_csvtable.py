@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from manipcal.csvtable import read_table
+from manipcal.io.csvtable import read_table
 from manipcal.errors import CalibrationError
 
 

@@ -16,9 +16,9 @@ from manipcal.__main__ import main
 from manipcal.effects import PoseSet
 from manipcal.effects.ripple import Ripple
 from manipcal.errors import CalibrationError
-from manipcal.robot import load_robot
-from manipcal.simulate import SimSpec, random_commands, simulate
-from manipcal.tracker import TrackerData, write_tracker_csv
+from manipcal.arm.robot import load_robot
+from manipcal.arm.simulate import SimSpec, random_commands, simulate
+from manipcal.io.tracker import TrackerData, write_tracker_csv
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "iiwa7_tracker.csv"
 
@@ -55,7 +55,7 @@ def test_calibrate_refuses_too_few_distinct_poses(tmp_path, capsys, pick, distin
 
 
 def test_the_message_names_the_joints_that_never_move():
-    from manipcal.tracker import check_distinct_poses, distinct_poses
+    from manipcal.io.tracker import check_distinct_poses, distinct_poses
 
     rng = np.random.default_rng(0)
     q = np.zeros((40, 7))
@@ -74,7 +74,7 @@ def test_the_message_names_the_joints_that_never_move():
 def test_measurement_calibrate_refuses_one_repeated_pose(tmp_path, capsys):
     from test_measure_cli import MARKERS, TIP, write_points
 
-    from manipcal.measure.simulate import simulate_markers
+    from manipcal.measurements.simulate import simulate_markers
 
     robot = load_robot("tiago", TIP)
     cols, _ = simulate_markers(robot, SimSpec(n_poses=30, seed=8), MARKERS, hidden=0.0)

@@ -1,6 +1,6 @@
 """The diagnosis finds a hidden effect, names it and its joint, and gains from it.
 
-Each case (`manipcal.simulate.hidden_effect_scenario`) simulates an iiwa with realistic geometry
+Each case (`manipcal.arm.simulate.hidden_effect_scenario`) simulates an iiwa with realistic geometry
 errors (0.2 mm, 0.2 mrad per placement component), true link masses scattered +-15 % from the
 URDF's, one hidden effect at a joint drawn by the case's seed, 2 urad joint jitter and 0.01 mm
 tracker noise; 400 poses, a quarter held out. Sizes are drawn per case so the effect moves the
@@ -13,15 +13,15 @@ Each effect runs on four seeds of its own (``10 k + 1 .. 10 k + 4`` for the k-th
 joints drawn differ between effects as well as between seeds (one seed for all put four of six
 effects on joint 2); the joint and size of each case are in its test id.
 
-Geometric findings are ranked by ``largest_mm`` (see manipcal.diagnose): the test takes the first.
+Geometric findings are ranked by ``largest_mm`` (see manipcal.diagnosis.search): the test takes the first.
 """
 import numpy as np
 import pytest
 
-from manipcal.diagnose import diagnose
+from manipcal.diagnosis.search import diagnose
 from manipcal.effects import PoseSet
-from manipcal.pipeline import split_blocks
-from manipcal.simulate import IIWA_HIDDEN_JOINTS, SimSpec, hidden_effect_scenario, simulate
+from manipcal.pipeline.run import split_blocks
+from manipcal.arm.simulate import IIWA_HIDDEN_JOINTS, SimSpec, hidden_effect_scenario, simulate
 
 NEAR_FLOOR = 1.25  # held-out error within 25 % of the noise floor (issue 4)
 CASES = IIWA_HIDDEN_JOINTS
@@ -46,7 +46,7 @@ def hidden_spec(robot, effect, seed):
 
 
 def _cases():
-    from manipcal.robot import load_robot
+    from manipcal.arm.robot import load_robot
     iiwa = load_robot("iiwa7")
     out = []
     for effect in CASES:

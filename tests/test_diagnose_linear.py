@@ -3,7 +3,7 @@ least squares written out here, fold by fold."""
 import numpy as np
 import pytest
 
-from manipcal.diagnose import _Linear, cv_folds, robust_weights
+from manipcal.diagnosis.search import _Linear, cv_folds, robust_weights
 
 
 def plain_cv(r0, J, folds, cols, w, x, sigma, scale, score):

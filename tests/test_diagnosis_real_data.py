@@ -9,13 +9,13 @@ import dataclasses
 
 import numpy as np
 
-from manipcal.coverage import urdf_gravity_torques
-from manipcal.diagnose import diagnose
+from manipcal.arm.coverage import urdf_gravity_torques
+from manipcal.diagnosis.search import diagnose
 from manipcal.effects import PoseSet
-from manipcal.pipeline import run_calibrate
-from manipcal.robot import load_robot
-from manipcal.simulate import IIWA_HIDDEN_JOINTS, SimSpec, hidden_effect_scenario, lever_and_torque, simulate
-from manipcal.tracker import TrackerData, read_tracker_csv
+from manipcal.pipeline.run import run_calibrate
+from manipcal.arm.robot import load_robot
+from manipcal.arm.simulate import IIWA_HIDDEN_JOINTS, SimSpec, hidden_effect_scenario, lever_and_torque, simulate
+from manipcal.io.tracker import TrackerData, read_tracker_csv
 
 from test_ipa_ur10 import HERE
 
@@ -35,7 +35,7 @@ def ratio_to_floor(model, x, cols, truth, test):
 
 def two_compliant_joints(robot, seed, n_poses):
     """The iiwa of issue 13's few-pose case: compliance of joints 2 and 4, each moving the
-    reflector ~0.3 mm at its lever (as manipcal.simulate.hidden_effect_scenario sizes it)."""
+    reflector ~0.3 mm at its lever (as manipcal.arm.simulate.hidden_effect_scenario sizes it)."""
     rng = np.random.default_rng(1000 + seed)
     comp = {}
     for j in (2, 4):

@@ -4,8 +4,8 @@ The plot of a finding shows, against the effect's driver, the joint-angle change
 what the selected model *without* the effect leaves at each pose (the points) and the change the
 fitted effect makes (the curve); an error frame's plot shows the same as signed tracker-frame
 components against the joints that move the frame; the CSV beside each PNG holds the plotted
-data (manipcal.evidence, manipcal.report). Here effects are hidden in a simulated iiwa
-(manipcal.simulate.hidden_effect_scenario: 0.3 mm at the joint's typical lever arm, 0.01 mm
+data (manipcal.report.evidence, manipcal.report.markdown). Here effects are hidden in a simulated iiwa
+(manipcal.arm.simulate.hidden_effect_scenario: 0.3 mm at the joint's typical lever arm, 0.01 mm
 tracker noise per axis, 2 urad joint jitter, true masses +-15 % off the URDF's; random 0.2 mm /
 0.2 mrad geometry), the default pipeline runs, and the CSVs are read back.
 """
@@ -14,9 +14,9 @@ import csv
 import numpy as np
 import pytest
 
-from manipcal.pipeline import run_calibrate
-from manipcal.simulate import IIWA_HIDDEN_JOINTS, TRACKER_NOISE_M, SimSpec, hidden_effect_scenario, simulate
-from manipcal.tracker import TrackerData
+from manipcal.pipeline.run import run_calibrate
+from manipcal.arm.simulate import IIWA_HIDDEN_JOINTS, TRACKER_NOISE_M, SimSpec, hidden_effect_scenario, simulate
+from manipcal.io.tracker import TrackerData
 
 
 def tracker_data(cols, n):
@@ -108,7 +108,7 @@ def test_error_plots_show_every_model_as_signed_components(hidden_compliance_run
 
 
 def test_no_plot_is_cut_at_its_edge(hidden_compliance_run):
-    """The plots are laid out in inches before their one draw (manipcal.figlayout), not measured
+    """The plots are laid out in inches before their one draw (manipcal.report.figlayout), not measured
     by savefig(bbox_inches="tight"): what they draw (labels, titles, legends below the axes)
     stays off the image's edge, where a layout that left it too little room would cut it."""
     from PIL import Image
@@ -123,9 +123,9 @@ def test_no_plot_is_cut_at_its_edge(hidden_compliance_run):
 
 def test_plots_drawn_by_worker_processes_are_those_drawn_in_one(iiwa, tmp_path, monkeypatch):
     """The plots and the 3-D scene are drawn by forked worker processes while the learning curve is
-    refitted (manipcal.forked): every PNG and CSV, the report's plot keys and the progress
+    refitted (manipcal.report.forked): every PNG and CSV, the report's plot keys and the progress
     messages are those of the run drawn in one process, byte for byte."""
-    from manipcal.forked import WORKERS_ENV
+    from manipcal.report.forked import WORKERS_ENV
 
     joint, spec = hidden_effect_scenario(iiwa, "compliance", 23, joints=IIWA_HIDDEN_JOINTS["compliance"])
     cols, truth = simulate(iiwa, spec)
@@ -151,8 +151,8 @@ def test_a_plot_failing_in_a_worker_fails_the_run_and_leaves_no_output(iiwa, tmp
     is not left behind (io.output_folder), and no worker outlives the run to write into it."""
     import multiprocessing as mp
 
-    from manipcal import evidence as E
-    from manipcal.forked import WORKERS_ENV
+    from manipcal.report import evidence as E
+    from manipcal.report.forked import WORKERS_ENV
 
     def broken(*args, **kwargs):
         raise RuntimeError("the frame plot broke")
@@ -240,7 +240,7 @@ def test_other_hidden_effects_points_lie_on_the_fitted_curve(iiwa, tmp_path, eff
 
 
 def test_learned_residual_predicts_what_the_physical_model_leaves(iiwa, tmp_path):
-    # a compliance hidden and only the geometry fitted: the learned model (manipcal.learned, the
+    # a compliance hidden and only the geometry fitted: the learned model (manipcal.arm.learned, the
     # polynomial error frames) takes the sag on; its plot is predicted against measured per axis
     joint, spec = hidden_effect_scenario(iiwa, "compliance", 21, joints=IIWA_HIDDEN_JOINTS["compliance"])
     cols, _ = simulate(iiwa, spec)
@@ -263,7 +263,7 @@ def test_learned_residual_predicts_what_the_physical_model_leaves(iiwa, tmp_path
 def test_no_plot_and_no_crash_when_every_pose_is_an_outlier(tmp_path, monkeypatch):
     """The spread of the fitted values over the non-outlier poses (np.ptp) was taken of an empty
     array (ValueError) when every pose was flagged: the plot is skipped, and said so."""
-    from manipcal import evidence as E
+    from manipcal.report import evidence as E
 
     n = 6
     ev = {k: np.linspace(0.0, 1e-4, n) for k in ("driver", "point", "fitted", "noise_per_m")}

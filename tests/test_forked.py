@@ -1,4 +1,4 @@
-"""Forked worker processes for the report's plots (manipcal.forked): the results are those of the
+"""Forked worker processes for the report's plots (manipcal.report.forked): the results are those of the
 jobs run in order, a job's failure reaches the caller with the worker's traceback, a worker that
 dies is an error, and a failure ends the other workers before the caller goes on (nothing of
 theirs runs on into a folder the caller removes)."""
@@ -9,7 +9,7 @@ import time
 import pytest
 
 from manipcal.errors import CalibrationError
-from manipcal.forked import WORKERS_ENV, ForkedJobs, WorkerError, worker_count
+from manipcal.report.forked import WORKERS_ENV, ForkedJobs, WorkerError, worker_count
 
 pytestmark = pytest.mark.skipif("fork" not in mp.get_all_start_methods(), reason="no fork on this platform")
 

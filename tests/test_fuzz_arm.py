@@ -45,7 +45,7 @@ N_ROWS = 24
 
 @pytest.fixture(scope="module")
 def robot():
-    from manipcal.robot import load_robot
+    from manipcal.arm.robot import load_robot
     return load_robot("iiwa7")
 
 
@@ -61,7 +61,7 @@ def root(tmp_path_factory):
 
 
 def _read_tracker(path, robot):
-    from manipcal.tracker import read_tracker_csv
+    from manipcal.io.tracker import read_tracker_csv
     return read_tracker_csv(path, robot.n_joints, robot.lower, robot.upper, joint_types=robot.joint_types())
 
 
@@ -77,7 +77,7 @@ def _same(a, b):
 
 def _sane_tracker(data, robot, n_lines):
     """What a read tracker file must hold, whatever the file was."""
-    from manipcal.tracker import LIMIT_TOLERANCE
+    from manipcal.io.tracker import LIMIT_TOLERANCE
 
     n = data.n
     assert n >= 1 and data.q.shape == (n, robot.n_joints) and data.p.shape == (n, 3)
@@ -187,7 +187,7 @@ def _damaged_tracker(draw, rows):
 def test_calibrate_cli_on_damaged_tracker_files(tracker_rows, root, data):
     """``manipcal calibrate`` on a damaged tracker file: exit 0 with a calibration that loads, or
     exit 2 with one line; the input unchanged, no output left after a failure."""
-    from manipcal.calibration import load_calibration
+    from manipcal.arm.calibration import load_calibration
 
     rows, done, form = data.draw(_damaged_tracker(tracker_rows))
     note(f"{done} {form}")
@@ -263,7 +263,7 @@ def measurement_rows(tracker_rows):
 
 
 def _read_measurement(path, robot):
-    from manipcal.measure.csvdata import read_measurement_csv
+    from manipcal.io.measurement_csv import read_measurement_csv
     return read_measurement_csv(path, robot)
 
 
@@ -426,7 +426,7 @@ def test_calibration_json_any_damage_loads_or_names_the_file(calibration, poses,
     """A damaged calibration.json: a calibration whose predictions of the example's poses are
     finite (or a CalibrationError when predicting: a file the reader could not tell from a good
     one), or an error naming the file."""
-    from manipcal.calibration import load_calibration
+    from manipcal.arm.calibration import load_calibration
 
     doc, done = data.draw(_damaged_json(json.loads(calibration.read_text())))
     form = data.draw(st.sampled_from(("plain",) * 6 + ("bom", "crlf", "truncate") + DAMAGING))
@@ -520,7 +520,7 @@ def test_urdf_any_damage_loads_or_names_the_file(urdf_text, root, data):
     """A damaged URDF (an attribute of another kind, an element dropped or repeated, the bytes
     damaged): a robot with finite limits (lower <= upper) and finite placements, or an error
     naming the file."""
-    from manipcal.robot import load_robot
+    from manipcal.arm.robot import load_robot
 
     text, done = data.draw(_damaged_urdf(urdf_text))
     form = data.draw(st.sampled_from(("plain",) * 8 + ("bom", "crlf", "truncate", "utf16", "binary", "empty", "nul")))
@@ -542,7 +542,7 @@ def test_urdf_any_damage_loads_or_names_the_file(urdf_text, root, data):
 
 @pytest.mark.parametrize("form", ["bom", "crlf"])
 def test_urdf_equivalent_forms_load_alike(robot, urdf_text, root, form):
-    from manipcal.robot import load_robot, model_digest
+    from manipcal.arm.robot import load_robot, model_digest
 
     with scratch(root) as d:
         path = d / "robot.urdf"
@@ -622,7 +622,7 @@ _BAD_CALIBRATIONS = {
 def test_calibration_json_found_by_fuzzing(calibration, root, case):
     import sys
 
-    from manipcal.calibration import load_calibration
+    from manipcal.arm.calibration import load_calibration
 
     change, form, message = _BAD_CALIBRATIONS[case]
     doc = json.loads(calibration.read_text())
@@ -647,7 +647,7 @@ def test_calibration_json_found_by_fuzzing(calibration, root, case):
 
 
 def test_calibration_json_with_a_bom_loads(calibration, root):
-    from manipcal.calibration import load_calibration
+    from manipcal.arm.calibration import load_calibration
 
     with scratch(root) as d:
         (d / "calibration.json").write_bytes(b"\xef\xbb\xbf" + calibration.read_bytes())
@@ -657,7 +657,7 @@ def test_calibration_json_with_a_bom_loads(calibration, root):
 @pytest.mark.parametrize("raw", [lambda t: t.encode("utf-16"), lambda t: bytes(range(256))], ids=["utf16", "binary"])
 def test_urdf_that_is_not_utf8_is_named(urdf_text, root, raw):
     """Was a UnicodeDecodeError traceback."""
-    from manipcal.robot import load_robot
+    from manipcal.arm.robot import load_robot
 
     with scratch(root) as d:
         (d / "robot.urdf").write_bytes(raw(urdf_text))
@@ -680,7 +680,7 @@ def test_tracker_column_without_a_name_is_named(robot, tracker_rows, root):
 
 def test_urdf_empty_name_is_said(capsys):
     """``--urdf ''`` said ``error: : no such URDF file``."""
-    from manipcal.robot import load_robot
+    from manipcal.arm.robot import load_robot
 
     with pytest.raises(CalibrationError, match=r"^URDF '': an empty name, expected a URDF file or a known robot"):
         load_robot("", "flange")

@@ -74,7 +74,7 @@ def _sane_run(run, n_wheels):
 @given(form=st.sampled_from(RUN_EQUIVALENT))
 @examples(0.2)
 def test_run_equivalent_forms_read_alike(session, root, form):
-    from manipcal.mobile.optiodom import read_run
+    from manipcal.io.optiodom import read_run
 
     rows = _cells(next(session.glob("*_run-01.csv")))[:RUN_ROWS]
     with scratch(root) as d:
@@ -92,7 +92,7 @@ def test_run_equivalent_forms_read_alike(session, root, form):
 def test_run_bad_cell_is_named_by_row_and_column(session, root, row, column, value, form):
     """A cell that is not a finite number is an error naming the file, its row and its column
     (columns of a file without a header are numbered from 1)."""
-    from manipcal.mobile.optiodom import read_run
+    from manipcal.io.optiodom import read_run
 
     rows = _cells(next(session.glob("*_run-01.csv")))[:RUN_ROWS]
     if not value.strip() and column == 6:
@@ -111,7 +111,7 @@ def test_run_bad_cell_is_named_by_row_and_column(session, root, row, column, val
 @given(data=st.data())
 @examples(1.5)
 def test_run_any_damage_reads_or_names_the_file(session, root, data):
-    from manipcal.mobile.optiodom import read_run
+    from manipcal.io.optiodom import read_run
 
     rows = _cells(next(session.glob("*_run-01.csv")))[:RUN_ROWS]
     rows, done = data.draw(table_mutations(rows, header=False))
@@ -176,7 +176,7 @@ def _damaged_metadata(draw, rows, min_mutations=1):
 
 
 def _sane_session(s, n_runs):
-    from manipcal.mobile.optiodom import _KNOWN_TYPES, MAX_METRES
+    from manipcal.io.optiodom import _KNOWN_TYPES, MAX_METRES
 
     assert s.kind in _KNOWN_TYPES
     for v in (s.gear_ratio, s.enc_res, s.wheelbase_m):
@@ -192,7 +192,7 @@ def _sane_session(s, n_runs):
 @given(data=st.data())
 @examples(1.0)
 def test_session_damaged_metadata_reads_or_names_the_file(session, root, data):
-    from manipcal.mobile.optiodom import read_session
+    from manipcal.io.optiodom import read_session
 
     rows = [r for r in _cells(next(session.glob("*_metadata.csv")))]
     rows, done = data.draw(_damaged_metadata(rows))
@@ -222,7 +222,7 @@ _META_VALUES = NOT_NUMBERS + EXTREME_NUMBERS + ("diff", "omni3", "omni4", "tricy
 def test_session_one_metadata_value_reads_or_names_the_key(session, root, key, value, column):
     """One value of one key replaced by a value of another kind or size: a sane session, or an
     error naming the metadata file and the key."""
-    from manipcal.mobile.optiodom import read_session
+    from manipcal.io.optiodom import read_session
 
     rows = _cells(next(session.glob("*_metadata.csv")))
     row = next(r for r in rows if r[0] == key)
@@ -244,7 +244,7 @@ def test_session_one_metadata_value_reads_or_names_the_key(session, root, key, v
 @pytest.mark.parametrize("n", ["inf", "1e309", "2.5", "0"])
 def test_session_run_count_that_is_no_count_is_named(session, root, n):
     """``N`` of inf was an OverflowError traceback; 2.5 was read as 2 runs."""
-    from manipcal.mobile.optiodom import read_session
+    from manipcal.io.optiodom import read_session
 
     with scratch(root) as d:
         s = _copy_session(session, d)
@@ -258,7 +258,7 @@ def test_session_run_count_that_is_no_count_is_named(session, root, n):
 @examples(1.0)
 def test_session_damaged_folder_reads_or_names_the_file(session, root, data):
     """Run files damaged, dropped, added, renamed, empty; the metadata file missing."""
-    from manipcal.mobile.optiodom import read_session
+    from manipcal.io.optiodom import read_session
 
     with scratch(root) as d:
         s = _copy_session(session, d)
@@ -430,7 +430,7 @@ def _sane_spec(spec):
 def test_spec_toml_any_damage_reads_or_names_the_file(root, data):
     """A damaged spec: a sane BaseSpec or an error naming the file; a key that no spec has (a
     misspelt one) is never dropped in silence: an error or a warning names it."""
-    from manipcal.mobile.base import load_spec
+    from manipcal.mobile.model import load_spec
 
     doc, done = data.draw(_damaged_spec())
     form = data.draw(st.sampled_from(("plain", "plain", "plain", "bom", "crlf") + DAMAGING))
@@ -465,7 +465,7 @@ def test_spec_toml_any_damage_reads_or_names_the_file(root, data):
 @pytest.mark.parametrize("form", ["bom", "crlf"])
 def test_spec_toml_equivalent_forms_read_alike(root, form):
     """A spec saved with a BOM (Windows Notepad) or CRLF line ends is the same spec."""
-    from manipcal.mobile.base import load_spec
+    from manipcal.mobile.model import load_spec
 
     path = REPO / "mobile" / "robots" / "optiodom_omni3.toml"
     with scratch(root) as d:
@@ -479,7 +479,7 @@ def test_spec_toml_equivalent_forms_read_alike(root, form):
 @pytest.mark.parametrize("raw", [b"\xff\xfe" + 'drive = "diff"'.encode("utf-16-le"), bytes(range(256))], ids=["utf16", "binary"])
 def test_spec_toml_that_is_not_utf8_is_named(root, raw):
     """A spec in UTF-16 or binary: an error naming the file (was a UnicodeDecodeError traceback)."""
-    from manipcal.mobile.base import load_spec
+    from manipcal.mobile.model import load_spec
 
     with scratch(root) as d:
         (d / "spec.toml").write_bytes(raw)
@@ -529,7 +529,7 @@ _BAD_SPECS = {
 
 @pytest.mark.parametrize("case", sorted(_BAD_SPECS))
 def test_spec_toml_found_by_fuzzing(root, case):
-    from manipcal.mobile.base import load_spec
+    from manipcal.mobile.model import load_spec
 
     change, message = _BAD_SPECS[case]
     doc = spec_doc("optiodom_diff")
@@ -543,7 +543,7 @@ def test_spec_toml_found_by_fuzzing(root, case):
 
 def test_spec_toml_unknown_top_level_key_is_named(root):
     """A misspelt ``ticks_per_rad`` was dropped in silence (the spec then had no ticks per radian)."""
-    from manipcal.mobile.base import load_spec
+    from manipcal.mobile.model import load_spec
 
     doc = spec_doc("optiodom_diff")
     doc["ticks_per_radian"] = 445.0

@@ -7,10 +7,10 @@ import sys
 import numpy as np
 import pytest
 
-from manipcal.arm import ArmModel
-from manipcal.dh import dh_redundancies
+from manipcal.arm.model import ArmModel
+from manipcal.arm.dh import dh_redundancies
 from manipcal.effects import ErrorFrames, PoseSet, error_frame_names
-from manipcal.identify import identifiability
+from manipcal.core.identify import identifiability
 
 # the reduced-error-model paper, Table 1 [m, rad]
 D = [0.340, 0.0, 0.400, 0.0, 0.400, 0.0, 0.126]

@@ -16,7 +16,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from manipcal.errors import CalibrationError
-from manipcal.ipa import (
+from manipcal.io.ipa import (
     CANONICAL_COLUMNS,
     REQUIRED_COLUMNS,
     import_ipa,
@@ -174,7 +174,7 @@ def test_slice_orientation_convention_matches_goal():
 
 
 def test_slices_read_by_the_tracker_reader():
-    from manipcal.tracker import read_tracker_csv
+    from manipcal.io.tracker import read_tracker_csv
 
     for letter, path in SLICE.items():
         rows = read_canonical(path)

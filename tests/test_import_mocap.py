@@ -1,4 +1,4 @@
-"""scripts/import_mocap.py and manipcal.measure.mocap on files generated here.
+"""scripts/import_mocap.py and manipcal.io.mocap on files generated here.
 
 The joint log is linear in time on each interval, so the linear interpolation the importer
 does is exact up to round-off; the markers are read back as written (mm, six decimals).
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from manipcal.errors import CalibrationError
-from manipcal.measure.mocap import import_mocap
+from manipcal.io.mocap import import_mocap
 
 REPO = Path(__file__).resolve().parents[1]
 RNG = np.random.default_rng(5)

@@ -5,7 +5,7 @@ import os
 
 import pytest
 
-from manipcal import io as mio
+from manipcal.io import files as mio
 from manipcal.errors import CalibrationError
 
 
@@ -182,7 +182,7 @@ def test_calibrate_failing_midway_leaves_the_earlier_run_whole(tmp_path, monkeyp
     files as they were, and on a fresh folder no folder at all (an empty one was left before)."""
     from pathlib import Path
 
-    from manipcal import report
+    from manipcal.report import markdown as report
     from manipcal.__main__ import main
 
     example = Path(__file__).resolve().parents[1] / "examples" / "iiwa7_tracker.csv"

@@ -15,12 +15,12 @@ import pytest
 from sklearn.model_selection import KFold, cross_val_predict
 from sklearn.neighbors import KNeighborsRegressor
 
-from manipcal.calibration import Calibration
-from manipcal.ipa import import_ipa
-from manipcal.learned import base_residual
-from manipcal.pipeline import poses_from_data, run_calibrate
-from manipcal.robot import load_robot
-from manipcal.tracker import read_tracker_csv
+from manipcal.arm.calibration import Calibration
+from manipcal.io.ipa import import_ipa
+from manipcal.arm.learned import base_residual
+from manipcal.pipeline.run import poses_from_data, run_calibrate
+from manipcal.arm.robot import load_robot
+from manipcal.io.tracker import read_tracker_csv
 
 HERE = Path(__file__).resolve().parent
 IPA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "ipa-robot-accuracy"

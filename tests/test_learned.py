@@ -16,16 +16,16 @@ from sklearn.preprocessing import FunctionTransformer, StandardScaler
 from sklearn.utils.estimator_checks import parametrize_with_checks
 from sklearn.utils.validation import check_is_fitted
 
-from manipcal.arm import ArmModel
-from manipcal.calibration import Calibration, load_calibration
+from manipcal.arm.model import ArmModel
+from manipcal.arm.calibration import Calibration, load_calibration
 from manipcal.effects import ErrorFrames, PoseSet, error_frame_names
 from manipcal.errors import CalibrationError
-from manipcal.fitting import calibrate_model
-from manipcal.learned import (ReducedErrorModel, _direct_path, base_residual, cv_ridge_mse,
+from manipcal.arm.fitting import calibrate_model
+from manipcal.arm.learned import (ReducedErrorModel, _direct_path, base_residual, cv_ridge_mse,
                               error_frame, error_jacobian, learned_from_json, reduced_error_model)
-from manipcal.robot import load_robot
-from manipcal.simulate import SimSpec, simulate
-from manipcal.so3 import closest_rotation, skew
+from manipcal.arm.robot import load_robot
+from manipcal.arm.simulate import SimSpec, simulate
+from manipcal.core.so3 import closest_rotation, skew
 
 ROBOT = load_robot("iiwa7")
 

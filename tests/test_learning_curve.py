@@ -1,5 +1,5 @@
 """The learning curve (issue 19): every ladder model refitted on random shares of the training
-poses, its data in ``learning_curve.csv`` beside ``learning_curve.png`` (manipcal.report).
+poses, its data in ``learning_curve.csv`` beside ``learning_curve.png`` (manipcal.report.markdown).
 
 A compliance is hidden in a simulated iiwa (the conftest's ``hidden_compliance_run``: 300
 training + 100 held-out poses, 0.01 mm tracker noise per axis, the noise-free points given), the
@@ -10,7 +10,7 @@ import csv
 import numpy as np
 import pytest
 
-from manipcal.report import LC_REPEATS, LC_SHARES
+from manipcal.report.markdown import LC_REPEATS, LC_SHARES
 
 
 def read_rows(path):

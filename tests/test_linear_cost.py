@@ -10,15 +10,16 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from manipcal import arm, so3
-from manipcal.arm import ArmModel, Maps
+from manipcal.arm import model as arm
+from manipcal.core import so3
+from manipcal.arm.model import ArmModel, Maps
 from manipcal.effects import Compliance, ErrorFrames, JointOffset, PoseSet, Thermal, Transmission, error_frame_names
-from manipcal.effects.base import direction_from_order
+from manipcal.effects.effect import direction_from_order
 from manipcal.effects.ripple import Ripple
-from manipcal.fitting import stacked
-from manipcal.identify import compress_rows, identifiability
-from manipcal.robot import load_robot
-from manipcal.so3 import skew
+from manipcal.arm.fitting import stacked
+from manipcal.core.identify import compress_rows, identifiability
+from manipcal.arm.robot import load_robot
+from manipcal.core.so3 import skew
 
 ATOL = 1e-13  # see module docstring
 
@@ -213,11 +214,11 @@ def test_cached_gravity_regressor_equals_pinocchio():
 def test_lm_on_the_triangle_finds_minpacks_minimum(iiwa, monkeypatch):
     """The large-problem path of levenberg_marquardt (steps solved on the QR triangle of [J r])
     reaches the same minimum as MINPACK, with robust weights and a prior in the fit."""
-    import manipcal.identify as identify
-    from manipcal.arm import ArmModel
+    import manipcal.core.identify as identify
+    from manipcal.arm.model import ArmModel
     from manipcal.effects import Compliance, ErrorFrames, PoseSet, error_frame_names
-    from manipcal.fitting import calibrate_model, prior_sigma
-    from manipcal.simulate import SimSpec, simulate
+    from manipcal.arm.fitting import calibrate_model, prior_sigma
+    from manipcal.arm.simulate import SimSpec, simulate
 
     cols, _ = simulate(iiwa, SimSpec(n_poses=300, seed=5, compliance={2: 2e-5}))
     poses = PoseSet(q=cols["q"], station=np.zeros(300, dtype=int))

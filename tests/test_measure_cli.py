@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from manipcal.__main__ import main
-from manipcal.measure.simulate import simulate_markers
-from manipcal.pipeline import split_blocks
-from manipcal.robot import load_robot
-from manipcal.simulate import SimSpec
+from manipcal.measurements.simulate import simulate_markers
+from manipcal.pipeline.run import split_blocks
+from manipcal.arm.robot import load_robot
+from manipcal.arm.simulate import SimSpec
 
 NEAR_FLOOR = 1.25   # as tests/test_measure_recovery.py
 MARKERS = np.array([[0.0, 0.0, 0.08], [0.05, 0.0, 0.10], [0.0, 0.05, 0.10], [-0.04, -0.03, 0.12]])
@@ -139,7 +139,7 @@ def test_bad_files_exit_2_naming_the_row(tiago_file, tmp_path, capsys):
 def test_mixed_file_markers_planes_sockets(tmp_path):
     """One iiwa file mixing 4-marker rows, contacts with 3 planes and with 4 sockets (blocks of 10
     rows of each kind), a known socket distance on the command line."""
-    from manipcal.measure.simulate import simulate_planes, simulate_sockets
+    from manipcal.measurements.simulate import simulate_planes, simulate_sockets
 
     robot = load_robot("iiwa7")
     spec = SimSpec(n_poses=300, seed=9)
@@ -195,7 +195,7 @@ def test_mixed_file_markers_planes_sockets(tmp_path):
     assert (out / "report.html").stat().st_size > 0 and (out / "predictions.csv").is_file()
     # manipcal inspect on it: the measured points are each row's reference (a marker, a contact's
     # plane or socket point)
-    from manipcal.viz import load_arm_inspection
+    from manipcal.viz.arm import load_arm_inspection
     insp = load_arm_inspection(out)
     assert len(insp.q) == 300 and np.all(np.isfinite(insp.calibrated))
 
@@ -217,7 +217,7 @@ def test_non_finite_coordinate_is_an_error_naming_row_and_column(tiago_file, tmp
     """A 'nan' or 'inf' cell is not a point left blank: it was read as a silent NaN (the point
     half-unseen) or an infinite coordinate before."""
     from manipcal.errors import CalibrationError
-    from manipcal.measure.csvdata import read_measurement_csv
+    from manipcal.io.measurement_csv import read_measurement_csv
     path, _, _ = tiago_file
     with open(path) as fh:
         rows = list(csv.reader(fh))[:12]
@@ -234,7 +234,7 @@ def test_non_finite_coordinate_is_an_error_naming_row_and_column(tiago_file, tmp
 def test_one_point_file_with_contact_rows(tmp_path):
     """An ``x, y, z`` file (one point per pose) whose plane rows leave the point blank, as the
     format says: the joint reader refused the blank x of the contact row before."""
-    from manipcal.measure.csvdata import read_measurement_csv
+    from manipcal.io.measurement_csv import read_measurement_csv
     robot = load_robot("tiago", TIP)
     q = ",".join(["0.1"] * robot.n_joints)
     path = tmp_path / "one.csv"
@@ -249,7 +249,7 @@ def test_one_point_file_with_contact_rows(tmp_path):
 def test_socket_distance_must_be_finite_positive(text):
     """``--socket-distance A,B,inf`` was accepted (float('inf')): an infinite known length."""
     from manipcal.errors import CalibrationError
-    from manipcal.measure.socket import parse_socket_distance
+    from manipcal.measurements.socket import parse_socket_distance
     with pytest.raises(CalibrationError, match="expected two different sockets and a finite positive distance"):
         parse_socket_distance(text, ["A", "B"])
     assert parse_socket_distance("B,A,250", ["A", "B"]) == (1, 0, 0.25)
@@ -258,7 +258,7 @@ def test_socket_distance_must_be_finite_positive(text):
 def test_semicolon_measurement_file_is_recognised(tmp_path):
     """A ';'-separated file (decimal commas) with x1.. columns goes to the measurement layer: the
     header was split on ',' only, so it fell through to the one-point tracker reader."""
-    from manipcal.measure.csvdata import is_measurement_csv
+    from manipcal.io.measurement_csv import is_measurement_csv
     path = tmp_path / "semi.csv"
     path.write_text("\nq1;q2;x1;y1;z1;x2;y2;z2\n0,1;0,2;100,5;200;300;;;\n")
     assert is_measurement_csv(path)
@@ -267,10 +267,10 @@ def test_semicolon_measurement_file_is_recognised(tmp_path):
 
 
 def test_a_gross_held_out_row_is_flagged_and_left_out_of_the_held_out_figures(tiago_file, tmp_path):
-    """As on tracker data (manipcal.pipeline.run_calibrate): the rows the final fit on all rows
+    """As on tracker data (manipcal.pipeline.run.run_calibrate): the rows the final fit on all rows
     flags as gross outliers are listed in ``outliers`` (train or held out) and left out of the
     held-out figures; a held-out row 35 mm off was neither flagged nor left out."""
-    from manipcal.measure.run import run_measure_calibrate
+    from manipcal.pipeline.measure import run_measure_calibrate
     path, cols, _ = tiago_file
     _, test = split_blocks(300, 0.25, 0)
     bad = int(test[3])

@@ -1,8 +1,8 @@
 """What each measurement kind alone can identify (issue 14), counted on the composed Jacobian.
 
 The error model is the complete one (a zero offset per joint and six error components per frame,
-:func:`manipcal.measure.run.geometry_arm`), analysed by the pivoted QR of
-:func:`manipcal.identify.identifiability` at the nominal on 200 random poses. The baseline is one
+:func:`manipcal.pipeline.measure.geometry_arm`), analysed by the pivoted QR of
+:func:`manipcal.core.identify.identifiability` at the nominal on 200 random poses. The baseline is one
 tracker point per pose: registration (6) + tool point (3) + the error frames' identifiable part,
 4 R + 6 - 3 in all for R revolute joints (the classical count of a position-only calibration:
 31 for the 7-joint iiwa, 27 for the 6-joint UR10). Every other kind is counted against it:
@@ -19,18 +19,18 @@ tracker point per pose: registration (6) + tool point (3) + the error frames' id
   scaling every length (arm, tool, socket positions) about the base scales every residual;
   ``--socket-distance A,B,MM`` gives it back (+1). With sockets alone the turn about joint 1's
   axis is held by a gauge row too (the QR sees J v = w x r, of the residual's size; see
-  :meth:`manipcal.measure.problem.Problem.gauge`), it is one of the registration's six.
+  :meth:`manipcal.measurements.problem.Problem.gauge`), it is one of the registration's six.
 """
 import numpy as np
 import pytest
 
-from manipcal.arm import ArmModel
-from manipcal.measure import MarkerModel, PlaneModel, PointModel, Problem, SocketModel
-from manipcal.measure.run import geometry_arm
-from manipcal.measure.simulate import simulate_markers, simulate_planes, simulate_sockets
+from manipcal.arm.model import ArmModel
+from manipcal.measurements import MarkerModel, PlaneModel, PointModel, Problem, SocketModel
+from manipcal.pipeline.measure import geometry_arm
+from manipcal.measurements.simulate import simulate_markers, simulate_planes, simulate_sockets
 from manipcal.effects import PoseSet
-from manipcal.robot import load_robot
-from manipcal.simulate import SimSpec
+from manipcal.arm.robot import load_robot
+from manipcal.arm.simulate import SimSpec
 
 N = 200
 MARKERS = np.array([[0.0, 0.0, 0.08], [0.05, 0.0, 0.10], [0.0, 0.05, 0.10], [-0.04, -0.03, 0.12]])

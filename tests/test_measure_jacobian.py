@@ -8,9 +8,9 @@ parametrisation (the plane normal on its manifold chart, the socket distance row
 import numpy as np
 import pytest
 
-from manipcal.arm import ArmModel
+from manipcal.arm.model import ArmModel
 from manipcal.effects import Compliance, ErrorFrames, JointOffset, PoseSet, error_frame_names
-from manipcal.measure import MarkerModel, PlaneModel, PointModel, Problem, SocketModel
+from manipcal.measurements import MarkerModel, PlaneModel, PointModel, Problem, SocketModel
 
 #: Central differences of step h: truncation ~h^2 x (third derivative, O(1) in these units),
 #: round-off ~eps / h ~1e-10; h = 1e-6 leaves both below 1e-8 relative to the largest entry.
@@ -79,12 +79,12 @@ def test_marker_rows_skip_hidden_markers(iiwa):
 def test_cv_groups_and_the_diagnosis_seam(iiwa):
     """Problem.cv_groups gives every row its pose (markers: 3 rows per seen marker; a plane
     contact 1; a socket contact 3; a known distance -1), and the diagnosis's data seam
-    (manipcal.measure.diagnosis.MeasureData) lays the same rows out per pose, padded with zero
+    (manipcal.measurements.diagnosis.MeasureData) lays the same rows out per pose, padded with zero
     rows, in the order [arm set-up, nuisance, arm effects] (DiagnosisModel)."""
-    from manipcal.measure.diagnosis import DiagnosisModel, MeasureData
-    from manipcal.problem import Problem as Contract, group_norms
+    from manipcal.measurements.diagnosis import DiagnosisModel, MeasureData
+    from manipcal.core.problem import Problem as Contract, group_norms
     prob, z = _problem(iiwa)
-    assert isinstance(prob, Contract)   # the problem contract of manipcal.problem
+    assert isinstance(prob, Contract)   # the problem contract of manipcal.core.problem
     g, o = prob.cv_groups(), prob.observations()
     r, J = prob.evaluate(z)
     # the distance row (group -1) is in no group's norm
@@ -121,7 +121,7 @@ def test_cv_groups_and_the_diagnosis_seam(iiwa):
 
 def test_fit_plane_needs_three_points_off_a_line():
     from manipcal.errors import CalibrationError
-    from manipcal.measure.plane import fit_plane
+    from manipcal.measurements.plane import fit_plane
     line = np.outer(np.linspace(0, 1, 5), [1.0, 2.0, 3.0])
     with pytest.raises(CalibrationError, match="not on one line"):
         fit_plane(line)
@@ -140,11 +140,11 @@ def test_fit_plane_needs_three_points_off_a_line():
 
 def test_the_final_fit_widens_transmission_ranges_to_every_row(iiwa):
     """calibrate on a measurement CSV fits calibration.json on all rows, as on tracker data
-    (manipcal.pipeline.run_calibrate): a transmission effect prepared on the training rows has its
+    (manipcal.pipeline.run.run_calibrate): a transmission effect prepared on the training rows has its
     range (clamped beyond) widened to every row's, or the held-out rows beyond it are fitted with
     a constant continuation of the harmonics."""
     from manipcal.effects import Transmission
-    from manipcal.measure.run import _on_all_rows
+    from manipcal.pipeline.measure import _on_all_rows
     prob, _ = _problem(iiwa, N=16)
     train = np.arange(8)
     eff = Transmission(1).prepare(iiwa, prob.measurements[0].poses.subset(train))

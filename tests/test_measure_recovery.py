@@ -3,7 +3,7 @@
 Two robots as in tests/test_diagnose_hidden.py (``hidden_effect_scenario``, seeds 21 and 22): an iiwa
 with a compliant joint (drawn among 2-6) and a UR10 with a 1.2 mm link-length error (joint 2 or
 3), both on top of 0.2 mm / 0.2 mrad random geometry and +-15 % true link masses. Data of one
-kind each, simulated by :mod:`manipcal.measure.simulate` from the true robot:
+kind each, simulated by :mod:`manipcal.measurements.simulate` from the true robot:
 
 * ``markers``: a 4-marker body 8-12 cm from the flange, 20 % of the markers hidden, 0.01 mm
   tracker noise per axis;
@@ -13,7 +13,7 @@ kind each, simulated by :mod:`manipcal.measure.simulate` from the true robot:
 
 Figures: ``python benchmarks/measure_models.py`` (benchmarks/results/measure_models.json).
 
-The search is the arm's diagnosis (:func:`manipcal.measure.diagnosis.diagnose_problem`: robust
+The search is the arm's diagnosis (:func:`manipcal.measurements.diagnosis.diagnose_problem`: robust
 weights, geometry under priors weighed by CV, every physical effect family, effects kept
 unproven, ripple tables, drop-one findings) on the measurement layer, default settings (2-8 s a
 case). A quarter of the poses (blocks) is held out; each kind's held-out error (mean per
@@ -24,14 +24,14 @@ hidden effect must be in the diagnosis's ``findings``.
 import numpy as np
 import pytest
 
-from manipcal.arm import ArmModel
+from manipcal.arm.model import ArmModel
 from manipcal.effects import PoseSet
-from manipcal.measure import MarkerModel, PlaneModel, Problem, SocketModel
-from manipcal.measure.diagnosis import diagnose_problem
-from manipcal.measure.simulate import simulate_markers, simulate_planes, simulate_sockets
-from manipcal.pipeline import split_blocks
-from manipcal.robot import load_robot
-from manipcal.simulate import hidden_effect_scenario
+from manipcal.measurements import MarkerModel, PlaneModel, Problem, SocketModel
+from manipcal.measurements.diagnosis import diagnose_problem
+from manipcal.measurements.simulate import simulate_markers, simulate_planes, simulate_sockets
+from manipcal.pipeline.run import split_blocks
+from manipcal.arm.robot import load_robot
+from manipcal.arm.simulate import hidden_effect_scenario
 
 NEAR_FLOOR = 1.25   # held-out error within 25 % of the noise floor (issue 4, issue 14)
 N_POSES = 300
@@ -146,5 +146,5 @@ def test_hidden_effect_from_one_kind(robots, name, kinds, seed):
         # overall scale at the URDF's and the error shows on the other long link (joint 3 for the
         # link-2 error of seeds 21 and 23, joint 2 for the link-3 error of seed 22). Not named.
         return
-    # geometric findings come ranked by largest_mm (manipcal.diagnose): the link-length error first
+    # geometric findings come ranked by largest_mm (manipcal.diagnosis.search): the link-length error first
     assert geometric[0]["effect"] == "geometry" and geometric[0]["joint"] == joint, (joint, geometric[:3])

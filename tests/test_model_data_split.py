@@ -6,9 +6,9 @@ import threading
 import numpy as np
 import pinocchio as pin
 
-from manipcal.arm import ArmModel, _thread_workspace
+from manipcal.arm.model import ArmModel, _thread_workspace
 from manipcal.effects import Compliance, ErrorFrames, PoseSet
-from manipcal.robot import load_robot
+from manipcal.arm.robot import load_robot
 
 
 def _model_and_poses():

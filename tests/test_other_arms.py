@@ -18,7 +18,7 @@ REPO = Path(__file__).resolve().parents[1]
 #: ~1 mm (panda: joint 2 up to ~1.7 mrad; ur5: joint 3 up to ~0.7 mrad; kinova: joint 2 up to
 #: ~2 mrad; tiago: joint 3, its arm's second joint behind the prismatic torso, up to ~1.3 mrad),
 #: 50-100x the tracker noise. The Kinova's joints 1, 4 and 6 are URDF ``continuous`` joints,
-#: read as revolute ones (manipcal.robot.load_robot).
+#: read as revolute ones (manipcal.arm.robot.load_robot).
 CASES = [
     ("panda", "panda_link8", "compliance", 2, 3e-5),
     ("ur5", "tool0", "compliance", 3, 4e-5),
@@ -88,7 +88,7 @@ def test_calibrated_urdf_reloads_with_the_geometric_model(calibrated):
     where the calibration's geometric part does."""
     import manipcal
     from manipcal.effects import PoseSet
-    from manipcal.robot import load_robot
+    from manipcal.arm.robot import load_robot
 
     (robot, *_), data, out, _ = calibrated
     cal = manipcal.load_calibration(out / "calibration.json")
@@ -105,7 +105,7 @@ def test_calibrated_urdf_reloads_with_the_geometric_model(calibrated):
 
 
 def test_continuous_joints_are_read_as_revolute(tmp_path):
-    from manipcal.robot import CONTINUOUS_RANGE, load_robot
+    from manipcal.arm.robot import CONTINUOUS_RANGE, load_robot
 
     urdf = tmp_path / "two.urdf"
     urdf.write_text("""<robot name="two">

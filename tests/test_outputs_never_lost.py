@@ -61,7 +61,7 @@ def test_calibrate_never_writes_over_its_input(tmp_path, capsys):
 def test_calibrate_never_replaces_its_urdf(tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()
-    from manipcal.robot import load_robot
+    from manipcal.arm.robot import load_robot
     urdf = out / "robot.urdf"
     shutil.copy(load_robot("iiwa7").urdf_path, urdf)
     assert main(["calibrate", str(EXAMPLE), *FAST, "--urdf", str(urdf), "--tip", "flange", "--out", str(out),
@@ -181,7 +181,7 @@ def test_base_json_is_kept_without_force(tmp_path, capsys):
 _CHILD = r"""
 import os, signal, sys
 from pathlib import Path
-from manipcal import io as mio
+from manipcal.io import files as mio
 
 out, point = Path(sys.argv[1]), sys.argv[2]
 def die(*a, **k):
@@ -211,7 +211,7 @@ def test_a_killed_run_leaves_the_earlier_set_or_the_new_one(tmp_path, point):
     """SIGKILL at each step of writing a set: ``out`` holds the earlier set or the new one, whole;
     the next run clears what the killed one left beside it (the two-rename swap, killed between
     its renames, leaves the earlier set aside: the next run puts it back before anything else)."""
-    from manipcal import io as mio
+    from manipcal.io import files as mio
 
     out = tmp_path / "out"
     with mio.output_folder(out, command="calibrate") as tmp:

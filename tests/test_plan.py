@@ -13,12 +13,12 @@ import pytest
 
 from manipcal.__main__ import main
 from manipcal.effects import PoseSet
-from manipcal.fitting import calibrate_model, prior_sigma
-from manipcal.identify import Prior
-from manipcal.pipeline import build_effects
-from manipcal.plan import (CollisionChecker, candidate_poses, feasible, make_plan, order_path, path_length,
+from manipcal.arm.fitting import calibrate_model, prior_sigma
+from manipcal.core.identify import Prior
+from manipcal.pipeline.run import build_effects
+from manipcal.arm.plan import (CollisionChecker, candidate_poses, feasible, make_plan, order_path, path_length,
                            tip_heights)
-from manipcal.simulate import SimSpec, simulate
+from manipcal.arm.simulate import SimSpec, simulate
 
 N = 20
 N_TEST = 300
@@ -97,7 +97,7 @@ def test_a_colliding_pose_is_rejected(iiwa):
 
 
 def test_panda_plan_is_free_of_collision_with_its_meshes_and_srdf():
-    from manipcal.robot import load_robot
+    from manipcal.arm.robot import load_robot
 
     panda = load_robot("panda")
     plan = make_plan(panda, 10, candidates=300, seed=4)
@@ -164,7 +164,7 @@ def test_plan_cli_writes_poses_and_json(tmp_path):
 def test_write_plan_refuses_a_json_poses_file(iiwa, tmp_path):
     """--out poses.json: the summary JSON beside it has the same name and replaced the poses."""
     from manipcal.errors import CalibrationError
-    from manipcal.plan import Plan, write_plan
+    from manipcal.arm.plan import Plan, write_plan
 
     plan = Plan(np.zeros((2, iiwa.n_joints)), {"n_poses": 2})
     with pytest.raises(CalibrationError, match="other than .json"):

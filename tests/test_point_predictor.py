@@ -3,13 +3,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from manipcal.arm import ArmModel
-from manipcal.calibration import Calibration
+from manipcal.arm.model import ArmModel
+from manipcal.arm.calibration import Calibration
 from manipcal.effects import (Backlash, Compliance, ErrorFrames, JointOffset, PoseSet, Thermal,
                               Transmission, error_frame_names)
-from manipcal.effects.base import direction_from_order
+from manipcal.effects.effect import direction_from_order
 from manipcal.errors import CalibrationError
-from manipcal.robot import load_robot
+from manipcal.arm.robot import load_robot
 
 #: Both paths run the same chain in another order (baked placements against per-pose products):
 #: round-off on ~1 m of chain is ~1e-15 m; 1e-12 m leaves room and still catches any wrong

@@ -1,12 +1,12 @@
-"""The problem contract (manipcal.problem): the arm's tracker data satisfy it, its Jacobian is
+"""The problem contract (manipcal.core.problem): the arm's tracker data satisfy it, its Jacobian is
 the finite-difference one, and the generic fit recovers a hidden link error as the arm's own
-fit does; arm and base effects are one kind of block (manipcal.params.Block)."""
+fit does; arm and base effects are one kind of block (manipcal.core.params.Block)."""
 import numpy as np
 
-from manipcal.arm import ArmModel
+from manipcal.arm.model import ArmModel
 from manipcal.effects import ErrorFrames, JointOffset, PoseSet, error_frame_names
-from manipcal.fitting import calibrate_model
-from manipcal.problem import Problem, TrackerProblem, fit, group_norms, identify, jacobian_error
+from manipcal.arm.fitting import calibrate_model
+from manipcal.core.problem import Problem, TrackerProblem, fit, group_norms, identify, jacobian_error
 
 #: Central differences of step 1e-7 on metre-sized residuals: truncation ~1e-14 x O(1) third
 #: derivatives, round-off ~eps / 1e-7 ~ 2e-9; 1e-6 relative leaves room for both.
@@ -66,12 +66,12 @@ def test_generic_fit_matches_the_arms_fit(iiwa):
 
 
 def test_arm_and_base_effects_are_one_kind_of_block(iiwa):
-    """Arm and base effects meet one declared interface (manipcal.params.Block): a name, a label,
+    """Arm and base effects meet one declared interface (manipcal.core.params.Block): a name, a label,
     a ParamSpace block and its priors, one finite-or-inf sigma per parameter."""
     from manipcal.effects import Compliance
-    from manipcal.mobile import base as B
-    from manipcal.mobile.base_effects import effects_of
-    from manipcal.params import Block
+    from manipcal.mobile import model as B
+    from manipcal.effects.wheels import effects_of
+    from manipcal.core.params import Block
 
     from pathlib import Path
     spec = B.load_spec(Path(__file__).resolve().parents[1] / "mobile" / "robots" / "optiodom_omni3.toml")

@@ -26,9 +26,9 @@ import pinocchio as pin
 import pytest
 
 from manipcal.errors import CalibrationError
-from manipcal.mobile.base import BaseSpec, Wheel, constraint_matrices, load_spec, param_space
+from manipcal.mobile.model import BaseSpec, Wheel, constraint_matrices, load_spec, param_space
 from manipcal.mobile import metrics
-from manipcal.mobile import procedures as P
+from manipcal.mobile.papers import procedures as P
 
 TPR = 43.7 * 64 / (2 * np.pi)      # OptiOdom differential: ticks per wheel radian
 DT = 0.05                          # 20 Hz cycle

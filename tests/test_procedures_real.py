@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from manipcal.mobile import metrics as M
-from manipcal.mobile import procedures as P
-from manipcal.mobile.base import spec_from_session
-from manipcal.mobile.optiodom import read_session
+from manipcal.mobile.papers import procedures as P
+from manipcal.mobile.model import spec_from_session
+from manipcal.io.optiodom import read_session
 
 
 @pytest.fixture(scope="module")

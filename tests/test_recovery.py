@@ -9,10 +9,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from manipcal.arm import ArmModel
+from manipcal.arm.model import ArmModel
 from manipcal.effects import ErrorFrames, PoseSet, error_frame_names
-from manipcal.fitting import calibrate_model
-from manipcal.simulate import SimSpec, simulate
+from manipcal.arm.fitting import calibrate_model
+from manipcal.arm.simulate import SimSpec, simulate
 
 
 def true_vector(model, truth):
@@ -75,7 +75,7 @@ def test_issue2_noise_floor_800_poses_q3_zero(iiwa):
 def test_orientation_measurements_recover_the_probe_rotation(iiwa):
     """With rx, ry, rz the probe's rotation in the tip frame is identified (6 tool parameters) and
     held-out orientations are predicted to the probe's noise."""
-    from manipcal.fitting import rotation_residual
+    from manipcal.arm.fitting import rotation_residual
 
     cols, truth = simulate(iiwa, SimSpec(n_poses=300, seed=3))
     poses = PoseSet(q=cols["q"], station=np.zeros(300, dtype=int))

@@ -3,7 +3,7 @@
 Each decision's figures (CV error, extrapolation score of the models before and after) are the
 models table's figures for the same models, the held-out column is what the calibration's
 ``predict`` gives, and the learning curve's 100 % point is the held-out figure. The default run
-checks this itself (:mod:`manipcal.selfcheck`) and refuses to write a report that fails; these
+checks this itself (:mod:`manipcal.diagnosis.selfcheck`) and refuses to write a report that fails; these
 tests run it over simulated robots of the family and check the same figures again from outside.
 """
 import json
@@ -11,13 +11,13 @@ import json
 import numpy as np
 import pytest
 
-from manipcal.diagnose import cv_standard_error
+from manipcal.diagnosis.search import cv_standard_error
 from manipcal.errors import SelfCheckError
-from manipcal.pipeline import run_calibrate
-from manipcal.robot import load_robot
-from manipcal.selfcheck import RTOL, check_learning_curve, check_report
-from manipcal.simulate import SimSpec, simulate
-from manipcal.tracker import TrackerData
+from manipcal.pipeline.run import run_calibrate
+from manipcal.arm.robot import load_robot
+from manipcal.diagnosis.selfcheck import RTOL, check_learning_curve, check_report
+from manipcal.arm.simulate import SimSpec, simulate
+from manipcal.io.tracker import TrackerData
 
 N_FAMILY = 30
 
@@ -45,7 +45,7 @@ def family_data(robot, seed: int) -> TrackerData:
     spec, n, planned = family_spec(robot, seed)
     cols, _ = simulate(robot, spec)
     if planned:
-        from manipcal.plan import make_plan
+        from manipcal.arm.plan import make_plan
 
         cols, _ = simulate(robot, spec, q=make_plan(robot, n, seed=seed).q)
     return TrackerData(q=cols["q"], p=cols["p"], station=cols["station"], temp_c=None, rot=None,
@@ -95,7 +95,7 @@ def test_default_report_agrees_with_itself_over_the_family(iiwa7, seed, tmp_path
     assert rep["prior"]["noise_sigma_mm"] == pytest.approx(res.diagnosis.selected.state.sigma_m * 1e3, rel=1e-12)
     assert "standard error" in rep["rule"]["ties"]
     # every pose in training: calibration.json holds the model the report scores, not a refit of it
-    from manipcal.calibration import Calibration
+    from manipcal.arm.calibration import Calibration
 
     sel = res.diagnosis.selected
     kw = dict(station=data.station, direction=data.direction)
@@ -155,7 +155,7 @@ def test_self_check_refuses_a_report_that_contradicts_itself():
 def test_a_self_check_failure_is_a_bug_exit_3_and_no_report(iiwa7, tmp_path, monkeypatch):
     """The command line reports a contradiction as an internal error (exit 3), writes nothing."""
     from manipcal import __main__ as cli_main
-    from manipcal import pipeline
+    from manipcal.pipeline import run as pipeline
 
     def broken(report, predicted_mean_mm=None):
         raise SelfCheckError("the report would contradict itself: test")

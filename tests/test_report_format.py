@@ -5,8 +5,8 @@ import math
 
 import pytest
 
-from manipcal.report import format_mm
-from manipcal.report_html import _models_table
+from manipcal.report.markdown import format_mm
+from manipcal.report.html import _models_table
 
 
 @pytest.mark.parametrize("v", [None, math.nan, math.inf, -math.inf])

@@ -2,7 +2,7 @@
 writes and the test checks that the 3-D scene's canvas is drawn and every plot is decoded.
 
 A compliance is hidden at joint 2 of a simulated iiwa (0.3 mm at its typical lever arm,
-manipcal.simulate.hidden_effect_scenario); ``geometry,compliance@2`` is fitted so that the page
+manipcal.arm.simulate.hidden_effect_scenario); ``geometry,compliance@2`` is fitted so that the page
 has a finding with an evidence plot. Two renderings: the DOM after load with a check script
 added to a copy of the page (the decoded size of every image, the canvas inside the scene's
 iframe), and a screenshot (the robot's orange in the scene).
@@ -23,10 +23,10 @@ import pytest
 pytest.importorskip("meshcat")
 Image = pytest.importorskip("PIL.Image")
 
-from manipcal import viz  # noqa: E402
-from manipcal.pipeline import run_calibrate  # noqa: E402
-from manipcal.simulate import hidden_effect_scenario, simulate  # noqa: E402
-from manipcal.tracker import TrackerData  # noqa: E402
+from manipcal.viz import arm as viz  # noqa: E402
+from manipcal.pipeline.run import run_calibrate  # noqa: E402
+from manipcal.arm.simulate import hidden_effect_scenario, simulate  # noqa: E402
+from manipcal.io.tracker import TrackerData  # noqa: E402
 
 from test_browser import orange_pixels  # noqa: E402
 from test_viz import sim_session  # noqa: E402,F401  (a fixture: the simulated OptiOdom session)

@@ -1,11 +1,11 @@
 """The ripple table learns a cyclic joint error that is not a few harmonics of the angle."""
 import numpy as np
 
-from manipcal.calibration import Calibration, load_calibration
+from manipcal.arm.calibration import Calibration, load_calibration
 from manipcal.effects import PoseSet, Ripple
-from manipcal.fitting import calibrate_model
-from manipcal.pipeline import build_effects, split_blocks
-from manipcal.simulate import SimSpec, simulate
+from manipcal.arm.fitting import calibrate_model
+from manipcal.pipeline.run import build_effects, split_blocks
+from manipcal.arm.simulate import SimSpec, simulate
 
 
 def test_ripple_recovers_a_cyclic_error_to_the_noise_floor(iiwa, tmp_path):

@@ -4,7 +4,7 @@ spec's wheel order."""
 import numpy as np
 import pytest
 
-from manipcal.mobile import base as B
+from manipcal.mobile import model as B
 from manipcal.mobile.session import ros_multipliers
 
 

@@ -1,6 +1,6 @@
-"""ROS 2 bags in (manipcal.rosbag): bags written here with ``rosbags`` are imported and calibrated.
+"""ROS 2 bags in (manipcal.io.rosbag): bags written here with ``rosbags`` are imported and calibrated.
 
-Arm: a simulated iiwa with a hidden compliance (manipcal.simulate.hidden_effect_scenario) is
+Arm: a simulated iiwa with a hidden compliance (manipcal.arm.simulate.hidden_effect_scenario) is
 written as a bag the way a cell records it: joint states at 100 Hz while the arm dwells at each
 pose and moves between poses, in the driver's own joint order with a gripper joint added, and one
 tracker message per pose 3 ms after a joint state. The import must pair each reading with the
@@ -27,12 +27,13 @@ from rosbags.typesys import Stores, get_typestore  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 from manipcal.errors import CalibrationError  # noqa: E402
-from manipcal.mobile import base as B, session as SS  # noqa: E402
-from manipcal.mobile.optiodom import read_session  # noqa: E402
-from manipcal.pipeline import run_calibrate  # noqa: E402
-from manipcal.rosbag import arm_from_bag, base_session_from_bags, import_arm_bag, match_nearest  # noqa: E402
-from manipcal.simulate import hidden_effect_scenario, simulate  # noqa: E402
-from manipcal.tracker import read_tracker_csv  # noqa: E402
+from manipcal.mobile import model as B  # noqa: E402
+from manipcal.mobile import session as SS
+from manipcal.io.optiodom import read_session  # noqa: E402
+from manipcal.pipeline.run import run_calibrate  # noqa: E402
+from manipcal.io.rosbag import arm_from_bag, base_session_from_bags, import_arm_bag, match_nearest  # noqa: E402
+from manipcal.arm.simulate import hidden_effect_scenario, simulate  # noqa: E402
+from manipcal.io.tracker import read_tracker_csv  # noqa: E402
 
 from test_viz import true_diff_spec, write_square_session  # noqa: E402
 

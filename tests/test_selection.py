@@ -1,15 +1,15 @@
-"""The selection pieces arms and bases share (manipcal.selection) and the declared Effect
-capabilities (manipcal.effects.base.Effect)."""
+"""The selection pieces arms and bases share (manipcal.core.selection) and the declared Effect
+capabilities (manipcal.effects.effect.Effect)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 import scipy.stats
 
-from manipcal import diagnose as arm_diagnose
-from manipcal.effects.base import Effect
+from manipcal.diagnosis import search as arm_diagnose
+from manipcal.effects.effect import Effect
 from manipcal.mobile import diagnose as base_diagnose
-from manipcal.selection import ARM_RULE, BASE_RULE, Rule, block_folds, f_test, fold_pairs, group_folds
+from manipcal.core.selection import ARM_RULE, BASE_RULE, Rule, block_folds, f_test, fold_pairs, group_folds
 
 
 def test_f_test_is_the_nested_model_test():

@@ -1,10 +1,10 @@
-"""manipcal.so3's skew matrix and projection onto SO(3), against Pinocchio and first principles."""
+"""manipcal.core.so3's skew matrix and projection onto SO(3), against Pinocchio and first principles."""
 import numpy as np
 import pinocchio as pin
 import pytest
 
-from manipcal.arm import kabsch
-from manipcal.so3 import closest_rotation, skew
+from manipcal.arm.model import kabsch
+from manipcal.core.so3 import closest_rotation, skew
 
 
 def test_skew_is_pinocchio_s_one_vector_and_many():

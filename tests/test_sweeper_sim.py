@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 from manipcal.errors import CalibrationError
-from manipcal.mobile import simulate_base as SB
-from manipcal.mobile import sweeper as S
-from manipcal.mobile.base import BaseSpec, Wheel, load_spec, odometry, param_space
+from manipcal.mobile import simulate as SB
+from manipcal.mobile.papers import sweeper as S
+from manipcal.mobile.model import BaseSpec, Wheel, load_spec, odometry, param_space
 from manipcal.mobile.diagnose import diagnose
-from manipcal.mobile.sweeper_stats import (analyse_trials, circle_pulses, geometry_from_toml,
+from manipcal.mobile.papers.sweeper_stats import (analyse_trials, circle_pulses, geometry_from_toml,
                                            read_trials)
 
 REPO = Path(__file__).resolve().parents[1]

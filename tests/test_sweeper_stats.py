@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from manipcal.errors import CalibrationError
-from manipcal.mobile.sweeper_stats import (
+from manipcal.mobile.papers.sweeper_stats import (
     SWEEPER_GEOMETRY, analyse_trials, circle_pulses, distance_per_pulse,
     fit_linear_model, group_statistics, gripper_positions_from_seed, lack_of_fit_test,
     left_wheel_path_length, left_wheel_radius, path_radius, read_trials, square_pulses,
@@ -170,7 +170,7 @@ def test_t_and_slope_statistics_are_the_textbook_formulas():
     """The library calls scipy (ttest_1samp, linregress); here the formulas are written out."""
     from scipy.stats import t as student_t
 
-    from manipcal.mobile.sweeper import slope_test
+    from manipcal.mobile.papers.sweeper import slope_test
     rng = np.random.default_rng(4)
     m = rng.normal(1.0, 2.0, 6)
     test = t_test_zero_mean(m)
@@ -324,10 +324,10 @@ def test_script_text_square_prints_decisions():
 
 
 def test_circle_plan_against_the_base_odometry():
-    """Eq. (9) and (15) against manipcal.mobile.base (rolling constraints, another code):
+    """Eq. (9) and (15) against manipcal.mobile.model (rolling constraints, another code):
     right/left wheel rates (alpha, 1) give radius R, and N left / alpha N right pulses turn the
     base by exactly one revolution."""
-    from manipcal.mobile import base
+    from manipcal.mobile import model as base
 
     spec = base.load_spec(REPO / "mobile" / "robots" / "sweeper.toml")  # wheels: right, left
     M = base.odometry_matrix(spec, np.zeros(len(base.param_space(spec))))

@@ -12,7 +12,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from manipcal.mobile.sweeper_stats import (SWEEPER_GEOMETRY, geometry_from_toml,
+from manipcal.mobile.papers.sweeper_stats import (SWEEPER_GEOMETRY, geometry_from_toml,
                                            gripper_positions_from_seed)
 
 REPO = Path(__file__).resolve().parents[1]
@@ -114,7 +114,7 @@ def test_urdf_and_toml_agree_with_the_geometry():
 def test_one_spec_reader_for_the_sweeper_and_every_base(tmp_path):
     """The Sweeper's wheels are a BaseSpec read by the base-spec reader; its own keys add the arm."""
     from manipcal.errors import CalibrationError
-    from manipcal.mobile.base import load_spec
+    from manipcal.mobile.model import load_spec
 
     g = geometry_from_toml(TOML)
     assert g.base == load_spec(TOML)

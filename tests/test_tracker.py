@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from manipcal.errors import CalibrationError, CalibrationWarning
-from manipcal.tracker import (
+from manipcal.io.tracker import (
     TrackerData,
     check_enough_poses,
     euler_xyz_deg_from_rotation,
@@ -413,7 +413,7 @@ def test_prismatic_joint_is_read_in_metres(tmp_path):
 
 
 def test_parse_limit_tolerance():
-    from manipcal.tracker import LIMIT_TOLERANCE, parse_limit_tolerance
+    from manipcal.io.tracker import LIMIT_TOLERANCE, parse_limit_tolerance
     assert parse_limit_tolerance("0.5deg,1mm") == pytest.approx(LIMIT_TOLERANCE, rel=1e-15)
     assert parse_limit_tolerance("1mm, 0.01rad") == pytest.approx((0.01, 1e-3), rel=1e-15)
     assert parse_limit_tolerance("2deg") == pytest.approx((math.radians(2), LIMIT_TOLERANCE[1]), rel=1e-15)

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from manipcal.calibration import load_calibration
+from manipcal.arm.calibration import load_calibration
 from manipcal.errors import CalibrationError
-from manipcal.pipeline import run_calibrate
-from manipcal.simulate import SimSpec, simulate
-from manipcal.tracker import TrackerData
-from manipcal.uncertainty import radius_quantile
+from manipcal.pipeline.run import run_calibrate
+from manipcal.arm.simulate import SimSpec, simulate
+from manipcal.io.tracker import TrackerData
+from manipcal.arm.uncertainty import radius_quantile
 
 N_TRAIN, N_TEST = 100, 600
 
@@ -94,7 +94,7 @@ def test_heldout_u95_scores_the_prediction_with_its_learned_residual(calibrated)
     these scored its 1 mm)."""
     import dataclasses
 
-    from manipcal.uncertainty import heldout_u95
+    from manipcal.arm.uncertainty import heldout_u95
 
     res, cols, _ = calibrated
     cal = dataclasses.replace(res.calibration, learned=_ConstantResidual([1e-3, 0.0, 0.0]))

@@ -12,8 +12,8 @@ import pinocchio as pin
 import pytest
 
 from manipcal.__main__ import main
-from manipcal.robot import load_robot
-from manipcal.ur_kinematics import (UR_ENTRIES, URKinematics, driver_reading_error, kinematics_report_line,
+from manipcal.arm.robot import load_robot
+from manipcal.io.ur_kinematics import (UR_ENTRIES, URKinematics, driver_reading_error, kinematics_report_line,
                                     matrix_from_ur_angles, read_ur_kinematics, shipped_kinematics,
                                     ur_angles_from_matrix, ur_robot, write_ur_kinematics)
 
@@ -139,7 +139,7 @@ def test_round_trip_reproduces_the_calibrated_geometric_model(calibrated):
     error frame after wrist_3 that it has no place for, gives the calibrated geometric model."""
     import manipcal
     from manipcal.effects import PoseSet
-    from manipcal.arm import geometric_twists
+    from manipcal.arm.model import geometric_twists
 
     factory, out = calibrated
     cal = manipcal.load_calibration(out / "calibration.json")

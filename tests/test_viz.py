@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 
 import manipcal
-from manipcal import scene, viz
+from manipcal.viz import scene
+from manipcal.viz import arm as viz
 from manipcal.errors import CalibrationError
-from manipcal.mobile import base as B
+from manipcal.mobile import model as B
 from manipcal.mobile import trace as T
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,7 +65,7 @@ def decoded_commands(window):
 # --------------------------------------------------------------------------- import and hints
 
 def test_import_needs_no_viewer():
-    code = ("import sys; import manipcal, manipcal.viz, manipcal.mobile.viz_base; "
+    code = ("import sys; import manipcal, manipcal.viz.arm, manipcal.viz.base; "
             "bad = [m for m in ('meshcat', 'matplotlib', 'pinocchio.visualize') if m in sys.modules]; "
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
@@ -318,7 +319,7 @@ def sim_session(tmp_path_factory):
 
 
 def test_json_adapter_puts_left_and_right_in_spec_order(sim_session):
-    from manipcal.mobile import viz_base as V
+    from manipcal.viz import base as V
 
     _, js = sim_session
     doc, session, nominal, calibrated = V.load_base_calibration(sim_session[0], js)
@@ -345,7 +346,7 @@ def test_json_adapter_puts_left_and_right_in_spec_order(sim_session):
 def test_json_adapter_bad_values_are_calibration_errors(sim_session, change, expected):
     """A hand-edited or foreign JSON: one CalibrationError naming the key and what was expected
     (a bare KeyError / TypeError escaped before)."""
-    from manipcal.mobile import viz_base as V
+    from manipcal.viz import base as V
 
     doc, _, nominal, _ = V.load_base_calibration(*sim_session)
     with pytest.raises(CalibrationError, match=re.escape(expected)):
@@ -354,7 +355,7 @@ def test_json_adapter_bad_values_are_calibration_errors(sim_session, change, exp
 
 @pytest.mark.parametrize("key", ["wheel_diameters_m", "wheelbase_m"])
 def test_json_adapter_missing_key_is_a_calibration_error(sim_session, key):
-    from manipcal.mobile import viz_base as V
+    from manipcal.viz import base as V
 
     doc, _, nominal, _ = V.load_base_calibration(*sim_session)
     with pytest.raises(CalibrationError, match=f"base.json: key '{key}' missing"):
@@ -364,7 +365,7 @@ def test_json_adapter_missing_key_is_a_calibration_error(sim_session, key):
 def test_json_adapter_reads_named_wheel_order(sim_session):
     """Files with wheel_names (what manipcal base writes: the spec's order) are read by name, in
     either order; names that are not the base's wheels are refused."""
-    from manipcal.mobile import viz_base as V
+    from manipcal.viz import base as V
 
     doc, _, nominal, _ = V.load_base_calibration(*sim_session)
     spec_order = dict(doc, wheel_names=["right", "left"], wheel_diameters_m=[0.0836, 0.0841])
@@ -377,7 +378,7 @@ def test_json_adapter_reads_named_wheel_order(sim_session):
 
 
 def test_true_geometry_removes_the_drift_in_the_scene(sim_session, tmp_path):
-    from manipcal.mobile import viz_base as V
+    from manipcal.viz import base as V
 
     d, js = sim_session
     info = V.base_scene(d, js, tmp_path / "base.html")
@@ -397,7 +398,7 @@ def test_inspect_cli_finds_the_base_json(sim_session, tmp_path, capsys):
 
 
 def test_session_dir_must_be_found(tmp_path):
-    from manipcal.mobile.viz_base import session_dir_for
+    from manipcal.viz.base import session_dir_for
 
     js = tmp_path / "cal.json"
     js.write_text(json.dumps({"session": "123", "wheel_diameters_m": [0.08, 0.08], "wheelbase_m": 0.2}))
@@ -407,8 +408,8 @@ def test_session_dir_must_be_found(tmp_path):
 
 def test_base_plots(sim_session, tmp_path):
     pytest.importorskip("matplotlib")
-    from manipcal.mobile import viz_base as V
-    from manipcal.mobile.procedures import umbmark
+    from manipcal.viz import base as V
+    from manipcal.mobile.papers.procedures import umbmark
 
     d, js = sim_session
     _, session, nominal, calibrated = V.load_base_calibration(d, js)
@@ -428,8 +429,8 @@ def test_real_session_scene_reproduces_calibrate_base(tmp_path, optiodom_slices)
     gives calibrate_base's own figures."""
     SQUARE = optiodom_slices / "diff" / "square" / "230620202317"
     from manipcal.mobile import session as SS
-    from manipcal.mobile import viz_base as V
-    from manipcal.mobile.optiodom import read_session
+    from manipcal.viz import base as V
+    from manipcal.io.optiodom import read_session
 
     session = read_session(SQUARE)
     res = SS.calibrate_session(session, "trace", diagnose_effects=False, tune=False)
@@ -480,7 +481,7 @@ def test_json_adapter_reads_a_crab_angle_as_every_wheels_yaw(sim_session):
     """A differential drive's trace fit has one free yaw, wheel 1's, that moves both wheels' (the
     common crab angle, manipcal.mobile.trace.TraceProblem); its JSON names only wheel1_yaw. The
     adapter rebuilds the fit's calibrated spec: both wheels turned (it turned wheel 1 alone)."""
-    from manipcal.mobile import viz_base as V
+    from manipcal.viz import base as V
 
     doc, _, nominal, _ = V.load_base_calibration(*sim_session)
     prob = T.TraceProblem(nominal, [], T.physical_mask(nominal, crab=True))
@@ -500,7 +501,7 @@ def test_json_adapter_reads_a_crab_angle_as_every_wheels_yaw(sim_session):
 def test_json_adapter_does_not_scale_the_diameters_twice(sim_session):
     """wheel_diameters_m are the calibrated spec's, the fitted scale folded in (base.apply); a
     ``scale`` among the parameters must not be applied to them again."""
-    from manipcal.mobile import viz_base as V
+    from manipcal.viz import base as V
 
     doc, _, nominal, _ = V.load_base_calibration(*sim_session)
     full = B.param_space(nominal)

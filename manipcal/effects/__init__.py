@@ -11,11 +11,11 @@ Every effect is small and linear in its own parameters, of one of two kinds:
   temperature change).
 
 Registration (tracker-from-base per station) and the tool (reflector offset) are handled by
-:mod:`manipcal.arm`, which stacks every effect into one model and one Jacobian. An effect is
+:mod:`manipcal.arm.model`, which stacks every effect into one model and one Jacobian. An effect is
 configured on data once (``prepare``), then is a plain immutable description that serialises to
 JSON and predicts new poses.
 """
-from .base import Effect, PoseSet, effect_from_json
+from .effect import Effect, PoseSet, effect_from_json
 from .error_frames import ErrorFrames, JointOffset, error_frame_names, ERROR_FRAME_COMPONENTS
 from .compliance import Compliance
 from .transmission import Transmission

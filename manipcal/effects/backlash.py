@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..params import Param, ParamSpace
-from .base import Effect, PoseSet, is_prismatic
+from ..core.params import Param, ParamSpace
+from .effect import Effect, PoseSet, is_prismatic
 
 
 @dataclass(frozen=True)

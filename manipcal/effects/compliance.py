@@ -35,8 +35,8 @@ from functools import cached_property
 import numpy as np
 import pinocchio as pin
 
-from ..params import Param, ParamSpace
-from .base import Effect, PoseSet, is_prismatic, joint_unit
+from ..core.params import Param, ParamSpace
+from .effect import Effect, PoseSet, is_prismatic, joint_unit
 
 
 
@@ -196,16 +196,16 @@ class Compliance(Effect):
     def sag_parameters(self, values: np.ndarray) -> tuple[int, np.ndarray]:
         """(joint, pi): the sag is minus the joint's gravity torque for inertial parameters pi.
 
-        The prediction path (:meth:`manipcal.arm.ArmModel.evaluate` without a Jacobian) sums the
+        The prediction path (:meth:`manipcal.arm.model.ArmModel.evaluate` without a Jacobian) sums the
         parts of one joint and evaluates them in one batched gravity pass.
         """
         return self.joint, self._basis() @ values
 
     def joint_change_rate(self, robot, poses: PoseSet, values: np.ndarray) -> np.ndarray:
         """d dq_j / d q = -d tau_j(q; pi) / d q: the sag's rate through every joint that moves the
-        load (Pinocchio's analytic gravity derivatives, :func:`manipcal.arm.gravity_torque_rate`);
+        load (Pinocchio's analytic gravity derivatives, :func:`manipcal.arm.model.gravity_torque_rate`);
         shape (N, n, n), row j only."""
-        from ..arm import gravity_torque_rate  # manipcal.arm imports the effects
+        from ..arm.model import gravity_torque_rate  # manipcal.arm imports the effects
 
         j, pi = self.sag_parameters(values)
         out = np.zeros((poses.n, robot.n_joints, robot.n_joints))

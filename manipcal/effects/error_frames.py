@@ -15,8 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import CalibrationError
-from ..params import Param, ParamSpace
-from .base import Effect, PoseSet, is_prismatic
+from ..core.params import Param, ParamSpace
+from .effect import Effect, PoseSet, is_prismatic
 
 #: Twist components in Pinocchio's Motion order (linear first), the reduced-error-model paper's e_i1..e_i6.
 ERROR_FRAME_COMPONENTS = ("tx", "ty", "tz", "rx", "ry", "rz")

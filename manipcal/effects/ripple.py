@@ -23,9 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..params import Param, ParamSpace
-from ..tracker import distinct_poses
-from .base import Effect, PoseSet
+from ..core.params import Param, ParamSpace
+from ..io.tracker import distinct_poses
+from .effect import Effect, PoseSet
 
 #: Default fewest training poses under a knot's hat: 1 keeps every knot the data touch (a knot
 #: without poses is a zero column, eliminated by identifiability). On the IPA UR10 tables 10 was

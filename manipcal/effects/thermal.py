@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..params import Param, ParamSpace
-from .base import Effect, PoseSet
+from ..core.params import Param, ParamSpace
+from .effect import Effect, PoseSet
 
 #: Links shorter than this carry no measurable growth and are not candidates [m].
 MIN_LINK_LENGTH = 1e-3

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..params import Param, ParamSpace
-from .base import Effect, PoseSet
+from ..core.params import Param, ParamSpace
+from .effect import Effect, PoseSet
 
 #: Smallest range of motion [rad] on which transmission harmonics are tried: half a turn.
 MIN_SPAN_RAD = np.pi

@@ -6,9 +6,9 @@ top of the effects already accepted; candidates are scored by the held-out path 
 grouped folds (a run is a group, so a held-out run is never seen by the fit).
 
 **Acceptance rule.** Of a round's candidates, the best-scoring among those that pass
-:data:`manipcal.selection.BASE_RULE` is accepted (as in the arm's ladder, :mod:`manipcal.diagnose`
+:data:`manipcal.core.selection.BASE_RULE` is accepted (as in the arm's ladder, :mod:`manipcal.diagnosis.search`
 step 4): the nested least-squares F-test and the relative CV gain
-of the arms' rule (:mod:`manipcal.selection`, the same F-test, the same rule, the same fold
+of the arms' rule (:mod:`manipcal.core.selection`, the same F-test, the same rule, the same fold
 logic), with the base's thresholds as the rule's parameters and their reasons:
 
 1. F-test on the calibration residuals (``trace.residuals``) ``p < alpha`` (1e-3);
@@ -22,7 +22,7 @@ logic), with the base's thresholds as the rule's parameters and their reasons:
    This removes noise-level "effects" that a lucky realisation of slip makes look useful.
 
 Folds: whole runs dealt round robin to the folds in their recorded order
-(:func:`manipcal.selection.group_folds`; the arms deal blocks of poses the same way, over a
+(:func:`manipcal.core.selection.group_folds`; the arms deal blocks of poses the same way, over a
 random permutation).
 
 The loop repeats until no candidate passes; every candidate of the last round is recorded as
@@ -36,9 +36,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import CalibrationError
-from ..selection import BASE_RULE, Rule, f_test, fold_pairs, group_folds
-from . import base as B
-from .base_effects import effects_of
+from ..core.selection import BASE_RULE, Rule, f_test, fold_pairs, group_folds
+from . import model as B
+from ..effects.wheels import effects_of
 from . import trace as T
 
 __all__ = ["Candidate", "candidates", "Diagnosis", "diagnose"]
@@ -70,7 +70,7 @@ BASE_EFFECTS = ("wheel_diameter", "wheelbase", "wheel_mount_angle", "scale", "re
 
 def candidates(spec: B.BaseSpec, effects=BASE_EFFECTS) -> list[Candidate]:
     """The candidate effects of a base: the effect blocks of
-    :func:`manipcal.mobile.base_effects.effects_of`, each a mask of the full space.
+    :func:`manipcal.effects.wheels.effects_of`, each a mask of the full space.
 
     ``wheel_diameter``, ``wheel_position`` (not tried by default: it duplicates the wheelbase and
     the reference offset) and (for omni wheels) ``wheel_mount_angle`` give one candidate per wheel;
@@ -166,7 +166,7 @@ def diagnose(runs, spec: B.BaseSpec, *, effects=BASE_EFFECTS,
     seed : int or None
         None (default): runs dealt to the folds in their recorded order (round robin, so each
         fold holds a share of every kind of run); an int: at random with that seed
-        (:func:`manipcal.selection.group_folds`).
+        (:func:`manipcal.core.selection.group_folds`).
     mode, window, heading_weight, end_weight
         Residual definition of :mod:`manipcal.mobile.trace` (``trace.residuals``); a session
         calibration passes the one chosen on the calibration session

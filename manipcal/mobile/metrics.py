@@ -240,7 +240,7 @@ def validate(true_end, predicted_before, predicted_after) -> Validation:
     ----------
     true_end : ndarray, shape (n, 2) or (n, 3) [m]
         True end positions of the held-out runs (e.g. from
-        :func:`manipcal.mobile.procedures.end_points`, start frame).
+        :func:`manipcal.mobile.papers.procedures.end_points`, start frame).
     predicted_before, predicted_after : ndarray, same shape [m]
         End points predicted by odometry with the nominal and with the calibrated parameters.
 

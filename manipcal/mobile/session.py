@@ -2,7 +2,7 @@
 
 :func:`calibrate_session` runs a method on a session (the trace fit of
 :mod:`manipcal.mobile.trace` with the diagnosis of :mod:`manipcal.mobile.diagnose`, or a classic
-procedure of :mod:`manipcal.mobile.procedures`), :func:`validate` replays a calibrated geometry on
+procedure of :mod:`manipcal.mobile.papers.procedures`), :func:`validate` replays a calibrated geometry on
 a session's runs, :func:`ros_multipliers` converts a differential calibration for ros. This
 module sits above the fit and the diagnosis, so that neither imports the other's caller.
 """
@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import CalibrationError
-from ..selfcheck import check_base_findings
-from . import base as B
-from . import procedures as PR
+from ..diagnosis.selfcheck import check_base_findings
+from . import model as B
+from .papers import procedures as PR
 from . import tuning as TU
 from .clocks import MIN_LAG, align_clocks
 from .diagnose import diagnose
@@ -86,7 +86,7 @@ def calibrate_session(session, method: str = "trace", spec: B.BaseSpec | None = 
     session : Session
     method : {"trace", "umbmark", "straight", "omni"}
         ``trace``: :func:`calibrate_trace` of the physical parameters plus the diagnosis of
-        :mod:`manipcal.mobile.diagnose`; the others call :mod:`manipcal.mobile.procedures`
+        :mod:`manipcal.mobile.diagnose`; the others call :mod:`manipcal.mobile.papers.procedures`
         (``straight`` and ``omni`` on the straight legs / on-the-spot rotations cut by
         ``procedures.split_run``).
     spec : BaseSpec, optional

@@ -1,7 +1,7 @@
 """Trace-based calibration of a wheeled base: least squares on whole runs with ground truth.
 
 Each run gives wheel rotations per sample and the ground-truth pose (motion capture). The
-odometry of :func:`manipcal.mobile.base.odometry` is started at the run's ground-truth start pose
+odometry of :func:`manipcal.mobile.model.odometry` is started at the run's ground-truth start pose
 (:func:`start_pose`; this aligns the mocap frame with the odometry frame) and compared with the
 ground truth.
 
@@ -26,10 +26,10 @@ moves the end point by about d dtheta; in ``"path"`` mode the heading error is a
 every later position residual, so it only needs a small weight of its own.
 
 **The problem.** :class:`TraceProblem` states the fit in the contract arms and bases share
-(:mod:`manipcal.problem`: parameter space, residual and Jacobian, CV groups, identifiability
-priority); a run is a CV group. :func:`calibrate_trace` is :func:`manipcal.problem.identify` and
-:func:`manipcal.problem.fit` on it. The odometry matrix and its Jacobian
-(:func:`manipcal.mobile.base.odometry_matrix`, read off the planar Pinocchio model) are computed
+(:mod:`manipcal.core.problem`: parameter space, residual and Jacobian, CV groups, identifiability
+priority); a run is a CV group. :func:`calibrate_trace` is :func:`manipcal.core.problem.identify` and
+:func:`manipcal.core.problem.fit` on it. The odometry matrix and its Jacobian
+(:func:`manipcal.mobile.model.odometry_matrix`, read off the planar Pinocchio model) are computed
 once per parameter vector for all runs, and the trajectories' derivatives are carried only along
 the problem's parameters.
 
@@ -51,10 +51,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import CalibrationError
-from ..identify import Fit
-from ..problem import fit as fit_problem, identify
-from ..params import ParamSpace
-from . import base as B
+from ..core.identify import Fit
+from ..core.problem import fit as fit_problem, identify
+from ..core.params import ParamSpace
+from . import model as B
 
 __all__ = ["RunData", "runs_from_session", "start_pose", "TraceFit", "physical_mask", "residuals",
            "TraceProblem",
@@ -283,7 +283,7 @@ def _check_end_weight(mode: str, end_weight: float) -> None:
 
 
 class TraceProblem:
-    """The trace fit as a :class:`manipcal.problem.Problem`: the residuals of :func:`residuals`
+    """The trace fit as a :class:`manipcal.core.problem.Problem`: the residuals of :func:`residuals`
     over whole runs, a run per CV group.
 
     The problem's parameters are the masked ones of the full space (:func:`base.param_space`),
@@ -419,7 +419,7 @@ def calibrate_trace(runs, spec: B.BaseSpec, mask: np.ndarray | None = None, *,
         Nominal geometry (start of the fit).
     mask : ndarray of bool, shape (P,), optional
         Parameters to fit; default :func:`physical_mask`. Parameters the data cannot determine
-        (pivoted QR of the Jacobian at the start, :func:`manipcal.identify.identifiability`)
+        (pivoted QR of the Jacobian at the start, :func:`manipcal.core.identify.identifiability`)
         are held at their start value and reported in ``eliminated``.
     x_fixed : ndarray, shape (P,), optional
         Start vector (default zero): the parameters not fitted keep these values, the fitted

@@ -5,7 +5,7 @@ heading against position (``heading_weight``), the weight of each run's end poin
 path (``end_weight``) and which effects beyond the wheel diameters and the wheelbase it fits (a
 differential drive's crab angle, the tracked-point offset, an omni wheel's mounting angles) --
 is chosen here by grouped cross-validation **on the calibration session's runs alone** (a run
-is a group dealt whole to a fold, :func:`manipcal.selection.group_folds`: a held-out run is
+is a group dealt whole to a fold, :func:`manipcal.core.selection.group_folds`: a held-out run is
 never seen by the fit). No other session is read, so every session validated afterwards is
 data nothing was tuned on. :func:`manipcal.mobile.session.calibrate_session` hands the chosen
 residual (heading weight, end weight, window) to the base diagnosis as well, so no figure it
@@ -42,8 +42,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 from ..errors import CalibrationError
-from ..selection import fold_pairs, group_folds
-from . import base as B
+from ..core.selection import fold_pairs, group_folds
+from . import model as B
 from . import trace as T
 from .diagnose import _cv_score
 
@@ -99,7 +99,7 @@ class TraceSetup:
         return f"{self.mode} residuals, heading weight {self.heading_weight:g} m/rad{ew}{ex}"
 
     def mask(self, spec: B.BaseSpec) -> np.ndarray:
-        """Mask over :func:`manipcal.mobile.base.param_space` of the fitted parameters."""
+        """Mask over :func:`manipcal.mobile.model.param_space` of the fitted parameters."""
         m = T.physical_mask(spec, crab="crab" in self.extra,
                             omni_mount="wheel_mount_angle" in self.extra)
         space = B.param_space(spec)
@@ -146,7 +146,7 @@ def default_setup(spec: B.BaseSpec) -> TraceSetup:
 
 
 def _folds(n_runs: int, n_folds: int):
-    """Whole runs dealt to the folds (:func:`manipcal.selection.group_folds`, the diagnoses'
+    """Whole runs dealt to the folds (:func:`manipcal.core.selection.group_folds`, the diagnoses'
     fold logic)."""
     return fold_pairs(group_folds(n_runs, n_folds, seed=None))
 
@@ -218,7 +218,7 @@ def select_setup(runs, spec: B.BaseSpec, *, setups=None, n_folds: int = N_FOLDS)
     setups : list of TraceSetup, optional
         Default :func:`candidate_setups`.
     n_folds : int
-        Grouped folds, clipped to [2, number of runs] (:func:`manipcal.selection.group_folds`);
+        Grouped folds, clipped to [2, number of runs] (:func:`manipcal.core.selection.group_folds`);
         ``Selection.n_folds`` is the number used.
 
     Returns

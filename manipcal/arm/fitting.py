@@ -1,0 +1,249 @@
+"""Fitting an :class:`~manipcal.arm.model.ArmModel` to measured points.
+
+The start is closed-form, so the result does not depend on where the tracker stood in the room:
+each station's registration comes from a Kabsch fit of the nominal predictions to the measured
+points, then registration + tool are refined, then every identifiable parameter of the model.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..core import so3
+from .model import _CHUNK, ArmModel, Maps, kabsch
+from ..effects.effect import PoseSet
+from ..errors import CalibrationError
+from ..core.identify import Fit, Identifiability, Prior, identifiability, levenberg_marquardt
+
+
+def prior_sigma(model: ArmModel) -> np.ndarray:
+    """Prior standard deviation of every parameter of ``model``, shape (P,), in its unit.
+
+    Registration and tool have none (``inf``): where the tracker and the reflector stand is
+    not known beforehand. Each effect sizes its own (:meth:`manipcal.effects.Effect.prior_sigma`).
+    """
+    return np.concatenate([np.full(model.head_size, np.inf)] + [e.prior_sigma() for e in model.effects])
+
+
+def initial_registration(model: ArmModel, poses: PoseSet, p_meas: np.ndarray,
+                         x: np.ndarray | None = None, stations=None,
+                         p_base: np.ndarray | None = None) -> np.ndarray:
+    """Parameter vector with each station's registration from Kabsch on nominal predictions.
+
+    Parameters
+    ----------
+    model : ArmModel
+    poses : PoseSet
+    p_meas : ndarray, shape (N, 3) [m]
+        Measured points in each pose's tracker frame.
+    x : ndarray, shape (P,), optional
+        Values of the other parameters (zeros by default).
+    stations : sequence of int, optional
+        Stations to register (all by default).
+    p_base : ndarray, shape (N, 3), optional
+        Base-frame predictions at ``x`` if already computed.
+
+    Returns
+    -------
+    ndarray, shape (P,)
+    """
+    x = np.zeros(len(model.space())) if x is None else np.array(x, dtype=float)
+    if p_base is None:
+        p_base, _ = model.evaluate(x, poses, jacobian=False, frame="base")
+    for s in (range(len(model.stations)) if stations is None else stations):
+        m = poses.station == s
+        if np.sum(m) < 3:
+            raise CalibrationError(f"station {model.stations[s]!r} has {int(np.sum(m))} poses; "
+                                   "a registration needs at least 3")
+        R, t = kabsch(p_base[m], p_meas[m])
+        x[6 * s: 6 * s + 3] = t
+        x[6 * s + 3: 6 * s + 6] = pin.log3(R)
+    return x
+
+
+#: Weight of an orientation residual [m/rad]: tracker position noise over probe orientation noise
+#: (IPA UR10 data: ~0.01 mm per axis against ~0.003 deg = 5e-5 rad), so both count as one sigma.
+ORIENTATION_WEIGHT_M = 0.2
+
+
+def rotation_residual(R_meas: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """log3(R_meas^T R) per pose, shape (N, 3) [rad]."""
+    return so3.log3(_relative(R_meas, R))
+
+
+def _relative(R_meas: np.ndarray, R: np.ndarray) -> np.ndarray:
+    return np.matmul(np.transpose(R_meas, (0, 2, 1)), R)
+
+
+def _weigh_rotation_rows(J: np.ndarray, R_meas: np.ndarray, R: np.ndarray, rot_weight: float) -> np.ndarray:
+    """Rows 3-5 of ``J`` (N, 6, P) from local rotation Jacobians to the weighted residual's,
+    ``rot_weight * Jlog3(R_meas^T R) @ J[:, 3:]``, in place, a chunk of poses at a time (no
+    temporary of J's size)."""
+    Jl = rot_weight * so3.jlog3(_relative(R_meas, R))
+    for a in range(0, len(J), _CHUNK):
+        J[a: a + _CHUNK, 3:] = Jl[a: a + _CHUNK] @ J[a: a + _CHUNK, 3:]
+    return J
+
+
+def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarray,
+              free: np.ndarray | None = None, maps: Maps | None = None,
+              max_nfev: int = 50, rot_meas: np.ndarray | None = None,
+              rot_weight: float = ORIENTATION_WEIGHT_M, row_weight: np.ndarray | None = None,
+              prior: Prior | None = None) -> tuple[np.ndarray, Fit]:
+    """Levenberg-Marquardt on the free parameters, the others held at ``x0``.
+
+    Parameters
+    ----------
+    model : ArmModel
+    poses : PoseSet
+    p_meas : ndarray, shape (N, 3) [m]
+    x0 : ndarray, shape (P,)
+    free : ndarray of bool, shape (P,), optional
+        Parameters to estimate (all by default; pass the identifiable ones).
+    maps : Maps, optional
+    rot_meas : ndarray, shape (N, 3, 3), optional
+        Measured probe orientations (tracker frame); needs ``model.orientation``. Each pose then
+        adds ``rot_weight * log3(R_meas^T R)`` to the residual.
+    rot_weight : float [m/rad]
+    row_weight : ndarray, shape (N,), optional
+        Multiplies every residual row of pose i (robust weights; 0 leaves the pose out).
+    prior : Prior, optional
+        MAP: the rows ``prior.scale * x / prior.sigma`` of the free parameters join the residual.
+
+    Returns
+    -------
+    x : ndarray, shape (P,)
+        Full parameter vector at the optimum.
+    fit : Fit
+        On the free parameters; ``fit.residual`` has shape (3 N,) [m] (with orientations
+        (6 N,): each pose's position, then its weighted orientation), then the prior rows.
+    """
+    maps = maps or model.maps(poses)
+    P = len(model.space())
+    free = np.ones(P, dtype=bool) if free is None else np.asarray(free, dtype=bool)
+    per_pose = 3 if rot_meas is None else 6
+    if per_pose * poses.n < int(free.sum()):
+        raise CalibrationError(
+            f"{poses.n} poses give {per_pose * poses.n} equations, fewer than the "
+            f"{int(free.sum())} parameters to identify; need at least {int(np.ceil(free.sum() / per_pose))} poses")
+    x_full = np.array(x0, dtype=float)
+    w = None if row_weight is None else np.asarray(row_weight, dtype=float)
+    d = prior.weights(free) if prior is not None and prior.active else None
+    d_rows = np.zeros(0, dtype=int) if d is None else np.flatnonzero(d)
+    n_free, K = int(free.sum()), per_pose
+
+    def full(xf):
+        x = x_full.copy()
+        x[free] = xf
+        return x
+
+    def residual(xf):
+        x = full(xf)
+        p, _ = model.evaluate(x, poses, maps, jacobian=False)
+        r = p - p_meas
+        if rot_meas is not None:
+            R, _ = model.evaluate_orientation(x, poses, maps, jacobian=False)
+            r = np.concatenate([r, rot_weight * rotation_residual(rot_meas, R)], axis=1)
+        if w is not None:
+            r = r * w[:, None]
+        return np.concatenate([r.ravel(), d[d_rows] * xf[d_rows]]) if d_rows.size else r.ravel()
+
+    def jacobian(xf):
+        x = full(xf)
+        if rot_meas is None:
+            _, J = model.evaluate(x, poses, maps)
+        else:
+            _, R, J = model.evaluate_frames(x, poses, maps)
+            J = _weigh_rotation_rows(J, rot_meas, R, rot_weight)
+        # the rows of each pose together (the residual's order), the free columns, the robust
+        # weights and the prior rows written into one array a block of poses at a time
+        out = np.empty((K * poses.n + d_rows.size, n_free))
+        for a in range(0, poses.n, _CHUNK):
+            blk = J[a: a + _CHUNK][:, :, free]
+            if w is not None:
+                blk *= w[a: a + _CHUNK, None, None]
+            out[K * a: K * (a + len(blk))] = blk.reshape(-1, n_free)
+        del J
+        out[K * poses.n:] = 0.0
+        if d_rows.size:
+            out[K * poses.n + np.arange(d_rows.size), d_rows] = d[d_rows]
+        return out
+
+    fit = levenberg_marquardt(residual, jacobian, x_full[free], max_nfev=max_nfev)
+    return full(fit.x), fit
+
+
+def stacked(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, maps: Maps | None = None,
+            rot_meas: np.ndarray | None = None, rot_weight: float = ORIENTATION_WEIGHT_M):
+    """Residuals and Jacobian per pose, positions then (weighted) orientations.
+
+    Returns
+    -------
+    r : ndarray, shape (N, K) [m], K = 3 (positions) or 6 (with orientations)
+    J : ndarray, shape (N, K, P)
+    """
+    maps = maps or model.maps(poses)
+    if rot_meas is None:
+        p, J = model.evaluate(x, poses, maps)
+        return p - p_meas, J
+    p, R, J = model.evaluate_frames(x, poses, maps)
+    return (np.concatenate([p - p_meas, rot_weight * rotation_residual(rot_meas, R)], axis=1),
+            _weigh_rotation_rows(J, rot_meas, R, rot_weight))
+
+
+def initial_probe_rotation(model: ArmModel, poses: PoseSet, x: np.ndarray, rot_meas: np.ndarray) -> np.ndarray:
+    """``x`` with the probe's rotation in the tip frame from the chordal mean (closed form)."""
+    x = np.array(x, dtype=float)
+    sl = slice(model.tool_slice.stop, model.tool_slice.stop + 3)
+    x[sl] = 0.0
+    R0, _ = model.evaluate_orientation(x, poses)
+    M = np.einsum("nji,njk->ik", R0, rot_meas)  # sum of R0^T R_meas
+    x[sl] = pin.log3(so3.closest_rotation(M))
+    return x
+
+
+def calibrate_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray,
+                    x0: np.ndarray | None = None, rot_meas: np.ndarray | None = None,
+                    rot_weight: float = ORIENTATION_WEIGHT_M, row_weight: np.ndarray | None = None,
+                    prior: Prior | None = None) -> tuple[np.ndarray, Fit, Identifiability]:
+    """Registration from Kabsch, then registration + tool, then all identifiable parameters.
+
+    With ``rot_meas`` (and ``model.orientation``) the probe rotation starts from its closed-form
+    mean and the orientations join the residual (see :func:`fit_model`) and the identifiability.
+    ``row_weight`` (N,) and ``prior`` are passed to the last fit (:func:`fit_model`); poses of
+    weight 0 do not count for identifiability either.
+
+    Returns
+    -------
+    x : ndarray, shape (P,)
+        Non-identifiable parameters stay at their start value (zero).
+    fit : Fit
+    ident : Identifiability
+    """
+    if rot_meas is not None and not model.orientation:
+        raise CalibrationError("orientation measurements need a model built with orientation=True")
+    maps = model.maps(poses)
+    P = len(model.space())
+    head = np.zeros(P, dtype=bool)
+    head[: model.head_size] = True
+    if x0 is None:
+        x = initial_registration(model, poses, p_meas)
+        head_pos = head.copy()
+        head_pos[model.tool_slice.stop: model.head_size] = False
+        x, _ = fit_model(model, poses, p_meas, x, head_pos, maps)
+        if rot_meas is not None:
+            x = initial_probe_rotation(model, poses, x, rot_meas)
+    else:
+        x = np.array(x0, dtype=float)
+    _, J = stacked(model, x, poses, p_meas, maps, rot_meas, rot_weight)
+    if row_weight is not None:   # in place, a block at a time: no second array of J's size
+        w = np.asarray(row_weight, dtype=float)
+        for a in range(0, len(J), _CHUNK):
+            J[a: a + _CHUNK] *= w[a: a + _CHUNK, None, None]
+    ident = identifiability(J.reshape(-1, P), model.space(), groups=model.groups())
+    del J
+    free = np.zeros(P, dtype=bool)
+    free[ident.kept] = True
+    x, fit = fit_model(model, poses, p_meas, x, free, maps, rot_meas=rot_meas, rot_weight=rot_weight,
+                       row_weight=row_weight, prior=prior)
+    return x, fit, ident

@@ -1,0 +1,392 @@
+"""Atomic outputs: a reader never sees half a file, a failed run leaves none, an output folder
+holds one run's set (:func:`output_folder`)."""
+from __future__ import annotations
+
+import contextlib
+import csv
+import ctypes
+import errno
+import json
+import logging
+import os
+import secrets
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+from ..errors import CalibrationError
+
+__all__ = ["atomic_path", "default_mode", "check_output_folder", "save_png", "write_text_atomic",
+           "write_csv_atomic", "OUTPUT_MARKER", "output_folder", "check_output_set", "output_set_files"]
+
+log = logging.getLogger(__name__)
+
+#: The file in an output folder that names the run that wrote it and the entries of its set.
+OUTPUT_MARKER = ".manipcal-output.json"
+
+
+def check_output_folder(folder) -> None:
+    """Fail now, not after a long fit, when ``folder`` cannot be made or written to.
+
+    Parameters
+    ----------
+    folder : path-like
+        An output folder, existing or to be created (with its parents).
+
+    Raises
+    ------
+    NotADirectoryError
+        ``folder`` or one of its parents is a file (``filename`` names it).
+    PermissionError
+        The nearest existing one is not writable.
+    """
+    for p in (Path(folder), *Path(folder).parents):
+        if os.path.lexists(p):
+            if not p.is_dir():
+                raise NotADirectoryError(errno.ENOTDIR, "is a file, not a folder: the output cannot go in it", str(p))
+            if not os.access(p, os.W_OK | os.X_OK):
+                raise PermissionError(errno.EACCES, "folder not writable", str(p))
+            return
+
+
+def default_mode(folder: bool = False) -> int:
+    """The permissions ``open(path, "w")`` gives a new file (``0o666``), or ``mkdir`` a new folder
+    (``0o777``), less the process's umask; temporary files and folders get ``0o600`` / ``0o700``."""
+    full = 0o777 if folder else 0o666
+    try:    # Linux: read it; os.umask would set it for a moment, under the other threads' feet
+        with open("/proc/self/status", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return full & ~int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return full & ~mask
+
+
+@contextlib.contextmanager
+def atomic_path(path, suffix: str = ".tmp"):
+    """Yield a temporary path beside ``path``; move it into place only if the block succeeds.
+
+    Use it for writers that want a file name (matplotlib's ``savefig``, yourdfpy)::
+
+        with atomic_path(out / "plot.png") as tmp:
+            fig.savefig(tmp, format="png")
+
+    The file gets the permissions of a file made by ``open`` (:func:`default_mode`: under umask
+    022, ``-rw-r--r--``), not the temporary file's ``-rw-------``.
+
+    Parameters
+    ----------
+    path : path-like
+        The file to write; an existing folder there is an error (``IsADirectoryError`` naming it).
+    suffix : str
+        Of the temporary name (a writer that picks its format from the extension wants ``.png``).
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(errno.EISDIR, "is a folder, expected a file name", str(path))
+    check_output_folder(path.parent)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, default_mode())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+#: zlib level of the PNGs :func:`save_png` writes: on the report's plots level 3 takes 60 % of the
+#: time of matplotlib's default 6 (measured on three of them), for files 1-4 % larger.
+PNG_COMPRESS_LEVEL = 3
+
+
+def save_png(fig, path, dpi: int = 110, **savefig_kw) -> None:
+    """Save a matplotlib figure as a PNG atomically, then close it.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : path-like
+    dpi : int
+        Pixels per inch (the PNG records it).
+    **savefig_kw
+        Passed to ``fig.savefig`` (e.g. ``bbox_inches="tight"``, which draws the figure twice);
+        ``pil_kwargs`` defaults to zlib level :data:`PNG_COMPRESS_LEVEL`.
+    """
+    import matplotlib.pyplot as plt
+
+    savefig_kw.setdefault("pil_kwargs", {"compress_level": PNG_COMPRESS_LEVEL})
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi, **savefig_kw)
+    plt.close(fig)
+
+
+def write_text_atomic(path, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+
+
+def write_csv_atomic(path, header, rows) -> None:
+    """Write a comma-separated file atomically: ``header`` then ``rows`` of formatted cells."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+            writer = csv.writer(fh, lineterminator="\n")
+            writer.writerow(header)
+            writer.writerows(rows)
+            fh.flush()
+            os.fsync(fh.fileno())
+
+
+# --------------------------------------------------------------------------- output folders: one run each
+
+def output_set_files(folder) -> list[str] | None:
+    """The entries of ``folder`` that the manipcal run which wrote it made (its :data:`OUTPUT_MARKER`).
+
+    Returns
+    -------
+    list of str or None
+        Entry names (files and folders at the top level); None when ``folder`` has no readable
+        marker: it is not a manipcal output folder.
+    """
+    try:
+        doc = json.loads((Path(folder) / OUTPUT_MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    files = doc.get("files") if isinstance(doc, dict) else None
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+        return None
+    return files
+
+
+def _listing(names, limit: int = 6) -> str:
+    return ", ".join(names[:limit]) + (f" and {len(names) - limit} more" if len(names) > limit else "")
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    return path == folder or folder in path.parents
+
+
+def check_output_set(out, *, force: bool = False, inputs=None, option: str = "--out") -> None:
+    """Refuse an output folder that a run cannot replace as a whole without losing something.
+
+    A run's outputs replace the folder's content as one set (:func:`output_folder`), so that no
+    file of an earlier run sits beside the new ones. That is refused when
+
+    - the folder holds one of the run's inputs (never overwritten, even with ``force``), or is
+      the current folder or one above it;
+    - without ``force``: the folder is not empty and is not a manipcal output folder (no
+      :data:`OUTPUT_MARKER`), or holds entries that the earlier run did not write.
+
+    Parameters
+    ----------
+    out : path-like
+        The output folder (existing or not).
+    force : bool
+        Replace a folder of other content too (the user's ``--force``).
+    inputs : dict of str to (path-like or None), optional
+        The run's input files by what the help calls them, e.g. ``{"DATA": "poses.csv"}``.
+    option : str
+        The option named in the messages.
+
+    Raises
+    ------
+    CalibrationError
+        Naming the option, the folder and what is in the way.
+    """
+    out = Path(out)
+    if os.path.lexists(out) and not out.is_dir():
+        raise CalibrationError(f"{option} {out}: expected an output folder, this is a file")
+    target = out.resolve()
+    for what, path in (inputs or {}).items():
+        if path is not None and str(path) != "" and _inside(Path(path).resolve(), target):
+            verb = "is" if Path(path).resolve() == target else "holds"
+            raise CalibrationError(f"{option} {out}: {verb} the input {what} {path}; the run replaces its output "
+                                   "folder as a whole and manipcal never overwrites an input: choose another "
+                                   "output folder")
+    if _inside(Path.cwd().resolve(), target):
+        raise CalibrationError(f"{option} {out}: this is the current folder or holds it; the run replaces its "
+                               "output folder as a whole: name a folder of its own, e.g. out")
+    try:
+        check_output_folder(out.parent)
+    except OSError as exc:   # the set is written beside the folder, then swapped in
+        raise CalibrationError(f"{option} {out}: {exc.filename}: {exc.strerror} (the new set is written beside "
+                               f"{out.name or out} and renamed in place)") from None
+    if force or not out.is_dir():
+        return
+    entries = sorted(e.name for e in out.iterdir())
+    if not entries:
+        return
+    written = output_set_files(out)
+    if written is None:
+        raise CalibrationError(f"{option} {out}: not empty and not a manipcal output folder (it holds "
+                               f"{_listing(entries)}); the run replaces its output folder as a whole: give a new "
+                               "or empty folder, or add --force to replace this one with everything in it")
+    foreign = [e for e in entries if e not in written and e != OUTPUT_MARKER]
+    if foreign:
+        raise CalibrationError(f"{option} {out}: holds {_listing(foreign)}, which the earlier manipcal run there "
+                               "did not write; the run replaces its output folder as a whole: move them, or add "
+                               "--force to replace the folder, them included")
+
+
+def _folder_mode(out: Path) -> int:
+    """The mode of the folder the set replaces, else a new folder's (0o777 less the umask)."""
+    try:
+        return out.stat().st_mode & 0o7777
+    except OSError:
+        mask = os.umask(0)
+        os.umask(mask)
+        return 0o777 & ~mask
+
+
+def _pid_of(name: str, prefix: str) -> int | None:
+    try:
+        return int(name[len(prefix):].split("-", 1)[0])
+    except ValueError:
+        return None
+
+
+def _alive(pid: int) -> bool:
+    if os.name != "posix":         # os.kill(pid, 0) would end the process on Windows: keep its folders
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:        # someone else's process
+        return True
+    return True
+
+
+def _clear_stale(out: Path) -> None:
+    """Folders a killed run left beside ``out`` (its process gone): the earlier set, moved aside
+    by a swap that did not finish, goes back in place when ``out`` is missing; the rest is removed."""
+    if not out.parent.is_dir():
+        return
+    for kind in ("old", "new"):             # the earlier set first: it may have to go back
+        prefix = f".{out.name}.manipcal-{kind}-"
+        for d in sorted(out.parent.iterdir()):
+            pid = _pid_of(d.name, prefix) if d.name.startswith(prefix) else None
+            if pid is None or _alive(pid) or not d.is_dir() or d.is_symlink():
+                continue
+            if kind == "old" and not os.path.lexists(out):
+                os.rename(d, out)
+                log.warning("%s: put back the earlier run's outputs from %s (a run was killed while "
+                            "replacing them)", out, d.name)
+            else:
+                shutil.rmtree(d, ignore_errors=True)
+
+
+_AT_FDCWD, _RENAME_EXCHANGE = -100, 2
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap the folders ``a`` and ``b`` in one step (Linux ``renameat2(RENAME_EXCHANGE)``).
+
+    Returns False where the system or the file system has no such call (then nothing moved)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        fn = ctypes.CDLL(None, use_errno=True).renameat2
+    except (OSError, AttributeError):       # a C library without it (glibc < 2.28, musl)
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    fn.restype = ctypes.c_int
+    if fn(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def _swap_in(new: Path, out: Path) -> Path | None:
+    """Put the folder ``new`` at ``out``; return where the earlier set went (to remove), if any.
+
+    One atomic exchange where the system has it; else two renames, the earlier set moved aside
+    first (a run killed between them leaves it at ``.NAME.manipcal-old-PID-*``, and the next run
+    into ``out`` puts it back: :func:`_clear_stale`)."""
+    if not os.path.lexists(out):
+        os.rename(new, out)
+        return None
+    if _exchange(new, out):
+        return new                                   # ``new`` now holds the earlier set
+    old = out.parent / f".{out.name}.manipcal-old-{os.getpid()}-{secrets.token_hex(4)}"
+    os.rename(out, old)
+    try:
+        os.rename(new, out)
+    except BaseException:
+        os.rename(old, out)
+        raise
+    return old
+
+
+@contextlib.contextmanager
+def output_folder(out, *, command: str, force: bool = False, inputs=None, option: str = "--out"):
+    """Yield an empty temporary folder beside ``out``; when the block succeeds, it becomes ``out``.
+
+    The run's outputs replace the whole of ``out``: no file of an earlier run is left beside the
+    new ones. Everything is written into the yielded folder (``.NAME.manipcal-new-PID-*``, in
+    ``out``'s parent, so the last step is a rename), with :data:`OUTPUT_MARKER` listing the set;
+    then that folder and ``out`` are exchanged in one step (Linux ``renameat2``; elsewhere two
+    renames, see :func:`_swap_in`) and the earlier set is removed. A failure in the block leaves
+    ``out`` as it was (or absent); a run killed at any point leaves at ``out`` the earlier set or
+    the new one, whole, and what it left beside is cleared by the next run into ``out``::
+
+        with output_folder(out, command="calibrate", inputs={"DATA": path}) as tmp:
+            cal.save(tmp / "calibration.json")
+            write_text_atomic(tmp / "report.md", markdown)
+
+    Parameters
+    ----------
+    out : path-like
+        The output folder, created with its parents when missing; a symbolic link to a folder
+        stays, the folder it points to is replaced.
+    command : str
+        The command named in the marker, e.g. ``"calibrate"``.
+    force, inputs, option
+        As :func:`check_output_set`, which runs before the block and again before the exchange
+        (a file put there during a long run is not lost).
+
+    Yields
+    ------
+    Path
+        The temporary folder.
+    """
+    from .. import __version__
+
+    out = Path(out)
+    if out.is_symlink() and out.is_dir():
+        out = out.resolve()
+    _clear_stale(out)
+    check_output_set(out, force=force, inputs=inputs, option=option)
+    made = [p for p in (out.parent, *out.parent.parents) if not p.exists()]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.manipcal-new-{os.getpid()}-", dir=out.parent))
+    try:
+        os.chmod(tmp, _folder_mode(out))
+        yield tmp
+        entries = sorted(e.name for e in tmp.iterdir() if e.name != OUTPUT_MARKER)
+        write_text_atomic(tmp / OUTPUT_MARKER, json.dumps(
+            {"written_by": f"manipcal {command}", "manipcal_version": __version__, "files": entries}, indent=1) + "\n")
+        check_output_set(out, force=force, inputs=inputs, option=option)
+        earlier = _swap_in(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        for p in made:                              # the parents this made, innermost first, if empty
+            with contextlib.suppress(OSError):
+                p.rmdir()
+        raise
+    if earlier is not None:
+        shutil.rmtree(earlier, ignore_errors=True)
+

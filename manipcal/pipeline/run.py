@@ -1,0 +1,624 @@
+"""The main job: measured poses in, report + calibration out.
+
+``calibrate`` holds out part of the file for the report (blocks of consecutive poses, seeded),
+runs the diagnosis (or fits the effects asked for) on the rest, scores every model of the ladder
+on the held-out poses, then fits the selected model on *all* poses for ``calibration.json`` and
+``calibrated.urdf``. All outputs are built in a temporary folder and moved into ``--out`` only
+when every one of them is complete, so a failed run leaves no half set of files.
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from ..arm.model import ArmModel
+from ..arm.calibration import Calibration, predicted_points
+from ..arm.coverage import coverage
+from ..diagnosis.search import (ALPHA, MIN_REL_GAIN, TIE_RULE, Diagnosis, Step, _free_columns, _Linear, block_findings,
+                       default_folds, diagnose, fold_description, geometry_effects, robust_weights)
+from ..effects import Backlash, Compliance, JointOffset, Ripple, Thermal, Transmission
+from ..effects.effect import PoseSet, direction_from_order
+from ..errors import CalibrationError
+from ..arm.fitting import rotation_residual, calibrate_model, prior_sigma, stacked
+from ..arm.uncertainty import fit_uncertainty, heldout_u95
+from ..core.identify import Prior
+from ..io.files import check_output_set, output_folder
+from ..diagnosis.plausibility import check_arm_plausibility
+from ..diagnosis.selfcheck import check_report
+from ..io.tracker import TrackerData, check_enough_poses
+
+#: Below this many poses no share is held out for the report: every pose goes to the fit (at 30
+#: poses the held-out error of a simulated iiwa is 1.2-1.4x the noise floor, at 50 poses
+#: 1.1-1.2x, at 100 poses 1.04-1.08x: below 100 a quarter taken away costs more than the figure
+#: it buys), and the report says so.
+HOLDOUT_MIN_POSES = 100
+
+_PER_JOINT = {"joint_offset": JointOffset, "compliance": Compliance, "transmission": Transmission,
+              "backlash": Backlash, "thermal": Thermal, "ripple": Ripple}
+EFFECT_NAMES = ("geometry",) + tuple(_PER_JOINT) + ("learned",)
+
+
+def poses_from_data(data: TrackerData, stations: tuple[str, ...] | None = None) -> tuple[PoseSet, tuple[str, ...]]:
+    """PoseSet and station names (in order of first appearance) of tracker data.
+
+    Approach directions come from the ``dir`` columns, or from the pose order when absent.
+    """
+    if stations is None:
+        seen: dict[str, None] = {}
+        for s in data.station:
+            seen.setdefault(str(s), None)
+        stations = tuple(seen)
+    unknown = sorted(set(map(str, data.station)) - set(stations))
+    if unknown:
+        raise CalibrationError(f"{data.source}: station(s) {unknown} are not in this calibration ({list(stations)})")
+    idx = np.array([stations.index(str(s)) for s in data.station], dtype=int)
+    direction = data.direction if data.direction is not None else direction_from_order(data.q)
+    return PoseSet(q=data.q, station=idx, temp_c=data.temp_c, direction=direction), tuple(stations)
+
+
+def split_blocks(n: int, test_fraction: float, seed: int, block: int = 10) -> tuple[np.ndarray, np.ndarray]:
+    """Train and held-out indices: blocks of consecutive poses, a seeded share held out."""
+    if test_fraction <= 0:
+        return np.arange(n), np.arange(0)
+    n_blocks = int(np.ceil(n / block))
+    n_test = max(1, int(round(test_fraction * n_blocks)))
+    test_blocks = np.random.default_rng(seed + 7919).choice(n_blocks, n_test, replace=False)
+    is_test = np.isin(np.arange(n) // block, test_blocks)
+    return np.flatnonzero(~is_test), np.flatnonzero(is_test)
+
+
+def parse_effects(text: str, n_joints: int, joint_types=None) -> list[str]:
+    """``"geometry,compliance@2,transmission"`` -> labels, a bare per-joint name for every joint.
+
+    Parameters
+    ----------
+    text : str
+    n_joints : int
+    joint_types : sequence of str, optional
+        ``"revolute"`` / ``"prismatic"`` per joint (:meth:`Robot.joint_types`): a bare name of an
+        effect periodic in a joint angle (``transmission``) then skips the prismatic joints; an
+        explicit ``transmission@j`` on one is refused by :func:`build_effects`.
+
+    Returns
+    -------
+    list of str
+    """
+    out = []
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise CalibrationError(f"--effects {text!r}: no effect named; expected comma-separated effects, e.g. "
+                               "geometry,compliance@2 (or leave --effects out to run the diagnosis)")
+    for item in items:
+        name, _, joint = item.partition("@")
+        if name not in EFFECT_NAMES:
+            raise CalibrationError(f"--effects: unknown effect {name!r}; expected {', '.join(EFFECT_NAMES)}"
+                                   " (per-joint ones as name@joint; compliance@j+mass adds the mass-distribution part)")
+        if joint:
+            joint, _, part = joint.partition("+")
+            if not joint.isdigit() or not 1 <= int(joint) <= n_joints:
+                raise CalibrationError(f"--effects: {item!r}: the joint must be 1..{n_joints}")
+            if part and (name != "compliance" or part not in ("mass", "all")):
+                raise CalibrationError(f"--effects: {item!r}: only compliance takes a part (+mass or +all)")
+            out.append(item)
+        elif name in _PER_JOINT:
+            out += [f"{name}@{j}" for j in range(1, n_joints + 1)
+                    if not (_PER_JOINT[name].angular and joint_types is not None
+                            and joint_types[j - 1] == "prismatic")]
+        else:
+            out.append(name)
+    return out
+
+
+def build_effects(robot, poses: PoseSet, p_meas: np.ndarray, stations, labels, error_model: str = "full",
+                  rot_meas: np.ndarray | None = None):
+    """The nominal fit and the configured effects of an explicit ``--effects`` list.
+
+    Parameters
+    ----------
+    labels : list of str
+        From :func:`parse_effects` (``learned`` excluded).
+
+    Returns
+    -------
+    nominal : ArmModel
+    x0 : ndarray
+        The nominal fit (registration + tool).
+    effects : list of Effect
+        Prepared on ``poses``; ``geometry`` expands to joint offsets + identifiable error frames.
+    """
+    nominal = ArmModel(robot, tuple(stations), (), orientation=rot_meas is not None)
+    x0, _, _ = calibrate_model(nominal, poses, p_meas, rot_meas=rot_meas)
+    effects = []
+    if "geometry" in labels:
+        effects += geometry_effects(nominal, poses, x0, error_model, rot_meas)
+    return nominal, x0, effects + per_joint_effects(robot, poses, labels, effects)
+
+
+def per_joint_effects(robot, poses: PoseSet, labels, present=()) -> list:
+    """The per-joint effects of ``labels`` (``compliance@2+mass``, ``transmission@3``...), prepared
+    on ``poses``; labels of other effects and those already in ``present`` are skipped.
+
+    Raises
+    ------
+    CalibrationError
+        An effect that cannot be fitted on these poses (:meth:`Effect.applicable`).
+    """
+    out, seen = [], {e.label for e in present}
+    for lab in labels:
+        name, _, j = lab.partition("@")
+        if name in _PER_JOINT:
+            j, _, part = j.partition("+")
+            e = Compliance(int(j), part) if part else _PER_JOINT[name](int(j))
+            if e.label in seen:
+                continue
+            why = e.applicable(poses, robot)
+            if why:
+                raise CalibrationError(f"--effects {lab}: {why}")
+            out.append(e.prepare(robot, poses))
+            seen.add(e.label)
+    return out
+
+
+def explicit_model_name(robot, effects, geometry: bool) -> str:
+    """The name of an explicitly asked-for model: every block it holds, as ``--effects`` spells it.
+
+    Parameters
+    ----------
+    robot : Robot
+    effects : sequence of Effect
+        From :func:`build_effects`.
+    geometry : bool
+        Whether ``geometry`` was asked for: its joint offsets and error frames (the effects up to
+        the first ``ErrorFrames``) are named ``geometry``.
+
+    Returns
+    -------
+    str
+        E.g. ``"geometry + compliance@2"``; a per-joint effect on every joint it applies to by its
+        bare name (``"joint_offset"``, ``"geometry + transmission"``); ``"nominal"`` for none.
+    """
+    rest = list(effects)
+    if geometry:
+        k = next((i for i, e in enumerate(rest) if e.name == "geometry"), -1)
+        rest = rest[k + 1:]
+    labels = [e.label for e in rest]
+    types = robot.joint_types()
+    parts = ["geometry"] if geometry else []
+    for e in rest:
+        cls = _PER_JOINT.get(e.name)
+        every = None if cls is None else [f"{e.name}@{j}" for j in range(1, robot.n_joints + 1)
+                                          if not (cls.angular and types[j - 1] == "prismatic")]
+        if every and set(every) <= set(labels) and e.label in every:
+            if e.name not in parts:
+                parts.append(e.name)
+        else:
+            parts.append(e.label)
+    return " + ".join(parts) or "nominal"
+
+
+def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, say, rot_meas=None) -> Diagnosis:
+    """Fit the asked-for effects without a search (still scored by the same CV)."""
+    meas = {"rot_meas": rot_meas}
+    nominal, x0, effects = build_effects(robot, poses, p_meas, stations, labels, error_model, rot_meas)
+    fold = default_folds(poses.n, folds, seed)
+    diag = Diagnosis(folds=fold_description(poses.n, folds))
+    steps = [(nominal, x0)]
+    if effects:
+        model = nominal.with_effects(effects)
+        x, _, _ = calibrate_model(model, poses, p_meas, np.concatenate([x0, np.zeros(len(model.space()) - len(x0))]),
+                                  **meas)
+        steps.append((model, x))
+    for k, (model, x) in enumerate(steps):
+        r, J = stacked(model, x, poses, p_meas, **meas)
+        lin = _Linear(r, J, fold)
+        free = _free_columns(model, J)
+        name = "nominal" if k == 0 else explicit_model_name(robot, model.effects, "geometry" in labels)
+        diag.steps.append(Step(name, model, x, free, lin.cv(np.flatnonzero(free))))
+        say(f"{diag.steps[-1].name}: CV error {diag.steps[-1].cv_m * 1e3:.4f} mm")
+    if len(steps) > 1:  # what each asked-for block is worth: drop-one findings
+        final = diag.steps[-1]
+        diag.findings = block_findings(final.model, final.x, np.flatnonzero(final.free), lin, final.cv_m,
+                                       r.size, robot, poses, physical=True)
+    return diag
+
+
+@dataclass
+class RunResult:
+    """What :func:`run_calibrate` produced (also written to ``out``)."""
+
+    report: dict
+    calibration: Calibration
+    diagnosis: Diagnosis
+
+
+def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, learned=None) -> np.ndarray:
+    """Distance errors [mm] of a fitted model (and a learned residual model on top)."""
+    return np.linalg.norm(predicted_points(model, x, poses, learned) - p_meas, axis=1) * 1e3
+
+
+# One BLAS thread, as in the diagnosis: its final fit and identifiability on all poses (71466 x 43 on
+# the IPA UR10's series A) took 2-10x longer with two threads while other jobs shared the 2 cores.
+@threadpool_limits.wrap(limits=1, user_api="blas")
+def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | None = None,
+                  seed: int = 0, test_fraction: float | None = None, error_model: str = "full",
+                  folds: int = 5, plots: bool = True, orientation: bool | None = None,
+                  copy_meshes: bool = False, force: bool = False,
+                  progress: Callable[[str], None] | None = None) -> RunResult:
+    """Calibrate ``robot`` on ``data`` and write the outputs to ``out``.
+
+    Parameters
+    ----------
+    robot : Robot
+    data : TrackerData
+    out : str or Path
+        Output folder (created): the run's set replaces it as a whole
+        (:func:`manipcal.io.files.output_folder`); one that holds an input is refused, and so is one
+        that is not empty and not a manipcal output unless ``force``.
+    effects : str, optional
+        Comma-separated effects (``"geometry,compliance@2"``); the diagnosis when omitted.
+    seed : int
+        Seeds the held-out split and the CV folds.
+    test_fraction : float, optional
+        Share of the poses held out for the report (0: none). By default a quarter, none below
+        :data:`HOLDOUT_MIN_POSES` poses.
+    error_model : {"full", "rotxyz"}
+    folds : int
+    plots : bool
+    orientation : bool, optional
+        Fit the measured probe orientations (``rx, ry, rz`` columns) as well as the positions;
+        by default whenever the file has them (on the IPA UR10 positions alone leave the wrist
+        nearly degenerate: a -8 deg joint-5 offset traded against e5 with 1.9 deg orientation
+        error). Held-out figures stay position distances, with the orientation error beside them.
+    copy_meshes : bool
+        Copy the meshes the URDF names by absolute path into ``out/meshes/`` and reference them
+        relative to ``calibrated.urdf`` (:func:`manipcal.io.urdf_export.write_calibrated_urdf`);
+        otherwise they are kept absolute, with a warning.
+    force : bool
+        Replace an ``out`` that is not a manipcal output, or holds files its run did not write.
+    progress : callable, optional
+
+    Returns
+    -------
+    RunResult
+    """
+    say = progress or (lambda s: None)
+    out = Path(out)
+    inputs = {"DATA": data.source, "--urdf": robot.urdf_path}
+    check_output_set(out, force=force, inputs=inputs)   # now, not after the fits
+    poses_all, stations = poses_from_data(data)
+    labels = parse_effects(effects, robot.n_joints, robot.joint_types()) if effects else None
+    want_learned = bool(labels and "learned" in labels)
+    if labels is not None:
+        labels = [lab for lab in labels if lab != "learned"]
+    # enough poses for the largest model we may fit: registration + tool + 6 per joint
+    check_enough_poses(data, 3 + 6 * robot.n_joints, "of the geometric model (tool and error frames)", per_station=6)
+    holdout_note = None
+    if test_fraction is None:
+        test_fraction = 0.25 if data.n >= HOLDOUT_MIN_POSES else 0.0
+        if not test_fraction:
+            holdout_note = (f"no poses held out: {data.n} poses are fewer than {HOLDOUT_MIN_POSES}, every one goes to "
+                            "the fit; the errors quoted are cross-validated (set --test-fraction to hold some out)")
+    if not 0.0 <= test_fraction < 1.0:
+        raise CalibrationError(f"test fraction: expected a share in [0, 1), got {test_fraction!r}")
+    train, test = split_blocks(data.n, test_fraction, seed)
+    if len(test) and len(train) < 0.5 * data.n:
+        raise CalibrationError(f"{data.source}: test fraction {test_fraction} leaves too few training poses")
+    poses_tr, p_tr = poses_all.subset(train), data.p[train]
+    if orientation is None:  # default: use the probe orientations when the file has them
+        orientation = data.rot is not None
+    if orientation and data.rot is None:
+        raise CalibrationError(f"{data.source}: --orientation needs the rx, ry, rz columns")
+    rot_all = data.rot if orientation else None
+    rot_tr = None if rot_all is None else rot_all[train]
+    say(f"{data.source}: {data.n} poses, {len(stations)} station(s); {len(train)} for training, "
+        f"{len(test)} held out for the report")
+    if labels is None:
+        diag = diagnose(robot, poses_tr, p_tr, stations, folds=folds, seed=seed, error_model=error_model,
+                        progress=say, rot_meas=rot_tr)
+    else:
+        diag = _explicit(robot, poses_tr, p_tr, stations, labels, error_model, folds, seed, say, rot_tr)
+
+    say(f"final fit of '{diag.selected.name}' on all {data.n} poses")
+    # the final fit sees all poses: the transmission ranges (clamped beyond) widen to them
+    final_model = with_ranges_of(diag.selected.model, robot, poses_all)
+    x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected, poses_all, data.p, rot_all, train)
+    held = np.isin(np.arange(data.n), test)
+    outliers = [{"row": int(data.rows[i]), "residual_mm": float(d_all[i] * 1e3),
+                 "split": "held out" if held[i] else "train"} for i in np.flatnonzero(outlier)]
+    if outliers:
+        say(f"{len(outliers)} row(s) with gross residuals, left out of the final fit: "
+            + ", ".join(f"row {o['row']} ({o['residual_mm']:.2f} mm)" for o in outliers[:10])
+            + (" ..." if len(outliers) > 10 else ""))
+    # held-out figures leave out the rows flagged as gross outliers (listed in the report)
+    test_ok = test[~outlier[test]] if len(test) else test
+    models = []
+    for st in diag.steps:
+        row = {"name": st.name, "effects": ["registration", "tool"] + [e.label for e in st.model.effects],
+               "n_params": int(st.free.sum()), "cv_mean_mm": st.cv_m * 1e3,
+               "extrapolation_cv_mm": None if np.isnan(st.cv_region_m) else st.cv_region_m * 1e3}
+        if len(test_ok):
+            err = _errors_mm(st.model, st.x, poses_all.subset(test_ok), data.p[test_ok])
+            row.update(test_mean_mm=float(err.mean()), test_max_mm=float(err.max()))
+            if rot_all is not None:
+                R, _ = st.model.evaluate_orientation(st.x, poses_all.subset(test_ok), jacobian=False)
+                ang = np.degrees(np.linalg.norm(rotation_residual(rot_all[test_ok], R), axis=1))
+                row.update(test_rot_mean_deg=float(ang.mean()), test_rot_max_deg=float(ang.max()))
+        else:
+            row.update(test_mean_mm=None, test_max_mm=None)
+        models.append(row)
+
+    sel = diag.selected
+    learned_tr = None   # the learned model fitted on the training poses (the report's figures and plots)
+    if want_learned:
+        learned_tr = _fit_learned(robot, sel.model, sel.x, poses_tr, p_tr, seed, say)
+        row = {"name": f"{sel.name} + learned", "effects": models[-1]["effects"] + ["learned"],
+               # the learned model's own CV is an RMS per coordinate, not comparable: not quoted
+               "n_params": int(sel.free.sum()) + int(np.size(learned_tr.coef_)), "cv_mean_mm": None}
+        if len(test_ok):
+            err = _errors_mm(sel.model, sel.x, poses_all.subset(test_ok), data.p[test_ok], learned_tr)
+            row.update(test_mean_mm=float(err.mean()), test_max_mm=float(err.max()))
+        else:
+            row.update(test_mean_mm=None, test_max_mm=None)
+        models.append(row)
+    std = np.zeros(len(x_all))
+    std[np.sort(ident.kept)] = fit_all.std  # the fit's order is the free mask's: sorted
+    learned = None
+    if want_learned:
+        learned = _fit_learned(robot, final_model, x_all, poses_all, data.p, seed, say)
+    info = {"data": str(data.source), "n_poses": int(data.n), "n_train_report": int(len(train)),
+            "orientation": bool(orientation),
+            "n_test_report": int(len(test)), "seed": seed, "error_model": error_model,
+            "fit_mean_all_mm": float(_errors_mm(final_model, x_all, poses_all, data.p).mean()),
+            "identifiable": int(ident.n_identifiable), "eliminated": ident.eliminated_names(),
+            "joint_range_rad": np.column_stack([data.q.min(axis=0), data.q.max(axis=0)]).tolist()}
+    cov = coverage(robot, data.q, data.temp_c)  # the drivers' ranges over the poses of the final fit
+    say("uncertainty: the parameters' covariance and the noise (u95)")
+    unc = fit_uncertainty(final_model, x_all, poses_all, data.p, np.sort(ident.kept), diag.prior_scale, rot_all,
+                          sel.cv_m)
+    cal = Calibration(final_model, x_all, std, info, learned, cov, unc)
+    check_arm_plausibility(cal, diag.steps[0].cv_m, data.source)   # the wrong robot or units: no findings
+    # u95 of the training-pose fit (the one predictions.csv shows), checked on the held-out poses
+    cal_tr = Calibration(sel.model, sel.x, coverage=coverage(robot, data.q[train], None if data.temp_c is None
+                                                             else data.temp_c[train]),
+                         uncertainty=fit_uncertainty(sel.model, sel.x, poses_tr, p_tr, sel.free, diag.prior_scale,
+                                                     rot_tr, sel.cv_m))
+    u95_train_fit = cal_tr.u95(data.q, station=data.station, temp_c=data.temp_c, direction=poses_all.direction)
+    predicted_mm = None   # the held-out error by the training-pose calibration's own predict
+    if len(test_ok):
+        p_pred = cal_tr.predict(data.q[test_ok], station=data.station[test_ok],
+                                temp_c=None if data.temp_c is None else data.temp_c[test_ok],
+                                direction=None if poses_all.direction is None else poses_all.direction[test_ok])
+        predicted_mm = float(np.linalg.norm(p_pred - data.p[test_ok], axis=1).mean() * 1e3)
+    u95_check = heldout_u95(cal_tr, poses_all.subset(test_ok), data.p[test_ok]) if len(test_ok) else None
+    report = {
+        "data": str(data.source), "robot": robot.source_name, "tip": robot.tip,
+        "n_poses": int(data.n), "stations": list(stations),
+        "rule": {"min_rel_cv_gain": MIN_REL_GAIN, "f_test_alpha": ALPHA, "folds": folds,
+                 "test_fraction": test_fraction,
+                 "cv": diag.folds or fold_description(len(train), folds), "ties": TIE_RULE},
+        "holdout_note": holdout_note,
+        "models": models,
+        "findings": diag.findings,
+        "decisions": diag.decisions,
+        "outliers": outliers,
+        "prior": {"scale_sigmas": diag.prior_scale, "noise_sigma_mm": diag.sigma_m * 1e3,
+                  "sigma": {nm: float(v) for nm, v in zip(sel.model.space().names, prior_sigma(sel.model))
+                            if np.isfinite(v)}},
+        "rejected": diag.rejected,
+        "suggestions": diag.suggestions,
+        "suggested_effects": suggested_effects(sel.model, diag.suggestions),
+        "selected": sel.name,
+        "identifiability": {"n_identifiable": int(ident.n_identifiable),
+                            "eliminated": ident.folds_into(atol=1e-6)},
+        "coverage": cov,
+        "u95": u95_check,
+    }
+    # refuse to write a report that contradicts itself (a bug, raised as such)
+    report["self_check"] = check_report(report, predicted_mm)
+    _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed, say,
+                   copy_meshes=copy_meshes, u95=u95_train_fit, learned_tr=learned_tr, force=force, inputs=inputs)
+    return RunResult(report, cal, diag)
+
+
+def with_ranges_of(model: ArmModel, robot, poses: PoseSet) -> ArmModel:
+    """``model`` for a fit on ``poses``: its transmission effects' ranges (to which q is clamped,
+    :class:`manipcal.effects.Transmission`) prepared on them; the parameter layout is unchanged.
+    The final fit sees all poses, so the ranges the diagnosis's training poses gave widen to them."""
+    return model.with_effects([e.prepare(robot, poses) if e.name == "transmission" else e for e in model.effects])
+
+
+def _final_fit(model, step, poses, p_meas, rot_meas, train):
+    """The selected model on all poses, fitted as the diagnosis fitted it on the training poses.
+
+    Under the step's own state (:class:`manipcal.diagnosis.search.SearchState`): the training poses keep
+    their robust weights, the other poses get the Huber weights of their distance at the
+    step's fit relative to the step's noise (0 beyond :data:`manipcal.diagnosis.search.OUTLIER_K` of it),
+    and the prior weight is the step's (``prior_scale`` x its noise). The noise is not re-read
+    from these residuals: the held-out poses' residuals at a fit that did not see them are
+    prediction errors, not noise, and the weights and the prior weight would follow them. With
+    every pose in training the fit starts at its optimum and stays there: calibration.json is
+    the model the report scores (20 planned poses of a simulated compliant iiwa, seed 4: the
+    refit with the noise re-read scored 1.43x the noise floor, the step's own fit 1.38x). The flags returned are those of the final residuals.
+
+    Parameters
+    ----------
+    model : ArmModel
+        The selected model, prepared on all poses (:func:`with_ranges_of`).
+    step : Step
+        The diagnosis's selected model: its fit ``x`` on the training poses and its state.
+    train : ndarray of int
+        The training poses among ``poses``.
+
+    Returns
+    -------
+    x, fit, ident
+        As :func:`manipcal.arm.fitting.calibrate_model`.
+    outlier : ndarray of bool, shape (N,)
+    d : ndarray, shape (N,) [m]
+        Distance error of each pose at the final fit.
+    """
+    per_pose = 3 if rot_meas is None else 6
+    state = step.state
+    p, _ = model.evaluate(step.x, poses, jacobian=False)
+    d0 = np.linalg.norm(p - p_meas, axis=1)
+    w = np.ones(poses.n)
+    if state.row_weight is not None:   # the robust fit: Huber at the step's noise
+        w = robust_weights(d0, sigma=state.sigma_m)[0]
+        w[train] = state.row_weight
+    prior = Prior(prior_sigma(model), state.scale) if state.scale > 0 else None
+    x_all, fit, ident = calibrate_model(model, poses, p_meas, step.x, rot_meas=rot_meas,
+                                        row_weight=None if state.row_weight is None else w, prior=prior)
+    p, _ = model.evaluate(x_all, poses, jacobian=False)
+    d = np.linalg.norm(p - p_meas, axis=1)
+    return x_all, fit, ident, robust_weights(d, ident.n_identifiable, per_pose)[1], d
+
+
+def suggested_effects(model, suggestions: list) -> str | None:
+    """The ``--effects`` value that fits the selected model plus the suggested effects.
+
+    ``geometry`` stands for the joint offsets and error frames; the physical effects keep their
+    labels (``compliance@2+mass``). ``None`` without suggestions.
+    """
+    if not suggestions:
+        return None
+    labels = []
+    for e in model.effects:
+        label = "geometry" if e.name in ("geometry", "joint_offset") else e.label
+        if label not in labels:
+            labels.append(label)
+    return ",".join(labels + [s["candidate"] for s in suggestions])
+
+
+def _fit_learned(robot, model, x, poses, p_meas, seed, say):
+    """The polynomial error model of "Reduced Error Model for Learning-based Calibration of Serial
+    Manipulators" on the residual that the physical model leaves (base frame).
+
+    Direct variant, full error model, degree 2: on simulated compliant iiwa data fitted on top of
+    geometry it was the best of the grid of the paper's Table 2 (docs/reduced_error_model); linear
+    error frames.
+    """
+    from ..arm.learned import ReducedErrorModel, base_residual
+
+    say('learned: fitting the polynomial error model of "Reduced Error Model for Learning-based '
+        'Calibration of Serial Manipulators" on the residual')
+    S = len(model.stations)
+    tool = tuple(float(v) for v in x[6 * S: 6 * S + 3])
+    # linear error frames (the reduced-error-model paper, eq. 9 as fitted): with a reflector ~0.1 m
+    # off the flange some error functions are near-null combinations that rigid (SVD/exp) frames
+    # amplify (IPA UR10: 35 mm)
+    est = ReducedErrorModel(robot=str(robot.urdf_path), tip=robot.tip, error_model="full", degree=2,
+                            method="direct", tool_in_tip=tool, rotation="linear", random_state=seed)
+    return est.fit(poses.q, base_residual(model, x, poses, p_meas))
+
+
+def compare_with_nominal(models: list[dict]) -> list[dict]:
+    """Mark, in place, the model rows that predict worse than the nominal one (the first row).
+
+    Each row gets ``worse_than_nominal``: True when its held-out mean or its CV mean error is
+    above the nominal model's, False when neither is, None when there is nothing to compare
+    (no held-out poses and no CV error); and ``note``, the plain sentence saying so (None
+    otherwise), which the report and the terminal summary print.
+
+    Parameters
+    ----------
+    models : list of dict
+        Rows with ``test_mean_mm`` and ``cv_mean_mm`` [mm] (None where not computed).
+
+    Returns
+    -------
+    list of dict
+        ``models``.
+    """
+    nominal = models[0]
+    for m in models:
+        worse, compared = [], False
+        for key, what in (("test_mean_mm", "held-out mean"), ("cv_mean_mm", "CV mean")):
+            a, b = m.get(key), nominal.get(key)
+            if a is None or b is None:
+                continue
+            compared = True
+            if a > b:
+                worse.append(f"{what} {a:.4f} mm against the nominal's {b:.4f} mm")
+        m["worse_than_nominal"] = bool(worse) if compared else None
+        m["note"] = f"worse than the nominal model: {', '.join(worse)}" if worse else None
+    return models
+
+
+def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plots, seed, say,
+                   copy_meshes=False, u95=None, learned_tr=None, force=False, inputs=None):
+    from ..report.markdown import write_plots, report_markdown
+    from ..report.html import arm_scene_job, write_arm_report_html
+    from ..io.urdf_export import write_calibrated_urdf
+
+    compare_with_nominal(report["models"])  # every row says whether it predicts worse than the nominal
+
+    # the whole set or none of it, replacing the earlier one: a failed run leaves it as it was (and
+    # the scene's worker, ended first, writes nothing there after)
+    with output_folder(out, command="calibrate", force=force, inputs=inputs) as tmp, contextlib.ExitStack() as workers:
+        cal.save(tmp / "calibration.json")
+        try:
+            report["calibrated_urdf_meshes"] = write_calibrated_urdf(cal, tmp / "calibrated.urdf",
+                                                                     copy_meshes=copy_meshes)
+            report["calibrated_urdf"] = "calibrated.urdf"
+        except CalibrationError as exc:
+            report["calibrated_urdf"] = None
+            report["calibrated_urdf_why_not"] = str(exc)
+        if robot.kinematics is not None:   # a UR kinematics nominal: the driver's file, calibrated
+            from ..io.ur_kinematics import write_calibrated_kinematics
+            report["calibrated_kinematics"] = write_calibrated_kinematics(cal, tmp / "calibrated_kinematics.yaml")
+        _write_predictions(tmp / "predictions.csv", diag, robot, poses, data, test, u95)
+        # the 3-D scene, drawn by a worker process while the plots are
+        scene = workers.enter_context(arm_scene_job(tmp, report)) if plots else None
+        if plots:
+            report["plots"] = write_plots(tmp, report, diag, cal, robot, poses, data, train, test, seed, say,
+                                          learned=learned_tr)
+        # report.html embeds the plots: without them there is none (report.json says so)
+        report["report_html"] = "report.html" if plots else None
+        markdown = report_markdown(report, cal)
+        (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
+        (tmp / "report.md").write_text(markdown)
+        if plots:
+            write_arm_report_html(tmp, report=report, markdown=markdown, scene=scene)
+        else:
+            say("report.html not written: plots are disabled (it shows them)")
+
+
+def _write_predictions(path, diag, robot, poses, data, test, u95=None) -> None:
+    """Per pose: joints, measured point, nominal and selected-model predictions (both fitted on the
+    training poses of the report, so held-out rows show true prediction errors) [mm], and the
+    selected model's ``u95_mm`` when given (``u95`` [m], shape (N,))."""
+    nominal, sel = diag.steps[0], diag.selected
+    p_nom, _ = nominal.model.evaluate(nominal.x, poses, jacobian=False)
+    p_cal, _ = sel.model.evaluate(sel.x, poses, jacobian=False)
+    split = np.full(data.n, "train", dtype=object)
+    split[test] = "test"
+    n = robot.n_joints
+    header = [f"q{j}" for j in range(1, n + 1)] + ["station", "x", "y", "z", "x_nom", "y_nom", "z_nom",
+                                                   "x_cal", "y_cal", "z_cal", "err_nom_mm", "err_cal_mm", "split"]
+    if u95 is not None:
+        header.append("u95_mm")
+    e_nom = np.linalg.norm(p_nom - data.p, axis=1) * 1e3
+    e_cal = np.linalg.norm(p_cal - data.p, axis=1) * 1e3
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(",".join(header) + "\n")
+        for k in range(data.n):
+            vals = [repr(float(v)) for v in data.q[k]] + [str(data.station[k])]
+            vals += [repr(float(v)) for v in np.concatenate([data.p[k], p_nom[k], p_cal[k]]) * 1e3]
+            vals += [repr(float(e_nom[k])), repr(float(e_cal[k])), split[k]]
+            if u95 is not None:
+                vals.append(repr(float(u95[k] * 1e3)))
+            fh.write(",".join(vals) + "\n")
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o))

@@ -1,0 +1,1 @@
+"""manipcal.report.markdown."""

@@ -1,0 +1,747 @@
+"""Reports for a person: ``report.md`` and PNG plots (matplotlib, Agg, written atomically)."""
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import numpy as np
+
+from ..effects import Compliance, Effect
+from ..errors import CalibrationError
+from .figlayout import EDGE, Margins, grid, legend_depth, set_title, top_margin, wrap
+from ..io.files import save_png, write_csv_atomic
+
+_UNIT_TEXT = {"rad/(N m)": "rad per N m", "m/N": "m per N", "1/K": "per K"}
+_STIFFNESS_UNIT = {"rad/(N m)": "N m per rad", "m/N": "N per m"}
+
+
+def format_mm(v, digits: int = 4) -> str:
+    """A length [mm] for a report table (report.md and report.html alike).
+
+    Parameters
+    ----------
+    v : float or None [mm]
+    digits : int
+        Decimals.
+
+    Returns
+    -------
+    str
+        ``"-"`` when ``v`` is absent or not finite (no held-out poses, a score not computed), else
+        ``v`` with ``digits`` decimals.
+    """
+    return "-" if v is None or not np.isfinite(v) else f"{v:.{digits}f}"
+
+
+def worse_than_nominal(report: dict) -> list[dict]:
+    """The selected model's row and the last one (what ``calibration.json`` holds, e.g. with
+    ``+ learned``) when they predict worse than the nominal model (``worse_than_nominal``)."""
+    models = report["models"]
+    rows = [m for m in models if m["name"] == report["selected"]] + [models[-1]]
+    out = []
+    for m in rows:
+        if m.get("worse_than_nominal") and m not in out:
+            out.append(m)
+    return out
+
+
+def worse_than_nominal_markdown(report: dict) -> list[str]:
+    """Lines of ``report.md`` saying which models predict worse than the nominal one: in bold, with
+    what to do, for the selected model (and the one ``calibration.json`` holds)."""
+    lines = []
+    final = worse_than_nominal(report)
+    for m in report["models"]:
+        if not m.get("worse_than_nominal"):
+            continue
+        if m in final:
+            lines.append(f"- **`{m['name']}` is {m['note']}**: what it fits on the training poses does not carry "
+                         "over; prefer the nominal model or fewer effects.")
+        else:
+            lines.append(f"- `{m['name']}` is {m['note']}.")
+    return [""] + lines + [""] if lines else []
+
+
+def u95_markdown(check: dict | None) -> list[str]:
+    """The report's lines on u95 against the held-out errors (``report["u95"]``; none without held-out poses)."""
+    lines = ["", "## How far a prediction can be off (u95)", ""]
+    if not check:
+        return lines + ["`predict --uncertainty` gives each prediction `u95_mm`, the radius that holds the measured "
+                        "point with 95 % probability; with no poses held out it is not checked here."]
+    u, e = check["u95_mm"], check["error_mm"]
+    lines += [f"`predict --uncertainty` gives each prediction `u95_mm`: the radius that should hold the measured point "
+              f"with {check['level']:.0%} probability (the fitted parameters' covariance through the model's Jacobian, "
+              "the noise the fit shows, and what shaped effects cannot know beyond their fitted range). On the "
+              f"{check['n']} held-out poses, with the model fitted on the training poses: **{check['covered_share']:.1%} "
+              f"of the measured points lie within their u95** (median u95 {u['median']:.4f} mm, largest "
+              f"{u['max']:.4f} mm; median error {e['median']:.4f} mm, largest {e['max']:.4f} mm).", "",
+              "| poses, by u95 | n | median u95 mm | median error mm | within u95 |", "|---|---|---|---|---|"]
+    for name, t in zip(("smallest third", "middle third", "largest third"), check["by_u95"]):
+        lines.append(f"| {name} | {t['n']} | {t['u95_median_mm']:.4f} | {t['error_median_mm']:.4f} | "
+                     f"{t['covered_share']:.1%} |")
+    return lines
+
+
+#: What a ``compliance@j+mass`` label in a model's name means (markdown).
+MASS_PART_NOTE = ("`compliance@j+mass` is not a second compliance: it is the correction of the masses and first "
+                  "moments (m, m c) of the bodies joint j carries, which the gravity torque of `compliance@j` uses; "
+                  "the two are one effect, joint j's sag.")
+
+
+def _label_gloss(label: str) -> str:
+    """A few words after an effect label whose meaning is not its name (the mass part of a compliance)."""
+    name, _, rest = label.partition("@")
+    joint, _, part = rest.partition("+")
+    if name == "compliance" and part == "mass":
+        return f" (joint {joint}'s carried masses)"
+    return ""
+
+
+def physical_groups(findings: list[dict]) -> list[dict]:
+    """The physical findings grouped into one entry per effect and joint, for a person to read.
+
+    A compliance named in two parts (``compliance@j``, the stiffness against the URDF's gravity
+    torque, and ``compliance@j+mass``, the correction of the carried masses and first moments
+    ``(m, m c)`` that this torque is computed from) is one effect, joint j's sag: one entry whose
+    headline names both parts and whose ``parts`` explain each.
+
+    Parameters
+    ----------
+    findings : list of dict
+        The physical entries of ``report["findings"]`` (not ``geometry`` / ``joint_offset``).
+
+    Returns
+    -------
+    list of dict
+        In the order of the first finding of each group: ``title`` (``"compliance at joint 2"``),
+        ``headline`` (str), ``gain_mm`` (the parts' CV gains added) [mm], ``parts`` (list of dict:
+        ``name``, ``text``, ``gain_mm``, ``F``, ``p_value``), ``plot``, ``csv``, ``driver``, ``stat``
+        (the evidence plot shared by the group and its figure in words, None without plots).
+    """
+    groups: dict[tuple, list[dict]] = {}
+    for f in findings:
+        groups.setdefault((f["effect"], f["joint"]), []).append(f)
+    out = []
+    for (effect, joint), fs in groups.items():
+        where = f"joint {joint}" if joint is not None else "the robot"
+        parts, heads = [], []
+        for f in fs:
+            ev = f.get("evidence") or {}
+            unit = _UNIT_TEXT.get(f["unit"], f["unit"])
+            mass = str(f.get("label", "")).endswith("+mass")
+            if effect == "compliance" and mass:
+                name = "carried masses"
+                heads.append(f"a correction of the carried masses (m, m c) that the gravity torque uses "
+                             f"({f['value']:.3g} {unit} RMS)")
+            elif effect == "compliance":
+                name = "stiffness"
+                stiff = _STIFFNESS_UNIT.get(f["unit"], f"1/({unit})")
+                heads.append(f"compliance {f['value']:.3g} {unit}"
+                             + (f" (stiffness {1 / f['value']:.3g} {stiff})" if f["value"] else ""))
+            else:
+                name = f.get("label") or effect
+                heads.append(f"{f['value']:.4g} {unit}")
+            parts.append({"name": name, "text": ev.get("text", ""), "gain_mm": float(f["gain_mm"]),
+                          "F": float(ev.get("F", float("nan"))), "p_value": float(ev.get("p_value", float("nan")))})
+        headline = heads[0] + "".join(f", with {h}" for h in heads[1:])
+        plot = next((f for f in fs if f.get("evidence_plot")), None)
+        out.append({"title": f"{effect} at {where}", "headline": headline,
+                    "gain_mm": float(sum(p["gain_mm"] for p in parts)), "parts": parts,
+                    "plot": plot and plot["evidence_plot"], "csv": plot and plot.get("evidence_csv"),
+                    "driver": plot and plot.get("evidence_driver"), "stat": plot and plot.get("evidence_stat", "")})
+    return out
+
+
+def identifiability_markdown(ident: dict, max_listed: int = 60) -> list[str]:
+    """The identifiability section: the count, and what each unidentifiable parameter folds into
+    (no list when every parameter is identifiable)."""
+    eliminated = list(ident["eliminated"].items())
+    lines = ["", "## Identifiability", ""]
+    if not eliminated:
+        return lines + [f"All {ident['n_identifiable']} parameters of the model are identifiable on these poses."]
+    lines += [f"{ident['n_identifiable']} parameters are identifiable on these poses; {len(eliminated)} are not. "
+              "Each is held at zero: on these poses, moving it by 1 is the same as moving the "
+              "identifiable ones it folds into by the factors given:", ""]
+    for name, into in eliminated[:max_listed]:
+        fold = ", ".join(f"{v:+.3g} {k}" for k, v in into.items()) or "nothing (no effect on the measured point)"
+        lines.append(f"- `{name}` -> {fold}")
+    if len(eliminated) > max_listed:
+        lines.append(f"- ... and {len(eliminated) - max_listed} more (`report.json`, `identifiability`)")
+    return lines
+
+
+def report_markdown(report: dict, cal) -> str:
+    """The human summary of a calibration run (markdown)."""
+    models = report["models"]
+    nominal, final = models[0], models[-1]
+    lines = [f"# Calibration report: {report['robot']} (tip `{report['tip']}`)", "",
+             f"Data: `{report['data']}`, {report['n_poses']} poses, station(s) "
+             + ", ".join(f"`{s}`" for s in report["stations"]) + ".", ""]
+    held = nominal.get("test_mean_mm") is not None
+    lines += ["## What the nominal model gets wrong", ""]
+    if held:
+        setup = report.get("nominal_setup", "the tracker registration and the reflector offset")
+        lines.append(f"With only {setup} fitted, the URDF misses the "
+                     f"held-out poses by **{nominal['test_mean_mm']:.3f} mm on average, {nominal['test_max_mm']:.3f} mm at worst** "
+                     f"(cross-validated on the training poses: {nominal['cv_mean_mm']:.3f} mm).")
+    else:
+        lines.append(f"Cross-validated error of the URDF with {report.get('nominal_setup', 'registration and reflector offset')}: "
+                     f"{nominal['cv_mean_mm']:.3f} mm.")
+    if report.get("holdout_note"):
+        lines += ["", f"*{report['holdout_note'][0].upper()}{report['holdout_note'][1:]}.*"]
+    lines += ["", "## Causes found", "",
+              "Causes these data prove (each passes the acceptance rule below):", ""]
+    geometric = [f for f in report["findings"] if f["effect"] in ("geometry", "joint_offset")]
+    physical = [f for f in report["findings"] if f not in geometric]
+    if not report["findings"]:
+        lines.append("No cause passed the acceptance rule.")
+    for g in physical_groups(physical):
+        lines.append(f"- **{g['title']}**: {g['headline']}; {g['gain_mm']:.4f} mm of the cross-validated error"
+                     + (" (its parts' gains added)." if len(g["parts"]) > 1 else "."))
+        for part in g["parts"]:
+            lines.append(f"  - {part['name']}: {part['text']} ({part['gain_mm']:.4f} mm; F = {part['F']:.1f}, "
+                         f"p = {part['p_value']:.2g})")
+        if g.get("plot"):
+            lines.append(f"  ![evidence: {g['title']}]({g['plot']}) (what the model without it leaves, against "
+                         f"{g['driver']}: {g['stat']}; data: [{g['csv']}]({g['csv']}))")
+    if geometric:
+        lines += ["", "Geometric errors the data need (largest first; *moves* is the RMS displacement of the block's "
+                  "largest parameter at the measured points, *gain* the CV error lost without the block):", "",
+                  "| cause | where | moves [mm] | gain [mm] | values | evidence |", "|---|---|---:|---:|---|---|"]
+        if report.get("geometry_evidence"):
+            ge = report["geometry_evidence"]
+            lines[-2:-2] = [f"![evidence: geometry]({ge['plot']}) (at each pose, what the model without its "
+                            "geometry leaves, along the displacement the fitted geometry makes there; data: "
+                            f"[{ge['csv']}]({ge['csv']}))", ""]
+        for f in geometric:
+            where = (f"frame after joint {f['joint']}" if f["effect"] == "geometry" else f"joint {f['joint']}")
+            plot = (f"[{f['evidence_plot']}]({f['evidence_plot']}) ({f.get('evidence_stat', '')})"
+                    if f.get("evidence_plot") else "")
+            lines.append(f"| {f['effect']} | {where} | {format_mm(f['evidence'].get('largest_mm'))} | "
+                         f"{f['gain_mm']:.4f} | {f['evidence'].get('text', '')} | {plot} |")
+    if report.get("suggestions"):
+        lines += ["", "### Suggested, not applied", "",
+                  "Ripple tables that pass the acceptance rule on top of the selected model, each on top of the "
+                  "ones before it, but worsen the extrapolation score (CV with whole regions of the joint and "
+                  "torque space held out): left out of the model. Fit them with "
+                  f"`--effects {report['suggested_effects']}` and compare on held-out data:", ""]
+        for sug in report["suggestions"]:
+            lines.append(f"- `{sug['candidate']}`: {sug['text']} (CV {sug['cv_before_mm']:.4f} -> "
+                         f"{sug['cv_mm']:.4f} mm, {sug['n_params']} parameters, p = {sug['p_value']:.2g})")
+    if report.get("decisions"):
+        lines += ["", "## What the model holds, and why", "",
+                  "Naming a cause and modelling it are two decisions: *named* effects are proven by these data; "
+                  "*kept unproven* ones are low-dimensional physical effects of plausible size that cost nothing in "
+                  "either CV error and are needed where the data do not reach; *left out* ones are not in the model.",
+                  "", "Each model is fitted and scored once: the CV errors a decision quotes are the models table's. "
+                  + (report["rule"].get("ties") or ""),
+                  "", "| effect | status | why |", "|---|---|---|"]
+        for d in report["decisions"]:
+            lines.append(f"| `{d['effect']}`{_label_gloss(d['effect'])} | {d['status']} | {d['why']} |")
+    if report.get("outliers"):
+        lines += ["", "## Gross outliers", "",
+                  f"{len(report['outliers'])} row(s) of the input miss the robust fit by more than "
+                  "five times the noise it shows (a tracker glitch, a reflector swap, a wrong joint reading?). "
+                  "They are left out of every fit and score; check them:", "",
+                  "| row | residual [mm] | part |", "|---:|---:|---|"]
+        for o in report["outliers"]:
+            lines.append(f"| {o['row']} | {o['residual_mm']:.3f} | {o.get('split', '')} |")
+    lines += ["", "## Models", "",
+              "*Extrapolation* is the CV error with whole regions of the joint, torque and temperature space "
+              "held out: how the model does where it has seen no pose.", "",
+              "| model | parameters | CV mean [mm] | extrapolation [mm] | held-out mean [mm] | held-out max [mm] |",
+              "|---|---:|---:|---:|---:|---:|"]
+    for m in models:
+        lines.append(f"| {m['name']} | {m['n_params']} | {format_mm(m['cv_mean_mm'])} | "
+                     f"{format_mm(m.get('extrapolation_cv_mm'))} | {format_mm(m['test_mean_mm'])} | "
+                     f"{format_mm(m['test_max_mm'])} |")
+    lines += ["", f"Selected: **{report['selected']}**."]
+    if any(lab.endswith("+mass") for m in models for lab in m["effects"]):
+        lines.append(f"({MASS_PART_NOTE})")
+    lines += worse_than_nominal_markdown(report)
+    if held:
+        lines.append(f"On the held-out poses it brings the mean error from {nominal['test_mean_mm']:.4f} mm to "
+                     f"{final['test_mean_mm']:.4f} mm (max {nominal['test_max_mm']:.4f} -> {final['test_max_mm']:.4f} mm). "
+                     "`calibration.json` is then fitted on all poses.")
+    lines += u95_markdown(report.get("u95"))
+    lines += coverage_markdown(report.get("coverage"), report["n_poses"])
+    rule = report["rule"]
+    prior = report.get("prior") or {}
+    lines += ["", "## How candidates were judged", "",
+              f"Cross-validation: {rule.get('cv', 'grouped ' + str(rule['folds']) + '-fold')}; "
+              f"a cause is named when it lowers the CV error by at least {rule['min_rel_cv_gain'] * 100:.0f} % and "
+              f"the nested F-test gives p < {rule['f_test_alpha']:g}. Fits are robust (Huber weights on each pose's "
+              "distance error, scaled by the noise the residuals show)"
+              + (f" and MAP: every error parameter has a physical prior ({Effect.PRIOR_BY_UNIT['m'] * 1e3:g} mm, "
+                 f"{Effect.PRIOR_BY_UNIT['rad'] * 1e3:g} mrad for the geometry; a "
+                 f"{Compliance.PRIOR_SAG_RAD * 1e3:g} mrad sag at the joint's RMS torque for a compliance), "
+                 f"weighed at {prior['scale_sigmas']:g} x the "
+                 f"{prior['noise_sigma_mm']:.4f} mm noise, the weight chosen by CV" if prior.get("scale_sigmas") else "")
+              + ".", ""]
+    # the rejected candidates the decision table already lists (as "left out") are not repeated
+    tabled = {d["effect"] for d in report.get("decisions") or []}
+    rejected = [r for r in report["rejected"] if r["candidate"] not in tabled]
+    if rejected:
+        lines += ["Rejected in the last round" + (" (besides the *left out* rows above)" if tabled else "") + ":", ""]
+        for r in rejected:
+            lines.append(f"- `{r['candidate']}`: {r['reason']}")
+    elif report["rejected"]:
+        lines.append("The candidates rejected in the last round are the *left out* rows of the table above.")
+    lines += identifiability_markdown(report["identifiability"])
+    if report.get("calibrated_urdf"):
+        lines += ["", "`calibrated.urdf` holds the geometric part (error frames and joint offsets folded into the joint "
+                  "origins, the reflector as link `reflector`); non-geometric effects live only in `calibration.json`."]
+        meshes = report.get("calibrated_urdf_meshes") or {}
+        if meshes.get("copied") or meshes.get("absolute"):
+            lines.append(f"Its mesh references: {meshes.get('kept', 0)} as the source URDF writes them, "
+                         f"{meshes.get('copied', 0)} copied into `meshes/` beside it, "
+                         f"{meshes.get('absolute', 0)} absolute paths of this machine (`--copy-meshes` copies them).")
+    elif report.get("calibrated_urdf_why_not"):
+        lines += ["", f"No calibrated URDF: {report['calibrated_urdf_why_not']}"]
+    if report.get("calibrated_kinematics"):   # the UR driver's own file, for a nominal read from one
+        from ..io.ur_kinematics import kinematics_report_line
+
+        lines += ["", kinematics_report_line(report["calibrated_kinematics"])]
+    if report.get("learned_evidence"):
+        le = report["learned_evidence"]
+        lines += ["", "## Learned residual", "",
+                  f"![evidence: learned residual]({le['plot']}) (per axis of the base frame, what the physical model "
+                  "leaves against what the learned model predicts, the training and held-out poses apart; "
+                  f"data: [{le['csv']}]({le['csv']}))"]
+    if report.get("plots"):
+        data = report.get("plot_data") or {}
+        lines += ["", "## Plots", "",
+                  "Every plot, one a line: the PNG, then the CSV of the plotted data beside it.", ""]
+        # an image, or a link where the image is shown under its finding above
+        inline = {f.get("evidence_plot") for f in report["findings"] if f["effect"] not in ("geometry", "joint_offset")}
+        inline.add((report.get("geometry_evidence") or {}).get("plot"))
+        for p in report["plots"]:
+            link = f"[{p}]({p})" if p in inline else f"![{p}]({p})"
+            lines.append(f"- {link}" + (f" data: [{data[p]}]({data[p]})" if p in data else ""))
+        if report.get("noise_floor_mm") is not None:
+            lines += ["", f"Noise floor (the noise-free points the file gives: the true robot's held-out error): "
+                          f"{report['noise_floor_mm']:.4f} mm, the dashed line of the learning curve."]
+    return "\n".join(lines) + "\n"
+
+
+def coverage_markdown(cov: dict | None, n_poses: int) -> list[str]:
+    """The coverage section of ``report.md``: a row per driver (min, max, unit)."""
+    if not cov:
+        return []
+    lines = ["", "## Coverage", "",
+             f"The ranges the {n_poses} poses of `calibration.json`'s fit cover, of every quantity an effect "
+             "depends on; `predict` warns per pose outside them (transmission harmonics and the learned "
+             "model are held at their values at the range ends, ripple tables correct nothing there, "
+             f"compliance and thermal growth extrapolate). Gravity torques: {cov.get('gravity_rule')}.", "",
+             "| driver | min | max | unit |", "|---|---:|---:|---|"]
+    what = {"joint": "joint {j} value", "gravity_torque": "joint {j} gravity torque (URDF)",
+            "temperature": "temperature"}
+    for d in cov["drivers"]:
+        lo, hi = f"{d['min']:.4g}", f"{d['max']:.4g}"
+        if d["unit"] == "rad":
+            lo, hi = f"{lo} ({np.degrees(d['min']):.1f} deg)", f"{hi} ({np.degrees(d['max']):.1f} deg)"
+        lines.append(f"| `{d['name']}`: {what[d['kind']].format(j=d['joint'])} | {lo} | {hi} | {d['unit']} |")
+    return lines
+
+
+LC_SHARES = (0.25, 0.4375, 0.625, 0.8125, 1.0)   # five training sizes, 25 % to 100 % of the training poses
+LC_REPEATS = 3            # random subsets per share below 100 % (the whole set is one subset)
+LC_MAX_FIT_POSES = 4000   # repeats x shares x ladder models x training poses above this: one repeat
+_LC_COLUMNS = ["model", "selected", "share", "train_poses", "repeat", "heldout_mean_mm"]
+
+
+def learning_curve_data(diag, poses, p_meas: np.ndarray, train, test, seed: int,
+                        rot_meas: np.ndarray | None = None) -> list[dict]:
+    """Held-out mean error of every ladder model refitted on random shares of the training poses.
+
+    Each model of ``diag.steps`` is refitted as the diagnosis fitted it: under its own state
+    (:class:`manipcal.diagnosis.search.SearchState`: the robust weights of the poses drawn, its prior
+    weight), from its fit on all training poses, with the measured orientations ``rot_meas``
+    (N, 3, 3) when given (:func:`manipcal.arm.fitting.fit_model`), on :data:`LC_REPEATS` seeded
+    random subsets of each share of :data:`LC_SHARES`, and scored on the held-out poses ``test``.
+    At 100 % the subset is the whole training set and the point is that fit itself, so it is the
+    models table's held-out figure. The cost is bounded: one repeat when ``len(train)`` times
+    the number of models exceeds :data:`LC_MAX_FIT_POSES`. A share leaving a model fewer than
+    ``P / 3 + 5`` poses (``P`` its parameters), or whose fit fails, is skipped for that model.
+
+    Returns
+    -------
+    list of dict
+        One row per fit: ``model``, ``selected`` (bool), ``share``, ``train_poses``, ``repeat``,
+        ``heldout_mean_mm``.
+    """
+    from ..arm.fitting import fit_model, prior_sigma
+    from ..core.identify import Prior
+
+    train, test = np.asarray(train), np.asarray(test)
+    repeats = LC_REPEATS if len(train) * len(diag.steps) <= LC_MAX_FIT_POSES else 1
+    rng = np.random.default_rng(seed)
+    picks = {}   # positions in ``train``; the same subsets for every model: the curves differ by the model
+    for share in LC_SHARES:
+        k = int(round(share * len(train)))
+        for r in range(1 if k >= len(train) else repeats):
+            picks[share, r] = np.sort(rng.choice(len(train), min(k, len(train)), replace=False))
+    sub_test = poses.subset(test)
+    rows = []
+    for st in diag.steps:
+        min_poses = int(np.ceil(len(st.x) / 3)) + 5
+        w = st.state.row_weight
+        prior = Prior(prior_sigma(st.model), st.state.scale) if st.state.scale > 0 else None
+        for (share, r), pos in picks.items():
+            if len(pos) < min_poses:
+                continue
+            pick = train[pos]
+            if len(pos) == len(train):
+                x = st.x   # the model's own fit: the models table's held-out figure
+            else:
+                try:
+                    x, _ = fit_model(st.model, poses.subset(pick), p_meas[pick], st.x, st.free,
+                                     rot_meas=None if rot_meas is None else rot_meas[pick],
+                                     row_weight=None if w is None else w[pos], prior=prior)
+                except (CalibrationError, np.linalg.LinAlgError):  # too few poses for this share
+                    continue
+            p, _ = st.model.evaluate(x, sub_test, jacobian=False)
+            err = float(np.linalg.norm(p - p_meas[test], axis=1).mean() * 1e3)
+            if np.isfinite(err):
+                rows.append(dict(model=st.name, selected=st is diag.selected, share=share,
+                                 train_poses=len(pick), repeat=r, heldout_mean_mm=err))
+    return rows
+
+
+def write_learning_curve(out: Path, plt, rows: list[dict], selected: str, label: str,
+                         noise_floor_mm: float | None = None) -> None:
+    """``learning_curve.png`` (mean +- sd over the repeats, one curve per ladder model, log error
+    axis, the noise floor as a dashed line when known) and ``learning_curve.csv`` (the rows of
+    :func:`learning_curve_data`; the floor, when known, as rows of model ``noise floor``).
+
+    Parameters
+    ----------
+    noise_floor_mm : float, optional
+        Mean distance between the measured and the noise-free points of the held-out poses [mm]:
+        what the true robot would score (known for simulated data only).
+    """
+    write_csv_atomic(out / "learning_curve.csv", _LC_COLUMNS,
+                     [[r["model"], int(r["selected"]), repr(r["share"]), r["train_poses"], r["repeat"],
+                       repr(r["heldout_mean_mm"])] for r in rows]
+                     + ([] if noise_floor_mm is None else
+                        [["noise floor", 0, repr(sh), k, 0, repr(noise_floor_mm)]
+                         for sh, k in sorted({(r["share"], r["train_poses"]) for r in rows})]))
+    fig, axes, layout = grid(plt, 1, 1, 5.3, 2.9, Margins(right=0.3, top=0.15))
+    ax = axes[0, 0]
+    models = list(dict.fromkeys(r["model"] for r in rows))
+    for m in models:
+        mine = [r for r in rows if r["model"] == m]
+        ks = sorted({r["train_poses"] for r in mine})
+        e = [np.array([r["heldout_mean_mm"] for r in mine if r["train_poses"] == k]) for k in ks]
+        mean = np.array([v.mean() for v in e])
+        sd = np.array([v.std(ddof=1) if len(v) > 1 else 0.0 for v in e])
+        ax.errorbar(ks, mean, yerr=sd, fmt="o-", capsize=3, ms=4,
+                    lw=2.2 if m == selected else 1.0, label=_wrap(m + ("  (selected)" if m == selected else ""), 70))
+    if noise_floor_mm is not None:
+        ax.axhline(noise_floor_mm, color="k", ls="--", lw=1,
+                   label=f"noise floor: the true robot's error ({noise_floor_mm:.4f} mm)")
+    ax.set_xlabel("training poses (random subsets; error bar: +- 1 sd over the subsets)")
+    ax.set_yscale("log")   # the calibrated models' curves are not flattened onto zero
+    from matplotlib.ticker import FuncFormatter, LogLocator
+
+    # minor ticks (labelled) at 2 and 5 of each decade only: at every one the labels overlap
+    ax.yaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
+    for axis in (ax.yaxis.set_major_formatter, ax.yaxis.set_minor_formatter):   # 0.02, not 2 x 10^-2
+        axis(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.set_ylabel(f"{label} mean error [mm] (log)")
+    _legends_below(layout, axes, fontsize=7)   # below: the curves stay visible
+    save_png(fig, out / "learning_curve.png")
+
+
+def _model_residuals(diag, poses, data, idx, learned=None) -> list[dict]:
+    """Signed residuals of every ladder model (and the learned model on top of the selected one)
+    at the poses ``idx``.
+
+    Returns
+    -------
+    list of dict
+        ``name``, ``selected`` (bool), ``dp`` (measured minus predicted point, shape (M, 3) [m],
+        tracker frame), ``drot`` (the rotation from the predicted to the measured probe frame as a
+        rotation vector in the tracker frame, shape (M, 3) [rad], or None without measured orientations
+        or when the model does
+        not predict them).
+    """
+    from ..arm.fitting import rotation_residual
+    from ..arm.calibration import predicted_points
+
+    sub = poses.subset(idx)
+    rot = None if data.rot is None else data.rot[idx]
+    out = []
+    for st in diag.steps:
+        drot = None
+        if rot is not None and getattr(st.model, "orientation", False):
+            R, _ = st.model.evaluate_orientation(st.x, sub, jacobian=False)
+            # R_meas^T R = exp3(w) in the probe frame: measured = exp3(-R_meas w) R in the tracker's
+            drot = -np.einsum("nij,nj->ni", rot, rotation_residual(rot, R))
+        out.append(dict(name=st.name, selected=st is diag.selected, drot=drot,
+                        dp=data.p[idx] - predicted_points(st.model, st.x, sub)))
+    if learned is not None:
+        sel = diag.selected
+        out.append(dict(name=f"{sel.name} + learned", selected=False, drot=None,   # positions only
+                        dp=data.p[idx] - predicted_points(sel.model, sel.x, sub, learned)))
+    return out
+
+
+def _split_of(n: int, test, data, report) -> np.ndarray:
+    """``train`` / ``held out`` / ``outlier`` of every pose (:func:`manipcal.report.evidence._splits`)."""
+    from .evidence import _splits
+
+    return _splits(n, test, [o["row"] for o in report.get("outliers") or []], data.rows)
+
+
+def _wrap(text: str, width: int = 60) -> str:
+    """A model name broken into lines for a title or a legend (the ladder's names grow long)."""
+    return textwrap.fill(text, width, subsequent_indent="  ")
+
+
+def _legends_below(layout, axes, fontsize: float) -> None:
+    """Each axes' legend below its x axis's tick labels and label (placed,
+    :meth:`manipcal.report.figlayout.GridLayout.place_labels`), the margins grown to hold them and
+    the y labels (one row of axes)."""
+    bottom, left = layout.place_labels(axes)
+    need = 0.0
+    for k, ax in enumerate(axes[0]):
+        leg = ax.legend(fontsize=fontsize, loc="upper left",
+                        bbox_to_anchor=(0.0, -(bottom[0, k] + 0.06) / layout.axes_h))
+        need = max(need, legend_depth(leg, ax))
+    layout.set_margins(left=left[0, 0] + EDGE, bottom=need + EDGE,
+                       wspace=max(left[0, 1:], default=0.0) + 0.35)
+
+
+def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, label: str) -> list[str]:
+    """``error_histogram``, ``residual_components`` and ``residual_vs_joint`` (PNG and CSV each).
+
+    Parameters
+    ----------
+    out : Path
+    plt : module
+        ``matplotlib.pyplot``.
+    res : list of dict
+        :func:`_model_residuals` at the plotted poses.
+    rows, split : ndarray, shape (M,)
+        Input row and ``train`` / ``held out`` of each plotted pose.
+    q : ndarray, shape (M, n) [rad or m]
+        Their joint values; ``types`` the joint types.
+    label : str
+        ``"held-out"`` or ``"training"``.
+
+    Returns
+    -------
+    list of str
+        The PNG names written.
+    """
+    from matplotlib.ticker import LogLocator
+
+    names = []
+    dist = [np.linalg.norm(r["dp"], axis=1) * 1e3 for r in res]
+    has_rot = any(r["drot"] is not None for r in res)
+    ang = [None if r["drot"] is None else np.degrees(np.linalg.norm(r["drot"], axis=1)) for r in res]
+
+    # distance errors of every model, log-spaced bins on a log axis: a calibrated model 50x better
+    # than the nominal one is a distribution too, not a single bar at zero
+    fig, axes, layout = grid(plt, 1, 2 if has_rot else 1, 4.6 if has_rot else 5.4, 2.9,
+                             Margins(right=0.3, top=0.15, bottom=0.6))
+    for ax, vals, unit, what in ((axes[0, 0], dist, "mm", "distance"),) + (
+            ((axes[0, 1], ang, "deg", "orientation"),) if has_rot else ()):
+        allv = np.concatenate([v for v in vals if v is not None])
+        lo = max(float(allv[allv > 0].min()) if np.any(allv > 0) else 1e-6, 1e-6)
+        bins = np.geomspace(lo * 0.95, max(float(allv.max()), lo) * 1.05, 50)
+        for r, v in zip(res, vals):
+            if v is not None:
+                ax.hist(np.maximum(v, lo), bins=bins, histtype="step", lw=2.2 if r["selected"] else 1.2,
+                        label=_wrap(f"{r['name']} (mean {v.mean():.3g} {unit})"
+                                    + ("  selected" if r["selected"] else "")))
+        ax.set_xscale("log")
+        # minor ticks at 2 and 5 of each decade (matplotlib's 2..9 made a tick object of each:
+        # a third of the draw; over several decades they are not labelled either way)
+        ax.xaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
+        ax.set_xlabel(f"{label} {what} error [{unit}] (log scale)")
+        ax.set_ylabel("poses")
+    _legends_below(layout, axes, fontsize=6)   # below: the histograms stay visible
+    save_png(fig, out / "error_histogram.png")
+    write_csv_atomic(out / "error_histogram.csv", ["row", "split", "model", "error_mm", "error_deg"],
+                     [[int(rows[k]), split[k], r["name"], repr(float(dist[i][k])),
+                       "" if ang[i] is None else repr(float(ang[i][k]))]
+                      for i, r in enumerate(res) for k in range(len(rows))])
+    names.append("error_histogram.png")
+
+    # signed components in the tracker frame, one panel per model (each on its own scale)
+    ncol = 2 if has_rot else 1
+    fig, axes, layout = grid(plt, len(res), ncol, 4.6, 1.3, Margins(right=0.3, bottom=0.6))
+    for i, r in enumerate(res):
+        for c, (v, unit, scale) in enumerate(((r["dp"], "mm", 1e3), (r["drot"], "mrad", 1e3))[:ncol]):
+            ax = axes[i, c]
+            if v is None:
+                ax.text(0.5, 0.5, "no orientation predicted", ha="center", va="center", transform=ax.transAxes)
+                ax.set_axis_off()
+                continue
+            v = v * scale
+            edges = np.histogram_bin_edges(v, bins=40)
+            for a, axis in enumerate("xyz"):
+                ax.hist(v[:, a], bins=edges, histtype="step", lw=1.3,
+                        label=f"{axis}: mean {v[:, a].mean():+.3g}, sd {v[:, a].std():.3g} {unit}")
+            ax.axvline(0, color="0.5", lw=0.7)
+            set_title(ax, wrap(r["name"] + ("  (selected)" if r["selected"] else ""), layout.axes_w + 0.3, 8,
+                               indent="  "), 8, layout.axes_h)
+            ax.legend(fontsize=6)
+            if i == len(res) - 1:
+                ax.set_xlabel(f"{label} {'rotation' if c else 'position'} residual, measured - model, "
+                              f"tracker frame [{unit}]")
+    # between rows: the x tick labels of one and the (wrapped, maybe raised) title of the next
+    title = [max(top_margin(ax, 8) - EDGE + (ax.title.get_position()[1] - 1) * layout.axes_h for ax in row)
+             for row in axes]
+    bottom, left = layout.place_labels(axes)
+    layout.set_margins(left=left[:, 0].max() + EDGE, wspace=left[:, 1:].max(initial=0.0) + 0.35,
+                       top=title[0] + EDGE, bottom=bottom[-1].max() + EDGE,
+                       hspace=bottom[:-1].max(initial=0.0) + max(title[1:], default=0.0) + 0.12)
+    save_png(fig, out / "residual_components.png")
+    write_csv_atomic(out / "residual_components.csv",
+                     ["row", "split", "model", "dx_mm", "dy_mm", "dz_mm"]
+                     + (["drx_mrad", "dry_mrad", "drz_mrad"] if has_rot else []),
+                     [[int(rows[k]), split[k], r["name"]] + [repr(float(v)) for v in r["dp"][k] * 1e3]
+                      + ([] if not has_rot else [""] * 3 if r["drot"] is None
+                         else [repr(float(v)) for v in r["drot"][k] * 1e3])
+                      for r in res for k in range(len(rows))])
+    names.append("residual_components.png")
+
+    # the distance error against each joint, nominal and selected
+    nom, sel = dist[0], dist[next(i for i, r in enumerate(res) if r["selected"])]
+    n = q.shape[1]
+    qs = np.column_stack([q[:, j] * 1e3 if types[j] == "prismatic" else np.degrees(q[:, j]) for j in range(n)])
+    fig, axes, layout = grid(plt, 1, n, 1.75, 1.9, Margins(right=0.3, top=0.15, wspace=0.35), sharey=True)
+    axes = axes[0]
+    for j, ax in enumerate(axes):
+        ax.plot(qs[:, j], nom, ".", ms=3, alpha=0.5, label="nominal")
+        ax.plot(qs[:, j], sel, ".", ms=3, alpha=0.7, label="selected")
+        ax.set_xlabel(f"q{j + 1} [{'mm' if types[j] == 'prismatic' else 'deg'}]")
+    axes[0].set_yscale("log")   # shared: the calibrated errors are not squashed onto zero
+    axes[0].yaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))   # as in the histogram
+    axes[0].set_ylabel(f"{label} error [mm] (log)")
+    axes[0].legend(fontsize=7)
+    bottom, left = layout.place_labels(axes)
+    layout.set_margins(left=left[0, 0] + EDGE, bottom=bottom.max() + EDGE)
+    save_png(fig, out / "residual_vs_joint.png")
+    write_csv_atomic(out / "residual_vs_joint.csv",
+                     ["row", "split"] + [f"q{j + 1}_{'mm' if types[j] == 'prismatic' else 'deg'}" for j in range(n)]
+                     + ["nominal_mm", "selected_mm"],
+                     [[int(rows[k]), split[k]] + [repr(float(v)) for v in qs[k]]
+                      + [repr(float(nom[k])), repr(float(sel[k]))]
+                      for k in range(len(rows))])
+    names.append("residual_vs_joint.png")
+    return names
+
+
+def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, seed, say,
+                learned=None) -> list[str]:
+    """Every plot of the report, each PNG with a CSV of the plotted data beside it (same stem).
+
+    The error plots (:func:`write_error_plots`: distances on log axes, signed components per
+    model, against each joint) at the held-out poses (the training poses without any), gross
+    outliers left out; the learning curve; an evidence plot per finding
+    (:mod:`manipcal.report.evidence`), and of the learned residual model when there is one
+    (``learned``, fitted on the training poses).
+
+    The error and evidence plots are drawn by forked worker processes
+    (:class:`manipcal.report.forked.ForkedJobs`, :func:`manipcal.report.forked.worker_count`) while this
+    process refits the learning curve; the files, the report's keys and the progress messages
+    are the same as drawn one after the other (the messages come in the order of the plots).
+
+    Each finding of ``report["findings"]`` with a plot (copied, so ``diag.findings`` stays as it
+    was) gets ``evidence_plot``, ``evidence_csv``, ``evidence_driver``, ``evidence_quantity`` and
+    ``evidence_correlation``; ``report["plot_data"]`` maps each PNG to its CSV.
+
+    Returns
+    -------
+    list of str
+        Every PNG written in ``out`` (the overview plots first, then the evidence plots).
+    """
+    from .evidence import (SelectedFit, evidence_plot_groups, write_evidence_plot, write_frame_evidence_plot,
+                           write_geometry_evidence, write_learned_evidence)
+    from .forked import ForkedJobs, worker_count
+    from ..viz.scene import import_pyplot
+    from ..diagnosis.selfcheck import check_learning_curve
+
+    plt = import_pyplot()
+    split = _split_of(poses.n, test, data, report)
+    idx = test if len(test) else train
+    idx = np.asarray(idx)[split[idx] != "outlier"]
+    label = "held-out" if len(test) else "training"
+    res = _model_residuals(diag, poses, data, idx, learned)
+
+    report["findings"] = [dict(f) for f in report["findings"]]
+    sel = diag.selected
+    std = getattr(cal, "std", None)
+    outlier_rows = [o["row"] for o in report.get("outliers") or []]
+    groups = evidence_plot_groups([f for f in report["findings"] if f["effect"] != "geometry"])
+    frames = [f for f in report["findings"] if f["effect"] == "geometry"]
+    geometric = any(f["effect"] in ("geometry", "joint_offset") for f in report["findings"])
+    fit = SelectedFit(sel.model, sel.x, poses)   # shared by the evidence plots: computed once, here
+    if groups or frames or geometric:
+        fit.computed()
+
+    def saying(fn, *args, **kw):
+        # a job: its result and what it said (a worker's messages are said here, in job order)
+        said = []
+        return lambda: (fn(*args, say=said.append, **kw), said)
+
+    # the independent plots, as jobs, the longest first (the workers end together): the error
+    # plots (23 panels), the error frames by their panels (2 to 7), the one-panel plots
+    jobs = {"error": lambda: (write_error_plots(out, plt, res, data.rows[idx], split[idx], data.q[idx],
+                                                robot.joint_types(), label), [])}
+    jobs.update({("frame", i): saying(write_frame_evidence_plot, out, f, sel.model, sel.x, robot, poses, data.p,
+                                      test, outlier_rows, data.rows, std=std, fit=fit)
+                 for i, f in sorted(enumerate(frames), key=lambda t: -int(t[1]["joint"]))})
+    jobs.update({("group", i): saying(write_evidence_plot, out, g, sel.model, sel.x, std, robot, poses, data.p,
+                                      test, outlier_rows, data.rows, fit=fit) for i, g in enumerate(groups)})
+    if geometric:
+        jobs["geometry"] = lambda: (write_geometry_evidence(out, sel.model, sel.x, poses, data.p, test,
+                                                            outlier_rows, data.rows, fit), [])
+    with ForkedJobs(jobs.values(), worker_count()) as run:   # the workers draw while this process refits
+        lc = None
+        if len(test) and len(train) >= 40:
+            say("learning curve: refitting every model of the ladder on random shares of the training poses")
+            rot = data.rot if getattr(diag.selected.model, "orientation", False) else None
+            # scored as the models table: no outliers
+            lc = learning_curve_data(diag, poses, data.p, train, idx, seed, rot)
+        if lc:   # drawn here, while the workers still draw
+            report["self_check"]["learning_curve"] = check_learning_curve(report, lc)
+            floor = None
+            if data.p_true is not None:   # the noise-free points of a simulation: the error of the true robot
+                floor = float(np.linalg.norm(data.p[idx] - data.p_true[idx], axis=1).mean() * 1e3)
+                report["noise_floor_mm"] = floor
+            write_learning_curve(out, plt, lc, diag.selected.name, label, floor)
+            report["learning_curve_csv"] = "learning_curve.csv"
+        done = dict(zip(jobs, run.results()))
+
+    def result(key):
+        value, said = done[key]
+        for msg in said:
+            say(msg)
+        return value
+
+    names = result("error") + (["learning_curve.png"] if lc else [])
+    for i, g in enumerate(groups):
+        keys = result(("group", i))
+        if keys is not None:
+            for f in g:
+                f.update(keys)
+            names.append(keys["evidence_plot"])
+    for i, f in enumerate(frames):
+        keys = result(("frame", i))
+        if keys is not None:
+            f.update(keys)
+            names.append(keys["evidence_plot"])
+    if geometric:
+        report["geometry_evidence"] = result("geometry")
+        if report["geometry_evidence"]:
+            names.append(report["geometry_evidence"]["plot"])
+    if learned is not None:
+        report["learned_evidence"] = write_learned_evidence(out, learned, sel.model, sel.x, poses, data.p, test,
+                                                            outlier_rows, data.rows)
+        names.append(report["learned_evidence"]["plot"])
+    report["plot_data"] = {p: p[:-4] + ".csv" for p in names}
+    return names
