@@ -1,0 +1,10 @@
+"""A mobile manipulator calibrated as one problem: base odometry, arm mount, base tilt and arm.
+
+Modules: :mod:`.model` (the robot: planar root, wheels, arm), :mod:`.session` (the time-series
+CSV, stations, odometry), :mod:`.effects` (mount, odometry blocks, base tilt),
+:mod:`.problem` (the joint parameter vector under the shared problem contract),
+:mod:`.diagnosis` (the arm's ladder and rule over all blocks), :mod:`.simulate`.
+"""
+from .model import MOBILE_ROBOTS, MobileManipulator, load_mobile
+
+__all__ = ["MOBILE_ROBOTS", "MobileManipulator", "load_mobile"]
