@@ -120,7 +120,8 @@ def joint_axis(joint) -> tuple[bool, np.ndarray]:
     if name[-1] in _AXES and (name.startswith("JointModelR") or name.startswith("JointModelP")) and len(name) == 12:
         return prismatic, _AXES[name[-1]]
     if name in ("JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned"):
-        a = np.asarray(joint.axis, dtype=float)
+        # a model's joints list holds the generic JointModel wrapper (no ``axis``): extract it
+        a = np.asarray((joint.axis if hasattr(joint, "axis") else joint.extract().axis), dtype=float)
         return prismatic, a / np.linalg.norm(a)
     raise CalibrationError(f"unsupported joint type {name} for batched prediction")
 

@@ -1,0 +1,156 @@
+"""The platform's effects of a mobile manipulator, as named blocks of the one parameter vector.
+
+Beside the arm's effects (:mod:`manipcal.effects`: ``joint_offset``, ``geometry``,
+``compliance``, ...), the joint model (:class:`manipcal.mobile_arm.problem.MobileArmModel`)
+carries three kinds of block, each with its prior:
+
+=====================  ============================  ===========  ================================
+effect                 parameters                    unit         acts on
+=====================  ============================  ===========  ================================
+:class:`Mount`         ``mount_x, _y, _z``,          m, rad       an error frame at the arm's root:
+                       ``mount_rx, _ry, _rz``                     ``p -> o + exp3(r) (p - o) + t``
+:class:`OdometryBlock` the wheel effect's own names  as there     the odometry (the wheels, through
+                       (``wheel_diameter1``,                      :mod:`manipcal.mobile.base_effects`)
+                       ``wheelbase``, ...)
+:class:`BaseTilt`      ``tilt_roll``, ``tilt_pitch`` rad/(N m)    the platform turns about the
+                                                                  support centre by
+                                                                  ``(c_roll M_x, c_pitch M_y)``,
+                                                                  M the arm's gravity moment
+=====================  ============================  ===========  ================================
+
+The base tilt follows "the TIAGo calibration study" of Nguyen, Bonnet, Fernbach, Flayols and
+Lamiraux, who model the base suspension after the geometric calibration: a compliance of two
+parameters driven by the whole arm's centre of mass (computed with Pinocchio:
+:meth:`manipcal.mobile_arm.model.MobileManipulator.gravity_moment`).
+
+Each block offers what the diagnosis uses of an effect: ``name``, ``label``, ``joint``,
+``space()``, ``prior_sigma()``, ``describe(values, robot, poses)``.
+"""
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+
+from ..params import Param, ParamSpace
+
+__all__ = ["PlatformEffect", "Mount", "OdometryBlock", "BaseTilt", "odometry_blocks"]
+
+
+class PlatformEffect:
+    """A named block of the platform's parameters (module docstring)."""
+
+    name: ClassVar[str] = ""
+    joint = None
+    kind: ClassVar[str] = "platform"
+    part = "torque"
+
+    @property
+    def label(self) -> str:
+        return self.name
+
+    def space(self) -> ParamSpace:
+        raise NotImplementedError
+
+    def space_on(self, robot) -> ParamSpace:
+        return self.space()
+
+    def prior_sigma(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def describe(self, values, robot=None, poses=None) -> dict:
+        sp = self.space()
+        k = int(np.argmax(np.abs(values))) if len(values) else 0
+        text = ", ".join(f"{p.name} = {v:+.4g} {p.unit}" for p, v in zip(sp, values))
+        return {"value": float(values[k]) if len(values) else 0.0, "unit": sp.params[k].unit if len(sp) else "",
+                "text": text}
+
+    def __eq__(self, other):
+        return type(self) is type(other) and self.label == other.label
+
+    def __hash__(self):
+        return hash((type(self).__name__, self.label))
+
+    def __repr__(self):
+        return f"{type(self).__name__}({self.label!r})"
+
+
+class Mount(PlatformEffect):
+    """The arm's base frame on the platform: an error frame at the arm's root (the origin of its
+    first joint), translation then rotation vector."""
+
+    name = "mount"
+    #: 5 mm / 5 mrad: where a mounting plate puts an arm on a platform (bolt-hole clearance of
+    #: 1-2 mm and the flatness of a welded frame over the plate's 200 mm).
+    SIGMA = (5e-3, 5e-3, 5e-3, 5e-3, 5e-3, 5e-3)
+
+    def space(self):
+        return ParamSpace(tuple(Param(f"mount_{c}", "mount", "m" if k < 3 else "rad", None)
+                                for k, c in enumerate(("x", "y", "z", "rx", "ry", "rz"))))
+
+    def prior_sigma(self):
+        return np.array(self.SIGMA)
+
+    def describe(self, values, robot=None, poses=None):
+        v = np.asarray(values, dtype=float)
+        t, r = np.linalg.norm(v[:3]), np.linalg.norm(v[3:])
+        return {"value": float(t), "unit": "m",
+                "text": f"the arm sits {t * 1e3:.2f} mm and {r * 1e3:.2f} mrad off its nominal mount ("
+                        + ", ".join(f"{p.name} = {x:+.4g} {p.unit}" for p, x in zip(self.space(), v)) + ")"}
+
+
+class OdometryBlock(PlatformEffect):
+    """One wheel effect of :mod:`manipcal.mobile.base_effects` (``wheel_diameter@1``,
+    ``wheelbase``, ...) as a block of the joint vector, under its own names, units and prior."""
+
+    def __init__(self, effect):
+        self.effect = effect
+
+    @property
+    def name(self) -> str:   # noqa: D401 - the wheel effect's
+        return self.effect.name
+
+    @property
+    def joint(self):
+        return self.effect.wheel
+
+    @property
+    def label(self) -> str:
+        return self.effect.label
+
+    def space(self):
+        return self.effect.space()
+
+    def prior_sigma(self):
+        return self.effect.prior_sigma()
+
+
+class BaseTilt(PlatformEffect):
+    """The platform's roll and pitch under the arm's gravity moment about the support centre."""
+
+    name = "base_tilt"
+    #: 2e-4 rad/(N m) (2 mrad per 10 N m): a platform on pneumatic tyres or a sprung caster
+    #: suspension gives 0.5-2 mrad under the 10-30 N m an arm of 15-25 kg moves about; a rigid
+    #: base on hard wheels a tenth of that.
+    SIGMA = 2e-4
+
+    def space(self):
+        return ParamSpace((Param("tilt_roll", "base_tilt", "rad/(N m)", None),
+                           Param("tilt_pitch", "base_tilt", "rad/(N m)", None)))
+
+    def prior_sigma(self):
+        return np.full(2, self.SIGMA)
+
+    def describe(self, values, robot=None, poses=None):
+        v = np.asarray(values, dtype=float)
+        k = int(np.argmax(np.abs(v)))
+        return {"value": float(v[k]), "unit": "rad/(N m)",
+                "text": f"the platform tilts {v[0] * 1e4:+.3f} mrad (roll) and {v[1] * 1e4:+.3f} mrad (pitch) per "
+                        "10 N m of the arm's gravity moment"}
+
+
+def odometry_blocks(spec, names=("wheel_diameter", "wheelbase")) -> list[OdometryBlock]:
+    """The odometry candidates of a base: every wheel's diameter and the wheelbase by default
+    (:func:`manipcal.mobile.base_effects.effects_of`)."""
+    from ..mobile.base_effects import effects_of
+    return [OdometryBlock(e) for e in effects_of(spec, names)]

@@ -1,0 +1,264 @@
+"""A simulated session of a mobile manipulator from a hidden truth.
+
+The base drives between K stations (turn on the spot towards the next one, drive straight, turn
+to the station's heading); at each station the arm moves through poses, holding each while the
+tracker measures it once. The wheels turn as the *true* wheels must for that motion (the true
+odometry matrix, :func:`manipcal.mobile.base.odometry_matrix` of the true wheel effects, inverted
+on each sample's body displacement), so the nominal odometry of the logged wheel angles drifts
+as a real one does. The measured points are the truth model's prediction
+(:class:`manipcal.mobile_arm.problem.MobileArmModel` with every true effect) plus tracker noise:
+the truth's own error is the noise alone (the noise floor).
+
+Effects of the truth (:class:`MobileTruth`), under the names of the joint model:
+``registration`` (the room in the tracker frame; always present), ``wheel_diameter`` (per
+wheel), ``wheelbase``, ``mount``, ``base_tilt`` and the arm's ``compliance`` (per joint) and
+``geometry`` (random error-frame components).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..effects import Compliance, ErrorFrames, error_frame_names
+from ..mobile import base as B
+from ..mobile.base_effects import Wheelbase, WheelDiameter, WheeledModel
+from .effects import BaseTilt, Mount, OdometryBlock
+from .model import MobileManipulator
+from .problem import MobileArmModel, Observations
+
+__all__ = ["MobileTruth", "SimSession", "simulate_session", "TRACKER_NOISE_M", "RATE_HZ"]
+
+#: Tracker noise per axis [m]: a laser tracker at a few metres (as the arm's simulation).
+TRACKER_NOISE_M = 1e-5
+#: Log rate [Hz].
+RATE_HZ = 50.0
+
+
+@dataclass(frozen=True)
+class MobileTruth:
+    """The hidden truth of a simulated session.
+
+    Attributes
+    ----------
+    wheel_diameter : dict[int, float]
+        Wheel (1-based) -> diameter error [m].
+    wheelbase : float [m]
+    mount : ndarray, shape (6,) or None [m, rad]
+    base_tilt : tuple of float (roll, pitch) or None [rad/(N m)]
+    compliance : dict[int, float]
+        Arm joint -> compliance [rad/(N m)].
+    geometry_m : float
+        Standard deviation of random error-frame components [m and rad] (0: none).
+    """
+
+    wheel_diameter: dict = field(default_factory=dict)
+    wheelbase: float = 0.0
+    mount: np.ndarray | None = None
+    base_tilt: tuple | None = None
+    compliance: dict = field(default_factory=dict)
+    geometry_m: float = 0.0
+
+    def effects(self, mm: MobileManipulator, poses, rng) -> tuple[list, list]:
+        """The truth's effect blocks and their values (the model's order)."""
+        fx, vals = [], []
+        if self.mount is not None:
+            fx.append(Mount())
+            vals.append(np.asarray(self.mount, dtype=float))
+        for i, d in sorted(self.wheel_diameter.items()):
+            fx.append(OdometryBlock(WheelDiameter(i)))
+            vals.append([d])
+        if self.wheelbase:
+            fx.append(OdometryBlock(Wheelbase()))
+            vals.append([self.wheelbase])
+        if self.base_tilt is not None:
+            fx.append(BaseTilt())
+            vals.append(list(self.base_tilt))
+        if self.geometry_m:
+            comps = tuple(error_frame_names(mm.n_joints))
+            fx.append(ErrorFrames(comps))
+            vals.append(rng.normal(0.0, self.geometry_m, len(comps)))
+        for j, c in sorted(self.compliance.items()):
+            e = Compliance(j).prepare(mm.robot, poses)
+            fx.append(e)
+            v = np.zeros(len(e.space()))
+            v[0] = c
+            vals.append(v)
+        return fx, vals
+
+    def as_dict(self) -> dict:
+        return {"wheel_diameter_m": {str(k): float(v) for k, v in self.wheel_diameter.items()},
+                "wheelbase_m": float(self.wheelbase),
+                "mount": None if self.mount is None else [float(v) for v in self.mount],
+                "base_tilt_rad_per_Nm": None if self.base_tilt is None else [float(v) for v in self.base_tilt],
+                "compliance_rad_per_Nm": {str(k): float(v) for k, v in self.compliance.items()},
+                "geometry_m": float(self.geometry_m)}
+
+
+@dataclass(frozen=True)
+class SimSession:
+    """A simulated session and its truth.
+
+    Attributes
+    ----------
+    t, w, q : ndarray
+        The log (:class:`manipcal.mobile_arm.session.SessionLog`'s columns).
+    p_meas : ndarray, shape (T, 3) [m]
+        Measured points, NaN where nothing was measured.
+    p_true : ndarray, shape (T, 3) [m]
+        Noise-free points (NaN likewise).
+    pose : ndarray, shape (T, 3) [m, m, rad]
+        The base's actual pose.
+    station : ndarray of int, shape (T,)
+        The station of each sample (-1: driving).
+    model : MobileArmModel
+        The truth's model; ``x`` its parameters.
+    x : ndarray
+    truth : MobileTruth
+    """
+
+    t: np.ndarray
+    w: np.ndarray
+    q: np.ndarray
+    p_meas: np.ndarray
+    p_true: np.ndarray
+    pose: np.ndarray
+    station: np.ndarray
+    model: MobileArmModel
+    x: np.ndarray
+    truth: MobileTruth
+
+
+def _station_poses(K: int, rng, room: float) -> np.ndarray:
+    """K station poses (x, y, theta) in a room of ``room`` x ``room`` m, at least 1 m apart."""
+    out = []
+    while len(out) < K:
+        p = np.array([rng.uniform(-room / 2, room / 2), rng.uniform(-room / 2, room / 2), rng.uniform(-np.pi, np.pi)])
+        if all(np.hypot(*(p[:2] - o[:2])) > 1.0 for o in out):
+            out.append(p)
+    return np.array(out)
+
+
+def _drive(start: np.ndarray, goal: np.ndarray, dt: float, v: float = 0.4, omega: float = 0.6) -> np.ndarray:
+    """Body-frame displacements (T, 3) of turn - straight - turn from ``start`` to ``goal``."""
+    def turn(a):
+        n = max(1, int(np.ceil(abs(a) / (omega * dt))))
+        return np.tile([0.0, 0.0, a / n], (n, 1))
+
+    d = goal[:2] - start[:2]
+    heading = np.arctan2(d[1], d[0])
+    a1 = np.angle(np.exp(1j * (heading - start[2])))
+    dist = float(np.hypot(*d))
+    n = max(1, int(np.ceil(dist / (v * dt))))
+    a2 = np.angle(np.exp(1j * (goal[2] - heading)))
+    return np.vstack([turn(a1), np.tile([dist / n, 0.0, 0.0], (n, 1)), turn(a2)])
+
+
+def _wheels_for(spec, M_true: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Wheel rotations (T, W) that move the true base by ``delta`` (T, 3): ``M_true phi = delta``
+    (exact for motions the wheels allow)."""
+    return np.linalg.lstsq(M_true, delta.T, rcond=None)[0].T
+
+
+def simulate_session(mm: MobileManipulator, truth: MobileTruth, *, stations: int = 8, poses_per_station: int = 30,
+                     seed: int = 0, noise_m: float = TRACKER_NOISE_M, rate_hz: float = RATE_HZ,
+                     room_m: float = 6.0, hold_s: float = 0.4, move_s: float = 1.0, limit_share: float = 0.8,
+                     q_poses: np.ndarray | None = None) -> SimSession:
+    """Simulate a session (module docstring).
+
+    Parameters
+    ----------
+    mm : MobileManipulator
+    truth : MobileTruth
+    stations : int
+    poses_per_station : int
+    seed : int
+        Seeds everything (stations, poses, registration, geometry, noise).
+    noise_m : float
+        Tracker noise per axis [m].
+    rate_hz : float
+    room_m : float
+        Side of the square the stations lie in [m].
+    hold_s, move_s : float
+        How long the arm holds a pose (measured in its middle) and moves between poses [s].
+    limit_share : float
+        The arm's poses are uniform within this share of its joint ranges (about their middle).
+    q_poses : ndarray, shape (stations * poses_per_station, n), optional
+        The arm's poses (default: random).
+
+    Returns
+    -------
+    SimSession
+    """
+    rng = np.random.default_rng(seed)
+    dt = 1.0 / rate_hz
+    robot = mm.robot
+    mid, half = (robot.lower + robot.upper) / 2, (robot.upper - robot.lower) / 2 * limit_share
+    n_p = stations * poses_per_station
+    if q_poses is None:
+        q_poses = rng.uniform(mid - half, mid + half, size=(n_p, robot.n_joints))
+    goals = _station_poses(stations, rng, room_m)
+    q_home = mid.copy()
+    deltas, qs, meas, st = [np.zeros((1, 3))], [q_home[None]], [np.zeros(1, bool)], [np.full(1, -1)]
+    pose = np.zeros(3)
+    k = 0
+    n_move, n_hold = max(1, int(round(move_s * rate_hz))), max(3, int(round(hold_s * rate_hz)))
+    for s in range(stations):
+        d = _drive(pose, goals[s], dt)
+        deltas.append(d)
+        qs.append(np.tile(q_home, (len(d), 1)))
+        meas.append(np.zeros(len(d), bool))
+        st.append(np.full(len(d), -1))
+        pose = B.integrate(np.vstack([np.zeros((1, 3)), d]), pose)[-1]
+        q_prev = q_home
+        for _ in range(poses_per_station):
+            q_new = q_poses[k]
+            k += 1
+            a = np.linspace(0, 1, n_move + 1)[1:, None]
+            path = np.vstack([q_prev + a * (q_new - q_prev), np.tile(q_new, (n_hold, 1))])
+            m = np.zeros(len(path), bool)
+            m[n_move + n_hold // 2] = True
+            deltas.append(np.zeros((len(path), 3)))
+            qs.append(path)
+            meas.append(m)
+            st.append(np.full(len(path), s))
+            q_prev = q_new
+        a = np.linspace(0, 1, n_move + 1)[1:, None]
+        path = q_prev + a * (q_home - q_prev)
+        deltas.append(np.zeros((len(path), 3)))
+        qs.append(path)
+        meas.append(np.zeros(len(path), bool))
+        st.append(np.full(len(path), s))
+    delta = np.vstack(deltas)
+    q = np.vstack(qs)
+    measured = np.concatenate(meas)
+    station = np.concatenate(st)
+    T = len(delta)
+    t = np.arange(T) * dt
+    actual = B.integrate(delta, np.zeros(3))
+
+    # the truth's model, registration first
+    sample = np.flatnonzero(measured)
+    moment = mm.gravity_moment(q[sample])
+    obs0 = Observations(q[sample], sample, np.zeros((T, mm.n_wheels)), moment, station[sample],
+                        np.zeros((len(sample), 3)))
+    fx, vals = truth.effects(mm, obs0.poses, rng)
+    model = MobileArmModel(mm, tuple(fx))
+    wm = WheeledModel(mm.spec, [e.effect for e in fx if isinstance(e, OdometryBlock)])
+    xb = np.concatenate([v for e, v in zip(fx, vals) if isinstance(e, OdometryBlock)] or [np.zeros(0)])
+    M_true = B.odometry_matrix(mm.spec, np.asarray(xb, dtype=float), model=wm)
+    dphi = _wheels_for(mm.spec, M_true, delta)
+    dphi[0] = 0.0
+    w = np.cumsum(dphi, axis=0)
+    obs = Observations(q[sample], sample, np.vstack([np.zeros((1, mm.n_wheels)), np.diff(w, axis=0)]), moment,
+                       station[sample], np.zeros((len(sample), 3)))
+    ang = rng.uniform(-np.pi, np.pi)
+    reg = np.concatenate([[rng.uniform(2, 4), rng.uniform(-2, 2), rng.uniform(-1.0, -0.5)],
+                          [rng.normal(0, 0.01), rng.normal(0, 0.01), ang]])
+    x = np.concatenate([reg, [0.0, 0.0, 0.05]] + [np.asarray(v, dtype=float) for v in vals])
+    p, _ = model.evaluate(x, obs, jacobian=False)
+    p_true = np.full((T, 3), np.nan)
+    p_true[sample] = p
+    p_meas = p_true.copy()
+    p_meas[sample] += rng.normal(0.0, noise_m, p.shape)
+    return SimSession(t, w, q, p_meas, p_true, actual, station, model, x, truth)
