@@ -783,6 +783,9 @@ class DiagnosisData:
     poses: PoseSet
     per_pose: int = 3
     dims = None
+    #: Physical effects are tried only on top of the geometry (an arm's: an effect on a wrong
+    #: geometry would stand in for it); False: on top of the set-up when the geometry is left out.
+    geometry_required: bool = True
 
     def nominal(self):
         """The nominal model fitted: ``(model, x0 (P,), free0 (P,) bool)``."""
@@ -809,6 +812,20 @@ class DiagnosisData:
         """Scalar residuals of the poses of non-zero weight (the F-test's m)."""
         w = np.ones(self.poses.n) if w is None else w
         return self.per_pose * int(np.count_nonzero(w))
+
+    def setup_stages(self, nominal) -> list:
+        """Set-up blocks climbed before the geometry, stage by stage, by the same rule (a list of
+        lists of effects; none for an arm: its set-up is the nominal's registration and tool). A
+        mobile manipulator's are the mount, then the odometry (:mod:`manipcal.mobile_arm.diagnosis`)."""
+        return []
+
+    def extra_candidates(self, cur, present: set) -> list:
+        """Physical candidates beyond the arm's per-joint ones (a platform's tilt), prepared."""
+        return []
+
+    def cv_folds(self, k: int, seed: int):
+        """Fold of each pose, shape (N,) int, or None for the default (:func:`default_folds`)."""
+        return None
 
 
 class TrackerData(DiagnosisData):
@@ -945,14 +962,16 @@ class _Search:
         self.data, self.robot, self.poses = data, data.robot, data.poses
         self.say = progress or (lambda s: None)
         n = self.poses.n
-        self.fold = default_folds(n, folds, seed)
+        own = data.cv_folds(folds, seed)
+        self.fold = default_folds(n, folds, seed) if own is None else np.asarray(own, dtype=int)
         self.tau = urdf_gravity_torques(self.robot, self.poses.q)
         self.regions = region_folds(self.robot, self.poses, seed=seed, tau=self.tau)
         self.robust, self.priors = robust, priors
         # until chosen: the MAP of the stated priors
         self.state = SearchState(prior_scale=1.0 if priors else 0.0)
         self._fitted = (None, None, None)   # (model, row weights, prior scale) of the last fit
-        self.diag = Diagnosis(folds=fold_description(n, folds))
+        self.diag = Diagnosis(folds=fold_description(n, folds) if own is None else getattr(
+            data, "fold_text", f"{int(self.fold.max()) + 1} folds of the data's own groups"))
         self.decided: dict[str, dict] = {}   # label -> decision (status, why, figures), the last word wins
         self.present: set[str] = set()
 
@@ -1040,8 +1059,12 @@ class _Search:
         diag, data, say = self.diag, self.data, self.say
         # 1. nominal, and the geometry it will be compared with
         nominal, x0, free0 = data.nominal()
-        geo = nominal.with_effects(data.geometry(nominal, x0, error_model))
-        xg = np.concatenate([x0, np.zeros(len(geo.space()) - len(x0))])
+        stages = data.setup_stages(nominal)
+        # the robust weights are read off the richest model: every set-up block and the geometry
+        rich = nominal.with_effects(list(nominal.effects) + [e for st in stages for e in st])
+        xr = np.concatenate([x0, np.zeros(len(rich.space()) - len(x0))])
+        geo = rich.with_effects(list(rich.effects) + data.geometry(rich, xr, error_model))
+        xg = np.concatenate([xr, np.zeros(len(geo.space()) - len(xr))])
         Jg = data.linear(geo, xg)[1]
         freeg = _free_columns(geo, Jg)
         del Jg
@@ -1058,6 +1081,18 @@ class _Search:
         st0, lin0 = self.step("nominal", nominal, x0, free0)
         diag.steps.append(st0)
         say(f"nominal: CV error {st0.cv_m * 1e3:.4f} mm (extrapolation {st0.cv_region_m * 1e3:.4f} mm); {diag.folds}")
+        for stage in stages:   # set-up blocks (a platform's mount, its odometry), by the same rule
+            self.physical_ladder(None, len(stage), candidates=lambda cur, st=stage: (
+                [e for e in st if e.label not in self.present], []))
+        base = diag.selected
+        if stages:   # the geometry on top of the set-up the ladder took (not the rich model's blocks)
+            del lin0
+            lin0 = self.linearise(base.model, base.x)
+            geo = base.model.with_effects(list(base.model.effects) + data.geometry(base.model, base.x, error_model))
+            xg = np.concatenate([base.x, np.zeros(len(geo.space()) - len(base.x))])
+            freeg = _free_columns(geo, data.linear(geo, xg)[1])
+            xg = self.refit(geo, xg, freeg)
+            st0, free0 = base, base.free
 
         # 3. geometry, its prior weight chosen by CV (the nominal has no prior: same weights, same score)
         colsg = np.flatnonzero(freeg)
@@ -1065,7 +1100,7 @@ class _Search:
         if cvs:
             say("prior weight " + ", ".join(f"{g:g}: {v * 1e3:.4f}" for g, v in cvs.items())
                 + f" mm CV -> {self.state.prior_scale:g} x {self.state.sigma_m * 1e3:.4f} mm")
-        stg, ling = self.step("geometry", geo, xg, freeg)
+        stg, ling = self.step("geometry" if st0 is diag.steps[0] else f"{st0.name} + geometry", geo, xg, freeg)
         F, pval = f_test(lin0.rss(np.flatnonzero(free0)), ling.rss(colsg), int(free0.sum()), len(colsg),
                          self.m_scalar())
         del lin0, ling
@@ -1085,12 +1120,18 @@ class _Search:
             self.decide("geometry", "left out", why + "; without it no physical effect is tried", st0, stg, pval)
             say(f"geometry left out: {why}")
 
-        if diag.selected.name == "geometry":
+        geometry_in = diag.selected is stg
+        # a data set whose set-up already carries the error sources the geometry would stand in for
+        # (a platform's mount and odometry) tries the physical effects without it
+        if geometry_in or not data.geometry_required:
             self.physical_ladder(effects, max_rounds)
             if "compliance" in effects:
                 self.keep_unproven()
             if ripple:
                 self.ripple_tables()
+
+        if stages:
+            self.recheck_setup(stages, geometry_in)
 
         st0 = diag.steps[0]
         if diag.selected.cv_m > st0.cv_m:   # never worse than registration alone
@@ -1102,7 +1143,7 @@ class _Search:
                                                  f"the nominal's ({st0.cv_m * 1e3:.4f} mm)", st0, worse)
         final = diag.selected
         self.state = final.state   # what the selected model was fitted and scored under
-        if len(diag.steps) > 1 and diag.steps[1].name == "geometry":
+        if geometry_in and stg in diag.steps:
             # per-joint geometric findings on the final model, so physical effects do not leak into them
             lin = self.linearise(final.model, final.x)
             diag.findings = block_findings(final.model, final.x, np.flatnonzero(final.free), lin,
@@ -1116,6 +1157,35 @@ class _Search:
         diag.outliers = np.zeros(0, dtype=int) if score is None else np.flatnonzero(~score)
         return diag
 
+    def recheck_setup(self, stages, geometry_in: bool):
+        """The set-up blocks and the geometry, named when they were tried, re-checked on the final
+        model by the drop-one test of :func:`block_findings`: a block the later ones make
+        unnecessary (a mount rotation that stood in for a platform's tilt before the tilt was
+        tried, a geometry that absorbed part of it) is no finding; it stays in the model, held
+        by its prior, *kept unproven*."""
+        final = self.diag.selected
+        labels = {e.label for st in stages for e in st}
+        if geometry_in:
+            labels.add("geometry")
+        named = {lab for lab in labels if self.decided.get(lab, {}).get("status") == "named"}
+        if not named:
+            return
+        lin = self.linearise(final.model, final.x)
+        found = block_findings(final.model, final.x, np.flatnonzero(final.free), lin, final.cv_m, self.m_scalar(),
+                               self.robot, self.poses, physical=True)
+        del lin
+        proven = {f["effect"] if f["effect"] in ("geometry", "joint_offset") else
+                  next((e.label for e in final.model.effects if e.name == f["effect"] and e.joint == f["joint"]),
+                       f["effect"]) for f in found}
+        proven |= {"geometry"} if proven & {"geometry", "joint_offset"} else set()
+        for lab in sorted(named - proven):
+            d = self.decided[lab]
+            self.decided[lab] = {**d, "status": "kept unproven",
+                                 "why": d["why"] + "; on the final model its drop-one test fails the rule (the blocks "
+                                        "tried after it explain what it took): no finding, kept under its prior"}
+            self.diag.findings = [f for f in self.diag.findings if f.get("label") != lab]
+            self.say(f"{lab}: not needed on the final model (drop-one), kept unproven")
+
     def _confirm(self, trial, x0, free_t, name, settle: bool = True) -> tuple[Step, _Linear]:
         """The candidate model fitted, and settled (``settle``: its state is then its own; else
         it is fitted under the current model's, so that the comparison is of the models alone):
@@ -1123,15 +1193,22 @@ class _Search:
         xt = self.settle(trial, x0, free_t) if settle else self.refit(trial, x0, free_t)
         return self.step(name, trial, xt, free_t)
 
-    def physical_ladder(self, effects, max_rounds):
+    def physical_ladder(self, effects, max_rounds, candidates=None):
         """Step 4: named physical effects, best first, while one passes the rule (re-checked on
-        its full fit: one the full fit does not confirm is left out, the search goes on without)."""
+        its full fit: one the full fit does not confirm is left out, the search goes on without).
+
+        ``candidates(cur) -> (effects, skipped)`` replaces the per-joint candidates (a set-up
+        stage of :meth:`DiagnosisData.setup_stages`; ``effects`` None: all of them are tried)."""
         diag, robot, poses = self.diag, self.robot, self.poses
         vetoed: set[str] = set()
         for _ in range(max_rounds):
             cur = diag.selected
-            cands, skipped = physical_candidates(robot, poses, self.present, cur)
-            cands = [c for c in cands if c.name in effects and c.label not in vetoed]
+            if candidates is None:
+                cands, skipped = physical_candidates(robot, poses, self.present, cur)
+                cands += self.data.extra_candidates(cur, self.present)
+            else:
+                cands, skipped = candidates(cur)
+            cands = [c for c in cands if (effects is None or c.name in effects) and c.label not in vetoed]
             if not cands:
                 break
             lin, blocks = _candidates_on_top(cur, cands, self.linearise)

@@ -1,0 +1,177 @@
+"""The diagnosis of a mobile manipulator: the arm's ladder and rule over all blocks.
+
+The search is :func:`manipcal.diagnose.diagnose_data` (robust weights, the acceptance rule, the
+physical ladder, effects kept unproven, decisions); this module is its data seam
+(:class:`MobileData`) for a session (:class:`~manipcal.mobile_arm.problem.MobileProblem`):
+
+* a **pose** is a measured row, scored by its point's distance error;
+* the **folds** hold out whole stations (:meth:`MobileData.cv_folds`: leave one station out),
+  since a new station is where the user works next; the extrapolation score's regions are the
+  arm's (clusters of joint values and gravity torques);
+* the ladder climbs from the nominal (registration and tool) to the set-up of the platform: the
+  ``mount`` and the odometry (each wheel's ``wheel_diameter``, the ``wheelbase``) in one greedy
+  stage, best first; then the arm's geometry; then the physical effects, the arm's compliance
+  per joint and the platform's ``base_tilt`` (:meth:`MobileData.setup_stages`,
+  :meth:`MobileData.extra_candidates`), tried on the set-up when the geometry is left out
+  (``geometry_required = False``: the geometry's 40-odd columns would otherwise be named for
+  the share of a tilt they absorb); every step by the one rule of :mod:`manipcal.diagnose`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..diagnose import Diagnosis, DiagnosisData, diagnose_data
+from ..identify import levenberg_marquardt
+from .effects import BaseTilt, Mount, odometry_blocks
+from .problem import MobileArmModel, Observations
+
+__all__ = ["MobileData", "MobileDiagnosis", "diagnose_session", "fit_mobile", "initial_registration",
+           "MOBILE_EFFECTS"]
+
+#: Physical effects tried by default on a mobile manipulator: the arm's compliance and the
+#: platform's tilt (the two that follow the arm's gravity, the issue's confusion to settle).
+MOBILE_EFFECTS = ("compliance", "base_tilt")
+
+
+def initial_registration(model: MobileArmModel, x: np.ndarray, obs: Observations) -> np.ndarray:
+    """``x`` with the registration from Kabsch of the predictions (registration at identity) on
+    the measured points."""
+    from ..arm import kabsch
+    x = np.array(x, dtype=float)
+    x[:6] = 0.0
+    p, _ = model.evaluate(x, obs, jacobian=False)
+    R, t = kabsch(p, obs.p_meas)
+    import pinocchio as pin
+    x[:3], x[3:6] = t, pin.log3(R)
+    return x
+
+
+def fit_mobile(model: MobileArmModel, obs: Observations, x0, free=None, row_weight=None, prior=None,
+               max_nfev: int = 50) -> np.ndarray:
+    """Levenberg-Marquardt on the ``free`` parameters (rows of pose i times ``row_weight[i]``;
+    MAP under ``prior``), the others held at ``x0``; returns x (P,)."""
+    x0 = np.asarray(x0, dtype=float)
+    free = np.ones(x0.size, bool) if free is None else np.asarray(free, bool)
+    w = None if row_weight is None else np.asarray(row_weight, float)
+    d = prior.weights(free) if prior is not None and prior.active else np.zeros(int(free.sum()))
+    rows = np.flatnonzero(d)
+
+    def full(xf):
+        x = x0.copy()
+        x[free] = xf
+        return x
+
+    def residual(xf):
+        p, _ = model.evaluate(full(xf), obs, jacobian=False)
+        r = p - obs.p_meas
+        if w is not None:
+            r = r * w[:, None]
+        return np.concatenate([r.ravel(), d[rows] * xf[rows]])
+
+    def jacobian(xf):
+        _, J = model.evaluate(full(xf), obs)
+        J = J[:, :, free]
+        if w is not None:
+            J = J * w[:, None, None]
+        Pm = np.zeros((rows.size, xf.size))
+        Pm[np.arange(rows.size), rows] = d[rows]
+        return np.vstack([J.reshape(-1, xf.size), Pm])
+
+    out = levenberg_marquardt(residual, jacobian, x0[free], max_nfev=max_nfev)
+    return full(out.x)
+
+
+class MobileData(DiagnosisData):
+    """A session's measured rows behind the diagnosis's data seam (module docstring).
+
+    Parameters
+    ----------
+    model : MobileArmModel
+        Without effects (the search adds them).
+    obs : Observations
+    odometry : tuple of str
+        Wheel effect names tried as odometry blocks.
+    """
+
+    def __init__(self, model: MobileArmModel, obs: Observations, odometry=("wheel_diameter", "wheelbase")):
+        self.model0, self.obs = model, obs
+        self.robot = model.robot
+        self.poses = obs.poses
+        self.per_pose = 3
+        self.geometry_required = False
+        self.odometry = tuple(odometry)
+        K = int(obs.station.max()) + 1
+        self.fold_text = f"leave one station out ({K} stations, {obs.n} poses)"
+
+    def nominal(self):
+        x0 = initial_registration(self.model0, np.zeros(len(self.model0.space())), self.obs)
+        x0 = fit_mobile(self.model0, self.obs, x0)
+        return self.model0, x0, np.ones(len(x0), dtype=bool)
+
+    def setup_stages(self, nominal):
+        # one stage: the mount and the odometry compete, the best first (a wheel-diameter error
+        # tried after a mount would leave the mount named for the share of it the mount absorbs:
+        # simulated TIAGo, 0.5 % wheel 1, mount "named" at 112 mm when tried first)
+        return [[Mount(), *odometry_blocks(self.model0.mm.spec, self.odometry)]]
+
+    def extra_candidates(self, cur, present):
+        return [] if "base_tilt" in present else [BaseTilt()]
+
+    def cv_folds(self, k, seed):
+        return self.obs.station.copy()
+
+    def linear(self, model, x):
+        p, J = model.evaluate(x, self.obs)
+        return p - self.obs.p_meas, J, None, None
+
+    def fit(self, model, x0, free, row_weight, prior):
+        return fit_mobile(model, self.obs, x0, free, row_weight, prior)
+
+    def distances(self, model, x):
+        p, _ = model.evaluate(x, self.obs, jacobian=False)
+        return np.linalg.norm(p - self.obs.p_meas, axis=1)
+
+
+@dataclass
+class MobileDiagnosis:
+    """Result of :func:`diagnose_session`.
+
+    Attributes
+    ----------
+    diagnosis : Diagnosis
+    model : MobileArmModel
+        The selected model.
+    x : ndarray
+        Its fit on all the (training) rows.
+    """
+
+    diagnosis: Diagnosis
+    model: MobileArmModel
+    x: np.ndarray
+
+    @property
+    def named(self) -> list[str]:
+        """Labels of the effects named (proven by the rule)."""
+        return [d["effect"] for d in self.diagnosis.decisions if d["status"] == "named"]
+
+
+def diagnose_session(model: MobileArmModel, obs: Observations, *, effects=MOBILE_EFFECTS, seed: int = 0,
+                     progress=None, **kwargs) -> MobileDiagnosis:
+    """The diagnosis of :mod:`manipcal.diagnose` on a session's rows (module docstring).
+
+    Parameters
+    ----------
+    model : MobileArmModel
+        Without effects.
+    obs : Observations
+    effects : tuple of str
+        Physical effects tried (:data:`MOBILE_EFFECTS`).
+    **kwargs
+        As :func:`manipcal.diagnose.diagnose_data` (``max_rounds``, ``robust``, ``priors``).
+    """
+    kwargs.setdefault("ripple", False)
+    diag = diagnose_data(MobileData(model, obs), effects=tuple(effects), seed=seed, progress=progress, **kwargs)
+    sel = diag.selected
+    return MobileDiagnosis(diag, sel.model, sel.x)
