@@ -281,3 +281,14 @@ def find_stations(session: SessionLog, rest_tol: float = REST_TOL) -> Stations:
         k = np.flatnonzero((run == r) & rest)
         spans.append((int(k[0]), int(k[-1])))
     return Stations(at_rest, station, moving, spans)
+
+
+def observations_from_log(mm, session: SessionLog, stations: Stations | None = None):
+    """The model's input (:class:`manipcal.mobile_arm.problem.Observations`) from a session read
+    by :func:`read_session_csv`: the measured rows at a station, their gravity moment computed
+    on the robot's model. Only the first measured point of each row (``x, y, z``)."""
+    from .problem import Observations
+    stations = find_stations(session) if stations is None else stations
+    s = stations.sample
+    return Observations(session.q[s], s, session.dphi, mm.gravity_moment(session.q[s]), stations.station,
+                        session.p[s, 0])

@@ -262,3 +262,14 @@ def simulate_session(mm: MobileManipulator, truth: MobileTruth, *, stations: int
     p_meas = p_true.copy()
     p_meas[sample] += rng.normal(0.0, noise_m, p.shape)
     return SimSession(t, w, q, p_meas, p_true, actual, station, model, x, truth)
+
+
+def observations_of(mm: MobileManipulator, sim: SimSession, stations=None) -> Observations:
+    """The measured rows of ``sim`` (of ``stations`` only, default all) as the model's input."""
+    sample = np.flatnonzero(np.isfinite(sim.p_meas[:, 0]))
+    if stations is not None:
+        sample = sample[np.isin(sim.station[sample], list(stations))]
+    dphi = np.vstack([np.zeros((1, mm.n_wheels)), np.diff(sim.w, axis=0)])
+    st = sim.station[sample]
+    _, st = np.unique(st, return_inverse=True)
+    return Observations(sim.q[sample], sample, dphi, mm.gravity_moment(sim.q[sample]), st, sim.p_meas[sample])
