@@ -98,8 +98,25 @@ def _side_path(out: Path) -> Path:
     return out.with_name(out.stem + ".outside" + (out.suffix or ".csv"))
 
 
+def _cmd_calibrate_session(args) -> int:
+    """``calibrate`` on a mobile-manipulator session (a CSV with ``t`` and ``w1``)."""
+    from .io import check_output_set
+    from .mobile_arm.cli import calibrate_session_file
+
+    t0 = time.perf_counter()
+    check_output_set(args.out, force=args.force, inputs={"DATA": args.data})
+    res = calibrate_session_file(args.data, args.urdf, args.out, tip=args.tip, seed=args.seed, progress=_progress(t0))
+    print(f"named: {', '.join(res['named']) or 'nothing'}; CV error on held-out stations {res['cv_mm']:.4f} mm; "
+          + ", ".join(f"{k} {v:.3f} mm" for k, v in res["shares_mm"].items()) + f"; wrote {args.out}")
+    return 0
+
+
 def cmd_calibrate(args) -> int:
     from .io import check_output_set
+    from .mobile_arm.session import is_session
+
+    if is_session(args.data):
+        return _cmd_calibrate_session(args)
     from .measure.csvdata import is_measurement_csv
     from .pipeline import run_calibrate
     from .robot import load_robot
@@ -266,6 +283,15 @@ def _check_kinematics(cal, args) -> None:
 
 def cmd_predict(args) -> int:
     from .calibration import load_calibration
+    from .mobile_arm.session import is_session
+
+    if is_session(args.poses):   # a mobile manipulator's time series: the tool point at every row
+        from .mobile_arm.cli import predict_session_file
+        cli.check_overwrite("--out", [Path(args.out)], {"POSES": args.poses, "CALIBRATION": args.calibration},
+                            force=args.force)
+        n = predict_session_file(args.poses, args.calibration, args.out)
+        print(f"wrote {n} rows to {args.out}")
+        return 0
     from .io import atomic_path
     from .tracker import read_joint_csv
 
@@ -452,6 +478,16 @@ def cmd_identifiability(args) -> int:
 
 def cmd_simulate(args) -> int:
     from .robot import load_robot
+
+    if args.mobile:   # a mobile manipulator's session from a hidden truth
+        from .mobile_arm.cli import parse_truth, simulate_session_file
+        from .mobile_arm.model import load_mobile
+        cli.check_overwrite("--out", [args.out], {}, force=args.force)
+        truth = parse_truth(args.truth, load_mobile(args.urdf, args.tip))
+        simulate_session_file(args.urdf, args.out, truth, stations=args.n_stations,
+                              poses=max(1, args.poses // args.n_stations), seed=args.seed, tip=args.tip)
+        print(f"wrote a simulated session of {args.urdf} to {args.out} (truth in {args.out}.truth.json)")
+        return 0
     from .simulate import SimSpec, simulate
     from .tracker import TrackerData, write_tracker_csv
 
@@ -698,6 +734,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="warm-up FROM,TO [deg C] over the pose order (default 20,20)")
     s.add_argument("--harmonics", type=cli.positive_ints, default=None, metavar="K,K,...",
                    help="harmonics of the transmission error, e.g. 12,16,20 (default 1,2,3)")
+    s.add_argument("--mobile", action="store_true",
+                   help="a mobile manipulator's session (--urdf tiago, iiwa7_omni, sweeper): t, w1..wW, q1..qN, x,y,z")
+    s.add_argument("--truth", action="append", metavar="NAME=VALUE",
+                   help="with --mobile: hidden effect, repeatable: wheel_diameter@1=0.001 (m), wheelbase=0.004 (m), "
+                        "mount=X,Y,Z,RX,RY,RZ (m, rad), base_tilt=1e-4,1e-4 (rad/(N m)), compliance@3=6e-5")
+    s.add_argument("--n-stations", type=cli.positive_int, default=8, metavar="K",
+                   help="with --mobile: stations the base drives to (default 8; --poses are split among them)")
     s.add_argument("--out", required=True, help="tracker CSV to write (with x_true, y_true, z_true)")
     s.add_argument("--force", action="store_true", help=_FORCE_HELP)
     s.set_defaults(func=cmd_simulate)

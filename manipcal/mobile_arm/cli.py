@@ -1,0 +1,244 @@
+"""``manipcal calibrate``, ``predict`` and ``simulate --mobile`` on mobile-manipulator sessions.
+
+Outputs of a calibration (folder ``--out``): ``report.md`` (what was named, the error share per
+part of the robot: base odometry, mount, tilt, arm), ``calibration.json`` (the robot, the
+effects and their values; what :func:`load_mobile_calibration` reads back) and ``base.toml``
+(the wheels with the odometry folded in, a spec :func:`manipcal.mobile.base.load_spec` reads).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import CalibrationError
+from ..io import write_text_atomic
+from .diagnosis import MOBILE_EFFECTS, diagnose_session
+from .effects import BaseTilt, Mount, OdometryBlock, PlatformEffect
+from .model import load_mobile
+from .problem import MobileArmModel
+from .session import find_stations, observations_from_log, read_session_csv, write_session_csv
+
+__all__ = ["calibrate_session_file", "predict_session_file", "simulate_session_file", "error_shares",
+           "load_mobile_calibration", "SLIP_M"]
+
+log = logging.getLogger(__name__)
+log.addHandler(logging.NullHandler())
+
+#: A station whose points disagree with the calibrated odometry by more than this (mean distance)
+#: is flagged (the wheels slipped on the way there) and left out of the final fit [m]: the issue's
+#: 20 mm, far beyond the 0.01-0.1 mm a calibrated model leaves.
+SLIP_M = 20e-3
+
+PARTS = {"base odometry": lambda e: isinstance(e, OdometryBlock), "mount": lambda e: isinstance(e, Mount),
+         "tilt": lambda e: isinstance(e, BaseTilt), "arm": lambda e: not isinstance(e, PlatformEffect)}
+
+
+def error_shares(model: MobileArmModel, x: np.ndarray, obs) -> dict:
+    """How far each part of the robot moves the measured points: the mean distance [m] between
+    the calibrated prediction and the one with that part's parameters at nominal (zero)."""
+    p, _ = model.evaluate(x, obs, jacobian=False)
+    out = {}
+    for part, test in PARTS.items():
+        x0 = np.array(x, dtype=float)
+        hit = False
+        for e, sl in zip(model.effects, model.effect_slices()):
+            if test(e):
+                x0[sl] = 0.0
+                hit = True
+        out[part] = float(np.mean(np.linalg.norm(model.evaluate(x0, obs, jacobian=False)[0] - p, axis=1))) if hit else 0.0
+    return out
+
+
+def _effect_json(e) -> dict:
+    if isinstance(e, OdometryBlock):
+        return {"type": "OdometryBlock", "effect": type(e.effect).__name__, "wheel": e.effect.wheel}
+    if isinstance(e, PlatformEffect):
+        return {"type": type(e).__name__}
+    fields = {f.name: getattr(e, f.name) for f in dataclasses.fields(e)}
+    return {"type": type(e).__name__, "fields": json.loads(json.dumps(fields, default=list))}
+
+
+def _effect_from_json(d: dict, where: str):
+    from .. import effects as E
+    from ..mobile import base_effects as BE
+    t = d.get("type")
+    if t == "OdometryBlock":
+        cls = getattr(BE, d["effect"])
+        return OdometryBlock(cls(d["wheel"]) if d.get("wheel") is not None else cls())
+    if t in ("Mount", "BaseTilt"):
+        return {"Mount": Mount, "BaseTilt": BaseTilt}[t]()
+    cls = getattr(E, t, None)
+    if cls is None:
+        raise CalibrationError(f"{where}: unknown effect type {t!r}")
+
+    def tup(v):
+        return tuple(tup(a) for a in v) if isinstance(v, list) else v
+    return cls(**{k: tup(v) for k, v in d.get("fields", {}).items()})
+
+
+def load_mobile_calibration(path) -> tuple[MobileArmModel, np.ndarray]:
+    """The model and parameters of a ``calibration.json`` written by :func:`calibrate_session_file`."""
+    try:
+        doc = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise CalibrationError(f"{path}: cannot read the calibration ({exc})") from None
+    if doc.get("kind") != "mobile_manipulator":
+        raise CalibrationError(f"{path}: not a mobile-manipulator calibration (kind {doc.get('kind')!r})")
+    mm = load_mobile(doc["robot"])
+    model = MobileArmModel(mm, tuple(_effect_from_json(e, str(path)) for e in doc["effects"]))
+    x = np.array([doc["parameters"][n] for n in model.space().names], dtype=float)
+    return model, x
+
+
+def _spec_toml(spec) -> str:
+    lines = [f'name = "{spec.name}_calibrated"', f'drive = "{spec.drive}"',
+             '# wheels with the calibrated odometry folded in (manipcal calibrate on a session)']
+    for w in spec.wheels:
+        lines += ["", "[[wheels]]", f'name = "{w.name}"', f"x_m = {w.x:.9f}", f"y_m = {w.y:.9f}",
+                  f"yaw_rad = {w.yaw:.12f}", f"diameter_m = {w.diameter:.9f}", f'kind = "{w.kind}"']
+    return "\n".join(lines) + "\n"
+
+
+def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, effects=MOBILE_EFFECTS,
+                           progress=None) -> dict:
+    """Diagnose and calibrate a session file; write the outputs (module docstring).
+
+    Returns
+    -------
+    dict
+        ``named``, ``shares_mm``, ``flagged`` (slipping stations), ``cv_mm``.
+    """
+    mm = load_mobile(robot, tip)
+    session = read_session_csv(data, mm.n_wheels, mm.n_joints)
+    if session.n_points > 1:
+        raise CalibrationError(f"{data}: {session.n_points} measured points per row; this calibration reads one "
+                               "(x, y, z)")
+    stations = find_stations(session)
+    if stations.n < 2:
+        raise CalibrationError(f"{data}: {stations.n} station(s) found (base at rest while the tracker measures); "
+                               "expected at least 2")
+    obs = observations_from_log(mm, session, stations)
+    res = diagnose_session(MobileArmModel(mm), obs, effects=effects, seed=seed, progress=progress)
+    # slip: a station whose points disagree by more than SLIP_M with the odometry of the model
+    # fitted on the other stations (a fit on all of them spreads one station's slip over all)
+    from .diagnosis import fit_mobile
+    flagged = []
+    free = res.diagnosis.selected.free
+    for k in range(stations.n):
+        m = obs.station == k
+        if not m.any() or m.all():
+            continue
+        xk = fit_mobile(res.model, obs, res.x, free, row_weight=(~m).astype(float))
+        p, _ = res.model.evaluate(xk, obs, jacobian=False)
+        d = np.linalg.norm(p - obs.p_meas, axis=1)
+        if d[m].mean() > SLIP_M:
+            a, b = stations.spans[k]
+            flagged.append({"station": k + 1, "rows": [int(session.rows[a]), int(session.rows[b])],
+                            "mean_error_mm": float(d[m].mean() * 1e3),
+                            "reason": f"the tracker points disagree with the odometry by {d[m].mean() * 1e3:.1f} mm "
+                                      f"(more than {SLIP_M * 1e3:.0f} mm): the wheels slipped on the way there"})
+    if flagged:
+        keep = ~np.isin(obs.station, [f["station"] - 1 for f in flagged])
+        obs_k = obs.subset(keep)
+        _, obs_st = np.unique(obs_k.station, return_inverse=True)
+        from .problem import Observations
+        obs_k = Observations(obs_k.q, obs_k.sample, obs_k.dphi, obs_k.moment, obs_st, obs_k.p_meas)
+        res = diagnose_session(MobileArmModel(mm), obs_k, effects=effects, seed=seed, progress=progress)
+        obs = obs_k
+    shares = error_shares(res.model, res.x, obs)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    names = res.model.space().names
+    doc = {"kind": "mobile_manipulator", "robot": robot, "session": str(data),
+           "effects": [_effect_json(e) for e in res.model.effects],
+           "parameters": {n: float(v) for n, v in zip(names, res.x)},
+           "named": res.named, "flagged_stations": flagged,
+           "moving_rows": [int(r) for r in session.rows[stations.moving]],
+           "error_share_mm": {k: v * 1e3 for k, v in shares.items()}}
+    write_text_atomic(out / "calibration.json", json.dumps(doc, indent=1) + "\n")
+    write_text_atomic(out / "base.toml", _spec_toml(res.model.odometry_spec(res.x)))
+    diag = res.diagnosis
+    total = sum(shares.values()) or 1.0
+    lines = [f"# Mobile manipulator calibration: {robot}", "", f"Session `{data}`: {stations.n} stations, "
+             f"{obs.n} measured rows; CV: {diag.folds}.", "", "## Where the error comes from", "",
+             "| part | moves the points by [mm] | share |", "|---|---|---|"]
+    lines += [f"| {k} | {v * 1e3:.4f} | {100 * v / total:.0f} % |" for k, v in shares.items()]
+    lines += ["", "## Decisions", "", "| effect | status | why |", "|---|---|---|"]
+    lines += [f"| {d_['effect']} | {d_['status']} | {d_['why']} |" for d_ in diag.decisions]
+    lines += ["", "## Models", "", "| model | CV error on held-out stations [mm] |", "|---|---|"]
+    lines += [f"| {s.name} | {s.cv_m * 1e3:.4f} |" for s in diag.steps]
+    if flagged or stations.moving.size:
+        lines += ["", "## Flagged", ""]
+        lines += [f"- station {f['station']} (rows {f['rows'][0]}-{f['rows'][1]}): {f['reason']}; left out of the "
+                  "final fit" for f in flagged]
+        if stations.moving.size:
+            lines.append(f"- {stations.moving.size} measurement(s) taken while the base moved (rows "
+                         + ", ".join(str(r) for r in session.rows[stations.moving][:20]) + "): left out")
+    write_text_atomic(out / "report.md", "\n".join(lines) + "\n")
+    return {"named": res.named, "shares_mm": {k: v * 1e3 for k, v in shares.items()}, "flagged": flagged,
+            "cv_mm": diag.selected.cv_m * 1e3}
+
+
+def predict_session_file(data, calibration, out) -> int:
+    """Write the tool point at every row of a session, ``t, x, y, z`` [s, mm tracker frame];
+    returns the number of rows."""
+    model, x = load_mobile_calibration(calibration)
+    mm = model.mm
+    session = read_session_csv(data, mm.n_wheels, mm.n_joints)
+    from .problem import Observations
+    T = len(session.t)
+    obs = Observations(session.q, np.arange(T), session.dphi, mm.gravity_moment(session.q), np.zeros(T, int),
+                       np.zeros((T, 3)))
+    p, _ = model.evaluate(x, obs, jacobian=False)
+    from ..io import write_csv_atomic
+    write_csv_atomic(out, ["t", "x", "y", "z"], [[f"{session.t[k]:.4f}", *(f"{v:.5f}" for v in p[k] * 1e3)]
+                                               for k in range(T)])
+    return T
+
+
+def simulate_session_file(robot: str, out, truth, *, stations: int = 8, poses: int = 30, seed: int = 0,
+                          tip=None) -> dict:
+    """Simulate a session (:func:`manipcal.mobile_arm.simulate.simulate_session`) and write it;
+    returns the truth as a dict (also written beside it as ``<out>.truth.json``)."""
+    from .simulate import simulate_session
+    mm = load_mobile(robot, tip)
+    sim = simulate_session(mm, truth, stations=stations, poses_per_station=poses, seed=seed)
+    write_session_csv(out, sim.t, sim.w, sim.q, sim.p_meas)
+    doc = {"robot": robot, "seed": seed, **truth.as_dict(),
+           "parameters": {n: float(v) for n, v in zip(sim.model.space().names, sim.x)}}
+    write_text_atomic(str(out) + ".truth.json", json.dumps(doc, indent=1) + "\n")
+    return doc
+
+
+def parse_truth(items, mm) -> "MobileTruth":
+    """``--truth`` items: ``wheel_diameter@I=M``, ``wheelbase=M``, ``mount=X,Y,Z,RX,RY,RZ``,
+    ``base_tilt=ROLL,PITCH`` [rad/(N m)], ``compliance@J=C`` [rad/(N m)]."""
+    from .simulate import MobileTruth
+    kw = {"wheel_diameter": {}, "compliance": {}}
+    for item in items or []:
+        if "=" not in item:
+            raise CalibrationError(f"--truth {item!r}: expected NAME=VALUE")
+        name, val = item.split("=", 1)
+        base, _, j = name.partition("@")
+        try:
+            vals = [float(v) for v in val.split(",")]
+        except ValueError:
+            raise CalibrationError(f"--truth {item!r}: expected numbers after '='") from None
+        if base == "wheel_diameter":
+            kw["wheel_diameter"][int(j or 1)] = vals[0]
+        elif base == "compliance":
+            kw["compliance"][int(j)] = vals[0]
+        elif base == "wheelbase":
+            kw["wheelbase"] = vals[0]
+        elif base == "mount" and len(vals) == 6:
+            kw["mount"] = np.array(vals)
+        elif base == "base_tilt" and len(vals) == 2:
+            kw["base_tilt"] = tuple(vals)
+        else:
+            raise CalibrationError(f"--truth {item!r}: expected wheel_diameter@I=M, wheelbase=M, "
+                                   "mount=X,Y,Z,RX,RY,RZ, base_tilt=ROLL,PITCH or compliance@J=C")
+    return MobileTruth(**kw)
