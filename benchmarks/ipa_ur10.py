@@ -50,14 +50,14 @@ def d_split(n: int, seed: int = 1) -> tuple[np.ndarray, np.ndarray]:
     return np.sort(perm[: n // 2]), np.sort(perm[n // 2:])
 
 
-def model_ladder(robot, train: uc.Series, with_diagnosis: bool, say=lambda s: None) -> dict[str, Calibration]:
+def model_ladder(robot, train: uc.Series, with_diagnosis: bool) -> dict[str, Calibration]:
     """Every model of the table fitted on ``train`` (name -> Calibration)."""
     rot = train.data.rot
     cals = {}
     cals["nominal"] = uc.fit_labels(robot, train.poses, train.p, train.stations, "")
     cals["geometry"] = uc.fit_labels(robot, train.poses, train.p, train.stations, "geometry")
     if with_diagnosis:
-        diag = diagnose(robot, train.poses, train.p, train.stations, progress=say)
+        diag = diagnose(robot, train.poses, train.p, train.stations)
         sel = diag.selected
         cals[f"diagnosis: {sel.name}"] = Calibration(sel.model, sel.x)
         cals["_diagnosis"] = diag
@@ -115,8 +115,7 @@ def run(n_seeds: int, say=print) -> dict:
     for seed in range(n_seeds):
         t0 = time.perf_counter()
         tr, te = uc.train_split(C.data.n, uc.N_TRAIN, seed)
-        cals = model_ladder(robot, C.subset(tr), with_diagnosis=seed == 0,
-                            say=(lambda s: say(f"  diagnosis: {s}")) if seed == 0 else (lambda s: None))
+        cals = model_ladder(robot, C.subset(tr), with_diagnosis=seed == 0)
         diag = cals.pop("_diagnosis", None)
         per_seed[seed] = {name: score(cal, C.subset(te), B, D, d_fit, d_test) for name, cal in cals.items()}
         if seed == 0:

@@ -11,8 +11,12 @@ gain on held-out data. Public API::
     p = cal.predict(q)                                 # (N, 3) [m], tracker frame
     comp = cal.compensate(targets, q_near)             # commands that put the point on targets
 
-Importing manipcal has no side effects (no I/O, no viewer).
+Importing manipcal has no side effects (no I/O, no viewer). Progress is logged on the
+``manipcal`` loggers (:mod:`logging`; INFO: the steps of a run) and shown only where the
+application adds a handler, as the command line does.
 """
+import logging
+
 from .arm.calibration import Calibration, load_calibration
 from .errors import CalibrationError
 from .pipeline.run import run_calibrate
@@ -23,3 +27,5 @@ from .io.ur_kinematics import ur_robot
 __all__ = ["Calibration", "CalibrationError", "Robot", "TrackerData", "load_calibration", "load_robot",
            "read_tracker_csv", "run_calibrate", "ur_robot", "write_tracker_csv"]
 __version__ = "0.1.0"
+
+logging.getLogger(__name__).addHandler(logging.NullHandler())

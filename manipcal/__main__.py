@@ -10,20 +10,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import os
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 from .cli import common as cli
-
-
-def _progress(t0):
-    def say(msg: str) -> None:
-        print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
-    return say
 
 
 def print_summary(report: dict, out: Path) -> None:
@@ -105,14 +99,12 @@ def cmd_calibrate(args) -> int:
     from .arm.robot import load_robot
     from .io.tracker import read_tracker_csv
 
-    t0 = time.perf_counter()
-    say = _progress(t0)
     robot = _load_robot(args)
     # now, not after the fits: --out is replaced as a whole, so no input may sit in it, and a
     # folder that is not a manipcal output needs --force
     check_output_set(args.out, force=args.force, inputs={"DATA": args.data, "--urdf": robot.urdf_path})
     if is_measurement_csv(args.data):   # several points, planes, sockets: the measurement layer
-        return _calibrate_measurements(robot, args, say)
+        return _calibrate_measurements(robot, args)
     for opt, val in (("--tool0", args.tool0), ("--socket-distance", args.socket_distance)):
         if val:   # contact options on a tracker file: not silently ignored
             raise cli.usage_error(opt, "a measurement file with plane or socket rows (this one has x, y, z "
@@ -122,12 +114,12 @@ def cmd_calibrate(args) -> int:
     res = run_calibrate(robot, data, args.out, effects=args.effects, seed=args.seed,
                         test_fraction=args.test_fraction, error_model=args.error_model,
                         plots=not args.no_plots, orientation=args.orientation,
-                        copy_meshes=args.copy_meshes, force=args.force, progress=say)
+                        copy_meshes=args.copy_meshes, force=args.force)
     print_summary(res.report, Path(args.out))
     return 0
 
 
-def _calibrate_measurements(robot, args, say) -> int:
+def _calibrate_measurements(robot, args) -> int:
     """``calibrate`` on x1..zK / plane / socket columns (manipcal.pipeline.measure)."""
     from .pipeline.measure import run_measure_calibrate
 
@@ -143,7 +135,7 @@ def _calibrate_measurements(robot, args, say) -> int:
     tool0 = None if args.tool0 is None else np.array(args.tool0) * 1e-3   # mm -> m
     r = run_measure_calibrate(robot, args.data, args.out, seed=args.seed, test_fraction=args.test_fraction,
                               socket_distances=args.socket_distance or (), tool0=tool0,
-                              limit_tol=args.limit_tolerance, force=args.force, progress=say)
+                              limit_tol=args.limit_tolerance, force=args.force)
     print(f"\n{r['rows']} rows ({', '.join(r['kinds'])}), {r['identifiable']} identifiable parameters; "
           f"selected {r['selected']}"
           + (f"; not observable: {', '.join(r['unobservable_directions'])}" if r["unobservable_directions"] else ""))
@@ -515,7 +507,7 @@ def cmd_plan(args) -> int:
     plan = make_plan(robot, args.poses, effects=args.effects, fixed=fixed, q_from=q_from,
                      candidates=args.candidates, seed=args.seed, margin_deg=args.margin_deg,
                      criterion=args.criterion, noise_m=args.noise_mm * 1e-3, floor_z=args.floor_z,
-                     srdf=args.srdf, progress=_progress(time.perf_counter()))
+                     srdf=args.srdf)
     side = write_plan(plan, out, robot)
     s, pr = plan.summary, plan.summary["predicted"]
     print(f"wrote {len(plan.q)} poses to {out} (measuring order, joint path {s['path_length_rad']:.1f} rad) "
@@ -747,6 +739,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description=base_doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_base_arguments(b)
     b.set_defaults(func=cmd_base)
+    for command in sub.choices.values():
+        cli.add_verbosity(command)
     return ap
 
 
@@ -757,6 +751,7 @@ def main(argv=None) -> int:
 
     args = build_parser().parse_args(argv)
     show = warnings.showwarning
+    handler = cli.log_to_stderr(args)
 
     def show_manipcal(message, category, *rest, **kw):
         if issubclass(category, CalibrationWarning):  # one plain line, as the other warnings
@@ -783,6 +778,8 @@ def main(argv=None) -> int:
             where = f"{exc.filename}: " if exc.filename else ""
             print(f"manipcal {args.cmd}: error: {where}{exc.strerror or exc}", file=sys.stderr)
             return cli.EXIT_USAGE
+        finally:
+            logging.getLogger("manipcal").removeHandler(handler)
 
 
 if __name__ == "__main__":

@@ -10,6 +10,7 @@ tracker noise per axis, 2 urad joint jitter, true masses +-15 % off the URDF's; 
 0.2 mrad geometry), the default pipeline runs, and the CSVs are read back.
 """
 import csv
+import logging
 
 import numpy as np
 import pytest
@@ -121,7 +122,7 @@ def test_no_plot_is_cut_at_its_edge(hidden_compliance_run):
         assert border.min() == 255, name   # the figure's white, untouched
 
 
-def test_plots_drawn_by_worker_processes_are_those_drawn_in_one(iiwa, tmp_path, monkeypatch):
+def test_plots_drawn_by_worker_processes_are_those_drawn_in_one(iiwa, tmp_path, monkeypatch, caplog):
     """The plots and the 3-D scene are drawn by forked worker processes while the learning curve is
     refitted (manipcal.report.forked): every PNG and CSV, the report's plot keys and the progress
     messages are those of the run drawn in one process, byte for byte."""
@@ -131,10 +132,12 @@ def test_plots_drawn_by_worker_processes_are_those_drawn_in_one(iiwa, tmp_path, 
     cols, truth = simulate(iiwa, spec)
     data = tracker_data(cols, spec.n_poses)
     runs = {}
+    caplog.set_level(logging.INFO, logger="manipcal")   # the run's step messages
     for workers in ("2", "0"):
         monkeypatch.setenv(WORKERS_ENV, workers)
-        said = []
-        res = run_calibrate(iiwa, data, tmp_path / workers, seed=23, progress=said.append)
+        caplog.clear()
+        res = run_calibrate(iiwa, data, tmp_path / workers, seed=23)
+        said = [(r.name, r.getMessage()) for r in caplog.records]
         files = sorted(p.name for p in (tmp_path / workers).iterdir() if p.suffix in (".png", ".csv"))
         runs[workers] = res.report, said, {f: (tmp_path / workers / f).read_bytes() for f in files}
     (rep2, said2, files2), (rep0, said0, files0) = runs["2"], runs["0"]
@@ -143,7 +146,7 @@ def test_plots_drawn_by_worker_processes_are_those_drawn_in_one(iiwa, tmp_path, 
         assert files2[name] == files0[name], name
     for key in ("plots", "plot_data", "findings", "geometry_evidence"):
         assert rep2.get(key) == rep0.get(key), key
-    assert said2 == said0
+    assert said2 == said0 and any("evidence plot" in m for _, m in said0)   # the workers' messages too
 
 
 def test_a_plot_failing_in_a_worker_fails_the_run_and_leaves_no_output(iiwa, tmp_path, monkeypatch):
@@ -260,7 +263,7 @@ def test_learned_residual_predicts_what_the_physical_model_leaves(iiwa, tmp_path
         assert np.sqrt(np.mean((pt - ft) ** 2)) < 0.5 * np.sqrt(np.mean(pt ** 2)), part
 
 
-def test_no_plot_and_no_crash_when_every_pose_is_an_outlier(tmp_path, monkeypatch):
+def test_no_plot_and_no_crash_when_every_pose_is_an_outlier(tmp_path, monkeypatch, caplog):
     """The spread of the fitted values over the non-outlier poses (np.ptp) was taken of an empty
     array (ValueError) when every pose was flagged: the plot is skipped, and said so."""
     from manipcal.report import evidence as E
@@ -270,8 +273,9 @@ def test_no_plot_and_no_crash_when_every_pose_is_an_outlier(tmp_path, monkeypatc
     ev.update(unit="m", driver_label="tau2 [N m]", quantity_label="sag")
     monkeypatch.setattr(E, "evidence_data", lambda *a, **k: ev)
     monkeypatch.setattr(E, "_pyplot_and_splits", lambda *a: (None, np.full(n, "outlier")))
-    said = []
+    caplog.set_level(logging.INFO, logger="manipcal")
     names = E.write_evidence_plots(tmp_path, [{"effect": "compliance", "joint": 2}], None, None, None, None,
-                                   None, None, np.arange(0), range(1, n + 1), range(1, n + 1), said.append)
+                                   None, None, np.arange(0), range(1, n + 1), range(1, n + 1))
     assert names == [] and list(tmp_path.iterdir()) == []
+    said = [r.getMessage() for r in caplog.records]
     assert said == ["evidence plot evidence_compliance_2.png not written: every pose is a flagged outlier"]

@@ -46,6 +46,7 @@ calibration (``python -m manipcal plan``):
 """
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -58,6 +59,8 @@ from .model import ArmModel
 from ..effects.effect import PoseSet
 from ..errors import CalibrationError
 from .robot import Robot, _continuous_as_revolute, example_robot_data_dir
+
+log = logging.getLogger(__name__)
 
 #: Vague prior of the registration and tool parameters [m or rad]: unknown before the fit.
 VAGUE_PRIOR = 1.0
@@ -597,7 +600,7 @@ class Plan:
 def make_plan(robot: Robot, n: int, *, effects: str | None = None, fixed: dict | None = None,
               q_from: np.ndarray | None = None, candidates: int = 6000, seed: int = 0,
               margin_deg: float = 5.0, criterion: str = "L", noise_m: float = DEFAULT_NOISE_M,
-              floor_z: float = 0.0, srdf=None, progress=None) -> Plan:
+              floor_z: float = 0.0, srdf=None) -> Plan:
     """Plan ``n`` poses to measure (see the module docstring).
 
     Parameters
@@ -629,7 +632,6 @@ def make_plan(robot: Robot, n: int, *, effects: str | None = None, fixed: dict |
     -------
     Plan
     """
-    say = progress or (lambda s: None)
     t0 = time.perf_counter()
     if n < 1:
         raise CalibrationError("--poses must be at least 1")
@@ -638,7 +640,7 @@ def make_plan(robot: Robot, n: int, *, effects: str | None = None, fixed: dict |
     rng = np.random.default_rng(seed)
     checker = CollisionChecker(robot, srdf)
     q_cand, stats = candidate_poses(robot, candidates, rng, margin_deg, fixed, checker, floor_z)
-    say(f"{len(q_cand)} candidates ({stats['rejected_collision']} draws in self-collision, "
+    log.info(f"{len(q_cand)} candidates ({stats['rejected_collision']} draws in self-collision, "
         f"{stats['rejected_floor']} with the tip below z = {floor_z} m rejected)")
     model = planning_model(robot, PoseSet(q=q_cand, station=np.zeros(len(q_cand), dtype=int)), effects)
     q_all = q_cand if q_from is None else np.vstack([q_cand, q_from])
@@ -647,7 +649,7 @@ def make_plan(robot: Robot, n: int, *, effects: str | None = None, fixed: dict |
     rows_from = design.rows[K:]
     design.rows = design.rows[:K]
     M0 = design.information(rows_from)
-    say(f"{len(design.names)} parameters planned for ({', '.join(e.label for e in model.effects)}; "
+    log.info(f"{len(design.names)} parameters planned for ({', '.join(e.label for e in model.effects)}; "
         "registration and tool unknown)")
     pick = greedy_exchange(design, n, criterion, M0)
     M_plan = M0 + design.information(design.rows[pick]) - np.eye(len(M0))

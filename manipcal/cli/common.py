@@ -10,8 +10,10 @@ raises a :class:`~manipcal.errors.CalibrationError` that ``main`` prints the sam
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import sys
+import time
 from pathlib import Path
 from typing import NamedTuple
 
@@ -270,3 +272,38 @@ def version() -> str:
     from .. import __version__
 
     return __version__
+
+
+class _Elapsed(logging.Formatter):
+    """``[  12.3 s] message``: the seconds since the command started, then the message."""
+
+    def __init__(self, t0: float):
+        super().__init__()
+        self.t0 = t0
+
+    def format(self, record) -> str:
+        return f"[{record.created - self.t0:6.1f} s] {record.getMessage()}"
+
+
+def add_verbosity(parser: argparse.ArgumentParser) -> None:
+    """``-v`` / ``-q`` on a command: the level of the steps it logs on stderr."""
+    g = parser.add_mutually_exclusive_group()
+    g.add_argument("-v", "--verbose", action="store_true", help="log every step in detail (debug level)")
+    g.add_argument("-q", "--quiet", action="store_true", help="log warnings only: no step messages")
+
+
+def log_to_stderr(args) -> logging.Handler:
+    """Show the library's log on stderr at the level ``-v`` / ``-q`` ask (default: the steps, INFO).
+
+    The library logs on the ``manipcal`` loggers and shows nothing by itself (a
+    :class:`logging.NullHandler`); the command line adds this handler for one command and removes
+    it after (:func:`manipcal.__main__.main`). Returns the handler.
+    """
+    level = logging.DEBUG if getattr(args, "verbose", False) else (
+        logging.WARNING if getattr(args, "quiet", False) else logging.INFO)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_Elapsed(time.time()))
+    top = logging.getLogger("manipcal")
+    top.addHandler(handler)
+    top.setLevel(level)
+    return handler

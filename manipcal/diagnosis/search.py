@@ -85,6 +85,7 @@ is a tie; a tie never removes a kept-unproven effect, and never adds a flexible 
 """
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field, replace
 from typing import Callable
 
@@ -101,6 +102,8 @@ from ..effects.thermal import MIN_LINK_LENGTH, link_translation
 from ..arm.fitting import ORIENTATION_WEIGHT_M, calibrate_model, fit_model, prior_sigma, stacked
 from ..core.identify import Prior, compress_rows, identifiability
 from ..core.selection import ARM_RULE, block_folds, f_test  # noqa: F401  (f_test: part of this API)
+
+log = logging.getLogger(__name__)
 
 #: Poses per block when a fold's rows are compressed to their triangle (1000 poses x 6 rows x
 #: ~350 columns: 17 MB a block on the IPA UR10 with ripple candidates).
@@ -849,7 +852,7 @@ class TrackerData(DiagnosisData):
 def diagnose(robot, poses: PoseSet, p_meas: np.ndarray, stations: tuple[str, ...], *,
              folds: int = 5, seed: int = 0, error_model: str = "full",
              effects: tuple[str, ...] = PHYSICAL_EFFECTS, max_rounds: int = 6,
-             progress: Callable[[str], None] | None = None, rot_meas: np.ndarray | None = None,
+             rot_meas: np.ndarray | None = None,
              rot_weight: float = ORIENTATION_WEIGHT_M, ripple: bool = True, robust: bool = True,
              priors: bool = True) -> Diagnosis:
     """Run the search of the module docstring on training poses.
@@ -870,8 +873,6 @@ def diagnose(robot, poses: PoseSet, p_meas: np.ndarray, stations: tuple[str, ...
         Physical effect types to try.
     max_rounds : int
         At most this many physical effects are named.
-    progress : callable, optional
-        Called with a line of text at each step.
     rot_meas : ndarray, shape (N, 3, 3), optional
         Measured probe orientations: every fit then also matches them (weighted by
         ``rot_weight`` [m/rad], :data:`manipcal.arm.fitting.ORIENTATION_WEIGHT_M`); scores stay position
@@ -890,25 +891,20 @@ def diagnose(robot, poses: PoseSet, p_meas: np.ndarray, stations: tuple[str, ...
     # The linear algebra here is many small problems (<= 3 N x ~200): BLAS threads only add
     # overhead (measured 40x slower lstsq with 2 threads on a loaded 2-core machine).
     return diagnose_data(TrackerData(robot, poses, p_meas, stations, rot_meas, rot_weight), folds=folds, seed=seed,
-                         error_model=error_model, effects=effects, max_rounds=max_rounds, progress=progress,
+                         error_model=error_model, effects=effects, max_rounds=max_rounds,
                          ripple=ripple, robust=robust, priors=priors)
 
 
 def diagnose_data(data: DiagnosisData, *, folds: int = 5, seed: int = 0, error_model: str = "full",
                   effects: tuple[str, ...] = PHYSICAL_EFFECTS, max_rounds: int = 6,
-                  progress: Callable[[str], None] | None = None, ripple: bool = True, robust: bool = True,
-                  priors: bool = True) -> Diagnosis:
+                  ripple: bool = True, robust: bool = True, priors: bool = True) -> Diagnosis:
     """The search of the module docstring on any data set behind the seam (:class:`DiagnosisData`):
     the tracker's (:func:`diagnose`) or the measurement layer's
     (:func:`manipcal.measurements.diagnosis.diagnose_problem`). Parameters as :func:`diagnose`."""
     # The linear algebra here is many small problems (<= 3 N x ~200): BLAS threads only add
     # overhead (measured 40x slower lstsq with 2 threads on a loaded 2-core machine).
     with threadpool_limits(limits=1, user_api="blas"):
-        return _diagnose(data, folds, seed, error_model, effects, max_rounds, progress, ripple, robust, priors)
-
-
-def _diagnose(data, folds, seed, error_model, effects, max_rounds, progress, ripple, robust, priors):
-    return _Search(data, folds, seed, robust, priors, progress).run(error_model, effects, max_rounds, ripple)
+        return _Search(data, folds, seed, robust, priors).run(error_model, effects, max_rounds, ripple)
 
 
 def _figures(before: Step | None, cv_after: float, cvr_after: float, pval: float | None,
@@ -941,9 +937,8 @@ class _Search:
     number per model. Candidates are screened on the current model's linearisation under its
     state, and the one taken is re-checked by its full fit before it is accepted."""
 
-    def __init__(self, data: DiagnosisData, folds: int, seed: int, robust: bool, priors: bool, progress):
+    def __init__(self, data: DiagnosisData, folds: int, seed: int, robust: bool, priors: bool):
         self.data, self.robot, self.poses = data, data.robot, data.poses
-        self.say = progress or (lambda s: None)
         n = self.poses.n
         self.fold = default_folds(n, folds, seed)
         self.tau = urdf_gravity_torques(self.robot, self.poses.q)
@@ -1037,7 +1032,7 @@ class _Search:
 
     # -- the search ----------------------------------------------------------------------------
     def run(self, error_model, effects, max_rounds, ripple) -> Diagnosis:
-        diag, data, say = self.diag, self.data, self.say
+        diag, data = self.diag, self.data
         # 1. nominal, and the geometry it will be compared with
         nominal, x0, free0 = data.nominal()
         geo = nominal.with_effects(data.geometry(nominal, x0, error_model))
@@ -1051,19 +1046,19 @@ class _Search:
         xg = self.reweigh(geo, xg, freeg, 2)
         n_out = 0 if self.state.score is None else int(np.count_nonzero(~self.state.score))
         if n_out:
-            say(f"{n_out} pose(s) flagged as gross outliers (> {OUTLIER_K:g} x {self.state.sigma_m * 1e3:.4f} mm), "
+            log.info(f"{n_out} pose(s) flagged as gross outliers (> {OUTLIER_K:g} x {self.state.sigma_m * 1e3:.4f} mm), "
                 "left out of the fits and scores")
 
         x0 = self.refit(nominal, x0, free0)
         st0, lin0 = self.step("nominal", nominal, x0, free0)
         diag.steps.append(st0)
-        say(f"nominal: CV error {st0.cv_m * 1e3:.4f} mm (extrapolation {st0.cv_region_m * 1e3:.4f} mm); {diag.folds}")
+        log.info(f"nominal: CV error {st0.cv_m * 1e3:.4f} mm (extrapolation {st0.cv_region_m * 1e3:.4f} mm); {diag.folds}")
 
         # 3. geometry, its prior weight chosen by CV (the nominal has no prior: same weights, same score)
         colsg = np.flatnonzero(freeg)
         xg, cvs = self.choose_prior(geo, xg, freeg)
         if cvs:
-            say("prior weight " + ", ".join(f"{g:g}: {v * 1e3:.4f}" for g, v in cvs.items())
+            log.info("prior weight " + ", ".join(f"{g:g}: {v * 1e3:.4f}" for g, v in cvs.items())
                 + f" mm CV -> {self.state.prior_scale:g} x {self.state.sigma_m * 1e3:.4f} mm")
         stg, ling = self.step("geometry", geo, xg, freeg)
         F, pval = f_test(lin0.rss(np.flatnonzero(free0)), ling.rss(colsg), int(free0.sum()), len(colsg),
@@ -1076,14 +1071,14 @@ class _Search:
                         f"CV error {st0.cv_m * 1e3:.4f} -> {stg.cv_m * 1e3:.4f} mm, F-test p = {pval:.2g}"
                         + ("" if geo_named else "; not proven, kept: the prior holds it where the data "
                            "are thin and it does not worsen the CV error"), st0, stg, pval)
-            say(f"geometry: {len(colsg)} parameters, CV error {stg.cv_m * 1e3:.4f} mm "
+            log.info(f"geometry: {len(colsg)} parameters, CV error {stg.cv_m * 1e3:.4f} mm "
                 f"(extrapolation {stg.cv_region_m * 1e3:.4f} mm, F = {F:.1f})")
         else:
             why = _why_rejected(st0.cv_m, stg.cv_m, pval)
             diag.rejected.append({"candidate": "geometry", "effect": "geometry", "joint": None,
                                   "reason": why, "cv_mm": stg.cv_m * 1e3, "p_value": pval})
             self.decide("geometry", "left out", why + "; without it no physical effect is tried", st0, stg, pval)
-            say(f"geometry left out: {why}")
+            log.info(f"geometry left out: {why}")
 
         if diag.selected.name == "geometry":
             self.physical_ladder(effects, max_rounds)
@@ -1199,7 +1194,7 @@ class _Search:
                 diag.rejected.append({"candidate": c.label, "effect": c.name, "joint": c.joint, "reason": why,
                                       "cv_mm": st.cv_m * 1e3, "p_value": pval})
                 self.decide(c.label, "left out", why, cur, st, pval)
-                self.say(f"{c.label} left out: {why}")
+                log.info(f"{c.label} left out: {why}")
                 continue
             diag.steps.append(st)
             self.present.add(c.label)
@@ -1217,7 +1212,7 @@ class _Search:
             })
             self.decide(c.label, "named", f"CV error {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm, "
                                           f"F-test p = {pval:.2g}", cur, st, pval)
-            self.say(f"{c.label}: CV error {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm (F = {F:.1f}); "
+            log.info(f"{c.label}: CV error {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm (F = {F:.1f}); "
                      f"{desc['text']}")
 
     def keep_unproven(self):
@@ -1314,7 +1309,7 @@ class _Search:
                         f"({cur.cv_region_m * 1e3:.4f} -> {st.cv_region_m * 1e3:.4f} mm, by more than one); "
                         f"{desc['text']}",
                         cur, st)
-            self.say(f"{c.label} kept unproven: CV {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm, extrapolation "
+            log.info(f"{c.label} kept unproven: CV {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm, extrapolation "
                      f"{cur.cv_region_m * 1e3:.4f} -> {st.cv_region_m * 1e3:.4f} mm")
 
     def ripple_tables(self):
@@ -1405,7 +1400,7 @@ class _Search:
             self.decide(c.label, "named", text + f" (F-test p = {pval:.2g}; in the greedy screen the extrapolation "
                                                  f"score {cvr_a * 1e3:.4f} -> {cvr_b * 1e3:.4f} mm); zero outside "
                                                  "that range", cur, st, pval_all)
-        self.say(f"ripple tables {', '.join(c.label for c in effects)}: CV {cur.cv_m * 1e3:.4f} -> "
+        log.info(f"ripple tables {', '.join(c.label for c in effects)}: CV {cur.cv_m * 1e3:.4f} -> "
                  f"{st.cv_m * 1e3:.4f} mm, extrapolation {cur.cv_region_m * 1e3:.4f} -> {st.cv_region_m * 1e3:.4f} mm")
 
 

@@ -223,7 +223,7 @@ def diagnose_problem(problem: Problem, tool0=None, **kwargs) -> MeasureDiagnosis
         Start of the probe tip in the tip frame (contacts).
     **kwargs
         As :func:`manipcal.diagnosis.search.diagnose` (``folds``, ``seed``, ``effects``, ``ripple``,
-        ``robust``, ``priors``, ``progress``, ...).
+        ``robust``, ``priors``, ...).
 
     Returns
     -------

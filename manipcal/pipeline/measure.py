@@ -17,6 +17,7 @@ the figures are in its ``info["measure"]``, which :func:`predict_markers` reads.
 """
 from __future__ import annotations
 
+import logging
 import json
 from pathlib import Path
 
@@ -42,6 +43,8 @@ from ..io.measurement_csv import read_measurement_csv
 from ..measurements.diagnosis import DiagnosisModel, diagnose_problem
 from ..measurements.problem import Problem
 
+log = logging.getLogger(__name__)
+
 #: Below this many rows no share is held out (as ``calibrate`` on tracker data).
 HOLDOUT_MIN_ROWS = 100
 #: The nuisance parameters of each kind, for the report's text.
@@ -62,7 +65,7 @@ def geometry_arm(arm, error_model: str = "full"):
 FOLDS = 5
 
 def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction: float | None = None,
-                          socket_distances=(), tool0=None, limit_tol=None, progress=None,
+                          socket_distances=(), tool0=None, limit_tol=None,
                           ripple: bool = True, force: bool = False) -> dict:
     """Calibrate from a measurement-layer CSV (see :mod:`manipcal.io.measurement_csv`).
 
@@ -92,7 +95,6 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     dict
         The report (also written as ``report.json``).
     """
-    say = progress or (lambda s: None)
     inputs = {"DATA": data_path, "--urdf": robot.urdf_path}
     check_output_set(out, force=force, inputs=inputs)       # now, not after the fits
     data = read_measurement_csv(data_path, robot, socket_distances, limit_tol)
@@ -108,11 +110,11 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     per_test = [np.flatnonzero(np.isin(i, test)) for i in data.index]
     kinds = [m.kind for m in data.models]
     _check_training_contacts(data, per_train, data_path)
-    say(f"{n_rows} rows: " + ", ".join(f"{k} {len(r)}" for k, r in zip(kinds, data.rows))
+    log.info(f"{n_rows} rows: " + ", ".join(f"{k} {len(r)}" for k, r in zip(kinds, data.rows))
         + f"; {len(test)} held out")
     arm = ArmModel(robot, data.stations, orientation=any(m.needs_rotation for m in data.models))
     prob = Problem(arm, tuple(m.subset(i) for m, i in zip(data.models, per_train)))
-    res = diagnose_problem(prob, tool0=tool0, seed=seed, folds=FOLDS, progress=say, ripple=ripple)
+    res = diagnose_problem(prob, tool0=tool0, seed=seed, folds=FOLDS, ripple=ripple)
     diag, fitted, z = res.diagnosis, res.problem, res.z
     sel = diag.selected
     P = len(fitted.arm.space())
@@ -130,7 +132,7 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     outliers = [{"row": int(rows_all[k]), "residual_mm": float(d_all[k] * 1e3),
                  "split": "held out" if held_out[pos[k]] else "train"} for k in np.flatnonzero(flagged)]
     if outliers:
-        say(f"{len(outliers)} row(s) with gross residuals, left out of the final fit and the held-out figures: "
+        log.info(f"{len(outliers)} row(s) with gross residuals, left out of the final fit and the held-out figures: "
             + ", ".join(f"row {o['row']} ({o['residual_mm']:.2f} mm)" for o in outliers[:10])
             + (" ..." if len(outliers) > 10 else ""))
     flagged_by_model = np.split(flagged, np.cumsum([m.poses.n for m in data.models])[:-1])

@@ -8,11 +8,11 @@ when every one of them is complete, so a failed run leaves no half set of files.
 """
 from __future__ import annotations
 
+import logging
 import contextlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -32,6 +32,8 @@ from ..io.files import check_output_set, output_folder
 from ..diagnosis.plausibility import check_arm_plausibility
 from ..diagnosis.selfcheck import check_report
 from ..io.tracker import TrackerData, check_enough_poses
+
+log = logging.getLogger(__name__)
 
 #: Below this many poses no share is held out for the report: every pose goes to the fit (at 30
 #: poses the held-out error of a simulated iiwa is 1.2-1.4x the noise floor, at 50 poses
@@ -202,7 +204,7 @@ def explicit_model_name(robot, effects, geometry: bool) -> str:
     return " + ".join(parts) or "nominal"
 
 
-def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, say, rot_meas=None) -> Diagnosis:
+def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, rot_meas=None) -> Diagnosis:
     """Fit the asked-for effects without a search (still scored by the same CV)."""
     meas = {"rot_meas": rot_meas}
     nominal, x0, effects = build_effects(robot, poses, p_meas, stations, labels, error_model, rot_meas)
@@ -220,7 +222,7 @@ def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, 
         free = _free_columns(model, J)
         name = "nominal" if k == 0 else explicit_model_name(robot, model.effects, "geometry" in labels)
         diag.steps.append(Step(name, model, x, free, lin.cv(np.flatnonzero(free))))
-        say(f"{diag.steps[-1].name}: CV error {diag.steps[-1].cv_m * 1e3:.4f} mm")
+        log.info(f"{diag.steps[-1].name}: CV error {diag.steps[-1].cv_m * 1e3:.4f} mm")
     if len(steps) > 1:  # what each asked-for block is worth: drop-one findings
         final = diag.steps[-1]
         diag.findings = block_findings(final.model, final.x, np.flatnonzero(final.free), lin, final.cv_m,
@@ -248,8 +250,7 @@ def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarra
 def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | None = None,
                   seed: int = 0, test_fraction: float | None = None, error_model: str = "full",
                   folds: int = 5, plots: bool = True, orientation: bool | None = None,
-                  copy_meshes: bool = False, force: bool = False,
-                  progress: Callable[[str], None] | None = None) -> RunResult:
+                  copy_meshes: bool = False, force: bool = False) -> RunResult:
     """Calibrate ``robot`` on ``data`` and write the outputs to ``out``.
 
     Parameters
@@ -281,13 +282,16 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         otherwise they are kept absolute, with a warning.
     force : bool
         Replace an ``out`` that is not a manipcal output, or holds files its run did not write.
-    progress : callable, optional
 
     Returns
     -------
     RunResult
+
+    Notes
+    -----
+    Each step is logged at INFO level on the ``manipcal`` logger (the command line shows them on
+    stderr; ``-q`` silences them).
     """
-    say = progress or (lambda s: None)
     out = Path(out)
     inputs = {"DATA": data.source, "--urdf": robot.urdf_path}
     check_output_set(out, force=force, inputs=inputs)   # now, not after the fits
@@ -316,15 +320,15 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         raise CalibrationError(f"{data.source}: --orientation needs the rx, ry, rz columns")
     rot_all = data.rot if orientation else None
     rot_tr = None if rot_all is None else rot_all[train]
-    say(f"{data.source}: {data.n} poses, {len(stations)} station(s); {len(train)} for training, "
+    log.info(f"{data.source}: {data.n} poses, {len(stations)} station(s); {len(train)} for training, "
         f"{len(test)} held out for the report")
     if labels is None:
         diag = diagnose(robot, poses_tr, p_tr, stations, folds=folds, seed=seed, error_model=error_model,
-                        progress=say, rot_meas=rot_tr)
+                        rot_meas=rot_tr)
     else:
-        diag = _explicit(robot, poses_tr, p_tr, stations, labels, error_model, folds, seed, say, rot_tr)
+        diag = _explicit(robot, poses_tr, p_tr, stations, labels, error_model, folds, seed, rot_tr)
 
-    say(f"final fit of '{diag.selected.name}' on all {data.n} poses")
+    log.info(f"final fit of '{diag.selected.name}' on all {data.n} poses")
     # the final fit sees all poses: the transmission ranges (clamped beyond) widen to them
     final_model = with_ranges_of(diag.selected.model, robot, poses_all)
     x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected, poses_all, data.p, rot_all, train)
@@ -332,7 +336,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     outliers = [{"row": int(data.rows[i]), "residual_mm": float(d_all[i] * 1e3),
                  "split": "held out" if held[i] else "train"} for i in np.flatnonzero(outlier)]
     if outliers:
-        say(f"{len(outliers)} row(s) with gross residuals, left out of the final fit: "
+        log.info(f"{len(outliers)} row(s) with gross residuals, left out of the final fit: "
             + ", ".join(f"row {o['row']} ({o['residual_mm']:.2f} mm)" for o in outliers[:10])
             + (" ..." if len(outliers) > 10 else ""))
     # held-out figures leave out the rows flagged as gross outliers (listed in the report)
@@ -356,7 +360,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     sel = diag.selected
     learned_tr = None   # the learned model fitted on the training poses (the report's figures and plots)
     if want_learned:
-        learned_tr = _fit_learned(robot, sel.model, sel.x, poses_tr, p_tr, seed, say)
+        learned_tr = _fit_learned(robot, sel.model, sel.x, poses_tr, p_tr, seed)
         row = {"name": f"{sel.name} + learned", "effects": models[-1]["effects"] + ["learned"],
                # the learned model's own CV is an RMS per coordinate, not comparable: not quoted
                "n_params": int(sel.free.sum()) + int(np.size(learned_tr.coef_)), "cv_mean_mm": None}
@@ -370,7 +374,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     std[np.sort(ident.kept)] = fit_all.std  # the fit's order is the free mask's: sorted
     learned = None
     if want_learned:
-        learned = _fit_learned(robot, final_model, x_all, poses_all, data.p, seed, say)
+        learned = _fit_learned(robot, final_model, x_all, poses_all, data.p, seed)
     info = {"data": str(data.source), "n_poses": int(data.n), "n_train_report": int(len(train)),
             "orientation": bool(orientation),
             "n_test_report": int(len(test)), "seed": seed, "error_model": error_model,
@@ -378,7 +382,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
             "identifiable": int(ident.n_identifiable), "eliminated": ident.eliminated_names(),
             "joint_range_rad": np.column_stack([data.q.min(axis=0), data.q.max(axis=0)]).tolist()}
     cov = coverage(robot, data.q, data.temp_c)  # the drivers' ranges over the poses of the final fit
-    say("uncertainty: the parameters' covariance and the noise (u95)")
+    log.info("uncertainty: the parameters' covariance and the noise (u95)")
     unc = fit_uncertainty(final_model, x_all, poses_all, data.p, np.sort(ident.kept), diag.prior_scale, rot_all,
                           sel.cv_m)
     cal = Calibration(final_model, x_all, std, info, learned, cov, unc)
@@ -421,7 +425,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     }
     # refuse to write a report that contradicts itself (a bug, raised as such)
     report["self_check"] = check_report(report, predicted_mm)
-    _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed, say,
+    _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed,
                    copy_meshes=copy_meshes, u95=u95_train_fit, learned_tr=learned_tr, force=force, inputs=inputs)
     return RunResult(report, cal, diag)
 
@@ -495,7 +499,7 @@ def suggested_effects(model, suggestions: list) -> str | None:
     return ",".join(labels + [s["candidate"] for s in suggestions])
 
 
-def _fit_learned(robot, model, x, poses, p_meas, seed, say):
+def _fit_learned(robot, model, x, poses, p_meas, seed):
     """The polynomial error model of "Reduced Error Model for Learning-based Calibration of Serial
     Manipulators" on the residual that the physical model leaves (base frame).
 
@@ -505,7 +509,7 @@ def _fit_learned(robot, model, x, poses, p_meas, seed, say):
     """
     from ..arm.learned import ReducedErrorModel, base_residual
 
-    say('learned: fitting the polynomial error model of "Reduced Error Model for Learning-based '
+    log.info('learned: fitting the polynomial error model of "Reduced Error Model for Learning-based '
         'Calibration of Serial Manipulators" on the residual')
     S = len(model.stations)
     tool = tuple(float(v) for v in x[6 * S: 6 * S + 3])
@@ -550,7 +554,7 @@ def compare_with_nominal(models: list[dict]) -> list[dict]:
     return models
 
 
-def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plots, seed, say,
+def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plots, seed,
                    copy_meshes=False, u95=None, learned_tr=None, force=False, inputs=None):
     from ..report.markdown import write_plots, report_markdown
     from ..report.html import arm_scene_job, write_arm_report_html
@@ -576,7 +580,7 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
         # the 3-D scene, drawn by a worker process while the plots are
         scene = workers.enter_context(arm_scene_job(tmp, report)) if plots else None
         if plots:
-            report["plots"] = write_plots(tmp, report, diag, cal, robot, poses, data, train, test, seed, say,
+            report["plots"] = write_plots(tmp, report, diag, cal, robot, poses, data, train, test, seed,
                                           learned=learned_tr)
         # report.html embeds the plots: without them there is none (report.json says so)
         report["report_html"] = "report.html" if plots else None
@@ -586,7 +590,7 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
         if plots:
             write_arm_report_html(tmp, report=report, markdown=markdown, scene=scene)
         else:
-            say("report.html not written: plots are disabled (it shows them)")
+            log.info("report.html not written: plots are disabled (it shows them)")
 
 
 def _write_predictions(path, diag, robot, poses, data, test, u95=None) -> None:

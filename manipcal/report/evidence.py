@@ -32,6 +32,7 @@ prediction against what the physical model leaves, per axis of the base frame.
 """
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +41,8 @@ from ..effects import JointOffset
 from ..effects.effect import PoseSet, is_prismatic
 from .figlayout import EDGE, Margins, grid, set_title, suptitle_top, top_margin, wrap
 from ..io.files import save_png, write_csv_atomic
+
+log = logging.getLogger(__name__)
 
 #: Effects with an evidence plot and what drives them.
 DRIVERS = {"compliance": "gravity torque", "transmission": "angle", "ripple": "angle",
@@ -378,7 +381,7 @@ def _stem(f: dict) -> str:
 
 
 def write_evidence_plot(out: Path, group: list[dict], model, x, std, robot, poses: PoseSet, p_meas: np.ndarray,
-                        test: np.ndarray, outlier_rows, rows, say=None, fit: SelectedFit | None = None) -> dict | None:
+                        test: np.ndarray, outlier_rows, rows, fit: SelectedFit | None = None) -> dict | None:
     """Write the evidence plot (``evidence_<effect>_<joint>.png`` and ``.csv``) of one group of
     :func:`evidence_plot_groups`; the arguments as :func:`write_evidence_plots`, ``fit`` as
     :func:`evidence_data`.
@@ -399,8 +402,7 @@ def write_evidence_plot(out: Path, group: list[dict], model, x, std, robot, pose
             continue
         ok = split != "outlier"
         if not ok.any():         # nothing to plot, and no spread (np.ptp) of nothing to take
-            if say:
-                say(f"evidence plot {stem}.png not written: every pose is a flagged outlier")
+            log.info(f"evidence plot {stem}.png not written: every pose is a flagged outlier")
             continue
         scale, unit = 1e3, "mrad" if ev["unit"] == "rad" else "mm"
         if np.ptp(ev["fitted"][ok]) <= 1e-9 * np.max(np.abs(ev["fitted"][ok])):
@@ -419,8 +421,7 @@ def write_evidence_plot(out: Path, group: list[dict], model, x, std, robot, pose
         fig = _plot(plt, ev, split, title, f["effect"] == "backlash")
         save_png(fig, out / f"{stem}.png")
         _write_csv(out / f"{stem}.csv", ev, split, rows)
-        if say:
-            say(f"evidence plot {stem}.png (points against the fitted effect: {stat})")
+        log.info(f"evidence plot {stem}.png (points against the fitted effect: {stat})")
         return dict(evidence_plot=f"{stem}.png", evidence_csv=f"{stem}.csv", evidence_driver=ev["driver_label"],
                     evidence_quantity=f"{ev['quantity_label']} [{ev['unit']}]",
                     evidence_correlation=None if np.isnan(r) else float(r), evidence_stat=stat)
@@ -428,7 +429,7 @@ def write_evidence_plot(out: Path, group: list[dict], model, x, std, robot, pose
 
 
 def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, poses: PoseSet,
-                         p_meas: np.ndarray, test: np.ndarray, outlier_rows, rows, say=None) -> list[str]:
+                         p_meas: np.ndarray, test: np.ndarray, outlier_rows, rows) -> list[str]:
     """Write ``evidence_<effect>_<joint>.png`` and ``.csv`` for every finding of an effect in :data:`DRIVERS`.
 
     Parameters
@@ -450,7 +451,6 @@ def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, 
         Held-out poses (the others are training poses).
     outlier_rows, rows : sequence of int
         Input rows flagged as gross outliers, and the input row of every pose.
-    say : callable, optional
 
     Returns
     -------
@@ -459,7 +459,7 @@ def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, 
     """
     names, fit = [], SelectedFit(model, x, poses)
     for group in evidence_plot_groups(findings):
-        keys = write_evidence_plot(out, group, model, x, std, robot, poses, p_meas, test, outlier_rows, rows, say,
+        keys = write_evidence_plot(out, group, model, x, std, robot, poses, p_meas, test, outlier_rows, rows,
                                    fit)
         if keys is not None:
             for f in group:
@@ -514,7 +514,7 @@ _FRAME_COLUMNS = ["row", "split", "axis", "driver", "point", "fitted", "fitted_s
 
 
 def write_frame_evidence(out: Path, findings: list[dict], model, x, robot, poses: PoseSet, p_meas: np.ndarray,
-                         test, outlier_rows, rows, say=None, std=None) -> list[str]:
+                         test, outlier_rows, rows, std=None) -> list[str]:
     """``evidence_geometry_<j>.png`` and ``.csv`` per ``geometry`` finding (the error frame after joint j).
 
     From :func:`frame_evidence_data`: one panel of the points against the fitted values, the
@@ -531,7 +531,7 @@ def write_frame_evidence(out: Path, findings: list[dict], model, x, robot, poses
     """
     names, fit = [], SelectedFit(model, x, poses)
     for f in findings:
-        keys = write_frame_evidence_plot(out, f, model, x, robot, poses, p_meas, test, outlier_rows, rows, say, std,
+        keys = write_frame_evidence_plot(out, f, model, x, robot, poses, p_meas, test, outlier_rows, rows, std,
                                          fit)
         if keys is not None:
             f.update(keys)
@@ -540,7 +540,7 @@ def write_frame_evidence(out: Path, findings: list[dict], model, x, robot, poses
 
 
 def write_frame_evidence_plot(out: Path, finding: dict, model, x, robot, poses: PoseSet, p_meas: np.ndarray,
-                              test, outlier_rows, rows, say=None, std=None,
+                              test, outlier_rows, rows, std=None,
                               fit: SelectedFit | None = None) -> dict | None:
     """The plot of :func:`write_frame_evidence` of one ``geometry`` finding (the arguments as
     there, ``fit`` as :func:`evidence_data`).
@@ -610,8 +610,7 @@ def write_frame_evidence_plot(out: Path, finding: dict, model, x, robot, poses: 
                       + [repr(float(ev[c][k, a])) for c in ("point", "fitted", "fitted_sd")]
                       + [repr(float(v[k])) for v in qs]
                       for k in range(poses.n) for a, axis in enumerate("xyz")])
-    if say:
-        say(f"evidence plot {stem}.png (points against the fitted frame: correlation {r:.3f})")
+    log.info(f"evidence plot {stem}.png (points against the fitted frame: correlation {r:.3f})")
     return dict(evidence_plot=f"{stem}.png", evidence_csv=f"{stem}.csv",
                 evidence_driver="the joint angles that move the frame",
                 evidence_quantity="tracker-frame components [m]",

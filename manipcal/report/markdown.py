@@ -1,6 +1,7 @@
 """Reports for a person: ``report.md`` and PNG plots (matplotlib, Agg, written atomically)."""
 from __future__ import annotations
 
+import logging
 import textwrap
 from pathlib import Path
 
@@ -10,6 +11,8 @@ from ..effects import Compliance, Effect
 from ..errors import CalibrationError
 from .figlayout import EDGE, Margins, grid, legend_depth, set_title, top_margin, wrap
 from ..io.files import save_png, write_csv_atomic
+
+log = logging.getLogger(__name__)
 
 _UNIT_TEXT = {"rad/(N m)": "rad per N m", "m/N": "m per N", "1/K": "per K"}
 _STIFFNESS_UNIT = {"rad/(N m)": "N m per rad", "m/N": "N per m"}
@@ -635,8 +638,32 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
     return names
 
 
-def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, seed, say,
-                learned=None) -> list[str]:
+class _Collect(logging.Handler):
+    """Keeps the records of one plot job as ``(logger name, level, message)``: plain values, so a
+    forked worker can send them back."""
+
+    def __init__(self):
+        super().__init__(logging.DEBUG)
+        self.records = []
+
+    def emit(self, record):
+        self.records.append((record.name, record.levelno, record.getMessage()))
+
+
+def _logged(fn, *args, **kw):
+    """``fn(*args, **kw)`` and what it logged on the ``manipcal`` loggers, which is kept from the
+    handlers (:func:`write_plots` logs it again in job order)."""
+    top = logging.getLogger("manipcal")
+    keep = _Collect()
+    handlers, propagate = top.handlers[:], top.propagate
+    top.handlers, top.propagate = [keep], False
+    try:
+        return fn(*args, **kw), keep.records
+    finally:
+        top.handlers, top.propagate = handlers, propagate
+
+
+def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, seed, learned=None) -> list[str]:
     """Every plot of the report, each PNG with a CSV of the plotted data beside it (same stem).
 
     The error plots (:func:`write_error_plots`: distances on log axes, signed components per
@@ -684,9 +711,9 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
         fit.computed()
 
     def saying(fn, *args, **kw):
-        # a job: its result and what it said (a worker's messages are said here, in job order)
-        said = []
-        return lambda: (fn(*args, say=said.append, **kw), said)
+        # a job: its result and what it logged (a worker's messages are logged again here, in job
+        # order, so the log reads as if the plots were drawn one after the other)
+        return lambda: _logged(fn, *args, **kw)
 
     # the independent plots, as jobs, the longest first (the workers end together): the error
     # plots (23 panels), the error frames by their panels (2 to 7), the one-panel plots
@@ -703,7 +730,7 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     with ForkedJobs(jobs.values(), worker_count()) as run:   # the workers draw while this process refits
         lc = None
         if len(test) and len(train) >= 40:
-            say("learning curve: refitting every model of the ladder on random shares of the training poses")
+            log.info("learning curve: refitting every model of the ladder on random shares of the training poses")
             rot = data.rot if getattr(diag.selected.model, "orientation", False) else None
             # scored as the models table: no outliers
             lc = learning_curve_data(diag, poses, data.p, train, idx, seed, rot)
@@ -719,8 +746,8 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
 
     def result(key):
         value, said = done[key]
-        for msg in said:
-            say(msg)
+        for name, level, msg in said:
+            logging.getLogger(name).log(level, msg)
         return value
 
     names = result("error") + (["learning_curve.png"] if lc else [])
