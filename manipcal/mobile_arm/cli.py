@@ -103,8 +103,7 @@ def _spec_toml(spec) -> str:
     return "\n".join(lines) + "\n"
 
 
-def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, effects=MOBILE_EFFECTS,
-                           progress=None) -> dict:
+def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, effects=MOBILE_EFFECTS) -> dict:
     """Diagnose and calibrate a session file; write the outputs (module docstring).
 
     Returns
@@ -122,7 +121,7 @@ def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, ef
         raise CalibrationError(f"{data}: {stations.n} station(s) found (base at rest while the tracker measures); "
                                "expected at least 2")
     obs = observations_from_log(mm, session, stations)
-    res = diagnose_session(MobileArmModel(mm), obs, effects=effects, seed=seed, progress=progress)
+    res = diagnose_session(MobileArmModel(mm), obs, effects=effects, seed=seed)
     # slip: a station whose points disagree by more than SLIP_M with the odometry of the model
     # fitted on the other stations (a fit on all of them spreads one station's slip over all)
     from .diagnosis import fit_mobile
@@ -147,7 +146,7 @@ def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, ef
         _, obs_st = np.unique(obs_k.station, return_inverse=True)
         from .problem import Observations
         obs_k = Observations(obs_k.q, obs_k.sample, obs_k.dphi, obs_k.moment, obs_st, obs_k.p_meas)
-        res = diagnose_session(MobileArmModel(mm), obs_k, effects=effects, seed=seed, progress=progress)
+        res = diagnose_session(MobileArmModel(mm), obs_k, effects=effects, seed=seed)
         obs = obs_k
     shares = error_shares(res.model, res.x, obs)
     out = Path(out)

@@ -158,7 +158,7 @@ class MobileDiagnosis:
 
 
 def diagnose_session(model: MobileArmModel, obs: Observations, *, effects=MOBILE_EFFECTS, seed: int = 0,
-                     progress=None, **kwargs) -> MobileDiagnosis:
+                     **kwargs) -> MobileDiagnosis:
     """The diagnosis of :mod:`manipcal.diagnosis.search` on a session's rows (module docstring).
 
     Parameters
@@ -172,6 +172,6 @@ def diagnose_session(model: MobileArmModel, obs: Observations, *, effects=MOBILE
         As :func:`manipcal.diagnosis.search.diagnose_data` (``max_rounds``, ``robust``, ``priors``).
     """
     kwargs.setdefault("ripple", False)
-    diag = diagnose_data(MobileData(model, obs), effects=tuple(effects), seed=seed, progress=progress, **kwargs)
+    diag = diagnose_data(MobileData(model, obs), effects=tuple(effects), seed=seed, **kwargs)
     sel = diag.selected
     return MobileDiagnosis(diag, sel.model, sel.x)
