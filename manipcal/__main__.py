@@ -781,6 +781,13 @@ def build_parser() -> argparse.ArgumentParser:
                        description=base_doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_base_arguments(b)
     b.set_defaults(func=cmd_base)
+
+    from .fleet.cli import __doc__ as fleet_doc
+    from .fleet.cli import add_arguments as add_fleet_arguments
+
+    add_fleet_arguments(sub.add_parser("fleet", help="fleets: the prior the units of one robot model share; "
+                                       "calibrate every unit of a folder", description=fleet_doc,
+                                       formatter_class=argparse.RawDescriptionHelpFormatter))
     for command in sub.choices.values():
         cli.add_verbosity(command)
     return ap

@@ -108,7 +108,9 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
     row_weight : ndarray, shape (N,), optional
         Multiplies every residual row of pose i (robust weights; 0 leaves the pose out).
     prior : Prior, optional
-        MAP: the rows ``prior.scale * x / prior.sigma`` of the free parameters join the residual.
+        MAP: the rows ``prior.scale * x / prior.sigma`` of the free parameters join the residual
+        (:meth:`manipcal.core.identify.Prior.rows`: a mean and a full covariance too). An
+        informative prior's rows count as equations: fewer poses than parameters are then allowed.
 
     Returns
     -------
@@ -122,14 +124,16 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
     P = len(model.space())
     free = np.ones(P, dtype=bool) if free is None else np.asarray(free, dtype=bool)
     per_pose = 3 if rot_meas is None else 6
-    if per_pose * poses.n < int(free.sum()):
+    A_p, c_p = prior.rows(free, x0) if prior is not None else (np.zeros((0, int(free.sum()))), np.zeros(0))
+    # an informative prior (a fleet's) is observations of its own: the MAP fit is well posed with
+    # fewer poses than parameters (the registration and tool still need the data: checked there)
+    n_prior = len(A_p) if prior is not None and prior.informative else 0
+    if per_pose * poses.n + n_prior < int(free.sum()):
         raise CalibrationError(
             f"{poses.n} poses give {per_pose * poses.n} equations, fewer than the "
             f"{int(free.sum())} parameters to identify; need at least {int(np.ceil(free.sum() / per_pose))} poses")
     x_full = np.array(x0, dtype=float)
     w = None if row_weight is None else np.asarray(row_weight, dtype=float)
-    d = prior.weights(free) if prior is not None and prior.active else None
-    d_rows = np.zeros(0, dtype=int) if d is None else np.flatnonzero(d)
     n_free, K = int(free.sum()), per_pose
 
     def full(xf):
@@ -146,7 +150,7 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
             r = np.concatenate([r, rot_weight * rotation_residual(rot_meas, R)], axis=1)
         if w is not None:
             r = r * w[:, None]
-        return np.concatenate([r.ravel(), d[d_rows] * xf[d_rows]]) if d_rows.size else r.ravel()
+        return np.concatenate([r.ravel(), A_p @ xf - c_p]) if len(A_p) else r.ravel()
 
     def jacobian(xf):
         x = full(xf)
@@ -157,16 +161,14 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
             J = _weigh_rotation_rows(J, rot_meas, R, rot_weight)
         # the rows of each pose together (the residual's order), the free columns, the robust
         # weights and the prior rows written into one array a block of poses at a time
-        out = np.empty((K * poses.n + d_rows.size, n_free))
+        out = np.empty((K * poses.n + len(A_p), n_free))
         for a in range(0, poses.n, _CHUNK):
             blk = J[a: a + _CHUNK][:, :, free]
             if w is not None:
                 blk *= w[a: a + _CHUNK, None, None]
             out[K * a: K * (a + len(blk))] = blk.reshape(-1, n_free)
         del J
-        out[K * poses.n:] = 0.0
-        if d_rows.size:
-            out[K * poses.n + np.arange(d_rows.size), d_rows] = d[d_rows]
+        out[K * poses.n:] = A_p
         return out
 
     fit = levenberg_marquardt(residual, jacobian, x_full[free], max_nfev=max_nfev)

@@ -108,7 +108,7 @@ def covariance_factor(cov: np.ndarray) -> np.ndarray:
 
 def fit_uncertainty(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, free: np.ndarray,
                     prior_scale: float = 0.0, rot_meas: np.ndarray | None = None,
-                    cv_mean_m: float | None = None) -> dict:
+                    cv_mean_m: float | None = None, prior=None) -> dict:
     """What :meth:`manipcal.arm.calibration.Calibration.u95` needs, from a fit.
 
     Parameters
@@ -131,6 +131,9 @@ def fit_uncertainty(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, fr
         isotropic Gaussian error (:data:`CHI3_MEAN`). The fit's residuals are in-sample: where
         the model misses structure the poses do not repeat (a real robot), the CV error, scored
         on poses each fold did not see, is the honest figure.
+    prior : Prior, optional
+        The fit's prior, unscaled (:meth:`manipcal.diagnosis.search.DiagnosisData.prior`: a fleet's
+        mean and full covariance); the effects' own by default.
 
     Returns
     -------
@@ -158,9 +161,15 @@ def fit_uncertainty(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, fr
         A += blk.T @ blk
     del J
     if prior_scale:
-        s = prior_sigma(model)[idx]
-        d = np.where(np.isfinite(s), prior_scale * sigma / s, 0.0)
-        A = A + np.diag(d ** 2)
+        from dataclasses import replace
+
+        from ..core.identify import Prior
+
+        p = Prior(prior_sigma(model), 0.0) if prior is None else prior
+        mask = np.zeros(len(x), dtype=bool)
+        mask[idx] = True
+        A_p, _ = replace(p, scale=prior_scale * sigma).rows(mask, x)
+        A = A + A_p.T @ A_p
     cov = sigma ** 2 * np.linalg.pinv(A)
     sigma_cv = None if cv_mean_m is None or not np.isfinite(cv_mean_m) else float(cv_mean_m) / CHI3_MEAN
     return {"sigma_m": max(sigma, sigma_cv or 0.0), "sigma_fit_m": sigma, "sigma_cv_m": sigma_cv,

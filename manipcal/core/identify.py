@@ -185,7 +185,7 @@ def compress_rows(J: np.ndarray, R: np.ndarray | None = None, chunk: int | None 
 
 @dataclass(frozen=True)
 class Prior:
-    """A zero-mean Gaussian prior on parameters, as extra least-squares rows (MAP).
+    """A Gaussian prior on parameters, as extra least-squares rows (MAP).
 
     Maximum a posteriori with measurement noise of standard deviation ``scale`` and parameter
     standard deviations ``sigma`` is least squares on the residual stacked with the rows
@@ -193,16 +193,27 @@ class Prior:
     residual in metres. ``scale`` is therefore the residual scale the prior is weighed against;
     the diagnosis chooses it by cross-validation (0: plain least squares).
 
+    A prior with a ``mean`` and a full covariance (a fleet's, :mod:`manipcal.fleet`) adds the rows
+    ``scale * root @ (x - mean)`` (``root`` of shape (k, P), ``root.T @ root`` the inverse
+    covariance on the parameters it covers, zero columns elsewhere; those parameters have
+    ``sigma = inf``); the diagonal rows then read ``scale * (x - mean) / sigma``.
+
     Attributes
     ----------
     sigma : ndarray, shape (P,)
         Prior standard deviation of each parameter in its own unit (m, rad, rad/(N m), 1/K);
-        ``inf`` for parameters without a prior (registration, tool).
+        ``inf`` for parameters without a diagonal prior (registration, tool, a fleet's).
     scale : float [m]
+    mean : ndarray, shape (P,), optional
+        Prior mean of each parameter (zero by default: the nominal model).
+    root : ndarray, shape (k, P), optional
+        Whitening rows of a full-covariance part [1/unit of each column].
     """
 
     sigma: np.ndarray
     scale: float
+    mean: np.ndarray | None = None
+    root: np.ndarray | None = None
 
     def weights(self, free: np.ndarray | None = None) -> np.ndarray:
         """Row weight ``scale / sigma`` of each (free) parameter, 0 where there is no prior."""
@@ -214,7 +225,45 @@ class Prior:
 
     @property
     def active(self) -> bool:
-        return self.scale > 0 and bool(np.any(np.isfinite(self.sigma)))
+        return self.scale > 0 and (bool(np.any(np.isfinite(self.sigma))) or self.root is not None)
+
+    @property
+    def informative(self) -> bool:
+        """A prior of its own (a fleet's): the MAP fit is then well posed with fewer equations
+        than parameters (its rows count as observations)."""
+        return self.root is not None and len(self.root) > 0
+
+    def system(self) -> tuple[np.ndarray, np.ndarray]:
+        """Unscaled rows ``G (k, P)`` and ``h (k,)``: the prior's residual is ``scale * (G x - h)``."""
+        s = np.asarray(self.sigma, dtype=float)
+        P = s.size
+        on = np.flatnonzero(np.isfinite(s))
+        G = np.zeros((on.size, P))
+        G[np.arange(on.size), on] = 1.0 / s[on]
+        if self.root is not None:
+            G = np.vstack([G, np.asarray(self.root, dtype=float)])
+        h = G @ self.mean if self.mean is not None else np.zeros(len(G))
+        return G, h
+
+    def rows(self, free: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The scaled rows on the ``free`` parameters, the others held at ``x0``.
+
+        Returns
+        -------
+        A : ndarray, shape (k, n_free)
+        c : ndarray, shape (k,)
+            The prior's residual is ``A @ x[free] - c``; rows that no free parameter moves
+            (constant) are left out.
+        """
+        free = np.asarray(free, dtype=bool)
+        if not self.active:
+            return np.zeros((0, int(free.sum()))), np.zeros(0)
+        G, h = self.system()
+        x0 = np.asarray(x0, dtype=float)
+        A = self.scale * G[:, free]
+        c = self.scale * (h - G[:, ~free] @ x0[~free])
+        keep = np.any(A != 0.0, axis=1)
+        return A[keep], c[keep]
 
 
 @dataclass(frozen=True)

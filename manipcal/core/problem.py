@@ -72,8 +72,7 @@ def fit(problem: Problem, z0: np.ndarray, free: np.ndarray | None = None, *, pri
     """
     z0 = np.asarray(z0, dtype=float)
     free = np.ones(z0.size, dtype=bool) if free is None else np.asarray(free, dtype=bool)
-    d = prior.weights(free) if prior is not None and prior.active else np.zeros(int(free.sum()))
-    rows = np.flatnonzero(d)
+    A_p, c_p = prior.rows(free, z0) if prior is not None else (np.zeros((0, int(free.sum()))), np.zeros(0))
 
     def full(zf):
         z = z0.copy()
@@ -82,13 +81,11 @@ def fit(problem: Problem, z0: np.ndarray, free: np.ndarray | None = None, *, pri
 
     def residual(zf):
         r, _ = problem.evaluate(full(zf), jacobian=False)
-        return np.concatenate([r, d[rows] * zf[rows]])
+        return np.concatenate([r, A_p @ zf - c_p])
 
     def jacobian(zf):
         _, J = problem.evaluate(full(zf))
-        P = np.zeros((rows.size, zf.size))
-        P[np.arange(rows.size), rows] = d[rows]
-        return np.vstack([J[:, free], P])
+        return np.vstack([J[:, free], A_p])
 
     out = levenberg_marquardt(residual, jacobian, z0[free], max_nfev=max_nfev)
     return full(out.x), out

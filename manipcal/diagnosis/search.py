@@ -326,9 +326,13 @@ class _Linear:
     def __init__(self, r0: np.ndarray, J: np.ndarray, folds: np.ndarray, *, regions: np.ndarray | None = None,
                  x: np.ndarray | None = None, sigma: np.ndarray | None = None, scale: float = 0.0,
                  row_weight: np.ndarray | None = None, score: np.ndarray | None = None,
-                 obs: np.ndarray | None = None, extra: tuple | None = None,
+                 obs: np.ndarray | None = None, extra: tuple | None = None, prior: Prior | None = None,
                  _cache: dict | None = None, _shift: np.ndarray | None = None):
         N, _, P = J.shape
+        # a prior with a mean or a full covariance (a fleet's): its rows replace the diagonal ones
+        self.prior = prior if prior is not None and (prior.mean is not None or prior.root is not None) else None
+        if self.prior is not None:
+            sigma = prior.sigma
         self.obs, self.extra = obs, extra
         self.r0, self.J, self.P = r0, J, P
         self.fold_sets = {"random": np.asarray(folds), "region": regions}
@@ -390,7 +394,13 @@ class _Linear:
         # column, so the same least squares holds with fewer rows than columns too
         A, b = R[:, cols], -R[:, self.P]
         scale = self.scale if scale is None else scale
-        if scale > 0:
+        if scale > 0 and self.prior is not None:   # scale * (G (x + dx) - h), dx on cols
+            G, h = self.prior.system()
+            Ap = scale * G[:, cols]
+            keep = np.any(Ap != 0.0, axis=1)
+            A = np.vstack([A, Ap[keep]])
+            b = np.concatenate([b, -scale * (G[keep] @ self.x - h[keep])])
+        elif scale > 0:
             s = self.sigma[cols]
             on = np.isfinite(s)
             if on.any():
@@ -460,6 +470,13 @@ class _Linear:
         sq = np.bincount(o[keep], weights=d[self.score][keep] ** 2)
         return float(np.sqrt(np.mean(sq[np.unique(o[keep])])))
 
+    def prior_rows(self, cols: np.ndarray) -> np.ndarray | None:
+        """An informative prior's rows (a fleet's, :attr:`Prior.root`) on ``cols`` at this
+        problem's weight, for identifiability (:func:`_free_on_triangle`); None without one."""
+        if self.prior is None or not self.prior.informative or self.scale <= 0:
+            return None
+        return self.scale * np.asarray(self.prior.root)[:, np.asarray(cols, dtype=int)]
+
     def fit(self, cols: np.ndarray, scale: float | None = None) -> np.ndarray:
         """The linearised MAP step on all training rows for ``cols``, shape (len(cols),)."""
         return self._solve(self.triangle, np.asarray(cols, dtype=int), scale)
@@ -479,7 +496,7 @@ class _Linear:
         x[idx] = 0.0
         return _Linear(self.r0 - self.J[:, :, idx] @ x_idx, self.J, self.folds, regions=self.fold_sets["region"],
                        x=x, sigma=self.sigma, scale=self.scale, row_weight=self.w, score=self.score,
-                       obs=self.obs, extra=self.extra, _cache=self._cache, _shift=shift)
+                       obs=self.obs, extra=self.extra, prior=self.prior, _cache=self._cache, _shift=shift)
 
 
 def passes_rule(cv_new: float, cv_old: float, pval: float) -> bool:
@@ -735,25 +752,33 @@ def _candidates_on_top(cur: Step, cands: list, linearise) -> tuple:
         cols_c = np.arange(start, start + len(c.space()))
         start += len(cols_c)
         trial = cur.model.with_effects(list(cur.model.effects) + [c])
-        free_t = _free_on_triangle(trial, lin.triangle[:, np.concatenate([np.arange(P_cur), cols_c])])
+        idx = np.concatenate([np.arange(P_cur), cols_c])
+        free_t = _free_on_triangle(trial, lin.triangle[:, idx], lin.prior_rows(idx))
         new = cols_c[free_t[P_cur:]]
         blocks.append((c, new if new.size else None, free_t))
     return lin, blocks
 
 
-def _free_on_triangle(model: ArmModel, R: np.ndarray) -> np.ndarray:
+def _free_on_triangle(model: ArmModel, R: np.ndarray, extra: np.ndarray | None = None) -> np.ndarray:
     """Identifiable columns of ``model`` from a triangle of its (weighted) Jacobian's rows
-    (:attr:`_Linear.triangle`: the same Gram matrix, so the same pivoted QR), as a mask."""
+    (:attr:`_Linear.triangle`: the same Gram matrix, so the same pivoted QR), as a mask;
+    ``extra`` rows (an informative prior's, :meth:`_Linear.prior_rows`) stacked under them."""
+    if extra is not None:
+        R = np.vstack([R, extra])
     ident = identifiability(R, model.space(), groups=model.groups())
     free = np.zeros(R.shape[1], dtype=bool)
     free[ident.kept] = True
     return free
 
 
-def _free_columns(model: ArmModel, J: np.ndarray) -> np.ndarray:
-    """Identifiable columns of ``model`` on the Jacobian J (N, K, P), as a mask."""
-    ident = identifiability(J.reshape(-1, J.shape[2]), model.space(), groups=model.groups())
-    free = np.zeros(J.shape[2], dtype=bool)
+def _free_columns(model: ArmModel, J: np.ndarray, extra: np.ndarray | None = None) -> np.ndarray:
+    """Identifiable columns of ``model`` on the Jacobian J (N, K, P), as a mask; ``extra`` rows
+    (k, P) (:meth:`DiagnosisData.identifiability_rows`) stacked under them."""
+    J = J.reshape(-1, J.shape[2])
+    if extra is not None:
+        J = np.vstack([J, extra])
+    ident = identifiability(J, model.space(), groups=model.groups())
+    free = np.zeros(J.shape[1], dtype=bool)
     free[ident.kept] = True
     return free
 
@@ -828,6 +853,20 @@ class DiagnosisData:
 
     def cv_folds(self, k: int, seed: int):
         """Fold of each pose, shape (N,) int, or None for the default (:func:`default_folds`)."""
+        return None
+
+    #: Prior weights the CV chooses among (:data:`PRIOR_GRID`); an informative prior of its own
+    #: (a fleet's) is weighed at the noise, ``(1.0,)``.
+    prior_grid = PRIOR_GRID
+
+    def prior(self, model) -> Prior:
+        """The MAP prior of ``model``'s parameters, unscaled (``scale`` 0; the search sets it):
+        the effects' own (:func:`prior_sigma`), or a fleet's (:mod:`manipcal.fleet`)."""
+        return Prior(prior_sigma(model), 0.0)
+
+    def identifiability_rows(self, model) -> np.ndarray | None:
+        """Rows (k, P) stacked under the data's for identifiability: an informative prior's, at
+        the noise's weight (a parameter it holds is determined whatever the poses); None."""
         return None
 
 
@@ -974,13 +1013,14 @@ class _Search:
     def linearise(self, model, x) -> _Linear:
         s = self.state
         r, J, obs, extra = self.data.linear(model, x)
-        return _Linear(r, J, self.fold, regions=self.regions, x=x, sigma=prior_sigma(model), scale=s.scale,
-                       row_weight=s.row_weight, score=s.score, obs=obs, extra=extra)
+        prior = self.data.prior(model)
+        return _Linear(r, J, self.fold, regions=self.regions, x=x, sigma=prior.sigma, scale=s.scale,
+                       row_weight=s.row_weight, score=s.score, obs=obs, extra=extra, prior=prior)
 
     def refit(self, model, x0, free) -> np.ndarray:
         s = self.state
         self._fitted = (model, s.row_weight, s.scale)
-        return self.data.fit(model, x0, free, s.row_weight, Prior(prior_sigma(model), s.scale))
+        return self.data.fit(model, x0, free, s.row_weight, replace(self.data.prior(model), scale=s.scale))
 
     def step(self, name, model, x, free) -> tuple[Step, _Linear]:
         """``model`` fitted at ``x``, scored under the current state: a model of the ladder."""
@@ -1018,7 +1058,7 @@ class _Search:
             return x, {}
         lin = self.linearise(model, x)
         cols = np.flatnonzero(free)
-        cvs = {g: lin.cv(cols, scale=g * self.state.sigma_m) for g in PRIOR_GRID}
+        cvs = {g: lin.cv(cols, scale=g * self.state.sigma_m) for g in self.data.prior_grid}
         del lin   # its Jacobian: not held beside the refit's
         g = min(cvs, key=cvs.get)
         if g != self.state.prior_scale:
@@ -1061,7 +1101,7 @@ class _Search:
         geo = rich.with_effects(list(rich.effects) + data.geometry(rich, xr, error_model))
         xg = np.concatenate([xr, np.zeros(len(geo.space()) - len(xr))])
         Jg = data.linear(geo, xg)[1]
-        freeg = _free_columns(geo, Jg)
+        freeg = _free_columns(geo, Jg, data.identifiability_rows(geo))
         del Jg
 
         # 2. robust weights: IRLS on the geometry model (least squares first, then MAP at the noise)
@@ -1085,7 +1125,7 @@ class _Search:
             lin0 = self.linearise(base.model, base.x)
             geo = base.model.with_effects(list(base.model.effects) + data.geometry(base.model, base.x, error_model))
             xg = np.concatenate([base.x, np.zeros(len(geo.space()) - len(base.x))])
-            freeg = _free_columns(geo, data.linear(geo, xg)[1])
+            freeg = _free_columns(geo, data.linear(geo, xg)[1], data.identifiability_rows(geo))
             xg = self.refit(geo, xg, freeg)
             st0, free0 = base, base.free
 
@@ -1102,6 +1142,8 @@ class _Search:
         geo_named = passes_rule(stg.cv_m, st0.cv_m, pval)
         if stg.cv_m <= st0.cv_m:
             diag.steps.append(stg)
+            # physical effects that came with it (a fleet's model) are in: not candidates again
+            self.present |= {e.label for e in geo.effects if e.name in PHYSICAL_EFFECTS}
             self.decide("geometry", "named" if geo_named else "kept unproven",
                         f"CV error {st0.cv_m * 1e3:.4f} -> {stg.cv_m * 1e3:.4f} mm, F-test p = {pval:.2g}"
                         + ("" if geo_named else "; not proven, kept: the prior holds it where the data "

@@ -1,0 +1,650 @@
+"""The population of a fleet by empirical Bayes, and where one unit lies in it.
+
+Unit k's calibration (``calibration.json``) gives its posterior over its parameters,
+``N(m_k, S_k)``: the fitted values and the covariance of the free ones
+(:func:`manipcal.arm.uncertainty.fit_uncertainty`). Registration and tool are dropped: each
+set-up has them anew (the tracker's place, the reflector on the flange); the sub-block of the
+covariance is their marginal. The rest is in one parameterisation the fleet shares: the joint
+offsets, the error-frame components and the physical effects, by their names (the same URDF, tip
+and effects: the pivoted QR keeps the same identifiable components on any rich set of poses of
+one model; a component a unit's data eliminated is *missing* for that unit, not zero).
+
+The population is ``N(mu, Sigma)``: ``m_k ~ N(mu, Sigma + S_k)`` on the parameters unit k
+determined. ``(mu, Sigma)`` maximise that marginal likelihood by EM (the E-step completes each
+unit's parameters, ``t_k, V_k``; the M-step takes their mean and scatter, ``mu = mean t_k``,
+``C = mean[(t_k - mu)(t_k - mu)^T + V_k]``). ``Sigma`` is then **shrunk towards its diagonal**:
+``Sigma = D^1/2 ((1 - lambda) R + lambda I) D^1/2`` (``R`` the correlation of ``C``, ``D`` its
+variances) with the data-driven weight of "A Shrinkage Approach to Large-Scale Covariance Matrix
+Estimation and Implications for Functional Genomics" (Schaefer and Strimmer, 2005, target D:
+``lambda = sum_{i != j} Var(r_ij) / sum_{i != j} r_ij^2``). ``Var(r_ij)`` grows as 1/K: with few
+units the correlations are mostly noise and ``lambda`` goes to 1; with K = 30 units of ~50
+parameters it is ~0.5-0.9 on the simulated fleets of benchmarks/fleet.py.
+
+The **prior of a new unit** is the predictive distribution, not the population: the mean is known
+only to ``Cov(mu) = (sum_k (Sigma + S_k)^-1)^-1`` (generalised least squares over the units that
+determined each parameter), and Sigma itself is an estimate from K units: the covariance is
+``c_K^2 (Sigma + Cov(mu))`` with ``c_K = t_{K-1}(0.975) / z(0.975)``, the factor by which the
+95 % interval of Student's t with K - 1 degrees of freedom (the predictive of a normal whose
+mean and variance are estimated from K draws) is wider than the normal's: 2.19 at K = 3, 1.42 at
+K = 5, 1.15 at K = 10, 1.04 at K = 30. That is how a fleet of 3 stays honest.
+
+A fleet of one is refused (:data:`MIN_UNITS`): its spread is unknown, and its own posterior is
+no prior for another unit.
+"""
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import scipy.stats
+
+from ..arm.model import ArmModel
+from ..arm.robot import model_digest
+from ..core.identify import Prior
+from ..effects import ErrorFrames
+from ..effects.effect import effect_from_json
+from ..errors import CalibrationError
+from ..io.files import write_text_atomic
+
+log = logging.getLogger(__name__)
+
+FORMAT = "manipcal-fleet-prior"
+FORMAT_VERSION = 1
+#: Fewest calibrations a fleet prior is estimated from: with one the unit-to-unit spread is unknown.
+MIN_UNITS = 2
+#: An effect is the fleet's when at least this share of the units has it in its model; the others
+#: are a unit's own (listed, not in the prior: the prior is on what the fleet has, not on which
+#: effects exist).
+SHARED_SHARE = 0.5
+#: A parameter is in the prior when at least this many units determined it (free in their fit).
+MIN_OBSERVED = 2
+#: A block of a unit is flagged as outlying beyond this quantile of its chi-square distribution.
+OUTLIER_LEVEL = 0.99
+#: A fleet mean is a finding when it is this many of its standard errors from zero (two-sided
+#: p < 1e-3, the level of the diagnosis's F-test) and larger than the unit spread.
+FINDING_Z = float(scipy.stats.norm.isf(0.5e-3))
+#: EM stops when mu and Sigma change by less than this, relative, or after EM_MAX_ITER rounds.
+EM_TOL = 1e-6
+EM_MAX_ITER = 2000
+#: Eigenvalues of a block's covariance below this share of its largest count as no direction (a
+#: direction the data left to the prior carries no evidence on where the unit lies).
+RANK_RTOL = 1e-6
+
+
+@dataclass(frozen=True)
+class UnitPosterior:
+    """One unit's posterior in the fleet's parameterisation (registration and tool dropped).
+
+    Attributes
+    ----------
+    name : str
+        The calibration file, as given.
+    names : tuple of str
+        The parameters the unit's fit determined (free), besides registration and tool.
+    mean : ndarray, shape (F,)
+        Their fitted values [each its unit].
+    cov : ndarray, shape (F, F)
+        Their posterior covariance.
+    noise_m : float
+        The fit's noise per axis [m].
+    labels : tuple of str
+        The effects of the unit's model.
+    """
+
+    name: str
+    names: tuple
+    mean: np.ndarray
+    cov: np.ndarray
+    noise_m: float
+    labels: tuple
+    model: ArmModel = field(repr=False, default=None)
+
+
+def param_blocks(model: ArmModel) -> dict[str, str]:
+    """The block of every effect parameter of ``model``: ``geometry@j`` for frame j's
+    error-frame components, the effect's label otherwise (``joint_offset@4``, ``compliance@2``)."""
+    out, sp = {}, model.space()
+    for e, sl in zip(model.effects, model.effect_slices()):
+        for i in range(sl.start, sl.stop):
+            p = sp.params[i]
+            out[p.name] = f"geometry@{p.joint}" if e.name == "geometry" else e.label
+    return out
+
+
+def unit_posterior(cal, name: str) -> UnitPosterior:
+    """The posterior of one calibration in the fleet's parameterisation.
+
+    Parameters
+    ----------
+    cal : Calibration
+        With its uncertainty section (``calibration.json`` format 3).
+    name : str
+        For messages (the file).
+
+    Raises
+    ------
+    CalibrationError
+        A calibration without its uncertainty.
+    """
+    unc = cal.uncertainty
+    if unc is None:
+        raise CalibrationError(f"{name}: no 'uncertainty' section (written before calibration format 3): "
+                               "calibrate the unit again; the fleet needs each unit's covariance")
+    free = np.asarray(unc["free"], dtype=int)
+    Fac = np.asarray(unc["factor"], dtype=float)
+    cov = Fac @ Fac.T
+    keep = free >= cal.model.head_size
+    idx = free[keep]
+    sp = cal.model.space()
+    return UnitPosterior(name, tuple(sp.names[i] for i in idx), np.asarray(cal.x, float)[idx],
+                         cov[np.ix_(keep, keep)], float(unc.get("sigma_fit_m") or unc["sigma_m"]),
+                         tuple(e.label for e in cal.model.effects), cal.model)
+
+
+@dataclass(frozen=True)
+class FleetPrior:
+    """The population of a fleet and the prior of its next unit (module docstring).
+
+    Attributes
+    ----------
+    robot : dict
+        ``urdf``, ``tip``, ``joints``, ``model_sha256`` of the model every unit was calibrated on.
+    effects : tuple of Effect
+        The fleet's model (registration and tool apart): the effects most of its units have.
+    names : tuple of str
+        The parameters the prior holds (F), in the order of the effects' parameters.
+    units_of : tuple of str
+        The unit of each [m, rad, rad/(N m), ...].
+    blocks : tuple of str
+        The block of each (:func:`param_blocks`).
+    mean : ndarray, shape (F,)
+        The fleet mean ``mu``: what every unit shares, its systematic deviation from the URDF.
+    population : ndarray, shape (F, F)
+        ``Sigma``: the unit-to-unit covariance, shrunk towards its diagonal.
+    mean_cov : ndarray, shape (F, F)
+        ``Cov(mu)``.
+    covariance : ndarray, shape (F, F)
+        The prior of a new unit, ``c_K^2 (Sigma + Cov(mu))``.
+    n_units : int
+    shrinkage : float
+        ``lambda`` in [0, 1] (1: diagonal).
+    inflation : float
+        ``c_K``.
+    noise_m : float
+        The units' median noise per axis [m].
+    n_observed : ndarray of int, shape (F,)
+        Units that determined each parameter.
+    units : tuple of dict
+        Per unit: ``name``, ``effects``, ``own_effects`` (those the fleet lacks), ``blocks``
+        (``{block: {"d2", "dof", "p", "outlying"}}``), ``outlying``.
+    iterations : int
+        EM rounds.
+    """
+
+    robot: dict
+    effects: tuple
+    names: tuple
+    units_of: tuple
+    blocks: tuple
+    mean: np.ndarray
+    population: np.ndarray
+    mean_cov: np.ndarray
+    covariance: np.ndarray
+    n_units: int
+    shrinkage: float
+    inflation: float
+    noise_m: float
+    n_observed: np.ndarray
+    units: tuple = ()
+    iterations: int = 0
+    source: str = ""
+
+    # -- the model and the prior of a new unit --------------------------------------------------
+    def model(self, robot, stations, orientation: bool = False) -> ArmModel:
+        """The fleet's model on ``robot`` (checked to be the fleet's: :meth:`check_robot`)."""
+        self.check_robot(robot)
+        return ArmModel(robot, tuple(stations), tuple(self.effects), orientation)
+
+    def check_robot(self, robot) -> None:
+        """Refuse a robot other than the fleet's (its URDF's chain, masses or tip differ)."""
+        if self.robot.get("tip") != robot.tip or self.robot.get("model_sha256") != model_digest(robot):
+            raise CalibrationError(
+                f"{self.source or 'fleet prior'}: the fleet was calibrated on {self.robot.get('urdf')!r} with tip "
+                f"{self.robot.get('tip')!r}; this robot ({robot.source_name!r}, tip {robot.tip!r}) is not that model "
+                "(its joints, masses or tip differ): a fleet prior holds for units of its own model only")
+
+    def prior(self, model: ArmModel) -> Prior:
+        """The MAP prior of ``model``'s parameters, unscaled: the fleet's ``N(mean, covariance)``
+        on the parameters it holds (whitening rows, :attr:`manipcal.core.identify.Prior.root`),
+        each other effect parameter under its effect's own prior (a fault the fleet lacks, a mass
+        column no unit determined), none on registration and tool."""
+        from ..arm.fitting import prior_sigma
+
+        names = model.space().names
+        sigma = prior_sigma(model).copy()
+        pos = {nm: i for i, nm in enumerate(names)}
+        idx = np.array([pos[nm] for nm in self.names if nm in pos], dtype=int)
+        have = [k for k, nm in enumerate(self.names) if nm in pos]
+        mean = np.zeros(len(names))
+        mean[idx] = self.mean[have]
+        sigma[idx] = np.inf
+        C = self.covariance[np.ix_(have, have)]
+        L = np.linalg.cholesky(C)
+        # root^T root = C^-1: the rows L^-1 (x - mean)
+        W = np.linalg.solve(L, np.eye(len(have)))
+        root = np.zeros((len(have), len(names)))
+        root[:, idx] = W
+        return Prior(sigma, 0.0, mean=mean, root=root)
+
+    def generic_std(self) -> np.ndarray:
+        """The effects' own prior standard deviation of each parameter of the prior (F,): the
+        generic prior a unit without a fleet is calibrated under (at the noise's weight)."""
+        d = {}
+        for e in self.effects:
+            d.update(zip(e.space().names, e.prior_sigma()))
+        return np.array([d[nm] for nm in self.names])
+
+    # -- where a unit lies ----------------------------------------------------------------------
+    def where(self, x: dict[str, float], cov: np.ndarray | None, names, posterior: bool) -> dict:
+        """Per block, where a unit's estimate lies in the fleet: the squared Mahalanobis distance,
+        its degrees of freedom, its p-value and the flag beyond :data:`OUTLIER_LEVEL`.
+
+        Parameters
+        ----------
+        x : dict
+            The unit's values by name.
+        cov : ndarray, shape (len(names), len(names))
+            Their covariance (the unit's fit).
+        names : sequence of str
+        posterior : bool
+            True: ``x`` is a MAP estimate under this prior (a unit calibrated with it): under the
+            fleet it is distributed as ``N(mean, covariance - cov)`` (the prior's covariance less
+            the posterior's: what the data moved); False: an estimate of its own (a unit of the
+            fleet), ``N(mean, population + cov)``.
+
+        Returns
+        -------
+        dict
+            ``{block: {"d2", "dof", "p", "outlying"}}``; blocks the unit does not have, or whose
+            directions the data left entirely to the prior (dof 0), are left out.
+        """
+        pos = {nm: i for i, nm in enumerate(names)}
+        out = {}
+        for b in dict.fromkeys(self.blocks):
+            ks = [k for k, (nm, bb) in enumerate(zip(self.names, self.blocks)) if bb == b and nm in pos]
+            if not ks:
+                continue
+            ii = [pos[self.names[k]] for k in ks]
+            d = np.array([x[self.names[k]] for k in ks]) - self.mean[ks]
+            S = cov[np.ix_(ii, ii)] if cov is not None else np.zeros((len(ks), len(ks)))
+            C = (self.covariance[np.ix_(ks, ks)] - S) if posterior else (self.population[np.ix_(ks, ks)] + S)
+            w, V = np.linalg.eigh(0.5 * (C + C.T))
+            on = w > RANK_RTOL * max(float(w.max(initial=0.0)), 1e-300)
+            dof = int(on.sum())
+            if dof == 0:
+                continue
+            z = V[:, on].T @ d
+            d2 = float(np.sum(z ** 2 / w[on]))
+            p = float(scipy.stats.chi2.sf(d2, dof))
+            out[b] = {"d2": d2, "dof": dof, "p": p,
+                      "outlying": bool(d2 > scipy.stats.chi2.ppf(OUTLIER_LEVEL, dof))}
+        return out
+
+    # -- findings -------------------------------------------------------------------------------
+    def findings(self) -> list[dict]:
+        """The fleet mean as findings: the parameters whose mean is :data:`FINDING_Z` of its
+        standard errors from zero and larger than the unit spread ("every unit's joint 4 offset
+        is -1.3 mrad"), largest first (in its unit's spread)."""
+        se = np.sqrt(np.clip(np.diag(self.mean_cov), 0.0, None))
+        spread = np.sqrt(np.clip(np.diag(self.population), 0.0, None))
+        out = []
+        for k, nm in enumerate(self.names):
+            mu = float(self.mean[k])
+            if se[k] > 0 and abs(mu) > FINDING_Z * se[k] and abs(mu) > spread[k]:
+                v, u = _shown(mu, self.units_of[k])
+                s, _ = _shown(spread[k], self.units_of[k])
+                what = _what(nm, self.blocks[k])
+                out.append({"parameter": nm, "block": self.blocks[k], "mean": mu, "unit": self.units_of[k],
+                            "spread": float(spread[k]), "se": float(se[k]), "z": mu / se[k],
+                            "share": float(self.share()[k]),
+                            "text": f"every unit's {what} is {v:+.3g} {u} (unit to unit {s:.2g} {u}; "
+                                    f"{self.n_units} units, {mu / se[k]:.0f} standard errors)"})
+        return sorted(out, key=lambda f: -abs(f["mean"]) / max(f["spread"], 1e-300))
+
+    def share(self) -> np.ndarray:
+        """Per parameter, the share the fleet holds against the unit spread,
+        ``mu^2 / (mu^2 + Sigma_ii)`` (1: every unit the same; 0: nothing shared)."""
+        v = np.clip(np.diag(self.population), 0.0, None)
+        m2 = self.mean ** 2
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(m2 + v > 0, m2 / (m2 + v), 0.0)
+
+    # -- files ----------------------------------------------------------------------------------
+    def to_json(self) -> dict:
+        gen = self.generic_std()
+        sd = np.sqrt(np.diag(self.covariance))
+        spread = np.sqrt(np.clip(np.diag(self.population), 0.0, None))
+        return {
+            "format": FORMAT, "version": FORMAT_VERSION, "robot": self.robot, "n_units": self.n_units,
+            "method": {"estimator": "empirical Bayes, EM on the units' posteriors (registration and tool dropped)",
+                       "shrinkage": {"lambda": self.shrinkage, "target": "diagonal",
+                                     "rule": "Schaefer and Strimmer (2005), target D"},
+                       "inflation": {"c_K": self.inflation,
+                                     "rule": "t_{K-1}(0.975) / z(0.975): the prior of a new unit is c_K^2 "
+                                             "(Sigma + Cov(mu))"},
+                       "em_iterations": self.iterations},
+            "noise_m": self.noise_m,
+            "effects": [e.to_json() for e in self.effects],
+            "parameters": [{"name": nm, "unit": u, "block": b, "mean": float(m), "unit_spread": float(s),
+                            "prior_std": float(p), "generic_std": float(g), "share": float(sh),
+                            "n_units": int(n)}
+                           for nm, u, b, m, s, p, g, sh, n in zip(self.names, self.units_of, self.blocks, self.mean,
+                                                                  spread, sd, gen, self.share(), self.n_observed)],
+            "population_covariance": _rows(self.population),
+            "mean_covariance": _rows(self.mean_cov),
+            "covariance": _rows(self.covariance),
+            "findings": self.findings(),
+            "units": list(self.units),
+        }
+
+    def save(self, path) -> None:
+        """Write ``fleet_prior.json`` atomically."""
+        write_text_atomic(path, json.dumps(self.to_json(), indent=1, default=_json_default) + "\n")
+
+
+def _rows(M: np.ndarray) -> list:
+    return [[float(f"{v:.12g}") for v in row] for row in np.asarray(M)]
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o))
+
+
+def _shown(v: float, unit: str) -> tuple[float, str]:
+    """A value in the unit a reader expects: mm, mrad, urad/(N m)."""
+    return {"m": (v * 1e3, "mm"), "rad": (v * 1e3, "mrad"),
+            "rad/(N m)": (v * 1e6, "urad/(N m)")}.get(unit, (v, unit))
+
+
+def _what(name: str, block: str) -> str:
+    """A parameter in words: ``offset4`` -> "joint 4 offset", ``e3_tx`` -> "frame 3 x translation"."""
+    effect, _, j = block.partition("@")
+    if name.startswith("offset"):
+        return f"joint {j} offset"
+    if effect == "geometry" and "_" in name:
+        comp = name.split("_", 1)[1]
+        return f"frame {j} {comp[1]} {'translation' if comp[0] == 't' else 'rotation'}"
+    if effect == "compliance" and "+" not in block:
+        return f"joint {j} compliance"
+    return f"{name} ({block})"
+
+
+# -- estimation -------------------------------------------------------------------------------
+
+def _check_same_model(posts: list[UnitPosterior]) -> dict:
+    """The robot every calibration shares, or a CalibrationError naming the odd one."""
+    first = posts[0].model.robot
+    ref = {"urdf": first.source_name, "tip": first.tip, "joints": list(first.joint_names),
+           "model_sha256": model_digest(first)}
+    for p in posts[1:]:
+        r = p.model.robot
+        if r.tip != first.tip or model_digest(r) != ref["model_sha256"]:
+            raise CalibrationError(
+                f"{p.name}: calibrated on {r.source_name!r} (tip {r.tip!r}), {posts[0].name} on {first.source_name!r} "
+                f"(tip {first.tip!r}): a fleet is units of one robot model (the same URDF and tip)")
+    return ref
+
+
+def fleet_effects(posts: list[UnitPosterior]) -> tuple[list, dict[str, list[str]]]:
+    """The fleet's model: the effects at least :data:`SHARED_SHARE` of the units have (the
+    error-frame components as the union of the units'), and the others by unit.
+
+    Returns
+    -------
+    effects : list of Effect
+        Joint offsets by joint, the error frames, then the physical effects (stiffness before
+        mass parts, then by label).
+    own : dict
+        ``{label: [unit names]}`` of the effects that are not the fleet's.
+    """
+    K = len(posts)
+    count: dict[str, list[str]] = {}
+    first: dict[str, object] = {}
+    comps: set = set()
+    for p in posts:
+        for e in p.model.effects:
+            count.setdefault(e.label, []).append(p.name)
+            first.setdefault(e.label, e)
+            if e.name == "geometry":
+                comps |= set(e.components)
+    shared = {lab for lab, who in count.items() if len(who) >= max(MIN_OBSERVED, SHARED_SHARE * K)}
+    own = {lab: who for lab, who in count.items() if lab not in shared}
+    offsets = sorted((first[lab] for lab in shared if first[lab].name == "joint_offset"), key=lambda e: e.joint)
+    geo = [ErrorFrames(tuple(sorted(comps)))] if any(first[lab].name == "geometry" for lab in shared) else []
+    rest = sorted((first[lab] for lab in shared if first[lab].name not in ("joint_offset", "geometry")),
+                  key=lambda e: ("+" in e.label, e.label))
+    # effects are rebuilt from their JSON: the fleet's own objects, not a unit's
+    return [effect_from_json(e.to_json()) for e in offsets + geo + rest], own
+
+
+def estimate_fleet(cals, names=None) -> FleetPrior:
+    """Estimate the fleet's population from K calibrations of one robot model (module docstring).
+
+    Parameters
+    ----------
+    cals : sequence of Calibration
+    names : sequence of str, optional
+        The units' names (their files), for messages and the report.
+
+    Returns
+    -------
+    FleetPrior
+
+    Raises
+    ------
+    CalibrationError
+        Fewer than :data:`MIN_UNITS` calibrations, calibrations of different models, or without
+        their uncertainty.
+    """
+    cals = list(cals)
+    names = [f"unit {k + 1}" for k in range(len(cals))] if names is None else [str(n) for n in names]
+    K = len(cals)
+    if K < MIN_UNITS:
+        raise CalibrationError(
+            f"a fleet prior needs at least {MIN_UNITS} calibrations of one robot model, got {K}"
+            + (f" ({names[0]})" if K else "") + ": from one unit the unit-to-unit spread is unknown, and its own "
+            "posterior is no prior for another unit; calibrate the next unit with the generic prior")
+    posts = [unit_posterior(c, n) for c, n in zip(cals, names)]
+    robot = _check_same_model(posts)
+    effects, own = fleet_effects(posts)
+    fm = ArmModel(posts[0].model.robot, ("0",), tuple(effects))
+    sp = fm.space()
+    blocks_of = param_blocks(fm)
+    observed = {nm: sum(nm in p.names for p in posts) for nm in sp.names[fm.head_size:]}
+    pnames = [nm for nm in sp.names[fm.head_size:] if observed[nm] >= MIN_OBSERVED]
+    if not pnames:
+        raise CalibrationError(f"{', '.join(names[:3])}: no parameter besides registration and tool was determined "
+                               f"by {MIN_OBSERVED} units or more: nothing for a fleet to share")
+    units_of = tuple(sp.params[sp.index(nm)].unit for nm in pnames)
+    mu, Sigma, mean_cov, lam, it = _em(posts, pnames)
+    c_K = float(scipy.stats.t.ppf(0.975, K - 1) / scipy.stats.norm.ppf(0.975))
+    cov = c_K ** 2 * (Sigma + mean_cov)
+    fp = FleetPrior(robot=robot, effects=tuple(effects), names=tuple(pnames), units_of=units_of,
+                    blocks=tuple(blocks_of[nm] for nm in pnames), mean=mu, population=Sigma, mean_cov=mean_cov,
+                    covariance=0.5 * (cov + cov.T), n_units=K, shrinkage=lam, inflation=c_K,
+                    noise_m=float(np.median([p.noise_m for p in posts])),
+                    n_observed=np.array([observed[nm] for nm in pnames]), iterations=it)
+    units = []
+    for p in posts:
+        x = dict(zip(p.names, p.mean))
+        blocks = fp.where(x, p.cov, p.names, posterior=False)
+        mine = [lab for lab in p.labels if lab in own]
+        units.append({"name": p.name, "effects": list(p.labels), "own_effects": mine, "blocks": blocks,
+                      "outlying": bool(mine) or any(b["outlying"] for b in blocks.values()),
+                      "noise_mm": p.noise_m * 1e3})
+    log.info(f"fleet of {K}: {len(pnames)} parameters, shrinkage {lam:.2f}, c_K {c_K:.2f}, {it} EM rounds; "
+             f"{sum(u['outlying'] for u in units)} outlying unit(s)")
+    return FleetPrior(**{**fp.__dict__, "units": tuple(units)})
+
+
+def _em(posts: list[UnitPosterior], pnames: list[str]):
+    """``(mu, Sigma, Cov(mu), lambda, rounds)`` of the module docstring on the parameters ``pnames``."""
+    F, K = len(pnames), len(posts)
+    pos = {nm: i for i, nm in enumerate(pnames)}
+    obs = []   # per unit: indices into pnames, their values, the inverse of their covariance
+    for p in posts:
+        sel = [i for i, nm in enumerate(p.names) if nm in pos]
+        o = np.array([pos[p.names[i]] for i in sel], dtype=int)
+        S = p.cov[np.ix_(sel, sel)]
+        obs.append((o, p.mean[sel], S, _inv(S)))
+    # start: the mean of the observed values, their variance (at least the units' own)
+    mu = np.zeros(F)
+    var = np.zeros(F)
+    for i in range(F):
+        v = [m[list(o).index(i)] for o, m, _, _ in obs if i in o]
+        s = [S[list(o).index(i), list(o).index(i)] for o, _, S, _ in obs if i in o]
+        mu[i] = np.mean(v)
+        var[i] = max(np.var(v), np.mean(s))
+    Sigma = np.diag(var)
+    lam = 1.0
+    it = 0
+    for it in range(1, EM_MAX_ITER + 1):
+        Si = _inv(Sigma)
+        T, Vs = np.zeros((K, F)), []
+        for k, (o, m, S, Sinv) in enumerate(obs):
+            Pk = Si.copy()
+            Pk[np.ix_(o, o)] += Sinv
+            Vk = _inv(Pk)
+            rhs = Si @ mu
+            rhs[o] += Sinv @ m
+            T[k] = Vk @ rhs
+            Vs.append(Vk)
+        mu_new = T.mean(axis=0)
+        D = T - mu_new
+        C = (D.T @ D + np.sum(Vs, axis=0)) / K
+        Sigma_new, lam = _shrink(C, D)
+        change = max(np.max(np.abs(mu_new - mu) / np.sqrt(np.diag(Sigma_new))),
+                     np.max(np.abs(Sigma_new - Sigma)) / np.max(np.abs(Sigma_new)))
+        mu, Sigma = mu_new, Sigma_new
+        if change < EM_TOL:
+            break
+    # the generalised-least-squares covariance of the mean over the units that determined each part
+    info = np.zeros((F, F))
+    for o, _, S, _ in obs:
+        info[np.ix_(o, o)] += _inv(Sigma[np.ix_(o, o)] + S)
+    return mu, Sigma, _inv(info), lam, it
+
+
+def _shrink(C: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, float]:
+    """``C`` shrunk towards its diagonal, with the weight of Schaefer and Strimmer's target D
+    (module docstring), from the completed, centred samples ``D`` (K, F)."""
+    K = len(D)
+    d = np.sqrt(np.clip(np.diag(C), 1e-300, None))
+    if K < 3:
+        return np.diag(np.diag(C)), 1.0
+    X = D / d
+    W = X[:, :, None] * X[:, None, :]          # (K, F, F)
+    wbar = W.mean(axis=0)
+    R = C / np.outer(d, d)
+    var_r = K / (K - 1) ** 3 * np.sum((W - wbar) ** 2, axis=0)
+    off = ~np.eye(len(C), dtype=bool)
+    denom = float(np.sum(R[off] ** 2))
+    lam = 1.0 if denom <= 0 else float(np.clip(np.sum(var_r[off]) / denom, 0.0, 1.0))
+    Rs = (1.0 - lam) * R + lam * np.eye(len(C))
+    return Rs * np.outer(d, d), lam
+
+
+def _inv(A: np.ndarray) -> np.ndarray:
+    """Inverse of a symmetric positive-definite matrix (pseudo-inverse if it is singular)."""
+    A = 0.5 * (A + A.T)
+    try:
+        L = np.linalg.cholesky(A)
+        Li = np.linalg.solve(L, np.eye(len(A)))
+        return Li.T @ Li
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(A, hermitian=True)
+
+
+# -- reading ----------------------------------------------------------------------------------
+
+def load_fleet_prior(path) -> FleetPrior:
+    """Read ``fleet_prior.json`` (:meth:`FleetPrior.save`), checked field by field.
+
+    Raises
+    ------
+    CalibrationError
+        Not a fleet prior, another version, or a field that is not what manipcal writes (named).
+    """
+    path = Path(path)
+    try:
+        d = json.loads(path.read_bytes().decode("utf-8-sig"))
+    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        raise CalibrationError(f"{path}: cannot read the fleet prior ({exc})") from None
+
+    def bad(where, expected):
+        return CalibrationError(f"{path}: {where}: expected {expected} (a hand-edited or damaged file?)")
+
+    if not isinstance(d, dict) or d.get("format") != FORMAT:
+        raise CalibrationError(f"{path}: not a manipcal fleet prior (written by `manipcal fleet prior`)")
+    if d.get("version") != FORMAT_VERSION:
+        raise CalibrationError(f"{path}: fleet prior version {d.get('version')!r}, this manipcal reads {FORMAT_VERSION}")
+    robot = d.get("robot")
+    if not isinstance(robot, dict) or not all(isinstance(robot.get(k), str) for k in ("urdf", "tip", "model_sha256")):
+        raise bad("robot", "{'urdf', 'tip', 'model_sha256', 'joints'}")
+    effects = []
+    for k, e in enumerate(d.get("effects") or []):
+        try:
+            effects.append(effect_from_json(e))
+        except (CalibrationError, KeyError, TypeError, ValueError) as exc:
+            raise bad(f"effects[{k}]", f"an effect as manipcal writes it ({exc})") from None
+    params = d.get("parameters")
+    if not isinstance(params, list) or not params:
+        raise bad("parameters", "a non-empty list of {'name', 'unit', 'block', 'mean', ...}")
+    F = len(params)
+    for k, p in enumerate(params):
+        if not isinstance(p, dict) or not isinstance(p.get("name"), str) or not _finite(p.get("mean")):
+            raise bad(f"parameters[{k}]", "{'name': str, 'mean': a finite number, ...}")
+    names = tuple(p["name"] for p in params)
+    known = set()
+    for e in effects:
+        known |= set(e.space().names)
+    unknown = [nm for nm in names if nm not in known]
+    if unknown:
+        raise bad("parameters", f"names of the effects' parameters, got {unknown[:3]}")
+
+    def matrix(key, pd=True):
+        M = d.get(key)
+        try:
+            M = np.array(M, dtype=float)
+        except (TypeError, ValueError):
+            raise bad(key, f"a {F} x {F} matrix of numbers") from None
+        if M.shape != (F, F) or not np.all(np.isfinite(M)):
+            raise bad(key, f"a {F} x {F} matrix of finite numbers, got shape {M.shape}")
+        if pd and np.min(np.linalg.eigvalsh(0.5 * (M + M.T))) <= 0:
+            raise bad(key, "a positive-definite covariance")
+        return 0.5 * (M + M.T)
+
+    method = d.get("method") or {}
+    units = d.get("units") or []
+    return FleetPrior(robot=robot, effects=tuple(effects), names=names,
+                      units_of=tuple(str(p.get("unit", "")) for p in params),
+                      blocks=tuple(str(p.get("block", "")) for p in params),
+                      mean=np.array([float(p["mean"]) for p in params]),
+                      population=matrix("population_covariance", pd=False), mean_cov=matrix("mean_covariance"),
+                      covariance=matrix("covariance"), n_units=int(d.get("n_units", 0)),
+                      shrinkage=float(method.get("shrinkage", {}).get("lambda", float("nan"))),
+                      inflation=float(method.get("inflation", {}).get("c_K", float("nan"))),
+                      noise_m=float(d.get("noise_m", 1e-5)),
+                      n_observed=np.array([int(p.get("n_units", 0)) for p in params]),
+                      units=tuple(units), iterations=int(method.get("em_iterations", 0)), source=str(path))
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and bool(np.isfinite(v))

@@ -1,0 +1,127 @@
+"""Fleet priors (manipcal.fleet): the shared deviation of a simulated fleet is recovered as its
+mean, a fleet of one is refused, fleet_prior.json round-trips and refuses damaged fields."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from manipcal.__main__ import main
+from manipcal.arm.calibration import load_calibration
+from manipcal.arm.robot import load_robot
+from manipcal.arm.simulate import simulate
+from manipcal.errors import CalibrationError
+from manipcal.fleet.prior import estimate_fleet, load_fleet_prior
+from manipcal.fleet.simulate import SHARED_OFFSETS, unit_spec
+from manipcal.io.tracker import TrackerData
+from manipcal.pipeline.run import run_calibrate
+
+#: Units and poses of the test fleet: 6 units of 60 poses, each calibrated with the fleet's effects
+#: named (no search: 0.4 s a unit), so the fleet costs ~5 s.
+K, N = 6, 60
+EFFECTS = "geometry,compliance@2,compliance@4"
+
+
+def tracker_data(cols, source, idx=None) -> TrackerData:
+    idx = np.arange(len(cols["q"])) if idx is None else np.asarray(idx)
+    return TrackerData(q=cols["q"][idx], p=cols["p"][idx], station=cols["station"][idx], temp_c=None, rot=None,
+                       direction=cols["direction"][idx], source=str(source), rows=np.arange(1, len(idx) + 1))
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot("iiwa7")
+
+
+@pytest.fixture(scope="module")
+def fleet(robot, tmp_path_factory):
+    """K calibrations of simulated units of one fleet (seed 0), their files and specs."""
+    root = tmp_path_factory.mktemp("fleet")
+    files, specs = [], []
+    for k in range(K):
+        spec = unit_spec(robot, k, N)
+        cols, _ = simulate(robot, spec)
+        run_calibrate(robot, tracker_data(cols, root / f"unit{k}.csv"), root / f"unit{k}", effects=EFFECTS,
+                      plots=False)
+        files.append(root / f"unit{k}" / "calibration.json")
+        specs.append(spec)
+    return files, specs
+
+
+def test_the_shared_deviation_is_recovered_as_the_fleet_mean(fleet):
+    files, specs = fleet
+    fp = estimate_fleet([load_calibration(f) for f in files], [str(f) for f in files])
+    se = np.sqrt(np.diag(fp.mean_cov))
+    mu = dict(zip(fp.names, fp.mean))
+    # the hidden shared values: offsets of joints 2 and 4 and the compliances the units scatter around
+    shared = {f"offset{j}": v for j, v in SHARED_OFFSETS.items()}
+    shared.update({f"compliance{j}": c for j, c in unit_spec(load_robot("iiwa7"), 0, N, spread=0.0).compliance.items()})
+    shared["offset3"] = 0.0   # not shared: the fleet's mean is zero there
+    for nm, true in shared.items():
+        k = fp.names.index(nm)
+        # Cov(mu) holds the unit spread over K units and each unit's own uncertainty: 4 standard
+        # errors leave a 6e-5 chance per parameter of a false failure when the estimate is honest
+        assert abs(mu[nm] - true) < 4 * se[k], (nm, mu[nm], true, se[k])
+    named = {f["parameter"] for f in fp.findings()}
+    assert {"offset2", "offset4", "compliance2", "compliance4"} <= named
+    assert "offset3" not in named
+    text = " ".join(f["text"] for f in fp.findings())
+    assert "every unit's joint 4 offset is -1.3" in text or "every unit's joint 4 offset is -1.2" in text \
+        or "every unit's joint 4 offset is -1.4" in text, text
+    # K = 6 against ~45 parameters: the correlations are mostly noise, the shrinkage is strong
+    assert fp.shrinkage > 0.5
+    assert fp.inflation == pytest.approx(1.31, abs=0.01)   # t_5(0.975) / z(0.975) = 2.571 / 1.960
+
+
+def test_fleet_prior_command_round_trips_and_a_fleet_of_one_is_refused(fleet, tmp_path, capsys):
+    files, _ = fleet
+    out = tmp_path / "fleet_prior.json"
+    assert main(["fleet", "prior", *map(str, files), "--out", str(out)]) == 0
+    said = capsys.readouterr().out
+    assert f"fleet of {K} units" in said and "every unit's joint 2 offset" in said
+    fp = load_fleet_prior(out)
+    fp0 = estimate_fleet([load_calibration(f) for f in files], [str(f) for f in files])
+    # the file keeps 12 significant digits
+    np.testing.assert_allclose(fp.mean, fp0.mean, rtol=1e-10, atol=1e-15)
+    np.testing.assert_allclose(fp.covariance, fp0.covariance, rtol=1e-9)
+    assert fp.names == fp0.names
+    # one unit: refused, exit 2, saying why
+    assert main(["fleet", "prior", str(files[0]), "--out", str(tmp_path / "one.json")]) == 2
+    err = capsys.readouterr().err
+    assert "at least 2 calibrations" in err and "spread is unknown" in err
+    assert not (tmp_path / "one.json").exists()
+    # an existing --out without --force: refused
+    assert main(["fleet", "prior", *map(str, files), "--out", str(out)]) == 2
+    assert "exists" in capsys.readouterr().err
+
+
+def test_a_damaged_fleet_prior_is_refused_naming_the_field(fleet, tmp_path):
+    files, _ = fleet
+    out = tmp_path / "fp.json"
+    estimate_fleet([load_calibration(f) for f in files]).save(out)
+    d = json.loads(out.read_text())
+    d["parameters"][3]["mean"] = "x"
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(d))
+    with pytest.raises(CalibrationError, match=r"bad.json: parameters\[3\]: expected .*'mean': a finite number"):
+        load_fleet_prior(bad)
+    d = json.loads(out.read_text())
+    d["covariance"][0][0] = -1.0
+    bad.write_text(json.dumps(d))
+    with pytest.raises(CalibrationError, match="covariance: expected a positive-definite covariance"):
+        load_fleet_prior(bad)
+    with pytest.raises(CalibrationError, match="not a manipcal fleet prior"):
+        bad.write_text("{}")
+        load_fleet_prior(bad)
+
+
+def test_calibrations_of_another_robot_are_refused(fleet, tmp_path):
+    files, _ = fleet
+    panda = load_robot("panda")
+    spec = unit_spec(panda, 0, 40)
+    cols, _ = simulate(panda, spec)
+    run_calibrate(panda, tracker_data(cols, tmp_path / "p.csv"), tmp_path / "p", effects="geometry", plots=False)
+    with pytest.raises(CalibrationError, match="a fleet is units of one robot model"):
+        estimate_fleet([load_calibration(files[0]), load_calibration(tmp_path / "p" / "calibration.json")],
+                       ["a.json", "p.json"])
