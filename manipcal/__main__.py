@@ -109,6 +109,8 @@ def cmd_calibrate(args) -> int:
     from .mobile_arm.session import is_session
 
     if is_session(args.data):
+        if args.prior:
+            raise cli.usage_error("--prior", "a tracker CSV (a fleet prior is for an arm's tracker calibrations)")
         return _cmd_calibrate_session(args)
     from .io.measurement_csv import is_measurement_csv
     from .pipeline.run import run_calibrate
@@ -119,6 +121,8 @@ def cmd_calibrate(args) -> int:
     # now, not after the fits: --out is replaced as a whole, so no input may sit in it, and a
     # folder that is not a manipcal output needs --force
     check_output_set(args.out, force=args.force, inputs={"DATA": args.data, "--urdf": robot.urdf_path})
+    if args.prior and is_measurement_csv(args.data):
+        raise cli.usage_error("--prior", "a tracker CSV (a fleet prior is for tracker calibrations)")
     if is_measurement_csv(args.data):   # several points, planes, sockets: the measurement layer
         return _calibrate_measurements(robot, args)
     for opt, val in (("--tool0", args.tool0), ("--socket-distance", args.socket_distance)):
@@ -127,10 +131,14 @@ def cmd_calibrate(args) -> int:
                                        "tracker points only)")
     data = read_tracker_csv(args.data, robot.n_joints, robot.lower, robot.upper,
                             limit_tol=args.limit_tolerance, joint_types=robot.joint_types())
+    fleet = None
+    if args.prior:   # the fleet's prior (manipcal fleet prior)
+        from .fleet.prior import load_fleet_prior
+        fleet = load_fleet_prior(args.prior)
     res = run_calibrate(robot, data, args.out, effects=args.effects, seed=args.seed,
                         test_fraction=args.test_fraction, error_model=args.error_model,
                         plots=not args.no_plots, orientation=args.orientation,
-                        copy_meshes=args.copy_meshes, force=args.force)
+                        copy_meshes=args.copy_meshes, force=args.force, prior=fleet)
     print_summary(res.report, Path(args.out))
     return 0
 
@@ -648,6 +656,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--socket-distance", action="append", metavar="A,B,MM",
                    help="known distance between sockets A and B [mm] (socket contacts; repeatable)")
     c.add_argument("--tool0", type=cli.number_triple, metavar="X,Y,Z", help="probe tip in the tip frame to start from [mm] (contacts)")
+    c.add_argument("--prior", default=None, metavar="FLEET_PRIOR.json",
+                   help="the MAP prior of a fleet of this robot model (manipcal fleet prior): fewer poses are then "
+                        "enough, and the report says where this unit lies in its fleet")
     c.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("predict", help="predict measured points with a calibration")

@@ -14,7 +14,7 @@ from manipcal.arm.simulate import simulate
 from manipcal.errors import CalibrationError
 from manipcal.fleet.prior import estimate_fleet, load_fleet_prior
 from manipcal.fleet.simulate import SHARED_OFFSETS, unit_spec
-from manipcal.io.tracker import TrackerData
+from manipcal.io.tracker import TrackerData, write_tracker_csv
 from manipcal.pipeline.run import run_calibrate
 
 #: Units and poses of the test fleet: 6 units of 60 poses, each calibrated with the fleet's effects
@@ -125,3 +125,58 @@ def test_calibrations_of_another_robot_are_refused(fleet, tmp_path):
     with pytest.raises(CalibrationError, match="a fleet is units of one robot model"):
         estimate_fleet([load_calibration(files[0]), load_calibration(tmp_path / "p" / "calibration.json")],
                        ["a.json", "p.json"])
+
+
+@pytest.fixture(scope="module")
+def fleet_prior(fleet, tmp_path_factory):
+    files, _ = fleet
+    out = tmp_path_factory.mktemp("prior") / "fleet_prior.json"
+    estimate_fleet([load_calibration(f) for f in files], [str(f) for f in files]).save(out)
+    return out
+
+
+def new_unit(robot, tmp_path, n, fault=None, unit=50):
+    """A new unit of the fleet: n training poses in a CSV, 600 held-out poses and their noise floor."""
+    cols, truth = simulate(robot, unit_spec(robot, unit, n + 600, fault=fault))
+    csv = tmp_path / f"unit{unit}.csv"
+    write_tracker_csv(csv, tracker_data(cols, csv, np.arange(n)))
+    te = np.arange(n, n + 600)
+    floor = np.linalg.norm(truth.p_true[te] - cols["p"][te], axis=1).mean()
+    return csv, cols, te, floor
+
+
+def test_calibrate_with_the_fleet_prior_takes_fewer_poses_than_parameters(robot, fleet_prior, tmp_path, capsys):
+    csv, cols, te, floor = new_unit(robot, tmp_path, 15)
+    # the generic prior: refused, as before
+    assert main(["calibrate", str(csv), "--out", str(tmp_path / "generic"), "--no-plots"]) == 2
+    assert "need at least 17 poses" in capsys.readouterr().err
+    assert main(["calibrate", str(csv), "--prior", str(fleet_prior), "--out", str(tmp_path / "fleet"),
+                 "--no-plots"]) == 0
+    report = json.loads((tmp_path / "fleet" / "report.json").read_text())
+    sec = report["fleet"]
+    # 45 equations, 9 of them for registration and tool, against ~45 fleet parameters: the data cannot
+    # hold every direction
+    assert 0 < sec["directions"]["n_left"] < sec["directions"]["n_directions"]
+    assert not sec["outlying"], sec   # a unit of the fleet: no block beyond its 99th percentile here
+    md = (tmp_path / "fleet" / "report.md").read_text()
+    assert "left to the prior" in md and "Where this unit lies in its fleet" in md
+    cal = load_calibration(tmp_path / "fleet" / "calibration.json")
+    err = np.linalg.norm(cal.predict(cols["q"][te], station=cols["station"][te]) - cols["p"][te], axis=1).mean()
+    # measured 1.9-2.0x the noise floor on 600 new poses (a fleet of 6 units of 60 poses); the nominal
+    # URDF misses by ~60x: 2.5x leaves room for the fleet's own estimation error, not for a wrong prior
+    assert err < 2.5 * floor, err / floor
+
+
+def test_a_fault_the_fleet_lacks_is_named_and_flagged(robot, fleet_prior, tmp_path):
+    from manipcal.fleet.prior import load_fleet_prior
+    from manipcal.fleet.simulate import transmission_fault
+    from manipcal.io.tracker import read_tracker_csv
+
+    csv, cols, te, floor = new_unit(robot, tmp_path, 30, fault=transmission_fault(robot, 6), unit=51)
+    data = read_tracker_csv(csv, robot.n_joints, robot.lower, robot.upper)
+    res = run_calibrate(robot, data, tmp_path / "out", plots=False, prior=load_fleet_prior(fleet_prior))
+    named = [d["effect"] for d in res.report["decisions"] if d["status"] == "named"]
+    assert "transmission@6" in named, res.report["decisions"]
+    sec = res.report["fleet"]
+    assert sec["outlying"] and "transmission@6" in sec["own_effects"]
+    assert "This unit is unusual in its fleet" in (tmp_path / "out" / "report.md").read_text()

@@ -314,7 +314,7 @@ class Calibration:
         if self.uncertainty is not None:
             u = self.uncertainty
             out["uncertainty"] = {"sigma_m": float(u["sigma_m"]),
-                                  **{k: u[k] for k in ("sigma_fit_m", "sigma_cv_m") if k in u},
+                                  **{k: u[k] for k in ("sigma_fit_m", "sigma_cv_m", "prior_scale") if k in u},
                                   "free": [sp.names[i] for i in u["free"]],
                                   "factor": [[float(f"{v:.9g}") for v in row] for row in np.asarray(u["factor"])]}
         return out
@@ -465,7 +465,7 @@ def _calibration_from_json(d, path: Path) -> Calibration:
                "free": np.array([names.index(nm) for nm in free], dtype=int), "factor": factor,
                # sigma_cv_m is null when the fit had no CV score (see manipcal.arm.uncertainty)
                **{k: None if u[k] is None else number(u[k], f"uncertainty, {k!r}", False)
-                  for k in ("sigma_fit_m", "sigma_cv_m") if k in u}}
+                  for k in ("sigma_fit_m", "sigma_cv_m", "prior_scale") if k in u}}
     info = d.get("info", {})
     if not isinstance(info, dict):
         raise bad("info", "an object")

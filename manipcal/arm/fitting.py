@@ -242,7 +242,11 @@ def calibrate_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray,
         w = np.asarray(row_weight, dtype=float)
         for a in range(0, len(J), _CHUNK):
             J[a: a + _CHUNK] *= w[a: a + _CHUNK, None, None]
-    ident = identifiability(J.reshape(-1, P), model.space(), groups=model.groups())
+    J = J.reshape(-1, P)
+    if prior is not None and prior.informative and prior.scale > 0:
+        # an informative prior's rows are observations: a parameter it holds is determined
+        J = np.vstack([J, prior.scale * np.asarray(prior.root)])
+    ident = identifiability(J, model.space(), groups=model.groups())
     del J
     free = np.zeros(P, dtype=bool)
     free[ident.kept] = True

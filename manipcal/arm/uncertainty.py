@@ -141,7 +141,9 @@ def fit_uncertainty(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, fr
         ``sigma_m`` [m], the per-axis noise of a new point: the position residuals' under the
         fit's robust weights (outliers left out, degrees of freedom taken), ``sigma_fit_m``, or
         the CV's, ``sigma_cv_m``, if larger; ``free`` (indices into the model's parameters);
-        ``factor`` (F, r) of the free parameters' covariance (from the fit's own sigma).
+        ``factor`` (F, r) of the free parameters' covariance (from the fit's own sigma);
+        ``prior_scale``, the prior weight it holds (a fleet takes the prior out again:
+        :func:`manipcal.fleet.prior.unit_posterior`).
     """
     from .model import _CHUNK
     from ..diagnosis.search import robust_weights
@@ -173,6 +175,7 @@ def fit_uncertainty(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, fr
     cov = sigma ** 2 * np.linalg.pinv(A)
     sigma_cv = None if cv_mean_m is None or not np.isfinite(cv_mean_m) else float(cv_mean_m) / CHI3_MEAN
     return {"sigma_m": max(sigma, sigma_cv or 0.0), "sigma_fit_m": sigma, "sigma_cv_m": sigma_cv,
+            "prior_scale": float(prior_scale),
             "free": idx, "factor": covariance_factor(cov)}
 
 

@@ -482,9 +482,18 @@ class _Linear:
         return self._solve(self.triangle, np.asarray(cols, dtype=int), scale)
 
     def rss(self, cols: np.ndarray) -> float:
-        """Weighted residual sum of squares of the least-squares fit of ``cols`` (no prior)."""
+        """Weighted residual sum of squares of the least-squares fit of ``cols`` (no prior; an
+        informative prior's rows are observations of their own, :meth:`prior_rows`: its
+        residual rows are counted, the F-test of the MAP fits)."""
         R = self.triangle
         cols = np.asarray(cols, dtype=int)
+        Ap = self.prior_rows(cols)
+        if Ap is not None:
+            G = self.scale * np.asarray(self.prior.root)
+            c = G @ (self.x - (0.0 if self.prior.mean is None else self.prior.mean))
+            A, b = np.vstack([R[:, cols], Ap]), -np.concatenate([R[:, self.P], c])
+            e = A @ scipy.linalg.lstsq(A, b, lapack_driver="gelsy", check_finite=False)[0] - b
+            return float(e @ e)
         e = R[:, cols] @ self._solve(R, cols, 0.0) + R[:, self.P]
         return float(e @ e)
 
@@ -858,6 +867,13 @@ class DiagnosisData:
     #: Prior weights the CV chooses among (:data:`PRIOR_GRID`); an informative prior of its own
     #: (a fleet's) is weighed at the noise, ``(1.0,)``.
     prior_grid = PRIOR_GRID
+    #: Noise per axis [m] the prior is weighed at before the data's own is read (0: none).
+    noise_m = 0.0
+
+    def n_params(self, model, x, free, scale: float) -> float:
+        """Parameters the fit at prior weight ``scale`` [m] determines, for the noise's degrees of
+        freedom: every free one (an informative prior's seam counts the effective ones)."""
+        return int(np.count_nonzero(free))
 
     def prior(self, model) -> Prior:
         """The MAP prior of ``model``'s parameters, unscaled (``scale`` 0; the search sets it):
@@ -1002,7 +1018,7 @@ class _Search:
         self.regions = region_folds(self.robot, self.poses, seed=seed, tau=self.tau)
         self.robust, self.priors = robust, priors
         # until chosen: the MAP of the stated priors
-        self.state = SearchState(prior_scale=1.0 if priors else 0.0)
+        self.state = SearchState(prior_scale=1.0 if priors else 0.0, sigma_m=data.noise_m)
         self._fitted = (None, None, None)   # (model, row weights, prior scale) of the last fit
         self.diag = Diagnosis(folds=fold_description(n, folds) if own is None else getattr(
             data, "fold_text", f"{int(self.fold.max()) + 1} folds of the data's own groups"))
@@ -1034,7 +1050,8 @@ class _Search:
         ``rounds`` times (0: the new weights serve the next fits only)."""
         for k in range(max(rounds, 1) if (self.robust or self.priors) else 0):
             d = self.data.distances(model, x)
-            w, outlier, sigma = robust_weights(d, int(free.sum()), self.data.per_pose, self.data.dims)
+            w, outlier, sigma = robust_weights(d, self.data.n_params(model, x, free, self.state.scale),
+                                               self.data.per_pose, self.data.dims)
             # converged (IRLS): the last fit was of this model with the same outliers, every weight
             # within 1 % and the prior weight within 1 % of these
             m_fit, w_fit, scale_fit = self._fitted

@@ -69,9 +69,14 @@ FINDING_Z = float(scipy.stats.norm.isf(0.5e-3))
 #: EM stops when mu and Sigma change by less than this, relative, or after EM_MAX_ITER rounds.
 EM_TOL = 1e-6
 EM_MAX_ITER = 2000
-#: Eigenvalues of a block's covariance below this share of its largest count as no direction (a
-#: direction the data left to the prior carries no evidence on where the unit lies).
-RANK_RTOL = 1e-6
+#: A direction of a block where the unit's data hold less than this share of the information (its
+#: posterior variance above 90 % of the prior's) carries no evidence on where the unit lies: left out
+#: of its Mahalanobis distance (the difference of two near-equal covariances is round-off and the
+#: noise estimate's error there, amplified by its inverse).
+MIN_SHARE = 0.1
+#: Weight of the effects' own priors that keeps a unit's own estimate finite where its data see
+#: nothing (:meth:`UnitPosterior.estimate`): 1e-3, a variance 1e6 times the prior's there.
+WEAK_PRIOR = 1e-3
 
 
 @dataclass(frozen=True)
@@ -101,6 +106,23 @@ class UnitPosterior:
     noise_m: float
     labels: tuple
     model: ArmModel = field(repr=False, default=None)
+    info: np.ndarray = field(repr=False, default=None)
+    h: np.ndarray = field(repr=False, default=None)
+
+    def estimate(self) -> tuple[np.ndarray, np.ndarray]:
+        """The unit's own estimate and its covariance, from its data alone: the likelihood's,
+        regularised by its effects' priors at :data:`WEAK_PRIOR` of their weight (a direction the
+        data do not determine then has a variance ~1e6 prior variances: it weighs nothing)."""
+        s = self.generic
+        reg = np.where(np.isfinite(s), (WEAK_PRIOR / s) ** 2, 0.0)
+        S = _inv(self.info + np.diag(reg))
+        return S @ self.h, S
+
+    @property
+    def generic(self) -> np.ndarray:
+        from ..arm.fitting import prior_sigma
+        sp = self.model.space()
+        return prior_sigma(self.model)[[sp.index(nm) for nm in self.names]]
 
 
 def param_blocks(model: ArmModel) -> dict[str, str]:
@@ -129,19 +151,39 @@ def unit_posterior(cal, name: str) -> UnitPosterior:
     CalibrationError
         A calibration without its uncertainty.
     """
+    from ..arm.fitting import prior_sigma
+
     unc = cal.uncertainty
     if unc is None:
         raise CalibrationError(f"{name}: no 'uncertainty' section (written before calibration format 3): "
                                "calibrate the unit again; the fleet needs each unit's covariance")
+    if cal.info.get("fleet_prior"):
+        raise CalibrationError(f"{name}: calibrated under the fleet prior {cal.info['fleet_prior']}: its posterior "
+                               "holds that fleet's, not this unit's data alone; estimate a fleet from calibrations "
+                               "under the generic prior (manipcal calibrate without --prior)")
     free = np.asarray(unc["free"], dtype=int)
     Fac = np.asarray(unc["factor"], dtype=float)
     cov = Fac @ Fac.T
+    # the information of the data alone: the posterior's less the generic prior's (weight prior_scale
+    # in noise sigmas: cov^-1 = J^T W J / sigma^2 + prior_scale^2 / s^2, manipcal.arm.uncertainty);
+    # registration and tool profiled out (the information of the others' marginal: Schur complement)
+    I_post = _inv(cov)
+    ps = float(unc.get("prior_scale") or 0.0)
+    s = prior_sigma(cal.model)[free]
+    I_lik = I_post - np.diag(np.where(np.isfinite(s), ps ** 2 / s ** 2, 0.0))
     keep = free >= cal.model.head_size
+    h_full = I_post @ np.asarray(cal.x, float)[free]   # I_lik m_lik = I_post m_post (the prior's mean is 0)
+    Ikk, Ikh, Ihh = I_lik[np.ix_(keep, keep)], I_lik[np.ix_(keep, ~keep)], I_lik[np.ix_(~keep, ~keep)]
+    Ihh_inv = _inv(Ihh) if (~keep).any() else np.zeros((0, 0))
+    info = Ikk - Ikh @ Ihh_inv @ Ikh.T
+    h = h_full[keep] - Ikh @ Ihh_inv @ h_full[~keep]
+    w, V = np.linalg.eigh(0.5 * (info + info.T))
+    info = (V * np.clip(w, 0.0, None)) @ V.T   # round-off of the difference: no negative information
     idx = free[keep]
     sp = cal.model.space()
     return UnitPosterior(name, tuple(sp.names[i] for i in idx), np.asarray(cal.x, float)[idx],
                          cov[np.ix_(keep, keep)], float(unc.get("sigma_fit_m") or unc["sigma_m"]),
-                         tuple(e.label for e in cal.model.effects), cal.model)
+                         tuple(e.label for e in cal.model.effects), cal.model, info, h)
 
 
 @dataclass(frozen=True)
@@ -280,9 +322,20 @@ class FleetPrior:
             ii = [pos[self.names[k]] for k in ks]
             d = np.array([x[self.names[k]] for k in ks]) - self.mean[ks]
             S = cov[np.ix_(ii, ii)] if cov is not None else np.zeros((len(ks), len(ks)))
-            C = (self.covariance[np.ix_(ks, ks)] - S) if posterior else (self.population[np.ix_(ks, ks)] + S)
-            w, V = np.linalg.eigh(0.5 * (C + C.T))
-            on = w > RANK_RTOL * max(float(w.max(initial=0.0)), 1e-300)
+            if posterior:
+                # the MAP's scatter is the prior's less the posterior's, in the prior's whitened
+                # coordinates I - L^-1 S L^-T: its eigenvalues are the data's share of each
+                # direction; those the data left to the prior (share < MIN_SHARE) carry no evidence
+                L = np.linalg.cholesky(self.covariance[np.ix_(ks, ks)])
+                Li = np.linalg.solve(L, np.eye(len(ks)))
+                C = np.eye(len(ks)) - Li @ S @ Li.T
+                d = Li @ d
+                w, V = np.linalg.eigh(0.5 * (C + C.T))
+                on = w >= MIN_SHARE
+            else:   # a unit's own estimate: N(mean, population + S), positive definite
+                C = self.population[np.ix_(ks, ks)] + S
+                w, V = np.linalg.eigh(0.5 * (C + C.T))
+                on = w > 0
             dof = int(on.sum())
             if dof == 0:
                 continue
@@ -483,8 +536,8 @@ def estimate_fleet(cals, names=None) -> FleetPrior:
                     n_observed=np.array([observed[nm] for nm in pnames]), iterations=it)
     units = []
     for p in posts:
-        x = dict(zip(p.names, p.mean))
-        blocks = fp.where(x, p.cov, p.names, posterior=False)
+        m, S = p.estimate()
+        blocks = fp.where(dict(zip(p.names, m)), S, p.names, posterior=False)
         mine = [lab for lab in p.labels if lab in own]
         units.append({"name": p.name, "effects": list(p.labels), "own_effects": mine, "blocks": blocks,
                       "outlying": bool(mine) or any(b["outlying"] for b in blocks.values()),
@@ -498,18 +551,22 @@ def _em(posts: list[UnitPosterior], pnames: list[str]):
     """``(mu, Sigma, Cov(mu), lambda, rounds)`` of the module docstring on the parameters ``pnames``."""
     F, K = len(pnames), len(posts)
     pos = {nm: i for i, nm in enumerate(pnames)}
-    obs = []   # per unit: indices into pnames, their values, the inverse of their covariance
+    obs = []   # per unit: indices into pnames, the data's information on them and its vector h = I m
     for p in posts:
         sel = [i for i, nm in enumerate(p.names) if nm in pos]
         o = np.array([pos[p.names[i]] for i in sel], dtype=int)
-        S = p.cov[np.ix_(sel, sel)]
-        obs.append((o, p.mean[sel], S, _inv(S)))
-    # start: the mean of the observed values, their variance (at least the units' own)
+        # the parameters outside the fleet's (a unit's own effect) profiled out of the information
+        out_ = [i for i in range(len(p.names)) if p.names[i] not in pos]
+        Ioo, Ioe, Iee = p.info[np.ix_(sel, sel)], p.info[np.ix_(sel, out_)], p.info[np.ix_(out_, out_)]
+        Iee_inv = _inv(Iee) if out_ else np.zeros((0, 0))
+        obs.append((o, Ioo - Ioe @ Iee_inv @ Ioe.T, p.h[sel] - Ioe @ Iee_inv @ p.h[out_], p.mean[sel],
+                    np.diag(p.cov)[sel]))
+    # start: the mean of the fitted values, their variance (at least the units' own)
     mu = np.zeros(F)
     var = np.zeros(F)
     for i in range(F):
-        v = [m[list(o).index(i)] for o, m, _, _ in obs if i in o]
-        s = [S[list(o).index(i), list(o).index(i)] for o, _, S, _ in obs if i in o]
+        v = [m[list(o).index(i)] for o, _, _, m, _ in obs if i in o]
+        s = [c[list(o).index(i)] for o, _, _, _, c in obs if i in o]
         mu[i] = np.mean(v)
         var[i] = max(np.var(v), np.mean(s))
     Sigma = np.diag(var)
@@ -518,12 +575,12 @@ def _em(posts: list[UnitPosterior], pnames: list[str]):
     for it in range(1, EM_MAX_ITER + 1):
         Si = _inv(Sigma)
         T, Vs = np.zeros((K, F)), []
-        for k, (o, m, S, Sinv) in enumerate(obs):
+        for k, (o, M, h, _, _) in enumerate(obs):
             Pk = Si.copy()
-            Pk[np.ix_(o, o)] += Sinv
+            Pk[np.ix_(o, o)] += M
             Vk = _inv(Pk)
             rhs = Si @ mu
-            rhs[o] += Sinv @ m
+            rhs[o] += h
             T[k] = Vk @ rhs
             Vs.append(Vk)
         mu_new = T.mean(axis=0)
@@ -535,10 +592,12 @@ def _em(posts: list[UnitPosterior], pnames: list[str]):
         mu, Sigma = mu_new, Sigma_new
         if change < EM_TOL:
             break
-    # the generalised-least-squares covariance of the mean over the units that determined each part
+    # the generalised-least-squares information on the mean: sum_k (Sigma + S_k)^-1 over the units'
+    # parameters, (Sigma + M^-1)^-1 = M - M (Sigma^-1 + M)^-1 M (Woodbury: M may be singular)
     info = np.zeros((F, F))
-    for o, _, S, _ in obs:
-        info[np.ix_(o, o)] += _inv(Sigma[np.ix_(o, o)] + S)
+    for o, M, _, _, _ in obs:
+        So = _inv(Sigma[np.ix_(o, o)])
+        info[np.ix_(o, o)] += M - M @ _inv(So + M) @ M
     return mu, Sigma, _inv(info), lam, it
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import contextlib
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -250,7 +250,7 @@ def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarra
 def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | None = None,
                   seed: int = 0, test_fraction: float | None = None, error_model: str = "full",
                   folds: int = 5, plots: bool = True, orientation: bool | None = None,
-                  copy_meshes: bool = False, force: bool = False) -> RunResult:
+                  copy_meshes: bool = False, force: bool = False, prior=None) -> RunResult:
     """Calibrate ``robot`` on ``data`` and write the outputs to ``out``.
 
     Parameters
@@ -282,6 +282,11 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         otherwise they are kept absolute, with a warning.
     force : bool
         Replace an ``out`` that is not a manipcal output, or holds files its run did not write.
+    prior : FleetPrior, optional
+        A fleet's prior (:mod:`manipcal.fleet`): the diagnosis runs under it
+        (:func:`manipcal.fleet.calibrate.diagnose_fleet`), fewer poses than parameters are
+        allowed (the registration and tool still need theirs), and the report says which
+        directions the data left to the prior and where the unit lies in its fleet.
 
     Returns
     -------
@@ -293,15 +298,20 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     stderr; ``-q`` silences them).
     """
     out = Path(out)
-    inputs = {"DATA": data.source, "--urdf": robot.urdf_path}
+    inputs = {"DATA": data.source, "--urdf": robot.urdf_path, **({"--prior": prior.source} if prior is not None else {})}
     check_output_set(out, force=force, inputs=inputs)   # now, not after the fits
     poses_all, stations = poses_from_data(data)
     labels = parse_effects(effects, robot.n_joints, robot.joint_types()) if effects else None
     want_learned = bool(labels and "learned" in labels)
     if labels is not None:
         labels = [lab for lab in labels if lab != "learned"]
-    # enough poses for the largest model we may fit: registration + tool + 6 per joint
-    check_enough_poses(data, 3 + 6 * robot.n_joints, "of the geometric model (tool and error frames)", per_station=6)
+    if prior is None:   # enough poses for the largest model we may fit: registration + tool + 6 per joint
+        check_enough_poses(data, 3 + 6 * robot.n_joints, "of the geometric model (tool and error frames)", per_station=6)
+    else:   # the fleet's prior holds the effects: the data need to determine the set-up only
+        prior.check_robot(robot)
+        if labels is not None:
+            raise CalibrationError("--prior: the diagnosis runs under the fleet's prior; leave --effects out")
+        check_enough_poses(data, 3, "of the tool (the fleet's prior holds the effects)", per_station=6)
     holdout_note = None
     if test_fraction is None:
         test_fraction = 0.25 if data.n >= HOLDOUT_MIN_POSES else 0.0
@@ -322,7 +332,11 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     rot_tr = None if rot_all is None else rot_all[train]
     log.info(f"{data.source}: {data.n} poses, {len(stations)} station(s); {len(train)} for training, "
         f"{len(test)} held out for the report")
-    if labels is None:
+    if prior is not None:
+        from ..fleet.calibrate import diagnose_fleet
+        diag = diagnose_fleet(prior, robot, poses_tr, p_tr, stations, folds=folds, seed=seed, error_model=error_model,
+                              rot_meas=rot_tr)
+    elif labels is None:
         diag = diagnose(robot, poses_tr, p_tr, stations, folds=folds, seed=seed, error_model=error_model,
                         rot_meas=rot_tr)
     else:
@@ -331,7 +345,9 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     log.info(f"final fit of '{diag.selected.name}' on all {data.n} poses")
     # the final fit sees all poses: the transmission ranges (clamped beyond) widen to them
     final_model = with_ranges_of(diag.selected.model, robot, poses_all)
-    x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected, poses_all, data.p, rot_all, train)
+    base_prior = None if prior is None else prior.prior(final_model)   # the fleet's, unscaled
+    x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected, poses_all, data.p, rot_all, train,
+                                                       base_prior)
     held = np.isin(np.arange(data.n), test)
     outliers = [{"row": int(data.rows[i]), "residual_mm": float(d_all[i] * 1e3),
                  "split": "held out" if held[i] else "train"} for i in np.flatnonzero(outlier)]
@@ -380,18 +396,20 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
             "n_test_report": int(len(test)), "seed": seed, "error_model": error_model,
             "fit_mean_all_mm": float(_errors_mm(final_model, x_all, poses_all, data.p).mean()),
             "identifiable": int(ident.n_identifiable), "eliminated": ident.eliminated_names(),
+            **({"fleet_prior": str(prior.source)} if prior is not None else {}),
             "joint_range_rad": np.column_stack([data.q.min(axis=0), data.q.max(axis=0)]).tolist()}
     cov = coverage(robot, data.q, data.temp_c)  # the drivers' ranges over the poses of the final fit
     log.info("uncertainty: the parameters' covariance and the noise (u95)")
     unc = fit_uncertainty(final_model, x_all, poses_all, data.p, np.sort(ident.kept), diag.prior_scale, rot_all,
-                          sel.cv_m)
+                          sel.cv_m, prior=base_prior)
     cal = Calibration(final_model, x_all, std, info, learned, cov, unc)
     check_arm_plausibility(cal, diag.steps[0].cv_m, data.source)   # the wrong robot or units: no findings
     # u95 of the training-pose fit (the one predictions.csv shows), checked on the held-out poses
     cal_tr = Calibration(sel.model, sel.x, coverage=coverage(robot, data.q[train], None if data.temp_c is None
                                                              else data.temp_c[train]),
                          uncertainty=fit_uncertainty(sel.model, sel.x, poses_tr, p_tr, sel.free, diag.prior_scale,
-                                                     rot_tr, sel.cv_m))
+                                                     rot_tr, sel.cv_m,
+                                                     prior=None if prior is None else prior.prior(sel.model)))
     u95_train_fit = cal_tr.u95(data.q, station=data.station, temp_c=data.temp_c, direction=poses_all.direction)
     predicted_mm = None   # the held-out error by the training-pose calibration's own predict
     if len(test_ok):
@@ -423,6 +441,13 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         "coverage": cov,
         "u95": u95_check,
     }
+    if prior is not None:   # which directions the data left to the fleet's prior, where the unit lies in its fleet
+        from ..fleet.calibrate import fleet_section
+        _, J_all = stacked(final_model, x_all, poses_all, data.p, rot_meas=rot_all)
+        w_all = np.where(outlier, 0.0, 1.0)
+        report["fleet"] = fleet_section(prior, cal, diag, (J_all * w_all[:, None, None]).reshape(-1, J_all.shape[2]),
+                                        np.sort(ident.kept))
+        report["prior"]["fleet"] = prior.source
     # refuse to write a report that contradicts itself (a bug, raised as such)
     report["self_check"] = check_report(report, predicted_mm)
     _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed,
@@ -437,7 +462,7 @@ def with_ranges_of(model: ArmModel, robot, poses: PoseSet) -> ArmModel:
     return model.with_effects([e.prepare(robot, poses) if e.name == "transmission" else e for e in model.effects])
 
 
-def _final_fit(model, step, poses, p_meas, rot_meas, train):
+def _final_fit(model, step, poses, p_meas, rot_meas, train, base_prior=None):
     """The selected model on all poses, fitted as the diagnosis fitted it on the training poses.
 
     Under the step's own state (:class:`manipcal.diagnosis.search.SearchState`): the training poses keep
@@ -458,6 +483,8 @@ def _final_fit(model, step, poses, p_meas, rot_meas, train):
         The diagnosis's selected model: its fit ``x`` on the training poses and its state.
     train : ndarray of int
         The training poses among ``poses``.
+    base_prior : Prior, optional
+        The diagnosis's prior, unscaled (a fleet's); the effects' own by default.
 
     Returns
     -------
@@ -475,7 +502,8 @@ def _final_fit(model, step, poses, p_meas, rot_meas, train):
     if state.row_weight is not None:   # the robust fit: Huber at the step's noise
         w = robust_weights(d0, sigma=state.sigma_m)[0]
         w[train] = state.row_weight
-    prior = Prior(prior_sigma(model), state.scale) if state.scale > 0 else None
+    prior = (replace(Prior(prior_sigma(model), 0.0) if base_prior is None else base_prior, scale=state.scale)
+             if state.scale > 0 else None)
     x_all, fit, ident = calibrate_model(model, poses, p_meas, step.x, rot_meas=rot_meas,
                                         row_weight=None if state.row_weight is None else w, prior=prior)
     p, _ = model.evaluate(x_all, poses, jacobian=False)

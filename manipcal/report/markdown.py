@@ -230,6 +230,9 @@ def report_markdown(report: dict, cal) -> str:
         for sug in report["suggestions"]:
             lines.append(f"- `{sug['candidate']}`: {sug['text']} (CV {sug['cv_before_mm']:.4f} -> "
                          f"{sug['cv_mm']:.4f} mm, {sug['n_params']} parameters, p = {sug['p_value']:.2g})")
+    if report.get("fleet"):   # calibrate --prior: the fleet's prior and where the unit lies in it
+        from ..fleet.calibrate import fleet_markdown
+        lines += [""] + fleet_markdown(report["fleet"])
     if report.get("decisions"):
         lines += ["", "## What the model holds, and why", "",
                   "Naming a cause and modelling it are two decisions: *named* effects are proven by these data; "
@@ -274,7 +277,10 @@ def report_markdown(report: dict, cal) -> str:
               f"a cause is named when it lowers the CV error by at least {rule['min_rel_cv_gain'] * 100:.0f} % and "
               f"the nested F-test gives p < {rule['f_test_alpha']:g}. Fits are robust (Huber weights on each pose's "
               "distance error, scaled by the noise the residuals show)"
-              + (f" and MAP: every error parameter has a physical prior ({Effect.PRIOR_BY_UNIT['m'] * 1e3:g} mm, "
+              + (f" and MAP under the fleet's prior (the fleet mean and covariance; the effects the fleet lacks under "
+                 f"their physical priors), weighed at {prior['scale_sigmas']:g} x the {prior['noise_sigma_mm']:.4f} mm "
+                 "noise" if report.get("fleet") and prior.get("scale_sigmas") else
+                 f" and MAP: every error parameter has a physical prior ({Effect.PRIOR_BY_UNIT['m'] * 1e3:g} mm, "
                  f"{Effect.PRIOR_BY_UNIT['rad'] * 1e3:g} mrad for the geometry; a "
                  f"{Compliance.PRIOR_SAG_RAD * 1e3:g} mrad sag at the joint's RMS torque for a compliance), "
                  f"weighed at {prior['scale_sigmas']:g} x the "
