@@ -170,6 +170,11 @@ def fit_uncertainty(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, fr
         p = Prior(prior_sigma(model), 0.0) if prior is None else prior
         mask = np.zeros(len(x), dtype=bool)
         mask[idx] = True
+        if p.informative:
+            # fewer equations than parameters may be fitted under it: the residual's degrees of
+            # freedom are m - tr(H), the MAP's effective parameters at the weight the noise sets
+            rss = float(np.sum((r[:, :3] * w[:, None]) ** 2))
+            sigma = _map_noise(A, replace(p, scale=prior_scale).rows(mask, x)[0], 3 * n_ok, rss, sigma)
         A_p, _ = replace(p, scale=prior_scale * sigma).rows(mask, x)
         A = A + A_p.T @ A_p
     cov = sigma ** 2 * np.linalg.pinv(A)
@@ -177,6 +182,27 @@ def fit_uncertainty(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, fr
     return {"sigma_m": max(sigma, sigma_cv or 0.0), "sigma_fit_m": sigma, "sigma_cv_m": sigma_cv,
             "prior_scale": float(prior_scale),
             "free": idx, "factor": covariance_factor(cov)}
+
+
+def _map_noise(A: np.ndarray, G: np.ndarray, m: int, rss: float, sigma0: float) -> float:
+    """The noise ``s`` [m] with ``s^2 (m - tr(H(s))) = rss``: ``H(s) = (A + s^2 G^T G)^-1 A`` the
+    hat matrix's trace of a MAP fit whose prior rows ``G`` (unit weight) are weighed at the noise.
+    ``m - tr(H)`` grows with ``s`` (a stronger prior determines more), so the root is bracketed and
+    found by bisection on log s (60 halvings: 1e-18 of the bracket)."""
+    GG = G.T @ G
+
+    def f(log_s):
+        s2 = np.exp(2.0 * log_s)
+        H = np.linalg.lstsq(A + s2 * GG, A, rcond=None)[0]
+        return s2 * max(m - float(np.trace(H)), 0.0) - rss
+
+    lo, hi = np.log(max(sigma0, 1e-12)) - 20.0, np.log(max(sigma0, 1e-12)) + 20.0
+    if f(lo) >= 0 or f(hi) <= 0:
+        return sigma0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if f(mid) < 0 else (lo, mid)
+    return float(np.exp(0.5 * (lo + hi)))
 
 
 def u95(cal, poses: PoseSet, frame: str = "tracker") -> np.ndarray:

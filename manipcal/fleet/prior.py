@@ -63,9 +63,11 @@ SHARED_SHARE = 0.5
 MIN_OBSERVED = 2
 #: A block of a unit is flagged as outlying beyond this quantile of its chi-square distribution.
 OUTLIER_LEVEL = 0.99
-#: A fleet mean is a finding when it is this many of its standard errors from zero (two-sided
-#: p < 1e-3, the level of the diagnosis's F-test) and larger than the unit spread.
-FINDING_Z = float(scipy.stats.norm.isf(0.5e-3))
+#: A fleet mean is a finding when it is beyond the two-sided p < FINDING_ALPHA (the level of the
+#: diagnosis's F-test) of Student's t with K - 1 degrees of freedom, in its standard errors (the
+#: spread behind them is estimated from K units: 12.9 at K = 4, 3.7 at K = 30), and larger than
+#: the unit spread.
+FINDING_ALPHA = 1e-3
 #: EM stops when mu and Sigma change by less than this, relative, or after EM_MAX_ITER rounds.
 EM_TOL = 1e-6
 EM_MAX_ITER = 2000
@@ -348,15 +350,16 @@ class FleetPrior:
 
     # -- findings -------------------------------------------------------------------------------
     def findings(self) -> list[dict]:
-        """The fleet mean as findings: the parameters whose mean is :data:`FINDING_Z` of its
-        standard errors from zero and larger than the unit spread ("every unit's joint 4 offset
+        """The fleet mean as findings: the parameters whose mean is significantly off zero
+        (:data:`FINDING_ALPHA`) and larger than the unit spread ("every unit's joint 4 offset
         is -1.3 mrad"), largest first (in its unit's spread)."""
         se = np.sqrt(np.clip(np.diag(self.mean_cov), 0.0, None))
         spread = np.sqrt(np.clip(np.diag(self.population), 0.0, None))
+        z_min = float(scipy.stats.t.isf(FINDING_ALPHA / 2, max(self.n_units - 1, 1)))
         out = []
         for k, nm in enumerate(self.names):
             mu = float(self.mean[k])
-            if se[k] > 0 and abs(mu) > FINDING_Z * se[k] and abs(mu) > spread[k]:
+            if se[k] > 0 and abs(mu) > z_min * se[k] and abs(mu) > spread[k]:
                 v, u = _shown(mu, self.units_of[k])
                 s, _ = _shown(spread[k], self.units_of[k])
                 what = _what(nm, self.blocks[k])

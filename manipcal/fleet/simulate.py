@@ -75,3 +75,35 @@ def transmission_fault(robot, joint: int = 6, displacement: float = 3e-4, seed: 
     (as :func:`manipcal.arm.simulate.hidden_effect_scenario` sizes it), as a ``fault``."""
     lever, _ = lever_and_torque(robot, joint, np.random.default_rng(1000 + seed))
     return {"transmission": {joint: displacement / lever}}
+
+
+def write_fleet(robot, folder, n_units: int, n_poses: int, *, fleet_seed: int = 0, faults: dict | None = None,
+                spread: float = SPREAD) -> list:
+    """Tracker CSVs of a simulated fleet, ``folder/unitNN.csv`` (noise-free points in ``x_true``...).
+
+    Parameters
+    ----------
+    faults : dict, optional
+        ``{unit: fault}`` (:func:`unit_spec`'s ``fault``).
+
+    Returns
+    -------
+    list of (Path, SimSpec)
+    """
+    from pathlib import Path
+
+    from ..arm.simulate import simulate
+    from ..io.tracker import TrackerData, write_tracker_csv
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    out = []
+    for k in range(n_units):
+        spec = unit_spec(robot, k, n_poses, fleet_seed=fleet_seed, spread=spread, fault=(faults or {}).get(k))
+        cols, truth = simulate(robot, spec)
+        data = TrackerData(q=cols["q"], p=cols["p"], station=cols["station"], temp_c=None, rot=None,
+                           direction=cols["direction"], source="", rows=np.arange(1, n_poses + 1))
+        path = folder / f"unit{k:02d}.csv"
+        write_tracker_csv(path, data, extra={f"{c}_true": truth.p_true[:, i] * 1e3 for i, c in enumerate("xyz")})
+        out.append((path, spec))
+    return out
