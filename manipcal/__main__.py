@@ -543,14 +543,19 @@ def cmd_plan(args) -> int:
                                 joint_types=robot.joint_types()).q
     out = Path(args.out)
     cli.check_overwrite("--out", [out, plan_summary_path(out)],
-                        {"--from": args.from_csv, "--srdf": args.srdf, "--urdf": robot.urdf_path}, force=args.force)
+                        {"--from": args.from_csv, "--srdf": args.srdf, "--urdf": robot.urdf_path, "--prior": args.prior},
+                        force=args.force)
     if args.srdf is not None:
         _check_srdf(args.srdf)
     cli.check_output(f"--out {out}", out.parent)       # now, not after the planning
+    fleet = None
+    if args.prior:   # plan for what the fleet leaves uncertain (manipcal fleet prior)
+        from .fleet.prior import load_fleet_prior
+        fleet = load_fleet_prior(args.prior)
     plan = make_plan(robot, args.poses, effects=args.effects, fixed=fixed, q_from=q_from,
                      candidates=args.candidates, seed=args.seed, margin_deg=args.margin_deg,
                      criterion=args.criterion, noise_m=args.noise_mm * 1e-3, floor_z=args.floor_z,
-                     srdf=args.srdf)
+                     srdf=args.srdf, prior=fleet)
     side = write_plan(plan, out, robot)
     s, pr = plan.summary, plan.summary["predicted"]
     print(f"wrote {len(plan.q)} poses to {out} (measuring order, joint path {s['path_length_rad']:.1f} rad) "
@@ -775,6 +780,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--floor-z", type=cli.number, default=0.0,
                     help="the tip stays above this height [m] of the base (default 0)")
     pl.add_argument("--srdf", default=None, help="SRDF of disabled collision pairs (default: the robot's own)")
+    pl.add_argument("--prior", default=None, metavar="FLEET_PRIOR.json",
+                    help="plan for what a fleet of this robot model leaves uncertain (manipcal fleet prior)")
     pl.set_defaults(func=cmd_plan)
 
     v = sub.add_parser("inspect", help="3-D view of a calibration (meshcat)")

@@ -202,3 +202,25 @@ def test_fleet_calibrate_runs_every_unit_and_writes_the_fleet(robot, tmp_path, c
     md = (out / "fleet_report.md").read_text()
     assert "broken.csv" in md and "unit02" in md and "fleet_spread.png" in md
     assert (out / "fleet_spread.png").stat().st_size > 10_000
+
+
+def test_plan_with_the_fleet_prior_plans_for_what_the_fleet_leaves_uncertain(robot, fleet_prior, tmp_path):
+    from manipcal.arm.plan import make_plan
+    from manipcal.fleet.prior import load_fleet_prior
+
+    fp = load_fleet_prior(fleet_prior)
+    assert main(["plan", "--poses", "15", "--prior", str(fleet_prior), "--candidates", "1500",
+                 "--out", str(tmp_path / "poses.csv")]) == 0
+    summ = json.loads((tmp_path / "poses.json").read_text())
+    assert summ["prior"]["n_units"] == K and summ["n_parameters"] == 9 + len(fp.names)
+    generic = make_plan(robot, 15, candidates=1500).summary["predicted"]
+    fleet = summ["predicted"]
+    # the fleet's prior is 5-20x tighter than the generic one on the geometric parameters (0.05-0.2
+    # mm/mrad against 1): the same 15 poses leave far less to predict; 0.85 is a margin far inside that
+    assert fleet["plan_heldout_rms_mm"] < 0.85 * generic["plan_heldout_rms_mm"]
+    # and the plan still beats random poses under the same prior
+    assert fleet["plan_heldout_rms_mm"] < fleet["random_heldout_rms_mm"]
+    # the prior the plan was made under is the fleet's: its stds are the fleet prior's
+    std = {r["name"]: r["prior"] for r in summ["std"]}
+    k = fp.names.index("offset4")
+    assert std["offset4"] == pytest.approx(np.sqrt(fp.covariance[k, k]), rel=1e-9)

@@ -337,6 +337,9 @@ class Design:
     W: np.ndarray
     sigma: float
     units: list = field(default_factory=list)
+    #: ``D`` (P, P) when the prior is not diagonal (a fleet's): the whitened parameters are
+    #: ``D^-1 x``, ``D D^T`` the prior covariance; ``prior`` then holds its standard deviations.
+    root: np.ndarray | None = None
 
     def information(self, rows: np.ndarray) -> np.ndarray:
         """I + sum of the whitened rows' Gram matrices, shape (P, P)."""
@@ -356,6 +359,8 @@ class Design:
 
     def std(self, M: np.ndarray) -> np.ndarray:
         """Posterior standard deviation of each parameter [its unit], shape (P,)."""
+        if self.root is not None:
+            return np.sqrt(np.clip(np.diag(self.root @ self.posterior(M) @ self.root.T), 0.0, None))
         return np.sqrt(np.clip(np.diag(self.posterior(M)), 0.0, None)) * self.prior
 
     def gains(self, Sigma: np.ndarray, cand: np.ndarray, criterion: str) -> np.ndarray:
@@ -398,8 +403,14 @@ class Design:
         return self.mse(M) if criterion in ("I", "L") else -float(np.linalg.slogdet(M)[1])
 
 
-def build_design(model: ArmModel, q_cand: np.ndarray, sigma: float = DEFAULT_NOISE_M) -> tuple[Design, np.ndarray]:
+def build_design(model: ArmModel, q_cand: np.ndarray, sigma: float = DEFAULT_NOISE_M,
+                 fleet=None) -> tuple[Design, np.ndarray]:
     """The :class:`Design` of ``model`` on the candidates, and the identifiable columns.
+
+    With ``fleet`` (a :class:`manipcal.fleet.prior.FleetPrior`) the prior is the fleet's on the
+    parameters it holds (its covariance's Cholesky factor whitens them), the effects' own on the
+    others, :data:`VAGUE_PRIOR` on registration and tool: every parameter is planned for (the
+    prior determines what the poses do not).
 
     Returns
     -------
@@ -413,6 +424,8 @@ def build_design(model: ArmModel, q_cand: np.ndarray, sigma: float = DEFAULT_NOI
     poses = PoseSet(q=q_cand, station=np.zeros(len(q_cand), dtype=int))
     sp = model.space()
     _, J = model.evaluate(np.zeros(len(sp)), poses, frame="tracker")
+    if fleet is not None:
+        return _fleet_design(model, J, sigma, fleet)
     ident = identifiability(J.reshape(-1, len(sp)), sp, groups=model.groups())
     kept = np.sort(ident.kept)
     prior = prior_sigma(model)[kept]
@@ -422,6 +435,24 @@ def build_design(model: ArmModel, q_cand: np.ndarray, sigma: float = DEFAULT_NOI
     names = [sp.names[i] for i in kept]
     units = [sp.params[i].unit for i in kept]
     return Design(names, prior, JD / sigma, W, sigma, units), kept
+
+
+def _fleet_design(model: ArmModel, J: np.ndarray, sigma: float, fleet) -> tuple[Design, np.ndarray]:
+    """:func:`build_design` under a fleet's prior (its docstring)."""
+    from .fitting import prior_sigma
+
+    sp = model.space()
+    P = len(sp)
+    s = prior_sigma(model)
+    D = np.diag(np.where(np.isfinite(s), s, VAGUE_PRIOR))
+    pos = {nm: i for i, nm in enumerate(sp.names)}
+    have = [k for k, nm in enumerate(fleet.names) if nm in pos]
+    idx = [pos[fleet.names[k]] for k in have]
+    D[np.ix_(idx, idx)] = np.linalg.cholesky(fleet.covariance[np.ix_(have, have)])
+    JD = J @ D
+    W = np.einsum("kip,kiq->pq", JD, JD) / len(J)
+    units = [p.unit for p in sp.params]
+    return Design(list(sp.names), np.sqrt(np.diag(D @ D.T)), JD / sigma, W, sigma, units, root=D), np.arange(P)
 
 
 # -- search ---------------------------------------------------------------------------------
@@ -600,7 +631,7 @@ class Plan:
 def make_plan(robot: Robot, n: int, *, effects: str | None = None, fixed: dict | None = None,
               q_from: np.ndarray | None = None, candidates: int = 6000, seed: int = 0,
               margin_deg: float = 5.0, criterion: str = "L", noise_m: float = DEFAULT_NOISE_M,
-              floor_z: float = 0.0, srdf=None) -> Plan:
+              floor_z: float = 0.0, srdf=None, prior=None) -> Plan:
     """Plan ``n`` poses to measure (see the module docstring).
 
     Parameters
@@ -627,6 +658,9 @@ def make_plan(robot: Robot, n: int, *, effects: str | None = None, fixed: dict |
         The tip stays above this height of the root frame [m].
     srdf : str or Path, optional
         Disabled collision pairs (default :func:`default_srdf`).
+    prior : FleetPrior, optional
+        A fleet's prior (:mod:`manipcal.fleet`): the plan is for the fleet's model and what the
+        fleet leaves uncertain (its covariance), not for the generic prior.
 
     Returns
     -------
@@ -642,9 +676,14 @@ def make_plan(robot: Robot, n: int, *, effects: str | None = None, fixed: dict |
     q_cand, stats = candidate_poses(robot, candidates, rng, margin_deg, fixed, checker, floor_z)
     log.info(f"{len(q_cand)} candidates ({stats['rejected_collision']} draws in self-collision, "
         f"{stats['rejected_floor']} with the tip below z = {floor_z} m rejected)")
-    model = planning_model(robot, PoseSet(q=q_cand, station=np.zeros(len(q_cand), dtype=int)), effects)
+    if prior is not None:
+        if effects is not None:
+            raise CalibrationError("--prior: the plan is for the fleet's model; leave --effects out")
+        model = prior.model(robot, ("0",))
+    else:
+        model = planning_model(robot, PoseSet(q=q_cand, station=np.zeros(len(q_cand), dtype=int)), effects)
     q_all = q_cand if q_from is None else np.vstack([q_cand, q_from])
-    design, kept = build_design(model, q_all, noise_m)
+    design, kept = build_design(model, q_all, noise_m, fleet=prior)
     K = len(q_cand)
     rows_from = design.rows[K:]
     design.rows = design.rows[:K]
@@ -675,6 +714,7 @@ def make_plan(robot: Robot, n: int, *, effects: str | None = None, fixed: dict |
                       "value": design.loo_mse(M_plan, pick) if criterion == "L" else design.value(M_plan, criterion),
                       "unit": "-log det" if criterion == "D" else "m^2"},
         "effects": [e.label for e in model.effects], "n_parameters": len(design.names),
+        "prior": None if prior is None else {"fleet": prior.source, "n_units": prior.n_units},
         "noise_sigma_mm": noise_m * 1e3,
         "predicted": {
             "note": ("linearised at the nominal robot, Gaussian priors (the fit's MAP priors; registration "
