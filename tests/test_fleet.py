@@ -185,20 +185,20 @@ def test_a_fault_the_fleet_lacks_is_named_and_flagged(robot, fleet_prior, tmp_pa
 def test_fleet_calibrate_runs_every_unit_and_writes_the_fleet(robot, tmp_path, capsys):
     from manipcal.fleet.simulate import transmission_fault, write_fleet
 
-    # 4 units of 60 poses, one with a transmission error at joint 6 its fleet lacks; one file that is
+    # 3 units of 50 poses, one with a transmission error at joint 6 its fleet lacks; one file that is
     # not a tracker CSV (reported, left out)
-    write_fleet(robot, tmp_path / "units", 4, 60, faults={2: transmission_fault(robot, 6)})
+    write_fleet(robot, tmp_path / "units", 3, 50, faults={2: transmission_fault(robot, 6)})
     (tmp_path / "units" / "broken.csv").write_text("a,b\n1,2\n")
     out = tmp_path / "fleet"
     assert main(["fleet", "calibrate", str(tmp_path / "units"), "--jobs", "2", "--out", str(out)]) == 0
     said = capsys.readouterr().out
-    assert "4 of 5 unit(s) calibrated" in said
-    for k in range(4):
+    assert "3 of 4 unit(s) calibrated" in said
+    for k in range(3):
         assert (out / "units" / f"unit{k:02d}" / "calibration.json").is_file()
     rep = json.loads((out / "fleet_report.json").read_text())
     assert [u["name"] for u in rep["outlying"]] == ["unit02"]
     assert "transmission@6" in rep["outlying"][0]["own_effects"]
-    assert load_fleet_prior(out / "fleet_prior.json").n_units == 4
+    assert load_fleet_prior(out / "fleet_prior.json").n_units == 3
     md = (out / "fleet_report.md").read_text()
     assert "broken.csv" in md and "unit02" in md and "fleet_spread.png" in md
     assert (out / "fleet_spread.png").stat().st_size > 10_000

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import logging
+import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -63,7 +64,8 @@ def calibrate_unit(job: tuple) -> dict:
     -------
     dict
         ``name``, ``csv``, ``ok`` and, when it worked, ``calibration`` (its path), ``selected``,
-        ``named`` (the effects named), ``n_poses``, ``cv_mm``, ``wall_s``; else ``error``.
+        ``named`` (the effects named), ``n_poses``, ``cv_mm``, ``wall_s``, ``cpu_s`` (the
+        process's CPU time for it); else ``error``.
     """
     csv, out, urdf, tip, seed, plots = job
     logging.getLogger("manipcal").setLevel(logging.WARNING)   # a worker's steps: not on the terminal
@@ -71,7 +73,7 @@ def calibrate_unit(job: tuple) -> dict:
     from ..io.tracker import read_tracker_csv
     from ..pipeline.run import run_calibrate
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     name = Path(csv).stem
     try:
         robot = load_robot(urdf, tip)
@@ -83,7 +85,8 @@ def calibrate_unit(job: tuple) -> dict:
     return {"name": name, "csv": str(csv), "ok": True, "calibration": str(Path(out) / "calibration.json"),
             "selected": rep["selected"], "n_poses": rep["n_poses"],
             "named": [d["effect"] for d in rep["decisions"] if d["status"] == "named"],
-            "cv_mm": rep["models"][-1]["cv_mean_mm"], "wall_s": time.perf_counter() - t0}
+            "cv_mm": rep["models"][-1]["cv_mean_mm"], "wall_s": time.perf_counter() - t0,
+            "cpu_s": time.process_time() - c0}
 
 
 def calibrate_fleet(folder, out=None, *, urdf: str = "iiwa7", tip: str | None = None, jobs: int = 1, seed: int = 0,
@@ -130,7 +133,10 @@ def calibrate_fleet(folder, out=None, *, urdf: str = "iiwa7", tip: str | None = 
         if jobs == 1:
             units = [calibrate_unit(t) for t in tasks]
         else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
+            # spawned, not forked: a fork of a process with threads (a caller's BLAS pool, a plot
+            # worker's pipe reader) can copy a lock some thread holds, and the child waits on it for
+            # ever (seen: the workers of a pytest run hung at 0 s CPU)
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
                 units = list(pool.map(calibrate_unit, tasks))
         wall = time.perf_counter() - t0
         for u in units:
@@ -167,7 +173,7 @@ def fleet_report(units: list[dict], fleet, wall_s: float, jobs: int, plot) -> di
     d = fleet.to_json()
     rep.update(parameters=d["parameters"], findings=d["findings"], shrinkage=fleet.shrinkage,
                inflation=fleet.inflation,
-               outlying=[{"name": u["name"], "blocks": [b for b, v in u["blocks"].items() if v["outlying"]],
+               outlying=[{"name": u["name"], "blocks": u.get("unusual_blocks", []),
                           "own_effects": u["own_effects"]} for u in fleet.units if u["outlying"]])
     return rep
 
@@ -190,11 +196,11 @@ def fleet_markdown(rep: dict) -> str:
     if rep["outlying"]:
         for u in rep["outlying"]:
             lines.append(f"- **{u['name']}**: " + "; ".join(
-                [f"block {b} beyond its 99th percentile" for b in u["blocks"]]
+                [f"block {b} beyond the 99th percentile over the number of blocks" for b in u["blocks"]]
                 + [f"{e}, which the fleet lacks" for e in u["own_effects"]]))
     else:
-        lines.append("None: every unit lies within its fleet (per block, below the 99th percentile of its "
-                     "Mahalanobis distance).")
+        lines.append("None: every unit lies within its fleet (per block, its Mahalanobis distance below the 99th "
+                     "percentile over the number of blocks, and no effect the fleet lacks).")
     lines += ["", "## The spread of every parameter", "",
               f"Unit-to-unit covariance shrunk towards its diagonal by {rep['shrinkage']:.2f}; the prior of a new unit "
               f"is widened {rep['inflation']:.2f}x for the number of units. *Share*: the fleet mean's part of "

@@ -27,6 +27,7 @@ import logging
 import numpy as np
 
 from ..diagnosis.search import TrackerData as _SearchTrackerData
+from .prior import is_refinement, unusual_blocks
 from ..diagnosis.search import diagnose_data
 from ..effects.effect import PoseSet
 
@@ -183,17 +184,19 @@ def fleet_section(fleet, cal, diag, J: np.ndarray, free) -> dict:
     cov = unc["factor"] @ unc["factor"].T
     x = {names[i]: float(cal.x[i]) for i in fidx}
     where = fleet.where(x, cov, [names[i] for i in fidx], posterior=True)
-    own = [d["effect"] for d in diag.decisions if d["status"] == "named"
+    own = [d["effect"] for d in diag.decisions if d["status"] == "named" and not is_refinement(d["effect"])
            and d["effect"] not in ("geometry",) and d["effect"] not in {e.label for e in fleet.effects}]
     outlying_blocks = sorted(b for b, v in where.items() if v["outlying"])
+    unusual = unusual_blocks(where)
     return {
         "source": fleet.source, "n_units": fleet.n_units, "prior_scale": diag.prior_scale,
         "shrinkage": fleet.shrinkage, "inflation": fleet.inflation,
         "directions": left,
         "blocks": where,
         "outlying_blocks": outlying_blocks,
+        "unusual_blocks": unusual,
         "own_effects": own,
-        "outlying": bool(outlying_blocks or own),
+        "outlying": bool(unusual or own),
         "level": 0.99,
     }
 
@@ -223,6 +226,10 @@ def fleet_markdown(sec: dict) -> list[str]:
     if sec["own_effects"]:
         lines.append("Named on this unit and not in its fleet: " + ", ".join(f"**{e}**" for e in sec["own_effects"])
                      + " (a fault its fleet does not have).")
+    if sec["unusual_blocks"]:
+        lines.append("Beyond the 99th percentile over the number of blocks (Bonferroni: about 1 % of normal units): "
+                     + ", ".join(f"**{b}**" for b in sec["unusual_blocks"]) + ".")
     lines.append("**This unit is unusual in its fleet.**" if sec["outlying"] else
-                 "This unit lies within its fleet.")
+                 "This unit lies within its fleet" + (" (a block beyond its own 99th percentile is expected in one unit "
+                                                      "of seven with ~15 blocks)." if sec["outlying_blocks"] else "."))
     return lines + [""]

@@ -66,7 +66,7 @@ def summary(fp, out) -> str:
         lines.append("  no systematic deviation from the URDF shared by the fleet")
     for u in fp.units:
         if u["outlying"]:
-            why = [f"{b} (d2 {v['d2']:.1f}, {v['dof']} dof)" for b, v in u["blocks"].items() if v["outlying"]]
+            why = [f"{b} (d2 {u['blocks'][b]['d2']:.1f}, {u['blocks'][b]['dof']} dof)" for b in u.get("unusual_blocks", [])]
             why += [f"{lab}, which the fleet lacks" for lab in u["own_effects"]]
             lines.append(f"  outlying: {u['name']}: " + "; ".join(why))
     return "\n".join(lines)

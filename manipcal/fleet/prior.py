@@ -63,6 +63,23 @@ SHARED_SHARE = 0.5
 MIN_OBSERVED = 2
 #: A block of a unit is flagged as outlying beyond this quantile of its chi-square distribution.
 OUTLIER_LEVEL = 0.99
+
+
+def is_refinement(label: str) -> bool:
+    """A compliance's mass part (``compliance@j+mass``) refines a sag by the URDF's masses: a unit
+    that has it and the fleet not is not unusual for it (no fault of its own)."""
+    return label.endswith("+mass")
+
+
+def unusual_blocks(blocks: dict) -> list[str]:
+    """The blocks that make a unit unusual in its fleet: p below ``1 - OUTLIER_LEVEL`` over the
+    number of blocks (Bonferroni). Each block alone is flagged at 1 %, but a unit has ~15 blocks:
+    any flag at all would mark ~14 % of normal units (6 of the 30 simulated ones of
+    benchmarks/fleet.py, every p of them 0.002-0.009); so about 1 % of normal units are unusual."""
+    if not blocks:
+        return []
+    cut = (1.0 - OUTLIER_LEVEL) / len(blocks)
+    return sorted(b for b, v in blocks.items() if v["p"] < cut)
 #: A fleet mean is a finding when it is beyond the two-sided p < FINDING_ALPHA (the level of the
 #: diagnosis's F-test) of Student's t with K - 1 degrees of freedom, in its standard errors (the
 #: spread behind them is estimated from K units: 12.9 at K = 4, 3.7 at K = 30), and larger than
@@ -541,9 +558,10 @@ def estimate_fleet(cals, names=None) -> FleetPrior:
     for p in posts:
         m, S = p.estimate()
         blocks = fp.where(dict(zip(p.names, m)), S, p.names, posterior=False)
-        mine = [lab for lab in p.labels if lab in own]
+        mine = [lab for lab in p.labels if lab in own and not is_refinement(lab)]
         units.append({"name": p.name, "effects": list(p.labels), "own_effects": mine, "blocks": blocks,
-                      "outlying": bool(mine) or any(b["outlying"] for b in blocks.values()),
+                      "unusual_blocks": unusual_blocks(blocks),
+                      "outlying": bool(mine) or bool(unusual_blocks(blocks)),
                       "noise_mm": p.noise_m * 1e3})
     log.info(f"fleet of {K}: {len(pnames)} parameters, shrinkage {lam:.2f}, c_K {c_K:.2f}, {it} EM rounds; "
              f"{sum(u['outlying'] for u in units)} outlying unit(s)")
