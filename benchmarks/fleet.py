@@ -51,7 +51,7 @@ from manipcal.arm.simulate import simulate
 from manipcal.errors import CalibrationError
 from manipcal.fleet.batch import calibrate_fleet
 from manipcal.fleet.prior import estimate_fleet, load_fleet_prior
-from manipcal.fleet.simulate import transmission_fault, unit_spec, write_fleet
+from manipcal.fleet.simulate import SPREAD, transmission_fault, unit_spec, write_fleet
 from manipcal.io.tracker import TrackerData
 from manipcal.pipeline.run import run_calibrate
 
@@ -101,8 +101,9 @@ def _calibrate(robot, cols, truth, tr, te, out, prior):
 
 
 class Bench:
-    def __init__(self, workdir: Path, n_units: int):
+    def __init__(self, workdir: Path, n_units: int, spread: float = SPREAD):
         self.work = workdir
+        self.spread = spread
         self.robot = load_robot("iiwa7")
         self.n_units = n_units
         self.plans: dict = {}
@@ -114,9 +115,9 @@ class Bench:
     def build(self) -> dict:
         folder = self.work / "units"
         t0 = time.perf_counter()
-        write_fleet(self.robot, folder, K_FLEET, N_FLEET)
+        write_fleet(self.robot, folder, K_FLEET, N_FLEET, spread=self.spread)
         t_sim = time.perf_counter() - t0
-        out = {"n_units": K_FLEET, "n_poses": N_FLEET, "simulate_s": t_sim}
+        out = {"n_units": K_FLEET, "n_poses": N_FLEET, "simulate_s": t_sim, "spread": self.spread}
         for jobs in (1, 2):
             load0 = bc.load()
             t0 = time.perf_counter()
@@ -171,7 +172,7 @@ class Bench:
 
     def unit(self, u: int, n: int, fault=None, q=None):
         """A unit's n training poses (its random ones, or ``q``) and the 600 random test poses."""
-        spec = unit_spec(self.robot, u, n + N_TEST, fault=fault)
+        spec = unit_spec(self.robot, u, n + N_TEST, fault=fault, spread=self.spread)
         cols, truth = simulate(self.robot, spec)
         if q is not None:
             cols, truth = simulate(self.robot, spec, q=np.vstack([q, cols["q"][n:]]))
@@ -309,11 +310,15 @@ def main(argv=None) -> int:
     ap = bc.section_parser(__doc__, SECTIONS, "unused", RESULTS)
     ap.add_argument("--units", type=int, default=10, help="left-out units of leftout and K (default 10)")
     ap.add_argument("--workdir", type=Path, default=None)
+    ap.add_argument("--spread", type=float, default=SPREAD,
+                    help=f"unit-to-unit spread over the shared part (default {SPREAD}; a sensitivity run: another "
+                         "--workdir and --json)")
+    ap.add_argument("--poses", type=int, nargs="+", default=list(POSES), help="leftout: training poses per unit")
     a = ap.parse_args(argv)
     work = a.workdir or Path(tempfile.gettempdir()) / "manipcal-bench-fleet"
     work.mkdir(parents=True, exist_ok=True)
-    b = Bench(work, a.units)
-    runners = {"build": b.build, "leftout": b.leftout, "K": b.ks, "fault": b.fault, "ur10": b.ur10}
+    b = Bench(work, a.units, a.spread)
+    runners = {"build": b.build, "leftout": lambda: b.leftout(poses=tuple(a.poses)), "K": b.ks, "fault": b.fault, "ur10": b.ur10}
     doc = bc.run_sections(ap, a.only, SECTIONS, runners, a.json, targets)
     for t in doc["targets"]:
         print(("MET  " if t["met"] else "MISS ") + f"{t['target']}: {t['value']}")

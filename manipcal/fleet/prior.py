@@ -85,9 +85,14 @@ def unusual_blocks(blocks: dict) -> list[str]:
 #: spread behind them is estimated from K units: 12.9 at K = 4, 3.7 at K = 30), and larger than
 #: the unit spread.
 FINDING_ALPHA = 1e-3
-#: EM stops when mu and Sigma change by less than this, relative, or after EM_MAX_ITER rounds.
-EM_TOL = 1e-6
-EM_MAX_ITER = 2000
+#: EM (accelerated, :func:`_em`) stops when a round moves mu and Sigma by less than this share of
+#: the spread (each entry against its variances), or after EM_MAX_ITER rounds. Measured on the
+#: simulated fleets of benchmarks/fleet.py (30 units, spread 1/4 and 1/16): 550-780 rounds, the
+#: prior's standard deviations within 0.8 % and its means within 0.1 % of a standard deviation of
+#: those after 3000 rounds (which do not meet 1e-6: the units barely determine the mass parts of
+#: the compliances against their stiffness, and EM creeps along that direction).
+EM_TOL = 1e-4
+EM_MAX_ITER = 1000
 #: A direction of a block where the unit's data hold less than this share of the information (its
 #: posterior variance above 90 % of the prior's) carries no evidence on where the unit lies: left out
 #: of its Mahalanobis distance (the difference of two near-equal covariances is round-off and the
@@ -591,34 +596,65 @@ def _em(posts: list[UnitPosterior], pnames: list[str]):
         mu[i] = np.mean(v)
         var[i] = max(np.var(v), np.mean(s))
     Sigma = np.diag(var)
-    lam = 1.0
-    it = 0
-    for it in range(1, EM_MAX_ITER + 1):
+    # every unit's information and vector on all F parameters (zero where it determined none):
+    # the E-step is then one batched solve over the units
+    M = np.zeros((K, F, F))
+    H = np.zeros((K, F))
+    for k, (o, Mo, h, _, _) in enumerate(obs):
+        M[k][np.ix_(o, o)] = Mo
+        H[k, o] = h
+
+    def em_round(mu, Sigma):
         Si = _inv(Sigma)
-        T, Vs = np.zeros((K, F)), []
-        for k, (o, M, h, _, _) in enumerate(obs):
-            Pk = Si.copy()
-            Pk[np.ix_(o, o)] += M
-            Vk = _inv(Pk)
-            rhs = Si @ mu
-            rhs[o] += h
-            T[k] = Vk @ rhs
-            Vs.append(Vk)
+        Vs = np.linalg.inv(Si[None] + M)                      # (K, F, F)
+        T = np.einsum("kij,kj->ki", Vs, (Si @ mu)[None] + H)   # (K, F)
         mu_new = T.mean(axis=0)
         D = T - mu_new
-        C = (D.T @ D + np.sum(Vs, axis=0)) / K
-        Sigma_new, lam = _shrink(C, D)
+        Sigma_new, lam = _shrink((D.T @ D + Vs.sum(axis=0)) / K, D)
+        return mu_new, 0.5 * (Sigma_new + Sigma_new.T), lam
+
+    # EM accelerated by SQUAREM ("Simple and Globally Convergent Methods for Accelerating the
+    # Convergence of Any EM Algorithm", Varadhan and Roland, 2008, the S3 step length): plain EM
+    # creeps where the units barely determine a direction (2000 rounds moved a prior standard
+    # deviation by 20-45 % more on the simulated fleets); the extrapolated point is kept only when
+    # its covariance is positive definite, else the two plain rounds are. One round here is three
+    # EM rounds.
+    s0 = np.sqrt(np.diag(Sigma))
+    scale = np.concatenate([s0, np.outer(s0, s0).ravel()])
+
+    def vec(mu, Sigma):
+        return np.concatenate([mu, Sigma.ravel()]) / scale
+
+    def unvec(v):
+        v = v * scale
+        return v[:F], v[F:].reshape(F, F)
+
+    lam, it = 1.0, 0
+    for it in range(1, EM_MAX_ITER + 1):
+        mu1, S1, _ = em_round(mu, Sigma)
+        mu2, S2, _ = em_round(mu1, S1)
+        t0, t1, t2 = vec(mu, Sigma), vec(mu1, S1), vec(mu2, S2)
+        r, v = t1 - t0, t2 - 2 * t1 + t0
+        alpha = -np.sqrt((r @ r) / max(v @ v, 1e-300))
+        alpha = min(alpha, -1.0)
+        mu_x, S_x = unvec(t0 - 2 * alpha * r + alpha ** 2 * v)
+        S_x = 0.5 * (S_x + S_x.T)
+        try:
+            np.linalg.cholesky(S_x)
+        except np.linalg.LinAlgError:
+            mu_x, S_x = mu2, S2
+        mu_new, Sigma_new, lam = em_round(mu_x, S_x)
         change = max(np.max(np.abs(mu_new - mu) / np.sqrt(np.diag(Sigma_new))),
-                     np.max(np.abs(Sigma_new - Sigma)) / np.max(np.abs(Sigma_new)))
+                     np.max(np.abs(Sigma_new - Sigma) / np.sqrt(np.outer(np.diag(Sigma_new), np.diag(Sigma_new)))))
         mu, Sigma = mu_new, Sigma_new
         if change < EM_TOL:
             break
     # the generalised-least-squares information on the mean: sum_k (Sigma + S_k)^-1 over the units'
     # parameters, (Sigma + M^-1)^-1 = M - M (Sigma^-1 + M)^-1 M (Woodbury: M may be singular)
     info = np.zeros((F, F))
-    for o, M, _, _, _ in obs:
+    for o, Mo, _, _, _ in obs:
         So = _inv(Sigma[np.ix_(o, o)])
-        info[np.ix_(o, o)] += M - M @ _inv(So + M) @ M
+        info[np.ix_(o, o)] += Mo - Mo @ _inv(So + Mo) @ Mo
     return mu, Sigma, _inv(info), lam, it
 
 
