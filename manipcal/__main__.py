@@ -33,6 +33,12 @@ def print_summary(report: dict, out: Path) -> None:
     if report.get("holdout_note"):
         print(f"({report['holdout_note']})")
     print(f"\nselected: {report['selected']}")
+    if report.get("fleet"):   # calibrate --prior
+        f = report["fleet"]
+        print(f"fleet of {f['n_units']}: {f['directions']['n_left']} of {f['directions']['n_directions']} directions "
+              "left to its prior; " + ("this unit is unusual in its fleet (" + ", ".join(f["unusual_blocks"] + [
+                  f"{e}, which the fleet lacks" for e in f["own_effects"]]) + ")" if f["outlying"] else
+                  "this unit lies within its fleet"))
     kept = [d["effect"] for d in report.get("decisions", []) if d["status"] == "kept unproven"]
     if kept:
         print(f"kept unproven (physical, plausible, costs nothing in CV; see report.md): {', '.join(kept)}")
