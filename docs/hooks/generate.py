@@ -8,6 +8,8 @@
       a constant of the library (:func:`values`: the diagnosis's rule, priors, CV, ties...);
   ``{{ include PATH }}``
       the text of a file of the repository (``benchmarks/README.md``, ``mobile/robots/README.md``);
+  ``{{ schema PATH }}``
+      a table of the keys of a JSON schema of the repository (:func:`render_schema`);
   ``{{ benchmark NAME }}``
       a table or a sentence of figures read from ``benchmarks/results/*.json``
       (:data:`BENCHMARK_TEXTS`), so the site shows the figures the benchmarks wrote, never copies.
@@ -318,6 +320,41 @@ BENCHMARK_TEXTS = {"targets": lambda: render_benchmark_targets(), "accuracy": la
                    "u95": lambda: render_u95(), "prediction": lambda: render_prediction()}
 
 
+# --- a JSON schema as a table ---------------------------------------------------------------------
+
+def _type_text(spec: dict) -> str:
+    if "enum" in spec:
+        return "one of " + ", ".join(json.dumps(v) for v in spec["enum"])
+    t = spec.get("type", "any")
+    t = " or ".join(t) if isinstance(t, list) else t
+    if t == "array" and isinstance(spec.get("items"), dict) and spec["items"].get("type") not in (None, "object"):
+        t += f" of {spec['items']['type']}"
+    return t
+
+
+def render_schema(path: Path) -> str:
+    """An HTML table of a JSON schema's properties (and of the properties of its arrays' rows and
+    nested objects, indented), with each one's type, whether it is required and its description."""
+    schema = json.loads(path.read_text(encoding="utf-8"))
+    rows: list[str] = []
+
+    def walk(spec: dict, prefix: str) -> None:
+        required = set(spec.get("required", ()))
+        for name, sub in spec.get("properties", {}).items():
+            key = f"{prefix}{name}"
+            rows.append(f"<tr><td><code>{html.escape(key)}</code></td><td>{html.escape(_type_text(sub))}</td>"
+                        f"<td>{'yes' if name in required else ''}</td>"
+                        f"<td>{html.escape(sub.get('description', ''))}</td></tr>")
+            if sub.get("type") == "object" or "properties" in sub:
+                walk(sub, key + ".")
+            items = sub.get("items")
+            if isinstance(items, dict) and "properties" in items:
+                walk(items, key + "[].")
+    walk(schema, "")
+    return "\n".join(["<table>", "<thead><tr><th>key</th><th>type</th><th>required</th><th>meaning</th></tr></thead>",
+                      "<tbody>", *rows, "</tbody>", "</table>", ""])
+
+
 # --- the markers --------------------------------------------------------------------------------
 
 def expand(markdown: str, where: str) -> str:
@@ -343,6 +380,11 @@ def expand(markdown: str, where: str) -> str:
             if not arg or not path.is_file():
                 raise ValueError(f"{where}: include {arg!r}: no such file in the repository")
             return path.read_text(encoding="utf-8")
+        if kind == "schema":
+            path = REPO / (arg or "")
+            if not arg or not path.is_file():
+                raise ValueError(f"{where}: schema {arg!r}: no such file in the repository")
+            return render_schema(path)
         if kind == "benchmark":
             if arg not in BENCHMARK_TEXTS:
                 raise ValueError(f"{where}: unknown benchmark text {arg!r}; known: {', '.join(BENCHMARK_TEXTS)}")
