@@ -85,6 +85,13 @@ def _flags(action: argparse.Action) -> str:
     return ", ".join(f"{o} {metavar}".strip() for o in action.option_strings)
 
 
+def _usage(parser: argparse.ArgumentParser) -> str:
+    """The usage line, wrapped at 100 columns whatever the terminal (the page is the same on every build)."""
+    fmt = parser.formatter_class(prog=parser.prog, width=100)
+    fmt.add_usage(parser.usage, parser._actions, parser._mutually_exclusive_groups)
+    return fmt.format_help().strip()
+
+
 def _options_table(parser: argparse.ArgumentParser) -> list[str]:
     """An HTML table (no markdown is read inside it: help texts keep their brackets and bars)."""
     rows = []
@@ -126,13 +133,13 @@ def render_cli_reference(parser: argparse.ArgumentParser | None = None) -> str:
              "same program. A bad argument or input prints one line naming the argument or file and what "
              "was expected, and exits 2; a report that would contradict itself is a bug in manipcal "
              "(exit 3, nothing written).", "",
-             f"```text\n{parser.format_usage().strip()}\n```", "", *_options_table(parser)]
+             f"```text\n{_usage(parser)}\n```", "", *_options_table(parser)]
     helps = _subcommand_help(parser)
     for name, sub in _subparsers(parser).items():
         lines += [f"## manipcal {name}", ""]
         if helps.get(name):
             lines += [helps[name][0].upper() + helps[name][1:] + ".", ""]
-        lines += [f"```text\n{sub.format_usage().strip()}\n```", ""]
+        lines += [f"```text\n{_usage(sub)}\n```", ""]
         if sub.description:
             lines += [f"```text\n{sub.description.strip()}\n```", ""]
         lines += _options_table(sub)
