@@ -258,6 +258,18 @@ def _run_of(section: dict) -> str:
     return f"`{m.get('command', '?')}`, {m.get('date', 'date not recorded')}"
 
 
+def _ranges(values: list[int]) -> str:
+    """``[0, 1, 2, 5]`` -> ``"0-2, 5"``."""
+    out, start = [], None
+    for i, v in enumerate(values):
+        if start is None:
+            start = v
+        if i + 1 == len(values) or values[i + 1] != v + 1:
+            out.append(str(start) if start == v else f"{start}-{v}")
+            start = None
+    return ", ".join(out)
+
+
 def render_planning(results: Path = RESULTS) -> str:
     """The planned-poses figures of ``results/plan_u95.json`` (iiwa, 20 poses; plan timing)."""
     d = _load("plan_u95.json", results)
@@ -265,10 +277,12 @@ def render_planning(results: Path = RESULTS) -> str:
     planned = [r["planned"]["ratio"] for r in rows]
     random_ = [r["random"]["ratio"] for r in rows]
     within = sum(v <= 1.3 for v in planned)
+    hidden = sorted({int(j) for r in rows for j in r.get("hidden", {})})
+    seeds = _ranges(sorted(r["seed"] for r in rows))
     timing = ", ".join(f"{t['best_s']:.1f} s for {t['n']} poses" for t in d["timing"]["rows"])
-    return (f"On a simulated iiwa with two compliant joints (q3 held), 20 planned poses calibrated by the "
-            f"default `calibrate` reach {_span(planned)}x the noise floor on random held-out poses ({within} of "
-            f"{len(rows)} seeds at or below 1.3x) against {_span(random_)}x for 20 random ones; `plan` takes "
+    return (f"On a simulated iiwa with hidden compliance on joints {' and '.join(map(str, hidden))} (q3 held), 20 "
+            f"planned poses calibrated by the default `calibrate` reach {_span(planned)}x the noise floor on random "
+            f"held-out poses ({within} of {len(rows)} seeds at or below 1.3x; seeds {seeds}) against {_span(random_)}x for 20 random ones; `plan` takes "
             f"{timing} ({d['timing'].get('note', 'best of 3')}). Read from `benchmarks/results/plan_u95.json` "
             f"({_run_of(d['iiwa'])}; timing: {_run_of(d['timing'])}).")
 
