@@ -111,6 +111,50 @@ def test_mkdocstrings_references_are_on_the_api_page_only():
     assert holders == ["reference/api.md"], holders
 
 
+#: The hand-written pages (the studies under docs/ are older write-ups of their own scripts).
+WRITTEN = ["index.md", "diagnosis.md", "benchmarks.md", "tools.md", "papers.md", "tutorials", "reference"]
+#: Paths the pages name that are not in the checkout: the package data folder exists in the wheel
+#: (pyproject.toml maps urdf/ and mobile/robots/ there).
+NOT_IN_CHECKOUT = {"manipcal/data/"}
+
+
+def _written_pages():
+    docs = REPO / "docs"
+    for name in WRITTEN:
+        path = docs / name
+        yield from ([path] if path.is_file() else sorted(path.rglob("*.md")))
+
+
+def test_the_code_the_pages_name_exists():
+    """A file or module the pages name (`manipcal/diagnose.py`, `manipcal.measure.diagnosis`) is there:
+    when modules move (issue 27), the pages that name them fail here rather than mislead."""
+    missing = []
+    for page in _written_pages():
+        text = page.read_text(encoding="utf-8")
+        for path in re.findall(r"`((?:manipcal|scripts|benchmarks|mobile|examples|urdf)/[^`*<>\s]*)`", text):
+            if path not in NOT_IN_CHECKOUT and not (REPO / path).exists():
+                missing.append(f"{page.name}: {path}")
+        for dotted in re.findall(r"`(manipcal(?:\.[A-Za-z_]+)+)`", text):
+            parts = dotted.split(".")
+            for k in range(len(parts), 0, -1):   # the longest module prefix, then attributes
+                module = ".".join(parts[:k])
+                try:
+                    found = importlib.util.find_spec(module) is not None
+                except ModuleNotFoundError:   # a name below a module that is no package
+                    found = False
+                if found:
+                    obj = importlib.import_module(module)
+                    try:
+                        for attr in parts[k:]:
+                            obj = getattr(obj, attr)
+                    except AttributeError:
+                        missing.append(f"{page.name}: {dotted}")
+                    break
+            else:
+                missing.append(f"{page.name}: {dotted}")
+    assert not missing, missing
+
+
 def _options(parser: argparse.ArgumentParser) -> list[str]:
     names = []
     for action in parser._actions:
