@@ -44,10 +44,11 @@ def print_summary(report: dict, out: Path) -> None:
     for m in worse_than_nominal(report):
         print(f"warning: '{m['name']}' is {m['note']}")
     if report["findings"]:
+        from .effects.effect import effect_trait
         from .report.markdown import physical_groups
 
         print("findings:")
-        geometric = [f for f in report["findings"] if f["effect"] in ("geometry", "joint_offset")]
+        geometric = [f for f in report["findings"] if effect_trait(f["effect"], "geometric", False)]
         for f in geometric:
             j = "" if f["joint"] is None else f" joint {f['joint']}"
             gain = "" if f.get("gain_mm") is None else f", gain {f['gain_mm']:.4f} mm"
@@ -169,7 +170,7 @@ def _check_coverage(cal, data, out: Path) -> None:
     """Poses outside the fitted coverage: a warning line per driver, the detail per pose in
     ``<out stem>.outside.csv`` (written whenever the calibration knows its coverage, header only
     when every pose is inside, so no stale detail survives a rerun)."""
-    from .arm.coverage import BEHAVIOUR
+    from .arm.coverage import beyond_range
     from .io.files import atomic_path
 
     check = cal.coverage_report(data.q, data.temp_c)
@@ -199,7 +200,7 @@ def _check_coverage(cal, data, out: Path) -> None:
             lo, hi, worst, unit = np.degrees(lo), np.degrees(hi), np.degrees(worst), "deg"
         kinds = {}
         for label in d["effects"]:
-            kinds.setdefault(BEHAVIOUR[label.partition("@")[0]], []).append(label)
+            kinds.setdefault(beyond_range(label), []).append(label)
         effects = "; ".join(f"{', '.join(v)} {k}" for k, v in kinds.items()) or "no fitted effect depends on it"
         print(f"  {what}: {d['n_poses']} poses outside {lo:.4g}..{hi:.4g} {unit} (up to {worst:+.3g} {unit} "
               f"beyond); {effects}")
@@ -233,7 +234,7 @@ def _row_stations(cal, data, option: str | None = None, frame: str = "tracker"):
     from .errors import CalibrationError
 
     known = list(cal.model.stations)
-    if data.temp_c is None and any(e.name == "thermal" for e in cal.model.effects):
+    if data.temp_c is None and any("temp_c" in e.inputs for e in cal.model.effects):
         raise CalibrationError(f"{data.source}: no temp_c column; this calibration has a thermal effect: "
                                "expected the temperature [deg C] on every row")
     if frame == "base":

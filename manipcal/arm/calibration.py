@@ -70,8 +70,10 @@ class Calibration:
                 raise CalibrationError(f"unknown tracker station(s) {unknown}; this calibration knows {list(stations)}")
             idx = np.array([stations.index(s) for s in station], dtype=int)
         temp = None if temp_c is None else np.broadcast_to(np.asarray(temp_c, dtype=float), (len(q),))
-        if temp is None and any(e.name == "thermal" for e in self.model.effects):
-            raise CalibrationError("this calibration has a thermal effect: give temp_c for every pose")
+        need_temp = [e.label for e in self.model.effects if "temp_c" in e.inputs]
+        if temp is None and need_temp:
+            raise CalibrationError(f"this calibration has {', '.join(need_temp)}, driven by the temperature: "
+                                   "give temp_c for every pose")
         return PoseSet(q=q, station=idx, temp_c=temp, direction=self._direction(q, direction))
 
     def _direction(self, q: np.ndarray, direction) -> np.ndarray | None:
@@ -79,7 +81,7 @@ class Calibration:
         an effect needs them (backlash), with a :class:`CalibrationWarning` naming the effects."""
         if direction is not None:
             return np.asarray(direction, dtype=float)
-        need = [e.label for e in self.model.effects if e.name == "backlash"]
+        need = [e.label for e in self.model.effects if "direction" in e.inputs]
         if not need:
             return None
         n = self.model.robot.n_joints

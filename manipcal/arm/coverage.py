@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from ..effects.effect import effect_class
+
 #: Version of the ``coverage`` section.
 COVERAGE_VERSION = 1
 #: A joint carries gravity when the RMS of its URDF gravity torque over the poses is at least this
@@ -40,10 +42,18 @@ GRAVITY_SHARE = 0.05
 #: excess worth a warning (1 nN m per N m, 1 nrad per rad).
 RANGE_RTOL = 1e-9
 
-#: How each range-dependent effect behaves outside its driver's range (for messages).
-BEHAVIOUR = {"transmission": "held at its value at the range end", "ripple": "no correction",
-             "learned": "inputs clamped to the range", "compliance": "extrapolated linearly in the torque",
-             "thermal": "extrapolated linearly in the temperature"}
+#: The learned residual model's label among a calibration's parts (it is driven by every joint
+#: value), and how it behaves outside the joints' ranges.
+LEARNED_LABEL = "learned"
+LEARNED_BEYOND_RANGE = "inputs clamped to the range"
+
+
+def beyond_range(label: str) -> str:
+    """How the part ``label`` of a calibration (``transmission@3``, ``learned``) predicts outside
+    its driver's fitted range: the effect's own statement (``Effect.beyond_range``)."""
+    if label == LEARNED_LABEL:
+        return LEARNED_BEYOND_RANGE
+    return effect_class(label.partition("@")[0]).beyond_range or "does not depend on the range"
 
 
 def urdf_gravity_torques(robot, q) -> np.ndarray:
@@ -222,15 +232,12 @@ def affected_effects(driver: dict, effects, learned: bool = False) -> list[str]:
         offsets and geometry do not depend on the range and are never named.
     """
     kind, j = driver["kind"], driver["joint"]
-    if kind == "joint":
-        out = [e.label for e in effects if e.joint == j and
-               (e.name == "ripple" or (e.name == "transmission" and not getattr(e, "covers_a_turn", False)))]
-        return out + (["learned"] if learned else [])
-    if kind == "gravity_torque":
-        return [e.label for e in effects if e.name == "compliance" and e.joint == j]
-    if kind == "temperature":
-        return [e.label for e in effects if e.name == "thermal"]
-    return []
+    # an effect states its driver (Effect.range_driver) and whether it leaves the data beyond it
+    # (Effect.extrapolates: a transmission fitted over a full turn does not); the temperature
+    # drives every thermal effect, a joint's value or torque only that joint's
+    out = [e.label for e in effects if getattr(e, "range_driver", None) == kind and e.extrapolates()
+           and (kind == "temperature" or e.joint == j)]
+    return out + ([LEARNED_LABEL] if learned and kind == "joint" else [])
 
 
 def outside(cov: dict, robot, q, temp_c=None, effects=None, learned: bool = False) -> CoverageCheck:

@@ -611,9 +611,9 @@ def geometric_twists(model: ArmModel, x: np.ndarray) -> tuple[np.ndarray, np.nda
     twists = np.zeros((n, 6))
     offsets = np.zeros(n)
     for e, sl in zip(model.effects, model.effect_slices()):
-        if e.name == "geometry":
+        if e.geometric and e.kind == "frame":     # error frames
             twists += e.constant_frame_map(n) @ x[sl]
-        elif e.name == "joint_offset":
+        elif e.geometric and e.kind == "joint":   # joint offsets
             offsets[e.joint - 1] += x[sl][0]
     return twists, offsets
 

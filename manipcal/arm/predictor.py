@@ -85,7 +85,7 @@ class PointPredictor:
         self._fallback = calibration.learned is not None
         for e, sl in zip(arm.effects, arm.effect_slices()):
             v = x[sl]
-            if e.name == "joint_offset":
+            if e.geometric and e.kind == "joint":   # a joint offset
                 offsets[e.joint - 1] += v[0]
             elif e.gravity_sag:
                 j, pi = e.sag_parameters(v)

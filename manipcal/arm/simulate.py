@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from ..effects.effect import direction_from_order
+from ..effects.effect import direction_from_order, registered_effects
 from ..errors import CalibrationError
 from .model import joint_axis
 from .robot import Robot
@@ -480,21 +480,13 @@ def hidden_effect_scenario(robot: Robot, effect: str, seed: int, joints=None, n_
     rng = np.random.default_rng(1000 + seed)
     joint = int(rng.choice(list(joints or range(1, robot.n_joints + 1))))
     lever, tau = lever_and_torque(robot, joint, rng)
-    kw: dict = {}
-    if effect == "compliance":
-        kw["compliance"] = {joint: displacement / (tau * lever)}
-    elif effect == "transmission":
-        kw["transmission"] = {joint: displacement / lever}
-    elif effect == "joint_offset":
-        kw["joint_offset"] = {joint: 3 * displacement / lever}
-    elif effect == "backlash":
-        kw["backlash"] = {joint: displacement / lever}
-    elif effect == "geometry":
-        kw["link_length"] = {joint: 4 * displacement}
-    elif effect == "thermal":
-        M = robot.model.jointPlacements[joint + 1] if joint < robot.n_joints else robot.model.frames[robot.tip_id].placement
-        kw["thermal"] = {joint: displacement / (15.0 * np.linalg.norm(M.translation))}
-        kw["temp_range_c"] = (20.0, 35.0)
-    else:
-        raise CalibrationError(f"unknown hidden effect {effect!r}")
+    M = robot.model.jointPlacements[joint + 1] if joint < robot.n_joints else robot.model.frames[robot.tip_id].placement
+    # the effect says how it is hidden (Effect.hidden): which SimSpec field, at what size
+    how = registered_effects("arm")[effect].hidden(displacement, lever, tau, float(np.linalg.norm(M.translation))) \
+        if effect in registered_effects("arm") else None
+    if how is None:
+        raise CalibrationError(f"unknown hidden effect {effect!r}; the simulator hides "
+                               f"{', '.join(n for n, c in registered_effects('arm').items() if c.hidden(1, 1, 1, 1))}")
+    kw = {k: v for k, v in how.items() if k not in ("field", "size")}
+    kw[how["field"]] = {joint: how["size"]}
     return joint, SimSpec(n_poses=n_poses, seed=seed, **kw)

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 
 from ..effects import JointOffset
 from ..effects.effect import PoseSet
+from .coverage import LEARNED_LABEL
 from ..core.params import Param, ParamSpace
 
 #: Probability the radius holds the measured point with.
@@ -49,16 +50,15 @@ FACTOR_RTOL = 1e-14
 #: Mean of the chi distribution with 3 degrees of freedom, 2 sqrt(2 / pi): the mean distance of an
 #: isotropic Gaussian 3-D error over its per-axis sigma.
 CHI3_MEAN = 2.0 * np.sqrt(2.0 / np.pi)
-#: Effects shaped over their driver's fitted range (unknown beyond it, part 3 of the module docstring).
-SHAPED_EFFECTS = ("transmission", "ripple")
 
 
 @dataclass(frozen=True)
-class _JointProbe(JointOffset):
+class _JointProbe(JointOffset, register_as=None):
     """A joint offset under its own name (``probe{j}``): its Jacobian column is the point's joint
     Jacobian column, beside a model that may hold ``joint_offset`` effects already."""
 
     name = "joint_probe"
+    geometric = False   # a probe of the point's joint columns, not a part of the geometry
 
     def space(self) -> ParamSpace:
         return ParamSpace((Param(f"probe{self.joint}", self.name, "rad", self.joint),))
@@ -223,11 +223,11 @@ def outside_covariance(cal, poses: PoseSet, Jq: np.ndarray) -> np.ndarray:
             continue
         for label in check.effects[d]:   # the effects shaped on this joint's range (coverage.affected_effects)
             e = by_label.get(label)
-            if e is not None and e.name in SHAPED_EFFECTS:
+            if e is not None and e.shaped:
                 s = float(np.max(e.prior_sigma()))
                 a = Jq[out, :, drv["joint"] - 1]
                 C[out] += s ** 2 * a[:, :, None] * a[:, None, :]
-            elif label == "learned":
+            elif label == LEARNED_LABEL:
                 learned_out |= out
     if learned_out.any():   # once per pose, however many joints leave the range
         corr = cal.learned.predict(poses.q[learned_out])

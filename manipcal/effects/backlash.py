@@ -22,6 +22,16 @@ class Backlash(Effect):
     #: of a mrad (the IPA UR10's ripple: 0.3-0.4 mrad RMS, 1 mrad at its peak).
     PRIOR_BY_UNIT = {"rad": 5e-4, "m": 5e-4}
     kind = "joint"
+    driver = "direction"
+    inputs = ("direction",)
+
+    @classmethod
+    def hidden(cls, displacement, lever, torque, link):
+        return {"field": "backlash", "size": displacement / lever}
+
+    @classmethod
+    def example(cls, robot) -> "Backlash":
+        return cls(min(4, robot.n_joints))
 
     def space(self) -> ParamSpace:
         return ParamSpace((Param(f"backlash{self.joint}", self.name, "rad", self.joint),))

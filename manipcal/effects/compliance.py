@@ -109,6 +109,18 @@ class Compliance(Effect):
     name = "compliance"
     kind = "joint"
     gravity_sag = True
+    driver, driver_unit = "gravity torque", "N m"
+    parts = ("mass", "all")   # beside the stiffness ("torque"): the carried masses, or both
+    range_driver = "gravity_torque"
+    beyond_range = "extrapolated linearly in the torque"
+
+    @classmethod
+    def hidden(cls, displacement, lever, torque, link):
+        return {"field": "compliance", "size": displacement / (torque * lever)}
+
+    @classmethod
+    def example(cls, robot) -> "Compliance":
+        return cls(min(2, robot.n_joints))   # joint 2 carries the arm's weight on the usual arms
 
     @property
     def label(self) -> str:

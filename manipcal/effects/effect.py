@@ -73,7 +73,57 @@ def joint_unit(unit: str, prismatic: bool) -> str:
     return "m" + unit[3:].replace("/(N m)", "/N")
 
 
+#: Every effect class by name, arm, wheel and platform alike (:func:`register`).
 _REGISTRY: dict[str, type] = {}
+#: The family of each registered name: ``arm`` (:class:`Effect`: joint and frame effects of an
+#: arm), ``wheel`` (:class:`manipcal.effects.wheels.WheelEffect`: a wheeled base's odometry),
+#: ``platform`` (a mobile manipulator's mount and base tilt).
+_FAMILY: dict[str, str] = {}
+
+
+def register(cls: type, family: str) -> type:
+    """Add an effect class to the one registry under its ``name`` (a subclass hook calls it).
+
+    Raises
+    ------
+    TypeError
+        Another class already holds the name: two effects of one name could not be told apart in
+        a report or a calibration file.
+    """
+    name = cls.name
+    if name in _REGISTRY and _REGISTRY[name].__qualname__ != cls.__qualname__:
+        raise TypeError(f"effect name {name!r} is taken by {_REGISTRY[name].__qualname__}")
+    _REGISTRY[name], _FAMILY[name] = cls, family
+    return cls
+
+
+def registered_effects(family: str | None = None) -> dict[str, type]:
+    """The registered effect classes by name, of one ``family`` (``arm``, ``wheel``,
+    ``platform``) or all, in the order they were defined (the arm's: geometry, joint offset, then
+    the physical effects, as ``--effects`` lists them). The modules that define them must have been imported
+    (:mod:`manipcal.effects` imports the arm's and the wheels')."""
+    return {n: c for n, c in _REGISTRY.items() if family is None or _FAMILY[n] == family}
+
+
+def effect_trait(name: str, trait: str, default=None):
+    """What effect ``name`` says of itself (``geometric``, ``kind``, ``driver``, ...: the class
+    attributes of :class:`Effect`), ``default`` for a name no effect has or a family without
+    the trait (a wheel's effects have no driver)."""
+    return getattr(_REGISTRY.get(name), trait, default)
+
+
+def effect_class(name: str) -> type:
+    """The registered class of effect ``name`` (``compliance``, ``wheel_diameter``, ...).
+
+    Raises
+    ------
+    CalibrationError
+        No effect has that name (the known names are listed).
+    """
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise CalibrationError(f"unknown effect {name!r}; known: {', '.join(sorted(_REGISTRY))}") from None
 
 
 class Effect:
@@ -100,10 +150,35 @@ class Effect:
     #: declared.
     constant_frame: ClassVar[bool] = False
     gravity_sag: ClassVar[bool] = False
+
+    #: What the effect describes about itself, so that no module outside :mod:`manipcal.effects`
+    #: matches on its name. ``driver`` -- the quantity that drives it, as the evidence plots
+    #: label their x axis and coverage reports its range (``""``: none, a constant);
+    #: ``driver_unit`` -- its unit; ``inputs`` -- the :class:`PoseSet` fields it needs beyond the
+    #: joint values (``temp_c``, ``direction``); ``beyond_range`` -- how its prediction behaves
+    #: outside the driver's fitted range (``predict``'s extrapolation warning), None where it
+    #: does not depend on a range; ``geometric`` -- part of the arm's geometry (error frames,
+    #: joint offsets): drawn on the geometry's evidence plot and folded into a calibrated URDF;
+    #: ``shaped`` -- a function of the joint angle with a shape of its own (harmonics, tables),
+    #: whose prediction uncertainty is computed per pose, not as a constant.
+    driver: ClassVar[str] = ""
+    driver_unit: ClassVar[str] = ""
+    #: The coverage driver whose fitted range bounds the effect (:func:`manipcal.arm.coverage.coverage`
+    #: kinds: ``joint`` -- the value of the effect's joint, ``gravity_torque`` -- its gravity
+    #: torque, ``temperature``), None for an effect that does not depend on a range.
+    range_driver: ClassVar[str | None] = None
+    inputs: ClassVar[tuple[str, ...]] = ()
+    beyond_range: ClassVar[str | None] = None
+    geometric: ClassVar[bool] = False
+    shaped: ClassVar[bool] = False
+    #: The parts a label may name after ``+`` (``compliance@2+mass``), none for most effects.
+    parts: ClassVar[tuple[str, ...]] = ()
     _CAPABILITIES: ClassVar[dict] = {"constant_frame": "constant_frame_map",
                                      "gravity_sag": "sag_parameters"}
 
-    def __init_subclass__(cls, **kw):
+    def __init_subclass__(cls, register_as: str | None = "arm", **kw):
+        """Check the declared capabilities and register the class by its name (``register_as``:
+        the family; None for an internal helper that no calibration file names)."""
         super().__init_subclass__(**kw)
         for flag, method in Effect._CAPABILITIES.items():
             implemented = getattr(cls, method) is not getattr(Effect, method)
@@ -112,8 +187,8 @@ class Effect:
                                 f"{method} is {'' if implemented else 'not '}implemented")
         if cls.kind and cls.kind not in ("joint", "frame"):
             raise TypeError(f"effect {cls.__name__}: kind must be 'joint' or 'frame', got {cls.kind!r}")
-        if cls.name:
-            _REGISTRY[cls.name] = cls
+        if cls.name and register_as:
+            register(cls, register_as)
 
     @property
     def label(self) -> str:
@@ -122,6 +197,26 @@ class Effect:
 
     def space(self) -> ParamSpace:
         raise NotImplementedError
+
+    @classmethod
+    def hidden(cls, displacement: float, lever: float, torque: float, link: float) -> dict | None:
+        """How the simulator hides this effect at a joint: the :class:`manipcal.arm.simulate.SimSpec`
+        fields and the per-joint size that moves the reflector by about ``displacement`` [m]
+        (``{"field": name, "size": value}`` plus other fields), given the joint's typical lever arm
+        [m], RMS gravity torque [N m] and the length of its link [m]; None where the simulator
+        does not model the effect."""
+        return None
+
+    def extrapolates(self) -> bool:
+        """Whether the prediction leaves what the data backed when :attr:`range_driver` leaves its
+        fitted range (a table over a full turn does not)."""
+        return self.range_driver is not None
+
+    @classmethod
+    def example(cls, robot) -> "Effect":
+        """A typical instance of this effect on ``robot`` (its joint chosen where the effect shows:
+        a joint carrying gravity for a compliance), for the contract tests and the docs."""
+        raise NotImplementedError(f"effect {cls.__name__} has no example")
 
     def space_on(self, robot) -> ParamSpace:
         """:meth:`space` with the units of ``robot``'s joint: a joint effect's ``rad`` is ``m``
@@ -235,9 +330,9 @@ class Effect:
 
 
 def effect_from_json(d: dict) -> Effect:
-    """Rebuild an effect from :meth:`Effect.to_json` output."""
-    try:
-        cls = _REGISTRY[d["effect"]]
-    except KeyError as exc:
-        raise CalibrationError(f"unknown effect {d.get('effect')!r} in calibration file") from exc
-    return cls.from_json(d)
+    """Rebuild an arm's effect from :meth:`Effect.to_json` output."""
+    name = d.get("effect")
+    if _FAMILY.get(name) != "arm":
+        raise CalibrationError(f"unknown effect {name!r} in calibration file; an arm's effects are "
+                               f"{', '.join(registered_effects('arm'))}")
+    return _REGISTRY[name].from_json(d)

@@ -53,6 +53,16 @@ class ErrorFrames(Effect):
     name = "geometry"
     kind = "frame"
     constant_frame = True
+    geometric = True
+
+    @classmethod
+    def hidden(cls, displacement, lever, torque, link):
+        # a link length error, x4 to stand above the random 0.2 mm / 0.2 mrad geometry
+        return {"field": "link_length", "size": 4 * displacement}
+
+    @classmethod
+    def example(cls, robot) -> "ErrorFrames":
+        return cls(tuple(error_frame_names(robot.n_joints, "full")))
 
     def space(self) -> ParamSpace:
         return ParamSpace(tuple(
@@ -100,6 +110,17 @@ class JointOffset(Effect):
     joint: int
     name = "joint_offset"
     kind = "joint"
+    geometric = True
+    driver, driver_unit = "angle", "rad"   # a constant: a flat line against the joint's angle
+
+    @classmethod
+    def hidden(cls, displacement, lever, torque, link):
+        # x3 to stand above the random 0.2 mrad geometry
+        return {"field": "joint_offset", "size": 3 * displacement / lever}
+
+    @classmethod
+    def example(cls, robot) -> "JointOffset":
+        return cls(min(2, robot.n_joints))
 
     def space(self) -> ParamSpace:
         return ParamSpace((Param(f"offset{self.joint}", self.name, "rad", self.joint),))

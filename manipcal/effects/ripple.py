@@ -69,6 +69,14 @@ class Ripple(Effect):
     PRIOR_BY_UNIT = {"rad": 5e-4, "m": 5e-4}
     kind = "joint"
     angular = True  # a table over q_j as an angle (knots in deg, wrap): not for a prismatic joint
+    driver, driver_unit = "angle", "rad"
+    range_driver = "joint"
+    beyond_range = "no correction"
+    shaped = True
+
+    @classmethod
+    def example(cls, robot) -> "Ripple":
+        return cls(min(4, robot.n_joints))
 
     def _n_params(self) -> int:
         return max(1, len(self.knots) - (self.detrend + 1))

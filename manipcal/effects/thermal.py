@@ -37,6 +37,19 @@ class Thermal(Effect):
     t0_c: float | None = None
     name = "thermal"
     kind = "frame"
+    driver, driver_unit = "temperature", "deg C"
+    range_driver = "temperature"
+    beyond_range = "extrapolated linearly in the temperature"
+    inputs = ("temp_c",)
+
+    @classmethod
+    def hidden(cls, displacement, lever, torque, link):
+        # a 15 K warm-up grows the link by ``displacement``
+        return {"field": "thermal", "size": displacement / (15.0 * link), "temp_range_c": (20.0, 35.0)}
+
+    @classmethod
+    def example(cls, robot) -> "Thermal":
+        return cls(min(3, robot.n_joints))
 
     def space(self) -> ParamSpace:
         return ParamSpace((Param(f"thermal{self.joint}", self.name, "1/K", self.joint),))

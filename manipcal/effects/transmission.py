@@ -44,6 +44,21 @@ class Transmission(Effect):
     PRIOR_BY_UNIT = {"rad": 5e-4, "m": 5e-4}
     kind = "joint"
     angular = True  # harmonics of q_j as an angle: not for a prismatic joint
+    driver, driver_unit = "angle", "rad"
+    range_driver = "joint"
+    beyond_range = "held at its value at the range end"
+    shaped = True
+
+    @classmethod
+    def hidden(cls, displacement, lever, torque, link):
+        return {"field": "transmission", "size": displacement / lever}
+
+    @classmethod
+    def example(cls, robot) -> "Transmission":
+        return cls(min(3, robot.n_joints))
+
+    def extrapolates(self) -> bool:
+        return not self.covers_a_turn
 
     def applicable(self, poses: PoseSet, robot=None) -> str | None:
         why = super().applicable(poses, robot)  # not on a prismatic joint

@@ -48,6 +48,7 @@ import numpy as np
 
 from ..errors import CalibrationError
 from ..core.params import Param, ParamSpace
+from .effect import register
 
 __all__ = ["WheelGeometry", "WheelEffect", "WheelDiameter", "Wheelbase", "WheelPosition",
            "WheelMountAngle", "Scale", "ReferenceOffset", "EFFECT_ORDER", "effects_of",
@@ -123,6 +124,11 @@ class WheelEffect:
     sigma: ClassVar[float] = np.inf
     sigma_why: ClassVar[str] = ""
     wheel: int | None = None
+
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        if cls.name:   # in the one registry of effects, arm and wheel alike
+            register(cls, "wheel")
 
     @property
     def label(self) -> str:

@@ -621,7 +621,7 @@ def calibrated_ur_kinematics(cal) -> tuple[URKinematics, dict]:
                 "last_frame_mrad": float(np.linalg.norm(pin.log3(last.rotation)) * 1e3),
                 "tool_mm": [float(v * 1e3) for v in tool],
                 "stations": list(cal.model.stations),
-                "effects": [e.label for e in cal.model.effects if e.name not in ("geometry", "joint_offset")],
+                "effects": [e.label for e in cal.model.effects if not e.geometric],
                 "learned": cal.learned is not None}
     return kin, left_out
 

@@ -45,6 +45,13 @@ class MarkerModel(Measurement):
     needs_rotation = True
     uses_tool_point = False
 
+    @classmethod
+    def example(cls, poses, rng):
+        markers = rng.normal(0.0, 1.0, (poses.n, 4, 3))
+        markers[rng.random((poses.n, 4)) < 0.25] = np.nan   # a quarter hidden, one always seen
+        markers[:, 0] = rng.normal(0.0, 1.0, (poses.n, 3))
+        return cls(poses, markers)
+
     def __post_init__(self):
         m = np.asarray(self.p_meas, dtype=float)
         if m.ndim != 3 or m.shape[0] != self.poses.n or m.shape[2] != 3:

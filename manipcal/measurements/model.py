@@ -76,6 +76,12 @@ class Measurement:
         """The nuisance parameters."""
         raise NotImplementedError
 
+    @classmethod
+    def example(cls, poses: PoseSet, rng: np.random.Generator) -> "Measurement":
+        """A typical model of this kind on ``poses`` (measured values drawn from ``rng``, of the size
+        of the arm's reach), for the contract tests: every kind has one."""
+        raise NotImplementedError(f"measurement model {cls.__name__} has no example")
+
     def initial(self, out: ArmOutput) -> tuple["Measurement", np.ndarray]:
         """The model anchored on a first prediction (a plane's reference normal) and theta0."""
         raise NotImplementedError

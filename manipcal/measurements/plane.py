@@ -103,6 +103,10 @@ class PlaneModel(Measurement):
     kind = "plane"
     frame = "base"
 
+    @classmethod
+    def example(cls, poses, rng):
+        return cls(poses, np.arange(poses.n) % 3, ("A", "B", "C"), n0=np.linalg.qr(rng.normal(size=(3, 3)))[0])
+
     def __post_init__(self):
         if np.shape(self.plane) != (self.poses.n,):
             raise CalibrationError(f"plane: expected {self.poses.n} plane indices, got {np.shape(self.plane)}")

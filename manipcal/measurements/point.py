@@ -31,6 +31,10 @@ class PointModel(Measurement):
     p_meas: np.ndarray
     kind = "point"
 
+    @classmethod
+    def example(cls, poses, rng):
+        return cls(poses, rng.normal(0.0, 1.0, (poses.n, 3)))
+
     def __post_init__(self):
         if np.shape(self.p_meas) != (self.poses.n, 3):
             raise CalibrationError(f"point: expected ({self.poses.n}, 3) measured points, got {np.shape(self.p_meas)}")

@@ -66,6 +66,10 @@ class SocketModel(Measurement):
     kind = "socket"
     frame = "base"
 
+    @classmethod
+    def example(cls, poses, rng):
+        return cls(poses, np.arange(poses.n) % 2, ("s", "t"), distances=((0, 1, 0.3),), distance_weight=2.0)
+
     def __post_init__(self):
         if np.shape(self.socket) != (self.poses.n,):
             raise CalibrationError(f"socket: expected {self.poses.n} socket indices, got {np.shape(self.socket)}")

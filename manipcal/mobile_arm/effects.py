@@ -33,6 +33,7 @@ from typing import ClassVar
 import numpy as np
 
 from ..core.params import Param, ParamSpace
+from ..effects.effect import register
 
 __all__ = ["PlatformEffect", "Mount", "OdometryBlock", "BaseTilt", "odometry_blocks"]
 
@@ -44,6 +45,11 @@ class PlatformEffect:
     joint = None
     kind: ClassVar[str] = "platform"
     part = "torque"
+
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        if isinstance(cls.name, str) and cls.name:   # in the one registry, with the arm's and the wheels' (an adapter naming itself per instance is not a class of its own)
+            register(cls, "platform")
 
     @property
     def label(self) -> str:

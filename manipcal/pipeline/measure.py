@@ -161,7 +161,7 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     nuisance = _nuisance(everything, z_all)
     q_all = np.vstack([m.poses.q for m in data.models])
     cov = coverage(robot, q_all, None)
-    named = [d["effect"] for d in diag.decisions if d["status"] == "named" and d["effect"] != "geometry"]
+    named = [d["effect"] for d in diag.decisions if d["status"] == "named" and d["effect"] != ErrorFrames.name]
     report = {
         "data": str(data_path), "robot": robot.source_name, "tip": robot.tip, "n_poses": n_rows,
         "stations": list(data.stations), "kinds": kinds, "rows": n_rows, "held_out_rows": int(len(test)),

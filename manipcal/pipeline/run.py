@@ -19,11 +19,11 @@ from threadpoolctl import threadpool_limits
 
 from ..arm.model import ArmModel
 from ..arm.calibration import Calibration, predicted_points
-from ..arm.coverage import coverage
+from ..arm.coverage import LEARNED_LABEL, coverage
 from ..diagnosis.search import (ALPHA, MIN_REL_GAIN, TIE_RULE, Diagnosis, Step, _free_columns, _Linear, block_findings,
                        default_folds, diagnose, fold_description, geometry_effects, robust_weights)
-from ..effects import Backlash, Compliance, JointOffset, Ripple, Thermal, Transmission
-from ..effects.effect import PoseSet, direction_from_order
+from ..effects import ErrorFrames, Transmission
+from ..effects.effect import PoseSet, direction_from_order, registered_effects
 from ..errors import CalibrationError
 from ..arm.fitting import rotation_residual, calibrate_model, prior_sigma, stacked
 from ..arm.uncertainty import fit_uncertainty, heldout_u95
@@ -41,9 +41,10 @@ log = logging.getLogger(__name__)
 #: it buys), and the report says so.
 HOLDOUT_MIN_POSES = 100
 
-_PER_JOINT = {"joint_offset": JointOffset, "compliance": Compliance, "transmission": Transmission,
-              "backlash": Backlash, "thermal": Thermal, "ripple": Ripple}
-EFFECT_NAMES = ("geometry",) + tuple(_PER_JOINT) + ("learned",)
+#: The effects ``--effects`` names by joint: every arm effect of the registry but the error
+#: frames (the geometry, named as a whole), in their order of definition.
+_PER_JOINT = {n: c for n, c in registered_effects("arm").items() if not (c.geometric and c.kind == "frame")}
+EFFECT_NAMES = (ErrorFrames.name,) + tuple(_PER_JOINT) + (LEARNED_LABEL,)
 
 
 def poses_from_data(data: TrackerData, stations: tuple[str, ...] | None = None) -> tuple[PoseSet, tuple[str, ...]]:
@@ -105,8 +106,9 @@ def parse_effects(text: str, n_joints: int, joint_types=None) -> list[str]:
             joint, _, part = joint.partition("+")
             if not joint.isdigit() or not 1 <= int(joint) <= n_joints:
                 raise CalibrationError(f"--effects: {item!r}: the joint must be 1..{n_joints}")
-            if part and (name != "compliance" or part not in ("mass", "all")):
-                raise CalibrationError(f"--effects: {item!r}: only compliance takes a part (+mass or +all)")
+            if part and (name not in _PER_JOINT or part not in _PER_JOINT[name].parts):
+                takes = [f"{n} (+{' or +'.join(c.parts)})" for n, c in _PER_JOINT.items() if c.parts]
+                raise CalibrationError(f"--effects: {item!r}: only {', '.join(takes)} takes a part")
             out.append(item)
         elif name in _PER_JOINT:
             out += [f"{name}@{j}" for j in range(1, n_joints + 1)
@@ -156,7 +158,7 @@ def per_joint_effects(robot, poses: PoseSet, labels, present=()) -> list:
         name, _, j = lab.partition("@")
         if name in _PER_JOINT:
             j, _, part = j.partition("+")
-            e = Compliance(int(j), part) if part else _PER_JOINT[name](int(j))
+            e = _PER_JOINT[name](int(j), part) if part else _PER_JOINT[name](int(j))   # a part: checked above
             if e.label in seen:
                 continue
             why = e.applicable(poses, robot)
@@ -187,7 +189,7 @@ def explicit_model_name(robot, effects, geometry: bool) -> str:
     """
     rest = list(effects)
     if geometry:
-        k = next((i for i, e in enumerate(rest) if e.name == "geometry"), -1)
+        k = next((i for i, e in enumerate(rest) if isinstance(e, ErrorFrames)), -1)
         rest = rest[k + 1:]
     labels = [e.label for e in rest]
     types = robot.joint_types()
@@ -434,7 +436,7 @@ def with_ranges_of(model: ArmModel, robot, poses: PoseSet) -> ArmModel:
     """``model`` for a fit on ``poses``: its transmission effects' ranges (to which q is clamped,
     :class:`manipcal.effects.Transmission`) prepared on them; the parameter layout is unchanged.
     The final fit sees all poses, so the ranges the diagnosis's training poses gave widen to them."""
-    return model.with_effects([e.prepare(robot, poses) if e.name == "transmission" else e for e in model.effects])
+    return model.with_effects([e.prepare(robot, poses) if isinstance(e, Transmission) else e for e in model.effects])
 
 
 def _final_fit(model, step, poses, p_meas, rot_meas, train):
@@ -493,7 +495,7 @@ def suggested_effects(model, suggestions: list) -> str | None:
         return None
     labels = []
     for e in model.effects:
-        label = "geometry" if e.name in ("geometry", "joint_offset") else e.label
+        label = ErrorFrames.name if e.geometric else e.label
         if label not in labels:
             labels.append(label)
     return ",".join(labels + [s["candidate"] for s in suggestions])

@@ -37,16 +37,18 @@ from pathlib import Path
 
 import numpy as np
 
-from ..effects import JointOffset
-from ..effects.effect import PoseSet, is_prismatic
+from ..effects import ErrorFrames, JointOffset
+from ..effects.effect import PoseSet, effect_class, effect_trait, is_prismatic, registered_effects
 from .figlayout import EDGE, Margins, grid, set_title, suptitle_top, top_margin, wrap
 from ..io.files import save_png, write_csv_atomic
 
 log = logging.getLogger(__name__)
 
-#: Effects with an evidence plot and what drives them.
-DRIVERS = {"compliance": "gravity torque", "transmission": "angle", "ripple": "angle",
-           "backlash": "direction", "thermal": "temperature", "joint_offset": "angle"}
+def has_evidence_plot(effect: str) -> bool:
+    """Whether a finding of ``effect`` gets an evidence plot: an arm's effect with a driver
+    (``Effect.driver``: gravity torque, angle, direction, temperature) to draw it against."""
+    cls = registered_effects("arm").get(effect)
+    return cls is not None and bool(cls.driver)
 
 
 def _matching(model, effect: str, joint: int | None) -> list[int]:
@@ -107,7 +109,7 @@ def _joint_column(model, x: np.ndarray, poses: PoseSet, joint: int, fit: Selecte
     """d p / d q_j (N, 3) at the fitted model's configuration [m per rad or per m]: the analytic
     Jacobian column of an offset of joint j (the model's own, or one added at zero)."""
     for e, sl in zip(model.effects, model.effect_slices()):
-        if e.name == "joint_offset" and e.joint == joint:
+        if isinstance(e, JointOffset) and e.joint == joint:
             return (fit or SelectedFit(model, x, poses)).J[:, :, sl.start]
     probe = model.with_effects(list(model.effects) + [JointOffset(joint)])
     return probe.evaluate(np.append(x, 0.0), poses)[1][:, :, -1]
@@ -142,8 +144,9 @@ def evidence_data(finding: dict, model, x: np.ndarray, std: np.ndarray | None, r
         has no evidence plot or is not in the model.
     """
     effect, joint = finding["effect"], finding.get("joint")
-    if effect not in DRIVERS:
+    if not has_evidence_plot(effect):
         return None
+    driven_by = effect_class(effect).driver
     idx = _matching(model, effect, joint)
     if not idx:
         return None
@@ -151,7 +154,7 @@ def evidence_data(finding: dict, model, x: np.ndarray, std: np.ndarray | None, r
     p_sel, p_wo, x0 = _with_and_without(model, x, poses, idx, fit=fit)
     e = p_meas - p_wo
     std = np.zeros(len(x)) if std is None else np.asarray(std, dtype=float)
-    if effect == "thermal":
+    if driven_by == "temperature":
         # growth direction at +1 K from the reference temperature, for k = 1 / K
         e_th = model.effects[idx[0]]
         t0 = e_th.t0_c or 0.0
@@ -181,12 +184,12 @@ def evidence_data(finding: dict, model, x: np.ndarray, std: np.ndarray | None, r
     lever = np.linalg.norm(d, axis=1)
     point = np.sum(d * e, axis=1) / np.maximum(lever ** 2, 1e-300)
     prismatic = is_prismatic(robot, joint)
-    if effect == "compliance":
+    if driven_by == "gravity torque":
         from ..arm.coverage import urdf_gravity_torques
 
         driver = urdf_gravity_torques(robot, poses.q)[:, j]
         dl = f"joint {joint} URDF gravity {'force [N]' if prismatic else 'torque [N m]'}"
-    elif effect == "backlash":
+    elif driven_by == "direction":
         driver = np.asarray(poses.direction[:, j], dtype=float)
         dl = f"joint {joint} approach direction"
     else:
@@ -291,9 +294,9 @@ def _frame_params(model, frame: int | None) -> list[int]:
     joint ``frame``), or every error-frame component and joint offset (``frame=None``)."""
     out = []
     for e, sl in zip(model.effects, model.effect_slices()):
-        if e.name == "geometry":
+        if isinstance(e, ErrorFrames):
             out += [sl.start + k for k, (j, _) in enumerate(e.components) if frame is None or j == frame]
-        elif e.name == "joint_offset" and frame is None:
+        elif isinstance(e, JointOffset) and frame is None:
             out += list(range(sl.start, sl.stop))
     return out
 
@@ -418,7 +421,7 @@ def write_evidence_plot(out: Path, group: list[dict], model, x, std, robot, pose
             r = np.corrcoef(ev["point"][ok], ev["fitted"][ok])[0, 1] if ok.sum() > 2 else np.nan
             stat = f"correlation {r:.3f}"
         title = f"{f['effect']} at joint {f['joint']}: the model without it, projected on it ({stat})"
-        fig = _plot(plt, ev, split, title, f["effect"] == "backlash")
+        fig = _plot(plt, ev, split, title, effect_trait(f["effect"], "driver") == "direction")
         save_png(fig, out / f"{stem}.png")
         _write_csv(out / f"{stem}.csv", ev, split, rows)
         log.info(f"evidence plot {stem}.png (points against the fitted effect: {stat})")
@@ -430,7 +433,8 @@ def write_evidence_plot(out: Path, group: list[dict], model, x, std, robot, pose
 
 def write_evidence_plots(out: Path, findings: list[dict], model, x, std, robot, poses: PoseSet,
                          p_meas: np.ndarray, test: np.ndarray, outlier_rows, rows) -> list[str]:
-    """Write ``evidence_<effect>_<joint>.png`` and ``.csv`` for every finding of an effect in :data:`DRIVERS`.
+    """Write ``evidence_<effect>_<joint>.png`` and ``.csv`` for every finding of an effect with a driver
+    (:func:`has_evidence_plot`).
 
     Parameters
     ----------

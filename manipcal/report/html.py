@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..effects.effect import effect_trait
 from ..errors import CalibrationError
 from ..io.files import write_text_atomic
 
@@ -203,7 +204,7 @@ def _causes(report: dict, folder: Path) -> list[str]:
     from .markdown import physical_groups
 
     findings = report.get("findings") or []
-    geometric = [f for f in findings if f["effect"] in ("geometry", "joint_offset")]
+    geometric = [f for f in findings if effect_trait(f["effect"], "geometric", False)]
     physical = [f for f in findings if f not in geometric]
     out = ["<h2>Causes found</h2>"]
     if not findings:
@@ -226,7 +227,7 @@ def _causes(report: dict, folder: Path) -> list[str]:
         if ge:
             out.append(_figure(folder, ge["plot"], "at each pose, what the model without its geometry leaves, along "
                                                    f"the displacement the fitted geometry makes there; data: {ge['csv']}"))
-        rows = [[_e(f["effect"]), _e(f"frame after joint {f['joint']}" if f["effect"] == "geometry" else f"joint {f['joint']}"),
+        rows = [[_e(f["effect"]), _e(f"frame after joint {f['joint']}" if effect_trait(f["effect"], "kind") == "frame" else f"joint {f['joint']}"),
                  _mm(f["evidence"].get("largest_mm")), _mm(f["gain_mm"]), _e(f["evidence"].get("text", ""))]
                 for f in geometric]
         out.append("<p class='note'><i>moves</i>: the RMS displacement of the block's largest parameter at the "
@@ -332,7 +333,7 @@ def arm_report_html(folder, report: dict | None = None, markdown: str | None = N
         body.append(f"<p class='note'>{_code_spans(MASS_PART_NOTE)}</p>")
     # every plot report.json lists, except those embedded under their findings above
     shown = {f.get("evidence_plot") for f in report.get("findings") or []
-             if f["effect"] not in ("geometry", "joint_offset")} | {(report.get("geometry_evidence") or {}).get("plot")}
+             if not effect_trait(f["effect"], "geometric", False)} | {(report.get("geometry_evidence") or {}).get("plot")}
     plots = [p for p in report.get("plots") or [] if p not in shown]
     if plots:
         body.append("<h2>Plots</h2>")

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ..effects import Compliance, Effect
+from ..effects.effect import effect_trait
 from ..errors import CalibrationError
 from .figlayout import EDGE, Margins, grid, legend_depth, set_title, top_margin, wrap
 from ..io.files import save_png, write_csv_atomic
@@ -94,7 +95,7 @@ def _label_gloss(label: str) -> str:
     """A few words after an effect label whose meaning is not its name (the mass part of a compliance)."""
     name, _, rest = label.partition("@")
     joint, _, part = rest.partition("+")
-    if name == "compliance" and part == "mass":
+    if effect_trait(name, "gravity_sag", False) and part == "mass":   # a compliance's mass part
         return f" (joint {joint}'s carried masses)"
     return ""
 
@@ -131,11 +132,12 @@ def physical_groups(findings: list[dict]) -> list[dict]:
             ev = f.get("evidence") or {}
             unit = _UNIT_TEXT.get(f["unit"], f["unit"])
             mass = str(f.get("label", "")).endswith("+mass")
-            if effect == "compliance" and mass:
+            sag = effect_trait(effect, "gravity_sag", False)   # a compliance: its stiffness and mass parts
+            if sag and mass:
                 name = "carried masses"
                 heads.append(f"a correction of the carried masses (m, m c) that the gravity torque uses "
                              f"({f['value']:.3g} {unit} RMS)")
-            elif effect == "compliance":
+            elif sag:
                 name = "stiffness"
                 stiff = _STIFFNESS_UNIT.get(f["unit"], f"1/({unit})")
                 heads.append(f"compliance {f['value']:.3g} {unit}"
@@ -193,7 +195,7 @@ def report_markdown(report: dict, cal) -> str:
         lines += ["", f"*{report['holdout_note'][0].upper()}{report['holdout_note'][1:]}.*"]
     lines += ["", "## Causes found", "",
               "Causes these data prove (each passes the acceptance rule below):", ""]
-    geometric = [f for f in report["findings"] if f["effect"] in ("geometry", "joint_offset")]
+    geometric = [f for f in report["findings"] if effect_trait(f["effect"], "geometric", False)]
     physical = [f for f in report["findings"] if f not in geometric]
     if not report["findings"]:
         lines.append("No cause passed the acceptance rule.")
@@ -216,7 +218,8 @@ def report_markdown(report: dict, cal) -> str:
                             "geometry leaves, along the displacement the fitted geometry makes there; data: "
                             f"[{ge['csv']}]({ge['csv']}))", ""]
         for f in geometric:
-            where = (f"frame after joint {f['joint']}" if f["effect"] == "geometry" else f"joint {f['joint']}")
+            where = (f"frame after joint {f['joint']}" if effect_trait(f["effect"], "kind") == "frame"
+                     else f"joint {f['joint']}")
             plot = (f"[{f['evidence_plot']}]({f['evidence_plot']}) ({f.get('evidence_stat', '')})"
                     if f.get("evidence_plot") else "")
             lines.append(f"| {f['effect']} | {where} | {format_mm(f['evidence'].get('largest_mm'))} | "
@@ -315,7 +318,7 @@ def report_markdown(report: dict, cal) -> str:
         lines += ["", "## Plots", "",
                   "Every plot, one a line: the PNG, then the CSV of the plotted data beside it.", ""]
         # an image, or a link where the image is shown under its finding above
-        inline = {f.get("evidence_plot") for f in report["findings"] if f["effect"] not in ("geometry", "joint_offset")}
+        inline = {f.get("evidence_plot") for f in report["findings"] if not effect_trait(f["effect"], "geometric", False)}
         inline.add((report.get("geometry_evidence") or {}).get("plot"))
         for p in report["plots"]:
             link = f"[{p}]({p})" if p in inline else f"![{p}]({p})"
@@ -703,9 +706,12 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     sel = diag.selected
     std = getattr(cal, "std", None)
     outlier_rows = [o["row"] for o in report.get("outliers") or []]
-    groups = evidence_plot_groups([f for f in report["findings"] if f["effect"] != "geometry"])
-    frames = [f for f in report["findings"] if f["effect"] == "geometry"]
-    geometric = any(f["effect"] in ("geometry", "joint_offset") for f in report["findings"])
+    def error_frame(f):   # a finding of the geometry's error frames (not a joint offset)
+        return effect_trait(f["effect"], "geometric", False) and effect_trait(f["effect"], "kind") == "frame"
+
+    groups = evidence_plot_groups([f for f in report["findings"] if not error_frame(f)])
+    frames = [f for f in report["findings"] if error_frame(f)]
+    geometric = any(effect_trait(f["effect"], "geometric", False) for f in report["findings"])
     fit = SelectedFit(sel.model, sel.x, poses)   # shared by the evidence plots: computed once, here
     if groups or frames or geometric:
         fit.computed()
