@@ -17,17 +17,55 @@ from pathlib import Path
 
 import numpy as np
 
-from . import cli
+from . import cli, progress
 
 
 def _progress(t0):
+    """The timed step lines on stderr (none under ``-q``; above a progress bar, :mod:`manipcal.progress`)."""
     def say(msg: str) -> None:
-        print(f"[{time.perf_counter() - t0:6.1f} s] {msg}", file=sys.stderr, flush=True)
+        progress.write(f"[{time.perf_counter() - t0:6.1f} s] {msg}")
     return say
 
 
+def _learned_in(out: Path) -> bool:
+    """Whether ``OUT/calibration.json`` holds a learned residual model (``--effects ...,learned``)."""
+    try:
+        return "learned" in json.loads((Path(out) / "calibration.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+
+
+def written_line(out: Path) -> str:
+    """``wrote OUT/calibration.json, report.json, ...``: every file of the output folder ``out``
+    (the run replaces the folder as a whole, so all of them are this run's), the main ones first,
+    the evidence plots counted, a folder with its number of files."""
+    out = Path(out)
+    first = ["calibration.json", "report.json", "report.md", "report.html", "predictions.csv", "calibrated.urdf",
+             "calibrated_kinematics.yaml"]
+    from .io import OUTPUT_MARKER   # manipcal's own record of which files the run wrote: not an output
+
+    names = sorted(p.name for p in out.iterdir() if p.name != OUTPUT_MARKER) if out.is_dir() else []
+    evidence = [nm for nm in names if nm.startswith("evidence_")]
+    shown = [nm for nm in first if nm in names] + [nm for nm in names if nm not in first and nm not in evidence]
+    parts = []
+    for nm in shown:
+        if (out / nm).is_dir():
+            nm = f"{nm}/ ({sum(1 for f in (out / nm).rglob('*') if f.is_file())} files)"
+        parts.append(nm)
+    n_png = sum(nm.endswith(".png") for nm in evidence)
+    if evidence:
+        parts.append(f"{n_png} evidence plots (evidence_*.png" + (", each with its .csv)" if len(evidence) > n_png
+                                                                 else ")"))
+    if not parts:
+        return f"wrote {out}/"
+    return f"wrote {out}/{parts[0]}" + "".join(f", {p}" for p in parts[1:])
+
+
 def print_summary(report: dict, out: Path) -> None:
-    """The table of models and the findings, for the terminal."""
+    """The table of models and the findings, for the terminal.
+
+    The selected line names what ``OUT/calibration.json`` holds (``+ learned`` with a learned
+    residual model on top of the selected physical model); the last line every file written."""
     def mm(v):
         return "-" if v is None else f"{v:.4f}"
 
@@ -38,7 +76,7 @@ def print_summary(report: dict, out: Path) -> None:
               + ("  worse than nominal" if m.get("worse_than_nominal") else ""))
     if report.get("holdout_note"):
         print(f"({report['holdout_note']})")
-    print(f"\nselected: {report['selected']}")
+    print(f"\nselected: {report['selected']}" + (" + learned" if _learned_in(out) else ""))
     kept = [d["effect"] for d in report.get("decisions", []) if d["status"] == "kept unproven"]
     if kept:
         print(f"kept unproven (physical, plausible, costs nothing in CV; see report.md): {', '.join(kept)}")
@@ -72,14 +110,7 @@ def print_summary(report: dict, out: Path) -> None:
             print(f"  {sug['candidate']}: CV {sug['cv_before_mm']:.4f} -> {sug['cv_mm']:.4f} mm "
                   f"({sug['n_params']} parameters, p = {sug['p_value']:.2g})")
         print(f"  to fit them: --effects {report['suggested_effects']}")
-    print(f"\nwrote {out}/calibration.json, report.json, report.md"
-          + (", report.html" if report.get("report_html") else "")
-          + (", calibrated.urdf" if report.get("calibrated_urdf") else "")
-          + (", calibrated_kinematics.yaml" if report.get("calibrated_kinematics") else "")
-          + (f", meshes/ ({copied} files)" if (copied := (report.get("calibrated_urdf_meshes") or {}).get("copied_files")) else "")
-          + "".join(f", {p}" for p in report.get("plots", []) if not p.startswith("evidence_"))
-          + (f", {n} evidence plots (evidence_*.png, each with its .csv)"
-             if (n := sum(p.startswith("evidence_") for p in report.get("plots", []))) else ""))
+    print("\n" + written_line(out))
 
 
 def _load_robot(args):
@@ -153,7 +184,7 @@ def _calibrate_measurements(robot, args, say) -> int:
         print(f"  {k}: train " + ("-" if tr is None else f"{tr:.4f} mm") + (f", held out {h['mean_mm']:.4f} mm (max "
                                                                f"{h['max_mm']:.4f}, {h['n']})" if h else ""))
     print("named: " + (", ".join(r["named"]) or "none"))
-    print(f"wrote {args.out}/calibration.json, report.json, report.md, report.html")
+    print(written_line(Path(args.out)))
     return 0
 
 
@@ -277,7 +308,7 @@ def cmd_predict(args) -> int:
     robot = cal.model.robot
     data = read_joint_csv(args.poses, robot.n_joints, robot.lower, robot.upper,
                           limit_tol=args.limit_tolerance, joint_types=robot.joint_types())
-    station = _row_stations(cal, data, frame=args.frame)
+    station = _row_stations(cal, data, args.station, args.frame)
     markers = bool(cal.info.get("measure", {}).get("markers"))   # several points per pose
     u = None
     if markers:
@@ -426,7 +457,8 @@ def cmd_identifiability(args) -> int:
     robot = load_robot(args.urdf, args.tip)
     n = robot.n_joints
     if args.data:
-        q = read_tracker_csv(args.data, n, robot.lower, robot.upper, joint_types=robot.joint_types()).q
+        q = read_tracker_csv(args.data, n, robot.lower, robot.upper, limit_tol=args.limit_tolerance,
+                             joint_types=robot.joint_types()).q
     else:
         rng = np.random.default_rng(args.seed)
         q = rng.uniform(robot.lower, robot.upper, size=(200, n))
@@ -505,7 +537,7 @@ def cmd_plan(args) -> int:
     q_from = None
     if args.from_csv:
         q_from = read_joint_csv(args.from_csv, robot.n_joints, robot.lower, robot.upper,
-                                joint_types=robot.joint_types()).q
+                                limit_tol=args.limit_tolerance, joint_types=robot.joint_types()).q
     out = Path(args.out)
     cli.check_overwrite("--out", [out, plan_summary_path(out)],
                         {"--from": args.from_csv, "--srdf": args.srdf, "--urdf": robot.urdf_path}, force=args.force)
@@ -579,6 +611,9 @@ _KINEMATICS_HELP = ("a Universal Robots kinematics YAML (ur_calibration's robot_
 _KINEMATICS_CHECK_HELP = ("the UR kinematics YAML the calibration was fitted on (calibration.json holds its entries); "
                           "another one is an error")
 _FORCE_HELP = "write over existing output files (never over an input)"
+_KEPT = "an existing file is kept unless --force"
+_STATION_HELP = ("tracker station of every {rows} (default: the station column, else the first); a name of "
+                 "the calibration's stations")
 _FORCE_FOLDER_HELP = ("replace an output folder that is not a manipcal output, or holds files its run did not "
                       "write, with everything in it (it never holds an input)")
 
@@ -627,13 +662,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("calibration", help=_CALIBRATION_HELP)
     p.add_argument("poses", help="CSV with q1..qN columns (others ignored; station, temp_c, dir used)")
     p.add_argument("--kinematics", default=None, metavar="FILE.yaml", help=_KINEMATICS_CHECK_HELP)
-    p.add_argument("--out", required=True,
+    p.add_argument("--out", default="predicted.csv",
                    help="predictions CSV (x, y, z mm); beside it OUT_STEM.outside.csv lists the rows outside "
-                        "the ranges the calibration was fitted on (row, driver, value, fitted range)")
+                        "the ranges the calibration was fitted on (row, driver, value, fitted range) "
+                        f"(default predicted.csv in the current folder; {_KEPT})")
     p.add_argument("--force", action="store_true", help=_FORCE_HELP)
     p.add_argument("--frame", choices=("tracker", "base"), default="tracker",
                    help="frame of the predicted points: the tracker's (of each row's station) or the robot "
                         "base's (default tracker)")
+    p.add_argument("--station", default=None, help=_STATION_HELP.format(rows="pose"))
     p.add_argument("--uncertainty", action="store_true",
                    help="add u95_mm: the radius [mm] that holds the measured point with 95 %% probability")
     p.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
@@ -644,17 +681,16 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("targets", help="CSV: x, y, z [mm]; optional rx, ry, rz [deg] (full-pose targets: the probe "
                                    "frame, or the tip frame of a calibration without orientations), q1..qN [rad; m prismatic] "
                                    "(the nominal command to stay near), station, temp_c, dir1..dirN")
-    m.add_argument("--out", required=True,
+    m.add_argument("--out", default="commands.csv",
                    help="commands CSV: q1..qN [rad; m for a prismatic joint], dq1..dqN (change from the given "
                         "command, same units), residual_mm "
-                        "(the calibrated model's), status (ok, limit, unreachable), limit_joints")
+                        "(the calibrated model's), status (ok, limit, unreachable), limit_joints "
+                        f"(default commands.csv in the current folder; {_KEPT})")
     m.add_argument("--force", action="store_true", help=_FORCE_HELP)
     m.add_argument("--frame", choices=("tracker", "base"), default="tracker", help="frame of the targets")
     m.add_argument("--kinematics", default=None, metavar="FILE.yaml", help=_KINEMATICS_CHECK_HELP)
-    m.add_argument("--fix", action="append", nargs="+", metavar="J=V",
-                   help="hold joints: JOINT=VALUE [rad; m for a prismatic joint], e.g. --fix 3=0 5=0.1 (repeatable)")
-    m.add_argument("--station", default=None,
-                   help="tracker station of every target (default: the station column, else the first)")
+    cli.add_fix_option(m)
+    m.add_argument("--station", default=None, help=_STATION_HELP.format(rows="target"))
     m.add_argument("--tolerance-mm", type=cli.positive_number, default=1e-3,
                    help="residual below which a target is ok [mm] (default 0.001)")
     m.add_argument("--mode", choices=("joint", "cartesian"), default="joint",
@@ -675,6 +711,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=_ERROR_MODEL_HELP)
     i.add_argument("--seed", type=cli.seed, default=0, help="seed of the random configurations (default 0)")
     i.add_argument("--json", action="store_true", help="print the result as JSON")
+    i.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm",
+                   help=_LIMIT_TOLERANCE_HELP + "; for DATA")
     i.set_defaults(func=cmd_identifiability)
 
     from .simulate import PER_JOINT_EFFECTS
@@ -690,15 +728,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="hidden effect NAME@JOINT=VALUE, repeatable, e.g. compliance@2=2e-5 (rad/(N m)), "
                         "transmission@3=3e-4 (rad), joint_offset@4=1e-3 (rad), link_length@2=1e-3 (m), "
                         "backlash@5=2e-4 (rad), thermal@3=1e-4 (1/K)")
-    s.add_argument("--fix", action="append", metavar="JOINT=VALUE",
-                   help="hold a joint: JOINT=VALUE [rad; m for a prismatic joint], repeatable, e.g. 3=0")
+    cli.add_fix_option(s)
     s.add_argument("--stations", type=cli.names, default=("0",), metavar="NAME,NAME,...",
                    help="comma-separated tracker station names; poses are split evenly (default 0)")
     s.add_argument("--temp", type=cli.number_pair, default=(20.0, 20.0), metavar="FROM,TO",
                    help="warm-up FROM,TO [deg C] over the pose order (default 20,20)")
     s.add_argument("--harmonics", type=cli.positive_ints, default=None, metavar="K,K,...",
                    help="harmonics of the transmission error, e.g. 12,16,20 (default 1,2,3)")
-    s.add_argument("--out", required=True, help="tracker CSV to write (with x_true, y_true, z_true)")
+    s.add_argument("--out", default="simulated.csv",
+                   help=f"tracker CSV to write (with x_true, y_true, z_true) (default simulated.csv in the current "
+                        f"folder; {_KEPT})")
     s.add_argument("--force", action="store_true", help=_FORCE_HELP)
     s.set_defaults(func=cmd_simulate)
 
@@ -709,15 +748,16 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--poses", type=cli.positive_int, required=True, metavar="N", help="number of poses to plan")
     pl.add_argument("--out", default="poses.csv",
                     help="poses CSV (q1..qN [rad or m]); OUT_STEM.json beside it (default poses.csv and "
-                         "poses.json in the current folder; existing files are kept unless --force)")
+                         f"poses.json in the current folder; {_KEPT})")
     pl.add_argument("--force", action="store_true", help=_FORCE_HELP)
     pl.add_argument("--effects", default=None,
                     help="effects to plan for, as calibrate --effects (default: geometry + compliance of every "
                          "joint that carries gravity)")
-    pl.add_argument("--fix", action="append", metavar="JOINT=VALUE",
-                    help="hold a joint: JOINT=VALUE [rad; m for a prismatic joint], repeatable, e.g. 3=0")
+    cli.add_fix_option(pl)
     pl.add_argument("--from", dest="from_csv", default=None,
                     help="CSV of poses already measured (q1..qN): the plan adds to them")
+    pl.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm",
+                    help=_LIMIT_TOLERANCE_HELP + "; for the --from poses")
     pl.add_argument("--candidates", type=cli.positive_int, default=6000,
                     help="feasible random candidates to choose from (default 6000)")
     pl.add_argument("--seed", type=cli.seed, default=0, help="seed of the random candidates (default 0)")
@@ -747,6 +787,8 @@ def build_parser() -> argparse.ArgumentParser:
                        description=base_doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_base_arguments(b)
     b.set_defaults(func=cmd_base)
+    for parser in sub.choices.values():   # -q and -v mean the same on every command
+        cli.add_verbosity(parser)
     return ap
 
 
@@ -764,7 +806,7 @@ def main(argv=None) -> int:
         else:
             show(message, category, *rest, **kw)
 
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), progress.session(quiet=args.quiet, verbose=args.verbose):
         warnings.simplefilter("always", CalibrationWarning)
         warnings.showwarning = show_manipcal
         try:

@@ -34,6 +34,26 @@ class Parser(argparse.ArgumentParser):
         print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
         raise SystemExit(EXIT_USAGE)
 
+    def parse_known_args(self, args=None, namespace=None):
+        """As argparse's, except that arguments no parser knows are an error of the subcommand
+        they were given to: ``manipcal calibrate: error: unrecognized arguments: --bogus``
+        (argparse leaves them to the top-level parser, which named only ``manipcal``).
+
+        A subcommand's own parser has no subcommands: there this is argparse's.
+        """
+        ns, extras = super().parse_known_args(args, namespace)
+        sub = self._subcommand_of(ns) if extras else None
+        if sub is not None:
+            sub.error(f"unrecognized arguments: {' '.join(extras)}")
+        return ns, extras
+
+    def _subcommand_of(self, ns):
+        """The subcommand parser ``ns`` was parsed by, or None."""
+        for action in self._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                return action.choices.get(getattr(ns, action.dest, None) or "")
+        return None
+
 
 def check_output(what: str, folder) -> None:
     """Fail now, not after a long fit, when the output ``folder`` cannot be made or written to
@@ -270,3 +290,28 @@ def version() -> str:
     from . import __version__
 
     return __version__
+
+
+#: ``--fix``'s help, the same on every command that holds joints.
+FIX_HELP = ("hold joints at a value: JOINT=VALUE [rad; m for a prismatic joint], JOINT from 1; several pairs "
+            "after one --fix or one per --fix, e.g. --fix 3=0 5=0.1 (put positional arguments before it)")
+
+
+def add_fix_option(parser: argparse.ArgumentParser) -> None:
+    """``--fix JOINT=VALUE [JOINT=VALUE ...]`` (repeatable): the held joints, one option with one
+    meaning on every command that takes it (compensate, plan, simulate).
+
+    The values stay text here (a list of lists in ``args.fix``); the command checks them against
+    its robot, JOINT in 1..n and VALUE within the joint's limits, naming the pair.
+    """
+    parser.add_argument("--fix", action="append", nargs="+", metavar="JOINT=VALUE", help=FIX_HELP)
+
+
+def add_verbosity(parser: argparse.ArgumentParser) -> None:
+    """``-q/--quiet`` and ``-v/--verbose`` on a command (:mod:`manipcal.progress`)."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("-q", "--quiet", action="store_true",
+                       help="print no progress: neither the timed step lines nor the progress bars (the "
+                            "results, warnings and errors are printed)")
+    group.add_argument("-v", "--verbose", action="store_true",
+                       help="also print the library's debug messages (its loggers, on stderr)")

@@ -100,6 +100,7 @@ from .effects.base import Effect, PoseSet
 from .effects.thermal import MIN_LINK_LENGTH, link_translation
 from .fitting import ORIENTATION_WEIGHT_M, calibrate_model, fit_model, prior_sigma, stacked
 from .identify import Prior, compress_rows, identifiability
+from .progress import bar as progress_bar
 from .selection import ARM_RULE, block_folds, f_test  # noqa: F401  (f_test: part of this API)
 
 #: Poses per block when a fold's rows are compressed to their triangle (1000 poses x 6 rows x
@@ -908,7 +909,10 @@ def diagnose_data(data: DiagnosisData, *, folds: int = 5, seed: int = 0, error_m
 
 
 def _diagnose(data, folds, seed, error_model, effects, max_rounds, progress, ripple, robust, priors):
-    return _Search(data, folds, seed, robust, priors, progress).run(error_model, effects, max_rounds, ripple)
+    search = _Search(data, folds, seed, robust, priors, progress)
+    # a bar counting the fits (how many the search needs is not known ahead), on a terminal only
+    with progress_bar(None, "diagnosis: fitting the models", unit="fit") as search.bar:
+        return search.run(error_model, effects, max_rounds, ripple)
 
 
 def _figures(before: Step | None, cv_after: float, cvr_after: float, pval: float | None,
@@ -952,6 +956,7 @@ class _Search:
         # until chosen: the MAP of the stated priors
         self.state = SearchState(prior_scale=1.0 if priors else 0.0)
         self._fitted = (None, None, None)   # (model, row weights, prior scale) of the last fit
+        self.bar = None   # :func:`manipcal.progress.bar`, counting the fits (set by _diagnose)
         self.diag = Diagnosis(folds=fold_description(n, folds))
         self.decided: dict[str, dict] = {}   # label -> decision (status, why, figures), the last word wins
         self.present: set[str] = set()
@@ -966,6 +971,8 @@ class _Search:
     def refit(self, model, x0, free) -> np.ndarray:
         s = self.state
         self._fitted = (model, s.row_weight, s.scale)
+        if self.bar is not None:
+            self.bar.update()
         return self.data.fit(model, x0, free, s.row_weight, Prior(prior_sigma(model), s.scale))
 
     def step(self, name, model, x, free) -> tuple[Step, _Linear]:

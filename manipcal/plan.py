@@ -54,6 +54,7 @@ import numpy as np
 import pinocchio as pin
 from threadpoolctl import threadpool_limits
 
+from . import progress
 from .arm import ArmModel
 from .effects.base import PoseSet
 from .errors import CalibrationError
@@ -447,32 +448,38 @@ def greedy_exchange(design: Design, n: int, criterion: str = "I", M0: np.ndarray
         A = design.rows[i]
         return A.T @ A
 
-    for _ in range(n):
-        cand = np.flatnonzero(free)
-        g = design.gains(design.posterior(M), cand, criterion)
-        best = int(cand[np.argmax(g)])
-        chosen.append(best)
-        free[best] = False
-        M += gram(best)
-    for _ in range(passes):
-        changed = False
-        for k in range(n):
-            i = chosen[k]
-            M_minus = M - gram(i)
-            free[i] = True
+    # one step per pose chosen, then per pose reconsidered in each exchange pass (criterion L: its
+    # leave-one-out passes too); the passes stop early when nothing changes
+    steps = n * (1 + passes + (passes if criterion == "L" else 0))
+    with progress.bar(steps, f"plan: choosing {n} of {K} candidates", unit="pose") as bar:
+        for _ in range(n):
             cand = np.flatnonzero(free)
-            g = design.gains(design.posterior(M_minus), cand, criterion)
+            g = design.gains(design.posterior(M), cand, criterion)
             best = int(cand[np.argmax(g)])
-            gi = g[np.searchsorted(cand, i)]
-            if best != i and g.max() > gi * (1 + 1e-9) + 1e-15:
-                chosen[k] = best
-                changed = True
-            free[chosen[k]] = False
-            M = M_minus + gram(chosen[k])
-        if not changed:
-            break
-    if criterion == "L":
-        chosen = _loo_exchange(design, chosen, M, passes)
+            chosen.append(best)
+            free[best] = False
+            M += gram(best)
+            bar.update()
+        for _ in range(passes):
+            changed = False
+            for k in range(n):
+                i = chosen[k]
+                M_minus = M - gram(i)
+                free[i] = True
+                cand = np.flatnonzero(free)
+                g = design.gains(design.posterior(M_minus), cand, criterion)
+                best = int(cand[np.argmax(g)])
+                gi = g[np.searchsorted(cand, i)]
+                if best != i and g.max() > gi * (1 + 1e-9) + 1e-15:
+                    chosen[k] = best
+                    changed = True
+                free[chosen[k]] = False
+                M = M_minus + gram(chosen[k])
+                bar.update()
+            if not changed:
+                break
+        if criterion == "L":
+            chosen = _loo_exchange(design, chosen, M, passes, bar)
     return np.array(chosen, dtype=int)
 
 
@@ -484,7 +491,7 @@ CRITERIA = {"I": "I-optimal (predicted mean squared error over the candidates)",
 LOO_SHORTLIST = 30
 
 
-def _loo_exchange(design: Design, chosen: list, M: np.ndarray, passes: int) -> list:
+def _loo_exchange(design: Design, chosen: list, M: np.ndarray, passes: int, bar=None) -> list:
     """Exchange passes on :meth:`Design.loo_mse` (criterion ``"L"``): each chosen pose is swapped
     for the one of the :data:`LOO_SHORTLIST` best candidates by the plain gain that lowers the
     leave-one-out MSE most, while that improves it."""
@@ -511,6 +518,8 @@ def _loo_exchange(design: Design, chosen: list, M: np.ndarray, passes: int) -> l
                     free[chosen[k]], free[c] = True, False
                     chosen, M, best_val, changed = trial, M_c, v, True
                     M_minus = M - Ac.T @ Ac
+            if bar is not None:   # :func:`manipcal.progress.bar` of greedy_exchange
+                bar.update()
         if not changed:
             break
     return chosen

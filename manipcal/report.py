@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import progress
 from .effects import Compliance, Effect
 from .errors import CalibrationError
 from .figlayout import EDGE, Margins, grid, legend_depth, set_title, top_margin, wrap
@@ -382,28 +383,30 @@ def learning_curve_data(diag, poses, p_meas: np.ndarray, train, test, seed: int,
             picks[share, r] = np.sort(rng.choice(len(train), min(k, len(train)), replace=False))
     sub_test = poses.subset(test)
     rows = []
-    for st in diag.steps:
-        min_poses = int(np.ceil(len(st.x) / 3)) + 5
-        w = st.state.row_weight
-        prior = Prior(prior_sigma(st.model), st.state.scale) if st.state.scale > 0 else None
-        for (share, r), pos in picks.items():
-            if len(pos) < min_poses:
-                continue
-            pick = train[pos]
-            if len(pos) == len(train):
-                x = st.x   # the model's own fit: the models table's held-out figure
-            else:
-                try:
-                    x, _ = fit_model(st.model, poses.subset(pick), p_meas[pick], st.x, st.free,
-                                     rot_meas=None if rot_meas is None else rot_meas[pick],
-                                     row_weight=None if w is None else w[pos], prior=prior)
-                except (CalibrationError, np.linalg.LinAlgError):  # too few poses for this share
+    with progress.bar(len(diag.steps) * len(picks), "learning curve: refitting the models", unit="fit") as bar:
+        for st in diag.steps:
+            min_poses = int(np.ceil(len(st.x) / 3)) + 5
+            w = st.state.row_weight
+            prior = Prior(prior_sigma(st.model), st.state.scale) if st.state.scale > 0 else None
+            for (share, r), pos in picks.items():
+                bar.update()
+                if len(pos) < min_poses:
                     continue
-            p, _ = st.model.evaluate(x, sub_test, jacobian=False)
-            err = float(np.linalg.norm(p - p_meas[test], axis=1).mean() * 1e3)
-            if np.isfinite(err):
-                rows.append(dict(model=st.name, selected=st is diag.selected, share=share,
-                                 train_poses=len(pick), repeat=r, heldout_mean_mm=err))
+                pick = train[pos]
+                if len(pos) == len(train):
+                    x = st.x   # the model's own fit: the models table's held-out figure
+                else:
+                    try:
+                        x, _ = fit_model(st.model, poses.subset(pick), p_meas[pick], st.x, st.free,
+                                         rot_meas=None if rot_meas is None else rot_meas[pick],
+                                         row_weight=None if w is None else w[pos], prior=prior)
+                    except (CalibrationError, np.linalg.LinAlgError):  # too few poses for this share
+                        continue
+                p, _ = st.model.evaluate(x, sub_test, jacobian=False)
+                err = float(np.linalg.norm(p - p_meas[test], axis=1).mean() * 1e3)
+                if np.isfinite(err):
+                    rows.append(dict(model=st.name, selected=st is diag.selected, share=share,
+                                     train_poses=len(pick), repeat=r, heldout_mean_mm=err))
     return rows
 
 

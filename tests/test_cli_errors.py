@@ -107,7 +107,6 @@ CASES = [
     ("calibrate EX --socket-distance A,B,100 --out D/o15", "--socket-distance"),
     # predict
     ("predict", "calibration"),
-    ("predict CAL EX", "--out"),
     ("predict MISSING EX --out D/p.csv", "no_such_file.csv"),
     ("predict GJSON EX --out D/p.csv", "garbage.json"),
     ("predict CAL MISSING --out D/p.csv", "no_such_file.csv"),
@@ -120,7 +119,6 @@ CASES = [
     ("predict CAL STB --out D/p.csv", "station_b.csv: row 3, column 'station': 'B'"),   # named no file nor row
     # compensate
     ("compensate", "calibration"),
-    ("compensate CAL EX", "--out"),
     ("compensate CAL MISSING --out D/c.csv", "no_such_file.csv"),
     ("compensate GJSON EX --out D/c.csv", "garbage.json"),
     ("compensate CAL EX --out EX", "ex.csv"),
@@ -187,7 +185,6 @@ CASES = [
     ("simulate --stations 0,,1 --out D/s.csv", "--stations"),
     ("simulate --stations a,a --out D/s.csv", "--stations"),   # two registrations, one name in the file
     ("simulate --urdf nosuch --out D/s.csv", "nosuch"),
-    ("simulate", "--out"),
     ("simulate --poses 5 --out EMPTY", "empty"),
     # inspect
     ("inspect", "dir"),

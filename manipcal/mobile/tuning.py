@@ -42,6 +42,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 from ..errors import CalibrationError
+from ..progress import bar as progress_bar
 from ..selection import fold_pairs, group_folds
 from . import base as B
 from . import trace as T
@@ -228,7 +229,11 @@ def select_setup(runs, spec: B.BaseSpec, *, setups=None, n_folds: int = N_FOLDS)
     setups = candidate_setups(spec) if setups is None else list(setups)
     if not setups:
         raise CalibrationError("hyper-parameter selection: no candidate setups")
-    scores = [(cv_end_error(runs, spec, s, n_folds=n_folds), i, s) for i, s in enumerate(setups)]
+    scores = []
+    with progress_bar(len(setups), "base: tuning the trace fit", unit="setup") as bar:
+        for i, s in enumerate(setups):
+            scores.append((cv_end_error(runs, spec, s, n_folds=n_folds), i, s))
+            bar.update()
     scores.sort(key=lambda t: (t[0], t[1]))        # ties: the earlier (simpler) candidate
     sessions = sorted({r.name.split("/")[0] for r in runs})
     return Selection(setup=scores[0][2],

@@ -1,0 +1,166 @@
+"""Progress bars for the few long steps, drawn on a terminal only.
+
+The library wraps the loops it knows can take long in :func:`bar`: the plan's search over its
+candidates (:func:`manipcal.plan.greedy_exchange`), the diagnosis's fits
+(:mod:`manipcal.diagnose`), the learning curve (:func:`manipcal.report.learning_curve_data`)
+and the base's setup tuning (:func:`manipcal.mobile.tuning.select_setup`). A bar is drawn on
+stderr once its step has run :data:`DELAY_S`, and only when stderr is a terminal: nothing when it
+is a file or a pipe (a log, a test, ``2>&1 | tee``), and nothing under ``manipcal -q``
+(:func:`session`). A library caller gets the same: silence unless stderr is a terminal.
+
+Messages are ``logging`` records of module loggers (``manipcal.*``); this module draws the bars
+and, for the command line, prints the records (:func:`session`) and the timed step lines
+(:func:`write`) so that they do not break a bar being drawn. tqdm draws the bars (a dependency
+for this alone: it handles the terminal's width, the redraw rate and the start delay).
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import sys
+import time
+
+__all__ = ["DELAY_S", "bar", "quiet", "session", "shown", "write"]
+
+log = logging.getLogger(__name__)
+
+#: A bar appears once its step has run this long [s]: shorter steps show nothing (the issue's
+#: "longer than about 2 s").
+DELAY_S = 2.0
+
+# quiet: -q (no bars, no step lines); force: True draws bars on any stream, False never, None on a
+# terminal only (tests force them)
+_STATE = {"quiet": False, "force": None}
+
+
+def quiet() -> bool:
+    """Whether progress is switched off (``manipcal -q``)."""
+    return _STATE["quiet"]
+
+
+def shown(file=None) -> bool:
+    """Whether :func:`bar` draws on ``file`` (stderr by default): a terminal, unless quiet."""
+    if _STATE["quiet"] or _STATE["force"] is False:
+        return False
+    if _STATE["force"]:
+        return True
+    file = sys.stderr if file is None else file
+    try:
+        return bool(file.isatty())
+    except (AttributeError, ValueError):     # no isatty, or a closed stream
+        return False
+
+
+class _Count:
+    """What :func:`bar` yields when nothing is drawn: the same calls, counting only."""
+
+    def __init__(self):
+        self.n = 0
+
+    def update(self, n: int = 1) -> None:
+        self.n += n
+
+    def set_postfix_str(self, s: str = "") -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+@contextlib.contextmanager
+def bar(total: int | None, desc: str, unit: str = "it"):
+    """A progress bar around a long loop: ``with bar(n, "plan") as b: ... b.update()``.
+
+    Parameters
+    ----------
+    total : int or None
+        Steps expected (None: a count without a bar, for a loop of unknown length).
+    desc : str
+        What runs, e.g. ``"plan: exchanging candidates"``.
+    unit : str
+        What one step is, e.g. ``"fit"``.
+
+    Yields
+    ------
+    object
+        With ``update(n=1)`` and ``set_postfix_str(s)``: the bar, or a stand-in that draws
+        nothing (:func:`shown` false). The bar is removed when the block ends, and a debug record
+        of ``manipcal.progress`` says how many steps took how long (``manipcal -v``).
+    """
+    t0 = time.perf_counter()
+    if shown():
+        from tqdm import tqdm
+
+        b = tqdm(total=total, desc=desc, unit=unit, file=sys.stderr, delay=DELAY_S, leave=False,
+                 dynamic_ncols=True)
+    else:
+        b = _Count()
+    try:
+        yield b
+    finally:
+        b.close()
+        log.debug("%s: %d %s in %.1f s", desc, b.n, unit, time.perf_counter() - t0)
+
+
+def write(message: str) -> None:
+    """One line on stderr, above any bar being drawn (the command line's timed step lines);
+    nothing when quiet."""
+    if _STATE["quiet"]:
+        return
+    if shown():
+        from tqdm import tqdm
+
+        tqdm.write(message, file=sys.stderr)
+    else:
+        print(message, file=sys.stderr, flush=True)
+
+
+class _Handler(logging.Handler):
+    """Log records of ``manipcal.*`` as lines ``warning: ...`` (as the command line's other
+    warning lines; ``debug manipcal.plan: ...`` with the logger's name when verbose), above a bar."""
+
+    def __init__(self, verbose: bool):
+        super().__init__()
+        self.verbose = verbose
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            message = (f"{record.levelname.lower()}{' ' + record.name if self.verbose else ''}: "
+                       f"{record.getMessage()}")
+            if shown():
+                from tqdm import tqdm
+
+                tqdm.write(message, file=sys.stderr)
+            else:
+                print(message, file=sys.stderr, flush=True)
+        except Exception:   # noqa: BLE001 - logging's contract: a handler never raises
+            self.handleError(record)
+
+
+@contextlib.contextmanager
+def session(quiet: bool = False, verbose: bool = False, force: bool | None = None):
+    """The command line's settings for one command (``-q``, ``-v``), undone at the end.
+
+    Parameters
+    ----------
+    quiet : bool
+        No bars and no step lines (:func:`write`).
+    verbose : bool
+        The ``manipcal`` loggers' debug records on stderr; otherwise their warnings and errors.
+    force : bool, optional
+        Draw bars on any stream (True) or never (False); None: on a terminal.
+    """
+    old = dict(_STATE)
+    logger = logging.getLogger("manipcal")
+    handler = _Handler(verbose)
+    level = logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.DEBUG if verbose else logging.WARNING)
+    _STATE.update(quiet=quiet, force=force)
+    try:
+        yield
+    finally:
+        _STATE.update(old)
+        logger.removeHandler(handler)
+        logger.setLevel(level)
+
