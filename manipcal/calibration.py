@@ -13,6 +13,7 @@ from .effects.base import PoseSet, direction_from_order, effect_from_json
 from .errors import CalibrationError, CalibrationWarning
 from .io import write_text_atomic
 from .robot import ROBOT_NAMES, load_robot, model_digest
+from .stations import station_index, station_indices
 
 #: Version of the ``calibration.json`` layout; bumped on any incompatible change. 2: the
 #: ``coverage`` section, transmission ranges and the learned model's input range (clamping);
@@ -60,15 +61,8 @@ class Calibration:
         n = self.model.robot.n_joints
         if q.ndim != 2 or q.shape[1] != n:
             raise CalibrationError(f"expected joint angles of shape (N, {n}), got {q.shape}")
-        stations = self.model.stations
-        if station is None:
-            idx = np.zeros(len(q), dtype=int)
-        else:
-            station = np.broadcast_to(np.asarray(station, dtype=str), (len(q),))
-            unknown = sorted(str(s) for s in set(station) - set(stations))   # plain str: no np.str_(...) in the message
-            if unknown:
-                raise CalibrationError(f"unknown tracker station(s) {unknown}; this calibration knows {list(stations)}")
-            idx = np.array([stations.index(s) for s in station], dtype=int)
+        # a station by its name or its index (manipcal.stations), one for all poses or one per pose
+        idx = np.zeros(len(q), dtype=int) if station is None else station_indices(self.model.stations, station, len(q))
         temp = None if temp_c is None else np.broadcast_to(np.asarray(temp_c, dtype=float), (len(q),))
         if temp is None and any(e.name == "thermal" for e in self.model.effects):
             raise CalibrationError("this calibration has a thermal effect: give temp_c for every pose")
@@ -91,13 +85,14 @@ class Calibration:
         return direction_from_order(q)
 
     def predict(self, q, station=None, temp_c=None, direction=None, frame: str = "tracker") -> np.ndarray:
-        """Predicted measured points.
+        """Predicted measured points, in metres (what :meth:`compensate` takes as targets).
 
         Parameters
         ----------
-        q : ndarray, shape (N, n) [rad]
-        station : str or sequence of str, optional
-            Tracker station of each pose (the first station by default).
+        q : ndarray, shape (N, n) [rad; m for a prismatic joint]
+        station : str or int, or a sequence of them, optional
+            Tracker station of each pose, by name or by index into ``model.stations`` (the first
+            station by default).
         temp_c : float or ndarray, shape (N,) [deg C], optional
             Needed when the calibration has a thermal effect.
         direction : ndarray, shape (N, n), optional
@@ -110,6 +105,7 @@ class Calibration:
         Returns
         -------
         ndarray, shape (N, 3) [m]
+            Metres, as every length of the API (the command line's files are in mm).
         """
         poses = self.poses(q, station, temp_c, direction)
         p, _ = self.model.evaluate(self.x, poses, jacobian=False, frame="base")
@@ -195,13 +191,13 @@ class Calibration:
             cov = joint_coverage(self.model.robot, rng)
         return outside(cov, self.model.robot, q, temp_c, self.model.effects, self.learned is not None)
 
-    def point_predictor(self, station: str | None = None, frame: str = "tracker"):
+    def point_predictor(self, station: str | int | None = None, frame: str = "tracker"):
         """A predictor of one pose per call with the fitted geometry baked into a Pinocchio model.
 
         Parameters
         ----------
-        station : str, optional
-            Tracker station (default: the first).
+        station : str or int, optional
+            Tracker station, by name or by index into ``model.stations`` (default: the first).
         frame : {"tracker", "base"}
 
         Returns
@@ -213,6 +209,8 @@ class Calibration:
         """
         from .predictor import PointPredictor
 
+        if station is not None:
+            station = self.model.stations[station_index(self.model.stations, station)]
         return PointPredictor(self, station, frame)
 
     def compensate(self, targets, q_near=None, **kw):
@@ -221,8 +219,11 @@ class Calibration:
         Parameters
         ----------
         targets : ndarray, shape (N, 3) [m]
-            Target points (tracker frame of ``station`` by default; ``frame="base"``).
-        q_near : ndarray, shape (N, n) [rad], optional
+            Target points in metres, as :meth:`predict` returns them (tracker frame of
+            ``station`` by default; ``frame="base"``). Targets that are all farther from the
+            robot than any arm reaches are refused as millimetres
+            (:data:`manipcal.compensate.MILLIMETRE_SUSPECT_M`).
+        q_near : ndarray, shape (N, n) [rad; m for a prismatic joint], optional
             Nominal commands to stay closest to: redundancy and IK branch.
         **kw
             ``rotation`` (N, 3, 3) full-pose targets, ``station``, ``frame``, ``temp_c``,

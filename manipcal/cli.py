@@ -36,7 +36,7 @@ class Parser(argparse.ArgumentParser):
 
     def parse_known_args(self, args=None, namespace=None):
         """As argparse's, except that arguments no parser knows are an error of the subcommand
-        they were given to: ``manipcal calibrate: error: unrecognized arguments: --bogus``
+        they were given to: ``manipcal calibrate: error: unrecognized arguments: ...``
         (argparse leaves them to the top-level parser, which named only ``manipcal``).
 
         A subcommand's own parser has no subcommands: there this is argparse's.

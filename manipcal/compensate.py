@@ -76,7 +76,8 @@ from .arm import skew
 from .effects.base import PoseSet
 from .errors import CalibrationError
 
-__all__ = ["Compensation", "compensate", "cartesian_targets", "ORIENTATION_LENGTH_M", "DEFAULT_TOLERANCE_M"]
+__all__ = ["Compensation", "compensate", "cartesian_targets", "ORIENTATION_LENGTH_M", "DEFAULT_TOLERANCE_M",
+           "MILLIMETRE_SUSPECT_M"]
 
 #: An orientation error of 1 rad counts as this length [m] in the residual and the tolerance:
 #: 1 mrad weighs as 0.1 mm, what it moves a point 0.1 m from the wrist (a probe or a tool tip).
@@ -114,6 +115,10 @@ MAX_PULLS = 10
 STEP_TOL = 1e-10
 #: Random restarts for targets not reached from the default start when no q_near is given.
 RESTARTS = 8
+#: Targets all farther than this from the robot's base [m] are refused as millimetres: the largest
+#: industrial arms reach some 4 m, so 50 m is out of any reach, while a millimetre target of an arm's
+#: workspace (0.1 m and more from its base) reads as 100 m and more.
+MILLIMETRE_SUSPECT_M = 50.0
 
 
 @dataclass(frozen=True)
@@ -376,7 +381,9 @@ def compensate(cal, targets, q_near=None, *, rotation=None, station=None, frame:
     ----------
     cal : Calibration
     targets : ndarray, shape (N, 3) [m]
-        Target points in ``frame``.
+        Target points in ``frame``, in metres (what :meth:`Calibration.predict` returns). When
+        every one is farther than :data:`MILLIMETRE_SUSPECT_M` from the robot's base, they are
+        refused as millimetres.
     q_near : ndarray, shape (N, n) [rad], optional
         Nominal commands to stay closest to (and to start from). Without them the solve starts
         at the middle of the joint ranges, stays closest to it, and retries the targets it does
@@ -456,6 +463,12 @@ def compensate(cal, targets, q_near=None, *, rotation=None, station=None, frame:
         R_base = None if R_t is None else np.transpose(R_s, (0, 2, 1)) @ R_t
     else:
         p_base, R_base = p_t, R_t
+    reach = np.linalg.norm(p_base, axis=1)      # from the robot's base [m]
+    if reach.min() > MILLIMETRE_SUSPECT_M:      # every target: a unit slip, not N unreachable targets
+        raise CalibrationError(f"targets look like millimetres: {'all ' if N > 1 else ''}{N} target(s) are "
+                               f"{reach.min():.4g} m or more from the robot's base, and no arm reaches "
+                               f"{MILLIMETRE_SUSPECT_M:g} m; the API takes metres (as predict returns them): "
+                               "divide millimetres by 1000")
     model = _CalibratedArm(cal, poses)
     q, r, _, iters = _solve(model, p_base, R_base, q0, pull, free, lo, hi, max_iter)
     has_rot = R_t is not None
