@@ -11,7 +11,10 @@ import argparse
 import ast
 import io
 import json
+import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -452,3 +455,46 @@ def test_base_tuning_shows_a_bar(no_delay, tmp_path, monkeypatch):
     with session():
         tuning.select_setup(runs, spec, setups=tuning.candidate_setups(spec)[:2])
     assert "base: tuning the trace fit" in term.getvalue() and "2/2" in term.getvalue()
+
+
+_TWO_STEPS = """
+import time
+from manipcal import progress
+with progress.bar(4, "short step") as b:     # 0.4 s: below the delay, never drawn
+    for _ in range(4):
+        time.sleep(0.1); b.update()
+with progress.bar(6, "long step") as b:      # 3 s: drawn once it has run 2 s
+    for _ in range(6):
+        time.sleep(0.5); b.update()
+"""
+
+
+@pytest.mark.skipif(not hasattr(os, "openpty"), reason="needs a pseudo-terminal (POSIX)")
+def test_a_real_terminal_gets_the_bar_of_a_long_step_only_and_a_pipe_nothing():
+    """In a real process: on a pseudo-terminal (100 columns, as a terminal window has: tqdm draws
+    nothing at width 0) the 3 s step is drawn and the 0.4 s one is not; with stderr a pipe neither is."""
+    import fcntl
+    import struct
+    import termios
+
+    master, slave = os.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
+    p = subprocess.Popen([sys.executable, "-c", _TWO_STEPS], cwd=REPO, stdout=subprocess.DEVNULL, stderr=slave)
+    os.close(slave)
+    seen = b""
+    while True:
+        try:
+            chunk = os.read(master, 4096)
+        except OSError:          # EIO: the child closed its end
+            break
+        if not chunk:
+            break
+        seen += chunk
+    os.close(master)
+    assert p.wait(timeout=60) == 0
+    text = seen.decode()
+    # drawn, but not at its start (without the delay tqdm draws "0/6" when the bar is made)
+    assert "long step" in text and "0/6" not in text
+    assert "short step" not in text
+    piped = subprocess.run([sys.executable, "-c", _TWO_STEPS], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert piped.returncode == 0 and piped.stderr == ""
