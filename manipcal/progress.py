@@ -20,7 +20,7 @@ import logging
 import sys
 import time
 
-__all__ = ["DELAY_S", "bar", "quiet", "session", "shown", "write"]
+__all__ = ["DELAY_S", "bar", "session", "shown", "write"]
 
 log = logging.getLogger(__name__)
 
@@ -28,22 +28,14 @@ log = logging.getLogger(__name__)
 #: "longer than about 2 s").
 DELAY_S = 2.0
 
-# quiet: -q (no bars, no step lines); force: True draws bars on any stream, False never, None on a
-# terminal only (tests force them)
-_STATE = {"quiet": False, "force": None}
-
-
-def quiet() -> bool:
-    """Whether progress is switched off (``manipcal -q``)."""
-    return _STATE["quiet"]
+# quiet: -q (no bars, no step lines)
+_STATE = {"quiet": False}
 
 
 def shown(file=None) -> bool:
     """Whether :func:`bar` draws on ``file`` (stderr by default): a terminal, unless quiet."""
-    if _STATE["quiet"] or _STATE["force"] is False:
+    if _STATE["quiet"]:
         return False
-    if _STATE["force"]:
-        return True
     file = sys.stderr if file is None else file
     try:
         return bool(file.isatty())
@@ -59,9 +51,6 @@ class _Count:
 
     def update(self, n: int = 1) -> None:
         self.n += n
-
-    def set_postfix_str(self, s: str = "") -> None:
-        pass
 
     def close(self) -> None:
         pass
@@ -83,7 +72,7 @@ def bar(total: int | None, desc: str, unit: str = "it"):
     Yields
     ------
     object
-        With ``update(n=1)`` and ``set_postfix_str(s)``: the bar, or a stand-in that draws
+        With ``update(n=1)``: the bar, or a stand-in that draws
         nothing (:func:`shown` false). The bar is removed when the block ends, and a debug record
         of ``manipcal.progress`` says how many steps took how long (``manipcal -v``).
     """
@@ -105,8 +94,12 @@ def bar(total: int | None, desc: str, unit: str = "it"):
 def write(message: str) -> None:
     """One line on stderr, above any bar being drawn (the command line's timed step lines);
     nothing when quiet."""
-    if _STATE["quiet"]:
-        return
+    if not _STATE["quiet"]:
+        _line(message)
+
+
+def _line(message: str) -> None:
+    """``message`` on stderr; through tqdm where a bar may be drawn (it clears and redraws it)."""
     if shown():
         from tqdm import tqdm
 
@@ -125,30 +118,21 @@ class _Handler(logging.Handler):
 
     def emit(self, record: logging.LogRecord) -> None:
         try:
-            message = (f"{record.levelname.lower()}{' ' + record.name if self.verbose else ''}: "
-                       f"{record.getMessage()}")
-            if shown():
-                from tqdm import tqdm
-
-                tqdm.write(message, file=sys.stderr)
-            else:
-                print(message, file=sys.stderr, flush=True)
+            _line(f"{record.levelname.lower()}{' ' + record.name if self.verbose else ''}: {record.getMessage()}")
         except Exception:   # noqa: BLE001 - logging's contract: a handler never raises
             self.handleError(record)
 
 
 @contextlib.contextmanager
-def session(quiet: bool = False, verbose: bool = False, force: bool | None = None):
+def session(quiet: bool = False, verbose: bool = False):
     """The command line's settings for one command (``-q``, ``-v``), undone at the end.
 
     Parameters
     ----------
     quiet : bool
-        No bars and no step lines (:func:`write`).
+        No bars and no step lines (:func:`write`); the loggers' warnings are still printed.
     verbose : bool
         The ``manipcal`` loggers' debug records on stderr; otherwise their warnings and errors.
-    force : bool, optional
-        Draw bars on any stream (True) or never (False); None: on a terminal.
     """
     old = dict(_STATE)
     logger = logging.getLogger("manipcal")
@@ -156,7 +140,7 @@ def session(quiet: bool = False, verbose: bool = False, force: bool | None = Non
     level = logger.level
     logger.addHandler(handler)
     logger.setLevel(logging.DEBUG if verbose else logging.WARNING)
-    _STATE.update(quiet=quiet, force=force)
+    _STATE.update(quiet=quiet)
     try:
         yield
     finally:
