@@ -623,6 +623,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "model gets wrong, name the cause, measure the gain. `manipcal COMMAND --help` for a command.")
     ap.add_argument("--version", action="version", version=f"manipcal {cli.version()}",
                     help="print manipcal's version and exit")
+    cli.add_verbosity(ap, command=False)
     sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
 
     c = sub.add_parser("calibrate", help="diagnose and calibrate from a tracker or measurement CSV")

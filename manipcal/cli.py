@@ -39,20 +39,24 @@ class Parser(argparse.ArgumentParser):
         they were given to: ``manipcal calibrate: error: unrecognized arguments: ...``
         (argparse leaves them to the top-level parser, which named only ``manipcal``).
 
-        A subcommand's own parser has no subcommands: there this is argparse's.
+        Those given before the subcommand's name stay the top-level parser's. A subcommand's own
+        parser has no subcommands: there this is argparse's.
         """
         ns, extras = super().parse_known_args(args, namespace)
-        sub = self._subcommand_of(ns) if extras else None
+        name, sub = self._subcommand_of(ns) if extras else (None, None)
         if sub is not None:
-            sub.error(f"unrecognized arguments: {' '.join(extras)}")
+            argv = [str(a) for a in (sys.argv[1:] if args is None else args)]
+            before = argv[:argv.index(name)] if name in argv else []
+            (self if any(e in before for e in extras) else sub).error(f"unrecognized arguments: {' '.join(extras)}")
         return ns, extras
 
     def _subcommand_of(self, ns):
-        """The subcommand parser ``ns`` was parsed by, or None."""
+        """The name and parser of the subcommand ``ns`` was parsed by, or (None, None)."""
         for action in self._actions:
             if isinstance(action, argparse._SubParsersAction):
-                return action.choices.get(getattr(ns, action.dest, None) or "")
-        return None
+                name = getattr(ns, action.dest, None)
+                return name, action.choices.get(name or "")
+        return None, None
 
 
 def check_output(what: str, folder) -> None:
@@ -307,11 +311,17 @@ def add_fix_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fix", action="append", nargs="+", metavar="JOINT=VALUE", help=FIX_HELP)
 
 
-def add_verbosity(parser: argparse.ArgumentParser) -> None:
-    """``-q/--quiet`` and ``-v/--verbose`` on a command (:mod:`manipcal.progress`)."""
+def add_verbosity(parser: argparse.ArgumentParser, command: bool = True) -> None:
+    """``-q/--quiet`` and ``-v/--verbose`` (:mod:`manipcal.progress`), on the top-level parser
+    (``command=False``: ``manipcal -q plan ...``) and on each command (``manipcal plan ... -q``).
+
+    A command's options have no default of their own (argparse would let it overwrite the one
+    given before the command's name); the top-level parser's is False.
+    """
+    default = argparse.SUPPRESS if command else False
     group = parser.add_mutually_exclusive_group()
-    group.add_argument("-q", "--quiet", action="store_true",
+    group.add_argument("-q", "--quiet", action="store_true", default=default,
                        help="print no progress: neither the timed step lines nor the progress bars (the "
                             "results, warnings and errors are printed)")
-    group.add_argument("-v", "--verbose", action="store_true",
+    group.add_argument("-v", "--verbose", action="store_true", default=default,
                        help="also print the library's debug messages (its loggers, on stderr)")

@@ -272,6 +272,21 @@ def test_a_wrong_option_names_the_subcommand(cmd, capsys):
     assert err.strip() == (f"manipcal {cmd}: error: unrecognized arguments: --bogus (see manipcal {cmd} --help)")
 
 
+def test_an_unknown_option_before_the_command_is_the_top_level_parsers(capsys):
+    code, _, err = _run(["--bogus", "plan", "--poses", "3"], capsys)
+    assert code == 2 and err.startswith("manipcal: error: unrecognized arguments: --bogus"), err
+
+
+def test_quiet_goes_before_or_after_the_command(no_delay, tmp_path, capsys):
+    """``manipcal -q plan ...`` and ``manipcal plan ... -q`` are the same (argparse lets a
+    command's own default overwrite an option given before its name)."""
+    for k, argv in enumerate((["-q", *_PLAN], [*_PLAN, "-q"])):
+        code, _, err = _run(argv + ["--out", tmp_path / f"p{k}.csv"], capsys)
+        assert code == 0 and err == ""
+    code, _, err = _run(_PLAN + ["--out", tmp_path / "p2.csv"], capsys)
+    assert code == 0 and "candidates (" in err          # not quiet by default
+
+
 # -- the summary ------------------------------------------------------------------------------
 
 def _wrote(out: str) -> tuple[str, list[str]]:
