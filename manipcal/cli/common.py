@@ -36,6 +36,30 @@ class Parser(argparse.ArgumentParser):
         print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
         raise SystemExit(EXIT_USAGE)
 
+    def parse_known_args(self, args=None, namespace=None):
+        """As argparse's, except that arguments no parser knows are an error of the subcommand
+        they were given to: ``manipcal calibrate: error: unrecognized arguments: ...``
+        (argparse leaves them to the top-level parser, which named only ``manipcal``).
+
+        Those given before the subcommand's name stay the top-level parser's. A subcommand's own
+        parser has no subcommands: there this is argparse's.
+        """
+        ns, extras = super().parse_known_args(args, namespace)
+        name, sub = self._subcommand_of(ns) if extras else (None, None)
+        if sub is not None:
+            argv = [str(a) for a in (sys.argv[1:] if args is None else args)]
+            before = argv[:argv.index(name)] if name in argv else []
+            (self if any(e in before for e in extras) else sub).error(f"unrecognized arguments: {' '.join(extras)}")
+        return ns, extras
+
+    def _subcommand_of(self, ns):
+        """The name and parser of the subcommand ``ns`` was parsed by, or (None, None)."""
+        for action in self._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                name = getattr(ns, action.dest, None)
+                return name, action.choices.get(name or "")
+        return None, None
+
 
 def check_output(what: str, folder) -> None:
     """Fail now, not after a long fit, when the output ``folder`` cannot be made or written to
@@ -274,36 +298,32 @@ def version() -> str:
     return __version__
 
 
-class _Elapsed(logging.Formatter):
-    """``[  12.3 s] message``: the seconds since the command started, then the message."""
-
-    def __init__(self, t0: float):
-        super().__init__()
-        self.t0 = t0
-
-    def format(self, record) -> str:
-        return f"[{record.created - self.t0:6.1f} s] {record.getMessage()}"
+#: ``--fix``'s help, the same on every command that holds joints.
+FIX_HELP = ("hold joints at a value: JOINT=VALUE [rad; m for a prismatic joint], JOINT from 1; several pairs "
+            "after one --fix or one per --fix, e.g. --fix 3=0 5=0.1 (put positional arguments before it)")
 
 
-def add_verbosity(parser: argparse.ArgumentParser) -> None:
-    """``-v`` / ``-q`` on a command: the level of the steps it logs on stderr."""
-    g = parser.add_mutually_exclusive_group()
-    g.add_argument("-v", "--verbose", action="store_true", help="log every step in detail (debug level)")
-    g.add_argument("-q", "--quiet", action="store_true", help="log warnings only: no step messages")
+def add_fix_option(parser: argparse.ArgumentParser) -> None:
+    """``--fix JOINT=VALUE [JOINT=VALUE ...]`` (repeatable): the held joints, one option with one
+    meaning on every command that takes it (compensate, plan, simulate).
 
-
-def log_to_stderr(args) -> logging.Handler:
-    """Show the library's log on stderr at the level ``-v`` / ``-q`` ask (default: the steps, INFO).
-
-    The library logs on the ``manipcal`` loggers and shows nothing by itself (a
-    :class:`logging.NullHandler`); the command line adds this handler for one command and removes
-    it after (:func:`manipcal.__main__.main`). Returns the handler.
+    The values stay text here (a list of lists in ``args.fix``); the command checks them against
+    its robot, JOINT in 1..n and VALUE within the joint's limits, naming the pair.
     """
-    level = logging.DEBUG if getattr(args, "verbose", False) else (
-        logging.WARNING if getattr(args, "quiet", False) else logging.INFO)
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(_Elapsed(time.time()))
-    top = logging.getLogger("manipcal")
-    top.addHandler(handler)
-    top.setLevel(level)
-    return handler
+    parser.add_argument("--fix", action="append", nargs="+", metavar="JOINT=VALUE", help=FIX_HELP)
+
+
+def add_verbosity(parser: argparse.ArgumentParser, command: bool = True) -> None:
+    """``-q/--quiet`` and ``-v/--verbose`` (:mod:`manipcal.core.progress`), on the top-level parser
+    (``command=False``: ``manipcal -q plan ...``) and on each command (``manipcal plan ... -q``).
+
+    A command's options have no default of their own (argparse would let it overwrite the one
+    given before the command's name); the top-level parser's is False.
+    """
+    default = argparse.SUPPRESS if command else False
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("-q", "--quiet", action="store_true", default=default,
+                       help="print no progress: neither the timed step lines nor the progress bars (the "
+                            "results, warnings and errors are printed)")
+    group.add_argument("-v", "--verbose", action="store_true", default=default,
+                       help="also print the library's debug messages (its loggers, on stderr)")

@@ -101,6 +101,7 @@ from ..effects.effect import Effect, PoseSet
 from ..effects.thermal import MIN_LINK_LENGTH, link_translation
 from ..arm.fitting import ORIENTATION_WEIGHT_M, calibrate_model, fit_model, prior_sigma, stacked
 from ..core.identify import Prior, compress_rows, identifiability
+from ..core.progress import bar as progress_bar
 from ..core.selection import ARM_RULE, block_folds, f_test  # noqa: F401  (f_test: part of this API)
 
 log = logging.getLogger(__name__)
@@ -921,7 +922,10 @@ def diagnose_data(data: DiagnosisData, *, folds: int = 5, seed: int = 0, error_m
     # The linear algebra here is many small problems (<= 3 N x ~200): BLAS threads only add
     # overhead (measured 40x slower lstsq with 2 threads on a loaded 2-core machine).
     with threadpool_limits(limits=1, user_api="blas"):
-        return _Search(data, folds, seed, robust, priors).run(error_model, effects, max_rounds, ripple)
+        search = _Search(data, folds, seed, robust, priors)
+        # a bar counting the fits (how many the search needs is not known ahead), on a terminal only
+        with progress_bar(None, "diagnosis: fitting the models", unit="fit") as search.bar:
+            return search.run(error_model, effects, max_rounds, ripple)
 
 
 def _figures(before: Step | None, cv_after: float, cvr_after: float, pval: float | None,
@@ -965,6 +969,7 @@ class _Search:
         # until chosen: the MAP of the stated priors
         self.state = SearchState(prior_scale=1.0 if priors else 0.0)
         self._fitted = (None, None, None)   # (model, row weights, prior scale) of the last fit
+        self.bar = None   # :func:`manipcal.core.progress.bar`, counting the fits (set by diagnose_data)
         self.diag = Diagnosis(folds=fold_description(n, folds) if own is None else getattr(
             data, "fold_text", f"{int(self.fold.max()) + 1} folds of the data's own groups"))
         self.decided: dict[str, dict] = {}   # label -> decision (status, why, figures), the last word wins
@@ -980,6 +985,8 @@ class _Search:
     def refit(self, model, x0, free) -> np.ndarray:
         s = self.state
         self._fitted = (model, s.row_weight, s.scale)
+        if self.bar is not None:
+            self.bar.update()
         return self.data.fit(model, x0, free, s.row_weight, Prior(prior_sigma(model), s.scale))
 
     def step(self, name, model, x, free) -> tuple[Step, _Linear]:
