@@ -6,7 +6,7 @@
 
 Every figure goes through the default product path, ``manipcal.pipeline.run.run_calibrate(robot,
 data, out)`` without ``effects=`` (the diagnosis; only ``plots=False`` and, where stated,
-``test_fraction``), and is read from the returned ``RunResult``: ``.report``, ``.calibration``
+``test_fraction``), and is read from the returned ``Result``: ``.report``, ``.calibration``
 (``predict``, ``model.effects`` labels) and ``report.get("outliers", [])`` (absent: none flagged).
 A run that raises is recorded with its error and fails its targets.
 
@@ -77,7 +77,7 @@ def calibrate(robot, data: TrackerData, **kw) -> tuple[object | None, float, str
 
     Returns
     -------
-    result : RunResult or None
+    result : Result or None
         None when the run raised.
     wall_s : float
     error : str or None
@@ -97,7 +97,7 @@ def model_summary(res) -> dict:
 
     Parameters
     ----------
-    res : RunResult
+    res : Result
 
     Returns
     -------

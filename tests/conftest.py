@@ -56,7 +56,7 @@ def optiodom_slices(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def hidden_compliance_run(iiwa, tmp_path_factory):
-    """``run(seed) -> (joint, RunResult, out folder)``: the default pipeline on a simulated iiwa with
+    """``run(seed) -> (joint, Result, out folder)``: the default pipeline on a simulated iiwa with
     a hidden compliance (manipcal.arm.simulate.hidden_effect_scenario: 300 training + 100 held-out
     poses, 0.01 mm tracker noise per axis), the noise-free points given (the noise floor). Run once
     per seed and shared (test_evidence, test_learning_curve); the folder is only read."""

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import logging
 import contextlib
+import copy
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +32,7 @@ from ..io.files import check_output_set, output_folder
 from ..diagnosis.plausibility import check_arm_plausibility
 from ..diagnosis.selfcheck import check_report
 from ..io.tracker import TrackerData, check_enough_poses
+from .result import Result
 
 log = logging.getLogger(__name__)
 
@@ -232,37 +233,42 @@ def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, 
     return diag
 
 
-@dataclass
-class RunResult:
-    """What :func:`run_calibrate` produced (also written to ``out``)."""
-
-    report: dict
-    calibration: Calibration
-    diagnosis: Diagnosis
-
-
 def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, learned=None) -> np.ndarray:
     """Distance errors [mm] of a fitted model (and a learned residual model on top)."""
     return np.linalg.norm(predicted_points(model, x, poses, learned) - p_meas, axis=1) * 1e3
 
 
-# One BLAS thread, as in the diagnosis: its final fit and identifiability on all poses (71466 x 43 on
-# the IPA UR10's series A) took 2-10x longer with two threads while other jobs shared the 2 cores.
-@threadpool_limits.wrap(limits=1, user_api="blas")
 def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | None = None,
                   seed: int = 0, test_fraction: float | None = None, error_model: str = "full",
                   folds: int = 5, plots: bool = True, orientation: bool | None = None,
-                  copy_meshes: bool = False, force: bool = False) -> RunResult:
-    """Calibrate ``robot`` on ``data`` and write the outputs to ``out``.
+                  copy_meshes: bool = False, force: bool = False) -> Result:
+    """Calibrate ``robot`` on ``data`` and write the outputs to ``out``: :func:`calibrate_tracker`,
+    then :meth:`Result.write <manipcal.pipeline.result.Result.write>` (parameters as they take them).
+
+    ``out`` is checked first (an input in it, or a folder that is not a manipcal output without
+    ``force``, is refused before any fit).
+    """
+    out = Path(out)
+    check_output_set(out, force=force, inputs={"DATA": data.source, "--urdf": robot.urdf_path})
+    res = calibrate_tracker(robot, data, effects=effects, seed=seed, test_fraction=test_fraction,
+                            error_model=error_model, folds=folds, orientation=orientation)
+    return res.write(out, plots=plots, copy_meshes=copy_meshes, force=force)
+
+
+# One BLAS thread, as in the diagnosis: its final fit and identifiability on all poses (71466 x 43 on
+# the IPA UR10's series A) took 2-10x longer with two threads while other jobs shared the 2 cores.
+@threadpool_limits.wrap(limits=1, user_api="blas")
+def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, seed: int = 0,
+                      test_fraction: float | None = None, error_model: str = "full", folds: int = 5,
+                      orientation: bool | None = None) -> Result:
+    """Calibrate ``robot`` on tracker ``data``: the diagnosis on the training poses, the held-out
+    scores, the final fit on every pose, the report's figures; nothing is written
+    (:meth:`Result.write <manipcal.pipeline.result.Result.write>` writes the outputs).
 
     Parameters
     ----------
     robot : Robot
     data : TrackerData
-    out : str or Path
-        Output folder (created): the run's set replaces it as a whole
-        (:func:`manipcal.io.files.output_folder`); one that holds an input is refused, and so is one
-        that is not empty and not a manipcal output unless ``force``.
     effects : str, optional
         Comma-separated effects (``"geometry,compliance@2"``); the diagnosis when omitted.
     seed : int
@@ -272,31 +278,21 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         :data:`HOLDOUT_MIN_POSES` poses.
     error_model : {"full", "rotxyz"}
     folds : int
-    plots : bool
     orientation : bool, optional
         Fit the measured probe orientations (``rx, ry, rz`` columns) as well as the positions;
         by default whenever the file has them (on the IPA UR10 positions alone leave the wrist
         nearly degenerate: a -8 deg joint-5 offset traded against e5 with 1.9 deg orientation
         error). Held-out figures stay position distances, with the orientation error beside them.
-    copy_meshes : bool
-        Copy the meshes the URDF names by absolute path into ``out/meshes/`` and reference them
-        relative to ``calibrated.urdf`` (:func:`manipcal.io.urdf_export.write_calibrated_urdf`);
-        otherwise they are kept absolute, with a warning.
-    force : bool
-        Replace an ``out`` that is not a manipcal output, or holds files its run did not write.
 
     Returns
     -------
-    RunResult
+    Result
 
     Notes
     -----
     Each step is logged at INFO level on the ``manipcal`` logger (the command line shows them on
     stderr; ``-q`` silences them).
     """
-    out = Path(out)
-    inputs = {"DATA": data.source, "--urdf": robot.urdf_path}
-    check_output_set(out, force=force, inputs=inputs)   # now, not after the fits
     poses_all, stations = poses_from_data(data)
     labels = parse_effects(effects, robot.n_joints, robot.joint_types()) if effects else None
     want_learned = bool(labels and "learned" in labels)
@@ -427,9 +423,17 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     }
     # refuse to write a report that contradicts itself (a bug, raised as such)
     report["self_check"] = check_report(report, predicted_mm)
-    _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed,
-                   copy_meshes=copy_meshes, u95=u95_train_fit, learned_tr=learned_tr, force=force, inputs=inputs)
-    return RunResult(report, cal, diag)
+    compare_with_nominal(report["models"])  # every row says whether it predicts worse than the nominal
+
+    def writer(out: Path, *, plots: bool, copy_meshes: bool, force: bool) -> dict:
+        # each write starts from the computed report (it adds the plots' and the files' keys)
+        written = copy.deepcopy(report)
+        _write_outputs(out, written, cal, diag, robot, poses_all, data, train, test, plots, seed,
+                       copy_meshes=copy_meshes, u95=u95_train_fit, learned_tr=learned_tr, force=force,
+                       inputs={"DATA": data.source, "--urdf": robot.urdf_path})
+        return written
+
+    return Result(report, cal, diag, writer)
 
 
 def with_ranges_of(model: ArmModel, robot, poses: PoseSet) -> ArmModel:
@@ -562,8 +566,6 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
     from ..report.html import arm_scene_job, write_arm_report_html
     from ..io.urdf_export import write_calibrated_urdf
 
-    compare_with_nominal(report["models"])  # every row says whether it predicts worse than the nominal
-
     # the whole set or none of it, replacing the earlier one: a failed run leaves it as it was (and
     # the scene's worker, ended first, writes nothing there after)
     with output_folder(out, command="calibrate", force=force, inputs=inputs) as tmp, contextlib.ExitStack() as workers:
@@ -628,3 +630,57 @@ def _json_default(o):
     if isinstance(o, np.ndarray):
         return o.tolist()
     raise TypeError(type(o))
+
+
+def calibrate(data, robot="iiwa7", *, tip: str | None = None, kinematics=None, effects: str | None = None,
+              seed: int = 0, test_fraction: float | None = None, error_model: str = "full",
+              orientation: bool | None = None) -> Result:
+    """Diagnose and calibrate a robot from a tracker file: the Python API of ``manipcal calibrate``.
+
+    ::
+
+        result = manipcal.calibrate("tracker.csv", "iiwa7")
+        result.selected                 # "geometry + compliance@2"
+        result.findings                 # the causes the data prove, with their gains [mm]
+        result.calibration.predict(q)   # (N, 3) [m], tracker frame
+        result.write("out/")            # report.*, calibration.json, calibrated.urdf, plots
+
+    Parameters
+    ----------
+    data : str, Path or TrackerData
+        A tracker CSV (``q1..qN`` [rad], ``x, y, z`` [mm], optional ``station``, ``temp_c``,
+        ``dir1..dirN``), or one read already (:func:`manipcal.read_tracker_csv`).
+    robot : str, Path or Robot
+        A robot name (``iiwa7``, ``ur10``, ...), a URDF path, or a loaded robot.
+    tip : str, optional
+        The tip frame (a name or a URDF path only).
+    kinematics : str or Path, optional
+        A Universal Robots kinematics file as the nominal model (:func:`manipcal.ur_robot`).
+    effects, seed, test_fraction, error_model, orientation
+        As :func:`calibrate_tracker` takes them.
+
+    Returns
+    -------
+    Result
+        Nothing is written until :meth:`Result.write <manipcal.pipeline.result.Result.write>`.
+
+    Raises
+    ------
+    CalibrationError
+        A bad file (named with its row and column), or a measurement CSV (several markers, planes
+        or sockets), which only the command line calibrates so far.
+    """
+    from ..arm.robot import Robot, load_robot
+    from ..io.measurement_csv import is_measurement_csv
+    from ..io.tracker import read_tracker_csv
+    from ..io.ur_kinematics import ur_robot
+
+    if not isinstance(robot, Robot):
+        robot = ur_robot(robot, kinematics, tip) if kinematics is not None else load_robot(robot, tip)
+    if not isinstance(data, TrackerData):
+        if is_measurement_csv(data):
+            raise CalibrationError(f"{data}: a measurement CSV (markers, planes, sockets); the Python API takes "
+                                   "tracker files so far: run `manipcal calibrate` on it")
+        data = read_tracker_csv(data, robot.n_joints, robot.lower, robot.upper, joint_types=robot.joint_types())
+    return calibrate_tracker(robot, data, effects=effects, seed=seed, test_fraction=test_fraction,
+                             error_model=error_model, orientation=orientation)
