@@ -152,7 +152,7 @@ def _string_constants(path: Path):
 
 #: Options in manipcal's strings that are not manipcal's: headless Chromium's, for the page
 #: screenshot of manipcal.viz.arm.
-_NOT_OURS = {"viz.py"}
+_NOT_OURS = {"manipcal/viz/arm.py"}
 
 
 def _script_options() -> set[str]:
@@ -172,7 +172,7 @@ def test_every_option_in_the_library_text_exists_on_some_command():
     every = {s for c in COMMANDS for s in _options(c)} | {"--help", "--version"} | _script_options()
     found = {}
     for path in sorted((REPO / "manipcal").rglob("*.py")):
-        if path.name in _NOT_OURS:
+        if path.relative_to(REPO).as_posix() in _NOT_OURS:
             continue
         for text in _string_constants(path):
             for opt in _OPTION.findall(text):
