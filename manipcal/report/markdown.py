@@ -175,11 +175,11 @@ def identifiability_markdown(ident: dict, max_listed: int = 60) -> list[str]:
     return lines
 
 
-def report_markdown(report: dict, cal) -> str:
-    """The human summary of a calibration run (markdown)."""
-    models = report["models"]
-    nominal, final = models[0], models[-1]
-    lines = [f"# Calibration report: {report['robot']} (tip `{report['tip']}`)", "",
+def _nominal_section(report: dict) -> list[str]:
+    """The title, the data and what the nominal model gets wrong."""
+    lines: list[str] = []
+    nominal = report["models"][0]
+    lines += [f"# Calibration report: {report['robot']} (tip `{report['tip']}`)", "",
              f"Data: `{report['data']}`, {report['n_poses']} poses, station(s) "
              + ", ".join(f"`{s}`" for s in report["stations"]) + ".", ""]
     held = nominal.get("test_mean_mm") is not None
@@ -194,6 +194,12 @@ def report_markdown(report: dict, cal) -> str:
                      f"{nominal['cv_mean_mm']:.3f} mm.")
     if report.get("holdout_note"):
         lines += ["", f"*{report['holdout_note'][0].upper()}{report['holdout_note'][1:]}.*"]
+    return lines
+
+
+def _causes_section(report: dict) -> list[str]:
+    """The causes found: the physical effects by effect and joint, then the geometric errors."""
+    lines: list[str] = []
     lines += ["", "## Causes found", "",
               "Causes these data prove (each passes the acceptance rule below):", ""]
     geometric = [f for f in report["findings"] if effect_trait(f["effect"], "geometric", False)]
@@ -225,6 +231,12 @@ def report_markdown(report: dict, cal) -> str:
                     if f.get("evidence_plot") else "")
             lines.append(f"| {f['effect']} | {where} | {format_mm(f['evidence'].get('largest_mm'))} | "
                          f"{f['gain_mm']:.4f} | {f['evidence'].get('text', '')} | {plot} |")
+    return lines
+
+
+def _suggestions_section(report: dict) -> list[str]:
+    """Ripple tables that pass the rule but worsen the extrapolation score: suggested, not applied."""
+    lines: list[str] = []
     if report.get("suggestions"):
         lines += ["", "### Suggested, not applied", "",
                   "Ripple tables that pass the acceptance rule on top of the selected model, each on top of the "
@@ -234,6 +246,12 @@ def report_markdown(report: dict, cal) -> str:
         for sug in report["suggestions"]:
             lines.append(f"- `{sug['candidate']}`: {sug['text']} (CV {sug['cv_before_mm']:.4f} -> "
                          f"{sug['cv_mm']:.4f} mm, {sug['n_params']} parameters, p = {sug['p_value']:.2g})")
+    return lines
+
+
+def _decisions_section(report: dict) -> list[str]:
+    """What the model holds, and why: one row per decision."""
+    lines: list[str] = []
     if report.get("decisions"):
         lines += ["", "## What the model holds, and why", "",
                   "Naming a cause and modelling it are two decisions: *named* effects are proven by these data; "
@@ -244,6 +262,12 @@ def report_markdown(report: dict, cal) -> str:
                   "", "| effect | status | why |", "|---|---|---|"]
         for d in report["decisions"]:
             lines.append(f"| `{d['effect']}`{_label_gloss(d['effect'])} | {d['status']} | {d['why']} |")
+    return lines
+
+
+def _outliers_section(report: dict) -> list[str]:
+    """The gross outliers by input row."""
+    lines: list[str] = []
     if report.get("outliers"):
         lines += ["", "## Gross outliers", "",
                   f"{len(report['outliers'])} row(s) of the input miss the robust fit by more than "
@@ -252,6 +276,15 @@ def report_markdown(report: dict, cal) -> str:
                   "| row | residual [mm] | part |", "|---:|---:|---|"]
         for o in report["outliers"]:
             lines.append(f"| {o['row']} | {o['residual_mm']:.3f} | {o.get('split', '')} |")
+    return lines
+
+
+def _models_section(report: dict) -> list[str]:
+    """The models table, the selected model and what it gains on the held-out poses, u95, coverage."""
+    lines: list[str] = []
+    models = report["models"]
+    nominal, final = models[0], models[-1]
+    held = nominal.get("test_mean_mm") is not None
     lines += ["", "## Models", "",
               "*Extrapolation* is the CV error with whole regions of the joint, torque and temperature space "
               "held out: how the model does where it has seen no pose.", "",
@@ -271,6 +304,12 @@ def report_markdown(report: dict, cal) -> str:
                      "`calibration.json` is then fitted on all poses.")
     lines += u95_markdown(report.get("u95"))
     lines += coverage_markdown(report.get("coverage"), report["n_poses"])
+    return lines
+
+
+def _rule_section(report: dict) -> list[str]:
+    """How candidates were judged: the CV, the rule, the priors; the rejected candidates."""
+    lines: list[str] = []
     rule = report["rule"]
     prior = report.get("prior") or {}
     lines += ["", "## How candidates were judged", "",
@@ -293,7 +332,12 @@ def report_markdown(report: dict, cal) -> str:
             lines.append(f"- `{r['candidate']}`: {r['reason']}")
     elif report["rejected"]:
         lines.append("The candidates rejected in the last round are the *left out* rows of the table above.")
-    lines += identifiability_markdown(report["identifiability"])
+    return lines
+
+
+def _files_section(report: dict) -> list[str]:
+    """What the calibrated URDF and the UR kinematics file hold."""
+    lines: list[str] = []
     if report.get("calibrated_urdf"):
         lines += ["", "`calibrated.urdf` holds the geometric part (error frames and joint offsets folded into the joint "
                   "origins, the reflector as link `reflector`); non-geometric effects live only in `calibration.json`."]
@@ -308,12 +352,24 @@ def report_markdown(report: dict, cal) -> str:
         from ..io.ur_kinematics import kinematics_report_line
 
         lines += ["", kinematics_report_line(report["calibrated_kinematics"])]
+    return lines
+
+
+def _learned_section(report: dict) -> list[str]:
+    """The learned residual model's evidence plot."""
+    lines: list[str] = []
     if report.get("learned_evidence"):
         le = report["learned_evidence"]
         lines += ["", "## Learned residual", "",
                   f"![evidence: learned residual]({le['plot']}) (per axis of the base frame, what the physical model "
                   "leaves against what the learned model predicts, the training and held-out poses apart; "
                   f"data: [{le['csv']}]({le['csv']}))"]
+    return lines
+
+
+def _plots_section(report: dict) -> list[str]:
+    """Every plot, with the CSV of its data."""
+    lines: list[str] = []
     if report.get("plots"):
         data = report.get("plot_data") or {}
         lines += ["", "## Plots", "",
@@ -327,6 +383,16 @@ def report_markdown(report: dict, cal) -> str:
         if report.get("noise_floor_mm") is not None:
             lines += ["", f"Noise floor (the noise-free points the file gives: the true robot's held-out error): "
                           f"{report['noise_floor_mm']:.4f} mm, the dashed line of the learning curve."]
+    return lines
+
+
+def report_markdown(report: dict, cal) -> str:
+    """The human summary of a calibration run (markdown): the sections in reading order, each
+    from ``report`` alone (``cal`` is kept for the callers' signature)."""
+    lines = (_nominal_section(report) + _causes_section(report) + _suggestions_section(report)
+             + _decisions_section(report) + _outliers_section(report) + _models_section(report)
+             + _rule_section(report) + identifiability_markdown(report["identifiability"])
+             + _files_section(report) + _learned_section(report) + _plots_section(report))
     return "\n".join(lines) + "\n"
 
 
