@@ -22,7 +22,7 @@ Sections (merged into ``--json``, each with its commit, date and load, by
     **phases_parallel** (the default, workers): the same command line through
     ``manipcal.__main__.main`` in this script's child (``--child``), the library's phases
     wrapped by timers: ``diagnosis`` (``pipeline.diagnose``), ``final fit``, ``uncertainty``,
-    ``learning curve (fits)`` (``report.learning_curve_data``), each plot group (error plots,
+    ``learning curve (fits)`` (``pipeline.evaluation.learning_curve_data``), each plot group (error plots,
     learning-curve plot, evidence plots of the joint effects, of the error frames, of the
     geometry), ``html`` (``write_arm_report_html``, of which ``html: 3-D scene``), ``calibrated
     urdf``, ``imports`` and the rest. Each phase's wall and CPU time [s] is its own, the phases
@@ -74,7 +74,7 @@ PHASES = (
     ("uncertainty", "manipcal.pipeline.run", "fit_uncertainty"),
     ("calibrated urdf", "manipcal.io.urdf_export", "write_calibrated_urdf"),
     ("plots: other (residuals, layout)", "manipcal.report.markdown", "write_plots"),
-    ("learning curve (fits)", "manipcal.report.markdown", "learning_curve_data"),
+    ("learning curve (fits)", "manipcal.pipeline.evaluation", "learning_curve_data"),
     ("plots: error plots", "manipcal.report.markdown", "write_error_plots"),
     ("plots: learning curve", "manipcal.report.markdown", "write_learning_curve"),
     # (the per-plot functions; the per-group ones of a checkout from before them)

@@ -178,8 +178,8 @@ def test_cli_reference_covers_every_subcommand_and_option():
             if action.help and not isinstance(action, argparse._HelpAction):
                 first = sub._get_formatter()._expand_help(action)[:40]
                 assert first.replace("'", "&#x27;") in by_name[name], (name, action.dest)
-    for option in _options(parser):   # manipcal's own (--version)
-        assert f"<code>{option}" in sections[0], option
+    for option in _options(parser):   # manipcal's own (--version, -q / --quiet, -v / --verbose)
+        assert f"<code>{option}" in sections[0] or f", {option}" in sections[0], option
 
 
 def test_cli_reference_follows_the_parser():

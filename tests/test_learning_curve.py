@@ -10,7 +10,7 @@ import csv
 import numpy as np
 import pytest
 
-from manipcal.report.markdown import LC_REPEATS, LC_SHARES
+from manipcal.pipeline.evaluation import LC_REPEATS, LC_SHARES
 
 
 def read_rows(path):

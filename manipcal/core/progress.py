@@ -2,7 +2,7 @@
 
 The library wraps the loops it knows can take long in :func:`bar`: the plan's search over its
 candidates (:func:`manipcal.arm.plan.greedy_exchange`), the diagnosis's fits
-(:mod:`manipcal.diagnosis.search`), the learning curve (:func:`manipcal.report.markdown.learning_curve_data`)
+(:mod:`manipcal.diagnosis.search`), the learning curve (:func:`manipcal.pipeline.evaluation.learning_curve_data`)
 and the base's setup tuning (:func:`manipcal.mobile.tuning.select_setup`). A bar is drawn on
 stderr once its step has run :data:`DELAY_S`, and only when stderr is a terminal: nothing when it
 is a file or a pipe (a log, a test, ``2>&1 | tee``), and nothing under ``manipcal -q``
