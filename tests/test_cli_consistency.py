@@ -431,7 +431,7 @@ def test_quiet_silences_the_bar_and_the_step_lines(no_delay, tmp_path, monkeypat
 def test_verbose_gives_the_debug_records(tmp_path, capsys):
     code, _, err = _run(_PLAN + ["--out", tmp_path / "p.csv", "-v"], capsys)
     assert code == 0
-    assert re.search(r"^debug manipcal\.progress: plan: choosing 4 of 300 candidates: \d+ pose in [\d.]+ s$", err, re.M)
+    assert re.search(r"^debug manipcal\.core\.progress: plan: choosing 4 of 300 candidates: \d+ pose in [\d.]+ s$", err, re.M)
 
 
 def test_the_library_is_silent_off_a_terminal(no_delay, capsys):
