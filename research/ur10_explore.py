@@ -291,7 +291,7 @@ def cv_mm(model, x, poses, p, folds, cols=None, rot=None) -> float:
 
 
 def section_rule(S: Setup) -> None:
-    from manipcal.diagnosis.search import _free_columns
+    from manipcal.diagnosis.search import free_columns
 
     t = S.train
     q2 = t.poses.q[:, 1]
@@ -308,7 +308,7 @@ def section_rule(S: Setup) -> None:
     ]:
         cal = S.fit(labels, extra, rot=rot)
         _, J = stacked(cal.model, cal.x, t.poses, t.p)
-        cols = np.flatnonzero(_free_columns(cal.model, J))
+        cols = np.flatnonzero(free_columns(cal.model, J))
         rr = t.data.rot if rot else None
         rows[name] = (cv_mm(cal.model, cal.x, t.poses, t.p, grouped, cols, rr),
                       cv_mm(cal.model, cal.x, t.poses, t.p, by_q2, cols, rr))
@@ -319,7 +319,7 @@ def section_rule(S: Setup) -> None:
             cal = S.fit(lab, rot=rot)
             cal = uc.add_ripple_tables(cal, t.poses, t.p)
             _, J = stacked(cal.model, cal.x, t.poses, t.p)
-            cols = np.flatnonzero(_free_columns(cal.model, J))
+            cols = np.flatnonzero(free_columns(cal.model, J))
             rr = t.data.rot if rot else None
             name = ("geometry" if lab == "geometry" else "geometry + compliance@2") + " + tables" + (", orientations" if rot else "")
             # q2 fifths: not with tables (a held-out fifth leaves its knots without data; the

@@ -134,13 +134,13 @@ def test_batched_prediction_equals_pinocchio_path():
 
 
 def test_batched_prediction_in_chunks_equals_one_pass():
-    """Above arm._CHUNK poses the chain runs chunk by chunk: same points, pose-dependent frames
+    """Above arm.CHUNK poses the chain runs chunk by chunk: same points, pose-dependent frames
     (thermal growth) included."""
     from manipcal.arm import model as arm
 
     robot = load_robot("iiwa7")
     rng = np.random.default_rng(11)
-    N = 2 * arm._CHUNK + 7                        # two full chunks and a remainder
+    N = 2 * arm.CHUNK + 7                        # two full chunks and a remainder
     q = rng.uniform(robot.lower, robot.upper, (N, 7))
     poses = PoseSet(q=q, station=np.zeros(N, dtype=int), temp_c=20 + rng.uniform(-3, 3, N))
     effects = [e.prepare(robot, poses) for e in (ErrorFrames(tuple(error_frame_names(7, "full"))),

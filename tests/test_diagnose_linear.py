@@ -3,7 +3,7 @@ least squares written out here, fold by fold."""
 import numpy as np
 import pytest
 
-from manipcal.diagnosis.search import _Linear, cv_folds, robust_weights
+from manipcal.diagnosis.search import Linearised, cv_folds, robust_weights
 
 
 def plain_cv(r0, J, folds, cols, w, x, sigma, scale, score):
@@ -38,7 +38,7 @@ def test_compressed_cv_equals_plain_least_squares(n_poses, P):
     sigma = np.where(np.arange(P) % 3 == 0, np.inf, np.logspace(-3, 1, P))   # every third without a prior
     score = w > 0
     for scale in (0.0, 1e-3):
-        lin = _Linear(r0, J, folds, x=x, sigma=sigma, scale=scale, row_weight=w, score=score)
+        lin = Linearised(r0, J, folds, x=x, sigma=sigma, scale=scale, row_weight=w, score=score)
         for cols in (np.arange(10), np.array([0, 1, 5, 7]), np.arange(P)[::3]):
             # the same least squares through an orthogonal transform: round-off only (the CV is
             # ~1e-3 m; the collinear pair's conditioning ~1e9 costs digits, so a relative 1e-6)
@@ -46,7 +46,7 @@ def test_compressed_cv_equals_plain_least_squares(n_poses, P):
             assert lin.cv(cols) == pytest.approx(ref, rel=1e-6)
             # the region folds take the same path with another fold vector
             regions = np.arange(n_poses) % 4
-            lin_r = _Linear(r0, J, folds, regions=regions, x=x, sigma=sigma, scale=scale, row_weight=w, score=score)
+            lin_r = Linearised(r0, J, folds, regions=regions, x=x, sigma=sigma, scale=scale, row_weight=w, score=score)
             assert lin_r.cv(cols, "region") == pytest.approx(plain_cv(r0, J, regions, cols, w, x, sigma, scale, score),
                                                              rel=1e-6)
 
@@ -59,7 +59,7 @@ def test_without_shares_triangles_and_equals_a_fresh_problem():
     x = rng.normal(size=P) * 1e-3
     sigma = np.full(P, 1e-2)
     folds = cv_folds(n, 5, block=5, seed=0)
-    lin = _Linear(r0, J, folds, x=x, sigma=sigma, scale=1e-3)
+    lin = Linearised(r0, J, folds, x=x, sigma=sigma, scale=1e-3)
     cols = np.arange(P)
     lin.cv(cols)                                  # fills the shared triangle cache
     idx = np.array([4, 9, 11])
@@ -67,7 +67,7 @@ def test_without_shares_triangles_and_equals_a_fresh_problem():
     dropped = lin.without(idx, x[idx])
     x0 = x.copy()
     x0[idx] = 0.0
-    fresh = _Linear(r0 - J[:, :, idx] @ x[idx], J, folds, x=x0, sigma=sigma, scale=1e-3)
+    fresh = Linearised(r0 - J[:, :, idx] @ x[idx], J, folds, x=x0, sigma=sigma, scale=1e-3)
     # the shifted residual lies in the span of [J r0]: exact up to round-off (CV ~1e-3 m)
     assert dropped.cv(rest) == pytest.approx(fresh.cv(rest), rel=1e-9)
     assert dropped.rss(rest) == pytest.approx(fresh.rss(rest), rel=1e-9)
@@ -127,7 +127,7 @@ def test_observation_scores_and_rows_of_every_fit():
             k += 1
     A, b = rng.normal(size=(2, P)), rng.normal(size=2) * 1e-4
     folds = cv_folds(n, 5, block=5, seed=1)
-    lin = _Linear(r0, J, folds, obs=obs, extra=(A, b))
+    lin = Linearised(r0, J, folds, obs=obs, extra=(A, b))
     cols = np.arange(P - 2)
 
     def plain(r0, b, cols):
@@ -164,7 +164,7 @@ def test_displacement_rms_is_per_measured_point():
     J = np.zeros((N, 6, P))
     J[:, :3, 0] = 1e-3 * u
     J[:, 3:, 0] = 5e-3
-    lin = _Linear(np.zeros((N, 6)), J, folds)
+    lin = Linearised(np.zeros((N, 6)), J, folds)
     assert abs(lin.displacement_rms([0], [1.0]) - 1e-3) < 1e-15    # exact: unit vectors x 1 mm
     # 4 markers per pose (K = 12), each moved by 1 mm; one pose sees only 2 (padding rows)
     J = np.zeros((N, 12, P))
@@ -173,5 +173,5 @@ def test_displacement_rms_is_per_measured_point():
         J[:, 3 * k: 3 * k + 3, 0] = 1e-3 * u
     J[0, 6:, 0] = 0.0
     obs[0, 6:] = -1
-    lin = _Linear(np.zeros((N, 12)), J, folds, obs=obs)
+    lin = Linearised(np.zeros((N, 12)), J, folds, obs=obs)
     assert abs(lin.displacement_rms([0], [1.0]) - 1e-3) < 1e-15

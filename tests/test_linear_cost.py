@@ -79,7 +79,7 @@ def _setup(urdf, N, effects, seed=0, orientation=True, stations=("A", "B")):
 def test_batched_kinematics_equal_the_pinocchio_loop(urdf, pose_dependent):
     n = load_robot(urdf).n_joints
     effects = [ErrorFrames(tuple(error_frame_names(n, "full")))] + [Thermal(3)] * pose_dependent
-    N = arm._CHUNK + 5  # a full chunk and a remainder
+    N = arm.CHUNK + 5  # a full chunk and a remainder
     _, poses, model, x = _setup(urdf, N, effects)
     maps = model.maps(poses)
     assert maps.constant_frames is not pose_dependent

@@ -462,7 +462,7 @@ def test_differential_drive_paper_robot_specs(robot):
     np.testing.assert_allclose(spec.diameters, 2 * r_cm / 100)
     assert spec.wheelbase == pytest.approx(b_cm / 100)
     assert spec.ticks_per_rad == pytest.approx(enc / (2 * np.pi))      # eq. (20), no gearbox
-    right, left, _ = P._diff_wheels(spec, "spec")
+    right, left, _ = P.diff_wheels(spec, "spec")
     assert spec.wheels[right].name == "right" and spec.wheels[left].name == "left"
 
 

@@ -10,7 +10,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..core import so3
-from .model import _CHUNK, ArmModel, Maps, kabsch
+from .model import CHUNK, ArmModel, Maps, kabsch
 from ..effects.effect import PoseSet
 from ..errors import CalibrationError
 from ..core.identify import Fit, Identifiability, Prior, identifiability, levenberg_marquardt
@@ -80,8 +80,8 @@ def _weigh_rotation_rows(J: np.ndarray, R_meas: np.ndarray, R: np.ndarray, rot_w
     ``rot_weight * Jlog3(R_meas^T R) @ J[:, 3:]``, in place, a chunk of poses at a time (no
     temporary of J's size)."""
     Jl = rot_weight * so3.jlog3(_relative(R_meas, R))
-    for a in range(0, len(J), _CHUNK):
-        J[a: a + _CHUNK, 3:] = Jl[a: a + _CHUNK] @ J[a: a + _CHUNK, 3:]
+    for a in range(0, len(J), CHUNK):
+        J[a: a + CHUNK, 3:] = Jl[a: a + CHUNK] @ J[a: a + CHUNK, 3:]
     return J
 
 
@@ -158,10 +158,10 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
         # the rows of each pose together (the residual's order), the free columns, the robust
         # weights and the prior rows written into one array a block of poses at a time
         out = np.empty((K * poses.n + d_rows.size, n_free))
-        for a in range(0, poses.n, _CHUNK):
-            blk = J[a: a + _CHUNK][:, :, free]
+        for a in range(0, poses.n, CHUNK):
+            blk = J[a: a + CHUNK][:, :, free]
             if w is not None:
-                blk *= w[a: a + _CHUNK, None, None]
+                blk *= w[a: a + CHUNK, None, None]
             out[K * a: K * (a + len(blk))] = blk.reshape(-1, n_free)
         del J
         out[K * poses.n:] = 0.0
@@ -238,8 +238,8 @@ def calibrate_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray,
     _, J = stacked(model, x, poses, p_meas, maps, rot_meas, rot_weight)
     if row_weight is not None:   # in place, a block at a time: no second array of J's size
         w = np.asarray(row_weight, dtype=float)
-        for a in range(0, len(J), _CHUNK):
-            J[a: a + _CHUNK] *= w[a: a + _CHUNK, None, None]
+        for a in range(0, len(J), CHUNK):
+            J[a: a + CHUNK] *= w[a: a + CHUNK, None, None]
     ident = identifiability(J.reshape(-1, P), model.space(), groups=model.groups())
     del J
     free = np.zeros(P, dtype=bool)

@@ -45,7 +45,7 @@ _SMALL_BATCH = 32
 #: (N, 4, 4) then stay small (256 KiB) and are reused by the allocator instead of being mapped
 #: and faulted in anew for every product. Measured on the iiwa (geometry, 10000 poses, fresh
 #: process): one chunk 12.8 ms, chunks of 1024 / 2048 / 4096 / 8192: 10.2 / 9.6 / 9.5 / 12.7 ms.
-_CHUNK = 2048
+CHUNK = 2048
 
 
 def registration_space(stations) -> ParamSpace:
@@ -371,7 +371,7 @@ class ArmModel:
         Jacobians) ``R_F`` (N, n, 3, 3) and ``r_F`` (N, n, 3): each error frame's rotation and
         the reflector expressed in it.
 
-        The batched NumPy chain of :meth:`_positions_batched` (over chunks of ``_CHUNK`` poses)
+        The batched NumPy chain of :meth:`_positions_batched` (over chunks of ``CHUNK`` poses)
         with each joint's world axis a and origin o taken on the way: a revolute joint moves the
         reflector by a x (p - o) and turns the tip by a, a prismatic one moves it by a. This is
         Pinocchio's joint Jacobian (``computeJointJacobians``, LOCAL_WORLD_ALIGNED, shifted to
@@ -383,8 +383,8 @@ class ArmModel:
                "Jw": np.empty((N, 3, n))}
         if frames:
             out.update(R_F=np.empty((N, n, 3, 3)), r_F=np.empty((N, n, 3)))
-        for a in range(0, N, _CHUNK):
-            b = min(a + _CHUNK, N)
+        for a in range(0, N, CHUNK):
+            b = min(a + CHUNK, N)
             self._kinematics_chunk(q[a:b], tw[a:b], constant, tool, {k: v[a:b] for k, v in out.items()})
         return out
 
@@ -500,9 +500,9 @@ class ArmModel:
         n, N = self.robot.n_joints, len(q)
         if constant and N <= _SMALL_BATCH:
             return self._positions_few(q, tw[0] if len(tw) else np.zeros((n, 6)), tool)
-        if N > _CHUNK:
-            return np.concatenate([self._positions_batched(q[i: i + _CHUNK], tw[i: i + _CHUNK], constant, tool)
-                                   for i in range(0, N, _CHUNK)])
+        if N > CHUNK:
+            return np.concatenate([self._positions_batched(q[i: i + CHUNK], tw[i: i + CHUNK], constant, tool)
+                                   for i in range(0, N, CHUNK)])
         T = self._tips_batched(q, tw, constant)
         return np.einsum("nij,j->ni", T[:, :3, :3], tool) + T[:, :3, 3]
 
@@ -511,9 +511,9 @@ class ArmModel:
         robot = self.robot
         model = robot.model
         n, N = robot.n_joints, len(q)
-        if N > _CHUNK:
-            return np.concatenate([self._tips_batched(q[i: i + _CHUNK], tw[i: i + _CHUNK], constant)
-                                   for i in range(0, N, _CHUNK)])
+        if N > CHUNK:
+            return np.concatenate([self._tips_batched(q[i: i + CHUNK], tw[i: i + CHUNK], constant)
+                                   for i in range(0, N, CHUNK)])
         placements = [model.jointPlacements[i].homogeneous for i in range(1, n + 1)]
         placements.append(model.frames[robot.tip_id].placement.homogeneous)
         T = np.broadcast_to(np.eye(4), (N, 4, 4))

@@ -57,7 +57,7 @@ from threadpoolctl import threadpool_limits
 from .model import ArmModel
 from ..effects.effect import PoseSet
 from ..errors import CalibrationError
-from .robot import Robot, _continuous_as_revolute, example_robot_data_dir
+from .robot import Robot, continuous_as_revolute, example_robot_data_dir
 
 #: Vague prior of the registration and tool parameters [m or rad]: unknown before the fit.
 VAGUE_PRIOR = 1.0
@@ -112,7 +112,7 @@ class CollisionChecker:
         self.robot = robot
         path = Path(robot.urdf_path)
         text = path.read_text()
-        xml = _continuous_as_revolute(text) or text
+        xml = continuous_as_revolute(text) or text
         package_dirs = [str(path.parent)]
         try:
             package_dirs.append(str(example_robot_data_dir().parent.parent))

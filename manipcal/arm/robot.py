@@ -184,7 +184,7 @@ class Robot:
         return t + R @ tool
 
 
-def _continuous_as_revolute(text: str) -> str | None:
+def continuous_as_revolute(text: str) -> str | None:
     """The URDF with every ``continuous`` joint made ``revolute``, or None when it has none.
 
     A continuous joint keeps its ``<limit>`` bounds when it states them (example-robot-data's
@@ -234,7 +234,7 @@ def load_robot(urdf: str | Path, tip: str | None = None) -> Robot:
 
     Notes
     -----
-    URDF ``continuous`` joints are read as revolute joints (:func:`_continuous_as_revolute`):
+    URDF ``continuous`` joints are read as revolute joints (:func:`continuous_as_revolute`):
     one angle each, limits from the URDF or +-:data:`CONTINUOUS_RANGE`. A Universal Robots arm
     whose joint origins come from its kinematics file: :func:`manipcal.io.ur_kinematics.ur_robot`.
     """
@@ -272,7 +272,7 @@ def robot_from_urdf_text(text: str, path: Path, tip: str | None, source_name: st
     Robot
     """
     try:
-        xml = _continuous_as_revolute(text)
+        xml = continuous_as_revolute(text)
         full = pin.buildModelFromXML(xml if xml is not None else text)
     except Exception as exc:  # XML parser and Pinocchio errors alike
         raise CalibrationError(f"{path}: cannot read the URDF ({exc})") from exc

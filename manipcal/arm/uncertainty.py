@@ -140,7 +140,7 @@ def fit_uncertainty(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, fr
         the CV's, ``sigma_cv_m``, if larger; ``free`` (indices into the model's parameters);
         ``factor`` (F, r) of the free parameters' covariance (from the fit's own sigma).
     """
-    from .model import _CHUNK
+    from .model import CHUNK
     from ..diagnosis.search import robust_weights
     from .fitting import prior_sigma, stacked
 
@@ -153,8 +153,8 @@ def fit_uncertainty(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, fr
     dof = max(3 * n_ok - len(idx), 1)
     sigma = float(np.sqrt(np.sum((r[:, :3] * w[:, None]) ** 2) / dof))
     A = np.zeros((len(idx), len(idx)))
-    for a in range(0, len(J), _CHUNK):   # J^T W J a block of poses at a time: no copy of J's size
-        blk = (J[a: a + _CHUNK][:, :, idx] * w[a: a + _CHUNK, None, None]).reshape(-1, len(idx))
+    for a in range(0, len(J), CHUNK):   # J^T W J a block of poses at a time: no copy of J's size
+        blk = (J[a: a + CHUNK][:, :, idx] * w[a: a + CHUNK, None, None]).reshape(-1, len(idx))
         A += blk.T @ blk
     del J
     if prior_scale:

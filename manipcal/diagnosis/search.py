@@ -295,7 +295,7 @@ def _huber(d: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
     return w, outlier
 
 
-class _Linear:
+class Linearised:
     """Linearised problem at a fitted point: residual r0 (N, K) and Jacobian J (N, K, P).
 
     K = 3 (positions) or 6 (positions, then weighted orientations). Folds are refitted on all
@@ -468,13 +468,13 @@ class _Linear:
         e = R[:, cols] @ self._solve(R, cols, 0.0) + R[:, self.P]
         return float(e @ e)
 
-    def without(self, idx: np.ndarray, x_idx: np.ndarray) -> "_Linear":
+    def without(self, idx: np.ndarray, x_idx: np.ndarray) -> "Linearised":
         """The problem with parameters ``idx`` set back to zero (from their values ``x_idx``)."""
         shift = self._shift.copy()
         shift[idx] += x_idx
         x = self.x.copy()
         x[idx] = 0.0
-        return _Linear(self.r0 - self.J[:, :, idx] @ x_idx, self.J, self.folds, regions=self.fold_sets["region"],
+        return Linearised(self.r0 - self.J[:, :, idx] @ x_idx, self.J, self.folds, regions=self.fold_sets["region"],
                        x=x, sigma=self.sigma, scale=self.scale, row_weight=self.w, score=self.score,
                        obs=self.obs, extra=self.extra, _cache=self._cache, _shift=shift)
 
@@ -718,7 +718,7 @@ def _candidates_on_top(cur: Step, cands: list, linearise) -> tuple:
 
     Returns
     -------
-    lin : _Linear
+    lin : Linearised
         Of the current model with all candidates' columns after its own.
     blocks : list of (Effect, ndarray of int or None, ndarray of bool)
         Per candidate: its identifiable columns of ``lin`` on top of the current model (None
@@ -740,14 +740,14 @@ def _candidates_on_top(cur: Step, cands: list, linearise) -> tuple:
 
 def _free_on_triangle(model: ArmModel, R: np.ndarray) -> np.ndarray:
     """Identifiable columns of ``model`` from a triangle of its (weighted) Jacobian's rows
-    (:attr:`_Linear.triangle`: the same Gram matrix, so the same pivoted QR), as a mask."""
+    (:attr:`Linearised.triangle`: the same Gram matrix, so the same pivoted QR), as a mask."""
     ident = identifiability(R, model.space(), groups=model.groups())
     free = np.zeros(R.shape[1], dtype=bool)
     free[ident.kept] = True
     return free
 
 
-def _free_columns(model: ArmModel, J: np.ndarray) -> np.ndarray:
+def free_columns(model: ArmModel, J: np.ndarray) -> np.ndarray:
     """Identifiable columns of ``model`` on the Jacobian J (N, K, P), as a mask."""
     ident = identifiability(J.reshape(-1, J.shape[2]), model.space(), groups=model.groups())
     free = np.zeros(J.shape[2], dtype=bool)
@@ -793,7 +793,7 @@ class DiagnosisData:
         return geometry_effects(nominal, self.poses, x0, error_model, jacobian=lambda m, x: self.linear(m, x)[1])
 
     def linear(self, model, x):
-        """``(r (N, K), J (N, K, P), obs, extra)`` at ``x`` (:class:`_Linear`'s arguments)."""
+        """``(r (N, K), J (N, K, P), obs, extra)`` at ``x`` (:class:`Linearised`'s arguments)."""
         raise NotImplementedError
 
     def fit(self, model, x0, free, row_weight, prior):
@@ -957,10 +957,10 @@ class _Search:
         self.present: set[str] = set()
 
     # -- fitting and scoring under the current state ------------------------------------------
-    def linearise(self, model, x) -> _Linear:
+    def linearise(self, model, x) -> Linearised:
         s = self.state
         r, J, obs, extra = self.data.linear(model, x)
-        return _Linear(r, J, self.fold, regions=self.regions, x=x, sigma=prior_sigma(model), scale=s.scale,
+        return Linearised(r, J, self.fold, regions=self.regions, x=x, sigma=prior_sigma(model), scale=s.scale,
                        row_weight=s.row_weight, score=s.score, obs=obs, extra=extra)
 
     def refit(self, model, x0, free) -> np.ndarray:
@@ -968,7 +968,7 @@ class _Search:
         self._fitted = (model, s.row_weight, s.scale)
         return self.data.fit(model, x0, free, s.row_weight, Prior(prior_sigma(model), s.scale))
 
-    def step(self, name, model, x, free) -> tuple[Step, _Linear]:
+    def step(self, name, model, x, free) -> tuple[Step, Linearised]:
         """``model`` fitted at ``x``, scored under the current state: a model of the ladder."""
         lin = self.linearise(model, x)
         cols = np.flatnonzero(free)
@@ -1043,7 +1043,7 @@ class _Search:
         geo = nominal.with_effects(data.geometry(nominal, x0, error_model))
         xg = np.concatenate([x0, np.zeros(len(geo.space()) - len(x0))])
         Jg = data.linear(geo, xg)[1]
-        freeg = _free_columns(geo, Jg)
+        freeg = free_columns(geo, Jg)
         del Jg
 
         # 2. robust weights: IRLS on the geometry model (least squares first, then MAP at the noise)
@@ -1116,7 +1116,7 @@ class _Search:
         diag.outliers = np.zeros(0, dtype=int) if score is None else np.flatnonzero(~score)
         return diag
 
-    def _confirm(self, trial, x0, free_t, name, settle: bool = True) -> tuple[Step, _Linear]:
+    def _confirm(self, trial, x0, free_t, name, settle: bool = True) -> tuple[Step, Linearised]:
         """The candidate model fitted, and settled (``settle``: its state is then its own; else
         it is fitted under the current model's, so that the comparison is of the models alone):
         its step."""
@@ -1469,7 +1469,7 @@ def _why_rejected(cv_before: float, cv_after: float, pval: float) -> str:
     return f"not significant: F-test p = {pval:.2g} >= {ALPHA:g}"
 
 
-def block_findings(model: ArmModel, x: np.ndarray, cols: np.ndarray, lin: _Linear, cv_full: float,
+def block_findings(model: ArmModel, x: np.ndarray, cols: np.ndarray, lin: Linearised, cv_full: float,
                    m_scalar: int, robot=None, poses: PoseSet | None = None, physical: bool = False) -> list[dict]:
     """Drop-one findings: each block of the fitted model that the data need.
 

@@ -15,10 +15,13 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import CalibrationError
 
 __all__ = ["atomic_path", "default_mode", "check_output_folder", "save_png", "write_text_atomic",
-           "write_csv_atomic", "OUTPUT_MARKER", "output_folder", "check_output_set", "output_set_files"]
+           "write_csv_atomic", "json_default", "OUTPUT_MARKER", "output_folder", "check_output_set",
+           "output_set_files"]
 
 log = logging.getLogger(__name__)
 
@@ -135,6 +138,22 @@ def write_text_atomic(path, text: str) -> None:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
+
+
+def json_default(o):
+    """``json.dumps``'s ``default`` for NumPy values: a scalar as its Python number, an array as
+    nested lists; anything else raises ``TypeError`` (as ``json`` does).
+
+    Examples
+    --------
+    >>> json.dumps({"x": np.float64(1.5), "q": np.zeros(2)}, default=json_default)
+    '{"x": 1.5, "q": [0.0, 0.0]}'
+    """
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"{type(o).__name__} is not JSON serialisable")
 
 
 def write_csv_atomic(path, header, rows) -> None:

@@ -452,10 +452,10 @@ def _check_same_robot(kin: URKinematics, text: str, path: Path, prefix: str, lim
     """Refuse the kinematics of another robot: each entry within :data:`ENTRY_TOLERANCE_M` /
     :data:`ENTRY_TOLERANCE_RAD` of the URDF's nominal (when the URDF is a shipped nominal's robot),
     else tool0 within :data:`FK_TOLERANCE_M` of the URDF's."""
-    from ..arm.robot import _continuous_as_revolute
+    from ..arm.robot import continuous_as_revolute
 
     try:
-        src = pin.buildModelFromXML(_continuous_as_revolute(text) or text)
+        src = pin.buildModelFromXML(continuous_as_revolute(text) or text)
     except Exception:  # noqa: BLE001 - the URDF was read once already; no comparison then
         return
     joints = [prefix + j for j in UR_JOINTS]

@@ -20,7 +20,7 @@ module is its data seam (:class:`manipcal.diagnosis.search.DiagnosisData`) for a
   fit or fold moves them), and the directions :meth:`Problem.gauge` holds (the scale of contacts
   without a known length, the turn about joint 1 with sockets) are held in every fit: rows of
   the nonlinear fit (:meth:`Problem.fit`) and of every fold's linear refit (``extra`` rows of
-  :class:`manipcal.diagnosis.search._Linear`), as are the known socket distances;
+  :class:`manipcal.diagnosis.search.Linearised`), as are the known socket distances;
 * robust weights compare poses with different numbers of rows through the chi-square tail
   (:func:`manipcal.diagnosis.search.robust_weights` with ``dims``).
 """

@@ -41,7 +41,7 @@ from . import model as B
 from ..effects.wheels import effects_of
 from . import trace as T
 
-__all__ = ["Candidate", "candidates", "Diagnosis", "diagnose"]
+__all__ = ["Candidate", "candidates", "cv_score", "Diagnosis", "diagnose"]
 
 #: The base's acceptance rule (module docstring).
 RULE = BASE_RULE
@@ -118,12 +118,33 @@ class Diagnosis:
     cv_final_mm: float = field(default=float("nan"))
 
 
-def _cv_score(runs, spec, mask, folds, kw, track=None):
+def cv_score(runs, spec, mask, folds, kw, track=None):
     """Held-out path RMS [m] over the folds (refit on each training part).
 
     With ``track`` (a mask over the full space), also the jackknife standard deviation of
     those parameters over the folds (grouped, so it sees the run-to-run scatter that the
     Gauss-Newton covariance of correlated path residuals misses).
+
+    Parameters
+    ----------
+    runs : list of RunData
+        The base's runs.
+    spec : BaseSpec
+        The nominal base.
+    mask : ndarray of bool, shape (P,)
+        The parameters refitted, over :func:`manipcal.mobile.model.param_space`.
+    folds : list of (train, test)
+        Indices into ``runs`` of each fold's training and held-out runs.
+    kw : dict
+        Keyword arguments of :func:`~manipcal.mobile.trace.calibrate_trace`.
+    track : ndarray of bool, shape (P,), optional
+        The parameters whose jackknife standard deviation is returned too.
+
+    Returns
+    -------
+    float [m], or (float [m], ndarray) with ``track``
+        The path RMS over every held-out run; with ``track``, also the jackknife standard
+        deviation of the tracked parameters (their units).
     """
     sq, n = 0.0, 0
     xs = []
@@ -182,7 +203,7 @@ def diagnose(runs, spec: B.BaseSpec, *, effects=BASE_EFFECTS,
     folds = fold_pairs(group_folds(len(runs), n_folds, seed))
     pool = candidates(spec, effects)
     mask = np.zeros(len(B.param_space(spec)), dtype=bool)
-    cv_cur = _cv_score(runs, spec, mask, folds, kw)
+    cv_cur = cv_score(runs, spec, mask, folds, kw)
     cv_nominal = cv_cur
     r_nominal, _ = T.TraceProblem(spec, runs, mask, **kw).evaluate(np.zeros(0), jacobian=False)
     rss_cur = float(r_nominal @ r_nominal)
@@ -202,7 +223,7 @@ def diagnose(runs, spec: B.BaseSpec, *, effects=BASE_EFFECTS,
                 continue
             rss1 = full.fit.rss
             F, p = f_test(rss_cur, rss1, p_cur, len(full.space), full.fit.residual.size)
-            cv1, jk = _cv_score(runs, spec, m1, folds, kw, track=cand.mask)
+            cv1, jk = cv_score(runs, spec, m1, folds, kw, track=cand.mask)
             value = full.x_full[cand.mask]
             z = float(np.min(np.abs(value) / np.maximum(jk, 1e-300)))
             row.update(cv_mm=1e3 * cv1, rel_gain=(cv_cur - cv1) / cv_cur, p=p, F=float(F), z=z,

@@ -20,7 +20,7 @@ from .diagnose import diagnose
 from .trace import (SYNC_WARN_SAMPLES, calibrate_trace, run_errors, runs_from_session,
                     summarise_errors, sync_offsets)
 
-__all__ = ["METHODS", "STRAIGHT_DEVIATION", "calibrate_session", "validate", "ros_multipliers"]
+__all__ = ["METHODS", "STRAIGHT_DEVIATION", "calibrate_session", "validate", "ros_multipliers", "stats_mm"]
 
 METHODS = ("trace", "umbmark", "straight", "omni")
 
@@ -225,7 +225,7 @@ def _calibrate_session(session, method, spec, diagnose_effects, tune, align) -> 
     return out
 
 
-def _stats_mm(st) -> dict:
+def stats_mm(st) -> dict:
     """:class:`manipcal.mobile.metrics.ErrorStats` as a JSON-ready dict, lengths in mm."""
     return {"n": st.n, "mean_mm": 1e3 * st.mean_m, "std_mm": 1e3 * st.std_m,
             "min_mm": 1e3 * st.min_m, "max_mm": 1e3 * st.max_m, "skewness": st.skewness,
@@ -280,7 +280,7 @@ def validate(cal_spec: B.BaseSpec, session, nominal: B.BaseSpec | None = None, *
         end-point error), ``improvement_ci95_pct`` ([low, high], ``None`` for one run),
         ``path_rms_before_mm``, ``path_rms_after_mm``, ``n_runs``,
         ``radial_before_mm`` and ``radial_after_mm`` (per run, shape (n_runs,)),
-        ``stats_before``, ``stats_after`` (see :func:`_stats_mm`; ``None`` for a single run),
+        ``stats_before``, ``stats_after`` (see :func:`stats_mm`; ``None`` for a single run),
         and the ``cal_nominal`` keys above when it is given.
     """
     from . import metrics as MT
@@ -303,8 +303,8 @@ def validate(cal_spec: B.BaseSpec, session, nominal: B.BaseSpec | None = None, *
            "path_rms_before_mm": 1e3 * before["path_rms_mean_m"],
            "path_rms_after_mm": 1e3 * after["path_rms_mean_m"],
            "radial_before_mm": (1e3 * rb).tolist(), "radial_after_mm": (1e3 * ra).tolist(),
-           "stats_before": _stats_mm(MT.error_stats(rb)) if two else None,
-           "stats_after": _stats_mm(MT.error_stats(ra)) if two else None}
+           "stats_before": stats_mm(MT.error_stats(rb)) if two else None,
+           "stats_after": stats_mm(MT.error_stats(ra)) if two else None}
     if cal_nominal is not None:
         _, rc = radial(cal_nominal)
         out["end_before_cal_nominal_mm"] = 1e3 * float(rc.mean())
@@ -333,7 +333,7 @@ def ros_multipliers(cal_spec: B.BaseSpec, nominal: B.BaseSpec) -> dict | None:
     """
     if not _is_diff(nominal):
         return None
-    right, left, _ = PR._diff_wheels(nominal, "ros_multipliers")
+    right, left, _ = PR.diff_wheels(nominal, "ros_multipliers")
     return {"wheel_separation_multiplier": cal_spec.wheelbase / nominal.wheelbase,
             "left_wheel_radius_multiplier": cal_spec.diameters[left] / nominal.diameters[left],
             "right_wheel_radius_multiplier": cal_spec.diameters[right] / nominal.diameters[right]}

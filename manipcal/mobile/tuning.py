@@ -45,7 +45,7 @@ from ..errors import CalibrationError
 from ..core.selection import fold_pairs, group_folds
 from . import model as B
 from . import trace as T
-from .diagnose import _cv_score
+from .diagnose import cv_score
 
 __all__ = ["MODES", "TraceSetup", "candidate_setups", "default_setup", "cv_end_error",
            "select_setup", "Selection", "diagnosis_residual", "WINDOW", "HEADING_WEIGHTS",
@@ -269,7 +269,7 @@ def diagnosis_residual(runs, spec: B.BaseSpec, *, n_folds: int = N_FOLDS) -> dic
     scores = {}
     for hw in HEADING_WEIGHTS:
         kw = dict(mode="path", window=WINDOW, heading_weight=hw, end_weight=1.0)
-        scores[hw] = 1e3 * _cv_score(runs, spec, mask, folds, kw)
+        scores[hw] = 1e3 * cv_score(runs, spec, mask, folds, kw)
     best = min(HEADING_WEIGHTS, key=lambda h: (scores[h], HEADING_WEIGHTS.index(h)))
     return {"mode": "path", "window": WINDOW, "heading_weight": best, "end_weight": 1.0,
             "scores": {f"{h:g}": v for h, v in scores.items()},

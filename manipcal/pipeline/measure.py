@@ -32,7 +32,7 @@ from ..effects.effect import PoseSet
 from ..errors import CalibrationError
 from ..arm.fitting import prior_sigma
 from ..core.identify import Prior
-from ..io.files import check_output_set, output_folder
+from ..io.files import check_output_set, json_default, output_folder
 from ..core.problem import group_norms
 from ..diagnosis.selfcheck import check_report
 from .run import compare_with_nominal, split_blocks, suggested_effects, with_ranges_of
@@ -395,7 +395,6 @@ def _write(out: Path, report: dict, cal: Calibration, predictions: str, force: b
            inputs=None) -> None:
     """calibration.json, predictions.csv, report.json, report.md and report.html, atomically as a
     set replacing the earlier one (:func:`manipcal.io.files.output_folder`)."""
-    from .run import _json_default
     from ..report.markdown import report_markdown
     from ..report.html import write_arm_report_html
 
@@ -404,7 +403,7 @@ def _write(out: Path, report: dict, cal: Calibration, predictions: str, force: b
         (tmp / "predictions.csv").write_text(predictions)
         report["report_html"] = "report.html"
         markdown = report_markdown(report, cal) + _markdown(report)
-        (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
+        (tmp / "report.json").write_text(json.dumps(report, indent=1, default=json_default) + "\n")
         (tmp / "report.md").write_text(markdown)
         write_arm_report_html(tmp, report=report, markdown=markdown)
 

@@ -20,15 +20,15 @@ from threadpoolctl import threadpool_limits
 from ..arm.model import ArmModel
 from ..arm.calibration import Calibration, predicted_points
 from ..arm.coverage import coverage
-from ..diagnosis.search import (ALPHA, MIN_REL_GAIN, TIE_RULE, Diagnosis, Step, _free_columns, _Linear, block_findings,
-                       default_folds, diagnose, fold_description, geometry_effects, robust_weights)
+from ..diagnosis.search import (ALPHA, MIN_REL_GAIN, TIE_RULE, Diagnosis, Linearised, Step, block_findings,
+                       default_folds, diagnose, free_columns, fold_description, geometry_effects, robust_weights)
 from ..effects import Backlash, Compliance, JointOffset, Ripple, Thermal, Transmission
 from ..effects.effect import PoseSet, direction_from_order
 from ..errors import CalibrationError
 from ..arm.fitting import rotation_residual, calibrate_model, prior_sigma, stacked
 from ..arm.uncertainty import fit_uncertainty, heldout_u95
 from ..core.identify import Prior
-from ..io.files import check_output_set, output_folder
+from ..io.files import check_output_set, json_default, output_folder
 from ..diagnosis.plausibility import check_arm_plausibility
 from ..diagnosis.selfcheck import check_report
 from ..io.tracker import TrackerData, check_enough_poses
@@ -216,8 +216,8 @@ def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, 
         steps.append((model, x))
     for k, (model, x) in enumerate(steps):
         r, J = stacked(model, x, poses, p_meas, **meas)
-        lin = _Linear(r, J, fold)
-        free = _free_columns(model, J)
+        lin = Linearised(r, J, fold)
+        free = free_columns(model, J)
         name = "nominal" if k == 0 else explicit_model_name(robot, model.effects, "geometry" in labels)
         diag.steps.append(Step(name, model, x, free, lin.cv(np.flatnonzero(free))))
         say(f"{diag.steps[-1].name}: CV error {diag.steps[-1].cv_m * 1e3:.4f} mm")
@@ -581,7 +581,7 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
         # report.html embeds the plots: without them there is none (report.json says so)
         report["report_html"] = "report.html" if plots else None
         markdown = report_markdown(report, cal)
-        (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
+        (tmp / "report.json").write_text(json.dumps(report, indent=1, default=json_default) + "\n")
         (tmp / "report.md").write_text(markdown)
         if plots:
             write_arm_report_html(tmp, report=report, markdown=markdown, scene=scene)
@@ -614,11 +614,3 @@ def _write_predictions(path, diag, robot, poses, data, test, u95=None) -> None:
             if u95 is not None:
                 vals.append(repr(float(u95[k] * 1e3)))
             fh.write(",".join(vals) + "\n")
-
-
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o))

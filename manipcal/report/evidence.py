@@ -262,8 +262,20 @@ def _plot(plt, ev: dict, split: np.ndarray, title: str, backlash: bool, ax=None,
 _COLUMNS = ["row", "split", "driver", "point", "fitted", "fitted_sd", "noise_per_m"]
 
 
-def _splits(n: int, test, outlier_rows, rows) -> np.ndarray:
-    """``train`` / ``held out`` / ``outlier`` of every pose, shape (n,)."""
+def pose_splits(n: int, test, outlier_rows, rows) -> np.ndarray:
+    """``train`` / ``held out`` / ``outlier`` of every pose, shape (n,).
+
+    Parameters
+    ----------
+    n : int
+        Number of poses.
+    test : array_like of int
+        Indices of the held-out poses.
+    outlier_rows : iterable of int
+        File rows of the poses flagged as outliers (an outlier is one whatever its split).
+    rows : array_like of int, shape (n,)
+        The file row of every pose.
+    """
     split = np.full(n, "train", dtype=object)
     split[np.asarray(test, dtype=int)] = "held out"
     split[np.isin(np.asarray(rows), list(outlier_rows))] = "outlier"
@@ -271,10 +283,10 @@ def _splits(n: int, test, outlier_rows, rows) -> np.ndarray:
 
 
 def _pyplot_and_splits(poses: PoseSet, test, outlier_rows, rows):
-    """``matplotlib.pyplot`` (Agg) and the split of every pose (:func:`_splits`)."""
+    """``matplotlib.pyplot`` (Agg) and the split of every pose (:func:`pose_splits`)."""
     from ..viz.scene import import_pyplot
 
-    return import_pyplot(), _splits(poses.n, test, outlier_rows, rows)
+    return import_pyplot(), pose_splits(poses.n, test, outlier_rows, rows)
 
 
 def _write_csv(path: Path, ev: dict, split: np.ndarray, rows) -> None:

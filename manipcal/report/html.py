@@ -281,7 +281,7 @@ def arm_report_html(folder, report: dict | None = None, markdown: str | None = N
     CalibrationError
         ``report.json`` unreadable.
     """
-    from .markdown import MASS_PART_NOTE, _label_gloss, worse_than_nominal
+    from .markdown import MASS_PART_NOTE, label_gloss, worse_than_nominal
 
     folder = Path(folder)
     if report is None:
@@ -339,7 +339,7 @@ def arm_report_html(folder, report: dict | None = None, markdown: str | None = N
         body += [_figure(folder, p) for p in plots]
     if report.get("decisions"):
         body += ["<h2>What the model holds, and why</h2>",
-                 _table(["effect", "status", "why"], [[f"<code>{_e(d['effect'])}</code>{_e(_label_gloss(d['effect']))}",
+                 _table(["effect", "status", "why"], [[f"<code>{_e(d['effect'])}</code>{_e(label_gloss(d['effect']))}",
                                                        _e(d["status"]), _e(d["why"])] for d in report["decisions"]])]
     if report.get("outliers"):
         body += ["<h2>Gross outliers</h2>",

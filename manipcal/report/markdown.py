@@ -87,7 +87,7 @@ MASS_PART_NOTE = ("`compliance@j+mass` is not a second compliance: it is the cor
                   "the two are one effect, joint j's sag.")
 
 
-def _label_gloss(label: str) -> str:
+def label_gloss(label: str) -> str:
     """A few words after an effect label whose meaning is not its name (the mass part of a compliance)."""
     name, _, rest = label.partition("@")
     joint, _, part = rest.partition("+")
@@ -236,7 +236,7 @@ def report_markdown(report: dict, cal) -> str:
                   + (report["rule"].get("ties") or ""),
                   "", "| effect | status | why |", "|---|---|---|"]
         for d in report["decisions"]:
-            lines.append(f"| `{d['effect']}`{_label_gloss(d['effect'])} | {d['status']} | {d['why']} |")
+            lines.append(f"| `{d['effect']}`{label_gloss(d['effect'])} | {d['status']} | {d['why']} |")
     if report.get("outliers"):
         lines += ["", "## Gross outliers", "",
                   f"{len(report['outliers'])} row(s) of the input miss the robust fit by more than "
@@ -487,10 +487,10 @@ def _model_residuals(diag, poses, data, idx, learned=None) -> list[dict]:
 
 
 def _split_of(n: int, test, data, report) -> np.ndarray:
-    """``train`` / ``held out`` / ``outlier`` of every pose (:func:`manipcal.report.evidence._splits`)."""
-    from .evidence import _splits
+    """``train`` / ``held out`` / ``outlier`` of every pose (:func:`manipcal.report.evidence.pose_splits`)."""
+    from .evidence import pose_splits
 
-    return _splits(n, test, [o["row"] for o in report.get("outliers") or []], data.rows)
+    return pose_splits(n, test, [o["row"] for o in report.get("outliers") or []], data.rows)
 
 
 def _wrap(text: str, width: int = 60) -> str:

@@ -125,7 +125,7 @@ class DoubleSquareResult:
             return {"improvement_pct": v.improvement_pct,
                     "radial_before_mm": (1e3 * MT.radial_error(v.errors_before_m)).tolist(),
                     "radial_after_mm": (1e3 * MT.radial_error(v.errors_after_m)).tolist(),
-                    "stats_before": SS._stats_mm(v.before), "stats_after": SS._stats_mm(v.after)}
+                    "stats_before": SS.stats_mm(v.before), "stats_after": SS.stats_mm(v.after)}
         return {"n_calibration_per_direction": self.n_calibration, "n_trials": self.n_trials,
                 "methods": {m: one(v) for m, v in self.validations.items()},
                 "true_parameters": one(self.ideal),

@@ -73,7 +73,7 @@ from ...core.identify import identifiability, levenberg_marquardt
 from ..model import BaseSpec, apply, odometry, odometry_matrix, param_space, wheel_angles_from_ticks
 
 __all__ = [
-    "Segment", "split_run", "turn_direction", "end_points", "end_errors",
+    "Segment", "split_run", "turn_direction", "end_points", "end_errors", "diff_wheels",
     "UMBmarkResult", "umbmark",
     "StraightLineResult", "straight_line", "jacobian_umbmark", "jacobian_straight_line",
     "StraightFactors", "RotationFactors", "OmniResult", "omni_path_class", "omni_calibration",
@@ -267,8 +267,28 @@ def split_run(run, spec: BaseSpec, *, min_length_m: float = 0.2,
 
 # --------------------------------------------------------------------------- differential drive
 
-def _diff_wheels(spec: BaseSpec, where: str):
-    """Indices (right, left) of a differential drive and its wheelbase."""
+def diff_wheels(spec: BaseSpec, where: str) -> tuple[int, int, float]:
+    """Indices (right, left) of a differential drive's wheels and its wheelbase.
+
+    Parameters
+    ----------
+    spec : BaseSpec
+        The base; it must have two fixed wheels.
+    where : str
+        What needs the differential drive, named in the error.
+
+    Returns
+    -------
+    right, left : int
+        Indices into ``spec.wheels`` of the right wheel (lower y) and of the left one.
+    wheelbase : float [m]
+        ``spec.wheelbase``.
+
+    Raises
+    ------
+    CalibrationError
+        When ``spec`` is not a differential drive.
+    """
     if spec.n_wheels != 2 or any(w.kind != "fixed" for w in spec.wheels):
         raise CalibrationError(f"{where}: needs a differential drive (two fixed wheels), got "
                                f"{spec.n_wheels} wheels of kinds {[w.kind for w in spec.wheels]}")
@@ -288,7 +308,7 @@ def _corrected(spec: BaseSpec, diameters: np.ndarray, wheelbase: float):
 
 def _spec_order(spec: BaseSpec, d_right: float, d_left: float, where: str) -> np.ndarray:
     """Right and left diameters of a differential drive in the spec's wheel order, shape (2,)."""
-    right, left, _ = _diff_wheels(spec, where)
+    right, left, _ = diff_wheels(spec, where)
     D = np.empty(2)
     D[right], D[left] = d_right, d_left
     return D
@@ -428,7 +448,7 @@ def umbmark(runs, spec: BaseSpec, side_m: float, *, min_turn_rad: float = 1.5 * 
         Not a differential drive, a run that is not a closed square, or no run in one of the
         two directions.
     """
-    right, left, b0 = _diff_wheels(spec, "umbmark")
+    right, left, b0 = diff_wheels(spec, "umbmark")
     if not side_m > 0:
         raise CalibrationError(f"umbmark: side_m must be positive, got {side_m}")
     runs = list(runs)
@@ -593,7 +613,7 @@ def straight_line(runs, spec: BaseSpec, *, max_turn_rad: float = 0.2,
     -------
     StraightLineResult
     """
-    right, left, l = _diff_wheels(spec, "straight_line")
+    right, left, l = diff_wheels(spec, "straight_line")
     if deviation not in ("chord", "heading"):
         raise CalibrationError(f"straight_line: deviation must be 'chord' or 'heading', got {deviation!r}")
     runs = list(runs)
