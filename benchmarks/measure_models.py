@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
 """Held-out accuracy of the measurement models (issue 14's closing figures).
 
-    python benchmarks/measure_models.py [--seeds 21 22] [--json benchmarks/results/measure_models.json]
+    python -m benchmarks.measure_models [--seeds 21 22] [--json benchmarks/results/measure_models.json]
 
-The cases of tests/test_measure_recovery.py (its simulation and scoring are reused, not
-repeated): a compliant iiwa and a UR10 with a link-length error, data of one kind (4 markers
-with 20 % hidden, contacts with 3 planes, 4 sockets with one known distance) or a mix; per kind
+The cases of tests/test_measure_recovery.py (:mod:`manipcal.measurements.scenarios`: the
+simulation and scoring are the library's, not repeated): a compliant iiwa and a UR10 with a
+link-length error, data of one kind (4 markers with 20 % hidden, contacts with 3 planes, 4
+sockets with one known distance) or a mix; per kind
 the held-out mean error over the noise floor, the physical findings of the diagnosis
 (:func:`manipcal.measurements.diagnosis.diagnose_problem`, default settings), whether the hidden
 effect is among them, and the first geometric finding (by ``largest_mm``).
@@ -16,13 +17,11 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests"))
+from manipcal.arm.robot import load_robot
+from manipcal.io.files import write_text_atomic
+from manipcal.measurements.scenarios import KINDS, recovery_case
 
-import test_measure_recovery as cases  # noqa: E402
-from manipcal.io.files import write_text_atomic  # noqa: E402
-from manipcal.arm.robot import load_robot  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def main(argv=None) -> int:
@@ -34,9 +33,9 @@ def main(argv=None) -> int:
     rows = []
     for seed in args.seeds:
         for name in robots:
-            for kinds in cases.KINDS:
+            for kinds in KINDS:
                 t0 = time.perf_counter()
-                joint, res, ratios = cases.run(robots[name], name, kinds, seed)
+                joint, res, ratios = recovery_case(robots[name], name, kinds, seed)
                 diag = res.diagnosis
                 named = [f["label"] for f in diag.findings if f["effect"] not in ("geometry", "joint_offset")]
                 geo = [f for f in diag.findings if f["effect"] == "geometry"]

@@ -1,4 +1,4 @@
-"""Shared fixtures. Tests that read ../shared skip cleanly when it is absent."""
+"""Shared fixtures (shared plain helpers: helpers.py). Tests that read ../shared skip cleanly when it is absent."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -52,6 +52,24 @@ def expand_optiodom_slices(dst: Path) -> Path:
 def optiodom_slices(tmp_path_factory):
     """Root of the OptiOdom slices, expanded (needs no /work/shared)."""
     return expand_optiodom_slices(tmp_path_factory.mktemp("optiodom"))
+
+
+@pytest.fixture(scope="module")
+def sim_session(tmp_path_factory):
+    """``(session folder, base.json)``: a simulated OptiOdom diff square session
+    (helpers.write_square_session of helpers.true_diff_spec) and a ``calibrate-base`` result
+    beside it with the true geometry, in the file layout from before ``wheel_names``."""
+    import json
+
+    from helpers import true_diff_spec, write_square_session
+
+    folder = tmp_path_factory.mktemp("optiodom")
+    d = write_square_session(folder, true_diff_spec())
+    doc = {"method": "trace", "session": d.name, "session_path": str(d),
+           "wheel_diameters_m": [0.0841, 0.0836],      # [left, right]: a file from before wheel_names
+           "wheelbase_m": 0.2024, "parameters": {}}
+    (folder / "base.json").write_text(json.dumps(doc))
+    return d, folder / "base.json"
 
 
 @pytest.fixture(scope="session")

@@ -2,7 +2,7 @@
 odometry without it leaves against the effect's driver, the fitted effect drawn through.
 
 A differential base is simulated with a hidden wheelbase error (the independent simulator of
-test_base_hidden: 1 kHz truth, random wheel slip 0.2 % per cycle, ticks, 0.5 mm / 0.5 mrad mocap
+tests/helpers.py, ``simulate_base``: 1 kHz truth, random wheel slip 0.2 % per cycle, ticks, 0.5 mm / 0.5 mrad mocap
 noise), the wheelbase alone is fitted (manipcal.mobile.trace.calibrate_trace), and the CSV the
 plot is drawn from is read back.
 """
@@ -15,7 +15,8 @@ import pytest
 from manipcal.mobile import trace as T
 from manipcal.mobile.diagnose import candidates
 from manipcal.report.evidence_base import base_evidence_data, write_base_evidence
-from test_base_hidden import _diff_spec, _twists_diff, simulate
+
+from helpers import sim_diff_spec, simulate_base, twists_diff
 
 D_WHEELBASE = 2e-3   # m: 1 % of the 0.2 m wheel separation
 
@@ -28,12 +29,12 @@ def _wheelbase_finding(runs, spec):
 
 
 def test_hidden_wheelbase_points_follow_the_fitted_line(tmp_path):
-    spec = _diff_spec()
-    runs = simulate(31, spec, _twists_diff, d_wheelbase=D_WHEELBASE)
+    spec = sim_diff_spec()
+    runs = simulate_base(31, spec, twists_diff, d_wheelbase=D_WHEELBASE)
     f = _wheelbase_finding(runs, spec)
     assert abs(f["value"] - D_WHEELBASE) < 0.2 * D_WHEELBASE, f   # the fit finds the hidden error
     # held-out runs: the same base driving another simulated session (its own slip and noise)
-    held = [dataclasses.replace(r, name="other/" + r.name) for r in simulate(33, spec, _twists_diff,
+    held = [dataclasses.replace(r, name="other/" + r.name) for r in simulate_base(33, spec, twists_diff,
                                                                                d_wheelbase=D_WHEELBASE)[:3]]
     names = write_base_evidence(tmp_path, runs, spec, [f], held)
     assert names == ["base_evidence_wheelbase.png"] and (tmp_path / names[0]).is_file()
@@ -69,17 +70,17 @@ def test_every_base_effect_has_a_plot_and_no_finding_none():
     from manipcal.report.evidence_base import _DRIVER, _QUANTITIES
 
     assert set(_DRIVER) == set(_QUANTITIES) == set(BASE_EFFECTS)
-    spec = _diff_spec()
-    assert base_evidence_data(simulate(32, spec, _twists_diff)[:1], spec, []) == []
+    spec = sim_diff_spec()
+    assert base_evidence_data(simulate_base(32, spec, twists_diff)[:1], spec, []) == []
 
 
 def test_hidden_reference_offset_points_follow_the_fitted_lines(tmp_path):
     # the tracked point sits at REF in the base frame, not at its centre: the ground truth of the
     # independent simulator moved by R(heading) REF (written here, not through manipcal.mobile.model)
     ref = np.array([0.03, -0.02])   # m
-    spec = _diff_spec()
+    spec = sim_diff_spec()
     runs = []
-    for r in simulate(34, spec, _twists_diff)[:3]:
+    for r in simulate_base(34, spec, twists_diff)[:3]:
         pose = r.pose.copy()
         c, s = np.cos(pose[:, 2]), np.sin(pose[:, 2])
         pose[:, 0] += c * ref[0] - s * ref[1]
@@ -111,8 +112,8 @@ def test_crab_angle_is_drawn_against_the_distance_driven(tmp_path, monkeypatch):
     against the distance driven (base_evidence_data's driver); the axis said "wheel None"."""
     import manipcal.report.evidence_base as EB
 
-    spec = _diff_spec()
-    runs = simulate(35, spec, _twists_diff)[:2]
+    spec = sim_diff_spec()
+    runs = simulate_base(35, spec, twists_diff)[:2]
     labels = []
     monkeypatch.setattr(EB, "save_png", lambda fig, path, **kw: labels.extend(
         ax.get_xlabel() for ax in fig.axes))

@@ -1,5 +1,6 @@
 """The trace fit's hyper-parameters chosen on the calibration runs alone
-(:mod:`manipcal.mobile.tuning`), on runs of the independent simulator of test_base_hidden."""
+(:mod:`manipcal.mobile.tuning`), on runs of the independent simulator of
+tests/helpers.py (``simulate_base``, used by test_base_hidden)."""
 from __future__ import annotations
 
 import numpy as np
@@ -10,7 +11,7 @@ from manipcal.mobile import model as B
 from manipcal.mobile import trace as T
 from manipcal.mobile import tuning as TU
 
-from test_base_hidden import _diff_spec, _twists_diff, simulate  # noqa: E402
+from helpers import sim_diff_spec, simulate_base, twists_diff
 
 PATH, END = TU.TraceSetup("path", 0.1), TU.TraceSetup("end", 0.1)
 D_TRUE = np.array([0.4e-3, 0.0])      # m: the right wheel 0.5 % large
@@ -30,9 +31,9 @@ def test_the_criterion_sees_what_time_offsets_do_to_the_path_fit(seed):
     """The selection scores the end-point error: with per-run time offsets the path residuals'
     fit transfers worse than an end-point fit, and the CV says so (end-point residuals are not
     among the default candidates, tuning.MODES, but the criterion must see the difference)."""
-    spec = _diff_spec()
+    spec = sim_diff_spec()
     rng = np.random.default_rng(seed)
-    runs = [_lagged(r, a) for r in simulate(seed, spec, _twists_diff, d_diameter=D_TRUE)
+    runs = [_lagged(r, a) for r in simulate_base(seed, spec, twists_diff, d_diameter=D_TRUE)
             for a in [rng.uniform(-3, 3)]]
     sel = TU.select_setup(runs, spec, setups=[PATH, END], n_folds=3)
     assert sel.setup == END, sel.scores
@@ -44,8 +45,8 @@ def test_the_criterion_sees_what_time_offsets_do_to_the_path_fit(seed):
 
 
 def test_without_time_offsets_neither_residual_is_much_better():
-    spec = _diff_spec()
-    sel = TU.select_setup(simulate(13, spec, _twists_diff, d_diameter=D_TRUE), spec,
+    spec = sim_diff_spec()
+    sel = TU.select_setup(simulate_base(13, spec, twists_diff, d_diameter=D_TRUE), spec,
                           setups=[PATH, END], n_folds=3)
     cv = [s["cv_end_mm"] for s in sel.scores]
     # measured 5.17 / 5.23 mm (seeds 11, 12: 4.48 / 4.74, 3.62 / 3.77): within 15 %
@@ -55,8 +56,8 @@ def test_without_time_offsets_neither_residual_is_much_better():
 def test_end_point_fit_holds_the_mean_diameter():
     """Closed runs do not see a common scale: the end-point fit keeps the mean diameter and
     finds the mismatch (half the 0.4 mm on each wheel)."""
-    spec = _diff_spec()
-    runs = simulate(11, spec, _twists_diff, d_diameter=D_TRUE)
+    spec = sim_diff_spec()
+    runs = simulate_base(11, spec, twists_diff, d_diameter=D_TRUE)
     fit = T.calibrate_trace(runs, spec, END.mask(spec), **END.fit_kwargs())
     dD = fit.x_full[:2]
     assert dD.sum() == pytest.approx(0.0, abs=1e-15)
@@ -73,31 +74,31 @@ def test_end_point_fit_holds_the_mean_diameter():
 
 
 def test_candidates_and_bad_input():
-    diff = TU.candidate_setups(_diff_spec())
+    diff = TU.candidate_setups(sim_diff_spec())
     assert len(diff) == len(TU.MODES) * len(TU.HEADING_WEIGHTS) * len(TU.END_WEIGHTS) * 4
     assert {s.end_weight for s in diff} == set(TU.END_WEIGHTS)
     assert {ex for s in diff for ex in s.extra} == {"crab", "reference_offset"}
-    spec = _diff_spec()
+    spec = sim_diff_spec()
     m = TU.TraceSetup("path", 0.1, ("crab", "reference_offset")).mask(spec)
     space = B.param_space(spec)
     assert m[space.index("ref_x")] and m[space.index("wheel1_yaw")]
     with pytest.raises(CalibrationError, match="at least 2 runs"):
-        TU.select_setup(simulate(1, spec, _twists_diff, n_runs=1), spec, setups=[PATH])
+        TU.select_setup(simulate_base(1, spec, twists_diff, n_runs=1), spec, setups=[PATH])
 
 
 def test_reported_folds_are_the_folds_used():
     """group_folds clips k to at least 2: asked for 1 fold, the selection runs 2 and must say 2
     (it reported min(n_folds, n_runs) = 1)."""
-    spec = _diff_spec()
-    sel = TU.select_setup(simulate(14, spec, _twists_diff, n_runs=3), spec, setups=[PATH], n_folds=1)
+    spec = sim_diff_spec()
+    sel = TU.select_setup(simulate_base(14, spec, twists_diff, n_runs=3), spec, setups=[PATH], n_folds=1)
     assert sel.n_folds == 2 == len(TU._folds(3, 1))
 
 
 def test_end_weight_scales_the_end_residual_and_its_jacobian():
     """``end_weight`` multiplies each run's last path residual (rows and Jacobian); the Jacobian
     stays the derivative of the residual (central differences)."""
-    spec = _diff_spec()
-    runs = simulate(15, spec, _twists_diff, n_runs=2)
+    spec = sim_diff_spec()
+    runs = simulate_base(15, spec, twists_diff, n_runs=2)
     rng = np.random.default_rng(0)
     x = 1e-4 * rng.standard_normal(len(B.param_space(spec)))
     r1, J1 = T.residuals(spec, x, runs, with_jac=True)
@@ -129,9 +130,9 @@ def test_end_weight_scales_the_end_residual_and_its_jacobian():
 def test_the_criterion_prefers_the_weighted_end_point_when_the_path_is_biased(seed):
     """The same lagged runs as above: weighting the end point within the path residuals
     (tuning.END_WEIGHTS) wins the CV over the path alone, as the end-point fit does."""
-    spec = _diff_spec()
+    spec = sim_diff_spec()
     rng = np.random.default_rng(seed)
-    runs = [_lagged(r, a) for r in simulate(seed, spec, _twists_diff, d_diameter=D_TRUE)
+    runs = [_lagged(r, a) for r in simulate_base(seed, spec, twists_diff, d_diameter=D_TRUE)
             for a in [rng.uniform(-3, 3)]]
     heavy = TU.TraceSetup("path", 0.1, end_weight=30.0)
     sel = TU.select_setup(runs, spec, setups=[PATH, heavy], n_folds=3)
@@ -143,8 +144,8 @@ def test_the_criterion_prefers_the_weighted_end_point_when_the_path_is_biased(se
 
 
 def test_diagnosis_residual_is_chosen_by_the_diagnosis_score():
-    spec = _diff_spec()
-    runs = simulate(16, spec, _twists_diff, d_diameter=D_TRUE)
+    spec = sim_diff_spec()
+    runs = simulate_base(16, spec, twists_diff, d_diameter=D_TRUE)
     d = TU.diagnosis_residual(runs, spec, n_folds=3)
     assert d["mode"] == "path" and d["end_weight"] == 1.0 and d["window"] == TU.WINDOW
     assert d["chosen_on"] == "sim" and set(d["scores"]) == {f"{h:g}" for h in TU.HEADING_WEIGHTS}
@@ -156,8 +157,8 @@ def test_diagnosis_residual_is_chosen_by_the_diagnosis_score():
 def test_end_weight_outside_the_path_residual_is_refused():
     """end_weight weights the end point among the path samples; a NaN made every residual of the
     fit NaN, and with the segment or end residuals it was silently ignored."""
-    spec = _diff_spec()
-    runs = simulate(15, spec, _twists_diff, n_runs=2)
+    spec = sim_diff_spec()
+    runs = simulate_base(15, spec, twists_diff, n_runs=2)
     x = np.zeros(len(B.param_space(spec)))
     for bad in (np.nan, np.inf, 0.0, -2.0):
         with pytest.raises(CalibrationError, match="end_weight .* expected a finite number > 0"):

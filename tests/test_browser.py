@@ -16,7 +16,7 @@ Image = pytest.importorskip("PIL.Image")
 from manipcal.viz import scene as S  # noqa: E402
 from manipcal.viz import arm as viz
 
-from test_viz import sim_session, synthetic_inspection  # noqa: E402,F401  (sim_session: fixture)
+from helpers import orange_pixels, synthetic_inspection  # noqa: E402
 
 pytestmark = pytest.mark.skipif(viz.find_chromium() is None, reason="chromium not installed (apt-get install -y chromium)")
 
@@ -29,14 +29,6 @@ def screenshot(page: Path, out: Path) -> np.ndarray:
     img = np.asarray(Image.open(out).convert("RGB")).astype(int)
     assert img.shape == (SIZE[1], SIZE[0], 3)
     return img
-
-
-def orange_pixels(img: np.ndarray) -> int:
-    """Pixels of the iiwa URDF's orange rgba(1.0, 0.42, 0.04) under any shading: a bright red
-    channel with green at 0.2-0.6 of it and almost no blue. None of the overlays (viridis, the
-    crimson and blue point colours, the sky background) falls in this range."""
-    r, g, b = img[..., 0], img[..., 1], img[..., 2]
-    return int(np.sum((r > 120) & (g > 0.2 * r) & (g < 0.6 * r) & (b < 0.35 * r)))
 
 
 def near(img: np.ndarray, rgb, tol: int = 30) -> np.ndarray:
@@ -82,7 +74,7 @@ def test_colour_bar_and_points_are_visible(arm_pages, tmp_path):
     assert near(scene, viz.NOMINAL_RGB, 40).sum() > 20
 
 
-def test_base_paths_are_drawn(sim_session, tmp_path):  # noqa: F811 (pytest fixture)
+def test_base_paths_are_drawn(sim_session, tmp_path):
     from manipcal.viz import base as V
 
     d, js = sim_session

@@ -23,7 +23,7 @@ EXAMPLE = REPO / "examples" / "iiwa7_tracker.csv"
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     """Inputs the cases refer to: a calibration, a session, broken files."""
-    from test_viz import true_diff_spec, write_square_session
+    from helpers import true_diff_spec, write_square_session
 
     d = tmp_path_factory.mktemp("fuzz")
     shutil.copy(EXAMPLE, d / "ex.csv")

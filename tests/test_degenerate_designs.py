@@ -72,15 +72,15 @@ def test_the_message_names_the_joints_that_never_move():
 
 
 def test_measurement_calibrate_refuses_one_repeated_pose(tmp_path, capsys):
-    from test_measure_cli import MARKERS, TIP, write_points
+    from helpers import MARKERS, TIAGO_TIP, write_points
 
     from manipcal.measurements.simulate import simulate_markers
 
-    robot = load_robot("tiago", TIP)
+    robot = load_robot("tiago", TIAGO_TIP)
     cols, _ = simulate_markers(robot, SimSpec(n_poses=30, seed=8), MARKERS, hidden=0.0)
     path = tmp_path / "markers.csv"
     write_points(path, np.repeat(cols["q"][:1], 300, 0), np.repeat(cols["markers"][:1], 300, 0))
-    assert main(["calibrate", str(path), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    assert main(["calibrate", str(path), "--urdf", "tiago", "--tip", TIAGO_TIP, "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "markers.csv: 300 poses but only 1 distinct" in err[0], err
     assert not (tmp_path / "o").exists()

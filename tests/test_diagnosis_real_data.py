@@ -6,6 +6,7 @@ without the change it covers (leave-one-out folds and priors at few poses, robus
 outlier flags, the unproven compliance kept for extrapolation), but for the 30-pose guard.
 """
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 
@@ -17,7 +18,7 @@ from manipcal.arm.robot import load_robot
 from manipcal.arm.simulate import IIWA_HIDDEN_JOINTS, SimSpec, hidden_effect_scenario, lever_and_torque, simulate
 from manipcal.io.tracker import TrackerData, read_tracker_csv
 
-from test_ipa_ur10 import HERE
+HERE = Path(__file__).resolve().parent
 
 
 def poses_of(cols, idx=None):

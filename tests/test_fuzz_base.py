@@ -47,7 +47,7 @@ def root(tmp_path_factory):
 @pytest.fixture(scope="module")
 def session(root):
     """A simulated OptiOdom diff square session (4 runs, metadata as OptiOdom writes it)."""
-    from test_viz import true_diff_spec, write_square_session
+    from helpers import true_diff_spec, write_square_session
 
     return write_square_session(root / "sessions", true_diff_spec())
 

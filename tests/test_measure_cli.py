@@ -17,24 +17,14 @@ from manipcal.pipeline.run import split_blocks
 from manipcal.arm.robot import load_robot
 from manipcal.arm.simulate import SimSpec
 
+from helpers import MARKERS, TIAGO_TIP, write_points
+
 NEAR_FLOOR = 1.25   # as tests/test_measure_recovery.py
-MARKERS = np.array([[0.0, 0.0, 0.08], [0.05, 0.0, 0.10], [0.0, 0.05, 0.10], [-0.04, -0.03, 0.12]])
-TIP = "wrist_ft_tool_link"
-
-
-def write_points(path, q, pts_m, plane=None):
-    K = pts_m.shape[1]
-    header = [f"q{j + 1}" for j in range(q.shape[1])] + [f"{c}{k + 1}" for k in range(K) for c in "xyz"]
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(header)
-        for qk, pk in zip(q, pts_m * 1e3):
-            w.writerow([repr(float(v)) for v in qk] + ["" if np.isnan(v) else f"{v:.6f}" for v in pk.ravel()])
 
 
 @pytest.fixture(scope="module")
 def tiago_file(tmp_path_factory):
-    robot = load_robot("tiago", TIP)
+    robot = load_robot("tiago", TIAGO_TIP)
     spec = SimSpec(n_poses=300, seed=8)
     cols, _ = simulate_markers(robot, spec, MARKERS, hidden=0.2)
     path = tmp_path_factory.mktemp("tiago") / "markers.csv"
@@ -45,7 +35,7 @@ def tiago_file(tmp_path_factory):
 def test_calibrate_and_predict_four_markers(tiago_file, tmp_path):
     path, cols, spec = tiago_file
     out = tmp_path / "out"
-    assert main(["calibrate", str(path), "--urdf", "tiago", "--tip", TIP, "--out", str(out)]) == 0
+    assert main(["calibrate", str(path), "--urdf", "tiago", "--tip", TIAGO_TIP, "--out", str(out)]) == 0
     report = json.loads((out / "report.json").read_text())
     assert report["kinds"] == ["markers"] and report["points_per_pose"] == 4
     assert not report["unobservable_directions"]   # a tracker measures lengths and registers itself
@@ -71,7 +61,7 @@ def test_predict_uncertainty_of_markers(tiago_file, tmp_path):
     radii, holds the measured markers of the held-out rows about as often as it claims."""
     path, cols, _ = tiago_file
     out = tmp_path / "out"
-    assert main(["calibrate", str(path), "--urdf", "tiago", "--tip", TIP, "--out", str(out)]) == 0
+    assert main(["calibrate", str(path), "--urdf", "tiago", "--tip", TIAGO_TIP, "--out", str(out)]) == 0
     pred = tmp_path / "pred.csv"
     assert main(["predict", str(out / "calibration.json"), str(path), "--out", str(pred), "--uncertainty"]) == 0
     with open(pred, newline="") as fh:
@@ -104,7 +94,7 @@ def test_contact_options_on_a_tracker_file_are_usage_errors(tmp_path, capsys):
 def test_tracker_only_options_on_a_measurement_file_are_usage_errors(tiago_file, tmp_path, capsys, opt):
     """Options of the tracker path that the measurement path does not take were silently ignored."""
     path = tiago_file[0]
-    assert main(["calibrate", str(path), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")] + opt) == 2
+    assert main(["calibrate", str(path), "--urdf", "tiago", "--tip", TIAGO_TIP, "--out", str(tmp_path / "o")] + opt) == 2
     err = capsys.readouterr().err
     assert opt[0] in err and "measurement CSV" in err, err
     assert not (tmp_path / "o").exists()
@@ -116,22 +106,22 @@ def test_bad_files_exit_2_naming_the_row(tiago_file, tmp_path, capsys):
     pts[4, 2, 1] = np.nan   # marker 3 of data row 5 partly blank
     bad = tmp_path / "bad.csv"
     write_points(bad, cols["q"], pts)
-    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIAGO_TIP, "--out", str(tmp_path / "o")]) == 2
     assert "row 5: point 3 is partly blank (y3)" in capsys.readouterr().err
     pts = cols["markers"].copy()
     pts[7] = np.nan          # no point seen in row 8
     write_points(bad, cols["q"], pts)
-    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIAGO_TIP, "--out", str(tmp_path / "o")]) == 2
     assert "row 8: no point seen" in capsys.readouterr().err
     write_points(bad, cols["q"], cols["markers"] * 1e-3)   # metres written as mm
-    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIAGO_TIP, "--out", str(tmp_path / "o")]) == 2
     assert "looks like metres" in capsys.readouterr().err
     with open(path) as fh:   # K inconsistent: drop z4
         rows = list(csv.reader(fh))
     j = rows[0].index("z4")
     with open(bad, "w", newline="") as fh:
         csv.writer(fh).writerows([[c for i, c in enumerate(r) if i != j] for r in rows])
-    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIAGO_TIP, "--out", str(tmp_path / "o")]) == 2
     assert "no column z4" in capsys.readouterr().err
     assert not (tmp_path / "o" / "calibration.json").exists()
 
@@ -208,7 +198,7 @@ def test_row_numbers_count_blank_lines_as_a_spreadsheet(tiago_file, tmp_path, ca
     write_points(bad, cols["q"], pts)
     lines = bad.read_text().splitlines()
     bad.write_text("\n".join(lines[:3] + [""] + lines[3:]) + "\n")
-    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIAGO_TIP, "--out", str(tmp_path / "o")]) == 2
     assert "row 6: point 3 is partly blank (y3)" in capsys.readouterr().err
 
 
@@ -228,14 +218,14 @@ def test_non_finite_coordinate_is_an_error_naming_row_and_column(tiago_file, tmp
     with open(bad, "w", newline="") as fh:
         csv.writer(fh).writerows(rows)
     with pytest.raises(CalibrationError, match=rf"row {r}, column 'y2': '{cell}' is not a finite number"):
-        read_measurement_csv(bad, load_robot("tiago", TIP))
+        read_measurement_csv(bad, load_robot("tiago", TIAGO_TIP))
 
 
 def test_one_point_file_with_contact_rows(tmp_path):
     """An ``x, y, z`` file (one point per pose) whose plane rows leave the point blank, as the
     format says: the joint reader refused the blank x of the contact row before."""
     from manipcal.io.measurement_csv import read_measurement_csv
-    robot = load_robot("tiago", TIP)
+    robot = load_robot("tiago", TIAGO_TIP)
     q = ",".join(["0.1"] * robot.n_joints)
     path = tmp_path / "one.csv"
     path.write_text(",".join(f"q{j + 1}" for j in range(robot.n_joints)) + ",x,y,z,plane\n"
@@ -278,7 +268,7 @@ def test_a_gross_held_out_row_is_flagged_and_left_out_of_the_held_out_figures(ti
     markers[bad] += 0.02                                  # every marker of that pose 35 mm off (20 mm per axis)
     bad_file = tmp_path / "bad.csv"
     write_points(bad_file, cols["q"], markers)
-    report = run_measure_calibrate(load_robot("tiago", TIP), bad_file, tmp_path / "out", ripple=False)
+    report = run_measure_calibrate(load_robot("tiago", TIAGO_TIP), bad_file, tmp_path / "out", ripple=False)
     assert {"row": bad + 1, "split": "held out"}.items() <= next(
         o for o in report["outliers"] if o["row"] == bad + 1).items(), report["outliers"]
     # the other held-out markers: 0.01 mm noise per axis, the largest of ~240 well under 0.1 mm
@@ -303,7 +293,7 @@ def test_a_contact_left_without_training_rows_names_the_file_and_rows(tiago_file
     bad = tmp_path / "plane.csv"
     with open(bad, "w", newline="") as fh:
         csv.writer(fh).writerows([rows[0] + [kind]] + body)
-    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")]) == 2
+    assert main(["calibrate", str(bad), "--urdf", "tiago", "--tip", TIAGO_TIP, "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert (f"{bad}: {kind} 'P': its 3 contacts (rows {at + 1}, {at + 2}, {at + 3}) are all held out "
             f"for the report (0 in the training rows); {need}") in err, err

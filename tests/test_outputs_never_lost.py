@@ -164,7 +164,7 @@ def test_every_command_that_writes_has_force():
 
 
 def test_base_json_is_kept_without_force(tmp_path, capsys):
-    from test_viz import true_diff_spec, write_square_session
+    from helpers import true_diff_spec, write_square_session
 
     session = write_square_session(tmp_path / "sessions", true_diff_spec())
     out = tmp_path / "base.json"

@@ -119,7 +119,7 @@ def _build_wheel(tmp: Path) -> Path:
 def test_wheel_installs_and_runs_outside_the_checkout(tmp_path):
     """The issue's done-when, on a wheel in a fresh venv, from a folder outside the checkout."""
     import manipcal
-    from test_viz import true_diff_spec, write_square_session
+    from helpers import true_diff_spec, write_square_session
 
     whl = _build_wheel(tmp_path)
     names = zipfile.ZipFile(whl).namelist()

@@ -28,8 +28,7 @@ from manipcal.pipeline.run import run_calibrate  # noqa: E402
 from manipcal.arm.simulate import hidden_effect_scenario, simulate  # noqa: E402
 from manipcal.io.tracker import TrackerData  # noqa: E402
 
-from test_browser import orange_pixels  # noqa: E402
-from test_viz import sim_session  # noqa: E402,F401  (a fixture: the simulated OptiOdom session)
+from helpers import checkout_env, orange_pixels  # noqa: E402
 
 pytestmark = pytest.mark.skipif(viz.find_chromium() is None, reason="chromium not installed (apt-get install -y chromium)")
 
@@ -122,7 +121,7 @@ def test_report_html_shows_the_robot(report_dir, tmp_path):
     assert img.std() > 20
 
 
-def test_base_report_html_renders_paths_and_end_points(sim_session, tmp_path):  # noqa: F811 (pytest fixture)
+def test_base_report_html_renders_paths_and_end_points(sim_session, tmp_path):
     import subprocess
     import sys
 
@@ -130,7 +129,7 @@ def test_base_report_html_renders_paths_and_end_points(sim_session, tmp_path):  
     plots = tmp_path / "plots"
     script = Path(__file__).resolve().parents[1] / "scripts" / "calibrate_base.py"
     run = subprocess.run([sys.executable, str(script), str(session_dir), "--method", "trace", "--no-diagnosis",
-                          "--plots", str(plots)], capture_output=True, text=True, timeout=300)
+                          "--plots", str(plots)], capture_output=True, text=True, timeout=300, env=checkout_env())
     assert run.returncode == 0, run.stderr
     page = (plots / "report.html").read_text(encoding="utf-8")
     assert not re.search(r"""(src|href)=['"](?!data:)""", page)    # self-contained

@@ -7,7 +7,7 @@ tracker message per pose 3 ms after a joint state. The import must pair each rea
 joint state of its pose, write the tracker CSV (mm), and the default calibration of that file
 must name the hidden compliance.
 
-Base: a simulated OptiOdom square session (the one of test_viz, true wheels 83.6 / 84.1 mm and
+Base: a simulated OptiOdom square session (tests/helpers.py's, true wheels 83.6 / 84.1 mm and
 202.4 mm against a nominal 84 / 84 / 200 mm) is written as one bag per run: wheel joint states
 (angles) at 20 Hz and a ground-truth PoseStamped 2 ms after each, some missing. The imported
 session, read back with the OptiOdom reader, must hold the same runs and calibrate to the true
@@ -35,7 +35,7 @@ from manipcal.io.rosbag import arm_from_bag, base_session_from_bags, import_arm_
 from manipcal.arm.simulate import hidden_effect_scenario, simulate  # noqa: E402
 from manipcal.io.tracker import read_tracker_csv  # noqa: E402
 
-from test_viz import true_diff_spec, write_square_session  # noqa: E402
+from helpers import TPR, true_diff_spec, write_square_session  # noqa: E402
 
 TS = get_typestore(Stores.ROS2_HUMBLE)
 T0_NS = 1_700_000_000 * 10**9   # a wall-clock epoch, as recorded bags carry; times below are from it
@@ -181,8 +181,6 @@ def base_bag_messages(run, tpr: float, skip=()):
 
 
 def test_base_bags_become_an_optiodom_session(tmp_path):
-    from test_viz import TPR
-
     original = read_session(write_square_session(tmp_path / "sim", true_diff_spec()))
     nominal = B.spec_from_session(original)
     skip = (5, 6, 40)    # three cycles without ground truth (a mocap dropout)
@@ -212,8 +210,6 @@ def test_base_bags_become_an_optiodom_session(tmp_path):
 
 
 def test_base_bag_refuses_an_existing_folder_and_leaves_nothing(tmp_path):
-    from test_viz import TPR
-
     original = read_session(write_square_session(tmp_path / "sim", true_diff_spec(), n_runs=2))
     nominal = B.spec_from_session(original)
     good = write_bag(tmp_path / "good", base_bag_messages(original.runs[0], TPR))
@@ -238,8 +234,6 @@ def _script():
 
 
 def test_script_writes_a_session_and_exits_2_naming_the_topic(tmp_path, capsys):
-    from test_viz import TPR
-
     original = read_session(write_square_session(tmp_path / "sim", true_diff_spec(), n_runs=2))
     bags = [str(write_bag(tmp_path / f"b{i}", base_bag_messages(r, TPR))) for i, r in enumerate(original.runs)]
     spec_toml = Path(__file__).resolve().parents[1] / "mobile" / "robots" / "optiodom_diff.toml"
@@ -275,8 +269,6 @@ def test_import_arm_bag_never_overwrites_a_bag_file(iiwa, tmp_path):
 
 def test_base_bag_nan_pose_is_an_error_and_leaves_nothing(tmp_path):
     """A ground-truth pose of NaN (a mocap dropout published as NaN) was written into the run."""
-    from test_viz import TPR
-
     original = read_session(write_square_session(tmp_path / "sim", true_diff_spec(), n_runs=1))
     nominal = B.spec_from_session(original)
     msgs = base_bag_messages(original.runs[0], TPR)

@@ -21,6 +21,8 @@ from manipcal.errors import CalibrationError
 from manipcal.mobile import model as B
 from manipcal.mobile import trace as T
 
+from helpers import synthetic_inspection
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT / ".." / "shared"
 
@@ -37,21 +39,6 @@ def iiwa_out(tmp_path_factory):
     out = tmp_path_factory.mktemp("iiwa_out")
     manipcal.run_calibrate(robot, data, out, effects="geometry", plots=False)
     return out
-
-
-def synthetic_inspection(n=40, seed=0, planted=7, planted_mm=3.0):
-    """An ArmInspection of the iiwa: nominal errors ~0.3 mm, one pose (``planted``) off by ``planted_mm``."""
-    rng = np.random.default_rng(seed)
-    robot = manipcal.load_robot("iiwa7")
-    q = rng.uniform(0.8 * robot.lower, 0.8 * robot.upper, size=(n, robot.n_joints))
-    measured = robot.tip_positions(q)
-    nominal = measured + rng.normal(0, 0.3e-3, size=(n, 3))
-    direction = np.array([0.0, 0.6, 0.8])
-    nominal[planted] = measured[planted] + planted_mm * 1e-3 * direction
-    calibrated = measured + rng.normal(0, 0.02e-3, size=(n, 3))
-    split = np.where(np.arange(n) % 4 == 0, "test", "train")
-    return viz.ArmInspection(robot=robot, q=q, station=np.full(n, "0"), measured=measured, nominal=nominal,
-                             calibrated=calibrated, split=split, title="synthetic")
 
 
 def decoded_commands(window):
@@ -270,53 +257,6 @@ def test_inspect_rejects_a_folder_without_a_calibration(tmp_path, capsys):
 
 
 # --------------------------------------------------------------------------- bases
-
-TPR = 43.7 * 64 / (2 * np.pi)   # OptiOdom diff: gear 43.7, 64 counts per motor turn
-
-
-def write_square_session(folder: Path, true_spec: B.BaseSpec, n_runs=4, side=0.75, seed=0) -> Path:
-    """A simulated OptiOdom diff square session: wheel rotations of a CW/CCW square, the ticks
-    rounded, and ground truth from the *true* spec (the metadata says 84 mm, 84 mm, 200 mm)."""
-    rng = np.random.default_rng(seed)
-    sid = "990101000000"
-    d = folder / sid
-    d.mkdir(parents=True)
-    (d / f"{sid}_metadata.csv").write_text(f"type,diff\nngear,43.7\nencRes,64\nLi,0.2\nDi,0.084,0.084\n"
-                                           f"N,{n_runs}\nL,{side}\n")
-    r = true_spec.diameters / 2
-    for k in range(n_runs):
-        turn = 1 if k % 2 else -1
-        legs = []
-        for _ in range(4):
-            s = np.full(60, side / 60)                                   # forward, 60 samples
-            legs.append(np.stack([s / r[0], s / r[1]], axis=1))
-            a = np.full(30, turn * (np.pi / 2) / 30) * true_spec.wheelbase / 2   # on the spot
-            legs.append(np.stack([-a / r[0], a / r[1]], axis=1))          # right back, left forward: CCW
-        dphi_cmd = np.concatenate([np.zeros((1, 2))] + legs) * (1 + rng.normal(0, 1e-3, size=(1, 2)))
-        ticks = np.round(np.cumsum(dphi_cmd, axis=0) * TPR)
-        ticks = np.diff(ticks, axis=0, prepend=0.0)
-        pose = B.odometry(true_spec, np.zeros(len(B.param_space(true_spec))), ticks / TPR, np.zeros(3))
-        t = 0.05 * np.arange(len(ticks))
-        rows = np.column_stack([t, pose, ticks])
-        np.savetxt(d / f"{sid}_run-{k + 1:02d}.csv", rows, delimiter=",", fmt="%.9g")
-    return d
-
-
-def true_diff_spec():
-    return B.BaseSpec("true", "diff", (B.Wheel("right", 0.0, -0.1012, 0.0, 0.0836, "fixed"),
-                                       B.Wheel("left", 0.0, 0.1012, 0.0, 0.0841, "fixed")), TPR)
-
-
-@pytest.fixture(scope="module")
-def sim_session(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("optiodom")
-    d = write_square_session(folder, true_diff_spec())
-    doc = {"method": "trace", "session": d.name, "session_path": str(d),
-           "wheel_diameters_m": [0.0841, 0.0836],      # [left, right]: a file from before wheel_names
-           "wheelbase_m": 0.2024, "parameters": {}}
-    (folder / "base.json").write_text(json.dumps(doc))
-    return d, folder / "base.json"
-
 
 def test_json_adapter_puts_left_and_right_in_spec_order(sim_session):
     from manipcal.viz import base as V
