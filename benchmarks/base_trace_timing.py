@@ -9,7 +9,7 @@ with its parameter Jacobian alone. Best of ``--repeat`` for the calibrations, on
 Needs /work/shared/data/optiodom (located relative to this folder); without it, exits with a
 message.
 
-    python benchmarks/base_trace_timing.py --label after --json benchmarks/results/base_trace_timing.json
+    python -m benchmarks.base_trace_timing --label after --json benchmarks/results/base_trace_timing.json
 
 The JSON keeps earlier labels. benchmarks/results/base_trace_timing.json holds two runs of each,
 ``before`` on commit d40dee6 (the NumPy closed form, the matrix per run) and ``after`` on the
@@ -17,7 +17,7 @@ issue-16 branch, alternated under the same load.
 """
 from __future__ import annotations
 
-import bench_common as bc  # noqa: I001  (first: thread limits and sys.path)
+from benchmarks import bench_common as bc  # noqa: I001  (first: the thread limits)
 
 import argparse
 import json

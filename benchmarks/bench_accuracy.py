@@ -7,7 +7,7 @@ errors on the held-out poses [mm].
 """
 from __future__ import annotations
 
-import bench_common as bc  # noqa: I001  (first: thread limits and sys.path)
+from benchmarks import bench_common as bc  # noqa: I001  (first: the thread limits)
 
 import time
 

@@ -1,15 +1,17 @@
 """Shared pieces of the benchmarks: thread limits, the machine record, timing, data sets.
 
-Import this module first (``benchmarks/run.py`` does): it pins the BLAS/OpenMP thread pools to
-one thread through the environment *before* numpy is imported, so every timing of the run (and
-of the FIGAROH subprocess, which inherits the environment) uses one BLAS thread. On this 2-core
+The benchmarks are the package ``benchmarks``, run from the checkout root as ``python -m
+benchmarks.NAME`` (the checkout's ``manipcal`` is then the one imported: ``-m`` puts the current
+folder first on the import path). Import this module first (``from benchmarks import
+bench_common as bc``; ``benchmarks/run.py`` does): it pins the BLAS/OpenMP thread pools to one
+thread through the environment *before* numpy is imported, so every timing of the run (and of
+the FIGAROH subprocess, which inherits the environment) uses one BLAS thread. On this 2-core
 machine shared with other jobs, BLAS threads only add contention to problems of a few hundred
 columns; manipcal's diagnosis limits itself to one BLAS thread anyway (``threadpoolctl``).
 """
 from __future__ import annotations
 
 import os
-import sys
 
 #: Every BLAS/OpenMP pool at one thread (set before numpy loads; kept if the caller set them).
 THREAD_ENV = {k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
@@ -19,15 +21,12 @@ for _k, _v in THREAD_ENV.items():
 import json  # noqa: E402
 import platform  # noqa: E402
 import subprocess  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
-# The editable install of this checkout resolves ``manipcal`` as a namespace package when the
-# interpreter does not start in the repository (no ``manipcal.load_robot``): put the checkout first.
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
 
 import numpy as np  # noqa: E402
 
@@ -51,6 +50,12 @@ SCENARIOS = {
     "geometry+compliance+transmission": {"compliance": {2: 2e-5}, "transmission": {4: 1e-4}},
 }
 Q_FIXED = {3: 0.0}
+
+
+def module_command(module: str, *args) -> list[str]:
+    """The command running ``python -m benchmarks.<module> ARGS`` in this interpreter; run it
+    with ``cwd=REPO`` (the package and the checkout's ``manipcal`` are found from there)."""
+    return [sys.executable, "-m", f"benchmarks.{module}", *map(str, args)]
 
 
 def machine() -> dict:

@@ -8,7 +8,7 @@ and peak RSS (:func:`bench_series_a`).
 """
 from __future__ import annotations
 
-import bench_common as bc  # noqa: I001  (first: thread limits and sys.path)
+from benchmarks import bench_common as bc  # noqa: I001  (first: the thread limits)
 
 import argparse
 import cProfile
@@ -171,7 +171,7 @@ def bench_prediction(batch_sizes=(1000, 10000), n_loop: int = 1000, n_fit: int =
             "profiles": profiles, "load": bc.load()}
 
 
-def _vm_kib(key: str) -> int:
+def vm_kib(key: str) -> int:
     """A ``/proc/self/status`` figure [KiB] (``VmRSS``, ``VmHWM``: the peak RSS of this process).
 
     ``VmHWM`` belongs to the address space created by ``execve``, so unlike ``ru_maxrss`` (kept
@@ -191,11 +191,11 @@ def _vm_kib(key: str) -> int:
 def _memory_child(n: int, seed: int = 0) -> dict:
     """Peak RSS of one diagnosis of ``n`` simulated poses (run in a fresh process)."""
     robot, poses, p = bc.simulated_all("geometry+compliance", n, seed)
-    before = _vm_kib("VmHWM")
+    before = vm_kib("VmHWM")
     t0 = time.perf_counter()
     diagnose(robot, poses, p, ("0",), seed=seed)
     dt = time.perf_counter() - t0
-    after = _vm_kib("VmHWM")
+    after = vm_kib("VmHWM")
     return {"n_poses": n, "peak_rss_mb": after / 1024, "before_diagnosis_mb": before / 1024,
             "diagnosis_increase_mb": (after - before) / 1024, "wall_s": dt}
 
@@ -204,8 +204,8 @@ def bench_memory(sizes=(800, 3000)) -> dict:
     """Peak memory (``VmHWM``, the peak RSS) of the diagnosis, each size in its own subprocess."""
     rows = []
     for n in sizes:
-        proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--memory-child", str(n)],
-                              capture_output=True, text=True, timeout=1800)
+        proc = subprocess.run(bc.module_command("bench_core", "--memory-child", n),
+                              capture_output=True, text=True, timeout=1800, cwd=bc.REPO)
         if proc.returncode != 0:
             rows.append({"n_poses": n, "error": proc.stderr.strip().splitlines()[-1:]})
             continue
@@ -230,7 +230,7 @@ def _cli_child(csv: str, out: str) -> dict:
         rc = cli(["calibrate", csv, "--urdf", "ur10", "--tip", "tool0", "--no-plots", "--out", out])
     dt = time.perf_counter() - t0
     report = json.loads((Path(out) / "report.json").read_text())
-    return {"n_poses": report["n_poses"], "rc": rc, "wall_s": dt, "peak_rss_mb": _vm_kib("VmHWM") / 1024,
+    return {"n_poses": report["n_poses"], "rc": rc, "wall_s": dt, "peak_rss_mb": vm_kib("VmHWM") / 1024,
             "selected": report["selected"], "suggested_effects": report["suggested_effects"]}
 
 
@@ -255,8 +255,8 @@ def bench_series_a(sizes=(1500, 3000, 6000, None)) -> dict:
                 csv.write_text("".join(lines[: n + 1]))
             out = Path(tmp) / f"out_{n}"
             t0 = time.perf_counter()
-            proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--cli-child", str(csv), str(out)],
-                                  capture_output=True, text=True, timeout=3600)
+            proc = subprocess.run(bc.module_command("bench_core", "--cli-child", csv, out),
+                                  capture_output=True, text=True, timeout=3600, cwd=bc.REPO)
             process_s = time.perf_counter() - t0
             if proc.returncode != 0:
                 rows.append({"n_poses": n or n_all, "error": proc.stderr.strip().splitlines()[-1:]})

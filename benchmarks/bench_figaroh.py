@@ -17,7 +17,7 @@ Both are scored on the same held-out poses: mean and max 3-D distance error [mm]
 """
 from __future__ import annotations
 
-import bench_common as bc  # noqa: I001  (first: thread limits and sys.path)
+from benchmarks import bench_common as bc  # noqa: I001  (first: the thread limits)
 
 import json
 import subprocess

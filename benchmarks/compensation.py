@@ -1,6 +1,6 @@
 """Issue 18: compensation's figures (true-robot accuracy, real UR10, speed).
 
-``python benchmarks/compensation.py [--only iiwa,ur10,speed] [--seeds 0 1 2 3 4]`` merges its
+``python -m benchmarks.compensation [--only iiwa,ur10,speed] [--seeds 0 1 2 3 4]`` merges its
 sections into ``benchmarks/results/compensation.json`` (each with its commit and load).
 
 * **iiwa**: per seed, ``manipcal simulate --urdf iiwa7 --poses 100 --effect compliance@2=2e-5
@@ -29,18 +29,15 @@ sections into ``benchmarks/results/compensation.json`` (each with its commit and
 """
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import bench_common as bc  # noqa: E402,I001  (first: thread limits and sys.path)
+from benchmarks import bench_common as bc  # noqa: I001  (first: the thread limits)
 
 import dataclasses  # noqa: E402
 import json  # noqa: E402
+import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
@@ -142,11 +139,11 @@ def _compensate_series(cal, s, idx=None, full_pose: bool = False) -> dict:
 
 
 def bench_ur10(seeds=(0,)) -> dict:
-    import ur10_common as uc
+    from benchmarks import ur10_common as uc
 
     if not uc.DATA_DIR.is_dir():
         return {"skipped": f"{uc.DATA_DIR} is absent"}
-    from real_data_diagnosis import ur10_c300_runs
+    from benchmarks.real_data_diagnosis import ur10_c300_runs
 
     rows = []
     for seed, C, B, rest, res, cal_s, err in ur10_c300_runs(seeds):

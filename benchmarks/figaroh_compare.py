@@ -4,7 +4,7 @@ FIGAROH (PyPI ``figaroh``) is an optional peer, installed in its own virtual env
 (see ``benchmarks/FIGAROH.md``); of manipcal this file takes only ``CalibrationError``
 (from ``manipcal/errors.py``, read by path in the FIGAROH venv), and manipcal never imports it. Run it with the interpreter that has FIGAROH::
 
-    /tmp/figaroh-venv/bin/python benchmarks/figaroh_compare.py --npz IN.npz --json OUT.json
+    /tmp/figaroh-venv/bin/python -m benchmarks.figaroh_compare --npz IN.npz --json OUT.json
 
 ``IN.npz`` holds ``urdf_path`` (str), ``tip_frame`` (str), ``q_train`` (N, n) [rad],
 ``p_train`` (N, 3) [m] (measured marker positions in the measurement frame), ``q_test``,

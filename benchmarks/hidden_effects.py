@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Held-out accuracy of the diagnosis on every hidden-effect scenario (issue 4's closing table).
 
-    python benchmarks/hidden_effects.py [--seeds 21 22 23] [--json benchmarks/results/hidden_effects.json]
+    python -m benchmarks.hidden_effects [--seeds 21 22 23] [--json benchmarks/results/hidden_effects.json]
 
 For each effect type, an iiwa with realistic geometry errors + that effect at a joint drawn by the
 seed (`manipcal.arm.simulate.hidden_effect_scenario`), 400 poses, a quarter held out: held-out mean
@@ -10,19 +10,15 @@ robot's error on the same measurements), and the findings.
 """
 import argparse
 import json
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from manipcal.diagnosis.search import diagnose  # noqa: E402
-from manipcal.effects import PoseSet  # noqa: E402
-from manipcal.pipeline.run import split_blocks  # noqa: E402
-from manipcal.arm.robot import load_robot  # noqa: E402
-from manipcal.arm.simulate import IIWA_HIDDEN_JOINTS, SimSpec, hidden_effect_scenario, simulate  # noqa: E402
+from manipcal.diagnosis.search import diagnose
+from manipcal.effects import PoseSet
+from manipcal.pipeline.run import split_blocks
+from manipcal.arm.robot import load_robot
+from manipcal.arm.simulate import IIWA_HIDDEN_JOINTS, SimSpec, hidden_effect_scenario, simulate
 
 
 def run_case(robot, effect, seed):

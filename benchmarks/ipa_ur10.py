@@ -1,7 +1,7 @@
 """The real UR10 of the IPA laser-tracker set, end to end: train on 300 poses of series C, predict
 the rest of C, series B (same tracker station) and series D (a new station).
 
-    python benchmarks/ipa_ur10.py [--seeds K] [--json benchmarks/results/ipa_ur10.json]
+    python -m benchmarks.ipa_ur10 [--seeds K] [--json benchmarks/results/ipa_ur10.json]
 
 Protocol (docs/ur10_findings.md explains every figure):
 
@@ -22,7 +22,7 @@ Prints a markdown table, writes the JSON atomically. About 1.5 min with 5 seeds 
 """
 from __future__ import annotations
 
-import bench_common as bc  # noqa: I001  (first: thread limits and sys.path)
+from benchmarks import bench_common as bc  # noqa: I001  (first: the thread limits)
 
 import argparse
 import sys
@@ -34,7 +34,7 @@ import numpy as np
 from manipcal.arm.calibration import Calibration
 from manipcal.diagnosis.search import diagnose
 
-import ur10_common as uc
+from benchmarks import ur10_common as uc
 
 RESULTS = Path(__file__).resolve().parent / "results"
 SECOND_STAGE = "... + ripple tables j1-3 fitted afterwards (rest held)"

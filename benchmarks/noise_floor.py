@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Issue 2's acceptance run through the command line: geometric calibration vs the noise floor.
 
-    python benchmarks/noise_floor.py [--seed 0] [--workdir DIR]
+    python -m benchmarks.noise_floor [--seed 0] [--workdir DIR]
 
 Simulates 800 poses of an iiwa 7 with geometric errors only and q3 = 0 (the seed's experiment),
 calibrates ``--effects geometry`` on the first 100 poses, predicts the last 600 and compares the

@@ -32,11 +32,11 @@ planning model's linear figures on its poses (its default effects are the hidden
 parameters the data determine, ``P_eff``, and the design-point floor ``sqrt(1 + P_eff / 3N)``).
 Rows are merged by (seed, N).
 
-``python benchmarks/plan_u95.py [--only iiwa,panda,u95sim,ur10,timing] [--seeds 0 1 2 3 4] [--n 20] [--table]``
+``python -m benchmarks.plan_u95 [--only iiwa,panda,u95sim,ur10,timing] [--seeds 0 1 2 3 4] [--n 20] [--table]``
 """
 from __future__ import annotations
 
-import bench_common as bc  # noqa: I001  (first: thread limits, sys.path)
+from benchmarks import bench_common as bc  # noqa: I001  (first: the thread limits)
 
 import argparse
 import dataclasses
@@ -46,7 +46,7 @@ import time
 
 import numpy as np
 
-import real_data_diagnosis as rdd
+from benchmarks import real_data_diagnosis as rdd
 from manipcal.effects.effect import PoseSet
 from manipcal.arm.plan import CollisionChecker, joint_bounds, make_plan, tip_heights
 from manipcal.arm.robot import load_robot
@@ -233,7 +233,7 @@ def bench_u95sim(seeds, n_train: int = 100) -> dict:
 
 
 def bench_ur10(seeds) -> dict:
-    import ur10_common as uc
+    from benchmarks import ur10_common as uc
 
     if not uc.DATA_DIR.is_dir():
         return {"skipped": f"{uc.DATA_DIR} is absent"}

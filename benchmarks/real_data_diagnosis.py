@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Acceptance figures of issue 13 ("diagnosis that holds on real measured data").
 
-    python benchmarks/real_data_diagnosis.py [--only ur10,few,outliers,scale] [--seeds 0 1 2 3]
+    python -m benchmarks.real_data_diagnosis [--only ur10,few,outliers,scale] [--seeds 0 1 2 3]
                                              [--json benchmarks/results/real_data_diagnosis.json]
 
 Every figure goes through the default product path, ``manipcal.pipeline.run.run_calibrate(robot,
@@ -33,19 +33,16 @@ its commit, date and load; the script prints one markdown table per section and 
 """
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))  # also under ``python -m benchmarks.…``
-
-import bench_common as bc  # noqa: E402,I001  (first: thread limits and sys.path)
+from benchmarks import bench_common as bc  # noqa: I001  (first: the thread limits)
 
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
 import json  # noqa: E402
 import subprocess  # noqa: E402
+import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -175,7 +172,7 @@ def ur10_c300_runs(seeds):
         ``(seed, C, B, rest, result, wall_s, error)``: the loaded series C and B
         (``ur10_common.Series``), the indices of C not drawn, and :func:`calibrate`'s outputs.
     """
-    import ur10_common as uc
+    from benchmarks import ur10_common as uc
 
     robot = uc.ur10()
     C, B = uc.load_series("C"), uc.load_series("B")
@@ -202,7 +199,7 @@ def bench_ur10(seeds=range(5)) -> dict:
     dict
         ``rows``: per seed the errors [mm], the selected model, its labels, wall time.
     """
-    import ur10_common as uc
+    from benchmarks import ur10_common as uc
 
     rows = []
     for seed, C, B, rest, res, wall, err in ur10_c300_runs(seeds):
@@ -331,8 +328,8 @@ def bench_scale(sizes=(3000, None)) -> dict:
     for n in sizes:
         with tempfile.TemporaryFile("w+") as err:
             t0 = time.perf_counter()
-            proc = subprocess.Popen([sys.executable, str(Path(__file__).resolve()), "--scale-child", str(n or 0)],
-                                    stdout=subprocess.PIPE, stderr=err, text=True)
+            proc = subprocess.Popen(bc.module_command("real_data_diagnosis", "--scale-child", n or 0),
+                                    stdout=subprocess.PIPE, stderr=err, text=True, cwd=bc.REPO)
             first = proc.stdout.readline()
             t_first = time.perf_counter() - t0
             rest = proc.stdout.read()
@@ -358,9 +355,9 @@ def scale_child(n: int) -> None:
     n : int
         Leading rows of series A (0: all).
     """
-    from bench_core import _vm_kib  # VmHWM: this process's peak alone (not ru_maxrss, see there)
+    from benchmarks.bench_core import vm_kib  # VmHWM: this process's peak alone (not ru_maxrss, see there)
 
-    import ur10_common as uc
+    from benchmarks import ur10_common as uc
 
     print("ready", flush=True)
     t0 = time.perf_counter()
@@ -369,9 +366,9 @@ def scale_child(n: int) -> None:
         data = data.subset(np.arange(min(n, data.n)))
     robot = uc.ur10()
     load_s = time.perf_counter() - t0
-    before = _vm_kib("VmHWM")
+    before = vm_kib("VmHWM")
     res, wall, err = calibrate(robot, data)
-    out = {"n_poses": data.n, "load_data_s": load_s, "wall_s": wall, "peak_rss_mb": _vm_kib("VmHWM") / 1024,
+    out = {"n_poses": data.n, "load_data_s": load_s, "wall_s": wall, "peak_rss_mb": vm_kib("VmHWM") / 1024,
            "rss_before_run_mb": before / 1024}
     out.update({"error": err} if err else model_summary(res))
     print(json.dumps(out, default=float), flush=True)

@@ -1,6 +1,6 @@
 """manipcal benchmarks: speed, memory, held-out accuracy, and FIGAROH side by side.
 
-    python benchmarks/run.py [--quick] [--json benchmarks/results/run.json] [--only SECTION ...]
+    python -m benchmarks.run [--quick] [--json benchmarks/results/run.json] [--only SECTION ...]
 
 Sections (``benchmarks/README.md`` says what each number means):
 
@@ -26,16 +26,14 @@ atomically; the machine, the command and the load averages are recorded in it.
 """
 from __future__ import annotations
 
-import bench_common as bc  # noqa: I001  (first: thread limits and sys.path)
+from benchmarks import bench_common as bc  # noqa: I001  (first: the thread limits)
 
 import argparse
 import sys
 import time
 from pathlib import Path
 
-import bench_accuracy
-import bench_core
-import bench_figaroh
+from benchmarks import bench_accuracy, bench_core, bench_figaroh
 
 SECTIONS = ("jacobian", "diagnosis", "prediction", "memory", "series_a", "accuracy", "figaroh", "ur10_splits")
 #: Sections run by default (``ur10_splits`` takes 2-3 minutes of FIGAROH per draw: ask for it).

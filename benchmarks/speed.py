@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Issue 25 "speed": the default ``manipcal calibrate`` run on 800 poses, plots included.
 
-    python benchmarks/speed.py [--only calibrate800,series_a] [--repeat 3]
+    python -m benchmarks.speed [--only calibrate800,series_a] [--repeat 3]
                                [--json benchmarks/results/speed.json]
 
 Sections (merged into ``--json``, each with its commit, date and load, by
@@ -34,7 +34,7 @@ Sections (merged into ``--json``, each with its commit, date and load, by
     from the CPU times of the run without workers.
 
   The load average is recorded beside every run. Target (issue 25): wall <= 10 s idle.
-* ``series_a``: the scale figure of ``benchmarks/real_data_diagnosis.py`` (its ``bench_scale``,
+* ``series_a``: the scale figure of ``benchmarks.real_data_diagnosis`` (its ``bench_scale``,
   called, not copied: IPA series A, all 11,911 poses, the default ``run_calibrate`` without
   plots in a fresh process), plus the CPU time of that process. Targets: <= 30 s, <= 600 MB.
 """
@@ -165,7 +165,7 @@ def _child(argv: list[str]) -> None:
 
 
 def _vm_hwm_kib() -> int:
-    """This process's peak RSS [KiB]: ``VmHWM`` of ``/proc/self/status`` (as bench_core._vm_kib, read
+    """This process's peak RSS [KiB]: ``VmHWM`` of ``/proc/self/status`` (as bench_core.vm_kib, read
     here without importing the benchmarks' modules into the timed process), ``ru_maxrss`` off Linux."""
     try:
         with open("/proc/self/status", encoding="ascii") as fh:
@@ -178,14 +178,14 @@ def _vm_hwm_kib() -> int:
 
 
 def _timed_process(cmd: list[str], **env_extra) -> tuple[subprocess.CompletedProcess, float, float]:
-    """Run ``cmd`` in the caller's environment (plus ``env_extra``) with this checkout first on
-    the path; its wall time and CPU time (user + system, its waited-for children included) [s]."""
-    import bench_common as bc
+    """Run ``cmd`` (a ``python -m`` command) in the caller's environment (plus ``env_extra``) from
+    the checkout root, so that this checkout's ``manipcal`` is the one imported; its wall time and
+    CPU time (user + system, its waited-for children included) [s]."""
+    from benchmarks import bench_common as bc
 
-    env = dict(USER_ENV, PYTHONPATH=os.pathsep.join([str(bc.REPO)] + [p for p in [USER_ENV.get("PYTHONPATH")] if p]),
-               **env_extra)
+    env = dict(USER_ENV, **env_extra)
     c0, t0 = _children_cpu_s(), time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1800, env=env)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1800, env=env, cwd=bc.REPO)
     return proc, time.perf_counter() - t0, _children_cpu_s() - c0
 
 
@@ -203,7 +203,7 @@ def bench_calibrate800(repeat: int = 1) -> dict:
         child's JSON plus its process wall and CPU time); ``best``: the least of each over the
         repeats; ``command``; ``target_wall_s``; ``met`` (the best plain wall within target).
     """
-    import bench_common as bc
+    from benchmarks import bench_common as bc
 
     runs = []
     with tempfile.TemporaryDirectory(prefix="bench_speed_") as tmp:
@@ -221,7 +221,7 @@ def bench_calibrate800(repeat: int = 1) -> dict:
                 run["plain"]["error"] = (p.stderr.strip().splitlines() or [f"exit {p.returncode}"])[-1]
             run["png_bytes"] = _png_sizes(Path(tmp) / "out")
             for key, env in (("phases", {WORKERS_ENV: "0"}), ("phases_parallel", {})):
-                p, wall, cpu = _timed_process([sys.executable, str(Path(__file__).resolve()), "--child", *argv], **env)
+                p, wall, cpu = _timed_process(bc.module_command("speed", "--child", *argv), **env)
                 if p.returncode != 0:
                     run[key] = {"error": (p.stderr.strip().splitlines() or [f"exit {p.returncode}"])[-1]}
                 else:
@@ -283,15 +283,15 @@ def projected_idle_wall(phases: dict, process_cpu_s: float, cores: int = 2) -> d
 
 def bench_series_a() -> dict:
     """IPA series A through ``real_data_diagnosis.bench_scale`` (all poses), with the CPU time of its child."""
-    import bench_common as bc
-    import real_data_diagnosis as rdd
+    from benchmarks import bench_common as bc
+    from benchmarks import real_data_diagnosis as rdd
 
     if not bc.IPA_SERIES_A.is_file():
         return {"rows": [], "skipped": f"IPA series A not found at {bc.IPA_SERIES_A}: skipped"}
     c0 = _children_cpu_s()
     sec = rdd.bench_scale(sizes=(None,))
     sec["child_cpu_s"] = _children_cpu_s() - c0
-    sec["source"] = "benchmarks/real_data_diagnosis.py bench_scale (the scale section), all 11,911 poses"
+    sec["source"] = "benchmarks.real_data_diagnosis bench_scale (the scale section), all 11,911 poses"
     return sec
 
 
@@ -349,7 +349,7 @@ def main(argv=None) -> int:
     if argv[:1] == ["--child"]:
         _child(argv[1:])
         return 0
-    import bench_common as bc   # thread limits (the environment) and the checkout on sys.path
+    from benchmarks import bench_common as bc   # the thread limits (the environment)
 
     ap = bc.section_parser(__doc__, SECTIONS, "unused", RESULTS)
     ap.add_argument("--repeat", type=int, default=1, help="runs of calibrate800 (the least of each figure kept)")

@@ -7,7 +7,7 @@ through :meth:`manipcal.arm.calibration.Calibration.with_station`.
 """
 from __future__ import annotations
 
-import bench_common  # noqa: F401,I001  (first: thread limits and sys.path)
+from benchmarks import bench_common  # noqa: F401,I001  (first: the thread limits)
 
 from dataclasses import dataclass
 from pathlib import Path

@@ -1,7 +1,7 @@
 """Explore the IPA UR10 laser-tracker data set: what is in it, which conventions it uses, how far
 the nominal UR10 model is from the measurements.
 
-    python research/ipa_explore.py [--data DIR]
+    python -m research.ipa_explore [--data DIR]
 
 Prints the tables summarised in ``docs/ipa_notes.md``. Exploration code, not library: it reads
 /work/shared/data/ipa-robot-accuracy (the default, relative to this file) and writes nothing.

@@ -1,23 +1,18 @@
 """The experiments of section 3 (Tables 2-3, Figs. 2-3) of "Reduced Error Model for Learning-based
 Calibration of Serial Manipulators" on any measured or simulated data set: study code, not library
-(``scripts/reproduce_reduced_error_model.py`` runs it). Moved out of :mod:`manipcal.arm.learned` (issue
-17): the library keeps the model, this folder the comparisons made with it.
+(``python -m research.reproduce_reduced_error_model`` runs it). Moved out of
+:mod:`manipcal.arm.learned` (issue 17): the library keeps the model, this folder the comparisons
+made with it.
 """
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 
-if __package__ in (None, ""):   # run from a checkout: the checkout's manipcal first
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from manipcal.arm.model import ArmModel  # noqa: E402
-from manipcal.effects import ErrorFrames, PoseSet, error_frame_names  # noqa: E402
-from manipcal.arm.fitting import calibrate_model  # noqa: E402
-from manipcal.arm.learned import ReducedErrorModel, base_residual  # noqa: E402
-from manipcal.arm.robot import Robot  # noqa: E402
+from manipcal.arm.model import ArmModel
+from manipcal.effects import ErrorFrames, PoseSet, error_frame_names
+from manipcal.arm.fitting import calibrate_model
+from manipcal.arm.learned import ReducedErrorModel, base_residual
+from manipcal.arm.robot import Robot
 
 __all__ = ["compare_on_split", "training_size_study"]
 

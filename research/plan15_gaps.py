@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Issue 15 study: where the 20-pose plan's held-out error comes from, per seed.
 
-For the simulated iiwa of ``benchmarks/plan_u95.py`` (hidden compliance on joints 2 and 4, q3 held
+For the simulated iiwa of ``benchmarks.plan_u95`` (hidden compliance on joints 2 and 4, q3 held
 at 0), per seed:
 
 * ``pred``: the plan's own linear prediction (RMS held-out error over the noise floor's RMS);
@@ -11,25 +11,22 @@ at 0), per seed:
 * ``selected``: what the default diagnosis selected (``calibrate --test-fraction 0``), its prior
   weight and decisions.
 
-``python research/plan15_gaps.py --seeds 0 1 2 [--plan-kw '{"criterion": "I"}'] [--out f.json]``
+``python -m research.plan15_gaps --seeds 0 1 2 [--plan-kw '{"criterion": "I"}'] [--out f.json]``
 """
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import bench_common  # noqa: E402,F401,I001  (first: thread limits, sys.path)
+from benchmarks import bench_common  # noqa: F401,I001  (first: the thread limits)
 
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
 import json  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-import real_data_diagnosis as rdd  # noqa: E402
-from plan_u95 import plan_model_ratio  # noqa: E402
+from benchmarks import real_data_diagnosis as rdd  # noqa: E402
+from benchmarks.plan_u95 import plan_model_ratio  # noqa: E402
 from manipcal.arm.plan import make_plan  # noqa: E402
 from manipcal.arm.robot import load_robot  # noqa: E402
 from manipcal.arm.simulate import simulate  # noqa: E402

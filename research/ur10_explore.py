@@ -1,10 +1,10 @@
 """What holds the IPA UR10 at 0.44 mm on series C, what the diagnosis rule sees, what orientation adds.
 
-    python research/ur10_explore.py [--only residuals effects rule orientation train_cb] [--plots DIR]
+    python -m research.ur10_explore [--only residuals effects rule orientation train_cb] [--plots DIR]
 
 Exploration, not library: reads /work/shared (relative to this file), prints tables (the figures
 of docs/ur10_findings.md), writes nothing unless ``--plots DIR`` is given. Same protocol as
-``benchmarks/ipa_ur10.py``: 300 poses of C (``default_rng(0)``) train, the other 2,473 C poses and
+``benchmarks.ipa_ur10``: 300 poses of C (``default_rng(0)``) train, the other 2,473 C poses and
 all of B are held out. Sections:
 
 * ``residuals``: the residual of the geometric calibration on held-out C against every candidate
@@ -24,15 +24,13 @@ all of B are held out. Sections:
 """
 from __future__ import annotations
 
-import sys  # noqa: I001
-from pathlib import Path
-
-# the benchmarks' shared pieces (thread limits, the checkout on sys.path, the UR10 data sets)
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-import bench_common  # noqa: E402,F401  (first: thread limits and sys.path)
+# the benchmarks' shared pieces (thread limits, the UR10 data sets)
+from benchmarks import bench_common  # noqa: F401,I001  (first: the thread limits)
 
 import argparse  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np
 import pinocchio as pin
@@ -46,7 +44,7 @@ from manipcal.arm.fitting import stacked
 from manipcal.arm.learned import base_residual
 from manipcal.pipeline.run import _fit_learned
 
-import ur10_common as uc
+from benchmarks import ur10_common as uc
 
 SECTIONS = ("residuals", "effects", "rule", "orientation", "train_cb")
 

@@ -27,13 +27,12 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from manipcal.errors import CalibrationError  # noqa: E402
-from manipcal.mobile import model as B  # noqa: E402
+from manipcal.errors import CalibrationError
+from manipcal.mobile import model as B
 from manipcal.mobile import session as SS
 from manipcal.mobile import trace as T
-from manipcal.io.optiodom import read_session  # noqa: E402
+from manipcal.io.optiodom import read_session
 
 #: (label, calibration session folder, validation folders: same path type, other path type)
 PLAN = [("differential, square", "diff/square/230620202317", "diff/square", "diff/circular"),

@@ -5,14 +5,11 @@
 
 Without ``--effects`` it runs the diagnosis: what the nominal model gets wrong, the named
 causes, the held-out gain; ``DIR`` receives report.md/json, calibration.json, calibrated.urdf,
-predictions.csv and plots.
+predictions.csv and plots. Needs the installed package (``pip install -e .`` in the checkout).
 """
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
-
-from manipcal.__main__ import main  # noqa: E402
+from manipcal.__main__ import main
 
 if __name__ == "__main__":
     argv = sys.argv[1:]

@@ -20,12 +20,9 @@ import argparse
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from manipcal.cli.common import Parser  # noqa: E402
-from manipcal.errors import CalibrationError  # noqa: E402
-from manipcal.io.rosbag import TOLERANCE_S  # noqa: E402
+from manipcal.cli.common import Parser
+from manipcal.errors import CalibrationError
+from manipcal.io.rosbag import TOLERANCE_S
 
 
 def _names(text: str | None):

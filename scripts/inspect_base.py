@@ -12,11 +12,8 @@ import argparse
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from manipcal.errors import CalibrationError  # noqa: E402
-from manipcal.viz.arm import ViewerMissing  # noqa: E402
+from manipcal.errors import CalibrationError
+from manipcal.viz.arm import ViewerMissing
 
 
 def main(argv=None) -> int:

@@ -11,10 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from manipcal.viz.arm import ViewerMissing, screenshot_html  # noqa: E402
+from manipcal.viz.arm import ViewerMissing, screenshot_html
 
 
 def main(argv=None) -> int:

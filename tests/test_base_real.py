@@ -20,6 +20,8 @@ from manipcal.mobile import session as SS
 from manipcal.mobile import trace as T
 from manipcal.io.optiodom import read_session
 
+from helpers import checkout_env
+
 REPO = Path(__file__).resolve().parents[1]
 OPTIODOM = REPO / ".." / "shared" / "data" / "optiodom"
 SQUARE = OPTIODOM / "diff" / "square"
@@ -107,7 +109,7 @@ def test_cli_trace_json(optiodom_slices, tmp_path):
     r = subprocess.run([sys.executable, str(REPO / "scripts" / "calibrate_base.py"),
                         str(sq / "231220200029"), "--method", "trace", "--json", str(out),
                         "--no-diagnosis", "--validate", str(sq / "231220200048")],
-                       capture_output=True, text=True, timeout=120)
+                       capture_output=True, text=True, timeout=120, env=checkout_env())
     assert r.returncode == 0, r.stderr
     assert "wheel_separation_multiplier" in r.stdout
     res = json.loads(out.read_text())
@@ -128,7 +130,7 @@ def test_cli_procedures_name_their_findings(optiodom_slices, tmp_path, method, e
     out = tmp_path / "out.json"
     r = subprocess.run([sys.executable, str(REPO / "scripts" / "calibrate_base.py"),
                         str(sq / "230620202317"), "--method", method, "--json", str(out)],
-                       capture_output=True, text=True, timeout=120)
+                       capture_output=True, text=True, timeout=120, env=checkout_env())
     assert r.returncode == 0, r.stderr
     res = json.loads(out.read_text())
     assert [f["effect"] for f in res["findings"]] == effects
@@ -151,7 +153,7 @@ def test_cli_procedures_name_their_findings(optiodom_slices, tmp_path, method, e
 
 def test_cli_bad_session(tmp_path):
     r = subprocess.run([sys.executable, str(REPO / "scripts" / "calibrate_base.py"), str(tmp_path),
-                        "--method", "trace"], capture_output=True, text=True, timeout=60)
+                        "--method", "trace"], capture_output=True, text=True, timeout=60, env=checkout_env())
     assert r.returncode == 2 and "metadata file missing" in r.stderr
 
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import csv
 import math
-import sys
 from decimal import Decimal
 from pathlib import Path
 
@@ -23,6 +22,8 @@ from manipcal.io.ipa import (
     read_ipa_measurements,
     series_from_path,
 )
+
+from helpers import load_script
 
 HERE = Path(__file__).resolve().parent
 SHARED = Path(__file__).resolve().parents[1] / ".." / "shared"
@@ -94,11 +95,7 @@ def test_real_file_row_count_and_units(tmp_path):
 
 def test_script_station_override(tmp_path):
     src = needs_shared("B")
-    sys.path.insert(0, str(HERE.parent / "scripts"))
-    try:
-        import import_ipa as script
-    finally:
-        sys.path.pop(0)
+    script = load_script("import_ipa.py")
     out = tmp_path / "b.csv"
     assert script.main([str(src), str(out), "--station", "C"]) == 0
     rows = read_canonical(out)
