@@ -42,6 +42,7 @@ __all__ = ["KINDS", "MARKERS", "PLANES", "SOCKETS", "N_POSES", "N_PLANE_CONTACTS
 KINDS = [("markers",), ("planes",), ("sockets",), ("markers", "planes", "sockets")]
 #: The robots the scenarios are written for (their planes and hidden effects).
 ROBOTS = ("iiwa7", "ur10")
+#: Poses of a case with markers or sockets alone.
 N_POSES = 300
 #: A plane contact gives one equation, a marker or socket contact three: planes alone get three
 #: times the contacts for the same equations (at 300 the iiwa's ~55 parameters on 220 training
