@@ -59,7 +59,7 @@ from ..core import progress
 from .model import ArmModel
 from ..effects.effect import PoseSet
 from ..errors import CalibrationError
-from .robot import Robot, _continuous_as_revolute, example_robot_data_dir
+from .robot import Robot, continuous_as_revolute, example_robot_data_dir
 
 log = logging.getLogger(__name__)
 
@@ -116,7 +116,7 @@ class CollisionChecker:
         self.robot = robot
         path = Path(robot.urdf_path)
         text = path.read_text()
-        xml = _continuous_as_revolute(text) or text
+        xml = continuous_as_revolute(text) or text
         package_dirs = [str(path.parent)]
         try:
             package_dirs.append(str(example_robot_data_dir().parent.parent))
