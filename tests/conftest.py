@@ -124,3 +124,11 @@ def _register_hypothesis_profiles():
 
 
 _register_hypothesis_profiles()
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    """The inputs the bad-argument cases refer to (:func:`cli_cases.make_files`)."""
+    from cli_cases import make_files
+
+    return make_files(tmp_path_factory)

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from manipcal.__main__ import build_parser, main, written_line
-from test_cli_errors import CASES, _argv, files  # noqa: F401  (files: the fixture the cases refer to)
+from cli_cases import CASES, argv as _argv
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE = REPO / "examples" / "iiwa7_tracker.csv"
@@ -454,7 +454,7 @@ def test_calibrate_shows_the_diagnosis_and_learning_curve_bars(no_delay, tmp_pat
 
 
 def test_base_tuning_shows_a_bar(no_delay, tmp_path, monkeypatch):
-    from test_viz import true_diff_spec, write_square_session
+    from helpers import true_diff_spec, write_square_session
 
     from manipcal.mobile import tuning
     from manipcal.mobile.model import spec_from_session

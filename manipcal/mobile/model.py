@@ -158,7 +158,14 @@ class BaseSpec:
         return float(np.mean(np.linalg.norm(p - p.mean(axis=0), axis=1)))
 
 
-def _spec_check(spec: BaseSpec, where: str) -> BaseSpec:
+def checked_spec(spec: BaseSpec, where: str) -> BaseSpec:
+    """``spec`` after the checks every base passes (at least two wheels, positive diameters, ...);
+    a failure names ``where`` (the file or the session it came from).
+
+    Raises
+    ------
+    CalibrationError
+    """
     if spec.n_wheels < 2:
         raise CalibrationError(f"{where}: a base needs at least 2 wheels, got {spec.n_wheels}")
     for i, w in enumerate(spec.wheels, start=1):
@@ -310,7 +317,7 @@ def spec_from_toml(doc: dict, path: str | Path) -> BaseSpec:
             raise CalibrationError(f"{path}: gear_ratio x encoder_counts_per_motor_turn overflows: {tpr}")
     spec = BaseSpec(name=str(doc.get("name", path.stem)), drive=drive, wheels=tuple(wheels),
                     ticks_per_rad=tpr)
-    return _spec_check(spec, str(path))
+    return checked_spec(spec, str(path))
 
 
 def load_spec(path: str | Path) -> BaseSpec:
@@ -377,7 +384,7 @@ def spec_from_session(session, name: str | None = None) -> BaseSpec:
     else:
         raise CalibrationError(f"{session.path}: no built-in geometry for type {session.kind!r}; "
                                f"give a TOML spec")
-    return _spec_check(BaseSpec(name or f"optiodom_{session.kind}", session.kind, wheels,
+    return checked_spec(BaseSpec(name or f"optiodom_{session.kind}", session.kind, wheels,
                                 session.ticks_per_rad), str(session.path))
 
 

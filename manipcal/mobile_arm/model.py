@@ -26,7 +26,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import CalibrationError
-from ..mobile.model import BaseSpec, Wheel, _spec_check, model_from_geometry
+from ..mobile.model import BaseSpec, Wheel, checked_spec, model_from_geometry
 from ..effects.wheels import WheelGeometry
 from ..io.resources import data_dir
 from ..arm.robot import Robot, resolve_urdf, robot_from_urdf_text
@@ -89,7 +89,7 @@ def spec_from_urdf(full: pin.Model, wheel_joints, name: str, where: str) -> Base
         wheels.append(Wheel(jn, float(M.translation[0]), float(M.translation[1]), float(np.arctan2(u[1], u[0])),
                             2.0 * r, "omni" if "omni" in jn.lower() else "fixed"))
     drive = "diff" if len(wheels) == 2 else f"omni{len(wheels)}" if len(wheels) in (3, 4) else "omni"
-    return _spec_check(BaseSpec(name, drive, tuple(wheels)), where)
+    return checked_spec(BaseSpec(name, drive, tuple(wheels)), where)
 
 
 def _joint_axis(joint) -> np.ndarray:
