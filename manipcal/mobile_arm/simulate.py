@@ -27,7 +27,8 @@ from .effects import BaseTilt, Mount, OdometryBlock
 from .model import MobileManipulator
 from .problem import MobileArmModel, Observations
 
-__all__ = ["MobileTruth", "SimSession", "simulate_session", "TRACKER_NOISE_M", "RATE_HZ"]
+__all__ = ["MobileTruth", "SimSession", "simulate_session", "observations_of", "station_poses", "drive_path",
+           "wheels_for", "TRACKER_NOISE_M", "RATE_HZ"]
 
 #: Tracker noise per axis [m]: a laser tracker at a few metres (as the arm's simulation).
 TRACKER_NOISE_M = 1e-5
@@ -129,7 +130,7 @@ class SimSession:
     truth: MobileTruth
 
 
-def _station_poses(K: int, rng, room: float) -> np.ndarray:
+def station_poses(K: int, rng, room: float) -> np.ndarray:
     """K station poses (x, y, theta) in a room of ``room`` x ``room`` m, at least 1 m apart."""
     out = []
     while len(out) < K:
@@ -139,7 +140,7 @@ def _station_poses(K: int, rng, room: float) -> np.ndarray:
     return np.array(out)
 
 
-def _drive(start: np.ndarray, goal: np.ndarray, dt: float, v: float = 0.4, omega: float = 0.6) -> np.ndarray:
+def drive_path(start: np.ndarray, goal: np.ndarray, dt: float, v: float = 0.4, omega: float = 0.6) -> np.ndarray:
     """Body-frame displacements (T, 3) of turn - straight - turn from ``start`` to ``goal``."""
     def turn(a):
         n = max(1, int(np.ceil(abs(a) / (omega * dt))))
@@ -154,7 +155,7 @@ def _drive(start: np.ndarray, goal: np.ndarray, dt: float, v: float = 0.4, omega
     return np.vstack([turn(a1), np.tile([dist / n, 0.0, 0.0], (n, 1)), turn(a2)])
 
 
-def _wheels_for(spec, M_true: np.ndarray, delta: np.ndarray) -> np.ndarray:
+def wheels_for(spec, M_true: np.ndarray, delta: np.ndarray) -> np.ndarray:
     """Wheel rotations (T, W) that move the true base by ``delta`` (T, 3): ``M_true phi = delta``
     (exact for motions the wheels allow)."""
     return np.linalg.lstsq(M_true, delta.T, rcond=None)[0].T
@@ -197,14 +198,14 @@ def simulate_session(mm: MobileManipulator, truth: MobileTruth, *, stations: int
     n_p = stations * poses_per_station
     if q_poses is None:
         q_poses = rng.uniform(mid - half, mid + half, size=(n_p, robot.n_joints))
-    goals = _station_poses(stations, rng, room_m)
+    goals = station_poses(stations, rng, room_m)
     q_home = mid.copy()
     deltas, qs, meas, st = [np.zeros((1, 3))], [q_home[None]], [np.zeros(1, bool)], [np.full(1, -1)]
     pose = np.zeros(3)
     k = 0
     n_move, n_hold = max(1, int(round(move_s * rate_hz))), max(3, int(round(hold_s * rate_hz)))
     for s in range(stations):
-        d = _drive(pose, goals[s], dt)
+        d = drive_path(pose, goals[s], dt)
         deltas.append(d)
         qs.append(np.tile(q_home, (len(d), 1)))
         meas.append(np.zeros(len(d), bool))
@@ -247,7 +248,7 @@ def simulate_session(mm: MobileManipulator, truth: MobileTruth, *, stations: int
     wm = WheeledModel(mm.spec, [e.effect for e in fx if isinstance(e, OdometryBlock)])
     xb = np.concatenate([v for e, v in zip(fx, vals) if isinstance(e, OdometryBlock)] or [np.zeros(0)])
     M_true = B.odometry_matrix(mm.spec, np.asarray(xb, dtype=float), model=wm)
-    dphi = _wheels_for(mm.spec, M_true, delta)
+    dphi = wheels_for(mm.spec, M_true, delta)
     dphi[0] = 0.0
     w = np.cumsum(dphi, axis=0)
     obs = Observations(q[sample], sample, np.vstack([np.zeros((1, mm.n_wheels)), np.diff(w, axis=0)]), moment,
