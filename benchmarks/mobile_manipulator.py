@@ -130,12 +130,69 @@ def speed(seeds) -> dict:
                                       "min_cpu_s": min(r["cpu_s"] for r in runs), "target_s": 30.0}}
 
 
+def render(doc: dict) -> str:
+    """The README's tables from the results JSON (``--render``)."""
+    secs, out = doc.get("sections", {}), []
+    if "hidden" in secs:
+        out += ["| robot | case | named exactly | held-out / floor: mean, worst | held-out [mm] mean | floor [mm] |",
+                "|---|---|---|---|---|---|"]
+        rows = secs["hidden"]["rows"]
+        for robot in ROBOTS:
+            for case in dict.fromkeys(r["case"] for r in rows):
+                rs = [r for r in rows if r["robot"] == robot and r["case"] == case]
+                if not rs:
+                    continue
+                bad = "; ".join(f"seed {r['seed']}: {r['named']}" for r in rs if not r["exact"])
+                out.append(f"| {robot} | {case} | {sum(r['exact'] for r in rs)}/{len(rs)}{' (' + bad + ')' if bad else ''}"
+                           f" | {np.mean([r['ratio'] for r in rs]):.3f}, {max(r['ratio'] for r in rs):.3f} | "
+                           f"{np.mean([r['held_out_mm'] for r in rs]):.4f} | {np.mean([r['floor_mm'] for r in rs]):.4f} |")
+        out.append("")
+    if "side_by_side" in secs:
+        out += ["| robot | case | held-out [mm] old | new | floor | old wins | wheel param. error [um] old | new |",
+                "|---|---|---|---|---|---|---|---|"]
+        rows = secs["side_by_side"]["rows"]
+        for robot in ROBOTS:
+            for case in dict.fromkeys(r["case"] for r in rows):
+                rs = [r for r in rows if r["robot"] == robot and r["case"] == case]
+                if not rs:
+                    continue
+                def worst(way):
+                    return np.mean([max(abs(v) for v in r[way]["base_error_mm"].values()) * 1e3 for r in rs])
+                out.append(f"| {robot} | {case} | {np.mean([r['old']['held_out_mm'] for r in rs]):.3f} | "
+                           f"{np.mean([r['new']['held_out_mm'] for r in rs]):.4f} | "
+                           f"{np.mean([r['floor_mm'] for r in rs]):.4f} | "
+                           f"{sum(r['old']['held_out_mm'] < r['new']['held_out_mm'] for r in rs)}/{len(rs)} | "
+                           f"{worst('old'):.2f} | {worst('new'):.2f} |")
+        out.append("")
+    if "sweeper" in secs:
+        sw = secs["sweeper"]
+        out += ["| trial | named | held-out / floor |", "|---|---|---|"]
+        out += [f"| seed {t['seed']} | {', '.join(t['named'])} | {t['held_out_mm'] / t['floor_mm']:.3f} |"
+                for t in sw["trials"]]
+        out += ["", "| dimension | parameter | determined | acts as |", "|---|---|---|---|"]
+        out += [f"| {k} ({v['meaning']}) | {v['parameter']} | {'yes' if v['determined'] else 'no'} | "
+                f"{', '.join(v['acts_as']) or '-'} |" for k, v in sw["arm_dimensions"].items()]
+        out += ["", "Determined in every trial: " + ", ".join(sw["determined_in_every_trial"]),
+                "", "Determined in no trial: " + ", ".join(sw["not_determined_in_any_trial"]), ""]
+    if "speed" in secs:
+        sp = secs["speed"]
+        out += ["| run | wall [s] | CPU [s] | load (1 min) start, end |", "|---|---|---|---|"]
+        out += [f"| {k + 1} | {r['wall_s']:.1f} | {r['cpu_s']:.1f} | {r['load_start'][0]}, {r['load_end'][0]} |"
+                for k, r in enumerate(sp["runs"])]
+        out.append("")
+    return "\n".join(out)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", default=",".join(SECTIONS), help="comma-separated: " + ",".join(SECTIONS))
     ap.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1 per case (default 5)")
     ap.add_argument("--json", type=Path, default=RESULTS)
+    ap.add_argument("--render", action="store_true", help="print the README's tables of --json and exit")
     args = ap.parse_args()
+    if args.render:
+        print(render(json.loads(args.json.read_text())))
+        return
     names = [s for s in args.only.split(",") if s]
     bad = sorted(set(names) - set(SECTIONS))
     if bad:
