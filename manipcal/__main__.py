@@ -105,7 +105,8 @@ def _cmd_calibrate_session(args) -> int:
 
     t0 = time.perf_counter()
     check_output_set(args.out, force=args.force, inputs={"DATA": args.data})
-    res = calibrate_session_file(args.data, args.urdf, args.out, tip=args.tip, seed=args.seed, progress=_progress(t0))
+    res = calibrate_session_file(args.data, args.urdf, args.out, tip=args.tip, seed=args.seed, progress=_progress(t0),
+                                 plots=not args.no_plots)
     print(f"named: {', '.join(res['named']) or 'nothing'}; CV error on held-out stations {res['cv_mm']:.4f} mm; "
           + ", ".join(f"{k} {v:.3f} mm" for k, v in res["shares_mm"].items()) + f"; wrote {args.out}")
     return 0

@@ -104,13 +104,16 @@ def _spec_toml(spec) -> str:
 
 
 def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, effects=MOBILE_EFFECTS,
-                           progress=None) -> dict:
+                           progress=None, plots: bool = True) -> dict:
     """Diagnose and calibrate a session file; write the outputs (module docstring).
+
+    ``plots``: the evidence plot of every named cause with a driver
+    (:func:`manipcal.mobile_arm.evidence.write_mobile_evidence`).
 
     Returns
     -------
     dict
-        ``named``, ``shares_mm``, ``flagged`` (slipping stations), ``cv_mm``.
+        ``named``, ``shares_mm``, ``flagged`` (slipping stations), ``cv_mm``, ``evidence``.
     """
     mm = load_mobile(robot, tip)
     session = read_session_csv(data, mm.n_wheels, mm.n_joints)
@@ -152,13 +155,18 @@ def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, ef
     shares = error_shares(res.model, res.x, obs)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    evidence = []
+    if plots:
+        from .evidence import write_mobile_evidence
+        evidence = write_mobile_evidence(out, res.model, res.x, obs, res.named, session.rows[obs.sample],
+                                         say=progress)
     names = res.model.space().names
     doc = {"kind": "mobile_manipulator", "robot": robot, "session": str(data),
            "effects": [_effect_json(e) for e in res.model.effects],
            "parameters": {n: float(v) for n, v in zip(names, res.x)},
            "named": res.named, "flagged_stations": flagged,
            "moving_rows": [int(r) for r in session.rows[stations.moving]],
-           "error_share_mm": {k: v * 1e3 for k, v in shares.items()}}
+           "error_share_mm": {k: v * 1e3 for k, v in shares.items()}, "evidence": evidence}
     write_text_atomic(out / "calibration.json", json.dumps(doc, indent=1) + "\n")
     write_text_atomic(out / "base.toml", _spec_toml(res.model.odometry_spec(res.x)))
     diag = res.diagnosis
@@ -169,6 +177,12 @@ def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, ef
     lines += [f"| {k} | {v * 1e3:.4f} | {100 * v / total:.0f} % |" for k, v in shares.items()]
     lines += ["", "## Decisions", "", "| effect | status | why |", "|---|---|---|"]
     lines += [f"| {d_['effect']} | {d_['status']} | {d_['why']} |" for d_ in diag.decisions]
+    if evidence:
+        lines += ["", "## Evidence", "", "What the model without each named cause leaves, against what drives it "
+                  "(the points should lie on the fitted line):", ""]
+        lines += [f"- `{ev['effect']}` against the {ev['driver']}: [{ev['plot']}]({ev['plot']}) (data: {ev['csv']}; "
+                  "correlation " + ", ".join("n/a" if c is None or c != c else f"{c:.3f}" for c in ev["correlation"])
+                  + ")" for ev in evidence]
     lines += ["", "## Models", "", "| model | CV error on held-out stations [mm] |", "|---|---|"]
     lines += [f"| {s.name} | {s.cv_m * 1e3:.4f} |" for s in diag.steps]
     if flagged or stations.moving.size:
@@ -180,7 +194,7 @@ def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, ef
                          + ", ".join(str(r) for r in session.rows[stations.moving][:20]) + "): left out")
     write_text_atomic(out / "report.md", "\n".join(lines) + "\n")
     return {"named": res.named, "shares_mm": {k: v * 1e3 for k, v in shares.items()}, "flagged": flagged,
-            "cv_mm": diag.selected.cv_m * 1e3}
+            "cv_mm": diag.selected.cv_m * 1e3, "evidence": evidence}
 
 
 def predict_session_file(data, calibration, out) -> int:
