@@ -21,6 +21,8 @@ def test_simulate_calibrate_predict(tmp_path):
     spec = load_spec(out / "base.toml")
     assert abs(spec.diameters[0] - (0.197 + 0.000985)) < 1e-5
     assert "Where the error comes from" in (out / "report.md").read_text()
+    # the calibrated URDF holds the tool (nothing of the arm or the mount was named: tool only)
+    assert doc["calibrated_urdf"]["folded"] == ["tool"] and (out / "calibrated.urdf").is_file()
     pred = tmp_path / "p.csv"
     assert main(["predict", str(out / "calibration.json"), str(s), "--out", str(pred)]) == 0
     p = np.genfromtxt(pred, delimiter=",", names=True)

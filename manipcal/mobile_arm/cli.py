@@ -167,14 +167,26 @@ def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, ef
            "named": res.named, "flagged_stations": flagged,
            "moving_rows": [int(r) for r in session.rows[stations.moving]],
            "error_share_mm": {k: v * 1e3 for k, v in shares.items()}, "evidence": evidence}
-    write_text_atomic(out / "calibration.json", json.dumps(doc, indent=1) + "\n")
     write_text_atomic(out / "base.toml", _spec_toml(res.model.odometry_spec(res.x)))
+    from .export import write_mobile_urdf
+    try:
+        urdf = write_mobile_urdf(res.model, res.x, out / "calibrated.urdf")
+        doc["calibrated_urdf"] = {"file": "calibrated.urdf", "folded": urdf["folded"], "left_out": urdf["left_out"]}
+    except CalibrationError as exc:          # the arm's writer cannot fold the last error frame
+        doc["calibrated_urdf"] = {"file": None, "why_not": str(exc)}
+    write_text_atomic(out / "calibration.json", json.dumps(doc, indent=1) + "\n")
     diag = res.diagnosis
     total = sum(shares.values()) or 1.0
     lines = [f"# Mobile manipulator calibration: {robot}", "", f"Session `{data}`: {stations.n} stations, "
              f"{obs.n} measured rows; CV: {diag.folds}.", "", "## Where the error comes from", "",
              "| part | moves the points by [mm] | share |", "|---|---|---|"]
     lines += [f"| {k} | {v * 1e3:.4f} | {100 * v / total:.0f} % |" for k, v in shares.items()]
+    cu = doc["calibrated_urdf"]
+    lines += ["", "## Outputs", "", "- `calibration.json`: the effects and their values (what `predict` reads);",
+              "- `base.toml`: the wheels with the calibrated odometry folded in;",
+              f"- `calibrated.urdf`: {', '.join(cu['folded'])} folded into the joint origins (the measured point as "
+              f"the `reflector` link); left out (no URDF form): {', '.join(cu['left_out']) or 'nothing'}"
+              if cu["file"] else f"- no calibrated URDF: {cu['why_not']}"]
     lines += ["", "## Decisions", "", "| effect | status | why |", "|---|---|---|"]
     lines += [f"| {d_['effect']} | {d_['status']} | {d_['why']} |" for d_ in diag.decisions]
     if evidence:
