@@ -386,6 +386,11 @@ def _joint_change_line(dq: np.ndarray, joint_types) -> str:
 def cmd_compensate(args) -> int:
     from types import SimpleNamespace
 
+    from .mobile_arm.cli import is_mobile_calibration
+    if is_mobile_calibration(args.calibration):   # a mobile manipulator: world targets, the base's odometry
+        from .mobile_arm.cli import compensate_session_targets
+        return compensate_session_targets(args)
+
     from .arm.calibration import load_calibration
     from .arm.compensate import cartesian_targets
     from .io.files import write_csv_atomic
@@ -702,6 +707,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --mode cartesian only (an error otherwise): the controller's TCP in the tip "
                         "frame, X,Y,Z [mm] (default: the calibrated tool point)")
     m.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
+    m.add_argument("--wheels", default=None, metavar="LOG.csv",
+                   help="with a mobile manipulator's calibration: the wheel log since the session's start (t, "
+                        "w1..wW [rad]); the base is where its last row puts it (the calibrated odometry)")
     m.set_defaults(func=cmd_compensate)
 
     i = sub.add_parser("identifiability", help="identifiable error-frame parameters")

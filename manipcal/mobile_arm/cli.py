@@ -23,7 +23,7 @@ from .problem import MobileArmModel
 from .session import find_stations, observations_from_log, read_session_csv, write_session_csv
 
 __all__ = ["calibrate_session_file", "predict_session_file", "simulate_session_file", "error_shares",
-           "load_mobile_calibration", "SLIP_M"]
+           "load_mobile_calibration", "is_mobile_calibration", "compensate_session_targets", "SLIP_M"]
 
 log = logging.getLogger(__name__)
 log.addHandler(logging.NullHandler())
@@ -92,6 +92,62 @@ def load_mobile_calibration(path) -> tuple[MobileArmModel, np.ndarray]:
     model = MobileArmModel(mm, tuple(_effect_from_json(e, str(path)) for e in doc["effects"]))
     x = np.array([doc["parameters"][n] for n in model.space().names], dtype=float)
     return model, x
+
+
+def is_mobile_calibration(path) -> bool:
+    """Whether ``path`` is a ``calibration.json`` of a mobile manipulator (its ``kind``)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            head = f.read(200)
+    except (OSError, UnicodeDecodeError):
+        return False
+    return '"kind": "mobile_manipulator"' in head
+
+
+def compensate_session_targets(args) -> int:
+    """``manipcal compensate CALIBRATION TARGETS --wheels LOG --out OUT`` for a mobile manipulator:
+    the targets' ``x, y, z`` [mm, tracker frame] and optional ``q1..qN`` (the commands to stay
+    near; default the middle of the joint ranges), the base where the calibrated odometry of the
+    wheel log puts it (:func:`manipcal.mobile_arm.compensate.compensate_mobile`). Writes ``q1..qN,
+    residual_mm, status`` per target."""
+    from ..cli.common import check_overwrite
+    from ..io.files import write_csv_atomic
+    from ..io.tracker import read_targets_csv
+    from .compensate import compensate_mobile
+    from .session import read_wheel_log
+
+    if args.wheels is None:
+        raise CalibrationError(f"{args.calibration} is a mobile manipulator's calibration: give --wheels LOG.csv, "
+                               "the wheel log since the session's start (t, w1..wW [rad])")
+    for flag, given in (("--frame base", args.frame != "tracker"), ("--mode cartesian", args.mode != "joint"),
+                        ("--station", args.station is not None), ("--kinematics", args.kinematics is not None),
+                        ("--fix", bool(args.fix)), ("--tcp", args.tcp is not None)):
+        if given:
+            raise CalibrationError(f"{flag} is not available for a mobile manipulator (targets in the tracker frame)")
+    model, x = load_mobile_calibration(args.calibration)
+    mm = model.mm
+    out = Path(args.out)
+    check_overwrite("--out", [out], {"TARGETS": args.targets, "CALIBRATION": args.calibration, "--wheels": args.wheels},
+                    force=args.force)
+    data = read_targets_csv(args.targets, mm.n_joints, mm.robot.lower, mm.robot.upper,
+                            limit_tol=args.limit_tolerance, joint_types=mm.robot.joint_types())
+    if data.rot is not None:
+        raise CalibrationError(f"{args.targets}: orientation targets (rx, ry, rz) are not available for a mobile "
+                               "manipulator; expected x, y, z [mm] and optional q1..qN")
+    _, w = read_wheel_log(args.wheels, mm.n_wheels)
+    dphi = np.vstack([np.zeros((1, mm.n_wheels)), np.diff(w, axis=0)])
+    q_near = data.q if data.q is not None else (mm.robot.lower + mm.robot.upper) / 2
+    comp = compensate_mobile(model, x, data.p, dphi, q_near, tolerance_m=args.tolerance_mm * 1e-3)
+    n = mm.n_joints
+    rows = [[repr(float(v)) for v in comp.q[k]] + [repr(float(comp.residual_m[k] * 1e3)), str(comp.status[k])]
+            for k in range(len(comp.q))]
+    write_csv_atomic(out, [f"q{j}" for j in range(1, n + 1)] + ["residual_mm", "status"], rows)
+    ok = int(np.sum(comp.status == "ok"))
+    log.info("base at x %.4f m, y %.4f m, heading %.5f rad (calibrated odometry of %s)", *comp.base_pose, args.wheels)
+    print(f"wrote {len(rows)} joint commands to {out}: {ok} ok, {len(rows) - ok} not reached (tolerance "
+          f"{args.tolerance_mm:g} mm; base at x {comp.base_pose[0]:.4f} m, y {comp.base_pose[1]:.4f} m, heading "
+          f"{comp.base_pose[2]:.5f} rad by the calibrated odometry)")
+    return 0
 
 
 def _spec_toml(spec) -> str:

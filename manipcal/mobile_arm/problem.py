@@ -41,7 +41,7 @@ from ..core.so3 import skew
 from .effects import BaseTilt, Mount, OdometryBlock, PlatformEffect
 from .model import MobileManipulator
 
-__all__ = ["Observations", "MobileArmModel", "MobileProblem", "REGISTRATION_SPACE"]
+__all__ = ["Observations", "MobileArmModel", "MobileProblem", "REGISTRATION_SPACE", "exp3_batch", "jexp3_batch"]
 
 REGISTRATION_SPACE = ParamSpace(tuple(Param(f"reg_{c}", "registration", "m" if k < 3 else "rad", None)
                                       for k, c in enumerate(("x", "y", "z", "rx", "ry", "rz"))))
@@ -89,7 +89,7 @@ class Observations:
                             self.p_meas[idx])
 
 
-def _exp3_batch(w: np.ndarray) -> np.ndarray:
+def exp3_batch(w: np.ndarray) -> np.ndarray:
     """``exp3`` of each rotation vector, (N, 3) -> (N, 3, 3) (Rodrigues)."""
     th = np.linalg.norm(w, axis=1)
     K = skew(w)
@@ -99,7 +99,7 @@ def _exp3_batch(w: np.ndarray) -> np.ndarray:
     return np.eye(3)[None] + a[:, None, None] * K + b[:, None, None] * (K @ K)
 
 
-def _jexp3_batch(w: np.ndarray) -> np.ndarray:
+def jexp3_batch(w: np.ndarray) -> np.ndarray:
     """Right Jacobian of ``exp3`` (Pinocchio's ``Jexp3``) of each rotation vector, (N, 3, 3)."""
     th = np.linalg.norm(w, axis=1)
     K = skew(w)
@@ -274,12 +274,12 @@ class MobileArmModel:
             a = np.zeros((N, 3))
             a[:, 0] = x[tilt[0]] * obs.moment[:, 0]
             a[:, 1] = x[tilt[1]] * obs.moment[:, 1]
-            Rt = _exp3_batch(a)
+            Rt = exp3_batch(a)
             d = p - s
             p = s + np.einsum("nij,nj->ni", Rt, d)
             if jacobian:
                 J[:] = Rt @ J
-                G = -np.einsum("nij,njk->nik", Rt, skew(d)) @ _jexp3_batch(a)   # dp / da (N, 3, 3)
+                G = -np.einsum("nij,njk->nik", Rt, skew(d)) @ jexp3_batch(a)   # dp / da (N, 3, 3)
                 J[:, :, tilt[0]] = G[:, :, 0] * obs.moment[:, :1]
                 J[:, :, tilt[1]] = G[:, :, 1] * obs.moment[:, 1:]
         # the platform in the room

@@ -36,7 +36,7 @@ import numpy as np
 from ..io.csvtable import read_table
 from ..errors import CalibrationError
 
-__all__ = ["SessionLog", "is_session", "read_session_csv", "write_session_csv", "find_stations", "Stations",
+__all__ = ["SessionLog", "is_session", "read_session_csv", "read_wheel_log", "write_session_csv", "find_stations", "Stations",
            "REST_TOL", "GAP_STEPS"]
 
 log = logging.getLogger(__name__)
@@ -130,6 +130,52 @@ def _point_columns(header) -> list[tuple[str, str, str]]:
     return out
 
 
+def _column(table, idx, name: str, what: str, blank_why: str) -> np.ndarray:
+    """A column of numbers, every cell given (the table's error names row and column)."""
+    k = idx[name]
+    out = np.empty(len(table.cells))
+    for i, (r, cells) in enumerate(zip(table.rows, table.cells)):
+        cell = cells[k].strip() if k < len(cells) else ""
+        if not cell:
+            raise table.error(r, name, f"blank; {blank_why}")
+        out[i] = table.number(r, name, cell, what)
+    return out
+
+
+def _time_and_wheels(table, wcols) -> tuple[np.ndarray, np.ndarray]:
+    """``t`` and the wheel columns, checked (module docstring: increasing t, no gap)."""
+    idx = {c: table.header.index(c) for c in table.header}
+    rows = np.asarray(table.rows, dtype=int)
+    t = _column(table, idx, "t", "a time [s]", "expected a time [s] on every row")
+    w = np.stack([_column(table, idx, c, "a wheel angle [rad]", "a gap in the wheel log: expected a wheel angle "
+                          "[rad] on every row") for c in wcols], axis=1)
+    dt = np.diff(t)
+    bad = np.flatnonzero(dt <= 0)
+    if bad.size:
+        i = int(bad[0]) + 1
+        raise table.error(int(rows[i]), "t", f"{t[i]:g} s after {t[i - 1]:g} s on row {rows[i - 1]}: expected t "
+                          "increasing")
+    med = float(np.median(dt)) if dt.size else 0.0
+    gap = np.flatnonzero(dt > GAP_STEPS * med)
+    if gap.size:
+        i = int(gap[0]) + 1
+        raise table.error(int(rows[i]), "t", f"{t[i]:g} s after {t[i - 1]:g} s on row {rows[i - 1]}: a gap in the "
+                          f"wheel log ({dt[i - 1]:.3g} s, more than {GAP_STEPS:g} x the median step of {med:.3g} s); "
+                          "expected the wheels logged throughout")
+    return t, w
+
+
+def read_wheel_log(path, n_wheels: int) -> tuple[np.ndarray, np.ndarray]:
+    """The wheel log since the session's start (``t, w1..wW``; other columns ignored), checked as
+    a session's (module docstring): ``t`` [s] (T,), ``w`` [rad] (T, W). What ``compensate`` reads
+    for the base's current odometry: the base is where the log's last row puts it."""
+    wcols = [f"w{i}" for i in range(1, n_wheels + 1)]
+    expected = f"t [s], {wcols[0]}..{wcols[-1]} [rad] since the session's start"
+    table = read_table(path, expected=f"a header row ({expected})", min_rows=1)
+    table.require(["t", *wcols], expected)
+    return _time_and_wheels(table, wcols)
+
+
 def read_session_csv(path, n_wheels: int, n_joints: int) -> SessionLog:
     """Read and check a session file (module docstring).
 
@@ -162,35 +208,9 @@ def read_session_csv(path, n_wheels: int, n_joints: int) -> SessionLog:
     idx = {c: table.header.index(c) for c in table.header}
     T = len(table.cells)
     rows = np.asarray(table.rows, dtype=int)
-
-    def column(name: str, what: str, blank_why: str) -> np.ndarray:
-        k = idx[name]
-        out = np.empty(T)
-        for i, (r, cells) in enumerate(zip(table.rows, table.cells)):
-            cell = cells[k].strip() if k < len(cells) else ""
-            if not cell:
-                raise table.error(r, name, f"blank; {blank_why}")
-            out[i] = table.number(r, name, cell, what)
-        return out
-
-    t = column("t", "a time [s]", "expected a time [s] on every row")
-    w = np.stack([column(c, "a wheel angle [rad]", "a gap in the wheel log: expected a wheel angle [rad] on every "
-                  "row") for c in wcols], axis=1)
-    q = np.stack([column(c, "a joint value [rad; m prismatic]", "expected the arm joints on every row")
+    t, w = _time_and_wheels(table, wcols)
+    q = np.stack([_column(table, idx, c, "a joint value [rad; m prismatic]", "expected the arm joints on every row")
                   for c in qcols], axis=1)
-    dt = np.diff(t)
-    bad = np.flatnonzero(dt <= 0)
-    if bad.size:
-        i = int(bad[0]) + 1
-        raise table.error(int(rows[i]), "t", f"{t[i]:g} s after {t[i - 1]:g} s on row {rows[i - 1]}: expected t "
-                          "increasing")
-    med = float(np.median(dt))
-    gap = np.flatnonzero(dt > GAP_STEPS * med)
-    if gap.size:
-        i = int(gap[0]) + 1
-        raise table.error(int(rows[i]), "t", f"{t[i]:g} s after {t[i - 1]:g} s on row {rows[i - 1]}: a gap in the "
-                          f"wheel log ({dt[i - 1]:.3g} s, more than {GAP_STEPS:g} x the median step of {med:.3g} s); "
-                          "expected the wheels logged throughout")
     p = np.full((T, len(pts), 3), np.nan)
     for k, cols in enumerate(pts):
         for i, (r, cells) in enumerate(zip(table.rows, table.cells)):
