@@ -15,6 +15,8 @@ wall and CPU time of the section beside them):
   the noise floor there.
 * ``side_by_side``: :func:`manipcal.mobile_arm.compare.old_and_new` on the sessions of the
   ``hidden`` cases (seeds as there).
+* ``few_stations``: the same comparison with only the first 2 or 3 stations for training
+  (the odometry cases): where the session's path decides too little of the odometry.
 * ``sweeper``: :func:`manipcal.mobile_arm.trials.sweeper_trials` (``--seeds`` trials).
 * ``speed``: :func:`manipcal.mobile_arm.trials.speed_session` (10 stations, 300 poses, 20 min
   at 50 Hz), the default ``manipcal calibrate`` on it in a fresh process, 3 times: wall time,
@@ -33,7 +35,7 @@ import numpy as np
 
 from manipcal.io.files import write_text_atomic
 
-SECTIONS = ("hidden", "side_by_side", "sweeper", "speed")
+SECTIONS = ("hidden", "side_by_side", "few_stations", "sweeper", "speed")
 ROBOTS = ("tiago", "iiwa7_omni")
 RESULTS = Path(__file__).resolve().parent / "results" / "mobile_manipulator.json"
 REPO = Path(__file__).resolve().parents[1]
@@ -92,6 +94,23 @@ def side_by_side(seeds) -> dict:
                 rows.append(r)
                 print(f"{name:10s} {case:16s} seed {seed}: held-out old {r['old']['held_out_mm']:.4f} mm, "
                       f"new {r['new']['held_out_mm']:.4f} mm (floor {r['floor_mm']:.4f})", flush=True)
+    return {"rows": rows}
+
+
+def few_stations(seeds) -> dict:
+    """Where the old way wins: the joint calibration on 2 or 3 training stations only (the same
+    sessions' first stations; the 2 new stations as before), the odometry cases."""
+    from manipcal.mobile_arm.compare import old_and_new
+    rows = []
+    for name in ROBOTS:
+        for case in ("wheel_diameter", "wheelbase"):
+            for train in (2, 3):
+                for seed in seeds:
+                    r = old_and_new(name, case, seed, train=train)
+                    r["train"] = train
+                    rows.append(r)
+                    print(f"{name:10s} {case:16s} {train} stations seed {seed}: old {r['old']['held_out_mm']:.4f} mm, "
+                          f"new {r['new']['held_out_mm']:.4f} mm, new named {r['new']['named']}", flush=True)
     return {"rows": rows}
 
 
@@ -163,6 +182,25 @@ def render(doc: dict) -> str:
                            f"{np.mean([r['floor_mm'] for r in rs]):.4f} | "
                            f"{sum(r['old']['held_out_mm'] < r['new']['held_out_mm'] for r in rs)}/{len(rs)} | "
                            f"{worst('old'):.2f} | {worst('new'):.2f} |")
+        out.append("")
+    if "few_stations" in secs:
+        out += ["| robot | case | training stations | held-out [mm] old | new | old wins | new named (seeds) |",
+                "|---|---|---|---|---|---|---|"]
+        rows = secs["few_stations"]["rows"]
+        for robot in ROBOTS:
+            for case in dict.fromkeys(r["case"] for r in rows):
+                for train in (2, 3):
+                    rs = [r for r in rows if r["robot"] == robot and r["case"] == case and r["train"] == train]
+                    if not rs:
+                        continue
+                    named = {}
+                    for r in rs:
+                        named[", ".join(r["new"]["named"]) or "nothing"] = named.get(", ".join(r["new"]["named"]) or
+                                                                                     "nothing", 0) + 1
+                    out.append(f"| {robot} | {case} | {train} | {np.median([r['old']['held_out_mm'] for r in rs]):.3f} | "
+                               f"{np.median([r['new']['held_out_mm'] for r in rs]):.3f} | "
+                               f"{sum(r['old']['held_out_mm'] < r['new']['held_out_mm'] for r in rs)}/{len(rs)} | "
+                               + "; ".join(f"{k} ({v})" for k, v in named.items()) + " |")
         out.append("")
     if "sweeper" in secs:
         sw = secs["sweeper"]
