@@ -30,3 +30,21 @@ def test_speed_session_is_the_issues():
     assert np.allclose(np.diff(sim.t), 0.02)
     # at least the issue's 20 minutes (the arm's return moves add half a minute)
     assert 20.0 <= sim.t[-1] / 60 <= 21.0
+
+
+def test_sweeper_session_report_says_what_the_data_determine(tmp_path):
+    import json
+
+    from manipcal.__main__ import main
+    s = tmp_path / "s.csv"
+    assert main(["simulate", "--mobile", "--urdf", "sweeper", "--truth", "wheel_diameter@1=0.00075",
+                 "--poses", "96", "--n-stations", "6", "--out", str(s)]) == 0
+    out = tmp_path / "cal"
+    assert main(["calibrate", str(s), "--urdf", "sweeper", "--out", str(out), "--no-plots"]) == 0
+    doc = json.loads((out / "calibration.json").read_text())
+    assert "wheel_diameter@1" in doc["named"]
+    ident = doc["identifiability"]
+    # a platform on the floor never changes its height: the pivot height (mount_z) is not determined
+    assert "mount_z" in ident["not_determined"] and "wheel_diameter1" in ident["determined"]
+    report = (out / "report.md").read_text()
+    assert "## What the data determine" in report and "- `mount_z`" in report

@@ -216,13 +216,17 @@ def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, ef
         from .evidence import write_mobile_evidence
         evidence = write_mobile_evidence(out, res.model, res.x, obs, res.named, session.rows[obs.sample],
                                          say=progress)
+    from .diagnosis import what_the_data_determine
+    ident = what_the_data_determine(mm, obs, res.x)
     names = res.model.space().names
     doc = {"kind": "mobile_manipulator", "robot": robot, "session": str(data),
            "effects": [_effect_json(e) for e in res.model.effects],
            "parameters": {n: float(v) for n, v in zip(names, res.x)},
            "named": res.named, "flagged_stations": flagged,
            "moving_rows": [int(r) for r in session.rows[stations.moving]],
-           "error_share_mm": {k: v * 1e3 for k, v in shares.items()}, "evidence": evidence}
+           "error_share_mm": {k: v * 1e3 for k, v in shares.items()}, "evidence": evidence,
+           "identifiability": {"determined": ident["determined"], "not_determined": ident["not_determined"],
+                               "acts_as": ident["acts_as"]}}
     write_text_atomic(out / "base.toml", _spec_toml(res.model.odometry_spec(res.x)))
     from .export import write_mobile_urdf
     try:
@@ -251,6 +255,13 @@ def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, ef
         lines += [f"- `{ev['effect']}` against the {ev['driver']}: [{ev['plot']}]({ev['plot']}) (data: {ev['csv']}; "
                   "correlation " + ", ".join("n/a" if c is None or c != c else f"{c:.3f}" for c in ev["correlation"])
                   + ")" for ev in evidence]
+    n_all = len(ident["determined"]) + len(ident["not_determined"])
+    lines += ["", "## What the data determine", "",
+              f"Of the {n_all} parameters of every block the diagnosis may try (registration, tool, mount, odometry, the "
+              f"arm's error frames, base tilt, compliances), this session determines {len(ident['determined'])} (pivoted "
+              "QR of their Jacobian). Not determined, with what each acts as on this data:", ""]
+    lines += [f"- `{n}`" + (f": as {', '.join(f'`{a}`' for a in ident['acts_as'][n])}" if ident["acts_as"][n] else "")
+              for n in ident["not_determined"]]
     lines += ["", "## Models", "", "| model | CV error on held-out stations [mm] |", "|---|---|"]
     lines += [f"| {s.name} | {s.cv_m * 1e3:.4f} |" for s in diag.steps]
     if flagged or stations.moving.size:

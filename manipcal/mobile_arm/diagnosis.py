@@ -24,11 +24,13 @@ import numpy as np
 
 from ..diagnosis.search import Diagnosis, DiagnosisData, diagnose_data
 from ..core.identify import levenberg_marquardt
+from ..core.problem import identify
+from ..effects import Compliance, ErrorFrames, error_frame_names
 from .effects import BaseTilt, Mount, odometry_blocks
-from .problem import MobileArmModel, Observations
+from .problem import MobileArmModel, MobileProblem, Observations
 
 __all__ = ["MobileData", "MobileDiagnosis", "diagnose_session", "fit_mobile", "initial_registration",
-           "MOBILE_EFFECTS"]
+           "identifiable_parameters", "full_candidates", "what_the_data_determine", "MOBILE_EFFECTS"]
 
 #: Physical effects tried by default on a mobile manipulator: the arm's compliance and the
 #: platform's tilt (the two that follow the arm's gravity, the issue's confusion to settle).
@@ -175,3 +177,49 @@ def diagnose_session(model: MobileArmModel, obs: Observations, *, effects=MOBILE
     diag = diagnose_data(MobileData(model, obs), effects=tuple(effects), seed=seed, progress=progress, **kwargs)
     sel = diag.selected
     return MobileDiagnosis(diag, sel.model, sel.x)
+
+
+def identifiable_parameters(model: MobileArmModel, x: np.ndarray, obs) -> dict:
+    """Which parameters of ``model`` the data of ``obs`` determine at ``x``.
+
+    Returns
+    -------
+    dict
+        ``determined`` and ``not_determined`` (names), ``folds_into`` (each undetermined
+        parameter: the determined ones it acts as, with their factors), ``ratios`` (the pivoted
+        QR's |R_kk| per parameter: ~1e-15 for an exact redundancy).
+    """
+    ident = identify(MobileProblem(model, obs), x)
+    names = model.space().names
+    return {"determined": [names[i] for i in sorted(ident.kept)],
+            "not_determined": ident.eliminated_names(),
+            "folds_into": ident.folds_into(atol=1e-3),
+            "ratios": {n: float(r) for n, r in zip(names, ident.ratios)}}
+
+
+def full_candidates(mm, obs) -> list:
+    """Every block the diagnosis may try on ``mm``: mount, each wheel's diameter and the
+    wheelbase, the arm's full error frames, the base tilt, each arm joint's compliance."""
+    comps = tuple(error_frame_names(mm.n_joints))
+    return [Mount(), *odometry_blocks(mm.spec), ErrorFrames(comps), BaseTilt(),
+            *[Compliance(j).prepare(mm.robot, obs.poses) for j in range(1, mm.n_joints + 1)]]
+
+
+def what_the_data_determine(mm, obs, x_fit=None) -> dict:
+    """:func:`identifiable_parameters` of the full candidate model (:func:`full_candidates`) on
+    ``obs``, at the nominal fit of registration and tool (``x_fit``: a fitted model's
+    registration and tool, else fitted here), with each undetermined parameter's equivalents: the
+    determined ones it folds into with a factor within 5 % of +-1 (``acts_as``)."""
+    full = MobileArmModel(mm, tuple(full_candidates(mm, obs)))
+    x = np.zeros(len(full.space()))
+    if x_fit is not None:
+        x[:9] = x_fit[:9]
+    else:
+        x = initial_registration(full, x, obs)
+        free = np.zeros(len(x), bool)
+        free[:9] = True
+        x = fit_mobile(full, obs, x, free)
+    out = identifiable_parameters(full, x, obs)
+    out["acts_as"] = {n: sorted(k for k, v in out["folds_into"].get(n, {}).items() if abs(abs(v) - 1.0) < 0.05)
+                      for n in out["not_determined"]}
+    return out

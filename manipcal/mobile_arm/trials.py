@@ -7,7 +7,7 @@ arm pivot from the axle midpoint, the pivot height ``h`` and the arm length ``b`
 chosen in the URDF. A trial hides the truth's arm dimensions in a mount error (``k``, ``h``, a
 few mm), a random geometry error of both arm joints, and a 0.5 % error of wheel 1's diameter;
 the session goes through :func:`manipcal.mobile_arm.diagnosis.diagnose_session` as any other,
-and :func:`identifiable_parameters` says which parameters of the full candidate model (every
+and :func:`manipcal.mobile_arm.diagnosis.identifiable_parameters` says which parameters of the full candidate model (every
 block the diagnosis may try) the data determine, by the pivoted QR of
 :func:`manipcal.core.problem.identify` at the fitted point.
 
@@ -18,15 +18,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..core.problem import identify
-from ..effects import Compliance, ErrorFrames, error_frame_names
-from .diagnosis import diagnose_session, fit_mobile, initial_registration
-from .effects import BaseTilt, Mount, odometry_blocks
+from .diagnosis import diagnose_session, fit_mobile, full_candidates, identifiable_parameters, initial_registration
 from .model import load_mobile
-from .problem import MobileArmModel, MobileProblem
+from .problem import MobileArmModel
 from .simulate import MobileTruth, observations_of, simulate_session
 
-__all__ = ["sweeper_truth", "sweeper_poses", "identifiable_parameters", "sweeper_trial", "sweeper_trials",
+__all__ = ["sweeper_truth", "sweeper_poses", "sweeper_trial", "sweeper_trials",
            "speed_session", "SWEEPER_ARM"]
 
 #: The Sweeper's arm dimensions the seed does not give (urdf/sweeper.urdf's k, h, b) and the
@@ -58,30 +55,6 @@ def sweeper_poses(mm, n: int, rng) -> np.ndarray:
     return np.column_stack([q1, -q1])
 
 
-def identifiable_parameters(model: MobileArmModel, x: np.ndarray, obs) -> dict:
-    """Which parameters of ``model`` the data of ``obs`` determine at ``x``.
-
-    Returns
-    -------
-    dict
-        ``determined`` and ``not_determined`` (names), ``folds_into`` (each undetermined
-        parameter: the determined ones it acts as, with their factors), ``ratios`` (the pivoted
-        QR's |R_kk| per parameter: ~1e-15 for an exact redundancy).
-    """
-    ident = identify(MobileProblem(model, obs), x)
-    names = model.space().names
-    return {"determined": [names[i] for i in sorted(ident.kept)],
-            "not_determined": ident.eliminated_names(),
-            "folds_into": ident.folds_into(atol=1e-3),
-            "ratios": {n: float(r) for n, r in zip(names, ident.ratios)}}
-
-
-def _full_candidates(mm, obs):
-    comps = tuple(error_frame_names(mm.n_joints))
-    return [Mount(), *odometry_blocks(mm.spec), ErrorFrames(comps), BaseTilt(),
-            *[Compliance(j).prepare(mm.robot, obs.poses) for j in range(1, mm.n_joints + 1)]]
-
-
 def sweeper_trial(seed: int, train: int = 8, test: int = 2, poses: int = 20) -> dict:
     """One Sweeper trial (module docstring).
 
@@ -103,7 +76,7 @@ def sweeper_trial(seed: int, train: int = 8, test: int = 2, poses: int = 20) -> 
     p, _ = res.model.evaluate(res.x, obs_te, jacobian=False)
     held = float(np.mean(np.linalg.norm(p - obs_te.p_meas, axis=1)))
     floor = float(np.mean(np.linalg.norm(sim.p_true[obs_te.sample] - obs_te.p_meas, axis=1)))
-    full = MobileArmModel(mm, tuple(_full_candidates(mm, obs_tr)))
+    full = MobileArmModel(mm, tuple(full_candidates(mm, obs_tr)))
     x = initial_registration(full, np.zeros(len(full.space())), obs_tr)
     free = np.zeros(len(x), bool)
     free[:9] = True
