@@ -130,7 +130,8 @@ def _cmd_calibrate_session(args) -> int:
     from .mobile_arm.cli import calibrate_session_file
 
     check_output_set(args.out, force=args.force, inputs={"DATA": args.data})
-    res = calibrate_session_file(args.data, args.urdf, args.out, tip=args.tip, seed=args.seed)
+    res = calibrate_session_file(args.data, args.urdf, args.out, tip=args.tip, seed=args.seed,
+                                 plots=not args.no_plots, force=args.force)
     print(f"named: {', '.join(res['named']) or 'nothing'}; CV error on held-out stations {res['cv_mm']:.4f} mm; "
           + ", ".join(f"{k} {v:.3f} mm" for k, v in res["shares_mm"].items()) + f"; wrote {args.out}")
     return 0
@@ -407,6 +408,11 @@ def _joint_change_line(dq: np.ndarray, joint_types) -> str:
 
 def cmd_compensate(args) -> int:
     from types import SimpleNamespace
+
+    from .mobile_arm.cli import is_mobile_calibration
+    if is_mobile_calibration(args.calibration):   # a mobile manipulator: world targets, the base's odometry
+        from .mobile_arm.cli import compensate_session_targets
+        return compensate_session_targets(args)
 
     from .arm.calibration import load_calibration
     from .arm.compensate import cartesian_targets
@@ -730,6 +736,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --mode cartesian only (an error otherwise): the controller's TCP in the tip "
                         "frame, X,Y,Z [mm] (default: the calibrated tool point)")
     m.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
+    m.add_argument("--wheels", default=None, metavar="LOG.csv",
+                   help="with a mobile manipulator's calibration: the wheel log since the session's start (t, "
+                        "w1..wW [rad]); the base is where its last row puts it (the calibrated odometry)")
     m.set_defaults(func=cmd_compensate)
 
     i = sub.add_parser("identifiability", help="identifiable error-frame parameters")
