@@ -82,6 +82,11 @@ class Maps:
     frame_const: list
     frame_pose: list
 
+    def rows(self, a: int, b: int) -> "Maps":
+        """The maps of poses ``a:b`` (views): a Jacobian is then built a block of poses at a time."""
+        return Maps([(sl, A[a:b], j) for sl, A, j in self.joint], self.frame_const,
+                    [(sl, G[a:b]) for sl, G in self.frame_pose])
+
     @property
     def constant_frames(self) -> bool:
         """True when every pose has the same error twists: placements are set once."""

@@ -13,7 +13,7 @@ from . import so3
 from .arm import _CHUNK, ArmModel, Maps, kabsch
 from .effects.base import PoseSet
 from .errors import CalibrationError
-from .identify import Fit, Identifiability, Prior, identifiability, levenberg_marquardt
+from .identify import Fit, Identifiability, Prior, compress_rows, identifiability, levenberg_marquardt
 
 
 def prior_sigma(model: ArmModel) -> np.ndarray:
@@ -83,6 +83,56 @@ def _weigh_rotation_rows(J: np.ndarray, R_meas: np.ndarray, R: np.ndarray, rot_w
     for a in range(0, len(J), _CHUNK):
         J[a: a + _CHUNK, 3:] = Jl[a: a + _CHUNK] @ J[a: a + _CHUNK, 3:]
     return J
+
+
+def _block_jacobian(model: ArmModel, x: np.ndarray, poses: PoseSet, maps: Maps, rot_meas, rot_weight) -> np.ndarray:
+    """The stacked Jacobian (N, K, P) of a few poses: positions, then weighted orientations."""
+    if rot_meas is None:
+        return model.evaluate(x, poses, maps)[1]
+    _, R, J = model.evaluate_frames(x, poses, maps)
+    return _weigh_rotation_rows(J, rot_meas, R, rot_weight)
+
+
+def jacobian_triangle(model: ArmModel, x: np.ndarray, poses: PoseSet, maps: Maps | None = None,
+                      rot_meas: np.ndarray | None = None, rot_weight: float = ORIENTATION_WEIGHT_M,
+                      row_weight: np.ndarray | None = None, cols: np.ndarray | None = None,
+                      residual: np.ndarray | None = None) -> np.ndarray:
+    """The QR triangle of the stacked Jacobian (:func:`stacked`), built :data:`manipcal.arm._CHUNK`
+    poses at a time: its Gram matrix is that of all rows, and the (K N, P) Jacobian is never held.
+
+    Memory is one block of poses, whatever N: on 200,000 poses with orientations and 430 columns
+    the whole Jacobian would be 4.1 GB.
+
+    Parameters
+    ----------
+    x : ndarray, shape (P,)
+    row_weight : ndarray, shape (N,), optional
+        Multiplies every row of pose i.
+    cols : ndarray of bool or int, optional
+        Columns kept (all by default).
+    residual : ndarray, shape (N, K), optional
+        Appended as the last column (already weighted): the triangle of ``[J r]``.
+
+    Returns
+    -------
+    ndarray, shape (<= n + 1, n + 1) or (<= n, n)
+        n the number of columns kept.
+    """
+    maps = maps or model.maps(poses)
+    R = None
+    for a in range(0, poses.n, _CHUNK):
+        b = min(a + _CHUNK, poses.n)
+        J = _block_jacobian(model, x, poses.subset(slice(a, b)), maps.rows(a, b),
+                            None if rot_meas is None else rot_meas[a:b], rot_weight)
+        if cols is not None:
+            J = J[:, :, cols]
+        if row_weight is not None:
+            J *= np.asarray(row_weight, dtype=float)[a:b, None, None]
+        A = J.reshape(-1, J.shape[2])
+        if residual is not None:
+            A = np.column_stack([A, np.asarray(residual)[a:b].reshape(-1)])
+        R = compress_rows(A, R)
+    return R
 
 
 def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarray,
@@ -169,7 +219,18 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
             out[K * poses.n + np.arange(d_rows.size), d_rows] = d[d_rows]
         return out
 
-    fit = levenberg_marquardt(residual, jacobian, x_full[free], max_nfev=max_nfev)
+    def triangle(xf, r):
+        # the triangle of [J r] a block of poses at a time (the large fits: no (K N, P) Jacobian held)
+        R = jacobian_triangle(model, full(xf), poses, maps, rot_meas, rot_weight, w, free,
+                              r[: K * poses.n].reshape(poses.n, K))
+        if d_rows.size:   # the prior rows, [diag(d) | d x]
+            A = np.zeros((d_rows.size, n_free + 1))
+            A[np.arange(d_rows.size), d_rows] = d[d_rows]
+            A[:, n_free] = r[K * poses.n:]
+            R = compress_rows(A, R)
+        return R
+
+    fit = levenberg_marquardt(residual, jacobian, x_full[free], max_nfev=max_nfev, triangle=triangle)
     return full(fit.x), fit
 
 
@@ -235,13 +296,10 @@ def calibrate_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray,
             x = initial_probe_rotation(model, poses, x, rot_meas)
     else:
         x = np.array(x0, dtype=float)
-    _, J = stacked(model, x, poses, p_meas, maps, rot_meas, rot_weight)
-    if row_weight is not None:   # in place, a block at a time: no second array of J's size
-        w = np.asarray(row_weight, dtype=float)
-        for a in range(0, len(J), _CHUNK):
-            J[a: a + _CHUNK] *= w[a: a + _CHUNK, None, None]
-    ident = identifiability(J.reshape(-1, P), model.space(), groups=model.groups())
-    del J
+    # identifiability on the triangle of the weighted Jacobian, built a block of poses at a time
+    R = jacobian_triangle(model, x, poses, maps, rot_meas, rot_weight, row_weight)
+    ident = identifiability(R, model.space(), groups=model.groups(), n_rows=(3 if rot_meas is None else 6) * poses.n)
+    del R
     free = np.zeros(P, dtype=bool)
     free[ident.kept] = True
     x, fit = fit_model(model, poses, p_meas, x, free, maps, rot_meas=rot_meas, rot_weight=rot_weight,

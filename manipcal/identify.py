@@ -78,6 +78,7 @@ def identifiability(
     space: ParamSpace,
     tol: float = RANK_TOL,
     groups: Sequence[Sequence[int]] | None = None,
+    n_rows: int | None = None,
 ) -> Identifiability:
     """Identifiable parameters of a stacked Jacobian by QR with column pivoting.
 
@@ -99,6 +100,10 @@ def identifiability(
         Rank tolerance, see :data:`RANK_TOL`.
     groups : sequence of index sequences, optional
         Priority groups covering the columns; one group of all columns by default.
+    n_rows : int, optional
+        ``J`` is already a triangle (:func:`compress_rows`) of a Jacobian of this many rows,
+        never held whole: the result is the same as on those rows (the rank cut-off of the
+        fold's least squares counts them).
 
     Returns
     -------
@@ -108,6 +113,7 @@ def identifiability(
     if J.ndim != 2 or J.shape[1] != len(space):
         raise CalibrationError(f"expected a Jacobian of shape (m, {len(space)}), got {J.shape}")
     m, n = J.shape
+    m = m if n_rows is None else int(n_rows)
     # Everything below depends on J only through J^T J (column norms, projections, the pivoted QR's
     # R, least squares), so it runs on the triangle R of J = Q R, min(m, n) rows: the pivoted QR
     # of R is that of J up to signs and round-off, and no (m x n) copy or Q of m rows is formed
@@ -258,7 +264,7 @@ TRIANGLE_LM_ENTRIES = 2_000_000
 TRIANGLE_FTOL = 1e-10
 
 
-def _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol) -> Fit:
+def _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol, triangle=None) -> Fit:
     """Levenberg-Marquardt whose steps are solved on the triangle of [J r].
 
     Each iteration compresses the Jacobian and the residual to R (``compress_rows``; R^T R is
@@ -266,6 +272,8 @@ def _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol) -> Fit:
     (Marquardt's scaling D^2 = diag(J^T J)) on R's few rows; a step is taken when it lowers the
     sum of squares, else the damping grows. Stops when the relative decrease falls below
     ``ftol`` (at least :data:`TRIANGLE_FTOL`) or the step below ``xtol`` relative to x.
+    ``triangle(x, r)``, when given, returns that triangle itself (built a block of rows at a
+    time by the caller, so the Jacobian is never held whole); ``jacobian`` is then not called.
     """
     ftol = max(ftol, TRIANGLE_FTOL)
     x = np.array(x0, dtype=float)
@@ -273,11 +281,14 @@ def _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol) -> Fit:
     r = residual(x)
     cost, nfev, lam, A = float(r @ r), 1, None, None
     while nfev < max_nfev:
-        J = jacobian(x)
-        R = None
-        for a in range(0, len(r), COMPRESS_CHUNK):
-            R = compress_rows(np.column_stack([J[a: a + COMPRESS_CHUNK], r[a: a + COMPRESS_CHUNK]]), R)
-        del J
+        if triangle is not None:
+            R = triangle(x, r)
+        else:
+            J = jacobian(x)
+            R = None
+            for a in range(0, len(r), COMPRESS_CHUNK):
+                R = compress_rows(np.column_stack([J[a: a + COMPRESS_CHUNK], r[a: a + COMPRESS_CHUNK]]), R)
+            del J
         RJ, Rr = R[:, :n], R[:, n]
         A = RJ.T @ RJ
         D = np.sqrt(np.clip(np.diag(A), 1e-300, None))
@@ -319,6 +330,7 @@ def levenberg_marquardt(
     max_nfev: int = 100,
     xtol: float = 1e-12,
     ftol: float = 1e-12,
+    triangle: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
 ) -> Fit:
     """Levenberg-Marquardt with an analytic Jacobian (MINPACK through scipy).
 
@@ -328,6 +340,9 @@ def levenberg_marquardt(
     jacobian : callable, x (n,) -> (m, n)
     x0 : ndarray, shape (n,)
         Start; see the callers for how it is made (closed-form registration first).
+    triangle : callable, x (n,), r (m,) -> (k, n + 1), optional
+        The QR triangle of ``[jacobian(x) r]`` (:func:`compress_rows`), for problems above
+        :data:`TRIANGLE_LM_ENTRIES`: their fit then never holds the (m, n) Jacobian.
 
     Returns
     -------
@@ -343,7 +358,7 @@ def levenberg_marquardt(
             f"too few measurements: {m} scalar residuals for {x0.size} parameters"
         )
     if m * x0.size > TRIANGLE_LM_ENTRIES:
-        return _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol)
+        return _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol, triangle)
     method = "lm" if m >= x0.size else "trf"
     sol = scipy.optimize.least_squares(residual, x0, jac=jacobian, method=method,
                                        max_nfev=max_nfev, xtol=xtol, ftol=ftol, gtol=1e-14)
