@@ -38,6 +38,8 @@ def print_summary(report: dict, out: Path) -> None:
               + ("  worse than nominal" if m.get("worse_than_nominal") else ""))
     if report.get("holdout_note"):
         print(f"({report['holdout_note']})")
+    if report.get("search_note"):
+        print(f"({report['search_note']})")
     print(f"\nselected: {report['selected']}")
     kept = [d["effect"] for d in report.get("decisions", []) if d["status"] == "kept unproven"]
     if kept:

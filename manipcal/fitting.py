@@ -14,6 +14,7 @@ from .arm import _CHUNK, ArmModel, Maps, kabsch
 from .effects.base import PoseSet
 from .errors import CalibrationError
 from .identify import Fit, Identifiability, Prior, compress_rows, identifiability, levenberg_marquardt
+from .large_n import tick
 
 
 def prior_sigma(model: ArmModel) -> np.ndarray:
@@ -85,12 +86,28 @@ def _weigh_rotation_rows(J: np.ndarray, R_meas: np.ndarray, R: np.ndarray, rot_w
     return J
 
 
-def _block_jacobian(model: ArmModel, x: np.ndarray, poses: PoseSet, maps: Maps, rot_meas, rot_weight) -> np.ndarray:
-    """The stacked Jacobian (N, K, P) of a few poses: positions, then weighted orientations."""
-    if rot_meas is None:
-        return model.evaluate(x, poses, maps)[1]
-    _, R, J = model.evaluate_frames(x, poses, maps)
-    return _weigh_rotation_rows(J, rot_meas, R, rot_weight)
+def jacobian_blocks(model: ArmModel, x: np.ndarray, poses: PoseSet, maps: Maps | None = None,
+                    rot_meas: np.ndarray | None = None, rot_weight: float = ORIENTATION_WEIGHT_M,
+                    block: int = _CHUNK):
+    """The stacked Jacobian of :func:`stacked` a block of ``block`` poses at a time.
+
+    Yields
+    ------
+    a, b : int
+        The block's poses, ``a:b``.
+    J : ndarray, shape (b - a, K, P)
+        Their rows: positions, then weighted orientations.
+    """
+    maps = maps or model.maps(poses)
+    for a in range(0, poses.n, block):
+        b = min(a + block, poses.n)
+        sub, mp = poses.subset(slice(a, b)), maps.rows(a, b)
+        if rot_meas is None:
+            J = model.evaluate(x, sub, mp)[1]
+        else:
+            _, R, J = model.evaluate_frames(x, sub, mp)
+            J = _weigh_rotation_rows(J, rot_meas[a:b], R, rot_weight)
+        yield a, b, J
 
 
 def jacobian_triangle(model: ArmModel, x: np.ndarray, poses: PoseSet, maps: Maps | None = None,
@@ -118,12 +135,8 @@ def jacobian_triangle(model: ArmModel, x: np.ndarray, poses: PoseSet, maps: Maps
     ndarray, shape (<= n + 1, n + 1) or (<= n, n)
         n the number of columns kept.
     """
-    maps = maps or model.maps(poses)
     R = None
-    for a in range(0, poses.n, _CHUNK):
-        b = min(a + _CHUNK, poses.n)
-        J = _block_jacobian(model, x, poses.subset(slice(a, b)), maps.rows(a, b),
-                            None if rot_meas is None else rot_meas[a:b], rot_weight)
+    for a, b, J in jacobian_blocks(model, x, poses, maps, rot_meas, rot_weight):
         if cols is not None:
             J = J[:, :, cols]
         if row_weight is not None:
@@ -132,6 +145,7 @@ def jacobian_triangle(model: ArmModel, x: np.ndarray, poses: PoseSet, maps: Maps
         if residual is not None:
             A = np.column_stack([A, np.asarray(residual)[a:b].reshape(-1)])
         R = compress_rows(A, R)
+        tick(f"Jacobian, {b} of {poses.n} poses")
     return R
 
 

@@ -122,6 +122,12 @@ def save_png(fig, path, dpi: int = 110, **savefig_kw) -> None:
     """
     import matplotlib.pyplot as plt
 
+    from .large_n import current_plot_note
+
+    note = current_plot_note()   # a plot of a subset of the poses says so (manipcal.large_n.plot_note)
+    if note:
+        fig.text(0.003, 0.003, note, fontsize=6, color="0.35", ha="left", va="bottom")
+
     savefig_kw.setdefault("pil_kwargs", {"compress_level": PNG_COMPRESS_LEVEL})
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=dpi, **savefig_kw)

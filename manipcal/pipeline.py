@@ -29,6 +29,7 @@ from .fitting import rotation_residual, calibrate_model, prior_sigma, stacked
 from .uncertainty import fit_uncertainty, heldout_u95
 from .identify import Prior
 from .io import check_output_set, output_folder
+from .large_n import progress_scope, search_note, search_subset
 from .plausibility import check_arm_plausibility
 from .selfcheck import check_report
 from .tracker import TrackerData, check_enough_poses
@@ -309,15 +310,18 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     train, test = split_blocks(data.n, test_fraction, seed)
     if len(test) and len(train) < 0.5 * data.n:
         raise CalibrationError(f"{data.source}: test fraction {test_fraction} leaves too few training poses")
-    poses_tr, p_tr = poses_all.subset(train), data.p[train]
+    # above large_n.SEARCH_MAX_POSES training poses the search runs on a subset of them (the report says so)
+    search = search_subset(train, seed)
+    poses_tr, p_tr = poses_all.subset(search), data.p[search]
     if orientation is None:  # default: use the probe orientations when the file has them
         orientation = data.rot is not None
     if orientation and data.rot is None:
         raise CalibrationError(f"{data.source}: --orientation needs the rx, ry, rz columns")
     rot_all = data.rot if orientation else None
-    rot_tr = None if rot_all is None else rot_all[train]
+    rot_tr = None if rot_all is None else rot_all[search]
     say(f"{data.source}: {data.n} poses, {len(stations)} station(s); {len(train)} for training, "
-        f"{len(test)} held out for the report")
+        f"{len(test)} held out for the report" + (f"; the search on {len(search)} of the training poses"
+                                                   if len(search) < len(train) else ""))
     if labels is None:
         diag = diagnose(robot, poses_tr, p_tr, stations, folds=folds, seed=seed, error_model=error_model,
                         progress=say, rot_meas=rot_tr)
@@ -327,7 +331,9 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     say(f"final fit of '{diag.selected.name}' on all {data.n} poses")
     # the final fit sees all poses: the transmission ranges (clamped beyond) widen to them
     final_model = with_ranges_of(diag.selected.model, robot, poses_all)
-    x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected, poses_all, data.p, rot_all, train)
+    with progress_scope(f"final fit on {data.n} poses"):
+        x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected, poses_all, data.p, rot_all,
+                                                           search)
     held = np.isin(np.arange(data.n), test)
     outliers = [{"row": int(data.rows[i]), "residual_mm": float(d_all[i] * 1e3),
                  "split": "held out" if held[i] else "train"} for i in np.flatnonzero(outlier)]
@@ -372,6 +378,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     if want_learned:
         learned = _fit_learned(robot, final_model, x_all, poses_all, data.p, seed, say)
     info = {"data": str(data.source), "n_poses": int(data.n), "n_train_report": int(len(train)),
+            "n_search": int(len(search)),
             "orientation": bool(orientation),
             "n_test_report": int(len(test)), "seed": seed, "error_model": error_model,
             "fit_mean_all_mm": float(_errors_mm(final_model, x_all, poses_all, data.p).mean()),
@@ -384,8 +391,8 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     cal = Calibration(final_model, x_all, std, info, learned, cov, unc)
     check_arm_plausibility(cal, diag.steps[0].cv_m, data.source)   # the wrong robot or units: no findings
     # u95 of the training-pose fit (the one predictions.csv shows), checked on the held-out poses
-    cal_tr = Calibration(sel.model, sel.x, coverage=coverage(robot, data.q[train], None if data.temp_c is None
-                                                             else data.temp_c[train]),
+    cal_tr = Calibration(sel.model, sel.x, coverage=coverage(robot, data.q[search], None if data.temp_c is None
+                                                             else data.temp_c[search]),
                          uncertainty=fit_uncertainty(sel.model, sel.x, poses_tr, p_tr, sel.free, diag.prior_scale,
                                                      rot_tr, sel.cv_m))
     u95_train_fit = cal_tr.u95(data.q, station=data.station, temp_c=data.temp_c, direction=poses_all.direction)
@@ -401,8 +408,10 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         "n_poses": int(data.n), "stations": list(stations),
         "rule": {"min_rel_cv_gain": MIN_REL_GAIN, "f_test_alpha": ALPHA, "folds": folds,
                  "test_fraction": test_fraction,
-                 "cv": diag.folds or fold_description(len(train), folds), "ties": TIE_RULE},
+                 "cv": diag.folds or fold_description(len(search), folds), "ties": TIE_RULE},
         "holdout_note": holdout_note,
+        "search_note": search_note(len(train), len(search)),
+        "n_search": int(len(search)),
         "models": models,
         "findings": diag.findings,
         "decisions": diag.decisions,
@@ -421,7 +430,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     }
     # refuse to write a report that contradicts itself (a bug, raised as such)
     report["self_check"] = check_report(report, predicted_mm)
-    _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed, say,
+    _write_outputs(out, report, cal, diag, robot, poses_all, data, search, test, plots, seed, say,
                    copy_meshes=copy_meshes, u95=u95_train_fit, learned_tr=learned_tr, force=force, inputs=inputs)
     return RunResult(report, cal, diag)
 

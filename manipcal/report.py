@@ -188,6 +188,8 @@ def report_markdown(report: dict, cal) -> str:
                      f"{nominal['cv_mean_mm']:.3f} mm.")
     if report.get("holdout_note"):
         lines += ["", f"*{report['holdout_note'][0].upper()}{report['holdout_note'][1:]}.*"]
+    if report.get("search_note"):
+        lines += ["", f"*{report['search_note'][0].upper()}{report['search_note'][1:]}.*"]
     lines += ["", "## Causes found", "",
               "Causes these data prove (each passes the acceptance rule below):", ""]
     geometric = [f for f in report["findings"] if f["effect"] in ("geometry", "joint_offset")]
@@ -665,11 +667,26 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     from .scene import import_pyplot
     from .selfcheck import check_learning_curve
 
+    from .large_n import plot_note, plot_subset
+
     plt = import_pyplot()
     split = _split_of(poses.n, test, data, report)
     idx = test if len(test) else train
     idx = np.asarray(idx)[split[idx] != "outlier"]
     label = "held-out" if len(test) else "training"
+    # the learning curve on every pose (above); the scatter plots on at most large_n.PLOT_MAX_POSES
+    # of them, a seeded random subset, said on each plot
+    lc_poses, lc_data, lc_train, lc_idx = poses, data, train, idx
+    keep = plot_subset(np.arange(poses.n), seed)
+    note = None
+    if len(keep) < poses.n:
+        note = f"drawn: a random {len(keep)} of the {poses.n} poses"
+        test, train = np.flatnonzero(np.isin(keep, test)), np.flatnonzero(np.isin(keep, train))
+        poses, data = poses.subset(keep), data.subset(keep)
+        split = _split_of(poses.n, test, data, report)
+        idx = test if len(test) else train
+        idx = np.asarray(idx)[split[idx] != "outlier"]
+        report["plot_subset"] = {"n_drawn": int(len(keep)), "n_poses": int(lc_poses.n), "note": note}
     res = _model_residuals(diag, poses, data, idx, learned)
 
     report["findings"] = [dict(f) for f in report["findings"]]
@@ -700,18 +717,20 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     if geometric:
         jobs["geometry"] = lambda: (write_geometry_evidence(out, sel.model, sel.x, poses, data.p, test,
                                                             outlier_rows, data.rows, fit), [])
+    if note:   # every scatter plot says it draws a subset (the job runs under the note, in a worker or here)
+        jobs = {k: plot_note(note, job) for k, job in jobs.items()}
     with ForkedJobs(jobs.values(), worker_count()) as run:   # the workers draw while this process refits
         lc = None
-        if len(test) and len(train) >= 40:
+        if len(test) and len(lc_train) >= 40:
             say("learning curve: refitting every model of the ladder on random shares of the training poses")
-            rot = data.rot if getattr(diag.selected.model, "orientation", False) else None
+            rot = lc_data.rot if getattr(diag.selected.model, "orientation", False) else None
             # scored as the models table: no outliers
-            lc = learning_curve_data(diag, poses, data.p, train, idx, seed, rot)
+            lc = learning_curve_data(diag, lc_poses, lc_data.p, lc_train, lc_idx, seed, rot)
         if lc:   # drawn here, while the workers still draw
             report["self_check"]["learning_curve"] = check_learning_curve(report, lc)
             floor = None
-            if data.p_true is not None:   # the noise-free points of a simulation: the error of the true robot
-                floor = float(np.linalg.norm(data.p[idx] - data.p_true[idx], axis=1).mean() * 1e3)
+            if lc_data.p_true is not None:   # the noise-free points of a simulation: the error of the true robot
+                floor = float(np.linalg.norm(lc_data.p[lc_idx] - lc_data.p_true[lc_idx], axis=1).mean() * 1e3)
                 report["noise_floor_mm"] = floor
             write_learning_curve(out, plt, lc, diag.selected.name, label, floor)
             report["learning_curve_csv"] = "learning_curve.csv"
@@ -740,8 +759,8 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
         if report["geometry_evidence"]:
             names.append(report["geometry_evidence"]["plot"])
     if learned is not None:
-        report["learned_evidence"] = write_learned_evidence(out, learned, sel.model, sel.x, poses, data.p, test,
-                                                            outlier_rows, data.rows)
+        report["learned_evidence"] = plot_note(note, lambda: write_learned_evidence(
+            out, learned, sel.model, sel.x, poses, data.p, test, outlier_rows, data.rows))()
         names.append(report["learned_evidence"]["plot"])
     report["plot_data"] = {p: p[:-4] + ".csv" for p in names}
     return names

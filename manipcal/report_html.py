@@ -311,6 +311,8 @@ def arm_report_html(folder, report: dict | None = None, markdown: str | None = N
                 + (f", {_mm(selected.get('test_max_mm'), 3)} mm at worst" if held else "") + "</div></div></div>")
     if report.get("holdout_note"):
         body.append(f"<p class='note'>{_e(report['holdout_note'])}.</p>")
+    if report.get("search_note"):
+        body.append(f"<p class='note'>{_e(report['search_note'])}.</p>")
     for m in worse_than_nominal(report):
         body.append(f"<p class='warn'>{_e(m['name'])} is {_e(m['note'])}: prefer the nominal model or fewer effects.</p>")
     if scene:

@@ -51,6 +51,9 @@ FACTOR_RTOL = 1e-14
 CHI3_MEAN = 2.0 * np.sqrt(2.0 / np.pi)
 #: Effects shaped over their driver's fitted range (unknown beyond it, part 3 of the module docstring).
 SHAPED_EFFECTS = ("transmission", "ripple")
+#: Poses per block of :func:`u95` (its Jacobian and covariances are built a block at a time, so
+#: memory does not grow with the poses; 4096 poses x 3 x 60 columns: 6 MB).
+U95_BLOCK = 4096
 
 
 @dataclass(frozen=True)
@@ -140,23 +143,24 @@ def fit_uncertainty(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, fr
         the CV's, ``sigma_cv_m``, if larger; ``free`` (indices into the model's parameters);
         ``factor`` (F, r) of the free parameters' covariance (from the fit's own sigma).
     """
-    from .arm import _CHUNK
     from .diagnose import robust_weights
-    from .fitting import prior_sigma, stacked
+    from .fitting import jacobian_blocks, prior_sigma
 
     free = np.asarray(free)
     idx = np.flatnonzero(free) if free.dtype == bool else np.sort(free.astype(int))
-    r, J = stacked(model, x, poses, p_meas, rot_meas=rot_meas)
-    K = r.shape[1]
-    w, _, _ = robust_weights(np.linalg.norm(r[:, :3], axis=1), len(idx), K)
+    maps = model.maps(poses)
+    # the position residuals first (the weights need all of them), then J^T W J a block of poses at
+    # a time: the (N, K, P) Jacobian is never held (200,000 poses: 1-4 GB)
+    r = model.evaluate(x, poses, maps, jacobian=False)[0] - p_meas
+    K = 3 if rot_meas is None else 6
+    w, _, _ = robust_weights(np.linalg.norm(r, axis=1), len(idx), K)
     n_ok = int(np.count_nonzero(w))
     dof = max(3 * n_ok - len(idx), 1)
-    sigma = float(np.sqrt(np.sum((r[:, :3] * w[:, None]) ** 2) / dof))
+    sigma = float(np.sqrt(np.sum((r * w[:, None]) ** 2) / dof))
     A = np.zeros((len(idx), len(idx)))
-    for a in range(0, len(J), _CHUNK):   # J^T W J a block of poses at a time: no copy of J's size
-        blk = (J[a: a + _CHUNK][:, :, idx] * w[a: a + _CHUNK, None, None]).reshape(-1, len(idx))
+    for a, b, J in jacobian_blocks(model, x, poses, maps, rot_meas):
+        blk = (J[:, :, idx] * w[a:b, None, None]).reshape(-1, len(idx))
         A += blk.T @ blk
-    del J
     if prior_scale:
         s = prior_sigma(model)[idx]
         d = np.where(np.isfinite(s), prior_scale * sigma / s, 0.0)
@@ -189,11 +193,16 @@ def u95(cal, poses: PoseSet, frame: str = "tracker") -> np.ndarray:
     probe = ArmModel(model.robot, model.stations, tuple(model.effects) + tuple(_JointProbe(j) for j in range(1, n + 1)),
                      model.orientation)
     x = np.concatenate([cal.x, np.zeros(n)])
-    _, J = probe.evaluate(x, poses, frame=frame)
-    B = J[:, :, unc["free"]] @ unc["factor"]           # (N, 3, r)
-    C = B @ B.transpose(0, 2, 1) + unc["sigma_m"] ** 2 * np.eye(3)
-    C = C + outside_covariance(cal, poses, J[:, :, -n:])
-    return radius_quantile(C)
+    maps = probe.maps(poses)
+    out = np.empty(poses.n)
+    for a in range(0, poses.n, U95_BLOCK):   # a block of poses at a time: no (N, 3, P) Jacobian held
+        sub = poses.subset(slice(a, a + U95_BLOCK))
+        _, J = probe.evaluate(x, sub, maps.rows(a, a + U95_BLOCK), frame=frame)
+        B = J[:, :, unc["free"]] @ unc["factor"]           # (N, 3, r)
+        C = B @ B.transpose(0, 2, 1) + unc["sigma_m"] ** 2 * np.eye(3)
+        C = C + outside_covariance(cal, sub, J[:, :, -n:])
+        out[a: a + sub.n] = radius_quantile(C)
+    return out
 
 
 def outside_covariance(cal, poses: PoseSet, Jq: np.ndarray) -> np.ndarray:

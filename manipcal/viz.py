@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import sys
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -256,7 +257,9 @@ def arm_scene(vis, insp: ArmInspection, *, show_robot: bool = True, magnify: flo
     -------
     dict
         ``magnify``, ``vmax_mm``, ``vmax_u95_mm`` (with u95), ``mean_nominal_mm``, ``max_nominal_mm``, ``mean_calibrated_mm``,
-        ``max_calibrated_mm``, ``n_poses``, ``n_test``, ``animated_poses`` (indices).
+        ``max_calibrated_mm``, ``n_poses``, ``n_test`` (of all poses), ``n_drawn`` (the poses drawn: at most
+        :data:`manipcal.large_n.PLOT_MAX_POSES`, a seeded random subset above), ``animated_poses`` (indices
+        into the poses drawn).
     """
     import_meshcat()
     import meshcat.animation as ma
@@ -267,6 +270,19 @@ def arm_scene(vis, insp: ArmInspection, *, show_robot: bool = True, magnify: flo
     k = nice_magnification(e_nom, 0.15) if magnify is None else float(magnify)
     vmax = float(np.percentile(e_nom, 99)) if len(e_nom) else 1e-3
     vmax = max(vmax, float(e_cal.max(initial=0.0)), 1e-9)
+    stats = {"mean_nominal_mm": 1e3 * float(e_nom.mean()), "max_nominal_mm": 1e3 * float(e_nom.max()),
+             "mean_calibrated_mm": 1e3 * float(e_cal.mean()), "max_calibrated_mm": 1e3 * float(e_cal.max()),
+             "n_poses": int(len(e_nom)), "n_test": int(np.sum(insp.split == "test"))}
+    # the page carries a few kB per pose drawn: at most large_n.PLOT_MAX_POSES of them, a seeded
+    # random subset (the figures above are of all poses; the legend says how many are drawn)
+    from .large_n import plot_subset
+
+    drawn = plot_subset(np.arange(len(e_nom)))
+    if len(drawn) < len(e_nom):
+        insp = dataclasses.replace(insp, q=insp.q[drawn], station=insp.station[drawn], measured=insp.measured[drawn],
+                                   nominal=insp.nominal[drawn], calibrated=insp.calibrated[drawn],
+                                   split=insp.split[drawn], u95=None if insp.u95 is None else insp.u95[drawn])
+        e_nom, e_cal = e_nom[drawn], e_cal[drawn]
     m = insp.measured
     tip_nom = m + k * (insp.nominal - m)
     tip_cal = m + k * (insp.calibrated - m)
@@ -310,9 +326,7 @@ def arm_scene(vis, insp: ArmInspection, *, show_robot: bool = True, magnify: flo
                             track.set_property(frame + 0.96, track.values[-1])
             viz.viewer = vis
             vis.set_animation(anim, play=False)
-    return {"magnify": k, "vmax_mm": 1e3 * vmax, "mean_nominal_mm": 1e3 * float(e_nom.mean()),
-            "max_nominal_mm": 1e3 * float(e_nom.max()), "mean_calibrated_mm": 1e3 * float(e_cal.mean()),
-            "max_calibrated_mm": 1e3 * float(e_cal.max()), "n_poses": int(len(m)), "n_test": int(test.sum()),
+    return {"magnify": k, "vmax_mm": 1e3 * vmax, **stats, "n_drawn": int(len(m)),
             "animated_poses": picked.tolist(), "colour_by": colour_by,
             **({"vmax_u95_mm": 1e3 * vmax_u} if colour_by == "u95" else {})}
 
@@ -320,7 +334,8 @@ def arm_scene(vis, insp: ArmInspection, *, show_robot: bool = True, magnify: flo
 def arm_legend(insp: ArmInspection, info: dict) -> str:
     """The legend and colour bar of :func:`arm_scene` as HTML."""
     k = info["magnify"]
-    rows = [swatch(MEASURED_RGB, f"measured ({info['n_poses']} poses, {info['n_test']} held out, grey halo), "
+    drawn = "" if info.get("n_drawn", info["n_poses"]) >= info["n_poses"] else f"; a random {info['n_drawn']} drawn"
+    rows = [swatch(MEASURED_RGB, f"measured ({info['n_poses']} poses, {info['n_test']} held out, grey halo{drawn}), "
                                   "base frame"),
             swatch(NOMINAL_RGB, f"nominal prediction: mean {info['mean_nominal_mm']:.3f}, "
                                  f"max {info['max_nominal_mm']:.3f} mm"),

@@ -1,0 +1,189 @@
+"""Large data sets: the search on a subset of the training poses, plots on a subset, a progress line.
+
+Everything here applies only above a size no data set of the usual kind reaches (the IPA UR10's
+largest series has 11,911 poses, the benchmarks' simulations at most 20,000): below it a run is
+exactly what it was.
+
+**The search subset** (:data:`SEARCH_MAX_POSES`). The diagnosis compares models by their CV
+errors and the F-test on the training poses. Above :data:`SEARCH_MAX_POSES` training poses it
+runs on a seeded random :data:`SEARCH_MAX_POSES` of them, taken as whole blocks of
+:data:`manipcal.diagnose.CV_BLOCK` consecutive poses (the blocks its random folds hold out
+together), and the selected model is then fitted on every pose (:func:`manipcal.pipeline.
+run_calibrate`'s final fit). Why this size: a decision needs a CV gain of 2 % and more than the
+standard error of the paired CV difference, which falls as 1 / sqrt(N); at 20,000 poses that
+standard error is ~0.3 % of the CV error or less (measured on simulated iiwas with two hidden
+compliances, seed 0: 0.05-0.3 % for the candidates of the ladder), so more poses cannot turn a
+2 % decision, and each 4-deg ripple knot (the most local parameter tried) still has hundreds of
+poses under it. The cost is what sets the bound: the search's linearisations hold (N, K, P)
+Jacobians, P up to ~600 columns with the ripple candidates of a 7-joint arm, 20,000 x 6 x 600 x
+8 B = 0.58 GB; without the bound 200,000 poses needed 5.4 GB and more than 5 minutes. The report
+says when the subset was used (:func:`search_note`).
+
+**Plots** (:data:`PLOT_MAX_POSES`): a scatter of more than 20,000 points is a filled area and
+costs its drawing time per point; the error and evidence plots then draw a seeded random subset
+and say so in their title.
+"""
+from __future__ import annotations
+
+import logging
+import sys
+import time
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+#: Most training poses the diagnosis searches on (the module docstring says why this many).
+SEARCH_MAX_POSES = 20_000
+#: Most poses drawn in one scatter plot.
+PLOT_MAX_POSES = 20_000
+#: Poses per block of the search subset: the random CV folds' blocks
+#: (:data:`manipcal.diagnose.CV_BLOCK`, repeated here to keep this module free of the diagnosis).
+BLOCK = 10
+
+
+def search_subset(train: np.ndarray, seed: int, max_poses: int = SEARCH_MAX_POSES,
+                  block: int = BLOCK) -> np.ndarray:
+    """The training poses the search runs on: all of them up to ``max_poses``, else a seeded
+    random set of whole blocks of ``block`` consecutive training poses, ``max_poses`` in all,
+    in their order.
+
+    Parameters
+    ----------
+    train : ndarray of int, shape (n,)
+        Training pose indices (sorted).
+    seed : int
+        The run's seed (the held-out split's and the folds').
+
+    Returns
+    -------
+    ndarray of int, shape (min(n, max_poses),)
+        A subset of ``train``, sorted.
+    """
+    train = np.asarray(train)
+    if len(train) <= max_poses:
+        return train
+    n_blocks = int(np.ceil(len(train) / block))
+    keep = np.random.default_rng(seed + 104729).permutation(n_blocks)[: max_poses // block]
+    pos = (np.sort(keep)[:, None] * block + np.arange(block)).ravel()
+    return train[pos[pos < len(train)]]
+
+
+def search_note(n_train: int, n_search: int) -> str | None:
+    """The report's sentence on the search subset (None when every training pose was searched)."""
+    if n_search >= n_train:
+        return None
+    return (f"the search (the models, their CV errors and decisions) ran on {n_search} of the {n_train} training "
+            f"poses, a seeded random set of 10-pose blocks: above {SEARCH_MAX_POSES} poses more cannot turn its "
+            "decisions (their CV standard error is a fraction of a percent, the rule asks for 2 %); the selected "
+            "model was then fitted on all poses, and the held-out figures are on the held-out poses")
+
+
+def plot_subset(idx: np.ndarray, seed: int = 0, max_poses: int = PLOT_MAX_POSES) -> np.ndarray:
+    """At most ``max_poses`` of the poses ``idx`` for a scatter plot: all, or a seeded random
+    subset in their order."""
+    idx = np.asarray(idx)
+    if len(idx) <= max_poses:
+        return idx
+    return np.sort(np.random.default_rng(seed + 7).choice(idx, max_poses, replace=False))
+
+
+class ProgressLine:
+    """One line of progress for a long loop: rewritten in place on stderr when it is a terminal,
+    a log message (logger ``manipcal.large_n``, INFO, at most one per ``every`` seconds and at
+    the end) otherwise.
+
+    Minimal on purpose: issue 29's progress bars (``manipcal/progress.py``, another branch)
+    are to replace it.
+
+    Parameters
+    ----------
+    what : str
+        What is being done (``"final fit on 200000 poses"``).
+    stream : file, optional
+        sys.stderr by default.
+    every : float [s]
+        Least time between two log messages (the terminal line is rewritten at most 10 times a second).
+    """
+
+    def __init__(self, what: str, stream=None, every: float = 10.0):
+        self.what, self.every = what, every
+        self.stream = sys.stderr if stream is None else stream
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.t0 = time.perf_counter()
+        self._last = -np.inf
+        self._shown = False
+
+    def update(self, text: str) -> None:
+        """Show ``text`` (e.g. ``"LM step 2: 120000 / 200000 poses"``) as the line's state."""
+        now = time.perf_counter()
+        if now - self._last < (0.1 if self.tty else self.every):
+            return
+        self._last = now
+        line = f"{self.what}: {text} ({now - self.t0:.0f} s)"
+        if self.tty:
+            self.stream.write("\r" + line[:200].ljust(79) + "\x1b[K")
+            self.stream.flush()
+            self._shown = True
+        else:
+            log.info(line)
+
+    def close(self) -> None:
+        """End the line (a newline on a terminal, a last log message otherwise)."""
+        line = f"{self.what}: done ({time.perf_counter() - self.t0:.0f} s)"
+        if self.tty:
+            if self._shown:
+                self.stream.write("\r" + line.ljust(79) + "\x1b[K\n")
+                self.stream.flush()
+        else:
+            log.info(line)
+
+
+#: The note every plot saved now carries (:func:`plot_note`), innermost last.
+_PLOT_NOTES: list[str] = []
+
+
+def plot_note(note: str | None, job):
+    """``job`` (a callable) wrapped so that every PNG it saves (:func:`manipcal.io.save_png`)
+    carries ``note`` in small print at its lower left corner (None: ``job`` itself)."""
+    if not note:
+        return job
+
+    def noted(*args, **kw):
+        _PLOT_NOTES.append(note)
+        try:
+            return job(*args, **kw)
+        finally:
+            _PLOT_NOTES.pop()
+    return noted
+
+
+def current_plot_note() -> str | None:
+    """The note of the innermost :func:`plot_note` running (None outside one)."""
+    return _PLOT_NOTES[-1] if _PLOT_NOTES else None
+
+
+#: The line the long loops report to (:func:`progress_scope`), None outside one.
+_CURRENT: list[ProgressLine] = []
+
+
+class progress_scope:
+    """``with progress_scope("final fit on 200000 poses"):`` the Jacobian passes inside report
+    to one :class:`ProgressLine` (:func:`tick`)."""
+
+    def __init__(self, what: str, stream=None):
+        self.line = ProgressLine(what, stream)
+
+    def __enter__(self) -> ProgressLine:
+        _CURRENT.append(self.line)
+        return self.line
+
+    def __exit__(self, *exc) -> None:
+        _CURRENT.remove(self.line)
+        self.line.close()
+
+
+def tick(text: str) -> None:
+    """Report ``text`` to the innermost :class:`progress_scope` (nothing outside one)."""
+    if _CURRENT:
+        _CURRENT[-1].update(text)
