@@ -340,6 +340,27 @@ class ArmModel:
         R = self._rotation_jacobian(J[:, 3:], kin, x, poses.station, tw, maps)
         return p, R, J
 
+    def evaluate_points_rotations(self, x: np.ndarray, poses: PoseSet, maps: Maps) -> tuple[np.ndarray, np.ndarray]:
+        """Points and probe orientations in each pose's tracker frame without Jacobians, from one
+        pass of the chain: the values of :meth:`evaluate` and :meth:`evaluate_orientation` with
+        ``maps`` and ``jacobian=False`` (the same arrays: one chain where those run it twice).
+
+        Returns
+        -------
+        p : ndarray, shape (N, 3) [m]
+        R : ndarray, shape (N, 3, 3)
+        """
+        n, S, N = self.robot.n_joints, len(self.stations), poses.n
+        x = self._checked(x)
+        if not self.orientation or (maps.constant_frames and N <= _SMALL_BATCH):   # their own paths
+            return (self.evaluate(x, poses, maps, jacobian=False)[0],
+                    self.evaluate_orientation(x, poses, maps, jacobian=False)[0])
+        tw = maps.twists(x, N, n)
+        T = self._tips_batched(poses.q + maps.joint_changes(x, N, n), tw, maps.constant_frames)
+        p_base = np.einsum("nij,j->ni", T[:, :3, :3], x[self.tool_slice]) + T[:, :3, 3]
+        reg = x[: 6 * S].reshape(S, 6)
+        return self.to_frame(p_base, reg, poses.station, "tracker"), self._probe_rotation(T[:, :3, :3], x, poses.station)
+
     def _checked(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=float)
         P = len(self.space())

@@ -203,11 +203,12 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
 
     def residual(xf):
         x = full(xf)
-        p, _ = model.evaluate(x, poses, maps, jacobian=False)
-        r = p - p_meas
-        if rot_meas is not None:
-            R, _ = model.evaluate_orientation(x, poses, maps, jacobian=False)
-            r = np.concatenate([r, rot_weight * rotation_residual(rot_meas, R)], axis=1)
+        if rot_meas is None:
+            p, _ = model.evaluate(x, poses, maps, jacobian=False)
+            r = p - p_meas
+        else:   # points and orientations from one pass of the chain
+            p, R = model.evaluate_points_rotations(x, poses, maps)
+            r = np.concatenate([p - p_meas, rot_weight * rotation_residual(rot_meas, R)], axis=1)
         if w is not None:
             r = r * w[:, None]
         return np.concatenate([r.ravel(), d[d_rows] * xf[d_rows]]) if d_rows.size else r.ravel()

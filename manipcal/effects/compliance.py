@@ -51,13 +51,35 @@ def gravity_regressor_rows(robot, q: np.ndarray, joint: int) -> np.ndarray:
     -------
     ndarray, shape (N, 10 n) [N m per unit inertial parameter]
     """
-    return np.ascontiguousarray(_gravity_regressor(robot.model, np.asarray(q, dtype=float))[:, joint - 1])
+    model = robot.model
+    q = np.asarray(q, dtype=float)
+    if len(q) * model.nv * 10 * (model.njoints - 1) * 8 <= REGRESSOR_CACHE_BYTES:
+        return np.ascontiguousarray(_gravity_regressor(model, q)[:, joint - 1])
+    # many poses: the regressor a block at a time, only this joint's row kept (and cached)
+    key = (id(model), q.shape, hashlib.sha1(np.ascontiguousarray(q)).digest(), joint)
+    hit = _REGRESSOR_ROWS.get(key)
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    out = np.empty((len(q), 10 * (model.njoints - 1)))
+    data, zero = model.createData(), np.zeros(model.nv)
+    for k, qk in enumerate(q):
+        out[k] = pin.computeJointTorqueRegressor(model, data, qk, zero, zero)[joint - 1]
+    out.flags.writeable = False
+    while len(_REGRESSOR_ROWS) >= _REGRESSORS_KEPT * 2:
+        _REGRESSOR_ROWS.pop(next(iter(_REGRESSOR_ROWS)))
+    _REGRESSOR_ROWS[key] = (model, out)
+    return out
 
 
 #: The last few regressors (all rows, per pose set): the diagnosis asks for rows of every joint on
 #: the same poses at each linearisation (a pose-by-pose Pinocchio pass, 0.1 s on 8931 poses).
 _REGRESSORS: dict = {}
 _REGRESSORS_KEPT = 2
+#: Above this size [bytes] a pose set's whole regressor (N x n x 10 n) is not formed or cached: the
+#: rows asked for are, one joint each (200,000 iiwa poses: 784 MB whole, 112 MB a row). The
+#: diagnosis's pose sets (at most manipcal.large_n.SEARCH_MAX_POSES poses: 78 MB) stay below.
+REGRESSOR_CACHE_BYTES = 256 * 2 ** 20
+_REGRESSOR_ROWS: dict = {}
 
 
 def _gravity_regressor(model: pin.Model, q: np.ndarray) -> np.ndarray:
