@@ -99,7 +99,7 @@ from .effects import Backlash, Compliance, ErrorFrames, JointOffset, Thermal, Tr
 from .effects.base import Effect, PoseSet
 from .effects.thermal import MIN_LINK_LENGTH, link_translation
 from .fitting import ORIENTATION_WEIGHT_M, calibrate_model, fit_model, prior_sigma, stacked
-from .identify import Prior, compress_rows, identifiability
+from .identify import Prior, compress_rows, identifiability, r_factor
 from .selection import ARM_RULE, block_folds, f_test  # noqa: F401  (f_test: part of this API)
 
 #: Poses per block when a fold's rows are compressed to their triangle (1000 poses x 6 rows x
@@ -369,7 +369,7 @@ class _Linear:
             kind, f = key
             own = self._own_triangles("random" if kind == "all" else kind)
             parts = [R for g, R in own.items() if kind == "all" or g != f]
-            self._cache[key] = np.linalg.qr(np.concatenate(parts), mode="r")
+            self._cache[key] = r_factor(np.concatenate(parts))
         R = self._cache[key]
         if self._shift.any():   # residual r0 = base - J shift: in the triangle's column space exactly
             R = R.copy()
