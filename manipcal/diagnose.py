@@ -105,7 +105,6 @@ from .selection import ARM_RULE, block_folds, f_test  # noqa: F401  (f_test: par
 #: Poses per block when a fold's rows are compressed to their triangle (1000 poses x 6 rows x
 #: ~350 columns: 17 MB a block on the IPA UR10 with ripple candidates).
 _POSE_BLOCK = 1000
-_XYZ = np.arange(3)
 #: The acceptance rule (:data:`manipcal.selection.ARM_RULE`): minimum relative CV gain (rule (a)
 #: above) and significance level of the nested F-test (rule (b) above).
 RULE = ARM_RULE
@@ -420,8 +419,9 @@ class _Linear:
         for f in np.unique(folds):
             te = np.flatnonzero(folds == f)
             dx = self._solve(self._triangle((kind, f)), cols, scale)
-            # only the held-out poses' position rows of the refitted columns are gathered
-            res = self.r0[te, :3] + self.J[np.ix_(te, _XYZ, cols)] @ dx
+            # only the held-out poses' position rows of the refitted columns are gathered (the poses'
+            # rows, then the columns: the same array as one np.ix_ gather, 2x faster)
+            res = self.r0[te, :3] + np.take(self.J[te, :3], cols, axis=2) @ dx
             errs[te] = np.linalg.norm(res, axis=1)
         errs[~self.score] = np.nan
         return errs

@@ -42,7 +42,7 @@ PLOT_MAX_POSES = 20_000
 BLOCK = 10
 
 
-def search_subset(train: np.ndarray, seed: int, max_poses: int = SEARCH_MAX_POSES,
+def search_subset(train: np.ndarray, seed: int, max_poses: int | None = None,
                   block: int = BLOCK) -> np.ndarray:
     """The training poses the search runs on: all of them up to ``max_poses``, else a seeded
     random set of whole blocks of ``block`` consecutive training poses, ``max_poses`` in all,
@@ -61,6 +61,7 @@ def search_subset(train: np.ndarray, seed: int, max_poses: int = SEARCH_MAX_POSE
         A subset of ``train``, sorted.
     """
     train = np.asarray(train)
+    max_poses = SEARCH_MAX_POSES if max_poses is None else max_poses
     if len(train) <= max_poses:
         return train
     n_blocks = int(np.ceil(len(train) / block))
@@ -74,15 +75,16 @@ def search_note(n_train: int, n_search: int) -> str | None:
     if n_search >= n_train:
         return None
     return (f"the search (the models, their CV errors and decisions) ran on {n_search} of the {n_train} training "
-            f"poses, a seeded random set of 10-pose blocks: above {SEARCH_MAX_POSES} poses more cannot turn its "
+            f"poses, a seeded random set of 10-pose blocks: above {n_search} poses more cannot turn its "
             "decisions (their CV standard error is a fraction of a percent, the rule asks for 2 %); the selected "
             "model was then fitted on all poses, and the held-out figures are on the held-out poses")
 
 
-def plot_subset(idx: np.ndarray, seed: int = 0, max_poses: int = PLOT_MAX_POSES) -> np.ndarray:
-    """At most ``max_poses`` of the poses ``idx`` for a scatter plot: all, or a seeded random
-    subset in their order."""
+def plot_subset(idx: np.ndarray, seed: int = 0, max_poses: int | None = None) -> np.ndarray:
+    """At most ``max_poses`` (:data:`PLOT_MAX_POSES`) of the poses ``idx`` for a scatter plot:
+    all, or a seeded random subset in their order."""
     idx = np.asarray(idx)
+    max_poses = PLOT_MAX_POSES if max_poses is None else max_poses
     if len(idx) <= max_poses:
         return idx
     return np.sort(np.random.default_rng(seed + 7).choice(idx, max_poses, replace=False))
