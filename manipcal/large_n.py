@@ -11,10 +11,10 @@ runs on a seeded random :data:`SEARCH_MAX_POSES` of them, taken as whole blocks 
 together), and the selected model is then fitted on every pose (:func:`manipcal.pipeline.
 run_calibrate`'s final fit). Why this size: a decision needs a CV gain of 2 % and more than the
 standard error of the paired CV difference, which falls as 1 / sqrt(N); at 20,000 poses that
-standard error is ~0.3 % of the CV error or less (measured on simulated iiwas with two hidden
-compliances, seed 0: 0.05-0.3 % for the candidates of the ladder), so more poses cannot turn a
-2 % decision, and each 4-deg ripple knot (the most local parameter tried) still has hundreds of
-poses under it. The cost is what sets the bound: the search's linearisations hold (N, K, P)
+standard error is at most ~0.3 % of the CV error (measured on the 200,000 simulated iiwa poses of
+``benchmarks/scale.py``, two hidden compliances: 0.0003-0.32 % over the 30 decisions of the
+search), so more poses cannot turn a 2 % decision, and each 4-deg ripple knot (the most local
+parameter tried) still has hundreds of poses under it. The cost is what sets the bound: the search's linearisations hold (N, K, P)
 Jacobians, P up to ~600 columns with the ripple candidates of a 7-joint arm, 20,000 x 6 x 600 x
 8 B = 0.58 GB; without the bound 200,000 poses needed 5.4 GB and more than 5 minutes. The report
 says when the subset was used (:func:`search_note`).
