@@ -100,7 +100,7 @@ from ..effects import Backlash, Compliance, ErrorFrames, JointOffset, Thermal, T
 from ..effects.effect import Effect, PoseSet
 from ..effects.thermal import MIN_LINK_LENGTH, link_translation
 from ..arm.fitting import ORIENTATION_WEIGHT_M, calibrate_model, fit_model, prior_sigma, stacked
-from ..core.identify import Prior, compress_rows, identifiability
+from ..core.identify import Prior, compress_rows, identifiability, r_factor
 from ..core.progress import bar as progress_bar
 from ..core.selection import ARM_RULE, block_folds, f_test  # noqa: F401  (f_test: part of this API)
 
@@ -373,7 +373,7 @@ class Linearised:
             kind, f = key
             own = self._own_triangles("random" if kind == "all" else kind)
             parts = [R for g, R in own.items() if kind == "all" or g != f]
-            self._cache[key] = np.linalg.qr(np.concatenate(parts), mode="r")
+            self._cache[key] = r_factor(np.concatenate(parts))
         R = self._cache[key]
         if self._shift.any():   # residual r0 = base - J shift: in the triangle's column space exactly
             R = R.copy()
@@ -424,8 +424,9 @@ class Linearised:
         for f in np.unique(folds):
             te = np.flatnonzero(folds == f)
             dx = self._solve(self._triangle((kind, f)), cols, scale)
-            # only the held-out poses' position rows of the refitted columns are gathered
-            res = self.r0[te, :3] + self.J[np.ix_(te, _XYZ, cols)] @ dx
+            # only the held-out poses' position rows of the refitted columns are gathered (the poses'
+            # rows, then the columns: the same array as one np.ix_ gather, 2x faster)
+            res = self.r0[te, :3] + np.take(self.J[te, :3], cols, axis=2) @ dx
             errs[te] = np.linalg.norm(res, axis=1)
         errs[~self.score] = np.nan
         return errs

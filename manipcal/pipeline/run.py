@@ -30,6 +30,7 @@ from ..arm.uncertainty import fit_uncertainty, heldout_u95
 from ..core.identify import Prior
 from ..io.files import check_output_set, json_default, output_folder
 from ..diagnosis.plausibility import check_arm_plausibility
+from ..core.large_n import progress_scope, search_note, search_subset
 from ..diagnosis.selfcheck import check_report
 from ..io.tracker import TrackerData, check_enough_poses
 from .result import Result
@@ -311,15 +312,18 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
     train, test = split_blocks(data.n, test_fraction, seed)
     if len(test) and len(train) < 0.5 * data.n:
         raise CalibrationError(f"{data.source}: test fraction {test_fraction} leaves too few training poses")
-    poses_tr, p_tr = poses_all.subset(train), data.p[train]
+    # above large_n.SEARCH_MAX_POSES training poses the search runs on a subset of them (the report says so)
+    search = search_subset(train, seed)
+    poses_tr, p_tr = poses_all.subset(search), data.p[search]
     if orientation is None:  # default: use the probe orientations when the file has them
         orientation = data.rot is not None
     if orientation and data.rot is None:
         raise CalibrationError(f"{data.source}: --orientation needs the rx, ry, rz columns")
     rot_all = data.rot if orientation else None
-    rot_tr = None if rot_all is None else rot_all[train]
+    rot_tr = None if rot_all is None else rot_all[search]
     log.info(f"{data.source}: {data.n} poses, {len(stations)} station(s); {len(train)} for training, "
-        f"{len(test)} held out for the report")
+        f"{len(test)} held out for the report" + (f"; the search on {len(search)} of the training poses"
+                                                   if len(search) < len(train) else ""))
     if labels is None:
         diag = diagnose(robot, poses_tr, p_tr, stations, folds=folds, seed=seed, error_model=error_model,
                         rot_meas=rot_tr)
@@ -329,7 +333,9 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
     log.info(f"final fit of '{diag.selected.name}' on all {data.n} poses")
     # the final fit sees all poses: the transmission ranges (clamped beyond) widen to them
     final_model = with_ranges_of(diag.selected.model, robot, poses_all)
-    x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected, poses_all, data.p, rot_all, train)
+    with progress_scope(f"final fit on {data.n} poses"):
+        x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected, poses_all, data.p, rot_all,
+                                                           search)
     held = np.isin(np.arange(data.n), test)
     outliers = [{"row": int(data.rows[i]), "residual_mm": float(d_all[i] * 1e3),
                  "split": "held out" if held[i] else "train"} for i in np.flatnonzero(outlier)]
@@ -374,6 +380,7 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
     if want_learned:
         learned = _fit_learned(robot, final_model, x_all, poses_all, data.p, seed)
     info = {"data": str(data.source), "n_poses": int(data.n), "n_train_report": int(len(train)),
+            "n_search": int(len(search)),
             "orientation": bool(orientation),
             "n_test_report": int(len(test)), "seed": seed, "error_model": error_model,
             "fit_mean_all_mm": float(_errors_mm(final_model, x_all, poses_all, data.p).mean()),
@@ -386,8 +393,8 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
     cal = Calibration(final_model, x_all, std, info, learned, cov, unc)
     check_arm_plausibility(cal, diag.steps[0].cv_m, data.source)   # the wrong robot or units: no findings
     # u95 of the training-pose fit (the one predictions.csv shows), checked on the held-out poses
-    cal_tr = Calibration(sel.model, sel.x, coverage=coverage(robot, data.q[train], None if data.temp_c is None
-                                                             else data.temp_c[train]),
+    cal_tr = Calibration(sel.model, sel.x, coverage=coverage(robot, data.q[search], None if data.temp_c is None
+                                                             else data.temp_c[search]),
                          uncertainty=fit_uncertainty(sel.model, sel.x, poses_tr, p_tr, sel.free, diag.prior_scale,
                                                      rot_tr, sel.cv_m))
     u95_train_fit = cal_tr.u95(data.q, station=data.station, temp_c=data.temp_c, direction=poses_all.direction)
@@ -403,8 +410,10 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
         "n_poses": int(data.n), "stations": list(stations),
         "rule": {"min_rel_cv_gain": MIN_REL_GAIN, "f_test_alpha": ALPHA, "folds": folds,
                  "test_fraction": test_fraction,
-                 "cv": diag.folds or fold_description(len(train), folds), "ties": TIE_RULE},
+                 "cv": diag.folds or fold_description(len(search), folds), "ties": TIE_RULE},
         "holdout_note": holdout_note,
+        "search_note": search_note(len(train), len(search)),
+        "n_search": int(len(search)),
         "models": models,
         "findings": diag.findings,
         "decisions": diag.decisions,
@@ -428,7 +437,7 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
     def writer(out: Path, *, plots: bool, copy_meshes: bool, force: bool) -> dict:
         # each write starts from the computed report (it adds the plots' and the files' keys)
         written = copy.deepcopy(report)
-        _write_outputs(out, written, cal, diag, robot, poses_all, data, train, test, plots, seed,
+        _write_outputs(out, written, cal, diag, robot, poses_all, data, search, test, plots, seed,
                        copy_meshes=copy_meshes, u95=u95_train_fit, learned_tr=learned_tr, force=force,
                        inputs={"DATA": data.source, "--urdf": robot.urdf_path})
         return written
@@ -613,15 +622,17 @@ def _write_predictions(path, diag, robot, poses, data, test, u95=None) -> None:
         header.append("u95_mm")
     e_nom = np.linalg.norm(p_nom - data.p, axis=1) * 1e3
     e_cal = np.linalg.norm(p_cal - data.p, axis=1) * 1e3
+    # the same text as value by value (repr of each float), from whole columns: 200,000 rows 3x faster
+    q = data.q.astype(float).tolist()
+    pts = (np.concatenate([data.p, p_nom, p_cal], axis=1) * 1e3).tolist()
+    tail = np.column_stack([e_nom, e_cal]).tolist()
+    u = None if u95 is None else (np.asarray(u95, dtype=float) * 1e3).tolist()
     with open(path, "w", encoding="utf-8") as fh:
         fh.write(",".join(header) + "\n")
         for k in range(data.n):
-            vals = [repr(float(v)) for v in data.q[k]] + [str(data.station[k])]
-            vals += [repr(float(v)) for v in np.concatenate([data.p[k], p_nom[k], p_cal[k]]) * 1e3]
-            vals += [repr(float(e_nom[k])), repr(float(e_cal[k])), split[k]]
-            if u95 is not None:
-                vals.append(repr(float(u95[k] * 1e3)))
-            fh.write(",".join(vals) + "\n")
+            line = (",".join(map(repr, q[k])) + f",{data.station[k]}," + ",".join(map(repr, pts[k])) + ","
+                    + ",".join(map(repr, tail[k])) + f",{split[k]}")
+            fh.write(line + (f",{u[k]!r}\n" if u is not None else "\n"))
 
 
 def calibrate(data, robot="iiwa7", *, tip: str | None = None, kinematics=None, effects: str | None = None,
