@@ -199,10 +199,10 @@ class _OnRows:
 
 def _arm_evidence(out, model, x, obs, named, rows, split) -> list[dict]:
     """The arm's evidence plots (its joint effects) on the joint model."""
-    from ..report.evidence import DRIVERS, write_evidence_plot
+    from ..report.evidence import has_evidence_plot, write_evidence_plot
     written = []
     for e in model.effects:
-        if e.label not in named or getattr(e, "name", None) not in DRIVERS or e.joint is None:
+        if e.label not in named or not has_evidence_plot(getattr(e, "name", "")) or e.joint is None:
             continue
         f = {"effect": e.name, "joint": e.joint}
         got = write_evidence_plot(out, [f], _OnRows(model, obs), x, None, model.robot, obs.poses, obs.p_meas,
