@@ -143,6 +143,8 @@ def cmd_calibrate(args) -> int:
     from .mobile_arm.session import is_session
 
     if is_session(args.data):
+        if args.prior:
+            raise cli.usage_error("--prior", "a tracker CSV (a fleet prior is for an arm's tracker calibrations)")
         return _cmd_calibrate_session(args)
     from .io.measurement_csv import is_measurement_csv
     from .pipeline.run import run_calibrate
@@ -153,6 +155,8 @@ def cmd_calibrate(args) -> int:
     # now, not after the fits: --out is replaced as a whole, so no input may sit in it, and a
     # folder that is not a manipcal output needs --force
     check_output_set(args.out, force=args.force, inputs={"DATA": args.data, "--urdf": robot.urdf_path})
+    if args.prior and is_measurement_csv(args.data):
+        raise cli.usage_error("--prior", "a tracker CSV (a fleet prior is for tracker calibrations)")
     if is_measurement_csv(args.data):   # several points, planes, sockets: the measurement layer
         return _calibrate_measurements(robot, args)
     for opt, val in (("--tool0", args.tool0), ("--socket-distance", args.socket_distance)):
@@ -161,10 +165,14 @@ def cmd_calibrate(args) -> int:
                                        "tracker points only)")
     data = read_tracker_csv(args.data, robot.n_joints, robot.lower, robot.upper,
                             limit_tol=args.limit_tolerance, joint_types=robot.joint_types())
+    fleet = None
+    if args.prior:   # the fleet's prior (manipcal fleet prior)
+        from .fleet.prior import load_fleet_prior
+        fleet = load_fleet_prior(args.prior)
     res = run_calibrate(robot, data, args.out, effects=args.effects, seed=args.seed,
                         test_fraction=args.test_fraction, error_model=args.error_model,
                         plots=not args.no_plots, orientation=args.orientation,
-                        copy_meshes=args.copy_meshes, force=args.force)
+                        copy_meshes=args.copy_meshes, force=args.force, prior=fleet)
     print_summary(res.report, Path(args.out))
     return 0
 
@@ -575,14 +583,19 @@ def cmd_plan(args) -> int:
                                 limit_tol=args.limit_tolerance, joint_types=robot.joint_types()).q
     out = Path(args.out)
     cli.check_overwrite("--out", [out, plan_summary_path(out)],
-                        {"--from": args.from_csv, "--srdf": args.srdf, "--urdf": robot.urdf_path}, force=args.force)
+                        {"--from": args.from_csv, "--srdf": args.srdf, "--urdf": robot.urdf_path, "--prior": args.prior},
+                        force=args.force)
     if args.srdf is not None:
         _check_srdf(args.srdf)
     cli.check_output(f"--out {out}", out.parent)       # now, not after the planning
+    fleet = None
+    if args.prior:   # plan for what the fleet leaves uncertain (manipcal fleet prior)
+        from .fleet.prior import load_fleet_prior
+        fleet = load_fleet_prior(args.prior)
     plan = make_plan(robot, args.poses, effects=args.effects, fixed=fixed, q_from=q_from,
                      candidates=args.candidates, seed=args.seed, margin_deg=args.margin_deg,
                      criterion=args.criterion, noise_m=args.noise_mm * 1e-3, floor_z=args.floor_z,
-                     srdf=args.srdf)
+                     srdf=args.srdf, prior=fleet)
     side = write_plan(plan, out, robot)
     s, pr = plan.summary, plan.summary["predicted"]
     print(f"wrote {len(plan.q)} poses to {out} (measuring order, joint path {s['path_length_rad']:.1f} rad) "
@@ -692,6 +705,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--socket-distance", action="append", metavar="A,B,MM",
                    help="known distance between sockets A and B [mm] (socket contacts; repeatable)")
     c.add_argument("--tool0", type=cli.number_triple, metavar="X,Y,Z", help="probe tip in the tip frame to start from [mm] (contacts)")
+    c.add_argument("--prior", default=None, metavar="FLEET_PRIOR.json",
+                   help="the MAP prior of a fleet of this robot model (manipcal fleet prior): fewer poses are then "
+                        "enough, and the report says where this unit lies in its fleet")
     c.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("predict", help="predict measured points with a calibration")
@@ -816,6 +832,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--floor-z", type=cli.number, default=0.0,
                     help="the tip stays above this height [m] of the base (default 0)")
     pl.add_argument("--srdf", default=None, help="SRDF of disabled collision pairs (default: the robot's own)")
+    pl.add_argument("--prior", default=None, metavar="FLEET_PRIOR.json",
+                    help="plan for what a fleet of this robot model leaves uncertain (manipcal fleet prior)")
     pl.set_defaults(func=cmd_plan)
 
     v = sub.add_parser("inspect", help="3-D view of a calibration (meshcat)")
@@ -833,6 +851,13 @@ def build_parser() -> argparse.ArgumentParser:
                        description=base_doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_base_arguments(b)
     b.set_defaults(func=cmd_base)
+
+    from .fleet.cli import __doc__ as fleet_doc
+    from .fleet.cli import add_arguments as add_fleet_arguments
+
+    add_fleet_arguments(sub.add_parser("fleet", help="fleets: the prior the units of one robot model share; "
+                                       "calibrate every unit of a folder", description=fleet_doc,
+                                       formatter_class=argparse.RawDescriptionHelpFormatter))
     for parser in sub.choices.values():   # -q and -v mean the same on every command
         cli.add_verbosity(parser)
     return ap

@@ -111,7 +111,7 @@ def covariance_factor(cov: np.ndarray) -> np.ndarray:
 
 def fit_uncertainty(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, free: np.ndarray,
                     prior_scale: float = 0.0, rot_meas: np.ndarray | None = None,
-                    cv_mean_m: float | None = None) -> dict:
+                    cv_mean_m: float | None = None, prior=None) -> dict:
     """What :meth:`manipcal.arm.calibration.Calibration.u95` needs, from a fit.
 
     Parameters
@@ -134,6 +134,9 @@ def fit_uncertainty(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, fr
         isotropic Gaussian error (:data:`CHI3_MEAN`). The fit's residuals are in-sample: where
         the model misses structure the poses do not repeat (a real robot), the CV error, scored
         on poses each fold did not see, is the honest figure.
+    prior : Prior, optional
+        The fit's prior, unscaled (:meth:`manipcal.diagnosis.search.DiagnosisData.prior`: a fleet's
+        mean and full covariance); the effects' own by default.
 
     Returns
     -------
@@ -141,7 +144,9 @@ def fit_uncertainty(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, fr
         ``sigma_m`` [m], the per-axis noise of a new point: the position residuals' under the
         fit's robust weights (outliers left out, degrees of freedom taken), ``sigma_fit_m``, or
         the CV's, ``sigma_cv_m``, if larger; ``free`` (indices into the model's parameters);
-        ``factor`` (F, r) of the free parameters' covariance (from the fit's own sigma).
+        ``factor`` (F, r) of the free parameters' covariance (from the fit's own sigma);
+        ``prior_scale``, the prior weight it holds (a fleet takes the prior out again:
+        :func:`manipcal.fleet.prior.unit_posterior`).
     """
     from ..diagnosis.search import robust_weights
     from .fitting import jacobian_blocks, prior_sigma
@@ -162,13 +167,46 @@ def fit_uncertainty(model, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, fr
         blk = (J[:, :, idx] * w[a:b, None, None]).reshape(-1, len(idx))
         A += blk.T @ blk
     if prior_scale:
-        s = prior_sigma(model)[idx]
-        d = np.where(np.isfinite(s), prior_scale * sigma / s, 0.0)
-        A = A + np.diag(d ** 2)
+        from dataclasses import replace
+
+        from ..core.identify import Prior
+
+        p = Prior(prior_sigma(model), 0.0) if prior is None else prior
+        mask = np.zeros(len(x), dtype=bool)
+        mask[idx] = True
+        if p.informative:
+            # fewer equations than parameters may be fitted under it: the residual's degrees of
+            # freedom are m - tr(H), the MAP's effective parameters at the weight the noise sets
+            rss = float(np.sum((r[:, :3] * w[:, None]) ** 2))
+            sigma = _map_noise(A, replace(p, scale=prior_scale).rows(mask, x)[0], 3 * n_ok, rss, sigma)
+        A_p, _ = replace(p, scale=prior_scale * sigma).rows(mask, x)
+        A = A + A_p.T @ A_p
     cov = sigma ** 2 * np.linalg.pinv(A)
     sigma_cv = None if cv_mean_m is None or not np.isfinite(cv_mean_m) else float(cv_mean_m) / CHI3_MEAN
     return {"sigma_m": max(sigma, sigma_cv or 0.0), "sigma_fit_m": sigma, "sigma_cv_m": sigma_cv,
+            "prior_scale": float(prior_scale),
             "free": idx, "factor": covariance_factor(cov)}
+
+
+def _map_noise(A: np.ndarray, G: np.ndarray, m: int, rss: float, sigma0: float) -> float:
+    """The noise ``s`` [m] with ``s^2 (m - tr(H(s))) = rss``: ``H(s) = (A + s^2 G^T G)^-1 A`` the
+    hat matrix's trace of a MAP fit whose prior rows ``G`` (unit weight) are weighed at the noise.
+    ``m - tr(H)`` grows with ``s`` (a stronger prior determines more), so the root is bracketed and
+    found by bisection on log s (60 halvings: 1e-18 of the bracket)."""
+    GG = G.T @ G
+
+    def f(log_s):
+        s2 = np.exp(2.0 * log_s)
+        H = np.linalg.lstsq(A + s2 * GG, A, rcond=None)[0]
+        return s2 * max(m - float(np.trace(H)), 0.0) - rss
+
+    lo, hi = np.log(max(sigma0, 1e-12)) - 20.0, np.log(max(sigma0, 1e-12)) + 20.0
+    if f(lo) >= 0 or f(hi) <= 0:
+        return sigma0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if f(mid) < 0 else (lo, mid)
+    return float(np.exp(0.5 * (lo + hi)))
 
 
 def u95(cal, poses: PoseSet, frame: str = "tracker") -> np.ndarray:

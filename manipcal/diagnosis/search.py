@@ -327,9 +327,13 @@ class Linearised:
     def __init__(self, r0: np.ndarray, J: np.ndarray, folds: np.ndarray, *, regions: np.ndarray | None = None,
                  x: np.ndarray | None = None, sigma: np.ndarray | None = None, scale: float = 0.0,
                  row_weight: np.ndarray | None = None, score: np.ndarray | None = None,
-                 obs: np.ndarray | None = None, extra: tuple | None = None,
+                 obs: np.ndarray | None = None, extra: tuple | None = None, prior: Prior | None = None,
                  _cache: dict | None = None, _shift: np.ndarray | None = None):
         N, _, P = J.shape
+        # a prior with a mean or a full covariance (a fleet's): its rows replace the diagonal ones
+        self.prior = prior if prior is not None and (prior.mean is not None or prior.root is not None) else None
+        if self.prior is not None:
+            sigma = prior.sigma
         self.obs, self.extra = obs, extra
         self.r0, self.J, self.P = r0, J, P
         self.fold_sets = {"random": np.asarray(folds), "region": regions}
@@ -391,7 +395,13 @@ class Linearised:
         # column, so the same least squares holds with fewer rows than columns too
         A, b = R[:, cols], -R[:, self.P]
         scale = self.scale if scale is None else scale
-        if scale > 0:
+        if scale > 0 and self.prior is not None:   # scale * (G (x + dx) - h), dx on cols
+            G, h = self.prior.system()
+            Ap = scale * G[:, cols]
+            keep = np.any(Ap != 0.0, axis=1)
+            A = np.vstack([A, Ap[keep]])
+            b = np.concatenate([b, -scale * (G[keep] @ self.x - h[keep])])
+        elif scale > 0:
             s = self.sigma[cols]
             on = np.isfinite(s)
             if on.any():
@@ -462,14 +472,30 @@ class Linearised:
         sq = np.bincount(o[keep], weights=d[self.score][keep] ** 2)
         return float(np.sqrt(np.mean(sq[np.unique(o[keep])])))
 
+    def prior_rows(self, cols: np.ndarray) -> np.ndarray | None:
+        """An informative prior's rows (a fleet's, :attr:`Prior.root`) on ``cols`` at this
+        problem's weight, for identifiability (:func:`_free_on_triangle`); None without one."""
+        if self.prior is None or not self.prior.informative or self.scale <= 0:
+            return None
+        return self.scale * np.asarray(self.prior.root)[:, np.asarray(cols, dtype=int)]
+
     def fit(self, cols: np.ndarray, scale: float | None = None) -> np.ndarray:
         """The linearised MAP step on all training rows for ``cols``, shape (len(cols),)."""
         return self._solve(self.triangle, np.asarray(cols, dtype=int), scale)
 
     def rss(self, cols: np.ndarray) -> float:
-        """Weighted residual sum of squares of the least-squares fit of ``cols`` (no prior)."""
+        """Weighted residual sum of squares of the least-squares fit of ``cols`` (no prior; an
+        informative prior's rows are observations of their own, :meth:`prior_rows`: its
+        residual rows are counted, the F-test of the MAP fits)."""
         R = self.triangle
         cols = np.asarray(cols, dtype=int)
+        Ap = self.prior_rows(cols)
+        if Ap is not None:
+            G = self.scale * np.asarray(self.prior.root)
+            c = G @ (self.x - (0.0 if self.prior.mean is None else self.prior.mean))
+            A, b = np.vstack([R[:, cols], Ap]), -np.concatenate([R[:, self.P], c])
+            e = A @ scipy.linalg.lstsq(A, b, lapack_driver="gelsy", check_finite=False)[0] - b
+            return float(e @ e)
         e = R[:, cols] @ self._solve(R, cols, 0.0) + R[:, self.P]
         return float(e @ e)
 
@@ -481,7 +507,7 @@ class Linearised:
         x[idx] = 0.0
         return Linearised(self.r0 - self.J[:, :, idx] @ x_idx, self.J, self.folds, regions=self.fold_sets["region"],
                        x=x, sigma=self.sigma, scale=self.scale, row_weight=self.w, score=self.score,
-                       obs=self.obs, extra=self.extra, _cache=self._cache, _shift=shift)
+                       obs=self.obs, extra=self.extra, prior=self.prior, _cache=self._cache, _shift=shift)
 
 
 def passes_rule(cv_new: float, cv_old: float, pval: float) -> bool:
@@ -737,25 +763,33 @@ def _candidates_on_top(cur: Step, cands: list, linearise) -> tuple:
         cols_c = np.arange(start, start + len(c.space()))
         start += len(cols_c)
         trial = cur.model.with_effects(list(cur.model.effects) + [c])
-        free_t = _free_on_triangle(trial, lin.triangle[:, np.concatenate([np.arange(P_cur), cols_c])])
+        idx = np.concatenate([np.arange(P_cur), cols_c])
+        free_t = _free_on_triangle(trial, lin.triangle[:, idx], lin.prior_rows(idx))
         new = cols_c[free_t[P_cur:]]
         blocks.append((c, new if new.size else None, free_t))
     return lin, blocks
 
 
-def _free_on_triangle(model: ArmModel, R: np.ndarray) -> np.ndarray:
+def _free_on_triangle(model: ArmModel, R: np.ndarray, extra: np.ndarray | None = None) -> np.ndarray:
     """Identifiable columns of ``model`` from a triangle of its (weighted) Jacobian's rows
-    (:attr:`Linearised.triangle`: the same Gram matrix, so the same pivoted QR), as a mask."""
+    (:attr:`Linearised.triangle`: the same Gram matrix, so the same pivoted QR), as a mask;
+    ``extra`` rows (an informative prior's, :meth:`Linearised.prior_rows`) stacked under them."""
+    if extra is not None:
+        R = np.vstack([R, extra])
     ident = identifiability(R, model.space(), groups=model.groups())
     free = np.zeros(R.shape[1], dtype=bool)
     free[ident.kept] = True
     return free
 
 
-def free_columns(model: ArmModel, J: np.ndarray) -> np.ndarray:
-    """Identifiable columns of ``model`` on the Jacobian J (N, K, P), as a mask."""
-    ident = identifiability(J.reshape(-1, J.shape[2]), model.space(), groups=model.groups())
-    free = np.zeros(J.shape[2], dtype=bool)
+def free_columns(model: ArmModel, J: np.ndarray, extra: np.ndarray | None = None) -> np.ndarray:
+    """Identifiable columns of ``model`` on the Jacobian J (N, K, P), as a mask; ``extra`` rows
+    (k, P) (:meth:`DiagnosisData.identifiability_rows`) stacked under them."""
+    J = J.reshape(-1, J.shape[2])
+    if extra is not None:
+        J = np.vstack([J, extra])
+    ident = identifiability(J, model.space(), groups=model.groups())
+    free = np.zeros(J.shape[1], dtype=bool)
     free[ident.kept] = True
     return free
 
@@ -830,6 +864,27 @@ class DiagnosisData:
 
     def cv_folds(self, k: int, seed: int):
         """Fold of each pose, shape (N,) int, or None for the default (:func:`default_folds`)."""
+        return None
+
+    #: Prior weights the CV chooses among (:data:`PRIOR_GRID`); an informative prior of its own
+    #: (a fleet's) is weighed at the noise, ``(1.0,)``.
+    prior_grid = PRIOR_GRID
+    #: Noise per axis [m] the prior is weighed at before the data's own is read (0: none).
+    noise_m = 0.0
+
+    def n_params(self, model, x, free, scale: float) -> float:
+        """Parameters the fit at prior weight ``scale`` [m] determines, for the noise's degrees of
+        freedom: every free one (an informative prior's seam counts the effective ones)."""
+        return int(np.count_nonzero(free))
+
+    def prior(self, model) -> Prior:
+        """The MAP prior of ``model``'s parameters, unscaled (``scale`` 0; the search sets it):
+        the effects' own (:func:`prior_sigma`), or a fleet's (:mod:`manipcal.fleet`)."""
+        return Prior(prior_sigma(model), 0.0)
+
+    def identifiability_rows(self, model) -> np.ndarray | None:
+        """Rows (k, P) stacked under the data's for identifiability: an informative prior's, at
+        the noise's weight (a parameter it holds is determined whatever the poses); None."""
         return None
 
 
@@ -968,7 +1023,7 @@ class _Search:
         self.regions = region_folds(self.robot, self.poses, seed=seed, tau=self.tau)
         self.robust, self.priors = robust, priors
         # until chosen: the MAP of the stated priors
-        self.state = SearchState(prior_scale=1.0 if priors else 0.0)
+        self.state = SearchState(prior_scale=1.0 if priors else 0.0, sigma_m=data.noise_m)
         self._fitted = (None, None, None)   # (model, row weights, prior scale) of the last fit
         self.bar = None   # :func:`manipcal.core.progress.bar`, counting the fits (set by diagnose_data)
         self.diag = Diagnosis(folds=fold_description(n, folds) if own is None else getattr(
@@ -980,15 +1035,16 @@ class _Search:
     def linearise(self, model, x) -> Linearised:
         s = self.state
         r, J, obs, extra = self.data.linear(model, x)
-        return Linearised(r, J, self.fold, regions=self.regions, x=x, sigma=prior_sigma(model), scale=s.scale,
-                       row_weight=s.row_weight, score=s.score, obs=obs, extra=extra)
+        prior = self.data.prior(model)
+        return Linearised(r, J, self.fold, regions=self.regions, x=x, sigma=prior.sigma, scale=s.scale,
+                       row_weight=s.row_weight, score=s.score, obs=obs, extra=extra, prior=prior)
 
     def refit(self, model, x0, free) -> np.ndarray:
         s = self.state
         self._fitted = (model, s.row_weight, s.scale)
         if self.bar is not None:
             self.bar.update()
-        return self.data.fit(model, x0, free, s.row_weight, Prior(prior_sigma(model), s.scale))
+        return self.data.fit(model, x0, free, s.row_weight, replace(self.data.prior(model), scale=s.scale))
 
     def step(self, name, model, x, free) -> tuple[Step, Linearised]:
         """``model`` fitted at ``x``, scored under the current state: a model of the ladder."""
@@ -1002,7 +1058,8 @@ class _Search:
         ``rounds`` times (0: the new weights serve the next fits only)."""
         for k in range(max(rounds, 1) if (self.robust or self.priors) else 0):
             d = self.data.distances(model, x)
-            w, outlier, sigma = robust_weights(d, int(free.sum()), self.data.per_pose, self.data.dims)
+            w, outlier, sigma = robust_weights(d, self.data.n_params(model, x, free, self.state.scale),
+                                               self.data.per_pose, self.data.dims)
             # converged (IRLS): the last fit was of this model with the same outliers, every weight
             # within 1 % and the prior weight within 1 % of these
             m_fit, w_fit, scale_fit = self._fitted
@@ -1026,7 +1083,7 @@ class _Search:
             return x, {}
         lin = self.linearise(model, x)
         cols = np.flatnonzero(free)
-        cvs = {g: lin.cv(cols, scale=g * self.state.sigma_m) for g in PRIOR_GRID}
+        cvs = {g: lin.cv(cols, scale=g * self.state.sigma_m) for g in self.data.prior_grid}
         del lin   # its Jacobian: not held beside the refit's
         g = min(cvs, key=cvs.get)
         if g != self.state.prior_scale:
@@ -1069,7 +1126,7 @@ class _Search:
         geo = rich.with_effects(list(rich.effects) + data.geometry(rich, xr, error_model))
         xg = np.concatenate([xr, np.zeros(len(geo.space()) - len(xr))])
         Jg = data.linear(geo, xg)[1]
-        freeg = free_columns(geo, Jg)
+        freeg = free_columns(geo, Jg, data.identifiability_rows(geo))
         del Jg
 
         # 2. robust weights: IRLS on the geometry model (least squares first, then MAP at the noise)
@@ -1093,7 +1150,7 @@ class _Search:
             lin0 = self.linearise(base.model, base.x)
             geo = base.model.with_effects(list(base.model.effects) + data.geometry(base.model, base.x, error_model))
             xg = np.concatenate([base.x, np.zeros(len(geo.space()) - len(base.x))])
-            freeg = free_columns(geo, data.linear(geo, xg)[1])
+            freeg = free_columns(geo, data.linear(geo, xg)[1], data.identifiability_rows(geo))
             xg = self.refit(geo, xg, freeg)
             st0, free0 = base, base.free
 
@@ -1110,6 +1167,8 @@ class _Search:
         geo_named = passes_rule(stg.cv_m, st0.cv_m, pval)
         if stg.cv_m <= st0.cv_m:
             diag.steps.append(stg)
+            # physical effects that came with it (a fleet's model) are in: not candidates again
+            self.present |= {e.label for e in geo.effects if e.name in PHYSICAL_EFFECTS}
             self.decide("geometry", "named" if geo_named else "kept unproven",
                         f"CV error {st0.cv_m * 1e3:.4f} -> {stg.cv_m * 1e3:.4f} mm, F-test p = {pval:.2g}"
                         + ("" if geo_named else "; not proven, kept: the prior holds it where the data "

@@ -12,6 +12,7 @@ import logging
 import contextlib
 import copy
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -239,10 +240,15 @@ def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarra
     return np.linalg.norm(predicted_points(model, x, poses, learned) - p_meas, axis=1) * 1e3
 
 
+def _inputs(robot, data, prior=None) -> dict:
+    """The inputs of a run, by the option that gave them: no output may be written over them."""
+    return {"DATA": data.source, "--urdf": robot.urdf_path, **({"--prior": prior.source} if prior is not None else {})}
+
+
 def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | None = None,
                   seed: int = 0, test_fraction: float | None = None, error_model: str = "full",
                   folds: int = 5, plots: bool = True, orientation: bool | None = None,
-                  copy_meshes: bool = False, force: bool = False) -> Result:
+                  copy_meshes: bool = False, force: bool = False, prior=None) -> Result:
     """Calibrate ``robot`` on ``data`` and write the outputs to ``out``: :func:`calibrate_tracker`,
     then :meth:`Result.write <manipcal.pipeline.result.Result.write>` (parameters as they take them).
 
@@ -250,9 +256,9 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     ``force``, is refused before any fit).
     """
     out = Path(out)
-    check_output_set(out, force=force, inputs={"DATA": data.source, "--urdf": robot.urdf_path})
+    check_output_set(out, force=force, inputs=_inputs(robot, data, prior))
     res = calibrate_tracker(robot, data, effects=effects, seed=seed, test_fraction=test_fraction,
-                            error_model=error_model, folds=folds, orientation=orientation)
+                            error_model=error_model, folds=folds, orientation=orientation, prior=prior)
     return res.write(out, plots=plots, copy_meshes=copy_meshes, force=force)
 
 
@@ -261,7 +267,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
 @threadpool_limits.wrap(limits=1, user_api="blas")
 def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, seed: int = 0,
                       test_fraction: float | None = None, error_model: str = "full", folds: int = 5,
-                      orientation: bool | None = None) -> Result:
+                      orientation: bool | None = None, prior=None) -> Result:
     """Calibrate ``robot`` on tracker ``data``: the diagnosis on the training poses, the held-out
     scores, the final fit on every pose, the report's figures; nothing is written
     (:meth:`Result.write <manipcal.pipeline.result.Result.write>` writes the outputs).
@@ -284,6 +290,11 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
         by default whenever the file has them (on the IPA UR10 positions alone leave the wrist
         nearly degenerate: a -8 deg joint-5 offset traded against e5 with 1.9 deg orientation
         error). Held-out figures stay position distances, with the orientation error beside them.
+    prior : FleetPrior, optional
+        A fleet's prior (:mod:`manipcal.fleet`): the diagnosis runs under it
+        (:func:`manipcal.fleet.calibrate.diagnose_fleet`), fewer poses than parameters are
+        allowed (the registration and tool still need theirs), and the report says which
+        directions the data left to the prior and where the unit lies in its fleet.
 
     Returns
     -------
@@ -299,8 +310,13 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
     want_learned = bool(labels and "learned" in labels)
     if labels is not None:
         labels = [lab for lab in labels if lab != "learned"]
-    # enough poses for the largest model we may fit: registration + tool + 6 per joint
-    check_enough_poses(data, 3 + 6 * robot.n_joints, "of the geometric model (tool and error frames)", per_station=6)
+    if prior is None:   # enough poses for the largest model we may fit: registration + tool + 6 per joint
+        check_enough_poses(data, 3 + 6 * robot.n_joints, "of the geometric model (tool and error frames)", per_station=6)
+    else:   # the fleet's prior holds the effects: the data need to determine the set-up only
+        prior.check_robot(robot)
+        if labels is not None:
+            raise CalibrationError("--prior: the diagnosis runs under the fleet's prior; leave --effects out")
+        check_enough_poses(data, 3, "of the tool (the fleet's prior holds the effects)", per_station=6)
     holdout_note = None
     if test_fraction is None:
         test_fraction = 0.25 if data.n >= HOLDOUT_MIN_POSES else 0.0
@@ -324,7 +340,11 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
     log.info(f"{data.source}: {data.n} poses, {len(stations)} station(s); {len(train)} for training, "
         f"{len(test)} held out for the report" + (f"; the search on {len(search)} of the training poses"
                                                    if len(search) < len(train) else ""))
-    if labels is None:
+    if prior is not None:
+        from ..fleet.calibrate import diagnose_fleet
+        diag = diagnose_fleet(prior, robot, poses_tr, p_tr, stations, folds=folds, seed=seed, error_model=error_model,
+                              rot_meas=rot_tr)
+    elif labels is None:
         diag = diagnose(robot, poses_tr, p_tr, stations, folds=folds, seed=seed, error_model=error_model,
                         rot_meas=rot_tr)
     else:
@@ -333,9 +353,10 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
     log.info(f"final fit of '{diag.selected.name}' on all {data.n} poses")
     # the final fit sees all poses: the transmission ranges (clamped beyond) widen to them
     final_model = with_ranges_of(diag.selected.model, robot, poses_all)
+    base_prior = None if prior is None else prior.prior(final_model)   # the fleet's, unscaled
     with progress_scope(f"final fit on {data.n} poses"):
         x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected, poses_all, data.p, rot_all,
-                                                           search)
+                                                           search, base_prior)
     held = np.isin(np.arange(data.n), test)
     outliers = [{"row": int(data.rows[i]), "residual_mm": float(d_all[i] * 1e3),
                  "split": "held out" if held[i] else "train"} for i in np.flatnonzero(outlier)]
@@ -385,18 +406,20 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
             "n_test_report": int(len(test)), "seed": seed, "error_model": error_model,
             "fit_mean_all_mm": float(_errors_mm(final_model, x_all, poses_all, data.p).mean()),
             "identifiable": int(ident.n_identifiable), "eliminated": ident.eliminated_names(),
+            **({"fleet_prior": str(prior.source)} if prior is not None else {}),
             "joint_range_rad": np.column_stack([data.q.min(axis=0), data.q.max(axis=0)]).tolist()}
     cov = coverage(robot, data.q, data.temp_c)  # the drivers' ranges over the poses of the final fit
     log.info("uncertainty: the parameters' covariance and the noise (u95)")
     unc = fit_uncertainty(final_model, x_all, poses_all, data.p, np.sort(ident.kept), diag.prior_scale, rot_all,
-                          sel.cv_m)
+                          sel.cv_m, prior=base_prior)
     cal = Calibration(final_model, x_all, std, info, learned, cov, unc)
     check_arm_plausibility(cal, diag.steps[0].cv_m, data.source)   # the wrong robot or units: no findings
     # u95 of the training-pose fit (the one predictions.csv shows), checked on the held-out poses
     cal_tr = Calibration(sel.model, sel.x, coverage=coverage(robot, data.q[search], None if data.temp_c is None
                                                              else data.temp_c[search]),
                          uncertainty=fit_uncertainty(sel.model, sel.x, poses_tr, p_tr, sel.free, diag.prior_scale,
-                                                     rot_tr, sel.cv_m))
+                                                     rot_tr, sel.cv_m,
+                                                     prior=None if prior is None else prior.prior(sel.model)))
     u95_train_fit = cal_tr.u95(data.q, station=data.station, temp_c=data.temp_c, direction=poses_all.direction)
     predicted_mm = None   # the held-out error by the training-pose calibration's own predict
     if len(test_ok):
@@ -430,6 +453,13 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
         "coverage": cov,
         "u95": u95_check,
     }
+    if prior is not None:   # which directions the data left to the fleet's prior, where the unit lies in its fleet
+        from ..fleet.calibrate import fleet_section
+        _, J_all = stacked(final_model, x_all, poses_all, data.p, rot_meas=rot_all)
+        w_all = np.where(outlier, 0.0, 1.0)
+        report["fleet"] = fleet_section(prior, cal, diag, (J_all * w_all[:, None, None]).reshape(-1, J_all.shape[2]),
+                                        np.sort(ident.kept))
+        report["prior"]["fleet"] = prior.source
     # refuse to write a report that contradicts itself (a bug, raised as such)
     report["self_check"] = check_report(report, predicted_mm)
     compare_with_nominal(report["models"])  # every row says whether it predicts worse than the nominal
@@ -439,7 +469,7 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
         written = copy.deepcopy(report)
         _write_outputs(out, written, cal, diag, robot, poses_all, data, search, test, plots, seed,
                        copy_meshes=copy_meshes, u95=u95_train_fit, learned_tr=learned_tr, force=force,
-                       inputs={"DATA": data.source, "--urdf": robot.urdf_path})
+                       inputs=_inputs(robot, data, prior))
         return written
 
     return Result(report, cal, diag, writer)
@@ -452,7 +482,7 @@ def with_ranges_of(model: ArmModel, robot, poses: PoseSet) -> ArmModel:
     return model.with_effects([e.prepare(robot, poses) if isinstance(e, Transmission) else e for e in model.effects])
 
 
-def _final_fit(model, step, poses, p_meas, rot_meas, train):
+def _final_fit(model, step, poses, p_meas, rot_meas, train, base_prior=None):
     """The selected model on all poses, fitted as the diagnosis fitted it on the training poses.
 
     Under the step's own state (:class:`manipcal.diagnosis.search.SearchState`): the training poses keep
@@ -473,6 +503,8 @@ def _final_fit(model, step, poses, p_meas, rot_meas, train):
         The diagnosis's selected model: its fit ``x`` on the training poses and its state.
     train : ndarray of int
         The training poses among ``poses``.
+    base_prior : Prior, optional
+        The diagnosis's prior, unscaled (a fleet's); the effects' own by default.
 
     Returns
     -------
@@ -490,7 +522,8 @@ def _final_fit(model, step, poses, p_meas, rot_meas, train):
     if state.row_weight is not None:   # the robust fit: Huber at the step's noise
         w = robust_weights(d0, sigma=state.sigma_m)[0]
         w[train] = state.row_weight
-    prior = Prior(prior_sigma(model), state.scale) if state.scale > 0 else None
+    prior = (replace(Prior(prior_sigma(model), 0.0) if base_prior is None else base_prior, scale=state.scale)
+             if state.scale > 0 else None)
     x_all, fit, ident = calibrate_model(model, poses, p_meas, step.x, rot_meas=rot_meas,
                                         row_weight=None if state.row_weight is None else w, prior=prior)
     p, _ = model.evaluate(x_all, poses, jacobian=False)

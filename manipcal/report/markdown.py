@@ -250,6 +250,15 @@ def _suggestions_section(report: dict) -> list[str]:
     return lines
 
 
+def _fleet_section(report: dict) -> list[str]:
+    """``calibrate --prior``: the fleet's prior and where the unit lies in it."""
+    if not report.get("fleet"):
+        return []
+    from ..fleet.calibrate import fleet_markdown
+
+    return [""] + fleet_markdown(report["fleet"])
+
+
 def _decisions_section(report: dict) -> list[str]:
     """What the model holds, and why: one row per decision."""
     lines: list[str] = []
@@ -318,7 +327,10 @@ def _rule_section(report: dict) -> list[str]:
               f"a cause is named when it lowers the CV error by at least {rule['min_rel_cv_gain'] * 100:.0f} % and "
               f"the nested F-test gives p < {rule['f_test_alpha']:g}. Fits are robust (Huber weights on each pose's "
               "distance error, scaled by the noise the residuals show)"
-              + (f" and MAP: every error parameter has a physical prior ({Effect.PRIOR_BY_UNIT['m'] * 1e3:g} mm, "
+              + (f" and MAP under the fleet's prior (the fleet mean and covariance; the effects the fleet lacks under "
+                 f"their physical priors), weighed at {prior['scale_sigmas']:g} x the {prior['noise_sigma_mm']:.4f} mm "
+                 "noise" if report.get("fleet") and prior.get("scale_sigmas") else
+                 f" and MAP: every error parameter has a physical prior ({Effect.PRIOR_BY_UNIT['m'] * 1e3:g} mm, "
                  f"{Effect.PRIOR_BY_UNIT['rad'] * 1e3:g} mrad for the geometry; a "
                  f"{Compliance.PRIOR_SAG_RAD * 1e3:g} mrad sag at the joint's RMS torque for a compliance), "
                  f"weighed at {prior['scale_sigmas']:g} x the "
@@ -391,7 +403,7 @@ def report_markdown(report: dict, cal) -> str:
     """The human summary of a calibration run (markdown): the sections in reading order, each
     from ``report`` alone (``cal`` is kept for the callers' signature)."""
     lines = (_nominal_section(report) + _causes_section(report) + _suggestions_section(report)
-             + _decisions_section(report) + _outliers_section(report) + _models_section(report)
+             + _fleet_section(report) + _decisions_section(report) + _outliers_section(report) + _models_section(report)
              + _rule_section(report) + identifiability_markdown(report["identifiability"])
              + _files_section(report) + _learned_section(report) + _plots_section(report))
     return "\n".join(lines) + "\n"
