@@ -54,7 +54,7 @@ def test_search_subset_whole_blocks_seeded():
     assert not np.array_equal(sub, large_n.search_subset(train, 4, max_poses=200))
 
 
-def test_calibrate_above_the_search_bound_says_so(tmp_path, monkeypatch):
+def test_calibrate_above_the_search_bound_says_so(tmp_path, monkeypatch, caplog):
     """Above SEARCH_MAX_POSES training poses the search runs on that many, the final fit on all;
     report.json, report.md and the terminal text say so; plots above PLOT_MAX_POSES draw a subset
     and say so on each plot (the learning curve uses every pose)."""
@@ -69,8 +69,9 @@ def test_calibrate_above_the_search_bound_says_so(tmp_path, monkeypatch):
     monkeypatch.setattr(large_n, "current_plot_note", lambda: (notes.append(large_n._PLOT_NOTES[-1:]),
                                                                large_n._PLOT_NOTES[-1] if large_n._PLOT_NOTES
                                                                else None)[1])
-    said = []
-    res = run_calibrate(robot, data, tmp_path / "out", progress=said.append)
+    caplog.set_level(logging.INFO, logger="manipcal")   # the run's step messages
+    res = run_calibrate(robot, data, tmp_path / "out")
+    said = [r.getMessage() for r in caplog.records if r.name == "manipcal.pipeline.run"]
     rep = res.report
     assert rep["n_search"] == 200 and res.calibration.info["n_train_report"] == 300
     assert "ran on 200 of the 300 training poses" in rep["search_note"]
