@@ -1,9 +1,9 @@
 """Import a ROS 2 bag (sqlite3 or mcap; no ROS install needed) for calibration.
 
-    python scripts/import_rosbag.py arm BAG OUT.csv [--urdf iiwa7] [--joint-topic /joint_states]
+    python scripts/import_rosbag.py arm BAG OUT.csv [--force] [--urdf iiwa7] [--joint-topic /joint_states]
         [--tracker-topic /tracker/pose] [--tolerance 0.01] [--station NAME] [--no-orientation]
         [--temperature-topic TOPIC] [--joint-names a,b,...]
-    python scripts/import_rosbag.py base BAG [BAG ...] --spec optiodom_diff|X.toml --out SESSION_DIR
+    python scripts/import_rosbag.py base BAG [BAG ...] --spec optiodom_diff|X.toml --out SESSION_DIR [--force]
         [--joint-topic /joint_states] [--pose-topic /ground_truth/pose] [--wheel-joints a,b]
         [--tolerance 0.01] [--side 0.75]
 
@@ -13,6 +13,10 @@ counted) into the canonical tracker CSV (mm), ready for ``manipcal calibrate OUT
 ``base``: one bag per run, wheel joint states and a ground-truth pose topic, into an OptiOdom-layout
 session folder, ready for ``manipcal base SESSION_DIR``. The logic is in
 :mod:`manipcal.io.rosbag`.
+
+Neither writes over an input (a bag, the URDF). ``arm`` writes over an existing OUT.csv only
+with ``--force``; ``base`` replaces a session folder it wrote as a whole, another non-empty
+folder only with ``--force``.
 """
 from __future__ import annotations
 
@@ -20,12 +24,9 @@ import argparse
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from manipcal.cli.common import Parser  # noqa: E402
-from manipcal.errors import CalibrationError  # noqa: E402
-from manipcal.io.rosbag import TOLERANCE_S  # noqa: E402
+from manipcal.cli.common import Parser, check_overwrite
+from manipcal.errors import CalibrationError
+from manipcal.io.rosbag import TOLERANCE_S
 
 
 def _names(text: str | None):
@@ -39,6 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     a = sub.add_parser("arm", help="joint states + tracker topic -> tracker CSV")
     a.add_argument("bag", type=Path, help="rosbag2 folder (holding metadata.yaml)")
     a.add_argument("out", type=Path, help="tracker CSV to write (mm, atomically)")
+    a.add_argument("--force", action="store_true", help="write over an existing OUT (never over an input)")
     a.add_argument("--urdf", default="iiwa7", help="robot: a bundled name or a URDF path (its joint order is q1..qn)")
     a.add_argument("--tip", default=None, help="tip frame (default: the robot's flange/tool0)")
     a.add_argument("--joint-topic", default="/joint_states", help="sensor_msgs/msg/JointState topic")
@@ -58,6 +60,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="nominal base spec: a TOML file or a shipped spec name (optiodom_diff, ...; "
                         "mobile/robots/*.toml): wheels, diameters, ticks per rad")
     b.add_argument("--out", type=Path, required=True, help="session folder to create (its name is the session id)")
+    b.add_argument("--force", action="store_true",
+                   help="replace an --out folder this script did not write, with everything in it (never a bag)")
     b.add_argument("--joint-topic", default="/joint_states", help="sensor_msgs/msg/JointState with the wheel angles [rad]")
     b.add_argument("--pose-topic", default="/ground_truth/pose",
                    help="ground truth: PoseStamped, PoseWithCovarianceStamped or nav_msgs/msg/Odometry")
@@ -75,6 +79,7 @@ def main(argv: list[str] | None = None) -> int:
             from manipcal.io.rosbag import import_arm_bag
 
             robot = load_robot(args.urdf, args.tip)
+            check_overwrite("OUT", [args.out], {"BAG": args.bag, "--urdf": robot.urdf_path}, force=args.force)
             res = import_arm_bag(args.bag, robot, args.out, joint_topic=args.joint_topic,
                                  tracker_topic=args.tracker_topic, tolerance_s=args.tolerance, station=args.station,
                                  orientation=not args.no_orientation, temperature_topic=args.temperature_topic,
@@ -88,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
 
             res = base_session_from_bags(args.bags, args.out, load_spec(args.spec), joint_topic=args.joint_topic,
                                          pose_topic=args.pose_topic, wheel_joints=_names(args.wheel_joints),
-                                         tolerance_s=args.tolerance, side_m=args.side)
+                                         tolerance_s=args.tolerance, side_m=args.side, force=args.force)
             print(f"{res.session_dir}: {len(res.n_cycles)} runs, {sum(res.n_cycles)} cycles "
                   f"({sum(res.n_dropped)} without a ground-truth pose within {args.tolerance:g} s, dropped; "
                   f"times: {res.clock})")

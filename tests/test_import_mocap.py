@@ -148,7 +148,7 @@ def test_script_exits_2_with_one_line_and_never_overwrites_an_input(tmp_path):
     r = subprocess.run([sys.executable, str(REPO / "scripts" / "import_mocap.py"), str(tmp_path / "markers.csv"),
                         str(tmp_path / "joints.csv"), str(tmp_path / "joints.csv")],
                        capture_output=True, text=True, cwd=REPO, env={"PYTHONPATH": str(REPO), "PATH": ""})
-    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "overwrite an input" in r.stderr, r.stderr
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "never overwrites an input" in r.stderr, r.stderr
     assert (tmp_path / "joints.csv").read_bytes() == before
     r = subprocess.run([sys.executable, str(REPO / "scripts" / "import_mocap.py"), str(tmp_path / "markers.csv"),
                         str(tmp_path / "joints.csv"), str(tmp_path / "out.csv")],

@@ -217,14 +217,15 @@ def test_base_bag_refuses_an_existing_folder_and_leaves_nothing(tmp_path):
     original = read_session(write_square_session(tmp_path / "sim", true_diff_spec(), n_runs=2))
     nominal = B.spec_from_session(original)
     good = write_bag(tmp_path / "good", base_bag_messages(original.runs[0], TPR))
-    with pytest.raises(CalibrationError, match="exists; the session is written into a new folder"):
+    # a session folder it did not write is replaced only with force (tests/test_import_scripts_overwrite.py)
+    with pytest.raises(CalibrationError, match="not empty and not a manipcal output folder.*add --force"):
         base_session_from_bags([good], original.path, nominal, joint_topic="/wheels/joint_states", pose_topic="/mocap/base")
     # the second bag lacks the pose topic: an error naming it, and no half session left behind
     with pytest.raises(CalibrationError, match="no topic '/mocap/base'"):
         base_session_from_bags([good, write_bag(tmp_path / "bad", base_bag_messages(original.runs[1], TPR)[::2][:1])],
                                tmp_path / "out" / "s1", nominal, joint_topic="/wheels/joint_states",
                                pose_topic="/mocap/base")
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == []
+    assert not (tmp_path / "out").exists()      # not even the parent folder it made
 
 
 def _script():
@@ -287,4 +288,4 @@ def test_base_bag_nan_pose_is_an_error_and_leaves_nothing(tmp_path):
     with pytest.raises(CalibrationError, match=r"topic '/mocap/base', message 11: non-finite pose \[nan"):
         base_session_from_bags([bag], tmp_path / "out" / "s1", nominal, joint_topic="/wheels/joint_states",
                                pose_topic="/mocap/base")
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == []
+    assert not (tmp_path / "out").exists()      # not even the parent folder it made

@@ -33,16 +33,13 @@ states, no pairs) are :class:`~manipcal.errors.CalibrationError` naming the bag 
 """
 from __future__ import annotations
 
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import CalibrationError
-from .files import default_mode, write_csv_atomic
+from .files import output_folder, write_csv_atomic
 
 __all__ = ["ROS_HINT", "JOINT_STATE", "POSE_STAMPED", "POINT_STAMPED", "BagTopic", "read_topic", "bag_topics",
            "match_nearest", "ArmImport", "arm_from_bag", "import_arm_bag", "BaseImport", "base_session_from_bags"]
@@ -471,7 +468,8 @@ def _metadata_rows(spec, n_runs: int, side_m: float | None) -> list[list[str]]:
 
 def base_session_from_bags(bags, out_dir, spec, *, joint_topic: str = "/joint_states",
                            pose_topic: str = "/ground_truth/pose", wheel_joints=None,
-                           tolerance_s: float = TOLERANCE_S, side_m: float | None = None) -> BaseImport:
+                           tolerance_s: float = TOLERANCE_S, side_m: float | None = None,
+                           force: bool = False) -> BaseImport:
     """Write an OptiOdom-layout session from one bag per run.
 
     Parameters
@@ -479,7 +477,10 @@ def base_session_from_bags(bags, out_dir, spec, *, joint_topic: str = "/joint_st
     bags : sequence of path-like
         One rosbag2 folder per run, in run order.
     out_dir : path-like
-        The session folder to create; its name is the session id. Must not exist.
+        The session folder; its name is the session id. Written as a manipcal output folder
+        (:func:`manipcal.io.files.output_folder`): a folder this function wrote before is
+        replaced as a whole, a non-empty one it did not write only with ``force``, one that is
+        or holds a bag never.
     spec : manipcal.mobile.model.BaseSpec
         The nominal base (wheels in tick-column order; for a differential drive right, then
         left): the metadata's ``type``, ``Di``, ``Li`` and ticks per radian (``ngear`` 1,
@@ -495,6 +496,8 @@ def base_session_from_bags(bags, out_dir, spec, *, joint_topic: str = "/joint_st
         Largest time between a cycle and its ground-truth pose.
     side_m : float, optional
         Square side of a UMBmark session (``L`` in the metadata).
+    force : bool
+        Replace an ``out_dir`` that this function did not write (the user's ``--force``).
 
     Returns
     -------
@@ -503,21 +506,18 @@ def base_session_from_bags(bags, out_dir, spec, *, joint_topic: str = "/joint_st
     Raises
     ------
     CalibrationError
-        ``out_dir`` exists, a missing topic or wheel, a wrong type, a run with fewer than two
-        paired cycles. Nothing is left behind on failure.
+        ``out_dir`` in the way (see ``out_dir``), a missing topic or wheel, a wrong type, a run
+        with fewer than two paired cycles. A failure leaves ``out_dir`` as it was.
     """
     bags = [Path(b) for b in bags]
     out_dir = Path(out_dir)
     if not bags:
         raise CalibrationError("no bag given")
-    if out_dir.exists():
-        raise CalibrationError(f"{out_dir}: exists; the session is written into a new folder")
+    inputs = {("BAG" if len(bags) == 1 else f"BAG {r}"): b for r, b in enumerate(bags, start=1)}
     meta = _metadata_rows(spec, len(bags), side_m)
     sid = out_dir.name
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{sid}.", dir=out_dir.parent))
     kept, dropped, clock = [], [], ""
-    try:
+    with output_folder(out_dir, command="import_rosbag base", force=force, inputs=inputs) as tmp:
         for r, bag in enumerate(bags, start=1):
             js = read_topic(bag, joint_topic, [JOINT_STATE])
             gt = read_topic(bag, pose_topic, [POSE_STAMPED, POSE_COV_STAMPED, ODOMETRY])
@@ -550,10 +550,6 @@ def base_session_from_bags(bags, out_dir, spec, *, joint_topic: str = "/joint_st
             kept.append(int(len(ok)))
             dropped.append(int(len(t_js) - len(ok)))
         _write_rows(tmp / f"{sid}_metadata.csv", meta)
-        os.chmod(tmp, default_mode(folder=True))     # a folder made by mkdir, not a temporary one's 0o700
-        os.replace(tmp, out_dir)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
     return BaseImport(out_dir, kept, dropped, clock)
 
 
