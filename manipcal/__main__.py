@@ -120,7 +120,7 @@ def _load_robot(args):
 
 
 def _side_path(out: Path) -> Path:
-    """``OUT_STEM.outside.csv`` beside a predict / compensate output (:func:`_check_coverage`)."""
+    """``OUT_STEM.outside.csv`` beside a predict / compensate output (:func:`_coverage_rows`)."""
     return out.with_name(out.stem + ".outside" + (out.suffix or ".csv"))
 
 
@@ -197,27 +197,55 @@ def _calibrate_measurements(robot, args) -> int:
     return 0
 
 
-def _check_coverage(cal, data, out: Path) -> None:
-    """Poses outside the fitted coverage: a warning line per driver, the detail per pose in
-    ``<out stem>.outside.csv`` (written whenever the calibration knows its coverage, header only
-    when every pose is inside, so no stale detail survives a rerun)."""
-    from .arm.coverage import beyond_range
-    from .io.files import atomic_path
+def _coverage_rows(cal, data, out: Path):
+    """The poses outside the fitted coverage, and the text of ``<out stem>.outside.csv`` (one
+    row per pose and driver; header only when every pose is inside, so that no stale detail
+    survives a rerun), written with ``out`` as one set (:func:`_write_with_side`).
 
+    Returns
+    -------
+    check : CoverageCheck or None
+        None when the calibration does not know its coverage (no side file then).
+    text : str or None
+        The side file's content; None also when its name is the input file (never overwritten).
+    """
     check = cal.coverage_report(data.q, data.temp_c)
+    if check is None:
+        return None, None
+    side = _side_path(out)
+    if side.exists() and side.resolve() == Path(data.source).resolve():
+        return check, None   # an input is never overwritten
+    lines = ["row,driver,unit,value,min,max,excess,effects\n"]
+    for d in check.details(data.rows):
+        lines.append(f"{d['row']},{d['driver']},{d['unit']},{d['value']!r},{d['min']!r},{d['max']!r},"
+                     f"{d['excess']!r},{';'.join(d['effects'])}\n")
+    return check, "".join(lines)
+
+
+def _write_with_side(out: Path, write_out, side_text: str | None, command: str) -> None:
+    """``out`` (``write_out(path)`` writes it) and its ``.outside.csv`` (when ``side_text`` is
+    not None) as one set (:func:`manipcal.io.files.output_files`): a failure or a kill between
+    the two never leaves new results beside an earlier run's list of poses outside the coverage."""
+    from .io.files import output_files
+
+    paths = [out] + ([_side_path(out)] if side_text is not None else [])
+    with output_files(*paths, command=command) as tmps:
+        write_out(tmps[0])
+        if side_text is not None:
+            with open(tmps[1], "w", encoding="utf-8") as fh:
+                fh.write(side_text)
+
+
+def _warn_coverage(check, data, out: Path) -> None:
+    """A warning line per driver the poses leave (the detail per pose is in ``<out stem>.outside.csv``)."""
+    from .arm.coverage import beyond_range
+
     if check is None:
         return
     side = _side_path(out)
     where = f"rows in {side}"
     if side.exists() and side.resolve() == Path(data.source).resolve():
         where = f"{side} is the input file: the rows are not written"   # an input is never overwritten
-    else:
-        with atomic_path(side) as tmp:
-            with open(tmp, "w", encoding="utf-8") as fh:
-                fh.write("row,driver,unit,value,min,max,excess,effects\n")
-                for d in check.details(data.rows):
-                    fh.write(f"{d['row']},{d['driver']},{d['unit']},{d['value']!r},{d['min']!r},{d['max']!r},"
-                             f"{d['excess']!r},{';'.join(d['effects'])}\n")
     summary = check.summary()
     if not summary:
         return
@@ -315,7 +343,6 @@ def cmd_predict(args) -> int:
         n = predict_session_file(args.poses, args.calibration, args.out)
         print(f"wrote {n} rows to {args.out}")
         return 0
-    from .io.files import atomic_path
     from .io.tracker import read_joint_csv
 
     out = Path(args.out)
@@ -345,14 +372,17 @@ def cmd_predict(args) -> int:
         header = "x,y,z"
         if args.uncertainty:  # the radius holding the measured point with 95 % probability
             u = cal.u95(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
-    with atomic_path(out) as tmp:
+    def write_predictions(tmp):
         with open(tmp, "w", encoding="utf-8") as fh:
             fh.write(header + (",u95_mm" if u is not None else "") + "\n")
             for k, row in enumerate(p * 1e3):
                 cells = [repr(float(v)) for v in row] + ([] if u is None else [repr(float(u[k] * 1e3))])
                 fh.write(",".join(cells) + "\n")
+
+    check, side_text = _coverage_rows(cal, data, out)
+    _write_with_side(out, write_predictions, side_text, "predict")
     print(f"wrote {len(p)} predictions ({args.frame} frame, mm) to {out}")
-    _check_coverage(cal, data, out)
+    _warn_coverage(check, data, out)
     return 0
 
 
@@ -448,7 +478,10 @@ def cmd_compensate(args) -> int:
     limits = [";".join(str(j + 1) for j in np.flatnonzero(row)) for row in comp.at_limit]
     rows = [[("" if np.isnan(v) else repr(float(v))) for v in values] + [st, lim]
             for values, st, lim in zip(table, comp.status, limits)]
-    write_csv_atomic(out, header + ["status", "limit_joints"], rows)
+    reached = SimpleNamespace(q=comp.q, temp_c=data.temp_c, rows=data.rows, source=data.source)
+    check, side_text = _coverage_rows(cal, reached, out)
+    _write_with_side(out, lambda tmp: write_csv_atomic(tmp, header + ["status", "limit_joints"], rows), side_text,
+                     "compensate")
     counts = {k: int(np.sum(comp.status == k)) for k in ("ok", "limit", "unreachable")}
     what = ("Cartesian targets for the controller's nominal model (robot base frame, mm / deg XYZ), "
             "with the joint commands") if args.mode == "cartesian" else "joint commands"
@@ -461,7 +494,7 @@ def cmd_compensate(args) -> int:
     if len(bad):
         shown = ", ".join(f"row {data.rows[k]} ({comp.status[k]}, {comp.residual_m[k] * 1e3:.3f} mm)" for k in bad[:10])
         print(f"warning: {len(bad)} target(s) not reached: {shown}" + (" ..." if len(bad) > 10 else ""))
-    _check_coverage(cal, SimpleNamespace(q=comp.q, temp_c=data.temp_c, rows=data.rows, source=data.source), out)
+    _warn_coverage(check, reached, out)
     return 0
 
 

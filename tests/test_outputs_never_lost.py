@@ -235,3 +235,125 @@ def test_a_killed_run_leaves_the_earlier_set_or_the_new_one(tmp_path, point):
         (tmp / "next.csv").write_text("next")
     assert [p.name for p in tmp_path.iterdir()] == ["out"]           # nothing left beside it
     assert sorted(p.name for p in out.iterdir()) == [MARKER, "next.csv"]
+
+
+# --------------------------------------------------------------------------- two files, one set
+
+def _fail_placing(monkeypatch, name):
+    """``os.replace`` fails when it would put a file named ``name`` in place (a full disk, a
+    file system gone read-only between the two files)."""
+    from manipcal.io import files as mio
+
+    real = mio.os.replace
+
+    def replace(src, dst, *a, **k):
+        if Path(dst).name == name:
+            raise OSError(28, "No space left on device", str(dst))
+        return real(src, dst, *a, **k)
+
+    monkeypatch.setattr(mio.os, "replace", replace)
+
+
+def test_plan_failing_between_its_two_files_leaves_the_earlier_pair(iiwa, tmp_path, monkeypatch):
+    """poses.csv was replaced, then poses.json failed: the new poses beside the earlier summary."""
+    import numpy as np
+
+    from manipcal.arm.plan import Plan, write_plan
+
+    out = tmp_path / "poses.csv"
+    write_plan(Plan(np.zeros((2, 7)), {"run": "earlier"}), out, iiwa)
+    earlier = _state(tmp_path)
+    _fail_placing(monkeypatch, "poses.json")
+    with pytest.raises(OSError, match="No space left"):
+        write_plan(Plan(np.ones((3, 7)), {"run": "new"}), out, iiwa)
+    assert _state(tmp_path) == earlier
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["poses.csv", "poses.json"]   # no temporary left
+    monkeypatch.undo()
+    write_plan(Plan(np.ones((3, 7)), {"run": "new"}), out, iiwa)
+    assert json.loads((tmp_path / "poses.json").read_text()) == {"run": "new"}
+    assert (tmp_path / "poses.csv").read_text().count("\n") == 4
+
+
+def test_predict_failing_between_its_two_files_leaves_the_earlier_pair(calibrated, tmp_path, monkeypatch, capsys):
+    """pred.csv was replaced, then pred.outside.csv failed: new predictions beside the earlier
+    run's list of poses outside the coverage."""
+    cal, data = str(calibrated / "out" / "calibration.json"), str(calibrated / "ex.csv")
+    out = tmp_path / "pred.csv"
+    (tmp_path / "pred.csv").write_text("x,y,z\n1,2,3\n")
+    (tmp_path / "pred.outside.csv").write_text("row,driver,unit,value,min,max,excess,effects\n7,q1,rad,9,0,1,8,\n")
+    earlier = _state(tmp_path)
+    _fail_placing(monkeypatch, "pred.outside.csv")
+    assert main(["predict", cal, data, "--out", str(out), "--force"]) == 2
+    assert "No space left on device" in _one_error_line(capsys)
+    assert _state(tmp_path) == earlier
+    monkeypatch.undo()
+    assert main(["predict", cal, data, "--out", str(out), "--force"]) == 0
+    assert (tmp_path / "pred.csv").read_text() != earlier["pred.csv"].decode()
+    assert (tmp_path / "pred.outside.csv").read_text().count("\n") == 1     # the example lies inside its own ranges
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pred.csv", "pred.outside.csv"]
+
+
+_SET_CHILD = r"""
+import os, signal, sys
+from pathlib import Path
+from manipcal.io import files as mio
+
+folder, point = Path(sys.argv[1]), sys.argv[2]
+def die(*a, **k):
+    os.kill(os.getpid(), signal.SIGKILL)
+real_replace = mio.os.replace
+placed = []
+def replace(src, dst, *a, **k):
+    if str(src).endswith(".new"):                 # a file of the set put in place
+        if point == "between_renames" and placed:
+            die()
+        if point == "during_undo" and placed:
+            raise OSError(28, "No space left on device", str(dst))
+        placed.append(dst)
+    if point == "during_undo" and str(src).endswith(".old"):
+        die()                                        # putting the earlier first file back
+    return real_replace(src, dst, *a, **k)
+mio.os.replace = replace
+if point == "at_commit":
+    mio._journal = die
+real_unlink = mio.os.unlink
+def unlink(path, *a, **k):
+    if point == "after_renames" and Path(path).name.startswith(".manipcal-set-"):
+        die()                                        # every file in place, the journal not yet removed
+    return real_unlink(path, *a, **k)
+mio.os.unlink = unlink
+paths = [folder / "a.csv", folder / "a.json"]
+with mio.output_files(*paths, command="test") as tmps:
+    tmps[0].write_text("new a.csv")
+    if point == "in_block":
+        die()
+    tmps[1].write_text("new a.json")
+"""
+
+
+@pytest.mark.parametrize("point", ["in_block", "at_commit", "between_renames", "during_undo", "after_renames"])
+def test_a_killed_two_file_write_leaves_the_earlier_pair_or_the_new_one(tmp_path, point):
+    """SIGKILL at each step of io.output_files: killed before the commit, the earlier pair is in
+    place; killed between the two renames (or while undoing them), the journal beside the pair
+    says so and the next write into the folder completes it first (the new pair, or the earlier
+    one when the run was putting it back); nothing of the killed run is left after that."""
+    from manipcal.io import files as mio
+
+    with mio.output_files(tmp_path / "a.csv", tmp_path / "a.json") as (t1, t2):
+        t1.write_text("old a.csv")
+        t2.write_text("old a.json")
+    old = _state(tmp_path)
+    new = {"a.csv": b"new a.csv", "a.json": b"new a.json"}
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    r = subprocess.run([sys.executable, "-c", _SET_CHILD, str(tmp_path), point], env=env, timeout=120)
+    assert r.returncode == -signal.SIGKILL
+    pair = {k: v for k, v in _state(tmp_path).items() if k in ("a.csv", "a.json")}
+    journals = [p.name for p in tmp_path.iterdir() if p.name.startswith(".manipcal-set-") and p.name.endswith(".json")]
+    if point in ("between_renames", "during_undo"):     # a mix on disk, with the journal that says so
+        assert pair == {"a.csv": b"new a.csv", "a.json": b"old a.json"} and len(journals) == 1, (pair, journals)
+    else:
+        assert pair == (new if point == "after_renames" else old), (point, pair)
+    done = mio.recover_output_files(tmp_path)        # what the next write into the folder does first
+    assert _state(tmp_path) == (old if point in ("in_block", "at_commit", "during_undo") else new), point
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.csv", "a.json"]   # nothing of the killed run
+    assert done == (["a.json"] if point == "between_renames" else [])

@@ -715,7 +715,9 @@ def plan_summary_path(out) -> Path:
 
 
 def write_plan(plan: Plan, out, robot: Robot) -> Path:
-    """``out`` (q1..qn, one pose a row) and ``<out stem>.json`` beside it, atomically.
+    """``out`` (q1..qn, one pose a row) and ``<out stem>.json`` beside it, atomically and as one
+    set (:func:`manipcal.io.files.output_files`: a failure or a kill leaves the earlier pair or
+    the new one, never the new poses beside an earlier summary).
 
     Parameters
     ----------
@@ -733,7 +735,7 @@ def write_plan(plan: Plan, out, robot: Robot) -> Path:
     import errno
     import json
 
-    from ..io.files import write_csv_atomic, write_text_atomic
+    from ..io.files import output_files, write_csv_atomic, write_text_atomic
 
     out = Path(out)
     side = plan_summary_path(out)
@@ -744,7 +746,8 @@ def write_plan(plan: Plan, out, robot: Robot) -> Path:
         if path.is_dir():
             raise IsADirectoryError(errno.EISDIR, "is a folder, expected a file name", str(path))
     header = [f"q{j}" for j in range(1, robot.n_joints + 1)]
-    write_csv_atomic(out, header, [[repr(float(v)) for v in row] for row in plan.q])
-    write_text_atomic(side, json.dumps(plan.summary, indent=1) + "\n")
+    with output_files(out, side, command="plan") as (tmp_out, tmp_side):
+        write_csv_atomic(tmp_out, header, [[repr(float(v)) for v in row] for row in plan.q])
+        write_text_atomic(tmp_side, json.dumps(plan.summary, indent=1) + "\n")
     return side
 

@@ -1,5 +1,6 @@
 """Atomic outputs: a reader never sees half a file, a failed run leaves none, an output folder
-holds one run's set (:func:`output_folder`)."""
+holds one run's set (:func:`output_folder`), files that belong together are replaced together
+(:func:`output_files`)."""
 from __future__ import annotations
 
 import contextlib
@@ -18,7 +19,8 @@ from pathlib import Path
 from ..errors import CalibrationError
 
 __all__ = ["atomic_path", "default_mode", "check_output_folder", "save_png", "write_text_atomic",
-           "write_csv_atomic", "OUTPUT_MARKER", "output_folder", "check_output_set", "output_set_files"]
+           "write_csv_atomic", "OUTPUT_MARKER", "output_folder", "check_output_set", "output_set_files",
+           "output_files", "recover_output_files"]
 
 log = logging.getLogger(__name__)
 
@@ -390,3 +392,222 @@ def output_folder(out, *, command: str, force: bool = False, inputs=None, option
     if earlier is not None:
         shutil.rmtree(earlier, ignore_errors=True)
 
+
+
+# --------------------------------------------------------------------------- sets of files: all or none
+
+#: In the names of the temporaries, backups and journal of a set being written (:func:`output_files`):
+#: ``.NAME.manipcal-set-PID-TOKEN.new`` / ``.old``, ``.manipcal-set-PID-TOKEN.json``.
+_SET_TAG = ".manipcal-set-"
+
+
+def _fsync_folder(folder: Path) -> None:
+    """Make the renames in ``folder`` durable (a no-op where folders cannot be opened)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _set_pid(name: str) -> int | None:
+    """The process id in the name of a set's temporary, backup or journal, else None."""
+    if _SET_TAG not in name:
+        return None
+    return _pid_of(name.split(_SET_TAG, 1)[1], "")
+
+
+def _redo(folder: Path, items) -> list[str]:
+    """Put in place every new file of a committed set not yet renamed; drop the backups."""
+    done = []
+    for final, new, _ in items:
+        if os.path.lexists(folder / new):
+            os.replace(folder / new, folder / final)
+            done.append(final)
+    _fsync_folder(folder)
+    for _, _, old in items:
+        if old:
+            with contextlib.suppress(OSError):
+                os.unlink(folder / old)
+    return done
+
+
+def _undo(folder: Path, items) -> None:
+    """Put the earlier files of a set back (those a new one replaced) and remove the new ones."""
+    for final, new, old in items:
+        if os.path.lexists(folder / new):          # not renamed yet: the earlier file is in place
+            os.unlink(folder / new)
+        elif old and os.path.lexists(folder / old):
+            os.replace(folder / old, folder / final)
+        elif not old and os.path.lexists(folder / final):   # a new file where there was none
+            os.unlink(folder / final)
+    _fsync_folder(folder)
+    for _, _, old in items:
+        if old:
+            with contextlib.suppress(OSError):
+                os.unlink(folder / old)
+
+
+def _journal(path: Path, command: str, items, undo: bool = False) -> None:
+    write_text_atomic(path, json.dumps(
+        {"written_by": f"manipcal {command}", "pid": os.getpid(), "undo": undo,
+         "files": [{"final": f, "new": n, "old": o} for f, n, o in items]}, indent=1) + "\n")
+    _fsync_folder(path.parent)
+
+
+def recover_output_files(folder) -> list[str]:
+    """Finish or undo what a killed :func:`output_files` left in ``folder``.
+
+    A journal of a process that is gone means its new set was complete and committed: the files
+    it had not yet renamed into place are, now (or, for a journal marked ``undo``, written by a
+    run that failed during its renames and was putting the earlier files back, those are put
+    back). A temporary or a backup of a process that is gone, with no journal, is removed (a run
+    killed before its commit: the earlier set is in place).
+
+    Parameters
+    ----------
+    folder : path-like
+
+    Returns
+    -------
+    list of str
+        The files put in place (logged as a warning).
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        return []
+    entries = sorted(folder.iterdir())
+    done = []
+    for j in entries:
+        pid = _set_pid(j.name)
+        if pid is None or _alive(pid) or not (j.name.startswith(_SET_TAG) and j.name.endswith(".json")):
+            continue
+        try:
+            doc = json.loads(j.read_text(encoding="utf-8"))
+            items = [(str(e["final"]), str(e["new"]), e.get("old")) for e in doc["files"]]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue                                   # not a journal of ours: left alone
+        if doc.get("undo"):
+            _undo(folder, items)
+            log.warning("%s: put back the earlier %s (a run failed, then was killed, while replacing them)",
+                        folder, ", ".join(f for f, _, _ in items))
+        else:
+            done += _redo(folder, items)
+            log.warning("%s: completed the set %s (a run was killed while putting it in place)",
+                        folder, ", ".join(f for f, _, _ in items))
+        os.unlink(j)
+    for e in entries:                                 # temporaries and backups of killed runs
+        pid = _set_pid(e.name)
+        if pid is not None and not _alive(pid) and os.path.lexists(e) and not e.is_dir():
+            with contextlib.suppress(OSError):
+                os.unlink(e)
+    return done
+
+
+@contextlib.contextmanager
+def output_files(*paths, command: str = "manipcal"):
+    """Yield one temporary path per file of ``paths``; when the block succeeds, they replace the
+    files as one set.
+
+    For outputs that belong together (``plan``'s poses CSV and its ``.json`` summary,
+    ``predict``'s CSV and its ``.outside.csv``), which a reader must never find from two runs.
+
+    **Guarantee.** Whatever happens, the files hold the earlier set or the new one, whole:
+
+    - a failure in the block, or a process killed in it, leaves the earlier set (the
+      temporaries of a killed run are removed by the next call on the folder);
+    - after the block every new file is flushed to disk and a journal naming the set
+      (``.manipcal-set-PID-TOKEN.json``) is written atomically: that is the commit. The new
+      files then replace the old ones, one rename each, in the order of ``paths``. A failure
+      during those renames puts the earlier files back (each was kept under a hard link, or a
+      copy, as ``.NAME.manipcal-set-PID-TOKEN.old``; the journal is marked ``undo`` first) and
+      raises;
+    - a process killed during those renames, or while putting the earlier files back (the
+      only moments a mix is on disk), leaves the journal: the next :func:`output_files` on
+      that folder (or :func:`recover_output_files`) first completes what it says, the new set
+      or the earlier one, before anything else. Until then the journal beside the files says
+      that they are not one set.
+
+    Each file gets the permissions of a file made by ``open`` (:func:`default_mode`).
+
+    Parameters
+    ----------
+    *paths : path-like
+        The files of the set, all in one folder (created with its parents when missing); none may
+        be an existing folder.
+    command : str
+        The command named in the journal.
+
+    Yields
+    ------
+    list of Path
+        The temporaries, in the order of ``paths`` (empty files: write them whole, by name).
+
+    Raises
+    ------
+    IsADirectoryError
+        A path is a folder (``filename`` names it).
+    ValueError
+        Paths in more than one folder, or one given twice.
+    """
+    paths = [Path(p) for p in paths]
+    folders = {p.parent.resolve() if p.parent.exists() else p.parent.absolute() for p in paths}
+    if len(folders) != 1 or len({p.name for p in paths}) != len(paths):
+        raise ValueError(f"output_files: expected distinct files in one folder, got {[str(p) for p in paths]}")
+    for p in paths:
+        if p.is_dir():
+            raise IsADirectoryError(errno.EISDIR, "is a folder, expected a file name", str(p))
+    folder = paths[0].parent
+    check_output_folder(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    recover_output_files(folder)
+    tag = f"{_SET_TAG}{os.getpid()}-{secrets.token_hex(4)}"
+    new = [folder / f".{p.name}{tag}.new" for p in paths]
+    old = [folder / f".{p.name}{tag}.old" for p in paths]
+    journal = folder / f"{tag}.json"
+    try:
+        for t in new:
+            t.touch(mode=0o600)
+        yield list(new)
+        for t in new:
+            os.chmod(t, default_mode())
+            with open(t, "rb") as fh:
+                os.fsync(fh.fileno())
+        kept = []
+        for p, o in zip(paths, old):
+            if os.path.lexists(p):
+                try:
+                    os.link(p, o)
+                except OSError:                       # a file system without hard links
+                    shutil.copy2(p, o)
+                kept.append(o.name)
+            else:
+                kept.append(None)
+        items = [(p.name, t.name, k) for p, t, k in zip(paths, new, kept)]
+        _journal(journal, command, items)             # the commit
+    except BaseException:
+        for t in (*new, *old, journal):
+            with contextlib.suppress(OSError):
+                os.unlink(t)
+        raise
+    try:
+        for p, t in zip(paths, new):
+            os.replace(t, p)
+    except BaseException:
+        try:                                          # the earlier set back, then no trace
+            _journal(journal, command, items, undo=True)
+            _undo(folder, items)
+            os.unlink(journal)
+        except OSError:                               # the journal stays: the next call on the folder ends it
+            log.warning("%s: could not put back the earlier %s", folder, ", ".join(p.name for p in paths))
+        raise
+    _fsync_folder(folder)
+    os.unlink(journal)
+    for o in old:
+        with contextlib.suppress(OSError):
+            os.unlink(o)
