@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -30,11 +31,12 @@ from ..arm.coverage import coverage
 from ..diagnosis.search import ALPHA, MIN_REL_GAIN, TIE_RULE, robust_weights
 from ..effects import ErrorFrames, JointOffset, error_frame_names
 from ..effects.effect import PoseSet
-from ..errors import CalibrationError
+from ..errors import CalibrationError, CalibrationWarning
 from ..arm.fitting import prior_sigma
 from ..core.identify import Prior
 from ..io.files import check_output_set, output_folder
 from ..core.problem import group_norms
+from ..diagnosis.design import design_note_warning, still_joint_notes
 from ..diagnosis.selfcheck import check_report
 from .run import compare_with_nominal, split_blocks, suggested_effects, with_ranges_of
 from ..io.tracker import check_distinct_poses
@@ -102,6 +104,7 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     check_distinct_poses(data.source, np.concatenate([m.poses.q for m in data.models]),
                          np.concatenate([m.poses.station for m in data.models]),
                          6 * len(data.stations) + 3 + 6 * robot.n_joints)
+    design_notes = _design_notes(robot, data)
     n_rows = int(sum(len(r) for r in data.rows))
     if test_fraction is None:
         test_fraction = 0.25 if n_rows >= HOLDOUT_MIN_ROWS else 0.0
@@ -179,7 +182,8 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         "rejected": diag.rejected, "suggestions": diag.suggestions,
         "suggested_effects": suggested_effects(fitted.arm, diag.suggestions),
         "selected": sel.name, "named": named,
-        "identifiability": {"n_identifiable": int(ident.n_identifiable), "eliminated": ident.folds_into(atol=1e-6)},
+        "identifiability": {"n_identifiable": int(ident.n_identifiable), "eliminated": ident.folds_into(atol=1e-6),
+                            "design_notes": design_notes},
         "identifiable": int(ident.n_identifiable), "eliminated": ident.eliminated_names(),
         "unobservable_directions": _unobservable(fitted, z),
         "identifiable_by_kind": by_kind,
@@ -437,6 +441,20 @@ def _unobservable(prob: Problem, z: np.ndarray) -> list[str]:
     if any(m.kind == "socket" for m in prob.measurements) and prob.yaw_direction(z) is not None:
         out.append("the turn about joint 1's axis (sockets)")
     return out
+
+
+def _design_notes(robot, data) -> list[dict]:
+    """The joints the rows do not move and the effects they cost
+    (:func:`manipcal.diagnosis.design.still_joint_notes`, without naming geometric parameters:
+    the measurement problem's geometry is chosen on its own Jacobian), each a warning."""
+    dirs = [m.poses.direction for m in data.models]
+    poses = PoseSet(q=np.concatenate([m.poses.q for m in data.models]),
+                    station=np.concatenate([m.poses.station for m in data.models]),
+                    direction=None if any(d is None for d in dirs) else np.concatenate(dirs))
+    notes = still_joint_notes(robot, poses)
+    for note in notes:
+        warnings.warn(CalibrationWarning(design_note_warning(data.source, note)), stacklevel=3)
+    return notes
 
 
 def _markdown(r: dict) -> str:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import contextlib
+import warnings
 import copy
 import json
 from pathlib import Path
@@ -24,11 +25,12 @@ from ..diagnosis.search import (ALPHA, MIN_REL_GAIN, TIE_RULE, Diagnosis, Step, 
                        default_folds, diagnose, fold_description, geometry_effects, robust_weights)
 from ..effects import ErrorFrames, Transmission
 from ..effects.effect import PoseSet, direction_from_order, registered_effects
-from ..errors import CalibrationError
+from ..errors import CalibrationError, CalibrationWarning
 from ..arm.fitting import rotation_residual, calibrate_model, prior_sigma, stacked
 from ..arm.uncertainty import fit_uncertainty, heldout_u95
 from ..core.identify import Prior
 from ..io.files import check_output_set, output_folder
+from ..diagnosis.design import design_note_warning, still_joint_notes
 from ..diagnosis.plausibility import check_arm_plausibility
 from ..diagnosis.selfcheck import check_report
 from ..io.tracker import TrackerData, check_enough_poses
@@ -326,6 +328,7 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
     else:
         diag = _explicit(robot, poses_tr, p_tr, stations, labels, error_model, folds, seed, rot_tr)
 
+    design_notes = _design_notes(robot, diag, poses_all, rot_all, error_model, data.source)
     log.info(f"final fit of '{diag.selected.name}' on all {data.n} poses")
     # the final fit sees all poses: the transmission ranges (clamped beyond) widen to them
     final_model = with_ranges_of(diag.selected.model, robot, poses_all)
@@ -417,7 +420,7 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
         "suggested_effects": suggested_effects(sel.model, diag.suggestions),
         "selected": sel.name,
         "identifiability": {"n_identifiable": int(ident.n_identifiable),
-                            "eliminated": ident.folds_into(atol=1e-6)},
+                            "eliminated": ident.folds_into(atol=1e-6), "design_notes": design_notes},
         "coverage": cov,
         "u95": u95_check,
     }
@@ -434,6 +437,20 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
         return written
 
     return Result(report, cal, diag, writer)
+
+
+def _design_notes(robot, diag: Diagnosis, poses: PoseSet, rot, error_model: str, source) -> list[dict]:
+    """The joints the poses do not move and what they cost (:func:`manipcal.diagnosis.design.still_joint_notes`,
+    the geometry as the diagnosis chooses it on the nominal fit), each also a :class:`CalibrationWarning`."""
+    nominal = diag.steps[0]
+
+    def geometry(p, r):
+        return {nm for e in geometry_effects(nominal.model, p, nominal.x, error_model, r) for nm in e.space().names}
+
+    notes = still_joint_notes(robot, poses, geometry, rot)
+    for note in notes:
+        warnings.warn(CalibrationWarning(design_note_warning(source, note)), stacklevel=3)
+    return notes
 
 
 def with_ranges_of(model: ArmModel, robot, poses: PoseSet) -> ArmModel:

@@ -158,10 +158,14 @@ def physical_groups(findings: list[dict]) -> list[dict]:
 
 
 def identifiability_markdown(ident: dict, max_listed: int = 60) -> list[str]:
-    """The identifiability section: the count, and what each unidentifiable parameter folds into
-    (no list when every parameter is identifiable)."""
+    """The identifiability section: the joints the poses do not move (``design_notes``), the count,
+    and what each unidentifiable parameter folds into (no list when every parameter is identifiable)."""
     eliminated = list(ident["eliminated"].items())
     lines = ["", "## Identifiability", ""]
+    notes = ident.get("design_notes") or []
+    if notes:   # the joints the poses do not move (manipcal.diagnosis.design)
+        lines += ["**Joints the poses do not move.** What cannot be identified because of them:", ""]
+        lines += [f"- {n['text']}." for n in notes] + [""]
     if not eliminated:
         return lines + [f"All {ident['n_identifiable']} parameters of the model are identifiable on these poses."]
     lines += [f"{ident['n_identifiable']} parameters are identifiable on these poses; {len(eliminated)} are not. "
