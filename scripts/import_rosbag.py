@@ -93,7 +93,8 @@ def main(argv: list[str] | None = None) -> int:
 
             res = base_session_from_bags(args.bags, args.out, load_spec(args.spec), joint_topic=args.joint_topic,
                                          pose_topic=args.pose_topic, wheel_joints=_names(args.wheel_joints),
-                                         tolerance_s=args.tolerance, side_m=args.side, force=args.force)
+                                         tolerance_s=args.tolerance, side_m=args.side, force=args.force,
+                                         inputs={"--spec": args.spec} if Path(args.spec).is_file() else None)
             print(f"{res.session_dir}: {len(res.n_cycles)} runs, {sum(res.n_cycles)} cycles "
                   f"({sum(res.n_dropped)} without a ground-truth pose within {args.tolerance:g} s, dropped; "
                   f"times: {res.clock})")

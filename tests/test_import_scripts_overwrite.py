@@ -119,7 +119,14 @@ def test_import_rosbag_base_replaces_its_own_session_and_another_folder_only_wit
     assert main(["base", bags[0], "--spec", str(spec_toml), "--out", str(out), *topics]) == 0
     assert len(read_session(out).runs) == 1
     assert not any(p.name.endswith("run-02.csv") for p in out.iterdir())
-    # a folder holding a bag is an input: never replaced, even with --force
+    # a folder holding the spec, or a bag, holds an input: never replaced, even with --force
+    spec_dir = tmp_path / "specs"
+    spec_dir.mkdir()
+    (spec_dir / "mine.toml").write_bytes(spec_toml.read_bytes())
+    assert main(["base", bags[0], "--spec", str(spec_dir / "mine.toml"), "--out", str(spec_dir), *topics,
+                 "--force"]) == 2
+    _one_error_line(capsys, "input --spec", "mine.toml")
+    assert (spec_dir / "mine.toml").read_bytes() == spec_toml.read_bytes()
     assert main(["base", bags[0], "--spec", str(spec_toml), "--out", str(Path(bags[0])), *topics, "--force"]) == 2
     _one_error_line(capsys, "input", bags[0])
     assert (Path(bags[0]) / "metadata.yaml").is_file()

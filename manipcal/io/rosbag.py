@@ -469,7 +469,7 @@ def _metadata_rows(spec, n_runs: int, side_m: float | None) -> list[list[str]]:
 def base_session_from_bags(bags, out_dir, spec, *, joint_topic: str = "/joint_states",
                            pose_topic: str = "/ground_truth/pose", wheel_joints=None,
                            tolerance_s: float = TOLERANCE_S, side_m: float | None = None,
-                           force: bool = False) -> BaseImport:
+                           force: bool = False, inputs=None) -> BaseImport:
     """Write an OptiOdom-layout session from one bag per run.
 
     Parameters
@@ -498,6 +498,9 @@ def base_session_from_bags(bags, out_dir, spec, *, joint_topic: str = "/joint_st
         Square side of a UMBmark session (``L`` in the metadata).
     force : bool
         Replace an ``out_dir`` that this function did not write (the user's ``--force``).
+    inputs : dict of str to path-like, optional
+        Other input files by what the help calls them (``{"--spec": path}``), never replaced
+        with ``out_dir``, as the bags.
 
     Returns
     -------
@@ -513,7 +516,7 @@ def base_session_from_bags(bags, out_dir, spec, *, joint_topic: str = "/joint_st
     out_dir = Path(out_dir)
     if not bags:
         raise CalibrationError("no bag given")
-    inputs = {("BAG" if len(bags) == 1 else f"BAG {r}"): b for r, b in enumerate(bags, start=1)}
+    inputs = {**{("BAG" if len(bags) == 1 else f"BAG {r}"): b for r, b in enumerate(bags, start=1)}, **(inputs or {})}
     meta = _metadata_rows(spec, len(bags), side_m)
     sid = out_dir.name
     kept, dropped, clock = [], [], ""
