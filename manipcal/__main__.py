@@ -171,19 +171,22 @@ def _calibrate_measurements(robot, args) -> int:
     """``calibrate`` on x1..zK / plane / socket columns (manipcal.pipeline.measure)."""
     from .pipeline.measure import run_measure_calibrate
 
-    # options of the tracker path this one does not take: an error, not silently ignored
-    for opt, given in (("--effects", args.effects is not None), ("--orientation", args.orientation is True),
-                       ("--no-orientation", args.orientation is False),
-                       ("--error-model", args.error_model != "full"), ("--no-plots", args.no_plots),
+    # options that mean nothing on these files: an error with the reason, not silently ignored
+    kind = f"{args.data} is a measurement CSV (x1..zK points, plane or socket contacts)"
+    why = {"--orientation": f"a tracker CSV with rx, ry, rz columns (measured probe orientations); {kind}, which "
+                            "has none (markers give the tip's orientation through their offsets)",
+           "--no-orientation": f"a tracker CSV with rx, ry, rz columns (measured probe orientations); {kind}, "
+                               "which has none to leave out",
+           "--copy-meshes": f"a tracker CSV (its run writes calibrated.urdf); {kind}, whose run writes none"}
+    for opt, given in (("--orientation", args.orientation is True), ("--no-orientation", args.orientation is False),
                        ("--copy-meshes", args.copy_meshes)):
         if given:
-            raise cli.usage_error(opt, f"a tracker CSV (x, y, z per pose); {args.data} is a measurement CSV "
-                                       "(x1..zK points, plane or socket contacts), which runs the diagnosis "
-                                       "with the full error model and writes no plots")
+            raise cli.usage_error(opt, why[opt])
     tool0 = None if args.tool0 is None else np.array(args.tool0) * 1e-3   # mm -> m
     r = run_measure_calibrate(robot, args.data, args.out, seed=args.seed, test_fraction=args.test_fraction,
                               socket_distances=args.socket_distance or (), tool0=tool0,
-                              limit_tol=args.limit_tolerance, force=args.force)
+                              limit_tol=args.limit_tolerance, force=args.force, effects=args.effects,
+                              error_model=args.error_model, plots=not args.no_plots)
     print(f"\n{r['rows']} rows ({', '.join(r['kinds'])}), {r['identifiable']} identifiable parameters; "
           f"selected {r['selected']}"
           + (f"; not observable: {', '.join(r['unobservable_directions'])}" if r["unobservable_directions"] else ""))

@@ -1602,3 +1602,57 @@ def block_findings(model: ArmModel, x: np.ndarray, cols: np.ndarray, lin: _Linea
     geometric.sort(key=lambda f: -f["evidence"]["largest_mm"])
     other.sort(key=lambda f: -f["gain_mm"])
     return geometric + other
+
+
+def explicit_data(data: DiagnosisData, effects_of: Callable, name_of: Callable, *, folds: int = 5,
+                  seed: int = 0) -> Diagnosis:
+    """Asked-for effects fitted without a search, on any data seam, scored by the diagnosis's CV.
+
+    What ``calibrate --effects`` does on tracker data (:func:`manipcal.pipeline.run.calibrate_tracker`)
+    on the rows of ``data``: the nominal model (``data.nominal()``) and the model with the effects
+    ``effects_of`` gives, each fitted by least squares (no robust weights, no prior) on its
+    identifiable columns, scored by the random-block CV of :class:`_Linear` on ``data``'s rows
+    (the padding, observations and held directions of another data seam included), and the
+    drop-one findings of every block of the second (:func:`block_findings`). No decisions: none
+    is taken.
+
+    Parameters
+    ----------
+    data : DiagnosisData
+    effects_of : callable
+        ``effects_of(nominal, x0) -> list of Effect``, prepared, appended to the nominal model
+        fitted at ``x0`` (empty: the nominal alone).
+    name_of : callable
+        ``name_of(effects) -> str``: the second step's name.
+    folds, seed : int
+        As :func:`diagnose`.
+
+    Returns
+    -------
+    Diagnosis
+        ``steps``: the nominal, then the asked-for model (the selected one); ``findings``.
+    """
+    with threadpool_limits(limits=1, user_api="blas"):   # small problems, as in diagnose_data
+        nominal, x0, free0 = data.nominal()
+        own = data.cv_folds(folds, seed)
+        n = data.poses.n
+        fold = default_folds(n, folds, seed) if own is None else np.asarray(own, dtype=int)
+        diag = Diagnosis(folds=fold_description(n, folds) if own is None else getattr(
+            data, "fold_text", f"{int(fold.max()) + 1} folds of the data's own groups"))
+        steps = [("nominal", nominal, x0, free0)]
+        effects = list(effects_of(nominal, x0))
+        if effects:
+            model = nominal.with_effects(list(nominal.effects) + effects)
+            xe = np.concatenate([x0, np.zeros(len(model.space()) - len(x0))])
+            free = _free_columns(model, data.linear(model, xe)[1])
+            steps.append((name_of(effects), model, data.fit(model, xe, free, None, None), free))
+        for name, model, x, free in steps:
+            r, J, obs, extra = data.linear(model, x)
+            lin = _Linear(r, J, fold, obs=obs, extra=extra)
+            diag.steps.append(Step(name, model, x, free, lin.cv(np.flatnonzero(free))))
+            log.info(f"{name}: CV error {diag.steps[-1].cv_m * 1e3:.4f} mm")
+        if len(steps) > 1:   # what each asked-for block is worth: drop-one findings
+            final = diag.steps[-1]
+            diag.findings = block_findings(final.model, final.x, np.flatnonzero(final.free), lin, final.cv_m,
+                                           data.n_rows(None), data.robot, data.poses, physical=True)
+    return diag

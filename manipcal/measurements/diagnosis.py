@@ -31,7 +31,7 @@ from functools import cached_property
 
 import numpy as np
 
-from ..diagnosis.search import Diagnosis, DiagnosisData, diagnose_data
+from ..diagnosis.search import Diagnosis, DiagnosisData, diagnose_data, explicit_data
 from ..core.identify import Prior
 from ..core.params import ParamSpace
 from ..core.problem import group_norms
@@ -230,5 +230,37 @@ def diagnose_problem(problem: Problem, tool0=None, **kwargs) -> MeasureDiagnosis
     MeasureDiagnosis
     """
     diag = diagnose_data(MeasureData(problem, tool0), **kwargs)
+    sel = diag.selected
+    return MeasureDiagnosis(diag, sel.model.problem, sel.model.to_z(sel.x))
+
+
+def explicit_problem(problem: Problem, effects_of, name_of, tool0=None, *, folds: int = 5,
+                     seed: int = 0) -> MeasureDiagnosis:
+    """Asked-for effects fitted without a search on a measurement problem, scored by the
+    diagnosis's CV (:func:`manipcal.diagnosis.search.explicit_data`): ``calibrate --effects`` on
+    a measurement CSV.
+
+    Parameters
+    ----------
+    problem : Problem
+        Its arm without effects.
+    effects_of : callable
+        ``effects_of(data, nominal, x0) -> list of Effect``: the effects appended to the nominal
+        :class:`DiagnosisModel` fitted at ``x0`` (``data``: the :class:`MeasureData`, whose
+        ``geometry`` gives the identifiable geometric effects on these rows).
+    name_of : callable
+        ``name_of(effects) -> str``, the asked-for model's name.
+    tool0 : ndarray, shape (3,) [m], optional
+        As :func:`diagnose_problem`.
+    folds, seed : int
+        As :func:`diagnose_problem`.
+
+    Returns
+    -------
+    MeasureDiagnosis
+        The selected model is the asked-for one.
+    """
+    data = MeasureData(problem, tool0)
+    diag = explicit_data(data, lambda nominal, x0: effects_of(data, nominal, x0), name_of, folds=folds, seed=seed)
     sel = diag.selected
     return MeasureDiagnosis(diag, sel.model.problem, sel.model.to_z(sel.x))

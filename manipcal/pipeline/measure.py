@@ -26,7 +26,7 @@ from threadpoolctl import threadpool_limits
 
 from ..arm.model import ArmModel
 from ..arm.calibration import Calibration
-from ..arm.coverage import coverage
+from ..arm.coverage import LEARNED_LABEL, coverage
 from ..diagnosis.search import ALPHA, MIN_REL_GAIN, TIE_RULE, robust_weights
 from ..effects import ErrorFrames, JointOffset, error_frame_names
 from ..effects.effect import PoseSet
@@ -36,11 +36,12 @@ from ..core.identify import Prior
 from ..io.files import check_output_set, output_folder
 from ..core.problem import group_norms
 from ..diagnosis.selfcheck import check_report
-from .run import compare_with_nominal, split_blocks, suggested_effects, with_ranges_of
+from .run import (compare_with_nominal, explicit_model_name, parse_effects, per_joint_effects, split_blocks,
+                  suggested_effects, with_ranges_of)
 from ..io.tracker import check_distinct_poses
 from ..arm.uncertainty import CHI3_MEAN, covariance_factor, u95_check
 from ..io.measurement_csv import read_measurement_csv
-from ..measurements.diagnosis import DiagnosisModel, diagnose_problem
+from ..measurements.diagnosis import DiagnosisModel, diagnose_problem, explicit_problem
 from ..measurements.problem import Problem
 
 log = logging.getLogger(__name__)
@@ -66,7 +67,8 @@ FOLDS = 5
 
 def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction: float | None = None,
                           socket_distances=(), tool0=None, limit_tol=None,
-                          ripple: bool = True, force: bool = False) -> dict:
+                          ripple: bool = True, force: bool = False, effects: str | None = None,
+                          error_model: str = "full", plots: bool = True) -> dict:
     """Calibrate from a measurement-layer CSV (see :mod:`manipcal.io.measurement_csv`).
 
     Parameters
@@ -89,6 +91,16 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         Try the ripple tables (the diagnosis's step 6).
     force : bool
         Replace an ``out`` that is not a manipcal output, or holds files its run did not write.
+    effects : str, optional
+        Comma-separated effects (``"geometry,compliance@2"``, as ``calibrate --effects`` on tracker
+        data: :func:`manipcal.pipeline.run.parse_effects`), fitted without a search and scored
+        by the same CV (:func:`manipcal.measurements.diagnosis.explicit_problem`); the diagnosis
+        when omitted. ``learned`` is refused (it learns tracker points' residuals).
+    error_model : {"full", "rotxyz"}
+        The error-frame components of the geometry (the diagnosis's, or ``geometry`` in ``effects``).
+    plots : bool
+        Write the plots (:func:`manipcal.report.measure_plots.write_measure_plots`) and
+        ``report.html``, which shows them (none without, as on tracker data).
 
     Returns
     -------
@@ -97,6 +109,7 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     """
     inputs = {"DATA": data_path, "--urdf": robot.urdf_path}
     check_output_set(out, force=force, inputs=inputs)       # now, not after the fits
+    labels = _effect_labels(effects, robot, data_path)
     data = read_measurement_csv(data_path, robot, socket_distances, limit_tol)
     # a degenerate design (one pose repeated, two alternating) is refused now, as on tracker data
     check_distinct_poses(data.source, np.concatenate([m.poses.q for m in data.models]),
@@ -114,7 +127,10 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         + f"; {len(test)} held out")
     arm = ArmModel(robot, data.stations, orientation=any(m.needs_rotation for m in data.models))
     prob = Problem(arm, tuple(m.subset(i) for m, i in zip(data.models, per_train)))
-    res = diagnose_problem(prob, tool0=tool0, seed=seed, folds=FOLDS, ripple=ripple)
+    if labels is None:
+        res = diagnose_problem(prob, tool0=tool0, seed=seed, folds=FOLDS, ripple=ripple, error_model=error_model)
+    else:
+        res = _explicit(prob, labels, error_model, tool0, seed)
     diag, fitted, z = res.diagnosis, res.problem, res.z
     sel = diag.selected
     P = len(fitted.arm.space())
@@ -162,6 +178,9 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     q_all = np.vstack([m.poses.q for m in data.models])
     cov = coverage(robot, q_all, None)
     named = [d["effect"] for d in diag.decisions if d["status"] == "named" and d["effect"] != ErrorFrames.name]
+    if labels is not None:   # no decisions: the asked-for effects whose drop-one test passes the rule
+        named = [e.label for e in sel.model.effects if not e.geometric
+                 and any(f["effect"] == e.name and f["joint"] == e.joint for f in diag.findings)]
     report = {
         "data": str(data_path), "robot": robot.source_name, "tip": robot.tip, "n_poses": n_rows,
         "stations": list(data.stations), "kinds": kinds, "rows": n_rows, "held_out_rows": int(len(test)),
@@ -190,8 +209,11 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     }
     compare_with_nominal(report["models"])
     report["self_check"] = check_report(report)   # decisions against the models table: one number per model
+    if labels is not None:
+        report["effects_asked"] = effects
     info = {"data": str(data_path), "n_poses": n_rows, "n_train_report": int(len(train)),
             "n_test_report": int(len(test)), "seed": seed, "orientation": bool(arm.orientation),
+            "error_model": error_model,
             "joint_range_rad": np.column_stack([q_all.min(axis=0), q_all.max(axis=0)]).tolist(),
             "identifiable": int(ident.n_identifiable),
             "measure": {**nuisance, "kinds": kinds, "held_out": held, "named": named}}
@@ -203,6 +225,35 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
                          fitted.on(tuple(data.models)), z, split)
     _write(Path(out), report, cal, preds, force, inputs)
     return report
+
+
+def _effect_labels(effects: str | None, robot, path) -> list[str] | None:
+    """The labels of ``--effects`` (:func:`manipcal.pipeline.run.parse_effects`), None without;
+    ``learned`` refused with the reason."""
+    if effects is None:
+        return None
+    labels = parse_effects(effects, robot.n_joints, robot.joint_types())
+    if LEARNED_LABEL in labels:
+        raise CalibrationError(f"--effects {LEARNED_LABEL}: the learned residual model is fitted on the residuals of "
+                               f"tracker points (x, y, z per pose); {path} is a measurement CSV (several markers, "
+                               "plane or socket contacts): leave it out")
+    return labels
+
+
+def _explicit(prob: Problem, labels: list[str], error_model: str, tool0, seed: int):
+    """``--effects``: the asked-for effects on the measurement problem, fitted without a search
+    and scored by the diagnosis's CV (:func:`manipcal.measurements.diagnosis.explicit_problem`;
+    the tracker path's ``--effects``, :func:`manipcal.pipeline.run.calibrate_tracker`)."""
+    robot = prob.arm.robot
+    geometry = ErrorFrames.name in labels
+
+    def effects_of(data, nominal, x0):
+        geo = data.geometry(nominal, x0, error_model) if geometry else []
+        return geo + per_joint_effects(robot, data.poses, labels, geo)
+
+    log.info(f"--effects {','.join(labels)}: fitted without a search, scored by the same CV")
+    return explicit_problem(prob, effects_of, lambda eff: explicit_model_name(robot, eff, geometry), tool0,
+                            folds=FOLDS, seed=seed)
 
 
 #: Contacts a plane or socket needs among the training rows, where its pose or position is fitted
