@@ -223,7 +223,12 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     split[test] = "test"
     preds = _predictions(data, nom.model.problem.on(tuple(data.models)), nom.model.to_z(nom.x),
                          fitted.on(tuple(data.models)), z, split)
-    _write(Path(out), report, cal, preds, force, inputs)
+    plotter = None
+    if plots:
+        def plotter(folder):
+            from ..report.measure_plots import write_measure_plots
+            return write_measure_plots(folder, report, diag, data, test, cal, seed)
+    _write(Path(out), report, cal, preds, force, inputs, plotter)
     return report
 
 
@@ -445,9 +450,11 @@ def _nuisance(prob: Problem, z: np.ndarray) -> dict:
 
 
 def _write(out: Path, report: dict, cal: Calibration, predictions: str, force: bool = False,
-           inputs=None) -> None:
-    """calibration.json, predictions.csv, report.json, report.md and report.html, atomically as a
-    set replacing the earlier one (:func:`manipcal.io.files.output_folder`)."""
+           inputs=None, plotter=None) -> None:
+    """calibration.json, predictions.csv, report.json, report.md, and with ``plotter`` the plots
+    (``plotter(folder)`` writes them, adding their keys to ``report``, and returns their names) and
+    report.html, which shows them (none without, as on tracker data), atomically as a set replacing
+    the earlier one (:func:`manipcal.io.files.output_folder`)."""
     from .run import _json_default
     from ..report.markdown import report_markdown
     from ..report.html import write_arm_report_html
@@ -455,11 +462,17 @@ def _write(out: Path, report: dict, cal: Calibration, predictions: str, force: b
     with output_folder(out, command="calibrate", force=force, inputs=inputs) as tmp:
         cal.save(tmp / "calibration.json")
         (tmp / "predictions.csv").write_text(predictions)
-        report["report_html"] = "report.html"
+        if plotter is not None:
+            report["plots"] = plotter(tmp)
+        # report.html embeds the plots: without them there is none (report.json says so)
+        report["report_html"] = "report.html" if plotter is not None else None
         markdown = report_markdown(report, cal) + _markdown(report)
         (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
         (tmp / "report.md").write_text(markdown)
-        write_arm_report_html(tmp, report=report, markdown=markdown)
+        if plotter is not None:
+            write_arm_report_html(tmp, report=report, markdown=markdown)
+        else:
+            log.info("report.html not written: plots are disabled (it shows them)")
 
 
 def identifiable_by_kind(prob: Problem, z: np.ndarray) -> dict:

@@ -521,7 +521,8 @@ def _legends_below(layout, axes, fontsize: float) -> None:
                        wspace=max(left[0, 1:], default=0.0) + 0.35)
 
 
-def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, label: str) -> list[str]:
+def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, label: str,
+                      count: str = "poses") -> list[str]:
     """``error_histogram``, ``residual_components`` and ``residual_vs_joint`` (PNG and CSV each).
 
     Parameters
@@ -537,6 +538,9 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
         Their joint values; ``types`` the joint types.
     label : str
         ``"held-out"`` or ``"training"``.
+    count : str
+        What one entry is, the histogram's count axis (``"observations"``: a measurement file's
+        markers and contacts).
 
     Returns
     -------
@@ -569,7 +573,7 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
         # a third of the draw; over several decades they are not labelled either way)
         ax.xaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
         ax.set_xlabel(f"{label} {what} error [{unit}] (log scale)")
-        ax.set_ylabel("poses")
+        ax.set_ylabel(count)
     _legends_below(layout, axes, fontsize=6)   # below: the histograms stay visible
     save_png(fig, out / "error_histogram.png")
     write_csv_atomic(out / "error_histogram.csv", ["row", "split", "model", "error_mm", "error_deg"],

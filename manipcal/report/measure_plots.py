@@ -1,0 +1,224 @@
+"""The plots of ``calibrate`` on a measurement CSV (markers, plane and socket contacts, points):
+the tracker run's plots (:func:`manipcal.report.markdown.write_plots`) on the measurement layer.
+
+* the error plots (:func:`manipcal.report.markdown.write_error_plots`: ``error_histogram``,
+  ``residual_components``, ``residual_vs_joint``) over the observations of the held-out rows
+  (the training rows without any), gross outliers left out: each observation's error is its
+  kind's (a marker's distance, a contact's distance to its plane or socket, a point's distance),
+  its signed components those of :func:`manipcal.measurements.observed.observation_residuals`;
+* the learning curve (:func:`measure_learning_curve`), with held-out rows and at least 40
+  training rows, as on tracker data;
+* the evidence plot of every finding (:mod:`manipcal.report.evidence`, the tracker's own
+  functions) drawn on the problem's arm part: each row's observed point and what was measured of
+  it (:class:`manipcal.measurements.observed.ObservedArm`: a marker body's centroid, a contact's
+  tip along its plane's normal or in its socket).
+
+Each PNG has a CSV of the plotted data beside it (same stem); the findings get the evidence keys
+and ``report["plot_data"]`` maps each PNG to its CSV, as on tracker data.
+"""
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from ..core import progress
+from ..effects.effect import effect_trait
+from ..errors import CalibrationError
+from ..measurements.observed import ObservedArm, observation_residuals, problem_poses
+
+log = logging.getLogger(__name__)
+
+#: Below this many training rows no learning curve is drawn (as on tracker data).
+LC_MIN_TRAIN = 40
+
+
+def _split(n: int, test, rows, outlier_rows) -> np.ndarray:
+    """``train`` / ``held out`` / ``outlier`` of each of ``n`` poses from their file positions
+    ``test`` (bool, shape (n,)) and rows."""
+    split = np.where(test, "held out", "train").astype(object)
+    split[np.isin(rows, list(outlier_rows))] = "outlier"
+    return split
+
+
+def write_measure_plots(out: Path, report: dict, diag, data, test, cal, seed: int) -> list[str]:
+    """Every plot of a measurement run (module docstring), each PNG with its CSV.
+
+    Parameters
+    ----------
+    out : Path
+        The folder written to (file by file, atomically).
+    report : dict
+        The run's report: its ``findings`` are copied and get the evidence keys, ``plot_data``,
+        ``learning_curve_csv`` and ``self_check["learning_curve"]`` are added.
+    diag : Diagnosis
+        Of :func:`manipcal.measurements.diagnosis.diagnose_problem` (or ``explicit_problem``):
+        its steps' models are :class:`~manipcal.measurements.diagnosis.DiagnosisModel`\\ s fitted on
+        the training rows.
+    data : MeasurementData
+        The file read (every row).
+    test : ndarray of int
+        The held-out rows' positions among the file's data rows (0-based).
+    cal : Calibration
+        Its ``std`` gives the evidence plots' bands.
+    seed : int
+        Seeds the learning curve's subsets.
+
+    Returns
+    -------
+    list of str
+        The PNG names written (the error plots, the learning curve, then the evidence plots).
+    """
+    from .evidence import (SelectedFit, evidence_plot_groups, write_evidence_plot, write_frame_evidence_plot,
+                           write_geometry_evidence)
+    from .markdown import write_error_plots, write_learning_curve
+    from ..viz.scene import import_pyplot
+    from ..diagnosis.selfcheck import check_learning_curve
+
+    plt = import_pyplot()
+    sel = diag.selected
+    models = tuple(data.models)
+    pos, rows = np.concatenate(data.index), np.concatenate(data.rows)   # of each pose, models in turn
+    outlier_rows = [o["row"] for o in report.get("outliers") or []]
+    held = np.isin(pos, test)
+    split = _split(len(pos), held, rows, outlier_rows)
+    label = "held-out" if len(test) else "training"
+    shown = (split == "held out") if len(test) else (split == "train")
+
+    # the error plots: every observation of the plotted rows, each model of the ladder
+    res, obs_pose = [], None
+    for st in diag.steps:
+        prob = st.model.problem.on(models)
+        parts = observation_residuals(prob, st.model.to_z(st.x))
+        starts = np.cumsum([0] + [m.poses.n for m in models])[:-1]
+        pose = np.concatenate([i + s for (i, _), s in zip(parts, starts)])
+        dp = np.vstack([d for _, d in parts])
+        keep = shown[pose]
+        obs_pose = pose[keep]
+        res.append(dict(name=st.name, selected=st is sel, dp=dp[keep], drot=None))
+    q = problem_poses(sel.model.problem.on(models)).q
+    names = write_error_plots(out, plt, res, rows[obs_pose], split[obs_pose], q[obs_pose],
+                              sel.model.robot.joint_types(), label, count="observations")
+
+    lc = None
+    n_train = int(np.count_nonzero(~held))
+    if len(test) and n_train >= LC_MIN_TRAIN:
+        log.info("learning curve: refitting every model of the ladder on random shares of the training rows")
+        lc = measure_learning_curve(diag, data, test, outlier_rows, seed)
+    if lc:
+        report["self_check"]["learning_curve"] = check_learning_curve(report, lc)
+        write_learning_curve(out, plt, lc, sel.name, label)
+        report["learning_curve_csv"] = "learning_curve.csv"
+        names.append("learning_curve.png")
+
+    # the evidence plots, on the selected model's observed points at its training fit
+    report["findings"] = [dict(f) for f in report["findings"]]
+    everything = sel.model.problem.on(models)
+    z = sel.model.to_z(sel.x)
+    arm = ObservedArm(everything, z)
+    x, poses, p_meas = z[: len(everything.arm.space())], problem_poses(everything), arm.measured
+    test_pos = np.flatnonzero(held)
+    std = getattr(cal, "std", None)
+
+    def error_frame(f):   # a finding of the geometry's error frames (not a joint offset)
+        return effect_trait(f["effect"], "geometric", False) and effect_trait(f["effect"], "kind") == "frame"
+
+    groups = evidence_plot_groups([f for f in report["findings"] if not error_frame(f)])
+    frames = [f for f in report["findings"] if error_frame(f)]
+    geometric = any(effect_trait(f["effect"], "geometric", False) for f in report["findings"])
+    fit = SelectedFit(arm, x, poses)
+    robot = sel.model.robot
+    for g in groups:
+        keys = write_evidence_plot(out, g, arm, x, std, robot, poses, p_meas, test_pos, outlier_rows, rows, fit=fit)
+        if keys is not None:
+            for f in g:
+                f.update(keys)
+            names.append(keys["evidence_plot"])
+    for f in sorted(frames, key=lambda f: int(f["joint"])):
+        keys = write_frame_evidence_plot(out, f, arm, x, robot, poses, p_meas, test_pos, outlier_rows, rows,
+                                         std=std, fit=fit)
+        if keys is not None:
+            f.update(keys)
+            names.append(keys["evidence_plot"])
+    if geometric:
+        report["geometry_evidence"] = write_geometry_evidence(out, arm, x, poses, p_meas, test_pos, outlier_rows,
+                                                              rows, fit)
+        if report["geometry_evidence"]:
+            names.append(report["geometry_evidence"]["plot"])
+    report["plot_data"] = {p: p[:-4] + ".csv" for p in names}
+    return names
+
+
+def measure_learning_curve(diag, data, test, outlier_rows, seed: int) -> list[dict]:
+    """Held-out mean error of every ladder model refitted on random shares of the training rows
+    (:func:`manipcal.report.markdown.learning_curve_data` on the measurement layer).
+
+    Each model of ``diag.steps`` is refitted as the diagnosis fitted it: under its own state (the
+    robust weights of the rows drawn, its prior weight), from its fit on all training rows, with
+    the directions its problem cannot see held (:meth:`Problem.fit`), on the seeded subsets of
+    :data:`manipcal.report.markdown.LC_SHARES`; and scored on the held-out rows not flagged as
+    gross outliers, the mean over their observations, as the models table's held-out column (so
+    the 100 % point, the model's own fit, is that figure). A share leaving a model fewer than
+    ``P / 3 + 5`` rows (``P`` its parameters), or whose fit fails (a plane left with too few
+    contacts), is skipped for that model.
+
+    Returns
+    -------
+    list of dict
+        As :func:`manipcal.report.markdown.learning_curve_data`.
+    """
+    from .markdown import LC_MAX_FIT_POSES, LC_REPEATS, LC_SHARES
+    from ..arm.fitting import prior_sigma
+    from ..core.identify import Prior
+
+    steps = diag.steps
+    fitted = steps[-1].model.problem
+    # the training and held-out poses of each model, as the run's problems hold them
+    per_train = [np.flatnonzero(~np.isin(i, test)) for i in data.index]
+    per_test = [np.flatnonzero(np.isin(i, test) & ~np.isin(r, list(outlier_rows)))
+                for i, r in zip(data.index, data.rows)]
+    test_models = tuple(m.subset(i) for m, i in zip(data.models, per_test))
+    n_tr = [len(i) for i in per_train]
+    starts = np.cumsum([0] + n_tr)[:-1]
+    N = int(sum(n_tr))
+    if N != fitted.poses().n:
+        raise CalibrationError(f"learning curve: {N} training rows, the diagnosis saw {fitted.poses().n}")
+    repeats = LC_REPEATS if N * len(steps) <= LC_MAX_FIT_POSES else 1
+    rng = np.random.default_rng(seed)
+    picks = {}   # positions among the training poses; the same subsets for every model
+    for share in LC_SHARES:
+        k = int(round(share * N))
+        for r in range(1 if k >= N else repeats):
+            picks[share, r] = np.sort(rng.choice(N, min(k, N), replace=False))
+    rows = []
+    with progress.bar(len(steps) * len(picks), "learning curve: refitting the models", unit="fit") as bar:
+        for st in steps:
+            prob = st.model.problem
+            z_st = st.model.to_z(st.x)
+            held_out = prob.on(test_models)
+            min_poses = int(np.ceil(len(st.x) / 3)) + 5
+            w = st.state.row_weight
+            prior = (Prior(st.model.to_z(prior_sigma(st.model)), st.state.scale) if st.state.scale > 0 else None)
+            free = st.model.to_z(np.asarray(st.free, dtype=bool))
+            for (share, r), pick in picks.items():
+                bar.update()
+                if len(pick) < min_poses:
+                    continue
+                if len(pick) == N:
+                    z = z_st   # the model's own fit: the models table's held-out figure
+                else:
+                    sub = prob.subset([pick[(pick >= s) & (pick < s + n)] - s for s, n in zip(starts, n_tr)])
+                    row_w = None
+                    if w is not None:   # each row of a pose weighed as the pose
+                        g = sub.cv_groups()
+                        row_w = np.where(g >= 0, np.asarray(w)[pick][np.maximum(g, 0)], 1.0)
+                    try:
+                        z, _ = sub.fit(z_st, free & ~sub.fixed(), row_weight=row_w, prior=prior)
+                    except (CalibrationError, np.linalg.LinAlgError, ValueError):   # too few rows of a kind
+                        continue
+                err = float(np.concatenate(held_out.errors(z)).mean() * 1e3)
+                if np.isfinite(err):
+                    rows.append(dict(model=st.name, selected=st is diag.selected, share=share,
+                                     train_poses=len(pick), repeat=r, heldout_mean_mm=err))
+    return rows
