@@ -223,12 +223,11 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     split[test] = "test"
     preds = _predictions(data, nom.model.problem.on(tuple(data.models)), nom.model.to_z(nom.x),
                          fitted.on(tuple(data.models)), z, split)
-    plotter = None
-    if plots:
-        def plotter(folder):
-            from ..report.measure_plots import write_measure_plots
-            return write_measure_plots(folder, report, diag, data, test, cal, seed)
-    _write(Path(out), report, cal, preds, force, inputs, plotter)
+    def plotter(folder):
+        from ..report.measure_plots import write_measure_plots
+        return write_measure_plots(folder, report, diag, data, test, cal, seed)
+
+    _write(Path(out), report, cal, preds, force, inputs, plotter if plots else None)
     return report
 
 

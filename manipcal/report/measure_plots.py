@@ -42,6 +42,33 @@ def _split(n: int, test, rows, outlier_rows) -> np.ndarray:
     return split
 
 
+class _Collect(logging.Handler):
+    """Keeps the records of one plot job as ``(logger name, level, message)``: plain values, so a
+    forked worker can send them back."""
+
+    def __init__(self):
+        super().__init__(logging.DEBUG)
+        self.records = []
+
+    def emit(self, record):
+        self.records.append((record.name, record.levelno, record.getMessage()))
+
+
+def _saying(fn, *args, **kw):
+    """A job: ``fn(*args, **kw)`` and what it logged on the ``manipcal`` loggers (kept from the
+    handlers; :func:`write_measure_plots` logs it again in job order)."""
+    def job():
+        top = logging.getLogger("manipcal")
+        keep = _Collect()
+        handlers, propagate = top.handlers[:], top.propagate
+        top.handlers, top.propagate = [keep], False
+        try:
+            return fn(*args, **kw), keep.records
+        finally:
+            top.handlers, top.propagate = handlers, propagate
+    return job
+
+
 def write_measure_plots(out: Path, report: dict, diag, data, test, cal, seed: int) -> list[str]:
     """Every plot of a measurement run (module docstring), each PNG with its CSV.
 
@@ -54,8 +81,8 @@ def write_measure_plots(out: Path, report: dict, diag, data, test, cal, seed: in
         ``learning_curve_csv`` and ``self_check["learning_curve"]`` are added.
     diag : Diagnosis
         Of :func:`manipcal.measurements.diagnosis.diagnose_problem` (or ``explicit_problem``):
-        its steps' models are :class:`~manipcal.measurements.diagnosis.DiagnosisModel`\\ s fitted on
-        the training rows.
+        its steps' models (:class:`~manipcal.measurements.diagnosis.DiagnosisModel`) are fitted on the
+        training rows.
     data : MeasurementData
         The file read (every row).
     test : ndarray of int
@@ -72,6 +99,7 @@ def write_measure_plots(out: Path, report: dict, diag, data, test, cal, seed: in
     """
     from .evidence import (SelectedFit, evidence_plot_groups, write_evidence_plot, write_frame_evidence_plot,
                            write_geometry_evidence)
+    from .forked import ForkedJobs, worker_count
     from .markdown import write_error_plots, write_learning_curve
     from ..viz.scene import import_pyplot
     from ..diagnosis.selfcheck import check_learning_curve
@@ -98,19 +126,6 @@ def write_measure_plots(out: Path, report: dict, diag, data, test, cal, seed: in
         obs_pose = pose[keep]
         res.append(dict(name=st.name, selected=st is sel, dp=dp[keep], drot=None))
     q = problem_poses(sel.model.problem.on(models)).q
-    names = write_error_plots(out, plt, res, rows[obs_pose], split[obs_pose], q[obs_pose],
-                              sel.model.robot.joint_types(), label, count="observations")
-
-    lc = None
-    n_train = int(np.count_nonzero(~held))
-    if len(test) and n_train >= LC_MIN_TRAIN:
-        log.info("learning curve: refitting every model of the ladder on random shares of the training rows")
-        lc = measure_learning_curve(diag, data, test, outlier_rows, seed)
-    if lc:
-        report["self_check"]["learning_curve"] = check_learning_curve(report, lc)
-        write_learning_curve(out, plt, lc, sel.name, label)
-        report["learning_curve_csv"] = "learning_curve.csv"
-        names.append("learning_curve.png")
 
     # the evidence plots, on the selected model's observed points at its training fit
     report["findings"] = [dict(f) for f in report["findings"]]
@@ -120,6 +135,7 @@ def write_measure_plots(out: Path, report: dict, diag, data, test, cal, seed: in
     x, poses, p_meas = z[: len(everything.arm.space())], problem_poses(everything), arm.measured
     test_pos = np.flatnonzero(held)
     std = getattr(cal, "std", None)
+    robot = sel.model.robot
 
     def error_frame(f):   # a finding of the geometry's error frames (not a joint offset)
         return effect_trait(f["effect"], "geometric", False) and effect_trait(f["effect"], "kind") == "frame"
@@ -128,22 +144,52 @@ def write_measure_plots(out: Path, report: dict, diag, data, test, cal, seed: in
     frames = [f for f in report["findings"] if error_frame(f)]
     geometric = any(effect_trait(f["effect"], "geometric", False) for f in report["findings"])
     fit = SelectedFit(arm, x, poses)
-    robot = sel.model.robot
-    for g in groups:
-        keys = write_evidence_plot(out, g, arm, x, std, robot, poses, p_meas, test_pos, outlier_rows, rows, fit=fit)
+    if groups or frames or geometric:
+        fit.computed()   # once, before the workers fork
+
+    # independent plots as jobs, drawn by forked workers while this process refits the learning
+    # curve (as on tracker data); what a job logs is logged again here, in job order
+    jobs = {"error": _saying(write_error_plots, out, plt, res, rows[obs_pose], split[obs_pose], q[obs_pose],
+                             robot.joint_types(), label, count="observations")}
+    jobs.update({("frame", i): _saying(write_frame_evidence_plot, out, f, arm, x, robot, poses, p_meas, test_pos,
+                                       outlier_rows, rows, std=std, fit=fit)
+                 for i, f in sorted(enumerate(frames), key=lambda t: -int(t[1]["joint"]))})
+    jobs.update({("group", i): _saying(write_evidence_plot, out, g, arm, x, std, robot, poses, p_meas, test_pos,
+                                       outlier_rows, rows, fit=fit) for i, g in enumerate(groups)})
+    if geometric:
+        jobs["geometry"] = _saying(write_geometry_evidence, out, arm, x, poses, p_meas, test_pos, outlier_rows,
+                                   rows, fit)
+    with ForkedJobs(jobs.values(), worker_count()) as run:
+        lc = None
+        if len(test) and int(np.count_nonzero(~held)) >= LC_MIN_TRAIN:
+            log.info("learning curve: refitting every model of the ladder on random shares of the training rows")
+            lc = measure_learning_curve(diag, data, test, outlier_rows, seed)
+        if lc:   # drawn here, while the workers still draw
+            report["self_check"]["learning_curve"] = check_learning_curve(report, lc)
+            write_learning_curve(out, plt, lc, sel.name, label)
+            report["learning_curve_csv"] = "learning_curve.csv"
+        done = dict(zip(jobs, run.results()))
+
+    def result(key):
+        value, said = done[key]
+        for name, level, msg in said:
+            logging.getLogger(name).log(level, msg)
+        return value
+
+    names = result("error") + (["learning_curve.png"] if lc else [])
+    for i, g in enumerate(groups):
+        keys = result(("group", i))
         if keys is not None:
             for f in g:
                 f.update(keys)
             names.append(keys["evidence_plot"])
-    for f in sorted(frames, key=lambda f: int(f["joint"])):
-        keys = write_frame_evidence_plot(out, f, arm, x, robot, poses, p_meas, test_pos, outlier_rows, rows,
-                                         std=std, fit=fit)
+    for i, f in enumerate(frames):
+        keys = result(("frame", i))
         if keys is not None:
             f.update(keys)
             names.append(keys["evidence_plot"])
     if geometric:
-        report["geometry_evidence"] = write_geometry_evidence(out, arm, x, poses, p_meas, test_pos, outlier_rows,
-                                                              rows, fit)
+        report["geometry_evidence"] = result("geometry")
         if report["geometry_evidence"]:
             names.append(report["geometry_evidence"]["plot"])
     report["plot_data"] = {p: p[:-4] + ".csv" for p in names}
