@@ -45,7 +45,7 @@ def tiago_file(tmp_path_factory):
 def test_calibrate_and_predict_four_markers(tiago_file, tmp_path):
     path, cols, spec = tiago_file
     out = tmp_path / "out"
-    assert main(["calibrate", str(path), "--urdf", "tiago", "--tip", TIP, "--out", str(out)]) == 0
+    assert main(["calibrate", str(path), "--urdf", "tiago", "--tip", TIP, "--out", str(out), "--no-plots"]) == 0
     report = json.loads((out / "report.json").read_text())
     assert report["kinds"] == ["markers"] and report["points_per_pose"] == 4
     assert not report["unobservable_directions"]   # a tracker measures lengths and registers itself
@@ -71,7 +71,7 @@ def test_predict_uncertainty_of_markers(tiago_file, tmp_path):
     radii, holds the measured markers of the held-out rows about as often as it claims."""
     path, cols, _ = tiago_file
     out = tmp_path / "out"
-    assert main(["calibrate", str(path), "--urdf", "tiago", "--tip", TIP, "--out", str(out)]) == 0
+    assert main(["calibrate", str(path), "--urdf", "tiago", "--tip", TIP, "--out", str(out), "--no-plots"]) == 0
     pred = tmp_path / "pred.csv"
     assert main(["predict", str(out / "calibration.json"), str(path), "--out", str(pred), "--uncertainty"]) == 0
     with open(pred, newline="") as fh:
@@ -99,14 +99,17 @@ def test_contact_options_on_a_tracker_file_are_usage_errors(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize("opt", [["--effects", "geometry"], ["--orientation"], ["--no-orientation"],
-                                 ["--error-model", "rotxyz"], ["--no-plots"], ["--copy-meshes"]])
-def test_tracker_only_options_on_a_measurement_file_are_usage_errors(tiago_file, tmp_path, capsys, opt):
-    """Options of the tracker path that the measurement path does not take were silently ignored."""
+@pytest.mark.parametrize("opt, why", [(["--orientation"], "rx, ry, rz"), (["--no-orientation"], "rx, ry, rz"),
+                                      (["--copy-meshes"], "calibrated.urdf"), (["--effects", "geometry,learned"],
+                                                                               "tracker points")])
+def test_options_meaningless_on_a_measurement_file_are_usage_errors(tiago_file, tmp_path, capsys, opt, why):
+    """Options that mean nothing on a measurement file are refused with the reason (they were
+    silently ignored once); --effects, --error-model and --no-plots work there
+    (tests/test_measure_options.py)."""
     path = tiago_file[0]
     assert main(["calibrate", str(path), "--urdf", "tiago", "--tip", TIP, "--out", str(tmp_path / "o")] + opt) == 2
     err = capsys.readouterr().err
-    assert opt[0] in err and "measurement CSV" in err, err
+    assert opt[0] in err and "measurement CSV" in err and why in err, err
     assert not (tmp_path / "o").exists()
 
 
@@ -167,7 +170,7 @@ def test_mixed_file_markers_planes_sockets(tmp_path):
     tool0 = ",".join(f"{v:.3f}" for v in (truth.tool_in_tip + 1e-3) * 1e3)   # the probe's drawing, 1 mm off
     out = tmp_path / "out"
     assert main(["calibrate", str(path), "--out", str(out), "--socket-distance", f"a,b,{D_mm:.4f}",
-                 "--tool0", tool0]) == 0
+                 "--tool0", tool0, "--no-plots"]) == 0   # the plots: tests/test_measure_options.py
     report = json.loads((out / "report.json").read_text())
     assert report["kinds"] == ["markers", "plane", "socket"]
     assert report["unobservable_directions"] == ["the turn about joint 1's axis (sockets)"]
@@ -187,12 +190,12 @@ def test_mixed_file_markers_planes_sockets(tmp_path):
     assert by["socket"]["unobservable"] == ["the turn about joint 1's axis (sockets)"]   # a distance is known
     assert by["together"]["identifiable"] > max(by[k]["identifiable"] for k in ("markers", "plane", "socket"))
     # the diagnosis's report, as a tracker run writes it: the geometric findings, every decision,
-    # the selected model, and the report.md / report.html of the shared writers
+    # the selected model, and the report.md of the shared writers (no report.html: --no-plots)
     assert report["selected"] == report["models"][-1]["name"] and report["findings"] and report["decisions"]
     assert {d["effect"]: d["status"] for d in report["decisions"]}["geometry"] == "named"
     assert "## What the model holds, and why" in (out / "report.md").read_text()
     assert "## Measurement kinds" in (out / "report.md").read_text()
-    assert (out / "report.html").stat().st_size > 0 and (out / "predictions.csv").is_file()
+    assert report["report_html"] is None and not (out / "report.html").exists() and (out / "predictions.csv").is_file()
     # manipcal inspect on it: the measured points are each row's reference (a marker, a contact's
     # plane or socket point)
     from manipcal.viz.arm import load_arm_inspection
@@ -278,7 +281,7 @@ def test_a_gross_held_out_row_is_flagged_and_left_out_of_the_held_out_figures(ti
     markers[bad] += 0.02                                  # every marker of that pose 35 mm off (20 mm per axis)
     bad_file = tmp_path / "bad.csv"
     write_points(bad_file, cols["q"], markers)
-    report = run_measure_calibrate(load_robot("tiago", TIP), bad_file, tmp_path / "out", ripple=False)
+    report = run_measure_calibrate(load_robot("tiago", TIP), bad_file, tmp_path / "out", ripple=False, plots=False)
     assert {"row": bad + 1, "split": "held out"}.items() <= next(
         o for o in report["outliers"] if o["row"] == bad + 1).items(), report["outliers"]
     # the other held-out markers: 0.01 mm noise per axis, the largest of ~240 well under 0.1 mm
