@@ -4,7 +4,7 @@ and mixed files as on a tracker file.
 
 One simulated iiwa per kind (0.2 mm / 0.2 mrad random geometry, joint 2 compliant by 2e-6 rad per
 N m: +-0.1 mrad over its +-50 N m, 0.01 mm noise), small files (80 rows; 160 plane contacts, one
-equation each; a mix of 150 rows in blocks of 10), a quarter held out. The run with
+equation each; a mix of 120 rows in blocks of 10), a quarter held out. The run with
 ``--effects geometry,compliance@2`` draws the tracker run's plots, its evidence plots show the
 compliance, and report.html holds them; ``--no-plots`` writes none and changes no figure.
 
@@ -30,7 +30,7 @@ from manipcal.measurements.simulate import simulate_markers, simulate_planes, si
 MARKERS = np.array([[0.0, 0.0, 0.08], [0.05, 0.0, 0.10], [0.0, 0.05, 0.10], [-0.04, -0.03, 0.12]])
 PLANES = [((0, 0, 1), 0.3), ((1, 0, 0), 0.5), ((0, 1, 1), 0.4)]
 SOCKETS = np.array([[0.5, 0.0, 0.3], [0.4, 0.3, 0.4], [0.5, -0.3, 0.5], [0.3, 0.2, 0.7]])
-SIZES = {"point": 80, "markers": 80, "plane": 160, "socket": 80, "mixed": 150}
+SIZES = {"point": 80, "markers": 80, "plane": 160, "socket": 80, "mixed": 120}
 KINDS = list(SIZES)
 EFFECTS = "geometry,compliance@2"
 #: The plots a tracker run with these effects writes (manipcal.report.markdown.write_plots),
@@ -93,7 +93,8 @@ def _simulate(robot, kind, n, tmp):
                 rows.append(_q(so["q"][i]) + [""] * 12 + ["", "abcd"[so["socket"][i]]])
         _write(path, head + [f"{c}{k + 1}" for k in range(4) for c in "xyz"] + ["plane", "socket"], rows)
     # the probe's drawing, 1 mm off per axis (the fit recovers the rest)
-    return path, ["--tool0", ",".join(f"{v:.3f}" for v in (truth.tool_in_tip + 1e-3) * 1e3)]
+    # (one argument: a value starting with "-" would read as an option)
+    return path, ["--tool0=" + ",".join(f"{v:.3f}" for v in (truth.tool_in_tip + 1e-3) * 1e3)]
 
 
 @pytest.fixture(scope="module", params=KINDS)
