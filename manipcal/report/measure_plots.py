@@ -97,8 +97,6 @@ def write_measure_plots(out: Path, report: dict, diag, data, test, cal, seed: in
     list of str
         The PNG names written (the error plots, the learning curve, then the evidence plots).
     """
-    from .evidence import (SelectedFit, evidence_plot_groups, write_evidence_plot, write_frame_evidence_plot,
-                           write_geometry_evidence)
     from .forked import ForkedJobs, worker_count
     from .markdown import write_error_plots, write_learning_curve
     from ..viz.scene import import_pyplot
@@ -112,53 +110,17 @@ def write_measure_plots(out: Path, report: dict, diag, data, test, cal, seed: in
     held = np.isin(pos, test)
     split = _split(len(pos), held, rows, outlier_rows)
     label = "held-out" if len(test) else "training"
-    shown = (split == "held out") if len(test) else (split == "train")
-
-    # the error plots: every observation of the plotted rows, each model of the ladder
-    res, obs_pose = [], None
-    for st in diag.steps:
-        prob = st.model.problem.on(models)
-        parts = observation_residuals(prob, st.model.to_z(st.x))
-        starts = np.cumsum([0] + [m.poses.n for m in models])[:-1]
-        pose = np.concatenate([i + s for (i, _), s in zip(parts, starts)])
-        dp = np.vstack([d for _, d in parts])
-        keep = shown[pose]
-        obs_pose = pose[keep]
-        res.append(dict(name=st.name, selected=st is sel, dp=dp[keep], drot=None))
+    res, obs_pose = _observation_errors(diag, models, (split == "held out") if len(test) else (split == "train"))
     q = problem_poses(sel.model.problem.on(models)).q
-
-    # the evidence plots, on the selected model's observed points at its training fit
-    report["findings"] = [dict(f) for f in report["findings"]]
-    everything = sel.model.problem.on(models)
-    z = sel.model.to_z(sel.x)
-    arm = ObservedArm(everything, z)
-    x, poses, p_meas = z[: len(everything.arm.space())], problem_poses(everything), arm.measured
-    test_pos = np.flatnonzero(held)
-    std = getattr(cal, "std", None)
-    robot = sel.model.robot
-
-    def error_frame(f):   # a finding of the geometry's error frames (not a joint offset)
-        return effect_trait(f["effect"], "geometric", False) and effect_trait(f["effect"], "kind") == "frame"
-
-    groups = evidence_plot_groups([f for f in report["findings"] if not error_frame(f)])
-    frames = [f for f in report["findings"] if error_frame(f)]
-    geometric = any(effect_trait(f["effect"], "geometric", False) for f in report["findings"])
-    fit = SelectedFit(arm, x, poses)
-    if groups or frames or geometric:
-        fit.computed()   # once, before the workers fork
 
     # independent plots as jobs, drawn by forked workers while this process refits the learning
     # curve (as on tracker data); what a job logs is logged again here, in job order
+    report["findings"] = [dict(f) for f in report["findings"]]
     jobs = {"error": _saying(write_error_plots, out, plt, res, rows[obs_pose], split[obs_pose], q[obs_pose],
-                             robot.joint_types(), label, count="observations")}
-    jobs.update({("frame", i): _saying(write_frame_evidence_plot, out, f, arm, x, robot, poses, p_meas, test_pos,
-                                       outlier_rows, rows, std=std, fit=fit)
-                 for i, f in sorted(enumerate(frames), key=lambda t: -int(t[1]["joint"]))})
-    jobs.update({("group", i): _saying(write_evidence_plot, out, g, arm, x, std, robot, poses, p_meas, test_pos,
-                                       outlier_rows, rows, fit=fit) for i, g in enumerate(groups)})
-    if geometric:
-        jobs["geometry"] = _saying(write_geometry_evidence, out, arm, x, poses, p_meas, test_pos, outlier_rows,
-                                   rows, fit)
+                             sel.model.robot.joint_types(), label, count="observations")}
+    evidence = _EvidenceJobs(out, report["findings"], sel, models, np.flatnonzero(held), outlier_rows, rows,
+                             getattr(cal, "std", None))
+    jobs.update(evidence.jobs)
     with ForkedJobs(jobs.values(), worker_count()) as run:
         lc = None
         if len(test) and int(np.count_nonzero(~held)) >= LC_MIN_TRAIN:
@@ -168,32 +130,88 @@ def write_measure_plots(out: Path, report: dict, diag, data, test, cal, seed: in
             report["self_check"]["learning_curve"] = check_learning_curve(report, lc)
             write_learning_curve(out, plt, lc, sel.name, label)
             report["learning_curve_csv"] = "learning_curve.csv"
-        done = dict(zip(jobs, run.results()))
-
-    def result(key):
-        value, said = done[key]
-        for name, level, msg in said:
-            logging.getLogger(name).log(level, msg)
-        return value
-
-    names = result("error") + (["learning_curve.png"] if lc else [])
-    for i, g in enumerate(groups):
-        keys = result(("group", i))
-        if keys is not None:
-            for f in g:
-                f.update(keys)
-            names.append(keys["evidence_plot"])
-    for i, f in enumerate(frames):
-        keys = result(("frame", i))
-        if keys is not None:
-            f.update(keys)
-            names.append(keys["evidence_plot"])
-    if geometric:
-        report["geometry_evidence"] = result("geometry")
-        if report["geometry_evidence"]:
-            names.append(report["geometry_evidence"]["plot"])
+        done = {k: _logged_again(v) for k, v in zip(jobs, run.results())}
+    names = done["error"] + (["learning_curve.png"] if lc else []) + evidence.collect(done, report)
     report["plot_data"] = {p: p[:-4] + ".csv" for p in names}
     return names
+
+
+def _logged_again(job_result):
+    """A job's value, what it logged logged again here (:func:`_saying`)."""
+    value, said = job_result
+    for name, level, msg in said:
+        logging.getLogger(name).log(level, msg)
+    return value
+
+
+def _observation_errors(diag, models, shown: np.ndarray):
+    """Every ladder model's signed errors at the observations of the poses ``shown`` (bool, one
+    per pose of ``models`` in turn), as :func:`manipcal.report.markdown.write_error_plots` takes
+    them, and the pose of each observation."""
+    res, obs_pose = [], None
+    starts = np.cumsum([0] + [m.poses.n for m in models])[:-1]
+    for st in diag.steps:
+        parts = observation_residuals(st.model.problem.on(models), st.model.to_z(st.x))
+        pose = np.concatenate([i + s for (i, _), s in zip(parts, starts)])
+        keep = shown[pose]
+        obs_pose = pose[keep]
+        res.append(dict(name=st.name, selected=st is diag.selected, dp=np.vstack([d for _, d in parts])[keep],
+                        drot=None))
+    return res, obs_pose
+
+
+class _EvidenceJobs:
+    """The evidence plots of the findings, on the selected model's observed points at its training
+    fit (:class:`~manipcal.measurements.observed.ObservedArm`), as jobs (``jobs``: key -> job);
+    :meth:`collect` gives the findings and the report their keys."""
+
+    def __init__(self, out, findings, sel, models, test_pos, outlier_rows, rows, std):
+        from .evidence import (SelectedFit, evidence_plot_groups, write_evidence_plot, write_frame_evidence_plot,
+                               write_geometry_evidence)
+
+        everything = sel.model.problem.on(models)
+        z = sel.model.to_z(sel.x)
+        arm = ObservedArm(everything, z)
+        x, poses, p_meas, robot = z[: len(everything.arm.space())], problem_poses(everything), arm.measured, arm.robot
+
+        def error_frame(f):   # a finding of the geometry's error frames (not a joint offset)
+            return effect_trait(f["effect"], "geometric", False) and effect_trait(f["effect"], "kind") == "frame"
+
+        self.groups = evidence_plot_groups([f for f in findings if not error_frame(f)])
+        self.frames = [f for f in findings if error_frame(f)]
+        self.geometric = any(effect_trait(f["effect"], "geometric", False) for f in findings)
+        fit = SelectedFit(arm, x, poses)
+        if self.groups or self.frames or self.geometric:
+            fit.computed()   # once, before the workers fork
+        common = (poses, p_meas, test_pos, outlier_rows, rows)
+        # the longest first (the workers end together): the error frames by their panels
+        self.jobs = {("frame", i): _saying(write_frame_evidence_plot, out, f, arm, x, robot, *common, std=std, fit=fit)
+                     for i, f in sorted(enumerate(self.frames), key=lambda t: -int(t[1]["joint"]))}
+        self.jobs.update({("group", i): _saying(write_evidence_plot, out, g, arm, x, std, robot, *common, fit=fit)
+                          for i, g in enumerate(self.groups)})
+        if self.geometric:
+            self.jobs["geometry"] = _saying(write_geometry_evidence, out, arm, x, *common, fit)
+
+    def collect(self, done: dict, report: dict) -> list[str]:
+        """The PNGs written, in the tracker run's order; the findings (``report["findings"]``, as
+        passed) get their keys, the report ``geometry_evidence``."""
+        names = []
+        for i, g in enumerate(self.groups):
+            keys = done[("group", i)]
+            if keys is not None:
+                for f in g:
+                    f.update(keys)
+                names.append(keys["evidence_plot"])
+        for i, f in enumerate(self.frames):
+            keys = done[("frame", i)]
+            if keys is not None:
+                f.update(keys)
+                names.append(keys["evidence_plot"])
+        if self.geometric:
+            report["geometry_evidence"] = done["geometry"]
+            if report["geometry_evidence"]:
+                names.append(report["geometry_evidence"]["plot"])
+        return names
 
 
 def measure_learning_curve(diag, data, test, outlier_rows, seed: int) -> list[dict]:
