@@ -1,6 +1,8 @@
-"""``calibrate`` on a measurement-layer CSV: read, diagnose on the training rows, score the
-held-out rows per kind, write ``calibration.json``, ``report.json``, ``report.md`` and
-``report.html``.
+"""``calibrate`` on a measurement-layer CSV: read, diagnose on the training rows (or fit the
+effects ``--effects`` asks for, without a search, scored by the same CV), score the held-out rows
+per kind, write ``calibration.json``, ``report.json``, ``report.md`` and, unless ``--no-plots``,
+the plots (:mod:`manipcal.report.measure_plots`: the error plots, the learning curve, the evidence
+of every finding) and ``report.html``, which shows them, as a tracker run does.
 
 The search is the arm's diagnosis (:mod:`manipcal.diagnosis.search`) through the measurement layer's data
 seam (:mod:`manipcal.measurements.diagnosis`): the report carries the same ``models``, ``findings``,
