@@ -1,6 +1,8 @@
-"""``calibrate`` on a measurement-layer CSV: read, diagnose on the training rows, score the
-held-out rows per kind, write ``calibration.json``, ``report.json``, ``report.md`` and
-``report.html``.
+"""``calibrate`` on a measurement-layer CSV: read, diagnose on the training rows (or fit the
+effects ``--effects`` asks for, without a search, scored by the same CV), score the held-out rows
+per kind, write ``calibration.json``, ``report.json``, ``report.md`` and, unless ``--no-plots``,
+the plots (:mod:`manipcal.report.measure_plots`: the error plots, the learning curve, the evidence
+of every finding) and ``report.html``, which shows them, as a tracker run does.
 
 The search is the arm's diagnosis (:mod:`manipcal.diagnosis.search`) through the measurement layer's data
 seam (:mod:`manipcal.measurements.diagnosis`): the report carries the same ``models``, ``findings``,
@@ -27,7 +29,7 @@ from threadpoolctl import threadpool_limits
 
 from ..arm.model import ArmModel
 from ..arm.calibration import Calibration
-from ..arm.coverage import coverage
+from ..arm.coverage import LEARNED_LABEL, coverage
 from ..diagnosis.search import ALPHA, MIN_REL_GAIN, TIE_RULE, robust_weights
 from ..effects import ErrorFrames, JointOffset, error_frame_names
 from ..effects.effect import PoseSet
@@ -38,11 +40,12 @@ from ..io.files import check_output_set, json_default, output_folder
 from ..core.problem import group_norms
 from ..diagnosis.design import design_note_warning, still_joint_notes
 from ..diagnosis.selfcheck import check_report
-from .run import compare_with_nominal, split_blocks, suggested_effects, with_ranges_of
+from .run import (compare_with_nominal, explicit_model_name, parse_effects, per_joint_effects, split_blocks,
+                  suggested_effects, with_ranges_of)
 from ..io.tracker import check_distinct_poses
 from ..arm.uncertainty import CHI3_MEAN, covariance_factor, u95_check
 from ..io.measurement_csv import read_measurement_csv
-from ..measurements.diagnosis import DiagnosisModel, diagnose_problem
+from ..measurements.diagnosis import DiagnosisModel, diagnose_problem, explicit_problem
 from ..measurements.problem import Problem
 
 log = logging.getLogger(__name__)
@@ -68,7 +71,8 @@ FOLDS = 5
 
 def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction: float | None = None,
                           socket_distances=(), tool0=None, limit_tol=None,
-                          ripple: bool = True, force: bool = False) -> dict:
+                          ripple: bool = True, force: bool = False, effects: str | None = None,
+                          error_model: str = "full", plots: bool = True) -> dict:
     """Calibrate from a measurement-layer CSV (see :mod:`manipcal.io.measurement_csv`).
 
     Parameters
@@ -91,6 +95,16 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         Try the ripple tables (the diagnosis's step 6).
     force : bool
         Replace an ``out`` that is not a manipcal output, or holds files its run did not write.
+    effects : str, optional
+        Comma-separated effects (``"geometry,compliance@2"``, as ``calibrate --effects`` on tracker
+        data: :func:`manipcal.pipeline.run.parse_effects`), fitted without a search and scored
+        by the same CV (:func:`manipcal.measurements.diagnosis.explicit_problem`); the diagnosis
+        when omitted. ``learned`` is refused (it learns tracker points' residuals).
+    error_model : {"full", "rotxyz"}
+        The error-frame components of the geometry (the diagnosis's, or ``geometry`` in ``effects``).
+    plots : bool
+        Write the plots (:func:`manipcal.report.measure_plots.write_measure_plots`) and
+        ``report.html``, which shows them (none without, as on tracker data).
 
     Returns
     -------
@@ -99,6 +113,7 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     """
     inputs = {"DATA": data_path, "--urdf": robot.urdf_path}
     check_output_set(out, force=force, inputs=inputs)       # now, not after the fits
+    labels = _effect_labels(effects, robot, data_path)
     data = read_measurement_csv(data_path, robot, socket_distances, limit_tol)
     # a degenerate design (one pose repeated, two alternating) is refused now, as on tracker data
     check_distinct_poses(data.source, np.concatenate([m.poses.q for m in data.models]),
@@ -117,7 +132,10 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         + f"; {len(test)} held out")
     arm = ArmModel(robot, data.stations, orientation=any(m.needs_rotation for m in data.models))
     prob = Problem(arm, tuple(m.subset(i) for m, i in zip(data.models, per_train)))
-    res = diagnose_problem(prob, tool0=tool0, seed=seed, folds=FOLDS, ripple=ripple)
+    if labels is None:
+        res = diagnose_problem(prob, tool0=tool0, seed=seed, folds=FOLDS, ripple=ripple, error_model=error_model)
+    else:
+        res = _explicit(prob, labels, error_model, tool0, seed)
     diag, fitted, z = res.diagnosis, res.problem, res.z
     sel = diag.selected
     P = len(fitted.arm.space())
@@ -165,6 +183,9 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     q_all = np.vstack([m.poses.q for m in data.models])
     cov = coverage(robot, q_all, None)
     named = [d["effect"] for d in diag.decisions if d["status"] == "named" and d["effect"] != ErrorFrames.name]
+    if labels is not None:   # no decisions: the asked-for effects whose drop-one test passes the rule
+        named = [e.label for e in sel.model.effects if not e.geometric
+                 and any(f["effect"] == e.name and f["joint"] == e.joint for f in diag.findings)]
     report = {
         "data": str(data_path), "robot": robot.source_name, "tip": robot.tip, "n_poses": n_rows,
         "stations": list(data.stations), "kinds": kinds, "rows": n_rows, "held_out_rows": int(len(test)),
@@ -194,8 +215,11 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     }
     compare_with_nominal(report["models"])
     report["self_check"] = check_report(report)   # decisions against the models table: one number per model
+    if labels is not None:
+        report["effects_asked"] = effects
     info = {"data": str(data_path), "n_poses": n_rows, "n_train_report": int(len(train)),
             "n_test_report": int(len(test)), "seed": seed, "orientation": bool(arm.orientation),
+            "error_model": error_model,
             "joint_range_rad": np.column_stack([q_all.min(axis=0), q_all.max(axis=0)]).tolist(),
             "identifiable": int(ident.n_identifiable),
             "measure": {**nuisance, "kinds": kinds, "held_out": held, "named": named}}
@@ -205,8 +229,41 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     split[test] = "test"
     preds = _predictions(data, nom.model.problem.on(tuple(data.models)), nom.model.to_z(nom.x),
                          fitted.on(tuple(data.models)), z, split)
-    _write(Path(out), report, cal, preds, force, inputs)
+    def plotter(folder):
+        from ..report.measure_plots import write_measure_plots
+        return write_measure_plots(folder, report, diag, data, test, cal, seed)
+
+    _write(Path(out), report, cal, preds, force, inputs, plotter if plots else None)
     return report
+
+
+def _effect_labels(effects: str | None, robot, path) -> list[str] | None:
+    """The labels of ``--effects`` (:func:`manipcal.pipeline.run.parse_effects`), None without;
+    ``learned`` refused with the reason."""
+    if effects is None:
+        return None
+    labels = parse_effects(effects, robot.n_joints, robot.joint_types())
+    if LEARNED_LABEL in labels:
+        raise CalibrationError(f"--effects {LEARNED_LABEL}: the learned residual model is fitted on the residuals of "
+                               f"tracker points (x, y, z per pose); {path} is a measurement CSV (several markers, "
+                               "plane or socket contacts): leave it out")
+    return labels
+
+
+def _explicit(prob: Problem, labels: list[str], error_model: str, tool0, seed: int):
+    """``--effects``: the asked-for effects on the measurement problem, fitted without a search
+    and scored by the diagnosis's CV (:func:`manipcal.measurements.diagnosis.explicit_problem`;
+    the tracker path's ``--effects``, :func:`manipcal.pipeline.run.calibrate_tracker`)."""
+    robot = prob.arm.robot
+    geometry = ErrorFrames.name in labels
+
+    def effects_of(data, nominal, x0):
+        geo = data.geometry(nominal, x0, error_model) if geometry else []
+        return geo + per_joint_effects(robot, data.poses, labels, geo)
+
+    log.info(f"--effects {','.join(labels)}: fitted without a search, scored by the same CV")
+    return explicit_problem(prob, effects_of, lambda eff: explicit_model_name(robot, eff, geometry), tool0,
+                            folds=FOLDS, seed=seed)
 
 
 #: Contacts a plane or socket needs among the training rows, where its pose or position is fitted
@@ -398,20 +455,28 @@ def _nuisance(prob: Problem, z: np.ndarray) -> dict:
 
 
 def _write(out: Path, report: dict, cal: Calibration, predictions: str, force: bool = False,
-           inputs=None) -> None:
-    """calibration.json, predictions.csv, report.json, report.md and report.html, atomically as a
-    set replacing the earlier one (:func:`manipcal.io.files.output_folder`)."""
+           inputs=None, plotter=None) -> None:
+    """calibration.json, predictions.csv, report.json, report.md, and with ``plotter`` the plots
+    (``plotter(folder)`` writes them, adding their keys to ``report``, and returns their names) and
+    report.html, which shows them (none without, as on tracker data), atomically as a set replacing
+    the earlier one (:func:`manipcal.io.files.output_folder`)."""
     from ..report.markdown import report_markdown
     from ..report.html import write_arm_report_html
 
     with output_folder(out, command="calibrate", force=force, inputs=inputs) as tmp:
         cal.save(tmp / "calibration.json")
         (tmp / "predictions.csv").write_text(predictions)
-        report["report_html"] = "report.html"
+        if plotter is not None:
+            report["plots"] = plotter(tmp)
+        # report.html embeds the plots: without them there is none (report.json says so)
+        report["report_html"] = "report.html" if plotter is not None else None
         markdown = report_markdown(report, cal) + _markdown(report)
         (tmp / "report.json").write_text(json.dumps(report, indent=1, default=json_default) + "\n")
         (tmp / "report.md").write_text(markdown)
-        write_arm_report_html(tmp, report=report, markdown=markdown)
+        if plotter is not None:
+            write_arm_report_html(tmp, report=report, markdown=markdown)
+        else:
+            log.info("report.html not written: plots are disabled (it shows them)")
 
 
 def identifiable_by_kind(prob: Problem, z: np.ndarray) -> dict:
