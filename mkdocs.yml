@@ -63,7 +63,8 @@ nav:
       - Planning the poses: tutorials/planning.md
       - Compensation: tutorials/compensation.md
       - Wheeled bases: tutorials/bases.md
-      - The mobile manipulator: tutorials/mobile-manipulator.md
+      - The mobile manipulator: mobile_manipulator.md
+      - Fleets: fleet.md
   - How the diagnosis decides: diagnosis.md
   - Reference:
       - Tracker CSV: reference/tracker-csv.md

@@ -96,7 +96,7 @@ def test_every_nav_page_exists():
 def test_the_issue_pages_are_in_the_nav():
     pages = set(_nav_pages(_config()["nav"]))
     for page in ("index.md", "tutorials/arm.md", "tutorials/measurements.md", "tutorials/planning.md",
-                 "tutorials/compensation.md", "tutorials/bases.md", "tutorials/mobile-manipulator.md",
+                 "tutorials/compensation.md", "tutorials/bases.md", "mobile_manipulator.md", "fleet.md",
                  "reference/tracker-csv.md", "reference/measurement-csv.md", "reference/optiodom.md",
                  "reference/calibration-json.md", "reference/report-json.md", "reference/base-spec.md",
                  "reference/cli.md", "reference/api.md", "diagnosis.md", "benchmarks.md"):
@@ -211,7 +211,7 @@ def test_benchmark_targets_are_the_results_files():
             continue
         assert f"results/{path.name}" in table
         for t in data["targets"]:
-            figure = t.get("value", t.get("worst"))
+            figure = t.get("value", t.get("worst", t.get("measured")))
             assert hook._cell(figure) in table, (path.name, t["target"])
 
 

@@ -212,7 +212,7 @@ def render_benchmark_targets(results: Path = RESULTS) -> str:
                                                   + ")" if cmds else ""))
         out += ["", "<table>", "<thead><tr><th>target</th><th>met</th><th>figure</th></tr></thead>", "<tbody>"]
         for t in data["targets"]:
-            figure = t.get("value", t.get("worst", ""))
+            figure = t.get("value", t.get("worst", t.get("measured", "")))
             extra = [f"{k} {t[k]}" for k in ("rows_met", "seeds") if k in t]
             where = f"{t['section']}: " if "section" in t else ""
             met = {True: "yes", False: "no", None: "not compared"}.get(t.get("met"), str(t.get("met")))
