@@ -262,3 +262,27 @@ def write_points(path, q, pts_m) -> None:
         w.writerow(header)
         for qk, pk in zip(q, pts_m * 1e3):
             w.writerow([repr(float(v)) for v in qk] + ["" if np.isnan(v) else f"{v:.6f}" for v in pk.ravel()])
+
+
+def odometry_runs(spec, x_true, n_runs: int = 4, seed: int = 0, noise: float = 2e-4):
+    """Runs of a wheeled base whose ground truth is the odometry at ``x_true`` plus motion-capture
+    noise ``noise`` [m] (the plumbing of the trace problem, not the simulator: that is
+    :func:`simulate_base`). Returns ``(runs, truths)``: the ``RunData`` list and each run's
+    noise-free poses (n, 3) [m, m, rad]."""
+    import numpy as np
+
+    from manipcal.mobile import model as B
+    from manipcal.mobile import trace as T
+
+    rng = np.random.default_rng(seed)
+    runs, truths = [], []
+    for k in range(n_runs):
+        rate = np.repeat(rng.normal(0.0, 1.0, (12, spec.n_wheels)), 25, axis=0) * 0.2
+        dphi = np.vstack([np.zeros((5, spec.n_wheels)), rate])
+        start = np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-3, 3)])
+        pose = B.odometry(spec, x_true, dphi, start)
+        truths.append(pose.copy())
+        pose[:, :2] += rng.normal(0.0, noise, (len(pose), 2))
+        pose[:5] = start       # still at the start, as real runs (start_pose averages these)
+        runs.append(T.RunData(f"sim/run-{k + 1:02d}", dphi, pose))
+    return runs, truths

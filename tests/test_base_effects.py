@@ -5,6 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import odometry_runs
+
 from manipcal.errors import CalibrationError
 from manipcal.mobile import model as B
 from manipcal.effects import wheels as BE
@@ -110,19 +112,8 @@ def test_a_model_of_some_effects_is_the_full_model_with_the_others_at_zero():
 # ------------------------------------------------------------------ the trace problem
 
 def _runs(spec, x_true, n_runs=4, seed=0, noise=2e-4):
-    """Runs whose ground truth is the odometry at ``x_true`` plus mocap noise (the point here
-    is the problem's plumbing, not the simulator: tests/test_base_hidden.py has that)."""
-    rng = np.random.default_rng(seed)
-    runs = []
-    for k in range(n_runs):
-        rate = np.repeat(rng.normal(0.0, 1.0, (12, spec.n_wheels)), 25, axis=0) * 0.2
-        dphi = np.vstack([np.zeros((5, spec.n_wheels)), rate])
-        start = np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-3, 3)])
-        pose = B.odometry(spec, x_true, dphi, start)
-        pose[:, :2] += rng.normal(0.0, noise, (len(pose), 2))
-        pose[:5] = start       # still at the start, as real runs (start_pose averages these)
-        runs.append(T.RunData(f"sim/run-{k + 1:02d}", dphi, pose))
-    return runs
+    """Runs whose ground truth is the odometry at ``x_true`` plus mocap noise (helpers.odometry_runs)."""
+    return odometry_runs(spec, x_true, n_runs, seed, noise)[0]
 
 
 #: jacobian_error's step 1e-7 on residuals of metres: truncation ~1e-14, round-off

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import odometry_runs
 
 import manipcal.effects  # noqa: F401  (registers the arm's and the wheels' effects)
 import manipcal.mobile_arm.effects  # noqa: F401  (registers the platform's)
@@ -156,25 +157,6 @@ def test_arm_effect_meets_the_contract(robots, robot_name, name):
     assert shown.mean() > 5 * NOISE_M, shown.mean()
 
 
-def _base_runs(spec, x_true, n_runs: int, seed: int):
-    """Runs whose ground truth is the odometry at ``x_true`` plus motion-capture noise (0.2 mm)."""
-    from manipcal.mobile import model as B
-    from manipcal.mobile import trace as T
-
-    rng = np.random.default_rng(seed)
-    runs = []
-    for k in range(n_runs):
-        rate = np.repeat(rng.normal(0.0, 1.0, (12, spec.n_wheels)), 25, axis=0) * 0.2
-        dphi = np.vstack([np.zeros((5, spec.n_wheels)), rate])
-        start = np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-3, 3)])
-        pose = B.odometry(spec, x_true, dphi, start)
-        truth = pose.copy()
-        pose[:, :2] += rng.normal(0.0, 2e-4, (len(pose), 2))
-        pose[:5] = start
-        runs.append((T.RunData(f"sim/run-{k + 1:02d}", dphi, pose), dphi, start, truth))
-    return runs
-
-
 @pytest.mark.parametrize("name", sorted(WHEEL))
 def test_wheel_effect_meets_the_contract(name):
     """On the trace problem of a simulated omni base (every wheel effect applies to it): the
@@ -194,7 +176,7 @@ def test_wheel_effect_meets_the_contract(name):
     assert sigma.shape == (int(mask.sum()),) and np.all(sigma > 0)
     x_true = np.zeros(len(full))
     x_true[mask] = 3.0 * np.where(np.isfinite(sigma), sigma, 1e-3) * np.resize([1.0, -1.0], int(mask.sum()))
-    prob = T.TraceProblem(spec, [r[0] for r in _base_runs(spec, x_true, 4, seed=0)], mask)
+    prob = T.TraceProblem(spec, odometry_runs(spec, x_true, 4, seed=0)[0], mask)
     z0 = np.zeros(int(mask.sum()))
     # jacobian_error's step 1e-7 on residuals of metres: truncation ~1e-14, round-off ~2e-9
     # relative; 1e-6 leaves room for both
@@ -203,9 +185,9 @@ def test_wheel_effect_meets_the_contract(name):
     free[identify(prob, z0).kept] = True   # what the runs determine (wheel positions: not all)
     z, _ = fit(prob, z0, free)
     err, shown = [], []
-    for _, dphi, start, truth in _base_runs(spec, x_true, 2, seed=1):
-        fitted = B.odometry(spec, prob.x_full(z), dphi, start)
-        nominal = B.odometry(spec, np.zeros(len(full)), dphi, start)
+    for run, truth in zip(*odometry_runs(spec, x_true, 2, seed=1)):
+        fitted = B.odometry(spec, prob.x_full(z), run.dphi, truth[0])
+        nominal = B.odometry(spec, np.zeros(len(full)), run.dphi, truth[0])
         err.append(np.linalg.norm(fitted[:, :2] - truth[:, :2], axis=1))
         shown.append(np.linalg.norm(nominal[:, :2] - truth[:, :2], axis=1))
     err, shown = np.concatenate(err), np.concatenate(shown)

@@ -27,6 +27,7 @@ diagnosis's k-means uses, is not used by the plots). Python 3.12 and later warn
 """
 from __future__ import annotations
 
+import logging
 import multiprocessing as mp
 import os
 import traceback
@@ -35,7 +36,7 @@ from multiprocessing.connection import wait
 
 from ..errors import CalibrationError
 
-__all__ = ["ForkedJobs", "WorkerError", "worker_count", "WORKERS_ENV"]
+__all__ = ["ForkedJobs", "WorkerError", "logged_job", "relog", "worker_count", "WORKERS_ENV"]
 
 #: Environment variable: the number of worker processes (0: every job in the calling process).
 WORKERS_ENV = "MANIPCAL_PLOT_WORKERS"
@@ -219,3 +220,39 @@ def _end(procs, conns, terminate: bool) -> None:
         proc.join()
     for conn in conns:
         conn.close()
+
+
+class _Collect(logging.Handler):
+    """Keeps the records of one job as ``(logger name, level, message)``: plain values, so a forked
+    worker can send them back."""
+
+    def __init__(self):
+        super().__init__(logging.DEBUG)
+        self.records = []
+
+    def emit(self, record):
+        self.records.append((record.name, record.levelno, record.getMessage()))
+
+
+def logged_job(fn, *args, **kw):
+    """A job for :class:`ForkedJobs`: ``fn(*args, **kw)``, returning its value and what it logged on
+    the ``manipcal`` loggers (kept from the handlers while it runs), for :func:`relog` to log again
+    in job order: the log then reads as if the jobs had run one after the other."""
+    def job():
+        top = logging.getLogger("manipcal")
+        keep = _Collect()
+        handlers, propagate = top.handlers[:], top.propagate
+        top.handlers, top.propagate = [keep], False
+        try:
+            return fn(*args, **kw), keep.records
+        finally:
+            top.handlers, top.propagate = handlers, propagate
+    return job
+
+
+def relog(job_result):
+    """The value of a :func:`logged_job` result, after logging again what the job logged."""
+    value, records = job_result
+    for name, level, msg in records:
+        logging.getLogger(name).log(level, msg)
+    return value

@@ -668,31 +668,6 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
     return names
 
 
-class _Collect(logging.Handler):
-    """Keeps the records of one plot job as ``(logger name, level, message)``: plain values, so a
-    forked worker can send them back."""
-
-    def __init__(self):
-        super().__init__(logging.DEBUG)
-        self.records = []
-
-    def emit(self, record):
-        self.records.append((record.name, record.levelno, record.getMessage()))
-
-
-def _logged(fn, *args, **kw):
-    """``fn(*args, **kw)`` and what it logged on the ``manipcal`` loggers, which is kept from the
-    handlers (:func:`write_plots` logs it again in job order)."""
-    top = logging.getLogger("manipcal")
-    keep = _Collect()
-    handlers, propagate = top.handlers[:], top.propagate
-    top.handlers, top.propagate = [keep], False
-    try:
-        return fn(*args, **kw), keep.records
-    finally:
-        top.handlers, top.propagate = handlers, propagate
-
-
 def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, seed, learned=None) -> list[str]:
     """Every plot of the report, each PNG with a CSV of the plotted data beside it (same stem).
 
@@ -718,7 +693,7 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     """
     from .evidence import (SelectedFit, evidence_plot_groups, write_evidence_plot, write_frame_evidence_plot,
                            write_geometry_evidence, write_learned_evidence)
-    from .forked import ForkedJobs, worker_count
+    from .forked import ForkedJobs, logged_job, relog, worker_count
     from ..viz.scene import import_pyplot
     from ..diagnosis.selfcheck import check_learning_curve
 
@@ -758,10 +733,7 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     if groups or frames or geometric:
         fit.computed()
 
-    def saying(fn, *args, **kw):
-        # a job: its result and what it logged (a worker's messages are logged again here, in job
-        # order, so the log reads as if the plots were drawn one after the other)
-        return lambda: _logged(fn, *args, **kw)
+    saying = logged_job   # a job: its result and what it logged, logged again here in job order
 
     # the independent plots, as jobs, the longest first (the workers end together): the error
     # plots (23 panels), the error frames by their panels (2 to 7), the one-panel plots
@@ -795,10 +767,7 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
         done = dict(zip(jobs, run.results()))
 
     def result(key):
-        value, said = done[key]
-        for name, level, msg in said:
-            logging.getLogger(name).log(level, msg)
-        return value
+        return relog(done[key])
 
     names = result("error") + (["learning_curve.png"] if lc else [])
     for i, g in enumerate(groups):

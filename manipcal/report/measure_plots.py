@@ -27,6 +27,7 @@ from ..core import progress
 from ..effects.effect import effect_trait
 from ..errors import CalibrationError
 from ..measurements.observed import ObservedArm, observation_residuals, problem_poses
+from .forked import logged_job
 
 log = logging.getLogger(__name__)
 
@@ -40,33 +41,6 @@ def _split(n: int, test, rows, outlier_rows) -> np.ndarray:
     split = np.where(test, "held out", "train").astype(object)
     split[np.isin(rows, list(outlier_rows))] = "outlier"
     return split
-
-
-class _Collect(logging.Handler):
-    """Keeps the records of one plot job as ``(logger name, level, message)``: plain values, so a
-    forked worker can send them back."""
-
-    def __init__(self):
-        super().__init__(logging.DEBUG)
-        self.records = []
-
-    def emit(self, record):
-        self.records.append((record.name, record.levelno, record.getMessage()))
-
-
-def _saying(fn, *args, **kw):
-    """A job: ``fn(*args, **kw)`` and what it logged on the ``manipcal`` loggers (kept from the
-    handlers; :func:`write_measure_plots` logs it again in job order)."""
-    def job():
-        top = logging.getLogger("manipcal")
-        keep = _Collect()
-        handlers, propagate = top.handlers[:], top.propagate
-        top.handlers, top.propagate = [keep], False
-        try:
-            return fn(*args, **kw), keep.records
-        finally:
-            top.handlers, top.propagate = handlers, propagate
-    return job
 
 
 def write_measure_plots(out: Path, report: dict, diag, data, test, cal, seed: int) -> list[str]:
@@ -97,7 +71,7 @@ def write_measure_plots(out: Path, report: dict, diag, data, test, cal, seed: in
     list of str
         The PNG names written (the error plots, the learning curve, then the evidence plots).
     """
-    from .forked import ForkedJobs, worker_count
+    from .forked import ForkedJobs, relog, worker_count
     from .markdown import write_error_plots, write_learning_curve
     from ..viz.scene import import_pyplot
     from ..diagnosis.selfcheck import check_learning_curve
@@ -116,7 +90,7 @@ def write_measure_plots(out: Path, report: dict, diag, data, test, cal, seed: in
     # independent plots as jobs, drawn by forked workers while this process refits the learning
     # curve (as on tracker data); what a job logs is logged again here, in job order
     report["findings"] = [dict(f) for f in report["findings"]]
-    jobs = {"error": _saying(write_error_plots, out, plt, res, rows[obs_pose], split[obs_pose], q[obs_pose],
+    jobs = {"error": logged_job(write_error_plots, out, plt, res, rows[obs_pose], split[obs_pose], q[obs_pose],
                              sel.model.robot.joint_types(), label, count="observations")}
     evidence = _EvidenceJobs(out, report["findings"], sel, models, np.flatnonzero(held), outlier_rows, rows,
                              getattr(cal, "std", None))
@@ -130,18 +104,10 @@ def write_measure_plots(out: Path, report: dict, diag, data, test, cal, seed: in
             report["self_check"]["learning_curve"] = check_learning_curve(report, lc)
             write_learning_curve(out, plt, lc, sel.name, label)
             report["learning_curve_csv"] = "learning_curve.csv"
-        done = {k: _logged_again(v) for k, v in zip(jobs, run.results())}
+        done = {k: relog(v) for k, v in zip(jobs, run.results())}
     names = done["error"] + (["learning_curve.png"] if lc else []) + evidence.collect(done, report)
     report["plot_data"] = {p: p[:-4] + ".csv" for p in names}
     return names
-
-
-def _logged_again(job_result):
-    """A job's value, what it logged logged again here (:func:`_saying`)."""
-    value, said = job_result
-    for name, level, msg in said:
-        logging.getLogger(name).log(level, msg)
-    return value
 
 
 def _observation_errors(diag, models, shown: np.ndarray):
@@ -185,12 +151,12 @@ class _EvidenceJobs:
             fit.computed()   # once, before the workers fork
         common = (poses, p_meas, test_pos, outlier_rows, rows)
         # the longest first (the workers end together): the error frames by their panels
-        self.jobs = {("frame", i): _saying(write_frame_evidence_plot, out, f, arm, x, robot, *common, std=std, fit=fit)
+        self.jobs = {("frame", i): logged_job(write_frame_evidence_plot, out, f, arm, x, robot, *common, std=std, fit=fit)
                      for i, f in sorted(enumerate(self.frames), key=lambda t: -int(t[1]["joint"]))}
-        self.jobs.update({("group", i): _saying(write_evidence_plot, out, g, arm, x, std, robot, *common, fit=fit)
+        self.jobs.update({("group", i): logged_job(write_evidence_plot, out, g, arm, x, std, robot, *common, fit=fit)
                           for i, g in enumerate(self.groups)})
         if self.geometric:
-            self.jobs["geometry"] = _saying(write_geometry_evidence, out, arm, x, *common, fit)
+            self.jobs["geometry"] = logged_job(write_geometry_evidence, out, arm, x, *common, fit)
 
     def collect(self, done: dict, report: dict) -> list[str]:
         """The PNGs written, in the tracker run's order; the findings (``report["findings"]``, as
