@@ -359,7 +359,8 @@ class ArmModel:
         T = self._tips_batched(poses.q + maps.joint_changes(x, N, n), tw, maps.constant_frames)
         p_base = np.einsum("nij,j->ni", T[:, :3, :3], x[self.tool_slice]) + T[:, :3, 3]
         reg = x[: 6 * S].reshape(S, 6)
-        return self.to_frame(p_base, reg, poses.station, "tracker"), self._probe_rotation(T[:, :3, :3], x, poses.station)
+        p = self.to_frame(p_base, reg, poses.station, "tracker")
+        return p, self._probe_rotation(T[:, :3, :3], x, poses.station)
 
     def _checked(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=float)

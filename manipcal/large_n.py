@@ -1,7 +1,7 @@
 """Large data sets: the search on a subset of the training poses, plots on a subset, a progress line.
 
 Everything here applies only above a size no data set of the usual kind reaches (the IPA UR10's
-largest series has 11,911 poses, the benchmarks' simulations at most 20,000): below it a run is
+largest series has 11,911 poses, the other benchmarks' simulations at most 3,000): below it a run is
 exactly what it was.
 
 **The search subset** (:data:`SEARCH_MAX_POSES`). The diagnosis compares models by their CV
@@ -14,14 +14,16 @@ standard error of the paired CV difference, which falls as 1 / sqrt(N); at 20,00
 standard error is at most ~0.3 % of the CV error (measured on the 200,000 simulated iiwa poses of
 ``benchmarks/scale.py``, two hidden compliances: 0.0003-0.32 % over the 30 decisions of the
 search), so more poses cannot turn a 2 % decision, and each 4-deg ripple knot (the most local
-parameter tried) still has hundreds of poses under it. The cost is what sets the bound: the search's linearisations hold (N, K, P)
-Jacobians, P up to ~600 columns with the ripple candidates of a 7-joint arm, 20,000 x 6 x 600 x
-8 B = 0.58 GB; without the bound 200,000 poses needed 5.4 GB and more than 5 minutes. The report
-says when the subset was used (:func:`search_note`).
+parameter tried) still has ~200 poses under it (poses spread over a 340-deg range). The cost is
+what sets the bound: the search's linearisations hold (N, K, P) Jacobians, P up to ~600 columns
+with the ripple candidates of a 7-joint arm, 20,000 x 6 x 600 x 8 B = 0.58 GB; without the bound
+200,000 poses needed 5.4 GB and more than 5 minutes (main at d419255, issue 26). The report says
+when the subset was used (:func:`search_note`).
 
 **Plots** (:data:`PLOT_MAX_POSES`): a scatter of more than 20,000 points is a filled area and
-costs its drawing time per point; the error and evidence plots then draw a seeded random subset
-and say so in their title.
+costs its drawing time per point; the error and evidence plots and the 3-D scene then draw a
+seeded random subset, and each PNG says so in small print (:func:`plot_note`), the scene in its
+legend. The learning curve and every figure quoted use all poses.
 """
 from __future__ import annotations
 
