@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import logging
 import os
 import sys
 from pathlib import Path
@@ -18,10 +17,48 @@ from pathlib import Path
 import numpy as np
 
 from .cli import common as cli
+from .core import progress
+
+
+def _learned_in(out: Path) -> bool:
+    """Whether ``OUT/calibration.json`` holds a learned residual model (``--effects ...,learned``)."""
+    try:
+        return "learned" in json.loads((Path(out) / "calibration.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+
+
+def written_line(out: Path) -> str:
+    """``wrote OUT/calibration.json, report.json, ...``: every file of the output folder ``out``
+    (the run replaces the folder as a whole, so all of them are this run's), the main ones first,
+    the evidence plots counted, a folder with its number of files."""
+    out = Path(out)
+    first = ["calibration.json", "report.json", "report.md", "report.html", "predictions.csv", "calibrated.urdf",
+             "calibrated_kinematics.yaml"]
+    from .io.files import OUTPUT_MARKER  # manipcal's own record of which files the run wrote: not an output
+
+    names = sorted(p.name for p in out.iterdir() if p.name != OUTPUT_MARKER) if out.is_dir() else []
+    evidence = [nm for nm in names if nm.startswith("evidence_")]
+    shown = [nm for nm in first if nm in names] + [nm for nm in names if nm not in first and nm not in evidence]
+    parts = []
+    for nm in shown:
+        if (out / nm).is_dir():
+            nm = f"{nm}/ ({sum(1 for f in (out / nm).rglob('*') if f.is_file())} files)"
+        parts.append(nm)
+    n_png = sum(nm.endswith(".png") for nm in evidence)
+    if evidence:
+        parts.append(f"{n_png} evidence plots (evidence_*.png" + (", each with its .csv)" if len(evidence) > n_png
+                                                                 else ")"))
+    if not parts:
+        return f"wrote {out}/"
+    return f"wrote {out}/{parts[0]}" + "".join(f", {p}" for p in parts[1:])
 
 
 def print_summary(report: dict, out: Path) -> None:
-    """The table of models and the findings, for the terminal."""
+    """The table of models and the findings, for the terminal.
+
+    The selected line names what ``OUT/calibration.json`` holds (``+ learned`` with a learned
+    residual model on top of the selected physical model); the last line every file written."""
     def mm(v):
         return "-" if v is None else f"{v:.4f}"
 
@@ -32,7 +69,9 @@ def print_summary(report: dict, out: Path) -> None:
               + ("  worse than nominal" if m.get("worse_than_nominal") else ""))
     if report.get("holdout_note"):
         print(f"({report['holdout_note']})")
-    print(f"\nselected: {report['selected']}")
+    if report.get("search_note"):
+        print(f"({report['search_note']})")
+    print(f"\nselected: {report['selected']}" + (" + learned" if _learned_in(out) else ""))
     if report.get("fleet"):   # calibrate --prior
         f = report["fleet"]
         print(f"fleet of {f['n_units']}: {f['directions']['n_left']} of {f['directions']['n_directions']} directions "
@@ -50,10 +89,11 @@ def print_summary(report: dict, out: Path) -> None:
     for m in worse_than_nominal(report):
         print(f"warning: '{m['name']}' is {m['note']}")
     if report["findings"]:
+        from .effects.effect import effect_trait
         from .report.markdown import physical_groups
 
         print("findings:")
-        geometric = [f for f in report["findings"] if f["effect"] in ("geometry", "joint_offset")]
+        geometric = [f for f in report["findings"] if effect_trait(f["effect"], "geometric", False)]
         for f in geometric:
             j = "" if f["joint"] is None else f" joint {f['joint']}"
             gain = "" if f.get("gain_mm") is None else f", gain {f['gain_mm']:.4f} mm"
@@ -72,14 +112,7 @@ def print_summary(report: dict, out: Path) -> None:
             print(f"  {sug['candidate']}: CV {sug['cv_before_mm']:.4f} -> {sug['cv_mm']:.4f} mm "
                   f"({sug['n_params']} parameters, p = {sug['p_value']:.2g})")
         print(f"  to fit them: --effects {report['suggested_effects']}")
-    print(f"\nwrote {out}/calibration.json, report.json, report.md"
-          + (", report.html" if report.get("report_html") else "")
-          + (", calibrated.urdf" if report.get("calibrated_urdf") else "")
-          + (", calibrated_kinematics.yaml" if report.get("calibrated_kinematics") else "")
-          + (f", meshes/ ({copied} files)" if (copied := (report.get("calibrated_urdf_meshes") or {}).get("copied_files")) else "")
-          + "".join(f", {p}" for p in report.get("plots", []) if not p.startswith("evidence_"))
-          + (f", {n} evidence plots (evidence_*.png, each with its .csv)"
-             if (n := sum(p.startswith("evidence_") for p in report.get("plots", []))) else ""))
+    print("\n" + written_line(out))
 
 
 def _load_robot(args):
@@ -94,7 +127,7 @@ def _load_robot(args):
 
 
 def _side_path(out: Path) -> Path:
-    """``OUT_STEM.outside.csv`` beside a predict / compensate output (:func:`_check_coverage`)."""
+    """``OUT_STEM.outside.csv`` beside a predict / compensate output (:func:`_coverage_rows`)."""
     return out.with_name(out.stem + ".outside" + (out.suffix or ".csv"))
 
 
@@ -104,7 +137,8 @@ def _cmd_calibrate_session(args) -> int:
     from .mobile_arm.cli import calibrate_session_file
 
     check_output_set(args.out, force=args.force, inputs={"DATA": args.data})
-    res = calibrate_session_file(args.data, args.urdf, args.out, tip=args.tip, seed=args.seed)
+    res = calibrate_session_file(args.data, args.urdf, args.out, tip=args.tip, seed=args.seed,
+                                 plots=not args.no_plots, force=args.force)
     print(f"named: {', '.join(res['named']) or 'nothing'}; CV error on held-out stations {res['cv_mm']:.4f} mm; "
           + ", ".join(f"{k} {v:.3f} mm" for k, v in res["shares_mm"].items()) + f"; wrote {args.out}")
     return 0
@@ -153,19 +187,22 @@ def _calibrate_measurements(robot, args) -> int:
     """``calibrate`` on x1..zK / plane / socket columns (manipcal.pipeline.measure)."""
     from .pipeline.measure import run_measure_calibrate
 
-    # options of the tracker path this one does not take: an error, not silently ignored
-    for opt, given in (("--effects", args.effects is not None), ("--orientation", args.orientation is True),
-                       ("--no-orientation", args.orientation is False),
-                       ("--error-model", args.error_model != "full"), ("--no-plots", args.no_plots),
+    # options that mean nothing on these files: an error with the reason, not silently ignored
+    kind = f"{args.data} is a measurement CSV (x1..zK points, plane or socket contacts)"
+    why = {"--orientation": f"a tracker CSV with rx, ry, rz columns (measured probe orientations); {kind}, which "
+                            "has none (markers give the tip's orientation through their offsets)",
+           "--no-orientation": f"a tracker CSV with rx, ry, rz columns (measured probe orientations); {kind}, "
+                               "which has none to leave out",
+           "--copy-meshes": f"a tracker CSV (its run writes calibrated.urdf); {kind}, whose run writes none"}
+    for opt, given in (("--orientation", args.orientation is True), ("--no-orientation", args.orientation is False),
                        ("--copy-meshes", args.copy_meshes)):
         if given:
-            raise cli.usage_error(opt, f"a tracker CSV (x, y, z per pose); {args.data} is a measurement CSV "
-                                       "(x1..zK points, plane or socket contacts), which runs the diagnosis "
-                                       "with the full error model and writes no plots")
+            raise cli.usage_error(opt, why[opt])
     tool0 = None if args.tool0 is None else np.array(args.tool0) * 1e-3   # mm -> m
     r = run_measure_calibrate(robot, args.data, args.out, seed=args.seed, test_fraction=args.test_fraction,
                               socket_distances=args.socket_distance or (), tool0=tool0,
-                              limit_tol=args.limit_tolerance, force=args.force)
+                              limit_tol=args.limit_tolerance, force=args.force, effects=args.effects,
+                              error_model=args.error_model, plots=not args.no_plots)
     print(f"\n{r['rows']} rows ({', '.join(r['kinds'])}), {r['identifiable']} identifiable parameters; "
           f"selected {r['selected']}"
           + (f"; not observable: {', '.join(r['unobservable_directions'])}" if r["unobservable_directions"] else ""))
@@ -175,31 +212,59 @@ def _calibrate_measurements(robot, args) -> int:
         print(f"  {k}: train " + ("-" if tr is None else f"{tr:.4f} mm") + (f", held out {h['mean_mm']:.4f} mm (max "
                                                                f"{h['max_mm']:.4f}, {h['n']})" if h else ""))
     print("named: " + (", ".join(r["named"]) or "none"))
-    print(f"wrote {args.out}/calibration.json, report.json, report.md, report.html")
+    print(written_line(Path(args.out)))
     return 0
 
 
-def _check_coverage(cal, data, out: Path) -> None:
-    """Poses outside the fitted coverage: a warning line per driver, the detail per pose in
-    ``<out stem>.outside.csv`` (written whenever the calibration knows its coverage, header only
-    when every pose is inside, so no stale detail survives a rerun)."""
-    from .arm.coverage import BEHAVIOUR
-    from .io.files import atomic_path
+def _coverage_rows(cal, data, out: Path):
+    """The poses outside the fitted coverage, and the text of ``<out stem>.outside.csv`` (one
+    row per pose and driver; header only when every pose is inside, so that no stale detail
+    survives a rerun), written with ``out`` as one set (:func:`_write_with_side`).
 
+    Returns
+    -------
+    check : CoverageCheck or None
+        None when the calibration does not know its coverage (no side file then).
+    text : str or None
+        The side file's content; None also when its name is the input file (never overwritten).
+    """
     check = cal.coverage_report(data.q, data.temp_c)
+    if check is None:
+        return None, None
+    side = _side_path(out)
+    if side.exists() and side.resolve() == Path(data.source).resolve():
+        return check, None   # an input is never overwritten
+    lines = ["row,driver,unit,value,min,max,excess,effects\n"]
+    for d in check.details(data.rows):
+        lines.append(f"{d['row']},{d['driver']},{d['unit']},{d['value']!r},{d['min']!r},{d['max']!r},"
+                     f"{d['excess']!r},{';'.join(d['effects'])}\n")
+    return check, "".join(lines)
+
+
+def _write_with_side(out: Path, write_out, side_text: str | None, command: str) -> None:
+    """``out`` (``write_out(path)`` writes it) and its ``.outside.csv`` (when ``side_text`` is
+    not None) as one set (:func:`manipcal.io.files.output_files`): a failure or a kill between
+    the two never leaves new results beside an earlier run's list of poses outside the coverage."""
+    from .io.files import output_files
+
+    paths = [out] + ([_side_path(out)] if side_text is not None else [])
+    with output_files(*paths, command=command) as tmps:
+        write_out(tmps[0])
+        if side_text is not None:
+            with open(tmps[1], "w", encoding="utf-8") as fh:
+                fh.write(side_text)
+
+
+def _warn_coverage(check, data, out: Path) -> None:
+    """A warning line per driver the poses leave (the detail per pose is in ``<out stem>.outside.csv``)."""
+    from .arm.coverage import beyond_range
+
     if check is None:
         return
     side = _side_path(out)
     where = f"rows in {side}"
     if side.exists() and side.resolve() == Path(data.source).resolve():
         where = f"{side} is the input file: the rows are not written"   # an input is never overwritten
-    else:
-        with atomic_path(side) as tmp:
-            with open(tmp, "w", encoding="utf-8") as fh:
-                fh.write("row,driver,unit,value,min,max,excess,effects\n")
-                for d in check.details(data.rows):
-                    fh.write(f"{d['row']},{d['driver']},{d['unit']},{d['value']!r},{d['min']!r},{d['max']!r},"
-                             f"{d['excess']!r},{';'.join(d['effects'])}\n")
     summary = check.summary()
     if not summary:
         return
@@ -213,7 +278,7 @@ def _check_coverage(cal, data, out: Path) -> None:
             lo, hi, worst, unit = np.degrees(lo), np.degrees(hi), np.degrees(worst), "deg"
         kinds = {}
         for label in d["effects"]:
-            kinds.setdefault(BEHAVIOUR[label.partition("@")[0]], []).append(label)
+            kinds.setdefault(beyond_range(label), []).append(label)
         effects = "; ".join(f"{', '.join(v)} {k}" for k, v in kinds.items()) or "no fitted effect depends on it"
         print(f"  {what}: {d['n_poses']} poses outside {lo:.4g}..{hi:.4g} {unit} (up to {worst:+.3g} {unit} "
               f"beyond); {effects}")
@@ -247,7 +312,7 @@ def _row_stations(cal, data, option: str | None = None, frame: str = "tracker"):
     from .errors import CalibrationError
 
     known = list(cal.model.stations)
-    if data.temp_c is None and any(e.name == "thermal" for e in cal.model.effects):
+    if data.temp_c is None and any("temp_c" in e.inputs for e in cal.model.effects):
         raise CalibrationError(f"{data.source}: no temp_c column; this calibration has a thermal effect: "
                                "expected the temperature [deg C] on every row")
     if frame == "base":
@@ -297,7 +362,6 @@ def cmd_predict(args) -> int:
         n = predict_session_file(args.poses, args.calibration, args.out)
         print(f"wrote {n} rows to {args.out}")
         return 0
-    from .io.files import atomic_path
     from .io.tracker import read_joint_csv
 
     out = Path(args.out)
@@ -308,7 +372,7 @@ def cmd_predict(args) -> int:
     robot = cal.model.robot
     data = read_joint_csv(args.poses, robot.n_joints, robot.lower, robot.upper,
                           limit_tol=args.limit_tolerance, joint_types=robot.joint_types())
-    station = _row_stations(cal, data, frame=args.frame)
+    station = _row_stations(cal, data, args.station, args.frame)
     markers = bool(cal.info.get("measure", {}).get("markers"))   # several points per pose
     u = None
     if markers:
@@ -327,14 +391,17 @@ def cmd_predict(args) -> int:
         header = "x,y,z"
         if args.uncertainty:  # the radius holding the measured point with 95 % probability
             u = cal.u95(data.q, station=station, temp_c=data.temp_c, direction=data.direction, frame=args.frame)
-    with atomic_path(out) as tmp:
+    def write_predictions(tmp):
         with open(tmp, "w", encoding="utf-8") as fh:
             fh.write(header + (",u95_mm" if u is not None else "") + "\n")
             for k, row in enumerate(p * 1e3):
                 cells = [repr(float(v)) for v in row] + ([] if u is None else [repr(float(u[k] * 1e3))])
                 fh.write(",".join(cells) + "\n")
+
+    check, side_text = _coverage_rows(cal, data, out)
+    _write_with_side(out, write_predictions, side_text, "predict")
     print(f"wrote {len(p)} predictions ({args.frame} frame, mm) to {out}")
-    _check_coverage(cal, data, out)
+    _warn_coverage(check, data, out)
     return 0
 
 
@@ -390,6 +457,11 @@ def _joint_change_line(dq: np.ndarray, joint_types) -> str:
 def cmd_compensate(args) -> int:
     from types import SimpleNamespace
 
+    from .mobile_arm.cli import is_mobile_calibration
+    if is_mobile_calibration(args.calibration):   # a mobile manipulator: world targets, the base's odometry
+        from .mobile_arm.cli import compensate_session_targets
+        return compensate_session_targets(args)
+
     from .arm.calibration import load_calibration
     from .arm.compensate import cartesian_targets
     from .io.files import write_csv_atomic
@@ -430,7 +502,10 @@ def cmd_compensate(args) -> int:
     limits = [";".join(str(j + 1) for j in np.flatnonzero(row)) for row in comp.at_limit]
     rows = [[("" if np.isnan(v) else repr(float(v))) for v in values] + [st, lim]
             for values, st, lim in zip(table, comp.status, limits)]
-    write_csv_atomic(out, header + ["status", "limit_joints"], rows)
+    reached = SimpleNamespace(q=comp.q, temp_c=data.temp_c, rows=data.rows, source=data.source)
+    check, side_text = _coverage_rows(cal, reached, out)
+    _write_with_side(out, lambda tmp: write_csv_atomic(tmp, header + ["status", "limit_joints"], rows), side_text,
+                     "compensate")
     counts = {k: int(np.sum(comp.status == k)) for k in ("ok", "limit", "unreachable")}
     what = ("Cartesian targets for the controller's nominal model (robot base frame, mm / deg XYZ), "
             "with the joint commands") if args.mode == "cartesian" else "joint commands"
@@ -443,7 +518,7 @@ def cmd_compensate(args) -> int:
     if len(bad):
         shown = ", ".join(f"row {data.rows[k]} ({comp.status[k]}, {comp.residual_m[k] * 1e3:.3f} mm)" for k in bad[:10])
         print(f"warning: {len(bad)} target(s) not reached: {shown}" + (" ..." if len(bad) > 10 else ""))
-    _check_coverage(cal, SimpleNamespace(q=comp.q, temp_c=data.temp_c, rows=data.rows, source=data.source), out)
+    _warn_coverage(check, reached, out)
     return 0
 
 
@@ -457,7 +532,8 @@ def cmd_identifiability(args) -> int:
     robot = load_robot(args.urdf, args.tip)
     n = robot.n_joints
     if args.data:
-        q = read_tracker_csv(args.data, n, robot.lower, robot.upper, joint_types=robot.joint_types()).q
+        q = read_tracker_csv(args.data, n, robot.lower, robot.upper, limit_tol=args.limit_tolerance,
+                             joint_types=robot.joint_types()).q
     else:
         rng = np.random.default_rng(args.seed)
         q = rng.uniform(robot.lower, robot.upper, size=(200, n))
@@ -546,7 +622,7 @@ def cmd_plan(args) -> int:
     q_from = None
     if args.from_csv:
         q_from = read_joint_csv(args.from_csv, robot.n_joints, robot.lower, robot.upper,
-                                joint_types=robot.joint_types()).q
+                                limit_tol=args.limit_tolerance, joint_types=robot.joint_types()).q
     out = Path(args.out)
     cli.check_overwrite("--out", [out, plan_summary_path(out)],
                         {"--from": args.from_csv, "--srdf": args.srdf, "--urdf": robot.urdf_path, "--prior": args.prior},
@@ -625,6 +701,9 @@ _KINEMATICS_HELP = ("a Universal Robots kinematics YAML (ur_calibration's robot_
 _KINEMATICS_CHECK_HELP = ("the UR kinematics YAML the calibration was fitted on (calibration.json holds its entries); "
                           "another one is an error")
 _FORCE_HELP = "write over existing output files (never over an input)"
+_KEPT = "an existing file is kept unless --force"
+_STATION_HELP = ("tracker station of every {rows} (default: the station column, else the first); a name of "
+                 "the calibration's stations")
 _FORCE_FOLDER_HELP = ("replace an output folder that is not a manipcal output, or holds files its run did not "
                       "write, with everything in it (it never holds an input)")
 
@@ -634,6 +713,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "model gets wrong, name the cause, measure the gain. `manipcal COMMAND --help` for a command.")
     ap.add_argument("--version", action="version", version=f"manipcal {cli.version()}",
                     help="print manipcal's version and exit")
+    cli.add_verbosity(ap, command=False)
     sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
 
     c = sub.add_parser("calibrate", help="diagnose and calibrate from a tracker or measurement CSV")
@@ -676,13 +756,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("calibration", help=_CALIBRATION_HELP)
     p.add_argument("poses", help="CSV with q1..qN columns (others ignored; station, temp_c, dir used)")
     p.add_argument("--kinematics", default=None, metavar="FILE.yaml", help=_KINEMATICS_CHECK_HELP)
-    p.add_argument("--out", required=True,
+    p.add_argument("--out", default="predicted.csv",
                    help="predictions CSV (x, y, z mm); beside it OUT_STEM.outside.csv lists the rows outside "
-                        "the ranges the calibration was fitted on (row, driver, value, fitted range)")
+                        "the ranges the calibration was fitted on (row, driver, value, fitted range) "
+                        f"(default predicted.csv in the current folder; {_KEPT})")
     p.add_argument("--force", action="store_true", help=_FORCE_HELP)
     p.add_argument("--frame", choices=("tracker", "base"), default="tracker",
                    help="frame of the predicted points: the tracker's (of each row's station) or the robot "
                         "base's (default tracker)")
+    p.add_argument("--station", default=None, help=_STATION_HELP.format(rows="pose"))
     p.add_argument("--uncertainty", action="store_true",
                    help="add u95_mm: the radius [mm] that holds the measured point with 95 %% probability")
     p.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
@@ -693,17 +775,16 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("targets", help="CSV: x, y, z [mm]; optional rx, ry, rz [deg] (full-pose targets: the probe "
                                    "frame, or the tip frame of a calibration without orientations), q1..qN [rad; m prismatic] "
                                    "(the nominal command to stay near), station, temp_c, dir1..dirN")
-    m.add_argument("--out", required=True,
+    m.add_argument("--out", default="commands.csv",
                    help="commands CSV: q1..qN [rad; m for a prismatic joint], dq1..dqN (change from the given "
                         "command, same units), residual_mm "
-                        "(the calibrated model's), status (ok, limit, unreachable), limit_joints")
+                        "(the calibrated model's), status (ok, limit, unreachable), limit_joints "
+                        f"(default commands.csv in the current folder; {_KEPT})")
     m.add_argument("--force", action="store_true", help=_FORCE_HELP)
     m.add_argument("--frame", choices=("tracker", "base"), default="tracker", help="frame of the targets")
     m.add_argument("--kinematics", default=None, metavar="FILE.yaml", help=_KINEMATICS_CHECK_HELP)
-    m.add_argument("--fix", action="append", nargs="+", metavar="J=V",
-                   help="hold joints: JOINT=VALUE [rad; m for a prismatic joint], e.g. --fix 3=0 5=0.1 (repeatable)")
-    m.add_argument("--station", default=None,
-                   help="tracker station of every target (default: the station column, else the first)")
+    cli.add_fix_option(m)
+    m.add_argument("--station", default=None, help=_STATION_HELP.format(rows="target"))
     m.add_argument("--tolerance-mm", type=cli.positive_number, default=1e-3,
                    help="residual below which a target is ok [mm] (default 0.001)")
     m.add_argument("--mode", choices=("joint", "cartesian"), default="joint",
@@ -714,6 +795,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with --mode cartesian only (an error otherwise): the controller's TCP in the tip "
                         "frame, X,Y,Z [mm] (default: the calibrated tool point)")
     m.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm", help=_LIMIT_TOLERANCE_HELP)
+    m.add_argument("--wheels", default=None, metavar="LOG.csv",
+                   help="with a mobile manipulator's calibration: the wheel log since the session's start (t, "
+                        "w1..wW [rad]); the base is where its last row puts it (the calibrated odometry)")
     m.set_defaults(func=cmd_compensate)
 
     i = sub.add_parser("identifiability", help="identifiable error-frame parameters")
@@ -724,6 +808,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help=_ERROR_MODEL_HELP)
     i.add_argument("--seed", type=cli.seed, default=0, help="seed of the random configurations (default 0)")
     i.add_argument("--json", action="store_true", help="print the result as JSON")
+    i.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm",
+                   help=_LIMIT_TOLERANCE_HELP + "; for DATA")
     i.set_defaults(func=cmd_identifiability)
 
     from .arm.simulate import PER_JOINT_EFFECTS
@@ -739,8 +825,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="hidden effect NAME@JOINT=VALUE, repeatable, e.g. compliance@2=2e-5 (rad/(N m)), "
                         "transmission@3=3e-4 (rad), joint_offset@4=1e-3 (rad), link_length@2=1e-3 (m), "
                         "backlash@5=2e-4 (rad), thermal@3=1e-4 (1/K)")
-    s.add_argument("--fix", action="append", metavar="JOINT=VALUE",
-                   help="hold a joint: JOINT=VALUE [rad; m for a prismatic joint], repeatable, e.g. 3=0")
+    cli.add_fix_option(s)
     s.add_argument("--stations", type=cli.names, default=("0",), metavar="NAME,NAME,...",
                    help="comma-separated tracker station names; poses are split evenly (default 0)")
     s.add_argument("--temp", type=cli.number_pair, default=(20.0, 20.0), metavar="FROM,TO",
@@ -754,7 +839,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "mount=X,Y,Z,RX,RY,RZ (m, rad), base_tilt=1e-4,1e-4 (rad/(N m)), compliance@3=6e-5")
     s.add_argument("--n-stations", type=cli.positive_int, default=8, metavar="K",
                    help="with --mobile: stations the base drives to (default 8; --poses are split among them)")
-    s.add_argument("--out", required=True, help="tracker CSV to write (with x_true, y_true, z_true)")
+    s.add_argument("--out", default="simulated.csv",
+                   help=f"tracker CSV to write (with x_true, y_true, z_true) (default simulated.csv in the current "
+                        f"folder; {_KEPT})")
     s.add_argument("--force", action="store_true", help=_FORCE_HELP)
     s.set_defaults(func=cmd_simulate)
 
@@ -765,15 +852,16 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--poses", type=cli.positive_int, required=True, metavar="N", help="number of poses to plan")
     pl.add_argument("--out", default="poses.csv",
                     help="poses CSV (q1..qN [rad or m]); OUT_STEM.json beside it (default poses.csv and "
-                         "poses.json in the current folder; existing files are kept unless --force)")
+                         f"poses.json in the current folder; {_KEPT})")
     pl.add_argument("--force", action="store_true", help=_FORCE_HELP)
     pl.add_argument("--effects", default=None,
                     help="effects to plan for, as calibrate --effects (default: geometry + compliance of every "
                          "joint that carries gravity)")
-    pl.add_argument("--fix", action="append", metavar="JOINT=VALUE",
-                    help="hold a joint: JOINT=VALUE [rad; m for a prismatic joint], repeatable, e.g. 3=0")
+    cli.add_fix_option(pl)
     pl.add_argument("--from", dest="from_csv", default=None,
                     help="CSV of poses already measured (q1..qN): the plan adds to them")
+    pl.add_argument("--limit-tolerance", type=_limit_tolerance, default="0.5deg,1mm",
+                    help=_LIMIT_TOLERANCE_HELP + "; for the --from poses")
     pl.add_argument("--candidates", type=cli.positive_int, default=6000,
                     help="feasible random candidates to choose from (default 6000)")
     pl.add_argument("--seed", type=cli.seed, default=0, help="seed of the random candidates (default 0)")
@@ -812,8 +900,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_fleet_arguments(sub.add_parser("fleet", help="fleets: the prior the units of one robot model share; "
                                        "calibrate every unit of a folder", description=fleet_doc,
                                        formatter_class=argparse.RawDescriptionHelpFormatter))
-    for command in sub.choices.values():
-        cli.add_verbosity(command)
+    for parser in sub.choices.values():   # -q and -v mean the same on every command
+        cli.add_verbosity(parser)
     return ap
 
 
@@ -824,7 +912,6 @@ def main(argv=None) -> int:
 
     args = build_parser().parse_args(argv)
     show = warnings.showwarning
-    handler = cli.log_to_stderr(args)
 
     def show_manipcal(message, category, *rest, **kw):
         if issubclass(category, CalibrationWarning):  # one plain line, as the other warnings
@@ -832,7 +919,7 @@ def main(argv=None) -> int:
         else:
             show(message, category, *rest, **kw)
 
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), progress.session(quiet=args.quiet, verbose=args.verbose):
         warnings.simplefilter("always", CalibrationWarning)
         warnings.showwarning = show_manipcal
         try:
@@ -851,8 +938,6 @@ def main(argv=None) -> int:
             where = f"{exc.filename}: " if exc.filename else ""
             print(f"manipcal {args.cmd}: error: {where}{exc.strerror or exc}", file=sys.stderr)
             return cli.EXIT_USAGE
-        finally:
-            logging.getLogger("manipcal").removeHandler(handler)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Shared fixtures. Tests that read ../shared skip cleanly when it is absent."""
+"""Shared fixtures (shared plain helpers: helpers.py). Tests that read ../shared skip cleanly when it is absent."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -54,9 +54,27 @@ def optiodom_slices(tmp_path_factory):
     return expand_optiodom_slices(tmp_path_factory.mktemp("optiodom"))
 
 
+@pytest.fixture(scope="module")
+def sim_session(tmp_path_factory):
+    """``(session folder, base.json)``: a simulated OptiOdom diff square session
+    (helpers.write_square_session of helpers.true_diff_spec) and a ``calibrate-base`` result
+    beside it with the true geometry, in the file layout from before ``wheel_names``."""
+    import json
+
+    from helpers import true_diff_spec, write_square_session
+
+    folder = tmp_path_factory.mktemp("optiodom")
+    d = write_square_session(folder, true_diff_spec())
+    doc = {"method": "trace", "session": d.name, "session_path": str(d),
+           "wheel_diameters_m": [0.0841, 0.0836],      # [left, right]: a file from before wheel_names
+           "wheelbase_m": 0.2024, "parameters": {}}
+    (folder / "base.json").write_text(json.dumps(doc))
+    return d, folder / "base.json"
+
+
 @pytest.fixture(scope="session")
 def hidden_compliance_run(iiwa, tmp_path_factory):
-    """``run(seed) -> (joint, RunResult, out folder)``: the default pipeline on a simulated iiwa with
+    """``run(seed) -> (joint, Result, out folder)``: the default pipeline on a simulated iiwa with
     a hidden compliance (manipcal.arm.simulate.hidden_effect_scenario: 300 training + 100 held-out
     poses, 0.01 mm tracker noise per axis), the noise-free points given (the noise floor). Run once
     per seed and shared (test_evidence, test_learning_curve); the folder is only read."""
@@ -106,3 +124,11 @@ def _register_hypothesis_profiles():
 
 
 _register_hypothesis_profiles()
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    """The inputs the bad-argument cases refer to (:func:`cli_cases.make_files`)."""
+    from cli_cases import make_files
+
+    return make_files(tmp_path_factory)

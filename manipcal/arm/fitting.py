@@ -10,10 +10,11 @@ import numpy as np
 import pinocchio as pin
 
 from ..core import so3
-from .model import _CHUNK, ArmModel, Maps, kabsch
+from .model import CHUNK, ArmModel, Maps, kabsch
 from ..effects.effect import PoseSet
 from ..errors import CalibrationError
-from ..core.identify import Fit, Identifiability, Prior, identifiability, levenberg_marquardt
+from ..core.identify import Fit, Identifiability, Prior, compress_rows, identifiability, levenberg_marquardt
+from ..core.large_n import tick
 
 
 def prior_sigma(model: ArmModel) -> np.ndarray:
@@ -80,9 +81,72 @@ def _weigh_rotation_rows(J: np.ndarray, R_meas: np.ndarray, R: np.ndarray, rot_w
     ``rot_weight * Jlog3(R_meas^T R) @ J[:, 3:]``, in place, a chunk of poses at a time (no
     temporary of J's size)."""
     Jl = rot_weight * so3.jlog3(_relative(R_meas, R))
-    for a in range(0, len(J), _CHUNK):
-        J[a: a + _CHUNK, 3:] = Jl[a: a + _CHUNK] @ J[a: a + _CHUNK, 3:]
+    for a in range(0, len(J), CHUNK):
+        J[a: a + CHUNK, 3:] = Jl[a: a + CHUNK] @ J[a: a + CHUNK, 3:]
     return J
+
+
+def jacobian_blocks(model: ArmModel, x: np.ndarray, poses: PoseSet, maps: Maps | None = None,
+                    rot_meas: np.ndarray | None = None, rot_weight: float = ORIENTATION_WEIGHT_M,
+                    block: int = CHUNK):
+    """The stacked Jacobian of :func:`stacked` a block of ``block`` poses at a time.
+
+    Yields
+    ------
+    a, b : int
+        The block's poses, ``a:b``.
+    J : ndarray, shape (b - a, K, P)
+        Their rows: positions, then weighted orientations.
+    """
+    maps = maps or model.maps(poses)
+    for a in range(0, poses.n, block):
+        b = min(a + block, poses.n)
+        sub, mp = poses.subset(slice(a, b)), maps.rows(a, b)
+        if rot_meas is None:
+            J = model.evaluate(x, sub, mp)[1]
+        else:
+            _, R, J = model.evaluate_frames(x, sub, mp)
+            J = _weigh_rotation_rows(J, rot_meas[a:b], R, rot_weight)
+        yield a, b, J
+
+
+def jacobian_triangle(model: ArmModel, x: np.ndarray, poses: PoseSet, maps: Maps | None = None,
+                      rot_meas: np.ndarray | None = None, rot_weight: float = ORIENTATION_WEIGHT_M,
+                      row_weight: np.ndarray | None = None, cols: np.ndarray | None = None,
+                      residual: np.ndarray | None = None) -> np.ndarray:
+    """The QR triangle of the stacked Jacobian (:func:`stacked`), built :data:`manipcal.arm.CHUNK`
+    poses at a time: its Gram matrix is that of all rows, and the (K N, P) Jacobian is never held.
+
+    Memory is one block of poses, whatever N: on 200,000 poses with orientations and 430 columns
+    the whole Jacobian would be 4.1 GB.
+
+    Parameters
+    ----------
+    x : ndarray, shape (P,)
+    row_weight : ndarray, shape (N,), optional
+        Multiplies every row of pose i.
+    cols : ndarray of bool or int, optional
+        Columns kept (all by default).
+    residual : ndarray, shape (N, K), optional
+        Appended as the last column (already weighted): the triangle of ``[J r]``.
+
+    Returns
+    -------
+    ndarray, shape (<= n + 1, n + 1) or (<= n, n)
+        n the number of columns kept.
+    """
+    R = None
+    for a, b, J in jacobian_blocks(model, x, poses, maps, rot_meas, rot_weight):
+        if cols is not None:
+            J = J[:, :, cols]
+        if row_weight is not None:
+            J *= np.asarray(row_weight, dtype=float)[a:b, None, None]
+        A = J.reshape(-1, J.shape[2])
+        if residual is not None:
+            A = np.column_stack([A, np.asarray(residual)[a:b].reshape(-1)])
+        R = compress_rows(A, R)
+        tick(f"Jacobian, {b} of {poses.n} poses")
+    return R
 
 
 def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarray,
@@ -143,11 +207,12 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
 
     def residual(xf):
         x = full(xf)
-        p, _ = model.evaluate(x, poses, maps, jacobian=False)
-        r = p - p_meas
-        if rot_meas is not None:
-            R, _ = model.evaluate_orientation(x, poses, maps, jacobian=False)
-            r = np.concatenate([r, rot_weight * rotation_residual(rot_meas, R)], axis=1)
+        if rot_meas is None:
+            p, _ = model.evaluate(x, poses, maps, jacobian=False)
+            r = p - p_meas
+        else:   # points and orientations from one pass of the chain
+            p, R = model.evaluate_points_rotations(x, poses, maps)
+            r = np.concatenate([p - p_meas, rot_weight * rotation_residual(rot_meas, R)], axis=1)
         if w is not None:
             r = r * w[:, None]
         return np.concatenate([r.ravel(), A_p @ xf - c_p]) if len(A_p) else r.ravel()
@@ -162,16 +227,24 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
         # the rows of each pose together (the residual's order), the free columns, the robust
         # weights and the prior rows written into one array a block of poses at a time
         out = np.empty((K * poses.n + len(A_p), n_free))
-        for a in range(0, poses.n, _CHUNK):
-            blk = J[a: a + _CHUNK][:, :, free]
+        for a in range(0, poses.n, CHUNK):
+            blk = J[a: a + CHUNK][:, :, free]
             if w is not None:
-                blk *= w[a: a + _CHUNK, None, None]
+                blk *= w[a: a + CHUNK, None, None]
             out[K * a: K * (a + len(blk))] = blk.reshape(-1, n_free)
         del J
         out[K * poses.n:] = A_p
         return out
 
-    fit = levenberg_marquardt(residual, jacobian, x_full[free], max_nfev=max_nfev)
+    def triangle(xf, r):
+        # the triangle of [J r] a block of poses at a time (the large fits: no (K N, P) Jacobian held)
+        R = jacobian_triangle(model, full(xf), poses, maps, rot_meas, rot_weight, w, free,
+                              r[: K * poses.n].reshape(poses.n, K))
+        if len(A_p):   # the prior rows, [A_p | A_p x - c_p]
+            R = compress_rows(np.hstack([A_p, r[K * poses.n:, None]]), R)
+        return R
+
+    fit = levenberg_marquardt(residual, jacobian, x_full[free], max_nfev=max_nfev, triangle=triangle)
     return full(fit.x), fit
 
 
@@ -237,17 +310,16 @@ def calibrate_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray,
             x = initial_probe_rotation(model, poses, x, rot_meas)
     else:
         x = np.array(x0, dtype=float)
-    _, J = stacked(model, x, poses, p_meas, maps, rot_meas, rot_weight)
-    if row_weight is not None:   # in place, a block at a time: no second array of J's size
-        w = np.asarray(row_weight, dtype=float)
-        for a in range(0, len(J), _CHUNK):
-            J[a: a + _CHUNK] *= w[a: a + _CHUNK, None, None]
-    J = J.reshape(-1, P)
+    # identifiability on the triangle of the weighted Jacobian, built a block of poses at a time
+    R = jacobian_triangle(model, x, poses, maps, rot_meas, rot_weight, row_weight)
+    n_rows = (3 if rot_meas is None else 6) * poses.n
     if prior is not None and prior.informative and prior.scale > 0:
-        # an informative prior's rows are observations: a parameter it holds is determined
-        J = np.vstack([J, prior.scale * np.asarray(prior.root)])
-    ident = identifiability(J, model.space(), groups=model.groups())
-    del J
+        # an informative prior's rows are observations: a parameter it holds is determined (its
+        # rows below the triangle: the QR of [R; rows] is that of [J; rows])
+        R = np.vstack([R, prior.scale * np.asarray(prior.root)])
+        n_rows += len(prior.root)
+    ident = identifiability(R, model.space(), groups=model.groups(), n_rows=n_rows)
+    del R
     free = np.zeros(P, dtype=bool)
     free[ident.kept] = True
     x, fit = fit_model(model, poses, p_meas, x, free, maps, rot_meas=rot_meas, rot_weight=rot_weight,

@@ -45,7 +45,7 @@ _SMALL_BATCH = 32
 #: (N, 4, 4) then stay small (256 KiB) and are reused by the allocator instead of being mapped
 #: and faulted in anew for every product. Measured on the iiwa (geometry, 10000 poses, fresh
 #: process): one chunk 12.8 ms, chunks of 1024 / 2048 / 4096 / 8192: 10.2 / 9.6 / 9.5 / 12.7 ms.
-_CHUNK = 2048
+CHUNK = 2048
 
 
 def registration_space(stations) -> ParamSpace:
@@ -81,6 +81,11 @@ class Maps:
     joint: list
     frame_const: list
     frame_pose: list
+
+    def rows(self, a: int, b: int) -> "Maps":
+        """The maps of poses ``a:b`` (views): a Jacobian is then built a block of poses at a time."""
+        return Maps([(sl, A[a:b], j) for sl, A, j in self.joint], self.frame_const,
+                    [(sl, G[a:b]) for sl, G in self.frame_pose])
 
     @property
     def constant_frames(self) -> bool:
@@ -336,6 +341,28 @@ class ArmModel:
         R = self._rotation_jacobian(J[:, 3:], kin, x, poses.station, tw, maps)
         return p, R, J
 
+    def evaluate_points_rotations(self, x: np.ndarray, poses: PoseSet, maps: Maps) -> tuple[np.ndarray, np.ndarray]:
+        """Points and probe orientations in each pose's tracker frame without Jacobians, from one
+        pass of the chain: the values of :meth:`evaluate` and :meth:`evaluate_orientation` with
+        ``maps`` and ``jacobian=False`` (the same arrays: one chain where those run it twice).
+
+        Returns
+        -------
+        p : ndarray, shape (N, 3) [m]
+        R : ndarray, shape (N, 3, 3)
+        """
+        n, S, N = self.robot.n_joints, len(self.stations), poses.n
+        x = self._checked(x)
+        if not self.orientation or (maps.constant_frames and N <= _SMALL_BATCH):   # their own paths
+            return (self.evaluate(x, poses, maps, jacobian=False)[0],
+                    self.evaluate_orientation(x, poses, maps, jacobian=False)[0])
+        tw = maps.twists(x, N, n)
+        T = self._tips_batched(poses.q + maps.joint_changes(x, N, n), tw, maps.constant_frames)
+        p_base = np.einsum("nij,j->ni", T[:, :3, :3], x[self.tool_slice]) + T[:, :3, 3]
+        reg = x[: 6 * S].reshape(S, 6)
+        p = self.to_frame(p_base, reg, poses.station, "tracker")
+        return p, self._probe_rotation(T[:, :3, :3], x, poses.station)
+
     def _checked(self, x: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=float)
         P = len(self.space())
@@ -372,7 +399,7 @@ class ArmModel:
         Jacobians) ``R_F`` (N, n, 3, 3) and ``r_F`` (N, n, 3): each error frame's rotation and
         the reflector expressed in it.
 
-        The batched NumPy chain of :meth:`_positions_batched` (over chunks of ``_CHUNK`` poses)
+        The batched NumPy chain of :meth:`_positions_batched` (over chunks of ``CHUNK`` poses)
         with each joint's world axis a and origin o taken on the way: a revolute joint moves the
         reflector by a x (p - o) and turns the tip by a, a prismatic one moves it by a. This is
         Pinocchio's joint Jacobian (``computeJointJacobians``, LOCAL_WORLD_ALIGNED, shifted to
@@ -384,8 +411,8 @@ class ArmModel:
                "Jw": np.empty((N, 3, n))}
         if frames:
             out.update(R_F=np.empty((N, n, 3, 3)), r_F=np.empty((N, n, 3)))
-        for a in range(0, N, _CHUNK):
-            b = min(a + _CHUNK, N)
+        for a in range(0, N, CHUNK):
+            b = min(a + CHUNK, N)
             self._kinematics_chunk(q[a:b], tw[a:b], constant, tool, {k: v[a:b] for k, v in out.items()})
         return out
 
@@ -501,9 +528,9 @@ class ArmModel:
         n, N = self.robot.n_joints, len(q)
         if constant and N <= _SMALL_BATCH:
             return self._positions_few(q, tw[0] if len(tw) else np.zeros((n, 6)), tool)
-        if N > _CHUNK:
-            return np.concatenate([self._positions_batched(q[i: i + _CHUNK], tw[i: i + _CHUNK], constant, tool)
-                                   for i in range(0, N, _CHUNK)])
+        if N > CHUNK:
+            return np.concatenate([self._positions_batched(q[i: i + CHUNK], tw[i: i + CHUNK], constant, tool)
+                                   for i in range(0, N, CHUNK)])
         T = self._tips_batched(q, tw, constant)
         return np.einsum("nij,j->ni", T[:, :3, :3], tool) + T[:, :3, 3]
 
@@ -512,9 +539,9 @@ class ArmModel:
         robot = self.robot
         model = robot.model
         n, N = robot.n_joints, len(q)
-        if N > _CHUNK:
-            return np.concatenate([self._tips_batched(q[i: i + _CHUNK], tw[i: i + _CHUNK], constant)
-                                   for i in range(0, N, _CHUNK)])
+        if N > CHUNK:
+            return np.concatenate([self._tips_batched(q[i: i + CHUNK], tw[i: i + CHUNK], constant)
+                                   for i in range(0, N, CHUNK)])
         placements = [model.jointPlacements[i].homogeneous for i in range(1, n + 1)]
         placements.append(model.frames[robot.tip_id].placement.homogeneous)
         T = np.broadcast_to(np.eye(4), (N, 4, 4))
@@ -611,9 +638,9 @@ def geometric_twists(model: ArmModel, x: np.ndarray) -> tuple[np.ndarray, np.nda
     twists = np.zeros((n, 6))
     offsets = np.zeros(n)
     for e, sl in zip(model.effects, model.effect_slices()):
-        if e.name == "geometry":
+        if e.geometric and e.kind == "frame":     # error frames
             twists += e.constant_frame_map(n) @ x[sl]
-        elif e.name == "joint_offset":
+        elif e.geometric and e.kind == "joint":   # joint offsets
             offsets[e.joint - 1] += x[sl][0]
     return twists, offsets
 

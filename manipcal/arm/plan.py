@@ -55,10 +55,11 @@ import numpy as np
 import pinocchio as pin
 from threadpoolctl import threadpool_limits
 
+from ..core import progress
 from .model import ArmModel
 from ..effects.effect import PoseSet
 from ..errors import CalibrationError
-from .robot import Robot, _continuous_as_revolute, example_robot_data_dir
+from .robot import Robot, continuous_as_revolute, example_robot_data_dir
 
 log = logging.getLogger(__name__)
 
@@ -115,7 +116,7 @@ class CollisionChecker:
         self.robot = robot
         path = Path(robot.urdf_path)
         text = path.read_text()
-        xml = _continuous_as_revolute(text) or text
+        xml = continuous_as_revolute(text) or text
         package_dirs = [str(path.parent)]
         try:
             package_dirs.append(str(example_robot_data_dir().parent.parent))
@@ -481,32 +482,38 @@ def greedy_exchange(design: Design, n: int, criterion: str = "I", M0: np.ndarray
         A = design.rows[i]
         return A.T @ A
 
-    for _ in range(n):
-        cand = np.flatnonzero(free)
-        g = design.gains(design.posterior(M), cand, criterion)
-        best = int(cand[np.argmax(g)])
-        chosen.append(best)
-        free[best] = False
-        M += gram(best)
-    for _ in range(passes):
-        changed = False
-        for k in range(n):
-            i = chosen[k]
-            M_minus = M - gram(i)
-            free[i] = True
+    # one step per pose chosen, then per pose reconsidered in each exchange pass (criterion L: its
+    # leave-one-out passes too); the passes stop early when nothing changes
+    steps = n * (1 + passes + (passes if criterion == "L" else 0))
+    with progress.bar(steps, f"plan: choosing {n} of {K} candidates", unit="pose") as bar:
+        for _ in range(n):
             cand = np.flatnonzero(free)
-            g = design.gains(design.posterior(M_minus), cand, criterion)
+            g = design.gains(design.posterior(M), cand, criterion)
             best = int(cand[np.argmax(g)])
-            gi = g[np.searchsorted(cand, i)]
-            if best != i and g.max() > gi * (1 + 1e-9) + 1e-15:
-                chosen[k] = best
-                changed = True
-            free[chosen[k]] = False
-            M = M_minus + gram(chosen[k])
-        if not changed:
-            break
-    if criterion == "L":
-        chosen = _loo_exchange(design, chosen, M, passes)
+            chosen.append(best)
+            free[best] = False
+            M += gram(best)
+            bar.update()
+        for _ in range(passes):
+            changed = False
+            for k in range(n):
+                i = chosen[k]
+                M_minus = M - gram(i)
+                free[i] = True
+                cand = np.flatnonzero(free)
+                g = design.gains(design.posterior(M_minus), cand, criterion)
+                best = int(cand[np.argmax(g)])
+                gi = g[np.searchsorted(cand, i)]
+                if best != i and g.max() > gi * (1 + 1e-9) + 1e-15:
+                    chosen[k] = best
+                    changed = True
+                free[chosen[k]] = False
+                M = M_minus + gram(chosen[k])
+                bar.update()
+            if not changed:
+                break
+        if criterion == "L":
+            chosen = _loo_exchange(design, chosen, M, passes, bar)
     return np.array(chosen, dtype=int)
 
 
@@ -518,7 +525,7 @@ CRITERIA = {"I": "I-optimal (predicted mean squared error over the candidates)",
 LOO_SHORTLIST = 30
 
 
-def _loo_exchange(design: Design, chosen: list, M: np.ndarray, passes: int) -> list:
+def _loo_exchange(design: Design, chosen: list, M: np.ndarray, passes: int, bar=None) -> list:
     """Exchange passes on :meth:`Design.loo_mse` (criterion ``"L"``): each chosen pose is swapped
     for the one of the :data:`LOO_SHORTLIST` best candidates by the plain gain that lowers the
     leave-one-out MSE most, while that improves it."""
@@ -545,6 +552,8 @@ def _loo_exchange(design: Design, chosen: list, M: np.ndarray, passes: int) -> l
                     free[chosen[k]], free[c] = True, False
                     chosen, M, best_val, changed = trial, M_c, v, True
                     M_minus = M - Ac.T @ Ac
+            if bar is not None:   # :func:`manipcal.core.progress.bar` of greedy_exchange
+                bar.update()
         if not changed:
             break
     return chosen
@@ -746,7 +755,9 @@ def plan_summary_path(out) -> Path:
 
 
 def write_plan(plan: Plan, out, robot: Robot) -> Path:
-    """``out`` (q1..qn, one pose a row) and ``<out stem>.json`` beside it, atomically.
+    """``out`` (q1..qn, one pose a row) and ``<out stem>.json`` beside it, atomically and as one
+    set (:func:`manipcal.io.files.output_files`: a failure or a kill leaves the earlier pair or
+    the new one, never the new poses beside an earlier summary).
 
     Parameters
     ----------
@@ -764,7 +775,7 @@ def write_plan(plan: Plan, out, robot: Robot) -> Path:
     import errno
     import json
 
-    from ..io.files import write_csv_atomic, write_text_atomic
+    from ..io.files import output_files, write_csv_atomic, write_text_atomic
 
     out = Path(out)
     side = plan_summary_path(out)
@@ -775,7 +786,8 @@ def write_plan(plan: Plan, out, robot: Robot) -> Path:
         if path.is_dir():
             raise IsADirectoryError(errno.EISDIR, "is a folder, expected a file name", str(path))
     header = [f"q{j}" for j in range(1, robot.n_joints + 1)]
-    write_csv_atomic(out, header, [[repr(float(v)) for v in row] for row in plan.q])
-    write_text_atomic(side, json.dumps(plan.summary, indent=1) + "\n")
+    with output_files(out, side, command="plan") as (tmp_out, tmp_side):
+        write_csv_atomic(tmp_out, header, [[repr(float(v)) for v in row] for row in plan.q])
+        write_text_atomic(tmp_side, json.dumps(plan.summary, indent=1) + "\n")
     return side
 

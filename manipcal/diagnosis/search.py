@@ -100,7 +100,8 @@ from ..effects import Backlash, Compliance, ErrorFrames, JointOffset, Thermal, T
 from ..effects.effect import Effect, PoseSet
 from ..effects.thermal import MIN_LINK_LENGTH, link_translation
 from ..arm.fitting import ORIENTATION_WEIGHT_M, calibrate_model, fit_model, prior_sigma, stacked
-from ..core.identify import Prior, compress_rows, identifiability
+from ..core.identify import Prior, compress_rows, identifiability, r_factor
+from ..core.progress import bar as progress_bar
 from ..core.selection import ARM_RULE, block_folds, f_test  # noqa: F401  (f_test: part of this API)
 
 log = logging.getLogger(__name__)
@@ -298,7 +299,7 @@ def _huber(d: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
     return w, outlier
 
 
-class _Linear:
+class Linearised:
     """Linearised problem at a fitted point: residual r0 (N, K) and Jacobian J (N, K, P).
 
     K = 3 (positions) or 6 (positions, then weighted orientations). Folds are refitted on all
@@ -376,7 +377,7 @@ class _Linear:
             kind, f = key
             own = self._own_triangles("random" if kind == "all" else kind)
             parts = [R for g, R in own.items() if kind == "all" or g != f]
-            self._cache[key] = np.linalg.qr(np.concatenate(parts), mode="r")
+            self._cache[key] = r_factor(np.concatenate(parts))
         R = self._cache[key]
         if self._shift.any():   # residual r0 = base - J shift: in the triangle's column space exactly
             R = R.copy()
@@ -433,8 +434,9 @@ class _Linear:
         for f in np.unique(folds):
             te = np.flatnonzero(folds == f)
             dx = self._solve(self._triangle((kind, f)), cols, scale)
-            # only the held-out poses' position rows of the refitted columns are gathered
-            res = self.r0[te, :3] + self.J[np.ix_(te, _XYZ, cols)] @ dx
+            # only the held-out poses' position rows of the refitted columns are gathered (the poses'
+            # rows, then the columns: the same array as one np.ix_ gather, 2x faster)
+            res = self.r0[te, :3] + np.take(self.J[te, :3], cols, axis=2) @ dx
             errs[te] = np.linalg.norm(res, axis=1)
         errs[~self.score] = np.nan
         return errs
@@ -497,13 +499,13 @@ class _Linear:
         e = R[:, cols] @ self._solve(R, cols, 0.0) + R[:, self.P]
         return float(e @ e)
 
-    def without(self, idx: np.ndarray, x_idx: np.ndarray) -> "_Linear":
+    def without(self, idx: np.ndarray, x_idx: np.ndarray) -> "Linearised":
         """The problem with parameters ``idx`` set back to zero (from their values ``x_idx``)."""
         shift = self._shift.copy()
         shift[idx] += x_idx
         x = self.x.copy()
         x[idx] = 0.0
-        return _Linear(self.r0 - self.J[:, :, idx] @ x_idx, self.J, self.folds, regions=self.fold_sets["region"],
+        return Linearised(self.r0 - self.J[:, :, idx] @ x_idx, self.J, self.folds, regions=self.fold_sets["region"],
                        x=x, sigma=self.sigma, scale=self.scale, row_weight=self.w, score=self.score,
                        obs=self.obs, extra=self.extra, prior=self.prior, _cache=self._cache, _shift=shift)
 
@@ -747,7 +749,7 @@ def _candidates_on_top(cur: Step, cands: list, linearise) -> tuple:
 
     Returns
     -------
-    lin : _Linear
+    lin : Linearised
         Of the current model with all candidates' columns after its own.
     blocks : list of (Effect, ndarray of int or None, ndarray of bool)
         Per candidate: its identifiable columns of ``lin`` on top of the current model (None
@@ -770,8 +772,8 @@ def _candidates_on_top(cur: Step, cands: list, linearise) -> tuple:
 
 def _free_on_triangle(model: ArmModel, R: np.ndarray, extra: np.ndarray | None = None) -> np.ndarray:
     """Identifiable columns of ``model`` from a triangle of its (weighted) Jacobian's rows
-    (:attr:`_Linear.triangle`: the same Gram matrix, so the same pivoted QR), as a mask;
-    ``extra`` rows (an informative prior's, :meth:`_Linear.prior_rows`) stacked under them."""
+    (:attr:`Linearised.triangle`: the same Gram matrix, so the same pivoted QR), as a mask;
+    ``extra`` rows (an informative prior's, :meth:`Linearised.prior_rows`) stacked under them."""
     if extra is not None:
         R = np.vstack([R, extra])
     ident = identifiability(R, model.space(), groups=model.groups())
@@ -780,7 +782,7 @@ def _free_on_triangle(model: ArmModel, R: np.ndarray, extra: np.ndarray | None =
     return free
 
 
-def _free_columns(model: ArmModel, J: np.ndarray, extra: np.ndarray | None = None) -> np.ndarray:
+def free_columns(model: ArmModel, J: np.ndarray, extra: np.ndarray | None = None) -> np.ndarray:
     """Identifiable columns of ``model`` on the Jacobian J (N, K, P), as a mask; ``extra`` rows
     (k, P) (:meth:`DiagnosisData.identifiability_rows`) stacked under them."""
     J = J.reshape(-1, J.shape[2])
@@ -833,7 +835,7 @@ class DiagnosisData:
         return geometry_effects(nominal, self.poses, x0, error_model, jacobian=lambda m, x: self.linear(m, x)[1])
 
     def linear(self, model, x):
-        """``(r (N, K), J (N, K, P), obs, extra)`` at ``x`` (:class:`_Linear`'s arguments)."""
+        """``(r (N, K), J (N, K, P), obs, extra)`` at ``x`` (:class:`Linearised`'s arguments)."""
         raise NotImplementedError
 
     def fit(self, model, x0, free, row_weight, prior):
@@ -976,7 +978,10 @@ def diagnose_data(data: DiagnosisData, *, folds: int = 5, seed: int = 0, error_m
     # The linear algebra here is many small problems (<= 3 N x ~200): BLAS threads only add
     # overhead (measured 40x slower lstsq with 2 threads on a loaded 2-core machine).
     with threadpool_limits(limits=1, user_api="blas"):
-        return _Search(data, folds, seed, robust, priors).run(error_model, effects, max_rounds, ripple)
+        search = _Search(data, folds, seed, robust, priors)
+        # a bar counting the fits (how many the search needs is not known ahead), on a terminal only
+        with progress_bar(None, "diagnosis: fitting the models", unit="fit") as search.bar:
+            return search.run(error_model, effects, max_rounds, ripple)
 
 
 def _figures(before: Step | None, cv_after: float, cvr_after: float, pval: float | None,
@@ -1020,25 +1025,28 @@ class _Search:
         # until chosen: the MAP of the stated priors
         self.state = SearchState(prior_scale=1.0 if priors else 0.0, sigma_m=data.noise_m)
         self._fitted = (None, None, None)   # (model, row weights, prior scale) of the last fit
+        self.bar = None   # :func:`manipcal.core.progress.bar`, counting the fits (set by diagnose_data)
         self.diag = Diagnosis(folds=fold_description(n, folds) if own is None else getattr(
             data, "fold_text", f"{int(self.fold.max()) + 1} folds of the data's own groups"))
         self.decided: dict[str, dict] = {}   # label -> decision (status, why, figures), the last word wins
         self.present: set[str] = set()
 
     # -- fitting and scoring under the current state ------------------------------------------
-    def linearise(self, model, x) -> _Linear:
+    def linearise(self, model, x) -> Linearised:
         s = self.state
         r, J, obs, extra = self.data.linear(model, x)
         prior = self.data.prior(model)
-        return _Linear(r, J, self.fold, regions=self.regions, x=x, sigma=prior.sigma, scale=s.scale,
+        return Linearised(r, J, self.fold, regions=self.regions, x=x, sigma=prior.sigma, scale=s.scale,
                        row_weight=s.row_weight, score=s.score, obs=obs, extra=extra, prior=prior)
 
     def refit(self, model, x0, free) -> np.ndarray:
         s = self.state
         self._fitted = (model, s.row_weight, s.scale)
+        if self.bar is not None:
+            self.bar.update()
         return self.data.fit(model, x0, free, s.row_weight, replace(self.data.prior(model), scale=s.scale))
 
-    def step(self, name, model, x, free) -> tuple[Step, _Linear]:
+    def step(self, name, model, x, free) -> tuple[Step, Linearised]:
         """``model`` fitted at ``x``, scored under the current state: a model of the ladder."""
         lin = self.linearise(model, x)
         cols = np.flatnonzero(free)
@@ -1118,7 +1126,7 @@ class _Search:
         geo = rich.with_effects(list(rich.effects) + data.geometry(rich, xr, error_model))
         xg = np.concatenate([xr, np.zeros(len(geo.space()) - len(xr))])
         Jg = data.linear(geo, xg)[1]
-        freeg = _free_columns(geo, Jg, data.identifiability_rows(geo))
+        freeg = free_columns(geo, Jg, data.identifiability_rows(geo))
         del Jg
 
         # 2. robust weights: IRLS on the geometry model (least squares first, then MAP at the noise)
@@ -1142,7 +1150,7 @@ class _Search:
             lin0 = self.linearise(base.model, base.x)
             geo = base.model.with_effects(list(base.model.effects) + data.geometry(base.model, base.x, error_model))
             xg = np.concatenate([base.x, np.zeros(len(geo.space()) - len(base.x))])
-            freeg = _free_columns(geo, data.linear(geo, xg)[1], data.identifiability_rows(geo))
+            freeg = free_columns(geo, data.linear(geo, xg)[1], data.identifiability_rows(geo))
             xg = self.refit(geo, xg, freeg)
             st0, free0 = base, base.free
 
@@ -1240,7 +1248,7 @@ class _Search:
             self.diag.findings = [f for f in self.diag.findings if f.get("label") != lab]
             log.info(f"{lab}: not needed on the final model (drop-one), kept unproven")
 
-    def _confirm(self, trial, x0, free_t, name, settle: bool = True) -> tuple[Step, _Linear]:
+    def _confirm(self, trial, x0, free_t, name, settle: bool = True) -> tuple[Step, Linearised]:
         """The candidate model fitted, and settled (``settle``: its state is then its own; else
         it is fitted under the current model's, so that the comparison is of the models alone):
         its step."""
@@ -1600,7 +1608,7 @@ def _why_rejected(cv_before: float, cv_after: float, pval: float) -> str:
     return f"not significant: F-test p = {pval:.2g} >= {ALPHA:g}"
 
 
-def block_findings(model: ArmModel, x: np.ndarray, cols: np.ndarray, lin: _Linear, cv_full: float,
+def block_findings(model: ArmModel, x: np.ndarray, cols: np.ndarray, lin: Linearised, cv_full: float,
                    m_scalar: int, robot=None, poses: PoseSet | None = None, physical: bool = False) -> list[dict]:
     """Drop-one findings: each block of the fitted model that the data need.
 
@@ -1654,3 +1662,57 @@ def block_findings(model: ArmModel, x: np.ndarray, cols: np.ndarray, lin: _Linea
     geometric.sort(key=lambda f: -f["evidence"]["largest_mm"])
     other.sort(key=lambda f: -f["gain_mm"])
     return geometric + other
+
+
+def explicit_data(data: DiagnosisData, effects_of: Callable, name_of: Callable, *, folds: int = 5,
+                  seed: int = 0) -> Diagnosis:
+    """Asked-for effects fitted without a search, on any data seam, scored by the diagnosis's CV.
+
+    What ``calibrate --effects`` does on tracker data (:func:`manipcal.pipeline.run.calibrate_tracker`)
+    on the rows of ``data``: the nominal model (``data.nominal()``) and the model with the effects
+    ``effects_of`` gives, each fitted by least squares (no robust weights, no prior) on its
+    identifiable columns, scored by the random-block CV of :class:`Linearised` on ``data``'s rows
+    (the padding, observations and held directions of another data seam included), and the
+    drop-one findings of every block of the second (:func:`block_findings`). No decisions: none
+    is taken.
+
+    Parameters
+    ----------
+    data : DiagnosisData
+    effects_of : callable
+        ``effects_of(nominal, x0) -> list of Effect``, prepared, appended to the nominal model
+        fitted at ``x0`` (empty: the nominal alone).
+    name_of : callable
+        ``name_of(effects) -> str``: the second step's name.
+    folds, seed : int
+        As :func:`diagnose`.
+
+    Returns
+    -------
+    Diagnosis
+        ``steps``: the nominal, then the asked-for model (the selected one); ``findings``.
+    """
+    with threadpool_limits(limits=1, user_api="blas"):   # small problems, as in diagnose_data
+        nominal, x0, free0 = data.nominal()
+        own = data.cv_folds(folds, seed)
+        n = data.poses.n
+        fold = default_folds(n, folds, seed) if own is None else np.asarray(own, dtype=int)
+        diag = Diagnosis(folds=fold_description(n, folds) if own is None else getattr(
+            data, "fold_text", f"{int(fold.max()) + 1} folds of the data's own groups"))
+        steps = [("nominal", nominal, x0, free0)]
+        effects = list(effects_of(nominal, x0))
+        if effects:
+            model = nominal.with_effects(list(nominal.effects) + effects)
+            xe = np.concatenate([x0, np.zeros(len(model.space()) - len(x0))])
+            free = free_columns(model, data.linear(model, xe)[1])
+            steps.append((name_of(effects), model, data.fit(model, xe, free, None, None), free))
+        for name, model, x, free in steps:
+            r, J, obs, extra = data.linear(model, x)
+            lin = Linearised(r, J, fold, obs=obs, extra=extra)
+            diag.steps.append(Step(name, model, x, free, lin.cv(np.flatnonzero(free))))
+            log.info(f"{name}: CV error {diag.steps[-1].cv_m * 1e3:.4f} mm")
+        if len(steps) > 1:   # what each asked-for block is worth: drop-one findings
+            final = diag.steps[-1]
+            diag.findings = block_findings(final.model, final.x, np.flatnonzero(final.free), lin, final.cv_m,
+                                           data.n_rows(None), data.robot, data.poses, physical=True)
+    return diag

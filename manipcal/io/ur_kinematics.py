@@ -452,10 +452,10 @@ def _check_same_robot(kin: URKinematics, text: str, path: Path, prefix: str, lim
     """Refuse the kinematics of another robot: each entry within :data:`ENTRY_TOLERANCE_M` /
     :data:`ENTRY_TOLERANCE_RAD` of the URDF's nominal (when the URDF is a shipped nominal's robot),
     else tool0 within :data:`FK_TOLERANCE_M` of the URDF's."""
-    from ..arm.robot import _continuous_as_revolute
+    from ..arm.robot import continuous_as_revolute
 
     try:
-        src = pin.buildModelFromXML(_continuous_as_revolute(text) or text)
+        src = pin.buildModelFromXML(continuous_as_revolute(text) or text)
     except Exception:  # noqa: BLE001 - the URDF was read once already; no comparison then
         return
     joints = [prefix + j for j in UR_JOINTS]
@@ -621,7 +621,7 @@ def calibrated_ur_kinematics(cal) -> tuple[URKinematics, dict]:
                 "last_frame_mrad": float(np.linalg.norm(pin.log3(last.rotation)) * 1e3),
                 "tool_mm": [float(v * 1e3) for v in tool],
                 "stations": list(cal.model.stations),
-                "effects": [e.label for e in cal.model.effects if e.name not in ("geometry", "joint_offset")],
+                "effects": [e.label for e in cal.model.effects if not e.geometric],
                 "learned": cal.learned is not None}
     return kin, left_out
 

@@ -42,10 +42,11 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 from ..errors import CalibrationError
+from ..core.progress import bar as progress_bar
 from ..core.selection import fold_pairs, group_folds
 from . import model as B
 from . import trace as T
-from .diagnose import _cv_score
+from .diagnose import cv_score
 
 __all__ = ["MODES", "TraceSetup", "candidate_setups", "default_setup", "cv_end_error",
            "select_setup", "Selection", "diagnosis_residual", "WINDOW", "HEADING_WEIGHTS",
@@ -228,7 +229,11 @@ def select_setup(runs, spec: B.BaseSpec, *, setups=None, n_folds: int = N_FOLDS)
     setups = candidate_setups(spec) if setups is None else list(setups)
     if not setups:
         raise CalibrationError("hyper-parameter selection: no candidate setups")
-    scores = [(cv_end_error(runs, spec, s, n_folds=n_folds), i, s) for i, s in enumerate(setups)]
+    scores = []
+    with progress_bar(len(setups), "base: tuning the trace fit", unit="setup") as bar:
+        for i, s in enumerate(setups):
+            scores.append((cv_end_error(runs, spec, s, n_folds=n_folds), i, s))
+            bar.update()
     scores.sort(key=lambda t: (t[0], t[1]))        # ties: the earlier (simpler) candidate
     sessions = sorted({r.name.split("/")[0] for r in runs})
     return Selection(setup=scores[0][2],
@@ -269,7 +274,7 @@ def diagnosis_residual(runs, spec: B.BaseSpec, *, n_folds: int = N_FOLDS) -> dic
     scores = {}
     for hw in HEADING_WEIGHTS:
         kw = dict(mode="path", window=WINDOW, heading_weight=hw, end_weight=1.0)
-        scores[hw] = 1e3 * _cv_score(runs, spec, mask, folds, kw)
+        scores[hw] = 1e3 * cv_score(runs, spec, mask, folds, kw)
     best = min(HEADING_WEIGHTS, key=lambda h: (scores[h], HEADING_WEIGHTS.index(h)))
     return {"mode": "path", "window": WINDOW, "heading_weight": best, "end_weight": 1.0,
             "scores": {f"{h:g}": v for h, v in scores.items()},

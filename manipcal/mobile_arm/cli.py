@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CalibrationError
-from ..io.files import write_text_atomic
+from ..io.files import output_folder, write_text_atomic
 from .diagnosis import MOBILE_EFFECTS, diagnose_session
 from .effects import BaseTilt, Mount, OdometryBlock, PlatformEffect
 from .model import load_mobile
@@ -23,7 +23,7 @@ from .problem import MobileArmModel
 from .session import find_stations, observations_from_log, read_session_csv, write_session_csv
 
 __all__ = ["calibrate_session_file", "predict_session_file", "simulate_session_file", "error_shares",
-           "load_mobile_calibration", "SLIP_M"]
+           "load_mobile_calibration", "is_mobile_calibration", "compensate_session_targets", "SLIP_M"]
 
 log = logging.getLogger(__name__)
 log.addHandler(logging.NullHandler())
@@ -94,6 +94,62 @@ def load_mobile_calibration(path) -> tuple[MobileArmModel, np.ndarray]:
     return model, x
 
 
+def is_mobile_calibration(path) -> bool:
+    """Whether ``path`` is a ``calibration.json`` of a mobile manipulator (its ``kind``)."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            head = f.read(200)
+    except (OSError, UnicodeDecodeError):
+        return False
+    return '"kind": "mobile_manipulator"' in head
+
+
+def compensate_session_targets(args) -> int:
+    """``manipcal compensate CALIBRATION TARGETS --wheels LOG --out OUT`` for a mobile manipulator:
+    the targets' ``x, y, z`` [mm, tracker frame] and optional ``q1..qN`` (the commands to stay
+    near; default the middle of the joint ranges), the base where the calibrated odometry of the
+    wheel log puts it (:func:`manipcal.mobile_arm.compensate.compensate_mobile`). Writes ``q1..qN,
+    residual_mm, status`` per target."""
+    from ..cli.common import check_overwrite
+    from ..io.files import write_csv_atomic
+    from ..io.tracker import read_targets_csv
+    from .compensate import compensate_mobile
+    from .session import read_wheel_log
+
+    if args.wheels is None:
+        raise CalibrationError(f"{args.calibration} is a mobile manipulator's calibration: give --wheels LOG.csv, "
+                               "the wheel log since the session's start (t, w1..wW [rad])")
+    for flag, given in (("--frame base", args.frame != "tracker"), ("--mode cartesian", args.mode != "joint"),
+                        ("--station", args.station is not None), ("--kinematics", args.kinematics is not None),
+                        ("--fix", bool(args.fix)), ("--tcp", args.tcp is not None)):
+        if given:
+            raise CalibrationError(f"{flag} is not available for a mobile manipulator (targets in the tracker frame)")
+    model, x = load_mobile_calibration(args.calibration)
+    mm = model.mm
+    out = Path(args.out)
+    check_overwrite("--out", [out], {"TARGETS": args.targets, "CALIBRATION": args.calibration, "--wheels": args.wheels},
+                    force=args.force)
+    data = read_targets_csv(args.targets, mm.n_joints, mm.robot.lower, mm.robot.upper,
+                            limit_tol=args.limit_tolerance, joint_types=mm.robot.joint_types())
+    if data.rot is not None:
+        raise CalibrationError(f"{args.targets}: orientation targets (rx, ry, rz) are not available for a mobile "
+                               "manipulator; expected x, y, z [mm] and optional q1..qN")
+    _, w = read_wheel_log(args.wheels, mm.n_wheels)
+    dphi = np.vstack([np.zeros((1, mm.n_wheels)), np.diff(w, axis=0)])
+    q_near = data.q if data.q is not None else (mm.robot.lower + mm.robot.upper) / 2
+    comp = compensate_mobile(model, x, data.p, dphi, q_near, tolerance_m=args.tolerance_mm * 1e-3)
+    n = mm.n_joints
+    rows = [[repr(float(v)) for v in comp.q[k]] + [repr(float(comp.residual_m[k] * 1e3)), str(comp.status[k])]
+            for k in range(len(comp.q))]
+    write_csv_atomic(out, [f"q{j}" for j in range(1, n + 1)] + ["residual_mm", "status"], rows)
+    ok = int(np.sum(comp.status == "ok"))
+    log.info("base at x %.4f m, y %.4f m, heading %.5f rad (calibrated odometry of %s)", *comp.base_pose, args.wheels)
+    print(f"wrote {len(rows)} joint commands to {out}: {ok} ok, {len(rows) - ok} not reached (tolerance "
+          f"{args.tolerance_mm:g} mm; base at x {comp.base_pose[0]:.4f} m, y {comp.base_pose[1]:.4f} m, heading "
+          f"{comp.base_pose[2]:.5f} rad by the calibrated odometry)")
+    return 0
+
+
 def _spec_toml(spec) -> str:
     lines = [f'name = "{spec.name}_calibrated"', f'drive = "{spec.drive}"',
              '# wheels with the calibrated odometry folded in (manipcal calibrate on a session)']
@@ -103,13 +159,17 @@ def _spec_toml(spec) -> str:
     return "\n".join(lines) + "\n"
 
 
-def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, effects=MOBILE_EFFECTS) -> dict:
+def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, effects=MOBILE_EFFECTS,
+                           plots: bool = True, force: bool = False) -> dict:
     """Diagnose and calibrate a session file; write the outputs (module docstring).
+
+    ``plots``: the evidence plot of every named cause with a driver
+    (:func:`manipcal.mobile_arm.evidence.write_mobile_evidence`).
 
     Returns
     -------
     dict
-        ``named``, ``shares_mm``, ``flagged`` (slipping stations), ``cv_mm``.
+        ``named``, ``shares_mm``, ``flagged`` (slipping stations), ``cv_mm``, ``evidence``.
     """
     mm = load_mobile(robot, tip)
     session = read_session_csv(data, mm.n_wheels, mm.n_joints)
@@ -149,37 +209,70 @@ def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, ef
         res = diagnose_session(MobileArmModel(mm), obs_k, effects=effects, seed=seed)
         obs = obs_k
     shares = error_shares(res.model, res.x, obs)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    names = res.model.space().names
-    doc = {"kind": "mobile_manipulator", "robot": robot, "session": str(data),
-           "effects": [_effect_json(e) for e in res.model.effects],
-           "parameters": {n: float(v) for n, v in zip(names, res.x)},
-           "named": res.named, "flagged_stations": flagged,
-           "moving_rows": [int(r) for r in session.rows[stations.moving]],
-           "error_share_mm": {k: v * 1e3 for k, v in shares.items()}}
-    write_text_atomic(out / "calibration.json", json.dumps(doc, indent=1) + "\n")
-    write_text_atomic(out / "base.toml", _spec_toml(res.model.odometry_spec(res.x)))
-    diag = res.diagnosis
-    total = sum(shares.values()) or 1.0
-    lines = [f"# Mobile manipulator calibration: {robot}", "", f"Session `{data}`: {stations.n} stations, "
-             f"{obs.n} measured rows; CV: {diag.folds}.", "", "## Where the error comes from", "",
-             "| part | moves the points by [mm] | share |", "|---|---|---|"]
-    lines += [f"| {k} | {v * 1e3:.4f} | {100 * v / total:.0f} % |" for k, v in shares.items()]
-    lines += ["", "## Decisions", "", "| effect | status | why |", "|---|---|---|"]
-    lines += [f"| {d_['effect']} | {d_['status']} | {d_['why']} |" for d_ in diag.decisions]
-    lines += ["", "## Models", "", "| model | CV error on held-out stations [mm] |", "|---|---|"]
-    lines += [f"| {s.name} | {s.cv_m * 1e3:.4f} |" for s in diag.steps]
-    if flagged or stations.moving.size:
-        lines += ["", "## Flagged", ""]
-        lines += [f"- station {f['station']} (rows {f['rows'][0]}-{f['rows'][1]}): {f['reason']}; left out of the "
-                  "final fit" for f in flagged]
-        if stations.moving.size:
-            lines.append(f"- {stations.moving.size} measurement(s) taken while the base moved (rows "
-                         + ", ".join(str(r) for r in session.rows[stations.moving][:20]) + "): left out")
-    write_text_atomic(out / "report.md", "\n".join(lines) + "\n")
+    # the whole set or none of it, replacing an earlier run's (io.files.output_folder)
+    with output_folder(Path(out), command="calibrate", force=force, inputs={"DATA": data}) as tmp:
+        evidence = []
+        if plots:
+            from .evidence import write_mobile_evidence
+            evidence = write_mobile_evidence(tmp, res.model, res.x, obs, res.named, session.rows[obs.sample])
+        from .diagnosis import what_the_data_determine
+        ident = what_the_data_determine(mm, obs, res.x)
+        names = res.model.space().names
+        doc = {"kind": "mobile_manipulator", "robot": robot, "session": str(data),
+               "effects": [_effect_json(e) for e in res.model.effects],
+               "parameters": {n: float(v) for n, v in zip(names, res.x)},
+               "named": res.named, "flagged_stations": flagged,
+               "moving_rows": [int(r) for r in session.rows[stations.moving]],
+               "error_share_mm": {k: v * 1e3 for k, v in shares.items()}, "evidence": evidence,
+               "identifiability": {"determined": ident["determined"], "not_determined": ident["not_determined"],
+                                   "acts_as": ident["acts_as"]}}
+        write_text_atomic(tmp / "base.toml", _spec_toml(res.model.odometry_spec(res.x)))
+        from .export import write_mobile_urdf
+        try:
+            urdf = write_mobile_urdf(res.model, res.x, tmp / "calibrated.urdf")
+            doc["calibrated_urdf"] = {"file": "calibrated.urdf", "folded": urdf["folded"], "left_out": urdf["left_out"]}
+        except CalibrationError as exc:          # the arm's writer cannot fold the last error frame
+            doc["calibrated_urdf"] = {"file": None, "why_not": str(exc)}
+        write_text_atomic(tmp / "calibration.json", json.dumps(doc, indent=1) + "\n")
+        diag = res.diagnosis
+        total = sum(shares.values()) or 1.0
+        lines = [f"# Mobile manipulator calibration: {robot}", "", f"Session `{data}`: {stations.n} stations, "
+                 f"{obs.n} measured rows; CV: {diag.folds}.", "", "## Where the error comes from", "",
+                 "| part | moves the points by [mm] | share |", "|---|---|---|"]
+        lines += [f"| {k} | {v * 1e3:.4f} | {100 * v / total:.0f} % |" for k, v in shares.items()]
+        cu = doc["calibrated_urdf"]
+        lines += ["", "## Outputs", "", "- `calibration.json`: the effects and their values (what `predict` reads);",
+                  "- `base.toml`: the wheels with the calibrated odometry folded in;",
+                  f"- `calibrated.urdf`: {', '.join(cu['folded'])} folded into the joint origins (the measured point as "
+                  f"the `reflector` link); left out (no URDF form): {', '.join(cu['left_out']) or 'nothing'}"
+                  if cu["file"] else f"- no calibrated URDF: {cu['why_not']}"]
+        lines += ["", "## Decisions", "", "| effect | status | why |", "|---|---|---|"]
+        lines += [f"| {d_['effect']} | {d_['status']} | {d_['why']} |" for d_ in diag.decisions]
+        if evidence:
+            lines += ["", "## Evidence", "", "What the model without each named cause leaves, against what drives it "
+                      "(the points should lie on the fitted line):", ""]
+            lines += [f"- `{ev['effect']}` against the {ev['driver']}: [{ev['plot']}]({ev['plot']}) (data: {ev['csv']}; "
+                      "correlation " + ", ".join("n/a" if c is None or c != c else f"{c:.3f}" for c in ev["correlation"])
+                      + ")" for ev in evidence]
+        n_all = len(ident["determined"]) + len(ident["not_determined"])
+        lines += ["", "## What the data determine", "",
+                  f"Of the {n_all} parameters of every block the diagnosis may try (registration, tool, mount, odometry, the "
+                  f"arm's error frames, base tilt, compliances), this session determines {len(ident['determined'])} (pivoted "
+                  "QR of their Jacobian). Not determined, with what each acts as on this data:", ""]
+        lines += [f"- `{n}`" + (f": as {', '.join(f'`{a}`' for a in ident['acts_as'][n])}" if ident["acts_as"][n] else "")
+                  for n in ident["not_determined"]]
+        lines += ["", "## Models", "", "| model | CV error on held-out stations [mm] |", "|---|---|"]
+        lines += [f"| {s.name} | {s.cv_m * 1e3:.4f} |" for s in diag.steps]
+        if flagged or stations.moving.size:
+            lines += ["", "## Flagged", ""]
+            lines += [f"- station {f['station']} (rows {f['rows'][0]}-{f['rows'][1]}): {f['reason']}; left out of the "
+                      "final fit" for f in flagged]
+            if stations.moving.size:
+                lines.append(f"- {stations.moving.size} measurement(s) taken while the base moved (rows "
+                             + ", ".join(str(r) for r in session.rows[stations.moving][:20]) + "): left out")
+        write_text_atomic(tmp / "report.md", "\n".join(lines) + "\n")
     return {"named": res.named, "shares_mm": {k: v * 1e3 for k, v in shares.items()}, "flagged": flagged,
-            "cv_mm": diag.selected.cv_m * 1e3}
+            "cv_mm": diag.selected.cv_m * 1e3, "evidence": evidence}
 
 
 def predict_session_file(data, calibration, out) -> int:

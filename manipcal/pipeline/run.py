@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import logging
 import contextlib
+import warnings
+import copy
 import json
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -19,19 +21,22 @@ from threadpoolctl import threadpool_limits
 
 from ..arm.model import ArmModel
 from ..arm.calibration import Calibration, predicted_points
-from ..arm.coverage import coverage
-from ..diagnosis.search import (ALPHA, MIN_REL_GAIN, TIE_RULE, Diagnosis, Step, _free_columns, _Linear, block_findings,
+from ..arm.coverage import LEARNED_LABEL, coverage
+from ..diagnosis.search import (ALPHA, MIN_REL_GAIN, TIE_RULE, Diagnosis, Step, free_columns, Linearised, block_findings,
                        default_folds, diagnose, fold_description, geometry_effects, robust_weights)
-from ..effects import Backlash, Compliance, JointOffset, Ripple, Thermal, Transmission
-from ..effects.effect import PoseSet, direction_from_order
-from ..errors import CalibrationError
+from ..effects import ErrorFrames, Transmission
+from ..effects.effect import PoseSet, direction_from_order, registered_effects
+from ..errors import CalibrationError, CalibrationWarning
 from ..arm.fitting import rotation_residual, calibrate_model, prior_sigma, stacked
 from ..arm.uncertainty import fit_uncertainty, heldout_u95
 from ..core.identify import Prior
-from ..io.files import check_output_set, output_folder
+from ..io.files import check_output_set, json_default, output_folder
+from ..diagnosis.design import design_note_warning, still_joint_notes
 from ..diagnosis.plausibility import check_arm_plausibility
+from ..core.large_n import progress_scope, search_note, search_subset
 from ..diagnosis.selfcheck import check_report
 from ..io.tracker import TrackerData, check_enough_poses
+from .result import Result
 
 log = logging.getLogger(__name__)
 
@@ -41,9 +46,10 @@ log = logging.getLogger(__name__)
 #: it buys), and the report says so.
 HOLDOUT_MIN_POSES = 100
 
-_PER_JOINT = {"joint_offset": JointOffset, "compliance": Compliance, "transmission": Transmission,
-              "backlash": Backlash, "thermal": Thermal, "ripple": Ripple}
-EFFECT_NAMES = ("geometry",) + tuple(_PER_JOINT) + ("learned",)
+#: The effects ``--effects`` names by joint: every arm effect of the registry but the error
+#: frames (the geometry, named as a whole), in their order of definition.
+_PER_JOINT = {n: c for n, c in registered_effects("arm").items() if not (c.geometric and c.kind == "frame")}
+EFFECT_NAMES = (ErrorFrames.name,) + tuple(_PER_JOINT) + (LEARNED_LABEL,)
 
 
 def poses_from_data(data: TrackerData, stations: tuple[str, ...] | None = None) -> tuple[PoseSet, tuple[str, ...]]:
@@ -105,8 +111,9 @@ def parse_effects(text: str, n_joints: int, joint_types=None) -> list[str]:
             joint, _, part = joint.partition("+")
             if not joint.isdigit() or not 1 <= int(joint) <= n_joints:
                 raise CalibrationError(f"--effects: {item!r}: the joint must be 1..{n_joints}")
-            if part and (name != "compliance" or part not in ("mass", "all")):
-                raise CalibrationError(f"--effects: {item!r}: only compliance takes a part (+mass or +all)")
+            if part and (name not in _PER_JOINT or part not in _PER_JOINT[name].parts):
+                takes = [f"{n} (+{' or +'.join(c.parts)})" for n, c in _PER_JOINT.items() if c.parts]
+                raise CalibrationError(f"--effects: {item!r}: only {', '.join(takes)} takes a part")
             out.append(item)
         elif name in _PER_JOINT:
             out += [f"{name}@{j}" for j in range(1, n_joints + 1)
@@ -156,7 +163,7 @@ def per_joint_effects(robot, poses: PoseSet, labels, present=()) -> list:
         name, _, j = lab.partition("@")
         if name in _PER_JOINT:
             j, _, part = j.partition("+")
-            e = Compliance(int(j), part) if part else _PER_JOINT[name](int(j))
+            e = _PER_JOINT[name](int(j), part) if part else _PER_JOINT[name](int(j))   # a part: checked above
             if e.label in seen:
                 continue
             why = e.applicable(poses, robot)
@@ -187,7 +194,7 @@ def explicit_model_name(robot, effects, geometry: bool) -> str:
     """
     rest = list(effects)
     if geometry:
-        k = next((i for i, e in enumerate(rest) if e.name == "geometry"), -1)
+        k = next((i for i, e in enumerate(rest) if isinstance(e, ErrorFrames)), -1)
         rest = rest[k + 1:]
     labels = [e.label for e in rest]
     types = robot.joint_types()
@@ -218,8 +225,8 @@ def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, 
         steps.append((model, x))
     for k, (model, x) in enumerate(steps):
         r, J = stacked(model, x, poses, p_meas, **meas)
-        lin = _Linear(r, J, fold)
-        free = _free_columns(model, J)
+        lin = Linearised(r, J, fold)
+        free = free_columns(model, J)
         name = "nominal" if k == 0 else explicit_model_name(robot, model.effects, "geometry" in labels)
         diag.steps.append(Step(name, model, x, free, lin.cv(np.flatnonzero(free))))
         log.info(f"{diag.steps[-1].name}: CV error {diag.steps[-1].cv_m * 1e3:.4f} mm")
@@ -230,37 +237,47 @@ def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, 
     return diag
 
 
-@dataclass
-class RunResult:
-    """What :func:`run_calibrate` produced (also written to ``out``)."""
-
-    report: dict
-    calibration: Calibration
-    diagnosis: Diagnosis
-
-
 def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, learned=None) -> np.ndarray:
     """Distance errors [mm] of a fitted model (and a learned residual model on top)."""
     return np.linalg.norm(predicted_points(model, x, poses, learned) - p_meas, axis=1) * 1e3
 
 
-# One BLAS thread, as in the diagnosis: its final fit and identifiability on all poses (71466 x 43 on
-# the IPA UR10's series A) took 2-10x longer with two threads while other jobs shared the 2 cores.
-@threadpool_limits.wrap(limits=1, user_api="blas")
+def _inputs(robot, data, prior=None) -> dict:
+    """The inputs of a run, by the option that gave them: no output may be written over them."""
+    return {"DATA": data.source, "--urdf": robot.urdf_path, **({"--prior": prior.source} if prior is not None else {})}
+
+
 def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | None = None,
                   seed: int = 0, test_fraction: float | None = None, error_model: str = "full",
                   folds: int = 5, plots: bool = True, orientation: bool | None = None,
-                  copy_meshes: bool = False, force: bool = False, prior=None) -> RunResult:
-    """Calibrate ``robot`` on ``data`` and write the outputs to ``out``.
+                  copy_meshes: bool = False, force: bool = False, prior=None) -> Result:
+    """Calibrate ``robot`` on ``data`` and write the outputs to ``out``: :func:`calibrate_tracker`,
+    then :meth:`Result.write <manipcal.pipeline.result.Result.write>` (parameters as they take them).
+
+    ``out`` is checked first (an input in it, or a folder that is not a manipcal output without
+    ``force``, is refused before any fit).
+    """
+    out = Path(out)
+    check_output_set(out, force=force, inputs=_inputs(robot, data, prior))
+    res = calibrate_tracker(robot, data, effects=effects, seed=seed, test_fraction=test_fraction,
+                            error_model=error_model, folds=folds, orientation=orientation, prior=prior)
+    return res.write(out, plots=plots, copy_meshes=copy_meshes, force=force)
+
+
+# One BLAS thread, as in the diagnosis: its final fit and identifiability on all poses (71466 x 43 on
+# the IPA UR10's series A) took 2-10x longer with two threads while other jobs shared the 2 cores.
+@threadpool_limits.wrap(limits=1, user_api="blas")
+def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, seed: int = 0,
+                      test_fraction: float | None = None, error_model: str = "full", folds: int = 5,
+                      orientation: bool | None = None, prior=None) -> Result:
+    """Calibrate ``robot`` on tracker ``data``: the diagnosis on the training poses, the held-out
+    scores, the final fit on every pose, the report's figures; nothing is written
+    (:meth:`Result.write <manipcal.pipeline.result.Result.write>` writes the outputs).
 
     Parameters
     ----------
     robot : Robot
     data : TrackerData
-    out : str or Path
-        Output folder (created): the run's set replaces it as a whole
-        (:func:`manipcal.io.files.output_folder`); one that holds an input is refused, and so is one
-        that is not empty and not a manipcal output unless ``force``.
     effects : str, optional
         Comma-separated effects (``"geometry,compliance@2"``); the diagnosis when omitted.
     seed : int
@@ -270,18 +287,11 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         :data:`HOLDOUT_MIN_POSES` poses.
     error_model : {"full", "rotxyz"}
     folds : int
-    plots : bool
     orientation : bool, optional
         Fit the measured probe orientations (``rx, ry, rz`` columns) as well as the positions;
         by default whenever the file has them (on the IPA UR10 positions alone leave the wrist
         nearly degenerate: a -8 deg joint-5 offset traded against e5 with 1.9 deg orientation
         error). Held-out figures stay position distances, with the orientation error beside them.
-    copy_meshes : bool
-        Copy the meshes the URDF names by absolute path into ``out/meshes/`` and reference them
-        relative to ``calibrated.urdf`` (:func:`manipcal.io.urdf_export.write_calibrated_urdf`);
-        otherwise they are kept absolute, with a warning.
-    force : bool
-        Replace an ``out`` that is not a manipcal output, or holds files its run did not write.
     prior : FleetPrior, optional
         A fleet's prior (:mod:`manipcal.fleet`): the diagnosis runs under it
         (:func:`manipcal.fleet.calibrate.diagnose_fleet`), fewer poses than parameters are
@@ -290,16 +300,13 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
 
     Returns
     -------
-    RunResult
+    Result
 
     Notes
     -----
     Each step is logged at INFO level on the ``manipcal`` logger (the command line shows them on
     stderr; ``-q`` silences them).
     """
-    out = Path(out)
-    inputs = {"DATA": data.source, "--urdf": robot.urdf_path, **({"--prior": prior.source} if prior is not None else {})}
-    check_output_set(out, force=force, inputs=inputs)   # now, not after the fits
     poses_all, stations = poses_from_data(data)
     labels = parse_effects(effects, robot.n_joints, robot.joint_types()) if effects else None
     want_learned = bool(labels and "learned" in labels)
@@ -323,15 +330,18 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     train, test = split_blocks(data.n, test_fraction, seed)
     if len(test) and len(train) < 0.5 * data.n:
         raise CalibrationError(f"{data.source}: test fraction {test_fraction} leaves too few training poses")
-    poses_tr, p_tr = poses_all.subset(train), data.p[train]
+    # above large_n.SEARCH_MAX_POSES training poses the search runs on a subset of them (the report says so)
+    search = search_subset(train, seed)
+    poses_tr, p_tr = poses_all.subset(search), data.p[search]
     if orientation is None:  # default: use the probe orientations when the file has them
         orientation = data.rot is not None
     if orientation and data.rot is None:
         raise CalibrationError(f"{data.source}: --orientation needs the rx, ry, rz columns")
     rot_all = data.rot if orientation else None
-    rot_tr = None if rot_all is None else rot_all[train]
+    rot_tr = None if rot_all is None else rot_all[search]
     log.info(f"{data.source}: {data.n} poses, {len(stations)} station(s); {len(train)} for training, "
-        f"{len(test)} held out for the report")
+        f"{len(test)} held out for the report" + (f"; the search on {len(search)} of the training poses"
+                                                   if len(search) < len(train) else ""))
     if prior is not None:
         from ..fleet.calibrate import diagnose_fleet
         diag = diagnose_fleet(prior, robot, poses_tr, p_tr, stations, folds=folds, seed=seed, error_model=error_model,
@@ -342,12 +352,14 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     else:
         diag = _explicit(robot, poses_tr, p_tr, stations, labels, error_model, folds, seed, rot_tr)
 
+    design_notes = _design_notes(robot, diag, poses_all, rot_all, error_model, data.source)
     log.info(f"final fit of '{diag.selected.name}' on all {data.n} poses")
     # the final fit sees all poses: the transmission ranges (clamped beyond) widen to them
     final_model = with_ranges_of(diag.selected.model, robot, poses_all)
     base_prior = None if prior is None else prior.prior(final_model)   # the fleet's, unscaled
-    x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected, poses_all, data.p, rot_all, train,
-                                                       base_prior)
+    with progress_scope(f"final fit on {data.n} poses"):
+        x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected, poses_all, data.p, rot_all,
+                                                           search, base_prior)
     held = np.isin(np.arange(data.n), test)
     outliers = [{"row": int(data.rows[i]), "residual_mm": float(d_all[i] * 1e3),
                  "split": "held out" if held[i] else "train"} for i in np.flatnonzero(outlier)]
@@ -392,6 +404,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     if want_learned:
         learned = _fit_learned(robot, final_model, x_all, poses_all, data.p, seed)
     info = {"data": str(data.source), "n_poses": int(data.n), "n_train_report": int(len(train)),
+            "n_search": int(len(search)),
             "orientation": bool(orientation),
             "n_test_report": int(len(test)), "seed": seed, "error_model": error_model,
             "fit_mean_all_mm": float(_errors_mm(final_model, x_all, poses_all, data.p).mean()),
@@ -405,8 +418,8 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
     cal = Calibration(final_model, x_all, std, info, learned, cov, unc)
     check_arm_plausibility(cal, diag.steps[0].cv_m, data.source)   # the wrong robot or units: no findings
     # u95 of the training-pose fit (the one predictions.csv shows), checked on the held-out poses
-    cal_tr = Calibration(sel.model, sel.x, coverage=coverage(robot, data.q[train], None if data.temp_c is None
-                                                             else data.temp_c[train]),
+    cal_tr = Calibration(sel.model, sel.x, coverage=coverage(robot, data.q[search], None if data.temp_c is None
+                                                             else data.temp_c[search]),
                          uncertainty=fit_uncertainty(sel.model, sel.x, poses_tr, p_tr, sel.free, diag.prior_scale,
                                                      rot_tr, sel.cv_m,
                                                      prior=None if prior is None else prior.prior(sel.model)))
@@ -423,8 +436,10 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         "n_poses": int(data.n), "stations": list(stations),
         "rule": {"min_rel_cv_gain": MIN_REL_GAIN, "f_test_alpha": ALPHA, "folds": folds,
                  "test_fraction": test_fraction,
-                 "cv": diag.folds or fold_description(len(train), folds), "ties": TIE_RULE},
+                 "cv": diag.folds or fold_description(len(search), folds), "ties": TIE_RULE},
         "holdout_note": holdout_note,
+        "search_note": search_note(len(train), len(search)),
+        "n_search": int(len(search)),
         "models": models,
         "findings": diag.findings,
         "decisions": diag.decisions,
@@ -437,7 +452,7 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         "suggested_effects": suggested_effects(sel.model, diag.suggestions),
         "selected": sel.name,
         "identifiability": {"n_identifiable": int(ident.n_identifiable),
-                            "eliminated": ident.folds_into(atol=1e-6)},
+                            "eliminated": ident.folds_into(atol=1e-6), "design_notes": design_notes},
         "coverage": cov,
         "u95": u95_check,
     }
@@ -450,16 +465,38 @@ def run_calibrate(robot, data: TrackerData, out: str | Path, *, effects: str | N
         report["prior"]["fleet"] = prior.source
     # refuse to write a report that contradicts itself (a bug, raised as such)
     report["self_check"] = check_report(report, predicted_mm)
-    _write_outputs(out, report, cal, diag, robot, poses_all, data, train, test, plots, seed,
-                   copy_meshes=copy_meshes, u95=u95_train_fit, learned_tr=learned_tr, force=force, inputs=inputs)
-    return RunResult(report, cal, diag)
+    compare_with_nominal(report["models"])  # every row says whether it predicts worse than the nominal
+
+    def writer(out: Path, *, plots: bool, copy_meshes: bool, force: bool) -> dict:
+        # each write starts from the computed report (it adds the plots' and the files' keys)
+        written = copy.deepcopy(report)
+        _write_outputs(out, written, cal, diag, robot, poses_all, data, search, test, plots, seed,
+                       copy_meshes=copy_meshes, u95=u95_train_fit, learned_tr=learned_tr, force=force,
+                       inputs=_inputs(robot, data, prior))
+        return written
+
+    return Result(report, cal, diag, writer)
+
+
+def _design_notes(robot, diag: Diagnosis, poses: PoseSet, rot, error_model: str, source) -> list[dict]:
+    """The joints the poses do not move and what they cost (:func:`manipcal.diagnosis.design.still_joint_notes`,
+    the geometry as the diagnosis chooses it on the nominal fit), each also a :class:`CalibrationWarning`."""
+    nominal = diag.steps[0]
+
+    def geometry(p, r):
+        return {nm for e in geometry_effects(nominal.model, p, nominal.x, error_model, r) for nm in e.space().names}
+
+    notes = still_joint_notes(robot, poses, geometry, rot)
+    for note in notes:
+        warnings.warn(CalibrationWarning(design_note_warning(source, note)), stacklevel=3)
+    return notes
 
 
 def with_ranges_of(model: ArmModel, robot, poses: PoseSet) -> ArmModel:
     """``model`` for a fit on ``poses``: its transmission effects' ranges (to which q is clamped,
     :class:`manipcal.effects.Transmission`) prepared on them; the parameter layout is unchanged.
     The final fit sees all poses, so the ranges the diagnosis's training poses gave widen to them."""
-    return model.with_effects([e.prepare(robot, poses) if e.name == "transmission" else e for e in model.effects])
+    return model.with_effects([e.prepare(robot, poses) if isinstance(e, Transmission) else e for e in model.effects])
 
 
 def _final_fit(model, step, poses, p_meas, rot_meas, train, base_prior=None):
@@ -521,7 +558,7 @@ def suggested_effects(model, suggestions: list) -> str | None:
         return None
     labels = []
     for e in model.effects:
-        label = "geometry" if e.name in ("geometry", "joint_offset") else e.label
+        label = ErrorFrames.name if e.geometric else e.label
         if label not in labels:
             labels.append(label)
     return ",".join(labels + [s["candidate"] for s in suggestions])
@@ -588,8 +625,6 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
     from ..report.html import arm_scene_job, write_arm_report_html
     from ..io.urdf_export import write_calibrated_urdf
 
-    compare_with_nominal(report["models"])  # every row says whether it predicts worse than the nominal
-
     # the whole set or none of it, replacing the earlier one: a failed run leaves it as it was (and
     # the scene's worker, ended first, writes nothing there after)
     with output_folder(out, command="calibrate", force=force, inputs=inputs) as tmp, contextlib.ExitStack() as workers:
@@ -613,7 +648,7 @@ def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plot
         # report.html embeds the plots: without them there is none (report.json says so)
         report["report_html"] = "report.html" if plots else None
         markdown = report_markdown(report, cal)
-        (tmp / "report.json").write_text(json.dumps(report, indent=1, default=_json_default) + "\n")
+        (tmp / "report.json").write_text(json.dumps(report, indent=1, default=json_default) + "\n")
         (tmp / "report.md").write_text(markdown)
         if plots:
             write_arm_report_html(tmp, report=report, markdown=markdown, scene=scene)
@@ -637,20 +672,68 @@ def _write_predictions(path, diag, robot, poses, data, test, u95=None) -> None:
         header.append("u95_mm")
     e_nom = np.linalg.norm(p_nom - data.p, axis=1) * 1e3
     e_cal = np.linalg.norm(p_cal - data.p, axis=1) * 1e3
+    # the same text as value by value (repr of each float), from whole columns: 200,000 rows 3x faster
+    q = data.q.astype(float).tolist()
+    pts = (np.concatenate([data.p, p_nom, p_cal], axis=1) * 1e3).tolist()
+    tail = np.column_stack([e_nom, e_cal]).tolist()
+    u = None if u95 is None else (np.asarray(u95, dtype=float) * 1e3).tolist()
     with open(path, "w", encoding="utf-8") as fh:
         fh.write(",".join(header) + "\n")
         for k in range(data.n):
-            vals = [repr(float(v)) for v in data.q[k]] + [str(data.station[k])]
-            vals += [repr(float(v)) for v in np.concatenate([data.p[k], p_nom[k], p_cal[k]]) * 1e3]
-            vals += [repr(float(e_nom[k])), repr(float(e_cal[k])), split[k]]
-            if u95 is not None:
-                vals.append(repr(float(u95[k] * 1e3)))
-            fh.write(",".join(vals) + "\n")
+            line = (",".join(map(repr, q[k])) + f",{data.station[k]}," + ",".join(map(repr, pts[k])) + ","
+                    + ",".join(map(repr, tail[k])) + f",{split[k]}")
+            fh.write(line + (f",{u[k]!r}\n" if u is not None else "\n"))
 
 
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o))
+def calibrate(data, robot="iiwa7", *, tip: str | None = None, kinematics=None, effects: str | None = None,
+              seed: int = 0, test_fraction: float | None = None, error_model: str = "full",
+              orientation: bool | None = None) -> Result:
+    """Diagnose and calibrate a robot from a tracker file: the Python API of ``manipcal calibrate``.
+
+    ::
+
+        result = manipcal.calibrate("tracker.csv", "iiwa7")
+        result.selected                 # "geometry + compliance@2"
+        result.findings                 # the causes the data prove, with their gains [mm]
+        result.calibration.predict(q)   # (N, 3) [m], tracker frame
+        result.write("out/")            # report.*, calibration.json, calibrated.urdf, plots
+
+    Parameters
+    ----------
+    data : str, Path or TrackerData
+        A tracker CSV (``q1..qN`` [rad], ``x, y, z`` [mm], optional ``station``, ``temp_c``,
+        ``dir1..dirN``), or one read already (:func:`manipcal.read_tracker_csv`).
+    robot : str, Path or Robot
+        A robot name (``iiwa7``, ``ur10``, ...), a URDF path, or a loaded robot.
+    tip : str, optional
+        The tip frame (a name or a URDF path only).
+    kinematics : str or Path, optional
+        A Universal Robots kinematics file as the nominal model (:func:`manipcal.ur_robot`).
+    effects, seed, test_fraction, error_model, orientation
+        As :func:`calibrate_tracker` takes them.
+
+    Returns
+    -------
+    Result
+        Nothing is written until :meth:`Result.write <manipcal.pipeline.result.Result.write>`.
+
+    Raises
+    ------
+    CalibrationError
+        A bad file (named with its row and column), or a measurement CSV (several markers, planes
+        or sockets), which only the command line calibrates so far.
+    """
+    from ..arm.robot import Robot, load_robot
+    from ..io.measurement_csv import is_measurement_csv
+    from ..io.tracker import read_tracker_csv
+    from ..io.ur_kinematics import ur_robot
+
+    if not isinstance(robot, Robot):
+        robot = ur_robot(robot, kinematics, tip) if kinematics is not None else load_robot(robot, tip)
+    if not isinstance(data, TrackerData):
+        if is_measurement_csv(data):
+            raise CalibrationError(f"{data}: a measurement CSV (markers, planes, sockets); the Python API takes "
+                                   "tracker files so far: run `manipcal calibrate` on it")
+        data = read_tracker_csv(data, robot.n_joints, robot.lower, robot.upper, joint_types=robot.joint_types())
+    return calibrate_tracker(robot, data, effects=effects, seed=seed, test_fraction=test_fraction,
+                             error_model=error_model, orientation=orientation)

@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 
 from ..effects import Compliance, Effect
-from ..errors import CalibrationError
+from ..effects.effect import effect_trait
 from .figlayout import EDGE, Margins, grid, legend_depth, set_title, top_margin, wrap
 from ..io.files import save_png, write_csv_atomic
+from ..pipeline.evaluation import learning_curve_data
 
 log = logging.getLogger(__name__)
 
@@ -90,11 +91,11 @@ MASS_PART_NOTE = ("`compliance@j+mass` is not a second compliance: it is the cor
                   "the two are one effect, joint j's sag.")
 
 
-def _label_gloss(label: str) -> str:
+def label_gloss(label: str) -> str:
     """A few words after an effect label whose meaning is not its name (the mass part of a compliance)."""
     name, _, rest = label.partition("@")
     joint, _, part = rest.partition("+")
-    if name == "compliance" and part == "mass":
+    if effect_trait(name, "gravity_sag", False) and part == "mass":   # a compliance's mass part
         return f" (joint {joint}'s carried masses)"
     return ""
 
@@ -131,11 +132,12 @@ def physical_groups(findings: list[dict]) -> list[dict]:
             ev = f.get("evidence") or {}
             unit = _UNIT_TEXT.get(f["unit"], f["unit"])
             mass = str(f.get("label", "")).endswith("+mass")
-            if effect == "compliance" and mass:
+            sag = effect_trait(effect, "gravity_sag", False)   # a compliance: its stiffness and mass parts
+            if sag and mass:
                 name = "carried masses"
                 heads.append(f"a correction of the carried masses (m, m c) that the gravity torque uses "
                              f"({f['value']:.3g} {unit} RMS)")
-            elif effect == "compliance":
+            elif sag:
                 name = "stiffness"
                 stiff = _STIFFNESS_UNIT.get(f["unit"], f"1/({unit})")
                 heads.append(f"compliance {f['value']:.3g} {unit}"
@@ -155,10 +157,14 @@ def physical_groups(findings: list[dict]) -> list[dict]:
 
 
 def identifiability_markdown(ident: dict, max_listed: int = 60) -> list[str]:
-    """The identifiability section: the count, and what each unidentifiable parameter folds into
-    (no list when every parameter is identifiable)."""
+    """The identifiability section: the joints the poses do not move (``design_notes``), the count,
+    and what each unidentifiable parameter folds into (no list when every parameter is identifiable)."""
     eliminated = list(ident["eliminated"].items())
     lines = ["", "## Identifiability", ""]
+    notes = ident.get("design_notes") or []
+    if notes:   # the joints the poses do not move (manipcal.diagnosis.design)
+        lines += ["**Joints the poses do not move.** What cannot be identified because of them:", ""]
+        lines += [f"- {n['text']}." for n in notes] + [""]
     if not eliminated:
         return lines + [f"All {ident['n_identifiable']} parameters of the model are identifiable on these poses."]
     lines += [f"{ident['n_identifiable']} parameters are identifiable on these poses; {len(eliminated)} are not. "
@@ -172,11 +178,11 @@ def identifiability_markdown(ident: dict, max_listed: int = 60) -> list[str]:
     return lines
 
 
-def report_markdown(report: dict, cal) -> str:
-    """The human summary of a calibration run (markdown)."""
-    models = report["models"]
-    nominal, final = models[0], models[-1]
-    lines = [f"# Calibration report: {report['robot']} (tip `{report['tip']}`)", "",
+def _nominal_section(report: dict) -> list[str]:
+    """The title, the data and what the nominal model gets wrong."""
+    lines: list[str] = []
+    nominal = report["models"][0]
+    lines += [f"# Calibration report: {report['robot']} (tip `{report['tip']}`)", "",
              f"Data: `{report['data']}`, {report['n_poses']} poses, station(s) "
              + ", ".join(f"`{s}`" for s in report["stations"]) + ".", ""]
     held = nominal.get("test_mean_mm") is not None
@@ -191,9 +197,17 @@ def report_markdown(report: dict, cal) -> str:
                      f"{nominal['cv_mean_mm']:.3f} mm.")
     if report.get("holdout_note"):
         lines += ["", f"*{report['holdout_note'][0].upper()}{report['holdout_note'][1:]}.*"]
+    if report.get("search_note"):
+        lines += ["", f"*{report['search_note'][0].upper()}{report['search_note'][1:]}.*"]
+    return lines
+
+
+def _causes_section(report: dict) -> list[str]:
+    """The causes found: the physical effects by effect and joint, then the geometric errors."""
+    lines: list[str] = []
     lines += ["", "## Causes found", "",
               "Causes these data prove (each passes the acceptance rule below):", ""]
-    geometric = [f for f in report["findings"] if f["effect"] in ("geometry", "joint_offset")]
+    geometric = [f for f in report["findings"] if effect_trait(f["effect"], "geometric", False)]
     physical = [f for f in report["findings"] if f not in geometric]
     if not report["findings"]:
         lines.append("No cause passed the acceptance rule.")
@@ -216,11 +230,18 @@ def report_markdown(report: dict, cal) -> str:
                             "geometry leaves, along the displacement the fitted geometry makes there; data: "
                             f"[{ge['csv']}]({ge['csv']}))", ""]
         for f in geometric:
-            where = (f"frame after joint {f['joint']}" if f["effect"] == "geometry" else f"joint {f['joint']}")
+            where = (f"frame after joint {f['joint']}" if effect_trait(f["effect"], "kind") == "frame"
+                     else f"joint {f['joint']}")
             plot = (f"[{f['evidence_plot']}]({f['evidence_plot']}) ({f.get('evidence_stat', '')})"
                     if f.get("evidence_plot") else "")
             lines.append(f"| {f['effect']} | {where} | {format_mm(f['evidence'].get('largest_mm'))} | "
                          f"{f['gain_mm']:.4f} | {f['evidence'].get('text', '')} | {plot} |")
+    return lines
+
+
+def _suggestions_section(report: dict) -> list[str]:
+    """Ripple tables that pass the rule but worsen the extrapolation score: suggested, not applied."""
+    lines: list[str] = []
     if report.get("suggestions"):
         lines += ["", "### Suggested, not applied", "",
                   "Ripple tables that pass the acceptance rule on top of the selected model, each on top of the "
@@ -230,9 +251,21 @@ def report_markdown(report: dict, cal) -> str:
         for sug in report["suggestions"]:
             lines.append(f"- `{sug['candidate']}`: {sug['text']} (CV {sug['cv_before_mm']:.4f} -> "
                          f"{sug['cv_mm']:.4f} mm, {sug['n_params']} parameters, p = {sug['p_value']:.2g})")
-    if report.get("fleet"):   # calibrate --prior: the fleet's prior and where the unit lies in it
-        from ..fleet.calibrate import fleet_markdown
-        lines += [""] + fleet_markdown(report["fleet"])
+    return lines
+
+
+def _fleet_section(report: dict) -> list[str]:
+    """``calibrate --prior``: the fleet's prior and where the unit lies in it."""
+    if not report.get("fleet"):
+        return []
+    from ..fleet.calibrate import fleet_markdown
+
+    return [""] + fleet_markdown(report["fleet"])
+
+
+def _decisions_section(report: dict) -> list[str]:
+    """What the model holds, and why: one row per decision."""
+    lines: list[str] = []
     if report.get("decisions"):
         lines += ["", "## What the model holds, and why", "",
                   "Naming a cause and modelling it are two decisions: *named* effects are proven by these data; "
@@ -242,7 +275,13 @@ def report_markdown(report: dict, cal) -> str:
                   + (report["rule"].get("ties") or ""),
                   "", "| effect | status | why |", "|---|---|---|"]
         for d in report["decisions"]:
-            lines.append(f"| `{d['effect']}`{_label_gloss(d['effect'])} | {d['status']} | {d['why']} |")
+            lines.append(f"| `{d['effect']}`{label_gloss(d['effect'])} | {d['status']} | {d['why']} |")
+    return lines
+
+
+def _outliers_section(report: dict) -> list[str]:
+    """The gross outliers by input row."""
+    lines: list[str] = []
     if report.get("outliers"):
         lines += ["", "## Gross outliers", "",
                   f"{len(report['outliers'])} row(s) of the input miss the robust fit by more than "
@@ -251,6 +290,15 @@ def report_markdown(report: dict, cal) -> str:
                   "| row | residual [mm] | part |", "|---:|---:|---|"]
         for o in report["outliers"]:
             lines.append(f"| {o['row']} | {o['residual_mm']:.3f} | {o.get('split', '')} |")
+    return lines
+
+
+def _models_section(report: dict) -> list[str]:
+    """The models table, the selected model and what it gains on the held-out poses, u95, coverage."""
+    lines: list[str] = []
+    models = report["models"]
+    nominal, final = models[0], models[-1]
+    held = nominal.get("test_mean_mm") is not None
     lines += ["", "## Models", "",
               "*Extrapolation* is the CV error with whole regions of the joint, torque and temperature space "
               "held out: how the model does where it has seen no pose.", "",
@@ -270,6 +318,12 @@ def report_markdown(report: dict, cal) -> str:
                      "`calibration.json` is then fitted on all poses.")
     lines += u95_markdown(report.get("u95"))
     lines += coverage_markdown(report.get("coverage"), report["n_poses"])
+    return lines
+
+
+def _rule_section(report: dict) -> list[str]:
+    """How candidates were judged: the CV, the rule, the priors; the rejected candidates."""
+    lines: list[str] = []
     rule = report["rule"]
     prior = report.get("prior") or {}
     lines += ["", "## How candidates were judged", "",
@@ -295,7 +349,12 @@ def report_markdown(report: dict, cal) -> str:
             lines.append(f"- `{r['candidate']}`: {r['reason']}")
     elif report["rejected"]:
         lines.append("The candidates rejected in the last round are the *left out* rows of the table above.")
-    lines += identifiability_markdown(report["identifiability"])
+    return lines
+
+
+def _files_section(report: dict) -> list[str]:
+    """What the calibrated URDF and the UR kinematics file hold."""
+    lines: list[str] = []
     if report.get("calibrated_urdf"):
         lines += ["", "`calibrated.urdf` holds the geometric part (error frames and joint offsets folded into the joint "
                   "origins, the reflector as link `reflector`); non-geometric effects live only in `calibration.json`."]
@@ -310,18 +369,30 @@ def report_markdown(report: dict, cal) -> str:
         from ..io.ur_kinematics import kinematics_report_line
 
         lines += ["", kinematics_report_line(report["calibrated_kinematics"])]
+    return lines
+
+
+def _learned_section(report: dict) -> list[str]:
+    """The learned residual model's evidence plot."""
+    lines: list[str] = []
     if report.get("learned_evidence"):
         le = report["learned_evidence"]
         lines += ["", "## Learned residual", "",
                   f"![evidence: learned residual]({le['plot']}) (per axis of the base frame, what the physical model "
                   "leaves against what the learned model predicts, the training and held-out poses apart; "
                   f"data: [{le['csv']}]({le['csv']}))"]
+    return lines
+
+
+def _plots_section(report: dict) -> list[str]:
+    """Every plot, with the CSV of its data."""
+    lines: list[str] = []
     if report.get("plots"):
         data = report.get("plot_data") or {}
         lines += ["", "## Plots", "",
                   "Every plot, one a line: the PNG, then the CSV of the plotted data beside it.", ""]
         # an image, or a link where the image is shown under its finding above
-        inline = {f.get("evidence_plot") for f in report["findings"] if f["effect"] not in ("geometry", "joint_offset")}
+        inline = {f.get("evidence_plot") for f in report["findings"] if not effect_trait(f["effect"], "geometric", False)}
         inline.add((report.get("geometry_evidence") or {}).get("plot"))
         for p in report["plots"]:
             link = f"[{p}]({p})" if p in inline else f"![{p}]({p})"
@@ -329,6 +400,16 @@ def report_markdown(report: dict, cal) -> str:
         if report.get("noise_floor_mm") is not None:
             lines += ["", f"Noise floor (the noise-free points the file gives: the true robot's held-out error): "
                           f"{report['noise_floor_mm']:.4f} mm, the dashed line of the learning curve."]
+    return lines
+
+
+def report_markdown(report: dict, cal) -> str:
+    """The human summary of a calibration run (markdown): the sections in reading order, each
+    from ``report`` alone (``cal`` is kept for the callers' signature)."""
+    lines = (_nominal_section(report) + _causes_section(report) + _suggestions_section(report)
+             + _fleet_section(report) + _decisions_section(report) + _outliers_section(report) + _models_section(report)
+             + _rule_section(report) + identifiability_markdown(report["identifiability"])
+             + _files_section(report) + _learned_section(report) + _plots_section(report))
     return "\n".join(lines) + "\n"
 
 
@@ -352,68 +433,7 @@ def coverage_markdown(cov: dict | None, n_poses: int) -> list[str]:
     return lines
 
 
-LC_SHARES = (0.25, 0.4375, 0.625, 0.8125, 1.0)   # five training sizes, 25 % to 100 % of the training poses
-LC_REPEATS = 3            # random subsets per share below 100 % (the whole set is one subset)
-LC_MAX_FIT_POSES = 4000   # repeats x shares x ladder models x training poses above this: one repeat
 _LC_COLUMNS = ["model", "selected", "share", "train_poses", "repeat", "heldout_mean_mm"]
-
-
-def learning_curve_data(diag, poses, p_meas: np.ndarray, train, test, seed: int,
-                        rot_meas: np.ndarray | None = None) -> list[dict]:
-    """Held-out mean error of every ladder model refitted on random shares of the training poses.
-
-    Each model of ``diag.steps`` is refitted as the diagnosis fitted it: under its own state
-    (:class:`manipcal.diagnosis.search.SearchState`: the robust weights of the poses drawn, its prior
-    weight), from its fit on all training poses, with the measured orientations ``rot_meas``
-    (N, 3, 3) when given (:func:`manipcal.arm.fitting.fit_model`), on :data:`LC_REPEATS` seeded
-    random subsets of each share of :data:`LC_SHARES`, and scored on the held-out poses ``test``.
-    At 100 % the subset is the whole training set and the point is that fit itself, so it is the
-    models table's held-out figure. The cost is bounded: one repeat when ``len(train)`` times
-    the number of models exceeds :data:`LC_MAX_FIT_POSES`. A share leaving a model fewer than
-    ``P / 3 + 5`` poses (``P`` its parameters), or whose fit fails, is skipped for that model.
-
-    Returns
-    -------
-    list of dict
-        One row per fit: ``model``, ``selected`` (bool), ``share``, ``train_poses``, ``repeat``,
-        ``heldout_mean_mm``.
-    """
-    from ..arm.fitting import fit_model, prior_sigma
-    from ..core.identify import Prior
-
-    train, test = np.asarray(train), np.asarray(test)
-    repeats = LC_REPEATS if len(train) * len(diag.steps) <= LC_MAX_FIT_POSES else 1
-    rng = np.random.default_rng(seed)
-    picks = {}   # positions in ``train``; the same subsets for every model: the curves differ by the model
-    for share in LC_SHARES:
-        k = int(round(share * len(train)))
-        for r in range(1 if k >= len(train) else repeats):
-            picks[share, r] = np.sort(rng.choice(len(train), min(k, len(train)), replace=False))
-    sub_test = poses.subset(test)
-    rows = []
-    for st in diag.steps:
-        min_poses = int(np.ceil(len(st.x) / 3)) + 5
-        w = st.state.row_weight
-        prior = Prior(prior_sigma(st.model), st.state.scale) if st.state.scale > 0 else None
-        for (share, r), pos in picks.items():
-            if len(pos) < min_poses:
-                continue
-            pick = train[pos]
-            if len(pos) == len(train):
-                x = st.x   # the model's own fit: the models table's held-out figure
-            else:
-                try:
-                    x, _ = fit_model(st.model, poses.subset(pick), p_meas[pick], st.x, st.free,
-                                     rot_meas=None if rot_meas is None else rot_meas[pick],
-                                     row_weight=None if w is None else w[pos], prior=prior)
-                except (CalibrationError, np.linalg.LinAlgError):  # too few poses for this share
-                    continue
-            p, _ = st.model.evaluate(x, sub_test, jacobian=False)
-            err = float(np.linalg.norm(p - p_meas[test], axis=1).mean() * 1e3)
-            if np.isfinite(err):
-                rows.append(dict(model=st.name, selected=st is diag.selected, share=share,
-                                 train_poses=len(pick), repeat=r, heldout_mean_mm=err))
-    return rows
 
 
 def write_learning_curve(out: Path, plt, rows: list[dict], selected: str, label: str,
@@ -496,10 +516,10 @@ def _model_residuals(diag, poses, data, idx, learned=None) -> list[dict]:
 
 
 def _split_of(n: int, test, data, report) -> np.ndarray:
-    """``train`` / ``held out`` / ``outlier`` of every pose (:func:`manipcal.report.evidence._splits`)."""
-    from .evidence import _splits
+    """``train`` / ``held out`` / ``outlier`` of every pose (:func:`manipcal.report.evidence.pose_splits`)."""
+    from .evidence import pose_splits
 
-    return _splits(n, test, [o["row"] for o in report.get("outliers") or []], data.rows)
+    return pose_splits(n, test, [o["row"] for o in report.get("outliers") or []], data.rows)
 
 
 def _wrap(text: str, width: int = 60) -> str:
@@ -521,7 +541,8 @@ def _legends_below(layout, axes, fontsize: float) -> None:
                        wspace=max(left[0, 1:], default=0.0) + 0.35)
 
 
-def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, label: str) -> list[str]:
+def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, label: str,
+                      count: str = "poses") -> list[str]:
     """``error_histogram``, ``residual_components`` and ``residual_vs_joint`` (PNG and CSV each).
 
     Parameters
@@ -537,6 +558,9 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
         Their joint values; ``types`` the joint types.
     label : str
         ``"held-out"`` or ``"training"``.
+    count : str
+        What one entry is, the histogram's count axis (``"observations"``: a measurement file's
+        markers and contacts).
 
     Returns
     -------
@@ -569,7 +593,7 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
         # a third of the draw; over several decades they are not labelled either way)
         ax.xaxis.set_minor_locator(LogLocator(subs=(2.0, 5.0)))
         ax.set_xlabel(f"{label} {what} error [{unit}] (log scale)")
-        ax.set_ylabel("poses")
+        ax.set_ylabel(count)
     _legends_below(layout, axes, fontsize=6)   # below: the histograms stay visible
     save_png(fig, out / "error_histogram.png")
     write_csv_atomic(out / "error_histogram.csv", ["row", "split", "model", "error_mm", "error_deg"],
@@ -644,31 +668,6 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
     return names
 
 
-class _Collect(logging.Handler):
-    """Keeps the records of one plot job as ``(logger name, level, message)``: plain values, so a
-    forked worker can send them back."""
-
-    def __init__(self):
-        super().__init__(logging.DEBUG)
-        self.records = []
-
-    def emit(self, record):
-        self.records.append((record.name, record.levelno, record.getMessage()))
-
-
-def _logged(fn, *args, **kw):
-    """``fn(*args, **kw)`` and what it logged on the ``manipcal`` loggers, which is kept from the
-    handlers (:func:`write_plots` logs it again in job order)."""
-    top = logging.getLogger("manipcal")
-    keep = _Collect()
-    handlers, propagate = top.handlers[:], top.propagate
-    top.handlers, top.propagate = [keep], False
-    try:
-        return fn(*args, **kw), keep.records
-    finally:
-        top.handlers, top.propagate = handlers, propagate
-
-
 def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, seed, learned=None) -> list[str]:
     """Every plot of the report, each PNG with a CSV of the plotted data beside it (same stem).
 
@@ -694,32 +693,47 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     """
     from .evidence import (SelectedFit, evidence_plot_groups, write_evidence_plot, write_frame_evidence_plot,
                            write_geometry_evidence, write_learned_evidence)
-    from .forked import ForkedJobs, worker_count
+    from .forked import ForkedJobs, logged_job, relog, worker_count
     from ..viz.scene import import_pyplot
     from ..diagnosis.selfcheck import check_learning_curve
+
+    from ..core.large_n import plot_note, plot_subset
 
     plt = import_pyplot()
     split = _split_of(poses.n, test, data, report)
     idx = test if len(test) else train
     idx = np.asarray(idx)[split[idx] != "outlier"]
     label = "held-out" if len(test) else "training"
+    # the learning curve on every pose (above); the scatter plots on at most large_n.PLOT_MAX_POSES
+    # of them, a seeded random subset, said on each plot
+    lc_poses, lc_data, lc_train, lc_idx = poses, data, train, idx
+    keep = plot_subset(np.arange(poses.n), seed)
+    note = None
+    if len(keep) < poses.n:
+        note = f"drawn: a random {len(keep)} of the {poses.n} poses"
+        test, train = np.flatnonzero(np.isin(keep, test)), np.flatnonzero(np.isin(keep, train))
+        poses, data = poses.subset(keep), data.subset(keep)
+        split = _split_of(poses.n, test, data, report)
+        idx = test if len(test) else train
+        idx = np.asarray(idx)[split[idx] != "outlier"]
+        report["plot_subset"] = {"n_drawn": int(len(keep)), "n_poses": int(lc_poses.n), "note": note}
     res = _model_residuals(diag, poses, data, idx, learned)
 
     report["findings"] = [dict(f) for f in report["findings"]]
     sel = diag.selected
     std = getattr(cal, "std", None)
     outlier_rows = [o["row"] for o in report.get("outliers") or []]
-    groups = evidence_plot_groups([f for f in report["findings"] if f["effect"] != "geometry"])
-    frames = [f for f in report["findings"] if f["effect"] == "geometry"]
-    geometric = any(f["effect"] in ("geometry", "joint_offset") for f in report["findings"])
+    def error_frame(f):   # a finding of the geometry's error frames (not a joint offset)
+        return effect_trait(f["effect"], "geometric", False) and effect_trait(f["effect"], "kind") == "frame"
+
+    groups = evidence_plot_groups([f for f in report["findings"] if not error_frame(f)])
+    frames = [f for f in report["findings"] if error_frame(f)]
+    geometric = any(effect_trait(f["effect"], "geometric", False) for f in report["findings"])
     fit = SelectedFit(sel.model, sel.x, poses)   # shared by the evidence plots: computed once, here
     if groups or frames or geometric:
         fit.computed()
 
-    def saying(fn, *args, **kw):
-        # a job: its result and what it logged (a worker's messages are logged again here, in job
-        # order, so the log reads as if the plots were drawn one after the other)
-        return lambda: _logged(fn, *args, **kw)
+    saying = logged_job   # a job: its result and what it logged, logged again here in job order
 
     # the independent plots, as jobs, the longest first (the workers end together): the error
     # plots (23 panels), the error frames by their panels (2 to 7), the one-panel plots
@@ -733,28 +747,27 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     if geometric:
         jobs["geometry"] = lambda: (write_geometry_evidence(out, sel.model, sel.x, poses, data.p, test,
                                                             outlier_rows, data.rows, fit), [])
+    if note:   # every scatter plot says it draws a subset (the job runs under the note, in a worker or here)
+        jobs = {k: plot_note(note, job) for k, job in jobs.items()}
     with ForkedJobs(jobs.values(), worker_count()) as run:   # the workers draw while this process refits
         lc = None
-        if len(test) and len(train) >= 40:
+        if len(test) and len(lc_train) >= 40:
             log.info("learning curve: refitting every model of the ladder on random shares of the training poses")
-            rot = data.rot if getattr(diag.selected.model, "orientation", False) else None
+            rot = lc_data.rot if getattr(diag.selected.model, "orientation", False) else None
             # scored as the models table: no outliers
-            lc = learning_curve_data(diag, poses, data.p, train, idx, seed, rot)
+            lc = learning_curve_data(diag, lc_poses, lc_data.p, lc_train, lc_idx, seed, rot)
         if lc:   # drawn here, while the workers still draw
             report["self_check"]["learning_curve"] = check_learning_curve(report, lc)
             floor = None
-            if data.p_true is not None:   # the noise-free points of a simulation: the error of the true robot
-                floor = float(np.linalg.norm(data.p[idx] - data.p_true[idx], axis=1).mean() * 1e3)
+            if lc_data.p_true is not None:   # the noise-free points of a simulation: the error of the true robot
+                floor = float(np.linalg.norm(lc_data.p[lc_idx] - lc_data.p_true[lc_idx], axis=1).mean() * 1e3)
                 report["noise_floor_mm"] = floor
             write_learning_curve(out, plt, lc, diag.selected.name, label, floor)
             report["learning_curve_csv"] = "learning_curve.csv"
         done = dict(zip(jobs, run.results()))
 
     def result(key):
-        value, said = done[key]
-        for name, level, msg in said:
-            logging.getLogger(name).log(level, msg)
-        return value
+        return relog(done[key])
 
     names = result("error") + (["learning_curve.png"] if lc else [])
     for i, g in enumerate(groups):
@@ -773,8 +786,8 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
         if report["geometry_evidence"]:
             names.append(report["geometry_evidence"]["plot"])
     if learned is not None:
-        report["learned_evidence"] = write_learned_evidence(out, learned, sel.model, sel.x, poses, data.p, test,
-                                                            outlier_rows, data.rows)
+        report["learned_evidence"] = plot_note(note, lambda: write_learned_evidence(
+            out, learned, sel.model, sel.x, poses, data.p, test, outlier_rows, data.rows))()
         names.append(report["learned_evidence"]["plot"])
     report["plot_data"] = {p: p[:-4] + ".csv" for p in names}
     return names
