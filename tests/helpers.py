@@ -286,3 +286,26 @@ def odometry_runs(spec, x_true, n_runs: int = 4, seed: int = 0, noise: float = 2
         pose[:5] = start       # still at the start, as real runs (start_pose averages these)
         runs.append(T.RunData(f"sim/run-{k + 1:02d}", dphi, pose))
     return runs, truths
+
+
+# --- the import scripts' overwrite tests (issue 26) ---------------------------------------
+
+def script_main(name):
+    """The ``main`` of ``scripts/NAME.py``, loaded from its path."""
+    spec = importlib.util.spec_from_file_location(f"_script_{name}", Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.main
+
+
+def one_error_line(capsys, *needles):
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in err[0], err
+    for n in needles:
+        assert n in err[0], err
+    return err[0]
+
+
+def precious_file(path):
+    path.write_text("a file the user keeps\n")
+    return path.read_bytes()

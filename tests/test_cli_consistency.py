@@ -36,7 +36,15 @@ def _sub(name: str) -> argparse.ArgumentParser:
 
 
 def _options(name: str) -> set[str]:
-    return {s for a in _sub(name)._actions for s in a.option_strings}
+    """Every option of command ``name``, its own subcommands' too (``fleet calibrate --jobs``)."""
+    out, todo = set(), [_sub(name)]
+    while todo:
+        parser = todo.pop()
+        for a in parser._actions:
+            out |= set(a.option_strings)
+            if isinstance(a, argparse._SubParsersAction):
+                todo += list(a.choices.values())
+    return out
 
 
 def _run(argv, capsys) -> tuple[int, str, str]:
@@ -169,7 +177,7 @@ def _script_options() -> set[str]:
 def test_every_option_in_the_library_text_exists_on_some_command():
     """Every ``--option`` written in manipcal's messages, help and docstrings is an option of some
     command or script (a renamed or removed option leaves no hint behind)."""
-    every = {s for c in COMMANDS for s in _options(c)} | {"--help", "--version"} | _script_options()
+    every = {s for c in COMMANDS + ("fleet",) for s in _options(c)} | {"--help", "--version"} | _script_options()
     found = {}
     for path in sorted((REPO / "manipcal").rglob("*.py")):
         if path.relative_to(REPO).as_posix() in _NOT_OURS:

@@ -87,7 +87,7 @@ def test_no_note_when_every_joint_moves(iiwa):
 
 
 def test_measurement_calibrate_warns_of_a_joint_that_never_moves(tmp_path, capsys):
-    from test_measure_cli import MARKERS, TIP, write_points
+    from helpers import MARKERS, TIAGO_TIP as TIP, write_points
 
     from manipcal.arm.robot import load_robot
     from manipcal.measurements.simulate import simulate_markers

@@ -22,6 +22,7 @@ from manipcal.io.ipa import (
     read_ipa_measurements,
     series_from_path,
 )
+from helpers import one_error_line, precious_file, script_main  # noqa: E402
 
 from helpers import load_script
 
@@ -304,3 +305,21 @@ def test_series_from_path(path, letter):
 
 if __name__ == "__main__":
     write_slices()
+
+# --- the script never writes over a file it did not make without --force (issue 26) ----------
+
+def test_import_ipa_needs_force_to_replace_a_file_and_never_writes_over_its_input(tmp_path, capsys):
+
+    main = script_main("import_ipa")
+    src = write(tmp_path, f"{GOOD_HEADER}\n{GOOD_ROW}\n{GOOD_ROW}\n")
+    out = tmp_path / "out.csv"
+    before = precious_file(out)
+    assert main([str(src), str(out)]) == 2
+    one_error_line(capsys, str(out), "exists", "--force")
+    assert out.read_bytes() == before
+    assert main([str(src), str(out), "--force"]) == 0
+    assert out.read_text().startswith("q1,") and out.read_text().count("\n") == 3   # header + 2 poses
+    src_before = src.read_bytes()
+    assert main([str(src), str(src), "--force"]) == 2        # --force never covers an input
+    assert src.read_bytes() == src_before
+    capsys.readouterr()

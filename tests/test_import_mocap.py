@@ -13,6 +13,7 @@ import pytest
 
 from manipcal.errors import CalibrationError
 from manipcal.io.mocap import import_mocap
+from helpers import one_error_line, precious_file, script_main  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 RNG = np.random.default_rng(5)
@@ -174,3 +175,24 @@ def test_row_numbers_count_blank_lines_as_a_spreadsheet(tmp_path):
     path.write_text("\n".join(lines[:2] + [""] + lines[2:]) + "\n")
     with pytest.raises(CalibrationError, match=r"row 6: time"):
         import_mocap(path, tmp_path / "joints.csv", tmp_path / "out.csv")
+
+# --- the script never writes over a file it did not make without --force (issue 26) ----------
+
+def test_import_mocap_needs_force_to_replace_a_file_and_never_writes_over_its_input(tmp_path, capsys):
+
+    main = script_main("import_mocap")
+    joint_log(tmp_path / "joints.csv", np.arange(0.0, 1.0, 0.01))
+    t, p = frames()
+    marker_table(tmp_path / "markers.csv", t, p)
+    out = tmp_path / "points.csv"
+    before = precious_file(out)
+    args = [str(tmp_path / "markers.csv"), str(tmp_path / "joints.csv"), str(out)]
+    assert main(args) == 2
+    one_error_line(capsys, str(out), "exists", "--force")
+    assert out.read_bytes() == before
+    assert main(args + ["--force"]) == 0
+    assert out.read_text().startswith("q1,") and out.read_text().count("\n") == 1 + len(t)
+    joints_before = (tmp_path / "joints.csv").read_bytes()
+    assert main(args[:2] + [args[1], "--force"]) == 2
+    assert (tmp_path / "joints.csv").read_bytes() == joints_before
+    capsys.readouterr()

@@ -34,6 +34,9 @@ from manipcal.pipeline.run import run_calibrate  # noqa: E402
 from manipcal.io.rosbag import arm_from_bag, base_session_from_bags, import_arm_bag, match_nearest  # noqa: E402
 from manipcal.arm.simulate import hidden_effect_scenario, simulate  # noqa: E402
 from manipcal.io.tracker import read_tracker_csv  # noqa: E402
+from helpers import one_error_line, precious_file, script_main  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
 
 from helpers import TPR, true_diff_spec, write_square_session  # noqa: E402
 
@@ -281,3 +284,58 @@ def test_base_bag_nan_pose_is_an_error_and_leaves_nothing(tmp_path):
         base_session_from_bags([bag], tmp_path / "out" / "s1", nominal, joint_topic="/wheels/joint_states",
                                pose_topic="/mocap/base")
     assert not (tmp_path / "out").exists()      # not even the parent folder it made
+
+# --- the script never writes over a file it did not make without --force (issue 26) ----------
+
+def test_import_rosbag_arm_needs_force_to_replace_a_file(iiwa, tmp_path, capsys):
+    pytest.importorskip("rosbags")
+
+    from manipcal.arm.simulate import SimSpec, simulate
+
+    cols, _ = simulate(iiwa, SimSpec(n_poses=5, seed=3))
+    bag = write_bag(tmp_path / "cell", arm_bag_messages(iiwa, cols, False))
+    main = script_main("import_rosbag")
+    out = tmp_path / "tracker.csv"
+    before = precious_file(out)
+    assert main(["arm", str(bag), str(out)]) == 2
+    one_error_line(capsys, "import_rosbag.py arm: error: ", str(out), "exists", "--force")
+    assert out.read_bytes() == before
+    assert main(["arm", str(bag), str(out), "--force"]) == 0
+    assert out.read_text().count("\n") == 1 + 5
+    capsys.readouterr()
+
+
+def test_import_rosbag_base_replaces_its_own_session_and_another_folder_only_with_force(tmp_path, capsys):
+    pytest.importorskip("rosbags")
+    from helpers import TPR, true_diff_spec, write_square_session
+
+    from manipcal.io.optiodom import read_session
+
+    original = read_session(write_square_session(tmp_path / "sim", true_diff_spec(), n_runs=2))
+    bags = [str(write_bag(tmp_path / f"b{i}", base_bag_messages(r, TPR))) for i, r in enumerate(original.runs)]
+    spec_toml = REPO / "mobile" / "robots" / "optiodom_diff.toml"
+    main = script_main("import_rosbag")
+    out = tmp_path / "s" / "990101000001"
+    topics = ["--joint-topic", "/wheels/joint_states", "--pose-topic", "/mocap/base"]
+    out.mkdir(parents=True)
+    keep = precious_file(out / "notes.txt")                   # a folder the script did not write
+    assert main(["base", *bags, "--spec", str(spec_toml), "--out", str(out), *topics]) == 2
+    one_error_line(capsys, "import_rosbag.py base: error: ", str(out), "--force")
+    assert (out / "notes.txt").read_bytes() == keep and sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+    assert main(["base", *bags, "--spec", str(spec_toml), "--out", str(out), *topics, "--force"]) == 0
+    assert not (out / "notes.txt").exists() and len(read_session(out).runs) == 2   # replaced as a whole
+    # a session the script wrote is replaced without --force, by the new set alone (one run now)
+    assert main(["base", bags[0], "--spec", str(spec_toml), "--out", str(out), *topics]) == 0
+    assert len(read_session(out).runs) == 1
+    assert not any(p.name.endswith("run-02.csv") for p in out.iterdir())
+    # a folder holding the spec, or a bag, holds an input: never replaced, even with --force
+    spec_dir = tmp_path / "specs"
+    spec_dir.mkdir()
+    (spec_dir / "mine.toml").write_bytes(spec_toml.read_bytes())
+    assert main(["base", bags[0], "--spec", str(spec_dir / "mine.toml"), "--out", str(spec_dir), *topics,
+                 "--force"]) == 2
+    one_error_line(capsys, "input --spec", "mine.toml")
+    assert (spec_dir / "mine.toml").read_bytes() == spec_toml.read_bytes()
+    assert main(["base", bags[0], "--spec", str(spec_toml), "--out", str(Path(bags[0])), *topics, "--force"]) == 2
+    one_error_line(capsys, "input", bags[0])
+    assert (Path(bags[0]) / "metadata.yaml").is_file()

@@ -117,8 +117,7 @@ def calibrate_fleet(folder, out=None, *, urdf: str = "iiwa7", tip: str | None = 
         when fewer than two units calibrated), ``wall_s`` of the units' part, ``summary`` (text).
     """
     from ..arm.calibration import load_calibration
-    from .cli import summary
-    from .prior import MIN_UNITS, estimate_fleet
+    from .prior import MIN_UNITS, estimate_fleet, summary
 
     folder = Path(folder)
     files = unit_files(folder)
@@ -180,7 +179,7 @@ def fleet_report(units: list[dict], fleet, wall_s: float, jobs: int, plot) -> di
 
 def fleet_markdown(rep: dict) -> str:
     """``fleet_report.md``."""
-    from .prior import _shown
+    from .prior import shown_unit
 
     lines = ["# Fleet report", "",
              f"{rep['n_calibrated']} of {rep['n_units']} units calibrated ({rep['jobs']} process(es), "
@@ -210,10 +209,10 @@ def fleet_markdown(rep: dict) -> str:
     lines += ["| parameter | block | mean | unit spread | prior std | generic std | share | units |",
               "|---|---|---:|---:|---:|---:|---:|---:|"]
     for p in rep["parameters"]:
-        m, u = _shown(p["mean"], p["unit"])
-        s, _ = _shown(p["unit_spread"], p["unit"])
-        sd, _ = _shown(p["prior_std"], p["unit"])
-        g, _ = _shown(p["generic_std"], p["unit"])
+        m, u = shown_unit(p["mean"], p["unit"])
+        s, _ = shown_unit(p["unit_spread"], p["unit"])
+        sd, _ = shown_unit(p["prior_std"], p["unit"])
+        g, _ = shown_unit(p["generic_std"], p["unit"])
         lines.append(f"| `{p['name']}` | {p['block']} | {m:+.4g} {u} | {s:.3g} | {sd:.3g} | {g:.3g} | "
                      f"{p['share']:.0%} | {p['n_units']} |")
     lines += ["", "## Units", "", "| unit | model | poses | CV [mm] | s |", "|---|---|---:|---:|---:|"]

@@ -29,6 +29,7 @@ import numpy as np
 from ..diagnosis.search import TrackerData as _SearchTrackerData
 from .prior import is_refinement, unusual_blocks
 from ..diagnosis.search import diagnose_data
+from ..effects import Transmission
 from ..effects.effect import PoseSet
 
 log = logging.getLogger(__name__)
@@ -58,7 +59,7 @@ class FleetData(_SearchTrackerData):
 
     def geometry(self, nominal, x0, error_model):
         """The fleet's effects (its offsets, error frames and shared physical effects)."""
-        return [e.prepare(self.robot, self.poses) if e.name == "transmission" else e for e in self.fleet.effects]
+        return [e.prepare(self.robot, self.poses) if isinstance(e, Transmission) else e for e in self.fleet.effects]
 
     def prior(self, model):
         return self.fleet.prior(model)

@@ -44,7 +44,7 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
 def cmd_prior(args) -> int:
     """``manipcal fleet prior``."""
     from ..arm.calibration import load_calibration
-    from .prior import estimate_fleet
+    from .prior import estimate_fleet, summary
 
     out = Path(args.out)
     cli.check_overwrite("--out", [out], [("CAL.json", c) for c in args.calibrations], force=args.force)
@@ -54,22 +54,6 @@ def cmd_prior(args) -> int:
     fp.save(out)
     print(summary(fp, out))
     return 0
-
-
-def summary(fp, out) -> str:
-    """The terminal lines of a fleet prior: its size, findings and outlying units."""
-    lines = [f"fleet of {fp.n_units} units: {len(fp.names)} parameters; unit-to-unit covariance shrunk towards "
-             f"its diagonal by {fp.shrinkage:.2f}, prior widened {fp.inflation:.2f}x for K = {fp.n_units}; wrote {out}"]
-    found = fp.findings()
-    lines += [f"  {f['text']}" for f in found[:10]] + ([f"  ... {len(found) - 10} more"] if len(found) > 10 else [])
-    if not found:
-        lines.append("  no systematic deviation from the URDF shared by the fleet")
-    for u in fp.units:
-        if u["outlying"]:
-            why = [f"{b} (d2 {u['blocks'][b]['d2']:.1f}, {u['blocks'][b]['dof']} dof)" for b in u.get("unusual_blocks", [])]
-            why += [f"{lab}, which the fleet lacks" for lab in u["own_effects"]]
-            lines.append(f"  outlying: {u['name']}: " + "; ".join(why))
-    return "\n".join(lines)
 
 
 def cmd_calibrate(args) -> int:

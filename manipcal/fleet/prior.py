@@ -377,8 +377,8 @@ class FleetPrior:
         for k, nm in enumerate(self.names):
             mu = float(self.mean[k])
             if se[k] > 0 and abs(mu) > z_min * se[k] and abs(mu) > spread[k]:
-                v, u = _shown(mu, self.units_of[k])
-                s, _ = _shown(spread[k], self.units_of[k])
+                v, u = shown_unit(mu, self.units_of[k])
+                s, _ = shown_unit(spread[k], self.units_of[k])
                 what = _what(nm, self.blocks[k])
                 out.append({"parameter": nm, "block": self.blocks[k], "mean": mu, "unit": self.units_of[k],
                             "spread": float(spread[k]), "se": float(se[k]), "z": mu / se[k],
@@ -440,7 +440,7 @@ def _json_default(o):
     raise TypeError(type(o))
 
 
-def _shown(v: float, unit: str) -> tuple[float, str]:
+def shown_unit(v: float, unit: str) -> tuple[float, str]:
     """A value in the unit a reader expects: mm, mrad, urad/(N m)."""
     return {"m": (v * 1e3, "mm"), "rad": (v * 1e3, "mrad"),
             "rad/(N m)": (v * 1e6, "urad/(N m)")}.get(unit, (v, unit))
@@ -728,3 +728,19 @@ def load_fleet_prior(path) -> FleetPrior:
 
 def _finite(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and bool(np.isfinite(v))
+
+
+def summary(fp, out) -> str:
+    """The terminal lines of a fleet prior: its size, findings and outlying units."""
+    lines = [f"fleet of {fp.n_units} units: {len(fp.names)} parameters; unit-to-unit covariance shrunk towards "
+             f"its diagonal by {fp.shrinkage:.2f}, prior widened {fp.inflation:.2f}x for K = {fp.n_units}; wrote {out}"]
+    found = fp.findings()
+    lines += [f"  {f['text']}" for f in found[:10]] + ([f"  ... {len(found) - 10} more"] if len(found) > 10 else [])
+    if not found:
+        lines.append("  no systematic deviation from the URDF shared by the fleet")
+    for u in fp.units:
+        if u["outlying"]:
+            why = [f"{b} (d2 {u['blocks'][b]['d2']:.1f}, {u['blocks'][b]['dof']} dof)" for b in u.get("unusual_blocks", [])]
+            why += [f"{lab}, which the fleet lacks" for lab in u["own_effects"]]
+            lines.append(f"  outlying: {u['name']}: " + "; ".join(why))
+    return "\n".join(lines)

@@ -64,7 +64,7 @@ def write_mobile_urdf(model, x: np.ndarray, path) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         meshes = write_calibrated_urdf(Calibration(arm, xa), Path(tmp) / "arm.urdf")
         text = (Path(tmp) / "arm.urdf").read_text(encoding="utf-8")
-    folded = ["tool"] + [e.label for e in arm_fx if e.name in ("geometry", "joint_offset")]
+    folded = ["tool"] + [e.label for e in arm_fx if getattr(e, "geometric", False)]
     mount = model.effect("mount")
     if mount is not None:
         sl = model.effect_slices()[model.effects.index(mount)]

@@ -6,7 +6,7 @@ the tracker run's plots (:func:`manipcal.report.markdown.write_plots`) on the me
   (the training rows without any), gross outliers left out: each observation's error is its
   kind's (a marker's distance, a contact's distance to its plane or socket, a point's distance),
   its signed components those of :func:`manipcal.measurements.observed.observation_residuals`;
-* the learning curve (:func:`measure_learning_curve`), with held-out rows and at least 40
+* the learning curve (:func:`manipcal.pipeline.evaluation.measure_learning_curve`), with held-out rows and at least 40
   training rows, as on tracker data;
 * the evidence plot of every finding (:mod:`manipcal.report.evidence`, the tracker's own
   functions) drawn on the problem's arm part: each row's observed point and what was measured of
@@ -23,9 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core import progress
 from ..effects.effect import effect_trait
-from ..errors import CalibrationError
 from ..measurements.observed import ObservedArm, observation_residuals, problem_poses
 from .forked import logged_job
 
@@ -99,6 +97,8 @@ def write_measure_plots(out: Path, report: dict, diag, data, test, cal, seed: in
         lc = None
         if len(test) and int(np.count_nonzero(~held)) >= LC_MIN_TRAIN:
             log.info("learning curve: refitting every model of the ladder on random shares of the training rows")
+            from ..pipeline.evaluation import measure_learning_curve
+
             lc = measure_learning_curve(diag, data, test, outlier_rows, seed)
         if lc:   # drawn here, while the workers still draw
             report["self_check"]["learning_curve"] = check_learning_curve(report, lc)
@@ -178,77 +178,3 @@ class _EvidenceJobs:
             if report["geometry_evidence"]:
                 names.append(report["geometry_evidence"]["plot"])
         return names
-
-
-def measure_learning_curve(diag, data, test, outlier_rows, seed: int) -> list[dict]:
-    """Held-out mean error of every ladder model refitted on random shares of the training rows
-    (:func:`manipcal.report.markdown.learning_curve_data` on the measurement layer).
-
-    Each model of ``diag.steps`` is refitted as the diagnosis fitted it: under its own state (the
-    robust weights of the rows drawn, its prior weight), from its fit on all training rows, with
-    the directions its problem cannot see held (:meth:`Problem.fit`), on the seeded subsets of
-    :data:`manipcal.report.markdown.LC_SHARES`; and scored on the held-out rows not flagged as
-    gross outliers, the mean over their observations, as the models table's held-out column (so
-    the 100 % point, the model's own fit, is that figure). A share leaving a model fewer than
-    ``P / 3 + 5`` rows (``P`` its parameters), or whose fit fails (a plane left with too few
-    contacts), is skipped for that model.
-
-    Returns
-    -------
-    list of dict
-        As :func:`manipcal.report.markdown.learning_curve_data`.
-    """
-    from .markdown import LC_MAX_FIT_POSES, LC_REPEATS, LC_SHARES
-    from ..arm.fitting import prior_sigma
-    from ..core.identify import Prior
-
-    steps = diag.steps
-    fitted = steps[-1].model.problem
-    # the training and held-out poses of each model, as the run's problems hold them
-    per_train = [np.flatnonzero(~np.isin(i, test)) for i in data.index]
-    per_test = [np.flatnonzero(np.isin(i, test) & ~np.isin(r, list(outlier_rows)))
-                for i, r in zip(data.index, data.rows)]
-    test_models = tuple(m.subset(i) for m, i in zip(data.models, per_test))
-    n_tr = [len(i) for i in per_train]
-    starts = np.cumsum([0] + n_tr)[:-1]
-    N = int(sum(n_tr))
-    if N != fitted.poses().n:
-        raise CalibrationError(f"learning curve: {N} training rows, the diagnosis saw {fitted.poses().n}")
-    repeats = LC_REPEATS if N * len(steps) <= LC_MAX_FIT_POSES else 1
-    rng = np.random.default_rng(seed)
-    picks = {}   # positions among the training poses; the same subsets for every model
-    for share in LC_SHARES:
-        k = int(round(share * N))
-        for r in range(1 if k >= N else repeats):
-            picks[share, r] = np.sort(rng.choice(N, min(k, N), replace=False))
-    rows = []
-    with progress.bar(len(steps) * len(picks), "learning curve: refitting the models", unit="fit") as bar:
-        for st in steps:
-            prob = st.model.problem
-            z_st = st.model.to_z(st.x)
-            held_out = prob.on(test_models)
-            min_poses = int(np.ceil(len(st.x) / 3)) + 5
-            w = st.state.row_weight
-            prior = (Prior(st.model.to_z(prior_sigma(st.model)), st.state.scale) if st.state.scale > 0 else None)
-            free = st.model.to_z(np.asarray(st.free, dtype=bool))
-            for (share, r), pick in picks.items():
-                bar.update()
-                if len(pick) < min_poses:
-                    continue
-                if len(pick) == N:
-                    z = z_st   # the model's own fit: the models table's held-out figure
-                else:
-                    sub = prob.subset([pick[(pick >= s) & (pick < s + n)] - s for s, n in zip(starts, n_tr)])
-                    row_w = None
-                    if w is not None:   # each row of a pose weighed as the pose
-                        g = sub.cv_groups()
-                        row_w = np.where(g >= 0, np.asarray(w)[pick][np.maximum(g, 0)], 1.0)
-                    try:
-                        z, _ = sub.fit(z_st, free & ~sub.fixed(), row_weight=row_w, prior=prior)
-                    except (CalibrationError, np.linalg.LinAlgError, ValueError):   # too few rows of a kind
-                        continue
-                err = float(np.concatenate(held_out.errors(z)).mean() * 1e3)
-                if np.isfinite(err):
-                    rows.append(dict(model=st.name, selected=st is diag.selected, share=share,
-                                     train_poses=len(pick), repeat=r, heldout_mean_mm=err))
-    return rows
