@@ -117,13 +117,9 @@ def print_summary(report: dict, out: Path) -> None:
 
 def _load_robot(args):
     """The robot of ``--urdf``, ``--tip`` and ``--kinematics`` (a UR kinematics file's joint origins)."""
-    if args.kinematics is not None:
-        from .io.ur_kinematics import ur_robot
+    from .io.ur_kinematics import nominal_robot
 
-        return ur_robot(args.urdf, args.kinematics, args.tip)
-    from .arm.robot import load_robot
-
-    return load_robot(args.urdf, args.tip)
+    return nominal_robot(args.urdf, args.tip, args.kinematics)
 
 
 def _side_path(out: Path) -> Path:

@@ -49,7 +49,7 @@ import pinocchio as pin
 from ..errors import CalibrationError
 from .files import write_text_atomic
 
-__all__ = ["UR_ENTRIES", "UR_JOINTS", "URKinematics", "driver_reading_error", "kinematics_report_line",
+__all__ = ["UR_ENTRIES", "UR_JOINTS", "URKinematics", "driver_reading_error", "kinematics_report_line", "nominal_robot",
            "matrix_from_ur_angles", "read_ur_kinematics", "shipped_kinematics", "ur_angles_from_matrix",
            "ur_kinematics_from_json", "ur_robot", "ur_urdf_text", "calibrated_ur_kinematics",
            "write_calibrated_kinematics", "write_ur_kinematics"]
@@ -741,3 +741,13 @@ def kinematics_report_line(info: dict | None) -> str | None:
         return None
     return (f"{info['file']} (hash {info['hash']}, from {info['source']}): the geometric calibration in the six "
             f"joint origins of the UR driver's kinematics file; not in it: {'; '.join(info['not_in_file'])}")
+
+
+def nominal_robot(urdf, tip: str | None = None, kinematics=None):
+    """The nominal robot of ``--urdf`` / ``--tip`` / ``--kinematics``: a URDF (path or name), or a
+    Universal Robots arm whose joint origins are a kinematics file's entries (:func:`ur_robot`)."""
+    if kinematics is not None:
+        return ur_robot(urdf, kinematics, tip)
+    from ..arm.robot import load_robot
+
+    return load_robot(urdf, tip)

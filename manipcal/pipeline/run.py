@@ -723,13 +723,13 @@ def calibrate(data, robot="iiwa7", *, tip: str | None = None, kinematics=None, e
         A bad file (named with its row and column), or a measurement CSV (several markers, planes
         or sockets), which only the command line calibrates so far.
     """
-    from ..arm.robot import Robot, load_robot
+    from ..arm.robot import Robot
     from ..io.measurement_csv import is_measurement_csv
     from ..io.tracker import read_tracker_csv
-    from ..io.ur_kinematics import ur_robot
+    from ..io.ur_kinematics import nominal_robot
 
     if not isinstance(robot, Robot):
-        robot = ur_robot(robot, kinematics, tip) if kinematics is not None else load_robot(robot, tip)
+        robot = nominal_robot(robot, tip, kinematics)
     if not isinstance(data, TrackerData):
         if is_measurement_csv(data):
             raise CalibrationError(f"{data}: a measurement CSV (markers, planes, sockets); the Python API takes "
