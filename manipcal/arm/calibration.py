@@ -353,7 +353,78 @@ def load_calibration(path) -> Calibration:
 
 
 def _calibration_from_json(d, path: Path) -> Calibration:
-    """The :class:`Calibration` of a parsed ``calibration.json`` (:func:`load_calibration`)."""
+    """The :class:`Calibration` of a parsed ``calibration.json`` (:func:`load_calibration`).
+
+    Parameters
+    ----------
+    d : object
+        The parsed JSON (checked here: a hand-edited file may hold anything).
+    path : Path
+        The file, named in every error.
+
+    Returns
+    -------
+    Calibration
+    """
+    _check_format(d, path)
+    chk = _FileChecks(path)
+    robot = _robot_from_json(d.get("robot"), path, chk)
+    stations = chk.listed("stations", d)
+    effects = _effects_from_json(chk.listed("effects", d), robot.n_joints, chk)
+    model = ArmModel(robot, tuple(str(s) for s in stations), tuple(effects), bool(d.get("orientation", False)))
+    names = model.space().names
+    x, std = _parameters_from_json(chk.listed("parameters", d), names, chk)
+    learned = None
+    if "learned" in d:
+        from .learned import learned_from_json
+        learned = learned_from_json(d["learned"], robot)
+    unc = _uncertainty_from_json(d["uncertainty"], names, chk) if "uncertainty" in d else None
+    info = d.get("info", {})
+    _check_info(info, robot.n_joints, chk)
+    coverage = d.get("coverage")
+    if coverage is not None:
+        _check_coverage(coverage, robot.n_joints, chk.bad, chk.number)
+    cal = Calibration(model, x, std, info, learned, coverage, unc)
+    _check_finite_predictions(cal, chk.bad)
+    return cal
+
+
+@dataclass(frozen=True)
+class _FileChecks:
+    """The checks of the values of one ``calibration.json``, each error naming the file.
+
+    Attributes
+    ----------
+    path : Path
+        The file being read.
+    """
+
+    path: Path
+
+    def bad(self, where: str, expected: str) -> CalibrationError:
+        """The error for a value at ``where`` that is not ``expected`` (the caller raises it)."""
+        return CalibrationError(f"{self.path}: {where}: expected {expected} (a hand-edited or damaged file?)")
+
+    def number(self, value, where: str, finite: bool = True) -> float:
+        """A JSON number as a float (NaN and inf pass when not ``finite``: a std or a CV score may be)."""
+        try:
+            v = float(value)
+        except (TypeError, ValueError, OverflowError):    # OverflowError: an integer beyond 1.8e308
+            raise self.bad(where, f"a {'finite ' if finite else ''}number, got {value!r}") from None
+        if finite and not np.isfinite(v):
+            raise self.bad(where, f"a finite number, got {value!r}")
+        return v
+
+    def listed(self, key: str, parent: dict, where: str | None = None) -> list:
+        """``parent[key]``, which must be a list (``where`` names it in the error; default ``key``)."""
+        value = parent.get(key)
+        if not isinstance(value, list):
+            raise self.bad(where or key, f"a list, got {type(value).__name__}")
+        return value
+
+
+def _check_format(d, path: Path) -> None:
+    """Refuse ``d`` unless it is a manipcal calibration of a readable :data:`READABLE_VERSIONS` version."""
     if not isinstance(d, dict) or d.get("format") != "manipcal-calibration":
         raise CalibrationError(f"{path}: not a manipcal calibration file")
     version = d.get("version")
@@ -366,31 +437,58 @@ def _calibration_from_json(d, path: Path) -> Calibration:
         raise CalibrationError(f"{path}: calibration format version {version}, this manipcal reads versions "
                                f"{readable}")
 
-    def bad(where: str, expected: str):
-        return CalibrationError(f"{path}: {where}: expected {expected} (a hand-edited or damaged file?)")
 
-    def number(value, where: str, finite: bool = True) -> float:
-        """A JSON number (NaN and inf pass when not ``finite``: a std or a CV score may be)."""
-        try:
-            v = float(value)
-        except (TypeError, ValueError, OverflowError):    # OverflowError: an integer beyond 1.8e308
-            raise bad(where, f"a {'finite ' if finite else ''}number, got {value!r}") from None
-        if finite and not np.isfinite(v):
-            raise bad(where, f"a finite number, got {value!r}")
-        return v
+def _robot_from_json(rd, path: Path, chk: _FileChecks):
+    """The nominal robot of a calibration's ``robot`` section, checked against what was calibrated.
 
-    def listed(key: str, parent: dict, where: str | None = None) -> list:
-        value = parent.get(key)
-        if not isinstance(value, list):
-            raise bad(where or key, f"a list, got {type(value).__name__}")
-        return value
+    Parameters
+    ----------
+    rd : object
+        The ``robot`` section: ``urdf`` (a robot name or a path), ``tip``, ``urdf_path``, optional
+        ``kinematics`` (a UR nominal), ``model_sha256`` and ``joints``.
+    path : Path
+        The calibration file (a URDF of the recorded name beside it is found).
+    chk : _FileChecks
 
-    rd = d.get("robot")
+    Returns
+    -------
+    Robot
+        Refused (:class:`CalibrationError`) when its digest or its joints differ from the file's.
+    """
     if not isinstance(rd, dict) or not isinstance(rd.get("urdf"), str):
-        raise bad("robot", "{'urdf': NAME or PATH, 'tip': FRAME, ...}")
+        raise chk.bad("robot", "{'urdf': NAME or PATH, 'tip': FRAME, ...}")
     for key in ("tip", "urdf_path"):
         if rd.get(key) is not None and not isinstance(rd[key], str):
-            raise bad(f"robot, {key!r}", f"a {'frame name' if key == 'tip' else 'path'}, got {rd[key]!r}")
+            raise chk.bad(f"robot, {key!r}", f"a {'frame name' if key == 'tip' else 'path'}, got {rd[key]!r}")
+    robot = _load_recorded_robot(rd, path)
+    if "model_sha256" in rd and rd["model_sha256"] != model_digest(robot):
+        raise CalibrationError(
+            f"{path}: robot: the URDF {robot.urdf_path} is not the one this calibration was fitted on: its joints' "
+            "placements or axes, or its links' masses or inertias, differ (their SHA-256 is stored in the file's "
+            "'robot', 'model_sha256'); the parameters correct the URDF as it was: restore it, or calibrate again "
+            "with the edited one")
+    if "joints" in rd and not isinstance(rd["joints"], list):
+        raise chk.bad("robot, 'joints'", f"a list of joint names, got {rd['joints']!r}")
+    if "joints" in rd and list(rd["joints"]) != list(robot.joint_names):
+        raise CalibrationError(f"{path}: calibrated on the joints {list(rd['joints'])}, the URDF {rd['urdf']!r} "
+                               f"now has {list(robot.joint_names)}: its parameters do not apply")
+    return robot
+
+
+def _load_recorded_robot(rd: dict, path: Path):
+    """Load the robot a checked ``robot`` section names (see :func:`load_calibration` for the search).
+
+    Parameters
+    ----------
+    rd : dict
+        The ``robot`` section (``urdf`` a string; ``tip`` and ``urdf_path`` strings or absent).
+    path : Path
+        The calibration file.
+
+    Returns
+    -------
+    Robot
+    """
     urdf = rd["urdf"]
     if urdf not in ROBOT_NAMES and isinstance(rd.get("urdf_path"), str):
         # the file that was calibrated (a relative --urdf would resolve against today's folder),
@@ -404,97 +502,137 @@ def _calibration_from_json(d, path: Path) -> Calibration:
         from ..io.ur_kinematics import ur_kinematics_from_json, ur_robot
         kin = ur_kinematics_from_json(rd["kinematics"], f"{path}: robot.kinematics")
     try:
-        robot = load_robot(urdf, rd.get("tip")) if kin is None else ur_robot(urdf, kin, rd.get("tip"))
+        return load_robot(urdf, rd.get("tip")) if kin is None else ur_robot(urdf, kin, rd.get("tip"))
     except CalibrationError as first:
         try:
             urdf = rd.get("urdf_path") or rd["urdf"]
-            robot = load_robot(urdf, rd.get("tip")) if kin is None else ur_robot(urdf, kin, rd.get("tip"))
+            return load_robot(urdf, rd.get("tip")) if kin is None else ur_robot(urdf, kin, rd.get("tip"))
         except CalibrationError as exc:
             raise CalibrationError(f"{path}: robot: {exc if rd.get('urdf_path') else first}") from None
-    if "model_sha256" in rd and rd["model_sha256"] != model_digest(robot):
-        raise CalibrationError(
-            f"{path}: robot: the URDF {robot.urdf_path} is not the one this calibration was fitted on: its joints' "
-            "placements or axes, or its links' masses or inertias, differ (their SHA-256 is stored in the file's "
-            "'robot', 'model_sha256'); the parameters correct the URDF as it was: restore it, or calibrate again "
-            "with the edited one")
-    if "joints" in rd and not isinstance(rd["joints"], list):
-        raise bad("robot, 'joints'", f"a list of joint names, got {rd['joints']!r}")
-    if "joints" in rd and list(rd["joints"]) != list(robot.joint_names):
-        raise CalibrationError(f"{path}: calibrated on the joints {list(rd['joints'])}, the URDF {rd['urdf']!r} "
-                               f"now has {list(robot.joint_names)}: its parameters do not apply")
-    stations = listed("stations", d)
+
+
+def _effects_from_json(entries: list, n_joints: int, chk: _FileChecks) -> list:
+    """The effects of a calibration's ``effects`` list, each of a joint of the robot.
+
+    Parameters
+    ----------
+    entries : list
+        The ``effects`` section.
+    n_joints : int
+        Joints of the robot (an effect's ``joint`` counts from 1).
+    chk : _FileChecks
+
+    Returns
+    -------
+    list of Effect
+    """
     effects = []
-    for k, e in enumerate(listed("effects", d)):
+    for k, e in enumerate(entries):
         try:
             effects.append(effect_from_json(e))
         except CalibrationError as exc:
-            raise CalibrationError(f"{path}: effects[{k}]: {exc}") from None
+            raise CalibrationError(f"{chk.path}: effects[{k}]: {exc}") from None
         except (KeyError, TypeError, ValueError, AttributeError, IndexError, OverflowError):
-            raise bad(f"effects[{k}]", f"an effect as manipcal writes it, got {e!r}") from None
+            raise chk.bad(f"effects[{k}]", f"an effect as manipcal writes it, got {e!r}") from None
         joint = getattr(effects[-1], "joint", None)
-        if isinstance(joint, int) and not 1 <= joint <= robot.n_joints:    # 0 or -1 would index from the end
-            raise bad(f"effects[{k}], 'joint'", f"a joint of the robot, 1..{robot.n_joints}, got {joint}")
-    model = ArmModel(robot, tuple(str(s) for s in stations), tuple(effects), bool(d.get("orientation", False)))
-    names = model.space().names
-    params = listed("parameters", d)
+        if isinstance(joint, int) and not 1 <= joint <= n_joints:    # 0 or -1 would index from the end
+            raise chk.bad(f"effects[{k}], 'joint'", f"a joint of the robot, 1..{n_joints}, got {joint}")
+    return effects
+
+
+def _parameters_from_json(params: list, names: list, chk: _FileChecks) -> tuple[np.ndarray, np.ndarray]:
+    """Values and standard uncertainties of a calibration's ``parameters`` list.
+
+    Parameters
+    ----------
+    params : list
+        The ``parameters`` section: ``{'name', 'value', 'std'}`` per parameter.
+    names : list of str
+        The model's parameter names, in order (the file's must be the same).
+    chk : _FileChecks
+
+    Returns
+    -------
+    x, std : ndarray, shape (P,)
+        SI units (m, rad, rad/(N m), 1/K); a missing std is 0.
+    """
     if not all(isinstance(p, dict) and "name" in p for p in params):
-        raise bad("parameters", "a list of {'name', 'value', 'std'}")
+        raise chk.bad("parameters", "a list of {'name', 'value', 'std'}")
     stored = [p["name"] for p in params]
     if stored != names:
-        raise CalibrationError(f"{path}: parameters do not match the effects; file has {len(stored)}, "
+        raise CalibrationError(f"{chk.path}: parameters do not match the effects; file has {len(stored)}, "
                                f"the model {len(names)}")
-    x = np.array([number(p.get("value"), f"parameter {p['name']!r}, 'value'") for p in params])
-    std = np.array([number(p.get("std", 0.0), f"parameter {p['name']!r}, 'std'", False) for p in params])
-    learned = None
-    if "learned" in d:
-        from .learned import learned_from_json
-        learned = learned_from_json(d["learned"], robot)
-    unc = None
-    if "uncertainty" in d:
-        u = d["uncertainty"]
-        if not isinstance(u, dict):
-            raise bad("uncertainty", "an object")
-        free = listed("free", u, "uncertainty, 'free'")
-        unknown = [nm for nm in free if nm not in names]
-        if unknown:
-            raise CalibrationError(f"{path}: uncertainty names unknown parameters {unknown[:3]}")
-        try:
-            factor = (np.array(u["factor"], dtype=float).reshape(len(free), -1) if free else np.zeros((0, 0)))
-        except (KeyError, TypeError, ValueError, OverflowError):
-            raise bad("uncertainty, 'factor'", f"{len(free)} rows of numbers") from None
-        if not np.all(np.isfinite(factor)):
-            raise bad("uncertainty, 'factor'", "finite numbers")
-        unc = {"sigma_m": number(u.get("sigma_m"), "uncertainty, 'sigma_m'", False),
-               "free": np.array([names.index(nm) for nm in free], dtype=int), "factor": factor,
-               # sigma_cv_m is null when the fit had no CV score (see manipcal.arm.uncertainty)
-               **{k: None if u[k] is None else number(u[k], f"uncertainty, {k!r}", False)
-                  for k in ("sigma_fit_m", "sigma_cv_m", "prior_scale") if k in u}}
-    info = d.get("info", {})
+    x = np.array([chk.number(p.get("value"), f"parameter {p['name']!r}, 'value'") for p in params])
+    std = np.array([chk.number(p.get("std", 0.0), f"parameter {p['name']!r}, 'std'", False) for p in params])
+    return x, std
+
+
+def _uncertainty_from_json(u, names: list, chk: _FileChecks) -> dict:
+    """A calibration's ``uncertainty`` section as :class:`Calibration` holds it.
+
+    Parameters
+    ----------
+    u : object
+        The section: ``sigma_m`` [m], ``free`` (parameter names), ``factor`` (rows of numbers),
+        optional ``sigma_fit_m``, ``sigma_cv_m`` [m] and ``prior_scale``.
+    names : list of str
+        The model's parameter names.
+    chk : _FileChecks
+
+    Returns
+    -------
+    dict
+        ``sigma_m``, ``free`` (indices into ``names``), ``factor`` (F, r) and the optional keys.
+    """
+    if not isinstance(u, dict):
+        raise chk.bad("uncertainty", "an object")
+    free = chk.listed("free", u, "uncertainty, 'free'")
+    unknown = [nm for nm in free if nm not in names]
+    if unknown:
+        raise CalibrationError(f"{chk.path}: uncertainty names unknown parameters {unknown[:3]}")
+    try:
+        factor = (np.array(u["factor"], dtype=float).reshape(len(free), -1) if free else np.zeros((0, 0)))
+    except (KeyError, TypeError, ValueError, OverflowError):
+        raise chk.bad("uncertainty, 'factor'", f"{len(free)} rows of numbers") from None
+    if not np.all(np.isfinite(factor)):
+        raise chk.bad("uncertainty, 'factor'", "finite numbers")
+    return {"sigma_m": chk.number(u.get("sigma_m"), "uncertainty, 'sigma_m'", False),
+            "free": np.array([names.index(nm) for nm in free], dtype=int), "factor": factor,
+            # sigma_cv_m is null when the fit had no CV score (see manipcal.arm.uncertainty)
+            **{k: None if u[k] is None else chk.number(u[k], f"uncertainty, {k!r}", False)
+               for k in ("sigma_fit_m", "sigma_cv_m", "prior_scale") if k in u}}
+
+
+def _check_info(info, n_joints: int, chk: _FileChecks) -> None:
+    """Refuse a damaged ``info`` section: its joint ranges [rad; m prismatic] and marker offsets [m].
+
+    Parameters
+    ----------
+    info : object
+        The ``info`` section (free-form, but these keys are read back).
+    n_joints : int
+    chk : _FileChecks
+    """
     if not isinstance(info, dict):
-        raise bad("info", "an object")
-    n = robot.n_joints
+        raise chk.bad("info", "an object")
+    n = n_joints
     if info.get("joint_range_rad") is not None:
         rng = info["joint_range_rad"]
         if not (isinstance(rng, list) and len(rng) == n and all(isinstance(r, list) and len(r) == 2 for r in rng)):
-            raise bad("info, 'joint_range_rad'", f"{n} pairs [min, max] of joint values")
+            raise chk.bad("info, 'joint_range_rad'", f"{n} pairs [min, max] of joint values")
         for j, (lo, hi) in enumerate(rng, start=1):
-            if number(lo, f"info, 'joint_range_rad', joint {j}") > number(hi, f"info, 'joint_range_rad', joint {j}"):
-                raise bad(f"info, 'joint_range_rad', joint {j}", f"min <= max, got {[lo, hi]}")
+            if (chk.number(lo, f"info, 'joint_range_rad', joint {j}")
+                    > chk.number(hi, f"info, 'joint_range_rad', joint {j}")):
+                raise chk.bad(f"info, 'joint_range_rad', joint {j}", f"min <= max, got {[lo, hi]}")
     measure = info.get("measure", {})
     if not isinstance(measure, dict):
-        raise bad("info, 'measure'", "an object")
+        raise chk.bad("info, 'measure'", "an object")
     markers = measure.get("markers", [])
     if not (isinstance(markers, list) and all(isinstance(m, list) and len(m) == 3 for m in markers)):
-        raise bad("info, 'measure', 'markers'", "a list of [x, y, z] marker offsets [m]")
+        raise chk.bad("info, 'measure', 'markers'", "a list of [x, y, z] marker offsets [m]")
     for k, m in enumerate(markers, start=1):
         for v in m:
-            number(v, f"info, 'measure', 'markers', marker {k}")
-    coverage = d.get("coverage")
-    if coverage is not None:
-        _check_coverage(coverage, n, bad, number)
-    cal = Calibration(model, x, std, info, learned, coverage, unc)
-    _check_finite_predictions(cal, bad)
-    return cal
+            chk.number(v, f"info, 'measure', 'markers', marker {k}")
 
 
 #: Farthest predicted point [m] a calibration may give at its robot's joint limits: a laser tracker

@@ -417,6 +417,45 @@ def compensate(cal, targets, q_near=None, *, rotation=None, station=None, frame:
     robot = cal.model.robot
     n = robot.n_joints
     lo, hi = np.asarray(robot.lower, dtype=float), np.asarray(robot.upper, dtype=float)
+    p_t, R_t = _checked_targets(targets, rotation, frame)
+    N = len(p_t)
+    fixed = _checked_fixed(fixed, lo, hi)
+    q_near = _checked_q_near(q_near, N, n)
+    pull, free = _pull_and_free(q_near, fixed, lo, hi, N)
+    q0 = np.clip(pull, lo, hi)
+    # stations, temperatures, directions validated once (the directions from the starting order)
+    poses = cal.poses(q0, None if frame == "base" else station, temp_c, direction)
+    p_base, R_base = _targets_in_base(cal, poses, p_t, R_t, frame)
+    _refuse_millimetres(p_base)
+    job = _Solves(cal, poses, p_base, R_base, pull, free, max_iter)
+    q, r, iters = job.solve(None, q0, lo, hi)
+    has_rot = R_t is not None
+    ok = _reached(r, tolerance_m, has_rot)
+    if q_near is None:
+        _restart_misses(job, q0, (lo, hi), tolerance_m, has_rot, seed, (q, r, ok, iters))
+    status, at_limit = _status_of(job, q, ok, (lo, hi), tolerance_m, has_rot)
+    S = len(cal.model.stations)
+    point = cal.model.to_frame(r[:, :3] + p_base, cal.x[: 6 * S].reshape(S, 6), poses.station, frame)
+    res_rad = None if R_t is None else np.linalg.norm(r[:, 3:], axis=1) / ORIENTATION_LENGTH_M
+    return Compensation(q=q, q_near=q_near, point=point, residual_m=np.linalg.norm(r[:, :3], axis=1),
+                        residual_rad=res_rad, status=status, at_limit=at_limit, iterations=iters, frame=frame)
+
+
+def _checked_targets(targets, rotation, frame: str) -> tuple[np.ndarray, np.ndarray | None]:
+    """The target points and orientations of :func:`compensate`, validated.
+
+    Parameters
+    ----------
+    targets : array_like, shape (N, 3) [m]
+    rotation : array_like, shape (N, 3, 3), or None
+    frame : str
+        Must be ``"tracker"`` or ``"base"``.
+
+    Returns
+    -------
+    p_t : ndarray, shape (N, 3) [m]
+    R_t : ndarray, shape (N, 3, 3), or None
+    """
     p_t = np.atleast_2d(np.asarray(targets, dtype=float))
     if p_t.ndim != 2 or p_t.shape[1] != 3 or not np.all(np.isfinite(p_t)):
         raise CalibrationError(f"expected finite target points of shape (N, 3) [m], got shape {p_t.shape}")
@@ -430,83 +469,242 @@ def compensate(cal, targets, q_near=None, *, rotation=None, station=None, frame:
             raise CalibrationError(f"{len(R_t)} target orientations for {N} target points")
         if not np.all(np.isfinite(R_t)):   # else scipy's SVD fails inside the solve
             raise CalibrationError("expected finite target orientations (N, 3, 3)")
+    return p_t, R_t
+
+
+def _checked_fixed(fixed: dict | None, lo: np.ndarray, hi: np.ndarray) -> dict:
+    """A copy of the held joints (1-based joint -> value [rad; m prismatic]), each a joint within its limits.
+
+    Parameters
+    ----------
+    fixed : dict[int, float] or None
+    lo, hi : ndarray, shape (n,) [rad; m prismatic]
+        The joint limits.
+    """
+    n = len(lo)
     fixed = dict(fixed or {})
     for j, v in fixed.items():
         if not 1 <= int(j) <= n:
             raise CalibrationError(f"fixed joint {j}: the robot has joints 1..{n}")
         if not lo[j - 1] <= v <= hi[j - 1]:
             raise CalibrationError(f"fixed joint {j} = {v!r} is outside its limits [{lo[j - 1]:.6g}, {hi[j - 1]:.6g}]")
-    mid = np.clip((lo + hi) / 2, lo, hi)
+    return fixed
+
+
+def _checked_q_near(q_near, N: int, n: int) -> np.ndarray | None:
+    """The nominal commands of :func:`compensate` as a float array of shape (N, n) [rad], or None.
+
+    Refused when of another shape or not finite (else the solve fails later as "the calibration
+    cannot be inverted").
+    """
+    if q_near is None:
+        return None
+    q_near = np.atleast_2d(np.asarray(q_near, dtype=float))
+    if q_near.shape != (N, n):
+        raise CalibrationError(f"expected q_near of shape ({N}, {n}), got {q_near.shape}")
+    bad = np.flatnonzero(~np.all(np.isfinite(q_near), axis=1))
+    if len(bad):
+        raise CalibrationError(f"q_near is not finite at target(s) {', '.join(str(k) for k in bad[:5])}"
+                               f"{' ...' if len(bad) > 5 else ''} (0-based)")
+    return q_near
+
+
+def _pull_and_free(q_near, fixed: dict, lo: np.ndarray, hi: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
+    """The commands each solve stays closest to, and the joints it may move.
+
+    Parameters
+    ----------
+    q_near : ndarray, shape (N, n) [rad], or None
+        None: the middle of the joint ranges.
+    fixed : dict[int, float]
+        Held joints (1-based) and their values [rad; m prismatic].
+    lo, hi : ndarray, shape (n,)
+        Joint limits.
+    N : int
+        Number of targets.
+
+    Returns
+    -------
+    pull : ndarray, shape (N, n) [rad]
+    free : ndarray, shape (N, n), bool
+    """
+    n = len(lo)
     if q_near is not None:
-        q_near = np.atleast_2d(np.asarray(q_near, dtype=float))
-        if q_near.shape != (N, n):
-            raise CalibrationError(f"expected q_near of shape ({N}, {n}), got {q_near.shape}")
-        bad = np.flatnonzero(~np.all(np.isfinite(q_near), axis=1))
-        if len(bad):       # else the solve fails later as "the calibration cannot be inverted"
-            raise CalibrationError(f"q_near is not finite at target(s) {', '.join(str(k) for k in bad[:5])}"
-                                   f"{' ...' if len(bad) > 5 else ''} (0-based)")
         pull = q_near.copy()
     else:
+        mid = np.clip((lo + hi) / 2, lo, hi)
         pull = np.broadcast_to(mid, (N, n)).copy()
     free = np.ones((N, n), dtype=bool)
     for j, v in fixed.items():
         pull[:, j - 1] = v
         free[:, j - 1] = False
-    q0 = np.clip(pull, lo, hi)
-    # stations, temperatures, directions validated once (the directions from the starting order)
-    poses = cal.poses(q0, None if frame == "base" else station, temp_c, direction)
+    return pull, free
+
+
+def _targets_in_base(cal, poses: PoseSet, p_t: np.ndarray, R_t, frame: str):
+    """The targets in the robot's base frame (from the tracker frame of each one's station).
+
+    Parameters
+    ----------
+    cal : Calibration
+    poses : PoseSet
+        The starting poses (their stations).
+    p_t : ndarray, shape (N, 3) [m]
+    R_t : ndarray, shape (N, 3, 3), or None
+    frame : {"tracker", "base"}
+
+    Returns
+    -------
+    p_base : ndarray, shape (N, 3) [m]
+    R_base : ndarray, shape (N, 3, 3), or None
+    """
+    if frame != "tracker":
+        return p_t, R_t
     S = len(cal.model.stations)
-    if frame == "tracker":                      # the targets into the base frame of their station
-        reg = cal.x[: 6 * S].reshape(S, 6)
-        R_s = np.array([pin.exp3(w) for w in reg[:, 3:]])[poses.station]
-        p_base = np.einsum("kji,kj->ki", R_s, p_t - reg[poses.station, :3])
-        R_base = None if R_t is None else np.transpose(R_s, (0, 2, 1)) @ R_t
-    else:
-        p_base, R_base = p_t, R_t
+    reg = cal.x[: 6 * S].reshape(S, 6)
+    R_s = np.array([pin.exp3(w) for w in reg[:, 3:]])[poses.station]
+    p_base = np.einsum("kji,kj->ki", R_s, p_t - reg[poses.station, :3])
+    R_base = None if R_t is None else np.transpose(R_s, (0, 2, 1)) @ R_t
+    return p_base, R_base
+
+
+def _refuse_millimetres(p_base: np.ndarray) -> None:
+    """Refuse targets all beyond :data:`MILLIMETRE_SUSPECT_M` of the base: a unit slip, not N unreachable targets.
+
+    Parameters
+    ----------
+    p_base : ndarray, shape (N, 3) [m]
+    """
+    N = len(p_base)
     reach = np.linalg.norm(p_base, axis=1)      # from the robot's base [m]
-    if reach.min() > MILLIMETRE_SUSPECT_M:      # every target: a unit slip, not N unreachable targets
+    if reach.min() > MILLIMETRE_SUSPECT_M:
         raise CalibrationError(f"targets look like millimetres: {'all ' if N > 1 else ''}{N} target(s) are "
                                f"{reach.min():.4g} m or more from the robot's base, and no arm reaches "
                                f"{MILLIMETRE_SUSPECT_M:g} m; the API takes metres (as predict returns them): "
                                "divide millimetres by 1000")
-    model = _CalibratedArm(cal, poses)
-    q, r, _, iters = _solve(model, p_base, R_base, q0, pull, free, lo, hi, max_iter)
-    has_rot = R_t is not None
-    ok = _reached(r, tolerance_m, has_rot)
-    if q_near is None:
-        rng = np.random.default_rng(seed)
-        for _ in range(RESTARTS):
-            miss = np.flatnonzero(~ok)
-            if not len(miss):
-                break
-            start = rng.uniform(lo, hi, (len(miss), n))
-            start[~free[miss]] = q0[miss][~free[miss]]
-            sub = _CalibratedArm(cal, poses.subset(miss))
-            q2, r2, _, it2 = _solve(sub, p_base[miss], None if R_base is None else R_base[miss], start,
-                                    pull[miss], free[miss], lo, hi, max_iter)
-            better = np.einsum("km,km->k", r2, r2) < np.einsum("km,km->k", r[miss], r[miss])
-            k = miss[better]
-            q[k], r[k] = q2[better], r2[better]
-            ok[k] = _reached(r2[better], tolerance_m, has_rot)
-            iters[miss] += it2
-    # not reached: would the calibrated model reach it with the limits lifted? then "limit",
-    # with the joints that solution puts beyond them; else "unreachable"
+
+
+@dataclass(frozen=True)
+class _Solves:
+    """What every solve of one :func:`compensate` call shares.
+
+    Attributes
+    ----------
+    cal : Calibration
+    poses : PoseSet
+        The starting poses (stations, temperatures, directions).
+    p_base : ndarray, shape (N, 3) [m]
+        Targets in the base frame.
+    R_base : ndarray, shape (N, 3, 3), or None
+    pull : ndarray, shape (N, n) [rad]
+        The commands to stay closest to.
+    free : ndarray, shape (N, n), bool
+        The joints a solve may move.
+    max_iter : int
+    """
+
+    cal: object
+    poses: PoseSet
+    p_base: np.ndarray
+    R_base: np.ndarray | None
+    pull: np.ndarray
+    free: np.ndarray
+    max_iter: int
+
+    def solve(self, idx, start: np.ndarray, lo, hi) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`_solve` for the targets ``idx`` (None: all) from ``start``, within ``lo``..``hi``.
+
+        Returns
+        -------
+        q : ndarray, shape (M, n) [rad]
+        r : ndarray, shape (M, 3) or (M, 6) [m]
+            Residual vectors (orientation x :data:`ORIENTATION_LENGTH_M`).
+        iters : ndarray, shape (M,), int
+        """
+        if idx is None:
+            model, R = _CalibratedArm(self.cal, self.poses), self.R_base
+            p, pull, free = self.p_base, self.pull, self.free
+        else:
+            model = _CalibratedArm(self.cal, self.poses.subset(idx))
+            R = None if self.R_base is None else self.R_base[idx]
+            p, pull, free = self.p_base[idx], self.pull[idx], self.free[idx]
+        q, r, _, iters = _solve(model, p, R, start, pull, free, lo, hi, self.max_iter)
+        return q, r, iters
+
+
+def _restart_misses(job: _Solves, q0: np.ndarray, limits, tolerance_m: float, has_rot: bool, seed: int,
+                    state) -> None:
+    """Retry the targets not reached from :data:`RESTARTS` seeded random configurations.
+
+    Parameters
+    ----------
+    job : _Solves
+    q0 : ndarray, shape (N, n) [rad]
+        The first starts (the held joints keep their values).
+    limits : (ndarray, ndarray)
+        Joint limits ``lo``, ``hi``, shape (n,).
+    tolerance_m : float [m]
+    has_rot : bool
+        Full-pose targets.
+    seed : int
+    state : (q, r, ok, iters)
+        The solutions so far, updated in place where a restart lowers the residual (``iters``
+        counts every restart's iterations).
+    """
+    q, r, ok, iters = state
+    lo, hi = limits
+    free = job.free
+    rng = np.random.default_rng(seed)
+    for _ in range(RESTARTS):
+        miss = np.flatnonzero(~ok)
+        if not len(miss):
+            break
+        start = rng.uniform(lo, hi, (len(miss), len(lo)))
+        start[~free[miss]] = q0[miss][~free[miss]]
+        q2, r2, it2 = job.solve(miss, start, lo, hi)
+        better = np.einsum("km,km->k", r2, r2) < np.einsum("km,km->k", r[miss], r[miss])
+        k = miss[better]
+        q[k], r[k] = q2[better], r2[better]
+        ok[k] = _reached(r2[better], tolerance_m, has_rot)
+        iters[miss] += it2
+
+
+def _status_of(job: _Solves, q: np.ndarray, ok: np.ndarray, limits, tolerance_m: float, has_rot: bool):
+    """Each target's status, and the joints a "limit" one needs beyond their limits.
+
+    A target not reached is "limit" when the calibrated model reaches it with the limits lifted
+    (the joints that solution puts beyond them are marked), else "unreachable".
+
+    Parameters
+    ----------
+    job : _Solves
+    q : ndarray, shape (N, n) [rad]
+        The solutions (the starts of the unlimited solves).
+    ok : ndarray, shape (N,), bool
+        Reached within the tolerance.
+    limits : (ndarray, ndarray)
+        Joint limits ``lo``, ``hi``, shape (n,).
+    tolerance_m : float [m]
+    has_rot : bool
+
+    Returns
+    -------
+    status : ndarray, shape (N,), str
+    at_limit : ndarray, shape (N, n), bool
+    """
+    lo, hi = limits
+    N, n = q.shape
     status = np.where(ok, "ok", "unreachable").astype("<U11")
     at_limit = np.zeros((N, n), dtype=bool)
     miss = np.flatnonzero(~ok)
     if len(miss):
         inf = np.full(n, np.inf)
-        sub = _CalibratedArm(cal, poses.subset(miss))
-        q_u, r_u, _, _ = _solve(sub, p_base[miss], None if R_base is None else R_base[miss], q[miss],
-                                pull[miss], free[miss], -inf, inf, max_iter)
+        q_u, r_u, _ = job.solve(miss, q[miss], -inf, inf)
         beyond = (q_u < lo) | (q_u > hi)
         need = _reached(r_u, tolerance_m, has_rot) & beyond.any(axis=1)
         status[miss[need]] = "limit"
         at_limit[miss[need]] = beyond[need]
-    point = cal.model.to_frame(r[:, :3] + p_base, cal.x[: 6 * S].reshape(S, 6), poses.station, frame)
-    res_rad = None if R_t is None else np.linalg.norm(r[:, 3:], axis=1) / ORIENTATION_LENGTH_M
-    return Compensation(q=q, q_near=q_near, point=point, residual_m=np.linalg.norm(r[:, :3], axis=1),
-                        residual_rad=res_rad, status=status, at_limit=at_limit, iterations=iters, frame=frame)
+    return status, at_limit
 
 
 def cartesian_targets(cal, q, tcp=None) -> tuple[np.ndarray, np.ndarray]:

@@ -685,37 +685,15 @@ def make_plan(robot: Robot, n: int, *, effects: str | None = None, fixed: dict |
     q_cand, stats = candidate_poses(robot, candidates, rng, margin_deg, fixed, checker, floor_z)
     log.info(f"{len(q_cand)} candidates ({stats['rejected_collision']} draws in self-collision, "
         f"{stats['rejected_floor']} with the tip below z = {floor_z} m rejected)")
-    if prior is not None:
-        if effects is not None:
-            raise CalibrationError("--prior: the plan is for the fleet's model; leave --effects out")
-        model = prior.model(robot, ("0",))
-    else:
-        model = planning_model(robot, PoseSet(q=q_cand, station=np.zeros(len(q_cand), dtype=int)), effects)
-    q_all = q_cand if q_from is None else np.vstack([q_cand, q_from])
-    design, kept = build_design(model, q_all, noise_m, fleet=prior)
+    model = _model_to_plan_for(robot, q_cand, effects, prior)
+    design, M0 = _candidate_design(model, q_cand, q_from, noise_m, prior)
     K = len(q_cand)
-    rows_from = design.rows[K:]
-    design.rows = design.rows[:K]
-    M0 = design.information(rows_from)
-    log.info(f"{len(design.names)} parameters planned for ({', '.join(e.label for e in model.effects)}; "
-        "registration and tool unknown)")
     pick = greedy_exchange(design, n, criterion, M0)
     M_plan = M0 + design.information(design.rows[pick]) - np.eye(len(M0))
     start = None if q_from is None or not len(q_from) else q_from[-1]
     order = order_path(q_cand[pick], start)
     q_plan = q_cand[pick][order]
-    # random designs of the same size from the same candidates, for comparison
-    rs = np.random.default_rng(seed + 1)
-    rnd = [M0 + design.information(design.rows[rs.choice(K, n, replace=False)]) - np.eye(len(M0))
-           for _ in range(N_RANDOM_DESIGNS)]
-    floor2 = 3 * noise_m ** 2
-    mse_plan = design.mse(M_plan)
-    mse_rand = np.array([design.mse(M) for M in rnd])
-    std_plan, std_rand = design.std(M_plan), np.mean([design.std(M) for M in rnd], axis=0)
-
-    def mm(v):
-        return float(np.sqrt(v) * 1e3)
-
+    rnd = _random_designs(design, M0, n, seed)
     summary = {
         "robot": robot.source_name, "tip": robot.tip, "n_poses": int(n),
         "n_from": 0 if q_from is None else int(len(q_from)),
@@ -725,19 +703,9 @@ def make_plan(robot: Robot, n: int, *, effects: str | None = None, fixed: dict |
         "effects": [e.label for e in model.effects], "n_parameters": len(design.names),
         "prior": None if prior is None else {"fleet": prior.source, "n_units": prior.n_units},
         "noise_sigma_mm": noise_m * 1e3,
-        "predicted": {
-            "note": ("linearised at the nominal robot, Gaussian priors (the fit's MAP priors; registration "
-                     "and tool vague), noise sigma per axis: RMS distance error of the calibrated model at "
-                     "random feasible poses; 'heldout' adds the new measurement's own noise"),
-            "plan_model_rms_mm": mm(mse_plan), "random_model_rms_mm": mm(mse_rand.mean()),
-            "plan_heldout_rms_mm": mm(mse_plan + floor2), "random_heldout_rms_mm": mm(mse_rand.mean() + floor2),
-            "random_heldout_rms_mm_range": [mm(mse_rand.min() + floor2), mm(mse_rand.max() + floor2)],
-            "noise_floor_rms_mm": mm(floor2),
-            "n_random_designs": N_RANDOM_DESIGNS,
-        },
-        "from_only_heldout_rms_mm": None if q_from is None else mm(design.mse(M0) + floor2),
-        "std": [{"name": nm, "unit": u, "prior": float(p), "plan": float(a), "random": float(b)}
-                for nm, u, p, a, b in zip(design.names, design.units, design.prior, std_plan, std_rand)],
+        "predicted": _predicted_errors(design, M_plan, rnd, noise_m),
+        "from_only_heldout_rms_mm": None if q_from is None else _rms_mm(design.mse(M0) + 3 * noise_m ** 2),
+        "std": _stds_of(design, M_plan, rnd),
         "constraints": {"margin_deg": margin_deg, "fixed": {str(k): v for k, v in (fixed or {}).items()},
                         "floor_z_m": floor_z, "srdf": None if checker.srdf is None else str(checker.srdf),
                         "collision_pairs": checker.n_pairs, "disabled_at_home": checker.disabled_at_home},
@@ -747,6 +715,96 @@ def make_plan(robot: Robot, n: int, *, effects: str | None = None, fixed: dict |
         "wall_s": time.perf_counter() - t0,
     }
     return Plan(q_plan, summary)
+
+
+def _model_to_plan_for(robot: Robot, q_cand: np.ndarray, effects: str | None, prior) -> ArmModel:
+    """The model the plan is for: a fleet prior's model, else :func:`planning_model` of ``effects``.
+
+    Parameters
+    ----------
+    robot : Robot
+    q_cand : ndarray, shape (K, n) [rad or m]
+        The candidate poses (one station).
+    effects : str or None
+        As ``calibrate --effects``; refused with a fleet prior.
+    prior : FleetPrior or None
+    """
+    if prior is not None:
+        if effects is not None:
+            raise CalibrationError("--prior: the plan is for the fleet's model; leave --effects out")
+        return prior.model(robot, ("0",))
+    return planning_model(robot, PoseSet(q=q_cand, station=np.zeros(len(q_cand), dtype=int)), effects)
+
+
+def _candidate_design(model: ArmModel, q_cand: np.ndarray, q_from, noise_m: float, prior) -> tuple[Design, np.ndarray]:
+    """The design of the candidates, and the information the poses already measured give.
+
+    Parameters
+    ----------
+    model : ArmModel
+    q_cand : ndarray, shape (K, n) [rad or m]
+    q_from : ndarray, shape (M, n), or None
+        Poses already measured.
+    noise_m : float
+        Measurement noise per axis [m].
+    prior : FleetPrior or None
+
+    Returns
+    -------
+    design : Design
+        Its rows those of the candidates only.
+    M0 : ndarray, shape (P, P)
+        The prior's information plus that of ``q_from`` (:meth:`Design.information`).
+    """
+    q_all = q_cand if q_from is None else np.vstack([q_cand, q_from])
+    design, _ = build_design(model, q_all, noise_m, fleet=prior)
+    K = len(q_cand)
+    rows_from = design.rows[K:]
+    design.rows = design.rows[:K]
+    M0 = design.information(rows_from)
+    log.info(f"{len(design.names)} parameters planned for ({', '.join(e.label for e in model.effects)}; "
+        "registration and tool unknown)")
+    return design, M0
+
+
+def _random_designs(design: Design, M0: np.ndarray, n: int, seed: int) -> list[np.ndarray]:
+    """The information matrices of :data:`N_RANDOM_DESIGNS` random designs of ``n`` of the same
+    candidates (seeded by ``seed + 1``), for comparison with the plan."""
+    rs = np.random.default_rng(seed + 1)
+    K = len(design.rows)
+    return [M0 + design.information(design.rows[rs.choice(K, n, replace=False)]) - np.eye(len(M0))
+            for _ in range(N_RANDOM_DESIGNS)]
+
+
+def _rms_mm(mse_m2: float) -> float:
+    """A mean squared error [m^2] as an RMS [mm]."""
+    return float(np.sqrt(mse_m2) * 1e3)
+
+
+def _predicted_errors(design: Design, M_plan: np.ndarray, rnd: list, noise_m: float) -> dict:
+    """The plan's ``predicted`` summary: RMS errors [mm] of the calibrated model, and held out (its
+    own noise added), for the plan and the random designs ``rnd``."""
+    floor2 = 3 * noise_m ** 2
+    mse_plan = design.mse(M_plan)
+    mse_rand = np.array([design.mse(M) for M in rnd])
+    return {
+        "note": ("linearised at the nominal robot, Gaussian priors (the fit's MAP priors; registration "
+                 "and tool vague), noise sigma per axis: RMS distance error of the calibrated model at "
+                 "random feasible poses; 'heldout' adds the new measurement's own noise"),
+        "plan_model_rms_mm": _rms_mm(mse_plan), "random_model_rms_mm": _rms_mm(mse_rand.mean()),
+        "plan_heldout_rms_mm": _rms_mm(mse_plan + floor2), "random_heldout_rms_mm": _rms_mm(mse_rand.mean() + floor2),
+        "random_heldout_rms_mm_range": [_rms_mm(mse_rand.min() + floor2), _rms_mm(mse_rand.max() + floor2)],
+        "noise_floor_rms_mm": _rms_mm(floor2),
+        "n_random_designs": N_RANDOM_DESIGNS,
+    }
+
+
+def _stds_of(design: Design, M_plan: np.ndarray, rnd: list) -> list[dict]:
+    """Per parameter, its standard deviation (in its unit) under the prior, the plan and the random
+    designs (their mean)."""
+    std_plan, std_rand = design.std(M_plan), np.mean([design.std(M) for M in rnd], axis=0)
+    return [{"name": nm, "unit": u, "prior": float(p), "plan": float(a), "random": float(b)}
+            for nm, u, p, a, b in zip(design.names, design.units, design.prior, std_plan, std_rand)]
 
 
 def plan_summary_path(out) -> Path:

@@ -282,9 +282,31 @@ def arm_report_html(folder, report: dict | None = None, markdown: str | None = N
     CalibrationError
         ``report.json`` unreadable.
     """
-    from .markdown import MASS_PART_NOTE, label_gloss, worse_than_nominal
-
     folder = Path(folder)
+    report, markdown = _report_and_markdown(folder, report, markdown)
+    title = f"Calibration report: {report['robot']} (tip {report['tip']})"
+    body = [f"<h1>{_e(title)}</h1>"] + _headline_html(report)
+    if scene:
+        body += _scene_html(folder, scene)
+    body += _causes(report, folder)
+    body += _models_html(report)
+    body += _plots_html(report, folder)
+    body += _decisions_and_outliers_html(report)
+    body += _u95_html(report.get("u95"))
+    body += _coverage_html(report.get("coverage"))
+    if markdown:
+        body.append(f"<h2>The full report</h2><details><summary>report.md</summary><pre>{_e(markdown)}</pre></details>")
+    return _page(title, body)
+
+
+def _report_and_markdown(folder: Path, report: dict | None, markdown: str | None) -> tuple[dict, str | None]:
+    """``report`` (else ``folder``'s ``report.json``) and ``markdown`` (else ``report.md``'s text, when there).
+
+    Raises
+    ------
+    CalibrationError
+        ``report.json`` unreadable.
+    """
     if report is None:
         try:
             report = json.loads((folder / "report.json").read_text(encoding="utf-8"))
@@ -292,12 +314,18 @@ def arm_report_html(folder, report: dict | None = None, markdown: str | None = N
             raise CalibrationError(f"{folder / 'report.json'}: cannot read the report ({exc})") from None
     if markdown is None and (folder / "report.md").is_file():
         markdown = (folder / "report.md").read_text(encoding="utf-8")
+    return report, markdown
+
+
+def _headline_html(report: dict) -> list[str]:
+    """The data line and the nominal and selected models' mean errors [mm] (held out, else
+    cross-validated), with the report's notes and a warning per model worse than the nominal one."""
+    from .markdown import worse_than_nominal
+
     models = report["models"]
     nominal = models[0]
     selected = next((m for m in models if m["name"] == report["selected"]), models[-1])
-    title = f"Calibration report: {report['robot']} (tip {report['tip']})"
-    body = [f"<h1>{_e(title)}</h1>",
-            f"<p class='sub'>Data <code>{_e(report['data'])}</code>: {report['n_poses']} poses, station(s) "
+    body = [f"<p class='sub'>Data <code>{_e(report['data'])}</code>: {report['n_poses']} poses, station(s) "
             + ", ".join(f"<code>{_e(s)}</code>" for s in report["stations"])
             + f". Selected model: <b><code>{_e(report['selected'])}</code></b>.</p>",
             "<h2>What the nominal model gets wrong</h2>"]
@@ -316,30 +344,57 @@ def arm_report_html(folder, report: dict | None = None, markdown: str | None = N
         body.append(f"<p class='note'>{_e(report['search_note'])}.</p>")
     for m in worse_than_nominal(report):
         body.append(f"<p class='warn'>{_e(m['name'])} is {_e(m['note'])}: prefer the nominal model or fewer effects.</p>")
-    if scene:
-        if scene is True:
-            page, caption = _arm_scene_page(folder)
-        else:
-            page, caption = scene.results()[0]
-            scene.close()
-        if page is not None:
-            body += [_iframe(page, "3-D scene"), f"<p class='note'>{_e(caption)}</p>"]
-        else:
-            body.append(f"<p class='note'>{_e(caption)}</p>")
-    body += _causes(report, folder)
-    body += ["<h2>Models</h2>",
-             "<p class='note'><i>Extrapolation</i>: the CV error with whole regions of the joint, torque and "
-             "temperature space held out. The selected row is blue; a row worse than the nominal red.</p>",
-             _models_table(report)]
-    if any(lab.endswith("+mass") for m in models for lab in m["effects"]):
+    return body
+
+
+def _scene_html(folder: Path, scene) -> list[str]:
+    """The 3-D scene as an inline frame with its caption (or the caption saying why there is none).
+
+    Parameters
+    ----------
+    folder : Path
+    scene : True or ForkedJobs
+        True: drawn here; else the job of :func:`arm_scene_job`, closed once read.
+    """
+    if scene is True:
+        page, caption = _arm_scene_page(folder)
+    else:
+        page, caption = scene.results()[0]
+        scene.close()
+    if page is not None:
+        return [_iframe(page, "3-D scene"), f"<p class='note'>{_e(caption)}</p>"]
+    return [f"<p class='note'>{_e(caption)}</p>"]
+
+
+def _models_html(report: dict) -> list[str]:
+    """The models table (CV, extrapolation and held-out errors [mm]), with the mass-part note when
+    a model has one."""
+    from .markdown import MASS_PART_NOTE
+
+    body = ["<h2>Models</h2>",
+            "<p class='note'><i>Extrapolation</i>: the CV error with whole regions of the joint, torque and "
+            "temperature space held out. The selected row is blue; a row worse than the nominal red.</p>",
+            _models_table(report)]
+    if any(lab.endswith("+mass") for m in report["models"] for lab in m["effects"]):
         body.append(f"<p class='note'>{_code_spans(MASS_PART_NOTE)}</p>")
-    # every plot report.json lists, except those embedded under their findings above
+    return body
+
+
+def _plots_html(report: dict, folder: Path) -> list[str]:
+    """Every plot ``report.json`` lists, except those embedded under their findings (:func:`_causes`)."""
     shown = {f.get("evidence_plot") for f in report.get("findings") or []
              if not effect_trait(f["effect"], "geometric", False)} | {(report.get("geometry_evidence") or {}).get("plot")}
     plots = [p for p in report.get("plots") or [] if p not in shown]
-    if plots:
-        body.append("<h2>Plots</h2>")
-        body += [_figure(folder, p) for p in plots]
+    if not plots:
+        return []
+    return ["<h2>Plots</h2>"] + [_figure(folder, p) for p in plots]
+
+
+def _decisions_and_outliers_html(report: dict) -> list[str]:
+    """The table of the effects' decisions and that of the gross outliers (residual [mm]), when any."""
+    from .markdown import label_gloss
+
+    body = []
     if report.get("decisions"):
         body += ["<h2>What the model holds, and why</h2>",
                  _table(["effect", "status", "why"], [[f"<code>{_e(d['effect'])}</code>{_e(label_gloss(d['effect']))}",
@@ -350,28 +405,34 @@ def arm_report_html(folder, report: dict | None = None, markdown: str | None = N
                  "fit and score. Check them.</p>",
                  _table(["row", "residual [mm]", "part"], [[o["row"], f"{o['residual_mm']:.3f}", _e(o.get("split", ""))]
                                                           for o in report["outliers"]], {0, 1})]
-    u95 = report.get("u95")
-    if u95:
-        body += ["<h2>How far a prediction can be off (u95)</h2>",
-                 f"<p><code>predict --uncertainty</code> gives each prediction <code>u95_mm</code>, the radius that "
-                 f"should hold the measured point with {u95['level']:.0%} probability. On the {u95['n']} held-out "
-                 f"poses (model fitted on the training poses) <b>{u95['covered_share']:.1%}</b> of the measured points "
-                 "lie within their u95.</p>",
-                 _table(["poses, by u95", "n", "median u95 [mm]", "median error [mm]", "within u95"],
-                        [[name, t["n"], _mm(t["u95_median_mm"]), _mm(t["error_median_mm"]), f"{t['covered_share']:.1%}"]
-                         for name, t in zip(("smallest third", "middle third", "largest third"), u95["by_u95"])],
-                        {1, 2, 3, 4})]
-    cov = report.get("coverage")
-    if cov:
-        body += ["<h2>Coverage</h2>",
-                 "<p class='note'>The ranges the poses of <code>calibration.json</code>'s fit cover; "
-                 "<code>predict</code> warns per pose outside them.</p>",
-                 _table(["driver", "min", "max", "unit"], [[f"<code>{_e(d['name'])}</code>", f"{d['min']:.4g}",
-                                                            f"{d['max']:.4g}", _e(d["unit"])] for d in cov["drivers"]],
-                        {1, 2})]
-    if markdown:
-        body.append(f"<h2>The full report</h2><details><summary>report.md</summary><pre>{_e(markdown)}</pre></details>")
-    return _page(title, body)
+    return body
+
+
+def _u95_html(u95: dict | None) -> list[str]:
+    """The u95 check: the share of held-out points within their u95 radius [mm], by thirds of u95."""
+    if not u95:
+        return []
+    return ["<h2>How far a prediction can be off (u95)</h2>",
+            f"<p><code>predict --uncertainty</code> gives each prediction <code>u95_mm</code>, the radius that "
+            f"should hold the measured point with {u95['level']:.0%} probability. On the {u95['n']} held-out "
+            f"poses (model fitted on the training poses) <b>{u95['covered_share']:.1%}</b> of the measured points "
+            "lie within their u95.</p>",
+            _table(["poses, by u95", "n", "median u95 [mm]", "median error [mm]", "within u95"],
+                   [[name, t["n"], _mm(t["u95_median_mm"]), _mm(t["error_median_mm"]), f"{t['covered_share']:.1%}"]
+                    for name, t in zip(("smallest third", "middle third", "largest third"), u95["by_u95"])],
+                   {1, 2, 3, 4})]
+
+
+def _coverage_html(cov: dict | None) -> list[str]:
+    """The ranges of the effect drivers the fit's poses cover (each in its unit)."""
+    if not cov:
+        return []
+    return ["<h2>Coverage</h2>",
+            "<p class='note'>The ranges the poses of <code>calibration.json</code>'s fit cover; "
+            "<code>predict</code> warns per pose outside them.</p>",
+            _table(["driver", "min", "max", "unit"], [[f"<code>{_e(d['name'])}</code>", f"{d['min']:.4g}",
+                                                       f"{d['max']:.4g}", _e(d["unit"])] for d in cov["drivers"]],
+                   {1, 2})]
 
 
 def write_arm_report_html(folder, path=None, *, report: dict | None = None, markdown: str | None = None,

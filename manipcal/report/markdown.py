@@ -1,8 +1,10 @@
 """Reports for a person: ``report.md`` and PNG plots (matplotlib, Agg, written atomically)."""
 from __future__ import annotations
 
+import functools
 import logging
 import textwrap
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -567,15 +569,46 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
     list of str
         The PNG names written.
     """
+    dist = [np.linalg.norm(r["dp"], axis=1) * 1e3 for r in res]
+    ang = [None if r["drot"] is None else np.degrees(np.linalg.norm(r["drot"], axis=1)) for r in res]
+    return [_write_error_histogram(out, plt, res, (dist, ang), (rows, split), label, count),
+            _write_residual_components(out, plt, res, (rows, split), label),
+            _write_residual_vs_joint(out, plt, res, dist, (rows, split, q, types), label)]
+
+
+def _write_error_histogram(out: Path, plt, res: list[dict], errors, where, label: str, count: str) -> str:
+    """``error_histogram.png`` and ``.csv``: the distance (and orientation) errors of every model.
+
+    Log-spaced bins on a log axis: a calibrated model 50x better than the nominal one is a
+    distribution too, not a single bar at zero.
+
+    Parameters
+    ----------
+    out : Path
+    plt : module
+        ``matplotlib.pyplot``.
+    res : list of dict
+        :func:`_model_residuals` at the plotted poses.
+    errors : (list of ndarray, list of ndarray or None)
+        Per model, the distance errors [mm] and the orientation errors [deg] (None: not predicted),
+        each shape (M,).
+    where : (ndarray, ndarray)
+        Input row and split of each plotted pose, shape (M,).
+    label : str
+        ``"held-out"`` or ``"training"``.
+    count : str
+        The count axis' name.
+
+    Returns
+    -------
+    str
+        ``"error_histogram.png"``.
+    """
     from matplotlib.ticker import LogLocator
 
-    names = []
-    dist = [np.linalg.norm(r["dp"], axis=1) * 1e3 for r in res]
+    dist, ang = errors
+    rows, split = where
     has_rot = any(r["drot"] is not None for r in res)
-    ang = [None if r["drot"] is None else np.degrees(np.linalg.norm(r["drot"], axis=1)) for r in res]
-
-    # distance errors of every model, log-spaced bins on a log axis: a calibrated model 50x better
-    # than the nominal one is a distribution too, not a single bar at zero
     fig, axes, layout = grid(plt, 1, 2 if has_rot else 1, 4.6 if has_rot else 5.4, 2.9,
                              Margins(right=0.3, top=0.15, bottom=0.6))
     for ax, vals, unit, what in ((axes[0, 0], dist, "mm", "distance"),) + (
@@ -600,9 +633,32 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
                      [[int(rows[k]), split[k], r["name"], repr(float(dist[i][k])),
                        "" if ang[i] is None else repr(float(ang[i][k]))]
                       for i, r in enumerate(res) for k in range(len(rows))])
-    names.append("error_histogram.png")
+    return "error_histogram.png"
 
-    # signed components in the tracker frame, one panel per model (each on its own scale)
+
+def _write_residual_components(out: Path, plt, res: list[dict], where, label: str) -> str:
+    """``residual_components.png`` and ``.csv``: the signed residuals in the tracker frame, one
+    panel per model (each on its own scale), position [mm] and rotation [mrad].
+
+    Parameters
+    ----------
+    out : Path
+    plt : module
+        ``matplotlib.pyplot``.
+    res : list of dict
+        :func:`_model_residuals` at the plotted poses.
+    where : (ndarray, ndarray)
+        Input row and split of each plotted pose, shape (M,).
+    label : str
+        ``"held-out"`` or ``"training"``.
+
+    Returns
+    -------
+    str
+        ``"residual_components.png"``.
+    """
+    rows, split = where
+    has_rot = any(r["drot"] is not None for r in res)
     ncol = 2 if has_rot else 1
     fig, axes, layout = grid(plt, len(res), ncol, 4.6, 1.3, Margins(right=0.3, bottom=0.6))
     for i, r in enumerate(res):
@@ -624,13 +680,7 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
             if i == len(res) - 1:
                 ax.set_xlabel(f"{label} {'rotation' if c else 'position'} residual, measured - model, "
                               f"tracker frame [{unit}]")
-    # between rows: the x tick labels of one and the (wrapped, maybe raised) title of the next
-    title = [max(top_margin(ax, 8) - EDGE + (ax.title.get_position()[1] - 1) * layout.axes_h for ax in row)
-             for row in axes]
-    bottom, left = layout.place_labels(axes)
-    layout.set_margins(left=left[:, 0].max() + EDGE, wspace=left[:, 1:].max(initial=0.0) + 0.35,
-                       top=title[0] + EDGE, bottom=bottom[-1].max() + EDGE,
-                       hspace=bottom[:-1].max(initial=0.0) + max(title[1:], default=0.0) + 0.12)
+    _panel_rows_margins(layout, axes)
     save_png(fig, out / "residual_components.png")
     write_csv_atomic(out / "residual_components.csv",
                      ["row", "split", "model", "dx_mm", "dy_mm", "dz_mm"]
@@ -639,9 +689,46 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
                       + ([] if not has_rot else [""] * 3 if r["drot"] is None
                          else [repr(float(v)) for v in r["drot"][k] * 1e3])
                       for r in res for k in range(len(rows))])
-    names.append("residual_components.png")
+    return "residual_components.png"
 
-    # the distance error against each joint, nominal and selected
+
+def _panel_rows_margins(layout, axes) -> None:
+    """Margins [in] of a grid of titled panels: between rows, the x tick labels of one and the
+    (wrapped, maybe raised) title of the next; the y labels at the left and between columns."""
+    title = [max(top_margin(ax, 8) - EDGE + (ax.title.get_position()[1] - 1) * layout.axes_h for ax in row)
+             for row in axes]
+    bottom, left = layout.place_labels(axes)
+    layout.set_margins(left=left[:, 0].max() + EDGE, wspace=left[:, 1:].max(initial=0.0) + 0.35,
+                       top=title[0] + EDGE, bottom=bottom[-1].max() + EDGE,
+                       hspace=bottom[:-1].max(initial=0.0) + max(title[1:], default=0.0) + 0.12)
+
+
+def _write_residual_vs_joint(out: Path, plt, res: list[dict], dist: list, poses, label: str) -> str:
+    """``residual_vs_joint.png`` and ``.csv``: the distance error of the nominal and the selected
+    model against each joint.
+
+    Parameters
+    ----------
+    out : Path
+    plt : module
+        ``matplotlib.pyplot``.
+    res : list of dict
+        :func:`_model_residuals` at the plotted poses (the first the nominal model).
+    dist : list of ndarray, shape (M,) [mm]
+        Distance error of each model.
+    poses : (ndarray, ndarray, ndarray, sequence of str)
+        Input row and split (shape (M,)), joint values (M, n) [rad or m] and joint types.
+    label : str
+        ``"held-out"`` or ``"training"``.
+
+    Returns
+    -------
+    str
+        ``"residual_vs_joint.png"``.
+    """
+    from matplotlib.ticker import LogLocator
+
+    rows, split, q, types = poses
     nom, sel = dist[0], dist[next(i for i, r in enumerate(res) if r["selected"])]
     n = q.shape[1]
     qs = np.column_stack([q[:, j] * 1e3 if types[j] == "prismatic" else np.degrees(q[:, j]) for j in range(n)])
@@ -664,8 +751,7 @@ def write_error_plots(out: Path, plt, res: list[dict], rows, split, q, types, la
                      [[int(rows[k]), split[k]] + [repr(float(v)) for v in qs[k]]
                       + [repr(float(nom[k])), repr(float(sel[k]))]
                       for k in range(len(rows))])
-    names.append("residual_vs_joint.png")
-    return names
+    return "residual_vs_joint.png"
 
 
 def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, seed, learned=None) -> list[str]:
@@ -691,103 +777,292 @@ def write_plots(out: Path, report, diag, cal, robot, poses, data, train, test, s
     list of str
         Every PNG written in ``out`` (the overview plots first, then the evidence plots).
     """
-    from .evidence import (SelectedFit, evidence_plot_groups, write_evidence_plot, write_frame_evidence_plot,
-                           write_geometry_evidence, write_learned_evidence)
-    from .forked import ForkedJobs, logged_job, relog, worker_count
+    from .evidence import write_learned_evidence
+    from .forked import ForkedJobs, relog, worker_count
     from ..viz.scene import import_pyplot
-    from ..diagnosis.selfcheck import check_learning_curve
-
-    from ..core.large_n import plot_note, plot_subset
+    from ..core.large_n import plot_note
 
     plt = import_pyplot()
-    split = _split_of(poses.n, test, data, report)
-    idx = test if len(test) else train
-    idx = np.asarray(idx)[split[idx] != "outlier"]
     label = "held-out" if len(test) else "training"
-    # the learning curve on every pose (above); the scatter plots on at most large_n.PLOT_MAX_POSES
-    # of them, a seeded random subset, said on each plot
-    lc_poses, lc_data, lc_train, lc_idx = poses, data, train, idx
+    # the learning curve on every pose; the scatter plots on at most large_n.PLOT_MAX_POSES of
+    # them, a seeded random subset, said on each plot
+    lc_idx = _plotted_index(_split_of(poses.n, test, data, report), train, test)
+    drawn = _drawn_poses(report, poses, data, train, test, seed)
+    if drawn.note:
+        report["plot_subset"] = {"n_drawn": int(drawn.poses.n), "n_poses": int(poses.n), "note": drawn.note}
+    res = _model_residuals(diag, drawn.poses, drawn.data, drawn.idx, learned)
+    report["findings"] = [dict(f) for f in report["findings"]]
+    sel = diag.selected
+    ev = _evidence_plan(report["findings"], sel, drawn.poses)
+    outlier_rows = [o["row"] for o in report.get("outliers") or []]
+    jobs = _plot_jobs(out, plt, res, drawn, label, robot, getattr(cal, "std", None), sel, outlier_rows, ev)
+    with ForkedJobs(jobs.values(), worker_count()) as run:   # the workers draw while this process refits
+        lc = _write_learning_curve_of(out, plt, report, diag, (poses, data, train, lc_idx), drawn.test, seed,
+                                      label)
+        done = dict(zip(jobs, run.results()))
+    names = relog(done["error"]) + (["learning_curve.png"] if lc else [])
+    names += _record_evidence(report, done, ev)
+    if learned is not None:
+        report["learned_evidence"] = plot_note(drawn.note, functools.partial(
+            write_learned_evidence, out, learned, sel.model, sel.x, drawn.poses, drawn.data.p, drawn.test,
+            outlier_rows, drawn.data.rows))()
+        names.append(report["learned_evidence"]["plot"])
+    report["plot_data"] = {p: p[:-4] + ".csv" for p in names}
+    return names
+
+
+def _plotted_index(split: np.ndarray, train, test) -> np.ndarray:
+    """The poses the error plots draw: the held-out ones (the training ones without any), gross
+    outliers left out.
+
+    Parameters
+    ----------
+    split : ndarray, shape (N,), str
+        ``train`` / ``held out`` / ``outlier`` of every pose (:func:`_split_of`).
+    train, test : ndarray of int
+        Indices of the training and the held-out poses.
+    """
+    idx = test if len(test) else train
+    return np.asarray(idx)[split[idx] != "outlier"]
+
+
+@dataclass(frozen=True)
+class _Drawn:
+    """The poses the scatter plots draw (:func:`_drawn_poses`).
+
+    Attributes
+    ----------
+    poses : PoseSet
+    data : object
+        The measured data of those poses (``p`` [m], ``rows``, ``q``, ...).
+    train, test : ndarray of int
+        Indices into ``poses`` of the training and the held-out poses.
+    split : ndarray, shape (M,), str
+        ``train`` / ``held out`` / ``outlier`` of each pose.
+    idx : ndarray of int
+        The poses of the error plots (:func:`_plotted_index`).
+    note : str or None
+        What each plot says when it draws a subset (None: every pose).
+    """
+
+    poses: object
+    data: object
+    train: np.ndarray
+    test: np.ndarray
+    split: np.ndarray
+    idx: np.ndarray
+    note: str | None
+
+
+def _drawn_poses(report: dict, poses, data, train, test, seed: int) -> _Drawn:
+    """At most ``large_n.PLOT_MAX_POSES`` of the poses, a seeded random subset
+    (:func:`manipcal.core.large_n.plot_subset`), with their splits.
+
+    Parameters
+    ----------
+    report : dict
+        Read for its ``outliers``.
+    poses : PoseSet
+    data : object
+    train, test : array_like of int
+    seed : int
+    """
+    from ..core.large_n import plot_subset
+
     keep = plot_subset(np.arange(poses.n), seed)
     note = None
     if len(keep) < poses.n:
         note = f"drawn: a random {len(keep)} of the {poses.n} poses"
         test, train = np.flatnonzero(np.isin(keep, test)), np.flatnonzero(np.isin(keep, train))
         poses, data = poses.subset(keep), data.subset(keep)
-        split = _split_of(poses.n, test, data, report)
-        idx = test if len(test) else train
-        idx = np.asarray(idx)[split[idx] != "outlier"]
-        report["plot_subset"] = {"n_drawn": int(len(keep)), "n_poses": int(lc_poses.n), "note": note}
-    res = _model_residuals(diag, poses, data, idx, learned)
+    split = _split_of(poses.n, test, data, report)
+    return _Drawn(poses, data, train, test, split, _plotted_index(split, train, test), note)
 
-    report["findings"] = [dict(f) for f in report["findings"]]
-    sel = diag.selected
-    std = getattr(cal, "std", None)
-    outlier_rows = [o["row"] for o in report.get("outliers") or []]
-    def error_frame(f):   # a finding of the geometry's error frames (not a joint offset)
-        return effect_trait(f["effect"], "geometric", False) and effect_trait(f["effect"], "kind") == "frame"
 
-    groups = evidence_plot_groups([f for f in report["findings"] if not error_frame(f)])
-    frames = [f for f in report["findings"] if error_frame(f)]
-    geometric = any(effect_trait(f["effect"], "geometric", False) for f in report["findings"])
-    fit = SelectedFit(sel.model, sel.x, poses)   # shared by the evidence plots: computed once, here
+def _is_error_frame(finding: dict) -> bool:
+    """A finding of the geometry's error frames (not a joint offset)."""
+    return effect_trait(finding["effect"], "geometric", False) and effect_trait(finding["effect"], "kind") == "frame"
+
+
+@dataclass(frozen=True)
+class _EvidencePlan:
+    """The evidence plots of one report (:func:`_evidence_plan`).
+
+    Attributes
+    ----------
+    groups : list of list of dict
+        Findings drawn together, one plot per group (error frames aside).
+    frames : list of dict
+        Findings of the error frames, one plot each.
+    geometric : bool
+        Whether a geometric finding is there (the geometry evidence plot).
+    fit : SelectedFit
+        The selected model's predictions, shared by the plots.
+    """
+
+    groups: list
+    frames: list
+    geometric: bool
+    fit: object
+
+
+def _evidence_plan(findings: list[dict], sel, poses) -> _EvidencePlan:
+    """The evidence plots of ``findings``; the selected fit's predictions computed once, here,
+    before the plots are forked.
+
+    Parameters
+    ----------
+    findings : list of dict
+        The report's findings (those drawn get the plot's keys later).
+    sel : Step
+        The selected model of the diagnosis (``model``, ``x``).
+    poses : PoseSet
+        The drawn poses.
+    """
+    from .evidence import SelectedFit, evidence_plot_groups
+
+    groups = evidence_plot_groups([f for f in findings if not _is_error_frame(f)])
+    frames = [f for f in findings if _is_error_frame(f)]
+    geometric = any(effect_trait(f["effect"], "geometric", False) for f in findings)
+    fit = SelectedFit(sel.model, sel.x, poses)
     if groups or frames or geometric:
         fit.computed()
+    return _EvidencePlan(groups, frames, geometric, fit)
 
-    saying = logged_job   # a job: its result and what it logged, logged again here in job order
 
-    # the independent plots, as jobs, the longest first (the workers end together): the error
-    # plots (23 panels), the error frames by their panels (2 to 7), the one-panel plots
-    jobs = {"error": lambda: (write_error_plots(out, plt, res, data.rows[idx], split[idx], data.q[idx],
-                                                robot.joint_types(), label), [])}
-    jobs.update({("frame", i): saying(write_frame_evidence_plot, out, f, sel.model, sel.x, robot, poses, data.p,
-                                      test, outlier_rows, data.rows, std=std, fit=fit)
-                 for i, f in sorted(enumerate(frames), key=lambda t: -int(t[1]["joint"]))})
-    jobs.update({("group", i): saying(write_evidence_plot, out, g, sel.model, sel.x, std, robot, poses, data.p,
-                                      test, outlier_rows, data.rows, fit=fit) for i, g in enumerate(groups)})
-    if geometric:
-        jobs["geometry"] = lambda: (write_geometry_evidence(out, sel.model, sel.x, poses, data.p, test,
-                                                            outlier_rows, data.rows, fit), [])
-    if note:   # every scatter plot says it draws a subset (the job runs under the note, in a worker or here)
-        jobs = {k: plot_note(note, job) for k, job in jobs.items()}
-    with ForkedJobs(jobs.values(), worker_count()) as run:   # the workers draw while this process refits
-        lc = None
-        if len(test) and len(lc_train) >= 40:
-            log.info("learning curve: refitting every model of the ladder on random shares of the training poses")
-            rot = lc_data.rot if getattr(diag.selected.model, "orientation", False) else None
-            # scored as the models table: no outliers
-            lc = learning_curve_data(diag, lc_poses, lc_data.p, lc_train, lc_idx, seed, rot)
-        if lc:   # drawn here, while the workers still draw
-            report["self_check"]["learning_curve"] = check_learning_curve(report, lc)
-            floor = None
-            if lc_data.p_true is not None:   # the noise-free points of a simulation: the error of the true robot
-                floor = float(np.linalg.norm(lc_data.p[lc_idx] - lc_data.p_true[lc_idx], axis=1).mean() * 1e3)
-                report["noise_floor_mm"] = floor
-            write_learning_curve(out, plt, lc, diag.selected.name, label, floor)
-            report["learning_curve_csv"] = "learning_curve.csv"
-        done = dict(zip(jobs, run.results()))
+def _unlogged(fn, *args):
+    """``fn(*args)`` as a :func:`manipcal.report.forked.logged_job` result, with nothing logged."""
+    return fn(*args), []
 
-    def result(key):
-        return relog(done[key])
 
-    names = result("error") + (["learning_curve.png"] if lc else [])
-    for i, g in enumerate(groups):
-        keys = result(("group", i))
+def _plot_jobs(out: Path, plt, res, drawn: _Drawn, label: str, robot, std, sel, outlier_rows, ev: _EvidencePlan):
+    """The independent plots as jobs for :class:`manipcal.report.forked.ForkedJobs`.
+
+    The longest first (the workers end together): the error plots (23 panels), the error frames
+    by their panels (2 to 7), the one-panel plots. Each job returns its value and what it logged
+    (:func:`manipcal.report.forked.relog` logs it again here, in job order).
+
+    Parameters
+    ----------
+    out : Path
+    plt : module
+    res : list of dict
+        :func:`_model_residuals` at ``drawn.idx``.
+    drawn : _Drawn
+    label : str
+        ``"held-out"`` or ``"training"``.
+    robot : Robot
+    std : ndarray or None
+        Standard uncertainties of the calibration's parameters.
+    sel : Step
+        The selected model.
+    outlier_rows : list of int
+    ev : _EvidencePlan
+
+    Returns
+    -------
+    dict
+        ``"error"``, ``("frame", i)``, ``("group", i)`` and ``"geometry"`` -> job.
+    """
+    from .evidence import write_evidence_plot, write_frame_evidence_plot, write_geometry_evidence
+    from .forked import logged_job
+    from ..core.large_n import plot_note
+
+    poses, data, test, idx = drawn.poses, drawn.data, drawn.test, drawn.idx
+    jobs = {"error": functools.partial(_unlogged, write_error_plots, out, plt, res, data.rows[idx],
+                                       drawn.split[idx], data.q[idx], robot.joint_types(), label)}
+    jobs.update({("frame", i): logged_job(write_frame_evidence_plot, out, f, sel.model, sel.x, robot, poses, data.p,
+                                          test, outlier_rows, data.rows, std=std, fit=ev.fit)
+                 for i, f in sorted(enumerate(ev.frames), key=lambda t: -int(t[1]["joint"]))})
+    jobs.update({("group", i): logged_job(write_evidence_plot, out, g, sel.model, sel.x, std, robot, poses, data.p,
+                                          test, outlier_rows, data.rows, fit=ev.fit) for i, g in enumerate(ev.groups)})
+    if ev.geometric:
+        jobs["geometry"] = functools.partial(_unlogged, write_geometry_evidence, out, sel.model, sel.x, poses,
+                                             data.p, test, outlier_rows, data.rows, ev.fit)
+    if drawn.note:   # every scatter plot says it draws a subset (the job runs under the note, in a worker or here)
+        jobs = {k: plot_note(drawn.note, job) for k, job in jobs.items()}
+    return jobs
+
+
+def _write_learning_curve_of(out: Path, plt, report: dict, diag, scored, test, seed: int, label: str):
+    """Refit the ladder on shares of the training poses and write the learning curve (when there
+    are held-out poses and at least 40 training ones).
+
+    Sets ``report["self_check"]["learning_curve"]``, ``report["learning_curve_csv"]`` and, for
+    simulated data (noise-free points known), ``report["noise_floor_mm"]`` [mm].
+
+    Parameters
+    ----------
+    out : Path
+    plt : module
+    report : dict
+    diag : Diagnosis
+    scored : (PoseSet, object, ndarray, ndarray)
+        Every pose, its data, the training poses and the scored held-out poses (outliers out).
+    test : ndarray of int
+        The held-out poses.
+    seed : int
+    label : str
+
+    Returns
+    -------
+    list of dict or None
+        The learning curve's rows (:func:`learning_curve_data`); None or empty when not drawn.
+    """
+    from ..diagnosis.selfcheck import check_learning_curve
+
+    poses, data, train, idx = scored
+    lc = None
+    if len(test) and len(train) >= 40:
+        log.info("learning curve: refitting every model of the ladder on random shares of the training poses")
+        rot = data.rot if getattr(diag.selected.model, "orientation", False) else None
+        # scored as the models table: no outliers
+        lc = learning_curve_data(diag, poses, data.p, train, idx, seed, rot)
+    if lc:   # drawn here, while the workers still draw
+        report["self_check"]["learning_curve"] = check_learning_curve(report, lc)
+        floor = None
+        if data.p_true is not None:   # the noise-free points of a simulation: the error of the true robot
+            floor = float(np.linalg.norm(data.p[idx] - data.p_true[idx], axis=1).mean() * 1e3)
+            report["noise_floor_mm"] = floor
+        write_learning_curve(out, plt, lc, diag.selected.name, label, floor)
+        report["learning_curve_csv"] = "learning_curve.csv"
+    return lc
+
+
+def _record_evidence(report: dict, done: dict, ev: _EvidencePlan) -> list[str]:
+    """Give each drawn finding its plot's keys and the report its geometry evidence; log again
+    what each job logged, in job order.
+
+    Parameters
+    ----------
+    report : dict
+        Gets ``geometry_evidence`` when there is a geometric finding.
+    done : dict
+        The jobs' results (:func:`_plot_jobs`'s keys).
+    ev : _EvidencePlan
+        Its findings (the report's) are updated with ``evidence_plot``, ``evidence_csv`` ...
+
+    Returns
+    -------
+    list of str
+        The evidence PNGs written, groups first, then the error frames and the geometry.
+    """
+    from .forked import relog
+
+    names = []
+    for i, g in enumerate(ev.groups):
+        keys = relog(done[("group", i)])
         if keys is not None:
             for f in g:
                 f.update(keys)
             names.append(keys["evidence_plot"])
-    for i, f in enumerate(frames):
-        keys = result(("frame", i))
+    for i, f in enumerate(ev.frames):
+        keys = relog(done[("frame", i)])
         if keys is not None:
             f.update(keys)
             names.append(keys["evidence_plot"])
-    if geometric:
-        report["geometry_evidence"] = result("geometry")
+    if ev.geometric:
+        report["geometry_evidence"] = relog(done["geometry"])
         if report["geometry_evidence"]:
             names.append(report["geometry_evidence"]["plot"])
-    if learned is not None:
-        report["learned_evidence"] = plot_note(note, lambda: write_learned_evidence(
-            out, learned, sel.model, sel.x, poses, data.p, test, outlier_rows, data.rows))()
-        names.append(report["learned_evidence"]["plot"])
-    report["plot_data"] = {p: p[:-4] + ".csv" for p in names}
     return names
