@@ -580,6 +580,43 @@ def output_files(*paths, command: str = "manipcal"):
         Paths in more than one folder, or one given twice.
     """
     paths = [Path(p) for p in paths]
+    folder = _set_folder(paths)
+    tag = f"{_SET_TAG}{os.getpid()}-{secrets.token_hex(4)}"
+    new = [folder / f".{p.name}{tag}.new" for p in paths]
+    old = [folder / f".{p.name}{tag}.old" for p in paths]
+    journal = folder / f"{tag}.json"
+    try:
+        for t in new:
+            t.touch(mode=0o600)
+        yield list(new)
+        _flush_new_files(new)
+        kept = _keep_earlier_files(paths, old)
+        items = [(p.name, t.name, k) for p, t, k in zip(paths, new, kept)]
+        _journal(journal, command, items)             # the commit
+    except BaseException:
+        for t in (*new, *old, journal):
+            with contextlib.suppress(OSError):
+                os.unlink(t)
+        raise
+    _replace_set(folder, journal, command, items, paths)
+    _fsync_folder(folder)
+    os.unlink(journal)
+    for o in old:
+        with contextlib.suppress(OSError):
+            os.unlink(o)
+
+
+def _set_folder(paths: list[Path]) -> Path:
+    """The one folder of an :func:`output_files` set, made ready: checked, created, and any
+    earlier set left half-replaced there completed first (:func:`recover_output_files`).
+
+    Raises
+    ------
+    IsADirectoryError
+        A path is a folder.
+    ValueError
+        Paths in more than one folder, or one given twice.
+    """
     folders = {p.parent.resolve() if p.parent.exists() else p.parent.absolute() for p in paths}
     if len(folders) != 1 or len({p.name for p in paths}) != len(paths):
         raise ValueError(f"output_files: expected distinct files in one folder, got {[str(p) for p in paths]}")
@@ -590,38 +627,59 @@ def output_files(*paths, command: str = "manipcal"):
     check_output_folder(folder)
     folder.mkdir(parents=True, exist_ok=True)
     recover_output_files(folder)
-    tag = f"{_SET_TAG}{os.getpid()}-{secrets.token_hex(4)}"
-    new = [folder / f".{p.name}{tag}.new" for p in paths]
-    old = [folder / f".{p.name}{tag}.old" for p in paths]
-    journal = folder / f"{tag}.json"
+    return folder
+
+
+def _flush_new_files(new: list[Path]) -> None:
+    """Give each new file of a set the permissions of a file made by ``open`` and flush it to disk."""
+    for t in new:
+        os.chmod(t, default_mode())
+        with open(t, "rb") as fh:
+            os.fsync(fh.fileno())
+
+
+def _keep_earlier_files(paths: list[Path], old: list[Path]) -> list[str | None]:
+    """Keep each existing file of ``paths`` as its ``old`` name (a hard link, else a copy).
+
+    Returns
+    -------
+    list of str or None
+        The kept name of each path (None: there was no such file).
+    """
+    kept = []
+    for p, o in zip(paths, old):
+        if os.path.lexists(p):
+            try:
+                os.link(p, o)
+            except OSError:                       # a file system without hard links
+                shutil.copy2(p, o)
+            kept.append(o.name)
+        else:
+            kept.append(None)
+    return kept
+
+
+def _replace_set(folder: Path, journal: Path, command: str, items: list, paths: list[Path]) -> None:
+    """Move the new files of a committed set over the earlier ones, one rename each, in order.
+
+    A failure puts the earlier set back (the journal marked ``undo`` first) and is raised; when
+    even that fails the journal stays, and the next call on the folder ends it.
+
+    Parameters
+    ----------
+    folder : Path
+    journal : Path
+        The set's journal (written: the commit).
+    command : str
+        The command named in the journal.
+    items : list of (str, str, str or None)
+        Per file: its name, its new file's name, its kept earlier file's name.
+    paths : list of Path
+        The files of the set.
+    """
     try:
-        for t in new:
-            t.touch(mode=0o600)
-        yield list(new)
-        for t in new:
-            os.chmod(t, default_mode())
-            with open(t, "rb") as fh:
-                os.fsync(fh.fileno())
-        kept = []
-        for p, o in zip(paths, old):
-            if os.path.lexists(p):
-                try:
-                    os.link(p, o)
-                except OSError:                       # a file system without hard links
-                    shutil.copy2(p, o)
-                kept.append(o.name)
-            else:
-                kept.append(None)
-        items = [(p.name, t.name, k) for p, t, k in zip(paths, new, kept)]
-        _journal(journal, command, items)             # the commit
-    except BaseException:
-        for t in (*new, *old, journal):
-            with contextlib.suppress(OSError):
-                os.unlink(t)
-        raise
-    try:
-        for p, t in zip(paths, new):
-            os.replace(t, p)
+        for p, (_, t, _) in zip(paths, items):
+            os.replace(folder / t, p)
     except BaseException:
         try:                                          # the earlier set back, then no trace
             _journal(journal, command, items, undo=True)
@@ -630,8 +688,3 @@ def output_files(*paths, command: str = "manipcal"):
         except OSError:                               # the journal stays: the next call on the folder ends it
             log.warning("%s: could not put back the earlier %s", folder, ", ".join(p.name for p in paths))
         raise
-    _fsync_folder(folder)
-    os.unlink(journal)
-    for o in old:
-        with contextlib.suppress(OSError):
-            os.unlink(o)

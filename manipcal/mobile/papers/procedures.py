@@ -858,7 +858,33 @@ def omni_calibration(straight_runs, spec: BaseSpec, rotation_runs=(), *,
                                f"{[w.kind for w in spec.wheels]}")
     straight_runs = list(straight_runs)
     rotation_runs = list(rotation_runs)
-    n = spec.n_wheels
+    factors = _straight_factors(straight_runs, spec, max_turn_rad)
+    runs_pt = [_pose_ticks(r) for r in straight_runs]
+    rot_pt = [_pose_ticks(r) for r in rotation_runs]
+    kept, undetermined = _determined_diameters(runs_pt, spec, rank_tol)
+    x, std = _alternate_diameters_and_centre(runs_pt, rot_pt, spec, kept, max_iter)
+    rotation = _rotation_factors(rotation_runs, spec) if rotation_runs else None
+    corrected = apply(spec, x)
+    return OmniResult(factors, rotation, corrected.diameters, std, float(corrected.wheelbase),
+                      undetermined, x, corrected)
+
+
+def _straight_factors(straight_runs: list, spec: BaseSpec, max_turn_rad: float) -> dict:
+    """The forward straight test's factors per path class (the omni-base paper, Sec. V-B, eq. 5-7).
+
+    Parameters
+    ----------
+    straight_runs : list of run-like
+    spec : BaseSpec
+        Nominal omnidirectional base.
+    max_turn_rad : float [rad]
+        Straight runs whose odometric heading changes by more are rejected.
+
+    Returns
+    -------
+    dict of str to StraightFactors
+        Path classes by number of driven wheels, then name.
+    """
     L, lam, _, _, chord, _, theta = _straight_geometry(straight_runs, spec, "omni_calibration",
                                                        max_turn_rad)
     classes = [omni_path_class(r, spec) for r in straight_runs]
@@ -874,24 +900,67 @@ def omni_calibration(straight_runs, spec: BaseSpec, rotation_runs=(), *,
         factors[path] = StraightFactors(path, int(idx.sum()), float(lam_m),
                                         float(1 + 2 * spec.wheelbase * lam_m / (r_nom[w] * th_slow)),
                                         float(L[idx].mean() / chord[idx].mean()), float(L[idx].mean()))
+    return factors
 
-    runs_pt = [_pose_ticks(r) for r in straight_runs]
-    rot_pt = [_pose_ticks(r) for r in rotation_runs]
+
+def _determined_diameters(runs_pt: list, spec: BaseSpec, rank_tol: float) -> tuple[np.ndarray, list]:
+    """Which wheel diameters the straight runs determine.
+
+    Weakly excited columns (an idle wheel) are dropped by their size (:data:`OMNI_RANK_TOL`), then
+    collinear ones by the pivoted QR (which compares unit-norm columns).
+
+    Parameters
+    ----------
+    runs_pt : list of (ndarray, ndarray)
+        Poses and ticks of each straight run (:func:`_pose_ticks`).
+    spec : BaseSpec
+    rank_tol : float
+
+    Returns
+    -------
+    kept : ndarray of int
+        Indices of the determined diameters.
+    undetermined : list of str
+        Names of the others (kept nominal).
+    """
+    n = spec.n_wheels
     space = param_space(spec)
     cols = np.arange(n)
-    # Which diameters the straight runs determine: weakly excited columns (an idle wheel) by
-    # their size, then collinear ones by the pivoted QR (which compares unit-norm columns).
     J0 = _end_residual(runs_pt, spec, cols, slice(0, 2))[1](np.zeros(n))
     norms = np.linalg.norm(J0, axis=0)
     strong = np.flatnonzero(norms >= rank_tol * norms.max())
     ident = identifiability(J0[:, strong], space.subset(np.isin(np.arange(len(space)), strong)))
     kept = strong[np.sort(ident.kept)]
-    undetermined = [space.params[i].name for i in range(n) if i not in kept]
+    return kept, [space.params[i].name for i in range(n) if i not in kept]
+
+
+def _alternate_diameters_and_centre(runs_pt: list, rot_pt: list, spec: BaseSpec, kept: np.ndarray,
+                                    max_iter: int) -> tuple[np.ndarray, np.ndarray]:
+    """Fit the determined diameters to the straight runs and the centre distance to the rotation runs.
+
+    Straight runs fix the diameters at the current centre distance, rotation runs the centre
+    distance at the current diameters; a diameter difference also turns the base (at a rate set
+    by the centre distance), so the two alternate until neither moves (at most ``max_iter`` rounds).
+
+    Parameters
+    ----------
+    runs_pt, rot_pt : list of (ndarray, ndarray)
+        Poses and ticks of the straight and of the rotation runs.
+    spec : BaseSpec
+    kept : ndarray of int
+        The diameters fitted (:func:`_determined_diameters`).
+    max_iter : int
+
+    Returns
+    -------
+    x : ndarray, shape (P,)
+        The base parameters (diameter changes [m], then the centre distance's [m]).
+    std : ndarray, shape (n_wheels,) [m]
+        Standard errors of the diameters (0 where not fitted).
+    """
+    n = spec.n_wheels
     x = _zero_x(spec)
     std = np.zeros(n)
-    # Straight runs fix the diameters at the current centre distance, rotation runs the centre
-    # distance at the current diameters; a diameter difference also turns the base (at a rate
-    # set by the centre distance), so alternate until neither moves.
     for _ in range(max_iter):
         previous = x.copy()
         if len(kept):
@@ -909,19 +978,28 @@ def omni_calibration(straight_runs, spec: BaseSpec, rotation_runs=(), *,
         x[n] = levenberg_marquardt(res_r, jac_r, x[n:n + 1]).x[0]
         if np.max(np.abs(x - previous)) < 1e-12:
             break
-    rotation = None
-    if rotation_runs:
-        # the test's own factors: end errors of the uncorrected robot ([LRW] Fig. 7) and the
-        # eq. (9) wheel rotations that move the base by -(x_c, y_c, theta_c), expressed in the
-        # body frame at the mean end heading, through the nominal rolling rows of eq. (8)
-        true_end, odo_end = end_points(rotation_runs, spec)
-        xc, yc, thc = (true_end - odo_end).mean(axis=0)
-        psi = odo_end[:, 2].mean()
-        c, s = np.cos(psi), np.sin(psi)
-        body = np.array([-(c * xc + s * yc), -(-s * xc + c * yc), -thc])
-        wheel_corr = np.linalg.lstsq(odometry_matrix(spec, _zero_x(spec)), body, rcond=None)[0]
-        rotation = RotationFactors(len(rotation_runs), float(true_end[:, 2].mean()), float(xc),
-                                   float(yc), float(thc), wheel_corr)
-    corrected = apply(spec, x)
-    return OmniResult(factors, rotation, corrected.diameters, std, float(corrected.wheelbase),
-                      undetermined, x, corrected)
+    return x, std
+
+
+def _rotation_factors(rotation_runs: list, spec: BaseSpec) -> RotationFactors:
+    """The rotation test's own factors (the omni-base paper, Sec. V-C).
+
+    The end errors of the uncorrected robot ([LRW] Fig. 7) and the eq. (9) wheel rotations [rad]
+    that move the base by -(x_c, y_c, theta_c), expressed in the body frame at the mean end
+    heading, through the nominal rolling rows of eq. (8).
+
+    Parameters
+    ----------
+    rotation_runs : list of run-like
+        At least one on-the-spot rotation.
+    spec : BaseSpec
+        The nominal base.
+    """
+    true_end, odo_end = end_points(rotation_runs, spec)
+    xc, yc, thc = (true_end - odo_end).mean(axis=0)
+    psi = odo_end[:, 2].mean()
+    c, s = np.cos(psi), np.sin(psi)
+    body = np.array([-(c * xc + s * yc), -(-s * xc + c * yc), -thc])
+    wheel_corr = np.linalg.lstsq(odometry_matrix(spec, _zero_x(spec)), body, rcond=None)[0]
+    return RotationFactors(len(rotation_runs), float(true_end[:, 2].mean()), float(xc),
+                           float(yc), float(thc), wheel_corr)
