@@ -262,10 +262,6 @@ def arm_scene(vis, insp: ArmInspection, *, show_robot: bool = True, magnify: flo
         into the poses drawn).
     """
     import_meshcat()
-    import meshcat.animation as ma
-    import meshcat.geometry as mg
-    import meshcat.transformations as tf
-
     e_nom, e_cal = insp.err_nominal, insp.err_calibrated
     k = nice_magnification(e_nom, 0.15) if magnify is None else float(magnify)
     vmax = float(np.percentile(e_nom, 99)) if len(e_nom) else 1e-3
@@ -273,16 +269,53 @@ def arm_scene(vis, insp: ArmInspection, *, show_robot: bool = True, magnify: flo
     stats = {"mean_nominal_mm": 1e3 * float(e_nom.mean()), "max_nominal_mm": 1e3 * float(e_nom.max()),
              "mean_calibrated_mm": 1e3 * float(e_cal.mean()), "max_calibrated_mm": 1e3 * float(e_cal.max()),
              "n_poses": int(len(e_nom)), "n_test": int(np.sum(insp.split == "test"))}
-    # the page carries a few kB per pose drawn: at most large_n.PLOT_MAX_POSES of them, a seeded
-    # random subset (the figures above are of all poses; the legend says how many are drawn)
+    insp = _drawn_inspection(insp)
+    vmax_u = _draw_errors(vis, insp, k, vmax, colour_by)
+    m = insp.measured
+    _draw_current_and_floor(vis, insp)
+    picked = np.unique(np.linspace(0, len(m) - 1, min(len(m), MAX_ANIMATED_POSES)).round().astype(int))
+    if show_robot:
+        _draw_robot(vis, insp, picked if animate else None)
+    return {"magnify": k, "vmax_mm": 1e3 * vmax, **stats, "n_drawn": int(len(m)),
+            "animated_poses": picked.tolist(), "colour_by": colour_by,
+            **({"vmax_u95_mm": 1e3 * vmax_u} if colour_by == "u95" else {})}
+
+
+def _drawn_inspection(insp: ArmInspection) -> ArmInspection:
+    """``insp`` on the poses the page draws: at most :data:`manipcal.core.large_n.PLOT_MAX_POSES`,
+    a seeded random subset (the page carries a few kB per pose drawn; the figures of
+    :func:`arm_scene` are of all poses, the legend says how many are drawn)."""
     from ..core.large_n import plot_subset
 
-    drawn = plot_subset(np.arange(len(e_nom)))
-    if len(drawn) < len(e_nom):
+    n = len(insp.err_nominal)
+    drawn = plot_subset(np.arange(n))
+    if len(drawn) < n:
         insp = dataclasses.replace(insp, q=insp.q[drawn], station=insp.station[drawn], measured=insp.measured[drawn],
                                    nominal=insp.nominal[drawn], calibrated=insp.calibrated[drawn],
                                    split=insp.split[drawn], u95=None if insp.u95 is None else insp.u95[drawn])
-        e_nom, e_cal = e_nom[drawn], e_cal[drawn]
+    return insp
+
+
+def _draw_errors(vis, insp: ArmInspection, k: float, vmax: float, colour_by: str) -> float | None:
+    """The measured and predicted points (``points/*``) and the magnified error vectors (``errors/*``).
+
+    Parameters
+    ----------
+    vis : meshcat.Visualizer
+    insp : ArmInspection
+        The poses drawn.
+    k : float
+        Error magnification.
+    vmax : float [m]
+        Top of the errors' colour scale.
+    colour_by : {"error", "u95"}
+
+    Returns
+    -------
+    float or None
+        Top of the u95 colour scale [m] (``colour_by == "u95"``).
+    """
+    e_nom, e_cal = insp.err_nominal, insp.err_calibrated
     m = insp.measured
     tip_nom = m + k * (insp.nominal - m)
     tip_cal = m + k * (insp.calibrated - m)
@@ -290,6 +323,7 @@ def arm_scene(vis, insp: ArmInspection, *, show_robot: bool = True, magnify: flo
     set_mesh(vis["points/nominal"], balls_mesh(tip_nom, 0.006, NOMINAL_RGB))
     set_mesh(vis["points/calibrated"], balls_mesh(tip_cal, 0.006, CALIBRATED_RGB))
     set_mesh(vis["errors/nominal"], tubes_mesh(m, tip_nom, 0.0035, colours_from_values(e_nom, vmax)))
+    vmax_u = None
     if colour_by == "u95":
         if insp.u95 is None:
             raise CalibrationError("--colour-by u95: predictions.csv has no u95_mm column (calibrate again)")
@@ -301,34 +335,58 @@ def arm_scene(vis, insp: ArmInspection, *, show_robot: bool = True, magnify: flo
     test = insp.split == "test"
     if test.any():  # held-out poses: a translucent grey halo
         set_mesh(vis["points/held_out"], balls_mesh(m[test], 0.014, (0.75, 0.75, 0.75)), opacity=0.5)
+    return vmax_u
+
+
+def _draw_current_and_floor(vis, insp: ArmInspection) -> None:
+    """The ring around the pose shown (``current``, at the first) and the floor grid (0.25 m)
+    under the measured points."""
+    import meshcat.geometry as mg
+    import meshcat.transformations as tf
+
+    m = insp.measured
     vis["current"].set_object(mg.Sphere(0.03), mg.MeshBasicMaterial(color=0x1565C0, opacity=0.45,
                                                                         transparent=True))
     vis["current"].set_transform(tf.translation_matrix(m[0]))
     reach = float(np.max(np.abs(m[:, :2]))) + 0.2
     floor_grid(vis, [-reach, -reach], [reach, reach], 0.25)
     vis["/Axes"].set_property("visible", False)   # its x axis shades through the robot's orange
-    picked = np.unique(np.linspace(0, len(m) - 1, min(len(m), MAX_ANIMATED_POSES)).round().astype(int))
-    if show_robot:
-        viz = _robot_visualizer(vis, insp.robot)
-        viz.display(insp.q[0])
-        if animate:
-            anim = ma.Animation(default_framerate=2)
-            for frame, i in enumerate(picked):
-                with anim.at_frame(vis, frame) as f:
-                    viz.viewer = f
-                    viz.display(insp.q[i])
-                    f["current"].set_transform(tf.translation_matrix(m[i]))
-                # hold each pose, then step to the next: the same keys again 0.96 later (what
-                # displaying the pose again records, without its kinematics and quaternions)
-                for clip in anim.clips.values():
-                    for track in clip.tracks.values():
-                        if track.frames and track.frames[-1] == frame:
-                            track.set_property(frame + 0.96, track.values[-1])
-            viz.viewer = vis
-            vis.set_animation(anim, play=False)
-    return {"magnify": k, "vmax_mm": 1e3 * vmax, **stats, "n_drawn": int(len(m)),
-            "animated_poses": picked.tolist(), "colour_by": colour_by,
-            **({"vmax_u95_mm": 1e3 * vmax_u} if colour_by == "u95" else {})}
+
+
+def _draw_robot(vis, insp: ArmInspection, picked: np.ndarray | None) -> None:
+    """The robot (``robot``) at the first pose and, with ``picked``, an animation stepping through
+    those poses (one keyframe each, held 0.96 of a frame).
+
+    Parameters
+    ----------
+    vis : meshcat.Visualizer
+    insp : ArmInspection
+        The poses drawn.
+    picked : ndarray of int, or None
+        Indices of the animated poses (None: no animation).
+    """
+    import meshcat.animation as ma
+    import meshcat.transformations as tf
+
+    m = insp.measured
+    viz = _robot_visualizer(vis, insp.robot)
+    viz.display(insp.q[0])
+    if picked is None:
+        return
+    anim = ma.Animation(default_framerate=2)
+    for frame, i in enumerate(picked):
+        with anim.at_frame(vis, frame) as f:
+            viz.viewer = f
+            viz.display(insp.q[i])
+            f["current"].set_transform(tf.translation_matrix(m[i]))
+        # hold each pose, then step to the next: the same keys again 0.96 later (what
+        # displaying the pose again records, without its kinematics and quaternions)
+        for clip in anim.clips.values():
+            for track in clip.tracks.values():
+                if track.frames and track.frames[-1] == frame:
+                    track.set_property(frame + 0.96, track.values[-1])
+    viz.viewer = vis
+    vis.set_animation(anim, play=False)
 
 
 def arm_legend(insp: ArmInspection, info: dict) -> str:

@@ -259,41 +259,92 @@ def base_scene(session_dir, calibration_json, html_path=None, *, vis=None, step:
         before/after.
     """
     from ..io.files import write_text_atomic
-    from .scene import (balls_mesh, floor_grid, import_meshcat, legend_html, merge_meshes,
-                         nice_magnification, ribbon_mesh, set_camera, set_mesh, static_visualizer,
-                         swatch, tubes_mesh)
+    from .scene import floor_grid, import_meshcat, set_camera, static_visualizer
 
     import_meshcat()
-    import meshcat.animation as ma
-    import meshcat.geometry as mg
-
     doc, session, nominal, calibrated = load_base_calibration(session_dir, calibration_json)
     paths = session_paths(session, nominal, calibrated)
     window = None
     if vis is None:
         vis, window = static_visualizer()
-    z = {"truth": 0.001, "before": 0.002, "after": 0.003}
-    width = {"truth": 0.007, "before": 0.005, "after": 0.005}
-    rgb = {"truth": GROUND_TRUTH_RGB, "before": BEFORE_RGB, "after": AFTER_RGB}
+    k_mag = _draw_paths(vis, paths)
+    xy = np.concatenate([p["truth"][:, :2] for p in paths])
+    floor_grid(vis, xy.min(axis=0) - 0.25, xy.max(axis=0) + 0.25, 0.25)
+    vis["/Axes"].set_property("visible", False)   # the mocap origin is the start corner, under the paths
+    _draw_moving_base(vis, calibrated, paths[0], step)
+    centre = 0.5 * (xy.min(axis=0) + xy.max(axis=0))
+    span = float(np.max(xy.max(axis=0) - xy.min(axis=0)))
+    target = np.array([centre[0], centre[1], 0.0])
+    set_camera(vis, target + max(span, 0.5) * np.array([0.1, -0.45, 0.95]), target)
+    info = {"session": session.id, "method": str(doc.get("method", "?")), "n_runs": len(paths),
+            "end_before_mm": _end_mean_mm(paths, "before"), "end_after_mm": _end_mean_mm(paths, "after"),
+            "end_magnify": k_mag,
+            "diameters_m": {"before": nominal.diameters.tolist(), "after": calibrated.diameters.tolist()},
+            "wheelbase_m": {"before": nominal.wheelbase, "after": calibrated.wheelbase}}
+    if window is not None and html_path is not None:
+        title = f"Base {session.kind} session {session.id}"
+        write_text_atomic(html_path, window.html(_base_legend(info, nominal, calibrated, title), title=title))
+    return info
+
+
+#: Height [m], width [m] and colour of the ground-truth path and the odometry before / after.
+_PATH_Z = {"truth": 0.001, "before": 0.002, "after": 0.003}
+_PATH_WIDTH = {"truth": 0.007, "before": 0.005, "after": 0.005}
+_PATH_RGB = {"truth": GROUND_TRUTH_RGB, "before": BEFORE_RGB, "after": AFTER_RGB}
+
+
+def _draw_paths(vis, paths: list[dict]) -> float:
+    """The paths (``paths/*``, strips on the floor), their ends (``ends/*``) and the end errors
+    (``end_errors/*``, true end -> odometry end, magnified).
+
+    Parameters
+    ----------
+    vis : meshcat.Visualizer
+    paths : list of dict
+        Per run, ``truth``, ``before`` and ``after`` poses (x [m], y [m], heading [rad]) (:func:`session_paths`).
+
+    Returns
+    -------
+    float
+        The end errors' magnification.
+    """
+    from .scene import balls_mesh, merge_meshes, nice_magnification, ribbon_mesh, set_mesh, tubes_mesh
+
     for key in ("truth", "before", "after"):
-        set_mesh(vis[f"paths/{key}"], merge_meshes(ribbon_mesh(p[key][::2, :2], width[key], z[key], rgb[key])
-                                                   for p in paths))
-        ends = np.array([[*p[key][-1, :2], z[key] + 0.01] for p in paths])
-        set_mesh(vis[f"ends/{key}"], balls_mesh(ends, 0.012, rgb[key]))
+        set_mesh(vis[f"paths/{key}"], merge_meshes(ribbon_mesh(p[key][::2, :2], _PATH_WIDTH[key], _PATH_Z[key],
+                                                               _PATH_RGB[key]) for p in paths))
+        ends = np.array([[*p[key][-1, :2], _PATH_Z[key] + 0.01] for p in paths])
+        set_mesh(vis[f"ends/{key}"], balls_mesh(ends, 0.012, _PATH_RGB[key]))
     err_len = np.array([np.hypot(*(p[k][-1, :2] - p["truth"][-1, :2])) for p in paths for k in ("before", "after")])
     k_mag = nice_magnification(err_len, 0.3)
     for key in ("before", "after"):
         a = np.array([[*p["truth"][-1, :2], 0.02] for p in paths])
         b = a + k_mag * np.array([[*(p[key][-1, :2] - p["truth"][-1, :2]), 0.0] for p in paths])
-        set_mesh(vis[f"end_errors/{key}"], tubes_mesh(a, b, 0.004, rgb[key]))
-    xy = np.concatenate([p["truth"][:, :2] for p in paths])
-    floor_grid(vis, xy.min(axis=0) - 0.25, xy.max(axis=0) + 0.25, 0.25)
-    vis["/Axes"].set_property("visible", False)   # the mocap origin is the start corner, under the paths
+        set_mesh(vis[f"end_errors/{key}"], tubes_mesh(a, b, 0.004, _PATH_RGB[key]))
+    return k_mag
+
+
+def _draw_moving_base(vis, calibrated: B.BaseSpec, run: dict, step: int) -> None:
+    """The base (``base``) and the odometry's estimates (``markers/before``, ``markers/after``),
+    shown a third along ``run`` and animated along its ground truth.
+
+    Parameters
+    ----------
+    vis : meshcat.Visualizer
+    calibrated : BaseSpec
+        The base drawn.
+    run : dict
+        ``truth``, ``before``, ``after`` poses of one run (:func:`session_paths`).
+    step : int
+        Keyframe every ``step`` samples (20 Hz data).
+    """
+    import meshcat.animation as ma
+    import meshcat.geometry as mg
+
     _base_body(vis["base"], calibrated)
     for key in ("before", "after"):
         vis[f"markers/{key}"].set_object(mg.Sphere(0.02), mg.MeshBasicMaterial(color=int(
-            "".join(f"{int(255 * c):02x}" for c in rgb[key]), 16)))
-    run = paths[0]
+            "".join(f"{int(255 * c):02x}" for c in _PATH_RGB[key]), 16)))
     shown = len(run["truth"]) // 3        # off the start corner, where every run ends
     vis["base"].set_transform(_pose_matrix(run["truth"][shown]))
     for key in ("before", "after"):
@@ -305,31 +356,34 @@ def base_scene(session_dir, calibration_json, html_path=None, *, vis=None, step:
             for key in ("before", "after"):
                 f[f"markers/{key}"].set_transform(_pose_matrix(run[key][k]) @ _lift(0.03))
     vis.set_animation(anim, play=False)
-    centre = 0.5 * (xy.min(axis=0) + xy.max(axis=0))
-    span = float(np.max(xy.max(axis=0) - xy.min(axis=0)))
-    target = np.array([centre[0], centre[1], 0.0])
-    set_camera(vis, target + max(span, 0.5) * np.array([0.1, -0.45, 0.95]), target)
-    info = {"session": session.id, "method": str(doc.get("method", "?")), "n_runs": len(paths),
-            "end_before_mm": _end_mean_mm(paths, "before"), "end_after_mm": _end_mean_mm(paths, "after"),
-            "end_magnify": k_mag,
-            "diameters_m": {"before": nominal.diameters.tolist(), "after": calibrated.diameters.tolist()},
-            "wheelbase_m": {"before": nominal.wheelbase, "after": calibrated.wheelbase}}
-    if window is not None and html_path is not None:
-        names = ", ".join(w.name for w in nominal.wheels)
-        dn = ", ".join(f"{1e3 * d:.3f}" for d in nominal.diameters)
-        dc = ", ".join(f"{1e3 * d:.3f}" for d in calibrated.diameters)
-        rows = [swatch(GROUND_TRUTH_RGB, f"ground truth (motion capture), {len(paths)} runs"),
-                swatch(BEFORE_RGB, f"odometry, nominal: D = {dn} mm, L = {1e3 * nominal.wheelbase:.2f} mm; "
-                        f"end error mean {info['end_before_mm']:.1f} mm"),
-                swatch(AFTER_RGB, f"odometry, calibrated ({info['method']}): D = {dc} mm, "
-                        f"L = {1e3 * calibrated.wheelbase:.2f} mm; end error mean {info['end_after_mm']:.1f} mm")]
-        notes = [f"Wheels in order {names}. Odometry starts at each run's true start pose; dots mark the ends, "
-                 f"arrows go from each true end to the odometry's end, magnified x{k_mag:g}. Grid 0.25 m.",
-                 "Open Controls (right) &rsaquo; Animations: the base follows run 1, the red and blue balls its "
-                 "nominal and calibrated odometry."]
-        title = f"Base {session.kind} session {session.id}"
-        write_text_atomic(html_path, window.html(legend_html(title, rows, None, notes), title=title))
-    return info
+
+
+def _base_legend(info: dict, nominal: B.BaseSpec, calibrated: B.BaseSpec, title: str) -> str:
+    """The static page's legend: the paths' colours with the diameters D [mm], the centre
+    distance L [mm] and the mean end errors [mm], and how to read the scene.
+
+    Parameters
+    ----------
+    info : dict
+        :func:`base_scene`'s result.
+    nominal, calibrated : BaseSpec
+    title : str
+    """
+    from .scene import legend_html, swatch
+
+    names = ", ".join(w.name for w in nominal.wheels)
+    dn = ", ".join(f"{1e3 * d:.3f}" for d in nominal.diameters)
+    dc = ", ".join(f"{1e3 * d:.3f}" for d in calibrated.diameters)
+    rows = [swatch(GROUND_TRUTH_RGB, f"ground truth (motion capture), {info['n_runs']} runs"),
+            swatch(BEFORE_RGB, f"odometry, nominal: D = {dn} mm, L = {1e3 * nominal.wheelbase:.2f} mm; "
+                   f"end error mean {info['end_before_mm']:.1f} mm"),
+            swatch(AFTER_RGB, f"odometry, calibrated ({info['method']}): D = {dc} mm, "
+                   f"L = {1e3 * calibrated.wheelbase:.2f} mm; end error mean {info['end_after_mm']:.1f} mm")]
+    notes = [f"Wheels in order {names}. Odometry starts at each run's true start pose; dots mark the ends, "
+             f"arrows go from each true end to the odometry's end, magnified x{info['end_magnify']:g}. Grid 0.25 m.",
+             "Open Controls (right) &rsaquo; Animations: the base follows run 1, the red and blue balls its "
+             "nominal and calibrated odometry."]
+    return legend_html(title, rows, None, notes)
 
 
 def _lift(h: float):
