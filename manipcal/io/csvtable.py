@@ -174,25 +174,9 @@ def read_table(path, *, header: bool = True, delimiter: str | None = None, decim
     Table
     """
     source = str(path)
-    try:
-        raw = Path(path).read_bytes()
-    except FileNotFoundError:
-        raise CalibrationError(f"{source}: no such file") from None
-    except IsADirectoryError:
-        raise CalibrationError(f"{source}: is a folder, expected a CSV file") from None
-    except OSError as exc:
-        raise CalibrationError(f"{source}: cannot read the file ({exc.strerror})") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise CalibrationError(f"{source}: not UTF-8 text (byte {exc.start})") from None
-
-    def skipped(line: str) -> bool:
-        s = line.strip()
-        return not s or (comment is not None and s.startswith(comment))
-
+    text = _read_text(path)
     lines = text.splitlines()
-    first = next((k for k, line in enumerate(lines) if not skipped(line)), None)
+    first = next((k for k, line in enumerate(lines) if not _skipped_line(line, comment)), None)
     if first is None:
         raise CalibrationError(f"{source}: the file is empty; expected {expected}")
     if delimiter is None:
@@ -210,34 +194,80 @@ def read_table(path, *, header: bool = True, delimiter: str | None = None, decim
         records = records[1:]
     table = Table(source, names, [], [], delimiter, decimal_comma, strict_decimal)
     if names is not None:
-        seen: dict[str, int] = {}
-        for k, name in enumerate(names, start=1):
-            if not name:
-                continue  # e.g. a trailing separator: an unnamed column is ignored like any extra
-            if name in seen:
-                raise table.error(None, name, f"column {name!r} appears twice (columns {seen[name]} "
-                                              f"and {k}); keep one")
-            seen[name] = k
-    for r, record in enumerate(records, start=1):
-        if not any(c.strip() for c in record) or (comment is not None and record[0].strip().startswith(comment)):
-            continue  # blank or comment line: keep counting so row numbers match a spreadsheet
-        if names is None:
-            while record and not record[-1].strip():
-                record = record[:-1]
-        if not ragged and names is not None and len(record) != len(names):
-            raise table.error(r, None, f"{len(record)} cells, the header has {len(names)} "
-                                       f"(separator {delimiter!r})")
-        table.cells.append(record)
-        table.rows.append(r)
+        _check_unique_names(table)
+    _add_records(table, records, comment, ragged)
     if names is not None:
-        for k, name in enumerate(names):
-            if not name:
-                held = next(((r, c[k].strip()) for r, c in zip(table.rows, table.cells)
-                             if k < len(c) and c[k].strip()), None)
-                if held:
-                    table.unnamed.append((k + 1, *held))
+        _note_unnamed_cells(table)
     if len(table.cells) < min_rows:
         if names is not None and not table.cells:
             raise table.error(None, None, "no data rows after the header")
         raise CalibrationError(f"{source}: {len(table.cells)} data rows, expected at least {min_rows}")
     return table
+
+
+def _read_text(path) -> str:
+    """The text of the file ``path`` (UTF-8, a byte-order mark dropped), or a :class:`CalibrationError`
+    naming it and why it cannot be read."""
+    source = str(path)
+    try:
+        raw = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise CalibrationError(f"{source}: no such file") from None
+    except IsADirectoryError:
+        raise CalibrationError(f"{source}: is a folder, expected a CSV file") from None
+    except OSError as exc:
+        raise CalibrationError(f"{source}: cannot read the file ({exc.strerror})") from None
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise CalibrationError(f"{source}: not UTF-8 text (byte {exc.start})") from None
+
+
+def _skipped_line(line: str, comment: str | None) -> bool:
+    """A blank line, or one starting (after blanks) with ``comment``."""
+    s = line.strip()
+    return not s or (comment is not None and s.startswith(comment))
+
+
+def _check_unique_names(table: Table) -> None:
+    """Refuse a header that names a column twice (unnamed columns aside: they are ignored)."""
+    seen: dict[str, int] = {}
+    for k, name in enumerate(table.header, start=1):
+        if not name:
+            continue  # e.g. a trailing separator: an unnamed column is ignored like any extra
+        if name in seen:
+            raise table.error(None, name, f"column {name!r} appears twice (columns {seen[name]} "
+                                          f"and {k}); keep one")
+        seen[name] = k
+
+
+def _add_records(table: Table, records: list[list[str]], comment: str | None, ragged: bool) -> None:
+    """Append the data records to ``table`` with their row numbers (counted from 1 after the header).
+
+    Blank and comment lines are skipped but counted, so row numbers match a spreadsheet. Without
+    a header, trailing empty cells are dropped; with one (and not ``ragged``) a record of another
+    length than the header is refused.
+    """
+    names = table.header
+    for r, record in enumerate(records, start=1):
+        if not any(c.strip() for c in record) or (comment is not None and record[0].strip().startswith(comment)):
+            continue
+        if names is None:
+            while record and not record[-1].strip():
+                record = record[:-1]
+        if not ragged and names is not None and len(record) != len(names):
+            raise table.error(r, None, f"{len(record)} cells, the header has {len(names)} "
+                                       f"(separator {table.delimiter!r})")
+        table.cells.append(record)
+        table.rows.append(r)
+
+
+def _note_unnamed_cells(table: Table) -> None:
+    """Record in ``table.unnamed`` each unnamed column that holds a value: (column from 1, first
+    row holding one, that value)."""
+    for k, name in enumerate(table.header):
+        if not name:
+            held = next(((r, c[k].strip()) for r, c in zip(table.rows, table.cells)
+                         if k < len(c) and c[k].strip()), None)
+            if held:
+                table.unnamed.append((k + 1, *held))

@@ -95,17 +95,53 @@ def read_measurement_csv(path, robot, socket_distances=(), limit_tol=None) -> Me
                         limit_tol=LIMIT_TOLERANCE if limit_tol is None else limit_tol,
                         joint_types=robot.joint_types())
     table = read_table(path)   # the reader read_joint_csv used: the same rows and their numbers
-    header = table.header
     by_row = dict(zip(table.rows, table.cells))
     cells = [[c.strip() for c in by_row[r]] for r in jt.rows]
     rows = np.asarray(jt.rows, dtype=int)
-    col = {h: j for j, h in enumerate(header)}
-    K, point_cols = _point_columns(path, header)
-    # the table's own cell reader: finite numbers only ('nan'/'inf' are errors, not unseen points),
-    # the decimal mark of the file's separator
-    number = table.number
+    K, point_cols = _point_columns(path, table.header)
+    pts = _points_mm(path, table, rows, cells, point_cols)
+    kind, ids = _row_kinds(path, table, rows, cells, pts)
+    for m, names in enumerate(point_cols):    # 1e300 mm: a damaged cell, which would overflow in the fit
+        check_positions_mm(table, pts[:, m], names)
+    if looks_like_metres(pts):
+        raise CalibrationError(f"{path}: every point coordinate is below {METRES_SUSPECT_MM:g} in size and they "
+                               f"spread over less than {METRES_SUSPECT_MM:g}: looks like metres; the format "
+                               "wants millimetres")
+    station_names = np.asarray(jt.station, dtype=str)
+    stations = tuple(dict.fromkeys(station_names[kind == "points"].tolist())) or ("0",)
+    st = np.array([stations.index(s) if s in stations else 0 for s in station_names])
+    poses = PoseSet(q=jt.q, station=st, temp_c=jt.temp_c, direction=jt.direction)
+    models, model_rows = _point_models(poses, kind, pts, point_cols)
+    contact_models, contact_rows = _contact_models(poses, kind, ids, socket_distances)
+    models, model_rows = models + contact_models, model_rows + contact_rows
+    if socket_distances and not any(isinstance(x, SocketModel) for x in models):
+        raise CalibrationError(f"{path}: --socket-distance given but the file has no socket rows")
+    return MeasurementData(tuple(models), tuple(rows[m] for m in model_rows), tuple(model_rows), stations, K,
+                           str(path))
 
-    pts = np.full((len(cells), K, 3), np.nan)
+
+def _points_mm(path: Path, table, rows: np.ndarray, cells: list[list[str]], point_cols: list) -> np.ndarray:
+    """The measured points of every row [mm], NaN where a point was not seen (blank on x, y and z).
+
+    Parameters
+    ----------
+    path : Path
+    table : Table
+        The file's table: its cell reader takes finite numbers only ('nan'/'inf' are errors, not
+        unseen points), with the decimal mark of the file's separator.
+    rows : ndarray of int
+        The row number of each record.
+    cells : list of list of str
+        The stripped cells of each record.
+    point_cols : list of (str, str, str)
+        The x, y, z columns of each point.
+
+    Returns
+    -------
+    ndarray, shape (N, K, 3) [mm]
+    """
+    col = {h: j for j, h in enumerate(table.header)}
+    pts = np.full((len(cells), len(point_cols), 3), np.nan)
     for i, (k, r) in enumerate(zip(rows, cells)):
         for m, names in enumerate(point_cols):
             v = [r[col[c]] for c in names]
@@ -115,7 +151,32 @@ def read_measurement_csv(path, robot, socket_distances=(), limit_tol=None) -> Me
             if blank:
                 raise CalibrationError(f"{path}, row {k}: point {m + 1} is partly blank ({', '.join(blank)}); "
                                        "a point not seen is blank on x, y and z")
-            pts[i, m] = [number(k, c, x, "a coordinate in mm") for c, x in zip(names, v)]
+            pts[i, m] = [table.number(k, c, x, "a coordinate in mm") for c, x in zip(names, v)]
+    return pts
+
+
+def _row_kinds(path: Path, table, rows: np.ndarray, cells: list[list[str]], pts: np.ndarray):
+    """What each row measures: ``"points"``, a ``"plane"`` or a ``"socket"`` contact (one of them).
+
+    Parameters
+    ----------
+    path : Path
+    table : Table
+    rows : ndarray of int
+        The row number of each record.
+    cells : list of list of str
+        The stripped cells of each record.
+    pts : ndarray, shape (N, K, 3) [mm]
+        The points, NaN where not seen.
+
+    Returns
+    -------
+    kind : ndarray of str, shape (N,)
+    ids : dict
+        ``"plane"``, ``"socket"``: the contact's name of each of those rows, in row order.
+    """
+    col = {h: j for j, h in enumerate(table.header)}
+    K = pts.shape[1]
     kind = np.full(len(cells), "", dtype=object)
     ids = {"plane": [], "socket": []}
     for i, (k, r) in enumerate(zip(rows, cells)):
@@ -134,40 +195,60 @@ def read_measurement_csv(path, robot, socket_distances=(), limit_tol=None) -> Me
         else:
             raise CalibrationError(f"{path}, row {k}: no point seen and no plane or socket; expected at least one "
                                    "point (x1, y1, z1, ...) or a contact")
-    for m, names in enumerate(point_cols):    # 1e300 mm: a damaged cell, which would overflow in the fit
-        check_positions_mm(table, pts[:, m], names)
-    if looks_like_metres(pts):
-        raise CalibrationError(f"{path}: every point coordinate is below {METRES_SUSPECT_MM:g} in size and they "
-                               f"spread over less than {METRES_SUSPECT_MM:g}: looks like metres; the format "
-                               "wants millimetres")
-    station_names = np.asarray(jt.station, dtype=str)
-    stations = tuple(dict.fromkeys(station_names[kind == "points"].tolist())) or ("0",)
-    st = np.array([stations.index(s) if s in stations else 0 for s in station_names])
-    poses = PoseSet(q=jt.q, station=st, temp_c=jt.temp_c, direction=jt.direction)
-    models, model_rows = [], []
+    return kind, ids
+
+
+def _point_models(poses: PoseSet, kind: np.ndarray, pts: np.ndarray, point_cols: list) -> tuple[list, list]:
+    """The point rows' model: a :class:`PointModel` for one ``x, y, z`` point, else a
+    :class:`MarkerModel` (points in metres).
+
+    Returns
+    -------
+    models : list
+        None or one model.
+    model_rows : list of ndarray of int
+        The records of each model.
+    """
     m = np.flatnonzero(kind == "points")
-    if m.size:
-        if K == 1 and point_cols[0] == ("x", "y", "z"):
-            models.append(PointModel(poses.subset(m), pts[m, 0] * 1e-3))
-        else:
-            models.append(MarkerModel(poses.subset(m), pts[m] * 1e-3))
-        model_rows.append(m)
+    if not m.size:
+        return [], []
+    if pts.shape[1] == 1 and point_cols[0] == ("x", "y", "z"):
+        return [PointModel(poses.subset(m), pts[m, 0] * 1e-3)], [m]
+    return [MarkerModel(poses.subset(m), pts[m] * 1e-3)], [m]
+
+
+def _contact_models(poses: PoseSet, kind: np.ndarray, ids: dict, socket_distances) -> tuple[list, list]:
+    """The plane and socket rows' models (contacts indexed by name in order of appearance).
+
+    Parameters
+    ----------
+    poses : PoseSet
+        Every record's pose.
+    kind : ndarray of str, shape (N,)
+    ids : dict
+        ``"plane"``, ``"socket"``: the contact name of each of those rows (:func:`_row_kinds`).
+    socket_distances : sequence of str
+        ``"A,B,MM"`` known distances between sockets.
+
+    Returns
+    -------
+    models : list
+    model_rows : list of ndarray of int
+    """
+    models, model_rows = [], []
     for c in ("plane", "socket"):
         m = np.flatnonzero(kind == c)
         if not m.size:
             continue
         names = tuple(dict.fromkeys(ids[c]))
-        index = np.array([names.index(cells[i][col[c]]) for i in m])
+        index = np.array([names.index(v) for v in ids[c]])
         if c == "plane":
             models.append(PlaneModel(poses.subset(m), index, names))
         else:
             dist = tuple(parse_socket_distance(t, names) for t in socket_distances)
             models.append(SocketModel(poses.subset(m), index, names, distances=dist))
         model_rows.append(m)
-    if socket_distances and not any(isinstance(x, SocketModel) for x in models):
-        raise CalibrationError(f"{path}: --socket-distance given but the file has no socket rows")
-    return MeasurementData(tuple(models), tuple(rows[m] for m in model_rows), tuple(model_rows), stations, K,
-                           str(path))
+    return models, model_rows
 
 
 def _point_columns(path, header) -> tuple[int, list[tuple[str, str, str]]]:
