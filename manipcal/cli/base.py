@@ -299,10 +299,35 @@ def _write_plots(args, res, session, nominal, cal, cal_runs, inputs, json_in_plo
 
 def run(args) -> int:
     """``manipcal base``: calibrate, print, write the JSON and plots. Returns the exit status."""
-    from ..mobile import trace as T
-
     session_argument(args)
     inputs = _inputs(args)
+    json_in_plots = _check_outputs(args, inputs)
+    res, session, nominal, cal, cal_runs = calibrate(args)
+    _print_fit(args.method, res, session)
+    _print_findings(res)
+    _print_sessions(res, session)
+    _print_end_statistics(res)
+    ros = res.get("ros_diff_drive_controller")
+    if ros:
+        print("  ros diff_drive_controller:")
+        for k, v in ros.items():
+            print(f"    {k}: {v:.6f}")
+    if args.plots:
+        _write_plots(args, res, session, nominal, cal, cal_runs, inputs, json_in_plots)
+    if args.json and not json_in_plots:
+        write_text_atomic(args.json, json.dumps(_jsonable(res), indent=2) + "\n")
+    return 0
+
+
+def _check_outputs(args, inputs: dict) -> bool:
+    """Refuse ``--json`` and ``--plots`` before the fits when they would overwrite an input (or an
+    existing file without ``--force``) or cannot be written.
+
+    Returns
+    -------
+    bool
+        ``--json`` is a file of the ``--plots`` folder (written with the plots, as one set).
+    """
     json_in_plots = (args.json is not None and args.plots is not None
                      and args.json.parent.resolve() == args.plots.resolve())
     if args.json is not None and args.json.exists():
@@ -316,9 +341,15 @@ def run(args) -> int:
         check_output("argument --json", args.json.parent)
     if args.plots is not None:
         check_output_set(args.plots, force=args.force, inputs=inputs, option="--plots")
-    res, session, nominal, cal, cal_runs = calibrate(args)
-    ros = res.get("ros_diff_drive_controller")
-    print(f"{args.method} on {session.id} ({session.kind}, {len(session.runs)} runs)")
+    return json_in_plots
+
+
+def _print_fit(method: str, res: dict, session) -> None:
+    """Print the calibrated geometry [m], the setup chosen, the parameters and factors, and the
+    runs whose clocks were aligned or whose ground truth is misaligned with the ticks [ms]."""
+    from ..mobile import trace as T
+
+    print(f"{method} on {session.id} ({session.kind}, {len(session.runs)} runs)")
     print(f"  wheel_diameters_m: {np.round(res['wheel_diameters_m'], 6).tolist()}  "
           f"[{', '.join(res['wheel_names'])}]")
     print(f"  wheelbase_m: {res['wheelbase_m']:.6f}")
@@ -341,6 +372,11 @@ def run(args) -> int:
               + ", ".join(f"{n} ({lag[n]:+.0f} ms)" for n in res["sync_misaligned_runs"])
               + " by the position-based offset at the calibrated geometry (path-shape errors "
               "look like lags there; the heading-based clock lags above do not)")
+
+
+def _print_findings(res: dict) -> None:
+    """Print each finding (effect, wheel, value, the paper's factors, gain [mm]) and each effect
+    the method does not measure."""
     for f in res["findings"]:
         value = ", ".join(f"{v:+.4g}" for v in np.atleast_1d(f["value"]))
         factors = ", ".join(f"{k} {v:.6g}" for k, v in f["evidence"].items()
@@ -351,6 +387,12 @@ def run(args) -> int:
               + f" gain={f['gain_mm']:.2f} mm{pct} ({f.get('gain_metric', 'cross-validated path RMS')})")
     for f in res.get("not_measured", []):
         print(f"  not measured: {f['effect']} ({f['why']})")
+
+
+def _print_sessions(res: dict, session) -> None:
+    """Print, per session (the calibration one, then each validated one), the end errors before
+    and after [mm], the gain [%] with its 95 % interval over runs and the path RMS [mm]; a
+    validated session with other metadata also against the calibration session's nominal model."""
     print("  session          runs  end before  end after   gain  [95 % over runs]   path RMS "
           "before/after [mm]")
     for v in [res["calibration"]] + res["validation"]:
@@ -366,6 +408,11 @@ def run(args) -> int:
             print(f"  {'':15s} {'':4s} {v['end_before_cal_nominal_mm']:10.1f} {'':10s} "
                   f"{v['improvement_vs_cal_nominal_pct']:6.1f} % {c}   before = nominal of "
                   f"{session.id} (this session's metadata differ)")
+
+
+def _print_end_statistics(res: dict) -> None:
+    """Print the radial end errors' statistics [mm] per session, before and after, and those of
+    the simulated double square when it was run."""
     print(f"  radial end error statistics [mm] (eq. 18-22 of {_DIFF_PAPER}, Table 4 of {_OMNI_PAPER}):")
     print("  session          when    mean    std   skew   kurt  z_skew  z_kurt  normal m/z   (m: |skew|, |kurt| <= 2; z: |z_skew|, |z_kurt| <= 2)")
     for v in [res["calibration"]] + res["validation"]:
@@ -380,12 +427,3 @@ def run(args) -> int:
             print(f"    {m:10s} improvement {v['improvement_pct']:6.1f} %")
             _print_stats("", "before", v["stats_before"], 4)
             _print_stats("", "after", v["stats_after"], 4)
-    if ros:
-        print("  ros diff_drive_controller:")
-        for k, v in ros.items():
-            print(f"    {k}: {v:.6f}")
-    if args.plots:
-        _write_plots(args, res, session, nominal, cal, cal_runs, inputs, json_in_plots)
-    if args.json and not json_in_plots:
-        write_text_atomic(args.json, json.dumps(_jsonable(res), indent=2) + "\n")
-    return 0
