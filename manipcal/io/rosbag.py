@@ -520,40 +520,72 @@ def base_session_from_bags(bags, out_dir, spec, *, joint_topic: str = "/joint_st
     meta = _metadata_rows(spec, len(bags), side_m)
     sid = out_dir.name
     kept, dropped, clock = [], [], ""
+    topics = (joint_topic, pose_topic)
     with output_folder(out_dir, command="import_rosbag base", force=force, inputs=inputs) as tmp:
         for r, bag in enumerate(bags, start=1):
-            js = read_topic(bag, joint_topic, [JOINT_STATE])
-            gt = read_topic(bag, pose_topic, [POSE_STAMPED, POSE_COV_STAMPED, ODOMETRY])
-            (t_js, t_gt), clock = _common_clock(bag, [js, gt])
-            phi = _joint_positions(bag, js, _wheel_names(bag, js, spec, wheel_joints))
-            order = np.argsort(t_js, kind="stable")
-            t_js, phi = t_js[order], phi[order]
-            k = match_nearest(t_js, t_gt, 1e9 * tolerance_s)
-            ok = np.flatnonzero(k >= 0)
-            if len(ok) < 2:
-                raise CalibrationError(f"{bag}: {len(ok)} of {len(t_js)} {joint_topic!r} cycles have a "
-                                       f"{pose_topic!r} pose within {tolerance_s:g} s; need at least 2")
-            xyz, quat = zip(*(_pose_of(gt.msgs[i], gt.msgtype) for i in k[ok]))
-            finite = np.all(np.isfinite(np.array(xyz)), axis=1) & np.all(np.isfinite(np.array(quat)), axis=1)
-            if not finite.all():   # a mocap dropout published as NaN: refuse, do not write it out
-                i = int(k[ok][np.flatnonzero(~finite)[0]])
-                raise CalibrationError(f"{bag}: topic {pose_topic!r}, message {i + 1}: non-finite pose "
-                                       f"{np.array(xyz)[~finite][0].tolist()}, expected finite x, y [m] and "
-                                       "orientation")
-            xy = np.array(xyz)[:, :2]
-            theta = np.unwrap(_yaw(np.array(quat)))
-            ticks = np.diff(phi[ok], axis=0, prepend=phi[ok][:1]) * spec.ticks_per_rad
-            t = 1e-9 * (t_js[ok] - t_js[ok][0])   # from the run's first cycle, exact to the nanosecond
-            if np.any(np.diff(t_js[ok]) <= 0):
-                i = int(np.flatnonzero(np.diff(t_js[ok]) <= 0)[0]) + 1
-                raise CalibrationError(f"{bag}: topic {joint_topic!r}: two cycles at one time "
-                                       f"({t_js[ok][i]} ns, messages in time order {i} and {i + 1})")
-            rows = np.column_stack([t, xy, theta, ticks])
+            rows, n_cycles, clock = _run_rows(bag, spec, topics, wheel_joints, tolerance_s)
             _write_rows(tmp / f"{sid}_run-{r:02d}.csv", rows)
-            kept.append(int(len(ok)))
-            dropped.append(int(len(t_js) - len(ok)))
+            kept.append(int(len(rows)))
+            dropped.append(int(n_cycles - len(rows)))
         _write_rows(tmp / f"{sid}_metadata.csv", meta)
     return BaseImport(out_dir, kept, dropped, clock)
+
+
+def _run_rows(bag: Path, spec, topics: tuple[str, str], wheel_joints, tolerance_s: float):
+    """One run's rows in the OptiOdom layout: each joint-state cycle paired with its nearest
+    ground-truth pose.
+
+    Parameters
+    ----------
+    bag : Path
+        The run's rosbag2 folder.
+    spec : BaseSpec
+        The nominal base (its wheels' ticks per radian).
+    topics : (str, str)
+        The joint-state topic and the ground-truth pose topic.
+    wheel_joints : sequence of str or None
+        Joint-state names of the spec's wheels (default: matched by wheel name).
+    tolerance_s : float [s]
+        Largest time between a cycle and its pose.
+
+    Returns
+    -------
+    rows : ndarray, shape (M, 4 + n_wheels)
+        t [s] from the first paired cycle, x, y [m], heading [rad] (unwrapped), ticks per wheel
+        since the previous cycle.
+    n_cycles : int
+        Joint-state cycles in the bag (those without a pose within the tolerance are dropped).
+    clock : str
+        The clock the topics were matched on.
+    """
+    joint_topic, pose_topic = topics
+    js = read_topic(bag, joint_topic, [JOINT_STATE])
+    gt = read_topic(bag, pose_topic, [POSE_STAMPED, POSE_COV_STAMPED, ODOMETRY])
+    (t_js, t_gt), clock = _common_clock(bag, [js, gt])
+    phi = _joint_positions(bag, js, _wheel_names(bag, js, spec, wheel_joints))
+    order = np.argsort(t_js, kind="stable")
+    t_js, phi = t_js[order], phi[order]
+    k = match_nearest(t_js, t_gt, 1e9 * tolerance_s)
+    ok = np.flatnonzero(k >= 0)
+    if len(ok) < 2:
+        raise CalibrationError(f"{bag}: {len(ok)} of {len(t_js)} {joint_topic!r} cycles have a "
+                               f"{pose_topic!r} pose within {tolerance_s:g} s; need at least 2")
+    xyz, quat = zip(*(_pose_of(gt.msgs[i], gt.msgtype) for i in k[ok]))
+    finite = np.all(np.isfinite(np.array(xyz)), axis=1) & np.all(np.isfinite(np.array(quat)), axis=1)
+    if not finite.all():   # a mocap dropout published as NaN: refuse, do not write it out
+        i = int(k[ok][np.flatnonzero(~finite)[0]])
+        raise CalibrationError(f"{bag}: topic {pose_topic!r}, message {i + 1}: non-finite pose "
+                               f"{np.array(xyz)[~finite][0].tolist()}, expected finite x, y [m] and "
+                               "orientation")
+    xy = np.array(xyz)[:, :2]
+    theta = np.unwrap(_yaw(np.array(quat)))
+    ticks = np.diff(phi[ok], axis=0, prepend=phi[ok][:1]) * spec.ticks_per_rad
+    t = 1e-9 * (t_js[ok] - t_js[ok][0])   # from the run's first cycle, exact to the nanosecond
+    if np.any(np.diff(t_js[ok]) <= 0):
+        i = int(np.flatnonzero(np.diff(t_js[ok]) <= 0)[0]) + 1
+        raise CalibrationError(f"{bag}: topic {joint_topic!r}: two cycles at one time "
+                               f"({t_js[ok][i]} ns, messages in time order {i} and {i + 1})")
+    return np.column_stack([t, xy, theta, ticks]), len(t_js), clock
 
 
 def _write_rows(path: Path, rows) -> None:

@@ -128,8 +128,34 @@ def write_calibrated_urdf(cal: Calibration, path, copy_meshes: bool = False) -> 
     root = parse_urdf(text)
     joints = {j.get("name"): j for j in root.findall("joint")}
     twists, offsets = geometric_twists(cal.model, cal.x)
-    n = robot.n_joints
-    names = robot.joint_names
+    _calibrate_joint_origins(joints, robot.joint_names, twists, offsets)
+    tip_link = robot.model.frames[robot.tip_id].name
+    _fold_last_error_frame(robot, joints, tip_link, twists[robot.n_joints - 1])
+    if tip_link in {l.get("name") for l in root.findall("link")}:
+        _append_reflector(root, cal, tip_link)
+    meshes = _rewrite_meshes(root, Path(robot.urdf_path), path.parent, copy_meshes)
+    with atomic_path(path) as tmp:
+        tmp.write_text(urdf_text(text, root), encoding="utf-8")
+    return meshes
+
+
+def _calibrate_joint_origins(joints: dict, names, twists: np.ndarray, offsets: np.ndarray) -> None:
+    """Fold the error frames and joint offsets into the chain joints' origins (in place).
+
+    Joint ``i``'s origin gets the error frame of the joint before it, then the rotation of its own
+    offset about its axis; the joints the calibration leaves alone keep their text.
+
+    Parameters
+    ----------
+    joints : dict of str to Element
+        The URDF's joints by name.
+    names : sequence of str
+        The chain's joints, base first.
+    twists : ndarray, shape (n, 6) [m, rad]
+        The error frame after each joint (:func:`manipcal.arm.model.geometric_twists`).
+    offsets : ndarray, shape (n,) [rad]
+        The joint offsets.
+    """
     for i, name in enumerate(names):
         j = joints[name]
         M0 = origin_matrix(j)
@@ -142,43 +168,59 @@ def write_calibrated_urdf(cal: Calibration, path, copy_meshes: bool = False) -> 
             R = np.eye(4)
             R[:3, :3] = pin.exp3(axis / np.linalg.norm(axis) * offsets[i])
             M = M @ R
-        if not np.array_equal(M, M0):  # joints the calibration leaves alone keep their text
+        if not np.array_equal(M, M0):
             set_origin(j, M)
-    # last error frame: on the last fixed joint between the last chain joint's child and the tip link
-    tip_link = robot.model.frames[robot.tip_id].name
+
+
+def _fold_last_error_frame(robot, joints: dict, tip_link: str, twist: np.ndarray) -> None:
+    """Fold the last error frame into the fixed joint whose child is the tip link (in place).
+
+    Parameters
+    ----------
+    robot : Robot
+    joints : dict of str to Element
+        The URDF's joints by name.
+    tip_link : str
+    twist : ndarray, shape (6,) [m, rad]
+        The error frame after the last chain joint.
+
+    Raises
+    ------
+    CalibrationError
+        ``twist`` is non-zero and the tip link is the last chain joint's child itself.
+    """
     by_child = {j.find("child").get("link"): j for j in joints.values() if j.find("child") is not None}
-    last = names[-1]
+    last = robot.joint_names[-1]
     fixed_chain = []
     link = tip_link
     while link in by_child and by_child[link].get("name") != last:
         fixed_chain.append(by_child[link])
         link = by_child[link].find("parent").get("link")
-    if np.any(twists[n - 1]):
+    if np.any(twist):
         if not fixed_chain:
             raise CalibrationError(
                 f"{robot.urdf_path}: the tip {tip_link!r} is the child link of {last!r}; the last "
                 "error frame has no fixed joint to fold into")
         fj = fixed_chain[0]  # the joint whose child is the tip link
-        set_origin(fj, origin_matrix(fj) @ pin.exp6(twists[n - 1]).homogeneous)
-    # reflector: a link and a fixed joint appended at the end of the robot element
+        set_origin(fj, origin_matrix(fj) @ pin.exp6(twist).homogeneous)
+
+
+def _append_reflector(root: ET.Element, cal: Calibration, tip_link: str) -> None:
+    """Append a ``reflector`` link and its fixed joint on the tip link at the end of the robot
+    element: the fitted tool offset [m] (and the probe frame's orientation, when fitted)."""
     sl = cal.model.tool_slice
-    if tip_link in {l.get("name") for l in root.findall("link")}:
-        T = np.eye(4)
-        T[:3, 3] = cal.x[sl]
-        if cal.model.orientation:  # the probe frame's measured orientation
-            T[:3, :3] = pin.exp3(cal.x[sl.stop: sl.stop + 3])
-        indent = (root.text or "\n  ") if len(root) else "\n  "
-        if len(root):
-            root[-1].tail = indent
-        ET.SubElement(root, "link", name="reflector").tail = indent
-        joint = ET.SubElement(root, "joint", name="reflector_joint", type="fixed")
-        joint.text = indent + "  "
-        ET.SubElement(joint, "parent", link=tip_link).tail = indent + "  "
-        ET.SubElement(joint, "child", link="reflector").tail = indent + "  "
-        set_origin(joint, T)
-        joint.find("origin").tail = indent
-        joint.tail = "\n"
-    meshes = _rewrite_meshes(root, Path(robot.urdf_path), path.parent, copy_meshes)
-    with atomic_path(path) as tmp:
-        tmp.write_text(urdf_text(text, root), encoding="utf-8")
-    return meshes
+    T = np.eye(4)
+    T[:3, 3] = cal.x[sl]
+    if cal.model.orientation:  # the probe frame's measured orientation
+        T[:3, :3] = pin.exp3(cal.x[sl.stop: sl.stop + 3])
+    indent = (root.text or "\n  ") if len(root) else "\n  "
+    if len(root):
+        root[-1].tail = indent
+    ET.SubElement(root, "link", name="reflector").tail = indent
+    joint = ET.SubElement(root, "joint", name="reflector_joint", type="fixed")
+    joint.text = indent + "  "
+    ET.SubElement(joint, "parent", link=tip_link).tail = indent + "  "
+    ET.SubElement(joint, "child", link="reflector").tail = indent + "  "
+    set_origin(joint, T)
+    joint.find("origin").tail = indent
+    joint.tail = "\n"
