@@ -155,24 +155,7 @@ def evidence_data(finding: dict, model, x: np.ndarray, std: np.ndarray | None, r
     e = p_meas - p_wo
     std = np.zeros(len(x)) if std is None else np.asarray(std, dtype=float)
     if driven_by == "temperature":
-        # growth direction at +1 K from the reference temperature, for k = 1 / K
-        e_th = model.effects[idx[0]]
-        t0 = e_th.t0_c or 0.0
-        unit_pose = PoseSet(q=poses.q, station=poses.station, temp_c=np.full(poses.n, t0 + 1.0),
-                            direction=poses.direction)
-        xk = x0.copy()
-        xk[slices[idx[0]]] = 1.0
-        g = model.evaluate(xk, unit_pose, jacobian=False)[0] - model.evaluate(x0, unit_pose, jacobian=False)[0]
-        length = np.linalg.norm(g, axis=1)
-        w = g / np.maximum(length, 1e-300)[:, None]
-        point = np.sum(w * e, axis=1)
-        fitted = np.sum(w * (p_sel - p_wo), axis=1)
-        dT = poses.temp_c - t0
-        k_sd = float(np.sqrt(sum(float(np.sum(std[slices[i]] ** 2)) for i in idx)))
-        return {"driver": np.asarray(poses.temp_c, dtype=float), "point": point, "fitted": fitted, "curve": True,
-                "fitted_sd": np.abs(length * dT) * k_sd, "noise_per_m": np.ones(poses.n), "unit": "m",
-                "driver_label": "temperature [deg C]",
-                "quantity_label": f"link {joint} growth along its direction"}
+        return _thermal_evidence(model, x0, std, idx, poses, e, p_sel - p_wo, joint)
     j = joint - 1
     dq = np.zeros(poses.n)
     var = np.zeros(poses.n)
@@ -184,22 +167,84 @@ def evidence_data(finding: dict, model, x: np.ndarray, std: np.ndarray | None, r
     lever = np.linalg.norm(d, axis=1)
     point = np.sum(d * e, axis=1) / np.maximum(lever ** 2, 1e-300)
     prismatic = is_prismatic(robot, joint)
-    if driven_by == "gravity torque":
-        from ..arm.coverage import urdf_gravity_torques
-
-        driver = urdf_gravity_torques(robot, poses.q)[:, j]
-        dl = f"joint {joint} URDF gravity {'force [N]' if prismatic else 'torque [N m]'}"
-    elif driven_by == "direction":
-        driver = np.asarray(poses.direction[:, j], dtype=float)
-        dl = f"joint {joint} approach direction"
-    else:
-        driver = poses.q[:, j] * 1e3 if prismatic else np.degrees(poses.q[:, j])
-        dl = f"joint {joint} {'position [mm]' if prismatic else 'angle [deg]'}"
+    driver, dl = _joint_driver(robot, poses, joint, driven_by)
     # the mass part of a compliance makes the sag more than a function of the URDF torque
     curve = not any(getattr(model.effects[i], "part", "torque") != "torque" for i in idx)
     return {"driver": driver, "point": point, "fitted": dq, "fitted_sd": np.sqrt(var), "curve": curve,
             "noise_per_m": 1.0 / np.maximum(lever, 1e-300), "unit": "m" if prismatic else "rad",
             "driver_label": dl, "quantity_label": f"joint {joint} {'position' if prismatic else 'angle'} correction"}
+
+
+def _thermal_evidence(model, x0: np.ndarray, std: np.ndarray, idx: list, poses: PoseSet, e: np.ndarray,
+                      explained: np.ndarray, joint: int) -> dict:
+    """:func:`evidence_data` of a thermal effect: the errors along the link's growth direction
+    against the temperature.
+
+    The growth direction is that of +1 K from the reference temperature, for k = 1 / K.
+
+    Parameters
+    ----------
+    model : ArmModel
+    x0 : ndarray, shape (P,)
+        The parameters without the effect.
+    std : ndarray, shape (P,)
+        Parameter standard deviations.
+    idx : list of int
+        The effect's entries in ``model.effects`` (the first gives the reference temperature).
+    poses : PoseSet
+    e : ndarray, shape (N, 3) [m]
+        Measured minus the model without the effect.
+    explained : ndarray, shape (N, 3) [m]
+        The fitted effect's displacement (with minus without).
+    joint : int
+        The effect's link (from 1), named in the label.
+
+    Returns
+    -------
+    dict
+        As :func:`evidence_data` (unit ``"m"``).
+    """
+    slices = model.effect_slices()
+    e_th = model.effects[idx[0]]
+    t0 = e_th.t0_c or 0.0
+    unit_pose = PoseSet(q=poses.q, station=poses.station, temp_c=np.full(poses.n, t0 + 1.0),
+                        direction=poses.direction)
+    xk = x0.copy()
+    xk[slices[idx[0]]] = 1.0
+    g = model.evaluate(xk, unit_pose, jacobian=False)[0] - model.evaluate(x0, unit_pose, jacobian=False)[0]
+    length = np.linalg.norm(g, axis=1)
+    w = g / np.maximum(length, 1e-300)[:, None]
+    point = np.sum(w * e, axis=1)
+    fitted = np.sum(w * explained, axis=1)
+    dT = poses.temp_c - t0
+    k_sd = float(np.sqrt(sum(float(np.sum(std[slices[i]] ** 2)) for i in idx)))
+    return {"driver": np.asarray(poses.temp_c, dtype=float), "point": point, "fitted": fitted, "curve": True,
+            "fitted_sd": np.abs(length * dT) * k_sd, "noise_per_m": np.ones(poses.n), "unit": "m",
+            "driver_label": "temperature [deg C]",
+            "quantity_label": f"link {joint} growth along its direction"}
+
+
+def _joint_driver(robot, poses: PoseSet, joint: int, driven_by: str) -> tuple[np.ndarray, str]:
+    """The x axis of a joint effect's evidence plot and its label.
+
+    Returns
+    -------
+    driver : ndarray, shape (N,)
+        The URDF gravity torque [N m] (force [N] of a prismatic joint), the approach direction
+        (-1/0/1), or the joint's value [deg; mm prismatic].
+    label : str
+    """
+    j = joint - 1
+    prismatic = is_prismatic(robot, joint)
+    if driven_by == "gravity torque":
+        from ..arm.coverage import urdf_gravity_torques
+
+        return (urdf_gravity_torques(robot, poses.q)[:, j],
+                f"joint {joint} URDF gravity {'force [N]' if prismatic else 'torque [N m]'}")
+    if driven_by == "direction":
+        return np.asarray(poses.direction[:, j], dtype=float), f"joint {joint} approach direction"
+    return (poses.q[:, j] * 1e3 if prismatic else np.degrees(poses.q[:, j]),
+            f"joint {joint} {'position [mm]' if prismatic else 'angle [deg]'}")
 
 
 def _plot(plt, ev: dict, split: np.ndarray, title: str, backlash: bool, ax=None, legend: bool = True):
