@@ -5,7 +5,9 @@
   loads a script by its path with importlib);
 - no module imports a test module (shared test helpers live in ``tests/helpers.py`` and
   ``tests/conftest.py``);
-- no module of ``manipcal/`` uses a private name (leading underscore) of another of its modules.
+- no module of ``manipcal/`` uses a private name (leading underscore) of another of its modules;
+- no function of ``manipcal/`` is longer than :data:`MAX_FUNCTION_LINES` lines, except those of
+  :data:`LONG_FUNCTIONS`, which may not grow.
 """
 from __future__ import annotations
 
@@ -215,3 +217,107 @@ def test_no_private_name_imported_across_manipcal_modules():
     found = [hit for p in _sources(PKG) for hit in private_imports(p)]
     assert not found, ("a private name used across modules of manipcal/ (make it public, with a docstring, "
                        "or move it where it belongs):\n" + "\n".join(found))
+
+
+# -- function lengths ---------------------------------------------------------------------------
+
+#: Longest function of manipcal/ [lines, ``def`` to last line, decorators aside] (issue 27: "No
+#: function in manipcal/ is longer than 80 lines, except the argument parser's declarations").
+MAX_FUNCTION_LINES = 80
+
+#: The functions still longer, ``path::qualified name`` -> their length [lines] when listed. Each
+#: may shrink, never grow. ``build_parser`` is the argument parser's declarations (allowed by the
+#: issue); the others are being split on other branches of issue 27 (the pipelines, the search,
+#: the arm fit and simulation, the mobile base's diagnosis and session, the mobile manipulator,
+#: the fleet prior): remove an entry once its function is within the limit.
+LONG_FUNCTIONS = {
+    "manipcal/__main__.py::build_parser": 195,
+    "manipcal/arm/fitting.py::fit_model": 97,
+    "manipcal/arm/simulate.py::simulate": 88,
+    "manipcal/diagnosis/search.py::_Search.run": 103,
+    "manipcal/diagnosis/search.py::_Search.physical_ladder": 103,
+    "manipcal/diagnosis/search.py::_Search.keep_unproven": 96,
+    "manipcal/diagnosis/search.py::_Search.ripple_tables": 90,
+    "manipcal/fleet/prior.py::_em": 83,
+    "manipcal/mobile/diagnose.py::diagnose": 103,
+    "manipcal/mobile/session.py::_calibrate_session": 89,
+    "manipcal/mobile_arm/cli.py::calibrate_session_file": 114,
+    "manipcal/mobile_arm/simulate.py::simulate_session": 102,
+    "manipcal/pipeline/measure.py::run_measure_calibrate": 166,
+    "manipcal/pipeline/run.py::calibrate_tracker": 209,
+}
+
+
+def function_lengths(path: Path, root: Path = REPO) -> dict[str, int]:
+    """Every function and method of ``path``: ``path::qualified name`` (``Class.method``,
+    ``outer.inner``) -> its length [lines], ``end_lineno - lineno + 1`` (a name defined twice:
+    the longer)."""
+    rel = path.relative_to(root).as_posix() if path.is_relative_to(root) else str(path)
+    out: dict[str, int] = {}
+
+    def visit(node: ast.AST, prefix: str) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                key = f"{rel}::{prefix}{child.name}"
+                out[key] = max(out.get(key, 0), child.end_lineno - child.lineno + 1)
+                visit(child, f"{prefix}{child.name}.")
+            elif isinstance(child, ast.ClassDef):
+                visit(child, f"{prefix}{child.name}.")
+            else:                       # the bodies of if / try / with: same scope
+                visit(child, prefix)
+
+    visit(_parse(path), "")
+    return out
+
+
+def long_functions(lengths: dict[str, int], allowed: dict[str, int],
+                   limit: int = MAX_FUNCTION_LINES) -> list[str]:
+    """What breaks the length rule: a function over ``limit`` lines not in ``allowed``, or one of
+    ``allowed`` longer than its entry says."""
+    found = []
+    for key, n in sorted(lengths.items()):
+        if n > limit and key not in allowed:
+            found.append(f"{key}: {n} lines (at most {limit}: split it into helpers of one purpose each)")
+        elif key in allowed and n > allowed[key]:
+            found.append(f"{key}: {n} lines, grew from {allowed[key]} (allowed to shrink, never to grow)")
+    return found
+
+
+def test_function_lengths_are_measured(tmp_path):
+    """The check itself: lengths from ``def`` to the last line, methods and nested functions by
+    their qualified names, the allowance of a listed function and its growth."""
+    src = tmp_path / "m.py"
+    src.write_text("@decorated\n"
+                   "def f():\n"
+                   "    def inner():\n"
+                   "        return 1\n"
+                   "    return inner\n"
+                   "\n"
+                   "class C:\n"
+                   "    if True:\n"
+                   "        async def m(self):\n"
+                   "            pass\n")
+    lengths = function_lengths(src, tmp_path)
+    assert lengths == {"m.py::f": 4, "m.py::f.inner": 2, "m.py::C.m": 2}
+    assert long_functions(lengths, {}, limit=4) == []
+    assert long_functions(lengths, {}, limit=3) == [
+        "m.py::f: 4 lines (at most 3: split it into helpers of one purpose each)"]
+    assert long_functions(lengths, {"m.py::f": 4}, limit=3) == []
+    assert long_functions(lengths, {"m.py::f": 3}, limit=1) == [
+        "m.py::C.m: 2 lines (at most 1: split it into helpers of one purpose each)",
+        "m.py::f: 4 lines, grew from 3 (allowed to shrink, never to grow)",
+        "m.py::f.inner: 2 lines (at most 1: split it into helpers of one purpose each)"]
+
+
+def test_no_function_of_manipcal_is_longer_than_80_lines():
+    lengths = {k: n for p in _sources(PKG) for k, n in function_lengths(p).items()}
+    found = long_functions(lengths, LONG_FUNCTIONS)
+    assert not found, "functions too long (issue 27):\n" + "\n".join(found)
+
+
+def test_the_long_function_list_is_current():
+    """Every entry of :data:`LONG_FUNCTIONS` names a function that is still over the limit."""
+    lengths = {k: n for p in _sources(PKG) for k, n in function_lengths(p).items()}
+    stale = [f"{k}: {'gone' if k not in lengths else f'{lengths[k]} lines'}" for k in LONG_FUNCTIONS
+             if lengths.get(k, 0) <= MAX_FUNCTION_LINES]
+    assert not stale, "remove from LONG_FUNCTIONS (renamed, removed, or now within the limit):\n" + "\n".join(stale)
