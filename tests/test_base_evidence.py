@@ -67,9 +67,12 @@ def test_hidden_wheelbase_points_follow_the_fitted_line(tmp_path):
 
 def test_every_base_effect_has_a_plot_and_no_finding_none():
     from manipcal.mobile.diagnose import BASE_EFFECTS
-    from manipcal.report.evidence_base import _DRIVER, _QUANTITIES
+    from manipcal.effects.effect import registered_effects
 
-    assert set(_DRIVER) == set(_QUANTITIES) == set(BASE_EFFECTS)
+    # the wheels' effects say what their plot is drawn against and what its panels are
+    plotted = {n for n, c in registered_effects("wheel").items() if c.driver}
+    assert plotted == set(BASE_EFFECTS)
+    assert all(registered_effects("wheel")[n].quantities for n in plotted)
     spec = sim_diff_spec()
     assert base_evidence_data(simulate_base(32, spec, twists_diff)[:1], spec, []) == []
 

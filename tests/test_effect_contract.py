@@ -106,6 +106,15 @@ def test_arm_effect_meets_the_contract(robots, robot_name, name):
     assert cls.range_driver in (None, "joint", "gravity_torque", "temperature")
     assert (cls.beyond_range is None) == (cls.range_driver is None)
     assert not (cls.range_driver and not cls.driver)
+    assert isinstance(cls.on_link, bool)
+    for rname, joints in cls.scenario_joints.items():   # the joints a scenario hides it at
+        assert joints and all(1 <= j <= robots[rname].n_joints for j in joints), (rname, joints)
+    # a refinement (a compliance's mass part) is the same effect at the same joint, and refines
+    refined = effect.refinement(np.ones(len(space)))
+    if refined is not None:
+        assert refined.name == name and refined.joint == effect.joint and refined.refines
+        assert refined.label != effect.label and refined.refinement() is None
+    assert not effect.refines
 
     model = ArmModel(robot, ("A",), (effect,))
     block = _block(model, effect)
@@ -170,6 +179,12 @@ def test_wheel_effect_meets_the_contract(name):
     spec = B.load_spec(ROBOTS / "optiodom_omni3.toml")
     effects = BE.effects_of(spec, [name])
     assert effects and all(e.name == name and e.label.startswith(name) for e in effects)
+    # what the rest of the code reads instead of matching the name
+    cls = WHEEL[name]
+    assert cls.driver in ("", "heading", "wheel distance", "distance")
+    assert set(cls.quantities) <= {"forward", "lateral", "heading"}
+    assert bool(cls.quantities) == bool(cls.driver) and bool(cls.driver_unit) == bool(cls.driver)
+    assert isinstance(cls.folded, bool) and isinstance(cls.tied_on_fixed, bool)
     full = B.param_space(spec)
     mask = np.array([p.effect == name for p in full])
     sigma = np.concatenate([e.prior_sigma() for e in effects])

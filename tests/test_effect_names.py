@@ -1,6 +1,8 @@
 """No module outside manipcal/effects/ matches on an effect's name: what a module needs of an
 effect it reads from the effect (its traits: ``geometric``, ``kind``, ``driver``, ``inputs``,
-``range_driver``, ``beyond_range``, ``shaped``, ``parts``, ``hidden``) or from the registry.
+``range_driver``, ``beyond_range``, ``shaped``, ``parts``, ``on_link``, ``scenario_joints``,
+``refinement``, ``hidden``; a wheel's ``driver``, ``quantities``, ``folded``, ``tied_on_fixed``)
+or from the registry.
 
 A match is a registered effect name in quotes next to ``==``, ``!=`` or ``in``, or as a dict key.
 The modules below still hold such matches (issue 27's remaining debt); their counts may only go
@@ -17,20 +19,12 @@ from manipcal.effects.effect import registered_effects
 
 REPO = Path(__file__).resolve().parents[1]
 
-#: Module -> the matches it may still hold (issue 27: the search's ladder and mass-part rules, the
-#: iiwa's table of joints that show each hidden effect, the wheels' evidence and scene labels,
-#: the mobile manipulator's truth parser and scenarios, the fleet's block names).
+#: Module -> the matches it may still hold (issue 27: the mobile manipulator's truth parser and
+#: scenarios, the fleet's block names).
 DEBT = {
-    "manipcal/arm/simulate.py": 6,
-    "manipcal/diagnosis/search.py": 10,
-    "manipcal/mobile/diagnose.py": 1,
-    "manipcal/mobile/session.py": 1,
-    "manipcal/mobile/trace.py": 1,
     "manipcal/mobile_arm/cli.py": 7,
     "manipcal/mobile_arm/scenarios.py": 7,
     "manipcal/mobile_arm/simulate.py": 1,
-    "manipcal/report/evidence_base.py": 8,
-    "manipcal/viz/base.py": 1,
     # merged this session from the fleet and mobile-manipulator branches, written before the
     # registry: the fleet prior's block names and its simulated faults, the wheels' evidence
     "manipcal/fleet/calibrate.py": 1,

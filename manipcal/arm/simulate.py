@@ -397,19 +397,17 @@ def simulate(robot: Robot, spec: SimSpec, q: np.ndarray | None = None):
     return cols, truth
 
 
-#: Joints of the iiwa that can show each hidden effect, for scenarios and tests. Left out for
-#: physical reasons: joint 1's axis is vertical (no gravity torque) and its offset is a
-#: registration yaw; joint 7's offset and the tip link's growth are a reflector offset; links of
-#: zero length (after joints 2, 4, 6) neither grow nor lengthen, and a length error of link 1
-#: (along joint 1's axis) is a registration height.
-IIWA_HIDDEN_JOINTS = {
-    "compliance": (2, 3, 4, 5, 6),
-    "transmission": (1, 2, 3, 4, 5, 6),
-    "joint_offset": (2, 3, 4, 5, 6),
-    "geometry": (3, 5),
-    "thermal": (1, 3, 5),
-    "backlash": (1, 2, 3, 4, 5, 6),
-}
+def hidden_joints(robot_name: str = "iiwa7") -> dict[str, tuple[int, ...]]:
+    """The joints of robot ``robot_name`` that can show each hidden effect, for scenarios and
+    tests: each registered arm effect's own :attr:`~manipcal.effects.effect.Effect.scenario_joints`
+    (its reasons there), in the order the effects are registered; effects the simulator does
+    not hide on that robot are left out."""
+    return {name: cls.scenario_joints[robot_name] for name, cls in registered_effects("arm").items()
+            if robot_name in cls.scenario_joints}
+
+
+#: Joints of the iiwa that can show each hidden effect (:func:`hidden_joints`).
+IIWA_HIDDEN_JOINTS = hidden_joints("iiwa7")
 
 
 def lever_and_torque(robot: Robot, joint: int, rng, tool_in_tip=(0.0, 0.0, 0.05), n: int = 200):

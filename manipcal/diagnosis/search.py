@@ -96,8 +96,8 @@ from threadpoolctl import threadpool_limits
 
 from ..arm.model import ArmModel
 from ..arm.coverage import gravity_joints, urdf_gravity_torques
-from ..effects import Backlash, Compliance, ErrorFrames, JointOffset, Thermal, Transmission, error_frame_names
-from ..effects.effect import Effect, PoseSet
+from ..effects import Compliance, ErrorFrames, JointOffset, error_frame_names
+from ..effects.effect import Effect, PoseSet, effect_class, effect_trait
 from ..effects.thermal import MIN_LINK_LENGTH, link_translation
 from ..arm.fitting import ORIENTATION_WEIGHT_M, calibrate_model, fit_model, prior_sigma, stacked
 from ..core.identify import Prior, compress_rows, identifiability, r_factor
@@ -708,20 +708,17 @@ def physical_candidates(robot, poses: PoseSet, present: set[str],
     cands, skipped = [], []
     for j in range(1, robot.n_joints + 1):
         for name in PHYSICAL_EFFECTS:
-            if name == "thermal":
-                _, t = link_translation(robot, j)
-                if np.linalg.norm(t) < MIN_LINK_LENGTH:
-                    continue
-                e = Thermal(j)
-            else:
-                e = {"compliance": Compliance, "transmission": Transmission, "backlash": Backlash}[name](j)
+            cls = effect_class(name)
+            if cls.on_link and np.linalg.norm(link_translation(robot, j)[1]) < MIN_LINK_LENGTH:
+                continue  # grows a link of no length (thermal): no candidate
+            e = cls(j)
             if e.angular and robot.joint_types()[j - 1] == "prismatic":
                 continue  # periodic in a joint angle (transmission): no candidate on a prismatic joint
             if e.label in present:
-                if name != "compliance" or f"compliance@{j}+mass" in present:
+                # in the model already: its refinement is next (a stiffness's mass-distribution part)
+                e = e.refinement(_fitted_values(cur, e.label))
+                if e is None or e.label in present:
                     continue
-                # the stiffness alone is in the model: its mass-distribution correction is next
-                e = Compliance(j, "mass", compliance_ref=_compliance_value(cur, j))
             why = e.applicable(poses)
             if why:
                 skipped.append({"candidate": e.label, "effect": e.name, "joint": j, "reason": f"not applicable: {why}"})
@@ -730,18 +727,13 @@ def physical_candidates(robot, poses: PoseSet, present: set[str],
     return cands, skipped
 
 
-def _compliance_value(cur: Step | None, joint: int) -> float:
-    """The compliance of ``joint`` fitted in ``cur`` [rad/(N m)], 0 when it has none."""
+def _fitted_values(cur: Step | None, label: str) -> np.ndarray | None:
+    """The values fitted in ``cur`` of its effect ``label``, None when it has none."""
     if cur is not None:
         for e, sl in zip(cur.model.effects, cur.model.effect_slices()):
-            if e.name == "compliance" and e.joint == joint and e.part == "torque":
-                return float(cur.x[sl][0])
-    return 0.0
-
-
-def _mass_part(cur: Step, joint: int, robot, poses: PoseSet) -> Compliance:
-    """``compliance@joint+mass`` whose prior is sized on the compliance fitted in ``cur``."""
-    return Compliance(joint, "mass", compliance_ref=_compliance_value(cur, joint)).prepare(robot, poses)
+            if e.label == label:
+                return cur.x[sl]
+    return None
 
 
 def _candidates_on_top(cur: Step, cands: list, linearise) -> tuple:
@@ -1212,7 +1204,7 @@ class _Search:
                                            final.cv_m, self.m_scalar()) + diag.findings
         named = {lab for lab, d in self.decided.items() if d["status"] == "named"}
         diag.findings = [f for f in diag.findings
-                         if f["effect"] in ("geometry", "joint_offset") or f.get("label", "") in named]
+                         if effect_trait(f["effect"], "geometric", False) or f.get("label", "") in named]
         diag.decisions = [{"effect": lab, **d} for lab, d in self.decided.items()]
         diag.sigma_m, diag.prior_scale = final.state.sigma_m, final.state.prior_scale
         score = final.state.score
@@ -1236,7 +1228,7 @@ class _Search:
         found = block_findings(final.model, final.x, np.flatnonzero(final.free), lin, final.cv_m, self.m_scalar(),
                                self.robot, self.poses, physical=True)
         del lin
-        proven = {f["effect"] if f["effect"] in ("geometry", "joint_offset") else
+        proven = {f["effect"] if effect_trait(f["effect"], "geometric", False) else
                   next((e.label for e in final.model.effects if e.name == f["effect"] and e.joint == f["joint"]),
                        f["effect"]) for f in found}
         proven |= {"geometry"} if proven & {"geometry", "joint_offset"} else set()
@@ -1319,7 +1311,7 @@ class _Search:
             # sag already proven (the URDF's masses are off by their prior's 30 %), and a new one-parameter
             # cause could otherwise stand in for it (:data:`REFINE_FIRST`)
             if REFINE_FIRST:
-                ok = [sc for sc in ok if sc[0].name == "compliance" and sc[0].part == "mass"] or ok
+                ok = [sc for sc in ok if sc[0].refines] or ok
             best_cv = min(sc[1] for sc in ok)
             close = [sc for sc in ok if sc[1] <= best_cv * (1 + MIN_REL_GAIN / 2)]
             c, cvt, F, pval, free_t, _, _ = min(close, key=lambda sc: (int(sc[4].sum()), sc[1]))
@@ -1391,9 +1383,9 @@ class _Search:
             # (where the data cannot prove the sag they cannot correct the masses it carries: on the
             # IPA UR10, 300 series-C poses, such a part moved the CV error by 0.00003 mm, 0.4599 ->
             # 0.4599 mm: its parameters are the prior's, not the data's)
-            cands += [_mass_part(cur, e.joint, robot, poses) for e in cur.model.effects
-                      if e.name == "compliance" and e.part == "torque" and f"{e.label}+mass" not in self.present
-                      and self.decided.get(e.label, {}).get("status") == "named"]
+            cands += [r.prepare(robot, poses) for e in cur.model.effects
+                      if self.decided.get(e.label, {}).get("status") == "named"
+                      for r in [e.refinement(_fitted_values(cur, e.label))] if r is not None and r.label not in self.present]
             cands = [c for c in cands if c.label not in vetoed]
             if not cands:
                 return
@@ -1624,11 +1616,9 @@ def block_findings(model: ArmModel, x: np.ndarray, cols: np.ndarray, lin: Linear
     blocks: list[tuple[str, int | None, np.ndarray, Effect | None]] = []
     for e, sl in zip(model.effects, model.effect_slices()):
         idx = np.arange(sl.start, sl.stop)
-        if e.name == "joint_offset":
-            blocks.append(("joint_offset", e.joint, idx, None))
-        elif e.name == "geometry":
+        if e.geometric:   # one block per joint: a joint's offset, its frame's error components
             for j in sorted({p.joint for p in e.space()}):
-                blocks.append(("geometry", j, np.array([i for i in idx if sp.params[i].joint == j]), None))
+                blocks.append((e.name, j, np.array([i for i in idx if sp.params[i].joint == j]), None))
         elif physical:
             blocks.append((e.name, e.joint, idx, e))
     geometric, other = [], []

@@ -24,6 +24,7 @@ class Backlash(Effect):
     kind = "joint"
     driver = "direction"
     inputs = ("direction",)
+    scenario_joints = {"iiwa7": (1, 2, 3, 4, 5, 6)}
 
     @classmethod
     def hidden(cls, displacement, lever, torque, link):

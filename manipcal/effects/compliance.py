@@ -136,9 +136,23 @@ class Compliance(Effect):
     range_driver = "gravity_torque"
     beyond_range = "extrapolated linearly in the torque"
 
+    scenario_joints = {"iiwa7": (2, 3, 4, 5, 6)}
+
     @classmethod
     def hidden(cls, displacement, lever, torque, link):
         return {"field": "compliance", "size": displacement / (torque * lever)}
+
+    def refinement(self, fitted=None) -> "Compliance | None":
+        """The mass part on the stiffness alone, its prior a share of the fitted compliance
+        ``fitted[0]`` [rad/(N m)] (0: unknown); None for a mass part or both parts."""
+        if self.part != "torque":
+            return None
+        ref = float(fitted[0]) if fitted is not None and len(fitted) else 0.0
+        return Compliance(self.joint, "mass", compliance_ref=ref)
+
+    @property
+    def refines(self) -> bool:
+        return self.part == "mass"
 
     @classmethod
     def example(cls, robot) -> "Compliance":

@@ -173,6 +173,16 @@ class Effect:
     shaped: ClassVar[bool] = False
     #: The parts a label may name after ``+`` (``compliance@2+mass``), none for most effects.
     parts: ClassVar[tuple[str, ...]] = ()
+    #: True for an effect that acts along its joint's link (thermal growth): the diagnosis
+    #: tries no candidate of it where that link has no length.
+    on_link: ClassVar[bool] = False
+    #: The joints of a robot (by its name) where a hidden-effect scenario hides the effect
+    #: (:func:`manipcal.arm.simulate.hidden_joints`); left out are joints where it would not show
+    #: or would be another block (the iiwa's: joint 1's axis is vertical, no gravity torque, and
+    #: its offset is a registration yaw; joint 7's offset and the tip link's growth are a
+    #: reflector offset; links of zero length, after joints 2, 4, 6, neither grow nor lengthen,
+    #: and a length error of link 1, along joint 1's axis, is a registration height).
+    scenario_joints: ClassVar[dict[str, tuple[int, ...]]] = {}
     _CAPABILITIES: ClassVar[dict] = {"constant_frame": "constant_frame_map",
                                      "gravity_sag": "sag_parameters"}
 
@@ -206,6 +216,19 @@ class Effect:
         [m], RMS gravity torque [N m] and the length of its link [m]; None where the simulator
         does not model the effect."""
         return None
+
+    def refinement(self, fitted: np.ndarray | None = None) -> "Effect | None":
+        """The effect the diagnosis tries on top of this one once this one is in the model (a
+        compliance's mass part on its stiffness), None for most effects. ``fitted``: this
+        effect's fitted values in the current model (None: not fitted), which may size the
+        refinement's prior."""
+        return None
+
+    @property
+    def refines(self) -> bool:
+        """Whether this effect is the :meth:`refinement` of another (the diagnosis takes a
+        passing refinement before any new cause)."""
+        return False
 
     def extrapolates(self) -> bool:
         """Whether the prediction leaves what the data backed when :attr:`range_driver` leaves its

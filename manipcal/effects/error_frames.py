@@ -54,6 +54,7 @@ class ErrorFrames(Effect):
     kind = "frame"
     constant_frame = True
     geometric = True
+    scenario_joints = {"iiwa7": (3, 5)}
 
     @classmethod
     def hidden(cls, displacement, lever, torque, link):
@@ -112,6 +113,7 @@ class JointOffset(Effect):
     kind = "joint"
     geometric = True
     driver, driver_unit = "angle", "rad"   # a constant: a flat line against the joint's angle
+    scenario_joints = {"iiwa7": (2, 3, 4, 5, 6)}
 
     @classmethod
     def hidden(cls, displacement, lever, torque, link):

@@ -41,6 +41,8 @@ class Thermal(Effect):
     range_driver = "temperature"
     beyond_range = "extrapolated linearly in the temperature"
     inputs = ("temp_c",)
+    on_link = True
+    scenario_joints = {"iiwa7": (1, 3, 5)}
 
     @classmethod
     def hidden(cls, displacement, lever, torque, link):

@@ -48,6 +48,7 @@ class Transmission(Effect):
     range_driver = "joint"
     beyond_range = "held at its value at the range end"
     shaped = True
+    scenario_joints = {"iiwa7": (1, 2, 3, 4, 5, 6)}
 
     @classmethod
     def hidden(cls, displacement, lever, torque, link):

@@ -123,6 +123,21 @@ class WheelEffect:
     #: Prior standard deviation of each parameter [unit], and why.
     sigma: ClassVar[float] = np.inf
     sigma_why: ClassVar[str] = ""
+    #: What the effect says of itself, so that no module outside :mod:`manipcal.effects`
+    #: matches on its name. ``driver`` -- what its evidence plot is drawn against, on the
+    #: nominal odometry from a run's start: ``heading`` (the heading turned), ``wheel distance``
+    #: (the distance its wheel rolled; the distance driven for a finding of no one wheel),
+    #: ``distance`` (the distance driven), ``""`` (no evidence plot); ``driver_unit`` -- its unit;
+    #: ``quantities`` -- the path errors it changes, one panel of the plot each (``forward``,
+    #: ``lateral`` [m], ``heading`` [rad]); ``folded`` -- its parameters are in the wheel
+    #: diameters and the wheelbase of a calibrated spec (a base calibration file writes them
+    #: there); ``tied_on_fixed`` -- on a base of fixed wheels one wheel's parameter moves every
+    #: wheel's (the mounting angle: the common crab angle), so it is one candidate there.
+    driver: ClassVar[str] = ""
+    driver_unit: ClassVar[str] = ""
+    quantities: ClassVar[tuple[str, ...]] = ()
+    folded: ClassVar[bool] = False
+    tied_on_fixed: ClassVar[bool] = False
     wheel: int | None = None
 
     def __init_subclass__(cls, **kw):
@@ -181,6 +196,8 @@ class WheelDiameter(_PerWheel):
     """The rolling diameter of one wheel: ``D_i = D_i0 + d``."""
 
     name = "wheel_diameter"
+    driver, driver_unit, quantities = "wheel distance", "m", ("heading",)
+    folded = True
     unit = "m"
     sigma = 1e-3
     sigma_why = ("1 mm: tyre wear and manufacturing of 80-100 mm wheels (about 1 %); the "
@@ -199,6 +216,8 @@ class Wheelbase(WheelEffect):
     ``1 + d / L0`` about the base origin."""
 
     name = "wheelbase"
+    driver, driver_unit, quantities = "heading", "rad", ("heading",)
+    folded = True
     unit = "m"
     sigma = 5e-3
     sigma_why = ("5 mm: where across its 10-30 mm wide tyre a wheel really touches the floor "
@@ -233,6 +252,8 @@ class WheelMountAngle(_PerWheel):
     """One wheel's rolling direction turned by ``d`` about the vertical."""
 
     name = "wheel_mount_angle"
+    driver, driver_unit, quantities = "wheel distance", "m", ("forward", "lateral", "heading")
+    tied_on_fixed = True
     unit = "rad"
     sigma = 1e-2
     sigma_why = ("10 mrad (0.6 deg): the mounting tolerance of a wheel bracket; the omni fits "
@@ -250,6 +271,8 @@ class Scale(WheelEffect):
     """Every radius times ``1 + s`` (after the diameters: it scales the actual radii)."""
 
     name = "scale"
+    driver, driver_unit, quantities = "distance", "m", ("forward",)
+    folded = True   # into the diameters
     unit = "1"
     sigma = 1e-2
     sigma_why = "1 %: tyre compression under the base's weight and floor texture"
@@ -272,6 +295,7 @@ class ReferenceOffset(WheelEffect):
     frame: the odometry is that point's, every wheel position is seen from it."""
 
     name = "reference_offset"
+    driver, driver_unit, quantities = "heading", "rad", ("forward", "lateral")
     unit = "m"
     sigma = 5e-2
     sigma_why = ("50 mm: a motion-capture marker body is placed by hand somewhere on the "

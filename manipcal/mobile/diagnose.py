@@ -38,6 +38,7 @@ import numpy as np
 from ..errors import CalibrationError
 from ..core.selection import BASE_RULE, Rule, f_test, fold_pairs, group_folds
 from . import model as B
+from ..effects.effect import effect_trait
 from ..effects.wheels import effects_of
 from . import trace as T
 
@@ -82,7 +83,7 @@ def candidates(spec: B.BaseSpec, effects=BASE_EFFECTS) -> list[Candidate]:
     out = []
     for eff in effects:
         blocks = effects_of(spec, [eff])
-        if eff == "wheel_mount_angle" and all_fixed:
+        if all_fixed and effect_trait(eff, "tied_on_fixed", False):
             blocks = blocks[:1]
             out.append(Candidate(eff, None, space.mask(eff, blocks[0].wheel)))
             continue

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..effects.wheels import Wheelbase
 from ..errors import CalibrationError
 from ..diagnosis.selfcheck import check_base_findings
 from . import model as B
@@ -205,9 +206,10 @@ def _calibrate_session(session, method, spec, diagnose_effects, tune, align) -> 
             res = PR.straight_line(straight, nominal, deviation=STRAIGHT_DEVIATION)
             out["factors"] = {"F_lat": res.F_lat, "F_lon": res.F_lon, "lambda_rad": res.lambda_rad}
             out["findings"] = _procedure_findings(res.findings(nominal), session, nominal)
-            out["not_measured"] = [{"effect": "wheelbase", "why": "a straight line does not "
+            kept = Wheelbase.name   # a straight line does not turn: the procedure leaves it nominal
+            out["not_measured"] = [{"effect": kept, "why": "a straight line does not "
                                     "turn; the wheelbase stays nominal"}]
-            out["variant"] = {"deviation": STRAIGHT_DEVIATION, "wheelbase": "nominal",
+            out["variant"] = {"deviation": STRAIGHT_DEVIATION, kept: "nominal",
                               "runs": "straight legs of the session's runs (procedures.split_run)",
                               "why": STRAIGHT_WHY}
         else:

@@ -329,7 +329,7 @@ class TraceProblem:
         E = _fixed_yaw_tie(spec, mask)
         if held is not None:
             for j, f in enumerate(np.flatnonzero(mask)):
-                if full.params[f].effect == "wheel_diameter":
+                if f in dia:   # a diameter
                     E[held, j] = -1.0          # d_i up, the held wheel down: the mean stays
         self.spec, self.runs, self.E = spec, list(runs), E
         self.x0 = np.zeros(P) if x0 is None else np.asarray(x0, dtype=float).copy()

@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..effects.effect import effect_trait
 from ..io.files import save_png, write_csv_atomic
 from ..mobile import model as B
 from ..mobile import trace as T
@@ -45,26 +46,33 @@ from ..mobile import trace as T
 __all__ = ["base_evidence_data", "write_base_evidence"]
 
 STEP = 20
-#: Driver of each effect: label, unit scale for the plot.
-_DRIVER = {"wheelbase": ("heading turned [deg]", np.degrees),
-           "wheel_diameter": ("distance rolled by wheel {w} [m]", None),
-           "scale": ("distance driven [m]", None),
-           "wheel_mount_angle": ("distance rolled by wheel {w} [m]", None),
-           "reference_offset": ("heading turned [deg]", np.degrees)}
-#: Quantities of each effect's plot (one panel each).
-_QUANTITIES = {"wheelbase": ("heading",), "wheel_diameter": ("heading",), "scale": ("forward",),
-               "wheel_mount_angle": ("forward", "lateral", "heading"), "reference_offset": ("forward", "lateral")}
+#: Each driver an effect is drawn against (its ``driver``, :class:`manipcal.effects.wheels.WheelEffect`):
+#: label, unit scale for the plot.
+_DRIVER = {"heading": ("heading turned [deg]", np.degrees),
+           "wheel distance": ("distance rolled by wheel {w} [m]", None),
+           "distance": ("distance driven [m]", None)}
 _LABEL = {"forward": ("forward distance error [mm]", 1e3), "lateral": ("lateral distance error [mm]", 1e3),
           "heading": ("heading error [mrad]", 1e3)}
 _COLUMNS = ["run", "split", "sample", "quantity", "driver", "point", "fitted", "fitted_sd"]
 
 
+def _driver(effect: str) -> str:
+    """What effect ``effect``'s evidence is drawn against (``""``: no plot)."""
+    return effect_trait(effect, "driver", "")
+
+
+def _quantities(effect: str) -> tuple[str, ...]:
+    """The path errors effect ``effect`` changes: one panel each of its plot."""
+    return effect_trait(effect, "quantities", ())
+
+
 def _driver_label(effect: str, wheel: int | None) -> str:
     """The x-axis label of an effect's plot: a finding of no one wheel (the common crab angle of
     fixed wheels) is drawn against the distance driven, as :func:`base_evidence_data` computes."""
-    if wheel is None and "{w}" in _DRIVER[effect][0]:
-        return _DRIVER["scale"][0]
-    return _DRIVER[effect][0].format(w=wheel)
+    label = _DRIVER[_driver(effect)][0]
+    if wheel is None and "{w}" in label:
+        return _DRIVER["distance"][0]
+    return label.format(w=wheel)
 
 
 def _along(pose: np.ndarray, lateral: bool) -> np.ndarray:
@@ -132,8 +140,8 @@ def base_evidence_data(runs, spec: B.BaseSpec, findings: list[dict], held_out=()
     x_all, masks = _x_of(spec, findings)
     out = []
     for f, mask in zip(findings, masks):
-        if f["effect"] not in _DRIVER:
-            continue   # an effect this module does not know (none of the diagnosis' today)
+        if _driver(f["effect"]) not in _DRIVER:
+            continue   # an effect with no evidence plot (none of the diagnosis' today)
         x_wo = np.where(mask, 0.0, x_all)
         value = np.atleast_1d(np.asarray(f["value"], dtype=float))
         sd = (f.get("evidence") or {}).get("std")
@@ -147,7 +155,7 @@ def base_evidence_data(runs, spec: B.BaseSpec, findings: list[dict], held_out=()
                 start = T.start_pose(run)
                 wo = B.odometry(spec, x_wo, run.dphi, start, matrix=M_wo)
                 w = B.odometry(spec, x_all, run.dphi, start, matrix=M_all)
-                if f["effect"] in ("wheelbase", "reference_offset"):
+                if _driver(f["effect"]) == "heading":
                     drv = _heading(wo)
                 elif f["wheel"] is None:   # scale, the common crab angle of fixed wheels
                     drv = _forward(wo)
@@ -155,7 +163,7 @@ def base_evidence_data(runs, spec: B.BaseSpec, findings: list[dict], held_out=()
                     r = spec.wheels[f["wheel"] - 1].diameter / 2
                     drv = np.cumsum(r * run.dphi[:, f["wheel"] - 1])
                 idx = np.arange(0, len(run.pose), STEP)
-                for qname in _QUANTITIES[f["effect"]]:
+                for qname in _quantities(f["effect"]):
                     q = _OF[qname]
                     fitted = (q(w) - q(wo))[idx]
                     cols["run"] += [run.name] * len(idx)
@@ -169,7 +177,7 @@ def base_evidence_data(runs, spec: B.BaseSpec, findings: list[dict], held_out=()
         ev = {k: (np.array(v) if k in ("run", "split", "quantity") else np.concatenate(v)) for k, v in cols.items()}
         corr = {}
         for split in ("train", "held out"):
-            for qname in _QUANTITIES[f["effect"]]:
+            for qname in _quantities(f["effect"]):
                 m = (ev["split"] == split) & (ev["quantity"] == qname)
                 ok = m.sum() > 2 and np.std(ev["point"][m]) > 0 and np.std(ev["fitted"][m]) > 0
                 corr[split, qname] = float(np.corrcoef(ev["point"][m], ev["fitted"][m])[0, 1]) if ok else float("nan")
@@ -177,11 +185,11 @@ def base_evidence_data(runs, spec: B.BaseSpec, findings: list[dict], held_out=()
         tr = ev["split"] == "train"
         share = {q: np.sqrt(np.mean(ev["fitted"][tr & (ev["quantity"] == q)] ** 2))
                  / max(np.sqrt(np.mean(ev["point"][tr & (ev["quantity"] == q)] ** 2)), 1e-300)
-                 for q in _QUANTITIES[f["effect"]]}
+                 for q in _quantities(f["effect"])}
         main = max(share, key=share.get)
         ev.update(effect=f["effect"], wheel=f["wheel"], main_quantity=main, correlation=corr["train", main],
                   correlation_held_out=corr["held out", main],
-                  correlations={q: corr["train", q] for q in _QUANTITIES[f["effect"]]})
+                  correlations={q: corr["train", q] for q in _quantities(f["effect"])})
         out.append(ev)
     return out
 
@@ -213,9 +221,9 @@ def write_base_evidence(folder, runs, spec: B.BaseSpec, findings: list[dict], he
         write_csv_atomic(folder / f"{stem}.csv", _COLUMNS,
                          [[ev["run"][k], ev["split"][k], int(ev["sample"][k]), ev["quantity"][k]]
                           + [repr(float(ev[c][k])) for c in _COLUMNS[4:]] for k in range(len(ev["sample"]))])
-        xf = _DRIVER[ev["effect"]][1]
+        xf = _DRIVER[_driver(ev["effect"])][1]
         xv = xf(ev["driver"]) if xf else ev["driver"]
-        quantities = _QUANTITIES[ev["effect"]]
+        quantities = _quantities(ev["effect"])
         fig, axes = plt.subplots(1, len(quantities), figsize=(6.2 * len(quantities), 4.2), squeeze=False)
         for ax, qname in zip(axes[0], quantities):
             ylabel, yk = _LABEL[qname]

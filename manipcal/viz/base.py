@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..effects.effect import effect_trait
 from ..errors import CalibrationError
 from ..mobile import model as B
 from ..mobile import trace as T
@@ -115,10 +116,10 @@ def calibrated_spec_from_json(doc: dict, nominal: B.BaseSpec, where: str = "cali
         raise CalibrationError(f"{where}: 'parameters': expected an object {{name: {{\"value\": number}}}}, "
                                f"got {type(params).__name__}")
     for name, p in params.items():
-        if name.startswith("wheel_diameter") or name in ("wheelbase", "scale"):
-            continue    # in wheel_diameters_m and wheelbase_m already (base.apply folds the scale in)
         if name not in space.names:
             raise CalibrationError(f"{where}: parameters: unknown base parameter {name!r}")
+        if effect_trait(space.params[space.names.index(name)].effect, "folded", False):
+            continue    # in wheel_diameters_m and wheelbase_m already (base.apply folds the scale in)
         what = f"{where}: parameters: {name!r}: expected {{\"value\": a finite number}}"
         if not isinstance(p, dict) or "value" not in p:
             raise CalibrationError(f"{what}, got {p!r}")
