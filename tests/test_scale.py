@@ -12,7 +12,7 @@ import logging
 import numpy as np
 import pytest
 
-from manipcal.core import large_n
+from manipcal.core import large_n, progress
 from manipcal.arm.model import ArmModel
 from manipcal.io.csvtable import read_table
 from manipcal.effects import Compliance, JointOffset
@@ -102,19 +102,24 @@ def test_progress_line_tty_and_log(caplog):
             return True
 
     tty = Tty()
-    with large_n.progress_scope("final fit on 9 poses", stream=tty):
-        large_n.tick("Jacobian, 3 of 9 poses")
+    with progress.scope("final fit on 9 poses", stream=tty):
+        progress.tick("Jacobian, 3 of 9 poses")
     text = tty.getvalue()
     assert text.startswith("\rfinal fit on 9 poses: Jacobian, 3 of 9 poses") and text.endswith("\n")
     assert text.count("\n") == 1   # one line, rewritten in place
     pipe = io.StringIO()
-    with caplog.at_level(logging.INFO, logger="manipcal.core.large_n"):
-        with large_n.progress_scope("final fit on 9 poses", stream=pipe):
-            large_n.tick("Jacobian, 3 of 9 poses")
+    with caplog.at_level(logging.INFO, logger="manipcal.core.progress"):
+        with progress.scope("final fit on 9 poses", stream=pipe):
+            progress.tick("Jacobian, 3 of 9 poses")
     assert pipe.getvalue() == ""   # not a terminal: log messages, nothing written to the stream
     msgs = [r.getMessage() for r in caplog.records]
     assert msgs[0].startswith("final fit on 9 poses: Jacobian, 3 of 9 poses") and "done" in msgs[-1]
-    large_n.tick("outside a scope: nothing")   # no error, nothing shown
+    progress.tick("outside a scope: nothing")   # no error, nothing shown
+    # one progress mechanism: under -q (core.progress.session) a terminal shows no line either
+    quiet_tty = Tty()
+    with progress.session(quiet=True), progress.scope("final fit on 9 poses", stream=quiet_tty):
+        progress.tick("Jacobian, 3 of 9 poses")
+    assert quiet_tty.getvalue() == ""
 
 
 def test_jacobian_triangle_is_the_stacked_jacobians(ur10):

@@ -14,7 +14,7 @@ from .model import CHUNK, ArmModel, Maps, kabsch
 from ..effects.effect import PoseSet
 from ..errors import CalibrationError
 from ..core.identify import Fit, Identifiability, Prior, compress_rows, identifiability, levenberg_marquardt
-from ..core.large_n import tick
+from ..core.progress import tick
 
 
 def prior_sigma(model: ArmModel) -> np.ndarray:

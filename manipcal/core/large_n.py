@@ -1,4 +1,5 @@
-"""Large data sets: the search on a subset of the training poses, plots on a subset, a progress line.
+"""Large data sets: the search on a subset of the training poses, plots on a subset (the final
+fit's progress line is :func:`manipcal.core.progress.scope`).
 
 Everything here applies only above a size no data set of the usual kind reaches (the IPA UR10's
 largest series has 11,911 poses, the other benchmarks' simulations at most 3,000): below it a run is
@@ -27,13 +28,7 @@ legend. The learning curve and every figure quoted use all poses.
 """
 from __future__ import annotations
 
-import logging
-import sys
-import time
-
 import numpy as np
-
-log = logging.getLogger(__name__)
 
 #: Most training poses the diagnosis searches on (the module docstring says why this many).
 SEARCH_MAX_POSES = 20_000
@@ -92,57 +87,6 @@ def plot_subset(idx: np.ndarray, seed: int = 0, max_poses: int | None = None) ->
     return np.sort(np.random.default_rng(seed + 7).choice(idx, max_poses, replace=False))
 
 
-class ProgressLine:
-    """One line of progress for a long loop: rewritten in place on stderr when it is a terminal,
-    a log message (logger ``manipcal.core.large_n``, INFO, at most one per ``every`` seconds and at
-    the end) otherwise.
-
-    Minimal on purpose: issue 29's progress bars (``manipcal/core/progress.py``, another branch)
-    are to replace it.
-
-    Parameters
-    ----------
-    what : str
-        What is being done (``"final fit on 200000 poses"``).
-    stream : file, optional
-        sys.stderr by default.
-    every : float [s]
-        Least time between two log messages (the terminal line is rewritten at most 10 times a second).
-    """
-
-    def __init__(self, what: str, stream=None, every: float = 10.0):
-        self.what, self.every = what, every
-        self.stream = sys.stderr if stream is None else stream
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.t0 = time.perf_counter()
-        self._last = -np.inf
-        self._shown = False
-
-    def update(self, text: str) -> None:
-        """Show ``text`` (e.g. ``"LM step 2: 120000 / 200000 poses"``) as the line's state."""
-        now = time.perf_counter()
-        if now - self._last < (0.1 if self.tty else self.every):
-            return
-        self._last = now
-        line = f"{self.what}: {text} ({now - self.t0:.0f} s)"
-        if self.tty:
-            self.stream.write("\r" + line[:200].ljust(79) + "\x1b[K")
-            self.stream.flush()
-            self._shown = True
-        else:
-            log.info(line)
-
-    def close(self) -> None:
-        """End the line (a newline on a terminal, a last log message otherwise)."""
-        line = f"{self.what}: done ({time.perf_counter() - self.t0:.0f} s)"
-        if self.tty:
-            if self._shown:
-                self.stream.write("\r" + line.ljust(79) + "\x1b[K\n")
-                self.stream.flush()
-        else:
-            log.info(line)
-
-
 #: The note every plot saved now carries (:func:`plot_note`), innermost last.
 _PLOT_NOTES: list[str] = []
 
@@ -165,29 +109,3 @@ def plot_note(note: str | None, job):
 def current_plot_note() -> str | None:
     """The note of the innermost :func:`plot_note` running (None outside one)."""
     return _PLOT_NOTES[-1] if _PLOT_NOTES else None
-
-
-#: The line the long loops report to (:func:`progress_scope`), None outside one.
-_CURRENT: list[ProgressLine] = []
-
-
-class progress_scope:
-    """``with progress_scope("final fit on 200000 poses"):`` the Jacobian passes inside report
-    to one :class:`ProgressLine` (:func:`tick`)."""
-
-    def __init__(self, what: str, stream=None):
-        self.line = ProgressLine(what, stream)
-
-    def __enter__(self) -> ProgressLine:
-        _CURRENT.append(self.line)
-        return self.line
-
-    def __exit__(self, *exc) -> None:
-        _CURRENT.remove(self.line)
-        self.line.close()
-
-
-def tick(text: str) -> None:
-    """Report ``text`` to the innermost :class:`progress_scope` (nothing outside one)."""
-    if _CURRENT:
-        _CURRENT[-1].update(text)

@@ -12,6 +12,11 @@ Messages are ``logging`` records of module loggers (``manipcal.*``); this module
 and, for the command line, prints the records (:func:`session`) and the timed step lines
 (:func:`write`) so that they do not break a bar being drawn. tqdm draws the bars (a dependency
 for this alone: it handles the terminal's width, the redraw rate and the start delay).
+
+A loop whose length is not known where it runs (the final fit's Jacobian passes,
+:func:`manipcal.arm.fitting.jacobian_triangle`, over a very large run) reports to one line
+instead (:func:`scope`, :func:`tick`): rewritten in place on a terminal, an INFO record of this
+module's logger otherwise, at most one per :attr:`ProgressLine.every` seconds.
 """
 from __future__ import annotations
 
@@ -20,7 +25,7 @@ import logging
 import sys
 import time
 
-__all__ = ["DELAY_S", "bar", "session", "shown", "write"]
+__all__ = ["DELAY_S", "ProgressLine", "bar", "scope", "session", "shown", "tick", "write"]
 
 log = logging.getLogger(__name__)
 
@@ -89,6 +94,82 @@ def bar(total: int | None, desc: str, unit: str = "it"):
     finally:
         b.close()
         log.debug("%s: %d %s in %.1f s", desc, b.n, unit, time.perf_counter() - t0)
+
+
+class ProgressLine:
+    """One line of progress for a long loop: rewritten in place on ``stream`` where :func:`shown`
+    (a terminal, not quiet), an INFO record of this module's logger otherwise (at most one per
+    ``every`` seconds, and one at the end).
+
+    Parameters
+    ----------
+    what : str
+        What is being done (``"final fit on 200000 poses"``).
+    stream : file, optional
+        sys.stderr by default.
+    every : float [s]
+        Least time between two log records (the terminal line is rewritten at most 10 times a second).
+    """
+
+    def __init__(self, what: str, stream=None, every: float = 10.0):
+        self.what, self.every = what, every
+        self.stream = sys.stderr if stream is None else stream
+        self.tty = shown(self.stream)
+        self.t0 = time.perf_counter()
+        self._last = -float("inf")
+        self._shown = False
+
+    def update(self, text: str) -> None:
+        """Show ``text`` (e.g. ``"LM step 2: 120000 / 200000 poses"``) as the line's state."""
+        now = time.perf_counter()
+        if now - self._last < (0.1 if self.tty else self.every):
+            return
+        self._last = now
+        line = f"{self.what}: {text} ({now - self.t0:.0f} s)"
+        if self.tty:
+            self.stream.write("\r" + line[:200].ljust(79) + "\x1b[K")
+            self.stream.flush()
+            self._shown = True
+        else:
+            log.info(line)
+
+    def close(self) -> None:
+        """End the line (a newline on a terminal, a last log record otherwise)."""
+        line = f"{self.what}: done ({time.perf_counter() - self.t0:.0f} s)"
+        if self.tty:
+            if self._shown:
+                self.stream.write("\r" + line.ljust(79) + "\x1b[K\n")
+                self.stream.flush()
+        else:
+            log.info(line)
+
+
+#: The lines the long loops report to (:func:`scope`), innermost last.
+_LINES: list[ProgressLine] = []
+
+
+@contextlib.contextmanager
+def scope(what: str, stream=None):
+    """``with scope("final fit on 200000 poses"):`` the loops inside report to one
+    :class:`ProgressLine` through :func:`tick`; the line ends with the block.
+
+    Yields
+    ------
+    ProgressLine
+    """
+    line = ProgressLine(what, stream)
+    _LINES.append(line)
+    try:
+        yield line
+    finally:
+        _LINES.remove(line)
+        line.close()
+
+
+def tick(text: str) -> None:
+    """Report ``text`` to the innermost :func:`scope` (nothing outside one)."""
+    if _LINES:
+        _LINES[-1].update(text)
 
 
 def write(message: str) -> None:

@@ -33,7 +33,8 @@ from ..core.identify import Prior
 from ..io.files import check_output_set, json_default, output_folder
 from ..diagnosis.design import design_note_warning, still_joint_notes
 from ..diagnosis.plausibility import check_arm_plausibility
-from ..core.large_n import progress_scope, search_note, search_subset
+from ..core.large_n import search_note, search_subset
+from ..core import progress
 from ..diagnosis.selfcheck import check_report
 from ..io.tracker import TrackerData, check_enough_poses
 from .result import Result
@@ -357,7 +358,7 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
     # the final fit sees all poses: the transmission ranges (clamped beyond) widen to them
     final_model = with_ranges_of(diag.selected.model, robot, poses_all)
     base_prior = None if prior is None else prior.prior(final_model)   # the fleet's, unscaled
-    with progress_scope(f"final fit on {data.n} poses"):
+    with progress.scope(f"final fit on {data.n} poses"):
         x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected, poses_all, data.p, rot_all,
                                                            search, base_prior)
     held = np.isin(np.arange(data.n), test)
