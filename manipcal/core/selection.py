@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.stats
 
-__all__ = ["f_test", "Rule", "ARM_RULE", "BASE_RULE", "group_folds", "block_folds",
-           "fold_pairs"]
+__all__ = ["f_test", "Rule", "ARM_RULE", "BASE_RULE", "Ladder", "climb", "group_folds",
+           "block_folds", "fold_pairs"]
 
 
 def f_test(rss0: float, rss1: float, p0: int, p1: int, m: int) -> tuple[float, float]:
@@ -142,6 +142,66 @@ BASE_RULE = Rule(alpha=1e-3, min_rel_gain=0.05, min_gain=1e-4, min_z=4.0,
                      "more independent residuals than there are, and the Gauss-Newton std is "
                      "5-7x too small on simulated runs with slip; a 5 % and 0.1 mm CV gain and "
                      "4 jackknife sigmas over the grouped folds guard against noise-level effects")
+
+
+@dataclass(frozen=True)
+class Ladder:
+    """What :func:`climb` found.
+
+    Attributes
+    ----------
+    cv : float
+        The final model's CV error (the unit of the scores).
+    rounds : list of list of dict
+        Every round's entries as scored (``cand``: the candidate), before any reason was added.
+    rejected : list of dict
+        The last round's entries, each with its ``reason`` (empty when the pool ran out).
+    """
+
+    cv: float
+    rounds: list
+    rejected: list
+
+
+def climb(pool, score, accept, rule: Rule, cv_start: float, unit: str = "", scale: float = 1.0) -> Ladder:
+    """The greedy ladder: each round scores every candidate left on top of the accepted ones and
+    accepts the one :meth:`Rule.best_passing` picks, until none passes (or none is left).
+
+    Parameters
+    ----------
+    pool : sequence
+        The candidates.
+    score : callable
+        ``score(candidate, cv)`` -> dict: ``cv`` (its CV error), ``p`` (its F-test p-value) and
+        optionally ``z`` (its jackknife z score), or ``reason`` for a candidate that cannot be
+        scored (never accepted); ``cv`` is the current model's CV error. Other keys are kept.
+    accept : callable
+        ``accept(entry, cv)``: the picked entry joins the model (``cv``: the CV error before it).
+    rule : Rule
+    cv_start : float
+        The CV error of the model the ladder starts from.
+    unit, scale
+        How :meth:`Rule.reasons` prints an absolute gain in the rejected entries' reasons.
+
+    Returns
+    -------
+    Ladder
+    """
+    cv, rounds, pool = cv_start, [], list(pool)
+    while pool:
+        entries = [{**score(c, cv), "cand": c} for c in pool]
+        rounds.append([dict(e) for e in entries])
+        pick = rule.best_passing([e for e in entries if "reason" not in e], cv)
+        if pick is None:
+            for e in entries:
+                if "reason" not in e:
+                    e["reason"] = "; ".join(rule.reasons(e["cv"], cv, e["p"], e.get("z", np.inf),
+                                                         unit=unit, scale=scale))
+            return Ladder(cv, rounds, entries)
+        accept(pick, cv)
+        cv = pick["cv"]
+        pool = [c for c in pool if c is not pick["cand"]]
+    return Ladder(cv, rounds, [])
 
 
 def group_folds(n_groups: int, k: int = 5, seed: int | None = 0) -> np.ndarray:

@@ -25,8 +25,8 @@ Folds: whole runs dealt round robin to the folds in their recorded order
 (:func:`manipcal.core.selection.group_folds`; the arms deal blocks of poses the same way, over a
 random permutation).
 
-The loop repeats until no candidate passes; every candidate of the last round is recorded as
-rejected with its reason. Reported values come from a joint refit of the accepted effects on all
+The loop is the shared greedy ladder (:func:`manipcal.core.selection.climb`): it repeats until
+no candidate passes; every candidate of the last round is recorded as rejected with its reason. Reported values come from a joint refit of the accepted effects on all
 runs.
 """
 from __future__ import annotations
@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import CalibrationError
-from ..core.selection import BASE_RULE, Rule, f_test, fold_pairs, group_folds
+from ..core.selection import BASE_RULE, Rule, climb, f_test, fold_pairs, group_folds
 from . import model as B
 from ..effects.effect import effect_trait
 from ..effects.wheels import effects_of
@@ -202,59 +202,69 @@ def diagnose(runs, spec: B.BaseSpec, *, effects=BASE_EFFECTS,
         raise CalibrationError(f"diagnosis needs at least 2 runs for grouped folds, got {len(runs)}")
     kw = dict(mode=mode, window=window, heading_weight=heading_weight, end_weight=end_weight)
     folds = fold_pairs(group_folds(len(runs), n_folds, seed))
-    pool = candidates(spec, effects)
-    mask = np.zeros(len(B.param_space(spec)), dtype=bool)
-    cv_cur = cv_score(runs, spec, mask, folds, kw)
-    cv_nominal = cv_cur
-    r_nominal, _ = T.TraceProblem(spec, runs, mask, **kw).evaluate(np.zeros(0), jacobian=False)
-    rss_cur = float(r_nominal @ r_nominal)
-    p_cur = 0
-    findings, history, rejected = [], [], []
-    while pool:
-        rows = []
-        for cand in pool:
-            m1 = mask | cand.mask
-            full = T.calibrate_trace(runs, spec, m1, **kw)
-            k = len(full.space) - p_cur
-            row = {"effect": cand.effect, "wheel": cand.wheel, "cand": cand}
-            if k <= 0:
-                row.update(reason="not identifiable together with the accepted effects",
-                           cv_mm=np.nan, rel_gain=0.0, p=1.0)
-                rows.append(row)
-                continue
-            rss1 = full.fit.rss
-            F, p = f_test(rss_cur, rss1, p_cur, len(full.space), full.fit.residual.size)
-            cv1, jk = cv_score(runs, spec, m1, folds, kw, track=cand.mask)
-            value = full.x_full[cand.mask]
-            z = float(np.min(np.abs(value) / np.maximum(jk, 1e-300)))
-            row.update(cv_mm=1e3 * cv1, rel_gain=(cv_cur - cv1) / cv_cur, p=p, F=float(F), z=z,
-                       rss=rss1, n_params=len(full.space), gain_mm=1e3 * (cv_cur - cv1))
-            rows.append(row)
-        scored = [r for r in rows if np.isfinite(r["cv_mm"])]
-        history.append([{k: v for k, v in r.items() if k != "cand"} for r in rows])
-        # the best CV among the candidates that pass the rule, as in the arm's ladder
-        pick = rule.best_passing([{"cv": r["cv_mm"] / 1e3, "p": r["p"], "z": r["z"], "row": r} for r in scored],
-                                 cv_cur)
-        if pick is None:
-            for r in rows:
-                if "reason" not in r:
-                    r["reason"] = "; ".join(rule.reasons(r["cv_mm"] / 1e3, cv_cur, r["p"], r["z"],
-                                                         unit="mm", scale=1e3))
-                rejected.append({k: v for k, v in r.items() if k != "cand"})
-            break
-        best = pick["row"]
+    ladder = _Ladder(runs, spec, folds, kw)
+    cv_nominal = cv_score(runs, spec, ladder.mask, folds, kw)
+    # the shared ladder: the best CV among the candidates that pass the rule, as in the arm's
+    climbed = climb(candidates(spec, effects), ladder.score, ladder.accept, rule, cv_nominal, unit="mm", scale=1e3)
+    fit = T.calibrate_trace(runs, spec, ladder.mask, **kw) if ladder.mask.any() else None
+    return Diagnosis(findings=_with_values(ladder.findings, fit, spec),
+                     rejected=[_row(e) for e in climbed.rejected],
+                     history=[[_row(e) for e in entries] for entries in climbed.rounds], fit=fit,
+                     cv_nominal_mm=1e3 * cv_nominal, cv_final_mm=1e3 * climbed.cv)
+
+
+def _row(entry: dict) -> dict:
+    """A ladder entry as the diagnosis records it (without the candidate and the CV in metres)."""
+    return {k: v for k, v in entry.items() if k not in ("cand", "cv")}
+
+
+class _Ladder:
+    """The state of one base diagnosis as it climbs :func:`manipcal.core.selection.climb`: the
+    accepted parameters (``mask``), their count and the calibration residual's sum of squares
+    (the F-test's nested model), and the findings in acceptance order."""
+
+    def __init__(self, runs, spec: B.BaseSpec, folds, kw: dict):
+        self.runs, self.spec, self.folds, self.kw = runs, spec, folds, kw
+        self.mask = np.zeros(len(B.param_space(spec)), dtype=bool)
+        r_nominal, _ = T.TraceProblem(spec, runs, self.mask, **kw).evaluate(np.zeros(0), jacobian=False)
+        self.rss, self.n_params = float(r_nominal @ r_nominal), 0
+        self.findings: list[dict] = []
+
+    def score(self, cand: Candidate, cv_cur: float) -> dict:
+        """Candidate ``cand`` on top of the accepted effects: its fit on every run, F-test,
+        CV path RMS (``cv`` [m], ``cv_mm``) and jackknife z score; ``cv_cur`` [m] the current model's."""
+        m1 = self.mask | cand.mask
+        full = T.calibrate_trace(self.runs, self.spec, m1, **self.kw)
+        row = {"effect": cand.effect, "wheel": cand.wheel}
+        if len(full.space) - self.n_params <= 0:
+            row.update(reason="not identifiable together with the accepted effects",
+                       cv_mm=np.nan, rel_gain=0.0, p=1.0)
+            return row
+        rss1 = full.fit.rss
+        F, p = f_test(self.rss, rss1, self.n_params, len(full.space), full.fit.residual.size)
+        cv1, jk = cv_score(self.runs, self.spec, m1, self.folds, self.kw, track=cand.mask)
+        value = full.x_full[cand.mask]
+        z = float(np.min(np.abs(value) / np.maximum(jk, 1e-300)))
+        row.update(cv_mm=1e3 * cv1, rel_gain=(cv_cur - cv1) / cv_cur, p=p, F=float(F), z=z,
+                   rss=rss1, n_params=len(full.space), gain_mm=1e3 * (cv_cur - cv1))
+        row["cv"] = row["cv_mm"] / 1e3
+        return row
+
+    def accept(self, best: dict, cv_cur: float) -> None:
+        """The ladder's pick ``best`` joins the model (``cv_cur`` [m]: the CV before it)."""
         cand = best["cand"]
-        mask |= cand.mask
-        p_cur = best["n_params"]
-        rss_cur = best["rss"]
-        findings.append({"effect": cand.effect, "wheel": cand.wheel, "mask": cand.mask,
-                         "gain_mm": best["gain_mm"],
-                         "evidence": {"F": best["F"], "p": best["p"],
-                                      "cv_before_mm": 1e3 * cv_cur, "cv_after_mm": best["cv_mm"],
-                                      "rel_gain": best["rel_gain"], "z_jackknife": best["z"]}})
-        cv_cur = best["cv_mm"] / 1e3
-        pool = [c for c in pool if c is not cand]
-    fit = T.calibrate_trace(runs, spec, mask, **kw) if mask.any() else None
+        self.mask |= cand.mask
+        self.n_params, self.rss = best["n_params"], best["rss"]
+        self.findings.append({"effect": cand.effect, "wheel": cand.wheel, "mask": cand.mask,
+                              "gain_mm": best["gain_mm"],
+                              "evidence": {"F": best["F"], "p": best["p"],
+                                           "cv_before_mm": 1e3 * cv_cur, "cv_after_mm": best["cv_mm"],
+                                           "rel_gain": best["rel_gain"], "z_jackknife": best["z"]}})
+
+
+def _with_values(findings: list[dict], fit, spec: B.BaseSpec) -> list[dict]:
+    """The findings with their values, standard deviations and units from the joint refit
+    ``fit`` of the accepted effects (None: nothing accepted), in the report's keys."""
     if fit is not None:
         space = B.param_space(spec)
         for f in findings:
@@ -264,9 +274,4 @@ def diagnose(runs, spec: B.BaseSpec, *, effects=BASE_EFFECTS,
             f["std"] = float(fit.std[idx[0]]) if len(idx) == 1 else [float(fit.std[i]) for i in idx]
             f["unit"] = fit.space.params[idx[0]].unit if idx else ""
             f["evidence"]["std"] = f.pop("std")
-    for f in findings:
-        f.pop("mask")
-    findings = [{k: f[k] for k in ("effect", "wheel", "value", "unit", "gain_mm", "evidence")}
-                for f in findings]
-    return Diagnosis(findings=findings, rejected=rejected, history=history, fit=fit,
-                     cv_nominal_mm=1e3 * cv_nominal, cv_final_mm=1e3 * cv_cur)
+    return [{k: f[k] for k in ("effect", "wheel", "value", "unit", "gain_mm", "evidence")} for f in findings]

@@ -141,46 +141,68 @@ def _calibrate_session(session, method, spec, diagnose_effects, tune, align) -> 
     out = {"method": method, "session": session.id, "findings": [], "rejected": [],
            "factors": {}, "parameters": {}}
     if method == "trace":
-        setup_default_why = ("module defaults (manipcal.mobile.trace, picked on the June "
-                             "validation squares by the first session), no selection")
-        runs = runs_from_session(session, nominal)
-        dt = float(np.median(np.concatenate([np.diff(r.t) for r in session.runs])))
-        if align:
-            runs, clock = align_clocks(runs)
-            out["clock_lags_ms"] = {r.name: _json_float(1e3 * dt * a)
-                                    for r, a in zip(session.runs, clock)}
-            out["clock_aligned_runs"] = [r.name for r, a in zip(session.runs, clock)
-                                         if np.isfinite(a) and abs(a) > MIN_LAG]
-        if tune and len(runs) >= 2:
-            sel = TU.select_setup(runs, nominal)
-            setup, out["setup"] = sel.setup, sel.as_dict()
+        cal = _trace_session(session, nominal, out, diagnose_effects, tune, align)
+    else:
+        cal = _procedure_session(session, method, nominal, out)
+    out["spec"] = cal
+    out["nominal"] = nominal
+    # the spec's wheel order (the encoder columns), named: one order in specs, sessions and JSON
+    out["wheel_names"] = [w.name for w in cal.wheels]
+    out["wheel_diameters_m"] = [float(d) for d in cal.diameters]
+    out["wheelbase_m"] = cal.wheelbase
+    return out
+
+
+def _trace_session(session, nominal: B.BaseSpec, out: dict, diagnose_effects: bool, tune: bool,
+                   align: bool) -> B.BaseSpec:
+    """The trace calibration of ``session`` (its clocks aligned, its setup tuned, its effects
+    diagnosed as asked) into ``out``; returns the calibrated spec."""
+    setup_default_why = ("module defaults (manipcal.mobile.trace, picked on the June "
+                         "validation squares by the first session), no selection")
+    runs = runs_from_session(session, nominal)
+    dt = float(np.median(np.concatenate([np.diff(r.t) for r in session.runs])))
+    if align:
+        runs, clock = align_clocks(runs)
+        out["clock_lags_ms"] = {r.name: _json_float(1e3 * dt * a)
+                                for r, a in zip(session.runs, clock)}
+        out["clock_aligned_runs"] = [r.name for r, a in zip(session.runs, clock)
+                                     if np.isfinite(a) and abs(a) > MIN_LAG]
+    if tune and len(runs) >= 2:
+        sel = TU.select_setup(runs, nominal)
+        setup, out["setup"] = sel.setup, sel.as_dict()
+    else:
+        setup = TU.default_setup(nominal)
+        out["setup"] = {"setup": setup.as_dict(), "label": setup.label,
+                        "chosen_on": setup_default_why}
+    fit = calibrate_trace(runs, nominal, setup.mask(nominal), **setup.fit_kwargs())
+    cal = fit.calibrated
+    out["runs"] = runs
+    out["parameters"] = fit.as_dict()
+    out["eliminated"] = fit.eliminated
+    lag = sync_offsets(nominal, fit.x_full, runs)
+    out["sync_offsets_ms"] = {r.name: float(1e3 * dt * a) for r, a in zip(session.runs, lag)}
+    out["sync_misaligned_runs"] = [r.name for r, a in zip(session.runs, lag)
+                                   if abs(a) > SYNC_WARN_SAMPLES]
+    if diagnose_effects and len(runs) >= 2:
+        if tune:
+            res_d = TU.diagnosis_residual(runs, nominal)
         else:
-            setup = TU.default_setup(nominal)
-            out["setup"] = {"setup": setup.as_dict(), "label": setup.label,
-                            "chosen_on": setup_default_why}
-        fit = calibrate_trace(runs, nominal, setup.mask(nominal), **setup.fit_kwargs())
-        cal = fit.calibrated
-        out["runs"] = runs
-        out["parameters"] = fit.as_dict()
-        out["eliminated"] = fit.eliminated
-        lag = sync_offsets(nominal, fit.x_full, runs)
-        out["sync_offsets_ms"] = {r.name: float(1e3 * dt * a) for r, a in zip(session.runs, lag)}
-        out["sync_misaligned_runs"] = [r.name for r, a in zip(session.runs, lag)
-                                       if abs(a) > SYNC_WARN_SAMPLES]
-        if diagnose_effects and len(runs) >= 2:
-            if tune:
-                res_d = TU.diagnosis_residual(runs, nominal)
-            else:
-                res_d = {**setup.residual_kwargs(), "chosen_on": setup_default_why}
-            out["diagnosis_residual"] = res_d
-            d = diagnose(runs, nominal, **{k: res_d[k] for k in ("mode", "window",
-                                                                 "heading_weight", "end_weight")})
-            out["findings"] = d.findings
-            out["rejected"] = [{k: r.get(k) for k in ("effect", "wheel", "cv_mm", "rel_gain",
-                                                      "p", "z", "reason")} for r in d.rejected]
-            out["cv_path_rms_mm"] = {"nominal": d.cv_nominal_mm, "final": d.cv_final_mm}
-            out["self_check"] = check_base_findings(d.findings, out["cv_path_rms_mm"])   # one number per model
-    elif method in ("umbmark", "straight") and not _is_diff(nominal):
+            res_d = {**setup.residual_kwargs(), "chosen_on": setup_default_why}
+        out["diagnosis_residual"] = res_d
+        d = diagnose(runs, nominal, **{k: res_d[k] for k in ("mode", "window",
+                                                             "heading_weight", "end_weight")})
+        out["findings"] = d.findings
+        out["rejected"] = [{k: r.get(k) for k in ("effect", "wheel", "cv_mm", "rel_gain",
+                                                  "p", "z", "reason")} for r in d.rejected]
+        out["cv_path_rms_mm"] = {"nominal": d.cv_nominal_mm, "final": d.cv_final_mm}
+        out["self_check"] = check_base_findings(d.findings, out["cv_path_rms_mm"])   # one number per model
+    return cal
+
+
+def _procedure_session(session, method: str, nominal: B.BaseSpec, out: dict) -> B.BaseSpec:
+    """A paper's procedure (``umbmark``, ``straight``, ``omni``) on ``session`` into ``out``;
+    returns the calibrated spec."""
+    if method in ("umbmark", "straight") and not _is_diff(nominal):
         raise CalibrationError(f"{session.path}: method {method!r} needs a differential drive (two "
                                f"fixed wheels); the session is {session.kind!r}")
     elif method == "omni" and not all(w.kind == "omni" for w in nominal.wheels):
@@ -218,13 +240,7 @@ def _calibrate_session(session, method, spec, diagnose_effects, tune, align) -> 
                                   "n_runs": v.n_runs} for k, v in res.straight.items()}
         cal = res.spec
         out["n_segments"] = {"straight": len(straight), "rotation": len(rotation)}
-    out["spec"] = cal
-    out["nominal"] = nominal
-    # the spec's wheel order (the encoder columns), named: one order in specs, sessions and JSON
-    out["wheel_names"] = [w.name for w in cal.wheels]
-    out["wheel_diameters_m"] = [float(d) for d in cal.diameters]
-    out["wheelbase_m"] = cal.wheelbase
-    return out
+    return cal
 
 
 def stats_mm(st) -> dict:
