@@ -9,7 +9,7 @@ import scipy.stats
 from manipcal.diagnosis import search as arm_diagnose
 from manipcal.effects.effect import Effect
 from manipcal.mobile import diagnose as base_diagnose
-from manipcal.core.selection import ARM_RULE, BASE_RULE, Rule, block_folds, f_test, fold_pairs, group_folds
+from manipcal.core.selection import ARM_RULE, BASE_RULE, Rule, block_folds, climb, f_test, fold_pairs, group_folds
 
 
 def test_f_test_is_the_nested_model_test():
@@ -89,3 +89,25 @@ def test_the_best_passing_candidate_is_chosen_not_the_best_scoring():
     assert BASE_RULE.best_passing(cands[:1], 1.0) is None
     # the arm's rule has no z condition: the best scoring passes
     assert ARM_RULE.best_passing(cands, 1.0)["name"] == "offset"
+
+
+def test_the_ladder_climbs_until_no_candidate_passes():
+    """The shared ladder (both diagnoses' greedy selection): each round the best passing
+    candidate joins, a candidate that cannot be scored never does, and the last round's
+    candidates are rejected with the rule's reasons. Scores: each accepted cause removes its
+    share of a CV error of 1.0; 'noise' never gains, 'twin' is the copy of 'a' once 'a' is in."""
+    gain = {"a": 0.5, "b": 0.2, "noise": 0.0, "twin": 0.5}
+    accepted = []
+
+    def score(c, cv):
+        if c == "twin" and "a" in accepted:
+            return {"reason": "not identifiable together with the accepted effects"}
+        return {"cv": cv - gain[c] * (1.0 if c != "b" else cv), "p": 1e-9 if gain[c] else 0.5}
+
+    lad = climb(["noise", "b", "a", "twin"], score, lambda e, cv: accepted.append(e["cand"]), ARM_RULE, 1.0)
+    assert accepted == ["a", "b"]                     # a first (the best), then b on top of it
+    assert lad.cv == pytest.approx(0.5 - 0.2 * 0.5)
+    assert len(lad.rounds) == 3 and "reason" not in lad.rounds[-1][0]   # rounds as scored
+    why = {e["cand"]: e["reason"] for e in lad.rejected}
+    assert set(why) == {"noise", "twin"} and "F-test" in why["noise"] and "identifiable" in why["twin"]
+    assert climb([], score, None, ARM_RULE, 1.0).rejected == []
