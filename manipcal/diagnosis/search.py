@@ -716,7 +716,7 @@ def physical_candidates(robot, poses: PoseSet, present: set[str],
                 continue  # periodic in a joint angle (transmission): no candidate on a prismatic joint
             if e.label in present:
                 # in the model already: its refinement is next (a stiffness's mass-distribution part)
-                e = e.refinement(_fitted_values(cur, e.label))
+                e = _refinement(cur, e)
                 if e is None or e.label in present:
                     continue
             why = e.applicable(poses)
@@ -727,13 +727,17 @@ def physical_candidates(robot, poses: PoseSet, present: set[str],
     return cands, skipped
 
 
-def _fitted_values(cur: Step | None, label: str) -> np.ndarray | None:
-    """The values fitted in ``cur`` of its effect ``label``, None when it has none."""
+def _refinement(cur: Step | None, e) -> Effect | None:
+    """What the search tries on top of effect ``e`` once it is in the model (a compliance's mass
+    part, its prior sized on the compliance fitted in ``cur``), None where ``e`` declares none (a
+    platform's effects are no arm effects: they have none)."""
+    if not isinstance(e, Effect):
+        return None
+    fitted = None
     if cur is not None:
-        for e, sl in zip(cur.model.effects, cur.model.effect_slices()):
-            if e.label == label:
-                return cur.x[sl]
-    return None
+        fitted = next((cur.x[sl] for f, sl in zip(cur.model.effects, cur.model.effect_slices())
+                       if f.label == e.label), None)
+    return e.refinement(fitted)
 
 
 def _candidates_on_top(cur: Step, cands: list, linearise) -> tuple:
@@ -1311,7 +1315,7 @@ class _Search:
             # sag already proven (the URDF's masses are off by their prior's 30 %), and a new one-parameter
             # cause could otherwise stand in for it (:data:`REFINE_FIRST`)
             if REFINE_FIRST:
-                ok = [sc for sc in ok if sc[0].refines] or ok
+                ok = [sc for sc in ok if isinstance(sc[0], Effect) and sc[0].refines] or ok
             best_cv = min(sc[1] for sc in ok)
             close = [sc for sc in ok if sc[1] <= best_cv * (1 + MIN_REL_GAIN / 2)]
             c, cvt, F, pval, free_t, _, _ = min(close, key=lambda sc: (int(sc[4].sum()), sc[1]))
@@ -1385,7 +1389,7 @@ class _Search:
             # 0.4599 mm: its parameters are the prior's, not the data's)
             cands += [r.prepare(robot, poses) for e in cur.model.effects
                       if self.decided.get(e.label, {}).get("status") == "named"
-                      for r in [e.refinement(_fitted_values(cur, e.label))] if r is not None and r.label not in self.present]
+                      for r in [_refinement(cur, e)] if r is not None and r.label not in self.present]
             cands = [c for c in cands if c.label not in vetoed]
             if not cands:
                 return
@@ -1616,7 +1620,7 @@ def block_findings(model: ArmModel, x: np.ndarray, cols: np.ndarray, lin: Linear
     blocks: list[tuple[str, int | None, np.ndarray, Effect | None]] = []
     for e, sl in zip(model.effects, model.effect_slices()):
         idx = np.arange(sl.start, sl.stop)
-        if e.geometric:   # one block per joint: a joint's offset, its frame's error components
+        if isinstance(e, Effect) and e.geometric:   # one block per joint: a joint's offset, its frame's errors
             for j in sorted({p.joint for p in e.space()}):
                 blocks.append((e.name, j, np.array([i for i in idx if sp.params[i].joint == j]), None))
         elif physical:
