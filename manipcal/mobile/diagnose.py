@@ -26,8 +26,8 @@ Folds: whole runs dealt round robin to the folds in their recorded order
 random permutation).
 
 The loop is the shared greedy ladder (:func:`manipcal.core.selection.climb`): it repeats until
-no candidate passes; every candidate of the last round is recorded as rejected with its reason. Reported values come from a joint refit of the accepted effects on all
-runs.
+no candidate passes; every candidate of the last round is recorded as rejected with its reason.
+Reported values come from a joint refit of the accepted effects on all runs.
 """
 from __future__ import annotations
 
