@@ -239,8 +239,6 @@ LONG_FUNCTIONS = {
     "manipcal/diagnosis/search.py::_Search.keep_unproven": 96,
     "manipcal/diagnosis/search.py::_Search.ripple_tables": 90,
     "manipcal/fleet/prior.py::_em": 83,
-    "manipcal/mobile/diagnose.py::diagnose": 103,
-    "manipcal/mobile/session.py::_calibrate_session": 89,
     "manipcal/mobile_arm/cli.py::calibrate_session_file": 114,
     "manipcal/mobile_arm/simulate.py::simulate_session": 102,
     "manipcal/pipeline/measure.py::run_measure_calibrate": 166,
