@@ -1,4 +1,3 @@
-#!/usr/bin/env python
 """Issue 30: fleet priors, measured on a simulated fleet of iiwa units.
 
 The fleet (:mod:`manipcal.fleet.simulate`, fleet seed 0): every unit shares joint offsets at
@@ -28,12 +27,13 @@ Sections (``--only a,b``; results merged into ``results/fleet.json``):
 * ``ur10``: the IPA UR10 (series C, 300 random poses, default calibrate) as a fleet of one:
   ``manipcal fleet prior`` refuses it (exit 2) and says why.
 
-``python benchmarks/fleet.py [--only build,leftout,K,fault,ur10] [--units 10] [--workdir DIR]``
+``python -m benchmarks.fleet [--only build,leftout,K,fault,ur10] [--units 10] [--workdir DIR]`` (from the
+checkout root)
 (``--units``: left-out units of ``leftout`` and ``K``; the smallest honest run is ``--units 3``).
 """
 from __future__ import annotations
 
-import bench_common as bc  # noqa: I001  (first: thread limits, sys.path)
+from benchmarks import bench_common as bc  # noqa: I001  (first: the thread limits)
 
 import json
 import logging
