@@ -224,3 +224,45 @@ def test_plan_with_the_fleet_prior_plans_for_what_the_fleet_leaves_uncertain(rob
     std = {r["name"]: r["prior"] for r in summ["std"]}
     k = fp.names.index("offset4")
     assert std["offset4"] == pytest.approx(np.sqrt(fp.covariance[k, k]), rel=1e-9)
+
+
+def test_the_learning_curve_refits_under_the_fleet_prior(robot, fleet_prior, monkeypatch):
+    from manipcal.arm import fitting
+    from manipcal.fleet.calibrate import diagnose_fleet
+    from manipcal.pipeline.evaluation import LC_SHARES, learning_curve_data
+    from manipcal.pipeline.run import poses_from_data
+
+    fp = load_fleet_prior(fleet_prior)
+    n, n_test = 60, 300
+    cols, truth = simulate(robot, unit_spec(robot, 52, n + n_test))
+    poses, stations = poses_from_data(tracker_data(cols, "unit52"))
+    train, test = np.arange(n), np.arange(n, n + n_test)
+    diag = diagnose_fleet(fp, robot, poses.subset(train), cols["p"][train], stations)
+    sel = diag.selected.model
+    assert {e.label for e in fp.effects} <= {e.label for e in sel.effects}
+    seen = []
+    real = fitting.fit_model
+
+    def spy(model, *args, prior=None, **kw):
+        seen.append((model, prior))
+        return real(model, *args, prior=prior, **kw)
+
+    monkeypatch.setattr(fitting, "fit_model", spy)
+    rows = learning_curve_data(diag, poses, cols["p"], train, test, seed=0)
+    # every refit of the fleet's model is under the fleet's prior: its mean and whitening rows
+    mine = [p for m, p in seen if m is sel]
+    assert mine
+    want = fp.prior(sel)
+    for p in mine:
+        assert p is not None and p.informative
+        np.testing.assert_array_equal(p.mean, want.mean)
+        np.testing.assert_array_equal(p.root, want.root)
+    # under it 15 of the 60 poses (the 25 % share) are enough: the data determine the set-up only
+    # (the generic prior's rule, P / 3 + 5 = 23 poses, skipped that share)
+    at = {r["share"]: r["heldout_mean_mm"] for r in rows if r["selected"] and r["repeat"] == 0}
+    assert set(at) == set(LC_SHARES)
+    floor = np.linalg.norm(truth.p_true[test] - cols["p"][test], axis=1).mean() * 1e3
+    # measured 1.83x the floor at 15 poses, 1.17x at 60 (unit 52): 3x leaves room for the fleet of 6
+    # units' estimation error, not for a refit that ignores the prior
+    assert at[0.25] < 3.0 * floor, (at, floor)
+    assert at[1.0] < at[0.25]

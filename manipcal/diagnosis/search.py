@@ -633,6 +633,10 @@ class Diagnosis:
         The selected model's prior weight, in units of ``sigma_m`` (:data:`PRIOR_GRID`).
     folds : str
         How the random folds were cut.
+    prior_of : callable or None
+        ``model -> Prior`` (unscaled): the prior the search fitted a model under when it is not
+        the effects' own (a fleet's, :mod:`manipcal.fleet.calibrate`), for the refits after the
+        search (the learning curve); None: the effects' own (:func:`prior_sigma`).
     """
 
     steps: list = field(default_factory=list)
@@ -644,6 +648,7 @@ class Diagnosis:
     sigma_m: float = 0.0
     prior_scale: float = 0.0
     folds: str = ""
+    prior_of: Callable | None = None
 
     @property
     def selected(self) -> Step:

@@ -94,8 +94,10 @@ def effective_parameters(Jf: np.ndarray, model, free: np.ndarray, prior, scale: 
 def diagnose_fleet(fleet, robot, poses: PoseSet, p_meas, stations, *, folds: int = 5, seed: int = 0,
                    error_model: str = "full", rot_meas=None, **kw):
     """:func:`manipcal.diagnosis.search.diagnose` under the fleet's prior (module docstring)."""
-    return diagnose_data(FleetData(fleet, robot, poses, p_meas, stations, rot_meas), folds=folds, seed=seed,
-                         error_model=error_model, **kw)
+    data = FleetData(fleet, robot, poses, p_meas, stations, rot_meas)
+    diag = diagnose_data(data, folds=folds, seed=seed, error_model=error_model, **kw)
+    diag.prior_of = data.prior   # the learning curve's refits: under the fleet's prior, as the search's
+    return diag
 
 
 def left_to_prior(fleet, model, free, J: np.ndarray, sigma_m: float) -> dict:

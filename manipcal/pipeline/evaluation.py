@@ -7,17 +7,36 @@ held-out poses.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from ..core import progress
 from ..errors import CalibrationError
 
-__all__ = ["LC_MAX_FIT_POSES", "LC_REPEATS", "LC_SHARES", "learning_curve_data", "measure_learning_curve"]
+__all__ = ["LC_MAX_FIT_POSES", "LC_REPEATS", "LC_SHARES", "base_prior", "learning_curve_data",
+           "measure_learning_curve", "min_fit_poses"]
 
 
 LC_SHARES = (0.25, 0.4375, 0.625, 0.8125, 1.0)   # five training sizes, 25 % to 100 % of the training poses
 LC_REPEATS = 3            # random subsets per share below 100 % (the whole set is one subset)
 LC_MAX_FIT_POSES = 4000   # repeats x shares x ladder models x training poses above this: one repeat
+
+
+def base_prior(diag, model):
+    """The unscaled prior the diagnosis fitted ``model`` under: its own (``diag.prior_of``, a
+    fleet's under ``calibrate --prior``), else the effects' own."""
+    from ..arm.fitting import prior_sigma
+    from ..core.identify import Prior
+
+    return diag.prior_of(model) if diag.prior_of is not None else Prior(prior_sigma(model), 0.0)
+
+
+def min_fit_poses(model, prior) -> int:
+    """Fewest poses of a refit: a third of the parameters the data must determine, plus 5; under
+    an informative prior (its rows count as observations) those are registration and tool only."""
+    n = model.head_size if prior.informative else len(model.space())
+    return int(np.ceil(n / 3)) + 5
 
 
 def learning_curve_data(diag, poses, p_meas: np.ndarray, train, test, seed: int,
@@ -32,7 +51,9 @@ def learning_curve_data(diag, poses, p_meas: np.ndarray, train, test, seed: int,
     At 100 % the subset is the whole training set and the point is that fit itself, so it is the
     models table's held-out figure. The cost is bounded: one repeat when ``len(train)`` times
     the number of models exceeds :data:`LC_MAX_FIT_POSES`. A share leaving a model fewer than
-    ``P / 3 + 5`` poses (``P`` its parameters), or whose fit fails, is skipped for that model.
+    ``P / 3 + 5`` poses (``P`` the parameters the data must determine: all of them, or under an
+    informative prior such as a fleet's, :attr:`Diagnosis.prior_of`, registration and tool), or
+    whose fit fails, is skipped for that model.
 
     Returns
     -------
@@ -40,8 +61,7 @@ def learning_curve_data(diag, poses, p_meas: np.ndarray, train, test, seed: int,
         One row per fit: ``model``, ``selected`` (bool), ``share``, ``train_poses``, ``repeat``,
         ``heldout_mean_mm``.
     """
-    from ..arm.fitting import fit_model, prior_sigma
-    from ..core.identify import Prior
+    from ..arm.fitting import fit_model
 
     train, test = np.asarray(train), np.asarray(test)
     repeats = LC_REPEATS if len(train) * len(diag.steps) <= LC_MAX_FIT_POSES else 1
@@ -55,9 +75,10 @@ def learning_curve_data(diag, poses, p_meas: np.ndarray, train, test, seed: int,
     rows = []
     with progress.bar(len(diag.steps) * len(picks), "learning curve: refitting the models", unit="fit") as bar:
         for st in diag.steps:
-            min_poses = int(np.ceil(len(st.x) / 3)) + 5
+            prior = base_prior(diag, st.model)
+            min_poses = min_fit_poses(st.model, prior)
             w = st.state.row_weight
-            prior = Prior(prior_sigma(st.model), st.state.scale) if st.state.scale > 0 else None
+            prior = replace(prior, scale=st.state.scale) if st.state.scale > 0 else None
             for (share, r), pos in picks.items():
                 bar.update()
                 if len(pos) < min_poses:
