@@ -266,3 +266,24 @@ def test_the_learning_curve_refits_under_the_fleet_prior(robot, fleet_prior, mon
     # units' estimation error, not for a refit that ignores the prior
     assert at[0.25] < 3.0 * floor, (at, floor)
     assert at[1.0] < at[0.25]
+
+
+def test_a_deviant_unit_among_the_fleet_is_flagged_against_the_fleet_without_it(robot, fleet, tmp_path):
+    import dataclasses
+
+    files, _ = fleet
+    # a seventh unit whose joint 4 offset is 3 mrad off the fleet's -1.3 (the unit spread is 0.33 mrad)
+    spec = unit_spec(robot, K, N)
+    spec = dataclasses.replace(spec, joint_offset={**spec.joint_offset, 4: SHARED_OFFSETS[4] + 3e-3})
+    cols, _ = simulate(robot, spec)
+    run_calibrate(robot, tracker_data(cols, tmp_path / "odd.csv"), tmp_path / "odd", effects=EFFECTS, plots=False)
+    cals = [load_calibration(f) for f in files] + [load_calibration(tmp_path / "odd" / "calibration.json")]
+    fp = estimate_fleet(cals, [f"unit{k}" for k in range(K)] + ["odd"])
+    odd = fp.units[-1]
+    # with the unit in its own population estimate, its 1-dof distance stays below K - 1 = 6 however
+    # far it lies (measured 5.8, p 0.016: not flagged); against the fleet of the 6 others, 9 spreads
+    # off: measured d2 176, p 4e-5 of F(1, 5), under the unusual cut 0.01 / ~15 blocks
+    assert "joint_offset@4" in odd["unusual_blocks"], odd["blocks"]["joint_offset@4"]
+    assert odd["outlying"]
+    assert odd["blocks"]["joint_offset@4"]["d2"] > 50
+    assert not any(u["outlying"] for u in fp.units[:-1]), [u["unusual_blocks"] for u in fp.units]

@@ -28,6 +28,14 @@ determined each parameter), and Sigma itself is an estimate from K units: the co
 mean and variance are estimated from K draws) is wider than the normal's: 2.19 at K = 3, 1.42 at
 K = 5, 1.15 at K = 10, 1.04 at K = 30. That is how a fleet of 3 stays honest.
 
+Where a unit of the fleet lies in it (per block a squared Mahalanobis distance,
+:meth:`FleetPrior.where`) is measured against the prior of the fleet estimated **without it**
+(leave-one-out: EM on the other K - 1 units, started from the whole fleet's estimate), referred
+to the predictive's t distribution (F of the block's size and K - 2 degrees of freedom). With the
+unit in, a deviant unit widens the spread it is measured against: a one-parameter block's
+distance then stays below about K - 1 however far the unit lies (never beyond the 99th
+percentile, 6.6, at K <= 7). A fleet of two has no such distances (one unit left is no fleet).
+
 A fleet of one is refused (:data:`MIN_UNITS`): its spread is unknown, and its own posterior is
 no prior for another unit.
 """
@@ -74,8 +82,12 @@ def is_refinement(label: str) -> bool:
 def unusual_blocks(blocks: dict) -> list[str]:
     """The blocks that make a unit unusual in its fleet: p below ``1 - OUTLIER_LEVEL`` over the
     number of blocks (Bonferroni). Each block alone is flagged at 1 %, but a unit has ~15 blocks:
-    any flag at all would mark ~14 % of normal units (6 of the 30 simulated ones of
-    benchmarks/fleet.py, every p of them 0.002-0.009); so about 1 % of normal units are unusual."""
+    any flag at all would mark ~14 % of normal units; so about 1 % of normal units should be
+    unusual. Measured with the leave-one-out distances (:func:`estimate_fleet`) on the 30 normal
+    simulated units of benchmarks/fleet.py: 2 of 30 are (compliance@4+mass d2 46 on 7 dof,
+    joint_offset@6 19.2 on 1: p 1.2e-4 and 1.5e-4 against the cut 6.7e-4): the distances have
+    heavier tails than their reference. With each unit in its own estimate none was (its own
+    spread masked it)."""
     if not blocks:
         return []
     cut = (1.0 - OUTLIER_LEVEL) / len(blocks)
@@ -93,6 +105,12 @@ FINDING_ALPHA = 1e-3
 #: the compliances against their stiffness, and EM creeps along that direction).
 EM_TOL = 1e-4
 EM_MAX_ITER = 1000
+#: Rounds (each three EM rounds) of the EM of a fleet less one unit (:func:`_leave_out`), from the
+#: whole fleet's estimate: measured on the first 7 units of benchmarks/fleet.py's fleet, 3 rounds put
+#: every block's distance within 3 % of the converged one but the compliances' mass parts' (25 %
+#: below it: EM creeps along them; a flag there is then conservative), at 0.05-0.16 s a unit where
+#: converging took 1000 rounds, 14 s.
+LOO_MAX_ITER = 3
 #: A direction of a block where the unit's data hold less than this share of the information (its
 #: posterior variance above 90 % of the prior's) carries no evidence on where the unit lies: left out
 #: of its Mahalanobis distance (the difference of two near-equal covariances is round-off and the
@@ -328,8 +346,12 @@ class FleetPrior:
         posterior : bool
             True: ``x`` is a MAP estimate under this prior (a unit calibrated with it): under the
             fleet it is distributed as ``N(mean, covariance - cov)`` (the prior's covariance less
-            the posterior's: what the data moved); False: an estimate of its own (a unit of the
-            fleet), ``N(mean, population + cov)``.
+            the posterior's: what the data moved); False: an estimate of its own of a unit not
+            among those this prior was estimated from (a unit of the fleet, left out of it:
+            :func:`estimate_fleet`): the predictive of a new unit, a multivariate t with K - 1
+            degrees of freedom around ``mean`` of scale ``population + mean_cov + cov`` (the
+            spread is estimated from K units: the rule of :attr:`inflation` at every level, not
+            at 95 % only), so ``d2 / dof`` is referred to F(dof, K - 1).
 
         Returns
         -------
@@ -356,8 +378,8 @@ class FleetPrior:
                 d = Li @ d
                 w, V = np.linalg.eigh(0.5 * (C + C.T))
                 on = w >= MIN_SHARE
-            else:   # a unit's own estimate: N(mean, population + S), positive definite
-                C = self.population[np.ix_(ks, ks)] + S
+            else:   # a unit's own estimate: t around mean, scale population + Cov(mu) + S
+                C = (self.population + self.mean_cov)[np.ix_(ks, ks)] + S
                 w, V = np.linalg.eigh(0.5 * (C + C.T))
                 on = w > 0
             dof = int(on.sum())
@@ -365,9 +387,9 @@ class FleetPrior:
                 continue
             z = V[:, on].T @ d
             d2 = float(np.sum(z ** 2 / w[on]))
-            p = float(scipy.stats.chi2.sf(d2, dof))
-            out[b] = {"d2": d2, "dof": dof, "p": p,
-                      "outlying": bool(d2 > scipy.stats.chi2.ppf(OUTLIER_LEVEL, dof))}
+            p = float(scipy.stats.chi2.sf(d2, dof) if posterior else
+                      scipy.stats.f.sf(d2 / dof, dof, max(self.n_units - 1, 1)))
+            out[b] = {"d2": d2, "dof": dof, "p": p, "outlying": bool(p < 1.0 - OUTLIER_LEVEL)}
         return out
 
     # -- findings -------------------------------------------------------------------------------
@@ -551,8 +573,9 @@ def estimate_fleet(cals, names=None) -> FleetPrior:
         raise CalibrationError(f"{', '.join(names[:3])}: no parameter besides registration and tool was determined "
                                f"by {MIN_OBSERVED} units or more: nothing for a fleet to share")
     units_of = tuple(sp.params[sp.index(nm)].unit for nm in pnames)
-    mu, Sigma, mean_cov, lam, it = _em(posts, pnames)
-    c_K = float(scipy.stats.t.ppf(0.975, K - 1) / scipy.stats.norm.ppf(0.975))
+    obs = _observations(posts, pnames)
+    mu, Sigma, mean_cov, lam, it = _em(obs, len(pnames))
+    c_K = inflation(K)
     cov = c_K ** 2 * (Sigma + mean_cov)
     fp = FleetPrior(robot=robot, effects=tuple(effects), names=tuple(pnames), units_of=units_of,
                     blocks=tuple(blocks_of[nm] for nm in pnames), mean=mu, population=Sigma, mean_cov=mean_cov,
@@ -560,9 +583,12 @@ def estimate_fleet(cals, names=None) -> FleetPrior:
                     noise_m=float(np.median([p.noise_m for p in posts])),
                     n_observed=np.array([observed[nm] for nm in pnames]), iterations=it)
     units = []
-    for p in posts:
+    for k, p in enumerate(posts):
+        # where the unit lies: in the fleet estimated without it (a deviant unit among K widens the
+        # spread it is measured against: with itself in, a 1-dof distance stays below ~K - 1)
+        loo = _leave_out(fp, obs, k, (mu, Sigma))
         m, S = p.estimate()
-        blocks = fp.where(dict(zip(p.names, m)), S, p.names, posterior=False)
+        blocks = {} if loo is None else loo.where(dict(zip(p.names, m)), S, p.names, posterior=False)
         mine = [lab for lab in p.labels if lab in own and not is_refinement(lab)]
         units.append({"name": p.name, "effects": list(p.labels), "own_effects": mine, "blocks": blocks,
                       "unusual_blocks": unusual_blocks(blocks),
@@ -573,29 +599,40 @@ def estimate_fleet(cals, names=None) -> FleetPrior:
     return FleetPrior(**{**fp.__dict__, "units": tuple(units)})
 
 
-def _em(posts: list[UnitPosterior], pnames: list[str]):
-    """``(mu, Sigma, Cov(mu), lambda, rounds)`` of the module docstring on the parameters ``pnames``."""
-    F, K = len(pnames), len(posts)
+def _observations(posts: list[UnitPosterior], pnames: list[str]) -> list[tuple]:
+    """Per unit: the indices into ``pnames`` of the parameters it determined, the data's
+    information on them and its vector ``h = I m`` (the parameters outside the fleet's, a unit's own
+    effect, profiled out), its fitted values and their posterior variances."""
     pos = {nm: i for i, nm in enumerate(pnames)}
-    obs = []   # per unit: indices into pnames, the data's information on them and its vector h = I m
+    obs = []
     for p in posts:
         sel = [i for i, nm in enumerate(p.names) if nm in pos]
         o = np.array([pos[p.names[i]] for i in sel], dtype=int)
-        # the parameters outside the fleet's (a unit's own effect) profiled out of the information
         out_ = [i for i in range(len(p.names)) if p.names[i] not in pos]
         Ioo, Ioe, Iee = p.info[np.ix_(sel, sel)], p.info[np.ix_(sel, out_)], p.info[np.ix_(out_, out_)]
         Iee_inv = _inv(Iee) if out_ else np.zeros((0, 0))
         obs.append((o, Ioo - Ioe @ Iee_inv @ Ioe.T, p.h[sel] - Ioe @ Iee_inv @ p.h[out_], p.mean[sel],
                     np.diag(p.cov)[sel]))
-    # start: the mean of the fitted values, their variance (at least the units' own)
-    mu = np.zeros(F)
-    var = np.zeros(F)
+    return obs
+
+
+def _em_start(obs: list[tuple], F: int) -> tuple[np.ndarray, np.ndarray]:
+    """EM's start: the mean of the fitted values, their variance (at least the units' own)."""
+    mu, var = np.zeros(F), np.zeros(F)
     for i in range(F):
         v = [m[list(o).index(i)] for o, _, _, m, _ in obs if i in o]
         s = [c[list(o).index(i)] for o, _, _, _, c in obs if i in o]
         mu[i] = np.mean(v)
         var[i] = max(np.var(v), np.mean(s))
-    Sigma = np.diag(var)
+    return mu, np.diag(var)
+
+
+def _em(obs: list[tuple], F: int, start: tuple | None = None, max_iter: int = EM_MAX_ITER):
+    """``(mu, Sigma, Cov(mu), lambda, rounds)`` of the module docstring on the F parameters of the
+    units' observations (:func:`_observations`), from ``start`` (``(mu, Sigma)``; by default
+    :func:`_em_start`: a fleet less one unit starts from the whole fleet's)."""
+    K = len(obs)
+    mu, Sigma = _em_start(obs, F) if start is None else start
     # every unit's information and vector on all F parameters (zero where it determined none):
     # the E-step is then one batched solve over the units
     M = np.zeros((K, F, F))
@@ -613,12 +650,26 @@ def _em(posts: list[UnitPosterior], pnames: list[str]):
         Sigma_new, lam = _shrink((D.T @ D + Vs.sum(axis=0)) / K, D)
         return mu_new, 0.5 * (Sigma_new + Sigma_new.T), lam
 
-    # EM accelerated by SQUAREM ("Simple and Globally Convergent Methods for Accelerating the
-    # Convergence of Any EM Algorithm", Varadhan and Roland, 2008, the S3 step length): plain EM
-    # creeps where the units barely determine a direction (2000 rounds moved a prior standard
-    # deviation by 20-45 % more on the simulated fleets); the extrapolated point is kept only when
-    # its covariance is positive definite, else the two plain rounds are. One round here is three
-    # EM rounds.
+    mu, Sigma, lam, it = _squarem(em_round, mu, Sigma, max_iter)
+    # the generalised-least-squares information on the mean: sum_k (Sigma + S_k)^-1 over the units'
+    # parameters, (Sigma + M^-1)^-1 = M - M (Sigma^-1 + M)^-1 M (Woodbury: M may be singular)
+    info = np.zeros((F, F))
+    for o, Mo, _, _, _ in obs:
+        So = _inv(Sigma[np.ix_(o, o)])
+        info[np.ix_(o, o)] += Mo - Mo @ _inv(So + Mo) @ Mo
+    return mu, Sigma, _inv(info), lam, it
+
+
+def _squarem(em_round, mu: np.ndarray, Sigma: np.ndarray, max_iter: int = EM_MAX_ITER):
+    """EM rounds from ``(mu, Sigma)`` to :data:`EM_TOL`, accelerated: ``(mu, Sigma, lambda, rounds)``.
+
+    SQUAREM ("Simple and Globally Convergent Methods for Accelerating the Convergence of Any EM
+    Algorithm", Varadhan and Roland, 2008, the S3 step length): plain EM creeps where the units
+    barely determine a direction (2000 rounds moved a prior standard deviation by 20-45 % more on
+    the simulated fleets); the extrapolated point is kept only when its covariance is positive
+    definite, else the two plain rounds are. One round here is three EM rounds.
+    """
+    F = len(mu)
     s0 = np.sqrt(np.diag(Sigma))
     scale = np.concatenate([s0, np.outer(s0, s0).ravel()])
 
@@ -630,13 +681,12 @@ def _em(posts: list[UnitPosterior], pnames: list[str]):
         return v[:F], v[F:].reshape(F, F)
 
     lam, it = 1.0, 0
-    for it in range(1, EM_MAX_ITER + 1):
+    for it in range(1, max_iter + 1):
         mu1, S1, _ = em_round(mu, Sigma)
         mu2, S2, _ = em_round(mu1, S1)
         t0, t1, t2 = vec(mu, Sigma), vec(mu1, S1), vec(mu2, S2)
         r, v = t1 - t0, t2 - 2 * t1 + t0
-        alpha = -np.sqrt((r @ r) / max(v @ v, 1e-300))
-        alpha = min(alpha, -1.0)
+        alpha = min(-np.sqrt((r @ r) / max(v @ v, 1e-300)), -1.0)
         mu_x, S_x = unvec(t0 - 2 * alpha * r + alpha ** 2 * v)
         S_x = 0.5 * (S_x + S_x.T)
         try:
@@ -649,13 +699,26 @@ def _em(posts: list[UnitPosterior], pnames: list[str]):
         mu, Sigma = mu_new, Sigma_new
         if change < EM_TOL:
             break
-    # the generalised-least-squares information on the mean: sum_k (Sigma + S_k)^-1 over the units'
-    # parameters, (Sigma + M^-1)^-1 = M - M (Sigma^-1 + M)^-1 M (Woodbury: M may be singular)
-    info = np.zeros((F, F))
-    for o, Mo, _, _, _ in obs:
-        So = _inv(Sigma[np.ix_(o, o)])
-        info[np.ix_(o, o)] += Mo - Mo @ _inv(So + Mo) @ Mo
-    return mu, Sigma, _inv(info), lam, it
+    return mu, Sigma, lam, it
+
+
+def inflation(K: int) -> float:
+    """``c_K = t_{K-1}(0.975) / z(0.975)``: how much wider the predictive of a unit is than the
+    population, when its mean and spread are estimated from K units (module docstring)."""
+    return float(scipy.stats.t.ppf(0.975, K - 1) / scipy.stats.norm.ppf(0.975))
+
+
+def _leave_out(fp: FleetPrior, obs: list[tuple], k: int, start: tuple) -> FleetPrior | None:
+    """The prior of the fleet estimated without unit k (None with one unit left: no fleet)."""
+    K = len(obs) - 1
+    if K < MIN_UNITS:
+        return None
+    mu, Sigma, mean_cov, lam, it = _em(obs[:k] + obs[k + 1:], len(fp.names), start, LOO_MAX_ITER)
+    c_K = inflation(K)
+    cov = c_K ** 2 * (Sigma + mean_cov)
+    return FleetPrior(**{**fp.__dict__, "mean": mu, "population": Sigma, "mean_cov": mean_cov,
+                         "covariance": 0.5 * (cov + cov.T), "n_units": K, "shrinkage": lam, "inflation": c_K,
+                         "iterations": it, "units": ()})
 
 
 def _shrink(C: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, float]:
