@@ -16,7 +16,8 @@ Sections (``--only a,b``; results merged into ``results/fleet.json``):
   (``run_calibrate``, the diagnosis) from N = 10, 15, 20 poses, planned (``make_plan(prior=)``
   under the K = 30 prior) and random (the unit's first N random poses), with the fleet prior and
   with the generic prior at the same poses, scored on 600 new random poses of the unit: mean
-  distance error / noise floor (the noise-free points' own error on the same measurements).
+  distance error / noise floor (the noise-free points' own error on the same measurements),
+  and the share of the 600 points within their u95 (``Calibration.u95``; ~95 % when it is honest).
   Targets: fleet prior <= 1.3x at 15 planned poses, <= 1.5x at 10, every left-out unit.
 * ``K``: the same at 15 planned poses (planned under each K's prior) and 20 random poses with
   priors from K = 3, 5, 10, 30 units (the first K of the fleet); target: K = 3 no worse than the
@@ -84,15 +85,24 @@ def _ratio(cal, cols, truth, te) -> float:
     return float(err / np.linalg.norm(truth.p_true[te] - cols["p"][te], axis=1).mean())
 
 
+def _u95(cal, cols, te) -> dict:
+    """u95 on the test poses: the share of their errors within it, its median and the errors' [mm]."""
+    p = cal.predict(cols["q"][te], station=cols["station"][te])
+    err = np.linalg.norm(p - cols["p"][te], axis=1)
+    r = cal.u95(cols["q"][te], station=cols["station"][te])
+    return {"u95_covered": float(np.mean(err <= r)), "u95_median_mm": float(np.median(r) * 1e3),
+            "error_median_mm": float(np.median(err) * 1e3)}
+
+
 def _calibrate(robot, cols, truth, tr, te, out, prior):
-    """(ratio, selected, named, directions left to the prior, outlying) or the refusal."""
+    """(ratio, u95 coverage, selected, named, directions left to the prior, outlying) or the refusal."""
     try:
         res = run_calibrate(robot, _data(cols, tr), out, plots=False, force=True, prior=prior, test_fraction=0)
     except CalibrationError as exc:
         return {"refused": " ".join(str(exc).split())[-120:]}
     rep = res.report
-    row = {"ratio": _ratio(res.calibration, cols, truth, te), "selected": rep["selected"],
-           "named": [d["effect"] for d in rep["decisions"] if d["status"] == "named"]}
+    row = {"ratio": _ratio(res.calibration, cols, truth, te), **_u95(res.calibration, cols, te),
+           "selected": rep["selected"], "named": [d["effect"] for d in rep["decisions"] if d["status"] == "named"]}
     if "fleet" in rep:
         f = rep["fleet"]
         row.update(left_to_prior=f["directions"]["n_left"], of=f["directions"]["n_directions"],
@@ -257,20 +267,26 @@ class Bench:
 
 
 def summarise(rows: list[dict]) -> dict:
-    """Per (K, n, design, prior): the ratios' max, median, the units within the targets, refusals."""
+    """Per (K, n, design, prior): the ratios' max, median, the units within the targets, refusals;
+    the u95 coverage of the units' test poses (min, median, max, and pooled over the units)."""
     out = {}
     for r in rows:
         key = f"K{r['K']} n{r['n']} {r['design']} {r['prior']}"
-        d = out.setdefault(key, {"ratios": [], "refused": 0})
+        d = out.setdefault(key, {"ratios": [], "covered": [], "refused": 0})
         if "refused" in r:
             d["refused"] += 1
         else:
             d["ratios"].append(r["ratio"])
+            if "u95_covered" in r:
+                d["covered"].append(r["u95_covered"])
     for d in out.values():
-        v = d.pop("ratios")
+        v, c = d.pop("ratios"), d.pop("covered")
         if v:
             d.update(n=len(v), max=float(np.max(v)), median=float(np.median(v)), min=float(np.min(v)),
                      within_1_3=int(np.sum(np.array(v) <= 1.3)), within_1_5=int(np.sum(np.array(v) <= 1.5)))
+        if c:   # every unit has N_TEST test poses: the pooled share is the mean
+            d["u95_covered"] = {"min": float(np.min(c)), "median": float(np.median(c)), "max": float(np.max(c)),
+                                "pooled": float(np.mean(c))}
     return out
 
 

@@ -287,3 +287,27 @@ def test_a_deviant_unit_among_the_fleet_is_flagged_against_the_fleet_without_it(
     assert odd["outlying"]
     assert odd["blocks"]["joint_offset@4"]["d2"] > 50
     assert not any(u["outlying"] for u in fp.units[:-1]), [u["unusual_blocks"] for u in fp.units]
+
+
+def test_u95_under_the_fleet_prior_covers_new_poses(robot, fleet_prior, tmp_path):
+    from manipcal.arm.uncertainty import heldout_u95
+    from manipcal.io.tracker import read_tracker_csv
+    from manipcal.pipeline.run import poses_from_data
+
+    fp = load_fleet_prior(fleet_prior)
+    covered, ratio = [], []
+    for unit in (53, 54):
+        csv, cols, te, _ = new_unit(robot, tmp_path, 20, unit=unit)
+        data = read_tracker_csv(csv, robot.n_joints, robot.lower, robot.upper)
+        cal = run_calibrate(robot, data, tmp_path / f"u{unit}", plots=False, prior=fp, test_fraction=0).calibration
+        poses, _ = poses_from_data(tracker_data(cols, "test", te))
+        h = heldout_u95(cal, poses, cols["p"][te])
+        covered.append(h["covered_share"])
+        ratio.append(h["u95_mm"]["median"] / h["error_mm"]["median"])
+    # u95 is the radius holding a new point with 95 %: on 2 x 600 new poses of units the prior was not
+    # estimated from, at least 90 % (one unit's 600 errors share its parameter error: the share of a
+    # unit scatters by more than a binomial's 1 %); measured 97.7 and 100 % (the noise it adds is the CV's,
+    # above the tracker's at 20 poses: conservative), and never a radius that covers by being absurd:
+    # the median u95 was 1.9 and 2.6x the median error (the 95 % point of a 3-D Gaussian is 1.8x its median)
+    assert np.mean(covered) >= 0.90, covered
+    assert max(ratio) < 5.0, ratio
