@@ -19,7 +19,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 #: Module -> the matches it may still hold (issue 27: the search's ladder and mass-part rules, the
 #: iiwa's table of joints that show each hidden effect, the wheels' evidence and scene labels,
-#: the mobile manipulator's truth parser and scenarios, the fleet's block names).
+#: the mobile manipulator's truth parser and scenarios).
 DEBT = {
     "manipcal/arm/simulate.py": 6,
     "manipcal/diagnosis/search.py": 10,
@@ -31,11 +31,8 @@ DEBT = {
     "manipcal/mobile_arm/simulate.py": 1,
     "manipcal/report/evidence_base.py": 8,
     "manipcal/viz/base.py": 1,
-    # merged this session from the fleet and mobile-manipulator branches, written before the
-    # registry: the fleet prior's block names and its simulated faults, the wheels' evidence
-    "manipcal/fleet/calibrate.py": 1,
-    "manipcal/fleet/prior.py": 7,
-    "manipcal/fleet/simulate.py": 2,
+    # merged this session from the mobile-manipulator branch, written before the registry: the
+    # wheels' evidence
     "manipcal/mobile_arm/compare.py": 1,
     "manipcal/mobile_arm/evidence.py": 1,
 }

@@ -30,7 +30,7 @@ from ..diagnosis.search import TrackerData as _SearchTrackerData
 from .prior import is_refinement, unusual_blocks
 from ..diagnosis.search import diagnose_data
 from ..effects import Transmission
-from ..effects.effect import PoseSet
+from ..effects.effect import PoseSet, effect_trait
 
 log = logging.getLogger(__name__)
 
@@ -188,7 +188,8 @@ def fleet_section(fleet, cal, diag, J: np.ndarray, free) -> dict:
     x = {names[i]: float(cal.x[i]) for i in fidx}
     where = fleet.where(x, cov, [names[i] for i in fidx], posterior=True)
     own = [d["effect"] for d in diag.decisions if d["status"] == "named" and not is_refinement(d["effect"])
-           and d["effect"] not in ("geometry",) and d["effect"] not in {e.label for e in fleet.effects}]
+           and not effect_trait(d["effect"].partition("@")[0], "geometric", False)
+           and d["effect"] not in {e.label for e in fleet.effects}]
     outlying_blocks = sorted(b for b, v in where.items() if v["outlying"])
     unusual = unusual_blocks(where)
     return {

@@ -53,7 +53,7 @@ from ..arm.model import ArmModel
 from ..arm.robot import model_digest
 from ..core.identify import Prior
 from ..effects import ErrorFrames
-from ..effects.effect import effect_from_json
+from ..effects.effect import effect_from_json, effect_trait
 from ..errors import CalibrationError
 from ..io.files import write_text_atomic
 
@@ -71,6 +71,11 @@ SHARED_SHARE = 0.5
 MIN_OBSERVED = 2
 #: A block of a unit is flagged as outlying beyond this quantile of its chi-square distribution.
 OUTLIER_LEVEL = 0.99
+
+
+def is_error_frames(effect) -> bool:
+    """The error frames of the geometry (a geometric effect of frames; its blocks are per frame)."""
+    return effect.geometric and effect.kind == "frame"
 
 
 def is_refinement(label: str) -> bool:
@@ -174,7 +179,7 @@ def param_blocks(model: ArmModel) -> dict[str, str]:
     for e, sl in zip(model.effects, model.effect_slices()):
         for i in range(sl.start, sl.stop):
             p = sp.params[i]
-            out[p.name] = f"geometry@{p.joint}" if e.name == "geometry" else e.label
+            out[p.name] = f"{e.name}@{p.joint}" if is_error_frames(e) else e.label
     return out
 
 
@@ -478,11 +483,11 @@ def _what(name: str, block: str) -> str:
     effect, _, j = block.partition("@")
     if name.startswith("offset"):
         return f"joint {j} offset"
-    if effect == "geometry" and "_" in name:
+    if effect_trait(effect, "geometric") and effect_trait(effect, "kind") == "frame" and "_" in name:
         comp = name.split("_", 1)[1]
         return f"frame {j} {comp[1]} {'translation' if comp[0] == 't' else 'rotation'}"
-    if effect == "compliance" and "+" not in block:
-        return f"joint {j} compliance"
+    if effect_trait(effect, "gravity_sag") and "+" not in block:   # a compliance's stiffness
+        return f"joint {j} {effect}"
     return f"{name} ({block})"
 
 
@@ -522,14 +527,14 @@ def fleet_effects(posts: list[UnitPosterior]) -> tuple[list, dict[str, list[str]
         for e in p.model.effects:
             count.setdefault(e.label, []).append(p.name)
             first.setdefault(e.label, e)
-            if e.name == "geometry":
+            if is_error_frames(e):
                 comps |= set(e.components)
     shared = {lab for lab, who in count.items() if len(who) >= max(MIN_OBSERVED, SHARED_SHARE * K)}
     own = {lab: who for lab, who in count.items() if lab not in shared}
-    offsets = sorted((first[lab] for lab in shared if first[lab].name == "joint_offset"), key=lambda e: e.joint)
-    geo = [ErrorFrames(tuple(sorted(comps)))] if any(first[lab].name == "geometry" for lab in shared) else []
-    rest = sorted((first[lab] for lab in shared if first[lab].name not in ("joint_offset", "geometry")),
-                  key=lambda e: ("+" in e.label, e.label))
+    offsets = sorted((first[lab] for lab in shared if first[lab].geometric and first[lab].kind == "joint"),
+                     key=lambda e: e.joint)
+    geo = [ErrorFrames(tuple(sorted(comps)))] if any(is_error_frames(first[lab]) for lab in shared) else []
+    rest = sorted((first[lab] for lab in shared if not first[lab].geometric), key=lambda e: ("+" in e.label, e.label))
     # effects are rebuilt from their JSON: the fleet's own objects, not a unit's
     return [effect_from_json(e.to_json()) for e in offsets + geo + rest], own
 

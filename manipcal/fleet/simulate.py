@@ -16,6 +16,7 @@ import dataclasses
 import numpy as np
 
 from ..arm.simulate import SimSpec, compliant_scenario, lever_and_torque
+from ..effects import Transmission
 
 #: The fleet's shared joint offsets [rad] (what the casting and the mastering fixture share).
 SHARED_OFFSETS = {2: 1.0e-3, 4: -1.3e-3}
@@ -44,8 +45,8 @@ def unit_spec(robot, unit: int, n_poses: int, *, fleet_seed: int = 0, spread: fl
     spread : float
         Unit-to-unit spread as a share of the shared part.
     fault : dict, optional
-        SimSpec fields of a fault the fleet lacks, e.g. ``{"transmission": {6: 6e-4}}`` or
-        ``{"compliance_factor": {2: 2.0}}`` (a joint twice as compliant: half the stiffness).
+        SimSpec fields of a fault the fleet lacks, e.g. :func:`transmission_fault`'s, or
+        ``compliance_factor`` ``{2: 2.0}`` (a joint twice as compliant: half the stiffness).
     q_fixed : dict, optional
         Joints held (SimSpec.q_fixed).
 
@@ -74,7 +75,8 @@ def transmission_fault(robot, joint: int = 6, displacement: float = 3e-4, seed: 
     """A transmission error at ``joint`` sized to move the reflector by ``displacement`` [m]
     (as :func:`manipcal.arm.simulate.hidden_effect_scenario` sizes it), as a ``fault``."""
     lever, _ = lever_and_torque(robot, joint, np.random.default_rng(1000 + seed))
-    return {"transmission": {joint: displacement / lever}}
+    how = Transmission.hidden(displacement, lever, 0.0, 0.0)   # the effect says which SimSpec field hides it
+    return {how["field"]: {joint: how["size"]}}
 
 
 def write_fleet(robot, folder, n_units: int, n_poses: int, *, fleet_seed: int = 0, faults: dict | None = None,
