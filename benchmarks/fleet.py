@@ -22,9 +22,10 @@ Sections (``--only a,b``; results merged into ``results/fleet.json``):
 * ``K``: the same at 15 planned poses (planned under each K's prior) and 20 random poses with
   priors from K = 3, 5, 10, 30 units (the first K of the fleet); target: K = 3 no worse than the
   generic prior (compared at 20 random poses, where the generic prior runs).
-* ``fault``: a unit with a transmission error at joint 6 its fleet lacks (0.3 mm at the
-  reflector), 5 seeds, calibrated under the K = 30 prior from 20 and 30 random poses: named as
-  an effect, and the unit flagged as unusual? Target: 5 of 5.
+* ``fault``: a unit with a fault its fleet lacks, 5 seeds, calibrated under the K = 30 prior from
+  20 and 30 random poses: a transmission error at joint 6 (0.3 mm at the reflector), named as an
+  effect? joint 2 at half the fleet's stiffness, its compliance@2 block beyond the 99th percentile
+  of the fleet? And the unit flagged as unusual? Target: 5 of 5.
 * ``ur10``: the IPA UR10 (series C, 300 random poses, default calibrate) as a fleet of one:
   ``manipcal fleet prior`` refuses it (exit 2) and says why.
 
@@ -63,6 +64,10 @@ POSES = (10, 15, 20)
 KS = (3, 5, 10, 30)
 FIRST_LEFT_OUT = 30
 FAULT_SEEDS = (0, 1, 2, 3, 4)
+#: The faults a unit has and its fleet lacks: a transmission error at joint 6 (0.3 mm at the
+#: reflector) and joint 2 at half the fleet's stiffness (twice its compliance).
+FAULTS = ("transmission@6", "half stiffness@2")
+HALF_STIFFNESS_2 = {"compliance_factor": {2: 2.0}}
 CANDIDATES = 3000
 
 log = logging.getLogger("bench.fleet")
@@ -219,18 +224,31 @@ class Bench:
     # -- a fault the fleet lacks ---------------------------------------------------------------
     def fault(self) -> dict:
         fp = self.prior_of(K_FLEET)
+        mean = dict(zip(fp.names, fp.mean))
+        spread = dict(zip(fp.names, np.sqrt(np.diag(fp.population))))
         rows = []
-        for seed in FAULT_SEEDS:
-            fault = transmission_fault(self.robot, 6, seed=seed)
-            for n in (20, 30):
-                cols, truth, tr, te = self.unit(200 + seed, n, fault=fault)
-                row = {"seed": seed, "n": n, **_calibrate(self.robot, cols, truth, tr, te, self.work / "cal", fp)}
-                row["named_fault"] = "transmission@6" in row.get("named", [])
-                rows.append(row)
-                _say("fault", row)
-        summ = {n: {"named": sum(r["named_fault"] for r in rows if r["n"] == n),
-                    "flagged": sum(bool(r.get("outlying")) for r in rows if r["n"] == n), "of": len(FAULT_SEEDS)}
-                for n in (20, 30)}
+        for kind in FAULTS:
+            for seed in FAULT_SEEDS:
+                fault = transmission_fault(self.robot, 6, seed=seed) if kind == "transmission@6" else HALF_STIFFNESS_2
+                for n in (20, 30):
+                    cols, truth, tr, te = self.unit(200 + seed, n, fault=fault)
+                    out = self.work / "cal"
+                    row = {"fault": kind, "seed": seed, "n": n, **_calibrate(self.robot, cols, truth, tr, te, out, fp)}
+                    if kind == "transmission@6":   # an effect the fleet's model lacks: named by the diagnosis
+                        row["named_fault"] = "transmission@6" in row.get("named", [])
+                    else:   # the fleet's own compliance@2, off the fleet: its block beyond the 99th percentile
+                        row["named_fault"] = "compliance@2" in row.get("outlying_blocks", [])
+                        if "ratio" in row:
+                            cal = load_calibration(out / "calibration.json")
+                            c2 = float(cal.x[cal.model.space().index("compliance2")])
+                            row.update(compliance2=c2, fleet_compliance2=mean["compliance2"],
+                                       spreads_off=(c2 - mean["compliance2"]) / spread["compliance2"])
+                    rows.append(row)
+                    _say("fault", row)
+        summ = {f"{kind} n{n}": {"named": sum(r["named_fault"] for r in rows if r["n"] == n and r["fault"] == kind),
+                                 "flagged": sum(bool(r.get("outlying")) for r in rows
+                                                if r["n"] == n and r["fault"] == kind), "of": len(FAULT_SEEDS)}
+                for kind in FAULTS for n in (20, 30)}
         return {"rows": rows, "summary": summ}
 
     # -- the UR10 as a fleet of one ------------------------------------------------------------
@@ -312,8 +330,11 @@ def targets(sections: dict) -> list[dict]:
                     "value": [a["median"], g["median"]], "met": a["median"] <= g["median"]})
     f = (sections.get("fault") or {}).get("summary")
     if f:
-        for n, s in f.items():
-            out.append({"target": f"fault at joint 6 named and flagged, {n} poses, 5 of 5",
+        for key, s in f.items():
+            kind, _, n = key.rpartition(" n") if " n" in key else ("transmission@6", "", key)
+            what = ("transmission error at joint 6 named" if kind == "transmission@6" else
+                    "half stiffness at joint 2: compliance@2 flagged off the fleet")
+            out.append({"target": f"{what} and the unit unusual, {n} poses, 5 of 5",
                         "value": [s["named"], s["flagged"]], "met": s["named"] == s["of"] and s["flagged"] == s["of"]})
     u = sections.get("ur10")
     if u and "exit" in u:
