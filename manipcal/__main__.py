@@ -145,8 +145,10 @@ def cmd_calibrate(args) -> int:
     from .mobile_arm.session import is_session
 
     if is_session(args.data):
-        if args.prior:
-            raise cli.usage_error("--prior", "a tracker CSV (a fleet prior is for an arm's tracker calibrations)")
+        if args.prior:   # the session's fit (platform and arm together) takes no fleet prior
+            raise cli.usage_error("--prior", "a tracker CSV: a fleet prior applies to an arm's tracker "
+                                             "calibration, not to a mobile-manipulator session; calibrate the "
+                                             "session without --prior")
         return _cmd_calibrate_session(args)
     from .io.measurement_csv import is_measurement_csv
     from .pipeline.run import run_calibrate
@@ -158,7 +160,12 @@ def cmd_calibrate(args) -> int:
     # folder that is not a manipcal output needs --force
     check_output_set(args.out, force=args.force, inputs={"DATA": args.data, "--urdf": robot.urdf_path})
     if args.prior and is_measurement_csv(args.data):
-        raise cli.usage_error("--prior", "a tracker CSV (a fleet prior is for tracker calibrations)")
+        # the measurement layer's final fit, u95 and learning curve hold the effects' diagonal priors
+        # only (pipeline/measure.py): a fleet's mean and full covariance would be dropped there
+        raise cli.usage_error("--prior", "a tracker CSV: a fleet prior is not applied to measurement files "
+                                         "(markers, planes, sockets) yet, their final fit and u95 take the "
+                                         "effects' own priors only; calibrate this unit without --prior, or "
+                                         "from tracker points")
     if is_measurement_csv(args.data):   # several points, planes, sockets: the measurement layer
         return _calibrate_measurements(robot, args)
     for opt, val in (("--tool0", args.tool0), ("--socket-distance", args.socket_distance)):

@@ -311,3 +311,17 @@ def test_u95_under_the_fleet_prior_covers_new_poses(robot, fleet_prior, tmp_path
     # the median u95 was 1.9 and 2.6x the median error (the 95 % point of a 3-D Gaussian is 1.8x its median)
     assert np.mean(covered) >= 0.90, covered
     assert max(ratio) < 5.0, ratio
+
+
+def test_prior_on_a_measurement_file_or_a_session_is_refused_saying_why(fleet_prior, tmp_path, capsys):
+    # the header decides the kind: several points (x1, ...) is a measurement file, t and w1 a session
+    marker = tmp_path / "markers.csv"
+    marker.write_text("q1,q2,q3,q4,q5,q6,q7,x1,y1,z1,x2,y2,z2\n" + ",".join(["0"] * 13) + "\n")
+    assert main(["calibrate", str(marker), "--prior", str(fleet_prior), "--out", str(tmp_path / "m")]) == 2
+    err = capsys.readouterr().err
+    assert "--prior" in err and "not applied to measurement files" in err and "without --prior" in err
+    assert not (tmp_path / "m").exists()
+    session = tmp_path / "session.csv"
+    session.write_text("t,w1,w2\n0,0,0\n")
+    assert main(["calibrate", str(session), "--prior", str(fleet_prior), "--out", str(tmp_path / "s")]) == 2
+    assert "not to a mobile-manipulator session" in capsys.readouterr().err
