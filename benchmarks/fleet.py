@@ -1,4 +1,3 @@
-#!/usr/bin/env python
 """Issue 30: fleet priors, measured on a simulated fleet of iiwa units.
 
 The fleet (:mod:`manipcal.fleet.simulate`, fleet seed 0): every unit shares joint offsets at
@@ -17,23 +16,26 @@ Sections (``--only a,b``; results merged into ``results/fleet.json``):
   (``run_calibrate``, the diagnosis) from N = 10, 15, 20 poses, planned (``make_plan(prior=)``
   under the K = 30 prior) and random (the unit's first N random poses), with the fleet prior and
   with the generic prior at the same poses, scored on 600 new random poses of the unit: mean
-  distance error / noise floor (the noise-free points' own error on the same measurements).
+  distance error / noise floor (the noise-free points' own error on the same measurements),
+  and the share of the 600 points within their u95 (``Calibration.u95``; ~95 % when it is honest).
   Targets: fleet prior <= 1.3x at 15 planned poses, <= 1.5x at 10, every left-out unit.
 * ``K``: the same at 15 planned poses (planned under each K's prior) and 20 random poses with
   priors from K = 3, 5, 10, 30 units (the first K of the fleet); target: K = 3 no worse than the
   generic prior (compared at 20 random poses, where the generic prior runs).
-* ``fault``: a unit with a transmission error at joint 6 its fleet lacks (0.3 mm at the
-  reflector), 5 seeds, calibrated under the K = 30 prior from 20 and 30 random poses: named as
-  an effect, and the unit flagged as unusual? Target: 5 of 5.
+* ``fault``: a unit with a fault its fleet lacks, 5 seeds, calibrated under the K = 30 prior from
+  20 and 30 random poses: a transmission error at joint 6 (0.3 mm at the reflector), named as an
+  effect? joint 2 at half the fleet's stiffness, its compliance@2 block beyond the 99th percentile
+  of the fleet? And the unit flagged as unusual? Target: 5 of 5.
 * ``ur10``: the IPA UR10 (series C, 300 random poses, default calibrate) as a fleet of one:
   ``manipcal fleet prior`` refuses it (exit 2) and says why.
 
-``python benchmarks/fleet.py [--only build,leftout,K,fault,ur10] [--units 10] [--workdir DIR]``
+``python -m benchmarks.fleet [--only build,leftout,K,fault,ur10] [--units 10] [--workdir DIR]`` (from the
+checkout root)
 (``--units``: left-out units of ``leftout`` and ``K``; the smallest honest run is ``--units 3``).
 """
 from __future__ import annotations
 
-import bench_common as bc  # noqa: I001  (first: thread limits, sys.path)
+from benchmarks import bench_common as bc  # noqa: I001  (first: the thread limits)
 
 import json
 import logging
@@ -62,6 +64,10 @@ POSES = (10, 15, 20)
 KS = (3, 5, 10, 30)
 FIRST_LEFT_OUT = 30
 FAULT_SEEDS = (0, 1, 2, 3, 4)
+#: The faults a unit has and its fleet lacks: a transmission error at joint 6 (0.3 mm at the
+#: reflector) and joint 2 at half the fleet's stiffness (twice its compliance).
+FAULTS = ("transmission@6", "half stiffness@2")
+HALF_STIFFNESS_2 = {"compliance_factor": {2: 2.0}}
 CANDIDATES = 3000
 
 log = logging.getLogger("bench.fleet")
@@ -84,15 +90,24 @@ def _ratio(cal, cols, truth, te) -> float:
     return float(err / np.linalg.norm(truth.p_true[te] - cols["p"][te], axis=1).mean())
 
 
+def _u95(cal, cols, te) -> dict:
+    """u95 on the test poses: the share of their errors within it, its median and the errors' [mm]."""
+    p = cal.predict(cols["q"][te], station=cols["station"][te])
+    err = np.linalg.norm(p - cols["p"][te], axis=1)
+    r = cal.u95(cols["q"][te], station=cols["station"][te])
+    return {"u95_covered": float(np.mean(err <= r)), "u95_median_mm": float(np.median(r) * 1e3),
+            "error_median_mm": float(np.median(err) * 1e3)}
+
+
 def _calibrate(robot, cols, truth, tr, te, out, prior):
-    """(ratio, selected, named, directions left to the prior, outlying) or the refusal."""
+    """(ratio, u95 coverage, selected, named, directions left to the prior, outlying) or the refusal."""
     try:
         res = run_calibrate(robot, _data(cols, tr), out, plots=False, force=True, prior=prior, test_fraction=0)
     except CalibrationError as exc:
         return {"refused": " ".join(str(exc).split())[-120:]}
     rep = res.report
-    row = {"ratio": _ratio(res.calibration, cols, truth, te), "selected": rep["selected"],
-           "named": [d["effect"] for d in rep["decisions"] if d["status"] == "named"]}
+    row = {"ratio": _ratio(res.calibration, cols, truth, te), **_u95(res.calibration, cols, te),
+           "selected": rep["selected"], "named": [d["effect"] for d in rep["decisions"] if d["status"] == "named"]}
     if "fleet" in rep:
         f = rep["fleet"]
         row.update(left_to_prior=f["directions"]["n_left"], of=f["directions"]["n_directions"],
@@ -209,18 +224,31 @@ class Bench:
     # -- a fault the fleet lacks ---------------------------------------------------------------
     def fault(self) -> dict:
         fp = self.prior_of(K_FLEET)
+        mean = dict(zip(fp.names, fp.mean))
+        spread = dict(zip(fp.names, np.sqrt(np.diag(fp.population))))
         rows = []
-        for seed in FAULT_SEEDS:
-            fault = transmission_fault(self.robot, 6, seed=seed)
-            for n in (20, 30):
-                cols, truth, tr, te = self.unit(200 + seed, n, fault=fault)
-                row = {"seed": seed, "n": n, **_calibrate(self.robot, cols, truth, tr, te, self.work / "cal", fp)}
-                row["named_fault"] = "transmission@6" in row.get("named", [])
-                rows.append(row)
-                _say("fault", row)
-        summ = {n: {"named": sum(r["named_fault"] for r in rows if r["n"] == n),
-                    "flagged": sum(bool(r.get("outlying")) for r in rows if r["n"] == n), "of": len(FAULT_SEEDS)}
-                for n in (20, 30)}
+        for kind in FAULTS:
+            for seed in FAULT_SEEDS:
+                fault = transmission_fault(self.robot, 6, seed=seed) if kind == "transmission@6" else HALF_STIFFNESS_2
+                for n in (20, 30):
+                    cols, truth, tr, te = self.unit(200 + seed, n, fault=fault)
+                    out = self.work / "cal"
+                    row = {"fault": kind, "seed": seed, "n": n, **_calibrate(self.robot, cols, truth, tr, te, out, fp)}
+                    if kind == "transmission@6":   # an effect the fleet's model lacks: named by the diagnosis
+                        row["named_fault"] = "transmission@6" in row.get("named", [])
+                    else:   # the fleet's own compliance@2, off the fleet: its block beyond the 99th percentile
+                        row["named_fault"] = "compliance@2" in row.get("outlying_blocks", [])
+                        if "ratio" in row:
+                            cal = load_calibration(out / "calibration.json")
+                            c2 = float(cal.x[cal.model.space().index("compliance2")])
+                            row.update(compliance2=c2, fleet_compliance2=mean["compliance2"],
+                                       spreads_off=(c2 - mean["compliance2"]) / spread["compliance2"])
+                    rows.append(row)
+                    _say("fault", row)
+        summ = {f"{kind} n{n}": {"named": sum(r["named_fault"] for r in rows if r["n"] == n and r["fault"] == kind),
+                                 "flagged": sum(bool(r.get("outlying")) for r in rows
+                                                if r["n"] == n and r["fault"] == kind), "of": len(FAULT_SEEDS)}
+                for kind in FAULTS for n in (20, 30)}
         return {"rows": rows, "summary": summ}
 
     # -- the UR10 as a fleet of one ------------------------------------------------------------
@@ -257,20 +285,26 @@ class Bench:
 
 
 def summarise(rows: list[dict]) -> dict:
-    """Per (K, n, design, prior): the ratios' max, median, the units within the targets, refusals."""
+    """Per (K, n, design, prior): the ratios' max, median, the units within the targets, refusals;
+    the u95 coverage of the units' test poses (min, median, max, and pooled over the units)."""
     out = {}
     for r in rows:
         key = f"K{r['K']} n{r['n']} {r['design']} {r['prior']}"
-        d = out.setdefault(key, {"ratios": [], "refused": 0})
+        d = out.setdefault(key, {"ratios": [], "covered": [], "refused": 0})
         if "refused" in r:
             d["refused"] += 1
         else:
             d["ratios"].append(r["ratio"])
+            if "u95_covered" in r:
+                d["covered"].append(r["u95_covered"])
     for d in out.values():
-        v = d.pop("ratios")
+        v, c = d.pop("ratios"), d.pop("covered")
         if v:
             d.update(n=len(v), max=float(np.max(v)), median=float(np.median(v)), min=float(np.min(v)),
                      within_1_3=int(np.sum(np.array(v) <= 1.3)), within_1_5=int(np.sum(np.array(v) <= 1.5)))
+        if c:   # every unit has N_TEST test poses: the pooled share is the mean
+            d["u95_covered"] = {"min": float(np.min(c)), "median": float(np.median(c)), "max": float(np.max(c)),
+                                "pooled": float(np.mean(c))}
     return out
 
 
@@ -296,8 +330,11 @@ def targets(sections: dict) -> list[dict]:
                     "value": [a["median"], g["median"]], "met": a["median"] <= g["median"]})
     f = (sections.get("fault") or {}).get("summary")
     if f:
-        for n, s in f.items():
-            out.append({"target": f"fault at joint 6 named and flagged, {n} poses, 5 of 5",
+        for key, s in f.items():
+            kind, _, n = key.rpartition(" n") if " n" in key else ("transmission@6", "", key)
+            what = ("transmission error at joint 6 named" if kind == "transmission@6" else
+                    "half stiffness at joint 2: compliance@2 flagged off the fleet")
+            out.append({"target": f"{what} and the unit unusual, {n} poses, 5 of 5",
                         "value": [s["named"], s["flagged"]], "met": s["named"] == s["of"] and s["flagged"] == s["of"]})
     u = sections.get("ur10")
     if u and "exit" in u:

@@ -20,16 +20,11 @@ from manipcal.effects.effect import registered_effects
 REPO = Path(__file__).resolve().parents[1]
 
 #: Module -> the matches it may still hold (issue 27: the mobile manipulator's truth parser and
-#: scenarios, the fleet's block names).
+#: scenarios).
 DEBT = {
     "manipcal/mobile_arm/cli.py": 7,
     "manipcal/mobile_arm/scenarios.py": 7,
     "manipcal/mobile_arm/simulate.py": 1,
-    # merged this session from the fleet and mobile-manipulator branches, written before the
-    # registry: the fleet prior's block names and its simulated faults, the wheels' evidence
-    "manipcal/fleet/calibrate.py": 1,
-    "manipcal/fleet/prior.py": 7,
-    "manipcal/fleet/simulate.py": 2,
     "manipcal/mobile_arm/compare.py": 1,
     "manipcal/mobile_arm/evidence.py": 1,
 }

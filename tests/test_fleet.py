@@ -224,3 +224,104 @@ def test_plan_with_the_fleet_prior_plans_for_what_the_fleet_leaves_uncertain(rob
     std = {r["name"]: r["prior"] for r in summ["std"]}
     k = fp.names.index("offset4")
     assert std["offset4"] == pytest.approx(np.sqrt(fp.covariance[k, k]), rel=1e-9)
+
+
+def test_the_learning_curve_refits_under_the_fleet_prior(robot, fleet_prior, monkeypatch):
+    from manipcal.arm import fitting
+    from manipcal.fleet.calibrate import diagnose_fleet
+    from manipcal.pipeline.evaluation import LC_SHARES, learning_curve_data
+    from manipcal.pipeline.run import poses_from_data
+
+    fp = load_fleet_prior(fleet_prior)
+    n, n_test = 60, 300
+    cols, truth = simulate(robot, unit_spec(robot, 52, n + n_test))
+    poses, stations = poses_from_data(tracker_data(cols, "unit52"))
+    train, test = np.arange(n), np.arange(n, n + n_test)
+    diag = diagnose_fleet(fp, robot, poses.subset(train), cols["p"][train], stations)
+    sel = diag.selected.model
+    assert {e.label for e in fp.effects} <= {e.label for e in sel.effects}
+    seen = []
+    real = fitting.fit_model
+
+    def spy(model, *args, prior=None, **kw):
+        seen.append((model, prior))
+        return real(model, *args, prior=prior, **kw)
+
+    monkeypatch.setattr(fitting, "fit_model", spy)
+    rows = learning_curve_data(diag, poses, cols["p"], train, test, seed=0)
+    # every refit of the fleet's model is under the fleet's prior: its mean and whitening rows
+    mine = [p for m, p in seen if m is sel]
+    assert mine
+    want = fp.prior(sel)
+    for p in mine:
+        assert p is not None and p.informative
+        np.testing.assert_array_equal(p.mean, want.mean)
+        np.testing.assert_array_equal(p.root, want.root)
+    # under it 15 of the 60 poses (the 25 % share) are enough: the data determine the set-up only
+    # (the generic prior's rule, P / 3 + 5 = 23 poses, skipped that share)
+    at = {r["share"]: r["heldout_mean_mm"] for r in rows if r["selected"] and r["repeat"] == 0}
+    assert set(at) == set(LC_SHARES)
+    floor = np.linalg.norm(truth.p_true[test] - cols["p"][test], axis=1).mean() * 1e3
+    # measured 1.83x the floor at 15 poses, 1.17x at 60 (unit 52): 3x leaves room for the fleet of 6
+    # units' estimation error, not for a refit that ignores the prior
+    assert at[0.25] < 3.0 * floor, (at, floor)
+    assert at[1.0] < at[0.25]
+
+
+def test_a_deviant_unit_among_the_fleet_is_flagged_against_the_fleet_without_it(robot, fleet, tmp_path):
+    import dataclasses
+
+    files, _ = fleet
+    # a seventh unit whose joint 4 offset is 3 mrad off the fleet's -1.3 (the unit spread is 0.33 mrad)
+    spec = unit_spec(robot, K, N)
+    spec = dataclasses.replace(spec, joint_offset={**spec.joint_offset, 4: SHARED_OFFSETS[4] + 3e-3})
+    cols, _ = simulate(robot, spec)
+    run_calibrate(robot, tracker_data(cols, tmp_path / "odd.csv"), tmp_path / "odd", effects=EFFECTS, plots=False)
+    cals = [load_calibration(f) for f in files] + [load_calibration(tmp_path / "odd" / "calibration.json")]
+    fp = estimate_fleet(cals, [f"unit{k}" for k in range(K)] + ["odd"])
+    odd = fp.units[-1]
+    # with the unit in its own population estimate, its 1-dof distance stays below K - 1 = 6 however
+    # far it lies (measured 5.8, p 0.016: not flagged); against the fleet of the 6 others, 9 spreads
+    # off: measured d2 176, p 4e-5 of F(1, 5), under the unusual cut 0.01 / ~15 blocks
+    assert "joint_offset@4" in odd["unusual_blocks"], odd["blocks"]["joint_offset@4"]
+    assert odd["outlying"]
+    assert odd["blocks"]["joint_offset@4"]["d2"] > 50
+    assert not any(u["outlying"] for u in fp.units[:-1]), [u["unusual_blocks"] for u in fp.units]
+
+
+def test_u95_under_the_fleet_prior_covers_new_poses(robot, fleet_prior, tmp_path):
+    from manipcal.arm.uncertainty import heldout_u95
+    from manipcal.io.tracker import read_tracker_csv
+    from manipcal.pipeline.run import poses_from_data
+
+    fp = load_fleet_prior(fleet_prior)
+    covered, ratio = [], []
+    for unit in (53, 54):
+        csv, cols, te, _ = new_unit(robot, tmp_path, 20, unit=unit)
+        data = read_tracker_csv(csv, robot.n_joints, robot.lower, robot.upper)
+        cal = run_calibrate(robot, data, tmp_path / f"u{unit}", plots=False, prior=fp, test_fraction=0).calibration
+        poses, _ = poses_from_data(tracker_data(cols, "test", te))
+        h = heldout_u95(cal, poses, cols["p"][te])
+        covered.append(h["covered_share"])
+        ratio.append(h["u95_mm"]["median"] / h["error_mm"]["median"])
+    # u95 is the radius holding a new point with 95 %: on 2 x 600 new poses of units the prior was not
+    # estimated from, at least 90 % (one unit's 600 errors share its parameter error: the share of a
+    # unit scatters by more than a binomial's 1 %); measured 97.7 and 100 % (the noise it adds is the CV's,
+    # above the tracker's at 20 poses: conservative), and never a radius that covers by being absurd:
+    # the median u95 was 1.9 and 2.6x the median error (the 95 % point of a 3-D Gaussian is 1.8x its median)
+    assert np.mean(covered) >= 0.90, covered
+    assert max(ratio) < 5.0, ratio
+
+
+def test_prior_on_a_measurement_file_or_a_session_is_refused_saying_why(fleet_prior, tmp_path, capsys):
+    # the header decides the kind: several points (x1, ...) is a measurement file, t and w1 a session
+    marker = tmp_path / "markers.csv"
+    marker.write_text("q1,q2,q3,q4,q5,q6,q7,x1,y1,z1,x2,y2,z2\n" + ",".join(["0"] * 13) + "\n")
+    assert main(["calibrate", str(marker), "--prior", str(fleet_prior), "--out", str(tmp_path / "m")]) == 2
+    err = capsys.readouterr().err
+    assert "--prior" in err and "not applied to measurement files" in err and "without --prior" in err
+    assert not (tmp_path / "m").exists()
+    session = tmp_path / "session.csv"
+    session.write_text("t,w1,w2\n0,0,0\n")
+    assert main(["calibrate", str(session), "--prior", str(fleet_prior), "--out", str(tmp_path / "s")]) == 2
+    assert "not to a mobile-manipulator session" in capsys.readouterr().err

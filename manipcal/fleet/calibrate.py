@@ -30,7 +30,7 @@ from ..diagnosis.search import TrackerData as _SearchTrackerData
 from .prior import is_refinement, unusual_blocks
 from ..diagnosis.search import diagnose_data
 from ..effects import Transmission
-from ..effects.effect import PoseSet
+from ..effects.effect import PoseSet, effect_trait
 
 log = logging.getLogger(__name__)
 
@@ -94,8 +94,10 @@ def effective_parameters(Jf: np.ndarray, model, free: np.ndarray, prior, scale: 
 def diagnose_fleet(fleet, robot, poses: PoseSet, p_meas, stations, *, folds: int = 5, seed: int = 0,
                    error_model: str = "full", rot_meas=None, **kw):
     """:func:`manipcal.diagnosis.search.diagnose` under the fleet's prior (module docstring)."""
-    return diagnose_data(FleetData(fleet, robot, poses, p_meas, stations, rot_meas), folds=folds, seed=seed,
-                         error_model=error_model, **kw)
+    data = FleetData(fleet, robot, poses, p_meas, stations, rot_meas)
+    diag = diagnose_data(data, folds=folds, seed=seed, error_model=error_model, **kw)
+    diag.prior_of = data.prior   # the learning curve's refits: under the fleet's prior, as the search's
+    return diag
 
 
 def left_to_prior(fleet, model, free, J: np.ndarray, sigma_m: float) -> dict:
@@ -186,7 +188,8 @@ def fleet_section(fleet, cal, diag, J: np.ndarray, free) -> dict:
     x = {names[i]: float(cal.x[i]) for i in fidx}
     where = fleet.where(x, cov, [names[i] for i in fidx], posterior=True)
     own = [d["effect"] for d in diag.decisions if d["status"] == "named" and not is_refinement(d["effect"])
-           and d["effect"] not in ("geometry",) and d["effect"] not in {e.label for e in fleet.effects}]
+           and not effect_trait(d["effect"].partition("@")[0], "geometric", False)
+           and d["effect"] not in {e.label for e in fleet.effects}]
     outlying_blocks = sorted(b for b, v in where.items() if v["outlying"])
     unusual = unusual_blocks(where)
     return {
