@@ -6,16 +6,21 @@
     python scripts/import_rosbag.py base BAG [BAG ...] --spec optiodom_diff|X.toml --out SESSION_DIR [--force]
         [--joint-topic /joint_states] [--pose-topic /ground_truth/pose] [--wheel-joints a,b]
         [--tolerance 0.01] [--side 0.75]
+    python scripts/import_rosbag.py mobile BAG OUT.csv --urdf tiago [--force] [--wheel-topic /joint_states]
+        [--arm-topic /joint_states] [--tracker-topic /tracker/point] [--tolerance 0.01]
+        [--wheel-joints a,b] [--joint-names a,b,...]
 
 ``arm``: sensor_msgs/msg/JointState paired with a geometry_msgs/msg/PoseStamped or PointStamped
 tracker topic (nearest joint state within the tolerance; readings without one are dropped and
 counted) into the canonical tracker CSV (mm), ready for ``manipcal calibrate OUT.csv``.
 ``base``: one bag per run, wheel joint states and a ground-truth pose topic, into an OptiOdom-layout
-session folder, ready for ``manipcal base SESSION_DIR``. The logic is in
+session folder, ready for ``manipcal base SESSION_DIR``. ``mobile``: a mobile manipulator's wheel and arm
+joint states and its tracker topic into the time-series session CSV, ready for
+``manipcal calibrate OUT.csv --urdf tiago``. The logic is in
 :mod:`manipcal.io.rosbag`.
 
 Neither writes over an input (a bag, the URDF). ``arm`` writes over an existing OUT.csv only
-with ``--force``; ``base`` replaces a session folder it wrote as a whole, another non-empty
+with ``--force`` (as ``mobile``); ``base`` replaces a session folder it wrote as a whole, another non-empty
 folder only with ``--force``.
 """
 from __future__ import annotations
@@ -70,6 +75,23 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("--tolerance", type=float, default=TOLERANCE_S,
                    help=f"largest time between a cycle and its ground-truth pose [s] (default {TOLERANCE_S:g})")
     b.add_argument("--side", type=float, default=None, help="square side of a UMBmark session [m]")
+    m = sub.add_parser("mobile", help="wheel + arm joint states + tracker topic -> mobile-manipulator session CSV")
+    m.add_argument("bag", type=Path, help="rosbag2 folder (holding metadata.yaml)")
+    m.add_argument("out", type=Path, help="session CSV to write (t [s], w [rad], q, x, y, z [mm]; atomically)")
+    m.add_argument("--force", action="store_true", help="write over an existing OUT (never over an input)")
+    m.add_argument("--urdf", required=True,
+                   help="mobile manipulator: tiago, iiwa7_omni, sweeper or a URDF path (its wheel and arm joint order)")
+    m.add_argument("--tip", default=None, help="tip frame (default: the named robot's)")
+    m.add_argument("--wheel-topic", default="/joint_states", help="sensor_msgs/msg/JointState with the wheel angles [rad]")
+    m.add_argument("--arm-topic", default="/joint_states", help="sensor_msgs/msg/JointState with the arm joints")
+    m.add_argument("--tracker-topic", default="/tracker/point",
+                   help="geometry_msgs/msg/PointStamped or PoseStamped topic, tracker frame [m]")
+    m.add_argument("--tolerance", type=float, default=TOLERANCE_S,
+                   help=f"largest time between a row and its arm state or tracker reading [s] (default {TOLERANCE_S:g})")
+    m.add_argument("--wheel-joints", default=None,
+                   help="comma-separated joint-state names of w1..wW, when they differ from the URDF's")
+    m.add_argument("--joint-names", default=None,
+                   help="comma-separated joint-state names of q1..qN, when they differ from the URDF's")
     args = ap.parse_args(argv)
     try:
         if not args.tolerance > 0:
@@ -86,6 +108,19 @@ def main(argv: list[str] | None = None) -> int:
                                  joint_names=_names(args.joint_names))
             print(f"{args.out}: {res.data.n} poses ({res.n_dropped} of {res.n_tracker} tracker messages without a "
                   f"joint state within {args.tolerance:g} s, dropped; largest gap {1e3 * res.max_dt_s:.2f} ms; "
+                  f"times: {res.clock})")
+        elif args.what == "mobile":
+            from manipcal.io.rosbag import mobile_session_from_bag
+            from manipcal.mobile_arm.model import load_mobile
+
+            mm = load_mobile(args.urdf, args.tip)
+            check_overwrite("OUT", [args.out], {"BAG": args.bag, "--urdf": mm.urdf_path}, force=args.force)
+            res = mobile_session_from_bag(args.bag, mm, args.out, wheel_topic=args.wheel_topic,
+                                          arm_topic=args.arm_topic, tracker_topic=args.tracker_topic,
+                                          tolerance_s=args.tolerance, wheel_joints=_names(args.wheel_joints),
+                                          joint_names=_names(args.joint_names))
+            print(f"{args.out}: {res.n_rows} rows, {res.n_tracker - res.n_dropped} measured ({res.n_dropped} of "
+                  f"{res.n_tracker} tracker messages without a row within {args.tolerance:g} s, dropped; "
                   f"times: {res.clock})")
         else:
             from manipcal.mobile.model import load_spec

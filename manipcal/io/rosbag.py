@@ -26,6 +26,19 @@ Base (:func:`base_session_from_bags`)
     (ticks: the wheel-angle increment of the cycle times the spec's ticks per radian, written at
     full precision rather than rounded, in the spec's wheel order).
 
+Mobile manipulator (:func:`mobile_session_from_bag`)
+    Wheel ``sensor_msgs/msg/JointState`` (the wheel angles [rad], cumulative), the arm's
+    ``JointState`` (often the same topic: one ``/joint_states`` with every joint) and the tracker
+    topic (``PointStamped`` or ``PoseStamped``, its position alone) into the time-series session
+    of :mod:`manipcal.mobile_arm.session`: one row per wheel joint state (``t`` from the first,
+    ``w1..wW`` from the first wheel angle, so cumulative since the start), the arm joints of the
+    nearest arm joint state within the tolerance (none: an error naming the row), and each
+    tracker reading on the row nearest to it (mm; none within the tolerance: dropped and
+    counted). A topic whose stamps do not increase in bag order is refused, naming the topic and
+    the message: the session's ``t`` must increase, and a log re-ordered by a late publisher
+    cannot be told from a clock jump. ``nav_msgs/msg/Odometry`` is not read: its poses are the
+    robot's own nominal odometry, which the calibration replaces; give the wheel angles.
+
 Times are the messages' ``header.stamp``; a topic whose stamps are all zero (a publisher that does
 not fill them) uses the bag's receive times, and every topic then does, so that the two clocks
 are never mixed. Errors (no such topic, a wrong message type, a joint missing from the joint
@@ -42,7 +55,8 @@ from ..errors import CalibrationError
 from .files import output_folder, write_csv_atomic
 
 __all__ = ["ROS_HINT", "JOINT_STATE", "POSE_STAMPED", "POINT_STAMPED", "BagTopic", "read_topic", "bag_topics",
-           "match_nearest", "ArmImport", "arm_from_bag", "import_arm_bag", "BaseImport", "base_session_from_bags"]
+           "match_nearest", "ArmImport", "arm_from_bag", "import_arm_bag", "BaseImport", "base_session_from_bags",
+           "MobileImport", "mobile_session_from_bag"]
 
 #: What to install when ``rosbags`` is missing.
 ROS_HINT = "reading ROS bags needs the rosbags package: pip install 'manipcal[ros]' (or pip install rosbags)"
@@ -554,6 +568,116 @@ def base_session_from_bags(bags, out_dir, spec, *, joint_topic: str = "/joint_st
             dropped.append(int(len(t_js) - len(ok)))
         _write_rows(tmp / f"{sid}_metadata.csv", meta)
     return BaseImport(out_dir, kept, dropped, clock)
+
+
+# --------------------------------------------------------------------------- mobile manipulator
+
+@dataclass(frozen=True)
+class MobileImport:
+    """What :func:`mobile_session_from_bag` wrote.
+
+    Attributes
+    ----------
+    out : Path
+        The session file.
+    n_rows : int
+        Rows (wheel joint states).
+    n_tracker : int
+        Tracker messages in the bag.
+    n_dropped : int
+        Tracker messages with no wheel joint state within the tolerance, or a second one on a
+        row that already holds a reading (left out).
+    clock : str
+    """
+
+    out: Path
+    n_rows: int
+    n_tracker: int
+    n_dropped: int
+    clock: str
+
+
+def _increasing(bag, topic: BagTopic, t: np.ndarray) -> None:
+    """Refuse a topic whose stamps do not increase in bag order (module docstring)."""
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if len(bad):
+        i = int(bad[0]) + 1
+        raise CalibrationError(f"{bag}: topic {topic.topic!r}, message {i + 1}: stamp {1e-9 * t[i]:.9f} s is not after "
+                               f"message {i}'s {1e-9 * t[i - 1]:.9f} s; expected stamps increasing in bag order")
+
+
+def mobile_session_from_bag(bag, mm, out_csv, *, wheel_topic: str = "/joint_states", arm_topic: str = "/joint_states",
+                            tracker_topic: str = "/tracker/point", tolerance_s: float = TOLERANCE_S,
+                            wheel_joints=None, joint_names=None) -> MobileImport:
+    """A mobile manipulator's bag as a session file (module docstring), written atomically.
+
+    Parameters
+    ----------
+    bag : path-like
+        A rosbag2 folder.
+    mm : manipcal.mobile_arm.model.MobileManipulator
+        Its wheels (``w1..wW``, in its spec's order) and arm joints (``q1..qN``).
+    out_csv : path-like
+        The session CSV; never the bag or inside it.
+    wheel_topic, arm_topic : str
+        ``sensor_msgs/msg/JointState`` topics of the wheels [rad] and of the arm [rad; m prismatic].
+    tracker_topic : str
+        ``geometry_msgs/msg/PointStamped`` or ``PoseStamped`` in the tracker frame [m].
+    tolerance_s : float [s]
+        Largest time between a row and the arm state or the tracker reading put on it.
+    wheel_joints, joint_names : sequence of str, optional
+        Joint-state names of the wheels and of the arm joints when they differ from the URDF's.
+
+    Returns
+    -------
+    MobileImport
+
+    Raises
+    ------
+    CalibrationError
+        A missing topic or joint, a wrong type, stamps not increasing, a row with no arm state
+        within the tolerance, no tracker reading paired.
+    """
+    from ..mobile_arm.session import write_session_csv
+
+    out_csv = Path(out_csv)
+    if out_csv.resolve() == Path(bag).resolve() or Path(bag).resolve() in out_csv.resolve().parents:
+        raise CalibrationError(f"{out_csv}: the bag or inside it; manipcal never writes into an input, write elsewhere")
+    wnames = list(wheel_joints) if wheel_joints is not None else [w.name for w in mm.spec.wheels]
+    qnames = list(joint_names) if joint_names is not None else list(mm.robot.joint_names)
+    for what, names, n in (("wheel joints", wnames, mm.n_wheels), ("joint names", qnames, mm.n_joints)):
+        if len(names) != n:
+            raise CalibrationError(f"{what}: {len(names)} given, the robot has {n}")
+    wh = read_topic(bag, wheel_topic, [JOINT_STATE])
+    arm = wh if arm_topic == wheel_topic else read_topic(bag, arm_topic, [JOINT_STATE])
+    tr = read_topic(bag, tracker_topic, [POINT_STAMPED, POSE_STAMPED])
+    (t_w, t_a, t_t), clock = _common_clock(bag, [wh, arm, tr])
+    for topic, t in ((wh, t_w), (arm, t_a), (tr, t_t)):
+        _increasing(bag, topic, t)
+    w = _joint_positions(bag, wh, wnames)
+    q_all = _joint_positions(bag, arm, qnames)
+    ka = match_nearest(t_w, t_a, 1e9 * tolerance_s)
+    if np.any(ka < 0):
+        i = int(np.flatnonzero(ka < 0)[0])
+        raise CalibrationError(f"{bag}: topic {wheel_topic!r}, message {i + 1} (session row {i + 2}): no {arm_topic!r} "
+                               f"joint state within {tolerance_s:g} s; expected the arm logged throughout")
+    kt = match_nearest(t_t, t_w, 1e9 * tolerance_s)
+    p = np.full((len(t_w), 3), np.nan)
+    n_drop = 0
+    for i, k in enumerate(kt):
+        pos, _ = _pose_of(tr.msgs[i], tr.msgtype)
+        if not np.all(np.isfinite(pos)):
+            raise CalibrationError(f"{bag}: topic {tracker_topic!r}, message {i + 1}: position {pos.tolist()}, "
+                                   "expected finite coordinates [m]")
+        if k < 0 or np.isfinite(p[k, 0]):
+            n_drop += 1
+            continue
+        p[k] = pos
+    if not np.isfinite(p[:, 0]).any():
+        raise CalibrationError(f"{bag}: no message of {tracker_topic!r} has a {wheel_topic!r} joint state within "
+                               f"{tolerance_s:g} s ({clock}); check the clocks or raise the tolerance")
+    write_session_csv(out_csv, 1e-9 * (t_w - t_w[0]), w - w[0], q_all[ka], p)
+    return MobileImport(out_csv, len(t_w), len(tr.msgs), n_drop, clock)
 
 
 def _write_rows(path: Path, rows) -> None:
