@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import CalibrationError
 from ..io.files import output_folder, write_text_atomic
 from .diagnosis import MOBILE_EFFECTS, diagnose_session
-from .effects import BaseTilt, Mount, OdometryBlock, PlatformEffect
+from .effects import BaseTilt, Mount, OdometryBlock, PlatformEffect, Slip
 from .model import load_mobile
 from .problem import MobileArmModel
 from .session import find_stations, observations_from_log, read_session_csv, write_session_csv
@@ -56,6 +56,8 @@ def error_shares(model: MobileArmModel, x: np.ndarray, obs) -> dict:
 def _effect_json(e) -> dict:
     if isinstance(e, OdometryBlock):
         return {"type": "OdometryBlock", "effect": type(e.effect).__name__, "wheel": e.effect.wheel}
+    if isinstance(e, Slip):
+        return {"type": "Slip", "segment": e.segment, "start": e.start}
     if isinstance(e, PlatformEffect):
         return {"type": type(e).__name__}
     fields = {f.name: getattr(e, f.name) for f in dataclasses.fields(e)}
@@ -69,6 +71,8 @@ def _effect_from_json(d: dict, where: str):
     if t == "OdometryBlock":
         cls = getattr(BE, d["effect"])
         return OdometryBlock(cls(d["wheel"]) if d.get("wheel") is not None else cls())
+    if t == "Slip":
+        return Slip(d["segment"], d["start"])
     if t in ("Mount", "BaseTilt"):
         return {"Mount": Mount, "BaseTilt": BaseTilt}[t]()
     cls = getattr(E, t, None)
@@ -159,6 +163,55 @@ def _spec_toml(spec) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _slip_and_diagnosis(mm, obs, stations, effects, seed: int):
+    """The diagnosis, and the slip of the wheels if the stations show one
+    (:func:`manipcal.mobile_arm.diagnosis.find_slip`: on the diagnosed model first, then on the
+    nominal, whose stations a slip alone leaves in two steady groups where the diagnosis has
+    spread it over the odometry); with a candidate, the diagnosis again with it tried."""
+    from .diagnosis import find_slip, fit_mobile, initial_registration
+    res = diagnose_session(MobileArmModel(mm), obs, effects=effects, seed=seed)
+    slip, jumps = find_slip(res.model, res.x, obs, stations.spans)
+    if slip is None:
+        m0 = MobileArmModel(mm)
+        x0 = fit_mobile(m0, obs, initial_registration(m0, np.zeros(len(m0.space())), obs))
+        slip, jumps = find_slip(m0, x0, obs, stations.spans)
+    if slip is not None:
+        log.info("stations %d.. jump by %.2f mm from the earlier ones: slip@%d tried", slip.segment,
+                 max(j["jump_mm"] for j in jumps if j["segment"] == slip.segment), slip.segment)
+        res = diagnose_session(MobileArmModel(mm), obs, effects=effects, seed=seed, slips=[slip])
+    return res, ([slip] if slip is not None else [])
+
+
+def _flag_stations(res, obs, stations, session) -> list[dict]:
+    """Stations whose points disagree by more than :data:`SLIP_M` with the odometry of the model
+    fitted on the other stations (a fit on all of them spreads one station's error over all)."""
+    from .diagnosis import fit_mobile
+    flagged = []
+    free = res.diagnosis.selected.free
+    for k in range(stations.n):
+        m = obs.station == k
+        if not m.any() or m.all():
+            continue
+        xk = fit_mobile(res.model, obs, res.x, free, row_weight=(~m).astype(float))
+        p, _ = res.model.evaluate(xk, obs, jacobian=False)
+        d = np.linalg.norm(p - obs.p_meas, axis=1)[m].mean()
+        if d > SLIP_M:
+            a, b = stations.spans[k]
+            flagged.append({"station": k + 1, "rows": [int(session.rows[a]), int(session.rows[b])],
+                            "mean_error_mm": float(d * 1e3),
+                            "reason": f"the tracker points disagree with the odometry by {d * 1e3:.1f} mm "
+                                      f"(more than {SLIP_M * 1e3:.0f} mm): the wheels slipped on the way there"})
+    return flagged
+
+
+def _without_stations(obs, stations_1based):
+    """``obs`` without the given stations, the others renumbered 0 .. K'-1 in order."""
+    from .problem import Observations
+    o = obs.subset(~np.isin(obs.station, [s - 1 for s in stations_1based]))
+    _, st = np.unique(o.station, return_inverse=True)
+    return Observations(o.q, o.sample, o.dphi, o.moment, st, o.p_meas)
+
+
 def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, effects=MOBILE_EFFECTS,
                            plots: bool = True, force: bool = False) -> dict:
     """Diagnose and calibrate a session file; write the outputs (module docstring).
@@ -169,7 +222,8 @@ def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, ef
     Returns
     -------
     dict
-        ``named``, ``shares_mm``, ``flagged`` (slipping stations), ``cv_mm``, ``evidence``.
+        ``named``, ``shares_mm``, ``flagged`` (stations left out), ``slips`` (the slips named:
+        segment and values), ``cv_mm``, ``evidence``.
     """
     mm = load_mobile(robot, tip)
     session = read_session_csv(data, mm.n_wheels, mm.n_joints)
@@ -181,34 +235,14 @@ def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, ef
         raise CalibrationError(f"{data}: {stations.n} station(s) found (base at rest while the tracker measures); "
                                "expected at least 2")
     obs = observations_from_log(mm, session, stations)
-    res = diagnose_session(MobileArmModel(mm), obs, effects=effects, seed=seed)
-    # slip: a station whose points disagree by more than SLIP_M with the odometry of the model
-    # fitted on the other stations (a fit on all of them spreads one station's slip over all)
-    from .diagnosis import fit_mobile
-    flagged = []
-    free = res.diagnosis.selected.free
-    for k in range(stations.n):
-        m = obs.station == k
-        if not m.any() or m.all():
-            continue
-        xk = fit_mobile(res.model, obs, res.x, free, row_weight=(~m).astype(float))
-        p, _ = res.model.evaluate(xk, obs, jacobian=False)
-        d = np.linalg.norm(p - obs.p_meas, axis=1)
-        if d[m].mean() > SLIP_M:
-            a, b = stations.spans[k]
-            flagged.append({"station": k + 1, "rows": [int(session.rows[a]), int(session.rows[b])],
-                            "mean_error_mm": float(d[m].mean() * 1e3),
-                            "reason": f"the tracker points disagree with the odometry by {d[m].mean() * 1e3:.1f} mm "
-                                      f"(more than {SLIP_M * 1e3:.0f} mm): the wheels slipped on the way there"})
+    res, slips = _slip_and_diagnosis(mm, obs, stations, effects, seed)
+    flagged = _flag_stations(res, obs, stations, session)
     if flagged:
-        keep = ~np.isin(obs.station, [f["station"] - 1 for f in flagged])
-        obs_k = obs.subset(keep)
-        _, obs_st = np.unique(obs_k.station, return_inverse=True)
-        from .problem import Observations
-        obs_k = Observations(obs_k.q, obs_k.sample, obs_k.dphi, obs_k.moment, obs_st, obs_k.p_meas)
-        res = diagnose_session(MobileArmModel(mm), obs_k, effects=effects, seed=seed)
-        obs = obs_k
+        obs = _without_stations(obs, [f["station"] for f in flagged])
+        res = diagnose_session(MobileArmModel(mm), obs, effects=effects, seed=seed, slips=slips)
     shares = error_shares(res.model, res.x, obs)
+    named_slips = [_slip_finding(e, res.x[sl]) for e, sl in zip(res.model.effects, res.model.effect_slices())
+                   if e.label in res.named and isinstance(e, Slip)]
     # the whole set or none of it, replacing an earlier run's (io.files.output_folder)
     with output_folder(Path(out), command="calibrate", force=force, inputs={"DATA": data}) as tmp:
         evidence = []
@@ -221,58 +255,79 @@ def calibrate_session_file(data, robot: str, out, *, tip=None, seed: int = 0, ef
         doc = {"kind": "mobile_manipulator", "robot": robot, "session": str(data),
                "effects": [_effect_json(e) for e in res.model.effects],
                "parameters": {n: float(v) for n, v in zip(names, res.x)},
-               "named": res.named, "flagged_stations": flagged,
+               "named": res.named, "flagged_stations": flagged, "slips": named_slips,
                "moving_rows": [int(r) for r in session.rows[stations.moving]],
                "error_share_mm": {k: v * 1e3 for k, v in shares.items()}, "evidence": evidence,
                "identifiability": {"determined": ident["determined"], "not_determined": ident["not_determined"],
                                    "acts_as": ident["acts_as"]}}
         write_text_atomic(tmp / "base.toml", _spec_toml(res.model.odometry_spec(res.x)))
-        from .export import write_mobile_urdf
-        try:
-            urdf = write_mobile_urdf(res.model, res.x, tmp / "calibrated.urdf")
-            doc["calibrated_urdf"] = {"file": "calibrated.urdf", "folded": urdf["folded"], "left_out": urdf["left_out"]}
-        except CalibrationError as exc:          # the arm's writer cannot fold the last error frame
-            doc["calibrated_urdf"] = {"file": None, "why_not": str(exc)}
+        doc["calibrated_urdf"] = _write_urdf(res, tmp)
         write_text_atomic(tmp / "calibration.json", json.dumps(doc, indent=1) + "\n")
-        diag = res.diagnosis
-        total = sum(shares.values()) or 1.0
-        lines = [f"# Mobile manipulator calibration: {robot}", "", f"Session `{data}`: {stations.n} stations, "
-                 f"{obs.n} measured rows; CV: {diag.folds}.", "", "## Where the error comes from", "",
-                 "| part | moves the points by [mm] | share |", "|---|---|---|"]
-        lines += [f"| {k} | {v * 1e3:.4f} | {100 * v / total:.0f} % |" for k, v in shares.items()]
-        cu = doc["calibrated_urdf"]
-        lines += ["", "## Outputs", "", "- `calibration.json`: the effects and their values (what `predict` reads);",
-                  "- `base.toml`: the wheels with the calibrated odometry folded in;",
-                  f"- `calibrated.urdf`: {', '.join(cu['folded'])} folded into the joint origins (the measured point as "
-                  f"the `reflector` link); left out (no URDF form): {', '.join(cu['left_out']) or 'nothing'}"
-                  if cu["file"] else f"- no calibrated URDF: {cu['why_not']}"]
-        lines += ["", "## Decisions", "", "| effect | status | why |", "|---|---|---|"]
-        lines += [f"| {d_['effect']} | {d_['status']} | {d_['why']} |" for d_ in diag.decisions]
-        if evidence:
-            lines += ["", "## Evidence", "", "What the model without each named cause leaves, against what drives it "
-                      "(the points should lie on the fitted line):", ""]
-            lines += [f"- `{ev['effect']}` against the {ev['driver']}: [{ev['plot']}]({ev['plot']}) (data: {ev['csv']}; "
-                      "correlation " + ", ".join("n/a" if c is None or c != c else f"{c:.3f}" for c in ev["correlation"])
-                      + ")" for ev in evidence]
-        n_all = len(ident["determined"]) + len(ident["not_determined"])
-        lines += ["", "## What the data determine", "",
-                  f"Of the {n_all} parameters of every block the diagnosis may try (registration, tool, mount, odometry, the "
-                  f"arm's error frames, base tilt, compliances), this session determines {len(ident['determined'])} (pivoted "
-                  "QR of their Jacobian). Not determined, with what each acts as on this data:", ""]
-        lines += [f"- `{n}`" + (f": as {', '.join(f'`{a}`' for a in ident['acts_as'][n])}" if ident["acts_as"][n] else "")
-                  for n in ident["not_determined"]]
-        lines += ["", "## Models", "", "| model | CV error on held-out stations [mm] |", "|---|---|"]
-        lines += [f"| {s.name} | {s.cv_m * 1e3:.4f} |" for s in diag.steps]
-        if flagged or stations.moving.size:
-            lines += ["", "## Flagged", ""]
-            lines += [f"- station {f['station']} (rows {f['rows'][0]}-{f['rows'][1]}): {f['reason']}; left out of the "
-                      "final fit" for f in flagged]
-            if stations.moving.size:
-                lines.append(f"- {stations.moving.size} measurement(s) taken while the base moved (rows "
-                             + ", ".join(str(r) for r in session.rows[stations.moving][:20]) + "): left out")
+        lines = _report_lines(robot, data, stations, obs, res, shares, doc, ident, session)
         write_text_atomic(tmp / "report.md", "\n".join(lines) + "\n")
     return {"named": res.named, "shares_mm": {k: v * 1e3 for k, v in shares.items()}, "flagged": flagged,
-            "cv_mm": diag.selected.cv_m * 1e3, "evidence": evidence}
+            "slips": named_slips, "cv_mm": res.diagnosis.selected.cv_m * 1e3, "evidence": evidence}
+
+
+def _slip_finding(e, values) -> dict:
+    """A named slip as ``calibration.json`` and the report list it."""
+    return {"label": e.label, "segment": [e.segment - 1, e.segment], "after_sample": e.start,
+            "dx_mm": float(values[0] * 1e3), "dy_mm": float(values[1] * 1e3), "dtheta_mrad": float(values[2] * 1e3),
+            "text": e.describe(values)["text"]}
+
+
+def _write_urdf(res, tmp) -> dict:
+    from .export import write_mobile_urdf
+    try:
+        urdf = write_mobile_urdf(res.model, res.x, tmp / "calibrated.urdf")
+        return {"file": "calibrated.urdf", "folded": urdf["folded"], "left_out": urdf["left_out"]}
+    except CalibrationError as exc:          # the arm's writer cannot fold the last error frame
+        return {"file": None, "why_not": str(exc)}
+
+
+def _report_lines(robot, data, stations, obs, res, shares, doc, ident, session) -> list[str]:
+    """``report.md`` of :func:`calibrate_session_file`: a view of what it computed."""
+    diag, evidence, flagged = res.diagnosis, doc["evidence"], doc["flagged_stations"]
+    total = sum(shares.values()) or 1.0
+    lines = [f"# Mobile manipulator calibration: {robot}", "", f"Session `{data}`: {stations.n} stations, "
+             f"{obs.n} measured rows; CV: {diag.folds}.", "", "## Where the error comes from", "",
+             "| part | moves the points by [mm] | share |", "|---|---|---|"]
+    lines += [f"| {k} | {v * 1e3:.4f} | {100 * v / total:.0f} % |" for k, v in shares.items()]
+    if doc["slips"]:
+        lines += ["", "## Slip", ""]
+        lines += [f"- `{s['label']}`, between station {s['segment'][0]} and station {s['segment'][1]}: {s['text']}; "
+                  "modelled as that rigid motion of the later stations" for s in doc["slips"]]
+    cu = doc["calibrated_urdf"]
+    lines += ["", "## Outputs", "", "- `calibration.json`: the effects and their values (what `predict` reads);",
+              "- `base.toml`: the wheels with the calibrated odometry folded in;",
+              f"- `calibrated.urdf`: {', '.join(cu['folded'])} folded into the joint origins (the measured point as "
+              f"the `reflector` link); left out (no URDF form): {', '.join(cu['left_out']) or 'nothing'}"
+              if cu["file"] else f"- no calibrated URDF: {cu['why_not']}"]
+    lines += ["", "## Decisions", "", "| effect | status | why |", "|---|---|---|"]
+    lines += [f"| {d_['effect']} | {d_['status']} | {d_['why']} |" for d_ in diag.decisions]
+    if evidence:
+        lines += ["", "## Evidence", "", "What the model without each named cause leaves, against what drives it "
+                  "(the points should lie on the fitted line):", ""]
+        lines += [f"- `{ev['effect']}` against the {ev['driver']}: [{ev['plot']}]({ev['plot']}) (data: {ev['csv']}; "
+                  "correlation " + ", ".join("n/a" if c is None or c != c else f"{c:.3f}" for c in ev["correlation"])
+                  + ")" for ev in evidence]
+    n_all = len(ident["determined"]) + len(ident["not_determined"])
+    lines += ["", "## What the data determine", "",
+              f"Of the {n_all} parameters of every block the diagnosis may try (registration, tool, mount, odometry, the "
+              f"arm's error frames, base tilt, compliances), this session determines {len(ident['determined'])} (pivoted "
+              "QR of their Jacobian). Not determined, with what each acts as on this data:", ""]
+    lines += [f"- `{n}`" + (f": as {', '.join(f'`{a}`' for a in ident['acts_as'][n])}" if ident["acts_as"][n] else "")
+              for n in ident["not_determined"]]
+    lines += ["", "## Models", "", "| model | CV error on held-out stations [mm] |", "|---|---|"]
+    lines += [f"| {s.name} | {s.cv_m * 1e3:.4f} |" for s in diag.steps]
+    if flagged or stations.moving.size:
+        lines += ["", "## Flagged", ""]
+        lines += [f"- station {f['station']} (rows {f['rows'][0]}-{f['rows'][1]}): {f['reason']}; left out of the "
+                  "final fit" for f in flagged]
+        if stations.moving.size:
+            lines.append(f"- {stations.moving.size} measurement(s) taken while the base moved (rows "
+                         + ", ".join(str(r) for r in session.rows[stations.moving][:20]) + "): left out")
+    return lines
 
 
 def predict_session_file(data, calibration, out) -> int:

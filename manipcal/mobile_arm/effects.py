@@ -16,6 +16,11 @@ effect                 parameters                    unit         acts on
                                                                   support centre by
                                                                   ``(c_roll M_x, c_pitch M_y)``,
                                                                   M the arm's gravity moment
+:class:`Slip`          ``slipS_x, _y, _theta``       m, rad       the odometry poses of every row
+                                                                  after the slip on the way to
+                                                                  station S, re-anchored in the
+                                                                  room: ``Rz(theta) (x, y) + (dx,
+                                                                  dy)``, heading ``+ theta``
 =====================  ============================  ===========  ================================
 
 The base tilt follows "the TIAGo calibration study" of Nguyen, Bonnet, Fernbach, Flayols and
@@ -35,7 +40,7 @@ import numpy as np
 from ..core.params import Param, ParamSpace
 from ..effects.effect import register
 
-__all__ = ["PlatformEffect", "Mount", "OdometryBlock", "BaseTilt", "odometry_blocks"]
+__all__ = ["PlatformEffect", "Mount", "OdometryBlock", "BaseTilt", "Slip", "odometry_blocks"]
 
 
 class PlatformEffect:
@@ -153,6 +158,55 @@ class BaseTilt(PlatformEffect):
         return {"value": float(v[k]), "unit": "rad/(N m)",
                 "text": f"the platform tilts {v[0] * 1e4:+.3f} mrad (roll) and {v[1] * 1e4:+.3f} mrad (pitch) per "
                         "10 N m of the arm's gravity moment"}
+
+
+class Slip(PlatformEffect):
+    """The wheels slipped once on the way to station ``segment`` (1-based, in driving order): the
+    odometry of every later row is off by one planar rigid motion of the room frame.
+
+    A slip moves the base by ``s`` (in its own frame) at a pose ``P`` the wheels do not see; every
+    later odometry pose ``O`` is then truly ``P s P^-1 O``, one constant rigid motion of the room
+    applied to all of them, whatever the odometry parameters. Its three parameters are that
+    motion: ``(dx, dy)`` [m] and ``theta`` [rad] about the room's origin.
+
+    Parameters
+    ----------
+    segment : int
+        The station reached after the slip (2 .. K): rows of the stations ``segment`` .. K move.
+    start : int
+        The last log sample before the slip could happen (the end of station ``segment - 1``'s
+        rest): every measured row after it moves.
+    """
+
+    name = "slip"
+    #: 50 mm / 50 mrad: a wheel slipping on a wet patch or a bump throws the base by centimetres
+    #: and a few degrees; the rule, not the prior, decides whether it happened.
+    SIGMA = (5e-2, 5e-2, 5e-2)
+
+    def __init__(self, segment: int, start: int):
+        self.segment, self.start = int(segment), int(start)
+
+    @property
+    def joint(self):
+        return self.segment
+
+    @property
+    def label(self) -> str:
+        return f"slip@{self.segment}"
+
+    def space(self):
+        s = self.segment
+        return ParamSpace((Param(f"slip{s}_x", "slip", "m", None), Param(f"slip{s}_y", "slip", "m", None),
+                           Param(f"slip{s}_theta", "slip", "rad", None)))
+
+    def prior_sigma(self):
+        return np.array(self.SIGMA)
+
+    def describe(self, values, robot=None, poses=None):
+        v = np.asarray(values, dtype=float)
+        return {"value": float(np.hypot(v[0], v[1])), "unit": "m",
+                "text": f"the wheels slipped on the way to station {self.segment}: every later station is off by "
+                        f"{v[0] * 1e3:+.2f} mm, {v[1] * 1e3:+.2f} mm and {v[2] * 1e3:+.2f} mrad (room frame)"}
 
 
 def odometry_blocks(spec, names=("wheel_diameter", "wheelbase")) -> list[OdometryBlock]:

@@ -38,7 +38,7 @@ from ..mobile import model as B
 from ..effects.wheels import WheeledModel
 from ..core.params import Param, ParamSpace
 from ..core.so3 import skew
-from .effects import BaseTilt, Mount, OdometryBlock, PlatformEffect
+from .effects import BaseTilt, Mount, OdometryBlock, PlatformEffect, Slip
 from .model import MobileManipulator
 
 __all__ = ["Observations", "MobileArmModel", "MobileProblem", "REGISTRATION_SPACE", "exp3_batch", "jexp3_batch"]
@@ -174,6 +174,8 @@ class MobileArmModel:
         arm_fx, arm_cols, odo, mount, tilt = [], [np.arange(6, 9)], [], None, None
         for e, sl in zip(self.effects, self._slices):
             cols = np.arange(sl.start, sl.stop)
+            if isinstance(e, Slip):
+                continue                      # :attr:`_slips`
             if isinstance(e, Mount):
                 mount = cols
             elif isinstance(e, BaseTilt):
@@ -189,6 +191,39 @@ class MobileArmModel:
         wm = WheeledModel(self.mm.spec, [e.effect for e, _ in odo])
         odo_cols = np.concatenate([c for _, c in odo]) if odo else np.zeros(0, dtype=int)
         return arm, np.concatenate(arm_cols), wm, odo_cols, mount, tilt
+
+    @cached_property
+    def _slips(self) -> list:
+        """``(start sample, columns)`` of the slip blocks, in time order."""
+        out = [(e.start, np.arange(sl.start, sl.stop)) for e, sl in zip(self.effects, self._slices)
+               if isinstance(e, Slip)]
+        return sorted(out, key=lambda s: s[0])
+
+    def _slipped(self, x, obs, pose, dpose, odo_cols, jacobian: bool):
+        """The poses re-anchored by every slip (:class:`~manipcal.mobile_arm.effects.Slip`), and
+        with ``jacobian`` their derivative (N, 3, P) in all the parameters (odometry and slips)."""
+        P = len(self.space())
+        G = None
+        if jacobian:
+            G = np.zeros((obs.n, 3, P))
+            G[:, :, odo_cols] = dpose
+        pose = pose.copy()
+        for start, cols in self._slips:
+            m = obs.sample > start
+            if not m.any():
+                continue
+            dx, dy, th = x[cols]
+            c, s = np.cos(th), np.sin(th)
+            xy = pose[m, :2] @ np.array([[c, s], [-s, c]]) + [dx, dy]
+            pose[m, :2], pose[m, 2] = xy, pose[m, 2] + th
+            if jacobian:
+                A = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+                Gm = np.einsum("ij,njp->nip", A, G[m])
+                Gm[:, 0, cols] = [1.0, 0.0, 0.0] + np.outer(-(xy[:, 1] - dy), [0.0, 0.0, 1.0])
+                Gm[:, 1, cols] = [0.0, 1.0, 0.0] + np.outer(xy[:, 0] - dx, [0.0, 0.0, 1.0])
+                Gm[:, 2, cols] = [0.0, 0.0, 1.0]
+                G[m] = Gm
+        return pose, G
 
     @property
     def arm(self) -> ArmModel:
@@ -284,6 +319,9 @@ class MobileArmModel:
                 J[:, :, tilt[1]] = G[:, :, 1] * obs.moment[:, 1:]
         # the platform in the room
         pose, dpose = self.base_poses(x, obs, jacobian)
+        G = None
+        if self._slips:
+            pose, G = self._slipped(x, obs, pose, dpose, odo_cols, jacobian)
         c, sn = np.cos(pose[:, 2]), np.sin(pose[:, 2])
         Rz = np.zeros((N, 3, 3))
         Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = c, -sn, sn, c, 1.0
@@ -291,11 +329,15 @@ class MobileArmModel:
         p = q2 + np.stack([pose[:, 0], pose[:, 1], np.zeros(N)], axis=1)
         if jacobian:
             J[:] = Rz @ J
-            if len(odo_cols):
+            if len(odo_cols) or G is not None:
                 D = np.zeros((N, 3, 3))
                 D[:, 0, 0] = D[:, 1, 1] = 1.0
                 D[:, 0, 2], D[:, 1, 2] = -q2[:, 1], q2[:, 0]    # d/dtheta: z x (Rz p_2)
-                J[:, :, odo_cols] = D @ dpose
+                if G is None:
+                    J[:, :, odo_cols] = D @ dpose
+                else:
+                    cols = np.concatenate([odo_cols, *[c_ for _, c_ in self._slips]])
+                    J[:, :, cols] = D @ G[:, :, cols]
         # registration
         w, t = x[3:6], x[:3]
         Rr = pin.exp3(w)

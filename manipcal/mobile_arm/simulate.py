@@ -12,7 +12,8 @@ the truth's own error is the noise alone (the noise floor).
 Effects of the truth (:class:`MobileTruth`), under the names of the joint model:
 ``registration`` (the room in the tracker frame; always present), ``wheel_diameter`` (per
 wheel), ``wheelbase``, ``mount``, ``base_tilt`` and the arm's ``compliance`` (per joint) and
-``geometry`` (random error-frame components).
+``geometry`` (random error-frame components), and a ``slip`` of the wheels on the way to a station
+(the base's actual path jumps half way along that drive; the wheels do not see it).
 """
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ import numpy as np
 from ..effects import Compliance, ErrorFrames, error_frame_names
 from ..mobile import model as B
 from ..effects.wheels import Wheelbase, WheelDiameter, WheeledModel
-from .effects import BaseTilt, Mount, OdometryBlock
+from .effects import BaseTilt, Mount, OdometryBlock, Slip
 from .model import MobileManipulator
 from .problem import MobileArmModel, Observations
 
@@ -51,6 +52,9 @@ class MobileTruth:
         Arm joint -> compliance [rad/(N m)].
     geometry_m : float
         Standard deviation of random error-frame components [m and rad] (0: none).
+    slip : dict[int, tuple]
+        Station (2 .. K, 1-based) -> the slip on the way there, ``(dx, dy [m], theta [rad])``,
+        a rigid motion of the room frame (:class:`~manipcal.mobile_arm.effects.Slip`).
     """
 
     wheel_diameter: dict = field(default_factory=dict)
@@ -59,10 +63,15 @@ class MobileTruth:
     base_tilt: tuple | None = None
     compliance: dict = field(default_factory=dict)
     geometry_m: float = 0.0
+    slip: dict = field(default_factory=dict)
 
-    def effects(self, mm: MobileManipulator, poses, rng) -> tuple[list, list]:
-        """The truth's effect blocks and their values (the model's order)."""
+    def effects(self, mm: MobileManipulator, poses, rng, slip_at=None) -> tuple[list, list]:
+        """The truth's effect blocks and their values (the model's order); ``slip_at``: the
+        last sample before each slip (segment -> sample)."""
         fx, vals = [], []
+        for s, v in sorted(self.slip.items()):
+            fx.append(Slip(s, slip_at[s]))
+            vals.append(np.asarray(v, dtype=float))
         if self.mount is not None:
             fx.append(Mount())
             vals.append(np.asarray(self.mount, dtype=float))
@@ -93,7 +102,8 @@ class MobileTruth:
                 "mount": None if self.mount is None else [float(v) for v in self.mount],
                 "base_tilt_rad_per_Nm": None if self.base_tilt is None else [float(v) for v in self.base_tilt],
                 "compliance_rad_per_Nm": {str(k): float(v) for k, v in self.compliance.items()},
-                "geometry_m": float(self.geometry_m)}
+                "geometry_m": float(self.geometry_m),
+                "slip": {str(k): [float(a) for a in v] for k, v in self.slip.items()}}
 
 
 @dataclass(frozen=True)
@@ -161,6 +171,45 @@ def wheels_for(spec, M_true: np.ndarray, delta: np.ndarray) -> np.ndarray:
     return np.linalg.lstsq(M_true, delta.T, rcond=None)[0].T
 
 
+def _log(mm: MobileManipulator, rng, stations: int, poses_per_station: int, rate_hz: float, room_m: float,
+         hold_s: float, move_s: float, limit_share: float, q_poses):
+    """The commanded log: body displacements (T, 3), arm joints (T, n), measured rows (T,), the
+    station of each sample (-1: driving) and the samples where each drive to a station begins."""
+    dt = 1.0 / rate_hz
+    robot = mm.robot
+    mid, half = (robot.lower + robot.upper) / 2, (robot.upper - robot.lower) / 2 * limit_share
+    if q_poses is None:
+        q_poses = rng.uniform(mid - half, mid + half, size=(stations * poses_per_station, robot.n_joints))
+    goals = station_poses(stations, rng, room_m)
+    deltas, qs, meas, st = [np.zeros((1, 3))], [mid[None]], [np.zeros(1, bool)], [np.full(1, -1)]
+    pose, k, drives = np.zeros(3), 0, []
+    n_move, n_hold = max(1, int(round(move_s * rate_hz))), max(3, int(round(hold_s * rate_hz)))
+    a = np.linspace(0, 1, n_move + 1)[1:, None]
+
+    def add(d, qq, m, station):
+        deltas.append(d)
+        qs.append(qq)
+        meas.append(m)
+        st.append(np.full(len(qq), station))
+
+    for s in range(stations):
+        d = drive_path(pose, goals[s], dt)
+        drives.append((sum(len(x) for x in deltas), len(d)))
+        add(d, np.tile(mid, (len(d), 1)), np.zeros(len(d), bool), -1)
+        pose = B.integrate(np.vstack([np.zeros((1, 3)), d]), pose)[-1]
+        q_prev = mid
+        for _ in range(poses_per_station):
+            q_new = q_poses[k]
+            k += 1
+            path = np.vstack([q_prev + a * (q_new - q_prev), np.tile(q_new, (n_hold, 1))])
+            m = np.zeros(len(path), bool)
+            m[n_move + n_hold // 2] = True
+            add(np.zeros((len(path), 3)), path, m, s)
+            q_prev = q_new
+        add(np.zeros((n_move, 3)), q_prev + a * (mid - q_prev), np.zeros(n_move, bool), s)
+    return np.vstack(deltas), np.vstack(qs), np.concatenate(meas), np.concatenate(st), drives
+
+
 def simulate_session(mm: MobileManipulator, truth: MobileTruth, *, stations: int = 8, poses_per_station: int = 30,
                      seed: int = 0, noise_m: float = TRACKER_NOISE_M, rate_hz: float = RATE_HZ,
                      room_m: float = 6.0, hold_s: float = 0.4, move_s: float = 1.0, limit_share: float = 0.8,
@@ -192,65 +241,19 @@ def simulate_session(mm: MobileManipulator, truth: MobileTruth, *, stations: int
     SimSession
     """
     rng = np.random.default_rng(seed)
-    dt = 1.0 / rate_hz
-    robot = mm.robot
-    mid, half = (robot.lower + robot.upper) / 2, (robot.upper - robot.lower) / 2 * limit_share
-    n_p = stations * poses_per_station
-    if q_poses is None:
-        q_poses = rng.uniform(mid - half, mid + half, size=(n_p, robot.n_joints))
-    goals = station_poses(stations, rng, room_m)
-    q_home = mid.copy()
-    deltas, qs, meas, st = [np.zeros((1, 3))], [q_home[None]], [np.zeros(1, bool)], [np.full(1, -1)]
-    pose = np.zeros(3)
-    k = 0
-    n_move, n_hold = max(1, int(round(move_s * rate_hz))), max(3, int(round(hold_s * rate_hz)))
-    for s in range(stations):
-        d = drive_path(pose, goals[s], dt)
-        deltas.append(d)
-        qs.append(np.tile(q_home, (len(d), 1)))
-        meas.append(np.zeros(len(d), bool))
-        st.append(np.full(len(d), -1))
-        pose = B.integrate(np.vstack([np.zeros((1, 3)), d]), pose)[-1]
-        q_prev = q_home
-        for _ in range(poses_per_station):
-            q_new = q_poses[k]
-            k += 1
-            a = np.linspace(0, 1, n_move + 1)[1:, None]
-            path = np.vstack([q_prev + a * (q_new - q_prev), np.tile(q_new, (n_hold, 1))])
-            m = np.zeros(len(path), bool)
-            m[n_move + n_hold // 2] = True
-            deltas.append(np.zeros((len(path), 3)))
-            qs.append(path)
-            meas.append(m)
-            st.append(np.full(len(path), s))
-            q_prev = q_new
-        a = np.linspace(0, 1, n_move + 1)[1:, None]
-        path = q_prev + a * (q_home - q_prev)
-        deltas.append(np.zeros((len(path), 3)))
-        qs.append(path)
-        meas.append(np.zeros(len(path), bool))
-        st.append(np.full(len(path), s))
-    delta = np.vstack(deltas)
-    q = np.vstack(qs)
-    measured = np.concatenate(meas)
-    station = np.concatenate(st)
+    delta, q, measured, station, drives = _log(mm, rng, stations, poses_per_station, rate_hz, room_m, hold_s,
+                                               move_s, limit_share, q_poses)
     T = len(delta)
-    t = np.arange(T) * dt
-    actual = B.integrate(delta, np.zeros(3))
-
-    # the truth's model, registration first
+    t = np.arange(T) / rate_hz
     sample = np.flatnonzero(measured)
     moment = mm.gravity_moment(q[sample])
     obs0 = Observations(q[sample], sample, np.zeros((T, mm.n_wheels)), moment, station[sample],
                         np.zeros((len(sample), 3)))
-    fx, vals = truth.effects(mm, obs0.poses, rng)
+    # a slip happens half way along its drive, unseen by the wheels
+    slip_at = {s: drives[s - 1][0] + drives[s - 1][1] // 2 for s in truth.slip}
+    fx, vals = truth.effects(mm, obs0.poses, rng, slip_at)
     model = MobileArmModel(mm, tuple(fx))
-    wm = WheeledModel(mm.spec, [e.effect for e in fx if isinstance(e, OdometryBlock)])
-    xb = np.concatenate([v for e, v in zip(fx, vals) if isinstance(e, OdometryBlock)] or [np.zeros(0)])
-    M_true = B.odometry_matrix(mm.spec, np.asarray(xb, dtype=float), model=wm)
-    dphi = wheels_for(mm.spec, M_true, delta)
-    dphi[0] = 0.0
-    w = np.cumsum(dphi, axis=0)
+    w = _true_wheels(mm, fx, vals, delta)
     obs = Observations(q[sample], sample, np.vstack([np.zeros((1, mm.n_wheels)), np.diff(w, axis=0)]), moment,
                        station[sample], np.zeros((len(sample), 3)))
     ang = rng.uniform(-np.pi, np.pi)
@@ -262,7 +265,31 @@ def simulate_session(mm: MobileManipulator, truth: MobileTruth, *, stations: int
     p_true[sample] = p
     p_meas = p_true.copy()
     p_meas[sample] += rng.normal(0.0, noise_m, p.shape)
-    return SimSession(t, w, q, p_meas, p_true, actual, station, model, x, truth)
+    return SimSession(t, w, q, p_meas, p_true, _actual_path(delta, truth, slip_at), station, model, x, truth)
+
+
+def _true_wheels(mm: MobileManipulator, fx, vals, delta: np.ndarray) -> np.ndarray:
+    """The wheel angles (T, W) [rad] cumulative from zero that drive the true base along
+    ``delta`` (the true odometry matrix of the truth's odometry blocks)."""
+    odo = [(e, v) for e, v in zip(fx, vals) if isinstance(e, OdometryBlock)]
+    wm = WheeledModel(mm.spec, [e.effect for e, _ in odo])
+    xb = np.concatenate([np.asarray(v, dtype=float) for _, v in odo] or [np.zeros(0)])
+    dphi = wheels_for(mm.spec, B.odometry_matrix(mm.spec, xb, model=wm), delta)
+    dphi[0] = 0.0
+    return np.cumsum(dphi, axis=0)
+
+
+def _actual_path(delta: np.ndarray, truth: MobileTruth, slip_at: dict) -> np.ndarray:
+    """The base's actual pose (T, 3): the commanded motion, each slip's rigid motion of the room
+    applied from its sample on."""
+    pose = B.integrate(delta, np.zeros(3))
+    for s, k in slip_at.items():
+        dx, dy, th = truth.slip[s]
+        c, sn = np.cos(th), np.sin(th)
+        xy = pose[k + 1:, :2].copy()
+        pose[k + 1:, 0], pose[k + 1:, 1] = c * xy[:, 0] - sn * xy[:, 1] + dx, sn * xy[:, 0] + c * xy[:, 1] + dy
+        pose[k + 1:, 2] += th
+    return pose
 
 
 def observations_of(mm: MobileManipulator, sim: SimSession, stations=None) -> Observations:
