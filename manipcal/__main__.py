@@ -456,7 +456,7 @@ def cmd_compensate(args) -> int:
     from .mobile_arm.cli import is_mobile_calibration
     if is_mobile_calibration(args.calibration):   # a mobile manipulator: world targets, the base's odometry
         from .mobile_arm.cli import compensate_session_targets
-        return compensate_session_targets(args)
+        return compensate_session_targets(args, fixed_joints=lambda robot: _fixed_joints(args.fix, robot))
 
     from .arm.calibration import load_calibration
     from .arm.compensate import cartesian_targets

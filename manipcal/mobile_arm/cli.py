@@ -94,6 +94,10 @@ def load_mobile_calibration(path) -> tuple[MobileArmModel, np.ndarray]:
         raise CalibrationError(f"{path}: not a mobile-manipulator calibration (kind {doc.get('kind')!r})")
     mm = load_mobile(doc["robot"])
     model = MobileArmModel(mm, tuple(_effect_from_json(e, str(path)) for e in doc["effects"]))
+    missing = [n for n in model.space().names if n not in doc.get("parameters", {})]
+    if missing:
+        raise CalibrationError(f"{path}: parameter(s) {', '.join(missing[:5])} missing; expected a value for every "
+                               "parameter of its effects (a calibration.json written by manipcal calibrate)")
     x = np.array([doc["parameters"][n] for n in model.space().names], dtype=float)
     return model, x
 
@@ -108,50 +112,127 @@ def is_mobile_calibration(path) -> bool:
     return '"kind": "mobile_manipulator"' in head
 
 
-def compensate_session_targets(args) -> int:
-    """``manipcal compensate CALIBRATION TARGETS --wheels LOG --out OUT`` for a mobile manipulator:
-    the targets' ``x, y, z`` [mm, tracker frame] and optional ``q1..qN`` (the commands to stay
-    near; default the middle of the joint ranges), the base where the calibrated odometry of the
-    wheel log puts it (:func:`manipcal.mobile_arm.compensate.compensate_mobile`). Writes ``q1..qN,
-    residual_mm, status`` per target."""
+def _station_logs(doc_path, model, stations_wanted) -> dict:
+    """The wheel log (dphi, (T, W) [rad]) up to the start of each wanted station's rest in the
+    calibration's own session (``calibration.json``'s ``session``): where the calibrated model
+    puts the base at that station."""
+    doc = json.loads(Path(doc_path).read_text())
+    session = read_session_csv(doc["session"], model.mm.n_wheels, model.mm.n_joints)
+    spans = find_stations(session).spans
+    out = {}
+    for k in stations_wanted:
+        if not 1 <= k <= len(spans):
+            raise CalibrationError(f"station {k}: the calibration's session {doc['session']} has stations 1.."
+                                   f"{len(spans)} (in driving order)")
+        out[k] = session.dphi[: spans[k - 1][0] + 1]
+    return out
+
+
+def _target_stations(args, data) -> np.ndarray | None:
+    """The station (1-based, of the calibration's session) of each target: ``--station`` for
+    all, else the targets' ``station`` column, else None (the base of ``--wheels``)."""
+    given = args.station if args.station is not None else (None if np.all(data.station == "0") else data.station)
+    if given is None:
+        return None
+    vals = np.broadcast_to(np.asarray(given, dtype=object), (data.n,))
+    out = np.empty(data.n, dtype=int)
+    for k, v in enumerate(vals):
+        try:
+            out[k] = int(str(v))
+        except ValueError:
+            where = "--station" if args.station is not None else f"{data.source}: row {data.rows[k]}, column 'station'"
+            raise CalibrationError(f"{where}: {str(v)!r}, expected the number of a station of the calibration's "
+                                   "session (1, 2, ... in driving order): the base stands there") from None
+    return out
+
+
+def compensate_session_targets(args, fixed_joints=None) -> int:
+    """``manipcal compensate CALIBRATION TARGETS --out OUT`` for a mobile manipulator, as on an
+    arm (:mod:`manipcal.arm.compensate`): the targets' ``x, y, z`` [mm] (optional ``rx, ry, rz``
+    [deg] of the tip frame, ``q1..qN`` the commands to stay near, default the middle of the
+    joint ranges) in the tracker frame, or with ``--frame base`` in the robot's base frame (the
+    URDF root, on the platform); the base where the calibrated odometry of ``--wheels LOG``
+    puts it, or at ``--station K`` (or a ``station`` column): station K of the calibration's
+    session; ``--fix`` holds joints (``fixed_joints(robot)`` parses it); ``--mode cartesian``
+    adds the nominal pose of the TCP (``--tcp``) for a controller's own model
+    (:func:`manipcal.mobile_arm.compensate.compensate_mobile`). Writes ``[x..rz,] q1..qN,
+    dq1..dqN, residual_mm, [residual_deg,] status, limit_joints`` per target."""
     from ..cli.common import check_overwrite
-    from ..io.files import write_csv_atomic
     from ..io.tracker import read_targets_csv
-    from .compensate import compensate_mobile
+    from .compensate import arm_calibration, compensate_mobile
     from .session import read_wheel_log
 
-    if args.wheels is None:
-        raise CalibrationError(f"{args.calibration} is a mobile manipulator's calibration: give --wheels LOG.csv, "
-                               "the wheel log since the session's start (t, w1..wW [rad])")
-    for flag, given in (("--frame base", args.frame != "tracker"), ("--mode cartesian", args.mode != "joint"),
-                        ("--station", args.station is not None), ("--kinematics", args.kinematics is not None),
-                        ("--fix", bool(args.fix)), ("--tcp", args.tcp is not None)):
-        if given:
-            raise CalibrationError(f"{flag} is not available for a mobile manipulator (targets in the tracker frame)")
+    if args.kinematics is not None:
+        raise CalibrationError("--kinematics is not available for a mobile manipulator (no controller file to check)")
+    if args.tcp is not None and args.mode != "cartesian":
+        raise CalibrationError("--tcp X,Y,Z is the controller's TCP of --mode cartesian; in joint mode "
+                               "(the default) it has no effect: add --mode cartesian or drop --tcp")
     model, x = load_mobile_calibration(args.calibration)
     mm = model.mm
+    fixed = fixed_joints(mm.robot) if fixed_joints is not None else {}
     out = Path(args.out)
-    check_overwrite("--out", [out], {"TARGETS": args.targets, "CALIBRATION": args.calibration, "--wheels": args.wheels},
-                    force=args.force)
+    inputs = {"TARGETS": args.targets, "CALIBRATION": args.calibration}
+    if args.wheels is not None:
+        inputs["--wheels"] = args.wheels
+    check_overwrite("--out", [out], inputs, force=args.force)
     data = read_targets_csv(args.targets, mm.n_joints, mm.robot.lower, mm.robot.upper,
                             limit_tol=args.limit_tolerance, joint_types=mm.robot.joint_types())
-    if data.rot is not None:
-        raise CalibrationError(f"{args.targets}: orientation targets (rx, ry, rz) are not available for a mobile "
-                               "manipulator; expected x, y, z [mm] and optional q1..qN")
-    _, w = read_wheel_log(args.wheels, mm.n_wheels)
-    dphi = np.vstack([np.zeros((1, mm.n_wheels)), np.diff(w, axis=0)])
-    q_near = data.q if data.q is not None else (mm.robot.lower + mm.robot.upper) / 2
-    comp = compensate_mobile(model, x, data.p, dphi, q_near, tolerance_m=args.tolerance_mm * 1e-3)
+    st = None if args.frame == "base" else _target_stations(args, data)
+    if args.frame != "base" and st is None and args.wheels is None:
+        raise CalibrationError(f"{args.calibration} is a mobile manipulator's calibration: give --wheels LOG.csv, "
+                               "the wheel log since the session's start (t, w1..wW [rad]), or --station K (the base "
+                               "at station K of the calibration's session), or targets in --frame base")
+    groups = {None: np.arange(data.n)} if st is None else {k: np.flatnonzero(st == k) for k in np.unique(st)}
+    if st is not None:
+        logs = _station_logs(args.calibration, model, list(groups))
+    elif args.frame == "base":
+        logs = {None: None}
+    else:
+        _, w = read_wheel_log(args.wheels, mm.n_wheels)
+        logs = {None: np.vstack([np.zeros((1, mm.n_wheels)), np.diff(w, axis=0)])}
+    q_near = data.q if data.q is not None else np.tile((mm.robot.lower + mm.robot.upper) / 2, (data.n, 1))
     n = mm.n_joints
-    rows = [[repr(float(v)) for v in comp.q[k]] + [repr(float(comp.residual_m[k] * 1e3)), str(comp.status[k])]
-            for k in range(len(comp.q))]
-    write_csv_atomic(out, [f"q{j}" for j in range(1, n + 1)] + ["residual_mm", "status"], rows)
-    ok = int(np.sum(comp.status == "ok"))
-    log.info("base at x %.4f m, y %.4f m, heading %.5f rad (calibrated odometry of %s)", *comp.base_pose, args.wheels)
-    print(f"wrote {len(rows)} joint commands to {out}: {ok} ok, {len(rows) - ok} not reached (tolerance "
-          f"{args.tolerance_mm:g} mm; base at x {comp.base_pose[0]:.4f} m, y {comp.base_pose[1]:.4f} m, heading "
-          f"{comp.base_pose[2]:.5f} rad by the calibrated odometry)")
+    q, res_m, res_rad = np.empty((data.n, n)), np.empty(data.n), np.full(data.n, np.nan)
+    status, at_limit, poses = np.empty(data.n, dtype=object), np.zeros((data.n, n), bool), {}
+    for key, idx in groups.items():
+        comp = compensate_mobile(model, x, data.p[idx], logs[key], q_near[idx], tolerance_m=args.tolerance_mm * 1e-3,
+                                 fixed=fixed, rotation=None if data.rot is None else data.rot[idx], frame=args.frame)
+        q[idx], res_m[idx], status[idx], at_limit[idx] = comp.q, comp.residual_m, comp.status, comp.at_limit
+        if comp.residual_rad is not None:
+            res_rad[idx] = comp.residual_rad
+        poses[key] = comp.base_pose
+    _write_commands(out, args, arm_calibration(model, x), data, q, q_near, res_m, res_rad, status, at_limit)
+    ok = int(np.sum(status == "ok"))
+    where = ("targets in the robot's base frame" if args.frame == "base" else
+             "; ".join(f"base at x {v[0]:.4f} m, y {v[1]:.4f} m, heading {v[2]:.5f} rad"
+                       + (f" (station {k})" if k is not None else "") for k, v in poses.items())
+             + " by the calibrated odometry")
+    print(f"wrote {data.n} joint commands to {out}: {ok} ok, {data.n - ok} not reached (tolerance "
+          f"{args.tolerance_mm:g} mm; {where})")
     return 0
+
+
+def _write_commands(out, args, cal, data, q, q_near, res_m, res_rad, status, at_limit) -> None:
+    """The commands file of :func:`compensate_session_targets`, the arm's columns."""
+    from ..arm.compensate import cartesian_targets
+    from ..io.files import write_csv_atomic
+    from ..io.tracker import euler_xyz_deg_from_rotation
+
+    n = q.shape[1]
+    header, cols = [], []
+    if args.mode == "cartesian":
+        p_nom, R_nom = cartesian_targets(cal, q, None if args.tcp is None else np.array(args.tcp) * 1e-3)
+        header += ["x", "y", "z", "rx", "ry", "rz"]
+        cols += [p_nom * 1e3, euler_xyz_deg_from_rotation(R_nom)]
+    header += [f"q{j}" for j in range(1, n + 1)] + [f"dq{j}" for j in range(1, n + 1)] + ["residual_mm"]
+    cols += [q, q - q_near, res_m[:, None] * 1e3]
+    if data.rot is not None:
+        header.append("residual_deg")
+        cols.append(np.degrees(res_rad)[:, None])
+    table = np.hstack(cols)
+    limits = [";".join(str(j + 1) for j in np.flatnonzero(row)) for row in at_limit]
+    rows = [[repr(float(v)) for v in values] + [str(s), lim] for values, s, lim in zip(table, status, limits)]
+    write_csv_atomic(out, header + ["status", "limit_joints"], rows)
 
 
 def _spec_toml(spec) -> str:
