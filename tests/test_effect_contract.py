@@ -22,7 +22,7 @@ import pytest
 from helpers import odometry_runs
 
 import manipcal.effects  # noqa: F401  (registers the arm's and the wheels' effects)
-import manipcal.mobile_arm.effects  # noqa: F401  (registers the platform's)
+import manipcal.effects.platform  # noqa: F401  (registers the platform's)
 from manipcal.arm.fitting import calibrate_model
 from manipcal.arm.model import ArmModel
 from manipcal.arm.robot import load_robot
@@ -255,3 +255,58 @@ def test_the_simulator_hides_every_effect_that_says_how():
     for name, how in hidden.items():
         assert how["field"] in fields and set(how) - {"field", "size"} <= fields, (name, how)
         assert how["size"] > 0, (name, how)
+
+
+@pytest.mark.parametrize("name", sorted(registered_effects("platform")))
+def test_platform_effect_meets_the_contract(name):
+    """On a simulated TIAGo session (8 stations in driving order, 12 poses each): the analytic
+    Jacobian of the joint model with the block against central differences, the JSON round trip,
+    ``describe``, the prior's shape and the traits read instead of the name, then a hidden block
+    of three prior sigmas: calibrated from the nominal on 6 stations, the model predicts the 2
+    stations the base drives to next to the noise."""
+    from manipcal.core.problem import jacobian_error
+    from manipcal.effects.platform import platform_from_json, robot_part
+    from manipcal.mobile_arm.diagnosis import fit_mobile, initial_registration
+    from manipcal.mobile_arm.model import load_mobile
+    from manipcal.mobile_arm.problem import MobileArmModel, MobileProblem
+    from manipcal.mobile_arm.simulate import MobileTruth, observations_of, simulate_session
+
+    mm = load_mobile("tiago")
+    sim = simulate_session(mm, MobileTruth(), stations=8, poses_per_station=12, seed=5)
+    obs = observations_of(mm, sim)
+    cls = registered_effects("platform")[name]
+    effect = cls.example(mm, obs)
+    assert effect.name == name and effect.label.startswith(name) and robot_part(effect) not in ("", "arm")
+    sigma = effect.prior_sigma()
+    assert np.shape(sigma) == (len(effect.space()),) and np.all(sigma > 0)
+    model = MobileArmModel(mm, (effect,))
+    block = model.effect_slices()[0]
+    x = sim.x[:9].copy()
+    x = np.concatenate([x, 3.0 * sigma * np.resize([1.0, -1.0], len(sigma))])
+    # central differences at 1e-7 on metre-sized residuals: round-off ~1e-9 (jacobian_error); 1e-7: a factor 100
+    assert jacobian_error(MobileProblem(model, obs), x) < 1e-7
+
+    back = platform_from_json(json.loads(json.dumps(effect.to_json())))
+    assert back == effect and back.space().names == effect.space().names
+    p = model.evaluate(x, obs, jacobian=False)[0]
+    np.testing.assert_allclose(MobileArmModel(mm, (back,)).evaluate(x, obs, jacobian=False)[0], p, rtol=0, atol=1e-12)
+    d = effect.describe(x[block])
+    assert {"value", "unit", "text"} <= set(d) and d["text"]
+
+    rng = np.random.default_rng(3)
+    p_meas = p + rng.normal(0.0, NOISE_M, p.shape)
+    from dataclasses import replace
+    measured = replace(obs, p_meas=p_meas)
+    train, new = measured.subset(obs.station < 6), measured.subset(obs.station >= 6)
+    x0 = initial_registration(model, np.zeros(len(x)), train)
+    x_fit = fit_mobile(model, train, x0, max_nfev=100)
+    truth_new = p[obs.station >= 6]
+    err = np.linalg.norm(model.evaluate(x_fit, new, jacobian=False)[0] - truth_new, axis=1)
+    x_off = x.copy()
+    x_off[block] = 0.0
+    shown = np.linalg.norm(model.evaluate(x_off, new, jacobian=False)[0] - truth_new, axis=1)
+    # as for the arm's effects: s sqrt(3) sqrt(P / 3N) per new point, twice for one draw's spread
+    # (measured: 1.0-1.2e-5 m against 1.6-1.8e-5 m); the block moves the points 5x the noise
+    bound = 2 * NOISE_M * np.sqrt(3) * np.sqrt(len(x) / (3 * train.n))
+    assert err.mean() < bound, (err.mean(), bound, shown.mean())
+    assert shown.mean() > 5 * NOISE_M, shown.mean()

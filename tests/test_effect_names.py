@@ -12,7 +12,7 @@ import re
 from pathlib import Path
 
 import manipcal.effects  # noqa: F401  (registers the arm's and the wheels' effects)
-import manipcal.mobile_arm.effects  # noqa: F401  (registers the platform's)
+import manipcal.effects.platform  # noqa: F401  (registers the platform's)
 from manipcal.effects.effect import registered_effects
 
 REPO = Path(__file__).resolve().parents[1]
@@ -26,9 +26,6 @@ DEBT = {
     "manipcal/mobile/diagnose.py": 1,
     "manipcal/mobile/session.py": 1,
     "manipcal/mobile/trace.py": 1,
-    "manipcal/mobile_arm/cli.py": 7,
-    "manipcal/mobile_arm/scenarios.py": 7,
-    "manipcal/mobile_arm/simulate.py": 1,
     "manipcal/report/evidence_base.py": 8,
     "manipcal/viz/base.py": 1,
     # merged this session from the fleet and mobile-manipulator branches, written before the
@@ -36,8 +33,6 @@ DEBT = {
     "manipcal/fleet/calibrate.py": 1,
     "manipcal/fleet/prior.py": 7,
     "manipcal/fleet/simulate.py": 2,
-    "manipcal/mobile_arm/compare.py": 1,
-    "manipcal/mobile_arm/evidence.py": 1,
 }
 
 

@@ -5,7 +5,7 @@ import pytest
 from manipcal.effects import Compliance, ErrorFrames, JointOffset, error_frame_names
 from manipcal.mobile import model as B
 from manipcal.mobile_arm import load_mobile
-from manipcal.mobile_arm.effects import BaseTilt, Mount, odometry_blocks
+from manipcal.effects.platform import BaseTilt, Mount, odometry_blocks
 from manipcal.mobile_arm.problem import MobileArmModel, MobileProblem, Observations
 from manipcal.mobile_arm.simulate import MobileTruth, simulate_session
 from manipcal.core.problem import Problem, jacobian_error

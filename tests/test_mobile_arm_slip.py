@@ -13,7 +13,7 @@ import pytest
 from manipcal.core.problem import jacobian_error
 from manipcal.mobile_arm.cli import calibrate_session_file, load_mobile_calibration
 from manipcal.mobile_arm.diagnosis import fit_mobile
-from manipcal.mobile_arm.effects import Mount, Slip, odometry_blocks
+from manipcal.effects.platform import Mount, Slip, odometry_blocks
 from manipcal.mobile_arm.model import load_mobile
 from manipcal.mobile_arm.problem import MobileArmModel, MobileProblem
 from manipcal.mobile_arm.session import find_stations, observations_from_log, read_session_csv, write_session_csv

@@ -22,6 +22,7 @@ from .transmission import Transmission
 from .backlash import Backlash
 from .thermal import Thermal
 from .ripple import Ripple
+from . import platform, wheels  # noqa: F401  (register the wheels' and the platform's effects)
 
 __all__ = [
     "Effect", "PoseSet", "effect_from_json", "ErrorFrames", "JointOffset", "error_frame_names",

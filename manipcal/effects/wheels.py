@@ -123,6 +123,9 @@ class WheelEffect:
     #: Prior standard deviation of each parameter [unit], and why.
     sigma: ClassVar[float] = np.inf
     sigma_why: ClassVar[str] = ""
+    #: What the effect's odometry error grows with, as its evidence is drawn: the ``turn driven``
+    #: (the wheels' positions and angles act on the heading) or the ``distance driven``.
+    driver: ClassVar[str] = "turn driven"
     wheel: int | None = None
 
     def __init_subclass__(cls, **kw):
@@ -182,6 +185,7 @@ class WheelDiameter(_PerWheel):
 
     name = "wheel_diameter"
     unit = "m"
+    driver = "distance driven"
     sigma = 1e-3
     sigma_why = ("1 mm: tyre wear and manufacturing of 80-100 mm wheels (about 1 %); the "
                  "OptiOdom fits move them by 0.1-0.5 mm")
@@ -251,6 +255,7 @@ class Scale(WheelEffect):
 
     name = "scale"
     unit = "1"
+    driver = "distance driven"
     sigma = 1e-2
     sigma_why = "1 %: tyre compression under the base's weight and floor texture"
 

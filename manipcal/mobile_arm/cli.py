@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import CalibrationError
 from ..io.files import output_folder, write_text_atomic
 from .diagnosis import MOBILE_EFFECTS, diagnose_session
-from .effects import BaseTilt, Mount, OdometryBlock, PlatformEffect, Slip
+from ..effects.platform import PlatformEffect, Slip, platform_from_json, robot_part
 from .model import load_mobile
 from .problem import MobileArmModel
 from .session import find_stations, observations_from_log, read_session_csv, write_session_csv
@@ -33,20 +33,22 @@ log.addHandler(logging.NullHandler())
 #: 20 mm, far beyond the 0.01-0.1 mm a calibrated model leaves.
 SLIP_M = 20e-3
 
-PARTS = {"base odometry": lambda e: isinstance(e, OdometryBlock), "mount": lambda e: isinstance(e, Mount),
-         "tilt": lambda e: isinstance(e, BaseTilt), "arm": lambda e: not isinstance(e, PlatformEffect)}
+#: The parts of the robot the report shares the error among (:func:`manipcal.effects.platform.robot_part`;
+#: ``slip`` only where one was named).
+PARTS = ("base odometry", "mount", "tilt", "arm")
 
 
 def error_shares(model: MobileArmModel, x: np.ndarray, obs) -> dict:
     """How far each part of the robot moves the measured points: the mean distance [m] between
     the calibrated prediction and the one with that part's parameters at nominal (zero)."""
     p, _ = model.evaluate(x, obs, jacobian=False)
+    parts = [robot_part(e) for e in model.effects]
     out = {}
-    for part, test in PARTS.items():
+    for part in (*PARTS, *sorted(set(parts) - set(PARTS))):
         x0 = np.array(x, dtype=float)
         hit = False
-        for e, sl in zip(model.effects, model.effect_slices()):
-            if test(e):
+        for e_part, sl in zip(parts, model.effect_slices()):
+            if e_part == part:
                 x0[sl] = 0.0
                 hit = True
         out[part] = float(np.mean(np.linalg.norm(model.evaluate(x0, obs, jacobian=False)[0] - p, axis=1))) if hit else 0.0
@@ -54,27 +56,17 @@ def error_shares(model: MobileArmModel, x: np.ndarray, obs) -> dict:
 
 
 def _effect_json(e) -> dict:
-    if isinstance(e, OdometryBlock):
-        return {"type": "OdometryBlock", "effect": type(e.effect).__name__, "wheel": e.effect.wheel}
-    if isinstance(e, Slip):
-        return {"type": "Slip", "segment": e.segment, "start": e.start}
     if isinstance(e, PlatformEffect):
-        return {"type": type(e).__name__}
+        return {"type": "platform", **e.to_json()}
     fields = {f.name: getattr(e, f.name) for f in dataclasses.fields(e)}
     return {"type": type(e).__name__, "fields": json.loads(json.dumps(fields, default=list))}
 
 
 def _effect_from_json(d: dict, where: str):
     from .. import effects as E
-    from ..effects import wheels as BE
     t = d.get("type")
-    if t == "OdometryBlock":
-        cls = getattr(BE, d["effect"])
-        return OdometryBlock(cls(d["wheel"]) if d.get("wheel") is not None else cls())
-    if t == "Slip":
-        return Slip(d["segment"], d["start"])
-    if t in ("Mount", "BaseTilt"):
-        return {"Mount": Mount, "BaseTilt": BaseTilt}[t]()
+    if t == "platform":
+        return platform_from_json(d)
     cls = getattr(E, t, None)
     if cls is None:
         raise CalibrationError(f"{where}: unknown effect type {t!r}")
@@ -443,30 +435,29 @@ def simulate_session_file(robot: str, out, truth, *, stations: int = 8, poses: i
 
 
 def parse_truth(items, mm) -> "MobileTruth":
-    """``--truth`` items: ``wheel_diameter@I=M``, ``wheelbase=M``, ``mount=X,Y,Z,RX,RY,RZ``,
-    ``base_tilt=ROLL,PITCH`` [rad/(N m)], ``compliance@J=C`` [rad/(N m)]."""
-    from .simulate import MobileTruth
-    kw = {"wheel_diameter": {}, "compliance": {}}
+    """``--truth`` items, one per hidden effect of :class:`~manipcal.mobile_arm.simulate.MobileTruth`
+    (its fields, each with the number of values it takes and whether it names a wheel, joint or
+    station after ``@``): ``wheel_diameter@I=M``, ``wheelbase=M``, ``mount=X,Y,Z,RX,RY,RZ``,
+    ``base_tilt=ROLL,PITCH`` [rad/(N m)], ``compliance@J=C`` [rad/(N m)], ``slip@S=DX,DY,THETA``
+    [m, m, rad]."""
+    from .simulate import MobileTruth, TRUTH_FIELDS
+    forms = ", ".join(f.form for f in TRUTH_FIELDS.values())
+    kw = {}
     for item in items or []:
         if "=" not in item:
             raise CalibrationError(f"--truth {item!r}: expected NAME=VALUE")
         name, val = item.split("=", 1)
-        base, _, j = name.partition("@")
+        base, at, j = name.partition("@")
         try:
             vals = [float(v) for v in val.split(",")]
         except ValueError:
             raise CalibrationError(f"--truth {item!r}: expected numbers after '='") from None
-        if base == "wheel_diameter":
-            kw["wheel_diameter"][int(j or 1)] = vals[0]
-        elif base == "compliance":
-            kw["compliance"][int(j)] = vals[0]
-        elif base == "wheelbase":
-            kw["wheelbase"] = vals[0]
-        elif base == "mount" and len(vals) == 6:
-            kw["mount"] = np.array(vals)
-        elif base == "base_tilt" and len(vals) == 2:
-            kw["base_tilt"] = tuple(vals)
+        f = TRUTH_FIELDS.get(base)
+        if f is None or len(vals) != f.n_values or (f.indexed and at and not j.isdigit()) or (at and not f.indexed):
+            raise CalibrationError(f"--truth {item!r}: expected {forms}")
+        v = vals[0] if f.n_values == 1 else tuple(vals)
+        if f.indexed:
+            kw.setdefault(base, {})[int(j or 1)] = v
         else:
-            raise CalibrationError(f"--truth {item!r}: expected wheel_diameter@I=M, wheelbase=M, "
-                                   "mount=X,Y,Z,RX,RY,RZ, base_tilt=ROLL,PITCH or compliance@J=C")
+            kw[base] = v
     return MobileTruth(**kw)

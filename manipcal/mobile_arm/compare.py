@@ -25,7 +25,7 @@ from ..effects.wheels import Wheelbase, WheelDiameter
 from ..mobile import model as B
 from ..mobile.trace import RunData, calibrate_trace
 from .diagnosis import diagnose_session, fit_mobile, initial_registration
-from .effects import Mount, OdometryBlock
+from ..effects.platform import Mount, OdometryBlock
 from .model import load_mobile
 from .problem import MobileArmModel
 from .scenarios import case_truth
@@ -88,7 +88,7 @@ def old_way(mm, runs, obs_tr, seed: int = 0):
         Mount, every wheel's diameter and the wheelbase, the arm's effects.
     x : ndarray
     base : dict
-        The trace fit's wheel parameters ``{"wheel_diameter1": m, ..., "wheelbase": m}``.
+        The trace fit's wheel parameters by name (``wheel_diameter1``, ..., ``wheelbase``) [m].
     arm_named : list of str
         What the arm's diagnosis named.
     """

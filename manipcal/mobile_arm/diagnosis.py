@@ -15,7 +15,7 @@ physical ladder, effects kept unproven, decisions); this module is its data seam
   :meth:`MobileData.extra_candidates`), tried on the set-up when the geometry is left out
   (``geometry_required = False``: the geometry's 40-odd columns would otherwise be named for
   the share of a tilt they absorb); every step by the one rule of :mod:`manipcal.diagnosis.search`;
-* a **slip** of the wheels on the way to a station (:class:`~manipcal.mobile_arm.effects.Slip`):
+* a **slip** of the wheels on the way to a station (:class:`~manipcal.effects.platform.Slip`):
   the odometry between consecutive stations is a chain, so a slip on one segment puts every later
   station off by one rigid motion of the room. :func:`find_slip` fits one such motion per segment
   on top of a diagnosed model; a segment where the stations jump and stay jumped (those before it
@@ -32,7 +32,7 @@ from ..diagnosis.search import Diagnosis, DiagnosisData, diagnose_data
 from ..core.identify import levenberg_marquardt
 from ..core.problem import identify
 from ..effects import Compliance, ErrorFrames, error_frame_names
-from .effects import BaseTilt, Mount, Slip, odometry_blocks
+from ..effects.platform import BaseTilt, Mount, Slip, odometry_blocks
 from .problem import MobileArmModel, MobileProblem, Observations
 
 __all__ = ["MobileData", "MobileDiagnosis", "diagnose_session", "fit_mobile", "initial_registration",
@@ -258,7 +258,7 @@ def _compose(a, b) -> np.ndarray:
 def find_slip(model: MobileArmModel, x: np.ndarray, obs: Observations, spans) -> tuple[Slip | None, list]:
     """The segment where the wheels slipped, if the stations say so (module docstring).
 
-    One :class:`~manipcal.mobile_arm.effects.Slip` per segment (stations 2 .. K) is fitted on top
+    One :class:`~manipcal.effects.platform.Slip` per segment (stations 2 .. K) is fitted on top
     of ``model`` at ``x`` (its effects held; the registration, the tool and the slips free); the
     motion ``o_k`` of station k is the chain of the slips up to it. Segment s is a candidate when
     ``o_s`` moves station s's points by more than :data:`SLIP_JUMP_M` from ``o_{s-1}``, every

@@ -33,7 +33,7 @@ import numpy as np
 from ..io.files import save_png, write_csv_atomic
 from ..mobile import model as B
 from ..report.figlayout import EDGE, Margins, grid, set_title, top_margin, wrap
-from .effects import BaseTilt, OdometryBlock
+from ..effects.platform import BaseTilt, OdometryBlock
 
 log = logging.getLogger(__name__)
 
@@ -67,7 +67,7 @@ def odometry_evidence_data(model, x: np.ndarray, obs, block: int) -> dict:
     size = np.linalg.norm(f, axis=1)
     u = f / np.maximum(size, 1e-300)[:, None]
     dist, turn = path_driven(model.mm.spec, obs.dphi)
-    by_turn = e.name != "wheel_diameter"
+    by_turn = e.driver != "distance driven"
     return {"driver": (turn if by_turn else dist)[obs.sample], "point": np.sum(u * (obs.p_meas - p_wo), axis=1),
             "fitted": size, "curve": False, "unit": "m", "quantity": "error along the fitted odometry displacement",
             "driver_label": "turn driven since the start [rad]" if by_turn else "distance driven since the start [m]"}

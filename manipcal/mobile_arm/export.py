@@ -26,7 +26,7 @@ from ..effects.effect import Effect
 from ..io.files import atomic_path
 from ..io.urdf_export import write_calibrated_urdf
 from ..io.urdf_xml import origin_matrix, parse_urdf, set_origin, urdf_text
-from .effects import Mount
+from ..effects.platform import Mount
 
 __all__ = ["write_mobile_urdf", "mount_transform"]
 

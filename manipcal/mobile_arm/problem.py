@@ -3,7 +3,7 @@
 ``x = [registration (6), tool (3), effect blocks...]``: the registration is the room (the
 odometry frame: the platform's pose at the session's first sample) in the tracker frame,
 ``reg_x, reg_y, reg_z`` [m], ``reg_rx, reg_ry, reg_rz`` [rad]; the tool is the measured point in
-the tip frame [m]; the effects are the platform's (:mod:`manipcal.mobile_arm.effects`: mount,
+the tip frame [m]; the effects are the platform's (:mod:`manipcal.effects.platform`: mount,
 odometry blocks, base tilt) and the arm's (:mod:`manipcal.effects`), in any order.
 
 A measured point at a row with arm joints q, base pose ``(x, y, theta)`` (the odometry
@@ -38,7 +38,7 @@ from ..mobile import model as B
 from ..effects.wheels import WheeledModel
 from ..core.params import Param, ParamSpace
 from ..core.so3 import skew
-from .effects import BaseTilt, Mount, OdometryBlock, PlatformEffect, Slip
+from ..effects.platform import BaseTilt, Mount, OdometryBlock, PlatformEffect, Slip
 from .model import MobileManipulator
 
 __all__ = ["Observations", "MobileArmModel", "MobileProblem", "REGISTRATION_SPACE", "exp3_batch", "jexp3_batch"]
@@ -121,7 +121,7 @@ class MobileArmModel:
     ----------
     mm : MobileManipulator
     effects : tuple
-        Platform blocks (:class:`~manipcal.mobile_arm.effects.PlatformEffect`) and arm effects
+        Platform blocks (:class:`~manipcal.effects.platform.PlatformEffect`) and arm effects
         (:class:`manipcal.effects.Effect`, prepared), in parameter order.
     """
 
@@ -200,7 +200,7 @@ class MobileArmModel:
         return sorted(out, key=lambda s: s[0])
 
     def _slipped(self, x, obs, pose, dpose, odo_cols, jacobian: bool):
-        """The poses re-anchored by every slip (:class:`~manipcal.mobile_arm.effects.Slip`), and
+        """The poses re-anchored by every slip (:class:`~manipcal.effects.platform.Slip`), and
         with ``jacobian`` their derivative (N, 3, P) in all the parameters (odometry and slips)."""
         P = len(self.space())
         G = None

@@ -25,27 +25,31 @@ SHOULDER = {"tiago": 3, "iiwa7_omni": 2}
 COMPLIANCE = {"tiago": 6.4e-5, "iiwa7_omni": 2.2e-5}
 
 
-def case_truth(name: str, case: str, seed: int) -> MobileTruth:
+def _truths(name: str, seed: int) -> dict:
+    """Every case's truth, by case name: a single cause is named after its field of
+    :class:`~manipcal.mobile_arm.simulate.MobileTruth`."""
     mm = load_mobile(name)
     rng = np.random.default_rng(100 + seed)
     u = rng.normal(size=(2, 3))
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     tilt = (1e-4, 1e-4)          # 1 mrad per 10 N m
     comp = {SHOULDER[name]: COMPLIANCE[name]}
-    return {"wheel_diameter": MobileTruth(wheel_diameter={1: 0.005 * mm.spec.diameters[0]}),
-            "wheelbase": MobileTruth(wheelbase=0.01 * mm.spec.wheelbase),
-            "mount": MobileTruth(mount=np.concatenate([2e-3 * u[0], 2e-3 * u[1]])),
-            "base_tilt": MobileTruth(base_tilt=tilt),
-            "compliance": MobileTruth(compliance=comp),
-            "tilt+compliance": MobileTruth(base_tilt=tilt, compliance=comp),
-            "none": MobileTruth()}[case]
+    single = [dict(wheel_diameter={1: 0.005 * mm.spec.diameters[0]}), dict(wheelbase=0.01 * mm.spec.wheelbase),
+              dict(mount=np.concatenate([2e-3 * u[0], 2e-3 * u[1]])), dict(base_tilt=tilt), dict(compliance=comp)]
+    out = {next(iter(kw)): MobileTruth(**kw) for kw in single}
+    out["tilt+compliance"] = MobileTruth(base_tilt=tilt, compliance=comp)
+    out["none"] = MobileTruth()
+    return out
+
+
+def case_truth(name: str, case: str, seed: int) -> MobileTruth:
+    """The hidden truth of ``case`` (:data:`CASES`) on robot ``name`` for ``seed``."""
+    return _truths(name, seed)[case]
 
 
 def expected(name: str, case: str) -> set:
-    j = SHOULDER[name]
-    return {"wheel_diameter": {"wheel_diameter@1"}, "wheelbase": {"wheelbase"}, "mount": {"mount"},
-            "base_tilt": {"base_tilt"}, "compliance": {f"compliance@{j}"},
-            "tilt+compliance": {"base_tilt", f"compliance@{j}"}, "none": set()}[case]
+    """The labels the diagnosis must name on ``case``: those the truth hides."""
+    return case_truth(name, case, 0).labels()
 
 
 def run_case(name: str, case: str, seed: int, train: int = 8, test: int = 2, poses: int = 30):

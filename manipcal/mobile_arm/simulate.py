@@ -17,18 +17,18 @@ wheel), ``wheelbase``, ``mount``, ``base_tilt`` and the arm's ``compliance`` (pe
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 from ..effects import Compliance, ErrorFrames, error_frame_names
 from ..mobile import model as B
 from ..effects.wheels import Wheelbase, WheelDiameter, WheeledModel
-from .effects import BaseTilt, Mount, OdometryBlock, Slip
+from ..effects.platform import BaseTilt, Mount, OdometryBlock, Slip
 from .model import MobileManipulator
 from .problem import MobileArmModel, Observations
 
-__all__ = ["MobileTruth", "SimSession", "simulate_session", "observations_of", "station_poses", "drive_path",
+__all__ = ["MobileTruth", "TruthField", "TRUTH_FIELDS", "SimSession", "simulate_session", "observations_of", "station_poses", "drive_path",
            "wheels_for", "TRACKER_NOISE_M", "RATE_HZ"]
 
 #: Tracker noise per axis [m]: a laser tracker at a few metres (as the arm's simulation).
@@ -54,16 +54,32 @@ class MobileTruth:
         Standard deviation of random error-frame components [m and rad] (0: none).
     slip : dict[int, tuple]
         Station (2 .. K, 1-based) -> the slip on the way there, ``(dx, dy [m], theta [rad])``,
-        a rigid motion of the room frame (:class:`~manipcal.mobile_arm.effects.Slip`).
+        a rigid motion of the room frame (:class:`~manipcal.effects.platform.Slip`).
     """
 
-    wheel_diameter: dict = field(default_factory=dict)
-    wheelbase: float = 0.0
-    mount: np.ndarray | None = None
-    base_tilt: tuple | None = None
-    compliance: dict = field(default_factory=dict)
+    # metadata: how ``--truth`` gives each (its form, the values it takes, whether it names a
+    # wheel, joint or station after "@") and the unit suffix of its key in ``as_dict``
+    wheel_diameter: dict = field(default_factory=dict, metadata={"form": "wheel_diameter@I=M", "n": 1, "at": True,
+                                                                 "suffix": "_m"})
+    wheelbase: float = field(default=0.0, metadata={"form": "wheelbase=M", "n": 1, "suffix": "_m"})
+    mount: np.ndarray | None = field(default=None, metadata={"form": "mount=X,Y,Z,RX,RY,RZ", "n": 6})
+    base_tilt: tuple | None = field(default=None, metadata={"form": "base_tilt=ROLL,PITCH", "n": 2,
+                                                            "suffix": "_rad_per_Nm"})
+    compliance: dict = field(default_factory=dict, metadata={"form": "compliance@J=C", "n": 1, "at": True,
+                                                             "suffix": "_rad_per_Nm"})
     geometry_m: float = 0.0
-    slip: dict = field(default_factory=dict)
+    slip: dict = field(default_factory=dict, metadata={"form": "slip@S=DX,DY,THETA", "n": 3, "at": True})
+
+    def labels(self) -> set:
+        """The labels of the blocks the truth hides, as a diagnosis names them (the random
+        geometry aside)."""
+        out = {OdometryBlock(WheelDiameter(i)).label for i in self.wheel_diameter}
+        out |= {Compliance(j).label for j in self.compliance} | {Slip(s, 0).label for s in self.slip}
+        for present, e in ((self.mount is not None, Mount()), (bool(self.wheelbase), OdometryBlock(Wheelbase())),
+                           (self.base_tilt is not None, BaseTilt())):
+            if present:
+                out.add(e.label)
+        return out
 
     def effects(self, mm: MobileManipulator, poses, rng, slip_at=None) -> tuple[list, list]:
         """The truth's effect blocks and their values (the model's order); ``slip_at``: the
@@ -97,13 +113,29 @@ class MobileTruth:
         return fx, vals
 
     def as_dict(self) -> dict:
-        return {"wheel_diameter_m": {str(k): float(v) for k, v in self.wheel_diameter.items()},
-                "wheelbase_m": float(self.wheelbase),
-                "mount": None if self.mount is None else [float(v) for v in self.mount],
-                "base_tilt_rad_per_Nm": None if self.base_tilt is None else [float(v) for v in self.base_tilt],
-                "compliance_rad_per_Nm": {str(k): float(v) for k, v in self.compliance.items()},
-                "geometry_m": float(self.geometry_m),
-                "slip": {str(k): [float(a) for a in v] for k, v in self.slip.items()}}
+        """The truth as JSON: each field under its name and unit (``wheel_diameter_m``, ...)."""
+        def plain(v):
+            if isinstance(v, dict):
+                return {str(k): plain(a) for k, a in v.items()}
+            if v is None or np.isscalar(v):
+                return None if v is None else float(v)
+            return [float(a) for a in v]
+        return {f.name + f.metadata.get("suffix", ""): plain(getattr(self, f.name)) for f in fields(self)}
+
+
+@dataclass(frozen=True)
+class TruthField:
+    """How ``--truth`` gives one field of :class:`MobileTruth`: ``form`` (as the help shows it),
+    ``n_values``, ``indexed`` (a wheel, joint or station after ``@``)."""
+
+    form: str
+    n_values: int
+    indexed: bool
+
+
+#: The fields ``--truth`` sets, by name (:func:`manipcal.mobile_arm.cli.parse_truth`).
+TRUTH_FIELDS = {f.name: TruthField(f.metadata["form"], f.metadata["n"], f.metadata.get("at", False))
+                for f in fields(MobileTruth) if "form" in f.metadata}
 
 
 @dataclass(frozen=True)

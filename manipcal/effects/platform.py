@@ -2,7 +2,7 @@
 
 Beside the arm's effects (:mod:`manipcal.effects`: ``joint_offset``, ``geometry``,
 ``compliance``, ...), the joint model (:class:`manipcal.mobile_arm.problem.MobileArmModel`)
-carries three kinds of block, each with its prior:
+carries four kinds of block, each with its prior:
 
 =====================  ============================  ===========  ================================
 effect                 parameters                    unit         acts on
@@ -29,7 +29,11 @@ parameters driven by the whole arm's centre of mass (computed with Pinocchio:
 :meth:`manipcal.mobile_arm.model.MobileManipulator.gravity_moment`).
 
 Each block offers what the diagnosis uses of an effect: ``name``, ``label``, ``joint``,
-``space()``, ``prior_sigma()``, ``describe(values, robot, poses)``.
+``space()``, ``prior_sigma()``, ``describe(values, robot, poses)``; what the rest of the code
+reads instead of matching its name: ``robot_part`` (the part of the robot it belongs to, as the
+report shares the error: ``base odometry``, ``mount``, ``tilt``, ``slip``; the arm's effects
+have none: ``arm``), ``driver`` (what its evidence plot is drawn against); and its JSON form
+(``to_json``, :func:`platform_from_json`).
 """
 from __future__ import annotations
 
@@ -38,9 +42,17 @@ from typing import ClassVar
 import numpy as np
 
 from ..core.params import Param, ParamSpace
-from ..effects.effect import register
+from ..errors import CalibrationError
+from .effect import effect_class, register, registered_effects
 
-__all__ = ["PlatformEffect", "Mount", "OdometryBlock", "BaseTilt", "Slip", "odometry_blocks"]
+__all__ = ["PlatformEffect", "Mount", "OdometryBlock", "BaseTilt", "Slip", "odometry_blocks", "platform_from_json",
+           "robot_part"]
+
+
+def robot_part(effect) -> str:
+    """The part of a mobile manipulator an effect belongs to, as the report shares the error:
+    a platform block's ``robot_part``, ``arm`` for the arm's effects."""
+    return getattr(effect, "robot_part", "arm")
 
 
 class PlatformEffect:
@@ -50,6 +62,10 @@ class PlatformEffect:
     joint = None
     kind: ClassVar[str] = "platform"
     part = "torque"
+    #: The part of the robot the block belongs to (:func:`robot_part`).
+    robot_part: ClassVar[str] = ""
+    #: What the block's evidence is drawn against ("" for none).
+    driver: ClassVar[str] = ""
 
     def __init_subclass__(cls, **kw):
         super().__init_subclass__(**kw)
@@ -76,6 +92,20 @@ class PlatformEffect:
         return {"value": float(values[k]) if len(values) else 0.0, "unit": sp.params[k].unit if len(sp) else "",
                 "text": text}
 
+    def to_json(self) -> dict:
+        """JSON form (:func:`platform_from_json` reads it back)."""
+        return {"effect": self.name}
+
+    @classmethod
+    def from_json(cls, d: dict) -> "PlatformEffect":
+        return cls()
+
+    @classmethod
+    def example(cls, mm, obs) -> "PlatformEffect":
+        """A typical instance on the mobile manipulator ``mm`` and its session ``obs`` (the
+        contract tests)."""
+        return cls()
+
     def __eq__(self, other):
         return type(self) is type(other) and self.label == other.label
 
@@ -91,6 +121,7 @@ class Mount(PlatformEffect):
     first joint), translation then rotation vector."""
 
     name = "mount"
+    robot_part = "mount"
     #: 5 mm / 5 mrad: where a mounting plate puts an arm on a platform (bolt-hole clearance of
     #: 1-2 mm and the flatness of a welded frame over the plate's 200 mm).
     SIGMA = (5e-3, 5e-3, 5e-3, 5e-3, 5e-3, 5e-3)
@@ -114,8 +145,17 @@ class OdometryBlock(PlatformEffect):
     """One wheel effect of :mod:`manipcal.effects.wheels` (``wheel_diameter@1``,
     ``wheelbase``, ...) as a block of the joint vector, under its own names, units and prior."""
 
+    robot_part = "base odometry"
+
     def __init__(self, effect):
         self.effect = effect
+
+    @property
+    def driver(self) -> str:   # noqa: D401 - the wheel effect's
+        return self.effect.driver
+
+    def to_json(self) -> dict:
+        return {"effect": "odometry", "wheel_effect": self.effect.name, "wheel": self.effect.wheel}
 
     @property
     def name(self) -> str:   # noqa: D401 - the wheel effect's
@@ -140,6 +180,8 @@ class BaseTilt(PlatformEffect):
     """The platform's roll and pitch under the arm's gravity moment about the support centre."""
 
     name = "base_tilt"
+    robot_part = "tilt"
+    driver = "gravity moment"
     #: 2e-4 rad/(N m) (2 mrad per 10 N m): a platform on pneumatic tyres or a sprung caster
     #: suspension gives 0.5-2 mrad under the 10-30 N m an arm of 15-25 kg moves about; a rigid
     #: base on hard wheels a tenth of that.
@@ -179,6 +221,7 @@ class Slip(PlatformEffect):
     """
 
     name = "slip"
+    robot_part = "slip"
     #: 50 mm / 50 mrad: a wheel slipping on a wet patch or a bump throws the base by centimetres
     #: and a few degrees; the rule, not the prior, decides whether it happened.
     SIGMA = (5e-2, 5e-2, 5e-2)
@@ -202,6 +245,18 @@ class Slip(PlatformEffect):
     def prior_sigma(self):
         return np.array(self.SIGMA)
 
+    def to_json(self) -> dict:
+        return {"effect": self.name, "segment": self.segment, "start": self.start}
+
+    @classmethod
+    def from_json(cls, d: dict) -> "Slip":
+        return cls(int(d["segment"]), int(d["start"]))
+
+    @classmethod
+    def example(cls, mm, obs) -> "Slip":
+        """A slip on the way to the third station (of at least four)."""
+        return cls(3, int(obs.sample[obs.station == 1].max()))
+
     def describe(self, values, robot=None, poses=None):
         v = np.asarray(values, dtype=float)
         return {"value": float(np.hypot(v[0], v[1])), "unit": "m",
@@ -214,3 +269,22 @@ def odometry_blocks(spec, names=("wheel_diameter", "wheelbase")) -> list[Odometr
     (:func:`manipcal.effects.wheels.effects_of`)."""
     from ..effects.wheels import effects_of
     return [OdometryBlock(e) for e in effects_of(spec, names)]
+
+
+def platform_from_json(d: dict) -> PlatformEffect:
+    """Rebuild a platform block from its ``to_json`` form.
+
+    Raises
+    ------
+    CalibrationError
+        An effect the platform does not have (the known ones are listed).
+    """
+    name = d.get("effect")
+    if "wheel_effect" in d:
+        cls = effect_class(d["wheel_effect"])
+        return OdometryBlock(cls(d["wheel"]) if d.get("wheel") is not None else cls())
+    cls = registered_effects("platform").get(name)
+    if cls is None:
+        raise CalibrationError(f"unknown platform effect {name!r}; known: odometry (a wheel effect), "
+                               f"{', '.join(registered_effects('platform'))}")
+    return cls.from_json(d)
