@@ -832,7 +832,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a mobile manipulator's session (--urdf tiago, iiwa7_omni, sweeper): t, w1..wW, q1..qN, x,y,z")
     s.add_argument("--truth", action="append", metavar="NAME=VALUE",
                    help="with --mobile: hidden effect, repeatable: wheel_diameter@1=0.001 (m), wheelbase=0.004 (m), "
-                        "mount=X,Y,Z,RX,RY,RZ (m, rad), base_tilt=1e-4,1e-4 (rad/(N m)), compliance@3=6e-5")
+                        "mount=X,Y,Z,RX,RY,RZ (m, rad), base_tilt=1e-4,1e-4 (rad/(N m)), compliance@3=6e-5, "
+                        "slip@4=DX,DY,THETA (m, m, rad: the wheels slip on the way to station 4)")
     s.add_argument("--n-stations", type=cli.positive_int, default=8, metavar="K",
                    help="with --mobile: stations the base drives to (default 8; --poses are split among them)")
     s.add_argument("--out", default="simulated.csv",

@@ -263,6 +263,31 @@ class MobileArmModel:
         pose = B.odometry(spec, xb, obs.dphi, start, matrix=M)
         return pose[obs.sample], (np.zeros((obs.n, 3, 0)) if jacobian else None)
 
+    def _in_room(self, x, obs, p, J, odo_cols):
+        """The platform's points ``p`` (N, 3) in the room at the odometry poses (re-anchored by
+        the slips); ``J`` (N, 3, P) or None updated in place."""
+        N = obs.n
+        pose, dpose = self.base_poses(x, obs, J is not None)
+        G = None
+        if self._slips:
+            pose, G = self._slipped(x, obs, pose, dpose, odo_cols, J is not None)
+        c, sn = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+        Rz = np.zeros((N, 3, 3))
+        Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = c, -sn, sn, c, 1.0
+        q2 = np.einsum("nij,nj->ni", Rz, p)
+        if J is not None:
+            J[:] = Rz @ J
+            if len(odo_cols) or G is not None:
+                D = np.zeros((N, 3, 3))
+                D[:, 0, 0] = D[:, 1, 1] = 1.0
+                D[:, 0, 2], D[:, 1, 2] = -q2[:, 1], q2[:, 0]    # d/dtheta: z x (Rz p_2)
+                if G is None:
+                    J[:, :, odo_cols] = D @ dpose
+                else:
+                    cols = np.concatenate([odo_cols, *[c_ for _, c_ in self._slips]])
+                    J[:, :, cols] = D @ G[:, :, cols]
+        return q2 + np.stack([pose[:, 0], pose[:, 1], np.zeros(N)], axis=1)
+
     # -- prediction ------------------------------------------------------------------------------
     def evaluate(self, x: np.ndarray, obs: Observations, jacobian: bool = True):
         """Predicted points in the tracker frame and their Jacobian (module docstring).
@@ -318,26 +343,7 @@ class MobileArmModel:
                 J[:, :, tilt[0]] = G[:, :, 0] * obs.moment[:, :1]
                 J[:, :, tilt[1]] = G[:, :, 1] * obs.moment[:, 1:]
         # the platform in the room
-        pose, dpose = self.base_poses(x, obs, jacobian)
-        G = None
-        if self._slips:
-            pose, G = self._slipped(x, obs, pose, dpose, odo_cols, jacobian)
-        c, sn = np.cos(pose[:, 2]), np.sin(pose[:, 2])
-        Rz = np.zeros((N, 3, 3))
-        Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = c, -sn, sn, c, 1.0
-        q2 = np.einsum("nij,nj->ni", Rz, p)
-        p = q2 + np.stack([pose[:, 0], pose[:, 1], np.zeros(N)], axis=1)
-        if jacobian:
-            J[:] = Rz @ J
-            if len(odo_cols) or G is not None:
-                D = np.zeros((N, 3, 3))
-                D[:, 0, 0] = D[:, 1, 1] = 1.0
-                D[:, 0, 2], D[:, 1, 2] = -q2[:, 1], q2[:, 0]    # d/dtheta: z x (Rz p_2)
-                if G is None:
-                    J[:, :, odo_cols] = D @ dpose
-                else:
-                    cols = np.concatenate([odo_cols, *[c_ for _, c_ in self._slips]])
-                    J[:, :, cols] = D @ G[:, :, cols]
+        p = self._in_room(x, obs, p, J, odo_cols)
         # registration
         w, t = x[3:6], x[:3]
         Rr = pin.exp3(w)
