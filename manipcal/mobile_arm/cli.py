@@ -240,11 +240,14 @@ def _slip_and_diagnosis(mm, obs, stations, effects, seed: int):
     """The diagnosis, and the slip of the wheels if the stations show one
     (:func:`manipcal.mobile_arm.diagnosis.find_slip`: on the diagnosed model first, then on the
     nominal, whose stations a slip alone leaves in two steady groups where the diagnosis has
-    spread it over the odometry); with a candidate, the diagnosis again with it tried."""
-    from .diagnosis import find_slip, fit_mobile, initial_registration
+    spread it over the odometry, when the diagnosed model leaves a station off by more than
+    :data:`~manipcal.mobile_arm.diagnosis.SLIP_JUMP_M`); with a candidate, the diagnosis again with it tried."""
+    from .diagnosis import SLIP_JUMP_M, find_slip, fit_mobile, initial_registration
     res = diagnose_session(MobileArmModel(mm), obs, effects=effects, seed=seed)
     slip, jumps = find_slip(res.model, res.x, obs, stations.spans)
-    if slip is None:
+    # the nominal's stations only when the diagnosed odometry leaves some station off by more than
+    # a slip worth finding (else no slip of that size hides in what it named)
+    if slip is None and any(j["jump_mm"] > SLIP_JUMP_M * 1e3 for j in jumps):
         m0 = MobileArmModel(mm)
         x0 = fit_mobile(m0, obs, initial_registration(m0, np.zeros(len(m0.space())), obs))
         slip, jumps = find_slip(m0, x0, obs, stations.spans)
