@@ -5,8 +5,7 @@ effect it reads from the effect (its traits: ``geometric``, ``kind``, ``driver``
 or from the registry.
 
 A match is a registered effect name in quotes next to ``==``, ``!=`` or ``in``, or as a dict key.
-The modules below still hold such matches (issue 27's remaining debt); their counts may only go
-down, and any other module with one fails.
+Any module with one fails.
 """
 from __future__ import annotations
 
@@ -14,20 +13,14 @@ import re
 from pathlib import Path
 
 import manipcal.effects  # noqa: F401  (registers the arm's and the wheels' effects)
-import manipcal.mobile_arm.effects  # noqa: F401  (registers the platform's)
+import manipcal.effects.platform  # noqa: F401  (registers the platform's)
 from manipcal.effects.effect import registered_effects
 
 REPO = Path(__file__).resolve().parents[1]
 
-#: Module -> the matches it may still hold (issue 27: the mobile manipulator's truth parser and
-#: scenarios).
-DEBT = {
-    "manipcal/mobile_arm/cli.py": 7,
-    "manipcal/mobile_arm/scenarios.py": 7,
-    "manipcal/mobile_arm/simulate.py": 1,
-    "manipcal/mobile_arm/compare.py": 1,
-    "manipcal/mobile_arm/evidence.py": 1,
-}
+#: Module -> the matches it may still hold (issue 27: none left; a module that matches on an
+#: effect's name again fails the test below).
+DEBT: dict[str, int] = {}
 
 
 def _pattern() -> re.Pattern:

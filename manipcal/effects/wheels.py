@@ -138,6 +138,10 @@ class WheelEffect:
     quantities: ClassVar[tuple[str, ...]] = ()
     folded: ClassVar[bool] = False
     tied_on_fixed: ClassVar[bool] = False
+    #: ``grows_with`` -- what the effect's odometry error grows with, as a mobile manipulator's
+    #: evidence draws it: the ``turn driven`` (the wheels' positions and angles act on the
+    #: heading) or the ``distance driven``.
+    grows_with: ClassVar[str] = "turn driven"
     wheel: int | None = None
 
     def __init_subclass__(cls, **kw):
@@ -199,6 +203,7 @@ class WheelDiameter(_PerWheel):
     driver, driver_unit, quantities = "wheel distance", "m", ("heading",)
     folded = True
     unit = "m"
+    grows_with = "distance driven"
     sigma = 1e-3
     sigma_why = ("1 mm: tyre wear and manufacturing of 80-100 mm wheels (about 1 %); the "
                  "OptiOdom fits move them by 0.1-0.5 mm")
@@ -274,6 +279,7 @@ class Scale(WheelEffect):
     driver, driver_unit, quantities = "distance", "m", ("forward",)
     folded = True   # into the diameters
     unit = "1"
+    grows_with = "distance driven"
     sigma = 1e-2
     sigma_why = "1 %: tyre compression under the base's weight and floor texture"
 

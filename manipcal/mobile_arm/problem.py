@@ -3,7 +3,7 @@
 ``x = [registration (6), tool (3), effect blocks...]``: the registration is the room (the
 odometry frame: the platform's pose at the session's first sample) in the tracker frame,
 ``reg_x, reg_y, reg_z`` [m], ``reg_rx, reg_ry, reg_rz`` [rad]; the tool is the measured point in
-the tip frame [m]; the effects are the platform's (:mod:`manipcal.mobile_arm.effects`: mount,
+the tip frame [m]; the effects are the platform's (:mod:`manipcal.effects.platform`: mount,
 odometry blocks, base tilt) and the arm's (:mod:`manipcal.effects`), in any order.
 
 A measured point at a row with arm joints q, base pose ``(x, y, theta)`` (the odometry
@@ -38,7 +38,7 @@ from ..mobile import model as B
 from ..effects.wheels import WheeledModel
 from ..core.params import Param, ParamSpace
 from ..core.so3 import skew
-from .effects import BaseTilt, Mount, OdometryBlock, PlatformEffect
+from ..effects.platform import BaseTilt, Mount, OdometryBlock, PlatformEffect, Slip
 from .model import MobileManipulator
 
 __all__ = ["Observations", "MobileArmModel", "MobileProblem", "REGISTRATION_SPACE", "exp3_batch", "jexp3_batch"]
@@ -121,7 +121,7 @@ class MobileArmModel:
     ----------
     mm : MobileManipulator
     effects : tuple
-        Platform blocks (:class:`~manipcal.mobile_arm.effects.PlatformEffect`) and arm effects
+        Platform blocks (:class:`~manipcal.effects.platform.PlatformEffect`) and arm effects
         (:class:`manipcal.effects.Effect`, prepared), in parameter order.
     """
 
@@ -174,6 +174,8 @@ class MobileArmModel:
         arm_fx, arm_cols, odo, mount, tilt = [], [np.arange(6, 9)], [], None, None
         for e, sl in zip(self.effects, self._slices):
             cols = np.arange(sl.start, sl.stop)
+            if isinstance(e, Slip):
+                continue                      # :attr:`_slips`
             if isinstance(e, Mount):
                 mount = cols
             elif isinstance(e, BaseTilt):
@@ -189,6 +191,39 @@ class MobileArmModel:
         wm = WheeledModel(self.mm.spec, [e.effect for e, _ in odo])
         odo_cols = np.concatenate([c for _, c in odo]) if odo else np.zeros(0, dtype=int)
         return arm, np.concatenate(arm_cols), wm, odo_cols, mount, tilt
+
+    @cached_property
+    def _slips(self) -> list:
+        """``(start sample, columns)`` of the slip blocks, in time order."""
+        out = [(e.start, np.arange(sl.start, sl.stop)) for e, sl in zip(self.effects, self._slices)
+               if isinstance(e, Slip)]
+        return sorted(out, key=lambda s: s[0])
+
+    def _slipped(self, x, obs, pose, dpose, odo_cols, jacobian: bool):
+        """The poses re-anchored by every slip (:class:`~manipcal.effects.platform.Slip`), and
+        with ``jacobian`` their derivative (N, 3, P) in all the parameters (odometry and slips)."""
+        P = len(self.space())
+        G = None
+        if jacobian:
+            G = np.zeros((obs.n, 3, P))
+            G[:, :, odo_cols] = dpose
+        pose = pose.copy()
+        for start, cols in self._slips:
+            m = obs.sample > start
+            if not m.any():
+                continue
+            dx, dy, th = x[cols]
+            c, s = np.cos(th), np.sin(th)
+            xy = pose[m, :2] @ np.array([[c, s], [-s, c]]) + [dx, dy]
+            pose[m, :2], pose[m, 2] = xy, pose[m, 2] + th
+            if jacobian:
+                A = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+                Gm = np.einsum("ij,njp->nip", A, G[m])
+                Gm[:, 0, cols] = [1.0, 0.0, 0.0] + np.outer(-(xy[:, 1] - dy), [0.0, 0.0, 1.0])
+                Gm[:, 1, cols] = [0.0, 1.0, 0.0] + np.outer(xy[:, 0] - dx, [0.0, 0.0, 1.0])
+                Gm[:, 2, cols] = [0.0, 0.0, 1.0]
+                G[m] = Gm
+        return pose, G
 
     @property
     def arm(self) -> ArmModel:
@@ -227,6 +262,31 @@ class MobileArmModel:
         M = B.odometry_matrix(spec, xb, model=wm)
         pose = B.odometry(spec, xb, obs.dphi, start, matrix=M)
         return pose[obs.sample], (np.zeros((obs.n, 3, 0)) if jacobian else None)
+
+    def _in_room(self, x, obs, p, J, odo_cols):
+        """The platform's points ``p`` (N, 3) in the room at the odometry poses (re-anchored by
+        the slips); ``J`` (N, 3, P) or None updated in place."""
+        N = obs.n
+        pose, dpose = self.base_poses(x, obs, J is not None)
+        G = None
+        if self._slips:
+            pose, G = self._slipped(x, obs, pose, dpose, odo_cols, J is not None)
+        c, sn = np.cos(pose[:, 2]), np.sin(pose[:, 2])
+        Rz = np.zeros((N, 3, 3))
+        Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = c, -sn, sn, c, 1.0
+        q2 = np.einsum("nij,nj->ni", Rz, p)
+        if J is not None:
+            J[:] = Rz @ J
+            if len(odo_cols) or G is not None:
+                D = np.zeros((N, 3, 3))
+                D[:, 0, 0] = D[:, 1, 1] = 1.0
+                D[:, 0, 2], D[:, 1, 2] = -q2[:, 1], q2[:, 0]    # d/dtheta: z x (Rz p_2)
+                if G is None:
+                    J[:, :, odo_cols] = D @ dpose
+                else:
+                    cols = np.concatenate([odo_cols, *[c_ for _, c_ in self._slips]])
+                    J[:, :, cols] = D @ G[:, :, cols]
+        return q2 + np.stack([pose[:, 0], pose[:, 1], np.zeros(N)], axis=1)
 
     # -- prediction ------------------------------------------------------------------------------
     def evaluate(self, x: np.ndarray, obs: Observations, jacobian: bool = True):
@@ -283,19 +343,7 @@ class MobileArmModel:
                 J[:, :, tilt[0]] = G[:, :, 0] * obs.moment[:, :1]
                 J[:, :, tilt[1]] = G[:, :, 1] * obs.moment[:, 1:]
         # the platform in the room
-        pose, dpose = self.base_poses(x, obs, jacobian)
-        c, sn = np.cos(pose[:, 2]), np.sin(pose[:, 2])
-        Rz = np.zeros((N, 3, 3))
-        Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = c, -sn, sn, c, 1.0
-        q2 = np.einsum("nij,nj->ni", Rz, p)
-        p = q2 + np.stack([pose[:, 0], pose[:, 1], np.zeros(N)], axis=1)
-        if jacobian:
-            J[:] = Rz @ J
-            if len(odo_cols):
-                D = np.zeros((N, 3, 3))
-                D[:, 0, 0] = D[:, 1, 1] = 1.0
-                D[:, 0, 2], D[:, 1, 2] = -q2[:, 1], q2[:, 0]    # d/dtheta: z x (Rz p_2)
-                J[:, :, odo_cols] = D @ dpose
+        p = self._in_room(x, obs, p, J, odo_cols)
         # registration
         w, t = x[3:6], x[:3]
         Rr = pin.exp3(w)
