@@ -31,6 +31,26 @@ def test_simulate_calibrate_predict(tmp_path):
     d = np.sqrt(sum((p[c][ok] - m[c][ok]) ** 2 for c in "xyz"))
     # every measured row predicted within the noise: 0.01 mm per axis, mean distance 0.016 mm
     assert d.mean() < 0.03 and len(p) == len(m)
+    # a calibration.json written before the platform effects' own JSON form still loads, to the
+    # same model: the effects in the earlier form ({"type": "OdometryBlock", "effect": class name})
+    from manipcal.effects import wheels
+    from manipcal.mobile_arm.cli import load_mobile_calibration
+    earlier = dict(doc)
+    earlier["effects"] = []
+    for e in doc["effects"]:
+        if e.get("type") != "platform":
+            earlier["effects"].append(e)
+        elif "wheel_effect" in e:
+            cls = next(c for c in vars(wheels).values()
+                       if isinstance(c, type) and getattr(c, "name", None) == e["wheel_effect"])
+            earlier["effects"].append({"type": "OdometryBlock", "effect": cls.__name__, "wheel": e["wheel"]})
+        else:
+            earlier["effects"].append({"type": {"mount": "Mount", "base_tilt": "BaseTilt"}[e["effect"]]})
+    assert any(e["type"] == "OdometryBlock" for e in earlier["effects"])
+    old = tmp_path / "earlier.json"
+    old.write_text(json.dumps(earlier))
+    (m_new, x_new), (m_old, x_old) = load_mobile_calibration(out / "calibration.json"), load_mobile_calibration(old)
+    assert [e.name for e in m_old.effects] == [e.name for e in m_new.effects] and np.array_equal(x_old, x_new)
 
 
 def test_slipping_station_is_flagged_not_lost(tmp_path):

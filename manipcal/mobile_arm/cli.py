@@ -62,11 +62,29 @@ def _effect_json(e) -> dict:
     return {"type": type(e).__name__, "fields": json.loads(json.dumps(fields, default=list))}
 
 
+def _earlier_odometry(d: dict) -> dict:
+    from ..effects import wheels
+    cls = getattr(wheels, str(d.get("effect")), None)
+    if not (isinstance(cls, type) and issubclass(cls, wheels.WheelEffect)):
+        raise CalibrationError(f"unknown wheel effect type {d.get('effect')!r} of an odometry block")
+    return {"effect": "odometry", "wheel_effect": cls.name, "wheel": d.get("wheel")}
+
+
+#: The effect types of a calibration.json written before the platform effects' own JSON form
+#: (``{"type": "OdometryBlock", "effect": "WheelDiameter", "wheel": 1}``, ``{"type": "Mount"}``,
+#: ``{"type": "BaseTilt"}``), as that form: such files still load.
+_EARLIER_PLATFORM_TYPES = {"OdometryBlock": _earlier_odometry,
+                           "Mount": lambda d: {"effect": "mount"},
+                           "BaseTilt": lambda d: {"effect": "base_tilt"}}
+
+
 def _effect_from_json(d: dict, where: str):
     from .. import effects as E
     t = d.get("type")
     if t == "platform":
         return platform_from_json(d)
+    if t in _EARLIER_PLATFORM_TYPES:   # written before the platform effects had a JSON form of their own
+        return platform_from_json(_EARLIER_PLATFORM_TYPES[t](d))
     cls = getattr(E, t, None)
     if cls is None:
         raise CalibrationError(f"{where}: unknown effect type {t!r}")
