@@ -50,7 +50,8 @@ The search, on the training poses:
    candidate passes.
 5. **kept unproven**: the compliance of the joint that carries the most gravity, when not yet in
    the model, is added when neither CV error grows by more than :data:`HARM_SE` standard errors
-   and its sag stays within :data:`PLAUSIBLE_SIGMAS` prior standard deviations; then the mass
+   and its sag, in the direction of the load, lies between :data:`MIN_SAG_RAD` (the stiffest
+   arm joints') and :data:`PLAUSIBLE_SIGMAS` prior standard deviations; then the mass
    part of each named compliance, under its prior (:meth:`_Search.keep_unproven`).
 6. **ripple tables** (``ripple@j``) are tried last, greedily, by the rule and the
    extrapolation check; those that pass the rule but not the check are *suggested*, not applied.
@@ -81,7 +82,8 @@ taken is fitted in full and the decision is re-checked on the full fit's figures
 ones the report prints (a screen the full fit does not confirm leaves the candidate out).
 
 **Ties** (:data:`TIE_RULE`): a difference below the standard error of the paired CV difference
-is a tie; a tie never removes a kept-unproven effect, and never adds a flexible one.
+is a tie; a tie never removes a kept-unproven effect of plausible size, and never adds a flexible
+one.
 """
 from __future__ import annotations
 
@@ -144,6 +146,22 @@ OUTLIER_K = 5.0
 CHI3_MEDIAN = float(np.sqrt(scipy.stats.chi2.ppf(0.5, 3)))
 #: An unproven effect is kept only while its fitted size is within this many prior sigmas.
 PLAUSIBLE_SIGMAS = 3.0
+#: The smallest sag of a plausible compliance [rad], at the joint's RMS gravity torque over the
+#: training poses: arm joints are 1e4..1e6 N m/rad stiff under loads of 10..100 N m, sags of
+#: 0.01..10 mrad (the range :attr:`manipcal.effects.Compliance.PRIOR_SAG_RAD` is sized on). A
+#: compliance kept unproven must sag in that range and with its load (a positive compliance): a
+#: smaller sag, or a joint yielding against its load, is no physical effect of plausible size, and
+#: a tie does not keep it (:data:`TIE_RULE`). What such a fit holds is the noise's share of a
+#: near-constant offset, and beyond the training range it grows with the torque: on simulated iiwas
+#: without compliance trained on the inner 60 % of each joint's range (development seeds 0-4 of
+#: benchmarks/stability.py), the three compliance@2 the tie kept were +0.007, +0.007 mrad (37
+#: poses) and -0.002 mrad (200 poses), each predicting worse beyond that range than geometry alone
+#: (+1.8 %, +5.6 %, +0.2 %); on the IPA UR10 (300 series-C poses, draws 0-9) the kept one sags
+#: 0.17-1.1 mrad. The bound is the physical range's, not chosen on these figures. Evidence that
+#: the sag exists in-sample (its estimate beyond two standard errors of zero) was not taken as the
+#: rule: the UR10's draw 9 holds its real sag at 0.76 standard errors (0.17 mrad under the prior,
+#: least squares 0.007 standard errors), and series B needs it there.
+MIN_SAG_RAD = 1e-5
 #: IRLS rounds after a model is accepted (:func:`diagnose`'s ``settle``): the noise, and the prior
 #: weight it scales (``prior_scale`` x noise), re-estimated from the extended model's own fit and
 #: the model refitted under them, until they settle. With none (the noise taken once from a fit
@@ -178,9 +196,12 @@ HARM_SE = 2.0
 #: draws, and leaving it out on such a move took series B from 0.43-0.55 mm to 1.16 mm.
 TIE_RULE = ("A difference between two models' CV errors (or extrapolation scores) smaller than its standard "
             "error over the CV groups (the paired per-pose errors, over the blocks the folds hold out together) "
-            "is a tie. A tie never removes a low-dimensional physical effect of plausible size: a compliance kept "
-            f"unproven stays unless its CV error grows by more than {HARM_SE:g} standard errors (evidence of harm "
-            "at 95 %) or its extrapolation score by more than a tie. A tie never adds a flexible effect: "
+            "is a tie. A tie never removes a low-dimensional physical effect of plausible size: a compliance whose "
+            f"fitted sag at the joint's RMS gravity torque lies between {MIN_SAG_RAD * 1e3:g} mrad (the stiffest arm "
+            f"joints') and {PLAUSIBLE_SIGMAS:g} prior standard deviations, in the direction of the load, is kept "
+            f"unproven and stays unless its CV error grows by more than {HARM_SE:g} standard errors (evidence of harm "
+            "at 95 %) or its extrapolation score by more than a tie; a smaller sag, or one against the load, is "
+            "no effect of plausible size and a tie does not keep it. A tie never adds a flexible effect: "
             "transmission harmonics and ripple tables must gain more than one standard error, on top of the "
             "rule.")
 
@@ -1365,9 +1386,11 @@ class _Search:
         A sag that the training poses cannot tell from a constant offset (its driver, the
         gravity torque, barely varies on them) is not proven there, yet the model needs it
         wherever the torque differs: on the IPA UR10, series C's training poses load joint 2 with
-        38..97 N m, series B with -99..+32 N m. One parameter of plausible size, kept while
-        neither CV error grows by more than its standard error (a tie keeps it:
-        :data:`TIE_RULE`), costs nothing where the data are and is right beyond them.
+        38..97 N m, series B with -99..+32 N m. One parameter of plausible size (a sag with the
+        load, of at least :data:`MIN_SAG_RAD`), kept while neither CV error grows by more than
+        its standard error (a tie keeps it: :data:`TIE_RULE`), costs nothing where the data are
+        and is right beyond them. A sag below that bound, or against the load, is the noise's
+        share of an offset the geometry already holds, and grows wrong beyond the data.
 
         Only the joint that carries the most gravity (the shoulder of any serial arm: its sag
         dominates) is kept unproven; another joint's compliance must be named. Where the data
@@ -1406,8 +1429,9 @@ class _Search:
                     continue
                 cols = np.concatenate([cur_cols, new])
                 e, er = lin.cv_errors(cols), lin.cv_errors(cols, "region")
-                z = np.abs(lin.fit(cols)[-len(new):] + lin.x[new]) / lin.sigma[new]
-                why = _unproven_veto(cur, _mean(e), e, _mean(er), er, _sag_sigmas(c, z))
+                xn = lin.fit(cols)[-len(new):] + lin.x[new]
+                why = _unproven_veto(cur, _mean(e), e, _mean(er), er, _sag_sigmas(c, np.abs(xn) / lin.sigma[new]),
+                                     _sag_rad(c, xn, free_t[-len(c.space()):]))
                 if why:
                     self.decide(c.label, "left out", why, cur, cv=(_mean(e), _mean(er), e))
                     continue
@@ -1427,7 +1451,8 @@ class _Search:
 
             def veto(s):
                 z = _sag_sigmas(c, np.abs(s.x[sl][free_t[sl]]) / sig)
-                return _unproven_veto(cur, s.cv_m, s.cv_errors, s.cv_region_m, s.cv_region_errors, z)
+                return _unproven_veto(cur, s.cv_m, s.cv_errors, s.cv_region_m, s.cv_region_errors, z,
+                                      _sag_rad(c, s.x[sl][free_t[sl]], free_t[sl]))
 
             why = veto(st)
             if why:
@@ -1579,12 +1604,31 @@ def _sag_sigmas(effect, z: np.ndarray) -> float:
     return float(np.max(z))
 
 
-def _unproven_veto(cur: Step, cv: float, errors, cv_region: float, region_errors, z: float) -> str | None:
-    """Why an unproven low-dimensional effect is not kept (None: it is): its CV error grows by
-    more than :data:`HARM_SE` standard errors of the difference (evidence of harm where the data
-    are), its extrapolation score by more than one (more than a tie: the score of what it is kept
-    for, the poses beyond the data), or its fitted size is beyond :data:`PLAUSIBLE_SIGMAS` prior
-    sigmas."""
+def _sag_rad(effect, x: np.ndarray, free: np.ndarray) -> float | None:
+    """The signed sag of an unproven compliance at its joint's RMS gravity torque over the
+    training poses [rad]: the fitted stiffness (``x[0]`` of ``effect``'s free parameters;
+    ``free`` its mask) times that torque, which its prior gives (``PRIOR_SAG_RAD`` there).
+    Positive: the joint yields with its load. None for a mass part (its parameters are the
+    URDF's mass errors) or a stiffness that is not free."""
+    if getattr(effect, "part", "torque") != "torque" or not np.size(x) or not free[0]:
+        return None
+    sd = float(effect.prior_sigma()[0])
+    return float(x[0]) * Compliance.PRIOR_SAG_RAD / sd if np.isfinite(sd) and sd > 0 else 0.0
+
+
+def _unproven_veto(cur: Step, cv: float, errors, cv_region: float, region_errors, z: float,
+                   sag: float | None = None) -> str | None:
+    """Why an unproven low-dimensional effect is not kept (None: it is): it is of no plausible
+    size (``sag`` [rad], :func:`_sag_rad`: against the load, or below :data:`MIN_SAG_RAD`; None:
+    not a stiffness, not checked), its CV error grows by more than :data:`HARM_SE` standard
+    errors of the difference (evidence of harm where the data are), its extrapolation score by
+    more than one (more than a tie: the score of what it is kept for, the poses beyond the data),
+    or its fitted size is beyond :data:`PLAUSIBLE_SIGMAS` prior sigmas."""
+    if sag is not None and sag < MIN_SAG_RAD:
+        return ("not proven, and its fitted sag at the joint's RMS gravity torque "
+                + (f"is against the load ({sag * 1e3:.4f} mrad)" if sag < 0 else
+                   f"({sag * 1e3:.4f} mrad) is below the {MIN_SAG_RAD * 1e3:g} mrad of the stiffest arm joints")
+                + ": no effect of plausible size, which a tie does not keep")
     se = cv_standard_error(errors, cur.cv_errors)
     if cv - cur.cv_m > HARM_SE * se:
         return (f"not proven, and the CV error grows with it ({cur.cv_m * 1e3:.4f} -> {cv * 1e3:.4f} mm, more than "
