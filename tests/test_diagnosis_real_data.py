@@ -3,7 +3,8 @@ gross outliers, an effect whose driver barely varies in the training poses.
 
 Each test hides the fault in simulated data (or uses the committed IPA UR10 slices) and fails
 without the change it covers (leave-one-out folds and priors at few poses, robust weights and
-outlier flags, the unproven compliance kept for extrapolation), but for the 30-pose guard.
+outlier flags, the unproven compliance kept for extrapolation, and not kept where the robot has
+none), but for the 30-pose guard.
 """
 import dataclasses
 from pathlib import Path
@@ -117,11 +118,45 @@ def test_an_unproven_shoulder_compliance_is_kept_for_extrapolation(iiwa):
     diag = diagnose(iiwa, poses_of(cols, train), cols["p"][train], ("0",), seed=0, rot_meas=cols["rot"][train])
     status = {d["effect"]: d["status"] for d in diag.decisions}
     assert status["compliance@2"] == "kept unproven"
+    # a tie on the CV error: kept by the tie rule (its sag, 0.044 mrad at the RMS torque, is of
+    # plausible size), not by a gain
+    assert next(d for d in diag.decisions if d["effect"] == "compliance@2")["tie"]
     assert not [f for f in diag.findings if f["effect"] == "compliance"]   # not named: not proven
     geo = next(st for st in diag.steps if st.name == "geometry")
     sel = diag.selected
     # measured 3.35x the floor with geometry alone, 1.56x with the kept compliance
     assert ratio_to_floor(sel.model, sel.x, cols, truth, test) < 0.6 * ratio_to_floor(geo.model, geo.x, cols, truth, test)
+
+
+def inner_range_poses(robot, n_train, n_test, seed, inner=0.6):
+    """``n_train`` joint values inside the middle ``inner`` of every joint's range (of the 90 %
+    the simulator samples) and ``n_test`` of the whole 90 % with a joint beyond it [rad]."""
+    rng = np.random.default_rng(7000 + seed)
+    mid, half = (robot.lower + robot.upper) / 2, 0.45 * (robot.upper - robot.lower)
+    q_train = mid + half * inner * rng.uniform(-1, 1, (n_train, robot.n_joints))
+    q = mid + half * rng.uniform(-1, 1, (8 * n_test, robot.n_joints))
+    return q_train, q[np.any(np.abs(q - mid) > inner * half, axis=1)][:n_test]
+
+
+def test_a_tie_does_not_keep_a_compliance_the_robot_does_not_have(iiwa):
+    """An iiwa without compliance, 37 poses inside the middle 60 % of each joint's range: the
+    shoulder's compliance fits to +0.007 mrad of sag at its RMS gravity torque (the noise's share
+    of an offset the geometry holds), a tie on both CV errors. A tie keeps only a sag of
+    plausible size (with the load, at least the 0.01 mrad of the stiffest arm joints), so it is
+    left out, and the model predicts beyond the training range as geometry alone does; kept, it
+    predicted 5.6 % worse there (the extrapolation check of benchmarks/stability.py, seed 3)."""
+    q_train, q_test = inner_range_poses(iiwa, 37, 600, 3)
+    cols, truth = simulate(iiwa, SimSpec(n_poses=637, seed=3), q=np.vstack([q_train, q_test]))
+    train, test = np.arange(37), np.arange(37, 637)
+    diag = diagnose(iiwa, poses_of(cols, train), cols["p"][train], ("0",), seed=0)
+    dec = {d["effect"]: d for d in diag.decisions}
+    assert dec["compliance@2"]["status"] == "left out"
+    assert "plausible size" in dec["compliance@2"]["why"]
+    assert dec["compliance@2"]["tie"]                     # a tie: the rule, not the CV, left it out
+    geo = next(st for st in diag.steps if st.name == "geometry")
+    sel = diag.selected
+    # no worse than geometry beyond the training range (the same model here: exactly equal)
+    assert ratio_to_floor(sel.model, sel.x, cols, truth, test) <= ratio_to_floor(geo.model, geo.x, cols, truth, test)
 
 
 def test_default_on_the_ur10_slice_keeps_the_shoulder_compliance(tmp_path):
