@@ -106,7 +106,11 @@ def summary(res) -> dict:
     labels = list(dict.fromkeys(e.label for e in res.calibration.model.effects))
     named = sorted(d["effect"] for d in rep["decisions"] if d["status"] == "named"
                    and d["effect"].split("@")[0] not in NON_PHYSICAL + ("ripple",) and d["effect"] != "geometry")
-    return {"selected": rep["selected"], "labels": labels, "named": named,
+    # effects a tie did not keep as no effect of plausible size (search.MIN_SAG_RAD: where this is
+    # empty the run decided as before that rule)
+    implausible = sorted(d["effect"] for d in rep["decisions"] if d["status"] == "left out"
+                         and "plausible size" in d.get("why", ""))
+    return {"selected": rep["selected"], "labels": labels, "named": named, "implausible": implausible,
             "self_check": rep.get("self_check", {}).get("ok")}
 
 
@@ -266,6 +270,7 @@ def section_extrapolation(seeds) -> list[dict]:
                         mean_mm, ratio = held_out(Calibration(st.model, st.x), cols, truth, test)
                         row[f"{key}_mm"], row[f"{key}_ratio"] = mean_mm, ratio
                     row["selected"] = sel.name
+                    row["implausible"] = summary(res)["implausible"]
                     row["no_worse"] = row["selected_mm"] <= row["geometry_mm"]
                     # u95 of the calibration beyond the range: the share of measured points within it
                     cal = res.calibration
@@ -281,7 +286,7 @@ def section_extrapolation(seeds) -> list[dict]:
 
 def _say(section: str, row: dict) -> None:
     keys = ("seed", "n_train", "planned", "ratio", "oracle_ratio_at_noise", "oracle_ratio_best_prior", "selected",
-            "named", "self_check", "wall_s", "error")
+            "named", "implausible", "self_check", "wall_s", "error")
     print(section, json.dumps({k: row[k] for k in keys if k in row}, default=str), flush=True)
 
 
