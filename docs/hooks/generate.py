@@ -152,7 +152,7 @@ def values() -> dict[str, str]:
     """The library's constants the pages quote, by marker name, as text."""
     from manipcal.arm.calibration import FORMAT_VERSION, READABLE_VERSIONS
     from manipcal.diagnosis.search import (ALPHA, CV_BLOCK, HARM_SE, HUBER_K, LOO_BELOW, MIN_REL_GAIN, N_REGIONS,
-                                   OUTLIER_K, PLAUSIBLE_SIGMAS, PRIOR_GRID, TIE_RULE)
+                                   MIN_SAG_RAD, OUTLIER_K, PLAUSIBLE_SIGMAS, PRIOR_GRID, TIE_RULE)
     from manipcal.diagnosis.plausibility import NOMINAL_MAX_MM, PRIOR_MAX_SIGMAS
     from manipcal.core.selection import BASE_RULE
     from manipcal.diagnosis.selfcheck import RTOL
@@ -162,6 +162,7 @@ def values() -> dict[str, str]:
         "CV_BLOCK": str(CV_BLOCK), "LOO_BELOW": str(LOO_BELOW), "N_REGIONS": str(N_REGIONS),
         "PRIOR_GRID": ", ".join(f"{v:g}" for v in PRIOR_GRID), "HUBER_K": f"{HUBER_K:g}",
         "OUTLIER_K": f"{OUTLIER_K:g}", "HARM_SE": f"{HARM_SE:g}", "PLAUSIBLE_SIGMAS": f"{PLAUSIBLE_SIGMAS:g}",
+        "MIN_SAG_MRAD": f"{MIN_SAG_RAD * 1e3:g}",
         "NOMINAL_MAX_MM": f"{NOMINAL_MAX_MM:g}", "PRIOR_MAX_SIGMAS": f"{PRIOR_MAX_SIGMAS:g}",
         "SELFCHECK_PERCENT": f"{100 * RTOL:g} %",
         "BASE_RULE": (f"a CV gain of at least {100 * BASE_RULE.min_rel_gain:g} % and {1e3 * BASE_RULE.min_gain:g} mm, "
