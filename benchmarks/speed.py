@@ -70,7 +70,9 @@ WORKERS_ENV = "MANIPCAL_PLOT_WORKERS"
 PHASES = (
     ("run_calibrate", "manipcal.pipeline.run", "run_calibrate"),
     ("diagnosis", "manipcal.pipeline.run", "diagnose"),
-    ("final fit", "manipcal.pipeline.run", "_final_fit"),
+    # the final fit and its uncertainty (manipcal.pipeline.final); the training fit's uncertainty (run)
+    ("final fit", "manipcal.pipeline.final", "calibrate_model"),
+    ("uncertainty", "manipcal.pipeline.final", "fit_uncertainty"),
     ("uncertainty", "manipcal.pipeline.run", "fit_uncertainty"),
     ("calibrated urdf", "manipcal.io.urdf_export", "write_calibrated_urdf"),
     ("plots: other (residuals, layout)", "manipcal.report.markdown", "write_plots"),

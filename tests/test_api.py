@@ -62,8 +62,53 @@ def test_the_command_line_writes_the_apis_figures(result, tmp_path):
         assert cli[key] == result.to_json()[key], key
 
 
-def test_a_measurement_file_is_refused_with_the_reason(tmp_path):
-    path = tmp_path / "markers.csv"
-    path.write_text("q1,q2,q3,q4,q5,q6,q7,x1,y1,z1,x2,y2,z2\n" + "0,0,0,0,0,0,0,1,2,3,4,5,6\n")
-    with pytest.raises(CalibrationError, match="measurement CSV"):
-        manipcal.calibrate(path, "iiwa7")
+@pytest.fixture(scope="module")
+def marker_run(tmp_path_factory):
+    """A simulated 4-marker iiwa file (joint 2 compliant, 120 rows: a quarter held out), its
+    result through the API and the command line's outputs of the same file."""
+    from manipcal.__main__ import main
+    from manipcal.arm.simulate import SimSpec
+    from manipcal.measurements.simulate import simulate_markers
+    from helpers import MARKERS, write_points
+
+    tmp = tmp_path_factory.mktemp("markers")
+    robot = manipcal.load_robot("iiwa7")
+    cols, _ = simulate_markers(robot, SimSpec(n_poses=120, seed=3, compliance={2: 2e-6}), MARKERS, hidden=0.2)
+    path = tmp / "markers.csv"
+    write_points(path, cols["q"], cols["markers"])
+    res = manipcal.calibrate(path, robot, effects="geometry,compliance@2", ripple=False)
+    assert main(["calibrate", str(path), "--effects", "geometry,compliance@2", "--out", str(tmp / "cli"),
+                 "--no-plots", "-q"]) == 0
+    return path, res, json.loads((tmp / "cli" / "report.json").read_text())
+
+
+def test_a_measurement_file_gives_the_same_typed_result(marker_run, tmp_path, monkeypatch):
+    path, res, cli = marker_run
+    monkeypatch.chdir(tmp_path)
+    assert isinstance(res, manipcal.Result) and list(tmp_path.iterdir()) == []   # nothing written
+    assert res.selected == "geometry + compliance@2" and res.report["kinds"] == ["markers"]
+    # the views are report.json's entries, field for field, and the command line's figures
+    for view, entry in zip(res.models, res.to_json()["models"]):
+        assert view.name == entry["name"] and view.test_mean_mm == entry["test_mean_mm"]
+        assert view.cv_mean_mm == entry["cv_mean_mm"]
+    assert [(f.effect, f.joint, f.gain_mm) for f in res.findings] == [(f["effect"], f["joint"], f["gain_mm"])
+                                                                       for f in res.to_json()["findings"]]
+    assert "compliance@2" in {f.label for f in res.findings}
+    assert [o.row for o in res.outliers] == [o["row"] for o in res.to_json()["outliers"]]
+    for key in ("models", "findings", "selected", "outliers", "u95", "held_out", "identifiable_by_kind"):
+        assert cli[key] == json.loads(json.dumps(res.to_json()[key])), key
+    assert res.calibration.predict(np.zeros((1, 7))).shape == (1, 3)
+    # writing gives the same figures on disk
+    res.write(tmp_path / "out", plots=False)
+    on_disk = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert on_disk == json.loads(json.dumps(res.to_json()))
+    assert {p.name for p in (tmp_path / "out").iterdir()} >= {"calibration.json", "report.json", "report.md",
+                                                               "predictions.csv"}
+
+
+def test_options_of_the_other_kind_of_file_are_refused(marker_run):
+    path, _, _ = marker_run
+    with pytest.raises(CalibrationError, match="orientation is for a tracker CSV"):
+        manipcal.calibrate(path, "iiwa7", orientation=True)
+    with pytest.raises(CalibrationError, match="options of a measurement CSV"):
+        manipcal.calibrate(EXAMPLE, "iiwa7", ripple=False)

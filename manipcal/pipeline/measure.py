@@ -19,9 +19,12 @@ the figures are in its ``info["measure"]``, which :func:`predict_markers` reads.
 """
 from __future__ import annotations
 
+import copy
 import logging
 import json
 import warnings
+from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -30,23 +33,24 @@ from threadpoolctl import threadpool_limits
 from ..arm.model import ArmModel
 from ..arm.calibration import Calibration
 from ..arm.coverage import LEARNED_LABEL, coverage
-from ..diagnosis.search import ALPHA, MIN_REL_GAIN, TIE_RULE, robust_weights
+from ..diagnosis.search import ALPHA, MIN_REL_GAIN, TIE_RULE
 from ..effects import ErrorFrames, JointOffset, error_frame_names
 from ..effects.effect import PoseSet
 from ..errors import CalibrationError, CalibrationWarning
 from ..arm.fitting import prior_sigma
 from ..core.identify import Prior
 from ..io.files import check_output_set, json_default, output_folder
-from ..core.problem import group_norms
 from ..diagnosis.design import design_note_warning, still_joint_notes
 from ..diagnosis.selfcheck import check_report
 from .run import (compare_with_nominal, explicit_model_name, parse_effects, per_joint_effects, split_blocks,
                   suggested_effects, with_ranges_of)
 from ..io.tracker import check_distinct_poses
-from ..arm.uncertainty import CHI3_MEAN, covariance_factor, u95_check
+from ..arm.uncertainty import u95_check
 from ..io.measurement_csv import read_measurement_csv
 from ..measurements.diagnosis import DiagnosisModel, diagnose_problem, explicit_problem
 from ..measurements.problem import Problem
+from .final import FinalFit, MeasureTarget, final_fit, problem_uncertainty, reread_weights
+from .result import Result
 
 log = logging.getLogger(__name__)
 
@@ -73,7 +77,8 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
                           socket_distances=(), tool0=None, limit_tol=None,
                           ripple: bool = True, force: bool = False, effects: str | None = None,
                           error_model: str = "full", plots: bool = True) -> dict:
-    """Calibrate from a measurement-layer CSV (see :mod:`manipcal.io.measurement_csv`).
+    """Calibrate from a measurement-layer CSV and write the outputs: :func:`calibrate_measurements`,
+    then :meth:`Result.write <manipcal.pipeline.result.Result.write>`.
 
     Parameters
     ----------
@@ -81,7 +86,85 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
     data_path, out : path-like
         The CSV; the output folder (``calibration.json``, ``report.json``, ``report.md``,
         ``report.html``), which the set replaces as a whole (:func:`manipcal.io.files.output_folder`:
-        a failed run leaves none of them; one holding an input is refused).
+        a failed run leaves none of them; one holding an input is refused, before any fit).
+    force : bool
+        Replace an ``out`` that is not a manipcal output, or holds files its run did not write.
+    plots : bool
+        Write the plots (:func:`manipcal.report.measure_plots.write_measure_plots`) and
+        ``report.html``, which shows them (none without, as on tracker data).
+    seed, test_fraction, socket_distances, tool0, limit_tol, ripple, effects, error_model
+        As :func:`calibrate_measurements`.
+
+    Returns
+    -------
+    dict
+        The report (also written as ``report.json``).
+    """
+    check_output_set(out, force=force, inputs=_inputs(robot, data_path))       # now, not after the fits
+    res = calibrate_measurements(robot, data_path, seed=seed, test_fraction=test_fraction,
+                                 socket_distances=socket_distances, tool0=tool0, limit_tol=limit_tol, ripple=ripple,
+                                 effects=effects, error_model=error_model)
+    return res.write(Path(out), plots=plots, force=force).report
+
+
+def _inputs(robot, data_path) -> dict:
+    """The inputs of a run, by the option that gave them: no output may be written over them."""
+    return {"DATA": data_path, "--urdf": robot.urdf_path}
+
+
+@dataclass(frozen=True)
+class MeasureSplit:
+    """The rows of a measurement file held out for the report.
+
+    Attributes
+    ----------
+    n_rows : int
+    test_fraction : float
+    train, test : ndarray of int
+        Data rows (0 .. n_rows - 1) in training and held out.
+    per_train, per_test : list of ndarray of int
+        Per measurement model, its poses in training and held out.
+    """
+
+    n_rows: int
+    test_fraction: float
+    train: np.ndarray
+    test: np.ndarray
+    per_train: list
+    per_test: list
+
+
+def _split(data, test_fraction: float | None, seed: int) -> MeasureSplit:
+    """The held-out rows: blocks of 10 consecutive rows, a quarter from :data:`HOLDOUT_MIN_ROWS` on."""
+    n_rows = int(sum(len(r) for r in data.rows))
+    if test_fraction is None:
+        test_fraction = 0.25 if n_rows >= HOLDOUT_MIN_ROWS else 0.0
+    train, test = split_blocks(n_rows, test_fraction, seed)
+    return MeasureSplit(n_rows, test_fraction, train, test, [np.flatnonzero(np.isin(i, train)) for i in data.index],
+                        [np.flatnonzero(np.isin(i, test)) for i in data.index])
+
+
+def _read(robot, data_path, socket_distances, limit_tol):
+    """The measurement file, refused when its design is degenerate (one pose repeated, two
+    alternating), as on tracker data."""
+    data = read_measurement_csv(data_path, robot, socket_distances, limit_tol)
+    check_distinct_poses(data.source, np.concatenate([m.poses.q for m in data.models]),
+                         np.concatenate([m.poses.station for m in data.models]),
+                         6 * len(data.stations) + 3 + 6 * robot.n_joints)
+    return data
+
+
+def calibrate_measurements(robot, data_path, *, seed: int = 0, test_fraction: float | None = None,
+                           socket_distances=(), tool0=None, limit_tol=None, ripple: bool = True,
+                           effects: str | None = None, error_model: str = "full") -> Result:
+    """Calibrate from a measurement-layer CSV (see :mod:`manipcal.io.measurement_csv`); nothing is
+    written (:meth:`Result.write <manipcal.pipeline.result.Result.write>` writes the outputs).
+
+    Parameters
+    ----------
+    robot : Robot
+    data_path : path-like
+        The CSV.
     seed : int
         Seeds the held-out split and the diagnosis's folds.
     test_fraction : float, optional
@@ -91,10 +174,10 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         ``"A,B,MM"`` known socket distances.
     tool0 : ndarray, shape (3,) [m], optional
         Start of the probe tip in the tip frame, for contacts.
+    limit_tol : float, optional
+        Tolerance of the joint limits [rad] (:func:`manipcal.io.measurement_csv.read_measurement_csv`).
     ripple : bool
         Try the ripple tables (the diagnosis's step 6).
-    force : bool
-        Replace an ``out`` that is not a manipcal output, or holds files its run did not write.
     effects : str, optional
         Comma-separated effects (``"geometry,compliance@2"``, as ``calibrate --effects`` on tracker
         data: :func:`manipcal.pipeline.run.parse_effects`), fitted without a search and scored
@@ -102,101 +185,145 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         when omitted. ``learned`` is refused (it learns tracker points' residuals).
     error_model : {"full", "rotxyz"}
         The error-frame components of the geometry (the diagnosis's, or ``geometry`` in ``effects``).
-    plots : bool
-        Write the plots (:func:`manipcal.report.measure_plots.write_measure_plots`) and
-        ``report.html``, which shows them (none without, as on tracker data).
 
     Returns
     -------
-    dict
-        The report (also written as ``report.json``).
+    Result
+        Its report carries the same ``models``, ``findings``, ``decisions``, ``selected``,
+        ``outliers``, ``prior`` and ``identifiability`` as a tracker run's, and per kind the
+        held-out errors and what each kind identifies.
     """
-    inputs = {"DATA": data_path, "--urdf": robot.urdf_path}
-    check_output_set(out, force=force, inputs=inputs)       # now, not after the fits
     labels = _effect_labels(effects, robot, data_path)
-    data = read_measurement_csv(data_path, robot, socket_distances, limit_tol)
-    # a degenerate design (one pose repeated, two alternating) is refused now, as on tracker data
-    check_distinct_poses(data.source, np.concatenate([m.poses.q for m in data.models]),
-                         np.concatenate([m.poses.station for m in data.models]),
-                         6 * len(data.stations) + 3 + 6 * robot.n_joints)
+    data = _read(robot, data_path, socket_distances, limit_tol)
     design_notes = _design_notes(robot, data)
-    n_rows = int(sum(len(r) for r in data.rows))
-    if test_fraction is None:
-        test_fraction = 0.25 if n_rows >= HOLDOUT_MIN_ROWS else 0.0
-    train, test = split_blocks(n_rows, test_fraction, seed)
-    per_train = [np.flatnonzero(np.isin(i, train)) for i in data.index]
-    per_test = [np.flatnonzero(np.isin(i, test)) for i in data.index]
-    kinds = [m.kind for m in data.models]
-    _check_training_contacts(data, per_train, data_path)
-    log.info(f"{n_rows} rows: " + ", ".join(f"{k} {len(r)}" for k, r in zip(kinds, data.rows))
-        + f"; {len(test)} held out")
+    split = _split(data, test_fraction, seed)
+    _check_training_contacts(data, split.per_train, data_path)
+    log.info(f"{split.n_rows} rows: " + ", ".join(f"{m.kind} {len(r)}" for m, r in zip(data.models, data.rows))
+             + f"; {len(split.test)} held out")
     arm = ArmModel(robot, data.stations, orientation=any(m.needs_rotation for m in data.models))
-    prob = Problem(arm, tuple(m.subset(i) for m, i in zip(data.models, per_train)))
+    prob = Problem(arm, tuple(m.subset(i) for m, i in zip(data.models, split.per_train)))
     if labels is None:
         res = diagnose_problem(prob, tool0=tool0, seed=seed, folds=FOLDS, ripple=ripple, error_model=error_model)
     else:
         res = _explicit(prob, labels, error_model, tool0, seed)
-    diag, fitted, z = res.diagnosis, res.problem, res.z
-    sel = diag.selected
-    P = len(fitted.arm.space())
+    everything = _on_all_rows(res.problem, data.models, robot)
+    final = _final(everything, res)
+    test_models = _held_out_models(data, split, final.outlier)
+    report = _report(robot, data, data_path, split, res, final, test_models, labels, effects, design_notes)
+    info = {"data": str(data_path), "n_poses": split.n_rows, "n_train_report": int(len(split.train)),
+            "n_test_report": int(len(split.test)), "seed": seed, "orientation": bool(arm.orientation),
+            "error_model": error_model, "joint_range_rad": _joint_range(data),
+            "identifiable": report["identifiable"],
+            "measure": {**_nuisance(everything, final.x), "kinds": report["kinds"], "held_out": report["held_out"],
+                        "named": report["named"]}}
+    P = len(res.problem.arm.space())
+    cal = Calibration(everything.arm, final.x[:P], final.std, info, None, report["coverage"], final.uncertainty)
+    nom = res.diagnosis.steps[0]
+    split_of = np.full(split.n_rows, "train", dtype=object)
+    split_of[split.test] = "test"
+    preds = _predictions(data, nom.model.problem.on(tuple(data.models)), nom.model.to_z(nom.x),
+                         res.problem.on(tuple(data.models)), res.z, split_of)
+    writer = partial(_write_result, report=report, cal=cal, predictions=preds, inputs=_inputs(robot, data_path),
+                     plot_args=(res.diagnosis, data, split.test, cal, seed))
+    return Result(report, cal, res.diagnosis, writer)
 
-    # calibration.json: the selected model on all rows (robust, MAP at the diagnosis's prior weight)
-    everything = _on_all_rows(fitted, data.models, robot)
+
+def _final(everything: Problem, res) -> FinalFit:
+    """The selected model on all rows (:func:`manipcal.pipeline.final.final_fit`): robust, MAP at the
+    diagnosis's prior weight, the noise read again at the training fit (:func:`reread_weights`)."""
+    diag, sel = res.diagnosis, res.diagnosis.selected
     free_z = sel.model.to_z(sel.free) & ~everything.fixed()
-    z_all, w_all, prior_z = _final_fit(everything, sel.model, z, free_z, diag.prior_scale)
-    unc, std = _uncertainty(everything, z_all, free_z, w_all, prior_z, sel.cv_m, P)
-    # the rows of gross residuals at the final fit: listed, and left out of the held-out figures
-    # (as on tracker data, manipcal.pipeline.run.run_calibrate)
-    d_all, flagged = _gross_rows(everything, z_all, int(free_z.sum()))
-    held_out = np.isin(np.arange(n_rows), test)
+    target = MeasureTarget(everything, free_z, sel.cv_m)
+    w, sigma = reread_weights(target.distances(res.z), int(free_z.sum()), target.dims)
+    return final_fit(target, res.z, w, _map_prior(sel.model, diag.prior_scale, sigma))
+
+
+def _joint_range(data) -> list:
+    """Each joint's [min, max] over every row [rad]."""
+    q_all = np.vstack([m.poses.q for m in data.models])
+    return np.column_stack([q_all.min(axis=0), q_all.max(axis=0)]).tolist()
+
+
+def _outliers(data, split: MeasureSplit, final: FinalFit) -> list[dict]:
+    """The rows of gross residuals at the final fit (train or held out), listed in the report and
+    left out of the held-out figures, as on tracker data."""
+    held_out = np.isin(np.arange(split.n_rows), split.test)
     pos, rows_all = np.concatenate(data.index), np.concatenate(data.rows)   # of each pose of `everything`
-    outliers = [{"row": int(rows_all[k]), "residual_mm": float(d_all[k] * 1e3),
-                 "split": "held out" if held_out[pos[k]] else "train"} for k in np.flatnonzero(flagged)]
+    outliers = [{"row": int(rows_all[k]), "residual_mm": float(final.distance[k] * 1e3),
+                 "split": "held out" if held_out[pos[k]] else "train"} for k in np.flatnonzero(final.outlier)]
     if outliers:
         log.info(f"{len(outliers)} row(s) with gross residuals, left out of the final fit and the held-out figures: "
-            + ", ".join(f"row {o['row']} ({o['residual_mm']:.2f} mm)" for o in outliers[:10])
-            + (" ..." if len(outliers) > 10 else ""))
+                 + ", ".join(f"row {o['row']} ({o['residual_mm']:.2f} mm)" for o in outliers[:10])
+                 + (" ..." if len(outliers) > 10 else ""))
+    return outliers
+
+
+def _held_out_models(data, split: MeasureSplit, flagged: np.ndarray) -> tuple:
+    """Per measurement model, its held-out poses but the gross ones (``flagged``, over every pose)."""
     flagged_by_model = np.split(flagged, np.cumsum([m.poses.n for m in data.models])[:-1])
-    per_test_ok = [i[~f[i]] for i, f in zip(per_test, flagged_by_model)]
-    test_models = tuple(m.subset(i) for m, i in zip(data.models, per_test_ok))
-    errs_train = fitted.errors(z)
+    per_test_ok = [i[~f[i]] for i, f in zip(split.per_test, flagged_by_model)]
+    return tuple(m.subset(i) for m, i in zip(data.models, per_test_ok))
+
+
+def _model_rows(diag, fitted: Problem, test_models, kinds) -> tuple[list[dict], dict]:
+    """The models table (each step's CV and held-out errors, per kind too) and the selected
+    model's held-out errors per kind."""
     held, models = {}, []
+    scored = any(m.poses.n for m in test_models)
     for st in diag.steps:
         row = {"name": st.name, "effects": ["registration", "tool"] + [m.kind for m in fitted.measurements]
                + [e.label for e in st.model.effects], "n_params": int(st.free.sum()),
                "cv_mean_mm": st.cv_m * 1e3,
                "extrapolation_cv_mm": None if np.isnan(st.cv_region_m) else st.cv_region_m * 1e3,
                "test_mean_mm": None, "test_max_mm": None}
-        if any(len(i) for i in per_test_ok):
+        if scored:
             errs = st.model.problem.on(test_models).errors(st.model.to_z(st.x))
             e = np.concatenate(errs)
             row.update(test_mean_mm=float(e.mean() * 1e3), test_max_mm=float(e.max() * 1e3),
                        test_mean_by_kind_mm={k: float(v.mean() * 1e3) for k, v in zip(kinds, errs) if v.size})
-            if st is sel:
+            if st is diag.selected:
                 held = {k: {"mean_mm": float(v.mean() * 1e3), "max_mm": float(v.max() * 1e3), "n": int(v.size)}
                         for k, v in zip(kinds, errs) if v.size}
         models.append(row)
+    return models, held
+
+
+def _named(diag, labels) -> list[str]:
+    """The physical effects named: the decisions' (the diagnosis), or with ``--effects`` (no
+    decisions) the asked-for effects whose drop-one test passes the rule."""
+    if labels is None:
+        return [d["effect"] for d in diag.decisions if d["status"] == "named" and d["effect"] != ErrorFrames.name]
+    return [e.label for e in diag.selected.model.effects if not e.geometric
+            and any(f["effect"] == e.name and f["joint"] == e.joint for f in diag.findings)]
+
+
+def _nominal_setup(data, kinds) -> str:
+    """The report's words for the set-up the nominal model fits."""
+    return "the set-up (" + ", ".join(
+        (["registration"] if any(m.frame == "tracker" for m in data.models) else [])
+        + (["tool"] if any(m.uses_tool_point for m in data.models) else [])
+        + [_NUISANCE_TEXT[k] for k in kinds if k in _NUISANCE_TEXT]) + ")"
+
+
+def _report(robot, data, data_path, split: MeasureSplit, res, final: FinalFit, test_models, labels, effects,
+            design_notes) -> dict:
+    """report.json's content of a measurement file's run (the tracker run's keys and the kinds')."""
+    diag, fitted, z = res.diagnosis, res.problem, res.z
+    sel, kinds = diag.selected, [m.kind for m in data.models]
+    models, held = _model_rows(diag, fitted, test_models, kinds)
     with threadpool_limits(limits=1, user_api="blas"):   # small QRs, as in the diagnosis
-        ident, idx = fitted.identify(z)
+        ident, _ = fitted.identify(z)
         by_kind = identifiable_by_kind(fitted, z)
-    nuisance = _nuisance(everything, z_all)
-    q_all = np.vstack([m.poses.q for m in data.models])
-    cov = coverage(robot, q_all, None)
-    named = [d["effect"] for d in diag.decisions if d["status"] == "named" and d["effect"] != ErrorFrames.name]
-    if labels is not None:   # no decisions: the asked-for effects whose drop-one test passes the rule
-        named = [e.label for e in sel.model.effects if not e.geometric
-                 and any(f["effect"] == e.name and f["joint"] == e.joint for f in diag.findings)]
+    cov = coverage(robot, np.vstack([m.poses.q for m in data.models]), None)
+    named = _named(diag, labels)
     report = {
-        "data": str(data_path), "robot": robot.source_name, "tip": robot.tip, "n_poses": n_rows,
-        "stations": list(data.stations), "kinds": kinds, "rows": n_rows, "held_out_rows": int(len(test)),
-        "points_per_pose": data.n_points,
-        "nominal_setup": "the set-up (" + ", ".join(
-            (["registration"] if any(m.frame == "tracker" for m in data.models) else [])
-            + (["tool"] if any(m.uses_tool_point for m in data.models) else [])
-            + [_NUISANCE_TEXT[k] for k in kinds if k in _NUISANCE_TEXT]) + ")",
-        "rule": {"min_rel_cv_gain": MIN_REL_GAIN, "f_test_alpha": ALPHA, "folds": FOLDS, "test_fraction": test_fraction,
-                 "cv": diag.folds, "ties": TIE_RULE},
-        "models": models, "findings": diag.findings, "decisions": diag.decisions, "outliers": outliers,
+        "data": str(data_path), "robot": robot.source_name, "tip": robot.tip, "n_poses": split.n_rows,
+        "stations": list(data.stations), "kinds": kinds, "rows": split.n_rows, "held_out_rows": int(len(split.test)),
+        "points_per_pose": data.n_points, "nominal_setup": _nominal_setup(data, kinds),
+        "rule": {"min_rel_cv_gain": MIN_REL_GAIN, "f_test_alpha": ALPHA, "folds": FOLDS,
+                 "test_fraction": split.test_fraction, "cv": diag.folds, "ties": TIE_RULE},
+        "models": models, "findings": diag.findings, "decisions": diag.decisions,
+        "outliers": _outliers(data, split, final),
         "prior": {"scale_sigmas": diag.prior_scale, "noise_sigma_mm": diag.sigma_m * 1e3,
                   "sigma": {nm: float(v) for nm, v in zip(sel.model.space().names, prior_sigma(sel.model))
                             if np.isfinite(v)}},
@@ -208,32 +335,15 @@ def run_measure_calibrate(robot, data_path, out, *, seed: int = 0, test_fraction
         "identifiable": int(ident.n_identifiable), "eliminated": ident.eliminated_names(),
         "unobservable_directions": _unobservable(fitted, z),
         "identifiable_by_kind": by_kind,
-        "train_mean_mm": {k: float(e.mean() * 1e3) for k, e in zip(kinds, errs_train) if e.size},
+        "train_mean_mm": {k: float(e.mean() * 1e3) for k, e in zip(kinds, fitted.errors(z)) if e.size},
         "held_out": held, "coverage": cov,
         "u95": (_heldout_u95(fitted, z, sel, diag.prior_scale, test_models, data.stations, cov)
-                if any(len(i) for i in per_test_ok) else None),
+                if any(m.poses.n for m in test_models) else None),
     }
     compare_with_nominal(report["models"])
     report["self_check"] = check_report(report)   # decisions against the models table: one number per model
     if labels is not None:
         report["effects_asked"] = effects
-    info = {"data": str(data_path), "n_poses": n_rows, "n_train_report": int(len(train)),
-            "n_test_report": int(len(test)), "seed": seed, "orientation": bool(arm.orientation),
-            "error_model": error_model,
-            "joint_range_rad": np.column_stack([q_all.min(axis=0), q_all.max(axis=0)]).tolist(),
-            "identifiable": int(ident.n_identifiable),
-            "measure": {**nuisance, "kinds": kinds, "held_out": held, "named": named}}
-    cal = Calibration(everything.arm, z_all[:P], std, info, None, cov, unc)
-    nom = diag.steps[0]
-    split = np.full(n_rows, "train", dtype=object)
-    split[test] = "test"
-    preds = _predictions(data, nom.model.problem.on(tuple(data.models)), nom.model.to_z(nom.x),
-                         fitted.on(tuple(data.models)), z, split)
-    def plotter(folder):
-        from ..report.measure_plots import write_measure_plots
-        return write_measure_plots(folder, report, diag, data, test, cal, seed)
-
-    _write(Path(out), report, cal, preds, force, inputs, plotter if plots else None)
     return report
 
 
@@ -350,8 +460,10 @@ def _heldout_u95(fitted: Problem, z: np.ndarray, sel, prior_scale: float, test_m
     :func:`manipcal.arm.uncertainty.heldout_u95`, one entry per held-out marker or point."""
     P = len(fitted.arm.space())
     free_z = sel.model.to_z(sel.free) & ~fitted.fixed()
-    w, sigma = _robust(fitted, z, int(free_z.sum()))
-    unc, _ = _uncertainty(fitted, z, free_z, w, _map_prior(sel.model, prior_scale, sigma), sel.cv_m, P)
+    target = MeasureTarget(fitted, free_z, sel.cv_m)
+    w, sigma = reread_weights(target.distances(z), int(free_z.sum()), target.dims)
+    unc, _ = problem_uncertainty(fitted, z, free_z, target.row_weights(w), _map_prior(sel.model, prior_scale, sigma),
+                                 sel.cv_m)
     cal = Calibration(fitted.arm, z[:P], None, {"measure": _nuisance(fitted, z)}, None, cov, unc)
     errs, radii = [], []
     for m in test_models:
@@ -368,75 +480,10 @@ def _heldout_u95(fitted: Problem, z: np.ndarray, sel, prior_scale: float, test_m
     return u95_check(np.concatenate(errs), np.concatenate(radii)) if errs else None
 
 
-def _robust(prob: Problem, z: np.ndarray, n_params: int) -> tuple[np.ndarray, float]:
-    """Robust weight of every residual row (m,) from its pose's distance
-    (:func:`manipcal.diagnosis.search.robust_weights` with each pose's row count; 1 on rows of no pose),
-    and the noise per axis sigma [m] it estimates."""
-    g = prob.cv_groups()
-    w_pose, _, sigma = robust_weights(group_norms(prob, z), n_params, dims=np.bincount(g[g >= 0]))
-    return np.where(g >= 0, w_pose[np.maximum(g, 0)], 1.0), sigma
-
-
-def _gross_rows(prob: Problem, z: np.ndarray, n_params: int) -> tuple[np.ndarray, np.ndarray]:
-    """Each pose's distance (N,) [m] at ``z`` and the gross outliers among them (N,) bool
-    (:func:`manipcal.diagnosis.search.robust_weights` with each pose's row count), poses in
-    :meth:`Problem.cv_groups` order."""
-    g = prob.cv_groups()
-    d = group_norms(prob, z)
-    return d, robust_weights(d, n_params, dims=np.bincount(g[g >= 0]))[1]
-
-
 def _map_prior(model: DiagnosisModel, prior_scale: float, sigma: float) -> Prior | None:
     """The diagnosis's MAP prior over the problem's z: the effects' stated sigmas at the weight
     ``prior_scale * sigma`` (None when the diagnosis chose no prior)."""
     return Prior(model.to_z(prior_sigma(model)), prior_scale * sigma) if prior_scale else None
-
-
-def _final_fit(prob: Problem, model: DiagnosisModel, z: np.ndarray, free_z: np.ndarray, prior_scale: float):
-    """The selected model on all rows: one IRLS round from the training fit, MAP at the
-    diagnosis's prior weight (as :func:`manipcal.pipeline.run._final_fit`). Returns z, the row
-    weights and the prior (over z)."""
-    w, sigma = _robust(prob, z, int(free_z.sum()))
-    prior = _map_prior(model, prior_scale, sigma)
-    z_all, _ = prob.fit(z, free_z, row_weight=w, prior=prior)
-    return z_all, w, prior
-
-
-def _uncertainty(prob: Problem, z: np.ndarray, free_z: np.ndarray, w: np.ndarray, prior, cv_m: float, P: int):
-    """What ``predict --uncertainty`` needs (:func:`manipcal.arm.uncertainty.fit_uncertainty`'s dict)
-    from the measurement problem: the covariance of the free parameters, sigma^2 (J^T W J +
-    G^T G + Lambda)^-1 with the gauge rows G the fit holds and the prior's rows Lambda, the
-    nuisance parameters marginalised out (the arm's block of it). The noise of a new point: the
-    weighted residuals' per row, or the one the CV error implies when every observation is a
-    3-D point (markers, sockets, tracker points; a plane contact is one distance).
-
-    Returns
-    -------
-    unc : dict
-        ``sigma_m``, ``sigma_fit_m``, ``sigma_cv_m``, ``free`` (indices into the arm's x),
-        ``factor``.
-    std : ndarray, shape (P,)
-        Standard uncertainty of the arm's parameters (0 where held).
-    """
-    idx = np.flatnonzero(free_z)
-    r, J = prob.evaluate(z)
-    ok = w > 0
-    A = (J[:, idx] * w[:, None]).T @ (J[:, idx] * w[:, None])
-    G = prob.gauge(z)[:, idx]
-    A += G.T @ G
-    if prior is not None and prior.active:
-        A += np.diag(prior.weights(free_z) ** 2)
-    dof = max(int(ok.sum()) - len(idx), 1)
-    sigma = float(np.sqrt(np.sum((r * w) ** 2) / dof))
-    cov = sigma ** 2 * np.linalg.pinv(A)
-    arm = idx < P
-    cov_arm = cov[np.ix_(arm, arm)]
-    points = all(m.kind != "plane" for m in prob.measurements)
-    sigma_cv = float(cv_m) / CHI3_MEAN if points and np.isfinite(cv_m) else None
-    std = np.zeros(P)
-    std[idx[arm]] = np.sqrt(np.maximum(np.diag(cov_arm), 0.0))
-    return ({"sigma_m": max(sigma, sigma_cv or 0.0), "sigma_fit_m": sigma, "sigma_cv_m": sigma_cv,
-             "free": idx[arm], "factor": covariance_factor(cov_arm)}, std)
 
 
 def _nuisance(prob: Problem, z: np.ndarray) -> dict:
@@ -454,29 +501,39 @@ def _nuisance(prob: Problem, z: np.ndarray) -> dict:
     return out
 
 
-def _write(out: Path, report: dict, cal: Calibration, predictions: str, force: bool = False,
-           inputs=None, plotter=None) -> None:
-    """calibration.json, predictions.csv, report.json, report.md, and with ``plotter`` the plots
-    (``plotter(folder)`` writes them, adding their keys to ``report``, and returns their names) and
-    report.html, which shows them (none without, as on tracker data), atomically as a set replacing
-    the earlier one (:func:`manipcal.io.files.output_folder`)."""
+def _write_result(out: Path, *, plots: bool, copy_meshes: bool, force: bool, report: dict, cal: Calibration,
+                  predictions: str, inputs: dict, plot_args: tuple) -> dict:
+    """The writer of a measurement file's :class:`Result`: calibration.json, predictions.csv,
+    report.json, report.md, and with ``plots`` the plots
+    (:func:`manipcal.report.measure_plots.write_measure_plots` on ``plot_args``: the diagnosis, the
+    data, the held-out rows, the calibration, the seed) and report.html, which shows them (none
+    without, as on tracker data), atomically as a set replacing the earlier one
+    (:func:`manipcal.io.files.output_folder`). Returns the report written (a copy of ``report``
+    with the plots' and the files' keys)."""
     from ..report.markdown import report_markdown
     from ..report.html import write_arm_report_html
+    from ..report.measure_plots import write_measure_plots
 
+    if copy_meshes:
+        raise CalibrationError(f"{inputs['DATA']}: copy_meshes is for a tracker CSV's run (it writes calibrated.urdf); "
+                               "a measurement CSV's writes none")
+    report = copy.deepcopy(report)   # each write starts from the computed report
     with output_folder(out, command="calibrate", force=force, inputs=inputs) as tmp:
         cal.save(tmp / "calibration.json")
         (tmp / "predictions.csv").write_text(predictions)
-        if plotter is not None:
-            report["plots"] = plotter(tmp)
+        if plots:
+            diag, data, test, cal_, seed = plot_args
+            report["plots"] = write_measure_plots(tmp, report, diag, data, test, cal_, seed)
         # report.html embeds the plots: without them there is none (report.json says so)
-        report["report_html"] = "report.html" if plotter is not None else None
+        report["report_html"] = "report.html" if plots else None
         markdown = report_markdown(report, cal) + _markdown(report)
         (tmp / "report.json").write_text(json.dumps(report, indent=1, default=json_default) + "\n")
         (tmp / "report.md").write_text(markdown)
-        if plotter is not None:
+        if plots:
             write_arm_report_html(tmp, report=report, markdown=markdown)
         else:
             log.info("report.html not written: plots are disabled (it shows them)")
+    return report
 
 
 def identifiable_by_kind(prob: Problem, z: np.ndarray) -> dict:

@@ -13,7 +13,8 @@ import contextlib
 import warnings
 import copy
 import json
-from dataclasses import replace
+from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -23,19 +24,19 @@ from ..arm.model import ArmModel
 from ..arm.calibration import Calibration, predicted_points
 from ..arm.coverage import LEARNED_LABEL, coverage
 from ..diagnosis.search import (ALPHA, MIN_REL_GAIN, TIE_RULE, Diagnosis, Step, free_columns, Linearised, block_findings,
-                       default_folds, diagnose, fold_description, geometry_effects, robust_weights)
+                       default_folds, diagnose, fold_description, geometry_effects)
 from ..effects import ErrorFrames, Transmission
 from ..effects.effect import PoseSet, direction_from_order, registered_effects
 from ..errors import CalibrationError, CalibrationWarning
 from ..arm.fitting import rotation_residual, calibrate_model, prior_sigma, stacked
 from ..arm.uncertainty import fit_uncertainty, heldout_u95
-from ..core.identify import Prior
 from ..io.files import check_output_set, json_default, output_folder
 from ..diagnosis.design import design_note_warning, still_joint_notes
 from ..diagnosis.plausibility import check_arm_plausibility
 from ..core.large_n import progress_scope, search_note, search_subset
 from ..diagnosis.selfcheck import check_report
 from ..io.tracker import TrackerData, check_enough_poses
+from .final import FinalFit, TrackerTarget, final_fit, step_prior, step_weights
 from .result import Result
 
 log = logging.getLogger(__name__)
@@ -307,18 +308,110 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
     Each step is logged at INFO level on the ``manipcal`` logger (the command line shows them on
     stderr; ``-q`` silences them).
     """
-    poses_all, stations = poses_from_data(data)
+    run = _prepare(robot, data, effects, seed, test_fraction, orientation, prior)
+    diag = _search(robot, run, prior, folds, seed, error_model)
+    design_notes = _design_notes(robot, diag, run.poses, run.rot, error_model, data.source)
+    final_model, final = _final(robot, run, diag, prior)
+    outliers = _outliers(run, final)
+    # held-out figures leave out the rows flagged as gross outliers (listed in the report)
+    test_ok = run.test[~final.outlier[run.test]] if len(run.test) else run.test
+    models = [_model_row(run, st, test_ok) for st in diag.steps]
+    learned_tr = None   # the learned model fitted on the training poses (the report's figures and plots)
+    if run.want_learned:
+        learned_tr = _fit_learned(robot, diag.selected.model, diag.selected.x, run.poses_tr, run.p_tr, seed)
+        models.append(_learned_row(run, diag.selected, learned_tr, models[-1], test_ok))
+    cal = _calibration(robot, run, diag, final_model, final, seed, error_model, prior)
+    check = _training_check(robot, run, diag, prior, test_ok)
+    report = _tracker_report(robot, run, diag, models, outliers, design_notes, final, cal, check, folds)
+    if prior is not None:   # which directions the data left to the fleet's prior, where the unit lies in its fleet
+        _fleet_section(report, prior, cal, diag, final_model, final, run)
+    # refuse to write a report that contradicts itself (a bug, raised as such)
+    report["self_check"] = check_report(report, check.predicted_mm)
+    compare_with_nominal(report["models"])  # every row says whether it predicts worse than the nominal
+    writer = partial(_write_tracker_result, report=report, cal=cal, diag=diag, robot=robot, run=run, seed=seed,
+                     u95=check.u95_train_fit, learned_tr=learned_tr, inputs=_inputs(robot, data, prior))
+    return Result(report, cal, diag, writer)
+
+
+@dataclass(frozen=True)
+class TrackerRun:
+    """A tracker file's poses, how a run splits them and what it fits.
+
+    Attributes
+    ----------
+    data : TrackerData
+    poses : PoseSet
+        Every pose.
+    stations : tuple of str
+    labels : list of str or None
+        ``--effects``' labels but ``learned`` (None: the diagnosis).
+    want_learned : bool
+        ``learned`` asked for.
+    test_fraction : float
+    holdout_note : str or None
+        Why no pose is held out, when none is by default.
+    train, test, search : ndarray of int
+        The training poses, the held-out ones, and the training poses the search runs on
+        (:func:`manipcal.core.large_n.search_subset`).
+    orientation : bool
+        Whether the probe orientations are fitted.
+    rot : ndarray, shape (N, 3, 3), or None
+        The measured orientations fitted (None without).
+    """
+
+    data: TrackerData
+    poses: PoseSet
+    stations: tuple
+    labels: list | None
+    want_learned: bool
+    test_fraction: float
+    holdout_note: str | None
+    train: np.ndarray
+    test: np.ndarray
+    search: np.ndarray
+    orientation: bool
+    rot: np.ndarray | None
+
+    @property
+    def poses_tr(self) -> PoseSet:
+        """The search's poses."""
+        return self.poses.subset(self.search)
+
+    @property
+    def p_tr(self) -> np.ndarray:
+        """The search's measured points (n, 3) [m]."""
+        return self.data.p[self.search]
+
+    @property
+    def rot_tr(self) -> np.ndarray | None:
+        """The search's measured orientations (n, 3, 3), or None."""
+        return None if self.rot is None else self.rot[self.search]
+
+
+def _labels(effects: str | None, robot) -> tuple[list[str] | None, bool]:
+    """``--effects``' labels but ``learned`` (None without ``--effects``), and whether it asks for ``learned``."""
     labels = parse_effects(effects, robot.n_joints, robot.joint_types()) if effects else None
-    want_learned = bool(labels and "learned" in labels)
+    want_learned = bool(labels and LEARNED_LABEL in labels)
     if labels is not None:
-        labels = [lab for lab in labels if lab != "learned"]
-    if prior is None:   # enough poses for the largest model we may fit: registration + tool + 6 per joint
+        labels = [lab for lab in labels if lab != LEARNED_LABEL]
+    return labels, want_learned
+
+
+def _check_poses(robot, data: TrackerData, labels, prior) -> None:
+    """Enough poses for the largest model a run may fit (registration + tool + 6 per joint), or
+    under a fleet's prior, which holds the effects, for the set-up only."""
+    if prior is None:
         check_enough_poses(data, 3 + 6 * robot.n_joints, "of the geometric model (tool and error frames)", per_station=6)
-    else:   # the fleet's prior holds the effects: the data need to determine the set-up only
-        prior.check_robot(robot)
-        if labels is not None:
-            raise CalibrationError("--prior: the diagnosis runs under the fleet's prior; leave --effects out")
-        check_enough_poses(data, 3, "of the tool (the fleet's prior holds the effects)", per_station=6)
+        return
+    prior.check_robot(robot)
+    if labels is not None:
+        raise CalibrationError("--prior: the diagnosis runs under the fleet's prior; leave --effects out")
+    check_enough_poses(data, 3, "of the tool (the fleet's prior holds the effects)", per_station=6)
+
+
+def _holdout(data: TrackerData, test_fraction: float | None, seed: int):
+    """``(test_fraction, holdout_note, train, test)``: a quarter held out by default, none below
+    :data:`HOLDOUT_MIN_POSES` poses (the note says why)."""
     holdout_note = None
     if test_fraction is None:
         test_fraction = 0.25 if data.n >= HOLDOUT_MIN_POSES else 0.0
@@ -330,116 +423,170 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
     train, test = split_blocks(data.n, test_fraction, seed)
     if len(test) and len(train) < 0.5 * data.n:
         raise CalibrationError(f"{data.source}: test fraction {test_fraction} leaves too few training poses")
+    return test_fraction, holdout_note, train, test
+
+
+def _prepare(robot, data: TrackerData, effects, seed, test_fraction, orientation, prior) -> TrackerRun:
+    """The run's options checked and its poses split (:class:`TrackerRun`)."""
+    poses_all, stations = poses_from_data(data)
+    labels, want_learned = _labels(effects, robot)
+    _check_poses(robot, data, labels, prior)
+    test_fraction, holdout_note, train, test = _holdout(data, test_fraction, seed)
     # above large_n.SEARCH_MAX_POSES training poses the search runs on a subset of them (the report says so)
     search = search_subset(train, seed)
-    poses_tr, p_tr = poses_all.subset(search), data.p[search]
     if orientation is None:  # default: use the probe orientations when the file has them
         orientation = data.rot is not None
     if orientation and data.rot is None:
         raise CalibrationError(f"{data.source}: --orientation needs the rx, ry, rz columns")
-    rot_all = data.rot if orientation else None
-    rot_tr = None if rot_all is None else rot_all[search]
     log.info(f"{data.source}: {data.n} poses, {len(stations)} station(s); {len(train)} for training, "
-        f"{len(test)} held out for the report" + (f"; the search on {len(search)} of the training poses"
-                                                   if len(search) < len(train) else ""))
+             f"{len(test)} held out for the report" + (f"; the search on {len(search)} of the training poses"
+                                                        if len(search) < len(train) else ""))
+    return TrackerRun(data, poses_all, stations, labels, want_learned, test_fraction, holdout_note, train, test,
+                      search, bool(orientation), data.rot if orientation else None)
+
+
+def _search(robot, run: TrackerRun, prior, folds: int, seed: int, error_model: str) -> Diagnosis:
+    """The diagnosis on the search's poses: under a fleet's prior, the search, or the asked-for effects."""
     if prior is not None:
         from ..fleet.calibrate import diagnose_fleet
-        diag = diagnose_fleet(prior, robot, poses_tr, p_tr, stations, folds=folds, seed=seed, error_model=error_model,
-                              rot_meas=rot_tr)
-    elif labels is None:
-        diag = diagnose(robot, poses_tr, p_tr, stations, folds=folds, seed=seed, error_model=error_model,
-                        rot_meas=rot_tr)
-    else:
-        diag = _explicit(robot, poses_tr, p_tr, stations, labels, error_model, folds, seed, rot_tr)
+        return diagnose_fleet(prior, robot, run.poses_tr, run.p_tr, run.stations, folds=folds, seed=seed,
+                              error_model=error_model, rot_meas=run.rot_tr)
+    if run.labels is None:
+        return diagnose(robot, run.poses_tr, run.p_tr, run.stations, folds=folds, seed=seed, error_model=error_model,
+                        rot_meas=run.rot_tr)
+    return _explicit(robot, run.poses_tr, run.p_tr, run.stations, run.labels, error_model, folds, seed, run.rot_tr)
 
-    design_notes = _design_notes(robot, diag, poses_all, rot_all, error_model, data.source)
-    log.info(f"final fit of '{diag.selected.name}' on all {data.n} poses")
-    # the final fit sees all poses: the transmission ranges (clamped beyond) widen to them
-    final_model = with_ranges_of(diag.selected.model, robot, poses_all)
+
+def _final(robot, run: TrackerRun, diag: Diagnosis, prior) -> tuple[ArmModel, FinalFit]:
+    """The selected model on all poses (:func:`manipcal.pipeline.final.final_fit`), fitted as the
+    diagnosis fitted it on the training poses: under the step's own state (:func:`step_weights`,
+    :func:`step_prior`). Returns the model (its transmission ranges widened to all poses,
+    :func:`with_ranges_of`) and the fit."""
+    sel = diag.selected
+    log.info(f"final fit of '{sel.name}' on all {run.data.n} poses")
+    final_model = with_ranges_of(sel.model, robot, run.poses)
     base_prior = None if prior is None else prior.prior(final_model)   # the fleet's, unscaled
-    with progress_scope(f"final fit on {data.n} poses"):
-        x_all, fit_all, ident, outlier, d_all = _final_fit(final_model, diag.selected, poses_all, data.p, rot_all,
-                                                           search, base_prior)
-    held = np.isin(np.arange(data.n), test)
-    outliers = [{"row": int(data.rows[i]), "residual_mm": float(d_all[i] * 1e3),
-                 "split": "held out" if held[i] else "train"} for i in np.flatnonzero(outlier)]
+    target = TrackerTarget(final_model, run.poses, run.data.p, run.rot, prior_scale=diag.prior_scale, cv_m=sel.cv_m,
+                           base_prior=base_prior)
+    weights = step_weights(target.distances(sel.x), sel.state, run.search)
+    with progress_scope(f"final fit on {run.data.n} poses"):
+        final = final_fit(target, sel.x, weights, step_prior(prior_sigma(final_model), sel.state, base_prior))
+    return final_model, final
+
+
+def _outliers(run: TrackerRun, final: FinalFit) -> list[dict]:
+    """The rows the final fit flags as gross, each with its residual and split, logged."""
+    held = np.isin(np.arange(run.data.n), run.test)
+    outliers = [{"row": int(run.data.rows[i]), "residual_mm": float(final.distance[i] * 1e3),
+                 "split": "held out" if held[i] else "train"} for i in np.flatnonzero(final.outlier)]
     if outliers:
         log.info(f"{len(outliers)} row(s) with gross residuals, left out of the final fit: "
-            + ", ".join(f"row {o['row']} ({o['residual_mm']:.2f} mm)" for o in outliers[:10])
-            + (" ..." if len(outliers) > 10 else ""))
-    # held-out figures leave out the rows flagged as gross outliers (listed in the report)
-    test_ok = test[~outlier[test]] if len(test) else test
-    models = []
-    for st in diag.steps:
-        row = {"name": st.name, "effects": ["registration", "tool"] + [e.label for e in st.model.effects],
-               "n_params": int(st.free.sum()), "cv_mean_mm": st.cv_m * 1e3,
-               "extrapolation_cv_mm": None if np.isnan(st.cv_region_m) else st.cv_region_m * 1e3}
-        if len(test_ok):
-            err = _errors_mm(st.model, st.x, poses_all.subset(test_ok), data.p[test_ok])
-            row.update(test_mean_mm=float(err.mean()), test_max_mm=float(err.max()))
-            if rot_all is not None:
-                R, _ = st.model.evaluate_orientation(st.x, poses_all.subset(test_ok), jacobian=False)
-                ang = np.degrees(np.linalg.norm(rotation_residual(rot_all[test_ok], R), axis=1))
-                row.update(test_rot_mean_deg=float(ang.mean()), test_rot_max_deg=float(ang.max()))
-        else:
-            row.update(test_mean_mm=None, test_max_mm=None)
-        models.append(row)
+                 + ", ".join(f"row {o['row']} ({o['residual_mm']:.2f} mm)" for o in outliers[:10])
+                 + (" ..." if len(outliers) > 10 else ""))
+    return outliers
 
-    sel = diag.selected
-    learned_tr = None   # the learned model fitted on the training poses (the report's figures and plots)
-    if want_learned:
-        learned_tr = _fit_learned(robot, sel.model, sel.x, poses_tr, p_tr, seed)
-        row = {"name": f"{sel.name} + learned", "effects": models[-1]["effects"] + ["learned"],
-               # the learned model's own CV is an RMS per coordinate, not comparable: not quoted
-               "n_params": int(sel.free.sum()) + int(np.size(learned_tr.coef_)), "cv_mean_mm": None}
-        if len(test_ok):
-            err = _errors_mm(sel.model, sel.x, poses_all.subset(test_ok), data.p[test_ok], learned_tr)
-            row.update(test_mean_mm=float(err.mean()), test_max_mm=float(err.max()))
-        else:
-            row.update(test_mean_mm=None, test_max_mm=None)
-        models.append(row)
-    std = np.zeros(len(x_all))
-    std[np.sort(ident.kept)] = fit_all.std  # the fit's order is the free mask's: sorted
-    learned = None
-    if want_learned:
-        learned = _fit_learned(robot, final_model, x_all, poses_all, data.p, seed)
-    info = {"data": str(data.source), "n_poses": int(data.n), "n_train_report": int(len(train)),
-            "n_search": int(len(search)),
-            "orientation": bool(orientation),
-            "n_test_report": int(len(test)), "seed": seed, "error_model": error_model,
-            "fit_mean_all_mm": float(_errors_mm(final_model, x_all, poses_all, data.p).mean()),
+
+def _model_row(run: TrackerRun, st: Step, test_ok: np.ndarray) -> dict:
+    """A step's row of the models table: its CV errors and its errors on the held-out poses
+    ``test_ok`` [mm] (and their orientation errors [deg] when fitted)."""
+    row = {"name": st.name, "effects": ["registration", "tool"] + [e.label for e in st.model.effects],
+           "n_params": int(st.free.sum()), "cv_mean_mm": st.cv_m * 1e3,
+           "extrapolation_cv_mm": None if np.isnan(st.cv_region_m) else st.cv_region_m * 1e3}
+    if not len(test_ok):
+        row.update(test_mean_mm=None, test_max_mm=None)
+        return row
+    err = _errors_mm(st.model, st.x, run.poses.subset(test_ok), run.data.p[test_ok])
+    row.update(test_mean_mm=float(err.mean()), test_max_mm=float(err.max()))
+    if run.rot is not None:
+        R, _ = st.model.evaluate_orientation(st.x, run.poses.subset(test_ok), jacobian=False)
+        ang = np.degrees(np.linalg.norm(rotation_residual(run.rot[test_ok], R), axis=1))
+        row.update(test_rot_mean_deg=float(ang.mean()), test_rot_max_deg=float(ang.max()))
+    return row
+
+
+def _learned_row(run: TrackerRun, sel: Step, learned_tr, last: dict, test_ok: np.ndarray) -> dict:
+    """The models table's row of the selected model with the learned residual model on top."""
+    row = {"name": f"{sel.name} + learned", "effects": last["effects"] + [LEARNED_LABEL],
+           # the learned model's own CV is an RMS per coordinate, not comparable: not quoted
+           "n_params": int(sel.free.sum()) + int(np.size(learned_tr.coef_)), "cv_mean_mm": None}
+    if len(test_ok):
+        err = _errors_mm(sel.model, sel.x, run.poses.subset(test_ok), run.data.p[test_ok], learned_tr)
+        row.update(test_mean_mm=float(err.mean()), test_max_mm=float(err.max()))
+    else:
+        row.update(test_mean_mm=None, test_max_mm=None)
+    return row
+
+
+def _calibration(robot, run: TrackerRun, diag: Diagnosis, final_model, final: FinalFit, seed: int, error_model: str,
+                 prior) -> Calibration:
+    """calibration.json: the final fit, the learned model on it (asked for), the coverage of its
+    drivers over all poses and its uncertainty; checked for plausibility (the wrong robot or units)."""
+    data = run.data
+    learned = _fit_learned(robot, final_model, final.x, run.poses, data.p, seed) if run.want_learned else None
+    ident = final.detail[1]
+    info = {"data": str(data.source), "n_poses": int(data.n), "n_train_report": int(len(run.train)),
+            "n_search": int(len(run.search)),
+            "orientation": run.orientation,
+            "n_test_report": int(len(run.test)), "seed": seed, "error_model": error_model,
+            "fit_mean_all_mm": float(_errors_mm(final_model, final.x, run.poses, data.p).mean()),
             "identifiable": int(ident.n_identifiable), "eliminated": ident.eliminated_names(),
             **({"fleet_prior": str(prior.source)} if prior is not None else {}),
             "joint_range_rad": np.column_stack([data.q.min(axis=0), data.q.max(axis=0)]).tolist()}
     cov = coverage(robot, data.q, data.temp_c)  # the drivers' ranges over the poses of the final fit
-    log.info("uncertainty: the parameters' covariance and the noise (u95)")
-    unc = fit_uncertainty(final_model, x_all, poses_all, data.p, np.sort(ident.kept), diag.prior_scale, rot_all,
-                          sel.cv_m, prior=base_prior)
-    cal = Calibration(final_model, x_all, std, info, learned, cov, unc)
+    cal = Calibration(final_model, final.x, final.std, info, learned, cov, final.uncertainty)
     check_arm_plausibility(cal, diag.steps[0].cv_m, data.source)   # the wrong robot or units: no findings
-    # u95 of the training-pose fit (the one predictions.csv shows), checked on the held-out poses
-    cal_tr = Calibration(sel.model, sel.x, coverage=coverage(robot, data.q[search], None if data.temp_c is None
-                                                             else data.temp_c[search]),
-                         uncertainty=fit_uncertainty(sel.model, sel.x, poses_tr, p_tr, sel.free, diag.prior_scale,
-                                                     rot_tr, sel.cv_m,
-                                                     prior=None if prior is None else prior.prior(sel.model)))
-    u95_train_fit = cal_tr.u95(data.q, station=data.station, temp_c=data.temp_c, direction=poses_all.direction)
-    predicted_mm = None   # the held-out error by the training-pose calibration's own predict
-    if len(test_ok):
-        p_pred = cal_tr.predict(data.q[test_ok], station=data.station[test_ok],
-                                temp_c=None if data.temp_c is None else data.temp_c[test_ok],
-                                direction=None if poses_all.direction is None else poses_all.direction[test_ok])
-        predicted_mm = float(np.linalg.norm(p_pred - data.p[test_ok], axis=1).mean() * 1e3)
-    u95_check = heldout_u95(cal_tr, poses_all.subset(test_ok), data.p[test_ok]) if len(test_ok) else None
-    report = {
-        "data": str(data.source), "robot": robot.source_name, "tip": robot.tip,
-        "n_poses": int(data.n), "stations": list(stations),
+    return cal
+
+
+@dataclass(frozen=True)
+class TrainingCheck:
+    """The training-pose calibration (the one predictions.csv shows) against the held-out poses.
+
+    Attributes
+    ----------
+    u95_train_fit : ndarray, shape (N,) [m]
+        Its u95 at every pose.
+    predicted_mm : float or None
+        The held-out mean error by its own predict [mm] (None without held-out poses).
+    u95 : dict or None
+        :func:`manipcal.arm.uncertainty.heldout_u95` on the held-out poses.
+    """
+
+    u95_train_fit: np.ndarray
+    predicted_mm: float | None
+    u95: dict | None
+
+
+def _training_check(robot, run: TrackerRun, diag: Diagnosis, prior, test_ok: np.ndarray) -> TrainingCheck:
+    """u95 of the training-pose fit, checked on the held-out poses ``test_ok``."""
+    sel, data = diag.selected, run.data
+    unc = fit_uncertainty(sel.model, sel.x, run.poses_tr, run.p_tr, sel.free, diag.prior_scale, run.rot_tr, sel.cv_m,
+                          prior=None if prior is None else prior.prior(sel.model))
+    cal_tr = Calibration(sel.model, sel.x, coverage=coverage(robot, data.q[run.search], None if data.temp_c is None
+                                                             else data.temp_c[run.search]), uncertainty=unc)
+    u95_train_fit = cal_tr.u95(data.q, station=data.station, temp_c=data.temp_c, direction=run.poses.direction)
+    if not len(test_ok):
+        return TrainingCheck(u95_train_fit, None, None)
+    p_pred = cal_tr.predict(data.q[test_ok], station=data.station[test_ok],
+                            temp_c=None if data.temp_c is None else data.temp_c[test_ok],
+                            direction=None if run.poses.direction is None else run.poses.direction[test_ok])
+    predicted_mm = float(np.linalg.norm(p_pred - data.p[test_ok], axis=1).mean() * 1e3)
+    return TrainingCheck(u95_train_fit, predicted_mm, heldout_u95(cal_tr, run.poses.subset(test_ok), data.p[test_ok]))
+
+
+def _tracker_report(robot, run: TrackerRun, diag: Diagnosis, models, outliers, design_notes, final: FinalFit,
+                    cal: Calibration, check: TrainingCheck, folds: int) -> dict:
+    """report.json's content of a tracker run (before the fleet's section and the self-check)."""
+    sel, ident = diag.selected, final.detail[1]
+    return {
+        "data": str(run.data.source), "robot": robot.source_name, "tip": robot.tip,
+        "n_poses": int(run.data.n), "stations": list(run.stations),
         "rule": {"min_rel_cv_gain": MIN_REL_GAIN, "f_test_alpha": ALPHA, "folds": folds,
-                 "test_fraction": test_fraction,
-                 "cv": diag.folds or fold_description(len(search), folds), "ties": TIE_RULE},
-        "holdout_note": holdout_note,
-        "search_note": search_note(len(train), len(search)),
-        "n_search": int(len(search)),
+                 "test_fraction": run.test_fraction,
+                 "cv": diag.folds or fold_description(len(run.search), folds), "ties": TIE_RULE},
+        "holdout_note": run.holdout_note,
+        "search_note": search_note(len(run.train), len(run.search)),
+        "n_search": int(len(run.search)),
         "models": models,
         "findings": diag.findings,
         "decisions": diag.decisions,
@@ -453,29 +600,31 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
         "selected": sel.name,
         "identifiability": {"n_identifiable": int(ident.n_identifiable),
                             "eliminated": ident.folds_into(atol=1e-6), "design_notes": design_notes},
-        "coverage": cov,
-        "u95": u95_check,
+        "coverage": cal.coverage,
+        "u95": check.u95,
     }
-    if prior is not None:   # which directions the data left to the fleet's prior, where the unit lies in its fleet
-        from ..fleet.calibrate import fleet_section
-        _, J_all = stacked(final_model, x_all, poses_all, data.p, rot_meas=rot_all)
-        w_all = np.where(outlier, 0.0, 1.0)
-        report["fleet"] = fleet_section(prior, cal, diag, (J_all * w_all[:, None, None]).reshape(-1, J_all.shape[2]),
-                                        np.sort(ident.kept))
-        report["prior"]["fleet"] = prior.source
-    # refuse to write a report that contradicts itself (a bug, raised as such)
-    report["self_check"] = check_report(report, predicted_mm)
-    compare_with_nominal(report["models"])  # every row says whether it predicts worse than the nominal
 
-    def writer(out: Path, *, plots: bool, copy_meshes: bool, force: bool) -> dict:
-        # each write starts from the computed report (it adds the plots' and the files' keys)
-        written = copy.deepcopy(report)
-        _write_outputs(out, written, cal, diag, robot, poses_all, data, search, test, plots, seed,
-                       copy_meshes=copy_meshes, u95=u95_train_fit, learned_tr=learned_tr, force=force,
-                       inputs=_inputs(robot, data, prior))
-        return written
 
-    return Result(report, cal, diag, writer)
+def _fleet_section(report: dict, prior, cal: Calibration, diag: Diagnosis, final_model, final: FinalFit,
+                   run: TrackerRun) -> None:
+    """Add to ``report`` which directions the data left to the fleet's prior and where the unit
+    lies in its fleet (:func:`manipcal.fleet.calibrate.fleet_section`)."""
+    from ..fleet.calibrate import fleet_section
+    _, J_all = stacked(final_model, final.x, run.poses, run.data.p, rot_meas=run.rot)
+    w_all = np.where(final.outlier, 0.0, 1.0)
+    report["fleet"] = fleet_section(prior, cal, diag, (J_all * w_all[:, None, None]).reshape(-1, J_all.shape[2]),
+                                    np.sort(final.detail[1].kept))
+    report["prior"]["fleet"] = prior.source
+
+
+def _write_tracker_result(out: Path, *, plots: bool, copy_meshes: bool, force: bool, report: dict, cal, diag,
+                          robot, run: TrackerRun, seed: int, u95, learned_tr, inputs) -> dict:
+    """The writer of a tracker run's :class:`Result`: each write starts from the computed report
+    (it adds the plots' and the files' keys) and returns the report written."""
+    written = copy.deepcopy(report)
+    _write_outputs(out, written, cal, diag, robot, run.poses, run.data, run.search, run.test, plots, seed,
+                   copy_meshes=copy_meshes, u95=u95, learned_tr=learned_tr, force=force, inputs=inputs)
+    return written
 
 
 def _design_notes(robot, diag: Diagnosis, poses: PoseSet, rot, error_model: str, source) -> list[dict]:
@@ -497,55 +646,6 @@ def with_ranges_of(model: ArmModel, robot, poses: PoseSet) -> ArmModel:
     :class:`manipcal.effects.Transmission`) prepared on them; the parameter layout is unchanged.
     The final fit sees all poses, so the ranges the diagnosis's training poses gave widen to them."""
     return model.with_effects([e.prepare(robot, poses) if isinstance(e, Transmission) else e for e in model.effects])
-
-
-def _final_fit(model, step, poses, p_meas, rot_meas, train, base_prior=None):
-    """The selected model on all poses, fitted as the diagnosis fitted it on the training poses.
-
-    Under the step's own state (:class:`manipcal.diagnosis.search.SearchState`): the training poses keep
-    their robust weights, the other poses get the Huber weights of their distance at the
-    step's fit relative to the step's noise (0 beyond :data:`manipcal.diagnosis.search.OUTLIER_K` of it),
-    and the prior weight is the step's (``prior_scale`` x its noise). The noise is not re-read
-    from these residuals: the held-out poses' residuals at a fit that did not see them are
-    prediction errors, not noise, and the weights and the prior weight would follow them. With
-    every pose in training the fit starts at its optimum and stays there: calibration.json is
-    the model the report scores (20 planned poses of a simulated compliant iiwa, seed 4: the
-    refit with the noise re-read scored 1.43x the noise floor, the step's own fit 1.38x). The flags returned are those of the final residuals.
-
-    Parameters
-    ----------
-    model : ArmModel
-        The selected model, prepared on all poses (:func:`with_ranges_of`).
-    step : Step
-        The diagnosis's selected model: its fit ``x`` on the training poses and its state.
-    train : ndarray of int
-        The training poses among ``poses``.
-    base_prior : Prior, optional
-        The diagnosis's prior, unscaled (a fleet's); the effects' own by default.
-
-    Returns
-    -------
-    x, fit, ident
-        As :func:`manipcal.arm.fitting.calibrate_model`.
-    outlier : ndarray of bool, shape (N,)
-    d : ndarray, shape (N,) [m]
-        Distance error of each pose at the final fit.
-    """
-    per_pose = 3 if rot_meas is None else 6
-    state = step.state
-    p, _ = model.evaluate(step.x, poses, jacobian=False)
-    d0 = np.linalg.norm(p - p_meas, axis=1)
-    w = np.ones(poses.n)
-    if state.row_weight is not None:   # the robust fit: Huber at the step's noise
-        w = robust_weights(d0, sigma=state.sigma_m)[0]
-        w[train] = state.row_weight
-    prior = (replace(Prior(prior_sigma(model), 0.0) if base_prior is None else base_prior, scale=state.scale)
-             if state.scale > 0 else None)
-    x_all, fit, ident = calibrate_model(model, poses, p_meas, step.x, rot_meas=rot_meas,
-                                        row_weight=None if state.row_weight is None else w, prior=prior)
-    p, _ = model.evaluate(x_all, poses, jacobian=False)
-    d = np.linalg.norm(p - p_meas, axis=1)
-    return x_all, fit, ident, robust_weights(d, ident.n_identifiable, per_pose)[1], d
 
 
 def suggested_effects(model, suggestions: list) -> str | None:
@@ -687,8 +787,9 @@ def _write_predictions(path, diag, robot, poses, data, test, u95=None) -> None:
 
 def calibrate(data, robot="iiwa7", *, tip: str | None = None, kinematics=None, effects: str | None = None,
               seed: int = 0, test_fraction: float | None = None, error_model: str = "full",
-              orientation: bool | None = None) -> Result:
-    """Diagnose and calibrate a robot from a tracker file: the Python API of ``manipcal calibrate``.
+              orientation: bool | None = None, **measure) -> Result:
+    """Diagnose and calibrate a robot from a tracker or measurement file: the Python API of
+    ``manipcal calibrate``.
 
     ::
 
@@ -702,7 +803,9 @@ def calibrate(data, robot="iiwa7", *, tip: str | None = None, kinematics=None, e
     ----------
     data : str, Path or TrackerData
         A tracker CSV (``q1..qN`` [rad], ``x, y, z`` [mm], optional ``station``, ``temp_c``,
-        ``dir1..dirN``), or one read already (:func:`manipcal.read_tracker_csv`).
+        ``dir1..dirN``), or one read already (:func:`manipcal.read_tracker_csv`); or a
+        measurement CSV (several markers ``x1..zK``, ``plane`` or ``socket`` contacts:
+        :func:`manipcal.pipeline.measure.calibrate_measurements`).
     robot : str, Path or Robot
         A robot name (``iiwa7``, ``ur10``, ...), a URDF path, or a loaded robot.
     tip : str, optional
@@ -710,7 +813,10 @@ def calibrate(data, robot="iiwa7", *, tip: str | None = None, kinematics=None, e
     kinematics : str or Path, optional
         A Universal Robots kinematics file as the nominal model (:func:`manipcal.ur_robot`).
     effects, seed, test_fraction, error_model, orientation
-        As :func:`calibrate_tracker` takes them.
+        As :func:`calibrate_tracker` takes them (``orientation`` only on a tracker file).
+    **measure
+        On a measurement CSV only: ``socket_distances``, ``tool0`` [m], ``limit_tol``, ``ripple``
+        (:func:`manipcal.pipeline.measure.calibrate_measurements`).
 
     Returns
     -------
@@ -720,8 +826,8 @@ def calibrate(data, robot="iiwa7", *, tip: str | None = None, kinematics=None, e
     Raises
     ------
     CalibrationError
-        A bad file (named with its row and column), or a measurement CSV (several markers, planes
-        or sockets), which only the command line calibrates so far.
+        A bad file (named with its row and column); ``orientation`` on a measurement CSV, or a
+        measurement option on a tracker file.
     """
     from ..arm.robot import Robot
     from ..io.measurement_csv import is_measurement_csv
@@ -730,10 +836,17 @@ def calibrate(data, robot="iiwa7", *, tip: str | None = None, kinematics=None, e
 
     if not isinstance(robot, Robot):
         robot = nominal_robot(robot, tip, kinematics)
+    if not isinstance(data, TrackerData) and is_measurement_csv(data):
+        from .measure import calibrate_measurements
+        if orientation is not None:
+            raise CalibrationError(f"{data}: orientation is for a tracker CSV with rx, ry, rz columns; a measurement "
+                                   "CSV has none (markers give the tip's orientation through their offsets)")
+        return calibrate_measurements(robot, data, effects=effects, seed=seed, test_fraction=test_fraction,
+                                      error_model=error_model, **measure)
+    if measure:
+        raise CalibrationError(f"{getattr(data, 'source', data)}: {', '.join(sorted(measure))}: options of a "
+                               "measurement CSV (several markers, plane or socket contacts); this is a tracker file")
     if not isinstance(data, TrackerData):
-        if is_measurement_csv(data):
-            raise CalibrationError(f"{data}: a measurement CSV (markers, planes, sockets); the Python API takes "
-                                   "tracker files so far: run `manipcal calibrate` on it")
         data = read_tracker_csv(data, robot.n_joints, robot.lower, robot.upper, joint_types=robot.joint_types())
     return calibrate_tracker(robot, data, effects=effects, seed=seed, test_fraction=test_fraction,
                              error_model=error_model, orientation=orientation)
