@@ -23,7 +23,8 @@ import logging
 from .arm.calibration import Calibration, load_calibration
 from .errors import CalibrationError
 from .pipeline.result import Result
-from .pipeline.run import calibrate, run_calibrate
+from .pipeline.api import calibrate
+from .pipeline.run import run_calibrate
 from .arm.robot import Robot, load_robot
 from .io.tracker import TrackerData, read_tracker_csv, write_tracker_csv
 from .io.ur_kinematics import ur_robot

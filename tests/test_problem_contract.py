@@ -5,8 +5,8 @@ import numpy as np
 
 from manipcal.arm.model import ArmModel
 from manipcal.effects import ErrorFrames, JointOffset, PoseSet, error_frame_names
-from manipcal.arm.fitting import calibrate_model
-from manipcal.core.problem import Problem, TrackerProblem, fit, group_norms, identify, jacobian_error
+from manipcal.arm.fitting import TrackerProblem, calibrate_model
+from manipcal.core.problem import Problem, fit, group_norms, identify, jacobian_error
 
 #: Central differences of step 1e-7 on metre-sized residuals: truncation ~1e-14 x O(1) third
 #: derivatives, round-off ~eps / 1e-7 ~ 2e-9; 1e-6 relative leaves room for both.

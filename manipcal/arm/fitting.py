@@ -13,8 +13,10 @@ from ..core import so3
 from .model import CHUNK, ArmModel, Maps, kabsch
 from ..effects.effect import PoseSet
 from ..errors import CalibrationError
-from ..core.identify import Fit, Identifiability, Prior, compress_rows, identifiability, levenberg_marquardt
+from ..core.identify import Fit, Identifiability, Prior, compress_rows, identifiability
 from ..core.large_n import tick
+from ..core.problem import fit
+from ..core.params import ParamSpace
 
 
 def prior_sigma(model: ArmModel) -> np.ndarray:
@@ -149,12 +151,75 @@ def jacobian_triangle(model: ArmModel, x: np.ndarray, poses: PoseSet, maps: Maps
     return R
 
 
+class TrackerProblem:
+    """The arm seen by a laser tracker: one measured point (and optionally the probe
+    orientation) per pose, grouped by pose; a problem of :mod:`manipcal.core.problem`, which
+    :func:`fit_model` fits with the generic :func:`manipcal.core.problem.fit`.
+
+    Parameters
+    ----------
+    model : ArmModel
+    poses : PoseSet
+    p_meas : ndarray, shape (N, 3) [m]
+        Measured points in the tracker frame of each pose's station.
+    rot_meas : ndarray, shape (N, 3, 3), optional
+        Measured probe orientations; rows ``rot_weight * log3(R_meas^T R)`` [m] join each pose.
+    rot_weight : float [m/rad]
+    maps : Maps, optional
+        ``model.maps(poses)``, when already computed.
+    row_weight : ndarray, shape (N,), optional
+        Multiplies every residual row of pose i (robust weights; 0 leaves the pose out): the
+        residual and the Jacobian are the weighted ones.
+    """
+
+    def __init__(self, model, poses, p_meas: np.ndarray, rot_meas: np.ndarray | None = None,
+                 rot_weight: float | None = None, *, maps=None, row_weight: np.ndarray | None = None):
+        self.model, self.poses, self.p_meas, self.rot_meas = model, poses, np.asarray(p_meas, float), rot_meas
+        self.rot_weight = ORIENTATION_WEIGHT_M if rot_weight is None else float(rot_weight)
+        self.per_pose = 3 if rot_meas is None else 6
+        self._maps = model.maps(poses) if maps is None else maps
+        self.row_weight = None if row_weight is None else np.asarray(row_weight, dtype=float)
+
+    def space(self) -> ParamSpace:
+        return self.model.space()
+
+    def evaluate(self, z: np.ndarray, jacobian: bool = True):
+        w = self.row_weight
+        if jacobian:
+            r, J = stacked(self.model, z, self.poses, self.p_meas, self._maps, rot_meas=self.rot_meas,
+                           rot_weight=self.rot_weight)
+            if w is not None:
+                r, J = r * w[:, None], np.multiply(J, w[:, None, None], out=J)
+            return r.ravel(), J.reshape(-1, J.shape[2])
+        if self.rot_meas is None:
+            p, _ = self.model.evaluate(z, self.poses, self._maps, jacobian=False)
+            r = p - self.p_meas
+        else:   # points and orientations from one pass of the chain
+            p, R = self.model.evaluate_points_rotations(z, self.poses, self._maps)
+            r = np.concatenate([p - self.p_meas, self.rot_weight * rotation_residual(self.rot_meas, R)], axis=1)
+        return (r if w is None else r * w[:, None]).ravel(), None
+
+    def triangle(self, z: np.ndarray, cols: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """The QR triangle of ``[J[:, cols] r]`` (``r`` (m,) the weighted residual), built a block of
+        poses at a time (:func:`jacobian_triangle`): no (m, P) Jacobian held."""
+        return jacobian_triangle(self.model, z, self.poses, self._maps, self.rot_meas, self.rot_weight,
+                                 self.row_weight, cols, r.reshape(self.poses.n, self.per_pose))
+
+    def cv_groups(self) -> np.ndarray:
+        return np.repeat(np.arange(self.poses.n), self.per_pose)
+
+    def groups(self) -> list[np.ndarray]:
+        return [np.asarray(g, dtype=int) for g in self.model.groups()]
+
+
 def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarray,
               free: np.ndarray | None = None, maps: Maps | None = None,
               max_nfev: int = 50, rot_meas: np.ndarray | None = None,
               rot_weight: float = ORIENTATION_WEIGHT_M, row_weight: np.ndarray | None = None,
               prior: Prior | None = None) -> tuple[np.ndarray, Fit]:
-    """Levenberg-Marquardt on the free parameters, the others held at ``x0``.
+    """Levenberg-Marquardt on the free parameters, the others held at ``x0``: the generic fit
+    (:func:`manipcal.core.problem.fit`) of the tracker's problem
+    (:class:`manipcal.core.problem.TrackerProblem`).
 
     Parameters
     ----------
@@ -184,68 +249,19 @@ def fit_model(model: ArmModel, poses: PoseSet, p_meas: np.ndarray, x0: np.ndarra
         On the free parameters; ``fit.residual`` has shape (3 N,) [m] (with orientations
         (6 N,): each pose's position, then its weighted orientation), then the prior rows.
     """
-    maps = maps or model.maps(poses)
     P = len(model.space())
     free = np.ones(P, dtype=bool) if free is None else np.asarray(free, dtype=bool)
     per_pose = 3 if rot_meas is None else 6
-    A_p, c_p = prior.rows(free, x0) if prior is not None else (np.zeros((0, int(free.sum()))), np.zeros(0))
     # an informative prior (a fleet's) is observations of its own: the MAP fit is well posed with
     # fewer poses than parameters (the registration and tool still need the data: checked there)
-    n_prior = len(A_p) if prior is not None and prior.informative else 0
+    n_prior = len(prior.rows(free, x0)[0]) if prior is not None and prior.informative else 0
     if per_pose * poses.n + n_prior < int(free.sum()):
         raise CalibrationError(
             f"{poses.n} poses give {per_pose * poses.n} equations, fewer than the "
             f"{int(free.sum())} parameters to identify; need at least {int(np.ceil(free.sum() / per_pose))} poses")
-    x_full = np.array(x0, dtype=float)
-    w = None if row_weight is None else np.asarray(row_weight, dtype=float)
-    n_free, K = int(free.sum()), per_pose
-
-    def full(xf):
-        x = x_full.copy()
-        x[free] = xf
-        return x
-
-    def residual(xf):
-        x = full(xf)
-        if rot_meas is None:
-            p, _ = model.evaluate(x, poses, maps, jacobian=False)
-            r = p - p_meas
-        else:   # points and orientations from one pass of the chain
-            p, R = model.evaluate_points_rotations(x, poses, maps)
-            r = np.concatenate([p - p_meas, rot_weight * rotation_residual(rot_meas, R)], axis=1)
-        if w is not None:
-            r = r * w[:, None]
-        return np.concatenate([r.ravel(), A_p @ xf - c_p]) if len(A_p) else r.ravel()
-
-    def jacobian(xf):
-        x = full(xf)
-        if rot_meas is None:
-            _, J = model.evaluate(x, poses, maps)
-        else:
-            _, R, J = model.evaluate_frames(x, poses, maps)
-            J = _weigh_rotation_rows(J, rot_meas, R, rot_weight)
-        # the rows of each pose together (the residual's order), the free columns, the robust
-        # weights and the prior rows written into one array a block of poses at a time
-        out = np.empty((K * poses.n + len(A_p), n_free))
-        for a in range(0, poses.n, CHUNK):
-            blk = J[a: a + CHUNK][:, :, free]
-            if w is not None:
-                blk *= w[a: a + CHUNK, None, None]
-            out[K * a: K * (a + len(blk))] = blk.reshape(-1, n_free)
-        del J
-        out[K * poses.n:] = A_p
-        return out
-
-    def triangle(xf, r):
-        # the triangle of [J r] a block of poses at a time (the large fits: no (K N, P) Jacobian held)
-        R = jacobian_triangle(model, full(xf), poses, maps, rot_meas, rot_weight, w, free,
-                              r[: K * poses.n].reshape(poses.n, K))
-        if len(A_p):   # the prior rows, [A_p | A_p x - c_p]
-            R = compress_rows(np.hstack([A_p, r[K * poses.n:, None]]), R)
-        return R
-
-    fit = levenberg_marquardt(residual, jacobian, x_full[free], max_nfev=max_nfev, triangle=triangle)
-    return full(fit.x), fit
+    problem = TrackerProblem(model, poses, p_meas, rot_meas, rot_weight, maps=maps or model.maps(poses),
+                             row_weight=row_weight)
+    return fit(problem, np.array(x0, dtype=float), free, prior=prior, max_nfev=max_nfev)
 
 
 def stacked(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, maps: Maps | None = None,

@@ -16,8 +16,8 @@ measuring instrument:
   effect component that duplicates it.
 
 :class:`Problem` states it; :func:`fit`, :func:`identify`, :func:`jacobian_error` and :func:`group_norms` work on any
-problem. Implementations: :class:`TrackerProblem` (the arm seen by a laser tracker: one point,
-optionally an orientation, per pose), :class:`manipcal.measurements.problem.Problem` (markers,
+problem. Implementations: :class:`manipcal.arm.fitting.TrackerProblem` (the arm seen by a laser tracker:
+one point, optionally an orientation, per pose), :class:`manipcal.measurements.problem.Problem` (markers,
 planes, sockets), and the base's trace problem in :mod:`manipcal.mobile.trace`.
 """
 from __future__ import annotations
@@ -26,10 +26,10 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .identify import Fit, Identifiability, Prior, identifiability, levenberg_marquardt
+from .identify import Fit, Identifiability, Prior, compress_rows, identifiability, levenberg_marquardt
 from .params import ParamSpace
 
-__all__ = ["Problem", "TrackerProblem", "fit", "identify", "jacobian_error", "group_norms"]
+__all__ = ["Problem", "fit", "identify", "jacobian_error", "group_norms"]
 
 
 @runtime_checkable
@@ -57,11 +57,15 @@ def fit(problem: Problem, z0: np.ndarray, free: np.ndarray | None = None, *, pri
     Parameters
     ----------
     problem : Problem
+        When it offers ``triangle(z, cols, r)`` (the QR triangle of ``[J[:, cols] r]`` built a
+        block of rows at a time, :class:`manipcal.arm.fitting.TrackerProblem`), the large fits use it: their
+        Jacobian is never held whole (:func:`manipcal.core.identify.levenberg_marquardt`).
     z0 : ndarray, shape (P,)
     free : ndarray of bool, shape (P,), optional
         All by default; pass the identifiable ones (:func:`identify`).
     prior : Prior, optional
-        MAP: the rows ``prior.scale * z / prior.sigma`` of the free parameters join the residual.
+        MAP: the rows ``prior.scale * z / prior.sigma`` of the free parameters join the residual
+        (:meth:`manipcal.core.identify.Prior.rows`: a mean and a full covariance too).
     max_nfev : int
 
     Returns
@@ -87,8 +91,24 @@ def fit(problem: Problem, z0: np.ndarray, free: np.ndarray | None = None, *, pri
         _, J = problem.evaluate(full(zf))
         return np.vstack([J[:, free], A_p])
 
-    out = levenberg_marquardt(residual, jacobian, z0[free], max_nfev=max_nfev)
+    out = levenberg_marquardt(residual, jacobian, z0[free], max_nfev=max_nfev,
+                              triangle=_prior_triangle(problem.triangle, full, free, A_p)
+                              if hasattr(problem, "triangle") else None)
     return full(out.x), out
+
+
+def _prior_triangle(triangle, full, free: np.ndarray, A_p: np.ndarray):
+    """``triangle(zf, r)`` for :func:`manipcal.core.identify.levenberg_marquardt`: the problem's
+    triangle of ``[J r]`` on the free columns, the prior's rows ``[A_p | A_p z - c_p]`` (the
+    last ``len(A_p)`` entries of ``r``) compressed under it."""
+    n_prior = len(A_p)
+
+    def on_free(zf, r):
+        R = triangle(full(zf), free, r[: r.size - n_prior])
+        if n_prior:
+            R = compress_rows(np.hstack([A_p, r[r.size - n_prior:, None]]), R)
+        return R
+    return on_free
 
 
 def identify(problem: Problem, z: np.ndarray, fixed: np.ndarray | None = None) -> Identifiability:
@@ -130,49 +150,3 @@ def group_norms(problem: Problem, z: np.ndarray, n_groups: int | None = None) ->
     keep = g >= 0
     n = (int(g.max()) + 1 if keep.any() else 0) if n_groups is None else int(n_groups)
     return np.sqrt(np.bincount(g[keep], weights=r[keep] ** 2, minlength=n))
-
-
-class TrackerProblem:
-    """The arm seen by a laser tracker: one measured point (and optionally the probe
-    orientation) per pose, grouped by pose.
-
-    Parameters
-    ----------
-    model : ArmModel
-    poses : PoseSet
-    p_meas : ndarray, shape (N, 3) [m]
-        Measured points in the tracker frame of each pose's station.
-    rot_meas : ndarray, shape (N, 3, 3), optional
-        Measured probe orientations; rows ``rot_weight * log3(R_meas^T R)`` [m] join each pose.
-    rot_weight : float [m/rad]
-    """
-
-    def __init__(self, model, poses, p_meas: np.ndarray, rot_meas: np.ndarray | None = None,
-                 rot_weight: float | None = None):
-        from ..arm.fitting import ORIENTATION_WEIGHT_M
-        self.model, self.poses, self.p_meas, self.rot_meas = model, poses, np.asarray(p_meas, float), rot_meas
-        self.rot_weight = ORIENTATION_WEIGHT_M if rot_weight is None else float(rot_weight)
-        self.per_pose = 3 if rot_meas is None else 6
-        self._maps = model.maps(poses)
-
-    def space(self) -> ParamSpace:
-        return self.model.space()
-
-    def evaluate(self, z: np.ndarray, jacobian: bool = True):
-        from ..arm.fitting import rotation_residual, stacked
-        if jacobian:
-            r, J = stacked(self.model, z, self.poses, self.p_meas, self._maps, rot_meas=self.rot_meas,
-                           rot_weight=self.rot_weight)
-            return r.ravel(), J.reshape(-1, J.shape[2])
-        p, _ = self.model.evaluate(z, self.poses, self._maps, jacobian=False)
-        r = p - self.p_meas
-        if self.rot_meas is not None:
-            R, _ = self.model.evaluate_orientation(z, self.poses, self._maps, jacobian=False)
-            r = np.concatenate([r, self.rot_weight * rotation_residual(self.rot_meas, R)], axis=1)
-        return r.ravel(), None
-
-    def cv_groups(self) -> np.ndarray:
-        return np.repeat(np.arange(self.poses.n), self.per_pose)
-
-    def groups(self) -> list[np.ndarray]:
-        return [np.asarray(g, dtype=int) for g in self.model.groups()]
