@@ -15,7 +15,7 @@ Every candidate's status (named, kept unproven, left out) and the reason is in
 ``Diagnosis.decisions``.
 
 The search reads its data through a seam (:class:`DiagnosisData`): the tracker's points and
-orientations (:class:`TrackerData`, :func:`diagnose`), or any problem of the measurement layer,
+orientations (:class:`PointData`, :func:`diagnose`), or any problem of the measurement layer,
 markers, plane and socket contacts, mixed (:mod:`manipcal.measurements.diagnosis`), where a "pose" is
 a CV group of :mod:`manipcal.core.problem` and the distance scored is each observation's.
 
@@ -804,7 +804,7 @@ class DiagnosisData:
     first (registration, tool and, for other kinds, their nuisance parameters), then the
     effects in order, so an effect appended to the model appends its columns.
 
-    This class is the tracker's (:class:`TrackerData`'s) documentation of the interface;
+    This class is the tracker's (:class:`PointData`'s) documentation of the interface;
     :class:`manipcal.measurements.diagnosis.MeasureData` is the measurement layer's.
 
     Attributes
@@ -888,8 +888,10 @@ class DiagnosisData:
         return None
 
 
-class TrackerData(DiagnosisData):
-    """Tracker points (and optionally probe orientations) of an arm: the diagnosis's own data.
+class PointData(DiagnosisData):
+    """Tracker points (and optionally probe orientations) of an arm behind the diagnosis's seam:
+    the point measurement's adapter (the poses and points of :class:`manipcal.io.tracker.TrackerData`,
+    fitted as :class:`manipcal.arm.fitting.TrackerProblem`).
 
     Parameters as :func:`diagnose`.
     """
@@ -964,7 +966,7 @@ def diagnose(robot, poses: PoseSet, p_meas: np.ndarray, stations: tuple[str, ...
     """
     # The linear algebra here is many small problems (<= 3 N x ~200): BLAS threads only add
     # overhead (measured 40x slower lstsq with 2 threads on a loaded 2-core machine).
-    return diagnose_data(TrackerData(robot, poses, p_meas, stations, rot_meas, rot_weight), folds=folds, seed=seed,
+    return diagnose_data(PointData(robot, poses, p_meas, stations, rot_meas, rot_weight), folds=folds, seed=seed,
                          error_model=error_model, effects=effects, max_rounds=max_rounds,
                          ripple=ripple, robust=robust, priors=priors)
 

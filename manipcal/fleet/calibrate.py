@@ -26,7 +26,7 @@ import logging
 
 import numpy as np
 
-from ..diagnosis.search import TrackerData as _SearchTrackerData
+from ..diagnosis.search import PointData
 from .prior import is_refinement, unusual_blocks
 from ..diagnosis.search import diagnose_data
 from ..effects import Transmission
@@ -39,7 +39,7 @@ log = logging.getLogger(__name__)
 DATA_SHARE = 0.5
 
 
-class FleetData(_SearchTrackerData):
+class FleetData(PointData):
     """The tracker's data seam of the diagnosis under a fleet prior (module docstring).
 
     Parameters
