@@ -65,6 +65,41 @@ def test_generic_fit_matches_the_arms_fit(iiwa):
     assert np.abs(pa - pz).max() < 1e-9
 
 
+def test_the_arms_fit_is_the_generic_fit_weighted_with_a_prior_and_blockwise(iiwa, monkeypatch):
+    """fit_model is core.problem.fit of TrackerProblem: robust weights multiply each pose's rows
+    (residual and Jacobian alike), and the large fits' triangle (built a block of poses at a
+    time, the prior's rows under it) reaches the optimum the dense fit reaches."""
+    from manipcal.arm.fitting import fit_model, prior_sigma
+    from manipcal.core import identify as ident_mod
+    from manipcal.core.identify import Prior
+
+    model, poses, p, R, x_true = _data(iiwa, seed=5, rot=True)
+    rng = np.random.default_rng(6)
+    p_meas = p + rng.normal(0, 20e-6, p.shape)        # 20 um tracker noise
+    w = rng.uniform(0.5, 1.0, poses.n)
+    w[3] = 0.0                                          # a pose left out
+    x0 = x_true + rng.normal(0, 1e-4, x_true.size)
+    r0, J0 = TrackerProblem(model, poses, p_meas, rot_meas=R).evaluate(x0)
+    prob = TrackerProblem(model, poses, p_meas, rot_meas=R, row_weight=w)
+    r, J = prob.evaluate(x0)
+    # the same products, element by element: exact
+    np.testing.assert_array_equal(r, r0 * np.repeat(w, 6))
+    np.testing.assert_array_equal(J, J0 * np.repeat(w, 6)[:, None])
+    np.testing.assert_array_equal(prob.evaluate(x0, jacobian=False)[0].reshape(-1, 6)[3], 0.0)
+    _, _, ident = calibrate_model(model, poses, p_meas, x0, rot_meas=R)
+    free = np.zeros(x0.size, dtype=bool)
+    free[ident.kept] = True
+    prior = Prior(prior_sigma(model), 20e-6)
+    x_dense, _ = fit_model(model, poses, p_meas, x0, free, rot_meas=R, row_weight=w, prior=prior)
+    monkeypatch.setattr(ident_mod, "TRIANGLE_LM_ENTRIES", 0)   # every fit on the triangle
+    x_tri, _ = fit_model(model, poses, p_meas, x0, free, rot_meas=R, row_weight=w, prior=prior)
+    # two solvers of one sum of squares from one start: the same optimum to far below the
+    # noise (20 um on 40 poses; agreement asked: 1e-9 m in every prediction)
+    pd, _ = model.evaluate(x_dense, poses, jacobian=False)
+    pt, _ = model.evaluate(x_tri, poses, jacobian=False)
+    assert np.abs(pd - pt).max() < 1e-9
+
+
 def test_arm_and_base_effects_are_one_kind_of_block(iiwa):
     """Arm and base effects meet one declared interface (manipcal.core.params.Block): a name, a label,
     a ParamSpace block and its priors, one finite-or-inf sigma per parameter."""
