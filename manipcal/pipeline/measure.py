@@ -10,7 +10,10 @@ seam (:mod:`manipcal.measurements.diagnosis`): the report carries the same ``mod
 (:func:`manipcal.pipeline.run.run_calibrate`), written by the same report writers, and per kind the
 held-out errors and what each kind identifies alone and together (:func:`identifiable_by_kind`).
 As there, ``outliers`` are the rows the final fit on all rows flags as gross (train or held out),
-and the held-out figures leave them out.
+and the held-out figures leave them out; the final fit is the tracker run's function
+(:func:`manipcal.pipeline.final.final_fit` on a :class:`~manipcal.pipeline.final.MeasureTarget`),
+and :func:`calibrate_measurements` returns the tracker run's :class:`~manipcal.pipeline.result.Result`
+(:func:`manipcal.calibrate` takes measurement CSVs through it).
 
 The calibration file is the usual one (:class:`manipcal.arm.calibration.Calibration`: the arm, its
 effects and parameters, fitted on all rows as a tracker calibration is, with the uncertainty
