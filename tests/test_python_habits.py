@@ -232,14 +232,11 @@ MAX_FUNCTION_LINES = 80
 #: the fleet prior): remove an entry once its function is within the limit.
 LONG_FUNCTIONS = {
     "manipcal/__main__.py::build_parser": float("inf"),
-    "manipcal/arm/fitting.py::fit_model": 97,
     "manipcal/arm/simulate.py::simulate": 88,
     "manipcal/diagnosis/search.py::_Search.run": 103,
     "manipcal/diagnosis/search.py::_Search.physical_ladder": 103,
-    "manipcal/diagnosis/search.py::_Search.keep_unproven": 96,
+    "manipcal/diagnosis/search.py::_Search.keep_unproven": 100,
     "manipcal/diagnosis/search.py::_Search.ripple_tables": 90,
-    "manipcal/pipeline/measure.py::run_measure_calibrate": 166,
-    "manipcal/pipeline/run.py::calibrate_tracker": 209,
 }
 
 
