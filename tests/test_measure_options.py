@@ -24,7 +24,7 @@ from manipcal.arm.robot import load_robot
 from manipcal.arm.simulate import SimSpec
 from manipcal.effects import Compliance, ErrorFrames, JointOffset, PoseSet, error_frame_names
 from manipcal.measurements import MarkerModel, PlaneModel, PointModel, Problem, SocketModel
-from manipcal.measurements.observed import ObservedArm, observation_residuals, problem_poses
+from manipcal.measurements.observed import ObservedArm, observation_residuals
 from manipcal.measurements.simulate import simulate_markers, simulate_planes, simulate_sockets
 
 MARKERS = np.array([[0.0, 0.0, 0.08], [0.05, 0.0, 0.10], [0.0, 0.05, 0.10], [-0.04, -0.03, 0.12]])
@@ -240,7 +240,7 @@ def test_observed_points_jacobian_against_central_differences(mixed_problem):
     prob, z = mixed_problem
     obs = ObservedArm(prob, z)
     P = len(prob.arm.space())
-    x, poses = z[:P], problem_poses(prob)
+    x, poses = z[:P], prob.poses()
     p, J = obs.evaluate(x, poses)
     assert np.allclose(obs.evaluate(x, poses, jacobian=False)[0], p, rtol=0, atol=1e-12)
     Jfd = np.empty_like(J)
@@ -262,7 +262,7 @@ def test_observed_residual_is_the_mean_of_its_observations(mixed_problem):
     own errors (Problem.errors)."""
     prob, z = mixed_problem
     obs = ObservedArm(prob, z)
-    p, _ = obs.evaluate(z[: len(prob.arm.space())], problem_poses(prob), jacobian=False)
+    p, _ = obs.evaluate(z[: len(prob.arm.space())], prob.poses(), jacobian=False)
     parts = observation_residuals(prob, z)
     for (pose, d), err in zip(parts, prob.errors(z)):
         assert np.allclose(np.linalg.norm(d, axis=1), err, rtol=1e-12, atol=1e-15)
@@ -272,3 +272,20 @@ def test_observed_residual_is_the_mean_of_its_observations(mixed_problem):
         got = (obs.measured - p)[start: start + m.poses.n]
         assert np.allclose(got, mean, rtol=1e-9, atol=1e-12), m.kind
         start += m.poses.n
+
+
+def test_the_diagnosis_sees_the_approach_directions_of_measurement_files():
+    """A marker file's approach directions reach the diagnosis's poses, so backlash is a candidate
+    there as on a tracker file (the problem's poses once dropped them: backlash was never tried)."""
+    from manipcal.effects import Backlash
+    from manipcal.measurements.diagnosis import MeasureData
+
+    robot = load_robot("iiwa7")
+    cols, _ = simulate_markers(robot, SimSpec(n_poses=40, seed=3), np.array([[0.0, 0.0, 0.08], [0.05, 0.0, 0.1]]))
+    rng = np.random.default_rng(0)
+    direction = rng.choice([-1.0, 1.0], size=(40, robot.n_joints))
+    model = MarkerModel(PoseSet(q=cols["q"], station=np.zeros(40, dtype=int), direction=direction), cols["markers"])
+    prob = Problem(ArmModel(robot, ("0",), orientation=True), (model,))
+    poses = MeasureData(prob).poses
+    assert poses.direction is not None and np.array_equal(poses.direction, direction)
+    assert Backlash(2).applicable(poses, robot) is None

@@ -35,19 +35,6 @@ from ..effects.effect import PoseSet
 from .problem import Problem
 
 
-def problem_poses(prob: Problem) -> PoseSet:
-    """Every model's poses as one PoseSet (models in turn), with the temperatures and approach
-    directions when every model has them (:meth:`Problem.poses` keeps the temperatures only)."""
-    ps = [m.poses for m in prob.measurements]
-
-    def joined(attr):
-        vals = [getattr(p, attr) for p in ps]
-        return None if any(v is None for v in vals) else np.concatenate(vals)
-
-    return PoseSet(q=np.vstack([p.q for p in ps]), station=np.concatenate([p.station for p in ps]),
-                   temp_c=joined("temp_c"), direction=joined("direction"))
-
-
 @dataclass(frozen=True)
 class _Segment:
     """The poses ``start:stop`` of one model: its frame, and for markers the offsets' centroid,
@@ -102,7 +89,7 @@ class ObservedArm:
         """Each pose's observed point (N, 3) [m] and its Jacobian d p / d x (N, 3, P) (None without
         ``jacobian``), as :meth:`manipcal.arm.model.ArmModel.evaluate`.
 
-        ``poses`` are the problem's poses in :func:`problem_poses` order (their drivers may differ:
+        ``poses`` are the problem's poses in :meth:`Problem.poses` order (their drivers may differ:
         the evidence of thermal growth evaluates at another temperature)."""
         P = len(self.arm.space())
         p = np.zeros((poses.n, 3))

@@ -179,11 +179,18 @@ class Problem:
         return np.concatenate(groups).astype(int), np.concatenate(obs).astype(int)
 
     def poses(self):
-        """Every model's poses as one PoseSet, in the order of :meth:`cv_groups`."""
+        """Every model's poses as one PoseSet, in the order of :meth:`cv_groups`, with the
+        temperatures and the approach directions when every model has them (the diagnosis reads
+        them: without directions no backlash is a candidate)."""
         from ..effects.effect import PoseSet
         ps = [m.poses for m in self.measurements]
-        temp = None if any(p.temp_c is None for p in ps) else np.concatenate([p.temp_c for p in ps])
-        return PoseSet(q=np.vstack([p.q for p in ps]), station=np.concatenate([p.station for p in ps]), temp_c=temp)
+
+        def joined(attr):
+            vals = [getattr(p, attr) for p in ps]
+            return None if any(v is None for v in vals) else np.concatenate(vals)
+
+        return PoseSet(q=np.vstack([p.q for p in ps]), station=np.concatenate([p.station for p in ps]),
+                       temp_c=joined("temp_c"), direction=joined("direction"))
 
     def errors(self, z: np.ndarray) -> list[np.ndarray]:
         """Per model, one error per observation [m] (see :meth:`Measurement.errors`)."""

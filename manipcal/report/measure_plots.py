@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..effects.effect import effect_trait
-from ..measurements.observed import ObservedArm, observation_residuals, problem_poses
+from ..measurements.observed import ObservedArm, observation_residuals
 from .forked import logged_job
 
 log = logging.getLogger(__name__)
@@ -83,7 +83,7 @@ def write_measure_plots(out: Path, report: dict, diag, data, test, cal, seed: in
     split = _split(len(pos), held, rows, outlier_rows)
     label = "held-out" if len(test) else "training"
     res, obs_pose = _observation_errors(diag, models, (split == "held out") if len(test) else (split == "train"))
-    q = problem_poses(sel.model.problem.on(models)).q
+    q = sel.model.problem.on(models).poses().q
 
     # independent plots as jobs, drawn by forked workers while this process refits the learning
     # curve (as on tracker data); what a job logs is logged again here, in job order
@@ -138,7 +138,7 @@ class _EvidenceJobs:
         everything = sel.model.problem.on(models)
         z = sel.model.to_z(sel.x)
         arm = ObservedArm(everything, z)
-        x, poses, p_meas, robot = z[: len(everything.arm.space())], problem_poses(everything), arm.measured, arm.robot
+        x, poses, p_meas, robot = z[: len(everything.arm.space())], everything.poses(), arm.measured, arm.robot
 
         def error_frame(f):   # a finding of the geometry's error frames (not a joint offset)
             return effect_trait(f["effect"], "geometric", False) and effect_trait(f["effect"], "kind") == "frame"
