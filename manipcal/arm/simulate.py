@@ -307,6 +307,53 @@ def random_commands(robot: Robot, n: int, rng, limit_fraction: float = 0.9, q_fi
     return q
 
 
+def _check_spec(robot: Robot, spec: SimSpec) -> None:
+    """Refuse a simulation ``spec`` the robot cannot carry (joints named, harmonics, temperatures).
+
+    Raises
+    ------
+    CalibrationError
+        Naming the field and what was expected.
+    """
+    n = robot.n_joints
+    if spec.n_poses < 1:
+        raise CalibrationError("n_poses must be positive")
+    for name in PER_JOINT_EFFECTS + ("q_fixed",):
+        for j in getattr(spec, name):
+            if not (isinstance(j, (int, np.integer)) and 1 <= j <= n):
+                raise CalibrationError(f"{name}: joint {j!r} is not a joint of {robot.source_name} "
+                                       f"(1..{n})")
+    if not spec.harmonics or any(int(h) != h or h < 1 for h in spec.harmonics):
+        raise CalibrationError(f"harmonics: expected positive integers, got {spec.harmonics!r}")
+    if len(spec.temp_range_c) != 2:
+        raise CalibrationError(f"temp_range_c: expected (from, to) [deg C], got {spec.temp_range_c!r}")
+
+
+def _transmission_amplitudes(spec: SimSpec, rng: np.random.Generator) -> dict[int, np.ndarray]:
+    """Joint -> (max harmonic, 2) cosine and sine amplitudes [rad] of its transmission error:
+    ``spec.transmission``'s amplitude at each of ``spec.harmonics``, at a random phase (drawn from
+    ``rng`` first for every joint, then used)."""
+    phases = {j: rng.uniform(0, 2 * np.pi, len(spec.harmonics)) for j in spec.transmission}
+    trans_amp = {}
+    for j, a in spec.transmission.items():
+        amp = np.zeros((max(spec.harmonics), 2))
+        for h, ph in zip(spec.harmonics, phases[j]):
+            amp[h - 1] = a * np.cos(ph), a * np.sin(ph)
+        trans_amp[j] = amp
+    return trans_amp
+
+
+def _stations_in_tracker(spec: SimSpec, rng: np.random.Generator) -> dict[str, pin.SE3]:
+    """Station name -> the robot base in the tracker frame: about 3 m in front of the tracker
+    (+-1 m), any yaw, tilted by a few tenths of a radian at most."""
+    base_in_tracker = {}
+    for s in spec.stations:
+        R = pin.exp3(rng.normal(size=3) * np.array([0.2, 0.2, np.pi]))
+        t_s = rng.uniform(-1.0, 1.0, 3) + np.array([3.0, 0.0, 0.0])
+        base_in_tracker[s] = pin.SE3(R, t_s)
+    return base_in_tracker
+
+
 def simulate(robot: Robot, spec: SimSpec, q: np.ndarray | None = None):
     """Simulate tracker measurements.
 
@@ -328,20 +375,10 @@ def simulate(robot: Robot, spec: SimSpec, q: np.ndarray | None = None):
         orientation in the tracker frame.
     truth : Truth
     """
+    _check_spec(robot, spec)
     rng = np.random.default_rng(spec.seed)
     n = robot.n_joints
     N = spec.n_poses
-    if N < 1:
-        raise CalibrationError("n_poses must be positive")
-    for name in PER_JOINT_EFFECTS + ("q_fixed",):
-        for j in getattr(spec, name):
-            if not (isinstance(j, (int, np.integer)) and 1 <= j <= n):
-                raise CalibrationError(f"{name}: joint {j!r} is not a joint of {robot.source_name} "
-                                       f"(1..{n})")
-    if not spec.harmonics or any(int(h) != h or h < 1 for h in spec.harmonics):
-        raise CalibrationError(f"harmonics: expected positive integers, got {spec.harmonics!r}")
-    if len(spec.temp_range_c) != 2:
-        raise CalibrationError(f"temp_range_c: expected (from, to) [deg C], got {spec.temp_range_c!r}")
     model, errors = _true_model(robot, spec, rng)
     tip_placement = robot.model.frames[robot.tip_id].placement * errors[n - 1]
 
@@ -356,23 +393,12 @@ def simulate(robot: Robot, spec: SimSpec, q: np.ndarray | None = None):
     T0, T1 = spec.temp_range_c
     temp_c = T0 + (T1 - T0) * (1.0 - np.exp(-4.0 * t)) / (1.0 - np.exp(-4.0))
 
-    phases = {j: rng.uniform(0, 2 * np.pi, len(spec.harmonics)) for j in spec.transmission}
-    trans_amp = {}
-    for j, a in spec.transmission.items():
-        amp = np.zeros((max(spec.harmonics), 2))
-        for h, ph in zip(spec.harmonics, phases[j]):
-            amp[h - 1] = a * np.cos(ph), a * np.sin(ph)
-        trans_amp[j] = amp
-
+    trans_amp = _transmission_amplitudes(spec, rng)
     tool_in_tip = rng.normal(0.0, 0.03, 3) + np.array([0.0, 0.0, 0.05])
     # orientations draw from their own stream, so adding them left every position draw unchanged
     rng_rot = np.random.default_rng([spec.seed, 1])
     probe_in_tip = pin.exp3(rng_rot.normal(0.0, 1.0, 3))
-    base_in_tracker = {}
-    for s in spec.stations:
-        R = pin.exp3(rng.normal(size=3) * np.array([0.2, 0.2, np.pi]))
-        t_s = rng.uniform(-1.0, 1.0, 3) + np.array([3.0, 0.0, 0.0])
-        base_in_tracker[s] = pin.SE3(R, t_s)
+    base_in_tracker = _stations_in_tracker(spec, rng)
     station = np.array([spec.stations[k % len(spec.stations)] for k in range(N)])
 
     compliance = np.zeros(n)
