@@ -136,15 +136,28 @@ def jacobian_triangle(model: ArmModel, x: np.ndarray, poses: PoseSet, maps: Maps
         n the number of columns kept.
     """
     R = None
+    idx = None if cols is None else np.asarray(cols)
+    if idx is not None and idx.dtype == bool:
+        idx = np.flatnonzero(idx)
+    w = None if row_weight is None else np.asarray(row_weight, dtype=float)
     for a, b, J in jacobian_blocks(model, x, poses, maps, rot_meas, rot_weight):
-        if cols is not None:
-            J = J[:, :, cols]
-        if row_weight is not None:
-            J *= np.asarray(row_weight, dtype=float)[a:b, None, None]
-        A = J.reshape(-1, J.shape[2])
+        # the block's rows [J[:, :, cols] * w, r] written into one array (the values of the
+        # gather, product and column_stack they replace, one pass over the block fewer)
+        nc = J.shape[2] if idx is None else len(idx)
+        if idx is None and residual is None:
+            A = J
+        else:
+            A = np.empty(J.shape[:2] + (nc + (residual is not None),))
+            if idx is None:
+                A[:, :, :nc] = J
+            else:
+                np.take(J, idx, axis=2, out=A[:, :, :nc], mode="clip")   # clip: unbuffered, idx in range
+        del J
+        if w is not None:
+            A[:, :, :nc] *= w[a:b, None, None]
         if residual is not None:
-            A = np.column_stack([A, np.asarray(residual)[a:b].reshape(-1)])
-        R = compress_rows(A, R)
+            A[:, :, nc] = np.asarray(residual)[a:b]
+        R = compress_rows(A.reshape(-1, A.shape[2]), R)
         tick(f"Jacobian, {b} of {poses.n} poses")
     return R
 

@@ -240,6 +240,18 @@ class ArmModel:
 
     # -- maps -------------------------------------------------------------------------------
     def maps(self, poses: PoseSet) -> Maps:
+        """The effects' linear maps on ``poses`` (:class:`Maps`), cached for the last pose set of
+        this model and thread (by identity: a search refits and linearises one model on one
+        pose set many times; the ripple bases and gravity regressors were rebuilt for each)."""
+        cache = _thread_workspace(self, "maps")
+        hit = cache.get("last")
+        if hit is not None and hit[0]() is poses:
+            return hit[1]
+        maps = self._build_maps(poses)
+        cache["last"] = (weakref.ref(poses), maps)
+        return maps
+
+    def _build_maps(self, poses: PoseSet) -> Maps:
         joint, const, pose = [], [], []
         for e, sl in zip(self.effects, self.effect_slices()):
             if e.kind == "joint":

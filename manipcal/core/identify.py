@@ -184,16 +184,30 @@ def compress_rows(J: np.ndarray, R: np.ndarray | None = None, chunk: int | None 
     n = J.shape[1]
     chunk = chunk or max(COMPRESS_CHUNK, 8 * n)
     for a in range(0, len(J), chunk):
-        block = J[a: a + chunk] if R is None else np.concatenate([R, J[a: a + chunk]])
-        R = r_factor(block)
+        rows = J[a: a + chunk]
+        k = 0 if R is None else len(R)
+        # [R; rows] written once, in the Fortran order LAPACK factorises in place (the same matrix
+        # as np.concatenate then r_factor's copy: the same triangle to the bit, one copy fewer)
+        block = np.empty((k + len(rows), n), order="F")
+        if k:
+            block[:k] = R
+        block[k:] = rows
+        R = r_factor(block, overwrite=True)
     return np.zeros((0, n)) if R is None else R
 
 
-def r_factor(A: np.ndarray) -> np.ndarray:
+def r_factor(A: np.ndarray, overwrite: bool = False) -> np.ndarray:
     """The R factor of the QR of ``A`` (m, n): ``np.linalg.qr(A, mode="r")``, the same LAPACK
     Householder QR (dgeqrf, blocked: its optimal workspace) called directly. The same triangle to
     the last bit on the triangles here, 1.4-4x faster on blocks of 4096 rows x 45-250 columns
     (numpy's wrapper costs ~6 ms a call there).
+
+    Parameters
+    ----------
+    A : ndarray, shape (m, n)
+    overwrite : bool
+        ``A`` is a float64 Fortran-ordered scratch array of the caller's, factorised in place (its
+        contents are then lost); otherwise LAPACK works on a copy.
 
     Returns
     -------
@@ -203,8 +217,11 @@ def r_factor(A: np.ndarray) -> np.ndarray:
     if m == 0 or n == 0:
         return np.linalg.qr(A, mode="r")
     lwork, info = scipy.linalg.lapack.dgeqrf_lwork(m, n)
-    # a copy in Fortran order (as numpy makes one), which LAPACK overwrites: never the caller's array
-    qr, _, _, info = scipy.linalg.lapack.dgeqrf(np.array(A, dtype=float, order="F"), lwork=int(lwork), overwrite_a=1)
+    scratch = overwrite and A.dtype == np.float64 and A.flags.f_contiguous
+    # a copy in Fortran order (as numpy makes one), which LAPACK overwrites: never the caller's
+    # array unless it is given as scratch
+    work = A if scratch else np.array(A, dtype=float, order="F")
+    qr, _, _, info = scipy.linalg.lapack.dgeqrf(work, lwork=int(lwork), overwrite_a=1)
     if info != 0:   # not expected (an argument error): numpy's own call
         return np.linalg.qr(A, mode="r")
     return np.triu(qr[: min(m, n)])
