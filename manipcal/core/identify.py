@@ -351,7 +351,7 @@ TRIANGLE_LM_ENTRIES = 2_000_000
 TRIANGLE_FTOL = 1e-10
 
 
-def _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol, triangle=None) -> Fit:
+def _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol, triangle=None, r0=None) -> Fit:
     """Levenberg-Marquardt whose steps are solved on the triangle of [J r].
 
     Each iteration compresses the Jacobian and the residual to R (``compress_rows``; R^T R is
@@ -361,11 +361,12 @@ def _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol, triangle=None)
     ``ftol`` (at least :data:`TRIANGLE_FTOL`) or the step below ``xtol`` relative to x.
     ``triangle(x, r)``, when given, returns that triangle itself (built a block of rows at a
     time by the caller, so the Jacobian is never held whole); ``jacobian`` is then not called.
+    ``r0``, when given, is ``residual(x0)`` already evaluated.
     """
     ftol = max(ftol, TRIANGLE_FTOL)
     x = np.array(x0, dtype=float)
     n = x.size
-    r = residual(x)
+    r = residual(x) if r0 is None else r0
     cost, nfev, lam, A = float(r @ r), 1, None, None
     while nfev < max_nfev:
         if triangle is not None:
@@ -409,6 +410,22 @@ def _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol, triangle=None)
     return Fit(x, cov, r, cost, nfev)
 
 
+def _start_reused(residual, x0: np.ndarray, r0: np.ndarray):
+    """``residual`` whose first call at ``x0`` returns ``r0`` (a copy), computed there already: the
+    optimiser's own first evaluation is not repeated (one pass of the model per fit)."""
+    start = [np.array(x0, dtype=float), r0]
+
+    def fun(x):
+        if start and np.array_equal(x, start[0]):
+            r = start.pop()
+            start.clear()
+            return np.array(r)
+        start.clear()
+        return residual(x)
+
+    return fun
+
+
 def levenberg_marquardt(
     residual: Callable[[np.ndarray], np.ndarray],
     jacobian: Callable[[np.ndarray], np.ndarray],
@@ -439,15 +456,16 @@ def levenberg_marquardt(
     if x0.size == 0:
         r = residual(x0)
         return Fit(x0, np.zeros((0, 0)), r, float(r @ r), 1)
-    m = residual(x0).size
+    r0 = residual(x0)
+    m = r0.size
     if m < x0.size:
         raise CalibrationError(
             f"too few measurements: {m} scalar residuals for {x0.size} parameters"
         )
     if m * x0.size > TRIANGLE_LM_ENTRIES:
-        return _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol, triangle)
+        return _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol, triangle, r0=r0)
     method = "lm" if m >= x0.size else "trf"
-    sol = scipy.optimize.least_squares(residual, x0, jac=jacobian, method=method,
+    sol = scipy.optimize.least_squares(_start_reused(residual, x0, r0), x0, jac=jacobian, method=method,
                                        max_nfev=max_nfev, xtol=xtol, ftol=ftol, gtol=1e-14)
     r = sol.fun
     J = sol.jac

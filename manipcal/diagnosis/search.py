@@ -364,7 +364,12 @@ class Linearised:
                 for a in range(0, len(idx), _POSE_BLOCK):
                     ii = idx[a: a + _POSE_BLOCK]
                     w = self.w[ii][:, None, None]
-                    A = np.concatenate([self.J[ii] * w, base[ii][:, :, None] * w], axis=2)
+                    # [J w, r0 w] of these poses written into one array (the same values as the
+                    # products and their concatenation)
+                    A = np.empty((len(ii), self.J.shape[1], self.P + 1))
+                    np.take(self.J, ii, axis=0, out=A[:, :, :self.P], mode="clip")   # clip: unbuffered
+                    A[:, :, :self.P] *= w
+                    np.multiply(base[ii], w[:, :, 0], out=A[:, :, self.P])
                     R = compress_rows(A.reshape(-1, self.P + 1), R)
                 tris[f] = R
             self._cache[key] = tris
@@ -1025,6 +1030,11 @@ class _Search:
         # until chosen: the MAP of the stated priors
         self.state = SearchState(prior_scale=1.0 if priors else 0.0, sigma_m=data.noise_m)
         self._fitted = (None, None, None)   # (model, row weights, prior scale) of the last fit
+        # the last linearisation made, kept until the next linearise or refit: (model, x, state, lin).
+        # The one a step or a prior weight's choice made is what the next linearise of the same
+        # model, x and state would rebuild (the step after a prior weight left as it was, the
+        # final model's findings after its step); memory as before, since it goes before any other
+        self._last_lin = None
         self.bar = None   # :func:`manipcal.core.progress.bar`, counting the fits (set by diagnose_data)
         self.diag = Diagnosis(folds=fold_description(n, folds) if own is None else getattr(
             data, "fold_text", f"{int(self.fold.max()) + 1} folds of the data's own groups"))
@@ -1034,6 +1044,10 @@ class _Search:
     # -- fitting and scoring under the current state ------------------------------------------
     def linearise(self, model, x) -> Linearised:
         s = self.state
+        last, self._last_lin = self._last_lin, None
+        if last is not None and last[0] is model and last[2] is s and np.array_equal(last[1], x):
+            return last[3]
+        del last
         r, J, obs, extra = self.data.linear(model, x)
         prior = self.data.prior(model)
         return Linearised(r, J, self.fold, regions=self.regions, x=x, sigma=prior.sigma, scale=s.scale,
@@ -1041,6 +1055,7 @@ class _Search:
 
     def refit(self, model, x0, free) -> np.ndarray:
         s = self.state
+        self._last_lin = None   # a kept linearisation is not held beside the fit
         self._fitted = (model, s.row_weight, s.scale)
         if self.bar is not None:
             self.bar.update()
@@ -1051,6 +1066,7 @@ class _Search:
         lin = self.linearise(model, x)
         cols = np.flatnonzero(free)
         e, er = lin.cv_errors(cols), lin.cv_errors(cols, "region")
+        self._last_lin = (model, x, self.state, lin)
         return Step(name, model, x, free, _mean(e), _mean(er), self.state, e, er), lin
 
     def reweigh(self, model, x, free, rounds=2) -> np.ndarray:
@@ -1084,7 +1100,8 @@ class _Search:
         lin = self.linearise(model, x)
         cols = np.flatnonzero(free)
         cvs = {g: lin.cv(cols, scale=g * self.state.sigma_m) for g in self.data.prior_grid}
-        del lin   # its Jacobian: not held beside the refit's
+        self._last_lin = (model, x, self.state, lin)   # the step's, if no refit follows
+        del lin   # its Jacobian: not held beside the refit's (refit drops the one kept)
         g = min(cvs, key=cvs.get)
         if g != self.state.prior_scale:
             self.state = replace(self.state, prior_scale=g)
@@ -1217,6 +1234,7 @@ class _Search:
         diag.sigma_m, diag.prior_scale = final.state.sigma_m, final.state.prior_scale
         score = final.state.score
         diag.outliers = np.zeros(0, dtype=int) if score is None else np.flatnonzero(~score)
+        self._last_lin = None
         return diag
 
     def recheck_setup(self, stages, geometry_in: bool):
