@@ -179,3 +179,12 @@ def test_search_reuses_a_linearisation_to_the_bit(monkeypatch):
         assert s.cv_m == t.cv_m and s.cv_region_m == t.cv_region_m and np.array_equal(s.x, t.x)
     assert a.decisions == b.decisions
     assert np.array_equal(a.outliers, b.outliers)
+
+
+def test_large_maps_not_kept(ur10, monkeypatch):
+    """Maps above MAPS_CACHE_BYTES are rebuilt: a model that outlives its fit holds no more."""
+    from manipcal.arm import model as model_module
+
+    model, poses, _ = _model(ur10, 50)
+    monkeypatch.setattr(model_module, "MAPS_CACHE_BYTES", 0)
+    assert model.maps(poses) is not model.maps(poses)

@@ -46,6 +46,10 @@ _SMALL_BATCH = 32
 #: and faulted in anew for every product. Measured on the iiwa (geometry, 10000 poses, fresh
 #: process): one chunk 12.8 ms, chunks of 1024 / 2048 / 4096 / 8192: 10.2 / 9.6 / 9.5 / 12.7 ms.
 CHUNK = 2048
+#: Largest maps :meth:`ArmModel.maps` keeps for its last pose set [bytes]: a model that outlives its
+#: fit (the calibration's) then holds at most this much (series A: 17 MB in the search, 22 MB in the final fit; 200,000 poses
+#: with its ripple tables: ~380 MB, rebuilt instead, a small share of fits that size).
+MAPS_CACHE_BYTES = 64 * 2 ** 20
 
 
 def registration_space(stations) -> ParamSpace:
@@ -81,6 +85,12 @@ class Maps:
     joint: list
     frame_const: list
     frame_pose: list
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the maps' arrays."""
+        return (sum(A.nbytes for _, A, _ in self.joint) + sum(G.nbytes for _, G in self.frame_const)
+                + sum(G.nbytes for _, G in self.frame_pose))
 
     def rows(self, a: int, b: int) -> "Maps":
         """The maps of poses ``a:b`` (views): a Jacobian is then built a block of poses at a time."""
@@ -244,11 +254,14 @@ class ArmModel:
         this model and thread (by identity: a search refits and linearises one model on one
         pose set many times; the ripple bases and gravity regressors were rebuilt for each)."""
         cache = _thread_workspace(self, "maps")
-        hit = cache.get("last")
+        hit = cache.pop("last", None)
         if hit is not None and hit[0]() is poses:
+            cache["last"] = hit
             return hit[1]
+        del hit
         maps = self._build_maps(poses)
-        cache["last"] = (weakref.ref(poses), maps)
+        if maps.nbytes <= MAPS_CACHE_BYTES:
+            cache["last"] = (weakref.ref(poses), maps)
         return maps
 
     def _build_maps(self, poses: PoseSet) -> Maps:
