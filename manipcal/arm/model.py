@@ -46,9 +46,10 @@ _SMALL_BATCH = 32
 #: and faulted in anew for every product. Measured on the iiwa (geometry, 10000 poses, fresh
 #: process): one chunk 12.8 ms, chunks of 1024 / 2048 / 4096 / 8192: 10.2 / 9.6 / 9.5 / 12.7 ms.
 CHUNK = 2048
-#: Largest maps :meth:`ArmModel.maps` keeps for its last pose set [bytes]: a model that outlives its
-#: fit (the calibration's) then holds at most this much (series A: 17 MB in the search, 22 MB in the final fit; 200,000 poses
-#: with its ripple tables: ~380 MB, rebuilt instead, a small share of fits that size).
+#: Largest maps :meth:`ArmModel.maps` keeps for its last pose set [bytes]: a model that outlives
+#: its fit (the calibration's) then holds at most this much (series A: 17 MB in the search, 22 MB
+#: in the final fit; 200,000 poses with its ripple tables: ~380 MB, rebuilt instead, a small share
+#: of fits that size).
 MAPS_CACHE_BYTES = 64 * 2 ** 20
 
 
