@@ -367,8 +367,7 @@ class Linearised:
                     # [J w, r0 w] of these poses written into one array (the same values as the
                     # products and their concatenation)
                     A = np.empty((len(ii), self.J.shape[1], self.P + 1))
-                    np.take(self.J, ii, axis=0, out=A[:, :, :self.P], mode="clip")   # clip: unbuffered
-                    A[:, :, :self.P] *= w
+                    np.multiply(self.J[ii], w, out=A[:, :, :self.P])
                     np.multiply(base[ii], w[:, :, 0], out=A[:, :, self.P])
                     R = compress_rows(A.reshape(-1, self.P + 1), R)
                 tris[f] = R
