@@ -99,6 +99,11 @@ def test_maps_cached_for_the_last_pose_set(ur10):
         assert sl == sl2 and j == j2 and np.array_equal(A, A2)
     shifted = PoseSet(q=poses.q + 0.1, station=poses.station)
     assert not np.array_equal(model.maps(shifted).joint[-1][1], maps.joint[-1][1])
+    # one set kept in all: another model's maps replace them (a model that outlives its fit holds none)
+    again = model.maps(poses)
+    assert model.maps(poses) is again
+    ArmModel(ur10, ("A",), model.effects[:2], orientation=True).maps(poses)
+    assert model.maps(poses) is not again
 
 
 @pytest.mark.parametrize("triangle", [False, True])   # MINPACK, and the triangle LM of the large fits

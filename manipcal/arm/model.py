@@ -46,10 +46,9 @@ _SMALL_BATCH = 32
 #: and faulted in anew for every product. Measured on the iiwa (geometry, 10000 poses, fresh
 #: process): one chunk 12.8 ms, chunks of 1024 / 2048 / 4096 / 8192: 10.2 / 9.6 / 9.5 / 12.7 ms.
 CHUNK = 2048
-#: Largest maps :meth:`ArmModel.maps` keeps for its last pose set [bytes]: a model that outlives
-#: its fit (the calibration's) then holds at most this much (series A: 17 MB in the search, 22 MB
-#: in the final fit; 200,000 poses with its ripple tables: ~380 MB, rebuilt instead, a small share
-#: of fits that size).
+#: Largest maps :meth:`ArmModel.maps` keeps [bytes] (series A: 17 MB in the search, 22 MB in the
+#: final fit; 200,000 poses with its ripple tables: ~380 MB, rebuilt instead, a small share of fits
+#: that size).
 MAPS_CACHE_BYTES = 64 * 2 ** 20
 
 
@@ -251,18 +250,19 @@ class ArmModel:
 
     # -- maps -------------------------------------------------------------------------------
     def maps(self, poses: PoseSet) -> Maps:
-        """The effects' linear maps on ``poses`` (:class:`Maps`), cached for the last pose set of
-        this model and thread (by identity: a search refits and linearises one model on one
-        pose set many times; the ripple bases and gravity regressors were rebuilt for each)."""
-        cache = _thread_workspace(self, "maps")
-        hit = cache.pop("last", None)
-        if hit is not None and hit[0]() is poses:
-            cache["last"] = hit
-            return hit[1]
+        """The effects' linear maps on ``poses`` (:class:`Maps`); the last maps built in this thread
+        are kept for the same model and pose set (by identity: a search refits and linearises one
+        model on one pose set several times in a row; the ripple bases and gravity regressors were
+        rebuilt for each). One set is kept in all, so a model that outlives its fit holds none."""
+        hit = getattr(_WORKSPACES, "last_maps", None)
+        _WORKSPACES.last_maps = None
+        if hit is not None and hit[0]() is self and hit[1]() is poses:
+            _WORKSPACES.last_maps = hit
+            return hit[2]
         del hit
         maps = self._build_maps(poses)
         if maps.nbytes <= MAPS_CACHE_BYTES:
-            cache["last"] = (weakref.ref(poses), maps)
+            _WORKSPACES.last_maps = (weakref.ref(self), weakref.ref(poses), maps)
         return maps
 
     def _build_maps(self, poses: PoseSet) -> Maps:
