@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from manipcal.arm.fitting import fit_model, jacobian_blocks, jacobian_triangle
-from manipcal.arm.model import ArmModel
+from manipcal.arm import model as model_module
+from manipcal.arm.model import ArmModel, keeping_maps
 from manipcal.arm.robot import load_robot
 from manipcal.arm.simulate import hidden_effect_scenario, simulate
 from manipcal.core import identify
@@ -90,6 +91,13 @@ def test_jacobian_triangle_bit_equal_to_the_gathered_blocks(ur10):
 
 def test_maps_cached_for_the_last_pose_set(ur10):
     model, poses, _ = _model(ur10, 50)
+    assert model.maps(poses) is not model.maps(poses)   # outside keeping_maps: built every time
+    with keeping_maps():
+        _maps_kept(ur10, model, poses)
+    assert model.maps(poses) is not model.maps(poses)   # dropped on leaving
+
+
+def _maps_kept(ur10, model, poses):
     maps = model.maps(poses)
     assert model.maps(poses) is maps   # the same pose set: not rebuilt
     other = PoseSet(q=poses.q.copy(), station=poses.station.copy())
@@ -187,9 +195,8 @@ def test_search_reuses_a_linearisation_to_the_bit(monkeypatch):
 
 
 def test_large_maps_not_kept(ur10, monkeypatch):
-    """Maps above MAPS_CACHE_BYTES are rebuilt: a model that outlives its fit holds no more."""
-    from manipcal.arm import model as model_module
-
+    """Maps above MAPS_CACHE_BYTES are rebuilt (200,000 poses with ripple tables: ~380 MB)."""
     model, poses, _ = _model(ur10, 50)
     monkeypatch.setattr(model_module, "MAPS_CACHE_BYTES", 0)
-    assert model.maps(poses) is not model.maps(poses)
+    with keeping_maps():
+        assert model.maps(poses) is not model.maps(poses)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import threading
 import weakref
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -46,7 +47,7 @@ _SMALL_BATCH = 32
 #: and faulted in anew for every product. Measured on the iiwa (geometry, 10000 poses, fresh
 #: process): one chunk 12.8 ms, chunks of 1024 / 2048 / 4096 / 8192: 10.2 / 9.6 / 9.5 / 12.7 ms.
 CHUNK = 2048
-#: Largest maps :meth:`ArmModel.maps` keeps [bytes] (series A: 17 MB in the search, 22 MB in the
+#: Largest maps :meth:`ArmModel.maps` keeps within :func:`keeping_maps` [bytes] (series A: 17 MB in the search, 22 MB in the
 #: final fit; 200,000 poses with its ripple tables: ~380 MB, rebuilt instead, a small share of fits
 #: that size).
 MAPS_CACHE_BYTES = 64 * 2 ** 20
@@ -250,13 +251,15 @@ class ArmModel:
 
     # -- maps -------------------------------------------------------------------------------
     def maps(self, poses: PoseSet) -> Maps:
-        """The effects' linear maps on ``poses`` (:class:`Maps`); the last maps built in this thread
-        are kept for the same model and pose set (by identity: a search refits and linearises one
-        model on one pose set several times in a row; the ripple bases and gravity regressors were
-        rebuilt for each). One set is kept in all, so a model that outlives its fit holds none."""
+        """The effects' linear maps on ``poses`` (:class:`Maps`). Inside :func:`keeping_maps` the
+        last maps built in this thread are kept for the same model and pose set (by identity: a
+        search refits and linearises one model on one pose set several times in a row; the ripple
+        bases and gravity regressors were rebuilt for each); one set in all, dropped on leaving."""
         hit = getattr(_WORKSPACES, "last_maps", None)
-        _WORKSPACES.last_maps = None
-        if hit is not None and hit[0]() is self and hit[1]() is poses:
+        if hit is None:   # not keeping
+            return self._build_maps(poses)
+        _WORKSPACES.last_maps = ()
+        if hit and hit[0]() is self and hit[1]() is poses:
             _WORKSPACES.last_maps = hit
             return hit[2]
         del hit
@@ -642,6 +645,22 @@ class ArmModel:
         if constant or _same_rows(tw[:, i]):
             return P @ pin.exp6(tw[0, i]).homogeneous if len(tw) and np.any(tw[0, i]) else P
         return P @ np.array([pin.exp6(t).homogeneous for t in tw[:, i]])
+
+
+@contextmanager
+def keeping_maps():
+    """Within it, :meth:`ArmModel.maps` keeps the last maps it built in this thread (a search's
+    many fits of one model on one pose set); on leaving they are dropped, so no model holds its
+    maps beyond the search (a calibration's model outlives its fit). Nested use keeps them until
+    the outermost exit."""
+    outer = getattr(_WORKSPACES, "last_maps", None) is not None
+    if not outer:
+        _WORKSPACES.last_maps = ()
+    try:
+        yield
+    finally:
+        if not outer:
+            _WORKSPACES.last_maps = None
 
 
 def geometric_twists(model: ArmModel, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

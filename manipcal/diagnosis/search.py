@@ -94,7 +94,7 @@ import scipy.linalg
 import scipy.stats
 from threadpoolctl import threadpool_limits
 
-from ..arm.model import ArmModel
+from ..arm.model import ArmModel, keeping_maps
 from ..arm.coverage import gravity_joints, urdf_gravity_torques
 from ..effects import Backlash, Compliance, ErrorFrames, JointOffset, Thermal, Transmission, error_frame_names
 from ..effects.effect import Effect, PoseSet
@@ -981,7 +981,8 @@ def diagnose_data(data: DiagnosisData, *, folds: int = 5, seed: int = 0, error_m
     (:func:`manipcal.measurements.diagnosis.diagnose_problem`). Parameters as :func:`diagnose`."""
     # The linear algebra here is many small problems (<= 3 N x ~200): BLAS threads only add
     # overhead (measured 40x slower lstsq with 2 threads on a loaded 2-core machine).
-    with threadpool_limits(limits=1, user_api="blas"):
+    # keeping_maps: the models' maps on the training poses, built once per run of fits of one model
+    with threadpool_limits(limits=1, user_api="blas"), keeping_maps():
         search = _Search(data, folds, seed, robust, priors)
         # a bar counting the fits (how many the search needs is not known ahead), on a terminal only
         with progress_bar(None, "diagnosis: fitting the models", unit="fit") as search.bar:
