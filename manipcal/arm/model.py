@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import threading
 import weakref
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -46,6 +47,10 @@ _SMALL_BATCH = 32
 #: and faulted in anew for every product. Measured on the iiwa (geometry, 10000 poses, fresh
 #: process): one chunk 12.8 ms, chunks of 1024 / 2048 / 4096 / 8192: 10.2 / 9.6 / 9.5 / 12.7 ms.
 CHUNK = 2048
+#: Largest maps :meth:`ArmModel.maps` keeps within :func:`keeping_maps` [bytes] (series A: 17 MB in the search, 22 MB in the
+#: final fit; 200,000 poses with its ripple tables: ~380 MB, rebuilt instead, a small share of fits
+#: that size).
+MAPS_CACHE_BYTES = 64 * 2 ** 20
 
 
 def registration_space(stations) -> ParamSpace:
@@ -81,6 +86,12 @@ class Maps:
     joint: list
     frame_const: list
     frame_pose: list
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the maps' arrays."""
+        return (sum(A.nbytes for _, A, _ in self.joint) + sum(G.nbytes for _, G in self.frame_const)
+                + sum(G.nbytes for _, G in self.frame_pose))
 
     def rows(self, a: int, b: int) -> "Maps":
         """The maps of poses ``a:b`` (views): a Jacobian is then built a block of poses at a time."""
@@ -240,6 +251,24 @@ class ArmModel:
 
     # -- maps -------------------------------------------------------------------------------
     def maps(self, poses: PoseSet) -> Maps:
+        """The effects' linear maps on ``poses`` (:class:`Maps`). Inside :func:`keeping_maps` the
+        last maps built in this thread are kept for the same model and pose set (by identity: a
+        search refits and linearises one model on one pose set several times in a row; the ripple
+        bases and gravity regressors were rebuilt for each); one set in all, dropped on leaving."""
+        hit = getattr(_WORKSPACES, "last_maps", None)
+        if hit is None:   # not keeping
+            return self._build_maps(poses)
+        _WORKSPACES.last_maps = ()
+        if hit and hit[0]() is self and hit[1]() is poses:
+            _WORKSPACES.last_maps = hit
+            return hit[2]
+        del hit
+        maps = self._build_maps(poses)
+        if maps.nbytes <= MAPS_CACHE_BYTES:
+            _WORKSPACES.last_maps = (weakref.ref(self), weakref.ref(poses), maps)
+        return maps
+
+    def _build_maps(self, poses: PoseSet) -> Maps:
         joint, const, pose = [], [], []
         for e, sl in zip(self.effects, self.effect_slices()):
             if e.kind == "joint":
@@ -616,6 +645,22 @@ class ArmModel:
         if constant or _same_rows(tw[:, i]):
             return P @ pin.exp6(tw[0, i]).homogeneous if len(tw) and np.any(tw[0, i]) else P
         return P @ np.array([pin.exp6(t).homogeneous for t in tw[:, i]])
+
+
+@contextmanager
+def keeping_maps():
+    """Within it, :meth:`ArmModel.maps` keeps the last maps it built in this thread (a search's
+    many fits of one model on one pose set); on leaving they are dropped, so no model holds its
+    maps beyond the search (a calibration's model outlives its fit). Nested use keeps them until
+    the outermost exit."""
+    outer = getattr(_WORKSPACES, "last_maps", None) is not None
+    if not outer:
+        _WORKSPACES.last_maps = ()
+    try:
+        yield
+    finally:
+        if not outer:
+            _WORKSPACES.last_maps = None
 
 
 def geometric_twists(model: ArmModel, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

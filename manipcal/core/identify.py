@@ -184,16 +184,30 @@ def compress_rows(J: np.ndarray, R: np.ndarray | None = None, chunk: int | None 
     n = J.shape[1]
     chunk = chunk or max(COMPRESS_CHUNK, 8 * n)
     for a in range(0, len(J), chunk):
-        block = J[a: a + chunk] if R is None else np.concatenate([R, J[a: a + chunk]])
-        R = r_factor(block)
+        rows = J[a: a + chunk]
+        k = 0 if R is None else len(R)
+        # [R; rows] written once, in the Fortran order LAPACK factorises in place (the same matrix
+        # as np.concatenate then r_factor's copy: the same triangle to the bit, one copy fewer)
+        block = np.empty((k + len(rows), n), order="F")
+        if k:
+            block[:k] = R
+        block[k:] = rows
+        R = r_factor(block, overwrite=True)
     return np.zeros((0, n)) if R is None else R
 
 
-def r_factor(A: np.ndarray) -> np.ndarray:
+def r_factor(A: np.ndarray, overwrite: bool = False) -> np.ndarray:
     """The R factor of the QR of ``A`` (m, n): ``np.linalg.qr(A, mode="r")``, the same LAPACK
     Householder QR (dgeqrf, blocked: its optimal workspace) called directly. The same triangle to
     the last bit on the triangles here, 1.4-4x faster on blocks of 4096 rows x 45-250 columns
     (numpy's wrapper costs ~6 ms a call there).
+
+    Parameters
+    ----------
+    A : ndarray, shape (m, n)
+    overwrite : bool
+        ``A`` is a float64 Fortran-ordered scratch array of the caller's, factorised in place (its
+        contents are then lost); otherwise LAPACK works on a copy.
 
     Returns
     -------
@@ -203,8 +217,11 @@ def r_factor(A: np.ndarray) -> np.ndarray:
     if m == 0 or n == 0:
         return np.linalg.qr(A, mode="r")
     lwork, info = scipy.linalg.lapack.dgeqrf_lwork(m, n)
-    # a copy in Fortran order (as numpy makes one), which LAPACK overwrites: never the caller's array
-    qr, _, _, info = scipy.linalg.lapack.dgeqrf(np.array(A, dtype=float, order="F"), lwork=int(lwork), overwrite_a=1)
+    scratch = overwrite and A.dtype == np.float64 and A.flags.f_contiguous
+    # a copy in Fortran order (as numpy makes one), which LAPACK overwrites: never the caller's
+    # array unless it is given as scratch
+    work = A if scratch else np.array(A, dtype=float, order="F")
+    qr, _, _, info = scipy.linalg.lapack.dgeqrf(work, lwork=int(lwork), overwrite_a=1)
     if info != 0:   # not expected (an argument error): numpy's own call
         return np.linalg.qr(A, mode="r")
     return np.triu(qr[: min(m, n)])
@@ -334,7 +351,7 @@ TRIANGLE_LM_ENTRIES = 2_000_000
 TRIANGLE_FTOL = 1e-10
 
 
-def _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol, triangle=None) -> Fit:
+def _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol, triangle=None, r0=None) -> Fit:
     """Levenberg-Marquardt whose steps are solved on the triangle of [J r].
 
     Each iteration compresses the Jacobian and the residual to R (``compress_rows``; R^T R is
@@ -344,11 +361,12 @@ def _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol, triangle=None)
     ``ftol`` (at least :data:`TRIANGLE_FTOL`) or the step below ``xtol`` relative to x.
     ``triangle(x, r)``, when given, returns that triangle itself (built a block of rows at a
     time by the caller, so the Jacobian is never held whole); ``jacobian`` is then not called.
+    ``r0``, when given, is ``residual(x0)`` already evaluated.
     """
     ftol = max(ftol, TRIANGLE_FTOL)
     x = np.array(x0, dtype=float)
     n = x.size
-    r = residual(x)
+    r = residual(x) if r0 is None else r0
     cost, nfev, lam, A = float(r @ r), 1, None, None
     while nfev < max_nfev:
         if triangle is not None:
@@ -392,6 +410,22 @@ def _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol, triangle=None)
     return Fit(x, cov, r, cost, nfev)
 
 
+def _start_reused(residual, x0: np.ndarray, r0: np.ndarray):
+    """``residual`` whose first call at ``x0`` returns ``r0`` (a copy), computed there already: the
+    optimiser's own first evaluation is not repeated (one pass of the model per fit)."""
+    start = [np.array(x0, dtype=float), r0]
+
+    def fun(x):
+        if start and np.array_equal(x, start[0]):
+            r = start.pop()
+            start.clear()
+            return np.array(r)
+        start.clear()
+        return residual(x)
+
+    return fun
+
+
 def levenberg_marquardt(
     residual: Callable[[np.ndarray], np.ndarray],
     jacobian: Callable[[np.ndarray], np.ndarray],
@@ -422,15 +456,16 @@ def levenberg_marquardt(
     if x0.size == 0:
         r = residual(x0)
         return Fit(x0, np.zeros((0, 0)), r, float(r @ r), 1)
-    m = residual(x0).size
+    r0 = residual(x0)
+    m = r0.size
     if m < x0.size:
         raise CalibrationError(
             f"too few measurements: {m} scalar residuals for {x0.size} parameters"
         )
     if m * x0.size > TRIANGLE_LM_ENTRIES:
-        return _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol, triangle)
+        return _lm_on_triangle(residual, jacobian, x0, max_nfev, xtol, ftol, triangle, r0=r0)
     method = "lm" if m >= x0.size else "trf"
-    sol = scipy.optimize.least_squares(residual, x0, jac=jacobian, method=method,
+    sol = scipy.optimize.least_squares(_start_reused(residual, x0, r0), x0, jac=jacobian, method=method,
                                        max_nfev=max_nfev, xtol=xtol, ftol=ftol, gtol=1e-14)
     r = sol.fun
     J = sol.jac

@@ -96,7 +96,7 @@ import scipy.linalg
 import scipy.stats
 from threadpoolctl import threadpool_limits
 
-from ..arm.model import ArmModel
+from ..arm.model import ArmModel, keeping_maps
 from ..arm.coverage import gravity_joints, urdf_gravity_torques
 from ..effects import Compliance, ErrorFrames, JointOffset, error_frame_names
 from ..effects.effect import Effect, PoseSet, effect_class, effect_trait
@@ -385,7 +385,11 @@ class Linearised:
                 for a in range(0, len(idx), _POSE_BLOCK):
                     ii = idx[a: a + _POSE_BLOCK]
                     w = self.w[ii][:, None, None]
-                    A = np.concatenate([self.J[ii] * w, base[ii][:, :, None] * w], axis=2)
+                    # [J w, r0 w] of these poses written into one array (the same values as the
+                    # products and their concatenation)
+                    A = np.empty((len(ii), self.J.shape[1], self.P + 1))
+                    np.multiply(self.J[ii], w, out=A[:, :, :self.P])
+                    np.multiply(base[ii], w[:, :, 0], out=A[:, :, self.P])
                     R = compress_rows(A.reshape(-1, self.P + 1), R)
                 tris[f] = R
             self._cache[key] = tris
@@ -1001,7 +1005,8 @@ def diagnose_data(data: DiagnosisData, *, folds: int = 5, seed: int = 0, error_m
     (:func:`manipcal.measurements.diagnosis.diagnose_problem`). Parameters as :func:`diagnose`."""
     # The linear algebra here is many small problems (<= 3 N x ~200): BLAS threads only add
     # overhead (measured 40x slower lstsq with 2 threads on a loaded 2-core machine).
-    with threadpool_limits(limits=1, user_api="blas"):
+    # keeping_maps: the models' maps on the training poses, built once per run of fits of one model
+    with threadpool_limits(limits=1, user_api="blas"), keeping_maps():
         search = _Search(data, folds, seed, robust, priors)
         # a bar counting the fits (how many the search needs is not known ahead), on a terminal only
         with progress_bar(None, "diagnosis: fitting the models", unit="fit") as search.bar:
@@ -1049,6 +1054,11 @@ class _Search:
         # until chosen: the MAP of the stated priors
         self.state = SearchState(prior_scale=1.0 if priors else 0.0, sigma_m=data.noise_m)
         self._fitted = (None, None, None)   # (model, row weights, prior scale) of the last fit
+        # the last linearisation made, kept until the next linearise or refit: (model, x, state, lin).
+        # The one a step or a prior weight's choice made is what the next linearise of the same
+        # model, x and state would rebuild (the step after a prior weight left as it was, the
+        # final model's findings after its step); memory as before, since it goes before any other
+        self._last_lin = None
         self.bar = None   # :func:`manipcal.core.progress.bar`, counting the fits (set by diagnose_data)
         self.diag = Diagnosis(folds=fold_description(n, folds) if own is None else getattr(
             data, "fold_text", f"{int(self.fold.max()) + 1} folds of the data's own groups"))
@@ -1058,6 +1068,10 @@ class _Search:
     # -- fitting and scoring under the current state ------------------------------------------
     def linearise(self, model, x) -> Linearised:
         s = self.state
+        last, self._last_lin = self._last_lin, None
+        if last is not None and last[0] is model and last[2] is s and np.array_equal(last[1], x):
+            return last[3]
+        del last
         r, J, obs, extra = self.data.linear(model, x)
         prior = self.data.prior(model)
         return Linearised(r, J, self.fold, regions=self.regions, x=x, sigma=prior.sigma, scale=s.scale,
@@ -1065,6 +1079,7 @@ class _Search:
 
     def refit(self, model, x0, free) -> np.ndarray:
         s = self.state
+        self._last_lin = None   # a kept linearisation is not held beside the fit
         self._fitted = (model, s.row_weight, s.scale)
         if self.bar is not None:
             self.bar.update()
@@ -1075,6 +1090,7 @@ class _Search:
         lin = self.linearise(model, x)
         cols = np.flatnonzero(free)
         e, er = lin.cv_errors(cols), lin.cv_errors(cols, "region")
+        self._last_lin = (model, x, self.state, lin)
         return Step(name, model, x, free, _mean(e), _mean(er), self.state, e, er), lin
 
     def reweigh(self, model, x, free, rounds=2) -> np.ndarray:
@@ -1108,7 +1124,8 @@ class _Search:
         lin = self.linearise(model, x)
         cols = np.flatnonzero(free)
         cvs = {g: lin.cv(cols, scale=g * self.state.sigma_m) for g in self.data.prior_grid}
-        del lin   # its Jacobian: not held beside the refit's
+        self._last_lin = (model, x, self.state, lin)   # the step's, if no refit follows
+        del lin   # its Jacobian: not held beside the refit's (refit drops the one kept)
         g = min(cvs, key=cvs.get)
         if g != self.state.prior_scale:
             self.state = replace(self.state, prior_scale=g)
@@ -1241,6 +1258,7 @@ class _Search:
         diag.sigma_m, diag.prior_scale = final.state.sigma_m, final.state.prior_scale
         score = final.state.score
         diag.outliers = np.zeros(0, dtype=int) if score is None else np.flatnonzero(~score)
+        self._last_lin = None
         return diag
 
     def recheck_setup(self, stages, geometry_in: bool):
