@@ -164,13 +164,13 @@ def test_search_reuses_a_linearisation_to_the_bit(monkeypatch):
     N = spec.n_poses
     poses = PoseSet(q=cols["q"], station=np.zeros(N, dtype=int), temp_c=cols["temp_c"], direction=cols["direction"])
     built = []
-    real_linear = search.TrackerData.linear
+    real_linear = search.PointData.linear
 
     def counting(self, model, x):
         built.append((id(model), np.asarray(x).tobytes()))
         return real_linear(self, model, x)
 
-    monkeypatch.setattr(search.TrackerData, "linear", counting)
+    monkeypatch.setattr(search.PointData, "linear", counting)
     # geometry only: the final model's findings then linearise the model of the last step, at its
     # x and state (a search that names physical effects reuses where the same happens)
     kw = dict(seed=3, effects=(), ripple=False)
