@@ -232,10 +232,6 @@ MAX_FUNCTION_LINES = 80
 #: the fleet prior): remove an entry once its function is within the limit.
 LONG_FUNCTIONS = {
     "manipcal/__main__.py::build_parser": float("inf"),
-    "manipcal/diagnosis/search.py::_Search.run": 103,
-    "manipcal/diagnosis/search.py::_Search.physical_ladder": 103,
-    "manipcal/diagnosis/search.py::_Search.keep_unproven": 100,
-    "manipcal/diagnosis/search.py::_Search.ripple_tables": 90,
 }
 
 

@@ -1034,6 +1034,21 @@ def _figures(before: Step | None, cv_after: float, cvr_after: float, pval: float
     return out
 
 
+def _preferred(ok: list):
+    """The candidate a round takes among those that pass (``ok`` of :meth:`_Search._screen`):
+    the best CV wins, but a smaller candidate within half the acceptance margin of it is preferred
+    (a 6-harmonic transmission can imitate a 1-parameter sag on real data); a named compliance's
+    mass part that passes the rule goes before any new cause: it refines a sag already proven (the
+    URDF's masses are off by their prior's 30 %), and a new one-parameter cause could otherwise
+    stand in for it (:data:`REFINE_FIRST`). Returns ``(candidate, CV error, F, p, free columns)``."""
+    if REFINE_FIRST:
+        ok = [sc for sc in ok if isinstance(sc[0], Effect) and sc[0].refines] or ok
+    best_cv = min(sc[1] for sc in ok)
+    close = [sc for sc in ok if sc[1] <= best_cv * (1 + MIN_REL_GAIN / 2)]
+    c, cvt, F, pval, free_t, _, _ = min(close, key=lambda sc: (int(sc[4].sum()), sc[1]))
+    return c, cvt, F, pval, free_t
+
+
 class _Search:
     """The search of the module docstring, on one data seam (:class:`DiagnosisData`).
 
@@ -1157,11 +1172,35 @@ class _Search:
 
     # -- the search ----------------------------------------------------------------------------
     def run(self, error_model, effects, max_rounds, ripple) -> Diagnosis:
-        diag, data = self.diag, self.data
-        # 1. nominal, and the geometry it will be compared with
+        """The whole search: the nominal and its set-up blocks, the geometry, the physical effects
+        (their ladder, the ties that keep them, the ripple tables), then the selected model's
+        findings and decisions."""
+        data = self.data
         nominal, x0, free0 = data.nominal()
         stages = data.setup_stages(nominal)
-        # the robust weights are read off the richest model: every set-up block and the geometry
+        geo, xg, freeg = self._robust_weights(nominal, x0, stages, error_model)
+        st0, lin0, free0, geo, xg, freeg = self._nominal_and_setup(nominal, x0, free0, stages, geo, xg, freeg,
+                                                                   error_model)
+        stg, geometry_in = self._geometry_step(st0, lin0, free0, geo, xg, freeg)
+        del lin0
+        # a data set whose set-up already carries the error sources the geometry would stand in for
+        # (a platform's mount and odometry) tries the physical effects without it
+        if geometry_in or not data.geometry_required:
+            self.physical_ladder(effects, max_rounds)
+            if "compliance" in effects:
+                self.keep_unproven()
+            if ripple:
+                self.ripple_tables()
+        if stages:
+            self.recheck_setup(stages, geometry_in)
+        self._never_worse_than_nominal()
+        return self._finish(stg, geometry_in)
+
+    def _robust_weights(self, nominal, x0, stages, error_model):
+        """The robust weights, read off the richest model (every set-up block and the geometry):
+        IRLS on it, least squares first, then MAP at the noise. Returns that geometry model, its
+        parameters and free columns."""
+        data = self.data
         rich = nominal.with_effects(list(nominal.effects) + [e for st in stages for e in st])
         xr = np.concatenate([x0, np.zeros(len(rich.space()) - len(x0))])
         geo = rich.with_effects(list(rich.effects) + data.geometry(rich, xr, error_model))
@@ -1169,33 +1208,43 @@ class _Search:
         Jg = data.linear(geo, xg)[1]
         freeg = free_columns(geo, Jg, data.identifiability_rows(geo))
         del Jg
-
-        # 2. robust weights: IRLS on the geometry model (least squares first, then MAP at the noise)
         xg = self.refit(geo, xg, freeg)
         xg = self.reweigh(geo, xg, freeg, 2)
         n_out = 0 if self.state.score is None else int(np.count_nonzero(~self.state.score))
         if n_out:
             log.info(f"{n_out} pose(s) flagged as gross outliers (> {OUTLIER_K:g} x {self.state.sigma_m * 1e3:.4f} mm), "
                 "left out of the fits and scores")
+        return geo, xg, freeg
 
+    def _nominal_and_setup(self, nominal, x0, free0, stages, geo, xg, freeg, error_model):
+        """The nominal's step, then the set-up blocks (a platform's mount, its odometry) by the same
+        rule, and the geometry on top of the set-up they took. Returns the step the geometry is
+        compared with, its linearisation and free columns, and the geometry model, parameters and
+        free columns to try."""
+        diag, data = self.diag, self.data
         x0 = self.refit(nominal, x0, free0)
         st0, lin0 = self.step("nominal", nominal, x0, free0)
         diag.steps.append(st0)
         log.info(f"nominal: CV error {st0.cv_m * 1e3:.4f} mm (extrapolation {st0.cv_region_m * 1e3:.4f} mm); {diag.folds}")
-        for stage in stages:   # set-up blocks (a platform's mount, its odometry), by the same rule
+        for stage in stages:
             self.physical_ladder(None, len(stage), candidates=lambda cur, st=stage: (
                 [e for e in st if e.label not in self.present], []))
+        if not stages:
+            return st0, lin0, free0, geo, xg, freeg
+        # the geometry on top of the set-up the ladder took (not the rich model's blocks)
         base = diag.selected
-        if stages:   # the geometry on top of the set-up the ladder took (not the rich model's blocks)
-            del lin0
-            lin0 = self.linearise(base.model, base.x)
-            geo = base.model.with_effects(list(base.model.effects) + data.geometry(base.model, base.x, error_model))
-            xg = np.concatenate([base.x, np.zeros(len(geo.space()) - len(base.x))])
-            freeg = free_columns(geo, data.linear(geo, xg)[1], data.identifiability_rows(geo))
-            xg = self.refit(geo, xg, freeg)
-            st0, free0 = base, base.free
+        del lin0
+        lin0 = self.linearise(base.model, base.x)
+        geo = base.model.with_effects(list(base.model.effects) + data.geometry(base.model, base.x, error_model))
+        xg = np.concatenate([base.x, np.zeros(len(geo.space()) - len(base.x))])
+        freeg = free_columns(geo, data.linear(geo, xg)[1], data.identifiability_rows(geo))
+        xg = self.refit(geo, xg, freeg)
+        return base, lin0, base.free, geo, xg, freeg
 
-        # 3. geometry, its prior weight chosen by CV (the nominal has no prior: same weights, same score)
+    def _geometry_step(self, st0, lin0, free0, geo, xg, freeg):
+        """The geometry, its prior weight chosen by CV (the nominal has no prior: same weights, same
+        score), taken when it does not worsen the CV error. Returns its step and whether it is in."""
+        diag = self.diag
         colsg = np.flatnonzero(freeg)
         xg, cvs = self.choose_prior(geo, xg, freeg)
         if cvs:
@@ -1204,7 +1253,7 @@ class _Search:
         stg, ling = self.step("geometry" if st0 is diag.steps[0] else f"{st0.name} + geometry", geo, xg, freeg)
         F, pval = f_test(lin0.rss(np.flatnonzero(free0)), ling.rss(colsg), int(free0.sum()), len(colsg),
                          self.m_scalar())
-        del lin0, ling
+        del ling
         geo_named = passes_rule(stg.cv_m, st0.cv_m, pval)
         if stg.cv_m <= st0.cv_m:
             diag.steps.append(stg)
@@ -1222,32 +1271,30 @@ class _Search:
                                   "reason": why, "cv_mm": stg.cv_m * 1e3, "p_value": pval})
             self.decide("geometry", "left out", why + "; without it no physical effect is tried", st0, stg, pval)
             log.info(f"geometry left out: {why}")
+        return stg, diag.selected is stg
 
-        geometry_in = diag.selected is stg
-        # a data set whose set-up already carries the error sources the geometry would stand in for
-        # (a platform's mount and odometry) tries the physical effects without it
-        if geometry_in or not data.geometry_required:
-            self.physical_ladder(effects, max_rounds)
-            if "compliance" in effects:
-                self.keep_unproven()
-            if ripple:
-                self.ripple_tables()
-
-        if stages:
-            self.recheck_setup(stages, geometry_in)
-
+    def _never_worse_than_nominal(self):
+        """Back to registration alone when the extended model's CV error is above it, every other
+        decision then left out with the reason."""
+        diag = self.diag
         st0 = diag.steps[0]
-        if diag.selected.cv_m > st0.cv_m:   # never worse than registration alone
-            worse = diag.selected
-            diag.steps = [st0]
-            for lab, d in list(self.decided.items()):
-                if d["status"] != "left out":
-                    self.decide(lab, "left out", f"the extended model's CV error ({worse.cv_m * 1e3:.4f} mm) is above "
-                                                 f"the nominal's ({st0.cv_m * 1e3:.4f} mm)", st0, worse)
+        if diag.selected.cv_m <= st0.cv_m:
+            return
+        worse = diag.selected
+        diag.steps = [st0]
+        for lab, d in list(self.decided.items()):
+            if d["status"] != "left out":
+                self.decide(lab, "left out", f"the extended model's CV error ({worse.cv_m * 1e3:.4f} mm) is above "
+                                             f"the nominal's ({st0.cv_m * 1e3:.4f} mm)", st0, worse)
+
+    def _finish(self, stg, geometry_in: bool) -> Diagnosis:
+        """The selected model's state, its per-joint geometric findings (on the final model, so
+        physical effects do not leak into them), the findings of named effects only, the
+        decisions, the noise, the prior weight and the outliers."""
+        diag = self.diag
         final = diag.selected
         self.state = final.state   # what the selected model was fitted and scored under
         if geometry_in and stg in diag.steps:
-            # per-joint geometric findings on the final model, so physical effects do not leak into them
             lin = self.linearise(final.model, final.x)
             diag.findings = block_findings(final.model, final.x, np.flatnonzero(final.free), lin,
                                            final.cv_m, self.m_scalar()) + diag.findings
@@ -1303,103 +1350,110 @@ class _Search:
 
         ``candidates(cur) -> (effects, skipped)`` replaces the per-joint candidates (a set-up
         stage of :meth:`DiagnosisData.setup_stages`; ``effects`` None: all of them are tried)."""
-        diag, robot, poses = self.diag, self.robot, self.poses
         vetoed: set[str] = set()
         for _ in range(max_rounds):
-            cur = diag.selected
+            cur = self.diag.selected
             if candidates is None:
-                cands, skipped = physical_candidates(robot, poses, self.present, cur)
+                cands, skipped = physical_candidates(self.robot, self.poses, self.present, cur)
                 cands += self.data.extra_candidates(cur, self.present)
             else:
                 cands, skipped = candidates(cur)
             cands = [c for c in cands if (effects is None or c.name in effects) and c.label not in vetoed]
             if not cands:
                 break
-            lin, blocks = _candidates_on_top(cur, cands, self.linearise)
-            P_cur = len(cur.x)
-            cur_cols = np.flatnonzero(cur.free)
-            rss_cur = lin.rss(cur_cols)
-            scored = []
-            for c, new, free_t in blocks:
-                if new is None:
-                    scored.append((c, None, None, None, "not identifiable on these poses: folds into the current model",
-                                   None, None))
-                    continue
-                cols = np.concatenate([cur_cols, new])
-                e = lin.cv_errors(cols)
-                F, pval = f_test(rss_cur, lin.rss(cols), len(cur_cols), len(cols), self.m_scalar())
-                scored.append((c, _mean(e), F, pval, free_t, new, e))
-            ok = []
-            for sc in scored:
-                c, cvt, F, pval, free_t, new, e = sc
-                if cvt is None or not passes_rule(cvt, cur.cv_m, pval):
-                    continue
-                if c.name in FLEXIBLE_EFFECTS:
-                    # a flexible shape must not worsen the extrapolation, and a tie never adds it
-                    er = lin.cv_errors(np.concatenate([cur_cols, new]), "region")
-                    why = _flexible_veto(cur, cvt, e, _mean(er))
-                    if why:
-                        self.decide(c.label, "left out", why, cur, pval=pval, cv=(cvt, _mean(er), e))
-                        continue
-                ok.append(sc)
+            scored, ok = self._screen(cur, cands)   # the screen's linearisation is freed on return
             if not ok:
-                for c, cvt, F, pval, why, _, e in scored:
-                    reason = why if cvt is None else _why_rejected(cur.cv_m, cvt, pval)
-                    rec = {"candidate": c.label, "effect": c.name, "joint": c.joint, "reason": reason}
-                    if cvt is not None:
-                        rec.update(cv_mm=cvt * 1e3, p_value=pval)
-                    diag.rejected.append(rec)
-                    self.decide(c.label, "left out", reason, cur, pval=pval,
-                                cv=None if cvt is None else (cvt, float("nan"), e), default=True)
-                diag.rejected += skipped
-                for sk in skipped:
-                    self.decide(sk["candidate"], "left out", sk["reason"], default=True)
+                self._reject_round(cur, scored, skipped)
                 break
-            # the best CV wins, but a smaller candidate within half the acceptance margin of it is
-            # preferred (a 6-harmonic transmission can imitate a 1-parameter sag on real data)
-            # a named compliance's mass part that passes the rule goes before any new cause: it refines a
-            # sag already proven (the URDF's masses are off by their prior's 30 %), and a new one-parameter
-            # cause could otherwise stand in for it (:data:`REFINE_FIRST`)
-            if REFINE_FIRST:
-                ok = [sc for sc in ok if isinstance(sc[0], Effect) and sc[0].refines] or ok
-            best_cv = min(sc[1] for sc in ok)
-            close = [sc for sc in ok if sc[1] <= best_cv * (1 + MIN_REL_GAIN / 2)]
-            c, cvt, F, pval, free_t, _, _ = min(close, key=lambda sc: (int(sc[4].sum()), sc[1]))
-            del lin, blocks, scored, ok, close
-            trial = cur.model.with_effects(list(cur.model.effects) + [c])
-            st, lint = self._confirm(trial, np.concatenate([cur.x, np.zeros(len(c.space()))]), free_t,
-                                     f"{cur.name} + {c.label}")
-            # the decision rests on the full fit's figures, the ones the models table prints
-            veto = _why_rejected(cur.cv_m, st.cv_m, pval) if not passes_rule(st.cv_m, cur.cv_m, pval) else None
-            if veto is None and c.name in FLEXIBLE_EFFECTS:
-                veto = _flexible_veto(cur, st.cv_m, st.cv_errors, st.cv_region_m)
-            if veto:
-                self.state = cur.state
-                vetoed.add(c.label)
-                why = f"the screen passed it (CV {cur.cv_m * 1e3:.4f} -> {cvt * 1e3:.4f} mm), its full fit does not: {veto}"
-                diag.rejected.append({"candidate": c.label, "effect": c.name, "joint": c.joint, "reason": why,
-                                      "cv_mm": st.cv_m * 1e3, "p_value": pval})
-                self.decide(c.label, "left out", why, cur, st, pval)
-                log.info(f"{c.label} left out: {why}")
+            c, cvt, F, pval, free_t = _preferred(ok)
+            del scored, ok
+            self._confirm_candidate(cur, c, cvt, F, pval, free_t, vetoed)
+
+    def _screen(self, cur: Step, cands) -> tuple[list, list]:
+        """Every candidate on top of the current model, scored on one linearisation: ``scored``
+        (candidate, CV error [m] or None, F, p, free columns or the reason it is not identifiable,
+        its new columns, its per-group CV errors) and those of them that pass the rule (a flexible
+        shape also must not worsen the extrapolation, and a tie never adds it)."""
+        lin, blocks = _candidates_on_top(cur, cands, self.linearise)
+        cur_cols = np.flatnonzero(cur.free)
+        rss_cur = lin.rss(cur_cols)
+        scored = []
+        for c, new, free_t in blocks:
+            if new is None:
+                scored.append((c, None, None, None, "not identifiable on these poses: folds into the current model",
+                               None, None))
                 continue
-            diag.steps.append(st)
-            self.present.add(c.label)
-            sl = trial.effect_slices()[-1]
-            vals = st.x[sl]
-            desc = c.describe(vals, robot, poses)
-            size = lint.displacement_rms(np.arange(sl.start, sl.stop), vals)
-            del lint   # its Jacobian: not held beside the next round's candidates'
-            diag.findings.append({
-                "effect": c.name, "joint": c.joint, "label": c.label, "value": desc["value"], "unit": desc["unit"],
-                "gain_mm": (cur.cv_m - st.cv_m) * 1e3,
-                "evidence": {"size_mm": size * 1e3, "cv_before_mm": cur.cv_m * 1e3, "cv_after_mm": st.cv_m * 1e3,
-                             "F": F, "p_value": pval,
-                             "n_params": int(free_t[P_cur:].sum()), "text": desc["text"]},
-            })
-            self.decide(c.label, "named", f"CV error {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm, "
-                                          f"F-test p = {pval:.2g}", cur, st, pval)
-            log.info(f"{c.label}: CV error {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm (F = {F:.1f}); "
-                     f"{desc['text']}")
+            cols = np.concatenate([cur_cols, new])
+            e = lin.cv_errors(cols)
+            F, pval = f_test(rss_cur, lin.rss(cols), len(cur_cols), len(cols), self.m_scalar())
+            scored.append((c, _mean(e), F, pval, free_t, new, e))
+        ok = []
+        for sc in scored:
+            c, cvt, F, pval, free_t, new, e = sc
+            if cvt is None or not passes_rule(cvt, cur.cv_m, pval):
+                continue
+            if c.name in FLEXIBLE_EFFECTS:
+                er = lin.cv_errors(np.concatenate([cur_cols, new]), "region")
+                why = _flexible_veto(cur, cvt, e, _mean(er))
+                if why:
+                    self.decide(c.label, "left out", why, cur, pval=pval, cv=(cvt, _mean(er), e))
+                    continue
+            ok.append(sc)
+        return scored, ok
+
+    def _reject_round(self, cur: Step, scored: list, skipped: list) -> None:
+        """No candidate of the round passes: each left out with its reason (and those skipped)."""
+        diag = self.diag
+        for c, cvt, F, pval, why, _, e in scored:
+            reason = why if cvt is None else _why_rejected(cur.cv_m, cvt, pval)
+            rec = {"candidate": c.label, "effect": c.name, "joint": c.joint, "reason": reason}
+            if cvt is not None:
+                rec.update(cv_mm=cvt * 1e3, p_value=pval)
+            diag.rejected.append(rec)
+            self.decide(c.label, "left out", reason, cur, pval=pval,
+                        cv=None if cvt is None else (cvt, float("nan"), e), default=True)
+        diag.rejected += skipped
+        for sk in skipped:
+            self.decide(sk["candidate"], "left out", sk["reason"], default=True)
+
+    def _confirm_candidate(self, cur: Step, c, cvt: float, F: float, pval: float, free_t, vetoed: set) -> None:
+        """The screen's choice fitted in full: the decision rests on the full fit's figures (the
+        ones the models table prints). Vetoed, it is left out and the search goes on without it;
+        else it is named, with its finding."""
+        diag, robot, poses = self.diag, self.robot, self.poses
+        trial = cur.model.with_effects(list(cur.model.effects) + [c])
+        st, lint = self._confirm(trial, np.concatenate([cur.x, np.zeros(len(c.space()))]), free_t,
+                                 f"{cur.name} + {c.label}")
+        veto = _why_rejected(cur.cv_m, st.cv_m, pval) if not passes_rule(st.cv_m, cur.cv_m, pval) else None
+        if veto is None and c.name in FLEXIBLE_EFFECTS:
+            veto = _flexible_veto(cur, st.cv_m, st.cv_errors, st.cv_region_m)
+        if veto:
+            self.state = cur.state
+            vetoed.add(c.label)
+            why = f"the screen passed it (CV {cur.cv_m * 1e3:.4f} -> {cvt * 1e3:.4f} mm), its full fit does not: {veto}"
+            diag.rejected.append({"candidate": c.label, "effect": c.name, "joint": c.joint, "reason": why,
+                                  "cv_mm": st.cv_m * 1e3, "p_value": pval})
+            self.decide(c.label, "left out", why, cur, st, pval)
+            log.info(f"{c.label} left out: {why}")
+            return
+        diag.steps.append(st)
+        self.present.add(c.label)
+        sl = trial.effect_slices()[-1]
+        vals = st.x[sl]
+        desc = c.describe(vals, robot, poses)
+        size = lint.displacement_rms(np.arange(sl.start, sl.stop), vals)
+        del lint   # its Jacobian: not held beside the next round's candidates'
+        diag.findings.append({
+            "effect": c.name, "joint": c.joint, "label": c.label, "value": desc["value"], "unit": desc["unit"],
+            "gain_mm": (cur.cv_m - st.cv_m) * 1e3,
+            "evidence": {"size_mm": size * 1e3, "cv_before_mm": cur.cv_m * 1e3, "cv_after_mm": st.cv_m * 1e3,
+                         "F": F, "p_value": pval,
+                         "n_params": int(free_t[len(cur.x):].sum()), "text": desc["text"]},
+        })
+        self.decide(c.label, "named", f"CV error {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm, "
+                                      f"F-test p = {pval:.2g}", cur, st, pval)
+        log.info(f"{c.label}: CV error {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm (F = {F:.1f}); "
+                 f"{desc['text']}")
 
     def keep_unproven(self):
         """Step 5: the compliance of joints that carry gravity, kept where it costs nothing.
@@ -1422,85 +1476,102 @@ class _Search:
         compliance kept unproven: where the data cannot prove a sag they cannot correct the masses
         it carries). The one kept is re-checked on its full fit, under the current model's state.
         """
-        diag, robot, poses, tau = self.diag, self.robot, self.poses, self.tau
+        robot, poses, tau = self.robot, self.poses, self.tau
         rms = np.sqrt(np.mean(tau ** 2, axis=0))
         joints = gravity_joints(robot, poses.q, tau)
         shoulder = max(joints, key=lambda j: rms[j - 1]) if joints else None
         vetoed: set[str] = set()
         while True:
-            cur = diag.selected
-            cands = ([Compliance(shoulder).prepare(robot, poses)]
-                     if shoulder and f"compliance@{shoulder}" not in self.present else [])
-            # the mass part where the stiffness is named: its prior a share of the fitted compliance
-            # (where the data cannot prove the sag they cannot correct the masses it carries: on the
-            # IPA UR10, 300 series-C poses, such a part moved the CV error by 0.00003 mm, 0.4599 ->
-            # 0.4599 mm: its parameters are the prior's, not the data's)
-            cands += [r.prepare(robot, poses) for e in cur.model.effects
-                      if self.decided.get(e.label, {}).get("status") == "named"
-                      for r in [_refinement(cur, e)] if r is not None and r.label not in self.present]
-            cands = [c for c in cands if c.label not in vetoed]
+            cur = self.diag.selected
+            cands = [c for c in self._unproven_candidates(cur, shoulder) if c.label not in vetoed]
             if not cands:
                 return
-            lin, blocks = _candidates_on_top(cur, cands, self.linearise)
-            cur_cols = np.flatnonzero(cur.free)
-            ok = []
-            for c, new, free_t in blocks:
-                if new is None:
-                    self.decide(c.label, "left out", "not identifiable on these poses", default=True)
-                    continue
-                cols = np.concatenate([cur_cols, new])
-                e, er = lin.cv_errors(cols), lin.cv_errors(cols, "region")
-                xn = lin.fit(cols)[-len(new):] + lin.x[new]
-                why = _unproven_veto(cur, _mean(e), e, _mean(er), er, _sag_sigmas(c, np.abs(xn) / lin.sigma[new]),
-                                     _sag_rad(c, xn, free_t[-len(c.space()):]))
-                if why:
-                    self.decide(c.label, "left out", why, cur, cv=(_mean(e), _mean(er), e))
-                    continue
-                ok.append((_mean(e), c, free_t, new))
-            del lin, blocks
+            ok = self._unproven_screen(cur, cands)   # the screen's linearisation is freed on return
             if not ok:
                 return
             _, c, free_t, _ = min(ok, key=lambda t: t[0])
-            trial = cur.model.with_effects(list(cur.model.effects) + [c])
-            # first under the current model's state: an effect the data do not prove barely moves
-            # the residual, and a re-chosen prior weight or noise would be most of the difference
-            x0 = np.concatenate([cur.x, np.zeros(len(c.space()))])
-            name = f"{cur.name} + {c.label}"
-            st = self._confirm(trial, x0, free_t, name, settle=False)[0]   # its Jacobian not held
-            sl = trial.effect_slices()[-1]
-            sig = prior_sigma(trial)[sl][free_t[sl]]
+            self._keep_or_veto(cur, c, free_t, vetoed)
 
-            def veto(s):
-                z = _sag_sigmas(c, np.abs(s.x[sl][free_t[sl]]) / sig)
-                return _unproven_veto(cur, s.cv_m, s.cv_errors, s.cv_region_m, s.cv_region_errors, z,
-                                      _sag_rad(c, s.x[sl][free_t[sl]], free_t[sl]))
+    def _unproven_candidates(self, cur: Step, shoulder: int | None) -> list:
+        """The shoulder's compliance (unless in the model), and the mass part of every named
+        compliance, its prior a share of the fitted compliance (where the data cannot prove the sag
+        they cannot correct the masses it carries: on the IPA UR10, 300 series-C poses, such a part
+        moved the CV error by 0.00003 mm, 0.4599 -> 0.4599 mm: its parameters are the prior's, not
+        the data's)."""
+        robot, poses = self.robot, self.poses
+        cands = ([Compliance(shoulder).prepare(robot, poses)]
+                 if shoulder and f"compliance@{shoulder}" not in self.present else [])
+        cands += [r.prepare(robot, poses) for e in cur.model.effects
+                  if self.decided.get(e.label, {}).get("status") == "named"
+                  for r in [_refinement(cur, e)] if r is not None and r.label not in self.present]
+        return cands
 
-            why = veto(st)
-            if why:
-                self.state = cur.state
-                vetoed.add(c.label)
-                self.decide(c.label, "left out", why + " (its full fit)", cur, st)
+    def _unproven_screen(self, cur: Step, cands) -> list:
+        """The candidates on one linearisation, each left out with the reason where it would
+        harm the CV error or the extrapolation score, or is of no plausible size
+        (:func:`_unproven_veto`). Returns ``(CV error [m], candidate, free columns, new columns)``
+        of the others."""
+        lin, blocks = _candidates_on_top(cur, cands, self.linearise)
+        cur_cols = np.flatnonzero(cur.free)
+        ok = []
+        for c, new, free_t in blocks:
+            if new is None:
+                self.decide(c.label, "left out", "not identifiable on these poses", default=True)
                 continue
-            # kept: then settled under its own state where that passes too and scores better (a prior
-            # weight chosen on the model before can hold the part at zero: simulated iiwa, 30 poses,
-            # prior weight 16 chosen on geometry + compliance@2 + compliance@4)
-            settled = self._confirm(trial, st.x, free_t, name)[0]
-            if veto(settled) is None and settled.cv_m < st.cv_m:
-                st = settled
-            self.state = st.state
-            diag.steps.append(st)
-            self.present.add(c.label)
-            if c.part == "mass":
-                self.present.add(f"compliance@{c.joint}+mass")
-            desc = c.describe(st.x[sl], robot, poses)
-            self.decide(c.label, "kept unproven",
-                        f"not proven on these poses, kept: it worsens neither the CV error ({cur.cv_m * 1e3:.4f} "
-                        f"-> {st.cv_m * 1e3:.4f} mm, by more than {HARM_SE:g} standard errors) nor the extrapolation score "
-                        f"({cur.cv_region_m * 1e3:.4f} -> {st.cv_region_m * 1e3:.4f} mm, by more than one); "
-                        f"{desc['text']}",
-                        cur, st)
-            log.info(f"{c.label} kept unproven: CV {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm, extrapolation "
-                     f"{cur.cv_region_m * 1e3:.4f} -> {st.cv_region_m * 1e3:.4f} mm")
+            cols = np.concatenate([cur_cols, new])
+            e, er = lin.cv_errors(cols), lin.cv_errors(cols, "region")
+            xn = lin.fit(cols)[-len(new):] + lin.x[new]
+            why = _unproven_veto(cur, _mean(e), e, _mean(er), er, _sag_sigmas(c, np.abs(xn) / lin.sigma[new]),
+                                 _sag_rad(c, xn, free_t[-len(c.space()):]))
+            if why:
+                self.decide(c.label, "left out", why, cur, cv=(_mean(e), _mean(er), e))
+                continue
+            ok.append((_mean(e), c, free_t, new))
+        return ok
+
+    def _keep_or_veto(self, cur: Step, c, free_t, vetoed: set) -> None:
+        """The screen's choice on its full fit, first under the current model's state (an effect
+        the data do not prove barely moves the residual, and a re-chosen prior weight or noise
+        would be most of the difference): vetoed there, it is left out; kept, it is then settled
+        under its own state where that passes too and scores better (a prior weight chosen on the
+        model before can hold the part at zero: simulated iiwa, 30 poses, prior weight 16 chosen on
+        geometry + compliance@2 + compliance@4)."""
+        diag, robot, poses = self.diag, self.robot, self.poses
+        trial = cur.model.with_effects(list(cur.model.effects) + [c])
+        x0 = np.concatenate([cur.x, np.zeros(len(c.space()))])
+        name = f"{cur.name} + {c.label}"
+        st = self._confirm(trial, x0, free_t, name, settle=False)[0]   # its Jacobian not held
+        sl = trial.effect_slices()[-1]
+        sig = prior_sigma(trial)[sl][free_t[sl]]
+
+        def veto(s):
+            z = _sag_sigmas(c, np.abs(s.x[sl][free_t[sl]]) / sig)
+            return _unproven_veto(cur, s.cv_m, s.cv_errors, s.cv_region_m, s.cv_region_errors, z,
+                                  _sag_rad(c, s.x[sl][free_t[sl]], free_t[sl]))
+
+        why = veto(st)
+        if why:
+            self.state = cur.state
+            vetoed.add(c.label)
+            self.decide(c.label, "left out", why + " (its full fit)", cur, st)
+            return
+        settled = self._confirm(trial, st.x, free_t, name)[0]
+        if veto(settled) is None and settled.cv_m < st.cv_m:
+            st = settled
+        self.state = st.state
+        diag.steps.append(st)
+        self.present.add(c.label)
+        if c.part == "mass":
+            self.present.add(f"compliance@{c.joint}+mass")
+        desc = c.describe(st.x[sl], robot, poses)
+        self.decide(c.label, "kept unproven",
+                    f"not proven on these poses, kept: it worsens neither the CV error ({cur.cv_m * 1e3:.4f} "
+                    f"-> {st.cv_m * 1e3:.4f} mm, by more than {HARM_SE:g} standard errors) nor the extrapolation score "
+                    f"({cur.cv_region_m * 1e3:.4f} -> {st.cv_region_m * 1e3:.4f} mm, by more than one); "
+                    f"{desc['text']}",
+                    cur, st)
+        log.info(f"{c.label} kept unproven: CV {cur.cv_m * 1e3:.4f} -> {st.cv_m * 1e3:.4f} mm, extrapolation "
+                 f"{cur.cv_region_m * 1e3:.4f} -> {st.cv_region_m * 1e3:.4f} mm")
 
     def ripple_tables(self):
         """Step 6: joint-angle ripple tables, greedily, by the rule and the extrapolation check.
@@ -1515,13 +1586,24 @@ class _Search:
         """
         from ..effects import Ripple
 
-        diag, robot, poses = self.diag, self.robot, self.poses
-        cur = diag.selected
+        robot, poses = self.robot, self.poses
+        cur = self.diag.selected
         present = {e.label for e in cur.model.effects}
         cands = [Ripple(j).prepare(robot, poses) for j in range(1, robot.n_joints + 1)
                  if f"ripple@{j}" not in present and Ripple(j).applicable(poses, robot) is None]
         if not cands:
             return
+        applied, pval_all = self._greedy_ripple(cur, cands)   # its linearisation is freed on return
+        if applied:
+            self._apply_ripple(cur, applied, pval_all)
+
+    def _greedy_ripple(self, cur: Step, cands) -> tuple[list, float]:
+        """The greedy screen of the ripple tables on the selected model's linearisation: the best
+        passing table joins, the others are tried on top of it; a table that worsens the
+        extrapolation score or gains within the CV's standard error is only suggested. Returns the
+        tables applied, each ``(table, gain [mm], p, text, extrapolation before, after [m])``, and
+        the F-test p of all of them together."""
+        diag = self.diag
         lin, found = _candidates_on_top(cur, cands, self.linearise)
         blocks = [(c, new) for c, new, _ in found if new is not None]
         cols_in, cv_in, cvr_in, e_in = np.flatnonzero(cur.free), cur.cv_m, cur.cv_region_m, cur.cv_errors
@@ -1561,9 +1643,14 @@ class _Search:
             applied.append((c, (cv_in - cvt) * 1e3, pval, text, cvr_in, cvr))
             cols_in, cv_in, cvr_in, rss_in, e_in = cols, cvt, cvr, rss_t, e
         if not applied:
-            return
+            return applied, float("nan")
         _, pval_all = f_test(rss_cur, rss_in, int(cur.free.sum()), len(cols_in), self.m_scalar())
-        del lin, found   # the candidates' Jacobian: not held beside the trial's
+        return applied, pval_all
+
+    def _apply_ripple(self, cur: Step, applied: list, pval_all: float) -> None:
+        """The applied tables re-checked together on their full fit: named, with their findings,
+        or all left out with the full fit's reason."""
+        diag, robot, poses = self.diag, self.robot, self.poses
         effects = [a[0] for a in applied]
         trial = cur.model.with_effects(list(cur.model.effects) + effects)
         x0 = np.concatenate([cur.x, np.zeros(len(trial.space()) - len(cur.x))])
