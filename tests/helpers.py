@@ -309,3 +309,20 @@ def one_error_line(capsys, *needles):
 def precious_file(path):
     path.write_text("a file the user keeps\n")
     return path.read_bytes()
+
+
+def offsets_and_sag_model(robot, n: int = 600, seed: int = 0):
+    """An arm model with every joint's offset and joint 2's compliance (stiffness and mass part),
+    orientations on, on ``n`` random poses within +-2.5 rad: ``(model, poses, x)``, ``x`` the
+    first 18 parameters drawn at 0.1 mm / mrad, the rest zero (the scale and reuse tests)."""
+    from manipcal.arm.model import ArmModel
+    from manipcal.effects import Compliance, JointOffset, PoseSet
+
+    rng = np.random.default_rng(seed)
+    lo, hi = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
+    q = rng.uniform(np.maximum(lo, -2.5), np.minimum(hi, 2.5), (n, robot.n_joints))
+    poses = PoseSet(q=q, station=np.zeros(n, dtype=int))
+    effects = [JointOffset(j) for j in range(1, robot.n_joints + 1)]
+    effects += [Compliance(2).prepare(robot, poses), Compliance(2, "mass").prepare(robot, poses)]
+    model = ArmModel(robot, ("A",), tuple(effects), orientation=True)
+    return model, poses, rng.normal(0.0, 1e-4, len(model.space())) * (np.arange(len(model.space())) < 18)

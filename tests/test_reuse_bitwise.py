@@ -15,24 +15,13 @@ from manipcal.core import identify
 from manipcal.core.identify import compress_rows, levenberg_marquardt, r_factor
 from manipcal.diagnosis import search
 from manipcal.diagnosis.search import diagnose
-from manipcal.effects import Compliance, JointOffset
 from manipcal.effects.effect import PoseSet
+from helpers import offsets_and_sag_model
 
 
 @pytest.fixture(scope="module")
 def ur10():
     return load_robot("ur10", "tool0")
-
-
-def _model(robot, n, seed=0):
-    rng = np.random.default_rng(seed)
-    lo, hi = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
-    q = rng.uniform(np.maximum(lo, -2.5), np.minimum(hi, 2.5), (n, robot.n_joints))
-    poses = PoseSet(q=q, station=np.zeros(n, dtype=int))
-    effects = [JointOffset(j) for j in range(1, robot.n_joints + 1)]
-    effects += [Compliance(2).prepare(robot, poses), Compliance(2, "mass").prepare(robot, poses)]
-    model = ArmModel(robot, ("A",), tuple(effects), orientation=True)
-    return model, poses, rng.normal(0.0, 1e-4, len(model.space())) * (np.arange(len(model.space())) < 18)
 
 
 def _old_compress_rows(J, R=None):
@@ -69,7 +58,7 @@ def test_r_factor_scratch_only_when_fortran(ur10):
 def test_jacobian_triangle_bit_equal_to_the_gathered_blocks(ur10):
     """[J[:, :, cols] w, r] written into one array: the triangle of the gather, product and
     column_stack it replaces, to the bit (2 blocks of 2048 poses and a partial one)."""
-    model, poses, x = _model(ur10, 4500)
+    model, poses, x = offsets_and_sag_model(ur10, 4500)
     rng = np.random.default_rng(2)
     rot = np.array([np.eye(3)] * poses.n)
     w = rng.uniform(0.0, 1.0, poses.n)
@@ -90,7 +79,7 @@ def test_jacobian_triangle_bit_equal_to_the_gathered_blocks(ur10):
 
 
 def test_maps_cached_for_the_last_pose_set(ur10):
-    model, poses, _ = _model(ur10, 50)
+    model, poses, _ = offsets_and_sag_model(ur10, 50)
     assert model.maps(poses) is not model.maps(poses)   # outside keeping_maps: built every time
     with keeping_maps():
         _maps_kept(ur10, model, poses)
@@ -116,7 +105,7 @@ def _maps_kept(ur10, model, poses):
 
 @pytest.mark.parametrize("triangle", [False, True])   # MINPACK, and the triangle LM of the large fits
 def test_fit_evaluates_its_start_once(ur10, monkeypatch, triangle):
-    model, poses, x_true = _model(ur10, 300)
+    model, poses, x_true = offsets_and_sag_model(ur10, 300)
     if triangle:   # the threshold lowered: 300 poses take the large fits' path
         monkeypatch.setattr(identify, "TRIANGLE_LM_ENTRIES", 0)
     rng = np.random.default_rng(3)
@@ -196,7 +185,7 @@ def test_search_reuses_a_linearisation_to_the_bit(monkeypatch):
 
 def test_large_maps_not_kept(ur10, monkeypatch):
     """Maps above MAPS_CACHE_BYTES are rebuilt (200,000 poses with ripple tables: ~380 MB)."""
-    model, poses, _ = _model(ur10, 50)
+    model, poses, _ = offsets_and_sag_model(ur10, 50)
     monkeypatch.setattr(model_module, "MAPS_CACHE_BYTES", 0)
     with keeping_maps():
         assert model.maps(poses) is not model.maps(poses)

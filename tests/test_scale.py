@@ -13,11 +13,8 @@ import numpy as np
 import pytest
 
 from manipcal.core import large_n, progress
-from manipcal.arm.model import ArmModel
 from manipcal.io.csvtable import read_table
-from manipcal.effects import Compliance, JointOffset
 from manipcal.effects import compliance as compliance_module
-from manipcal.effects.effect import PoseSet
 from manipcal.errors import CalibrationError
 from manipcal.arm.fitting import jacobian_triangle, stacked
 from manipcal.core.identify import r_factor
@@ -25,22 +22,12 @@ from manipcal.pipeline.run import run_calibrate
 from manipcal.arm.robot import load_robot
 from manipcal.arm.simulate import SimSpec, simulate
 from manipcal.io.tracker import TrackerData
+from helpers import offsets_and_sag_model
 
 
 @pytest.fixture(scope="module")
 def ur10():
     return load_robot("ur10", "tool0")
-
-
-def _model(robot, n=600, seed=0):
-    rng = np.random.default_rng(seed)
-    lo, hi = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
-    q = rng.uniform(np.maximum(lo, -2.5), np.minimum(hi, 2.5), (n, robot.n_joints))
-    poses = PoseSet(q=q, station=np.zeros(n, dtype=int))
-    effects = [JointOffset(j) for j in range(1, robot.n_joints + 1)]
-    effects += [Compliance(2).prepare(robot, poses), Compliance(2, "mass").prepare(robot, poses)]
-    model = ArmModel(robot, ("A",), tuple(effects), orientation=True)
-    return model, poses, rng.normal(0.0, 1e-4, len(model.space())) * (np.arange(len(model.space())) < 18)
 
 
 def test_search_subset_whole_blocks_seeded():
@@ -125,7 +112,7 @@ def test_progress_line_tty_and_log(caplog):
 def test_jacobian_triangle_is_the_stacked_jacobians(ur10):
     """Block by block (2048 poses), weighted, columns kept, residual appended: the Gram matrix of
     the whole stacked rows."""
-    model, poses, x = _model(ur10, 5000)
+    model, poses, x = offsets_and_sag_model(ur10, 5000)
     rng = np.random.default_rng(1)
     rot = np.array([np.eye(3)] * poses.n)
     w = rng.uniform(0.5, 1.0, poses.n)
@@ -140,7 +127,7 @@ def test_jacobian_triangle_is_the_stacked_jacobians(ur10):
 
 
 def test_points_rotations_one_pass(ur10):
-    model, poses, x = _model(ur10, 3000)
+    model, poses, x = offsets_and_sag_model(ur10, 3000)
     maps = model.maps(poses)
     p, R = model.evaluate_points_rotations(x, poses, maps)
     assert np.array_equal(p, model.evaluate(x, poses, maps, jacobian=False)[0])   # the same arrays
@@ -160,7 +147,7 @@ def test_r_factor_is_numpys(ur10):
 
 def test_regressor_rows_without_the_whole_regressor(ur10, monkeypatch):
     """Above REGRESSOR_CACHE_BYTES a pose set's regressor is formed a row at a time: same rows."""
-    _, poses, _ = _model(ur10, 50)
+    _, poses, _ = offsets_and_sag_model(ur10, 50)
     small = compliance_module.gravity_regressor_rows(ur10, poses.q, 2)
     monkeypatch.setattr(compliance_module, "REGRESSOR_CACHE_BYTES", 0)
     big = compliance_module.gravity_regressor_rows(ur10, poses.q + 0.0, 2)
