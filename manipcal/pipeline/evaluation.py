@@ -1,5 +1,6 @@
-"""Evaluation of the fitted models beyond the diagnosis's own CV: the learning curves, of a tracker
-run and of a measurement run.
+"""Evaluation of the fitted models beyond the diagnosis's own CV: the models table's held-out
+scores (of a tracker run and of a measurement run), the comparison with the nominal model, and
+the learning curves.
 
 The report draws what this module computes (:mod:`manipcal.report.markdown` fits nothing): each
 model of the diagnosis's ladder refitted on shares of the training poses and scored on the
@@ -14,8 +15,9 @@ import numpy as np
 from ..core import progress
 from ..errors import CalibrationError
 
-__all__ = ["LC_MAX_FIT_POSES", "LC_REPEATS", "LC_SHARES", "base_prior", "learning_curve_data",
-           "measure_learning_curve", "min_fit_poses"]
+__all__ = ["LC_MAX_FIT_POSES", "LC_REPEATS", "LC_SHARES", "base_prior", "compare_with_nominal", "errors_mm",
+           "learned_row", "learning_curve_data", "measure_learning_curve", "measurement_model_rows", "min_fit_poses",
+           "model_row"]
 
 
 LC_SHARES = (0.25, 0.4375, 0.625, 0.8125, 1.0)   # five training sizes, 25 % to 100 % of the training poses
@@ -172,3 +174,114 @@ def measure_learning_curve(diag, data, test, outlier_rows, seed: int) -> list[di
                     rows.append(dict(model=st.name, selected=st is diag.selected, share=share,
                                      train_poses=len(pick), repeat=r, heldout_mean_mm=err))
     return rows
+
+
+def errors_mm(model, x: np.ndarray, poses, p_meas: np.ndarray, learned=None) -> np.ndarray:
+    """Distance errors [mm] of a fitted model (and a learned residual model on top), shape (N,)."""
+    from ..arm.calibration import predicted_points
+    return np.linalg.norm(predicted_points(model, x, poses, learned) - p_meas, axis=1) * 1e3
+
+
+def model_row(st, poses, p_meas: np.ndarray, rot, test_ok: np.ndarray) -> dict:
+    """A step's row of a tracker run's models table: its CV errors and its errors on the held-out
+    poses ``test_ok`` [mm] (and their orientation errors [deg] where ``rot``, the measured probe
+    orientations (N, 3, 3), were fitted).
+
+    Parameters
+    ----------
+    st : manipcal.diagnosis.search.Step
+    poses : PoseSet
+        Every pose of the run; ``p_meas`` (N, 3) [m] their points.
+    rot : ndarray, shape (N, 3, 3), or None
+    test_ok : ndarray of int
+        The held-out poses scored (the gross outliers left out).
+    """
+    from ..arm.fitting import rotation_residual
+
+    row = {"name": st.name, "effects": ["registration", "tool"] + [e.label for e in st.model.effects],
+           "n_params": int(st.free.sum()), "cv_mean_mm": st.cv_m * 1e3,
+           "extrapolation_cv_mm": None if np.isnan(st.cv_region_m) else st.cv_region_m * 1e3}
+    if not len(test_ok):
+        row.update(test_mean_mm=None, test_max_mm=None)
+        return row
+    err = errors_mm(st.model, st.x, poses.subset(test_ok), p_meas[test_ok])
+    row.update(test_mean_mm=float(err.mean()), test_max_mm=float(err.max()))
+    if rot is not None:
+        R, _ = st.model.evaluate_orientation(st.x, poses.subset(test_ok), jacobian=False)
+        ang = np.degrees(np.linalg.norm(rotation_residual(rot[test_ok], R), axis=1))
+        row.update(test_rot_mean_deg=float(ang.mean()), test_rot_max_deg=float(ang.max()))
+    return row
+
+
+def learned_row(sel, learned_tr, last: dict, poses, p_meas: np.ndarray, test_ok: np.ndarray) -> dict:
+    """The models table's row of the selected step ``sel`` with the learned residual model
+    ``learned_tr`` on top (``last``: the selected model's own row), scored as :func:`model_row`."""
+    from ..arm.coverage import LEARNED_LABEL
+
+    row = {"name": f"{sel.name} + learned", "effects": last["effects"] + [LEARNED_LABEL],
+           # the learned model's own CV is an RMS per coordinate, not comparable: not quoted
+           "n_params": int(sel.free.sum()) + int(np.size(learned_tr.coef_)), "cv_mean_mm": None}
+    if len(test_ok):
+        err = errors_mm(sel.model, sel.x, poses.subset(test_ok), p_meas[test_ok], learned_tr)
+        row.update(test_mean_mm=float(err.mean()), test_max_mm=float(err.max()))
+    else:
+        row.update(test_mean_mm=None, test_max_mm=None)
+    return row
+
+
+def measurement_model_rows(diag, fitted, test_models, kinds) -> tuple[list[dict], dict]:
+    """A measurement run's models table (each step's CV and held-out errors, per kind too) and the
+    selected model's held-out errors per kind [mm]: ``(rows, {kind: {mean_mm, max_mm, n}})``.
+    ``fitted`` is the measurement problem, ``test_models`` its held-out measurement models and
+    ``kinds`` their kinds."""
+    held, models = {}, []
+    scored = any(m.poses.n for m in test_models)
+    for st in diag.steps:
+        row = {"name": st.name, "effects": ["registration", "tool"] + [m.kind for m in fitted.measurements]
+               + [e.label for e in st.model.effects], "n_params": int(st.free.sum()),
+               "cv_mean_mm": st.cv_m * 1e3,
+               "extrapolation_cv_mm": None if np.isnan(st.cv_region_m) else st.cv_region_m * 1e3,
+               "test_mean_mm": None, "test_max_mm": None}
+        if scored:
+            errs = st.model.problem.on(test_models).errors(st.model.to_z(st.x))
+            e = np.concatenate(errs)
+            row.update(test_mean_mm=float(e.mean() * 1e3), test_max_mm=float(e.max() * 1e3),
+                       test_mean_by_kind_mm={k: float(v.mean() * 1e3) for k, v in zip(kinds, errs) if v.size})
+            if st is diag.selected:
+                held = {k: {"mean_mm": float(v.mean() * 1e3), "max_mm": float(v.max() * 1e3), "n": int(v.size)}
+                        for k, v in zip(kinds, errs) if v.size}
+        models.append(row)
+    return models, held
+
+
+def compare_with_nominal(models: list[dict]) -> list[dict]:
+    """Mark, in place, the model rows that predict worse than the nominal one (the first row).
+
+    Each row gets ``worse_than_nominal``: True when its held-out mean or its CV mean error is
+    above the nominal model's, False when neither is, None when there is nothing to compare
+    (no held-out poses and no CV error); and ``note``, the plain sentence saying so (None
+    otherwise), which the report and the terminal summary print.
+
+    Parameters
+    ----------
+    models : list of dict
+        Rows with ``test_mean_mm`` and ``cv_mean_mm`` [mm] (None where not computed).
+
+    Returns
+    -------
+    list of dict
+        ``models``.
+    """
+    nominal = models[0]
+    for m in models:
+        worse, compared = [], False
+        for key, what in (("test_mean_mm", "held-out mean"), ("cv_mean_mm", "CV mean")):
+            a, b = m.get(key), nominal.get(key)
+            if a is None or b is None:
+                continue
+            compared = True
+            if a > b:
+                worse.append(f"{what} {a:.4f} mm against the nominal's {b:.4f} mm")
+        m["worse_than_nominal"] = bool(worse) if compared else None
+        m["note"] = f"worse than the nominal model: {', '.join(worse)}" if worse else None
+    return models

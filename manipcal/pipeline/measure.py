@@ -45,7 +45,8 @@ from ..core.identify import Prior
 from ..io.files import check_output_set, json_default, output_folder
 from ..diagnosis.design import design_note_warning, still_joint_notes
 from ..diagnosis.selfcheck import check_report
-from .run import (compare_with_nominal, explicit_model_name, parse_effects, per_joint_effects, split_blocks,
+from .evaluation import compare_with_nominal, measurement_model_rows
+from .run import (explicit_model_name, parse_effects, per_joint_effects, split_blocks,
                   suggested_effects, with_ranges_of)
 from ..io.tracker import check_distinct_poses
 from ..arm.uncertainty import u95_check
@@ -268,29 +269,6 @@ def _held_out_models(data, split: MeasureSplit, flagged: np.ndarray) -> tuple:
     return tuple(m.subset(i) for m, i in zip(data.models, per_test_ok))
 
 
-def _model_rows(diag, fitted: Problem, test_models, kinds) -> tuple[list[dict], dict]:
-    """The models table (each step's CV and held-out errors, per kind too) and the selected
-    model's held-out errors per kind."""
-    held, models = {}, []
-    scored = any(m.poses.n for m in test_models)
-    for st in diag.steps:
-        row = {"name": st.name, "effects": ["registration", "tool"] + [m.kind for m in fitted.measurements]
-               + [e.label for e in st.model.effects], "n_params": int(st.free.sum()),
-               "cv_mean_mm": st.cv_m * 1e3,
-               "extrapolation_cv_mm": None if np.isnan(st.cv_region_m) else st.cv_region_m * 1e3,
-               "test_mean_mm": None, "test_max_mm": None}
-        if scored:
-            errs = st.model.problem.on(test_models).errors(st.model.to_z(st.x))
-            e = np.concatenate(errs)
-            row.update(test_mean_mm=float(e.mean() * 1e3), test_max_mm=float(e.max() * 1e3),
-                       test_mean_by_kind_mm={k: float(v.mean() * 1e3) for k, v in zip(kinds, errs) if v.size})
-            if st is diag.selected:
-                held = {k: {"mean_mm": float(v.mean() * 1e3), "max_mm": float(v.max() * 1e3), "n": int(v.size)}
-                        for k, v in zip(kinds, errs) if v.size}
-        models.append(row)
-    return models, held
-
-
 def _named(diag, labels) -> list[str]:
     """The physical effects named: the decisions' (the diagnosis), or with ``--effects`` (no
     decisions) the asked-for effects whose drop-one test passes the rule."""
@@ -313,7 +291,7 @@ def _report(robot, data, data_path, split: MeasureSplit, res, final: FinalFit, t
     """report.json's content of a measurement file's run (the tracker run's keys and the kinds')."""
     diag, fitted, z = res.diagnosis, res.problem, res.z
     sel, kinds = diag.selected, [m.kind for m in data.models]
-    models, held = _model_rows(diag, fitted, test_models, kinds)
+    models, held = measurement_model_rows(diag, fitted, test_models, kinds)
     with threadpool_limits(limits=1, user_api="blas"):   # small QRs, as in the diagnosis
         ident, _ = fitted.identify(z)
         by_kind = identifiable_by_kind(fitted, z)

@@ -21,14 +21,14 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ..arm.model import ArmModel
-from ..arm.calibration import Calibration, predicted_points
+from ..arm.calibration import Calibration
 from ..arm.coverage import LEARNED_LABEL, coverage
 from ..diagnosis.search import (ALPHA, MIN_REL_GAIN, TIE_RULE, Diagnosis, Step, free_columns, Linearised, block_findings,
                        default_folds, diagnose, fold_description, geometry_effects)
 from ..effects import ErrorFrames, Transmission
 from ..effects.effect import PoseSet, direction_from_order, registered_effects
 from ..errors import CalibrationError, CalibrationWarning
-from ..arm.fitting import rotation_residual, calibrate_model, prior_sigma, stacked
+from ..arm.fitting import calibrate_model, prior_sigma, stacked
 from ..arm.uncertainty import fit_uncertainty, heldout_u95
 from ..io.files import check_output_set, json_default, output_folder
 from ..diagnosis.design import design_note_warning, still_joint_notes
@@ -37,6 +37,7 @@ from ..core.large_n import search_note, search_subset
 from ..core import progress
 from ..diagnosis.selfcheck import check_report
 from ..io.tracker import TrackerData, check_enough_poses
+from .evaluation import compare_with_nominal, errors_mm, learned_row, model_row
 from .final import FinalFit, TrackerTarget, final_fit, step_prior, step_weights
 from .result import Result
 
@@ -239,11 +240,6 @@ def _explicit(robot, poses, p_meas, stations, labels, error_model, folds, seed, 
     return diag
 
 
-def _errors_mm(model: ArmModel, x: np.ndarray, poses: PoseSet, p_meas: np.ndarray, learned=None) -> np.ndarray:
-    """Distance errors [mm] of a fitted model (and a learned residual model on top)."""
-    return np.linalg.norm(predicted_points(model, x, poses, learned) - p_meas, axis=1) * 1e3
-
-
 def _inputs(robot, data, prior=None) -> dict:
     """The inputs of a run, by the option that gave them: no output may be written over them."""
     return {"DATA": data.source, "--urdf": robot.urdf_path, **({"--prior": prior.source} if prior is not None else {})}
@@ -316,11 +312,11 @@ def calibrate_tracker(robot, data: TrackerData, *, effects: str | None = None, s
     outliers = _outliers(run, final)
     # held-out figures leave out the rows flagged as gross outliers (listed in the report)
     test_ok = run.test[~final.outlier[run.test]] if len(run.test) else run.test
-    models = [_model_row(run, st, test_ok) for st in diag.steps]
+    models = [model_row(st, run.poses, run.data.p, run.rot, test_ok) for st in diag.steps]
     learned_tr = None   # the learned model fitted on the training poses (the report's figures and plots)
     if run.want_learned:
         learned_tr = _fit_learned(robot, diag.selected.model, diag.selected.x, run.poses_tr, run.p_tr, seed)
-        models.append(_learned_row(run, diag.selected, learned_tr, models[-1], test_ok))
+        models.append(learned_row(diag.selected, learned_tr, models[-1], run.poses, run.data.p, test_ok))
     cal = _calibration(robot, run, diag, final_model, final, seed, error_model, prior)
     check = _training_check(robot, run, diag, prior, test_ok)
     report = _tracker_report(robot, run, diag, models, outliers, design_notes, final, cal, check, folds)
@@ -487,37 +483,6 @@ def _outliers(run: TrackerRun, final: FinalFit) -> list[dict]:
     return outliers
 
 
-def _model_row(run: TrackerRun, st: Step, test_ok: np.ndarray) -> dict:
-    """A step's row of the models table: its CV errors and its errors on the held-out poses
-    ``test_ok`` [mm] (and their orientation errors [deg] when fitted)."""
-    row = {"name": st.name, "effects": ["registration", "tool"] + [e.label for e in st.model.effects],
-           "n_params": int(st.free.sum()), "cv_mean_mm": st.cv_m * 1e3,
-           "extrapolation_cv_mm": None if np.isnan(st.cv_region_m) else st.cv_region_m * 1e3}
-    if not len(test_ok):
-        row.update(test_mean_mm=None, test_max_mm=None)
-        return row
-    err = _errors_mm(st.model, st.x, run.poses.subset(test_ok), run.data.p[test_ok])
-    row.update(test_mean_mm=float(err.mean()), test_max_mm=float(err.max()))
-    if run.rot is not None:
-        R, _ = st.model.evaluate_orientation(st.x, run.poses.subset(test_ok), jacobian=False)
-        ang = np.degrees(np.linalg.norm(rotation_residual(run.rot[test_ok], R), axis=1))
-        row.update(test_rot_mean_deg=float(ang.mean()), test_rot_max_deg=float(ang.max()))
-    return row
-
-
-def _learned_row(run: TrackerRun, sel: Step, learned_tr, last: dict, test_ok: np.ndarray) -> dict:
-    """The models table's row of the selected model with the learned residual model on top."""
-    row = {"name": f"{sel.name} + learned", "effects": last["effects"] + [LEARNED_LABEL],
-           # the learned model's own CV is an RMS per coordinate, not comparable: not quoted
-           "n_params": int(sel.free.sum()) + int(np.size(learned_tr.coef_)), "cv_mean_mm": None}
-    if len(test_ok):
-        err = _errors_mm(sel.model, sel.x, run.poses.subset(test_ok), run.data.p[test_ok], learned_tr)
-        row.update(test_mean_mm=float(err.mean()), test_max_mm=float(err.max()))
-    else:
-        row.update(test_mean_mm=None, test_max_mm=None)
-    return row
-
-
 def _calibration(robot, run: TrackerRun, diag: Diagnosis, final_model, final: FinalFit, seed: int, error_model: str,
                  prior) -> Calibration:
     """calibration.json: the final fit, the learned model on it (asked for), the coverage of its
@@ -529,7 +494,7 @@ def _calibration(robot, run: TrackerRun, diag: Diagnosis, final_model, final: Fi
             "n_search": int(len(run.search)),
             "orientation": run.orientation,
             "n_test_report": int(len(run.test)), "seed": seed, "error_model": error_model,
-            "fit_mean_all_mm": float(_errors_mm(final_model, final.x, run.poses, data.p).mean()),
+            "fit_mean_all_mm": float(errors_mm(final_model, final.x, run.poses, data.p).mean()),
             "identifiable": int(ident.n_identifiable), "eliminated": ident.eliminated_names(),
             **({"fleet_prior": str(prior.source)} if prior is not None else {}),
             "joint_range_rad": np.column_stack([data.q.min(axis=0), data.q.max(axis=0)]).tolist()}
@@ -685,39 +650,6 @@ def _fit_learned(robot, model, x, poses, p_meas, seed):
     est = ReducedErrorModel(robot=str(robot.urdf_path), tip=robot.tip, error_model="full", degree=2,
                             method="direct", tool_in_tip=tool, rotation="linear", random_state=seed)
     return est.fit(poses.q, base_residual(model, x, poses, p_meas))
-
-
-def compare_with_nominal(models: list[dict]) -> list[dict]:
-    """Mark, in place, the model rows that predict worse than the nominal one (the first row).
-
-    Each row gets ``worse_than_nominal``: True when its held-out mean or its CV mean error is
-    above the nominal model's, False when neither is, None when there is nothing to compare
-    (no held-out poses and no CV error); and ``note``, the plain sentence saying so (None
-    otherwise), which the report and the terminal summary print.
-
-    Parameters
-    ----------
-    models : list of dict
-        Rows with ``test_mean_mm`` and ``cv_mean_mm`` [mm] (None where not computed).
-
-    Returns
-    -------
-    list of dict
-        ``models``.
-    """
-    nominal = models[0]
-    for m in models:
-        worse, compared = [], False
-        for key, what in (("test_mean_mm", "held-out mean"), ("cv_mean_mm", "CV mean")):
-            a, b = m.get(key), nominal.get(key)
-            if a is None or b is None:
-                continue
-            compared = True
-            if a > b:
-                worse.append(f"{what} {a:.4f} mm against the nominal's {b:.4f} mm")
-        m["worse_than_nominal"] = bool(worse) if compared else None
-        m["note"] = f"worse than the nominal model: {', '.join(worse)}" if worse else None
-    return models
 
 
 def _write_outputs(out, report, cal, diag, robot, poses, data, train, test, plots, seed,
