@@ -42,6 +42,19 @@ JAC_RTOL = 1e-7
 NOISE_M = 2e-5
 
 
+
+def _assert_recovered(err: np.ndarray, shown: np.ndarray, n_params: int, n_poses: int) -> None:
+    """Simulate-then-recover: the calibrated model's errors ``err`` [m] at new points within the
+    bound, and the effect visible (``shown``, the errors without it [m]).
+
+    Least squares of P parameters on 3N coordinates of noise s predicts a new point to about
+    s sqrt(3) sqrt(P / 3N) (the hat matrix's mean leverage P / 3N per coordinate, three of them);
+    twice that allows for one draw's spread and the norm's tail. The effect itself moves the points
+    5x the noise."""
+    bound = 2 * NOISE_M * np.sqrt(3) * np.sqrt(n_params / (3 * n_poses))
+    assert err.mean() < bound, (err.mean(), bound, shown.mean())
+    assert shown.mean() > 5 * NOISE_M, shown.mean()
+
 def _poses(robot, n: int, seed: int) -> PoseSet:
     """Poses spread over 80 % of the joint ranges, a temperature spread of 12 K, each joint
     approached from both sides (every effect's driver varies)."""
@@ -157,13 +170,7 @@ def test_arm_effect_meets_the_contract(robots, robot_name, name):
     x_off = x.copy()
     x_off[block] = 0.0
     shown = np.linalg.norm(model.evaluate(x_off, new, jacobian=False)[0] - truth_new, axis=1)
-    # least squares of P parameters on 3N coordinates of noise s predicts a new point to about
-    # s sqrt(3) sqrt(P / 3N) (the hat matrix's mean leverage P / 3N per coordinate, three of
-    # them); twice that allows for one draw's spread and the norm's tail. The effect itself
-    # moves the points 5x the noise.
-    bound = 2 * NOISE_M * np.sqrt(3) * np.sqrt(len(x) / (3 * poses.n))
-    assert err_fit.mean() < bound, (err_fit.mean(), bound, shown.mean())
-    assert shown.mean() > 5 * NOISE_M, shown.mean()
+    _assert_recovered(err_fit, shown, len(x), poses.n)
 
 
 @pytest.mark.parametrize("name", sorted(WHEEL))
@@ -320,8 +327,5 @@ def test_platform_effect_meets_the_contract(name):
     x_off = x.copy()
     x_off[block] = 0.0
     shown = np.linalg.norm(model.evaluate(x_off, new, jacobian=False)[0] - truth_new, axis=1)
-    # as for the arm's effects: s sqrt(3) sqrt(P / 3N) per new point, twice for one draw's spread
-    # (measured: 1.0-1.2e-5 m against 1.6-1.8e-5 m); the block moves the points 5x the noise
-    bound = 2 * NOISE_M * np.sqrt(3) * np.sqrt(len(x) / (3 * train.n))
-    assert err.mean() < bound, (err.mean(), bound, shown.mean())
-    assert shown.mean() > 5 * NOISE_M, shown.mean()
+    # (measured here: 1.0-1.2e-5 m against the bound's 1.6-1.8e-5 m)
+    _assert_recovered(err, shown, len(x), train.n)

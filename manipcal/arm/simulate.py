@@ -344,8 +344,8 @@ def _transmission_amplitudes(spec: SimSpec, rng: np.random.Generator) -> dict[in
 
 
 def _stations_in_tracker(spec: SimSpec, rng: np.random.Generator) -> dict[str, pin.SE3]:
-    """Station name -> the robot base in the tracker frame: about 3 m in front of the tracker
-    (+-1 m), any yaw, tilted by a few tenths of a radian at most."""
+    """Station name -> the robot base in the tracker frame: 2-4 m in front of the tracker (uniform
+    +-1 m per axis about (3, 0, 0)), any yaw, tilted by 0.2 rad (standard deviation) about x and y."""
     base_in_tracker = {}
     for s in spec.stations:
         R = pin.exp3(rng.normal(size=3) * np.array([0.2, 0.2, np.pi]))

@@ -151,11 +151,7 @@ class OdometryBlock(PlatformEffect):
         self.effect = effect
 
     @property
-    def driver(self) -> str:   # noqa: D401 - the wheel effect's
-        return self.effect.grows_with
-
-    @property
-    def grows_with(self) -> str:   # noqa: D401 - the wheel effect's
+    def driver(self) -> str:   # noqa: D401 - what the wheel effect's odometry error grows with
         return self.effect.grows_with
 
     def to_json(self) -> dict:

@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import CalibrationError
 from ..io.files import output_folder, write_text_atomic
 from .diagnosis import MOBILE_EFFECTS, diagnose_session
-from ..effects.platform import PlatformEffect, Slip, platform_from_json, robot_part
+from ..effects.platform import BaseTilt, Mount, PlatformEffect, Slip, platform_from_json, robot_part
 from .model import load_mobile
 from .problem import MobileArmModel
 from .session import find_stations, observations_from_log, read_session_csv, write_session_csv
@@ -74,8 +74,8 @@ def _earlier_odometry(d: dict) -> dict:
 #: (``{"type": "OdometryBlock", "effect": "WheelDiameter", "wheel": 1}``, ``{"type": "Mount"}``,
 #: ``{"type": "BaseTilt"}``), as that form: such files still load.
 _EARLIER_PLATFORM_TYPES = {"OdometryBlock": _earlier_odometry,
-                           "Mount": lambda d: {"effect": "mount"},
-                           "BaseTilt": lambda d: {"effect": "base_tilt"}}
+                           "Mount": lambda d: {"effect": Mount.name},
+                           "BaseTilt": lambda d: {"effect": BaseTilt.name}}
 
 
 def _effect_from_json(d: dict, where: str):

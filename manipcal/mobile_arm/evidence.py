@@ -67,7 +67,7 @@ def odometry_evidence_data(model, x: np.ndarray, obs, block: int) -> dict:
     size = np.linalg.norm(f, axis=1)
     u = f / np.maximum(size, 1e-300)[:, None]
     dist, turn = path_driven(model.mm.spec, obs.dphi)
-    by_turn = e.grows_with != "distance driven"
+    by_turn = e.driver != "distance driven"
     return {"driver": (turn if by_turn else dist)[obs.sample], "point": np.sum(u * (obs.p_meas - p_wo), axis=1),
             "fitted": size, "curve": False, "unit": "m", "quantity": "error along the fitted odometry displacement",
             "driver_label": "turn driven since the start [rad]" if by_turn else "distance driven since the start [m]"}
